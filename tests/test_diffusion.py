@@ -41,7 +41,7 @@ def test_bad_step_counts():
 def test_skip_parametrization_is_exact_at_low_noise():
     from keytween.diffusion import PARAMETRIZATIONS
 
-    assert PARAMETRIZATIONS == ("x0", "x0-skip")
+    assert PARAMETRIZATIONS == ("x0", "x0-skip", "x0-root-skip")
     skip, plain = (
         NoiseSchedule(DiffusionConfig(parametrization="x0-skip")),
         NoiseSchedule(DiffusionConfig(parametrization="x0")),
@@ -56,3 +56,16 @@ def test_skip_parametrization_is_exact_at_low_noise():
     assert (skip.predict_clean(output, noisy, high) - output).abs().max() < 0.05
     with pytest.raises(InputError, match="parametrization"):
         DiffusionConfig(parametrization="eps")
+
+
+def test_root_skip_routes_only_the_root_world_channels_through_the_skip():
+    root, skip = NoiseSchedule(DiffusionConfig(parametrization="x0-root-skip")), NoiseSchedule(
+        DiffusionConfig(parametrization="x0-skip")
+    )
+    clean, output = torch.randn(3, 8, 263), torch.randn(3, 8, 263)
+    t = torch.tensor([0, 500, 999])
+    noisy = root.add_noise(clean, torch.randn_like(clean), t)
+    mixed = root.predict_clean(output, noisy, t)
+    assert torch.equal(mixed[..., :3], skip.predict_clean(output, noisy, t)[..., :3])
+    assert torch.equal(mixed[..., 3:], output[..., 3:])
+    assert (mixed[0, :, :3] - clean[0, :, :3]).abs().max() < 0.05  # exact root path at low noise

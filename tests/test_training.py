@@ -64,9 +64,8 @@ def test_model_overfits_one_batch(tmp_path):
         loss.backward()
         optimizer.step()
         losses.append(loss.item())
-    # The skip parametrization already gets low-noise samples right, so the start is low: still, the
-    # loss falls by orders of magnitude as the network memorises the batch.
-    assert losses[-1] < losses[0] / 50 and losses[-1] < 5e-4, (losses[0], losses[-1])
+    # The loss (x0 and velocity terms) falls by orders of magnitude as the network memorises the batch.
+    assert losses[-1] < losses[0] / 1000 and losses[-1] < 2e-3, (losses[0], losses[-1])
 
 
 def test_resume_gives_exactly_the_losses_of_an_unbroken_run(tmp_path):

@@ -13,7 +13,10 @@ import torch
 
 from keytween.errors import InputError
 
-PARAMETRIZATIONS: tuple[str, ...] = ("x0", "x0-skip")
+PARAMETRIZATIONS: tuple[str, ...] = ("x0", "x0-skip", "x0-root-skip")
+# The absolute-layout channels that hold world quantities with a per-clip offset: the cumulative yaw
+# (channel 0) and the root's world x, z (channels 1, 2). "x0-root-skip" routes only these through the skip.
+ROOT_SKIP_CHANNELS = slice(0, 3)
 
 
 @dataclass(frozen=True)
@@ -23,9 +26,13 @@ class DiffusionConfig:
     num_train_timesteps: int = 1000
     beta_schedule: str = "squaredcos_cap_v2"
     prediction_type: str = "sample"  # what the scheduler is handed: always x0
-    # How the network's output becomes x0: "x0" (the output is x0) or "x0-skip"
-    # (x0 = sqrt(a_t) x_t + sqrt(1 - a_t) output, exact at low noise, as v-prediction's x0).
-    parametrization: str = "x0-skip"
+    # How the network's output becomes x0: "x0" (the output is x0), "x0-skip"
+    # (x0 = sqrt(a_t) x_t + sqrt(1 - a_t) output on every channel, as v-prediction's x0) or
+    # "x0-root-skip" (that skip on the root's world channels only, the output is x0 on the rest).
+    # Why the root channels: the U-Net's GroupNorm removes per-clip offsets over time, so a network
+    # that must reproduce the world root path from x_t through it cannot (measured: root x, z error of
+    # normalized MSE 0.6 at t = 100 with "x0"); with the skip it only removes the noise around x_t.
+    parametrization: str = "x0-root-skip"
 
     def __post_init__(self) -> None:
         if self.parametrization not in PARAMETRIZATIONS:
@@ -67,7 +74,10 @@ class NoiseSchedule:
         if self.config.parametrization == "x0":
             return output
         alpha = self.alphas_cumprod.to(output.device)[timesteps].view(-1, *([1] * (output.dim() - 1)))
-        return alpha.sqrt().to(output.dtype) * noisy + (1 - alpha).sqrt().to(output.dtype) * output
+        skipped = alpha.sqrt().to(output.dtype) * noisy + (1 - alpha).sqrt().to(output.dtype) * output
+        if self.config.parametrization == "x0-skip":
+            return skipped
+        return torch.cat([skipped[..., ROOT_SKIP_CHANNELS], output[..., ROOT_SKIP_CHANNELS.stop :]], dim=-1)
 
     def sample_timesteps(self, batch: int, generator: torch.Generator | None = None, device="cpu") -> torch.Tensor:
         """Uniform training timesteps in [0, T)."""

@@ -69,6 +69,10 @@ class TrainConfig:
     keep_checkpoints: int = 2
     text_encoder: str = "minilm"
     fps: float = 20.0
+    # Weight of the velocity term (MDM's L_vel, in normalized feature space): the masked MSE of the
+    # frame-to-frame differences of x̂0 against those of x0. It penalizes the per-frame errors that
+    # show as jitter and foot sliding more than the slow ones.
+    velocity_weight: float = 1.0
 
     def to_dict(self) -> dict:
         """Plain dict for JSON."""
@@ -81,7 +85,8 @@ class TrainConfig:
         unknown = set(values) - known
         if unknown:
             raise InputError(f"unknown training settings {sorted(unknown)}")
-        return cls(**values)
+        # Runs saved before the velocity term existed trained without it: resume them unchanged.
+        return cls(**{"velocity_weight": 0.0, **values})
 
 
 def learning_rate(config: TrainConfig, step: int) -> float:
@@ -200,6 +205,7 @@ class Trainer:
         items: dict[str, list[MotionItem]] | None = None,
         tensorboard: bool = True,
         progress: bool = True,
+        diffusion: DiffusionConfig | None = None,
     ):
         self.run_dir = Path(run_dir)
         self.distributed = _Distributed(device)
@@ -217,9 +223,10 @@ class Trainer:
             config = TrainConfig.from_dict({**stored.to_dict(), "steps": max(config.steps, stored.steps)})
             model_config = ModelConfig.from_dict(saved["model"])
         self.config, self.model_config = config, model_config
-        diffusion = (
-            DiffusionConfig() if saved is None else DiffusionConfig(**{"parametrization": "x0", **saved["diffusion"]})
-        )
+        if saved is not None:
+            diffusion = DiffusionConfig(**{"parametrization": "x0", **saved["diffusion"]})
+        elif diffusion is None:
+            diffusion = DiffusionConfig()
         self.schedule = NoiseSchedule(diffusion)
 
         items = items if items is not None else self._load_items(config.data)
@@ -316,7 +323,13 @@ class Trainer:
             model(noisy, timesteps, self.conditions(batch, drop_text)), noisy, timesteps
         )
         frame_mask = batch.frame_mask[..., None].float()
-        return ((predicted - batch.motion) ** 2 * frame_mask).sum() / (frame_mask.sum() * FEATURE_DIM)
+        loss = ((predicted - batch.motion) ** 2 * frame_mask).sum() / (frame_mask.sum() * FEATURE_DIM)
+        if self.config.velocity_weight:
+            pair_mask = frame_mask[:, 1:] * frame_mask[:, :-1]
+            velocity_error = (predicted.diff(dim=1) - batch.motion.diff(dim=1)) ** 2
+            velocity = (velocity_error * pair_mask).sum() / (pair_mask.sum().clamp(min=1) * FEATURE_DIM)
+            loss = loss + self.config.velocity_weight * velocity
+        return loss
 
     @torch.no_grad()
     def validate(self) -> float:

@@ -33,6 +33,7 @@ def model_config_for(size: str, local_guidance: bool, global_guidance: bool):
 def register(commands: argparse._SubParsersAction) -> None:
     """Add the train subcommand."""
     from keytween.data.sources import SOURCE_HELP
+    from keytween.diffusion import PARAMETRIZATIONS
 
     parser = commands.add_parser(
         "train", help="train a model (resumable; DDP under torchrun)",
@@ -54,6 +55,10 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--checkpoint-every", type=int, help="steps between checkpoints (default 250)")
     parser.add_argument("--val-every", type=int, help="steps between validation losses (default 250)")
     parser.add_argument("--time-limit", type=float, metavar="MINUTES", help="stop (with a checkpoint) after this long")
+    parser.add_argument("--velocity-weight", type=float, help="weight of the velocity loss term (default 1.0)")
+    parser.add_argument("--parametrization", choices=PARAMETRIZATIONS,
+                        help="how the network's output becomes x0 (default x0-root-skip)")  # fmt: skip
+    parser.add_argument("--keep-checkpoints", type=int, help="checkpoints kept in RUN_DIR (default 2)")
     parser.add_argument("--no-tensorboard", action="store_true", help="do not write TensorBoard scalars")
     parser.set_defaults(handler=run)
 
@@ -79,21 +84,26 @@ def _check_resume_settings(run_dir: Path, overrides: dict, model_config) -> None
 
 def run(args: argparse.Namespace) -> int:
     """Train as asked and print where the run is."""
+    from keytween.diffusion import DiffusionConfig
     from keytween.training import TrainConfig, Trainer
 
     overrides = {key: value for key, value in {
         "data": args.data, "steps": args.steps, "batch_size": args.batch_size, "learning_rate": args.lr,
         "seed": args.seed, "checkpoint_every": args.checkpoint_every, "val_every": args.val_every,
+        "velocity_weight": args.velocity_weight, "keep_checkpoints": args.keep_checkpoints,
     }.items() if value is not None}  # fmt: skip
-    for key in ("steps", "batch_size", "checkpoint_every", "val_every"):
+    for key in ("steps", "batch_size", "checkpoint_every", "val_every", "keep_checkpoints"):
         if key in overrides and overrides[key] < 1:
             raise InputError(f"--{key.replace('_', '-')} must be at least 1")
     config = TrainConfig(**overrides)
     model_config = model_config_for(args.size, not args.no_local_guidance, not args.no_global_guidance)
     if args.resume:
+        if args.parametrization is not None:
+            raise InputError("--resume continues the run with its saved settings; --parametrization cannot change")
         _check_resume_settings(Path(args.out), overrides, model_config)
+    diffusion = None if args.parametrization is None else DiffusionConfig(parametrization=args.parametrization)
     trainer = Trainer(args.out, config, model_config, device=args.device, resume=args.resume,
-                      tensorboard=not args.no_tensorboard)  # fmt: skip
+                      tensorboard=not args.no_tensorboard, diffusion=diffusion)  # fmt: skip
     result = trainer.run(time_limit=None if args.time_limit is None else args.time_limit * 60)
     if trainer.distributed.main:
         last = f"{result.losses[-1]:.4f}" if result.losses else "n/a"
