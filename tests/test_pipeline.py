@@ -91,6 +91,16 @@ def test_soft_modes_do_not_promise_exactness_but_run(generator, source):
         assert np.isfinite(motion.joints).all() and keyframe_error(motion.joints, keyframes) >= 0
 
 
+def test_trajectory_only_modes_meet_the_root_but_do_not_impute_poses(generator, source):
+    from keytween.metrics import kre
+
+    keyframes = Keyframes.from_joints(source, [0, 20, 47], [0, 20, 21])  # root + hand
+    for mode in ("trajectory-uniform", "trajectory-velocity-ratio"):
+        motion = generator.generate("walk", keyframes, length=LENGTH, seed=1, steps=3, refinement=mode)[0]
+        assert kre(motion.joints, keyframes) < 1e-4  # the root path is refined onto every root keyframe
+        assert keyframe_error(motion.joints, keyframes) > 1e-3  # the untrained model's hands are not imputed
+
+
 def test_velocity_ratio_leaves_still_frames_still():
     # A root that stands still for 10 frames, then walks: the correction goes to the walking frames.
     frames = 30

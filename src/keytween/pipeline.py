@@ -28,6 +28,7 @@ from keytween.model import Conditions
 from keytween.motion import Keyframes, Motion
 from keytween.refinement import (
     EXACT_MODES,
+    TRAJECTORY_WEIGHTING,
     Constraints,
     Placement,
     check_mode,
@@ -160,9 +161,9 @@ class Generator:
             conditions = self._conditions(texts, constraints, sample.shape[1], estimate, length)
             predicted = self.normalizer.denormalize(self._predict(sample, t, conditions, guidance_scale))
             late = index >= len(timesteps) - refine_steps
-            if refinement in ("uniform", "velocity-ratio") and late and constraints.root_frames:
+            if refinement in TRAJECTORY_WEIGHTING and late and constraints.root_frames:
                 before = predicted[..., [1, 3, 2]].clone()
-                predicted, weights = refine_trajectory(predicted, constraints, refinement)
+                predicted, weights = refine_trajectory(predicted, constraints, TRAJECTORY_WEIGHTING[refinement])
                 after = predicted[..., [1, 3, 2]].clone()
             if refinement == "gradient" and not constraints.empty:
                 with torch.inference_mode(False), torch.enable_grad():
