@@ -14,6 +14,11 @@ import torch
 from keytween.errors import InputError
 
 PARAMETRIZATIONS: tuple[str, ...] = ("x0", "x0-skip", "x0-root-skip")
+# Where a run of n sampling steps puts its timesteps (diffusers' timestep_spacing): "leading" is
+# 0, T/n, ... (T - T/n), so the first step is at t = T - T/n; "trailing" is T - 1, T - 1 - T/n, ..., so the
+# first step is from pure noise, as the sampler assumes (with few steps "leading" starts from noise at
+# a t that still carries signal: at 10 steps t = 900, sqrt(alpha_bar) = 0.15).
+TIMESTEP_SPACINGS: tuple[str, ...] = ("leading", "trailing")
 # The absolute-layout channels that hold world quantities with a per-clip offset: the cumulative yaw
 # (channel 0) and the root's world x, z (channels 1, 2). "x0-root-skip" routes only these through the skip.
 ROOT_SKIP_CHANNELS = slice(0, 3)
@@ -26,13 +31,13 @@ class DiffusionConfig:
     num_train_timesteps: int = 1000
     beta_schedule: str = "squaredcos_cap_v2"
     prediction_type: str = "sample"  # what the scheduler is handed: always x0
-    # How the network's output becomes x0: "x0" (the output is x0), "x0-skip"
-    # (x0 = sqrt(a_t) x_t + sqrt(1 - a_t) output on every channel, as v-prediction's x0) or
-    # "x0-root-skip" (that skip on the root's world channels only, the output is x0 on the rest).
-    # Why the root channels: the U-Net's GroupNorm removes per-clip offsets over time, so a network
-    # that must reproduce the world root path from x_t through it cannot (measured: root x, z error of
-    # normalized MSE 0.6 at t = 100 with "x0"); with the skip it only removes the noise around x_t.
-    parametrization: str = "x0-root-skip"
+    # How the network's output becomes x0: "x0" (the output is x0), "x0-skip" (x0 = sqrt(a_t) x_t +
+    # sqrt(1 - a_t) output on every channel, as v-prediction's x0) or "x0-root-skip" (that skip on the
+    # root's world channels only). Measured on the built-in corpus at 1000 steps: with either skip the
+    # network left its output near 0 on the skipped channels, so DDIM kept the initial noise there
+    # (final root path correlated 1.0 with it, jitter ~70,000 m/s^3); plain x0 does not have that
+    # failure, and the root-channel loss weight (training.TrainConfig) makes it read the root from x_t.
+    parametrization: str = "x0"
 
     def __post_init__(self) -> None:
         if self.parametrization not in PARAMETRIZATIONS:
@@ -83,12 +88,14 @@ class NoiseSchedule:
         """Uniform training timesteps in [0, T)."""
         return torch.randint(0, self.num_train_timesteps, (batch,), generator=generator).to(device)
 
-    def sampler(self, steps: int):
-        """A DDIM scheduler set to `steps` sampling steps (1..T)."""
+    def sampler(self, steps: int, spacing: str = "leading"):
+        """A DDIM scheduler set to `steps` sampling steps (1..T), spaced as TIMESTEP_SPACINGS says."""
         from diffusers import DDIMScheduler
 
         if not 1 <= steps <= self.num_train_timesteps:
             raise InputError(f"the number of sampling steps must be in 1..{self.num_train_timesteps}, got {steps}")
-        scheduler = DDIMScheduler.from_config(self._train.config)
+        if spacing not in TIMESTEP_SPACINGS:
+            raise InputError(f"unknown timestep spacing '{spacing}'; use {', '.join(TIMESTEP_SPACINGS)}")
+        scheduler = DDIMScheduler.from_config(self._train.config, timestep_spacing=spacing)
         scheduler.set_timesteps(steps)
         return scheduler

@@ -39,6 +39,10 @@ class ModelConfig:
     local_guidance: bool = True
     global_guidance: bool = True
     attention_levels: tuple[int, ...] = field(default=(1, 2))  # levels with cross-attention
+    # GroupNorm before the output convolution (the image U-Net habit). Off by default: it normalizes every
+    # group over time, so the output could not carry a clip's own offsets and scales (the world root
+    # path, how far it walks, body proportions) from x_t; the residual stream reaches the output as is.
+    output_norm: bool = False
 
     def __post_init__(self) -> None:
         if any(level >= len(self.channel_mults) for level in self.attention_levels):
@@ -62,7 +66,8 @@ class ModelConfig:
         unknown = set(values) - known
         if unknown:
             raise InputError(f"unknown model settings {sorted(unknown)}")
-        return cls(**values)
+        # Models saved before output_norm was a setting had the normalization.
+        return cls(**{"output_norm": True, **values})
 
 
 def sinusoidal_embedding(positions: torch.Tensor, dim: int) -> torch.Tensor:
@@ -133,11 +138,16 @@ class KeyframeEncoder(nn.Module):
 
     def forward(self, keyframe_embedding: torch.Tensor, constrained: torch.Tensor) -> torch.Tensor:
         """keyframe_embedding (batch, frames, keyframe_dim), constrained (batch, frames) bool → (batch, cond_dim)."""
-        frames = keyframe_embedding.shape[1]
-        positions = sinusoidal_embedding(torch.arange(frames, device=keyframe_embedding.device), self.cond_dim)
-        tokens = self.input(keyframe_embedding) + positions
+        # Only the constrained frames enter the Transformer: the padding mask hides the others from
+        # attention, so leaving them out changes nothing but the work (a few keyframes instead of every
+        # frame). Each row's constrained frames come first, in frame order; rows with fewer are padded.
+        count = int(constrained.sum(1).max())
+        frames = torch.argsort((~constrained).to(torch.uint8), dim=1, stable=True)[:, :count]
+        kept = torch.gather(constrained, 1, frames)
+        embedding = torch.gather(keyframe_embedding, 1, frames[..., None].expand(-1, -1, keyframe_embedding.shape[-1]))
+        tokens = self.input(embedding) + sinusoidal_embedding(frames, self.cond_dim)
         tokens = torch.cat([self.token.expand(len(tokens), -1, -1), tokens], dim=1)
-        hidden = torch.cat([torch.zeros_like(constrained[:, :1]), ~constrained], dim=1)
+        hidden = torch.cat([torch.zeros_like(constrained[:, :1]), ~kept], dim=1)
         return self.encoder(tokens, src_key_padding_mask=hidden)[:, 0]
 
 
@@ -157,6 +167,23 @@ class Conditions:
     text_mask: torch.Tensor
     frame_mask: torch.Tensor
     drop_text: torch.Tensor
+
+
+@dataclass
+class ConditionEncoding:
+    """The network's encoding of Conditions: keyframe_embedding (batch, frames, keyframe_dim), None without
+    local guidance; tokens (batch, tokens, cond_dim), the cross-attention keys/values; padding (batch,
+    tokens) True = hidden; frame_mask (batch, frames) True for real frames."""
+
+    keyframe_embedding: torch.Tensor | None
+    tokens: torch.Tensor
+    padding: torch.Tensor
+    frame_mask: torch.Tensor
+
+    def rows(self, rows: slice) -> ConditionEncoding:
+        """The encoding of some batch rows."""
+        embedding = None if self.keyframe_embedding is None else self.keyframe_embedding[rows]
+        return ConditionEncoding(embedding, self.tokens[rows], self.padding[rows], self.frame_mask[rows])
 
 
 class MotionUNet(nn.Module):
@@ -202,7 +229,7 @@ class MotionUNet(nn.Module):
                 current = width
             self.up.append(blocks)
             self.upsample.append(nn.Identity() if level == 0 else nn.Conv1d(current, current, 3, padding=1))
-        self.out_norm = nn.GroupNorm(_groups(current), current)
+        self.out_norm = nn.GroupNorm(_groups(current), current) if config.output_norm else nn.Identity()
         self.out = nn.Conv1d(current, config.feature_dim, config.kernel_size, padding=config.kernel_size // 2)
 
     def _stage(self, in_channels: int, out_channels: int, level: int, time_dim: int) -> nn.ModuleDict:
@@ -218,8 +245,13 @@ class MotionUNet(nn.Module):
             h = stage["attn"](h, cond, cond_padding)
         return h
 
-    def global_condition(self, conditions: Conditions, keyframe_embedding: torch.Tensor | None):
-        """Condition tokens (batch, tokens, cond_dim) and their padding mask (True = hidden)."""
+    def encode(self, conditions: Conditions) -> ConditionEncoding:
+        """What the network takes from the conditions; it does not depend on x_t or t, so a sampler may
+        reuse it at every step where the conditions are unchanged."""
+        keyframe_embedding = None
+        if self.keyframe_mlp is not None:
+            keyframe_input = torch.cat([conditions.keyframes * conditions.keyframe_mask, conditions.keyframe_mask], -1)
+            keyframe_embedding = self.keyframe_mlp(keyframe_input)
         text = self.text_projection(conditions.text_tokens)
         drop = conditions.drop_text[:, None]
         null = self.null_text.expand(len(text), 1, -1)
@@ -231,26 +263,30 @@ class MotionUNet(nn.Module):
             constrained = (conditions.keyframe_mask > 0).any(-1) & conditions.frame_mask
             tokens.append(self.keyframe_encoder(keyframe_embedding, constrained)[:, None])
             padding.append(torch.zeros_like(drop))
-        return torch.cat(tokens, dim=1), torch.cat(padding, dim=1)
+        return ConditionEncoding(
+            keyframe_embedding if self.config.local_guidance else None,
+            torch.cat(tokens, dim=1),
+            torch.cat(padding, dim=1),
+            conditions.frame_mask,
+        )
 
     def forward(self, noisy: torch.Tensor, timesteps: torch.Tensor, conditions: Conditions) -> torch.Tensor:
         """noisy (batch, frames, features), timesteps (batch,) → predicted clean motion, same shape."""
+        return self.denoise(noisy, timesteps, self.encode(conditions))
+
+    def denoise(self, noisy: torch.Tensor, timesteps: torch.Tensor, encoding: ConditionEncoding) -> torch.Tensor:
+        """forward() with the conditions already encoded: noisy (batch, frames, features), timesteps (batch,)."""
         batch, frames, _ = noisy.shape
         if frames % self.config.length_multiple:
             raise InputError(f"{frames} frames is not a multiple of {self.config.length_multiple}; pad first")
         if frames > self.config.max_frames:
             raise InputError(f"{frames} frames exceeds this model's maximum of {self.config.max_frames}")
         time = self.time_embedding(sinusoidal_embedding(timesteps, self.config.channels))
-        keyframe_embedding = None
-        if self.keyframe_mlp is not None:
-            keyframe_input = torch.cat([conditions.keyframes * conditions.keyframe_mask, conditions.keyframe_mask], -1)
-            keyframe_embedding = self.keyframe_mlp(keyframe_input)
-        cond, cond_padding = self.global_condition(conditions, keyframe_embedding)
-
+        cond, cond_padding = encoding.tokens, encoding.padding
         h = self.input_mlp(noisy)
-        if self.config.local_guidance:
-            h = torch.cat([h, keyframe_embedding], dim=-1)
-        h = self.stem((h * conditions.frame_mask[..., None]).transpose(1, 2))
+        if encoding.keyframe_embedding is not None:
+            h = torch.cat([h, encoding.keyframe_embedding], dim=-1)
+        h = self.stem((h * encoding.frame_mask[..., None]).transpose(1, 2))
         skips = []
         for blocks, down in zip(self.down, self.downsample, strict=True):
             for stage in blocks:

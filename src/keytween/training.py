@@ -73,6 +73,13 @@ class TrainConfig:
     # frame-to-frame differences of x̂0 against those of x0. It penalizes the per-frame errors that
     # show as jitter and foot sliding more than the slow ones.
     velocity_weight: float = 1.0
+    # Per-channel loss weights (normalized to mean 1 over the 263 channels). The root's world channels
+    # (yaw, x, z, height) are 4 of 263, so unweighted they are ~1 % of the loss and a network learns to
+    # ignore them in x_t (measured: a 5000-step model's root x, z at t = 0 were off by 0.3-0.8 m, the
+    # same at t = 400), yet they decide the world path and foot sliding. The rotation and velocity
+    # channels (192 of 263) are never read when decoding joints, so they count less.
+    root_weight: float = 10.0
+    auxiliary_weight: float = 0.5
 
     def to_dict(self) -> dict:
         """Plain dict for JSON."""
@@ -85,8 +92,20 @@ class TrainConfig:
         unknown = set(values) - known
         if unknown:
             raise InputError(f"unknown training settings {sorted(unknown)}")
-        # Runs saved before the velocity term existed trained without it: resume them unchanged.
-        return cls(**{"velocity_weight": 0.0, **values})
+        # Runs saved before these terms existed trained without them: resume them unchanged.
+        return cls(**{"velocity_weight": 0.0, "root_weight": 1.0, "auxiliary_weight": 1.0, **values})
+
+
+def channel_weights(config: TrainConfig) -> torch.Tensor:
+    """(263,) loss weight of each feature channel, mean 1: root_weight on the root, auxiliary_weight on
+    the rotations and velocities, 1 elsewhere."""
+    from keytween.features import ROOT_Y, ROT, VEL
+
+    weights = torch.ones(FEATURE_DIM)
+    weights[: ROOT_Y + 1] = config.root_weight
+    weights[ROT] = config.auxiliary_weight
+    weights[VEL] = config.auxiliary_weight
+    return weights * FEATURE_DIM / weights.sum()
 
 
 def learning_rate(config: TrainConfig, step: int) -> float:
@@ -176,6 +195,9 @@ class _Distributed:
         if self.world > 1:
             import torch.distributed as dist
 
+            # Every rank reaches the barrier before any tears the group down: destroying it while a peer
+            # is still in a collective (or writing its last checkpoint) can hang gloo's teardown.
+            dist.barrier()
             dist.destroy_process_group()
 
 
@@ -228,6 +250,7 @@ class Trainer:
         elif diffusion is None:
             diffusion = DiffusionConfig()
         self.schedule = NoiseSchedule(diffusion)
+        self.channel_weights = channel_weights(config)
 
         items = items if items is not None else self._load_items(config.data)
         if not items.get("train"):
@@ -323,10 +346,11 @@ class Trainer:
             model(noisy, timesteps, self.conditions(batch, drop_text)), noisy, timesteps
         )
         frame_mask = batch.frame_mask[..., None].float()
-        loss = ((predicted - batch.motion) ** 2 * frame_mask).sum() / (frame_mask.sum() * FEATURE_DIM)
+        weights = self.channel_weights.to(predicted.device)
+        loss = ((predicted - batch.motion) ** 2 * weights * frame_mask).sum() / (frame_mask.sum() * FEATURE_DIM)
         if self.config.velocity_weight:
             pair_mask = frame_mask[:, 1:] * frame_mask[:, :-1]
-            velocity_error = (predicted.diff(dim=1) - batch.motion.diff(dim=1)) ** 2
+            velocity_error = (predicted.diff(dim=1) - batch.motion.diff(dim=1)) ** 2 * weights
             velocity = (velocity_error * pair_mask).sum() / (pair_mask.sum().clamp(min=1) * FEATURE_DIM)
             loss = loss + self.config.velocity_weight * velocity
         return loss
