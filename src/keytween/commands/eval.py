@@ -1,0 +1,130 @@
+"""`keytween eval`: the benchmark protocols → results.md, results.csv, results.json, config.json, plots/."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(commands: argparse._SubParsersAction) -> None:
+    """Add the eval subcommand."""
+    from keytween.evaluation.methods import METHOD_KEYS
+
+    parser = commands.add_parser(
+        "eval",
+        help="run the benchmark protocols (in-betweening, partial control, sparsity, editing) and write tables",
+        description="Evaluate every method row on the same test clips, keyframes and seeds; write results.md and "
+        "results.csv (a table per protocol, a row per method, mean ± 95% interval over repeats), results.json, "
+        "config.json and plots/.",
+    )
+    parser.add_argument(
+        "--protocol", default="all", help="inbetween, partial, sparsity, edit, a comma-separated list, or all (default)"
+    )
+    parser.add_argument("--samples", type=int, default=32,
+                        help="test clips per repeat: a multiple of 32, or fewer than 32 (default 32)")  # fmt: skip
+    parser.add_argument("--repeats", type=int, default=3, help="repeats, each with new clips and keyframes (default 3)")
+    parser.add_argument("--out", required=True, help="output folder (refused if it is not empty, unless --force)")
+    parser.add_argument(
+        "--force", action="store_true", help="write into a non-empty folder (replaces an earlier run's files only)"
+    )
+    parser.add_argument("--model", help="the main model (default: the model shipped with keytween)")
+    parser.add_argument("--locg-model", help="a model trained with --no-global-guidance, for the LocG row")
+    parser.add_argument("--glog-model", help="a model trained with --no-local-guidance, for the GloG row")
+    parser.add_argument("--evaluator", help="evaluator folder (default: the evaluator shipped with keytween)")
+    parser.add_argument("--methods", default="all", help=f"rows to run, comma-separated: {', '.join(METHOD_KEYS)} "
+                        "(default all)")  # fmt: skip
+    parser.add_argument("--steps", type=int, default=50, help="DDIM steps (default 50)")
+    parser.add_argument("--data", default="builtin", help="data source whose test split is used (default builtin)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the clips, keyframes and generation (default 0)")
+    parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default cpu)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.set_defaults(handler=run)
+
+
+def _generators(args: argparse.Namespace, methods: tuple[str, ...]) -> tuple[dict, dict]:
+    """The Generators the selected rows need, by role, and their paths for the report."""
+    from keytween.evaluation.methods import method
+    from keytween.pipeline import Generator, default_model_path
+
+    needed = {method(key).model for key in methods} - {None}
+    paths = {"main": args.model, "locg": args.locg_model, "glog": args.glog_model}
+    generators, shown = {}, {}
+    for role in ("main", "locg", "glog"):
+        if role not in needed or (role != "main" and paths[role] is None):
+            continue
+        if role == "main" and paths[role] is None:
+            from keytween.errors import InputError
+
+            if not (default_model_path() / "config.json").is_file():
+                raise InputError("no --model given and no shipped model is installed; pass --model RUN")
+        generator = Generator(paths[role], device=args.device)
+        generators[role] = generator
+        shown[role] = str(generator.loaded.path)
+    return generators, shown
+
+
+def command_line(args: argparse.Namespace) -> str:
+    """The keytween eval command that reruns this evaluation, every option spelled out."""
+    import shlex
+
+    parts = ["keytween", "eval"]
+    for option in ("protocol", "samples", "repeats", "steps", "seed", "methods", "data", "model", "locg_model",
+                   "glog_model", "evaluator", "device", "out"):  # fmt: skip
+        value = getattr(args, option)
+        if value is not None:
+            parts += [f"--{option.replace('_', '-')}", str(value)]
+    return " ".join(shlex.quote(part) for part in parts)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Evaluate as asked and write the results."""
+    import time
+
+    from keytween import __version__
+    from keytween.data import sources
+    from keytween.evaluation.methods import parse_methods
+    from keytween.evaluation.protocols import parse_protocols
+    from keytween.evaluation.report import check_output_folder, write_report
+    from keytween.evaluation.runner import EvalConfig, run_evaluation
+    from keytween.evaluator import Evaluator, default_evaluator_path
+
+    started = time.perf_counter()
+    config = EvalConfig(protocols=parse_protocols(args.protocol), samples=args.samples, repeats=args.repeats,
+                        seed=args.seed, steps=args.steps, methods=parse_methods(args.methods))  # fmt: skip
+    folder = check_output_folder(args.out, args.force)
+    evaluator = Evaluator.load(args.evaluator, device=args.device)
+    items = sources.load_source(args.data, "test")
+    generators, models = _generators(args, config.methods)
+    bar = None
+    progress = None
+    if not args.quiet:
+        from tqdm import tqdm
+
+        bar = tqdm(desc="eval", unit="motion")
+
+        def progress(done: int, total: int) -> None:
+            bar.total = total
+            bar.n = done
+            bar.refresh()
+
+    try:
+        results = run_evaluation(config, items, generators, evaluator, progress)
+    finally:
+        if bar is not None:
+            bar.close()
+    run_info = {
+        "command": command_line(args),
+        "arguments": {key: value for key, value in vars(args).items() if key not in ("handler", "command")},
+        "data": args.data,
+        "models": models,
+        "evaluator": args.evaluator or f"shipped ({default_evaluator_path()})",
+        "device": args.device,
+        "keytween_version": __version__,
+        "total_seconds": round(time.perf_counter() - started, 2),
+    }
+    files = write_report(results, folder, run_info)
+    for table in results.tables:
+        print(f"{table.setting.title}: {len(table.rows)} rows")
+    for note in results.notes:
+        print(f"note: {note}")
+    print(f"wrote {len(files)} files to {folder} in {run_info['total_seconds']:.1f} s")
+    return 0

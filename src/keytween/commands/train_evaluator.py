@@ -1,0 +1,61 @@
+"""`keytween train-evaluator`: train the contrastive text-motion evaluator behind FID, R-precision and SS Similarity."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from keytween.errors import InputError
+
+
+def register(commands: argparse._SubParsersAction) -> None:
+    """Add the train-evaluator subcommand."""
+    from keytween.data.sources import SOURCE_HELP
+
+    parser = commands.add_parser(
+        "train-evaluator", help="train the learned evaluator (FID, R-precision, SS Similarity)",
+        description="Train TMR-style text and motion encoders on a data source's train split, validating on its "
+        "val split each epoch (metrics.jsonl), and save them in OUT (config.json, evaluator.safetensors, "
+        "normalizer.safetensors). Ends with R-precision on the test split against own and shuffled captions.",
+    )  # fmt: skip
+    parser.add_argument("--data", default="builtin", help=f"data source: {SOURCE_HELP} (default builtin)")
+    parser.add_argument("--out", required=True, metavar="DIR", help="evaluator folder to write")
+    parser.add_argument("--steps", type=int, help="optimizer steps (default 800: about 9 min on one free CPU core)")
+    parser.add_argument("--batch-size", type=int, help="clip-caption pairs per step (default 64)")
+    parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default cpu)")
+    parser.add_argument("--seed", type=int, help="seed of every random choice (default 0)")
+    parser.add_argument("--force", action="store_true", help="replace an evaluator already in DIR")
+    parser.set_defaults(handler=run)
+
+
+def _figures(values) -> str:
+    return "/".join(f"{value:.3f}" for value in values)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Train, save, and print the retrieval sanity figures."""
+    from keytween.data.sources import load_source
+    from keytween.evaluator import CONFIG_FILE, METRICS_FILE, EvaluatorConfig, retrieval_check, train_evaluator
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: exists and is not a folder")
+    if ((out / CONFIG_FILE).exists() or (out / METRICS_FILE).exists()) and not args.force:
+        raise InputError(f"{out}: holds an evaluator already (use --force to replace it)")
+    for name in ("steps", "batch_size"):
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            raise InputError(f"--{name.replace('_', '-')} must be at least 1")
+    overrides = {"steps": args.steps, "batch_size": args.batch_size, "seed": args.seed}
+    config = EvaluatorConfig(data=args.data, **{key: value for key, value in overrides.items() if value is not None})
+    items = {split: load_source(args.data, split) for split in ("train", "val")}
+    result = train_evaluator(items, out, config, device=args.device)
+    print(f"trained the evaluator for {config.steps} steps in {result.seconds:.0f} s "
+          f"(last loss {result.losses[-1]:.3f}); saved in {out}")  # fmt: skip
+    test = load_source(args.data, "test") or items["val"]
+    check = retrieval_check(result.evaluator, test, rng=config.seed)
+    split = "test" if test is not items["val"] else "val"
+    print(f"R-precision top-1/2/3 on {check.clips} {split} clips (batches of {min(32, check.clips)}): "
+          f"own captions {_figures(check.own)}, shuffled captions {_figures(check.shuffled)}, "
+          f"chance {_figures(check.chance)}")  # fmt: skip
+    return 0

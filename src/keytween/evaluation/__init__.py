@@ -1,0 +1,21 @@
+"""The benchmark of DESIGN.md section 7: protocols, method rows, metrics over repeats, reports.
+
+    results = run_evaluation(EvalConfig(protocols=("inbetween",), samples=32, repeats=3),
+                             load_source("builtin", "test"), {"main": Generator(None)}, Evaluator.load())
+    write_report(results, "eval-out", {"data": "builtin"})
+
+Submodules: protocols (clips, keyframes, seeds), methods (rows, the linear baseline), scoring (the
+metrics of a row, mean ± 95% interval), runner (EvalConfig, run_evaluation), report and plots.
+"""
+
+from keytween.evaluation.methods import METHOD_KEYS, METHODS, Method, linear_interpolation
+from keytween.evaluation.protocols import PROTOCOLS, SPARSITY_LEVELS, parse_protocols
+from keytween.evaluation.report import check_output_folder, write_report
+from keytween.evaluation.runner import EvalConfig, EvalResults, run_evaluation
+from keytween.evaluation.scoring import METRICS, Summary, summarize
+
+__all__ = [
+    "METHODS", "METHOD_KEYS", "METRICS", "PROTOCOLS", "SPARSITY_LEVELS", "EvalConfig", "EvalResults", "Method",
+    "Summary", "check_output_folder", "linear_interpolation", "parse_protocols", "run_evaluation", "summarize",
+    "write_report",
+]  # fmt: skip

@@ -1,0 +1,176 @@
+"""The metrics of one table row in one repeat, and their summary over repeats (mean ± 95% interval).
+
+Kinematic metrics (keyframe errors, skating, jitter) are means over the row's samples; the learned
+ones come from the evaluator's embeddings of all the row's samples together: FID against the
+embeddings of the whole test split (the same reference for every row, the Real row included, so Real
+scores the sampling noise of `samples` clips), R-precision in batches of min(32, samples), MM-Dist,
+Diversity (300 pairs, or every pair when there are fewer than 300 samples), SS Similarity (segments
+between adjacent keyframes, against the same segments of the ground truth, pooled over all
+segments of all samples) and, for edits, Source
+Similarity (cosine of the edited motion's and the source's embeddings).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from keytween.evaluation.protocols import Task
+from keytween.metrics import (
+    DIVERSITY_PAIRS,
+    R_PRECISION_BATCH,
+    diversity,
+    fid,
+    jitter,
+    keyframe_error,
+    kpe,
+    kre,
+    mm_dist,
+    r_precision,
+    skating_ratio,
+)
+
+
+@dataclass(frozen=True)
+class Metric:
+    """A column: key (CSV), label (tables), which way is better, decimals shown."""
+
+    key: str
+    label: str
+    better: str  # "lower", "higher" or "closer to Real"
+    decimals: int = 3
+
+    @property
+    def arrow(self) -> str:
+        """↓, ↑ or → (closer to the Real row)."""
+        return {"lower": "↓", "higher": "↑"}.get(self.better, "→")
+
+
+METRICS: tuple[Metric, ...] = (
+    Metric("keyframe_error_cm", "Keyframe Err (cm)", "lower"),
+    Metric("kpe_cm", "KPE (cm)", "lower"),
+    Metric("kre_cm", "KRE (cm)", "lower"),
+    Metric("ss_similarity", "SS Sim", "higher"),
+    Metric("source_similarity", "Source Sim", "higher"),
+    Metric("r_precision_top1", "R-Prec@1", "higher"),
+    Metric("r_precision_top2", "R-Prec@2", "higher"),
+    Metric("r_precision_top3", "R-Prec@3", "higher"),
+    Metric("mm_dist", "MM-Dist", "lower"),
+    Metric("fid", "FID", "lower"),
+    Metric("diversity", "Diversity", "closer to Real"),
+    Metric("skating_ratio", "Skating", "lower"),
+    Metric("jitter", "Jitter (m/s³)", "lower", 2),
+)
+METRIC_BY_KEY = {metric.key: metric for metric in METRICS}
+GENERATION_METRICS: tuple[str, ...] = tuple(m.key for m in METRICS if m.key != "source_similarity")
+EDIT_METRICS: tuple[str, ...] = ("keyframe_error_cm", "kpe_cm", "kre_cm", "source_similarity", "fid", "skating_ratio",
+                                 "jitter")  # fmt: skip
+
+
+def r_precision_batch(samples: int) -> int:
+    """The R-precision batch: 32 as in the field, or all the samples when there are fewer."""
+    return min(R_PRECISION_BATCH, samples)
+
+
+def diversity_pairs(samples: int) -> int | None:
+    """300 random pairs as in the field, or None (every pair) when there are fewer than 300 samples."""
+    return DIVERSITY_PAIRS if samples >= DIVERSITY_PAIRS else None
+
+
+class EmbeddingCache:
+    """An evaluator stand-in whose encode_motions remembers each clip it embedded, by content.
+
+    SS Similarity compares every row's segments with the same ground-truth segments; through this
+    cache (one per setting and repeat) they are embedded once instead of once per row. The evaluator
+    embeds each clip independently of its batch, so the numbers are the same as without the cache.
+    """
+
+    def __init__(self, evaluator):
+        self.evaluator = evaluator
+        self._embeddings: dict[bytes, np.ndarray] = {}
+
+    @property
+    def fps(self) -> float:
+        """The evaluator's frame rate."""
+        return self.evaluator.fps
+
+    def encode_texts(self, texts: Sequence[str]) -> np.ndarray:
+        """The evaluator's text embeddings (N, D)."""
+        return self.evaluator.encode_texts(texts)
+
+    def encode_motions(self, motions: Sequence[np.ndarray], fps: float) -> np.ndarray:
+        """The evaluator's embeddings (N, D) of clips (frames, 22, 3), each clip embedded at most once."""
+        keys = []
+        for motion in motions:
+            array = np.ascontiguousarray(motion, dtype=np.float64)
+            keys.append(hashlib.blake2b(array.tobytes() + repr((array.shape, float(fps))).encode()).digest())
+        missing = {key: motion for key, motion in zip(keys, motions, strict=True) if key not in self._embeddings}
+        if missing:
+            embedded = self.evaluator.encode_motions(list(missing.values()), fps)
+            self._embeddings.update(zip(missing, embedded, strict=True))
+        return np.stack([self._embeddings[key] for key in keys])
+
+
+@dataclass(frozen=True)
+class Reference:
+    """What every row of one setting in one repeat is scored against."""
+
+    real_embeddings: np.ndarray  # (test clips, D): the FID reference, the whole test split
+    text_embeddings: np.ndarray  # (samples, D): the samples' captions
+    clip_embeddings: np.ndarray  # (samples, D): the samples' ground-truth (or source) clips
+    rng_seed: int  # R-precision's batching, the same for every row of the repeat
+
+
+def score(
+    evaluator, motions: list[np.ndarray], tasks: list[Task], reference: Reference, edit: bool
+) -> dict[str, float]:
+    """One row's metrics for one repeat: motions[i] (frames, 22, 3) was made for tasks[i]."""
+    from keytween.evaluator import ss_similarity
+
+    fps = tasks[0].clip.fps
+    keyframes = [task.keyframes for task in tasks]
+    values = {
+        "keyframe_error_cm": 100 * float(np.mean(keyframe_error(motions, keyframes))),
+        "kpe_cm": 100 * float(np.mean(kpe(motions, keyframes))),
+        "kre_cm": 100 * float(np.mean(kre(motions, keyframes))),
+        "skating_ratio": float(np.mean(skating_ratio(motions, fps))),
+        "jitter": float(np.mean(jitter(motions, fps))),
+    }
+    embeddings = evaluator.encode_motions(motions, fps)
+    values["fid"] = fid(reference.real_embeddings, embeddings)
+    if edit:
+        values["source_similarity"] = float(np.mean(np.sum(embeddings * reference.clip_embeddings, axis=1)))
+        return values
+    values["ss_similarity"] = ss_similarity(evaluator, motions, [task.clip.joints for task in tasks],
+                                            [task.keyframes.frames for task in tasks], fps)  # fmt: skip
+    top = r_precision(reference.text_embeddings, embeddings, batch_size=r_precision_batch(len(motions)),
+                      top_k=3, rng=reference.rng_seed)  # fmt: skip
+    values |= {f"r_precision_top{k + 1}": float(top[k]) for k in range(3)}
+    values["mm_dist"] = mm_dist(reference.text_embeddings, embeddings)
+    values["diversity"] = diversity(embeddings, pairs=diversity_pairs(len(motions)), rng=reference.rng_seed)
+    return values
+
+
+# ------------------------------------------------------------------------------------------ summary
+@dataclass(frozen=True)
+class Summary:
+    """A metric over repeats: the mean, the half-width of its 95% t-interval (None with one repeat)."""
+
+    mean: float
+    ci95: float | None
+    values: tuple[float, ...]
+
+
+def summarize(values: list[float] | tuple[float, ...]) -> Summary:
+    """Mean ± t(0.975, R-1) · s / sqrt(R) over R repeats."""
+    from scipy.stats import t
+
+    array = np.asarray(values, dtype=np.float64)
+    if len(array) < 2:
+        return Summary(float(array.mean()), None, tuple(float(v) for v in array))
+    half = float(t.ppf(0.975, len(array) - 1) * array.std(ddof=1) / math.sqrt(len(array)))
+    return Summary(float(array.mean()), half, tuple(float(v) for v in array))

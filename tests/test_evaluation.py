@@ -1,0 +1,244 @@
+"""keytween eval: protocols, method rows, metrics over repeats, the report files and the CLI rules."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from conftest import walking_clip
+from keytween.cli import main
+from keytween.data import Caption, MotionItem
+from keytween.errors import InputError
+from keytween.evaluation import METHODS, EvalConfig, linear_interpolation, parse_protocols, run_evaluation, summarize
+from keytween.evaluation.protocols import Setting, draw_keyframes, settings_for
+from keytween.features import canonicalize, joints_to_features
+from keytween.metrics import max_keyframe_error
+from keytween.motion import Keyframes
+from keytween.skeleton import NUM_JOINTS
+
+CAPTIONS = ("a person walks forward", "someone walks along a curve", "a man turns left while walking",
+            "a person strolls slowly")  # fmt: skip
+EXACT = {method.key for method in METHODS if method.exact}
+
+
+@pytest.fixture(scope="module")
+def test_items():
+    """Eight short test clips (49 frames: 48 feature rows, over the protocols' 40-frame minimum)."""
+    clips = [canonicalize(walking_clip(frames=49, seed=100 + i, turn=(i % 5) * 0.6 - 1.2)) for i in range(8)]
+    return [MotionItem(f"t{i}", joints_to_features(clip, "absolute"), (Caption(CAPTIONS[i % 4]),), 20.0, split="test")
+            for i, clip in enumerate(clips)]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def tiny_evaluator(tmp_path_factory, tiny_model, test_items):
+    """An evaluator trained for two steps: the checks here do not need a good one."""
+    from keytween.evaluator import EvaluatorConfig, train_evaluator
+
+    config = EvaluatorConfig(width=16, latent_dim=16, heads=2, ff_dim=32, motion_layers=1, text_layers=1, steps=2,
+                             batch_size=4, warmup_steps=0)  # fmt: skip
+    out = tmp_path_factory.mktemp("evaluator") / "evaluator"
+    train_evaluator({"train": test_items}, out, config, progress=False)
+    return out
+
+
+@pytest.fixture(scope="module")
+def generator(tiny_model):
+    from keytween.pipeline import Generator
+
+    return Generator(tiny_model)
+
+
+@pytest.fixture(scope="module")
+def evaluator(tiny_evaluator):
+    from keytween.evaluator import Evaluator
+
+    return Evaluator.load(tiny_evaluator)
+
+
+@pytest.fixture(scope="module")
+def results(test_items, generator, evaluator):
+    """Every row (the tiny model stands in for the ablation models too) on in-betweening and editing."""
+    config = EvalConfig(protocols=("inbetween", "edit"), samples=4, repeats=2, steps=2, fixed_point_iters=1)
+    return run_evaluation(config, test_items, {"main": generator, "locg": generator, "glog": generator}, evaluator)
+
+
+# ------------------------------------------------------------------------------------ the library
+def test_linear_interpolation_meets_keyframes_and_holds_the_ends():
+    joints = walking_clip(frames=40, seed=3)
+    mask = np.zeros((3, NUM_JOINTS), bool)
+    mask[:, 0] = True
+    mask[1:, 20] = True  # the left wrist only at the last two keyframes
+    keyframes = Keyframes(np.array([5, 20, 30]), joints[[5, 20, 30]], mask)
+    out = linear_interpolation(keyframes, 40)
+    assert out.shape == (40, NUM_JOINTS, 3)
+    assert max_keyframe_error(out, keyframes) < 1e-12
+    np.testing.assert_allclose(out[12, 0], (joints[5, 0] * 8 + joints[20, 0] * 7) / 15)
+    np.testing.assert_allclose(out[:5, 0], np.repeat(joints[5:6, 0], 5, axis=0))  # held before the first
+    np.testing.assert_allclose(out[31:, 20], np.repeat(joints[30:31, 20], 9, axis=0))  # held after the last
+    np.testing.assert_allclose(out[:20, 20], np.repeat(joints[20:21, 20], 20, axis=0))
+    # A joint pinned nowhere rides on the pelvis at its rest offset (no facing stated: facing +Z).
+    offset = out[:, 15] - out[:, 0]
+    np.testing.assert_allclose(offset, np.repeat(offset[:1], 40, axis=0), atol=1e-12)
+    assert offset[0, 1] > 0.4  # the head is above the pelvis
+    full = Keyframes.from_joints(joints, [0, 39])
+    assert max_keyframe_error(linear_interpolation(full, 40), full) < 1e-12
+    standing = linear_interpolation(Keyframes.empty(), 10)
+    assert abs(standing[:, [10, 11], 1].min()) < 1e-9  # the rest pose stands on the ground
+
+
+def test_protocol_keyframes(test_items):
+    joints = walking_clip(frames=60, seed=1)
+    rng = np.random.default_rng(0)
+    inbetween = draw_keyframes(Setting("inbetween"), joints, rng)
+    assert len(inbetween) == 7 and inbetween.frames[0] == 0 and inbetween.frames[-1] == 59
+    assert inbetween.joint_mask.all()
+    for k in (0, 5, 20):
+        sparse = draw_keyframes(Setting("sparsity", level=k), joints, rng)
+        assert len(sparse) == k + 2 and {0, 59} <= set(sparse.frames.tolist())
+    partial = draw_keyframes(Setting("partial"), joints, rng)
+    assert len(partial) == 5 and partial.joint_mask[:, 0].all() and not partial.joint_mask.all()
+    pose = draw_keyframes(Setting("edit", kind="pose"), joints, rng)
+    trajectory = draw_keyframes(Setting("edit", kind="trajectory"), joints, rng)
+    for edit in (pose, trajectory):
+        assert len(edit) == 1 and 15 <= edit.frames[0] < 45 and edit.joint_mask[0, 0]
+    moved = np.linalg.norm(trajectory.positions[0, 0] - joints[trajectory.frames[0], 0])
+    assert 0.3 <= moved <= 0.6 and trajectory.positions[0, 0, 1] == joints[trajectory.frames[0], 0, 1]
+    assert [s.name for s in settings_for(("edit", "sparsity"))] == ["K=0", "K=5", "K=10", "K=20", "pose", "trajectory"]
+
+
+def test_exact_rows_meet_keyframes_and_real_is_the_reference(results):
+    for table in results.tables:
+        labels = [row.method.key for row in table.rows]
+        expected = [m.key for m in METHODS] if not table.setting.is_edit else \
+            ["real", "imputation", "gradient", "locg_glog", "full_uniform", "full"]  # fmt: skip
+        assert labels == expected
+        for row in table.rows:
+            if row.method.exact and not (table.setting.is_edit and row.method.key == "real"):
+                # The guarantee is < 1e-4 m, i.e. 1e-2 cm, in every repeat.
+                assert max(row.values["keyframe_error_cm"]) < 1e-2, (table.setting, row.method.key)
+        real = table.rows[0]
+        if table.setting.is_edit:
+            assert real.label == "Source (unedited)" and min(real.values["keyframe_error_cm"]) > 5
+            assert real.summary("source_similarity").mean == pytest.approx(1.0, abs=1e-9)
+        else:
+            assert real.summary("keyframe_error_cm").mean == 0 and real.summary("kre_cm").mean == 0
+            assert real.summary("ss_similarity").mean == pytest.approx(1.0, abs=1e-9)
+    trar = next(row for row in results.tables[0].rows if row.method.key == "trar")
+    assert max(trar.values["kre_cm"]) < 1e-2  # trajectory refinement alone pins the root
+
+
+def test_summaries_over_repeats(results):
+    row = results.tables[0].rows[-1]
+    assert set(row.values) == set(results.tables[0].metrics)
+    for key in results.tables[0].metrics:
+        summary = row.summary(key)
+        assert len(summary.values) == 2 and summary.ci95 is not None and summary.ci95 >= 0
+        assert summary.mean == pytest.approx(np.mean(summary.values))
+    # t(0.975, 2) * s / sqrt(3) for 1, 2, 3: 4.303 * 1 / 1.732.
+    assert summarize([1.0, 2.0, 3.0]).ci95 == pytest.approx(2.4841, abs=1e-3)
+    assert summarize([0.5]).ci95 is None
+    assert len(results.clips) == 2 and all(len(names) == 4 for names in results.clips)
+
+
+def test_rows_without_their_model_are_left_out_and_runs_repeat(test_items, generator, evaluator):
+    config = EvalConfig(protocols=("partial",), samples=4, repeats=1, steps=2, methods=("real", "locg", "full"))
+    first = run_evaluation(config, test_items, {"main": generator}, evaluator)
+    assert [row.method.key for row in first.tables[0].rows] == ["real", "full"]
+    assert any("LocG: left out" in note for note in first.notes)
+    again = run_evaluation(config, test_items, {"main": generator}, evaluator)
+    assert [row.values for row in again.tables[0].rows] == [row.values for row in first.tables[0].rows]
+    with pytest.raises(InputError, match="no method row"):  # the linear baseline has no editing counterpart
+        run_evaluation(EvalConfig(protocols=("edit",), samples=4, methods=("linear",)), test_items, {}, evaluator)
+
+
+def test_config_and_protocol_validation():
+    assert parse_protocols("all") == ("inbetween", "partial", "sparsity", "edit")
+    assert parse_protocols("edit,inbetween") == ("inbetween", "edit")
+    for bad in ("bogus", "inbetween,nope", ""):
+        with pytest.raises(InputError, match="protocol"):
+            parse_protocols(bad)
+    for samples in (2, 40, 33):
+        with pytest.raises(InputError, match="--samples"):
+            EvalConfig(samples=samples)
+    assert EvalConfig(samples=64).samples == 64 and EvalConfig(samples=31).samples == 31
+    with pytest.raises(InputError, match="repeats"):
+        EvalConfig(repeats=0)
+
+
+# -------------------------------------------------------------------------------------------- CLI
+@pytest.fixture
+def cli_data(monkeypatch, test_items):
+    """The CLI's --data builtin answered by the test clips."""
+    from keytween.data import sources
+
+    monkeypatch.setattr(sources, "load_source", lambda spec, split: test_items)
+
+
+def _eval(out, tiny_model, tiny_evaluator, *extra):
+    return main(["eval", "--samples", "4", "--steps", "2", "--model", str(tiny_model), "--evaluator",
+                 str(tiny_evaluator), "--out", str(out), *extra])  # fmt: skip
+
+
+def _csv(path):
+    with open(path, newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def test_cli_writes_tables_csv_config_and_plots(tmp_path, tiny_model, tiny_evaluator, cli_data, capsys):
+    out = tmp_path / "out"
+    code = _eval(out, tiny_model, tiny_evaluator, "--protocol", "sparsity", "--repeats", "1", "--methods",
+                 "real,linear,imputation,full")  # fmt: skip
+    assert code == 0, capsys.readouterr().err
+    rows = _csv(out / "results.csv")
+    assert [(r["setting"], r["method"]) for r in rows[:4]] == [("K=0", "real"), ("K=0", "linear"),
+                                                               ("K=0", "imputation"), ("K=0", "full")]  # fmt: skip
+    assert len(rows) == 16 and {r["protocol"] for r in rows} == {"sparsity"}
+    for row in rows:
+        assert float(row["keyframe_error_cm"]) < 1e-2 and row["keyframe_error_cm_ci95"] == "n/a"
+        assert row["source_similarity"] == "" and 0 <= float(row["r_precision_top3"]) <= 1
+    markdown = (out / "results.md").read_text()
+    assert markdown.count("| Real (reference) |") == 4 and "### K=20" in markdown and "± n/a" in markdown
+    assert "R-Prec@1 ↑ (batch 4)" in markdown and "LocG" not in markdown.split("## Keyframe sparsity")[1]
+    config = json.loads((out / "config.json").read_text())
+    assert config["config"]["samples"] == 4 and config["config"]["sparsity_levels"] == [0, 5, 10, 20]
+    assert config["command"].startswith("keytween eval --protocol sparsity --samples 4 --repeats 1 --steps 2")
+    assert config["wall_seconds"] > 0 and len(config["clips_per_repeat"][0]) == 4
+    plots = {p.name for p in (out / "plots").iterdir()}
+    assert {"bars_sparsity_K0.png", "bars_sparsity_K20.png", "sparsity.png", "refinement.png",
+            "foot_contact.png"} <= plots  # fmt: skip
+    for name in plots:
+        assert (out / "plots" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert set(config["files"]) == {"results.md", "results.csv", "results.json", "config.json",
+                                    *(f"plots/{name}" for name in plots)}  # fmt: skip
+    results = json.loads((out / "results.json").read_text())
+    assert results["tables"][0]["rows"][0]["values"]["ss_similarity"]["per_repeat"] == [pytest.approx(1.0)]
+
+    # A non-empty folder is refused without --force, and nothing in it changes.
+    before = (out / "results.csv").read_bytes()
+    assert _eval(out, tiny_model, tiny_evaluator, "--protocol", "partial", "--repeats", "1") == 2
+    assert "--force" in capsys.readouterr().err and (out / "results.csv").read_bytes() == before
+    # --force replaces the earlier run's files and keeps the user's own.
+    (out / "my_notes.txt").write_text("mine")
+    small = ("--protocol", "partial", "--repeats", "1", "--methods", "real,full", "--quiet")
+    assert _eval(out, tiny_model, tiny_evaluator, *small, "--force") == 0
+    assert (out / "my_notes.txt").read_text() == "mine"
+    assert not (out / "plots" / "sparsity.png").exists() and (out / "plots" / "bars_partial.png").exists()
+    assert {r["protocol"] for r in _csv(out / "results.csv")} == {"partial"}
+    assert "foot-contact figure" in (out / "results.md").read_text()  # needs the Imputation only row
+    # The same seed gives the same numbers.
+    assert _eval(tmp_path / "again", tiny_model, tiny_evaluator, *small) == 0
+    assert (tmp_path / "again" / "results.csv").read_bytes() == (out / "results.csv").read_bytes()
+
+
+@pytest.mark.parametrize("extra, message", [
+    (("--protocol", "bogus"), "unknown protocol 'bogus'"),
+    (("--samples", "40"), "multiple of 32"),
+    (("--samples", "1"), "--samples must be"),
+    (("--methods", "full,nope"), "unknown method 'nope'"),
+])  # fmt: skip
+def test_cli_bad_input_is_one_line_and_exit_2(tmp_path, capsys, extra, message):
+    code = main(["eval", "--out", str(tmp_path / "out"), "--samples", "4", *extra])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and err.count("\n") == 1
+    assert not (tmp_path / "out").exists()
