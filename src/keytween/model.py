@@ -43,10 +43,24 @@ class ModelConfig:
     # group over time, so the output could not carry a clip's own offsets and scales (the world root
     # path, how far it walks, body proportions) from x_t; the residual stream reaches the output as is.
     output_norm: bool = False
+    # "layer": LayerNorm over the channels of each frame; "group": GroupNorm over channels and time (the
+    # image U-Net habit). GroupNorm takes each group's mean over time away, so the timestep-dependent path
+    # of every block is blind to a clip's own offsets (where the root is, how far it walks): a network with
+    # it cannot copy the root from x_t at low noise while ignoring it at high noise (measured: root x, z
+    # predicted the same at t = 0 as at t = 400). Per-frame LayerNorm keeps those offsets.
+    norm: str = "layer"
+    # A learned, timestep-dependent gate per feature channel that adds g(t) * x_t to the output:
+    # x̂0 = U-Net(x_t, t, c) + g(t) ⊙ x_t. It lets the network copy what x_t already says at low noise
+    # (the world root path, exactly) and ignore it at high noise, which the normalized residual blocks
+    # learn slowly or not at all. Zero at initialization (plain x0 prediction); unlike a fixed
+    # v-prediction skip, g(t) is free to be 0 where copying x_t would keep its noise.
+    input_skip: bool = True
 
     def __post_init__(self) -> None:
         if any(level >= len(self.channel_mults) for level in self.attention_levels):
             raise InputError(f"attention levels {self.attention_levels} exceed the {len(self.channel_mults)} levels")
+        if self.norm not in ("layer", "group"):
+            raise InputError(f"unknown norm '{self.norm}'; use layer or group")
         object.__setattr__(self, "channel_mults", tuple(self.channel_mults))
         object.__setattr__(self, "attention_levels", tuple(self.attention_levels))
 
@@ -66,8 +80,8 @@ class ModelConfig:
         unknown = set(values) - known
         if unknown:
             raise InputError(f"unknown model settings {sorted(unknown)}")
-        # Models saved before output_norm was a setting had the normalization.
-        return cls(**{"output_norm": True, **values})
+        # Models saved before these were settings had GroupNorm, also before the output.
+        return cls(**{"output_norm": True, "norm": "group", "input_skip": False, **values})
 
 
 def sinusoidal_embedding(positions: torch.Tensor, dim: int) -> torch.Tensor:
@@ -87,15 +101,31 @@ def _groups(channels: int) -> int:
     return math.gcd(8, channels)
 
 
+class FrameLayerNorm(nn.Module):
+    """LayerNorm over the channels of each frame of (batch, channels, frames)."""
+
+    def __init__(self, channels: int):
+        super().__init__()
+        self.norm = nn.LayerNorm(channels)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.norm(x.transpose(1, 2)).transpose(1, 2)
+
+
+def norm_layer(kind: str, channels: int) -> nn.Module:
+    """The normalization of ModelConfig.norm for (batch, channels, frames)."""
+    return FrameLayerNorm(channels) if kind == "layer" else nn.GroupNorm(_groups(channels), channels)
+
+
 class ResBlock1d(nn.Module):
     """Two 1D convolutions with GroupNorm and SiLU; the timestep scales and shifts the middle."""
 
-    def __init__(self, in_channels: int, out_channels: int, time_dim: int, kernel_size: int):
+    def __init__(self, in_channels: int, out_channels: int, time_dim: int, kernel_size: int, norm: str = "group"):
         super().__init__()
-        self.norm1 = nn.GroupNorm(_groups(in_channels), in_channels)
+        self.norm1 = norm_layer(norm, in_channels)
         self.conv1 = nn.Conv1d(in_channels, out_channels, kernel_size, padding=kernel_size // 2)
         self.time = nn.Linear(time_dim, 2 * out_channels)
-        self.norm2 = nn.GroupNorm(_groups(out_channels), out_channels)
+        self.norm2 = norm_layer(norm, out_channels)
         self.conv2 = nn.Conv1d(out_channels, out_channels, kernel_size, padding=kernel_size // 2)
         self.skip = nn.Conv1d(in_channels, out_channels, 1) if in_channels != out_channels else nn.Identity()
 
@@ -111,9 +141,9 @@ class ResBlock1d(nn.Module):
 class CrossAttention1d(nn.Module):
     """Motion frames (queries) attend to the global condition tokens (keys/values)."""
 
-    def __init__(self, channels: int, cond_dim: int, heads: int):
+    def __init__(self, channels: int, cond_dim: int, heads: int, norm: str = "group"):
         super().__init__()
-        self.norm = nn.GroupNorm(_groups(channels), channels)
+        self.norm = norm_layer(norm, channels)
         self.attention = nn.MultiheadAttention(channels, heads, kdim=cond_dim, vdim=cond_dim, batch_first=True)
 
     def forward(self, x: torch.Tensor, cond: torch.Tensor, cond_padding: torch.Tensor) -> torch.Tensor:
@@ -229,13 +259,18 @@ class MotionUNet(nn.Module):
                 current = width
             self.up.append(blocks)
             self.upsample.append(nn.Identity() if level == 0 else nn.Conv1d(current, current, 3, padding=1))
-        self.out_norm = nn.GroupNorm(_groups(current), current) if config.output_norm else nn.Identity()
+        self.out_norm = norm_layer(config.norm, current) if config.output_norm else nn.Identity()
         self.out = nn.Conv1d(current, config.feature_dim, config.kernel_size, padding=config.kernel_size // 2)
+        self.input_gate = nn.Linear(time_dim, config.feature_dim) if config.input_skip else None
+        if self.input_gate is not None:
+            nn.init.zeros_(self.input_gate.weight)
+            nn.init.zeros_(self.input_gate.bias)
 
     def _stage(self, in_channels: int, out_channels: int, level: int, time_dim: int) -> nn.ModuleDict:
-        stage = nn.ModuleDict({"res": ResBlock1d(in_channels, out_channels, time_dim, self.config.kernel_size)})
+        norm = self.config.norm
+        stage = nn.ModuleDict({"res": ResBlock1d(in_channels, out_channels, time_dim, self.config.kernel_size, norm)})
         if level in self.config.attention_levels:
-            stage["attn"] = CrossAttention1d(out_channels, self.config.cond_dim, self.config.heads)
+            stage["attn"] = CrossAttention1d(out_channels, self.config.cond_dim, self.config.heads, norm)
         return stage
 
     @staticmethod
@@ -300,7 +335,10 @@ class MotionUNet(nn.Module):
                 h = self._run(stage, h, time, cond, cond_padding)
             if not isinstance(up, nn.Identity):
                 h = up(F.interpolate(h, scale_factor=2.0, mode="nearest"))
-        return self.out(F.silu(self.out_norm(h))).transpose(1, 2)
+        out = self.out(F.silu(self.out_norm(h))).transpose(1, 2)
+        if self.input_gate is not None:
+            out = out + self.input_gate(F.silu(time))[:, None, :] * noisy
+        return out
 
     def num_parameters(self) -> int:
         """Number of trainable parameters."""
