@@ -176,11 +176,6 @@ def test_sigkill_then_resume_loses_nothing(tmp_path):
     assert losses_of(killed)[:target] == losses_of(unbroken)[:target]
 
 
-@pytest.mark.skipif(
-    os.environ.get("KEYTWEEN_TEST_DDP") != "1",
-    reason="the 2-process torchrun run trains and checkpoints, but sometimes does not exit (a hang at process "
-    "teardown, under investigation); set KEYTWEEN_TEST_DDP=1 to run it",
-)
 def test_ddp_two_cpu_processes_end_with_identical_weights(tmp_path):
     data = dataset_folder(tmp_path)
     env = {**os.environ, "KEYTWEEN_CACHE": str(tmp_path / "cache"), "OMP_NUM_THREADS": "1"}
