@@ -1,3 +1,5 @@
+import os
+
 import numpy as np
 import pytest
 
@@ -62,3 +64,22 @@ def test_convert_refuses_to_overwrite(tmp_path, capsys, walk):
     assert main(["convert", str(tmp_path / "j.npy"), str(tmp_path / "out.npz"), "--force"]) == 0
     assert main(["convert", str(tmp_path / "j.npy"), str(tmp_path / "out.txt")]) == 2
     assert "unsupported file type" in capsys.readouterr().err
+
+
+def test_thread_choice(monkeypatch):
+    from keytween.cli import choose_threads
+    from keytween.errors import InputError
+
+    monkeypatch.delenv("KEYTWEEN_THREADS", raising=False)
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    assert choose_threads(3) == 3
+    assert 1 <= choose_threads() <= len(os.sched_getaffinity(0))
+    monkeypatch.setattr(os, "getloadavg", lambda: (50.0, 50.0, 50.0))
+    assert choose_threads() == 1  # every core busy with other work: one thread, never more than are free
+    monkeypatch.setenv("KEYTWEEN_THREADS", "2")
+    assert choose_threads() == 2
+    monkeypatch.setenv("KEYTWEEN_THREADS", "two")
+    with pytest.raises(InputError, match="whole number"):
+        choose_threads()
+    with pytest.raises(InputError, match="at least 1"):
+        choose_threads(0)

@@ -55,6 +55,18 @@ def test_generate_writes_npz_bvh_video_and_report(tmp_path, tiny_model, keyframe
     assert (out / "sample_1.npz").exists()
 
 
+def test_the_fast_preset(tmp_path, tiny_model, keyframe_file, capsys):
+    out = tmp_path / "fast"
+    code = main(["--threads", "1", "generate", "--keyframes", str(keyframe_file), "--model", str(tiny_model),
+                 "--preset", "fast", "--precision", "bfloat16", "--out", str(out), "--video", "none",
+                 "--quiet"])  # fmt: skip
+    assert code == 0, capsys.readouterr().err
+    report = json.loads((out / "report.json").read_text())
+    assert report["preset"] == "fast" and report["steps"] == 10 and report["timestep_spacing"] == "trailing"
+    assert report["precision"] == "bfloat16"
+    assert report["samples"][0]["keyframe_error_max_cm"] < 1e-2
+
+
 def test_keyframes_from_a_motion_and_editing(tmp_path, tiny_model, walk, capsys):
     source = Motion(walk[:40], 20.0, "a person walks")
     source.save(tmp_path / "walk.npz")

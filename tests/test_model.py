@@ -86,3 +86,32 @@ def test_config_round_trip_and_unknown_keys():
     assert ModelConfig.from_dict(config.to_dict()) == config
     with pytest.raises(InputError, match="unknown model settings"):
         ModelConfig.from_dict({**config.to_dict(), "depth": 3})
+
+
+def test_the_keyframe_encoder_reads_only_constrained_frames():
+    # Leaving unconstrained frames out of the Transformer gives what attending over every frame with the
+    # others masked gives, for rows with many, few and no constrained frames.
+    from keytween.model import KeyframeEncoder, sinusoidal_embedding
+
+    config = ModelConfig(**SMALL)
+    encoder = KeyframeEncoder(config).eval()
+    embedding = torch.randn(3, 16, SMALL["keyframe_dim"])
+    constrained = torch.zeros(3, 16, dtype=torch.bool)
+    constrained[0, [0, 5, 15]] = True
+    constrained[1, 3:] = True
+    with torch.no_grad():
+        fast = encoder(embedding, constrained)
+        tokens = encoder.input(embedding) + sinusoidal_embedding(torch.arange(16), SMALL["cond_dim"])
+        tokens = torch.cat([encoder.token.expand(3, -1, -1), tokens], dim=1)
+        hidden = torch.cat([torch.zeros(3, 1, dtype=torch.bool), ~constrained], dim=1)
+        every_frame = encoder.encoder(tokens, src_key_padding_mask=hidden)[:, 0]
+    assert torch.allclose(fast, every_frame, atol=1e-5)
+
+
+def test_encoded_conditions_can_be_reused():
+    model = MotionUNet(ModelConfig(**SMALL)).eval()
+    x, t, given = torch.randn(2, 16, 263), torch.tensor([5, 500]), conditions()
+    encoding = model.encode(given)
+    assert torch.equal(model(x, t, given), model.denoise(x, t, encoding))
+    one_row = model.denoise(x[1:], t[1:], encoding.rows(slice(1, 2)))
+    assert torch.allclose(one_row, model(x, t, given)[1:], atol=1e-5)

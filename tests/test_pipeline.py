@@ -9,7 +9,7 @@ from conftest import walking_clip
 from keytween.errors import InputError
 from keytween.metrics import keyframe_error, max_keyframe_error
 from keytween.motion import Keyframes, Motion
-from keytween.pipeline import Generator, merge_keyframes
+from keytween.pipeline import PRESETS, Generator, merge_keyframes
 from keytween.refinement import Constraints, Placement, refine_trajectory
 from keytween.skeleton import NUM_JOINTS
 
@@ -73,6 +73,25 @@ def test_keyframes_are_met_exactly(generator, source, data, seed, mode):
     for motion in motions:
         assert motion.joints.shape == (LENGTH, NUM_JOINTS, 3)
         assert max_keyframe_error(motion.joints, keyframes) < 1e-4
+
+
+def test_the_fast_preset_meets_keyframes_exactly(generator, source):
+    assert PRESETS["fast"]["steps"] <= 10
+    rows = [list(range(NUM_JOINTS)), [0, 20, 21], [0], [15, 10]]  # full pose, root + hands, root, head + foot
+    keyframes = Keyframes(np.array([0, 15, 30, 47]), source[[0, 15, 30, 47]] + np.array([0.4, 0.0, -0.3]),
+                          np.array([[j in row for j in range(NUM_JOINTS)] for row in rows]),
+                          np.array([0.0, 0.0, 2.0, 0.0]), np.array([False, False, True, False]))  # fmt: skip
+    for mode in ("velocity-ratio", "imputation"):
+        motions = generator.generate("a person walks", keyframes, length=LENGTH, num_samples=2, seed=3,
+                                     refinement=mode, **PRESETS["fast"])  # fmt: skip
+        assert all(max_keyframe_error(m.joints, keyframes) < 1e-4 for m in motions)
+    assert generator.info.steps == PRESETS["fast"]["steps"]
+
+
+def test_guidance_scale_one_needs_only_the_conditional_branch(generator):
+    one = generator.generate("a person walks", length=LENGTH, seed=2, steps=3, guidance_scale=1.0)[0]
+    near = generator.generate("a person walks", length=LENGTH, seed=2, steps=3, guidance_scale=1.0 + 1e-9)[0]
+    assert np.abs(one.joints - near.joints).max() < 1e-4
 
 
 def test_no_keyframes_and_determinism(generator):

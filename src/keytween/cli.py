@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import os
 import sys
 from collections.abc import Callable, Sequence
 
@@ -16,7 +17,9 @@ COMMAND_MODULES: tuple[str, ...] = (
     "demo",
     "generate",
     "edit",
+    "eval",
     "train",
+    "train_evaluator",
     "export_model",
     "corpus",
     "convert",
@@ -27,6 +30,33 @@ COMMAND_MODULES: tuple[str, ...] = (
 )
 
 Handler = Callable[[argparse.Namespace], int]
+THREADS_VARIABLE = "KEYTWEEN_THREADS"
+
+
+def choose_threads(requested: int | None = None) -> int | None:
+    """Torch threads for this process: `requested`, else $KEYTWEEN_THREADS, else None (leave torch's choice)
+    where $OMP_NUM_THREADS is set, else the cores this process may run on less those that other processes
+    keep busy (the 1-minute load average), shared among torchrun's local ranks.
+
+    Why not all cores: torch's OpenMP threads spin while they wait for each other, so one more thread
+    than there are free cores makes every operation wait for a descheduled thread (measured: 42-120 s
+    instead of 2 s for a 20-step generation with 2 threads on 2 cores busy with a training run)."""
+    stated = os.environ.get(THREADS_VARIABLE)
+    if requested is None and stated:
+        try:
+            requested = int(stated)
+        except ValueError:
+            raise InputError(f"${THREADS_VARIABLE} must be a whole number, got '{stated}'") from None
+    if requested is not None:
+        if requested < 1:
+            raise InputError(f"the number of threads must be at least 1, got {requested}")
+        return requested
+    if os.environ.get("OMP_NUM_THREADS"):
+        return None
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    busy = os.getloadavg()[0] if hasattr(os, "getloadavg") else 0.0
+    ranks = max(1, int(os.environ.get("LOCAL_WORLD_SIZE", "1")))
+    return max(1, (cores - round(busy)) // ranks)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -37,6 +67,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"keytween {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
+    parser.add_argument(
+        "--threads",
+        type=int,
+        help=f"CPU threads for torch (default ${THREADS_VARIABLE}, else the cores not busy with other processes)",
+    )
     commands = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
         importlib.import_module(f"keytween.commands.{name}").register(commands)
@@ -53,6 +88,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 0
     try:
+        threads = choose_threads(args.threads)
+        if threads is not None:
+            import torch
+
+            torch.set_num_threads(threads)
         return handler(args)
     except InputError as error:
         print(f"keytween {args.command}: error: {error}", file=sys.stderr)

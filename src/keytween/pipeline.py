@@ -24,7 +24,7 @@ from keytween.data.batching import pad_length
 from keytween.diffusion import NoiseSchedule
 from keytween.errors import InputError
 from keytween.features import features_to_joints, joints_to_features
-from keytween.model import Conditions
+from keytween.model import ConditionEncoding, Conditions
 from keytween.motion import Keyframes, Motion
 from keytween.refinement import (
     EXACT_MODES,
@@ -40,6 +40,15 @@ from keytween.text import CachedTextEncoder, load_text_encoder
 logger = logging.getLogger(__name__)
 MAX_SAMPLES = 64
 Progress = Callable[[int, int], None]
+PRECISIONS: tuple[str, ...] = ("float32", "bfloat16")  # of the network's arithmetic (Generator's precision)
+# Named sampling settings for generate() (keytween generate --preset). "fast" takes 10 DDIM steps from
+# t = 999 (trailing spacing): measured on built-in test clips, its motions lie 26 cm (mean joint
+# distance) from the 100-step result from the same noise, against 40 cm for 10 leading-spaced steps and
+# 24 cm for 20 (docs/performance.md). Keyframes are met exactly at any step count.
+PRESETS: dict[str, dict] = {
+    "default": {"steps": 50, "timestep_spacing": "leading"},
+    "fast": {"steps": 10, "timestep_spacing": "trailing"},
+}
 
 
 def default_model_path() -> Path:
@@ -66,10 +75,34 @@ class GenerationInfo:
     extra: dict = field(default_factory=dict)
 
 
-class Generator:
-    """Generates and edits motions with a trained keytween model."""
+@dataclass
+class _RunConditions:
+    """One sampling run's conditions for [text branch ; null-text branch] and the encoding last made of
+    them: constant over the run except the keyframe targets, which _encode refreshes each step."""
 
-    def __init__(self, model: LoadedModel | str | Path | None = None, device: str | torch.device = "cpu"):
+    conditions: Conditions
+    constraints: Constraints
+    mask: torch.Tensor  # (batch, frames, 263), one branch
+    targets: torch.Tensor | None = None  # (batch, frames, 263) normalized, one branch
+    encoding: ConditionEncoding | None = None
+
+
+class Generator:
+    """Generates and edits motions with a trained keytween model.
+
+    precision "bfloat16" runs the network under bfloat16 autocast (opt-in): on CPUs with AMX it makes
+    batches of 32 about 2.3x faster and single motions about 1.3x slower, and moves joints by about 3 cm
+    (docs/performance.md); refinement and imputation stay in float32, so keyframes are still met exactly."""
+
+    def __init__(
+        self,
+        model: LoadedModel | str | Path | None = None,
+        device: str | torch.device = "cpu",
+        precision: str = "float32",
+    ):
+        if precision not in PRECISIONS:
+            raise InputError(f"unknown precision '{precision}'; use {', '.join(PRECISIONS)}")
+        self.precision = precision
         self.device = torch.device(device)
         if model is None or not isinstance(model, LoadedModel):
             model = load_model(default_model_path() if model is None else model, self.device)
@@ -103,35 +136,54 @@ class Generator:
         if not math.isfinite(guidance_scale) or guidance_scale < 0:
             raise InputError(f"the guidance scale must be a finite number >= 0, got {guidance_scale}")
 
-    def _conditions(
-        self, texts: list[str], constraints: Constraints, frames: int, estimate: torch.Tensor, length: int
-    ) -> Conditions:
-        """Conditions for [text branch ; null-text branch], keyframes kept in both. `estimate` is the current
-        unnormalized x0 estimate: the facing and root that pinned joints' ric targets are measured from."""
-        batch = estimate.shape[0]
+    def _conditions(self, texts: list[str], constraints: Constraints, frames: int, length: int) -> _RunConditions:
+        """The conditions of a sampling run for [text branch ; null-text branch], keyframes kept in both;
+        their keyframe targets are set at each step by _encode."""
+        batch = len(texts)
         embedding = self.text.encode(texts).to(self.device)
         mask = constraints.mask(batch, frames)
-        targets = self.normalizer.normalize(constraints.targets(estimate)) * mask
         frame_mask = torch.zeros(batch, frames, dtype=torch.bool, device=self.device)
         frame_mask[:, :length] = True
         double = lambda x: torch.cat([x, x])  # noqa: E731 - both branches see the same keyframes
-        return Conditions(
-            double(targets),
+        conditions = Conditions(
+            torch.zeros(2 * batch, frames, 263, device=self.device),
             double(mask),
             double(embedding.tokens),
             double(embedding.token_mask),
             double(frame_mask),
             torch.cat([torch.zeros(batch, dtype=torch.bool), torch.ones(batch, dtype=torch.bool)]).to(self.device),
         )
+        return _RunConditions(conditions, constraints, mask)
 
-    def _predict(self, sample: torch.Tensor, t: torch.Tensor, conditions: Conditions, guidance_scale: float):
-        """x̂0 with classifier-free guidance, both branches in one batch."""
+    def _encode(self, run: _RunConditions, estimate: torch.Tensor) -> ConditionEncoding:
+        """The network's encoding of the run's conditions with keyframe targets measured against `estimate`
+        (the current unnormalized x0 estimate: the facing and root that pinned joints' ric targets are
+        measured from). Encoded again only when the targets change: with the root and facing pinned
+        wherever joints are, or with no keyframes, they never do."""
+        targets = self.normalizer.normalize(run.constraints.targets(estimate)) * run.mask
+        if run.encoding is None or not torch.equal(targets, run.targets):
+            run.targets = targets
+            run.conditions.keyframes = torch.cat([targets, targets])
+            run.encoding = self.model.encode(run.conditions)
+        return run.encoding
+
+    def _predict(self, sample: torch.Tensor, t: torch.Tensor, encoding: ConditionEncoding, guidance_scale: float):
+        """x̂0 with classifier-free guidance, both branches in one batch; one branch alone where the scale
+        needs only that one (1: the conditional, 0: the unconditional)."""
         batch = sample.shape[0]
-        timesteps = torch.full((2 * batch,), int(t), device=self.device, dtype=torch.long)
-        doubled = torch.cat([sample, sample])
-        both = self.schedule.predict_clean(self.model(doubled, timesteps, conditions), doubled, timesteps)
+        if guidance_scale in (0.0, 1.0):
+            rows = slice(0, batch) if guidance_scale == 1.0 else slice(batch, 2 * batch)
+            return self._clean(sample, t, encoding.rows(rows))
+        both = self._clean(torch.cat([sample, sample]), t, encoding)
         conditional, unconditional = both[:batch], both[batch:]
         return unconditional + guidance_scale * (conditional - unconditional)
+
+    def _clean(self, sample: torch.Tensor, t: torch.Tensor, encoding: ConditionEncoding) -> torch.Tensor:
+        """The network's x̂0 for x_t (batch, frames, 263) at step t."""
+        timesteps = torch.full((sample.shape[0],), int(t), device=self.device, dtype=torch.long)
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.precision == "bfloat16"):
+            output = self.model.denoise(sample, timesteps, encoding)
+        return self.schedule.predict_clean(output.float(), sample, timesteps)
 
     # ------------------------------------------------------------------------------------ sampling
     @torch.inference_mode()
@@ -147,9 +199,10 @@ class Generator:
         refine_steps: int,
         initial_estimate: torch.Tensor | None = None,
         progress: Progress | None = None,
+        timestep_spacing: str = "leading",
     ) -> torch.Tensor:
         """The denoising loop from `start` (normalized, (batch, frames, 263)); returns unnormalized x0."""
-        scheduler = self.schedule.sampler(steps)
+        scheduler = self.schedule.sampler(steps, timestep_spacing)
         timesteps = scheduler.timesteps
         sample = start
         exact = refinement in EXACT_MODES and not constraints.empty
@@ -157,9 +210,10 @@ class Generator:
         estimate = (
             self.normalizer.denormalize(torch.zeros_like(start)) if initial_estimate is None else initial_estimate
         )
+        run = self._conditions(texts, constraints, sample.shape[1], length)
         for index, t in enumerate(timesteps):
-            conditions = self._conditions(texts, constraints, sample.shape[1], estimate, length)
-            predicted = self.normalizer.denormalize(self._predict(sample, t, conditions, guidance_scale))
+            encoding = self._encode(run, estimate)
+            predicted = self.normalizer.denormalize(self._predict(sample, t, encoding, guidance_scale))
             late = index >= len(timesteps) - refine_steps
             if refinement in TRAJECTORY_WEIGHTING and late and constraints.root_frames:
                 before = predicted[..., [1, 3, 2]].clone()
@@ -192,8 +246,10 @@ class Generator:
         refinement: str = "velocity-ratio",
         refine_fraction: float = 0.2,
         progress: Progress | None = None,
+        timestep_spacing: str = "leading",
     ) -> list[Motion]:
-        """Motions following the text and meeting every keyframe; one per sample (or per text given)."""
+        """Motions following the text and meeting every keyframe; one per sample (or per text given).
+        PRESETS holds named choices of steps and timestep_spacing (diffusion.TIMESTEP_SPACINGS)."""
         check_mode(refinement)
         if isinstance(text, str) and not 1 <= num_samples <= MAX_SAMPLES:
             raise InputError(f"the number of samples must be in 1..{MAX_SAMPLES}, got {num_samples}")
@@ -214,7 +270,16 @@ class Generator:
         start = torch.randn(len(texts), frames, 263, generator=generator).to(self.device)
         refine_steps = max(1, math.ceil(refine_fraction * steps))
         features = self._sample(
-            texts, constraints, length, start, steps, guidance_scale, refinement, refine_steps, progress=progress
+            texts,
+            constraints,
+            length,
+            start,
+            steps,
+            guidance_scale,
+            refinement,
+            refine_steps,
+            progress=progress,
+            timestep_spacing=timestep_spacing,
         )[:, :length]
         joints = features_to_joints(features.double(), "absolute").cpu().numpy()
         joints = placement.to_world(joints)
@@ -312,14 +377,15 @@ class Generator:
         x = clean.double()
         estimate = self.normalizer.denormalize(clean)
         current_alpha = torch.tensor(1.0, dtype=torch.float64, device=self.device)
+        run = self._conditions(texts, constraints, x.shape[1], length)
         for t in timesteps:
             next_alpha = alphas[t]
             ratio = (next_alpha / current_alpha).sqrt()
             coefficient = (1 - next_alpha).sqrt() - (next_alpha * (1 - current_alpha) / current_alpha).sqrt()
             guess = ratio * x
             for _ in range(max(1, fixed_point_iters)):
-                conditions = self._conditions(texts, constraints, x.shape[1], estimate, length)
-                predicted = self._predict(guess.float(), torch.tensor(t), conditions, guidance_scale).double()
+                encoding = self._encode(run, estimate)
+                predicted = self._predict(guess.float(), torch.tensor(t), encoding, guidance_scale).double()
                 epsilon = (guess - next_alpha.sqrt() * predicted) / (1 - next_alpha).sqrt()
                 guess = ratio * x + coefficient * epsilon
             x, current_alpha = guess, next_alpha

@@ -7,10 +7,18 @@ import argparse
 
 def add_sampling_arguments(parser: argparse.ArgumentParser) -> None:
     """Options shared by generate and edit."""
+    from keytween.pipeline import PRECISIONS
     from keytween.refinement import REFINEMENT_MODES
 
     parser.add_argument("--model", help="model folder or training run (default: the model shipped with keytween)")
     parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default cpu)")
+    parser.add_argument(
+        "--precision",
+        choices=PRECISIONS,
+        default="float32",
+        help="the network's arithmetic: bfloat16 autocast is faster for many samples on CPUs with AMX and "
+        "moves joints by a few cm (keyframes are still met exactly); default float32",
+    )
     parser.add_argument("--guidance-scale", type=float, help="classifier-free guidance weight")
     parser.add_argument(
         "--refinement",
@@ -33,6 +41,8 @@ def add_sampling_arguments(parser: argparse.ArgumentParser) -> None:
 
 def register(commands: argparse._SubParsersAction) -> None:
     """Add the generate subcommand."""
+    from keytween.pipeline import PRESETS
+
     parser = commands.add_parser(
         "generate",
         help="generate motions from text and keyframes (NPZ, BVH, MP4, report.json)",
@@ -47,7 +57,14 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--length", type=int, help="frames to generate (default: the keyframe file's length)")
     parser.add_argument("--samples", type=int, default=1, help="how many motions (default 1)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    parser.add_argument("--steps", type=int, default=50, help="DDIM steps (default 50)")
+    parser.add_argument(
+        "--preset",
+        choices=tuple(PRESETS),
+        default="default",
+        help="sampling settings: default (50 DDIM steps) or fast (10 steps from pure noise, trailing spacing; "
+        "keyframes still met exactly)",
+    )
+    parser.add_argument("--steps", type=int, help="DDIM steps (default: the preset's, 50 or 10)")
     parser.add_argument(
         "--plot-refinement",
         action="store_true",
@@ -68,7 +85,7 @@ def load_generator(args: argparse.Namespace):
             "no model given and no shipped model is installed with this keytween; "
             "train one (keytween train --out RUN) and pass --model RUN"
         )
-    return Generator(args.model, device=args.device)
+    return Generator(args.model, device=args.device, precision=getattr(args, "precision", "float32"))
 
 
 def progress_bar(quiet: bool, description: str):
@@ -113,6 +130,7 @@ def run(args: argparse.Namespace) -> int:
     from keytween.io import load_motion
     from keytween.keyframe_file import keyframes_from_motion, load_keyframes, parse_frame_list
     from keytween.outputs import check_folder, write_results
+    from keytween.pipeline import PRESETS
 
     keyframes, length, text = None, args.length, args.text
     if args.keyframes:
@@ -133,6 +151,8 @@ def run(args: argparse.Namespace) -> int:
     folder = check_folder(args.out, args.force)
     update, bar = progress_bar(args.quiet, "denoising")
     guidance = 2.5 if args.guidance_scale is None else args.guidance_scale
+    preset = PRESETS[args.preset]
+    steps = preset["steps"] if args.steps is None else args.steps
     try:
         motions = generator.generate(
             text,
@@ -140,10 +160,11 @@ def run(args: argparse.Namespace) -> int:
             length=length,
             num_samples=args.samples,
             seed=args.seed,
-            steps=args.steps,
+            steps=steps,
             guidance_scale=guidance,
             refinement=args.refinement,
             progress=update,
+            timestep_spacing=preset["timestep_spacing"],
         )
     finally:
         if bar is not None:
@@ -154,7 +175,10 @@ def run(args: argparse.Namespace) -> int:
         "text": text,
         "model": str(generator.loaded.path),
         "seed": args.seed,
-        "steps": args.steps,
+        "preset": args.preset,
+        "steps": steps,
+        "timestep_spacing": preset["timestep_spacing"],
+        "precision": args.precision,
         "guidance_scale": guidance,
         "refinement": args.refinement,
         "seconds_taken": round(info.seconds, 3),
