@@ -50,11 +50,12 @@ class ModelConfig:
     # predicted the same at t = 0 as at t = 400). Per-frame LayerNorm keeps those offsets.
     norm: str = "layer"
     # A learned, timestep-dependent gate per feature channel that adds g(t) * x_t to the output:
-    # x̂0 = U-Net(x_t, t, c) + g(t) ⊙ x_t. It lets the network copy what x_t already says at low noise
-    # (the world root path, exactly) and ignore it at high noise, which the normalized residual blocks
-    # learn slowly or not at all. Zero at initialization (plain x0 prediction); unlike a fixed
-    # v-prediction skip, g(t) is free to be 0 where copying x_t would keep its noise.
-    input_skip: bool = True
+    # x̂0 = U-Net(x_t, t, c) + g(t) ⊙ x_t, zero at initialization. It lets the network copy the root path
+    # from x_t (measured: root x, z error at t = 0 fell from 127 cm to 34 cm in 2000 steps), but the gate
+    # learns to copy part of x_t's noise at mid noise levels, which DDIM then keeps as signal: samples got
+    # worse as it trained (foot skating 0.1-0.25 at step 1000, 0.93-0.97 at step 2000; jitter 500 to
+    # 3000 m/s^3). Off by default; kept for the checkpoints trained with it.
+    input_skip: bool = False
 
     def __post_init__(self) -> None:
         if any(level >= len(self.channel_mults) for level in self.attention_levels):

@@ -10,8 +10,8 @@ from keytween.errors import InputError
 SIZES = ("tiny", "small", "default")
 
 
-def model_config_for(size: str, local_guidance: bool, global_guidance: bool):
-    """The ModelConfig of a named size, with the ablation switches."""
+def model_config_for(size: str, local_guidance: bool, global_guidance: bool, input_skip: bool = False):
+    """The ModelConfig of a named size, with the ablation switches (and the optional input gate)."""
     from keytween.model import ModelConfig
 
     presets = {
@@ -27,7 +27,8 @@ def model_config_for(size: str, local_guidance: bool, global_guidance: bool):
         "small": dict(channels=64, channel_mults=(1, 2, 2), keyframe_dim=32, cond_dim=64, heads=4, keyframe_layers=1),
         "default": {},
     }
-    return ModelConfig(**presets[size], local_guidance=local_guidance, global_guidance=global_guidance)
+    return ModelConfig(**presets[size], local_guidance=local_guidance, global_guidance=global_guidance,
+                       input_skip=input_skip)  # fmt: skip
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -58,6 +59,8 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--velocity-weight", type=float, help="weight of the velocity loss term (default 1.0)")
     parser.add_argument("--parametrization", choices=PARAMETRIZATIONS,
                         help="how the network's output becomes x0 (default x0-root-skip)")  # fmt: skip
+    parser.add_argument("--input-skip", action="store_true",
+                        help="add the learned input gate g(t)*x_t to the output (see ModelConfig.input_skip)")  # fmt: skip
     parser.add_argument("--keep-checkpoints", type=int, help="checkpoints kept in RUN_DIR (default 2)")
     parser.add_argument("--no-tensorboard", action="store_true", help="do not write TensorBoard scalars")
     parser.set_defaults(handler=run)
@@ -96,7 +99,8 @@ def run(args: argparse.Namespace) -> int:
         if key in overrides and overrides[key] < 1:
             raise InputError(f"--{key.replace('_', '-')} must be at least 1")
     config = TrainConfig(**overrides)
-    model_config = model_config_for(args.size, not args.no_local_guidance, not args.no_global_guidance)
+    model_config = model_config_for(args.size, not args.no_local_guidance, not args.no_global_guidance,
+                                    args.input_skip)  # fmt: skip
     if args.resume:
         if args.parametrization is not None:
             raise InputError("--resume continues the run with its saved settings; --parametrization cannot change")
