@@ -59,8 +59,9 @@ def test_skip_parametrization_is_exact_at_low_noise():
 
 
 def test_root_skip_routes_only_the_root_world_channels_through_the_skip():
-    root, skip = NoiseSchedule(DiffusionConfig(parametrization="x0-root-skip")), NoiseSchedule(
-        DiffusionConfig(parametrization="x0-skip")
+    root, skip = (
+        NoiseSchedule(DiffusionConfig(parametrization="x0-root-skip")),
+        NoiseSchedule(DiffusionConfig(parametrization="x0-skip")),
     )
     clean, output = torch.randn(3, 8, 263), torch.randn(3, 8, 263)
     t = torch.tensor([0, 500, 999])

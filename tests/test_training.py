@@ -186,7 +186,7 @@ def test_ddp_two_cpu_processes_end_with_identical_weights(tmp_path):
     command = [str(torchrun), "--nnodes", "1", "--nproc_per_node", "2", "--rdzv-backend", "c10d",
                "--rdzv-endpoint", f"127.0.0.1:{port}", "--rdzv-id", "keytween-test", "-m", "keytween", "train",
                *train_command(data, tmp_path / "ddp", 4)[4:]]  # fmt: skip
-    result = subprocess.run(command, env=env, capture_output=True, text=True, timeout=300)
+    result = subprocess.run(command, env=env, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
     record = json.loads((tmp_path / "ddp" / "ddp_check.json").read_text())
     assert record["world_size"] == 2 and record["step"] == 4

@@ -627,13 +627,6 @@ def _validate(evaluator: Evaluator, clips: list[_Clip], table: dict[str, TextEmb
     return r_precision(texts, motions, batch_size=min(32, len(clips)))
 
 
-def _text_cache_file(encoder: str) -> Path:
-    """The text-embedding cache that keytween train uses for this encoder."""
-    from keytween.training import default_cache_dir
-
-    return default_cache_dir() / f"text-{encoder.replace(':', '_').replace('/', '_')}.safetensors"
-
-
 def train_evaluator(
     items: dict[str, list[MotionItem]],
     out: str | Path,
@@ -649,7 +642,7 @@ def train_evaluator(
     from tqdm import tqdm
 
     from keytween.data.batching import step_rng
-    from keytween.training import text_table
+    from keytween.training import text_cache_file, text_table
 
     out = Path(out)
     started = time.monotonic()
@@ -664,7 +657,7 @@ def train_evaluator(
         raise InputError(f"no training clip has the {MIN_MOTION_FRAMES} frames an evaluator needs")
     del train_rows  # the normalised copies in `train` are what training reads
     val = _training_clips(val_items, [item_rows(item, config.fps) for item in val_items], config, normalizer)
-    table = text_table(train_items + val_items, config.text_encoder, _text_cache_file(config.text_encoder))
+    table = text_table(train_items + val_items, config.text_encoder, text_cache_file(config.text_encoder))
     dim = next(iter(table.values())).tokens.shape[-1]
     if dim != config.text_dim:
         raise InputError(f"text encoder '{config.text_encoder}' gives {dim}-dim tokens; text_dim is {config.text_dim}")

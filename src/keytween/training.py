@@ -108,6 +108,11 @@ def channel_weights(config: TrainConfig) -> torch.Tensor:
     return weights * FEATURE_DIM / weights.sum()
 
 
+def text_cache_file(encoder: str) -> Path:
+    """The caption-embedding cache of a text encoder (shared by keytween train and train-evaluator)."""
+    return default_cache_dir() / f"text-{encoder.replace(':', '_').replace('/', '_')}.safetensors"
+
+
 def learning_rate(config: TrainConfig, step: int) -> float:
     """Linear warm-up, then cosine decay to min_lr_ratio of the peak."""
     if step < config.warmup_steps:
@@ -256,7 +261,7 @@ class Trainer:
         if not items.get("train"):
             raise InputError(f"data source '{config.data}' has no training clips")
         self.normalizer = fit_normalizer(items["train"]) if saved is None else self._saved_normalizer(checkpoint)
-        cache_file = default_cache_dir() / f"text-{config.text_encoder.replace(':', '_').replace('/', '_')}.safetensors"
+        cache_file = text_cache_file(config.text_encoder)
         table = text_table(items["train"] + items.get("val", []), config.text_encoder, cache_file)
         if self.model_config.text_dim != next(iter(table.values())).tokens.shape[-1]:
             raise InputError(f"text encoder '{config.text_encoder}' gives {next(iter(table.values())).tokens.shape[-1]}"

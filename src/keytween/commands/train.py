@@ -58,9 +58,9 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--time-limit", type=float, metavar="MINUTES", help="stop (with a checkpoint) after this long")
     parser.add_argument("--velocity-weight", type=float, help="weight of the velocity loss term (default 1.0)")
     parser.add_argument("--parametrization", choices=PARAMETRIZATIONS,
-                        help="how the network's output becomes x0 (default x0-root-skip)")  # fmt: skip
+                        help="how the network's output becomes x0 (default x0)")  # fmt: skip
     parser.add_argument("--input-skip", action="store_true",
-                        help="add the learned input gate g(t)*x_t to the output (see ModelConfig.input_skip)")  # fmt: skip
+                        help="add the learned input gate g(t)*x_t to the output (ModelConfig.input_skip)")  # fmt: skip
     parser.add_argument("--keep-checkpoints", type=int, help="checkpoints kept in RUN_DIR (default 2)")
     parser.add_argument("--no-tensorboard", action="store_true", help="do not write TensorBoard scalars")
     parser.set_defaults(handler=run)
