@@ -53,6 +53,20 @@ def test_cache_encodes_each_caption_once_and_persists(tmp_path):
     assert len(CachedTextEncoder(encoder, tmp_path / "text.safetensors")) == 0
 
 
+def test_concurrent_saves_of_one_cache_do_not_collide(tmp_path):
+    # DDP ranks save the same caption cache at the same moment; each must land whole, none may fail.
+    from concurrent.futures import ThreadPoolExecutor
+
+    caches = [CachedTextEncoder(CountingEncoder(), tmp_path / "text.safetensors") for _ in range(4)]
+    for cache in caches:
+        cache.encode(["walk", "jump"])
+    with ThreadPoolExecutor(4) as pool:
+        for _ in range(10):
+            list(pool.map(lambda cache: cache.save(), caches))
+    assert len(CachedTextEncoder(CountingEncoder(), tmp_path / "text.safetensors")) == 2
+    assert [p.name for p in tmp_path.iterdir()] == ["text.safetensors"]  # no temp file left behind
+
+
 def test_stack_pads_tokens():
     a = TextEmbedding(torch.ones(1, 3, 4), torch.ones(1, 3, dtype=torch.bool), torch.ones(1, 4))
     b = TextEmbedding(torch.ones(2, 5, 4), torch.ones(2, 5, dtype=torch.bool), torch.ones(2, 4))

@@ -187,7 +187,9 @@ def test_ddp_two_cpu_processes_end_with_identical_weights(tmp_path):
                "--rdzv-endpoint", f"127.0.0.1:{port}", "--rdzv-id", "keytween-test", "-m", "keytween", "train",
                *train_command(data, tmp_path / "ddp", 4)[4:]]  # fmt: skip
     result = subprocess.run(command, env=env, capture_output=True, text=True, timeout=600)
-    assert result.returncode == 0, result.stderr[-3000:]
+    # Each rank's own lines first (torchrun's summary at the end only names the failing rank).
+    ranks = "\n".join(line for line in result.stderr.splitlines() if line.startswith("[rank"))
+    assert result.returncode == 0, (ranks[-6000:], result.stderr[-2000:])
     record = json.loads((tmp_path / "ddp" / "ddp_check.json").read_text())
     assert record["world_size"] == 2 and record["step"] == 4
     first, second = record["weight_checksums"]

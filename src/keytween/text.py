@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import secrets
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from pathlib import Path
@@ -208,9 +209,14 @@ class CachedTextEncoder(TextEncoder):
             tensors[f"{key}.tokens"] = item.tokens[0].contiguous()
             tensors[f"{key}.pooled"] = item.pooled[0].contiguous()
         self.cache_file.parent.mkdir(parents=True, exist_ok=True)
-        tmp = self.cache_file.with_name(self.cache_file.name + ".tmp")
-        save_file(tensors, str(tmp), metadata={"encoder": self.name, "dim": str(self.dim)})
-        tmp.replace(self.cache_file)
+        # A temp name of this writer's own: DDP ranks (and concurrent runs) save the same cache at once,
+        # and with a shared temp name one's rename took the file from under the other's.
+        tmp = self.cache_file.with_name(f"{self.cache_file.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+        try:
+            save_file(tensors, str(tmp), metadata={"encoder": self.name, "dim": str(self.dim)})
+            tmp.replace(self.cache_file)
+        finally:
+            tmp.unlink(missing_ok=True)
 
     def _read(self) -> None:
         from safetensors import SafetensorError, safe_open
