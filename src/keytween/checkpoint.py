@@ -203,8 +203,7 @@ def load_model(path: str | Path, device: str | torch.device = "cpu") -> LoadedMo
     config = read_config(folder)
     try:
         model_config = ModelConfig.from_dict(config["model"])
-        # Checkpoints from before the parametrization was a setting predicted x0 directly.
-        diffusion_config = DiffusionConfig(**{"parametrization": "x0", **config["diffusion"]})
+        diffusion_config = DiffusionConfig.from_dict(config["diffusion"])
     except (InputError, TypeError) as error:
         raise CheckpointError(f"{folder / CONFIG_FILE}: bad model settings ({error})") from None
     weights = read_tensors(folder / WEIGHTS_FILE)

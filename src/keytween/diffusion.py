@@ -36,7 +36,7 @@ class DiffusionConfig:
     # root's world channels only). Measured on the built-in corpus at 1000 steps: with either skip the
     # network left its output near 0 on the skipped channels, so DDIM kept the initial noise there
     # (final root path correlated 1.0 with it, jitter ~70,000 m/s^3); plain x0 does not have that
-    # failure, and the root-channel loss weight (training.TrainConfig) makes it read the root from x_t.
+    # failure (docs/model-card.md).
     parametrization: str = "x0"
 
     def __post_init__(self) -> None:
@@ -46,6 +46,11 @@ class DiffusionConfig:
     def to_dict(self) -> dict:
         """Plain dict for JSON."""
         return asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: dict) -> DiffusionConfig:
+        """Inverse of to_dict(); configs saved before the parametrization was a setting predicted x0."""
+        return cls(**{"parametrization": "x0", **values})
 
 
 class NoiseSchedule:

@@ -74,9 +74,9 @@ class TrainConfig:
     # show as jitter and foot sliding more than the slow ones.
     velocity_weight: float = 1.0
     # Per-channel loss weights (normalized to mean 1 over the 263 channels). The root's world channels
-    # (yaw, x, z, height) are 4 of 263, so unweighted they are ~1 % of the loss and a network learns to
-    # ignore them in x_t (measured: a 5000-step model's root x, z at t = 0 were off by 0.3-0.8 m, the
-    # same at t = 400), yet they decide the world path and foot sliding. The rotation and velocity
+    # (yaw, x, z, height) are 4 of 263, so unweighted they are ~1 % of the loss, yet they decide the
+    # world path and foot sliding (the first model's root x, z were 127 cm off at t = 0 as at t = 400;
+    # the weight alone did not make a network read them, docs/model-card.md). The rotation and velocity
     # channels (192 of 263) are never read when decoding joints, so they count less.
     root_weight: float = 10.0
     auxiliary_weight: float = 0.5
@@ -251,11 +251,11 @@ class Trainer:
             model_config = ModelConfig.from_dict(saved["model"])
         self.config, self.model_config = config, model_config
         if saved is not None:
-            diffusion = DiffusionConfig(**{"parametrization": "x0", **saved["diffusion"]})
+            diffusion = DiffusionConfig.from_dict(saved["diffusion"])
         elif diffusion is None:
             diffusion = DiffusionConfig()
         self.schedule = NoiseSchedule(diffusion)
-        self.channel_weights = channel_weights(config)
+        self.channel_weights = channel_weights(config).to(self.device)
 
         items = items if items is not None else self._load_items(config.data)
         if not items.get("train"):
@@ -351,7 +351,7 @@ class Trainer:
             model(noisy, timesteps, self.conditions(batch, drop_text)), noisy, timesteps
         )
         frame_mask = batch.frame_mask[..., None].float()
-        weights = self.channel_weights.to(predicted.device)
+        weights = self.channel_weights
         loss = ((predicted - batch.motion) ** 2 * weights * frame_mask).sum() / (frame_mask.sum() * FEATURE_DIM)
         if self.config.velocity_weight:
             pair_mask = frame_mask[:, 1:] * frame_mask[:, :-1]
