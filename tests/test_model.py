@@ -115,3 +115,31 @@ def test_encoded_conditions_can_be_reused():
     assert torch.equal(model(x, t, given), model.denoise(x, t, encoding))
     one_row = model.denoise(x[1:], t[1:], encoding.rows(slice(1, 2)))
     assert torch.allclose(one_row, model(x, t, given)[1:], atol=1e-5)
+
+
+def test_keyframe_embedding_runs_the_mlp_on_keyed_frames_only():
+    # Frames without constraints have the input 0, so MLP([K | m]) there is MLP(0): computing the MLP on
+    # the keyed frames only gives the per-frame embedding of every frame; a keyed frame's embedding
+    # depends on its own targets only.
+    model = MotionUNet(ModelConfig(**SMALL)).eval()
+    given = conditions(batch=3)
+    given.keyframe_mask[1, 7, 100:] = 1
+    given.keyframe_mask[2] = 0  # a row without keyframes
+    given.keyframes = torch.randn(3, 16, 263) * given.keyframe_mask
+    with torch.no_grad():
+        every_frame = model.keyframe_mlp(torch.cat([given.keyframes * given.keyframe_mask, given.keyframe_mask], -1))
+        keyed = model.embed_keyframes(given, given.keyed_frames())
+    assert torch.allclose(keyed, every_frame, atol=1e-6)
+
+
+def test_reused_text_encoding_gives_the_same_encoding():
+    # A sampler re-encodes only the keyframe part when targets change and passes the text part back in.
+    model = MotionUNet(ModelConfig(**SMALL)).eval()
+    given = conditions()
+    with torch.no_grad():
+        first = model.encode(given)
+        given.keyframes = given.keyframes + given.keyframe_mask  # new targets, same captions
+        fresh, reused = model.encode(given), model.encode(given, first.text)
+    assert torch.equal(fresh.tokens, reused.tokens) and torch.equal(fresh.padding, reused.padding)
+    assert torch.equal(fresh.keyframe_embedding, reused.keyframe_embedding)
+    assert not torch.equal(fresh.tokens, first.tokens)  # the keyframe token moved with the targets

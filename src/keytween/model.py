@@ -190,6 +190,8 @@ class Conditions:
     keyframe_mask (batch, frames, features) in {0, 1}; text_tokens (batch, tokens, text_dim);
     text_mask (batch, tokens) True for real tokens; frame_mask (batch, frames) True for real frames;
     drop_text (batch,) True to use the null text (classifier-free guidance and its training).
+    keyed (batch, frames), optional: True where any entry of keyframe_mask is set; computed from it when
+    None (a sampler whose mask is fixed for a whole run computes it once).
     """
 
     keyframes: torch.Tensor
@@ -198,23 +200,32 @@ class Conditions:
     text_mask: torch.Tensor
     frame_mask: torch.Tensor
     drop_text: torch.Tensor
+    keyed: torch.Tensor | None = None
+
+    def keyed_frames(self) -> torch.Tensor:
+        """(batch, frames) True where the frame has any constrained entry."""
+        return (self.keyframe_mask > 0).any(-1) if self.keyed is None else self.keyed
 
 
 @dataclass
 class ConditionEncoding:
     """The network's encoding of Conditions: keyframe_embedding (batch, frames, keyframe_dim), None without
     local guidance; tokens (batch, tokens, cond_dim), the cross-attention keys/values; padding (batch,
-    tokens) True = hidden; frame_mask (batch, frames) True for real frames."""
+    tokens) True = hidden; frame_mask (batch, frames) True for real frames; text: the text part of tokens
+    and padding (null token and caption tokens), which encode() may reuse while only keyframe targets
+    change."""
 
     keyframe_embedding: torch.Tensor | None
     tokens: torch.Tensor
     padding: torch.Tensor
     frame_mask: torch.Tensor
+    text: tuple[torch.Tensor, torch.Tensor] | None = None
 
     def rows(self, rows: slice) -> ConditionEncoding:
         """The encoding of some batch rows."""
         embedding = None if self.keyframe_embedding is None else self.keyframe_embedding[rows]
-        return ConditionEncoding(embedding, self.tokens[rows], self.padding[rows], self.frame_mask[rows])
+        text = None if self.text is None else (self.text[0][rows], self.text[1][rows])
+        return ConditionEncoding(embedding, self.tokens[rows], self.padding[rows], self.frame_mask[rows], text)
 
 
 class MotionUNet(nn.Module):
@@ -281,29 +292,47 @@ class MotionUNet(nn.Module):
             h = stage["attn"](h, cond, cond_padding)
         return h
 
-    def encode(self, conditions: Conditions) -> ConditionEncoding:
-        """What the network takes from the conditions; it does not depend on x_t or t, so a sampler may
-        reuse it at every step where the conditions are unchanged."""
-        keyframe_embedding = None
-        if self.keyframe_mlp is not None:
-            keyframe_input = torch.cat([conditions.keyframes * conditions.keyframe_mask, conditions.keyframe_mask], -1)
-            keyframe_embedding = self.keyframe_mlp(keyframe_input)
+    def encode_text(self, conditions: Conditions) -> tuple[torch.Tensor, torch.Tensor]:
+        """The caption's part of the global condition: tokens (batch, 1 + text tokens, cond_dim), the null
+        token first, and their padding (True = hidden)."""
         text = self.text_projection(conditions.text_tokens)
         drop = conditions.drop_text[:, None]
         null = self.null_text.expand(len(text), 1, -1)
         # Null text: a learned token alone (real tokens hidden), so dropping never leaks caption length.
-        text_padding = ~conditions.text_mask | drop
-        tokens = [null, text]
-        padding = [~drop, text_padding]
-        if self.keyframe_encoder is not None:
-            constrained = (conditions.keyframe_mask > 0).any(-1) & conditions.frame_mask
-            tokens.append(self.keyframe_encoder(keyframe_embedding, constrained)[:, None])
-            padding.append(torch.zeros_like(drop))
+        return torch.cat([null, text], dim=1), torch.cat([~drop, ~conditions.text_mask | drop], dim=1)
+
+    def embed_keyframes(self, conditions: Conditions, keyed: torch.Tensor) -> torch.Tensor:
+        """e_k = MLP([K | m]) (batch, frames, keyframe_dim). A frame without constraints has the input 0,
+        so its embedding is MLP(0) for every such frame: the MLP runs on the keyed frames only."""
+        feature_dim = conditions.keyframes.shape[-1]
+        empty = self.keyframe_mlp(conditions.keyframes.new_zeros(1, 2 * feature_dim))
+        embedding = empty.expand(*keyed.shape, -1).clone()
+        rows = keyed.nonzero(as_tuple=True)
+        if len(rows[0]):
+            mask = conditions.keyframe_mask[rows]
+            embedding[rows] = self.keyframe_mlp(torch.cat([conditions.keyframes[rows] * mask, mask], -1))
+        return embedding
+
+    def encode(self, conditions: Conditions, text: tuple[torch.Tensor, torch.Tensor] | None = None) -> ConditionEncoding:
+        """What the network takes from the conditions; it does not depend on x_t or t, so a sampler may
+        reuse it at every step where the conditions are unchanged. `text`: an earlier encoding's .text for
+        the same captions and drop flags, reused (a sampler re-encodes only when keyframe targets change)."""
+        text = self.encode_text(conditions) if text is None else text
+        keyframe_embedding = None
+        tokens, padding = [text[0]], [text[1]]
+        if self.keyframe_mlp is not None:
+            keyed = conditions.keyed_frames()
+            keyframe_embedding = self.embed_keyframes(conditions, keyed)
+            if self.keyframe_encoder is not None:
+                constrained = keyed & conditions.frame_mask
+                tokens.append(self.keyframe_encoder(keyframe_embedding, constrained)[:, None])
+                padding.append(torch.zeros_like(text[1][:, :1]))
         return ConditionEncoding(
             keyframe_embedding if self.config.local_guidance else None,
-            torch.cat(tokens, dim=1),
-            torch.cat(padding, dim=1),
+            torch.cat(tokens, dim=1) if len(tokens) > 1 else tokens[0],
+            torch.cat(padding, dim=1) if len(padding) > 1 else padding[0],
             conditions.frame_mask,
+            text,
         )
 
     def forward(self, noisy: torch.Tensor, timesteps: torch.Tensor, conditions: Conditions) -> torch.Tensor:

@@ -152,6 +152,7 @@ class Generator:
             double(embedding.token_mask),
             double(frame_mask),
             torch.cat([torch.zeros(batch, dtype=torch.bool), torch.ones(batch, dtype=torch.bool)]).to(self.device),
+            double((mask > 0).any(-1)),
         )
         return _RunConditions(conditions, constraints, mask)
 
@@ -164,7 +165,7 @@ class Generator:
         if run.encoding is None or not torch.equal(targets, run.targets):
             run.targets = targets
             run.conditions.keyframes = torch.cat([targets, targets])
-            run.encoding = self.model.encode(run.conditions)
+            run.encoding = self.model.encode(run.conditions, None if run.encoding is None else run.encoding.text)
         return run.encoding
 
     def _predict(self, sample: torch.Tensor, t: torch.Tensor, encoding: ConditionEncoding, guidance_scale: float):
