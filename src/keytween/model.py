@@ -313,7 +313,9 @@ class MotionUNet(nn.Module):
             embedding[rows] = self.keyframe_mlp(torch.cat([conditions.keyframes[rows] * mask, mask], -1))
         return embedding
 
-    def encode(self, conditions: Conditions, text: tuple[torch.Tensor, torch.Tensor] | None = None) -> ConditionEncoding:
+    def encode(
+        self, conditions: Conditions, text: tuple[torch.Tensor, torch.Tensor] | None = None
+    ) -> ConditionEncoding:
         """What the network takes from the conditions; it does not depend on x_t or t, so a sampler may
         reuse it at every step where the conditions are unchanged. `text`: an earlier encoding's .text for
         the same captions and drop flags, reused (a sampler re-encodes only when keyframe targets change)."""
