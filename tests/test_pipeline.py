@@ -163,7 +163,91 @@ def test_editing_keeps_locked_ranges_and_meets_new_keyframes(generator, source):
     assert edited.num_frames == LENGTH
     assert np.abs(edited.joints[:20] - source[:20]).max() < 1e-4
     assert max_keyframe_error(edited.joints, moved) < 1e-4
+    with pytest.raises(InputError, match="falloff"):
+        generator.edit(motion, moved, falloff=-1.0)
     with pytest.raises(InputError, match="both locked"):
         merge_keyframes(motion, Keyframes.from_joints(source, [5]), [(0, 10)])
     with pytest.raises(InputError, match="outside"):
         merge_keyframes(motion, None, [(40, 60)])
+
+
+def test_editing_without_new_keyframes_gives_the_source_back(generator, source):
+    # The corrections make sampling retrace the inversion, whatever the model (this one is barely trained);
+    # plain DDIM inversion (correction=False) gives the model's own reconstruction instead.
+    motion = Motion(source, 20.0, "a person walks")
+    edited = generator.edit(motion, inversion_steps=6, fixed_point_iters=2)
+    assert np.linalg.norm(edited.joints - source, axis=-1).max() < 1e-3
+    plain = generator.edit(motion, inversion_steps=6, fixed_point_iters=2, correction=False)
+    assert (
+        np.linalg.norm(plain.joints - source, axis=-1).mean()
+        > 10 * np.linalg.norm(edited.joints - source, axis=-1).mean()
+    )
+
+
+def moved_wrist(source, frame=24, wrist=21, offset=(0.0, 0.1, 0.23)):
+    """Keyframes that move one wrist by `offset` at `frame`, with the pelvis pinned where it is."""
+    positions = source[[frame]].copy()
+    positions[0, wrist] += np.asarray(offset)
+    mask = np.zeros((1, NUM_JOINTS), bool)
+    mask[0, [0, wrist]] = True
+    return Keyframes(np.array([frame]), positions, mask, np.zeros(1), np.zeros(1, bool))
+
+
+def test_spread_corrections_bend_the_frames_around_a_moved_keyframe(source):
+    # On the source's own features: the moved wrist's correction reaches the frames within the radius
+    # with a raised-cosine falloff (wrist displacement 0.5 (1 + cos(pi d / 10)) of the offset at d frames:
+    # the ric entries are in the root's facing frame, so the world displacement keeps its length), and
+    # nothing beyond it; the keyframe's own frame gets the whole correction.
+    import torch
+
+    from keytween.features import features_to_joints, joints_to_features
+    from keytween.refinement import spread_corrections
+
+    keys = moved_wrist(source)
+    placement = Placement.for_keyframes(Keyframes.from_joints(source, [0], with_facing=True))
+    constraints = Constraints(keys, LENGTH, placement)
+    canonical = placement.to_canonical(source.astype(np.float64))
+    extended = np.concatenate([canonical, 2 * canonical[-1:] - canonical[-2:-1]])
+    features = torch.from_numpy(joints_to_features(extended, "absolute"))[None]
+    spread = spread_corrections(features, constraints, radius=10.0)
+    moved = np.linalg.norm(
+        features_to_joints(spread, "absolute")[0, :, 21].numpy()
+        - features_to_joints(features, "absolute")[0, :, 21].numpy(),
+        axis=-1,
+    )
+    full = np.linalg.norm([0.0, 0.1, 0.23])
+    for distance in (0, 2, 5, 9):
+        expected = 0.5 * (1 + np.cos(np.pi * distance / 10)) * full
+        assert moved[24 - distance] == pytest.approx(expected, abs=1e-6)
+        assert moved[24 + distance] == pytest.approx(expected, abs=1e-6)
+    assert np.abs(moved[np.r_[:15, 34:LENGTH]]).max() < 1e-9
+    assert torch.equal(spread_corrections(features, constraints, radius=0.0), features)
+
+
+def test_a_moved_keyframe_is_met_and_the_frames_around_it_follow(generator, source):
+    # Through Generator.edit (a barely trained model, so only what the falloff guarantees is checked):
+    # the keyframe is met exactly either way, and with a falloff the frames next to it move further.
+    motion = Motion(source, 20.0, "a person walks")
+    keys = moved_wrist(source)
+    moves = {}
+    for falloff in (0.5, 0.0):
+        edited = generator.edit(motion, keys, inversion_steps=6, fixed_point_iters=2, falloff=falloff)
+        assert max_keyframe_error(edited.joints, keys) < 1e-4
+        moves[falloff] = np.linalg.norm(edited.joints[:, 21] - source[:, 21], axis=-1)
+    assert moves[0.5][[23, 25]].mean() > moves[0.0][[23, 25]].mean()
+
+
+def test_falloff_weights_keep_each_keyframe_its_own_correction():
+    import torch
+
+    from keytween.refinement import falloff_weights
+
+    keyed = torch.zeros(30, dtype=torch.bool)
+    keyed[[3, 10, 11, 25]] = True
+    weights = falloff_weights(keyed, radius=6.0)
+    assert torch.equal(weights[keyed][:, keyed], torch.eye(4, dtype=weights.dtype))  # 1 at itself, 0 at the others
+    assert torch.all(weights[:, ~keyed] == 0)  # only keyed frames contribute
+    # frame 3: half width min(6, 7 to frame 10) = 6, so 3 frames away the weight is 0.5 (1 + cos(pi / 2))
+    assert weights[0, 3] == pytest.approx(0.5) and weights[6, 3] == pytest.approx(0.5)
+    assert weights[12, 11] == 0 and weights[9, 10] == 0  # frames 10 and 11: half width 1 (each other)
+    assert weights[19, 25] == 0 and weights[20, 25] > 0  # frame 25: half width 6

@@ -34,6 +34,7 @@ from keytween.refinement import (
     check_mode,
     gradient_guidance,
     refine_trajectory,
+    spread_corrections,
 )
 from keytween.text import CachedTextEncoder, load_text_encoder
 
@@ -201,8 +202,13 @@ class Generator:
         initial_estimate: torch.Tensor | None = None,
         progress: Progress | None = None,
         timestep_spacing: str = "leading",
+        corrections: list[torch.Tensor] | None = None,
+        falloff_frames: float = 0.0,
     ) -> torch.Tensor:
-        """The denoising loop from `start` (normalized, (batch, frames, 263)); returns unnormalized x0."""
+        """The denoising loop from `start` (normalized, (batch, frames, 263)); returns unnormalized x0.
+        `corrections` (one per step, normalized, from invert()) are added to the network's x̂0 at each step,
+        before refinement and imputation. falloff_frames > 0 spreads each keyframe's correction to the frames
+        around it (refinement.spread_corrections) before imputation."""
         scheduler = self.schedule.sampler(steps, timestep_spacing)
         timesteps = scheduler.timesteps
         sample = start
@@ -214,7 +220,10 @@ class Generator:
         run = self._conditions(texts, constraints, sample.shape[1], length)
         for index, t in enumerate(timesteps):
             encoding = self._encode(run, estimate)
-            predicted = self.normalizer.denormalize(self._predict(sample, t, encoding, guidance_scale))
+            predicted = self._predict(sample, t, encoding, guidance_scale)
+            if corrections is not None:
+                predicted = predicted + corrections[index]
+            predicted = self.normalizer.denormalize(predicted)
             late = index >= len(timesteps) - refine_steps
             if refinement in TRAJECTORY_WEIGHTING and late and constraints.root_frames:
                 before = predicted[..., [1, 3, 2]].clone()
@@ -223,6 +232,8 @@ class Generator:
             if refinement == "gradient" and not constraints.empty:
                 with torch.inference_mode(False), torch.enable_grad():
                     predicted = gradient_guidance(predicted.clone(), constraints, iterations=10 if late else 3)
+            if falloff_frames > 0 and not constraints.empty:
+                predicted = spread_corrections(predicted, constraints, falloff_frames)
             if exact:
                 predicted = constraints.impute(predicted)
             estimate = predicted
@@ -313,25 +324,51 @@ class Generator:
         refinement: str = "velocity-ratio",
         refine_fraction: float = 0.2,
         progress: Progress | None = None,
+        correction: bool = True,
+        falloff: float = 0.5,
     ) -> Motion:
         """The motion changed to meet new keyframes (and keep locked frame ranges exactly), keeping its
-        character: DDIM-invert it to noise with fixed-point iterations, then sample from that noise."""
+        character: DDIM-invert it to noise with fixed-point iterations, then sample from that noise.
+
+        correction: add to each sampling step the residual by which the plain DDIM step from the inverted
+        latent misses the next inverted latent (invert(..., corrections=True)). Without new keyframes the
+        sampling then retraces the inversion and gives the source back to float rounding, whatever the
+        model; with them, the motion departs from the source by what the model does differently under the
+        new keyframes. False: plain DDIM inversion, whose reproduction error is the model's (report.json
+        of `keytween edit` and docs/model-card.md give it).
+
+        falloff (seconds): each new keyframe's change is spread to the frames within this time of it with
+        a raised-cosine falloff (never past another keyframe or a locked frame), so that the motion bends
+        towards a moved pose instead of jumping to it for one frame. 0: only the keyframes' own frames."""
         check_mode(refinement)
         length = motion.num_frames
         self._check_request(length, 1, inversion_steps, guidance_scale)
+        if not (math.isfinite(falloff) and falloff >= 0):
+            raise InputError(f"the falloff must be a finite number of seconds >= 0, got {falloff}")
         if abs(motion.fps - self.fps) > 1e-6:
             raise InputError(f"the motion is at {motion.fps:g} fps and the model at {self.fps:g}; resample it first")
         prompt = text if text is not None else (motion.text or "")
+        if keyframes is not None:
+            keyframes.check_length(length)
+        # Inversion is conditioned on the source's own values at the new keyframes' entries, sampling on
+        # the new ones: with corrections, the edit is the model's response to that change.
+        source_keys = merge_keyframes(
+            motion, None if keyframes is None else source_values(motion, keyframes), locked or []
+        )
         keyframes = merge_keyframes(motion, keyframes, locked or [])
         started = time.perf_counter()
         placement = Placement.for_keyframes(Keyframes.from_joints(motion.joints, [0], with_facing=True))
         constraints = Constraints(keyframes, length, placement, self.device)
+        source_constraints = Constraints(source_keys, length, placement, self.device)
         source = self._source_features(motion, placement)
         frames = pad_length(length, self.loaded.model_config.length_multiple)
         padded = torch.zeros(1, frames, 263, dtype=torch.float32, device=self.device)
         padded[:, :length] = self.normalizer.normalize(source)
         padded[:, length:] = padded[:, length - 1 : length]
-        latent = self.invert(padded, [prompt], constraints, length, inversion_steps, fixed_point_iters, guidance_scale)
+        inverted = self.invert(
+            padded, [prompt], source_constraints, length, inversion_steps, fixed_point_iters, guidance_scale, correction
+        )
+        latent, corrections = inverted if correction else (inverted, None)
         refine_steps = max(1, math.ceil(refine_fraction * inversion_steps))
         features = self._sample(
             [prompt],
@@ -344,6 +381,8 @@ class Generator:
             refine_steps,
             self.normalizer.denormalize(padded),
             progress,
+            corrections=corrections,
+            falloff_frames=falloff * self.fps,
         )[:, :length]
         joints = placement.to_world(features_to_joints(features.double(), "absolute").cpu().numpy())[0]
         self.info = GenerationInfo(
@@ -368,10 +407,18 @@ class Generator:
         steps: int,
         fixed_point_iters: int,
         guidance_scale: float,
-    ) -> torch.Tensor:
+        corrections: bool = False,
+    ) -> torch.Tensor | tuple[torch.Tensor, list[torch.Tensor]]:
         """DDIM inversion of normalized clean motion (batch, frames, 263) to the start of a `steps` sampling
         run. Each step solves x_next = sqrt(a_next/a_cur) x_cur + c·ε(x_next) by fixed-point iteration,
-        with ε read from the x0-predicting model at the point being solved for."""
+        with ε read from the x0-predicting model at the point being solved for.
+
+        corrections=True also returns, in sampling order, what to add to the network's x̂0 (normalized) at
+        each sampling step so that the plain DDIM step (no keyframes imputed, no refinement) from one
+        inverted latent lands on the next: the step's miss divided by the step's coefficient of x̂0. Added
+        to x̂0 rather than to the step's result, it passes through refinement and imputation, which then
+        see the source's path and correct only what the new keyframes change. Costs one more network
+        call per step."""
         scheduler = self.schedule.sampler(steps)
         timesteps = list(reversed(scheduler.timesteps.tolist()))  # ascending noise
         alphas = self.schedule.alphas_cumprod.to(self.device).double()
@@ -379,6 +426,7 @@ class Generator:
         estimate = self.normalizer.denormalize(clean)
         current_alpha = torch.tensor(1.0, dtype=torch.float64, device=self.device)
         run = self._conditions(texts, constraints, x.shape[1], length)
+        residuals = []
         for t in timesteps:
             next_alpha = alphas[t]
             ratio = (next_alpha / current_alpha).sqrt()
@@ -389,8 +437,32 @@ class Generator:
                 predicted = self._predict(guess.float(), torch.tensor(t), encoding, guidance_scale).double()
                 epsilon = (guess - next_alpha.sqrt() * predicted) / (1 - next_alpha).sqrt()
                 guess = ratio * x + coefficient * epsilon
+            if corrections:
+                # The sampling step from this latent, computed as _sample computes it.
+                latent = guess.float()
+                predicted = self.normalizer.denormalize(
+                    self._predict(latent, t, self._encode(run, estimate), guidance_scale)
+                )
+                step = scheduler.step(self.normalizer.normalize(predicted), t, latent).prev_sample
+                residuals.append((x.float() - step) / _x0_coefficient(scheduler, t))
+                estimate = predicted
             x, current_alpha = guess, next_alpha
-        return x.float()
+        return (x.float(), residuals[::-1]) if corrections else x.float()
+
+
+def _x0_coefficient(scheduler, t: int) -> float:
+    """The factor of x̂0 in a deterministic DDIM step from t (diffusers' DDIMScheduler.step, eta = 0):
+    x_prev = sqrt(a_prev) x̂0 + sqrt(1 - a_prev) (x_t - sqrt(a_t) x̂0) / sqrt(1 - a_t)."""
+    previous = t - scheduler.config.num_train_timesteps // scheduler.num_inference_steps
+    alpha = float(scheduler.alphas_cumprod[t])
+    alpha_prev = float(scheduler.alphas_cumprod[previous]) if previous >= 0 else float(scheduler.final_alpha_cumprod)
+    return math.sqrt(alpha_prev) - math.sqrt(1 - alpha_prev) * math.sqrt(alpha / (1 - alpha))
+
+
+def source_values(motion: Motion, keyframes: Keyframes) -> Keyframes:
+    """The keyframes' entries (frames, pinned joints, stated facings) with the motion's own values."""
+    own = Keyframes.from_joints(motion.joints, keyframes.frames, with_facing=True)
+    return Keyframes(keyframes.frames, own.positions, keyframes.joint_mask, own.facing, keyframes.facing_mask)
 
 
 def merge_keyframes(motion: Motion, keyframes: Keyframes | None, locked: list[tuple[int, int]]) -> Keyframes:

@@ -172,6 +172,42 @@ class Constraints:
         return self.positions, self.joint_mask
 
 
+def falloff_weights(keyed: torch.Tensor, radius: float) -> torch.Tensor:
+    """(frames, frames) weights W[n, f] of keyframe f at frame n for one pattern of keyed frames
+    (frames,) bool: a raised cosine 0.5 (1 + cos(pi |n - f| / h_f)) inside |n - f| < h_f, 0 outside,
+    h_f = min(radius, distance from f to the nearest other keyed frame). So W[f, f] = 1 and every
+    keyframe's weight is 0 at the other keyframes: a keyed frame keeps exactly its own correction."""
+    frames = keyed.shape[0]
+    index = torch.arange(frames, dtype=torch.float64, device=keyed.device)
+    distance = (index[:, None] - index[None, :]).abs()  # [n, f]
+    others = torch.where(keyed[:, None] & keyed[None, :] & (distance > 0), distance, torch.inf)
+    half_width = torch.clamp(others.min(dim=0).values, max=radius)  # per f
+    ratio = distance / half_width.clamp(min=1e-9)[None, :]
+    weights = torch.where(ratio < 1, 0.5 * (1 + torch.cos(math.pi * ratio.clamp(max=1))), torch.zeros_like(ratio))
+    return weights * keyed[None, :].to(weights.dtype)
+
+
+def spread_corrections(estimate: torch.Tensor, constraints: Constraints, radius: float) -> torch.Tensor:
+    """The estimate (batch, frames, 263) moved towards the keyframes around them as well as at them: each
+    constrained entry's correction (target − estimate at its frame) is added to the same feature at
+    the frames within `radius` frames, with falloff_weights. Imputation afterwards is unchanged
+    (keyed entries already equal their targets); the frames around a moved keyframe follow it
+    smoothly instead of leaving it as a one-frame jump. Used by editing, where sampling otherwise
+    retraces the source everywhere but at the keyframes."""
+    if radius <= 0 or constraints.empty:
+        return estimate
+    mask = constraints.mask(1, estimate.shape[1], torch.float64)[0] > 0  # (frames, 263)
+    delta = (constraints.targets(estimate).double() - estimate.double()) * mask
+    spread = torch.zeros_like(delta)
+    patterns, channel_pattern = torch.unique(mask.T, dim=0, return_inverse=True)
+    for p, keyed in enumerate(patterns):
+        if not keyed.any():
+            continue
+        channels = torch.nonzero(channel_pattern == p).flatten()
+        spread[..., channels] = torch.einsum("nf,bfc->bnc", falloff_weights(keyed, radius), delta[..., channels])
+    return (estimate.double() + spread).to(estimate.dtype)
+
+
 def refine_trajectory(features: torch.Tensor, constraints: Constraints, mode: str = "velocity-ratio",
                       eps: float = 1e-6) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
     """Root path corrected to pass through every root keyframe; returns (features, weights (batch, frames, 3)).

@@ -21,6 +21,12 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--text", help="prompt (default: the motion's own text)")
     parser.add_argument("--steps", type=int, default=50, help="inversion and sampling steps (default 50)")
     parser.add_argument("--fixed-point-iters", type=int, default=3, help="fixed-point iterations per step")
+    parser.add_argument("--falloff", type=float, default=0.5, metavar="SECONDS",
+                        help="how far around each new keyframe the motion bends towards it (default 0.5 s; 0: "
+                        "only the keyframe's frame)")  # fmt: skip
+    parser.add_argument("--no-correction", action="store_true",
+                        help="plain DDIM inversion: no per-step correction, so the model's reconstruction error "
+                        "shows (with the correction an edit without new keyframes gives the source back)")  # fmt: skip
     add_sampling_arguments(parser)
     parser.set_defaults(handler=run)
 
@@ -54,13 +60,15 @@ def run(args: argparse.Namespace) -> int:
     try:
         edited = generator.edit(motion, keyframes, text=args.text, locked=locked, inversion_steps=args.steps,
                                 fixed_point_iters=args.fixed_point_iters, guidance_scale=guidance,
-                                refinement=args.refinement, progress=update)  # fmt: skip
+                                refinement=args.refinement, progress=update, correction=not args.no_correction,
+                                falloff=args.falloff)  # fmt: skip
     finally:
         if bar is not None:
             bar.close()
     source = Keyframes.from_joints(motion.joints, list(range(motion.num_frames)))
     extra = {"command": "edit", "source": str(args.motion), "locked": locked, "steps": args.steps,
              "fixed_point_iters": args.fixed_point_iters, "guidance_scale": guidance, "refinement": args.refinement,
+             "correction": not args.no_correction, "falloff_s": args.falloff,
              "model": str(generator.loaded.path), "seconds_taken": round(generator.info.seconds, 3),
              "mean_joint_change_from_source_cm": 100 * float(keyframe_error(edited.joints, source))}  # fmt: skip
     write_results(folder, [edited], edited.keyframes, extra, None if args.video == "none" else args.video,
