@@ -8,7 +8,8 @@ python tools/model_check.py src/keytween/assets/model [--clips 8] [--seed 0]
 2. Generation: foot-skating ratio, jitter (m/s^3) and the largest bone-length error (cm) of motions
    generated for the example keyframe file and for two captions without keyframes, and the demo's
    maximum keyframe error.
-3. Editing: `Generator.edit` with no new keyframes should give its source back; the mean joint change.
+3. Editing: `Generator.edit` with no new keyframes should give its source back; the mean joint change,
+   with plain DDIM inversion (the model's own reconstruction) and with the default per-step correction.
 """
 
 from __future__ import annotations
@@ -84,9 +85,10 @@ def generation(generator, seed: int) -> None:
 
 def editing(generator, seed: int) -> None:
     source = generator.generate("a person walks forward and turns left", length=120, seed=3 + seed)[0]
-    edited = generator.edit(source)
-    change = 100 * np.linalg.norm(edited.joints - source.joints, axis=-1).mean()
-    print(f"editing with no new keyframes: mean joint change from the source {change:.2f} cm")
+    for correction, label in ((False, "plain DDIM inversion"), (True, "with the per-step correction (default)")):
+        edited = generator.edit(source, correction=correction)
+        change = 100 * np.linalg.norm(edited.joints - source.joints, axis=-1).mean()
+        print(f"editing with no new keyframes, {label}: mean joint change from the source {change:.4f} cm")
 
 
 def main() -> None:
