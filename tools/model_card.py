@@ -52,7 +52,7 @@ def main() -> None:
                   label="validation loss (EMA weights)")  # fmt: skip
     axes.set_yscale("log")
     axes.set_xlabel("optimizer step")
-    axes.set_ylabel("masked x0 MSE (normalized features)")
+    axes.set_ylabel("training loss (TrainConfig: weighted x0 MSE + velocity term)")
     axes.set_title("keytween default model: training on the built-in corpus")
     axes.grid(alpha=0.3)
     axes.legend()
