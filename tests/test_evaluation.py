@@ -242,3 +242,13 @@ def test_cli_bad_input_is_one_line_and_exit_2(tmp_path, capsys, extra, message):
     err = capsys.readouterr().err
     assert code == 2 and message in err and err.count("\n") == 1
     assert not (tmp_path / "out").exists()
+
+
+def test_cli_refuses_an_ablation_row_model_that_is_not_the_ablation(tmp_path, tiny_model, capsys):
+    # The tiny model has both guidance pathways, so it is neither LocG nor GloG.
+    for flag, needed in (("--locg-model", "--no-global-guidance"), ("--glog-model", "--no-local-guidance")):
+        code = main(["eval", "--out", str(tmp_path / "out"), "--samples", "4", "--model", str(tiny_model),
+                     flag, str(tiny_model)])  # fmt: skip
+        err = capsys.readouterr().err
+        assert code == 2 and needed in err and str(tiny_model) in err and err.count("\n") == 1
+        assert not (tmp_path / "out").exists()

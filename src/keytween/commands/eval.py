@@ -57,9 +57,30 @@ def _generators(args: argparse.Namespace, methods: tuple[str, ...]) -> tuple[dic
             if not (default_model_path() / "config.json").is_file():
                 raise InputError("no --model given and no shipped model is installed; pass --model RUN")
         generator = Generator(paths[role], device=args.device)
+        _check_ablation(role, generator)
         generators[role] = generator
         shown[role] = str(generator.loaded.path)
     return generators, shown
+
+
+# The guidance pathways each role's model must have: (local, global).
+ABLATION_SWITCHES = {"locg": (True, False), "glog": (False, True)}
+ABLATION_FLAGS = {"locg": "--no-global-guidance", "glog": "--no-local-guidance"}
+
+
+def _check_ablation(role: str, generator) -> None:
+    """An ablation row's model must be the ablation: LocG without global guidance, GloG without local."""
+    if role not in ABLATION_SWITCHES:
+        return
+    from keytween.errors import InputError
+
+    config = generator.loaded.model_config
+    if (config.local_guidance, config.global_guidance) != ABLATION_SWITCHES[role]:
+        raise InputError(
+            f"{generator.loaded.path}: --{role}-model needs a model trained with {ABLATION_FLAGS[role]}, but this "
+            f"one has local guidance {'on' if config.local_guidance else 'off'} and global guidance "
+            f"{'on' if config.global_guidance else 'off'}"
+        )
 
 
 def command_line(args: argparse.Namespace) -> str:
