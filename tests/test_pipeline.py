@@ -235,6 +235,10 @@ def test_a_moved_keyframe_is_met_and_the_frames_around_it_follow(generator, sour
         assert max_keyframe_error(edited.joints, keys) < 1e-4
         moves[falloff] = np.linalg.norm(edited.joints[:, 21] - source[:, 21], axis=-1)
     assert moves[0.5][[23, 25]].mean() > moves[0.0][[23, 25]].mean()
+    # Modes that do not impute are left without it: with "none" the falloff changes nothing.
+    plain = [generator.edit(motion, keys, inversion_steps=6, fixed_point_iters=2, falloff=f, refinement="none")
+             for f in (0.5, 0.0)]  # fmt: skip
+    assert np.array_equal(plain[0].joints, plain[1].joints)
 
 
 def test_falloff_weights_keep_each_keyframe_its_own_correction():

@@ -208,7 +208,8 @@ class Generator:
         """The denoising loop from `start` (normalized, (batch, frames, 263)); returns unnormalized x0.
         `corrections` (one per step, normalized, from invert()) are added to the network's x̂0 at each step,
         before refinement and imputation. falloff_frames > 0 spreads each keyframe's correction to the frames
-        around it (refinement.spread_corrections) before imputation."""
+        around it (refinement.spread_corrections) before imputation, in the modes that impute (EXACT_MODES):
+        the others ("none", "gradient", trajectory only) show what they do without it."""
         scheduler = self.schedule.sampler(steps, timestep_spacing)
         timesteps = scheduler.timesteps
         sample = start
@@ -232,7 +233,7 @@ class Generator:
             if refinement == "gradient" and not constraints.empty:
                 with torch.inference_mode(False), torch.enable_grad():
                     predicted = gradient_guidance(predicted.clone(), constraints, iterations=10 if late else 3)
-            if falloff_frames > 0 and not constraints.empty:
+            if exact and falloff_frames > 0:  # part of pose refinement: only the modes that impute
                 predicted = spread_corrections(predicted, constraints, falloff_frames)
             if exact:
                 predicted = constraints.impute(predicted)
@@ -339,7 +340,9 @@ class Generator:
 
         falloff (seconds): each new keyframe's change is spread to the frames within this time of it with
         a raised-cosine falloff (never past another keyframe or a locked frame), so that the motion bends
-        towards a moved pose instead of jumping to it for one frame. 0: only the keyframes' own frames."""
+        towards a moved pose instead of jumping to it for one frame. 0: only the keyframes' own frames.
+        Applies with the refinement modes that impute (the default "velocity-ratio", "uniform",
+        "imputation"), as part of pose refinement."""
         check_mode(refinement)
         length = motion.num_frames
         self._check_request(length, 1, inversion_steps, guidance_scale)
