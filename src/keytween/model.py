@@ -331,8 +331,8 @@ class MotionUNet(nn.Module):
                 padding.append(torch.zeros_like(text[1][:, :1]))
         return ConditionEncoding(
             keyframe_embedding if self.config.local_guidance else None,
-            torch.cat(tokens, dim=1) if len(tokens) > 1 else tokens[0],
-            torch.cat(padding, dim=1) if len(padding) > 1 else padding[0],
+            torch.cat(tokens, dim=1),
+            torch.cat(padding, dim=1),
             conditions.frame_mask,
             text,
         )

@@ -368,10 +368,9 @@ class Generator:
         padded = torch.zeros(1, frames, 263, dtype=torch.float32, device=self.device)
         padded[:, :length] = self.normalizer.normalize(source)
         padded[:, length:] = padded[:, length - 1 : length]
-        inverted = self.invert(
+        latent, corrections = self.invert(
             padded, [prompt], source_constraints, length, inversion_steps, fixed_point_iters, guidance_scale, correction
         )
-        latent, corrections = inverted if correction else (inverted, None)
         refine_steps = max(1, math.ceil(refine_fraction * inversion_steps))
         features = self._sample(
             [prompt],
@@ -411,12 +410,13 @@ class Generator:
         fixed_point_iters: int,
         guidance_scale: float,
         corrections: bool = False,
-    ) -> torch.Tensor | tuple[torch.Tensor, list[torch.Tensor]]:
+    ) -> tuple[torch.Tensor, list[torch.Tensor] | None]:
         """DDIM inversion of normalized clean motion (batch, frames, 263) to the start of a `steps` sampling
-        run. Each step solves x_next = sqrt(a_next/a_cur) x_cur + c·ε(x_next) by fixed-point iteration,
-        with ε read from the x0-predicting model at the point being solved for.
+        run, and the corrections (None unless asked for). Each step solves
+        x_next = sqrt(a_next/a_cur) x_cur + c·ε(x_next) by fixed-point iteration, with ε read from the
+        x0-predicting model at the point being solved for.
 
-        corrections=True also returns, in sampling order, what to add to the network's x̂0 (normalized) at
+        corrections=True: the second value lists, in sampling order, what to add to the network's x̂0 (normalized) at
         each sampling step so that the plain DDIM step (no keyframes imputed, no refinement) from one
         inverted latent lands on the next: the step's miss divided by the step's coefficient of x̂0. Added
         to x̂0 rather than to the step's result, it passes through refinement and imputation, which then
@@ -450,7 +450,7 @@ class Generator:
                 residuals.append((x.float() - step) / _x0_coefficient(scheduler, t))
                 estimate = predicted
             x, current_alpha = guess, next_alpha
-        return (x.float(), residuals[::-1]) if corrections else x.float()
+        return x.float(), (residuals[::-1] if corrections else None)
 
 
 def _x0_coefficient(scheduler, t: int) -> float:
