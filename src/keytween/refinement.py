@@ -119,6 +119,7 @@ class Constraints:
         self.facing_mask = torch.as_tensor(facing_mask, device=device)
         self.root_frames = torch.nonzero(self.joint_mask[:, 0]).flatten().tolist()
         self._masks: dict[tuple, torch.Tensor] = {}
+        self._falloffs: dict[tuple, list[tuple[torch.Tensor, torch.Tensor]]] = {}
 
     @property
     def empty(self) -> bool:
@@ -132,6 +133,20 @@ class Constraints:
         if key not in self._masks:
             self._masks[key] = self._build_mask(frames, dtype).expand(batch, frames, 263)
         return self._masks[key]
+
+    def falloff(self, frames: int, radius: float) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """For spread_corrections: (channels, falloff_weights) per pattern of keyed frames shared by some
+        of the 263 channels. Built once per shape and radius: the sampling loop asks at every step."""
+        key = (frames, float(radius))
+        if key not in self._falloffs:
+            mask = self.mask(1, frames, torch.float64)[0] > 0  # (frames, 263)
+            patterns, channel_pattern = torch.unique(mask.T, dim=0, return_inverse=True)
+            self._falloffs[key] = [
+                (torch.nonzero(channel_pattern == p).flatten(), falloff_weights(keyed, radius))
+                for p, keyed in enumerate(patterns)
+                if keyed.any()
+            ]
+        return self._falloffs[key]
 
     def _build_mask(self, frames: int, dtype) -> torch.Tensor:
         m = torch.zeros(frames, 263, dtype=dtype, device=self.positions.device)
@@ -196,15 +211,11 @@ def spread_corrections(estimate: torch.Tensor, constraints: Constraints, radius:
     retraces the source everywhere but at the keyframes."""
     if radius <= 0 or constraints.empty:
         return estimate
-    mask = constraints.mask(1, estimate.shape[1], torch.float64)[0] > 0  # (frames, 263)
+    mask = constraints.mask(1, estimate.shape[1], torch.float64)[0]  # (frames, 263)
     delta = (constraints.targets(estimate).double() - estimate.double()) * mask
     spread = torch.zeros_like(delta)
-    patterns, channel_pattern = torch.unique(mask.T, dim=0, return_inverse=True)
-    for p, keyed in enumerate(patterns):
-        if not keyed.any():
-            continue
-        channels = torch.nonzero(channel_pattern == p).flatten()
-        spread[..., channels] = torch.einsum("nf,bfc->bnc", falloff_weights(keyed, radius), delta[..., channels])
+    for channels, weights in constraints.falloff(estimate.shape[1], radius):
+        spread[..., channels] = torch.einsum("nf,bfc->bnc", weights, delta[..., channels])
     return (estimate.double() + spread).to(estimate.dtype)
 
 
