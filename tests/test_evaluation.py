@@ -22,12 +22,26 @@ CAPTIONS = ("a person walks forward", "someone walks along a curve", "a man turn
 EXACT = {method.key for method in METHODS if method.exact}
 
 
-@pytest.fixture(scope="module")
-def test_items():
-    """Eight short test clips (49 frames: 48 feature rows, over the protocols' 40-frame minimum)."""
+def _test_items():
     clips = [canonicalize(walking_clip(frames=49, seed=100 + i, turn=(i % 5) * 0.6 - 1.2)) for i in range(8)]
     return [MotionItem(f"t{i}", joints_to_features(clip, "absolute"), (Caption(CAPTIONS[i % 4]),), 20.0, split="test")
             for i, clip in enumerate(clips)]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def test_items():
+    """Eight short test clips (49 frames: 48 feature rows, over the protocols' 40-frame minimum)."""
+    return _test_items()
+
+
+def _load_in_worker(model, evaluator_path):
+    """What an eval worker process loads (module level, so that it pickles): the test clips, the tiny model
+    in every role, the tiny evaluator."""
+    from keytween.evaluator import Evaluator
+    from keytween.pipeline import Generator
+
+    generator = Generator(model)
+    return _test_items(), {"main": generator, "locg": generator, "glog": generator}, Evaluator.load(evaluator_path)
 
 
 @pytest.fixture(scope="module")
@@ -152,6 +166,29 @@ def test_rows_without_their_model_are_left_out_and_runs_repeat(test_items, gener
         run_evaluation(EvalConfig(protocols=("edit",), samples=4, methods=("linear",)), test_items, {}, evaluator)
 
 
+def test_worker_processes_give_the_same_tables(results, test_items, generator, evaluator, tiny_model,
+                                                tiny_evaluator):  # fmt: skip
+    import functools
+
+    config = results.config
+    load = functools.partial(_load_in_worker, tiny_model, tiny_evaluator)
+    parallel = run_evaluation(config, test_items, {"main": generator, "locg": generator, "glog": generator},
+                              evaluator, workers=2, load=load)  # fmt: skip
+    assert parallel.clips == results.clips and parallel.notes == results.notes
+    for ours, theirs in zip(parallel.tables, results.tables, strict=True):
+        assert ours.setting == theirs.setting
+        assert [row.method.key for row in ours.rows] == [row.method.key for row in theirs.rows]
+        for row, reference in zip(ours.rows, theirs.rows, strict=True):
+            assert row.values.keys() == reference.values.keys()
+            for key, values in row.values.items():
+                np.testing.assert_allclose(values, reference.values[key], rtol=1e-4, atol=1e-6, err_msg=key)
+    assert parallel.examples.clip_name == results.examples.clip_name
+    assert parallel.examples.setting == results.examples.setting
+    assert parallel.examples.joints.keys() == results.examples.joints.keys()
+    with pytest.raises(InputError, match="--workers"):
+        run_evaluation(config, test_items, {"main": generator}, evaluator, workers=0)
+
+
 def test_config_and_protocol_validation():
     assert parse_protocols("all") == ("inbetween", "partial", "sparsity", "edit")
     assert parse_protocols("edit,inbetween") == ("inbetween", "edit")
@@ -236,6 +273,7 @@ def test_cli_writes_tables_csv_config_and_plots(tmp_path, tiny_model, tiny_evalu
     (("--samples", "40"), "multiple of 32"),
     (("--samples", "1"), "--samples must be"),
     (("--methods", "full,nope"), "unknown method 'nope'"),
+    (("--workers", "0"), "--workers must be at least 1"),
 ])  # fmt: skip
 def test_cli_bad_input_is_one_line_and_exit_2(tmp_path, capsys, extra, message):
     code = main(["eval", "--out", str(tmp_path / "out"), "--samples", "4", *extra])

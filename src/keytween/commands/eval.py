@@ -36,31 +36,43 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--data", default="builtin", help="data source whose test split is used (default builtin)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the clips, keyframes and generation (default 0)")
     parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default cpu)")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="processes that share the work, one setting of one repeat at a time; the torch threads "
+                        "are split between them, and the tables are the same as with 1 (default 1)")  # fmt: skip
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(handler=run)
 
 
-def _generators(args: argparse.Namespace, methods: tuple[str, ...]) -> tuple[dict, dict]:
-    """The Generators the selected rows need, by role, and their paths for the report."""
+def _model_paths(args: argparse.Namespace, methods: tuple[str, ...]) -> dict[str, str | None]:
+    """The models the selected rows need, by role (None: the shipped main model); ablation rows whose
+    model is not given are left out by the runner, with a note."""
     from keytween.evaluation.methods import method
-    from keytween.pipeline import Generator, default_model_path
+    from keytween.pipeline import default_model_path
 
     needed = {method(key).model for key in methods} - {None}
-    paths = {"main": args.model, "locg": args.locg_model, "glog": args.glog_model}
-    generators, shown = {}, {}
-    for role in ("main", "locg", "glog"):
-        if role not in needed or (role != "main" and paths[role] is None):
-            continue
-        if role == "main" and paths[role] is None:
-            from keytween.errors import InputError
+    given = {"main": args.model, "locg": args.locg_model, "glog": args.glog_model}
+    wanted = [role for role in ("main", "locg", "glog") if role in needed and (role == "main" or given[role])]
+    paths = {role: given[role] for role in wanted}
+    if "main" in paths and paths["main"] is None and not (default_model_path() / "config.json").is_file():
+        from keytween.errors import InputError
 
-            if not (default_model_path() / "config.json").is_file():
-                raise InputError("no --model given and no shipped model is installed; pass --model RUN")
-        generator = Generator(paths[role], device=args.device)
-        _check_ablation(role, generator)
-        generators[role] = generator
-        shown[role] = str(generator.loaded.path)
-    return generators, shown
+        raise InputError("no --model given and no shipped model is installed; pass --model RUN")
+    return paths
+
+
+def load_resources(data: str, paths: dict[str, str | None], evaluator: str | None, device: str) -> tuple:
+    """The test split, the Generators by role and the Evaluator: what the run (and each --workers
+    process) works with."""
+    from keytween.data import sources
+    from keytween.evaluator import Evaluator
+    from keytween.pipeline import Generator
+
+    generators = {}
+    for role, path in paths.items():  # first: a wrong ablation model is refused before the data loads
+        generators[role] = Generator(path, device=device)
+        _check_ablation(role, generators[role])
+    loaded_evaluator = Evaluator.load(evaluator, device=device)
+    return sources.load_source(data, "test"), generators, loaded_evaluator
 
 
 # The guidance pathways each role's model must have: (local, global).
@@ -89,7 +101,7 @@ def command_line(args: argparse.Namespace) -> str:
 
     parts = ["keytween", "eval"]
     for option in ("protocol", "samples", "repeats", "steps", "seed", "methods", "data", "model", "locg_model",
-                   "glog_model", "evaluator", "device", "out"):  # fmt: skip
+                   "glog_model", "evaluator", "device", "workers", "out"):  # fmt: skip
         value = getattr(args, option)
         if value is not None:
             parts += [f"--{option.replace('_', '-')}", str(value)]
@@ -98,23 +110,28 @@ def command_line(args: argparse.Namespace) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Evaluate as asked and write the results."""
+    import functools
     import time
 
     from keytween import __version__
-    from keytween.data import sources
     from keytween.evaluation.methods import parse_methods
     from keytween.evaluation.protocols import parse_protocols
     from keytween.evaluation.report import check_output_folder, write_report
     from keytween.evaluation.runner import EvalConfig, run_evaluation
-    from keytween.evaluator import Evaluator, default_evaluator_path
+    from keytween.evaluator import default_evaluator_path
 
     started = time.perf_counter()
+    if args.workers < 1:
+        from keytween.errors import InputError
+
+        raise InputError(f"--workers must be at least 1, got {args.workers}")
     config = EvalConfig(protocols=parse_protocols(args.protocol), samples=args.samples, repeats=args.repeats,
                         seed=args.seed, steps=args.steps, methods=parse_methods(args.methods))  # fmt: skip
     folder = check_output_folder(args.out, args.force)
-    evaluator = Evaluator.load(args.evaluator, device=args.device)
-    items = sources.load_source(args.data, "test")
-    generators, models = _generators(args, config.methods)
+    paths = _model_paths(args, config.methods)
+    load = functools.partial(load_resources, args.data, paths, args.evaluator, args.device)
+    items, generators, evaluator = load()
+    models = {role: str(generator.loaded.path) for role, generator in generators.items()}
     bar = None
     progress = None
     if not args.quiet:
@@ -128,7 +145,7 @@ def run(args: argparse.Namespace) -> int:
             bar.refresh()
 
     try:
-        results = run_evaluation(config, items, generators, evaluator, progress)
+        results = run_evaluation(config, items, generators, evaluator, progress, workers=args.workers, load=load)
     finally:
         if bar is not None:
             bar.close()

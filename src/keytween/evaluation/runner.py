@@ -162,72 +162,200 @@ def _rows(config: EvalConfig, setting: Setting, generators: dict) -> tuple[list[
     return rows, notes
 
 
+Plan = tuple[Setting, list[Method]]
+
+
+def _plans(config: EvalConfig, generators: dict) -> tuple[list[Plan], list[str]]:
+    """The settings that have rows to run, with their rows, and the notes on what was left out."""
+    settings = settings_for(config.protocols, config.sparsity_levels)
+    planned = [(setting, *_rows(config, setting, generators)) for setting in settings]
+    notes = sorted({note for _, _, setting_notes in planned for note in setting_notes})
+    empty = [setting for setting, rows, _ in planned if not rows]
+    notes += [f"{setting.title}: left out, none of the selected rows applies" for setting in empty]
+    return [(setting, rows) for setting, rows, _ in planned if rows], notes
+
+
+@dataclass(frozen=True)
+class _Unit:
+    """One setting in one repeat: the unit of work a process runs (all its rows, so ground-truth segments
+    are embedded once for every row)."""
+
+    repeat: int
+    plan: int  # index into the plans
+    example: bool  # keep its first sample of every row for the figures
+
+
+@dataclass
+class _UnitResult:
+    unit: _Unit
+    values: list[dict[str, float]]  # per row, in the plan's order
+    seconds: list[float]
+    examples: Examples | None
+
+
+class _Work:
+    """What every unit needs, loaded once per process: the clips, the models, the evaluator, the plans."""
+
+    def __init__(self, config: EvalConfig, items: list[MotionItem], generators: dict, evaluator,
+                 real_embeddings: np.ndarray | None = None) -> None:  # fmt: skip
+        self.config, self.items, self.generators, self.evaluator = config, items, generators, evaluator
+        self.clips = eligible_clips(items, config.max_frames)
+        self.fps = self.clips[0].fps if self.clips else 20.0
+        self.plans, self.notes = _plans(config, generators)
+        self.real_embeddings = real_embeddings
+        self._repeats: dict[int, tuple[list[Clip], list[int], Reference]] = {}
+
+    def draw(self, repeat: int) -> tuple[list[Clip], list[int]]:
+        """The repeat's clips and generation seeds."""
+        return draw_clips(self.items, self.clips, self.config.samples, repeat_generator(self.config.seed, repeat))
+
+    def reference(self, repeat: int) -> tuple[list[Clip], list[int], Reference]:
+        """The repeat's clips, seeds and what its rows are scored against (computed once per repeat)."""
+        if repeat not in self._repeats:
+            if self.real_embeddings is None:
+                self.real_embeddings = self.evaluator.encode_motions([clip.joints for clip in self.clips], self.fps)
+            drawn, seeds = self.draw(repeat)
+            text_embeddings = self.evaluator.encode_texts([clip.text for clip in drawn])
+            clip_embeddings = self.evaluator.encode_motions([clip.joints for clip in drawn], self.fps)
+            batching_seed = int(np.random.SeedSequence([self.config.seed, repeat]).generate_state(1)[0])
+            reference = Reference(self.real_embeddings, text_embeddings, clip_embeddings, batching_seed)
+            self._repeats[repeat] = (drawn, seeds, reference)
+        return self._repeats[repeat]
+
+    def run(self, unit: _Unit, tick: Callable[[], None] | None = None) -> _UnitResult:
+        """Make every row's motions for the unit's samples and score them."""
+        config = self.config
+        drawn, seeds, reference = self.reference(unit.repeat)
+        setting, rows = self.plans[unit.plan]
+        keyframe_rng = setting_generator(config.seed, unit.repeat, setting)
+        tasks = [Task(clip, draw_keyframes(setting, clip.joints, keyframe_rng), seed)
+                 for clip, seed in zip(drawn, seeds, strict=True)]  # fmt: skip
+        cache = EmbeddingCache(self.evaluator)
+        examples = Examples(setting=setting, fps=self.fps) if unit.example else None
+        values, seconds = [], []
+        for row in rows:
+            started = time.perf_counter()
+            motions = []
+            for index, task in enumerate(tasks):
+                motions.append(_make(row, task, setting, self.generators, config))
+                if examples is not None and index == 0:
+                    _keep_example(examples, row, task, motions[0], self.generators)
+                if tick is not None:
+                    tick()
+            seconds.append(time.perf_counter() - started)
+            values.append(score(cache, motions, tasks, reference, setting.is_edit))
+        return _UnitResult(unit, values, seconds, examples)
+
+
 def run_evaluation(
     config: EvalConfig,
     items: list[MotionItem],
     generators: dict,
     evaluator,
     progress: Progress | None = None,
+    workers: int = 1,
+    load: Callable[[], tuple[list[MotionItem], dict, object]] | None = None,
 ) -> EvalResults:
     """Run config's protocols on test items with generators ({'main'|'locg'|'glog': Generator}) and score
-    each row with the evaluator; rows whose model is missing are left out with a note."""
+    each row with the evaluator; rows whose model is missing are left out with a note.
+
+    With workers > 1 the units (one setting in one repeat) run in that many processes, each of which
+    calls `load` (picklable, no arguments) once for its own (items, generators, evaluator). Every unit
+    draws its clips, keyframes and seeds from (seed, repeat, setting), so the tables are the same as
+    from one process."""
     started = time.perf_counter()
-    clips = eligible_clips(items, config.max_frames)
-    if not clips:
+    if not isinstance(workers, int) or workers < 1:
+        raise InputError(f"--workers must be a whole number >= 1, got {workers}")
+    if workers > 1 and load is None:
+        raise ValueError("workers > 1 needs `load`, which each worker process calls for its models and data")
+    work = _Work(config, items, generators, evaluator)
+    if not work.clips:
         raise InputError("the test split has no clip long enough to evaluate")
-    fps = clips[0].fps
     for role, generator in generators.items():
-        if abs(generator.fps - fps) > 1e-6:
-            raise InputError(f"the {role} model works at {generator.fps:g} fps and the test data is at {fps:g} fps")
+        if abs(generator.fps - work.fps) > 1e-6:
+            raise InputError(f"the {role} model works at {generator.fps:g} fps and the test data is at "
+                             f"{work.fps:g} fps")  # fmt: skip
         if generator.max_frames < config.max_frames:
             raise InputError(f"the {role} model makes at most {generator.max_frames} frames; evaluate with "
                              f"max_frames <= {generator.max_frames}")  # fmt: skip
-    settings = settings_for(config.protocols, config.sparsity_levels)
-    plans = [(setting, *_rows(config, setting, generators)) for setting in settings]
-    notes = sorted({note for _, _, setting_notes in plans for note in setting_notes})
-    notes += [f"{setting.title}: left out, none of the selected rows applies" for setting, rows, _ in plans if not rows]
-    plans = [plan for plan in plans if plan[1]]
-    if not plans:
+    if not work.plans:
         raise InputError("no method row can run: give the models the selected rows need")
-    real_embeddings = evaluator.encode_motions([clip.joints for clip in clips], fps)
-    notes += _method_notes(config, len(clips))
-    tables = {setting: TableResult(setting, EDIT_METRICS if setting.is_edit else GENERATION_METRICS,
-                                   [RowResult(row, SOURCE_LABEL if setting.is_edit and row.key == "real" else row.label)
-                                    for row in rows]) for setting, rows, _ in plans}  # fmt: skip
-    total = config.repeats * config.samples * sum(len(rows) for _, rows, _ in plans)
-    done = 0
-    examples = Examples(fps=fps)
-    used: list[list[str]] = []
-    for repeat in range(config.repeats):
-        drawn, seeds = draw_clips(items, clips, config.samples, repeat_generator(config.seed, repeat))
-        used.append([clip.name for clip in drawn])
-        text_embeddings = evaluator.encode_texts([clip.text for clip in drawn])
-        clip_embeddings = evaluator.encode_motions([clip.joints for clip in drawn], fps)
-        batching_seed = int(np.random.SeedSequence([config.seed, repeat]).generate_state(1)[0])
-        reference = Reference(real_embeddings, text_embeddings, clip_embeddings, batching_seed)
-        for setting, _, _ in plans:
-            keyframe_rng = setting_generator(config.seed, repeat, setting)
-            tasks = [Task(clip, draw_keyframes(setting, clip.joints, keyframe_rng), seed)
-                     for clip, seed in zip(drawn, seeds, strict=True)]  # fmt: skip
-            cache = EmbeddingCache(evaluator)
-            watch = repeat == 0 and not setting.is_edit and examples.setting is None
-            for row in tables[setting].rows:
-                tick = time.perf_counter()
-                motions = []
-                for index, task in enumerate(tasks):
-                    motions.append(_make(row.method, task, setting, generators, config))
-                    if watch and index == 0:
-                        _keep_example(examples, row.method, task, motions[0], generators)
-                    done += 1
-                    if progress is not None:
-                        progress(done, total)
-                row.seconds += time.perf_counter() - tick
-                for key, value in score(cache, motions, tasks, reference, setting.is_edit).items():
-                    row.values.setdefault(key, []).append(value)
-            if watch:
-                examples.setting = setting
-    return EvalResults(config, list(tables.values()), notes, used, len(clips), examples,
-                       time.perf_counter() - started)  # fmt: skip
+    notes = work.notes + _method_notes(config, len(work.clips))
+    tables = [TableResult(setting, EDIT_METRICS if setting.is_edit else GENERATION_METRICS,
+                          [RowResult(row, SOURCE_LABEL if setting.is_edit and row.key == "real" else row.label)
+                           for row in rows]) for setting, rows in work.plans]  # fmt: skip
+    example_plan = next((i for i, (setting, _) in enumerate(work.plans) if not setting.is_edit), None)
+    units = [_Unit(repeat, plan, repeat == 0 and plan == example_plan)
+             for repeat in range(config.repeats) for plan in range(len(work.plans))]  # fmt: skip
+    counts = {plan: config.samples * len(rows) for plan, (_, rows) in enumerate(work.plans)}
+    total, done = sum(counts[unit.plan] for unit in units), 0
+
+    def tick(count: int = 1) -> None:
+        nonlocal done
+        done += count
+        if progress is not None:
+            progress(done, total)
+
+    if workers == 1:
+        finished = [work.run(unit, tick) for unit in units]
+    else:
+        work.reference(0)  # the FID reference, embedded here once instead of in every worker
+        finished = _run_in_processes(units, counts, work, workers, load, tick)
+    examples = Examples(fps=work.fps)
+    for result in sorted(finished, key=lambda result: (result.unit.repeat, result.unit.plan)):
+        for row, values, seconds in zip(tables[result.unit.plan].rows, result.values, result.seconds, strict=True):
+            for key, value in values.items():
+                row.values.setdefault(key, []).append(value)
+            row.seconds += seconds
+        if result.examples is not None:
+            examples = result.examples
+    used = [[clip.name for clip in work.draw(repeat)[0]] for repeat in range(config.repeats)]
+    return EvalResults(config, tables, notes, used, len(work.clips), examples, time.perf_counter() - started)
+
+
+# ------------------------------------------------------------------------------------ worker processes
+_worker: _Work | None = None
+
+
+def _start_worker(load: Callable, config: EvalConfig, real_embeddings: np.ndarray, threads: int) -> None:
+    import torch
+
+    global _worker
+    torch.set_num_threads(threads)
+    items, generators, evaluator = load()
+    _worker = _Work(config, items, generators, evaluator, real_embeddings)
+
+
+def _run_unit(unit: _Unit) -> _UnitResult:
+    assert _worker is not None, "worker not started"
+    return _worker.run(unit)
+
+
+def _run_in_processes(units: list[_Unit], counts: dict[int, int], work: _Work, workers: int, load: Callable,
+                      tick: Callable[[int], None]) -> list[_UnitResult]:  # fmt: skip
+    """Run the units in `workers` spawned processes, the costliest first (edits cost about five
+    generations), splitting this process's torch threads between them."""
+    import multiprocessing
+    from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
+
+    import torch
+
+    cost = lambda unit: counts[unit.plan] * (5 if work.plans[unit.plan][0].is_edit else 1)  # noqa: E731
+    threads = max(1, torch.get_num_threads() // workers)
+    context = multiprocessing.get_context("spawn")
+    arguments = (load, work.config, work.real_embeddings, threads)
+    pool = ProcessPoolExecutor(workers, mp_context=context, initializer=_start_worker, initargs=arguments)
+    try:
+        pending = {pool.submit(_run_unit, unit): unit for unit in sorted(units, key=cost, reverse=True)}
+        finished: list[_UnitResult] = []
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_EXCEPTION)
+            for future in done:
+                finished.append(future.result())  # a worker's error is raised here, as it was raised there
+                tick(counts[pending.pop(future).plan])
+        return finished
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _method_notes(config: EvalConfig, reference_clips: int) -> list[str]:
