@@ -290,3 +290,15 @@ def test_cli_refuses_an_ablation_row_model_that_is_not_the_ablation(tmp_path, ti
         err = capsys.readouterr().err
         assert code == 2 and needed in err and str(tiny_model) in err and err.count("\n") == 1
         assert not (tmp_path / "out").exists()
+
+
+def _die_in_worker():
+    import os
+
+    os._exit(3)
+
+
+def test_a_worker_that_dies_is_a_clear_error(test_items, generator, evaluator):
+    config = EvalConfig(protocols=("partial",), samples=4, repeats=1, steps=2, methods=("real", "full"))
+    with pytest.raises(InputError, match="eval worker process died.*fewer --workers"):
+        run_evaluation(config, test_items, {"main": generator}, evaluator, workers=2, load=_die_in_worker)

@@ -337,6 +337,7 @@ def _run_in_processes(units: list[_Unit], counts: dict[int, int], work: _Work, w
     generations), splitting this process's torch threads between them."""
     import multiprocessing
     from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
 
     import torch
 
@@ -354,6 +355,9 @@ def _run_in_processes(units: list[_Unit], counts: dict[int, int], work: _Work, w
                 finished.append(future.result())  # a worker's error is raised here, as it was raised there
                 tick(counts[pending.pop(future).plan])
         return finished
+    except BrokenProcessPool as error:
+        raise InputError(f"an eval worker process died ({error}); it may have run out of memory: rerun with fewer "
+                         "--workers") from error  # fmt: skip
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
 
