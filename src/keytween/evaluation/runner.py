@@ -296,6 +296,7 @@ def run_evaluation(
         if progress is not None:
             progress(done, total)
 
+    tick(0)  # the total, before the first unit ends
     if workers == 1:
         finished = [work.run(unit, tick) for unit in units]
     else:
