@@ -172,8 +172,13 @@ def test_worker_processes_give_the_same_tables(results, test_items, generator, e
 
     config = results.config
     load = functools.partial(_load_in_worker, tiny_model, tiny_evaluator)
-    parallel = run_evaluation(config, test_items, {"main": generator, "locg": generator, "glog": generator},
-                              evaluator, workers=2, load=load)  # fmt: skip
+    calls = []
+    generators = {"main": generator, "locg": generator, "glog": generator}
+    parallel = run_evaluation(config, test_items, generators, evaluator,
+                              lambda done, total: calls.append((done, total)), workers=2, load=load)  # fmt: skip
+    total = config.repeats * config.samples * sum(len(table.rows) for table in results.tables)
+    assert calls[0] == (0, total) and calls[-1] == (total, total)  # the total at once, then one call per unit
+    assert len(calls) == 1 + config.repeats * len(results.tables) and calls == sorted(calls)
     assert parallel.clips == results.clips and parallel.notes == results.notes
     for ours, theirs in zip(parallel.tables, results.tables, strict=True):
         assert ours.setting == theirs.setting

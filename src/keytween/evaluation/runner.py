@@ -337,7 +337,7 @@ def _run_in_processes(units: list[_Unit], counts: dict[int, int], work: _Work, w
     """Run the units in `workers` spawned processes, the costliest first (edits cost about five
     generations), splitting this process's torch threads between them."""
     import multiprocessing
-    from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
 
     import torch
@@ -351,7 +351,7 @@ def _run_in_processes(units: list[_Unit], counts: dict[int, int], work: _Work, w
         pending = {pool.submit(_run_unit, unit): unit for unit in sorted(units, key=cost, reverse=True)}
         finished: list[_UnitResult] = []
         while pending:
-            done, _ = wait(pending, return_when=FIRST_EXCEPTION)
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for future in done:
                 finished.append(future.result())  # a worker's error is raised here, as it was raised there
                 tick(counts[pending.pop(future).plan])
