@@ -94,6 +94,23 @@ def test_run_folder_rules(tmp_path):
     assert longer.config.steps == 4 and longer.step == 2
 
 
+def test_checkpoints_and_exported_models_are_readable_by_others(tmp_path):
+    # safetensors writes 0600 files by itself; a model folder shared or packaged must load for anyone.
+    import os
+
+    from keytween.checkpoint import export_model
+
+    previous = os.umask(0o022)
+    try:
+        trainer(tmp_path / "run", small_config(steps=2)).run()
+        exported = export_model(tmp_path / "run", tmp_path / "model")
+    finally:
+        os.umask(previous)
+    for folder in (resolve(tmp_path / "run"), exported):
+        for file in folder.glob("*.safetensors"):
+            assert file.stat().st_mode & 0o777 == 0o644, file
+
+
 def test_checkpoint_errors_name_the_file(tmp_path):
     trainer(tmp_path / "run", small_config(steps=2)).run()
     folder = resolve(tmp_path / "run")

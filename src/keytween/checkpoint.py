@@ -22,6 +22,7 @@ import torch
 from keytween.diffusion import DiffusionConfig
 from keytween.errors import CheckpointError, InputError
 from keytween.features import Normalizer
+from keytween.files import save_tensors
 from keytween.model import ModelConfig, MotionUNet
 
 FORMAT_VERSION = 1
@@ -105,7 +106,6 @@ def save_checkpoint(
     keep: int = 2,
 ) -> Path:
     """Write ckpt-<step>/ atomically, point `latest` at it, keep the newest `keep` checkpoints."""
-    from safetensors.torch import save_file
 
     run_dir.mkdir(parents=True, exist_ok=True)
     final = run_dir / f"ckpt-{step:07d}"
@@ -114,8 +114,8 @@ def save_checkpoint(
     staging.mkdir()
     weights = {f"model.{k}": v.detach().cpu().contiguous() for k, v in ema_state.items()}
     weights |= normalizer.state_dict()
-    save_file(weights, str(staging / WEIGHTS_FILE), metadata={"format": str(FORMAT_VERSION)})
-    save_file(train_state, str(staging / STATE_FILE))
+    save_tensors(weights, staging / WEIGHTS_FILE, {"format": str(FORMAT_VERSION)})
+    save_tensors(train_state, staging / STATE_FILE)
     _write_json(staging / STATE_JSON, optimizer_structure)
     _write_json(staging / CONFIG_FILE, {**config, "format": FORMAT_VERSION, "step": step})
     _fsync_folder(staging)

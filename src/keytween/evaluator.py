@@ -70,6 +70,7 @@ from keytween.features import (
     features_to_joints,
     joints_to_features,
 )
+from keytween.files import save_tensors
 from keytween.text import TextEmbedding
 
 logger = logging.getLogger(__name__)
@@ -342,14 +343,13 @@ class Evaluator:
     # ------------------------------------------------------------------------------------ files
     def save(self, folder: str | Path) -> Path:
         """Write config.json, evaluator.safetensors and normalizer.safetensors into folder (config last)."""
-        from safetensors.torch import save_file
 
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
         weights = {k: v.detach().cpu().contiguous() for k, v in self.state_dict().items()}
         metadata = {"format": str(FORMAT_VERSION)}
-        _atomic_write(folder / WEIGHTS_FILE, lambda tmp: save_file(weights, str(tmp), metadata=metadata))
-        _atomic_write(folder / NORMALIZER_FILE, lambda tmp: save_file(self.normalizer.state_dict(), str(tmp)))
+        _atomic_write(folder / WEIGHTS_FILE, lambda tmp: save_tensors(weights, tmp, metadata))
+        _atomic_write(folder / NORMALIZER_FILE, lambda tmp: save_tensors(self.normalizer.state_dict(), tmp))
         # The checksums tie the three files together: a folder mixing two evaluators' files is refused.
         files = {name: _sha256(folder / name) for name in (WEIGHTS_FILE, NORMALIZER_FILE)}
         record = {"format": FORMAT_VERSION, "files": files, **self.config.to_dict()}

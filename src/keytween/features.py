@@ -26,6 +26,7 @@ import torch
 from scipy.ndimage import gaussian_filter1d
 
 from keytween.errors import InputError
+from keytween.files import save_tensors
 from keytween.skeleton import (
     FACE_JOINTS,
     KINEMATIC_CHAINS,
@@ -432,9 +433,8 @@ class Normalizer:
 
     def save(self, path: str | Path) -> None:
         """Write mean and std to a safetensors file."""
-        from safetensors.torch import save_file
 
-        save_file(self.state_dict(), str(path))
+        save_tensors(self.state_dict(), path)
 
     @classmethod
     def load(cls, path: str | Path) -> Normalizer:

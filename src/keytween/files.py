@@ -27,3 +27,17 @@ def read_json(path: str | Path) -> object:
         return json.loads(read_text(path))
     except json.JSONDecodeError as error:
         raise InputError(f"{path}: line {error.lineno}: not valid JSON ({error.msg}, column {error.colno})") from None
+
+
+def save_tensors(tensors: dict, path: str | Path, metadata: dict[str, str] | None = None) -> None:
+    """safetensors' save_file, with the file mode a plain open() gives (0666 less the umask): save_file
+    alone makes files only their owner can read (0600), so a model folder shared with others or copied
+    into a package would not load for anyone else."""
+    import os
+
+    from safetensors.torch import save_file
+
+    save_file(tensors, str(path), metadata=metadata)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(path, 0o666 & ~umask)

@@ -17,6 +17,7 @@ from pathlib import Path
 import torch
 
 from keytween.errors import InputError
+from keytween.files import save_tensors
 
 # The encoders never go online: every model is read from local files.
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -202,7 +203,6 @@ class CachedTextEncoder(TextEncoder):
         """Write the cache to its safetensors file (atomically)."""
         if self.cache_file is None:
             return
-        from safetensors.torch import save_file
 
         tensors = {}
         for key, item in self._cache.items():
@@ -213,7 +213,7 @@ class CachedTextEncoder(TextEncoder):
         # and with a shared temp name one's rename took the file from under the other's.
         tmp = self.cache_file.with_name(f"{self.cache_file.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
         try:
-            save_file(tensors, str(tmp), metadata={"encoder": self.name, "dim": str(self.dim)})
+            save_tensors(tensors, tmp, {"encoder": self.name, "dim": str(self.dim)})
             tmp.replace(self.cache_file)
         finally:
             tmp.unlink(missing_ok=True)
