@@ -180,6 +180,7 @@ def test_worker_processes_give_the_same_tables(results, test_items, generator, e
     assert calls[0] == (0, total) and calls[-1] == (total, total)  # the total at once, then one call per unit
     assert len(calls) == 1 + config.repeats * len(results.tables) and calls == sorted(calls)
     assert parallel.clips == results.clips and parallel.notes == results.notes
+    assert (parallel.workers, results.workers) == (2, 1)
     for ours, theirs in zip(parallel.tables, results.tables, strict=True):
         assert ours.setting == theirs.setting
         assert [row.method.key for row in ours.rows] == [row.method.key for row in theirs.rows]
@@ -218,8 +219,9 @@ def cli_data(monkeypatch, test_items):
 
 
 def _eval(out, tiny_model, tiny_evaluator, *extra):
+    # One process: cli_data's stand-in for the test split lives in this process only.
     return main(["eval", "--samples", "4", "--steps", "2", "--model", str(tiny_model), "--evaluator",
-                 str(tiny_evaluator), "--out", str(out), *extra])  # fmt: skip
+                 str(tiny_evaluator), "--workers", "1", "--out", str(out), *extra])  # fmt: skip
 
 
 def _csv(path):
@@ -279,6 +281,7 @@ def test_cli_writes_tables_csv_config_and_plots(tmp_path, tiny_model, tiny_evalu
     (("--samples", "1"), "--samples must be"),
     (("--methods", "full,nope"), "unknown method 'nope'"),
     (("--workers", "0"), "--workers must be at least 1"),
+    (("--workers", "many"), "--workers must be a whole number or auto"),
 ])  # fmt: skip
 def test_cli_bad_input_is_one_line_and_exit_2(tmp_path, capsys, extra, message):
     code = main(["eval", "--out", str(tmp_path / "out"), "--samples", "4", *extra])
@@ -297,6 +300,21 @@ def test_cli_refuses_an_ablation_row_model_that_is_not_the_ablation(tmp_path, ti
         assert not (tmp_path / "out").exists()
 
 
+def test_workers_auto_is_one_per_thread_within_memory(monkeypatch):
+    import torch
+
+    from keytween.commands import eval as eval_command
+
+    assert eval_command.choose_workers("3", "cpu") == 3 and eval_command.choose_workers("auto", "cuda") == 1
+    monkeypatch.setattr(torch, "get_num_threads", lambda: 8)
+    monkeypatch.setattr(eval_command, "_available_memory", lambda: 64 * 2**30)
+    assert eval_command.choose_workers("auto", "cpu") == 8
+    monkeypatch.setattr(eval_command, "_available_memory", lambda: 6 * 2**30)  # room for two
+    assert eval_command.choose_workers("auto", "cpu") == 2
+    monkeypatch.setattr(eval_command, "_available_memory", lambda: 2**30)
+    assert eval_command.choose_workers("auto", "cpu") == 1
+
+
 def _die_in_worker():
     import os
 
@@ -304,6 +322,6 @@ def _die_in_worker():
 
 
 def test_a_worker_that_dies_is_a_clear_error(test_items, generator, evaluator):
-    config = EvalConfig(protocols=("partial",), samples=4, repeats=1, steps=2, methods=("real", "full"))
+    config = EvalConfig(protocols=("partial",), samples=4, repeats=2, steps=2, methods=("real", "full"))
     with pytest.raises(InputError, match="eval worker process died.*fewer --workers"):
         run_evaluation(config, test_items, {"main": generator}, evaluator, workers=2, load=_die_in_worker)

@@ -36,9 +36,13 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--data", default="builtin", help="data source whose test split is used (default builtin)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the clips, keyframes and generation (default 0)")
     parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default cpu)")
-    parser.add_argument("--workers", type=int, default=1,
-                        help="processes that share the work, one setting of one repeat at a time; the torch threads "
-                        "are split between them, and the tables are the same as with 1 (default 1)")  # fmt: skip
+    parser.add_argument(
+        "--workers",
+        default="auto",
+        help="processes that share the work, one setting of one repeat at a time, the torch threads split between "
+        "them; the tables are the same whatever the number (default auto: on a CPU one per thread keytween would "
+        "use, as far as memory allows at 2.5 GiB each; on a GPU 1)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(handler=run)
 
@@ -95,6 +99,45 @@ def _check_ablation(role: str, generator) -> None:
         )
 
 
+# What one eval worker process holds (models, evaluator, test split): 2.1 GB resident measured with the
+# shipped model, the two ablation models and the built-in test split.
+WORKER_MEMORY = int(2.5 * 2**30)
+
+
+def choose_workers(value: str, device: str) -> int:
+    """--workers: a whole number >= 1, or auto (on a CPU one per torch thread, as far as the available
+    memory allows; on a GPU 1, since the processes would share the one device)."""
+    from keytween.errors import InputError
+
+    if value != "auto":
+        try:
+            workers = int(value)
+        except ValueError:
+            raise InputError(f"--workers must be a whole number or auto, got '{value}'") from None
+        if workers < 1:
+            raise InputError(f"--workers must be at least 1, got {workers}")
+        return workers
+    if device != "cpu":
+        return 1
+    import torch
+
+    available = _available_memory()
+    by_memory = torch.get_num_threads() if available is None else available // WORKER_MEMORY
+    return max(1, min(torch.get_num_threads(), by_memory))
+
+
+def _available_memory() -> int | None:
+    """MemAvailable of /proc/meminfo in bytes (None where there is none)."""
+    try:
+        with open("/proc/meminfo") as handle:
+            for line in handle:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        return None
+    return None
+
+
 def command_line(args: argparse.Namespace) -> str:
     """The keytween eval command that reruns this evaluation, every option spelled out."""
     import shlex
@@ -121,10 +164,7 @@ def run(args: argparse.Namespace) -> int:
     from keytween.evaluator import default_evaluator_path
 
     started = time.perf_counter()
-    if args.workers < 1:
-        from keytween.errors import InputError
-
-        raise InputError(f"--workers must be at least 1, got {args.workers}")
+    workers = choose_workers(args.workers, args.device)
     config = EvalConfig(protocols=parse_protocols(args.protocol), samples=args.samples, repeats=args.repeats,
                         seed=args.seed, steps=args.steps, methods=parse_methods(args.methods))  # fmt: skip
     folder = check_output_folder(args.out, args.force)
@@ -145,7 +185,7 @@ def run(args: argparse.Namespace) -> int:
             bar.refresh()
 
     try:
-        results = run_evaluation(config, items, generators, evaluator, progress, workers=args.workers, load=load)
+        results = run_evaluation(config, items, generators, evaluator, progress, workers=workers, load=load)
     finally:
         if bar is not None:
             bar.close()
@@ -158,6 +198,7 @@ def run(args: argparse.Namespace) -> int:
         "device": args.device,
         "keytween_version": __version__,
         "total_seconds": round(time.perf_counter() - started, 2),
+        "workers": results.workers,
     }
     files = write_report(results, folder, run_info)
     for table in results.tables:

@@ -143,6 +143,7 @@ class EvalResults:
     reference_clips: int
     examples: Examples
     seconds: float
+    workers: int = 1  # processes that ran the units
 
     def config_dict(self) -> dict:
         """The config as plain JSON values."""
@@ -297,6 +298,7 @@ def run_evaluation(
             progress(done, total)
 
     tick(0)  # the total, before the first unit ends
+    workers = min(workers, len(units))  # more processes than units would only load the models
     if workers == 1:
         finished = [work.run(unit, tick) for unit in units]
     else:
@@ -311,7 +313,8 @@ def run_evaluation(
         if result.examples is not None:
             examples = result.examples
     used = [[clip.name for clip in work.draw(repeat)[0]] for repeat in range(config.repeats)]
-    return EvalResults(config, tables, notes, used, len(work.clips), examples, time.perf_counter() - started)
+    return EvalResults(config, tables, notes, used, len(work.clips), examples, time.perf_counter() - started,
+                       workers)  # fmt: skip
 
 
 # ------------------------------------------------------------------------------------ worker processes
