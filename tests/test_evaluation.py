@@ -256,6 +256,10 @@ def test_cli_writes_tables_csv_config_and_plots(tmp_path, tiny_model, tiny_evalu
     assert set(config["files"]) == {"results.md", "results.csv", "results.json", "config.json",
                                     *(f"plots/{name}" for name in plots)}  # fmt: skip
     results = json.loads((out / "results.json").read_text())
+    sanity = results["evaluator_sanity"]  # the real clips against own and shuffled captions, every run
+    assert sanity["clips"] == 8 and len(sanity["own_captions"]) == len(sanity["shuffled_captions"]) == 3
+    assert sanity["chance"] == pytest.approx([1 / 8, 2 / 8, 3 / 8])
+    assert "Evaluator sanity:" in markdown and "shuffled captions" in capsys.readouterr().out
     assert results["tables"][0]["rows"][0]["values"]["ss_similarity"]["per_repeat"] == [pytest.approx(1.0)]
 
     # A non-empty folder is refused without --force, and nothing in it changes.

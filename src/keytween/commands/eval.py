@@ -205,5 +205,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"{table.setting.title}: {len(table.rows)} rows")
     for note in results.notes:
         print(f"note: {note}")
+    if results.retrieval is not None:
+        from keytween.evaluation.report import retrieval_line
+
+        print(f"evaluator sanity: {retrieval_line(results.retrieval)}")
     print(f"wrote {len(files)} files to {folder} in {run_info['total_seconds']:.1f} s")
     return 0

@@ -100,6 +100,8 @@ def _markdown(results: EvalResults, run: dict, plots: list[Path], plot_notes: li
     notes = results.notes + plot_notes
     if notes:
         lines += ["", "Notes:", "", *(f"- {note}" for note in notes)]
+    if results.retrieval is not None:
+        lines += ["", "Evaluator sanity:", "", f"- {retrieval_line(results.retrieval)}"]
     protocol = None
     for table in results.tables:
         setting = table.setting
@@ -148,7 +150,23 @@ def _json(results: EvalResults) -> dict:
                          "values": values})  # fmt: skip
         tables.append({"protocol": table.setting.protocol, "setting": table.setting.name,
                        "title": table.setting.title, "metrics": list(table.metrics), "rows": rows})  # fmt: skip
-    return {"tables": tables, "notes": results.notes}
+    record = {"tables": tables, "notes": results.notes}
+    if results.retrieval is not None:
+        check = results.retrieval
+        record["evaluator_sanity"] = {"clips": check.clips, "own_captions": check.own.tolist(),
+                                      "shuffled_captions": check.shuffled.tolist(),
+                                      "chance": check.chance.tolist()}  # fmt: skip
+    return record
+
+
+def retrieval_line(check) -> str:
+    """The evaluator's R-precision on the real test clips, own against shuffled captions, in words."""
+    figures = lambda values: " / ".join(f"{value:.3f}" for value in values)  # noqa: E731
+    batch = min(R_PRECISION_BATCH, check.clips)
+    return (
+        f"R-precision top-1/2/3 of the {check.clips} real test clips in batches of {batch}: own captions "
+        f"{figures(check.own)}, shuffled captions {figures(check.shuffled)}, chance {figures(check.chance)}"
+    )
 
 
 def write_report(results: EvalResults, folder: str | Path, run: dict) -> list[Path]:

@@ -44,6 +44,7 @@ from keytween.evaluation.scoring import (
     score,
     summarize,
 )
+from keytween.evaluator import RetrievalCheck, retrieval_check
 from keytween.metrics import R_PRECISION_BATCH, R_PRECISION_TOP_K
 from keytween.motion import Motion
 
@@ -144,6 +145,9 @@ class EvalResults:
     examples: Examples
     seconds: float
     workers: int = 1  # processes that ran the units
+    # The evaluator's sanity on the whole eligible test split: R-precision top-1..3 of the real clips
+    # against their own captions and against shuffled ones, and chance (evaluator.retrieval_check).
+    retrieval: RetrievalCheck | None = None
 
     def config_dict(self) -> dict:
         """The config as plain JSON values."""
@@ -313,8 +317,10 @@ def run_evaluation(
         if result.examples is not None:
             examples = result.examples
     used = [[clip.name for clip in work.draw(repeat)[0]] for repeat in range(config.repeats)]
+    eligible = {clip.name for clip in work.clips}
+    retrieval = retrieval_check(evaluator, [item for item in items if item.name in eligible], rng=config.seed)
     return EvalResults(config, tables, notes, used, len(work.clips), examples, time.perf_counter() - started,
-                       workers)  # fmt: skip
+                       workers, retrieval)  # fmt: skip
 
 
 # ------------------------------------------------------------------------------------ worker processes
