@@ -106,7 +106,6 @@ def save_checkpoint(
     keep: int = 2,
 ) -> Path:
     """Write ckpt-<step>/ atomically, point `latest` at it, keep the newest `keep` checkpoints."""
-
     run_dir.mkdir(parents=True, exist_ok=True)
     final = run_dir / f"ckpt-{step:07d}"
     staging = run_dir / f".ckpt-{step:07d}.tmp"

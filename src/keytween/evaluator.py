@@ -343,7 +343,6 @@ class Evaluator:
     # ------------------------------------------------------------------------------------ files
     def save(self, folder: str | Path) -> Path:
         """Write config.json, evaluator.safetensors and normalizer.safetensors into folder (config last)."""
-
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
         weights = {k: v.detach().cpu().contiguous() for k, v in self.state_dict().items()}
@@ -729,6 +728,16 @@ class RetrievalCheck:
     own: np.ndarray
     shuffled: np.ndarray
     chance: np.ndarray
+
+    def describe(self, split: str = "test") -> str:
+        """The figures in one sentence, for a command's output."""
+        from keytween.metrics import R_PRECISION_BATCH
+
+        figures = lambda values: " / ".join(f"{value:.3f}" for value in values)  # noqa: E731
+        batch = min(R_PRECISION_BATCH, self.clips)
+        return (f"R-precision top-1/2/3 of {self.clips} {split} clips (batches of {batch}): own captions "
+                f"{figures(self.own)}, shuffled captions {figures(self.shuffled)}, "
+                f"chance {figures(self.chance)}")  # fmt: skip
 
 
 def retrieval_check(evaluator: Evaluator, items: Sequence[MotionItem], rng: int = 0) -> RetrievalCheck:

@@ -433,7 +433,6 @@ class Normalizer:
 
     def save(self, path: str | Path) -> None:
         """Write mean and std to a safetensors file."""
-
         save_tensors(self.state_dict(), path)
 
     @classmethod

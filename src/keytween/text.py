@@ -203,7 +203,6 @@ class CachedTextEncoder(TextEncoder):
         """Write the cache to its safetensors file (atomically)."""
         if self.cache_file is None:
             return
-
         tensors = {}
         for key, item in self._cache.items():
             tensors[f"{key}.tokens"] = item.tokens[0].contiguous()

@@ -206,8 +206,6 @@ def run(args: argparse.Namespace) -> int:
     for note in results.notes:
         print(f"note: {note}")
     if results.retrieval is not None:
-        from keytween.evaluation.report import retrieval_line
-
-        print(f"evaluator sanity: {retrieval_line(results.retrieval)}")
+        print(f"evaluator sanity: {results.retrieval.describe('real test')}")
     print(f"wrote {len(files)} files to {folder} in {run_info['total_seconds']:.1f} s")
     return 0

@@ -28,10 +28,6 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=run)
 
 
-def _figures(values) -> str:
-    return "/".join(f"{value:.3f}" for value in values)
-
-
 def run(args: argparse.Namespace) -> int:
     """Train, save, and print the retrieval sanity figures."""
     from keytween.data.sources import load_source
@@ -55,7 +51,5 @@ def run(args: argparse.Namespace) -> int:
     test = load_source(args.data, "test") or items["val"]
     check = retrieval_check(result.evaluator, test, rng=config.seed)
     split = "test" if test is not items["val"] else "val"
-    print(f"R-precision top-1/2/3 on {check.clips} {split} clips (batches of {min(32, check.clips)}): "
-          f"own captions {_figures(check.own)}, shuffled captions {_figures(check.shuffled)}, "
-          f"chance {_figures(check.chance)}")  # fmt: skip
+    print(check.describe(split))
     return 0

@@ -101,7 +101,7 @@ def _markdown(results: EvalResults, run: dict, plots: list[Path], plot_notes: li
     if notes:
         lines += ["", "Notes:", "", *(f"- {note}" for note in notes)]
     if results.retrieval is not None:
-        lines += ["", "Evaluator sanity:", "", f"- {retrieval_line(results.retrieval)}"]
+        lines += ["", "Evaluator sanity:", "", f"- {results.retrieval.describe('real test')}"]
     protocol = None
     for table in results.tables:
         setting = table.setting
@@ -157,16 +157,6 @@ def _json(results: EvalResults) -> dict:
                                       "shuffled_captions": check.shuffled.tolist(),
                                       "chance": check.chance.tolist()}  # fmt: skip
     return record
-
-
-def retrieval_line(check) -> str:
-    """The evaluator's R-precision on the real test clips, own against shuffled captions, in words."""
-    figures = lambda values: " / ".join(f"{value:.3f}" for value in values)  # noqa: E731
-    batch = min(R_PRECISION_BATCH, check.clips)
-    return (
-        f"R-precision top-1/2/3 of the {check.clips} real test clips in batches of {batch}: own captions "
-        f"{figures(check.own)}, shuffled captions {figures(check.shuffled)}, chance {figures(check.chance)}"
-    )
 
 
 def write_report(results: EvalResults, folder: str | Path, run: dict) -> list[Path]:

@@ -214,16 +214,20 @@ class _Work:
         """The repeat's clips and generation seeds."""
         return draw_clips(self.items, self.clips, self.config.samples, repeat_generator(self.config.seed, repeat))
 
+    def fid_reference(self) -> np.ndarray:
+        """The embeddings of every eligible test clip (computed once)."""
+        if self.real_embeddings is None:
+            self.real_embeddings = self.evaluator.encode_motions([clip.joints for clip in self.clips], self.fps)
+        return self.real_embeddings
+
     def reference(self, repeat: int) -> tuple[list[Clip], list[int], Reference]:
         """The repeat's clips, seeds and what its rows are scored against (computed once per repeat)."""
         if repeat not in self._repeats:
-            if self.real_embeddings is None:
-                self.real_embeddings = self.evaluator.encode_motions([clip.joints for clip in self.clips], self.fps)
             drawn, seeds = self.draw(repeat)
             text_embeddings = self.evaluator.encode_texts([clip.text for clip in drawn])
             clip_embeddings = self.evaluator.encode_motions([clip.joints for clip in drawn], self.fps)
             batching_seed = int(np.random.SeedSequence([self.config.seed, repeat]).generate_state(1)[0])
-            reference = Reference(self.real_embeddings, text_embeddings, clip_embeddings, batching_seed)
+            reference = Reference(self.fid_reference(), text_embeddings, clip_embeddings, batching_seed)
             self._repeats[repeat] = (drawn, seeds, reference)
         return self._repeats[repeat]
 
@@ -306,7 +310,7 @@ def run_evaluation(
     if workers == 1:
         finished = [work.run(unit, tick) for unit in units]
     else:
-        work.reference(0)  # the FID reference, embedded here once instead of in every worker
+        work.fid_reference()  # embedded here once instead of in every worker
         finished = _run_in_processes(units, counts, work, workers, load, tick)
     examples = Examples(fps=work.fps)
     for result in sorted(finished, key=lambda result: (result.unit.repeat, result.unit.plan)):
@@ -354,7 +358,7 @@ def _run_in_processes(units: list[_Unit], counts: dict[int, int], work: _Work, w
     cost = lambda unit: counts[unit.plan] * (5 if work.plans[unit.plan][0].is_edit else 1)  # noqa: E731
     threads = max(1, torch.get_num_threads() // workers)
     context = multiprocessing.get_context("spawn")
-    arguments = (load, work.config, work.real_embeddings, threads)
+    arguments = (load, work.config, work.fid_reference(), threads)
     pool = ProcessPoolExecutor(workers, mp_context=context, initializer=_start_worker, initargs=arguments)
     try:
         pending = {pool.submit(_run_unit, unit): unit for unit in sorted(units, key=cost, reverse=True)}
