@@ -40,10 +40,10 @@ from keytween.skeleton import (
     JOINT_NAMES,
     NUM_JOINTS,
     PARENTS,
+    Skeleton,
     bone_lengths,
     forward_kinematics,
     inverse_kinematics,
-    rest_offsets,
 )
 
 logger = logging.getLogger(__name__)
@@ -319,13 +319,13 @@ def read_bvh(path: str | Path) -> Bvh:
 
 
 # ------------------------------------------------------------------------------------------------ FK
-def bvh_world_positions(bvh: Bvh, dtype: torch.dtype = torch.float64) -> torch.Tensor:
-    """World positions (frames, joints, 3) of every BVH joint, End Sites included, in the file's unit."""
+def bvh_local_transforms(bvh: Bvh, dtype: torch.dtype = torch.float64) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each BVH joint's local translation (frames, joints, 3), in the file's unit, and local rotation
+    (frames, joints, 3, 3), End Sites included."""
     values = torch.as_tensor(bvh.motion, dtype=dtype)
     frames = values.shape[0]
     identity = torch.eye(3, dtype=dtype).expand(frames, 3, 3)
-    positions: list[torch.Tensor] = []
-    rotations: list[torch.Tensor] = []
+    translations, rotations = [], []
     for joint in bvh.joints:
         translation = torch.tensor(joint.offset, dtype=dtype).repeat(frames, 1)
         axes, angles = "", []
@@ -337,15 +337,49 @@ def bvh_world_positions(bvh: Bvh, dtype: torch.dtype = torch.float64) -> torch.T
                 axes += channel[0]
                 angles.append(column)
         # Upper-case axes are intrinsic rotations in roma: "ZXY" gives Rz @ Rx @ Ry, the BVH reading.
-        local = roma.euler_to_rotmat(axes, torch.stack(angles, -1), degrees=True) if axes else identity
+        translations.append(translation)
+        rotations.append(roma.euler_to_rotmat(axes, torch.stack(angles, -1), degrees=True) if axes else identity)
+    return torch.stack(translations, dim=1), torch.stack(rotations, dim=1)
+
+
+def bvh_world_positions(bvh: Bvh, dtype: torch.dtype = torch.float64) -> torch.Tensor:
+    """World positions (frames, joints, 3) of every BVH joint, End Sites included, in the file's unit."""
+    translations, local = bvh_local_transforms(bvh, dtype)
+    positions: list[torch.Tensor] = []
+    rotations: list[torch.Tensor] = []
+    for index, joint in enumerate(bvh.joints):
         if joint.parent < 0:
-            positions.append(translation)
-            rotations.append(local)
+            positions.append(translations[:, index])
+            rotations.append(local[:, index])
         else:
             parent_rotation = rotations[joint.parent]
-            positions.append(positions[joint.parent] + (parent_rotation @ translation[..., None])[..., 0])
-            rotations.append(parent_rotation @ local)
+            positions.append(positions[joint.parent] + (parent_rotation @ translations[:, index, :, None])[..., 0])
+            rotations.append(parent_rotation @ local[:, index])
     return torch.stack(positions, dim=1)
+
+
+def _keytween_pose(bvh: Bvh, groups: list[list[int]], scale: float) -> tuple[np.ndarray, np.ndarray, Skeleton] | None:
+    """Local rotations (frames, 22, 3, 3), root path (frames, 3, metres) and skeleton of a file whose
+    hierarchy is keytween's own (our 22 joints, our tree, rotation channels only below the root, no other
+    joint that moves): the file's pose exactly. None for any other file."""
+    if any(len(group) != 1 for group in groups):
+        return None
+    index = [group[0] for group in groups]
+    ours = {bvh_index: j for j, bvh_index in enumerate(index)}
+    for j, bvh_index in enumerate(index):
+        joint = bvh.joints[bvh_index]
+        parent = ours.get(joint.parent, -1) if joint.parent >= 0 else -1
+        if parent != PARENTS[j] or (j > 0 and any(c.endswith("position") for c in joint.channels)):
+            return None
+    if any(joint.channels for i, joint in enumerate(bvh.joints) if i not in ours):
+        return None
+    translations, local = bvh_local_transforms(bvh)
+    offsets = torch.tensor([bvh.joints[i].offset for i in index], dtype=torch.float64) * scale
+    try:
+        skeleton = Skeleton(offsets)
+    except InputError:
+        return None
+    return local[:, index].numpy(), (translations[:, index[0]] * scale).numpy(), skeleton
 
 
 # --------------------------------------------------------------------------------------------- presets
@@ -563,14 +597,17 @@ def load_bvh(
     scale: float | None = None,
     fps: float | None = None,
     up: Literal["y", "z"] = "y",
-    retarget: bool = True,
+    retarget: bool = False,
 ) -> Motion:
-    """A Motion on keytween's skeleton from a BVH file.
+    """A Motion of our 22 joints from a BVH file.
 
     preset: "cmu", "lafan1", "mixamo" or "keytween"; None detects one from the joint names. mapping:
     a JSON file or dict {our joint: BVH joint or [joints to average]}, alone or overriding a preset.
     scale: metres per file unit (default: the preset's, else guessed). fps: resample to this rate.
-    With retarget (default) the unit cancels out: the root path is scaled by the leg-length ratio.
+    A file on keytween's own hierarchy (as save_bvh writes) gives a skeletal Motion: its rotations and
+    offsets exactly. Other files give the world joints the mapping names, with the actor's own bone
+    lengths; retarget=True re-poses keytween's default skeleton instead (bone directions from IK, the
+    root path scaled by the ratio of leg lengths, as HumanML3D's uniform_skeleton), and the unit cancels out.
     """
     bvh = read_bvh(path)
     if bvh.num_frames == 0:
@@ -584,6 +621,11 @@ def load_bvh(
     mapped = torch.stack([world[:, group].mean(dim=1) for group in groups], dim=1)
     if scale is None:
         scale = unit if unit is not None else _guess_unit(float(_leg_length(mapped)))
+    if not retarget and up == "y" and (fps is None or fps == bvh.fps):
+        pose = _keytween_pose(bvh, groups, scale)
+        if pose is not None:
+            logger.info("%s: %d frames at %g fps, keytween's hierarchy", bvh.source, bvh.num_frames, bvh.fps)
+            return Motion.from_pose(*pose, fps=bvh.fps)
     mapped = mapped * scale
     if up == "z":
         mapped = mapped @ _Z_UP_TO_Y_UP.T
@@ -619,16 +661,20 @@ def _depth_first(joint: int = 0) -> list[int]:
 
 
 def format_bvh(motion: Motion, units: Units = "m", joint_positions: bool = False) -> str:
-    """The BVH text of a Motion on keytween's skeleton; see save_bvh."""
+    """The BVH text of a Motion; see save_bvh."""
     if units not in UNIT_METRES:
         raise InputError(f"unknown BVH units '{units}'; choose m or cm")
     per_metre = 1.0 / UNIT_METRES[units]
-    joints = torch.as_tensor(motion.joints, dtype=torch.float64)
-    rotations, root = inverse_kinematics(joints)
+    skeletal = motion.skeletal()
+    rotations = torch.as_tensor(skeletal.rotations, dtype=torch.float64)
+    root = torch.as_tensor(skeletal.joints[:, 0], dtype=torch.float64)
+    if skeletal is motion:  # the float64 root the pose was built from, not its float32 copy
+        root = torch.as_tensor(motion.joints[:, 0], dtype=torch.float64)
     local_positions = None
     if joint_positions:
         # Each joint's position in its parent's frame, per frame: position channels replace the OFFSET,
-        # so the file reproduces the motion's joints exactly even where its bone lengths are not ours.
+        # so the file reproduces the motion's joints exactly even where its bones change length.
+        joints = torch.as_tensor(motion.joints, dtype=torch.float64)
         world = [rotations[:, 0]]
         for j in range(1, len(JOINT_NAMES)):
             world.append(world[PARENTS[j]] @ rotations[:, j])
@@ -640,7 +686,7 @@ def format_bvh(motion: Motion, units: Units = "m", joint_positions: bool = False
     euler = roma.rotmat_to_euler("ZYX", rotations, degrees=True).numpy()
     # Whole turns are free: unwrapping keeps each curve continuous for tools that interpolate them.
     euler = np.unwrap(euler, period=360.0, axis=0)
-    offsets = rest_offsets(torch.float64).numpy() * per_metre
+    offsets = skeletal.skeleton.offsets * per_metre
     order = _depth_first()
     lines = ["HIERARCHY"]
 
@@ -668,19 +714,22 @@ def format_bvh(motion: Motion, units: Units = "m", joint_positions: bool = False
     else:
         local_positions[:, 0] = root.numpy() * per_metre
         values = np.concatenate([local_positions[:, order], euler[:, order]], axis=2).reshape(motion.num_frames, -1)
+    # Six decimals: 1e-6 degrees and 1e-6 file units, so the file's joints match the motion's to ~1e-6 m.
     lines += [" ".join(f"{value:.6f}" for value in row) for row in values]
     return "\n".join(lines) + "\n"
 
 
 def save_bvh(motion: Motion, path: str | Path, units: Units = "m", joint_positions: bool = False) -> Path:
-    """Write a Motion as BVH on keytween's 22-joint skeleton and return the path.
+    """Write a Motion as BVH on keytween's 22-joint hierarchy and return the path.
 
-    The hierarchy is our SMPL joints with our rest offsets (a T-pose), Y up, facing +Z, lengths in
-    metres (units="m") or centimetres ("cm"); the root has Xposition Yposition Zposition Zrotation
-    Yrotation Xrotation channels, other joints Zrotation Yrotation Xrotation, and Frame Time is 1/fps.
-    Rotations come from keytween's IK, so bone lengths are ours: where the motion's own bone lengths
-    differ, joints move by that much. joint_positions=True also gives every joint position channels,
-    so the file reproduces the motion's joints exactly. Text and keyframes are not stored.
+    The hierarchy is our SMPL joints with the motion's skeleton as rest offsets (a T-pose), Y up,
+    facing +Z, lengths in metres (units="m") or centimetres ("cm"); the root has Xposition Yposition
+    Zposition Zrotation Yrotation Xrotation channels, other joints Zrotation Yrotation Xrotation, and Frame
+    Time is 1/fps. A skeletal motion is written from its own rotations and offsets, so the file's joints
+    are the motion's; any other motion is first posed on Skeleton.from_joints (Motion.skeletal), so its
+    bone lengths are its own medians and where they vary its joints move by that much.
+    joint_positions=True also gives every joint position channels, so the file reproduces such a
+    motion's joints exactly. Text and keyframes are not stored.
     """
     path = Path(path)
     text = format_bvh(motion, units, joint_positions)
@@ -854,7 +903,7 @@ def load_bvh_folder(
                        ", ".join(uncaptioned[:5]) + (" ..." if len(uncaptioned) > 5 else ""))  # fmt: skip
     items = []
     for file, entry in entries.items():
-        motion = load_bvh(files[file], preset=preset, mapping=mapping, scale=scale, fps=fps, up=up)
+        motion = load_bvh(files[file], preset=preset, mapping=mapping, scale=scale, fps=fps, up=up, retarget=True)
         if motion.num_frames < 2:
             raise InputError(f"{files[file]}: a training clip needs at least 2 frames, it has {motion.num_frames}")
         for caption, where in zip(entry.captions, entry.where, strict=True):

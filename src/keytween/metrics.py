@@ -472,3 +472,73 @@ def mm_dist(text_embeddings: Any, motion_embeddings: Any) -> float:
     """MM-Dist (T2M's matching score): mean Euclidean distance between paired rows of (N, D) embeddings."""
     texts, motions = _paired(text_embeddings, motion_embeddings)
     return float(np.linalg.norm(texts - motions, axis=-1).mean())
+
+
+# ------------------------------------------------------------------------------- animation measures
+# Ankles and toes, the joints foot glide watches.
+GLIDE_JOINTS = (7, 8, 10, 11)
+GLIDE_HEIGHT = 0.05
+
+
+def bone_length_deviation(joints: Any) -> float | np.ndarray:
+    """Largest deviation (m) of any bone's length on any frame from that bone's median length in the clip."""
+    from keytween.skeleton import PARENTS
+
+    clips, single = _clips(joints, 1, "bone_length_deviation")
+    values = []
+    for clip in clips:
+        lengths = np.linalg.norm(clip[:, 1:] - clip[:, list(PARENTS[1:])], axis=-1)
+        values.append(float(np.abs(lengths - np.median(lengths, axis=0)).max()))
+    return _per_clip(values, single)
+
+
+def peak_joint_speed(joints: Any, fps: float) -> float | np.ndarray:
+    """Largest speed (m/s) of any joint between two consecutive frames."""
+    fps = _check_fps(fps)
+    clips, single = _clips(joints, 2, "peak_joint_speed")
+    return _per_clip([float(np.linalg.norm(np.diff(c, axis=0), axis=-1).max() * fps) for c in clips], single)
+
+
+def peak_joint_acceleration(joints: Any, fps: float) -> float | np.ndarray:
+    """Largest acceleration (m/s^2) of any joint: the norm of the second difference times fps^2."""
+    fps = _check_fps(fps)
+    clips, single = _clips(joints, 3, "peak_joint_acceleration")
+    return _per_clip([float(np.linalg.norm(np.diff(c, n=2, axis=0), axis=-1).max() * fps**2) for c in clips], single)
+
+
+def foot_glide(joints: Any, fps: float, height: float = GLIDE_HEIGHT) -> float | np.ndarray:
+    """Foot glide (m/s): the median horizontal speed of the ankles and toes over the steps t -> t+1 where
+    that joint is, at both frames, within `height` of the lowest it gets in the clip (a planted foot;
+    for the toes that is the floor). Real capture: 0.004-0.07 m/s. 0.0 when no joint is ever that low."""
+    fps = _check_fps(fps)
+    height = _check_number(height, "height")
+    clips, single = _clips(joints, 2, "foot_glide")
+    values = []
+    for clip in clips:
+        feet = clip[:, list(GLIDE_JOINTS)]
+        low = feet[..., 1] < feet[..., 1].min(axis=0, keepdims=True) + height
+        steps = low[1:] & low[:-1]
+        speeds = np.linalg.norm(np.diff(feet[..., [0, 2]], axis=0), axis=-1) * fps
+        values.append(float(np.median(speeds[steps])) if steps.any() else 0.0)
+    return _per_clip(values, single)
+
+
+def floor_penetration(joints: Any, floor: float = 0.0) -> float | np.ndarray:
+    """How far (m) the lowest joint of the clip goes below the floor (0.0 when none does)."""
+    floor = _check_number(floor, "floor", -math.inf)
+    clips, single = _clips(joints, 1, "floor_penetration")
+    return _per_clip([max(0.0, floor - float(clip[..., 1].min())) for clip in clips], single)
+
+
+def animation_report(joints: np.ndarray, fps: float) -> dict[str, float]:
+    """The animation measures of one clip (frames, 22, 3) in report units (cm, m/s, m/s^2, m/s^3, cm/s)."""
+    report = {"bone_length_deviation_cm": 100 * float(bone_length_deviation(joints)),
+              "floor_penetration_cm": 100 * float(floor_penetration(joints))}  # fmt: skip
+    if len(joints) >= 2:
+        report |= {"peak_joint_speed_m_per_s": float(peak_joint_speed(joints, fps)),
+                   "foot_glide_cm_per_s": 100 * float(foot_glide(joints, fps))}  # fmt: skip
+    if len(joints) >= 3:
+        report["peak_joint_acceleration_m_per_s2"] = float(peak_joint_acceleration(joints, fps))
+    if len(joints) >= 4:
+        report["jitter_m_per_s3"] = float(jitter(joints, fps))
+    return report

@@ -11,9 +11,12 @@ import numpy as np
 
 from keytween.errors import InputError
 from keytween.features import Layout, check_joints, features_to_joints, joints_to_features
-from keytween.skeleton import JOINT_NAMES, NUM_JOINTS
+from keytween.skeleton import JOINT_NAMES, NUM_JOINTS, Skeleton
 
-NPZ_FORMAT_VERSION = 1
+# 2: skeletal motions also store local_rotations, root_positions and offsets.
+NPZ_FORMAT_VERSION = 2
+# How far (m) stored joints may lie from the FK of stored rotations (float32 storage rounds by ~1e-7 m).
+POSE_TOLERANCE = 1e-4
 
 
 @dataclass(frozen=True)
@@ -129,12 +132,19 @@ class Keyframes:
 
 @dataclass
 class Motion:
-    """A motion: world joints (frames, 22, 3) in metres, Y up, at a stated frame rate."""
+    """A motion: world joints (frames, 22, 3) in metres, Y up, at a stated frame rate.
+
+    A skeletal motion (what generate, edit and cleanup return) also has a Skeleton and the local joint
+    rotations (frames, 22, 3, 3) that pose it: its joints are exactly the forward kinematics of the
+    rotations, with the root at joints[:, 0], so its bones never change length and its BVH file (written
+    from the same rotations and offsets) shows the same joints. Build one with Motion.from_pose."""
 
     joints: np.ndarray
     fps: float
     text: str | None = None
     keyframes: Keyframes | None = None
+    skeleton: Skeleton | None = None
+    rotations: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         check_joints(self.joints, min_frames=1)
@@ -144,6 +154,47 @@ class Motion:
         self.fps = float(self.fps)
         if self.keyframes is not None:
             self.keyframes.check_length(self.num_frames)
+        if (self.rotations is None) != (self.skeleton is None):
+            raise InputError("a skeletal motion needs both its skeleton and its rotations")
+        if self.rotations is not None:
+            rotations = np.asarray(self.rotations, dtype=np.float64)
+            if rotations.shape != (self.num_frames, NUM_JOINTS, 3, 3) or not np.isfinite(rotations).all():
+                raise InputError(f"rotations must be a finite ({self.num_frames}, 22, 3, 3) array, "
+                                 f"got shape {rotations.shape}")  # fmt: skip
+            self.rotations = rotations
+
+    @classmethod
+    def from_pose(
+        cls, rotations: np.ndarray, root: np.ndarray, skeleton: Skeleton, fps: float, text: str | None = None,
+        keyframes: Keyframes | None = None,
+    ) -> Motion:  # fmt: skip
+        """A skeletal motion from local rotations (frames, 22, 3, 3) and root positions (frames, 3) on a skeleton."""
+        import torch
+
+        from keytween.skeleton import forward_kinematics
+
+        rotations = np.asarray(rotations, dtype=np.float64)
+        joints = forward_kinematics(torch.from_numpy(rotations), torch.as_tensor(np.asarray(root), dtype=torch.float64),
+                                    skeleton.tensor()).numpy()  # fmt: skip
+        return cls(joints, fps, text, keyframes, skeleton, rotations)
+
+    @property
+    def is_skeletal(self) -> bool:
+        """True when the motion is posed on a skeleton (rotations and offsets)."""
+        return self.rotations is not None
+
+    def skeletal(self) -> Motion:
+        """This motion if it is skeletal; else the one on Skeleton.from_joints(its joints) that follows its
+        bone directions (skeleton.inverse_kinematics): equal to it wherever its bones keep their lengths."""
+        if self.is_skeletal:
+            return self
+        import torch
+
+        from keytween.skeleton import inverse_kinematics
+
+        skeleton = Skeleton.from_joints(self.joints)
+        rotations, root = inverse_kinematics(torch.as_tensor(self.joints, dtype=torch.float64), skeleton.tensor())
+        return Motion.from_pose(rotations.numpy(), root.numpy(), skeleton, self.fps, self.text, self.keyframes)
 
     @property
     def num_frames(self) -> int:
@@ -177,6 +228,10 @@ class Motion:
         }
         if self.text is not None:
             arrays["text"] = np.array(self.text)
+        if self.is_skeletal:
+            arrays |= {"local_rotations": self.rotations.astype(np.float32),
+                       "root_positions": self.joints[:, 0].astype(np.float32),
+                       "offsets": self.skeleton.offsets.astype(np.float32)}  # fmt: skip
         if self.keyframes is not None:
             k = self.keyframes
             arrays |= {"keyframe_frames": k.frames, "keyframe_positions": k.positions.astype(np.float32),
@@ -210,6 +265,16 @@ class Motion:
                 raise InputError(f"{path}: bad keyframe arrays ({error})") from None
         text = str(arrays["text"]) if "text" in arrays else None
         try:
-            return cls(arrays["joints"], float(arrays["fps"]), text, keyframes)
-        except InputError as error:
+            motion = cls(arrays["joints"], float(arrays["fps"]), text, keyframes)
+            if "local_rotations" in arrays:
+                if "offsets" not in arrays or "root_positions" not in arrays:
+                    raise InputError("local_rotations need 'offsets' and 'root_positions' beside them")
+                posed = cls.from_pose(arrays["local_rotations"], arrays["root_positions"], Skeleton(arrays["offsets"]),
+                                      motion.fps, text, keyframes)  # fmt: skip
+                gap = float(np.abs(posed.joints - motion.joints).max())
+                if gap > POSE_TOLERANCE:
+                    raise InputError(f"its joints lie up to {100 * gap:.2f} cm from the pose its rotations give")
+                motion = posed
+            return motion
+        except (InputError, ValueError) as error:
             raise InputError(f"{path}: {error}") from None

@@ -23,7 +23,7 @@ from keytween.checkpoint import LoadedModel, load_model
 from keytween.data.batching import pad_length
 from keytween.diffusion import NoiseSchedule
 from keytween.errors import InputError
-from keytween.features import features_to_joints, joints_to_features
+from keytween.features import CONTACT, features_to_joints, joints_to_features
 from keytween.model import ConditionEncoding, Conditions
 from keytween.motion import Keyframes, Motion
 from keytween.refinement import (
@@ -36,6 +36,8 @@ from keytween.refinement import (
     refine_trajectory,
     spread_corrections,
 )
+from keytween.skeleton import Skeleton
+from keytween.solve import KeyframeMiss, SolveConfig, choose_skeleton, solve
 from keytween.text import CachedTextEncoder, load_text_encoder
 
 logger = logging.getLogger(__name__)
@@ -74,6 +76,9 @@ class GenerationInfo:
     trajectory_after: np.ndarray | None = None
     trajectory_weights: np.ndarray | None = None
     extra: dict = field(default_factory=dict)
+    solve: SolveConfig | None = None  # None: the raw network output
+    solve_seconds: float = 0.0
+    misses: list[list[KeyframeMiss]] = field(default_factory=list)  # per sample: keyframe joints not met
 
 
 @dataclass
@@ -260,9 +265,16 @@ class Generator:
         refine_fraction: float = 0.2,
         progress: Progress | None = None,
         timestep_spacing: str = "leading",
+        skeleton: Skeleton | None = None,
+        skeleton_solve: SolveConfig | None = SolveConfig(),
     ) -> list[Motion]:
         """Motions following the text and meeting every keyframe; one per sample (or per text given).
-        PRESETS holds named choices of steps and timestep_spacing (diffusion.TIMESTEP_SPACINGS)."""
+        PRESETS holds named choices of steps and timestep_spacing (diffusion.TIMESTEP_SPACINGS).
+
+        The motions are skeletal animations on `skeleton` (default: measured from full-pose keyframes,
+        else keytween's), made by the skeleton solve (keytween.solve) from the network's joints; every
+        keyframe joint is met exactly where that skeleton can meet it (info.misses lists the others).
+        skeleton_solve=None returns the network's decoded joints as they are (bones stretch)."""
         check_mode(refinement)
         if isinstance(text, str) and not 1 <= num_samples <= MAX_SAMPLES:
             raise InputError(f"the number of samples must be in 1..{MAX_SAMPLES}, got {num_samples}")
@@ -296,6 +308,8 @@ class Generator:
         )[:, :length]
         joints = features_to_joints(features.double(), "absolute").cpu().numpy()
         joints = placement.to_world(joints)
+        kept = keyframes if len(keyframes) else None
+        motions, solve_seconds, misses = self._finish(joints, features, texts, kept, skeleton, skeleton_solve)
         before, after, weights = self._trajectory
         self.info = GenerationInfo(
             time.perf_counter() - started,
@@ -308,9 +322,32 @@ class Generator:
             None if before is None else placement.to_world(before[:, :length].double().cpu().numpy()),
             None if after is None else placement.to_world(after[:, :length].double().cpu().numpy()),
             None if weights is None else weights[:, :length].cpu().numpy(),
+            solve=skeleton_solve,
+            solve_seconds=solve_seconds,
+            misses=misses,
         )
-        kept = keyframes if len(keyframes) else None
-        return [Motion(joints[i], self.fps, texts[i], kept) for i in range(len(texts))]
+        return motions
+
+    def _finish(
+        self,
+        joints: np.ndarray,
+        features: torch.Tensor,
+        texts: list[str],
+        keyframes: Keyframes | None,
+        skeleton: Skeleton | None,
+        config: SolveConfig | None,
+    ) -> tuple[list[Motion], float, list[list[KeyframeMiss]]]:
+        """The motions of a batch of world joints (batch, frames, 22, 3): skeletal animations made by the
+        skeleton solve, or (config None) the joints as decoded; the solve's seconds and misses."""
+        if config is None:
+            return [Motion(joints[i], self.fps, texts[i], keyframes) for i in range(len(texts))], 0.0, []
+        started = time.perf_counter()
+        skeleton = choose_skeleton(keyframes, skeleton)
+        contacts = features[..., CONTACT].double().cpu().numpy()
+        result = solve(joints, self.fps, skeleton, keyframes, contacts, config)
+        motions = [Motion.from_pose(result.rotations[i], result.root[i], skeleton, self.fps, texts[i], keyframes)
+                   for i in range(len(texts))]  # fmt: skip
+        return motions, time.perf_counter() - started, result.misses
 
     # ------------------------------------------------------------------------------------ editing
     def edit(
@@ -327,6 +364,7 @@ class Generator:
         progress: Progress | None = None,
         correction: bool = True,
         falloff: float = 0.5,
+        skeleton_solve: SolveConfig | None = SolveConfig(),
     ) -> Motion:
         """The motion changed to meet new keyframes (and keep locked frame ranges exactly), keeping its
         character: DDIM-invert it to noise with fixed-point iterations, then sample from that noise.
@@ -342,7 +380,11 @@ class Generator:
         a raised-cosine falloff (never past another keyframe or a locked frame), so that the motion bends
         towards a moved pose instead of jumping to it for one frame. 0: only the keyframes' own frames.
         Applies with the refinement modes that impute (the default "velocity-ratio", "uniform",
-        "imputation"), as part of pose refinement."""
+        "imputation"), as part of pose refinement.
+
+        The edited motion is a skeletal animation on the source's skeleton (its own, or measured from its
+        joints), made by the skeleton solve; locked ranges are keyframes of the solve like any other,
+        so they stay exactly as they were. skeleton_solve=None returns the decoded joints."""
         check_mode(refinement)
         length = motion.num_frames
         self._check_request(length, 1, inversion_steps, guidance_scale)
@@ -386,11 +428,17 @@ class Generator:
             corrections=corrections,
             falloff_frames=falloff * self.fps,
         )[:, :length]
-        joints = placement.to_world(features_to_joints(features.double(), "absolute").cpu().numpy())[0]
-        self.info = GenerationInfo(
-            time.perf_counter() - started, inversion_steps, guidance_scale, refinement, refine_steps, 0, placement
+        joints = placement.to_world(features_to_joints(features.double(), "absolute").cpu().numpy())
+        skeleton = motion.skeletal().skeleton
+        (edited,), solve_seconds, misses = self._finish(
+            joints, features, [prompt], keyframes if len(keyframes) else None, skeleton, skeleton_solve
         )
-        return Motion(joints, self.fps, prompt or None, keyframes if len(keyframes) else None)
+        self.info = GenerationInfo(
+            time.perf_counter() - started, inversion_steps, guidance_scale, refinement, refine_steps, 0, placement,
+            solve=skeleton_solve, solve_seconds=solve_seconds, misses=misses,
+        )  # fmt: skip
+        edited.text = prompt or None
+        return edited
 
     def _source_features(self, motion: Motion, placement: Placement) -> torch.Tensor:
         """Absolute features (1, T, 263) of a motion in the model's frame; T frames give T rows (the last

@@ -222,21 +222,35 @@ def spread_corrections(estimate: torch.Tensor, constraints: Constraints, radius:
 def refine_trajectory(features: torch.Tensor, constraints: Constraints, mode: str = "velocity-ratio",
                       eps: float = 1e-6) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
     """Root path corrected to pass through every root keyframe; returns (features, weights (batch, frames, 3)).
+    The path of the features' root channels is corrected by correct_path."""
+    keys = constraints.root_frames
+    if not keys:
+        return features, torch.zeros(*features.shape[:2], 3, dtype=torch.float64, device=features.device)
+    root = torch.stack([features[..., 1], features[..., ROOT_Y], features[..., 2]], dim=-1).double()
+    out, weights = correct_path(root, keys, constraints.positions[keys, 0], mode, eps)
+    refined = features.clone()
+    refined[..., 1], refined[..., ROOT_Y], refined[..., 2] = (out[..., 0].to(features.dtype),
+                                                               out[..., 1].to(features.dtype),
+                                                               out[..., 2].to(features.dtype))  # fmt: skip
+    return refined, weights
 
-    Segment i between root keyframes n_{i-1} < n_i: the end-point error Δr = target_i − r_{n_i} is spread
+
+def correct_path(path: torch.Tensor, keys: list[int], target: torch.Tensor, mode: str = "velocity-ratio",
+                 eps: float = 1e-6) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
+    """A path (batch, frames, 3) moved to pass through target (keys, 3) at the frames `keys` (sorted);
+    returns (path, weights (batch, frames, 3)).
+
+    Segment i between keyframes n_{i-1} < n_i: the end-point error Δr = target_i − r_{n_i} is spread
     over the segment's velocities, w_{n,d} = |v_{n,d}| / Σ|v_{m,d}| (velocity-ratio; uniform when the sum
     is ~0 or mode='uniform'). Frames before the first keyframe move with it; frames after the last one
     keep their velocities.
     """
     if mode not in ("uniform", "velocity-ratio"):
         raise InputError(f"trajectory refinement mode must be uniform or velocity-ratio, got '{mode}'")
-    batch, frames = features.shape[:2]
-    weights = torch.zeros(batch, frames, 3, dtype=torch.float64, device=features.device)
-    keys = constraints.root_frames
-    if not keys:
-        return features, weights
-    root = torch.stack([features[..., 1], features[..., ROOT_Y], features[..., 2]], dim=-1).double()
-    target = constraints.positions[keys, 0]  # (keys, 3) as x, y, z
+    batch, frames = path.shape[:2]
+    weights = torch.zeros(batch, frames, 3, dtype=torch.float64, device=path.device)
+    root = path.double()
+    target = target.to(root)
     velocity = root[:, 1:] - root[:, :-1]
     out = root.clone()
     first = keys[0]
@@ -258,11 +272,7 @@ def refine_trajectory(features: torch.Tensor, constraints: Constraints, mode: st
     last = keys[-1]
     if last + 1 < frames:
         out[:, last + 1 :] = target[-1] + torch.cumsum(velocity[:, last:], dim=1)
-    refined = features.clone()
-    refined[..., 1], refined[..., ROOT_Y], refined[..., 2] = (out[..., 0].to(features.dtype),
-                                                               out[..., 1].to(features.dtype),
-                                                               out[..., 2].to(features.dtype))  # fmt: skip
-    return refined, weights
+    return out, weights
 
 
 def gradient_guidance(features: torch.Tensor, constraints: Constraints, iterations: int = 10,

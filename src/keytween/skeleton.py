@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import difflib
 
+import numpy as np
 import roma
 import torch
 
@@ -177,3 +178,91 @@ def inverse_kinematics(joints: torch.Tensor, offsets: torch.Tensor | None = None
     for j in range(1, NUM_JOINTS):
         local.append(world_rot[PARENTS[j]].transpose(-1, -2) @ world_rot[j])
     return torch.stack(local, dim=-3), joints[..., 0, :]
+
+
+# Parents with several children: their children's offsets form one rigid piece (the pelvis carries
+# both hips and the spine, spine3 the neck and both collars).
+BRANCHING_JOINTS: tuple[int, ...] = tuple(j for j in range(NUM_JOINTS) if len(CHILDREN[j]) > 1)
+
+
+class Skeleton:
+    """A character: the rest offsets (22, 3) in metres of keytween's joint tree (a T-pose, Y up, facing +Z).
+
+    Every skeletal motion keytween writes is posed on one Skeleton: its bones keep their lengths on
+    every frame, and the BVH files carry these offsets. Skeleton.default() is keytween's own body;
+    from_joints() measures a character from one pose or a whole clip.
+    """
+
+    def __init__(self, offsets: np.ndarray | torch.Tensor):
+        array = np.asarray(offsets.detach().cpu() if isinstance(offsets, torch.Tensor) else offsets, np.float64)
+        if array.shape != (NUM_JOINTS, 3) or not np.isfinite(array).all():
+            raise InputError(f"skeleton offsets must be a finite (22, 3) array, got shape {array.shape}")
+        lengths = np.linalg.norm(array[1:], axis=-1)
+        if (lengths < 1e-4).any():
+            short = [JOINT_NAMES[j + 1] for j in np.flatnonzero(lengths < 1e-4)]
+            raise InputError(f"skeleton bones ending at {', '.join(short)} have zero length")
+        array = array.copy()
+        array[0] = 0.0
+        array.setflags(write=False)
+        self.offsets = array
+
+    @classmethod
+    def default(cls) -> Skeleton:
+        """keytween's own body (REST_OFFSETS_LIST): the proportions the shipped model was trained on."""
+        return cls(np.array(REST_OFFSETS_LIST))
+
+    @classmethod
+    def from_joints(cls, joints: np.ndarray | torch.Tensor) -> Skeleton:
+        """The skeleton of a pose (22, 3) or a clip (frames, 22, 3): each bone's length is its median over
+        frames, in the default rest direction; the children of a branching joint (pelvis, spine3) keep
+        their measured layout (median over frames after aligning each frame to the default layout by
+        the best rotation), so a pose of this skeleton is reproduced exactly by FK."""
+        array = np.asarray(joints.detach().cpu() if isinstance(joints, torch.Tensor) else joints, np.float64)
+        if array.ndim == 2:
+            array = array[None]
+        if array.ndim != 3 or array.shape[1:] != (NUM_JOINTS, 3) or len(array) == 0:
+            raise InputError(f"joints must have shape (22, 3) or (frames, 22, 3), got {array.shape}")
+        if not np.isfinite(array).all():
+            raise InputError("joints contain NaN or infinite values")
+        default = np.array(REST_OFFSETS_LIST)
+        offsets = np.zeros((NUM_JOINTS, 3))
+        for child in range(1, NUM_JOINTS):
+            length = np.median(np.linalg.norm(array[:, child] - array[:, PARENTS[child]], axis=-1))
+            offsets[child] = default[child] / np.linalg.norm(default[child]) * length
+        for joint in BRANCHING_JOINTS:
+            children = list(CHILDREN[joint])
+            measured = torch.as_tensor(array[:, children] - array[:, joint : joint + 1])  # (frames, k, 3)
+            reference = torch.as_tensor(default[children]).expand_as(measured)
+            rotation = roma.special_procrustes(measured.transpose(-1, -2) @ reference)  # reference -> measured
+            aligned = (rotation.transpose(-1, -2) @ measured.transpose(-1, -2)).transpose(-1, -2)
+            offsets[children] = np.median(aligned.numpy(), axis=0)
+        return cls(offsets)
+
+    def bone_lengths(self) -> np.ndarray:
+        """Length (m) of the bone ending at each joint, shape (22,) (0 for the root)."""
+        return np.linalg.norm(self.offsets, axis=-1)
+
+    def tensor(self, dtype: torch.dtype = torch.float64, device: torch.device | str | None = None) -> torch.Tensor:
+        """The offsets as a tensor (22, 3)."""
+        return torch.tensor(self.offsets, dtype=dtype, device=device)
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Skeleton) and np.array_equal(self.offsets, other.offsets)
+
+    def __repr__(self) -> str:
+        return f"Skeleton(leg {self.leg_length():.3f} m, height {self.height():.3f} m)"
+
+    def leg_length(self) -> float:
+        """Thigh + shin (m), the mean of both legs."""
+        lengths = self.bone_lengths()
+        return float((lengths[4] + lengths[7] + lengths[5] + lengths[8]) / 2)
+
+    def height(self) -> float:
+        """Height of the rest pose from its lowest to its highest joint (m)."""
+        rest = self.rest_pose()
+        return float(rest[:, 1].max() - rest[:, 1].min())
+
+    def rest_pose(self) -> np.ndarray:
+        """World joints (22, 3) of the rest pose with the root at the origin."""
+        eye = torch.eye(3, dtype=torch.float64).expand(NUM_JOINTS, 3, 3)
+        return forward_kinematics(eye, torch.zeros(3, dtype=torch.float64), self.tensor()).numpy()

@@ -1,0 +1,551 @@
+"""The skeleton solve: any motion's joints → a clean skeletal animation on one Skeleton that meets its keyframes.
+
+The network (or another tool) gives world joints whose bones stretch, that pop to reach an imputed
+keyframe for one frame, jitter and glide on the floor. solve() turns them into per-frame local
+rotations plus a root path on a fixed Skeleton, in five steps:
+
+1. Smooth: a Whittaker smoother (penalised third differences) on the root path and on the joints
+   relative to the root, robust to outliers (a few reweighting passes); the pinned entries of isolated
+   keyframes get no weight, so the one-frame jump that imputation leaves is not followed.
+2. Fit: the smoothed joints' bone directions on the skeleton (skeleton.inverse_kinematics); root
+   keyframes are met by correcting the root path between them in proportion to its speed (the
+   paper's velocity-ratio rule, refinement.correct_path).
+3. Reach: at every keyframe frame a damped Gauss-Newton solve (over the root translation and every
+   joint's rotation, with stiffer spine and root) meets the pinned joints to float precision; its change
+   is spread to the frames around with a raised cosine (refinement.falloff_weights), which is 0 at every
+   other keyframe, so the whole chain bends towards a key over `falloff` seconds and every key stays exact.
+4. Plant: foot contacts (the model's contact channels where given, else foot speed, and foot height)
+   hold each ankle and toe at one place per contact, blended in and out; analytic two-bone IK of each
+   leg meets those targets and keeps the feet above the floor. A keyframed leg is left as it is.
+5. Check: the keyframe error of the result; a keyframe no body with these bones can meet is met as
+   closely as it allows, the others exactly, and reported (KeyframeMiss).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import roma
+import torch
+from scipy.linalg import solveh_banded
+
+from keytween.errors import InputError
+from keytween.motion import Keyframes
+from keytween.refinement import correct_path, falloff_weights
+from keytween.skeleton import (
+    CHILDREN,
+    JOINT_NAMES,
+    NUM_JOINTS,
+    PARENTS,
+    Skeleton,
+    forward_kinematics,
+    inverse_kinematics,
+)
+
+# Foot joints in the order of the contact channels: left ankle, left toe, right ankle, right toe.
+FOOT_JOINTS = (7, 10, 8, 11)
+# Each leg: hip, knee, ankle, toe joints.
+LEGS = ((1, 4, 7, 10), (2, 5, 8, 11))
+# How much a joint's rotation (or the root's translation, per metre) costs in the reach step: the limbs
+# bend first, the spine and the whole body less, so a hand target is reached with the arm and a bend.
+ROOT_TRANSLATION_COST = 8.0
+JOINT_COST = {0: 6.0, 3: 3.0, 6: 3.0, 9: 3.0, 12: 3.0, 15: 3.0, 13: 2.0, 14: 2.0}
+# A keyframe is met when its joints are within this distance of their targets (metres).
+TOLERANCE = 1e-5
+
+
+@dataclass(frozen=True)
+class SolveConfig:
+    """Settings of the skeleton solve (saved in reports)."""
+
+    smoothing: float = 4.0  # Whittaker smoother weight on third differences (frames^6); 0: no smoothing
+    robust_passes: int = 2  # reweighting passes of the smoother against outliers
+    falloff: float = 0.5  # seconds around a keyframe over which the body reaches it
+    contacts: bool = True  # plant feet while in contact
+    contact_height: float = 0.05  # m above the floor (toes; ankles: plus their rest height over the toes)
+    contact_speed: float = 1.0  # m/s: faster feet are not planted when no contact channels are given
+    blend: float = 0.15  # seconds over which a plant blends in and out
+    floor: float = 0.0  # height of the floor (m)
+    reach_iterations: int = 30  # damped Gauss-Newton iterations per keyframe frame
+
+    def __post_init__(self) -> None:
+        for name, value in asdict(self).items():
+            if isinstance(value, bool):
+                continue
+            if not (isinstance(value, int | float) and math.isfinite(value)):
+                raise InputError(f"solve setting {name} must be a finite number, got {value!r}")
+            if name != "floor" and value < 0:
+                raise InputError(f"solve setting {name} must be >= 0, got {value!r}")
+
+
+@dataclass(frozen=True)
+class KeyframeMiss:
+    """A keyframe joint the skeleton cannot meet: where, and by how much (metres)."""
+
+    frame: int
+    joint: str
+    distance: float
+
+    def describe(self) -> str:
+        """One line for the CLI and reports."""
+        return (f"keyframe at frame {self.frame}: {self.joint} cannot be reached with this skeleton "
+                f"(and the other keyframes); missed by {100 * self.distance:.1f} cm")  # fmt: skip
+
+
+@dataclass
+class SolveResult:
+    """Skeletal animation of a batch: local rotations (batch, frames, 22, 3, 3), root path (batch, frames, 3),
+    the joints FK gives (batch, frames, 22, 3), foot contacts (batch, frames, 4) and, per sample, the
+    keyframe joints that could not be met."""
+
+    rotations: np.ndarray
+    root: np.ndarray
+    joints: np.ndarray
+    contacts: np.ndarray
+    misses: list[list[KeyframeMiss]] = field(default_factory=list)
+
+
+def solve(
+    joints: np.ndarray | torch.Tensor,
+    fps: float,
+    skeleton: Skeleton | None = None,
+    keyframes: Keyframes | None = None,
+    contact_probabilities: np.ndarray | torch.Tensor | None = None,
+    config: SolveConfig | None = None,
+) -> SolveResult:
+    """The skeletal animation on `skeleton` (default: keytween's) closest to joints (frames, 22, 3) or
+    (batch, frames, 22, 3) in world space, meeting every keyframe joint exactly where the skeleton can.
+
+    contact_probabilities (batch, frames, 4): the model's foot-contact channels (left ankle, left toe,
+    right ankle, right toe), or None to detect contacts from foot height and speed alone."""
+    config = config or SolveConfig()
+    skeleton = skeleton or Skeleton.default()
+    data = torch.as_tensor(np.asarray(joints), dtype=torch.float64)
+    single = data.ndim == 3
+    if single:
+        data = data[None]
+    if data.ndim != 4 or data.shape[2:] != (NUM_JOINTS, 3) or data.shape[1] < 1:
+        raise InputError(f"joints must have shape (frames, 22, 3) or (batch, frames, 22, 3), got {tuple(data.shape)}")
+    if not torch.isfinite(data).all():
+        raise InputError("joints contain NaN or infinite values")
+    if not (math.isfinite(fps) and fps > 0):
+        raise InputError(f"fps must be a positive number, got {fps!r}")
+    batch, frames = data.shape[:2]
+    keyframes = keyframes if keyframes is not None else Keyframes.empty()
+    keyframes.check_length(frames)
+    targets, pinned = _dense_targets(keyframes, frames)
+    offsets = skeleton.tensor()
+
+    smoothed = _smooth(data, pinned, config)
+    rotations, root = inverse_kinematics(smoothed, offsets)
+    root_keys = torch.nonzero(pinned[:, 0]).flatten().tolist()
+    if root_keys:
+        root, _ = correct_path(root, root_keys, targets[root_keys, 0])
+    rotations, root = _reach(rotations, root, offsets, targets, pinned, fps, config)
+    contacts = torch.zeros(batch, frames, 4, dtype=torch.bool)
+    if config.contacts or True:
+        rotations, contacts = _plant(rotations, root, offsets, targets, pinned, contact_probabilities, fps, config)
+    final = forward_kinematics(rotations, root, offsets)
+    misses = [_misses(final[b], targets, pinned) for b in range(batch)]
+    result = SolveResult(rotations.numpy(), root.numpy(), final.numpy(), contacts.numpy(), misses)
+    if single:
+        result = SolveResult(result.rotations[0], result.root[0], result.joints[0], result.contacts[0], misses)
+    return result
+
+
+def _dense_targets(keyframes: Keyframes, frames: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Targets (frames, 22, 3) and the pinned mask (frames, 22)."""
+    positions, mask, _, _ = keyframes.dense(frames)
+    return torch.as_tensor(positions, dtype=torch.float64), torch.as_tensor(mask)
+
+
+def _misses(joints: torch.Tensor, targets: torch.Tensor, pinned: torch.Tensor) -> list[KeyframeMiss]:
+    distance = (joints - targets).norm(dim=-1)
+    bad = pinned & (distance > 1e-4)
+    return [KeyframeMiss(int(f), JOINT_NAMES[int(j)], float(distance[f, j])) for f, j in torch.nonzero(bad).tolist()]
+
+
+# ------------------------------------------------------------------------------------------ smoothing
+def _third_difference_band(frames: int, smoothing: float) -> np.ndarray:
+    """Upper band storage (for solveh_banded) of smoothing * D3^T D3, D3 the (frames-3, frames) third difference."""
+    order = 3 if frames > 3 else frames - 1
+    if order < 1 or smoothing == 0:
+        return np.zeros((1, frames))
+    d = np.diff(np.eye(frames), n=order, axis=0)
+    gram = smoothing * d.T @ d
+    band = np.zeros((order + 1, frames))
+    for k in range(order + 1):
+        band[order - k, k:] = np.diagonal(gram, offset=k)
+    return band
+
+
+def whittaker(values: np.ndarray, weights: np.ndarray, smoothing: float, passes: int = 0) -> np.ndarray:
+    """Whittaker smoothing of values (frames, channels) with data weights (frames, channels) in [0, 1]:
+    argmin_x sum w (x - y)^2 + smoothing * sum (third difference of x)^2, per channel. `passes` more
+    solves reweight the data by Tukey's biweight of the residuals (robust to spikes)."""
+    frames, channels = values.shape
+    band = _third_difference_band(frames, smoothing)
+    if not band.any():
+        return values.copy()
+    order = band.shape[0] - 1
+    weights = weights.astype(np.float64).copy()
+    result = values.copy()
+    for iteration in range(passes + 1):
+        result = np.empty_like(values)
+        # Channels sharing a weight pattern share one banded system.
+        patterns, inverse = np.unique(weights.T, axis=0, return_inverse=True)
+        for p, pattern in enumerate(patterns):
+            columns = np.flatnonzero(inverse.reshape(-1) == p)
+            system = band.copy()
+            system[order] += pattern + 1e-9
+            result[:, columns] = solveh_banded(system, pattern[:, None] * values[:, columns], check_finite=False)
+        if iteration == passes:
+            break
+        residual = np.abs(values - result)
+        scale = np.maximum(1.4826 * np.median(residual, axis=0, keepdims=True), 0.01)
+        ratio = residual / (4.685 * scale)
+        weights = np.where(ratio < 1, (1 - ratio**2) ** 2, 0.0) * (weights > 0)
+    return result
+
+
+def _smooth(joints: torch.Tensor, pinned: torch.Tensor, config: SolveConfig) -> torch.Tensor:
+    """Joints (batch, frames, 22, 3) smoothed: the root path and the joints relative to it. The pinned
+    entries of a keyframe whose neighbouring frames do not pin the same joint get no weight (imputation
+    sets them alone, so they jump)."""
+    if config.smoothing == 0 or joints.shape[1] < 4:
+        return joints.clone()
+    batch, frames = joints.shape[:2]
+    keyed = pinned.numpy()
+    before = np.zeros_like(keyed)
+    before[1:] = keyed[:-1]
+    after = np.zeros_like(keyed)
+    after[:-1] = keyed[1:]
+    isolated = keyed & ~before & ~after
+    weights = np.repeat(np.where(isolated, 0.0, 1.0), 3, axis=1)  # (frames, 66)
+    out = joints.clone()
+    for b in range(batch):
+        clip = joints[b].numpy()
+        root = clip[:, :1]
+        relative = (clip - root).reshape(frames, -1)
+        relative[:, :3] = root[:, 0]  # channel block 0 holds the root path itself
+        smooth = whittaker(relative, weights, config.smoothing, config.robust_passes).reshape(frames, NUM_JOINTS, 3)
+        smooth[:, 1:] += smooth[:, :1]
+        out[b] = torch.from_numpy(smooth)
+    return out
+
+
+# -------------------------------------------------------------------------------------------- reach
+def _world_rotations(rotations: torch.Tensor) -> list[torch.Tensor]:
+    world = [rotations[..., 0, :, :]]
+    for j in range(1, NUM_JOINTS):
+        world.append(world[PARENTS[j]] @ rotations[..., j, :, :])
+    return world
+
+
+def _descendants() -> torch.Tensor:
+    """(22, 22) bool: [k, j] when joint k lies below joint j (k != j)."""
+    below = torch.zeros(NUM_JOINTS, NUM_JOINTS, dtype=torch.bool)
+    for k in range(NUM_JOINTS):
+        a = PARENTS[k]
+        while a >= 0:
+            below[k, a] = True
+            a = PARENTS[a]
+    return below
+
+
+_BELOW = _descendants()
+# Joints whose rotation moves some other joint (leaves move nothing).
+_MOVERS = [j for j in range(NUM_JOINTS) if CHILDREN[j]]
+
+
+def _skew(v: torch.Tensor) -> torch.Tensor:
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    zero = torch.zeros_like(x)
+    return torch.stack([torch.stack([zero, -z, y], -1), torch.stack([z, zero, -x], -1),
+                        torch.stack([-y, x, zero], -1)], -2)  # fmt: skip
+
+
+def reach_pose(
+    rotations: torch.Tensor,
+    root: torch.Tensor,
+    offsets: torch.Tensor,
+    targets: torch.Tensor,
+    importance: torch.Tensor,
+    iterations: int = 30,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Poses (n, 22, 3, 3) local rotations and (n, 3) roots changed as little as possible (in the costs of
+    ROOT_TRANSLATION_COST / JOINT_COST) so that FK meets targets (n, 22, 3) wherever importance (n, 22) is
+    above 0: damped Gauss-Newton (Levenberg-Marquardt) on the root translation and a rotation vector per
+    joint. Targets that cannot all be met are traded off by importance; an entry of importance 1 that
+    still misses is solved again nearly weightless, so that the others are met exactly."""
+    n = rotations.shape[0]
+    if n == 0 or not bool((importance > 0).any()):
+        return rotations, root
+    cost = torch.ones(3 + 3 * len(_MOVERS), dtype=torch.float64)
+    cost[:3] = ROOT_TRANSLATION_COST
+    for i, j in enumerate(_MOVERS):
+        cost[3 + 3 * i : 6 + 3 * i] = JOINT_COST.get(j, 1.0)
+    scale = cost.rsqrt()
+    weight = importance.to(torch.float64)
+    start_rotations, start_root = rotations, root
+    for attempt in range(2):
+        rotations, root = start_rotations.clone(), start_root.clone()
+        rows = weight.repeat_interleave(3, dim=1)  # (n, 66)
+        damping = torch.full((n,), 1e-3, dtype=torch.float64)
+        joints = forward_kinematics(rotations, root, offsets)
+        residual = (targets - joints).reshape(n, -1) * rows
+        error = residual.square().sum(-1)
+        for _ in range(iterations):
+            if bool((error < (1e-2 * TOLERANCE) ** 2).all()):
+                break
+            world = torch.stack(_world_rotations(rotations), dim=1)  # (n, 22, 3, 3)
+            jacobian = torch.zeros(n, NUM_JOINTS, 3, 3 + 3 * len(_MOVERS), dtype=torch.float64)
+            jacobian[:, :, :, :3] = torch.eye(3, dtype=torch.float64)
+            for i, j in enumerate(_MOVERS):
+                lever = joints - joints[:, j : j + 1]  # (n, 22, 3)
+                block = -_skew(lever) @ world[:, j : j + 1]  # (n, 22, 3, 3)
+                jacobian[:, :, :, 3 + 3 * i : 6 + 3 * i] = block * _BELOW[:, j, None, None].to(block)
+            scaled = jacobian.reshape(n, NUM_JOINTS * 3, -1) * rows[..., None] * scale
+            normal = scaled.transpose(-1, -2) @ scaled
+            system = normal + damping[:, None, None] * torch.eye(normal.shape[-1], dtype=torch.float64)
+            step = torch.linalg.solve(system, (scaled.transpose(-1, -2) @ residual[..., None]))[..., 0] * scale
+            step = step.clamp(-0.5, 0.5)
+            trial_root = root + step[:, :3]
+            trial = rotations.clone()
+            trial[:, _MOVERS] = rotations[:, _MOVERS] @ roma.rotvec_to_rotmat(step[:, 3:].reshape(n, len(_MOVERS), 3))
+            trial_joints = forward_kinematics(trial, trial_root, offsets)
+            trial_residual = (targets - trial_joints).reshape(n, -1) * rows
+            trial_error = trial_residual.square().sum(-1)
+            better = trial_error < error
+            rotations = torch.where(better[:, None, None, None], trial, rotations)
+            root = torch.where(better[:, None], trial_root, root)
+            joints = torch.where(better[:, None, None], trial_joints, joints)
+            residual = torch.where(better[:, None], trial_residual, residual)
+            error = torch.where(better, trial_error, error)
+            damping = torch.where(better, damping * 0.3, damping * 10).clamp(1e-12, 1e8)
+        missed = ((targets - joints).norm(dim=-1) > TOLERANCE) & (weight >= 1)
+        if attempt == 1 or not missed.any():
+            break
+        weight = torch.where(missed, 1e-3, weight)
+    return rotations, root
+
+
+# Importance of the in-between targets that carry a keyframe's displacement to the frames around it.
+SOFT = 0.05
+
+
+def _reach(rotations, root, offsets, targets, pinned, fps: float, config: SolveConfig):
+    """Each pinned joint's displacement to its target (from the fitted motion, at its keyframe) spread to
+    the frames around with a raised cosine per joint (refinement.falloff_weights: 1 at the joint's
+    keyframes, 0 at its other keyframes); every frame that gets one is posed by reach_pose, the
+    keyframes' own entries as hard targets and the spread ones as soft, so the body reaches over the
+    whole window with the whole chain."""
+    if not pinned.any():
+        return rotations, root
+    batch, frames = rotations.shape[:2]
+    own = forward_kinematics(rotations, root, offsets)  # (batch, frames, 22, 3)
+    displacement = torch.where(pinned[..., None], targets - own, torch.zeros_like(own))
+    spread = torch.zeros_like(own)
+    reached = torch.zeros(frames, NUM_JOINTS, dtype=torch.bool)
+    radius = config.falloff * fps
+    for j in torch.nonzero(pinned.any(0)).flatten().tolist():
+        weights = falloff_weights(pinned[:, j], radius)  # (frames, frames)
+        spread[:, :, j] = torch.einsum("tf,bfc->btc", weights, displacement[:, :, j])
+        reached[:, j] = weights.sum(-1) > 0
+    goal = own + spread
+    goal[..., 1] = goal[..., 1].clamp_min(config.floor)  # a displacement spread past its key stays above the floor
+    goal = torch.where(pinned[..., None], targets, goal)  # exact targets, whatever the rounding of the spread
+    importance = torch.where(pinned, 1.0, torch.where(reached, SOFT, 0.0))
+    posed = torch.nonzero(reached.any(-1)).flatten()
+    n = len(posed)
+    start_rot = rotations[:, posed].reshape(batch * n, NUM_JOINTS, 3, 3)
+    start_root = root[:, posed].reshape(batch * n, 3)
+    new_rot, new_root = reach_pose(start_rot, start_root, offsets, goal[:, posed].reshape(batch * n, NUM_JOINTS, 3),
+                                   importance[posed].repeat(batch, 1), config.reach_iterations)  # fmt: skip
+    rotations, root = rotations.clone(), root.clone()
+    rotations[:, posed] = new_rot.reshape(batch, n, NUM_JOINTS, 3, 3)
+    root[:, posed] = new_root.reshape(batch, n, 3)
+    return rotations, root
+
+
+# -------------------------------------------------------------------------------------------- plant
+def _segments(flags: np.ndarray) -> list[tuple[int, int]]:
+    """[start, end) runs of True in a 1-D bool array."""
+    padded = np.concatenate([[False], flags, [False]])
+    edges = np.flatnonzero(padded[1:] != padded[:-1])
+    return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))
+
+
+def _clean_contacts(flags: np.ndarray) -> np.ndarray:
+    """Contacts with one-frame gaps filled and one-frame contacts dropped."""
+    flags = flags.copy()
+    for start, end in _segments(~flags):
+        if end - start == 1 and start > 0 and end < len(flags):
+            flags[start:end] = True
+    for start, end in _segments(flags):
+        if end - start == 1:
+            flags[start:end] = False
+    return flags
+
+
+def detect_contacts(
+    joints: np.ndarray, fps: float, skeleton: Skeleton, probabilities: np.ndarray | None, config: SolveConfig
+) -> np.ndarray:
+    """Foot contacts (frames, 4) of one clip (frames, 22, 3): low (within contact_height of the floor,
+    ankles measured over their rest height above the toes) and, per the model's contact channels
+    (probabilities (frames, 4) > 0.5) or else slower than contact_speed."""
+    ankle_over_toe = max(0.0, -float(skeleton.offsets[10, 1]))
+    feet = joints[:, list(FOOT_JOINTS)]  # (frames, 4, 3)
+    height = feet[..., 1] - config.floor
+    limit = np.array([config.contact_height + ankle_over_toe, config.contact_height] * 2)
+    low = height < limit
+    if probabilities is not None:
+        moving = np.asarray(probabilities, np.float64)[: len(joints)] <= 0.5
+    else:
+        step = np.linalg.norm(np.diff(feet[..., [0, 2]], axis=0), axis=-1) * fps
+        speed = np.concatenate([step[:1], (step[1:] + step[:-1]) / 2, step[-1:]]) if len(step) else np.zeros_like(height)
+        moving = speed > config.contact_speed
+    contacts = low & ~moving
+    return np.stack([_clean_contacts(contacts[:, k]) for k in range(4)], axis=1)
+
+
+def _plant_targets(feet: np.ndarray, contacts: np.ndarray, free: np.ndarray, blend: int, floor: float) -> np.ndarray:
+    """Targets (frames, 3) of one foot joint: its own path (frames, 3), held at one place per contact
+    (the median over the contact, not below the floor) and blended in and out over `blend` frames with a
+    smoothstep; frames where `free` is False keep their own position."""
+    frames = len(feet)
+    target = feet.copy()
+    weight = np.zeros(frames)
+    planted = np.zeros((frames, 3))
+    for start, end in _segments(contacts):
+        place = np.median(feet[start:end], axis=0)
+        place[1] = max(place[1], floor)
+        low, high = max(0, start - blend), min(frames, end + blend)
+        for t in range(low, high):
+            if start <= t < end:
+                w = 1.0
+            else:
+                gap = start - t if t < start else t - end + 1
+                x = 1.0 - gap / (blend + 1)
+                w = x * x * (3 - 2 * x)
+            if w > weight[t]:
+                weight[t], planted[t] = w, place
+    target = target + weight[:, None] * (planted - target)
+    target[:, 1] = np.maximum(target[:, 1], floor)
+    return np.where(free[:, None], target, feet)
+
+
+def _two_bone(hip, knee, ankle, target, upper: float, lower: float):
+    """World rotations (..., 3, 3) to apply at the hip and at the knee so that the ankle reaches the target
+    (as near as the leg's length allows), bending in the leg's current plane."""
+    eps = 1e-9
+
+    def unit(v):
+        return v / v.norm(dim=-1, keepdim=True).clamp_min(eps)
+
+    def angle(u, v):
+        return torch.acos((unit(u) * unit(v)).sum(-1).clamp(-1.0, 1.0))
+
+    reach = (target - hip).norm(dim=-1).clamp(abs(upper - lower) + 1e-6, upper + lower - 1e-6)
+    bend_now = angle(ankle - hip, knee - hip)
+    knee_now = angle(hip - knee, ankle - knee)
+    bend_new = torch.acos(((lower**2 - upper**2 - reach**2) / (-2 * upper * reach)).clamp(-1.0, 1.0))
+    knee_new = torch.acos(((reach**2 - upper**2 - lower**2) / (-2 * upper * lower)).clamp(-1.0, 1.0))
+    plane = torch.linalg.cross(ankle - hip, knee - hip, dim=-1)
+    # A straight leg has no plane: bend about the hip's own left-right axis.
+    fallback = torch.linalg.cross(knee - hip, torch.tensor([0.0, 0.0, 1.0], dtype=hip.dtype).expand_as(hip), dim=-1)
+    plane = torch.where(plane.norm(dim=-1, keepdim=True) > 1e-6, plane, fallback)
+    axis = unit(plane)
+    swing_axis = torch.linalg.cross(ankle - hip, target - hip, dim=-1)
+    swing_ok = swing_axis.norm(dim=-1, keepdim=True) > 1e-9
+    swing_axis = torch.where(swing_ok, unit(swing_axis), axis)
+    swing = torch.where(swing_ok[..., 0], angle(ankle - hip, target - hip), torch.zeros_like(reach))
+    at_hip = roma.rotvec_to_rotmat(swing_axis * swing[..., None]) @ roma.rotvec_to_rotmat(
+        axis * (bend_new - bend_now)[..., None]
+    )
+    at_knee = roma.rotvec_to_rotmat(axis * (knee_new - knee_now)[..., None])
+    return at_hip, at_knee
+
+
+def _plant(rotations, root, offsets, targets, pinned, probabilities, fps: float, config: SolveConfig):
+    """Legs moved by two-bone IK so that planted feet stay where they are and no foot goes below the floor."""
+    batch, frames = rotations.shape[:2]
+    joints = forward_kinematics(rotations, root, offsets).numpy()
+    skeleton = Skeleton(offsets.numpy())
+    contacts = np.zeros((batch, frames, 4), dtype=bool)
+    blend = max(1, round(config.blend * fps))
+    rotations = rotations.clone()
+    for b in range(batch):
+        if config.contacts:
+            probability = None if probabilities is None else np.asarray(probabilities[b])
+            contacts[b] = detect_contacts(joints[b], fps, skeleton, probability, config)
+        for side, (hip, knee, ankle, toe) in enumerate(LEGS):
+            free = ~pinned[:, [knee, ankle, toe]].any(-1).numpy()
+            ankle_target = _plant_targets(joints[b, :, ankle], contacts[b, :, 2 * side], free, blend, config.floor)
+            toe_target = _plant_targets(joints[b, :, toe], contacts[b, :, 2 * side + 1], free, blend, config.floor)
+            # A planted toe with a lifting heel: the ankle turns about the toe, keeping the foot's length.
+            foot = float(skeleton.bone_lengths()[toe])
+            around_toe = toe_target + foot * _normalise(ankle_target - toe_target)
+            toe_held = _plant_weight(contacts[b, :, 2 * side + 1], blend) * (1 - _plant_weight(contacts[b, :, 2 * side], blend))
+            ankle_target = ankle_target + (toe_held * free)[:, None] * (around_toe - ankle_target)
+            rotations[b] = _leg_ik(rotations[b], root[b], offsets, (hip, knee, ankle, toe),
+                                   torch.from_numpy(ankle_target), torch.from_numpy(toe_target))  # fmt: skip
+    return rotations, torch.from_numpy(contacts)
+
+
+def _plant_weight(contacts: np.ndarray, blend: int) -> np.ndarray:
+    weight = np.zeros(len(contacts))
+    for start, end in _segments(contacts):
+        for t in range(max(0, start - blend), min(len(contacts), end + blend)):
+            if start <= t < end:
+                w = 1.0
+            else:
+                gap = start - t if t < start else t - end + 1
+                x = 1.0 - gap / (blend + 1)
+                w = x * x * (3 - 2 * x)
+            weight[t] = max(weight[t], w)
+    return weight
+
+
+def _normalise(v: np.ndarray) -> np.ndarray:
+    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
+
+
+def _leg_ik(rotations, root, offsets, leg, ankle_target, toe_target):
+    """One clip's local rotations (frames, 22, 3, 3) with one leg posed to reach the ankle and toe targets."""
+    hip, knee, ankle, toe = leg
+    world = _world_rotations(rotations)
+    joints = forward_kinematics(rotations, root, offsets)
+    lengths = offsets.norm(dim=-1)
+    at_hip, at_knee = _two_bone(joints[:, hip], joints[:, knee], joints[:, ankle], ankle_target,
+                                float(lengths[knee]), float(lengths[ankle]))  # fmt: skip
+    new_hip_world = at_hip @ world[hip]
+    out = rotations.clone()
+    out[:, hip] = world[PARENTS[hip]].transpose(-1, -2) @ new_hip_world
+    out[:, knee] = world[hip].transpose(-1, -2) @ at_knee @ world[hip] @ rotations[:, knee]
+    # The foot: turned at the ankle so the toe points at its target.
+    moved = forward_kinematics(out, root, offsets)
+    new_world = _world_rotations(out)
+    turn = _rotation_between(moved[:, toe] - moved[:, ankle], toe_target - moved[:, ankle])
+    out[:, ankle] = new_world[knee].transpose(-1, -2) @ turn @ new_world[ankle]
+    return out
+
+
+def _rotation_between(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    from keytween.skeleton import rotation_between
+
+    return rotation_between(u, v)
+
+
+def choose_skeleton(keyframes: Keyframes | None, given: Skeleton | None = None) -> Skeleton:
+    """The skeleton a solve poses: the one given; else the one measured from the full-pose keyframes
+    (Skeleton.from_joints over all of them); else keytween's default."""
+    if given is not None:
+        return given
+    if keyframes is not None and len(keyframes):
+        full = keyframes.joint_mask.all(axis=1)
+        if full.any():
+            return Skeleton.from_joints(keyframes.positions[full])
+    return Skeleton.default()
