@@ -29,8 +29,10 @@ def prepare_folder(folder: Path) -> Path:
 
 
 def motion_report(motion: Motion, keyframes: Keyframes | None) -> dict:
-    """Keyframe error, KPE, KRE (cm, mean and max), skating ratio and jitter of one motion."""
-    from keytween.metrics import jitter, keyframe_error, kpe, kre, max_keyframe_error, skating_ratio
+    """Keyframe error, KPE, KRE (cm, mean and max), skating ratio and the animation measures of one motion
+    (metrics.animation_report: bone-length deviation, peak joint speed and acceleration, mean jerk as
+    jitter, foot glide, floor penetration)."""
+    from keytween.metrics import animation_report, keyframe_error, kpe, kre, max_keyframe_error, skating_ratio
 
     report: dict = {"frames": motion.num_frames, "fps": motion.fps, "seconds_of_motion": round(motion.duration, 3)}
     if keyframes is not None and keyframes.num_constraints:
@@ -41,22 +43,22 @@ def motion_report(motion: Motion, keyframes: Keyframes | None) -> dict:
             "kre_cm": 100 * float(kre(motion.joints, keyframes)),
             "constrained_entries": keyframes.num_constraints,
         }
-    if motion.num_frames >= 4:
-        report |= {
-            "skating_ratio": float(skating_ratio(motion.joints, motion.fps)),
-            "jitter_m_per_s3": float(jitter(motion.joints, motion.fps)),
-        }
+    if motion.num_frames >= 2:
+        report["skating_ratio"] = float(skating_ratio(motion.joints, motion.fps))
+    report |= animation_report(motion.joints, motion.fps)
+    report["skeletal"] = motion.is_skeletal
     return report
 
 
 def _bvh_check(path: Path, motion: Motion, keyframes: Keyframes | None) -> dict:
-    """How far the BVH file's joints are from the motion's (its rigid skeleton fixes bone lengths)."""
+    """How far the written BVH file's joints (read back by FK of its own channels, as Blender's importer
+    poses them) are from the motion's, and from the keyframes."""
     import numpy as np
 
     from keytween.bvh import load_bvh
     from keytween.metrics import max_keyframe_error
 
-    joints = load_bvh(path, preset="keytween", retarget=False).joints
+    joints = load_bvh(path, preset="keytween").joints
     check = {"bvh_max_deviation_cm": 100 * float(np.linalg.norm(joints - motion.joints, axis=-1).max())}
     if keyframes is not None and keyframes.num_constraints:
         check["bvh_keyframe_error_max_cm"] = 100 * float(max_keyframe_error(joints, keyframes))
@@ -71,8 +73,10 @@ def write_results(
     video: str | None = "mp4",
     bvh_units: str = "m",
     bvh_joint_positions: bool = False,
+    misses: list[list] | None = None,
 ) -> dict:
-    """Write sample_<i>.npz / .bvh / .<video> and report.json into a fresh folder; return the report."""
+    """Write sample_<i>.npz / .bvh / .<video> and report.json into a fresh folder; return the report.
+    misses: per sample, the solve's KeyframeMiss list (keyframe joints the skeleton cannot meet)."""
     from keytween.bvh import save_bvh
     from keytween.keyframe_file import save_keyframes
 
@@ -89,9 +93,39 @@ def write_results(
 
             render_motion(motion, stem.with_suffix(f".{video}"))
             files.append(stem.with_suffix(f".{video}").name)
-        samples.append({"sample": index, "files": files, **motion_report(motion, keyframes), **bvh})
+        missed = misses[index] if misses else []
+        warnings = [miss.describe() for miss in missed]
+        samples.append({"sample": index, "files": files, **motion_report(motion, keyframes), **bvh,
+                        "warnings": warnings})  # fmt: skip
     if keyframes is not None and len(keyframes):
         save_keyframes(folder / "keyframes.json", keyframes, motions[0].num_frames, motions[0].fps, motions[0].text)
     report = {**extra, "samples": samples}
     (folder / "report.json").write_text(json.dumps(report, indent=2) + "\n")
     return report
+
+
+def sample_line(sample: dict) -> str:
+    """The CLI's line for one written sample: its files, the keyframe error in the BVH as written, and
+    the animation measures."""
+    parts = [f"sample {sample['sample']}: {', '.join(sample['files'])}"]
+    error = sample.get("bvh_keyframe_error_max_cm")
+    if error is not None:
+        parts.append(f"keyframe error max {error:.4f} cm in the BVH")
+    if "bone_length_deviation_cm" in sample:
+        parts.append(f"bones +-{sample['bone_length_deviation_cm']:.2f} cm")
+    if "foot_glide_cm_per_s" in sample:
+        parts.append(f"foot glide {sample['foot_glide_cm_per_s']:.1f} cm/s")
+    if "jitter_m_per_s3" in sample:
+        parts.append(f"jerk {sample['jitter_m_per_s3']:.0f} m/s^3")
+    if "peak_joint_speed_m_per_s" in sample:
+        parts.append(f"peak speed {sample['peak_joint_speed_m_per_s']:.1f} m/s")
+    return ", ".join(parts)
+
+
+def print_warnings(report: dict) -> None:
+    """Each sample's warnings (keyframes its skeleton cannot meet), one line each, on standard error."""
+    import sys
+
+    for sample in report["samples"]:
+        for warning in sample.get("warnings", []):
+            print(f"warning: sample {sample['sample']}: {warning}", file=sys.stderr)

@@ -267,6 +267,7 @@ class Generator:
         timestep_spacing: str = "leading",
         skeleton: Skeleton | None = None,
         skeleton_solve: SolveConfig | None = SolveConfig(),
+        falloff: float = 0.5,
     ) -> list[Motion]:
         """Motions following the text and meeting every keyframe; one per sample (or per text given).
         PRESETS holds named choices of steps and timestep_spacing (diffusion.TIMESTEP_SPACINGS).
@@ -274,8 +275,14 @@ class Generator:
         The motions are skeletal animations on `skeleton` (default: measured from full-pose keyframes,
         else keytween's), made by the skeleton solve (keytween.solve) from the network's joints; every
         keyframe joint is met exactly where that skeleton can meet it (info.misses lists the others).
-        skeleton_solve=None returns the network's decoded joints as they are (bones stretch)."""
+        skeleton_solve=None returns the network's decoded joints as they are (bones stretch).
+
+        falloff (seconds, as in edit()): at every step each keyframe's correction is spread to the
+        frames within this time of it, so the network sees the motion bend towards its keyframes instead
+        of jumping to them for a frame (halves the peak joint speed of the examples); 0: imputation alone."""
         check_mode(refinement)
+        if not (math.isfinite(falloff) and falloff >= 0):
+            raise InputError(f"the falloff must be a finite number of seconds >= 0, got {falloff}")
         if isinstance(text, str) and not 1 <= num_samples <= MAX_SAMPLES:
             raise InputError(f"the number of samples must be in 1..{MAX_SAMPLES}, got {num_samples}")
         texts = [text] * num_samples if isinstance(text, str) else list(text)
@@ -305,6 +312,7 @@ class Generator:
             refine_steps,
             progress=progress,
             timestep_spacing=timestep_spacing,
+            falloff_frames=falloff * self.fps,
         )[:, :length]
         joints = features_to_joints(features.double(), "absolute").cpu().numpy()
         joints = placement.to_world(joints)
@@ -364,6 +372,7 @@ class Generator:
         progress: Progress | None = None,
         correction: bool = True,
         falloff: float = 0.5,
+        skeleton: Skeleton | None = None,
         skeleton_solve: SolveConfig | None = SolveConfig(),
     ) -> Motion:
         """The motion changed to meet new keyframes (and keep locked frame ranges exactly), keeping its
@@ -382,8 +391,8 @@ class Generator:
         Applies with the refinement modes that impute (the default "velocity-ratio", "uniform",
         "imputation"), as part of pose refinement.
 
-        The edited motion is a skeletal animation on the source's skeleton (its own, or measured from its
-        joints), made by the skeleton solve; locked ranges are keyframes of the solve like any other,
+        The edited motion is a skeletal animation on `skeleton` (default: the source's own, or measured from
+        its joints), made by the skeleton solve; locked ranges are keyframes of the solve like any other,
         so they stay exactly as they were. skeleton_solve=None returns the decoded joints."""
         check_mode(refinement)
         length = motion.num_frames
@@ -429,7 +438,7 @@ class Generator:
             falloff_frames=falloff * self.fps,
         )[:, :length]
         joints = placement.to_world(features_to_joints(features.double(), "absolute").cpu().numpy())
-        skeleton = motion.skeletal().skeleton
+        skeleton = skeleton or motion.skeletal().skeleton
         (edited,), solve_seconds, misses = self._finish(
             joints, features, [prompt], keyframes if len(keyframes) else None, skeleton, skeleton_solve
         )

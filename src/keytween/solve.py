@@ -42,6 +42,7 @@ from keytween.skeleton import (
     Skeleton,
     forward_kinematics,
     inverse_kinematics,
+    rotation_between,
 )
 
 # Foot joints in the order of the contact channels: left ankle, left toe, right ankle, right toe.
@@ -60,19 +61,18 @@ TOLERANCE = 1e-5
 class SolveConfig:
     """Settings of the skeleton solve (saved in reports)."""
 
-    smoothing: float = 4.0  # Whittaker smoother weight on third differences (frames^6); 0: no smoothing
-    robust_passes: int = 2  # reweighting passes of the smoother against outliers
+    smoothing: float | None = 16.0  # Whittaker weight on third differences; None: chosen by GCV; 0: no smoothing
     falloff: float = 0.5  # seconds around a keyframe over which the body reaches it
     contacts: bool = True  # plant feet while in contact
     contact_height: float = 0.05  # m above the floor (toes; ankles: plus their rest height over the toes)
     contact_speed: float = 1.0  # m/s: faster feet are not planted when no contact channels are given
-    blend: float = 0.15  # seconds over which a plant blends in and out
+    blend: float = 0.25  # seconds over which a plant blends in and out
     floor: float = 0.0  # height of the floor (m)
     reach_iterations: int = 30  # damped Gauss-Newton iterations per keyframe frame
 
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():
-            if isinstance(value, bool):
+            if isinstance(value, bool) or value is None:
                 continue
             if not (isinstance(value, int | float) and math.isfinite(value)):
                 raise InputError(f"solve setting {name} must be a finite number, got {value!r}")
@@ -138,7 +138,7 @@ def solve(
     targets, pinned = _dense_targets(keyframes, frames)
     offsets = skeleton.tensor()
 
-    smoothed = _smooth(data, pinned, config)
+    smoothed = _smooth(data, pinned, fps, config)
     rotations, root = inverse_kinematics(smoothed, offsets)
     root_keys = torch.nonzero(pinned[:, 0]).flatten().tolist()
     if root_keys:
@@ -181,40 +181,60 @@ def _third_difference_band(frames: int, smoothing: float) -> np.ndarray:
     return band
 
 
-def whittaker(values: np.ndarray, weights: np.ndarray, smoothing: float, passes: int = 0) -> np.ndarray:
+# The smoothing weights GCV chooses from (frames^6 per unit of squared third difference).
+SMOOTHING_GRID = np.geomspace(1e-3, 1e3, 61)
+
+
+def gcv_smoothing(values: np.ndarray, grid: np.ndarray = SMOOTHING_GRID) -> float:
+    """The Whittaker smoothing weight (third differences) that generalised cross-validation picks for
+    values (frames, channels), pooled over the channels: small for a clean signal, large for a noisy one
+    (Craven & Wahba; GCVSPL does the same for motion capture)."""
+    frames = len(values)
+    d3 = np.diff(np.eye(frames), n=3, axis=0)
+    eigenvalues, basis = np.linalg.eigh(d3.T @ d3)
+    coefficients = (basis.T @ (values - values.mean(0))) ** 2  # (frames, channels)
+    energy = coefficients.sum(-1)
+    shrink = grid[:, None] * eigenvalues[None] / (1 + grid[:, None] * eigenvalues[None])  # (grid, frames)
+    scores = frames * (shrink**2 @ energy) / shrink.sum(-1) ** 2
+    return float(grid[int(np.argmin(scores))])
+
+
+def whittaker(values: np.ndarray, weights: np.ndarray, smoothing: float, robust_passes: int = 0) -> np.ndarray:
     """Whittaker smoothing of values (frames, channels) with data weights (frames, channels) in [0, 1]:
-    argmin_x sum w (x - y)^2 + smoothing * sum (third difference of x)^2, per channel. `passes` more
-    solves reweight the data by Tukey's biweight of the residuals (robust to spikes)."""
-    frames, channels = values.shape
+    argmin_x sum w (x - y)^2 + smoothing * sum (third difference of x)^2, per channel. Each robust pass
+    solves again with the data reweighted by Tukey's biweight of the residuals (spikes lose their weight)."""
+    frames = len(values)
     band = _third_difference_band(frames, smoothing)
     if not band.any():
         return values.copy()
-    order = band.shape[0] - 1
-    weights = weights.astype(np.float64).copy()
-    result = values.copy()
-    for iteration in range(passes + 1):
+    weights = weights.astype(np.float64)
+    for iteration in range(robust_passes + 1):
         result = np.empty_like(values)
-        # Channels sharing a weight pattern share one banded system.
         patterns, inverse = np.unique(weights.T, axis=0, return_inverse=True)
         for p, pattern in enumerate(patterns):
             columns = np.flatnonzero(inverse.reshape(-1) == p)
             system = band.copy()
-            system[order] += pattern + 1e-9
+            system[-1] += pattern + 1e-12
             result[:, columns] = solveh_banded(system, pattern[:, None] * values[:, columns], check_finite=False)
-        if iteration == passes:
-            break
+        if iteration == robust_passes:
+            return result
         residual = np.abs(values - result)
-        scale = np.maximum(1.4826 * np.median(residual, axis=0, keepdims=True), 0.01)
+        scale = np.maximum(1.4826 * np.median(residual, axis=0, keepdims=True), ROBUST_SCALE)
         ratio = residual / (4.685 * scale)
         weights = np.where(ratio < 1, (1 - ratio**2) ** 2, 0.0) * (weights > 0)
     return result
 
 
-def _smooth(joints: torch.Tensor, pinned: torch.Tensor, config: SolveConfig) -> torch.Tensor:
-    """Joints (batch, frames, 22, 3) smoothed: the root path and the joints relative to it. The pinned
-    entries of a keyframe whose neighbouring frames do not pin the same joint get no weight (imputation
-    sets them alone, so they jump)."""
-    if config.smoothing == 0 or joints.shape[1] < 4:
+# The smallest residual scale (m) the robust passes assume: below it a path counts as clean.
+ROBUST_SCALE = 0.02
+
+
+def _smooth(joints: torch.Tensor, pinned: torch.Tensor, fps: float, config: SolveConfig) -> torch.Tensor:
+    """Joints (batch, frames, 22, 3) smoothed: the root path, after its implausible jumps are taken out
+    (despike_path), and the joints relative to it, by whittaker() with config.smoothing or the weight
+    GCV picks. The pinned entries of a keyframe whose neighbouring frames do not pin the same joint get
+    no weight (imputation sets them alone, so they jump)."""
+    if config.smoothing == 0 or joints.shape[1] < 6:
         return joints.clone()
     batch, frames = joints.shape[:2]
     keyed = pinned.numpy()
@@ -223,17 +243,45 @@ def _smooth(joints: torch.Tensor, pinned: torch.Tensor, config: SolveConfig) -> 
     after = np.zeros_like(keyed)
     after[:-1] = keyed[1:]
     isolated = keyed & ~before & ~after
-    weights = np.repeat(np.where(isolated, 0.0, 1.0), 3, axis=1)  # (frames, 66)
+    weights = np.repeat(np.where(isolated, 0.0, 1.0), 3, axis=1)[:, 3:]  # (frames, 63), joints 1..21
     out = joints.clone()
     for b in range(batch):
         clip = joints[b].numpy()
-        root = clip[:, :1]
-        relative = (clip - root).reshape(frames, -1)
-        relative[:, :3] = root[:, 0]  # channel block 0 holds the root path itself
-        smooth = whittaker(relative, weights, config.smoothing, config.robust_passes).reshape(frames, NUM_JOINTS, 3)
-        smooth[:, 1:] += smooth[:, :1]
-        out[b] = torch.from_numpy(smooth)
+        root = despike_path(clip[:, 0], fps)
+        relative = (clip[:, 1:] - clip[:, :1]).reshape(frames, -1)
+        if config.smoothing is None:
+            filled = relative.copy()
+            for column in np.flatnonzero((weights == 0).any(0)):
+                known = weights[:, column] > 0
+                filled[:, column] = np.interp(np.arange(frames), np.flatnonzero(known), relative[known, column])
+            root_weight, relative_weight = gcv_smoothing(root), gcv_smoothing(filled)
+        else:
+            root_weight = relative_weight = config.smoothing
+        root = whittaker(root, np.ones_like(root), root_weight)
+        relative = whittaker(relative, weights, relative_weight)
+        out[b, :, 0] = torch.from_numpy(root)
+        out[b, :, 1:] = torch.from_numpy(relative.reshape(frames, NUM_JOINTS - 1, 3) + root[:, None])
     return out
+
+
+# A root velocity this far (m/s) from the median of its neighbours is a jump no body makes.
+ROOT_JUMP = 1.5
+
+
+def despike_path(path: np.ndarray, fps: float, window: int = 3) -> np.ndarray:
+    """A root path (frames, 3) whose frame-to-frame velocities that differ from the median of the
+    velocities within `window` frames by more than ROOT_JUMP m/s are replaced by that median (a Hampel
+    filter), integrated again from the first frame. A path with no such jump comes back unchanged."""
+    if len(path) < 3:
+        return path.copy()
+    velocity = np.diff(path, axis=0)
+    count = len(velocity)
+    median = np.stack([np.median(velocity[max(0, t - window) : t + window + 1], axis=0) for t in range(count)])
+    jumps = np.linalg.norm(velocity - median, axis=-1) * fps > ROOT_JUMP
+    if not jumps.any():
+        return path.copy()
+    velocity = np.where(jumps[:, None], median, velocity)
+    return np.concatenate([path[:1], path[:1] + np.cumsum(velocity, axis=0)])
 
 
 # -------------------------------------------------------------------------------------------- reach
@@ -405,41 +453,48 @@ def detect_contacts(
         moving = np.asarray(probabilities, np.float64)[: len(joints)] <= 0.5
     else:
         step = np.linalg.norm(np.diff(feet[..., [0, 2]], axis=0), axis=-1) * fps
-        speed = np.concatenate([step[:1], (step[1:] + step[:-1]) / 2, step[-1:]]) if len(step) else np.zeros_like(height)
+        speed = (
+            np.concatenate([step[:1], (step[1:] + step[:-1]) / 2, step[-1:]]) if len(step) else np.zeros_like(height)
+        )
         moving = speed > config.contact_speed
     contacts = low & ~moving
     return np.stack([_clean_contacts(contacts[:, k]) for k in range(4)], axis=1)
 
 
-def _plant_targets(feet: np.ndarray, contacts: np.ndarray, free: np.ndarray, blend: int, floor: float) -> np.ndarray:
-    """Targets (frames, 3) of one foot joint: its own path (frames, 3), held at one place per contact
-    (the median over the contact, not below the floor) and blended in and out over `blend` frames with a
-    smoothstep; frames where `free` is False keep their own position."""
+def _plant_targets(
+    feet: np.ndarray, contacts: np.ndarray, free: np.ndarray, blend: int, floor: float, keys: np.ndarray,
+    keyed: np.ndarray,
+) -> np.ndarray:  # fmt: skip
+    """Targets (frames, 3) of one foot joint with its own path feet (frames, 3): held at one place per
+    contact (the median over the contact, not below the floor); before and after a contact the
+    correction it needed at its first and last frame fades out with a smoothstep over `blend` frames, so a
+    foot that is already still is left as it is and the targets never jump. A contact that holds a
+    keyframe of this joint (keyed (frames,), keys (frames, 3)) is held at that keyframe. Frames where
+    `free` is False keep their own position."""
     frames = len(feet)
-    target = feet.copy()
-    weight = np.zeros(frames)
-    planted = np.zeros((frames, 3))
+    correction = np.zeros((frames, 3))
     for start, end in _segments(contacts):
-        place = np.median(feet[start:end], axis=0)
-        place[1] = max(place[1], floor)
-        low, high = max(0, start - blend), min(frames, end + blend)
-        for t in range(low, high):
-            if start <= t < end:
-                w = 1.0
-            else:
-                gap = start - t if t < start else t - end + 1
-                x = 1.0 - gap / (blend + 1)
-                w = x * x * (3 - 2 * x)
-            if w > weight[t]:
-                weight[t], planted[t] = w, place
-    target = target + weight[:, None] * (planted - target)
+        held = np.flatnonzero(keyed[start:end])
+        place = keys[start + held[0]].copy() if len(held) else np.median(feet[start:end], axis=0)
+        if not len(held):
+            place[1] = max(place[1], floor)
+        correction[start:end] = place - feet[start:end]
+        for t, edge in [(t, start) for t in range(max(0, start - blend), start)] + [
+            (t, end - 1) for t in range(end, min(frames, end + blend))
+        ]:
+            if contacts[t]:
+                continue
+            x = 1.0 - abs(t - edge) / (blend + 1)
+            correction[t] += x * x * (3 - 2 * x) * (place - feet[edge])
+    target = feet + correction
     target[:, 1] = np.maximum(target[:, 1], floor)
     return np.where(free[:, None], target, feet)
 
 
-def _two_bone(hip, knee, ankle, target, upper: float, lower: float):
+def _two_bone(hip, knee, ankle, target, upper: float, lower: float, side_axis):
     """World rotations (..., 3, 3) to apply at the hip and at the knee so that the ankle reaches the target
-    (as near as the leg's length allows), bending in the leg's current plane."""
+    (as near as the leg's length allows), bending in the leg's current plane; a straight leg bends about
+    side_axis (..., 3), the thigh's own left-right axis."""
     eps = 1e-9
 
     def unit(v):
@@ -453,11 +508,11 @@ def _two_bone(hip, knee, ankle, target, upper: float, lower: float):
     knee_now = angle(hip - knee, ankle - knee)
     bend_new = torch.acos(((lower**2 - upper**2 - reach**2) / (-2 * upper * reach)).clamp(-1.0, 1.0))
     knee_new = torch.acos(((reach**2 - upper**2 - lower**2) / (-2 * upper * lower)).clamp(-1.0, 1.0))
+    # Turning about cross(ankle - hip, knee - hip) by a positive angle opens the bend. A (nearly) straight
+    # leg has no plane of its own: it bends as a knee does, forwards, about minus the thigh's left axis.
     plane = torch.linalg.cross(ankle - hip, knee - hip, dim=-1)
-    # A straight leg has no plane: bend about the hip's own left-right axis.
-    fallback = torch.linalg.cross(knee - hip, torch.tensor([0.0, 0.0, 1.0], dtype=hip.dtype).expand_as(hip), dim=-1)
-    plane = torch.where(plane.norm(dim=-1, keepdim=True) > 1e-6, plane, fallback)
-    axis = unit(plane)
+    straight = plane.norm(dim=-1, keepdim=True) < 1e-3 * upper * lower
+    axis = torch.where(straight, -unit(side_axis), unit(plane))
     swing_axis = torch.linalg.cross(ankle - hip, target - hip, dim=-1)
     swing_ok = swing_axis.norm(dim=-1, keepdim=True) > 1e-9
     swing_axis = torch.where(swing_ok, unit(swing_axis), axis)
@@ -467,6 +522,11 @@ def _two_bone(hip, knee, ankle, target, upper: float, lower: float):
     )
     at_knee = roma.rotvec_to_rotmat(axis * (knee_new - knee_now)[..., None])
     return at_hip, at_knee
+
+
+# The most (radians) the foot turns at the ankle in one frame to point its toe at a plant: a toe target
+# farther round than this is a plant the foot has already left.
+MAX_FOOT_TURN = math.radians(45.0)
 
 
 def _plant(rotations, root, offsets, targets, pinned, probabilities, fps: float, config: SolveConfig):
@@ -483,12 +543,17 @@ def _plant(rotations, root, offsets, targets, pinned, probabilities, fps: float,
             contacts[b] = detect_contacts(joints[b], fps, skeleton, probability, config)
         for side, (hip, knee, ankle, toe) in enumerate(LEGS):
             free = ~pinned[:, [knee, ankle, toe]].any(-1).numpy()
-            ankle_target = _plant_targets(joints[b, :, ankle], contacts[b, :, 2 * side], free, blend, config.floor)
-            toe_target = _plant_targets(joints[b, :, toe], contacts[b, :, 2 * side + 1], free, blend, config.floor)
+            ankle_target, toe_target = (
+                _plant_targets(joints[b, :, joint], contacts[b, :, 2 * side + k], free, blend, config.floor,
+                               targets[:, joint].numpy(), pinned[:, joint].numpy())  # fmt: skip
+                for k, joint in enumerate((ankle, toe))
+            )
             # A planted toe with a lifting heel: the ankle turns about the toe, keeping the foot's length.
             foot = float(skeleton.bone_lengths()[toe])
             around_toe = toe_target + foot * _normalise(ankle_target - toe_target)
-            toe_held = _plant_weight(contacts[b, :, 2 * side + 1], blend) * (1 - _plant_weight(contacts[b, :, 2 * side], blend))
+            toe_held = _plant_weight(contacts[b, :, 2 * side + 1], blend) * (
+                1 - _plant_weight(contacts[b, :, 2 * side], blend)
+            )
             ankle_target = ankle_target + (toe_held * free)[:, None] * (around_toe - ankle_target)
             rotations[b] = _leg_ik(rotations[b], root[b], offsets, (hip, knee, ankle, toe),
                                    torch.from_numpy(ankle_target), torch.from_numpy(toe_target))  # fmt: skip
@@ -520,7 +585,7 @@ def _leg_ik(rotations, root, offsets, leg, ankle_target, toe_target):
     joints = forward_kinematics(rotations, root, offsets)
     lengths = offsets.norm(dim=-1)
     at_hip, at_knee = _two_bone(joints[:, hip], joints[:, knee], joints[:, ankle], ankle_target,
-                                float(lengths[knee]), float(lengths[ankle]))  # fmt: skip
+                                float(lengths[knee]), float(lengths[ankle]), world[hip][..., 0])  # fmt: skip
     new_hip_world = at_hip @ world[hip]
     out = rotations.clone()
     out[:, hip] = world[PARENTS[hip]].transpose(-1, -2) @ new_hip_world
@@ -528,15 +593,11 @@ def _leg_ik(rotations, root, offsets, leg, ankle_target, toe_target):
     # The foot: turned at the ankle so the toe points at its target.
     moved = forward_kinematics(out, root, offsets)
     new_world = _world_rotations(out)
-    turn = _rotation_between(moved[:, toe] - moved[:, ankle], toe_target - moved[:, ankle])
+    turn = roma.rotmat_to_rotvec(rotation_between(moved[:, toe] - moved[:, ankle], toe_target - moved[:, ankle]))
+    size = turn.norm(dim=-1, keepdim=True)
+    turn = roma.rotvec_to_rotmat(turn * (MAX_FOOT_TURN / size.clamp_min(MAX_FOOT_TURN)))
     out[:, ankle] = new_world[knee].transpose(-1, -2) @ turn @ new_world[ankle]
     return out
-
-
-def _rotation_between(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    from keytween.skeleton import rotation_between
-
-    return rotation_between(u, v)
 
 
 def choose_skeleton(keyframes: Keyframes | None, given: Skeleton | None = None) -> Skeleton:

@@ -4,7 +4,13 @@ from __future__ import annotations
 
 import argparse
 
-from keytween.commands.generate import add_sampling_arguments, load_generator, progress_bar
+from keytween.commands.generate import (
+    add_sampling_arguments,
+    load_generator,
+    progress_bar,
+    solve_options,
+    solve_report,
+)
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -48,9 +54,10 @@ def run(args: argparse.Namespace) -> int:
     from keytween.keyframe_file import load_keyframes
     from keytween.metrics import keyframe_error
     from keytween.motion import Keyframes
-    from keytween.outputs import check_folder, write_results
+    from keytween.outputs import check_folder, print_warnings, sample_line, write_results
 
     motion = load_motion(args.motion)
+    skeleton, solve_config = solve_options(args)
     keyframes = load_keyframes(args.keyframes).keyframes if args.keyframes else None
     locked = [parse_lock(text) for text in args.lock]
     generator = load_generator(args)
@@ -61,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
         edited = generator.edit(motion, keyframes, text=args.text, locked=locked, inversion_steps=args.steps,
                                 fixed_point_iters=args.fixed_point_iters, guidance_scale=guidance,
                                 refinement=args.refinement, progress=update, correction=not args.no_correction,
-                                falloff=args.falloff)  # fmt: skip
+                                falloff=args.falloff, skeleton=skeleton, skeleton_solve=solve_config)  # fmt: skip
     finally:
         if bar is not None:
             bar.close()
@@ -70,9 +77,12 @@ def run(args: argparse.Namespace) -> int:
              "fixed_point_iters": args.fixed_point_iters, "guidance_scale": guidance, "refinement": args.refinement,
              "correction": not args.no_correction, "falloff_s": args.falloff,
              "model": str(generator.loaded.path), "seconds_taken": round(generator.info.seconds, 3),
-             "mean_joint_change_from_source_cm": 100 * float(keyframe_error(edited.joints, source))}  # fmt: skip
-    write_results(folder, [edited], edited.keyframes, extra, None if args.video == "none" else args.video,
-                  args.bvh_units, args.bvh_joint_positions)  # fmt: skip
+             "mean_joint_change_from_source_cm": 100 * float(keyframe_error(edited.joints, source)),
+             **solve_report(generator.info, edited.skeleton)}  # fmt: skip
+    report = write_results(folder, [edited], edited.keyframes, extra, None if args.video == "none" else args.video,
+                           args.bvh_units, args.bvh_joint_positions, generator.info.misses)  # fmt: skip
+    print(sample_line(report["samples"][0]))
+    print_warnings(report)
     print(f"wrote {folder}: mean joint change from the source {extra['mean_joint_change_from_source_cm']:.2f} cm "
           f"({generator.info.seconds:.2f} s)")  # fmt: skip
     return 0

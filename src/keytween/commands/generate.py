@@ -36,7 +36,38 @@ def add_sampling_arguments(parser: argparse.ArgumentParser) -> None:
         help="give every BVH joint position channels, so the file reproduces the motion's joints "
         "exactly (by default the BVH is a rigid skeleton; report.json says how far it is)",
     )
+    parser.add_argument(
+        "--skeleton",
+        metavar="FILE",
+        help="the character to animate: a .bvh or .npz of it (its bone lengths; default: measured from full-pose "
+        "keyframes, else keytween's body; edit: the source motion's)",
+    )
+    parser.add_argument(
+        "--raw",
+        action="store_true",
+        help="write the network's decoded joints without the skeleton solve (bones stretch, feet slide; "
+        "keyframes are still met as joint points in the NPZ, not in the BVH)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def solve_options(args: argparse.Namespace):
+    """(skeleton or None, SolveConfig or None for --raw) from the shared options."""
+    from keytween.io import load_motion
+    from keytween.solve import SolveConfig
+
+    skeleton = load_motion(args.skeleton).skeletal().skeleton if args.skeleton else None
+    return skeleton, None if args.raw else SolveConfig()
+
+
+def solve_report(info, skeleton) -> dict:
+    """What report.json says about the skeleton solve of a run."""
+    from dataclasses import asdict
+
+    if info.solve is None:
+        return {"skeleton_solve": None}
+    return {"skeleton_solve": asdict(info.solve), "solve_seconds": round(info.solve_seconds, 3),
+            "skeleton": {"leg_length_m": round(skeleton.leg_length(), 4), "height_m": round(skeleton.height(), 4)}}  # fmt: skip
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -129,7 +160,7 @@ def run(args: argparse.Namespace) -> int:
     from keytween.errors import InputError
     from keytween.io import load_motion
     from keytween.keyframe_file import keyframes_from_motion, load_keyframes, parse_frame_list
-    from keytween.outputs import check_folder, write_results
+    from keytween.outputs import check_folder, print_warnings, sample_line, write_results
     from keytween.pipeline import PRESETS
 
     keyframes, length, text = None, args.length, args.text
@@ -147,6 +178,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--frames and --joints go with --keyframes-from")
     if not text:
         raise InputError("give --text (or a keyframe file with a 'text')")
+    skeleton, solve_config = solve_options(args)
     generator = load_generator(args)
     folder = check_folder(args.out, args.force)
     update, bar = progress_bar(args.quiet, "denoising")
@@ -165,6 +197,8 @@ def run(args: argparse.Namespace) -> int:
             refinement=args.refinement,
             progress=update,
             timestep_spacing=preset["timestep_spacing"],
+            skeleton=skeleton,
+            skeleton_solve=solve_config,
         )
     finally:
         if bar is not None:
@@ -182,6 +216,7 @@ def run(args: argparse.Namespace) -> int:
         "guidance_scale": guidance,
         "refinement": args.refinement,
         "seconds_taken": round(info.seconds, 3),
+        **solve_report(info, motions[0].skeleton),
     }
     report = write_results(
         folder,
@@ -191,12 +226,12 @@ def run(args: argparse.Namespace) -> int:
         None if args.video == "none" else args.video,
         args.bvh_units,
         args.bvh_joint_positions,
+        info.misses,
     )
     if args.plot_refinement:
         plot_refinements(folder, info, keyframes, generator.fps)
     for sample in report["samples"]:
-        error = sample.get("keyframe_error_max_cm")
-        met = "" if error is None else f", keyframe error max {error:.4f} cm"
-        print(f"sample {sample['sample']}: {', '.join(sample['files'])}{met}, skating {sample['skating_ratio']:.3f}")
+        print(sample_line(sample))
+    print_warnings(report)
     print(f"wrote {folder} in {info.seconds:.2f} s of generation")
     return 0
