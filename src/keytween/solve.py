@@ -544,8 +544,15 @@ def _plant(rotations, root, offsets, targets, pinned, probabilities, fps: float,
         for side, (hip, knee, ankle, toe) in enumerate(LEGS):
             free = ~pinned[:, [knee, ankle, toe]].any(-1).numpy()
             ankle_target, toe_target = (
-                _plant_targets(joints[b, :, joint], contacts[b, :, 2 * side + k], free, blend, config.floor,
-                               targets[:, joint].numpy(), pinned[:, joint].numpy())  # fmt: skip
+                _plant_targets(
+                    joints[b, :, joint],
+                    contacts[b, :, 2 * side + k],
+                    free,
+                    blend,
+                    config.floor,
+                    targets[:, joint].numpy(),
+                    pinned[:, joint].numpy(),
+                )  # fmt: skip
                 for k, joint in enumerate((ankle, toe))
             )
             # A planted toe with a lifting heel: the ankle turns about the toe, keeping the foot's length.

@@ -66,8 +66,8 @@ def solve_report(info, skeleton) -> dict:
 
     if info.solve is None:
         return {"skeleton_solve": None}
-    return {"skeleton_solve": asdict(info.solve), "solve_seconds": round(info.solve_seconds, 3),
-            "skeleton": {"leg_length_m": round(skeleton.leg_length(), 4), "height_m": round(skeleton.height(), 4)}}  # fmt: skip
+    shape = {"leg_length_m": round(skeleton.leg_length(), 4), "height_m": round(skeleton.height(), 4)}
+    return {"skeleton_solve": asdict(info.solve), "solve_seconds": round(info.solve_seconds, 3), "skeleton": shape}
 
 
 def register(commands: argparse._SubParsersAction) -> None:
