@@ -410,8 +410,8 @@ def test_presets_resolve_and_retarget(tmp_path: Path, case: PresetCase) -> None:
     path = tmp_path / f"{case.name}.bvh"
     world = write_preset_file(case, path)
     assert detect_preset(read_bvh(path)) == case.name
-    motion = load_bvh(path, preset=case.name)
-    np.testing.assert_allclose(load_bvh(path).joints, motion.joints, atol=1e-6)
+    motion = load_bvh(path, preset=case.name, retarget=True)
+    np.testing.assert_allclose(load_bvh(path, retarget=True).joints, motion.joints, atol=1e-6)
     assert motion.fps == case.fps and motion.num_frames == len(world)
     joints = motion.joints.astype(np.float64)
     source = mapped_joints(case, world)

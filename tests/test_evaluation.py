@@ -125,7 +125,7 @@ def test_exact_rows_meet_keyframes_and_real_is_the_reference(results):
     for table in results.tables:
         labels = [row.method.key for row in table.rows]
         expected = [m.key for m in METHODS] if not table.setting.is_edit else \
-            ["real", "imputation", "gradient", "locg_glog", "full_uniform", "full"]  # fmt: skip
+            ["real", "imputation", "gradient", "locg_glog", "full_uniform", "full_raw", "full"]  # fmt: skip
         assert labels == expected
         for row in table.rows:
             if row.method.exact and not (table.setting.is_edit and row.method.key == "real"):

@@ -115,7 +115,8 @@ def test_trajectory_only_modes_meet_the_root_but_do_not_impute_poses(generator, 
 
     keyframes = Keyframes.from_joints(source, [0, 20, 47], [0, 20, 21])  # root + hand
     for mode in ("trajectory-uniform", "trajectory-velocity-ratio"):
-        motion = generator.generate("walk", keyframes, length=LENGTH, seed=1, steps=3, refinement=mode)[0]
+        motion = generator.generate("walk", keyframes, length=LENGTH, seed=1, steps=3, refinement=mode,
+                                    skeleton_solve=None)[0]  # fmt: skip
         assert kre(motion.joints, keyframes) < 1e-4  # the root path is refined onto every root keyframe
         assert keyframe_error(motion.joints, keyframes) > 1e-3  # the untrained model's hands are not imputed
 
@@ -175,9 +176,9 @@ def test_editing_without_new_keyframes_gives_the_source_back(generator, source):
     # The corrections make sampling retrace the inversion, whatever the model (this one is barely trained);
     # plain DDIM inversion (correction=False) gives the model's own reconstruction instead.
     motion = Motion(source, 20.0, "a person walks")
-    edited = generator.edit(motion, inversion_steps=6, fixed_point_iters=2)
+    edited = generator.edit(motion, inversion_steps=6, fixed_point_iters=2, skeleton_solve=None)
     assert np.linalg.norm(edited.joints - source, axis=-1).max() < 1e-3
-    plain = generator.edit(motion, inversion_steps=6, fixed_point_iters=2, correction=False)
+    plain = generator.edit(motion, inversion_steps=6, fixed_point_iters=2, correction=False, skeleton_solve=None)
     assert (
         np.linalg.norm(plain.joints - source, axis=-1).mean()
         > 10 * np.linalg.norm(edited.joints - source, axis=-1).mean()

@@ -275,7 +275,9 @@ class Generator:
         The motions are skeletal animations on `skeleton` (default: measured from full-pose keyframes,
         else keytween's), made by the skeleton solve (keytween.solve) from the network's joints; every
         keyframe joint is met exactly where that skeleton can meet it (info.misses lists the others).
-        skeleton_solve=None returns the network's decoded joints as they are (bones stretch).
+        skeleton_solve=None returns the network's decoded joints as they are (bones stretch). With a
+        refinement mode that does not impute (an ablation: "none", "gradient", "trajectory-*") the solve
+        makes the motion skeletal without meeting the keyframes, so the mode's own errors show.
 
         falloff (seconds, as in edit()): at every step each keyframe's correction is spread to the
         frames within this time of it, so the network sees the motion bend towards its keyframes instead
@@ -317,7 +319,12 @@ class Generator:
         joints = features_to_joints(features.double(), "absolute").cpu().numpy()
         joints = placement.to_world(joints)
         kept = keyframes if len(keyframes) else None
-        motions, solve_seconds, misses = self._finish(joints, features, texts, kept, skeleton, skeleton_solve)
+        # The modes that do not impute (ablations) are solved onto the skeleton without their keyframes.
+        solved_keys = kept if refinement in EXACT_MODES else None
+        motions, solve_seconds, misses = self._finish(joints, features, texts, solved_keys, skeleton, skeleton_solve)
+        if solved_keys is None:
+            for motion in motions:
+                motion.keyframes = kept
         before, after, weights = self._trajectory
         self.info = GenerationInfo(
             time.perf_counter() - started,
@@ -439,9 +446,11 @@ class Generator:
         )[:, :length]
         joints = placement.to_world(features_to_joints(features.double(), "absolute").cpu().numpy())
         skeleton = skeleton or motion.skeletal().skeleton
+        kept = keyframes if len(keyframes) else None
         (edited,), solve_seconds, misses = self._finish(
-            joints, features, [prompt], keyframes if len(keyframes) else None, skeleton, skeleton_solve
+            joints, features, [prompt], kept if refinement in EXACT_MODES else None, skeleton, skeleton_solve
         )
+        edited.keyframes = kept
         self.info = GenerationInfo(
             time.perf_counter() - started, inversion_steps, guidance_scale, refinement, refine_steps, 0, placement,
             solve=skeleton_solve, solve_seconds=solve_seconds, misses=misses,

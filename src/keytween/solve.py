@@ -325,58 +325,65 @@ def reach_pose(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Poses (n, 22, 3, 3) local rotations and (n, 3) roots changed as little as possible (in the costs of
     ROOT_TRANSLATION_COST / JOINT_COST) so that FK meets targets (n, 22, 3) wherever importance (n, 22) is
-    above 0: damped Gauss-Newton (Levenberg-Marquardt) on the root translation and a rotation vector per
-    joint. Targets that cannot all be met are traded off by importance; an entry of importance 1 that
-    still misses is solved again nearly weightless, so that the others are met exactly."""
-    n = rotations.shape[0]
-    if n == 0 or not bool((importance > 0).any()):
+    above 0. Entries of importance 1 are hard: after a first solve that trades every target off by its
+    importance, a second one from there meets the hard ones alone, exactly; a hard entry that still
+    misses is unreachable, and a third solve makes it nearly weightless so that the other hard ones are met."""
+    if rotations.shape[0] == 0 or not bool((importance > 0).any()):
         return rotations, root
+    hard = (importance >= 1).to(torch.float64)
+    if bool(((importance > 0) & (importance < 1)).any()):
+        rotations, root = _gauss_newton(rotations, root, offsets, targets, importance.to(torch.float64), iterations)
+    met_rotations, met_root = _gauss_newton(rotations, root, offsets, targets, hard, iterations)
+    joints = forward_kinematics(met_rotations, met_root, offsets)
+    missed = ((targets - joints).norm(dim=-1) > TOLERANCE) & (hard > 0)
+    if not missed.any():
+        return met_rotations, met_root
+    return _gauss_newton(rotations, root, offsets, targets, torch.where(missed, 1e-3, hard), iterations)
+
+
+def _gauss_newton(rotations, root, offsets, targets, weight, iterations: int):
+    """Damped Gauss-Newton (Levenberg-Marquardt) on the root translation and a rotation vector per joint,
+    minimising the weighted squared distances of FK's joints to targets plus the cost-weighted change."""
+    n = rotations.shape[0]
     cost = torch.ones(3 + 3 * len(_MOVERS), dtype=torch.float64)
     cost[:3] = ROOT_TRANSLATION_COST
     for i, j in enumerate(_MOVERS):
         cost[3 + 3 * i : 6 + 3 * i] = JOINT_COST.get(j, 1.0)
     scale = cost.rsqrt()
-    weight = importance.to(torch.float64)
-    start_rotations, start_root = rotations, root
-    for attempt in range(2):
-        rotations, root = start_rotations.clone(), start_root.clone()
-        rows = weight.repeat_interleave(3, dim=1)  # (n, 66)
-        damping = torch.full((n,), 1e-3, dtype=torch.float64)
-        joints = forward_kinematics(rotations, root, offsets)
-        residual = (targets - joints).reshape(n, -1) * rows
-        error = residual.square().sum(-1)
-        for _ in range(iterations):
-            if bool((error < (1e-2 * TOLERANCE) ** 2).all()):
-                break
-            world = torch.stack(_world_rotations(rotations), dim=1)  # (n, 22, 3, 3)
-            jacobian = torch.zeros(n, NUM_JOINTS, 3, 3 + 3 * len(_MOVERS), dtype=torch.float64)
-            jacobian[:, :, :, :3] = torch.eye(3, dtype=torch.float64)
-            for i, j in enumerate(_MOVERS):
-                lever = joints - joints[:, j : j + 1]  # (n, 22, 3)
-                block = -_skew(lever) @ world[:, j : j + 1]  # (n, 22, 3, 3)
-                jacobian[:, :, :, 3 + 3 * i : 6 + 3 * i] = block * _BELOW[:, j, None, None].to(block)
-            scaled = jacobian.reshape(n, NUM_JOINTS * 3, -1) * rows[..., None] * scale
-            normal = scaled.transpose(-1, -2) @ scaled
-            system = normal + damping[:, None, None] * torch.eye(normal.shape[-1], dtype=torch.float64)
-            step = torch.linalg.solve(system, (scaled.transpose(-1, -2) @ residual[..., None]))[..., 0] * scale
-            step = step.clamp(-0.5, 0.5)
-            trial_root = root + step[:, :3]
-            trial = rotations.clone()
-            trial[:, _MOVERS] = rotations[:, _MOVERS] @ roma.rotvec_to_rotmat(step[:, 3:].reshape(n, len(_MOVERS), 3))
-            trial_joints = forward_kinematics(trial, trial_root, offsets)
-            trial_residual = (targets - trial_joints).reshape(n, -1) * rows
-            trial_error = trial_residual.square().sum(-1)
-            better = trial_error < error
-            rotations = torch.where(better[:, None, None, None], trial, rotations)
-            root = torch.where(better[:, None], trial_root, root)
-            joints = torch.where(better[:, None, None], trial_joints, joints)
-            residual = torch.where(better[:, None], trial_residual, residual)
-            error = torch.where(better, trial_error, error)
-            damping = torch.where(better, damping * 0.3, damping * 10).clamp(1e-12, 1e8)
-        missed = ((targets - joints).norm(dim=-1) > TOLERANCE) & (weight >= 1)
-        if attempt == 1 or not missed.any():
+    rows = weight.repeat_interleave(3, dim=1)  # (n, 66)
+    damping = torch.full((n,), 1e-3, dtype=torch.float64)
+    rotations, root = rotations.clone(), root.clone()
+    joints = forward_kinematics(rotations, root, offsets)
+    residual = (targets - joints).reshape(n, -1) * rows
+    error = residual.square().sum(-1)
+    for _ in range(iterations):
+        if bool((error < (1e-2 * TOLERANCE) ** 2).all()):
             break
-        weight = torch.where(missed, 1e-3, weight)
+        world = torch.stack(_world_rotations(rotations), dim=1)  # (n, 22, 3, 3)
+        jacobian = torch.zeros(n, NUM_JOINTS, 3, 3 + 3 * len(_MOVERS), dtype=torch.float64)
+        jacobian[:, :, :, :3] = torch.eye(3, dtype=torch.float64)
+        for i, j in enumerate(_MOVERS):
+            lever = joints - joints[:, j : j + 1]  # (n, 22, 3)
+            block = -_skew(lever) @ world[:, j : j + 1]  # (n, 22, 3, 3)
+            jacobian[:, :, :, 3 + 3 * i : 6 + 3 * i] = block * _BELOW[:, j, None, None].to(block)
+        scaled = jacobian.reshape(n, NUM_JOINTS * 3, -1) * rows[..., None] * scale
+        normal = scaled.transpose(-1, -2) @ scaled
+        system = normal + damping[:, None, None] * torch.eye(normal.shape[-1], dtype=torch.float64)
+        step = torch.linalg.solve(system, (scaled.transpose(-1, -2) @ residual[..., None]))[..., 0] * scale
+        step = step.clamp(-0.5, 0.5)
+        trial_root = root + step[:, :3]
+        trial = rotations.clone()
+        trial[:, _MOVERS] = rotations[:, _MOVERS] @ roma.rotvec_to_rotmat(step[:, 3:].reshape(n, len(_MOVERS), 3))
+        trial_joints = forward_kinematics(trial, trial_root, offsets)
+        trial_residual = (targets - trial_joints).reshape(n, -1) * rows
+        trial_error = trial_residual.square().sum(-1)
+        better = trial_error < error
+        rotations = torch.where(better[:, None, None, None], trial, rotations)
+        root = torch.where(better[:, None], trial_root, root)
+        joints = torch.where(better[:, None, None], trial_joints, joints)
+        residual = torch.where(better[:, None], trial_residual, residual)
+        error = torch.where(better, trial_error, error)
+        damping = torch.where(better, damping * 0.3, damping * 10).clamp(1e-12, 1e8)
     return rotations, root
 
 

@@ -32,6 +32,7 @@ class Method:
     model: str | None
     refinement: str | None
     paper_row: str
+    solve: bool = False  # the skeleton solve after sampling (keytween's output); False: the network's joints
 
     @property
     def exact(self) -> bool:
@@ -50,13 +51,22 @@ METHODS: tuple[Method, ...] = (
     Method("trar_uniform", "+ TraR (uniform)", "main", "trajectory-uniform", "(Fig. 6: uniform distribution)"),
     Method("trar", "+ TraR (velocity-ratio)", "main", "trajectory-velocity-ratio", "LocG + GloG + TraR"),
     Method("full_uniform", "Full, uniform weights", "main", "uniform", "(Fig. 6, with pose refinement)"),
-    Method("full", "Full (ours)", "main", "velocity-ratio", "Full (+ Pose Refinement) / Ours"),
+    Method(
+        "full_raw",
+        "Full, network joints (no skeleton solve)",
+        "main",
+        "velocity-ratio",
+        "Full (+ Pose Refinement) / Ours",
+    ),
+    Method(
+        "full", "Full (ours, skeleton solve)", "main", "velocity-ratio", "(keytween's output: rigid skeleton)", True
+    ),
 )
 METHOD_KEYS: tuple[str, ...] = tuple(method.key for method in METHODS)
 # The rows of the editing tables: each edit is a DDIM inversion plus a sampling run (about four times a
 # generation), so editing compares the full method with the keyframe-enforcement baselines and with
 # no refinement; the guidance and trajectory ablations are the generation tables' business.
-EDIT_METHOD_KEYS: tuple[str, ...] = ("real", "imputation", "gradient", "locg_glog", "full_uniform", "full")
+EDIT_METHOD_KEYS: tuple[str, ...] = ("real", "imputation", "gradient", "locg_glog", "full_uniform", "full_raw", "full")
 SOURCE_LABEL = "Source (unedited)"
 
 

@@ -47,6 +47,7 @@ from keytween.evaluation.scoring import (
 from keytween.evaluator import RetrievalCheck, retrieval_check
 from keytween.metrics import R_PRECISION_BATCH, R_PRECISION_TOP_K
 from keytween.motion import Motion
+from keytween.solve import SolveConfig
 
 logger = logging.getLogger(__name__)
 Progress = Callable[[int, int], None]
@@ -402,11 +403,13 @@ def _make(row: Method, task: Task, setting: Setting, generators: dict, config: E
         edited = generator.edit(Motion(clip.joints, clip.fps, clip.text), task.keyframes,
                                 inversion_steps=config.steps, fixed_point_iters=config.fixed_point_iters,
                                 guidance_scale=config.edit_guidance_scale, refinement=row.refinement,
-                                refine_fraction=config.refine_fraction)  # fmt: skip
+                                refine_fraction=config.refine_fraction,
+                                skeleton_solve=SolveConfig() if row.solve else None)  # fmt: skip
         return edited.joints.astype(np.float64)
     (motion,) = generator.generate(clip.text, task.keyframes, length=clip.num_frames, num_samples=1, seed=task.seed,
                                    steps=config.steps, guidance_scale=config.guidance_scale,
-                                   refinement=row.refinement, refine_fraction=config.refine_fraction)  # fmt: skip
+                                   refinement=row.refinement, refine_fraction=config.refine_fraction,
+                                   skeleton_solve=SolveConfig() if row.solve else None)  # fmt: skip
     return motion.joints.astype(np.float64)
 
 
