@@ -17,6 +17,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "demo",
     "generate",
     "edit",
+    "cleanup",
     "eval",
     "train",
     "train_evaluator",

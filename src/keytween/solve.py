@@ -98,7 +98,7 @@ class KeyframeMiss:
 class SolveResult:
     """Skeletal animation of a batch: local rotations (batch, frames, 22, 3, 3), root path (batch, frames, 3),
     the joints FK gives (batch, frames, 22, 3), foot contacts (batch, frames, 4) and, per sample, the
-    keyframe joints that could not be met."""
+    keyframe joints that could not be met (a list of one list for a single clip)."""
 
     rotations: np.ndarray
     root: np.ndarray
@@ -144,9 +144,8 @@ def solve(
     if root_keys:
         root, _ = correct_path(root, root_keys, targets[root_keys, 0])
     rotations, root = _reach(rotations, root, offsets, targets, pinned, fps, config)
-    contacts = torch.zeros(batch, frames, 4, dtype=torch.bool)
-    if config.contacts or True:
-        rotations, contacts = _plant(rotations, root, offsets, targets, pinned, contact_probabilities, fps, config)
+    # The legs are solved in any case: with contacts off they only keep the feet above the floor.
+    rotations, contacts = _plant(rotations, root, offsets, targets, pinned, contact_probabilities, fps, config)
     final = forward_kinematics(rotations, root, offsets)
     misses = [_misses(final[b], targets, pinned) for b in range(batch)]
     result = SolveResult(rotations.numpy(), root.numpy(), final.numpy(), contacts.numpy(), misses)
@@ -326,19 +325,28 @@ def reach_pose(
     """Poses (n, 22, 3, 3) local rotations and (n, 3) roots changed as little as possible (in the costs of
     ROOT_TRANSLATION_COST / JOINT_COST) so that FK meets targets (n, 22, 3) wherever importance (n, 22) is
     above 0. Entries of importance 1 are hard: after a first solve that trades every target off by its
-    importance, a second one from there meets the hard ones alone, exactly; a hard entry that still
-    misses is unreachable, and a third solve makes it nearly weightless so that the other hard ones are met."""
+    importance, a second one from there meets the hard ones alone, exactly. Where they still miss, the
+    entry missed most is out of reach: it is left out and the others are met from the pose that went as
+    far as it could towards all of them (repeated for up to MAX_DROPPED entries)."""
     if rotations.shape[0] == 0 or not bool((importance > 0).any()):
         return rotations, root
     hard = (importance >= 1).to(torch.float64)
     if bool(((importance > 0) & (importance < 1)).any()):
         rotations, root = _gauss_newton(rotations, root, offsets, targets, importance.to(torch.float64), iterations)
-    met_rotations, met_root = _gauss_newton(rotations, root, offsets, targets, hard, iterations)
-    joints = forward_kinematics(met_rotations, met_root, offsets)
-    missed = ((targets - joints).norm(dim=-1) > TOLERANCE) & (hard > 0)
-    if not missed.any():
-        return met_rotations, met_root
-    return _gauss_newton(rotations, root, offsets, targets, torch.where(missed, 1e-3, hard), iterations)
+    reached_rotations, reached_root = _gauss_newton(rotations, root, offsets, targets, hard, iterations)
+    met_rotations, met_root, weight = reached_rotations, reached_root, hard
+    for _ in range(MAX_DROPPED):
+        distance = (targets - forward_kinematics(met_rotations, met_root, offsets)).norm(dim=-1)
+        missing = ((distance > TOLERANCE) & (weight > 0)).any(-1)
+        if not missing.any():
+            break
+        # The entry missed the most in each pose that misses is the one out of reach: leave it out and
+        # meet the others from the pose that went as far as it could towards every target.
+        worst = torch.where(weight > 0, distance, -1.0).argmax(-1)
+        weight = weight.clone()
+        weight[torch.nonzero(missing).flatten(), worst[missing]] = 0.0
+        met_rotations, met_root = _gauss_newton(reached_rotations, reached_root, offsets, targets, weight, iterations)
+    return met_rotations, met_root
 
 
 def _gauss_newton(rotations, root, offsets, targets, weight, iterations: int):
@@ -387,6 +395,8 @@ def _gauss_newton(rotations, root, offsets, targets, weight, iterations: int):
     return rotations, root
 
 
+# How many unreachable entries of one pose reach_pose leaves out, one at a time, to meet the others.
+MAX_DROPPED = 4
 # Importance of the in-between targets that carry a keyframe's displacement to the frames around it.
 SOFT = 0.05
 

@@ -1,0 +1,88 @@
+"""`keytween cleanup IN OUT`: the skeleton solve for a motion from elsewhere (rigid bones, planted feet,
+smoothed, exact to the keyframes you give)."""
+
+from __future__ import annotations
+
+import argparse
+
+from keytween.commands.convert import BVH_PRESETS
+
+
+def register(commands: argparse._SubParsersAction) -> None:
+    """Add the cleanup subcommand."""
+    parser = commands.add_parser(
+        "cleanup", help="clean up a motion: rigid skeleton, planted feet, smoothed, exact to given keyframes",
+        description="Run keytween's skeleton solve on a motion (.npz, .bvh, joint or feature .npy) and write it as "
+        ".npz or .bvh: one skeleton whose bones keep their lengths, feet held while in contact and never below "
+        "the floor, jitter smoothed (by how noisy the motion is), and every keyframe of --keyframes met exactly "
+        "where the skeleton can reach it.",
+    )  # fmt: skip
+    parser.add_argument("input", help="the motion to clean (.npz, .bvh, .npy)")
+    parser.add_argument("output", help="where to write it (.npz or .bvh)")
+    parser.add_argument("--keyframes", metavar="K.json", help="keyframes to meet exactly (world space)")
+    parser.add_argument("--skeleton", metavar="FILE", help="pose this character (a .bvh or .npz of it); default: "
+                        "the motion's own skeleton, or its median bone lengths")  # fmt: skip
+    parser.add_argument("--smoothing", default="auto", help="auto (chosen by cross-validation: a clean motion is "
+                        "left as it is), off, or a Whittaker weight (generate uses 16)")  # fmt: skip
+    parser.add_argument("--no-contacts", action="store_true", help="do not plant the feet")
+    parser.add_argument("--floor", type=float, default=0.0, help="height of the floor in metres (default 0)")
+    parser.add_argument("--preset", choices=BVH_PRESETS, help="joint names of a .bvh input (default: detected)")
+    parser.add_argument("--units", choices=("m", "cm"), default="m", help="length unit of a .bvh output")
+    parser.add_argument("--force", action="store_true", help="overwrite an existing output file")
+    parser.set_defaults(handler=run)
+
+
+def smoothing_setting(text: str) -> float | None:
+    """'auto' → None (GCV), 'off' → 0, a number → that weight."""
+    import math
+
+    from keytween.errors import InputError
+
+    if text == "auto":
+        return None
+    if text == "off":
+        return 0.0
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value >= 0):
+        raise InputError(f"--smoothing must be auto, off or a number >= 0, got '{text}'")
+    return value
+
+
+def run(args: argparse.Namespace) -> int:
+    """Clean args.input into args.output."""
+    import sys
+    from pathlib import Path
+
+    from keytween.errors import InputError
+    from keytween.io import load_motion, save_motion
+    from keytween.keyframe_file import load_keyframes
+    from keytween.metrics import max_keyframe_error
+    from keytween.motion import Motion
+    from keytween.solve import SolveConfig, solve
+
+    source, target = Path(args.input), Path(args.output)
+    if target.suffix.lower() not in (".npz", ".bvh"):
+        raise InputError(f"{target}: write the cleaned motion as .npz or .bvh")
+    if target.exists() and not args.force:
+        raise InputError(f"{target}: already exists (use --force to overwrite)")
+    config = SolveConfig(smoothing=smoothing_setting(args.smoothing), contacts=not args.no_contacts, floor=args.floor)
+    motion = load_motion(source, preset=args.preset)
+    keyframes = load_keyframes(args.keyframes).keyframes if args.keyframes else None
+    if keyframes is not None:
+        keyframes.check_length(motion.num_frames)
+    skeleton = load_motion(args.skeleton).skeletal().skeleton if args.skeleton else motion.skeletal().skeleton
+    result = solve(motion.joints, motion.fps, skeleton, keyframes, None, config)
+    cleaned = Motion.from_pose(result.rotations, result.root, skeleton, motion.fps, motion.text,
+                               keyframes or motion.keyframes)  # fmt: skip
+    save_motion(cleaned, target, units=args.units)
+    for miss in result.misses[0]:
+        print(f"warning: {miss.describe()}", file=sys.stderr)
+    met = ""
+    if keyframes is not None:
+        met = f", keyframe error max {100 * float(max_keyframe_error(cleaned.joints, keyframes)):.4f} cm"
+    print(f"wrote {target} ({cleaned.num_frames} frames at {cleaned.fps:g} fps, {result.contacts.mean():.0%} of "
+          f"foot frames planted{met})")  # fmt: skip
+    return 0

@@ -1,0 +1,137 @@
+"""The skeleton solve: rigid bones, keyframes exact in the written BVH, planted feet, unreachable keys."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from keytween.bvh import bvh_world_positions, read_bvh, save_bvh
+from keytween.metrics import bone_length_deviation, max_keyframe_error
+from keytween.motion import Keyframes, Motion
+from keytween.skeleton import NUM_JOINTS, PARENTS, Skeleton, forward_kinematics
+from keytween.solve import FOOT_JOINTS, SolveConfig, choose_skeleton, solve
+
+FPS = 20.0
+
+
+def rigid_clip(
+    skeleton: Skeleton, frames: int = 40, seed: int = 0, speed: float = 1.2, swing: float = 1.0
+) -> np.ndarray:
+    """A smooth FK-built clip (frames, 22, 3) on a skeleton: joints swing slowly, the root moves forward."""
+    rng = np.random.default_rng(seed)
+    time = np.arange(frames)[:, None, None] / FPS
+    amplitude = swing * rng.uniform(0.05, 0.4, (1, NUM_JOINTS, 3))
+    phase = rng.uniform(0, 2 * np.pi, (1, NUM_JOINTS, 3))
+    rotvec = amplitude * np.sin(2 * np.pi * 0.7 * time + phase)
+    import roma
+
+    rotations = roma.rotvec_to_rotmat(torch.from_numpy(rotvec))
+    root = torch.from_numpy(np.stack([0.1 * np.sin(time[:, 0, 0]), np.full(frames, 0.95), speed * time[:, 0, 0]], -1))
+    return forward_kinematics(rotations, root, skeleton.tensor()).numpy()
+
+
+def bone_lengths(joints: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(joints[:, 1:] - joints[:, list(PARENTS[1:])], axis=-1)
+
+
+subsets = st.one_of(
+    st.just(list(range(NUM_JOINTS))),
+    st.just([0]),
+    st.just([0, 15, 20, 21, 10, 11]),
+    st.lists(st.sampled_from([15, 20, 21, 10, 11]), min_size=1, max_size=5, unique=True),
+    st.lists(st.integers(0, NUM_JOINTS - 1), min_size=1, max_size=NUM_JOINTS, unique=True),
+)
+
+
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data(), seed=st.integers(0, 2**16), scale=st.floats(0.8, 1.2))
+def test_reachable_keyframes_are_exact_in_the_written_bvh_on_rigid_bones(tmp_path, data, seed, scale):
+    skeleton = Skeleton(Skeleton.default().offsets * scale)
+    clean = rigid_clip(skeleton, seed=seed)
+    frames = sorted(data.draw(st.sets(st.integers(0, len(clean) - 1), min_size=1, max_size=6)))
+    mask = np.zeros((len(frames), NUM_JOINTS), bool)
+    for row in range(len(frames)):
+        mask[row, data.draw(subsets)] = True
+    keyframes = Keyframes(np.array(frames), clean[frames], mask)  # a body with these bones meets them all
+    # What the network gives: the clip with noise, bones stretching by centimetres.
+    noisy = clean + np.random.default_rng(seed).normal(0, 0.03, clean.shape)
+    result = solve(noisy, FPS, skeleton, keyframes)
+    assert result.misses == [[]]
+    motion = Motion.from_pose(result.rotations, result.root, skeleton, FPS, keyframes=keyframes)
+    path = save_bvh(motion, tmp_path / f"m{seed}.bvh")
+    written = bvh_world_positions(read_bvh(path)).numpy()
+    names = [j.name for j in read_bvh(path).joints]
+    from keytween.skeleton import JOINT_NAMES
+
+    joints = written[:, [names.index(name) for name in JOINT_NAMES]]
+    assert max_keyframe_error(joints, keyframes) < 1e-4
+    lengths = bone_lengths(joints)
+    assert np.abs(lengths - skeleton.bone_lengths()[1:]).max() < 1e-5  # 6 decimals in the file
+    assert np.abs(bone_lengths(motion.joints.astype(np.float64)) - skeleton.bone_lengths()[1:]).max() < 1e-5
+    assert max_keyframe_error(motion.joints, keyframes) < 1e-4
+
+
+def test_a_keyframe_out_of_reach_is_reported_and_the_others_stay_exact():
+    skeleton = Skeleton.default()
+    clean = rigid_clip(skeleton)
+    targets = clean[[10, 10]].copy()
+    mask = np.zeros((1, NUM_JOINTS), bool)
+    mask[0, [0, 21, 20]] = True
+    positions = clean[[10]].copy()
+    positions[0, 21] = positions[0, 0] + [-2.5, 0.0, 0.0]  # the right wrist 2.5 m from the pelvis
+    keyframes = Keyframes(np.array([10]), positions, mask)
+    result = solve(clean, FPS, skeleton, keyframes)
+    (misses,) = result.misses
+    assert [(m.frame, m.joint) for m in misses] == [(10, "right_wrist")]
+    assert misses[0].distance > 1.0 and "right_wrist" in misses[0].describe()
+    distance = np.linalg.norm(result.joints[10] - positions[0], axis=-1)
+    assert distance[0] < 1e-4 and distance[20] < 1e-4  # the pelvis and the other wrist are met
+    del targets
+
+
+def test_bones_stay_rigid_and_feet_planted_on_a_gliding_motion():
+    skeleton = Skeleton.default()
+    clean = rigid_clip(skeleton, frames=60, speed=0.0, swing=0.3)
+    # Stand the feet on the floor; in two contacts of 0.75 s they glide at 30 cm/s.
+    clean[..., 1] -= clean[:, list(FOOT_JOINTS), 1].min()
+    glide = clean.copy()
+    contacts = np.zeros((60, 4))
+    for start in (5, 30):
+        contacts[start : start + 15] = 1
+        glide[start : start + 15, list(FOOT_JOINTS), 2] += 0.3 * np.arange(15)[:, None] / FPS
+    result = solve(glide, FPS, skeleton, None, contacts, SolveConfig())
+    assert bone_length_deviation(result.joints) < 1e-6
+    planted = result.contacts
+    for k, joint in enumerate(FOOT_JOINTS):
+        held = result.joints[planted[:, k], joint]
+        if len(held):
+            assert np.linalg.norm(held - held.mean(0), axis=-1).max() < 0.01  # within 1 cm while in contact
+    assert result.joints[:, list(FOOT_JOINTS), 1].min() > -0.01  # no foot more than 1 cm below the floor
+
+
+def test_skeleton_from_full_pose_keyframes():
+    skeleton = Skeleton(Skeleton.default().offsets * 1.1)
+    clean = rigid_clip(skeleton)
+    keyframes = Keyframes.from_joints(clean, [0, 20])
+    measured = choose_skeleton(keyframes)
+    np.testing.assert_allclose(measured.bone_lengths(), skeleton.bone_lengths(), atol=1e-9)
+    assert choose_skeleton(Keyframes.from_joints(clean, [0], [0])) == Skeleton.default()
+
+
+def test_skeletal_motion_round_trips_through_npz_and_bvh(tmp_path):
+    skeleton = Skeleton(Skeleton.default().offsets * 0.9)
+    clean = rigid_clip(skeleton)
+    result = solve(clean, FPS, skeleton)
+    motion = Motion.from_pose(result.rotations, result.root, skeleton, FPS, "a test")
+    back = Motion.load(motion.save(tmp_path / "m.npz"))
+    assert back.is_skeletal and back.skeleton.offsets == pytest.approx(skeleton.offsets, abs=1e-6)
+    np.testing.assert_allclose(back.joints, motion.joints, atol=1e-5)
+    from keytween.bvh import load_bvh
+
+    for units in ("m", "cm"):
+        bvh = load_bvh(save_bvh(motion, tmp_path / f"m_{units}.bvh", units=units))
+        assert bvh.is_skeletal
+        np.testing.assert_allclose(bvh.joints, motion.joints, atol=1e-5)
