@@ -104,10 +104,13 @@ def test_bones_stay_rigid_and_feet_planted_on_a_gliding_motion():
         glide[start : start + 15, list(FOOT_JOINTS), 2] += 0.3 * np.arange(15)[:, None] / FPS
     result = solve(glide, FPS, skeleton, None, contacts, SolveConfig())
     assert bone_length_deviation(result.joints) < 1e-6
+    from keytween.solve import _segments
+
     planted = result.contacts
+    assert planted.sum() > 20
     for k, joint in enumerate(FOOT_JOINTS):
-        held = result.joints[planted[:, k], joint]
-        if len(held):
+        for start, end in _segments(planted[:, k]):
+            held = result.joints[start:end, joint]
             assert np.linalg.norm(held - held.mean(0), axis=-1).max() < 0.01  # within 1 cm while in contact
     assert result.joints[:, list(FOOT_JOINTS), 1].min() > -0.01  # no foot more than 1 cm below the floor
 
@@ -135,3 +138,24 @@ def test_skeletal_motion_round_trips_through_npz_and_bvh(tmp_path):
         bvh = load_bvh(save_bvh(motion, tmp_path / f"m_{units}.bvh", units=units))
         assert bvh.is_skeletal
         np.testing.assert_allclose(bvh.joints, motion.joints, atol=1e-5)
+
+
+def test_cleanup_leaves_a_motion_with_planted_feet_unchanged(tmp_path):
+    from keytween.cli import main
+
+    skeleton = Skeleton.default()
+    # Standing still on both feet, swaying and waving: the feet never move and touch the floor.
+    clean = rigid_clip(skeleton, frames=60, speed=0.0, swing=0.3)
+    fitted = solve(clean, FPS, skeleton, None, None, SolveConfig(smoothing=0, contacts=False))
+    rotations, root = torch.as_tensor(fitted.rotations), torch.as_tensor(fitted.root)
+    legs = [0, 1, 2, 4, 5, 7, 8]
+    rotations[:, legs] = rotations[:1, legs]  # the pelvis and legs hold one pose: the feet stay where they are
+    root[:] = root[:1]
+    joints = forward_kinematics(rotations, root, skeleton.tensor()).numpy()
+    joints[..., 1] -= joints[:, list(FOOT_JOINTS), 1].min()
+    source = Motion(joints, FPS, "stands and waves")
+    source.save(tmp_path / "in.npz")
+    assert main(["cleanup", str(tmp_path / "in.npz"), str(tmp_path / "out.npz")]) == 0
+    cleaned = Motion.load(tmp_path / "out.npz")
+    assert cleaned.is_skeletal and cleaned.contacts is not None and cleaned.contacts.any()
+    assert np.linalg.norm(cleaned.joints - joints, axis=-1).max() < 1e-3

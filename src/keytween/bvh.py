@@ -423,6 +423,15 @@ PRESETS: dict[str, Preset] = {
         "left_foot": "LeftToe", "left_collar": "LeftShoulder", "left_shoulder": "LeftArm",
         "left_elbow": "LeftForeArm", "left_wrist": "LeftHand",
     }), 0.01),
+    # Bandai-Namco Research Motion datasets: two spine joints (Spine, Chest) like CMU's, _L/_R suffixes.
+    "bandai": Preset("bandai", {
+        "pelvis": ("Hips",), "spine1": ("Spine",), "spine2": ("Spine", "Chest"), "spine3": ("Chest",),
+        "neck": ("Neck",), "head": ("Head",),
+        **{f"{side}_{ours}": (f"{theirs}_{suffix}",) for side, suffix in (("left", "L"), ("right", "R"))
+           for ours, theirs in (("collar", "Shoulder"), ("shoulder", "UpperArm"), ("elbow", "LowerArm"),
+                                ("wrist", "Hand"), ("hip", "UpperLeg"), ("knee", "LowerLeg"), ("ankle", "Foot"),
+                                ("foot", "Toes"))},
+    }, 0.01),
     "cmu": Preset("cmu", _with_right_side({
         "pelvis": "Hips", "spine1": "Spine", "spine2": ("Spine", "Spine1"), "spine3": "Spine1",
         "neck": "Neck1", "head": "Head", "left_hip": "LeftUpLeg", "left_knee": "LeftLeg",

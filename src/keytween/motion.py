@@ -145,6 +145,7 @@ class Motion:
     keyframes: Keyframes | None = None
     skeleton: Skeleton | None = None
     rotations: np.ndarray | None = None
+    contacts: np.ndarray | None = None  # (frames, 4) bool: left ankle, left toe, right ankle, right toe planted
 
     def __post_init__(self) -> None:
         check_joints(self.joints, min_frames=1)
@@ -162,13 +163,19 @@ class Motion:
                 raise InputError(f"rotations must be a finite ({self.num_frames}, 22, 3, 3) array, "
                                  f"got shape {rotations.shape}")  # fmt: skip
             self.rotations = rotations
+        if self.contacts is not None:
+            contacts = np.asarray(self.contacts)
+            if contacts.shape != (self.num_frames, 4):
+                raise InputError(f"foot contacts must have shape ({self.num_frames}, 4), got {contacts.shape}")
+            self.contacts = contacts.astype(bool)
 
     @classmethod
     def from_pose(
         cls, rotations: np.ndarray, root: np.ndarray, skeleton: Skeleton, fps: float, text: str | None = None,
-        keyframes: Keyframes | None = None,
+        keyframes: Keyframes | None = None, contacts: np.ndarray | None = None,
     ) -> Motion:  # fmt: skip
-        """A skeletal motion from local rotations (frames, 22, 3, 3) and root positions (frames, 3) on a skeleton."""
+        """A skeletal motion from local rotations (frames, 22, 3, 3) and root positions (frames, 3) on a skeleton
+        (and, optionally, its foot contacts (frames, 4))."""
         import torch
 
         from keytween.skeleton import forward_kinematics
@@ -176,7 +183,7 @@ class Motion:
         rotations = np.asarray(rotations, dtype=np.float64)
         joints = forward_kinematics(torch.from_numpy(rotations), torch.as_tensor(np.asarray(root), dtype=torch.float64),
                                     skeleton.tensor()).numpy()  # fmt: skip
-        return cls(joints, fps, text, keyframes, skeleton, rotations)
+        return cls(joints, fps, text, keyframes, skeleton, rotations, contacts)
 
     @property
     def is_skeletal(self) -> bool:
@@ -194,7 +201,8 @@ class Motion:
 
         skeleton = Skeleton.from_joints(self.joints)
         rotations, root = inverse_kinematics(torch.as_tensor(self.joints, dtype=torch.float64), skeleton.tensor())
-        return Motion.from_pose(rotations.numpy(), root.numpy(), skeleton, self.fps, self.text, self.keyframes)
+        return Motion.from_pose(rotations.numpy(), root.numpy(), skeleton, self.fps, self.text, self.keyframes,
+                                self.contacts)  # fmt: skip
 
     @property
     def num_frames(self) -> int:
@@ -232,6 +240,8 @@ class Motion:
             arrays |= {"local_rotations": self.rotations.astype(np.float32),
                        "root_positions": self.joints[:, 0].astype(np.float32),
                        "offsets": self.skeleton.offsets.astype(np.float32)}  # fmt: skip
+        if self.contacts is not None:
+            arrays["foot_contacts"] = self.contacts
         if self.keyframes is not None:
             k = self.keyframes
             arrays |= {"keyframe_frames": k.frames, "keyframe_positions": k.positions.astype(np.float32),
@@ -265,12 +275,13 @@ class Motion:
                 raise InputError(f"{path}: bad keyframe arrays ({error})") from None
         text = str(arrays["text"]) if "text" in arrays else None
         try:
-            motion = cls(arrays["joints"], float(arrays["fps"]), text, keyframes)
+            contacts = arrays.get("foot_contacts")
+            motion = cls(arrays["joints"], float(arrays["fps"]), text, keyframes, contacts=contacts)
             if "local_rotations" in arrays:
                 if "offsets" not in arrays or "root_positions" not in arrays:
                     raise InputError("local_rotations need 'offsets' and 'root_positions' beside them")
                 posed = cls.from_pose(arrays["local_rotations"], arrays["root_positions"], Skeleton(arrays["offsets"]),
-                                      motion.fps, text, keyframes)  # fmt: skip
+                                      motion.fps, text, keyframes, contacts)  # fmt: skip
                 gap = float(np.abs(posed.joints - motion.joints).max())
                 if gap > POSE_TOLERANCE:
                     raise InputError(f"its joints lie up to {100 * gap:.2f} cm from the pose its rotations give")

@@ -360,8 +360,8 @@ class Generator:
         skeleton = choose_skeleton(keyframes, skeleton)
         contacts = features[..., CONTACT].double().cpu().numpy()
         result = solve(joints, self.fps, skeleton, keyframes, contacts, config)
-        motions = [Motion.from_pose(result.rotations[i], result.root[i], skeleton, self.fps, texts[i], keyframes)
-                   for i in range(len(texts))]  # fmt: skip
+        motions = [Motion.from_pose(result.rotations[i], result.root[i], skeleton, self.fps, texts[i], keyframes,
+                                    result.contacts[i]) for i in range(len(texts))]  # fmt: skip
         return motions, time.perf_counter() - started, result.misses
 
     # ------------------------------------------------------------------------------------ editing

@@ -4,20 +4,24 @@ The network (or another tool) gives world joints whose bones stretch, that pop t
 keyframe for one frame, jitter and glide on the floor. solve() turns them into per-frame local
 rotations plus a root path on a fixed Skeleton, in five steps:
 
-1. Smooth: a Whittaker smoother (penalised third differences) on the root path and on the joints
-   relative to the root, robust to outliers (a few reweighting passes); the pinned entries of isolated
-   keyframes get no weight, so the one-frame jump that imputation leaves is not followed.
+1. Smooth: the root path loses its implausible jumps (despike_path), then a Whittaker smoother
+   (penalised third differences, `smoothing`) and an optional bound on third differences (`max_jerk`,
+   which leaves plausible motion exactly as it is) act on it and on the joints relative to it; the
+   pinned entries of isolated keyframes get no weight, so the one-frame jump imputation leaves is not
+   followed.
 2. Fit: the smoothed joints' bone directions on the skeleton (skeleton.inverse_kinematics); root
    keyframes are met by correcting the root path between them in proportion to its speed (the
    paper's velocity-ratio rule, refinement.correct_path).
-3. Reach: at every keyframe frame a damped Gauss-Newton solve (over the root translation and every
-   joint's rotation, with stiffer spine and root) meets the pinned joints to float precision; its change
-   is spread to the frames around with a raised cosine (refinement.falloff_weights), which is 0 at every
-   other keyframe, so the whole chain bends towards a key over `falloff` seconds and every key stays exact.
-4. Plant: foot contacts (the model's contact channels where given, else foot speed, and foot height)
-   hold each ankle and toe at one place per contact, blended in and out; analytic two-bone IK of each
-   leg meets those targets and keeps the feet above the floor. A keyframed leg is left as it is.
-5. Check: the keyframe error of the result; a keyframe no body with these bones can meet is met as
+3. Reach: each pinned joint's displacement to its target is spread over `falloff` seconds around its
+   keyframe with a raised cosine (refinement.falloff_weights: 1 at the keyframe, 0 at the joint's other
+   keyframes); every frame that gets one is posed by damped Gauss-Newton over the root translation and
+   every joint's rotation (reach_pose), the keyframes' own entries met to float precision, so the whole
+   body bends towards a key over the frames around it.
+4. Plant: foot contacts (the model's contact channels where given, else foot speed; and foot height)
+   hold each ankle and toe at one place per contact, the correction fading out before and after;
+   analytic two-bone IK of each leg meets those targets and keeps the feet above the floor. A leg with
+   a keyframed knee, ankle or toe is left as it is at that frame.
+5. Check: a keyframe joint no body with these bones can meet (with the other keyframes) is met as
    closely as it allows, the others exactly, and reported (KeyframeMiss).
 """
 
@@ -61,18 +65,19 @@ TOLERANCE = 1e-5
 class SolveConfig:
     """Settings of the skeleton solve (saved in reports)."""
 
-    smoothing: float | None = 16.0  # Whittaker weight on third differences; None: chosen by GCV; 0: no smoothing
+    smoothing: float = 16.0  # Whittaker weight on third differences (the network's frame-to-frame noise); 0: none
+    max_jerk: float = math.inf  # m/s^3 per coordinate: third differences beyond it are smoothed away; inf: none
     falloff: float = 0.5  # seconds around a keyframe over which the body reaches it
     contacts: bool = True  # plant feet while in contact
     contact_height: float = 0.05  # m above the floor (toes; ankles: plus their rest height over the toes)
-    contact_speed: float = 1.0  # m/s: faster feet are not planted when no contact channels are given
+    contact_speed: float = 1.0  # m/s: faster feet are not planted (the network's stance feet glide at 0.4-0.8)
     blend: float = 0.25  # seconds over which a plant blends in and out
     floor: float = 0.0  # height of the floor (m)
     reach_iterations: int = 30  # damped Gauss-Newton iterations per keyframe frame
 
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():
-            if isinstance(value, bool) or value is None:
+            if isinstance(value, bool) or (name == "max_jerk" and value == math.inf):
                 continue
             if not (isinstance(value, int | float) and math.isfinite(value)):
                 raise InputError(f"solve setting {name} must be a finite number, got {value!r}")
@@ -114,12 +119,15 @@ def solve(
     keyframes: Keyframes | None = None,
     contact_probabilities: np.ndarray | torch.Tensor | None = None,
     config: SolveConfig | None = None,
+    contacts: np.ndarray | None = None,
 ) -> SolveResult:
     """The skeletal animation on `skeleton` (default: keytween's) closest to joints (frames, 22, 3) or
     (batch, frames, 22, 3) in world space, meeting every keyframe joint exactly where the skeleton can.
 
-    contact_probabilities (batch, frames, 4): the model's foot-contact channels (left ankle, left toe,
-    right ankle, right toe), or None to detect contacts from foot height and speed alone."""
+    contact_probabilities (batch, frames, 4) or (frames, 4): the model's foot-contact channels (left ankle,
+    left toe, right ankle, right toe), refined by foot height and speed; None: contacts from foot height
+    and speed alone. contacts (same shapes, bool): the contacts to hold, as they are (a motion's own,
+    as keytween's NPZ stores them), instead of detecting any."""
     config = config or SolveConfig()
     skeleton = skeleton or Skeleton.default()
     data = torch.as_tensor(np.asarray(joints), dtype=torch.float64)
@@ -135,6 +143,8 @@ def solve(
     batch, frames = data.shape[:2]
     keyframes = keyframes if keyframes is not None else Keyframes.empty()
     keyframes.check_length(frames)
+    contact_probabilities = _per_sample(contact_probabilities, batch, frames, np.float64)
+    contacts = _per_sample(contacts, batch, frames, bool)
     targets, pinned = _dense_targets(keyframes, frames)
     offsets = skeleton.tensor()
 
@@ -143,15 +153,29 @@ def solve(
     root_keys = torch.nonzero(pinned[:, 0]).flatten().tolist()
     if root_keys:
         root, _ = correct_path(root, root_keys, targets[root_keys, 0])
+        root = _smooth_through(root, root_keys, targets[root_keys, 0], config.smoothing)
     rotations, root = _reach(rotations, root, offsets, targets, pinned, fps, config)
     # The legs are solved in any case: with contacts off they only keep the feet above the floor.
-    rotations, contacts = _plant(rotations, root, offsets, targets, pinned, contact_probabilities, fps, config)
+    rotations, contacts = _plant(rotations, root, offsets, targets, pinned, contact_probabilities, contacts, fps,
+                                 config)  # fmt: skip
     final = forward_kinematics(rotations, root, offsets)
     misses = [_misses(final[b], targets, pinned) for b in range(batch)]
     result = SolveResult(rotations.numpy(), root.numpy(), final.numpy(), contacts.numpy(), misses)
     if single:
         result = SolveResult(result.rotations[0], result.root[0], result.joints[0], result.contacts[0], misses)
     return result
+
+
+def _per_sample(array, batch: int, frames: int, dtype) -> np.ndarray | None:
+    """Per-frame foot values (frames, 4) or (batch, frames, 4) as (batch, frames, 4)."""
+    if array is None:
+        return None
+    array = np.asarray(array, dtype)
+    if array.ndim == 2:
+        array = array[None]
+    if array.shape[0] != batch or array.shape[1] < frames or array.shape[2:] != (4,):
+        raise InputError(f"foot contacts must have shape ({batch}, {frames}, 4), got {array.shape}")
+    return array[:, :frames]
 
 
 def _dense_targets(keyframes: Keyframes, frames: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -168,98 +192,110 @@ def _misses(joints: torch.Tensor, targets: torch.Tensor, pinned: torch.Tensor) -
 
 # ------------------------------------------------------------------------------------------ smoothing
 def _third_difference_band(frames: int, smoothing: float) -> np.ndarray:
-    """Upper band storage (for solveh_banded) of smoothing * D3^T D3, D3 the (frames-3, frames) third difference."""
-    order = 3 if frames > 3 else frames - 1
-    if order < 1 or smoothing == 0:
-        return np.zeros((1, frames))
-    d = np.diff(np.eye(frames), n=order, axis=0)
+    """Upper band storage (for solveh_banded / cholesky_banded) of smoothing * D3^T D3, D3 the
+    (frames-3, frames) third difference."""
+    d = np.diff(np.eye(frames), n=3, axis=0)
     gram = smoothing * d.T @ d
-    band = np.zeros((order + 1, frames))
-    for k in range(order + 1):
-        band[order - k, k:] = np.diagonal(gram, offset=k)
+    band = np.zeros((4, frames))
+    for k in range(4):
+        band[3 - k, k:] = np.diagonal(gram, offset=k)
     return band
 
 
-# The smoothing weights GCV chooses from (frames^6 per unit of squared third difference).
-SMOOTHING_GRID = np.geomspace(1e-3, 1e3, 61)
+def _by_weight_pattern(weights: np.ndarray):
+    """(pattern (frames,), its columns) for each distinct column of weights (frames, channels)."""
+    patterns, inverse = np.unique(weights.T, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    return [(pattern, np.flatnonzero(inverse == p)) for p, pattern in enumerate(patterns)]
 
 
-def gcv_smoothing(values: np.ndarray, grid: np.ndarray = SMOOTHING_GRID) -> float:
-    """The Whittaker smoothing weight (third differences) that generalised cross-validation picks for
-    values (frames, channels), pooled over the channels: small for a clean signal, large for a noisy one
-    (Craven & Wahba; GCVSPL does the same for motion capture)."""
-    frames = len(values)
-    d3 = np.diff(np.eye(frames), n=3, axis=0)
-    eigenvalues, basis = np.linalg.eigh(d3.T @ d3)
-    coefficients = (basis.T @ (values - values.mean(0))) ** 2  # (frames, channels)
-    energy = coefficients.sum(-1)
-    shrink = grid[:, None] * eigenvalues[None] / (1 + grid[:, None] * eigenvalues[None])  # (grid, frames)
-    scores = frames * (shrink**2 @ energy) / shrink.sum(-1) ** 2
-    return float(grid[int(np.argmin(scores))])
-
-
-def whittaker(values: np.ndarray, weights: np.ndarray, smoothing: float, robust_passes: int = 0) -> np.ndarray:
+def whittaker(values: np.ndarray, weights: np.ndarray, smoothing: float) -> np.ndarray:
     """Whittaker smoothing of values (frames, channels) with data weights (frames, channels) in [0, 1]:
-    argmin_x sum w (x - y)^2 + smoothing * sum (third difference of x)^2, per channel. Each robust pass
-    solves again with the data reweighted by Tukey's biweight of the residuals (spikes lose their weight)."""
-    frames = len(values)
-    band = _third_difference_band(frames, smoothing)
-    if not band.any():
+    argmin_x sum w (x - y)^2 + smoothing * sum (third difference of x)^2, per channel (one banded solve
+    per pattern of weights)."""
+    if smoothing == 0 or len(values) < 4:
         return values.copy()
-    weights = weights.astype(np.float64)
-    for iteration in range(robust_passes + 1):
-        result = np.empty_like(values)
-        patterns, inverse = np.unique(weights.T, axis=0, return_inverse=True)
-        for p, pattern in enumerate(patterns):
-            columns = np.flatnonzero(inverse.reshape(-1) == p)
-            system = band.copy()
-            system[-1] += pattern + 1e-12
-            result[:, columns] = solveh_banded(system, pattern[:, None] * values[:, columns], check_finite=False)
-        if iteration == robust_passes:
-            return result
-        residual = np.abs(values - result)
-        scale = np.maximum(1.4826 * np.median(residual, axis=0, keepdims=True), ROBUST_SCALE)
-        ratio = residual / (4.685 * scale)
-        weights = np.where(ratio < 1, (1 - ratio**2) ** 2, 0.0) * (weights > 0)
+    band = _third_difference_band(len(values), smoothing)
+    result = np.empty_like(values)
+    for pattern, columns in _by_weight_pattern(weights):
+        system = band.copy()
+        system[-1] += pattern + 1e-12
+        result[:, columns] = solveh_banded(system, pattern[:, None] * values[:, columns], check_finite=False)
     return result
 
 
-# The smallest residual scale (m) the robust passes assume: below it a path counts as clean.
-ROBUST_SCALE = 0.02
+def limit_jerk(values: np.ndarray, weights: np.ndarray, max_third: float, stiffness: float = 100.0,
+               iterations: int = 50) -> np.ndarray:  # fmt: skip
+    """values (frames, channels) changed as little as possible (weighted by weights in [0, 1]) so that no
+    third difference exceeds max_third in magnitude (a soft bound of the given stiffness): argmin_x
+    sum w (x - y)^2 + stiffness * sum max(0, |D3 x| - max_third)^2 per channel, by alternating between
+    z = clip(D3 x) and the banded solve (W + s D3'D3) x = W y + s D3' z. A signal whose third differences
+    are all within the bound comes back exactly as it was."""
+    frames = len(values)
+    if frames < 4 or not math.isfinite(max_third):
+        return values.copy()
+    from scipy.linalg import cho_solve_banded, cholesky_banded
+
+    d3 = np.diff(np.eye(frames), n=3, axis=0)
+    band = _third_difference_band(frames, stiffness)
+    result = values.copy()
+    for pattern, columns in _by_weight_pattern(weights):
+        x = values[:, columns]
+        if np.abs(d3 @ x).max() <= max_third:
+            continue
+        system = band.copy()
+        system[-1] += pattern + 1e-12
+        factor = cholesky_banded(system, check_finite=False)
+        data = pattern[:, None] * x
+        for _ in range(iterations):
+            third = d3 @ x
+            if np.abs(third).max() <= max_third * 1.01:
+                break
+            x = cho_solve_banded((factor, False), data + stiffness * (d3.T @ np.clip(third, -max_third, max_third)))
+        result[:, columns] = x
+    return result
 
 
 def _smooth(joints: torch.Tensor, pinned: torch.Tensor, fps: float, config: SolveConfig) -> torch.Tensor:
     """Joints (batch, frames, 22, 3) smoothed: the root path, after its implausible jumps are taken out
-    (despike_path), and the joints relative to it, by whittaker() with config.smoothing or the weight
-    GCV picks. The pinned entries of a keyframe whose neighbouring frames do not pin the same joint get
-    no weight (imputation sets them alone, so they jump)."""
-    if config.smoothing == 0 or joints.shape[1] < 6:
-        return joints.clone()
+    (despike_path), and the joints relative to it, by whittaker() with config.smoothing and then
+    limit_jerk() with config.max_jerk. The pinned entries of a keyframe whose neighbouring frames do not
+    pin the same joint get no weight (imputation sets them alone, so they jump)."""
     batch, frames = joints.shape[:2]
+    if frames < 4:
+        return joints.clone()
     keyed = pinned.numpy()
     before = np.zeros_like(keyed)
     before[1:] = keyed[:-1]
     after = np.zeros_like(keyed)
     after[:-1] = keyed[1:]
     isolated = keyed & ~before & ~after
-    weights = np.repeat(np.where(isolated, 0.0, 1.0), 3, axis=1)[:, 3:]  # (frames, 63), joints 1..21
+    weights = np.repeat(np.where(isolated, 0.0, 1.0), 3, axis=1)  # (frames, 66)
+    weights[:, :3] = 1.0  # the root: root keyframes are met by correct_path afterwards
+    max_third = config.max_jerk / fps**3
     out = joints.clone()
     for b in range(batch):
         clip = joints[b].numpy()
-        root = despike_path(clip[:, 0], fps)
-        relative = (clip[:, 1:] - clip[:, :1]).reshape(frames, -1)
-        if config.smoothing is None:
-            filled = relative.copy()
-            for column in np.flatnonzero((weights == 0).any(0)):
-                known = weights[:, column] > 0
-                filled[:, column] = np.interp(np.arange(frames), np.flatnonzero(known), relative[known, column])
-            root_weight, relative_weight = gcv_smoothing(root), gcv_smoothing(filled)
-        else:
-            root_weight = relative_weight = config.smoothing
-        root = whittaker(root, np.ones_like(root), root_weight)
-        relative = whittaker(relative, weights, relative_weight)
+        channels = np.concatenate([despike_path(clip[:, 0], fps), (clip[:, 1:] - clip[:, :1]).reshape(frames, -1)], 1)
+        channels = limit_jerk(whittaker(channels, weights, config.smoothing), weights, max_third)
+        root = channels[:, :3]
         out[b, :, 0] = torch.from_numpy(root)
-        out[b, :, 1:] = torch.from_numpy(relative.reshape(frames, NUM_JOINTS - 1, 3) + root[:, None])
+        out[b, :, 1:] = torch.from_numpy(channels[:, 3:].reshape(frames, NUM_JOINTS - 1, 3) + root[:, None])
+    return out
+
+
+def _smooth_through(path: torch.Tensor, keys: list[int], targets: torch.Tensor, smoothing: float) -> torch.Tensor:
+    """Paths (batch, frames, 3) smoothed by whittaker() while passing exactly through targets (keys, 3) at
+    the key frames: the velocity-ratio correction can put much of a segment's error into a few fast
+    frames, and this spreads the kink it leaves."""
+    if smoothing == 0 or path.shape[1] < 4:
+        return path
+    weights = np.ones((path.shape[1], 3))
+    weights[keys] = 1e9
+    out = path.clone()
+    for b in range(path.shape[0]):
+        out[b] = torch.from_numpy(whittaker(path[b].numpy(), weights, smoothing))
+    out[:, keys] = targets.to(out)
     return out
 
 
@@ -269,13 +305,16 @@ ROOT_JUMP = 1.5
 
 def despike_path(path: np.ndarray, fps: float, window: int = 3) -> np.ndarray:
     """A root path (frames, 3) whose frame-to-frame velocities that differ from the median of the
-    velocities within `window` frames by more than ROOT_JUMP m/s are replaced by that median (a Hampel
+    2 * window + 1 velocities around it by more than ROOT_JUMP m/s are replaced by that median (a Hampel
     filter), integrated again from the first frame. A path with no such jump comes back unchanged."""
     if len(path) < 3:
         return path.copy()
     velocity = np.diff(path, axis=0)
     count = len(velocity)
-    median = np.stack([np.median(velocity[max(0, t - window) : t + window + 1], axis=0) for t in range(count)])
+    # A full window everywhere, shifted inwards at the ends, so that a jump in the last frames is outvoted.
+    size = min(count, 2 * window + 1)
+    starts = np.clip(np.arange(count) - window, 0, count - size)
+    median = np.stack([np.median(velocity[start : start + size], axis=0) for start in starts])
     jumps = np.linalg.norm(velocity - median, axis=-1) * fps > ROOT_JUMP
     if not jumps.any():
         return path.copy()
@@ -459,23 +498,31 @@ def detect_contacts(
     joints: np.ndarray, fps: float, skeleton: Skeleton, probabilities: np.ndarray | None, config: SolveConfig
 ) -> np.ndarray:
     """Foot contacts (frames, 4) of one clip (frames, 22, 3): low (within contact_height of the floor,
-    ankles measured over their rest height above the toes) and, per the model's contact channels
-    (probabilities (frames, 4) > 0.5) or else slower than contact_speed."""
+    ankles measured over their rest height above the toes), no faster than contact_speed (horizontally),
+    and, where the model's contact channels are given (probabilities (frames, 4)), above 0.5 there."""
     ankle_over_toe = max(0.0, -float(skeleton.offsets[10, 1]))
     feet = joints[:, list(FOOT_JOINTS)]  # (frames, 4, 3)
     height = feet[..., 1] - config.floor
     limit = np.array([config.contact_height + ankle_over_toe, config.contact_height] * 2)
-    low = height < limit
+    step = np.linalg.norm(np.diff(feet[..., [0, 2]], axis=0), axis=-1) * fps
+    speed = np.concatenate([step[:1], (step[1:] + step[:-1]) / 2, step[-1:]]) if len(step) else np.zeros_like(height)
+    contacts = (height < limit) & (speed <= config.contact_speed)
     if probabilities is not None:
-        moving = np.asarray(probabilities, np.float64)[: len(joints)] <= 0.5
-    else:
-        step = np.linalg.norm(np.diff(feet[..., [0, 2]], axis=0), axis=-1) * fps
-        speed = (
-            np.concatenate([step[:1], (step[1:] + step[:-1]) / 2, step[-1:]]) if len(step) else np.zeros_like(height)
-        )
-        moving = speed > config.contact_speed
-    contacts = low & ~moving
+        contacts &= np.asarray(probabilities, np.float64)[: len(joints)] > 0.5
     return np.stack([_clean_contacts(contacts[:, k]) for k in range(4)], axis=1)
+
+
+# A foot counts as held at its plant when the leg put it this close (m) to its target.
+HELD = 1e-3
+# A planted foot may stray this far (m) from its place: closer frames are left as they are, so a motion
+# whose feet are already planted comes back unchanged.
+PLANT_SLACK = 0.004
+
+
+def _beyond(offset: np.ndarray, slack: float) -> np.ndarray:
+    """Offsets (..., 3) shortened by `slack` (0 within it): what brings a point to within slack of its goal."""
+    length = np.linalg.norm(offset, axis=-1, keepdims=True)
+    return offset * np.clip(1 - slack / np.maximum(length, 1e-12), 0, None)
 
 
 def _plant_targets(
@@ -495,14 +542,14 @@ def _plant_targets(
         place = keys[start + held[0]].copy() if len(held) else np.median(feet[start:end], axis=0)
         if not len(held):
             place[1] = max(place[1], floor)
-        correction[start:end] = place - feet[start:end]
+        correction[start:end] = _beyond(place - feet[start:end], PLANT_SLACK)
         for t, edge in [(t, start) for t in range(max(0, start - blend), start)] + [
             (t, end - 1) for t in range(end, min(frames, end + blend))
         ]:
             if contacts[t]:
                 continue
             x = 1.0 - abs(t - edge) / (blend + 1)
-            correction[t] += x * x * (3 - 2 * x) * (place - feet[edge])
+            correction[t] += x * x * (3 - 2 * x) * correction[edge]
     target = feet + correction
     target[:, 1] = np.maximum(target[:, 1], floor)
     return np.where(free[:, None], target, feet)
@@ -546,7 +593,7 @@ def _two_bone(hip, knee, ankle, target, upper: float, lower: float, side_axis):
 MAX_FOOT_TURN = math.radians(45.0)
 
 
-def _plant(rotations, root, offsets, targets, pinned, probabilities, fps: float, config: SolveConfig):
+def _plant(rotations, root, offsets, targets, pinned, probabilities, given, fps: float, config: SolveConfig):
     """Legs moved by two-bone IK so that planted feet stay where they are and no foot goes below the floor."""
     batch, frames = rotations.shape[:2]
     joints = forward_kinematics(rotations, root, offsets).numpy()
@@ -555,8 +602,10 @@ def _plant(rotations, root, offsets, targets, pinned, probabilities, fps: float,
     blend = max(1, round(config.blend * fps))
     rotations = rotations.clone()
     for b in range(batch):
-        if config.contacts:
-            probability = None if probabilities is None else np.asarray(probabilities[b])
+        if config.contacts and given is not None:
+            contacts[b] = given[b]
+        elif config.contacts:
+            probability = None if probabilities is None else probabilities[b]
             contacts[b] = detect_contacts(joints[b], fps, skeleton, probability, config)
         for side, (hip, knee, ankle, toe) in enumerate(LEGS):
             free = ~pinned[:, [knee, ankle, toe]].any(-1).numpy()
@@ -580,7 +629,13 @@ def _plant(rotations, root, offsets, targets, pinned, probabilities, fps: float,
             )
             ankle_target = ankle_target + (toe_held * free)[:, None] * (around_toe - ankle_target)
             rotations[b] = _leg_ik(rotations[b], root[b], offsets, (hip, knee, ankle, toe),
-                                   torch.from_numpy(ankle_target), torch.from_numpy(toe_target))  # fmt: skip
+                                   torch.from_numpy(ankle_target), torch.from_numpy(toe_target),
+                                   torch.from_numpy(free), config.floor)  # fmt: skip
+            # A contact counts only where the leg could hold the foot there (the result's own contacts).
+            posed = forward_kinematics(rotations[b], root[b], offsets).numpy()
+            for k, (joint, goal) in enumerate(((ankle, ankle_target), (toe, toe_target))):
+                held = np.linalg.norm(posed[:, joint] - goal, axis=-1) < HELD
+                contacts[b, :, 2 * side + k] &= held
     return rotations, torch.from_numpy(contacts)
 
 
@@ -602,8 +657,10 @@ def _normalise(v: np.ndarray) -> np.ndarray:
     return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
 
 
-def _leg_ik(rotations, root, offsets, leg, ankle_target, toe_target):
-    """One clip's local rotations (frames, 22, 3, 3) with one leg posed to reach the ankle and toe targets."""
+def _leg_ik(rotations, root, offsets, leg, ankle_target, toe_target, free, floor: float):
+    """One clip's local rotations (frames, 22, 3, 3) with one leg posed to reach the ankle and toe targets,
+    at the frames where `free` (frames,) is True; a toe still below the floor is then lifted onto it by
+    turning the foot about the ankle."""
     hip, knee, ankle, toe = leg
     world = _world_rotations(rotations)
     joints = forward_kinematics(rotations, root, offsets)
@@ -621,7 +678,22 @@ def _leg_ik(rotations, root, offsets, leg, ankle_target, toe_target):
     size = turn.norm(dim=-1, keepdim=True)
     turn = roma.rotvec_to_rotmat(turn * (MAX_FOOT_TURN / size.clamp_min(MAX_FOOT_TURN)))
     out[:, ankle] = new_world[knee].transpose(-1, -2) @ turn @ new_world[ankle]
-    return out
+    moved = forward_kinematics(out, root, offsets)
+    below = (moved[:, toe, 1] < floor) & (moved[:, ankle, 1] > floor)
+    if below.any():
+        # The same horizontal direction, the toe on the floor: the smallest turn that lifts it there.
+        foot = moved[:, toe] - moved[:, ankle]
+        length = foot.norm(dim=-1)
+        drop = torch.maximum(floor - moved[:, ankle, 1], 1e-9 - length)
+        flat = foot * torch.tensor([1.0, 0.0, 1.0], dtype=foot.dtype)
+        across = (length**2 - drop**2).clamp_min(0).sqrt()
+        lifted = flat / flat.norm(dim=-1, keepdim=True).clamp_min(1e-9) * across[:, None]
+        lifted[:, 1] = drop
+        world_now = _world_rotations(out)
+        lift = rotation_between(foot, lifted)
+        lifted_rotation = world_now[knee].transpose(-1, -2) @ lift @ world_now[ankle]
+        out[:, ankle] = torch.where(below[:, None, None], lifted_rotation, out[:, ankle])
+    return torch.where(free[:, None, None, None], out, rotations)
 
 
 def choose_skeleton(keyframes: Keyframes | None, given: Skeleton | None = None) -> Skeleton:

@@ -22,33 +22,17 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--keyframes", metavar="K.json", help="keyframes to meet exactly (world space)")
     parser.add_argument("--skeleton", metavar="FILE", help="pose this character (a .bvh or .npz of it); default: "
                         "the motion's own skeleton, or its median bone lengths")  # fmt: skip
-    parser.add_argument("--smoothing", default="auto", help="auto (chosen by cross-validation: a clean motion is "
-                        "left as it is), off, or a Whittaker weight (generate uses 16)")  # fmt: skip
+    parser.add_argument("--smoothing", type=float, default=0.0, help="Whittaker smoothing weight on third differences "
+                        "(default 0: none; generate uses 16 on the network's output)")  # fmt: skip
+    parser.add_argument("--max-jerk", type=float, default=3000.0, metavar="M_PER_S3",
+                        help="smooth away only third differences beyond this (per coordinate; default 3000, "
+                        "about the most real capture shows at 20 fps), leaving plausible motion as it is")  # fmt: skip
     parser.add_argument("--no-contacts", action="store_true", help="do not plant the feet")
     parser.add_argument("--floor", type=float, default=0.0, help="height of the floor in metres (default 0)")
     parser.add_argument("--preset", choices=BVH_PRESETS, help="joint names of a .bvh input (default: detected)")
     parser.add_argument("--units", choices=("m", "cm"), default="m", help="length unit of a .bvh output")
     parser.add_argument("--force", action="store_true", help="overwrite an existing output file")
     parser.set_defaults(handler=run)
-
-
-def smoothing_setting(text: str) -> float | None:
-    """'auto' → None (GCV), 'off' → 0, a number → that weight."""
-    import math
-
-    from keytween.errors import InputError
-
-    if text == "auto":
-        return None
-    if text == "off":
-        return 0.0
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and value >= 0):
-        raise InputError(f"--smoothing must be auto, off or a number >= 0, got '{text}'")
-    return value
 
 
 def run(args: argparse.Namespace) -> int:
@@ -68,15 +52,18 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"{target}: write the cleaned motion as .npz or .bvh")
     if target.exists() and not args.force:
         raise InputError(f"{target}: already exists (use --force to overwrite)")
-    config = SolveConfig(smoothing=smoothing_setting(args.smoothing), contacts=not args.no_contacts, floor=args.floor)
+    config = SolveConfig(
+        smoothing=args.smoothing, max_jerk=args.max_jerk, contacts=not args.no_contacts, floor=args.floor
+    )
     motion = load_motion(source, preset=args.preset)
     keyframes = load_keyframes(args.keyframes).keyframes if args.keyframes else None
     if keyframes is not None:
         keyframes.check_length(motion.num_frames)
     skeleton = load_motion(args.skeleton).skeletal().skeleton if args.skeleton else motion.skeletal().skeleton
-    result = solve(motion.joints, motion.fps, skeleton, keyframes, None, config)
+    # A motion that says where its feet are planted (keytween's NPZ) keeps those contacts.
+    result = solve(motion.joints, motion.fps, skeleton, keyframes, None, config, motion.contacts)
     cleaned = Motion.from_pose(result.rotations, result.root, skeleton, motion.fps, motion.text,
-                               keyframes or motion.keyframes)  # fmt: skip
+                               keyframes or motion.keyframes, result.contacts)  # fmt: skip
     save_motion(cleaned, target, units=args.units)
     for miss in result.misses[0]:
         print(f"warning: {miss.describe()}", file=sys.stderr)

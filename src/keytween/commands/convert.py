@@ -8,7 +8,7 @@ from pathlib import Path
 from keytween.errors import InputError
 
 # The names keytween.bvh.PRESETS knows, repeated here so that `keytween --help` need not import torch.
-BVH_PRESETS = ("cmu", "lafan1", "mixamo", "keytween")
+BVH_PRESETS = ("cmu", "lafan1", "mixamo", "keytween", "bandai")
 
 
 def register(commands: argparse._SubParsersAction) -> None:
