@@ -524,10 +524,10 @@ def foot_glide(joints: Any, fps: float, height: float = GLIDE_HEIGHT) -> float |
 
 
 def floor_penetration(joints: Any, floor: float = 0.0) -> float | np.ndarray:
-    """How far (m) the lowest joint of the clip goes below the floor (0.0 when none does)."""
+    """How far (m) the lowest foot joint (ankles, toes) of the clip goes below the floor (0.0 when none does)."""
     floor = _check_number(floor, "floor", -math.inf)
     clips, single = _clips(joints, 1, "floor_penetration")
-    return _per_clip([max(0.0, floor - float(clip[..., 1].min())) for clip in clips], single)
+    return _per_clip([max(0.0, floor - float(clip[:, list(GLIDE_JOINTS), 1].min())) for clip in clips], single)
 
 
 def animation_report(joints: np.ndarray, fps: float) -> dict[str, float]:

@@ -156,8 +156,8 @@ def solve(
         root = _smooth_through(root, root_keys, targets[root_keys, 0], config.smoothing)
     rotations, root = _reach(rotations, root, offsets, targets, pinned, fps, config)
     # The legs are solved in any case: with contacts off they only keep the feet above the floor.
-    rotations, contacts = _plant(rotations, root, offsets, targets, pinned, contact_probabilities, contacts, fps,
-                                 config)  # fmt: skip
+    rotations, root, contacts = _plant(rotations, root, offsets, targets, pinned, contact_probabilities, contacts,
+                                       fps, config)  # fmt: skip
     final = forward_kinematics(rotations, root, offsets)
     misses = [_misses(final[b], targets, pinned) for b in range(batch)]
     result = SolveResult(rotations.numpy(), root.numpy(), final.numpy(), contacts.numpy(), misses)
@@ -594,49 +594,88 @@ MAX_FOOT_TURN = math.radians(45.0)
 
 
 def _plant(rotations, root, offsets, targets, pinned, probabilities, given, fps: float, config: SolveConfig):
-    """Legs moved by two-bone IK so that planted feet stay where they are and no foot goes below the floor."""
+    """Legs moved by two-bone IK so that planted feet stay where they are and no foot goes below the floor;
+    where a planted foot lies beyond its leg's reach the pelvis is lowered (smoothly) until it does not.
+    Returns rotations, root and the contacts the legs held."""
     batch, frames = rotations.shape[:2]
     joints = forward_kinematics(rotations, root, offsets).numpy()
     skeleton = Skeleton(offsets.numpy())
+    lengths = skeleton.bone_lengths()
+    ankle_over_toe = max(0.0, -float(skeleton.offsets[10, 1]))
     contacts = np.zeros((batch, frames, 4), dtype=bool)
     blend = max(1, round(config.blend * fps))
-    rotations = rotations.clone()
+    rotations, root = rotations.clone(), root.clone()
     for b in range(batch):
         if config.contacts and given is not None:
             contacts[b] = given[b]
         elif config.contacts:
             probability = None if probabilities is None else probabilities[b]
             contacts[b] = detect_contacts(joints[b], fps, skeleton, probability, config)
-        for side, (hip, knee, ankle, toe) in enumerate(LEGS):
+        goals = []
+        for side, (_, knee, ankle, toe) in enumerate(LEGS):
             free = ~pinned[:, [knee, ankle, toe]].any(-1).numpy()
-            ankle_target, toe_target = (
+            # The ankle joint stays half its rest height (over the toes) above the floor, the toes on it.
+            floors = {ankle: config.floor + 0.5 * ankle_over_toe, toe: config.floor}
+            ankle_target, toe_target = [
                 _plant_targets(
                     joints[b, :, joint],
                     contacts[b, :, 2 * side + k],
                     free,
                     blend,
-                    config.floor,
+                    floors[joint],
                     targets[:, joint].numpy(),
                     pinned[:, joint].numpy(),
-                )  # fmt: skip
+                )
                 for k, joint in enumerate((ankle, toe))
-            )
+            ]
             # A planted toe with a lifting heel: the ankle turns about the toe, keeping the foot's length.
-            foot = float(skeleton.bone_lengths()[toe])
-            around_toe = toe_target + foot * _normalise(ankle_target - toe_target)
+            around_toe = toe_target + lengths[toe] * _normalise(ankle_target - toe_target)
             toe_held = _plant_weight(contacts[b, :, 2 * side + 1], blend) * (
                 1 - _plant_weight(contacts[b, :, 2 * side], blend)
             )
             ankle_target = ankle_target + (toe_held * free)[:, None] * (around_toe - ankle_target)
-            rotations[b] = _leg_ik(rotations[b], root[b], offsets, (hip, knee, ankle, toe),
-                                   torch.from_numpy(ankle_target), torch.from_numpy(toe_target),
-                                   torch.from_numpy(free), config.floor)  # fmt: skip
+            goals.append((free, ankle_target, toe_target))
+        drop = _pelvis_drop(joints[b], [goal[1] for goal in goals], lengths, pinned.any(-1).numpy())
+        root[b, :, 1] -= torch.from_numpy(drop)
+        for side, (free, ankle_target, toe_target) in enumerate(goals):
+            ankle, toe = LEGS[side][2:]
+            rotations[b] = _leg_ik(rotations[b], root[b], offsets, LEGS[side], torch.from_numpy(ankle_target),
+                                   torch.from_numpy(toe_target), torch.from_numpy(free), config.floor)  # fmt: skip
             # A contact counts only where the leg could hold the foot there (the result's own contacts).
             posed = forward_kinematics(rotations[b], root[b], offsets).numpy()
             for k, (joint, goal) in enumerate(((ankle, ankle_target), (toe, toe_target))):
                 held = np.linalg.norm(posed[:, joint] - goal, axis=-1) < HELD
                 contacts[b, :, 2 * side + k] &= held
-    return rotations, torch.from_numpy(contacts)
+    return rotations, root, torch.from_numpy(contacts)
+
+
+# How much of the leg's full length (thigh + shin) a plant may use: a knee is never quite straight.
+REACH = 0.995
+# How far (m) the pelvis may be lowered to reach a planted foot.
+MAX_DROP = 0.15
+
+
+def _pelvis_drop(joints: np.ndarray, ankle_targets: list[np.ndarray], lengths: np.ndarray,
+                 keyed: np.ndarray) -> np.ndarray:  # fmt: skip
+    """How far (frames,) to lower the pelvis of a clip (frames, 22, 3) so that each leg reaches its ankle
+    target: the largest need of the two legs, spread over the frames around (a moving maximum, then
+    Whittaker smoothing), at most MAX_DROP, and 0 at keyframe frames (keyed (frames,)), which stay exact."""
+    need = np.zeros(len(joints))
+    for (hip, knee, ankle, _), target in zip(LEGS, ankle_targets, strict=True):
+        reach = REACH * (lengths[knee] + lengths[ankle])
+        offset = target - joints[:, hip]
+        across = np.linalg.norm(offset[:, [0, 2]], axis=-1)
+        fits = across < reach
+        height = np.sqrt(np.clip(reach**2 - across**2, 0, None))
+        need = np.maximum(need, np.where(fits, np.clip(-offset[:, 1] - height, 0, None), 0.0))
+    if not need.any():
+        return need
+    window = 2
+    padded = np.pad(need, window, mode="edge")
+    widened = np.max(np.stack([padded[i : i + len(need)] for i in range(2 * window + 1)]), axis=0)
+    weights = np.where(keyed, 1e9, 1.0)[:, None]
+    smooth = whittaker(np.where(keyed, 0.0, widened)[:, None], weights, 16.0)[:, 0]
+    return np.clip(smooth, 0.0, MAX_DROP) * ~keyed
 
 
 def _plant_weight(contacts: np.ndarray, blend: int) -> np.ndarray:
@@ -679,7 +718,7 @@ def _leg_ik(rotations, root, offsets, leg, ankle_target, toe_target, free, floor
     turn = roma.rotvec_to_rotmat(turn * (MAX_FOOT_TURN / size.clamp_min(MAX_FOOT_TURN)))
     out[:, ankle] = new_world[knee].transpose(-1, -2) @ turn @ new_world[ankle]
     moved = forward_kinematics(out, root, offsets)
-    below = (moved[:, toe, 1] < floor) & (moved[:, ankle, 1] > floor)
+    below = (moved[:, toe, 1] < floor) & (moved[:, ankle, 1] >= floor)
     if below.any():
         # The same horizontal direction, the toe on the floor: the smallest turn that lifts it there.
         foot = moved[:, toe] - moved[:, ankle]

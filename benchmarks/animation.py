@@ -1,0 +1,178 @@
+"""Animation-grade output (issue #14): every sample, in the files users import, against real capture's range.
+
+    .venv/bin/python benchmarks/animation.py --out docs/assets/benchmark-animation.json \
+        [--real FILE.bvh ...] [--preset bandai] [--samples 3] [--threads 2]
+
+Cases: the shipped example keyframe files, and for each --real clip (resampled to the model's rate, put
+on the floor, cropped to the model's longest motion) three keyframe files made from it: the full body
+every 2 s, the pelvis and wrists every 2 s, and the pelvis at both ends with the right wrist at the
+middle frame. Every sample is generated with the default settings, written with keytween's own writer
+(NPZ + BVH) and, when `blender` is on PATH, imported with Blender's BVH importer (tools/blender_bvh.py):
+the figures "in the BVH" are Blender's bone heads. Timing: the solve alone and the whole generation of
+one 196-frame motion with keyframes (the example stretched), default and fast presets, medians.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from keytween.io import load_motion
+from keytween.keyframe_file import load_keyframes
+from keytween.metrics import animation_report, max_keyframe_error
+from keytween.motion import Keyframes, Motion
+from keytween.outputs import write_results
+from keytween.pipeline import PRESETS, Generator
+from keytween.skeleton import JOINT_INDEX, JOINT_NAMES
+from keytween.solve import SolveConfig, choose_skeleton, solve
+
+sys.path.insert(0, str(Path(__file__).parent))
+from workloads import example_workload, time_runs  # noqa: E402
+
+EXAMPLES = ("walk_pick_sit.json", "wave_hand.json", "root_path.json")
+# The #14 targets: real capture's range at 20 fps.
+TARGETS = {
+    "bone_length_deviation_cm": ("<=", 0.1),
+    "bvh_vs_npz_mm": ("<=", 1.0),
+    "keyframe_error_npz_m": ("<", 1e-4),
+    "keyframe_error_bvh_mm": ("<", 1.0),
+    "peak_joint_speed_m_per_s": ("<=", 12.0),
+    "peak_joint_acceleration_m_per_s2": ("<=", 150.0),
+    "jitter_m_per_s3": ("<=", 120.0),
+    "foot_glide_cm_per_s": ("<=", 6.0),
+    "floor_penetration_cm": ("<=", 1.0),
+}
+
+
+def real_cases(path: str, preset: str | None, fps: float, max_frames: int) -> list[tuple[str, str, Keyframes, int]]:
+    """(name, text, keyframes, length) for the three keyframe files made from one real clip."""
+    motion = load_motion(path, fps=fps, preset=preset)
+    joints = motion.joints[:max_frames].astype(np.float64)
+    joints[..., 1] -= joints[:, [10, 11], 1].min()  # the lowest toe on the floor
+    length = len(joints)
+    every = list(range(0, length, int(2 * fps))) + ([length - 1] if (length - 1) % int(2 * fps) else [])
+    stem = Path(path).stem
+    text = "a person " + stem.split("_")[1].replace("-", " ") if stem.count("_") >= 2 else "a person moves"
+    pelvis_wrists = [JOINT_INDEX[name] for name in ("pelvis", "left_wrist", "right_wrist")]
+    single = Keyframes(np.array([0, length // 2, length - 1]), joints[[0, length // 2, length - 1]],
+                       np.array([[j == 0 for j in range(22)], [j == JOINT_INDEX["right_wrist"] for j in range(22)],
+                                 [j == 0 for j in range(22)]]))  # fmt: skip
+    return [
+        (f"{stem}/full", text, Keyframes.from_joints(joints, every), length),
+        (f"{stem}/partial", text, Keyframes.from_joints(joints, every, pelvis_wrists), length),
+        (f"{stem}/single", text, single, length),
+    ]
+
+
+def blender_heads(files: list[Path], work: Path) -> list[np.ndarray] | None:
+    """Bone heads (frames, 22, 3) of each BVH as Blender imports it, or None without Blender."""
+    if shutil.which("blender") is None:
+        return None
+    script = Path(__file__).parent.parent / "tools" / "blender_bvh.py"
+    out = work / "blender.json"
+    subprocess.run(["blender", "-b", "--factory-startup", "--python", str(script), "--", str(out), *map(str, files)],
+                   check=True, capture_output=True, timeout=600)  # fmt: skip
+    heads = []
+    for entry in json.loads(out.read_text()):
+        array = np.array(entry["heads"])
+        heads.append(array[:, [entry["names"].index(name) for name in JOINT_NAMES]])
+    return heads
+
+
+def check(value: float, target: tuple[str, float]) -> bool:
+    op, bound = target
+    return value < bound if op == "<" else value <= bound
+
+
+def timing(generator: Generator, repeats: int) -> dict:
+    """Medians for one 196-frame motion with keyframes: the solve alone, default and fast generation."""
+    text, keyframes = example_workload(196)
+    raw = generator.generate(text, keyframes, length=196, seed=0, skeleton_solve=None)[0]
+    contacts = None
+    solve_time = time_runs(lambda: solve(raw.joints, generator.fps, choose_skeleton(keyframes), keyframes,
+                                         contacts, SolveConfig()), repeats)  # fmt: skip
+    default = time_runs(lambda: generator.generate(text, keyframes, length=196, seed=0), repeats)
+    fast = PRESETS["fast"]
+    fast_time = time_runs(lambda: generator.generate(text, keyframes, length=196, seed=0, steps=fast["steps"],
+                                                     timestep_spacing=fast["timestep_spacing"]), repeats)  # fmt: skip
+    raw_time = time_runs(lambda: generator.generate(text, keyframes, length=196, seed=0, skeleton_solve=None), repeats)
+    return {"solve_s": solve_time.to_dict(), "generate_default_s": default.to_dict(),
+            "generate_fast_s": fast_time.to_dict(), "generate_raw_s": raw_time.to_dict(),
+            "targets": {"solve_s": 0.3, "generate_default_s": 1.2, "generate_fast_s": 0.5}}  # fmt: skip
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", required=True, help="JSON file to write")
+    parser.add_argument("--real", nargs="*", default=[], help="real clips (.bvh/.npz/.npy) to make keyframe files from")
+    parser.add_argument("--preset", help="BVH preset of the real clips (e.g. bandai)")
+    parser.add_argument("--samples", type=int, default=3)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=5, help="timed runs per timing (median)")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    generator = Generator()
+    cases = []
+    for name in EXAMPLES:
+        stated = load_keyframes(str(resources.files("keytween").joinpath(f"examples/{name}")))
+        cases.append((name, stated.text, stated.keyframes, stated.length))
+    for path in args.real:
+        cases += real_cases(path, args.preset, generator.fps, generator.max_frames)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp)
+        written: list[tuple[dict, Path, Motion]] = []
+        for index, (name, text, keyframes, length) in enumerate(cases):
+            started = time.perf_counter()
+            motions = generator.generate(text, keyframes, length=length, num_samples=args.samples, seed=0)
+            seconds = time.perf_counter() - started
+            folder = work / f"case{index}"
+            report = write_results(folder, motions, keyframes, {}, video=None, misses=generator.info.misses)
+            for sample, motion in zip(report["samples"], motions, strict=True):
+                row = {"case": name, "sample": sample["sample"], "frames": length,
+                       "generation_s": round(seconds / args.samples, 3), "warnings": sample["warnings"],
+                       **animation_report(motion.joints, motion.fps),
+                       "keyframe_error_npz_m": float(max_keyframe_error(motion.joints, keyframes))}  # fmt: skip
+                rows.append(row)
+                written.append((row, folder / f"sample_{sample['sample']}.bvh", motion))
+        heads = blender_heads([path for _, path, _ in written], work)
+        for i, (row, _, motion) in enumerate(written):
+            if heads is not None:
+                row["bvh_vs_npz_mm"] = 1000 * float(np.linalg.norm(heads[i] - motion.joints, axis=-1).max())
+                row["keyframe_error_bvh_mm"] = 1000 * float(max_keyframe_error(heads[i], motion.keyframes))
+    summary = {}
+    for key, target in TARGETS.items():
+        values = [row[key] for row in rows if key in row]
+        if not values:
+            continue
+        passed = sum(check(v, target) for v in values)
+        summary[key] = {"median": statistics.median(values), "max": max(values), "target": f"{target[0]} {target[1]}",
+                        "samples_meeting": f"{passed}/{len(values)}"}  # fmt: skip
+    result = {"blender": shutil.which("blender") is not None, "samples": rows, "summary": summary,
+              "timing": timing(generator, args.repeats), "threads": args.threads}  # fmt: skip
+    Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
+    print(f"{'measure':36s} {'median':>10s} {'max':>10s}  target      meeting")
+    for key, entry in summary.items():
+        print(
+            f"{key:36s} {entry['median']:10.4g} {entry['max']:10.4g}  {entry['target']:10s}  {entry['samples_meeting']}"
+        )
+    for key in ("solve_s", "generate_default_s", "generate_fast_s", "generate_raw_s"):
+        print(f"{key:36s} {result['timing'][key]['median_s']:10.3f} s (median of {args.repeats})")
+    for row in rows:
+        for warning in row["warnings"]:
+            print(f"warning: {row['case']} sample {row['sample']}: {warning}")
+
+
+if __name__ == "__main__":
+    main()
