@@ -190,7 +190,9 @@ def test_worker_processes_give_the_same_tables(results, test_items, generator, e
         for row, reference in zip(ours.rows, theirs.rows, strict=True):
             assert row.values.keys() == reference.values.keys()
             for key, values in row.values.items():
-                np.testing.assert_allclose(values, reference.values[key], rtol=1e-4, atol=1e-6, err_msg=key)
+                # Bone deviations of skeletal rows are float32 rounding (~1e-5 cm), which thread counts change.
+                atol = 1e-4 if key == "bone_deviation_cm" else 1e-6
+                np.testing.assert_allclose(values, reference.values[key], rtol=1e-4, atol=atol, err_msg=key)
     assert parallel.examples.clip_name == results.examples.clip_name
     assert parallel.examples.setting == results.examples.setting
     assert parallel.examples.joints.keys() == results.examples.joints.keys()

@@ -618,7 +618,19 @@ def load_bvh(
     lengths; retarget=True re-poses keytween's default skeleton instead (bone directions from IK, the
     root path scaled by the ratio of leg lengths, as HumanML3D's uniform_skeleton), and the unit cancels out.
     """
-    bvh = read_bvh(path)
+    return bvh_to_motion(read_bvh(path), preset, mapping, scale, fps, up, retarget)
+
+
+def bvh_to_motion(
+    bvh: Bvh,
+    preset: str | None = None,
+    mapping: str | Path | Mapping[str, str | list[str]] | None = None,
+    scale: float | None = None,
+    fps: float | None = None,
+    up: Literal["y", "z"] = "y",
+    retarget: bool = False,
+) -> Motion:
+    """A Motion from a parsed BVH file; see load_bvh."""
     if bvh.num_frames == 0:
         raise InputError(f"{bvh.source}: the file has a hierarchy but no frames")
     if up not in ("y", "z"):

@@ -50,15 +50,16 @@ def motion_report(motion: Motion, keyframes: Keyframes | None) -> dict:
     return report
 
 
-def _bvh_check(path: Path, motion: Motion, keyframes: Keyframes | None) -> dict:
-    """How far the written BVH file's joints (read back by FK of its own channels, as Blender's importer
-    poses them) are from the motion's, and from the keyframes."""
+def bvh_report(motion: Motion, keyframes: Keyframes | None, text: str | None = None) -> dict:
+    """How far the joints of the motion's BVH file (its text as written; made by bvh.format_bvh when not
+    given) are from the motion's and from the keyframes: the file is parsed back and posed by FK of its
+    own channels, as Blender's importer poses it (within 1e-5 m, tools/blender_bvh.py)."""
     import numpy as np
 
-    from keytween.bvh import load_bvh
+    from keytween.bvh import bvh_to_motion, format_bvh, parse_bvh
     from keytween.metrics import max_keyframe_error
 
-    joints = load_bvh(path, preset="keytween").joints
+    joints = bvh_to_motion(parse_bvh(format_bvh(motion) if text is None else text), preset="keytween").joints
     check = {"bvh_max_deviation_cm": 100 * float(np.linalg.norm(joints - motion.joints, axis=-1).max())}
     if keyframes is not None and keyframes.num_constraints:
         check["bvh_keyframe_error_max_cm"] = 100 * float(max_keyframe_error(joints, keyframes))
@@ -87,7 +88,7 @@ def write_results(
         motion.save(stem.with_suffix(".npz"))
         save_bvh(motion, stem.with_suffix(".bvh"), units=bvh_units, joint_positions=bvh_joint_positions)
         files = [stem.with_suffix(".npz").name, stem.with_suffix(".bvh").name]
-        bvh = _bvh_check(stem.with_suffix(".bvh"), motion, keyframes)
+        bvh = bvh_report(motion, keyframes, stem.with_suffix(".bvh").read_text())
         if video:
             from keytween.render import render_motion
 

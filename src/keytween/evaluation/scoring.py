@@ -1,6 +1,7 @@
 """The metrics of one table row in one repeat, and their summary over repeats (mean ± 95% interval).
 
-Kinematic metrics (keyframe errors, skating, jitter) are means over the row's samples; the learned
+Kinematic metrics (keyframe errors, in the joints and in the BVH keytween writes of them, skating,
+jitter, bone-length deviation, foot glide, peak joint speed) are means over the row's samples; the learned
 ones come from the evaluator's embeddings of all the row's samples together: FID against the
 embeddings of the whole test split (the same reference for every row, the Real row included, so Real
 scores the sampling noise of `samples` clips), R-precision in batches of min(32, samples), MM-Dist,
@@ -23,13 +24,16 @@ from keytween.evaluation.protocols import Task
 from keytween.metrics import (
     DIVERSITY_PAIRS,
     R_PRECISION_BATCH,
+    bone_length_deviation,
     diversity,
     fid,
+    foot_glide,
     jitter,
     keyframe_error,
     kpe,
     kre,
     mm_dist,
+    peak_joint_speed,
     r_precision,
     skating_ratio,
 )
@@ -52,6 +56,7 @@ class Metric:
 
 METRICS: tuple[Metric, ...] = (
     Metric("keyframe_error_cm", "Keyframe Err (cm)", "lower"),
+    Metric("bvh_keyframe_error_cm", "Keyframe Err in BVH (cm)", "lower"),
     Metric("kpe_cm", "KPE (cm)", "lower"),
     Metric("kre_cm", "KRE (cm)", "lower"),
     Metric("ss_similarity", "SS Sim", "higher"),
@@ -64,11 +69,15 @@ METRICS: tuple[Metric, ...] = (
     Metric("diversity", "Diversity", "closer to Real"),
     Metric("skating_ratio", "Skating", "lower"),
     Metric("jitter", "Jitter (m/s³)", "lower", 2),
+    Metric("bone_deviation_cm", "Bone dev (cm)", "lower", 2),
+    Metric("foot_glide", "Foot glide (cm/s)", "lower", 1),
+    Metric("peak_speed", "Peak speed (m/s)", "lower", 2),
 )
 METRIC_BY_KEY = {metric.key: metric for metric in METRICS}
 GENERATION_METRICS: tuple[str, ...] = tuple(m.key for m in METRICS if m.key != "source_similarity")
-EDIT_METRICS: tuple[str, ...] = ("keyframe_error_cm", "kpe_cm", "kre_cm", "source_similarity", "fid", "skating_ratio",
-                                 "jitter")  # fmt: skip
+EDIT_METRICS: tuple[str, ...] = ("keyframe_error_cm", "bvh_keyframe_error_cm", "kpe_cm", "kre_cm", "source_similarity",
+                                 "fid", "skating_ratio", "jitter", "bone_deviation_cm", "foot_glide",
+                                 "peak_speed")  # fmt: skip
 
 
 def r_precision_batch(samples: int) -> int:
@@ -139,6 +148,10 @@ def score(
         "kre_cm": 100 * float(np.mean(kre(motions, keyframes))),
         "skating_ratio": float(np.mean(skating_ratio(motions, fps))),
         "jitter": float(np.mean(jitter(motions, fps))),
+        "bvh_keyframe_error_cm": 100 * float(np.mean(keyframe_error(_as_written(motions, fps), keyframes))),
+        "bone_deviation_cm": 100 * float(np.mean(bone_length_deviation(motions))),
+        "foot_glide": 100 * float(np.mean(foot_glide(motions, fps))),
+        "peak_speed": float(np.mean(peak_joint_speed(motions, fps))),
     }
     embeddings = evaluator.encode_motions(motions, fps)
     values["fid"] = fid(reference.real_embeddings, embeddings)
@@ -153,6 +166,14 @@ def score(
     values["mm_dist"] = mm_dist(reference.text_embeddings, embeddings)
     values["diversity"] = diversity(embeddings, pairs=diversity_pairs(len(motions)), rng=reference.rng_seed)
     return values
+
+
+def _as_written(motions: list[np.ndarray], fps: float) -> list[np.ndarray]:
+    """The joints each motion's BVH file holds as keytween writes it: the motion on a rigid skeleton of
+    its own median bone lengths (Motion.skeletal; a skeletal motion is that already)."""
+    from keytween.motion import Motion
+
+    return [Motion(joints, fps).skeletal().joints.astype(np.float64) for joints in motions]
 
 
 # ------------------------------------------------------------------------------------------ summary

@@ -151,7 +151,10 @@ class SampleOut(BaseModel):
     fps: float
     joints: EncodedArray = Field(description="(frames, 22, 3) world positions, metres, Y up")
     keyframes: dict[str, Any] | None = Field(None, description="the keyframes it meets, as a keyframe file")
-    report: dict[str, float | int]
+    report: dict[str, Any] = Field(
+        description="report.json's entry for the sample: keyframe errors (cm, in the "
+        "joints and in the BVH), animation measures, warnings"
+    )
     files: list[str]
 
 
@@ -238,9 +241,12 @@ class ResultStore:
             raise InputError(f"result {result_id} has {meta['samples']} sample(s); there is no sample {index}")
         return Motion.load(self.folder(result_id) / f"sample_{index}.npz")
 
-    def save(self, kind: str, motions: list[Motion], keyframes: Keyframes, text: str, extra: dict) -> str:
-        """Write a new result and return its id (result.json last, so a half-written result is never seen)."""
-        from keytween.outputs import motion_report
+    def save(self, kind: str, motions: list[Motion], keyframes: Keyframes, text: str, extra: dict,
+             misses: list[list] | None = None) -> str:  # fmt: skip
+        """Write a new result and return its id (result.json last, so a half-written result is never seen).
+        Each sample's report has the keyframe error of its BVH as the download will hold it, and warnings
+        for the keyframes its skeleton cannot meet (misses: the solve's, per sample)."""
+        from keytween.outputs import bvh_report, motion_report
 
         result_id = uuid.uuid4().hex
         folder = self.root / result_id
@@ -248,7 +254,9 @@ class ResultStore:
         reports = []
         for index, motion in enumerate(motions):
             motion.save(folder / f"sample_{index}.npz")
-            reports.append(motion_report(motion, motion.keyframes))
+            warnings = [miss.describe() for miss in misses[index]] if misses else []
+            reports.append({**motion_report(motion, motion.keyframes), **bvh_report(motion, motion.keyframes),
+                            "warnings": warnings})  # fmt: skip
         length, fps = motions[0].num_frames, motions[0].fps
         keyframe_json = keyframes_to_json(keyframes, length, fps, text)
         (folder / "keyframes.json").write_text(json.dumps(keyframe_json, indent=2) + "\n")
@@ -512,7 +520,7 @@ def create_app(
                                      progress=lambda done, total: report(done / total))  # fmt: skip
             extra = {"seed": request.seed, "steps": request.steps, "guidance_scale": request.guidance_scale,
                      "refinement": request.refinement, "seconds_taken": round(model.info.seconds, 3)}  # fmt: skip
-            return store.save("generate", motions, keyframes, text, extra)
+            return store.save("generate", motions, keyframes, text, extra, model.info.misses)
 
         return submit("generate", work)
 
@@ -537,7 +545,7 @@ def create_app(
             extra = {"parent": {"result_id": request.result_id, "sample": request.sample}, "locked": locked,
                      "steps": request.steps, "refinement": request.refinement,
                      "seconds_taken": round(model.info.seconds, 3)}  # fmt: skip
-            return store.save("edit", [edited], keyframes, text, extra)
+            return store.save("edit", [edited], keyframes, text, extra, model.info.misses)
 
         return submit("edit", work)
 

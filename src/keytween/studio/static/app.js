@@ -478,6 +478,10 @@ async function showResult(id) {
   setPlaying(true);
 }
 
+function escapeHtml(text) {
+  return String(text).replace(/[&<>"']/g, (c) => ({"&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;"}[c]));
+}
+
 function selectSample(index) {
   state.selected = index; state.view = "result";
   document.querySelectorAll(".sample").forEach((box, i) => box.classList.toggle("selected", i === index));
@@ -488,10 +492,15 @@ function selectSample(index) {
   $("dl-mp4").href = base + `sample_${index}.mp4`;
   $("dl-keyframes").href = base + "keyframes.json";
   const r = sample.report, parts = [];
-  if (r.keyframe_error_max_cm !== undefined) parts.push(`keyframe error max <b>${r.keyframe_error_max_cm.toFixed(3)} cm</b>`);
-  if (r.skating_ratio !== undefined) parts.push(`foot skating <b>${(100 * r.skating_ratio).toFixed(1)}%</b>`);
-  if (r.jitter_m_per_s3 !== undefined) parts.push(`jitter <b>${r.jitter_m_per_s3.toFixed(1)} m/s³</b>`);
-  $("report").innerHTML = `${result.kind === "edit" ? "edit · " : ""}sample ${index} · ${sample.frames} frames · ` + parts.join(" · ");
+  // The keyframe error of the BVH the download holds (what an animator imports), not only of the joints.
+  if (r.bvh_keyframe_error_max_cm !== undefined) parts.push(`keyframe error max <b>${r.bvh_keyframe_error_max_cm.toFixed(3)} cm</b> in the BVH`);
+  if (r.bone_length_deviation_cm !== undefined) parts.push(`bones ±<b>${r.bone_length_deviation_cm.toFixed(2)} cm</b>`);
+  if (r.foot_glide_cm_per_s !== undefined) parts.push(`foot glide <b>${r.foot_glide_cm_per_s.toFixed(1)} cm/s</b>`);
+  if (r.jitter_m_per_s3 !== undefined) parts.push(`jerk <b>${r.jitter_m_per_s3.toFixed(0)} m/s³</b>`);
+  if (r.peak_joint_speed_m_per_s !== undefined) parts.push(`peak speed <b>${r.peak_joint_speed_m_per_s.toFixed(1)} m/s</b>`);
+  if (r.floor_penetration_cm !== undefined && r.floor_penetration_cm > 0.05) parts.push(`feet <b>${r.floor_penetration_cm.toFixed(1)} cm</b> below the floor`);
+  const warnings = (r.warnings || []).map((w) => `<div class="warning">⚠ ${escapeHtml(w)}</div>`).join("");
+  $("report").innerHTML = `${result.kind === "edit" ? "edit · " : ""}sample ${index} · ${sample.frames} frames · ` + parts.join(" · ") + warnings;
   $("view-label").textContent = `${result.kind}: “${result.text || "(no prompt)"}” — sample ${index}`;
   refresh();
 }
