@@ -371,7 +371,9 @@ def reach_pose(
         return rotations, root
     hard = (importance >= 1).to(torch.float64)
     if bool(((importance > 0) & (importance < 1)).any()):
-        rotations, root = _gauss_newton(rotations, root, offsets, targets, importance.to(torch.float64), iterations)
+        # A compromise never converges to zero: a few steps give the hard pass its starting pose.
+        rotations, root = _gauss_newton(rotations, root, offsets, targets, importance.to(torch.float64),
+                                        max(1, iterations // 3))  # fmt: skip
     reached_rotations, reached_root = _gauss_newton(rotations, root, offsets, targets, hard, iterations)
     met_rotations, met_root, weight = reached_rotations, reached_root, hard
     for _ in range(MAX_DROPPED):
@@ -410,10 +412,11 @@ def _gauss_newton(rotations, root, offsets, targets, weight, iterations: int):
         jacobian = torch.zeros(n, NUM_JOINTS, 3, 3 + 3 * len(_MOVERS), dtype=torch.float64)
         jacobian[:, :, :, :3] = torch.eye(3, dtype=torch.float64)
         for i, j in enumerate(_MOVERS):
-            lever = joints - joints[:, j : j + 1]  # (n, 22, 3)
-            block = -_skew(lever) @ world[:, j : j + 1]  # (n, 22, 3, 3)
+            # d joint_k / d rotation vector of joint j: -[p_k - p_j]x G_j for k below j (0 elsewhere).
+            block = -_skew(joints - joints[:, j : j + 1]) @ world[:, j : j + 1]  # (n, 22, 3, 3)
             jacobian[:, :, :, 3 + 3 * i : 6 + 3 * i] = block * _BELOW[:, j, None, None].to(block)
-        scaled = jacobian.reshape(n, NUM_JOINTS * 3, -1) * rows[..., None] * scale
+        jacobian = jacobian.reshape(n, NUM_JOINTS * 3, -1)
+        scaled = jacobian * rows[..., None] * scale
         normal = scaled.transpose(-1, -2) @ scaled
         system = normal + damping[:, None, None] * torch.eye(normal.shape[-1], dtype=torch.float64)
         step = torch.linalg.solve(system, (scaled.transpose(-1, -2) @ residual[..., None]))[..., 0] * scale
