@@ -683,3 +683,15 @@ def test_default_split_is_deterministic_and_roughly_80_10_10() -> None:
     assert splits == [default_split(f"clip_{i:04d}") for i in range(2000)]
     counts = {split: splits.count(split) / len(splits) for split in ("train", "val", "test")}
     assert abs(counts["train"] - 0.8) < 0.04 and abs(counts["val"] - 0.1) < 0.03 and abs(counts["test"] - 0.1) < 0.03
+
+
+def test_a_rigid_skeleton_is_resampled_as_poses_of_it(tmp_path: Path, walk: np.ndarray) -> None:
+    # 30 fps to 20: every other output frame lies between two source frames; slerped poses keep the bones.
+    from keytween.metrics import bone_length_deviation
+
+    path = save_bvh(Motion(walk, 30.0), tmp_path / "walk30.bvh")
+    low = load_bvh(path, fps=20)
+    assert low.is_skeletal and low.fps == 20.0
+    assert bone_length_deviation(low.joints) < 1e-5
+    full = load_bvh(path)
+    np.testing.assert_allclose(low.joints[::2], full.joints[::3], atol=1e-5)  # on the shared instants

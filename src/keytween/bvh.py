@@ -580,14 +580,37 @@ def resample_joints(joints: np.ndarray, source_fps: float, target_fps: float) ->
         raise InputError(f"the target frame rate must be a positive number, got {target_fps!r}")
     if target_fps == source_fps or len(joints) < 2:
         return joints.copy()
+    lower, upper, weight = resample_positions(len(joints), source_fps, target_fps)
+    weight = weight[:, None, None]
+    return ((1.0 - weight) * joints[lower] + weight * joints[upper]).astype(joints.dtype)
+
+
+def resample_positions(frames: int, source_fps: float, target_fps: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For each frame of a clip of `frames` frames resampled from source_fps to target_fps (the same time
+    span, up to the last source frame): the source frames before and after it and the weight of the after."""
     step = source_fps / target_fps
-    count = int(math.floor((len(joints) - 1) / step + 1e-9)) + 1
+    count = int(math.floor((frames - 1) / step + 1e-9)) + 1
     # Multiplying whole frame numbers by the step keeps integer ratios (120 -> 20) on exact source frames.
     positions = np.arange(count) * step
-    lower = np.minimum(np.floor(positions + 1e-9).astype(np.int64), len(joints) - 1)
-    upper = np.minimum(lower + 1, len(joints) - 1)
-    weight = np.clip(positions - lower, 0.0, 1.0)[:, None, None]
-    return ((1.0 - weight) * joints[lower] + weight * joints[upper]).astype(joints.dtype)
+    lower = np.minimum(np.floor(positions + 1e-9).astype(np.int64), frames - 1)
+    upper = np.minimum(lower + 1, frames - 1)
+    return lower, upper, np.clip(positions - lower, 0.0, 1.0)
+
+
+def resample_pose(motion: Motion, fps: float) -> Motion:
+    """A skeletal motion (or the one Motion.skeletal gives) resampled to fps: local rotations interpolated
+    on the sphere (slerp), the root path linearly, so every resampled frame is a pose of the same skeleton."""
+    skeletal = motion.skeletal()
+    if not (math.isfinite(fps) and fps > 0):
+        raise InputError(f"the target frame rate must be a positive number, got {fps!r}")
+    lower, upper, weight = resample_positions(skeletal.num_frames, skeletal.fps, fps)
+    rotations = torch.as_tensor(skeletal.rotations)
+    start = rotations[lower]
+    turn = roma.rotmat_to_rotvec(start.transpose(-1, -2) @ rotations[upper])  # the shortest arc
+    between = start @ roma.rotvec_to_rotmat(turn * torch.as_tensor(weight)[:, None, None])
+    root = skeletal.joints[:, 0].astype(np.float64)
+    path = (1 - weight[:, None]) * root[lower] + weight[:, None] * root[upper]
+    return Motion.from_pose(between.numpy(), path, skeletal.skeleton, fps, motion.text)
 
 
 def _guess_unit(leg_length: float) -> float:
@@ -655,6 +678,17 @@ def bvh_to_motion(
         logger.warning("%s: with %g m per unit the legs are %.2f m long; is the scale right?", bvh.source, scale, leg)
     joints = mapped.numpy()
     rate = bvh.fps
+    if fps is not None and fps != rate and not retarget:
+        # A skeleton that poses these joints exactly (within 1 mm: its bones keep their lengths and its
+        # branching joints their layout) is resampled as poses of it, so every frame keeps its bone lengths.
+        # A mapping that averages joints has no such skeleton and is resampled linearly below.
+        skeletal = Motion(joints, rate).skeletal()
+        if np.abs(skeletal.joints - joints).max() <= 1e-3:
+            logger.info("%s: resampled from %g to %g fps as poses of its skeleton", bvh.source, rate, fps)
+            try:
+                return resample_pose(skeletal, fps)
+            except InputError as error:
+                raise InputError(f"{bvh.source}: {error}") from None
     if fps is not None and fps != rate:
         joints, rate = resample_joints(joints, rate, fps), fps
     if retarget:
