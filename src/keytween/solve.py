@@ -392,48 +392,48 @@ def reach_pose(
 
 def _gauss_newton(rotations, root, offsets, targets, weight, iterations: int):
     """Damped Gauss-Newton (Levenberg-Marquardt) on the root translation and a rotation vector per joint,
-    minimising the weighted squared distances of FK's joints to targets plus the cost-weighted change."""
+    minimising the weighted squared distances of FK's joints to targets plus the cost-weighted change;
+    each pose stops once it has converged (the others go on)."""
     n = rotations.shape[0]
     cost = torch.ones(3 + 3 * len(_MOVERS), dtype=torch.float64)
     cost[:3] = ROOT_TRANSLATION_COST
     for i, j in enumerate(_MOVERS):
         cost[3 + 3 * i : 6 + 3 * i] = JOINT_COST.get(j, 1.0)
     scale = cost.rsqrt()
-    rows = weight.repeat_interleave(3, dim=1)  # (n, 66)
+    all_rows = weight.repeat_interleave(3, dim=1)  # (n, 66)
     damping = torch.full((n,), 1e-3, dtype=torch.float64)
     rotations, root = rotations.clone(), root.clone()
     joints = forward_kinematics(rotations, root, offsets)
-    residual = (targets - joints).reshape(n, -1) * rows
-    error = residual.square().sum(-1)
+    error = ((targets - joints).reshape(n, -1) * all_rows).square().sum(-1)
     for _ in range(iterations):
-        if bool((error < (1e-2 * TOLERANCE) ** 2).all()):
+        active = torch.nonzero(error >= (1e-2 * TOLERANCE) ** 2).flatten()
+        if len(active) == 0:
             break
-        world = torch.stack(_world_rotations(rotations), dim=1)  # (n, 22, 3, 3)
-        jacobian = torch.zeros(n, NUM_JOINTS, 3, 3 + 3 * len(_MOVERS), dtype=torch.float64)
+        m = len(active)
+        rot, rt, pos, rows = rotations[active], root[active], joints[active], all_rows[active]
+        residual = (targets[active] - pos).reshape(m, -1) * rows
+        world = torch.stack(_world_rotations(rot), dim=1)  # (m, 22, 3, 3)
+        jacobian = torch.zeros(m, NUM_JOINTS, 3, 3 + 3 * len(_MOVERS), dtype=torch.float64)
         jacobian[:, :, :, :3] = torch.eye(3, dtype=torch.float64)
         for i, j in enumerate(_MOVERS):
             # d joint_k / d rotation vector of joint j: -[p_k - p_j]x G_j for k below j (0 elsewhere).
-            block = -_skew(joints - joints[:, j : j + 1]) @ world[:, j : j + 1]  # (n, 22, 3, 3)
+            block = -_skew(pos - pos[:, j : j + 1]) @ world[:, j : j + 1]  # (m, 22, 3, 3)
             jacobian[:, :, :, 3 + 3 * i : 6 + 3 * i] = block * _BELOW[:, j, None, None].to(block)
-        jacobian = jacobian.reshape(n, NUM_JOINTS * 3, -1)
-        scaled = jacobian * rows[..., None] * scale
+        scaled = jacobian.reshape(m, NUM_JOINTS * 3, -1) * rows[..., None] * scale
         normal = scaled.transpose(-1, -2) @ scaled
-        system = normal + damping[:, None, None] * torch.eye(normal.shape[-1], dtype=torch.float64)
+        system = normal + damping[active, None, None] * torch.eye(normal.shape[-1], dtype=torch.float64)
         step = torch.linalg.solve(system, (scaled.transpose(-1, -2) @ residual[..., None]))[..., 0] * scale
         step = step.clamp(-0.5, 0.5)
-        trial_root = root + step[:, :3]
-        trial = rotations.clone()
-        trial[:, _MOVERS] = rotations[:, _MOVERS] @ roma.rotvec_to_rotmat(step[:, 3:].reshape(n, len(_MOVERS), 3))
+        trial_root = rt + step[:, :3]
+        trial = rot.clone()
+        trial[:, _MOVERS] = rot[:, _MOVERS] @ roma.rotvec_to_rotmat(step[:, 3:].reshape(m, len(_MOVERS), 3))
         trial_joints = forward_kinematics(trial, trial_root, offsets)
-        trial_residual = (targets - trial_joints).reshape(n, -1) * rows
-        trial_error = trial_residual.square().sum(-1)
-        better = trial_error < error
-        rotations = torch.where(better[:, None, None, None], trial, rotations)
-        root = torch.where(better[:, None], trial_root, root)
-        joints = torch.where(better[:, None, None], trial_joints, joints)
-        residual = torch.where(better[:, None], trial_residual, residual)
-        error = torch.where(better, trial_error, error)
-        damping = torch.where(better, damping * 0.3, damping * 10).clamp(1e-12, 1e8)
+        trial_error = ((targets[active] - trial_joints).reshape(m, -1) * rows).square().sum(-1)
+        better = trial_error < error[active]
+        keep = active[better]
+        rotations[keep], root[keep], joints[keep] = trial[better], trial_root[better], trial_joints[better]
+        error[keep] = trial_error[better]
+        damping[active] = torch.where(better, damping[active] * 0.3, damping[active] * 10).clamp(1e-12, 1e8)
     return rotations, root
 
 
