@@ -128,3 +128,44 @@ def test_demo_runs_the_example(tmp_path, tiny_model, capsys):
     assert (tmp_path / "demo" / "sample_0.mp4").is_file() and (tmp_path / "demo" / "sample_0.bvh").is_file()
     report = json.loads((tmp_path / "demo" / "report.json").read_text())
     assert report["samples"][0]["keyframe_error_max_cm"] < 1e-2
+
+
+def test_generated_files_are_skeletal_and_exact_in_the_bvh(tmp_path, tiny_model, keyframe_file, capsys):
+    out = tmp_path / "out"
+    assert main(["generate", "--keyframes", str(keyframe_file), "--model", str(tiny_model), "--steps", "4",
+                 "--out", str(out), "--video", "none", "--quiet"]) == 0  # fmt: skip
+    line = capsys.readouterr().out
+    assert "in the BVH" in line and "bones +-0.00 cm" in line
+    sample = json.loads((out / "report.json").read_text())["samples"][0]
+    assert sample["bvh_keyframe_error_max_cm"] < 1e-2 and sample["bvh_max_deviation_cm"] < 1e-2
+    assert sample["bone_length_deviation_cm"] < 1e-3 and sample["skeletal"] and sample["warnings"] == []
+    motion = Motion.load(out / "sample_0.npz")
+    assert motion.is_skeletal and motion.contacts is not None
+    bvh = load_bvh(out / "sample_0.bvh")
+    assert bvh.is_skeletal and np.abs(bvh.joints - motion.joints).max() < 1e-5
+
+
+def test_an_unreachable_keyframe_is_a_warning_with_exit_0(tmp_path, tiny_model, capsys):
+    far = {"frame": 20, "joints": {"pelvis": [0, 0.93, 0], "right_wrist": [-2.5, 1.2, 0]}}
+    stated = {"fps": 20, "length": 30, "text": "a person reaches out",
+              "keyframes": [{"frame": 0, "joints": {"pelvis": [0, 0.93, 0]}}, far]}  # fmt: skip
+    path = tmp_path / "far.json"
+    path.write_text(json.dumps(stated))
+    out = tmp_path / "out"
+    assert main(["generate", "--keyframes", str(path), "--model", str(tiny_model), "--steps", "4", "--out", str(out),
+                 "--video", "none", "--quiet"]) == 0  # fmt: skip
+    err = capsys.readouterr().err
+    assert "warning: sample 0: keyframe at frame 20: right_wrist cannot be reached" in err
+    sample = json.loads((out / "report.json").read_text())["samples"][0]
+    assert len(sample["warnings"]) == 1 and "right_wrist" in sample["warnings"][0]
+    motion = Motion.load(out / "sample_0.npz")
+    assert np.abs(motion.joints[[0, 20], 0] - [0, 0.93, 0]).max() < 1e-4  # the reachable keys are met
+
+
+def test_raw_output_is_the_network_joints(tmp_path, tiny_model, keyframe_file, capsys):
+    out = tmp_path / "out"
+    assert main(["generate", "--keyframes", str(keyframe_file), "--model", str(tiny_model), "--steps", "4",
+                 "--out", str(out), "--video", "none", "--quiet", "--raw"]) == 0  # fmt: skip
+    report = json.loads((out / "report.json").read_text())
+    assert report["skeleton_solve"] is None and not report["samples"][0]["skeletal"]
+    assert not Motion.load(out / "sample_0.npz").is_skeletal
