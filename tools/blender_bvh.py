@@ -1,11 +1,12 @@
 """Import BVH files with Blender's own importer and dump the world positions of every bone head.
 
-Run inside Blender (3.x): blender -b --factory-startup --python tools/blender_bvh.py -- OUT.json IN.bvh [IN.bvh ...]
+Run inside Blender (3.x):
+    blender -b --factory-startup --python tools/blender_bvh.py -- OUT.json IN.bvh [IN.bvh ...]
 
 OUT.json is a list with one entry per input: {"file", "names" (bones in the file's order), "heads"
 (frames x bones x 3)}, in the BVH's own axes (Y up: Blender's Z-up import with axis_up='Y',
-axis_forward='-Z' is undone). Plain JSON, since Blender's Python may have no NumPy. Blender 3.4's importer opens files with mode 'rU', which Python 3.11 refuses: open() is wrapped
-to drop the 'U'.
+axis_forward='-Z' is undone). Plain JSON, since Blender's Python may have no NumPy. Blender 3.4's
+importer opens files with mode 'rU', which Python 3.11 refuses: open() is wrapped to drop the 'U'.
 """
 
 import builtins
@@ -27,9 +28,17 @@ builtins.open = _open_without_u
 
 def heads(path: str) -> tuple[list, list[str]]:
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    bpy.ops.import_anim.bvh(filepath=path, global_scale=1.0, frame_start=1, use_fps_scale=False,
-                            update_scene_fps=False, update_scene_duration=True, rotate_mode="NATIVE",
-                            axis_forward="-Z", axis_up="Y")
+    bpy.ops.import_anim.bvh(
+        filepath=path,
+        global_scale=1.0,
+        frame_start=1,
+        use_fps_scale=False,
+        update_scene_fps=False,
+        update_scene_duration=True,
+        rotate_mode="NATIVE",
+        axis_forward="-Z",
+        axis_up="Y",
+    )
     armature = next(obj for obj in bpy.context.scene.objects if obj.type == "ARMATURE")
     action = armature.animation_data.action
     first, last = (int(round(v)) for v in action.frame_range)
