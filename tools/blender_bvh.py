@@ -10,9 +10,8 @@ importer opens files with mode 'rU', which Python 3.11 refuses: open() is wrappe
 """
 
 import builtins
-import sys
-
 import json
+import sys
 
 import bpy
 
