@@ -633,9 +633,10 @@ def load_bvh(
 ) -> Motion:
     """A Motion of our 22 joints from a BVH file.
 
-    preset: "cmu", "lafan1", "mixamo" or "keytween"; None detects one from the joint names. mapping:
-    a JSON file or dict {our joint: BVH joint or [joints to average]}, alone or overriding a preset.
-    scale: metres per file unit (default: the preset's, else guessed). fps: resample to this rate.
+    preset: "cmu", "lafan1", "mixamo", "bandai" or "keytween"; None detects one from the joint names.
+    mapping: a JSON file or dict {our joint: BVH joint or [joints to average]}, alone or overriding a
+    preset. scale: metres per file unit (default: the preset's, else guessed). fps: resample to this rate
+    (as poses of the actor's skeleton where one poses the joints exactly, else linearly).
     A file on keytween's own hierarchy (as save_bvh writes) gives a skeletal Motion: its rotations and
     offsets exactly. Other files give the world joints the mapping names, with the actor's own bone
     lengths; retarget=True re-poses keytween's default skeleton instead (bone directions from IK, the
