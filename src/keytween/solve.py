@@ -699,43 +699,58 @@ def _normalise(v: np.ndarray) -> np.ndarray:
     return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
 
 
+def _leg_chain(parent_world, hip_position, local, offsets, leg):
+    """World rotations and positions of a leg's hip, knee, ankle and toe joints from the hip's parent's
+    world rotation (frames, 3, 3), the hip position (frames, 3) and the leg's local rotations
+    {joint: (frames, 3, 3)}: forward kinematics of the leg alone (the rest of the body does not move)."""
+    hip, knee, ankle, toe = leg
+    world, position = {}, {hip: hip_position}
+    world[hip] = parent_world @ local[hip]
+    for parent, child in ((hip, knee), (knee, ankle), (ankle, toe)):
+        position[child] = position[parent] + (world[parent] @ offsets[child, :, None])[..., 0]
+        if child != toe:
+            world[child] = world[parent] @ local[child]
+    return world, position
+
+
 def _leg_ik(rotations, root, offsets, leg, ankle_target, toe_target, free, floor: float):
     """One clip's local rotations (frames, 22, 3, 3) with one leg posed to reach the ankle and toe targets,
     at the frames where `free` (frames,) is True; a toe still below the floor is then lifted onto it by
     turning the foot about the ankle."""
     hip, knee, ankle, toe = leg
-    world = _world_rotations(rotations)
-    joints = forward_kinematics(rotations, root, offsets)
+    body = _world_rotations(rotations)
+    parent_world = body[PARENTS[hip]]
+    hip_position = forward_kinematics(rotations, root, offsets)[:, hip]
+    local = {joint: rotations[:, joint] for joint in (hip, knee, ankle)}
+    world, position = _leg_chain(parent_world, hip_position, local, offsets, leg)
     lengths = offsets.norm(dim=-1)
-    at_hip, at_knee = _two_bone(joints[:, hip], joints[:, knee], joints[:, ankle], ankle_target,
+    at_hip, at_knee = _two_bone(position[hip], position[knee], position[ankle], ankle_target,
                                 float(lengths[knee]), float(lengths[ankle]), world[hip][..., 0])  # fmt: skip
-    new_hip_world = at_hip @ world[hip]
-    out = rotations.clone()
-    out[:, hip] = world[PARENTS[hip]].transpose(-1, -2) @ new_hip_world
-    out[:, knee] = world[hip].transpose(-1, -2) @ at_knee @ world[hip] @ rotations[:, knee]
+    local[hip] = parent_world.transpose(-1, -2) @ at_hip @ world[hip]
+    local[knee] = world[hip].transpose(-1, -2) @ at_knee @ world[hip] @ local[knee]
     # The foot: turned at the ankle so the toe points at its target.
-    moved = forward_kinematics(out, root, offsets)
-    new_world = _world_rotations(out)
-    turn = roma.rotmat_to_rotvec(rotation_between(moved[:, toe] - moved[:, ankle], toe_target - moved[:, ankle]))
+    world, position = _leg_chain(parent_world, hip_position, local, offsets, leg)
+    turn = roma.rotmat_to_rotvec(rotation_between(position[toe] - position[ankle], toe_target - position[ankle]))
     size = turn.norm(dim=-1, keepdim=True)
     turn = roma.rotvec_to_rotmat(turn * (MAX_FOOT_TURN / size.clamp_min(MAX_FOOT_TURN)))
-    out[:, ankle] = new_world[knee].transpose(-1, -2) @ turn @ new_world[ankle]
-    moved = forward_kinematics(out, root, offsets)
-    below = (moved[:, toe, 1] < floor) & (moved[:, ankle, 1] >= floor)
+    local[ankle] = world[knee].transpose(-1, -2) @ turn @ world[ankle]
+    world, position = _leg_chain(parent_world, hip_position, local, offsets, leg)
+    below = (position[toe][:, 1] < floor) & (position[ankle][:, 1] >= floor)
     if below.any():
         # The same horizontal direction, the toe on the floor: the smallest turn that lifts it there.
-        foot = moved[:, toe] - moved[:, ankle]
+        foot = position[toe] - position[ankle]
         length = foot.norm(dim=-1)
-        drop = torch.maximum(floor - moved[:, ankle, 1], 1e-9 - length)
+        drop = torch.maximum(floor - position[ankle][:, 1], 1e-9 - length)
         flat = foot * torch.tensor([1.0, 0.0, 1.0], dtype=foot.dtype)
         across = (length**2 - drop**2).clamp_min(0).sqrt()
         lifted = flat / flat.norm(dim=-1, keepdim=True).clamp_min(1e-9) * across[:, None]
         lifted[:, 1] = drop
-        world_now = _world_rotations(out)
-        lift = rotation_between(foot, lifted)
-        lifted_rotation = world_now[knee].transpose(-1, -2) @ lift @ world_now[ankle]
-        out[:, ankle] = torch.where(below[:, None, None], lifted_rotation, out[:, ankle])
-    return torch.where(free[:, None, None, None], out, rotations)
+        lifted_rotation = world[knee].transpose(-1, -2) @ rotation_between(foot, lifted) @ world[ankle]
+        local[ankle] = torch.where(below[:, None, None], lifted_rotation, local[ankle])
+    out = rotations.clone()
+    for joint in (hip, knee, ankle):
+        out[:, joint] = torch.where(free[:, None, None], local[joint], rotations[:, joint])
+    return out
 
 
 def choose_skeleton(keyframes: Keyframes | None, given: Skeleton | None = None) -> Skeleton:
