@@ -375,6 +375,30 @@ def reach_pose(
         rotations, root = _gauss_newton(rotations, root, offsets, targets, importance.to(torch.float64),
                                         max(1, iterations // 3))  # fmt: skip
     reached_rotations, reached_root = _gauss_newton(rotations, root, offsets, targets, hard, iterations)
+    # A pose that still misses may sit in a local minimum: start it again from the inverse kinematics of
+    # its joints with the pinned ones moved onto their targets, and keep whichever start meets more.
+    distance = (targets - forward_kinematics(reached_rotations, reached_root, offsets)).norm(dim=-1)
+    stuck = torch.nonzero(((distance > TOLERANCE) & (hard > 0)).any(-1)).flatten()
+    if len(stuck):
+        moved = torch.where(hard[stuck, :, None] > 0, targets[stuck],
+                            forward_kinematics(reached_rotations[stuck], reached_root[stuck], offsets))  # fmt: skip
+        start_rotations, start_root = inverse_kinematics(moved, offsets)
+        best = (distance[stuck] * hard[stuck]).sum(-1)
+        for turn in RESTART_TURNS:
+            # The same start with the whole body turned about the pelvis: pins that leave the pelvis one
+            # degree of freedom can hold a near-solution on the wrong side of it.
+            turned = start_rotations.clone()
+            turned[:, 0] = roma.rotvec_to_rotmat(torch.tensor(turn, dtype=torch.float64)) @ turned[:, 0]
+            again_rotations, again_root = _gauss_newton(turned, start_root, offsets, targets[stuck], hard[stuck],
+                                                        iterations)  # fmt: skip
+            again = (targets[stuck] - forward_kinematics(again_rotations, again_root, offsets)).norm(dim=-1)
+            score = (again * hard[stuck]).sum(-1)
+            better = score < best
+            reached_rotations[stuck[better]] = again_rotations[better]
+            reached_root[stuck[better]] = again_root[better]
+            best = torch.minimum(best, score)
+            if bool((best < TOLERANCE).all()):
+                break
     met_rotations, met_root, weight = reached_rotations, reached_root, hard
     for _ in range(MAX_DROPPED):
         distance = (targets - forward_kinematics(met_rotations, met_root, offsets)).norm(dim=-1)
@@ -437,6 +461,11 @@ def _gauss_newton(rotations, root, offsets, targets, weight, iterations: int):
     return rotations, root
 
 
+# Turns (rotation vectors, radians) of the pelvis from which reach_pose starts a pose again that missed.
+RESTART_TURNS: tuple[tuple[float, float, float], ...] = (
+    (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, -1.0, 0.0), (1.0, 0.0, 0.0), (-1.0, 0.0, 0.0), (0.0, 0.0, 1.0),
+    (0.0, 0.0, -1.0), (0.0, 3.1, 0.0),
+)  # fmt: skip
 # How many unreachable entries of one pose reach_pose leaves out, one at a time, to meet the others.
 MAX_DROPPED = 4
 # Importance of the in-between targets that carry a keyframe's displacement to the frames around it.
