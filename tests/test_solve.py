@@ -104,7 +104,7 @@ def test_bones_stay_rigid_and_feet_planted_on_a_gliding_motion():
         glide[start : start + 15, list(FOOT_JOINTS), 2] += 0.3 * np.arange(15)[:, None] / FPS
     result = solve(glide, FPS, skeleton, None, contacts, SolveConfig())
     assert bone_length_deviation(result.joints) < 1e-6
-    from keytween.solve import _segments
+    from keytween.solve.plant import _segments
 
     planted = result.contacts
     assert planted.sum() > 20

@@ -130,6 +130,14 @@ def forward_kinematics(
     return torch.stack(positions, dim=-2)
 
 
+def world_rotations(local_rotations: torch.Tensor) -> list[torch.Tensor]:
+    """Each joint's world rotation (..., 3, 3), in joint order, from local rotations (..., 22, 3, 3)."""
+    world = [local_rotations[..., 0, :, :]]
+    for j in range(1, NUM_JOINTS):
+        world.append(world[PARENTS[j]] @ local_rotations[..., j, :, :])
+    return world
+
+
 def rotation_between(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     """The smallest rotation (..., 3, 3) that turns direction u (..., 3) into direction v (..., 3)."""
     u = u / u.norm(dim=-1, keepdim=True).clamp_min(1e-12)

@@ -1,0 +1,163 @@
+"""The skeleton solve: any motion's joints → a clean skeletal animation on one Skeleton that meets its keyframes.
+
+The network (or another tool) gives world joints whose bones stretch, that pop to reach an imputed
+keyframe for one frame, jitter and glide on the floor. solve() turns them into per-frame local
+rotations plus a root path on a fixed Skeleton, in five steps:
+
+1. Smooth: the root path loses its implausible jumps (despike_path), then a Whittaker smoother
+   (penalised third differences, `smoothing`) and an optional bound on third differences (`max_jerk`,
+   which leaves plausible motion exactly as it is) act on it and on the joints relative to it; the
+   pinned entries of isolated keyframes get no weight, so the one-frame jump imputation leaves is not
+   followed.
+2. Fit: the smoothed joints' bone directions on the skeleton (skeleton.inverse_kinematics); root
+   keyframes are met by correcting the root path between them in proportion to its speed (the
+   paper's velocity-ratio rule, refinement.correct_path).
+3. Reach: each pinned joint's displacement to its target is spread over `falloff` seconds around its
+   keyframe with a raised cosine (refinement.falloff_weights: 1 at the keyframe, 0 at the joint's other
+   keyframes); every frame that gets one is posed by damped Gauss-Newton over the root translation and
+   every joint's rotation (reach_pose), the keyframes' own entries met to float precision, so the whole
+   body bends towards a key over the frames around it.
+4. Plant: foot contacts (the model's contact channels where given, else foot speed; and foot height)
+   hold each ankle and toe at one place per contact, the correction fading out before and after;
+   analytic two-bone IK of each leg meets those targets and keeps the feet above the floor. A leg with
+   a keyframed knee, ankle or toe is left as it is at that frame.
+5. Check: a keyframe joint no body with these bones can meet (with the other keyframes) is met as
+   closely as it allows, the others exactly, and reported (KeyframeMiss).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from keytween.errors import InputError
+from keytween.motion import Keyframes
+from keytween.refinement import correct_path
+from keytween.skeleton import JOINT_NAMES, NUM_JOINTS, Skeleton, forward_kinematics, inverse_kinematics
+from keytween.solve.config import SolveConfig
+from keytween.solve.plant import FOOT_JOINTS, detect_contacts, plant_feet
+from keytween.solve.reach import reach_keyframes, reach_pose
+from keytween.solve.smoothing import smooth_joints, smooth_through
+
+__all__ = ["FOOT_JOINTS", "KeyframeMiss", "SolveConfig", "SolveResult", "choose_skeleton", "detect_contacts",
+           "reach_pose", "solve"]  # fmt: skip
+
+
+@dataclass(frozen=True)
+class KeyframeMiss:
+    """A keyframe joint the skeleton cannot meet: where, and by how much (metres)."""
+
+    frame: int
+    joint: str
+    distance: float
+
+    def describe(self) -> str:
+        """One line for the CLI and reports."""
+        return (f"keyframe at frame {self.frame}: {self.joint} cannot be reached with this skeleton "
+                f"(and the other keyframes); missed by {100 * self.distance:.1f} cm")  # fmt: skip
+
+
+@dataclass
+class SolveResult:
+    """Skeletal animation of a batch: local rotations (batch, frames, 22, 3, 3), root path (batch, frames, 3),
+    the joints FK gives (batch, frames, 22, 3), foot contacts (batch, frames, 4) and, per sample, the
+    keyframe joints that could not be met (a list of one list for a single clip)."""
+
+    rotations: np.ndarray
+    root: np.ndarray
+    joints: np.ndarray
+    contacts: np.ndarray
+    misses: list[list[KeyframeMiss]] = field(default_factory=list)
+
+
+def solve(
+    joints: np.ndarray | torch.Tensor,
+    fps: float,
+    skeleton: Skeleton | None = None,
+    keyframes: Keyframes | None = None,
+    contact_probabilities: np.ndarray | torch.Tensor | None = None,
+    config: SolveConfig | None = None,
+    contacts: np.ndarray | None = None,
+) -> SolveResult:
+    """The skeletal animation on `skeleton` (default: keytween's) closest to joints (frames, 22, 3) or
+    (batch, frames, 22, 3) in world space, meeting every keyframe joint exactly where the skeleton can.
+
+    contact_probabilities (batch, frames, 4) or (frames, 4): the model's foot-contact channels (left ankle,
+    left toe, right ankle, right toe), refined by foot height and speed; None: contacts from foot height
+    and speed alone. contacts (same shapes, bool): the contacts to hold, as they are (a motion's own,
+    as keytween's NPZ stores them), instead of detecting any."""
+    config = config or SolveConfig()
+    skeleton = skeleton or Skeleton.default()
+    data = torch.as_tensor(np.asarray(joints), dtype=torch.float64)
+    single = data.ndim == 3
+    if single:
+        data = data[None]
+    if data.ndim != 4 or data.shape[2:] != (NUM_JOINTS, 3) or data.shape[1] < 1:
+        raise InputError(f"joints must have shape (frames, 22, 3) or (batch, frames, 22, 3), got {tuple(data.shape)}")
+    if not torch.isfinite(data).all():
+        raise InputError("joints contain NaN or infinite values")
+    if not (math.isfinite(fps) and fps > 0):
+        raise InputError(f"fps must be a positive number, got {fps!r}")
+    batch, frames = data.shape[:2]
+    keyframes = keyframes if keyframes is not None else Keyframes.empty()
+    keyframes.check_length(frames)
+    contact_probabilities = _per_sample(contact_probabilities, batch, frames, np.float64)
+    contacts = _per_sample(contacts, batch, frames, bool)
+    targets, pinned = _dense_targets(keyframes, frames)
+    offsets = skeleton.tensor()
+
+    smoothed = smooth_joints(data, pinned, fps, config)
+    rotations, root = inverse_kinematics(smoothed, offsets)
+    root_keys = torch.nonzero(pinned[:, 0]).flatten().tolist()
+    if root_keys:
+        root, _ = correct_path(root, root_keys, targets[root_keys, 0])
+        root = smooth_through(root, root_keys, targets[root_keys, 0], config.smoothing)
+    rotations, root = reach_keyframes(rotations, root, offsets, targets, pinned, fps, config)
+    # The legs are solved in any case: with contacts off they only keep the feet above the floor.
+    rotations, root, contacts = plant_feet(rotations, root, offsets, targets, pinned, contact_probabilities, contacts,
+                                       fps, config)  # fmt: skip
+    final = forward_kinematics(rotations, root, offsets)
+    misses = [_misses(final[b], targets, pinned) for b in range(batch)]
+    result = SolveResult(rotations.numpy(), root.numpy(), final.numpy(), contacts.numpy(), misses)
+    if single:
+        result = SolveResult(result.rotations[0], result.root[0], result.joints[0], result.contacts[0], misses)
+    return result
+
+
+def _per_sample(array, batch: int, frames: int, dtype) -> np.ndarray | None:
+    """Per-frame foot values (frames, 4) or (batch, frames, 4) as (batch, frames, 4)."""
+    if array is None:
+        return None
+    array = np.asarray(array, dtype)
+    if array.ndim == 2:
+        array = array[None]
+    if array.shape[0] != batch or array.shape[1] < frames or array.shape[2:] != (4,):
+        raise InputError(f"foot contacts must have shape ({batch}, {frames}, 4), got {array.shape}")
+    return array[:, :frames]
+
+
+def _dense_targets(keyframes: Keyframes, frames: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Targets (frames, 22, 3) and the pinned mask (frames, 22)."""
+    positions, mask, _, _ = keyframes.dense(frames)
+    return torch.as_tensor(positions, dtype=torch.float64), torch.as_tensor(mask)
+
+
+def _misses(joints: torch.Tensor, targets: torch.Tensor, pinned: torch.Tensor) -> list[KeyframeMiss]:
+    distance = (joints - targets).norm(dim=-1)
+    bad = pinned & (distance > 1e-4)
+    return [KeyframeMiss(int(f), JOINT_NAMES[int(j)], float(distance[f, j])) for f, j in torch.nonzero(bad).tolist()]
+
+
+def choose_skeleton(keyframes: Keyframes | None, given: Skeleton | None = None) -> Skeleton:
+    """The skeleton a solve poses: the one given; else the one measured from the full-pose keyframes
+    (Skeleton.from_joints over all of them); else keytween's default."""
+    if given is not None:
+        return given
+    if keyframes is not None and len(keyframes):
+        full = keyframes.joint_mask.all(axis=1)
+        if full.any():
+            return Skeleton.from_joints(keyframes.positions[full])
+    return Skeleton.default()

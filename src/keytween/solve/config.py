@@ -1,0 +1,32 @@
+"""The settings of the skeleton solve (typed, saved in reports)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+from keytween.errors import InputError
+
+
+@dataclass(frozen=True)
+class SolveConfig:
+    """Settings of the skeleton solve (saved in reports)."""
+
+    smoothing: float = 16.0  # Whittaker weight on third differences (the network's frame-to-frame noise); 0: none
+    max_jerk: float = math.inf  # m/s^3 per coordinate: third differences beyond it are smoothed away; inf: none
+    falloff: float = 0.5  # seconds around a keyframe over which the body reaches it
+    contacts: bool = True  # plant feet while in contact
+    contact_height: float = 0.05  # m above the floor (toes; ankles: plus their rest height over the toes)
+    contact_speed: float = 1.0  # m/s: faster feet are not planted (the network's stance feet glide at 0.4-0.8)
+    blend: float = 0.25  # seconds over which a plant blends in and out
+    floor: float = 0.0  # height of the floor (m)
+    reach_iterations: int = 30  # damped Gauss-Newton iterations per keyframe frame
+
+    def __post_init__(self) -> None:
+        for name, value in asdict(self).items():
+            if isinstance(value, bool) or (name == "max_jerk" and value == math.inf):
+                continue
+            if not (isinstance(value, int | float) and math.isfinite(value)):
+                raise InputError(f"solve setting {name} must be a finite number, got {value!r}")
+            if name != "floor" and value < 0:
+                raise InputError(f"solve setting {name} must be >= 0, got {value!r}")

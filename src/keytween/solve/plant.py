@@ -1,0 +1,293 @@
+"""Planted feet: foot contacts, where each foot is held, and the legs posed to hold it (two-bone IK)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import roma
+import torch
+
+from keytween.skeleton import PARENTS, Skeleton, forward_kinematics, rotation_between, world_rotations
+from keytween.solve.config import SolveConfig
+from keytween.solve.smoothing import whittaker
+
+# Foot joints in the order of the contact channels: left ankle, left toe, right ankle, right toe.
+FOOT_JOINTS = (7, 10, 8, 11)
+# Each leg: hip, knee, ankle, toe joints.
+LEGS = ((1, 4, 7, 10), (2, 5, 8, 11))
+
+
+def _segments(flags: np.ndarray) -> list[tuple[int, int]]:
+    """[start, end) runs of True in a 1-D bool array."""
+    padded = np.concatenate([[False], flags, [False]])
+    edges = np.flatnonzero(padded[1:] != padded[:-1])
+    return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))
+
+
+def _clean_contacts(flags: np.ndarray) -> np.ndarray:
+    """Contacts with one-frame gaps filled and one-frame contacts dropped."""
+    flags = flags.copy()
+    for start, end in _segments(~flags):
+        if end - start == 1 and start > 0 and end < len(flags):
+            flags[start:end] = True
+    for start, end in _segments(flags):
+        if end - start == 1:
+            flags[start:end] = False
+    return flags
+
+
+def detect_contacts(
+    joints: np.ndarray, fps: float, skeleton: Skeleton, probabilities: np.ndarray | None, config: SolveConfig
+) -> np.ndarray:
+    """Foot contacts (frames, 4) of one clip (frames, 22, 3): low (within contact_height of the floor,
+    ankles measured over their rest height above the toes), no faster than contact_speed (horizontally),
+    and, where the model's contact channels are given (probabilities (frames, 4)), above 0.5 there."""
+    ankle_over_toe = max(0.0, -float(skeleton.offsets[10, 1]))
+    feet = joints[:, list(FOOT_JOINTS)]  # (frames, 4, 3)
+    height = feet[..., 1] - config.floor
+    limit = np.array([config.contact_height + ankle_over_toe, config.contact_height] * 2)
+    step = np.linalg.norm(np.diff(feet[..., [0, 2]], axis=0), axis=-1) * fps
+    speed = np.concatenate([step[:1], (step[1:] + step[:-1]) / 2, step[-1:]]) if len(step) else np.zeros_like(height)
+    contacts = (height < limit) & (speed <= config.contact_speed)
+    if probabilities is not None:
+        contacts &= np.asarray(probabilities, np.float64)[: len(joints)] > 0.5
+    return np.stack([_clean_contacts(contacts[:, k]) for k in range(4)], axis=1)
+
+
+# A foot counts as held at its plant when the leg put it this close (m) to its target.
+HELD = 1e-3
+# A planted foot may stray this far (m) from its place: closer frames are left as they are, so a motion
+# whose feet are already planted comes back unchanged.
+PLANT_SLACK = 0.004
+
+
+def _beyond(offset: np.ndarray, slack: float) -> np.ndarray:
+    """Offsets (..., 3) shortened by `slack` (0 within it): what brings a point to within slack of its goal."""
+    length = np.linalg.norm(offset, axis=-1, keepdims=True)
+    return offset * np.clip(1 - slack / np.maximum(length, 1e-12), 0, None)
+
+
+def _plant_targets(
+    feet: np.ndarray, contacts: np.ndarray, free: np.ndarray, blend: int, floor: float, keys: np.ndarray,
+    keyed: np.ndarray,
+) -> np.ndarray:  # fmt: skip
+    """Targets (frames, 3) of one foot joint with its own path feet (frames, 3): held at one place per
+    contact (the median over the contact, not below the floor); before and after a contact the
+    correction it needed at its first and last frame fades out with a smoothstep over `blend` frames, so a
+    foot that is already still is left as it is and the targets never jump. A contact that holds a
+    keyframe of this joint (keyed (frames,), keys (frames, 3)) is held at that keyframe. Frames where
+    `free` is False keep their own position."""
+    frames = len(feet)
+    correction = np.zeros((frames, 3))
+    for start, end in _segments(contacts):
+        held = np.flatnonzero(keyed[start:end])
+        place = keys[start + held[0]].copy() if len(held) else np.median(feet[start:end], axis=0)
+        if not len(held):
+            place[1] = max(place[1], floor)
+        correction[start:end] = _beyond(place - feet[start:end], PLANT_SLACK)
+        for t, edge in [(t, start) for t in range(max(0, start - blend), start)] + [
+            (t, end - 1) for t in range(end, min(frames, end + blend))
+        ]:
+            if contacts[t]:
+                continue
+            x = 1.0 - abs(t - edge) / (blend + 1)
+            correction[t] += x * x * (3 - 2 * x) * correction[edge]
+    target = feet + correction
+    target[:, 1] = np.maximum(target[:, 1], floor)
+    return np.where(free[:, None], target, feet)
+
+
+def _two_bone(hip, knee, ankle, target, upper: float, lower: float, side_axis):
+    """World rotations (..., 3, 3) to apply at the hip and at the knee so that the ankle reaches the target
+    (as near as the leg's length allows), bending in the leg's current plane; a straight leg bends about
+    side_axis (..., 3), the thigh's own left-right axis."""
+    eps = 1e-9
+
+    def unit(v):
+        return v / v.norm(dim=-1, keepdim=True).clamp_min(eps)
+
+    def angle(u, v):
+        return torch.acos((unit(u) * unit(v)).sum(-1).clamp(-1.0, 1.0))
+
+    reach = (target - hip).norm(dim=-1).clamp(abs(upper - lower) + 1e-6, upper + lower - 1e-6)
+    bend_now = angle(ankle - hip, knee - hip)
+    knee_now = angle(hip - knee, ankle - knee)
+    bend_new = torch.acos(((lower**2 - upper**2 - reach**2) / (-2 * upper * reach)).clamp(-1.0, 1.0))
+    knee_new = torch.acos(((reach**2 - upper**2 - lower**2) / (-2 * upper * lower)).clamp(-1.0, 1.0))
+    # Turning about cross(ankle - hip, knee - hip) by a positive angle opens the bend. A (nearly) straight
+    # leg has no plane of its own: it bends as a knee does, forwards, about minus the thigh's left axis.
+    plane = torch.linalg.cross(ankle - hip, knee - hip, dim=-1)
+    straight = plane.norm(dim=-1, keepdim=True) < 1e-3 * upper * lower
+    axis = torch.where(straight, -unit(side_axis), unit(plane))
+    swing_axis = torch.linalg.cross(ankle - hip, target - hip, dim=-1)
+    swing_ok = swing_axis.norm(dim=-1, keepdim=True) > 1e-9
+    swing_axis = torch.where(swing_ok, unit(swing_axis), axis)
+    swing = torch.where(swing_ok[..., 0], angle(ankle - hip, target - hip), torch.zeros_like(reach))
+    at_hip = roma.rotvec_to_rotmat(swing_axis * swing[..., None]) @ roma.rotvec_to_rotmat(
+        axis * (bend_new - bend_now)[..., None]
+    )
+    at_knee = roma.rotvec_to_rotmat(axis * (knee_new - knee_now)[..., None])
+    return at_hip, at_knee
+
+
+# The most (radians) the foot turns at the ankle in one frame to point its toe at a plant: a toe target
+# farther round than this is a plant the foot has already left.
+MAX_FOOT_TURN = math.radians(45.0)
+
+
+def plant_feet(rotations, root, offsets, targets, pinned, probabilities, given, fps: float, config: SolveConfig):
+    """Legs moved by two-bone IK so that planted feet stay where they are and no foot goes below the floor;
+    where a planted foot lies beyond its leg's reach the pelvis is lowered (smoothly) until it does not.
+    Returns rotations, root and the contacts the legs held."""
+    batch, frames = rotations.shape[:2]
+    joints = forward_kinematics(rotations, root, offsets).numpy()
+    skeleton = Skeleton(offsets.numpy())
+    lengths = skeleton.bone_lengths()
+    ankle_over_toe = max(0.0, -float(skeleton.offsets[10, 1]))
+    contacts = np.zeros((batch, frames, 4), dtype=bool)
+    blend = max(1, round(config.blend * fps))
+    rotations, root = rotations.clone(), root.clone()
+    for b in range(batch):
+        if config.contacts and given is not None:
+            contacts[b] = given[b]
+        elif config.contacts:
+            probability = None if probabilities is None else probabilities[b]
+            contacts[b] = detect_contacts(joints[b], fps, skeleton, probability, config)
+        goals = []
+        for side, (_, knee, ankle, toe) in enumerate(LEGS):
+            free = ~pinned[:, [knee, ankle, toe]].any(-1).numpy()
+            # The ankle joint stays half its rest height (over the toes) above the floor, the toes on it.
+            floors = {ankle: config.floor + 0.5 * ankle_over_toe, toe: config.floor}
+            ankle_target, toe_target = [
+                _plant_targets(
+                    joints[b, :, joint],
+                    contacts[b, :, 2 * side + k],
+                    free,
+                    blend,
+                    floors[joint],
+                    targets[:, joint].numpy(),
+                    pinned[:, joint].numpy(),
+                )
+                for k, joint in enumerate((ankle, toe))
+            ]
+            # A planted toe with a lifting heel: the ankle turns about the toe, keeping the foot's length.
+            around_toe = toe_target + lengths[toe] * _normalise(ankle_target - toe_target)
+            toe_held = _plant_weight(contacts[b, :, 2 * side + 1], blend) * (
+                1 - _plant_weight(contacts[b, :, 2 * side], blend)
+            )
+            ankle_target = ankle_target + (toe_held * free)[:, None] * (around_toe - ankle_target)
+            goals.append((free, ankle_target, toe_target))
+        drop = _pelvis_drop(joints[b], [goal[1] for goal in goals], lengths, pinned.any(-1).numpy())
+        root[b, :, 1] -= torch.from_numpy(drop)
+        for side, (free, ankle_target, toe_target) in enumerate(goals):
+            ankle, toe = LEGS[side][2:]
+            rotations[b] = _leg_ik(rotations[b], root[b], offsets, LEGS[side], torch.from_numpy(ankle_target),
+                                   torch.from_numpy(toe_target), torch.from_numpy(free), config.floor)  # fmt: skip
+            # A contact counts only where the leg could hold the foot there (the result's own contacts).
+            posed = forward_kinematics(rotations[b], root[b], offsets).numpy()
+            for k, (joint, goal) in enumerate(((ankle, ankle_target), (toe, toe_target))):
+                held = np.linalg.norm(posed[:, joint] - goal, axis=-1) < HELD
+                contacts[b, :, 2 * side + k] &= held
+    return rotations, root, torch.from_numpy(contacts)
+
+
+# How much of the leg's full length (thigh + shin) a plant may use: a knee is never quite straight.
+REACH = 0.995
+# How far (m) the pelvis may be lowered to reach a planted foot.
+MAX_DROP = 0.15
+
+
+def _pelvis_drop(joints: np.ndarray, ankle_targets: list[np.ndarray], lengths: np.ndarray,
+                 keyed: np.ndarray) -> np.ndarray:  # fmt: skip
+    """How far (frames,) to lower the pelvis of a clip (frames, 22, 3) so that each leg reaches its ankle
+    target: the largest need of the two legs, spread over the frames around (a moving maximum, then
+    Whittaker smoothing), at most MAX_DROP, and 0 at keyframe frames (keyed (frames,)), which stay exact."""
+    need = np.zeros(len(joints))
+    for (hip, knee, ankle, _), target in zip(LEGS, ankle_targets, strict=True):
+        reach = REACH * (lengths[knee] + lengths[ankle])
+        offset = target - joints[:, hip]
+        across = np.linalg.norm(offset[:, [0, 2]], axis=-1)
+        fits = across < reach
+        height = np.sqrt(np.clip(reach**2 - across**2, 0, None))
+        need = np.maximum(need, np.where(fits, np.clip(-offset[:, 1] - height, 0, None), 0.0))
+    if not need.any():
+        return need
+    window = 2
+    padded = np.pad(need, window, mode="edge")
+    widened = np.max(np.stack([padded[i : i + len(need)] for i in range(2 * window + 1)]), axis=0)
+    weights = np.where(keyed, 1e9, 1.0)[:, None]
+    smooth = whittaker(np.where(keyed, 0.0, widened)[:, None], weights, 16.0)[:, 0]
+    return np.clip(smooth, 0.0, MAX_DROP) * ~keyed
+
+
+def _plant_weight(contacts: np.ndarray, blend: int) -> np.ndarray:
+    weight = np.zeros(len(contacts))
+    for start, end in _segments(contacts):
+        for t in range(max(0, start - blend), min(len(contacts), end + blend)):
+            if start <= t < end:
+                w = 1.0
+            else:
+                gap = start - t if t < start else t - end + 1
+                x = 1.0 - gap / (blend + 1)
+                w = x * x * (3 - 2 * x)
+            weight[t] = max(weight[t], w)
+    return weight
+
+
+def _normalise(v: np.ndarray) -> np.ndarray:
+    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
+
+
+def _leg_chain(parent_world, hip_position, local, offsets, leg):
+    """World rotations and positions of a leg's hip, knee, ankle and toe joints from the hip's parent's
+    world rotation (frames, 3, 3), the hip position (frames, 3) and the leg's local rotations
+    {joint: (frames, 3, 3)}: forward kinematics of the leg alone (the rest of the body does not move)."""
+    hip, knee, ankle, toe = leg
+    world, position = {}, {hip: hip_position}
+    world[hip] = parent_world @ local[hip]
+    for parent, child in ((hip, knee), (knee, ankle), (ankle, toe)):
+        position[child] = position[parent] + (world[parent] @ offsets[child, :, None])[..., 0]
+        if child != toe:
+            world[child] = world[parent] @ local[child]
+    return world, position
+
+
+def _leg_ik(rotations, root, offsets, leg, ankle_target, toe_target, free, floor: float):
+    """One clip's local rotations (frames, 22, 3, 3) with one leg posed to reach the ankle and toe targets,
+    at the frames where `free` (frames,) is True; a toe still below the floor is then lifted onto it by
+    turning the foot about the ankle."""
+    hip, knee, ankle, toe = leg
+    body = world_rotations(rotations)
+    parent_world = body[PARENTS[hip]]
+    hip_position = forward_kinematics(rotations, root, offsets)[:, hip]
+    local = {joint: rotations[:, joint] for joint in (hip, knee, ankle)}
+    world, position = _leg_chain(parent_world, hip_position, local, offsets, leg)
+    lengths = offsets.norm(dim=-1)
+    at_hip, at_knee = _two_bone(position[hip], position[knee], position[ankle], ankle_target,
+                                float(lengths[knee]), float(lengths[ankle]), world[hip][..., 0])  # fmt: skip
+    local[hip] = parent_world.transpose(-1, -2) @ at_hip @ world[hip]
+    local[knee] = world[hip].transpose(-1, -2) @ at_knee @ world[hip] @ local[knee]
+    # The foot: turned at the ankle so the toe points at its target.
+    world, position = _leg_chain(parent_world, hip_position, local, offsets, leg)
+    turn = roma.rotmat_to_rotvec(rotation_between(position[toe] - position[ankle], toe_target - position[ankle]))
+    size = turn.norm(dim=-1, keepdim=True)
+    turn = roma.rotvec_to_rotmat(turn * (MAX_FOOT_TURN / size.clamp_min(MAX_FOOT_TURN)))
+    local[ankle] = world[knee].transpose(-1, -2) @ turn @ world[ankle]
+    world, position = _leg_chain(parent_world, hip_position, local, offsets, leg)
+    below = (position[toe][:, 1] < floor) & (position[ankle][:, 1] >= floor)
+    if below.any():
+        # The same horizontal direction, the toe on the floor: the smallest turn that lifts it there.
+        foot = position[toe] - position[ankle]
+        length = foot.norm(dim=-1)
+        drop = torch.maximum(floor - position[ankle][:, 1], 1e-9 - length)
+        flat = foot * torch.tensor([1.0, 0.0, 1.0], dtype=foot.dtype)
+        across = (length**2 - drop**2).clamp_min(0).sqrt()
+        lifted = flat / flat.norm(dim=-1, keepdim=True).clamp_min(1e-9) * across[:, None]
+        lifted[:, 1] = drop
+        lifted_rotation = world[knee].transpose(-1, -2) @ rotation_between(foot, lifted) @ world[ankle]
+        local[ankle] = torch.where(below[:, None, None], lifted_rotation, local[ankle])
+    out = rotations.clone()
+    for joint in (hip, knee, ankle):
+        out[:, joint] = torch.where(free[:, None, None], local[joint], rotations[:, joint])
+    return out

@@ -1,0 +1,194 @@
+"""Reaching keyframes on a skeleton: damped Gauss-Newton over a pose's root and joint rotations, and the
+spread of each keyframe's displacement over the frames around it."""
+
+from __future__ import annotations
+
+import roma
+import torch
+
+from keytween.refinement import falloff_weights
+from keytween.skeleton import CHILDREN, NUM_JOINTS, PARENTS, forward_kinematics, inverse_kinematics, world_rotations
+from keytween.solve.config import SolveConfig
+
+# How much a joint's rotation (or the root's translation, per metre) costs in the reach step: the limbs
+# bend first, the spine and the whole body less, so a hand target is reached with the arm and a bend.
+ROOT_TRANSLATION_COST = 8.0
+JOINT_COST = {0: 6.0, 3: 3.0, 6: 3.0, 9: 3.0, 12: 3.0, 15: 3.0, 13: 2.0, 14: 2.0}
+# A keyframe is met when its joints are within this distance of their targets (metres).
+TOLERANCE = 1e-5
+
+
+def _descendants() -> torch.Tensor:
+    """(22, 22) bool: [k, j] when joint k lies below joint j (k != j)."""
+    below = torch.zeros(NUM_JOINTS, NUM_JOINTS, dtype=torch.bool)
+    for k in range(NUM_JOINTS):
+        a = PARENTS[k]
+        while a >= 0:
+            below[k, a] = True
+            a = PARENTS[a]
+    return below
+
+
+_BELOW = _descendants()
+# Joints whose rotation moves some other joint (leaves move nothing).
+_MOVERS = [j for j in range(NUM_JOINTS) if CHILDREN[j]]
+
+
+def _skew(v: torch.Tensor) -> torch.Tensor:
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    zero = torch.zeros_like(x)
+    return torch.stack([torch.stack([zero, -z, y], -1), torch.stack([z, zero, -x], -1),
+                        torch.stack([-y, x, zero], -1)], -2)  # fmt: skip
+
+
+def reach_pose(
+    rotations: torch.Tensor,
+    root: torch.Tensor,
+    offsets: torch.Tensor,
+    targets: torch.Tensor,
+    importance: torch.Tensor,
+    iterations: int = 30,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Poses (n, 22, 3, 3) local rotations and (n, 3) roots changed as little as possible (in the costs of
+    ROOT_TRANSLATION_COST / JOINT_COST) so that FK meets targets (n, 22, 3) wherever importance (n, 22) is
+    above 0. Entries of importance 1 are hard: after a first solve that trades every target off by its
+    importance, a second one from there meets the hard ones alone, exactly. Where they still miss, the
+    entry missed most is out of reach: it is left out and the others are met from the pose that went as
+    far as it could towards all of them (repeated for up to MAX_DROPPED entries)."""
+    if rotations.shape[0] == 0 or not bool((importance > 0).any()):
+        return rotations, root
+    hard = (importance >= 1).to(torch.float64)
+    if bool(((importance > 0) & (importance < 1)).any()):
+        # A compromise never converges to zero: a few steps give the hard pass its starting pose.
+        rotations, root = _gauss_newton(rotations, root, offsets, targets, importance.to(torch.float64),
+                                        max(1, iterations // 3))  # fmt: skip
+    reached_rotations, reached_root = _gauss_newton(rotations, root, offsets, targets, hard, iterations)
+    # A pose that still misses may sit in a local minimum: start it again from the inverse kinematics of
+    # its joints with the pinned ones moved onto their targets, and keep whichever start meets more.
+    distance = (targets - forward_kinematics(reached_rotations, reached_root, offsets)).norm(dim=-1)
+    stuck = torch.nonzero(((distance > TOLERANCE) & (hard > 0)).any(-1)).flatten()
+    if len(stuck):
+        moved = torch.where(hard[stuck, :, None] > 0, targets[stuck],
+                            forward_kinematics(reached_rotations[stuck], reached_root[stuck], offsets))  # fmt: skip
+        start_rotations, start_root = inverse_kinematics(moved, offsets)
+        best = (distance[stuck] * hard[stuck]).sum(-1)
+        for turn in RESTART_TURNS:
+            # The same start with the whole body turned about the pelvis: pins that leave the pelvis one
+            # degree of freedom can hold a near-solution on the wrong side of it.
+            turned = start_rotations.clone()
+            turned[:, 0] = roma.rotvec_to_rotmat(torch.tensor(turn, dtype=torch.float64)) @ turned[:, 0]
+            again_rotations, again_root = _gauss_newton(turned, start_root, offsets, targets[stuck], hard[stuck],
+                                                        iterations)  # fmt: skip
+            again = (targets[stuck] - forward_kinematics(again_rotations, again_root, offsets)).norm(dim=-1)
+            score = (again * hard[stuck]).sum(-1)
+            better = score < best
+            reached_rotations[stuck[better]] = again_rotations[better]
+            reached_root[stuck[better]] = again_root[better]
+            best = torch.minimum(best, score)
+            if bool((best < TOLERANCE).all()):
+                break
+    met_rotations, met_root, weight = reached_rotations, reached_root, hard
+    for _ in range(MAX_DROPPED):
+        distance = (targets - forward_kinematics(met_rotations, met_root, offsets)).norm(dim=-1)
+        missing = ((distance > TOLERANCE) & (weight > 0)).any(-1)
+        if not missing.any():
+            break
+        # The entry missed the most in each pose that misses is the one out of reach: leave it out and
+        # meet the others from the pose that went as far as it could towards every target.
+        worst = torch.where(weight > 0, distance, -1.0).argmax(-1)
+        weight = weight.clone()
+        weight[torch.nonzero(missing).flatten(), worst[missing]] = 0.0
+        met_rotations, met_root = _gauss_newton(reached_rotations, reached_root, offsets, targets, weight, iterations)
+    return met_rotations, met_root
+
+
+def _gauss_newton(rotations, root, offsets, targets, weight, iterations: int):
+    """Damped Gauss-Newton (Levenberg-Marquardt) on the root translation and a rotation vector per joint,
+    minimising the weighted squared distances of FK's joints to targets plus the cost-weighted change;
+    each pose stops once it has converged (the others go on)."""
+    n = rotations.shape[0]
+    cost = torch.ones(3 + 3 * len(_MOVERS), dtype=torch.float64)
+    cost[:3] = ROOT_TRANSLATION_COST
+    for i, j in enumerate(_MOVERS):
+        cost[3 + 3 * i : 6 + 3 * i] = JOINT_COST.get(j, 1.0)
+    scale = cost.rsqrt()
+    all_rows = weight.repeat_interleave(3, dim=1)  # (n, 66)
+    damping = torch.full((n,), 1e-3, dtype=torch.float64)
+    rotations, root = rotations.clone(), root.clone()
+    joints = forward_kinematics(rotations, root, offsets)
+    error = ((targets - joints).reshape(n, -1) * all_rows).square().sum(-1)
+    for _ in range(iterations):
+        active = torch.nonzero(error >= (1e-2 * TOLERANCE) ** 2).flatten()
+        if len(active) == 0:
+            break
+        m = len(active)
+        rot, rt, pos, rows = rotations[active], root[active], joints[active], all_rows[active]
+        residual = (targets[active] - pos).reshape(m, -1) * rows
+        world = torch.stack(world_rotations(rot), dim=1)  # (m, 22, 3, 3)
+        jacobian = torch.zeros(m, NUM_JOINTS, 3, 3 + 3 * len(_MOVERS), dtype=torch.float64)
+        jacobian[:, :, :, :3] = torch.eye(3, dtype=torch.float64)
+        for i, j in enumerate(_MOVERS):
+            # d joint_k / d rotation vector of joint j: -[p_k - p_j]x G_j for k below j (0 elsewhere).
+            block = -_skew(pos - pos[:, j : j + 1]) @ world[:, j : j + 1]  # (m, 22, 3, 3)
+            jacobian[:, :, :, 3 + 3 * i : 6 + 3 * i] = block * _BELOW[:, j, None, None].to(block)
+        scaled = jacobian.reshape(m, NUM_JOINTS * 3, -1) * rows[..., None] * scale
+        normal = scaled.transpose(-1, -2) @ scaled
+        system = normal + damping[active, None, None] * torch.eye(normal.shape[-1], dtype=torch.float64)
+        step = torch.linalg.solve(system, (scaled.transpose(-1, -2) @ residual[..., None]))[..., 0] * scale
+        step = step.clamp(-0.5, 0.5)
+        trial_root = rt + step[:, :3]
+        trial = rot.clone()
+        trial[:, _MOVERS] = rot[:, _MOVERS] @ roma.rotvec_to_rotmat(step[:, 3:].reshape(m, len(_MOVERS), 3))
+        trial_joints = forward_kinematics(trial, trial_root, offsets)
+        trial_error = ((targets[active] - trial_joints).reshape(m, -1) * rows).square().sum(-1)
+        better = trial_error < error[active]
+        keep = active[better]
+        rotations[keep], root[keep], joints[keep] = trial[better], trial_root[better], trial_joints[better]
+        error[keep] = trial_error[better]
+        damping[active] = torch.where(better, damping[active] * 0.3, damping[active] * 10).clamp(1e-12, 1e8)
+    return rotations, root
+
+
+# Turns (rotation vectors, radians) of the pelvis from which reach_pose starts a pose again that missed.
+RESTART_TURNS: tuple[tuple[float, float, float], ...] = (
+    (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, -1.0, 0.0), (1.0, 0.0, 0.0), (-1.0, 0.0, 0.0), (0.0, 0.0, 1.0),
+    (0.0, 0.0, -1.0), (0.0, 3.1, 0.0),
+)  # fmt: skip
+# How many unreachable entries of one pose reach_pose leaves out, one at a time, to meet the others.
+MAX_DROPPED = 4
+# Importance of the in-between targets that carry a keyframe's displacement to the frames around it.
+SOFT = 0.05
+
+
+def reach_keyframes(rotations, root, offsets, targets, pinned, fps: float, config: SolveConfig):
+    """Each pinned joint's displacement to its target (from the fitted motion, at its keyframe) spread to
+    the frames around with a raised cosine per joint (refinement.falloff_weights: 1 at the joint's
+    keyframes, 0 at its other keyframes); every frame that gets one is posed by reach_pose, the
+    keyframes' own entries as hard targets and the spread ones as soft, so the body reaches over the
+    whole window with the whole chain."""
+    if not pinned.any():
+        return rotations, root
+    batch, frames = rotations.shape[:2]
+    own = forward_kinematics(rotations, root, offsets)  # (batch, frames, 22, 3)
+    displacement = torch.where(pinned[..., None], targets - own, torch.zeros_like(own))
+    spread = torch.zeros_like(own)
+    reached = torch.zeros(frames, NUM_JOINTS, dtype=torch.bool)
+    radius = config.falloff * fps
+    for j in torch.nonzero(pinned.any(0)).flatten().tolist():
+        weights = falloff_weights(pinned[:, j], radius)  # (frames, frames)
+        spread[:, :, j] = torch.einsum("tf,bfc->btc", weights, displacement[:, :, j])
+        reached[:, j] = weights.sum(-1) > 0
+    goal = own + spread
+    goal[..., 1] = goal[..., 1].clamp_min(config.floor)  # a displacement spread past its key stays above the floor
+    goal = torch.where(pinned[..., None], targets, goal)  # exact targets, whatever the rounding of the spread
+    importance = torch.where(pinned, 1.0, torch.where(reached, SOFT, 0.0))
+    posed = torch.nonzero(reached.any(-1)).flatten()
+    n = len(posed)
+    start_rot = rotations[:, posed].reshape(batch * n, NUM_JOINTS, 3, 3)
+    start_root = root[:, posed].reshape(batch * n, 3)
+    new_rot, new_root = reach_pose(start_rot, start_root, offsets, goal[:, posed].reshape(batch * n, NUM_JOINTS, 3),
+                                   importance[posed].repeat(batch, 1), config.reach_iterations)  # fmt: skip
+    rotations, root = rotations.clone(), root.clone()
+    rotations[:, posed] = new_rot.reshape(batch, n, NUM_JOINTS, 3, 3)
+    root[:, posed] = new_root.reshape(batch, n, 3)
+    return rotations, root

@@ -1,0 +1,143 @@
+"""Smoothing for the skeleton solve: Whittaker smoothing, a bound on third differences, root de-spiking."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+from scipy.linalg import solveh_banded
+
+from keytween.skeleton import NUM_JOINTS
+from keytween.solve.config import SolveConfig
+
+
+def _third_difference_band(frames: int, smoothing: float) -> np.ndarray:
+    """Upper band storage (for solveh_banded / cholesky_banded) of smoothing * D3^T D3, D3 the
+    (frames-3, frames) third difference."""
+    d = np.diff(np.eye(frames), n=3, axis=0)
+    gram = smoothing * d.T @ d
+    band = np.zeros((4, frames))
+    for k in range(4):
+        band[3 - k, k:] = np.diagonal(gram, offset=k)
+    return band
+
+
+def _by_weight_pattern(weights: np.ndarray):
+    """(pattern (frames,), its columns) for each distinct column of weights (frames, channels)."""
+    patterns, inverse = np.unique(weights.T, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    return [(pattern, np.flatnonzero(inverse == p)) for p, pattern in enumerate(patterns)]
+
+
+def whittaker(values: np.ndarray, weights: np.ndarray, smoothing: float) -> np.ndarray:
+    """Whittaker smoothing of values (frames, channels) with data weights (frames, channels) in [0, 1]:
+    argmin_x sum w (x - y)^2 + smoothing * sum (third difference of x)^2, per channel (one banded solve
+    per pattern of weights)."""
+    if smoothing == 0 or len(values) < 4:
+        return values.copy()
+    band = _third_difference_band(len(values), smoothing)
+    result = np.empty_like(values)
+    for pattern, columns in _by_weight_pattern(weights):
+        system = band.copy()
+        system[-1] += pattern + 1e-12
+        result[:, columns] = solveh_banded(system, pattern[:, None] * values[:, columns], check_finite=False)
+    return result
+
+
+def limit_jerk(values: np.ndarray, weights: np.ndarray, max_third: float, stiffness: float = 100.0,
+               iterations: int = 50) -> np.ndarray:  # fmt: skip
+    """values (frames, channels) changed as little as possible (weighted by weights in [0, 1]) so that no
+    third difference exceeds max_third in magnitude (a soft bound of the given stiffness): argmin_x
+    sum w (x - y)^2 + stiffness * sum max(0, |D3 x| - max_third)^2 per channel, by alternating between
+    z = clip(D3 x) and the banded solve (W + s D3'D3) x = W y + s D3' z. A signal whose third differences
+    are all within the bound comes back exactly as it was."""
+    frames = len(values)
+    if frames < 4 or not math.isfinite(max_third):
+        return values.copy()
+    from scipy.linalg import cho_solve_banded, cholesky_banded
+
+    d3 = np.diff(np.eye(frames), n=3, axis=0)
+    band = _third_difference_band(frames, stiffness)
+    result = values.copy()
+    for pattern, columns in _by_weight_pattern(weights):
+        x = values[:, columns]
+        if np.abs(d3 @ x).max() <= max_third:
+            continue
+        system = band.copy()
+        system[-1] += pattern + 1e-12
+        factor = cholesky_banded(system, check_finite=False)
+        data = pattern[:, None] * x
+        for _ in range(iterations):
+            third = d3 @ x
+            if np.abs(third).max() <= max_third * 1.01:
+                break
+            x = cho_solve_banded((factor, False), data + stiffness * (d3.T @ np.clip(third, -max_third, max_third)))
+        result[:, columns] = x
+    return result
+
+
+def smooth_joints(joints: torch.Tensor, pinned: torch.Tensor, fps: float, config: SolveConfig) -> torch.Tensor:
+    """Joints (batch, frames, 22, 3) smoothed: the root path, after its implausible jumps are taken out
+    (despike_path), and the joints relative to it, by whittaker() with config.smoothing and then
+    limit_jerk() with config.max_jerk. The pinned entries of a keyframe whose neighbouring frames do not
+    pin the same joint get no weight (imputation sets them alone, so they jump)."""
+    batch, frames = joints.shape[:2]
+    if frames < 4:
+        return joints.clone()
+    keyed = pinned.numpy()
+    before = np.zeros_like(keyed)
+    before[1:] = keyed[:-1]
+    after = np.zeros_like(keyed)
+    after[:-1] = keyed[1:]
+    isolated = keyed & ~before & ~after
+    weights = np.repeat(np.where(isolated, 0.0, 1.0), 3, axis=1)  # (frames, 66)
+    weights[:, :3] = 1.0  # the root: root keyframes are met by correct_path afterwards
+    max_third = config.max_jerk / fps**3
+    out = joints.clone()
+    for b in range(batch):
+        clip = joints[b].numpy()
+        channels = np.concatenate([despike_path(clip[:, 0], fps), (clip[:, 1:] - clip[:, :1]).reshape(frames, -1)], 1)
+        channels = limit_jerk(whittaker(channels, weights, config.smoothing), weights, max_third)
+        root = channels[:, :3]
+        out[b, :, 0] = torch.from_numpy(root)
+        out[b, :, 1:] = torch.from_numpy(channels[:, 3:].reshape(frames, NUM_JOINTS - 1, 3) + root[:, None])
+    return out
+
+
+def smooth_through(path: torch.Tensor, keys: list[int], targets: torch.Tensor, smoothing: float) -> torch.Tensor:
+    """Paths (batch, frames, 3) smoothed by whittaker() while passing exactly through targets (keys, 3) at
+    the key frames: the velocity-ratio correction can put much of a segment's error into a few fast
+    frames, and this spreads the kink it leaves."""
+    if smoothing == 0 or path.shape[1] < 4:
+        return path
+    weights = np.ones((path.shape[1], 3))
+    weights[keys] = 1e9
+    out = path.clone()
+    for b in range(path.shape[0]):
+        out[b] = torch.from_numpy(whittaker(path[b].numpy(), weights, smoothing))
+    out[:, keys] = targets.to(out)
+    return out
+
+
+# A root velocity this far (m/s) from the median of its neighbours is a jump no body makes.
+ROOT_JUMP = 1.5
+
+
+def despike_path(path: np.ndarray, fps: float, window: int = 3) -> np.ndarray:
+    """A root path (frames, 3) whose frame-to-frame velocities that differ from the median of the
+    2 * window + 1 velocities around it by more than ROOT_JUMP m/s are replaced by that median (a Hampel
+    filter), integrated again from the first frame. A path with no such jump comes back unchanged."""
+    if len(path) < 3:
+        return path.copy()
+    velocity = np.diff(path, axis=0)
+    count = len(velocity)
+    # A full window everywhere, shifted inwards at the ends, so that a jump in the last frames is outvoted.
+    size = min(count, 2 * window + 1)
+    starts = np.clip(np.arange(count) - window, 0, count - size)
+    median = np.stack([np.median(velocity[start : start + size], axis=0) for start in starts])
+    jumps = np.linalg.norm(velocity - median, axis=-1) * fps > ROOT_JUMP
+    if not jumps.any():
+        return path.copy()
+    velocity = np.where(jumps[:, None], median, velocity)
+    return np.concatenate([path[:1], path[:1] + np.cumsum(velocity, axis=0)])
