@@ -161,7 +161,8 @@ SOFT = 0.05
 
 
 def reach_keyframes(rotations, root, offsets, targets, pinned, fps: float, config: SolveConfig):
-    """Each pinned joint's displacement to its target (from the fitted motion, at its keyframe) spread to
+    """Each pinned joint's displacement to its target (from the fitted motion, at its keyframe; to as near as
+    the skeleton gets where the target is out of reach) spread to
     the frames around with a raised cosine per joint (refinement.falloff_weights: 1 at the joint's
     keyframes, 0 at its other keyframes); every frame that gets one is posed by reach_pose, the
     keyframes' own entries as hard targets and the spread ones as soft, so the body reaches over the
@@ -170,7 +171,17 @@ def reach_keyframes(rotations, root, offsets, targets, pinned, fps: float, confi
         return rotations, root
     batch, frames = rotations.shape[:2]
     own = forward_kinematics(rotations, root, offsets)  # (batch, frames, 22, 3)
-    displacement = torch.where(pinned[..., None], targets - own, torch.zeros_like(own))
+    # Where the keyframes can be met: their frames posed alone first. A key out of reach then spreads
+    # the displacement the body can make towards it, not the one it cannot.
+    keyed = torch.nonzero(pinned.any(-1)).flatten()
+    k = len(keyed)
+    key_rot, key_root = reach_pose(
+        rotations[:, keyed].reshape(batch * k, NUM_JOINTS, 3, 3), root[:, keyed].reshape(batch * k, 3), offsets,
+        targets[keyed].repeat(batch, 1, 1), pinned[keyed].repeat(batch, 1).to(torch.float64), config.reach_iterations,
+    )  # fmt: skip
+    reachable = targets.expand_as(own).clone()
+    reachable[:, keyed] = forward_kinematics(key_rot, key_root, offsets).reshape(batch, k, NUM_JOINTS, 3)
+    displacement = torch.where(pinned[..., None], reachable - own, torch.zeros_like(own))
     spread = torch.zeros_like(own)
     reached = torch.zeros(frames, NUM_JOINTS, dtype=torch.bool)
     radius = config.falloff * fps
