@@ -17,7 +17,7 @@ class SolveConfig:
     falloff: float = 0.5  # seconds around a keyframe over which the body reaches it
     contacts: bool = True  # plant feet while in contact
     contact_height: float = 0.05  # m above the floor (toes; ankles: plus their rest height over the toes)
-    contact_speed: float = 1.0  # m/s: faster feet are not planted (the network's stance feet glide at 0.4-0.8)
+    contact_speed: float = 1.5  # m/s: faster feet are not planted (the network's stance feet glide at 0.4-1.5)
     blend: float = 0.25  # seconds over which a plant blends in and out
     floor: float = 0.0  # height of the floor (m)
     reach_iterations: int = 30  # damped Gauss-Newton iterations per keyframe frame
