@@ -724,8 +724,6 @@ def format_bvh(motion: Motion, units: Units = "m", joint_positions: bool = False
     skeletal = motion.skeletal()
     rotations = torch.as_tensor(skeletal.rotations, dtype=torch.float64)
     root = torch.as_tensor(skeletal.joints[:, 0], dtype=torch.float64)
-    if skeletal is motion:  # the float64 root the pose was built from, not its float32 copy
-        root = torch.as_tensor(motion.joints[:, 0], dtype=torch.float64)
     local_positions = None
     if joint_positions:
         # Each joint's position in its parent's frame, per frame: position channels replace the OFFSET,

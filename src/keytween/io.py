@@ -11,7 +11,7 @@ from keytween.bvh import Units, load_bvh, save_bvh
 from keytween.errors import InputError
 from keytween.features import FEATURE_DIM, Layout, check_layout
 from keytween.motion import Motion
-from keytween.skeleton import NUM_JOINTS
+from keytween.skeleton import NUM_JOINTS, Skeleton
 
 HUMANML3D_FPS = 20.0
 MOTION_SUFFIXES = (".npz", ".npy", ".bvh")
@@ -74,6 +74,11 @@ def load_motion(
         raise InputError(f"{path}: {error}") from None
     raise InputError(f"{path}: expected features (frames, {FEATURE_DIM}) or joints (frames, {NUM_JOINTS}, 3), "
                      f"got an array of shape {array.shape}")  # fmt: skip
+
+
+def load_skeleton(path: str | Path) -> Skeleton:
+    """The skeleton of a character from a file of it (.npz, .bvh, .npy): its own, or its median bone lengths."""
+    return load_motion(path).skeletal().skeleton
 
 
 def save_motion(

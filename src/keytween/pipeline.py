@@ -319,12 +319,8 @@ class Generator:
         joints = features_to_joints(features.double(), "absolute").cpu().numpy()
         joints = placement.to_world(joints)
         kept = keyframes if len(keyframes) else None
-        # The modes that do not impute (ablations) are solved onto the skeleton without their keyframes.
-        solved_keys = kept if refinement in EXACT_MODES else None
-        motions, solve_seconds, misses = self._finish(joints, features, texts, solved_keys, skeleton, skeleton_solve)
-        if solved_keys is None:
-            for motion in motions:
-                motion.keyframes = kept
+        motions, solve_seconds, misses = self._finish(joints, features, texts, kept, refinement, skeleton,
+                                                      skeleton_solve)  # fmt: skip
         before, after, weights = self._trajectory
         self.info = GenerationInfo(
             time.perf_counter() - started,
@@ -349,17 +345,21 @@ class Generator:
         features: torch.Tensor,
         texts: list[str],
         keyframes: Keyframes | None,
-        skeleton: Skeleton | None,
+        refinement: str,
+        skeleton: Skeleton | Callable[[], Skeleton] | None,
         config: SolveConfig | None,
     ) -> tuple[list[Motion], float, list[list[KeyframeMiss]]]:
-        """The motions of a batch of world joints (batch, frames, 22, 3): skeletal animations made by the
-        skeleton solve, or (config None) the joints as decoded; the solve's seconds and misses."""
+        """The motions of a batch of world joints (batch, frames, 22, 3), each carrying the keyframes:
+        skeletal animations made by the skeleton solve, or (config None) the joints as decoded; the solve's
+        seconds and misses. The modes that do not impute (the ablations) are solved without their
+        keyframes, so their own errors show. skeleton may be a callable, called only when solving."""
         if config is None:
             return [Motion(joints[i], self.fps, texts[i], keyframes) for i in range(len(texts))], 0.0, []
         started = time.perf_counter()
-        skeleton = choose_skeleton(keyframes, skeleton)
+        solved_keys = keyframes if refinement in EXACT_MODES else None
+        skeleton = choose_skeleton(solved_keys, skeleton() if callable(skeleton) else skeleton)
         contacts = features[..., CONTACT].double().cpu().numpy()
-        result = solve(joints, self.fps, skeleton, keyframes, contacts, config)
+        result = solve(joints, self.fps, skeleton, solved_keys, contacts, config)
         motions = [Motion.from_pose(result.rotations[i], result.root[i], skeleton, self.fps, texts[i], keyframes,
                                     result.contacts[i]) for i in range(len(texts))]  # fmt: skip
         return motions, time.perf_counter() - started, result.misses
@@ -445,12 +445,11 @@ class Generator:
             falloff_frames=falloff * self.fps,
         )[:, :length]
         joints = placement.to_world(features_to_joints(features.double(), "absolute").cpu().numpy())
-        skeleton = skeleton or motion.skeletal().skeleton
         kept = keyframes if len(keyframes) else None
+        source_skeleton = skeleton or (lambda: motion.skeletal().skeleton)  # measured only when solving
         (edited,), solve_seconds, misses = self._finish(
-            joints, features, [prompt], kept if refinement in EXACT_MODES else None, skeleton, skeleton_solve
+            joints, features, [prompt], kept, refinement, source_skeleton, skeleton_solve
         )
-        edited.keyframes = kept
         self.info = GenerationInfo(
             time.perf_counter() - started, inversion_steps, guidance_scale, refinement, refine_steps, 0, placement,
             solve=skeleton_solve, solve_seconds=solve_seconds, misses=misses,

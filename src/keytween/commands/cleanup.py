@@ -41,7 +41,7 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from keytween.errors import InputError
-    from keytween.io import load_motion, save_motion
+    from keytween.io import load_motion, load_skeleton, save_motion
     from keytween.keyframe_file import load_keyframes
     from keytween.metrics import max_keyframe_error
     from keytween.motion import Motion
@@ -59,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
     keyframes = load_keyframes(args.keyframes).keyframes if args.keyframes else None
     if keyframes is not None:
         keyframes.check_length(motion.num_frames)
-    skeleton = load_motion(args.skeleton).skeletal().skeleton if args.skeleton else motion.skeletal().skeleton
+    skeleton = load_skeleton(args.skeleton) if args.skeleton else motion.skeletal().skeleton
     # A motion that says where its feet are planted (keytween's NPZ) keeps those contacts.
     result = solve(motion.joints, motion.fps, skeleton, keyframes, None, config, motion.contacts)
     cleaned = Motion.from_pose(result.rotations, result.root, skeleton, motion.fps, motion.text,

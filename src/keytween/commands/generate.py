@@ -53,10 +53,10 @@ def add_sampling_arguments(parser: argparse.ArgumentParser) -> None:
 
 def solve_options(args: argparse.Namespace):
     """(skeleton or None, SolveConfig or None for --raw) from the shared options."""
-    from keytween.io import load_motion
+    from keytween.io import load_skeleton
     from keytween.solve import SolveConfig
 
-    skeleton = load_motion(args.skeleton).skeletal().skeleton if args.skeleton else None
+    skeleton = load_skeleton(args.skeleton) if args.skeleton else None
     return skeleton, None if args.raw else SolveConfig()
 
 

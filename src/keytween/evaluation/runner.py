@@ -399,17 +399,18 @@ def _make(row: Method, task: Task, setting: Setting, generators: dict, config: E
     if row.key == "linear":
         return linear_interpolation(task.keyframes, clip.num_frames)
     generator = generators[row.model]
+    solve = SolveConfig() if row.solve else None  # the skeleton solve, or the network's joints
     if setting.is_edit:
         edited = generator.edit(Motion(clip.joints, clip.fps, clip.text), task.keyframes,
                                 inversion_steps=config.steps, fixed_point_iters=config.fixed_point_iters,
                                 guidance_scale=config.edit_guidance_scale, refinement=row.refinement,
                                 refine_fraction=config.refine_fraction,
-                                skeleton_solve=SolveConfig() if row.solve else None)  # fmt: skip
+                                skeleton_solve=solve)  # fmt: skip
         return edited.joints.astype(np.float64)
     (motion,) = generator.generate(clip.text, task.keyframes, length=clip.num_frames, num_samples=1, seed=task.seed,
                                    steps=config.steps, guidance_scale=config.guidance_scale,
                                    refinement=row.refinement, refine_fraction=config.refine_fraction,
-                                   skeleton_solve=SolveConfig() if row.solve else None)  # fmt: skip
+                                   skeleton_solve=solve)  # fmt: skip
     return motion.joints.astype(np.float64)
 
 

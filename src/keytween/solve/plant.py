@@ -91,8 +91,7 @@ def _plant_targets(
         ]:
             if contacts[t]:
                 continue
-            x = 1.0 - abs(t - edge) / (blend + 1)
-            correction[t] += x * x * (3 - 2 * x) * correction[edge]
+            correction[t] += _fade(abs(t - edge), blend) * correction[edge]
     target = feet + correction
     target[:, 1] = np.maximum(target[:, 1], floor)
     return np.where(free[:, None], target, feet)
@@ -221,17 +220,19 @@ def _pelvis_drop(joints: np.ndarray, ankle_targets: list[np.ndarray], lengths: n
     return np.clip(smooth, 0.0, MAX_DROP) * ~keyed
 
 
+def _fade(gap: int, blend: int) -> float:
+    """A smoothstep from 1 (gap 0: inside a contact) to 0 at blend + 1 frames from it."""
+    x = 1.0 - gap / (blend + 1)
+    return x * x * (3 - 2 * x)
+
+
 def _plant_weight(contacts: np.ndarray, blend: int) -> np.ndarray:
+    """How much each frame (frames,) is held by the contacts: 1 inside one, fading out over `blend` frames."""
     weight = np.zeros(len(contacts))
     for start, end in _segments(contacts):
         for t in range(max(0, start - blend), min(len(contacts), end + blend)):
-            if start <= t < end:
-                w = 1.0
-            else:
-                gap = start - t if t < start else t - end + 1
-                x = 1.0 - gap / (blend + 1)
-                w = x * x * (3 - 2 * x)
-            weight[t] = max(weight[t], w)
+            gap = start - t if t < start else max(0, t - end + 1)
+            weight[t] = max(weight[t], _fade(gap, blend))
     return weight
 
 
