@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from keytween.bvh import resample_joints
+from keytween.resample import resample_joints
 from keytween.cli import main
 from keytween.data.corpus import item_joints, load_builtin
 from keytween.errors import InputError

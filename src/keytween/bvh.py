@@ -14,7 +14,6 @@ with those bone directions (see retarget_joints). Files written by save_bvh load
 
 from __future__ import annotations
 
-import csv
 import difflib
 import hashlib
 import logging
@@ -29,11 +28,10 @@ import numpy as np
 import roma
 import torch
 
-from keytween.data import SPLITS, Caption, MotionItem
 from keytween.errors import InputError
-from keytween.features import canonicalize, joints_to_features
 from keytween.files import read_json
 from keytween.motion import Motion
+from keytween.resample import resample_joints, resample_pose
 from keytween.skeleton import (
     CHILDREN,
     JOINT_INDEX,
@@ -570,49 +568,6 @@ def retarget_joints(joints: np.ndarray | torch.Tensor) -> np.ndarray:
     return forward_kinematics(rotations, root * (_skeleton_leg_length() / source_leg)).numpy()
 
 
-def resample_joints(joints: np.ndarray, source_fps: float, target_fps: float) -> np.ndarray:
-    """Joints (frames, J, 3) resampled to another frame rate by linear interpolation of positions.
-
-    The result covers the same time span: frame k is at k / target_fps seconds, up to the last source frame.
-    """
-    joints = np.asarray(joints)
-    if not (math.isfinite(target_fps) and target_fps > 0):
-        raise InputError(f"the target frame rate must be a positive number, got {target_fps!r}")
-    if target_fps == source_fps or len(joints) < 2:
-        return joints.copy()
-    lower, upper, weight = resample_positions(len(joints), source_fps, target_fps)
-    weight = weight[:, None, None]
-    return ((1.0 - weight) * joints[lower] + weight * joints[upper]).astype(joints.dtype)
-
-
-def resample_positions(frames: int, source_fps: float, target_fps: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """For each frame of a clip of `frames` frames resampled from source_fps to target_fps (the same time
-    span, up to the last source frame): the source frames before and after it and the weight of the after."""
-    step = source_fps / target_fps
-    count = int(math.floor((frames - 1) / step + 1e-9)) + 1
-    # Multiplying whole frame numbers by the step keeps integer ratios (120 -> 20) on exact source frames.
-    positions = np.arange(count) * step
-    lower = np.minimum(np.floor(positions + 1e-9).astype(np.int64), frames - 1)
-    upper = np.minimum(lower + 1, frames - 1)
-    return lower, upper, np.clip(positions - lower, 0.0, 1.0)
-
-
-def resample_pose(motion: Motion, fps: float) -> Motion:
-    """A skeletal motion (or the one Motion.skeletal gives) resampled to fps: local rotations interpolated
-    on the sphere (slerp), the root path linearly, so every resampled frame is a pose of the same skeleton."""
-    skeletal = motion.skeletal()
-    if not (math.isfinite(fps) and fps > 0):
-        raise InputError(f"the target frame rate must be a positive number, got {fps!r}")
-    lower, upper, weight = resample_positions(skeletal.num_frames, skeletal.fps, fps)
-    rotations = torch.as_tensor(skeletal.rotations)
-    start = rotations[lower]
-    turn = roma.rotmat_to_rotvec(start.transpose(-1, -2) @ rotations[upper])  # the shortest arc
-    between = start @ roma.rotvec_to_rotmat(turn * torch.as_tensor(weight)[:, None, None])
-    root = skeletal.joints[:, 0].astype(np.float64)
-    path = (1 - weight[:, None]) * root[lower] + weight[:, None] * root[upper]
-    return Motion.from_pose(between.numpy(), path, skeletal.skeleton, fps, motion.text)
-
-
 def _guess_unit(leg_length: float) -> float:
     """Metres, centimetres or millimetres per file unit, whichever makes the leg nearest 0.8 m."""
     return min((1.0, 0.01, 0.001), key=lambda unit: abs(math.log(max(leg_length * unit, 1e-12) / 0.8)))
@@ -620,6 +575,34 @@ def _guess_unit(leg_length: float) -> float:
 
 # Z-up files (x, y, z) become Y-up (x, z, -y): a proper rotation about +X, so left stays left.
 _Z_UP_TO_Y_UP = torch.tensor([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]], dtype=torch.float64)
+
+
+@dataclass(frozen=True)
+class BvhOptions:
+    """How a BVH file's joints map onto keytween's (see load_bvh): a preset name (None: detected from
+    the joint names), a JSON mapping file or dict, metres per file unit (None: the preset's, else
+    guessed) and the up axis. Every command that reads BVH files takes them as --bvh-preset,
+    --bvh-mapping, --bvh-scale."""
+
+    preset: str | None = None
+    mapping: str | Path | Mapping[str, str | list[str]] | None = None
+    scale: float | None = None
+    up: Literal["y", "z"] = "y"
+
+    def identity(self) -> dict:
+        """What of these options changes a parse, as plain JSON (a mapping file by its contents)."""
+        mapping = self.mapping
+        if isinstance(mapping, str | Path):
+            file = Path(mapping)
+            mapping = hashlib.sha256(file.read_bytes()).hexdigest() if file.is_file() else str(mapping)
+        elif mapping is not None:
+            mapping = {key: list(value) if not isinstance(value, str) else value for key, value in mapping.items()}
+        return {"preset": self.preset, "mapping": mapping, "scale": self.scale, "up": self.up}
+
+
+    def kwargs(self) -> dict:
+        """These options as load_bvh's keyword arguments."""
+        return {"preset": self.preset, "mapping": self.mapping, "scale": self.scale, "up": self.up}
 
 
 def load_bvh(
@@ -791,181 +774,3 @@ def save_bvh(motion: Motion, path: str | Path, units: Units = "m", joint_positio
     tmp.write_text(text, encoding="ascii")
     tmp.replace(path)
     return path
-
-
-# -------------------------------------------------------------------------------- folder data source
-def default_split(name: str) -> str:
-    """train, val or test (80/10/10) from a hash of a clip's name: the same on every machine and run."""
-    bucket = int.from_bytes(hashlib.sha256(name.encode("utf-8")).digest()[:8], "big") % 10
-    return "train" if bucket < 8 else "val" if bucket == 8 else "test"
-
-
-@dataclass(frozen=True)
-class _SidecarEntry:
-    captions: tuple[Caption, ...]
-    where: tuple[str, ...]  # where each caption was given, for error messages
-    split: str | None
-    origin: str  # where the entry starts
-
-
-def _caption(text: object, start: object, end: object, where: str) -> Caption:
-    if not isinstance(text, str):
-        raise InputError(f"{where}: the caption text must be a string")
-    times = []
-    for label, value in (("start", start), ("end", end)):
-        if isinstance(value, str):
-            value = value.strip() or 0.0
-            try:
-                value = float(value)
-            except ValueError:
-                raise InputError(f"{where}: {label} '{value}' is not a number of seconds") from None
-        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-            raise InputError(f"{where}: {label} must be a number of seconds, got {value!r}")
-        times.append(float(value))
-    try:
-        return Caption(text.strip(), times[0], times[1])
-    except InputError as error:
-        raise InputError(f"{where}: {error}") from None
-
-
-def _check_split(split: object, where: str) -> str | None:
-    if split is None or split == "":
-        return None
-    if split not in SPLITS:
-        raise InputError(f"{where}: unknown split {split!r}; choose one of {', '.join(SPLITS)}")
-    return str(split)
-
-
-def _read_json_sidecar(path: Path) -> dict[str, _SidecarEntry]:
-    data = read_json(path)
-    if not isinstance(data, dict):
-        raise InputError(f"{path}: expected a JSON object mapping BVH file names to lists of captions")
-    entries = {}
-    for file, value in data.items():
-        origin = f"{path}: entry '{file}'"
-        split = None
-        if isinstance(value, dict):
-            unknown = sorted(set(value) - {"captions", "split"})
-            if unknown:
-                raise InputError(f"{origin}: unknown key '{unknown[0]}' (expected captions, split)")
-            split = _check_split(value.get("split"), origin)
-            value = value.get("captions", [])
-        items = [value] if isinstance(value, str) else value
-        if not isinstance(items, list):
-            raise InputError(f"{origin}: expected a list of captions")
-        captions, where = [], []
-        for number, item in enumerate(items, start=1):
-            location = f"{origin}, caption {number}"
-            if isinstance(item, dict):
-                unknown = sorted(set(item) - {"text", "start", "end"})
-                if unknown:
-                    raise InputError(f"{location}: unknown key '{unknown[0]}' (expected text, start, end)")
-                captions.append(_caption(item.get("text"), item.get("start", 0.0), item.get("end", 0.0), location))
-            else:
-                captions.append(_caption(item, 0.0, 0.0, location))
-            where.append(location)
-        if not captions:
-            raise InputError(f"{origin}: has no captions")
-        entries[str(file)] = _SidecarEntry(tuple(captions), tuple(where), split, origin)
-    return entries
-
-
-def _read_csv_sidecar(path: Path) -> dict[str, _SidecarEntry]:
-    with open(path, newline="", encoding="utf-8-sig") as handle:
-        reader = csv.reader(handle)
-        header = next(reader, None)
-        if header is None:
-            raise InputError(f"{path}: the file is empty; expected a header file,caption,start,end")
-        columns = [name.strip().lower() for name in header]
-        if "file" not in columns or "caption" not in columns:
-            raise InputError(f"{path}: line 1: the header needs the columns file and caption (and optionally "
-                             f"start, end, split), found {','.join(header)}")  # fmt: skip
-        grouped: dict[str, tuple[list[Caption], list[str], list[str | None], str]] = {}
-        for row in reader:
-            where = f"{path}: line {reader.line_num}"
-            if not any(cell.strip() for cell in row):
-                continue
-            if len(row) > len(columns):
-                raise InputError(f"{where}: {len(row)} values but the header has {len(columns)} columns")
-            cells = dict(zip(columns, row + [""] * (len(columns) - len(row)), strict=True))
-            file = cells["file"].strip()
-            if not file:
-                raise InputError(f"{where}: the file column is empty")
-            caption = _caption(cells["caption"], cells.get("start", ""), cells.get("end", ""), where)
-            captions, places, splits, _ = grouped.setdefault(file, ([], [], [], where))
-            captions.append(caption)
-            places.append(where)
-            splits.append(_check_split(cells.get("split", "").strip(), where))
-    entries = {}
-    for file, (captions, places, splits, origin) in grouped.items():
-        given = {split for split in splits if split is not None}
-        if len(given) > 1:
-            raise InputError(f"{origin}: file '{file}' is given the splits {', '.join(sorted(given))}; choose one")
-        entries[file] = _SidecarEntry(tuple(captions), tuple(places), given.pop() if given else None, origin)
-    return entries
-
-
-def _read_sidecar(path: Path) -> dict[str, _SidecarEntry]:
-    if not path.is_file():
-        raise InputError(f"{path}: captions file not found")
-    suffix = path.suffix.lower()
-    try:
-        if suffix == ".json":
-            return _read_json_sidecar(path)
-        if suffix == ".csv":
-            return _read_csv_sidecar(path)
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not a UTF-8 text file") from None
-    raise InputError(f"{path}: captions must be a .json or .csv file")
-
-
-def load_bvh_folder(
-    folder: str | Path,
-    captions: str | Path = "captions.json",
-    preset: str | None = None,
-    mapping: str | Path | Mapping[str, str | list[str]] | None = None,
-    scale: float | None = None,
-    fps: float | None = 20.0,
-    up: Literal["y", "z"] = "y",
-) -> list[MotionItem]:
-    """Training clips from a folder of BVH files (searched recursively) and a captions sidecar.
-
-    The sidecar (relative to the folder unless absolute) maps each file's path relative to the folder
-    to its captions. JSON: {"walk.bvh": ["a person walks", {"text": "...", "start": 0.5, "end": 2.0}],
-    "run.bvh": {"captions": [...], "split": "test"}}; CSV: columns file,caption[,start,end,split], one
-    caption a row. Times are seconds (0, 0: the whole clip). Without a split a file gets
-    default_split(its path). Clips are canonicalised and encoded as absolute-layout features;
-    files without captions are skipped with a warning.
-    """
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise InputError(f"{folder}: not a folder")
-    sidecar = Path(captions) if Path(captions).is_absolute() else folder / captions
-    entries = _read_sidecar(sidecar)
-    files = {path.relative_to(folder).as_posix(): path for path in sorted(folder.rglob("*"))
-             if path.suffix.lower() == ".bvh" and path.is_file()}  # fmt: skip
-    if not files:
-        raise InputError(f"{folder}: no .bvh files found")
-    for file, entry in entries.items():
-        if file not in files:
-            close = difflib.get_close_matches(file, list(files), n=1)
-            hint = f" (did you mean '{close[0]}'?)" if close else ""
-            raise InputError(f"{entry.origin}: no BVH file '{file}' in {folder}{hint}")
-    uncaptioned = [file for file in files if file not in entries]
-    if uncaptioned:
-        logger.warning("%s: %d BVH file(s) have no captions and are skipped: %s", sidecar, len(uncaptioned),
-                       ", ".join(uncaptioned[:5]) + (" ..." if len(uncaptioned) > 5 else ""))  # fmt: skip
-    items = []
-    for file, entry in entries.items():
-        motion = load_bvh(files[file], preset=preset, mapping=mapping, scale=scale, fps=fps, up=up, retarget=True)
-        if motion.num_frames < 2:
-            raise InputError(f"{files[file]}: a training clip needs at least 2 frames, it has {motion.num_frames}")
-        for caption, where in zip(entry.captions, entry.where, strict=True):
-            # Half a frame of slack: spans are often rounded up to the clip's end.
-            if caption.start >= motion.duration or caption.end > motion.duration + 0.5 / motion.fps:
-                raise InputError(f"{where}: the span {caption.start:g}..{caption.end:g} s lies outside the clip "
-                                 f"'{file}', which lasts {motion.duration:.3f} s")  # fmt: skip
-        features = joints_to_features(canonicalize(motion.joints, floor=True), layout="absolute")
-        name = file[: -len(".bvh")]
-        items.append(MotionItem(name, features, entry.captions, motion.fps, entry.split or default_split(name)))
-    return items

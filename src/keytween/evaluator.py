@@ -231,7 +231,7 @@ def _check_fps(fps: float) -> float:
 
 def joints_rows(joints: np.ndarray, fps: float, evaluator_fps: float, name: str = "motion") -> np.ndarray:
     """Relative-layout features (frames-1, 263) of world joints (frames, 22, 3), resampled to evaluator_fps."""
-    from keytween.bvh import resample_joints
+    from keytween.resample import resample_joints
 
     check_joints(joints, min_frames=1, name=name)
     positions = np.asarray(joints, dtype=np.float64)

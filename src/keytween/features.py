@@ -210,13 +210,38 @@ def bone_rotations_6d(joints: np.ndarray, headings: np.ndarray) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------------------- encoding
-def canonicalize(joints: np.ndarray, floor: bool = True) -> np.ndarray:
+STANCE_SPEED = 0.2  # m/s: a foot joint moving slower than this counts as planted when finding the floor
+
+
+def stance_floor(joints: np.ndarray, fps: float) -> float:
+    """The floor height of a clip (frames, 22, 3): the median height of the lowest foot joint (ankle or
+    toe) over the frames where it is planted (horizontal speed < STANCE_SPEED), so planted feet stand on
+    it. A clip whose feet never stand still (a jump, a fall) gets its lowest foot joint's height."""
+    check_joints(joints, min_frames=1)
+    positions = np.asarray(joints, dtype=np.float64)
+    feet = positions[:, list(LEFT_FOOT_JOINTS) + list(RIGHT_FOOT_JOINTS)]
+    if len(positions) < 2:
+        return float(feet[..., 1].min())
+    speed = np.linalg.norm(np.diff(feet[..., [0, 2]], axis=0), axis=-1) * fps  # (frames-1, 4)
+    speed = np.concatenate([speed[:1], speed])  # frame t's speed: the step into it (frame 0: the step out)
+    heights = feet[..., 1]
+    lowest = np.argmin(heights, axis=1)
+    rows = np.arange(len(positions))
+    planted = speed[rows, lowest] < STANCE_SPEED
+    if not planted.any():
+        return float(heights.min())
+    return float(np.median(heights[rows, lowest][planted]))
+
+
+def canonicalize(joints: np.ndarray, floor: bool = True, fps: float | None = None) -> np.ndarray:
     """Place a clip (frames, 22, 3) as HumanML3D's process_file does: the lowest joint of the clip on
-    y=0 (floor=True), frame 0's root at x=z=0, frame 0's body heading (raw, unsmoothed) along +Z."""
+    y=0 (floor=True), frame 0's root at x=z=0, frame 0's body heading (raw, unsmoothed) along +Z.
+    With fps given the floor is stance_floor() instead (planted feet on y=0), as real captures need:
+    one toe dipping below the stance level would otherwise lift the whole clip."""
     check_joints(joints, min_frames=1)
     positions = np.array(joints, dtype=np.float64)
     if floor:
-        positions[..., 1] -= positions[..., 1].min()
+        positions[..., 1] -= positions[..., 1].min() if fps is None else stance_floor(positions, fps)
     positions[..., 0] -= positions[0, 0, 0]
     positions[..., 2] -= positions[0, 0, 2]
     heading0 = facing_headings(positions[:1])[0]

@@ -46,7 +46,7 @@ def load_motion(
 ) -> Motion:
     """A Motion from a .npz (keytween), a (T, 263) feature .npy, a (T, 22, 3) joint .npy or a .bvh.
 
-    fps is the frame rate of a .npy (default 20) and the rate a .bvh is resampled to (default: its own).
+    fps is the frame rate of a .npy (default 20) and the rate a .bvh or .npz is resampled to (default: its own).
     preset, mapping and scale say how a .bvh's joints map to ours (see keytween.bvh.load_bvh).
     """
     path = Path(path)
@@ -59,7 +59,9 @@ def load_motion(
     if suffix == ".npz":
         motion = Motion.load(path)
         if fps is not None and fps != motion.fps:
-            raise InputError(f"{path}: the file states {motion.fps:g} fps; resampling to {fps:g} needs the BVH path")
+            from keytween.resample import resample_motion
+
+            return resample_motion(motion, fps)
         return motion
     array = load_npy(path)
     rate = HUMANML3D_FPS if fps is None else fps
@@ -74,6 +76,29 @@ def load_motion(
         raise InputError(f"{path}: {error}") from None
     raise InputError(f"{path}: expected features (frames, {FEATURE_DIM}) or joints (frames, {NUM_JOINTS}, 3), "
                      f"got an array of shape {array.shape}")  # fmt: skip
+
+
+def load_motion_at(
+    path: str | Path,
+    fps: float,
+    layout: Layout = "humanml3d",
+    preset: str | None = None,
+    mapping: str | Path | Mapping[str, str | list[str]] | None = None,
+    scale: float | None = None,
+) -> tuple[Motion, float | None]:
+    """A motion file at a model's frame rate: the Motion, resampled by time (keyframe times are kept,
+    see keytween.resample.resample_motion) when the file states another rate, and that rate (None when
+    it was not resampled). A .npy states no rate: it is taken to be at fps."""
+    from keytween.resample import resample_motion
+
+    path = Path(path)
+    motion = load_motion(path, layout, fps if _suffix(path) == ".npy" else None, preset, mapping, scale)
+    if motion.fps == fps:
+        return motion, None
+    try:
+        return resample_motion(motion, fps), motion.fps
+    except InputError as error:
+        raise InputError(f"{path}: {error}") from None
 
 
 def load_skeleton(path: str | Path) -> Skeleton:

@@ -49,7 +49,14 @@ RUN_CONFIG_FILE = "run_config.json"
 class TrainConfig:
     """Training settings; saved beside every checkpoint."""
 
-    data: str = "builtin"
+    # Data sources ('builtin', 'humanml3d:PATH', 'bvh:PATH', each optionally '@WEIGHT'; data.sources).
+    data: tuple[str, ...] = ("builtin",)
+    # How BVH folders' joints map onto keytween's (keytween.bvh.BvhOptions): None detects a preset.
+    bvh_preset: str | None = None
+    bvh_mapping: str | None = None
+    bvh_scale: float | None = None
+    # A model (folder or checkpoint) whose weights, normalizer and settings the run starts from.
+    init_from: str | None = None
     steps: int = 6000
     batch_size: int = 32
     learning_rate: float = 4e-4
@@ -57,6 +64,9 @@ class TrainConfig:
     min_lr_ratio: float = 0.1
     weight_decay: float = 0.01
     ema_decay: float = 0.999
+    # The EMA's decay after n updates is min(ema_decay, (1 + n) / (10 + n)) (diffusers' EMAModel warm-up),
+    # so a short run exports trained weights instead of mostly its initial ones.
+    ema_warmup: bool = True
     grad_clip: float = 1.0
     max_frames: int = 196
     text_drop: float = 0.1
@@ -93,7 +103,37 @@ class TrainConfig:
         if unknown:
             raise InputError(f"unknown training settings {sorted(unknown)}")
         # Runs saved before these terms existed trained without them: resume them unchanged.
-        return cls(**{"velocity_weight": 0.0, "root_weight": 1.0, "auxiliary_weight": 1.0, **values})
+        values = dict(values)
+        if isinstance(values.get("data"), str | list):
+            values["data"] = (values["data"],) if isinstance(values["data"], str) else tuple(values["data"])
+        # Runs saved before the EMA warm-up existed averaged with a constant decay.
+        return cls(**{"velocity_weight": 0.0, "root_weight": 1.0, "auxiliary_weight": 1.0, "ema_warmup": False,
+                      **values})
+
+    def bvh_options(self):
+        """The BvhOptions of this run's BVH folders."""
+        from keytween.bvh import BvhOptions
+
+        return BvhOptions(self.bvh_preset, self.bvh_mapping, self.bvh_scale)
+
+
+def ema_decay(config: TrainConfig, updates: int) -> float:
+    """The EMA decay applied at the update after `updates` earlier ones (warm-up: see TrainConfig.ema_warmup)."""
+    if not config.ema_warmup:
+        return config.ema_decay
+    return min(config.ema_decay, (1.0 + updates) / (10.0 + updates))
+
+
+def _ema_update(config: TrainConfig):
+    """AveragedModel's multi_avg_fn for this run: an EMA whose decay follows ema_decay()."""
+
+    @torch.no_grad()
+    def update(averaged: list[torch.Tensor], current: list[torch.Tensor], updates: torch.Tensor) -> None:
+        weight = 1.0 - ema_decay(config, int(updates))
+        for average, value in zip(averaged, current, strict=True):
+            average.lerp_(value, weight)
+
+    return update
 
 
 def channel_weights(config: TrainConfig) -> torch.Tensor:
@@ -257,25 +297,47 @@ class Trainer:
         self.schedule = NoiseSchedule(diffusion)
         self.channel_weights = channel_weights(config).to(self.device)
 
-        items = items if items is not None else self._load_items(config.data)
+        start = None
+        if saved is None and config.init_from is not None:
+            start = self._initial_model(config.init_from)
+            model_config, diffusion = start.model_config, start.diffusion_config
+            self.model_config = model_config
+            self.schedule = NoiseSchedule(diffusion)
+            if start.text_encoder != config.text_encoder or start.fps != config.fps:
+                raise InputError(f"{config.init_from}: its text encoder ({start.text_encoder}) and frame rate "
+                                 f"({start.fps:g} fps) must be the run's ({config.text_encoder}, {config.fps:g} fps)")
+        probabilities: dict[str, np.ndarray | None] = {"train": None, "val": None}
+        self.data_summary: dict[str, dict[str, dict]] = {}
+        if items is None:
+            items, probabilities, self.data_summary = self._load_items(config, self.progress)
         if not items.get("train"):
-            raise InputError(f"data source '{config.data}' has no training clips")
-        self.normalizer = fit_normalizer(items["train"]) if saved is None else self._saved_normalizer(checkpoint)
+            raise InputError(f"data source {', '.join(config.data)} has no training clips")
+        if saved is not None:
+            self.normalizer = self._saved_normalizer(checkpoint)
+        elif start is not None:
+            self.normalizer = start.normalizer  # the initial weights expect its scaling
+        else:
+            self.normalizer = fit_normalizer(items["train"])
         cache_file = text_cache_file(config.text_encoder)
         table = text_table(items["train"] + items.get("val", []), config.text_encoder, cache_file)
         if self.model_config.text_dim != next(iter(table.values())).tokens.shape[-1]:
             raise InputError(f"text encoder '{config.text_encoder}' gives {next(iter(table.values())).tokens.shape[-1]}"
                              f"-dim tokens; the model expects {self.model_config.text_dim}")  # fmt: skip
         multiple = model_config.length_multiple
-        self.batcher = TrainingBatcher(items["train"], self.normalizer, table, config.max_frames, multiple)
-        val_items = items.get("val") or items["train"]
-        self.val_batcher = TrainingBatcher(val_items, self.normalizer, table, config.max_frames, multiple)
+        self.batcher = TrainingBatcher(items["train"], self.normalizer, table, config.max_frames, multiple,
+                                       probabilities=probabilities["train"])  # fmt: skip
+        val_items, val_probabilities = items.get("val"), probabilities.get("val")
+        if not val_items:
+            val_items, val_probabilities = items["train"], probabilities["train"]
+        self.val_batcher = TrainingBatcher(val_items, self.normalizer, table, config.max_frames, multiple,
+                                           probabilities=val_probabilities)  # fmt: skip
 
         torch.manual_seed(config.seed)
         self.model = MotionUNet(model_config).to(self.device)
+        if start is not None:
+            self.model.load_state_dict(start.model.state_dict())
         self.ema = torch.optim.swa_utils.AveragedModel(
-            self.model, multi_avg_fn=torch.optim.swa_utils.get_ema_multi_avg_fn(config.ema_decay)
-        )
+            self.model, multi_avg_fn=_ema_update(config))
         self.optimizer = torch.optim.AdamW(
             self.model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay
         )
@@ -292,10 +354,22 @@ class Trainer:
 
     # ------------------------------------------------------------------------------------ setup
     @staticmethod
-    def _load_items(spec: str) -> dict[str, list[MotionItem]]:
-        from keytween.data.sources import load_source
+    def _load_items(config: TrainConfig, progress: bool) -> tuple[dict, dict, dict]:
+        """Items and sampling probabilities by split, and clips/hours/captions by split and source."""
+        from keytween.data.sources import load_sources, summary
 
-        return {"train": load_source(spec, "train"), "val": load_source(spec, "val")}
+        items, probabilities, table = {}, {}, {}
+        for split in ("train", "val"):
+            items[split], probabilities[split], by_source = load_sources(config.data, split, config.bvh_options(),
+                                                                         progress)  # fmt: skip
+            table[split] = {name: summary(part) for name, part in by_source.items()}
+        return items, probabilities, table
+
+    @staticmethod
+    def _initial_model(path: str):
+        from keytween.checkpoint import load_model
+
+        return load_model(path)
 
     @staticmethod
     def _saved_normalizer(checkpoint: Path) -> Normalizer:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from keytween.commands.convert import BVH_PRESETS
+from keytween.commands.bvh_args import add_bvh_arguments, bvh_kwargs
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -29,9 +29,9 @@ def register(commands: argparse._SubParsersAction) -> None:
                         "about the most real capture shows at 20 fps), leaving plausible motion as it is")  # fmt: skip
     parser.add_argument("--no-contacts", action="store_true", help="do not plant the feet")
     parser.add_argument("--floor", type=float, default=0.0, help="height of the floor in metres (default 0)")
-    parser.add_argument("--preset", choices=BVH_PRESETS, help="joint names of a .bvh input (default: detected)")
     parser.add_argument("--units", choices=("m", "cm"), default="m", help="length unit of a .bvh output")
     parser.add_argument("--force", action="store_true", help="overwrite an existing output file")
+    add_bvh_arguments(parser, short_names=True)
     parser.set_defaults(handler=run)
 
 
@@ -55,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     config = SolveConfig(
         smoothing=args.smoothing, max_jerk=args.max_jerk, contacts=not args.no_contacts, floor=args.floor
     )
-    motion = load_motion(source, preset=args.preset)
+    motion = load_motion(source, **bvh_kwargs(args))
     keyframes = load_keyframes(args.keyframes).keyframes if args.keyframes else None
     if keyframes is not None:
         keyframes.check_length(motion.num_frames)

@@ -41,6 +41,20 @@ def register(commands: argparse._SubParsersAction) -> None:
     export.add_argument("--split", choices=("train", "val", "test"), help="take the clips from this split only")
     export.set_defaults(handler=run_export)
 
+    captions = actions.add_parser(
+        "captions", help="write the captions sidecar of a labelled BVH dataset (e.g. Bandai-Namco)",
+        description="Write captions.json for a dataset whose clips carry labels instead of text: several "
+        "phrasings per clip from its labels, for `keytween train --data bvh:FOLDER` (docs/data.md).",
+    )  # fmt: skip
+    captions.add_argument("folder", help="the dataset's folder of .bvh files")
+    captions.add_argument("--labels", choices=("bandai",), default="bandai",
+                          help="how clips are labelled: bandai = Bandai-Namco Research Motion datasets (content and "
+                          "style, from each clip's JSON and cfg/, else its file name)")  # fmt: skip
+    captions.add_argument("--per-clip", type=int, default=4, help="sentences per clip (default 4)")
+    captions.add_argument("--out", help="sidecar to write (default FOLDER/captions.json)")
+    captions.add_argument("--force", action="store_true", help="overwrite an existing sidecar")
+    captions.set_defaults(handler=run_captions)
+
 
 def _report(items: list, path: Path, meta: dict | None, seconds: float | None, verb: str) -> None:
     from keytween.data.corpus import corpus_summary
@@ -129,4 +143,30 @@ def run_export(args: argparse.Namespace) -> int:
         actions = ", ".join(f"{a.label} {a.start}-{a.end}" for a in item.actions)
         print(f"wrote {path} ({item.split}, {item.num_frames} frames at {item.fps:g} fps; {actions})")
     print(f"exported {len(indices)} clips to {out}")
+    return 0
+
+
+def run_captions(args: argparse.Namespace) -> int:
+    """Write the captions sidecar of a labelled dataset."""
+    import json
+    from collections import Counter
+
+    from keytween.data.label_captions import bandai_captions
+
+    folder = Path(args.folder)
+    out = Path(args.out) if args.out else folder / "captions.json"
+    if out.exists() and not args.force:
+        raise InputError(f"{out}: already exists (use --force to overwrite)")
+    sidecar = bandai_captions(folder, args.per_clip)
+    temp = out.with_name(f".{out.name}.tmp")
+    try:
+        temp.write_text(json.dumps(sidecar, indent=1, ensure_ascii=False) + "\n", encoding="utf-8")
+        temp.replace(out)
+    except OSError as error:
+        temp.unlink(missing_ok=True)
+        raise InputError(f"{out}: cannot write the sidecar ({error.strerror or error})") from None
+    sentences = Counter(text for texts in sidecar.values() for text in texts)
+    print(f"wrote {out}: {len(sidecar)} clips, {sum(sentences.values())} captions ({len(sentences)} distinct)")
+    first = next(iter(sidecar))
+    print(f"e.g. {first}: " + " | ".join(sidecar[first]))
     return 0

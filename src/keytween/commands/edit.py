@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import argparse
 
+from keytween.commands.bvh_args import add_bvh_arguments
 from keytween.commands.generate import (
     add_sampling_arguments,
     load_generator,
+    load_source_motion,
     progress_bar,
     solve_options,
     solve_report,
@@ -34,6 +36,7 @@ def register(commands: argparse._SubParsersAction) -> None:
                         help="plain DDIM inversion: no per-step correction, so the model's reconstruction error "
                         "shows (with the correction an edit without new keyframes gives the source back)")  # fmt: skip
     add_sampling_arguments(parser)
+    add_bvh_arguments(parser)
     parser.set_defaults(handler=run)
 
 
@@ -50,13 +53,12 @@ def parse_lock(text: str) -> tuple[int, int]:
 
 def run(args: argparse.Namespace) -> int:
     """Edit as asked and write the results."""
-    from keytween.io import load_motion
     from keytween.keyframe_file import load_keyframes
     from keytween.metrics import keyframe_error
     from keytween.motion import Keyframes
     from keytween.outputs import check_folder, print_warnings, sample_line, write_results
 
-    motion = load_motion(args.motion)
+    motion = load_source_motion(args.motion, args, "--lock and keyframe frames count")
     skeleton, solve_config = solve_options(args)
     keyframes = load_keyframes(args.keyframes).keyframes if args.keyframes else None
     locked = [parse_lock(text) for text in args.lock]

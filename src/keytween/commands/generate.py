@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from keytween.commands.bvh_args import add_bvh_arguments, bvh_kwargs
+
 
 def add_sampling_arguments(parser: argparse.ArgumentParser) -> None:
     """Options shared by generate and edit."""
@@ -103,7 +105,33 @@ def register(commands: argparse._SubParsersAction) -> None:
         "trajectory refinement and the per-frame correction weights",
     )
     add_sampling_arguments(parser)
+    add_bvh_arguments(parser)
     parser.set_defaults(handler=run)
+
+
+def model_fps(args: argparse.Namespace) -> float:
+    """The frame rate of --model (or the shipped model), read from its config without loading it."""
+    from keytween.checkpoint import read_config, resolve
+    from keytween.pipeline import default_model_path
+
+    if args.model is None and not (default_model_path() / "config.json").is_file():
+        return 20.0  # load_generator says there is no model
+    return float(read_config(resolve(default_model_path() if args.model is None else args.model))["fps"])
+
+
+def load_source_motion(path: str, args: argparse.Namespace, frames_note: str):
+    """A motion file given to generate or edit, at the model's frame rate (resampled by time, and said so
+    on stderr, when the file states another rate)."""
+    import sys
+
+    from keytween.io import load_motion_at
+
+    fps = model_fps(args)
+    motion, native = load_motion_at(path, fps, **bvh_kwargs(args))
+    if native is not None:
+        print(f"note: {path} is {native:g} fps; resampled by time to the model's {fps:g} fps "
+              f"({motion.num_frames} frames; {frames_note} at {fps:g} fps)", file=sys.stderr)  # fmt: skip
+    return motion
 
 
 def load_generator(args: argparse.Namespace):
@@ -158,7 +186,6 @@ def plot_refinements(folder, info, keyframes, fps: float) -> None:
 def run(args: argparse.Namespace) -> int:
     """Generate as asked and write the results."""
     from keytween.errors import InputError
-    from keytween.io import load_motion
     from keytween.keyframe_file import keyframes_from_motion, load_keyframes, parse_frame_list
     from keytween.outputs import check_folder, print_warnings, sample_line, write_results
     from keytween.pipeline import PRESETS
@@ -170,7 +197,7 @@ def run(args: argparse.Namespace) -> int:
     elif args.keyframes_from:
         if not args.frames:
             raise InputError("--keyframes-from needs --frames (e.g. --frames 0,30,60)")
-        source = load_motion(args.keyframes_from)
+        source = load_source_motion(args.keyframes_from, args, "--frames count")
         joints = None if not args.joints else [name.strip() for name in args.joints.split(",") if name.strip()]
         keyframes = keyframes_from_motion(source, parse_frame_list(args.frames), joints)
         length = length or source.num_frames

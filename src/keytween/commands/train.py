@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from keytween.commands.bvh_args import add_bvh_arguments, scale_of
 from keytween.errors import InputError
 
 SIZES = ("tiny", "small", "default")
@@ -42,7 +43,9 @@ def register(commands: argparse._SubParsersAction) -> None:
         "exactly where the last checkpoint left off. Under `torchrun --nproc_per_node N -m keytween train ...` "
         "each process trains on its own batches with DDP (gloo on CPU, NCCL on GPU).",
     )  # fmt: skip
-    parser.add_argument("--data", default="builtin", help=f"data source: {SOURCE_HELP} (default builtin)")
+    parser.add_argument("--data", action="append", metavar="SOURCE",
+                        help=f"data source: {SOURCE_HELP} (default builtin); repeat it to mix sources, each drawn "
+                        "with probability weight / sum of weights (default weight 1)")  # fmt: skip
     parser.add_argument("--out", required=True, metavar="RUN_DIR", help="run folder (checkpoints, logs, TensorBoard)")
     parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default cpu)")
     parser.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR from its last checkpoint")
@@ -62,7 +65,13 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--input-skip", action="store_true",
                         help="add the learned input gate g(t)*x_t to the output (ModelConfig.input_skip)")  # fmt: skip
     parser.add_argument("--keep-checkpoints", type=int, help="checkpoints kept in RUN_DIR (default 2)")
+    parser.add_argument("--ema-decay", type=float, help="decay of the exported EMA weights (default 0.999; it warms "
+                        "up as min(decay, (1 + n) / (10 + n)) after n steps)")  # fmt: skip
+    parser.add_argument("--warmup-steps", type=int, help="learning-rate warm-up steps (default 200)")
+    parser.add_argument("--init-from", metavar="MODEL", help="fine-tune: start from this model's weights, "
+                        "normalizer, settings (model folder, checkpoint or run; 'shipped': keytween's)")  # fmt: skip
     parser.add_argument("--no-tensorboard", action="store_true", help="do not write TensorBoard scalars")
+    add_bvh_arguments(parser)
     parser.set_defaults(handler=run)
 
 
@@ -74,11 +83,18 @@ def _check_resume_settings(run_dir: Path, overrides: dict, model_config) -> None
     if checkpoint is None:
         raise InputError(f"{run_dir}: nothing to resume (no checkpoint yet)")
     saved = read_config(checkpoint)
+    def same(key: str, value: object) -> bool:
+        stored = saved["train"].get(key)
+        if key == "data":
+            stored = [stored] if isinstance(stored, str) else stored
+            return stored == list(value)
+        return stored == value
+
     differing = [f"--{key.replace('_', '-')}" for key, value in overrides.items()
-                 if key != "steps" and saved["train"].get(key) != value]  # fmt: skip
+                 if key != "steps" and not same(key, value)]  # fmt: skip
     from keytween.model import ModelConfig
 
-    if ModelConfig.from_dict(saved["model"]) != model_config:
+    if not saved["train"].get("init_from") and ModelConfig.from_dict(saved["model"]) != model_config:
         differing.append("the model size or ablation switches")
     if differing:
         raise InputError(f"--resume continues the run with its saved settings; {', '.join(differing)} differ from them "
@@ -90,14 +106,35 @@ def run(args: argparse.Namespace) -> int:
     from keytween.diffusion import DiffusionConfig
     from keytween.training import TrainConfig, Trainer
 
+    init_from = args.init_from
+    if init_from == "shipped":
+        from keytween.pipeline import default_model_path
+
+        init_from = str(default_model_path())
     overrides = {key: value for key, value in {
-        "data": args.data, "steps": args.steps, "batch_size": args.batch_size, "learning_rate": args.lr,
+        "data": None if args.data is None else tuple(args.data), "steps": args.steps,
+        "ema_decay": args.ema_decay, "warmup_steps": args.warmup_steps, "init_from": init_from,
+        "bvh_preset": args.bvh_preset, "bvh_mapping": args.bvh_mapping, "bvh_scale": scale_of(args.bvh_scale),
+        "batch_size": args.batch_size, "learning_rate": args.lr,
         "seed": args.seed, "checkpoint_every": args.checkpoint_every, "val_every": args.val_every,
         "velocity_weight": args.velocity_weight, "keep_checkpoints": args.keep_checkpoints,
     }.items() if value is not None}  # fmt: skip
     for key in ("steps", "batch_size", "checkpoint_every", "val_every", "keep_checkpoints"):
         if key in overrides and overrides[key] < 1:
             raise InputError(f"--{key.replace('_', '-')} must be at least 1")
+    if "warmup_steps" in overrides and overrides["warmup_steps"] < 0:
+        raise InputError("--warmup-steps must be at least 0")
+    if "ema_decay" in overrides and not 0.0 <= overrides["ema_decay"] < 1.0:
+        raise InputError(f"--ema-decay must be in [0, 1), got {overrides['ema_decay']}")
+    if init_from is not None and (args.size != "default" or args.no_local_guidance or args.no_global_guidance
+                                  or args.input_skip or args.parametrization is not None):
+        raise InputError("--init-from takes the model's settings from MODEL; drop --size, the ablation switches, "
+                         "--input-skip and --parametrization")  # fmt: skip
+    if args.data:
+        from keytween.data.sources import parse_source
+
+        for spec in args.data:
+            parse_source(spec)  # a bad source is refused before any data is read
     config = TrainConfig(**overrides)
     model_config = model_config_for(args.size, not args.no_local_guidance, not args.no_global_guidance,
                                     args.input_skip)  # fmt: skip
@@ -108,6 +145,11 @@ def run(args: argparse.Namespace) -> int:
     diffusion = None if args.parametrization is None else DiffusionConfig(parametrization=args.parametrization)
     trainer = Trainer(args.out, config, model_config, device=args.device, resume=args.resume,
                       tensorboard=not args.no_tensorboard, diffusion=diffusion)  # fmt: skip
+    if trainer.distributed.main:
+        for split, sources in trainer.data_summary.items():
+            for name, figures in sources.items():
+                print(f"{split}: {name}: {figures['clips']} clips, {figures['hours']:.2f} h, "
+                      f"{figures['captions']} captions", flush=True)  # fmt: skip
     result = trainer.run(time_limit=None if args.time_limit is None else args.time_limit * 60)
     if trainer.distributed.main:
         last = f"{result.losses[-1]:.4f}" if result.losses else "n/a"

@@ -59,11 +59,18 @@ class TrainingBatcher:
         max_frames: int,
         length_multiple: int,
         min_frames: int = 16,
+        probabilities: np.ndarray | None = None,
     ):
-        usable = [item for item in items if item.num_frames >= min_frames]
-        if not usable:
+        keep = [i for i, item in enumerate(items) if item.num_frames >= min_frames]
+        if not keep:
             raise InputError(f"no training clips with at least {min_frames} frames")
-        self.items = usable
+        self.items = [items[i] for i in keep]
+        # Each clip's chance of being drawn (None: uniform), renormalized over the usable clips.
+        self.probabilities = None
+        if probabilities is not None:
+            chosen = np.asarray(probabilities, dtype=np.float64)[keep]
+            self.probabilities = chosen / chosen.sum()
+        usable = self.items
         self.normalizer = normalizer
         self.text_table = text_table
         self.max_frames = max_frames
@@ -86,7 +93,11 @@ class TrainingBatcher:
         """The batch for this (seed, step, rank)."""
         rng = step_rng(seed, step, rank, "batch")
         crops, captions, constraints = [], [], []
-        for index in rng.integers(0, len(self.items), size):
+        if self.probabilities is None:
+            indices = rng.integers(0, len(self.items), size)
+        else:
+            indices = rng.choice(len(self.items), size, p=self.probabilities)
+        for index in indices:
             item = self.items[int(index)]
             caption = item.captions[int(rng.integers(0, len(item.captions)))]
             crop = self._crop(item, caption, rng)

@@ -267,10 +267,14 @@ def save_corpus(items: Sequence[MotionItem], path: str | Path, seed: int, extra:
     path.parent.mkdir(parents=True, exist_ok=True)
     offsets = np.zeros(len(items) + 1, dtype=np.int64)
     offsets[1:] = np.cumsum([item.num_frames for item in items])
-    clips = [{"name": item.name, "captions": [c.text for c in item.captions],
+    # A caption is its text, or [text, start, end] when it spans part of the clip.
+    clips = [{"name": item.name,
+              "captions": [c.text if c.whole_clip else [c.text, c.start, c.end] for c in item.captions],
               "actions": [[a.label, a.start, a.end] for a in item.actions]} for item in items]  # fmt: skip
     meta = {"version": CORPUS_VERSION, "seed": seed, "num_clips": len(items), "fps": float(items[0].fps),
             "families": list(ACTION_FAMILIES), "clips": clips, **(extra or {})}  # fmt: skip
+    if any(item.fps != items[0].fps for item in items):
+        raise InputError("a corpus file holds clips of one frame rate")
     arrays = {
         "features": np.concatenate([item.features for item in items]).astype(np.float32, copy=False),
         "offsets": offsets,
@@ -322,6 +326,10 @@ def _read_member(path: Path, archive: zipfile.ZipFile, name: str) -> np.ndarray:
     return np.asarray(np.memmap(path, dtype=dtype, mode="c", offset=start, shape=shape))
 
 
+def _caption(entry: str | list) -> Caption:
+    return Caption(entry) if isinstance(entry, str) else Caption(str(entry[0]), float(entry[1]), float(entry[2]))
+
+
 def read_corpus(path: str | Path) -> tuple[list[MotionItem], dict]:
     """Items and metadata of a corpus file written by save_corpus(); InputError if unreadable."""
     path = Path(path)
@@ -340,7 +348,8 @@ def read_corpus(path: str | Path) -> tuple[list[MotionItem], dict]:
     items = []
     for k, clip in enumerate(clips):
         items.append(MotionItem(
-            clip["name"], features[offsets[k] : offsets[k + 1]], tuple(Caption(t) for t in clip["captions"]), fps,
+            clip["name"], features[offsets[k] : offsets[k + 1]],
+            tuple(_caption(entry) for entry in clip["captions"]), fps,
             SPLITS[int(split[k])], tuple(ActionSpan(label, int(s), int(e)) for label, s, e in clip["actions"]),
         ))  # fmt: skip
     return items, meta

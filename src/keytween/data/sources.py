@@ -1,33 +1,113 @@
-"""Choose a data source by name: 'builtin', 'humanml3d:PATH' or 'bvh:PATH'."""
+"""Choose data sources by name: 'builtin', 'humanml3d:PATH' or 'bvh:PATH', each with an optional weight.
+
+A training run may mix sources ("builtin@1", "bvh:/data/bandai@2"): a batch draws each clip from
+source s with probability weight_s / sum(weights) (default weight 1: an equal share per source,
+whatever its size), then uniformly among that source's clips.
+"""
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from keytween.data import SPLITS, MotionItem
 from keytween.errors import InputError
 
-SOURCE_HELP = "builtin | humanml3d:PATH | bvh:PATH"
+SOURCE_HELP = "builtin | humanml3d:PATH | bvh:PATH, optionally followed by @WEIGHT"
+KINDS = ("builtin", "humanml3d", "bvh")
+SIDECARS = ("captions.json", "captions.csv")
 
 
-def load_source(spec: str, split: str) -> list[MotionItem]:
-    """The items of one split of a data source."""
+@dataclass(frozen=True)
+class Source:
+    """One data source of a run: its kind, its folder (none for builtin) and its sampling weight."""
+
+    kind: str
+    path: str = ""
+    weight: float = 1.0
+
+    @property
+    def name(self) -> str:
+        """The source as written, without its weight."""
+        return self.kind if not self.path else f"{self.kind}:{self.path}"
+
+
+def parse_source(spec: str) -> Source:
+    """A Source from 'KIND[:PATH][@WEIGHT]'."""
+    text = spec.strip()
+    weight = 1.0
+    head, at, tail = text.rpartition("@")
+    if at:
+        try:
+            weight = float(tail)
+        except ValueError:
+            head = text  # an '@' that is part of a path
+        else:
+            text = head
+            if not (math.isfinite(weight) and weight > 0):
+                raise InputError(f"data source '{spec}': the weight must be a positive number, got {tail}")
+    kind, _, path = text.partition(":")
+    if kind not in KINDS or (kind == "builtin") != (not path):
+        raise InputError(f"unknown data source '{spec}'; use {SOURCE_HELP}")
+    return Source(kind, path, weight)
+
+
+def _sidecar(folder: Path) -> Path:
+    for name in SIDECARS:
+        if (folder / name).is_file():
+            return folder / name
+    raise InputError(f"{folder}: no captions sidecar ({' or '.join(SIDECARS)}); write one, e.g. with "
+                     "`keytween corpus captions` for a labelled dataset (docs/data.md)")  # fmt: skip
+
+
+def load_source(spec: str | Source, split: str, bvh: object | None = None, progress: bool = False) -> list[MotionItem]:
+    """The items of one split of a data source. bvh: keytween.bvh.BvhOptions for BVH folders."""
     if split not in SPLITS:
         raise InputError(f"unknown split '{split}'; choose one of {', '.join(SPLITS)}")
-    kind, _, path = spec.partition(":")
-    if kind == "builtin" and not path:
+    source = parse_source(spec) if isinstance(spec, str) else spec
+    if source.kind == "builtin":
         from keytween.data.corpus import load_builtin
 
         return load_builtin(split=split)
-    if kind in ("humanml3d", "bvh") and path:
-        folder = Path(path).expanduser()
-        if not folder.is_dir():
-            raise InputError(f"{folder}: no such folder (data source '{spec}')")
-        if kind == "humanml3d":
-            from keytween.data.humanml3d import load_humanml3d
+    folder = Path(source.path).expanduser()
+    if not folder.is_dir():
+        raise InputError(f"{folder}: no such folder (data source '{source.name}')")
+    if source.kind == "humanml3d":
+        from keytween.data.humanml3d import load_humanml3d
 
-            return load_humanml3d(folder, split=split)
-        from keytween.bvh import load_bvh_folder
+        return load_humanml3d(folder, split=split)
+    from keytween.data.bvh_folder import load_bvh_folder
 
-        return [item for item in load_bvh_folder(folder) if item.split == split]
-    raise InputError(f"unknown data source '{spec}'; use {SOURCE_HELP}")
+    items = load_bvh_folder(folder, _sidecar(folder), options=bvh, progress=progress)  # type: ignore[arg-type]
+    return [item for item in items if item.split == split]
+
+
+def load_sources(
+    specs: list[str] | tuple[str, ...], split: str, bvh: object | None = None, progress: bool = False
+) -> tuple[list[MotionItem], np.ndarray | None, dict[str, list[MotionItem]]]:
+    """The items of one split of several sources, each item's sampling probability (None for a single
+    source: uniform) and the items by source name."""
+    sources = [parse_source(spec) for spec in specs]
+    if not sources:
+        raise InputError("no data source given")
+    names = [source.name for source in sources]
+    if len(set(names)) != len(names):
+        raise InputError(f"a data source is given twice: {', '.join(names)}")
+    by_source = {source.name: load_source(source, split, bvh, progress) for source in sources}
+    items = [item for source in sources for item in by_source[source.name]]
+    if len(sources) == 1:
+        return items, None, by_source
+    filled = [source for source in sources if by_source[source.name]]
+    total = sum(source.weight for source in filled)
+    probabilities = np.concatenate([np.full(len(by_source[s.name]), s.weight / total / len(by_source[s.name]))
+                                    for s in filled]) if filled else np.zeros(0)  # fmt: skip
+    return items, probabilities, by_source
+
+
+def summary(items: list[MotionItem]) -> dict:
+    """Clips, hours and captions of some items."""
+    seconds = sum(item.num_frames / item.fps for item in items)
+    return {"clips": len(items), "hours": seconds / 3600.0, "captions": sum(len(item.captions) for item in items)}

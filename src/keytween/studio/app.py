@@ -22,12 +22,13 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from fastapi import FastAPI, File, HTTPException, Request, UploadFile
+from fastapi import FastAPI, File, Form, HTTPException, Request, UploadFile
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, Field
 
+from keytween.commands.bvh_args import BVH_PRESETS, scale_of
 from keytween.errors import InputError
 from keytween.keyframe_file import keyframes_to_json, parse_keyframes
 from keytween.motion import Keyframes, Motion
@@ -338,19 +339,23 @@ class Library:
         motion = Motion.load(self.uploads / f"{clip_id}.npz")
         return LibraryClip(clip_id, json.loads(meta_path.read_text())["caption"], motion.joints, motion.fps, "upload")
 
-    def add(self, filename: str, content: bytes, fps: float) -> LibraryClip:
-        """A new upload from an .npz or .bvh file's bytes (a BVH is resampled to `fps`)."""
-        from keytween.io import load_motion
+    def add(self, filename: str, content: bytes, fps: float, bvh: dict | None = None) -> LibraryClip:
+        """A new upload from an .npz or .bvh file's bytes, resampled by time to `fps` if it states another
+        rate; bvh: load_bvh's preset, mapping and scale for a .bvh."""
+        from keytween.io import load_motion_at
 
         suffix = Path(filename).suffix.lower()
         if suffix not in (".npz", ".bvh"):
             raise InputError(f"upload an .npz or .bvh motion, not '{suffix or filename}'")
+        bvh = {key: value for key, value in (bvh or {}).items() if value is not None}
+        if bvh and suffix != ".bvh":
+            raise InputError(f"{Path(filename).name}: a joint preset, mapping or scale only applies to .bvh files")
         clip_id = "u" + uuid.uuid4().hex
         with tempfile.TemporaryDirectory(dir=self.uploads) as scratch:
             path = Path(scratch) / f"upload{suffix}"
             path.write_bytes(content)
             try:
-                motion = load_motion(path, fps=fps if suffix == ".bvh" else None)
+                motion, _ = load_motion_at(path, fps, **bvh)
             except InputError as error:
                 raise InputError(str(error).replace(str(path), Path(filename).name)) from None
         Motion(motion.joints, motion.fps, motion.text).save(self.uploads / f"{clip_id}.npz")
@@ -594,9 +599,26 @@ def create_app(
                               source=clip.source, joints=encode_array(clip.joints))  # fmt: skip
 
     @app.post("/api/upload", response_model=LibraryEntry, status_code=201)
-    def upload(file: UploadFile = File(..., description="an .npz (keytween) or .bvh motion")) -> LibraryEntry:  # noqa: B008
-        """Add an uploaded motion to the library."""
-        clip = clips.add(file.filename or "upload", file.file.read(), generator().fps)
+    def upload(
+        file: UploadFile = File(..., description="an .npz (keytween) or .bvh motion"),  # noqa: B008
+        bvh_preset: str | None = Form(None, description="joint names of a .bvh: " + ", ".join(BVH_PRESETS)),
+        bvh_mapping: str | None = Form(None, description='a JSON object, e.g. {"pelvis": "Hips", ...}',
+                                       max_length=20000),  # fmt: skip
+        bvh_scale: str | None = Form(None, description="length unit of a .bvh: m, cm, mm, in, ft or metres per unit"),
+    ) -> LibraryEntry:
+        """Add an uploaded motion to the library (resampled by time to the model's frame rate)."""
+        if bvh_preset is not None and bvh_preset not in BVH_PRESETS:
+            raise InputError(f"unknown bvh_preset '{bvh_preset}'; choose one of {', '.join(BVH_PRESETS)}")
+        mapping = None
+        if bvh_mapping:
+            try:
+                mapping = json.loads(bvh_mapping)
+            except ValueError:
+                raise InputError("bvh_mapping is not valid JSON") from None
+            if not isinstance(mapping, dict):
+                raise InputError("bvh_mapping must be a JSON object from our joint names to BVH joint names")
+        bvh = {"preset": bvh_preset, "mapping": mapping, "scale": scale_of(bvh_scale)}
+        clip = clips.add(file.filename or "upload", file.file.read(), generator().fps, bvh)
         return LibraryEntry(id=clip.id, caption=clip.caption, frames=len(clip.joints), fps=clip.fps, source="upload")
 
     @app.get("/", include_in_schema=False)

@@ -1,0 +1,48 @@
+"""The options every command that reads BVH files takes: --bvh-preset, --bvh-mapping, --bvh-scale."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+from keytween.errors import InputError
+
+# The names keytween.bvh.PRESETS knows, repeated here so that `keytween --help` need not import torch.
+BVH_PRESETS = ("cmu", "lafan1", "mixamo", "keytween", "bandai")
+# Metres per unit of the length units BVH files are written in.
+UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254, "ft": 0.3048}
+
+
+def add_bvh_arguments(parser: argparse.ArgumentParser, short_names: bool = False) -> None:
+    """Add the BVH input options; short_names also accepts --preset and --mapping (convert, cleanup)."""
+    group = parser.add_argument_group("BVH input", "how a .bvh file's joints map onto keytween's 22")
+    preset = ["--bvh-preset"] + (["--preset"] if short_names else [])
+    mapping = ["--bvh-mapping"] + (["--mapping"] if short_names else [])
+    group.add_argument(*preset, dest="bvh_preset", choices=BVH_PRESETS,
+                       help="joint names of the .bvh input (default: detected from the names)")  # fmt: skip
+    group.add_argument(*mapping, dest="bvh_mapping", metavar="MAP.json",
+                       help='JSON mapping of our joints to the file\'s, e.g. {"pelvis": "Hips", "spine2": '
+                       '["Spine", "Chest"], ...}; overrides the preset\'s entries')  # fmt: skip
+    group.add_argument("--bvh-scale", dest="bvh_scale", metavar="UNIT",
+                       help=f"length unit of the .bvh input: {', '.join(UNITS)}, or metres per file unit "
+                       "(default: the preset's, else guessed from the leg length)")  # fmt: skip
+
+
+def scale_of(units: str | None) -> float | None:
+    """Metres per file unit of a --bvh-scale value."""
+    if units is None:
+        return None
+    if units in UNITS:
+        return UNITS[units]
+    try:
+        scale = float(units)
+    except ValueError:
+        raise InputError(f"--bvh-scale: '{units}' is not one of {', '.join(UNITS)} or a number") from None
+    if not (math.isfinite(scale) and 0 < scale <= 1000):
+        raise InputError(f"--bvh-scale: metres per unit must be a positive number up to 1000, got {units}")
+    return scale
+
+
+def bvh_kwargs(args: argparse.Namespace) -> dict:
+    """load_bvh's preset, mapping and scale from parsed arguments."""
+    return {"preset": args.bvh_preset, "mapping": args.bvh_mapping, "scale": scale_of(args.bvh_scale)}
