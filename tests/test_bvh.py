@@ -1,5 +1,5 @@
 """BVH: parser semantics, unusual but legal files, presets and retargeting, export round trips, errors, CLI,
-resampling and the BVH folder data source. Every fixture is written here; expected world positions come
+resampling. Every fixture is written here; expected world positions come
 from an independent NumPy FK with SciPy's Euler angles (intrinsic, upper-case axes)."""
 
 from __future__ import annotations
@@ -20,22 +20,19 @@ from keytween.bvh import (
     PRESET_NAMES,
     PRESETS,
     bvh_world_positions,
-    default_split,
     detect_preset,
     format_bvh,
     load_bvh,
-    load_bvh_folder,
     parse_bvh,
     read_bvh,
-    resample_joints,
     retarget_joints,
     save_bvh,
 )
-from keytween.commands.convert import BVH_PRESETS
+from keytween.commands.bvh_args import BVH_PRESETS
 from keytween.errors import InputError
-from keytween.features import canonicalize, features_to_joints
 from keytween.io import load_motion, save_motion
 from keytween.motion import Motion
+from keytween.resample import resample_joints
 from keytween.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, bone_lengths, forward_kinematics
 
 CMU_UNIT = 0.0254 / 0.45
@@ -605,84 +602,6 @@ def test_cli_bad_input_exits_2_with_one_line(tmp_path: Path, problem: str, capsy
 
 def test_cli_preset_choices_match_the_library() -> None:
     assert set(BVH_PRESETS) == set(PRESET_NAMES)
-
-
-# ------------------------------------------------------------------------------------- folder source
-def write_folder(tmp_path: Path) -> Path:
-    folder = tmp_path / "mocap"
-    (folder / "sub").mkdir(parents=True)
-    for name, seed, frames in (("walk.bvh", 0, 60), ("run.bvh", 1, 40), ("sub/jump.bvh", 2, 30), ("extra.bvh", 3, 20)):
-        save_bvh(Motion(walking_clip(frames=frames, seed=seed, fps=40.0), 40.0), folder / name)
-    return folder
-
-
-def test_bvh_folder_with_json_captions(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
-    folder = write_folder(tmp_path)
-    (folder / "captions.json").write_text(json.dumps({
-        "walk.bvh": ["a person walks", {"text": "a person walks forward", "start": 0.25, "end": 1.0}],
-        "run.bvh": {"captions": ["someone runs"], "split": "test"},
-        "sub/jump.bvh": "a person jumps",
-    }))  # fmt: skip
-    items = load_bvh_folder(folder)
-    assert [item.name for item in items] == ["walk", "run", "sub/jump"]
-    assert "extra.bvh" in caplog.text
-    walk = items[0]
-    assert walk.fps == 20.0 and walk.features.shape == (29, 263)  # 60 frames at 40 fps -> 30 at 20 fps
-    assert [c.text for c in walk.captions] == ["a person walks", "a person walks forward"]
-    assert (walk.captions[1].start, walk.captions[1].end) == (0.25, 1.0) and walk.captions[0].whole_clip
-    assert items[1].split == "test" and walk.split == default_split("walk")
-    assert [item.split for item in load_bvh_folder(folder)] == [item.split for item in items]
-    decoded = features_to_joints(walk.features, "absolute")
-    expected = canonicalize(load_bvh(folder / "walk.bvh", fps=20).joints)[:-1]
-    assert np.abs(decoded - expected).max() < 1e-3
-
-
-def test_bvh_folder_with_csv_captions(tmp_path: Path) -> None:
-    folder = write_folder(tmp_path)
-    rows = ["file,caption,start,end,split", "walk.bvh,a person walks,,,val", 'walk.bvh,"walks, then stops",0.5,1.25,',
-            "run.bvh,someone runs,0,0,"]  # fmt: skip
-    (folder / "captions.csv").write_text("\n".join(rows) + "\n")
-    items = load_bvh_folder(folder, captions="captions.csv")
-    assert [item.name for item in items] == ["walk", "run"]
-    assert items[0].split == "val" and items[0].captions[1].text == "walks, then stops"
-    assert (items[0].captions[1].start, items[0].captions[1].end) == (0.5, 1.25)
-
-
-SIDECAR_ERRORS = [
-    ("captions.json", json.dumps({"walk.bvh": ["fine", "  "]}),
-     r"captions.json: entry 'walk.bvh', caption 2: a caption is empty"),
-    ("captions.json", json.dumps({"walk.bvh": [{"text": "late", "start": 1.0, "end": 9.0}]}),
-     r"captions.json: entry 'walk.bvh', caption 1: the span 1..9 s lies outside the clip 'walk.bvh', "
-     r"which lasts 1.500 s"),
-    ("captions.json", json.dumps({"wlak.bvh": ["a person walks"]}),
-     r"captions.json: entry 'wlak.bvh': no BVH file 'wlak.bvh' in .* \(did you mean 'walk.bvh'\?\)"),
-    ("captions.json", json.dumps({"walk.bvh": {"captions": ["x"], "split": "dev"}}),
-     r"captions.json: entry 'walk.bvh': unknown split 'dev'"),
-    ("captions.json", '{"walk.bvh": [\n"x",\n]}', r"captions.json: line 3: not valid JSON"),
-    ("captions.csv", "file,caption\nwalk.bvh,a person walks\nrun.bvh,\n", r"captions.csv: line 3: a caption is empty"),
-    ("captions.csv", "file,caption,start,end\nwalk.bvh,walks,0.5,soon\n",
-     r"captions.csv: line 2: end 'soon' is not a number"),
-    ("captions.csv", "file,caption,start,end\nwalk.bvh,walks,2.0,1.0\n",
-     r"captions.csv: line 2: caption 'walks' has a bad time span"),
-    ("captions.csv", "name,text\nwalk.bvh,walks\n",
-     r"captions.csv: line 1: the header needs the columns file and caption"),
-    ("captions.csv", "file,caption\nnope.bvh,walks\n", r"captions.csv: line 2: no BVH file 'nope.bvh'"),
-]  # fmt: skip
-
-
-@pytest.mark.parametrize(("sidecar", "content", "message"), SIDECAR_ERRORS)
-def test_bad_sidecars_name_the_file_and_entry(tmp_path: Path, sidecar: str, content: str, message: str) -> None:
-    folder = write_folder(tmp_path)
-    (folder / sidecar).write_text(content)
-    with pytest.raises(InputError, match=message):
-        load_bvh_folder(folder, captions=sidecar)
-
-
-def test_default_split_is_deterministic_and_roughly_80_10_10() -> None:
-    splits = [default_split(f"clip_{i:04d}") for i in range(2000)]
-    assert splits == [default_split(f"clip_{i:04d}") for i in range(2000)]
-    counts = {split: splits.count(split) / len(splits) for split in ("train", "val", "test")}
-    assert abs(counts["train"] - 0.8) < 0.04 and abs(counts["val"] - 0.1) < 0.03 and abs(counts["test"] - 0.1) < 0.03
 
 
 def test_a_rigid_skeleton_is_resampled_as_poses_of_it(tmp_path: Path, walk: np.ndarray) -> None:

@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 import torch
 
-from keytween.resample import resample_joints
 from keytween.cli import main
 from keytween.data.corpus import item_joints, load_builtin
 from keytween.errors import InputError
@@ -31,6 +30,7 @@ from keytween.evaluator import (
     train_evaluator,
 )
 from keytween.metrics import fid, mm_dist, r_precision
+from keytween.resample import resample_joints
 
 TINY = dict(width=64, latent_dim=64, motion_layers=1, text_layers=1, heads=2, ff_dim=128, batch_size=32,
             learning_rate=2e-3, warmup_steps=10, dropout=0.0)  # fmt: skip

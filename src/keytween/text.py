@@ -186,14 +186,24 @@ class CachedTextEncoder(TextEncoder):
     def _key(text: str) -> str:
         return hashlib.sha1(text.encode("utf-8")).hexdigest()
 
-    def encode(self, texts: list[str]) -> TextEmbedding:
-        """Encode captions, running the encoder only on those not seen before."""
+    def encode(self, texts: list[str], progress: bool = False) -> TextEmbedding:
+        """Encode captions, running the encoder only on those not seen before (with a progress bar on
+        stderr if asked and there are many)."""
         missing = list(dict.fromkeys(t for t in texts if self._key(t) not in self._cache))
+        bar = None
+        if progress and len(missing) > self.batch_size:
+            from tqdm import tqdm
+
+            bar = tqdm(total=len(missing), unit="caption", desc="encoding captions (cached for later runs)")
         for start in range(0, len(missing), self.batch_size):
             chunk = missing[start : start + self.batch_size]
             embedding = self.encoder.encode(chunk)
             for i, text in enumerate(chunk):
                 self._cache[self._key(text)] = embedding.select(i)
+            if bar is not None:
+                bar.update(len(chunk))
+        if bar is not None:
+            bar.close()
         return TextEmbedding.stack([self._cache[self._key(t)] for t in texts])
 
     def __len__(self) -> int:

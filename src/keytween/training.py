@@ -184,12 +184,13 @@ def fit_normalizer(items: list[MotionItem]) -> Normalizer:
     return Normalizer(mean, np.maximum(std, 1e-3))
 
 
-def text_table(items: list[MotionItem], encoder_name: str, cache_file: Path | None) -> dict[str, TextEmbedding]:
+def text_table(items: list[MotionItem], encoder_name: str, cache_file: Path | None,
+               progress: bool = False) -> dict[str, TextEmbedding]:  # fmt: skip
     """Embeddings of every caption of the items, encoded once (and cached on disk)."""
     captions = sorted({caption.text for item in items for caption in item.captions})
     cache = CachedTextEncoder(load_text_encoder(encoder_name), cache_file)
     before = len(cache)
-    embedding = cache.encode(captions)
+    embedding = cache.encode(captions, progress)
     if len(cache) != before:
         cache.save()
     return {caption: embedding.select(i) for i, caption in enumerate(captions)}
@@ -319,7 +320,7 @@ class Trainer:
         else:
             self.normalizer = fit_normalizer(items["train"])
         cache_file = text_cache_file(config.text_encoder)
-        table = text_table(items["train"] + items.get("val", []), config.text_encoder, cache_file)
+        table = text_table(items["train"] + items.get("val", []), config.text_encoder, cache_file, self.progress)
         if self.model_config.text_dim != next(iter(table.values())).tokens.shape[-1]:
             raise InputError(f"text encoder '{config.text_encoder}' gives {next(iter(table.values())).tokens.shape[-1]}"
                              f"-dim tokens; the model expects {self.model_config.text_dim}")  # fmt: skip

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from keytween.commands.bvh_args import add_bvh_arguments, bvh_kwargs
+
 
 def register(commands: argparse._SubParsersAction) -> None:
     """Add the eval subcommand."""
@@ -17,7 +19,8 @@ def register(commands: argparse._SubParsersAction) -> None:
         "config.json and plots/.",
     )
     parser.add_argument(
-        "--protocol", default="all", help="inbetween, partial, sparsity, edit, a comma-separated list, or all (default)"
+        "--protocol", default="all", help="inbetween, partial, sparsity, edit, a comma-separated list, or all "
+        "(default); or real: keys every 2 s from real captures (--data bvh:PATH), scored against the capture"
     )
     parser.add_argument("--samples", type=int, default=32,
                         help="test clips per repeat: a multiple of 32, or fewer than 32 (default 32)")  # fmt: skip
@@ -43,7 +46,10 @@ def register(commands: argparse._SubParsersAction) -> None:
         "them; the tables are the same whatever the number (default auto: on a CPU one per thread keytween would "
         "use, as far as memory allows at 2.5 GiB each; on a GPU 1)",
     )
+    parser.add_argument("--baseline-model", help="with --protocol real: a second model scored beside --model "
+                        "(e.g. the procedural-only one)")  # fmt: skip
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_bvh_arguments(parser)
     parser.set_defaults(handler=run)
 
 
@@ -144,15 +150,66 @@ def command_line(args: argparse.Namespace) -> str:
 
     parts = ["keytween", "eval"]
     for option in ("protocol", "samples", "repeats", "steps", "seed", "methods", "data", "model", "locg_model",
-                   "glog_model", "evaluator", "device", "workers", "out"):  # fmt: skip
+                   "glog_model", "baseline_model", "evaluator", "device", "workers", "out"):  # fmt: skip
         value = getattr(args, option)
         if value is not None:
             parts += [f"--{option.replace('_', '-')}", str(value)]
     return " ".join(shlex.quote(part) for part in parts)
 
 
+def run_real(args: argparse.Namespace) -> int:
+    """The real-data protocol (keytween.evaluation.real)."""
+    import time
+
+    from keytween.bvh import BvhOptions
+    from keytween.data.sources import load_source, parse_source
+    from keytween.errors import InputError
+    from keytween.evaluation.real import RealConfig, evaluate_real, markdown, write_real_report
+    from keytween.evaluation.report import check_output_folder
+    from keytween.pipeline import Generator
+
+    started = time.perf_counter()
+    if parse_source(args.data).kind == "builtin":
+        raise InputError("--protocol real scores against real captures: give --data bvh:PATH (or humanml3d:PATH)")
+    config = RealConfig(samples=args.samples, seed=args.seed, steps=args.steps)
+    folder = check_output_folder(args.out, args.force)
+    options = BvhOptions(**{key: value for key, value in bvh_kwargs(args).items()})
+    items = load_source(args.data, "test", options)
+    generators = {"main": Generator(args.model, device=args.device)}
+    if args.baseline_model:
+        generators["baseline"] = Generator(args.baseline_model, device=args.device)
+    titles = {role: f"keytween ({generator.loaded.path.name})" for role, generator in generators.items()}
+    bar = None
+    progress = None
+    if not args.quiet:
+        from tqdm import tqdm
+
+        bar = tqdm(desc="eval real", unit="clip-setting")
+
+        def progress(done: int, total: int) -> None:
+            bar.total = total
+            bar.n = done
+            bar.refresh()
+
+    try:
+        results = evaluate_real(items, generators, config, progress)
+    finally:
+        if bar is not None:
+            bar.close()
+    results["command"] = command_line(args)
+    results["data"] = args.data
+    results["models"] = {role: str(generator.loaded.path) for role, generator in generators.items()}
+    results["total_seconds"] = round(time.perf_counter() - started, 2)
+    files = write_real_report(results, folder, titles)
+    print(markdown(results, titles))
+    print(f"wrote {len(files)} files to {folder} in {results['total_seconds']:.1f} s")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     """Evaluate as asked and write the results."""
+    if args.protocol == "real":
+        return run_real(args)
     import functools
     import time
 
