@@ -600,6 +600,27 @@ def test_cli_bad_input_exits_2_with_one_line(tmp_path: Path, problem: str, capsy
         assert "in.bvh: line" in err
 
 
+def test_cli_convert_a_folder(tmp_path: Path, walk_motion: Motion, capsys: pytest.CaptureFixture) -> None:
+    source = tmp_path / "in"
+    (source / "sub").mkdir(parents=True)
+    save_bvh(walk_motion, source / "a.bvh")
+    save_bvh(walk_motion, source / "sub" / "b.bvh")
+    walk_motion.save(source / "c.npz")
+    out = tmp_path / "out"
+    assert cli.main(["convert", str(source), str(out), "--format", "npz", "--workers", "2"]) == 0
+    assert "converted 3 of 3 files" in capsys.readouterr().out
+    for name in ("a.npz", "sub/b.npz", "c.npz"):
+        assert np.abs(Motion.load(out / name).joints - walk_motion.joints).max() < 1e-5
+    assert cli.main(["convert", str(source), str(out)]) == 2  # nothing overwritten without --force
+    assert "already exists" in capsys.readouterr().err
+    (source / "broken.bvh").write_text("HIERARCHY\nROOT")
+    assert cli.main(["convert", str(source), str(tmp_path / "out2"), "--format", "bvh"]) == 2
+    captured = capsys.readouterr()
+    assert "broken.bvh" in captured.err and "converted 3 of 4 files" in captured.out
+    assert cli.main(["convert", str(source), str(source / "inside")]) == 2
+    assert "outside the input folder" in capsys.readouterr().err
+
+
 def test_cli_preset_choices_match_the_library() -> None:
     assert set(BVH_PRESETS) == set(PRESET_NAMES)
 

@@ -87,6 +87,30 @@ def test_keyframes_from_a_motion_and_editing(tmp_path, tiny_model, walk, capsys)
     assert report["locked"] == [[0, 10]] and report["mean_joint_change_from_source_cm"] >= 0
 
 
+def test_a_30_fps_source_is_resampled_by_time_and_said_so(tmp_path, tiny_model, capsys):
+    from conftest import walking_clip
+    from keytween.bvh import save_bvh
+
+    walk30 = walking_clip(frames=91, fps=30.0)  # 3 s
+    save_bvh(Motion(walk30, 30.0), tmp_path / "walk30.bvh")
+    out = tmp_path / "from30"
+    code = main(["generate", "--text", "walk", "--keyframes-from", str(tmp_path / "walk30.bvh"), "--frames", "0,30,60",
+                 "--bvh-preset", "keytween", "--model", str(tiny_model), "--steps", "3", "--out", str(out),
+                 "--video", "none", "--quiet"])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 0, err
+    assert "is 30 fps; resampled by time to the model's 20 fps (61 frames" in err
+    generated = Motion.load(out / "sample_0.npz")
+    assert generated.num_frames == 61 and generated.fps == 20.0  # 3 s, not 4.55 s of slow motion
+    # Frame 30 at 20 fps is 1.5 s: the source's frame 45 at 30 fps.
+    assert np.abs(generated.joints[30] - walk30[45]).max() < 1e-3
+    Motion(walk30, 30.0).save(tmp_path / "walk30.npz")
+    code = main(["edit", "--motion", str(tmp_path / "walk30.npz"), "--lock", "0:10", "--model", str(tiny_model),
+                 "--steps", "2", "--out", str(tmp_path / "edit30"), "--video", "none", "--quiet"])  # fmt: skip
+    assert code == 0 and "resampled by time" in capsys.readouterr().err
+    assert Motion.load(tmp_path / "edit30" / "sample_0.npz").num_frames == 61
+
+
 @pytest.mark.parametrize(
     "arguments,message",
     [

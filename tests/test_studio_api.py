@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import json
 import time
 
 import numpy as np
@@ -133,6 +134,32 @@ def test_upload_npz_and_bvh(client, tmp_path, result_id):
     bad = client.post("/api/upload", files={"file": ("mine.bvh", b"HIERARCHY\nnonsense")})
     assert bad.status_code == 400 and "mine.bvh" in bad.json()["detail"]
     assert client.post("/api/upload", files={"file": ("a.txt", b"x")}).status_code == 400
+
+
+def test_upload_resamples_other_frame_rates_and_takes_bvh_options(client, tmp_path):
+    from keytween.bvh import format_bvh
+
+    walk30 = walking_clip(frames=61, fps=30.0)  # 2 s at 30 fps
+    Motion(walk30, 30.0, "a fast file").save(tmp_path / "walk30.npz")
+    answer = client.post("/api/upload", files={"file": ("walk30.npz", (tmp_path / "walk30.npz").read_bytes())})
+    assert answer.status_code == 201 and answer.json()["frames"] == 41 and answer.json()["fps"] == 20.0
+    text = format_bvh(Motion(walk30, 30.0)).encode()
+    answer = client.post("/api/upload", files={"file": ("w.bvh", text)}, data={"bvh_preset": "keytween"})
+    assert answer.status_code == 201 and answer.json()["frames"] == 41
+    mapping = {"spine2": ["spine1", "spine3"]}  # placed between its neighbours
+    answer = client.post(
+        "/api/upload",
+        files={"file": ("w.bvh", text)},
+        data={"bvh_preset": "keytween", "bvh_mapping": json.dumps(mapping)},
+    )
+    assert answer.status_code == 201, answer.text
+    for data, words in (({"bvh_preset": "nope"}, "unknown bvh_preset"), ({"bvh_mapping": "{"}, "not valid JSON"),
+                        ({"bvh_mapping": "[1]"}, "JSON object"), ({"bvh_scale": "furlong"}, "furlong")):  # fmt: skip
+        bad = client.post("/api/upload", files={"file": ("w.bvh", text)}, data=data)
+        assert bad.status_code == 400 and words in bad.json()["detail"], bad.text
+    npz = client.post("/api/upload", files={"file": ("walk30.npz", (tmp_path / "walk30.npz").read_bytes())},
+                      data={"bvh_preset": "cmu"})  # fmt: skip
+    assert npz.status_code == 400 and "only applies to .bvh" in npz.json()["detail"]
 
 
 @pytest.mark.parametrize(

@@ -221,3 +221,70 @@ def test_train_command_bad_input(tmp_path, capsys):
     assert "no such folder" in capsys.readouterr().err
     assert main(["train", "--out", str(tmp_path / "r"), "--steps", "0"]) == 2
     assert "--steps must be at least 1" in capsys.readouterr().err
+    assert main(["train", "--out", str(tmp_path / "r"), "--ema-decay", "1.5"]) == 2
+    assert "--ema-decay must be in [0, 1)" in capsys.readouterr().err
+    assert main(["train", "--out", str(tmp_path / "r"), "--data", "builtin@0"]) == 2
+    assert "weight must be a positive number" in capsys.readouterr().err
+    assert main(["train", "--out", str(tmp_path / "r"), "--init-from", "shipped", "--size", "tiny"]) == 2
+    assert "--init-from takes the model's settings" in capsys.readouterr().err
+
+
+def _distance(a: dict, b: dict) -> float:
+    return float(sum((a[k].float() - b[k].float()).pow(2).sum() for k in a) ** 0.5)
+
+
+def test_the_ema_warms_up_so_a_short_run_exports_trained_weights(tmp_path):
+    from keytween.training import ema_decay
+
+    config = small_config(steps=30, checkpoint_every=30, val_every=30)
+    assert ema_decay(config, 0) == pytest.approx(0.1) and ema_decay(config, 10) == pytest.approx(11 / 20)
+    assert ema_decay(config, 10**6) == config.ema_decay
+    assert ema_decay(TrainConfig(ema_warmup=False), 0) == 0.999
+    run = trainer(tmp_path / "run", config)
+    start = {k: v.clone() for k, v in run.model.state_dict().items()}
+    run.run()
+    raw, ema = run.model.state_dict(), run.ema.module.state_dict()
+    # Without the warm-up a 0.999 EMA of 30 steps is 97 % its starting point; with it the EMA is near the
+    # trained weights.
+    assert _distance(ema, raw) < 0.35 * _distance(start, raw)
+    # A run saved before the warm-up existed resumes with a constant decay.
+    assert TrainConfig.from_dict({"steps": 5}).ema_warmup is False
+
+
+def test_fine_tuning_starts_from_the_model_and_keeps_its_normalizer(tmp_path):
+    base = trainer(tmp_path / "base", small_config(steps=4, checkpoint_every=4))
+    base.run()
+    exported = resolve(tmp_path / "base")
+    other = {"train": [MotionItem(f"walk{i}", joints_to_features(j + np.array([0.0, 0.1, 0.0]), "absolute"),
+                                  (Caption("a person walks"),), 20.0) for i, j in enumerate(clips(4))],
+             "val": items(2)}  # fmt: skip
+    tuned = Trainer(tmp_path / "tuned", small_config(init_from=str(exported)), model_config_for("small", True, True),
+                    items=other, tensorboard=False, progress=False)  # fmt: skip
+    loaded = load_model(exported)
+    assert tuned.model_config == loaded.model_config  # the model's settings, not the ones passed
+    np.testing.assert_array_equal(tuned.normalizer.mean, loaded.normalizer.mean)
+    for key, value in loaded.model.state_dict().items():
+        assert torch.equal(tuned.model.state_dict()[key], value)
+    tuned.run()
+    assert json.loads((tmp_path / "tuned" / "run_config.json").read_text())["train"]["init_from"] == str(exported)
+
+
+def test_train_prints_clips_hours_and_captions_per_split_and_source(tmp_path, capsys):
+    from keytween.bvh import save_bvh
+    from keytween.motion import Motion
+
+    folder = tmp_path / "mocap"
+    folder.mkdir()
+    for i in range(10):
+        save_bvh(Motion(walking_clip(frames=40, seed=i), 20.0), folder / f"w{i}.bvh")
+    (folder / "captions.json").write_text(json.dumps({f"w{i}.bvh": ["a person walks"] for i in range(10)}))
+    argv = ["train", "--data", f"bvh:{folder}@2", "--out", str(tmp_path / "run"), "--steps", "1", "--size", "tiny",
+            "--batch-size", "2", "--no-tensorboard"]  # fmt: skip
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert f"train: bvh:{folder}: " in out and "clips" in out and "captions" in out
+    saved = json.loads((tmp_path / "run" / "run_config.json").read_text())["train"]
+    assert saved["data"] == [f"bvh:{folder}@2"]
+    resume = ["train", "--data", f"bvh:{folder}@2", "--out", str(tmp_path / "run"), "--steps", "2", "--size", "tiny",
+              "--batch-size", "2", "--no-tensorboard", "--resume"]  # fmt: skip
+    assert main(resume) == 0

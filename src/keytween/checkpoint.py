@@ -140,8 +140,24 @@ def latest_checkpoint(run_dir: Path) -> Path | None:
     return folder
 
 
+# The models shipped inside the package, by name (a folder of that name in the working directory wins).
+SHIPPED_MODELS: dict[str, str] = {"default": "assets/model", "procedural": "assets/model-procedural"}
+
+
+def shipped_model_path(name: str = "default") -> Path:
+    """The folder of a model shipped inside the package."""
+    from importlib import resources
+
+    if name not in SHIPPED_MODELS:
+        raise InputError(f"unknown shipped model '{name}'; choose one of {', '.join(SHIPPED_MODELS)}")
+    return Path(str(resources.files("keytween").joinpath(SHIPPED_MODELS[name])))
+
+
 def resolve(path: str | Path) -> Path:
-    """A checkpoint folder from a checkpoint folder, a run folder (its latest) or a config.json path."""
+    """A checkpoint folder from a checkpoint folder, a run folder (its latest), a config.json path or the
+    name of a shipped model (SHIPPED_MODELS: 'default', 'procedural')."""
+    if isinstance(path, str) and path in SHIPPED_MODELS and not Path(path).exists():
+        path = shipped_model_path(path)
     path = Path(path).expanduser()
     if path.is_file() and path.name == CONFIG_FILE:
         path = path.parent

@@ -55,10 +55,10 @@ PRESETS: dict[str, dict] = {
 
 
 def default_model_path() -> Path:
-    """The model shipped inside the package."""
-    from importlib import resources
+    """The model shipped inside the package that is used when none is named."""
+    from keytween.checkpoint import shipped_model_path
 
-    return Path(str(resources.files("keytween").joinpath("assets/model")))
+    return shipped_model_path("default")
 
 
 @dataclass

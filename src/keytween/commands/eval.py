@@ -29,7 +29,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--force", action="store_true", help="write into a non-empty folder (replaces an earlier run's files only)"
     )
-    parser.add_argument("--model", help="the main model (default: the model shipped with keytween)")
+    parser.add_argument("--model", help="the main model: a folder, or a shipped model (default, procedural)")
     parser.add_argument("--locg-model", help="a model trained with --no-global-guidance, for the LocG row")
     parser.add_argument("--glog-model", help="a model trained with --no-local-guidance, for the GloG row")
     parser.add_argument("--evaluator", help="evaluator folder (default: the evaluator shipped with keytween)")

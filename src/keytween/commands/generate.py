@@ -12,7 +12,8 @@ def add_sampling_arguments(parser: argparse.ArgumentParser) -> None:
     from keytween.pipeline import PRECISIONS
     from keytween.refinement import REFINEMENT_MODES
 
-    parser.add_argument("--model", help="model folder or training run (default: the model shipped with keytween)")
+    parser.add_argument("--model", help="model folder or training run, or a shipped model: default, procedural "
+                        "(the one trained on the procedural corpus alone; docs/model-card.md)")
     parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default cpu)")
     parser.add_argument(
         "--precision",

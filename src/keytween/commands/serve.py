@@ -15,7 +15,8 @@ def register(commands: argparse._SubParsersAction) -> None:
     )  # fmt: skip
     parser.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine)")
     parser.add_argument("--port", type=int, default=8000, help="port (default 8000)")
-    parser.add_argument("--model", help="model folder, checkpoint or run folder (default: the shipped model)")
+    parser.add_argument("--model", help="model folder, checkpoint or run folder, or a shipped model: default, "
+                        "procedural (default: default)")
     parser.add_argument("--device", default="cpu", help="torch device (default cpu)")
     parser.add_argument("--results", default="studio-results", metavar="DIR",
                         help="folder for results and uploads (default ./studio-results)")  # fmt: skip

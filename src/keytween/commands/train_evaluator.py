@@ -18,7 +18,9 @@ def register(commands: argparse._SubParsersAction) -> None:
         "val split each epoch (metrics.jsonl), and save them in OUT (config.json, evaluator.safetensors, "
         "normalizer.safetensors). Ends with R-precision on the test split against own and shuffled captions.",
     )  # fmt: skip
-    parser.add_argument("--data", default="builtin", help=f"data source: {SOURCE_HELP} (default builtin)")
+    parser.add_argument("--data", action="append", metavar="SOURCE",
+                        help=f"data source: {SOURCE_HELP} (default builtin); repeat it to train on several "
+                        "(every clip of each, whatever its weight)")  # fmt: skip
     parser.add_argument("--out", required=True, metavar="DIR", help="evaluator folder to write")
     parser.add_argument("--steps", type=int, help="optimizer steps (default 800: about 9 min on one free CPU core)")
     parser.add_argument("--batch-size", type=int, help="clip-caption pairs per step (default 64)")
@@ -30,7 +32,7 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Train, save, and print the retrieval sanity figures."""
-    from keytween.data.sources import load_source
+    from keytween.data.sources import load_sources
     from keytween.evaluator import CONFIG_FILE, METRICS_FILE, EvaluatorConfig, retrieval_check, train_evaluator
 
     out = Path(args.out)
@@ -43,12 +45,14 @@ def run(args: argparse.Namespace) -> int:
         if value is not None and value < 1:
             raise InputError(f"--{name.replace('_', '-')} must be at least 1")
     overrides = {"steps": args.steps, "batch_size": args.batch_size, "seed": args.seed}
-    config = EvaluatorConfig(data=args.data, **{key: value for key, value in overrides.items() if value is not None})
-    items = {split: load_source(args.data, split) for split in ("train", "val")}
+    specs = args.data or ["builtin"]
+    config = EvaluatorConfig(data=" + ".join(specs),
+                             **{key: value for key, value in overrides.items() if value is not None})  # fmt: skip
+    items = {split: load_sources(specs, split)[0] for split in ("train", "val")}
     result = train_evaluator(items, out, config, device=args.device)
     print(f"trained the evaluator for {config.steps} steps in {result.seconds:.0f} s "
           f"(last loss {result.losses[-1]:.3f}); saved in {out}")  # fmt: skip
-    test = load_source(args.data, "test") or items["val"]
+    test = load_sources(specs, "test")[0] or items["val"]
     check = retrieval_check(result.evaluator, test, rng=config.seed)
     split = "test" if test is not items["val"] else "val"
     print(check.describe(split))
