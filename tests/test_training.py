@@ -92,6 +92,15 @@ def test_run_folder_rules(tmp_path):
     # Resuming may extend the number of steps, nothing else.
     longer = trainer(tmp_path / "run", small_config(steps=4), resume=True)
     assert longer.config.steps == 4 and longer.step == 2
+    # A folder with other files in it is not taken over without force; a file is refused.
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "metrics.jsonl").write_text("my own notes\n")
+    with pytest.raises(InputError, match="is not empty and holds no training run"):
+        trainer(tmp_path / "mine")
+    assert (tmp_path / "mine" / "metrics.jsonl").read_text() == "my own notes\n"
+    (tmp_path / "afile").write_text("x")
+    with pytest.raises(InputError, match="not a folder"):
+        trainer(tmp_path / "afile")
 
 
 def test_checkpoints_and_exported_models_are_readable_by_others(tmp_path):
@@ -221,6 +230,8 @@ def test_train_command_bad_input(tmp_path, capsys):
     assert "no such folder" in capsys.readouterr().err
     assert main(["train", "--out", str(tmp_path / "r"), "--steps", "0"]) == 2
     assert "--steps must be at least 1" in capsys.readouterr().err
+    assert main(["train", "--out", str(tmp_path / "r"), "--lr", "nan"]) == 2
+    assert "--lr must be a finite number" in capsys.readouterr().err
     assert main(["train", "--out", str(tmp_path / "r"), "--ema-decay", "1.5"]) == 2
     assert "--ema-decay must be in [0, 1)" in capsys.readouterr().err
     assert main(["train", "--out", str(tmp_path / "r"), "--data", "builtin@0"]) == 2

@@ -48,13 +48,18 @@ def choose_threads(requested: int | None = None) -> int | None:
             requested = int(stated)
         except ValueError:
             raise InputError(f"${THREADS_VARIABLE} must be a whole number, got '{stated}'") from None
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
     if requested is not None:
         if requested < 1:
             raise InputError(f"the number of threads must be at least 1, got {requested}")
+        if requested > 4 * cores:
+            # OpenMP cannot start tens of thousands of threads (it segfaults); more than a few per core only waits.
+            logging.getLogger(__name__).warning("%d threads asked for on %d cores; using %d", requested, cores,
+                                                4 * cores)  # fmt: skip
+            return 4 * cores
         return requested
     if os.environ.get("OMP_NUM_THREADS"):
         return None
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
     busy = os.getloadavg()[0] if hasattr(os, "getloadavg") else 0.0
     ranks = max(1, int(os.environ.get("LOCAL_WORLD_SIZE", "1")))
     return max(1, (cores - round(busy)) // ranks)

@@ -22,8 +22,7 @@ def resample_joints(joints: np.ndarray, source_fps: float, target_fps: float) ->
     The result covers the same time span: frame k is at k / target_fps seconds, up to the last source frame.
     """
     joints = np.asarray(joints)
-    if not (math.isfinite(target_fps) and target_fps > 0):
-        raise InputError(f"the target frame rate must be a positive number, got {target_fps!r}")
+    check_fps(target_fps)
     if target_fps == source_fps or len(joints) < 2:
         return joints.copy()
     lower, upper, weight = resample_positions(len(joints), source_fps, target_fps)
@@ -31,11 +30,27 @@ def resample_joints(joints: np.ndarray, source_fps: float, target_fps: float) ->
     return ((1.0 - weight) * joints[lower] + weight * joints[upper]).astype(joints.dtype)
 
 
+# Limits on what resampling may make: the highest frame rate, and the most frames of the result.
+MAX_FPS = 1000.0
+MAX_RESAMPLED_FRAMES = 1_000_000
+
+
+def check_fps(fps: float, what: str = "the target frame rate") -> float:
+    """fps as a float, refused unless 0 < fps <= MAX_FPS."""
+    if not (isinstance(fps, int | float) and math.isfinite(fps) and 0 < fps <= MAX_FPS):
+        raise InputError(f"{what} must be a positive number up to {MAX_FPS:g} fps, got {fps!r}")
+    return float(fps)
+
+
 def resample_positions(frames: int, source_fps: float, target_fps: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For each frame of a clip of `frames` frames resampled from source_fps to target_fps (the same time
     span, up to the last source frame): the source frames before and after it and the weight of the after."""
+    check_fps(target_fps)
     step = source_fps / target_fps
     count = int(math.floor((frames - 1) / step + 1e-9)) + 1
+    if count > MAX_RESAMPLED_FRAMES:
+        raise InputError(f"resampling {frames} frames from {source_fps:g} to {target_fps:g} fps makes {count} frames; "
+                         f"the limit is {MAX_RESAMPLED_FRAMES:,}")  # fmt: skip
     # Multiplying whole frame numbers by the step keeps integer ratios (120 -> 20) on exact source frames.
     positions = np.arange(count) * step
     lower = np.minimum(np.floor(positions + 1e-9).astype(np.int64), frames - 1)
@@ -46,9 +61,8 @@ def resample_positions(frames: int, source_fps: float, target_fps: float) -> tup
 def resample_pose(motion: Motion, fps: float) -> Motion:
     """A skeletal motion (or the one Motion.skeletal gives) resampled to fps: local rotations interpolated
     on the sphere (slerp), the root path linearly, so every resampled frame is a pose of the same skeleton."""
+    check_fps(fps)
     skeletal = motion.skeletal()
-    if not (math.isfinite(fps) and fps > 0):
-        raise InputError(f"the target frame rate must be a positive number, got {fps!r}")
     lower, upper, weight = resample_positions(skeletal.num_frames, skeletal.fps, fps)
     rotations = torch.as_tensor(skeletal.rotations)
     start = rotations[lower]
@@ -63,8 +77,8 @@ def resample_motion(motion: Motion, fps: float, exact: float = 1e-3) -> Motion:
     """A motion at another frame rate, covering the same time span; its keyframes are dropped (their
     frames no longer exist). A motion that a skeleton poses within `exact` metres (its bones keep their
     lengths) is resampled as poses of that skeleton (resample_pose), any other by its joints."""
-    if not (math.isfinite(fps) and fps > 0):
-        raise InputError(f"the target frame rate must be a positive number, got {fps!r}")
+    check_fps(fps)
+    resample_positions(motion.num_frames, motion.fps, fps)  # refuses a result over the frame limit first
     if fps == motion.fps:
         return motion
     skeletal = motion.skeletal()

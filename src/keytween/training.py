@@ -274,8 +274,11 @@ class Trainer:
         tensorboard: bool = True,
         progress: bool = True,
         diffusion: DiffusionConfig | None = None,
+        force: bool = False,
     ):
         self.run_dir = Path(run_dir)
+        if self.run_dir.exists() and not self.run_dir.is_dir():
+            raise InputError(f"{self.run_dir}: exists and is not a folder; choose another --out")
         self.distributed = _Distributed(device)
         self.device = self.distributed.device
         self.progress = progress and self.distributed.main
@@ -284,6 +287,9 @@ class Trainer:
             raise InputError(f"{self.run_dir}: nothing to resume (no checkpoint yet)")
         if checkpoint is not None and not resume:
             raise InputError(f"{self.run_dir}: holds a run already; use --resume to continue it or another --out")
+        if checkpoint is None and not force and self.run_dir.is_dir() and any(self.run_dir.iterdir()):
+            raise InputError(f"{self.run_dir}: is not empty and holds no training run; choose another --out "
+                             "(or --force to train into it, replacing run_config.json and metrics.jsonl)")  # fmt: skip
         saved = read_config(checkpoint) if checkpoint is not None else None
         if saved is not None:
             # The saved settings define the run; only the number of steps may grow.

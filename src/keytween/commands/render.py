@@ -69,6 +69,10 @@ def run(args: argparse.Namespace) -> int:
     if target.exists() and not args.force:
         raise InputError(f"{target}: already exists (use --force to overwrite)")
     size = parse_size(args.size) if args.size is not None else None
+    if args.fps is not None:
+        from keytween.resample import check_fps
+
+        check_fps(args.fps, "--fps")
     motions = load_inputs(args.motions, args.input_fps)
     render_motion(motions, target, fps=args.fps, size=size, title=args.title, show_trajectory=not args.no_trajectory,
                   show_keyframes=not args.no_keyframes, camera=args.camera)  # fmt: skip

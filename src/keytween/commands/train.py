@@ -71,6 +71,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--init-from", metavar="MODEL", help="fine-tune: start from this model's weights, "
                         "normalizer, settings (model folder, checkpoint or run; 'shipped': keytween's)")  # fmt: skip
     parser.add_argument("--no-tensorboard", action="store_true", help="do not write TensorBoard scalars")
+    parser.add_argument("--force", action="store_true", help="train into a non-empty RUN_DIR that holds no run")
     add_bvh_arguments(parser)
     parser.set_defaults(handler=run)
 
@@ -122,6 +123,13 @@ def run(args: argparse.Namespace) -> int:
     for key in ("steps", "batch_size", "checkpoint_every", "val_every", "keep_checkpoints"):
         if key in overrides and overrides[key] < 1:
             raise InputError(f"--{key.replace('_', '-')} must be at least 1")
+    import math
+
+    for key, option in (("learning_rate", "--lr"), ("velocity_weight", "--velocity-weight")):
+        if key in overrides and not (math.isfinite(overrides[key]) and overrides[key] >= 0):
+            raise InputError(f"{option} must be a finite number of at least 0, got {overrides[key]}")
+    if overrides.get("learning_rate") == 0:
+        raise InputError("--lr must be above 0")
     if "warmup_steps" in overrides and overrides["warmup_steps"] < 0:
         raise InputError("--warmup-steps must be at least 0")
     if "ema_decay" in overrides and not 0.0 <= overrides["ema_decay"] < 1.0:
@@ -144,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
         _check_resume_settings(Path(args.out), overrides, model_config)
     diffusion = None if args.parametrization is None else DiffusionConfig(parametrization=args.parametrization)
     trainer = Trainer(args.out, config, model_config, device=args.device, resume=args.resume,
-                      tensorboard=not args.no_tensorboard, diffusion=diffusion)  # fmt: skip
+                      tensorboard=not args.no_tensorboard, diffusion=diffusion, force=args.force)  # fmt: skip
     if trainer.distributed.main:
         for split, sources in trainer.data_summary.items():
             for name, figures in sources.items():
