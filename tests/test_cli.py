@@ -83,3 +83,7 @@ def test_thread_choice(monkeypatch):
         choose_threads()
     with pytest.raises(InputError, match="at least 1"):
         choose_threads(0)
+    # Far more threads than cores: clamped (OpenMP segfaults starting 100,000 threads).
+    assert choose_threads(100_000) == 4 * len(os.sched_getaffinity(0))
+    monkeypatch.setenv("KEYTWEEN_THREADS", "100000")
+    assert choose_threads() == 4 * len(os.sched_getaffinity(0))

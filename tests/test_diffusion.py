@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import pytest
 import torch
 
@@ -38,35 +40,38 @@ def test_bad_step_counts():
         schedule.sampler(1001)
 
 
-def test_skip_parametrization_is_exact_at_low_noise():
-    from keytween.diffusion import PARAMETRIZATIONS
+def test_retired_settings_name_themselves_and_kept_values_still_load():
+    import json
+    from importlib import resources
 
-    assert PARAMETRIZATIONS == ("x0", "x0-skip", "x0-root-skip")
-    skip, plain = (
-        NoiseSchedule(DiffusionConfig(parametrization="x0-skip")),
-        NoiseSchedule(DiffusionConfig(parametrization="x0")),
-    )
-    clean = torch.randn(2, 8, 263)
-    output = torch.randn_like(clean)  # whatever the network says
-    low = torch.tensor([0, 0])
-    noisy = skip.add_noise(clean, torch.randn_like(clean), low)
-    assert (skip.predict_clean(output, noisy, low) - clean).abs().max() < 0.05
-    assert torch.equal(plain.predict_clean(output, noisy, low), output)
-    high = torch.tensor([999, 999])
-    assert (skip.predict_clean(output, noisy, high) - output).abs().max() < 0.05
-    with pytest.raises(InputError, match="parametrization"):
-        DiffusionConfig(parametrization="eps")
+    from keytween.model import ModelConfig
+
+    for name in ("model", "model-procedural"):
+        saved = json.loads((Path(str(resources.files("keytween"))) / "assets" / name / "config.json").read_text())
+        assert saved["diffusion"]["parametrization"] == "x0" and saved["model"]["norm"] == "layer"
+        assert DiffusionConfig.from_dict(saved["diffusion"]) == DiffusionConfig()
+        ModelConfig.from_dict(saved["model"])
+    with pytest.raises(InputError, match="parametrization='x0-skip' was retired"):
+        DiffusionConfig.from_dict({"parametrization": "x0-skip"})
+    with pytest.raises(InputError, match="norm='group' was retired"):
+        ModelConfig.from_dict({"norm": "group", "output_norm": False})
+    with pytest.raises(InputError, match="input_skip=True was retired"):
+        ModelConfig.from_dict({"input_skip": True, "norm": "layer", "output_norm": False})
+    with pytest.raises(InputError, match="output_norm=True was retired"):
+        ModelConfig.from_dict({"channels": 16})  # saved before the settings existed: GroupNorm at the output
 
 
-def test_root_skip_routes_only_the_root_world_channels_through_the_skip():
-    root, skip = (
-        NoiseSchedule(DiffusionConfig(parametrization="x0-root-skip")),
-        NoiseSchedule(DiffusionConfig(parametrization="x0-skip")),
-    )
-    clean, output = torch.randn(3, 8, 263), torch.randn(3, 8, 263)
-    t = torch.tensor([0, 500, 999])
-    noisy = root.add_noise(clean, torch.randn_like(clean), t)
-    mixed = root.predict_clean(output, noisy, t)
-    assert torch.equal(mixed[..., :3], skip.predict_clean(output, noisy, t)[..., :3])
-    assert torch.equal(mixed[..., 3:], output[..., 3:])
-    assert (mixed[0, :, :3] - clean[0, :, :3]).abs().max() < 0.05  # exact root path at low noise
+def test_an_old_checkpoint_is_a_checkpoint_error_naming_the_setting(tmp_path):
+    import json
+    import shutil
+
+    from keytween.checkpoint import CheckpointError, load_model
+    from keytween.pipeline import default_model_path
+
+    old = tmp_path / "old"
+    shutil.copytree(default_model_path(), old)
+    config = json.loads((old / "config.json").read_text())
+    config["model"]["input_skip"] = True
+    (old / "config.json").write_text(json.dumps(config))
+    with pytest.raises(CheckpointError, match="input_skip=True was retired"):
+        load_model(old)

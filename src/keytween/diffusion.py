@@ -13,15 +13,11 @@ import torch
 
 from keytween.errors import InputError
 
-PARAMETRIZATIONS: tuple[str, ...] = ("x0", "x0-skip", "x0-root-skip")
 # Where a run of n sampling steps puts its timesteps (diffusers' timestep_spacing): "leading" is
 # 0, T/n, ... (T - T/n), so the first step is at t = T - T/n; "trailing" is T - 1, T - 1 - T/n, ..., so the
 # first step is from pure noise, as the sampler assumes (with few steps "leading" starts from noise at
 # a t that still carries signal: at 10 steps t = 900, sqrt(alpha_bar) = 0.15).
 TIMESTEP_SPACINGS: tuple[str, ...] = ("leading", "trailing")
-# The absolute-layout channels that hold world quantities with a per-clip offset: the cumulative yaw
-# (channel 0) and the root's world x, z (channels 1, 2). "x0-root-skip" routes only these through the skip.
-ROOT_SKIP_CHANNELS = slice(0, 3)
 
 
 @dataclass(frozen=True)
@@ -30,18 +26,7 @@ class DiffusionConfig:
 
     num_train_timesteps: int = 1000
     beta_schedule: str = "squaredcos_cap_v2"
-    prediction_type: str = "sample"  # what the scheduler is handed: always x0
-    # How the network's output becomes x0: "x0" (the output is x0), "x0-skip" (x0 = sqrt(a_t) x_t +
-    # sqrt(1 - a_t) output on every channel, as v-prediction's x0) or "x0-root-skip" (that skip on the
-    # root's world channels only). Measured on the built-in corpus at 1000 steps: with either skip the
-    # network left its output near 0 on the skipped channels, so DDIM kept the initial noise there
-    # (final root path correlated 1.0 with it, jitter ~70,000 m/s^3); plain x0 does not have that
-    # failure (docs/model-card.md).
-    parametrization: str = "x0"
-
-    def __post_init__(self) -> None:
-        if self.parametrization not in PARAMETRIZATIONS:
-            raise InputError(f"unknown parametrization '{self.parametrization}'; use {', '.join(PARAMETRIZATIONS)}")
+    prediction_type: str = "sample"  # what the scheduler is handed: always x0, the network's output
 
     def to_dict(self) -> dict:
         """Plain dict for JSON."""
@@ -49,8 +34,19 @@ class DiffusionConfig:
 
     @classmethod
     def from_dict(cls, values: dict) -> DiffusionConfig:
-        """Inverse of to_dict(); configs saved before the parametrization was a setting predicted x0."""
-        return cls(**{"parametrization": "x0", **values})
+        """Inverse of to_dict(). "parametrization" (how the output became x0) was retired in session 6: the
+        skip variants ("x0-skip", "x0-root-skip") left the network's output near 0 on the skipped channels,
+        so DDIM kept the initial noise there (jitter ~70,000 m/s^3, docs/model-card.md); only "x0" is kept."""
+        values = dict(values)
+        parametrization = values.pop("parametrization", "x0")
+        if parametrization != "x0":
+            raise InputError(f"diffusion setting parametrization={parametrization!r} was retired in keytween 0.1 "
+                             "(session 6); load this checkpoint with the keytween that made it")  # fmt: skip
+        known = {"num_train_timesteps", "beta_schedule", "prediction_type"}
+        unknown = set(values) - known
+        if unknown:
+            raise InputError(f"unknown diffusion settings {sorted(unknown)}")
+        return cls(**values)
 
 
 class NoiseSchedule:
@@ -80,14 +76,8 @@ class NoiseSchedule:
         return alpha.sqrt() * clean + (1 - alpha).sqrt() * noise
 
     def predict_clean(self, output: torch.Tensor, noisy: torch.Tensor, timesteps: torch.Tensor) -> torch.Tensor:
-        """x0 from the network's output for x_t (batch, ...) at timesteps (batch,)."""
-        if self.config.parametrization == "x0":
-            return output
-        alpha = self.alphas_cumprod.to(output.device)[timesteps].view(-1, *([1] * (output.dim() - 1)))
-        skipped = alpha.sqrt().to(output.dtype) * noisy + (1 - alpha).sqrt().to(output.dtype) * output
-        if self.config.parametrization == "x0-skip":
-            return skipped
-        return torch.cat([skipped[..., ROOT_SKIP_CHANNELS], output[..., ROOT_SKIP_CHANNELS.stop :]], dim=-1)
+        """x0 from the network's output for x_t (batch, ...) at timesteps (batch,): the output itself."""
+        return output
 
     def sample_timesteps(self, batch: int, generator: torch.Generator | None = None, device="cpu") -> torch.Tensor:
         """Uniform training timesteps in [0, T)."""

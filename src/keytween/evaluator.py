@@ -300,11 +300,19 @@ def _sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
-def default_evaluator_path() -> Path:
-    """The evaluator shipped inside the package."""
+# The evaluators shipped inside the package, by name (a folder of that name in the working directory wins):
+# "default" is trained on the built-in corpus and the Bandai-Namco captures, "procedural" on the corpus alone
+# (the one the tables of docs/results.md before session 6 were measured with).
+SHIPPED_EVALUATORS: dict[str, str] = {"default": "assets/evaluator", "procedural": "assets/evaluator-procedural"}
+
+
+def default_evaluator_path(name: str = "default") -> Path:
+    """The folder of an evaluator shipped inside the package."""
     from importlib import resources
 
-    return Path(str(resources.files("keytween").joinpath("assets/evaluator")))
+    if name not in SHIPPED_EVALUATORS:
+        raise InputError(f"unknown shipped evaluator '{name}'; choose one of {', '.join(SHIPPED_EVALUATORS)}")
+    return Path(str(resources.files("keytween").joinpath(SHIPPED_EVALUATORS[name])))
 
 
 # ------------------------------------------------------------------------------------------ evaluator
@@ -358,9 +366,12 @@ class Evaluator:
 
     @classmethod
     def load(cls, path: str | Path | None = None, device: str | torch.device = "cpu") -> Evaluator:
-        """An evaluator from its folder (None: the shipped one); a bad file gives an InputError naming it."""
+        """An evaluator from its folder or a shipped one's name (None: the default); a bad file gives an
+        InputError naming it."""
         from keytween.checkpoint import read_tensors
 
+        if isinstance(path, str) and path in SHIPPED_EVALUATORS and not Path(path).exists():
+            path = default_evaluator_path(path)
         folder = default_evaluator_path() if path is None else Path(path).expanduser()
         if not (folder / CONFIG_FILE).is_file():
             hint = " (none is shipped yet: train one with `keytween train-evaluator`)" if path is None else ""

@@ -39,29 +39,9 @@ class ModelConfig:
     local_guidance: bool = True
     global_guidance: bool = True
     attention_levels: tuple[int, ...] = field(default=(1, 2))  # levels with cross-attention
-    # GroupNorm before the output convolution (the image U-Net habit). Off by default: it normalizes every
-    # group over time, so the output could not carry a clip's own offsets and scales (the world root
-    # path, how far it walks, body proportions) from x_t; the residual stream reaches the output as is.
-    output_norm: bool = False
-    # "layer": LayerNorm over the channels of each frame; "group": GroupNorm over channels and time (the
-    # image U-Net habit). GroupNorm takes each group's mean over time away, so the timestep-dependent path
-    # of every block is blind to a clip's own offsets (where the root is, how far it walks): a network with
-    # it cannot copy the root from x_t at low noise while ignoring it at high noise (measured: root x, z
-    # predicted the same at t = 0 as at t = 400). Per-frame LayerNorm keeps those offsets.
-    norm: str = "layer"
-    # A learned, timestep-dependent gate per feature channel that adds g(t) * x_t to the output:
-    # x̂0 = U-Net(x_t, t, c) + g(t) ⊙ x_t, zero at initialization. It lets the network copy the root path
-    # from x_t (measured: root x, z error at t = 0 fell from 127 cm to 34 cm in 2000 steps), but the gate
-    # learns to copy part of x_t's noise at mid noise levels, which DDIM then keeps as signal: samples got
-    # worse as it trained (foot skating 0.1-0.25 at step 1000, 0.93-0.97 at step 2000; jitter 500 to
-    # 3000 m/s^3). Off by default; kept for the checkpoints trained with it.
-    input_skip: bool = False
-
     def __post_init__(self) -> None:
         if any(level >= len(self.channel_mults) for level in self.attention_levels):
             raise InputError(f"attention levels {self.attention_levels} exceed the {len(self.channel_mults)} levels")
-        if self.norm not in ("layer", "group"):
-            raise InputError(f"unknown norm '{self.norm}'; use layer or group")
         object.__setattr__(self, "channel_mults", tuple(self.channel_mults))
         object.__setattr__(self, "attention_levels", tuple(self.attention_levels))
 
@@ -71,18 +51,34 @@ class ModelConfig:
         return 2 ** (len(self.channel_mults) - 1)
 
     def to_dict(self) -> dict:
-        """Plain dict for JSON."""
-        return asdict(self)
+        """Plain dict for JSON, the retired settings stated with their kept values (a config without them
+        is one saved before they existed, when the models had GroupNorm)."""
+        return {**asdict(self), **RETIRED_SETTINGS}
 
     @classmethod
     def from_dict(cls, values: dict) -> ModelConfig:
-        """Inverse of to_dict(); unknown keys are an error (a checkpoint from other code)."""
+        """Inverse of to_dict(); unknown keys are an error (a checkpoint from other code), and so is a
+        retired setting (RETIRED_SETTINGS) with another value than every kept model has."""
+        values = dict(values)
+        for key, kept in RETIRED_SETTINGS.items():
+            # Models saved before "norm" was a setting had GroupNorm, also before the output.
+            value = values.pop(key, {"norm": "group", "output_norm": True}.get(key, kept))
+            if value != kept:
+                raise InputError(f"model setting {key}={value!r} was retired in keytween 0.1 (session 6: it trained "
+                                 "worse, docs/model-card.md); load this checkpoint with the keytween that made it")
         known = set(cls.__dataclass_fields__)
         unknown = set(values) - known
         if unknown:
             raise InputError(f"unknown model settings {sorted(unknown)}")
-        # Models saved before these were settings had GroupNorm, also before the output.
-        return cls(**{"output_norm": True, "norm": "group", "input_skip": False, **values})
+        return cls(**values)
+
+
+# Settings tried and retired, with the value every kept model has. output_norm: GroupNorm before the output
+# convolution; norm "group": GroupNorm over channels and time in every block, which takes each group's mean
+# over time away, so the network could not carry a clip's root path from x_t (root x, z predicted the same
+# at t = 0 as at t = 400); input_skip: a learned gate adding g(t) * x_t to the output, which learned to copy
+# x_t's noise (foot skating 0.93-0.97 at step 2000). docs/model-card.md, "How we got here".
+RETIRED_SETTINGS: dict[str, object] = {"output_norm": False, "norm": "layer", "input_skip": False}
 
 
 def sinusoidal_embedding(positions: torch.Tensor, dim: int) -> torch.Tensor:
@@ -98,10 +94,6 @@ def _mlp(in_dim: int, out_dim: int, hidden: int | None = None) -> nn.Sequential:
     return nn.Sequential(nn.Linear(in_dim, hidden), nn.SiLU(), nn.Linear(hidden, out_dim))
 
 
-def _groups(channels: int) -> int:
-    return math.gcd(8, channels)
-
-
 class FrameLayerNorm(nn.Module):
     """LayerNorm over the channels of each frame of (batch, channels, frames)."""
 
@@ -113,20 +105,15 @@ class FrameLayerNorm(nn.Module):
         return self.norm(x.transpose(1, 2)).transpose(1, 2)
 
 
-def norm_layer(kind: str, channels: int) -> nn.Module:
-    """The normalization of ModelConfig.norm for (batch, channels, frames)."""
-    return FrameLayerNorm(channels) if kind == "layer" else nn.GroupNorm(_groups(channels), channels)
-
-
 class ResBlock1d(nn.Module):
-    """Two 1D convolutions with GroupNorm and SiLU; the timestep scales and shifts the middle."""
+    """Two 1D convolutions with per-frame LayerNorm and SiLU; the timestep scales and shifts the middle."""
 
-    def __init__(self, in_channels: int, out_channels: int, time_dim: int, kernel_size: int, norm: str = "group"):
+    def __init__(self, in_channels: int, out_channels: int, time_dim: int, kernel_size: int):
         super().__init__()
-        self.norm1 = norm_layer(norm, in_channels)
+        self.norm1 = FrameLayerNorm(in_channels)
         self.conv1 = nn.Conv1d(in_channels, out_channels, kernel_size, padding=kernel_size // 2)
         self.time = nn.Linear(time_dim, 2 * out_channels)
-        self.norm2 = norm_layer(norm, out_channels)
+        self.norm2 = FrameLayerNorm(out_channels)
         self.conv2 = nn.Conv1d(out_channels, out_channels, kernel_size, padding=kernel_size // 2)
         self.skip = nn.Conv1d(in_channels, out_channels, 1) if in_channels != out_channels else nn.Identity()
 
@@ -142,9 +129,9 @@ class ResBlock1d(nn.Module):
 class CrossAttention1d(nn.Module):
     """Motion frames (queries) attend to the global condition tokens (keys/values)."""
 
-    def __init__(self, channels: int, cond_dim: int, heads: int, norm: str = "group"):
+    def __init__(self, channels: int, cond_dim: int, heads: int):
         super().__init__()
-        self.norm = norm_layer(norm, channels)
+        self.norm = FrameLayerNorm(channels)
         self.attention = nn.MultiheadAttention(channels, heads, kdim=cond_dim, vdim=cond_dim, batch_first=True)
 
     def forward(self, x: torch.Tensor, cond: torch.Tensor, cond_padding: torch.Tensor) -> torch.Tensor:
@@ -271,18 +258,12 @@ class MotionUNet(nn.Module):
                 current = width
             self.up.append(blocks)
             self.upsample.append(nn.Identity() if level == 0 else nn.Conv1d(current, current, 3, padding=1))
-        self.out_norm = norm_layer(config.norm, current) if config.output_norm else nn.Identity()
         self.out = nn.Conv1d(current, config.feature_dim, config.kernel_size, padding=config.kernel_size // 2)
-        self.input_gate = nn.Linear(time_dim, config.feature_dim) if config.input_skip else None
-        if self.input_gate is not None:
-            nn.init.zeros_(self.input_gate.weight)
-            nn.init.zeros_(self.input_gate.bias)
 
     def _stage(self, in_channels: int, out_channels: int, level: int, time_dim: int) -> nn.ModuleDict:
-        norm = self.config.norm
-        stage = nn.ModuleDict({"res": ResBlock1d(in_channels, out_channels, time_dim, self.config.kernel_size, norm)})
+        stage = nn.ModuleDict({"res": ResBlock1d(in_channels, out_channels, time_dim, self.config.kernel_size)})
         if level in self.config.attention_levels:
-            stage["attn"] = CrossAttention1d(out_channels, self.config.cond_dim, self.config.heads, norm)
+            stage["attn"] = CrossAttention1d(out_channels, self.config.cond_dim, self.config.heads)
         return stage
 
     @staticmethod
@@ -367,9 +348,7 @@ class MotionUNet(nn.Module):
                 h = self._run(stage, h, time, cond, cond_padding)
             if not isinstance(up, nn.Identity):
                 h = up(F.interpolate(h, scale_factor=2.0, mode="nearest"))
-        out = self.out(F.silu(self.out_norm(h))).transpose(1, 2)
-        if self.input_gate is not None:
-            out = out + self.input_gate(F.silu(time))[:, None, :] * noisy
+        out = self.out(F.silu(h)).transpose(1, 2)
         return out
 
     def num_parameters(self) -> int:

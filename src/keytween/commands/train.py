@@ -11,8 +11,8 @@ from keytween.errors import InputError
 SIZES = ("tiny", "small", "default")
 
 
-def model_config_for(size: str, local_guidance: bool, global_guidance: bool, input_skip: bool = False):
-    """The ModelConfig of a named size, with the ablation switches (and the optional input gate)."""
+def model_config_for(size: str, local_guidance: bool, global_guidance: bool):
+    """The ModelConfig of a named size, with the ablation switches."""
     from keytween.model import ModelConfig
 
     presets = {
@@ -28,14 +28,12 @@ def model_config_for(size: str, local_guidance: bool, global_guidance: bool, inp
         "small": dict(channels=64, channel_mults=(1, 2, 2), keyframe_dim=32, cond_dim=64, heads=4, keyframe_layers=1),
         "default": {},
     }
-    return ModelConfig(**presets[size], local_guidance=local_guidance, global_guidance=global_guidance,
-                       input_skip=input_skip)  # fmt: skip
+    return ModelConfig(**presets[size], local_guidance=local_guidance, global_guidance=global_guidance)
 
 
 def register(commands: argparse._SubParsersAction) -> None:
     """Add the train subcommand."""
     from keytween.data.sources import SOURCE_HELP
-    from keytween.diffusion import PARAMETRIZATIONS
 
     parser = commands.add_parser(
         "train", help="train a model (resumable; DDP under torchrun)",
@@ -60,10 +58,6 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--val-every", type=int, help="steps between validation losses (default 250)")
     parser.add_argument("--time-limit", type=float, metavar="MINUTES", help="stop (with a checkpoint) after this long")
     parser.add_argument("--velocity-weight", type=float, help="weight of the velocity loss term (default 1.0)")
-    parser.add_argument("--parametrization", choices=PARAMETRIZATIONS,
-                        help="how the network's output becomes x0 (default x0)")  # fmt: skip
-    parser.add_argument("--input-skip", action="store_true",
-                        help="add the learned input gate g(t)*x_t to the output (ModelConfig.input_skip)")  # fmt: skip
     parser.add_argument("--keep-checkpoints", type=int, help="checkpoints kept in RUN_DIR (default 2)")
     parser.add_argument("--ema-decay", type=float, help="decay of the exported EMA weights (default 0.999; it warms "
                         "up as min(decay, (1 + n) / (10 + n)) after n steps)")  # fmt: skip
@@ -104,7 +98,6 @@ def _check_resume_settings(run_dir: Path, overrides: dict, model_config) -> None
 
 def run(args: argparse.Namespace) -> int:
     """Train as asked and print where the run is."""
-    from keytween.diffusion import DiffusionConfig
     from keytween.training import TrainConfig, Trainer
 
     init_from = args.init_from
@@ -134,25 +127,19 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--warmup-steps must be at least 0")
     if "ema_decay" in overrides and not 0.0 <= overrides["ema_decay"] < 1.0:
         raise InputError(f"--ema-decay must be in [0, 1), got {overrides['ema_decay']}")
-    if init_from is not None and (args.size != "default" or args.no_local_guidance or args.no_global_guidance
-                                  or args.input_skip or args.parametrization is not None):
-        raise InputError("--init-from takes the model's settings from MODEL; drop --size, the ablation switches, "
-                         "--input-skip and --parametrization")  # fmt: skip
+    if init_from is not None and (args.size != "default" or args.no_local_guidance or args.no_global_guidance):
+        raise InputError("--init-from takes the model's settings from MODEL; drop --size and the ablation switches")
     if args.data:
         from keytween.data.sources import parse_source
 
         for spec in args.data:
             parse_source(spec)  # a bad source is refused before any data is read
     config = TrainConfig(**overrides)
-    model_config = model_config_for(args.size, not args.no_local_guidance, not args.no_global_guidance,
-                                    args.input_skip)  # fmt: skip
+    model_config = model_config_for(args.size, not args.no_local_guidance, not args.no_global_guidance)
     if args.resume:
-        if args.parametrization is not None:
-            raise InputError("--resume continues the run with its saved settings; --parametrization cannot change")
         _check_resume_settings(Path(args.out), overrides, model_config)
-    diffusion = None if args.parametrization is None else DiffusionConfig(parametrization=args.parametrization)
     trainer = Trainer(args.out, config, model_config, device=args.device, resume=args.resume,
-                      tensorboard=not args.no_tensorboard, diffusion=diffusion, force=args.force)  # fmt: skip
+                      tensorboard=not args.no_tensorboard, force=args.force)  # fmt: skip
     if trainer.distributed.main:
         for split, sources in trainer.data_summary.items():
             for name, figures in sources.items():
