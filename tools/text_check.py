@@ -19,6 +19,7 @@ def main() -> None:
     parser.add_argument("model", help="model folder, checkpoint or run")
     parser.add_argument("--clips", type=int, default=64, help="test clips, a multiple of 32 (default 64)")
     parser.add_argument("--length", type=int, default=120, help="frames per motion (default 120)")
+    parser.add_argument("--evaluator", help="evaluator folder or shipped name: default, procedural (default: default)")
     args = parser.parse_args()
 
     from keytween.data.corpus import load_builtin
@@ -26,7 +27,7 @@ def main() -> None:
     from keytween.metrics import r_precision
     from keytween.pipeline import Generator
 
-    generator, evaluator = Generator(args.model), Evaluator.load()
+    generator, evaluator = Generator(args.model), Evaluator.load(args.evaluator)
     texts = [item.captions[0].text for item in load_builtin("test")[: args.clips]]
     motions = []
     for start in range(0, len(texts), 16):

@@ -21,6 +21,7 @@ import torch
 
 from keytween.checkpoint import LoadedModel, load_model
 from keytween.data.batching import pad_length
+from keytween.defaults import DEFAULT_STEPS, EDIT_GUIDANCE, GENERATE_GUIDANCE
 from keytween.diffusion import NoiseSchedule
 from keytween.errors import InputError
 from keytween.features import CONTACT, features_to_joints, joints_to_features
@@ -49,7 +50,7 @@ PRECISIONS: tuple[str, ...] = ("float32", "bfloat16")  # of the network's arithm
 # distance) from the 100-step result from the same noise, against 40 cm for 10 leading-spaced steps and
 # 24 cm for 20 (docs/performance.md). Keyframes are met exactly at any step count.
 PRESETS: dict[str, dict] = {
-    "default": {"steps": 50, "timestep_spacing": "leading"},
+    "default": {"steps": DEFAULT_STEPS, "timestep_spacing": "leading"},
     "fast": {"steps": 10, "timestep_spacing": "trailing"},
 }
 
@@ -259,8 +260,8 @@ class Generator:
         length: int | None = None,
         num_samples: int = 1,
         seed: int = 0,
-        steps: int = 50,
-        guidance_scale: float = 2.5,
+        steps: int = DEFAULT_STEPS,
+        guidance_scale: float = GENERATE_GUIDANCE,
         refinement: str = "velocity-ratio",
         refine_fraction: float = 0.2,
         progress: Progress | None = None,
@@ -371,9 +372,9 @@ class Generator:
         keyframes: Keyframes | None = None,
         text: str | None = None,
         locked: list[tuple[int, int]] | None = None,
-        inversion_steps: int = 50,
+        inversion_steps: int = DEFAULT_STEPS,
         fixed_point_iters: int = 3,
-        guidance_scale: float = 1.0,
+        guidance_scale: float = EDIT_GUIDANCE,
         refinement: str = "velocity-ratio",
         refine_fraction: float = 0.2,
         progress: Progress | None = None,

@@ -13,6 +13,7 @@ from keytween.commands.generate import (
     solve_options,
     solve_report,
 )
+from keytween.defaults import DEFAULT_STEPS, EDIT_GUIDANCE
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -27,7 +28,8 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--lock", action="append", default=[], metavar="A:B",
                         help="keep frames [A, B) exactly (repeatable)")  # fmt: skip
     parser.add_argument("--text", help="prompt (default: the motion's own text)")
-    parser.add_argument("--steps", type=int, default=50, help="inversion and sampling steps (default 50)")
+    parser.add_argument("--steps", type=int, default=DEFAULT_STEPS,
+                        help=f"inversion and sampling steps (default {DEFAULT_STEPS})")
     parser.add_argument("--fixed-point-iters", type=int, default=3, help="fixed-point iterations per step")
     parser.add_argument("--falloff", type=float, default=0.5, metavar="SECONDS",
                         help="how far around each new keyframe the motion bends towards it (default 0.5 s; 0: "
@@ -65,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
     generator = load_generator(args)
     folder = check_folder(args.out, args.force)
     update, bar = progress_bar(args.quiet, "editing")
-    guidance = 1.0 if args.guidance_scale is None else args.guidance_scale
+    guidance = EDIT_GUIDANCE if args.guidance_scale is None else args.guidance_scale
     try:
         edited = generator.edit(motion, keyframes, text=args.text, locked=locked, inversion_steps=args.steps,
                                 fixed_point_iters=args.fixed_point_iters, guidance_scale=guidance,

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from keytween.commands.bvh_args import add_bvh_arguments, bvh_kwargs
+from keytween.defaults import DEFAULT_STEPS
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -35,7 +36,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--evaluator", help="evaluator folder, or a shipped one: default, procedural")
     parser.add_argument("--methods", default="all", help=f"rows to run, comma-separated: {', '.join(METHOD_KEYS)} "
                         "(default all)")  # fmt: skip
-    parser.add_argument("--steps", type=int, default=50, help="DDIM steps (default 50)")
+    parser.add_argument("--steps", type=int, default=DEFAULT_STEPS, help=f"DDIM steps (default {DEFAULT_STEPS})")
     parser.add_argument("--data", default="builtin", help="data source whose test split is used (default builtin)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the clips, keyframes and generation (default 0)")
     parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default cpu)")

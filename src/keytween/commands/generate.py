@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from keytween.commands.bvh_args import add_bvh_arguments, bvh_kwargs
+from keytween.defaults import GENERATE_GUIDANCE
 
 
 def add_sampling_arguments(parser: argparse.ArgumentParser) -> None:
@@ -210,7 +211,7 @@ def run(args: argparse.Namespace) -> int:
     generator = load_generator(args)
     folder = check_folder(args.out, args.force)
     update, bar = progress_bar(args.quiet, "denoising")
-    guidance = 2.5 if args.guidance_scale is None else args.guidance_scale
+    guidance = GENERATE_GUIDANCE if args.guidance_scale is None else args.guidance_scale
     preset = PRESETS[args.preset]
     steps = preset["steps"] if args.steps is None else args.steps
     try:

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from keytween.data import MotionItem
+from keytween.defaults import DEFAULT_STEPS, GENERATE_GUIDANCE
 from keytween.errors import InputError
 from keytween.evaluation.methods import linear_interpolation
 from keytween.features import features_to_joints
@@ -59,8 +60,8 @@ class RealConfig:
 
     samples: int = 64
     seed: int = 0
-    steps: int = 50
-    guidance_scale: float = 2.5
+    steps: int = DEFAULT_STEPS
+    guidance_scale: float = GENERATE_GUIDANCE
     key_interval_s: float = 2.0
     min_seconds: float = 3.0
     max_frames: int = 196

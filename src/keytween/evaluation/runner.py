@@ -10,6 +10,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from keytween.data import MotionItem
+from keytween.defaults import DEFAULT_STEPS, EDIT_GUIDANCE, GENERATE_GUIDANCE
 from keytween.errors import InputError
 from keytween.evaluation.methods import (
     EDIT_METHOD_KEYS,
@@ -64,9 +65,9 @@ class EvalConfig:
     samples: int = 32
     repeats: int = 3
     seed: int = 0
-    steps: int = 50
-    guidance_scale: float = 2.5
-    edit_guidance_scale: float = 1.0
+    steps: int = DEFAULT_STEPS
+    guidance_scale: float = GENERATE_GUIDANCE
+    edit_guidance_scale: float = EDIT_GUIDANCE
     refine_fraction: float = 0.2
     fixed_point_iters: int = 3
     max_frames: int = MAX_FRAMES

@@ -29,6 +29,7 @@ from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, Field
 
 from keytween.commands.bvh_args import BVH_PRESETS, scale_of
+from keytween.defaults import EDIT_GUIDANCE, GENERATE_GUIDANCE
 from keytween.errors import InputError
 from keytween.keyframe_file import keyframes_to_json, parse_keyframes
 from keytween.motion import Keyframes, Motion
@@ -106,7 +107,7 @@ class GenerateRequest(BaseModel):
     samples: int = Field(1, ge=1, le=MAX_SAMPLES)
     seed: int = Field(0, ge=0, le=2**31 - 1)
     steps: int = Field(50, ge=1, le=MAX_STEPS, description="DDIM steps")
-    guidance_scale: float = Field(2.5, ge=0, le=20)
+    guidance_scale: float = Field(GENERATE_GUIDANCE, ge=0, le=20)
     refinement: Refinement = "velocity-ratio"
     keyframes: KeyframeFileIn | None = None
 
@@ -121,7 +122,7 @@ class EditRequest(BaseModel):
     text: str | None = Field(None, max_length=MAX_TEXT)
     steps: int = Field(50, ge=1, le=MAX_STEPS, description="inversion and sampling steps")
     fixed_point_iters: int = Field(3, ge=1, le=10)
-    guidance_scale: float = Field(1.0, ge=0, le=20)
+    guidance_scale: float = Field(EDIT_GUIDANCE, ge=0, le=20)
     refinement: Refinement = "velocity-ratio"
 
 
