@@ -280,3 +280,14 @@ def test_mm_dist_is_the_mean_distance_of_paired_rows():
     assert mm_dist(texts, motions) == pytest.approx(3.0)
     with pytest.raises(InputError, match="NaN"):
         mm_dist(texts, motions * np.nan)
+
+
+def test_shipped_evaluators_by_name():
+    from keytween.errors import InputError
+    from keytween.evaluator import Evaluator, default_evaluator_path
+
+    assert Evaluator.load("procedural").config == Evaluator.load().config
+    mix = Evaluator.load("mix")
+    assert "bvh:" in mix.config.data and "builtin" in mix.config.data
+    with pytest.raises(InputError, match="unknown shipped evaluator"):
+        default_evaluator_path("nope")

@@ -141,10 +141,7 @@ def test_bad_models_and_edits(tmp_path, tiny_model, capsys, walk):
     assert main(["edit", "--motion", str(tmp_path / "m.npz"), "--lock", "0-4", "--model", str(tiny_model),
                  "--out", str(tmp_path / "e")]) == 2  # fmt: skip
     assert "START:END" in capsys.readouterr().err
-    Motion(walk, 30.0).save(tmp_path / "m30.npz")
-    assert main(["edit", "--motion", str(tmp_path / "m30.npz"), "--model", str(tiny_model),
-                 "--out", str(tmp_path / "e")]) == 2  # fmt: skip
-    assert "resample" in capsys.readouterr().err
+    # A motion at another frame rate is resampled by time (test_a_30_fps_source_is_resampled_by_time_and_said_so).
 
 
 def test_demo_runs_the_example(tmp_path, tiny_model, capsys):

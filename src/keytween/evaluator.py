@@ -301,9 +301,11 @@ def _sha256(path: Path) -> str:
 
 
 # The evaluators shipped inside the package, by name (a folder of that name in the working directory wins):
-# "default" is trained on the built-in corpus and the Bandai-Namco captures, "procedural" on the corpus alone
-# (the one the tables of docs/results.md before session 6 were measured with).
-SHIPPED_EVALUATORS: dict[str, str] = {"default": "assets/evaluator", "procedural": "assets/evaluator-procedural"}
+# "default" and "procedural" are the one trained on the built-in corpus alone (every table of
+# docs/results.md was measured with it); "mix" is trained on the corpus and the Bandai-Namco captures
+# (CC BY-NC 4.0 like them), so real clips lie inside its data.
+SHIPPED_EVALUATORS: dict[str, str] = {"default": "assets/evaluator", "procedural": "assets/evaluator",
+                                      "mix": "assets/evaluator-mix"}  # fmt: skip
 
 
 def default_evaluator_path(name: str = "default") -> Path:

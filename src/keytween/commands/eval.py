@@ -33,7 +33,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--model", help="the main model: a folder, or a shipped model (default, procedural)")
     parser.add_argument("--locg-model", help="a model trained with --no-global-guidance, for the LocG row")
     parser.add_argument("--glog-model", help="a model trained with --no-local-guidance, for the GloG row")
-    parser.add_argument("--evaluator", help="evaluator folder, or a shipped one: default, procedural")
+    parser.add_argument("--evaluator", help="evaluator folder, or a shipped one: default (= procedural), mix")
     parser.add_argument("--methods", default="all", help=f"rows to run, comma-separated: {', '.join(METHOD_KEYS)} "
                         "(default all)")  # fmt: skip
     parser.add_argument("--steps", type=int, default=DEFAULT_STEPS, help=f"DDIM steps (default {DEFAULT_STEPS})")
