@@ -163,6 +163,7 @@ def run_real(args: argparse.Namespace) -> int:
     import time
 
     from keytween.bvh import BvhOptions
+    from keytween.commands.generate import progress_bar
     from keytween.data.sources import load_source, parse_source
     from keytween.errors import InputError
     from keytween.evaluation.real import RealConfig, evaluate_real, markdown, write_real_report
@@ -180,17 +181,7 @@ def run_real(args: argparse.Namespace) -> int:
     if args.baseline_model:
         generators["baseline"] = Generator(args.baseline_model, device=args.device)
     titles = {role: f"keytween ({generator.loaded.path.name})" for role, generator in generators.items()}
-    bar = None
-    progress = None
-    if not args.quiet:
-        from tqdm import tqdm
-
-        bar = tqdm(desc="eval real", unit="clip-setting")
-
-        def progress(done: int, total: int) -> None:
-            bar.total = total
-            bar.n = done
-            bar.refresh()
+    progress, bar = progress_bar(args.quiet, "eval real")
 
     try:
         results = evaluate_real(items, generators, config, progress)
@@ -215,6 +206,7 @@ def run(args: argparse.Namespace) -> int:
     import time
 
     from keytween import __version__
+    from keytween.commands.generate import progress_bar
     from keytween.evaluation.methods import parse_methods
     from keytween.evaluation.protocols import parse_protocols
     from keytween.evaluation.report import check_output_folder, write_report
@@ -230,17 +222,7 @@ def run(args: argparse.Namespace) -> int:
     load = functools.partial(load_resources, args.data, paths, args.evaluator, args.device)
     items, generators, evaluator = load()
     models = {role: str(generator.loaded.path) for role, generator in generators.items()}
-    bar = None
-    progress = None
-    if not args.quiet:
-        from tqdm import tqdm
-
-        bar = tqdm(desc="eval", unit="motion")
-
-        def progress(done: int, total: int) -> None:
-            bar.total = total
-            bar.n = done
-            bar.refresh()
+    progress, bar = progress_bar(args.quiet, "eval")
 
     try:
         results = run_evaluation(config, items, generators, evaluator, progress, workers=workers, load=load)
