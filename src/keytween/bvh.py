@@ -31,7 +31,7 @@ import torch
 from keytween.errors import InputError
 from keytween.files import read_json
 from keytween.motion import Motion
-from keytween.resample import resample_joints, resample_pose
+from keytween.resample import resample_joints, resample_motion
 from keytween.skeleton import (
     CHILDREN,
     JOINT_INDEX,
@@ -663,16 +663,13 @@ def bvh_to_motion(
     joints = mapped.numpy()
     rate = bvh.fps
     if fps is not None and fps != rate and not retarget:
-        # A skeleton that poses these joints exactly (within 1 mm: its bones keep their lengths and its
-        # branching joints their layout) is resampled as poses of it, so every frame keeps its bone lengths.
-        # A mapping that averages joints has no such skeleton and is resampled linearly below.
-        skeletal = Motion(joints, rate).skeletal()
-        if np.abs(skeletal.joints - joints).max() <= 1e-3:
-            logger.info("%s: resampled from %g to %g fps as poses of its skeleton", bvh.source, rate, fps)
-            try:
-                return resample_pose(skeletal, fps)
-            except InputError as error:
-                raise InputError(f"{bvh.source}: {error}") from None
+        # resample_motion keeps the bone lengths where a skeleton poses these joints within 1 mm (a mapping
+        # that averages joints has none, and is resampled linearly).
+        logger.info("%s: resampled from %g to %g fps via the %s", bvh.source, rate, fps, label)
+        try:
+            return resample_motion(Motion(joints, rate), fps)
+        except InputError as error:
+            raise InputError(f"{bvh.source}: {error}") from None
     if fps is not None and fps != rate:
         joints, rate = resample_joints(joints, rate, fps), fps
     if retarget:

@@ -86,9 +86,9 @@ def load_motion_at(
     mapping: str | Path | Mapping[str, str | list[str]] | None = None,
     scale: float | None = None,
 ) -> tuple[Motion, float | None]:
-    """A motion file at a model's frame rate: the Motion, resampled by time (keyframe times are kept,
-    see keytween.resample.resample_motion) when the file states another rate, and that rate (None when
-    it was not resampled). A .npy states no rate: it is taken to be at fps."""
+    """A motion file at a model's frame rate: the Motion, resampled by time (frame k at k / fps seconds,
+    keytween.resample.resample_motion) when the file states another rate, and that rate (None when it was
+    not resampled). A .npy states no rate: it is taken to be at fps."""
     from keytween.resample import resample_motion
 
     path = Path(path)
