@@ -101,7 +101,7 @@ def timing(generator: Generator, repeats: int) -> dict:
     raw = generator.generate(text, keyframes, length=196, seed=0, skeleton_solve=None)[0]
     contacts = None
     solve_time = time_runs(lambda: solve(raw.joints, generator.fps, choose_skeleton(keyframes), keyframes,
-                                         contacts, SolveConfig()), repeats)  # fmt: skip
+                                         contacts, SolveConfig.for_generation()), repeats)  # fmt: skip
     default = time_runs(lambda: generator.generate(text, keyframes, length=196, seed=0), repeats)
     fast = PRESETS["fast"]
     fast_time = time_runs(lambda: generator.generate(text, keyframes, length=196, seed=0, steps=fast["steps"],

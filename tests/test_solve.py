@@ -47,8 +47,8 @@ subsets = st.one_of(
 
 
 @settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(data=st.data(), seed=st.integers(0, 2**16), scale=st.floats(0.8, 1.2))
-def test_reachable_keyframes_are_exact_in_the_written_bvh_on_rigid_bones(tmp_path, data, seed, scale):
+@given(data=st.data(), seed=st.integers(0, 2**16), scale=st.floats(0.8, 1.2), route=st.booleans())
+def test_reachable_keyframes_are_exact_in_the_written_bvh_on_rigid_bones(tmp_path, data, seed, scale, route):
     skeleton = Skeleton(Skeleton.default().offsets * scale)
     clean = rigid_clip(skeleton, seed=seed)
     frames = sorted(data.draw(st.sets(st.integers(0, len(clean) - 1), min_size=1, max_size=6)))
@@ -58,7 +58,8 @@ def test_reachable_keyframes_are_exact_in_the_written_bvh_on_rigid_bones(tmp_pat
     keyframes = Keyframes(np.array(frames), clean[frames], mask)  # a body with these bones meets them all
     # What the network gives: the clip with noise, bones stretching by centimetres.
     noisy = clean + np.random.default_rng(seed).normal(0, 0.03, clean.shape)
-    result = solve(noisy, FPS, skeleton, keyframes)
+    # Generation's settings (the route on) or a plain solve's.
+    result = solve(noisy, FPS, skeleton, keyframes, config=SolveConfig.for_generation() if route else SolveConfig())
     assert result.misses == [[]]
     motion = Motion.from_pose(result.rotations, result.root, skeleton, FPS, keyframes=keyframes)
     path = save_bvh(motion, tmp_path / f"m{seed}.bvh")

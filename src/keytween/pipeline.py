@@ -267,7 +267,7 @@ class Generator:
         progress: Progress | None = None,
         timestep_spacing: str = "leading",
         skeleton: Skeleton | None = None,
-        skeleton_solve: SolveConfig | None = SolveConfig(),
+        skeleton_solve: SolveConfig | None = SolveConfig.for_generation(),
         falloff: float = 0.5,
     ) -> list[Motion]:
         """Motions following the text and meeting every keyframe; one per sample (or per text given).
@@ -276,7 +276,8 @@ class Generator:
         The motions are skeletal animations on `skeleton` (default: measured from full-pose keyframes,
         else keytween's), made by the skeleton solve (keytween.solve) from the network's joints; every
         keyframe joint is met exactly where that skeleton can meet it (info.misses lists the others).
-        skeleton_solve=None returns the network's decoded joints as they are (bones stretch). With a
+        skeleton_solve=None returns the network's decoded joints as they are (bones stretch); the default
+        joins root keyframes up to 3 s apart by a smooth curve (SolveConfig.route_gap). With a
         refinement mode that does not impute (an ablation: "none", "gradient", "trajectory-*") the solve
         makes the motion skeletal without meeting the keyframes, so the mode's own errors show.
 

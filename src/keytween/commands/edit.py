@@ -61,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
     from keytween.outputs import check_folder, print_warnings, sample_line, write_results
 
     motion = load_source_motion(args.motion, args, "--lock and keyframe frames count")
-    skeleton, solve_config = solve_options(args)
+    skeleton, solve_config = solve_options(args, editing=True)
     keyframes = load_keyframes(args.keyframes).keyframes if args.keyframes else None
     locked = [parse_lock(text) for text in args.lock]
     generator = load_generator(args)

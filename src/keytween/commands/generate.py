@@ -55,13 +55,14 @@ def add_sampling_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
-def solve_options(args: argparse.Namespace):
-    """(skeleton or None, SolveConfig or None for --raw) from the shared options."""
+def solve_options(args: argparse.Namespace, editing: bool = False):
+    """(skeleton or None, SolveConfig or None for --raw) from the shared options: generation's settings
+    (the route on), or an edit's (the source's own path kept)."""
     from keytween.io import load_skeleton
     from keytween.solve import SolveConfig
 
     skeleton = load_skeleton(args.skeleton) if args.skeleton else None
-    return skeleton, None if args.raw else SolveConfig()
+    return skeleton, None if args.raw else SolveConfig() if editing else SolveConfig.for_generation()
 
 
 def solve_report(info, skeleton) -> dict:

@@ -400,7 +400,8 @@ def _make(row: Method, task: Task, setting: Setting, generators: dict, config: E
     if row.key == "linear":
         return linear_interpolation(task.keyframes, clip.num_frames)
     generator = generators[row.model]
-    solve = SolveConfig() if row.solve else None  # the skeleton solve, or the network's joints
+    # The skeleton solve (generation's settings, or an edit's), or the network's joints.
+    solve = (SolveConfig() if setting.is_edit else SolveConfig.for_generation()) if row.solve else None
     if setting.is_edit:
         edited = generator.edit(Motion(clip.joints, clip.fps, clip.text), task.keyframes,
                                 inversion_steps=config.steps, fixed_point_iters=config.fixed_point_iters,

@@ -11,7 +11,8 @@ rotations plus a root path on a fixed Skeleton, in five steps:
    followed.
 2. Fit: the smoothed joints' bone directions on the skeleton (skeleton.inverse_kinematics); root
    keyframes are met by correcting the root path between them in proportion to its speed (the
-   paper's velocity-ratio rule, refinement.correct_path).
+   paper's velocity-ratio rule, refinement.correct_path); in generated motions (config.route_gap), the
+   pelvis then follows a smooth curve through root keyframes that are close together (solve.route).
 3. Reach: each pinned joint's displacement to its target is spread over `falloff` seconds around its
    keyframe with a raised cosine (refinement.falloff_weights: 1 at the keyframe, 0 at the joint's other
    keyframes); every frame that gets one is posed by damped Gauss-Newton over the root translation and
@@ -39,6 +40,7 @@ from keytween.refinement import correct_path
 from keytween.skeleton import JOINT_NAMES, NUM_JOINTS, Skeleton, forward_kinematics, inverse_kinematics
 from keytween.solve.config import SolveConfig
 from keytween.solve.plant import FOOT_JOINTS, detect_contacts, plant_feet
+from keytween.solve.route import follow_route
 from keytween.solve.reach import reach_keyframes, reach_pose
 from keytween.solve.smoothing import smooth_joints, smooth_through
 
@@ -114,6 +116,7 @@ def solve(
     root_keys = torch.nonzero(pinned[:, 0]).flatten().tolist()
     if root_keys:
         root, _ = correct_path(root, root_keys, targets[root_keys, 0])
+        root = follow_route(root, root_keys, targets[root_keys, 0], fps, config.route_gap)
         root = smooth_through(root, root_keys, targets[root_keys, 0], config.smoothing)
     rotations, root = reach_keyframes(rotations, root, offsets, targets, pinned, fps, config)
     # The legs are solved in any case: with contacts off they only keep the feet above the floor.

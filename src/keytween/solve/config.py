@@ -7,6 +7,10 @@ from dataclasses import asdict, dataclass
 
 from keytween.errors import InputError
 
+# Seconds: in generated motions, root keyframes up to this far apart are joined by a smooth curve through
+# them; the network's own path counts more over longer gaps, fully from twice this (solve.route).
+GENERATION_ROUTE_GAP = 3.0
+
 
 @dataclass(frozen=True)
 class SolveConfig:
@@ -21,6 +25,14 @@ class SolveConfig:
     blend: float = 0.25  # seconds over which a plant blends in and out
     floor: float = 0.0  # height of the floor (m)
     reach_iterations: int = 30  # damped Gauss-Newton iterations per keyframe frame
+    # Seconds: root keyframes this close are joined by a smooth curve (solve.route); 0 keeps the motion's
+    # own path between them (cleanup, edits). Generation uses GENERATION_ROUTE_GAP.
+    route_gap: float = 0.0
+
+    @classmethod
+    def for_generation(cls, **changes) -> SolveConfig:
+        """The settings generation solves with: these defaults, the route on."""
+        return cls(**{"route_gap": GENERATION_ROUTE_GAP, **changes})
 
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():
