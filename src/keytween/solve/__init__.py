@@ -40,8 +40,8 @@ from keytween.refinement import correct_path
 from keytween.skeleton import JOINT_NAMES, NUM_JOINTS, Skeleton, forward_kinematics, inverse_kinematics
 from keytween.solve.config import SolveConfig
 from keytween.solve.plant import FOOT_JOINTS, detect_contacts, plant_feet
-from keytween.solve.route import follow_route
 from keytween.solve.reach import reach_keyframes, reach_pose
+from keytween.solve.route import follow_route
 from keytween.solve.smoothing import smooth_joints, smooth_through
 
 __all__ = ["FOOT_JOINTS", "KeyframeMiss", "SolveConfig", "SolveResult", "choose_skeleton", "detect_contacts",
