@@ -160,6 +160,9 @@ def test_generated_files_are_skeletal_and_exact_in_the_bvh(tmp_path, tiny_model,
     sample = json.loads((out / "report.json").read_text())["samples"][0]
     assert sample["bvh_keyframe_error_max_cm"] < 1e-2 and sample["bvh_max_deviation_cm"] < 1e-2
     assert sample["bone_length_deviation_cm"] < 1e-3 and sample["skeletal"] and sample["warnings"] == []
+    # The facing keyframe (45 degrees at frame 0) holds in the BVH too, and the CLI says so.
+    assert sample["bvh_facing_error_max_deg"] < 1e-2 and sample["facing_error_max_deg"] < 1e-2
+    assert "facing error max" in line
     motion = Motion.load(out / "sample_0.npz")
     assert motion.is_skeletal and motion.contacts is not None
     bvh = load_bvh(out / "sample_0.bvh")

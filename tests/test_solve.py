@@ -160,3 +160,65 @@ def test_cleanup_leaves_a_motion_with_planted_feet_unchanged(tmp_path):
     cleaned = Motion.load(tmp_path / "out.npz")
     assert cleaned.is_skeletal and cleaned.contacts is not None and cleaned.contacts.any()
     assert np.linalg.norm(cleaned.joints - joints, axis=-1).max() < 1e-3
+
+
+def _written_joints(motion: Motion, path) -> np.ndarray:
+    """The joints (frames, 22, 3) of the BVH file written for a motion, in keytween's joint order."""
+    from keytween.skeleton import JOINT_NAMES
+
+    save_bvh(motion, path)
+    parsed = read_bvh(path)
+    names = [j.name for j in parsed.joints]
+    return bvh_world_positions(parsed).numpy()[:, [names.index(name) for name in JOINT_NAMES]]
+
+
+def _turn_error(joints: np.ndarray, headings: np.ndarray) -> np.ndarray:
+    from keytween.features import facing_headings
+
+    return np.abs((facing_headings(joints) - headings + np.pi) % (2 * np.pi) - np.pi)
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data(), seed=st.integers(0, 2**16))
+def test_facing_keyframes_are_met_in_the_written_bvh(tmp_path, data, seed):
+    skeleton = Skeleton.default()
+    clean = rigid_clip(skeleton, seed=seed)
+    frames = sorted(data.draw(st.sets(st.integers(0, len(clean) - 1), min_size=1, max_size=4)))
+    # Any heading with the pelvis (or nothing) pinned; with the pelvis and wrists, within 20 degrees of
+    # the pose's own, which its arms can follow.
+    pins = data.draw(st.sampled_from([[], [0], [0, 20, 21]]))
+    from keytween.features import facing_headings
+
+    if pins == [0, 20, 21]:
+        turn = np.radians(data.draw(st.lists(st.floats(-20, 20), min_size=len(frames), max_size=len(frames))))
+        headings = facing_headings(clean[frames]) + turn
+    else:
+        headings = np.array(data.draw(st.lists(st.floats(-np.pi, np.pi), min_size=len(frames), max_size=len(frames))))
+    mask = np.zeros((len(frames), NUM_JOINTS), bool)
+    mask[:, pins] = True
+    keyframes = Keyframes(np.array(frames), clean[frames], mask, headings, np.ones(len(frames), bool))
+    noisy = clean + np.random.default_rng(seed).normal(0, 0.03, clean.shape)
+    result = solve(noisy, FPS, skeleton, keyframes, config=SolveConfig.for_generation())
+    assert result.misses == [[]]
+    motion = Motion.from_pose(result.rotations, result.root, skeleton, FPS, keyframes=keyframes)
+    written = _written_joints(motion, tmp_path / f"f{seed}.bvh")
+    assert _turn_error(written[frames], headings).max() < 1e-4  # radians, in the file
+    assert max_keyframe_error(written, keyframes) < 1e-4
+    # The body turns over the frames around a key, not in one: with keys 0.5 s apart or more (a turn
+    # of up to 180 degrees over its 0.5 s window), no frame-to-frame turn above 45 degrees.
+    if np.diff(frames).min(initial=len(clean)) >= 10:
+        assert np.degrees(np.abs(np.diff(np.unwrap(facing_headings(written))))).max() < 45
+
+
+def test_a_facing_that_contradicts_its_full_pose_is_reported_and_the_pose_is_kept():
+    skeleton = Skeleton.default()
+    clean = rigid_clip(skeleton)
+    from keytween.features import facing_headings
+
+    own = facing_headings(clean[[12]])
+    keyframes = Keyframes(np.array([12]), clean[[12]], np.ones((1, NUM_JOINTS), bool), own + 1.0, np.ones(1, bool))
+    result = solve(clean, FPS, skeleton, keyframes)
+    (misses,) = result.misses
+    assert [(m.frame, m.joint) for m in misses] == [(12, "facing")]
+    assert "57.3 degrees" in misses[0].describe()
+    assert np.linalg.norm(result.joints[12] - clean[12], axis=-1).max() < 1e-4  # every joint met

@@ -199,6 +199,22 @@ def max_keyframe_error(joints: Any, keyframes: Keyframes | Sequence[Keyframes]) 
     return _keyframe_metric(joints, keyframes, _max_keyframe_error)
 
 
+def max_facing_error(joints: Any, keyframes: Keyframes | Sequence[Keyframes]) -> float | np.ndarray:
+    """Largest angle (radians) between the body's heading (hips-and-shoulders rule, features.facing_headings)
+    and a facing keyframe's; 0.0 when no keyframe states a facing."""
+    return _keyframe_metric(joints, keyframes, _max_facing_error)
+
+
+def _max_facing_error(clip: np.ndarray, keyframes: Keyframes) -> float:
+    from keytween.features import facing_headings
+
+    frames = keyframes.frames[keyframes.facing_mask]
+    if not len(frames) or frames.max() >= len(clip):
+        return 0.0 if not len(frames) else math.inf
+    turn = facing_headings(clip[frames]) - keyframes.facing[keyframes.facing_mask]
+    return float(np.abs((turn + math.pi) % (2 * math.pi) - math.pi).max())
+
+
 def kpe(joints: Any, keyframes: Keyframes | Sequence[Keyframes]) -> float | np.ndarray:
     """Keyframe Pose Error (m): mean distance over constrained non-pelvis entries after aligning pinned roots.
 

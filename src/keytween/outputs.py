@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import shutil
 from pathlib import Path
 
@@ -32,7 +33,8 @@ def motion_report(motion: Motion, keyframes: Keyframes | None) -> dict:
     """Keyframe error, KPE, KRE (cm, mean and max), skating ratio and the animation measures of one motion
     (metrics.animation_report: bone-length deviation, peak joint speed and acceleration, mean jerk as
     jitter, foot glide, floor penetration)."""
-    from keytween.metrics import animation_report, keyframe_error, kpe, kre, max_keyframe_error, skating_ratio
+    from keytween.metrics import (animation_report, keyframe_error, kpe, kre, max_facing_error, max_keyframe_error,
+                                  skating_ratio)  # fmt: skip
 
     report: dict = {"frames": motion.num_frames, "fps": motion.fps, "seconds_of_motion": round(motion.duration, 3)}
     if keyframes is not None and keyframes.num_constraints:
@@ -43,6 +45,8 @@ def motion_report(motion: Motion, keyframes: Keyframes | None) -> dict:
             "kre_cm": 100 * float(kre(motion.joints, keyframes)),
             "constrained_entries": keyframes.num_constraints,
         }
+    if keyframes is not None and keyframes.facing_mask.any():
+        report["facing_error_max_deg"] = math.degrees(float(max_facing_error(motion.joints, keyframes)))
     if motion.num_frames >= 2:
         report["skating_ratio"] = float(skating_ratio(motion.joints, motion.fps))
     report |= animation_report(motion.joints, motion.fps)
@@ -57,12 +61,14 @@ def bvh_report(motion: Motion, keyframes: Keyframes | None, text: str | None = N
     import numpy as np
 
     from keytween.bvh import bvh_to_motion, format_bvh, parse_bvh
-    from keytween.metrics import max_keyframe_error
+    from keytween.metrics import max_facing_error, max_keyframe_error
 
     joints = bvh_to_motion(parse_bvh(format_bvh(motion) if text is None else text), preset="keytween").joints
     check = {"bvh_max_deviation_cm": 100 * float(np.linalg.norm(joints - motion.joints, axis=-1).max())}
     if keyframes is not None and keyframes.num_constraints:
         check["bvh_keyframe_error_max_cm"] = 100 * float(max_keyframe_error(joints, keyframes))
+    if keyframes is not None and keyframes.facing_mask.any():
+        check["bvh_facing_error_max_deg"] = math.degrees(float(max_facing_error(joints, keyframes)))
     return check
 
 
@@ -112,6 +118,9 @@ def sample_line(sample: dict) -> str:
     error = sample.get("bvh_keyframe_error_max_cm")
     if error is not None:
         parts.append(f"keyframe error max {error:.4f} cm in the BVH")
+    turn = sample.get("bvh_facing_error_max_deg")
+    if turn is not None:
+        parts.append(f"facing error max {turn:.4f} degrees")
     if "bone_length_deviation_cm" in sample:
         parts.append(f"bones +-{sample['bone_length_deviation_cm']:.2f} cm")
     if "foot_glide_cm_per_s" in sample:

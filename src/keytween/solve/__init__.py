@@ -23,7 +23,10 @@ rotations plus a root path on a fixed Skeleton, in five steps:
    analytic two-bone IK of each leg meets those targets and keeps the feet above the floor. A leg with
    a keyframed knee, ankle or toe is left as it is at that frame.
 5. Check: a keyframe joint no body with these bones can meet (with the other keyframes) is met as
-   closely as it allows, the others exactly, and reported (KeyframeMiss).
+   closely as it allows, the others exactly, and reported (KeyframeMiss). Facing keyframes (a heading by
+   the hips-and-shoulders rule) are met the same way, in step 3: the body turns towards them over the
+   falloff window and meets them at their frame; one that contradicts its own frame's pinned joints is
+   reported.
 """
 
 from __future__ import annotations
@@ -40,17 +43,21 @@ from keytween.refinement import correct_path
 from keytween.skeleton import JOINT_NAMES, NUM_JOINTS, Skeleton, forward_kinematics, inverse_kinematics
 from keytween.solve.config import SolveConfig
 from keytween.solve.plant import FOOT_JOINTS, detect_contacts, plant_feet
-from keytween.solve.reach import reach_keyframes, reach_pose
+from keytween.solve.reach import body_headings, reach_keyframes, reach_pose
 from keytween.solve.route import follow_route
 from keytween.solve.smoothing import smooth_joints, smooth_through
 
-__all__ = ["FOOT_JOINTS", "KeyframeMiss", "SolveConfig", "SolveResult", "choose_skeleton", "detect_contacts",
+__all__ = ["FOOT_JOINTS", "KeyframeMiss", "SolveConfig", "SolveResult", "choose_skeleton", "detect_contacts", "facing_error",
            "reach_pose", "solve"]  # fmt: skip
+
+
+# The joint name of a missed facing keyframe (its distance is an angle).
+FACING = "facing"
 
 
 @dataclass(frozen=True)
 class KeyframeMiss:
-    """A keyframe joint the skeleton cannot meet: where, and by how much (metres)."""
+    """A keyframe joint the skeleton cannot meet: where, and by how much (metres; radians for FACING)."""
 
     frame: int
     joint: str
@@ -58,6 +65,9 @@ class KeyframeMiss:
 
     def describe(self) -> str:
         """One line for the CLI and reports."""
+        if self.joint == FACING:
+            return (f"keyframe at frame {self.frame}: the facing cannot be met with this skeleton and the "
+                    f"keyframe's joints; missed by {math.degrees(self.distance):.1f} degrees")  # fmt: skip
         return (f"keyframe at frame {self.frame}: {self.joint} cannot be reached with this skeleton "
                 f"(and the other keyframes); missed by {100 * self.distance:.1f} cm")  # fmt: skip
 
@@ -108,7 +118,7 @@ def solve(
     keyframes.check_length(frames)
     contact_probabilities = _per_sample(contact_probabilities, batch, frames, np.float64)
     contacts = _per_sample(contacts, batch, frames, bool)
-    targets, pinned = _dense_targets(keyframes, frames)
+    targets, pinned, facing, facing_keyed = _dense_targets(keyframes, frames)
     offsets = skeleton.tensor()
 
     smoothed = smooth_joints(data, pinned, fps, config)
@@ -118,12 +128,12 @@ def solve(
         root, _ = correct_path(root, root_keys, targets[root_keys, 0])
         root = follow_route(root, root_keys, targets[root_keys, 0], fps, config.route_gap)
         root = smooth_through(root, root_keys, targets[root_keys, 0], config.smoothing)
-    rotations, root = reach_keyframes(rotations, root, offsets, targets, pinned, fps, config)
+    rotations, root = reach_keyframes(rotations, root, offsets, targets, pinned, fps, config, facing, facing_keyed)
     # The legs are solved in any case: with contacts off they only keep the feet above the floor.
     rotations, root, contacts = plant_feet(rotations, root, offsets, targets, pinned, contact_probabilities, contacts,
                                        fps, config)  # fmt: skip
     final = forward_kinematics(rotations, root, offsets)
-    misses = [_misses(final[b], targets, pinned) for b in range(batch)]
+    misses = [_misses(final[b], targets, pinned, facing, facing_keyed) for b in range(batch)]
     result = SolveResult(rotations.numpy(), root.numpy(), final.numpy(), contacts.numpy(), misses)
     if single:
         result = SolveResult(result.rotations[0], result.root[0], result.joints[0], result.contacts[0], misses)
@@ -142,16 +152,31 @@ def _per_sample(array, batch: int, frames: int, dtype) -> np.ndarray | None:
     return array[:, :frames]
 
 
-def _dense_targets(keyframes: Keyframes, frames: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """Targets (frames, 22, 3) and the pinned mask (frames, 22)."""
-    positions, mask, _, _ = keyframes.dense(frames)
-    return torch.as_tensor(positions, dtype=torch.float64), torch.as_tensor(mask)
+def _dense_targets(keyframes: Keyframes, frames: int) -> tuple[torch.Tensor, ...]:
+    """Targets (frames, 22, 3), the pinned mask (frames, 22), facing headings (frames,) and their mask."""
+    positions, mask, facing, facing_mask = keyframes.dense(frames)
+    return (torch.as_tensor(positions, dtype=torch.float64), torch.as_tensor(mask),
+            torch.as_tensor(facing, dtype=torch.float64), torch.as_tensor(facing_mask))  # fmt: skip
 
 
-def _misses(joints: torch.Tensor, targets: torch.Tensor, pinned: torch.Tensor) -> list[KeyframeMiss]:
+# A facing keyframe counts as met within this angle (radians; 0.006 degrees).
+FACING_TOLERANCE = 1e-4
+
+
+def _misses(joints: torch.Tensor, targets: torch.Tensor, pinned: torch.Tensor, facing: torch.Tensor,
+            facing_keyed: torch.Tensor) -> list[KeyframeMiss]:  # fmt: skip
     distance = (joints - targets).norm(dim=-1)
     bad = pinned & (distance > 1e-4)
-    return [KeyframeMiss(int(f), JOINT_NAMES[int(j)], float(distance[f, j])) for f, j in torch.nonzero(bad).tolist()]
+    misses = [KeyframeMiss(int(f), JOINT_NAMES[int(j)], float(distance[f, j])) for f, j in torch.nonzero(bad).tolist()]
+    turn = facing_error(joints, facing)
+    for f in torch.nonzero(facing_keyed & (turn > FACING_TOLERANCE)).flatten().tolist():
+        misses.append(KeyframeMiss(int(f), FACING, float(turn[f])))
+    return sorted(misses, key=lambda miss: miss.frame)
+
+
+def facing_error(joints: torch.Tensor, facing: torch.Tensor) -> torch.Tensor:
+    """The angle (radians, (frames,)) between the heading of poses (frames, 22, 3) and headings (frames,)."""
+    return (torch.remainder(body_headings(joints) - facing + math.pi, 2 * math.pi) - math.pi).abs()
 
 
 def choose_skeleton(keyframes: Keyframes | None, given: Skeleton | None = None) -> Skeleton:

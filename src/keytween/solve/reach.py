@@ -3,11 +3,13 @@ spread of each keyframe's displacement over the frames around it."""
 
 from __future__ import annotations
 
+import math
+
 import roma
 import torch
 
 from keytween.refinement import falloff_weights
-from keytween.skeleton import CHILDREN, NUM_JOINTS, PARENTS, forward_kinematics, inverse_kinematics, world_rotations
+from keytween.skeleton import CHILDREN, FACE_JOINTS, NUM_JOINTS, PARENTS, forward_kinematics, inverse_kinematics, world_rotations
 from keytween.solve.config import SolveConfig
 
 # How much a joint's rotation (or the root's translation, per metre) costs in the reach step: the limbs
@@ -30,6 +32,9 @@ def _descendants() -> torch.Tensor:
 
 
 _BELOW = _descendants()
+# The hips-and-shoulders across vector as a sum over joints: (r_hip - l_hip) + (r_shoulder - l_shoulder).
+_ACROSS = torch.zeros(NUM_JOINTS, dtype=torch.float64)
+_ACROSS[list(FACE_JOINTS)] = torch.tensor([1.0, -1.0, 1.0, -1.0], dtype=torch.float64)
 # Joints whose rotation moves some other joint (leaves move nothing).
 _MOVERS = [j for j in range(NUM_JOINTS) if CHILDREN[j]]
 
@@ -48,27 +53,54 @@ def reach_pose(
     targets: torch.Tensor,
     importance: torch.Tensor,
     iterations: int = 30,
+    facing: torch.Tensor | None = None,
+    facing_importance: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Poses (n, 22, 3, 3) local rotations and (n, 3) roots changed as little as possible (in the costs of
     ROOT_TRANSLATION_COST / JOINT_COST) so that FK meets targets (n, 22, 3) wherever importance (n, 22) is
-    above 0. Entries of importance 1 are hard: after a first solve that trades every target off by its
-    importance, a second one from there meets the hard ones alone, exactly. Where they still miss, the
-    entry missed most is out of reach: it is left out and the others are met from the pose that went as
-    far as it could towards all of them (repeated for up to MAX_DROPPED entries)."""
-    if rotations.shape[0] == 0 or not bool((importance > 0).any()):
+    above 0, and faces the forward directions facing (n, 3) (unit, in the ground plane) wherever
+    facing_importance (n,) is. Entries of importance 1 are hard: after a first solve that trades every target
+    off by its importance, a second one from there meets the hard ones alone, exactly. Where they still
+    miss, the entry missed most is out of reach: it is left out and the others are met from the pose that
+    went as far as it could towards all of them (repeated for up to MAX_DROPPED entries)."""
+    n = rotations.shape[0]
+    if facing is None or facing_importance is None:
+        facing = torch.zeros(n, 3, dtype=torch.float64)
+        facing_importance = torch.zeros(n, dtype=torch.float64)
+    # The facing is a 23rd entry of each pose's targets: its "distance" is _facing_residual's (metres).
+    importance = torch.cat([importance.to(torch.float64), facing_importance.to(torch.float64)[:, None]], dim=1)
+    if n == 0 or not bool((importance > 0).any()):
         return rotations, root
+
+    def run(rot, rt, chosen, weight, steps):
+        return _gauss_newton(rot, rt, offsets, targets[chosen], weight[:, :-1], steps, facing[chosen], weight[:, -1])
+
+    def misses(rot, rt, chosen):
+        joints = forward_kinematics(rot, rt, offsets)
+        return torch.cat([(targets[chosen] - joints).norm(dim=-1),
+                          _facing_residual(joints, facing[chosen]).abs()[:, None]], dim=1)  # fmt: skip
+
+    everyone = torch.arange(n)
     hard = (importance >= 1).to(torch.float64)
     if bool(((importance > 0) & (importance < 1)).any()):
         # A compromise never converges to zero: a few steps give the hard pass its starting pose.
-        rotations, root = _gauss_newton(rotations, root, offsets, targets, importance.to(torch.float64),
-                                        max(1, iterations // 3))  # fmt: skip
-    reached_rotations, reached_root = _gauss_newton(rotations, root, offsets, targets, hard, iterations)
+        rotations, root = run(rotations, root, everyone, importance, max(1, iterations // 3))
+    reached_rotations, reached_root = run(rotations, root, everyone, hard, iterations)
+    # A pose that misses with a facing to meet leaves the facing out first: the joints a keyframe pins say
+    # more than the heading it asks for.
+    distance = misses(reached_rotations, reached_root, everyone)
+    turned = torch.nonzero(((distance > TOLERANCE) & (hard > 0)).any(-1) & (hard[:, -1] > 0)).flatten()
+    if len(turned):
+        hard = hard.clone()
+        hard[turned, -1] = 0.0
+        reached_rotations[turned], reached_root[turned] = run(reached_rotations[turned], reached_root[turned],
+                                                              turned, hard[turned], iterations)  # fmt: skip
+        distance = misses(reached_rotations, reached_root, everyone)
     # A pose that still misses may sit in a local minimum: start it again from the inverse kinematics of
     # its joints with the pinned ones moved onto their targets, and keep whichever start meets more.
-    distance = (targets - forward_kinematics(reached_rotations, reached_root, offsets)).norm(dim=-1)
     stuck = torch.nonzero(((distance > TOLERANCE) & (hard > 0)).any(-1)).flatten()
     if len(stuck):
-        moved = torch.where(hard[stuck, :, None] > 0, targets[stuck],
+        moved = torch.where(hard[stuck, :-1, None] > 0, targets[stuck],
                             forward_kinematics(reached_rotations[stuck], reached_root[stuck], offsets))  # fmt: skip
         start_rotations, start_root = inverse_kinematics(moved, offsets)
         best = (distance[stuck] * hard[stuck]).sum(-1)
@@ -77,10 +109,8 @@ def reach_pose(
             # degree of freedom can hold a near-solution on the wrong side of it.
             turned = start_rotations.clone()
             turned[:, 0] = roma.rotvec_to_rotmat(torch.tensor(turn, dtype=torch.float64)) @ turned[:, 0]
-            again_rotations, again_root = _gauss_newton(turned, start_root, offsets, targets[stuck], hard[stuck],
-                                                        iterations)  # fmt: skip
-            again = (targets[stuck] - forward_kinematics(again_rotations, again_root, offsets)).norm(dim=-1)
-            score = (again * hard[stuck]).sum(-1)
+            again_rotations, again_root = run(turned, start_root, stuck, hard[stuck], iterations)
+            score = (misses(again_rotations, again_root, stuck) * hard[stuck]).sum(-1)
             better = score < best
             reached_rotations[stuck[better]] = again_rotations[better]
             reached_root[stuck[better]] = again_root[better]
@@ -89,7 +119,7 @@ def reach_pose(
                 break
     met_rotations, met_root, weight = reached_rotations, reached_root, hard
     for _ in range(MAX_DROPPED):
-        distance = (targets - forward_kinematics(met_rotations, met_root, offsets)).norm(dim=-1)
+        distance = misses(met_rotations, met_root, everyone)
         missing = ((distance > TOLERANCE) & (weight > 0)).any(-1)
         if not missing.any():
             break
@@ -98,32 +128,48 @@ def reach_pose(
         worst = torch.where(weight > 0, distance, -1.0).argmax(-1)
         weight = weight.clone()
         weight[torch.nonzero(missing).flatten(), worst[missing]] = 0.0
-        met_rotations, met_root = _gauss_newton(reached_rotations, reached_root, offsets, targets, weight, iterations)
+        met_rotations, met_root = run(reached_rotations, reached_root, everyone, weight, iterations)
     return met_rotations, met_root
 
 
-def _gauss_newton(rotations, root, offsets, targets, weight, iterations: int):
+def _facing_residual(joints: torch.Tensor, facing: torch.Tensor) -> torch.Tensor:
+    """(n,) how far (metres) the hips-and-shoulders across vector of poses (n, 22, 3) leans towards the
+    target forward directions facing (n, 3): 0 when the body faces that way (or exactly away from it)."""
+    return (_ACROSS.to(joints)[None, :, None] * joints).sum(1).mul(facing).sum(-1)
+
+
+def _gauss_newton(rotations, root, offsets, targets, weight, iterations: int, facing=None, facing_weight=None):
     """Damped Gauss-Newton (Levenberg-Marquardt) on the root translation and a rotation vector per joint,
     minimising the weighted squared distances of FK's joints to targets plus the cost-weighted change;
-    each pose stops once it has converged (the others go on)."""
+    each pose stops once it has converged (the others go on). facing (n, 3) and facing_weight (n,): target
+    forward directions in the ground plane, met by the body's hips-and-shoulders rule (features)."""
     n = rotations.shape[0]
+    if facing is None:
+        facing = torch.zeros(n, 3, dtype=torch.float64)
+        facing_weight = torch.zeros(n, dtype=torch.float64)
     cost = torch.ones(3 + 3 * len(_MOVERS), dtype=torch.float64)
     cost[:3] = ROOT_TRANSLATION_COST
     for i, j in enumerate(_MOVERS):
         cost[3 + 3 * i : 6 + 3 * i] = JOINT_COST.get(j, 1.0)
     scale = cost.rsqrt()
-    all_rows = weight.repeat_interleave(3, dim=1)  # (n, 66)
+    all_rows = torch.cat([weight.repeat_interleave(3, dim=1), facing_weight[:, None]], dim=1)  # (n, 67)
+
+    def residuals(joints, chosen):
+        return torch.cat([(targets[chosen] - joints).reshape(len(joints), -1),
+                          -_facing_residual(joints, facing[chosen])[:, None]], dim=1) * all_rows[chosen]  # fmt: skip
+
     damping = torch.full((n,), 1e-3, dtype=torch.float64)
     rotations, root = rotations.clone(), root.clone()
     joints = forward_kinematics(rotations, root, offsets)
-    error = ((targets - joints).reshape(n, -1) * all_rows).square().sum(-1)
+    everyone = torch.arange(n)
+    error = residuals(joints, everyone).square().sum(-1)
     for _ in range(iterations):
         active = torch.nonzero(error >= (1e-2 * TOLERANCE) ** 2).flatten()
         if len(active) == 0:
             break
         m = len(active)
         rot, rt, pos, rows = rotations[active], root[active], joints[active], all_rows[active]
-        residual = (targets[active] - pos).reshape(m, -1) * rows
+        residual = residuals(pos, active)
         world = torch.stack(world_rotations(rot), dim=1)  # (m, 22, 3, 3)
         jacobian = torch.zeros(m, NUM_JOINTS, 3, 3 + 3 * len(_MOVERS), dtype=torch.float64)
         jacobian[:, :, :, :3] = torch.eye(3, dtype=torch.float64)
@@ -131,7 +177,10 @@ def _gauss_newton(rotations, root, offsets, targets, weight, iterations: int):
             # d joint_k / d rotation vector of joint j: -[p_k - p_j]x G_j for k below j (0 elsewhere).
             block = -_skew(pos - pos[:, j : j + 1]) @ world[:, j : j + 1]  # (m, 22, 3, 3)
             jacobian[:, :, :, 3 + 3 * i : 6 + 3 * i] = block * _BELOW[:, j, None, None].to(block)
-        scaled = jacobian.reshape(m, NUM_JOINTS * 3, -1) * rows[..., None] * scale
+        # The facing row: d (across . facing) = facing . sum_k c_k d joint_k.
+        facing_row = torch.einsum("k,mkcp,mc->mp", _ACROSS.to(jacobian), jacobian, facing[active])
+        stacked = torch.cat([jacobian.reshape(m, NUM_JOINTS * 3, -1), facing_row[:, None]], dim=1)
+        scaled = stacked * rows[..., None] * scale
         normal = scaled.transpose(-1, -2) @ scaled
         system = normal + damping[active, None, None] * torch.eye(normal.shape[-1], dtype=torch.float64)
         step = torch.linalg.solve(system, (scaled.transpose(-1, -2) @ residual[..., None]))[..., 0] * scale
@@ -140,7 +189,7 @@ def _gauss_newton(rotations, root, offsets, targets, weight, iterations: int):
         trial = rot.clone()
         trial[:, _MOVERS] = rot[:, _MOVERS] @ roma.rotvec_to_rotmat(step[:, 3:].reshape(m, len(_MOVERS), 3))
         trial_joints = forward_kinematics(trial, trial_root, offsets)
-        trial_error = ((targets[active] - trial_joints).reshape(m, -1) * rows).square().sum(-1)
+        trial_error = residuals(trial_joints, active).square().sum(-1)
         better = trial_error < error[active]
         keep = active[better]
         rotations[keep], root[keep], joints[keep] = trial[better], trial_root[better], trial_joints[better]
@@ -160,31 +209,65 @@ MAX_DROPPED = 4
 SOFT = 0.05
 
 
-def reach_keyframes(rotations, root, offsets, targets, pinned, fps: float, config: SolveConfig):
+def facing_directions(headings: torch.Tensor) -> torch.Tensor:
+    """Unit forward directions (..., 3) of headings (...,) in radians (0 faces +Z, pi/2 faces +X)."""
+    return torch.stack([torch.sin(headings), torch.zeros_like(headings), torch.cos(headings)], dim=-1)
+
+
+def body_headings(joints: torch.Tensor) -> torch.Tensor:
+    """Headings (...,) of poses (..., 22, 3) by the hips-and-shoulders rule (features.facing_directions)."""
+    across = (_ACROSS.to(joints)[:, None] * joints).sum(-2)
+    return torch.atan2(across[..., 2], -across[..., 0])  # forward = up x across = (across_z, 0, -across_x)
+
+
+def _turn_towards_facing(rotations, root, offsets, facing, facing_keyed, radius: float):
+    """Each facing keyframe's heading change spread over the frames around it (falloff_weights) as a turn
+    of the whole body about the vertical through the pelvis, so the reach step starts facing the right way."""
+    joints = forward_kinematics(rotations, root, offsets)  # (batch, frames, 22, 3)
+    change = torch.remainder(facing[None] - body_headings(joints) + math.pi, 2 * math.pi) - math.pi
+    change = torch.where(facing_keyed[None], change, torch.zeros_like(change))
+    turn = torch.einsum("tf,bf->bt", falloff_weights(facing_keyed, radius), change)  # (batch, frames)
+    axis = torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64)
+    rotations = rotations.clone()
+    rotations[:, :, 0] = roma.rotvec_to_rotmat(turn[..., None] * axis) @ rotations[:, :, 0]
+    return rotations
+
+
+def reach_keyframes(rotations, root, offsets, targets, pinned, fps: float, config: SolveConfig, facing=None,
+                    facing_keyed=None):  # fmt: skip
     """Each pinned joint's displacement to its target (from the fitted motion, at its keyframe; to as near as
     the skeleton gets where the target is out of reach) spread to
     the frames around with a raised cosine per joint (refinement.falloff_weights: 1 at the joint's
     keyframes, 0 at its other keyframes); every frame that gets one is posed by reach_pose, the
     keyframes' own entries as hard targets and the spread ones as soft, so the body reaches over the
-    whole window with the whole chain."""
-    if not pinned.any():
+    whole window with the whole chain. facing (frames,) headings (radians) where facing_keyed (frames,)
+    is set: the body turns towards them over the same window and meets them at their frames."""
+    frames = rotations.shape[1]
+    if facing is None or facing_keyed is None:
+        facing = torch.zeros(frames, dtype=torch.float64)
+        facing_keyed = torch.zeros(frames, dtype=torch.bool)
+    if not (pinned.any() or facing_keyed.any()):
         return rotations, root
-    batch, frames = rotations.shape[:2]
+    batch = rotations.shape[0]
+    radius = config.falloff * fps
+    if facing_keyed.any():
+        rotations = _turn_towards_facing(rotations, root, offsets, facing, facing_keyed, radius)
+    forward = facing_directions(facing)  # (frames, 3)
     own = forward_kinematics(rotations, root, offsets)  # (batch, frames, 22, 3)
     # Where the keyframes can be met: their frames posed alone first. A key out of reach then spreads
     # the displacement the body can make towards it, not the one it cannot.
-    keyed = torch.nonzero(pinned.any(-1)).flatten()
+    keyed = torch.nonzero(pinned.any(-1) | facing_keyed).flatten()
     k = len(keyed)
     key_rot, key_root = reach_pose(
         rotations[:, keyed].reshape(batch * k, NUM_JOINTS, 3, 3), root[:, keyed].reshape(batch * k, 3), offsets,
         targets[keyed].repeat(batch, 1, 1), pinned[keyed].repeat(batch, 1).to(torch.float64), config.reach_iterations,
+        forward[keyed].repeat(batch, 1), facing_keyed[keyed].repeat(batch).to(torch.float64),
     )  # fmt: skip
     reachable = targets.expand_as(own).clone()
     reachable[:, keyed] = forward_kinematics(key_rot, key_root, offsets).reshape(batch, k, NUM_JOINTS, 3)
     displacement = torch.where(pinned[..., None], reachable - own, torch.zeros_like(own))
     spread = torch.zeros_like(own)
     reached = torch.zeros(frames, NUM_JOINTS, dtype=torch.bool)
-    radius = config.falloff * fps
     for j in torch.nonzero(pinned.any(0)).flatten().tolist():
         weights = falloff_weights(pinned[:, j], radius)  # (frames, frames)
         spread[:, :, j] = torch.einsum("tf,bfc->btc", weights, displacement[:, :, j])
@@ -193,12 +276,14 @@ def reach_keyframes(rotations, root, offsets, targets, pinned, fps: float, confi
     goal[..., 1] = goal[..., 1].clamp_min(config.floor)  # a displacement spread past its key stays above the floor
     goal = torch.where(pinned[..., None], targets, goal)  # exact targets, whatever the rounding of the spread
     importance = torch.where(pinned, 1.0, torch.where(reached, SOFT, 0.0))
-    posed = torch.nonzero(reached.any(-1)).flatten()
+    posed = torch.nonzero(reached.any(-1) | facing_keyed).flatten()
     n = len(posed)
     start_rot = rotations[:, posed].reshape(batch * n, NUM_JOINTS, 3, 3)
     start_root = root[:, posed].reshape(batch * n, 3)
     new_rot, new_root = reach_pose(start_rot, start_root, offsets, goal[:, posed].reshape(batch * n, NUM_JOINTS, 3),
-                                   importance[posed].repeat(batch, 1), config.reach_iterations)  # fmt: skip
+                                   importance[posed].repeat(batch, 1), config.reach_iterations,
+                                   forward[posed].repeat(batch, 1),
+                                   facing_keyed[posed].repeat(batch).to(torch.float64))  # fmt: skip
     rotations, root = rotations.clone(), root.clone()
     rotations[:, posed] = new_rot.reshape(batch, n, NUM_JOINTS, 3, 3)
     root[:, posed] = new_root.reshape(batch, n, 3)
