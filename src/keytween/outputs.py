@@ -33,8 +33,15 @@ def motion_report(motion: Motion, keyframes: Keyframes | None) -> dict:
     """Keyframe error, KPE, KRE (cm, mean and max), skating ratio and the animation measures of one motion
     (metrics.animation_report: bone-length deviation, peak joint speed and acceleration, mean jerk as
     jitter, foot glide, floor penetration)."""
-    from keytween.metrics import (animation_report, keyframe_error, kpe, kre, max_facing_error, max_keyframe_error,
-                                  skating_ratio)  # fmt: skip
+    from keytween.metrics import (
+        animation_report,
+        keyframe_error,
+        kpe,
+        kre,
+        max_facing_error,
+        max_keyframe_error,
+        skating_ratio,  # fmt: skip
+    )
 
     report: dict = {"frames": motion.num_frames, "fps": motion.fps, "seconds_of_motion": round(motion.duration, 3)}
     if keyframes is not None and keyframes.num_constraints:

@@ -47,8 +47,8 @@ from keytween.solve.reach import body_headings, reach_keyframes, reach_pose
 from keytween.solve.route import follow_route
 from keytween.solve.smoothing import smooth_joints, smooth_through
 
-__all__ = ["FOOT_JOINTS", "KeyframeMiss", "SolveConfig", "SolveResult", "choose_skeleton", "detect_contacts", "facing_error",
-           "reach_pose", "solve"]  # fmt: skip
+__all__ = ["FACING", "FOOT_JOINTS", "KeyframeMiss", "SolveConfig", "SolveResult", "choose_skeleton",
+           "detect_contacts", "facing_error", "reach_pose", "solve"]  # fmt: skip
 
 
 # The joint name of a missed facing keyframe (its distance is an angle).

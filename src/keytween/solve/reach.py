@@ -9,7 +9,15 @@ import roma
 import torch
 
 from keytween.refinement import falloff_weights
-from keytween.skeleton import CHILDREN, FACE_JOINTS, NUM_JOINTS, PARENTS, forward_kinematics, inverse_kinematics, world_rotations
+from keytween.skeleton import (
+    CHILDREN,
+    FACE_JOINTS,
+    NUM_JOINTS,
+    PARENTS,
+    forward_kinematics,
+    inverse_kinematics,
+    world_rotations,
+)
 from keytween.solve.config import SolveConfig
 
 # How much a joint's rotation (or the root's translation, per metre) costs in the reach step: the limbs
