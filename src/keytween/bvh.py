@@ -30,6 +30,7 @@ import torch
 
 from keytween.errors import InputError
 from keytween.files import read_json
+from keytween.limits import MAX_BVH_BYTES, MAX_BVH_DEPTH, MAX_BVH_JOINTS, MAX_FRAMES
 from keytween.motion import Motion
 from keytween.resample import resample_joints, resample_motion
 from keytween.skeleton import (
@@ -161,11 +162,15 @@ def _parse_hierarchy(tokens: _Tokens) -> tuple[list[BvhJoint], int]:
         x, y, z = (tokens.number(f"the OFFSET of {owner}") for _ in range(3))
         return x, y, z
 
-    def parse_joint(parent: int, keyword_line: int) -> None:
+    def parse_joint(parent: int, keyword_line: int, depth: int = 1) -> None:
         nonlocal channel_count
         name = " ".join(tokens.rest_of_line(keyword_line))
         if not name:
             raise tokens.error(keyword_line, "a joint has no name")
+        if depth > MAX_BVH_DEPTH:
+            raise tokens.error(keyword_line, f"joint '{name}' is nested {depth} deep; the limit is {MAX_BVH_DEPTH}")
+        if len(joints) >= MAX_BVH_JOINTS:
+            raise tokens.error(keyword_line, f"the hierarchy has more than {MAX_BVH_JOINTS} joints and end sites")
         if name in seen:
             raise tokens.error(keyword_line, f"joint name '{name}' is used twice (first at line {seen[name]})")
         seen[name] = keyword_line
@@ -199,7 +204,7 @@ def _parse_hierarchy(tokens: _Tokens) -> tuple[list[BvhJoint], int]:
                 channel_count += len(names)
             elif word == "joint":
                 has_children = True
-                parse_joint(index, line)
+                parse_joint(index, line, depth + 1)
             elif word == "end":
                 has_children = True
                 tokens.expect("Site", "after 'End'")
@@ -255,6 +260,8 @@ def _parse_motion(lines: list[str], motion_line: int, channels: int, source: str
         frames = -1
     if frames < 0:
         raise InputError(f"{source}: line {frames_line}: the frame count '{frames_text}' is not a whole number >= 0")
+    if frames > MAX_FRAMES:
+        raise InputError(f"{source}: line {frames_line}: {frames:,} frames; the limit is {MAX_FRAMES:,}")
     try:
         frame_time = float(time_text)
     except ValueError:
@@ -309,6 +316,8 @@ def read_bvh(path: str | Path) -> Bvh:
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: file not found")
+    if path.stat().st_size > MAX_BVH_BYTES:
+        raise InputError(f"{path}: {path.stat().st_size:,} bytes; the limit for a BVH file is {MAX_BVH_BYTES:,}")
     try:
         text = path.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError as error:

@@ -81,6 +81,9 @@ def check_joints(joints: np.ndarray | torch.Tensor, min_frames: int = 1, name: s
         raise InputError(f"{name} must have shape (frames, 22, 3), got {shape}")
     if shape[0] < min_frames:
         raise InputError(f"{name} has {shape[0]} frame(s); at least {min_frames} are needed")
+    real = not joints.is_complex() if isinstance(joints, torch.Tensor) else np.asarray(joints).dtype.kind in "biuf"
+    if not real:
+        raise InputError(f"{name} must hold real numbers, not {joints.dtype} values")
     finite = torch.isfinite(joints).all() if isinstance(joints, torch.Tensor) else np.isfinite(joints).all()
     if not bool(finite):
         raise InputError(f"{name} contains NaN or infinite values")

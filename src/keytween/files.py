@@ -1,11 +1,17 @@
-"""Reading users' text and JSON files with errors that name the file, the line and the problem."""
+"""Reading users' text, JSON and .npz files with errors that name the file, the line and the problem."""
 
 from __future__ import annotations
 
 import json
+import math
+import zipfile
+from collections.abc import Iterable
 from pathlib import Path
 
+import numpy as np
+
 from keytween.errors import InputError
+from keytween.limits import MAX_NPZ_BYTES
 
 
 def read_text(path: str | Path) -> str:
@@ -27,6 +33,59 @@ def read_json(path: str | Path) -> object:
         return json.loads(read_text(path))
     except json.JSONDecodeError as error:
         raise InputError(f"{path}: line {error.lineno}: not valid JSON ({error.msg}, column {error.colno})") from None
+    except RecursionError:
+        raise InputError(f"{path}: the JSON is nested more deeply than Python's parser allows") from None
+
+
+_NPY_HEADERS = {(1, 0): np.lib.format.read_array_header_1_0, (2, 0): np.lib.format.read_array_header_2_0}
+
+
+def npz_directory(path: str | Path, max_bytes: int = MAX_NPZ_BYTES) -> dict[str, zipfile.ZipInfo]:
+    """The members of a .npz by array name, refused when their uncompressed sizes (as the zip directory
+    states them; reading stops there) add up to more than max_bytes. Nothing is decompressed."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: file not found")
+    try:
+        with zipfile.ZipFile(path) as archive:
+            members = archive.infolist()
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as error:
+        raise InputError(f"{path}: not a readable .npz file ({error})") from None
+    total = sum(member.file_size for member in members)
+    if total > max_bytes:
+        raise InputError(f"{path}: its arrays hold {total:,} bytes uncompressed; the limit is {max_bytes:,}")
+    return {member.filename.removesuffix(".npy"): member for member in members}
+
+
+def read_npz(path: str | Path, names: Iterable[str], max_bytes: int = MAX_NPZ_BYTES) -> dict[str, np.ndarray]:
+    """The arrays of a .npz that are among `names` (others are never read), plain numbers or text only
+    (never pickled objects): each array's header is checked against its member's size before it is read."""
+    path = Path(path)
+    wanted = set(names)
+    directory = npz_directory(path, max_bytes)
+    arrays: dict[str, np.ndarray] = {}
+    try:
+        with zipfile.ZipFile(path) as archive:
+            for name, member in directory.items():
+                if name not in wanted:
+                    continue
+                with archive.open(member) as handle:
+                    version = np.lib.format.read_magic(handle)
+                    if version not in _NPY_HEADERS:
+                        raise InputError(f"{path}: array '{name}' has .npy version {version}; 1.0 or 2.0 is read")
+                    shape, _, dtype = _NPY_HEADERS[version](handle)
+                if dtype.hasobject:
+                    raise InputError(f"{path}: array '{name}' holds Python objects, which are never loaded")
+                if math.prod(shape) * dtype.itemsize > member.file_size:
+                    raise InputError(f"{path}: array '{name}' claims shape {shape}, more than its "
+                                     f"{member.file_size:,} bytes hold")  # fmt: skip
+                with archive.open(member) as handle:
+                    arrays[name] = np.lib.format.read_array(handle, allow_pickle=False)
+    except InputError:
+        raise
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError) as error:
+        raise InputError(f"{path}: not a readable .npz file ({error})") from None
+    return arrays
 
 
 def save_tensors(tensors: dict, path: str | Path, metadata: dict[str, str] | None = None) -> None:

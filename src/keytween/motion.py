@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -11,10 +10,15 @@ import numpy as np
 
 from keytween.errors import InputError
 from keytween.features import Layout, check_joints, features_to_joints, joints_to_features
+from keytween.limits import MAX_FPS, check_frames
 from keytween.skeleton import JOINT_NAMES, NUM_JOINTS, Skeleton
 
 # 2: skeletal motions also store local_rotations, root_positions and offsets.
 NPZ_FORMAT_VERSION = 2
+# The arrays Motion.load reads from a .npz; any other member is left unread.
+NPZ_MEMBERS = ("format_version", "joints", "fps", "joint_names", "text", "local_rotations", "root_positions",
+               "offsets", "foot_contacts", "keyframe_frames", "keyframe_positions", "keyframe_mask",
+               "keyframe_facing", "keyframe_facing_mask")  # fmt: skip
 # How far (m) stored joints may lie from the FK of stored rotations (float32 storage rounds by ~1e-7 m).
 POSE_TOLERANCE = 1e-4
 
@@ -150,8 +154,8 @@ class Motion:
     def __post_init__(self) -> None:
         check_joints(self.joints, min_frames=1)
         self.joints = np.asarray(self.joints, dtype=np.float32)
-        if not (isinstance(self.fps, int | float | np.number) and math.isfinite(self.fps) and self.fps > 0):
-            raise InputError(f"fps must be a positive number, got {self.fps!r}")
+        if not (isinstance(self.fps, int | float | np.number) and math.isfinite(self.fps) and 0 < self.fps <= MAX_FPS):
+            raise InputError(f"fps must be a positive number up to {MAX_FPS:g}, got {self.fps!r}")
         self.fps = float(self.fps)
         if self.keyframes is not None:
             self.keyframes.check_length(self.num_frames)
@@ -256,16 +260,19 @@ class Motion:
     @classmethod
     def load(cls, path: str | Path) -> Motion:
         """Read an .npz file written by save()."""
+        from keytween.files import read_npz
+
         path = Path(path)
-        if not path.is_file():
-            raise InputError(f"{path}: file not found")
-        try:
-            with np.load(path, allow_pickle=False) as data:
-                arrays = {key: data[key] for key in data.files}
-        except (zipfile.BadZipFile, ValueError, OSError, EOFError) as error:
-            raise InputError(f"{path}: not a readable keytween .npz file ({error})") from None
+        arrays = read_npz(path, NPZ_MEMBERS)
         if "joints" not in arrays or "fps" not in arrays:
             raise InputError(f"{path}: a keytween motion needs the arrays 'joints' and 'fps'")
+        for name, array in arrays.items():
+            if name not in ("text", "joint_names") and array.dtype.kind not in "biuf":
+                raise InputError(f"{path}: array '{name}' must hold real numbers, not {array.dtype} values")
+        if arrays["fps"].size != 1:
+            raise InputError(f"{path}: 'fps' must be one number, got an array of shape {arrays['fps'].shape}")
+        if arrays["joints"].ndim >= 1:
+            check_frames(len(arrays["joints"]), str(path))
         keyframes = None
         if "keyframe_frames" in arrays:
             try:
@@ -276,7 +283,7 @@ class Motion:
         text = str(arrays["text"]) if "text" in arrays else None
         try:
             contacts = arrays.get("foot_contacts")
-            motion = cls(arrays["joints"], float(arrays["fps"]), text, keyframes, contacts=contacts)
+            motion = cls(arrays["joints"], float(arrays["fps"].reshape(())), text, keyframes, contacts=contacts)
             if "local_rotations" in arrays:
                 if "offsets" not in arrays or "root_positions" not in arrays:
                     raise InputError("local_rotations need 'offsets' and 'root_positions' beside them")

@@ -13,6 +13,7 @@ import roma
 import torch
 
 from keytween.errors import InputError
+from keytween.limits import MAX_FPS, MAX_FRAMES
 from keytween.motion import Motion
 
 
@@ -30,9 +31,6 @@ def resample_joints(joints: np.ndarray, source_fps: float, target_fps: float) ->
     return ((1.0 - weight) * joints[lower] + weight * joints[upper]).astype(joints.dtype)
 
 
-# Limits on what resampling may make: the highest frame rate, and the most frames of the result.
-MAX_FPS = 1000.0
-MAX_RESAMPLED_FRAMES = 1_000_000
 
 
 def check_fps(fps: float, what: str = "the target frame rate") -> float:
@@ -48,9 +46,9 @@ def resample_positions(frames: int, source_fps: float, target_fps: float) -> tup
     check_fps(target_fps)
     step = source_fps / target_fps
     count = int(math.floor((frames - 1) / step + 1e-9)) + 1
-    if count > MAX_RESAMPLED_FRAMES:
+    if count > MAX_FRAMES:
         raise InputError(f"resampling {frames} frames from {source_fps:g} to {target_fps:g} fps makes {count} frames; "
-                         f"the limit is {MAX_RESAMPLED_FRAMES:,}")  # fmt: skip
+                         f"the limit is {MAX_FRAMES:,}")  # fmt: skip
     # Multiplying whole frame numbers by the step keeps integer ratios (120 -> 20) on exact source frames.
     positions = np.arange(count) * step
     lower = np.minimum(np.floor(positions + 1e-9).astype(np.int64), frames - 1)

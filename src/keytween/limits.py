@@ -1,0 +1,65 @@
+"""Limits on what one argument or input file may ask for, checked before any work, in one place.
+
+Each limit bounds the memory or time a single input can cost, far above what real use needs, so a
+hostile or mistyped value is refused with one line that names the limit instead of running until the
+machine runs out of memory.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+import operator
+
+from keytween.errors import InputError
+
+MAX_FPS = 1000.0  # frame rates of motions, videos and resampling
+MAX_FRAMES = 100_000  # frames of any motion read, made or resampled (83 minutes at 20 fps)
+MAX_BVH_BYTES = 256 * 1024 * 1024  # a BVH file's size (100,000 frames of 70 channels is about 70 MB)
+MAX_BVH_JOINTS = 1000  # joints and end sites of a BVH hierarchy
+MAX_BVH_DEPTH = 100  # nesting of BVH joints (real skeletons are under 20 deep)
+MAX_NPZ_BYTES = 1024 * 1024 * 1024  # uncompressed size of all the members of a .npz, read from its zip directory
+MAX_SEED = 2**63 - 1  # torch seeds are 64-bit
+MAX_IMAGE_PIXELS = 7680 * 4320  # a video frame: 8K
+MAX_FIXED_POINT_ITERS = 10  # an edit's fixed-point iterations per inversion step (the studio's limit too)
+MAX_BATCH_SIZE = 65_536  # training batch size
+MAX_SAMPLES = 1000  # samples of one generate command
+MAX_STEPS = 10_000  # DDIM steps
+
+
+def check_int(value: object, what: str, low: int | None = None, high: int | None = None) -> int:
+    """value as an int, refused unless it is a whole number in [low, high] (either bound may be open)."""
+    try:
+        number = operator.index(value)  # type: ignore[arg-type]
+    except TypeError:
+        raise InputError(f"{what} must be a whole number, got {value!r}") from None
+    if (low is not None and number < low) or (high is not None and number > high):
+        raise InputError(f"{what} must be {_range(low, high)}, got {number}")
+    return number
+
+
+def check_float(value: object, what: str, low: float | None = None, high: float | None = None,
+                low_open: bool = False) -> float:  # fmt: skip
+    """value as a finite float in [low, high] ((low, high] when low_open), else an InputError."""
+    if not isinstance(value, numbers.Real) or isinstance(value, bool) or not math.isfinite(float(value)):
+        raise InputError(f"{what} must be a finite number, got {value!r}")
+    number = float(value)
+    below = low is not None and (number <= low if low_open else number < low)
+    if below or (high is not None and number > high):
+        raise InputError(f"{what} must be {_range(low, high, low_open)}, got {number:g}")
+    return number
+
+
+def check_frames(count: int, what: str = "the motion") -> int:
+    """A frame count, refused above MAX_FRAMES."""
+    if count > MAX_FRAMES:
+        raise InputError(f"{what} has {count:,} frames; the limit is {MAX_FRAMES:,}")
+    return count
+
+
+def _range(low: float | None, high: float | None, low_open: bool = False) -> str:
+    def show(bound: float) -> str:
+        return str(bound) if isinstance(bound, int) else f"{bound:g}"
+
+    parts = [] if low is None else [f"{'above' if low_open else 'at least'} {show(low)}"]
+    return " and ".join(parts + ([] if high is None else [f"at most {show(high)}"]))
