@@ -14,11 +14,12 @@ from fastapi.testclient import TestClient  # noqa: E402
 
 from conftest import walking_clip  # noqa: E402
 from keytween.bvh import load_bvh  # noqa: E402
-from keytween.motion import Motion  # noqa: E402
+from keytween.motion import Keyframes, Motion  # noqa: E402
 from keytween.pipeline import Generator  # noqa: E402
 from keytween.studio.app import LibraryClip, StudioLimits, create_app  # noqa: E402
 
 LENGTH = 40
+BASE_URL = "http://127.0.0.1:8000"  # a Host the studio answers to (TestClient's default, testserver, is not)
 
 
 @pytest.fixture(scope="module")
@@ -33,7 +34,7 @@ def small_library() -> list[LibraryClip]:
 @pytest.fixture(scope="module")
 def client(generator, tmp_path_factory):
     app = create_app(lambda: generator, tmp_path_factory.mktemp("studio"), StudioLimits(max_queue=4), small_library)
-    with TestClient(app) as client:
+    with TestClient(app, base_url=BASE_URL) as client:
         yield client
 
 
@@ -235,7 +236,7 @@ def test_two_jobs_run_while_the_api_answers(client):
 
 def test_full_queue_is_429(generator, tmp_path):
     app = create_app(lambda: generator, tmp_path, StudioLimits(max_queue=1), small_library)
-    with TestClient(app) as client:
+    with TestClient(app, base_url=BASE_URL) as client:
         body = {"text": "a", "length": LENGTH, "steps": 200}
         running = client.post("/api/generate", json=body).json()["id"]
         while client.get(f"/api/jobs/{running}").json()["state"] == "queued":
@@ -271,3 +272,217 @@ def test_bad_edit_requests(client, result_id, change, status, word):
     moved = keyframe_file(keyframes=[{"frame": 35, "joints": {"pelvis": [1.0, 0.9, 1.0]}}])
     answer = client.post("/api/edit", json={"result_id": result_id, "keyframes": moved, "steps": 3} | change)
     assert answer.status_code == status and word in answer.json()["detail"], answer.text
+
+
+# ------------------------------------------------------------------------------ hostile requests
+EVIL = "http://evil.example"
+
+
+@pytest.mark.parametrize(("host", "status"), [("attacker.example", 400), ("127.0.0.1.evil.example:8000", 400),
+                                              ("localhost:8000", 200), ("[::1]:8000", 200), ("127.0.0.1", 200),
+                                              ("LOCALHOST", 200), ("", 400)])  # fmt: skip
+def test_hosts_outside_the_allow_list_are_refused(client, host, status):
+    answer = client.get("/api/library", headers={"host": host})
+    assert answer.status_code == status, answer.text
+    if status == 400:
+        assert "Host" in answer.json()["detail"]
+        assert client.post("/api/generate", json={"length": LENGTH}, headers={"host": host}).status_code == 400
+
+
+def test_allow_host_adds_names(generator, tmp_path):
+    app = create_app(lambda: generator, tmp_path, library=small_library, host="0.0.0.0", allow_hosts=("studio.lan",))
+    with TestClient(app, base_url="http://studio.lan:8000") as client:
+        assert client.get("/api/library").status_code == 200
+        assert client.get("/api/library", headers={"host": "other.lan"}).status_code == 400
+
+
+@pytest.mark.parametrize("headers", [{"origin": EVIL}, {"origin": "null"}, {"sec-fetch-site": "cross-site"},
+                                     {"sec-fetch-site": "same-site", "origin": "http://127.0.0.1:9999"},
+                                     {"origin": BASE_URL, "sec-fetch-site": "cross-site"},
+                                     {"origin": "http://127.0.0.1:9999"}])  # fmt: skip
+def test_state_changes_from_other_sites_are_403(client, result_id, headers, tmp_path):
+    Motion(walking_clip(frames=30), 20.0).save(tmp_path / "w.npz")
+    upload = client.post("/api/upload", files={"file": ("w.npz", (tmp_path / "w.npz").read_bytes())}, headers=headers)
+    generate = client.post("/api/generate", json={"length": LENGTH, "steps": 3}, headers=headers)
+    edit = client.post("/api/edit", json={"result_id": result_id, "steps": 3}, headers=headers)
+    for answer in (upload, generate, edit):
+        assert answer.status_code == 403 and isinstance(answer.json()["detail"], str), answer.text
+    assert client.get(f"/api/results/{result_id}", headers=headers).status_code == 200  # reading is allowed
+
+
+@pytest.mark.parametrize("headers", [{}, {"origin": BASE_URL, "sec-fetch-site": "same-origin"},
+                                     {"sec-fetch-site": "none"}])  # fmt: skip
+def test_same_origin_and_non_browser_state_changes_pass(client, headers, tmp_path):
+    Motion(walking_clip(frames=30), 20.0).save(tmp_path / "w.npz")
+    answer = client.post("/api/upload", files={"file": ("w.npz", (tmp_path / "w.npz").read_bytes())}, headers=headers)
+    assert answer.status_code == 201, answer.text
+
+
+@pytest.mark.parametrize("name", ["report.json%0a", "keyframes.json%0a", "sample_0.bvh%0a", "sample_0.mp4%0a",
+                                  "sample_0.npz%0A", "sample_0.bvh%0d%0a"])  # fmt: skip
+def test_file_names_with_a_trailing_newline_are_404_and_write_nothing(client, generator, tmp_path, name):
+    app = create_app(lambda: generator, tmp_path, library=small_library)
+    result_id = app.state.store.save("generate", [Motion(walking_clip(frames=20), 20.0)], Keyframes.empty(), "", {})
+    with TestClient(app, base_url=BASE_URL) as fresh:
+        answer = fresh.get(f"/api/results/{result_id}/files/{name}")
+    assert answer.status_code == 404 and str(tmp_path) not in answer.text
+    assert sorted(p.name for p in (tmp_path / result_id).iterdir()) == [
+        "keyframes.json", "report.json", "result.json", "sample_0.npz"]  # fmt: skip
+
+
+def test_symlinks_in_the_results_folder_are_not_followed(generator, tmp_path):
+    app = create_app(lambda: generator, tmp_path / "results", library=small_library)
+    store = app.state.store
+    result_id = store.save("generate", [Motion(walking_clip(frames=20), 20.0)], Keyframes.empty(), "", {})
+    secret = tmp_path / "secret.txt"
+    secret.write_text("not for the web")
+    (store.root / result_id / "sample_0.bvh").symlink_to(secret)
+    (store.root / result_id / "report.json").unlink()
+    (store.root / result_id / "report.json").symlink_to(secret)
+    linked = "f" * 32
+    (store.root / linked).symlink_to(store.root / result_id)
+    with TestClient(app, base_url=BASE_URL) as client:
+        for path in (f"{result_id}/files/sample_0.bvh", f"{result_id}/files/report.json",
+                     f"{linked}/files/sample_0.npz", linked):  # fmt: skip
+            answer = client.get(f"/api/results/{path}")
+            assert answer.status_code == 404 and "not for the web" not in answer.text, path
+
+
+def test_damaged_results_and_uploads_are_404_and_the_library_still_answers(generator, tmp_path):
+    app = create_app(lambda: generator, tmp_path, library=small_library)
+    store = app.state.store
+    result_id = store.save("generate", [Motion(walking_clip(frames=20), 20.0)], Keyframes.empty(), "", {})
+    truncated = store.save("generate", [Motion(walking_clip(frames=20), 20.0)], Keyframes.empty(), "", {})
+    (tmp_path / truncated / "result.json").write_text('{"id": "')
+    broken_sample = store.save("generate", [Motion(walking_clip(frames=20), 20.0)], Keyframes.empty(), "", {})
+    (tmp_path / broken_sample / "sample_0.npz").write_bytes(b"PK\x03\x04 not a zip")
+    (tmp_path / "uploads" / ("u" + "a" * 32 + ".json")).write_text("{}")  # no .npz beside it
+    (tmp_path / "uploads" / ("u" + "b" * 32 + ".json")).write_text("not json")
+    (tmp_path / "uploads" / ("u" + "b" * 32 + ".npz")).write_bytes(b"junk")
+    with TestClient(app, base_url=BASE_URL) as client:
+        assert client.get(f"/api/results/{result_id}").status_code == 200
+        for bad in (truncated, broken_sample):
+            answer = client.get(f"/api/results/{bad}")
+            assert answer.status_code == 404 and "damaged" in answer.json()["detail"], answer.text
+            assert str(tmp_path) not in answer.text
+        answer = client.get(f"/api/results/{broken_sample}/files/sample_0.bvh")
+        assert answer.status_code == 404 and str(tmp_path) not in answer.text
+        library = client.get("/api/library")
+        assert library.status_code == 200 and [e["id"] for e in library.json()] == ["c0", "c1", "c2"]
+        assert client.get("/api/library/u" + "b" * 32).status_code == 404
+
+
+def _npz_bytes(**arrays) -> bytes:
+    import io
+
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    return buffer.getvalue()
+
+
+def _with_member(content: bytes, name: str, data: bytes, replace: tuple[bytes, bytes] | None = None) -> bytes:
+    """A copy of a .npz (zip) with one member added or its header edited."""
+    import io
+    import zipfile
+
+    source, out = zipfile.ZipFile(io.BytesIO(content)), io.BytesIO()
+    with zipfile.ZipFile(out, "w", compression=zipfile.ZIP_DEFLATED) as target:
+        for member in source.namelist():
+            payload = source.read(member)
+            target.writestr(member, payload.replace(*replace) if replace and member == name else payload)
+        if replace is None:
+            target.writestr(name, data)
+    return out.getvalue()
+
+
+def _deep_bvh(depth: int) -> bytes:
+    rotations = "Zrotation Xrotation Yrotation"
+    text = f"HIERARCHY\nROOT j0\n{{\nOFFSET 0 0 0\nCHANNELS 6 Xposition Yposition Zposition {rotations}\n"
+    text += "".join(f"JOINT j{i}\n{{\nOFFSET 0 1 0\nCHANNELS 3 {rotations}\n" for i in range(1, depth))
+    text += "End Site\n{\nOFFSET 0 1 0\n}\n" + "}\n" * depth
+    return (text + "MOTION\nFrames: 1\nFrame Time: 0.05\n" + " ".join(["0"] * (3 + 3 * depth)) + "\n").encode()
+
+
+GOOD_JOINTS = walking_clip(frames=30)
+HOSTILE_UPLOADS = {
+    "fps as text": ("a.npz", _npz_bytes(joints=GOOD_JOINTS, fps=np.array("twenty")), "real numbers"),
+    "fps as an array": ("a.npz", _npz_bytes(joints=GOOD_JOINTS, fps=np.array([20.0, 30.0])), "one number"),
+    "joints as text": ("a.npz", _npz_bytes(joints=np.full((30, 22, 3), "x"), fps=np.array(20.0)), "real numbers"),
+    "complex joints": ("a.npz", _npz_bytes(joints=GOOD_JOINTS * (1 + 1j), fps=np.array(20.0)), "real numbers"),
+    "huge header shape": ("a.npz", _with_member(_npz_bytes(joints=GOOD_JOINTS, fps=np.array(20.0)), "joints.npy", b"",
+                                                (b"(30, 22, 3)", b"(10000000000, 22, 3)")), "claims shape"),
+    "zip bomb": ("a.npz", _with_member(_npz_bytes(joints=GOOD_JOINTS, fps=np.array(20.0)), "bomb.npy",
+                                       bytes(80 * 1024 * 1024)), "uncompressed"),
+    "fps 1e12": ("a.npz", _npz_bytes(joints=GOOD_JOINTS, fps=np.array(1e12)), "fps"),
+    "BVH 5,000 joints deep": ("deep.bvh", _deep_bvh(5000), "nested"),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("case", list(HOSTILE_UPLOADS))
+def test_hostile_uploads_are_400_without_server_paths(client, case):
+    name, content, words = HOSTILE_UPLOADS[case]
+    answer = client.post("/api/upload", files={"file": (name, content)})
+    assert answer.status_code == 400, answer.text
+    detail = answer.json()["detail"]
+    assert words in detail and name in detail and "/" not in detail.split(":")[0], detail
+    assert str(client.app.state.store.root) not in detail
+
+
+@pytest.mark.parametrize("frame", [2**63, 10**30, 100_000])
+def test_keyframe_frames_beyond_the_limit_are_4xx(client, frame):
+    body = {"length": LENGTH, "keyframes": {"keyframes": [{"frame": frame, "joints": {"pelvis": [0, 1, 0]}}]}}
+    answer = client.post("/api/generate", json=body)
+    assert answer.status_code == 422 and "frame" in answer.json()["detail"], answer.text
+
+
+def test_error_responses_are_declared_and_bodies_match_them(client):
+    import jsonschema
+
+    spec = client.get("/openapi.json").json()
+    for path, methods in spec["paths"].items():
+        for operation in methods.values():
+            declared = set(operation["responses"])
+            assert {"400", "403", "404", "413", "422", "429"} <= declared, path
+    error_schema = spec["components"]["schemas"]["ErrorOut"]
+    answers = [client.post("/api/generate", json={"samples": "x"}), client.get("/api/jobs/nope"),
+               client.get("/api/library", headers={"host": "evil.example"}),
+               client.post("/api/generate", json={}, headers={"origin": EVIL}),
+               client.post("/api/generate", content=b"[" * 100_000, headers={"content-type": "application/json"})]
+    for answer in answers:  # fmt: skip
+        assert 400 <= answer.status_code < 500
+        jsonschema.validate(answer.json(), error_schema)
+
+
+def test_job_ids_survive_a_restart(generator, tmp_path):
+    app = create_app(lambda: generator, tmp_path, library=small_library)
+    with TestClient(app, base_url=BASE_URL) as client:
+        body = {"text": "a person walks", "length": LENGTH, "steps": 2}
+        job_id = client.post("/api/generate", json=body).json()["id"]
+        job = wait(client, job_id)
+        assert job["state"] == "done"
+    restarted = create_app(lambda: generator, tmp_path, library=small_library)
+    with TestClient(restarted, base_url=BASE_URL) as client:
+        again = client.get(f"/api/jobs/{job_id}")
+        assert again.status_code == 200 and again.json()["result_id"] == job["result_id"]
+        assert client.get(f"/api/results/{job['result_id']}").status_code == 200
+        assert client.get("/api/jobs/" + "0" * 32).status_code == 404
+
+
+def test_old_results_and_uploads_are_deleted_and_the_quota_is_kept(generator, tmp_path):
+    import os
+
+    app = create_app(lambda: generator, tmp_path, library=small_library)
+    store = app.state.store
+    motion = Motion(walking_clip(frames=20), 20.0)
+    old, middle, new = (store.save("generate", [motion], Keyframes.empty(), "", {}) for _ in range(3))
+    upload = app.state.library.add("w.npz", _npz_bytes(joints=GOOD_JOINTS, fps=np.array(20.0)), 20.0)
+    for age, paths in ((40, [tmp_path / old]), (3, [tmp_path / middle]),
+                       (40, list((tmp_path / "uploads").glob(f"{upload.id}.*")))):  # fmt: skip
+        for path in paths:
+            os.utime(path, (time.time() - age * 86400, time.time() - age * 86400))
+    size = sum(p.stat().st_size for p in (tmp_path / new).iterdir())
+    assert store.prune(max_bytes=10 * 1024**3, max_age_days=30) == 2  # the 40-day-old result and upload
+    assert not (tmp_path / old).exists() and not list((tmp_path / "uploads").glob(f"{upload.id}.*"))
+    assert (tmp_path / middle).exists()
+    assert store.prune(max_bytes=size, max_age_days=0) == 1  # over the quota: the oldest goes first
+    assert not (tmp_path / middle).exists() and (tmp_path / new).exists()

@@ -10,11 +10,46 @@ from keytween.errors import InputError
 from keytween.motion import Keyframes, Motion
 
 
+def _probe(path: Path, what: str) -> None:
+    """Refuse a path whose nearest existing folder cannot take a new file (tried: permissions alone do
+    not say, e.g. for root in /proc)."""
+    import tempfile
+
+    ancestor = next((p for p in (path.absolute(), *path.absolute().parents) if p.exists()), Path("/"))
+    if not ancestor.is_dir():
+        raise InputError(f"{what} {path}: cannot be written: {ancestor} is a file, not a folder")
+    try:
+        with tempfile.TemporaryFile(dir=ancestor):
+            pass
+    except OSError as error:
+        raise InputError(f"{what} {path}: cannot be written in {ancestor} ({error.strerror})") from None
+
+
+def check_writable_file(path: str | Path, what: str = "output") -> Path:
+    """Refuse an output file that cannot be written, before any work."""
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(f"{what} {path}: is a folder; give a file name")
+    _probe(path.parent if path.parent.exists() else path, what)
+    return path
+
+
+def check_writable_folder(folder: str | Path, what: str = "output") -> Path:
+    """Refuse an output folder that is a file or cannot be made or written, before any work."""
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise InputError(f"{what} {folder}: exists and is not a folder")
+    _probe(folder, what)
+    return folder
+
+
 def check_folder(folder: str | Path, force: bool) -> Path:
-    """Refuse an existing non-empty output folder unless force is set (checked before any work)."""
+    """Refuse an existing non-empty output folder unless force is set, or one that cannot be written
+    (checked before any work)."""
     folder = Path(folder)
     if folder.exists() and not folder.is_dir():
         raise InputError(f"{folder}: exists and is not a folder")
+    check_writable_folder(folder)
     if folder.is_dir() and any(folder.iterdir()) and not force:
         raise InputError(f"{folder}: already exists and is not empty (use --force to overwrite it)")
     return folder

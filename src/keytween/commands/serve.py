@@ -21,6 +21,14 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--results", default="studio-results", metavar="DIR",
                         help="folder for results and uploads (default ./studio-results)")  # fmt: skip
     parser.add_argument("--queue", type=int, default=8, help="most jobs that may wait (default 8)")
+    parser.add_argument("--allow-host", action="append", default=[], metavar="NAME",
+                        help="a host name the studio also answers to (repeatable), e.g. this machine's name when "
+                        "--host 0.0.0.0; requests naming any other Host are refused (DNS rebinding)")  # fmt: skip
+    parser.add_argument("--quota-mb", type=float, default=2048, metavar="MB",
+                        help="most disk the results and uploads may use; the oldest are deleted above it "
+                        "(default 2048)")  # fmt: skip
+    parser.add_argument("--keep-days", type=float, default=30, metavar="DAYS",
+                        help="results and uploads older than this are deleted; 0 keeps them (default 30)")
     parser.set_defaults(handler=run)
 
 
@@ -30,13 +38,21 @@ def run(args: argparse.Namespace) -> int:
 
     from keytween.commands.generate import load_generator
     from keytween.errors import InputError
+    from keytween.limits import check_float, check_int
+    from keytween.outputs import check_writable_folder
     from keytween.studio.app import StudioLimits, create_app
 
-    if not 1 <= args.port <= 65535:
-        raise InputError(f"--port must be in 1..65535, got {args.port}")
-    if args.queue < 1:
-        raise InputError(f"--queue must be at least 1, got {args.queue}")
-    app = create_app(lambda: load_generator(args), args.results, StudioLimits(max_queue=args.queue))
+    check_int(args.port, "--port", 1, 65535)
+    check_int(args.queue, "--queue", 1, 1000)
+    quota = check_float(args.quota_mb, "--quota-mb", 0, None, low_open=True)
+    keep_days = check_float(args.keep_days, "--keep-days", 0)
+    check_writable_folder(args.results, "--results")
+    limits = StudioLimits(max_queue=args.queue, max_disk_bytes=int(quota * 1024 * 1024), max_age_days=keep_days)
+    try:
+        app = create_app(lambda: load_generator(args), args.results, limits, host=args.host,
+                         allow_hosts=tuple(args.allow_host))  # fmt: skip
+    except OSError as error:
+        raise InputError(f"--results {args.results}: {error.strerror}") from None
     print(f"keytween studio on http://{args.host}:{args.port}/ (results in {args.results}); Ctrl-C stops it",
           flush=True)  # fmt: skip
     uvicorn.run(app, host=args.host, port=args.port, log_level="warning")

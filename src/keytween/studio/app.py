@@ -2,7 +2,10 @@
 
 Results live in one folder, each under a server-made uuid: `<id>/result.json`, `sample_<i>.npz`,
 `keyframes.json`, `report.json`, and `sample_<i>.bvh` / `.mp4` made the first time they are asked for.
-Only names on an allow-list are ever read or written there, so no request reaches outside it.
+Only names on an allow-list are ever read or written there (matched in full, symbolic links never
+followed), so no request reaches outside it; error messages never show the folder's path. Finished
+jobs are recorded in `jobs/`, uploads kept in `uploads/`. Results and uploads older than a set age are
+deleted, and the oldest first while the folder holds more than its quota.
 """
 
 from __future__ import annotations
@@ -11,7 +14,10 @@ import base64
 import contextlib
 import json
 import logging
+import math
+import os
 import re
+import shutil
 import tempfile
 import threading
 import time
@@ -31,9 +37,12 @@ from pydantic import BaseModel, Field
 from keytween.commands.bvh_args import BVH_PRESETS, scale_of
 from keytween.defaults import EDIT_GUIDANCE, GENERATE_GUIDANCE
 from keytween.errors import InputError
+from keytween.files import npz_directory
 from keytween.keyframe_file import keyframes_to_json, parse_keyframes
+from keytween.limits import MAX_FIXED_POINT_ITERS, MAX_FRAMES
 from keytween.motion import Keyframes, Motion
 from keytween.skeleton import JOINT_NAMES, PARENTS
+from keytween.studio.guard import RequestGuard, allowed_hosts, refuse
 from keytween.studio.jobs import Job, JobQueue, QueueFull
 
 logger = logging.getLogger(__name__)
@@ -41,9 +50,10 @@ STATIC_DIR = Path(__file__).parent / "static"
 MAX_SAMPLES = 8
 MAX_STEPS = 200
 MAX_TEXT = 1000
-RESULT_ID = re.compile(r"^[0-9a-f]{32}$")
-LIBRARY_ID = re.compile(r"^(c[0-9]{1,6}|u[0-9a-f]{32})$")
-FILE_NAME = re.compile(r"^(sample_(?P<index>[0-9])\.(?P<kind>npz|bvh|mp4)|keyframes\.json|report\.json)$")
+# Matched with fullmatch: `$` would also match before a trailing newline.
+RESULT_ID = re.compile(r"[0-9a-f]{32}")
+LIBRARY_ID = re.compile(r"c[0-9]{1,6}|u[0-9a-f]{32}")
+FILE_NAME = re.compile(r"sample_(?P<index>[0-9])\.(?P<kind>npz|bvh|mp4)|keyframes\.json|report\.json")
 MEDIA_TYPES = {".npz": "application/octet-stream", ".bvh": "text/plain", ".mp4": "video/mp4",
                ".json": "application/json"}  # fmt: skip
 Refinement = Literal["none", "imputation", "uniform", "velocity-ratio", "gradient"]
@@ -56,7 +66,10 @@ class StudioLimits:
     max_samples: int = MAX_SAMPLES
     max_steps: int = MAX_STEPS
     max_body_bytes: int = 4 * 1024 * 1024
+    max_upload_bytes: int = 64 * 1024 * 1024  # an upload's size after decompression (a .npz's arrays)
     max_queue: int = 8
+    max_disk_bytes: int = 2 * 1024**3  # results and uploads together; the oldest are deleted above it
+    max_age_days: float = 30.0  # results and uploads older than this are deleted (0: kept)
 
 
 @dataclass(frozen=True)
@@ -83,7 +96,7 @@ def corpus_library(split: str = "test", num_clips: int | None = None) -> list[Li
 class KeyframeEntryIn(BaseModel):
     """One keyframe: a frame and any subset of joints (world metres), optionally a facing."""
 
-    frame: int = Field(ge=0, description="0-based frame, below the motion's length")
+    frame: int = Field(ge=0, lt=MAX_FRAMES, description="0-based frame, below the motion's length")
     joints: dict[str, list[float]] | None = Field(None, description="SMPL joint name → [x, y, z]")
     facing_deg: float | None = Field(None, description="heading in degrees: 0 faces +Z, 90 faces +X")
 
@@ -121,9 +134,24 @@ class EditRequest(BaseModel):
     locked: list[tuple[int, int]] = Field(default_factory=list, description="frame ranges [start, end) kept exactly")
     text: str | None = Field(None, max_length=MAX_TEXT)
     steps: int = Field(50, ge=1, le=MAX_STEPS, description="inversion and sampling steps")
-    fixed_point_iters: int = Field(3, ge=1, le=10)
+    fixed_point_iters: int = Field(3, ge=1, le=MAX_FIXED_POINT_ITERS)
     guidance_scale: float = Field(EDIT_GUIDANCE, ge=0, le=20)
     refinement: Refinement = "velocity-ratio"
+
+
+class ErrorOut(BaseModel):
+    """Why a request was refused."""
+
+    detail: str
+
+
+ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
+    status: {"model": ErrorOut, "description": description}
+    for status, description in ((400, "Bad input, or a Host header not on the allow-list"),
+                                (403, "A state change from another site"), (404, "No such id or file"),
+                                (413, "The request body is too large"), (422, "The request does not validate"),
+                                (429, "The job queue is full"))
+}  # fmt: skip
 
 
 class JobOut(BaseModel):
@@ -228,20 +256,38 @@ class ResultStore:
 
     def folder(self, result_id: str) -> Path:
         """The folder of an existing result; 404 for anything else."""
-        if not RESULT_ID.match(result_id) or not (self.root / result_id / "result.json").is_file():
+        folder = self.root / result_id
+        if not RESULT_ID.fullmatch(result_id) or folder.is_symlink() or not _plain_file(folder / "result.json"):
             raise HTTPException(404, f"no result '{result_id}'")
-        return self.root / result_id
+        return folder
 
     def meta(self, result_id: str) -> dict:
-        """result.json of a result."""
-        return json.loads((self.folder(result_id) / "result.json").read_text())
+        """result.json of a result; 404 when it cannot be read."""
+        try:
+            meta = json.loads((self.folder(result_id) / "result.json").read_text())
+            if not (isinstance(meta["samples"], int) and isinstance(meta["reports"], list)
+                    and len(meta["reports"]) == meta["samples"]):  # fmt: skip
+                raise ValueError("samples and reports disagree")
+            return meta
+        except (OSError, ValueError, KeyError, TypeError):
+            raise HTTPException(404, f"result '{result_id}' is damaged: its result.json cannot be read") from None
 
     def motion(self, result_id: str, index: int) -> Motion:
         """Sample `index` of a result."""
         meta = self.meta(result_id)
         if not 0 <= index < meta["samples"]:
             raise InputError(f"result {result_id} has {meta['samples']} sample(s); there is no sample {index}")
-        return Motion.load(self.folder(result_id) / f"sample_{index}.npz")
+        return self.sample(result_id, index)
+
+    def sample(self, result_id: str, index: int) -> Motion:
+        """sample_<index>.npz of a result; 404 when it is missing or damaged."""
+        path = self.folder(result_id) / f"sample_{index}.npz"
+        try:
+            if not _plain_file(path):
+                raise InputError("missing")
+            return Motion.load(path)
+        except InputError:
+            raise HTTPException(404, f"result '{result_id}' is damaged: sample {index} cannot be read") from None
 
     def save(self, kind: str, motions: list[Motion], keyframes: Keyframes, text: str, extra: dict,
              misses: list[list] | None = None) -> str:  # fmt: skip
@@ -276,22 +322,26 @@ class ResultStore:
         return names + ["keyframes.json", "report.json"]
 
     def file(self, result_id: str, name: str) -> Path:
-        """The path of a downloadable file, made now if it is a BVH or MP4 not made yet; 404 for other names."""
-        match = FILE_NAME.match(name)
+        """The path of a downloadable file, made now if it is a BVH or MP4 not made yet; 404 for other names
+        and for anything that is not a plain file inside the result's folder."""
+        match = FILE_NAME.fullmatch(name)
         folder = self.folder(result_id)
+        missing = HTTPException(404, f"no file '{name[:100]}' in result {result_id}")
         if match is None:
-            raise HTTPException(404, f"no file '{name}' in result {result_id}")
+            raise missing
         if match["index"] is not None and int(match["index"]) >= self.meta(result_id)["samples"]:
-            raise HTTPException(404, f"no file '{name}' in result {result_id}")
+            raise missing
         path = folder / name
-        if not path.is_file():
+        if not path.exists() and not path.is_symlink() and match["kind"] in ("bvh", "mp4"):
             with self._make_lock:  # one maker at a time: two requests never write the same file
-                if not path.is_file():
-                    self._make(folder, int(match["index"]), match["kind"], path)
+                if not path.exists():
+                    self._make(result_id, int(match["index"]), match["kind"], path)
+        if not _plain_file(path) or path.resolve().parent != folder.resolve():
+            raise missing
         return path
 
-    def _make(self, folder: Path, index: int, kind: str, path: Path) -> None:
-        motion = Motion.load(folder / f"sample_{index}.npz")
+    def _make(self, result_id: str, index: int, kind: str, path: Path) -> None:
+        motion = self.sample(result_id, index)
         if kind == "bvh":
             from keytween.bvh import format_bvh
 
@@ -303,16 +353,62 @@ class ResultStore:
 
             render_motion(motion, path)
 
+    def prune(self, max_bytes: int, max_age_days: float) -> int:
+        """Delete results, uploads and job records older than max_age_days (0: none), then the oldest results
+        and uploads while they hold more than max_bytes together; return how many were deleted."""
+        entries = []  # (modified, bytes, paths) of each result folder, upload and job record
+        for path in self.root.iterdir():
+            if RESULT_ID.fullmatch(path.name) and path.is_dir() and not path.is_symlink():
+                entries.append((path.stat().st_mtime, _size(path), [path]))
+        uploads = self.root / "uploads"
+        for meta in uploads.glob("u*.json") if uploads.is_dir() else []:
+            pair = [meta, meta.with_suffix(".npz")]
+            entries.append((meta.stat().st_mtime, sum(_size(p) for p in pair), pair))
+        jobs = self.root / "jobs"
+        records = [(p.stat().st_mtime, 0, [p]) for p in jobs.glob("*.json")] if jobs.is_dir() else []
+        cutoff = time.time() - max_age_days * 86400 if max_age_days > 0 else -math.inf
+        doomed = [entry for entry in entries + records if entry[0] < cutoff]
+        kept = sorted((entry for entry in entries if entry[0] >= cutoff), key=lambda entry: entry[0])
+        total = sum(entry[1] for entry in kept)
+        while kept and total > max_bytes:
+            total -= kept[0][1]
+            doomed.append(kept.pop(0))
+        for _, _, paths in doomed:
+            for path in paths:
+                if path.is_dir() and not path.is_symlink():
+                    shutil.rmtree(path, ignore_errors=True)
+                else:
+                    path.unlink(missing_ok=True)
+        if doomed:
+            logger.info("studio: deleted %d old result(s), upload(s) and job record(s)", len(doomed))
+        return len(doomed)
+
+
+def _plain_file(path: Path) -> bool:
+    """Whether path is a regular file and not a symbolic link."""
+    return path.is_file() and not path.is_symlink()
+
+
+def _size(path: Path) -> int:
+    """Bytes of a file, or of the files in a folder (links not followed)."""
+    if path.is_symlink() or not path.exists():
+        return 0
+    if path.is_file():
+        return path.stat().st_size
+    return sum(os.lstat(os.path.join(folder, name)).st_size for folder, _, names in os.walk(path) for name in names)
+
 
 class Library:
     """Corpus clips (loaded on first use) and uploads (kept in the results folder's uploads/)."""
 
-    def __init__(self, source: Callable[[], list[LibraryClip]], uploads: Path) -> None:
+    def __init__(self, source: Callable[[], list[LibraryClip]], uploads: Path,
+                 max_upload_bytes: int = StudioLimits.max_upload_bytes) -> None:  # fmt: skip
         self._source = source
         self._clips: dict[str, LibraryClip] | None = None
         self._lock = threading.Lock()
         self.uploads = uploads
         self.uploads.mkdir(parents=True, exist_ok=True)
+        self.max_upload_bytes = max_upload_bytes
 
     def _corpus(self) -> dict[str, LibraryClip]:
         with self._lock:
@@ -321,33 +417,44 @@ class Library:
             return self._clips
 
     def entries(self) -> list[LibraryClip]:
-        """Every clip: the corpus', then uploads (oldest first)."""
-        uploads = sorted(self.uploads.glob("u*.json"), key=lambda p: p.stat().st_mtime)
-        return list(self._corpus().values()) + [self.get(path.stem) for path in uploads]
+        """Every clip: the corpus', then uploads (oldest first); an upload that cannot be read is left out."""
+        uploads = []
+        for path in self.uploads.glob("u*.json"):
+            try:
+                uploads.append((path.stat().st_mtime, self.get(path.stem)))
+            except (HTTPException, OSError):
+                logger.warning("studio: upload %s cannot be read; left out of the library", path.stem)
+        return list(self._corpus().values()) + [clip for _, clip in sorted(uploads, key=lambda entry: entry[0])]
 
     def get(self, clip_id: str) -> LibraryClip:
-        """One clip; 404 when there is none."""
-        if not LIBRARY_ID.match(clip_id):
-            raise HTTPException(404, f"no library motion '{clip_id}'")
+        """One clip; 404 when there is none or it cannot be read."""
+        missing = HTTPException(404, f"no library motion '{clip_id[:100]}'")
+        if not LIBRARY_ID.fullmatch(clip_id):
+            raise missing
         if clip_id.startswith("c"):
             clip = self._corpus().get(clip_id)
             if clip is None:
-                raise HTTPException(404, f"no library motion '{clip_id}'")
+                raise missing
             return clip
-        meta_path = self.uploads / f"{clip_id}.json"
-        if not meta_path.is_file():
-            raise HTTPException(404, f"no library motion '{clip_id}'")
-        motion = Motion.load(self.uploads / f"{clip_id}.npz")
-        return LibraryClip(clip_id, json.loads(meta_path.read_text())["caption"], motion.joints, motion.fps, "upload")
+        meta_path, motion_path = self.uploads / f"{clip_id}.json", self.uploads / f"{clip_id}.npz"
+        if not (_plain_file(meta_path) and _plain_file(motion_path)):
+            raise missing
+        try:
+            caption = str(json.loads(meta_path.read_text())["caption"])
+            motion = Motion.load(motion_path)
+        except (OSError, ValueError, KeyError, TypeError):  # InputError is a ValueError
+            raise HTTPException(404, f"library motion '{clip_id}' is damaged and cannot be read") from None
+        return LibraryClip(clip_id, caption, motion.joints, motion.fps, "upload")
 
     def add(self, filename: str, content: bytes, fps: float, bvh: dict | None = None) -> LibraryClip:
         """A new upload from an .npz or .bvh file's bytes, resampled by time to `fps` if it states another
-        rate; bvh: load_bvh's preset, mapping and scale for a .bvh."""
+        rate; bvh: load_bvh's preset, mapping and scale for a .bvh. A .npz whose arrays hold more than
+        max_upload_bytes uncompressed is refused before any is read."""
         from keytween.io import load_motion_at
 
         suffix = Path(filename).suffix.lower()
         if suffix not in (".npz", ".bvh"):
-            raise InputError(f"upload an .npz or .bvh motion, not '{suffix or filename}'")
+            raise InputError(f"upload an .npz or .bvh motion, not '{suffix[:20] or filename[:100]}'")
         bvh = {key: value for key, value in (bvh or {}).items() if value is not None}
         if bvh and suffix != ".bvh":
             raise InputError(f"{Path(filename).name}: a joint preset, mapping or scale only applies to .bvh files")
@@ -356,9 +463,11 @@ class Library:
             path = Path(scratch) / f"upload{suffix}"
             path.write_bytes(content)
             try:
+                if suffix == ".npz":
+                    npz_directory(path, self.max_upload_bytes)
                 motion, _ = load_motion_at(path, fps, **bvh)
             except InputError as error:
-                raise InputError(str(error).replace(str(path), Path(filename).name)) from None
+                raise InputError(str(error).replace(str(path), Path(filename).name[:100])) from None
         Motion(motion.joints, motion.fps, motion.text).save(self.uploads / f"{clip_id}.npz")
         caption = motion.text or Path(filename).name[:200]
         (self.uploads / f"{clip_id}.json").write_text(json.dumps({"caption": caption, "filename": filename[:200]}))
@@ -409,10 +518,7 @@ class BodyLimit:
                 await self._refuse(send)
 
     async def _refuse(self, send: Callable) -> None:
-        body = json.dumps({"detail": f"the request body is larger than {self.limit} bytes"}).encode()
-        headers = [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]
-        await send({"type": "http.response.start", "status": 413, "headers": headers})
-        await send({"type": "http.response.body", "body": body})
+        await refuse(send, 413, f"the request body is larger than {self.limit} bytes")
 
 
 def _validation_message(error: RequestValidationError) -> str:
@@ -428,9 +534,9 @@ def _validation_message(error: RequestValidationError) -> str:
     return "; ".join(parts) or "invalid request"
 
 
-def _job_out(job: Job) -> JobOut:
-    return JobOut(id=job.id, kind=job.kind, state=job.state, progress=round(job.progress, 4), error=job.error,
-                  result_id=job.result_id)  # fmt: skip
+def _without_paths(message: str, root: Path) -> str:
+    """A message with the results folder's path (and any folders inside it) left out of file names."""
+    return re.sub(re.escape(str(root)) + r"(/[^\s/:']*)*/", "", message).replace(str(root), "results")
 
 
 def _keyframes(data: KeyframeFileIn | None) -> tuple[Keyframes, int | None]:
@@ -446,12 +552,20 @@ def create_app(
     results_dir: str | Path,
     limits: StudioLimits | None = None,
     library: Callable[[], list[LibraryClip]] | None = None,
+    host: str | None = None,
+    allow_hosts: tuple[str, ...] = (),
 ) -> FastAPI:
-    """The studio app: `generator_factory()` makes the Generator (once, on first need), results go to results_dir."""
+    """The studio app: `generator_factory()` makes the Generator (once, on first need), results go to
+    results_dir. It answers requests for this machine, `host` (the address it listens on) and allow_hosts."""
     limits = limits or StudioLimits()
     store = ResultStore(Path(results_dir))
-    clips = Library(library or corpus_library, store.root / "uploads")
-    jobs = JobQueue(limits.max_queue)
+    clips = Library(library or corpus_library, store.root / "uploads", limits.max_upload_bytes)
+    jobs = JobQueue(limits.max_queue, store.root / "jobs")
+
+    def prune() -> None:
+        store.prune(limits.max_disk_bytes, limits.max_age_days)
+
+    prune()
     model_lock = threading.Lock()
     loaded: list[Any] = []
 
@@ -467,21 +581,28 @@ def create_app(
         jobs.close()
 
     app = FastAPI(title="keytween studio", version="1", description="Text- and keyframe-guided motion generation.",
-                  lifespan=lifespan)  # fmt: skip
-    app.state.jobs, app.state.store = jobs, store
+                  lifespan=lifespan, responses=ERROR_RESPONSES)  # fmt: skip
+    app.state.jobs, app.state.store, app.state.library = jobs, store, clips
     app.add_middleware(BodyLimit, limit=limits.max_body_bytes)
+    app.add_middleware(RequestGuard, hosts=allowed_hosts(host, allow_hosts))  # added last: runs first
+
+    def job_out(job: Job) -> JobOut:
+        error = None if job.error is None else _without_paths(job.error, store.root)
+        return JobOut(id=job.id, kind=job.kind, state=job.state, progress=round(job.progress, 4), error=error,
+                      result_id=job.result_id)  # fmt: skip
 
     @app.exception_handler(InputError)
     async def input_error(request: Request, error: InputError) -> JSONResponse:
-        return JSONResponse({"detail": str(error)}, status_code=400)
+        return JSONResponse({"detail": _without_paths(str(error), store.root)}, status_code=400)
 
     @app.exception_handler(RequestValidationError)
     async def validation_error(request: Request, error: RequestValidationError) -> JSONResponse:
         return JSONResponse({"detail": _validation_message(error)}, status_code=422)
 
     def submit(kind: str, work: Callable[[Callable[[float], None]], str]) -> JobOut:
+        prune()
         try:
-            return _job_out(jobs.submit(kind, work))
+            return job_out(jobs.submit(kind, work))
         except QueueFull as error:
             raise HTTPException(429, str(error)) from None
 
@@ -561,7 +682,7 @@ def create_app(
         found = jobs.get(job_id)
         if found is None:
             raise HTTPException(404, f"no job '{job_id}'")
-        return _job_out(found)
+        return job_out(found)
 
     @app.get("/api/results/{result_id}", response_model=ResultOut)
     def result(result_id: str) -> ResultOut:
@@ -570,15 +691,18 @@ def create_app(
         folder = store.folder(result_id)
         samples = []
         for index in range(meta["samples"]):
-            motion = Motion.load(folder / f"sample_{index}.npz")
+            motion = store.sample(result_id, index)
             kept = None if motion.keyframes is None else keyframes_to_json(motion.keyframes, motion.num_frames)
             samples.append(SampleOut(index=index, frames=motion.num_frames, fps=motion.fps,
                                      joints=encode_array(motion.joints), keyframes=kept, report=meta["reports"][index],
                                      files=[f"sample_{index}.{kind}" for kind in ("npz", "bvh", "mp4")]))  # fmt: skip
-        return ResultOut(id=result_id, kind=meta["kind"], text=meta["text"], length=meta["length"], fps=meta["fps"],
-                         keyframes=json.loads((folder / "keyframes.json").read_text()),
-                         locked=[tuple(r) for r in meta.get("locked", [])], parent=meta.get("parent"),
-                         samples=samples, files=store.file_names(meta["samples"]))  # fmt: skip
+        try:
+            return ResultOut(id=result_id, kind=meta["kind"], text=meta["text"], length=meta["length"],
+                             fps=meta["fps"], keyframes=json.loads((folder / "keyframes.json").read_text()),
+                             locked=[tuple(r) for r in meta.get("locked", [])], parent=meta.get("parent"),
+                             samples=samples, files=store.file_names(meta["samples"]))  # fmt: skip
+        except (OSError, ValueError, KeyError, TypeError):  # pydantic's ValidationError is a ValueError
+            raise HTTPException(404, f"result '{result_id}' is damaged and cannot be read") from None
 
     @app.get("/api/results/{result_id}/files/{name}", response_class=FileResponse)
     def result_file(result_id: str, name: str) -> FileResponse:
@@ -619,6 +743,7 @@ def create_app(
             if not isinstance(mapping, dict):
                 raise InputError("bvh_mapping must be a JSON object from our joint names to BVH joint names")
         bvh = {"preset": bvh_preset, "mapping": mapping, "scale": scale_of(bvh_scale)}
+        prune()
         clip = clips.add(file.filename or "upload", file.file.read(), generator().fps, bvh)
         return LibraryEntry(id=clip.id, caption=clip.caption, frames=len(clip.joints), fps=clip.fps, source="upload")
 

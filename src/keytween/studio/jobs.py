@@ -3,17 +3,22 @@
 Model work never runs on the web server's event loop: requests only enqueue a job and read its state,
 so pages stay responsive while the worker generates. One worker keeps the model single-threaded (the
 Generator is not meant to be shared between threads) and lets jobs from several users queue up fairly.
+Each finished job is also written to a journal folder (`<id>.json`), so a client still finds its
+result by the job id after the server restarts.
 """
 
 from __future__ import annotations
 
+import json
 import logging
 import queue
+import re
 import threading
 import time
 import uuid
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Literal
 
 from keytween.errors import InputError
@@ -24,6 +29,10 @@ JobState = Literal["queued", "running", "done", "failed"]
 Work = Callable[[Callable[[float], None]], str]
 # Finished jobs kept for polling; older ones are forgotten first.
 KEPT_FINISHED_JOBS = 500
+JOB_ID = re.compile(r"[0-9a-f]{32}")
+
+
+_RECORDED = ("id", "kind", "state", "progress", "error", "result_id", "created")
 
 
 class QueueFull(Exception):
@@ -45,10 +54,14 @@ class Job:
 
 
 class JobQueue:
-    """Jobs run one at a time, in order, by a single worker thread; at most `max_waiting` wait."""
+    """Jobs run one at a time, in order, by a single worker thread; at most `max_waiting` wait.
+    Finished jobs are recorded in `journal` (a folder) when one is given."""
 
-    def __init__(self, max_waiting: int = 8) -> None:
+    def __init__(self, max_waiting: int = 8, journal: Path | None = None) -> None:
         self.max_waiting = max_waiting
+        self.journal = journal
+        if journal is not None:
+            journal.mkdir(parents=True, exist_ok=True)
         self._waiting: queue.Queue[Job | None] = queue.Queue(maxsize=max_waiting)
         self._jobs: dict[str, Job] = {}
         self._lock = threading.Lock()
@@ -68,9 +81,32 @@ class JobQueue:
         return job
 
     def get(self, job_id: str) -> Job | None:
-        """The job with this id, or None."""
+        """The job with this id (running, or finished now or before a restart), or None."""
         with self._lock:
-            return self._jobs.get(job_id)
+            job = self._jobs.get(job_id)
+        return job if job is not None else self._recorded(job_id)
+
+    def _recorded(self, job_id: str) -> Job | None:
+        if self.journal is None or not JOB_ID.fullmatch(job_id):
+            return None
+        path = self.journal / f"{job_id}.json"
+        try:
+            record = json.loads(path.read_text()) if path.is_file() and not path.is_symlink() else None
+            return None if record is None else Job(**{key: record[key] for key in _RECORDED})
+        except (OSError, ValueError, KeyError, TypeError):
+            logger.warning("studio: job record %s cannot be read", path.name)
+            return None
+
+    def _record(self, job: Job) -> None:
+        if self.journal is None:
+            return
+        record = {key: value for key, value in asdict(job).items() if key in _RECORDED}
+        partial = self.journal / f"{job.id}.json.partial"
+        try:
+            partial.write_text(json.dumps(record) + "\n")
+            partial.replace(self.journal / f"{job.id}.json")
+        except OSError as error:
+            logger.warning("studio: job %s not recorded (%s)", job.id, error.strerror)
 
     def waiting(self) -> int:
         """How many jobs wait to start."""
@@ -113,3 +149,4 @@ class JobQueue:
                 job.error, job.state = f"internal error: {type(error).__name__}: {error}", "failed"
             finally:
                 job.work = None
+                self._record(job)
