@@ -63,3 +63,33 @@ def _range(low: float | None, high: float | None, low_open: bool = False) -> str
 
     parts = [] if low is None else [f"{'above' if low_open else 'at least'} {show(low)}"]
     return " and ".join(parts + ([] if high is None else [f"at most {show(high)}"]))
+
+
+def check_device(device: str, what: str = "--device") -> str:
+    """A torch device name that this torch build can use now (cpu, cuda[:N] with a GPU, mps on a Mac)."""
+    import torch
+
+    try:
+        parsed = torch.device(device)
+    except (RuntimeError, TypeError, ValueError):
+        raise InputError(f"{what}: '{device}' is not a torch device; use cpu, cuda, cuda:N or mps") from None
+    if parsed.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0:
+            raise InputError(f"{what} {device}: this torch build sees no CUDA GPU; use cpu")
+        if parsed.index is not None and parsed.index >= count:
+            raise InputError(f"{what} {device}: there are {count} CUDA GPU(s), numbered from 0")
+    elif parsed.type == "mps":
+        if not torch.backends.mps.is_available():
+            raise InputError(f"{what} {device}: MPS (Apple GPUs) is not available here; use cpu")
+    elif parsed.type != "cpu":
+        raise InputError(f"{what} {device}: keytween runs on cpu, cuda or mps")
+    return device
+
+
+def check_image_size(width: int, height: int, what: str = "--size") -> tuple[int, int]:
+    """A frame size in pixels, refused above MAX_IMAGE_PIXELS."""
+    if width * height > MAX_IMAGE_PIXELS:
+        raise InputError(f"{what} {width}x{height} is {width * height:,} pixels a frame; the limit is "
+                         f"{MAX_IMAGE_PIXELS:,} (8K)")  # fmt: skip
+    return width, height

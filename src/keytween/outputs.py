@@ -10,12 +10,13 @@ from keytween.errors import InputError
 from keytween.motion import Keyframes, Motion
 
 
-def _probe(path: Path, what: str) -> None:
-    """Refuse a path whose nearest existing folder cannot take a new file (tried: permissions alone do
-    not say, e.g. for root in /proc)."""
+def _probe(path: Path, what: str, start: Path | None = None) -> None:
+    """Refuse a path whose nearest existing folder (from `start`, default path) cannot take a new file
+    (tried: permissions alone do not say, e.g. for root in /proc)."""
     import tempfile
 
-    ancestor = next((p for p in (path.absolute(), *path.absolute().parents) if p.exists()), Path("/"))
+    start = (path if start is None else start).absolute()
+    ancestor = next((p for p in (start, *start.parents) if p.exists()), Path("/"))
     if not ancestor.is_dir():
         raise InputError(f"{what} {path}: cannot be written: {ancestor} is a file, not a folder")
     try:
@@ -30,7 +31,7 @@ def check_writable_file(path: str | Path, what: str = "output") -> Path:
     path = Path(path)
     if path.is_dir():
         raise InputError(f"{what} {path}: is a folder; give a file name")
-    _probe(path.parent if path.parent.exists() else path, what)
+    _probe(path, what, path.parent)
     return path
 
 

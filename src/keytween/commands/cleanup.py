@@ -45,6 +45,7 @@ def run(args: argparse.Namespace) -> int:
     from keytween.keyframe_file import load_keyframes
     from keytween.metrics import max_keyframe_error
     from keytween.motion import Motion
+    from keytween.outputs import check_writable_file
     from keytween.solve import SolveConfig, solve
 
     source, target = Path(args.input), Path(args.output)
@@ -52,6 +53,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"{target}: write the cleaned motion as .npz or .bvh")
     if target.exists() and not args.force:
         raise InputError(f"{target}: already exists (use --force to overwrite)")
+    check_writable_file(target)
     config = SolveConfig(
         smoothing=args.smoothing, max_jerk=args.max_jerk, contacts=not args.no_contacts, floor=args.floor
     )

@@ -45,9 +45,11 @@ def convert_file(source: Path, target: Path, args: argparse.Namespace) -> str:
     from keytween.features import FEATURE_DIM, canonicalize
     from keytween.io import load_motion, load_npy, save_motion
     from keytween.motion import Motion
+    from keytween.outputs import check_writable_file
 
     if target.exists() and not args.force:
         raise InputError(f"{target}: already exists (use --force to overwrite)")
+    check_writable_file(target)
     if args.units is not None and target.suffix.lower() != ".bvh":
         raise InputError(f"{target}: --units only applies to .bvh outputs")
     motion = load_motion(source, layout=args.layout, fps=args.fps, **bvh_kwargs(args))

@@ -7,6 +7,7 @@ import argparse
 from keytween.commands.bvh_args import add_bvh_arguments
 from keytween.commands.generate import (
     add_sampling_arguments,
+    check_sampling_arguments,
     load_generator,
     load_source_motion,
     progress_bar,
@@ -50,22 +51,31 @@ def parse_lock(text: str) -> tuple[int, int]:
         start, end = (int(part) for part in text.split(":"))
     except ValueError:
         raise InputError(f"bad --lock '{text}': use START:END frame numbers, e.g. 0:40") from None
+    if start < 0:
+        raise InputError(f"bad --lock '{text}': frame {start} is negative")
+    if end <= start:
+        raise InputError(f"bad --lock '{text}': the range [{start}, {end}) is empty or reversed; END must be "
+                         "greater than START")  # fmt: skip
     return start, end
 
 
 def run(args: argparse.Namespace) -> int:
     """Edit as asked and write the results."""
     from keytween.keyframe_file import load_keyframes
+    from keytween.limits import MAX_FIXED_POINT_ITERS, check_float, check_int
     from keytween.metrics import keyframe_error
     from keytween.motion import Keyframes
     from keytween.outputs import check_folder, print_warnings, sample_line, write_results
 
+    folder = check_folder(args.out, args.force)
+    check_sampling_arguments(args)
+    check_int(args.fixed_point_iters, "--fixed-point-iters", 1, MAX_FIXED_POINT_ITERS)
+    check_float(args.falloff, "--falloff", 0, 60)
+    locked = [parse_lock(text) for text in args.lock]
     motion = load_source_motion(args.motion, args, "--lock and keyframe frames count")
     skeleton, solve_config = solve_options(args)
     keyframes = load_keyframes(args.keyframes).keyframes if args.keyframes else None
-    locked = [parse_lock(text) for text in args.lock]
     generator = load_generator(args)
-    folder = check_folder(args.out, args.force)
     update, bar = progress_bar(args.quiet, "editing")
     guidance = EDIT_GUIDANCE if args.guidance_scale is None else args.guidance_scale
     try:

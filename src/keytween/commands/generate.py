@@ -136,6 +136,21 @@ def load_source_motion(path: str, args: argparse.Namespace, frames_note: str):
     return motion
 
 
+def check_sampling_arguments(args: argparse.Namespace) -> None:
+    """The options generate and edit share, checked against keytween.limits before anything loads."""
+    from keytween.limits import MAX_SAMPLES, MAX_SEED, MAX_STEPS, check_device, check_float, check_int
+
+    check_device(args.device)
+    if getattr(args, "samples", None) is not None:
+        check_int(args.samples, "--samples", 1, MAX_SAMPLES)
+    if getattr(args, "seed", None) is not None:
+        check_int(args.seed, "--seed", 0, MAX_SEED)
+    if args.steps is not None:
+        check_int(args.steps, "--steps", 1, MAX_STEPS)
+    if args.guidance_scale is not None:
+        check_float(args.guidance_scale, "--guidance-scale", 0, 100)
+
+
 def load_generator(args: argparse.Namespace):
     """The Generator for --model (or the shipped model), with a clear message when there is none."""
     from keytween.errors import InputError
@@ -189,9 +204,14 @@ def run(args: argparse.Namespace) -> int:
     """Generate as asked and write the results."""
     from keytween.errors import InputError
     from keytween.keyframe_file import keyframes_from_motion, load_keyframes, parse_frame_list
+    from keytween.limits import MAX_FRAMES, check_int
     from keytween.outputs import check_folder, print_warnings, sample_line, write_results
     from keytween.pipeline import PRESETS
 
+    folder = check_folder(args.out, args.force)
+    check_sampling_arguments(args)
+    if args.length is not None:
+        check_int(args.length, "--length", 2, MAX_FRAMES)
     keyframes, length, text = None, args.length, args.text
     if args.keyframes:
         stated = load_keyframes(args.keyframes)
@@ -209,7 +229,6 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("give --text (or a keyframe file with a 'text')")
     skeleton, solve_config = solve_options(args)
     generator = load_generator(args)
-    folder = check_folder(args.out, args.force)
     update, bar = progress_bar(args.quiet, "denoising")
     guidance = GENERATE_GUIDANCE if args.guidance_scale is None else args.guidance_scale
     preset = PRESETS[args.preset]

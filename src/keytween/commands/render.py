@@ -17,7 +17,9 @@ def parse_size(text: str) -> tuple[int, int]:
     match = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
     if not match:
         raise InputError(f"size must look like 640x480 (width x height in pixels), got '{text}'")
-    return int(match[1]), int(match[2])
+    from keytween.limits import check_image_size
+
+    return check_image_size(int(match[1]), int(match[2]))
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -63,11 +65,13 @@ def load_inputs(names: list[str], input_fps: float | None) -> list:
 
 def run(args: argparse.Namespace) -> int:
     """Render args.motions to args.out."""
+    from keytween.outputs import check_writable_file
     from keytween.render import render_motion, video_frame_count
 
     target = Path(args.out)
     if target.exists() and not args.force:
         raise InputError(f"{target}: already exists (use --force to overwrite)")
+    check_writable_file(target, "--out")
     size = parse_size(args.size) if args.size is not None else None
     if args.fps is not None:
         from keytween.resample import check_fps

@@ -113,9 +113,18 @@ def run(args: argparse.Namespace) -> int:
         "seed": args.seed, "checkpoint_every": args.checkpoint_every, "val_every": args.val_every,
         "velocity_weight": args.velocity_weight, "keep_checkpoints": args.keep_checkpoints,
     }.items() if value is not None}  # fmt: skip
+    from keytween.limits import MAX_BATCH_SIZE, MAX_SEED, check_device, check_float, check_int
+    from keytween.outputs import check_writable_folder
+
+    check_writable_folder(args.out, "--out")
+    check_device(args.device)
     for key in ("steps", "batch_size", "checkpoint_every", "val_every", "keep_checkpoints"):
-        if key in overrides and overrides[key] < 1:
-            raise InputError(f"--{key.replace('_', '-')} must be at least 1")
+        if key in overrides:
+            check_int(overrides[key], f"--{key.replace('_', '-')}", 1, MAX_BATCH_SIZE if key == "batch_size" else None)
+    if "seed" in overrides:
+        check_int(overrides["seed"], "--seed", 0, MAX_SEED)
+    if args.time_limit is not None:
+        check_float(args.time_limit, "--time-limit", 0, None, low_open=True)
     import math
 
     for key, option in (("learning_rate", "--lr"), ("velocity_weight", "--velocity-weight")):
