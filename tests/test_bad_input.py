@@ -58,6 +58,7 @@ FILES = {
                                    b"(10000000000, 22, 3)"),  # fmt: skip
     "frame_1e30.json": json.dumps({"keyframes": [{"frame": 10**30, "joints": {"pelvis": [0, 1, 0]}}]}).encode(),
     "nested.json": b"[" * 100_000,
+    "million_frames.bvh": format_bvh(GOOD_MOTION.skeletal()).replace("Frames: 40", "Frames: 1000000").encode(),
     "good.npz": None,  # written from GOOD_MOTION
     "afile": b"not a folder",
 }
@@ -83,6 +84,7 @@ CASES = [
     (["convert", "fps_1e12.npz", "OUT.bvh"], "up to 1000"),
     (["convert", "huge_shape.npz", "OUT.bvh"], "claims shape"),
     (["convert", "good.npz", "/proc/keytween/OUT.bvh"], "cannot be written"),
+    (["convert", "million_frames.bvh", "OUT.npz"], "the limit is 100,000"),
     (["convert", "good.npz", "afile/OUT.bvh"], "is a file, not a folder"),
     ([*GENERATE, "--keyframes", "frame_1e30.json", "--out", "OUT"], "limit of 100,000 frames"),
     ([*GENERATE, "--keyframes", "nested.json", "--out", "OUT"], "nested more deeply"),
@@ -116,6 +118,16 @@ def test_bad_input_is_one_line_and_exit_2_before_any_work(files, capsys, monkeyp
     assert code == 2, err
     assert err.count("\n") == 1 and words in err and "Traceback" not in err, err
     assert sorted(p.name for p in files.iterdir()) == before  # nothing written
+
+
+def test_a_bvh_with_too_many_values_is_refused_before_they_are_parsed():
+    from keytween.bvh import parse_bvh
+
+    children = "".join(f"JOINT j{i}\n{{\nOFFSET 0 1 0\nCHANNELS 6 Xposition Yposition Zposition Zrotation "
+                       f"Xrotation Yrotation\nEnd Site\n{{\nOFFSET 0 1 0\n}}\n}}\n" for i in range(400))
+    text = f"HIERARCHY\nROOT r\n{{\nOFFSET 0 0 0\n{children}}}\nMOTION\nFrames: 5000\nFrame Time: 0.05\n"
+    with pytest.raises(InputError, match="2400 channels; the limit is 10,000,000 values"):
+        parse_bvh(text, "wide.bvh")
 
 
 def test_cuda_on_a_machine_without_one_is_one_line(files, capsys, monkeypatch):

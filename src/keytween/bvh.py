@@ -30,7 +30,7 @@ import torch
 
 from keytween.errors import InputError
 from keytween.files import read_json
-from keytween.limits import MAX_BVH_BYTES, MAX_BVH_DEPTH, MAX_BVH_JOINTS, MAX_FRAMES
+from keytween.limits import MAX_BVH_BYTES, MAX_BVH_DEPTH, MAX_BVH_JOINTS, MAX_BVH_VALUES, MAX_FRAMES
 from keytween.motion import Motion
 from keytween.resample import resample_joints, resample_motion
 from keytween.skeleton import (
@@ -262,6 +262,9 @@ def _parse_motion(lines: list[str], motion_line: int, channels: int, source: str
         raise InputError(f"{source}: line {frames_line}: the frame count '{frames_text}' is not a whole number >= 0")
     if frames > MAX_FRAMES:
         raise InputError(f"{source}: line {frames_line}: {frames:,} frames; the limit is {MAX_FRAMES:,}")
+    if frames * channels > MAX_BVH_VALUES:
+        raise InputError(f"{source}: line {frames_line}: {frames:,} frames of {channels} channels; the limit is "
+                         f"{MAX_BVH_VALUES:,} values")  # fmt: skip
     try:
         frame_time = float(time_text)
     except ValueError:

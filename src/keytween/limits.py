@@ -16,6 +16,7 @@ from keytween.errors import InputError
 MAX_FPS = 1000.0  # frame rates of motions, videos and resampling
 MAX_FRAMES = 100_000  # frames of any motion read, made or resampled (83 minutes at 20 fps)
 MAX_BVH_BYTES = 256 * 1024 * 1024  # a BVH file's size (100,000 frames of 70 channels is about 70 MB)
+MAX_BVH_VALUES = 10_000_000  # frames x channels of a BVH's motion (parsing holds each as a string first)
 MAX_BVH_JOINTS = 1000  # joints and end sites of a BVH hierarchy
 MAX_BVH_DEPTH = 100  # nesting of BVH joints (real skeletons are under 20 deep)
 MAX_NPZ_BYTES = 1024 * 1024 * 1024  # uncompressed size of all the members of a .npz, read from its zip directory
