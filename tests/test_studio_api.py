@@ -486,3 +486,19 @@ def test_old_results_and_uploads_are_deleted_and_the_quota_is_kept(generator, tm
     assert (tmp_path / middle).exists()
     assert store.prune(max_bytes=size, max_age_days=0) == 1  # over the quota: the oldest goes first
     assert not (tmp_path / middle).exists() and (tmp_path / new).exists()
+
+
+def test_serve_passes_hosts_quota_and_age_to_the_app(monkeypatch, tmp_path):
+    import uvicorn
+
+    from keytween.cli import main
+
+    served = {}
+    monkeypatch.setattr(uvicorn, "run", lambda app, **options: served.update(app=app, **options))
+    argv = ["serve", "--results", str(tmp_path), "--host", "0.0.0.0", "--allow-host", "studio.lan",
+            "--quota-mb", "1", "--keep-days", "2"]  # fmt: skip
+    assert main(argv) == 0
+    with TestClient(served["app"], base_url="http://studio.lan") as client:
+        assert client.get("/api/jobs/" + "0" * 32).status_code == 404  # answered: the host is allowed
+        assert client.get("/api/jobs/x", headers={"host": "evil.example"}).status_code == 400
+    assert served["app"].state.limits.max_disk_bytes == 1024 * 1024 and served["app"].state.limits.max_age_days == 2

@@ -582,7 +582,7 @@ def create_app(
 
     app = FastAPI(title="keytween studio", version="1", description="Text- and keyframe-guided motion generation.",
                   lifespan=lifespan, responses=ERROR_RESPONSES)  # fmt: skip
-    app.state.jobs, app.state.store, app.state.library = jobs, store, clips
+    app.state.jobs, app.state.store, app.state.library, app.state.limits = jobs, store, clips, limits
     app.add_middleware(BodyLimit, limit=limits.max_body_bytes)
     app.add_middleware(RequestGuard, hosts=allowed_hosts(host, allow_hosts))  # added last: runs first
 
