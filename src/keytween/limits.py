@@ -1,0 +1,96 @@
+"""Limits on what one argument or input file may ask for, checked before any work, in one place.
+
+Each limit bounds the memory or time a single input can cost, far above what real use needs, so a
+hostile or mistyped value is refused with one line that names the limit instead of running until the
+machine runs out of memory.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+import operator
+
+from keytween.errors import InputError
+
+MAX_FPS = 1000.0  # frame rates of motions, videos and resampling
+MAX_FRAMES = 100_000  # frames of any motion read, made or resampled (83 minutes at 20 fps)
+MAX_BVH_BYTES = 256 * 1024 * 1024  # a BVH file's size (100,000 frames of 70 channels is about 70 MB)
+MAX_BVH_VALUES = 10_000_000  # frames x channels of a BVH's motion (parsing holds each as a string first)
+MAX_BVH_JOINTS = 1000  # joints and end sites of a BVH hierarchy
+MAX_BVH_DEPTH = 100  # nesting of BVH joints (real skeletons are under 20 deep)
+MAX_NPZ_BYTES = 1024 * 1024 * 1024  # uncompressed size of all the members of a .npz, read from its zip directory
+MAX_SEED = 2**63 - 1  # torch seeds are 64-bit
+MAX_IMAGE_PIXELS = 7680 * 4320  # a video frame: 8K
+MAX_FIXED_POINT_ITERS = 10  # an edit's fixed-point iterations per inversion step (the studio's limit too)
+MAX_BATCH_SIZE = 65_536  # training batch size
+MAX_SAMPLES = 1000  # samples of one generate command
+MAX_STEPS = 10_000  # DDIM steps
+
+
+def check_int(value: object, what: str, low: int | None = None, high: int | None = None) -> int:
+    """value as an int, refused unless it is a whole number in [low, high] (either bound may be open)."""
+    try:
+        number = operator.index(value)  # type: ignore[arg-type]
+    except TypeError:
+        raise InputError(f"{what} must be a whole number, got {value!r}") from None
+    if (low is not None and number < low) or (high is not None and number > high):
+        raise InputError(f"{what} must be {_range(low, high)}, got {number}")
+    return number
+
+
+def check_float(value: object, what: str, low: float | None = None, high: float | None = None,
+                low_open: bool = False) -> float:  # fmt: skip
+    """value as a finite float in [low, high] ((low, high] when low_open), else an InputError."""
+    if not isinstance(value, numbers.Real) or isinstance(value, bool) or not math.isfinite(float(value)):
+        raise InputError(f"{what} must be a finite number, got {value!r}")
+    number = float(value)
+    below = low is not None and (number <= low if low_open else number < low)
+    if below or (high is not None and number > high):
+        raise InputError(f"{what} must be {_range(low, high, low_open)}, got {number:g}")
+    return number
+
+
+def check_frames(count: int, what: str = "the motion") -> int:
+    """A frame count, refused above MAX_FRAMES."""
+    if count > MAX_FRAMES:
+        raise InputError(f"{what} has {count:,} frames; the limit is {MAX_FRAMES:,}")
+    return count
+
+
+def _range(low: float | None, high: float | None, low_open: bool = False) -> str:
+    def show(bound: float) -> str:
+        return str(bound) if isinstance(bound, int) else f"{bound:g}"
+
+    parts = [] if low is None else [f"{'above' if low_open else 'at least'} {show(low)}"]
+    return " and ".join(parts + ([] if high is None else [f"at most {show(high)}"]))
+
+
+def check_device(device: str, what: str = "--device") -> str:
+    """A torch device name that this torch build can use now (cpu, cuda[:N] with a GPU, mps on a Mac)."""
+    import torch
+
+    try:
+        parsed = torch.device(device)
+    except (RuntimeError, TypeError, ValueError):
+        raise InputError(f"{what}: '{device}' is not a torch device; use cpu, cuda, cuda:N or mps") from None
+    if parsed.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0:
+            raise InputError(f"{what} {device}: this torch build sees no CUDA GPU; use cpu")
+        if parsed.index is not None and parsed.index >= count:
+            raise InputError(f"{what} {device}: there are {count} CUDA GPU(s), numbered from 0")
+    elif parsed.type == "mps":
+        if not torch.backends.mps.is_available():
+            raise InputError(f"{what} {device}: MPS (Apple GPUs) is not available here; use cpu")
+    elif parsed.type != "cpu":
+        raise InputError(f"{what} {device}: keytween runs on cpu, cuda or mps")
+    return device
+
+
+def check_image_size(width: int, height: int, what: str = "--size") -> tuple[int, int]:
+    """A frame size in pixels, refused above MAX_IMAGE_PIXELS."""
+    if width * height > MAX_IMAGE_PIXELS:
+        raise InputError(f"{what} {width}x{height} is {width * height:,} pixels a frame; the limit is "
+                         f"{MAX_IMAGE_PIXELS:,} (8K)")  # fmt: skip
+    return width, height
