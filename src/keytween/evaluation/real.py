@@ -36,6 +36,7 @@ from keytween.data import MotionItem
 from keytween.defaults import DEFAULT_STEPS, GENERATE_GUIDANCE
 from keytween.errors import InputError
 from keytween.evaluation.methods import linear_interpolation
+from keytween.evaluation.scoring import summarize
 from keytween.features import features_to_joints
 from keytween.metrics import foot_glide, jitter, max_keyframe_error
 from keytween.motion import Keyframes
@@ -131,11 +132,12 @@ def real_clips(items: list[MotionItem], config: RealConfig) -> list[tuple[Motion
 
 
 def _summary(values: list[float]) -> dict[str, float]:
-    finite = np.asarray([v for v in values if math.isfinite(v)])
-    if not len(finite):
+    """Mean ± the 95 % t-interval over clips (scoring.summarize), median and count of the finite values."""
+    finite = [v for v in values if math.isfinite(v)]
+    if not finite:
         return {"mean": math.nan, "ci95": math.nan, "median": math.nan, "n": 0}
-    spread = 1.96 * finite.std(ddof=1) / math.sqrt(len(finite)) if len(finite) > 1 else 0.0
-    return {"mean": float(finite.mean()), "ci95": float(spread), "median": float(np.median(finite)), "n": len(finite)}
+    summary = summarize(finite)
+    return {"mean": summary.mean, "ci95": summary.ci95 or 0.0, "median": float(np.median(finite)), "n": len(finite)}
 
 
 def evaluate_real(
