@@ -1,7 +1,7 @@
 """Animation-grade output (issue #14): every sample, in the files users import, against real capture's range.
 
     .venv/bin/python benchmarks/animation.py --out docs/assets/benchmark-animation.json \
-        [--real FILE.bvh ...] [--preset bandai] [--samples 3] [--threads 2]
+        [--real FILE.bvh ...] [--preset bandai] [--samples 3] [--threads 2] [--timing-only]
 
 Cases: the shipped example keyframe files, and for each --real clip (resampled to the model's rate, put
 on the floor, cropped to the model's longest motion) three keyframe files made from it: the full body
@@ -120,9 +120,19 @@ def main() -> None:
     parser.add_argument("--samples", type=int, default=3)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=5, help="timed runs per timing (median)")
+    parser.add_argument("--timing-only", action="store_true",
+                        help="only the timings (on a quiet machine), merged into --out if it exists")  # fmt: skip
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     generator = Generator()
+    if args.timing_only:
+        out = Path(args.out)
+        result = json.loads(out.read_text()) if out.exists() else {}
+        result |= {"timing": timing(generator, args.repeats), "timing_threads": args.threads}
+        out.write_text(json.dumps(result, indent=2) + "\n")
+        for key in ("solve_s", "generate_default_s", "generate_fast_s", "generate_raw_s"):
+            print(f"{key:36s} {result['timing'][key]['median_s']:10.3f} s (median of {args.repeats})")
+        return
     cases = []
     for name in EXAMPLES:
         stated = load_keyframes(str(resources.files("keytween").joinpath(f"examples/{name}")))
