@@ -502,3 +502,37 @@ def test_serve_passes_hosts_quota_and_age_to_the_app(monkeypatch, tmp_path):
         assert client.get("/api/jobs/" + "0" * 32).status_code == 404  # answered: the host is allowed
         assert client.get("/api/jobs/x", headers={"host": "evil.example"}).status_code == 400
     assert served["app"].state.limits.max_disk_bytes == 1024 * 1024 and served["app"].state.limits.max_age_days == 2
+
+
+def test_keyframe_files_are_checked_as_generate_reads_them(client):
+    data = {"format": "keytween-keyframes/1", "units": "cm", "length": LENGTH, "text": "a wave", "keyframes": [
+        {"frame": 5, "joints": {"pelvis": [0, 93, 0]}}, {"frame": 5, "facing_deg": 90},
+        {"frame": 20, "joints": {"right_wrist": [30, 150, 10]}}]}  # fmt: skip
+    answer = client.post("/api/keyframes/check", json=data)
+    assert answer.status_code == 200, answer.text
+    checked = answer.json()
+    assert checked["keyframes"]["length"] == LENGTH and checked["keyframes"]["text"] == "a wave"
+    assert checked["keyframes"]["keyframes"] == [
+        {"frame": 5, "joints": {"pelvis": [0.0, 0.93, 0.0]}, "facing_deg": 90.0},
+        {"frame": 20, "joints": {"right_wrist": [0.3, 1.5, 0.1]}}]  # fmt: skip
+    assert checked["warnings"] == []
+    for bad, words in (({"keyframes": [{"frame": 50, "joints": {"pelvis": [0, 1, 0]}}], "length": 40}, "[50]"),
+                       ({"keyframes": [{"frame": 1, "joints": {"left_hand": [0, 1, 0]}}]}, "left_hand"),
+                       ({"keyframes": [{"frame": 1, "joints": {"pelvis": [0, 1]}}]}, "keyframes[0]"),
+                       ([1, 2], "JSON object"), ({"length": 10**6, "keyframes": []}, "limit")):  # fmt: skip
+        answer = client.post("/api/keyframes/check", json=bad)
+        assert answer.status_code == 400 and words in answer.json()["detail"], answer.text
+    other_site = client.post("/api/keyframes/check", json=data, headers={"origin": EVIL})
+    assert other_site.status_code == 403
+
+
+def test_results_carry_contacts_and_structured_misses(client, result_id):
+    sample = client.get(f"/api/results/{result_id}").json()["samples"][0]
+    contacts = decode(sample["contacts"])
+    assert contacts.shape == (LENGTH, 4) and set(np.unique(contacts)) <= {0.0, 1.0}
+    assert sample["report"]["misses"] == [] and sample["report"]["warnings"] == []
+    far = keyframe_file(keyframes=[{"frame": 0, "joints": {"pelvis": [0.0, 0.93, 0.0], "left_wrist": [3.0, 0.9, 0.0]}}])
+    missed = generate(client, samples=1, keyframes=far)
+    report = client.get(f"/api/results/{missed}").json()["samples"][0]["report"]
+    assert [(m["frame"], m["joint"]) for m in report["misses"]] == [(0, "left_wrist")]
+    assert report["misses"][0]["distance"] > 1.0 and "left_wrist" in report["warnings"][0]

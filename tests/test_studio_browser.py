@@ -5,6 +5,7 @@ Set KEYTWEEN_STUDIO_SCREENSHOTS=DIR to keep the page's screenshots (idle and wit
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import socket
@@ -89,59 +90,127 @@ def timeline(page) -> int:
     return int(page.input_value("#timeline"))
 
 
-def test_keyframe_generate_play_download(page, server, tmp_path):
+def keys(page) -> list[dict]:
+    return page.evaluate("studio.state.doc.keyframes")
+
+
+def keep_going_past_misses(page) -> None:
+    """Close the dialog that lists keys the take cannot meet, if the generation raised one."""
+    if page.locator("#dialog:not(.hidden)").count():
+        page.click("#dialog button[data-choice=keep]")
+
+
+def drag_key(page, frame: int, to: int, frames: int) -> None:
+    """Drag the diamond of the key at `frame` on the dope sheet to frame `to` of a `frames`-frame timeline."""
+    track = page.locator("#keys-track").bounding_box()
+    diamond = page.locator(f".kf-marker[data-frame='{frame}']").bounding_box()
+    x = track["x"] + 8 + (track["width"] - 16) * to / (frames - 1)
+    page.mouse.move(diamond["x"] + diamond["width"] / 2, diamond["y"] + diamond["height"] / 2)
+    page.mouse.down()
+    page.mouse.move(x, diamond["y"] + diamond["height"] / 2, steps=5)
+    page.mouse.up()
+
+
+def test_animator_task_by_mouse_and_keyboard(page, server, tmp_path):
+    """Load keys, key a library pose at another frame, retime it, undo, pose a joint, generate, download."""
     page.goto(server + "/")
     page.wait_for_function("document.querySelectorAll('#library option').length === 3")
     page.fill("#prompt", "a person walks in a curve")
-    page.fill("#length", "50")
-    page.fill("#samples", "3")
+    page.fill("#samples", "2")
     page.fill("#steps", "3")
-    # Pin the root of a library clip at frame 0 and its whole body at frame 45.
+    # 1. Load a keyframe file (centimetres, a facing key): the length and the keys come from it.
+    path = tmp_path / "keys.json"
+    path.write_text(json.dumps({"format": "keytween-keyframes/1", "units": "cm", "length": 40, "keyframes": [
+        {"frame": 0, "joints": {"pelvis": [0, 93, 0]}}, {"frame": 30, "joints": {"pelvis": [40, 92, 120]},
+                                                         "facing_deg": 90}]}))  # fmt: skip
+    page.set_input_files("#load-keyframes", str(path))
+    page.wait_for_function("studio.state.doc.keyframes.length === 2")
+    assert page.input_value("#length") == "40" and page.locator(".kf-marker").count() == 2
+    assert keys(page)[1] == {"frame": 30, "joints": {"pelvis": [0.4, 0.92, 1.2]}, "facing_deg": 90}
+    # 2. A library pose (clip frame 20) keyed at timeline frame 15 with the keyboard.
     page.select_option("#library", "c0")
-    page.wait_for_function("document.querySelector('#view-label').textContent.startsWith('library')")
-    page.click("#pin-root")
-    page.click("#add-keyframe")
-    page.fill("#timeline", "45")
+    page.wait_for_function("!document.querySelector('#library-preview').classList.contains('hidden')")
+    page.fill("#source-frame", "20")
     page.click("#pin-full")
-    page.click("#add-keyframe")
-    assert page.locator(".kf-marker").count() == 2
-    assert page.locator("#keyframe-list li").count() == 2
-    screenshot(page, "idle", tmp_path)
-
+    page.keyboard.press("Home")
+    page.keyboard.press("Shift+ArrowRight")
+    for _ in range(5):
+        page.keyboard.press("ArrowRight")
+    assert timeline(page) == 15
+    page.keyboard.press("k")
+    assert [k["frame"] for k in keys(page)] == [0, 15, 30] and len(keys(page)[1]["joints"]) == 22
+    pose_at_20 = page.evaluate("studio.state.clip.motion.data.slice(20 * 66, 20 * 66 + 3)")
+    assert keys(page)[1]["joints"]["pelvis"] == pytest.approx(pose_at_20, abs=1e-4)
+    screenshot(page, "keyed", tmp_path)
+    # 3. Retime it by dragging its diamond, undo and redo with the keyboard.
+    drag_key(page, 15, 22, 40)
+    assert [k["frame"] for k in keys(page)] == [0, 22, 30]
+    page.keyboard.press("Control+z")
+    assert [k["frame"] for k in keys(page)] == [0, 15, 30]
+    page.keyboard.press("Control+Shift+z")
+    assert [k["frame"] for k in keys(page)] == [0, 22, 30]
+    page.keyboard.press("Control+z")
+    # 4. Pose a joint: click the right wrist of the key shown at frame 15, type its height.
+    page.keyboard.press(",")  # from frame 22 back to the previous key: frame 15
+    assert timeline(page) == 15
+    wrist = page.evaluate("studio.main.screenPosition('right_wrist')")
+    box = page.locator("#viewport").bounding_box()
+    page.mouse.click(box["x"] + wrist["x"], box["y"] + wrist["y"])
+    assert page.text_content("#joint-name") == "right_wrist" and page.is_checked("#joint-pin")
+    page.fill("#joint-y", "1.6")
+    page.keyboard.press("Tab")
+    assert keys(page)[1]["joints"]["right_wrist"][1] == 1.6
+    # 5. A shorter length would leave the key at frame 30 out: asked, and kept.
+    page.fill("#length", "20")
+    page.keyboard.press("Tab")
+    page.wait_for_selector("#dialog:not(.hidden)")
+    assert "frame 30" in page.text_content("#dialog-items")
+    page.click("#dialog button[data-choice=keep]")
+    assert page.input_value("#length") == "40" and len(keys(page)) == 3
+    # 6. The shortcuts are listed in the help overlay.
+    page.keyboard.press("?")
+    assert page.is_visible("#help") and "Ctrl+Shift+Z" in page.text_content("#help-table")
+    page.keyboard.press("Escape")
+    assert not page.is_visible("#help")
+    # 7. Generate: the take plays with its figures; Space pauses it.
     page.click("#generate")
-    page.wait_for_selector(".sample canvas >> nth=2")
     page.wait_for_function("document.querySelector('#status').textContent.includes('done')")
+    keep_going_past_misses(page)
     assert page.locator("#status.error").count() == 0
-    assert page.get_attribute("#progress-bar", "style").replace(" ", "").endswith("width:100%;")
-    # The result plays: the timeline moves by itself, with both keyframe markers on it.
+    page.wait_for_selector(".sample canvas >> nth=1")
     first = timeline(page)
     page.wait_for_function(f"Number(document.querySelector('#timeline').value) !== {first}")
-    assert page.locator(".kf-marker").count() == 2 and page.locator(".kf-marker").first.is_visible()
-    assert page.input_value("#timeline") != str(first) or timeline(page) != first
-    page.click(".sample >> nth=1")
-    assert "sample 1" in page.text_content("#view-label")
-    page.click("#play")  # pause, then scrub to the full-body keyframe for the screenshot
-    page.fill("#timeline", "45")
+    report = page.text_content("#report")
+    assert "keyframe error max" in report and "in the BVH" in report and "facing error max" in report, report
+    assert page.evaluate("studio.state.result.samples[0].motion.contacts.length") == 40 * 4
+    page.keyboard.press(" ")
+    assert page.evaluate("studio.state.playing") is False
     screenshot(page, "result", tmp_path)
-
+    # 8. Download the take's BVH and the keys as JSON.
     with page.expect_download() as download:
         page.click("#dl-bvh")
-    path = tmp_path / "sample.bvh"
-    download.value.save_as(path)
-    motion = load_bvh(path, preset="keytween", retarget=False)
-    assert motion.num_frames == 50
+    download.value.save_as(tmp_path / "sample.bvh")
+    assert load_bvh(tmp_path / "sample.bvh", preset="keytween", retarget=False).num_frames == 40
+    with page.expect_download() as download:
+        page.click("#save-keyframes")
+    download.value.save_as(tmp_path / "saved.json")
+    saved = json.loads((tmp_path / "saved.json").read_text())
+    assert saved["length"] == 40 and [k["frame"] for k in saved["keyframes"]] == [0, 15, 30]
+    assert saved["keyframes"][2]["facing_deg"] == 90 and saved["keyframes"][1]["joints"]["right_wrist"][1] == 1.6
 
 
 def test_drag_root_and_edit(page, server, tmp_path):
     page.goto(server + "/")
     page.wait_for_function("document.querySelectorAll('#library option').length === 3")
     page.fill("#length", "40")
+    page.keyboard.press("Tab")
     page.fill("#samples", "1")
     page.fill("#steps", "3")
     page.click("#generate")
     page.wait_for_function("document.querySelector('#status').textContent.includes('done')")
+    keep_going_past_misses(page)
     page.click("#play")
-    # Drag the root on the ground at frame 30: a root keyframe appears there; lock 0..10 and edit.
+    # Drag the root on the ground at frame 30: a root keyframe appears there; undo takes it away.
     page.fill("#timeline", "30")
     page.check("#drag-root")
     box = page.locator("#viewport").bounding_box()
@@ -150,9 +219,24 @@ def test_drag_root_and_edit(page, server, tmp_path):
     page.mouse.move(box["x"] + box["width"] * 0.6, box["y"] + box["height"] * 0.8, steps=4)
     page.mouse.up()
     assert "frame 30" in page.text_content("#keyframe-list")
+    page.click("#undo")
+    assert keys(page) == []
+    page.click("#redo")
+    assert [k["frame"] for k in keys(page)] == [30]
+    # A key inside the locked range cannot apply to the edit: asked about, and kept in the keys.
+    page.fill("#timeline", "5")
+    page.uncheck("#drag-root")
+    page.keyboard.press("k")
     page.fill("#lock-from", "0")
     page.fill("#lock-to", "10")
+    page.keyboard.press("Tab")
+    assert page.evaluate("studio.state.doc.lock") == [0, 10]
     page.click("#edit")
+    page.wait_for_selector("#dialog:not(.hidden)")
+    assert "frame 5 (inside the lock 0–9)" in page.text_content("#dialog-items")
+    page.click("#dialog button[data-choice=without]")
     page.wait_for_function("document.querySelector('#report').textContent.startsWith('edit')")
+    keep_going_past_misses(page)
     assert page.locator("#status.error").count() == 0, page.text_content("#status")
-    assert page.locator(".kf-marker").count() >= 1
+    assert [k["frame"] for k in keys(page)] == [5, 30]  # nothing vanished
+    assert page.evaluate("studio.state.doc.lock") is None and not page.is_visible("#lock-band")

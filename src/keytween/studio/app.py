@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from fastapi import FastAPI, File, Form, HTTPException, Request, UploadFile
+from fastapi import Body, FastAPI, File, Form, HTTPException, Request, UploadFile
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
@@ -38,7 +38,7 @@ from keytween.commands.bvh_args import BVH_PRESETS, scale_of
 from keytween.defaults import EDIT_GUIDANCE, GENERATE_GUIDANCE
 from keytween.errors import InputError
 from keytween.files import npz_directory
-from keytween.keyframe_file import keyframes_to_json, parse_keyframes
+from keytween.keyframe_file import keyframes_to_json, parse_keyframes, warn_bone_lengths
 from keytween.limits import MAX_FIXED_POINT_ITERS, MAX_FRAMES
 from keytween.motion import Keyframes, Motion
 from keytween.skeleton import JOINT_NAMES, PARENTS
@@ -139,6 +139,13 @@ class EditRequest(BaseModel):
     refinement: Refinement = "velocity-ratio"
 
 
+class KeyframesChecked(BaseModel):
+    """A keyframe file as the studio reads it: in metres, entries for one frame merged, with warnings."""
+
+    keyframes: dict[str, Any] = Field(description="the file as a keyframe file in metres")
+    warnings: list[str] = Field(description="full-pose keys whose bones differ from the skeleton's (met anyway)")
+
+
 class ErrorOut(BaseModel):
     """Why a request was refused."""
 
@@ -180,10 +187,14 @@ class SampleOut(BaseModel):
     frames: int
     fps: float
     joints: EncodedArray = Field(description="(frames, 22, 3) world positions, metres, Y up")
+    contacts: EncodedArray | None = Field(
+        None, description="(frames, 4) 1 where planted: left ankle, left toe, right ankle, right toe"
+    )
     keyframes: dict[str, Any] | None = Field(None, description="the keyframes it meets, as a keyframe file")
     report: dict[str, Any] = Field(
         description="report.json's entry for the sample: keyframe errors (cm, in the "
-        "joints and in the BVH), animation measures, warnings"
+        "joints and in the BVH), animation measures, warnings and misses (the keyframe joints the skeleton "
+        "cannot meet: frame, joint or 'facing', distance in metres or radians)"
     )
     files: list[str]
 
@@ -302,9 +313,11 @@ class ResultStore:
         reports = []
         for index, motion in enumerate(motions):
             motion.save(folder / f"sample_{index}.npz")
-            warnings = [miss.describe() for miss in misses[index]] if misses else []
+            missed = misses[index] if misses else []
             reports.append({**motion_report(motion, motion.keyframes), **bvh_report(motion, motion.keyframes),
-                            "warnings": warnings})  # fmt: skip
+                            "warnings": [miss.describe() for miss in missed],
+                            "misses": [{"frame": miss.frame, "joint": miss.joint, "distance": miss.distance}
+                                       for miss in missed]})  # fmt: skip
         length, fps = motions[0].num_frames, motions[0].fps
         keyframe_json = keyframes_to_json(keyframes, length, fps, text)
         (folder / "keyframes.json").write_text(json.dumps(keyframe_json, indent=2) + "\n")
@@ -624,6 +637,16 @@ def create_app(
                                         max_steps=limits.max_steps, max_body_bytes=limits.max_body_bytes,
                                         max_queue=limits.max_queue))  # fmt: skip
 
+    @app.post("/api/keyframes/check", response_model=KeyframesChecked)
+    def check_keyframes(data: Any = Body(..., description="a keyframe file (docs/formats.md)")) -> KeyframesChecked:  # noqa: B008
+        """Read a keyframe file the way generate and edit will (nothing is stored)."""
+        parsed = parse_keyframes(data, "the keyframe file")
+        if parsed.length is not None and parsed.length > generator().max_frames:
+            raise InputError(f"the keyframe file's length of {parsed.length} frames exceeds this model's maximum "
+                             f"of {generator().max_frames}")  # fmt: skip
+        return KeyframesChecked(keyframes=keyframes_to_json(parsed.keyframes, parsed.length, parsed.fps, parsed.text),
+                                warnings=warn_bone_lengths(parsed.keyframes, "the keyframe file"))  # fmt: skip
+
     @app.post("/api/generate", response_model=JobOut, status_code=202)
     def generate(request: GenerateRequest) -> JobOut:
         """Queue a generation; poll /api/jobs/{id}."""
@@ -693,8 +716,10 @@ def create_app(
         for index in range(meta["samples"]):
             motion = store.sample(result_id, index)
             kept = None if motion.keyframes is None else keyframes_to_json(motion.keyframes, motion.num_frames)
+            contacts = None if motion.contacts is None else encode_array(motion.contacts)
             samples.append(SampleOut(index=index, frames=motion.num_frames, fps=motion.fps,
-                                     joints=encode_array(motion.joints), keyframes=kept, report=meta["reports"][index],
+                                     joints=encode_array(motion.joints), contacts=contacts, keyframes=kept,
+                                     report=meta["reports"][index],
                                      files=[f"sample_{index}.{kind}" for kind in ("npz", "bvh", "mp4")]))  # fmt: skip
         try:
             return ResultOut(id=result_id, kind=meta["kind"], text=meta["text"], length=meta["length"],

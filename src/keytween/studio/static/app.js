@@ -1,22 +1,34 @@
-// keytween studio: the page. A small Canvas-2D 3D viewer, keyframe authoring, jobs, results, edits.
-"use strict";
+// keytween studio: the page. Keys authored with undo, a dope sheet, jobs, results and edits.
+import { KeysTrack } from "./dopesheet.js";
+import { History } from "./history.js";
+import { Viewer, jointAt } from "./viewer.js";
 
 const $ = (id) => document.getElementById(id);
 const ROOT_AND_ENDS = ["pelvis", "left_wrist", "right_wrist", "left_foot", "right_foot"];
 const COLORS = ["#4fb3ff", "#7be495", "#ff8fb1", "#c7a6ff", "#ffd36b", "#6be3e3", "#ff9f6b", "#b4c2d6"];
+const SHORTCUTS = [
+  ["Space", "play / pause"], ["← →", "previous / next frame (with Shift: 10 frames)"], ["Home End", "first / last frame"],
+  [", .", "previous / next key"], ["K", "key the ticked joints of the pose shown (the take, or the library clip)"],
+  ["Delete", "delete the key at this frame"], ["Ctrl+C Ctrl+V", "copy / paste the key at this frame"],
+  ["Ctrl+Z", "undo"], ["Ctrl+Shift+Z  Ctrl+Y", "redo"], ["?", "this help"], ["Esc", "close a dialog or this help"],
+];
+const round5 = (v) => Math.round(v * 1e5) / 1e5;
 
 const state = {
   info: null,          // /api/info
-  clip: null,          // the library motion picked: {id, caption, fps, frames, joints: Float32Array}
-  keyframes: [],       // [{frame, joints: {name: [x, y, z]}}], world metres
-  result: null,        // /api/results/{id} with samples[i].data: Float32Array
+  skeleton: null,      // {names, parents}
+  doc: { keyframes: [], lock: null, length: 120 },  // what the animator authors; every change is undoable
+  clip: null,          // the library motion picked: {id, caption, fps, frames, motion}
+  sourceFrame: 0,      // the library clip's frame, scrubbed apart from the timeline
+  result: null,        // /api/results/{id} with samples[i].motion
   selected: 0,
-  view: "none",        // "library" | "result" | "none"
   frame: 0,
-  playing: false,
-  playStart: 0,
-  playFrom: 0,
+  joint: null,         // the selected joint's name
+  clipboard: null,
+  playing: false, playStart: 0, playFrom: 0,
 };
+const history = new History();
+let main = null, preview = null, keysTrack = null, thumbnails = [];
 
 // ------------------------------------------------------------------------------------- helpers
 async function api(path, options = {}) {
@@ -25,6 +37,8 @@ async function api(path, options = {}) {
   if (!response.ok) throw new Error(body.detail || `${response.status} ${response.statusText}`);
   return body;
 }
+
+const postJson = (path, body) => api(path, { method: "POST", headers: { "content-type": "application/json" }, body: JSON.stringify(body) });
 
 function decodeArray(encoded) {
   const bytes = Uint8Array.from(atob(encoded.data), (c) => c.charCodeAt(0));
@@ -37,341 +51,409 @@ function setStatus(text, error = false) {
   status.classList.toggle("error", error);
 }
 
-const sub = (a, b) => [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
-const dot = (a, b) => a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
-const cross = (a, b) => [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
-const norm = (a) => { const l = Math.hypot(...a) || 1; return [a[0] / l, a[1] / l, a[2] / l]; };
-
-// A motion shown in a viewer: {data: Float32Array (frames*22*3), frames, color}.
-function jointAt(motion, frame, joint) {
-  const i = (Math.min(frame, motion.frames - 1) * 22 + joint) * 3;
-  return [motion.data[i], motion.data[i + 1], motion.data[i + 2]];
+function escapeHtml(text) {
+  return String(text).replace(/[&<>"']/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" }[c]));
 }
 
-// ------------------------------------------------------------------------------------- viewer
-class Viewer {
-  constructor(canvas, interactive) {
-    this.canvas = canvas;
-    this.ctx = canvas.getContext("2d");
-    this.yaw = 0.7; this.pitch = 0.38; this.distance = 6; this.target = [0, 0.8, 0];
-    this.motion = null; this.ghosts = []; this.frame = 0; this.lock = null;
-    this.onGround = null;  // (point, phase) while dragging the root
-    if (interactive) this.listen();
-  }
+function describeKey(key) {
+  const names = Object.keys(key.joints);
+  const what = names.length === 22 ? "full body" : names.join(", ");
+  const facing = key.facing_deg !== undefined ? `facing ${key.facing_deg}°` : "";
+  return [what, facing].filter(Boolean).join(" · ") || "nothing";
+}
 
-  listen() {
-    let last = null, groundDrag = false;
-    this.canvas.addEventListener("pointerdown", (event) => {
-      this.canvas.setPointerCapture(event.pointerId);
-      last = [event.clientX, event.clientY];
-      groundDrag = $("drag-root").checked && this.onGround !== null;
-      if (groundDrag) this.groundEvent(event, "start");
+// Ask the animator: resolves to the value of the choice clicked (Esc: the last choice).
+function ask(text, items, choices) {
+  $("dialog-text").textContent = text;
+  $("dialog-items").replaceChildren(...items.map((item) => Object.assign(document.createElement("li"), { textContent: item })));
+  return new Promise((resolve) => {
+    const finish = (value) => { $("dialog").classList.add("hidden"); dialogClose = null; resolve(value); };
+    $("dialog-choices").replaceChildren(...choices.map(([value, label]) => {
+      const button = Object.assign(document.createElement("button"), { type: "button", textContent: label });
+      button.dataset.choice = value;
+      button.onclick = () => finish(value);
+      return button;
+    }));
+    dialogClose = () => finish(choices[choices.length - 1][0]);
+    $("dialog").classList.remove("hidden");
+    $("dialog-choices").firstChild.focus();
+  });
+}
+let dialogClose = null;
+
+// ------------------------------------------------------------------------------------- authoring, with undo
+function change(label, mutate) {
+  history.record(state.doc, label);
+  mutate(state.doc);
+  state.doc.keyframes.sort((a, b) => a.frame - b.frame);
+  setStatus(label);
+  refresh();
+}
+
+function undo() {
+  const step = history.undo(state.doc);
+  if (!step) { setStatus("nothing to undo"); return; }
+  state.doc = step.snapshot;
+  setStatus(`undid: ${step.label}`);
+  refresh();
+}
+
+function redo() {
+  const step = history.redo(state.doc);
+  if (!step) { setStatus("nothing to redo"); return; }
+  state.doc = step.snapshot;
+  setStatus(`redid: ${step.label}`);
+  refresh();
+}
+
+const keyAt = (frame, doc = state.doc) => doc.keyframes.find((key) => key.frame === frame);
+
+function withKey(doc, frame) {
+  let key = keyAt(frame, doc);
+  if (!key) { key = { frame, joints: {} }; doc.keyframes.push(key); }
+  return key;
+}
+
+function dropIfEmpty(doc, key) {
+  if (!Object.keys(key.joints).length && key.facing_deg === undefined) doc.keyframes = doc.keyframes.filter((k) => k !== key);
+}
+
+function tickedJoints() {
+  return [...document.querySelectorAll("#joints input:checked")].map((box) => box.value);
+}
+
+function tickJoints(names) {
+  for (const box of document.querySelectorAll("#joints input")) box.checked = names.includes(box.value);
+}
+
+function putPose(frame, pose, names, from) {
+  const joints = Object.fromEntries(names.map((name) => [name, pose[state.skeleton.names.indexOf(name)].map(round5)]));
+  change(`keyed ${names.length === 22 ? "the full body" : names.join(", ")} at frame ${frame} from ${from}`, (doc) => {
+    Object.assign(withKey(doc, frame).joints, joints);
+  });
+}
+
+function clipPose() {
+  return state.skeleton.names.map((_, j) => jointAt(state.clip.motion, state.sourceFrame, j));
+}
+
+function keyFromClip() {
+  if (!state.clip) { setStatus("pick a library motion first", true); return; }
+  const names = tickedJoints();
+  if (!names.length) { setStatus("tick at least one joint to key", true); return; }
+  putPose(state.frame, clipPose(), names, `clip frame ${state.sourceFrame}`);
+}
+
+// K: the ticked joints of the pose shown, the take's at this frame, else the library clip's.
+function keySelection() {
+  const names = tickedJoints().length ? tickedJoints() : state.joint ? [state.joint] : [];
+  if (!names.length) { setStatus("tick the joints to key (or select one in the view)", true); return; }
+  if (state.result) putPose(state.frame, state.skeleton.names.map((_, j) => jointAt(displayed(), state.frame, j)), names, "the take");
+  else if (state.clip) putPose(state.frame, clipPose(), names, `clip frame ${state.sourceFrame}`);
+  else setStatus("no pose to key: pick a library motion or generate first", true);
+}
+
+function deleteKey(frame) {
+  if (!keyAt(frame)) { setStatus(`no key at frame ${frame}`, true); return; }
+  change(`deleted the key at frame ${frame}`, (doc) => { doc.keyframes = doc.keyframes.filter((k) => k.frame !== frame); });
+}
+
+function retime(from, to) {
+  if (keyAt(to)) { setStatus(`frame ${to} already has a key: delete it first, or drop on a free frame`, true); refresh(); return; }
+  state.frame = to;
+  change(`moved the key at frame ${from} to ${to}`, (doc) => { keyAt(from, doc).frame = to; });
+}
+
+async function paste() {
+  if (!state.clipboard) { setStatus("nothing copied: Ctrl+C copies the key at the current frame", true); return; }
+  const frame = state.frame;
+  if (keyAt(frame)) {
+    const choice = await ask(`Frame ${frame} already has a key (${describeKey(keyAt(frame))}).`, [],
+      [["replace", "Replace it with the copied key"], ["cancel", "Cancel"]]);
+    if (choice !== "replace") return;
+  }
+  change(`pasted the key from frame ${state.clipboard.frame} at frame ${frame}`, (doc) => {
+    doc.keyframes = doc.keyframes.filter((k) => k.frame !== frame);
+    doc.keyframes.push({ ...JSON.parse(JSON.stringify(state.clipboard)), frame });
+  });
+}
+
+// A new length: the keys and the lock past it are shown and asked about, never dropped silently.
+let lengthAsked = null;
+function requestLength(length) {
+  if (!lengthAsked) lengthAsked = askLength(length).finally(() => { lengthAsked = null; });
+  return lengthAsked;
+}
+
+async function askLength(length) {
+  const max = state.info.limits.max_frames;
+  if (!Number.isInteger(length) || length < 2 || length > max) {
+    setStatus(`the length must be a whole number of frames from 2 to ${max}`, true);
+    $("length").value = String(state.doc.length);
+    return false;
+  }
+  if (length === state.doc.length) return true;
+  const past = state.doc.keyframes.filter((key) => key.frame >= length);
+  if (past.length) {
+    const choice = await ask(`${past.length} key(s) lie past the last frame (${length - 1}) of a ${length}-frame motion:`,
+      past.map((key) => `frame ${key.frame}: ${describeKey(key)}`),
+      [["delete", `Delete them and make ${length} frames`], ["keep", `Keep ${state.doc.length} frames`]]);
+    if (choice !== "delete") { $("length").value = String(state.doc.length); setStatus(`kept ${state.doc.length} frames`); return false; }
+  }
+  const lock = state.doc.lock, lockCut = lock && lock[1] > length;
+  change(`length ${length} frames` + (past.length ? `; deleted the key(s) at ${past.map((k) => k.frame).join(", ")}` : "")
+    + (lockCut ? `; the lock now ends at ${length}` : ""), (doc) => {
+    doc.length = length;
+    doc.keyframes = doc.keyframes.filter((key) => key.frame < length);
+    if (lockCut) doc.lock = lock[0] < length ? [lock[0], length] : null;
+  });
+  return true;
+}
+
+function setLock() {
+  const a = Number($("lock-from").value), b = Number($("lock-to").value);
+  const lock = b > a ? [Math.max(0, a), Math.min(b, state.doc.length)] : null;
+  if (JSON.stringify(lock) === JSON.stringify(state.doc.lock)) return;
+  change(lock ? `locked frames ${lock[0]}–${lock[1] - 1}` : "unlocked", (doc) => { doc.lock = lock; });
+}
+
+function keyframeFile(keys, length) {
+  const keyframes = keys.map((key) => ({
+    frame: key.frame,
+    ...(Object.keys(key.joints).length ? { joints: key.joints } : {}),
+    ...(key.facing_deg !== undefined ? { facing_deg: key.facing_deg } : {}),
+  }));
+  const text = $("prompt").value;
+  return { format: "keytween-keyframes/1", fps: state.info.fps, length, units: "m", ...(text ? { text } : {}), keyframes };
+}
+
+function saveKeyframes() {
+  const data = JSON.stringify(keyframeFile(state.doc.keyframes, state.doc.length), null, 2) + "\n";
+  const link = Object.assign(document.createElement("a"), {
+    href: URL.createObjectURL(new Blob([data], { type: "application/json" })), download: "keyframes.json",
+  });
+  document.body.appendChild(link);
+  link.click();
+  link.remove();
+  setStatus(`saved ${state.doc.keyframes.length} key(s) as keyframes.json`);
+}
+
+// Load a keyframe file: the server reads it as generate will; what it would change is asked about first.
+async function loadKeyframes(file) {
+  let checked;
+  try {
+    checked = await postJson("/api/keyframes/check", JSON.parse(await file.text()));
+  } catch (error) {
+    setStatus(`${file.name}: ${error instanceof SyntaxError ? "not valid JSON: " : ""}${error.message}`, true);
+    return;
+  }
+  const data = checked.keyframes;
+  const keys = data.keyframes.map((entry) => ({ frame: entry.frame, joints: entry.joints || {},
+    ...(entry.facing_deg !== undefined ? { facing_deg: entry.facing_deg } : {}) }));
+  const last = keys.length ? keys[keys.length - 1].frame : -1;
+  let length = data.length ?? state.doc.length;
+  const questions = [];
+  if (state.doc.keyframes.length) questions.push(`it replaces your ${state.doc.keyframes.length} key(s) (undo brings them back)`);
+  if (data.length === undefined && last >= length) {
+    length = last + 1;
+    questions.push(`its key at frame ${last} lies past this ${state.doc.length}-frame motion: the length becomes ${length}`);
+  }
+  if (length > state.info.limits.max_frames) { setStatus(`${file.name}: a key at frame ${last} is past this model's ${state.info.limits.max_frames} frames`, true); return; }
+  for (const warning of checked.warnings) questions.push(`warning: ${warning}`);
+  const prompt = $("prompt"), text = data.text || "";
+  if (text && prompt.value && prompt.value !== text) questions.push(`its prompt “${text}” is not used: the prompt box has text`);
+  if (questions.length) {
+    const choice = await ask(`Loading ${file.name} (${keys.length} key(s)):`, questions, [["load", "Load it"], ["cancel", "Cancel"]]);
+    if (choice !== "load") { setStatus(`did not load ${file.name}`); return; }
+  }
+  if (text && !prompt.value) prompt.value = text;
+  state.frame = keys.length ? keys[0].frame : 0;
+  change(`loaded ${keys.length} key(s) from ${file.name}; ${length} frames`, (doc) => {
+    doc.keyframes = keys;
+    doc.length = length;
+    if (doc.lock && doc.lock[1] > length) doc.lock = null;
+  });
+}
+
+// ------------------------------------------------------------------------------------- the selected joint
+function selectJoint(name) {
+  state.joint = name;
+  setStatus(`selected ${name}`);
+  refresh();
+}
+
+function shownPosition(name) {
+  return main.pose()[state.skeleton.names.indexOf(name)];
+}
+
+function renderJointPanel() {
+  const name = state.joint, key = keyAt(state.frame);
+  $("joint-name").textContent = name || "— click a joint in the view";
+  const pinned = name && key && key.joints[name];
+  const value = name ? shownPosition(name) : null;
+  $("joint-pin").disabled = !value;
+  $("joint-pin").checked = Boolean(pinned);
+  ["x", "y", "z"].forEach((axis, i) => {
+    const input = $(`joint-${axis}`);
+    input.disabled = !value;
+    if (document.activeElement !== input) input.value = value ? value[i].toFixed(3) : "";
+    input.classList.toggle("free", !pinned);
+  });
+  const facing = $("facing");
+  if (document.activeElement !== facing) facing.value = key && key.facing_deg !== undefined ? String(key.facing_deg) : "";
+}
+
+function setJointValue() {
+  const name = state.joint, value = ["x", "y", "z"].map((axis) => Number($(`joint-${axis}`).value));
+  if (!name || value.some((v) => !Number.isFinite(v)) || ["x", "y", "z"].some((a) => $(`joint-${a}`).value === "")) return;
+  change(`set ${name} to (${value.map((v) => v.toFixed(3)).join(", ")}) at frame ${state.frame}`, (doc) => {
+    withKey(doc, state.frame).joints[name] = value.map(round5);
+  });
+}
+
+function setJointPinned(pinned) {
+  const name = state.joint, frame = state.frame;
+  if (!name) return;
+  if (pinned) {
+    const value = shownPosition(name);
+    change(`pinned ${name} at frame ${frame}`, (doc) => { withKey(doc, frame).joints[name] = value.map(round5); });
+  } else {
+    if (!keyAt(frame)?.joints[name]) return;
+    change(`unpinned ${name} at frame ${frame}`, (doc) => {
+      const key = keyAt(frame, doc);
+      delete key.joints[name];
+      dropIfEmpty(doc, key);
     });
-    this.canvas.addEventListener("pointermove", (event) => {
-      if (last === null) return;
-      if (groundDrag) { this.groundEvent(event, "move"); return; }
-      this.yaw -= (event.clientX - last[0]) * 0.008;
-      this.pitch = Math.min(1.45, Math.max(0.03, this.pitch + (event.clientY - last[1]) * 0.006));
-      last = [event.clientX, event.clientY];
-      this.draw();
-    });
-    const end = (event) => {
-      if (groundDrag && last !== null) this.groundEvent(event, "end");
-      last = null; groundDrag = false;
-    };
-    this.canvas.addEventListener("pointerup", end);
-    this.canvas.addEventListener("pointercancel", end);
-    this.canvas.addEventListener("wheel", (event) => {
-      event.preventDefault();
-      this.distance = Math.min(40, Math.max(1.2, this.distance * Math.exp(event.deltaY * 0.0012)));
-      this.draw();
-    }, { passive: false });
-  }
-
-  groundEvent(event, phase) {
-    const rect = this.canvas.getBoundingClientRect();
-    const point = this.unprojectGround(event.clientX - rect.left, event.clientY - rect.top, rect.width, rect.height);
-    if (point) this.onGround(point, phase);
-  }
-
-  basis() {
-    const c = Math.cos(this.pitch);
-    const eye = [this.target[0] + this.distance * c * Math.sin(this.yaw), this.target[1] + this.distance * Math.sin(this.pitch),
-      this.target[2] + this.distance * c * Math.cos(this.yaw)];
-    const forward = norm(sub(this.target, eye));
-    const right = norm(cross(forward, [0, 1, 0]));
-    const up = cross(right, forward);
-    return { eye, forward, right, up };
-  }
-
-  unprojectGround(x, y, width, height) {
-    const { eye, forward, right, up } = this.basis();
-    const focal = 0.9 * Math.min(width, height);
-    const a = (x - width / 2) / focal, b = -(y - height / 2) / focal;
-    const ray = norm([forward[0] + a * right[0] + b * up[0], forward[1] + a * right[1] + b * up[1],
-      forward[2] + a * right[2] + b * up[2]]);
-    if (ray[1] > -1e-3) return null;
-    const t = -eye[1] / ray[1];
-    return [eye[0] + t * ray[0], 0, eye[2] + t * ray[2]];
-  }
-
-  frameMotion(motion) {
-    // Aim at the middle of the root path and back off far enough to see all of it.
-    let minX = Infinity, maxX = -Infinity, minZ = Infinity, maxZ = -Infinity;
-    const points = [];
-    if (motion) for (let f = 0; f < motion.frames; f++) points.push(jointAt(motion, f, 0));
-    for (const ghost of this.ghosts) for (const p of Object.values(ghost.joints)) points.push(p);
-    if (!points.length) points.push([0, 0.9, 0]);
-    for (const p of points) {
-      minX = Math.min(minX, p[0]); maxX = Math.max(maxX, p[0]); minZ = Math.min(minZ, p[2]); maxZ = Math.max(maxZ, p[2]);
-    }
-    this.target = [(minX + maxX) / 2, 0.8, (minZ + maxZ) / 2];
-    this.distance = Math.max(3.2, 1.3 * Math.hypot(maxX - minX, maxZ - minZ) + 2.2);
-  }
-
-  resize() {
-    const ratio = window.devicePixelRatio || 1;
-    const w = Math.max(1, Math.round(this.canvas.clientWidth * ratio)), h = Math.max(1, Math.round(this.canvas.clientHeight * ratio));
-    if (this.canvas.width !== w || this.canvas.height !== h) { this.canvas.width = w; this.canvas.height = h; }
-    return ratio;
-  }
-
-  draw() {
-    const ratio = this.resize();
-    const ctx = this.ctx, width = this.canvas.width / ratio, height = this.canvas.height / ratio;
-    ctx.setTransform(ratio, 0, 0, ratio, 0, 0);
-    ctx.clearRect(0, 0, width, height);
-    const { eye, forward, right, up } = this.basis();
-    const focal = 0.9 * Math.min(width, height);
-    const project = (p) => {
-      const v = sub(p, eye), z = dot(v, forward);
-      if (z < 0.05) return null;
-      return [width / 2 + (dot(v, right) * focal) / z, height / 2 - (dot(v, up) * focal) / z, z];
-    };
-    const line = (a, b) => {
-      const pa = project(a), pb = project(b);
-      if (!pa || !pb) return;
-      ctx.beginPath(); ctx.moveTo(pa[0], pa[1]); ctx.lineTo(pb[0], pb[1]); ctx.stroke();
-    };
-    const dotAt = (p, r) => {
-      const q = project(p);
-      if (!q) return;
-      ctx.beginPath(); ctx.arc(q[0], q[1], r, 0, 2 * Math.PI); ctx.fill();
-    };
-    // Ground grid, 0.5 m cells around the target.
-    const cx = Math.round(this.target[0]), cz = Math.round(this.target[2]), span = 6;
-    ctx.lineWidth = 1;
-    for (let i = -span; i <= span; i += 0.5) {
-      ctx.strokeStyle = i % 1 === 0 ? "rgba(150,165,185,0.22)" : "rgba(150,165,185,0.09)";
-      line([cx + i, 0, cz - span], [cx + i, 0, cz + span]);
-      line([cx - span, 0, cz + i], [cx + span, 0, cz + i]);
-    }
-    ctx.strokeStyle = "rgba(255,90,90,0.45)"; line([cx - span, 0, 0], [cx + span, 0, 0]);
-    ctx.strokeStyle = "rgba(90,140,255,0.45)"; line([0, 0, cz - span], [0, 0, cz + span]);
-    const parents = state.info ? state.info.parents : [];
-    const names = state.info ? state.info.joint_names : [];
-    // Keyframe ghosts: translucent poses (full body) or pinned joints with a stem to the ground.
-    for (const ghost of this.ghosts) {
-      const current = ghost.frame === this.frame;
-      const alpha = current ? 0.85 : 0.38;
-      ctx.strokeStyle = `rgba(255,179,71,${alpha})`; ctx.fillStyle = `rgba(255,179,71,${alpha})`;
-      ctx.lineWidth = current ? 3 : 2;
-      for (let j = 1; j < parents.length; j++) {
-        const a = ghost.joints[names[j]], b = ghost.joints[names[parents[j]]];
-        if (a && b) line(a, b);
-      }
-      for (const p of Object.values(ghost.joints)) dotAt(p, current ? 4.5 : 3.5);
-      const root = ghost.joints.pelvis;
-      if (root) { ctx.setLineDash([4, 4]); ctx.lineWidth = 1; line(root, [root[0], 0, root[2]]); ctx.setLineDash([]); }
-    }
-    if (!this.motion) return;
-    const motion = this.motion, frame = Math.min(this.frame, motion.frames - 1);
-    // Trajectory trace: the root's path on the ground, brighter up to the current frame; locked frames purple.
-    ctx.lineWidth = 2;
-    for (let f = 1; f < motion.frames; f++) {
-      const a = jointAt(motion, f - 1, 0), b = jointAt(motion, f, 0);
-      const locked = this.lock && f - 1 >= this.lock[0] && f <= this.lock[1] - 1;
-      ctx.strokeStyle = locked ? "rgba(160,130,255,0.9)" : f <= frame ? "rgba(79,179,255,0.85)" : "rgba(79,179,255,0.3)";
-      line([a[0], 0.002, a[2]], [b[0], 0.002, b[2]]);
-    }
-    // Skeleton at the current frame, with its shadow.
-    ctx.strokeStyle = "rgba(0,0,0,0.35)"; ctx.lineWidth = 3;
-    for (let j = 1; j < parents.length; j++) {
-      const a = jointAt(motion, frame, j), b = jointAt(motion, frame, parents[j]);
-      line([a[0], 0, a[2]], [b[0], 0, b[2]]);
-    }
-    ctx.strokeStyle = motion.color || COLORS[0]; ctx.lineWidth = 3.2; ctx.lineCap = "round";
-    for (let j = 1; j < parents.length; j++) line(jointAt(motion, frame, j), jointAt(motion, frame, parents[j]));
-    ctx.fillStyle = "#ffffff";
-    for (let j = 0; j < parents.length; j++) dotAt(jointAt(motion, frame, j), 2.2);
-    const head = project(jointAt(motion, frame, 15));
-    if (head) { ctx.beginPath(); ctx.arc(head[0], head[1], Math.max(3, (0.1 * focal) / head[2]), 0, 2 * Math.PI); ctx.stroke(); }
   }
 }
 
-const main = new Viewer($("viewport"), true);
-let thumbnails = [];
+function setFacing() {
+  const text = $("facing").value.trim(), frame = state.frame;
+  if (text === "") {
+    if (keyAt(frame)?.facing_deg === undefined) return;
+    change(`freed the facing at frame ${frame}`, (doc) => { const key = keyAt(frame, doc); delete key.facing_deg; dropIfEmpty(doc, key); });
+    return;
+  }
+  const degrees = Number(text);
+  if (!Number.isFinite(degrees)) { setStatus("the facing is a number of degrees (0 faces +Z, 90 faces +X)", true); return; }
+  change(`facing ${degrees}° at frame ${frame}`, (doc) => { withKey(doc, frame).facing_deg = degrees; });
+}
+
+// Dragging the root on the ground moves the key at the current frame (its whole pinned pose with it),
+// or makes a root key there at the shown pose's pelvis height.
+let dragStart = null;
+function onGround(point, phase) {
+  if (phase === "start") {
+    const frame = state.frame, height = shownPosition("pelvis")?.[1] ?? 0.93;
+    history.record(state.doc, `moved the key at frame ${frame} on the ground`);
+    const key = withKey(state.doc, frame);
+    if (!key.joints.pelvis) key.joints.pelvis = [point[0], height, point[2]].map(round5);
+    state.doc.keyframes.sort((a, b) => a.frame - b.frame);
+    dragStart = { key, point, joints: JSON.parse(JSON.stringify(key.joints)) };
+  }
+  if (!dragStart) return;
+  const dx = point[0] - dragStart.point[0], dz = point[2] - dragStart.point[2];
+  for (const [name, p] of Object.entries(dragStart.joints)) dragStart.key.joints[name] = [round5(p[0] + dx), p[1], round5(p[2] + dz)];
+  if (phase === "end") { setStatus(`moved the key at frame ${state.frame} on the ground`); dragStart = null; }
+  refresh();
+}
 
 // ------------------------------------------------------------------------------------- view state
 function displayed() {
-  if (state.view === "result" && state.result) return state.result.samples[state.selected].motion;
-  if (state.view === "library" && state.clip) return state.clip.motion;
-  return null;
+  return state.result ? state.result.samples[state.selected].motion : null;
 }
 
-function timelineFrames() {
-  const motion = displayed();
-  return motion ? motion.frames : Math.max(2, Number($("length").value) || 2);
-}
-
-function lockRange() {
-  const a = Number($("lock-from").value), b = Number($("lock-to").value);
-  return state.result && b > a ? [a, b] : null;
+function missedJoints() {
+  const report = state.result ? state.result.samples[state.selected].report : null;
+  return (report && report.misses) || [];
 }
 
 function refresh() {
-  const frames = timelineFrames();
-  state.frame = Math.min(state.frame, frames - 1);
+  const frames = state.doc.length;
+  state.frame = Math.max(0, Math.min(state.frame, frames - 1));
+  $("length").value = String(frames);
+  const lock = state.doc.lock;
+  if (document.activeElement !== $("lock-from")) $("lock-from").value = String(lock ? lock[0] : 0);
+  if (document.activeElement !== $("lock-to")) $("lock-to").value = String(lock ? lock[1] : 0);
   const timeline = $("timeline");
   timeline.max = String(frames - 1);
   timeline.value = String(state.frame);
   $("frame-label").textContent = `${state.frame} / ${frames - 1}`;
-  // Keyframe markers on the timeline.
-  const markers = $("markers");
-  markers.replaceChildren();
-  for (const key of state.keyframes) {
-    if (key.frame >= frames) continue;
-    const marker = document.createElement("div");
-    marker.className = "kf-marker";
-    marker.style.left = `${(100 * key.frame) / Math.max(1, frames - 1)}%`;
-    marker.title = `keyframe at frame ${key.frame}`;
-    markers.appendChild(marker);
-  }
-  const band = $("lock-band"), lock = state.view === "result" ? lockRange() : null;
+  const misses = missedJoints();
+  keysTrack.render(state.doc.keyframes, frames, state.frame, new Set(misses.map((m) => m.frame)));
+  const band = $("lock-band");
   band.style.display = lock ? "block" : "none";
   if (lock) {
-    const full = timeline.clientWidth - 16;
-    band.style.left = `${(full * lock[0]) / Math.max(1, frames - 1)}px`;
-    band.style.width = `${(full * (Math.min(lock[1], frames) - 1 - lock[0])) / Math.max(1, frames - 1) + 4}px`;
+    const span = Math.max(1, frames - 1);
+    band.style.left = `calc(8px + (100% - 16px) * ${lock[0] / span})`;
+    band.style.width = `calc((100% - 16px) * ${(Math.min(lock[1], frames) - 1 - lock[0]) / span} + 4px)`;
   }
   main.motion = displayed();
-  main.ghosts = state.keyframes;
+  main.ghosts = state.doc.keyframes;
   main.frame = state.frame;
-  main.lock = state.view === "result" ? lockRange() : null;
+  main.lock = lock;
+  main.selectedJoint = state.joint;
+  main.missed = new Set(misses.map((m) => `${m.frame}:${m.joint}`));
   main.draw();
-  for (const thumb of thumbnails) { thumb.frame = state.frame; thumb.draw(); }
+  for (const thumb of thumbnails) { thumb.frame = state.frame; thumb.ghosts = state.doc.keyframes; thumb.draw(); }
+  if (state.clip) { preview.frame = state.sourceFrame; preview.draw(); }
+  $("add-keyframe").textContent = `Put the clip's pose at frame ${state.frame}`;
+  $("undo").disabled = !history.past.length;
+  $("redo").disabled = !history.future.length;
   renderKeyframeList();
-}
-
-function setFrame(frame) {
-  state.frame = Math.max(0, Math.min(timelineFrames() - 1, Math.round(frame)));
-  refresh();
-}
-
-function tick(now) {
-  if (state.playing) {
-    const motion = displayed();
-    const fps = state.info ? state.info.fps : 20;
-    const frames = timelineFrames();
-    const frame = (state.playFrom + Math.floor(((now - state.playStart) / 1000) * fps)) % frames;
-    if (frame !== state.frame) { state.frame = frame; refresh(); }
-    if (!motion) setPlaying(false);
-  }
-  requestAnimationFrame(tick);
-}
-
-function setPlaying(playing) {
-  state.playing = playing;
-  state.playStart = performance.now();
-  state.playFrom = state.frame;
-  $("play").textContent = playing ? "❚❚" : "▶";
-  $("play").setAttribute("aria-label", playing ? "pause" : "play");
-}
-
-// ------------------------------------------------------------------------------------- keyframes
-function selectedJoints() {
-  return [...document.querySelectorAll("#joints input:checked")].map((box) => box.value);
-}
-
-function pin(names) {
-  for (const box of document.querySelectorAll("#joints input")) box.checked = names.includes(box.value);
-}
-
-function keyframeAt(frame) { return state.keyframes.find((key) => key.frame === frame); }
-
-function putKeyframe(frame, joints) {
-  const existing = keyframeAt(frame);
-  if (existing) Object.assign(existing.joints, joints);
-  else state.keyframes.push({ frame, joints });
-  state.keyframes.sort((a, b) => a.frame - b.frame);
-}
-
-function addKeyframeFromClip() {
-  if (!state.clip || state.view !== "library") { setStatus("pick a library motion first (its pose at the current frame is pinned)", true); return; }
-  const names = selectedJoints();
-  if (!names.length) { setStatus("tick at least one joint to pin", true); return; }
-  const length = Number($("length").value);
-  if (state.frame >= length) { setStatus(`frame ${state.frame} is past the motion's length (${length} frames)`, true); return; }
-  const joints = {};
-  for (const name of names) {
-    joints[name] = jointAt(state.clip.motion, state.frame, state.info.joint_names.indexOf(name)).map((v) => Math.round(v * 1e5) / 1e5);
-  }
-  putKeyframe(state.frame, joints);
-  setStatus(`keyframe at frame ${state.frame}: ${names.length === 22 ? "full body" : names.join(", ")}`);
-  refresh();
+  renderJointPanel();
 }
 
 function renderKeyframeList() {
   const list = $("keyframe-list");
   list.replaceChildren();
-  for (const key of state.keyframes) {
+  for (const key of state.doc.keyframes) {
     const item = document.createElement("li");
-    const names = Object.keys(key.joints);
+    item.classList.toggle("current", key.frame === state.frame);
     item.innerHTML = `<span class="frame">frame ${key.frame}</span><span class="what"></span>`;
-    item.querySelector(".what").textContent = names.length === 22 ? "full body" : names.join(", ");
-    const go = document.createElement("button"); go.textContent = "go"; go.onclick = () => setFrame(key.frame);
-    const remove = document.createElement("button"); remove.textContent = "✕"; remove.title = "remove";
-    remove.onclick = () => { state.keyframes = state.keyframes.filter((k) => k !== key); refresh(); };
+    item.querySelector(".what").textContent = describeKey(key);
+    const go = Object.assign(document.createElement("button"), { type: "button", textContent: "go", onclick: () => setFrame(key.frame) });
+    const remove = Object.assign(document.createElement("button"), { type: "button", textContent: "✕", title: "delete" });
+    remove.onclick = () => deleteKey(key.frame);
     item.append(go, remove);
     list.appendChild(item);
   }
 }
 
-// Dragging the root on the ground: moves the keyframe at the current frame (the whole pinned pose with it),
-// or makes a root keyframe there at the shown motion's pelvis height.
-let dragStart = null;
-main.onGround = (point, phase) => {
-  if (phase === "start") {
-    let key = keyframeAt(state.frame);
-    if (!key || !key.joints.pelvis) {
-      const motion = displayed();
-      const height = motion ? jointAt(motion, state.frame, 0)[1] : 0.93;
-      putKeyframe(state.frame, { pelvis: [point[0], height, point[2]] });
-      key = keyframeAt(state.frame);
-    }
-    dragStart = { key, point, joints: JSON.parse(JSON.stringify(key.joints)) };
-  }
-  if (!dragStart) return;
-  const dx = point[0] - dragStart.point[0], dz = point[2] - dragStart.point[2];
-  for (const [name, p] of Object.entries(dragStart.joints)) {
-    dragStart.key.joints[name] = [Math.round((p[0] + dx) * 1e5) / 1e5, p[1], Math.round((p[2] + dz) * 1e5) / 1e5];
-  }
-  if (phase === "end") { setStatus(`moved the keyframe at frame ${state.frame}`); dragStart = null; }
+function setFrame(frame) {
+  state.frame = Math.max(0, Math.min(state.doc.length - 1, Math.round(frame)));
   refresh();
-};
+}
 
-function keyframeFile(length, skip = null) {
-  const keyframes = state.keyframes
-    .filter((key) => key.frame < length && !(skip && key.frame >= skip[0] && key.frame < skip[1]))
-    .map((key) => ({ frame: key.frame, joints: key.joints }));
-  return { format: "keytween-keyframes/1", fps: state.info.fps, length, units: "m", keyframes };
+function stepKey(direction) {
+  const frames = state.doc.keyframes.map((k) => k.frame);
+  const next = direction > 0 ? frames.find((f) => f > state.frame) : frames.reverse().find((f) => f < state.frame);
+  if (next !== undefined) setFrame(next);
+}
+
+function tick(now) {
+  if (state.playing) {
+    const frames = state.doc.length, fps = state.info ? state.info.fps : 20;
+    const frame = (state.playFrom + Math.floor(((now - state.playStart) / 1000) * fps)) % frames;
+    if (frame !== state.frame) { state.frame = frame; refresh(); }
+    if (!displayed()) setPlaying(false);
+  }
+  requestAnimationFrame(tick);
+}
+
+function setPlaying(playing) {
+  state.playing = playing && Boolean(displayed());
+  state.playStart = performance.now();
+  state.playFrom = state.frame;
+  $("play").textContent = state.playing ? "❚❚" : "▶";
+  $("play").setAttribute("aria-label", state.playing ? "pause" : "play");
 }
 
 // ------------------------------------------------------------------------------------- library
 async function loadLibrary(selectId = null) {
   const entries = await api("/api/library");
   const select = $("library");
-  select.replaceChildren(new Option("— pick a clip to take poses from —", ""));
+  select.replaceChildren(new Option("— pick a clip —", ""));
   for (const entry of entries) {
     const label = `${entry.source === "upload" ? "⬆ " : ""}${entry.caption} (${entry.frames} f)`;
     select.appendChild(new Option(label, entry.id));
@@ -380,13 +462,17 @@ async function loadLibrary(selectId = null) {
 }
 
 async function pickClip(id) {
-  if (!id) { state.clip = null; if (state.view === "library") state.view = state.result ? "result" : "none"; refresh(); return; }
+  if (!id) { state.clip = null; $("library-preview").classList.add("hidden"); refresh(); return; }
   const clip = await api(`/api/library/${id}`);
   state.clip = { ...clip, motion: { data: decodeArray(clip.joints), frames: clip.frames, color: "#b4c2d6" } };
-  state.view = "library";
-  $("view-label").textContent = `library: ${clip.caption} — pick a frame, tick joints, “Add keyframe”`;
-  main.ghosts = state.keyframes;
-  main.frameMotion(state.clip.motion);
+  state.sourceFrame = 0;
+  $("library-preview").classList.remove("hidden");
+  $("source-frame").max = String(clip.frames - 1);
+  $("source-frame").value = "0";
+  $("source-frame-label").textContent = "0";
+  preview.motion = state.clip.motion;
+  preview.frameMotion(state.clip.motion);
+  setStatus(`library: ${clip.caption} — scrub the clip, tick joints, then put its pose at a frame (or K)`);
   refresh();
 }
 
@@ -405,18 +491,22 @@ async function upload(file) {
 async function runJob(path, body, what) {
   $("generate").disabled = true; $("edit").disabled = true;
   $("progress-bar").style.width = "0%";
+  const started = performance.now();
   try {
-    let job = await api(path, { method: "POST", headers: { "content-type": "application/json" }, body: JSON.stringify(body) });
+    let job = await postJson(path, body);
     while (job.state === "queued" || job.state === "running") {
       setStatus(job.state === "queued" ? `${what}: waiting in the queue…` : `${what}: ${Math.round(job.progress * 100)}%`);
       $("progress-bar").style.width = `${job.progress * 100}%`;
-      await new Promise((resolve) => setTimeout(resolve, 250));
+      await new Promise((resolve) => setTimeout(resolve, 100));
       job = await api(`/api/jobs/${job.id}`);
     }
     if (job.state === "failed") throw new Error(job.error);
     $("progress-bar").style.width = "100%";
     await showResult(job.result_id);
-    setStatus(`${what}: done`);
+    const seconds = (performance.now() - started) / 1000;
+    document.body.dataset.lastJobSeconds = seconds.toFixed(3);
+    setStatus(`${what}: done in ${seconds.toFixed(1)} s`);
+    await askAboutMisses();
   } catch (error) {
     setStatus(error.message, true);
   } finally {
@@ -424,66 +514,80 @@ async function runJob(path, body, what) {
   }
 }
 
-function generate() {
-  const length = Number($("length").value);
-  const body = {
+async function generate() {
+  if (Number($("length").value) !== state.doc.length && !(await requestLength(Number($("length").value)))) return;
+  const length = state.doc.length;
+  runJob("/api/generate", {
     text: $("prompt").value, length, samples: Number($("samples").value), seed: Number($("seed").value),
-    steps: Number($("steps").value), keyframes: keyframeFile(length),
-  };
-  runJob("/api/generate", body, "generating");
+    steps: Number($("steps").value), keyframes: keyframeFile(state.doc.keyframes, length),
+  }, "generating");
 }
 
-function edit() {
+// An edit keeps the take's frames in the lock, so keys there cannot apply: they are shown and asked about.
+async function edit() {
   if (!state.result) return;
-  const lock = lockRange();
-  const body = {
+  const length = state.result.length, lock = state.doc.lock;
+  const past = state.doc.keyframes.filter((key) => key.frame >= length);
+  const locked = lock ? state.doc.keyframes.filter((key) => key.frame >= lock[0] && key.frame < lock[1]) : [];
+  if (past.length || locked.length) {
+    const items = [...past.map((key) => `frame ${key.frame} (past the take's ${length} frames): ${describeKey(key)}`),
+      ...locked.map((key) => `frame ${key.frame} (inside the lock ${lock[0]}–${lock[1] - 1}): ${describeKey(key)}`)];
+    const choice = await ask(`${items.length} key(s) cannot apply to this edit:`, items,
+      [["without", "Edit without them (they stay in your keys)"], ["cancel", "Cancel"]]);
+    if (choice !== "without") { setStatus("edit cancelled"); return; }
+  }
+  const used = state.doc.keyframes.filter((key) => !past.includes(key) && !locked.includes(key));
+  runJob("/api/edit", {
     result_id: state.result.id, sample: state.selected, text: $("prompt").value, steps: Number($("steps").value),
-    keyframes: keyframeFile(state.result.length, lock), locked: lock ? [lock] : [],
-  };
-  runJob("/api/edit", body, "editing");
+    keyframes: keyframeFile(used, length), locked: lock ? [lock] : [],
+  }, "editing");
 }
 
 async function showResult(id) {
   const result = await api(`/api/results/${id}`);
   result.samples.forEach((sample, i) => {
-    sample.motion = { data: decodeArray(sample.joints), frames: sample.frames, color: COLORS[i % COLORS.length] };
+    sample.motion = { data: decodeArray(sample.joints), frames: sample.frames, color: COLORS[i % COLORS.length],
+      contacts: sample.contacts ? decodeArray(sample.contacts) : null };
   });
-  state.result = result; state.selected = 0; state.view = "result";
-  state.keyframes = (result.keyframes.keyframes || []).map((key) => ({ frame: key.frame, joints: key.joints || {} }));
-  $("length").value = result.length;
+  state.result = result;
   $("edit-section").classList.remove("disabled");
   $("lock-to").max = $("lock-from").max = String(result.length);
-  // One small viewport per sample; clicking one shows it in the big one.
+  // The take's length becomes the motion being made; a lock drawn on the last take does not carry over.
+  if (result.length !== state.doc.length || state.doc.lock) {
+    change(`a new ${result.kind === "edit" ? "edit" : "take"}: ${result.length} frames` + (state.doc.lock ? ", the lock cleared" : ""), (doc) => {
+      doc.length = result.length;
+      doc.lock = null;
+    });
+  }
   const list = $("sample-list");
   list.replaceChildren();
   thumbnails = result.samples.map((sample, i) => {
     const box = document.createElement("div");
-    box.className = "sample" + (i === 0 ? " selected" : "");
-    box.dataset.index = String(i);
+    box.className = "sample";
     const canvas = document.createElement("canvas");
-    const label = document.createElement("span"); label.textContent = `sample ${i}`;
+    const label = Object.assign(document.createElement("span"), { textContent: `sample ${i}` });
     box.append(canvas, label);
     box.onclick = () => selectSample(i);
     list.appendChild(box);
-    const viewer = new Viewer(canvas, false);
-    viewer.motion = sample.motion; viewer.ghosts = state.keyframes;
+    const viewer = new Viewer(canvas, state.skeleton);
+    viewer.motion = sample.motion; viewer.ghosts = state.doc.keyframes;
     viewer.frameMotion(sample.motion);
     return viewer;
   });
   $("samples-wrap").classList.remove("hidden");
-  main.ghosts = state.keyframes;
+  main.ghosts = state.doc.keyframes;
   main.frameMotion(result.samples[0].motion);
-  selectSample(0);
   state.frame = 0;
+  selectSample(0);
   setPlaying(true);
 }
 
-function escapeHtml(text) {
-  return String(text).replace(/[&<>"']/g, (c) => ({"&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;"}[c]));
+function figure(value, digits, unit) {
+  return `<b>${Number(value).toFixed(digits)} ${unit}</b>`;
 }
 
 function selectSample(index) {
-  state.selected = index; state.view = "result";
+  state.selected = index;
   document.querySelectorAll(".sample").forEach((box, i) => box.classList.toggle("selected", i === index));
   const result = state.result, sample = result.samples[index];
   const base = `/api/results/${result.id}/files/`;
@@ -492,54 +596,146 @@ function selectSample(index) {
   $("dl-mp4").href = base + `sample_${index}.mp4`;
   $("dl-keyframes").href = base + "keyframes.json";
   const r = sample.report, parts = [];
-  // The keyframe error of the BVH the download holds (what an animator imports), not only of the joints.
-  if (r.bvh_keyframe_error_max_cm !== undefined) parts.push(`keyframe error max <b>${r.bvh_keyframe_error_max_cm.toFixed(3)} cm</b> in the BVH`);
-  if (r.bone_length_deviation_cm !== undefined) parts.push(`bones ±<b>${r.bone_length_deviation_cm.toFixed(2)} cm</b>`);
-  if (r.foot_glide_cm_per_s !== undefined) parts.push(`foot glide <b>${r.foot_glide_cm_per_s.toFixed(1)} cm/s</b>`);
-  if (r.jitter_m_per_s3 !== undefined) parts.push(`jerk <b>${r.jitter_m_per_s3.toFixed(0)} m/s³</b>`);
-  if (r.peak_joint_speed_m_per_s !== undefined) parts.push(`peak speed <b>${r.peak_joint_speed_m_per_s.toFixed(1)} m/s</b>`);
-  if (r.floor_penetration_cm !== undefined && r.floor_penetration_cm > 0.05) parts.push(`feet <b>${r.floor_penetration_cm.toFixed(1)} cm</b> below the floor`);
+  // The figures of the BVH the download holds (what an animator imports), beside the joints'.
+  if (r.bvh_keyframe_error_max_cm !== undefined) parts.push(`keyframe error max ${figure(r.bvh_keyframe_error_max_cm, 2, "cm")} in the BVH (${figure(r.keyframe_error_max_cm, 2, "cm")} in the joints)`);
+  if (r.bvh_facing_error_max_deg !== undefined) parts.push(`facing error max ${figure(r.bvh_facing_error_max_deg, 1, "°")} in the BVH`);
+  else if (r.facing_error_max_deg !== undefined) parts.push(`facing error max ${figure(r.facing_error_max_deg, 1, "°")}`);
+  if (r.bone_length_deviation_cm !== undefined) parts.push(`bones ±${figure(r.bone_length_deviation_cm, 2, "cm")}`);
+  if (r.foot_glide_cm_per_s !== undefined) parts.push(`foot glide ${figure(r.foot_glide_cm_per_s, 1, "cm/s")}`);
+  if (r.jitter_m_per_s3 !== undefined) parts.push(`jerk ${figure(r.jitter_m_per_s3, 0, "m/s³")}`);
+  if (r.peak_joint_speed_m_per_s !== undefined) parts.push(`peak speed ${figure(r.peak_joint_speed_m_per_s, 1, "m/s")}`);
+  if (r.floor_penetration_cm !== undefined && r.floor_penetration_cm > 0.05) parts.push(`feet ${figure(r.floor_penetration_cm, 1, "cm")} below the floor`);
   const warnings = (r.warnings || []).map((w) => `<div class="warning">⚠ ${escapeHtml(w)}</div>`).join("");
-  $("report").innerHTML = `${result.kind === "edit" ? "edit · " : ""}sample ${index} · ${sample.frames} frames · ` + parts.join(" · ") + warnings;
-  $("view-label").textContent = `${result.kind}: “${result.text || "(no prompt)"}” — sample ${index}`;
+  $("report").innerHTML = `${result.kind === "edit" ? "edit · " : ""}sample ${index} · ${sample.frames} frames @ ${sample.fps} fps<br>`
+    + parts.map((p) => `<span class="figure">${p}</span>`).join(" · ") + warnings;
+  $("view-label").textContent = `${result.kind}: “${result.text || "(no prompt)"}” — sample ${index} · left blue, right red, planted feet on the ground`;
   refresh();
+}
+
+// The keys a take cannot meet are marked red on the dope sheet, and asked about once.
+async function askAboutMisses() {
+  const misses = missedJoints();
+  if (!misses.length) return;
+  const describe = (m) => m.joint === "facing" ? `frame ${m.frame}: the facing, missed by ${(m.distance * 180 / Math.PI).toFixed(1)}°`
+    : `frame ${m.frame}: ${m.joint}, missed by ${(100 * m.distance).toFixed(1)} cm`;
+  const choice = await ask(`The skeleton cannot meet ${misses.length} keyed joint(s) of sample ${state.selected} (marked red):`,
+    misses.map(describe), [["go", `Go to frame ${misses[0].frame}`], ["keep", "Keep the keys as they are"]]);
+  if (choice === "go") { setPlaying(false); state.joint = misses[0].joint === "facing" ? "pelvis" : misses[0].joint; setFrame(misses[0].frame); }
+}
+
+// ------------------------------------------------------------------------------------- keyboard
+function typing(target) {
+  return target.tagName === "TEXTAREA" || target.tagName === "SELECT"
+    || (target.tagName === "INPUT" && !["range", "checkbox", "button", "file"].includes(target.type));
+}
+
+function toggleHelp(show = $("help").classList.contains("hidden")) {
+  $("help").classList.toggle("hidden", !show);
+}
+
+function onKey(event) {
+  if (dialogClose) { if (event.key === "Escape") dialogClose(); return; }
+  if (event.key === "Escape") { toggleHelp(false); if (typing(event.target)) event.target.blur(); return; }
+  if (typing(event.target)) return;
+  const ctrl = event.ctrlKey || event.metaKey, key = event.key;
+  const actions = {
+    " ": () => { if (event.target.tagName === "BUTTON") event.target.blur(); setPlaying(!state.playing); },
+    ArrowLeft: () => { setPlaying(false); setFrame(state.frame - (event.shiftKey ? 10 : 1)); },
+    ArrowRight: () => { setPlaying(false); setFrame(state.frame + (event.shiftKey ? 10 : 1)); },
+    Home: () => { setPlaying(false); setFrame(0); },
+    End: () => { setPlaying(false); setFrame(state.doc.length - 1); },
+    ",": () => { setPlaying(false); stepKey(-1); },
+    ".": () => { setPlaying(false); stepKey(1); },
+    k: () => keySelection(),
+    Delete: () => deleteKey(state.frame),
+    Backspace: () => deleteKey(state.frame),
+    "?": () => toggleHelp(),
+  };
+  const ctrlActions = {
+    z: () => (event.shiftKey ? redo() : undo()),
+    y: () => redo(),
+    c: () => {
+      const copied = keyAt(state.frame);
+      if (!copied) { setStatus(`no key at frame ${state.frame} to copy`, true); return; }
+      state.clipboard = JSON.parse(JSON.stringify(copied));
+      setStatus(`copied the key at frame ${state.frame}`);
+    },
+    v: () => paste(),
+  };
+  const action = ctrl ? ctrlActions[key.toLowerCase()] : actions[key.length === 1 && key !== "?" ? key.toLowerCase() : key];
+  if (!action || event.altKey) return;
+  event.preventDefault();
+  action();
 }
 
 // ------------------------------------------------------------------------------------- wiring
 async function start() {
   state.info = await api("/api/info");
-  const { limits, joint_names: names } = state.info;
+  const { limits, joint_names: names, parents } = state.info;
+  state.skeleton = { names, parents };
+  main = new Viewer($("viewport"), state.skeleton, { interactive: true, sides: true });
+  main.onGround = onGround;
+  main.groundDragWanted = () => $("drag-root").checked;
+  main.onPick = selectJoint;
+  preview = new Viewer($("library-canvas"), state.skeleton, { sides: true });
+  keysTrack = new KeysTrack($("keys-track"), { onGo: (frame) => { setPlaying(false); setFrame(frame); }, onRetime: retime });
+  window.studio = { state, main, history };  // for the browser tests and the console
   $("length").max = String(limits.max_frames);
-  $("length").value = String(Math.min(120, limits.max_frames));
+  state.doc.length = Math.min(120, limits.max_frames);
   $("samples").max = String(limits.max_samples);
   $("steps").max = String(limits.max_steps);
-  const joints = $("joints");
   for (const name of names) {
     const label = document.createElement("label");
     label.innerHTML = `<input type="checkbox" value="${name}"> ${name}`;
-    joints.appendChild(label);
+    $("joints").appendChild(label);
   }
-  pin(["pelvis"]);
-  $("pin-full").onclick = () => pin(names);
-  $("pin-root").onclick = () => pin(["pelvis"]);
-  $("pin-ends").onclick = () => pin(ROOT_AND_ENDS);
-  $("pin-none").onclick = () => pin([]);
-  $("add-keyframe").onclick = addKeyframeFromClip;
-  $("clear-keyframes").onclick = () => { state.keyframes = []; refresh(); };
+  tickJoints(["pelvis"]);
+  $("help-table").replaceChildren(...SHORTCUTS.map(([keys, what]) => {
+    const row = document.createElement("tr");
+    row.innerHTML = `<td><kbd></kbd></td><td></td>`;
+    row.querySelector("kbd").textContent = keys;
+    row.children[1].textContent = what;
+    return row;
+  }));
+  $("pin-full").onclick = () => tickJoints(names);
+  $("pin-root").onclick = () => tickJoints(["pelvis"]);
+  $("pin-ends").onclick = () => tickJoints(ROOT_AND_ENDS);
+  $("pin-none").onclick = () => tickJoints([]);
+  $("add-keyframe").onclick = keyFromClip;
+  $("clear-keyframes").onclick = () => { if (state.doc.keyframes.length) change("cleared the keys", (doc) => { doc.keyframes = []; }); };
+  $("undo").onclick = undo;
+  $("redo").onclick = redo;
+  $("save-keyframes").onclick = saveKeyframes;
+  $("load-keyframes").onchange = (event) => {
+    const file = event.target.files[0];
+    event.target.value = "";
+    if (file) loadKeyframes(file);
+  };
   $("library").onchange = (event) => pickClip(event.target.value).catch((error) => setStatus(error.message, true));
   $("upload").onchange = (event) => { if (event.target.files[0]) upload(event.target.files[0]); };
+  $("source-frame").addEventListener("input", (event) => {
+    state.sourceFrame = Number(event.target.value);
+    $("source-frame-label").textContent = event.target.value;
+    refresh();
+  });
   $("generate").onclick = generate;
   $("edit").onclick = edit;
   $("play").onclick = () => setPlaying(!state.playing);
+  $("help-button").onclick = () => toggleHelp();
+  $("help").onclick = () => toggleHelp(false);
   $("timeline").addEventListener("input", (event) => { setPlaying(false); setFrame(Number(event.target.value)); });
-  $("length").addEventListener("input", refresh);
-  $("lock-from").addEventListener("input", refresh);
-  $("lock-to").addEventListener("input", refresh);
+  $("length").addEventListener("change", () => requestLength(Number($("length").value)));
+  $("lock-from").addEventListener("change", setLock);
+  $("lock-to").addEventListener("change", setLock);
+  for (const axis of ["x", "y", "z"]) $(`joint-${axis}`).addEventListener("change", setJointValue);
+  $("joint-pin").addEventListener("change", (event) => setJointPinned(event.target.checked));
+  $("facing").addEventListener("change", setFacing);
   $("drag-root").addEventListener("change", (event) => $("viewport").classList.toggle("dragging-root", event.target.checked));
+  document.addEventListener("keydown", onKey);
   window.addEventListener("resize", refresh);
   refresh();
   requestAnimationFrame(tick);
-  setStatus("loading the library…");
+  setStatus("loading the library (the first start builds the corpus: this can take a few minutes)…");
   await loadLibrary();
   setStatus("ready");
 }

@@ -1,0 +1,272 @@
+// keytween studio: a small Canvas-2D 3D viewer of a skeleton, its keyframes and its foot contacts.
+"use strict";
+
+const sub = (a, b) => [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+const dot = (a, b) => a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+const cross = (a, b) => [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
+const norm = (a) => { const l = Math.hypot(...a) || 1; return [a[0] / l, a[1] / l, a[2] / l]; };
+
+// The MP4 preview's colours, lightened for a dark background: left blue, right red, the spine grey.
+export const SIDE_COLORS = { left: "#5aa2ff", right: "#ff6b6b", centre: "#d8dde6" };
+// The joints of Motion.contacts' four columns: left ankle, left toe, right ankle, right toe.
+const CONTACT_JOINTS = ["left_ankle", "left_foot", "right_ankle", "right_foot"];
+const PICK_PIXELS = 14;
+
+// A motion shown in a viewer: {data: Float32Array (frames*22*3), frames, color, contacts?: Float32Array (frames*4)}.
+export function jointAt(motion, frame, joint) {
+  const i = (Math.max(0, Math.min(frame, motion.frames - 1)) * 22 + joint) * 3;
+  return [motion.data[i], motion.data[i + 1], motion.data[i + 2]];
+}
+
+export function sideOf(name) {
+  return name.startsWith("left_") ? "left" : name.startsWith("right_") ? "right" : "centre";
+}
+
+export class Viewer {
+  // skeleton: {names, parents}; options.sides: colour bones by side (else by the motion's colour).
+  constructor(canvas, skeleton, { interactive = false, sides = false } = {}) {
+    this.canvas = canvas;
+    this.ctx = canvas.getContext("2d");
+    this.skeleton = skeleton;
+    this.sides = sides;
+    this.yaw = 0.7; this.pitch = 0.38; this.distance = 6; this.target = [0, 0.8, 0];
+    this.motion = null; this.ghosts = []; this.frame = 0; this.lock = null;
+    this.selectedJoint = null; this.missed = new Set();  // "frame:joint" of keys the skeleton cannot meet
+    this.onGround = null;  // (point, phase) while dragging on the ground; set to enable it
+    this.onPick = null;    // (joint name) when a joint is clicked
+    if (interactive) this.listen();
+  }
+
+  listen() {
+    let last = null, start = null, groundDrag = false;
+    this.canvas.addEventListener("pointerdown", (event) => {
+      this.canvas.setPointerCapture(event.pointerId);
+      last = start = [event.clientX, event.clientY];
+      groundDrag = this.onGround !== null && this.groundDragWanted();
+      if (groundDrag) this.groundEvent(event, "start");
+    });
+    this.canvas.addEventListener("pointermove", (event) => {
+      if (last === null) return;
+      if (groundDrag) { this.groundEvent(event, "move"); return; }
+      this.yaw -= (event.clientX - last[0]) * 0.008;
+      this.pitch = Math.min(1.45, Math.max(0.03, this.pitch + (event.clientY - last[1]) * 0.006));
+      last = [event.clientX, event.clientY];
+      this.draw();
+    });
+    const end = (event) => {
+      if (last === null) return;
+      if (groundDrag) this.groundEvent(event, "end");
+      else if (Math.hypot(event.clientX - start[0], event.clientY - start[1]) < 4 && this.onPick) {
+        const rect = this.canvas.getBoundingClientRect();
+        const joint = this.pick(event.clientX - rect.left, event.clientY - rect.top);
+        if (joint !== null) this.onPick(this.skeleton.names[joint]);
+      }
+      last = null; groundDrag = false;
+    };
+    this.canvas.addEventListener("pointerup", end);
+    this.canvas.addEventListener("pointercancel", end);
+    this.canvas.addEventListener("wheel", (event) => {
+      event.preventDefault();
+      this.distance = Math.min(40, Math.max(1.2, this.distance * Math.exp(event.deltaY * 0.0012)));
+      this.draw();
+    }, { passive: false });
+  }
+
+  groundDragWanted() { return false; }
+
+  groundEvent(event, phase) {
+    const rect = this.canvas.getBoundingClientRect();
+    const point = this.unprojectGround(event.clientX - rect.left, event.clientY - rect.top, rect.width, rect.height);
+    if (point) this.onGround(point, phase);
+  }
+
+  basis() {
+    const c = Math.cos(this.pitch);
+    const eye = [this.target[0] + this.distance * c * Math.sin(this.yaw), this.target[1] + this.distance * Math.sin(this.pitch),
+      this.target[2] + this.distance * c * Math.cos(this.yaw)];
+    const forward = norm(sub(this.target, eye));
+    const right = norm(cross(forward, [0, 1, 0]));
+    const up = cross(right, forward);
+    return { eye, forward, right, up };
+  }
+
+  projector(width, height) {
+    const { eye, forward, right, up } = this.basis();
+    const focal = 0.9 * Math.min(width, height);
+    const project = (p) => {
+      const v = sub(p, eye), z = dot(v, forward);
+      if (z < 0.05) return null;
+      return [width / 2 + (dot(v, right) * focal) / z, height / 2 - (dot(v, up) * focal) / z, z];
+    };
+    return { project, focal };
+  }
+
+  unprojectGround(x, y, width, height) {
+    const { eye, forward, right, up } = this.basis();
+    const focal = 0.9 * Math.min(width, height);
+    const a = (x - width / 2) / focal, b = -(y - height / 2) / focal;
+    const ray = norm([forward[0] + a * right[0] + b * up[0], forward[1] + a * right[1] + b * up[1],
+      forward[2] + a * right[2] + b * up[2]]);
+    if (ray[1] > -1e-3) return null;
+    const t = -eye[1] / ray[1];
+    return [eye[0] + t * ray[0], 0, eye[2] + t * ray[2]];
+  }
+
+  // The pose the viewer shows at its frame: the motion's, with the key's pinned joints over it.
+  pose() {
+    const names = this.skeleton.names, key = this.ghosts.find((g) => g.frame === this.frame);
+    return names.map((name, j) => (key && key.joints[name]) || (this.motion ? jointAt(this.motion, this.frame, j) : null));
+  }
+
+  // The joint drawn nearest to a canvas point (CSS pixels), or null when none is within PICK_PIXELS.
+  pick(x, y) {
+    const { project } = this.projector(this.canvas.clientWidth, this.canvas.clientHeight);
+    let best = null, bestDistance = PICK_PIXELS;
+    this.pose().forEach((p, j) => {
+      const q = p && project(p);
+      if (!q) return;
+      const distance = Math.hypot(q[0] - x, q[1] - y);
+      if (distance < bestDistance) { best = j; bestDistance = distance; }
+    });
+    return best;
+  }
+
+  // Where a joint is drawn (CSS pixels), for tests and tools.
+  screenPosition(name) {
+    const p = this.pose()[this.skeleton.names.indexOf(name)];
+    const q = p && this.projector(this.canvas.clientWidth, this.canvas.clientHeight).project(p);
+    return q ? { x: q[0], y: q[1] } : null;
+  }
+
+  frameMotion(motion) {
+    // Aim at the middle of the root path and back off far enough to see all of it.
+    let minX = Infinity, maxX = -Infinity, minZ = Infinity, maxZ = -Infinity;
+    const points = [];
+    if (motion) for (let f = 0; f < motion.frames; f++) points.push(jointAt(motion, f, 0));
+    for (const ghost of this.ghosts) for (const p of Object.values(ghost.joints)) points.push(p);
+    if (!points.length) points.push([0, 0, 0]);
+    for (const p of points) {
+      minX = Math.min(minX, p[0]); maxX = Math.max(maxX, p[0]); minZ = Math.min(minZ, p[2]); maxZ = Math.max(maxZ, p[2]);
+    }
+    this.target = [(minX + maxX) / 2, 0.8, (minZ + maxZ) / 2];
+    this.distance = Math.max(3.2, 1.3 * Math.hypot(maxX - minX, maxZ - minZ) + 2.2);
+  }
+
+  resize() {
+    const ratio = window.devicePixelRatio || 1;
+    const w = Math.max(1, Math.round(this.canvas.clientWidth * ratio)), h = Math.max(1, Math.round(this.canvas.clientHeight * ratio));
+    if (this.canvas.width !== w || this.canvas.height !== h) { this.canvas.width = w; this.canvas.height = h; }
+    return ratio;
+  }
+
+  draw() {
+    const ratio = this.resize();
+    const ctx = this.ctx, width = this.canvas.width / ratio, height = this.canvas.height / ratio;
+    ctx.setTransform(ratio, 0, 0, ratio, 0, 0);
+    ctx.clearRect(0, 0, width, height);
+    const { project, focal } = this.projector(width, height);
+    const line = (a, b) => {
+      const pa = project(a), pb = project(b);
+      if (!pa || !pb) return;
+      ctx.beginPath(); ctx.moveTo(pa[0], pa[1]); ctx.lineTo(pb[0], pb[1]); ctx.stroke();
+    };
+    const dotAt = (p, r) => {
+      const q = project(p);
+      if (!q) return;
+      ctx.beginPath(); ctx.arc(q[0], q[1], r, 0, 2 * Math.PI); ctx.fill();
+    };
+    const ring = (p, radius) => {  // a circle lying on the ground, radius in metres
+      ctx.beginPath();
+      for (let i = 0; i <= 16; i++) {
+        const a = (i / 16) * 2 * Math.PI, q = project([p[0] + radius * Math.cos(a), 0.003, p[2] + radius * Math.sin(a)]);
+        if (!q) return;
+        if (i === 0) ctx.moveTo(q[0], q[1]); else ctx.lineTo(q[0], q[1]);
+      }
+      ctx.fill();
+    };
+    this.drawGrid(line);
+    const { names, parents } = this.skeleton;
+    // Keyframe ghosts: translucent poses (full body) or pinned joints with a stem to the ground; missed ones red.
+    for (const ghost of this.ghosts) {
+      const current = ghost.frame === this.frame;
+      const alpha = current ? 0.85 : 0.38;
+      ctx.strokeStyle = `rgba(255,179,71,${alpha})`; ctx.fillStyle = `rgba(255,179,71,${alpha})`;
+      ctx.lineWidth = current ? 3 : 2;
+      for (let j = 1; j < parents.length; j++) {
+        const a = ghost.joints[names[j]], b = ghost.joints[names[parents[j]]];
+        if (a && b) line(a, b);
+      }
+      for (const [name, p] of Object.entries(ghost.joints)) {
+        ctx.fillStyle = this.missed.has(`${ghost.frame}:${name}`) ? "#ff4d4d" : `rgba(255,179,71,${alpha})`;
+        dotAt(p, current ? 4.5 : 3.5);
+      }
+      const root = ghost.joints.pelvis;
+      if (root) { ctx.setLineDash([4, 4]); ctx.lineWidth = 1; line(root, [root[0], 0, root[2]]); ctx.setLineDash([]); }
+      if (root && ghost.facing_deg !== undefined) {  // the facing: an arrow on the ground from under the root
+        const a = (ghost.facing_deg * Math.PI) / 180;
+        ctx.strokeStyle = `rgba(255,179,71,${alpha})`; ctx.lineWidth = 2;
+        line([root[0], 0.01, root[2]], [root[0] + 0.45 * Math.sin(a), 0.01, root[2] + 0.45 * Math.cos(a)]);
+      }
+    }
+    const motion = this.motion, frame = motion ? Math.min(this.frame, motion.frames - 1) : 0;
+    if (motion) {
+      // Trajectory trace: the root's path on the ground, brighter up to the current frame; locked frames purple.
+      ctx.lineWidth = 2;
+      for (let f = 1; f < motion.frames; f++) {
+        const a = jointAt(motion, f - 1, 0), b = jointAt(motion, f, 0);
+        const locked = this.lock && f - 1 >= this.lock[0] && f <= this.lock[1] - 1;
+        ctx.strokeStyle = locked ? "rgba(160,130,255,0.9)" : f <= frame ? "rgba(79,179,255,0.85)" : "rgba(79,179,255,0.3)";
+        line([a[0], 0.002, a[2]], [b[0], 0.002, b[2]]);
+      }
+      this.drawContacts(motion, frame, ring);
+      // Skeleton at the current frame, with its shadow.
+      ctx.strokeStyle = "rgba(0,0,0,0.35)"; ctx.lineWidth = 3;
+      for (let j = 1; j < parents.length; j++) {
+        const a = jointAt(motion, frame, j), b = jointAt(motion, frame, parents[j]);
+        line([a[0], 0, a[2]], [b[0], 0, b[2]]);
+      }
+      ctx.lineWidth = 3.2; ctx.lineCap = "round";
+      for (let j = 1; j < parents.length; j++) {
+        ctx.strokeStyle = this.sides ? SIDE_COLORS[sideOf(names[j])] : motion.color;
+        line(jointAt(motion, frame, j), jointAt(motion, frame, parents[j]));
+      }
+      ctx.fillStyle = "#ffffff";
+      for (let j = 0; j < parents.length; j++) dotAt(jointAt(motion, frame, j), 2.2);
+      const head = project(jointAt(motion, frame, names.indexOf("head")));
+      ctx.strokeStyle = this.sides ? SIDE_COLORS.centre : motion.color;
+      if (head) { ctx.beginPath(); ctx.arc(head[0], head[1], Math.max(3, (0.1 * focal) / head[2]), 0, 2 * Math.PI); ctx.stroke(); }
+    }
+    if (this.selectedJoint !== null) {
+      const p = this.pose()[names.indexOf(this.selectedJoint)], q = p && project(p);
+      if (q) { ctx.strokeStyle = "#ffffff"; ctx.lineWidth = 2; ctx.beginPath(); ctx.arc(q[0], q[1], 8, 0, 2 * Math.PI); ctx.stroke(); }
+    }
+  }
+
+  drawGrid(line) {
+    // Ground grid, 0.5 m cells around the target; the X axis red, the Z axis blue.
+    const ctx = this.ctx, cx = Math.round(this.target[0]), cz = Math.round(this.target[2]), span = 6;
+    ctx.lineWidth = 1;
+    for (let i = -span; i <= span; i += 0.5) {
+      ctx.strokeStyle = i % 1 === 0 ? "rgba(150,165,185,0.22)" : "rgba(150,165,185,0.09)";
+      line([cx + i, 0, cz - span], [cx + i, 0, cz + span]);
+      line([cx - span, 0, cz + i], [cx + span, 0, cz + i]);
+    }
+    ctx.strokeStyle = "rgba(255,90,90,0.45)"; line([cx - span, 0, 0], [cx + span, 0, 0]);
+    ctx.strokeStyle = "rgba(90,140,255,0.45)"; line([0, 0, cz - span], [0, 0, cz + span]);
+  }
+
+  drawContacts(motion, frame, ring) {
+    // Every planted foot position faintly (the footprints), the ones planted now bright, in the foot's side colour.
+    if (!motion.contacts) return;
+    const ctx = this.ctx, names = this.skeleton.names;
+    CONTACT_JOINTS.forEach((name, c) => {
+      const joint = names.indexOf(name), side = sideOf(name);
+      for (let f = 0; f < motion.frames; f++) {
+        if (!motion.contacts[f * 4 + c]) continue;
+        const now = f === frame;
+        ctx.fillStyle = side === "left" ? `rgba(90,162,255,${now ? 0.9 : 0.12})` : `rgba(255,107,107,${now ? 0.9 : 0.12})`;
+        if (now || f % 2 === 0) ring(jointAt(motion, f, joint), now ? 0.07 : 0.04);
+      }
+    });
+  }
+}
