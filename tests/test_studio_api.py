@@ -536,3 +536,15 @@ def test_results_carry_contacts_and_structured_misses(client, result_id):
     report = client.get(f"/api/results/{missed}").json()["samples"][0]["report"]
     assert [(m["frame"], m["joint"]) for m in report["misses"]] == [(0, "left_wrist")]
     assert report["misses"][0]["distance"] > 1.0 and "left_wrist" in report["warnings"][0]
+
+
+def test_api_docs_load_nothing_from_other_sites(client):
+    import re
+
+    html = client.get("/docs")
+    assert html.status_code == 200 and "keytween studio" in html.text
+    urls = re.findall(r"""(?:src|href)=["']([^"']+)["']|url: ?["']([^"']+)["']""", html.text)
+    urls = [a or b for a, b in urls]
+    assert urls and all(url.startswith("/") for url in urls), urls
+    for url in urls:
+        assert client.get(url).status_code == 200, url

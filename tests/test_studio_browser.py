@@ -141,6 +141,13 @@ def test_animator_task_by_mouse_and_keyboard(page, server, tmp_path):
     assert [k["frame"] for k in keys(page)] == [0, 15, 30] and len(keys(page)[1]["joints"]) == 22
     pose_at_20 = page.evaluate("studio.state.clip.motion.data.slice(20 * 66, 20 * 66 + 3)")
     assert keys(page)[1]["joints"]["pelvis"] == pytest.approx(pose_at_20, abs=1e-4)
+    # ... and the same pose dropped on the dope sheet at frame 35, then undone.
+    track = page.locator("#keys-track").bounding_box()
+    at_35 = {"x": 8 + (track["width"] - 16) * 35 / 39, "y": 10}
+    page.drag_and_drop("#library-canvas", "#keys-track", target_position=at_35)
+    assert [k["frame"] for k in keys(page)] == [0, 15, 30, 35] and timeline(page) == 35
+    page.keyboard.press("Control+z")
+    assert [k["frame"] for k in keys(page)] == [0, 15, 30]
     screenshot(page, "keyed", tmp_path)
     # 3. Retime it by dragging its diamond, undo and redo with the keyboard.
     drag_key(page, 15, 22, 40)
@@ -231,6 +238,7 @@ def test_drag_root_and_edit(page, server, tmp_path):
     page.fill("#lock-to", "10")
     page.keyboard.press("Tab")
     assert page.evaluate("studio.state.doc.lock") == [0, 10]
+    assert "covers the key(s) at 5" in page.text_content("#status")
     page.click("#edit")
     page.wait_for_selector("#dialog:not(.hidden)")
     assert "frame 5 (inside the lock 0–9)" in page.text_content("#dialog-items")
@@ -240,3 +248,24 @@ def test_drag_root_and_edit(page, server, tmp_path):
     assert page.locator("#status.error").count() == 0, page.text_content("#status")
     assert [k["frame"] for k in keys(page)] == [5, 30]  # nothing vanished
     assert page.evaluate("studio.state.doc.lock") is None and not page.is_visible("#lock-band")
+
+
+def test_api_docs_render_offline(page, server):
+    """/docs renders with every request to another host refused."""
+    outside: list[str] = []
+
+    def only_the_studio(route) -> None:
+        if route.request.url.startswith(server):
+            route.continue_()
+        else:
+            outside.append(route.request.url)
+            route.abort()
+
+    page.route("**/*", only_the_studio)
+    page.goto(server + "/docs")
+    page.wait_for_selector(".swagger-ui .info .title")
+    assert "keytween studio" in page.text_content(".swagger-ui .info .title")
+    page.wait_for_selector(".opblock-summary-path[data-path='/api/keyframes/check']")
+    page.click(".opblock-summary-path[data-path='/api/keyframes/check']")
+    page.wait_for_selector("text=Read a keyframe file the way generate and edit will")
+    assert outside == []

@@ -32,6 +32,7 @@ from fastapi import Body, FastAPI, File, Form, HTTPException, Request, UploadFil
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
+from fastapi_offline import FastAPIOffline
 from pydantic import BaseModel, Field
 
 from keytween.commands.bvh_args import BVH_PRESETS, scale_of
@@ -593,8 +594,10 @@ def create_app(
         yield
         jobs.close()
 
-    app = FastAPI(title="keytween studio", version="1", description="Text- and keyframe-guided motion generation.",
-                  lifespan=lifespan, responses=ERROR_RESPONSES)  # fmt: skip
+    # FastAPIOffline: FastAPI with /docs' Swagger UI served from the package, not from a CDN. No /redoc: the
+    # bundled ReDoc still fetches its logo from a CDN.
+    app = FastAPIOffline(title="keytween studio", version="1", description="Text- and keyframe-guided motion "
+                         "generation.", lifespan=lifespan, responses=ERROR_RESPONSES, redoc_url=None)  # fmt: skip
     app.state.jobs, app.state.store, app.state.library, app.state.limits = jobs, store, clips, limits
     app.add_middleware(BodyLimit, limit=limits.max_body_bytes)
     app.add_middleware(RequestGuard, hosts=allowed_hosts(host, allow_hosts))  # added last: runs first

@@ -214,7 +214,9 @@ function setLock() {
   const a = Number($("lock-from").value), b = Number($("lock-to").value);
   const lock = b > a ? [Math.max(0, a), Math.min(b, state.doc.length)] : null;
   if (JSON.stringify(lock) === JSON.stringify(state.doc.lock)) return;
-  change(lock ? `locked frames ${lock[0]}–${lock[1] - 1}` : "unlocked", (doc) => { doc.lock = lock; });
+  const covered = lock ? state.doc.keyframes.filter((key) => key.frame >= lock[0] && key.frame < lock[1]) : [];
+  const note = covered.length ? ` — it covers the key(s) at ${covered.map((k) => k.frame).join(", ")}, which an edit cannot apply` : "";
+  change(lock ? `locked frames ${lock[0]}–${lock[1] - 1}${note}` : "unlocked", (doc) => { doc.lock = lock; });
 }
 
 function keyframeFile(keys, length) {
@@ -394,6 +396,11 @@ function refresh() {
   main.lock = lock;
   main.selectedJoint = state.joint;
   main.missed = new Set(misses.map((m) => `${m.frame}:${m.joint}`));
+  if (!state.result) {
+    $("view-label").textContent = state.doc.keyframes.length
+      ? `${state.doc.keyframes.length} key(s), no take yet: key more (K, or drag the clip's pose onto the dope sheet), then Generate`
+      : "no motion yet: key poses from a library clip, load keyframes, or generate";
+  }
   main.draw();
   for (const thumb of thumbnails) { thumb.frame = state.frame; thumb.ghosts = state.doc.keyframes; thumb.draw(); }
   if (state.clip) { preview.frame = state.sourceFrame; preview.draw(); }
@@ -418,6 +425,17 @@ function renderKeyframeList() {
     item.append(go, remove);
     list.appendChild(item);
   }
+}
+
+function dropClipPose(event) {
+  event.preventDefault();
+  $("keys-track").classList.remove("drop");
+  if (!state.clip) return;
+  const names = tickedJoints();
+  if (!names.length) { setStatus("tick at least one joint to key", true); return; }
+  const frame = keysTrack.frameAt(event.clientX);
+  state.frame = frame;
+  putPose(frame, clipPose(), names, `clip frame ${state.sourceFrame}`);
 }
 
 function setFrame(frame) {
@@ -718,6 +736,10 @@ async function start() {
     $("source-frame-label").textContent = event.target.value;
     refresh();
   });
+  $("library-canvas").addEventListener("dragstart", (event) => event.dataTransfer.setData("text/plain", "keytween-clip-pose"));
+  $("keys-track").addEventListener("dragover", (event) => { event.preventDefault(); $("keys-track").classList.add("drop"); });
+  $("keys-track").addEventListener("dragleave", () => $("keys-track").classList.remove("drop"));
+  $("keys-track").addEventListener("drop", dropClipPose);
   $("generate").onclick = generate;
   $("edit").onclick = edit;
   $("play").onclick = () => setPlaying(!state.playing);
