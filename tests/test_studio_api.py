@@ -548,3 +548,28 @@ def test_api_docs_load_nothing_from_other_sites(client):
     assert urls and all(url.startswith("/") for url in urls), urls
     for url in urls:
         assert client.get(url).status_code == 200, url
+
+
+def test_pose_reach_moves_a_hand_and_keeps_the_bones(client):
+    from keytween.skeleton import JOINT_NAMES, PARENTS
+
+    pose = walking_clip(frames=20)[10].astype(float)
+    wrist, foot = JOINT_NAMES.index("right_wrist"), JOINT_NAMES.index("left_foot")
+    target = (pose[wrist] + [0.1, 0.25, 0.1]).tolist()
+    body = {"joints": pose.tolist(), "hard": {"right_wrist": target, "left_foot": pose[foot].tolist()},
+            "soft": {"right_elbow": pose[JOINT_NAMES.index("right_elbow")].tolist()}, "facing_deg": None}  # fmt: skip
+    answer = client.post("/api/pose/reach", json=body)
+    assert answer.status_code == 200, answer.text
+    reached = np.array(answer.json()["joints"])
+    np.testing.assert_allclose(reached[wrist], target, atol=1e-4)
+    np.testing.assert_allclose(reached[foot], pose[foot], atol=1e-4)
+    bones = lambda joints: np.linalg.norm(joints[1:] - joints[list(PARENTS[1:])], axis=-1)  # noqa: E731
+    np.testing.assert_allclose(bones(reached), bones(pose), atol=1e-4)
+    assert answer.json()["missed"] == []
+    far = client.post("/api/pose/reach", json=body | {"hard": {"right_wrist": [5.0, 1.0, 0.0],
+                                                               "pelvis": pose[0].tolist()}})  # fmt: skip
+    assert far.status_code == 200 and far.json()["missed"] == ["right_wrist"]
+    for bad, words in (({"hard": {"right_hand": target}}, "right_hand"), ({"joints": pose[:5].tolist()}, "joints"),
+                       ({"joints": [[0, 1]] * 22}, "22 finite"), ({"hard": {"pelvis": [0, 1]}}, "pelvis")):  # fmt: skip
+        answer = client.post("/api/pose/reach", json=body | bad)
+        assert answer.status_code in (400, 422) and words in answer.json()["detail"], answer.text

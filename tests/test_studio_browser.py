@@ -167,6 +167,21 @@ def test_animator_task_by_mouse_and_keyboard(page, server, tmp_path):
     page.fill("#joint-y", "1.6")
     page.keyboard.press("Tab")
     assert keys(page)[1]["joints"]["right_wrist"][1] == 1.6
+    # ... and drag the left wrist up by IK: the hand follows the mouse, the feet stay where they were keyed.
+    before = keys(page)[1]["joints"]
+    hand = page.evaluate("studio.main.screenPosition('left_wrist')")
+    page.mouse.move(box["x"] + hand["x"], box["y"] + hand["y"])
+    page.mouse.down()
+    page.mouse.move(box["x"] + hand["x"] + 10, box["y"] + hand["y"] - 40, steps=8)
+    page.mouse.up()
+    page.wait_for_function("document.querySelector('#status').textContent.startsWith('placed left_wrist')")
+    after = keys(page)[1]["joints"]
+    assert after["left_wrist"][1] > before["left_wrist"][1] + 0.05
+    assert after["left_foot"] == pytest.approx(before["left_foot"], abs=1e-4)
+    assert page.evaluate("studio.lastReach.updates") >= 1
+    page.keyboard.press("Control+z")
+    assert keys(page)[1]["joints"] == before
+    page.keyboard.press("Control+Shift+z")
     # 5. A shorter length would leave the key at frame 30 out: asked, and kept.
     page.fill("#length", "20")
     page.keyboard.press("Tab")

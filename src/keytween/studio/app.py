@@ -45,6 +45,7 @@ from keytween.motion import Keyframes, Motion
 from keytween.skeleton import JOINT_NAMES, PARENTS
 from keytween.studio.guard import RequestGuard, allowed_hosts, refuse
 from keytween.studio.jobs import Job, JobQueue, QueueFull
+from keytween.studio.posing import reach
 
 logger = logging.getLogger(__name__)
 STATIC_DIR = Path(__file__).parent / "static"
@@ -145,6 +146,22 @@ class KeyframesChecked(BaseModel):
 
     keyframes: dict[str, Any] = Field(description="the file as a keyframe file in metres")
     warnings: list[str] = Field(description="full-pose keys whose bones differ from the skeleton's (met anyway)")
+
+
+class ReachRequest(BaseModel):
+    """A pose to move so that some joints reach targets (world metres)."""
+
+    joints: list[list[float]] = Field(min_length=22, max_length=22, description="(22, 3) the pose to start from")
+    hard: dict[str, list[float]] = Field(description="joint name → [x, y, z] met exactly where the body reaches")
+    soft: dict[str, list[float]] = Field(default_factory=dict, description="joint name → [x, y, z] kept near")
+    facing_deg: float | None = Field(None, description="heading in degrees to face: 0 faces +Z, 90 faces +X")
+
+
+class ReachOut(BaseModel):
+    """The pose reached, on the starting pose's bones."""
+
+    joints: list[list[float]] = Field(description="(22, 3) world positions, metres")
+    missed: list[str] = Field(description="hard joints out of reach (missed by more than 1 mm)")
 
 
 class ErrorOut(BaseModel):
@@ -649,6 +666,12 @@ def create_app(
                              f"of {generator().max_frames}")  # fmt: skip
         return KeyframesChecked(keyframes=keyframes_to_json(parsed.keyframes, parsed.length, parsed.fps, parsed.text),
                                 warnings=warn_bone_lengths(parsed.keyframes, "the keyframe file"))  # fmt: skip
+
+    @app.post("/api/pose/reach", response_model=ReachOut)
+    def pose_reach(request: ReachRequest) -> ReachOut:
+        """Move a pose so that its hard joints reach their targets: the skeleton solve's IK (reach_pose)."""
+        reached = reach(request.joints, request.hard, request.soft, request.facing_deg)
+        return ReachOut(joints=np.round(reached.joints, 6).tolist(), missed=reached.missed)
 
     @app.post("/api/generate", response_model=JobOut, status_code=202)
     def generate(request: GenerateRequest) -> JobOut:

@@ -360,6 +360,64 @@ function onGround(point, phase) {
   refresh();
 }
 
+// Dragging a joint: the pose follows by the skeleton solve's IK (/api/pose/reach) from the pose shown,
+// the key's other end joints held, its inner ones kept near; the key stores what the drag placed.
+// One request at a time, the latest target next, so the pose keeps up as fast as the server answers.
+const HELD = new Set(ROOT_AND_ENDS.concat(["head"]));
+let ik = null;
+function onJointDrag(name, phase, point) {
+  if (phase === "start") {
+    const pose = main.pose();
+    if (pose.some((p) => !p)) { setStatus("a joint drags on a full pose: generate a take, or key the full body first", true); return false; }
+    const key = keyAt(state.frame);
+    history.record(state.doc, `placed ${name} at frame ${state.frame}`);
+    ik = { name, frame: state.frame, pose: pose.map((p) => [...p]), pinned: Object.keys(key ? key.joints : {}),
+      facing: key ? key.facing_deg : undefined, target: point, busy: false, dirty: true, ending: false,
+      updates: 0, started: performance.now(), missed: [] };
+    state.joint = name;
+    setPlaying(false);
+    return true;
+  }
+  if (!ik) return;
+  if (point) { ik.target = point; ik.dirty = true; }
+  if (phase === "end") ik.ending = true;
+  main.dragTarget = ik.target;
+  main.draw();
+  pumpReach();
+}
+
+async function pumpReach() {
+  if (!ik || ik.busy) return;
+  if (!ik.dirty) { if (ik.ending) finishReach(); return; }
+  ik.busy = true; ik.dirty = false;
+  const hard = { [ik.name]: ik.target }, soft = {};
+  for (const pinned of ik.pinned) if (pinned !== ik.name) (HELD.has(pinned) ? hard : soft)[pinned] = ik.pose[state.skeleton.names.indexOf(pinned)];
+  try {
+    const reached = await postJson("/api/pose/reach", { joints: ik.pose, hard, soft, facing_deg: ik.facing ?? null });
+    const key = withKey(state.doc, ik.frame);
+    for (const joint of new Set([...ik.pinned, ik.name])) key.joints[joint] = reached.joints[state.skeleton.names.indexOf(joint)].map(round5);
+    state.doc.keyframes.sort((a, b) => a.frame - b.frame);
+    ik.missed = reached.missed;
+    ik.updates += 1;
+    main.posed = reached.joints;
+    refresh();
+  } catch (error) {
+    setStatus(error.message, true);
+  } finally {
+    if (ik) { ik.busy = false; pumpReach(); }
+  }
+}
+
+function finishReach() {
+  const seconds = (performance.now() - ik.started) / 1000;
+  window.studio.lastReach = { updates: ik.updates, seconds };
+  const missed = ik.missed.length ? ` — out of reach: ${ik.missed.join(", ")} placed as near as the body gets` : "";
+  setStatus(`placed ${ik.name} at frame ${ik.frame} (${(ik.updates / Math.max(seconds, 1e-3)).toFixed(0)} poses/s)${missed}`, Boolean(missed));
+  ik = null;
+  main.posed = null; main.dragTarget = null;
+  refresh();
+}
+
 // ------------------------------------------------------------------------------------- view state
 function displayed() {
   return state.result ? state.result.samples[state.selected].motion : null;
@@ -695,6 +753,7 @@ async function start() {
   main.onGround = onGround;
   main.groundDragWanted = () => $("drag-root").checked;
   main.onPick = selectJoint;
+  main.onJointDrag = onJointDrag;
   preview = new Viewer($("library-canvas"), state.skeleton, { sides: true });
   keysTrack = new KeysTrack($("keys-track"), { onGo: (frame) => { setPlaying(false); setFrame(frame); }, onRetime: retime });
   window.studio = { state, main, history };  // for the browser tests and the console

@@ -34,20 +34,41 @@ export class Viewer {
     this.selectedJoint = null; this.missed = new Set();  // "frame:joint" of keys the skeleton cannot meet
     this.onGround = null;  // (point, phase) while dragging on the ground; set to enable it
     this.onPick = null;    // (joint name) when a joint is clicked
+    this.onJointDrag = null;  // (joint name, phase, point) while a joint is dragged; false at "start" refuses
+    this.posed = null;     // a pose (22 points) to draw over the rest, e.g. the IK's while a joint is dragged
+    this.dragTarget = null;  // where the dragged joint is asked to go
     if (interactive) this.listen();
   }
 
   listen() {
-    let last = null, start = null, groundDrag = false;
+    // A press on a joint drags it (onJointDrag) or, without moving, selects it (onPick); elsewhere it orbits,
+    // or moves the root on the ground while groundDragWanted().
+    let last = null, start = null, groundDrag = false, joint = null;
+    const local = (event) => {
+      const rect = this.canvas.getBoundingClientRect();
+      return [event.clientX - rect.left, event.clientY - rect.top];
+    };
     this.canvas.addEventListener("pointerdown", (event) => {
       this.canvas.setPointerCapture(event.pointerId);
       last = start = [event.clientX, event.clientY];
       groundDrag = this.onGround !== null && this.groundDragWanted();
-      if (groundDrag) this.groundEvent(event, "start");
+      if (groundDrag) { this.groundEvent(event, "start"); return; }
+      const picked = this.pick(...local(event));
+      joint = picked === null ? null : { name: this.skeleton.names[picked], origin: this.pose()[picked], started: false };
     });
     this.canvas.addEventListener("pointermove", (event) => {
       if (last === null) return;
       if (groundDrag) { this.groundEvent(event, "move"); return; }
+      if (joint) {
+        if (!joint.started && Math.hypot(event.clientX - start[0], event.clientY - start[1]) < 4) return;
+        const point = this.unprojectViewPlane(...local(event), joint.origin);
+        if (!joint.started) {
+          joint.started = true;
+          if (!this.onJointDrag || this.onJointDrag(joint.name, "start", point) === false) { joint = null; return; }
+        }
+        if (point) this.onJointDrag(joint.name, "move", point);
+        return;
+      }
       this.yaw -= (event.clientX - last[0]) * 0.008;
       this.pitch = Math.min(1.45, Math.max(0.03, this.pitch + (event.clientY - last[1]) * 0.006));
       last = [event.clientX, event.clientY];
@@ -56,12 +77,9 @@ export class Viewer {
     const end = (event) => {
       if (last === null) return;
       if (groundDrag) this.groundEvent(event, "end");
-      else if (Math.hypot(event.clientX - start[0], event.clientY - start[1]) < 4 && this.onPick) {
-        const rect = this.canvas.getBoundingClientRect();
-        const joint = this.pick(event.clientX - rect.left, event.clientY - rect.top);
-        if (joint !== null) this.onPick(this.skeleton.names[joint]);
-      }
-      last = null; groundDrag = false;
+      else if (joint && joint.started) this.onJointDrag(joint.name, "end", this.unprojectViewPlane(...local(event), joint.origin));
+      else if (joint && this.onPick) this.onPick(joint.name);
+      last = null; groundDrag = false; joint = null;
     };
     this.canvas.addEventListener("pointerup", end);
     this.canvas.addEventListener("pointercancel", end);
@@ -70,6 +88,16 @@ export class Viewer {
       this.distance = Math.min(40, Math.max(1.2, this.distance * Math.exp(event.deltaY * 0.0012)));
       this.draw();
     }, { passive: false });
+  }
+
+  // The point under a canvas point (CSS pixels) on the plane through `origin` that faces the camera.
+  unprojectViewPlane(x, y, origin) {
+    const { eye, forward, right, up } = this.basis();
+    const width = this.canvas.clientWidth, height = this.canvas.clientHeight, focal = 0.9 * Math.min(width, height);
+    const a = (x - width / 2) / focal, b = -(y - height / 2) / focal;
+    const ray = [forward[0] + a * right[0] + b * up[0], forward[1] + a * right[1] + b * up[1], forward[2] + a * right[2] + b * up[2]];
+    const t = dot(sub(origin, eye), forward) / dot(ray, forward);
+    return t > 0 ? [eye[0] + t * ray[0], eye[1] + t * ray[1], eye[2] + t * ray[2]] : null;
   }
 
   groundDragWanted() { return false; }
@@ -235,6 +263,14 @@ export class Viewer {
       const head = project(jointAt(motion, frame, names.indexOf("head")));
       ctx.strokeStyle = this.sides ? SIDE_COLORS.centre : motion.color;
       if (head) { ctx.beginPath(); ctx.arc(head[0], head[1], Math.max(3, (0.1 * focal) / head[2]), 0, 2 * Math.PI); ctx.stroke(); }
+    }
+    if (this.posed) {
+      ctx.strokeStyle = "rgba(255,255,255,0.9)"; ctx.lineWidth = 2;
+      for (let j = 1; j < parents.length; j++) line(this.posed[j], this.posed[parents[j]]);
+    }
+    if (this.dragTarget) {
+      const q = project(this.dragTarget);
+      if (q) { ctx.strokeStyle = "#ffb347"; ctx.lineWidth = 2; ctx.strokeRect(q[0] - 6, q[1] - 6, 12, 12); }
     }
     if (this.selectedJoint !== null) {
       const p = this.pose()[names.indexOf(this.selectedJoint)], q = p && project(p);
