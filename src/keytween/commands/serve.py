@@ -9,9 +9,9 @@ def register(commands: argparse._SubParsersAction) -> None:
     """Add the serve subcommand."""
     parser = commands.add_parser(
         "serve", help="keytween studio: a local web page to generate, view and edit motions",
-        description="Serve keytween studio on http://HOST:PORT/: a prompt, keyframes picked from library motions "
-        "or dragged on the ground, generation with progress, a 3D viewer, editing and downloads. The HTTP API's "
-        "OpenAPI spec is at /openapi.json.",
+        description="Serve keytween studio on http://HOST:PORT/: a prompt, keyframes posed joint by joint (IK), "
+        "taken from library motions or loaded from JSON, a dope sheet with undo, generation with progress, a 3D "
+        "viewer, editing and downloads. The HTTP API is documented at /docs (offline), its spec at /openapi.json.",
     )  # fmt: skip
     parser.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine)")
     parser.add_argument("--port", type=int, default=8000, help="port (default 8000)")

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -58,10 +59,21 @@ def reach(pose: np.ndarray | list, hard: dict[str, list[float]], soft: dict[str,
             raise InputError("facing_deg is NaN or infinite")
         facing = facing_directions(torch.tensor([math.radians(facing_deg)], dtype=torch.float64))
         facing_importance = torch.ones(1, dtype=torch.float64)
-    offsets = Skeleton.from_joints(pose).tensor(torch.float64)
-    rotations, root = inverse_kinematics(torch.tensor(pose)[None], offsets)
+    offsets, rotations, root = _rig(pose.tobytes())
     rotations, root = reach_pose(rotations, root, offsets, targets, importance, ITERATIONS, facing, facing_importance)
     joints = forward_kinematics(rotations, root, offsets)[0].numpy()
     missed = [name for name, value in hard.items()
               if np.linalg.norm(joints[joint_index(name)] - np.asarray(value)) > REACH_TOLERANCE]  # fmt: skip
     return Reached(joints, missed)
+
+
+@lru_cache(maxsize=8)
+def _rig(pose_bytes: bytes) -> tuple:
+    """The bones (22, 3), local rotations (1, 22, 3, 3) and root (1, 3) of a pose: a drag asks for many
+    targets from the same starting pose, and fitting it is half the cost of a reach."""
+    import torch
+
+    pose = np.frombuffer(pose_bytes, np.float64).reshape(NUM_JOINTS, 3)
+    offsets = Skeleton.from_joints(pose).tensor(torch.float64)
+    rotations, root = inverse_kinematics(torch.tensor(pose)[None], offsets)
+    return offsets, rotations, root

@@ -25,6 +25,7 @@ const state = {
   frame: 0,
   joint: null,         // the selected joint's name
   clipboard: null,
+  posed: null,         // {frame, joints}: the body the last joint drag posed, shown at its frame until keys change
   playing: false, playStart: 0, playFrom: 0,
 };
 const history = new History();
@@ -83,6 +84,7 @@ let dialogClose = null;
 
 // ------------------------------------------------------------------------------------- authoring, with undo
 function change(label, mutate) {
+  state.posed = null;
   history.record(state.doc, label);
   mutate(state.doc);
   state.doc.keyframes.sort((a, b) => a.frame - b.frame);
@@ -94,6 +96,7 @@ function undo() {
   const step = history.undo(state.doc);
   if (!step) { setStatus("nothing to undo"); return; }
   state.doc = step.snapshot;
+  state.posed = null;
   setStatus(`undid: ${step.label}`);
   refresh();
 }
@@ -102,6 +105,7 @@ function redo() {
   const step = history.redo(state.doc);
   if (!step) { setStatus("nothing to redo"); return; }
   state.doc = step.snapshot;
+  state.posed = null;
   setStatus(`redid: ${step.label}`);
   refresh();
 }
@@ -399,7 +403,7 @@ async function pumpReach() {
     state.doc.keyframes.sort((a, b) => a.frame - b.frame);
     ik.missed = reached.missed;
     ik.updates += 1;
-    main.posed = reached.joints;
+    state.posed = { frame: ik.frame, joints: reached.joints };
     refresh();
   } catch (error) {
     setStatus(error.message, true);
@@ -414,7 +418,7 @@ function finishReach() {
   const missed = ik.missed.length ? ` — out of reach: ${ik.missed.join(", ")} placed as near as the body gets` : "";
   setStatus(`placed ${ik.name} at frame ${ik.frame} (${(ik.updates / Math.max(seconds, 1e-3)).toFixed(0)} poses/s)${missed}`, Boolean(missed));
   ik = null;
-  main.posed = null; main.dragTarget = null;
+  main.dragTarget = null;
   refresh();
 }
 
@@ -453,6 +457,7 @@ function refresh() {
   main.frame = state.frame;
   main.lock = lock;
   main.selectedJoint = state.joint;
+  main.posed = state.posed && state.posed.frame === state.frame ? state.posed.joints : null;
   main.missed = new Set(misses.map((m) => `${m.frame}:${m.joint}`));
   if (!state.result) {
     $("view-label").textContent = state.doc.keyframes.length
@@ -626,6 +631,7 @@ async function showResult(id) {
       contacts: sample.contacts ? decodeArray(sample.contacts) : null };
   });
   state.result = result;
+  state.posed = null;
   $("edit-section").classList.remove("disabled");
   $("lock-to").max = $("lock-from").max = String(result.length);
   // The take's length becomes the motion being made; a lock drawn on the last take does not carry over.
