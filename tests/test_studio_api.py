@@ -84,6 +84,7 @@ def test_generate_result_and_downloads(client, result_id, tmp_path):
         assert sample["report"]["keyframe_error_max_cm"] < 0.01
         assert sample["keyframes"]["keyframes"][1]["frame"] == LENGTH - 1
     assert [k["frame"] for k in result["keyframes"]["keyframes"]] == [0, LENGTH - 1]
+    assert result["settings"]["seed"] == 1 and result["settings"]["steps"] == 3 and result["settings"]["created"] > 0
 
     npz = client.get(f"/api/results/{result_id}/files/sample_1.npz")
     assert npz.status_code == 200

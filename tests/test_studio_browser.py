@@ -263,6 +263,20 @@ def test_drag_root_and_edit(page, server, tmp_path):
     assert page.locator("#status.error").count() == 0, page.text_content("#status")
     assert [k["frame"] for k in keys(page)] == [5, 30]  # nothing vanished
     assert page.evaluate("studio.state.doc.lock") is None and not page.is_visible("#lock-band")
+    # The edit is a second take; the first is still there, can be shown, overlaid, and survives a reload.
+    assert page.locator("#take-list button").count() == 2
+    assert "edit of take 1 (sample 0), lock 0–9" in page.text_content("#take-title")
+    edited = page.evaluate("studio.state.result.id")
+    page.click("#take-list button[data-take] >> nth=0")
+    assert page.evaluate("studio.state.result.kind") == "generate"
+    page.select_option("#compare", edited)
+    page.wait_for_function("studio.main.overlay !== null")
+    page.click("#take-keys")
+    assert keys(page) == []  # take 1 was made without keys
+    page.keyboard.press("Control+z")
+    assert [k["frame"] for k in keys(page)] == [5, 30]
+    page.reload()
+    page.wait_for_function("document.querySelectorAll('#take-list button').length === 2")
 
 
 def test_api_docs_render_offline(page, server):

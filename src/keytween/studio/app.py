@@ -58,6 +58,7 @@ LIBRARY_ID = re.compile(r"c[0-9]{1,6}|u[0-9a-f]{32}")
 FILE_NAME = re.compile(r"sample_(?P<index>[0-9])\.(?P<kind>npz|bvh|mp4)|keyframes\.json|report\.json")
 MEDIA_TYPES = {".npz": "application/octet-stream", ".bvh": "text/plain", ".mp4": "video/mp4",
                ".json": "application/json"}  # fmt: skip
+RESULT_SETTINGS = ("seed", "steps", "guidance_scale", "refinement", "seconds_taken", "created")
 Refinement = Literal["none", "imputation", "uniform", "velocity-ratio", "gradient"]
 
 
@@ -228,6 +229,8 @@ class ResultOut(BaseModel):
     keyframes: dict[str, Any] = Field(description="the keyframes asked for, as a keyframe file")
     locked: list[tuple[int, int]] = Field(default_factory=list)
     parent: dict[str, Any] | None = Field(None, description="for an edit: the result id and sample edited")
+    settings: dict[str, Any] = Field(default_factory=dict, description="what made it: seed, steps, guidance_scale, "
+                                     "refinement, seconds_taken, created (Unix time)")  # fmt: skip
     samples: list[SampleOut]
     files: list[str]
 
@@ -751,6 +754,7 @@ def create_app(
             return ResultOut(id=result_id, kind=meta["kind"], text=meta["text"], length=meta["length"],
                              fps=meta["fps"], keyframes=json.loads((folder / "keyframes.json").read_text()),
                              locked=[tuple(r) for r in meta.get("locked", [])], parent=meta.get("parent"),
+                             settings={key: meta[key] for key in RESULT_SETTINGS if key in meta},
                              samples=samples, files=store.file_names(meta["samples"]))  # fmt: skip
         except (OSError, ValueError, KeyError, TypeError):  # pydantic's ValidationError is a ValueError
             raise HTTPException(404, f"result '{result_id}' is damaged and cannot be read") from None

@@ -20,7 +20,8 @@ const state = {
   doc: { keyframes: [], lock: null, length: 120 },  // what the animator authors; every change is undoable
   clip: null,          // the library motion picked: {id, caption, fps, frames, motion}
   sourceFrame: 0,      // the library clip's frame, scrubbed apart from the timeline
-  result: null,        // /api/results/{id} with samples[i].motion
+  result: null,        // the take shown: /api/results/{id} with samples[i].motion
+  takes: [],           // [{id, number, title}], oldest first
   selected: 0,
   frame: 0,
   joint: null,         // the selected joint's name
@@ -435,7 +436,7 @@ function missedJoints() {
 function refresh() {
   const frames = state.doc.length;
   state.frame = Math.max(0, Math.min(state.frame, frames - 1));
-  $("length").value = String(frames);
+  if (document.activeElement !== $("length")) $("length").value = String(frames);
   const lock = state.doc.lock;
   if (document.activeElement !== $("lock-from")) $("lock-from").value = String(lock ? lock[0] : 0);
   if (document.activeElement !== $("lock-to")) $("lock-to").value = String(lock ? lock[1] : 0);
@@ -624,19 +625,88 @@ async function edit() {
   }, "editing");
 }
 
-async function showResult(id) {
+// ------------------------------------------------------------------------------------- takes
+// Every generation and edit is a take, listed with what made it and kept in this browser across reloads;
+// an edit starts from the take shown and never replaces it. Another take can be overlaid on the view.
+const TAKES_KEY = "keytween-studio-takes", MAX_TAKES = 40;
+const takeCache = new Map();  // result id → the result with decoded motions
+
+async function fetchTake(id) {
+  if (takeCache.has(id)) return takeCache.get(id);
   const result = await api(`/api/results/${id}`);
   result.samples.forEach((sample, i) => {
     sample.motion = { data: decodeArray(sample.joints), frames: sample.frames, color: COLORS[i % COLORS.length],
       contacts: sample.contacts ? decodeArray(sample.contacts) : null };
   });
+  takeCache.set(id, result);
+  return result;
+}
+
+function takeLabel(result) {
+  const number = state.takes.length + 1, settings = result.settings || {};
+  const parent = result.parent && state.takes.find((take) => take.id === result.parent.result_id);
+  const what = result.kind === "edit"
+    ? `edit of ${parent ? `take ${parent.number}` : "a take"} (sample ${result.parent ? result.parent.sample : 0})`
+      + (result.locked.length ? `, lock ${result.locked.map(([a, b]) => `${a}–${b - 1}`).join(", ")}` : "")
+    : `${result.samples.length} sample(s), seed ${settings.seed}`;
+  const keys = (result.keyframes.keyframes || []).length;
+  return { number, title: `take ${number}: ${what} · ${settings.steps} steps · ${keys} key(s) · “${result.text || "no prompt"}”` };
+}
+
+function saveTakes() {
+  localStorage.setItem(TAKES_KEY, JSON.stringify(state.takes.slice(-MAX_TAKES)));
+}
+
+function renderTakes() {
+  $("takes").classList.toggle("hidden", !state.takes.length);
+  const list = $("take-list"), compare = $("compare"), chosen = compare.value;
+  list.replaceChildren(...state.takes.map((take) => {
+    const button = Object.assign(document.createElement("button"), { type: "button", textContent: `take ${take.number}`, title: take.title });
+    button.dataset.take = take.id;
+    button.classList.toggle("selected", state.result !== null && state.result.id === take.id);
+    button.onclick = () => showTake(take.id).catch((error) => setStatus(error.message, true));
+    return button;
+  }));
+  compare.replaceChildren(new Option("— none —", ""), ...state.takes
+    .filter((take) => !state.result || take.id !== state.result.id)
+    .map((take) => new Option(`take ${take.number}`, take.id)));
+  compare.value = [...compare.options].some((option) => option.value === chosen) ? chosen : "";
+  const shown = state.result && state.takes.find((take) => take.id === state.result.id);
+  $("take-title").textContent = shown ? shown.title : "";
+}
+
+async function overlayTake(id) {
+  main.overlay = id ? (await fetchTake(id)).samples[0].motion : null;
+  refresh();
+}
+
+function useTakeKeys() {
+  const result = state.result;
+  if (!result) return;
+  const keys = (result.keyframes.keyframes || []).map((entry) => ({ frame: entry.frame, joints: entry.joints || {},
+    ...(entry.facing_deg !== undefined ? { facing_deg: entry.facing_deg } : {}) }));
+  const take = state.takes.find((t) => t.id === result.id);
+  change(`the keys of take ${take ? take.number : ""} (${keys.length})`, (doc) => { doc.keyframes = keys; doc.length = result.length; doc.lock = null; });
+}
+
+async function showResult(id) {
+  const result = await fetchTake(id);
+  if (!state.takes.some((take) => take.id === id)) {
+    state.takes.push({ id, ...takeLabel(result) });
+    saveTakes();
+  }
+  await showTake(id);
+}
+
+async function showTake(id) {
+  const result = await fetchTake(id);
   state.result = result;
   state.posed = null;
   $("edit-section").classList.remove("disabled");
   $("lock-to").max = $("lock-from").max = String(result.length);
-  // The take's length becomes the motion being made; a lock drawn on the last take does not carry over.
+  // The take's length becomes the motion being made; a lock drawn on another take does not carry over.
   if (result.length !== state.doc.length || state.doc.lock) {
-    change(`a new ${result.kind === "edit" ? "edit" : "take"}: ${result.length} frames` + (state.doc.lock ? ", the lock cleared" : ""), (doc) => {
+    change(`showing a ${result.length}-frame take` + (state.doc.lock ? "; the lock cleared" : ""), (doc) => {
       doc.length = result.length;
       doc.lock = null;
     });
@@ -660,8 +730,20 @@ async function showResult(id) {
   main.ghosts = state.doc.keyframes;
   main.frameMotion(result.samples[0].motion);
   state.frame = 0;
+  renderTakes();
+  if ($("compare").value === "") main.overlay = null;
   selectSample(0);
   setPlaying(true);
+}
+
+async function restoreTakes() {
+  let saved = [];
+  try { saved = JSON.parse(localStorage.getItem(TAKES_KEY) || "[]"); } catch { saved = []; }
+  // Takes whose results the server has deleted (age, quota) are left out.
+  const kept = await Promise.all(saved.map((take) => api(`/api/results/${take.id}`).then(() => take, () => null)));
+  state.takes = kept.filter(Boolean);
+  saveTakes();
+  renderTakes();
 }
 
 function figure(value, digits, unit) {
@@ -805,6 +887,8 @@ async function start() {
   $("keys-track").addEventListener("dragover", (event) => { event.preventDefault(); $("keys-track").classList.add("drop"); });
   $("keys-track").addEventListener("dragleave", () => $("keys-track").classList.remove("drop"));
   $("keys-track").addEventListener("drop", dropClipPose);
+  $("compare").onchange = (event) => overlayTake(event.target.value).catch((error) => setStatus(error.message, true));
+  $("take-keys").onclick = useTakeKeys;
   $("generate").onclick = generate;
   $("edit").onclick = edit;
   $("play").onclick = () => setPlaying(!state.playing);
@@ -822,6 +906,7 @@ async function start() {
   window.addEventListener("resize", refresh);
   refresh();
   requestAnimationFrame(tick);
+  await restoreTakes();
   setStatus("loading the library (the first start builds the corpus: this can take a few minutes)…");
   await loadLibrary();
   setStatus("ready");

@@ -35,6 +35,7 @@ export class Viewer {
     this.onGround = null;  // (point, phase) while dragging on the ground; set to enable it
     this.onPick = null;    // (joint name) when a joint is clicked
     this.onJointDrag = null;  // (joint name, phase, point) while a joint is dragged; false at "start" refuses
+    this.overlay = null;   // another motion drawn thin and translucent at the same frame (a take to compare)
     this.posed = null;     // a pose (22 points) to draw over the rest, e.g. the IK's while a joint is dragged
     this.dragTarget = null;  // where the dragged joint is asked to go
     if (interactive) this.listen();
@@ -263,6 +264,16 @@ export class Viewer {
       const head = project(jointAt(motion, frame, names.indexOf("head")));
       ctx.strokeStyle = this.sides ? SIDE_COLORS.centre : motion.color;
       if (head) { ctx.beginPath(); ctx.arc(head[0], head[1], Math.max(3, (0.1 * focal) / head[2]), 0, 2 * Math.PI); ctx.stroke(); }
+    }
+    if (this.overlay) {
+      const other = this.overlay, f = Math.min(this.frame, other.frames - 1);
+      ctx.strokeStyle = "rgba(200,210,225,0.45)"; ctx.lineWidth = 2;
+      for (let j = 1; j < parents.length; j++) line(jointAt(other, f, j), jointAt(other, f, parents[j]));
+      ctx.lineWidth = 1;
+      for (let g = 1; g < other.frames; g++) {
+        const a = jointAt(other, g - 1, 0), b = jointAt(other, g, 0);
+        line([a[0], 0.002, a[2]], [b[0], 0.002, b[2]]);
+      }
     }
     if (this.posed) {
       ctx.strokeStyle = "rgba(255,255,255,0.9)"; ctx.lineWidth = 2;
