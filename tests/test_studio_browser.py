@@ -128,6 +128,8 @@ def test_animator_task_by_mouse_and_keyboard(page, server, tmp_path):
     assert page.input_value("#length") == "40" and page.locator(".kf-marker").count() == 2
     assert keys(page)[1] == {"frame": 30, "joints": {"pelvis": [0.4, 0.92, 1.2]}, "facing_deg": 90}
     # 2. A library pose (clip frame 20) keyed at timeline frame 15 with the keyboard.
+    page.fill("#library-filter", "CURVE walks")
+    assert page.locator("#library option").count() == 2 and "1 of 2 clips" in page.text_content("#library-count")
     page.select_option("#library", "c0")
     page.wait_for_function("!document.querySelector('#library-preview').classList.contains('hidden')")
     page.fill("#source-frame", "20")

@@ -532,15 +532,23 @@ function setPlaying(playing) {
 }
 
 // ------------------------------------------------------------------------------------- library
+let libraryEntries = [];
 async function loadLibrary(selectId = null) {
-  const entries = await api("/api/library");
-  const select = $("library");
-  select.replaceChildren(new Option("— pick a clip —", ""));
-  for (const entry of entries) {
-    const label = `${entry.source === "upload" ? "⬆ " : ""}${entry.caption} (${entry.frames} f)`;
-    select.appendChild(new Option(label, entry.id));
-  }
-  if (selectId) { select.value = selectId; await pickClip(selectId); }
+  libraryEntries = await api("/api/library");
+  $("library-filter").disabled = false;
+  filterLibrary();
+  if (selectId) { $("library").value = selectId; await pickClip(selectId); }
+}
+
+// The clips whose caption holds every word typed (any order, any case).
+function filterLibrary() {
+  const words = $("library-filter").value.toLowerCase().split(/\s+/).filter(Boolean);
+  const select = $("library"), picked = select.value;
+  const shown = libraryEntries.filter((entry) => words.every((word) => entry.caption.toLowerCase().includes(word)));
+  select.replaceChildren(new Option(shown.length ? "— pick a clip —" : "— no clip matches —", ""), ...shown.map((entry) =>
+    new Option(`${entry.source === "upload" ? "⬆ " : ""}${entry.caption} (${entry.frames} f)`, entry.id)));
+  if (shown.some((entry) => entry.id === picked)) select.value = picked;
+  $("library-count").textContent = words.length ? `${shown.length} of ${libraryEntries.length} clips` : `${libraryEntries.length} clips`;
 }
 
 async function pickClip(id) {
@@ -876,6 +884,7 @@ async function start() {
     event.target.value = "";
     if (file) loadKeyframes(file);
   };
+  $("library-filter").addEventListener("input", filterLibrary);
   $("library").onchange = (event) => pickClip(event.target.value).catch((error) => setStatus(error.message, true));
   $("upload").onchange = (event) => { if (event.target.files[0]) upload(event.target.files[0]); };
   $("source-frame").addEventListener("input", (event) => {
