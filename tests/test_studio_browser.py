@@ -209,6 +209,9 @@ def test_animator_task_by_mouse_and_keyboard(page, server, tmp_path):
     assert page.evaluate("studio.state.result.samples[0].motion.contacts.length") == 40 * 4
     page.keyboard.press(" ")
     assert page.evaluate("studio.state.playing") is False
+    assert "peak joint speed: max" in page.text_content("#graph-label")
+    page.select_option("#measure", "error")
+    assert "distance from your keys: max" in page.text_content("#graph-label")
     screenshot(page, "result", tmp_path)
     # 8. Download the take's BVH and the keys as JSON.
     with page.expect_download() as download:

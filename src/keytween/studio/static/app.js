@@ -1,5 +1,6 @@
 // keytween studio: the page. Keys authored with undo, a dope sheet, jobs, results and edits.
 import { KeysTrack } from "./dopesheet.js";
+import { MEASURES, drawCurve, perFrame } from "./graph.js";
 import { History } from "./history.js";
 import { Viewer, jointAt } from "./viewer.js";
 
@@ -468,11 +469,24 @@ function refresh() {
   main.draw();
   for (const thumb of thumbnails) { thumb.frame = state.frame; thumb.ghosts = state.doc.keyframes; thumb.draw(); }
   if (state.clip) { preview.frame = state.sourceFrame; preview.draw(); }
+  renderGraph();
   $("add-keyframe").textContent = `Put the clip's pose at frame ${state.frame}`;
   $("undo").disabled = !history.past.length;
   $("redo").disabled = !history.future.length;
   renderKeyframeList();
   renderJointPanel();
+}
+
+function renderGraph() {
+  const motion = displayed();
+  $("graph-row").classList.toggle("hidden", !motion);
+  if (!motion) return;
+  const kind = $("measure").value, measure = MEASURES[kind];
+  const values = perFrame(kind, motion, state.info.fps, state.doc.keyframes, state.skeleton.names);
+  const top = drawCurve($("graph"), values, state.frame, kind === "error" ? "#ffb347" : "#4fb3ff", measure.floor);
+  const now = values[Math.min(state.frame, values.length - 1)];
+  $("graph-label").textContent = top === null ? `${measure.label}: none in this take`
+    : `${measure.label}: max ${top.toFixed(kind === "speed" ? 2 : 1)} ${measure.unit}` + (Number.isNaN(now) ? "" : ` · here ${now.toFixed(kind === "speed" ? 2 : 1)}`);
 }
 
 function renderKeyframeList() {
@@ -898,6 +912,7 @@ async function start() {
   $("keys-track").addEventListener("drop", dropClipPose);
   $("compare").onchange = (event) => overlayTake(event.target.value).catch((error) => setStatus(error.message, true));
   $("take-keys").onclick = useTakeKeys;
+  $("measure").onchange = refresh;
   $("generate").onclick = generate;
   $("edit").onclick = edit;
   $("play").onclick = () => setPlaying(!state.playing);
