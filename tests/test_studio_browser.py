@@ -184,6 +184,20 @@ def test_animator_task_by_mouse_and_keyboard(page, server, tmp_path):
     page.keyboard.press("Control+z")
     assert keys(page)[1]["joints"] == before
     page.keyboard.press("Control+Shift+z")
+    # With Shift the wrist only rises: its x and z stay.
+    placed = keys(page)[1]["joints"]["left_wrist"]
+    page.evaluate("studio.lastReach = null")
+    hand = page.evaluate("studio.main.screenPosition('left_wrist')")
+    page.mouse.move(box["x"] + hand["x"], box["y"] + hand["y"])
+    page.mouse.down()
+    page.keyboard.down("Shift")
+    page.mouse.move(box["x"] + hand["x"] + 25, box["y"] + hand["y"] - 20, steps=5)
+    page.mouse.up()
+    page.keyboard.up("Shift")
+    page.wait_for_function("studio.lastReach !== null")
+    risen = keys(page)[1]["joints"]["left_wrist"]
+    assert risen[1] > placed[1] + 0.03 and risen[0] == pytest.approx(placed[0], abs=2e-3)
+    assert risen[2] == pytest.approx(placed[2], abs=2e-3)
     # 5. A shorter length would leave the key at frame 30 out: asked, and kept.
     page.fill("#length", "20")
     page.keyboard.press("Tab")

@@ -62,7 +62,7 @@ export class Viewer {
       if (groundDrag) { this.groundEvent(event, "move"); return; }
       if (joint) {
         if (!joint.started && Math.hypot(event.clientX - start[0], event.clientY - start[1]) < 4) return;
-        const point = this.unprojectViewPlane(...local(event), joint.origin);
+        const point = this.dragPoint(...local(event), joint.origin, event);
         if (!joint.started) {
           joint.started = true;
           if (!this.onJointDrag || this.onJointDrag(joint.name, "start", point) === false) { joint = null; return; }
@@ -78,7 +78,7 @@ export class Viewer {
     const end = (event) => {
       if (last === null) return;
       if (groundDrag) this.groundEvent(event, "end");
-      else if (joint && joint.started) this.onJointDrag(joint.name, "end", this.unprojectViewPlane(...local(event), joint.origin));
+      else if (joint && joint.started) this.onJointDrag(joint.name, "end", this.dragPoint(...local(event), joint.origin, event));
       else if (joint && this.onPick) this.onPick(joint.name);
       last = null; groundDrag = false; joint = null;
     };
@@ -91,14 +91,24 @@ export class Viewer {
     }, { passive: false });
   }
 
-  // The point under a canvas point (CSS pixels) on the plane through `origin` that faces the camera.
-  unprojectViewPlane(x, y, origin) {
+  // Where a joint dragged from `origin` goes for a canvas point (CSS pixels): on the plane through origin
+  // that faces the camera; with Shift, on the vertical line through origin (height only); with Alt, on
+  // the level plane through origin (the ground's directions only). Null when the ray misses.
+  dragPoint(x, y, origin, event) {
     const { eye, forward, right, up } = this.basis();
     const width = this.canvas.clientWidth, height = this.canvas.clientHeight, focal = 0.9 * Math.min(width, height);
     const a = (x - width / 2) / focal, b = -(y - height / 2) / focal;
     const ray = [forward[0] + a * right[0] + b * up[0], forward[1] + a * right[1] + b * up[1], forward[2] + a * right[2] + b * up[2]];
-    const t = dot(sub(origin, eye), forward) / dot(ray, forward);
-    return t > 0 ? [eye[0] + t * ray[0], eye[1] + t * ray[1], eye[2] + t * ray[2]] : null;
+    const at = (t) => (t > 0 ? [eye[0] + t * ray[0], eye[1] + t * ray[1], eye[2] + t * ray[2]] : null);
+    if (event.shiftKey) {
+      // The vertical line's point nearest to the ray: keep origin's x and z, solve for the height.
+      const w = sub(eye, origin), d = dot(ray, ray), e = ray[1], f = dot(ray, w), g = w[1];
+      const denominator = d - e * e;
+      if (Math.abs(denominator) < 1e-9) return null;
+      return [origin[0], origin[1] + (d * g - e * f) / denominator, origin[2]];
+    }
+    if (event.altKey) return Math.abs(ray[1]) < 1e-6 ? null : at((origin[1] - eye[1]) / ray[1]);
+    return at(dot(sub(origin, eye), forward) / dot(ray, forward));
   }
 
   groundDragWanted() { return false; }
