@@ -227,6 +227,9 @@ def test_animator_task_by_mouse_and_keyboard(page, server, tmp_path):
     page.select_option("#measure", "error")
     assert "distance from your keys: max" in page.text_content("#graph-label")
     screenshot(page, "result", tmp_path)
+    page.check("#volume")
+    assert page.evaluate("studio.main.volume") is True
+    screenshot(page, "volume", tmp_path)
     # 8. Download the take's BVH and the keys as JSON.
     with page.expect_download() as download:
         page.click("#dl-bvh")

@@ -914,6 +914,7 @@ async function start() {
   $("compare").onchange = (event) => overlayTake(event.target.value).catch((error) => setStatus(error.message, true));
   $("take-keys").onclick = useTakeKeys;
   $("measure").onchange = refresh;
+  $("volume").onchange = (event) => { main.volume = event.target.checked; refresh(); };
   $("generate").onclick = generate;
   $("edit").onclick = edit;
   $("play").onclick = () => setPlaying(!state.playing);

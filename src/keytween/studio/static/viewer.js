@@ -11,6 +11,9 @@ export const SIDE_COLORS = { left: "#5aa2ff", right: "#ff6b6b", centre: "#d8dde6
 // The joints of Motion.contacts' four columns: left ankle, left toe, right ankle, right toe.
 const CONTACT_JOINTS = ["left_ankle", "left_foot", "right_ankle", "right_foot"];
 const PICK_PIXELS = 14;
+// Radii (metres) of the capsules of the volume view, by the joint a bone ends at (its side left out).
+const CAPSULE_RADII = { hip: 0.075, knee: 0.07, ankle: 0.05, foot: 0.04, spine1: 0.11, spine2: 0.11, spine3: 0.11,
+  neck: 0.05, head: 0.05, collar: 0.055, shoulder: 0.05, elbow: 0.042, wrist: 0.034 };
 
 // A motion shown in a viewer: {data: Float32Array (frames*22*3), frames, color, contacts?: Float32Array (frames*4)}.
 export function jointAt(motion, frame, joint) {
@@ -35,6 +38,7 @@ export class Viewer {
     this.onGround = null;  // (point, phase) while dragging on the ground; set to enable it
     this.onPick = null;    // (joint name) when a joint is clicked
     this.onJointDrag = null;  // (joint name, phase, point) while a joint is dragged; false at "start" refuses
+    this.volume = false;   // draw the body as capsules instead of sticks
     this.overlay = null;   // another motion drawn thin and translucent at the same frame (a take to compare)
     this.posed = null;     // a pose (22 points) to draw over the rest, e.g. the IK's while a joint is dragged
     this.dragTarget = null;  // where the dragged joint is asked to go
@@ -264,7 +268,9 @@ export class Viewer {
         const a = jointAt(motion, frame, j), b = jointAt(motion, frame, parents[j]);
         line([a[0], 0, a[2]], [b[0], 0, b[2]]);
       }
-      ctx.lineWidth = 3.2; ctx.lineCap = "round";
+      ctx.lineCap = "round";
+      if (this.volume) this.drawCapsules(motion, frame, project, focal);
+      ctx.lineWidth = this.volume ? 1.2 : 3.2;
       for (let j = 1; j < parents.length; j++) {
         ctx.strokeStyle = this.sides ? SIDE_COLORS[sideOf(names[j])] : motion.color;
         line(jointAt(motion, frame, j), jointAt(motion, frame, parents[j]));
@@ -273,7 +279,7 @@ export class Viewer {
       for (let j = 0; j < parents.length; j++) dotAt(jointAt(motion, frame, j), 2.2);
       const head = project(jointAt(motion, frame, names.indexOf("head")));
       ctx.strokeStyle = this.sides ? SIDE_COLORS.centre : motion.color;
-      if (head) { ctx.beginPath(); ctx.arc(head[0], head[1], Math.max(3, (0.1 * focal) / head[2]), 0, 2 * Math.PI); ctx.stroke(); }
+      if (head && !this.volume) { ctx.beginPath(); ctx.arc(head[0], head[1], Math.max(3, (0.1 * focal) / head[2]), 0, 2 * Math.PI); ctx.stroke(); }
     }
     if (this.overlay) {
       const other = this.overlay, f = Math.min(this.frame, other.frames - 1);
@@ -296,6 +302,26 @@ export class Viewer {
     if (this.selectedJoint !== null) {
       const p = this.pose()[names.indexOf(this.selectedJoint)], q = p && project(p);
       if (q) { ctx.strokeStyle = "#ffffff"; ctx.lineWidth = 2; ctx.beginPath(); ctx.arc(q[0], q[1], 8, 0, 2 * Math.PI); ctx.stroke(); }
+    }
+  }
+
+  // The body as capsules (a thick round-capped line a bone, as wide as its radius at its depth), the far
+  // ones first so that the near ones cover them; the head a disc.
+  drawCapsules(motion, frame, project, focal) {
+    const ctx = this.ctx, { names, parents } = this.skeleton, bones = [];
+    for (let j = 1; j < parents.length; j++) {
+      const a = project(jointAt(motion, frame, j)), b = project(jointAt(motion, frame, parents[j]));
+      if (a && b) bones.push({ j, a, b, depth: (a[2] + b[2]) / 2 });
+    }
+    const head = project(jointAt(motion, frame, names.indexOf("head")));
+    if (head) bones.push({ j: -1, a: head, b: head, depth: head[2] });
+    bones.sort((p, q) => q.depth - p.depth);
+    for (const { j, a, b, depth } of bones) {
+      const name = j < 0 ? "head" : names[j], side = sideOf(name);
+      const radius = j < 0 ? 0.1 : CAPSULE_RADII[name.replace(/^(left|right)_/, "")] || 0.05;
+      ctx.strokeStyle = this.sides ? (side === "left" ? "#3d6fb0" : side === "right" ? "#b04a4a" : "#7d8591") : motion.color;
+      ctx.lineWidth = Math.max(2, (2 * radius * focal) / depth);
+      ctx.beginPath(); ctx.moveTo(a[0], a[1]); ctx.lineTo(b[0] + 0.01, b[1]); ctx.stroke();
     }
   }
 
