@@ -478,12 +478,18 @@ function refresh() {
   renderJointPanel();
 }
 
+let graphCache = null;
 function renderGraph() {
   const motion = displayed();
   $("graph-row").classList.toggle("hidden", !motion);
   if (!motion) return;
   const kind = $("measure").value, measure = MEASURES[kind];
-  const values = perFrame(kind, motion, state.info.fps, state.doc.keyframes, state.skeleton.names);
+  // Measured again only when the take, the measure or (for the distance) the keys change, not per frame.
+  const stamp = kind === "error" ? JSON.stringify(state.doc.keyframes) : "";
+  if (!graphCache || graphCache.motion !== motion || graphCache.kind !== kind || graphCache.stamp !== stamp) {
+    graphCache = { motion, kind, stamp, values: perFrame(kind, motion, state.info.fps, state.doc.keyframes, state.skeleton.names) };
+  }
+  const values = graphCache.values;
   const top = drawCurve($("graph"), values, state.frame, kind === "error" ? "#ffb347" : "#4fb3ff", measure.floor);
   const now = values[Math.min(state.frame, values.length - 1)];
   $("graph-label").textContent = top === null ? `${measure.label}: none in this take`
@@ -744,7 +750,7 @@ async function showTake(id) {
     box.append(canvas, label);
     box.onclick = () => selectSample(i);
     list.appendChild(box);
-    const viewer = new Viewer(canvas, state.skeleton);
+    const viewer = new Viewer(canvas, state.skeleton, { contacts: false });
     viewer.motion = sample.motion; viewer.ghosts = state.doc.keyframes;
     viewer.frameMotion(sample.motion);
     return viewer;
@@ -900,7 +906,8 @@ async function start() {
     if (file) loadKeyframes(file);
   };
   $("library-filter").addEventListener("input", filterLibrary);
-  $("library").onchange = (event) => pickClip(event.target.value).catch((error) => setStatus(error.message, true));
+  // A select keeps the keyboard (its arrows change it): after a choice the shortcuts are the page's again.
+  $("library").onchange = (event) => { event.target.blur(); pickClip(event.target.value).catch((error) => setStatus(error.message, true)); };
   $("upload").onchange = (event) => { if (event.target.files[0]) upload(event.target.files[0]); };
   $("source-frame").addEventListener("input", (event) => {
     state.sourceFrame = Number(event.target.value);
@@ -911,9 +918,9 @@ async function start() {
   $("keys-track").addEventListener("dragover", (event) => { event.preventDefault(); $("keys-track").classList.add("drop"); });
   $("keys-track").addEventListener("dragleave", () => $("keys-track").classList.remove("drop"));
   $("keys-track").addEventListener("drop", dropClipPose);
-  $("compare").onchange = (event) => overlayTake(event.target.value).catch((error) => setStatus(error.message, true));
+  $("compare").onchange = (event) => { event.target.blur(); overlayTake(event.target.value).catch((error) => setStatus(error.message, true)); };
   $("take-keys").onclick = useTakeKeys;
-  $("measure").onchange = refresh;
+  $("measure").onchange = (event) => { event.target.blur(); refresh(); };
   $("volume").onchange = (event) => { main.volume = event.target.checked; refresh(); };
   $("generate").onclick = generate;
   $("edit").onclick = edit;

@@ -26,12 +26,14 @@ export function sideOf(name) {
 }
 
 export class Viewer {
-  // skeleton: {names, parents}; options.sides: colour bones by side (else by the motion's colour).
-  constructor(canvas, skeleton, { interactive = false, sides = false } = {}) {
+  // skeleton: {names, parents}; options.sides: colour bones by side (else by the motion's colour);
+  // options.contacts: draw the planted feet.
+  constructor(canvas, skeleton, { interactive = false, sides = false, contacts = true } = {}) {
     this.canvas = canvas;
     this.ctx = canvas.getContext("2d");
     this.skeleton = skeleton;
     this.sides = sides;
+    this.contacts = contacts;
     this.yaw = 0.7; this.pitch = 0.38; this.distance = 6; this.target = [0, 0.8, 0];
     this.motion = null; this.ghosts = []; this.frame = 0; this.lock = null;
     this.selectedJoint = null; this.missed = new Set();  // "frame:joint" of keys the skeleton cannot meet
@@ -218,14 +220,11 @@ export class Viewer {
       if (!q) return;
       ctx.beginPath(); ctx.arc(q[0], q[1], r, 0, 2 * Math.PI); ctx.fill();
     };
-    const ring = (p, radius) => {  // a circle lying on the ground, radius in metres
-      ctx.beginPath();
-      for (let i = 0; i <= 16; i++) {
-        const a = (i / 16) * 2 * Math.PI, q = project([p[0] + radius * Math.cos(a), 0.003, p[2] + radius * Math.sin(a)]);
-        if (!q) return;
-        if (i === 0) ctx.moveTo(q[0], q[1]); else ctx.lineTo(q[0], q[1]);
-      }
-      ctx.fill();
+    const ring = (p, radius) => {  // a disc lying on the ground (radius in metres), foreshortened by the pitch
+      const q = project([p[0], 0.003, p[2]]);
+      if (!q) return;
+      const r = (radius * focal) / q[2];
+      ctx.beginPath(); ctx.ellipse(q[0], q[1], r, Math.max(0.5, r * Math.sin(this.pitch)), 0, 0, 2 * Math.PI); ctx.fill();
     };
     this.drawGrid(line);
     const { names, parents } = this.skeleton;
@@ -340,7 +339,7 @@ export class Viewer {
 
   drawContacts(motion, frame, ring) {
     // Every planted foot position faintly (the footprints), the ones planted now bright, in the foot's side colour.
-    if (!motion.contacts) return;
+    if (!motion.contacts || !this.contacts) return;
     const ctx = this.ctx, names = this.skeleton.names;
     CONTACT_JOINTS.forEach((name, c) => {
       const joint = names.indexOf(name), side = sideOf(name);
