@@ -84,6 +84,7 @@ def test_generate_result_and_downloads(client, result_id, tmp_path):
         assert sample["report"]["keyframe_error_max_cm"] < 0.01
         assert sample["keyframes"]["keyframes"][1]["frame"] == LENGTH - 1
     assert [k["frame"] for k in result["keyframes"]["keyframes"]] == [0, LENGTH - 1]
+    assert result["settings"]["seed"] == 1 and result["settings"]["steps"] == 3 and result["settings"]["created"] > 0
 
     npz = client.get(f"/api/results/{result_id}/files/sample_1.npz")
     assert npz.status_code == 200
@@ -502,3 +503,74 @@ def test_serve_passes_hosts_quota_and_age_to_the_app(monkeypatch, tmp_path):
         assert client.get("/api/jobs/" + "0" * 32).status_code == 404  # answered: the host is allowed
         assert client.get("/api/jobs/x", headers={"host": "evil.example"}).status_code == 400
     assert served["app"].state.limits.max_disk_bytes == 1024 * 1024 and served["app"].state.limits.max_age_days == 2
+
+
+def test_keyframe_files_are_checked_as_generate_reads_them(client):
+    data = {"format": "keytween-keyframes/1", "units": "cm", "length": LENGTH, "text": "a wave", "keyframes": [
+        {"frame": 5, "joints": {"pelvis": [0, 93, 0]}}, {"frame": 5, "facing_deg": 90},
+        {"frame": 20, "joints": {"right_wrist": [30, 150, 10]}}]}  # fmt: skip
+    answer = client.post("/api/keyframes/check", json=data)
+    assert answer.status_code == 200, answer.text
+    checked = answer.json()
+    assert checked["keyframes"]["length"] == LENGTH and checked["keyframes"]["text"] == "a wave"
+    assert checked["keyframes"]["keyframes"] == [
+        {"frame": 5, "joints": {"pelvis": [0.0, 0.93, 0.0]}, "facing_deg": 90.0},
+        {"frame": 20, "joints": {"right_wrist": [0.3, 1.5, 0.1]}}]  # fmt: skip
+    assert checked["warnings"] == []
+    for bad, words in (({"keyframes": [{"frame": 50, "joints": {"pelvis": [0, 1, 0]}}], "length": 40}, "[50]"),
+                       ({"keyframes": [{"frame": 1, "joints": {"left_hand": [0, 1, 0]}}]}, "left_hand"),
+                       ({"keyframes": [{"frame": 1, "joints": {"pelvis": [0, 1]}}]}, "keyframes[0]"),
+                       ([1, 2], "JSON object"), ({"length": 10**6, "keyframes": []}, "limit")):  # fmt: skip
+        answer = client.post("/api/keyframes/check", json=bad)
+        assert answer.status_code == 400 and words in answer.json()["detail"], answer.text
+    other_site = client.post("/api/keyframes/check", json=data, headers={"origin": EVIL})
+    assert other_site.status_code == 403
+
+
+def test_results_carry_contacts_and_structured_misses(client, result_id):
+    sample = client.get(f"/api/results/{result_id}").json()["samples"][0]
+    contacts = decode(sample["contacts"])
+    assert contacts.shape == (LENGTH, 4) and set(np.unique(contacts)) <= {0.0, 1.0}
+    assert sample["report"]["misses"] == [] and sample["report"]["warnings"] == []
+    far = keyframe_file(keyframes=[{"frame": 0, "joints": {"pelvis": [0.0, 0.93, 0.0], "left_wrist": [3.0, 0.9, 0.0]}}])
+    missed = generate(client, samples=1, keyframes=far)
+    report = client.get(f"/api/results/{missed}").json()["samples"][0]["report"]
+    assert [(m["frame"], m["joint"]) for m in report["misses"]] == [(0, "left_wrist")]
+    assert report["misses"][0]["distance"] > 1.0 and "left_wrist" in report["warnings"][0]
+
+
+def test_api_docs_load_nothing_from_other_sites(client):
+    import re
+
+    html = client.get("/docs")
+    assert html.status_code == 200 and "keytween studio" in html.text
+    urls = re.findall(r"""(?:src|href)=["']([^"']+)["']|url: ?["']([^"']+)["']""", html.text)
+    urls = [a or b for a, b in urls]
+    assert urls and all(url.startswith("/") for url in urls), urls
+    for url in urls:
+        assert client.get(url).status_code == 200, url
+
+
+def test_pose_reach_moves_a_hand_and_keeps_the_bones(client):
+    from keytween.skeleton import JOINT_NAMES, PARENTS
+
+    pose = walking_clip(frames=20)[10].astype(float)
+    wrist, foot = JOINT_NAMES.index("right_wrist"), JOINT_NAMES.index("left_foot")
+    target = (pose[wrist] + [0.1, 0.25, 0.1]).tolist()
+    body = {"joints": pose.tolist(), "hard": {"right_wrist": target, "left_foot": pose[foot].tolist()},
+            "soft": {"right_elbow": pose[JOINT_NAMES.index("right_elbow")].tolist()}, "facing_deg": None}  # fmt: skip
+    answer = client.post("/api/pose/reach", json=body)
+    assert answer.status_code == 200, answer.text
+    reached = np.array(answer.json()["joints"])
+    np.testing.assert_allclose(reached[wrist], target, atol=1e-4)
+    np.testing.assert_allclose(reached[foot], pose[foot], atol=1e-4)
+    bones = lambda joints: np.linalg.norm(joints[1:] - joints[list(PARENTS[1:])], axis=-1)  # noqa: E731
+    np.testing.assert_allclose(bones(reached), bones(pose), atol=1e-4)
+    assert answer.json()["missed"] == []
+    far = client.post("/api/pose/reach", json=body | {"hard": {"right_wrist": [5.0, 1.0, 0.0],
+                                                               "pelvis": pose[0].tolist()}})  # fmt: skip
+    assert far.status_code == 200 and far.json()["missed"] == ["right_wrist"]
+    for bad, words in (({"hard": {"right_hand": target}}, "right_hand"), ({"joints": pose[:5].tolist()}, "joints"),
+                       ({"joints": [[0, 1]] * 22}, "22 finite"), ({"hard": {"pelvis": [0, 1]}}, "pelvis")):  # fmt: skip
+        answer = client.post("/api/pose/reach", json=body | bad)
+        assert answer.status_code in (400, 422) and words in answer.json()["detail"], answer.text

@@ -28,22 +28,24 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from fastapi import FastAPI, File, Form, HTTPException, Request, UploadFile
+from fastapi import Body, FastAPI, File, Form, HTTPException, Request, UploadFile
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
+from fastapi_offline import FastAPIOffline
 from pydantic import BaseModel, Field
 
 from keytween.commands.bvh_args import BVH_PRESETS, scale_of
 from keytween.defaults import EDIT_GUIDANCE, GENERATE_GUIDANCE
 from keytween.errors import InputError
 from keytween.files import npz_directory
-from keytween.keyframe_file import keyframes_to_json, parse_keyframes
+from keytween.keyframe_file import keyframes_to_json, parse_keyframes, warn_bone_lengths
 from keytween.limits import MAX_FIXED_POINT_ITERS, MAX_FRAMES
 from keytween.motion import Keyframes, Motion
 from keytween.skeleton import JOINT_NAMES, PARENTS
 from keytween.studio.guard import RequestGuard, allowed_hosts, refuse
 from keytween.studio.jobs import Job, JobQueue, QueueFull
+from keytween.studio.posing import reach
 
 logger = logging.getLogger(__name__)
 STATIC_DIR = Path(__file__).parent / "static"
@@ -56,6 +58,7 @@ LIBRARY_ID = re.compile(r"c[0-9]{1,6}|u[0-9a-f]{32}")
 FILE_NAME = re.compile(r"sample_(?P<index>[0-9])\.(?P<kind>npz|bvh|mp4)|keyframes\.json|report\.json")
 MEDIA_TYPES = {".npz": "application/octet-stream", ".bvh": "text/plain", ".mp4": "video/mp4",
                ".json": "application/json"}  # fmt: skip
+RESULT_SETTINGS = ("seed", "steps", "guidance_scale", "refinement", "seconds_taken", "created")
 Refinement = Literal["none", "imputation", "uniform", "velocity-ratio", "gradient"]
 
 
@@ -139,6 +142,29 @@ class EditRequest(BaseModel):
     refinement: Refinement = "velocity-ratio"
 
 
+class KeyframesChecked(BaseModel):
+    """A keyframe file as the studio reads it: in metres, entries for one frame merged, with warnings."""
+
+    keyframes: dict[str, Any] = Field(description="the file as a keyframe file in metres")
+    warnings: list[str] = Field(description="full-pose keys whose bones differ from the skeleton's (met anyway)")
+
+
+class ReachRequest(BaseModel):
+    """A pose to move so that some joints reach targets (world metres)."""
+
+    joints: list[list[float]] = Field(min_length=22, max_length=22, description="(22, 3) the pose to start from")
+    hard: dict[str, list[float]] = Field(description="joint name → [x, y, z] met exactly where the body reaches")
+    soft: dict[str, list[float]] = Field(default_factory=dict, description="joint name → [x, y, z] kept near")
+    facing_deg: float | None = Field(None, description="heading in degrees to face: 0 faces +Z, 90 faces +X")
+
+
+class ReachOut(BaseModel):
+    """The pose reached, on the starting pose's bones."""
+
+    joints: list[list[float]] = Field(description="(22, 3) world positions, metres")
+    missed: list[str] = Field(description="hard joints out of reach (missed by more than 1 mm)")
+
+
 class ErrorOut(BaseModel):
     """Why a request was refused."""
 
@@ -180,10 +206,14 @@ class SampleOut(BaseModel):
     frames: int
     fps: float
     joints: EncodedArray = Field(description="(frames, 22, 3) world positions, metres, Y up")
+    contacts: EncodedArray | None = Field(
+        None, description="(frames, 4) 1 where planted: left ankle, left toe, right ankle, right toe"
+    )
     keyframes: dict[str, Any] | None = Field(None, description="the keyframes it meets, as a keyframe file")
     report: dict[str, Any] = Field(
         description="report.json's entry for the sample: keyframe errors (cm, in the "
-        "joints and in the BVH), animation measures, warnings"
+        "joints and in the BVH), animation measures, warnings and misses (the keyframe joints the skeleton "
+        "cannot meet: frame, joint or 'facing', distance in metres or radians)"
     )
     files: list[str]
 
@@ -199,6 +229,8 @@ class ResultOut(BaseModel):
     keyframes: dict[str, Any] = Field(description="the keyframes asked for, as a keyframe file")
     locked: list[tuple[int, int]] = Field(default_factory=list)
     parent: dict[str, Any] | None = Field(None, description="for an edit: the result id and sample edited")
+    settings: dict[str, Any] = Field(default_factory=dict, description="what made it: seed, steps, guidance_scale, "
+                                     "refinement, seconds_taken, created (Unix time)")  # fmt: skip
     samples: list[SampleOut]
     files: list[str]
 
@@ -302,9 +334,11 @@ class ResultStore:
         reports = []
         for index, motion in enumerate(motions):
             motion.save(folder / f"sample_{index}.npz")
-            warnings = [miss.describe() for miss in misses[index]] if misses else []
+            missed = misses[index] if misses else []
             reports.append({**motion_report(motion, motion.keyframes), **bvh_report(motion, motion.keyframes),
-                            "warnings": warnings})  # fmt: skip
+                            "warnings": [miss.describe() for miss in missed],
+                            "misses": [{"frame": miss.frame, "joint": miss.joint, "distance": miss.distance}
+                                       for miss in missed]})  # fmt: skip
         length, fps = motions[0].num_frames, motions[0].fps
         keyframe_json = keyframes_to_json(keyframes, length, fps, text)
         (folder / "keyframes.json").write_text(json.dumps(keyframe_json, indent=2) + "\n")
@@ -580,8 +614,10 @@ def create_app(
         yield
         jobs.close()
 
-    app = FastAPI(title="keytween studio", version="1", description="Text- and keyframe-guided motion generation.",
-                  lifespan=lifespan, responses=ERROR_RESPONSES)  # fmt: skip
+    # FastAPIOffline: FastAPI with /docs' Swagger UI served from the package, not from a CDN. No /redoc: the
+    # bundled ReDoc still fetches its logo from a CDN.
+    app = FastAPIOffline(title="keytween studio", version="1", description="Text- and keyframe-guided motion "
+                         "generation.", lifespan=lifespan, responses=ERROR_RESPONSES, redoc_url=None)  # fmt: skip
     app.state.jobs, app.state.store, app.state.library, app.state.limits = jobs, store, clips, limits
     app.add_middleware(BodyLimit, limit=limits.max_body_bytes)
     app.add_middleware(RequestGuard, hosts=allowed_hosts(host, allow_hosts))  # added last: runs first
@@ -623,6 +659,22 @@ def create_app(
                        limits=LimitsOut(max_frames=model.max_frames, max_samples=limits.max_samples,
                                         max_steps=limits.max_steps, max_body_bytes=limits.max_body_bytes,
                                         max_queue=limits.max_queue))  # fmt: skip
+
+    @app.post("/api/keyframes/check", response_model=KeyframesChecked)
+    def check_keyframes(data: Any = Body(..., description="a keyframe file (docs/formats.md)")) -> KeyframesChecked:  # noqa: B008
+        """Read a keyframe file the way generate and edit will (nothing is stored)."""
+        parsed = parse_keyframes(data, "the keyframe file")
+        if parsed.length is not None and parsed.length > generator().max_frames:
+            raise InputError(f"the keyframe file's length of {parsed.length} frames exceeds this model's maximum "
+                             f"of {generator().max_frames}")  # fmt: skip
+        return KeyframesChecked(keyframes=keyframes_to_json(parsed.keyframes, parsed.length, parsed.fps, parsed.text),
+                                warnings=warn_bone_lengths(parsed.keyframes, "the keyframe file"))  # fmt: skip
+
+    @app.post("/api/pose/reach", response_model=ReachOut)
+    def pose_reach(request: ReachRequest) -> ReachOut:
+        """Move a pose so that its hard joints reach their targets: the skeleton solve's IK (reach_pose)."""
+        reached = reach(request.joints, request.hard, request.soft, request.facing_deg)
+        return ReachOut(joints=np.round(reached.joints, 6).tolist(), missed=reached.missed)
 
     @app.post("/api/generate", response_model=JobOut, status_code=202)
     def generate(request: GenerateRequest) -> JobOut:
@@ -693,13 +745,16 @@ def create_app(
         for index in range(meta["samples"]):
             motion = store.sample(result_id, index)
             kept = None if motion.keyframes is None else keyframes_to_json(motion.keyframes, motion.num_frames)
+            contacts = None if motion.contacts is None else encode_array(motion.contacts)
             samples.append(SampleOut(index=index, frames=motion.num_frames, fps=motion.fps,
-                                     joints=encode_array(motion.joints), keyframes=kept, report=meta["reports"][index],
+                                     joints=encode_array(motion.joints), contacts=contacts, keyframes=kept,
+                                     report=meta["reports"][index],
                                      files=[f"sample_{index}.{kind}" for kind in ("npz", "bvh", "mp4")]))  # fmt: skip
         try:
             return ResultOut(id=result_id, kind=meta["kind"], text=meta["text"], length=meta["length"],
                              fps=meta["fps"], keyframes=json.loads((folder / "keyframes.json").read_text()),
                              locked=[tuple(r) for r in meta.get("locked", [])], parent=meta.get("parent"),
+                             settings={key: meta[key] for key in RESULT_SETTINGS if key in meta},
                              samples=samples, files=store.file_names(meta["samples"]))  # fmt: skip
         except (OSError, ValueError, KeyError, TypeError):  # pydantic's ValidationError is a ValueError
             raise HTTPException(404, f"result '{result_id}' is damaged and cannot be read") from None
