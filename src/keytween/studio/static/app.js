@@ -95,23 +95,18 @@ function change(label, mutate) {
   refresh();
 }
 
-function undo() {
-  const step = history.undo(state.doc);
-  if (!step) { setStatus("nothing to undo"); return; }
+// Undo or redo one change: back = true undoes.
+function travel(back) {
+  const step = back ? history.undo(state.doc) : history.redo(state.doc);
+  if (!step) { setStatus(back ? "nothing to undo" : "nothing to redo"); return; }
   state.doc = step.snapshot;
   state.posed = null;
-  setStatus(`undid: ${step.label}`);
+  setStatus(`${back ? "undid" : "redid"}: ${step.label}`);
   refresh();
 }
 
-function redo() {
-  const step = history.redo(state.doc);
-  if (!step) { setStatus("nothing to redo"); return; }
-  state.doc = step.snapshot;
-  state.posed = null;
-  setStatus(`redid: ${step.label}`);
-  refresh();
-}
+const undo = () => travel(true);
+const redo = () => travel(false);
 
 const keyAt = (frame, doc = state.doc) => doc.keyframes.find((key) => key.frame === frame);
 
