@@ -67,9 +67,6 @@ def convert_file(source: Path, target: Path, args: argparse.Namespace) -> str:
 
 
 def _convert_many(pairs: list[tuple[Path, Path]], args: argparse.Namespace) -> list[str]:
-    import torch
-
-    torch.set_num_threads(1)
     lines = []
     for source, target in pairs:
         try:
@@ -81,11 +78,10 @@ def _convert_many(pairs: list[tuple[Path, Path]], args: argparse.Namespace) -> l
 
 def convert_folder(source: Path, target: Path, args: argparse.Namespace) -> int:
     """Convert every motion file under source into target; one line a file, errors counted."""
-    import multiprocessing
     import sys
-    from concurrent.futures import ProcessPoolExecutor
 
     from keytween.data.corpus import default_workers
+    from keytween.parallel import parallel_map
 
     if target.exists() and not target.is_dir():
         raise InputError(f"{target}: not a folder (a folder input converts into a folder)")
@@ -104,12 +100,7 @@ def convert_folder(source: Path, target: Path, args: argparse.Namespace) -> int:
         raise InputError(f"--workers must be at least 1, got {args.workers}")
     workers = max(1, min(args.workers or default_workers(), len(pairs)))
     chunks = [pairs[i::workers] for i in range(workers)]
-    if workers == 1:
-        results = [_convert_many(pairs, args)]
-    else:
-        context = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else "spawn")
-        with ProcessPoolExecutor(workers, mp_context=context) as pool:
-            results = list(pool.map(_convert_many, chunks, [args] * workers))
+    results = list(parallel_map(_convert_many, [(chunk, args) for chunk in chunks], workers))
     lines = [line for part in results for line in part]
     failed = [line for line in lines if line.startswith("error: ")]
     for line in failed:

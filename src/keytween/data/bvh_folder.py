@@ -17,10 +17,7 @@ import hashlib
 import json
 import logging
 import math
-import multiprocessing
-import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,6 +27,7 @@ from keytween.bvh import BvhOptions
 from keytween.data import SPLITS, Caption, MotionItem
 from keytween.errors import InputError
 from keytween.files import read_json
+from keytween.parallel import parallel_map
 
 logger = logging.getLogger(__name__)
 # Bump when the way files become features changes: caches of other versions are rebuilt.
@@ -175,9 +173,6 @@ def _encode_file(path: Path, options: BvhOptions, fps: float | None) -> tuple[np
 
 
 def _encode_files(paths: list[Path], options: BvhOptions, fps: float | None) -> list[tuple[np.ndarray, float, float]]:
-    import torch
-
-    torch.set_num_threads(1)  # one worker a core: small per-file work
     return [_encode_file(path, options, fps) for path in paths]
 
 
@@ -209,20 +204,11 @@ def _parse(files: list[tuple[str, Path]], options: BvhOptions, fps: float | None
     results: list[tuple[np.ndarray, float, float]] = []
     chunk = max(1, min(64, math.ceil(len(files) / (workers * 8))))
     chunks = [[path for _, path in files[start : start + chunk]] for start in range(0, len(files), chunk)]
-    if workers == 1:
-        for paths in chunks:
-            results += [_encode_file(path, options, fps) for path in paths]
-            if bar is not None:
-                bar.update(len(paths))
-    else:
-        # Fork where it is safe to (as torch's DataLoader); spawn elsewhere.
-        context = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else "spawn")
-        with ProcessPoolExecutor(workers, mp_context=context) as pool:
-            for paths, future in zip(chunks, [pool.submit(_encode_files, paths, options, fps) for paths in chunks],
-                                     strict=True):  # fmt: skip
-                results += future.result()
-                if bar is not None:
-                    bar.update(len(paths))
+    tasks = [(paths, options, fps) for paths in chunks]
+    for paths, encoded in zip(chunks, parallel_map(_encode_files, tasks, workers), strict=True):
+        results += encoded
+        if bar is not None:
+            bar.update(len(paths))
     if bar is not None:
         bar.close()
     return results

@@ -12,15 +12,12 @@ from __future__ import annotations
 import json
 import logging
 import math
-import multiprocessing
 import os
 import secrets
-import sys
 import time
 import zipfile
 from collections import Counter
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -41,6 +38,7 @@ from keytween.data.actions import (
 from keytween.data.captions import describe
 from keytween.errors import InputError
 from keytween.features import RIC, ROOT_Y, VEL, canonicalize, features_to_joints, joints_to_features
+from keytween.parallel import parallel_map
 
 logger = logging.getLogger(__name__)
 
@@ -162,13 +160,6 @@ def _build_range(seed: int, start: int, splits: list[str]) -> list[MotionItem]:
     return items
 
 
-def _init_worker() -> None:
-    import torch
-
-    # Each worker poses small clips: one thread each avoids oversubscribing the cores.
-    torch.set_num_threads(1)
-
-
 def default_workers() -> int:
     """Worker processes used by default: the machine's cores, at most 8."""
     return max(1, min(os.cpu_count() or 1, 8))
@@ -194,22 +185,11 @@ def build_corpus(num_clips: int = DEFAULT_CLIPS, seed: int = 0, workers: int | N
 
         bar = tqdm(total=num_clips, unit="clip", desc="building corpus")
     items: list[MotionItem] = []
-    if workers == 1:
-        for start, part in ranges:
-            items += _build_range(seed, start, part)
-            if bar is not None:
-                bar.update(len(part))
-    else:
-        # Fork (as torch's DataLoader does) needs no `if __name__ == "__main__"` guard in the caller's
-        # script and starts at once; elsewhere spawn is the only safe choice.
-        method = "fork" if sys.platform.startswith("linux") else "spawn"
-        context = multiprocessing.get_context(method)
-        with ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker) as pool:
-            futures = [pool.submit(_build_range, seed, start, part) for start, part in ranges]
-            for future, (_, part) in zip(futures, ranges, strict=True):
-                items += future.result()
-                if bar is not None:
-                    bar.update(len(part))
+    tasks = [(seed, start, part) for start, part in ranges]
+    for (_, part), built in zip(ranges, parallel_map(_build_range, tasks, workers), strict=True):
+        items += built
+        if bar is not None:
+            bar.update(len(part))
     if bar is not None:
         bar.close()
     logger.info("built %d clips in %.1f s with %d worker(s)", num_clips, time.perf_counter() - started, workers)
