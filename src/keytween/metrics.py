@@ -209,8 +209,10 @@ def _max_facing_error(clip: np.ndarray, keyframes: Keyframes) -> float:
     from keytween.features import facing_headings
 
     frames = keyframes.frames[keyframes.facing_mask]
-    if not len(frames) or frames.max() >= len(clip):
-        return 0.0 if not len(frames) else math.inf
+    if not len(frames):
+        return 0.0
+    if frames.max() >= len(clip):
+        return math.inf
     turn = facing_headings(clip[frames]) - keyframes.facing[keyframes.facing_mask]
     return float(np.abs((turn + math.pi) % (2 * math.pi) - math.pi).max())
 

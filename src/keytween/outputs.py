@@ -48,10 +48,7 @@ def check_writable_folder(folder: str | Path, what: str = "output") -> Path:
 def check_folder(folder: str | Path, force: bool) -> Path:
     """Refuse an existing non-empty output folder unless force is set, or one that cannot be written
     (checked before any work)."""
-    folder = Path(folder)
-    if folder.exists() and not folder.is_dir():
-        raise InputError(f"{folder}: exists and is not a folder")
-    check_writable_folder(folder)
+    folder = check_writable_folder(folder)
     if folder.is_dir() and any(folder.iterdir()) and not force:
         raise InputError(f"{folder}: already exists and is not empty (use --force to overwrite it)")
     return folder
@@ -76,7 +73,7 @@ def motion_report(motion: Motion, keyframes: Keyframes | None) -> dict:
         kre,
         max_facing_error,
         max_keyframe_error,
-        skating_ratio,  # fmt: skip
+        skating_ratio,
     )
 
     report: dict = {"frames": motion.num_frames, "fps": motion.fps, "seconds_of_motion": round(motion.duration, 3)}

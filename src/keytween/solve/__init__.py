@@ -43,7 +43,7 @@ from keytween.refinement import correct_path
 from keytween.skeleton import JOINT_NAMES, NUM_JOINTS, Skeleton, forward_kinematics, inverse_kinematics
 from keytween.solve.config import SolveConfig
 from keytween.solve.plant import FOOT_JOINTS, detect_contacts, plant_feet
-from keytween.solve.reach import body_headings, reach_keyframes, reach_pose
+from keytween.solve.reach import body_headings, heading_change, reach_keyframes, reach_pose
 from keytween.solve.route import follow_route
 from keytween.solve.smoothing import smooth_joints, smooth_through
 
@@ -176,7 +176,7 @@ def _misses(joints: torch.Tensor, targets: torch.Tensor, pinned: torch.Tensor, f
 
 def facing_error(joints: torch.Tensor, facing: torch.Tensor) -> torch.Tensor:
     """The angle (radians, (frames,)) between the heading of poses (frames, 22, 3) and headings (frames,)."""
-    return (torch.remainder(body_headings(joints) - facing + math.pi, 2 * math.pi) - math.pi).abs()
+    return heading_change(facing, body_headings(joints)).abs()
 
 
 def choose_skeleton(keyframes: Keyframes | None, given: Skeleton | None = None) -> Skeleton:

@@ -97,12 +97,12 @@ def reach_pose(
     # A pose that misses with a facing to meet leaves the facing out first: the joints a keyframe pins say
     # more than the heading it asks for.
     distance = misses(reached_rotations, reached_root, everyone)
-    turned = torch.nonzero(((distance > TOLERANCE) & (hard > 0)).any(-1) & (hard[:, -1] > 0)).flatten()
-    if len(turned):
+    unfaced = torch.nonzero(((distance > TOLERANCE) & (hard > 0)).any(-1) & (hard[:, -1] > 0)).flatten()
+    if len(unfaced):
         hard = hard.clone()
-        hard[turned, -1] = 0.0
-        reached_rotations[turned], reached_root[turned] = run(reached_rotations[turned], reached_root[turned],
-                                                              turned, hard[turned], iterations)  # fmt: skip
+        hard[unfaced, -1] = 0.0
+        reached_rotations[unfaced], reached_root[unfaced] = run(reached_rotations[unfaced], reached_root[unfaced],
+                                                                unfaced, hard[unfaced], iterations)  # fmt: skip
         distance = misses(reached_rotations, reached_root, everyone)
     # A pose that still misses may sit in a local minimum: start it again from the inverse kinematics of
     # its joints with the pinned ones moved onto their targets, and keep whichever start meets more.
@@ -140,10 +140,15 @@ def reach_pose(
     return met_rotations, met_root
 
 
+def _across(joints: torch.Tensor) -> torch.Tensor:
+    """The hips-and-shoulders across vectors (..., 3) of poses (..., 22, 3)."""
+    return (_ACROSS.to(joints)[:, None] * joints).sum(-2)
+
+
 def _facing_residual(joints: torch.Tensor, facing: torch.Tensor) -> torch.Tensor:
     """(n,) how far (metres) the hips-and-shoulders across vector of poses (n, 22, 3) leans towards the
     target forward directions facing (n, 3): 0 when the body faces that way (or exactly away from it)."""
-    return (_ACROSS.to(joints)[None, :, None] * joints).sum(1).mul(facing).sum(-1)
+    return (_across(joints) * facing).sum(-1)
 
 
 def _gauss_newton(rotations, root, offsets, targets, weight, iterations: int, facing=None, facing_weight=None):
@@ -224,15 +229,20 @@ def facing_directions(headings: torch.Tensor) -> torch.Tensor:
 
 def body_headings(joints: torch.Tensor) -> torch.Tensor:
     """Headings (...,) of poses (..., 22, 3) by the hips-and-shoulders rule (features.facing_directions)."""
-    across = (_ACROSS.to(joints)[:, None] * joints).sum(-2)
+    across = _across(joints)
     return torch.atan2(across[..., 2], -across[..., 0])  # forward = up x across = (across_z, 0, -across_x)
+
+
+def heading_change(target: torch.Tensor, current: torch.Tensor) -> torch.Tensor:
+    """The turn (radians, in [-pi, pi)) from headings current to headings target."""
+    return torch.remainder(target - current + math.pi, 2 * math.pi) - math.pi
 
 
 def _turn_towards_facing(rotations, root, offsets, facing, facing_keyed, radius: float):
     """Each facing keyframe's heading change spread over the frames around it (falloff_weights) as a turn
     of the whole body about the vertical through the pelvis, so the reach step starts facing the right way."""
     joints = forward_kinematics(rotations, root, offsets)  # (batch, frames, 22, 3)
-    change = torch.remainder(facing[None] - body_headings(joints) + math.pi, 2 * math.pi) - math.pi
+    change = heading_change(facing[None], body_headings(joints))
     change = torch.where(facing_keyed[None], change, torch.zeros_like(change))
     turn = torch.einsum("tf,bf->bt", falloff_weights(facing_keyed, radius), change)  # (batch, frames)
     axis = torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64)
