@@ -1,5 +1,7 @@
 """The guarantee: world keyframes are met to < 1e-4 m for every seed and every kind of joint subset."""
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -254,5 +256,9 @@ def test_falloff_weights_keep_each_keyframe_its_own_correction():
     assert torch.all(weights[:, ~keyed] == 0)  # only keyed frames contribute
     # frame 3: half width min(6, 7 to frame 10) = 6, so 3 frames away the weight is 0.5 (1 + cos(pi / 2))
     assert weights[0, 3] == pytest.approx(0.5) and weights[6, 3] == pytest.approx(0.5)
-    assert weights[12, 11] == 0 and weights[9, 10] == 0  # frames 10 and 11: half width 1 (each other)
+    # frames 10 and 11: half width 1 towards each other, 6 on their other sides (a key next to another
+    # still fades out over the radius away from it)
+    assert weights[11, 10] == 0 and weights[10, 11] == 0
+    assert weights[9, 10] == pytest.approx(0.5 * (1 + math.cos(math.pi / 6)))
+    assert weights[12, 11] == pytest.approx(0.5 * (1 + math.cos(math.pi / 6))) and weights[17, 11] == 0
     assert weights[19, 25] == 0 and weights[20, 25] > 0  # frame 25: half width 6

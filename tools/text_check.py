@@ -1,6 +1,6 @@
 """Text adherence without keyframes: the learned evaluator's R-precision of generated motions.
 
-python tools/text_check.py MODEL [--clips 64] [--length 120]
+python tools/text_check.py MODEL [--clips 64] [--length 120] [--guidance 2.5]
 
 Generates one motion per built-in test clip for its first caption (no keyframes, 50 steps), embeds
 motions and captions with the shipped evaluator and prints R-precision top-1/2/3 in batches of 32,
@@ -19,6 +19,7 @@ def main() -> None:
     parser.add_argument("model", help="model folder, checkpoint or run")
     parser.add_argument("--clips", type=int, default=64, help="test clips, a multiple of 32 (default 64)")
     parser.add_argument("--length", type=int, default=120, help="frames per motion (default 120)")
+    parser.add_argument("--guidance", type=float, help="classifier-free guidance scale (default: generate's)")
     parser.add_argument("--evaluator", help="evaluator folder or shipped name: default, procedural (default: default)")
     args = parser.parse_args()
 
@@ -31,13 +32,16 @@ def main() -> None:
     texts = [item.captions[0].text for item in load_builtin("test")[: args.clips]]
     motions = []
     for start in range(0, len(texts), 16):
-        motions += generator.generate(texts[start : start + 16], length=args.length, seed=start)
+        options = {} if args.guidance is None else {"guidance_scale": args.guidance}
+        motions += generator.generate(texts[start : start + 16], length=args.length, seed=start, **options)
     motion_embeddings = evaluator.encode_motions([m.joints for m in motions], generator.fps)
     text_embeddings = evaluator.encode_texts(texts)
     shuffled = text_embeddings[np.random.default_rng(0).permutation(len(texts))]
     own, other = r_precision(text_embeddings, motion_embeddings), r_precision(shuffled, motion_embeddings)
+    guidance = "default" if args.guidance is None else args.guidance
     print(f"{args.model}: R-precision top-1/2/3 own captions {'/'.join(f'{v:.3f}' for v in own)}, "
-          f"shuffled {'/'.join(f'{v:.3f}' for v in other)} ({len(texts)} clips, {args.length} frames)")  # fmt: skip
+          f"shuffled {'/'.join(f'{v:.3f}' for v in other)} ({len(texts)} clips, {args.length} frames, "
+          f"guidance {guidance})")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -189,15 +189,19 @@ class Constraints:
 
 def falloff_weights(keyed: torch.Tensor, radius: float) -> torch.Tensor:
     """(frames, frames) weights W[n, f] of keyframe f at frame n for one pattern of keyed frames
-    (frames,) bool: a raised cosine 0.5 (1 + cos(pi |n - f| / h_f)) inside |n - f| < h_f, 0 outside,
-    h_f = min(radius, distance from f to the nearest other keyed frame). So W[f, f] = 1 and every
-    keyframe's weight is 0 at the other keyframes: a keyed frame keeps exactly its own correction."""
+    (frames,) bool: a raised cosine 0.5 (1 + cos(pi |n - f| / h)) inside |n - f| < h, 0 outside, where
+    on each side of f, h = min(radius, distance from f to the nearest other keyed frame on that side).
+    So W[f, f] = 1 and every keyframe's weight is 0 at the other keyframes: a keyed frame keeps exactly
+    its own correction; a key close to another on one side still fades out over `radius` on its other side."""
     frames = keyed.shape[0]
     index = torch.arange(frames, dtype=torch.float64, device=keyed.device)
-    distance = (index[:, None] - index[None, :]).abs()  # [n, f]
-    others = torch.where(keyed[:, None] & keyed[None, :] & (distance > 0), distance, torch.inf)
-    half_width = torch.clamp(others.min(dim=0).values, max=radius)  # per f
-    ratio = distance / half_width.clamp(min=1e-9)[None, :]
+    offset = index[:, None] - index[None, :]  # [n, f]: n - f
+    distance = offset.abs()
+    others = keyed[:, None] & keyed[None, :] & (distance > 0)
+    after = torch.where(others & (offset > 0), distance, torch.inf).min(dim=0).values  # next key after f
+    before = torch.where(others & (offset < 0), distance, torch.inf).min(dim=0).values  # previous key before f
+    half_width = torch.where(offset > 0, after.clamp(max=radius)[None, :], before.clamp(max=radius)[None, :])
+    ratio = distance / half_width.clamp(min=1e-9)
     weights = torch.where(ratio < 1, 0.5 * (1 + torch.cos(math.pi * ratio.clamp(max=1))), torch.zeros_like(ratio))
     return weights * keyed[None, :].to(weights.dtype)
 

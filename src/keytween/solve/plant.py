@@ -11,18 +11,13 @@ import torch
 from keytween.skeleton import PARENTS, Skeleton, forward_kinematics, rotation_between, world_rotations
 from keytween.solve.config import SolveConfig
 from keytween.solve.smoothing import whittaker
+from keytween.solve.swing import runs as _segments
+from keytween.solve.swing import swing_targets
 
 # Foot joints in the order of the contact channels: left ankle, left toe, right ankle, right toe.
 FOOT_JOINTS = (7, 10, 8, 11)
 # Each leg: hip, knee, ankle, toe joints.
 LEGS = ((1, 4, 7, 10), (2, 5, 8, 11))
-
-
-def _segments(flags: np.ndarray) -> list[tuple[int, int]]:
-    """[start, end) runs of True in a 1-D bool array."""
-    padded = np.concatenate([[False], flags, [False]])
-    edges = np.flatnonzero(padded[1:] != padded[:-1])
-    return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))
 
 
 def _clean_contacts(flags: np.ndarray) -> np.ndarray:
@@ -52,7 +47,42 @@ def detect_contacts(
     contacts = (height < limit) & (speed <= config.contact_speed)
     if probabilities is not None:
         contacts &= np.asarray(probabilities, np.float64)[: len(joints)] > 0.5
+    contacts |= _steps(feet, height, speed, limit + STEP_MARGIN, config.contact_speed)
     return np.stack([_clean_contacts(contacts[:, k]) for k in range(4)], axis=1)
+
+
+# A foot that slows to a stop near the floor is a step, whatever the contact channels say: within this
+# much (m) above the contact height ...
+STEP_MARGIN = 0.05
+# ... the frames around its slowest one, while it stays within this distance (m) of where it was then.
+STEP_RADIUS = 0.05
+
+
+def _steps(feet: np.ndarray, height: np.ndarray, speed: np.ndarray, limit: np.ndarray, slowest: float) -> np.ndarray:
+    """Contacts (frames, 4) at the steps of feet (frames, 4, 3) with heights and horizontal speeds
+    (frames, 4): at each local minimum of speed no faster than `slowest` and below `limit` (4,), the run
+    of frames around it that stays below the limit and within STEP_RADIUS of the foot's place there.
+    A running foot, which the network lands at 0.2-1.5 m/s for two or three frames, is planted there."""
+    frames = len(feet)
+    steps = np.zeros((frames, 4), dtype=bool)
+    for k in range(4):
+        low = height[:, k] < limit[k]
+        for t in range(frames):
+            before = speed[t - 1, k] if t > 0 else np.inf
+            after = speed[t + 1, k] if t + 1 < frames else np.inf
+            if not (low[t] and speed[t, k] <= slowest and speed[t, k] <= before and speed[t, k] < after):
+                continue
+            near = low & (np.linalg.norm((feet[:, k] - feet[t, k])[:, [0, 2]], axis=-1) < STEP_RADIUS)
+            start, end = t, t + 1
+            while start > 0 and near[start - 1]:
+                start -= 1
+            while end < frames and near[end]:
+                end += 1
+            steps[start:end, k] = True
+    # A landing foot stops as a whole: a step of its ankle or its toe holds both.
+    for ankle, toe in ((0, 1), (2, 3)):
+        steps[:, ankle] = steps[:, toe] = steps[:, ankle] | steps[:, toe]
+    return steps
 
 
 # A foot counts as held at its plant when the leg put it this close (m) to its target.
@@ -70,13 +100,15 @@ def _beyond(offset: np.ndarray, slack: float) -> np.ndarray:
 
 def _plant_targets(
     feet: np.ndarray, contacts: np.ndarray, free: np.ndarray, blend: int, floor: float, keys: np.ndarray,
-    keyed: np.ndarray,
+    keyed: np.ndarray, step: float,
 ) -> np.ndarray:  # fmt: skip
     """Targets (frames, 3) of one foot joint with its own path feet (frames, 3): held at one place per
     contact (the median over the contact, not below the floor); before and after a contact the
     correction it needed at its first and last frame fades out with a smoothstep over `blend` frames, so a
     foot that is already still is left as it is and the targets never jump. A contact that holds a
-    keyframe of this joint (keyed (frames,), keys (frames, 3)) is held at that keyframe. Frames where
+    keyframe of this joint (keyed (frames,), keys (frames, 3)) is held at that keyframe; one within
+    `blend` frames of such a keyframe is held no farther from it (horizontally) than `step` metres a
+    frame between them, so the keyed foot is not followed by a leap to a plant elsewhere. Frames where
     `free` is False keep their own position."""
     frames = len(feet)
     correction = np.zeros((frames, 3))
@@ -85,6 +117,15 @@ def _plant_targets(
         place = keys[start + held[0]].copy() if len(held) else np.median(feet[start:end], axis=0)
         if not len(held):
             place[1] = max(place[1], floor)
+            around = [*range(max(0, start - blend), start), *range(end, min(frames, end + blend))]
+            near = [t for t in around if keyed[t]]
+            if near:
+                key = min(near, key=lambda t: start - t if t < start else t - end + 1)
+                gap = start - key if key < start else key - end + 1
+                away = (place - keys[key]) * np.array([1.0, 0.0, 1.0])
+                distance = float(np.linalg.norm(away))
+                if distance > step * gap:
+                    place -= away * (1 - step * gap / distance)
         correction[start:end] = _beyond(place - feet[start:end], PLANT_SLACK)
         for t, edge in [(t, start) for t in range(max(0, start - blend), start)] + [
             (t, end - 1) for t in range(end, min(frames, end + blend))
@@ -95,6 +136,20 @@ def _plant_targets(
     target = feet + correction
     target[:, 1] = np.maximum(target[:, 1], floor)
     return np.where(free[:, None], target, feet)
+
+
+# Soft IK: a leg asked to reach within this fraction of its full length of being straight reaches a
+# little less, approaching straight smoothly (exponentially) instead of locking the knee in one frame.
+SOFT_REACH = 0.03
+
+
+def _soft_reach(distance: torch.Tensor, length: float) -> torch.Tensor:
+    """How far a chain of full length `length` reaches towards targets `distance` away: the distance
+    itself up to length (1 - SOFT_REACH), then an exponential approach to the full length."""
+    soft = SOFT_REACH * length
+    start = length - soft
+    eased = length - soft * torch.exp(-(distance - start).clamp_min(0) / soft)
+    return torch.where(distance > start, eased, distance)
 
 
 def _two_bone(hip, knee, ankle, target, upper: float, lower: float, side_axis):
@@ -109,7 +164,8 @@ def _two_bone(hip, knee, ankle, target, upper: float, lower: float, side_axis):
     def angle(u, v):
         return torch.acos((unit(u) * unit(v)).sum(-1).clamp(-1.0, 1.0))
 
-    reach = (target - hip).norm(dim=-1).clamp(abs(upper - lower) + 1e-6, upper + lower - 1e-6)
+    reach = _soft_reach((target - hip).norm(dim=-1), upper + lower)
+    reach = reach.clamp(abs(upper - lower) + 1e-6, upper + lower - 1e-6)
     bend_now = angle(ankle - hip, knee - hip)
     knee_now = angle(hip - knee, ankle - knee)
     bend_new = torch.acos(((lower**2 - upper**2 - reach**2) / (-2 * upper * reach)).clamp(-1.0, 1.0))
@@ -167,9 +223,13 @@ def plant_feet(rotations, root, offsets, targets, pinned, probabilities, given, 
                     floors[joint],
                     targets[:, joint].numpy(),
                     pinned[:, joint].numpy(),
+                    config.contact_speed / fps,
                 )
                 for k, joint in enumerate((ankle, toe))
             ]
+            # Between two plants the foot steps: smooth timing along its own path, clear of the floor.
+            planted = contacts[b, :, 2 * side] | contacts[b, :, 2 * side + 1]
+            ankle_target, toe_target = swing_targets(ankle_target, toe_target, planted, free, fps, config.floor)
             # A planted toe with a lifting heel: the ankle turns about the toe, keeping the foot's length.
             around_toe = toe_target + lengths[toe] * _normalise(ankle_target - toe_target)
             toe_held = _plant_weight(contacts[b, :, 2 * side + 1], blend) * (
@@ -177,7 +237,7 @@ def plant_feet(rotations, root, offsets, targets, pinned, probabilities, given, 
             )
             ankle_target = ankle_target + (toe_held * free)[:, None] * (around_toe - ankle_target)
             goals.append((free, ankle_target, toe_target))
-        drop = _pelvis_drop(joints[b], [goal[1] for goal in goals], lengths, pinned.any(-1).numpy())
+        drop = _pelvis_drop(joints[b], [goal[1] for goal in goals], lengths, pinned.any(-1).numpy(), fps)
         root[b, :, 1] -= torch.from_numpy(drop)
         for side, (free, ankle_target, toe_target) in enumerate(goals):
             ankle, toe = LEGS[side][2:]
@@ -191,17 +251,22 @@ def plant_feet(rotations, root, offsets, targets, pinned, probabilities, given, 
     return rotations, root, torch.from_numpy(contacts)
 
 
-# How much of the leg's full length (thigh + shin) a plant may use: a knee is never quite straight.
-REACH = 0.995
-# How far (m) the pelvis may be lowered to reach a planted foot.
+# How much of the leg's full length (thigh + shin) a plant may use: a knee is never quite straight, and
+# nearer straight than this the soft IK (SOFT_REACH) would fall short of the plant.
+REACH = 1 - SOFT_REACH
+# How far (m) the pelvis may be lowered to reach a planted foot ...
 MAX_DROP = 0.15
+# ... and over how long (s) that limit rises from 0 at a keyframe (whose pose the drop would move).
+DROP_RAMP = 0.5
 
 
-def _pelvis_drop(joints: np.ndarray, ankle_targets: list[np.ndarray], lengths: np.ndarray,
-                 keyed: np.ndarray) -> np.ndarray:  # fmt: skip
+def _pelvis_drop(joints: np.ndarray, ankle_targets: list[np.ndarray], lengths: np.ndarray, keyed: np.ndarray,
+                 fps: float) -> np.ndarray:  # fmt: skip
     """How far (frames,) to lower the pelvis of a clip (frames, 22, 3) so that each leg reaches its ankle
     target: the largest need of the two legs, spread over the frames around (a moving maximum, then
-    Whittaker smoothing), at most MAX_DROP, and 0 at keyframe frames (keyed (frames,)), which stay exact."""
+    Whittaker smoothing), at most MAX_DROP; 0 at keyframe frames (keyed (frames,)), which stay exact, and
+    rising from there with a smoothstep over DROP_RAMP seconds, so the pelvis never drops in one frame
+    next to a key (where a plant cannot be held in full, the foot gives a little)."""
     need = np.zeros(len(joints))
     for (hip, knee, ankle, _), target in zip(LEGS, ankle_targets, strict=True):
         reach = REACH * (lengths[knee] + lengths[ankle])
@@ -216,8 +281,14 @@ def _pelvis_drop(joints: np.ndarray, ankle_targets: list[np.ndarray], lengths: n
     padded = np.pad(need, window, mode="edge")
     widened = np.max(np.stack([padded[i : i + len(need)] for i in range(2 * window + 1)]), axis=0)
     weights = np.where(keyed, 1e9, 1.0)[:, None]
-    smooth = whittaker(np.where(keyed, 0.0, widened)[:, None], weights, 16.0)[:, 0]
-    return np.clip(smooth, 0.0, MAX_DROP) * ~keyed
+    smooth = np.clip(whittaker(np.where(keyed, 0.0, widened)[:, None], weights, 16.0)[:, 0], 0.0, MAX_DROP)
+    if keyed.any():
+        frames = np.arange(len(need))
+        distance = np.abs(frames[:, None] - np.flatnonzero(keyed)[None, :]).min(axis=1)
+        x = np.clip(distance / max(1.0, DROP_RAMP * fps), 0.0, 1.0)
+        capped = np.minimum(smooth, MAX_DROP * x * x * (3 - 2 * x))
+        smooth = np.clip(whittaker(capped[:, None], weights, 16.0)[:, 0], 0.0, MAX_DROP)
+    return smooth * ~keyed
 
 
 def _fade(gap: int, blend: int) -> float:

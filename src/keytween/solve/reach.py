@@ -8,7 +8,7 @@ import math
 import roma
 import torch
 
-from keytween.refinement import falloff_weights
+from keytween.refinement import correct_path, falloff_weights
 from keytween.skeleton import (
     CHILDREN,
     FACE_JOINTS,
@@ -251,6 +251,22 @@ def _turn_towards_facing(rotations, root, offsets, facing, facing_keyed, radius:
     return rotations
 
 
+def _spread_pose_change(rotations, root, keyed: torch.Tensor, key_rot, key_root, radius: float):
+    """rotations (batch, frames, 22, 3, 3) and root (batch, frames, 3) moved towards the poses key_rot
+    (batch, k, 22, 3, 3), key_root (batch, k, 3) of the frames `keyed` (k,): each key's local change of
+    rotation (as a rotation vector) and of the root, weighted by falloff_weights (1 at the key, 0 at the
+    other keys), summed over the keys and applied to each frame. The keyed frames take their poses exactly."""
+    frames = rotations.shape[1]
+    mask = torch.zeros(frames, dtype=torch.bool)
+    mask[keyed] = True
+    weights = falloff_weights(mask, radius)[:, keyed]  # (frames, k)
+    change = roma.rotmat_to_rotvec(rotations[:, keyed].transpose(-1, -2) @ key_rot)  # (batch, k, 22, 3)
+    turned = rotations @ roma.rotvec_to_rotmat(torch.einsum("tk,bkjc->btjc", weights, change))
+    moved = root + torch.einsum("tk,bkc->btc", weights, key_root - root[:, keyed])
+    turned[:, keyed], moved[:, keyed] = key_rot, key_root
+    return turned, moved
+
+
 def reach_keyframes(rotations, root, offsets, targets, pinned, fps: float, config: SolveConfig, facing=None,
                     facing_keyed=None):  # fmt: skip
     """Each pinned joint's displacement to its target (from the fitted motion, at its keyframe; to as near as
@@ -271,7 +287,6 @@ def reach_keyframes(rotations, root, offsets, targets, pinned, fps: float, confi
     if facing_keyed.any():
         rotations = _turn_towards_facing(rotations, root, offsets, facing, facing_keyed, radius)
     forward = facing_directions(facing)  # (frames, 3)
-    own = forward_kinematics(rotations, root, offsets)  # (batch, frames, 22, 3)
     # Where the keyframes can be met: their frames posed alone first. A key out of reach then spreads
     # the displacement the body can make towards it, not the one it cannot.
     keyed = torch.nonzero(pinned.any(-1) | facing_keyed).flatten()
@@ -281,8 +296,14 @@ def reach_keyframes(rotations, root, offsets, targets, pinned, fps: float, confi
         targets[keyed].repeat(batch, 1, 1), pinned[keyed].repeat(batch, 1).to(torch.float64), config.reach_iterations,
         forward[keyed].repeat(batch, 1), facing_keyed[keyed].repeat(batch).to(torch.float64),
     )  # fmt: skip
+    key_rot, key_root = key_rot.reshape(batch, k, NUM_JOINTS, 3, 3), key_root.reshape(batch, k, 3)
+    # The whole pose follows: each keyed frame's change of every joint's rotation and of the root (from
+    # the motion to the pose that meets the key) is spread over the frames around it, so the spine,
+    # shoulder and root lean in with the limb instead of jumping at the key's one frame.
+    rotations, root = _spread_pose_change(rotations, root, keyed, key_rot, key_root, radius)
+    own = forward_kinematics(rotations, root, offsets)
     reachable = targets.expand_as(own).clone()
-    reachable[:, keyed] = forward_kinematics(key_rot, key_root, offsets).reshape(batch, k, NUM_JOINTS, 3)
+    reachable[:, keyed] = forward_kinematics(key_rot, key_root, offsets)
     displacement = torch.where(pinned[..., None], reachable - own, torch.zeros_like(own))
     spread = torch.zeros_like(own)
     reached = torch.zeros(frames, NUM_JOINTS, dtype=torch.bool)
@@ -306,3 +327,30 @@ def reach_keyframes(rotations, root, offsets, targets, pinned, fps: float, confi
     rotations[:, posed] = new_rot.reshape(batch, n, NUM_JOINTS, 3, 3)
     root[:, posed] = new_root.reshape(batch, n, 3)
     return rotations, root
+
+
+def lead_root(rotations, root, offsets, targets, pinned, root_keys: list[int], iterations: int):
+    """The root path (batch, frames, 3) moved so that the body arrives where its keyframes of other joints
+    (a hand, a foot; frames whose pelvis is not pinned) need it, along the whole path instead of in the
+    falloff window around each key: each such frame is posed alone (reach_pose), the horizontal shift of
+    its root becomes a root target, and the path is corrected through them and the root keyframes
+    (root_keys, met already) by the velocity-ratio rule. A hand keyed 1 m from where the network put the
+    body is then reached by walking there, not by sliding the pelvis over half a second."""
+    led = torch.nonzero(pinned.any(-1) & ~pinned[:, 0]).flatten().tolist()
+    if not led:
+        return root
+    batch = rotations.shape[0]
+    k = len(led)
+    _, key_root = reach_pose(
+        rotations[:, led].reshape(batch * k, NUM_JOINTS, 3, 3), root[:, led].reshape(batch * k, 3), offsets,
+        targets[led].repeat(batch, 1, 1), pinned[led].repeat(batch, 1).to(torch.float64), iterations,
+    )  # fmt: skip
+    shift = key_root.reshape(batch, k, 3) - root[:, led]
+    shift[..., 1] = 0.0  # crouching and rising stay local: only the way there is spread
+    keys = sorted(set(root_keys) | set(led))
+    out = root.clone()
+    for b in range(batch):
+        goal = root[b].clone()
+        goal[led] += shift[b]
+        out[b : b + 1], _ = correct_path(root[b : b + 1], keys, goal[keys])
+    return out
