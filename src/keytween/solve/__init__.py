@@ -43,7 +43,7 @@ from keytween.refinement import correct_path
 from keytween.skeleton import JOINT_NAMES, NUM_JOINTS, Skeleton, forward_kinematics, inverse_kinematics
 from keytween.solve.config import SolveConfig
 from keytween.solve.plant import FOOT_JOINTS, detect_contacts, plant_feet
-from keytween.solve.reach import body_headings, heading_change, lead_root, reach_keyframes, reach_pose
+from keytween.solve.reach import body_headings, heading_change, reach_keyframes, reach_pose
 from keytween.solve.route import follow_route
 from keytween.solve.smoothing import smooth_joints, smooth_through
 
@@ -128,7 +128,6 @@ def solve(
         root, _ = correct_path(root, root_keys, targets[root_keys, 0])
         root = follow_route(root, root_keys, targets[root_keys, 0], fps, config.route_gap)
         root = smooth_through(root, root_keys, targets[root_keys, 0], config.smoothing)
-    root = lead_root(rotations, root, offsets, targets, pinned, root_keys, config.reach_iterations)
     rotations, root = reach_keyframes(rotations, root, offsets, targets, pinned, fps, config, facing, facing_keyed)
     # The legs are solved in any case: with contacts off they only keep the feet above the floor.
     rotations, root, contacts = plant_feet(rotations, root, offsets, targets, pinned, contact_probabilities, contacts,

@@ -19,6 +19,7 @@ from keytween.skeleton import (
     world_rotations,
 )
 from keytween.solve.config import SolveConfig
+from keytween.solve.smoothing import smooth_through
 
 # How much a joint's rotation (or the root's translation, per metre) costs in the reach step: the limbs
 # bend first, the spine and the whole body less, so a hand target is reached with the arm and a bend.
@@ -218,8 +219,6 @@ RESTART_TURNS: tuple[tuple[float, float, float], ...] = (
 )  # fmt: skip
 # How many unreachable entries of one pose reach_pose leaves out, one at a time, to meet the others.
 MAX_DROPPED = 4
-# Importance of the in-between targets that carry a keyframe's displacement to the frames around it.
-SOFT = 0.05
 
 
 def facing_directions(headings: torch.Tensor) -> torch.Tensor:
@@ -267,15 +266,38 @@ def _spread_pose_change(rotations, root, keyed: torch.Tensor, key_rot, key_root,
     return turned, moved
 
 
+# Whittaker weight for the root correction towards keys of other joints (its third differences).
+LEAD_SMOOTHING = 400.0
+
+
+def _lead_root(root: torch.Tensor, keyed: list[int], key_root: torch.Tensor) -> torch.Tensor:
+    """The root path (batch, frames, 3) corrected (velocity-ratio rule, refinement.correct_path) to pass
+    horizontally through the roots key_root (batch, k, 3) of the poses that meet the keyframes at the
+    frames `keyed`: the body arrives where a key of another joint (a hand, a foot) needs it along the
+    whole path between keys, not in the falloff window around it; a hand keyed 1 m from where the
+    network put the body is reached by going there, not by a lunge. Root keyframes are met already, so
+    their frames stay where they are; rising and crouching (the vertical part) stay local."""
+    goal = root[:, keyed].clone()
+    goal[..., [0, 2]] = key_root[..., [0, 2]]
+    led = torch.cat([correct_path(root[b : b + 1], keyed, goal[b])[0] for b in range(root.shape[0])])
+    # The correction is slow by nature (metres over seconds); where the motion stands still the rule
+    # spreads it uniformly, which starts and stops in one frame: smoothed, through the keys.
+    correction = led - root
+    smooth = torch.stack([smooth_through(correction[b : b + 1], keyed, correction[b, keyed], LEAD_SMOOTHING)[0]
+                          for b in range(root.shape[0])])  # fmt: skip
+    return root + smooth
+
+
 def reach_keyframes(rotations, root, offsets, targets, pinned, fps: float, config: SolveConfig, facing=None,
                     facing_keyed=None):  # fmt: skip
-    """Each pinned joint's displacement to its target (from the fitted motion, at its keyframe; to as near as
-    the skeleton gets where the target is out of reach) spread to
-    the frames around with a raised cosine per joint (refinement.falloff_weights: 1 at the joint's
-    keyframes, 0 at its other keyframes); every frame that gets one is posed by reach_pose, the
-    keyframes' own entries as hard targets and the spread ones as soft, so the body reaches over the
-    whole window with the whole chain. facing (frames,) headings (radians) where facing_keyed (frames,)
-    is set: the body turns towards them over the same window and meets them at their frames."""
+    """The motion bent towards its keyframes over the frames around them: each keyed frame is posed alone
+    by reach_pose (its joints met to float precision; as near as the skeleton gets where a target is out of
+    reach); the root path is corrected to arrive horizontally where those poses stand (_lead_root), and
+    each pose's remaining change of every joint's rotation and of the root is spread over the frames
+    around it with a raised cosine (refinement.falloff_weights: 1 at the key, 0 at the other keys), so
+    the whole chain (spine, shoulder, elbow, root) reaches over the window instead of one joint at one
+    frame. facing (frames,) headings (radians) where facing_keyed (frames,) is set: the body turns towards
+    them over the same window and meets them at their frames."""
     frames = rotations.shape[1]
     if facing is None or facing_keyed is None:
         facing = torch.zeros(frames, dtype=torch.float64)
@@ -288,7 +310,7 @@ def reach_keyframes(rotations, root, offsets, targets, pinned, fps: float, confi
         rotations = _turn_towards_facing(rotations, root, offsets, facing, facing_keyed, radius)
     forward = facing_directions(facing)  # (frames, 3)
     # Where the keyframes can be met: their frames posed alone first. A key out of reach then spreads
-    # the displacement the body can make towards it, not the one it cannot.
+    # the change the body can make towards it, not the one it cannot.
     keyed = torch.nonzero(pinned.any(-1) | facing_keyed).flatten()
     k = len(keyed)
     key_rot, key_root = reach_pose(
@@ -297,60 +319,9 @@ def reach_keyframes(rotations, root, offsets, targets, pinned, fps: float, confi
         forward[keyed].repeat(batch, 1), facing_keyed[keyed].repeat(batch).to(torch.float64),
     )  # fmt: skip
     key_rot, key_root = key_rot.reshape(batch, k, NUM_JOINTS, 3, 3), key_root.reshape(batch, k, 3)
+    root = _lead_root(root, keyed.tolist(), key_root)
     # The whole pose follows: each keyed frame's change of every joint's rotation and of the root (from
     # the motion to the pose that meets the key) is spread over the frames around it, so the spine,
     # shoulder and root lean in with the limb instead of jumping at the key's one frame.
     rotations, root = _spread_pose_change(rotations, root, keyed, key_rot, key_root, radius)
-    own = forward_kinematics(rotations, root, offsets)
-    reachable = targets.expand_as(own).clone()
-    reachable[:, keyed] = forward_kinematics(key_rot, key_root, offsets)
-    displacement = torch.where(pinned[..., None], reachable - own, torch.zeros_like(own))
-    spread = torch.zeros_like(own)
-    reached = torch.zeros(frames, NUM_JOINTS, dtype=torch.bool)
-    for j in torch.nonzero(pinned.any(0)).flatten().tolist():
-        weights = falloff_weights(pinned[:, j], radius)  # (frames, frames)
-        spread[:, :, j] = torch.einsum("tf,bfc->btc", weights, displacement[:, :, j])
-        reached[:, j] = weights.sum(-1) > 0
-    goal = own + spread
-    goal[..., 1] = goal[..., 1].clamp_min(config.floor)  # a displacement spread past its key stays above the floor
-    goal = torch.where(pinned[..., None], targets, goal)  # exact targets, whatever the rounding of the spread
-    importance = torch.where(pinned, 1.0, torch.where(reached, SOFT, 0.0))
-    posed = torch.nonzero(reached.any(-1) | facing_keyed).flatten()
-    n = len(posed)
-    start_rot = rotations[:, posed].reshape(batch * n, NUM_JOINTS, 3, 3)
-    start_root = root[:, posed].reshape(batch * n, 3)
-    new_rot, new_root = reach_pose(start_rot, start_root, offsets, goal[:, posed].reshape(batch * n, NUM_JOINTS, 3),
-                                   importance[posed].repeat(batch, 1), config.reach_iterations,
-                                   forward[posed].repeat(batch, 1),
-                                   facing_keyed[posed].repeat(batch).to(torch.float64))  # fmt: skip
-    rotations, root = rotations.clone(), root.clone()
-    rotations[:, posed] = new_rot.reshape(batch, n, NUM_JOINTS, 3, 3)
-    root[:, posed] = new_root.reshape(batch, n, 3)
     return rotations, root
-
-
-def lead_root(rotations, root, offsets, targets, pinned, root_keys: list[int], iterations: int):
-    """The root path (batch, frames, 3) moved so that the body arrives where its keyframes of other joints
-    (a hand, a foot; frames whose pelvis is not pinned) need it, along the whole path instead of in the
-    falloff window around each key: each such frame is posed alone (reach_pose), the horizontal shift of
-    its root becomes a root target, and the path is corrected through them and the root keyframes
-    (root_keys, met already) by the velocity-ratio rule. A hand keyed 1 m from where the network put the
-    body is then reached by walking there, not by sliding the pelvis over half a second."""
-    led = torch.nonzero(pinned.any(-1) & ~pinned[:, 0]).flatten().tolist()
-    if not led:
-        return root
-    batch = rotations.shape[0]
-    k = len(led)
-    _, key_root = reach_pose(
-        rotations[:, led].reshape(batch * k, NUM_JOINTS, 3, 3), root[:, led].reshape(batch * k, 3), offsets,
-        targets[led].repeat(batch, 1, 1), pinned[led].repeat(batch, 1).to(torch.float64), iterations,
-    )  # fmt: skip
-    shift = key_root.reshape(batch, k, 3) - root[:, led]
-    shift[..., 1] = 0.0  # crouching and rising stay local: only the way there is spread
-    keys = sorted(set(root_keys) | set(led))
-    out = root.clone()
-    for b in range(batch):
-        goal = root[b].clone()
-        goal[led] += shift[b]
-        out[b : b + 1], _ = correct_path(root[b : b + 1], keys, goal[keys])
-    return out

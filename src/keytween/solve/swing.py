@@ -69,5 +69,5 @@ def swing_targets(
             warped = np.stack([np.interp(own_time, np.arange(span + 1.0), own[:, axis]) for axis in range(3)], axis=1)
             base = own[0, 1] + (own[-1, 1] - own[0, 1]) * phase
             warped[:, 1] = np.maximum(warped[:, 1], base + lift)
-            joint[frames] = warped
+            joint[frames[1:-1]] = warped[1:-1]  # the plants' own frames exactly as they were
     return ankle, toe

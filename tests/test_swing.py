@@ -1,0 +1,152 @@
+"""Feet between plants (solve.swing) and the solve's treatment of steps, single-joint keys and close keys."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from keytween.refinement import falloff_weights
+from keytween.skeleton import NUM_JOINTS, Skeleton, forward_kinematics
+from keytween.solve import SolveConfig, solve
+from keytween.solve.plant import detect_contacts
+from keytween.solve.swing import MAX_LIFT, STEP_HEIGHT, minimum_jerk, swing_targets
+
+FPS = 20.0
+
+
+def dragging_foot(frames: int = 30, plant: int = 8, length: float = 0.9, seed: int = 0):
+    """Ankle and toe targets of one foot: planted at x = 0 for `plant` frames, then dragged forward along the
+    floor at an uneven speed, wobbling sideways (the network's shuffle), then planted `length` further on."""
+    rng = np.random.default_rng(seed)
+    x = np.zeros(frames)
+    moving = frames - 2 * plant
+    x[plant : plant + moving] = np.sort(rng.uniform(0, length, moving))
+    x[plant + moving :] = length
+    z = np.zeros(frames)
+    z[plant : plant + moving] = rng.normal(0, 0.01, moving)
+    toe = np.stack([x + 0.15, np.zeros(frames), z], axis=1)
+    ankle = np.stack([x, np.full(frames, 0.08), z], axis=1)
+    planted = np.zeros(frames, bool)
+    planted[:plant] = planted[plant + moving :] = True
+    return ankle, toe, planted
+
+
+def _polyline_distance(points: np.ndarray, path: np.ndarray) -> np.ndarray:
+    """Distance of each point (n, 3) to the polyline path (m, 3)."""
+    a, b = path[:-1], path[1:]
+    ab = b - a
+    t = np.clip(np.einsum("pmc,mc->pm", points[:, None] - a[None], ab) / np.maximum((ab**2).sum(-1), 1e-12), 0, 1)
+    closest = a[None] + t[..., None] * ab[None]
+    return np.linalg.norm(points[:, None] - closest, axis=-1).min(axis=1)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**16), length=st.floats(0.1, 1.6), plant=st.integers(2, 10))
+def test_a_step_keeps_its_plants_and_its_path_and_moves_smoothly_clear_of_the_floor(seed, length, plant):
+    ankle, toe, planted = dragging_foot(frames=2 * plant + 12, plant=plant, length=length, seed=seed)
+    new_ankle, new_toe = swing_targets(ankle, toe, planted, np.ones(len(ankle), bool), FPS, 0.0)
+    # The plants are untouched, the foot leaves and reaches them at rest (minimum-jerk timing).
+    assert np.array_equal(new_ankle[planted], ankle[planted]) and np.array_equal(new_toe[planted], toe[planted])
+    speed = np.linalg.norm(np.diff(new_toe[:, [0, 2]], axis=0), axis=-1) * FPS
+    swing = slice(plant - 1, plant + 12)
+    assert speed[plant - 1] < 0.2 * speed[swing].max() and speed[plant + 11] < 0.2 * speed[swing].max()
+    # Horizontally the foot stays on its own path ...
+    assert _polyline_distance(new_toe * [1, 0, 1], toe * [1, 0, 1]).max() < 1e-9
+    # ... and goes forward only (progress along the path never decreases).
+    assert np.all(np.diff(new_toe[:, 0]) >= -1e-12)
+    # Mid-swing the toe is lifted by a share of the step, capped.
+    middle = plant + 5
+    assert new_toe[middle, 1] >= min(MAX_LIFT, 0.08 * length) * np.sin(np.pi * 6 / 13) - 1e-9
+    assert new_toe[:, 1].max() <= MAX_LIFT + 1e-9
+
+
+def test_swings_that_are_not_steps_keep_their_own_motion():
+    ankle, toe, planted = dragging_foot()
+    free = np.ones(len(ankle), bool)
+    kick = toe.copy()
+    kick[12:18, 1] = STEP_HEIGHT + 0.1  # a kick: the toe goes high
+    assert np.array_equal(swing_targets(ankle, kick, planted, free, FPS, 0.0)[1], kick)
+    pinned = free.copy()
+    pinned[15] = False  # a keyframe of the leg inside the swing
+    assert np.array_equal(swing_targets(ankle, toe, planted, pinned, FPS, 0.0)[1], toe)
+    long_planted = np.zeros(80, bool)
+    long_planted[:3] = long_planted[-3:] = True  # 3.7 s on one leg
+    long = np.repeat(toe[:1], 80, axis=0) + np.linspace(0, 1, 80)[:, None] * [1, 0, 0]
+    assert np.array_equal(swing_targets(long, long, long_planted, np.ones(80, bool), FPS, 0.0)[1], long)
+
+
+def test_minimum_jerk_starts_and_ends_at_rest():
+    phase = np.linspace(0, 1, 101)
+    progress = minimum_jerk(phase)
+    assert progress[0] == 0 and progress[-1] == 1 and np.all(np.diff(progress) >= 0)
+    assert np.gradient(progress, phase)[[0, -1]] == __import__("pytest").approx([0, 0], abs=1e-3)
+
+
+def test_a_foot_that_stops_near_the_floor_is_planted_whatever_the_contact_channel_says():
+    # A running foot: it lands 4 cm above the floor at 0.15 m/s for three frames, fast before and after;
+    # the model's channel says no contact anywhere.
+    frames = 30
+    x = np.concatenate([np.linspace(-1.0, -0.05, 12), [-0.0075, 0.0, 0.0075], np.linspace(0.05, 1.0, 15)])
+    joints = np.zeros((frames, NUM_JOINTS, 3))
+    joints[:, 10, 0] = x  # left toe
+    joints[:, 10, 1] = np.where(np.abs(x) < 0.01, 0.04, 0.2)
+    joints[:, 7, 0], joints[:, 7, 1] = x - 0.15, joints[:, 10, 1] + 0.08  # left ankle
+    joints[:, [8, 11], 1] = 0.5  # the right foot in the air
+    contacts = detect_contacts(joints, FPS, Skeleton.default(), np.zeros((frames, 4)), SolveConfig())
+    assert contacts[12:15, 0].all() and contacts[12:15, 1].all()  # ankle and toe, as one foot
+    assert not contacts[:11, :2].any() and not contacts[16:, :2].any() and not contacts[:, 2:].any()
+
+
+def test_close_keys_fade_out_over_the_radius_on_their_far_sides():
+    keyed = torch.zeros(40, dtype=torch.bool)
+    keyed[[20, 22]] = True
+    weights = falloff_weights(keyed, radius=8.0)
+    assert weights[21, 20] == weights[21, 22] == 0.5  # between them: half each
+    assert weights[16, 20] == 0.5 and weights[26, 22] == 0.5  # outside: half at half the radius
+    assert weights[12, 20] == 0 and weights[13, 20] > 0
+
+
+def test_a_hand_key_far_from_the_body_is_reached_by_moving_there_not_by_a_lunge():
+    # A standing clip, the pelvis keyed where it stands at frame 0, and one right-wrist key 1.2 m to the
+    # side at frame 40: the pelvis goes there over the 2 s between the keys instead of within the
+    # half-second falloff.
+    from keytween.motion import Keyframes
+
+    skeleton = Skeleton.default()
+    frames = 80
+    rotations = torch.eye(3, dtype=torch.float64).expand(frames, NUM_JOINTS, 3, 3).clone()
+    root = torch.tensor([0.0, 0.9, 0.0], dtype=torch.float64).expand(frames, 3).clone()
+    joints = forward_kinematics(rotations, root, skeleton.tensor()).numpy()
+    target = joints[[0, 40]].copy()
+    target[1, 21] += [1.2, 0.0, 0.0]
+    mask = np.zeros((2, NUM_JOINTS), bool)
+    mask[0, 0] = mask[1, 21] = True
+    keys = Keyframes(np.array([0, 40]), target, mask)
+    result = solve(joints, FPS, skeleton, keys, None, SolveConfig())
+    assert result.misses == [[]] and np.linalg.norm(result.joints[40, 21] - target[1, 21]) < 1e-4
+    pelvis = result.joints[:, 0]
+    assert np.linalg.norm(pelvis[0] - joints[0, 0]) < 1e-4
+    assert pelvis[40, 0] > 0.4  # the body went towards the hand ...
+    assert np.all(np.diff(pelvis[:41, 0]) > -1e-9)  # ... steadily
+    horizontal = np.diff(pelvis[:, [0, 2]], n=2, axis=0)
+    assert np.linalg.norm(horizontal, axis=-1).max() * FPS**2 < 2.0  # m/s^2; a 0.5 s lunge of this size: ~10
+
+
+def test_a_single_hand_key_moves_the_whole_motion_rather_than_lunging():
+    # With nothing else keyed, the least change that meets a far hand key is the whole clip moved over.
+    from keytween.motion import Keyframes
+
+    skeleton = Skeleton.default()
+    rotations = torch.eye(3, dtype=torch.float64).expand(60, NUM_JOINTS, 3, 3).clone()
+    root = torch.tensor([0.0, 0.9, 0.0], dtype=torch.float64).expand(60, 3).clone()
+    joints = forward_kinematics(rotations, root, skeleton.tensor()).numpy()
+    target = joints[30].copy()
+    target[21] += [1.2, 0.0, 0.0]
+    mask = np.zeros((1, NUM_JOINTS), bool)
+    mask[0, 21] = True
+    result = solve(joints, FPS, skeleton, Keyframes(np.array([30]), target[None], mask), None, SolveConfig())
+    assert result.misses == [[]]
+    pelvis = result.joints[:, 0, [0, 2]]
+    assert np.ptp(pelvis, axis=0).max() < 1e-9 and pelvis[0, 0] > 0.3
