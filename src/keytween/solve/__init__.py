@@ -13,15 +13,19 @@ rotations plus a root path on a fixed Skeleton, in five steps:
    keyframes are met by correcting the root path between them in proportion to its speed (the
    paper's velocity-ratio rule, refinement.correct_path); in generated motions (config.route_gap), the
    pelvis then follows a smooth curve through root keyframes that are close together (solve.route).
-3. Reach: each pinned joint's displacement to its target is spread over `falloff` seconds around its
-   keyframe with a raised cosine (refinement.falloff_weights: 1 at the keyframe, 0 at the joint's other
-   keyframes); every frame that gets one is posed by damped Gauss-Newton over the root translation and
-   every joint's rotation (reach_pose), the keyframes' own entries met to float precision, so the whole
-   body bends towards a key over the frames around it.
-4. Plant: foot contacts (the model's contact channels where given, else foot speed; and foot height)
-   hold each ankle and toe at one place per contact, the correction fading out before and after;
-   analytic two-bone IK of each leg meets those targets and keeps the feet above the floor. A leg with
-   a keyframed knee, ankle or toe is left as it is at that frame.
+3. Reach: each keyed frame is posed alone by damped Gauss-Newton over the root translation and every
+   joint's rotation (reach_pose; its keyframe joints met to float precision); the root path is led to
+   where those poses stand (velocity-ratio rule, smoothed), so a far hand key is reached by going there;
+   each pose's change of every rotation and of the root is spread over `falloff` seconds around its
+   key with a raised cosine (refinement.falloff_weights: 1 at the key, 0 at the others), so the whole
+   body bends towards a key over the frames around it, never one joint at one frame.
+4. Plant: foot contacts (the model's contact channels where given, else foot speed; and foot height;
+   a foot that slows to a stop near the floor, and a foot keyed on the floor, in any case) hold each
+   ankle and toe at one place per contact, the correction fading out before and after; between two
+   plants the foot steps (solve.swing: its own path re-timed with a minimum-jerk progress, lifted clear
+   of the floor); analytic two-bone IK of each leg (soft near full extension, so a knee never locks in
+   one frame) meets those targets and keeps the feet above the floor. A leg with a keyframed knee,
+   ankle or toe is left as it is at that frame.
 5. Check: a keyframe joint no body with these bones can meet (with the other keyframes) is met as
    closely as it allows, the others exactly, and reported (KeyframeMiss). Facing keyframes (a heading by
    the hips-and-shoulders rule) are met the same way, in step 3: the body turns towards them over the

@@ -61,7 +61,8 @@ STEP_RADIUS = 0.05
 def _steps(feet: np.ndarray, height: np.ndarray, speed: np.ndarray, limit: np.ndarray, slowest: float) -> np.ndarray:
     """Contacts (frames, 4) at the steps of feet (frames, 4, 3) with heights and horizontal speeds
     (frames, 4): at each local minimum of speed no faster than `slowest` and below `limit` (4,), the run
-    of frames around it that stays below the limit and within STEP_RADIUS of the foot's place there.
+    of frames around it that stays below the limit and within STEP_RADIUS of the foot's place there, and
+    the frames either side of it in any case (a foot sliding through its step is held for three frames).
     A running foot, which the network lands at 0.2-1.5 m/s for two or three frames, is planted there."""
     frames = len(feet)
     steps = np.zeros((frames, 4), dtype=bool)
@@ -73,6 +74,7 @@ def _steps(feet: np.ndarray, height: np.ndarray, speed: np.ndarray, limit: np.nd
             if not (low[t] and speed[t, k] <= slowest and speed[t, k] <= before and speed[t, k] < after):
                 continue
             near = low & (np.linalg.norm((feet[:, k] - feet[t, k])[:, [0, 2]], axis=-1) < STEP_RADIUS)
+            near[max(0, t - 1) : t + 2] = low[max(0, t - 1) : t + 2]  # a step lasts three frames at least
             start, end = t, t + 1
             while start > 0 and near[start - 1]:
                 start -= 1
@@ -209,6 +211,10 @@ def plant_feet(rotations, root, offsets, targets, pinned, probabilities, given, 
         elif config.contacts:
             probability = None if probabilities is None else probabilities[b]
             contacts[b] = detect_contacts(joints[b], fps, skeleton, probability, config)
+            # A foot keyed on the floor stands there at its keyframe, however the network moved it around.
+            limit = np.array([config.contact_height + ankle_over_toe, config.contact_height] * 2) + config.floor
+            feet = list(FOOT_JOINTS)
+            contacts[b] |= pinned[:, feet].numpy() & (targets[:, feet, 1].numpy() < limit)
         goals = []
         for side, (_, knee, ankle, toe) in enumerate(LEGS):
             free = ~pinned[:, [knee, ankle, toe]].any(-1).numpy()
