@@ -574,3 +574,28 @@ def test_pose_reach_moves_a_hand_and_keeps_the_bones(client):
                        ({"joints": [[0, 1]] * 22}, "22 finite"), ({"hard": {"pelvis": [0, 1]}}, "pelvis")):  # fmt: skip
         answer = client.post("/api/pose/reach", json=body | bad)
         assert answer.status_code in (400, 422) and words in answer.json()["detail"], answer.text
+
+
+def test_pose_reach_previews_follow_a_drag_and_the_release_is_exact(client):
+    """Previews (one step each from the last pose reached) follow a hand dragged 2 cm at a time; the
+    full solve on release meets the target exactly whatever path the previews took."""
+    from keytween.skeleton import JOINT_NAMES
+    from keytween.studio.posing import reach
+
+    pose = walking_clip(frames=20, seed=3)[12].astype(float)
+    wrist, foot = JOINT_NAMES.index("left_wrist"), JOINT_NAMES.index("right_foot")
+    held = {"right_foot": pose[foot].tolist()}
+    misses = []
+    for step in range(1, 16):
+        target = (pose[wrist] + [0.0, 0.02 * step, 0.01 * step]).tolist()
+        answer = client.post("/api/pose/reach", json={"joints": pose.tolist(), "hard": {"left_wrist": target, **held},
+                                                       "preview": True})  # fmt: skip
+        assert answer.status_code == 200 and "reach;dur=" in answer.headers["server-timing"], answer.text
+        misses.append(np.linalg.norm(np.array(answer.json()["joints"])[wrist] - target))
+    assert max(misses) < 0.01 and misses[-1] < 0.005, misses
+    final = client.post("/api/pose/reach", json={"joints": pose.tolist(), "hard": {"left_wrist": target, **held}})
+    reached = np.array(final.json()["joints"])
+    np.testing.assert_allclose(reached[wrist], target, atol=1e-4)
+    np.testing.assert_allclose(reached[foot], pose[foot], atol=1e-4)
+    # The release does not depend on the previews: the same as a full solve asked for at once.
+    np.testing.assert_allclose(reached, reach(pose, {"left_wrist": target, **held}).joints, atol=1e-5)

@@ -156,6 +156,8 @@ class ReachRequest(BaseModel):
     hard: dict[str, list[float]] = Field(description="joint name → [x, y, z] met exactly where the body reaches")
     soft: dict[str, list[float]] = Field(default_factory=dict, description="joint name → [x, y, z] kept near")
     facing_deg: float | None = Field(None, description="heading in degrees to face: 0 faces +Z, 90 faces +X")
+    preview: bool = Field(False, description="while dragging: a quick pose near the answer (every target soft, one "
+                          "step from the last pose reached from these joints); ask without it on release")  # fmt: skip
 
 
 class ReachOut(BaseModel):
@@ -671,10 +673,14 @@ def create_app(
                                 warnings=warn_bone_lengths(parsed.keyframes, "the keyframe file"))  # fmt: skip
 
     @app.post("/api/pose/reach", response_model=ReachOut)
-    def pose_reach(request: ReachRequest) -> ReachOut:
+    def pose_reach(request: ReachRequest) -> JSONResponse:
         """Move a pose so that its hard joints reach their targets: the skeleton solve's IK (reach_pose)."""
-        reached = reach(request.joints, request.hard, request.soft, request.facing_deg)
-        return ReachOut(joints=np.round(reached.joints, 6).tolist(), missed=reached.missed)
+        started = time.perf_counter()
+        reached = reach(request.joints, request.hard, request.soft, request.facing_deg, request.preview)
+        took = f"reach;dur={(time.perf_counter() - started) * 1000:.1f}"
+        # Answered as it is (ReachOut's shape), not validated again: a drag asks for dozens a second.
+        return JSONResponse({"joints": np.round(reached.joints, 6).tolist(), "missed": reached.missed},
+                            headers={"Server-Timing": took})  # fmt: skip
 
     @app.post("/api/generate", response_model=JobOut, status_code=202)
     def generate(request: GenerateRequest) -> JobOut:

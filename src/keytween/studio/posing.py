@@ -1,9 +1,17 @@
 """Posing one frame for the studio: a pose moved so that chosen joints reach targets, by the skeleton
-solve's reach_pose (damped Gauss-Newton over every joint's rotation), on the pose's own bones."""
+solve's reach_pose (damped Gauss-Newton over every joint's rotation), on the pose's own bones.
+
+While a joint is dragged the page asks for previews: each starts from the pose the previous request from
+the same starting pose reached (the target moved a few centimetres since), every target soft, and runs a
+few steps; the full solve from the starting pose comes on release, so the key does not depend on the
+path the mouse took.
+"""
 
 from __future__ import annotations
 
 import math
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -18,6 +26,12 @@ SOFT_IMPORTANCE = 0.3
 # A hard target missed by more than this is reported as out of reach (metres).
 REACH_TOLERANCE = 1e-3
 ITERATIONS = 30
+# A preview gives no target importance 1: reach_pose then runs only its trade-off solve (a third of the
+# iterations: one Gauss-Newton step here), without the exact pass and the restarts a target out of reach
+# sets off. From the last pose reached, one step follows a pointer moving 2.5 cm an update to within 1 mm
+# (median) in 7.5 ms, against 20 ms for three steps and 25-40 ms for the full solve (docs/performance.md).
+PREVIEW_ITERATIONS = 3
+PREVIEW_IMPORTANCE = 0.99
 
 
 @dataclass(frozen=True)
@@ -29,9 +43,10 @@ class Reached:
 
 
 def reach(pose: np.ndarray | list, hard: dict[str, list[float]], soft: dict[str, list[float]] | None = None,
-          facing_deg: float | None = None) -> Reached:  # fmt: skip
+          facing_deg: float | None = None, preview: bool = False) -> Reached:  # fmt: skip
     """pose (22, 3) moved as little as the solve can so that the `hard` joints (name → [x, y, z], metres)
-    meet their targets, the `soft` ones stay near theirs and the body faces facing_deg (0: +Z, 90: +X)."""
+    meet their targets, the `soft` ones stay near theirs and the body faces facing_deg (0: +Z, 90: +X).
+    preview: a quick pose near that one, from the last pose reached from this pose (see the module)."""
     import torch
 
     from keytween.solve import reach_pose
@@ -46,7 +61,8 @@ def reach(pose: np.ndarray | list, hard: dict[str, list[float]], soft: dict[str,
     soft = soft or {}
     targets = torch.tensor(pose)[None].clone()
     importance = torch.zeros(1, NUM_JOINTS, dtype=torch.float64)
-    for weight, chosen in ((SOFT_IMPORTANCE, soft), (1.0, hard)):
+    hard_importance = PREVIEW_IMPORTANCE if preview else 1.0
+    for weight, chosen in ((SOFT_IMPORTANCE, soft), (hard_importance, hard)):
         for name, value in chosen.items():
             position = np.asarray(value, np.float64)  # pydantic made it a list of floats
             if position.shape != (3,) or not np.isfinite(position).all():
@@ -58,9 +74,14 @@ def reach(pose: np.ndarray | list, hard: dict[str, list[float]], soft: dict[str,
         if not math.isfinite(facing_deg):
             raise InputError("facing_deg is NaN or infinite")
         facing = facing_directions(torch.tensor([math.radians(facing_deg)], dtype=torch.float64))
-        facing_importance = torch.ones(1, dtype=torch.float64)
-    offsets, rotations, root = _rig(pose.tobytes())
-    rotations, root = reach_pose(rotations, root, offsets, targets, importance, ITERATIONS, facing, facing_importance)
+        facing_importance = torch.full((1,), hard_importance, dtype=torch.float64)
+    start = pose.tobytes()
+    offsets, rotations, root = _rig(start)
+    if preview:
+        rotations, root = _last_reached.get(start, (rotations, root))
+    rotations, root = reach_pose(rotations, root, offsets, targets, importance,
+                                 PREVIEW_ITERATIONS if preview else ITERATIONS, facing, facing_importance)  # fmt: skip
+    _last_reached.put(start, (rotations, root))
     joints = forward_kinematics(rotations, root, offsets)[0].numpy()
     missed = [name for name, value in hard.items()
               if np.linalg.norm(joints[joint_index(name)] - np.asarray(value)) > REACH_TOLERANCE]  # fmt: skip
@@ -77,3 +98,26 @@ def _rig(pose_bytes: bytes) -> tuple:
     offsets = Skeleton.from_joints(pose).tensor(torch.float64)
     rotations, root = inverse_kinematics(torch.tensor(pose)[None], offsets)
     return offsets, rotations, root
+
+
+class _Recent:
+    """The last pose reached from each of a few starting poses (a drag's previews start from there)."""
+
+    def __init__(self, size: int = 8) -> None:
+        self.size = size
+        self._poses: OrderedDict[bytes, tuple] = OrderedDict()
+        self._lock = threading.Lock()  # requests are answered on several threads
+
+    def get(self, start: bytes, default: tuple) -> tuple:
+        with self._lock:
+            return self._poses.get(start, default)
+
+    def put(self, start: bytes, reached: tuple) -> None:
+        with self._lock:
+            self._poses[start] = reached
+            self._poses.move_to_end(start)
+            while len(self._poses) > self.size:
+                self._poses.popitem(last=False)
+
+
+_last_reached = _Recent()

@@ -364,7 +364,9 @@ function onGround(point, phase) {
 
 // Dragging a joint: the pose follows by the skeleton solve's IK (/api/pose/reach) from the pose shown,
 // the key's other end joints held, its inner ones kept near; the key stores what the drag placed.
-// One request at a time, the latest target next, so the pose keeps up as fast as the server answers.
+// One request in flight, always for the latest pointer position; while dragging each is a preview (a
+// few steps from the last pose reached, every target soft), and the release asks for the full solve.
+// The answer is drawn on the next animation frame while the next request is already on its way.
 const HELD = new Set(ROOT_AND_ENDS.concat(["head"]));
 let ik = null;
 function onJointDrag(name, phase, point) {
@@ -374,7 +376,7 @@ function onJointDrag(name, phase, point) {
     const key = keyAt(state.frame);
     history.record(state.doc, `placed ${name} at frame ${state.frame}`);
     ik = { name, frame: state.frame, pose: pose.map((p) => [...p]), pinned: Object.keys(key ? key.joints : {}),
-      facing: key ? key.facing_deg : undefined, target: point, busy: false, dirty: true, ending: false,
+      facing: key ? key.facing_deg : undefined, target: point, busy: false, dirty: true, ending: false, final: false,
       updates: 0, started: performance.now(), missed: [] };
     state.joint = name;
     setPlaying(false);
@@ -382,31 +384,35 @@ function onJointDrag(name, phase, point) {
   }
   if (!ik) return;
   if (point) { ik.target = point; ik.dirty = true; }
-  if (phase === "end") ik.ending = true;
+  if (phase === "end") { ik.ending = true; ik.dirty = true; }
   main.dragTarget = ik.target;
-  main.draw();
+  redrawSoon();
   pumpReach();
 }
 
 async function pumpReach() {
-  if (!ik || ik.busy) return;
-  if (!ik.dirty) { if (ik.ending) finishReach(); return; }
-  ik.busy = true; ik.dirty = false;
-  const hard = { [ik.name]: ik.target }, soft = {};
-  for (const pinned of ik.pinned) if (pinned !== ik.name) (HELD.has(pinned) ? hard : soft)[pinned] = ik.pose[state.skeleton.names.indexOf(pinned)];
+  if (!ik || ik.busy || !ik.dirty) return;
+  const preview = !ik.ending, drag = ik;
+  drag.busy = true; drag.dirty = false;
+  const hard = { [drag.name]: drag.target }, soft = {};
+  for (const pinned of drag.pinned) if (pinned !== drag.name) (HELD.has(pinned) ? hard : soft)[pinned] = drag.pose[state.skeleton.names.indexOf(pinned)];
   try {
-    const reached = await postJson("/api/pose/reach", { joints: ik.pose, hard, soft, facing_deg: ik.facing ?? null });
-    const key = withKey(state.doc, ik.frame);
-    for (const joint of new Set([...ik.pinned, ik.name])) key.joints[joint] = reached.joints[state.skeleton.names.indexOf(joint)].map(round5);
+    const reached = await postJson("/api/pose/reach", { joints: drag.pose, hard, soft, facing_deg: drag.facing ?? null, preview });
+    drag.busy = false;
+    if (!preview && !drag.dirty) drag.final = true;
+    pumpReach();  // the next pose is asked for before this one is drawn
+    const key = withKey(state.doc, drag.frame);
+    for (const joint of new Set([...drag.pinned, drag.name])) key.joints[joint] = reached.joints[state.skeleton.names.indexOf(joint)].map(round5);
     state.doc.keyframes.sort((a, b) => a.frame - b.frame);
-    ik.missed = reached.missed;
-    ik.updates += 1;
-    state.posed = { frame: ik.frame, joints: reached.joints };
-    refresh();
+    drag.missed = reached.missed;
+    drag.updates += 1;
+    state.posed = { frame: drag.frame, joints: reached.joints };
+    // While dragging only the view and the joint's fields change: the rest of the page is left as it is.
+    if (drag.final) finishReach(); else if (drag.updates === 1) refreshSoon(); else poseSoon();
   } catch (error) {
     setStatus(error.message, true);
-  } finally {
-    if (ik) { ik.busy = false; pumpReach(); }
+    drag.busy = false;
+    if (drag.ending) finishReach(); else pumpReach();
   }
 }
 
@@ -418,6 +424,26 @@ function finishReach() {
   ik = null;
   main.dragTarget = null;
   refresh();
+}
+
+// On the next animation frame, however often asked for before it: a refresh of the page ("all"), the
+// view and the joint's fields with the pose a drag reached ("pose"), or the view alone ("view").
+const REDRAWS = ["view", "pose", "all"];
+let redrawWanted = null;
+const refreshSoon = () => scheduleRedraw("all");
+const poseSoon = () => scheduleRedraw("pose");
+const redrawSoon = () => scheduleRedraw("view");
+function scheduleRedraw(what) {
+  if (redrawWanted === null) {
+    requestAnimationFrame(() => {
+      const wanted = redrawWanted;
+      redrawWanted = null;
+      if (wanted === "all") { refresh(); return; }
+      if (wanted === "pose" && state.posed) { main.posed = state.posed.joints; renderJointPanel(); }
+      main.draw();
+    });
+  }
+  if (REDRAWS.indexOf(what) > REDRAWS.indexOf(redrawWanted)) redrawWanted = what;
 }
 
 // ------------------------------------------------------------------------------------- view state
