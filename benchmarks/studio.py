@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import socket
 import statistics
@@ -168,7 +169,8 @@ def main() -> None:
             browser.close()
         server.should_exit = True
     figures = {
-        "frames": args.frames, "samples": 1, "steps": 50, "runs": runs, "drags": drags,
+        "frames": args.frames, "samples": 1, "steps": 50, "cpus": os.cpu_count(), "load_average": os.getloadavg(),
+        "runs": runs, "drags": drags,
         "click_to_playback_median_s": statistics.median(r["click_to_playback_s"] for r in runs),
         "generation_median_s": statistics.median(r["generation_s"] for r in runs),
         "drag_updates_per_s_median": statistics.median(d["updates_per_s"] for d in drags),

@@ -235,6 +235,20 @@ def test_two_jobs_run_while_the_api_answers(client):
         assert job["state"] == "done" and job["progress"] == 1.0
 
 
+def test_a_poll_that_waits_is_answered_when_the_job_finishes(client):
+    body = {"text": "a person walks", "samples": 1, "steps": 100, "keyframes": keyframe_file()}
+    job_id = client.post("/api/generate", json=body).json()["id"]
+    started = time.monotonic()
+    early = client.get(f"/api/jobs/{job_id}?wait=0.05").json()  # not finished yet: answered as it stands
+    assert early["state"] in ("queued", "running") and time.monotonic() - started < 2.0
+    job = client.get(f"/api/jobs/{job_id}?wait=10").json()
+    assert job["state"] == "done" and time.monotonic() - started < 10.0
+    again = time.monotonic()
+    assert client.get(f"/api/jobs/{job_id}?wait=10").json()["state"] == "done" and time.monotonic() - again < 1.0
+    assert client.get(f"/api/jobs/{job_id}?wait=11").status_code == 422
+    assert client.get(f"/api/jobs/{'0' * 32}?wait=1").status_code == 404
+
+
 def test_full_queue_is_429(generator, tmp_path):
     app = create_app(lambda: generator, tmp_path, StudioLimits(max_queue=1), small_library)
     with TestClient(app, base_url=BASE_URL) as client:

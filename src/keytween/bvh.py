@@ -334,9 +334,10 @@ def bvh_local_transforms(bvh: Bvh, dtype: torch.dtype = torch.float64) -> tuple[
     (frames, joints, 3, 3), End Sites included."""
     values = torch.as_tensor(bvh.motion, dtype=dtype)
     frames = values.shape[0]
-    identity = torch.eye(3, dtype=dtype).expand(frames, 3, 3)
-    translations, rotations = [], []
-    for joint in bvh.joints:
+    translations = []
+    rotations = torch.eye(3, dtype=dtype).repeat(frames, len(bvh.joints), 1, 1)
+    by_order: dict[str, tuple[list[int], list[torch.Tensor]]] = {}  # axis order → joints, their angles
+    for index, joint in enumerate(bvh.joints):
         translation = torch.tensor(joint.offset, dtype=dtype).repeat(frames, 1)
         axes, angles = "", []
         for k, channel in enumerate(joint.channels):
@@ -346,10 +347,15 @@ def bvh_local_transforms(bvh: Bvh, dtype: torch.dtype = torch.float64) -> tuple[
             else:
                 axes += channel[0]
                 angles.append(column)
-        # Upper-case axes are intrinsic rotations in roma: "ZXY" gives Rz @ Rx @ Ry, the BVH reading.
         translations.append(translation)
-        rotations.append(roma.euler_to_rotmat(axes, torch.stack(angles, -1), degrees=True) if axes else identity)
-    return torch.stack(translations, dim=1), torch.stack(rotations, dim=1)
+        if axes:
+            by_order.setdefault(axes, ([], []))[0].append(index)
+            by_order[axes][1].append(torch.stack(angles, -1))
+    # One conversion per axis order (most files have one), not one per joint: this runs for every result.
+    # Upper-case axes are intrinsic rotations in roma: "ZXY" gives Rz @ Rx @ Ry, the BVH reading.
+    for axes, (joints, angles) in by_order.items():
+        rotations[:, joints] = roma.euler_to_rotmat(axes, torch.stack(angles, 1), degrees=True)
+    return torch.stack(translations, dim=1), rotations
 
 
 def bvh_world_positions(bvh: Bvh, dtype: torch.dtype = torch.float64) -> torch.Tensor:

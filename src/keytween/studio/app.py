@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from fastapi import Body, FastAPI, File, Form, HTTPException, Request, UploadFile
+from fastapi import Body, FastAPI, File, Form, HTTPException, Query, Request, UploadFile
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
@@ -52,6 +52,7 @@ STATIC_DIR = Path(__file__).parent / "static"
 MAX_SAMPLES = 8
 MAX_STEPS = 200
 MAX_TEXT = 1000
+MAX_JOB_WAIT = 10.0  # seconds a poll of a job may wait for it to finish
 # Matched with fullmatch: `$` would also match before a trailing newline.
 RESULT_ID = re.compile(r"[0-9a-f]{32}")
 LIBRARY_ID = re.compile(r"c[0-9]{1,6}|u[0-9a-f]{32}")
@@ -735,9 +736,10 @@ def create_app(
         return submit("edit", work)
 
     @app.get("/api/jobs/{job_id}", response_model=JobOut)
-    def job(job_id: str) -> JobOut:
-        """A job's state, progress (0..1), error and result id."""
-        found = jobs.get(job_id)
+    def job(job_id: str, wait: float = Query(0.0, ge=0.0, le=MAX_JOB_WAIT)) -> JobOut:
+        """A job's state, progress (0..1), error and result id; with `wait`, answered as soon as the job
+        finishes or after that many seconds (a page polling so sees the end at once, not a poll later)."""
+        found = jobs.wait(job_id, wait) if wait else jobs.get(job_id)
         if found is None:
             raise HTTPException(404, f"no job '{job_id}'")
         return job_out(found)

@@ -65,6 +65,7 @@ class JobQueue:
         self._waiting: queue.Queue[Job | None] = queue.Queue(maxsize=max_waiting)
         self._jobs: dict[str, Job] = {}
         self._lock = threading.Lock()
+        self._finished = threading.Condition()  # notified each time a job finishes
         self._worker = threading.Thread(target=self._run, name="keytween-studio-worker", daemon=True)
         self._worker.start()
 
@@ -85,6 +86,17 @@ class JobQueue:
         with self._lock:
             job = self._jobs.get(job_id)
         return job if job is not None else self._recorded(job_id)
+
+    def wait(self, job_id: str, seconds: float) -> Job | None:
+        """The job with this id once it has finished, or as it stands after `seconds`; None if unknown."""
+        deadline = time.monotonic() + seconds
+        with self._finished:
+            while True:
+                job = self.get(job_id)
+                left = deadline - time.monotonic()
+                if job is None or job.state in ("done", "failed") or left <= 0:
+                    return job
+                self._finished.wait(left)
 
     def _recorded(self, job_id: str) -> Job | None:
         if self.journal is None or not JOB_ID.fullmatch(job_id):
@@ -150,3 +162,5 @@ class JobQueue:
             finally:
                 job.work = None
                 self._record(job)
+                with self._finished:
+                    self._finished.notify_all()

@@ -468,7 +468,12 @@ function refresh() {
   timeline.value = String(state.frame);
   $("frame-label").textContent = `${state.frame} / ${frames - 1}`;
   const misses = missedJoints();
-  keysTrack.render(state.doc.keyframes, frames, state.frame, new Set(misses.map((m) => m.frame)));
+  // The keys' diamonds and list are built again only when the keys change, not for each frame played.
+  const keysStamp = JSON.stringify([state.doc.keyframes, frames, misses]);
+  const rebuild = keysStamp !== builtKeys;
+  if (rebuild) keysTrack.render(state.doc.keyframes, frames, state.frame, new Set(misses.map((m) => m.frame)));
+  else keysTrack.mark(state.frame);
+  builtKeys = keysStamp;
   const band = $("lock-band");
   band.style.display = lock ? "block" : "none";
   if (lock) {
@@ -495,9 +500,11 @@ function refresh() {
   $("add-keyframe").textContent = `Put the clip's pose at frame ${state.frame}`;
   $("undo").disabled = !history.past.length;
   $("redo").disabled = !history.future.length;
-  renderKeyframeList();
+  if (rebuild) renderKeyframeList();
+  else for (const item of $("keyframe-list").children) item.classList.toggle("current", Number(item.dataset.frame) === state.frame);
   renderJointPanel();
 }
+let builtKeys = null;
 
 let graphCache = null;
 function renderGraph() {
@@ -523,6 +530,7 @@ function renderKeyframeList() {
   for (const key of state.doc.keyframes) {
     const item = document.createElement("li");
     item.classList.toggle("current", key.frame === state.frame);
+    item.dataset.frame = String(key.frame);
     item.innerHTML = `<span class="frame">frame ${key.frame}</span><span class="what"></span>`;
     item.querySelector(".what").textContent = describeKey(key);
     const go = Object.assign(document.createElement("button"), { type: "button", textContent: "go", onclick: () => setFrame(key.frame) });
@@ -624,13 +632,17 @@ async function runJob(path, body, what) {
   $("generate").disabled = true; $("edit").disabled = true;
   $("progress-bar").style.width = "0%";
   const started = performance.now();
+  // The take shown stops playing while the job runs: drawing it took a third of a core in Chromium,
+  // 15 % longer generations on two cores (docs/performance.md). The new take starts playing.
+  const wasPlaying = state.playing;
+  setPlaying(false);
   try {
     let job = await postJson(path, body);
     while (job.state === "queued" || job.state === "running") {
       setStatus(job.state === "queued" ? `${what}: waiting in the queue…` : `${what}: ${Math.round(job.progress * 100)}%`);
       $("progress-bar").style.width = `${job.progress * 100}%`;
-      await new Promise((resolve) => setTimeout(resolve, 100));
-      job = await api(`/api/jobs/${job.id}`);
+      // Answered when the job finishes, or after a quarter of a second with its progress.
+      job = await api(`/api/jobs/${job.id}?wait=0.25`);
     }
     if (job.state === "failed") throw new Error(job.error);
     $("progress-bar").style.width = "100%";
@@ -641,6 +653,7 @@ async function runJob(path, body, what) {
     await askAboutMisses();
   } catch (error) {
     setStatus(error.message, true);
+    if (wasPlaying) setPlaying(true);
   } finally {
     $("generate").disabled = false; $("edit").disabled = false;
   }

@@ -39,6 +39,11 @@ export class KeysTrack {
     }
   }
 
+  // Mark the diamond of the current frame (the others as not current), the diamonds as they are.
+  mark(current) {
+    for (const diamond of this.element.children) diamond.classList.toggle("current", Number(diamond.dataset.frame) === current);
+  }
+
   listen(diamond, frame) {
     let target = null;
     diamond.addEventListener("pointerdown", (event) => {
