@@ -5,6 +5,7 @@ Set KEYTWEEN_STUDIO_SCREENSHOTS=DIR to keep the page's screenshots (idle and wit
 
 from __future__ import annotations
 
+import base64
 import json
 import os
 import shutil
@@ -13,6 +14,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 pytest.importorskip("fastapi")
@@ -276,6 +278,8 @@ def test_drag_root_and_edit(page, server, tmp_path):
     page.keyboard.press("Tab")
     assert page.evaluate("studio.state.doc.lock") == [0, 10]
     assert "covers the key(s) at 5" in page.text_content("#status")
+    first_take = page.evaluate("studio.state.result.id")
+    first_motion = page.evaluate("Array.from(studio.state.result.samples[0].motion.data)")
     page.click("#edit")
     page.wait_for_selector("#dialog:not(.hidden)")
     assert "frame 5 (inside the lock 0–9)" in page.text_content("#dialog-items")
@@ -289,10 +293,38 @@ def test_drag_root_and_edit(page, server, tmp_path):
     assert page.locator("#take-list button").count() == 2
     assert "edit of take 1 (sample 0), lock 0–9" in page.text_content("#take-title")
     edited = page.evaluate("studio.state.result.id")
+    edited_start = page.evaluate("Array.from(studio.state.result.samples[0].motion.data.slice(0, 66))")
     page.click("#take-list button[data-take] >> nth=0")
     assert page.evaluate("studio.state.result.kind") == "generate"
+    # The edit started from take 1 and left it as it was, in the page and on the server.
+    assert page.evaluate("Array.from(studio.state.result.samples[0].motion.data)") == first_motion
+    served = page.evaluate(f"fetch('/api/results/{first_take}').then((r) => r.json())")
+    assert served["kind"] == "generate" and served["keyframes"]["keyframes"] == []  # made before any key
+    joints = np.frombuffer(base64.b64decode(served["samples"][0]["joints"]["data"]), "<f4")
+    assert joints.tolist() == pytest.approx(first_motion, abs=0)
+    # Compare: the edit overlaid on take 1 as a second body at the same frame...
     page.select_option("#compare", edited)
     page.wait_for_function("studio.main.overlay !== null")
+    assert page.evaluate("Array.from(studio.main.overlay.data.slice(0, 66))") == edited_start
+    assert "take 2" in page.text_content("#compare-label") and not page.is_visible("#viewport-b")
+    # ... or side by side: a second view of the edit that follows the first's frame and camera.
+    page.check("#side-by-side")
+    page.wait_for_function("studio.main.linked !== null")
+    assert page.is_visible("#viewport-b") and page.evaluate("studio.main.overlay") is None
+    assert page.evaluate("Array.from(studio.compareView.motion.data.slice(0, 66))") == edited_start
+    page.keyboard.press("End")
+    page.keyboard.press("ArrowLeft")
+    assert page.evaluate("[studio.main.frame, studio.compareView.frame]") == [38, 38]
+    box = page.locator("#viewport").bounding_box()
+    page.mouse.move(box["x"] + 20, box["y"] + box["height"] - 20)
+    page.mouse.down()
+    page.mouse.move(box["x"] + 80, box["y"] + box["height"] - 30, steps=3)
+    page.mouse.up()
+    assert page.evaluate("studio.compareView.yaw === studio.main.yaw && studio.main.yaw !== 0.7")
+    screenshot(page, "compare", tmp_path)
+    page.uncheck("#side-by-side")
+    page.wait_for_function("studio.main.linked === null && studio.main.overlay !== null")
+    assert not page.is_visible("#viewport-b")
     page.click("#take-keys")
     assert keys(page) == []  # take 1 was made without keys
     page.keyboard.press("Control+z")

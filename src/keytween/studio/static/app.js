@@ -29,10 +29,11 @@ const state = {
   joint: null,         // the selected joint's name
   clipboard: null,
   posed: null,         // {frame, joints}: the body the last joint drag posed, shown at its frame until keys change
+  compare: null,       // {id, side}: the take compared with the one shown, overlaid or side by side
   playing: false, playStart: 0, playFrom: 0,
 };
 const history = new History();
-let main = null, preview = null, keysTrack = null, thumbnails = [];
+let main = null, preview = null, compareView = null, keysTrack = null, thumbnails = [];
 
 // ------------------------------------------------------------------------------------- helpers
 async function api(path, options = {}) {
@@ -482,7 +483,7 @@ function refresh() {
     band.style.width = `calc((100% - 16px) * ${(Math.min(lock[1], frames) - 1 - lock[0]) / span} + 4px)`;
   }
   main.motion = displayed();
-  main.ghosts = state.doc.keyframes;
+  main.ghosts = compareView.ghosts = state.doc.keyframes;
   main.frame = state.frame;
   main.lock = lock;
   main.selectedJoint = state.joint;
@@ -734,12 +735,28 @@ function renderTakes() {
     .filter((take) => !state.result || take.id !== state.result.id)
     .map((take) => new Option(`take ${take.number}`, take.id)));
   compare.value = [...compare.options].some((option) => option.value === chosen) ? chosen : "";
+  if (compare.value !== chosen) applyCompare();  // the take compared is now the one shown
   const shown = state.result && state.takes.find((take) => take.id === state.result.id);
   $("take-title").textContent = shown ? shown.title : "";
 }
 
-async function overlayTake(id) {
-  main.overlay = id ? (await fetchTake(id)).samples[0].motion : null;
+// The take compared with the one shown (the select lists the others): overlaid as a second, translucent
+// body at the same frame, or side by side in a second view that follows the first's camera.
+async function applyCompare() {
+  const id = $("compare").value, side = $("side-by-side").checked;
+  const other = id ? await fetchTake(id) : null;
+  if ($("compare").value !== id) return;  // chosen again meanwhile
+  const take = other && state.takes.find((t) => t.id === id);
+  state.compare = other ? { id, side } : null;
+  main.overlay = other && !side ? other.samples[0].motion : null;
+  compareView.motion = other ? other.samples[0].motion : null;
+  main.linked = other && side ? compareView : null;
+  $("viewport-b").classList.toggle("hidden", !main.linked);
+  document.querySelector(".viewport-wrap").classList.toggle("split", Boolean(main.linked));
+  const label = $("compare-label");
+  label.classList.toggle("hidden", !other);
+  label.classList.toggle("side", Boolean(main.linked));
+  label.textContent = take ? (side ? `take ${take.number} (sample 0), same frame` : `violet: take ${take.number} (sample 0), same frame`) : "";
   refresh();
 }
 
@@ -794,7 +811,6 @@ async function showTake(id) {
   main.frameMotion(result.samples[0].motion);
   state.frame = 0;
   renderTakes();
-  if ($("compare").value === "") main.overlay = null;
   selectSample(0);
   setPlaying(true);
 }
@@ -906,8 +922,9 @@ async function start() {
   main.onPick = selectJoint;
   main.onJointDrag = onJointDrag;
   preview = new Viewer($("library-canvas"), state.skeleton, { sides: true });
+  compareView = new Viewer($("viewport-b"), state.skeleton, { sides: true });
   keysTrack = new KeysTrack($("keys-track"), { onGo: (frame) => { setPlaying(false); setFrame(frame); }, onRetime: retime });
-  window.studio = { state, main, history };  // for the browser tests and the console
+  window.studio = { state, main, compareView, history };  // for the browser tests and the console
   $("length").max = String(limits.max_frames);
   state.doc.length = Math.min(120, limits.max_frames);
   $("samples").max = String(limits.max_samples);
@@ -952,10 +969,11 @@ async function start() {
   $("keys-track").addEventListener("dragover", (event) => { event.preventDefault(); $("keys-track").classList.add("drop"); });
   $("keys-track").addEventListener("dragleave", () => $("keys-track").classList.remove("drop"));
   $("keys-track").addEventListener("drop", dropClipPose);
-  $("compare").onchange = (event) => { event.target.blur(); overlayTake(event.target.value).catch((error) => setStatus(error.message, true)); };
+  $("compare").onchange = (event) => { event.target.blur(); applyCompare().catch((error) => setStatus(error.message, true)); };
+  $("side-by-side").onchange = () => applyCompare().catch((error) => setStatus(error.message, true));
   $("take-keys").onclick = useTakeKeys;
   $("measure").onchange = (event) => { event.target.blur(); refresh(); };
-  $("volume").onchange = (event) => { main.volume = event.target.checked; refresh(); };
+  $("volume").onchange = (event) => { main.volume = compareView.volume = event.target.checked; refresh(); };
   $("generate").onclick = generate;
   $("edit").onclick = edit;
   $("play").onclick = () => setPlaying(!state.playing);

@@ -8,6 +8,8 @@ const norm = (a) => { const l = Math.hypot(...a) || 1; return [a[0] / l, a[1] / 
 
 // The MP4 preview's colours, lightened for a dark background: left blue, right red, the spine grey.
 export const SIDE_COLORS = { left: "#5aa2ff", right: "#ff6b6b", centre: "#d8dde6" };
+// A take overlaid on the one shown, to compare them.
+export const OVERLAY_COLOR = "#c9a8ff";
 // The joints of Motion.contacts' four columns: left ankle, left toe, right ankle, right toe.
 const CONTACT_JOINTS = ["left_ankle", "left_foot", "right_ankle", "right_foot"];
 const PICK_PIXELS = 14;
@@ -44,6 +46,7 @@ export class Viewer {
     this.overlay = null;   // another motion drawn thin and translucent at the same frame (a take to compare)
     this.posed = null;     // a pose (22 points) to draw over the rest, e.g. the IK's while a joint is dragged
     this.dragTarget = null;  // where the dragged joint is asked to go
+    this.linked = null;    // a viewer drawn with this one's camera and frame after each draw (side by side)
     if (interactive) this.listen();
   }
 
@@ -267,28 +270,19 @@ export class Viewer {
         const a = jointAt(motion, frame, j), b = jointAt(motion, frame, parents[j]);
         line([a[0], 0, a[2]], [b[0], 0, b[2]]);
       }
-      ctx.lineCap = "round";
-      if (this.volume) this.drawCapsules(motion, frame, project, focal);
-      ctx.lineWidth = this.volume ? 1.2 : 3.2;
-      for (let j = 1; j < parents.length; j++) {
-        ctx.strokeStyle = this.sides ? SIDE_COLORS[sideOf(names[j])] : motion.color;
-        line(jointAt(motion, frame, j), jointAt(motion, frame, parents[j]));
-      }
-      ctx.fillStyle = "#ffffff";
-      for (let j = 0; j < parents.length; j++) dotAt(jointAt(motion, frame, j), 2.2);
-      const head = project(jointAt(motion, frame, names.indexOf("head")));
-      ctx.strokeStyle = this.sides ? SIDE_COLORS.centre : motion.color;
-      if (head && !this.volume) { ctx.beginPath(); ctx.arc(head[0], head[1], Math.max(3, (0.1 * focal) / head[2]), 0, 2 * Math.PI); ctx.stroke(); }
+      this.drawBody(motion, frame, project, focal, line, dotAt, this.sides ? null : motion.color);
     }
     if (this.overlay) {
+      // Another take at the same frame: a second body, translucent and in one colour, with its root path.
       const other = this.overlay, f = Math.min(this.frame, other.frames - 1);
-      ctx.strokeStyle = "rgba(200,210,225,0.45)"; ctx.lineWidth = 2;
-      for (let j = 1; j < parents.length; j++) line(jointAt(other, f, j), jointAt(other, f, parents[j]));
-      ctx.lineWidth = 1;
+      ctx.globalAlpha = 0.5;
+      ctx.strokeStyle = OVERLAY_COLOR; ctx.lineWidth = 1;
       for (let g = 1; g < other.frames; g++) {
         const a = jointAt(other, g - 1, 0), b = jointAt(other, g, 0);
         line([a[0], 0.002, a[2]], [b[0], 0.002, b[2]]);
       }
+      this.drawBody(other, f, project, focal, line, dotAt, OVERLAY_COLOR);
+      ctx.globalAlpha = 1;
     }
     if (this.posed) {
       ctx.strokeStyle = "rgba(255,255,255,0.9)"; ctx.lineWidth = 2;
@@ -298,15 +292,37 @@ export class Viewer {
       const q = project(this.dragTarget);
       if (q) { ctx.strokeStyle = "#ffb347"; ctx.lineWidth = 2; ctx.strokeRect(q[0] - 6, q[1] - 6, 12, 12); }
     }
+    if (this.linked) {  // a viewer beside this one (side by side): same camera, same frame
+      Object.assign(this.linked, { yaw: this.yaw, pitch: this.pitch, distance: this.distance, target: this.target, frame: this.frame });
+      this.linked.draw();
+    }
     if (this.selectedJoint !== null) {
       const p = this.pose()[names.indexOf(this.selectedJoint)], q = p && project(p);
       if (q) { ctx.strokeStyle = "#ffffff"; ctx.lineWidth = 2; ctx.beginPath(); ctx.arc(q[0], q[1], 8, 0, 2 * Math.PI); ctx.stroke(); }
     }
   }
 
+  // One body at a frame: sticks (or capsules with volume), joints and head; in the side colours when
+  // color is null, else in that colour.
+  drawBody(motion, frame, project, focal, line, dotAt, color) {
+    const ctx = this.ctx, { names, parents } = this.skeleton;
+    ctx.lineCap = "round";
+    if (this.volume) this.drawCapsules(motion, frame, project, focal, color);
+    ctx.lineWidth = this.volume ? 1.2 : 3.2;
+    for (let j = 1; j < parents.length; j++) {
+      ctx.strokeStyle = color || SIDE_COLORS[sideOf(names[j])];
+      line(jointAt(motion, frame, j), jointAt(motion, frame, parents[j]));
+    }
+    ctx.fillStyle = "#ffffff";
+    for (let j = 0; j < parents.length; j++) dotAt(jointAt(motion, frame, j), 2.2);
+    const head = project(jointAt(motion, frame, names.indexOf("head")));
+    ctx.strokeStyle = color || SIDE_COLORS.centre;
+    if (head && !this.volume) { ctx.beginPath(); ctx.arc(head[0], head[1], Math.max(3, (0.1 * focal) / head[2]), 0, 2 * Math.PI); ctx.stroke(); }
+  }
+
   // The body as capsules (a thick round-capped line a bone, as wide as its radius at its depth), the far
   // ones first so that the near ones cover them; the head a disc.
-  drawCapsules(motion, frame, project, focal) {
+  drawCapsules(motion, frame, project, focal, color = null) {
     const ctx = this.ctx, { names, parents } = this.skeleton, bones = [];
     for (let j = 1; j < parents.length; j++) {
       const a = project(jointAt(motion, frame, j)), b = project(jointAt(motion, frame, parents[j]));
@@ -318,7 +334,7 @@ export class Viewer {
     for (const { j, a, b, depth } of bones) {
       const name = j < 0 ? "head" : names[j], side = sideOf(name);
       const radius = j < 0 ? 0.1 : CAPSULE_RADII[name.replace(/^(left|right)_/, "")] || 0.05;
-      ctx.strokeStyle = this.sides ? (side === "left" ? "#3d6fb0" : side === "right" ? "#b04a4a" : "#7d8591") : motion.color;
+      ctx.strokeStyle = color || (side === "left" ? "#3d6fb0" : side === "right" ? "#b04a4a" : "#7d8591");
       ctx.lineWidth = Math.max(2, (2 * radius * focal) / depth);
       ctx.beginPath(); ctx.moveTo(a[0], a[1]); ctx.lineTo(b[0] + 0.01, b[1]); ctx.stroke();
     }
