@@ -269,6 +269,27 @@ def test_drag_root_and_edit(page, server, tmp_path):
     assert keys(page) == []
     page.click("#redo")
     assert [k["frame"] for k in keys(page)] == [30]
+    # The X arrow of a selected joint: dragged along it, the right wrist at frame 20 moves in x only.
+    page.uncheck("#drag-root")
+    page.fill("#timeline", "20")
+    wrist = page.evaluate("studio.main.screenPosition('right_wrist')")
+    page.mouse.click(box["x"] + wrist["x"], box["y"] + wrist["y"])
+    assert page.evaluate("studio.state.joint") == "right_wrist"
+    before = page.evaluate("studio.main.pose()[studio.state.skeleton.names.indexOf('right_wrist')]")
+    arrow = page.evaluate("studio.main.handlePosition('x')")
+    run = [arrow["x"] - arrow["fromX"], arrow["y"] - arrow["fromY"]]
+    run = [25 * v / (run[0] ** 2 + run[1] ** 2) ** 0.5 for v in run]
+    page.mouse.move(box["x"] + arrow["x"] - run[0] * 0.3, box["y"] + arrow["y"] - run[1] * 0.3)
+    page.mouse.down()
+    page.mouse.move(box["x"] + arrow["x"] + run[0], box["y"] + arrow["y"] + run[1], steps=5)
+    page.mouse.up()
+    page.wait_for_function("document.querySelector('#status').textContent.startsWith('placed right_wrist')")
+    slid = keys(page)[0]["joints"]["right_wrist"]
+    assert keys(page)[0]["frame"] == 20 and slid[0] > before[0] + 0.05, (before, slid)
+    assert slid[1:] == pytest.approx(before[1:], abs=2e-3), (before, slid)
+    screenshot(page, "axis-drag", tmp_path)
+    page.keyboard.press("Control+z")
+    assert [k["frame"] for k in keys(page)] == [30]
     # A key inside the locked range cannot apply to the edit: asked about, and kept in the keys.
     page.fill("#timeline", "5")
     page.uncheck("#drag-root")

@@ -11,7 +11,8 @@ const SHORTCUTS = [
   ["Space", "play / pause"], ["← →", "previous / next frame (with Shift: 10 frames)"], ["Home End", "first / last frame"],
   [", .", "previous / next key"], ["K", "key the ticked joints of the pose shown (the take, or the library clip)"],
   ["Delete", "delete the key at this frame"], ["Ctrl+C Ctrl+V", "copy / paste the key at this frame"],
-  ["drag a joint", "pose it, the body following by IK (with Shift: its height only; with Alt: level)"],
+  ["drag a joint", "pose it in the plane facing you, the body following by IK (with Shift: its height only; with Alt: level)"],
+  ["drag an X / Y / Z arrow", "move the selected joint along that world axis only"],
   ["Ctrl+Z", "undo"], ["Ctrl+Shift+Z  Ctrl+Y", "redo"], ["?", "this help"], ["Esc", "close a dialog or this help"],
 ];
 const round5 = (v) => Math.round(v * 1e5) / 1e5;

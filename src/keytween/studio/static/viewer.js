@@ -13,6 +13,10 @@ export const OVERLAY_COLOR = "#c9a8ff";
 // The joints of Motion.contacts' four columns: left ankle, left toe, right ankle, right toe.
 const CONTACT_JOINTS = ["left_ankle", "left_foot", "right_ankle", "right_foot"];
 const PICK_PIXELS = 14;
+// The selected joint's axis handles: world directions, colours, length on the screen, how near to pick.
+const AXES = { x: [1, 0, 0], y: [0, 1, 0], z: [0, 0, 1] };
+const AXIS_COLORS = { x: "#ff6161", y: "#7be07b", z: "#6a9bff" };
+const HANDLE_PIXELS = 55, HANDLE_PICK_PIXELS = 8;
 // Radii (metres) of the capsules of the volume view, by the joint a bone ends at (its side left out).
 const CAPSULE_RADII = { hip: 0.075, knee: 0.07, ankle: 0.05, foot: 0.04, spine1: 0.11, spine2: 0.11, spine3: 0.11,
   neck: 0.05, head: 0.05, collar: 0.055, shoulder: 0.05, elbow: 0.042, wrist: 0.034 };
@@ -32,6 +36,7 @@ export class Viewer {
   // options.contacts: draw the planted feet.
   constructor(canvas, skeleton, { interactive = false, sides = false, contacts = true } = {}) {
     this.canvas = canvas;
+    this.interactive = interactive;
     this.ctx = canvas.getContext("2d");
     this.skeleton = skeleton;
     this.sides = sides;
@@ -63,15 +68,19 @@ export class Viewer {
       last = start = [event.clientX, event.clientY];
       groundDrag = this.onGround !== null && this.groundDragWanted();
       if (groundDrag) { this.groundEvent(event, "start"); return; }
-      const picked = this.pick(...local(event));
-      joint = picked === null ? null : { name: this.skeleton.names[picked], origin: this.pose()[picked], started: false };
+      const [x, y] = local(event), picked = this.pick(x, y), handle = this.pickHandle(x, y);
+      if (handle && (picked === null || handle.distance < picked.distance)) {
+        joint = { name: this.selectedJoint, origin: this.pose()[this.skeleton.names.indexOf(this.selectedJoint)], axis: handle.axis, started: false };
+      } else {
+        joint = picked === null ? null : { name: this.skeleton.names[picked.joint], origin: this.pose()[picked.joint], axis: null, started: false };
+      }
     });
     this.canvas.addEventListener("pointermove", (event) => {
       if (last === null) return;
       if (groundDrag) { this.groundEvent(event, "move"); return; }
       if (joint) {
         if (!joint.started && Math.hypot(event.clientX - start[0], event.clientY - start[1]) < 4) return;
-        const point = this.dragPoint(...local(event), joint.origin, event);
+        const point = this.dragPoint(...local(event), joint.origin, event, joint.axis);
         if (!joint.started) {
           joint.started = true;
           if (!this.onJointDrag || this.onJointDrag(joint.name, "start", point) === false) { joint = null; return; }
@@ -87,7 +96,7 @@ export class Viewer {
     const end = (event) => {
       if (last === null) return;
       if (groundDrag) this.groundEvent(event, "end");
-      else if (joint && joint.started) this.onJointDrag(joint.name, "end", this.dragPoint(...local(event), joint.origin, event));
+      else if (joint && joint.started) this.onJointDrag(joint.name, "end", this.dragPoint(...local(event), joint.origin, event, joint.axis));
       else if (joint && this.onPick) this.onPick(joint.name);
       last = null; groundDrag = false; joint = null;
     };
@@ -101,23 +110,61 @@ export class Viewer {
   }
 
   // Where a joint dragged from `origin` goes for a canvas point (CSS pixels): on the plane through origin
-  // that faces the camera; with Shift, on the vertical line through origin (height only); with Alt, on
-  // the level plane through origin (the ground's directions only). Null when the ray misses.
-  dragPoint(x, y, origin, event) {
+  // that faces the camera (the view-aligned handle: the joint itself); along one axis through origin
+  // for an axis handle ("x", "y", "z"), or "y" with Shift (its height only); with Alt, on the level plane
+  // through origin (the ground's directions only). Null when the ray misses.
+  dragPoint(x, y, origin, event, axis = null) {
     const { eye, forward, right, up } = this.basis();
     const width = this.canvas.clientWidth, height = this.canvas.clientHeight, focal = 0.9 * Math.min(width, height);
     const a = (x - width / 2) / focal, b = -(y - height / 2) / focal;
     const ray = [forward[0] + a * right[0] + b * up[0], forward[1] + a * right[1] + b * up[1], forward[2] + a * right[2] + b * up[2]];
     const at = (t) => (t > 0 ? [eye[0] + t * ray[0], eye[1] + t * ray[1], eye[2] + t * ray[2]] : null);
-    if (event.shiftKey) {
-      // The vertical line's point nearest to the ray: keep origin's x and z, solve for the height.
-      const w = sub(eye, origin), d = dot(ray, ray), e = ray[1], f = dot(ray, w), g = w[1];
+    const along = axis || (event.shiftKey ? "y" : null);
+    if (along) {
+      // The point of the line origin + t u nearest to the ray.
+      const u = AXES[along], w = sub(eye, origin), d = dot(ray, ray), e = dot(ray, u), f = dot(ray, w), g = dot(u, w);
       const denominator = d - e * e;
       if (Math.abs(denominator) < 1e-9) return null;
-      return [origin[0], origin[1] + (d * g - e * f) / denominator, origin[2]];
+      const t = (d * g - e * f) / denominator;
+      return [origin[0] + t * u[0], origin[1] + t * u[1], origin[2] + t * u[2]];
     }
     if (event.altKey) return Math.abs(ray[1]) < 1e-6 ? null : at((origin[1] - eye[1]) / ray[1]);
     return at(dot(sub(origin, eye), forward) / dot(ray, forward));
+  }
+
+  // The selected joint's axis handles: for each axis, the canvas points (CSS pixels) of the joint and of
+  // the arrow's tip, HANDLE_PIXELS away along that world axis. Empty when no joint is selected or shown.
+  handles() {
+    if (!this.interactive || this.selectedJoint === null) return [];
+    const p = this.pose()[this.skeleton.names.indexOf(this.selectedJoint)];
+    const { project, focal } = this.projector(this.canvas.clientWidth, this.canvas.clientHeight);
+    const q = p && project(p);
+    if (!q) return [];
+    const length = (HANDLE_PIXELS * q[2]) / focal;
+    return Object.entries(AXES).flatMap(([axis, u]) => {
+      const tip = project([p[0] + length * u[0], p[1] + length * u[1], p[2] + length * u[2]]);
+      return tip ? [{ axis, from: q, to: tip }] : [];
+    });
+  }
+
+  // The axis handle under a canvas point: {axis, distance} (pixels from its arrow, the part beyond the
+  // joint's own circle), or null.
+  pickHandle(x, y) {
+    let best = null;
+    for (const { axis, from, to } of this.handles()) {
+      const dx = to[0] - from[0], dy = to[1] - from[1], span = Math.hypot(dx, dy);
+      if (span < 12) continue;  // seen end-on: that axis cannot be dragged from here
+      const t = Math.max(10 / span, Math.min(1, ((x - from[0]) * dx + (y - from[1]) * dy) / (span * span)));
+      const distance = Math.hypot(x - from[0] - t * dx, y - from[1] - t * dy);
+      if (distance < HANDLE_PICK_PIXELS && (!best || distance < best.distance)) best = { axis, distance };
+    }
+    return best;
+  }
+
+  // Where an axis handle's tip is drawn (CSS pixels), for tests and tools.
+  handlePosition(axis) {
+    const handle = this.handles().find((h) => h.axis === axis);
+    return handle ? { x: handle.to[0], y: handle.to[1], fromX: handle.from[0], fromY: handle.from[1] } : null;
   }
 
   groundDragWanted() { return false; }
@@ -166,15 +213,16 @@ export class Viewer {
     return names.map((name, j) => (key && key.joints[name]) || (this.motion ? jointAt(this.motion, this.frame, j) : null));
   }
 
-  // The joint drawn nearest to a canvas point (CSS pixels), or null when none is within PICK_PIXELS.
+  // The joint drawn nearest to a canvas point (CSS pixels): {joint, distance}, or null when none is
+  // within PICK_PIXELS.
   pick(x, y) {
     const { project } = this.projector(this.canvas.clientWidth, this.canvas.clientHeight);
-    let best = null, bestDistance = PICK_PIXELS;
+    let best = null;
     this.pose().forEach((p, j) => {
       const q = p && project(p);
       if (!q) return;
       const distance = Math.hypot(q[0] - x, q[1] - y);
-      if (distance < bestDistance) { best = j; bestDistance = distance; }
+      if (distance < (best ? best.distance : PICK_PIXELS)) best = { joint: j, distance };
     });
     return best;
   }
@@ -297,8 +345,23 @@ export class Viewer {
       this.linked.draw();
     }
     if (this.selectedJoint !== null) {
+      // The selected joint: its circle (drag it: in the plane facing the camera) and its X/Y/Z arrows.
       const p = this.pose()[names.indexOf(this.selectedJoint)], q = p && project(p);
       if (q) { ctx.strokeStyle = "#ffffff"; ctx.lineWidth = 2; ctx.beginPath(); ctx.arc(q[0], q[1], 8, 0, 2 * Math.PI); ctx.stroke(); }
+      ctx.lineWidth = 2.5;
+      for (const { axis, from, to } of this.handles()) {
+        const span = Math.hypot(to[0] - from[0], to[1] - from[1]);
+        if (span < 12) continue;
+        const ux = (to[0] - from[0]) / span, uy = (to[1] - from[1]) / span;
+        ctx.strokeStyle = ctx.fillStyle = AXIS_COLORS[axis];
+        ctx.beginPath(); ctx.moveTo(from[0] + 10 * ux, from[1] + 10 * uy); ctx.lineTo(to[0], to[1]); ctx.stroke();
+        ctx.beginPath();  // the arrowhead
+        ctx.moveTo(to[0] + 7 * ux, to[1] + 7 * uy);
+        ctx.lineTo(to[0] - 4 * uy, to[1] + 4 * ux); ctx.lineTo(to[0] + 4 * uy, to[1] - 4 * ux);
+        ctx.fill();
+        ctx.font = "11px sans-serif";
+        ctx.fillText(axis.toUpperCase(), to[0] + 10 * ux - 3, to[1] + 10 * uy + 4);
+      }
     }
   }
 
