@@ -1,6 +1,7 @@
 """keytween studio in a real browser: the server on a free localhost port, the page in headless Chromium.
 
-Set KEYTWEEN_STUDIO_SCREENSHOTS=DIR to keep the page's screenshots (idle and with a result) there.
+Set KEYTWEEN_STUDIO_SCREENSHOTS=DIR (e.g. docs/assets) to keep a screenshot of each stage of the task
+there (studio-<stage>.jpg), made with the shipped model when it is installed; the checks are the same.
 """
 
 from __future__ import annotations
@@ -23,9 +24,10 @@ sync_api = pytest.importorskip("playwright.sync_api", reason="the playwright pac
 
 from conftest import walking_clip  # noqa: E402
 from keytween.bvh import load_bvh  # noqa: E402
-from keytween.pipeline import Generator  # noqa: E402
+from keytween.pipeline import Generator, default_model_path  # noqa: E402
 from keytween.studio.app import LibraryClip, create_app  # noqa: E402
 
+SCREENSHOTS = "KEYTWEEN_STUDIO_SCREENSHOTS"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
                  "--disable-component-update", "--no-first-run", "--disable-sync"]  # fmt: skip
 
@@ -46,7 +48,9 @@ def free_port() -> int:
 
 @pytest.fixture(scope="module")
 def server(tiny_model, tmp_path_factory):
-    generator = Generator(tiny_model)
+    shipped = default_model_path()
+    screenshots_of_the_real_model = os.environ.get(SCREENSHOTS) and (shipped / "config.json").is_file()
+    generator = Generator(shipped if screenshots_of_the_real_model else tiny_model)
     library = [
         LibraryClip("c0", "a person walks in a curve", walking_clip(frames=60, seed=0), 20.0),
         LibraryClip("c1", "a person walks straight", walking_clip(frames=60, seed=1, turn=0.0), 20.0),
@@ -82,10 +86,12 @@ def page(server):
         assert not errors, errors
 
 
-def screenshot(page, name: str, tmp_path: Path) -> None:
-    folder = Path(os.environ.get("KEYTWEEN_STUDIO_SCREENSHOTS", tmp_path))
-    folder.mkdir(parents=True, exist_ok=True)
-    page.screenshot(path=str(folder / f"studio-{name}.png"))
+def screenshot(page, stage: str) -> None:
+    """Keep the page as it is now as studio-<stage>.jpg, when KEYTWEEN_STUDIO_SCREENSHOTS names a folder."""
+    folder = os.environ.get(SCREENSHOTS)
+    if folder:
+        Path(folder).mkdir(parents=True, exist_ok=True)
+        page.screenshot(path=str(Path(folder) / f"studio-{stage}.jpg"), type="jpeg", quality=85)
 
 
 def timeline(page) -> int:
@@ -152,12 +158,15 @@ def test_animator_task_by_mouse_and_keyboard(page, server, tmp_path):
     assert [k["frame"] for k in keys(page)] == [0, 15, 30, 35] and timeline(page) == 35
     page.keyboard.press("Control+z")
     assert [k["frame"] for k in keys(page)] == [0, 15, 30]
-    screenshot(page, "keyed", tmp_path)
+    screenshot(page, "keys")
     # 3. Retime it by dragging its diamond, undo and redo with the keyboard.
     drag_key(page, 15, 22, 40)
     assert [k["frame"] for k in keys(page)] == [0, 22, 30]
+    screenshot(page, "retime")
     page.keyboard.press("Control+z")
     assert [k["frame"] for k in keys(page)] == [0, 15, 30]
+    assert page.text_content("#status") == "undid: moved the key at frame 15 to 22"
+    screenshot(page, "undo")
     page.keyboard.press("Control+Shift+z")
     assert [k["frame"] for k in keys(page)] == [0, 22, 30]
     page.keyboard.press("Control+z")
@@ -180,6 +189,7 @@ def test_animator_task_by_mouse_and_keyboard(page, server, tmp_path):
     page.mouse.up()
     page.wait_for_function("document.querySelector('#status').textContent.startsWith('placed left_wrist')")
     after = keys(page)[1]["joints"]
+    screenshot(page, "wrist-drag")
     assert after["left_wrist"][1] > before["left_wrist"][1] + 0.05
     assert after["left_foot"] == pytest.approx(before["left_foot"], abs=1e-4)
     assert page.evaluate("studio.lastReach.updates") >= 1
@@ -210,6 +220,7 @@ def test_animator_task_by_mouse_and_keyboard(page, server, tmp_path):
     # 6. The shortcuts are listed in the help overlay.
     page.keyboard.press("?")
     assert page.is_visible("#help") and "Ctrl+Shift+Z" in page.text_content("#help-table")
+    screenshot(page, "help")
     page.keyboard.press("Escape")
     assert not page.is_visible("#help")
     # 7. Generate: the take plays with its figures; Space pauses it.
@@ -228,15 +239,17 @@ def test_animator_task_by_mouse_and_keyboard(page, server, tmp_path):
     assert "peak joint speed: max" in page.text_content("#graph-label")
     page.select_option("#measure", "error")
     assert "distance from your keys: max" in page.text_content("#graph-label")
-    screenshot(page, "result", tmp_path)
+    screenshot(page, "generate")
     page.check("#volume")
     assert page.evaluate("studio.main.volume") is True
-    screenshot(page, "volume", tmp_path)
+    screenshot(page, "volume")
     # 8. Download the take's BVH and the keys as JSON.
     with page.expect_download() as download:
         page.click("#dl-bvh")
     download.value.save_as(tmp_path / "sample.bvh")
     assert load_bvh(tmp_path / "sample.bvh", preset="keytween", retarget=False).num_frames == 40
+    assert page.text_content("#status").startswith("downloading sample 0's BVH")
+    screenshot(page, "download")
     with page.expect_download() as download:
         page.click("#save-keyframes")
     download.value.save_as(tmp_path / "saved.json")
@@ -245,7 +258,7 @@ def test_animator_task_by_mouse_and_keyboard(page, server, tmp_path):
     assert saved["keyframes"][2]["facing_deg"] == 90 and saved["keyframes"][1]["joints"]["right_wrist"][1] == 1.6
 
 
-def test_drag_root_and_edit(page, server, tmp_path):
+def test_drag_root_and_edit(page, server):
     page.goto(server + "/")
     page.wait_for_function("document.querySelectorAll('#library option').length === 3")
     page.fill("#length", "40")
@@ -287,7 +300,7 @@ def test_drag_root_and_edit(page, server, tmp_path):
     slid = keys(page)[0]["joints"]["right_wrist"]
     assert keys(page)[0]["frame"] == 20 and slid[0] > before[0] + 0.05, (before, slid)
     assert slid[1:] == pytest.approx(before[1:], abs=2e-3), (before, slid)
-    screenshot(page, "axis-drag", tmp_path)
+    screenshot(page, "axis-drag")
     page.keyboard.press("Control+z")
     assert [k["frame"] for k in keys(page)] == [30]
     # A key inside the locked range cannot apply to the edit: asked about, and kept in the keys.
@@ -308,6 +321,7 @@ def test_drag_root_and_edit(page, server, tmp_path):
     page.wait_for_function("document.querySelector('#report').textContent.startsWith('edit')")
     keep_going_past_misses(page)
     assert page.locator("#status.error").count() == 0, page.text_content("#status")
+    screenshot(page, "edit")
     assert [k["frame"] for k in keys(page)] == [5, 30]  # nothing vanished
     assert page.evaluate("studio.state.doc.lock") is None and not page.is_visible("#lock-band")
     # The edit is a second take; the first is still there, can be shown, overlaid, and survives a reload.
@@ -342,7 +356,7 @@ def test_drag_root_and_edit(page, server, tmp_path):
     page.mouse.move(box["x"] + 80, box["y"] + box["height"] - 30, steps=3)
     page.mouse.up()
     assert page.evaluate("studio.compareView.yaw === studio.main.yaw && studio.main.yaw !== 0.7")
-    screenshot(page, "compare", tmp_path)
+    screenshot(page, "compare")
     page.uncheck("#side-by-side")
     page.wait_for_function("studio.main.linked === null && studio.main.overlay !== null")
     assert not page.is_visible("#viewport-b")

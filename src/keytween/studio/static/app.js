@@ -975,6 +975,9 @@ async function start() {
   $("take-keys").onclick = useTakeKeys;
   $("measure").onchange = (event) => { event.target.blur(); refresh(); };
   $("volume").onchange = (event) => { main.volume = compareView.volume = event.target.checked; refresh(); };
+  for (const [id, what] of [["dl-npz", "NPZ"], ["dl-bvh", "BVH"], ["dl-mp4", "MP4 (made now, the first time)"], ["dl-keyframes", "keyframes"]]) {
+    $(id).addEventListener("click", () => setStatus(`downloading sample ${state.selected}'s ${what}: the figures beside it are the file's`));
+  }
   $("generate").onclick = generate;
   $("edit").onclick = edit;
   $("play").onclick = () => setPlaying(!state.playing);
