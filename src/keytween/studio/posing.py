@@ -2,9 +2,9 @@
 solve's reach_pose (damped Gauss-Newton over every joint's rotation), on the pose's own bones.
 
 While a joint is dragged the page asks for previews: each starts from the pose the previous request from
-the same starting pose reached (the target moved a few centimetres since), every target soft, and runs a
-few steps; the full solve from the starting pose comes on release, so the key does not depend on the
-path the mouse took.
+the same starting pose reached (the target has moved a few centimetres since), every target soft, and
+takes one Gauss-Newton step; the full solve from the starting pose comes on release, so the key does not
+depend on the path the mouse took.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ ITERATIONS = 30
 # sets off. From the last pose reached, one step follows a pointer moving 2.5 cm an update to within 1 mm
 # (median) in 7.5 ms, against 20 ms for three steps and 25-40 ms for the full solve (docs/performance.md).
 PREVIEW_ITERATIONS = 3
-PREVIEW_IMPORTANCE = 0.99
+PREVIEW_IMPORTANCE = 0.99  # what the hard targets and the facing weigh in a preview
 
 
 @dataclass(frozen=True)
