@@ -1,10 +1,12 @@
 """keytween studio in a real browser: the server on a free localhost port, the page in headless Chromium.
 
-Set KEYTWEEN_STUDIO_SCREENSHOTS=DIR to keep the page's screenshots (idle and with a result) there.
+Set KEYTWEEN_STUDIO_SCREENSHOTS=DIR (e.g. docs/assets) to keep a screenshot of each stage of the task
+there (studio-<stage>.jpg), made with the shipped model when it is installed; the checks are the same.
 """
 
 from __future__ import annotations
 
+import base64
 import json
 import os
 import shutil
@@ -13,6 +15,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 pytest.importorskip("fastapi")
@@ -21,9 +24,10 @@ sync_api = pytest.importorskip("playwright.sync_api", reason="the playwright pac
 
 from conftest import walking_clip  # noqa: E402
 from keytween.bvh import load_bvh  # noqa: E402
-from keytween.pipeline import Generator  # noqa: E402
+from keytween.pipeline import Generator, default_model_path  # noqa: E402
 from keytween.studio.app import LibraryClip, create_app  # noqa: E402
 
+SCREENSHOTS = "KEYTWEEN_STUDIO_SCREENSHOTS"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
                  "--disable-component-update", "--no-first-run", "--disable-sync"]  # fmt: skip
 
@@ -44,7 +48,9 @@ def free_port() -> int:
 
 @pytest.fixture(scope="module")
 def server(tiny_model, tmp_path_factory):
-    generator = Generator(tiny_model)
+    shipped = default_model_path()
+    screenshots_of_the_real_model = os.environ.get(SCREENSHOTS) and (shipped / "config.json").is_file()
+    generator = Generator(shipped if screenshots_of_the_real_model else tiny_model)
     library = [
         LibraryClip("c0", "a person walks in a curve", walking_clip(frames=60, seed=0), 20.0),
         LibraryClip("c1", "a person walks straight", walking_clip(frames=60, seed=1, turn=0.0), 20.0),
@@ -80,10 +86,12 @@ def page(server):
         assert not errors, errors
 
 
-def screenshot(page, name: str, tmp_path: Path) -> None:
-    folder = Path(os.environ.get("KEYTWEEN_STUDIO_SCREENSHOTS", tmp_path))
-    folder.mkdir(parents=True, exist_ok=True)
-    page.screenshot(path=str(folder / f"studio-{name}.png"))
+def screenshot(page, stage: str) -> None:
+    """Keep the page as it is now as studio-<stage>.jpg, when KEYTWEEN_STUDIO_SCREENSHOTS names a folder."""
+    folder = os.environ.get(SCREENSHOTS)
+    if folder:
+        Path(folder).mkdir(parents=True, exist_ok=True)
+        page.screenshot(path=str(Path(folder) / f"studio-{stage}.jpg"), type="jpeg", quality=85)
 
 
 def timeline(page) -> int:
@@ -150,12 +158,15 @@ def test_animator_task_by_mouse_and_keyboard(page, server, tmp_path):
     assert [k["frame"] for k in keys(page)] == [0, 15, 30, 35] and timeline(page) == 35
     page.keyboard.press("Control+z")
     assert [k["frame"] for k in keys(page)] == [0, 15, 30]
-    screenshot(page, "keyed", tmp_path)
+    screenshot(page, "keys")
     # 3. Retime it by dragging its diamond, undo and redo with the keyboard.
     drag_key(page, 15, 22, 40)
     assert [k["frame"] for k in keys(page)] == [0, 22, 30]
+    screenshot(page, "retime")
     page.keyboard.press("Control+z")
     assert [k["frame"] for k in keys(page)] == [0, 15, 30]
+    assert page.text_content("#status") == "undid: moved the key at frame 15 to 22"
+    screenshot(page, "undo")
     page.keyboard.press("Control+Shift+z")
     assert [k["frame"] for k in keys(page)] == [0, 22, 30]
     page.keyboard.press("Control+z")
@@ -178,6 +189,7 @@ def test_animator_task_by_mouse_and_keyboard(page, server, tmp_path):
     page.mouse.up()
     page.wait_for_function("document.querySelector('#status').textContent.startsWith('placed left_wrist')")
     after = keys(page)[1]["joints"]
+    screenshot(page, "wrist-drag")
     assert after["left_wrist"][1] > before["left_wrist"][1] + 0.05
     assert after["left_foot"] == pytest.approx(before["left_foot"], abs=1e-4)
     assert page.evaluate("studio.lastReach.updates") >= 1
@@ -208,6 +220,7 @@ def test_animator_task_by_mouse_and_keyboard(page, server, tmp_path):
     # 6. The shortcuts are listed in the help overlay.
     page.keyboard.press("?")
     assert page.is_visible("#help") and "Ctrl+Shift+Z" in page.text_content("#help-table")
+    screenshot(page, "help")
     page.keyboard.press("Escape")
     assert not page.is_visible("#help")
     # 7. Generate: the take plays with its figures; Space pauses it.
@@ -226,15 +239,17 @@ def test_animator_task_by_mouse_and_keyboard(page, server, tmp_path):
     assert "peak joint speed: max" in page.text_content("#graph-label")
     page.select_option("#measure", "error")
     assert "distance from your keys: max" in page.text_content("#graph-label")
-    screenshot(page, "result", tmp_path)
+    screenshot(page, "generate")
     page.check("#volume")
     assert page.evaluate("studio.main.volume") is True
-    screenshot(page, "volume", tmp_path)
+    screenshot(page, "volume")
     # 8. Download the take's BVH and the keys as JSON.
     with page.expect_download() as download:
         page.click("#dl-bvh")
     download.value.save_as(tmp_path / "sample.bvh")
     assert load_bvh(tmp_path / "sample.bvh", preset="keytween", retarget=False).num_frames == 40
+    assert page.text_content("#status").startswith("downloading sample 0's BVH")
+    screenshot(page, "download")
     with page.expect_download() as download:
         page.click("#save-keyframes")
     download.value.save_as(tmp_path / "saved.json")
@@ -243,7 +258,7 @@ def test_animator_task_by_mouse_and_keyboard(page, server, tmp_path):
     assert saved["keyframes"][2]["facing_deg"] == 90 and saved["keyframes"][1]["joints"]["right_wrist"][1] == 1.6
 
 
-def test_drag_root_and_edit(page, server, tmp_path):
+def test_drag_root_and_edit(page, server):
     page.goto(server + "/")
     page.wait_for_function("document.querySelectorAll('#library option').length === 3")
     page.fill("#length", "40")
@@ -267,6 +282,27 @@ def test_drag_root_and_edit(page, server, tmp_path):
     assert keys(page) == []
     page.click("#redo")
     assert [k["frame"] for k in keys(page)] == [30]
+    # The X arrow of a selected joint: dragged along it, the right wrist at frame 20 moves in x only.
+    page.uncheck("#drag-root")
+    page.fill("#timeline", "20")
+    wrist = page.evaluate("studio.main.screenPosition('right_wrist')")
+    page.mouse.click(box["x"] + wrist["x"], box["y"] + wrist["y"])
+    assert page.evaluate("studio.state.joint") == "right_wrist"
+    before = page.evaluate("studio.main.pose()[studio.state.skeleton.names.indexOf('right_wrist')]")
+    arrow = page.evaluate("studio.main.handlePosition('x')")
+    run = [arrow["x"] - arrow["fromX"], arrow["y"] - arrow["fromY"]]
+    run = [25 * v / (run[0] ** 2 + run[1] ** 2) ** 0.5 for v in run]
+    page.mouse.move(box["x"] + arrow["x"] - run[0] * 0.3, box["y"] + arrow["y"] - run[1] * 0.3)
+    page.mouse.down()
+    page.mouse.move(box["x"] + arrow["x"] + run[0], box["y"] + arrow["y"] + run[1], steps=5)
+    page.mouse.up()
+    page.wait_for_function("document.querySelector('#status').textContent.startsWith('placed right_wrist')")
+    slid = keys(page)[0]["joints"]["right_wrist"]
+    assert keys(page)[0]["frame"] == 20 and slid[0] > before[0] + 0.05, (before, slid)
+    assert slid[1:] == pytest.approx(before[1:], abs=2e-3), (before, slid)
+    screenshot(page, "axis-drag")
+    page.keyboard.press("Control+z")
+    assert [k["frame"] for k in keys(page)] == [30]
     # A key inside the locked range cannot apply to the edit: asked about, and kept in the keys.
     page.fill("#timeline", "5")
     page.uncheck("#drag-root")
@@ -276,6 +312,8 @@ def test_drag_root_and_edit(page, server, tmp_path):
     page.keyboard.press("Tab")
     assert page.evaluate("studio.state.doc.lock") == [0, 10]
     assert "covers the key(s) at 5" in page.text_content("#status")
+    first_take = page.evaluate("studio.state.result.id")
+    first_motion = page.evaluate("Array.from(studio.state.result.samples[0].motion.data)")
     page.click("#edit")
     page.wait_for_selector("#dialog:not(.hidden)")
     assert "frame 5 (inside the lock 0–9)" in page.text_content("#dialog-items")
@@ -283,16 +321,45 @@ def test_drag_root_and_edit(page, server, tmp_path):
     page.wait_for_function("document.querySelector('#report').textContent.startsWith('edit')")
     keep_going_past_misses(page)
     assert page.locator("#status.error").count() == 0, page.text_content("#status")
+    screenshot(page, "edit")
     assert [k["frame"] for k in keys(page)] == [5, 30]  # nothing vanished
     assert page.evaluate("studio.state.doc.lock") is None and not page.is_visible("#lock-band")
     # The edit is a second take; the first is still there, can be shown, overlaid, and survives a reload.
     assert page.locator("#take-list button").count() == 2
     assert "edit of take 1 (sample 0), lock 0–9" in page.text_content("#take-title")
     edited = page.evaluate("studio.state.result.id")
+    edited_start = page.evaluate("Array.from(studio.state.result.samples[0].motion.data.slice(0, 66))")
     page.click("#take-list button[data-take] >> nth=0")
     assert page.evaluate("studio.state.result.kind") == "generate"
+    # The edit started from take 1 and left it as it was, in the page and on the server.
+    assert page.evaluate("Array.from(studio.state.result.samples[0].motion.data)") == first_motion
+    served = page.evaluate(f"fetch('/api/results/{first_take}').then((r) => r.json())")
+    assert served["kind"] == "generate" and served["keyframes"]["keyframes"] == []  # made before any key
+    joints = np.frombuffer(base64.b64decode(served["samples"][0]["joints"]["data"]), "<f4")
+    assert joints.tolist() == pytest.approx(first_motion, abs=0)
+    # Compare: the edit overlaid on take 1 as a second body at the same frame...
     page.select_option("#compare", edited)
     page.wait_for_function("studio.main.overlay !== null")
+    assert page.evaluate("Array.from(studio.main.overlay.data.slice(0, 66))") == edited_start
+    assert "take 2" in page.text_content("#compare-label") and not page.is_visible("#viewport-b")
+    # ... or side by side: a second view of the edit that follows the first's frame and camera.
+    page.check("#side-by-side")
+    page.wait_for_function("studio.main.linked !== null")
+    assert page.is_visible("#viewport-b") and page.evaluate("studio.main.overlay") is None
+    assert page.evaluate("Array.from(studio.compareView.motion.data.slice(0, 66))") == edited_start
+    page.keyboard.press("End")
+    page.keyboard.press("ArrowLeft")
+    assert page.evaluate("[studio.main.frame, studio.compareView.frame]") == [38, 38]
+    box = page.locator("#viewport").bounding_box()
+    page.mouse.move(box["x"] + 20, box["y"] + box["height"] - 20)
+    page.mouse.down()
+    page.mouse.move(box["x"] + 80, box["y"] + box["height"] - 30, steps=3)
+    page.mouse.up()
+    assert page.evaluate("studio.compareView.yaw === studio.main.yaw && studio.main.yaw !== 0.7")
+    screenshot(page, "compare")
+    page.uncheck("#side-by-side")
+    page.wait_for_function("studio.main.linked === null && studio.main.overlay !== null")
+    assert not page.is_visible("#viewport-b")
     page.click("#take-keys")
     assert keys(page) == []  # take 1 was made without keys
     page.keyboard.press("Control+z")

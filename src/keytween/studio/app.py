@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from fastapi import Body, FastAPI, File, Form, HTTPException, Request, UploadFile
+from fastapi import Body, FastAPI, File, Form, HTTPException, Query, Request, UploadFile
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
@@ -52,6 +52,7 @@ STATIC_DIR = Path(__file__).parent / "static"
 MAX_SAMPLES = 8
 MAX_STEPS = 200
 MAX_TEXT = 1000
+MAX_JOB_WAIT = 10.0  # seconds a poll of a job may wait for it to finish
 # Matched with fullmatch: `$` would also match before a trailing newline.
 RESULT_ID = re.compile(r"[0-9a-f]{32}")
 LIBRARY_ID = re.compile(r"c[0-9]{1,6}|u[0-9a-f]{32}")
@@ -156,6 +157,8 @@ class ReachRequest(BaseModel):
     hard: dict[str, list[float]] = Field(description="joint name → [x, y, z] met exactly where the body reaches")
     soft: dict[str, list[float]] = Field(default_factory=dict, description="joint name → [x, y, z] kept near")
     facing_deg: float | None = Field(None, description="heading in degrees to face: 0 faces +Z, 90 faces +X")
+    preview: bool = Field(False, description="while dragging: a quick pose near the answer (every target soft, one "
+                          "step from the last pose reached from these joints); ask without it on release")  # fmt: skip
 
 
 class ReachOut(BaseModel):
@@ -671,10 +674,14 @@ def create_app(
                                 warnings=warn_bone_lengths(parsed.keyframes, "the keyframe file"))  # fmt: skip
 
     @app.post("/api/pose/reach", response_model=ReachOut)
-    def pose_reach(request: ReachRequest) -> ReachOut:
+    def pose_reach(request: ReachRequest) -> JSONResponse:
         """Move a pose so that its hard joints reach their targets: the skeleton solve's IK (reach_pose)."""
-        reached = reach(request.joints, request.hard, request.soft, request.facing_deg)
-        return ReachOut(joints=np.round(reached.joints, 6).tolist(), missed=reached.missed)
+        started = time.perf_counter()
+        reached = reach(request.joints, request.hard, request.soft, request.facing_deg, request.preview)
+        took = f"reach;dur={(time.perf_counter() - started) * 1000:.1f}"
+        # Answered as it is (ReachOut's shape), not validated again: a drag asks for dozens a second.
+        return JSONResponse({"joints": np.round(reached.joints, 6).tolist(), "missed": reached.missed},
+                            headers={"Server-Timing": took})  # fmt: skip
 
     @app.post("/api/generate", response_model=JobOut, status_code=202)
     def generate(request: GenerateRequest) -> JobOut:
@@ -729,9 +736,10 @@ def create_app(
         return submit("edit", work)
 
     @app.get("/api/jobs/{job_id}", response_model=JobOut)
-    def job(job_id: str) -> JobOut:
-        """A job's state, progress (0..1), error and result id."""
-        found = jobs.get(job_id)
+    def job(job_id: str, wait: float = Query(0.0, ge=0.0, le=MAX_JOB_WAIT)) -> JobOut:
+        """A job's state, progress (0..1), error and result id; with `wait`, answered as soon as the job
+        finishes or after that many seconds (a page polling so sees the end at once, not a poll later)."""
+        found = jobs.wait(job_id, wait) if wait else jobs.get(job_id)
         if found is None:
             raise HTTPException(404, f"no job '{job_id}'")
         return job_out(found)

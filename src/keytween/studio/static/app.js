@@ -11,7 +11,8 @@ const SHORTCUTS = [
   ["Space", "play / pause"], ["← →", "previous / next frame (with Shift: 10 frames)"], ["Home End", "first / last frame"],
   [", .", "previous / next key"], ["K", "key the ticked joints of the pose shown (the take, or the library clip)"],
   ["Delete", "delete the key at this frame"], ["Ctrl+C Ctrl+V", "copy / paste the key at this frame"],
-  ["drag a joint", "pose it, the body following by IK (with Shift: its height only; with Alt: level)"],
+  ["drag a joint", "pose it in the plane facing you, the body following by IK (with Shift: its height only; with Alt: level)"],
+  ["drag an X / Y / Z arrow", "move the selected joint along that world axis only"],
   ["Ctrl+Z", "undo"], ["Ctrl+Shift+Z  Ctrl+Y", "redo"], ["?", "this help"], ["Esc", "close a dialog or this help"],
 ];
 const round5 = (v) => Math.round(v * 1e5) / 1e5;
@@ -29,10 +30,11 @@ const state = {
   joint: null,         // the selected joint's name
   clipboard: null,
   posed: null,         // {frame, joints}: the body the last joint drag posed, shown at its frame until keys change
+  compare: null,       // {id, side}: the take compared with the one shown, overlaid or side by side
   playing: false, playStart: 0, playFrom: 0,
 };
 const history = new History();
-let main = null, preview = null, keysTrack = null, thumbnails = [];
+let main = null, preview = null, compareView = null, keysTrack = null, thumbnails = [];
 
 // ------------------------------------------------------------------------------------- helpers
 async function api(path, options = {}) {
@@ -364,7 +366,9 @@ function onGround(point, phase) {
 
 // Dragging a joint: the pose follows by the skeleton solve's IK (/api/pose/reach) from the pose shown,
 // the key's other end joints held, its inner ones kept near; the key stores what the drag placed.
-// One request at a time, the latest target next, so the pose keeps up as fast as the server answers.
+// One request in flight, always for the latest pointer position; while dragging each is a preview (a
+// few steps from the last pose reached, every target soft), and the release asks for the full solve.
+// The answer is drawn on the next animation frame while the next request is already on its way.
 const HELD = new Set(ROOT_AND_ENDS.concat(["head"]));
 let ik = null;
 function onJointDrag(name, phase, point) {
@@ -374,7 +378,7 @@ function onJointDrag(name, phase, point) {
     const key = keyAt(state.frame);
     history.record(state.doc, `placed ${name} at frame ${state.frame}`);
     ik = { name, frame: state.frame, pose: pose.map((p) => [...p]), pinned: Object.keys(key ? key.joints : {}),
-      facing: key ? key.facing_deg : undefined, target: point, busy: false, dirty: true, ending: false,
+      facing: key ? key.facing_deg : undefined, target: point, busy: false, dirty: true, ending: false, final: false,
       updates: 0, started: performance.now(), missed: [] };
     state.joint = name;
     setPlaying(false);
@@ -382,31 +386,35 @@ function onJointDrag(name, phase, point) {
   }
   if (!ik) return;
   if (point) { ik.target = point; ik.dirty = true; }
-  if (phase === "end") ik.ending = true;
+  if (phase === "end") { ik.ending = true; ik.dirty = true; }
   main.dragTarget = ik.target;
-  main.draw();
+  redrawSoon();
   pumpReach();
 }
 
 async function pumpReach() {
-  if (!ik || ik.busy) return;
-  if (!ik.dirty) { if (ik.ending) finishReach(); return; }
-  ik.busy = true; ik.dirty = false;
-  const hard = { [ik.name]: ik.target }, soft = {};
-  for (const pinned of ik.pinned) if (pinned !== ik.name) (HELD.has(pinned) ? hard : soft)[pinned] = ik.pose[state.skeleton.names.indexOf(pinned)];
+  if (!ik || ik.busy || !ik.dirty) return;
+  const preview = !ik.ending, drag = ik;
+  drag.busy = true; drag.dirty = false;
+  const hard = { [drag.name]: drag.target }, soft = {};
+  for (const pinned of drag.pinned) if (pinned !== drag.name) (HELD.has(pinned) ? hard : soft)[pinned] = drag.pose[state.skeleton.names.indexOf(pinned)];
   try {
-    const reached = await postJson("/api/pose/reach", { joints: ik.pose, hard, soft, facing_deg: ik.facing ?? null });
-    const key = withKey(state.doc, ik.frame);
-    for (const joint of new Set([...ik.pinned, ik.name])) key.joints[joint] = reached.joints[state.skeleton.names.indexOf(joint)].map(round5);
+    const reached = await postJson("/api/pose/reach", { joints: drag.pose, hard, soft, facing_deg: drag.facing ?? null, preview });
+    drag.busy = false;
+    if (!preview && !drag.dirty) drag.final = true;
+    pumpReach();  // the next pose is asked for before this one is drawn
+    const key = withKey(state.doc, drag.frame);
+    for (const joint of new Set([...drag.pinned, drag.name])) key.joints[joint] = reached.joints[state.skeleton.names.indexOf(joint)].map(round5);
     state.doc.keyframes.sort((a, b) => a.frame - b.frame);
-    ik.missed = reached.missed;
-    ik.updates += 1;
-    state.posed = { frame: ik.frame, joints: reached.joints };
-    refresh();
+    drag.missed = reached.missed;
+    drag.updates += 1;
+    state.posed = { frame: drag.frame, joints: reached.joints };
+    // While dragging only the view and the joint's fields change: the rest of the page is left as it is.
+    if (drag.final) finishReach(); else if (drag.updates === 1) refreshSoon(); else poseSoon();
   } catch (error) {
     setStatus(error.message, true);
-  } finally {
-    if (ik) { ik.busy = false; pumpReach(); }
+    drag.busy = false;
+    if (drag.ending) finishReach(); else pumpReach();
   }
 }
 
@@ -418,6 +426,26 @@ function finishReach() {
   ik = null;
   main.dragTarget = null;
   refresh();
+}
+
+// On the next animation frame, however often asked for before it: a refresh of the page ("all"), the
+// view and the joint's fields with the pose a drag reached ("pose"), or the view alone ("view").
+const REDRAWS = ["view", "pose", "all"];
+let redrawWanted = null;
+const refreshSoon = () => scheduleRedraw("all");
+const poseSoon = () => scheduleRedraw("pose");
+const redrawSoon = () => scheduleRedraw("view");
+function scheduleRedraw(what) {
+  if (redrawWanted === null) {
+    requestAnimationFrame(() => {
+      const wanted = redrawWanted;
+      redrawWanted = null;
+      if (wanted === "all") { refresh(); return; }
+      if (wanted === "pose" && state.posed) { main.posed = state.posed.joints; renderJointPanel(); }
+      main.draw();
+    });
+  }
+  if (REDRAWS.indexOf(what) > REDRAWS.indexOf(redrawWanted)) redrawWanted = what;
 }
 
 // ------------------------------------------------------------------------------------- view state
@@ -442,7 +470,12 @@ function refresh() {
   timeline.value = String(state.frame);
   $("frame-label").textContent = `${state.frame} / ${frames - 1}`;
   const misses = missedJoints();
-  keysTrack.render(state.doc.keyframes, frames, state.frame, new Set(misses.map((m) => m.frame)));
+  // The keys' diamonds and list are built again only when the keys change, not for each frame played.
+  const keysStamp = JSON.stringify([state.doc.keyframes, frames, misses]);
+  const rebuild = keysStamp !== builtKeys;
+  if (rebuild) keysTrack.render(state.doc.keyframes, frames, state.frame, new Set(misses.map((m) => m.frame)));
+  else keysTrack.mark(state.frame);
+  builtKeys = keysStamp;
   const band = $("lock-band");
   band.style.display = lock ? "block" : "none";
   if (lock) {
@@ -451,7 +484,7 @@ function refresh() {
     band.style.width = `calc((100% - 16px) * ${(Math.min(lock[1], frames) - 1 - lock[0]) / span} + 4px)`;
   }
   main.motion = displayed();
-  main.ghosts = state.doc.keyframes;
+  main.ghosts = compareView.ghosts = state.doc.keyframes;
   main.frame = state.frame;
   main.lock = lock;
   main.selectedJoint = state.joint;
@@ -469,9 +502,11 @@ function refresh() {
   $("add-keyframe").textContent = `Put the clip's pose at frame ${state.frame}`;
   $("undo").disabled = !history.past.length;
   $("redo").disabled = !history.future.length;
-  renderKeyframeList();
+  if (rebuild) renderKeyframeList();
+  else for (const item of $("keyframe-list").children) item.classList.toggle("current", Number(item.dataset.frame) === state.frame);
   renderJointPanel();
 }
+let builtKeys = null;
 
 let graphCache = null;
 function renderGraph() {
@@ -497,6 +532,7 @@ function renderKeyframeList() {
   for (const key of state.doc.keyframes) {
     const item = document.createElement("li");
     item.classList.toggle("current", key.frame === state.frame);
+    item.dataset.frame = String(key.frame);
     item.innerHTML = `<span class="frame">frame ${key.frame}</span><span class="what"></span>`;
     item.querySelector(".what").textContent = describeKey(key);
     const go = Object.assign(document.createElement("button"), { type: "button", textContent: "go", onclick: () => setFrame(key.frame) });
@@ -598,13 +634,17 @@ async function runJob(path, body, what) {
   $("generate").disabled = true; $("edit").disabled = true;
   $("progress-bar").style.width = "0%";
   const started = performance.now();
+  // The take shown stops playing while the job runs: drawing it took a third of a core in Chromium,
+  // 15 % longer generations on two cores (docs/performance.md). The new take starts playing.
+  const wasPlaying = state.playing;
+  setPlaying(false);
   try {
     let job = await postJson(path, body);
     while (job.state === "queued" || job.state === "running") {
       setStatus(job.state === "queued" ? `${what}: waiting in the queue…` : `${what}: ${Math.round(job.progress * 100)}%`);
       $("progress-bar").style.width = `${job.progress * 100}%`;
-      await new Promise((resolve) => setTimeout(resolve, 100));
-      job = await api(`/api/jobs/${job.id}`);
+      // Answered when the job finishes, or after a quarter of a second with its progress.
+      job = await api(`/api/jobs/${job.id}?wait=0.25`);
     }
     if (job.state === "failed") throw new Error(job.error);
     $("progress-bar").style.width = "100%";
@@ -615,6 +655,7 @@ async function runJob(path, body, what) {
     await askAboutMisses();
   } catch (error) {
     setStatus(error.message, true);
+    if (wasPlaying) setPlaying(true);
   } finally {
     $("generate").disabled = false; $("edit").disabled = false;
   }
@@ -695,12 +736,28 @@ function renderTakes() {
     .filter((take) => !state.result || take.id !== state.result.id)
     .map((take) => new Option(`take ${take.number}`, take.id)));
   compare.value = [...compare.options].some((option) => option.value === chosen) ? chosen : "";
+  if (compare.value !== chosen) applyCompare();  // the take compared is now the one shown
   const shown = state.result && state.takes.find((take) => take.id === state.result.id);
   $("take-title").textContent = shown ? shown.title : "";
 }
 
-async function overlayTake(id) {
-  main.overlay = id ? (await fetchTake(id)).samples[0].motion : null;
+// The take compared with the one shown (the select lists the others): overlaid as a second, translucent
+// body at the same frame, or side by side in a second view that follows the first's camera.
+async function applyCompare() {
+  const id = $("compare").value, side = $("side-by-side").checked;
+  const other = id ? await fetchTake(id) : null;
+  if ($("compare").value !== id) return;  // chosen again meanwhile
+  const take = other && state.takes.find((t) => t.id === id);
+  state.compare = other ? { id, side } : null;
+  main.overlay = other && !side ? other.samples[0].motion : null;
+  compareView.motion = other ? other.samples[0].motion : null;
+  main.linked = other && side ? compareView : null;
+  $("viewport-b").classList.toggle("hidden", !main.linked);
+  document.querySelector(".viewport-wrap").classList.toggle("split", Boolean(main.linked));
+  const label = $("compare-label");
+  label.classList.toggle("hidden", !other);
+  label.classList.toggle("side", Boolean(main.linked));
+  label.textContent = take ? (side ? `take ${take.number} (sample 0), same frame` : `violet: take ${take.number} (sample 0), same frame`) : "";
   refresh();
 }
 
@@ -755,7 +812,6 @@ async function showTake(id) {
   main.frameMotion(result.samples[0].motion);
   state.frame = 0;
   renderTakes();
-  if ($("compare").value === "") main.overlay = null;
   selectSample(0);
   setPlaying(true);
 }
@@ -867,8 +923,9 @@ async function start() {
   main.onPick = selectJoint;
   main.onJointDrag = onJointDrag;
   preview = new Viewer($("library-canvas"), state.skeleton, { sides: true });
+  compareView = new Viewer($("viewport-b"), state.skeleton, { sides: true });
   keysTrack = new KeysTrack($("keys-track"), { onGo: (frame) => { setPlaying(false); setFrame(frame); }, onRetime: retime });
-  window.studio = { state, main, history };  // for the browser tests and the console
+  window.studio = { state, main, compareView, history };  // for the browser tests and the console
   $("length").max = String(limits.max_frames);
   state.doc.length = Math.min(120, limits.max_frames);
   $("samples").max = String(limits.max_samples);
@@ -913,10 +970,14 @@ async function start() {
   $("keys-track").addEventListener("dragover", (event) => { event.preventDefault(); $("keys-track").classList.add("drop"); });
   $("keys-track").addEventListener("dragleave", () => $("keys-track").classList.remove("drop"));
   $("keys-track").addEventListener("drop", dropClipPose);
-  $("compare").onchange = (event) => { event.target.blur(); overlayTake(event.target.value).catch((error) => setStatus(error.message, true)); };
+  $("compare").onchange = (event) => { event.target.blur(); applyCompare().catch((error) => setStatus(error.message, true)); };
+  $("side-by-side").onchange = () => applyCompare().catch((error) => setStatus(error.message, true));
   $("take-keys").onclick = useTakeKeys;
   $("measure").onchange = (event) => { event.target.blur(); refresh(); };
-  $("volume").onchange = (event) => { main.volume = event.target.checked; refresh(); };
+  $("volume").onchange = (event) => { main.volume = compareView.volume = event.target.checked; refresh(); };
+  for (const [id, what] of [["dl-npz", "NPZ"], ["dl-bvh", "BVH"], ["dl-mp4", "MP4 (made now, the first time)"], ["dl-keyframes", "keyframes"]]) {
+    $(id).addEventListener("click", () => setStatus(`downloading sample ${state.selected}'s ${what}: the figures beside it are the file's`));
+  }
   $("generate").onclick = generate;
   $("edit").onclick = edit;
   $("play").onclick = () => setPlaying(!state.playing);

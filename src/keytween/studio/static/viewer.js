@@ -8,9 +8,15 @@ const norm = (a) => { const l = Math.hypot(...a) || 1; return [a[0] / l, a[1] / 
 
 // The MP4 preview's colours, lightened for a dark background: left blue, right red, the spine grey.
 export const SIDE_COLORS = { left: "#5aa2ff", right: "#ff6b6b", centre: "#d8dde6" };
+// A take overlaid on the one shown, to compare them.
+export const OVERLAY_COLOR = "#c9a8ff";
 // The joints of Motion.contacts' four columns: left ankle, left toe, right ankle, right toe.
 const CONTACT_JOINTS = ["left_ankle", "left_foot", "right_ankle", "right_foot"];
 const PICK_PIXELS = 14;
+// The selected joint's axis handles: world directions, colours, length on the screen, how near to pick.
+const AXES = { x: [1, 0, 0], y: [0, 1, 0], z: [0, 0, 1] };
+const AXIS_COLORS = { x: "#ff6161", y: "#7be07b", z: "#6a9bff" };
+const HANDLE_PIXELS = 55, HANDLE_PICK_PIXELS = 8;
 // Radii (metres) of the capsules of the volume view, by the joint a bone ends at (its side left out).
 const CAPSULE_RADII = { hip: 0.075, knee: 0.07, ankle: 0.05, foot: 0.04, spine1: 0.11, spine2: 0.11, spine3: 0.11,
   neck: 0.05, head: 0.05, collar: 0.055, shoulder: 0.05, elbow: 0.042, wrist: 0.034 };
@@ -30,6 +36,7 @@ export class Viewer {
   // options.contacts: draw the planted feet.
   constructor(canvas, skeleton, { interactive = false, sides = false, contacts = true } = {}) {
     this.canvas = canvas;
+    this.interactive = interactive;
     this.ctx = canvas.getContext("2d");
     this.skeleton = skeleton;
     this.sides = sides;
@@ -44,6 +51,7 @@ export class Viewer {
     this.overlay = null;   // another motion drawn thin and translucent at the same frame (a take to compare)
     this.posed = null;     // a pose (22 points) to draw over the rest, e.g. the IK's while a joint is dragged
     this.dragTarget = null;  // where the dragged joint is asked to go
+    this.linked = null;    // a viewer drawn with this one's camera and frame after each draw (side by side)
     if (interactive) this.listen();
   }
 
@@ -60,15 +68,19 @@ export class Viewer {
       last = start = [event.clientX, event.clientY];
       groundDrag = this.onGround !== null && this.groundDragWanted();
       if (groundDrag) { this.groundEvent(event, "start"); return; }
-      const picked = this.pick(...local(event));
-      joint = picked === null ? null : { name: this.skeleton.names[picked], origin: this.pose()[picked], started: false };
+      const [x, y] = local(event), picked = this.pick(x, y), handle = this.pickHandle(x, y);
+      if (handle && (picked === null || handle.distance < picked.distance)) {
+        joint = { name: this.selectedJoint, origin: this.pose()[this.skeleton.names.indexOf(this.selectedJoint)], axis: handle.axis, started: false };
+      } else {
+        joint = picked === null ? null : { name: this.skeleton.names[picked.joint], origin: this.pose()[picked.joint], axis: null, started: false };
+      }
     });
     this.canvas.addEventListener("pointermove", (event) => {
       if (last === null) return;
       if (groundDrag) { this.groundEvent(event, "move"); return; }
       if (joint) {
         if (!joint.started && Math.hypot(event.clientX - start[0], event.clientY - start[1]) < 4) return;
-        const point = this.dragPoint(...local(event), joint.origin, event);
+        const point = this.dragPoint(...local(event), joint.origin, event, joint.axis);
         if (!joint.started) {
           joint.started = true;
           if (!this.onJointDrag || this.onJointDrag(joint.name, "start", point) === false) { joint = null; return; }
@@ -84,7 +96,7 @@ export class Viewer {
     const end = (event) => {
       if (last === null) return;
       if (groundDrag) this.groundEvent(event, "end");
-      else if (joint && joint.started) this.onJointDrag(joint.name, "end", this.dragPoint(...local(event), joint.origin, event));
+      else if (joint && joint.started) this.onJointDrag(joint.name, "end", this.dragPoint(...local(event), joint.origin, event, joint.axis));
       else if (joint && this.onPick) this.onPick(joint.name);
       last = null; groundDrag = false; joint = null;
     };
@@ -98,23 +110,61 @@ export class Viewer {
   }
 
   // Where a joint dragged from `origin` goes for a canvas point (CSS pixels): on the plane through origin
-  // that faces the camera; with Shift, on the vertical line through origin (height only); with Alt, on
-  // the level plane through origin (the ground's directions only). Null when the ray misses.
-  dragPoint(x, y, origin, event) {
+  // that faces the camera (the view-aligned handle: the joint itself); along one axis through origin
+  // for an axis handle ("x", "y", "z"), or "y" with Shift (its height only); with Alt, on the level plane
+  // through origin (the ground's directions only). Null when the ray misses.
+  dragPoint(x, y, origin, event, axis = null) {
     const { eye, forward, right, up } = this.basis();
     const width = this.canvas.clientWidth, height = this.canvas.clientHeight, focal = 0.9 * Math.min(width, height);
     const a = (x - width / 2) / focal, b = -(y - height / 2) / focal;
     const ray = [forward[0] + a * right[0] + b * up[0], forward[1] + a * right[1] + b * up[1], forward[2] + a * right[2] + b * up[2]];
     const at = (t) => (t > 0 ? [eye[0] + t * ray[0], eye[1] + t * ray[1], eye[2] + t * ray[2]] : null);
-    if (event.shiftKey) {
-      // The vertical line's point nearest to the ray: keep origin's x and z, solve for the height.
-      const w = sub(eye, origin), d = dot(ray, ray), e = ray[1], f = dot(ray, w), g = w[1];
+    const along = axis || (event.shiftKey ? "y" : null);
+    if (along) {
+      // The point of the line origin + t u nearest to the ray.
+      const u = AXES[along], w = sub(eye, origin), d = dot(ray, ray), e = dot(ray, u), f = dot(ray, w), g = dot(u, w);
       const denominator = d - e * e;
       if (Math.abs(denominator) < 1e-9) return null;
-      return [origin[0], origin[1] + (d * g - e * f) / denominator, origin[2]];
+      const t = (d * g - e * f) / denominator;
+      return [origin[0] + t * u[0], origin[1] + t * u[1], origin[2] + t * u[2]];
     }
     if (event.altKey) return Math.abs(ray[1]) < 1e-6 ? null : at((origin[1] - eye[1]) / ray[1]);
     return at(dot(sub(origin, eye), forward) / dot(ray, forward));
+  }
+
+  // The selected joint's axis handles: for each axis, the canvas points (CSS pixels) of the joint and of
+  // the arrow's tip, HANDLE_PIXELS away along that world axis. Empty when no joint is selected or shown.
+  handles() {
+    if (!this.interactive || this.selectedJoint === null) return [];
+    const p = this.pose()[this.skeleton.names.indexOf(this.selectedJoint)];
+    const { project, focal } = this.projector(this.canvas.clientWidth, this.canvas.clientHeight);
+    const q = p && project(p);
+    if (!q) return [];
+    const length = (HANDLE_PIXELS * q[2]) / focal;
+    return Object.entries(AXES).flatMap(([axis, u]) => {
+      const tip = project([p[0] + length * u[0], p[1] + length * u[1], p[2] + length * u[2]]);
+      return tip ? [{ axis, from: q, to: tip }] : [];
+    });
+  }
+
+  // The axis handle under a canvas point: {axis, distance} (pixels from its arrow, the part beyond the
+  // joint's own circle), or null.
+  pickHandle(x, y) {
+    let best = null;
+    for (const { axis, from, to } of this.handles()) {
+      const dx = to[0] - from[0], dy = to[1] - from[1], span = Math.hypot(dx, dy);
+      if (span < 12) continue;  // seen end-on: that axis cannot be dragged from here
+      const t = Math.max(10 / span, Math.min(1, ((x - from[0]) * dx + (y - from[1]) * dy) / (span * span)));
+      const distance = Math.hypot(x - from[0] - t * dx, y - from[1] - t * dy);
+      if (distance < HANDLE_PICK_PIXELS && (!best || distance < best.distance)) best = { axis, distance };
+    }
+    return best;
+  }
+
+  // Where an axis handle's tip is drawn (CSS pixels), for tests and tools.
+  handlePosition(axis) {
+    const handle = this.handles().find((h) => h.axis === axis);
+    return handle ? { x: handle.to[0], y: handle.to[1], fromX: handle.from[0], fromY: handle.from[1] } : null;
   }
 
   groundDragWanted() { return false; }
@@ -163,15 +213,16 @@ export class Viewer {
     return names.map((name, j) => (key && key.joints[name]) || (this.motion ? jointAt(this.motion, this.frame, j) : null));
   }
 
-  // The joint drawn nearest to a canvas point (CSS pixels), or null when none is within PICK_PIXELS.
+  // The joint drawn nearest to a canvas point (CSS pixels): {joint, distance}, or null when none is
+  // within PICK_PIXELS.
   pick(x, y) {
     const { project } = this.projector(this.canvas.clientWidth, this.canvas.clientHeight);
-    let best = null, bestDistance = PICK_PIXELS;
+    let best = null;
     this.pose().forEach((p, j) => {
       const q = p && project(p);
       if (!q) return;
       const distance = Math.hypot(q[0] - x, q[1] - y);
-      if (distance < bestDistance) { best = j; bestDistance = distance; }
+      if (distance < (best ? best.distance : PICK_PIXELS)) best = { joint: j, distance };
     });
     return best;
   }
@@ -267,28 +318,19 @@ export class Viewer {
         const a = jointAt(motion, frame, j), b = jointAt(motion, frame, parents[j]);
         line([a[0], 0, a[2]], [b[0], 0, b[2]]);
       }
-      ctx.lineCap = "round";
-      if (this.volume) this.drawCapsules(motion, frame, project, focal);
-      ctx.lineWidth = this.volume ? 1.2 : 3.2;
-      for (let j = 1; j < parents.length; j++) {
-        ctx.strokeStyle = this.sides ? SIDE_COLORS[sideOf(names[j])] : motion.color;
-        line(jointAt(motion, frame, j), jointAt(motion, frame, parents[j]));
-      }
-      ctx.fillStyle = "#ffffff";
-      for (let j = 0; j < parents.length; j++) dotAt(jointAt(motion, frame, j), 2.2);
-      const head = project(jointAt(motion, frame, names.indexOf("head")));
-      ctx.strokeStyle = this.sides ? SIDE_COLORS.centre : motion.color;
-      if (head && !this.volume) { ctx.beginPath(); ctx.arc(head[0], head[1], Math.max(3, (0.1 * focal) / head[2]), 0, 2 * Math.PI); ctx.stroke(); }
+      this.drawBody(motion, frame, project, focal, line, dotAt, this.sides ? null : motion.color);
     }
     if (this.overlay) {
+      // Another take at the same frame: a second body, translucent and in one colour, with its root path.
       const other = this.overlay, f = Math.min(this.frame, other.frames - 1);
-      ctx.strokeStyle = "rgba(200,210,225,0.45)"; ctx.lineWidth = 2;
-      for (let j = 1; j < parents.length; j++) line(jointAt(other, f, j), jointAt(other, f, parents[j]));
-      ctx.lineWidth = 1;
+      ctx.globalAlpha = 0.5;
+      ctx.strokeStyle = OVERLAY_COLOR; ctx.lineWidth = 1;
       for (let g = 1; g < other.frames; g++) {
         const a = jointAt(other, g - 1, 0), b = jointAt(other, g, 0);
         line([a[0], 0.002, a[2]], [b[0], 0.002, b[2]]);
       }
+      this.drawBody(other, f, project, focal, line, dotAt, OVERLAY_COLOR);
+      ctx.globalAlpha = 1;
     }
     if (this.posed) {
       ctx.strokeStyle = "rgba(255,255,255,0.9)"; ctx.lineWidth = 2;
@@ -298,15 +340,52 @@ export class Viewer {
       const q = project(this.dragTarget);
       if (q) { ctx.strokeStyle = "#ffb347"; ctx.lineWidth = 2; ctx.strokeRect(q[0] - 6, q[1] - 6, 12, 12); }
     }
+    if (this.linked) {  // a viewer beside this one (side by side): same camera, same frame
+      Object.assign(this.linked, { yaw: this.yaw, pitch: this.pitch, distance: this.distance, target: this.target, frame: this.frame });
+      this.linked.draw();
+    }
     if (this.selectedJoint !== null) {
+      // The selected joint: its circle (drag it: in the plane facing the camera) and its X/Y/Z arrows.
       const p = this.pose()[names.indexOf(this.selectedJoint)], q = p && project(p);
       if (q) { ctx.strokeStyle = "#ffffff"; ctx.lineWidth = 2; ctx.beginPath(); ctx.arc(q[0], q[1], 8, 0, 2 * Math.PI); ctx.stroke(); }
+      ctx.lineWidth = 2.5;
+      for (const { axis, from, to } of this.handles()) {
+        const span = Math.hypot(to[0] - from[0], to[1] - from[1]);
+        if (span < 12) continue;
+        const ux = (to[0] - from[0]) / span, uy = (to[1] - from[1]) / span;
+        ctx.strokeStyle = ctx.fillStyle = AXIS_COLORS[axis];
+        ctx.beginPath(); ctx.moveTo(from[0] + 10 * ux, from[1] + 10 * uy); ctx.lineTo(to[0], to[1]); ctx.stroke();
+        ctx.beginPath();  // the arrowhead
+        ctx.moveTo(to[0] + 7 * ux, to[1] + 7 * uy);
+        ctx.lineTo(to[0] - 4 * uy, to[1] + 4 * ux); ctx.lineTo(to[0] + 4 * uy, to[1] - 4 * ux);
+        ctx.fill();
+        ctx.font = "11px sans-serif";
+        ctx.fillText(axis.toUpperCase(), to[0] + 10 * ux - 3, to[1] + 10 * uy + 4);
+      }
     }
+  }
+
+  // One body at a frame: sticks (or capsules with volume), joints and head; in the side colours when
+  // color is null, else in that colour.
+  drawBody(motion, frame, project, focal, line, dotAt, color) {
+    const ctx = this.ctx, { names, parents } = this.skeleton;
+    ctx.lineCap = "round";
+    if (this.volume) this.drawCapsules(motion, frame, project, focal, color);
+    ctx.lineWidth = this.volume ? 1.2 : 3.2;
+    for (let j = 1; j < parents.length; j++) {
+      ctx.strokeStyle = color || SIDE_COLORS[sideOf(names[j])];
+      line(jointAt(motion, frame, j), jointAt(motion, frame, parents[j]));
+    }
+    ctx.fillStyle = "#ffffff";
+    for (let j = 0; j < parents.length; j++) dotAt(jointAt(motion, frame, j), 2.2);
+    const head = project(jointAt(motion, frame, names.indexOf("head")));
+    ctx.strokeStyle = color || SIDE_COLORS.centre;
+    if (head && !this.volume) { ctx.beginPath(); ctx.arc(head[0], head[1], Math.max(3, (0.1 * focal) / head[2]), 0, 2 * Math.PI); ctx.stroke(); }
   }
 
   // The body as capsules (a thick round-capped line a bone, as wide as its radius at its depth), the far
   // ones first so that the near ones cover them; the head a disc.
-  drawCapsules(motion, frame, project, focal) {
+  drawCapsules(motion, frame, project, focal, color = null) {
     const ctx = this.ctx, { names, parents } = this.skeleton, bones = [];
     for (let j = 1; j < parents.length; j++) {
       const a = project(jointAt(motion, frame, j)), b = project(jointAt(motion, frame, parents[j]));
@@ -318,7 +397,7 @@ export class Viewer {
     for (const { j, a, b, depth } of bones) {
       const name = j < 0 ? "head" : names[j], side = sideOf(name);
       const radius = j < 0 ? 0.1 : CAPSULE_RADII[name.replace(/^(left|right)_/, "")] || 0.05;
-      ctx.strokeStyle = this.sides ? (side === "left" ? "#3d6fb0" : side === "right" ? "#b04a4a" : "#7d8591") : motion.color;
+      ctx.strokeStyle = color || (side === "left" ? "#3d6fb0" : side === "right" ? "#b04a4a" : "#7d8591");
       ctx.lineWidth = Math.max(2, (2 * radius * focal) / depth);
       ctx.beginPath(); ctx.moveTo(a[0], a[1]); ctx.lineTo(b[0] + 0.01, b[1]); ctx.stroke();
     }
