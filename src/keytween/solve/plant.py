@@ -87,6 +87,9 @@ def _steps(feet: np.ndarray, height: np.ndarray, speed: np.ndarray, limit: np.nd
     return steps
 
 
+# The fastest (m/s) a foot moves in the last frames before it lands: a plant next to a keyed frame of the
+# foot lies no farther from the key than this allows.
+LANDING_SPEED = 3.0
 # A foot counts as held at its plant when the leg put it this close (m) to its target.
 HELD = 1e-3
 # A planted foot may stray this far (m) from its place: closer frames are left as they are, so a motion
@@ -229,7 +232,7 @@ def plant_feet(rotations, root, offsets, targets, pinned, probabilities, given, 
                     floors[joint],
                     targets[:, joint].numpy(),
                     pinned[:, joint].numpy(),
-                    config.contact_speed / fps,
+                    LANDING_SPEED / fps,
                 )
                 for k, joint in enumerate((ankle, toe))
             ]
