@@ -107,7 +107,7 @@ def test_generate_result_and_downloads(client, result_id, tmp_path):
 def test_info_library_and_openapi(client, generator):
     info = client.get("/api/info").json()
     assert info["limits"]["max_frames"] == generator.max_frames and info["joint_names"][0] == "pelvis"
-    entries = client.get("/api/library").json()
+    entries = client.get("/api/library?wait=10").json()["clips"]
     assert [e["id"] for e in entries] == ["c0", "c1", "c2"] and entries[0]["frames"] == 60
     clip = client.get("/api/library/c1").json()
     np.testing.assert_allclose(decode(clip["joints"]), walking_clip(frames=60, seed=1), atol=1e-6)
@@ -121,6 +121,57 @@ def test_info_library_and_openapi(client, generator):
     assert client.get("/static/app.js").status_code == 200
 
 
+def slow_library() -> list[LibraryClip]:
+    """The corpus as a fresh machine builds it: it takes a while (here a second, there minutes)."""
+    time.sleep(1.0)
+    return [LibraryClip(f"c{i}", caption, walking_clip(frames=60, seed=i), 20.0, "corpus", actions)
+            for i, (caption, actions) in enumerate([("a person walks, then waves", ("walk", "wave")),
+                                                    ("someone jumps", ("jump",))])]  # fmt: skip
+
+
+def failing_library() -> list[LibraryClip]:
+    raise OSError("no space left on device")
+
+
+def test_the_library_answers_at_once_while_the_corpus_is_built(generator, tmp_path):
+    app = create_app(lambda: generator, tmp_path, library=slow_library)
+    upload = Motion(walking_clip(frames=30), 20.0, "an uploaded walk")
+    upload.save(tmp_path / "walk.npz")
+    with TestClient(app, base_url=BASE_URL) as client:
+        started = time.monotonic()
+        building = client.get("/api/library")
+        assert building.status_code == 200 and time.monotonic() - started < 0.5
+        empty = {"corpus": "building", "corpus_seconds": 0, "corpus_error": None, "actions": [], "clips": []}
+        assert building.json() | {"corpus_seconds": 0} == empty
+        refused = client.get("/api/library/c0")  # a corpus clip before the list has it
+        assert refused.status_code == 409 and "being built" in refused.json()["detail"]
+        # Uploads are listed and read meanwhile.
+        added = client.post("/api/upload", files={"file": ("walk.npz", (tmp_path / "walk.npz").read_bytes())}).json()
+        meanwhile = client.get("/api/library").json()
+        assert meanwhile["corpus"] == "building" and [e["id"] for e in meanwhile["clips"]] == [added["id"]]
+        assert client.get(f"/api/library/{added['id']}").status_code == 200
+        early = client.get("/api/library?wait=0.05").json()
+        assert early["corpus"] == "building" and 0 < early["corpus_seconds"] < 1.0
+        ready = client.get("/api/library?wait=10").json()
+        assert ready["corpus"] == "ready" and 1.0 <= ready["corpus_seconds"] < 5.0
+        assert [e["id"] for e in ready["clips"]] == ["c0", "c1", added["id"]]
+        assert ready["actions"] == ["jump", "walk", "wave"]
+        assert ready["clips"][0]["actions"] == ["walk", "wave"] and ready["clips"][2]["actions"] == []
+        clip = client.get("/api/library/c1").json()
+        assert clip["actions"] == ["jump"] and clip["source"] == "corpus"
+        spec = client.get("/openapi.json").json()
+        answer = spec["paths"]["/api/library"]["get"]["responses"]["200"]["content"]["application/json"]["schema"]
+        assert answer == {"$ref": "#/components/schemas/LibraryOut"}
+        assert "409" in spec["paths"]["/api/library/{clip_id}"]["get"]["responses"]
+    app = create_app(lambda: generator, tmp_path, library=failing_library)
+    with TestClient(app, base_url=BASE_URL) as client:
+        failed = client.get("/api/library?wait=10")
+        assert failed.status_code == 200 and failed.json()["corpus"] == "failed"
+        assert "could not be built" in failed.json()["corpus_error"] and "no space" not in failed.text
+        assert [e["id"] for e in failed.json()["clips"]] == [added["id"]]  # the uploads are still there
+        assert client.get("/api/library/c0").status_code == 404
+
+
 def test_upload_npz_and_bvh(client, tmp_path, result_id):
     motion = Motion(walking_clip(frames=30), 20.0, "an uploaded walk")
     motion.save(tmp_path / "walk.npz")
@@ -128,7 +179,7 @@ def test_upload_npz_and_bvh(client, tmp_path, result_id):
     assert answer.status_code == 201, answer.text
     entry = answer.json()
     assert entry["caption"] == "an uploaded walk" and entry["frames"] == 30 and entry["source"] == "upload"
-    assert entry["id"] in [e["id"] for e in client.get("/api/library").json()]
+    assert entry["id"] in [e["id"] for e in client.get("/api/library").json()["clips"]]
     np.testing.assert_allclose(decode(client.get(f"/api/library/{entry['id']}").json()["joints"]), motion.joints)
     bvh = client.get(f"/api/results/{result_id}/files/sample_0.bvh").content
     answer = client.post("/api/upload", files={"file": ("mine.bvh", bvh)})
@@ -382,8 +433,8 @@ def test_damaged_results_and_uploads_are_404_and_the_library_still_answers(gener
             assert str(tmp_path) not in answer.text
         answer = client.get(f"/api/results/{broken_sample}/files/sample_0.bvh")
         assert answer.status_code == 404 and str(tmp_path) not in answer.text
-        library = client.get("/api/library")
-        assert library.status_code == 200 and [e["id"] for e in library.json()] == ["c0", "c1", "c2"]
+        library = client.get("/api/library?wait=10")
+        assert library.status_code == 200 and [e["id"] for e in library.json()["clips"]] == ["c0", "c1", "c2"]
         assert client.get("/api/library/u" + "b" * 32).status_code == 404
 
 

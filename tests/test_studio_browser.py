@@ -47,15 +47,26 @@ def free_port() -> int:
 
 
 @pytest.fixture(scope="module")
-def server(tiny_model, tmp_path_factory):
+def corpus_built():
+    """Set to let the server's library finish building its corpus (until then the page shows it building)."""
+    return threading.Event()
+
+
+@pytest.fixture(scope="module")
+def server(tiny_model, tmp_path_factory, corpus_built):
     shipped = default_model_path()
     screenshots_of_the_real_model = os.environ.get(SCREENSHOTS) and (shipped / "config.json").is_file()
     generator = Generator(shipped if screenshots_of_the_real_model else tiny_model)
     library = [
-        LibraryClip("c0", "a person walks in a curve", walking_clip(frames=60, seed=0), 20.0),
-        LibraryClip("c1", "a person walks straight", walking_clip(frames=60, seed=1, turn=0.0), 20.0),
+        LibraryClip("c0", "a person walks in a curve", walking_clip(frames=60, seed=0), 20.0, actions=("walk", "turn")),
+        LibraryClip("c1", "a person walks straight", walking_clip(frames=60, seed=1, turn=0), 20.0, actions=("walk",)),
     ]
-    app = create_app(lambda: generator, tmp_path_factory.mktemp("studio"), library=lambda: library)
+
+    def build_corpus() -> list[LibraryClip]:  # as slow as the test wants: minutes on a fresh machine
+        corpus_built.wait(60)
+        return library
+
+    app = create_app(lambda: generator, tmp_path_factory.mktemp("studio"), library=build_corpus)
     port = free_port()
     server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
     thread = threading.Thread(target=server.run, daemon=True)
@@ -119,10 +130,18 @@ def drag_key(page, frame: int, to: int, frames: int) -> None:
     page.mouse.up()
 
 
-def test_animator_task_by_mouse_and_keyboard(page, server, tmp_path):
+def test_animator_task_by_mouse_and_keyboard(page, server, tmp_path, corpus_built):
     """Load keys, key a library pose at another frame, retime it, undo, pose a joint, generate, download."""
     page.goto(server + "/")
+    # The library answers while the corpus is built, says so, and lists the clips once it is ready.
+    page.wait_for_selector("#library-count:has-text('building the built-in corpus')")
+    assert "building the built-in corpus" in page.text_content("#library option")
+    corpus_built.set()
     page.wait_for_function("document.querySelectorAll('#library option').length === 3")
+    assert "building" not in page.text_content("#library-count")
+    page.select_option("#library-action", "turn")
+    assert page.locator("#library option").count() == 2 and "1 of 2 clips" in page.text_content("#library-count")
+    page.select_option("#library-action", "")
     page.fill("#prompt", "a person walks in a curve")
     page.fill("#samples", "2")
     page.fill("#steps", "3")
@@ -258,7 +277,8 @@ def test_animator_task_by_mouse_and_keyboard(page, server, tmp_path):
     assert saved["keyframes"][2]["facing_deg"] == 90 and saved["keyframes"][1]["joints"]["right_wrist"][1] == 1.6
 
 
-def test_drag_root_and_edit(page, server):
+def test_drag_root_and_edit(page, server, corpus_built):
+    corpus_built.set()
     page.goto(server + "/")
     page.wait_for_function("document.querySelectorAll('#library option').length === 3")
     page.fill("#length", "40")

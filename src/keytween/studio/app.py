@@ -52,7 +52,7 @@ STATIC_DIR = Path(__file__).parent / "static"
 MAX_SAMPLES = 8
 MAX_STEPS = 200
 MAX_TEXT = 1000
-MAX_JOB_WAIT = 10.0  # seconds a poll of a job may wait for it to finish
+MAX_JOB_WAIT = 10.0  # seconds a poll of a job (or of the library's corpus) may wait for it to finish
 # Matched with fullmatch: `$` would also match before a trailing newline.
 RESULT_ID = re.compile(r"[0-9a-f]{32}")
 LIBRARY_ID = re.compile(r"c[0-9]{1,6}|u[0-9a-f]{32}")
@@ -85,6 +85,7 @@ class LibraryClip:
     joints: np.ndarray  # (frames, 22, 3) world positions, metres
     fps: float
     source: Literal["corpus", "upload"] = "corpus"
+    actions: tuple[str, ...] = ()  # the actions it shows, in order (a corpus clip's action spans)
 
 
 def corpus_library(split: str = "test", num_clips: int | None = None) -> list[LibraryClip]:
@@ -93,7 +94,8 @@ def corpus_library(split: str = "test", num_clips: int | None = None) -> list[Li
 
     items = load_builtin(split, num_clips=num_clips or DEFAULT_CLIPS, workers=1)
     return [LibraryClip(f"c{int(item.name.rsplit('-', 1)[-1])}", item.captions[0].text if item.captions else item.name,
-                        item_joints(item), float(item.fps)) for item in items]  # fmt: skip
+                        item_joints(item), float(item.fps), "corpus", tuple(span.label for span in item.actions))
+            for item in items]  # fmt: skip
 
 
 # ----------------------------------------------------------------------------------- API models
@@ -178,6 +180,7 @@ ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
     status: {"model": ErrorOut, "description": description}
     for status, description in ((400, "Bad input, or a Host header not on the allow-list"),
                                 (403, "A state change from another site"), (404, "No such id or file"),
+                                (409, "A built-in corpus clip asked for while the corpus is being built"),
                                 (413, "The request body is too large"), (422, "The request does not validate"),
                                 (429, "The job queue is full"))
 }  # fmt: skip
@@ -246,6 +249,19 @@ class LibraryEntry(BaseModel):
     frames: int
     fps: float
     source: Literal["corpus", "upload"]
+    actions: list[str] = Field(default_factory=list, description="the actions it shows, in order (corpus clips)")
+
+
+class LibraryOut(BaseModel):
+    """The library as it stands: the built-in corpus is built in the background, uploads are there at once."""
+
+    corpus: Literal["building", "ready", "failed"] = Field(
+        description="building: the corpus' clips are not listed yet (minutes the first time, then read from the cache)"
+    )
+    corpus_seconds: float = Field(description="seconds the corpus has been building, or took to build")
+    corpus_error: str | None = Field(None, description="why the corpus could not be built")
+    actions: list[str] = Field(description="the actions of the clips listed, sorted")
+    clips: list[LibraryEntry] = Field(description="the corpus' clips (once built), then uploads, oldest first")
 
 
 class LibraryClipOut(LibraryEntry):
@@ -272,6 +288,12 @@ class InfoOut(BaseModel):
     parents: list[int]
     refinements: list[str]
     limits: LimitsOut
+
+
+def entry_of(clip: LibraryClip) -> LibraryEntry:
+    """A library clip's entry, without its joints."""
+    return LibraryEntry(id=clip.id, caption=clip.caption, frames=len(clip.joints), fps=clip.fps, source=clip.source,
+                        actions=list(clip.actions))  # fmt: skip
 
 
 def encode_array(array: np.ndarray) -> EncodedArray:
@@ -435,41 +457,88 @@ def _size(path: Path) -> int:
     return sum(os.lstat(os.path.join(folder, name)).st_size for folder, _, names in os.walk(path) for name in names)
 
 
+@dataclass(frozen=True)
+class CorpusState:
+    """Where the corpus' build stands: building, ready or failed, for how long, and why it failed."""
+
+    state: Literal["building", "ready", "failed"]
+    seconds: float
+    error: str | None = None
+
+
 class Library:
-    """Corpus clips (loaded on first use) and uploads (kept in the results folder's uploads/)."""
+    """Corpus clips (built in a background thread from the first request on) and uploads (kept in the
+    results folder's uploads/). Uploads are listed and read while the corpus is still being built."""
 
     def __init__(self, source: Callable[[], list[LibraryClip]], uploads: Path,
                  max_upload_bytes: int = StudioLimits.max_upload_bytes) -> None:  # fmt: skip
         self._source = source
-        self._clips: dict[str, LibraryClip] | None = None
+        self._clips: dict[str, LibraryClip] = {}
         self._lock = threading.Lock()
+        self._build: threading.Thread | None = None
+        self._started = self._finished = 0.0
+        self._error: str | None = None
         self.uploads = uploads
         self.uploads.mkdir(parents=True, exist_ok=True)
         self.max_upload_bytes = max_upload_bytes
 
-    def _corpus(self) -> dict[str, LibraryClip]:
+    def corpus_state(self) -> CorpusState:
+        """The corpus' build, started now if it has not been (it takes minutes on a fresh machine)."""
         with self._lock:
-            if self._clips is None:
-                self._clips = {clip.id: clip for clip in self._source()}
-            return self._clips
+            if self._build is None:
+                self._started = time.monotonic()
+                self._build = threading.Thread(target=self._build_corpus, name="studio-corpus", daemon=True)
+                self._build.start()
+            if self._build.is_alive():
+                return CorpusState("building", time.monotonic() - self._started)
+            return CorpusState("failed" if self._error else "ready", self._finished - self._started, self._error)
+
+    def wait(self, seconds: float) -> CorpusState:
+        """The corpus' build once it is over, or after `seconds` if it is not."""
+        self.corpus_state()
+        assert self._build is not None
+        self._build.join(seconds)
+        return self.corpus_state()
+
+    def _build_corpus(self) -> None:
+        error = None
+        try:
+            clips = {clip.id: clip for clip in self._source()}
+        except Exception:  # whatever the build raises, the library keeps answering with the uploads
+            logger.exception("studio: the built-in corpus could not be built")
+            clips, error = {}, "the built-in corpus could not be built (the server's log says why)"
+        with self._lock:
+            self._clips, self._error, self._finished = clips, error, time.monotonic()
+        if error is None:
+            logger.info("studio: the library's corpus is ready: %d clips in %.1f s", len(clips),
+                        self._finished - self._started)  # fmt: skip
 
     def entries(self) -> list[LibraryClip]:
-        """Every clip: the corpus', then uploads (oldest first); an upload that cannot be read is left out."""
+        """Every clip: the corpus' (none while it is built), then uploads (oldest first); an upload that
+        cannot be read is left out."""
+        self.corpus_state()
         uploads = []
         for path in self.uploads.glob("u*.json"):
             try:
                 uploads.append((path.stat().st_mtime, self.get(path.stem)))
             except (HTTPException, OSError):
                 logger.warning("studio: upload %s cannot be read; left out of the library", path.stem)
-        return list(self._corpus().values()) + [clip for _, clip in sorted(uploads, key=lambda entry: entry[0])]
+        with self._lock:
+            corpus = list(self._clips.values())
+        return corpus + [clip for _, clip in sorted(uploads, key=lambda entry: entry[0])]
 
     def get(self, clip_id: str) -> LibraryClip:
-        """One clip; 404 when there is none or it cannot be read."""
+        """One clip; 404 when there is none or it cannot be read, 409 for a corpus clip while it is built."""
         missing = HTTPException(404, f"no library motion '{clip_id[:100]}'")
         if not LIBRARY_ID.fullmatch(clip_id):
             raise missing
         if clip_id.startswith("c"):
-            clip = self._corpus().get(clip_id)
+            corpus = self.corpus_state()
+            if corpus.state == "building":
+                raise HTTPException(409, f"the built-in corpus is still being built ({corpus.seconds:.0f} s so far); "
+                                    "/api/library says when it is ready")  # fmt: skip
+            with self._lock:
+                clip = self._clips.get(clip_id)
             if clip is None:
                 raise missing
             return clip
@@ -773,18 +842,23 @@ def create_app(
         path = store.file(result_id, name)
         return FileResponse(path, media_type=MEDIA_TYPES[path.suffix], filename=f"keytween-{result_id[:8]}-{name}")
 
-    @app.get("/api/library", response_model=list[LibraryEntry])
-    def library_list() -> list[LibraryEntry]:
-        """Motions to take keyframes from: built-in corpus test clips and uploads."""
-        return [LibraryEntry(id=c.id, caption=c.caption, frames=len(c.joints), fps=c.fps, source=c.source)
-                for c in clips.entries()]  # fmt: skip
+    @app.get("/api/library", response_model=LibraryOut)
+    def library_list(wait: float = Query(0.0, ge=0.0, le=MAX_JOB_WAIT)) -> LibraryOut:
+        """Motions to take keyframes from: built-in corpus test clips and uploads. Answered at once: the
+        first request starts building the corpus in the background, and its clips are listed once it is
+        ready (`corpus`); uploads are listed meanwhile. With `wait`, answered as soon as the build is over
+        or after that many seconds."""
+        corpus = clips.wait(wait) if wait else clips.corpus_state()
+        entries = [entry_of(clip) for clip in clips.entries()]
+        return LibraryOut(corpus=corpus.state, corpus_seconds=round(corpus.seconds, 1), corpus_error=corpus.error,
+                          actions=sorted({action for entry in entries for action in entry.actions}),
+                          clips=entries)  # fmt: skip
 
     @app.get("/api/library/{clip_id}", response_model=LibraryClipOut)
     def library_clip(clip_id: str) -> LibraryClipOut:
-        """One library motion with its joints."""
+        """One library motion with its joints (409 for a corpus clip while the corpus is being built)."""
         clip = clips.get(clip_id)
-        return LibraryClipOut(id=clip.id, caption=clip.caption, frames=len(clip.joints), fps=clip.fps,
-                              source=clip.source, joints=encode_array(clip.joints))  # fmt: skip
+        return LibraryClipOut(**entry_of(clip).model_dump(), joints=encode_array(clip.joints))
 
     @app.post("/api/upload", response_model=LibraryEntry, status_code=201)
     def upload(
@@ -808,7 +882,7 @@ def create_app(
         bvh = {"preset": bvh_preset, "mapping": mapping, "scale": scale_of(bvh_scale)}
         prune()
         clip = clips.add(file.filename or "upload", file.file.read(), generator().fps, bvh)
-        return LibraryEntry(id=clip.id, caption=clip.caption, frames=len(clip.joints), fps=clip.fps, source="upload")
+        return entry_of(clip)
 
     @app.get("/", include_in_schema=False)
     def index() -> FileResponse:

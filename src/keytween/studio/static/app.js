@@ -584,23 +584,56 @@ function setPlaying(playing) {
 }
 
 // ------------------------------------------------------------------------------------- library
-let libraryEntries = [];
+let library = { corpus: "building", corpus_seconds: 0, corpus_error: null, actions: [], clips: [] };
+let libraryWaiting = false;
+// The library answers at once: while the server builds the corpus it lists the uploads alone, and the
+// page asks again (each answered when the build is over, or after a second) until the corpus is listed.
 async function loadLibrary(selectId = null) {
-  libraryEntries = await api("/api/library");
-  $("library-filter").disabled = false;
-  filterLibrary();
+  library = await api("/api/library");
+  showLibrary();
   if (selectId) { $("library").value = selectId; await pickClip(selectId); }
+  if (library.corpus === "building" && !libraryWaiting) {
+    libraryWaiting = true;
+    try {
+      while (library.corpus === "building") { library = await api("/api/library?wait=1"); showLibrary(); }
+    } finally { libraryWaiting = false; }
+  }
 }
 
-// The clips whose caption holds every word typed (any order, any case).
+// The lists are built again only when what they list changes: a poll while the corpus is built
+// must not close a list the animator has open.
+let libraryStamp = null, actionsStamp = null;
+function showLibrary() {
+  const action = $("library-action"), chosen = action.value, stamp = library.actions.join("\n");
+  if (stamp !== actionsStamp) {
+    action.replaceChildren(new Option("any action", ""), ...library.actions.map((name) => new Option(name, name)));
+    action.value = library.actions.includes(chosen) ? chosen : "";
+    actionsStamp = stamp;
+  }
+  filterLibrary();
+}
+
+// The clips of the action chosen whose caption or actions hold every word typed (any order, any case).
 function filterLibrary() {
-  const words = $("library-filter").value.toLowerCase().split(/\s+/).filter(Boolean);
-  const select = $("library"), picked = select.value;
-  const shown = libraryEntries.filter((entry) => words.every((word) => entry.caption.toLowerCase().includes(word)));
-  select.replaceChildren(new Option(shown.length ? "— pick a clip —" : "— no clip matches —", ""), ...shown.map((entry) =>
-    new Option(`${entry.source === "upload" ? "⬆ " : ""}${entry.caption} (${entry.frames} f)`, entry.id)));
-  if (shown.some((entry) => entry.id === picked)) select.value = picked;
-  $("library-count").textContent = words.length ? `${shown.length} of ${libraryEntries.length} clips` : `${libraryEntries.length} clips`;
+  const words = $("library-filter").value.toLowerCase().split(/\s+/).filter(Boolean), action = $("library-action").value;
+  const select = $("library"), picked = select.value, entries = library.clips;
+  const shown = entries.filter((entry) => (!action || entry.actions.includes(action))
+    && words.every((word) => `${entry.caption} ${entry.actions.join(" ")}`.toLowerCase().includes(word)));
+  const building = library.corpus === "building";
+  const empty = building && !entries.length ? `— building the built-in corpus… ${Math.round(library.corpus_seconds)} s —`
+    : shown.length ? "— pick a clip —" : "— no clip matches —";
+  const stamp = shown.map((entry) => entry.id).join(" ");
+  if (stamp !== libraryStamp || !select.options.length) {
+    select.replaceChildren(new Option(empty, ""), ...shown.map((entry) =>
+      new Option(`${entry.source === "upload" ? "⬆ " : ""}${entry.caption} (${entry.frames} f)`, entry.id)));
+    if (shown.some((entry) => entry.id === picked)) select.value = picked;
+    libraryStamp = stamp;
+  } else select.options[0].textContent = empty;
+  const count = words.length || action ? `${shown.length} of ${entries.length} clips` : `${entries.length} clips`;
+  const corpus = building ? `building the built-in corpus… ${Math.round(library.corpus_seconds)} s (minutes the first time; uploads work meanwhile)`
+    : library.corpus === "failed" ? library.corpus_error : "";
+  $("library-count").textContent = [count, corpus].filter(Boolean).join(" · ");
+  $("library-count").classList.toggle("error", library.corpus === "failed");
 }
 
 async function pickClip(id) {
@@ -958,6 +991,7 @@ async function start() {
     if (file) loadKeyframes(file);
   };
   $("library-filter").addEventListener("input", filterLibrary);
+  $("library-action").onchange = (event) => { event.target.blur(); filterLibrary(); };
   // A select keeps the keyboard (its arrows change it): after a choice the shortcuts are the page's again.
   $("library").onchange = (event) => { event.target.blur(); pickClip(event.target.value).catch((error) => setStatus(error.message, true)); };
   $("upload").onchange = (event) => { if (event.target.files[0]) upload(event.target.files[0]); };
@@ -996,9 +1030,8 @@ async function start() {
   refresh();
   requestAnimationFrame(tick);
   await restoreTakes();
-  setStatus("loading the library (the first start builds the corpus: this can take a few minutes)…");
-  await loadLibrary();
   setStatus("ready");
+  await loadLibrary();
 }
 
 start().catch((error) => setStatus(error.message, true));
