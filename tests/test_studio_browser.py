@@ -177,6 +177,14 @@ def test_animator_task_by_mouse_and_keyboard(page, server, tmp_path, corpus_buil
     assert [k["frame"] for k in keys(page)] == [0, 15, 30, 35] and timeline(page) == 35
     page.keyboard.press("Control+z")
     assert [k["frame"] for k in keys(page)] == [0, 15, 30]
+    # Copy the key at frame 30, paste it at the last frame, undo.
+    page.keyboard.press(",")
+    page.keyboard.press("Control+c")
+    page.keyboard.press("End")
+    page.keyboard.press("Control+v")
+    assert keys(page)[3] == {**keys(page)[2], "frame": 39}
+    page.keyboard.press("Control+z")
+    assert [k["frame"] for k in keys(page)] == [0, 15, 30]
     screenshot(page, "keys")
     # 3. Retime it by dragging its diamond, undo and redo with the keyboard.
     drag_key(page, 15, 22, 40)
@@ -283,7 +291,7 @@ def test_drag_root_and_edit(page, server, corpus_built):
     page.wait_for_function("document.querySelectorAll('#library option').length === 3")
     page.fill("#length", "40")
     page.keyboard.press("Tab")
-    page.fill("#samples", "1")
+    page.fill("#samples", "2")
     page.fill("#steps", "3")
     page.click("#generate")
     page.wait_for_function("document.querySelector('#status').textContent.includes('done')")
@@ -321,6 +329,26 @@ def test_drag_root_and_edit(page, server, corpus_built):
     assert keys(page)[0]["frame"] == 20 and slid[0] > before[0] + 0.05, (before, slid)
     assert slid[1:] == pytest.approx(before[1:], abs=2e-3), (before, slid)
     screenshot(page, "axis-drag")
+    page.keyboard.press("Control+z")
+    assert [k["frame"] for k in keys(page)] == [30]
+    # The root's facing knob: dragged round on the ground, the key at frame 20 faces where it points.
+    root = page.evaluate("studio.main.screenPosition('pelvis')")
+    page.mouse.click(box["x"] + root["x"], box["y"] + root["y"])
+    knob = page.evaluate("studio.main.facingHandlePosition()")
+    assert page.evaluate("studio.state.joint") == "pelvis" and knob is not None
+    turned = (knob["fromX"] - (knob["y"] - knob["fromY"]), knob["fromY"] + (knob["x"] - knob["fromX"]))  # 90° on screen
+    page.mouse.move(box["x"] + knob["x"], box["y"] + knob["y"])
+    page.mouse.down()
+    page.mouse.move(box["x"] + turned[0], box["y"] + turned[1], steps=4)
+    page.mouse.up()
+    aim = page.evaluate(
+        "([x, y]) => { const c = studio.main.canvas, r = studio.main.pose()[0]; "
+        "const g = studio.main.unprojectGround(x, y, c.clientWidth, c.clientHeight); "
+        "return Math.round(Math.atan2(g[0] - r[0], g[2] - r[2]) * 180 / Math.PI); }",
+        list(turned),
+    )
+    assert keys(page)[0] == {"frame": 20, "joints": {}, "facing_deg": aim} and abs(aim - knob["degrees"]) > 30
+    assert page.text_content("#status") == f"facing {aim}° at frame 20" and page.input_value("#facing") == str(aim)
     page.keyboard.press("Control+z")
     assert [k["frame"] for k in keys(page)] == [30]
     # A key inside the locked range cannot apply to the edit: asked about, and kept in the keys.
@@ -384,6 +412,17 @@ def test_drag_root_and_edit(page, server, corpus_built):
     assert keys(page) == []  # take 1 was made without keys
     page.keyboard.press("Control+z")
     assert [k["frame"] for k in keys(page)] == [5, 30]
+    # The edit shown, take 1 compared: its second sample chosen beside it.
+    page.click("#take-list button[data-take] >> nth=1")
+    page.select_option("#compare", first_take)
+    page.wait_for_function("studio.main.overlay !== null")
+    page.select_option("#compare-sample", "1")
+    page.wait_for_function("studio.state.compare.sample === 1")
+    second = page.evaluate("Array.from(studio.main.overlay.data.slice(0, 66))")
+    assert second == page.evaluate(f"fetch('/api/results/{first_take}').then((r) => r.json()).then((r) => "
+                                   "Array.from(new Float32Array(Uint8Array.from(atob(r.samples[1].joints.data), "
+                                   "(c) => c.charCodeAt(0)).buffer).slice(0, 66)))")  # fmt: skip
+    assert "take 1 (sample 1)" in page.text_content("#compare-label")
     page.reload()
     page.wait_for_function("document.querySelectorAll('#take-list button').length === 2")
 

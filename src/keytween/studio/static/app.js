@@ -13,6 +13,7 @@ const SHORTCUTS = [
   ["Delete", "delete the key at this frame"], ["Ctrl+C Ctrl+V", "copy / paste the key at this frame"],
   ["drag a joint", "pose it in the plane facing you, the body following by IK (with Shift: its height only; with Alt: level)"],
   ["drag an X / Y / Z arrow", "move the selected joint along that world axis only"],
+  ["drag the facing knob", "turn the key's facing at this frame (the root selected: the knob on the ground in front of it)"],
   ["Ctrl+Z", "undo"], ["Ctrl+Shift+Z  Ctrl+Y", "redo"], ["?", "this help"], ["Esc", "close a dialog or this help"],
 ];
 const round5 = (v) => Math.round(v * 1e5) / 1e5;
@@ -362,6 +363,28 @@ function onGround(point, phase) {
   for (const [name, p] of Object.entries(dragStart.joints)) dragStart.key.joints[name] = [round5(p[0] + dx), p[1], round5(p[2] + dz)];
   if (phase === "end") { setStatus(`moved the key at frame ${state.frame} on the ground`); dragStart = null; }
   refresh();
+}
+
+// Dragging the selected root's facing handle round: the key at this frame faces where it points (one
+// undoable change for the whole drag). The pose shown turns when the take is generated, not now.
+let facingDrag = null;
+function onFacingDrag(degrees, phase) {
+  if (phase === "start") {
+    facingDrag = { frame: state.frame, before: JSON.parse(JSON.stringify(state.doc)), recorded: false };
+    setPlaying(false);
+  }
+  if (!facingDrag) return;
+  const frame = facingDrag.frame;
+  if (degrees !== null && keyAt(frame)?.facing_deg !== degrees) {
+    if (!facingDrag.recorded) { history.record(facingDrag.before, `facing at frame ${frame}`); facingDrag.recorded = true; }
+    withKey(state.doc, frame).facing_deg = degrees;
+    state.doc.keyframes.sort((a, b) => a.frame - b.frame);
+  }
+  if (phase === "end") {
+    if (facingDrag.recorded) setStatus(`facing ${keyAt(frame).facing_deg}° at frame ${frame}`);
+    facingDrag = null;
+    refresh();
+  } else redrawSoon();
 }
 
 // Dragging a joint: the pose follows by the skeleton solve's IK (/api/pose/reach) from the pose shown,
@@ -781,16 +804,26 @@ async function applyCompare() {
   const other = id ? await fetchTake(id) : null;
   if ($("compare").value !== id) return;  // chosen again meanwhile
   const take = other && state.takes.find((t) => t.id === id);
-  state.compare = other ? { id, side } : null;
-  main.overlay = other && !side ? other.samples[0].motion : null;
-  compareView.motion = other ? other.samples[0].motion : null;
+  // Which of its samples: chosen in the list beside it (shown when it has more than one).
+  const pick = $("compare-sample"), count = other ? other.samples.length : 0;
+  if (pick.options.length !== count || pick.dataset.take !== id) {
+    const kept = pick.dataset.take === id ? Number(pick.value) : 0;
+    pick.replaceChildren(...Array.from({ length: count }, (_, i) => new Option(`sample ${i}`, String(i))));
+    pick.value = String(Math.min(kept, Math.max(0, count - 1)));
+    pick.dataset.take = id;
+  }
+  pick.classList.toggle("hidden", count < 2);
+  const index = other ? Number(pick.value) : 0, motion = other ? other.samples[index].motion : null;
+  state.compare = other ? { id, side, sample: index } : null;
+  main.overlay = other && !side ? motion : null;
+  compareView.motion = motion;
   main.linked = other && side ? compareView : null;
   $("viewport-b").classList.toggle("hidden", !main.linked);
   document.querySelector(".viewport-wrap").classList.toggle("split", Boolean(main.linked));
   const label = $("compare-label");
   label.classList.toggle("hidden", !other);
   label.classList.toggle("side", Boolean(main.linked));
-  label.textContent = take ? (side ? `take ${take.number} (sample 0), same frame` : `violet: take ${take.number} (sample 0), same frame`) : "";
+  label.textContent = take ? `${side ? "" : "violet: "}take ${take.number} (sample ${index}), same frame` : "";
   refresh();
 }
 
@@ -955,6 +988,7 @@ async function start() {
   main.groundDragWanted = () => $("drag-root").checked;
   main.onPick = selectJoint;
   main.onJointDrag = onJointDrag;
+  main.onFacingDrag = onFacingDrag;
   preview = new Viewer($("library-canvas"), state.skeleton, { sides: true });
   compareView = new Viewer($("viewport-b"), state.skeleton, { sides: true });
   keysTrack = new KeysTrack($("keys-track"), { onGo: (frame) => { setPlaying(false); setFrame(frame); }, onRetime: retime });
@@ -1006,6 +1040,7 @@ async function start() {
   $("keys-track").addEventListener("drop", dropClipPose);
   $("compare").onchange = (event) => { event.target.blur(); applyCompare().catch((error) => setStatus(error.message, true)); };
   $("side-by-side").onchange = () => applyCompare().catch((error) => setStatus(error.message, true));
+  $("compare-sample").onchange = (event) => { event.target.blur(); applyCompare().catch((error) => setStatus(error.message, true)); };
   $("take-keys").onclick = useTakeKeys;
   $("measure").onchange = (event) => { event.target.blur(); refresh(); };
   $("volume").onchange = (event) => { main.volume = compareView.volume = event.target.checked; refresh(); };

@@ -17,6 +17,8 @@ const PICK_PIXELS = 14;
 const AXES = { x: [1, 0, 0], y: [0, 1, 0], z: [0, 0, 1] };
 const AXIS_COLORS = { x: "#ff6161", y: "#7be07b", z: "#6a9bff" };
 const HANDLE_PIXELS = 55, HANDLE_PICK_PIXELS = 8;
+// The root's facing handle: a knob on the ground this far (metres) in front of the selected root.
+const FACING_METRES = 0.6, FACING_COLOR = "#ffd36b";
 // Radii (metres) of the capsules of the volume view, by the joint a bone ends at (its side left out).
 const CAPSULE_RADII = { hip: 0.075, knee: 0.07, ankle: 0.05, foot: 0.04, spine1: 0.11, spine2: 0.11, spine3: 0.11,
   neck: 0.05, head: 0.05, collar: 0.055, shoulder: 0.05, elbow: 0.042, wrist: 0.034 };
@@ -47,6 +49,7 @@ export class Viewer {
     this.onGround = null;  // (point, phase) while dragging on the ground; set to enable it
     this.onPick = null;    // (joint name) when a joint is clicked
     this.onJointDrag = null;  // (joint name, phase, point) while a joint is dragged; false at "start" refuses
+    this.onFacingDrag = null;  // (degrees, phase) while the selected root's facing handle is dragged
     this.volume = false;   // draw the body as capsules instead of sticks
     this.overlay = null;   // another motion drawn thin and translucent at the same frame (a take to compare)
     this.posed = null;     // a pose (22 points) to draw over the rest, e.g. the IK's while a joint is dragged
@@ -58,7 +61,7 @@ export class Viewer {
   listen() {
     // A press on a joint drags it (onJointDrag) or, without moving, selects it (onPick); elsewhere it orbits,
     // or moves the root on the ground while groundDragWanted().
-    let last = null, start = null, groundDrag = false, joint = null;
+    let last = null, start = null, groundDrag = false, joint = null, facing = false;
     const local = (event) => {
       const rect = this.canvas.getBoundingClientRect();
       return [event.clientX - rect.left, event.clientY - rect.top];
@@ -68,7 +71,9 @@ export class Viewer {
       last = start = [event.clientX, event.clientY];
       groundDrag = this.onGround !== null && this.groundDragWanted();
       if (groundDrag) { this.groundEvent(event, "start"); return; }
-      const [x, y] = local(event), picked = this.pick(x, y), handle = this.pickHandle(x, y);
+      const [x, y] = local(event), picked = this.pick(x, y), handle = this.pickHandle(x, y), knob = this.facingHandle();
+      facing = Boolean(knob && this.onFacingDrag && Math.hypot(x - knob.to[0], y - knob.to[1]) < HANDLE_PICK_PIXELS + 2);
+      if (facing) { this.facingEvent(event, "start"); return; }
       if (handle && (picked === null || handle.distance < picked.distance)) {
         joint = { name: this.selectedJoint, origin: this.pose()[this.skeleton.names.indexOf(this.selectedJoint)], axis: handle.axis, started: false };
       } else {
@@ -78,6 +83,7 @@ export class Viewer {
     this.canvas.addEventListener("pointermove", (event) => {
       if (last === null) return;
       if (groundDrag) { this.groundEvent(event, "move"); return; }
+      if (facing) { this.facingEvent(event, "move"); return; }
       if (joint) {
         if (!joint.started && Math.hypot(event.clientX - start[0], event.clientY - start[1]) < 4) return;
         const point = this.dragPoint(...local(event), joint.origin, event, joint.axis);
@@ -96,9 +102,10 @@ export class Viewer {
     const end = (event) => {
       if (last === null) return;
       if (groundDrag) this.groundEvent(event, "end");
+      else if (facing) this.facingEvent(event, "end");
       else if (joint && joint.started) this.onJointDrag(joint.name, "end", this.dragPoint(...local(event), joint.origin, event, joint.axis));
       else if (joint && this.onPick) this.onPick(joint.name);
-      last = null; groundDrag = false; joint = null;
+      last = null; groundDrag = false; joint = null; facing = false;
     };
     this.canvas.addEventListener("pointerup", end);
     this.canvas.addEventListener("pointercancel", end);
@@ -165,6 +172,44 @@ export class Viewer {
   handlePosition(axis) {
     const handle = this.handles().find((h) => h.axis === axis);
     return handle ? { x: handle.to[0], y: handle.to[1], fromX: handle.from[0], fromY: handle.from[1] } : null;
+  }
+
+  // The selected root's facing handle: {from, to} canvas points (CSS pixels) of the ground under the
+  // root and of the knob FACING_METRES in front of it, and its heading (degrees: 0 faces +Z, 90 faces
+  // +X), the key's facing at this frame or else the pose's (hips and shoulders, as keytween.features).
+  // Null unless the root is selected.
+  facingHandle() {
+    if (!this.interactive || this.selectedJoint !== "pelvis") return null;
+    const pose = this.pose(), names = this.skeleton.names, root = pose[0];
+    const key = this.ghosts.find((g) => g.frame === this.frame);
+    let degrees = key && key.facing_deg !== undefined ? key.facing_deg : null;
+    if (degrees === null) {
+      const [rh, lh, rs, ls] = ["right_hip", "left_hip", "right_shoulder", "left_shoulder"].map((n) => pose[names.indexOf(n)]);
+      if (!root || !rh || !lh || !rs || !ls) return null;
+      const across = [rh[0] - lh[0] + rs[0] - ls[0], 0, rh[2] - lh[2] + rs[2] - ls[2]];
+      degrees = (Math.atan2(across[2], -across[0]) * 180) / Math.PI;
+    }
+    if (!root) return null;
+    const a = (degrees * Math.PI) / 180;
+    const { project } = this.projector(this.canvas.clientWidth, this.canvas.clientHeight);
+    const from = project([root[0], 0.01, root[2]]);
+    const to = project([root[0] + FACING_METRES * Math.sin(a), 0.01, root[2] + FACING_METRES * Math.cos(a)]);
+    return from && to ? { from, to, degrees } : null;
+  }
+
+  // Where the facing handle's knob is drawn (CSS pixels), for tests and tools.
+  facingHandlePosition() {
+    const handle = this.facingHandle();
+    return handle ? { x: handle.to[0], y: handle.to[1], fromX: handle.from[0], fromY: handle.from[1], degrees: handle.degrees } : null;
+  }
+
+  // The facing handle dragged: the heading (whole degrees) from the root to the ground under the
+  // pointer, null where the pointer is off the ground or on the root.
+  facingEvent(event, phase) {
+    const rect = this.canvas.getBoundingClientRect();
+    const point = this.unprojectGround(event.clientX - rect.left, event.clientY - rect.top, rect.width, rect.height);
+    const root = this.pose()[0], off = !point || !root || Math.hypot(point[0] - root[0], point[2] - root[2]) < 1e-3;
+    this.onFacingDrag(off ? null : Math.round((Math.atan2(point[0] - root[0], point[2] - root[2]) * 180) / Math.PI), phase);
   }
 
   groundDragWanted() { return false; }
@@ -348,6 +393,15 @@ export class Viewer {
       // The selected joint: its circle (drag it: in the plane facing the camera) and its X/Y/Z arrows.
       const p = this.pose()[names.indexOf(this.selectedJoint)], q = p && project(p);
       if (q) { ctx.strokeStyle = "#ffffff"; ctx.lineWidth = 2; ctx.beginPath(); ctx.arc(q[0], q[1], 8, 0, 2 * Math.PI); ctx.stroke(); }
+      const knob = this.facingHandle();
+      if (knob) {  // the root's facing: a dashed line on the ground to a knob to drag round
+        ctx.strokeStyle = ctx.fillStyle = FACING_COLOR; ctx.lineWidth = 2; ctx.setLineDash([5, 4]);
+        ctx.beginPath(); ctx.moveTo(knob.from[0], knob.from[1]); ctx.lineTo(knob.to[0], knob.to[1]); ctx.stroke();
+        ctx.setLineDash([]);
+        ctx.beginPath(); ctx.arc(knob.to[0], knob.to[1], 6, 0, 2 * Math.PI); ctx.fill();
+        ctx.font = "11px sans-serif";
+        ctx.fillText("facing", knob.to[0] + 9, knob.to[1] + 4);
+      }
       ctx.lineWidth = 2.5;
       for (const { axis, from, to } of this.handles()) {
         const span = Math.hypot(to[0] - from[0], to[1] - from[1]);
