@@ -109,6 +109,16 @@ def timeline(page) -> int:
     return int(page.input_value("#timeline"))
 
 
+def go_to(page, frame: int) -> None:
+    """Go to a frame of the timeline with the keyboard: Home, Shift+→ for tens, → for ones."""
+    page.keyboard.press("Home")
+    for _ in range(frame // 10):
+        page.keyboard.press("Shift+ArrowRight")
+    for _ in range(frame % 10):
+        page.keyboard.press("ArrowRight")
+    assert timeline(page) == frame
+
+
 def keys(page) -> list[dict]:
     return page.evaluate("studio.state.doc.keyframes")
 
@@ -159,17 +169,17 @@ def test_animator_task_by_mouse_and_keyboard(page, server, tmp_path, corpus_buil
     assert page.locator("#library option").count() == 2 and "1 of 2 clips" in page.text_content("#library-count")
     page.select_option("#library", "c0")
     page.wait_for_function("!document.querySelector('#library-preview').classList.contains('hidden')")
-    page.fill("#source-frame", "20")
+    page.locator("#source-frame").scroll_into_view_if_needed()
+    slider = page.locator("#source-frame").bounding_box()  # the clip's own frame 20 (of 0-59), by mouse
+    page.mouse.click(slider["x"] + 8 + (slider["width"] - 16) * 20 / 59, slider["y"] + slider["height"] / 2)
+    source = int(page.input_value("#source-frame"))
+    assert abs(source - 20) <= 1 and page.evaluate("studio.state.sourceFrame") == source
     page.click("#pin-full")
-    page.keyboard.press("Home")
-    page.keyboard.press("Shift+ArrowRight")
-    for _ in range(5):
-        page.keyboard.press("ArrowRight")
-    assert timeline(page) == 15
+    go_to(page, 15)
     page.keyboard.press("k")
     assert [k["frame"] for k in keys(page)] == [0, 15, 30] and len(keys(page)[1]["joints"]) == 22
-    pose_at_20 = page.evaluate("studio.state.clip.motion.data.slice(20 * 66, 20 * 66 + 3)")
-    assert keys(page)[1]["joints"]["pelvis"] == pytest.approx(pose_at_20, abs=1e-4)
+    clip_pose = page.evaluate(f"studio.state.clip.motion.data.slice({source} * 66, {source} * 66 + 3)")
+    assert keys(page)[1]["joints"]["pelvis"] == pytest.approx(clip_pose, abs=1e-4)
     # ... and the same pose dropped on the dope sheet at frame 35, then undone.
     track = page.locator("#keys-track").bounding_box()
     at_35 = {"x": 8 + (track["width"] - 16) * 35 / 39, "y": 10}
@@ -298,7 +308,7 @@ def test_drag_root_and_edit(page, server, corpus_built):
     keep_going_past_misses(page)
     page.click("#play")
     # Drag the root on the ground at frame 30: a root keyframe appears there; undo takes it away.
-    page.fill("#timeline", "30")
+    go_to(page, 30)
     page.check("#drag-root")
     box = page.locator("#viewport").bounding_box()
     page.mouse.move(box["x"] + box["width"] * 0.5, box["y"] + box["height"] * 0.75)
@@ -312,7 +322,7 @@ def test_drag_root_and_edit(page, server, corpus_built):
     assert [k["frame"] for k in keys(page)] == [30]
     # The X arrow of a selected joint: dragged along it, the right wrist at frame 20 moves in x only.
     page.uncheck("#drag-root")
-    page.fill("#timeline", "20")
+    go_to(page, 20)
     wrist = page.evaluate("studio.main.screenPosition('right_wrist')")
     page.mouse.click(box["x"] + wrist["x"], box["y"] + wrist["y"])
     assert page.evaluate("studio.state.joint") == "right_wrist"
@@ -352,8 +362,7 @@ def test_drag_root_and_edit(page, server, corpus_built):
     page.keyboard.press("Control+z")
     assert [k["frame"] for k in keys(page)] == [30]
     # A key inside the locked range cannot apply to the edit: asked about, and kept in the keys.
-    page.fill("#timeline", "5")
-    page.uncheck("#drag-root")
+    go_to(page, 5)
     page.keyboard.press("k")
     page.fill("#lock-from", "0")
     page.fill("#lock-to", "10")

@@ -629,7 +629,7 @@ let libraryStamp = null, actionsStamp = null;
 function showLibrary() {
   const action = $("library-action"), chosen = action.value, stamp = library.actions.join("\n");
   if (stamp !== actionsStamp) {
-    action.replaceChildren(new Option("any action", ""), ...library.actions.map((name) => new Option(name, name)));
+    action.replaceChildren(new Option("any action", ""), ...library.actions.map((name) => new Option(name.replaceAll("_", " "), name)));
     action.value = library.actions.includes(chosen) ? chosen : "";
     actionsStamp = stamp;
   }
@@ -641,7 +641,7 @@ function filterLibrary() {
   const words = $("library-filter").value.toLowerCase().split(/\s+/).filter(Boolean), action = $("library-action").value;
   const select = $("library"), picked = select.value, entries = library.clips;
   const shown = entries.filter((entry) => (!action || entry.actions.includes(action))
-    && words.every((word) => `${entry.caption} ${entry.actions.join(" ")}`.toLowerCase().includes(word)));
+    && words.every((word) => `${entry.caption} ${entry.actions.join(" ").replaceAll("_", " ")}`.toLowerCase().includes(word)));
   const building = library.corpus === "building";
   const empty = building && !entries.length ? `— building the built-in corpus… ${Math.round(library.corpus_seconds)} s —`
     : shown.length ? "— pick a clip —" : "— no clip matches —";
