@@ -47,15 +47,26 @@ def free_port() -> int:
 
 
 @pytest.fixture(scope="module")
-def server(tiny_model, tmp_path_factory):
+def corpus_built():
+    """Set to let the server's library finish building its corpus (until then the page shows it building)."""
+    return threading.Event()
+
+
+@pytest.fixture(scope="module")
+def server(tiny_model, tmp_path_factory, corpus_built):
     shipped = default_model_path()
     screenshots_of_the_real_model = os.environ.get(SCREENSHOTS) and (shipped / "config.json").is_file()
     generator = Generator(shipped if screenshots_of_the_real_model else tiny_model)
     library = [
-        LibraryClip("c0", "a person walks in a curve", walking_clip(frames=60, seed=0), 20.0),
-        LibraryClip("c1", "a person walks straight", walking_clip(frames=60, seed=1, turn=0.0), 20.0),
+        LibraryClip("c0", "a person walks in a curve", walking_clip(frames=60, seed=0), 20.0, actions=("walk", "turn")),
+        LibraryClip("c1", "a person walks straight", walking_clip(frames=60, seed=1, turn=0), 20.0, actions=("walk",)),
     ]
-    app = create_app(lambda: generator, tmp_path_factory.mktemp("studio"), library=lambda: library)
+
+    def build_corpus() -> list[LibraryClip]:  # as slow as the test wants: minutes on a fresh machine
+        corpus_built.wait(60)
+        return library
+
+    app = create_app(lambda: generator, tmp_path_factory.mktemp("studio"), library=build_corpus)
     port = free_port()
     server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
     thread = threading.Thread(target=server.run, daemon=True)
@@ -98,6 +109,16 @@ def timeline(page) -> int:
     return int(page.input_value("#timeline"))
 
 
+def go_to(page, frame: int) -> None:
+    """Go to a frame of the timeline with the keyboard: Home, Shift+→ for tens, → for ones."""
+    page.keyboard.press("Home")
+    for _ in range(frame // 10):
+        page.keyboard.press("Shift+ArrowRight")
+    for _ in range(frame % 10):
+        page.keyboard.press("ArrowRight")
+    assert timeline(page) == frame
+
+
 def keys(page) -> list[dict]:
     return page.evaluate("studio.state.doc.keyframes")
 
@@ -119,10 +140,18 @@ def drag_key(page, frame: int, to: int, frames: int) -> None:
     page.mouse.up()
 
 
-def test_animator_task_by_mouse_and_keyboard(page, server, tmp_path):
+def test_animator_task_by_mouse_and_keyboard(page, server, tmp_path, corpus_built):
     """Load keys, key a library pose at another frame, retime it, undo, pose a joint, generate, download."""
     page.goto(server + "/")
+    # The library answers while the corpus is built, says so, and lists the clips once it is ready.
+    page.wait_for_selector("#library-count:has-text('building the built-in corpus')")
+    assert "building the built-in corpus" in page.text_content("#library option")
+    corpus_built.set()
     page.wait_for_function("document.querySelectorAll('#library option').length === 3")
+    assert "building" not in page.text_content("#library-count")
+    page.select_option("#library-action", "turn")
+    assert page.locator("#library option").count() == 2 and "1 of 2 clips" in page.text_content("#library-count")
+    page.select_option("#library-action", "")
     page.fill("#prompt", "a person walks in a curve")
     page.fill("#samples", "2")
     page.fill("#steps", "3")
@@ -140,22 +169,30 @@ def test_animator_task_by_mouse_and_keyboard(page, server, tmp_path):
     assert page.locator("#library option").count() == 2 and "1 of 2 clips" in page.text_content("#library-count")
     page.select_option("#library", "c0")
     page.wait_for_function("!document.querySelector('#library-preview').classList.contains('hidden')")
-    page.fill("#source-frame", "20")
+    page.locator("#source-frame").scroll_into_view_if_needed()
+    slider = page.locator("#source-frame").bounding_box()  # the clip's own frame 20 (of 0-59), by mouse
+    page.mouse.click(slider["x"] + 8 + (slider["width"] - 16) * 20 / 59, slider["y"] + slider["height"] / 2)
+    source = int(page.input_value("#source-frame"))
+    assert abs(source - 20) <= 1 and page.evaluate("studio.state.sourceFrame") == source
     page.click("#pin-full")
-    page.keyboard.press("Home")
-    page.keyboard.press("Shift+ArrowRight")
-    for _ in range(5):
-        page.keyboard.press("ArrowRight")
-    assert timeline(page) == 15
+    go_to(page, 15)
     page.keyboard.press("k")
     assert [k["frame"] for k in keys(page)] == [0, 15, 30] and len(keys(page)[1]["joints"]) == 22
-    pose_at_20 = page.evaluate("studio.state.clip.motion.data.slice(20 * 66, 20 * 66 + 3)")
-    assert keys(page)[1]["joints"]["pelvis"] == pytest.approx(pose_at_20, abs=1e-4)
+    clip_pose = page.evaluate(f"studio.state.clip.motion.data.slice({source} * 66, {source} * 66 + 3)")
+    assert keys(page)[1]["joints"]["pelvis"] == pytest.approx(clip_pose, abs=1e-4)
     # ... and the same pose dropped on the dope sheet at frame 35, then undone.
     track = page.locator("#keys-track").bounding_box()
     at_35 = {"x": 8 + (track["width"] - 16) * 35 / 39, "y": 10}
     page.drag_and_drop("#library-canvas", "#keys-track", target_position=at_35)
     assert [k["frame"] for k in keys(page)] == [0, 15, 30, 35] and timeline(page) == 35
+    page.keyboard.press("Control+z")
+    assert [k["frame"] for k in keys(page)] == [0, 15, 30]
+    # Copy the key at frame 30, paste it at the last frame, undo.
+    page.keyboard.press(",")
+    page.keyboard.press("Control+c")
+    page.keyboard.press("End")
+    page.keyboard.press("Control+v")
+    assert keys(page)[3] == {**keys(page)[2], "frame": 39}
     page.keyboard.press("Control+z")
     assert [k["frame"] for k in keys(page)] == [0, 15, 30]
     screenshot(page, "keys")
@@ -258,19 +295,20 @@ def test_animator_task_by_mouse_and_keyboard(page, server, tmp_path):
     assert saved["keyframes"][2]["facing_deg"] == 90 and saved["keyframes"][1]["joints"]["right_wrist"][1] == 1.6
 
 
-def test_drag_root_and_edit(page, server):
+def test_drag_root_and_edit(page, server, corpus_built):
+    corpus_built.set()
     page.goto(server + "/")
     page.wait_for_function("document.querySelectorAll('#library option').length === 3")
     page.fill("#length", "40")
     page.keyboard.press("Tab")
-    page.fill("#samples", "1")
+    page.fill("#samples", "2")
     page.fill("#steps", "3")
     page.click("#generate")
     page.wait_for_function("document.querySelector('#status').textContent.includes('done')")
     keep_going_past_misses(page)
     page.click("#play")
     # Drag the root on the ground at frame 30: a root keyframe appears there; undo takes it away.
-    page.fill("#timeline", "30")
+    go_to(page, 30)
     page.check("#drag-root")
     box = page.locator("#viewport").bounding_box()
     page.mouse.move(box["x"] + box["width"] * 0.5, box["y"] + box["height"] * 0.75)
@@ -284,7 +322,7 @@ def test_drag_root_and_edit(page, server):
     assert [k["frame"] for k in keys(page)] == [30]
     # The X arrow of a selected joint: dragged along it, the right wrist at frame 20 moves in x only.
     page.uncheck("#drag-root")
-    page.fill("#timeline", "20")
+    go_to(page, 20)
     wrist = page.evaluate("studio.main.screenPosition('right_wrist')")
     page.mouse.click(box["x"] + wrist["x"], box["y"] + wrist["y"])
     assert page.evaluate("studio.state.joint") == "right_wrist"
@@ -303,9 +341,28 @@ def test_drag_root_and_edit(page, server):
     screenshot(page, "axis-drag")
     page.keyboard.press("Control+z")
     assert [k["frame"] for k in keys(page)] == [30]
+    # The root's facing knob: dragged round on the ground, the key at frame 20 faces where it points.
+    root = page.evaluate("studio.main.screenPosition('pelvis')")
+    page.mouse.click(box["x"] + root["x"], box["y"] + root["y"])
+    knob = page.evaluate("studio.main.facingHandlePosition()")
+    assert page.evaluate("studio.state.joint") == "pelvis" and knob is not None
+    turned = (knob["fromX"] - (knob["y"] - knob["fromY"]), knob["fromY"] + (knob["x"] - knob["fromX"]))  # 90° on screen
+    page.mouse.move(box["x"] + knob["x"], box["y"] + knob["y"])
+    page.mouse.down()
+    page.mouse.move(box["x"] + turned[0], box["y"] + turned[1], steps=4)
+    page.mouse.up()
+    aim = page.evaluate(
+        "([x, y]) => { const c = studio.main.canvas, r = studio.main.pose()[0]; "
+        "const g = studio.main.unprojectGround(x, y, c.clientWidth, c.clientHeight); "
+        "return Math.round(Math.atan2(g[0] - r[0], g[2] - r[2]) * 180 / Math.PI); }",
+        list(turned),
+    )
+    assert keys(page)[0] == {"frame": 20, "joints": {}, "facing_deg": aim} and abs(aim - knob["degrees"]) > 30
+    assert page.text_content("#status") == f"facing {aim}° at frame 20" and page.input_value("#facing") == str(aim)
+    page.keyboard.press("Control+z")
+    assert [k["frame"] for k in keys(page)] == [30]
     # A key inside the locked range cannot apply to the edit: asked about, and kept in the keys.
-    page.fill("#timeline", "5")
-    page.uncheck("#drag-root")
+    go_to(page, 5)
     page.keyboard.press("k")
     page.fill("#lock-from", "0")
     page.fill("#lock-to", "10")
@@ -364,6 +421,17 @@ def test_drag_root_and_edit(page, server):
     assert keys(page) == []  # take 1 was made without keys
     page.keyboard.press("Control+z")
     assert [k["frame"] for k in keys(page)] == [5, 30]
+    # The edit shown, take 1 compared: its second sample chosen beside it.
+    page.click("#take-list button[data-take] >> nth=1")
+    page.select_option("#compare", first_take)
+    page.wait_for_function("studio.main.overlay !== null")
+    page.select_option("#compare-sample", "1")
+    page.wait_for_function("studio.state.compare.sample === 1")
+    second = page.evaluate("Array.from(studio.main.overlay.data.slice(0, 66))")
+    assert second == page.evaluate(f"fetch('/api/results/{first_take}').then((r) => r.json()).then((r) => "
+                                   "Array.from(new Float32Array(Uint8Array.from(atob(r.samples[1].joints.data), "
+                                   "(c) => c.charCodeAt(0)).buffer).slice(0, 66)))")  # fmt: skip
+    assert "take 1 (sample 1)" in page.text_content("#compare-label")
     page.reload()
     page.wait_for_function("document.querySelectorAll('#take-list button').length === 2")
 

@@ -13,6 +13,7 @@ const SHORTCUTS = [
   ["Delete", "delete the key at this frame"], ["Ctrl+C Ctrl+V", "copy / paste the key at this frame"],
   ["drag a joint", "pose it in the plane facing you, the body following by IK (with Shift: its height only; with Alt: level)"],
   ["drag an X / Y / Z arrow", "move the selected joint along that world axis only"],
+  ["drag the facing knob", "turn the key's facing at this frame (the root selected: the knob on the ground in front of it)"],
   ["Ctrl+Z", "undo"], ["Ctrl+Shift+Z  Ctrl+Y", "redo"], ["?", "this help"], ["Esc", "close a dialog or this help"],
 ];
 const round5 = (v) => Math.round(v * 1e5) / 1e5;
@@ -364,6 +365,28 @@ function onGround(point, phase) {
   refresh();
 }
 
+// Dragging the selected root's facing handle round: the key at this frame faces where it points (one
+// undoable change for the whole drag). The pose shown turns when the take is generated, not now.
+let facingDrag = null;
+function onFacingDrag(degrees, phase) {
+  if (phase === "start") {
+    facingDrag = { frame: state.frame, before: JSON.parse(JSON.stringify(state.doc)), recorded: false };
+    setPlaying(false);
+  }
+  if (!facingDrag) return;
+  const frame = facingDrag.frame;
+  if (degrees !== null && keyAt(frame)?.facing_deg !== degrees) {
+    if (!facingDrag.recorded) { history.record(facingDrag.before, `facing at frame ${frame}`); facingDrag.recorded = true; }
+    withKey(state.doc, frame).facing_deg = degrees;
+    state.doc.keyframes.sort((a, b) => a.frame - b.frame);
+  }
+  if (phase === "end") {
+    if (facingDrag.recorded) setStatus(`facing ${keyAt(frame).facing_deg}° at frame ${frame}`);
+    facingDrag = null;
+    refresh();
+  } else redrawSoon();
+}
+
 // Dragging a joint: the pose follows by the skeleton solve's IK (/api/pose/reach) from the pose shown,
 // the key's other end joints held, its inner ones kept near; the key stores what the drag placed.
 // One request in flight, always for the latest pointer position; while dragging each is a preview (a
@@ -584,23 +607,56 @@ function setPlaying(playing) {
 }
 
 // ------------------------------------------------------------------------------------- library
-let libraryEntries = [];
+let library = { corpus: "building", corpus_seconds: 0, corpus_error: null, actions: [], clips: [] };
+let libraryWaiting = false;
+// The library answers at once: while the server builds the corpus it lists the uploads alone, and the
+// page asks again (each answered when the build is over, or after a second) until the corpus is listed.
 async function loadLibrary(selectId = null) {
-  libraryEntries = await api("/api/library");
-  $("library-filter").disabled = false;
-  filterLibrary();
+  library = await api("/api/library");
+  showLibrary();
   if (selectId) { $("library").value = selectId; await pickClip(selectId); }
+  if (library.corpus === "building" && !libraryWaiting) {
+    libraryWaiting = true;
+    try {
+      while (library.corpus === "building") { library = await api("/api/library?wait=1"); showLibrary(); }
+    } finally { libraryWaiting = false; }
+  }
 }
 
-// The clips whose caption holds every word typed (any order, any case).
+// The lists are built again only when what they list changes: a poll while the corpus is built
+// must not close a list the animator has open.
+let libraryStamp = null, actionsStamp = null;
+function showLibrary() {
+  const action = $("library-action"), chosen = action.value, stamp = library.actions.join("\n");
+  if (stamp !== actionsStamp) {
+    action.replaceChildren(new Option("any action", ""), ...library.actions.map((name) => new Option(name.replaceAll("_", " "), name)));
+    action.value = library.actions.includes(chosen) ? chosen : "";
+    actionsStamp = stamp;
+  }
+  filterLibrary();
+}
+
+// The clips of the action chosen whose caption or actions hold every word typed (any order, any case).
 function filterLibrary() {
-  const words = $("library-filter").value.toLowerCase().split(/\s+/).filter(Boolean);
-  const select = $("library"), picked = select.value;
-  const shown = libraryEntries.filter((entry) => words.every((word) => entry.caption.toLowerCase().includes(word)));
-  select.replaceChildren(new Option(shown.length ? "— pick a clip —" : "— no clip matches —", ""), ...shown.map((entry) =>
-    new Option(`${entry.source === "upload" ? "⬆ " : ""}${entry.caption} (${entry.frames} f)`, entry.id)));
-  if (shown.some((entry) => entry.id === picked)) select.value = picked;
-  $("library-count").textContent = words.length ? `${shown.length} of ${libraryEntries.length} clips` : `${libraryEntries.length} clips`;
+  const words = $("library-filter").value.toLowerCase().split(/\s+/).filter(Boolean), action = $("library-action").value;
+  const select = $("library"), picked = select.value, entries = library.clips;
+  const shown = entries.filter((entry) => (!action || entry.actions.includes(action))
+    && words.every((word) => `${entry.caption} ${entry.actions.join(" ").replaceAll("_", " ")}`.toLowerCase().includes(word)));
+  const building = library.corpus === "building";
+  const empty = building && !entries.length ? `— building the built-in corpus… ${Math.round(library.corpus_seconds)} s —`
+    : shown.length ? "— pick a clip —" : "— no clip matches —";
+  const stamp = shown.map((entry) => entry.id).join(" ");
+  if (stamp !== libraryStamp || !select.options.length) {
+    select.replaceChildren(new Option(empty, ""), ...shown.map((entry) =>
+      new Option(`${entry.source === "upload" ? "⬆ " : ""}${entry.caption} (${entry.frames} f)`, entry.id)));
+    if (shown.some((entry) => entry.id === picked)) select.value = picked;
+    libraryStamp = stamp;
+  } else select.options[0].textContent = empty;
+  const count = words.length || action ? `${shown.length} of ${entries.length} clips` : `${entries.length} clips`;
+  const corpus = building ? `building the built-in corpus… ${Math.round(library.corpus_seconds)} s (minutes the first time; uploads work meanwhile)`
+    : library.corpus === "failed" ? library.corpus_error : "";
+  $("library-count").textContent = [count, corpus].filter(Boolean).join(" · ");
+  $("library-count").classList.toggle("error", library.corpus === "failed");
 }
 
 async function pickClip(id) {
@@ -748,16 +804,26 @@ async function applyCompare() {
   const other = id ? await fetchTake(id) : null;
   if ($("compare").value !== id) return;  // chosen again meanwhile
   const take = other && state.takes.find((t) => t.id === id);
-  state.compare = other ? { id, side } : null;
-  main.overlay = other && !side ? other.samples[0].motion : null;
-  compareView.motion = other ? other.samples[0].motion : null;
+  // Which of its samples: chosen in the list beside it (shown when it has more than one).
+  const pick = $("compare-sample"), count = other ? other.samples.length : 0;
+  if (pick.options.length !== count || pick.dataset.take !== id) {
+    const kept = pick.dataset.take === id ? Number(pick.value) : 0;
+    pick.replaceChildren(...Array.from({ length: count }, (_, i) => new Option(`sample ${i}`, String(i))));
+    pick.value = String(Math.min(kept, Math.max(0, count - 1)));
+    pick.dataset.take = id;
+  }
+  pick.classList.toggle("hidden", count < 2);
+  const index = other ? Number(pick.value) : 0, motion = other ? other.samples[index].motion : null;
+  state.compare = other ? { id, side, sample: index } : null;
+  main.overlay = other && !side ? motion : null;
+  compareView.motion = motion;
   main.linked = other && side ? compareView : null;
   $("viewport-b").classList.toggle("hidden", !main.linked);
   document.querySelector(".viewport-wrap").classList.toggle("split", Boolean(main.linked));
   const label = $("compare-label");
   label.classList.toggle("hidden", !other);
   label.classList.toggle("side", Boolean(main.linked));
-  label.textContent = take ? (side ? `take ${take.number} (sample 0), same frame` : `violet: take ${take.number} (sample 0), same frame`) : "";
+  label.textContent = take ? `${side ? "" : "violet: "}take ${take.number} (sample ${index}), same frame` : "";
   refresh();
 }
 
@@ -922,6 +988,7 @@ async function start() {
   main.groundDragWanted = () => $("drag-root").checked;
   main.onPick = selectJoint;
   main.onJointDrag = onJointDrag;
+  main.onFacingDrag = onFacingDrag;
   preview = new Viewer($("library-canvas"), state.skeleton, { sides: true });
   compareView = new Viewer($("viewport-b"), state.skeleton, { sides: true });
   keysTrack = new KeysTrack($("keys-track"), { onGo: (frame) => { setPlaying(false); setFrame(frame); }, onRetime: retime });
@@ -958,6 +1025,7 @@ async function start() {
     if (file) loadKeyframes(file);
   };
   $("library-filter").addEventListener("input", filterLibrary);
+  $("library-action").onchange = (event) => { event.target.blur(); filterLibrary(); };
   // A select keeps the keyboard (its arrows change it): after a choice the shortcuts are the page's again.
   $("library").onchange = (event) => { event.target.blur(); pickClip(event.target.value).catch((error) => setStatus(error.message, true)); };
   $("upload").onchange = (event) => { if (event.target.files[0]) upload(event.target.files[0]); };
@@ -972,6 +1040,7 @@ async function start() {
   $("keys-track").addEventListener("drop", dropClipPose);
   $("compare").onchange = (event) => { event.target.blur(); applyCompare().catch((error) => setStatus(error.message, true)); };
   $("side-by-side").onchange = () => applyCompare().catch((error) => setStatus(error.message, true));
+  $("compare-sample").onchange = (event) => { event.target.blur(); applyCompare().catch((error) => setStatus(error.message, true)); };
   $("take-keys").onclick = useTakeKeys;
   $("measure").onchange = (event) => { event.target.blur(); refresh(); };
   $("volume").onchange = (event) => { main.volume = compareView.volume = event.target.checked; refresh(); };
@@ -996,9 +1065,8 @@ async function start() {
   refresh();
   requestAnimationFrame(tick);
   await restoreTakes();
-  setStatus("loading the library (the first start builds the corpus: this can take a few minutes)…");
-  await loadLibrary();
   setStatus("ready");
+  await loadLibrary();
 }
 
 start().catch((error) => setStatus(error.message, true));
