@@ -8,9 +8,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import socket
-import threading
-import time
 from pathlib import Path
 
 import pytest
@@ -23,6 +20,7 @@ from conftest import walking_clip  # noqa: E402
 from keytween.bvh import load_bvh  # noqa: E402
 from keytween.pipeline import Generator  # noqa: E402
 from keytween.studio.app import LibraryClip, create_app  # noqa: E402
+from studio_server import serving  # noqa: E402
 
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
                  "--disable-component-update", "--no-first-run", "--disable-sync"]  # fmt: skip
@@ -36,12 +34,6 @@ def chromium_path() -> str | None:
     return None
 
 
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
 def server(tiny_model, tmp_path_factory):
     generator = Generator(tiny_model)
@@ -50,17 +42,8 @@ def server(tiny_model, tmp_path_factory):
         LibraryClip("c1", "a person walks straight", walking_clip(frames=60, seed=1, turn=0.0), 20.0),
     ]
     app = create_app(lambda: generator, tmp_path_factory.mktemp("studio"), library=lambda: library)
-    port = free_port()
-    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 15
-    while not server.started:
-        assert time.monotonic() < deadline and thread.is_alive(), "the studio server did not start"
-        time.sleep(0.05)
-    yield f"http://127.0.0.1:{port}"
-    server.should_exit = True
-    thread.join(10)
+    with serving(app) as url:
+        yield url
 
 
 @pytest.fixture

@@ -1,7 +1,8 @@
 """keytween studio's web app: an HTTP API over the Generator plus the page in static/.
 
 Results live in one folder, each under a server-made uuid: `<id>/result.json`, `sample_<i>.npz`,
-`keyframes.json`, `report.json`, and `sample_<i>.bvh` / `.mp4` made the first time they are asked for.
+`keyframes.json`, `report.json`, and `sample_<i>.bvh` / `.mp4` made the first time they are asked for
+(videos in worker processes, studio/renders.py, so that no other request waits behind one).
 Only names on an allow-list are ever read or written there (matched in full, symbolic links never
 followed), so no request reaches outside it; error messages never show the folder's path. Finished
 jobs are recorded in `jobs/`, uploads kept in `uploads/`. Results and uploads older than a set age are
@@ -34,6 +35,7 @@ from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 from fastapi_offline import FastAPIOffline
 from pydantic import BaseModel, Field
+from starlette.concurrency import run_in_threadpool
 
 from keytween.commands.bvh_args import BVH_PRESETS, scale_of
 from keytween.defaults import EDIT_GUIDANCE, GENERATE_GUIDANCE
@@ -46,6 +48,7 @@ from keytween.skeleton import JOINT_NAMES, PARENTS
 from keytween.studio.guard import RequestGuard, allowed_hosts, refuse
 from keytween.studio.jobs import Job, JobQueue, QueueFull
 from keytween.studio.posing import reach
+from keytween.studio.renders import MAX_WAITING_RENDERS, RENDER_WORKERS, RenderFailed, RenderPool, RendersBusy
 
 logger = logging.getLogger(__name__)
 STATIC_DIR = Path(__file__).parent / "static"
@@ -71,6 +74,8 @@ class StudioLimits:
     max_body_bytes: int = 4 * 1024 * 1024
     max_upload_bytes: int = 64 * 1024 * 1024  # an upload's size after decompression (a .npz's arrays)
     max_queue: int = 8
+    render_workers: int = RENDER_WORKERS  # processes drawing preview videos
+    max_waiting_renders: int = MAX_WAITING_RENDERS  # videos that may wait for a worker; more get 429
     max_disk_bytes: int = 2 * 1024**3  # results and uploads together; the oldest are deleted above it
     max_age_days: float = 30.0  # results and uploads older than this are deleted (0: kept)
 
@@ -176,7 +181,8 @@ ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
     for status, description in ((400, "Bad input, or a Host header not on the allow-list"),
                                 (403, "A state change from another site"), (404, "No such id or file"),
                                 (413, "The request body is too large"), (422, "The request does not validate"),
-                                (429, "The job queue is full"))
+                                (429, "The job queue or the video renders are full"),
+                                (503, "A video's render stopped before it finished"))
 }  # fmt: skip
 
 
@@ -355,37 +361,39 @@ class ResultStore:
         names = [f"sample_{i}.{kind}" for i in range(samples) for kind in ("npz", "bvh", "mp4")]
         return names + ["keyframes.json", "report.json"]
 
-    def file(self, result_id: str, name: str) -> Path:
-        """The path of a downloadable file, made now if it is a BVH or MP4 not made yet; 404 for other names
-        and for anything that is not a plain file inside the result's folder."""
+    def file(self, result_id: str, name: str) -> tuple[Path, int | None]:
+        """The path of a downloadable file and its sample's index (None for the JSON files), with a BVH made
+        now if it is not made yet; 404 for other names. An MP4 not rendered yet is a path that does not exist
+        yet: the caller renders it (studio.renders, in a worker process) and checks it with `made`."""
         match = FILE_NAME.fullmatch(name)
         folder = self.folder(result_id)
-        missing = HTTPException(404, f"no file '{name[:100]}' in result {result_id}")
         if match is None:
-            raise missing
-        if match["index"] is not None and int(match["index"]) >= self.meta(result_id)["samples"]:
-            raise missing
+            raise self._missing(result_id, name)
+        index = None if match["index"] is None else int(match["index"])
+        if index is not None and index >= self.meta(result_id)["samples"]:
+            raise self._missing(result_id, name)
         path = folder / name
-        if not path.exists() and not path.is_symlink() and match["kind"] in ("bvh", "mp4"):
+        if match["kind"] == "bvh" and not path.exists() and not path.is_symlink():
             with self._make_lock:  # one maker at a time: two requests never write the same file
                 if not path.exists():
-                    self._make(result_id, int(match["index"]), match["kind"], path)
-        if not _plain_file(path) or path.resolve().parent != folder.resolve():
-            raise missing
+                    from keytween.bvh import format_bvh
+
+                    partial = path.with_name(path.name + ".partial")
+                    partial.write_text(format_bvh(self.sample(result_id, index)))  # type: ignore[arg-type]
+                    partial.replace(path)
+        if match["kind"] == "mp4" and not path.exists() and not path.is_symlink():
+            return path, index
+        return self.made(result_id, path), index
+
+    def made(self, result_id: str, path: Path) -> Path:
+        """path, once it is checked to be a plain file inside its result's folder; else 404."""
+        if not _plain_file(path) or path.resolve().parent != self.folder(result_id).resolve():
+            raise self._missing(result_id, path.name)
         return path
 
-    def _make(self, result_id: str, index: int, kind: str, path: Path) -> None:
-        motion = self.sample(result_id, index)
-        if kind == "bvh":
-            from keytween.bvh import format_bvh
-
-            partial = path.with_name(path.name + ".partial")
-            partial.write_text(format_bvh(motion))
-            partial.replace(path)
-        else:
-            from keytween.render import render_motion
-
-            render_motion(motion, path)
+    @staticmethod
+    def _missing(result_id: str, name: str) -> HTTPException:
+        return HTTPException(404, f"no file '{name[:100]}' in result {result_id}")
 
     def prune(self, max_bytes: int, max_age_days: float) -> int:
         """Delete results, uploads and job records older than max_age_days (0: none), then the oldest results
@@ -595,6 +603,7 @@ def create_app(
     store = ResultStore(Path(results_dir))
     clips = Library(library or corpus_library, store.root / "uploads", limits.max_upload_bytes)
     jobs = JobQueue(limits.max_queue, store.root / "jobs")
+    renders = RenderPool(limits.render_workers, limits.max_waiting_renders)
 
     def prune() -> None:
         store.prune(limits.max_disk_bytes, limits.max_age_days)
@@ -613,6 +622,7 @@ def create_app(
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         yield
         jobs.close()
+        renders.close()
 
     # FastAPIOffline: FastAPI with /docs' Swagger UI served from the package, not from a CDN. No /redoc: the
     # bundled ReDoc still fetches its logo from a CDN.
@@ -760,9 +770,18 @@ def create_app(
             raise HTTPException(404, f"result '{result_id}' is damaged and cannot be read") from None
 
     @app.get("/api/results/{result_id}/files/{name}", response_class=FileResponse)
-    def result_file(result_id: str, name: str) -> FileResponse:
+    async def result_file(result_id: str, name: str) -> FileResponse:
         """Download sample_<i>.npz / .bvh / .mp4 (made on demand), keyframes.json or report.json."""
-        path = store.file(result_id, name)
+        path, index = await run_in_threadpool(store.file, result_id, name)
+        if not path.exists():  # a video not rendered yet: drawn in a worker, so other downloads need not wait
+            motion = await run_in_threadpool(store.sample, result_id, index)
+            try:
+                await renders.render(motion, path)
+            except RendersBusy as error:
+                raise HTTPException(429, str(error)) from None
+            except RenderFailed as error:
+                raise HTTPException(503, str(error)) from None
+            path = await run_in_threadpool(store.made, result_id, path)
         return FileResponse(path, media_type=MEDIA_TYPES[path.suffix], filename=f"keytween-{result_id[:8]}-{name}")
 
     @app.get("/api/library", response_model=list[LibraryEntry])

@@ -1,0 +1,62 @@
+"""keytween studio served by uvicorn on a localhost port, driven over real HTTP connections."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+
+import pytest
+
+pytest.importorskip("fastapi")
+pytest.importorskip("uvicorn")
+
+from conftest import walking_clip  # noqa: E402
+from keytween.motion import Keyframes, Motion  # noqa: E402
+from keytween.studio.app import StudioLimits, create_app  # noqa: E402
+from studio_server import fetch, serving  # noqa: E402
+
+
+def no_model():
+    raise AssertionError("downloads must not load the model")
+
+
+def test_a_bvh_download_does_not_wait_behind_video_renders(tmp_path):
+    # Two render workers and one render waiting: three videos of 5 s of motion (seconds each to draw).
+    app = create_app(no_model, tmp_path, StudioLimits(render_workers=2, max_waiting_renders=1), library=list)
+    motions = [Motion(walking_clip(frames=100, seed=i), 20.0, "a person walks") for i in range(4)]
+    result_id = app.state.store.save("generate", motions, Keyframes.empty(), "a person walks", {})
+    with serving(app) as url:
+        files = f"{url}/api/results/{result_id}/files"
+        videos: dict[str, tuple[int, bytes, float]] = {}
+
+        def download(name: str, key: str) -> None:
+            start = time.monotonic()
+            status, content = fetch(f"{files}/{name}")
+            videos[key] = (status, content, time.monotonic() - start)
+
+        threads = [threading.Thread(target=download, args=(f"sample_{i}.mp4", str(i))) for i in range(3)]
+        for thread in threads:
+            thread.start()
+        time.sleep(0.5)
+        # A fourth video would wait beyond the limit: refused at once, with the published error body.
+        status, content = fetch(f"{files}/sample_3.mp4")
+        assert status == 429 and "being rendered" in json.loads(content)["detail"]
+        # The same video again waits for the render under way (it is not a new one, so not refused).
+        threads.append(threading.Thread(target=download, args=("sample_0.mp4", "0 again")))
+        threads[-1].start()
+
+        start = time.monotonic()
+        status, content = fetch(f"{files}/sample_0.bvh")
+        bvh_seconds = time.monotonic() - start
+        rendered_by_then = len(videos)
+        assert status == 200 and content.startswith(b"HIERARCHY")
+        assert fetch(f"{files}/report.json")[0] == 200
+        for thread in threads:
+            thread.join(120)
+    assert rendered_by_then == 0, f"the BVH came after {rendered_by_then} video(s)"
+    assert bvh_seconds < 2.0, f"the BVH took {bvh_seconds:.2f} s"
+    assert all(status == 200 and content[4:8] == b"ftyp" for status, content, _ in videos.values()), videos.keys()
+    assert videos["0"][1] == videos["0 again"][1]
+    slowest = max(seconds for _, _, seconds in videos.values())
+    assert slowest > 4 * bvh_seconds, (slowest, bvh_seconds)
