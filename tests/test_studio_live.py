@@ -60,3 +60,32 @@ def test_a_bvh_download_does_not_wait_behind_video_renders(tmp_path):
     assert videos["0"][1] == videos["0 again"][1]
     slowest = max(seconds for _, _, seconds in videos.values())
     assert slowest > 4 * bvh_seconds, (slowest, bvh_seconds)
+
+
+def test_a_render_whose_worker_dies_is_503_and_the_next_one_renders(tmp_path):
+    import multiprocessing
+    import os
+    import signal
+
+    app = create_app(no_model, tmp_path, StudioLimits(render_workers=1), library=list)
+    motions = [Motion(walking_clip(frames=100, seed=i), 20.0, "a person walks") for i in range(2)]
+    result_id = app.state.store.save("generate", motions, Keyframes.empty(), "a person walks", {})
+    with serving(app) as url:
+        files = f"{url}/api/results/{result_id}/files"
+        answers: list[tuple[int, bytes]] = []
+        thread = threading.Thread(target=lambda: answers.append(fetch(f"{files}/sample_0.mp4")))
+        thread.start()
+        deadline = time.monotonic() + 30
+        while not (workers := [p for p in multiprocessing.active_children() if p.name.startswith("ForkServer")]):
+            assert time.monotonic() < deadline, "no render worker started"
+            time.sleep(0.05)
+        time.sleep(0.3)
+        for worker in workers:
+            os.kill(worker.pid, signal.SIGKILL)  # as the kernel's out-of-memory killer would
+        thread.join(60)
+        status, content = answers[0]
+        assert status == 503 and "stopped before it finished" in json.loads(content)["detail"]
+        assert fetch(f"{files}/sample_0.bvh")[0] == 200
+        status, content = fetch(f"{files}/sample_1.mp4")
+        assert status == 200 and content[4:8] == b"ftyp"
+    assert not (tmp_path / result_id / "sample_0.mp4").exists()
