@@ -1,17 +1,14 @@
 """Hostile and mistyped input: one line on stderr, exit code 2, nothing written, before any work.
 
 The cases of issue #16 run in-process (fast); the fuzz test runs malformed .npz, .bvh and keyframe
-files through the CLI in a subprocess under a memory and a time limit, as a user's shell would.
+files through the CLI in a subprocess under a memory and a time limit (tests/cli_driver.py), as a user's
+shell would; test_bad_arguments.py fuzzes the arguments.
 """
 
 from __future__ import annotations
 
 import io
 import json
-import os
-import resource
-import subprocess
-import sys
 import zipfile
 from pathlib import Path
 
@@ -20,6 +17,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from cli_driver import run_batch
 from conftest import walking_clip
 from keytween.bvh import format_bvh
 from keytween.cli import main
@@ -27,8 +25,6 @@ from keytween.errors import InputError
 from keytween.limits import MAX_FRAMES, check_float, check_int
 from keytween.motion import Motion
 
-SOURCE = Path(__file__).resolve().parents[1] / "src"
-MEMORY_LIMIT = 3 * 1024**3  # bytes of address space the fuzzed CLI may use
 GOOD_MOTION = Motion(walking_clip(frames=40), 20.0, "a person walks")
 
 
@@ -56,6 +52,8 @@ FILES = {
     "fps_1e12.npz": _npz(joints=JOINTS, fps=np.array(1e12)),
     "huge_shape.npz": _edit_member(_npz(joints=JOINTS, fps=np.array(20.0)), "joints.npy", b"(40, 22, 3)",
                                    b"(10000000000, 22, 3)"),  # fmt: skip
+    "garbled_header.npz": _edit_member(_npz(joints=JOINTS, fps=np.array(20.0)), "joints.npy", b"(40, 22, 3)",
+                                       b"(40, 22, 3\xd6"),  # numpy's header parser raised tokenize.TokenError
     "frame_1e30.json": json.dumps({"keyframes": [{"frame": 10**30, "joints": {"pelvis": [0, 1, 0]}}]}).encode(),
     "nested.json": b"[" * 100_000,
     "million_frames.bvh": format_bvh(GOOD_MOTION.skeletal()).replace("Frames: 40", "Frames: 1000000").encode(),
@@ -83,6 +81,7 @@ CASES = [
     (["convert", "complex.npz", "OUT.bvh"], "complex"),
     (["convert", "fps_1e12.npz", "OUT.bvh"], "up to 1000"),
     (["convert", "huge_shape.npz", "OUT.bvh"], "claims shape"),
+    (["convert", "garbled_header.npz", "OUT.bvh"], "not a readable .npz file"),
     (["convert", "good.npz", "/proc/keytween/OUT.bvh"], "cannot be written"),
     (["convert", "million_frames.bvh", "OUT.npz"], "the limit is 100,000"),
     (["convert", "good.npz", "afile/OUT.bvh"], "is a file, not a folder"),
@@ -106,6 +105,25 @@ CASES = [
     (["train", "--out", "afile", "--steps", "1"], "not a folder"),
     (["serve", "--results", "/proc/keytween/OUT"], "cannot be written"),
     (["serve", "--quota-mb", "nan"], "--quota-mb"),
+    # found by the fuzz test of arguments (test_bad_arguments.py)
+    (["corpus", "export", "--clips", "0", "--out", "OUT"], "--clips must be at least 1"),
+    (["corpus", "export", "--clips", str(10**12), "--out", "OUT"], "--clips must be at least 1 and at most"),
+    (["corpus", "export", "--out", "afile/OUT"], "is a file, not a folder"),
+    ([*GENERATE, "--length", "40", "--bvh-scale", "furlong", "--out", "OUT"], "'furlong' is not one of"),
+    (["serve", "--device", "tpu", "--results", "OUT"], "not a torch device"),
+    (["serve", "--host", "no such host.example", "--results", "OUT"], "cannot listen on --host"),
+    (["serve", "--host", "", "--results", "OUT"], "empty"),
+    (["train-evaluator", "--device", "cpu:x", "--out", "OUT"], "not a torch device"),
+    (["train-evaluator", "--seed", str(10**30), "--out", "OUT"], "--seed must be"),
+    (["train-evaluator", "--out", "afile/OUT"], "is a file, not a folder"),
+    (["eval", "--device", "tpu", "--out", "OUT"], "not a torch device"),
+    (["convert", "good.npz", "OUT.bvh", "--workers", "0"], "--workers must be at least 1"),
+    ([*GENERATE, "--keyframes-from", "good.npz", "--frames", "0:100000000", "--out", "OUT"], "more than 100,000"),
+    ([*GENERATE, "--keyframes-from", "good.npz", "--frames", str(2**70), "--out", "OUT"], "counted from 0"),
+    ([*GENERATE, "--keyframes", "", "--out", "OUT"], "--keyframes: the value is empty"),
+    (["demo", "--model", "", "--out", "OUT"], "--model: the value is empty"),
+    (["train-evaluator", "--device", "a\nb", "--out", "OUT"], "'a\\nb' is not a torch device"),
+    (["train", "--out", "OUT", "--steps", "x"], "invalid int value: 'x' (see keytween train --help)"),
 ]  # fmt: skip
 
 
@@ -113,7 +131,10 @@ CASES = [
 def test_bad_input_is_one_line_and_exit_2_before_any_work(files, capsys, monkeypatch, argv, words):
     monkeypatch.chdir(files)
     before = sorted(p.name for p in files.iterdir())
-    code = main([arg.replace("OUT", str(files / "OUT")) if arg.startswith("OUT") else arg for arg in argv])
+    try:
+        code = main([arg.replace("OUT", str(files / "OUT")) if arg.startswith("OUT") else arg for arg in argv])
+    except SystemExit as exit:  # argparse's errors (a value of the wrong type) exit at once
+        code = exit.code
     err = capsys.readouterr().err
     assert code == 2, err
     assert err.count("\n") == 1 and words in err and "Traceback" not in err, err
@@ -252,26 +273,6 @@ def malformed_keyframes(draw) -> bytes:
     return json.dumps(data).encode()
 
 
-DRIVER = """
-import contextlib, io, json, sys, traceback
-from keytween.cli import main
-results = []
-for argv in json.load(sys.stdin):
-    err = io.StringIO()
-    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
-        try:
-            code = main(argv)
-        except BaseException:
-            code, _ = -1, traceback.print_exc()
-    results.append({"argv": argv, "code": code, "stderr": err.getvalue()})
-print(json.dumps(results))
-"""
-
-
-def _limit_memory() -> None:
-    resource.setrlimit(resource.RLIMIT_AS, (MEMORY_LIMIT, MEMORY_LIMIT))
-
-
 @settings(max_examples=3, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck))
 @given(npz=st.lists(malformed_npz(), min_size=6, max_size=6), bvh=st.lists(malformed_bvh(), min_size=6, max_size=6),
        keyframes=st.lists(malformed_keyframes(), min_size=6, max_size=6))  # fmt: skip
@@ -284,13 +285,20 @@ def test_fuzzed_files_exit_2_with_one_line_under_a_memory_limit(tmp_path_factory
     for index, content in enumerate(keyframes):
         (folder / f"k{index}.json").write_text(content.decode())
         runs.append([*GENERATE, "--keyframes", str(folder / f"k{index}.json"), "--out", str(folder / f"gen{index}")])
-    environment = {**os.environ, "PYTHONPATH": str(SOURCE), "OMP_NUM_THREADS": "1", "KEYTWEEN_THREADS": "1"}
-    answer = subprocess.run([sys.executable, "-c", DRIVER], input=json.dumps(runs), capture_output=True, text=True,
-                            timeout=120, env=environment, preexec_fn=_limit_memory)  # fmt: skip
-    assert answer.returncode == 0, answer.stderr[-3000:]
-    for result in json.loads(answer.stdout):
+    for result in run_batch([{"argv": argv} for argv in runs], folder, timeout=120):
         stderr, argv = result["stderr"], result["argv"]
         assert result["code"] == 2 and "Traceback" not in stderr, (argv, stderr[-2000:])
         assert stderr.count("error:") == 1, (argv, stderr)
     written = sorted(p.name for p in folder.iterdir() if p.name.startswith(("out", "gen")))
     assert written == []
+
+
+def test_serve_refuses_a_port_in_use_in_one_line(files, capsys):
+    import socket
+
+    with socket.create_server(("127.0.0.1", 0)) as busy:
+        port = busy.getsockname()[1]
+        code = main(["serve", "--port", str(port), "--results", str(files / "OUT")])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and f"cannot listen on --host '127.0.0.1' --port {port}" in err, err
+    assert not (files / "OUT").exists()

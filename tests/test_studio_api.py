@@ -496,8 +496,10 @@ def test_serve_passes_hosts_quota_and_age_to_the_app(monkeypatch, tmp_path):
 
     served = {}
     monkeypatch.setattr(uvicorn, "run", lambda app, **options: served.update(app=app, **options))
-    argv = ["serve", "--results", str(tmp_path), "--host", "0.0.0.0", "--allow-host", "studio.lan",
-            "--quota-mb", "1", "--keep-days", "2"]  # fmt: skip
+    from studio_server import free_port
+
+    argv = ["serve", "--results", str(tmp_path), "--host", "0.0.0.0", "--port", str(free_port()), "--allow-host",
+            "studio.lan", "--quota-mb", "1", "--keep-days", "2"]  # fmt: skip
     assert main(argv) == 0
     with TestClient(served["app"], base_url="http://studio.lan") as client:
         assert client.get("/api/jobs/" + "0" * 32).status_code == 404  # answered: the host is allowed

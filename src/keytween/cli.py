@@ -8,6 +8,7 @@ import logging
 import os
 import sys
 from collections.abc import Callable, Sequence
+from typing import NoReturn
 
 from keytween import __version__
 from keytween.errors import InputError
@@ -47,7 +48,7 @@ def choose_threads(requested: int | None = None) -> int | None:
         try:
             requested = int(stated)
         except ValueError:
-            raise InputError(f"${THREADS_VARIABLE} must be a whole number, got '{stated}'") from None
+            raise InputError(f"${THREADS_VARIABLE} must be a whole number, got {stated[:40]!r}") from None
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
     if requested is not None:
         if requested < 1:
@@ -65,9 +66,36 @@ def choose_threads(requested: int | None = None) -> int | None:
     return max(1, (cores - round(busy)) // ranks)
 
 
+# Options whose empty value means something ("no text"); any other empty value is refused: it is most often
+# an unset shell variable (`--keyframes "$KEYS"`), and taking it as "not given" would quietly drop what was meant.
+MAY_BE_EMPTY = frozenset({"text", "title"})
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse's parser, with a bad argument told in one line (the usage is one --help away) and empty
+    values refused."""
+
+    def error(self, message: str) -> NoReturn:
+        """Say what is wrong on stderr and exit with code 2."""
+        self.exit(2, f"{self.prog}: error: {one_line(message)} (see {self.prog} --help)\n")
+
+    def _get_value(self, action: argparse.Action, arg_string: str) -> object:
+        # argparse's hook for each value read (its type conversion); an ArgumentError becomes error() above.
+        # The subcommand's action gets the words of its command line here too: those are checked by its parser.
+        subcommand = action.nargs in (argparse.PARSER, argparse.REMAINDER)
+        if not arg_string.strip() and action.dest not in MAY_BE_EMPTY and not subcommand:
+            raise argparse.ArgumentError(action, "the value is empty")
+        return super()._get_value(action, arg_string)
+
+
+def one_line(message: str) -> str:
+    """message with line breaks shown as \\n: an error is one line, whatever a value it quotes holds."""
+    return message.replace("\r", "\\r").replace("\n", "\\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every subcommand."""
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="keytween",
         description="Text- and keyframe-guided human motion generation that meets every keyframe exactly.",
     )
@@ -101,7 +129,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             torch.set_num_threads(threads)
         return handler(args)
     except InputError as error:
-        print(f"keytween {args.command}: error: {error}", file=sys.stderr)
+        print(f"keytween {args.command}: error: {one_line(str(error))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"keytween {args.command}: interrupted", file=sys.stderr)

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import json
 import math
+import tokenize
 import zipfile
+import zlib
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -37,6 +39,10 @@ def read_json(path: str | Path) -> object:
         raise InputError(f"{path}: the JSON is nested more deeply than Python's parser allows") from None
 
 
+# What a damaged .npz can raise while it is read: zipfile's errors, a bad deflate stream (zlib), an encrypted
+# member or an unknown compression method, and a garbled .npy header (numpy tokenizes and parses it as Python).
+_DAMAGED_NPZ = (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError, SyntaxError, tokenize.TokenError,
+                zlib.error, NotImplementedError, RuntimeError)  # fmt: skip
 _NPY_HEADERS = {(1, 0): np.lib.format.read_array_header_1_0, (2, 0): np.lib.format.read_array_header_2_0}
 
 
@@ -49,8 +55,8 @@ def npz_directory(path: str | Path, max_bytes: int = MAX_NPZ_BYTES) -> dict[str,
     try:
         with zipfile.ZipFile(path) as archive:
             members = archive.infolist()
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as error:
-        raise InputError(f"{path}: not a readable .npz file ({error})") from None
+    except _DAMAGED_NPZ as error:
+        raise InputError(f"{path}: not a readable .npz file ({str(error)[:200]})") from None
     total = sum(member.file_size for member in members)
     if total > max_bytes:
         raise InputError(f"{path}: its arrays hold {total:,} bytes uncompressed; the limit is {max_bytes:,}")
@@ -83,8 +89,8 @@ def read_npz(path: str | Path, names: Iterable[str], max_bytes: int = MAX_NPZ_BY
                     arrays[name] = np.lib.format.read_array(handle, allow_pickle=False)
     except InputError:
         raise
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError) as error:
-        raise InputError(f"{path}: not a readable .npz file ({error})") from None
+    except _DAMAGED_NPZ as error:
+        raise InputError(f"{path}: not a readable .npz file ({str(error)[:200]})") from None
     return arrays
 
 

@@ -168,19 +168,23 @@ def keyframes_from_motion(motion: Motion, frames: list[int], joints: list[str] |
 
 
 def parse_frame_list(text: str) -> list[int]:
-    """'0,30,60,119' → [0, 30, 60, 119]; also ranges like '0:40:10' (start:stop:step)."""
+    """'0,30,60,119' → [0, 30, 60, 119]; also ranges like '0:40:10' (start:stop:step); at most MAX_FRAMES."""
     frames: list[int] = []
     for part in filter(None, (p.strip() for p in text.split(","))):
         try:
-            if ":" in part:
-                bounds = [int(v) for v in part.split(":")]
-                frames.extend(range(*bounds))
-            else:
-                frames.append(int(part))
+            span = range(*[int(v) for v in part.split(":")]) if ":" in part else range(int(part), int(part) + 1)
         except (ValueError, TypeError):
-            raise InputError(f"bad frame list '{text}': '{part}' is not a frame number or start:stop[:step]") from None
+            raise InputError(f"bad frame list '{text[:100]}': '{part[:40]}' is not a frame number or "
+                             "start:stop[:step]") from None  # fmt: skip
+        # Counted before the list is made ('0:10**9' would fill memory); len() cannot count beyond 2**63.
+        if (span.stop - span.start) // span.step > MAX_FRAMES - len(frames):
+            raise InputError(f"bad frame list '{text[:100]}': more than {MAX_FRAMES:,} frames")
+        if span and not (0 <= span[0] < MAX_FRAMES and 0 <= span[-1] < MAX_FRAMES):
+            raise InputError(f"bad frame list '{text[:100]}': frames are counted from 0 and below the limit of "
+                             f"{MAX_FRAMES:,}")  # fmt: skip
+        frames.extend(span)
     if not frames:
-        raise InputError(f"bad frame list '{text}': no frames")
+        raise InputError(f"bad frame list '{text[:100]}': no frames")
     return frames
 
 

@@ -27,8 +27,15 @@ def _probe(path: Path, what: str, start: Path | None = None) -> None:
         raise InputError(f"{what} {path}: cannot be written in {ancestor} ({error.strerror})") from None
 
 
+def _refuse_empty(path: str | Path, what: str) -> None:
+    """An empty name would be the current folder (Path("") is "."): refused, as no one means that."""
+    if isinstance(path, str) and not path.strip():
+        raise InputError(f"{what}: the path is empty")
+
+
 def check_writable_file(path: str | Path, what: str = "output") -> Path:
     """Refuse an output file that cannot be written, before any work."""
+    _refuse_empty(path, what)
     path = Path(path)
     if path.is_dir():
         raise InputError(f"{what} {path}: is a folder; give a file name")
@@ -38,6 +45,7 @@ def check_writable_file(path: str | Path, what: str = "output") -> Path:
 
 def check_writable_folder(folder: str | Path, what: str = "output") -> Path:
     """Refuse an output folder that is a file or cannot be made or written, before any work."""
+    _refuse_empty(folder, what)
     folder = Path(folder)
     if folder.exists() and not folder.is_dir():
         raise InputError(f"{what} {folder}: exists and is not a folder")

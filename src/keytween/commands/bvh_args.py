@@ -23,13 +23,13 @@ def add_bvh_arguments(parser: argparse.ArgumentParser, short_names: bool = False
     group.add_argument(*mapping, dest="bvh_mapping", metavar="MAP.json",
                        help='JSON mapping of our joints to the file\'s, e.g. {"pelvis": "Hips", "spine2": '
                        '["Spine", "Chest"], ...}; overrides the preset\'s entries')  # fmt: skip
-    group.add_argument("--bvh-scale", dest="bvh_scale", metavar="UNIT",
+    group.add_argument("--bvh-scale", dest="bvh_scale", metavar="UNIT", type=_scale_text,
                        help=f"length unit of the .bvh input: {', '.join(UNITS)}, or metres per file unit "
                        "(default: the preset's, else guessed from the leg length)")  # fmt: skip
 
 
-def scale_of(units: str | None) -> float | None:
-    """Metres per file unit of a --bvh-scale value."""
+def scale_of(units: str | None, what: str = "--bvh-scale") -> float | None:
+    """Metres per file unit of a --bvh-scale value (what: the option's name in the error)."""
     if units is None:
         return None
     if units in UNITS:
@@ -37,10 +37,19 @@ def scale_of(units: str | None) -> float | None:
     try:
         scale = float(units)
     except ValueError:
-        raise InputError(f"--bvh-scale: '{units}' is not one of {', '.join(UNITS)} or a number") from None
+        raise InputError(f"{what}: {units[:40]!r} is not one of {', '.join(UNITS)} or a number") from None
     if not (math.isfinite(scale) and 0 < scale <= 1000):
-        raise InputError(f"--bvh-scale: metres per unit must be a positive number up to 1000, got {units}")
+        raise InputError(f"{what}: metres per unit must be a positive number up to 1000, got {units[:40]}")
     return scale
+
+
+def _scale_text(units: str) -> str:
+    """A --bvh-scale value, checked as it is parsed (so that commands which read no BVH refuse it too)."""
+    try:
+        scale_of(units, "")
+    except InputError as error:
+        raise argparse.ArgumentTypeError(str(error).removeprefix(": ")) from None
+    return units
 
 
 def bvh_kwargs(args: argparse.Namespace) -> dict:

@@ -96,8 +96,6 @@ def convert_folder(source: Path, target: Path, args: argparse.Namespace) -> int:
         if existing:
             raise InputError(f"{existing[0]}: already exists (use --force to overwrite; {len(existing)} "
                              "files would be)")
-    if args.workers is not None and args.workers < 1:
-        raise InputError(f"--workers must be at least 1, got {args.workers}")
     workers = max(1, min(args.workers or default_workers(), len(pairs)))
     chunks = [pairs[i::workers] for i in range(workers)]
     results = list(parallel_map(_convert_many, [(chunk, args) for chunk in chunks], workers))
@@ -111,6 +109,10 @@ def convert_folder(source: Path, target: Path, args: argparse.Namespace) -> int:
 
 def run(args: argparse.Namespace) -> int:
     """Convert args.input to args.output (a file, or every file of a folder)."""
+    from keytween.limits import check_int
+
+    if args.workers is not None:  # refused even where it does not apply: a bad value is a mistake anyway
+        check_int(args.workers, "--workers", 1, 1024)
     source, target = Path(args.input), Path(args.output)
     if source.is_dir():
         return convert_folder(source, target, args)

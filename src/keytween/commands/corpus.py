@@ -74,12 +74,23 @@ def _report(items: list, path: Path, meta: dict | None, seconds: float | None, v
     print(f"cache: {path}")
 
 
+def _check_clips(args: argparse.Namespace) -> None:
+    """--clips and --seed (and --workers, --count where given) within keytween.limits."""
+    from keytween.limits import MAX_CORPUS_CLIPS, MAX_SEED, check_int
+
+    check_int(args.clips, "--clips", 1, MAX_CORPUS_CLIPS)
+    check_int(args.seed, "--seed", 0, MAX_SEED)
+    if getattr(args, "workers", None) is not None:
+        check_int(args.workers, "--workers", 1, 1024)
+    if getattr(args, "count", None) is not None:
+        check_int(args.count, "--count", 1)
+
+
 def run_build(args: argparse.Namespace) -> int:
     """Build (or reuse) the cached corpus and report its contents."""
     from keytween.data.corpus import cache_path, load_builtin, load_cached
 
-    if args.clips < 1:
-        raise InputError(f"--clips must be at least 1, got {args.clips}")
+    _check_clips(args)
     started = time.perf_counter()
     reused = None if args.force else load_cached(args.clips, args.seed)
     if reused is not None:
@@ -105,6 +116,7 @@ def run_info(args: argparse.Namespace) -> int:
     """Report the contents of the cached corpus."""
     from keytween.data.corpus import cache_path
 
+    _check_clips(args)
     items, meta = _cached(args)
     _report(items, cache_path(args.clips, args.seed), meta, None, f"corpus version {meta['version']}:")
     return 0
@@ -125,9 +137,10 @@ def run_export(args: argparse.Namespace) -> int:
         split_names,
     )
     from keytween.motion import Motion
+    from keytween.outputs import check_writable_folder
 
-    if args.count < 1:
-        raise InputError(f"--count must be at least 1, got {args.count}")
+    _check_clips(args)
+    check_writable_folder(args.out, "--out")
     splits = split_names(args.clips, args.seed)
     indices = [i for i in range(args.clips) if args.split is None or splits[i] == args.split][: args.count]
     cached = load_cached(args.clips, args.seed)

@@ -168,9 +168,11 @@ def run_real(args: argparse.Namespace) -> int:
     from keytween.errors import InputError
     from keytween.evaluation.real import RealConfig, evaluate_real, markdown, write_real_report
     from keytween.evaluation.report import check_output_folder
+    from keytween.limits import check_device
     from keytween.pipeline import Generator
 
     started = time.perf_counter()
+    check_device(args.device)
     if parse_source(args.data).kind == "builtin":
         raise InputError("--protocol real scores against real captures: give --data bvh:PATH (or humanml3d:PATH)")
     config = RealConfig(samples=args.samples, seed=args.seed, steps=args.steps)
@@ -212,8 +214,10 @@ def run(args: argparse.Namespace) -> int:
     from keytween.evaluation.report import check_output_folder, write_report
     from keytween.evaluation.runner import EvalConfig, run_evaluation
     from keytween.evaluator import default_evaluator_path
+    from keytween.limits import check_device
 
     started = time.perf_counter()
+    check_device(args.device)
     workers = choose_workers(args.workers, args.device)
     config = EvalConfig(protocols=parse_protocols(args.protocol), samples=args.samples, repeats=args.repeats,
                         seed=args.seed, steps=args.steps, methods=parse_methods(args.methods))  # fmt: skip

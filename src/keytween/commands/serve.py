@@ -32,13 +32,31 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=run)
 
 
+def check_address(host: str, port: int) -> None:
+    """Refuse a --host and --port that cannot be listened on (a name that does not resolve, a port in use or
+    not allowed), before the model loads; uvicorn would only say so in a few lines and exit 3."""
+    import socket
+
+    from keytween.errors import InputError
+
+    if not host.strip():
+        raise InputError("--host is empty; give an address to listen on, e.g. 127.0.0.1 (0.0.0.0: every one)")
+    try:
+        family = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)[0][0]
+        with socket.create_server((host, port), family=family):  # SO_REUSEADDR, as uvicorn sets it
+            pass
+    except (OSError, UnicodeError) as error:
+        reason = getattr(error, "strerror", None) or str(error)
+        raise InputError(f"cannot listen on --host {host[:100]!r} --port {port}: {reason}") from None
+
+
 def run(args: argparse.Namespace) -> int:
     """Load nothing yet, serve the app until interrupted (the model loads on first use)."""
     import uvicorn
 
     from keytween.commands.generate import load_generator
     from keytween.errors import InputError
-    from keytween.limits import check_float, check_int
+    from keytween.limits import check_device, check_float, check_int
     from keytween.outputs import check_writable_folder
     from keytween.studio.app import StudioLimits, create_app
 
@@ -46,7 +64,9 @@ def run(args: argparse.Namespace) -> int:
     check_int(args.queue, "--queue", 1, 1000)
     quota = check_float(args.quota_mb, "--quota-mb", 0, None, low_open=True)
     keep_days = check_float(args.keep_days, "--keep-days", 0)
+    check_device(args.device)
     check_writable_folder(args.results, "--results")
+    check_address(args.host, args.port)
     limits = StudioLimits(max_queue=args.queue, max_disk_bytes=int(quota * 1024 * 1024), max_age_days=keep_days)
     try:
         app = create_app(lambda: load_generator(args), args.results, limits, host=args.host,

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 from keytween.errors import InputError
 
@@ -34,16 +33,24 @@ def run(args: argparse.Namespace) -> int:
     """Train, save, and print the retrieval sanity figures."""
     from keytween.data.sources import load_sources
     from keytween.evaluator import CONFIG_FILE, METRICS_FILE, EvaluatorConfig, retrieval_check, train_evaluator
+    from keytween.limits import MAX_BATCH_SIZE, MAX_SEED, check_device, check_int
+    from keytween.outputs import check_writable_folder
 
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"{out}: exists and is not a folder")
+    out = check_writable_folder(args.out, "--out")
     if ((out / CONFIG_FILE).exists() or (out / METRICS_FILE).exists()) and not args.force:
         raise InputError(f"{out}: holds an evaluator already (use --force to replace it)")
-    for name in ("steps", "batch_size"):
-        value = getattr(args, name)
-        if value is not None and value < 1:
-            raise InputError(f"--{name.replace('_', '-')} must be at least 1")
+    if args.steps is not None:
+        check_int(args.steps, "--steps", 1)
+    if args.batch_size is not None:
+        check_int(args.batch_size, "--batch-size", 1, MAX_BATCH_SIZE)
+    if args.seed is not None:
+        check_int(args.seed, "--seed", 0, MAX_SEED)
+    check_device(args.device)
+    if args.data:
+        from keytween.data.sources import parse_source
+
+        for spec in args.data:
+            parse_source(spec)  # a bad source is refused before any data is read
     overrides = {"steps": args.steps, "batch_size": args.batch_size, "seed": args.seed}
     specs = args.data or ["builtin"]
     config = EvaluatorConfig(data=" + ".join(specs),

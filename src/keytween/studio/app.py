@@ -816,7 +816,7 @@ def create_app(
                 raise InputError("bvh_mapping is not valid JSON") from None
             if not isinstance(mapping, dict):
                 raise InputError("bvh_mapping must be a JSON object from our joint names to BVH joint names")
-        bvh = {"preset": bvh_preset, "mapping": mapping, "scale": scale_of(bvh_scale)}
+        bvh = {"preset": bvh_preset, "mapping": mapping, "scale": scale_of(bvh_scale, "bvh_scale")}
         prune()
         clip = clips.add(file.filename or "upload", file.file.read(), generator().fps, bvh)
         return LibraryEntry(id=clip.id, caption=clip.caption, frames=len(clip.joints), fps=clip.fps, source="upload")
