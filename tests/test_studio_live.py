@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
+import subprocess
+import sys
 import threading
 import time
+from pathlib import Path
 
 import pytest
 
@@ -14,7 +19,9 @@ pytest.importorskip("uvicorn")
 from conftest import walking_clip  # noqa: E402
 from keytween.motion import Keyframes, Motion  # noqa: E402
 from keytween.studio.app import StudioLimits, create_app  # noqa: E402
-from studio_server import fetch, serving  # noqa: E402
+from studio_server import fetch, free_port, serving  # noqa: E402
+
+SOURCE = Path(__file__).resolve().parents[1] / "src"
 
 
 def no_model():
@@ -89,3 +96,60 @@ def test_a_render_whose_worker_dies_is_503_and_the_next_one_renders(tmp_path):
         status, content = fetch(f"{files}/sample_1.mp4")
         assert status == 200 and content[4:8] == b"ftyp"
     assert not (tmp_path / result_id / "sample_0.mp4").exists()
+
+
+@contextlib.contextmanager
+def studio_process(model, results, port: int, queue: int):
+    """`keytween serve` in a child process until the block ends (then killed, as a crash would)."""
+    environment = {**os.environ, "PYTHONPATH": str(SOURCE), "OMP_NUM_THREADS": "1", "KEYTWEEN_THREADS": "1"}
+    command = [sys.executable, "-m", "keytween", "serve", "--model", str(model), "--results", str(results),
+               "--port", str(port), "--queue", str(queue)]  # fmt: skip
+    process = subprocess.Popen(command, env=environment, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    url = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            with contextlib.suppress(OSError):  # refused until it listens
+                if fetch(f"{url}/api/jobs/{'0' * 32}", timeout=2)[0] == 404:
+                    break
+            assert process.poll() is None, process.stdout.read()
+            assert time.monotonic() < deadline, "the studio did not start"
+            time.sleep(0.2)
+        yield url
+    finally:
+        process.kill()
+        process.wait(10)
+
+
+def test_twenty_concurrent_jobs_survive_a_crash_and_restart(tiny_model, tmp_path):
+    body = {"text": "a person walks", "length": 40, "steps": 2, "samples": 1}
+    with studio_process(tiny_model, tmp_path, free_port(), queue=20) as url:
+        answers: list[tuple[int, bytes]] = []
+        threads = [threading.Thread(target=lambda seed=seed: answers.append(fetch(f"{url}/api/generate",
+                                                                                   body | {"seed": seed})))
+                   for seed in range(20)]  # fmt: skip
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join(60)
+        assert sorted(status for status, _ in answers) == [202] * 20, answers
+        job_ids = [json.loads(content)["id"] for _, content in answers]
+        finished: dict[str, dict] = {}
+        deadline = time.monotonic() + 120
+        while len(finished) < 20:
+            assert time.monotonic() < deadline, f"{len(finished)} of 20 jobs finished"
+            for job_id in set(job_ids) - set(finished):
+                job = json.loads(fetch(f"{url}/api/jobs/{job_id}")[1])
+                if job["state"] in ("done", "failed"):
+                    finished[job_id] = job
+            time.sleep(0.1)
+        assert all(job["state"] == "done" for job in finished.values()), finished
+    # The server was killed (SIGKILL: nothing flushed on the way out); a new one serves the same folder.
+    with studio_process(tiny_model, tmp_path, free_port(), queue=20) as url:
+        for job_id, job in finished.items():
+            status, content = fetch(f"{url}/api/jobs/{job_id}")
+            assert status == 200 and json.loads(content) == job
+            status, content = fetch(f"{url}/api/results/{job['result_id']}")
+            assert status == 200 and json.loads(content)["samples"][0]["frames"] == 40
+            assert fetch(f"{url}/api/results/{job['result_id']}/files/sample_0.npz")[0] == 200
+        assert len({job["result_id"] for job in finished.values()}) == 20
