@@ -34,6 +34,16 @@ def _npz(**arrays) -> bytes:
     return buffer.getvalue()
 
 
+def _corrupt_deflate() -> bytes:
+    """A compressed .npz whose joints member's deflate stream is garbled (zipfile raises zlib.error)."""
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, joints=JOINTS, fps=np.array(20.0))
+    data = bytearray(buffer.getvalue())
+    start = data.find(b"joints.npy") + 50
+    data[start : start + 30] = bytes(byte ^ 0x55 for byte in data[start : start + 30])
+    return bytes(data)
+
+
 def _edit_member(content: bytes, member: str, old: bytes, new: bytes) -> bytes:
     source, out = zipfile.ZipFile(io.BytesIO(content)), io.BytesIO()
     with zipfile.ZipFile(out, "w") as target:
@@ -44,7 +54,7 @@ def _edit_member(content: bytes, member: str, old: bytes, new: bytes) -> bytes:
 
 
 JOINTS = GOOD_MOTION.joints
-FILES = {
+FILES: dict[str, bytes | None] = {
     "fps_text.npz": _npz(joints=JOINTS, fps=np.array("20")),
     "fps_array.npz": _npz(joints=JOINTS, fps=np.array([20.0, 30.0])),
     "joints_text.npz": _npz(joints=np.full((40, 22, 3), "a"), fps=np.array(20.0)),
@@ -54,6 +64,7 @@ FILES = {
                                    b"(10000000000, 22, 3)"),  # fmt: skip
     "garbled_header.npz": _edit_member(_npz(joints=JOINTS, fps=np.array(20.0)), "joints.npy", b"(40, 22, 3)",
                                        b"(40, 22, 3\xd6"),  # numpy's header parser raised tokenize.TokenError
+    "corrupt_deflate.npz": _corrupt_deflate(),
     "frame_1e30.json": json.dumps({"keyframes": [{"frame": 10**30, "joints": {"pelvis": [0, 1, 0]}}]}).encode(),
     "nested.json": b"[" * 100_000,
     "million_frames.bvh": format_bvh(GOOD_MOTION.skeletal()).replace("Frames: 40", "Frames: 1000000").encode(),
@@ -82,6 +93,7 @@ CASES = [
     (["convert", "fps_1e12.npz", "OUT.bvh"], "up to 1000"),
     (["convert", "huge_shape.npz", "OUT.bvh"], "claims shape"),
     (["convert", "garbled_header.npz", "OUT.bvh"], "not a readable .npz file"),
+    (["convert", "corrupt_deflate.npz", "OUT.bvh"], "not a readable .npz file"),
     (["convert", "good.npz", "/proc/keytween/OUT.bvh"], "cannot be written"),
     (["convert", "million_frames.bvh", "OUT.npz"], "the limit is 100,000"),
     (["convert", "good.npz", "afile/OUT.bvh"], "is a file, not a folder"),
