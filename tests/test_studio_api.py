@@ -155,10 +155,12 @@ def test_upload_resamples_other_frame_rates_and_takes_bvh_options(client, tmp_pa
         data={"bvh_preset": "keytween", "bvh_mapping": json.dumps(mapping)},
     )
     assert answer.status_code == 201, answer.text
-    for data, words in (({"bvh_preset": "nope"}, "unknown bvh_preset"), ({"bvh_mapping": "{"}, "not valid JSON"),
-                        ({"bvh_mapping": "[1]"}, "JSON object"), ({"bvh_scale": "furlong"}, "furlong")):  # fmt: skip
+    for data, status, words in (({"bvh_preset": "nope"}, 422, "bvh_preset: Input should be 'cmu'"),
+                                ({"bvh_mapping": "{"}, 400, "not valid JSON"),
+                                ({"bvh_mapping": "[1]"}, 400, "JSON object"),
+                                ({"bvh_scale": "furlong"}, 400, "furlong")):  # fmt: skip
         bad = client.post("/api/upload", files={"file": ("w.bvh", text)}, data=data)
-        assert bad.status_code == 400 and words in bad.json()["detail"], bad.text
+        assert bad.status_code == status and words in bad.json()["detail"], bad.text
     npz = client.post("/api/upload", files={"file": ("walk30.npz", (tmp_path / "walk30.npz").read_bytes())},
                       data={"bvh_preset": "cmu"})  # fmt: skip
     assert npz.status_code == 400 and "only applies to .bvh" in npz.json()["detail"]
@@ -167,14 +169,18 @@ def test_upload_resamples_other_frame_rates_and_takes_bvh_options(client, tmp_pa
 @pytest.mark.parametrize(
     ("body", "status", "words"),
     [
-        ({"keyframes": keyframe_file(keyframes=[{"frame": 3, "joints": {"pelvsi": [0, 1, 0]}}])}, 400,
+        ({"keyframes": keyframe_file(keyframes=[{"frame": 3, "joints": {"pelvsi": [0, 1, 0]}}])}, 422,
          ["pelvsi", "pelvis"]),
-        ({"length": 100000}, 400, ["100000", "maximum"]),
+        ({"length": 100000}, 422, ["length", "less than 100000"]),
+        ({"length": 5000}, 400, ["5000", "maximum"]),
+        ({"seed": True}, 422, ["seed", "whole number"]),
+        ({"guidance_scale": "2"}, 422, ["guidance_scale"]),
+        ({"step": 3}, 422, ["step", "Extra inputs are not permitted"]),
         ({"samples": 9}, 422, ["samples"]),
         ({"steps": 201}, 422, ["steps"]),
         ({"keyframes": keyframe_file(length=None, keyframes=[{"frame": 45, "joints": {"pelvis": [0, 1, 0]}}])}, 400,
          ["45", "outside"]),
-        ({"keyframes": keyframe_file(keyframes=[{"frame": 3, "joints": {"pelvis": [0, 1]}}])}, 400, ["pelvis"]),
+        ({"keyframes": keyframe_file(keyframes=[{"frame": 3, "joints": {"pelvis": [0, 1]}}])}, 422, ["pelvis"]),
         ({"refinement": "magic"}, 422, ["refinement"]),
     ],
 )  # fmt: skip
@@ -266,7 +272,7 @@ def test_edit_keeps_the_locked_range(client, result_id):
 
 @pytest.mark.parametrize(
     ("change", "status", "word"),
-    [({"locked": [[0, 50]]}, 400, "locked range"), ({"sample": 5}, 400, "sample 5"),
+    [({"locked": [[0, 50]]}, 400, "locked range"), ({"sample": 5}, 404, "sample 5"),
      ({"result_id": "f" * 32}, 404, "no result"), ({"locked": [[30, 38]]}, 400, "both locked")],
 )  # fmt: skip
 def test_bad_edit_requests(client, result_id, change, status, word):
@@ -573,6 +579,7 @@ def test_pose_reach_moves_a_hand_and_keeps_the_bones(client):
                                                                "pelvis": pose[0].tolist()}})  # fmt: skip
     assert far.status_code == 200 and far.json()["missed"] == ["right_wrist"]
     for bad, words in (({"hard": {"right_hand": target}}, "right_hand"), ({"joints": pose[:5].tolist()}, "joints"),
-                       ({"joints": [[0, 1]] * 22}, "22 finite"), ({"hard": {"pelvis": [0, 1]}}, "pelvis")):  # fmt: skip
+                       ({"joints": [[0, 1]] * 22}, "at least 3 items after validation, not 2; and 17 more"),
+                       ({"hard": {"pelvis": [0, 1]}}, "pelvis")):  # fmt: skip
         answer = client.post("/api/pose/reach", json=body | bad)
         assert answer.status_code in (400, 422) and words in answer.json()["detail"], answer.text

@@ -26,7 +26,7 @@ import uuid
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from fastapi import Body, FastAPI, File, Form, HTTPException, Request, UploadFile
@@ -34,7 +34,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 from fastapi_offline import FastAPIOffline
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictFloat
 from starlette.concurrency import run_in_threadpool
 
 from keytween.commands.bvh_args import BVH_PRESETS, scale_of
@@ -55,6 +55,7 @@ STATIC_DIR = Path(__file__).parent / "static"
 MAX_SAMPLES = 8
 MAX_STEPS = 200
 MAX_TEXT = 1000
+MAX_PROBLEMS_SHOWN = 5  # of a request that does not validate (22 short joints are one mistake, not 22)
 # Matched with fullmatch: `$` would also match before a trailing newline.
 RESULT_ID = re.compile(r"[0-9a-f]{32}")
 LIBRARY_ID = re.compile(r"c[0-9]{1,6}|u[0-9a-f]{32}")
@@ -63,6 +64,28 @@ MEDIA_TYPES = {".npz": "application/octet-stream", ".bvh": "text/plain", ".mp4":
                ".json": "application/json"}  # fmt: skip
 RESULT_SETTINGS = ("seed", "steps", "guidance_scale", "refinement", "seconds_taken", "created")
 Refinement = Literal["none", "imputation", "uniform", "velocity-ratio", "gradient"]
+
+
+def _whole_number(value: object) -> object:
+    """A JSON number without a fraction (JSON Schema's integer: 3 or 3.0), not true or "3"."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ValueError("must be a whole number")
+    if isinstance(value, float):
+        if not value.is_integer():
+            raise ValueError("must be a whole number")
+        return int(value)
+    return value
+
+
+WholeNumber = Annotated[int, BeforeValidator(_whole_number)]
+# Constraints before the validator: on an optional field they would be published as non-JSON-Schema keys (ge, lt).
+Length = Annotated[int, Field(ge=2, lt=MAX_FRAMES), BeforeValidator(_whole_number)]
+JointName = Literal[JOINT_NAMES]  # type: ignore[valid-type]
+Vec3 = Annotated[list[StrictFloat], Field(min_length=3, max_length=3, description="[x, y, z] metres")]
+BvhPreset = Literal[BVH_PRESETS]  # type: ignore[valid-type]
+# Requests are read strictly: a number is a JSON number (not true or "5"), an unknown field is refused (422), as
+# the published schema says; a typo'd field would otherwise be ignored without a word.
+REQUEST = ConfigDict(extra="forbid")
 
 
 @dataclass(frozen=True)
@@ -104,17 +127,19 @@ def corpus_library(split: str = "test", num_clips: int | None = None) -> list[Li
 class KeyframeEntryIn(BaseModel):
     """One keyframe: a frame and any subset of joints (world metres), optionally a facing."""
 
-    frame: int = Field(ge=0, lt=MAX_FRAMES, description="0-based frame, below the motion's length")
-    joints: dict[str, list[float]] | None = Field(None, description="SMPL joint name → [x, y, z]")
-    facing_deg: float | None = Field(None, description="heading in degrees: 0 faces +Z, 90 faces +X")
+    model_config = REQUEST
+    frame: WholeNumber = Field(ge=0, lt=MAX_FRAMES, description="0-based frame, below the motion's length")
+    joints: dict[JointName, Vec3] | None = Field(None, description="SMPL joint name → [x, y, z]")
+    facing_deg: StrictFloat | None = Field(None, description="heading in degrees: 0 faces +Z, 90 faces +X")
 
 
 class KeyframeFileIn(BaseModel):
     """A keyframe file (see docs/formats.md): world space, Y up, joints left out are free."""
 
-    format: str | None = None
-    fps: float | None = None
-    length: int | None = None
+    model_config = REQUEST
+    format: Literal["keytween-keyframes/1"] | None = None
+    fps: Annotated[StrictFloat, Field(gt=0)] | None = None
+    length: Length | None = None
     units: Literal["m", "cm"] | None = None
     text: str | None = None
     keyframes: list[KeyframeEntryIn] = Field(default_factory=list)
@@ -123,12 +148,13 @@ class KeyframeFileIn(BaseModel):
 class GenerateRequest(BaseModel):
     """Generate motions from a prompt and keyframes."""
 
+    model_config = REQUEST
     text: str = Field("", max_length=MAX_TEXT)
-    length: int | None = Field(None, ge=2, description="frames; default: the keyframe file's length")
-    samples: int = Field(1, ge=1, le=MAX_SAMPLES)
-    seed: int = Field(0, ge=0, le=2**31 - 1)
-    steps: int = Field(50, ge=1, le=MAX_STEPS, description="DDIM steps")
-    guidance_scale: float = Field(GENERATE_GUIDANCE, ge=0, le=20)
+    length: Length | None = Field(None, description="frames; default: the keyframe file's length")
+    samples: WholeNumber = Field(1, ge=1, le=MAX_SAMPLES)
+    seed: WholeNumber = Field(0, ge=0, le=2**31 - 1)
+    steps: WholeNumber = Field(50, ge=1, le=MAX_STEPS, description="DDIM steps")
+    guidance_scale: StrictFloat = Field(GENERATE_GUIDANCE, ge=0, le=20)
     refinement: Refinement = "velocity-ratio"
     keyframes: KeyframeFileIn | None = None
 
@@ -136,14 +162,16 @@ class GenerateRequest(BaseModel):
 class EditRequest(BaseModel):
     """Edit one sample of a result: new keyframes, locked frame ranges [a, b), a new prompt."""
 
+    model_config = REQUEST
     result_id: str
-    sample: int = Field(0, ge=0)
+    sample: WholeNumber = Field(0, ge=0, lt=MAX_SAMPLES)
     keyframes: KeyframeFileIn | None = None
-    locked: list[tuple[int, int]] = Field(default_factory=list, description="frame ranges [start, end) kept exactly")
+    locked: list[tuple[WholeNumber, WholeNumber]] = Field(default_factory=list, max_length=MAX_FRAMES,
+                                                      description="frame ranges [start, end) kept exactly")  # fmt: skip
     text: str | None = Field(None, max_length=MAX_TEXT)
-    steps: int = Field(50, ge=1, le=MAX_STEPS, description="inversion and sampling steps")
-    fixed_point_iters: int = Field(3, ge=1, le=MAX_FIXED_POINT_ITERS)
-    guidance_scale: float = Field(EDIT_GUIDANCE, ge=0, le=20)
+    steps: WholeNumber = Field(50, ge=1, le=MAX_STEPS, description="inversion and sampling steps")
+    fixed_point_iters: WholeNumber = Field(3, ge=1, le=MAX_FIXED_POINT_ITERS)
+    guidance_scale: StrictFloat = Field(EDIT_GUIDANCE, ge=0, le=20)
     refinement: Refinement = "velocity-ratio"
 
 
@@ -157,10 +185,11 @@ class KeyframesChecked(BaseModel):
 class ReachRequest(BaseModel):
     """A pose to move so that some joints reach targets (world metres)."""
 
-    joints: list[list[float]] = Field(min_length=22, max_length=22, description="(22, 3) the pose to start from")
-    hard: dict[str, list[float]] = Field(description="joint name → [x, y, z] met exactly where the body reaches")
-    soft: dict[str, list[float]] = Field(default_factory=dict, description="joint name → [x, y, z] kept near")
-    facing_deg: float | None = Field(None, description="heading in degrees to face: 0 faces +Z, 90 faces +X")
+    model_config = REQUEST
+    joints: list[Vec3] = Field(min_length=22, max_length=22, description="(22, 3) the pose to start from")
+    hard: dict[JointName, Vec3] = Field(description="joint name → [x, y, z] met exactly where the body reaches")
+    soft: dict[JointName, Vec3] = Field(default_factory=dict, description="joint name → [x, y, z] kept near")
+    facing_deg: StrictFloat | None = Field(None, description="heading in degrees to face: 0 faces +Z, 90 faces +X")
 
 
 class ReachOut(BaseModel):
@@ -176,6 +205,14 @@ class ErrorOut(BaseModel):
     detail: str
 
 
+def _keyframe_file_schema() -> dict[str, Any]:
+    """keytween's keyframe file JSON schema (schemas/keyframes.schema.json), as an OpenAPI request body."""
+    schema = json.loads((Path(__file__).parents[1] / "schemas" / "keyframes.schema.json").read_text())
+    schema = {key: value for key, value in schema.items() if key not in ("$schema", "$id")}
+    return {"requestBody": {"required": True, "content": {"application/json": {"schema": schema}}}}
+
+
+KEYFRAME_FILE_BODY = _keyframe_file_schema()
 ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
     status: {"model": ErrorOut, "description": description}
     for status, description in ((400, "Bad input, or a Host header not on the allow-list"),
@@ -314,7 +351,7 @@ class ResultStore:
         """Sample `index` of a result."""
         meta = self.meta(result_id)
         if not 0 <= index < meta["samples"]:
-            raise InputError(f"result {result_id} has {meta['samples']} sample(s); there is no sample {index}")
+            raise HTTPException(404, f"result {result_id} has {meta['samples']} sample(s); there is no sample {index}")
         return self.sample(result_id, index)
 
     def sample(self, result_id: str, index: int) -> Motion:
@@ -573,7 +610,9 @@ def _validation_message(error: RequestValidationError) -> str:
             continue
         where = ".".join(str(p) for p in problem.get("loc", ()) if p != "body")
         parts.append(f"{where or 'body'}: {problem.get('msg', 'invalid')}")
-    return "; ".join(parts) or "invalid request"
+    shown = MAX_PROBLEMS_SHOWN
+    more = f"; and {len(parts) - shown} more" if len(parts) > shown else ""
+    return "; ".join(parts[:shown]) + more or "invalid request"
 
 
 def _without_paths(message: str, root: Path) -> str:
@@ -670,7 +709,7 @@ def create_app(
                                         max_steps=limits.max_steps, max_body_bytes=limits.max_body_bytes,
                                         max_queue=limits.max_queue))  # fmt: skip
 
-    @app.post("/api/keyframes/check", response_model=KeyframesChecked)
+    @app.post("/api/keyframes/check", response_model=KeyframesChecked, openapi_extra=KEYFRAME_FILE_BODY)
     def check_keyframes(data: Any = Body(..., description="a keyframe file (docs/formats.md)")) -> KeyframesChecked:  # noqa: B008
         """Read a keyframe file the way generate and edit will (nothing is stored)."""
         parsed = parse_keyframes(data, "the keyframe file")
@@ -800,10 +839,10 @@ def create_app(
     @app.post("/api/upload", response_model=LibraryEntry, status_code=201)
     def upload(
         file: UploadFile = File(..., description="an .npz (keytween) or .bvh motion"),  # noqa: B008
-        bvh_preset: str | None = Form(None, description="joint names of a .bvh: " + ", ".join(BVH_PRESETS)),
-        bvh_mapping: str | None = Form(None, description='a JSON object, e.g. {"pelvis": "Hips", ...}',
-                                       max_length=20000),  # fmt: skip
-        bvh_scale: str | None = Form(None, description="length unit of a .bvh: m, cm, mm, in, ft or metres per unit"),
+        # Not nullable in the schema (a form cannot send null), though left out they are None.
+        bvh_preset: BvhPreset = Form(None, description="joint names of a .bvh"),  # noqa: B008
+        bvh_mapping: str = Form(None, description='a JSON object, e.g. {"pelvis": "Hips", ...}', max_length=20000),
+        bvh_scale: str = Form(None, description="length unit of a .bvh: m, cm, mm, in, ft or metres per unit"),
     ) -> LibraryEntry:
         """Add an uploaded motion to the library (resampled by time to the model's frame rate)."""
         if bvh_preset is not None and bvh_preset not in BVH_PRESETS:
