@@ -206,10 +206,12 @@ def test_upload_resamples_other_frame_rates_and_takes_bvh_options(client, tmp_pa
         data={"bvh_preset": "keytween", "bvh_mapping": json.dumps(mapping)},
     )
     assert answer.status_code == 201, answer.text
-    for data, words in (({"bvh_preset": "nope"}, "unknown bvh_preset"), ({"bvh_mapping": "{"}, "not valid JSON"),
-                        ({"bvh_mapping": "[1]"}, "JSON object"), ({"bvh_scale": "furlong"}, "furlong")):  # fmt: skip
+    for data, status, words in (({"bvh_preset": "nope"}, 422, "bvh_preset: Input should be 'cmu'"),
+                                ({"bvh_mapping": "{"}, 400, "not valid JSON"),
+                                ({"bvh_mapping": "[1]"}, 400, "JSON object"),
+                                ({"bvh_scale": "furlong"}, 400, "furlong")):  # fmt: skip
         bad = client.post("/api/upload", files={"file": ("w.bvh", text)}, data=data)
-        assert bad.status_code == 400 and words in bad.json()["detail"], bad.text
+        assert bad.status_code == status and words in bad.json()["detail"], bad.text
     npz = client.post("/api/upload", files={"file": ("walk30.npz", (tmp_path / "walk30.npz").read_bytes())},
                       data={"bvh_preset": "cmu"})  # fmt: skip
     assert npz.status_code == 400 and "only applies to .bvh" in npz.json()["detail"]
@@ -218,14 +220,18 @@ def test_upload_resamples_other_frame_rates_and_takes_bvh_options(client, tmp_pa
 @pytest.mark.parametrize(
     ("body", "status", "words"),
     [
-        ({"keyframes": keyframe_file(keyframes=[{"frame": 3, "joints": {"pelvsi": [0, 1, 0]}}])}, 400,
+        ({"keyframes": keyframe_file(keyframes=[{"frame": 3, "joints": {"pelvsi": [0, 1, 0]}}])}, 422,
          ["pelvsi", "pelvis"]),
-        ({"length": 100000}, 400, ["100000", "maximum"]),
+        ({"length": 100000}, 422, ["length", "less than 100000"]),
+        ({"length": 5000}, 400, ["5000", "maximum"]),
+        ({"seed": True}, 422, ["seed", "whole number"]),
+        ({"guidance_scale": "2"}, 422, ["guidance_scale"]),
+        ({"step": 3}, 422, ["step", "Extra inputs are not permitted"]),
         ({"samples": 9}, 422, ["samples"]),
         ({"steps": 201}, 422, ["steps"]),
         ({"keyframes": keyframe_file(length=None, keyframes=[{"frame": 45, "joints": {"pelvis": [0, 1, 0]}}])}, 400,
          ["45", "outside"]),
-        ({"keyframes": keyframe_file(keyframes=[{"frame": 3, "joints": {"pelvis": [0, 1]}}])}, 400, ["pelvis"]),
+        ({"keyframes": keyframe_file(keyframes=[{"frame": 3, "joints": {"pelvis": [0, 1]}}])}, 422, ["pelvis"]),
         ({"refinement": "magic"}, 422, ["refinement"]),
     ],
 )  # fmt: skip
@@ -331,7 +337,7 @@ def test_edit_keeps_the_locked_range(client, result_id):
 
 @pytest.mark.parametrize(
     ("change", "status", "word"),
-    [({"locked": [[0, 50]]}, 400, "locked range"), ({"sample": 5}, 400, "sample 5"),
+    [({"locked": [[0, 50]]}, 400, "locked range"), ({"sample": 5}, 404, "sample 5"),
      ({"result_id": "f" * 32}, 404, "no result"), ({"locked": [[30, 38]]}, 400, "both locked")],
 )  # fmt: skip
 def test_bad_edit_requests(client, result_id, change, status, word):
@@ -561,8 +567,10 @@ def test_serve_passes_hosts_quota_and_age_to_the_app(monkeypatch, tmp_path):
 
     served = {}
     monkeypatch.setattr(uvicorn, "run", lambda app, **options: served.update(app=app, **options))
-    argv = ["serve", "--results", str(tmp_path), "--host", "0.0.0.0", "--allow-host", "studio.lan",
-            "--quota-mb", "1", "--keep-days", "2"]  # fmt: skip
+    from studio_server import free_port
+
+    argv = ["serve", "--results", str(tmp_path), "--host", "0.0.0.0", "--port", str(free_port()), "--allow-host",
+            "studio.lan", "--quota-mb", "1", "--keep-days", "2"]  # fmt: skip
     assert main(argv) == 0
     with TestClient(served["app"], base_url="http://studio.lan") as client:
         assert client.get("/api/jobs/" + "0" * 32).status_code == 404  # answered: the host is allowed
@@ -636,7 +644,8 @@ def test_pose_reach_moves_a_hand_and_keeps_the_bones(client):
                                                                "pelvis": pose[0].tolist()}})  # fmt: skip
     assert far.status_code == 200 and far.json()["missed"] == ["right_wrist"]
     for bad, words in (({"hard": {"right_hand": target}}, "right_hand"), ({"joints": pose[:5].tolist()}, "joints"),
-                       ({"joints": [[0, 1]] * 22}, "22 finite"), ({"hard": {"pelvis": [0, 1]}}, "pelvis")):  # fmt: skip
+                       ({"joints": [[0, 1]] * 22}, "at least 3 items after validation, not 2; and 17 more"),
+                       ({"hard": {"pelvis": [0, 1]}}, "pelvis")):  # fmt: skip
         answer = client.post("/api/pose/reach", json=body | bad)
         assert answer.status_code in (400, 422) and words in answer.json()["detail"], answer.text
 

@@ -10,9 +10,7 @@ import base64
 import json
 import os
 import shutil
-import socket
 import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +24,7 @@ from conftest import walking_clip  # noqa: E402
 from keytween.bvh import load_bvh  # noqa: E402
 from keytween.pipeline import Generator, default_model_path  # noqa: E402
 from keytween.studio.app import LibraryClip, create_app  # noqa: E402
+from studio_server import serving  # noqa: E402
 
 SCREENSHOTS = "KEYTWEEN_STUDIO_SCREENSHOTS"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
@@ -38,12 +37,6 @@ def chromium_path() -> str | None:
         if found:
             return found
     return None
-
-
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
 
 
 @pytest.fixture(scope="module")
@@ -61,23 +54,13 @@ def server(tiny_model, tmp_path_factory, corpus_built):
         LibraryClip("c0", "a person walks in a curve", walking_clip(frames=60, seed=0), 20.0, actions=("walk", "turn")),
         LibraryClip("c1", "a person walks straight", walking_clip(frames=60, seed=1, turn=0), 20.0, actions=("walk",)),
     ]
-
     def build_corpus() -> list[LibraryClip]:  # as slow as the test wants: minutes on a fresh machine
         corpus_built.wait(60)
         return library
 
     app = create_app(lambda: generator, tmp_path_factory.mktemp("studio"), library=build_corpus)
-    port = free_port()
-    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 15
-    while not server.started:
-        assert time.monotonic() < deadline and thread.is_alive(), "the studio server did not start"
-        time.sleep(0.05)
-    yield f"http://127.0.0.1:{port}"
-    server.should_exit = True
-    thread.join(10)
+    with serving(app) as url:
+        yield url
 
 
 @pytest.fixture

@@ -1,7 +1,8 @@
 """keytween studio's web app: an HTTP API over the Generator plus the page in static/.
 
 Results live in one folder, each under a server-made uuid: `<id>/result.json`, `sample_<i>.npz`,
-`keyframes.json`, `report.json`, and `sample_<i>.bvh` / `.mp4` made the first time they are asked for.
+`keyframes.json`, `report.json`, and `sample_<i>.bvh` / `.mp4` made the first time they are asked for
+(videos in worker processes, studio/renders.py, so that no other request waits behind one).
 Only names on an allow-list are ever read or written there (matched in full, symbolic links never
 followed), so no request reaches outside it; error messages never show the folder's path. Finished
 jobs are recorded in `jobs/`, uploads kept in `uploads/`. Results and uploads older than a set age are
@@ -25,7 +26,7 @@ import uuid
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from fastapi import Body, FastAPI, File, Form, HTTPException, Query, Request, UploadFile
@@ -33,7 +34,8 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 from fastapi_offline import FastAPIOffline
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictBool, StrictFloat
+from starlette.concurrency import run_in_threadpool
 
 from keytween.commands.bvh_args import BVH_PRESETS, scale_of
 from keytween.defaults import EDIT_GUIDANCE, GENERATE_GUIDANCE
@@ -46,6 +48,7 @@ from keytween.skeleton import JOINT_NAMES, PARENTS
 from keytween.studio.guard import RequestGuard, allowed_hosts, refuse
 from keytween.studio.jobs import Job, JobQueue, QueueFull
 from keytween.studio.posing import reach
+from keytween.studio.renders import MAX_WAITING_RENDERS, RENDER_WORKERS, RenderFailed, RenderPool, RendersBusy
 
 logger = logging.getLogger(__name__)
 STATIC_DIR = Path(__file__).parent / "static"
@@ -53,6 +56,7 @@ MAX_SAMPLES = 8
 MAX_STEPS = 200
 MAX_TEXT = 1000
 MAX_JOB_WAIT = 10.0  # seconds a poll of a job (or of the library's corpus) may wait for it to finish
+MAX_PROBLEMS_SHOWN = 5  # of a request that does not validate (22 short joints are one mistake, not 22)
 # Matched with fullmatch: `$` would also match before a trailing newline.
 RESULT_ID = re.compile(r"[0-9a-f]{32}")
 LIBRARY_ID = re.compile(r"c[0-9]{1,6}|u[0-9a-f]{32}")
@@ -61,6 +65,28 @@ MEDIA_TYPES = {".npz": "application/octet-stream", ".bvh": "text/plain", ".mp4":
                ".json": "application/json"}  # fmt: skip
 RESULT_SETTINGS = ("seed", "steps", "guidance_scale", "refinement", "seconds_taken", "created")
 Refinement = Literal["none", "imputation", "uniform", "velocity-ratio", "gradient"]
+
+
+def _whole_number(value: object) -> object:
+    """A JSON number without a fraction (JSON Schema's integer: 3 or 3.0), not true or "3"."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ValueError("must be a whole number")
+    if isinstance(value, float):
+        if not value.is_integer():
+            raise ValueError("must be a whole number")
+        return int(value)
+    return value
+
+
+WholeNumber = Annotated[int, BeforeValidator(_whole_number)]
+# Constraints before the validator: on an optional field they would be published as non-JSON-Schema keys (ge, lt).
+Length = Annotated[int, Field(ge=2, lt=MAX_FRAMES), BeforeValidator(_whole_number)]
+JointName = Literal[JOINT_NAMES]  # type: ignore[valid-type]
+Vec3 = Annotated[list[StrictFloat], Field(min_length=3, max_length=3, description="[x, y, z] metres")]
+BvhPreset = Literal[BVH_PRESETS]  # type: ignore[valid-type]
+# Requests are read strictly: a number is a JSON number (not true or "5"), an unknown field is refused (422), as
+# the published schema says; a typo'd field would otherwise be ignored without a word.
+REQUEST = ConfigDict(extra="forbid")
 
 
 @dataclass(frozen=True)
@@ -72,6 +98,8 @@ class StudioLimits:
     max_body_bytes: int = 4 * 1024 * 1024
     max_upload_bytes: int = 64 * 1024 * 1024  # an upload's size after decompression (a .npz's arrays)
     max_queue: int = 8
+    render_workers: int = RENDER_WORKERS  # processes drawing preview videos
+    max_waiting_renders: int = MAX_WAITING_RENDERS  # videos that may wait for a worker; more get 429
     max_disk_bytes: int = 2 * 1024**3  # results and uploads together; the oldest are deleted above it
     max_age_days: float = 30.0  # results and uploads older than this are deleted (0: kept)
 
@@ -102,17 +130,19 @@ def corpus_library(split: str = "test", num_clips: int | None = None) -> list[Li
 class KeyframeEntryIn(BaseModel):
     """One keyframe: a frame and any subset of joints (world metres), optionally a facing."""
 
-    frame: int = Field(ge=0, lt=MAX_FRAMES, description="0-based frame, below the motion's length")
-    joints: dict[str, list[float]] | None = Field(None, description="SMPL joint name → [x, y, z]")
-    facing_deg: float | None = Field(None, description="heading in degrees: 0 faces +Z, 90 faces +X")
+    model_config = REQUEST
+    frame: WholeNumber = Field(ge=0, lt=MAX_FRAMES, description="0-based frame, below the motion's length")
+    joints: dict[JointName, Vec3] | None = Field(None, description="SMPL joint name → [x, y, z]")
+    facing_deg: StrictFloat | None = Field(None, description="heading in degrees: 0 faces +Z, 90 faces +X")
 
 
 class KeyframeFileIn(BaseModel):
     """A keyframe file (see docs/formats.md): world space, Y up, joints left out are free."""
 
-    format: str | None = None
-    fps: float | None = None
-    length: int | None = None
+    model_config = REQUEST
+    format: Literal["keytween-keyframes/1"] | None = None
+    fps: Annotated[StrictFloat, Field(gt=0)] | None = None
+    length: Length | None = None
     units: Literal["m", "cm"] | None = None
     text: str | None = None
     keyframes: list[KeyframeEntryIn] = Field(default_factory=list)
@@ -121,12 +151,13 @@ class KeyframeFileIn(BaseModel):
 class GenerateRequest(BaseModel):
     """Generate motions from a prompt and keyframes."""
 
+    model_config = REQUEST
     text: str = Field("", max_length=MAX_TEXT)
-    length: int | None = Field(None, ge=2, description="frames; default: the keyframe file's length")
-    samples: int = Field(1, ge=1, le=MAX_SAMPLES)
-    seed: int = Field(0, ge=0, le=2**31 - 1)
-    steps: int = Field(50, ge=1, le=MAX_STEPS, description="DDIM steps")
-    guidance_scale: float = Field(GENERATE_GUIDANCE, ge=0, le=20)
+    length: Length | None = Field(None, description="frames; default: the keyframe file's length")
+    samples: WholeNumber = Field(1, ge=1, le=MAX_SAMPLES)
+    seed: WholeNumber = Field(0, ge=0, le=2**31 - 1)
+    steps: WholeNumber = Field(50, ge=1, le=MAX_STEPS, description="DDIM steps")
+    guidance_scale: StrictFloat = Field(GENERATE_GUIDANCE, ge=0, le=20)
     refinement: Refinement = "velocity-ratio"
     keyframes: KeyframeFileIn | None = None
 
@@ -134,14 +165,16 @@ class GenerateRequest(BaseModel):
 class EditRequest(BaseModel):
     """Edit one sample of a result: new keyframes, locked frame ranges [a, b), a new prompt."""
 
+    model_config = REQUEST
     result_id: str
-    sample: int = Field(0, ge=0)
+    sample: WholeNumber = Field(0, ge=0, lt=MAX_SAMPLES)
     keyframes: KeyframeFileIn | None = None
-    locked: list[tuple[int, int]] = Field(default_factory=list, description="frame ranges [start, end) kept exactly")
+    locked: list[tuple[WholeNumber, WholeNumber]] = Field(default_factory=list, max_length=MAX_FRAMES,
+                                                      description="frame ranges [start, end) kept exactly")  # fmt: skip
     text: str | None = Field(None, max_length=MAX_TEXT)
-    steps: int = Field(50, ge=1, le=MAX_STEPS, description="inversion and sampling steps")
-    fixed_point_iters: int = Field(3, ge=1, le=MAX_FIXED_POINT_ITERS)
-    guidance_scale: float = Field(EDIT_GUIDANCE, ge=0, le=20)
+    steps: WholeNumber = Field(50, ge=1, le=MAX_STEPS, description="inversion and sampling steps")
+    fixed_point_iters: WholeNumber = Field(3, ge=1, le=MAX_FIXED_POINT_ITERS)
+    guidance_scale: StrictFloat = Field(EDIT_GUIDANCE, ge=0, le=20)
     refinement: Refinement = "velocity-ratio"
 
 
@@ -155,12 +188,14 @@ class KeyframesChecked(BaseModel):
 class ReachRequest(BaseModel):
     """A pose to move so that some joints reach targets (world metres)."""
 
-    joints: list[list[float]] = Field(min_length=22, max_length=22, description="(22, 3) the pose to start from")
-    hard: dict[str, list[float]] = Field(description="joint name → [x, y, z] met exactly where the body reaches")
-    soft: dict[str, list[float]] = Field(default_factory=dict, description="joint name → [x, y, z] kept near")
-    facing_deg: float | None = Field(None, description="heading in degrees to face: 0 faces +Z, 90 faces +X")
-    preview: bool = Field(False, description="while dragging: a quick pose near the answer (every target soft, one "
-                          "step from the last pose reached from these joints); ask without it on release")  # fmt: skip
+    model_config = REQUEST
+    joints: list[Vec3] = Field(min_length=22, max_length=22, description="(22, 3) the pose to start from")
+    hard: dict[JointName, Vec3] = Field(description="joint name → [x, y, z] met exactly where the body reaches")
+    soft: dict[JointName, Vec3] = Field(default_factory=dict, description="joint name → [x, y, z] kept near")
+    facing_deg: StrictFloat | None = Field(None, description="heading in degrees to face: 0 faces +Z, 90 faces +X")
+    preview: StrictBool = Field(False, description="while dragging: a quick pose near the answer (every target "
+                                "soft, one step from the last pose reached from these joints); ask without it on "
+                                "release")  # fmt: skip
 
 
 class ReachOut(BaseModel):
@@ -176,13 +211,22 @@ class ErrorOut(BaseModel):
     detail: str
 
 
+def _keyframe_file_schema() -> dict[str, Any]:
+    """keytween's keyframe file JSON schema (schemas/keyframes.schema.json), as an OpenAPI request body."""
+    schema = json.loads((Path(__file__).parents[1] / "schemas" / "keyframes.schema.json").read_text())
+    schema = {key: value for key, value in schema.items() if key not in ("$schema", "$id")}
+    return {"requestBody": {"required": True, "content": {"application/json": {"schema": schema}}}}
+
+
+KEYFRAME_FILE_BODY = _keyframe_file_schema()
 ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
     status: {"model": ErrorOut, "description": description}
     for status, description in ((400, "Bad input, or a Host header not on the allow-list"),
                                 (403, "A state change from another site"), (404, "No such id or file"),
                                 (409, "A built-in corpus clip asked for while the corpus is being built"),
                                 (413, "The request body is too large"), (422, "The request does not validate"),
-                                (429, "The job queue is full"))
+                                (429, "The job queue or the video renders are full"),
+                                (503, "A video's render stopped before it finished"))
 }  # fmt: skip
 
 
@@ -333,7 +377,7 @@ class ResultStore:
         """Sample `index` of a result."""
         meta = self.meta(result_id)
         if not 0 <= index < meta["samples"]:
-            raise InputError(f"result {result_id} has {meta['samples']} sample(s); there is no sample {index}")
+            raise HTTPException(404, f"result {result_id} has {meta['samples']} sample(s); there is no sample {index}")
         return self.sample(result_id, index)
 
     def sample(self, result_id: str, index: int) -> Motion:
@@ -380,37 +424,39 @@ class ResultStore:
         names = [f"sample_{i}.{kind}" for i in range(samples) for kind in ("npz", "bvh", "mp4")]
         return names + ["keyframes.json", "report.json"]
 
-    def file(self, result_id: str, name: str) -> Path:
-        """The path of a downloadable file, made now if it is a BVH or MP4 not made yet; 404 for other names
-        and for anything that is not a plain file inside the result's folder."""
+    def file(self, result_id: str, name: str) -> tuple[Path, int | None]:
+        """The path of a downloadable file and its sample's index (None for the JSON files), with a BVH made
+        now if it is not made yet; 404 for other names. An MP4 not rendered yet is a path that does not exist
+        yet: the caller renders it (studio.renders, in a worker process) and checks it with `made`."""
         match = FILE_NAME.fullmatch(name)
         folder = self.folder(result_id)
-        missing = HTTPException(404, f"no file '{name[:100]}' in result {result_id}")
         if match is None:
-            raise missing
-        if match["index"] is not None and int(match["index"]) >= self.meta(result_id)["samples"]:
-            raise missing
+            raise self._missing(result_id, name)
+        index = None if match["index"] is None else int(match["index"])
+        if index is not None and index >= self.meta(result_id)["samples"]:
+            raise self._missing(result_id, name)
         path = folder / name
-        if not path.exists() and not path.is_symlink() and match["kind"] in ("bvh", "mp4"):
+        if match["kind"] == "bvh" and not path.exists() and not path.is_symlink():
             with self._make_lock:  # one maker at a time: two requests never write the same file
                 if not path.exists():
-                    self._make(result_id, int(match["index"]), match["kind"], path)
-        if not _plain_file(path) or path.resolve().parent != folder.resolve():
-            raise missing
+                    from keytween.bvh import format_bvh
+
+                    partial = path.with_name(path.name + ".partial")
+                    partial.write_text(format_bvh(self.sample(result_id, index)))  # type: ignore[arg-type]
+                    partial.replace(path)
+        if match["kind"] == "mp4" and not path.exists() and not path.is_symlink():
+            return path, index
+        return self.made(result_id, path), index
+
+    def made(self, result_id: str, path: Path) -> Path:
+        """path, once it is checked to be a plain file inside its result's folder; else 404."""
+        if not _plain_file(path) or path.resolve().parent != self.folder(result_id).resolve():
+            raise self._missing(result_id, path.name)
         return path
 
-    def _make(self, result_id: str, index: int, kind: str, path: Path) -> None:
-        motion = self.sample(result_id, index)
-        if kind == "bvh":
-            from keytween.bvh import format_bvh
-
-            partial = path.with_name(path.name + ".partial")
-            partial.write_text(format_bvh(motion))
-            partial.replace(path)
-        else:
-            from keytween.render import render_motion
-
-            render_motion(motion, path)
+    @staticmethod
+    def _missing(result_id: str, name: str) -> HTTPException:
+        return HTTPException(404, f"no file '{name[:100]}' in result {result_id}")
 
     def prune(self, max_bytes: int, max_age_days: float) -> int:
         """Delete results, uploads and job records older than max_age_days (0: none), then the oldest results
@@ -637,7 +683,9 @@ def _validation_message(error: RequestValidationError) -> str:
             continue
         where = ".".join(str(p) for p in problem.get("loc", ()) if p != "body")
         parts.append(f"{where or 'body'}: {problem.get('msg', 'invalid')}")
-    return "; ".join(parts) or "invalid request"
+    shown = MAX_PROBLEMS_SHOWN
+    more = f"; and {len(parts) - shown} more" if len(parts) > shown else ""
+    return "; ".join(parts[:shown]) + more or "invalid request"
 
 
 def _without_paths(message: str, root: Path) -> str:
@@ -667,6 +715,7 @@ def create_app(
     store = ResultStore(Path(results_dir))
     clips = Library(library or corpus_library, store.root / "uploads", limits.max_upload_bytes)
     jobs = JobQueue(limits.max_queue, store.root / "jobs")
+    renders = RenderPool(limits.render_workers, limits.max_waiting_renders)
 
     def prune() -> None:
         store.prune(limits.max_disk_bytes, limits.max_age_days)
@@ -685,6 +734,7 @@ def create_app(
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         yield
         jobs.close()
+        renders.close()
 
     # FastAPIOffline: FastAPI with /docs' Swagger UI served from the package, not from a CDN. No /redoc: the
     # bundled ReDoc still fetches its logo from a CDN.
@@ -732,7 +782,7 @@ def create_app(
                                         max_steps=limits.max_steps, max_body_bytes=limits.max_body_bytes,
                                         max_queue=limits.max_queue))  # fmt: skip
 
-    @app.post("/api/keyframes/check", response_model=KeyframesChecked)
+    @app.post("/api/keyframes/check", response_model=KeyframesChecked, openapi_extra=KEYFRAME_FILE_BODY)
     def check_keyframes(data: Any = Body(..., description="a keyframe file (docs/formats.md)")) -> KeyframesChecked:  # noqa: B008
         """Read a keyframe file the way generate and edit will (nothing is stored)."""
         parsed = parse_keyframes(data, "the keyframe file")
@@ -837,9 +887,18 @@ def create_app(
             raise HTTPException(404, f"result '{result_id}' is damaged and cannot be read") from None
 
     @app.get("/api/results/{result_id}/files/{name}", response_class=FileResponse)
-    def result_file(result_id: str, name: str) -> FileResponse:
+    async def result_file(result_id: str, name: str) -> FileResponse:
         """Download sample_<i>.npz / .bvh / .mp4 (made on demand), keyframes.json or report.json."""
-        path = store.file(result_id, name)
+        path, index = await run_in_threadpool(store.file, result_id, name)
+        if not path.exists():  # a video not rendered yet: drawn in a worker, so other downloads need not wait
+            motion = await run_in_threadpool(store.sample, result_id, index)
+            try:
+                await renders.render(motion, path)
+            except RendersBusy as error:
+                raise HTTPException(429, str(error)) from None
+            except RenderFailed as error:
+                raise HTTPException(503, str(error)) from None
+            path = await run_in_threadpool(store.made, result_id, path)
         return FileResponse(path, media_type=MEDIA_TYPES[path.suffix], filename=f"keytween-{result_id[:8]}-{name}")
 
     @app.get("/api/library", response_model=LibraryOut)
@@ -863,10 +922,10 @@ def create_app(
     @app.post("/api/upload", response_model=LibraryEntry, status_code=201)
     def upload(
         file: UploadFile = File(..., description="an .npz (keytween) or .bvh motion"),  # noqa: B008
-        bvh_preset: str | None = Form(None, description="joint names of a .bvh: " + ", ".join(BVH_PRESETS)),
-        bvh_mapping: str | None = Form(None, description='a JSON object, e.g. {"pelvis": "Hips", ...}',
-                                       max_length=20000),  # fmt: skip
-        bvh_scale: str | None = Form(None, description="length unit of a .bvh: m, cm, mm, in, ft or metres per unit"),
+        # Not nullable in the schema (a form cannot send null), though left out they are None.
+        bvh_preset: BvhPreset = Form(None, description="joint names of a .bvh"),  # noqa: B008
+        bvh_mapping: str = Form(None, description='a JSON object, e.g. {"pelvis": "Hips", ...}', max_length=20000),
+        bvh_scale: str = Form(None, description="length unit of a .bvh: m, cm, mm, in, ft or metres per unit"),
     ) -> LibraryEntry:
         """Add an uploaded motion to the library (resampled by time to the model's frame rate)."""
         if bvh_preset is not None and bvh_preset not in BVH_PRESETS:
@@ -879,7 +938,7 @@ def create_app(
                 raise InputError("bvh_mapping is not valid JSON") from None
             if not isinstance(mapping, dict):
                 raise InputError("bvh_mapping must be a JSON object from our joint names to BVH joint names")
-        bvh = {"preset": bvh_preset, "mapping": mapping, "scale": scale_of(bvh_scale)}
+        bvh = {"preset": bvh_preset, "mapping": mapping, "scale": scale_of(bvh_scale, "bvh_scale")}
         prune()
         clip = clips.add(file.filename or "upload", file.file.read(), generator().fps, bvh)
         return entry_of(clip)
