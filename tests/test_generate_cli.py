@@ -53,6 +53,16 @@ def test_generate_writes_npz_bvh_video_and_report(tmp_path, tiny_model, keyframe
                   "--steps", "2", "--video", "none", "--quiet"])  # fmt: skip
     assert again == 2 and "--force" in capsys.readouterr().err
     assert (out / "sample_1.npz").exists()
+    # --force replaces an earlier output, never a folder holding anything else (a user's notes, a subfolder).
+    (out / "notes.txt").write_text("mine")
+    forced = main(["generate", "--keyframes", str(keyframe_file), "--model", str(tiny_model), "--out", str(out),
+                   "--steps", "2", "--video", "none", "--quiet", "--force"])  # fmt: skip
+    assert forced == 2 and "notes.txt" in capsys.readouterr().err
+    assert (out / "notes.txt").read_text() == "mine" and (out / "sample_1.npz").exists()
+    (out / "notes.txt").unlink()
+    assert main(["generate", "--keyframes", str(keyframe_file), "--model", str(tiny_model), "--out", str(out),
+                 "--steps", "2", "--video", "none", "--quiet", "--force", "--samples", "1"]) == 0  # fmt: skip
+    assert not (out / "sample_1.npz").exists() and (out / "sample_0.npz").exists()  # replaced, not merged
 
 
 def test_the_fast_preset(tmp_path, tiny_model, keyframe_file, capsys):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import shutil
 from pathlib import Path
 
@@ -53,12 +54,27 @@ def check_writable_folder(folder: str | Path, what: str = "output") -> Path:
     return folder
 
 
+# What generate, edit and demo write into their folders: only such a folder may be replaced (--force).
+OUTPUT_FILE = re.compile(
+    r"\.?sample_[0-9]+(_refinement)?(\.partial)?\.(npz|bvh|mp4|gif|png)|keyframes\.json|report\.json"
+)
+
+
 def check_folder(folder: str | Path, force: bool) -> Path:
     """Refuse an existing non-empty output folder unless force is set, or one that cannot be written
-    (checked before any work)."""
+    (checked before any work). Even with force, a folder holding anything keytween did not write there
+    (a file of another name, a subfolder) is refused: --force replaces an earlier output, never a
+    user's folder (`--out .` or `--out ~` would otherwise be emptied)."""
     folder = check_writable_folder(folder)
-    if folder.is_dir() and any(folder.iterdir()) and not force:
-        raise InputError(f"{folder}: already exists and is not empty (use --force to overwrite it)")
+    if folder.is_dir() and any(folder.iterdir()):
+        if not force:
+            raise InputError(f"{folder}: already exists and is not empty (use --force to overwrite it)")
+        foreign = sorted(entry.name for entry in folder.iterdir()
+                         if entry.is_symlink() or not entry.is_file()
+                         or not OUTPUT_FILE.fullmatch(entry.name))  # fmt: skip
+        if foreign:
+            raise InputError(f"{folder}: holds {foreign[0]!r}, which keytween did not write there; --force replaces "
+                             "only an earlier output folder (give an empty or new --out)")  # fmt: skip
     return folder
 
 

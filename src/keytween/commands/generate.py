@@ -31,7 +31,8 @@ def add_sampling_arguments(parser: argparse.ArgumentParser) -> None:
         help="keyframe enforcement (default velocity-ratio: trajectory refinement + imputation)",
     )
     parser.add_argument("--out", required=True, help="output folder (refused if it exists and is not empty)")
-    parser.add_argument("--force", action="store_true", help="replace an existing output folder")
+    parser.add_argument("--force", action="store_true",
+                        help="replace an earlier output folder (one holding only what keytween writes)")
     parser.add_argument("--video", choices=("mp4", "gif", "none"), default="mp4", help="preview format (default mp4)")
     parser.add_argument("--bvh-units", choices=("m", "cm"), default="m", help="length unit of the BVH files")
     parser.add_argument(
