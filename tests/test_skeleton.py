@@ -90,3 +90,18 @@ def test_bad_shapes_raise_input_errors():
     with pytest.raises(InputError, match=r"\(\.\.\., 22, 3\)"):
         inverse_kinematics(torch.zeros(5, 3))
     assert np.isfinite(standing_height())
+
+
+def test_a_skeleton_measured_from_poses_in_the_wrong_units_is_refused_by_name():
+    from keytween.skeleton import Skeleton
+
+    centimetres = forward_kinematics(torch.eye(3, dtype=torch.float64).expand(22, 3, 3),
+                                     torch.tensor([0.0, 95.0, 0.0], dtype=torch.float64),
+                                     Skeleton.default().tensor() * 100).numpy()  # fmt: skip
+    with pytest.raises(InputError, match="pelvis -> left_hip .* are the positions in metres"):
+        Skeleton.from_joints(centimetres)
+    huge = np.zeros((22, 3))
+    huge[:, 0] = np.arange(22) * 1e300  # differences overflow to inf
+    with pytest.raises(InputError, match="length of inf m"):
+        Skeleton.from_joints(huge)
+    assert Skeleton.from_joints(centimetres / 100).bone_lengths().max() < 0.6

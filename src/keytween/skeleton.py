@@ -15,6 +15,7 @@ import roma
 import torch
 
 from keytween.errors import InputError
+from keytween.limits import MAX_BONE_LENGTH
 
 JOINT_NAMES: tuple[str, ...] = (
     "pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2",
@@ -235,7 +236,12 @@ class Skeleton:
         default = np.array(REST_OFFSETS_LIST)
         offsets = np.zeros((NUM_JOINTS, 3))
         for child in range(1, NUM_JOINTS):
-            length = np.median(np.linalg.norm(array[:, child] - array[:, PARENTS[child]], axis=-1))
+            with np.errstate(over="ignore"):
+                length = np.median(np.linalg.norm(array[:, child] - array[:, PARENTS[child]], axis=-1))
+            if not length <= MAX_BONE_LENGTH:  # also inf: coordinates so large their difference overflows
+                raise InputError(f"the poses give the bone {JOINT_NAMES[PARENTS[child]]} -> {JOINT_NAMES[child]} a "
+                                 f"length of {length:.3g} m (at most {MAX_BONE_LENGTH:g}); are the positions in "
+                                 "metres?")  # fmt: skip
             offsets[child] = default[child] / np.linalg.norm(default[child]) * length
         for joint in BRANCHING_JOINTS:
             children = list(CHILDREN[joint])
