@@ -150,3 +150,17 @@ def test_a_single_hand_key_moves_the_whole_motion_rather_than_lunging():
     assert result.misses == [[]]
     pelvis = result.joints[:, 0, [0, 2]]
     assert np.ptp(pelvis, axis=0).max() < 1e-9 and pelvis[0, 0] > 0.3
+
+
+def test_swings_are_re_timed_in_generation_only():
+    # A walking clip whose feet move between plants: the generation settings re-time those swings, the
+    # settings of edits and cleanup keep the motion's own steps.
+    from conftest import walking_clip
+
+    clip = walking_clip(frames=60, seed=3)
+    own = solve(clip, FPS, None, None, None, SolveConfig())
+    generated = solve(clip, FPS, None, None, None, SolveConfig.for_generation(route_gap=0.0))
+    assert not SolveConfig().swing and SolveConfig.for_generation().swing
+    # the way the body goes is the same (its height may differ: the pelvis drops to reach a plant) ...
+    assert np.abs(own.joints[:, 0, [0, 2]] - generated.joints[:, 0, [0, 2]]).max() < 1e-9
+    assert np.abs(own.joints[:, [7, 8, 10, 11]] - generated.joints[:, [7, 8, 10, 11]]).max() > 0.01  # ... the feet not

@@ -22,9 +22,10 @@ rotations plus a root path on a fixed Skeleton, in five steps:
 4. Plant: foot contacts (the model's contact channels where given, else foot speed; and foot height;
    a foot that slows to a stop near the floor, and a foot keyed on the floor, in any case) hold each
    ankle and toe at one place per contact, the correction fading out before and after; between two
-   plants the foot steps (solve.swing: its own path re-timed with a minimum-jerk progress, lifted clear
-   of the floor); analytic two-bone IK of each leg (soft near full extension, so a knee never locks in
-   one frame) meets those targets and keeps the feet above the floor. A leg with a keyframed knee,
+   plants the foot steps (solve.swing, in generated motions: config.swing; its own path re-timed with
+   a minimum-jerk progress, lifted clear of the floor); analytic two-bone IK of each leg (soft near
+   full extension, so a knee never locks in one frame) meets those targets and keeps the feet above
+   the floor. A leg with a keyframed knee,
    ankle or toe is left as it is at that frame.
 5. Check: a keyframe joint no body with these bones can meet (with the other keyframes) is met as
    closely as it allows, the others exactly, and reported (KeyframeMiss). Facing keyframes (a heading by

@@ -28,11 +28,14 @@ class SolveConfig:
     # Seconds: root keyframes this close are joined by a smooth curve (solve.route); 0 keeps the motion's
     # own path between them (cleanup, edits). Generation uses GENERATION_ROUTE_GAP.
     route_gap: float = 0.0
+    # Re-time each foot's swing between plants (solve.swing). Generation only: a network's feet land late
+    # and drag; a motion being edited or cleaned keeps its own steps.
+    swing: bool = False
 
     @classmethod
     def for_generation(cls, **changes) -> SolveConfig:
-        """The settings generation solves with: these defaults, the route on."""
-        return cls(**{"route_gap": GENERATION_ROUTE_GAP, **changes})
+        """The settings generation solves with: these defaults, the route and the re-timed swings on."""
+        return cls(**{"route_gap": GENERATION_ROUTE_GAP, "swing": True, **changes})
 
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():

@@ -237,8 +237,9 @@ def plant_feet(rotations, root, offsets, targets, pinned, probabilities, given, 
                 for k, joint in enumerate((ankle, toe))
             ]
             # Between two plants the foot steps: smooth timing along its own path, clear of the floor.
-            planted = contacts[b, :, 2 * side] | contacts[b, :, 2 * side + 1]
-            ankle_target, toe_target = swing_targets(ankle_target, toe_target, planted, free, fps, config.floor)
+            if config.swing:
+                planted = contacts[b, :, 2 * side] | contacts[b, :, 2 * side + 1]
+                ankle_target, toe_target = swing_targets(ankle_target, toe_target, planted, free, fps, config.floor)
             # A planted toe with a lifting heel: the ankle turns about the toe, keeping the foot's length.
             around_toe = toe_target + lengths[toe] * _normalise(ankle_target - toe_target)
             toe_held = _plant_weight(contacts[b, :, 2 * side + 1], blend) * (
