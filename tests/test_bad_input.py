@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import io
 import json
-import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -24,14 +23,10 @@ from keytween.cli import main
 from keytween.errors import InputError
 from keytween.limits import MAX_FRAMES, check_float, check_int
 from keytween.motion import Motion
+from malformed import edit_member as _edit_member
+from malformed import npz as _npz
 
 GOOD_MOTION = Motion(walking_clip(frames=40), 20.0, "a person walks")
-
-
-def _npz(**arrays) -> bytes:
-    buffer = io.BytesIO()
-    np.savez(buffer, **arrays)
-    return buffer.getvalue()
 
 
 def _corrupt_deflate() -> bytes:
@@ -42,15 +37,6 @@ def _corrupt_deflate() -> bytes:
     start = data.find(b"joints.npy") + 50
     data[start : start + 30] = bytes(byte ^ 0x55 for byte in data[start : start + 30])
     return bytes(data)
-
-
-def _edit_member(content: bytes, member: str, old: bytes, new: bytes) -> bytes:
-    source, out = zipfile.ZipFile(io.BytesIO(content)), io.BytesIO()
-    with zipfile.ZipFile(out, "w") as target:
-        for name in source.namelist():
-            data = source.read(name)
-            target.writestr(name, data.replace(old, new) if name == member else data)
-    return out.getvalue()
 
 
 JOINTS = GOOD_MOTION.joints

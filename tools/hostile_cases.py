@@ -31,23 +31,12 @@ from keytween.bvh import format_bvh
 from keytween.data.corpus import clip_rng, generate_clip, item_joints
 from keytween.motion import Motion
 
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+from malformed import edit_member as _edit_member  # noqa: E402  (the suite's makers of the same files)
+from malformed import npz as _npz  # noqa: E402
+
 ULIMIT_KB = 4_000_000  # `ulimit -v`, in KiB as bash takes it
 TIME_LIMIT_S = 300  # per case; a case that runs longer is reported as such
-
-
-def _npz(**arrays) -> bytes:
-    buffer = io.BytesIO()
-    np.savez(buffer, **arrays)
-    return buffer.getvalue()
-
-
-def _edit_member(content: bytes, member: str, old: bytes, new: bytes) -> bytes:
-    source, out = zipfile.ZipFile(io.BytesIO(content)), io.BytesIO()
-    with zipfile.ZipFile(out, "w") as target:
-        for name in source.namelist():
-            data = source.read(name)
-            target.writestr(name, data.replace(old, new) if name == member else data)
-    return out.getvalue()
 
 
 def zip_bomb(motion: Motion) -> bytes:
