@@ -25,8 +25,7 @@ rotations plus a root path on a fixed Skeleton, in five steps:
    plants the foot steps (solve.swing, in generated motions: config.swing; its own path re-timed with
    a minimum-jerk progress, lifted clear of the floor); analytic two-bone IK of each leg (soft near
    full extension, so a knee never locks in one frame) meets those targets and keeps the feet above
-   the floor. A leg with a keyframed knee,
-   ankle or toe is left as it is at that frame.
+   the floor. A leg with a keyframed knee, ankle or toe is left as it is at that frame.
 5. Check: a keyframe joint no body with these bones can meet (with the other keyframes) is met as
    closely as it allows, the others exactly, and reported (KeyframeMiss). Facing keyframes (a heading by
    the hips-and-shoulders rule) are met the same way, in step 3: the body turns towards them over the

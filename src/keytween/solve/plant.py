@@ -32,16 +32,26 @@ def _clean_contacts(flags: np.ndarray) -> np.ndarray:
     return flags
 
 
+def _ankle_over_toe(skeleton: Skeleton) -> float:
+    """The rest height (m) of the ankle over the toes: how high an ankle stands when its foot is flat."""
+    return max(0.0, -float(skeleton.offsets[10, 1]))
+
+
+def _contact_heights(skeleton: Skeleton, config: SolveConfig) -> np.ndarray:
+    """How high (m, above the floor) each foot joint (FOOT_JOINTS order) may be to touch it: contact_height,
+    the ankles over their rest height above the toes."""
+    return np.array([config.contact_height + _ankle_over_toe(skeleton), config.contact_height] * 2)
+
+
 def detect_contacts(
     joints: np.ndarray, fps: float, skeleton: Skeleton, probabilities: np.ndarray | None, config: SolveConfig
 ) -> np.ndarray:
     """Foot contacts (frames, 4) of one clip (frames, 22, 3): low (within contact_height of the floor,
     ankles measured over their rest height above the toes), no faster than contact_speed (horizontally),
     and, where the model's contact channels are given (probabilities (frames, 4)), above 0.5 there."""
-    ankle_over_toe = max(0.0, -float(skeleton.offsets[10, 1]))
     feet = joints[:, list(FOOT_JOINTS)]  # (frames, 4, 3)
     height = feet[..., 1] - config.floor
-    limit = np.array([config.contact_height + ankle_over_toe, config.contact_height] * 2)
+    limit = _contact_heights(skeleton, config)
     step = np.linalg.norm(np.diff(feet[..., [0, 2]], axis=0), axis=-1) * fps
     speed = np.concatenate([step[:1], (step[1:] + step[:-1]) / 2, step[-1:]]) if len(step) else np.zeros_like(height)
     contacts = (height < limit) & (speed <= config.contact_speed)
@@ -120,21 +130,21 @@ def _plant_targets(
     for start, end in _segments(contacts):
         held = np.flatnonzero(keyed[start:end])
         place = keys[start + held[0]].copy() if len(held) else np.median(feet[start:end], axis=0)
+        # The frames within `blend` of the contact, each with the contact's frame it is nearest.
+        around = [(t, start) for t in range(max(0, start - blend), start)] + [
+            (t, end - 1) for t in range(end, min(frames, end + blend))
+        ]
         if not len(held):
             place[1] = max(place[1], floor)
-            around = [*range(max(0, start - blend), start), *range(end, min(frames, end + blend))]
-            near = [t for t in around if keyed[t]]
+            near = [(abs(t - edge), t) for t, edge in around if keyed[t]]
             if near:
-                key = min(near, key=lambda t: start - t if t < start else t - end + 1)
-                gap = start - key if key < start else key - end + 1
+                gap, key = min(near)
                 away = (place - keys[key]) * np.array([1.0, 0.0, 1.0])
                 distance = float(np.linalg.norm(away))
                 if distance > step * gap:
                     place -= away * (1 - step * gap / distance)
         correction[start:end] = _beyond(place - feet[start:end], PLANT_SLACK)
-        for t, edge in [(t, start) for t in range(max(0, start - blend), start)] + [
-            (t, end - 1) for t in range(end, min(frames, end + blend))
-        ]:
+        for t, edge in around:
             if contacts[t]:
                 continue
             correction[t] += _fade(abs(t - edge), blend) * correction[edge]
@@ -204,7 +214,7 @@ def plant_feet(rotations, root, offsets, targets, pinned, probabilities, given, 
     joints = forward_kinematics(rotations, root, offsets).numpy()
     skeleton = Skeleton(offsets.numpy())
     lengths = skeleton.bone_lengths()
-    ankle_over_toe = max(0.0, -float(skeleton.offsets[10, 1]))
+    ankle_over_toe = _ankle_over_toe(skeleton)
     contacts = np.zeros((batch, frames, 4), dtype=bool)
     blend = max(1, round(config.blend * fps))
     rotations, root = rotations.clone(), root.clone()
@@ -215,9 +225,9 @@ def plant_feet(rotations, root, offsets, targets, pinned, probabilities, given, 
             probability = None if probabilities is None else probabilities[b]
             contacts[b] = detect_contacts(joints[b], fps, skeleton, probability, config)
             # A foot keyed on the floor stands there at its keyframe, however the network moved it around.
-            limit = np.array([config.contact_height + ankle_over_toe, config.contact_height] * 2) + config.floor
             feet = list(FOOT_JOINTS)
-            contacts[b] |= pinned[:, feet].numpy() & (targets[:, feet, 1].numpy() < limit)
+            low = targets[:, feet, 1].numpy() - config.floor < _contact_heights(skeleton, config)
+            contacts[b] |= pinned[:, feet].numpy() & low
         goals = []
         for side, (_, knee, ankle, toe) in enumerate(LEGS):
             free = ~pinned[:, [knee, ankle, toe]].any(-1).numpy()
