@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from keytween.motion import Keyframes
 from keytween.skeleton import NUM_JOINTS, Skeleton
 from keytween.solve import SolveConfig, solve
-from keytween.solve.route import follow_route, route_weights
+from keytween.solve.route import follow_route, pace_path, route_weights
 
 FPS = 20.0
 
@@ -28,8 +28,50 @@ def test_keys_stay_exact_and_long_gaps_keep_their_own_path(frames, data, gap, se
     assert torch.equal(out[..., 1], path[..., 1])  # the pelvis height is the path's own
     keep = route_weights(keys, frames, FPS, gap)
     own = keep == 1.0
-    assert torch.equal(out[:, own], path[:, own])  # outside the keys, and over gaps of 2 * route_gap or more
+    # Outside the keys, and over gaps of 2 * route_gap or more, the path keeps its own way (paced along it).
+    for b in range(2 if own.any() else 0):
+        assert _distance_to_polyline(out[b, own][:, [0, 2]].numpy(), path[b][:, [0, 2]].numpy()).max() < 1e-9
     assert torch.isfinite(out).all()
+
+
+def _distance_to_polyline(points: np.ndarray, line: np.ndarray) -> np.ndarray:
+    """Distance of each point (n, 2) to the polyline through `line` (m, 2)."""
+    start, end = line[:-1], line[1:]
+    along = end - start
+    t = np.clip(np.einsum("nmk,mk->nm", points[:, None] - start, along) / np.maximum((along**2).sum(-1), 1e-300),
+                0, 1)  # fmt: skip
+    nearest = start + t[..., None] * along
+    return np.linalg.norm(points[:, None] - nearest, axis=-1).min(axis=1)
+
+
+@settings(max_examples=60, deadline=None)
+@given(frames=st.integers(3, 200), data=st.data(), seed=st.integers(0, 2**16))
+def test_a_paced_path_keeps_its_shape_its_keys_and_its_ends(frames, data, seed):
+    keys = sorted(data.draw(st.sets(st.integers(0, frames - 1), max_size=6)))
+    rng = np.random.default_rng(seed)
+    path = np.cumsum(rng.normal(0, 0.05, (frames, 2)) * rng.integers(0, 2, (frames, 1)), axis=0)  # with stalls
+    paced = pace_path(path, keys, FPS)
+    kept = sorted({0, frames - 1, *keys})
+    assert np.array_equal(paced[kept], path[kept])
+    assert _distance_to_polyline(paced, path).max() < 1e-9
+    assert np.all(np.isfinite(paced))
+
+
+def test_a_long_gap_keeps_its_way_but_not_its_stall_and_sprint():
+    frames = 181  # keys 9 s apart: the network's own path counts
+    time = np.arange(frames) / FPS
+    # A walk that wanders 50 cm to the side and surges: every 2 s it nearly stops, then runs at 2.1 m/s.
+    z = 1.1 * (time - 0.9 / np.pi * np.cos(np.pi * time) + 0.9 / np.pi)
+    path = np.stack([0.5 * np.sin(np.pi * time / 9), np.full(frames, 0.9), z], -1)
+    keys = [0, frames - 1]
+    out = follow_route(torch.from_numpy(path)[None], keys, torch.from_numpy(path[keys]), FPS, route_gap=3.0)[0]
+    out = out.numpy()
+    speed = np.linalg.norm(np.diff(out[:, [0, 2]], axis=0), axis=-1) * FPS
+    own = np.linalg.norm(np.diff(path[:, [0, 2]], axis=0), axis=-1) * FPS
+    assert own.max() > 2.0 and own.min() < 0.2  # the sprints and the stalls
+    assert speed[20:160].max() < 1.5 and speed[20:160].min() > 0.7  # paced: steady (real walks vary 10-20 %)
+    assert _distance_to_polyline(out[:, [0, 2]], path[:, [0, 2]]).max() < 1e-9  # the same way
+    assert np.array_equal(out[keys], path[keys])
 
 
 def test_a_path_that_stalls_and_sprints_between_keys_becomes_steady():

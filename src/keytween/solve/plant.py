@@ -102,8 +102,9 @@ def _steps(feet: np.ndarray, height: np.ndarray, speed: np.ndarray, limit: np.nd
 LANDING_SPEED = 3.0
 # A foot counts as held at its plant when the leg put it this close (m) to its target.
 HELD = 1e-3
-# A planted foot may stray this far (m) from its place: closer frames are left as they are, so a motion
-# whose feet are already planted comes back unchanged.
+# A planted foot that strays no farther than this (m) from its place over the whole contact is left as it
+# is, so a motion whose feet are already planted comes back unchanged; one that strays farther is held
+# at its place on every frame of the contact (within the slack it would still drift 8 mm a frame).
 PLANT_SLACK = 0.004
 
 
@@ -143,7 +144,10 @@ def _plant_targets(
                 distance = float(np.linalg.norm(away))
                 if distance > step * gap:
                     place -= away * (1 - step * gap / distance)
-        correction[start:end] = _beyond(place - feet[start:end], PLANT_SLACK)
+        # A foot already still within the slack keeps its own frames; one that drags farther is held.
+        offset = place - feet[start:end]
+        still = np.linalg.norm(offset, axis=-1).max() <= PLANT_SLACK
+        correction[start:end] = _beyond(offset, PLANT_SLACK) if still else offset
         for t, edge in around:
             if contacts[t]:
                 continue

@@ -8,7 +8,9 @@ keys from 22.6 to 7.7 cm (docs/results.md, "Real motion capture"). So between tw
 closer together than `route_gap` seconds the pelvis follows a C2 cubic spline through the keys,
 horizontally (its height and the body's pose stay the network's); over longer gaps, where the text
 has room to choose the way (a circle, a detour), the network's own path is kept, fully from twice
-`route_gap` on, with a smoothstep between.
+`route_gap` on, with a smoothstep between. Kept, that path is *paced* (`pace_path`): re-timed along its
+own arc length with a smoothed speed, so its shape stays and its stall-then-sprint goes (a walk keyed
+only 9 s apart stalled to 0.1 m/s and sprinted at 8 m/s into its end key).
 """
 
 from __future__ import annotations
@@ -16,9 +18,43 @@ from __future__ import annotations
 import numpy as np
 import torch
 from scipy.interpolate import CubicSpline
+from scipy.ndimage import gaussian_filter1d
 
 # The horizontal axes of the root path (x, z); y is the pelvis height.
 HORIZONTAL = [0, 2]
+# Seconds: the standard deviation of the Gaussian that smooths a kept path's speed (pace_path). Real
+# walking changes speed by 10-20 % within a step and over seconds when it starts or stops.
+PACE_SIGMA = 0.5
+
+
+def pace_path(path: np.ndarray, keys: list[int], fps: float, sigma: float = PACE_SIGMA) -> np.ndarray:
+    """The horizontal path (frames, 2) re-timed along its own arc length: between consecutive keys (and
+    from the first frame to the first key, from the last key to the end) the speed is smoothed by a
+    Gaussian of `sigma` seconds and scaled to cover the same distance, so every point the path passes at a
+    key, at its first and at its last frame stays where and when it was, and its shape is kept."""
+    frames = len(path)
+    if frames < 3 or sigma <= 0:
+        return path
+    bounds = sorted({0, frames - 1, *(k for k in keys if 0 <= k < frames)})
+    out = path.copy()
+    for start, end in zip(bounds[:-1], bounds[1:], strict=True):
+        if end - start < 2:
+            continue
+        piece = path[start : end + 1]
+        steps = np.linalg.norm(np.diff(piece, axis=0), axis=-1)
+        total = steps.sum()
+        if total <= 1e-9:
+            continue
+        paced = gaussian_filter1d(steps, sigma * fps, mode="nearest")
+        paced *= total / paced.sum()
+        along = np.concatenate([[0.0], np.cumsum(steps)])
+        wanted = np.concatenate([[0.0], np.cumsum(paced)])
+        wanted[-1] = along[-1]
+        # Where the path stands still `along` repeats; np.interp needs it increasing.
+        along = along + np.arange(len(along)) * 1e-12
+        wanted = wanted + np.arange(len(wanted)) * 1e-12
+        out[start : end + 1] = np.stack([np.interp(wanted, along, piece[:, a]) for a in range(2)], axis=-1)
+    return out
 
 
 def route_weights(keys: list[int], frames: int, fps: float, route_gap: float) -> np.ndarray:
@@ -36,26 +72,25 @@ def follow_route(path: torch.Tensor, keys: list[int], targets: torch.Tensor, fps
                  route_gap: float) -> torch.Tensor:  # fmt: skip
     """Root paths (batch, frames, 3) that meet targets (keys, 3) at the sorted frames `keys`, moved
     horizontally onto a C2 cubic spline through the targets wherever route_weights() keeps none of their
-    own (the path itself elsewhere, blended in between). The spline's slope at the first and last key is
-    the path's own there when the motion goes on beyond them (so the path continues smoothly), else
-    its second derivative is 0. The keys stay exact."""
+    own (the path itself, paced by pace_path, elsewhere; blended in between). The spline's slope at
+    the first and last key is the path's own there when the motion goes on beyond them (so the path
+    continues smoothly), else its second derivative is 0. The keys stay exact."""
     if route_gap <= 0 or len(keys) < 2 or path.shape[1] < 3:
         return path
     frames = path.shape[1]
     keep = route_weights(keys, frames, fps, route_gap)
-    if keep.min() >= 1.0:
-        return path
     times = np.asarray(keys, np.float64)
     points = targets.double().cpu().numpy()[:, HORIZONTAL]
     everywhere = np.arange(frames, dtype=np.float64)
     out = path.clone()
     for b in range(path.shape[0]):
         own = path[b].double().cpu().numpy()[:, HORIZONTAL]
+        paced = pace_path(own, keys, fps)
         # Slopes (per frame) of the path itself at the first and last key, where it goes on past them.
         first = (1, own[keys[0]] - own[keys[0] - 1]) if keys[0] > 0 else (2, np.zeros(2))
         last = (1, own[keys[-1] + 1] - own[keys[-1]]) if keys[-1] + 1 < frames else (2, np.zeros(2))
-        spline = CubicSpline(times, points, bc_type=(first, last))(everywhere)
-        blended = keep[:, None] * own + (1 - keep[:, None]) * spline
+        spline = paced if keep.min() >= 1.0 else CubicSpline(times, points, bc_type=(first, last))(everywhere)
+        blended = keep[:, None] * paced + (1 - keep[:, None]) * spline
         out[b, :, HORIZONTAL] = torch.from_numpy(blended).to(out)
     out[:, keys] = targets.to(out)
     return out
