@@ -6,8 +6,9 @@ from PIL import Image
 from conftest import walking_clip
 from keytween.cli import main
 from keytween.errors import InputError
+from keytween.evaluation.refinement_plot import plot_refinement
 from keytween.motion import Keyframes, Motion
-from keytween.render import Camera, gif_delays_cs, plot_refinement, render_frame, render_motion
+from keytween.render import Camera, gif_delays_cs, render_frame, render_motion
 
 SIZE = (320, 240)
 

@@ -31,8 +31,6 @@ def resample_joints(joints: np.ndarray, source_fps: float, target_fps: float) ->
     return ((1.0 - weight) * joints[lower] + weight * joints[upper]).astype(joints.dtype)
 
 
-
-
 def check_fps(fps: float, what: str = "the target frame rate") -> float:
     """fps as a float, refused unless 0 < fps <= MAX_FPS."""
     if not (isinstance(fps, int | float) and math.isfinite(fps) and 0 < fps <= MAX_FPS):
@@ -40,12 +38,16 @@ def check_fps(fps: float, what: str = "the target frame rate") -> float:
     return float(fps)
 
 
-def resample_positions(frames: int, source_fps: float, target_fps: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """For each frame of a clip of `frames` frames resampled from source_fps to target_fps (the same time
-    span, up to the last source frame): the source frames before and after it and the weight of the after."""
+def resample_positions(
+    frames: int, source_fps: float, target_fps: float, count: int | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For each frame of a clip of `frames` frames resampled from source_fps to target_fps: the source frames
+    before and after it and the weight of the after. The result has `count` frames (default: those up to the
+    last source frame); frames past the last source frame hold it."""
     check_fps(target_fps)
     step = source_fps / target_fps
-    count = int(math.floor((frames - 1) / step + 1e-9)) + 1
+    if count is None:
+        count = int(math.floor((frames - 1) / step + 1e-9)) + 1
     if count > MAX_FRAMES:
         raise InputError(f"resampling {frames} frames from {source_fps:g} to {target_fps:g} fps makes {count} frames; "
                          f"the limit is {MAX_FRAMES:,}")  # fmt: skip

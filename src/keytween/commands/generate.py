@@ -185,7 +185,7 @@ def progress_bar(quiet: bool, description: str):
 def plot_refinements(folder, info, keyframes, fps: float) -> None:
     """sample_<i>_refinement.png for each sample, from the last trajectory refinement of the run."""
     from keytween.errors import InputError
-    from keytween.render import plot_refinement
+    from keytween.evaluation.refinement_plot import plot_refinement
 
     if info.trajectory_before is None:
         raise InputError("--plot-refinement needs root keyframes and --refinement uniform or velocity-ratio")

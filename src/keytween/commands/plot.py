@@ -30,7 +30,7 @@ def register(commands: argparse._SubParsersAction) -> None:
 def run_refinement(args: argparse.Namespace) -> int:
     """Plot the refinement of args.before into args.after."""
     from keytween.commands.render import load_inputs
-    from keytween.render import plot_refinement
+    from keytween.evaluation.refinement_plot import plot_refinement
 
     target = Path(args.out)
     if target.exists() and not args.force:

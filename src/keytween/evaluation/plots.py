@@ -120,7 +120,7 @@ def plot_foot_contact(examples: Examples, rows: dict[str, str], path: Path) -> P
 
 def write_plots(results: EvalResults, folder: Path) -> tuple[list[Path], list[str]]:
     """Every figure the run allows, in folder; and a note for each figure left out."""
-    from keytween.render import plot_refinement
+    from keytween.evaluation.refinement_plot import plot_refinement
 
     folder.mkdir(parents=True, exist_ok=True)
     written, notes = [], []

@@ -1,0 +1,24 @@
+"""Motion previews: stick-figure videos (.mp4, .gif) with keyframe ghosts.
+
+Drawing uses matplotlib's Agg canvas (no display needed) on plain 2D axes: the joints go through a
+small perspective camera of our own (`camera`), what each panel shows is prepared at the video rate
+(`scene`), the artists are made once and only their data changes per frame (`panels`), and `video`
+checks the request and writes the file. The refinement figure (.png) is `keytween.evaluation.refinement_plot`.
+"""
+
+from keytween.render.camera import CAMERA_MODES, Camera, CameraMode
+from keytween.render.scene import video_frame_count
+from keytween.render.video import DEFAULT_SIZE, GIF_MAX_FPS, VIDEO_SUFFIXES, gif_delays_cs, render_frame, render_motion
+
+__all__ = [
+    "CAMERA_MODES",
+    "DEFAULT_SIZE",
+    "GIF_MAX_FPS",
+    "VIDEO_SUFFIXES",
+    "Camera",
+    "CameraMode",
+    "gif_delays_cs",
+    "render_frame",
+    "render_motion",
+    "video_frame_count",
+]

@@ -1,0 +1,373 @@
+"""Drawing a preview frame with matplotlib's Agg canvas: one panel of artists per motion (made once,
+their data changed per frame), the heading and captions, and the shared timeline with the frame counter."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator
+
+import numpy as np
+from matplotlib.artist import Artist
+from matplotlib.backend_bases import RendererBase
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.font_manager import FontProperties
+from matplotlib.lines import Line2D
+from matplotlib.patches import Rectangle
+
+from keytween.errors import InputError
+from keytween.render.camera import Camera, Projector
+from keytween.render.scene import (
+    BONE_INDEX,
+    Scene,
+    grid_segments,
+    on_ground,
+    place_cameras,
+    polyline_index,
+    with_nan_row,
+)
+from keytween.skeleton import JOINT_NAMES, KINEMATIC_CHAINS, NUM_JOINTS
+
+MIN_PANEL_SIZE = (96, 96)
+DPI = 100
+LEFT, RIGHT, CENTRE = "#2b6cb0", "#c53030", "#3a3a3a"
+GHOST, HIGHLIGHT = "#805ad5", "#f08c00"
+CHAIN_COLOURS = tuple(
+    LEFT if JOINT_NAMES[c[-1]].startswith("left") else RIGHT if JOINT_NAMES[c[-1]].startswith("right") else CENTRE
+    for c in KINEMATIC_CHAINS
+)
+HEAD = JOINT_NAMES.index("head")
+SPINE_CHAIN = next(i for i, chain in enumerate(KINEMATIC_CHAINS) if HEAD in chain)
+
+
+class Panel:
+    """The artists of one motion's view, made once, and their per-frame update."""
+
+    def __init__(
+        self,
+        figure: Figure,
+        scene: Scene,
+        rect: tuple[float, float, float, float],
+        projector: Projector,
+        scale: float,
+        show_trajectory: bool,
+        show_keyframes: bool,
+    ) -> None:
+        self.scene, self.projector = scene, projector
+        self.show_trajectory, self.show_keyframes = show_trajectory, show_keyframes
+        self.distance, self.grid_radius = 1.0, 0.0
+        self.grid_lines: tuple[np.ndarray, np.ndarray] = (np.zeros((0, 3)), np.zeros((0, 3)))
+        self.axes = figure.add_axes(rect)
+        self.axes.set_axis_off()
+        self.axes.set_xlim(-projector.aspect, projector.aspect)
+        self.axes.set_ylim(-1.0, 1.0)
+        # Everything that changes per frame is "animated": canvas.draw() leaves it out of the background.
+        self.dynamic: list[Artist] = []
+        lw = 2.4 * scale
+
+        def line(**style: object) -> Line2D:
+            artist = Line2D([], [], solid_capstyle="round", solid_joinstyle="round", animated=True, **style)
+            self.axes.add_line(artist)
+            self.dynamic.append(artist)
+            return artist
+
+        self.grid = line(color="#d4d4d4", lw=0.8 * scale, zorder=1)
+        self.path_all = line(color="#9aa5b1", lw=1.2 * scale, alpha=0.7, ls=(0, (2, 2)), zorder=2)
+        self.path_past = line(color="#52606d", lw=1.6 * scale, alpha=0.8, zorder=2.1)
+        self.shadow_wide = line(color="black", lw=3.0 * lw, alpha=0.06, zorder=3)
+        self.shadow = line(color="black", lw=1.5 * lw, alpha=0.10, zorder=3.1)
+        self.ghost_bones = line(color=GHOST, lw=0.8 * lw, alpha=0.30, zorder=4)
+        self.ghost_drops = line(color=GHOST, lw=0.7 * scale, alpha=0.4, ls=(0, (1, 2)), zorder=4)
+        self.ghost_marks = line(color=GHOST, ls="none", marker="o", ms=2.2 * lw, alpha=0.5, mew=0, zorder=4.1)
+        self.facing = line(color=GHOST, lw=1.2 * scale, alpha=0.6, zorder=4)
+        self.hit_halo = line(color=HIGHLIGHT, lw=2.6 * lw, alpha=0.45, zorder=4.5)
+        self.hit_targets = line(color=HIGHLIGHT, ls="none", marker="o", ms=2.6 * lw, mew=0, zorder=4.6)
+        self.chains = [line(color=colour, lw=lw, marker="o", ms=1.9 * lw, mew=0, zorder=5) for colour in CHAIN_COLOURS]
+        self.head = line(color=CENTRE, ls="none", marker="o", ms=4.5 * lw, mew=0, zorder=5)
+        self.hit_rings = line(
+            color=HIGHLIGHT, ls="none", marker="o", ms=3.8 * lw, mfc="none", mew=1.6 * scale, zorder=7
+        )
+        self.label = self.axes.text(
+            0.02,
+            0.98,
+            "",
+            transform=self.axes.transAxes,
+            ha="left",
+            va="top",
+            color=HIGHLIGHT,
+            fontsize=10 * scale,
+            fontweight="bold",
+            zorder=8,
+            animated=True,
+        )
+        self.dynamic.append(self.label)
+        self._prepare_keyframes()
+
+    def _prepare_keyframes(self) -> None:
+        keyframes, joints = self.scene.keyframes, self.scene.joints
+        full = [i for i in range(len(keyframes)) if keyframes.joint_mask[i].all()]
+        partial = [i for i in range(len(keyframes)) if not keyframes.joint_mask[i].all()]
+        self.ghost_points = with_nan_row(np.concatenate([keyframes.positions[i] for i in full] or [np.zeros((0, 3))]))
+        self.ghost_index = [j for n in range(len(full)) for j in polyline_index(KINEMATIC_CHAINS, NUM_JOINTS * n)]
+        self.mark_points = np.concatenate(
+            [keyframes.positions[i][keyframes.joint_mask[i]] for i in partial] or [np.zeros((0, 3))]
+        )
+        arrows: list[np.ndarray] = []
+        gap = np.full(3, np.nan)
+        for i in np.flatnonzero(keyframes.facing_mask):
+            if keyframes.joint_mask[i, 0]:
+                base = keyframes.positions[i, 0]
+            else:
+                base = joints[int(np.argmin(np.abs(self.scene.source_frames - keyframes.frames[i]))), 0]
+            forward = np.array([math.sin(keyframes.facing[i]), 0.0, math.cos(keyframes.facing[i])])
+            side = np.array([forward[2], 0.0, -forward[0]])
+            start = np.array([base[0], 0.0, base[2]])
+            tip = start + 0.4 * forward
+            arrows += [
+                start,
+                tip,
+                gap,
+                tip - 0.12 * forward + 0.07 * side,
+                tip,
+                tip - 0.12 * forward - 0.07 * side,
+                gap,
+            ]
+        self.facing_points = np.array(arrows) if arrows else np.zeros((0, 3))
+
+    def place(self, distance: float, follow: bool) -> None:
+        """Set the camera distance; a following camera's grid moves with it, a fixed one covers everything."""
+        self.distance = distance
+        self.grid_radius = distance if follow else 0.0
+        if not follow:
+            points = self.scene.fit_points(self.show_keyframes).reshape(-1, 3)
+            margin = 0.75
+            self.grid_lines = grid_segments(
+                (points[:, 0].min() - margin, points[:, 0].max() + margin),
+                (points[:, 2].min() - margin, points[:, 2].max() + margin),
+            )
+
+    def at_keyframe(self, frame: int) -> bool:
+        """Whether the video frame shows one of this motion's keyframes (never past the motion's end)."""
+        return self.show_keyframes and frame < len(self.scene.joints) and frame in self.scene.keyframe_at
+
+    def update(self, frame: int) -> None:
+        """Set the artists to the motion at a video frame (held at its last frame past its end)."""
+        scene = self.scene
+        k = min(frame, len(scene.joints) - 1)
+        target, distance = scene.targets[k], self.distance
+
+        def project(points: np.ndarray) -> np.ndarray:
+            return self.projector.project(points, target, distance)[0]
+
+        lines = self.grid_lines
+        if self.grid_radius > 0:
+            r = self.grid_radius
+            lines = grid_segments((target[0] - r, target[0] + r), (target[2] - r, target[2] + r))
+        self.grid.set_data(*self.projector.project_segments(*lines, target, distance).T)
+        if self.show_trajectory:
+            path = project(on_ground(scene.joints[:, 0]))
+            self.path_all.set_data(*path.T)
+            self.path_past.set_data(*path[: k + 1].T)
+        pose = scene.joints[k]
+        shadow = with_nan_row(project(on_ground(pose)))[BONE_INDEX].T
+        self.shadow.set_data(*shadow)
+        self.shadow_wide.set_data(*shadow)
+        image, nearness = self.projector.project(pose, target, distance)
+        # Far limbs first, so that near ones cover them.
+        order = np.argsort([nearness[list(chain)].mean() for chain in KINEMATIC_CHAINS])
+        for rank, c in enumerate(order):
+            self.chains[c].set_data(*image[list(KINEMATIC_CHAINS[c])].T)
+            self.chains[c].set_zorder(5 + 0.1 * rank)
+            if c == SPINE_CHAIN:
+                self.head.set_zorder(5.05 + 0.1 * rank)
+        self.head.set_data(image[HEAD, :1], image[HEAD, 1:])
+        if self.show_keyframes:
+            self._update_keyframes(frame, image, project)
+
+    def _update_keyframes(self, frame: int, image: np.ndarray, project: Callable[[np.ndarray], np.ndarray]) -> None:
+        keyframes = self.scene.keyframes
+        if self.ghost_index:
+            self.ghost_bones.set_data(*project(self.ghost_points)[self.ghost_index].T)
+        if len(self.mark_points):
+            self.ghost_marks.set_data(*project(self.mark_points).T)
+            k = min(frame, len(self.scene.joints) - 1)
+            drops = self.projector.project_segments(
+                self.mark_points, on_ground(self.mark_points), self.scene.targets[k], self.distance
+            )
+            self.ghost_drops.set_data(*drops.T)
+        if len(self.facing_points):
+            self.facing.set_data(*project(self.facing_points).T)
+        for artist in (self.hit_halo, self.hit_targets, self.hit_rings):
+            artist.set_data([], [])
+        self.label.set_text("")
+        if not self.at_keyframe(frame):
+            return
+        hit = self.scene.keyframe_at[frame]
+        mask = keyframes.joint_mask[hit]
+        wanted = project(keyframes.positions[hit])
+        if mask.all():  # a full pose: a glow around the target skeleton
+            self.hit_halo.set_data(*with_nan_row(wanted)[BONE_INDEX].T)
+        else:  # some joints: their targets, and rings on the pose's joints that should meet them
+            self.hit_targets.set_data(*wanted[mask].T)
+            self.hit_rings.set_data(*image[mask].T)
+        self.label.set_text(f"keyframe {int(keyframes.frames[hit])}")
+
+    def draw(self, renderer: RendererBase) -> None:
+        """Draw the changing artists over the restored background, far to near."""
+        for artist in sorted(self.dynamic, key=lambda a: a.get_zorder()):
+            artist.draw(renderer)
+
+
+def wrap_text(text: str, width_px: float, font: FontProperties, renderer: RendererBase, max_lines: int) -> str:
+    """Text wrapped at word breaks to a width in pixels as the renderer measures it, cut with an ellipsis."""
+
+    def width(line: str) -> float:
+        return renderer.get_text_width_height_descent(line, font, ismath=False)[0]
+
+    lines: list[str] = []
+    for word in text.split():
+        if lines and width(f"{lines[-1]} {word}") <= width_px:
+            lines[-1] = f"{lines[-1]} {word}"
+        else:
+            lines.append(word)
+    if len(lines) > max_lines:
+        last = " ".join(lines[max_lines - 1 :])
+        while len(last) > 1 and width(last + "…") > width_px:
+            last = last[:-1]
+        lines = [*lines[: max_lines - 1], last.rstrip() + "…"]
+    return "\n".join(lines)
+
+
+class FrameRenderer:
+    """The whole video frame: heading, panels side by side, and the shared timeline with the frame counter."""
+
+    def __init__(
+        self,
+        scenes: list[Scene],
+        fps: float,
+        size: tuple[int, int],
+        heading: str | None,
+        camera: Camera,
+        show_trajectory: bool,
+        show_keyframes: bool,
+    ) -> None:
+        width, height = size
+        self.size, self.fps = size, fps
+        self.frames = max(len(s.joints) for s in scenes)
+        self.figure = Figure(figsize=(width / DPI, height / DPI), dpi=DPI, facecolor="white")
+        self.canvas = FigureCanvasAgg(self.figure)
+        self.renderer = self.canvas.get_renderer()
+        self.background: object | None = None
+        panels = len(scenes)
+        scale = max(0.45, min(height / 480, width / panels / (640 if panels == 1 else 400)))
+        border_lw = 3.0 * scale  # points; the keyframe highlight framing each panel
+        top = 1.5 * border_lw * DPI / 72 + 3 * scale  # below the highlight frame
+        if heading:
+            font = FontProperties(size=12 * scale, weight="bold")
+            wrapped = wrap_text(heading, width - 20 * scale, font, self.renderer, max_lines=2)
+            text = self.figure.text(
+                0.5, 1 - top / height, wrapped, ha="center", va="top", fontproperties=font, color="#1a202c"
+            )
+            top += text.get_window_extent(self.renderer).height + 4 * scale
+        strip = 40 * scale
+        panel_width = width / panels
+        caption_font = FontProperties(size=10 * scale)
+        self.panels: list[Panel] = []
+        self.borders: list[Rectangle] = []
+        # Captions first: every panel starts below the tallest, so that side-by-side figures share one scale.
+        panel_top = top
+        for i, scene in enumerate(scenes):
+            if scene.caption:
+                wrapped = wrap_text(scene.caption, panel_width - 14 * scale, caption_font, self.renderer, max_lines=3)
+                text = self.figure.text(
+                    (i + 0.5) / panels,
+                    1 - top / height,
+                    wrapped,
+                    ha="center",
+                    va="top",
+                    fontproperties=caption_font,
+                    color="#2d3748",
+                )
+                panel_top = max(panel_top, top + text.get_window_extent(self.renderer).height + 2 * scale)
+        axes_height = height - panel_top - strip
+        if axes_height < MIN_PANEL_SIZE[1] / 2:
+            raise InputError(f"a {width}x{height} frame leaves no room for the figure under the caption")
+        for i, scene in enumerate(scenes):
+            rect = (i / panels, strip / height, 1 / panels, axes_height / height)
+            projector = Projector(camera, panel_width / axes_height)
+            self.panels.append(Panel(self.figure, scene, rect, projector, scale, show_trajectory, show_keyframes))
+            # The keyframe highlight: a frame around the panel, inset so that it is wholly inside the picture.
+            inset_x, inset_y = 0.75 * border_lw * DPI / 72 / width, 0.75 * border_lw * DPI / 72 / height
+            border = Rectangle(
+                (i / panels + inset_x, inset_y),
+                1 / panels - 2 * inset_x,
+                1 - 2 * inset_y,
+                transform=self.figure.transFigure,
+                fill=False,
+                lw=border_lw,
+                ec=HIGHLIGHT,
+                zorder=10,
+                animated=True,
+            )
+            self.figure.add_artist(border)
+            self.borders.append(border)
+        distance, follow = place_cameras(scenes, [p.projector for p in self.panels], camera.mode, fps, show_keyframes)
+        for panel in self.panels:
+            panel.place(distance, follow)
+        self.longest = max(scenes, key=lambda s: len(s.joints))
+        self._make_timeline(scenes, width, height, strip, scale, show_keyframes)
+
+    def _make_timeline(
+        self, scenes: list[Scene], width: int, height: int, strip: float, scale: float, show_keyframes: bool
+    ) -> None:
+        margin = 12 * scale / width
+        bar = self.figure.add_axes((margin, 6 * scale / height, 1 - 2 * margin, 12 * scale / height))
+        bar.set_axis_off()
+        last = max(self.frames - 1, 1)
+        bar.set_xlim(-0.01 * last, 1.01 * last)
+        bar.set_ylim(0, 1)
+        bar.plot([0, last], [0.5, 0.5], color="#cbd5e0", lw=3 * scale, solid_capstyle="round")
+        if show_keyframes:
+            ticks = sorted({k for scene in scenes for k in scene.keyframe_at})
+            bar.plot(ticks, [0.5] * len(ticks), ls="none", marker="|", ms=11 * scale, mew=1.8 * scale, color=GHOST)
+        (self.progress,) = bar.plot([], [], color="#4a5568", lw=3 * scale, solid_capstyle="round", animated=True)
+        (self.cursor,) = bar.plot([], [], ls="none", marker="o", ms=6 * scale, color="#2d3748", zorder=5, animated=True)
+        self.counter = self.figure.text(
+            margin,
+            (strip - 4 * scale) / height,
+            "",
+            ha="left",
+            va="top",
+            fontsize=9 * scale,
+            color="#2d3748",
+            family="monospace",
+            animated=True,
+        )
+
+    def frame(self, k: int) -> np.ndarray:
+        """The RGB image (H, W, 3) of video frame k."""
+        if self.background is None:
+            self.canvas.draw()  # the static parts, once: headings, captions, the timeline's track
+            self.background = self.canvas.copy_from_bbox(self.figure.bbox)
+        self.canvas.restore_region(self.background)
+        for panel in self.panels:
+            panel.update(k)
+            panel.draw(self.renderer)
+        source = self.longest.source_frames[min(k, len(self.longest.source_frames) - 1)]
+        shown = f"{int(source)}" if source == int(source) else f"{source:.1f}"
+        self.counter.set_text(
+            f"frame {shown}   {k / self.fps:5.2f} / {self.frames / self.fps:.2f} s   {self.fps:g} fps"
+        )
+        self.progress.set_data([0, k], [0.5, 0.5])
+        self.cursor.set_data([k], [0.5])
+        for artist in (self.progress, self.cursor, self.counter):
+            artist.draw(self.renderer)
+        for panel, border in zip(self.panels, self.borders, strict=True):
+            if panel.at_keyframe(k):
+                border.draw(self.renderer)
+        return np.asarray(self.renderer.buffer_rgba())[..., :3].copy()
+
+    def frames_iter(self) -> Iterator[np.ndarray]:
+        """Every video frame in order."""
+        for k in range(self.frames):
+            yield self.frame(k)
