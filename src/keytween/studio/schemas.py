@@ -1,0 +1,265 @@
+"""The studio API's request and response models (pydantic), read strictly and published in its OpenAPI
+schema, and the helpers that fill them."""
+
+from __future__ import annotations
+
+import base64
+import json
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictBool, StrictFloat
+
+from keytween.commands.bvh_args import BVH_PRESETS
+from keytween.defaults import EDIT_GUIDANCE, GENERATE_GUIDANCE
+from keytween.limits import MAX_FIXED_POINT_ITERS, MAX_FRAMES
+from keytween.skeleton import JOINT_NAMES
+from keytween.studio.store import LibraryClip
+
+MAX_SAMPLES = 8
+MAX_STEPS = 200
+MAX_TEXT = 1000
+Refinement = Literal["none", "imputation", "uniform", "velocity-ratio", "gradient"]
+
+
+def _whole_number(value: object) -> object:
+    """A JSON number without a fraction (JSON Schema's integer: 3 or 3.0), not true or "3"."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ValueError("must be a whole number")
+    if isinstance(value, float):
+        if not value.is_integer():
+            raise ValueError("must be a whole number")
+        return int(value)
+    return value
+
+
+WholeNumber = Annotated[int, BeforeValidator(_whole_number)]
+# Constraints before the validator: on an optional field they would be published as non-JSON-Schema keys (ge, lt).
+Length = Annotated[int, Field(ge=2, lt=MAX_FRAMES), BeforeValidator(_whole_number)]
+JointName = Literal[JOINT_NAMES]  # type: ignore[valid-type]
+Vec3 = Annotated[list[StrictFloat], Field(min_length=3, max_length=3, description="[x, y, z] metres")]
+BvhPreset = Literal[BVH_PRESETS]  # type: ignore[valid-type]
+# Requests are read strictly: a number is a JSON number (not true or "5"), an unknown field is refused (422), as
+# the published schema says; a typo'd field would otherwise be ignored without a word.
+REQUEST = ConfigDict(extra="forbid")
+
+
+# ----------------------------------------------------------------------------------- API models
+class KeyframeEntryIn(BaseModel):
+    """One keyframe: a frame and any subset of joints (world metres), optionally a facing."""
+
+    model_config = REQUEST
+    frame: WholeNumber = Field(ge=0, lt=MAX_FRAMES, description="0-based frame, below the motion's length")
+    joints: dict[JointName, Vec3] | None = Field(None, description="SMPL joint name → [x, y, z]")
+    facing_deg: StrictFloat | None = Field(None, description="heading in degrees: 0 faces +Z, 90 faces +X")
+
+
+class KeyframeFileIn(BaseModel):
+    """A keyframe file (see docs/formats.md): world space, Y up, joints left out are free."""
+
+    model_config = REQUEST
+    format: Literal["keytween-keyframes/1"] | None = None
+    fps: Annotated[StrictFloat, Field(gt=0)] | None = None
+    length: Length | None = None
+    units: Literal["m", "cm"] | None = None
+    text: str | None = None
+    keyframes: list[KeyframeEntryIn] = Field(default_factory=list)
+
+
+class GenerateRequest(BaseModel):
+    """Generate motions from a prompt and keyframes."""
+
+    model_config = REQUEST
+    text: str = Field("", max_length=MAX_TEXT)
+    length: Length | None = Field(None, description="frames; default: the keyframe file's length")
+    samples: WholeNumber = Field(1, ge=1, le=MAX_SAMPLES)
+    seed: WholeNumber = Field(0, ge=0, le=2**31 - 1)
+    steps: WholeNumber = Field(50, ge=1, le=MAX_STEPS, description="DDIM steps")
+    guidance_scale: StrictFloat = Field(GENERATE_GUIDANCE, ge=0, le=20)
+    refinement: Refinement = "velocity-ratio"
+    keyframes: KeyframeFileIn | None = None
+
+
+class EditRequest(BaseModel):
+    """Edit one sample of a result: new keyframes, locked frame ranges [a, b), a new prompt."""
+
+    model_config = REQUEST
+    result_id: str
+    sample: WholeNumber = Field(0, ge=0, lt=MAX_SAMPLES)
+    keyframes: KeyframeFileIn | None = None
+    locked: list[tuple[WholeNumber, WholeNumber]] = Field(default_factory=list, max_length=MAX_FRAMES,
+                                                      description="frame ranges [start, end) kept exactly")  # fmt: skip
+    text: str | None = Field(None, max_length=MAX_TEXT)
+    steps: WholeNumber = Field(50, ge=1, le=MAX_STEPS, description="inversion and sampling steps")
+    fixed_point_iters: WholeNumber = Field(3, ge=1, le=MAX_FIXED_POINT_ITERS)
+    guidance_scale: StrictFloat = Field(EDIT_GUIDANCE, ge=0, le=20)
+    refinement: Refinement = "velocity-ratio"
+
+
+class KeyframesChecked(BaseModel):
+    """A keyframe file as the studio reads it: in metres, entries for one frame merged, with warnings."""
+
+    keyframes: dict[str, Any] = Field(description="the file as a keyframe file in metres")
+    warnings: list[str] = Field(description="full-pose keys whose bones differ from the skeleton's (met anyway)")
+
+
+class ReachRequest(BaseModel):
+    """A pose to move so that some joints reach targets (world metres)."""
+
+    model_config = REQUEST
+    joints: list[Vec3] = Field(min_length=22, max_length=22, description="(22, 3) the pose to start from")
+    hard: dict[JointName, Vec3] = Field(description="joint name → [x, y, z] met exactly where the body reaches")
+    soft: dict[JointName, Vec3] = Field(default_factory=dict, description="joint name → [x, y, z] kept near")
+    facing_deg: StrictFloat | None = Field(None, description="heading in degrees to face: 0 faces +Z, 90 faces +X")
+    preview: StrictBool = Field(False, description="while dragging: a quick pose near the answer (every target "
+                                "soft, one step from the last pose reached from these joints); ask without it on "
+                                "release")  # fmt: skip
+
+
+class ReachOut(BaseModel):
+    """The pose reached, on the starting pose's bones."""
+
+    joints: list[list[float]] = Field(description="(22, 3) world positions, metres")
+    missed: list[str] = Field(description="hard joints out of reach (missed by more than 1 mm)")
+
+
+class ErrorOut(BaseModel):
+    """Why a request was refused."""
+
+    detail: str
+
+
+def _keyframe_file_schema() -> dict[str, Any]:
+    """keytween's keyframe file JSON schema (schemas/keyframes.schema.json), as an OpenAPI request body."""
+    schema = json.loads((Path(__file__).parents[1] / "schemas" / "keyframes.schema.json").read_text())
+    schema = {key: value for key, value in schema.items() if key not in ("$schema", "$id")}
+    return {"requestBody": {"required": True, "content": {"application/json": {"schema": schema}}}}
+
+
+KEYFRAME_FILE_BODY = _keyframe_file_schema()
+ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
+    status: {"model": ErrorOut, "description": description}
+    for status, description in ((400, "Bad input, or a Host header not on the allow-list"),
+                                (403, "A state change from another site"), (404, "No such id or file"),
+                                (409, "A built-in corpus clip asked for while the corpus is being built"),
+                                (413, "The request body is too large"), (422, "The request does not validate"),
+                                (429, "The job queue or the video renders are full"),
+                                (503, "A video's render stopped before it finished"))
+}  # fmt: skip
+
+
+class JobOut(BaseModel):
+    """Where a job stands."""
+
+    id: str
+    kind: Literal["generate", "edit"]
+    state: Literal["queued", "running", "done", "failed"]
+    progress: float = Field(ge=0, le=1)
+    error: str | None = None
+    result_id: str | None = None
+
+
+class EncodedArray(BaseModel):
+    """A float32 array: little-endian bytes in base64, with its shape."""
+
+    dtype: Literal["float32"] = "float32"
+    shape: list[int]
+    data: str
+
+
+class SampleOut(BaseModel):
+    """One generated motion."""
+
+    index: int
+    frames: int
+    fps: float
+    joints: EncodedArray = Field(description="(frames, 22, 3) world positions, metres, Y up")
+    contacts: EncodedArray | None = Field(
+        None, description="(frames, 4) 1 where planted: left ankle, left toe, right ankle, right toe"
+    )
+    keyframes: dict[str, Any] | None = Field(None, description="the keyframes it meets, as a keyframe file")
+    report: dict[str, Any] = Field(
+        description="report.json's entry for the sample: keyframe errors (cm, in the "
+        "joints and in the BVH), animation measures, warnings and misses (the keyframe joints the skeleton "
+        "cannot meet: frame, joint or 'facing', distance in metres or radians)"
+    )
+    files: list[str]
+
+
+class ResultOut(BaseModel):
+    """A finished generation or edit."""
+
+    id: str
+    kind: Literal["generate", "edit"]
+    text: str
+    length: int
+    fps: float
+    keyframes: dict[str, Any] = Field(description="the keyframes asked for, as a keyframe file")
+    locked: list[tuple[int, int]] = Field(default_factory=list)
+    parent: dict[str, Any] | None = Field(None, description="for an edit: the result id and sample edited")
+    settings: dict[str, Any] = Field(default_factory=dict, description="what made it: seed, steps, guidance_scale, "
+                                     "refinement, seconds_taken, created (Unix time)")  # fmt: skip
+    samples: list[SampleOut]
+    files: list[str]
+
+
+class LibraryEntry(BaseModel):
+    """A library motion, without its joints."""
+
+    id: str
+    caption: str
+    frames: int
+    fps: float
+    source: Literal["corpus", "upload"]
+    actions: list[str] = Field(default_factory=list, description="the actions it shows, in order (corpus clips)")
+
+
+class LibraryOut(BaseModel):
+    """The library as it stands: the built-in corpus is built in the background, uploads are there at once."""
+
+    corpus: Literal["building", "ready", "failed"] = Field(
+        description="building: the corpus' clips are not listed yet (minutes the first time, then read from the cache)"
+    )
+    corpus_seconds: float = Field(description="seconds the corpus has been building, or took to build")
+    corpus_error: str | None = Field(None, description="why the corpus could not be built")
+    actions: list[str] = Field(description="the actions of the clips listed, sorted")
+    clips: list[LibraryEntry] = Field(description="the corpus' clips (once built), then uploads, oldest first")
+
+
+class LibraryClipOut(LibraryEntry):
+    """A library motion with its joints."""
+
+    joints: EncodedArray = Field(description="(frames, 22, 3) world positions, metres, Y up")
+
+
+class LimitsOut(BaseModel):
+    """The server's limits."""
+
+    max_frames: int
+    max_samples: int
+    max_steps: int
+    max_body_bytes: int
+    max_queue: int
+
+
+class InfoOut(BaseModel):
+    """What the page needs to know about the model and the skeleton."""
+
+    fps: float
+    joint_names: list[str]
+    parents: list[int]
+    refinements: list[str]
+    limits: LimitsOut
+
+
+def entry_of(clip: LibraryClip) -> LibraryEntry:
+    """A library clip's entry, without its joints."""
+    return LibraryEntry(id=clip.id, caption=clip.caption, frames=len(clip.joints), fps=clip.fps, source=clip.source,
+                        actions=list(clip.actions))  # fmt: skip
+
+
+def encode_array(array: np.ndarray) -> EncodedArray:
+    """An array as little-endian float32 base64."""
+    data = np.ascontiguousarray(array, dtype="<f4")
+    return EncodedArray(shape=list(data.shape), data=base64.b64encode(data.tobytes()).decode("ascii"))

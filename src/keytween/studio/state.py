@@ -1,0 +1,95 @@
+"""What every route of the studio shares: its limits, the result store, the library, the job queue, the
+video renders and the model (made once, on first need), as one object on `app.state.studio`."""
+
+from __future__ import annotations
+
+import re
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any
+
+from fastapi import Depends, HTTPException, Request
+
+from keytween.studio.jobs import Job, JobQueue, QueueFull
+from keytween.studio.renders import MAX_WAITING_RENDERS, RENDER_WORKERS, RenderPool
+from keytween.studio.schemas import MAX_SAMPLES, MAX_STEPS, JobOut
+from keytween.studio.store import MAX_UPLOAD_BYTES, Library, LibraryClip, ResultStore
+
+
+@dataclass(frozen=True)
+class StudioLimits:
+    """What one request may ask for."""
+
+    max_samples: int = MAX_SAMPLES
+    max_steps: int = MAX_STEPS
+    max_body_bytes: int = 4 * 1024 * 1024
+    max_upload_bytes: int = MAX_UPLOAD_BYTES  # an upload's size after decompression (a .npz's arrays)
+    max_queue: int = 8
+    render_workers: int = RENDER_WORKERS  # processes drawing preview videos
+    max_waiting_renders: int = MAX_WAITING_RENDERS  # videos that may wait for a worker; more get 429
+    max_disk_bytes: int = 2 * 1024**3  # results and uploads together; the oldest are deleted above it
+    max_age_days: float = 30.0  # results and uploads older than this are deleted (0: kept)
+
+
+def without_paths(message: str, root: Path) -> str:
+    """A message with the results folder's path (and any folders inside it) left out of file names."""
+    return re.sub(re.escape(str(root)) + r"(/[^\s/:']*)*/", "", message).replace(str(root), "results")
+
+
+class Studio:
+    """The studio's parts; `generator_factory()` makes the Generator once, on first need."""
+
+    def __init__(
+        self,
+        generator_factory: Callable[[], Any],
+        results_dir: str | Path,
+        limits: StudioLimits,
+        library: Callable[[], list[LibraryClip]],
+    ) -> None:
+        self.limits = limits
+        self.store = ResultStore(Path(results_dir))
+        self.library = Library(library, self.store.root / "uploads", limits.max_upload_bytes)
+        self.jobs = JobQueue(limits.max_queue, self.store.root / "jobs")
+        self.renders = RenderPool(limits.render_workers, limits.max_waiting_renders)
+        self._generator_factory = generator_factory
+        self._model_lock = threading.Lock()
+        self._loaded: list[Any] = []
+
+    def generator(self) -> Any:
+        """The Generator, made by the first caller."""
+        with self._model_lock:
+            if not self._loaded:
+                self._loaded.append(self._generator_factory())
+            return self._loaded[0]
+
+    def prune(self) -> None:
+        """Delete results and uploads past their age or the disk quota."""
+        self.store.prune(self.limits.max_disk_bytes, self.limits.max_age_days)
+
+    def job_out(self, job: Job) -> JobOut:
+        """A job as the API shows it (no server paths in its error)."""
+        error = None if job.error is None else without_paths(job.error, self.store.root)
+        return JobOut(id=job.id, kind=job.kind, state=job.state, progress=round(job.progress, 4), error=error,
+                      result_id=job.result_id)  # fmt: skip
+
+    def submit(self, kind: str, work: Callable[[Callable[[float], None]], str]) -> JobOut:
+        """Queue a job (429 when the queue is full)."""
+        self.prune()
+        try:
+            return self.job_out(self.jobs.submit(kind, work))
+        except QueueFull as error:
+            raise HTTPException(429, str(error)) from None
+
+    def close(self) -> None:
+        """Stop the job queue and the render workers."""
+        self.jobs.close()
+        self.renders.close()
+
+
+async def _studio(request: Request) -> Studio:
+    return request.app.state.studio
+
+
+StudioDep = Annotated[Studio, Depends(_studio)]
