@@ -13,7 +13,6 @@ import pytest
 from keytween.cli import main
 from keytween.data import SPLITS
 from keytween.data import corpus as corpus_module
-from keytween.data.actions import ACTION_FAMILIES
 from keytween.data.captions import FAMILY_KEYWORDS, mentions_in_order
 from keytween.data.corpus import (
     NearestCentroid,
@@ -27,6 +26,7 @@ from keytween.data.corpus import (
     read_corpus,
     save_corpus,
 )
+from keytween.data.procedural import ACTION_FAMILIES
 from keytween.errors import InputError
 from keytween.metrics import skating_ratio
 from keytween.motion import Motion

@@ -1,6 +1,6 @@
 """keytween's built-in text-motion corpus: procedural clips with captions, made on the spot, no download.
 
-A clip is one to three actions (see keytween.data.actions) cross-faded over 0.3-0.5 s while both feet
+A clip is one to three actions (see keytween.data.procedural) cross-faded over 0.3-0.5 s while both feet
 stay planted, posed by keytween's own FK, 2-10 s at 20 fps, with at least three captions that name the
 actions in order and the frame span of each action. Clips are deterministic in (seed, index), so any
 number of worker processes gives the same corpus. The corpus is cached as one plain .npz (no pickle)
@@ -24,7 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from keytween.data import SPLITS, ActionSpan, Caption, MotionItem
-from keytween.data.actions import (
+from keytween.data.captions import describe
+from keytween.data.procedural import (
     ACTION_FAMILIES,
     ACTION_GENERATORS,
     FPS,
@@ -35,7 +36,6 @@ from keytween.data.actions import (
     sample_style,
     track_joints,
 )
-from keytween.data.captions import describe
 from keytween.errors import InputError
 from keytween.features import RIC, ROOT_Y, VEL, canonicalize, features_to_joints, joints_to_features
 from keytween.parallel import parallel_map
