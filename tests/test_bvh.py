@@ -28,12 +28,12 @@ from keytween.bvh import (
     retarget_joints,
     save_bvh,
 )
-from keytween.commands.bvh_args import BVH_PRESETS
 from keytween.errors import InputError
 from keytween.io import load_motion, save_motion
 from keytween.motion import Motion
 from keytween.resample import resample_joints
 from keytween.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, bone_lengths, forward_kinematics
+from keytween.units import BVH_PRESETS
 
 CMU_UNIT = 0.0254 / 0.45
 

@@ -3,14 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import math
 
 from keytween.errors import InputError
-
-# The names keytween.bvh.PRESETS knows, repeated here so that `keytween --help` need not import torch.
-BVH_PRESETS = ("cmu", "lafan1", "mixamo", "keytween", "bandai")
-# Metres per unit of the length units BVH files are written in.
-UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254, "ft": 0.3048}
+from keytween.units import BVH_PRESETS, UNITS, scale_of
 
 
 def add_bvh_arguments(parser: argparse.ArgumentParser, short_names: bool = False) -> None:
@@ -26,21 +21,6 @@ def add_bvh_arguments(parser: argparse.ArgumentParser, short_names: bool = False
     group.add_argument("--bvh-scale", dest="bvh_scale", metavar="UNIT", type=_scale_text,
                        help=f"length unit of the .bvh input: {', '.join(UNITS)}, or metres per file unit "
                        "(default: the preset's, else guessed from the leg length)")  # fmt: skip
-
-
-def scale_of(units: str | None, what: str = "--bvh-scale") -> float | None:
-    """Metres per file unit of a --bvh-scale value (what: the option's name in the error)."""
-    if units is None:
-        return None
-    if units in UNITS:
-        return UNITS[units]
-    try:
-        scale = float(units)
-    except ValueError:
-        raise InputError(f"{what}: {units[:40]!r} is not one of {', '.join(UNITS)} or a number") from None
-    if not (math.isfinite(scale) and 0 < scale <= 1000):
-        raise InputError(f"{what}: metres per unit must be a positive number up to 1000, got {units[:40]}")
-    return scale
 
 
 def _scale_text(units: str) -> str:

@@ -5,8 +5,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from keytween.commands.bvh_args import add_bvh_arguments, scale_of
+from keytween.commands.bvh_args import add_bvh_arguments
 from keytween.errors import InputError
+from keytween.units import scale_of
 
 SIZES = ("tiny", "small", "default")
 

@@ -14,7 +14,6 @@ from fastapi import APIRouter, Body, File, Form, HTTPException, Query, UploadFil
 from fastapi.responses import FileResponse, JSONResponse
 from starlette.concurrency import run_in_threadpool
 
-from keytween.commands.bvh_args import BVH_PRESETS, scale_of
 from keytween.errors import InputError
 from keytween.keyframe_file import keyframes_to_json, parse_keyframes, warn_bone_lengths
 from keytween.motion import Keyframes
@@ -42,6 +41,7 @@ from keytween.studio.schemas import (
     entry_of,
 )
 from keytween.studio.state import StudioDep, StudioLimits
+from keytween.units import BVH_PRESETS, scale_of
 
 MAX_JOB_WAIT = 10.0  # seconds a poll of a job (or of the library's corpus) may wait for it to finish
 MEDIA_TYPES = {".npz": "application/octet-stream", ".bvh": "text/plain", ".mp4": "video/mp4",

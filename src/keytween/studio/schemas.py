@@ -11,11 +11,11 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictBool, StrictFloat
 
-from keytween.commands.bvh_args import BVH_PRESETS
 from keytween.defaults import EDIT_GUIDANCE, GENERATE_GUIDANCE
 from keytween.limits import MAX_FIXED_POINT_ITERS, MAX_FRAMES
 from keytween.skeleton import JOINT_NAMES
 from keytween.studio.store import LibraryClip
+from keytween.units import BVH_PRESETS
 
 MAX_SAMPLES = 8
 MAX_STEPS = 200
