@@ -22,7 +22,7 @@ import torch
 from keytween.diffusion import DiffusionConfig
 from keytween.errors import CheckpointError, InputError
 from keytween.features import Normalizer
-from keytween.files import save_tensors
+from keytween.files import atomic_write_text, save_tensors
 from keytween.model import ModelConfig, MotionUNet
 
 FORMAT_VERSION = 1
@@ -52,12 +52,7 @@ def _write_json(path: Path, data: dict) -> None:
 
 
 def _replace_file(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w") as handle:
-        handle.write(text)
-        handle.flush()
-        os.fsync(handle.fileno())
-    tmp.replace(path)
+    atomic_write_text(path, text, fsync=True)
 
 
 def _fsync_folder(folder: Path) -> None:

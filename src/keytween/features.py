@@ -17,6 +17,7 @@ batched) and accepts NumPy arrays too.
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal, TypeVar
@@ -174,21 +175,19 @@ def foot_contacts(joints: np.ndarray, threshold: float = FOOT_CONTACT_THRESHOLD)
 
 
 # --------------------------------------------------------------------------------------- rotations
-def _rotate_y(vectors: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """Rotate vectors (..., 3) about +Y by angle (...) radians (NumPy)."""
+def rotate_y(vectors: ArrayT, angle: ArrayT | float) -> ArrayT:
+    """Rotate vectors (..., 3) about +Y by angle (...) radians (0 leaves them, pi/2 turns +Z to +X): NumPy
+    arrays or tensors."""
+    if isinstance(vectors, torch.Tensor):
+        c, s = torch.cos(angle), torch.sin(angle)
+        x, y, z = vectors[..., 0], vectors[..., 1], vectors[..., 2]
+        return torch.stack([c * x + s * z, y, -s * x + c * z], dim=-1)
     c, s = np.cos(angle), np.sin(angle)
     x, y, z = vectors[..., 0], vectors[..., 1], vectors[..., 2]
     return np.stack([c * x + s * z, y, -s * x + c * z], axis=-1)
 
 
-def _rotate_y_torch(vectors: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
-    """Rotate vectors (..., 3) about +Y by angle (...) radians (torch)."""
-    c, s = torch.cos(angle), torch.sin(angle)
-    x, y, z = vectors[..., 0], vectors[..., 1], vectors[..., 2]
-    return torch.stack([c * x + s * z, y, -s * x + c * z], dim=-1)
-
-
-def _yaw_matrices(angle: np.ndarray) -> np.ndarray:
+def yaw_matrices(angle: np.ndarray) -> np.ndarray:
     """Rotation matrices (..., 3, 3) about +Y."""
     c, s = np.cos(angle), np.sin(angle)
     zero, one = np.zeros_like(angle), np.ones_like(angle)
@@ -199,7 +198,7 @@ def bone_rotations_6d(joints: np.ndarray, headings: np.ndarray) -> np.ndarray:
     """HumanML3D's rotation channels (frames, 21*6): per bone, the swing from its rest direction,
     relative to the previous bone's swing in its chain (the root's facing at each chain's start)."""
     joints_t = torch.as_tensor(joints, dtype=torch.float64)
-    root = torch.as_tensor(_yaw_matrices(-headings))  # world -> facing frame
+    root = torch.as_tensor(yaw_matrices(-headings))  # world -> facing frame
     local = torch.zeros(joints.shape[0], NUM_JOINTS, 3, 3, dtype=torch.float64)
     raw = torch.as_tensor(RAW_BONE_DIRECTIONS)
     for chain in KINEMATIC_CHAINS:
@@ -248,7 +247,7 @@ def canonicalize(joints: np.ndarray, floor: bool = True, fps: float | None = Non
     positions[..., 0] -= positions[0, 0, 0]
     positions[..., 2] -= positions[0, 0, 2]
     heading0 = facing_headings(positions[:1])[0]
-    return _rotate_y(positions, np.full(positions.shape[:-1], -heading0))
+    return rotate_y(positions, np.full(positions.shape[:-1], -heading0))
 
 
 def joints_to_features(
@@ -274,15 +273,15 @@ def joints_to_features(
     root = positions[:, 0]
 
     yaw_velocity = -(headings[1:] - headings[:-1]) / 2.0
-    root_velocity = _rotate_y(root[1:] - root[:-1], -headings[1:])[:, [0, 2]]
+    root_velocity = rotate_y(root[1:] - root[:-1], -headings[1:])[:, [0, 2]]
     root_height = root[:-1, 1:2]
 
     local = positions.copy()
     local[..., 0] -= root[:, None, 0]
     local[..., 2] -= root[:, None, 2]
-    ric = _rotate_y(local, -headings[:, None])[:, 1:].reshape(frames, -1)
+    ric = rotate_y(local, -headings[:, None])[:, 1:].reshape(frames, -1)
     rotations = bone_rotations_6d(positions, headings)
-    velocities = _rotate_y(positions[1:] - positions[:-1], -headings[:-1, None]).reshape(frames - 1, -1)
+    velocities = rotate_y(positions[1:] - positions[:-1], -headings[:-1, None]).reshape(frames - 1, -1)
     contacts = foot_contacts(positions, feet_threshold)
 
     features = np.concatenate(
@@ -320,7 +319,7 @@ def root_yaw_and_position(features: torch.Tensor, layout: Layout = "humanml3d") 
     velocity[..., 1:, 0] = features[..., :-1, 1]
     velocity[..., 1:, 2] = features[..., :-1, 2]
     # The root turns by 2*yaw; undoing it (rotation by -2*yaw) brings velocities back to the world.
-    world_velocity = _rotate_y_torch(velocity, -2.0 * yaw)
+    world_velocity = rotate_y(velocity, -2.0 * yaw)
     root = torch.cumsum(world_velocity, dim=-2)
     root = torch.stack([root[..., 0], features[..., ROOT_Y], root[..., 2]], dim=-1)
     return yaw, root
@@ -333,7 +332,7 @@ def features_to_joints(features: ArrayT, layout: Layout = "humanml3d") -> ArrayT
     tensor, was_numpy = _to_tensor(features)
     yaw, root = root_yaw_and_position(tensor, layout)
     ric = tensor[..., RIC].reshape(tensor.shape[:-1] + (NUM_JOINTS - 1, 3))
-    world = _rotate_y_torch(ric, -2.0 * yaw[..., None])
+    world = rotate_y(ric, -2.0 * yaw[..., None])
     world = torch.stack([world[..., 0] + root[..., None, 0], world[..., 1], world[..., 2] + root[..., None, 2]], -1)
     return _like(torch.cat([root[..., None, :], world], dim=-2), was_numpy)
 
@@ -366,13 +365,13 @@ def absolute_to_relative(features: ArrayT) -> ArrayT:
         step = yaw[..., 1:] - yaw[..., :-1]
         out[..., :-1, ROOT_YAW] = step
         out[..., -1, ROOT_YAW] = step[..., -1]
-        velocity = _rotate_y_torch(root_xz[..., 1:, :] - root_xz[..., :-1, :], 2.0 * yaw[..., 1:])
+        velocity = rotate_y(root_xz[..., 1:, :] - root_xz[..., :-1, :], 2.0 * yaw[..., 1:])
         out[..., :-1, 1] = velocity[..., 0]
         out[..., :-1, 2] = velocity[..., 2]
     else:
         out[..., -1, ROOT_YAW] = 0.0
     # Joint velocities are in frame t's facing; the root velocity channels want frame t+1's.
-    last = _rotate_y_torch(tensor[..., -1, VEL.start : VEL.start + 3], 2.0 * out[..., -1, ROOT_YAW])
+    last = rotate_y(tensor[..., -1, VEL.start : VEL.start + 3], 2.0 * out[..., -1, ROOT_YAW])
     out[..., -1, 1] = last[..., 0]
     out[..., -1, 2] = last[..., 2]
     return _like(out, was_numpy)
@@ -387,7 +386,7 @@ def recenter_absolute(features: ArrayT) -> ArrayT:
     start = torch.stack([tensor[..., :1, 1], torch.zeros_like(yaw0), tensor[..., :1, 2]], dim=-1)
     root = torch.stack([tensor[..., 1], torch.zeros_like(tensor[..., 1]), tensor[..., 2]], dim=-1)
     # The heading is -2 * yaw; turning the world by +2 * yaw0 brings the first heading to 0.
-    moved = _rotate_y_torch(root - start, 2.0 * yaw0.expand_as(tensor[..., ROOT_YAW]))
+    moved = rotate_y(root - start, 2.0 * yaw0.expand_as(tensor[..., ROOT_YAW]))
     out = tensor.clone()
     out[..., ROOT_YAW] = tensor[..., ROOT_YAW] - yaw0
     out[..., 1] = moved[..., 0]
@@ -427,6 +426,22 @@ class Normalizer:
         check_features(features)
         flat = np.asarray(features, dtype=np.float64).reshape(-1, FEATURE_DIM)
         return cls(flat.mean(0), np.maximum(flat.std(0), min_std))
+
+    @classmethod
+    def fit_rows(cls, clips: Iterable[np.ndarray], groups: Sequence[slice] = (), min_std: float = 1e-3) -> Normalizer:
+        """Mean and std per channel over every row of many clips, each (rows, 263), streamed in float64 (no
+        copy of them all at once); the channels of each of `groups` share one std, the mean of theirs."""
+        total, squares, count = np.zeros(FEATURE_DIM), np.zeros(FEATURE_DIM), 0
+        for values in clips:
+            values = values.astype(np.float64)
+            total += values.sum(0)
+            squares += (values**2).sum(0)
+            count += len(values)
+        mean = total / count
+        std = np.sqrt(np.maximum(squares / count - mean**2, 0.0))
+        for group in groups:
+            std[group] = std[group].mean()
+        return cls(mean, np.maximum(std, min_std))
 
     def normalize(self, features: ArrayT) -> ArrayT:
         """(features - mean) / std, for NumPy arrays or tensors (..., 263)."""

@@ -1,13 +1,17 @@
-"""Reading users' text, JSON and .npz files with errors that name the file, the line and the problem."""
+"""Reading users' text, JSON and .npz files with errors that name the file, the line and the problem; and
+writing files atomically (a temporary name of the writer's own in the destination folder, renamed into place)."""
 
 from __future__ import annotations
 
+import glob
 import json
 import math
+import os
+import secrets
 import tokenize
 import zipfile
 import zlib
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import numpy as np
@@ -106,3 +110,53 @@ def save_tensors(tensors: dict, path: str | Path, metadata: dict[str, str] | Non
     umask = os.umask(0)
     os.umask(umask)
     os.chmod(path, 0o666 & ~umask)
+
+
+def cache_dir() -> Path:
+    """Where keytween caches corpora, parses and text embeddings: $KEYTWEEN_CACHE, else
+    $XDG_CACHE_HOME/keytween, else ~/.cache/keytween."""
+    if os.environ.get("KEYTWEEN_CACHE"):
+        return Path(os.environ["KEYTWEEN_CACHE"]).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base).expanduser() / "keytween"
+
+
+def temp_path(path: str | Path) -> Path:
+    """A temporary name for writing `path`, unique to this writer: `.<name>.<pid>.<random>.tmp` in its folder
+    (the same file system, so the rename is atomic; concurrent writers of one file never share a name)."""
+    path = Path(path)
+    return path.parent / f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp"
+
+
+def temp_files(path: str | Path) -> list[Path]:
+    """The temporary files of writes of `path` (temp_path's names) that are in its folder now."""
+    path = Path(path)
+    return sorted(path.parent.glob(f".{glob.escape(path.name)}.*.tmp"))
+
+
+def temp_writer_pid(temp: Path) -> int:
+    """The process id in a temp_path name (-1 when there is none)."""
+    parts = temp.name.split(".")
+    return int(parts[-3]) if len(parts) >= 3 and parts[-3].isdigit() else -1
+
+
+def atomic_write(path: str | Path, write: Callable[[Path], object], fsync: bool = False) -> Path:
+    """Write a file by `write(temporary path)`, then rename it into place, so a reader sees the old file or
+    the whole new one, never a part. fsync: flush it to the disk before the rename. The temporary file is
+    removed if the write fails. Returns path."""
+    path = Path(path)
+    temp = temp_path(path)
+    try:
+        write(temp)
+        if fsync:
+            with open(temp, "rb") as handle:
+                os.fsync(handle.fileno())
+        os.replace(temp, path)
+    finally:
+        temp.unlink(missing_ok=True)
+    return path
+
+
+def atomic_write_text(path: str | Path, text: str, encoding: str = "utf-8", fsync: bool = False) -> Path:
+    """atomic_write of a text."""
+    return atomic_write(path, lambda temp: temp.write_text(text, encoding=encoding), fsync)

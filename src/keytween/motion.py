@@ -10,6 +10,7 @@ import numpy as np
 
 from keytween.errors import InputError
 from keytween.features import Layout, check_joints, features_to_joints, joints_to_features
+from keytween.files import atomic_write
 from keytween.limits import MAX_FPS, check_frames
 from keytween.skeleton import JOINT_NAMES, NUM_JOINTS, Skeleton
 
@@ -251,11 +252,11 @@ class Motion:
             arrays |= {"keyframe_frames": k.frames, "keyframe_positions": k.positions.astype(np.float32),
                        "keyframe_mask": k.joint_mask, "keyframe_facing": k.facing.astype(np.float32),
                        "keyframe_facing_mask": k.facing_mask}  # fmt: skip
-        tmp = path.with_name(path.name + ".tmp")
-        with open(tmp, "wb") as handle:
-            np.savez_compressed(handle, **arrays)
-        tmp.replace(path)
-        return path
+        def write(temp: Path) -> None:
+            with open(temp, "wb") as handle:
+                np.savez_compressed(handle, **arrays)
+
+        return atomic_write(path, write)
 
     @classmethod
     def load(cls, path: str | Path) -> Motion:

@@ -54,24 +54,30 @@ def check_writable_folder(folder: str | Path, what: str = "output") -> Path:
     return folder
 
 
-# What generate, edit and demo write into their folders: only such a folder may be replaced (--force).
+# What generate, edit and demo write into their folders: only such a folder may be replaced (--force). With
+# the temporary files of an interrupted write (files.temp_path; `.sample_0.partial.mp4` of earlier versions).
+_WRITTEN = r"sample_[0-9]+(_refinement)?\.(npz|bvh|mp4|gif|png)|keyframes\.json|report\.json"
 OUTPUT_FILE = re.compile(
-    r"\.?sample_[0-9]+(_refinement)?(\.partial)?\.(npz|bvh|mp4|gif|png)|keyframes\.json|report\.json"
+    rf"{_WRITTEN}|\.({_WRITTEN})\.[0-9]+\.[0-9a-f]+\.tmp|\.sample_[0-9]+(_refinement)?\.partial\.(npz|bvh|mp4|gif|png)"
 )
 
 
-def check_folder(folder: str | Path, force: bool) -> Path:
+def check_folder(folder: str | Path, force: bool, ours: re.Pattern[str] | None = OUTPUT_FILE) -> Path:
     """Refuse an existing non-empty output folder unless force is set, or one that cannot be written
-    (checked before any work). Even with force, a folder holding anything keytween did not write there
+    (checked before any work). Even with force, a folder holding anything but the names `ours` matches
     (a file of another name, a subfolder) is refused: --force replaces an earlier output, never a
-    user's folder (`--out .` or `--out ~` would otherwise be emptied)."""
+    user's folder (`--out .` or `--out ~` would otherwise be emptied). ours=None: force writes into any
+    folder (the writer replaces only what it wrote there before)."""
     folder = check_writable_folder(folder)
     if folder.is_dir() and any(folder.iterdir()):
         if not force:
-            raise InputError(f"{folder}: already exists and is not empty (use --force to overwrite it)")
+            action = "overwrite it" if ours is not None else "write into it"
+            raise InputError(f"{folder}: already exists and is not empty (use --force to {action})")
+        if ours is None:
+            return folder
         foreign = sorted(entry.name for entry in folder.iterdir()
                          if entry.is_symlink() or not entry.is_file()
-                         or not OUTPUT_FILE.fullmatch(entry.name))  # fmt: skip
+                         or not ours.fullmatch(entry.name))  # fmt: skip
         if foreign:
             raise InputError(f"{folder}: holds {foreign[0]!r}, which keytween did not write there; --force replaces "
                              "only an earlier output folder (give an empty or new --out)")  # fmt: skip

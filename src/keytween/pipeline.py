@@ -24,7 +24,7 @@ from keytween.data.batching import pad_length
 from keytween.defaults import DEFAULT_STEPS, EDIT_GUIDANCE, GENERATE_GUIDANCE
 from keytween.diffusion import NoiseSchedule
 from keytween.errors import InputError
-from keytween.features import CONTACT, features_to_joints, joints_to_features
+from keytween.features import CONTACT, FEATURE_DIM, features_to_joints, joints_to_features
 from keytween.model import ConditionEncoding, Conditions
 from keytween.motion import Keyframes, Motion
 from keytween.refinement import (
@@ -153,7 +153,7 @@ class Generator:
         frame_mask[:, :length] = True
         double = lambda x: torch.cat([x, x])  # noqa: E731 - both branches see the same keyframes
         conditions = Conditions(
-            torch.zeros(2 * batch, frames, 263, device=self.device),
+            torch.zeros(2 * batch, frames, FEATURE_DIM, device=self.device),
             double(mask),
             double(embedding.tokens),
             double(embedding.token_mask),
@@ -303,7 +303,7 @@ class Generator:
         constraints = Constraints(keyframes, length, placement, self.device)
         frames = pad_length(length, self.loaded.model_config.length_multiple)
         generator = torch.Generator().manual_seed(int(seed))
-        start = torch.randn(len(texts), frames, 263, generator=generator).to(self.device)
+        start = torch.randn(len(texts), frames, FEATURE_DIM, generator=generator).to(self.device)
         refine_steps = max(1, math.ceil(refine_fraction * steps))
         features = self._sample(
             texts,
@@ -425,7 +425,7 @@ class Generator:
         source_constraints = Constraints(source_keys, length, placement, self.device)
         source = self._source_features(motion, placement)
         frames = pad_length(length, self.loaded.model_config.length_multiple)
-        padded = torch.zeros(1, frames, 263, dtype=torch.float32, device=self.device)
+        padded = torch.zeros(1, frames, FEATURE_DIM, dtype=torch.float32, device=self.device)
         padded[:, :length] = self.normalizer.normalize(source)
         padded[:, length:] = padded[:, length - 1 : length]
         latent, corrections = self.invert(

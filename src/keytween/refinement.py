@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from keytween.errors import InputError
-from keytween.features import RIC, ROOT_Y, ROOT_YAW, _rotate_y_torch, features_to_joints, ric_slice
+from keytween.features import FEATURE_DIM, RIC, ROOT_Y, ROOT_YAW, features_to_joints, ric_slice, rotate_y
 from keytween.motion import Keyframes
 from keytween.skeleton import FACE_JOINTS, NUM_JOINTS
 
@@ -54,11 +54,11 @@ class Placement:
     def to_canonical(self, points: np.ndarray) -> np.ndarray:
         """World points (..., 3) in the model's frame."""
         moved = np.asarray(points, np.float64) - np.array([self.offset_x, 0.0, self.offset_z])
-        return _rotate(moved, -self.theta)
+        return rotate_y(moved, -self.theta)
 
     def to_world(self, points: np.ndarray) -> np.ndarray:
         """Model-frame points (..., 3) in the world."""
-        return _rotate(np.asarray(points, np.float64), self.theta) + np.array([self.offset_x, 0.0, self.offset_z])
+        return rotate_y(np.asarray(points, np.float64), self.theta) + np.array([self.offset_x, 0.0, self.offset_z])
 
     @classmethod
     def for_keyframes(cls, keyframes: Keyframes) -> Placement:
@@ -86,12 +86,6 @@ class Placement:
                 if math.hypot(travel[0], travel[2]) > 0.3:
                     theta = math.atan2(travel[0], travel[2])
         return cls(theta, float(anchor[0]), float(anchor[2]))
-
-
-def _rotate(points: np.ndarray, angle: float) -> np.ndarray:
-    c, s = math.cos(angle), math.sin(angle)
-    x, y, z = points[..., 0], points[..., 1], points[..., 2]
-    return np.stack([c * x + s * z, y, -s * x + c * z], axis=-1)
 
 
 class Constraints:
@@ -131,7 +125,7 @@ class Constraints:
         shape: the sampling loop asks for it at every step. Callers must not modify it."""
         key = (batch, frames, dtype)
         if key not in self._masks:
-            self._masks[key] = self._build_mask(frames, dtype).expand(batch, frames, 263)
+            self._masks[key] = self._build_mask(frames, dtype).expand(batch, frames, FEATURE_DIM)
         return self._masks[key]
 
     def falloff(self, frames: int, radius: float) -> list[tuple[torch.Tensor, torch.Tensor]]:
@@ -149,7 +143,7 @@ class Constraints:
         return self._falloffs[key]
 
     def _build_mask(self, frames: int, dtype) -> torch.Tensor:
-        m = torch.zeros(frames, 263, dtype=dtype, device=self.positions.device)
+        m = torch.zeros(frames, FEATURE_DIM, dtype=dtype, device=self.positions.device)
         m[: self.length, ROOT_YAW] = self.facing_mask.to(dtype)
         m[: self.length, 1] = m[: self.length, 2] = m[: self.length, ROOT_Y] = self.joint_mask[:, 0].to(dtype)
         for j in range(1, NUM_JOINTS):
@@ -174,7 +168,7 @@ class Constraints:
         local = self.positions[:, 1:].expand(est.shape[0], n, NUM_JOINTS - 1, 3).clone()
         local[..., 0] -= root_x[..., None]
         local[..., 2] -= root_z[..., None]
-        target[:, :n, RIC] = _rotate_y_torch(local, 2.0 * yaw[..., None]).reshape(est.shape[0], n, -1)
+        target[:, :n, RIC] = rotate_y(local, 2.0 * yaw[..., None]).reshape(est.shape[0], n, -1)
         return target.to(estimate.dtype)
 
     def impute(self, estimate: torch.Tensor) -> torch.Tensor:

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import secrets
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,7 +16,7 @@ from pathlib import Path
 import torch
 
 from keytween.errors import InputError
-from keytween.files import save_tensors
+from keytween.files import atomic_write, cache_dir, save_tensors
 
 # The encoders never go online: every model is read from local files.
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -170,6 +169,11 @@ def load_text_encoder(spec: str = "minilm", device: str | torch.device = "cpu") 
     raise InputError(f"unknown text encoder '{spec}'; use 'minilm' or 'clip:PATH'")
 
 
+def text_cache_file(encoder: str) -> Path:
+    """The caption-embedding cache of a text encoder (shared by keytween train and train-evaluator)."""
+    return cache_dir() / f"text-{encoder.replace(':', '_').replace('/', '_')}.safetensors"
+
+
 class CachedTextEncoder(TextEncoder):
     """Wraps an encoder with a per-caption cache, kept in memory and optionally in a safetensors file."""
 
@@ -220,12 +224,8 @@ class CachedTextEncoder(TextEncoder):
         self.cache_file.parent.mkdir(parents=True, exist_ok=True)
         # A temp name of this writer's own: DDP ranks (and concurrent runs) save the same cache at once,
         # and with a shared temp name one's rename took the file from under the other's.
-        tmp = self.cache_file.with_name(f"{self.cache_file.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
-        try:
-            save_tensors(tensors, tmp, {"encoder": self.name, "dim": str(self.dim)})
-            tmp.replace(self.cache_file)
-        finally:
-            tmp.unlink(missing_ok=True)
+        metadata = {"encoder": self.name, "dim": str(self.dim)}
+        atomic_write(self.cache_file, lambda temp: save_tensors(tensors, temp, metadata))
 
     def _read(self) -> None:
         from safetensors import SafetensorError, safe_open

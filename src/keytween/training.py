@@ -38,7 +38,7 @@ from keytween.diffusion import DiffusionConfig, NoiseSchedule
 from keytween.errors import CheckpointError, InputError
 from keytween.features import FEATURE_DIM, Normalizer
 from keytween.model import Conditions, ModelConfig, MotionUNet
-from keytween.text import CachedTextEncoder, TextEmbedding, load_text_encoder
+from keytween.text import CachedTextEncoder, TextEmbedding, load_text_encoder, text_cache_file
 
 logger = logging.getLogger(__name__)
 METRICS_FILE = "metrics.jsonl"
@@ -148,11 +148,6 @@ def channel_weights(config: TrainConfig) -> torch.Tensor:
     return weights * FEATURE_DIM / weights.sum()
 
 
-def text_cache_file(encoder: str) -> Path:
-    """The caption-embedding cache of a text encoder (shared by keytween train and train-evaluator)."""
-    return default_cache_dir() / f"text-{encoder.replace(':', '_').replace('/', '_')}.safetensors"
-
-
 def learning_rate(config: TrainConfig, step: int) -> float:
     """Linear warm-up, then cosine decay to min_lr_ratio of the peak."""
     if step < config.warmup_steps:
@@ -160,28 +155,6 @@ def learning_rate(config: TrainConfig, step: int) -> float:
     progress = (step - config.warmup_steps) / max(1, config.steps - config.warmup_steps)
     cosine = 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
     return config.learning_rate * (config.min_lr_ratio + (1 - config.min_lr_ratio) * cosine)
-
-
-def default_cache_dir() -> Path:
-    """Where keytween caches corpora and text embeddings ($KEYTWEEN_CACHE or the XDG cache folder)."""
-    if os.environ.get("KEYTWEEN_CACHE"):
-        return Path(os.environ["KEYTWEEN_CACHE"])
-    return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "keytween"
-
-
-def fit_normalizer(items: list[MotionItem]) -> Normalizer:
-    """Per-channel mean and std over every frame of the items (streamed in float64)."""
-    total = np.zeros(FEATURE_DIM)
-    squares = np.zeros(FEATURE_DIM)
-    count = 0
-    for item in items:
-        values = item.features.astype(np.float64)
-        total += values.sum(0)
-        squares += (values**2).sum(0)
-        count += len(values)
-    mean = total / count
-    std = np.sqrt(np.maximum(squares / count - mean**2, 0.0))
-    return Normalizer(mean, np.maximum(std, 1e-3))
 
 
 def text_table(items: list[MotionItem], encoder_name: str, cache_file: Path | None,
@@ -324,7 +297,7 @@ class Trainer:
         elif start is not None:
             self.normalizer = start.normalizer  # the initial weights expect its scaling
         else:
-            self.normalizer = fit_normalizer(items["train"])
+            self.normalizer = Normalizer.fit_rows(item.features for item in items["train"])
         cache_file = text_cache_file(config.text_encoder)
         table = text_table(items["train"] + items.get("val", []), config.text_encoder, cache_file, self.progress)
         if self.model_config.text_dim != next(iter(table.values())).tokens.shape[-1]:

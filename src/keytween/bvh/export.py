@@ -11,6 +11,7 @@ import roma
 import torch
 
 from keytween.errors import InputError
+from keytween.files import atomic_write_text
 from keytween.motion import Motion
 from keytween.skeleton import (
     CHILDREN,
@@ -108,7 +109,4 @@ def save_bvh(motion: Motion, path: str | Path, units: Units = "m", joint_positio
     """
     path = Path(path)
     text = format_bvh(motion, units, joint_positions)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text, encoding="ascii")
-    tmp.replace(path)
-    return path
+    return atomic_write_text(path, text, encoding="ascii")

@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 
 from keytween.errors import InputError
+from keytween.files import atomic_write_text
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -171,12 +172,9 @@ def run_captions(args: argparse.Namespace) -> int:
     if out.exists() and not args.force:
         raise InputError(f"{out}: already exists (use --force to overwrite)")
     sidecar = bandai_captions(folder, args.per_clip)
-    temp = out.with_name(f".{out.name}.tmp")
     try:
-        temp.write_text(json.dumps(sidecar, indent=1, ensure_ascii=False) + "\n", encoding="utf-8")
-        temp.replace(out)
+        atomic_write_text(out, json.dumps(sidecar, indent=1, ensure_ascii=False) + "\n")
     except OSError as error:
-        temp.unlink(missing_ok=True)
         raise InputError(f"{out}: cannot write the sidecar ({error.strerror or error})") from None
     sentences = Counter(text for texts in sidecar.values() for text in texts)
     print(f"wrote {out}: {len(sidecar)} clips, {sum(sentences.values())} captions ({len(sentences)} distinct)")

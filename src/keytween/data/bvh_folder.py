@@ -188,7 +188,7 @@ def _cache_key(folder: Path, files: dict[str, Path], sidecar: Path, options: Bvh
 
 def cache_file(key: str) -> Path:
     """Where the parse of a BVH folder with this cache key is kept."""
-    from keytween.data.corpus import cache_dir
+    from keytween.files import cache_dir
 
     return cache_dir() / f"bvh-folder-v{CACHE_VERSION}-{key}.npz"
 

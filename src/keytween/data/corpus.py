@@ -13,7 +13,6 @@ import json
 import logging
 import math
 import os
-import secrets
 import time
 import zipfile
 from collections import Counter
@@ -38,6 +37,7 @@ from keytween.data.procedural import (
 )
 from keytween.errors import InputError
 from keytween.features import RIC, ROOT_Y, VEL, canonicalize, features_to_joints, joints_to_features
+from keytween.files import atomic_write, cache_dir, temp_files, temp_writer_pid
 from keytween.parallel import parallel_map
 
 logger = logging.getLogger(__name__)
@@ -197,21 +197,9 @@ def build_corpus(num_clips: int = DEFAULT_CLIPS, seed: int = 0, workers: int | N
 
 
 # ------------------------------------------------------------------------------------- cache
-def cache_dir() -> Path:
-    """Where keytween caches data: $KEYTWEEN_CACHE, else $XDG_CACHE_HOME/keytween, else ~/.cache/keytween."""
-    if os.environ.get("KEYTWEEN_CACHE"):
-        return Path(os.environ["KEYTWEEN_CACHE"]).expanduser()
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base).expanduser() / "keytween"
-
-
 def cache_path(num_clips: int = DEFAULT_CLIPS, seed: int = 0) -> Path:
     """The cache file of the built-in corpus of this size and seed, for the current CORPUS_VERSION."""
     return cache_dir() / f"corpus-v{CORPUS_VERSION}-seed{seed}-n{num_clips}.npz"
-
-
-def _temp_files(path: Path) -> list[Path]:
-    return sorted(path.parent.glob(f".{path.name}.*.tmp"))
 
 
 def _alive(pid: int) -> bool:
@@ -227,9 +215,8 @@ def _alive(pid: int) -> bool:
 def clean_stale_temps(path: Path) -> list[Path]:
     """Remove temp files left next to a cache file by interrupted builds; returns the removed paths."""
     removed = []
-    for temp in _temp_files(path):
-        parts = temp.name.split(".")
-        pid = int(parts[-3]) if len(parts) >= 3 and parts[-3].isdigit() else -1
+    for temp in temp_files(path):
+        pid = temp_writer_pid(temp)
         try:
             stale = pid <= 0 or not _alive(pid) or time.time() - temp.stat().st_mtime > STALE_TEMP_SECONDS
             if stale:
@@ -261,16 +248,11 @@ def save_corpus(items: Sequence[MotionItem], path: str | Path, seed: int, extra:
         "split": np.array([SPLITS.index(item.split) for item in items], dtype=np.uint8),
         "meta": np.frombuffer(json.dumps(meta).encode("utf-8"), dtype=np.uint8),
     }
-    temp = path.parent / f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp"
-    try:
+    def write(temp: Path) -> None:
         with open(temp, "wb") as handle:
             np.savez(handle, **arrays)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(temp, path)
-    finally:
-        temp.unlink(missing_ok=True)
-    return path
+
+    return atomic_write(path, write, fsync=True)
 
 
 def _read_member(path: Path, archive: zipfile.ZipFile, name: str) -> np.ndarray:

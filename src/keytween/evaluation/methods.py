@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from keytween.errors import InputError
-from keytween.features import facing_headings
+from keytween.features import facing_headings, rotate_y
 from keytween.motion import Keyframes
 from keytween.refinement import EXACT_MODES
 from keytween.skeleton import NUM_JOINTS, forward_kinematics, standing_height
@@ -100,9 +100,7 @@ def _rest_offsets() -> np.ndarray:
 
 def _turned(offsets: np.ndarray, heading: np.ndarray) -> np.ndarray:
     """Offsets (22, 3) turned about +Y to each heading (frames,) (0 faces +Z, pi/2 faces +X): (frames, 22, 3)."""
-    c, s = np.cos(heading)[:, None], np.sin(heading)[:, None]
-    x, y, z = offsets[:, 0], offsets[:, 1], offsets[:, 2]
-    return np.stack([c * x + s * z, np.broadcast_to(y, (len(heading), len(y))), -s * x + c * z], axis=-1)
+    return rotate_y(np.broadcast_to(offsets, (len(heading), *offsets.shape)), heading[:, None])
 
 
 def _nearest_headings(keyframes: Keyframes, length: int) -> np.ndarray:

@@ -13,6 +13,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from keytween.errors import InputError
+from keytween.files import atomic_write
 from keytween.render.panels import HIGHLIGHT, LEFT
 
 
@@ -113,10 +114,4 @@ def plot_refinement(
     series.legend(fontsize=8, title="dimension", title_fontsize=8)
     rate = f" at {fps:g} fps" if fps else ""
     figure.suptitle(title or f"trajectory refinement: {len(before)} frames{rate}, {frames.size} keyframes", fontsize=11)
-    partial = path.with_name(f".{path.stem}.partial.png")
-    try:
-        figure.savefig(partial, format="png")
-        partial.replace(path)
-    finally:
-        partial.unlink(missing_ok=True)
-    return path
+    return atomic_write(path, lambda temp: figure.savefig(temp, format="png"))

@@ -11,11 +11,11 @@ import json
 import logging
 from pathlib import Path
 
-from keytween.errors import InputError
 from keytween.evaluation.protocols import PROTOCOL_DESCRIPTIONS, PROTOCOL_TITLES
 from keytween.evaluation.runner import EvalResults, TableResult
 from keytween.evaluation.scoring import METRIC_BY_KEY, METRICS, Summary, r_precision_batch
 from keytween.metrics import R_PRECISION_BATCH
+from keytween.outputs import check_folder
 
 logger = logging.getLogger(__name__)
 WRITER = "keytween eval"
@@ -24,13 +24,9 @@ PLOTS = "plots"
 
 
 def check_output_folder(folder: str | Path, force: bool) -> Path:
-    """Refuse an existing non-empty folder unless force is set (checked before any work)."""
-    folder = Path(folder)
-    if folder.exists() and not folder.is_dir():
-        raise InputError(f"{folder}: exists and is not a folder")
-    if folder.is_dir() and any(folder.iterdir()) and not force:
-        raise InputError(f"{folder}: already exists and is not empty (use --force to write into it)")
-    return folder
+    """Refuse an existing non-empty folder unless force is set, or one that cannot be written (checked
+    before any work); with force the report replaces only the files its earlier run wrote there."""
+    return check_folder(folder, force, ours=None)
 
 
 def _previous_outputs(folder: Path) -> list[Path]:

@@ -13,7 +13,6 @@ from keytween.data import MotionItem
 from keytween.errors import InputError
 from keytween.evaluator.config import FEATURE_GROUPS, MIN_MOTION_FRAMES
 from keytween.features import (
-    FEATURE_DIM,
     Normalizer,
     canonicalize,
     check_joints,
@@ -54,23 +53,13 @@ def item_rows(item: MotionItem, evaluator_fps: float) -> np.ndarray:
 
 
 def fit_normalizer(rows: Sequence[np.ndarray]) -> Normalizer:
-    """Per-channel mean and per-group std over every row (streamed in float64).
+    """Per-channel mean and per-group std over every row.
 
     As HumanML3D's cal_mean_variance (and so T2M's evaluators), each feature group shares one std, the
     mean of its channels' stds: a channel that hardly moves in the training data (the built-in corpus
     has several) would otherwise turn a millimetre of difference into a hundred standard deviations.
     """
-    total, squares, count = np.zeros(FEATURE_DIM), np.zeros(FEATURE_DIM), 0
-    for values in rows:
-        values = values.astype(np.float64)
-        total += values.sum(0)
-        squares += (values**2).sum(0)
-        count += len(values)
-    mean = total / count
-    std = np.sqrt(np.maximum(squares / count - mean**2, 0.0))
-    for group in FEATURE_GROUPS:
-        std[group] = std[group].mean()
-    return Normalizer(mean, np.maximum(std, 1e-3))
+    return Normalizer.fit_rows(rows, FEATURE_GROUPS)
 
 
 def pad_rows(rows: Sequence[np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:

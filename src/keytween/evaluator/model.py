@@ -5,8 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -29,16 +28,8 @@ from keytween.evaluator.config import (
 from keytween.evaluator.encoders import CaptionEncoder, MotionEncoder
 from keytween.evaluator.inputs import check_fps, joints_rows, pad_rows
 from keytween.features import Normalizer, check_features, convert_layout
-from keytween.files import save_tensors
+from keytween.files import atomic_write, atomic_write_text, save_tensors
 from keytween.text import TextEmbedding
-
-
-def _atomic_write(path: Path, write: Callable[[Path], None]) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    write(tmp)
-    with open(tmp, "rb") as handle:
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)
 
 
 def sha256(path: Path) -> str:
@@ -88,13 +79,13 @@ class Evaluator:
         folder.mkdir(parents=True, exist_ok=True)
         weights = {k: v.detach().cpu().contiguous() for k, v in self.state_dict().items()}
         metadata = {"format": str(FORMAT_VERSION)}
-        _atomic_write(folder / WEIGHTS_FILE, lambda tmp: save_tensors(weights, tmp, metadata))
-        _atomic_write(folder / NORMALIZER_FILE, lambda tmp: save_tensors(self.normalizer.state_dict(), tmp))
+        atomic_write(folder / WEIGHTS_FILE, lambda tmp: save_tensors(weights, tmp, metadata), fsync=True)
+        atomic_write(folder / NORMALIZER_FILE, lambda tmp: save_tensors(self.normalizer.state_dict(), tmp), fsync=True)
         # The checksums tie the three files together: a folder mixing two evaluators' files is refused.
         files = {name: sha256(folder / name) for name in (WEIGHTS_FILE, NORMALIZER_FILE)}
         record = {"format": FORMAT_VERSION, "files": files, **self.config.to_dict()}
         text = json.dumps(record, indent=2, sort_keys=True) + "\n"
-        _atomic_write(folder / CONFIG_FILE, lambda tmp: tmp.write_text(text))
+        atomic_write_text(folder / CONFIG_FILE, text, fsync=True)
         return folder
 
     @classmethod

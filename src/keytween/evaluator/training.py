@@ -129,7 +129,8 @@ def _prepare(
 ) -> tuple[list[_Clip], list[_Clip], Normalizer, dict[str, TextEmbedding]]:
     """The training and validation clips, the normalizer fitted on the training split, and every caption's
     embedding by the frozen text encoder."""
-    from keytween.training import text_cache_file, text_table
+    from keytween.text import text_cache_file
+    from keytween.training import text_table
 
     train_items = list(items.get("train") or [])
     if not train_items:

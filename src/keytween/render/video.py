@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from keytween.errors import InputError
+from keytween.files import atomic_write
 from keytween.motion import Motion
 from keytween.render.camera import Camera, CameraMode
 from keytween.render.panels import MIN_PANEL_SIZE, FrameRenderer
@@ -81,7 +82,7 @@ def _write_mp4(renderer: FrameRenderer, path: Path) -> None:
         ffmpeg_log_level="error",
         # The rate as an exact fraction (the last -r wins), whatever decimals this imageio-ffmpeg formats.
         input_params=["-r", str(Fraction(renderer.fps).limit_denominator(1_000_000))],
-        output_params=["-preset", "veryfast", "-tune", "animation", "-movflags", "+faststart"],
+        output_params=["-f", "mp4", "-preset", "veryfast", "-tune", "animation", "-movflags", "+faststart"],
     )
     writer.send(None)
     try:
@@ -163,13 +164,7 @@ def render_motion(
     if suffix == ".gif" and rate > GIF_MAX_FPS:
         raise InputError(f"a .gif cannot play {rate:g} fps (at most {GIF_MAX_FPS:g}); pass a lower fps or write .mp4")
     renderer = _build_renderer(items, rate, size, suffix, title, camera, show_trajectory, show_keyframes)
-    partial = path.with_name(f".{path.stem}.partial{suffix}")
-    try:
-        (_write_mp4 if suffix == ".mp4" else _write_gif)(renderer, partial)
-        partial.replace(path)
-    finally:
-        partial.unlink(missing_ok=True)
-    return path
+    return atomic_write(path, lambda temp: (_write_mp4 if suffix == ".mp4" else _write_gif)(renderer, temp))
 
 
 def render_frame(

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Literal
 
 from keytween.errors import InputError
+from keytween.files import atomic_write_text
 
 logger = logging.getLogger(__name__)
 JobState = Literal["queued", "running", "done", "failed"]
@@ -113,10 +114,8 @@ class JobQueue:
         if self.journal is None:
             return
         record = {key: value for key, value in asdict(job).items() if key in _RECORDED}
-        partial = self.journal / f"{job.id}.json.partial"
         try:
-            partial.write_text(json.dumps(record) + "\n")
-            partial.replace(self.journal / f"{job.id}.json")
+            atomic_write_text(self.journal / f"{job.id}.json", json.dumps(record) + "\n")
         except OSError as error:
             logger.warning("studio: job %s not recorded (%s)", job.id, error.strerror)
 

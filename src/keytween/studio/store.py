@@ -23,7 +23,7 @@ import numpy as np
 from fastapi import HTTPException
 
 from keytween.errors import InputError
-from keytween.files import npz_directory
+from keytween.files import atomic_write_text, npz_directory
 from keytween.keyframe_file import keyframes_to_json
 from keytween.motion import Keyframes, Motion
 
@@ -125,9 +125,7 @@ class ResultStore:
         (folder / "report.json").write_text(json.dumps({"samples": reports, **extra}, indent=2) + "\n")
         meta = {"id": result_id, "kind": kind, "text": text, "length": length, "fps": fps, "samples": len(motions),
                 "reports": reports, "created": time.time(), **extra}  # fmt: skip
-        partial = folder / "result.json.partial"
-        partial.write_text(json.dumps(meta, indent=2) + "\n")
-        partial.replace(folder / "result.json")
+        atomic_write_text(folder / "result.json", json.dumps(meta, indent=2) + "\n")
         return result_id
 
     def file_names(self, samples: int) -> list[str]:
@@ -152,9 +150,7 @@ class ResultStore:
                 if not path.exists():
                     from keytween.bvh import format_bvh
 
-                    partial = path.with_name(path.name + ".partial")
-                    partial.write_text(format_bvh(self.sample(result_id, index)))  # type: ignore[arg-type]
-                    partial.replace(path)
+                    atomic_write_text(path, format_bvh(self.sample(result_id, index)))  # type: ignore[arg-type]
         if match["kind"] == "mp4" and not path.exists() and not path.is_symlink():
             return path, index
         return self.made(result_id, path), index

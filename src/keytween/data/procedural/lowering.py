@@ -26,7 +26,6 @@ from keytween.data.procedural.rotations import (
     forward,
     in_world,
     rot_x,
-    rot_y,
 )
 from keytween.data.procedural.timing import (
     ease,
@@ -38,6 +37,7 @@ from keytween.data.procedural.tracks import (
     Segment,
     Track,
 )
+from keytween.features import yaw_matrices
 
 
 # ------------------------------------------------------------------------------------- lowering the body
@@ -125,7 +125,7 @@ def kneel(ctx: ActionContext) -> Segment:
     swing_foot(track, t, knee, t0, step, back_toe, start_yaw, 0.1, 0.2)
     # Where the pelvis must be for this knee to rest on the ground, the thigh near vertical.
     toe_pitch = 1.05
-    ankle = back_toe - rot_y(start_yaw) @ rot_x(toe_pitch) @ TOE_OFFSET
+    ankle = back_toe - yaw_matrices(start_yaw) @ rot_x(toe_pitch) @ TOE_OFFSET
     knee_y = 0.07
     knee_xz = ankle[[0, 2]] + math.sqrt(SHIN**2 - (ankle[1] - knee_y) ** 2) * forward(h)
     hip_xz = knee_xz + THIGH * math.sin(0.12) * forward(h)

@@ -30,11 +30,11 @@ from keytween.data.procedural.body import (
 from keytween.data.procedural.rotations import (
     euler_xyz,
     rot_x,
-    rot_y,
 )
 from keytween.data.procedural.tracks import (
     Track,
 )
+from keytween.features import yaw_matrices
 from keytween.skeleton import forward_kinematics
 
 
@@ -96,9 +96,9 @@ def rig(track: Track) -> tuple[np.ndarray, np.ndarray]:
     """Local rotations (T, 22, 3, 3) and root positions (T, 3) for a track; FK of them puts each toe on
     its target (the pelvis comes down where a leg could not reach otherwise)."""
     frames = track.frames
-    pelvis_rot = rot_y(track.heading) @ euler_xyz(track.pelvis)
+    pelvis_rot = yaw_matrices(track.heading) @ euler_xyz(track.pelvis)
     root = np.stack([track.root_xz[:, 0], track.root_y, track.root_xz[:, 1]], -1)
-    foot_rot = rot_y(track.foot_yaw) @ rot_x(track.foot_pitch)
+    foot_rot = yaw_matrices(track.foot_yaw) @ rot_x(track.foot_pitch)
     ankle = track.toe - (foot_rot @ TOE_OFFSET)
     hip = root[:, None] + (pelvis_rot[:, None] @ HIP_OFFSETS[..., None])[..., 0]
     drop = _reach_drop(hip, ankle, track.toe[..., 1] < PLANTED_HEIGHT)

@@ -4,18 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from keytween.features import yaw_matrices
+
 
 # ------------------------------------------------------------------------------------- rotations
 def rot_x(angle: np.ndarray) -> np.ndarray:
     c, s = np.cos(angle), np.sin(angle)
     o, z = np.ones_like(c), np.zeros_like(c)
     return np.stack([np.stack([o, z, z], -1), np.stack([z, c, -s], -1), np.stack([z, s, c], -1)], -2)
-
-
-def rot_y(angle: np.ndarray) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    o, z = np.ones_like(c), np.zeros_like(c)
-    return np.stack([np.stack([c, z, s], -1), np.stack([z, o, z], -1), np.stack([-s, z, c], -1)], -2)
 
 
 def rot_z(angle: np.ndarray) -> np.ndarray:
@@ -26,7 +22,7 @@ def rot_z(angle: np.ndarray) -> np.ndarray:
 
 def euler_xyz(angles: np.ndarray) -> np.ndarray:
     """Rotation matrices Rx @ Ry @ Rz (..., 3, 3) from angles (..., 3)."""
-    return rot_x(angles[..., 0]) @ rot_y(angles[..., 1]) @ rot_z(angles[..., 2])
+    return rot_x(angles[..., 0]) @ yaw_matrices(angles[..., 1]) @ rot_z(angles[..., 2])
 
 
 def forward(heading: np.ndarray | float) -> np.ndarray:
