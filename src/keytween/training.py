@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import os
 import signal
 import time
 from dataclasses import asdict, dataclass, fields
@@ -35,6 +34,7 @@ from keytween.checkpoint import (
 from keytween.data import MotionItem
 from keytween.data.batching import Batch, TrainingBatcher, step_rng
 from keytween.diffusion import DiffusionConfig, NoiseSchedule
+from keytween.distributed import Distributed
 from keytween.errors import CheckpointError, InputError
 from keytween.features import FEATURE_DIM, Normalizer
 from keytween.model import Conditions, ModelConfig, MotionUNet
@@ -169,57 +169,6 @@ def text_table(items: list[MotionItem], encoder_name: str, cache_file: Path | No
     return {caption: embedding.select(i) for i, caption in enumerate(captions)}
 
 
-class _Distributed:
-    """torchrun's environment → rank, world size and device; a no-op in a single process."""
-
-    def __init__(self, device: str):
-        self.world = int(os.environ.get("WORLD_SIZE", "1"))
-        self.rank = int(os.environ.get("RANK", "0"))
-        local_rank = int(os.environ.get("LOCAL_RANK", "0"))
-        if device.startswith("cuda") and not torch.cuda.is_available():
-            raise InputError("--device cuda was asked for, but torch sees no CUDA device")
-        if device == "cuda" and self.world > 1:
-            device = f"cuda:{local_rank}"
-        self.device = torch.device(device)
-        if self.world > 1:
-            import torch.distributed as dist
-
-            if self.device.type == "cuda":
-                torch.cuda.set_device(self.device)
-            dist.init_process_group("nccl" if self.device.type == "cuda" else "gloo")
-
-    @property
-    def main(self) -> bool:
-        return self.rank == 0
-
-    def wrap(self, model: nn.Module) -> nn.Module:
-        if self.world == 1:
-            return model
-        from torch.nn.parallel import DistributedDataParallel
-
-        return DistributedDataParallel(model, device_ids=[self.device.index] if self.device.type == "cuda" else None)
-
-    def checksums(self, model: nn.Module) -> list[float]:
-        """One number per rank summarising its weights (all equal when DDP kept them in sync)."""
-        local = torch.stack([p.detach().double().sum() for p in model.parameters()]).sum().reshape(1)
-        if self.world == 1:
-            return [float(local)]
-        import torch.distributed as dist
-
-        gathered = [torch.zeros_like(local) for _ in range(self.world)]
-        dist.all_gather(gathered, local.to(self.device) if self.device.type == "cuda" else local)
-        return [float(g) for g in gathered]
-
-    def close(self) -> None:
-        if self.world > 1:
-            import torch.distributed as dist
-
-            # Every rank reaches the barrier before any tears the group down: destroying it while a peer
-            # is still in a collective (or writing its last checkpoint) can hang gloo's teardown.
-            dist.barrier()
-            dist.destroy_process_group()
-
-
 @dataclass
 class TrainResult:
     """What a training run did."""
@@ -252,17 +201,10 @@ class Trainer:
         self.run_dir = Path(run_dir)
         if self.run_dir.exists() and not self.run_dir.is_dir():
             raise InputError(f"{self.run_dir}: exists and is not a folder; choose another --out")
-        self.distributed = _Distributed(device)
+        self.distributed = Distributed(device)
         self.device = self.distributed.device
         self.progress = progress and self.distributed.main
-        checkpoint = latest_checkpoint(self.run_dir) if self.run_dir.exists() else None
-        if checkpoint is None and resume:
-            raise InputError(f"{self.run_dir}: nothing to resume (no checkpoint yet)")
-        if checkpoint is not None and not resume:
-            raise InputError(f"{self.run_dir}: holds a run already; use --resume to continue it or another --out")
-        if checkpoint is None and not force and self.run_dir.is_dir() and any(self.run_dir.iterdir()):
-            raise InputError(f"{self.run_dir}: is not empty and holds no training run; choose another --out "
-                             "(or --force to train into it, replacing run_config.json and metrics.jsonl)")  # fmt: skip
+        checkpoint = self._checkpoint_to_resume(resume, force)
         saved = read_config(checkpoint) if checkpoint is not None else None
         if saved is not None:
             # The saved settings define the run; only the number of steps may grow.
@@ -298,19 +240,7 @@ class Trainer:
             self.normalizer = start.normalizer  # the initial weights expect its scaling
         else:
             self.normalizer = Normalizer.fit_rows(item.features for item in items["train"])
-        cache_file = text_cache_file(config.text_encoder)
-        table = text_table(items["train"] + items.get("val", []), config.text_encoder, cache_file, self.progress)
-        if self.model_config.text_dim != next(iter(table.values())).tokens.shape[-1]:
-            raise InputError(f"text encoder '{config.text_encoder}' gives {next(iter(table.values())).tokens.shape[-1]}"
-                             f"-dim tokens; the model expects {self.model_config.text_dim}")  # fmt: skip
-        multiple = model_config.length_multiple
-        self.batcher = TrainingBatcher(items["train"], self.normalizer, table, config.max_frames, multiple,
-                                       probabilities=probabilities["train"])  # fmt: skip
-        val_items, val_probabilities = items.get("val"), probabilities.get("val")
-        if not val_items:
-            val_items, val_probabilities = items["train"], probabilities["train"]
-        self.val_batcher = TrainingBatcher(val_items, self.normalizer, table, config.max_frames, multiple,
-                                           probabilities=val_probabilities)  # fmt: skip
+        self.batcher, self.val_batcher = self._batchers(items, probabilities)
 
         torch.manual_seed(config.seed)
         self.model = MotionUNet(model_config).to(self.device)
@@ -333,6 +263,39 @@ class Trainer:
         self._stop = False
 
     # ------------------------------------------------------------------------------------ setup
+    def _checkpoint_to_resume(self, resume: bool, force: bool) -> Path | None:
+        """The run folder's latest checkpoint when resuming; a folder that does not fit the request is refused."""
+        checkpoint = latest_checkpoint(self.run_dir) if self.run_dir.exists() else None
+        if checkpoint is None and resume:
+            raise InputError(f"{self.run_dir}: nothing to resume (no checkpoint yet)")
+        if checkpoint is not None and not resume:
+            raise InputError(f"{self.run_dir}: holds a run already; use --resume to continue it or another --out")
+        if checkpoint is None and not force and self.run_dir.is_dir() and any(self.run_dir.iterdir()):
+            raise InputError(f"{self.run_dir}: is not empty and holds no training run; choose another --out "
+                             "(or --force to train into it, replacing run_config.json and metrics.jsonl)")  # fmt: skip
+        return checkpoint
+
+    def _batchers(
+        self, items: dict[str, list[MotionItem]], probabilities: dict[str, np.ndarray | None]
+    ) -> tuple[TrainingBatcher, TrainingBatcher]:
+        """The training and validation batchers (validation on the training clips when there are no others),
+        with every caption's text embedding."""
+        config = self.config
+        cache_file = text_cache_file(config.text_encoder)
+        table = text_table(items["train"] + items.get("val", []), config.text_encoder, cache_file, self.progress)
+        if self.model_config.text_dim != next(iter(table.values())).tokens.shape[-1]:
+            raise InputError(f"text encoder '{config.text_encoder}' gives {next(iter(table.values())).tokens.shape[-1]}"
+                             f"-dim tokens; the model expects {self.model_config.text_dim}")  # fmt: skip
+        multiple = self.model_config.length_multiple
+        batcher = TrainingBatcher(items["train"], self.normalizer, table, config.max_frames, multiple,
+                                  probabilities=probabilities["train"])  # fmt: skip
+        val_items, val_probabilities = items.get("val"), probabilities.get("val")
+        if not val_items:
+            val_items, val_probabilities = items["train"], probabilities["train"]
+        val_batcher = TrainingBatcher(val_items, self.normalizer, table, config.max_frames, multiple,
+                                      probabilities=val_probabilities)  # fmt: skip
+        return batcher, val_batcher
+
     @staticmethod
     def _load_items(config: TrainConfig, progress: bool) -> tuple[dict, dict, dict]:
         """Items and sampling probabilities by split, and clips/hours/captions by split and source."""
