@@ -78,7 +78,8 @@ def test_no_module_imports_from_a_later_layer():
         for line, target in imports_of(path, module, known):
             assert target in layers, f"{module} (line {line}) imports {target}, which docs/design.md does not list"
             if layers[target] > layers[module]:
-                upward.append(f"{module} (layer {layers[module]}, line {line}) imports {target} (layer {layers[target]})")
+                upward.append(f"{module} (layer {layers[module]}, line {line}) imports {target} "
+                              f"(layer {layers[target]})")
     assert not upward, "upward imports:\n" + "\n".join(upward)
 
 
@@ -86,7 +87,8 @@ def test_the_import_check_sees_upward_imports(tmp_path):
     # The check itself: a lazy import inside a function, a `from package import submodule` and a relative
     # import are all found and resolved.
     source = tmp_path / "probe.py"
-    source.write_text("def f():\n    from keytween.studio import app\n\nfrom .cli import main\nimport keytween.data.corpus\n")
+    source.write_text("def f():\n    from keytween.studio import app\n\nfrom .cli import main\n"
+                      "import keytween.data.corpus\n")
     known = {"keytween.studio", "keytween.studio.app", "keytween.cli", "keytween.data.corpus"}
     found = imports_of(source, "keytween.probe", known)
     assert sorted(found) == [(2, "keytween.studio.app"), (4, "keytween.cli"), (5, "keytween.data.corpus")]

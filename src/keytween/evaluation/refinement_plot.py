@@ -26,21 +26,15 @@ def _root_array(values: np.ndarray, name: str) -> np.ndarray:
     return array
 
 
-def plot_refinement(
+def _checked(
     before_root: np.ndarray,
     after_root: np.ndarray,
     weights: np.ndarray | None,
     keyframe_frames: Sequence[int] | np.ndarray,
-    path: str | Path,
-    fps: float | None = None,
-    title: str | None = None,
-) -> Path:
-    """Write a PNG: the root path (frames, 3) on the ground before and after refinement, and per-frame weights.
-
-    weights (frames, 3) are the correction weights per dimension; without them the second panel shows the
-    correction itself, after - before, per dimension in metres.
-    """
-    path = Path(path)
+    path: Path,
+    fps: float | None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
+    """plot_refinement's inputs checked: the two roots, the weights (or None) and the keyframe frames."""
     if path.suffix.lower() != ".png":
         raise InputError(f"{path}: the refinement figure is written as .png")
     if not path.parent.is_dir():
@@ -60,7 +54,25 @@ def plot_refinement(
     bad = [int(f) for f in frames if not 0 <= f < len(before)]
     if bad:
         raise InputError(f"keyframe frames {bad} are outside the {len(before)} frames [0, {len(before)})")
+    return before, after, per_frame, frames
 
+
+def plot_refinement(
+    before_root: np.ndarray,
+    after_root: np.ndarray,
+    weights: np.ndarray | None,
+    keyframe_frames: Sequence[int] | np.ndarray,
+    path: str | Path,
+    fps: float | None = None,
+    title: str | None = None,
+) -> Path:
+    """Write a PNG: the root path (frames, 3) on the ground before and after refinement, and per-frame weights.
+
+    weights (frames, 3) are the correction weights per dimension; without them the second panel shows the
+    correction itself, after - before, per dimension in metres.
+    """
+    path = Path(path)
+    before, after, per_frame, frames = _checked(before_root, after_root, weights, keyframe_frames, path, fps)
     figure = Figure(figsize=(11.0, 4.6), dpi=110, facecolor="white", layout="constrained")
     FigureCanvasAgg(figure)
     ground, series = figure.subplots(1, 2, width_ratios=(1.1, 1.0))

@@ -72,6 +72,7 @@ def reach_pose(
     off by its importance, a second one from there meets the hard ones alone, exactly. Where they still
     miss, the entry missed most is out of reach: it is left out and the others are met from the pose that
     went as far as it could towards all of them (repeated for up to MAX_DROPPED entries)."""
+    # One piece: the soft solve, the hard solve and dropping the worst miss share the poses and masks they refine.
     n = rotations.shape[0]
     if facing is None or facing_importance is None:
         facing = torch.zeros(n, 3, dtype=torch.float64)

@@ -59,6 +59,7 @@ def _jumps(
     """Crouch, push off, fly, land and absorb `count` times, moving `distance` (m) forward each time,
     on the given feet (a foot not listed is left where it stands, for the caller to move). Returns the
     track, frame times and flight spans."""
+    # One piece: every jump's crouch, push, flight and landing append to the same spline keys and clock.
     rng, style = ctx.rng, ctx.style
     h, y0 = ctx.stance.heading, style.height
     first_crouch, rebound = rng.uniform(0.4, 0.55) / style.tempo, rng.uniform(0.16, 0.24) / style.tempo
