@@ -22,7 +22,7 @@ import torch
 from keytween.diffusion import DiffusionConfig
 from keytween.errors import CheckpointError, InputError
 from keytween.features import Normalizer
-from keytween.files import atomic_write_text, save_tensors
+from keytween.files import atomic_write_text, read_record, save_tensors
 from keytween.model import ModelConfig, MotionUNet
 
 FORMAT_VERSION = 1
@@ -169,13 +169,7 @@ def resolve(path: str | Path) -> Path:
 def read_config(folder: Path) -> dict:
     """The checkpoint's config.json, checked for format and required keys."""
     file = folder / CONFIG_FILE
-    try:
-        config = json.loads(file.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
-        raise CheckpointError(f"{file}: unreadable checkpoint config ({error})") from None
-    if not isinstance(config, dict) or config.get("format") != FORMAT_VERSION:
-        raise CheckpointError(f"{file}: checkpoint format {config.get('format') if isinstance(config, dict) else '?'} "
-                              f"is not {FORMAT_VERSION} (made by another keytween version?)")  # fmt: skip
+    config = read_record(file, FORMAT_VERSION, "checkpoint config", CheckpointError)
     for key in ("model", "diffusion", "text_encoder", "fps", "step"):
         if key not in config:
             raise CheckpointError(f"{file}: checkpoint config lacks '{key}'")

@@ -43,6 +43,19 @@ def read_json(path: str | Path) -> object:
         raise InputError(f"{path}: the JSON is nested more deeply than Python's parser allows") from None
 
 
+def read_record(file: Path, version: int, what: str, error: type[InputError] = InputError) -> dict:
+    """A JSON object that keytween wrote with "format": version (what: its name in messages, e.g. "checkpoint
+    config"); anything else raises `error` naming the file and the format found."""
+    try:
+        record = json.loads(file.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as problem:
+        raise error(f"{file}: unreadable {what} ({problem})") from None
+    if not isinstance(record, dict) or record.get("format") != version:
+        found = record.get("format") if isinstance(record, dict) else "?"
+        raise error(f"{file}: {what} format {found} is not {version} (made by another keytween version?)")
+    return record
+
+
 # What a damaged .npz can raise while it is read: zipfile's errors, a bad deflate stream (zlib), an encrypted
 # member or an unknown compression method, and a garbled .npy header (numpy tokenizes and parses it as Python).
 _DAMAGED_NPZ = (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError, SyntaxError, tokenize.TokenError,

@@ -28,7 +28,7 @@ from keytween.evaluator.config import (
 from keytween.evaluator.encoders import CaptionEncoder, MotionEncoder
 from keytween.evaluator.inputs import check_fps, joints_rows, pad_rows
 from keytween.features import Normalizer, check_features, convert_layout
-from keytween.files import atomic_write, atomic_write_text, save_tensors
+from keytween.files import atomic_write, atomic_write_text, read_record, save_tensors
 from keytween.text import TextEmbedding
 
 
@@ -101,12 +101,7 @@ class Evaluator:
             hint = " (none is shipped yet: train one with `keytween train-evaluator`)" if path is None else ""
             raise InputError(f"{folder}: not an evaluator folder (no {CONFIG_FILE}){hint}")
         file = folder / CONFIG_FILE
-        try:
-            record = json.loads(file.read_text())
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
-            raise InputError(f"{file}: unreadable evaluator config ({error})") from None
-        if not isinstance(record, dict) or record.get("format") != FORMAT_VERSION:
-            raise InputError(f"{file}: not an evaluator config of format {FORMAT_VERSION}")
+        record = read_record(file, FORMAT_VERSION, "evaluator config")
         try:
             config = EvaluatorConfig.from_dict({k: v for k, v in record.items() if k not in ("format", "files")})
         except (InputError, TypeError) as error:

@@ -169,35 +169,36 @@ def turn_sample(rng: np.random.Generator, chance: float, low: float, high: float
 
 
 # ------------------------------------------------------------------------------------- locomotion
+def _forward(
+    ctx: ActionContext, kind: str, speed: float, steps: tuple[int, int], turn: tuple[float, float, float]
+) -> tuple[Track, int, float]:
+    """Steps forward at a speed: a step count within `steps` that fits the clip, a path turn drawn with
+    turn_sample(chance, low, high); returns the track, the step count and the turn."""
+    count = steps_within(ctx, _gait(kind, speed, ctx.style.tempo).step_time, *steps)
+    angle = turn_sample(ctx.rng, *turn)
+    return locomotion_track(ctx, kind, speed=speed, turn=angle, steps=count), count, angle
+
+
 def walk(ctx: ActionContext) -> Segment:
     """Walk forward: slow, normal or fast, straight or curving left or right."""
     rng = ctx.rng
     pace = str(rng.choice(["slow", "normal", "fast"], p=[0.3, 0.45, 0.25]))
     speed = {"slow": rng.uniform(0.55, 0.85), "normal": rng.uniform(0.95, 1.3), "fast": rng.uniform(1.35, 1.6)}[pace]
-    period = _gait("walk", speed, ctx.style.tempo).step_time
-    steps = steps_within(ctx, period, 3, 10)
-    turn = turn_sample(rng, 0.4, 25.0, 110.0)
-    track = locomotion_track(ctx, "walk", speed=speed, turn=turn, steps=steps)
+    track, steps, turn = _forward(ctx, "walk", speed, (3, 10), (0.4, 25.0, 110.0))
     return Segment("walk", track, {"pace": pace, "steps": steps, "turn": round(math.degrees(turn))})
 
 
 def jog(ctx: ActionContext) -> Segment:
     """Jog forward, straight or curving."""
-    rng = ctx.rng
-    speed = rng.uniform(1.8, 2.6)
-    steps = steps_within(ctx, _gait("jog", speed, ctx.style.tempo).step_time, 6, 14)
-    turn = turn_sample(rng, 0.3, 20.0, 90.0)
-    track = locomotion_track(ctx, "jog", speed=speed, turn=turn, steps=steps)
+    speed = ctx.rng.uniform(1.8, 2.6)
+    track, steps, turn = _forward(ctx, "jog", speed, (6, 14), (0.3, 20.0, 90.0))
     return Segment("jog", track, {"steps": steps, "turn": round(math.degrees(turn))})
 
 
 def run(ctx: ActionContext) -> Segment:
     """Run forward, straight or curving."""
-    rng = ctx.rng
-    speed = rng.uniform(2.8, 3.8)
-    steps = steps_within(ctx, _gait("run", speed, ctx.style.tempo).step_time, 8, 16)
-    turn = turn_sample(rng, 0.25, 20.0, 60.0)
-    track = locomotion_track(ctx, "run", speed=speed, turn=turn, steps=steps)
+    speed = ctx.rng.uniform(2.8, 3.8)
+    track, steps, turn = _forward(ctx, "run", speed, (8, 16), (0.25, 20.0, 60.0))
     return Segment("run", track, {"steps": steps, "turn": round(math.degrees(turn)),
                                   "pace": "fast" if speed > 3.4 else "normal"})  # fmt: skip
 
