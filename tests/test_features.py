@@ -22,6 +22,8 @@ from keytween.features import (
     relative_to_absolute,
     ric_slice,
     root_headings,
+    rotate_y,
+    yaw_matrices,
 )
 from keytween.skeleton import NUM_JOINTS
 
@@ -119,6 +121,27 @@ def test_foot_contact_rule_on_hand_made_motion():
     assert (contacts[:, 0] == 1).all() and (contacts[:, 1] == 0).all()
     assert (contacts[:, 2] == 1).all() and (contacts[:, 3] == 1).all()
     assert contacts.dtype == np.float32
+
+
+def test_normalizer_fitted_over_many_clips_is_the_fit_of_them_all(walk):
+    clips = [joints_to_features(walking_clip(frames=40 + 10 * seed, seed=seed)) for seed in range(3)]
+    streamed, whole = Normalizer.fit_rows(clips), Normalizer.fit(np.concatenate(clips))
+    assert np.allclose(streamed.mean, whole.mean, atol=1e-9) and np.allclose(streamed.std, whole.std, atol=1e-6)
+    grouped = Normalizer.fit_rows(clips, groups=(RIC, VEL))
+    stds = np.concatenate(clips).astype(np.float64).std(0)
+    for group in (RIC, VEL):  # a group shares the mean of its channels' stds; the other channels keep theirs
+        assert np.allclose(grouped.std[group], max(stds[group].mean(), 1e-3), atol=1e-6)
+    assert np.allclose(grouped.std[CONTACT], streamed.std[CONTACT])
+
+
+def test_rotation_about_y_for_arrays_and_tensors():
+    rng = np.random.default_rng(0)
+    vectors, angles = rng.normal(size=(5, 7, 3)), rng.uniform(-7, 7, size=(5, 7))
+    turned = rotate_y(vectors, angles)
+    assert np.allclose(rotate_y(turned, -angles), vectors, atol=1e-12)
+    assert np.allclose(turned, (yaw_matrices(angles) @ vectors[..., None])[..., 0], atol=1e-12)
+    assert np.allclose(rotate_y(torch.as_tensor(vectors), torch.as_tensor(angles)).numpy(), turned, atol=1e-12)
+    assert np.allclose(rotate_y(np.array([0.0, 1.0, 1.0]), np.pi / 2), [1.0, 1.0, 0.0])  # +Z turns to +X
 
 
 def test_normalizer_round_trip_and_files(tmp_path, walk):
