@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import os
 import signal
 import time
 from dataclasses import asdict, dataclass, fields
@@ -35,10 +34,11 @@ from keytween.checkpoint import (
 from keytween.data import MotionItem
 from keytween.data.batching import Batch, TrainingBatcher, step_rng
 from keytween.diffusion import DiffusionConfig, NoiseSchedule
+from keytween.distributed import Distributed
 from keytween.errors import CheckpointError, InputError
 from keytween.features import FEATURE_DIM, Normalizer
 from keytween.model import Conditions, ModelConfig, MotionUNet
-from keytween.text import CachedTextEncoder, TextEmbedding, load_text_encoder
+from keytween.text import CachedTextEncoder, TextEmbedding, load_text_encoder, text_cache_file
 
 logger = logging.getLogger(__name__)
 METRICS_FILE = "metrics.jsonl"
@@ -148,11 +148,6 @@ def channel_weights(config: TrainConfig) -> torch.Tensor:
     return weights * FEATURE_DIM / weights.sum()
 
 
-def text_cache_file(encoder: str) -> Path:
-    """The caption-embedding cache of a text encoder (shared by keytween train and train-evaluator)."""
-    return default_cache_dir() / f"text-{encoder.replace(':', '_').replace('/', '_')}.safetensors"
-
-
 def learning_rate(config: TrainConfig, step: int) -> float:
     """Linear warm-up, then cosine decay to min_lr_ratio of the peak."""
     if step < config.warmup_steps:
@@ -160,28 +155,6 @@ def learning_rate(config: TrainConfig, step: int) -> float:
     progress = (step - config.warmup_steps) / max(1, config.steps - config.warmup_steps)
     cosine = 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
     return config.learning_rate * (config.min_lr_ratio + (1 - config.min_lr_ratio) * cosine)
-
-
-def default_cache_dir() -> Path:
-    """Where keytween caches corpora and text embeddings ($KEYTWEEN_CACHE or the XDG cache folder)."""
-    if os.environ.get("KEYTWEEN_CACHE"):
-        return Path(os.environ["KEYTWEEN_CACHE"])
-    return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "keytween"
-
-
-def fit_normalizer(items: list[MotionItem]) -> Normalizer:
-    """Per-channel mean and std over every frame of the items (streamed in float64)."""
-    total = np.zeros(FEATURE_DIM)
-    squares = np.zeros(FEATURE_DIM)
-    count = 0
-    for item in items:
-        values = item.features.astype(np.float64)
-        total += values.sum(0)
-        squares += (values**2).sum(0)
-        count += len(values)
-    mean = total / count
-    std = np.sqrt(np.maximum(squares / count - mean**2, 0.0))
-    return Normalizer(mean, np.maximum(std, 1e-3))
 
 
 def text_table(items: list[MotionItem], encoder_name: str, cache_file: Path | None,
@@ -194,57 +167,6 @@ def text_table(items: list[MotionItem], encoder_name: str, cache_file: Path | No
     if len(cache) != before:
         cache.save()
     return {caption: embedding.select(i) for i, caption in enumerate(captions)}
-
-
-class _Distributed:
-    """torchrun's environment → rank, world size and device; a no-op in a single process."""
-
-    def __init__(self, device: str):
-        self.world = int(os.environ.get("WORLD_SIZE", "1"))
-        self.rank = int(os.environ.get("RANK", "0"))
-        local_rank = int(os.environ.get("LOCAL_RANK", "0"))
-        if device.startswith("cuda") and not torch.cuda.is_available():
-            raise InputError("--device cuda was asked for, but torch sees no CUDA device")
-        if device == "cuda" and self.world > 1:
-            device = f"cuda:{local_rank}"
-        self.device = torch.device(device)
-        if self.world > 1:
-            import torch.distributed as dist
-
-            if self.device.type == "cuda":
-                torch.cuda.set_device(self.device)
-            dist.init_process_group("nccl" if self.device.type == "cuda" else "gloo")
-
-    @property
-    def main(self) -> bool:
-        return self.rank == 0
-
-    def wrap(self, model: nn.Module) -> nn.Module:
-        if self.world == 1:
-            return model
-        from torch.nn.parallel import DistributedDataParallel
-
-        return DistributedDataParallel(model, device_ids=[self.device.index] if self.device.type == "cuda" else None)
-
-    def checksums(self, model: nn.Module) -> list[float]:
-        """One number per rank summarising its weights (all equal when DDP kept them in sync)."""
-        local = torch.stack([p.detach().double().sum() for p in model.parameters()]).sum().reshape(1)
-        if self.world == 1:
-            return [float(local)]
-        import torch.distributed as dist
-
-        gathered = [torch.zeros_like(local) for _ in range(self.world)]
-        dist.all_gather(gathered, local.to(self.device) if self.device.type == "cuda" else local)
-        return [float(g) for g in gathered]
-
-    def close(self) -> None:
-        if self.world > 1:
-            import torch.distributed as dist
-
-            # Every rank reaches the barrier before any tears the group down: destroying it while a peer
-            # is still in a collective (or writing its last checkpoint) can hang gloo's teardown.
-            dist.barrier()
-            dist.destroy_process_group()
 
 
 @dataclass
@@ -279,17 +201,10 @@ class Trainer:
         self.run_dir = Path(run_dir)
         if self.run_dir.exists() and not self.run_dir.is_dir():
             raise InputError(f"{self.run_dir}: exists and is not a folder; choose another --out")
-        self.distributed = _Distributed(device)
+        self.distributed = Distributed(device)
         self.device = self.distributed.device
         self.progress = progress and self.distributed.main
-        checkpoint = latest_checkpoint(self.run_dir) if self.run_dir.exists() else None
-        if checkpoint is None and resume:
-            raise InputError(f"{self.run_dir}: nothing to resume (no checkpoint yet)")
-        if checkpoint is not None and not resume:
-            raise InputError(f"{self.run_dir}: holds a run already; use --resume to continue it or another --out")
-        if checkpoint is None and not force and self.run_dir.is_dir() and any(self.run_dir.iterdir()):
-            raise InputError(f"{self.run_dir}: is not empty and holds no training run; choose another --out "
-                             "(or --force to train into it, replacing run_config.json and metrics.jsonl)")  # fmt: skip
+        checkpoint = self._checkpoint_to_resume(resume, force)
         saved = read_config(checkpoint) if checkpoint is not None else None
         if saved is not None:
             # The saved settings define the run; only the number of steps may grow.
@@ -324,20 +239,8 @@ class Trainer:
         elif start is not None:
             self.normalizer = start.normalizer  # the initial weights expect its scaling
         else:
-            self.normalizer = fit_normalizer(items["train"])
-        cache_file = text_cache_file(config.text_encoder)
-        table = text_table(items["train"] + items.get("val", []), config.text_encoder, cache_file, self.progress)
-        if self.model_config.text_dim != next(iter(table.values())).tokens.shape[-1]:
-            raise InputError(f"text encoder '{config.text_encoder}' gives {next(iter(table.values())).tokens.shape[-1]}"
-                             f"-dim tokens; the model expects {self.model_config.text_dim}")  # fmt: skip
-        multiple = model_config.length_multiple
-        self.batcher = TrainingBatcher(items["train"], self.normalizer, table, config.max_frames, multiple,
-                                       probabilities=probabilities["train"])  # fmt: skip
-        val_items, val_probabilities = items.get("val"), probabilities.get("val")
-        if not val_items:
-            val_items, val_probabilities = items["train"], probabilities["train"]
-        self.val_batcher = TrainingBatcher(val_items, self.normalizer, table, config.max_frames, multiple,
-                                           probabilities=val_probabilities)  # fmt: skip
+            self.normalizer = Normalizer.fit_rows(item.features for item in items["train"])
+        self.batcher, self.val_batcher = self._batchers(items, probabilities)
 
         torch.manual_seed(config.seed)
         self.model = MotionUNet(model_config).to(self.device)
@@ -360,6 +263,39 @@ class Trainer:
         self._stop = False
 
     # ------------------------------------------------------------------------------------ setup
+    def _checkpoint_to_resume(self, resume: bool, force: bool) -> Path | None:
+        """The run folder's latest checkpoint when resuming; a folder that does not fit the request is refused."""
+        checkpoint = latest_checkpoint(self.run_dir) if self.run_dir.exists() else None
+        if checkpoint is None and resume:
+            raise InputError(f"{self.run_dir}: nothing to resume (no checkpoint yet)")
+        if checkpoint is not None and not resume:
+            raise InputError(f"{self.run_dir}: holds a run already; use --resume to continue it or another --out")
+        if checkpoint is None and not force and self.run_dir.is_dir() and any(self.run_dir.iterdir()):
+            raise InputError(f"{self.run_dir}: is not empty and holds no training run; choose another --out "
+                             "(or --force to train into it, replacing run_config.json and metrics.jsonl)")  # fmt: skip
+        return checkpoint
+
+    def _batchers(
+        self, items: dict[str, list[MotionItem]], probabilities: dict[str, np.ndarray | None]
+    ) -> tuple[TrainingBatcher, TrainingBatcher]:
+        """The training and validation batchers (validation on the training clips when there are no others),
+        with every caption's text embedding."""
+        config = self.config
+        cache_file = text_cache_file(config.text_encoder)
+        table = text_table(items["train"] + items.get("val", []), config.text_encoder, cache_file, self.progress)
+        if self.model_config.text_dim != next(iter(table.values())).tokens.shape[-1]:
+            raise InputError(f"text encoder '{config.text_encoder}' gives {next(iter(table.values())).tokens.shape[-1]}"
+                             f"-dim tokens; the model expects {self.model_config.text_dim}")  # fmt: skip
+        multiple = self.model_config.length_multiple
+        batcher = TrainingBatcher(items["train"], self.normalizer, table, config.max_frames, multiple,
+                                  probabilities=probabilities["train"])  # fmt: skip
+        val_items, val_probabilities = items.get("val"), probabilities.get("val")
+        if not val_items:
+            val_items, val_probabilities = items["train"], probabilities["train"]
+        val_batcher = TrainingBatcher(val_items, self.normalizer, table, config.max_frames, multiple,
+                                      probabilities=val_probabilities)  # fmt: skip
+        return batcher, val_batcher
+
     @staticmethod
     def _load_items(config: TrainConfig, progress: bool) -> tuple[dict, dict, dict]:
         """Items and sampling probabilities by split, and clips/hours/captions by split and source."""
