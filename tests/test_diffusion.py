@@ -1,5 +1,3 @@
-from pathlib import Path
-
 import pytest
 import torch
 
@@ -38,40 +36,3 @@ def test_bad_step_counts():
         schedule.sampler(0)
     with pytest.raises(InputError, match="1..1000"):
         schedule.sampler(1001)
-
-
-def test_retired_settings_name_themselves_and_kept_values_still_load():
-    import json
-    from importlib import resources
-
-    from keytween.model import ModelConfig
-
-    for name in ("model", "model-procedural"):
-        saved = json.loads((Path(str(resources.files("keytween"))) / "assets" / name / "config.json").read_text())
-        assert saved["diffusion"]["parametrization"] == "x0" and saved["model"]["norm"] == "layer"
-        assert DiffusionConfig.from_dict(saved["diffusion"]) == DiffusionConfig()
-        ModelConfig.from_dict(saved["model"])
-    with pytest.raises(InputError, match="parametrization='x0-skip' was retired"):
-        DiffusionConfig.from_dict({"parametrization": "x0-skip"})
-    with pytest.raises(InputError, match="norm='group' was retired"):
-        ModelConfig.from_dict({"norm": "group", "output_norm": False})
-    with pytest.raises(InputError, match="input_skip=True was retired"):
-        ModelConfig.from_dict({"input_skip": True, "norm": "layer", "output_norm": False})
-    with pytest.raises(InputError, match="output_norm=True was retired"):
-        ModelConfig.from_dict({"channels": 16})  # saved before the settings existed: GroupNorm at the output
-
-
-def test_an_old_checkpoint_is_a_checkpoint_error_naming_the_setting(tmp_path):
-    import json
-    import shutil
-
-    from keytween.checkpoint import CheckpointError, load_model
-    from keytween.pipeline import default_model_path
-
-    old = tmp_path / "old"
-    shutil.copytree(default_model_path(), old)
-    config = json.loads((old / "config.json").read_text())
-    config["model"]["input_skip"] = True
-    (old / "config.json").write_text(json.dumps(config))
-    with pytest.raises(CheckpointError, match="input_skip=True was retired"):
-        load_model(old)

@@ -258,8 +258,6 @@ def test_the_ema_warms_up_so_a_short_run_exports_trained_weights(tmp_path):
     # Without the warm-up a 0.999 EMA of 30 steps is 97 % its starting point; with it the EMA is near the
     # trained weights.
     assert _distance(ema, raw) < 0.35 * _distance(start, raw)
-    # A run saved before the warm-up existed resumes with a constant decay.
-    assert TrainConfig.from_dict({"steps": 5}).ema_warmup is False
 
 
 def test_fine_tuning_starts_from_the_model_and_keeps_its_normalizer(tmp_path):

@@ -25,7 +25,9 @@ from keytween.features import Normalizer
 from keytween.files import save_tensors
 from keytween.model import ModelConfig, MotionUNet
 
-FORMAT_VERSION = 1
+# Format 2 (issue #18) dropped the settings of failed experiments from config.json; format 1 configs are
+# read once they are shown not to use any of them (_upgrade_format_1).
+FORMAT_VERSION = 2
 CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "model.safetensors"
 STATE_FILE = "train_state.safetensors"
@@ -172,18 +174,57 @@ def resolve(path: str | Path) -> Path:
 
 
 def read_config(folder: Path) -> dict:
-    """The checkpoint's config.json, checked for format and required keys."""
+    """The checkpoint's config.json in the current format, checked for format and required keys."""
     file = folder / CONFIG_FILE
     try:
         config = json.loads(file.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
         raise CheckpointError(f"{file}: unreadable checkpoint config ({error})") from None
-    if not isinstance(config, dict) or config.get("format") != FORMAT_VERSION:
-        raise CheckpointError(f"{file}: checkpoint format {config.get('format') if isinstance(config, dict) else '?'} "
-                              f"is not {FORMAT_VERSION} (made by another keytween version?)")  # fmt: skip
+    version = config.get("format") if isinstance(config, dict) else None
+    if version == 1:
+        config = _upgrade_format_1(config, file)
+    elif version != FORMAT_VERSION:
+        stated = "?" if version is None else repr(version)
+        raise CheckpointError(f"{file}: checkpoint format {stated} is not one this keytween reads "
+                              f"(1, {FORMAT_VERSION}); was it made by another keytween version?")  # fmt: skip
     for key in ("model", "diffusion", "text_encoder", "fps", "step"):
         if key not in config:
             raise CheckpointError(f"{file}: checkpoint config lacks '{key}'")
+    return config
+
+
+# Experiments tried and retired (docs/model-card.md, "How we got here"), as format 1 configs stated them:
+# section, setting, the value every kept model has, what a format 1 config lacking it meant, and why it went.
+RETIRED_SETTINGS: tuple[tuple[str, str, object, object, str], ...] = (
+    ("model", "norm", "layer", "group", "GroupNorm over channels and time takes each group's mean over time away, "
+     "so the network could not carry a clip's root path"),
+    ("model", "output_norm", False, True, "GroupNorm before the output convolution, the same loss"),
+    ("model", "input_skip", False, False, "a learned gate adding g(t) * x_t to the output learned to copy x_t's "
+     "noise"),
+    ("diffusion", "parametrization", "x0", "x0", "the skip variants x0-skip / x0-root-skip left the output near 0 "
+     "on the skipped channels, so DDIM kept the initial noise there"),
+)  # fmt: skip
+# Training terms added during format 1: a run saved before one existed trained without it, and resumes so.
+FORMAT_1_TRAIN_DEFAULTS: dict[str, object] = {"velocity_weight": 0.0, "root_weight": 1.0, "auxiliary_weight": 1.0,
+                                              "ema_warmup": False}  # fmt: skip
+
+
+def _upgrade_format_1(config: dict, file: Path) -> dict:
+    """A format 1 config as format 2: its retired settings checked against the kept values and dropped (one
+    that differs is a CheckpointError naming it), the training terms it predates filled in."""
+    config = {**config, "format": FORMAT_VERSION}
+    for section, key, kept, absent, why in RETIRED_SETTINGS:
+        if not isinstance(config.get(section), dict):
+            continue  # read_config and load_model say what is wrong with it
+        values = dict(config[section])
+        stated = f"{key}={values[key]!r}" if key in values else f"{key}={absent!r} (by leaving it out)"
+        if values.pop(key, absent) != kept:
+            raise CheckpointError(f"{file}: a checkpoint of format 1 with the retired {section} setting {stated}, "
+                                  f"which keytween no longer has ({why}; docs/model-card.md); load it with the "
+                                  "keytween that made it")  # fmt: skip
+        config[section] = values
+    if isinstance(config.get("train"), dict):
+        config["train"] = {**FORMAT_1_TRAIN_DEFAULTS, **config["train"]}
     return config
 
 

@@ -34,16 +34,8 @@ class DiffusionConfig:
 
     @classmethod
     def from_dict(cls, values: dict) -> DiffusionConfig:
-        """Inverse of to_dict(). "parametrization" (how the output became x0) was retired in session 6: the
-        skip variants ("x0-skip", "x0-root-skip") left the network's output near 0 on the skipped channels,
-        so DDIM kept the initial noise there (jitter ~70,000 m/s^3, docs/model-card.md); only "x0" is kept."""
-        values = dict(values)
-        parametrization = values.pop("parametrization", "x0")
-        if parametrization != "x0":
-            raise InputError(f"diffusion setting parametrization={parametrization!r} was retired in keytween 0.1 "
-                             "(session 6); load this checkpoint with the keytween that made it")  # fmt: skip
-        known = {"num_train_timesteps", "beta_schedule", "prediction_type"}
-        unknown = set(values) - known
+        """Inverse of to_dict(); unknown keys are an error."""
+        unknown = set(values) - set(cls.__dataclass_fields__)
         if unknown:
             raise InputError(f"unknown diffusion settings {sorted(unknown)}")
         return cls(**values)

@@ -51,34 +51,16 @@ class ModelConfig:
         return 2 ** (len(self.channel_mults) - 1)
 
     def to_dict(self) -> dict:
-        """Plain dict for JSON, the retired settings stated with their kept values (a config without them
-        is one saved before they existed, when the models had GroupNorm)."""
-        return {**asdict(self), **RETIRED_SETTINGS}
+        """Plain dict for JSON."""
+        return asdict(self)
 
     @classmethod
     def from_dict(cls, values: dict) -> ModelConfig:
-        """Inverse of to_dict(); unknown keys are an error (a checkpoint from other code), and so is a
-        retired setting (RETIRED_SETTINGS) with another value than every kept model has."""
-        values = dict(values)
-        for key, kept in RETIRED_SETTINGS.items():
-            # Models saved before "norm" was a setting had GroupNorm, also before the output.
-            value = values.pop(key, {"norm": "group", "output_norm": True}.get(key, kept))
-            if value != kept:
-                raise InputError(f"model setting {key}={value!r} was retired in keytween 0.1 (session 6: it trained "
-                                 "worse, docs/model-card.md); load this checkpoint with the keytween that made it")
-        known = set(cls.__dataclass_fields__)
-        unknown = set(values) - known
+        """Inverse of to_dict(); unknown keys are an error (a checkpoint from other code)."""
+        unknown = set(values) - set(cls.__dataclass_fields__)
         if unknown:
             raise InputError(f"unknown model settings {sorted(unknown)}")
         return cls(**values)
-
-
-# Settings tried and retired, with the value every kept model has. output_norm: GroupNorm before the output
-# convolution; norm "group": GroupNorm over channels and time in every block, which takes each group's mean
-# over time away, so the network could not carry a clip's root path from x_t (root x, z predicted the same
-# at t = 0 as at t = 400); input_skip: a learned gate adding g(t) * x_t to the output, which learned to copy
-# x_t's noise (foot skating 0.93-0.97 at step 2000). docs/model-card.md, "How we got here".
-RETIRED_SETTINGS: dict[str, object] = {"output_norm": False, "norm": "layer", "input_skip": False}
 
 
 def sinusoidal_embedding(positions: torch.Tensor, dim: int) -> torch.Tensor:

@@ -102,13 +102,10 @@ class TrainConfig:
         unknown = set(values) - known
         if unknown:
             raise InputError(f"unknown training settings {sorted(unknown)}")
-        # Runs saved before these terms existed trained without them: resume them unchanged.
         values = dict(values)
         if isinstance(values.get("data"), str | list):
             values["data"] = (values["data"],) if isinstance(values["data"], str) else tuple(values["data"])
-        # Runs saved before the EMA warm-up existed averaged with a constant decay.
-        return cls(**{"velocity_weight": 0.0, "root_weight": 1.0, "auxiliary_weight": 1.0, "ema_warmup": False,
-                      **values})
+        return cls(**values)
 
     def bvh_options(self):
         """The BvhOptions of this run's BVH folders."""
