@@ -33,7 +33,8 @@ from keytween.keyframe_file import load_keyframes
 from keytween.metrics import animation_report, max_keyframe_error
 from keytween.motion import Keyframes, Motion
 from keytween.outputs import write_results
-from keytween.pipeline import PRESETS, Generator
+from keytween.pipeline import MotionGenerator
+from keytween.sampling import SamplingConfig
 from keytween.skeleton import JOINT_INDEX, JOINT_NAMES
 from keytween.solve import SolveConfig, choose_skeleton, solve
 
@@ -95,17 +96,16 @@ def check(value: float, target: tuple[str, float]) -> bool:
     return value < bound if op == "<" else value <= bound
 
 
-def timing(generator: Generator, repeats: int) -> dict:
+def timing(generator: MotionGenerator, repeats: int) -> dict:
     """Medians for one 196-frame motion with keyframes: the solve alone, default and fast generation."""
     text, keyframes = example_workload(196)
-    raw = generator.generate(text, keyframes, length=196, seed=0, skeleton_solve=None)[0]
+    raw = generator.generate(text, keyframes, length=196, seed=0, skeleton_solve=None).motions[0]
     contacts = None
     solve_time = time_runs(lambda: solve(raw.joints, generator.fps, choose_skeleton(keyframes), keyframes,
                                          contacts, SolveConfig.for_generation()), repeats)  # fmt: skip
     default = time_runs(lambda: generator.generate(text, keyframes, length=196, seed=0), repeats)
-    fast = PRESETS["fast"]
-    fast_time = time_runs(lambda: generator.generate(text, keyframes, length=196, seed=0, steps=fast["steps"],
-                                                     timestep_spacing=fast["timestep_spacing"]), repeats)  # fmt: skip
+    fast = SamplingConfig.preset("fast")
+    fast_time = time_runs(lambda: generator.generate(text, keyframes, length=196, seed=0, sampling=fast), repeats)
     raw_time = time_runs(lambda: generator.generate(text, keyframes, length=196, seed=0, skeleton_solve=None), repeats)
     return {"solve_s": solve_time.to_dict(), "generate_default_s": default.to_dict(),
             "generate_fast_s": fast_time.to_dict(), "generate_raw_s": raw_time.to_dict(),
@@ -124,7 +124,7 @@ def main() -> None:
                         help="only the timings (on a quiet machine), merged into --out if it exists")  # fmt: skip
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    generator = Generator()
+    generator = MotionGenerator()
     if args.timing_only:
         out = Path(args.out)
         result = json.loads(out.read_text()) if out.exists() else {}
@@ -145,10 +145,11 @@ def main() -> None:
         written: list[tuple[dict, Path, Motion]] = []
         for index, (name, text, keyframes, length) in enumerate(cases):
             started = time.perf_counter()
-            motions = generator.generate(text, keyframes, length=length, num_samples=args.samples, seed=0)
+            result = generator.generate(text, keyframes, length=length, num_samples=args.samples, seed=0)
+            motions = list(result.motions)
             seconds = time.perf_counter() - started
             folder = work / f"case{index}"
-            report = write_results(folder, motions, keyframes, {}, video=None, misses=generator.info.misses)
+            report = write_results(folder, motions, keyframes, {}, video=None, misses=result.info.misses)
             for sample, motion in zip(report["samples"], motions, strict=True):
                 row = {"case": name, "sample": sample["sample"], "frames": length,
                        "generation_s": round(seconds / args.samples, 3), "warnings": sample["warnings"],

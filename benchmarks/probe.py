@@ -35,13 +35,16 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     if args.what in ("idle", "sampling"):
-        from keytween.pipeline import Generator
+        from keytween.pipeline import MotionGenerator
 
-        generator = Generator()
+        generator = MotionGenerator()
         text, keyframes = example_workload(args.frames)
         generator.text.encode([text])  # the text encoder is loaded by both: "idle" is the model at rest
         if args.what == "sampling":
-            generator.generate(text, keyframes, length=args.frames, num_samples=args.batch, steps=args.steps)
+            from keytween.sampling import SamplingConfig
+
+            generator.generate(text, keyframes, length=args.frames, num_samples=args.batch,
+                               sampling=SamplingConfig(steps=args.steps))
     else:
         with tempfile.TemporaryDirectory() as folder:
             os.environ["KEYTWEEN_CACHE"] = folder

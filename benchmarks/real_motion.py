@@ -23,7 +23,7 @@ from keytween.data import Caption, MotionItem
 from keytween.evaluation.real import RealConfig, evaluate_real, markdown
 from keytween.features import canonicalize, joints_to_features
 from keytween.io import load_motion_at
-from keytween.pipeline import Generator
+from keytween.pipeline import MotionGenerator
 
 
 def main() -> None:
@@ -38,9 +38,9 @@ def main() -> None:
     parser.add_argument("--out", help="JSON file to write the results to")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    generators = {"main": Generator(args.model)}
+    generators = {"main": MotionGenerator(args.model)}
     if args.baseline_model:
-        generators["baseline"] = Generator(args.baseline_model)
+        generators["baseline"] = MotionGenerator(args.baseline_model)
     fps = generators["main"].fps
     items = []
     for file in args.files:

@@ -3,7 +3,7 @@
     python benchmarks/run.py [--quick] [--out results.json] [--threads N] [--evaluator DIR]
 
 Prints one table per figure and writes every number to JSON. Timings are medians of several runs on
-a warm Generator (model and text encoder loaded, the caption encoded once before timing). Run it on
+a warm MotionGenerator (model and text encoder loaded, the caption encoded once before timing). Run it on
 a quiet machine: any other process on the cores disturbs every figure (the run warns when the load
 average says so). docs/performance.md says what each figure means and what the targets are.
 """
@@ -38,7 +38,8 @@ from workloads import (  # noqa: E402
 
 from keytween.cli import choose_threads  # noqa: E402
 from keytween.metrics import max_keyframe_error, skating_ratio  # noqa: E402
-from keytween.pipeline import PRESETS, Generator  # noqa: E402
+from keytween.pipeline import MotionGenerator  # noqa: E402
+from keytween.sampling import PRESETS, SamplingConfig  # noqa: E402
 
 LENGTH = 196  # frames (9.8 s at 20 fps): HumanML3D's longest clip
 STEPS = 50
@@ -122,28 +123,19 @@ def machine(threads: int) -> dict:
 
 # ---------------------------------------------------------------------------------------------- sampling
 def sample(
-    generator: Generator,
+    generator: MotionGenerator,
     length: int = LENGTH,
     steps: int = STEPS,
     batch: int = 1,
     refinement: str = "velocity-ratio",
-    **options,
 ):
     """One generate() call of the example workload stretched to `length` frames."""
     text, keyframes = example_workload(length)
-    return generator.generate(
-        text,
-        keyframes,
-        length=length,
-        num_samples=batch,
-        steps=steps,
-        guidance_scale=GUIDANCE,
-        refinement=refinement,
-        **options,
-    )
+    sampling = SamplingConfig(steps=steps, guidance_scale=GUIDANCE, refinement=refinement)
+    return generator.generate(text, keyframes, length=length, num_samples=batch, sampling=sampling)
 
 
-def latency(generator: Generator, s: dict) -> dict:
+def latency(generator: MotionGenerator, s: dict) -> dict:
     """One 196-frame motion with keyframes, 50 steps, CFG; per refinement mode."""
     results = {}
     for mode in REFINEMENTS:
@@ -158,7 +150,7 @@ def latency(generator: Generator, s: dict) -> dict:
     return results
 
 
-def throughput(generator: Generator, s: dict) -> dict:
+def throughput(generator: MotionGenerator, s: dict) -> dict:
     """Batch 32 of the same workload: motions per second."""
     timing = time_runs(lambda: sample(generator, batch=BATCH), s["batch_repeats"])
     result = {**timing.to_dict(), "batch": BATCH, "motions_per_s": round(BATCH / timing.median_s, 3)}
@@ -170,15 +162,15 @@ def throughput(generator: Generator, s: dict) -> dict:
     return result
 
 
-def precision(generator: Generator, s: dict, latency_s: float, batch_s: float) -> dict:
-    """The latency and batch figures again with the network under bfloat16 autocast (Generator's opt-in)."""
-    fast = Generator(generator.loaded, precision="bfloat16")
+def precision(generator: MotionGenerator, s: dict, latency_s: float, batch_s: float) -> dict:
+    """The latency and batch figures again with the network under bfloat16 autocast (MotionGenerator's opt-in)."""
+    fast = MotionGenerator(generator.loaded, precision="bfloat16")
     sample(fast, steps=2)
     one = time_runs(lambda: sample(fast), s["repeats"])
     batch = time_runs(lambda: sample(fast, batch=BATCH), s["batch_repeats"])
     result = {"bfloat16": {"latency": one.to_dict(), "batch": batch.to_dict()}}
     table(
-        f"Precision (opt-in Generator(precision='bfloat16')): {LENGTH} frames, {STEPS} steps",
+        f"Precision (opt-in MotionGenerator(precision='bfloat16')): {LENGTH} frames, {STEPS} steps",
         ["precision", "1 motion median s", f"batch {BATCH} median s", "motions/s"],
         [
             ["float32", latency_s, batch_s, BATCH / batch_s],
@@ -188,7 +180,7 @@ def precision(generator: Generator, s: dict, latency_s: float, batch_s: float) -
     return result
 
 
-def against_steps(generator: Generator, s: dict) -> list[dict]:
+def against_steps(generator: MotionGenerator, s: dict) -> list[dict]:
     """Latency of one motion against the number of DDIM steps (1000 steps runs once)."""
     rows = []
     for steps in s["sweep_steps"]:
@@ -205,7 +197,7 @@ def against_steps(generator: Generator, s: dict) -> list[dict]:
     return rows
 
 
-def against_length(generator: Generator, s: dict) -> list[dict]:
+def against_length(generator: MotionGenerator, s: dict) -> list[dict]:
     """Latency of one motion against its length in frames."""
     rows = []
     for length in s["lengths"]:
@@ -219,7 +211,7 @@ def against_length(generator: Generator, s: dict) -> list[dict]:
     return rows
 
 
-def flops(generator: Generator, peak: dict, latency_s: float, batch_s: float) -> dict:
+def flops(generator: MotionGenerator, peak: dict, latency_s: float, batch_s: float) -> dict:
     """FLOPs of one sampling run and the fraction of the measured matmul peak that batch 1 and batch 32 reach.
     Per run = fixed + steps x per step, read from 1- and 2-step runs (every step does the same products)."""
     result = {}
@@ -253,7 +245,7 @@ def flops(generator: Generator, peak: dict, latency_s: float, batch_s: float) ->
     return result
 
 
-def thread_scaling(generator: Generator, s: dict, threads: int) -> list[dict]:
+def thread_scaling(generator: MotionGenerator, s: dict, threads: int) -> list[dict]:
     """The latency figure at 1, 2, ... threads up to the thread count in use."""
     rows = []
     counts = sorted({1, *(n for n in (2, 4, 8, 16) if n < threads), threads})
@@ -344,7 +336,7 @@ def load_evaluator(path: str | None):
         return None, f"{type(error).__name__}: {error}"
 
 
-def quality(generator: Generator, s: dict, evaluator_path: str | None) -> dict:
+def quality(generator: MotionGenerator, s: dict, evaluator_path: str | None) -> dict:
     """Keyframe error, foot skating and FID against steps on built-in test clips, in-betweening keyframes
     (first, last and 5 random frames, full body) taken from each clip, one motion per clip and setting."""
     from keytween.data.corpus import item_joints
@@ -353,7 +345,8 @@ def quality(generator: Generator, s: dict, evaluator_path: str | None) -> dict:
     clips = corpus_clips("test", s["quality_clips"])
     reals = [item_joints(item) for item in clips]
     cases = [(f"{steps} steps", {"steps": steps}) for steps in s["quality_steps"]]
-    cases.append(("fast preset", dict(PRESETS["fast"])))
+    fast = PRESETS["fast"]
+    cases.append(("fast preset", {"steps": fast.steps, "timestep_spacing": fast.timestep_spacing}))
     evaluator, fid = load_evaluator(evaluator_path)
     if evaluator is None:
         print(f"\n  NOTE: no FID column: keytween.evaluator is not usable here ({fid})")
@@ -365,9 +358,9 @@ def quality(generator: Generator, s: dict, evaluator_path: str | None) -> dict:
         motions, errors = [], []
         for i, (item, real) in enumerate(zip(clips, reals, strict=True)):
             keyframes = keyframes_from_selection(real, sample_inbetween(len(real), np.random.default_rng(i), k=5))
-            motion = generator.generate(
-                item.captions[0].text, keyframes, length=len(real), seed=i, guidance_scale=GUIDANCE, **options
-            )[0]
+            sampling = SamplingConfig(guidance_scale=GUIDANCE, **options)
+            motion = generator.generate(item.captions[0].text, keyframes, length=len(real), seed=i,
+                                        sampling=sampling).motions[0]  # fmt: skip
             motions.append(motion.joints)
             errors.append(max_keyframe_error(motion.joints, keyframes))
         row = {
@@ -427,7 +420,7 @@ def main() -> None:
         "Measured float32 matmul peak (torch.matmul, median of 10)", ["n", "GFLOP/s"], [[peak["size"], peak["gflops"]]]
     )
 
-    generator = Generator()
+    generator = MotionGenerator()
     sample(generator, steps=2)  # loads the text encoder and encodes the caption
     results["latency"] = latency(generator, s)
     results["throughput"] = throughput(generator, s)

@@ -43,10 +43,10 @@ def serve(model: str | None, results: Path) -> tuple[str, object]:
     """The studio on a free localhost port (the model loaded now); returns its URL and the server."""
     import uvicorn
 
-    from keytween.pipeline import Generator
+    from keytween.pipeline import MotionGenerator
     from keytween.studio.app import create_app
 
-    generator = Generator(model)
+    generator = MotionGenerator(model)
     app = create_app(lambda: generator, results, library=lambda: [])
     with socket.socket() as probe:
         probe.bind(("127.0.0.1", 0))

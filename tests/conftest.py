@@ -54,9 +54,9 @@ def tiny_model(tmp_path_factory) -> Path:
     """A tiny model trained for a few steps: keyframe guarantees may not depend on the model being good."""
     import os
 
-    from keytween.commands.train import model_config_for
     from keytween.data import Caption, MotionItem
     from keytween.features import canonicalize, joints_to_features
+    from keytween.model import ModelConfig
     from keytween.training import TrainConfig, Trainer
 
     root = tmp_path_factory.mktemp("tiny_model")
@@ -65,6 +65,6 @@ def tiny_model(tmp_path_factory) -> Path:
     items = [MotionItem(f"c{i}", joints_to_features(c, "absolute"), (Caption("a person walks"),), 20.0)
              for i, c in enumerate(clips)]  # fmt: skip
     config = TrainConfig(steps=3, batch_size=2, checkpoint_every=3, val_every=3, val_batches=1, warmup_steps=1)
-    Trainer(root / "run", config, model_config_for("tiny", True, True), items={"train": items, "val": items},
+    Trainer(root / "run", config, ModelConfig.of_size("tiny"), items={"train": items, "val": items},
             tensorboard=False, progress=False).run()  # fmt: skip
     return root / "run"

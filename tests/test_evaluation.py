@@ -38,9 +38,9 @@ def _load_in_worker(model, evaluator_path):
     """What an eval worker process loads (module level, so that it pickles): the test clips, the tiny model
     in every role, the tiny evaluator."""
     from keytween.evaluator import Evaluator
-    from keytween.pipeline import Generator
+    from keytween.pipeline import MotionGenerator
 
-    generator = Generator(model)
+    generator = MotionGenerator(model)
     return _test_items(), {"main": generator, "locg": generator, "glog": generator}, Evaluator.load(evaluator_path)
 
 
@@ -58,9 +58,9 @@ def tiny_evaluator(tmp_path_factory, tiny_model, test_items):
 
 @pytest.fixture(scope="module")
 def generator(tiny_model):
-    from keytween.pipeline import Generator
+    from keytween.pipeline import MotionGenerator
 
-    return Generator(tiny_model)
+    return MotionGenerator(tiny_model)
 
 
 @pytest.fixture(scope="module")

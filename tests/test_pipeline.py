@@ -11,8 +11,9 @@ from conftest import walking_clip
 from keytween.errors import InputError
 from keytween.metrics import keyframe_error, max_keyframe_error
 from keytween.motion import Keyframes, Motion
-from keytween.pipeline import PRESETS, Generator, merge_keyframes
+from keytween.pipeline import MotionGenerator, merge_keyframes
 from keytween.refinement import Constraints, Placement, refine_trajectory
+from keytween.sampling import PRESETS, SamplingConfig
 from keytween.skeleton import NUM_JOINTS
 
 LENGTH = 48
@@ -20,7 +21,7 @@ LENGTH = 48
 
 @pytest.fixture(scope="module")
 def generator(tiny_model):
-    return Generator(tiny_model)
+    return MotionGenerator(tiny_model)
 
 
 @pytest.fixture(scope="module")
@@ -70,36 +71,39 @@ def test_keyframes_are_met_exactly(generator, source, data, seed, mode):
     offset = np.array(data.draw(st.tuples(*[st.floats(-3, 3)] * 3)))
     keyframes = world_keyframes(np.array(frames), joints, source + offset * np.array([1, 0.1, 1]),
                                 [None if f is None else np.radians(f) for f in facing])  # fmt: skip
-    motions = generator.generate("a person walks", keyframes, length=LENGTH, num_samples=2, seed=seed, steps=4,
-                                 refinement=mode)  # fmt: skip
+    motions = generator.generate("a person walks", keyframes, length=LENGTH, num_samples=2, seed=seed,
+                                 sampling=SamplingConfig(steps=4, refinement=mode)).motions  # fmt: skip
     for motion in motions:
         assert motion.joints.shape == (LENGTH, NUM_JOINTS, 3)
         assert max_keyframe_error(motion.joints, keyframes) < 1e-4
 
 
 def test_the_fast_preset_meets_keyframes_exactly(generator, source):
-    assert PRESETS["fast"]["steps"] <= 10
+    assert PRESETS["fast"].steps <= 10
     rows = [list(range(NUM_JOINTS)), [0, 20, 21], [0], [15, 10]]  # full pose, root + hands, root, head + foot
     keyframes = Keyframes(np.array([0, 15, 30, 47]), source[[0, 15, 30, 47]] + np.array([0.4, 0.0, -0.3]),
                           np.array([[j in row for j in range(NUM_JOINTS)] for row in rows]),
                           np.array([0.0, 0.0, 2.0, 0.0]), np.array([False, False, True, False]))  # fmt: skip
     for mode in ("velocity-ratio", "imputation"):
-        motions = generator.generate("a person walks", keyframes, length=LENGTH, num_samples=2, seed=3,
-                                     refinement=mode, **PRESETS["fast"])  # fmt: skip
-        assert all(max_keyframe_error(m.joints, keyframes) < 1e-4 for m in motions)
-    assert generator.info.steps == PRESETS["fast"]["steps"]
+        result = generator.generate("a person walks", keyframes, length=LENGTH, num_samples=2, seed=3,
+                                    sampling=SamplingConfig.preset("fast", refinement=mode))  # fmt: skip
+        assert all(max_keyframe_error(m.joints, keyframes) < 1e-4 for m in result.motions)
+        assert result.info.sampling == SamplingConfig(steps=10, guidance_scale=2.5, refinement=mode,
+                                                      timestep_spacing="trailing")  # fmt: skip
 
 
 def test_guidance_scale_one_needs_only_the_conditional_branch(generator):
-    one = generator.generate("a person walks", length=LENGTH, seed=2, steps=3, guidance_scale=1.0)[0]
-    near = generator.generate("a person walks", length=LENGTH, seed=2, steps=3, guidance_scale=1.0 + 1e-9)[0]
+    one = generator.generate("a person walks", length=LENGTH, seed=2,
+                             sampling=SamplingConfig(steps=3, guidance_scale=1.0)).motion  # fmt: skip
+    near = generator.generate("a person walks", length=LENGTH, seed=2,
+                              sampling=SamplingConfig(steps=3, guidance_scale=1.0 + 1e-9)).motion  # fmt: skip
     assert np.abs(one.joints - near.joints).max() < 1e-4
 
 
 def test_no_keyframes_and_determinism(generator):
-    a = generator.generate("a person walks", length=LENGTH, num_samples=2, seed=5, steps=3)
-    b = generator.generate("a person walks", length=LENGTH, num_samples=2, seed=5, steps=3)
-    c = generator.generate("a person walks", length=LENGTH, num_samples=2, seed=6, steps=3)
+    three = SamplingConfig(steps=3)
+    a, b, c = (generator.generate("a person walks", length=LENGTH, num_samples=2, seed=seed, sampling=three).motions
+               for seed in (5, 5, 6))  # fmt: skip
     assert np.array_equal(a[0].joints, b[0].joints) and not np.array_equal(a[0].joints, c[0].joints)
     assert not np.array_equal(a[0].joints, a[1].joints)
     assert all(m.fps == 20.0 and m.text == "a person walks" for m in a)
@@ -108,7 +112,8 @@ def test_no_keyframes_and_determinism(generator):
 def test_soft_modes_do_not_promise_exactness_but_run(generator, source):
     keyframes = Keyframes.from_joints(source, [0, 20, 47], [0, 20])
     for mode in ("none", "gradient"):
-        motion = generator.generate("walk", keyframes, length=LENGTH, seed=1, steps=3, refinement=mode)[0]
+        motion = generator.generate("walk", keyframes, length=LENGTH, seed=1,
+                                    sampling=SamplingConfig(steps=3, refinement=mode)).motion  # fmt: skip
         assert np.isfinite(motion.joints).all() and keyframe_error(motion.joints, keyframes) >= 0
 
 
@@ -117,8 +122,9 @@ def test_trajectory_only_modes_meet_the_root_but_do_not_impute_poses(generator, 
 
     keyframes = Keyframes.from_joints(source, [0, 20, 47], [0, 20, 21])  # root + hand
     for mode in ("trajectory-uniform", "trajectory-velocity-ratio"):
-        motion = generator.generate("walk", keyframes, length=LENGTH, seed=1, steps=3, refinement=mode,
-                                    skeleton_solve=None)[0]  # fmt: skip
+        sampling = SamplingConfig(steps=3, refinement=mode)
+        motion = generator.generate("walk", keyframes, length=LENGTH, seed=1, sampling=sampling,
+                                    skeleton_solve=None).motion  # fmt: skip
         assert kre(motion.joints, keyframes) < 1e-4  # the root path is refined onto every root keyframe
         assert keyframe_error(motion.joints, keyframes) > 1e-3  # the untrained model's hands are not imputed
 
@@ -154,7 +160,9 @@ def test_bad_requests(generator, source):
     with pytest.raises(InputError, match="samples"):
         generator.generate("walk", length=20, num_samples=0)
     with pytest.raises(InputError, match="refinement"):
-        generator.generate("walk", length=20, refinement="magic")
+        generator.generate("walk", length=20, sampling=SamplingConfig(refinement="magic"))
+    with pytest.raises(InputError, match="steps"):
+        generator.generate("walk", length=20, sampling=SamplingConfig(steps=1001))
     with pytest.raises(InputError, match="length"):
         generator.generate("walk")
 
@@ -162,12 +170,14 @@ def test_bad_requests(generator, source):
 def test_editing_keeps_locked_ranges_and_meets_new_keyframes(generator, source):
     motion = Motion(source, 20.0, "a person walks")
     moved = Keyframes.from_joints(source + np.array([0.3, 0.0, 0.2]), [40], [0])
-    edited = generator.edit(motion, moved, locked=[(0, 20)], inversion_steps=4, fixed_point_iters=2)
+    result = generator.edit(motion, moved, locked=[(0, 20)], sampling=SamplingConfig(steps=4), fixed_point_iters=2)
+    edited = result.motion
+    assert result.info.sampling.guidance_scale == 1.0 and result.info.sampling.steps == 4  # an edit's default
     assert edited.num_frames == LENGTH
     assert np.abs(edited.joints[:20] - source[:20]).max() < 1e-4
     assert max_keyframe_error(edited.joints, moved) < 1e-4
     with pytest.raises(InputError, match="falloff"):
-        generator.edit(motion, moved, falloff=-1.0)
+        generator.edit(motion, moved, sampling=SamplingConfig(falloff=-1.0))
     with pytest.raises(InputError, match="both locked"):
         merge_keyframes(motion, Keyframes.from_joints(source, [5]), [(0, 10)])
     with pytest.raises(InputError, match="outside"):
@@ -178,9 +188,10 @@ def test_editing_without_new_keyframes_gives_the_source_back(generator, source):
     # The corrections make sampling retrace the inversion, whatever the model (this one is barely trained);
     # plain DDIM inversion (correction=False) gives the model's own reconstruction instead.
     motion = Motion(source, 20.0, "a person walks")
-    edited = generator.edit(motion, inversion_steps=6, fixed_point_iters=2, skeleton_solve=None)
+    six = SamplingConfig(steps=6)
+    edited = generator.edit(motion, sampling=six, fixed_point_iters=2, skeleton_solve=None).motion
     assert np.linalg.norm(edited.joints - source, axis=-1).max() < 1e-3
-    plain = generator.edit(motion, inversion_steps=6, fixed_point_iters=2, correction=False, skeleton_solve=None)
+    plain = generator.edit(motion, sampling=six, fixed_point_iters=2, correction=False, skeleton_solve=None).motion
     assert (
         np.linalg.norm(plain.joints - source, axis=-1).mean()
         > 10 * np.linalg.norm(edited.joints - source, axis=-1).mean()
@@ -228,19 +239,20 @@ def test_spread_corrections_bend_the_frames_around_a_moved_keyframe(source):
 
 
 def test_a_moved_keyframe_is_met_and_the_frames_around_it_follow(generator, source):
-    # Through Generator.edit (a barely trained model, so only what the falloff guarantees is checked):
+    # Through MotionGenerator.edit (a barely trained model, so only what the falloff guarantees is checked):
     # the keyframe is met exactly either way, and with a falloff the frames next to it move further.
     motion = Motion(source, 20.0, "a person walks")
     keys = moved_wrist(source)
     moves = {}
     for falloff in (0.5, 0.0):
-        edited = generator.edit(motion, keys, inversion_steps=6, fixed_point_iters=2, falloff=falloff)
+        edited = generator.edit(motion, keys, sampling=SamplingConfig(steps=6, falloff=falloff),
+                                fixed_point_iters=2).motion  # fmt: skip
         assert max_keyframe_error(edited.joints, keys) < 1e-4
         moves[falloff] = np.linalg.norm(edited.joints[:, 21] - source[:, 21], axis=-1)
     assert moves[0.5][[23, 25]].mean() > moves[0.0][[23, 25]].mean()
     # Modes that do not impute are left without it: with "none" the falloff changes nothing.
-    plain = [generator.edit(motion, keys, inversion_steps=6, fixed_point_iters=2, falloff=f, refinement="none")
-             for f in (0.5, 0.0)]  # fmt: skip
+    plain = [generator.edit(motion, keys, sampling=SamplingConfig(steps=6, falloff=f, refinement="none"),
+                            fixed_point_iters=2).motion for f in (0.5, 0.0)]  # fmt: skip
     assert np.array_equal(plain[0].joints, plain[1].joints)
 
 

@@ -60,16 +60,16 @@ def _items(count: int) -> list[MotionItem]:
 
 
 def test_every_row_sees_the_same_clips_and_keys_and_models_meet_them(tiny_model: Path) -> None:
-    from keytween.pipeline import Generator
+    from keytween.pipeline import MotionGenerator
 
-    results = evaluate_real(_items(3), {"main": Generator(tiny_model)}, RealConfig(samples=2, steps=2))
+    results = evaluate_real(_items(3), {"main": MotionGenerator(tiny_model)}, RealConfig(samples=2, steps=2))
     assert len(results["clips"]) == 2
     for setting in ("full", "partial"):
         table = results["tables"][setting]
         assert set(table) == {"real", "linear", "main"}
         assert table["main"]["max_key_error_cm"]["mean"] < 0.01  # exact to 1e-4 m on its skeleton
         assert table["linear"]["gap_error_cm"]["n"] == 2
-    again = evaluate_real(_items(3), {"main": Generator(tiny_model)}, RealConfig(samples=2, steps=2))
+    again = evaluate_real(_items(3), {"main": MotionGenerator(tiny_model)}, RealConfig(samples=2, steps=2))
     assert again["per_clip"] == results["per_clip"]  # seeded
 
 

@@ -15,7 +15,7 @@ from fastapi.testclient import TestClient  # noqa: E402
 from conftest import walking_clip  # noqa: E402
 from keytween.bvh import load_bvh  # noqa: E402
 from keytween.motion import Keyframes, Motion  # noqa: E402
-from keytween.pipeline import Generator  # noqa: E402
+from keytween.pipeline import MotionGenerator  # noqa: E402
 from keytween.studio.app import LibraryClip, StudioLimits, create_app  # noqa: E402
 
 LENGTH = 40
@@ -23,8 +23,8 @@ BASE_URL = "http://127.0.0.1:8000"  # a Host the studio answers to (TestClient's
 
 
 @pytest.fixture(scope="module")
-def generator(tiny_model) -> Generator:
-    return Generator(tiny_model)
+def generator(tiny_model) -> MotionGenerator:
+    return MotionGenerator(tiny_model)
 
 
 def small_library() -> list[LibraryClip]:

@@ -22,7 +22,7 @@ sync_api = pytest.importorskip("playwright.sync_api", reason="the playwright pac
 
 from conftest import walking_clip  # noqa: E402
 from keytween.bvh import load_bvh  # noqa: E402
-from keytween.pipeline import Generator, default_model_path  # noqa: E402
+from keytween.pipeline import MotionGenerator, default_model_path  # noqa: E402
 from keytween.studio.app import LibraryClip, create_app  # noqa: E402
 from studio_server import serving  # noqa: E402
 
@@ -49,7 +49,7 @@ def corpus_built():
 def server(tiny_model, tmp_path_factory, corpus_built):
     shipped = default_model_path()
     screenshots_of_the_real_model = os.environ.get(SCREENSHOTS) and (shipped / "config.json").is_file()
-    generator = Generator(shipped if screenshots_of_the_real_model else tiny_model)
+    generator = MotionGenerator(shipped if screenshots_of_the_real_model else tiny_model)
     library = [
         LibraryClip("c0", "a person walks in a curve", walking_clip(frames=60, seed=0), 20.0, actions=("walk", "turn")),
         LibraryClip("c1", "a person walks straight", walking_clip(frames=60, seed=1, turn=0), 20.0, actions=("walk",)),

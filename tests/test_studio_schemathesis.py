@@ -19,7 +19,7 @@ pytest.importorskip("uvicorn")
 
 from conftest import walking_clip  # noqa: E402
 from keytween.motion import Keyframes, Motion  # noqa: E402
-from keytween.pipeline import Generator  # noqa: E402
+from keytween.pipeline import MotionGenerator  # noqa: E402
 from keytween.studio.app import LibraryClip, StudioLimits, create_app  # noqa: E402
 from studio_server import serving  # noqa: E402
 
@@ -35,7 +35,7 @@ RUN = "import sys; from schemathesis.cli import schemathesis; sys.exit(schemathe
 
 
 def test_schemathesis_finds_no_server_error_and_no_schema_violation(tiny_model, tmp_path):
-    generator = Generator(tiny_model)
+    generator = MotionGenerator(tiny_model)
     library = [LibraryClip(f"c{i}", f"a person walks ({i})", walking_clip(frames=60, seed=i), 20.0) for i in range(2)]
     app = create_app(lambda: generator, tmp_path / "results", StudioLimits(max_queue=4), lambda: library)
     # A result to read, so that the result and file operations are tested beyond 404.

@@ -16,11 +16,11 @@ import torch
 from conftest import walking_clip
 from keytween.checkpoint import load_model, resolve
 from keytween.cli import main
-from keytween.commands.train import model_config_for
 from keytween.data import Caption, MotionItem
 from keytween.data.humanml3d import import_joints_folder
 from keytween.errors import CheckpointError, InputError
 from keytween.features import canonicalize, joints_to_features
+from keytween.model import ModelConfig
 from keytween.training import METRICS_FILE, TrainConfig, Trainer
 
 CAPTIONS = ("a person walks forward", "someone walks and turns left", "a person turns to the right while walking")
@@ -48,12 +48,12 @@ def small_config(**changes):
 
 def trainer(run_dir, config=None, resume=False, data=None):
     data = data or {"train": items(), "val": items(2)}
-    return Trainer(run_dir, config or small_config(), model_config_for("tiny", True, True), resume=resume,
+    return Trainer(run_dir, config or small_config(), ModelConfig.of_size("tiny"), resume=resume,
                    items=data, tensorboard=False, progress=False)  # fmt: skip
 
 
 def test_model_overfits_one_batch(tmp_path):
-    run = Trainer(tmp_path / "run", small_config(), model_config_for("small", True, True),
+    run = Trainer(tmp_path / "run", small_config(), ModelConfig.of_size("small"),
                   items={"train": items(), "val": items(2)}, tensorboard=False, progress=False)  # fmt: skip
     batch = run.batcher.batch(2, seed=0, step=0)
     optimizer = torch.optim.Adam(run.model.parameters(), lr=2e-3)
@@ -267,7 +267,7 @@ def test_fine_tuning_starts_from_the_model_and_keeps_its_normalizer(tmp_path):
     other = {"train": [MotionItem(f"walk{i}", joints_to_features(j + np.array([0.0, 0.1, 0.0]), "absolute"),
                                   (Caption("a person walks"),), 20.0) for i, j in enumerate(clips(4))],
              "val": items(2)}  # fmt: skip
-    tuned = Trainer(tmp_path / "tuned", small_config(init_from=str(exported)), model_config_for("small", True, True),
+    tuned = Trainer(tmp_path / "tuned", small_config(init_from=str(exported)), ModelConfig.of_size("small"),
                     items=other, tensorboard=False, progress=False)  # fmt: skip
     loaded = load_model(exported)
     assert tuned.model_config == loaded.model_config  # the model's settings, not the ones passed

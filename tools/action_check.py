@@ -27,7 +27,8 @@ def main() -> None:
 
     from keytween.data.corpus import NearestCentroid, clip_statistics, load_builtin
     from keytween.features import joints_to_features
-    from keytween.pipeline import Generator
+    from keytween.pipeline import MotionGenerator
+    from keytween.sampling import SamplingConfig
 
     def single(items):
         return [item for item in items if len(item.actions) == 1]
@@ -52,14 +53,14 @@ def main() -> None:
         order = rng.permutation(len(chosen))
     shuffled = [captions[j] for j in order]
 
-    generator = Generator(args.model)
+    generator = MotionGenerator(args.model)
     started = time.perf_counter()
 
     def classify(texts):
         predicted = []
         for start in range(0, len(texts), 20):
             motions = generator.generate(texts[start : start + 20], length=args.length, seed=args.seed + start,
-                                         steps=args.steps)  # fmt: skip
+                                         sampling=SamplingConfig(steps=args.steps)).motions  # fmt: skip
             features = [joints_to_features(m.joints, "absolute") for m in motions]
             predicted += classifier.predict([clip_statistics(f, m.fps) for f, m in zip(features, motions, strict=True)])
         return np.array(predicted)

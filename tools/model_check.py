@@ -8,7 +8,7 @@ python tools/model_check.py src/keytween/assets/model [--clips 8] [--seed 0]
 2. Generation: foot-skating ratio, jitter (m/s^3) and the largest bone-length error (cm) of motions
    generated for the example keyframe file and for two captions without keyframes, and the demo's
    maximum keyframe error.
-3. Editing: `Generator.edit` with no new keyframes should give its source back; the mean joint change,
+3. Editing: `MotionGenerator.edit` with no new keyframes should give its source back; the mean joint change,
    with plain DDIM inversion (the model's own reconstruction) and with the default per-step correction.
 """
 
@@ -73,7 +73,7 @@ def generation(generator, seed: int) -> None:
     runs += [(f"'{text}'", text, None, 100) for text in ("a person walks forward", "a person stands still")]
     print("generation, 3 samples each (skating ratio; jitter m/s^3; largest bone-length error cm):")
     for label, text, keyframes, length in runs:
-        motions = generator.generate(text, keyframes, length=length, num_samples=3, seed=seed)
+        motions = generator.generate(text, keyframes, length=length, num_samples=3, seed=seed).motions
         skating = [f"{float(skating_ratio(m.joints, m.fps)):.3f}" for m in motions]
         jerk = [f"{float(jitter(m.joints, m.fps)):.0f}" for m in motions]
         bones = [f"{bone_error_cm(m.joints):.1f}" for m in motions]
@@ -84,9 +84,9 @@ def generation(generator, seed: int) -> None:
 
 
 def editing(generator, seed: int) -> None:
-    source = generator.generate("a person walks forward and turns left", length=120, seed=3 + seed)[0]
+    source = generator.generate("a person walks forward and turns left", length=120, seed=3 + seed).motion
     for correction, label in ((False, "plain DDIM inversion"), (True, "with the per-step correction (default)")):
-        edited = generator.edit(source, correction=correction)
+        edited = generator.edit(source, correction=correction).motion
         change = 100 * np.linalg.norm(edited.joints - source.joints, axis=-1).mean()
         print(f"editing with no new keyframes, {label}: mean joint change from the source {change:.4f} cm")
 
@@ -98,9 +98,9 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
 
-    from keytween.pipeline import Generator
+    from keytween.pipeline import MotionGenerator
 
-    generator = Generator(args.model)
+    generator = MotionGenerator(args.model)
     denoising(generator, args.clips, args.seed)
     generation(generator, args.seed)
     editing(generator, args.seed)

@@ -26,14 +26,16 @@ def main() -> None:
     from keytween.data.corpus import load_builtin
     from keytween.evaluator import Evaluator
     from keytween.metrics import r_precision
-    from keytween.pipeline import Generator
+    from keytween.pipeline import MotionGenerator
+    from keytween.sampling import SamplingConfig
 
-    generator, evaluator = Generator(args.model), Evaluator.load(args.evaluator)
+    generator, evaluator = MotionGenerator(args.model), Evaluator.load(args.evaluator)
     texts = [item.captions[0].text for item in load_builtin("test")[: args.clips]]
     motions = []
     for start in range(0, len(texts), 16):
-        options = {} if args.guidance is None else {"guidance_scale": args.guidance}
-        motions += generator.generate(texts[start : start + 16], length=args.length, seed=start, **options)
+        sampling = SamplingConfig(guidance_scale=args.guidance)
+        motions += generator.generate(texts[start : start + 16], length=args.length, seed=start,
+                                      sampling=sampling).motions  # fmt: skip
     motion_embeddings = evaluator.encode_motions([m.joints for m in motions], generator.fps)
     text_embeddings = evaluator.encode_texts(texts)
     shuffled = text_embeddings[np.random.default_rng(0).permutation(len(texts))]

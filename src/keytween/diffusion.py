@@ -12,12 +12,7 @@ from dataclasses import asdict, dataclass
 import torch
 
 from keytween.errors import InputError
-
-# Where a run of n sampling steps puts its timesteps (diffusers' timestep_spacing): "leading" is
-# 0, T/n, ... (T - T/n), so the first step is at t = T - T/n; "trailing" is T - 1, T - 1 - T/n, ..., so the
-# first step is from pure noise, as the sampler assumes (with few steps "leading" starts from noise at
-# a t that still carries signal: at 10 steps t = 900, sqrt(alpha_bar) = 0.15).
-TIMESTEP_SPACINGS: tuple[str, ...] = ("leading", "trailing")
+from keytween.sampling import TIMESTEP_SPACINGS
 
 
 @dataclass(frozen=True)

@@ -45,6 +45,14 @@ class ModelConfig:
         object.__setattr__(self, "channel_mults", tuple(self.channel_mults))
         object.__setattr__(self, "attention_levels", tuple(self.attention_levels))
 
+    @classmethod
+    def of_size(cls, size: str, **changes) -> ModelConfig:
+        """The config of a named size (MODEL_SIZES: tiny, small, default), with some settings changed (the
+        ablation switches local_guidance / global_guidance, say)."""
+        if size not in MODEL_SIZES:
+            raise InputError(f"unknown model size '{size}'; choose one of {', '.join(MODEL_SIZES)}")
+        return cls(**{**MODEL_SIZES[size], **changes})
+
     @property
     def length_multiple(self) -> int:
         """Sequence lengths must be multiples of this (the U-Net halves time between levels)."""
@@ -61,6 +69,17 @@ class ModelConfig:
         if unknown:
             raise InputError(f"unknown model settings {sorted(unknown)}")
         return cls(**values)
+
+
+# Named model sizes (keytween train --size): the settings that differ from ModelConfig's defaults. "tiny" is
+# for tests (a few thousand parameters), "default" is what the shipped models have.
+MODEL_SIZES: dict[str, dict] = {
+    "tiny": {"channels": 16, "channel_mults": (1, 2), "keyframe_dim": 16, "cond_dim": 32, "heads": 2,
+             "keyframe_layers": 1, "attention_levels": (1,)},
+    "small": {"channels": 64, "channel_mults": (1, 2, 2), "keyframe_dim": 32, "cond_dim": 64, "heads": 4,
+              "keyframe_layers": 1},
+    "default": {},
+}  # fmt: skip
 
 
 def sinusoidal_embedding(positions: torch.Tensor, dim: int) -> torch.Tensor:

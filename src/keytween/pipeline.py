@@ -1,4 +1,4 @@
-"""The Generator: text + world keyframes → motions that meet every keyframe exactly; and editing.
+"""MotionGenerator: text + world keyframes → motions that meet every keyframe exactly; and editing.
 
 The denoising loop is written out here (as diffusers' pipelines do) because refinement lives in it:
 at each DDIM step the network predicts x̂0 (both classifier-free branches in one batch), trajectory
@@ -13,7 +13,7 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +21,6 @@ import torch
 
 from keytween.checkpoint import LoadedModel, load_model
 from keytween.data.batching import pad_length
-from keytween.defaults import DEFAULT_STEPS, EDIT_GUIDANCE, GENERATE_GUIDANCE
 from keytween.diffusion import NoiseSchedule
 from keytween.errors import InputError
 from keytween.features import CONTACT, features_to_joints, joints_to_features
@@ -32,11 +31,11 @@ from keytween.refinement import (
     TRAJECTORY_WEIGHTING,
     Constraints,
     Placement,
-    check_mode,
     gradient_guidance,
     refine_trajectory,
     spread_corrections,
 )
+from keytween.sampling import PRESETS, SamplingConfig
 from keytween.skeleton import Skeleton
 from keytween.solve import KeyframeMiss, SolveConfig, choose_skeleton, solve
 from keytween.text import CachedTextEncoder, load_text_encoder
@@ -44,15 +43,8 @@ from keytween.text import CachedTextEncoder, load_text_encoder
 logger = logging.getLogger(__name__)
 MAX_SAMPLES = 64
 Progress = Callable[[int, int], None]
-PRECISIONS: tuple[str, ...] = ("float32", "bfloat16")  # of the network's arithmetic (Generator's precision)
-# Named sampling settings for generate() (keytween generate --preset). "fast" takes 10 DDIM steps from
-# t = 999 (trailing spacing): measured on built-in test clips, its motions lie 26 cm (mean joint
-# distance) from the 100-step result from the same noise, against 40 cm for 10 leading-spaced steps and
-# 24 cm for 20 (docs/performance.md). Keyframes are met exactly at any step count.
-PRESETS: dict[str, dict] = {
-    "default": {"steps": DEFAULT_STEPS, "timestep_spacing": "leading"},
-    "fast": {"steps": 10, "timestep_spacing": "trailing"},
-}
+PRECISIONS: tuple[str, ...] = ("float32", "bfloat16")  # of the network's arithmetic (MotionGenerator's precision)
+__all__ = ["PRESETS", "GenerationInfo", "GenerationResult", "MotionGenerator", "SamplingConfig", "TrajectoryRefinement"]
 
 
 def default_model_path() -> Path:
@@ -62,24 +54,49 @@ def default_model_path() -> Path:
     return shipped_model_path("default")
 
 
-@dataclass
+@dataclass(frozen=True)
+class TrajectoryRefinement:
+    """The last trajectory refinement of a run, in world metres: the root path (samples, frames, 3) before
+    and after it, and the per-frame weights (samples, frames, 3) it spread the end-point errors with."""
+
+    before: np.ndarray
+    after: np.ndarray
+    weights: np.ndarray
+
+
+@dataclass(frozen=True)
 class GenerationInfo:
-    """How a batch of motions was made (for reports)."""
+    """How a batch of motions was made (for reports). sampling: the settings used, its guidance_scale the
+    one applied; solve None: the raw network output; misses, per sample: keyframe joints not met."""
 
     seconds: float
-    steps: int
-    guidance_scale: float
-    refinement: str
-    refine_steps: int
+    sampling: SamplingConfig
     seed: int
     placement: Placement
-    trajectory_before: np.ndarray | None = None  # (samples, frames, 3) root path before the last refinement
-    trajectory_after: np.ndarray | None = None
-    trajectory_weights: np.ndarray | None = None
-    extra: dict = field(default_factory=dict)
-    solve: SolveConfig | None = None  # None: the raw network output
+    trajectory: TrajectoryRefinement | None = None  # None: no trajectory refinement ran
+    solve: SolveConfig | None = None
     solve_seconds: float = 0.0
-    misses: list[list[KeyframeMiss]] = field(default_factory=list)  # per sample: keyframe joints not met
+    misses: tuple[tuple[KeyframeMiss, ...], ...] = ()
+
+    @property
+    def refine_steps(self) -> int:
+        """How many of the last steps refined the trajectory."""
+        return self.sampling.refine_steps()
+
+
+@dataclass(frozen=True)
+class GenerationResult:
+    """What generate() and edit() return: the motions (one per sample; an edit's one) and how they were made."""
+
+    motions: tuple[Motion, ...]
+    info: GenerationInfo
+
+    @property
+    def motion(self) -> Motion:
+        """The only motion (an edit's, or a one-sample generation's)."""
+        if len(self.motions) != 1:
+            raise ValueError(f"this result holds {len(self.motions)} motions; take one of .motions")
+        return self.motions[0]
 
 
 @dataclass
@@ -94,8 +111,9 @@ class _RunConditions:
     encoding: ConditionEncoding | None = None
 
 
-class Generator:
-    """Generates and edits motions with a trained keytween model.
+class MotionGenerator:
+    """Generates and edits motions with a trained keytween model (named so as not to be confused with
+    torch.Generator, which it uses for its noise).
 
     precision "bfloat16" runs the network under bfloat16 autocast (opt-in): on CPUs with AMX it makes
     batches of 32 about 2.3x faster and single motions about 1.3x slower, and moves joints by about 3 cm
@@ -119,7 +137,6 @@ class Generator:
         self.schedule = NoiseSchedule(model.diffusion_config)
         self.text = CachedTextEncoder(load_text_encoder(model.text_encoder))
         self.fps = model.fps
-        self.info: GenerationInfo | None = None
 
     @property
     def max_frames(self) -> int:
@@ -128,7 +145,7 @@ class Generator:
         return config.max_frames - config.max_frames % config.length_multiple
 
     # ------------------------------------------------------------------------------------ inputs
-    def _check_request(self, length: int, num_samples: int, steps: int, guidance_scale: float) -> None:
+    def _check_request(self, length: int, num_samples: int, steps: int) -> None:
         if not isinstance(length, int | np.integer) or length < 2:
             raise InputError(f"the length must be a whole number of frames, at least 2; got {length}")
         if length > self.max_frames:
@@ -140,8 +157,6 @@ class Generator:
             raise InputError(f"the number of samples must be in 1..{MAX_SAMPLES}, got {num_samples}")
         if not 1 <= steps <= self.schedule.num_train_timesteps:
             raise InputError(f"the number of steps must be in 1..{self.schedule.num_train_timesteps}, got {steps}")
-        if not math.isfinite(guidance_scale) or guidance_scale < 0:
-            raise InputError(f"the guidance scale must be a finite number >= 0, got {guidance_scale}")
 
     def _conditions(self, texts: list[str], constraints: Constraints, frames: int, length: int) -> _RunConditions:
         """The conditions of a sampling run for [text branch ; null-text branch], keyframes kept in both;
@@ -201,22 +216,21 @@ class Generator:
         constraints: Constraints,
         length: int,
         start: torch.Tensor,
-        steps: int,
-        guidance_scale: float,
-        refinement: str,
-        refine_steps: int,
+        sampling: SamplingConfig,
         initial_estimate: torch.Tensor | None = None,
         progress: Progress | None = None,
-        timestep_spacing: str = "leading",
         corrections: list[torch.Tensor] | None = None,
-        falloff_frames: float = 0.0,
-    ) -> torch.Tensor:
-        """The denoising loop from `start` (normalized, (batch, frames, 263)); returns unnormalized x0.
-        `corrections` (one per step, normalized, from invert()) are added to the network's x̂0 at each step,
-        before refinement and imputation. falloff_frames > 0 spreads each keyframe's correction to the frames
-        around it (refinement.spread_corrections) before imputation, in the modes that impute (EXACT_MODES):
-        the others ("none", "gradient", trajectory only) show what they do without it."""
-        scheduler = self.schedule.sampler(steps, timestep_spacing)
+    ) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None]:
+        """The denoising loop from `start` (normalized, (batch, frames, 263)); returns unnormalized x0 and the
+        last trajectory refinement (root path before, after, weights; None when none ran). sampling's
+        guidance_scale is the one applied (resolved by the caller). `corrections` (one per step, normalized,
+        from invert()) are added to the network's x̂0 at each step, before refinement and imputation. A
+        falloff > 0 spreads each keyframe's correction to the frames around it (refinement.spread_corrections)
+        before imputation, in the modes that impute (EXACT_MODES): the others ("none", "gradient", trajectory
+        only) show what they do without it."""
+        refinement, guidance_scale = sampling.refinement, sampling.guidance()
+        refine_steps, falloff_frames = sampling.refine_steps(), sampling.falloff * self.fps
+        scheduler = self.schedule.sampler(sampling.steps, sampling.timestep_spacing)
         timesteps = scheduler.timesteps
         sample = start
         exact = refinement in EXACT_MODES and not constraints.empty
@@ -250,8 +264,7 @@ class Generator:
         result = self.normalizer.denormalize(sample)
         if exact:
             result = constraints.impute(result)  # idempotent: undo float rounding of (de)normalization
-        self._trajectory = (before, after, weights)
-        return result
+        return result, (None if before is None else (before, after, weights))
 
     def generate(
         self,
@@ -260,18 +273,14 @@ class Generator:
         length: int | None = None,
         num_samples: int = 1,
         seed: int = 0,
-        steps: int = DEFAULT_STEPS,
-        guidance_scale: float = GENERATE_GUIDANCE,
-        refinement: str = "velocity-ratio",
-        refine_fraction: float = 0.2,
+        sampling: SamplingConfig | None = None,
         progress: Progress | None = None,
-        timestep_spacing: str = "leading",
         skeleton: Skeleton | None = None,
         skeleton_solve: SolveConfig | None = SolveConfig.for_generation(),
-        falloff: float = 0.5,
-    ) -> list[Motion]:
-        """Motions following the text and meeting every keyframe; one per sample (or per text given).
-        PRESETS holds named choices of steps and timestep_spacing (diffusion.TIMESTEP_SPACINGS).
+    ) -> GenerationResult:
+        """Motions following the text and meeting every keyframe, one per sample (or per text given), and
+        how they were made. sampling: steps, guidance, refinement mode, falloff... (default SamplingConfig();
+        PRESETS holds named ones, SamplingConfig.preset("fast")).
 
         The motions are skeletal animations on `skeleton` (default: measured from full-pose keyframes,
         else keytween's), made by the skeleton solve (keytween.solve) from the network's joints; every
@@ -281,12 +290,11 @@ class Generator:
         refinement mode that does not impute (an ablation: "none", "gradient", "trajectory-*") the solve
         makes the motion skeletal without meeting the keyframes, so the mode's own errors show.
 
-        falloff (seconds, as in edit()): at every step each keyframe's correction is spread to the
+        sampling.falloff (seconds, as in edit()): at every step each keyframe's correction is spread to the
         frames within this time of it, so the network sees the motion bend towards its keyframes instead
         of jumping to them for a frame (halves the peak joint speed of the examples); 0: imputation alone."""
-        check_mode(refinement)
-        if not (math.isfinite(falloff) and falloff >= 0):
-            raise InputError(f"the falloff must be a finite number of seconds >= 0, got {falloff}")
+        sampling = SamplingConfig() if sampling is None else sampling
+        sampling = replace(sampling, guidance_scale=sampling.guidance(editing=False))
         if isinstance(text, str) and not 1 <= num_samples <= MAX_SAMPLES:
             raise InputError(f"the number of samples must be in 1..{MAX_SAMPLES}, got {num_samples}")
         texts = [text] * num_samples if isinstance(text, str) else list(text)
@@ -297,49 +305,27 @@ class Generator:
                 raise InputError("give a length (frames) or keyframes to take it from")
             length = int(keyframes.frames.max()) + 1
         keyframes = keyframes if keyframes is not None else Keyframes.empty()
-        self._check_request(length, len(texts), steps, guidance_scale)
+        self._check_request(length, len(texts), sampling.steps)
         started = time.perf_counter()
         placement = Placement.for_keyframes(keyframes)
         constraints = Constraints(keyframes, length, placement, self.device)
         frames = pad_length(length, self.loaded.model_config.length_multiple)
-        generator = torch.Generator().manual_seed(int(seed))
-        start = torch.randn(len(texts), frames, 263, generator=generator).to(self.device)
-        refine_steps = max(1, math.ceil(refine_fraction * steps))
-        features = self._sample(
-            texts,
-            constraints,
-            length,
-            start,
-            steps,
-            guidance_scale,
-            refinement,
-            refine_steps,
-            progress=progress,
-            timestep_spacing=timestep_spacing,
-            falloff_frames=falloff * self.fps,
-        )[:, :length]
+        noise = torch.Generator().manual_seed(int(seed))
+        start = torch.randn(len(texts), frames, 263, generator=noise).to(self.device)
+        features, refined = self._sample(texts, constraints, length, start, sampling, progress=progress)
+        features = features[:, :length]
         joints = features_to_joints(features.double(), "absolute").cpu().numpy()
         joints = placement.to_world(joints)
         kept = keyframes if len(keyframes) else None
-        motions, solve_seconds, misses = self._finish(joints, features, texts, kept, refinement, skeleton,
+        motions, solve_seconds, misses = self._finish(joints, features, texts, kept, sampling.refinement, skeleton,
                                                       skeleton_solve)  # fmt: skip
-        before, after, weights = self._trajectory
-        self.info = GenerationInfo(
-            time.perf_counter() - started,
-            steps,
-            guidance_scale,
-            refinement,
-            refine_steps,
-            int(seed),
-            placement,
-            None if before is None else placement.to_world(before[:, :length].double().cpu().numpy()),
-            None if after is None else placement.to_world(after[:, :length].double().cpu().numpy()),
-            None if weights is None else weights[:, :length].cpu().numpy(),
-            solve=skeleton_solve,
-            solve_seconds=solve_seconds,
-            misses=misses,
-        )
-        return motions
+        trajectory = None
+        if refined is not None:
+            before, after, weights = (value[:, :length].double().cpu().numpy() for value in refined)
+            trajectory = TrajectoryRefinement(placement.to_world(before), placement.to_world(after), weights)
+        info = GenerationInfo(time.perf_counter() - started, sampling, int(seed), placement, trajectory,
+                              skeleton_solve, solve_seconds, misses)  # fmt: skip
+        return GenerationResult(tuple(motions), info)
 
     def _finish(
         self,
@@ -350,13 +336,13 @@ class Generator:
         refinement: str,
         skeleton: Skeleton | Callable[[], Skeleton] | None,
         config: SolveConfig | None,
-    ) -> tuple[list[Motion], float, list[list[KeyframeMiss]]]:
+    ) -> tuple[list[Motion], float, tuple[tuple[KeyframeMiss, ...], ...]]:
         """The motions of a batch of world joints (batch, frames, 22, 3), each carrying the keyframes:
         skeletal animations made by the skeleton solve, or (config None) the joints as decoded; the solve's
         seconds and misses. The modes that do not impute (the ablations) are solved without their
         keyframes, so their own errors show. skeleton may be a callable, called only when solving."""
         if config is None:
-            return [Motion(joints[i], self.fps, texts[i], keyframes) for i in range(len(texts))], 0.0, []
+            return [Motion(joints[i], self.fps, texts[i], keyframes) for i in range(len(texts))], 0.0, ()
         started = time.perf_counter()
         solved_keys = keyframes if refinement in EXACT_MODES else None
         skeleton = choose_skeleton(solved_keys, skeleton() if callable(skeleton) else skeleton)
@@ -364,7 +350,7 @@ class Generator:
         result = solve(joints, self.fps, skeleton, solved_keys, contacts, config)
         motions = [Motion.from_pose(result.rotations[i], result.root[i], skeleton, self.fps, texts[i], keyframes,
                                     result.contacts[i]) for i in range(len(texts))]  # fmt: skip
-        return motions, time.perf_counter() - started, result.misses
+        return motions, time.perf_counter() - started, tuple(tuple(missed) for missed in result.misses)
 
     # ------------------------------------------------------------------------------------ editing
     def edit(
@@ -373,19 +359,17 @@ class Generator:
         keyframes: Keyframes | None = None,
         text: str | None = None,
         locked: list[tuple[int, int]] | None = None,
-        inversion_steps: int = DEFAULT_STEPS,
+        sampling: SamplingConfig | None = None,
         fixed_point_iters: int = 3,
-        guidance_scale: float = EDIT_GUIDANCE,
-        refinement: str = "velocity-ratio",
-        refine_fraction: float = 0.2,
         progress: Progress | None = None,
         correction: bool = True,
-        falloff: float = 0.5,
         skeleton: Skeleton | None = None,
         skeleton_solve: SolveConfig | None = SolveConfig(),
-    ) -> Motion:
+    ) -> GenerationResult:
         """The motion changed to meet new keyframes (and keep locked frame ranges exactly), keeping its
-        character: DDIM-invert it to noise with fixed-point iterations, then sample from that noise.
+        character: DDIM-invert it to noise with fixed-point iterations, then sample from that noise. The
+        result holds the one edited motion (.motion) and how it was made. sampling (default SamplingConfig()):
+        its steps are the inversion's and the sampling's; guidance_scale None is EDIT_GUIDANCE.
 
         correction: add to each sampling step the residual by which the plain DDIM step from the inverted
         latent misses the next inverted latent (invert(..., corrections=True)). Without new keyframes the
@@ -394,8 +378,8 @@ class Generator:
         new keyframes. False: plain DDIM inversion, whose reproduction error is the model's (report.json
         of `keytween edit` and docs/model-card.md give it).
 
-        falloff (seconds): each new keyframe's change is spread to the frames within this time of it with
-        a raised-cosine falloff (never past another keyframe or a locked frame), so that the motion bends
+        sampling.falloff (seconds): each new keyframe's change is spread to the frames within this time of it
+        with a raised-cosine falloff (never past another keyframe or a locked frame), so that the motion bends
         towards a moved pose instead of jumping to it for one frame. 0: only the keyframes' own frames.
         Applies with the refinement modes that impute (the default "velocity-ratio", "uniform",
         "imputation"), as part of pose refinement.
@@ -403,11 +387,10 @@ class Generator:
         The edited motion is a skeletal animation on `skeleton` (default: the source's own, or measured from
         its joints), made by the skeleton solve; locked ranges are keyframes of the solve like any other,
         so they stay exactly as they were. skeleton_solve=None returns the decoded joints."""
-        check_mode(refinement)
+        sampling = SamplingConfig() if sampling is None else sampling
+        sampling = replace(sampling, guidance_scale=sampling.guidance(editing=True))
         length = motion.num_frames
-        self._check_request(length, 1, inversion_steps, guidance_scale)
-        if not (math.isfinite(falloff) and falloff >= 0):
-            raise InputError(f"the falloff must be a finite number of seconds >= 0, got {falloff}")
+        self._check_request(length, 1, sampling.steps)
         if abs(motion.fps - self.fps) > 1e-6:
             raise InputError(f"the motion is at {motion.fps:g} fps and the model at {self.fps:g}; resample it first")
         prompt = text if text is not None else (motion.text or "")
@@ -429,35 +412,22 @@ class Generator:
         padded[:, :length] = self.normalizer.normalize(source)
         padded[:, length:] = padded[:, length - 1 : length]
         latent, corrections = self.invert(
-            padded, [prompt], source_constraints, length, inversion_steps, fixed_point_iters, guidance_scale, correction
-        )
-        refine_steps = max(1, math.ceil(refine_fraction * inversion_steps))
-        features = self._sample(
-            [prompt],
-            constraints,
-            length,
-            latent,
-            inversion_steps,
-            guidance_scale,
-            refinement,
-            refine_steps,
-            self.normalizer.denormalize(padded),
-            progress,
-            corrections=corrections,
-            falloff_frames=falloff * self.fps,
-        )[:, :length]
+            padded, [prompt], source_constraints, length, sampling.steps, fixed_point_iters, sampling.guidance(),
+            correction, sampling.timestep_spacing,
+        )  # fmt: skip
+        features, _ = self._sample([prompt], constraints, length, latent, sampling, self.normalizer.denormalize(padded),
+                                   progress, corrections=corrections)  # fmt: skip
+        features = features[:, :length]
         joints = placement.to_world(features_to_joints(features.double(), "absolute").cpu().numpy())
         kept = keyframes if len(keyframes) else None
         source_skeleton = skeleton or (lambda: motion.skeletal().skeleton)  # measured only when solving
         (edited,), solve_seconds, misses = self._finish(
-            joints, features, [prompt], kept, refinement, source_skeleton, skeleton_solve
+            joints, features, [prompt], kept, sampling.refinement, source_skeleton, skeleton_solve
         )
-        self.info = GenerationInfo(
-            time.perf_counter() - started, inversion_steps, guidance_scale, refinement, refine_steps, 0, placement,
-            solve=skeleton_solve, solve_seconds=solve_seconds, misses=misses,
-        )  # fmt: skip
         edited.text = prompt or None
-        return edited
+        info = GenerationInfo(time.perf_counter() - started, sampling, 0, placement, None, skeleton_solve,
+                              solve_seconds, misses)  # fmt: skip
+        return GenerationResult((edited,), info)
 
     def _source_features(self, motion: Motion, placement: Placement) -> torch.Tensor:
         """Absolute features (1, T, 263) of a motion in the model's frame; T frames give T rows (the last
@@ -477,6 +447,7 @@ class Generator:
         fixed_point_iters: int,
         guidance_scale: float,
         corrections: bool = False,
+        timestep_spacing: str = "leading",
     ) -> tuple[torch.Tensor, list[torch.Tensor] | None]:
         """DDIM inversion of normalized clean motion (batch, frames, 263) to the start of a `steps` sampling
         run, and the corrections (None unless asked for). Each step solves
@@ -489,7 +460,7 @@ class Generator:
         to x̂0 rather than to the step's result, it passes through refinement and imputation, which then
         see the source's path and correct only what the new keyframes change. Costs one more network
         call per step."""
-        scheduler = self.schedule.sampler(steps)
+        scheduler = self.schedule.sampler(steps, timestep_spacing)
         timesteps = list(reversed(scheduler.timesteps.tolist()))  # ascending noise
         alphas = self.schedule.alphas_cumprod.to(self.device).double()
         x = clean.double()
@@ -565,3 +536,7 @@ def merge_keyframes(motion: Motion, keyframes: Keyframes | None, locked: list[tu
         np.array([frames[f][2] for f in order]),
         np.array([frames[f][3] for f in order]),
     )
+
+
+# The name this class had until issue #18, kept because scripts written from the README import it.
+Generator = MotionGenerator

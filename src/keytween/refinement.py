@@ -24,23 +24,15 @@ from keytween.features import RIC, ROOT_Y, ROOT_YAW, _rotate_y_torch, features_t
 from keytween.motion import Keyframes
 from keytween.skeleton import FACE_JOINTS, NUM_JOINTS
 
-REFINEMENT_MODES: tuple[str, ...] = (
-    "none", "imputation", "uniform", "velocity-ratio", "gradient", "trajectory-uniform", "trajectory-velocity-ratio",
-)  # fmt: skip
 # Modes that impute every constrained entry (the exact ones); the "trajectory-*" modes refine the root
-# path only, with no pose imputation: the paper's "LocG + GloG + TraR" ablation row.
+# path only, with no pose imputation: the paper's "LocG + GloG + TraR" ablation row. The names:
+# keytween.sampling.REFINEMENT_MODES.
 EXACT_MODES: tuple[str, ...] = ("imputation", "uniform", "velocity-ratio")
 # The trajectory weighting of each mode that refines the root path.
 TRAJECTORY_WEIGHTING: dict[str, str] = {
     "uniform": "uniform", "velocity-ratio": "velocity-ratio",
     "trajectory-uniform": "uniform", "trajectory-velocity-ratio": "velocity-ratio",
 }  # fmt: skip
-
-
-def check_mode(mode: str) -> None:
-    """Raise InputError for an unknown refinement mode."""
-    if mode not in REFINEMENT_MODES:
-        raise InputError(f"unknown refinement '{mode}'; choose one of {', '.join(REFINEMENT_MODES)}")
 
 
 @dataclass(frozen=True)

@@ -11,10 +11,11 @@ from keytween.commands.generate import (
     load_generator,
     load_source_motion,
     progress_bar,
+    sampling_config,
     solve_options,
     solve_report,
 )
-from keytween.defaults import DEFAULT_STEPS, EDIT_GUIDANCE
+from keytween.sampling import SamplingConfig
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -29,12 +30,11 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--lock", action="append", default=[], metavar="A:B",
                         help="keep frames [A, B) exactly (repeatable)")  # fmt: skip
     parser.add_argument("--text", help="prompt (default: the motion's own text)")
-    parser.add_argument("--steps", type=int, default=DEFAULT_STEPS,
-                        help=f"inversion and sampling steps (default {DEFAULT_STEPS})")
+    parser.add_argument("--steps", type=int, help=f"inversion and sampling steps (default {SamplingConfig().steps})")
     parser.add_argument("--fixed-point-iters", type=int, default=3, help="fixed-point iterations per step")
-    parser.add_argument("--falloff", type=float, default=0.5, metavar="SECONDS",
-                        help="how far around each new keyframe the motion bends towards it (default 0.5 s; 0: "
-                        "only the keyframe's frame)")  # fmt: skip
+    parser.add_argument("--falloff", type=float, metavar="SECONDS",
+                        help="how far around each new keyframe the motion bends towards it (default "
+                        f"{SamplingConfig().falloff:g} s; 0: only the keyframe's frame)")  # fmt: skip
     parser.add_argument("--no-correction", action="store_true",
                         help="plain DDIM inversion: no per-step correction, so the model's reconstruction error "
                         "shows (with the correction an edit without new keyframes gives the source back)")  # fmt: skip
@@ -70,33 +70,36 @@ def run(args: argparse.Namespace) -> int:
     folder = check_folder(args.out, args.force)
     check_sampling_arguments(args)
     check_int(args.fixed_point_iters, "--fixed-point-iters", 1, MAX_FIXED_POINT_ITERS)
-    check_float(args.falloff, "--falloff", 0, 60)
+    if args.falloff is not None:
+        check_float(args.falloff, "--falloff", 0, 60)
+    sampling = sampling_config(args)
     locked = [parse_lock(text) for text in args.lock]
     motion = load_source_motion(args.motion, args, "--lock and keyframe frames count")
     skeleton, solve_config = solve_options(args, editing=True)
     keyframes = load_keyframes(args.keyframes).keyframes if args.keyframes else None
     generator = load_generator(args)
     update, bar = progress_bar(args.quiet, "editing")
-    guidance = EDIT_GUIDANCE if args.guidance_scale is None else args.guidance_scale
     try:
-        edited = generator.edit(motion, keyframes, text=args.text, locked=locked, inversion_steps=args.steps,
-                                fixed_point_iters=args.fixed_point_iters, guidance_scale=guidance,
-                                refinement=args.refinement, progress=update, correction=not args.no_correction,
-                                falloff=args.falloff, skeleton=skeleton, skeleton_solve=solve_config)  # fmt: skip
+        result = generator.edit(motion, keyframes, text=args.text, locked=locked, sampling=sampling,
+                                fixed_point_iters=args.fixed_point_iters, progress=update,
+                                correction=not args.no_correction, skeleton=skeleton,
+                                skeleton_solve=solve_config)  # fmt: skip
     finally:
         if bar is not None:
             bar.close()
+    edited, info = result.motion, result.info
     source = Keyframes.from_joints(motion.joints, list(range(motion.num_frames)))
-    extra = {"command": "edit", "source": str(args.motion), "locked": locked, "steps": args.steps,
-             "fixed_point_iters": args.fixed_point_iters, "guidance_scale": guidance, "refinement": args.refinement,
-             "correction": not args.no_correction, "falloff_s": args.falloff,
-             "model": str(generator.loaded.path), "seconds_taken": round(generator.info.seconds, 3),
+    extra = {"command": "edit", "source": str(args.motion), "locked": locked, "steps": info.sampling.steps,
+             "fixed_point_iters": args.fixed_point_iters, "guidance_scale": info.sampling.guidance_scale,
+             "refinement": info.sampling.refinement, "correction": not args.no_correction,
+             "falloff_s": info.sampling.falloff, "model": str(generator.loaded.path),
+             "seconds_taken": round(info.seconds, 3),
              "mean_joint_change_from_source_cm": 100 * float(keyframe_error(edited.joints, source)),
-             **solve_report(generator.info, edited.skeleton)}  # fmt: skip
+             **solve_report(info, edited.skeleton)}  # fmt: skip
     report = write_results(folder, [edited], edited.keyframes, extra, None if args.video == "none" else args.video,
-                           args.bvh_units, args.bvh_joint_positions, generator.info.misses)  # fmt: skip
+                           args.bvh_units, args.bvh_joint_positions, info.misses)  # fmt: skip
     print(sample_line(report["samples"][0]))
     print_warnings(report)
     print(f"wrote {folder}: mean joint change from the source {extra['mean_joint_change_from_source_cm']:.2f} cm "
-          f"({generator.info.seconds:.2f} s)")  # fmt: skip
+          f"({info.seconds:.2f} s)")  # fmt: skip
     return 0

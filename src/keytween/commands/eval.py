@@ -76,11 +76,11 @@ def load_resources(data: str, paths: dict[str, str | None], evaluator: str | Non
     process) works with."""
     from keytween.data import sources
     from keytween.evaluator import Evaluator
-    from keytween.pipeline import Generator
+    from keytween.pipeline import MotionGenerator
 
     generators = {}
     for role, path in paths.items():  # first: a wrong ablation model is refused before the data loads
-        generators[role] = Generator(path, device=device)
+        generators[role] = MotionGenerator(path, device=device)
         _check_ablation(role, generators[role])
     loaded_evaluator = Evaluator.load(evaluator, device=device)
     return sources.load_source(data, "test"), generators, loaded_evaluator
@@ -169,7 +169,7 @@ def run_real(args: argparse.Namespace) -> int:
     from keytween.evaluation.real import RealConfig, evaluate_real, markdown, write_real_report
     from keytween.evaluation.report import check_output_folder
     from keytween.limits import check_device
-    from keytween.pipeline import Generator
+    from keytween.pipeline import MotionGenerator
 
     started = time.perf_counter()
     check_device(args.device)
@@ -179,9 +179,9 @@ def run_real(args: argparse.Namespace) -> int:
     folder = check_output_folder(args.out, args.force)
     options = BvhOptions(**{key: value for key, value in bvh_kwargs(args).items()})
     items = load_source(args.data, "test", options)
-    generators = {"main": Generator(args.model, device=args.device)}
+    generators = {"main": MotionGenerator(args.model, device=args.device)}
     if args.baseline_model:
-        generators["baseline"] = Generator(args.baseline_model, device=args.device)
+        generators["baseline"] = MotionGenerator(args.baseline_model, device=args.device)
     titles = {role: f"keytween ({generator.loaded.path.name})" for role, generator in generators.items()}
     progress, bar = progress_bar(args.quiet, "eval real")
 

@@ -5,13 +5,12 @@ from __future__ import annotations
 import argparse
 
 from keytween.commands.bvh_args import add_bvh_arguments, bvh_kwargs
-from keytween.defaults import GENERATE_GUIDANCE
+from keytween.sampling import PRESETS, REFINEMENT_MODES, SamplingConfig
 
 
 def add_sampling_arguments(parser: argparse.ArgumentParser) -> None:
     """Options shared by generate and edit."""
     from keytween.pipeline import PRECISIONS
-    from keytween.refinement import REFINEMENT_MODES
 
     parser.add_argument("--model", help="model folder or training run, or a shipped model: default, procedural "
                         "(the one trained on the procedural corpus alone; docs/model-card.md)")
@@ -23,12 +22,14 @@ def add_sampling_arguments(parser: argparse.ArgumentParser) -> None:
         help="the network's arithmetic: bfloat16 autocast is faster for many samples on CPUs with AMX and "
         "moves joints by a few cm (keyframes are still met exactly); default float32",
     )
-    parser.add_argument("--guidance-scale", type=float, help="classifier-free guidance weight")
+    default = SamplingConfig()
+    parser.add_argument("--guidance-scale", type=float, help="classifier-free guidance weight (default "
+                        f"{default.guidance():g} to generate, {default.guidance(editing=True):g} to edit)")
     parser.add_argument(
         "--refinement",
         choices=REFINEMENT_MODES,
-        default="velocity-ratio",
-        help="keyframe enforcement (default velocity-ratio: trajectory refinement + imputation)",
+        default=default.refinement,
+        help=f"keyframe enforcement (default {default.refinement}: trajectory refinement + imputation)",
     )
     parser.add_argument("--out", required=True, help="output folder (refused if it exists and is not empty)")
     parser.add_argument("--force", action="store_true",
@@ -76,10 +77,17 @@ def solve_report(info, skeleton) -> dict:
     return {"skeleton_solve": asdict(info.solve), "solve_seconds": round(info.solve_seconds, 3), "skeleton": shape}
 
 
+def sampling_config(args: argparse.Namespace) -> SamplingConfig:
+    """The SamplingConfig the shared options ask for: --preset's (generate), with --steps, --guidance-scale,
+    --refinement and --falloff (edit) where given."""
+    changes = {"steps": args.steps, "guidance_scale": args.guidance_scale, "refinement": args.refinement,
+               "falloff": getattr(args, "falloff", None)}  # fmt: skip
+    return SamplingConfig.preset(getattr(args, "preset", "default"),
+                                 **{key: value for key, value in changes.items() if value is not None})  # fmt: skip
+
+
 def register(commands: argparse._SubParsersAction) -> None:
     """Add the generate subcommand."""
-    from keytween.pipeline import PRESETS
-
     parser = commands.add_parser(
         "generate",
         help="generate motions from text and keyframes (NPZ, BVH, MP4, report.json)",
@@ -98,10 +106,11 @@ def register(commands: argparse._SubParsersAction) -> None:
         "--preset",
         choices=tuple(PRESETS),
         default="default",
-        help="sampling settings: default (50 DDIM steps) or fast (10 steps from pure noise, trailing spacing; "
-        "keyframes still met exactly)",
+        help=f"sampling settings: default ({PRESETS['default'].steps} DDIM steps) or fast ({PRESETS['fast'].steps} "
+        "steps from pure noise, trailing spacing; keyframes still met exactly)",
     )
-    parser.add_argument("--steps", type=int, help="DDIM steps (default: the preset's, 50 or 10)")
+    parser.add_argument("--steps", type=int, help="DDIM steps (default: the preset's, "
+                        f"{PRESETS['default'].steps} or {PRESETS['fast'].steps})")
     parser.add_argument(
         "--plot-refinement",
         action="store_true",
@@ -154,16 +163,16 @@ def check_sampling_arguments(args: argparse.Namespace) -> None:
 
 
 def load_generator(args: argparse.Namespace):
-    """The Generator for --model (or the shipped model), with a clear message when there is none."""
+    """The MotionGenerator for --model (or the shipped model), with a clear message when there is none."""
     from keytween.errors import InputError
-    from keytween.pipeline import Generator, default_model_path
+    from keytween.pipeline import MotionGenerator, default_model_path
 
     if args.model is None and not (default_model_path() / "config.json").is_file():
         raise InputError(
             "no model given and no shipped model is installed with this keytween; "
             "train one (keytween train --out RUN) and pass --model RUN"
         )
-    return Generator(args.model, device=args.device, precision=getattr(args, "precision", "float32"))
+    return MotionGenerator(args.model, device=args.device, precision=getattr(args, "precision", "float32"))
 
 
 def progress_bar(quiet: bool, description: str):
@@ -187,18 +196,19 @@ def plot_refinements(folder, info, keyframes, fps: float) -> None:
     from keytween.errors import InputError
     from keytween.render import plot_refinement
 
-    if info.trajectory_before is None:
+    trajectory = info.trajectory
+    if trajectory is None:
         raise InputError("--plot-refinement needs root keyframes and --refinement uniform or velocity-ratio")
     frames = keyframes.frames[keyframes.joint_mask[:, 0]]
-    for i in range(len(info.trajectory_before)):
+    for i in range(len(trajectory.before)):
         plot_refinement(
-            info.trajectory_before[i],
-            info.trajectory_after[i],
-            info.trajectory_weights[i],
+            trajectory.before[i],
+            trajectory.after[i],
+            trajectory.weights[i],
             frames,
             folder / f"sample_{i}_refinement.png",
             fps=fps,
-            title=f"sample {i}: {info.refinement} trajectory refinement",
+            title=f"sample {i}: {info.sampling.refinement} trajectory refinement",
         )
 
 
@@ -208,10 +218,10 @@ def run(args: argparse.Namespace) -> int:
     from keytween.keyframe_file import keyframes_from_motion, load_keyframes, parse_frame_list
     from keytween.limits import MAX_FRAMES, check_int
     from keytween.outputs import check_folder, print_warnings, sample_line, write_results
-    from keytween.pipeline import PRESETS
 
     folder = check_folder(args.out, args.force)
     check_sampling_arguments(args)
+    sampling = sampling_config(args)
     if args.length is not None:
         check_int(args.length, "--length", 2, MAX_FRAMES)
     keyframes, length, text = None, args.length, args.text
@@ -232,39 +242,25 @@ def run(args: argparse.Namespace) -> int:
     skeleton, solve_config = solve_options(args)
     generator = load_generator(args)
     update, bar = progress_bar(args.quiet, "denoising")
-    guidance = GENERATE_GUIDANCE if args.guidance_scale is None else args.guidance_scale
-    preset = PRESETS[args.preset]
-    steps = preset["steps"] if args.steps is None else args.steps
     try:
-        motions = generator.generate(
-            text,
-            keyframes,
-            length=length,
-            num_samples=args.samples,
-            seed=args.seed,
-            steps=steps,
-            guidance_scale=guidance,
-            refinement=args.refinement,
-            progress=update,
-            timestep_spacing=preset["timestep_spacing"],
-            skeleton=skeleton,
-            skeleton_solve=solve_config,
-        )
+        result = generator.generate(text, keyframes, length=length, num_samples=args.samples, seed=args.seed,
+                                    sampling=sampling, progress=update, skeleton=skeleton,
+                                    skeleton_solve=solve_config)  # fmt: skip
     finally:
         if bar is not None:
             bar.close()
-    info = generator.info
+    motions, info = result.motions, result.info
     extra = {
         "command": "generate",
         "text": text,
         "model": str(generator.loaded.path),
         "seed": args.seed,
         "preset": args.preset,
-        "steps": steps,
-        "timestep_spacing": preset["timestep_spacing"],
+        "steps": info.sampling.steps,
+        "timestep_spacing": info.sampling.timestep_spacing,
         "precision": args.precision,
-        "guidance_scale": guidance,
-        "refinement": args.refinement,
+        "guidance_scale": info.sampling.guidance_scale,
+        "refinement": info.sampling.refinement,
         "seconds_taken": round(info.seconds, 3),
         **solve_report(info, motions[0].skeleton),
     }

@@ -8,32 +8,11 @@ from pathlib import Path
 from keytween.commands.bvh_args import add_bvh_arguments, scale_of
 from keytween.errors import InputError
 
-SIZES = ("tiny", "small", "default")
-
-
-def model_config_for(size: str, local_guidance: bool, global_guidance: bool):
-    """The ModelConfig of a named size, with the ablation switches."""
-    from keytween.model import ModelConfig
-
-    presets = {
-        "tiny": dict(
-            channels=16,
-            channel_mults=(1, 2),
-            keyframe_dim=16,
-            cond_dim=32,
-            heads=2,
-            keyframe_layers=1,
-            attention_levels=(1,),
-        ),  # fmt: skip
-        "small": dict(channels=64, channel_mults=(1, 2, 2), keyframe_dim=32, cond_dim=64, heads=4, keyframe_layers=1),
-        "default": {},
-    }
-    return ModelConfig(**presets[size], local_guidance=local_guidance, global_guidance=global_guidance)
-
 
 def register(commands: argparse._SubParsersAction) -> None:
     """Add the train subcommand."""
     from keytween.data.sources import SOURCE_HELP
+    from keytween.model import MODEL_SIZES
 
     parser = commands.add_parser(
         "train", help="train a model (resumable; DDP under torchrun)",
@@ -51,7 +30,8 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--batch-size", type=int, help="clips per step and process (default 32)")
     parser.add_argument("--lr", type=float, help="peak learning rate (default 4e-4)")
     parser.add_argument("--seed", type=int, help="seed of every random choice (default 0)")
-    parser.add_argument("--size", choices=SIZES, default="default", help="model size (default: default)")
+    parser.add_argument("--size", choices=tuple(MODEL_SIZES), default="default",
+                        help="model size, keytween.model.MODEL_SIZES (default: default)")  # fmt: skip
     parser.add_argument("--no-local-guidance", action="store_true", help="ablation: no frame-wise keyframe input")
     parser.add_argument("--no-global-guidance", action="store_true", help="ablation: no keyframe Transformer token")
     parser.add_argument("--checkpoint-every", type=int, help="steps between checkpoints (default 250)")
@@ -98,6 +78,7 @@ def _check_resume_settings(run_dir: Path, overrides: dict, model_config) -> None
 
 def run(args: argparse.Namespace) -> int:
     """Train as asked and print where the run is."""
+    from keytween.model import ModelConfig
     from keytween.training import TrainConfig, Trainer
 
     init_from = args.init_from
@@ -144,7 +125,8 @@ def run(args: argparse.Namespace) -> int:
         for spec in args.data:
             parse_source(spec)  # a bad source is refused before any data is read
     config = TrainConfig(**overrides)
-    model_config = model_config_for(args.size, not args.no_local_guidance, not args.no_global_guidance)
+    model_config = ModelConfig.of_size(args.size, local_guidance=not args.no_local_guidance,
+                                       global_guidance=not args.no_global_guidance)  # fmt: skip
     if args.resume:
         _check_resume_settings(Path(args.out), overrides, model_config)
     trainer = Trainer(args.out, config, model_config, device=args.device, resume=args.resume,

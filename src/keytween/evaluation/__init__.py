@@ -1,7 +1,7 @@
 """The benchmark of DESIGN.md section 7: protocols, method rows, metrics over repeats, reports.
 
     results = run_evaluation(EvalConfig(protocols=("inbetween",), samples=32, repeats=3),
-                             load_source("builtin", "test"), {"main": Generator(None)}, Evaluator.load())
+                             load_source("builtin", "test"), {"main": MotionGenerator(None)}, Evaluator.load())
     write_report(results, "eval-out", {"data": "builtin"})
 
 Submodules: protocols (clips, keyframes, seeds), methods (rows, the linear baseline), scoring (the

@@ -1,6 +1,6 @@
 """The method rows of the evaluation tables, and the linear-interpolation baseline.
 
-Every model row is one Generator (the main model or an ablation model) with one refinement mode of
+Every model row is one MotionGenerator (the main model or an ablation model) with one refinement mode of
 keytween.refinement; the paper's rows map onto them as METHODS says. The baselines of other papers are
 not reimplemented: "Imputation only" is CondMDI's way of meeting keyframes (imputation at every step,
 no trajectory refinement) and "Gradient guidance" OmniControl's (soft gradient steps, no imputation),

@@ -40,6 +40,7 @@ from keytween.evaluation.scoring import summarize
 from keytween.features import features_to_joints
 from keytween.metrics import foot_glide, jitter, max_keyframe_error
 from keytween.motion import Keyframes
+from keytween.sampling import SamplingConfig
 from keytween.skeleton import JOINT_INDEX, NUM_JOINTS
 
 SETTINGS: tuple[str, ...] = ("full", "partial")
@@ -165,8 +166,9 @@ def evaluate_real(
             motions = {"real": real, "linear": linear_interpolation(keyframes, len(real))}
             for row, generator in generators.items():
                 started = time.perf_counter()
+                sampling = SamplingConfig(steps=config.steps, guidance_scale=config.guidance_scale)
                 motion = generator.generate(text, keyframes, len(real), seed=config.seed * 100_003 + number,
-                                            steps=config.steps, guidance_scale=config.guidance_scale)[0]  # fmt: skip
+                                            sampling=sampling).motions[0]  # fmt: skip
                 seconds[row] += time.perf_counter() - started
                 motions[row] = motion.joints
             for row, joints in motions.items():

@@ -6,6 +6,7 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -48,7 +49,11 @@ from keytween.evaluation.scoring import (
 from keytween.evaluator import RetrievalCheck, retrieval_check
 from keytween.metrics import R_PRECISION_BATCH, R_PRECISION_TOP_K
 from keytween.motion import Motion
+from keytween.sampling import SamplingConfig
 from keytween.solve import SolveConfig
+
+if TYPE_CHECKING:
+    from keytween.pipeline import GenerationInfo
 
 logger = logging.getLogger(__name__)
 Progress = Callable[[int, int], None]
@@ -248,9 +253,10 @@ class _Work:
             started = time.perf_counter()
             motions = []
             for index, task in enumerate(tasks):
-                motions.append(_make(row, task, setting, self.generators, config))
+                joints, info = _make(row, task, setting, self.generators, config)
+                motions.append(joints)
                 if examples is not None and index == 0:
-                    _keep_example(examples, row, task, motions[0], self.generators)
+                    _keep_example(examples, row, task, joints, info)
                 if tick is not None:
                     tick()
             seconds.append(time.perf_counter() - started)
@@ -267,7 +273,7 @@ def run_evaluation(
     workers: int = 1,
     load: Callable[[], tuple[list[MotionItem], dict, object]] | None = None,
 ) -> EvalResults:
-    """Run config's protocols on test items with generators ({'main'|'locg'|'glog': Generator}) and score
+    """Run config's protocols on test items with generators ({'main'|'locg'|'glog': MotionGenerator}) and score
     each row with the evaluator; rows whose model is missing are left out with a note.
 
     With workers > 1 the units (one setting in one repeat) run in that many processes, each of which
@@ -392,35 +398,35 @@ def _method_notes(config: EvalConfig, reference_clips: int) -> list[str]:
     return notes
 
 
-def _make(row: Method, task: Task, setting: Setting, generators: dict, config: EvalConfig) -> np.ndarray:
-    """The motion (frames, 22, 3) that a row makes for a task."""
+def _make(row: Method, task: Task, setting: Setting, generators: dict, config: EvalConfig
+          ) -> tuple[np.ndarray, GenerationInfo | None]:  # fmt: skip
+    """The motion (frames, 22, 3) that a row makes for a task, and how the model made it (None: no model)."""
     clip = task.clip
     if row.key == "real":
-        return clip.joints
+        return clip.joints, None
     if row.key == "linear":
-        return linear_interpolation(task.keyframes, clip.num_frames)
+        return linear_interpolation(task.keyframes, clip.num_frames), None
     generator = generators[row.model]
     # The skeleton solve (generation's settings, or an edit's), or the network's joints.
     solve = (SolveConfig() if setting.is_edit else SolveConfig.for_generation()) if row.solve else None
+    guidance = config.edit_guidance_scale if setting.is_edit else config.guidance_scale
+    sampling = SamplingConfig(steps=config.steps, guidance_scale=guidance, refinement=row.refinement,
+                              refine_fraction=config.refine_fraction)  # fmt: skip
     if setting.is_edit:
-        edited = generator.edit(Motion(clip.joints, clip.fps, clip.text), task.keyframes,
-                                inversion_steps=config.steps, fixed_point_iters=config.fixed_point_iters,
-                                guidance_scale=config.edit_guidance_scale, refinement=row.refinement,
-                                refine_fraction=config.refine_fraction,
-                                skeleton_solve=solve)  # fmt: skip
-        return edited.joints.astype(np.float64)
-    (motion,) = generator.generate(clip.text, task.keyframes, length=clip.num_frames, num_samples=1, seed=task.seed,
-                                   steps=config.steps, guidance_scale=config.guidance_scale,
-                                   refinement=row.refinement, refine_fraction=config.refine_fraction,
-                                   skeleton_solve=solve)  # fmt: skip
-    return motion.joints.astype(np.float64)
+        result = generator.edit(Motion(clip.joints, clip.fps, clip.text), task.keyframes, sampling=sampling,
+                                fixed_point_iters=config.fixed_point_iters, skeleton_solve=solve)  # fmt: skip
+    else:
+        result = generator.generate(clip.text, task.keyframes, length=clip.num_frames, num_samples=1, seed=task.seed,
+                                    sampling=sampling, skeleton_solve=solve)  # fmt: skip
+    return result.motion.joints.astype(np.float64), result.info
 
 
 # Rows whose last trajectory refinement the figure shows, best first.
 TRAJECTORY_ROWS: tuple[str, ...] = ("full", "trar", "full_uniform", "trar_uniform")
 
 
-def _keep_example(examples: Examples, row: Method, task: Task, joints: np.ndarray, generators: dict) -> None:
+def _keep_example(examples: Examples, row: Method, task: Task, joints: np.ndarray, info: GenerationInfo | None
+                  ) -> None:  # fmt: skip
     clip: Clip = task.clip
     examples.clip_name = clip.name
     examples.keyframe_frames = task.keyframes.frames
@@ -430,10 +436,9 @@ def _keep_example(examples: Examples, row: Method, task: Task, joints: np.ndarra
     rank = TRAJECTORY_ROWS.index(row.key)
     if examples.trajectory_method is not None and TRAJECTORY_ROWS.index(examples.trajectory_method) <= rank:
         return
-    info = generators[row.model].info
-    if info is None or info.trajectory_before is None:
+    if info is None or info.trajectory is None:
         return
     examples.trajectory_method = row.key
-    examples.trajectory = (info.trajectory_before[0], info.trajectory_after[0], info.trajectory_weights[0])
+    examples.trajectory = (info.trajectory.before[0], info.trajectory.after[0], info.trajectory.weights[0])
     keyframes = task.keyframes
     examples.root_keyframes = keyframes.frames[keyframes.joint_mask[:, 0]]

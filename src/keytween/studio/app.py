@@ -38,12 +38,12 @@ from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictBool, 
 from starlette.concurrency import run_in_threadpool
 
 from keytween.commands.bvh_args import BVH_PRESETS, scale_of
-from keytween.defaults import EDIT_GUIDANCE, GENERATE_GUIDANCE
 from keytween.errors import InputError
 from keytween.files import npz_directory
 from keytween.keyframe_file import keyframes_to_json, parse_keyframes, warn_bone_lengths
 from keytween.limits import MAX_FIXED_POINT_ITERS, MAX_FRAMES
 from keytween.motion import Keyframes, Motion
+from keytween.sampling import REFINEMENT_MODES, SamplingConfig
 from keytween.skeleton import JOINT_NAMES, PARENTS
 from keytween.studio.guard import RequestGuard, allowed_hosts, refuse
 from keytween.studio.jobs import Job, JobQueue, QueueFull
@@ -156,9 +156,9 @@ class GenerateRequest(BaseModel):
     length: Length | None = Field(None, description="frames; default: the keyframe file's length")
     samples: WholeNumber = Field(1, ge=1, le=MAX_SAMPLES)
     seed: WholeNumber = Field(0, ge=0, le=2**31 - 1)
-    steps: WholeNumber = Field(50, ge=1, le=MAX_STEPS, description="DDIM steps")
-    guidance_scale: StrictFloat = Field(GENERATE_GUIDANCE, ge=0, le=20)
-    refinement: Refinement = "velocity-ratio"
+    steps: WholeNumber = Field(SamplingConfig().steps, ge=1, le=MAX_STEPS, description="DDIM steps")
+    guidance_scale: StrictFloat = Field(SamplingConfig().guidance(), ge=0, le=20)
+    refinement: Refinement = SamplingConfig().refinement
     keyframes: KeyframeFileIn | None = None
 
 
@@ -172,10 +172,10 @@ class EditRequest(BaseModel):
     locked: list[tuple[WholeNumber, WholeNumber]] = Field(default_factory=list, max_length=MAX_FRAMES,
                                                       description="frame ranges [start, end) kept exactly")  # fmt: skip
     text: str | None = Field(None, max_length=MAX_TEXT)
-    steps: WholeNumber = Field(50, ge=1, le=MAX_STEPS, description="inversion and sampling steps")
+    steps: WholeNumber = Field(SamplingConfig().steps, ge=1, le=MAX_STEPS, description="inversion and sampling steps")
     fixed_point_iters: WholeNumber = Field(3, ge=1, le=MAX_FIXED_POINT_ITERS)
-    guidance_scale: StrictFloat = Field(EDIT_GUIDANCE, ge=0, le=20)
-    refinement: Refinement = "velocity-ratio"
+    guidance_scale: StrictFloat = Field(SamplingConfig().guidance(editing=True), ge=0, le=20)
+    refinement: Refinement = SamplingConfig().refinement
 
 
 class KeyframesChecked(BaseModel):
@@ -774,8 +774,6 @@ def create_app(
     def info() -> InfoOut:
         """The model's frame rate and maximum length, the skeleton, the limits."""
         model = generator()
-        from keytween.refinement import REFINEMENT_MODES
-
         return InfoOut(fps=model.fps, joint_names=list(JOINT_NAMES), parents=list(PARENTS),
                        refinements=list(REFINEMENT_MODES),
                        limits=LimitsOut(max_frames=model.max_frames, max_samples=limits.max_samples,
@@ -818,14 +816,16 @@ def create_app(
         keyframes.check_length(length)
         text = request.text
 
+        sampling = SamplingConfig(steps=request.steps, guidance_scale=request.guidance_scale,
+                                  refinement=request.refinement)  # fmt: skip
+
         def work(report: Callable[[float], None]) -> str:
-            motions = model.generate(text, keyframes if len(keyframes) else None, length=length,
-                                     num_samples=request.samples, seed=request.seed, steps=request.steps,
-                                     guidance_scale=request.guidance_scale, refinement=request.refinement,
-                                     progress=lambda done, total: report(done / total))  # fmt: skip
+            result = model.generate(text, keyframes if len(keyframes) else None, length=length,
+                                    num_samples=request.samples, seed=request.seed, sampling=sampling,
+                                    progress=lambda done, total: report(done / total))  # fmt: skip
             extra = {"seed": request.seed, "steps": request.steps, "guidance_scale": request.guidance_scale,
-                     "refinement": request.refinement, "seconds_taken": round(model.info.seconds, 3)}  # fmt: skip
-            return store.save("generate", motions, keyframes, text, extra, model.info.misses)
+                     "refinement": request.refinement, "seconds_taken": round(result.info.seconds, 3)}  # fmt: skip
+            return store.save("generate", list(result.motions), keyframes, text, extra, result.info.misses)
 
         return submit("generate", work)
 
@@ -842,15 +842,17 @@ def create_app(
         text = request.text if request.text is not None else (source.text or "")
         model = generator()
 
+        sampling = SamplingConfig(steps=request.steps, guidance_scale=request.guidance_scale,
+                                  refinement=request.refinement)  # fmt: skip
+
         def work(report: Callable[[float], None]) -> str:
-            edited = model.edit(source, keyframes if len(keyframes) else None, text=text, locked=locked,
-                                inversion_steps=request.steps, fixed_point_iters=request.fixed_point_iters,
-                                guidance_scale=request.guidance_scale, refinement=request.refinement,
+            result = model.edit(source, keyframes if len(keyframes) else None, text=text, locked=locked,
+                                sampling=sampling, fixed_point_iters=request.fixed_point_iters,
                                 progress=lambda done, total: report(done / total))  # fmt: skip
             extra = {"parent": {"result_id": request.result_id, "sample": request.sample}, "locked": locked,
                      "steps": request.steps, "refinement": request.refinement,
-                     "seconds_taken": round(model.info.seconds, 3)}  # fmt: skip
-            return store.save("edit", [edited], keyframes, text, extra, model.info.misses)
+                     "seconds_taken": round(result.info.seconds, 3)}  # fmt: skip
+            return store.save("edit", [result.motion], keyframes, text, extra, result.info.misses)
 
         return submit("edit", work)
 

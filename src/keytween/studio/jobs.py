@@ -2,7 +2,7 @@
 
 Model work never runs on the web server's event loop: requests only enqueue a job and read its state,
 so pages stay responsive while the worker generates. One worker keeps the model single-threaded (the
-Generator is not meant to be shared between threads) and lets jobs from several users queue up fairly.
+MotionGenerator is not meant to be shared between threads) and lets jobs from several users queue up fairly.
 Each finished job is also written to a journal folder (`<id>.json`), so a client still finds its
 result by the job id after the server restarts.
 """

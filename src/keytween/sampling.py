@@ -1,0 +1,90 @@
+"""How to sample: one SamplingConfig that the library, the CLI and the studio read, and its named presets.
+
+Importing this needs no torch (the CLI builds its options from it before anything heavy loads).
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import asdict, dataclass, replace
+
+from keytween.defaults import DEFAULT_STEPS, EDIT_GUIDANCE, GENERATE_GUIDANCE
+from keytween.errors import InputError
+
+REFINEMENT_MODES: tuple[str, ...] = (
+    "none", "imputation", "uniform", "velocity-ratio", "gradient", "trajectory-uniform", "trajectory-velocity-ratio",
+)  # fmt: skip
+# Where a run of n sampling steps puts its timesteps (diffusers' timestep_spacing): "leading" is
+# 0, T/n, ... (T - T/n), so the first step is at t = T - T/n; "trailing" is T - 1, T - 1 - T/n, ..., so the
+# first step is from pure noise, as the sampler assumes (with few steps "leading" starts from noise at
+# a t that still carries signal: at 10 steps t = 900, sqrt(alpha_bar) = 0.15).
+TIMESTEP_SPACINGS: tuple[str, ...] = ("leading", "trailing")
+
+
+@dataclass(frozen=True)
+class SamplingConfig:
+    """The settings of one sampling run (generation, or an edit's inversion and sampling).
+
+    steps: DDIM steps (an edit inverts and samples with as many). guidance_scale: classifier-free guidance
+    weight; None takes the job's default (GENERATE_GUIDANCE to generate, EDIT_GUIDANCE to edit: 1.0 is the
+    conditional model alone, so inversion and sampling agree). refinement: how keyframes are enforced
+    (REFINEMENT_MODES). refine_fraction: trajectory refinement runs in this last part of the steps (at
+    least one). timestep_spacing: TIMESTEP_SPACINGS. falloff (seconds): each keyframe's correction is
+    spread to the frames within this time of it, in the modes that impute; 0: imputation alone."""
+
+    steps: int = DEFAULT_STEPS
+    guidance_scale: float | None = None
+    refinement: str = "velocity-ratio"
+    refine_fraction: float = 0.2
+    timestep_spacing: str = "leading"
+    falloff: float = 0.5
+
+    def __post_init__(self) -> None:
+        if isinstance(self.steps, bool) or not isinstance(self.steps, numbers.Integral) or self.steps < 1:
+            raise InputError(f"the number of steps must be a whole number >= 1, got {self.steps!r}")
+        object.__setattr__(self, "steps", int(self.steps))
+        if self.guidance_scale is not None:
+            if not (isinstance(self.guidance_scale, numbers.Real) and math.isfinite(self.guidance_scale)
+                    and self.guidance_scale >= 0):  # fmt: skip
+                raise InputError(f"the guidance scale must be a finite number >= 0, got {self.guidance_scale!r}")
+            object.__setattr__(self, "guidance_scale", float(self.guidance_scale))
+        if self.refinement not in REFINEMENT_MODES:
+            raise InputError(f"unknown refinement '{self.refinement}'; choose one of {', '.join(REFINEMENT_MODES)}")
+        if not (math.isfinite(self.refine_fraction) and 0 <= self.refine_fraction <= 1):
+            raise InputError(f"the refine fraction must be in [0, 1], got {self.refine_fraction}")
+        if self.timestep_spacing not in TIMESTEP_SPACINGS:
+            raise InputError(f"unknown timestep spacing '{self.timestep_spacing}'; use {', '.join(TIMESTEP_SPACINGS)}")
+        if not (math.isfinite(self.falloff) and self.falloff >= 0):
+            raise InputError(f"the falloff must be a finite number of seconds >= 0, got {self.falloff}")
+
+    @classmethod
+    def preset(cls, name: str, **changes) -> SamplingConfig:
+        """A named preset (PRESETS), with some settings changed."""
+        if name not in PRESETS:
+            raise InputError(f"unknown sampling preset '{name}'; choose one of {', '.join(PRESETS)}")
+        return replace(PRESETS[name], **changes)
+
+    def guidance(self, editing: bool = False) -> float:
+        """The guidance scale this run uses: the stated one, else the job's default."""
+        if self.guidance_scale is not None:
+            return float(self.guidance_scale)
+        return EDIT_GUIDANCE if editing else GENERATE_GUIDANCE
+
+    def refine_steps(self) -> int:
+        """How many of the last steps refine the root's trajectory."""
+        return max(1, math.ceil(self.refine_fraction * self.steps))
+
+    def to_dict(self) -> dict:
+        """Plain dict for JSON (report.json, the studio's results)."""
+        return asdict(self)
+
+
+# Named sampling settings (keytween generate --preset). "fast" takes 10 DDIM steps from t = 999 (trailing
+# spacing): measured on built-in test clips, its motions lie 26 cm (mean joint distance) from the 100-step
+# result from the same noise, against 40 cm for 10 leading-spaced steps and 24 cm for 20
+# (docs/performance.md). Keyframes are met exactly at any step count.
+PRESETS: dict[str, SamplingConfig] = {
+    "default": SamplingConfig(),
+    "fast": SamplingConfig(steps=10, timestep_spacing="trailing"),
+}
