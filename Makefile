@@ -28,7 +28,7 @@ test: $(VENV)/.dev-installed
 	$(PY) -m pytest -q
 
 lint: $(VENV)/.dev-installed
-	$(PY) -m ruff check src tests benchmarks
+	$(PY) -m ruff check src tests benchmarks tools
 
 clean:
 	rm -rf $(VENV) out

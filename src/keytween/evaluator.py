@@ -1,4 +1,5 @@
-"""The learned evaluator of DESIGN.md section 7: TMR-style contrastive text and motion encoders.
+"""The learned evaluator of the benchmark (docs/results.md, "Metrics (columns)"): TMR-style contrastive text and
+motion encoders. (The benchmark itself is keytween.evaluation; the metric functions keytween.metrics.)
 
 Both encoders map into one L2-normalised latent space, trained with TMR's symmetric InfoNCE. FID,
 R-precision, MM-Dist and diversity (keytween.metrics) and SS Similarity (here) are measured on its

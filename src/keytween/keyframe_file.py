@@ -1,4 +1,5 @@
-"""Keyframe files: JSON in world space, validated against the JSON Schema shipped in the package.
+"""Keyframe files: JSON in world space, validated against the JSON Schema shipped in the package; read
+into keytween.motion.Keyframes (the other keyframe modules: see keytween.keyframes' docstring).
 
     {"format": "keytween-keyframes/1", "fps": 20, "length": 120, "text": "...", "units": "m",
      "keyframes": [{"frame": 0, "joints": {"pelvis": [x, y, z], "left_wrist": [x, y, z]}, "facing_deg": 90}]}

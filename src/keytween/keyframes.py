@@ -1,10 +1,15 @@
-"""Which frames and joints are keyframed, the samplers that choose them, and their feature-space K and m.
+"""Keyframes drawn from clips: which frames and joints are keyed, the samplers that choose them for
+training and the benchmark, and their feature-space K and m.
 
 A KeyframeSelection says, for some frames, which of the 22 joints are pinned and whether the facing
-is. From a ground-truth clip it gives the conditioning pair of DESIGN.md section 3: a matrix K and an
-explicit mask m, both (frames, 263) in the absolute layout, with K = m * features. The samplers draw
-selections for training and for the benchmark protocols of DESIGN.md section 7; each takes a NumPy
-Generator, so a seed fixes its result.
+is. From a ground-truth clip it gives the conditioning pair of docs/design.md, "Keyframes": a matrix K
+and an explicit mask m, both (frames, 263) in the absolute layout, with K = m * features. The samplers
+draw selections for training and for the benchmark protocols (docs/results.md, "Protocols (tables)"); each
+takes a NumPy Generator, so a seed fixes its result.
+
+Where the other keyframe code lives: keytween.motion.Keyframes is what a user states (world space, any
+joints); keytween.keyframe_file reads and writes those as JSON; keytween.refinement.Constraints is the
+sampler's view of them, targets computed against the current estimate at every step.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Kinematic metrics of DESIGN.md section 7: keyframe errors, foot skating, jitter, diversity.
+"""The benchmark's metrics (docs/results.md, "Metrics (columns)"): keyframe errors, foot skating, jitter, diversity.
 
 Conventions: world joints in metres, Y up, the ground at y = 0. The library returns SI units (metres,
 m/s, m/s^3); report tables convert (x100 for cm). Every metric that involves time takes the clip's fps.

@@ -1,4 +1,9 @@
-"""The Motion type (world joints + fps + text + keyframes) and world-space Keyframes, saved as .npz."""
+"""The Motion type (world joints + fps + text + keyframes) and world-space Keyframes, saved as .npz.
+
+Keyframes is what a user states; keytween.keyframe_file reads it from JSON, keytween.keyframes draws
+keyframe selections from clips (training, the benchmark), keytween.refinement.Constraints is how the
+sampler meets it.
+"""
 
 from __future__ import annotations
 

@@ -27,15 +27,13 @@ from keytween.features import CONTACT, features_to_joints, joints_to_features
 from keytween.model import ConditionEncoding, Conditions
 from keytween.motion import Keyframes, Motion
 from keytween.refinement import (
-    EXACT_MODES,
-    TRAJECTORY_WEIGHTING,
     Constraints,
     Placement,
     gradient_guidance,
     refine_trajectory,
     spread_corrections,
 )
-from keytween.sampling import PRESETS, SamplingConfig
+from keytween.sampling import PRESETS, RefinementMode, SamplingConfig
 from keytween.skeleton import Skeleton
 from keytween.solve import KeyframeMiss, SolveConfig, choose_skeleton, solve
 from keytween.text import CachedTextEncoder, load_text_encoder
@@ -44,7 +42,10 @@ logger = logging.getLogger(__name__)
 MAX_SAMPLES = 64
 Progress = Callable[[int, int], None]
 PRECISIONS: tuple[str, ...] = ("float32", "bfloat16")  # of the network's arithmetic (MotionGenerator's precision)
-__all__ = ["PRESETS", "GenerationInfo", "GenerationResult", "MotionGenerator", "SamplingConfig", "TrajectoryRefinement"]
+__all__ = [
+    "PRESETS", "GenerationInfo", "GenerationResult", "MotionGenerator", "RefinementMode", "SamplingConfig",
+    "TrajectoryRefinement",
+]  # fmt: skip
 
 
 def default_model_path() -> Path:
@@ -226,14 +227,14 @@ class MotionGenerator:
         guidance_scale is the one applied (resolved by the caller). `corrections` (one per step, normalized,
         from invert()) are added to the network's x̂0 at each step, before refinement and imputation. A
         falloff > 0 spreads each keyframe's correction to the frames around it (refinement.spread_corrections)
-        before imputation, in the modes that impute (EXACT_MODES): the others ("none", "gradient", trajectory
-        only) show what they do without it."""
-        refinement, guidance_scale = sampling.refinement, sampling.guidance()
+        before imputation, in the modes that impute (RefinementMode.imputation): the others ("none",
+        "gradient", trajectory only) show what they do without it."""
+        mode, guidance_scale = sampling.refinement, sampling.guidance()
         refine_steps, falloff_frames = sampling.refine_steps(), sampling.falloff * self.fps
         scheduler = self.schedule.sampler(sampling.steps, sampling.timestep_spacing)
         timesteps = scheduler.timesteps
         sample = start
-        exact = refinement in EXACT_MODES and not constraints.empty
+        exact = mode.imputation and not constraints.empty
         before = after = weights = None
         estimate = (
             self.normalizer.denormalize(torch.zeros_like(start)) if initial_estimate is None else initial_estimate
@@ -246,11 +247,11 @@ class MotionGenerator:
                 predicted = predicted + corrections[index]
             predicted = self.normalizer.denormalize(predicted)
             late = index >= len(timesteps) - refine_steps
-            if refinement in TRAJECTORY_WEIGHTING and late and constraints.root_frames:
+            if mode.trajectory is not None and late and constraints.root_frames:
                 before = predicted[..., [1, 3, 2]].clone()
-                predicted, weights = refine_trajectory(predicted, constraints, TRAJECTORY_WEIGHTING[refinement])
+                predicted, weights = refine_trajectory(predicted, constraints, mode.trajectory)
                 after = predicted[..., [1, 3, 2]].clone()
-            if refinement == "gradient" and not constraints.empty:
+            if mode.gradient and not constraints.empty:
                 with torch.inference_mode(False), torch.enable_grad():
                     predicted = gradient_guidance(predicted.clone(), constraints, iterations=10 if late else 3)
             if exact and falloff_frames > 0:  # part of pose refinement: only the modes that impute
@@ -333,7 +334,7 @@ class MotionGenerator:
         features: torch.Tensor,
         texts: list[str],
         keyframes: Keyframes | None,
-        refinement: str,
+        refinement: RefinementMode,
         skeleton: Skeleton | Callable[[], Skeleton] | None,
         config: SolveConfig | None,
     ) -> tuple[list[Motion], float, tuple[tuple[KeyframeMiss, ...], ...]]:
@@ -344,7 +345,7 @@ class MotionGenerator:
         if config is None:
             return [Motion(joints[i], self.fps, texts[i], keyframes) for i in range(len(texts))], 0.0, ()
         started = time.perf_counter()
-        solved_keys = keyframes if refinement in EXACT_MODES else None
+        solved_keys = keyframes if refinement.imputation else None
         skeleton = choose_skeleton(solved_keys, skeleton() if callable(skeleton) else skeleton)
         contacts = features[..., CONTACT].double().cpu().numpy()
         result = solve(joints, self.fps, skeleton, solved_keys, contacts, config)

@@ -9,6 +9,11 @@
 - Imputation: x̄0 = m ⊙ K + (1 − m) ⊙ x̃0.
 - Gradient guidance (OmniControl-style baseline): gradient steps on root velocities, yaw steps and
   ric entries against the world keyframe error; soft, with no imputation.
+
+Which of them a sampling run uses is its keytween.sampling.RefinementMode; the loop that calls them is
+MotionGenerator._sample (keytween.pipeline). Constraints is the sampler's view of the user's world-space
+keyframes (keytween.motion.Keyframes); keytween.keyframes draws keyframe selections from clips for
+training and the benchmark; keytween.keyframe_file reads and writes them as JSON.
 """
 
 from __future__ import annotations
@@ -23,16 +28,6 @@ from keytween.errors import InputError
 from keytween.features import RIC, ROOT_Y, ROOT_YAW, _rotate_y_torch, features_to_joints, ric_slice
 from keytween.motion import Keyframes
 from keytween.skeleton import FACE_JOINTS, NUM_JOINTS
-
-# Modes that impute every constrained entry (the exact ones); the "trajectory-*" modes refine the root
-# path only, with no pose imputation: the paper's "LocG + GloG + TraR" ablation row. The names:
-# keytween.sampling.REFINEMENT_MODES.
-EXACT_MODES: tuple[str, ...] = ("imputation", "uniform", "velocity-ratio")
-# The trajectory weighting of each mode that refines the root path.
-TRAJECTORY_WEIGHTING: dict[str, str] = {
-    "uniform": "uniform", "velocity-ratio": "velocity-ratio",
-    "trajectory-uniform": "uniform", "trajectory-velocity-ratio": "velocity-ratio",
-}  # fmt: skip
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,65 @@ from dataclasses import asdict, dataclass, replace
 from keytween.defaults import DEFAULT_STEPS, EDIT_GUIDANCE, GENERATE_GUIDANCE
 from keytween.errors import InputError
 
+# The weightings trajectory refinement spreads a root keyframe's end-point error with: by each frame's root
+# speed (the paper's velocity ratio: still frames stay still) or evenly (the ablation).
+TRAJECTORY_WEIGHTINGS: tuple[str, ...] = ("velocity-ratio", "uniform")
+
+
+@dataclass(frozen=True)
+class RefinementMode:
+    """How a sampling run enforces keyframes, in three parts (named on the command line by one string:
+    REFINEMENT_MODES, parse() and .name).
+
+    trajectory: in the last steps the root path is corrected between root keyframes with this weighting
+    (TRAJECTORY_WEIGHTINGS; None: not corrected). imputation: every constrained entry is pinned at every
+    step, which makes keyframes exact. gradient: OmniControl-style soft guidance instead of both.
+    Named: "velocity-ratio" and "uniform" are trajectory + imputation, "trajectory-velocity-ratio" and
+    "trajectory-uniform" the trajectory alone (the paper's TraR ablation row), "imputation" imputation
+    alone (CondMDI-style), "gradient" the guidance alone, "none" nothing (the model alone)."""
+
+    trajectory: str | None = None
+    imputation: bool = False
+    gradient: bool = False
+
+    def __post_init__(self) -> None:
+        if self.trajectory is not None and self.trajectory not in TRAJECTORY_WEIGHTINGS:
+            raise InputError(f"unknown trajectory weighting '{self.trajectory}'; use "
+                             f"{', '.join(TRAJECTORY_WEIGHTINGS)}")  # fmt: skip
+        if self.gradient and (self.imputation or self.trajectory is not None):
+            raise InputError("gradient guidance runs alone, without imputation or trajectory refinement")
+
+    @property
+    def name(self) -> str:
+        """The mode's name on the command line, in the studio and in report.json."""
+        if self.gradient:
+            return "gradient"
+        if self.trajectory is not None:
+            return self.trajectory if self.imputation else f"trajectory-{self.trajectory}"
+        return "imputation" if self.imputation else "none"
+
+    @property
+    def exact(self) -> bool:
+        """Whether keyframes are met exactly (every constrained entry imputed)."""
+        return self.imputation
+
+    @classmethod
+    def parse(cls, mode: str | RefinementMode) -> RefinementMode:
+        """The mode of a name (REFINEMENT_MODES); a RefinementMode is returned as it is."""
+        if isinstance(mode, RefinementMode):
+            return mode
+        if isinstance(mode, str):
+            weighting = mode.removeprefix("trajectory-")  # "trajectory-..." is the trajectory alone
+            if weighting in TRAJECTORY_WEIGHTINGS:
+                return cls(trajectory=weighting, imputation=weighting == mode)
+            if mode in ("none", "imputation", "gradient"):
+                return cls(imputation=mode == "imputation", gradient=mode == "gradient")
+        raise InputError(f"unknown refinement '{mode}'; choose one of {', '.join(REFINEMENT_MODES)}")
+
+    def __str__(self) -> str:
+        return self.name
+
+
 REFINEMENT_MODES: tuple[str, ...] = (
     "none", "imputation", "uniform", "velocity-ratio", "gradient", "trajectory-uniform", "trajectory-velocity-ratio",
 )  # fmt: skip
@@ -28,14 +87,15 @@ class SamplingConfig:
 
     steps: DDIM steps (an edit inverts and samples with as many). guidance_scale: classifier-free guidance
     weight; None takes the job's default (GENERATE_GUIDANCE to generate, EDIT_GUIDANCE to edit: 1.0 is the
-    conditional model alone, so inversion and sampling agree). refinement: how keyframes are enforced
-    (REFINEMENT_MODES). refine_fraction: trajectory refinement runs in this last part of the steps (at
-    least one). timestep_spacing: TIMESTEP_SPACINGS. falloff (seconds): each keyframe's correction is
-    spread to the frames within this time of it, in the modes that impute; 0: imputation alone."""
+    conditional model alone, so inversion and sampling agree). refinement: how keyframes are enforced (a
+    RefinementMode, or its name: REFINEMENT_MODES). refine_fraction: trajectory refinement runs in this last
+    part of the steps (at least one). timestep_spacing: TIMESTEP_SPACINGS. falloff (seconds): each
+    keyframe's correction is spread to the frames within this time of it, in the modes that impute; 0:
+    imputation alone."""
 
     steps: int = DEFAULT_STEPS
     guidance_scale: float | None = None
-    refinement: str = "velocity-ratio"
+    refinement: RefinementMode = RefinementMode.parse("velocity-ratio")
     refine_fraction: float = 0.2
     timestep_spacing: str = "leading"
     falloff: float = 0.5
@@ -44,19 +104,18 @@ class SamplingConfig:
         if isinstance(self.steps, bool) or not isinstance(self.steps, numbers.Integral) or self.steps < 1:
             raise InputError(f"the number of steps must be a whole number >= 1, got {self.steps!r}")
         object.__setattr__(self, "steps", int(self.steps))
-        if self.guidance_scale is not None:
-            if not (isinstance(self.guidance_scale, numbers.Real) and math.isfinite(self.guidance_scale)
-                    and self.guidance_scale >= 0):  # fmt: skip
-                raise InputError(f"the guidance scale must be a finite number >= 0, got {self.guidance_scale!r}")
-            object.__setattr__(self, "guidance_scale", float(self.guidance_scale))
-        if self.refinement not in REFINEMENT_MODES:
-            raise InputError(f"unknown refinement '{self.refinement}'; choose one of {', '.join(REFINEMENT_MODES)}")
-        if not (math.isfinite(self.refine_fraction) and 0 <= self.refine_fraction <= 1):
-            raise InputError(f"the refine fraction must be in [0, 1], got {self.refine_fraction}")
+        if self.guidance_scale is not None and not (_finite(self.guidance_scale) and self.guidance_scale >= 0):
+            raise InputError(f"the guidance scale must be a finite number >= 0, got {self.guidance_scale!r}")
+        object.__setattr__(self, "refinement", RefinementMode.parse(self.refinement))
+        if not (_finite(self.refine_fraction) and 0 <= self.refine_fraction <= 1):
+            raise InputError(f"the refine fraction must be in [0, 1], got {self.refine_fraction!r}")
         if self.timestep_spacing not in TIMESTEP_SPACINGS:
             raise InputError(f"unknown timestep spacing '{self.timestep_spacing}'; use {', '.join(TIMESTEP_SPACINGS)}")
-        if not (math.isfinite(self.falloff) and self.falloff >= 0):
-            raise InputError(f"the falloff must be a finite number of seconds >= 0, got {self.falloff}")
+        if not (_finite(self.falloff) and self.falloff >= 0):
+            raise InputError(f"the falloff must be a finite number of seconds >= 0, got {self.falloff!r}")
+        for name in ("guidance_scale", "refine_fraction", "falloff"):
+            if getattr(self, name) is not None:
+                object.__setattr__(self, name, float(getattr(self, name)))
 
     @classmethod
     def preset(cls, name: str, **changes) -> SamplingConfig:
@@ -76,8 +135,13 @@ class SamplingConfig:
         return max(1, math.ceil(self.refine_fraction * self.steps))
 
     def to_dict(self) -> dict:
-        """Plain dict for JSON (report.json, the studio's results)."""
-        return asdict(self)
+        """Plain dict for JSON (report.json, the studio's results): the refinement by its name."""
+        return {**asdict(self), "refinement": self.refinement.name}
+
+
+def _finite(value: object) -> bool:
+    """A real number (not a bool) that is finite."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
 
 
 # Named sampling settings (keytween generate --preset). "fast" takes 10 DDIM steps from t = 999 (trailing

@@ -91,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
     source = Keyframes.from_joints(motion.joints, list(range(motion.num_frames)))
     extra = {"command": "edit", "source": str(args.motion), "locked": locked, "steps": info.sampling.steps,
              "fixed_point_iters": args.fixed_point_iters, "guidance_scale": info.sampling.guidance_scale,
-             "refinement": info.sampling.refinement, "correction": not args.no_correction,
+             "refinement": info.sampling.refinement.name, "correction": not args.no_correction,
              "falloff_s": info.sampling.falloff, "model": str(generator.loaded.path),
              "seconds_taken": round(info.seconds, 3),
              "mean_joint_change_from_source_cm": 100 * float(keyframe_error(edited.joints, source)),

@@ -28,8 +28,10 @@ def add_sampling_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--refinement",
         choices=REFINEMENT_MODES,
-        default=default.refinement,
-        help=f"keyframe enforcement (default {default.refinement}: trajectory refinement + imputation)",
+        default=default.refinement.name,
+        help=f"keyframe enforcement (default {default.refinement.name}: velocity-ratio trajectory refinement + "
+        "imputation; uniform: the same with uniform weights; imputation: imputation alone; trajectory-*: the "
+        "trajectory refinement alone; gradient: OmniControl-style soft guidance; none: the model alone)",
     )
     parser.add_argument("--out", required=True, help="output folder (refused if it exists and is not empty)")
     parser.add_argument("--force", action="store_true",
@@ -208,7 +210,7 @@ def plot_refinements(folder, info, keyframes, fps: float) -> None:
             frames,
             folder / f"sample_{i}_refinement.png",
             fps=fps,
-            title=f"sample {i}: {info.sampling.refinement} trajectory refinement",
+            title=f"sample {i}: {info.sampling.refinement.name} trajectory refinement",
         )
 
 
@@ -260,7 +262,7 @@ def run(args: argparse.Namespace) -> int:
         "timestep_spacing": info.sampling.timestep_spacing,
         "precision": args.precision,
         "guidance_scale": info.sampling.guidance_scale,
-        "refinement": info.sampling.refinement,
+        "refinement": info.sampling.refinement.name,
         "seconds_taken": round(info.seconds, 3),
         **solve_report(info, motions[0].skeleton),
     }

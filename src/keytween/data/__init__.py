@@ -1,9 +1,9 @@
 """Training data: sources (built-in corpus, HumanML3D folders, BVH folders) give MotionItems.
 
 Every source yields the same record, so training, evaluation and the studio never care where a
-clip came from. Features are in the absolute-root layout (DESIGN.md section 2), placed as HumanML3D places
-them: frame 0's root at x=z=0 and facing +Z; heights as the source gives them (HumanML3D crops keep the
-whole clip's floor, as its reference loader does).
+clip came from. Features are in the absolute-root layout (docs/design.md, "The absolute-root layout"),
+placed as HumanML3D places them: frame 0's root at x=z=0 and facing +Z; heights as the source gives
+them (HumanML3D crops keep the whole clip's floor, as its reference loader does).
 """
 
 from __future__ import annotations

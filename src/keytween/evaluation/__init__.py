@@ -1,4 +1,8 @@
-"""The benchmark of DESIGN.md section 7: protocols, method rows, metrics over repeats, reports.
+"""The benchmark (`keytween eval`, docs/results.md): protocols, method rows, metrics over repeats, reports.
+
+Three names, three jobs: keytween.evaluation (this package) runs the benchmark; keytween.metrics holds
+the metric functions it and the reports call (keyframe errors, skating, FID, ...); keytween.evaluator
+is the learned text/motion network whose embeddings FID, R-precision and SS Similarity are taken on.
 
     results = run_evaluation(EvalConfig(protocols=("inbetween",), samples=32, repeats=3),
                              load_source("builtin", "test"), {"main": MotionGenerator(None)}, Evaluator.load())

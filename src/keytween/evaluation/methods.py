@@ -17,7 +17,7 @@ import torch
 from keytween.errors import InputError
 from keytween.features import facing_headings
 from keytween.motion import Keyframes
-from keytween.refinement import EXACT_MODES
+from keytween.sampling import RefinementMode
 from keytween.skeleton import NUM_JOINTS, forward_kinematics, standing_height
 
 MODEL_ROLES: tuple[str, ...] = ("main", "locg", "glog")
@@ -37,7 +37,7 @@ class Method:
     @property
     def exact(self) -> bool:
         """True when the row meets every keyframe to < 1e-4 m by construction."""
-        return self.model is None or self.refinement in EXACT_MODES
+        return self.model is None or RefinementMode.parse(self.refinement).exact
 
 
 METHODS: tuple[Method, ...] = (

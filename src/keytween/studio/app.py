@@ -158,7 +158,7 @@ class GenerateRequest(BaseModel):
     seed: WholeNumber = Field(0, ge=0, le=2**31 - 1)
     steps: WholeNumber = Field(SamplingConfig().steps, ge=1, le=MAX_STEPS, description="DDIM steps")
     guidance_scale: StrictFloat = Field(SamplingConfig().guidance(), ge=0, le=20)
-    refinement: Refinement = SamplingConfig().refinement
+    refinement: Refinement = SamplingConfig().refinement.name
     keyframes: KeyframeFileIn | None = None
 
 
@@ -175,7 +175,7 @@ class EditRequest(BaseModel):
     steps: WholeNumber = Field(SamplingConfig().steps, ge=1, le=MAX_STEPS, description="inversion and sampling steps")
     fixed_point_iters: WholeNumber = Field(3, ge=1, le=MAX_FIXED_POINT_ITERS)
     guidance_scale: StrictFloat = Field(SamplingConfig().guidance(editing=True), ge=0, le=20)
-    refinement: Refinement = SamplingConfig().refinement
+    refinement: Refinement = SamplingConfig().refinement.name
 
 
 class KeyframesChecked(BaseModel):
