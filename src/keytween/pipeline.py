@@ -33,7 +33,7 @@ from keytween.refinement import (
     refine_trajectory,
     spread_corrections,
 )
-from keytween.sampling import PRESETS, RefinementMode, SamplingConfig
+from keytween.sampling import RefinementMode, SamplingConfig
 from keytween.skeleton import Skeleton
 from keytween.solve import KeyframeMiss, SolveConfig, choose_skeleton, solve
 from keytween.text import CachedTextEncoder, load_text_encoder
@@ -42,10 +42,6 @@ logger = logging.getLogger(__name__)
 MAX_SAMPLES = 64
 Progress = Callable[[int, int], None]
 PRECISIONS: tuple[str, ...] = ("float32", "bfloat16")  # of the network's arithmetic (MotionGenerator's precision)
-__all__ = [
-    "PRESETS", "GenerationInfo", "GenerationResult", "MotionGenerator", "RefinementMode", "SamplingConfig",
-    "TrajectoryRefinement",
-]  # fmt: skip
 
 
 def default_model_path() -> Path:
@@ -281,7 +277,7 @@ class MotionGenerator:
     ) -> GenerationResult:
         """Motions following the text and meeting every keyframe, one per sample (or per text given), and
         how they were made. sampling: steps, guidance, refinement mode, falloff... (default SamplingConfig();
-        PRESETS holds named ones, SamplingConfig.preset("fast")).
+        keytween.sampling.PRESETS holds named ones, SamplingConfig.preset("fast")).
 
         The motions are skeletal animations on `skeleton` (default: measured from full-pose keyframes,
         else keytween's), made by the skeleton solve (keytween.solve) from the network's joints; every
