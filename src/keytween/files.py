@@ -43,16 +43,19 @@ def read_json(path: str | Path) -> object:
         raise InputError(f"{path}: the JSON is nested more deeply than Python's parser allows") from None
 
 
-def read_record(file: Path, version: int, what: str, error: type[InputError] = InputError) -> dict:
-    """A JSON object that keytween wrote with "format": version (what: its name in messages, e.g. "checkpoint
-    config"); anything else raises `error` naming the file and the format found."""
+def read_record(file: Path, version: int | tuple[int, ...], what: str, error: type[InputError] = InputError) -> dict:
+    """A JSON object that keytween wrote with "format": version (or one of the versions given; what: its name
+    in messages, e.g. "checkpoint config"); anything else raises `error` naming the file and the format found."""
+    versions = (version,) if isinstance(version, int) else tuple(version)
     try:
         record = json.loads(file.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as problem:
         raise error(f"{file}: unreadable {what} ({problem})") from None
-    if not isinstance(record, dict) or record.get("format") != version:
-        found = record.get("format") if isinstance(record, dict) else "?"
-        raise error(f"{file}: {what} format {found} is not {version} (made by another keytween version?)")
+    found = record.get("format") if isinstance(record, dict) else None
+    if isinstance(found, bool) or found not in versions:
+        stated = "?" if found is None else repr(found)
+        expected = " or ".join(map(str, versions))
+        raise error(f"{file}: {what} format {stated} is not {expected} (made by another keytween version?)")
     return record
 
 

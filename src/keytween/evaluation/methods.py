@@ -1,6 +1,6 @@
 """The method rows of the evaluation tables, and the linear-interpolation baseline.
 
-Every model row is one Generator (the main model or an ablation model) with one refinement mode of
+Every model row is one MotionGenerator (the main model or an ablation model) with one refinement mode of
 keytween.refinement; the paper's rows map onto them as METHODS says. The baselines of other papers are
 not reimplemented: "Imputation only" is CondMDI's way of meeting keyframes (imputation at every step,
 no trajectory refinement) and "Gradient guidance" OmniControl's (soft gradient steps, no imputation),
@@ -17,7 +17,7 @@ import torch
 from keytween.errors import InputError
 from keytween.features import facing_headings, rotate_y
 from keytween.motion import Keyframes
-from keytween.refinement import EXACT_MODES
+from keytween.sampling import RefinementMode
 from keytween.skeleton import NUM_JOINTS, forward_kinematics, standing_height
 
 MODEL_ROLES: tuple[str, ...] = ("main", "locg", "glog")
@@ -37,7 +37,7 @@ class Method:
     @property
     def exact(self) -> bool:
         """True when the row meets every keyframe to < 1e-4 m by construction."""
-        return self.model is None or self.refinement in EXACT_MODES
+        return self.model is None or RefinementMode.parse(self.refinement).exact
 
 
 METHODS: tuple[Method, ...] = (

@@ -17,6 +17,7 @@ from starlette.concurrency import run_in_threadpool
 from keytween.errors import InputError
 from keytween.keyframe_file import keyframes_to_json, parse_keyframes, warn_bone_lengths
 from keytween.motion import Keyframes
+from keytween.sampling import REFINEMENT_MODES, SamplingConfig
 from keytween.skeleton import JOINT_NAMES, PARENTS
 from keytween.studio.posing import reach
 from keytween.studio.renders import RenderFailed, RendersBusy
@@ -71,8 +72,6 @@ motion_routes = APIRouter()
 def info(studio: StudioDep) -> InfoOut:
     """The model's frame rate and maximum length, the skeleton, the limits."""
     model = studio.generator()
-    from keytween.refinement import REFINEMENT_MODES
-
     return InfoOut(fps=model.fps, joint_names=list(JOINT_NAMES), parents=list(PARENTS),
                    refinements=list(REFINEMENT_MODES),
                    limits=LimitsOut(max_frames=model.max_frames, max_samples=studio.limits.max_samples,
@@ -124,14 +123,16 @@ def generate(studio: StudioDep, request: GenerateRequest) -> JobOut:
     keyframes.check_length(length)
     text = request.text
 
+    sampling = SamplingConfig(steps=request.steps, guidance_scale=request.guidance_scale,
+                              refinement=request.refinement)  # fmt: skip
+
     def work(report: Callable[[float], None]) -> str:
-        motions = model.generate(text, keyframes if len(keyframes) else None, length=length,
-                                 num_samples=request.samples, seed=request.seed, steps=request.steps,
-                                 guidance_scale=request.guidance_scale, refinement=request.refinement,
-                                 progress=lambda done, total: report(done / total))  # fmt: skip
+        result = model.generate(text, keyframes if len(keyframes) else None, length=length,
+                                num_samples=request.samples, seed=request.seed, sampling=sampling,
+                                progress=lambda done, total: report(done / total))  # fmt: skip
         extra = {"seed": request.seed, "steps": request.steps, "guidance_scale": request.guidance_scale,
-                 "refinement": request.refinement, "seconds_taken": round(model.info.seconds, 3)}  # fmt: skip
-        return studio.store.save("generate", motions, keyframes, text, extra, model.info.misses)
+                 "refinement": request.refinement, "seconds_taken": round(result.info.seconds, 3)}  # fmt: skip
+        return studio.store.save("generate", list(result.motions), keyframes, text, extra, result.info.misses)
 
     return studio.submit("generate", work)
 
@@ -149,15 +150,17 @@ def edit(studio: StudioDep, request: EditRequest) -> JobOut:
     text = request.text if request.text is not None else (source.text or "")
     model = studio.generator()
 
+    sampling = SamplingConfig(steps=request.steps, guidance_scale=request.guidance_scale,
+                              refinement=request.refinement)  # fmt: skip
+
     def work(report: Callable[[float], None]) -> str:
-        edited = model.edit(source, keyframes if len(keyframes) else None, text=text, locked=locked,
-                            inversion_steps=request.steps, fixed_point_iters=request.fixed_point_iters,
-                            guidance_scale=request.guidance_scale, refinement=request.refinement,
+        result = model.edit(source, keyframes if len(keyframes) else None, text=text, locked=locked,
+                            sampling=sampling, fixed_point_iters=request.fixed_point_iters,
                             progress=lambda done, total: report(done / total))  # fmt: skip
         extra = {"parent": {"result_id": request.result_id, "sample": request.sample}, "locked": locked,
                  "steps": request.steps, "refinement": request.refinement,
-                 "seconds_taken": round(model.info.seconds, 3)}  # fmt: skip
-        return studio.store.save("edit", [edited], keyframes, text, extra, model.info.misses)
+                 "seconds_taken": round(result.info.seconds, 3)}  # fmt: skip
+        return studio.store.save("edit", [result.motion], keyframes, text, extra, result.info.misses)
 
     return studio.submit("edit", work)
 

@@ -11,8 +11,8 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictBool, StrictFloat
 
-from keytween.defaults import EDIT_GUIDANCE, GENERATE_GUIDANCE
 from keytween.limits import MAX_FIXED_POINT_ITERS, MAX_FRAMES
+from keytween.sampling import SamplingConfig
 from keytween.skeleton import JOINT_NAMES
 from keytween.studio.store import LibraryClip
 from keytween.units import BVH_PRESETS
@@ -75,9 +75,9 @@ class GenerateRequest(BaseModel):
     length: Length | None = Field(None, description="frames; default: the keyframe file's length")
     samples: WholeNumber = Field(1, ge=1, le=MAX_SAMPLES)
     seed: WholeNumber = Field(0, ge=0, le=2**31 - 1)
-    steps: WholeNumber = Field(50, ge=1, le=MAX_STEPS, description="DDIM steps")
-    guidance_scale: StrictFloat = Field(GENERATE_GUIDANCE, ge=0, le=20)
-    refinement: Refinement = "velocity-ratio"
+    steps: WholeNumber = Field(SamplingConfig().steps, ge=1, le=MAX_STEPS, description="DDIM steps")
+    guidance_scale: StrictFloat = Field(SamplingConfig().guidance(), ge=0, le=20)
+    refinement: Refinement = SamplingConfig().refinement.name
     keyframes: KeyframeFileIn | None = None
 
 
@@ -91,10 +91,10 @@ class EditRequest(BaseModel):
     locked: list[tuple[WholeNumber, WholeNumber]] = Field(default_factory=list, max_length=MAX_FRAMES,
                                                       description="frame ranges [start, end) kept exactly")  # fmt: skip
     text: str | None = Field(None, max_length=MAX_TEXT)
-    steps: WholeNumber = Field(50, ge=1, le=MAX_STEPS, description="inversion and sampling steps")
+    steps: WholeNumber = Field(SamplingConfig().steps, ge=1, le=MAX_STEPS, description="inversion and sampling steps")
     fixed_point_iters: WholeNumber = Field(3, ge=1, le=MAX_FIXED_POINT_ITERS)
-    guidance_scale: StrictFloat = Field(EDIT_GUIDANCE, ge=0, le=20)
-    refinement: Refinement = "velocity-ratio"
+    guidance_scale: StrictFloat = Field(SamplingConfig().guidance(editing=True), ge=0, le=20)
+    refinement: Refinement = SamplingConfig().refinement.name
 
 
 class KeyframesChecked(BaseModel):
