@@ -7,6 +7,13 @@ import argparse
 from keytween.commands.bvh_args import add_bvh_arguments, bvh_kwargs
 from keytween.defaults import DEFAULT_STEPS
 
+# The field's multimodality sizes (keytween.evaluation.runner: FIELD_MM_TEXTS, FIELD_MM_SAMPLES), written
+# here too so that `keytween --help` does not import the evaluation.
+FIELD_MM_TEXTS = 100
+FIELD_MM_SAMPLES = 30
+# --quick: the sizes of the budget run.
+QUICK = {"samples": 32, "mm_texts": 2}
+
 
 def register(commands: argparse._SubParsersAction) -> None:
     """Add the eval subcommand."""
@@ -23,9 +30,19 @@ def register(commands: argparse._SubParsersAction) -> None:
         "--protocol", default="all", help="inbetween, partial, sparsity, edit, a comma-separated list, or all "
         "(default); or real: keys every 2 s from real captures (--data bvh:PATH), scored against the capture"
     )
-    parser.add_argument("--samples", type=int, default=32,
-                        help="test clips per repeat: a multiple of 32, or fewer than 32 (default 32)")  # fmt: skip
+    parser.add_argument("--samples", help="test clips per repeat: all (the whole test split, the field's protocol; "
+                        "the default), a multiple of 32, or fewer than 32 (--quick: 32)")  # fmt: skip
     parser.add_argument("--repeats", type=int, default=3, help="repeats, each with new clips and keyframes (default 3)")
+    parser.add_argument("--mm-texts", type=int, help="captions per repeat that get --mm-samples motions more per "
+                        f"row, for MModality (default {FIELD_MM_TEXTS}, the field's; --quick: {QUICK['mm_texts']}; "
+                        "0: not measured)")  # fmt: skip
+    parser.add_argument("--mm-samples", type=int, default=FIELD_MM_SAMPLES,
+                        help=f"motions per caption for MModality (default {FIELD_MM_SAMPLES}: the field's)")
+    parser.add_argument("--quick", action="store_true", help=f"the budget run: {QUICK['samples']} clips per repeat "
+                        f"and {QUICK['mm_texts']} MModality captions unless given (every column kept; the FID floor "
+                        "column states what that size costs); about 1.5 h on 2 cores (docs/results.md)")  # fmt: skip
+    parser.add_argument("--doc", help="a Markdown page whose section between the 'keytween eval: begin' and "
+                        "'end' comments is replaced by this run's results.md (e.g. docs/results.md)")  # fmt: skip
     parser.add_argument("--out", required=True, help="output folder (refused if it is not empty, unless --force)")
     parser.add_argument(
         "--force", action="store_true", help="write into a non-empty folder (replaces an earlier run's files only)"
@@ -150,12 +167,26 @@ def command_line(args: argparse.Namespace) -> str:
     import shlex
 
     parts = ["keytween", "eval"]
-    for option in ("protocol", "samples", "repeats", "steps", "seed", "methods", "data", "model", "locg_model",
-                   "glog_model", "baseline_model", "evaluator", "device", "workers", "out"):  # fmt: skip
-        value = getattr(args, option)
+    for option in ("protocol", "samples", "repeats", "mm_texts", "mm_samples", "steps", "seed", "methods", "data",
+                   "model", "locg_model", "glog_model", "baseline_model", "evaluator", "device", "workers",
+                   "out", "doc"):  # fmt: skip
+        value = getattr(args, option, None)
         if value is not None:
             parts += [f"--{option.replace('_', '-')}", str(value)]
     return " ".join(shlex.quote(part) for part in parts)
+
+
+def _check_document(path: str) -> None:
+    """--doc must be a page with the section markers (checked before the run, not after hours of it)."""
+    from keytween.errors import InputError
+    from keytween.evaluation.report import DOC_BEGIN, DOC_END
+
+    try:
+        page = open(path, encoding="utf-8").read()
+    except (OSError, UnicodeDecodeError) as error:
+        raise InputError(f"--doc {path}: cannot read it ({error})") from None
+    if page.count(DOC_BEGIN) != 1 or page.count(DOC_END) != 1 or page.index(DOC_BEGIN) > page.index(DOC_END):
+        raise InputError(f"--doc {path}: needs one '{DOC_BEGIN}' line and, after it, one '{DOC_END}' line")
 
 
 def run_real(args: argparse.Namespace) -> int:
@@ -175,7 +206,8 @@ def run_real(args: argparse.Namespace) -> int:
     check_device(args.device)
     if parse_source(args.data).kind == "builtin":
         raise InputError("--protocol real scores against real captures: give --data bvh:PATH (or humanml3d:PATH)")
-    config = RealConfig(samples=args.samples, seed=args.seed, steps=args.steps)
+    args.samples = args.samples or "32"
+    config = RealConfig(samples=_whole_number(args.samples, "--samples"), seed=args.seed, steps=args.steps)
     folder = check_output_folder(args.out, args.force)
     options = BvhOptions(**{key: value for key, value in bvh_kwargs(args).items()})
     items = load_source(args.data, "test", options)
@@ -200,6 +232,26 @@ def run_real(args: argparse.Namespace) -> int:
     return 0
 
 
+def _whole_number(text: str, option: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        from keytween.errors import InputError
+
+        raise InputError(f"{option} must be a whole number, got '{text}'") from None
+
+
+def resolve_sizes(args: argparse.Namespace) -> None:
+    """--samples, --mm-texts as the run uses them: given, or --quick's, or the field's (samples 'all')."""
+    if args.samples is None:
+        args.samples = str(QUICK["samples"]) if args.quick else "all"
+    if args.samples != "all":
+        args.samples = str(_whole_number(args.samples, "--samples"))
+    args.mm_texts_chosen = args.mm_texts is not None
+    if args.mm_texts is None:
+        args.mm_texts = QUICK["mm_texts"] if args.quick else FIELD_MM_TEXTS
+
+
 def run(args: argparse.Namespace) -> int:
     """Evaluate as asked and write the results."""
     if args.protocol == "real":
@@ -209,22 +261,37 @@ def run(args: argparse.Namespace) -> int:
 
     from keytween import __version__
     from keytween.commands.generate import progress_bar
+    from keytween.errors import InputError
     from keytween.evaluation.methods import parse_methods
-    from keytween.evaluation.protocols import parse_protocols
-    from keytween.evaluation.report import check_output_folder, write_report
+    from keytween.evaluation.protocols import eligible_clips, parse_protocols
+    from keytween.evaluation.report import check_output_folder, update_document, write_report
     from keytween.evaluation.runner import EvalConfig, run_evaluation
     from keytween.evaluator import default_evaluator_path
     from keytween.limits import check_device
+    from keytween.metrics import R_PRECISION_BATCH, R_PRECISION_TOP_K
 
     started = time.perf_counter()
     check_device(args.device)
     workers = choose_workers(args.workers, args.device)
-    config = EvalConfig(protocols=parse_protocols(args.protocol), samples=args.samples, repeats=args.repeats,
-                        seed=args.seed, steps=args.steps, methods=parse_methods(args.methods))  # fmt: skip
+    resolve_sizes(args)
+    whole_split = args.samples == "all"
+    sizes = {"protocols": parse_protocols(args.protocol), "repeats": args.repeats, "seed": args.seed,
+             "steps": args.steps, "methods": parse_methods(args.methods), "mm_samples": args.mm_samples}  # fmt: skip
+    # The sizes are checked before anything loads ('all' stands for as many clips as the captions need).
+    mm_texts = lambda samples: args.mm_texts if args.mm_texts_chosen else min(args.mm_texts, samples)  # noqa: E731
+    checked = max(R_PRECISION_BATCH, args.mm_texts) if whole_split else int(args.samples)
+    EvalConfig(samples=checked, whole_split=whole_split, mm_texts=mm_texts(checked), **sizes)
     folder = check_output_folder(args.out, args.force)
-    paths = _model_paths(args, config.methods)
+    if args.doc:
+        _check_document(args.doc)
+    paths = _model_paths(args, sizes["methods"])
     load = functools.partial(load_resources, args.data, paths, args.evaluator, args.device)
     items, generators, evaluator = load()
+    samples = len(eligible_clips(items)) if whole_split else int(args.samples)
+    if samples < R_PRECISION_TOP_K + 1:
+        raise InputError(f"--samples all: the test split has {samples} clips of 40+ frames; the evaluation needs at "
+                         f"least {R_PRECISION_TOP_K + 1}")  # fmt: skip
+    config = EvalConfig(samples=samples, whole_split=whole_split, mm_texts=mm_texts(samples), **sizes)
     models = {role: str(generator.loaded.path) for role, generator in generators.items()}
     progress, bar = progress_bar(args.quiet, "eval")
 
@@ -245,6 +312,8 @@ def run(args: argparse.Namespace) -> int:
         "workers": results.workers,
     }
     files = write_report(results, folder, run_info)
+    if args.doc:
+        print(f"updated the evaluation section of {update_document(args.doc, folder / 'results.md')}")
     for table in results.tables:
         print(f"{table.setting.title}: {len(table.rows)} rows")
     for note in results.notes:

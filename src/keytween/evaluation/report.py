@@ -9,6 +9,9 @@ from __future__ import annotations
 import csv
 import json
 import logging
+import math
+import os
+import re
 from pathlib import Path
 
 from keytween.errors import InputError
@@ -51,8 +54,14 @@ def _number(value: float, decimals: int) -> str:
     return f"{value:.{decimals}f}"
 
 
+NOT_MEASURED = "—"
+PAPER_ROW = "*vs the paper*"
+
+
 def cell(summary: Summary, decimals: int) -> str:
-    """'mean ± half-width', or 'mean ± n/a' with one repeat."""
+    """'mean ± half-width', 'mean ± n/a' with one repeat, or '—' where the row has no such value."""
+    if math.isnan(summary.mean):
+        return NOT_MEASURED
     interval = "n/a" if summary.ci95 is None else _number(summary.ci95, decimals)
     return f"{_number(summary.mean, decimals)} ± {interval}"
 
@@ -64,13 +73,17 @@ def column_label(key: str, samples: int) -> str:
     batch = r_precision_batch(samples)
     if key.startswith("r_precision") and batch < R_PRECISION_BATCH:
         label += f" (batch {batch})"
+    if key == "fid_floor":
+        label += f" ({samples} clips)"
     return label
 
 
 def markdown_table(table: TableResult, samples: int) -> str:
-    """One table: a row per method, a column per metric."""
+    """One table: a row per method, a column per metric; its first row says how each column's definition
+    stands to the paper's (Metric.paper)."""
     header = ["Method", *(column_label(key, samples) for key in table.metrics)]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines.append("| " + " | ".join([PAPER_ROW, *(f"*{METRIC_BY_KEY[key].paper}*" for key in table.metrics)]) + " |")
     for row in table.rows:
         cells = [cell(row.summary(key), METRIC_BY_KEY[key].decimals) for key in table.metrics]
         lines.append("| " + " | ".join([row.label, *cells]) + " |")
@@ -93,7 +106,14 @@ def _markdown(results: EvalResults, run: dict, plots: list[Path], plot_notes: li
         f"- models: {', '.join(f'{role} = {path}' for role, path in run.get('models', {}).items()) or 'none'}; "
         f"evaluator: {run.get('evaluator', '?')}",
         "- cells: mean ± half-width of the 95% t-interval over the repeats; ↓ lower is better, ↑ higher, "
-        "→ closer to the Real row. Every row of a table saw the same clips, captions, keyframes and seeds.",
+        "→ closer to the Real row; — not measured for that row. Every row of a table saw the same clips, "
+        "captions, keyframes and seeds.",
+        f"- {PAPER_ROW} (each table's first row): how the column's definition stands to the paper's table. "
+        "\"= SOURCE\": that source's code, the field's variant (docs/results.md, \"Field variants\"); "
+        "\"ours: …\": keytween's own variant, beside the field's; \"evaluator differs\": a learned metric "
+        "on keytween's evaluator, not comparable in value; \"not in the paper\": keytween's own measure. "
+        f"Every column is measured on {run.get('data', '?')} data, not the paper's HumanML3D at 30 fps, so even "
+        "an \"=\" column is comparable in definition, not in value.",
         "- config.json holds everything needed to rerun and the wall time; results.csv and results.json the "
         "same numbers unrounded, results.json also per repeat.",
     ]
@@ -126,14 +146,19 @@ def _csv_rows(results: EvalResults) -> list[dict]:
                       "method": row.method.key, "label": row.label, "samples": results.config.samples,
                       "repeats": results.config.repeats}  # fmt: skip
             for metric in METRICS:
-                if metric.key in table.metrics:
-                    summary = row.summary(metric.key)
+                summary = row.summary(metric.key) if metric.key in table.metrics else None
+                if summary is not None and not math.isnan(summary.mean):
                     record[metric.key] = repr(summary.mean)
                     record[f"{metric.key}_ci95"] = "n/a" if summary.ci95 is None else repr(summary.ci95)
                 else:
                     record[metric.key] = record[f"{metric.key}_ci95"] = ""
             rows.append(record)
     return rows
+
+
+def _finite(value: float | None) -> float | None:
+    """JSON has no NaN: a value a row does not have is null."""
+    return None if value is None or math.isnan(value) else value
 
 
 def _json(results: EvalResults) -> dict:
@@ -144,13 +169,15 @@ def _json(results: EvalResults) -> dict:
             values = {}
             for key in table.metrics:
                 summary = row.summary(key)
-                values[key] = {"mean": summary.mean, "ci95": summary.ci95, "per_repeat": list(summary.values)}
+                values[key] = {"mean": _finite(summary.mean), "ci95": _finite(summary.ci95),
+                               "per_repeat": [_finite(value) for value in summary.values]}  # fmt: skip
             rows.append({"method": row.method.key, "label": row.label, "model": row.method.model,
                          "refinement": row.method.refinement, "paper_row": row.method.paper_row,
                          "values": values})  # fmt: skip
         tables.append({"protocol": table.setting.protocol, "setting": table.setting.name,
                        "title": table.setting.title, "metrics": list(table.metrics), "rows": rows})  # fmt: skip
-    record = {"tables": tables, "notes": results.notes}
+    record = {"tables": tables, "notes": results.notes,
+              "paper_comparison": {metric.key: metric.paper for metric in METRICS}}  # fmt: skip
     if results.retrieval is not None:
         check = results.retrieval
         record["evaluator_sanity"] = {"clips": check.clips, "own_captions": check.own.tolist(),
@@ -195,3 +222,28 @@ def write_report(results: EvalResults, folder: str | Path, run: dict) -> list[Pa
     }
     (folder / "config.json").write_text(json.dumps(record, indent=2) + "\n")
     return files
+
+
+# ------------------------------------------------------------------------------- a page's section
+DOC_BEGIN = "<!-- keytween eval: begin (written by keytween eval --doc; edits here are replaced) -->"
+DOC_END = "<!-- keytween eval: end -->"
+
+
+def update_document(document: str | Path, results_md: str | Path) -> Path:
+    """Replace the section between DOC_BEGIN and DOC_END of a Markdown page with a run's results.md (its
+    headings one level down, its links made relative to the page); the rest of the page stays."""
+    document, results_md = Path(document), Path(results_md)
+    try:
+        page = document.read_text()
+    except OSError as error:
+        raise InputError(f"{document}: cannot read it ({error.strerror})") from None
+    if page.count(DOC_BEGIN) != 1 or page.count(DOC_END) != 1 or page.index(DOC_BEGIN) > page.index(DOC_END):
+        raise InputError(f"{document}: needs one '{DOC_BEGIN}' line and, after it, one '{DOC_END}' line")
+    prefix = Path(os.path.relpath(results_md.parent.resolve(), document.parent.resolve())).as_posix()
+    body = results_md.read_text()
+    body = re.sub(r"^(#+) ", r"#\1 ", body, flags=re.MULTILINE)
+    body = re.sub(r"\]\((?!https?:|/|#)([^)]+)\)", lambda match: f"]({prefix}/{match.group(1)})", body)
+    head, rest = page.split(DOC_BEGIN)
+    _, tail = rest.split(DOC_END)
+    document.write_text(f"{head}{DOC_BEGIN}\n\n{body.strip()}\n\n{DOC_END}{tail}")
+    return document

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -37,10 +38,12 @@ from keytween.evaluation.protocols import (
 from keytween.evaluation.scoring import (
     EDIT_METRICS,
     GENERATION_METRICS,
+    MIN_MULTIMODALITY_SAMPLES,
     EmbeddingCache,
     Reference,
     Summary,
     diversity_pairs,
+    multimodality_of,
     r_precision_batch,
     score,
     summarize,
@@ -54,12 +57,21 @@ logger = logging.getLogger(__name__)
 Progress = Callable[[int, int], None]
 # Fewer samples make top-3 R-precision meaningless (a batch of 3 always ranks its own motion in the top 3).
 MIN_SAMPLES = R_PRECISION_TOP_K + 1
+# Multimodality is measured where the paper reports its text metrics (its main table and partial control):
+# every caption costs mm_samples more motions per row.
+MULTIMODALITY_PROTOCOLS: tuple[str, ...] = ("inbetween", "partial")
+# The field's multimodality (MDM on HumanML3D): 100 captions, 30 motions each.
+FIELD_MM_TEXTS = 100
+FIELD_MM_SAMPLES = 30
 
 
 @dataclass(frozen=True)
 class EvalConfig:
     """What to run. Samples are test clips per repeat (R-precision batches of 32 need fewer than 32 or a
-    multiple of 32); every repeat draws new clips, keyframes and seeds from (seed, repeat)."""
+    multiple of 32, unless whole_split says they are the whole test split: then, as T2M's loader, the last
+    incomplete batch is dropped); every repeat draws new clips, keyframes and seeds from (seed, repeat).
+    mm_texts captions of each repeat (its first clips) get mm_samples motions more per row, for
+    multimodality in MULTIMODALITY_PROTOCOLS (0: not measured)."""
 
     protocols: tuple[str, ...] = PROTOCOLS
     samples: int = 32
@@ -73,6 +85,9 @@ class EvalConfig:
     max_frames: int = MAX_FRAMES
     sparsity_levels: tuple[int, ...] = SPARSITY_LEVELS
     methods: tuple[str, ...] = METHOD_KEYS
+    mm_texts: int = 0
+    mm_samples: int = FIELD_MM_SAMPLES
+    whole_split: bool = False
 
     def __post_init__(self) -> None:
         whole = lambda value: isinstance(value, int | np.integer) and not isinstance(value, bool)  # noqa: E731
@@ -80,7 +95,7 @@ class EvalConfig:
             raise InputError(f"protocols must be some of {', '.join(PROTOCOLS)}, got {self.protocols}")
         if not whole(self.samples) or self.samples < MIN_SAMPLES:
             raise InputError(f"--samples must be a whole number >= {MIN_SAMPLES}, got {self.samples}")
-        if self.samples > R_PRECISION_BATCH and self.samples % R_PRECISION_BATCH:
+        if self.samples > R_PRECISION_BATCH and self.samples % R_PRECISION_BATCH and not self.whole_split:
             batch = R_PRECISION_BATCH
             raise InputError(f"--samples {self.samples}: R-precision uses batches of {batch}, so give a multiple "
                              f"of {batch} (or fewer than {batch}: one batch)")  # fmt: skip
@@ -92,6 +107,12 @@ class EvalConfig:
             raise InputError(f"max_frames must be a whole number >= 40, got {self.max_frames}")
         if any(not whole(k) or k < 0 for k in self.sparsity_levels) or not self.sparsity_levels:
             raise InputError(f"sparsity levels must be whole numbers >= 0, got {self.sparsity_levels}")
+        if not whole(self.mm_texts) or not 0 <= self.mm_texts <= self.samples:
+            raise InputError(f"--mm-texts must be a whole number from 0 to --samples ({self.samples}), "
+                             f"got {self.mm_texts}")  # fmt: skip
+        if not whole(self.mm_samples) or self.mm_samples < MIN_MULTIMODALITY_SAMPLES:
+            raise InputError(f"--mm-samples must be a whole number >= {MIN_MULTIMODALITY_SAMPLES} (multimodality "
+                             f"draws 10 pairs among them), got {self.mm_samples}")  # fmt: skip
         if not self.methods:
             raise InputError("give at least one method row")
         for key in self.methods:
@@ -172,6 +193,18 @@ def _rows(config: EvalConfig, setting: Setting, generators: dict) -> tuple[list[
 Plan = tuple[Setting, list[Method]]
 
 
+def has_multimodality(setting: Setting, config: EvalConfig) -> bool:
+    """Whether the setting's table measures multimodality."""
+    return config.mm_texts > 0 and setting.protocol in MULTIMODALITY_PROTOCOLS
+
+
+def metrics_for(setting: Setting, config: EvalConfig) -> tuple[str, ...]:
+    """The columns of a setting's table."""
+    if setting.is_edit:
+        return EDIT_METRICS
+    return tuple(key for key in GENERATION_METRICS if key != "multimodality" or has_multimodality(setting, config))
+
+
 def _plans(config: EvalConfig, generators: dict) -> tuple[list[Plan], list[str]]:
     """The settings that have rows to run, with their rows, and the notes on what was left out."""
     settings = settings_for(config.protocols, config.sparsity_levels)
@@ -233,7 +266,7 @@ class _Work:
             self._repeats[repeat] = (drawn, seeds, reference)
         return self._repeats[repeat]
 
-    def run(self, unit: _Unit, tick: Callable[[], None] | None = None) -> _UnitResult:
+    def run(self, unit: _Unit, tick: Callable[..., None] | None = None) -> _UnitResult:
         """Make every row's motions for the unit's samples and score them."""
         config = self.config
         drawn, seeds, reference = self.reference(unit.repeat)
@@ -253,9 +286,25 @@ class _Work:
                     _keep_example(examples, row, task, motions[0], self.generators)
                 if tick is not None:
                     tick()
+            row_values = score(cache, motions, tasks, reference, setting.is_edit)
+            if has_multimodality(setting, config):
+                row_values["multimodality"] = self._multimodality(row, tasks, setting, reference, tick)
             seconds.append(time.perf_counter() - started)
-            values.append(score(cache, motions, tasks, reference, setting.is_edit))
+            values.append(row_values)
         return _UnitResult(unit, values, seconds, examples)
+
+    def _multimodality(self, row: Method, tasks: list[Task], setting: Setting, reference: Reference,
+                       tick: Callable[[], None] | None) -> float:  # fmt: skip
+        """The row's multimodality over the first mm_texts tasks (NaN for the Real row: one motion a caption)."""
+        if row.key == "real":
+            return math.nan
+        config, groups = self.config, []
+        for task in tasks[: config.mm_texts]:
+            seed = int(np.random.SeedSequence([task.seed, 1]).generate_state(1)[0] % (2**31 - 1))
+            groups.append(_make_many(row, Task(task.clip, task.keyframes, seed), self.generators, config))
+            if tick is not None:
+                tick(config.mm_samples)
+        return multimodality_of(self.evaluator, groups, self.fps, reference)
 
 
 def run_evaluation(
@@ -292,13 +341,14 @@ def run_evaluation(
     if not work.plans:
         raise InputError("no method row can run: give the models the selected rows need")
     notes = work.notes + _method_notes(config, len(work.clips))
-    tables = [TableResult(setting, EDIT_METRICS if setting.is_edit else GENERATION_METRICS,
+    tables = [TableResult(setting, metrics_for(setting, config),
                           [RowResult(row, SOURCE_LABEL if setting.is_edit and row.key == "real" else row.label)
                            for row in rows]) for setting, rows in work.plans]  # fmt: skip
     example_plan = next((i for i, (setting, _) in enumerate(work.plans) if not setting.is_edit), None)
     units = [_Unit(repeat, plan, repeat == 0 and plan == example_plan)
              for repeat in range(config.repeats) for plan in range(len(work.plans))]  # fmt: skip
-    counts = {plan: config.samples * len(rows) for plan, (_, rows) in enumerate(work.plans)}
+    counts = {plan: config.samples * len(rows) + _multimodal_motions(config, setting, rows)
+              for plan, (setting, rows) in enumerate(work.plans)}  # fmt: skip
     total, done = sum(counts[unit.plan] for unit in units), 0
 
     def tick(count: int = 1) -> None:
@@ -378,8 +428,28 @@ def _run_in_processes(units: list[_Unit], counts: dict[int, int], work: _Work, w
         pool.shutdown(wait=True, cancel_futures=True)
 
 
+def _multimodal_motions(config: EvalConfig, setting: Setting, rows: list[Method]) -> int:
+    """The motions a setting's rows make for multimodality in one repeat."""
+    if not has_multimodality(setting, config):
+        return 0
+    return config.mm_texts * config.mm_samples * sum(row.key != "real" for row in rows)
+
+
 def _method_notes(config: EvalConfig, reference_clips: int) -> list[str]:
-    notes = [f"FID is measured against all {reference_clips} eligible test clips (the same reference for every row)"]
+    notes = [f"FID is measured against all {reference_clips} eligible test clips (the same reference for every "
+             f"row). The FID floor column is the FID of the repeat's own {config.samples} real clips against that "
+             "reference: what the sample size alone scores; read each FID against it"]  # fmt: skip
+    if config.samples % R_PRECISION_BATCH and config.samples > R_PRECISION_BATCH:
+        used = config.samples // R_PRECISION_BATCH * R_PRECISION_BATCH
+        notes.append(f"R-precision over {used // R_PRECISION_BATCH} batches of {R_PRECISION_BATCH} ({used} of the "
+                     f"{config.samples} clips; as T2M's loader, the last incomplete batch is left out)")  # fmt: skip
+    if config.mm_texts:
+        notes.append(f"MModality: {config.mm_texts} captions per repeat, {config.mm_samples} motions each, 10 "
+                     f"random pairs per caption (MDM; the field uses {FIELD_MM_TEXTS} captions of "
+                     f"{FIELD_MM_SAMPLES}), in the {' and '.join(MULTIMODALITY_PROTOCOLS)} tables; — for Real, "
+                     "which has one motion per caption")  # fmt: skip
+    else:
+        notes.append("MModality not measured (--mm-texts 0)")
     batch = r_precision_batch(config.samples)
     if batch < R_PRECISION_BATCH:
         notes.append(f"R-precision in one batch of {batch} samples (fewer than {R_PRECISION_BATCH}), so chance is "
@@ -390,6 +460,21 @@ def _method_notes(config: EvalConfig, reference_clips: int) -> list[str]:
     if config.repeats == 1:
         notes.append("one repeat: no confidence interval (n/a)")
     return notes
+
+
+def _make_many(row: Method, task: Task, generators: dict, config: EvalConfig) -> list[np.ndarray]:
+    """mm_samples generated motions (frames, 22, 3) of a row for one task's caption and keyframes, in one
+    batch from the task's seed (the linear baseline's are all the same motion)."""
+    clip = task.clip
+    if row.key == "linear":
+        return [linear_interpolation(task.keyframes, clip.num_frames)] * config.mm_samples
+    solve = SolveConfig.for_generation() if row.solve else None
+    motions = generators[row.model].generate(clip.text, task.keyframes, length=clip.num_frames,
+                                             num_samples=config.mm_samples, seed=task.seed, steps=config.steps,
+                                             guidance_scale=config.guidance_scale, refinement=row.refinement,
+                                             refine_fraction=config.refine_fraction,
+                                             skeleton_solve=solve)  # fmt: skip
+    return [motion.joints.astype(np.float64) for motion in motions]
 
 
 def _make(row: Method, task: Task, setting: Setting, generators: dict, config: EvalConfig) -> np.ndarray:

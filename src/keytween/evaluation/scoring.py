@@ -9,6 +9,11 @@ Diversity (300 pairs, or every pair when there are fewer than 300 samples), SS S
 between adjacent keyframes, against the same segments of the ground truth, pooled over all
 segments of all samples) and, for edits, Source
 Similarity (cosine of the edited motion's and the source's embeddings).
+
+Beside ours, the field's variants (keytween.metrics_field, each named after its source) and the FID
+floor: the FID of the repeat's own real clips against the same reference, i.e. what sample size alone
+costs. Multimodality needs several motions per caption, so the runner makes them and passes their
+embeddings to multimodality_of. Each column says in `paper` how its definition stands to the paper's table.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ import numpy as np
 from keytween.evaluation.protocols import Task
 from keytween.metrics import (
     DIVERSITY_PAIRS,
+    MULTIMODALITY_PAIRS,
     R_PRECISION_BATCH,
     bone_length_deviation,
     diversity,
@@ -33,20 +39,32 @@ from keytween.metrics import (
     kpe,
     kre,
     mm_dist,
+    multimodality,
     peak_joint_speed,
     r_precision,
     skating_ratio,
+)
+from keytween.metrics_field import (
+    GMD_PADDED_FRAMES,
+    TRANSPOSE_JITTER_UNIT,
+    jitter_root_fixed,
+    keyframe_error_all_joints,
+    kpe_with_pelvis,
+    kre_xz,
+    skating_ratio_gmd,
 )
 
 
 @dataclass(frozen=True)
 class Metric:
-    """A column: key (CSV), label (tables), which way is better, decimals shown."""
+    """A column: key (CSV), label (tables), which way is better, decimals shown, and how its definition
+    stands to the paper's (the tables' "vs the paper" row)."""
 
     key: str
     label: str
     better: str  # "lower", "higher" or "closer to Real"
     decimals: int = 3
+    paper: str = "not in the paper"
 
     @property
     def arrow(self) -> str:
@@ -54,30 +72,44 @@ class Metric:
         return {"lower": "↓", "higher": "↑"}.get(self.better, "→")
 
 
+EVALUATOR = "evaluator differs"
 METRICS: tuple[Metric, ...] = (
-    Metric("keyframe_error_cm", "Keyframe Err (cm)", "lower"),
+    Metric("keyframe_error_cm", "Keyframe Err (cm)", "lower", paper="= OmniControl (mask mean)"),
+    Metric("keyframe_error_all_joints_cm", "Keyframe Err, 22 joints (cm)", "lower", paper="= CondMDI (all joints)"),
     Metric("bvh_keyframe_error_cm", "Keyframe Err in BVH (cm)", "lower"),
-    Metric("kpe_cm", "KPE (cm)", "lower"),
-    Metric("kre_cm", "KRE (cm)", "lower"),
-    Metric("ss_similarity", "SS Sim", "higher"),
-    Metric("source_similarity", "Source Sim", "higher"),
-    Metric("r_precision_top1", "R-Prec@1", "higher"),
-    Metric("r_precision_top2", "R-Prec@2", "higher"),
-    Metric("r_precision_top3", "R-Prec@3", "higher"),
-    Metric("mm_dist", "MM-Dist", "lower"),
-    Metric("fid", "FID", "lower"),
-    Metric("diversity", "Diversity", "closer to Real"),
-    Metric("skating_ratio", "Skating", "lower"),
-    Metric("jitter", "Jitter (m/s³)", "lower", 2),
+    Metric("kpe_cm", "KPE (cm)", "lower", paper="ours: pelvis left out"),
+    Metric("kpe_with_pelvis_cm", "KPE with pelvis (cm)", "lower", paper="pelvis in (aligned MPJPE)"),
+    Metric("kre_cm", "KRE (cm)", "lower", paper="ours: 3D"),
+    Metric("kre_xz_cm", "KRE x–z (cm)", "lower", paper="= GMD, CondMDI (x–z)"),
+    Metric("ss_similarity", "SS Sim", "higher", paper=EVALUATOR),
+    Metric("source_similarity", "Source Sim", "higher", paper=EVALUATOR),
+    Metric("r_precision_top1", "R-Prec@1", "higher", paper=EVALUATOR),
+    Metric("r_precision_top2", "R-Prec@2", "higher", paper=EVALUATOR),
+    Metric("r_precision_top3", "R-Prec@3", "higher", paper=EVALUATOR),
+    Metric("mm_dist", "MM-Dist", "lower", paper=EVALUATOR),
+    Metric("fid", "FID", "lower", paper=EVALUATOR),
+    Metric("fid_floor", "FID floor (real vs real)", "lower", paper=EVALUATOR),
+    Metric("diversity", "Diversity", "closer to Real", paper=EVALUATOR),
+    Metric("multimodality", "MModality", "higher", paper=EVALUATOR),
+    Metric("skating_ratio", "Skating", "lower", paper="ours: 0.25 s, own fps and length"),
+    Metric("skating_gmd", "Skating (GMD code)", "lower", paper="= GMD code (20 fps, 196 frames)"),
+    Metric("jitter", "Jitter (m/s³)", "lower", 2, paper="ours: world, m/s³ (paper: no unit)"),
+    Metric("jitter_root_fixed", "Jitter root-fixed (10² m/s³)", "lower", 2, paper="= TransPose (10² m/s³)"),
     Metric("bone_deviation_cm", "Bone dev (cm)", "lower", 2),
     Metric("foot_glide", "Foot glide (cm/s)", "lower", 1),
     Metric("peak_speed", "Peak speed (m/s)", "lower", 2),
 )
 METRIC_BY_KEY = {metric.key: metric for metric in METRICS}
+# Edits have no ground truth (CondMDI's all-joint error), no captions to rank (R-precision, MM-Dist) and one
+# motion per source (diversity, multimodality).
 GENERATION_METRICS: tuple[str, ...] = tuple(m.key for m in METRICS if m.key != "source_similarity")
-EDIT_METRICS: tuple[str, ...] = ("keyframe_error_cm", "bvh_keyframe_error_cm", "kpe_cm", "kre_cm", "source_similarity",
-                                 "fid", "skating_ratio", "jitter", "bone_deviation_cm", "foot_glide",
+EDIT_METRICS: tuple[str, ...] = ("keyframe_error_cm", "bvh_keyframe_error_cm", "kpe_cm", "kpe_with_pelvis_cm",
+                                 "kre_cm", "kre_xz_cm", "source_similarity", "fid", "fid_floor", "skating_ratio",
+                                 "skating_gmd", "jitter", "jitter_root_fixed", "bone_deviation_cm", "foot_glide",
                                  "peak_speed")  # fmt: skip
+# Multimodality's field definition (MDM, T2M): 10 random pairs among the motions made for each caption,
+# which must be more than 10 (T2M asserts it).
+MIN_MULTIMODALITY_SAMPLES = MULTIMODALITY_PAIRS + 1
 
 
 def r_precision_batch(samples: int) -> int:
@@ -133,11 +165,17 @@ class Reference:
     clip_embeddings: np.ndarray  # (samples, D): the samples' ground-truth (or source) clips
     rng_seed: int  # R-precision's batching, the same for every row of the repeat
 
+    @property
+    def fid_floor(self) -> float:
+        """FID of the samples' own real clips against the reference: what the sample size alone scores."""
+        return fid(self.real_embeddings, self.clip_embeddings)
+
 
 def score(
     evaluator, motions: list[np.ndarray], tasks: list[Task], reference: Reference, edit: bool
 ) -> dict[str, float]:
-    """One row's metrics for one repeat: motions[i] (frames, 22, 3) was made for tasks[i]."""
+    """One row's metrics for one repeat: motions[i] (frames, 22, 3) was made for tasks[i] (multimodality,
+    which needs more motions, is the runner's: multimodality_of)."""
     from keytween.evaluator import ss_similarity
 
     fps = tasks[0].clip.fps
@@ -145,9 +183,14 @@ def score(
     values = {
         "keyframe_error_cm": 100 * float(np.mean(keyframe_error(motions, keyframes))),
         "kpe_cm": 100 * float(np.mean(kpe(motions, keyframes))),
+        "kpe_with_pelvis_cm": 100 * float(np.mean(kpe_with_pelvis(motions, keyframes))),
         "kre_cm": 100 * float(np.mean(kre(motions, keyframes))),
+        "kre_xz_cm": 100 * float(np.mean(kre_xz(motions, keyframes))),
         "skating_ratio": float(np.mean(skating_ratio(motions, fps))),
+        # GMD's batch is padded to 196 frames; a longer crop (max_frames > 196) pads to its own length.
+        "skating_gmd": float(np.mean(skating_ratio_gmd(motions, max(GMD_PADDED_FRAMES, *map(len, motions))))),
         "jitter": float(np.mean(jitter(motions, fps))),
+        "jitter_root_fixed": float(np.mean(jitter_root_fixed(motions, fps))) / TRANSPOSE_JITTER_UNIT,
         "bvh_keyframe_error_cm": 100 * float(np.mean(keyframe_error(_as_written(motions, fps), keyframes))),
         "bone_deviation_cm": 100 * float(np.mean(bone_length_deviation(motions))),
         "foot_glide": 100 * float(np.mean(foot_glide(motions, fps))),
@@ -155,17 +198,28 @@ def score(
     }
     embeddings = evaluator.encode_motions(motions, fps)
     values["fid"] = fid(reference.real_embeddings, embeddings)
+    values["fid_floor"] = reference.fid_floor
     if edit:
         values["source_similarity"] = float(np.mean(np.sum(embeddings * reference.clip_embeddings, axis=1)))
         return values
-    values["ss_similarity"] = ss_similarity(evaluator, motions, [task.clip.joints for task in tasks],
-                                            [task.keyframes.frames for task in tasks], fps)  # fmt: skip
+    truths = [task.clip.joints for task in tasks]
+    all_joints = keyframe_error_all_joints(motions, truths, keyframes)
+    values["keyframe_error_all_joints_cm"] = 100 * float(np.mean(all_joints))
+    values["ss_similarity"] = ss_similarity(evaluator, motions, truths, [task.keyframes.frames for task in tasks],
+                                            fps)  # fmt: skip
     top = r_precision(reference.text_embeddings, embeddings, batch_size=r_precision_batch(len(motions)),
                       top_k=3, rng=reference.rng_seed)  # fmt: skip
     values |= {f"r_precision_top{k + 1}": float(top[k]) for k in range(3)}
     values["mm_dist"] = mm_dist(reference.text_embeddings, embeddings)
     values["diversity"] = diversity(embeddings, pairs=diversity_pairs(len(motions)), rng=reference.rng_seed)
     return values
+
+
+def multimodality_of(evaluator, motions: list[list[np.ndarray]], fps: float, reference: Reference) -> float:
+    """MDM's multimodality of motions[caption][sample] (frames, 22, 3), all made for one caption and its
+    keyframes per list: 10 random pairs per caption, on the evaluator's embeddings."""
+    embedded = np.stack([evaluator.encode_motions(group, fps) for group in motions])
+    return multimodality(embedded, rng=reference.rng_seed)
 
 
 def _as_written(motions: list[np.ndarray], fps: float) -> list[np.ndarray]:
