@@ -334,3 +334,112 @@ def test_a_worker_that_dies_is_a_clear_error(test_items, generator, evaluator):
     config = EvalConfig(protocols=("partial",), samples=4, repeats=2, steps=2, methods=("real", "full"))
     with pytest.raises(InputError, match="eval worker process died.*fewer --workers"):
         run_evaluation(config, test_items, {"main": generator}, evaluator, workers=2, load=_die_in_worker)
+
+
+# ------------------------------------------------------------------ field variants, floors, multimodality
+def test_field_variants_floor_and_multimodality_columns(test_items, generator, evaluator):
+    import math
+
+    config = EvalConfig(protocols=("inbetween", "sparsity"), samples=4, repeats=1, steps=2, mm_texts=1,
+                        mm_samples=11, sparsity_levels=(0,), methods=("real", "linear", "full"))  # fmt: skip
+    done = []
+    results = run_evaluation(config, test_items, {"main": generator}, evaluator, lambda d, t: done.append((d, t)))
+    inbetween, sparsity = results.tables
+    assert "multimodality" in inbetween.metrics and "multimodality" not in sparsity.metrics
+    # 4 samples a row, and 11 more for the one caption of each row but Real (in-betweening only).
+    assert done[-1] == (2 * 3 * 4 + 2 * 11, 2 * 3 * 4 + 2 * 11)
+    real, linear, full = inbetween.rows
+    assert math.isnan(real.values["multimodality"][0]) and linear.values["multimodality"] == [0.0]
+    assert full.values["multimodality"][0] > 0
+    for table in results.tables:
+        for row in table.rows:
+            # The floor is the Real row's FID: the repeat's real clips against the whole split.
+            assert row.values["fid_floor"] == pytest.approx(table.rows[0].values["fid"])
+            assert row.values["kre_xz_cm"][0] <= row.values["kre_cm"][0] + 1e-9
+            assert 0 <= row.values["skating_gmd"][0] <= 1
+            assert row.values["jitter_root_fixed"][0] >= 0
+    assert real.values["keyframe_error_all_joints_cm"] == [0.0]
+    # Linear interpolation meets full-body keys exactly, so CondMDI's all-joint error is 0 too.
+    assert linear.values["keyframe_error_all_joints_cm"][0] < 1e-9
+    assert any("MModality: 1 captions" in note for note in results.notes)
+    with pytest.raises(InputError, match="--mm-samples"):
+        EvalConfig(samples=4, mm_texts=1, mm_samples=10)
+    with pytest.raises(InputError, match="--mm-texts"):
+        EvalConfig(samples=4, mm_texts=5)
+    assert EvalConfig(samples=40, whole_split=True).samples == 40  # the whole split: any size
+
+
+def test_tables_mark_what_is_comparable_with_the_paper(tmp_path, results):
+    from keytween.evaluation import write_report
+    from keytween.evaluation.scoring import METRIC_BY_KEY, METRICS
+
+    write_report(results, tmp_path / "out", {"data": "builtin"})
+    markdown = (tmp_path / "out" / "results.md").read_text()
+    tables = [block for block in markdown.split("\n\n") if block.startswith("| Method")]
+    assert len(tables) == len(results.tables)
+    for block, table in zip(tables, results.tables, strict=True):
+        header, _, paper_row = block.splitlines()[:3]
+        marks = [mark.strip() for mark in paper_row.strip("|").split("|")]
+        assert marks == ["*vs the paper*", *(f"*{METRIC_BY_KEY[key].paper}*" for key in table.metrics)]
+        assert len(marks) == header.count("|") - 1  # one mark per column
+    assert "FID floor (real vs real) ↓ (4 clips)" in markdown
+    assert all(metric.paper for metric in METRICS)
+    record = json.loads((tmp_path / "out" / "results.json").read_text())
+    assert record["paper_comparison"]["skating_gmd"].startswith("= GMD")
+
+
+def test_update_document_replaces_only_its_section(tmp_path):
+    from keytween.evaluation.report import DOC_BEGIN, DOC_END, update_document
+
+    run = tmp_path / "assets" / "eval"
+    run.mkdir(parents=True)
+    (run / "results.md").write_text("# keytween evaluation\n\n## In-betweening\n\n![bars](plots/bars.png)\n"
+                                    "[web](https://example.org)\n")  # fmt: skip
+    page = tmp_path / "docs" / "results.md"
+    page.parent.mkdir()
+    page.write_text(f"# Results\n\nprose before\n\n{DOC_BEGIN}\nold tables\n{DOC_END}\n\nprose after\n")
+    update_document(page, run / "results.md")
+    text = page.read_text()
+    assert text.startswith("# Results\n\nprose before\n\n") and text.endswith(f"{DOC_END}\n\nprose after\n")
+    assert "old tables" not in text and "## keytween evaluation" in text and "### In-betweening" in text
+    assert "![bars](../assets/eval/plots/bars.png)" in text and "(https://example.org)" in text
+    update_document(page, run / "results.md")
+    assert page.read_text() == text  # a second run gives the same page
+    page.write_text("no markers\n")
+    with pytest.raises(InputError, match="needs one"):
+        update_document(page, run / "results.md")
+
+
+def test_cli_sizes_quick_all_and_doc(tmp_path, tiny_model, tiny_evaluator, cli_data, capsys):
+    import argparse
+
+    from keytween.commands.eval import FIELD_MM_TEXTS, QUICK, resolve_sizes
+
+    field = argparse.Namespace(samples=None, quick=False, mm_texts=None)
+    resolve_sizes(field)
+    assert (field.samples, field.mm_texts, field.mm_texts_chosen) == ("all", FIELD_MM_TEXTS, False)
+    quick = argparse.Namespace(samples=None, quick=True, mm_texts=None)
+    resolve_sizes(quick)
+    assert (quick.samples, quick.mm_texts) == (str(QUICK["samples"]), QUICK["mm_texts"])
+    given = argparse.Namespace(samples="64", quick=True, mm_texts=0)
+    resolve_sizes(given)
+    assert (given.samples, given.mm_texts) == ("64", 0)
+
+    page = tmp_path / "page.md"
+    page.write_text("no markers\n")
+    out = tmp_path / "out"
+    assert _eval(out, tiny_model, tiny_evaluator, "--protocol", "partial", "--doc", str(page)) == 2
+    err = capsys.readouterr().err
+    assert "--doc" in err and err.count("\n") == 1 and not out.exists()
+
+    from keytween.evaluation.report import DOC_BEGIN, DOC_END
+
+    page.write_text(f"intro\n{DOC_BEGIN}\n{DOC_END}\n")
+    code = main(["eval", "--samples", "all", "--repeats", "1", "--steps", "2", "--protocol", "partial", "--methods",
+                 "real,full", "--mm-texts", "1", "--mm-samples", "11", "--model", str(tiny_model), "--evaluator",
+                 str(tiny_evaluator), "--workers", "1", "--quiet", "--out", str(out), "--doc", str(page)])  # fmt: skip
+    assert code == 0, capsys.readouterr().err
+    config = json.loads((out / "config.json").read_text())
+    assert config["config"]["samples"] == 8 and config["config"]["whole_split"]  # every eligible test clip
+    assert "--samples all" in config["command"] and "MModality" in page.read_text()
+    assert "| *vs the paper* |" in page.read_text()

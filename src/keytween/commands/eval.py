@@ -167,7 +167,7 @@ def command_line(args: argparse.Namespace) -> str:
     import shlex
 
     parts = ["keytween", "eval"]
-    for option in ("protocol", "samples", "repeats", "mm_texts", "mm_samples", "steps", "seed", "methods", "data",
+    for option in ("protocol", "samples", "repeats", "steps", "seed", "methods", "mm_texts", "mm_samples", "data",
                    "model", "locg_model", "glog_model", "baseline_model", "evaluator", "device", "workers",
                    "out", "doc"):  # fmt: skip
         value = getattr(args, option, None)
