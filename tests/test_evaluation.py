@@ -361,7 +361,7 @@ def test_field_variants_floor_and_multimodality_columns(test_items, generator, e
     assert real.values["keyframe_error_all_joints_cm"] == [0.0]
     # Linear interpolation meets full-body keys exactly, so CondMDI's all-joint error is 0 too.
     assert linear.values["keyframe_error_all_joints_cm"][0] < 1e-9
-    assert any("MModality: 1 captions" in note for note in results.notes)
+    assert any("MModality: 1 caption per repeat" in note for note in results.notes)
     with pytest.raises(InputError, match="--mm-samples"):
         EvalConfig(samples=4, mm_texts=1, mm_samples=10)
     with pytest.raises(InputError, match="--mm-texts"):

@@ -23,6 +23,7 @@ from keytween.evaluation.methods import (
 )
 from keytween.evaluation.protocols import (
     MAX_FRAMES,
+    PROTOCOL_TITLES,
     PROTOCOLS,
     SPARSITY_LEVELS,
     Clip,
@@ -444,10 +445,11 @@ def _method_notes(config: EvalConfig, reference_clips: int) -> list[str]:
         notes.append(f"R-precision over {used // R_PRECISION_BATCH} batches of {R_PRECISION_BATCH} ({used} of the "
                      f"{config.samples} clips; as T2M's loader, the last incomplete batch is left out)")  # fmt: skip
     if config.mm_texts:
-        notes.append(f"MModality: {config.mm_texts} captions per repeat, {config.mm_samples} motions each, 10 "
-                     f"random pairs per caption (MDM; the field uses {FIELD_MM_TEXTS} captions of "
-                     f"{FIELD_MM_SAMPLES}), in the {' and '.join(MULTIMODALITY_PROTOCOLS)} tables; — for Real, "
-                     "which has one motion per caption")  # fmt: skip
+        captions = f"{config.mm_texts} caption{'s' if config.mm_texts > 1 else ''}"
+        tables = " and ".join(PROTOCOL_TITLES[protocol] for protocol in MULTIMODALITY_PROTOCOLS)
+        notes.append(f"MModality: {captions} per repeat, {config.mm_samples} motions each, 10 random pairs per "
+                     f"caption (MDM; the field uses {FIELD_MM_TEXTS} captions of {FIELD_MM_SAMPLES}), in the "
+                     f"{tables} tables; — for Real, which has one motion per caption")  # fmt: skip
     else:
         notes.append("MModality not measured (--mm-texts 0)")
     batch = r_precision_batch(config.samples)
