@@ -171,6 +171,8 @@ def command_line(args: argparse.Namespace) -> str:
                    "model", "locg_model", "glog_model", "baseline_model", "evaluator", "device", "workers",
                    "out", "doc"):  # fmt: skip
         value = getattr(args, option, None)
+        if option.startswith("mm_") and args.protocol == "real":
+            continue  # the real-data protocol has no multimodality
         if value is not None:
             parts += [f"--{option.replace('_', '-')}", str(value)]
     return " ".join(shlex.quote(part) for part in parts)
