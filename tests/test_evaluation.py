@@ -413,7 +413,13 @@ def test_update_document_replaces_only_its_section(tmp_path):
 def test_cli_sizes_quick_all_and_doc(tmp_path, tiny_model, tiny_evaluator, cli_data, capsys):
     import argparse
 
+    from keytween.commands import eval as eval_command
     from keytween.commands.eval import FIELD_MM_TEXTS, QUICK, resolve_sizes
+    from keytween.evaluation import runner
+
+    # The command writes the field's sizes down too (so that --help does not import the evaluation).
+    assert (eval_command.FIELD_MM_TEXTS, eval_command.FIELD_MM_SAMPLES) == (runner.FIELD_MM_TEXTS,
+                                                                          runner.FIELD_MM_SAMPLES)  # fmt: skip
 
     field = argparse.Namespace(samples=None, quick=False, mm_texts=None)
     resolve_sizes(field)

@@ -289,13 +289,13 @@ class _Work:
                     tick()
             row_values = score(cache, motions, tasks, reference, setting.is_edit)
             if has_multimodality(setting, config):
-                row_values["multimodality"] = self._multimodality(row, tasks, setting, reference, tick)
+                row_values["multimodality"] = self._multimodality(row, tasks, reference, tick)
             seconds.append(time.perf_counter() - started)
             values.append(row_values)
         return _UnitResult(unit, values, seconds, examples)
 
-    def _multimodality(self, row: Method, tasks: list[Task], setting: Setting, reference: Reference,
-                       tick: Callable[[], None] | None) -> float:  # fmt: skip
+    def _multimodality(self, row: Method, tasks: list[Task], reference: Reference,
+                       tick: Callable[..., None] | None) -> float:  # fmt: skip
         """The row's multimodality over the first mm_texts tasks (NaN for the Real row: one motion a caption)."""
         if row.key == "real":
             return math.nan
