@@ -8,7 +8,8 @@ clips of any lengths; NumPy arrays or torch tensors (any device, with or without
 a float, a batch or a list gives one value per clip, shape (batch,). Per-clip values are means over
 that clip; to pool over a test set weighted by entries, use keyframe_distances / FootContactTrace.
 
-What the field does, and where we differ:
+What the field does, and where we differ (the field's variants themselves, each named after its source,
+are in keytween.metrics_field):
 - Keyframe error: OmniControl/CondMDI's mean distance over the constrained entries. KPE aligns the
   root, KRE is the root alone (the paper's ablation table; its exact alignment is not published).
 - Skating ratio: GMD's calculate_skating_ratio (copied into OmniControl, MaskControl, CondMDI): toe
