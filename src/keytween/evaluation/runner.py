@@ -470,6 +470,12 @@ def _method_notes(config: EvalConfig, reference_clips: int) -> list[str]:
     return notes
 
 
+def _sampling(row: Method, config: EvalConfig, guidance_scale: float) -> SamplingConfig:
+    """How a row's model samples: the run's steps and refine fraction, the row's refinement mode."""
+    return SamplingConfig(steps=config.steps, guidance_scale=guidance_scale, refinement=row.refinement,
+                          refine_fraction=config.refine_fraction)  # fmt: skip
+
+
 def _make_many(row: Method, task: Task, generators: dict, config: EvalConfig) -> list[np.ndarray]:
     """mm_samples generated motions (frames, 22, 3) of a row for one task's caption and keyframes, in one
     batch from the task's seed (the linear baseline's are all the same motion)."""
@@ -477,10 +483,9 @@ def _make_many(row: Method, task: Task, generators: dict, config: EvalConfig) ->
     if row.key == "linear":
         return [linear_interpolation(task.keyframes, clip.num_frames)] * config.mm_samples
     solve = SolveConfig.for_generation() if row.solve else None
-    sampling = SamplingConfig(steps=config.steps, guidance_scale=config.guidance_scale, refinement=row.refinement,
-                              refine_fraction=config.refine_fraction)  # fmt: skip
     result = generators[row.model].generate(clip.text, task.keyframes, length=clip.num_frames,
-                                            num_samples=config.mm_samples, seed=task.seed, sampling=sampling,
+                                            num_samples=config.mm_samples, seed=task.seed,
+                                            sampling=_sampling(row, config, config.guidance_scale),
                                             skeleton_solve=solve)  # fmt: skip
     return [motion.joints.astype(np.float64) for motion in result.motions]
 
@@ -496,9 +501,7 @@ def _make(row: Method, task: Task, setting: Setting, generators: dict, config: E
     generator = generators[row.model]
     # The skeleton solve (generation's settings, or an edit's), or the network's joints.
     solve = (SolveConfig() if setting.is_edit else SolveConfig.for_generation()) if row.solve else None
-    guidance = config.edit_guidance_scale if setting.is_edit else config.guidance_scale
-    sampling = SamplingConfig(steps=config.steps, guidance_scale=guidance, refinement=row.refinement,
-                              refine_fraction=config.refine_fraction)  # fmt: skip
+    sampling = _sampling(row, config, config.edit_guidance_scale if setting.is_edit else config.guidance_scale)
     if setting.is_edit:
         result = generator.edit(Motion(clip.joints, clip.fps, clip.text), task.keyframes, sampling=sampling,
                                 fixed_point_iters=config.fixed_point_iters, skeleton_solve=solve)  # fmt: skip

@@ -85,12 +85,13 @@ def follow_route(path: torch.Tensor, keys: list[int], targets: torch.Tensor, fps
     out = path.clone()
     for b in range(path.shape[0]):
         own = path[b].double().cpu().numpy()[:, HORIZONTAL]
-        paced = pace_path(own, keys, fps)
-        # Slopes (per frame) of the path itself at the first and last key, where it goes on past them.
-        first = (1, own[keys[0]] - own[keys[0] - 1]) if keys[0] > 0 else (2, np.zeros(2))
-        last = (1, own[keys[-1] + 1] - own[keys[-1]]) if keys[-1] + 1 < frames else (2, np.zeros(2))
-        spline = paced if keep.min() >= 1.0 else CubicSpline(times, points, bc_type=(first, last))(everywhere)
-        blended = keep[:, None] * paced + (1 - keep[:, None]) * spline
+        blended = pace_path(own, keys, fps)
+        if keep.min() < 1.0:
+            # Slopes (per frame) of the path itself at the first and last key, where it goes on past them.
+            first = (1, own[keys[0]] - own[keys[0] - 1]) if keys[0] > 0 else (2, np.zeros(2))
+            last = (1, own[keys[-1] + 1] - own[keys[-1]]) if keys[-1] + 1 < frames else (2, np.zeros(2))
+            spline = CubicSpline(times, points, bc_type=(first, last))(everywhere)
+            blended = keep[:, None] * blended + (1 - keep[:, None]) * spline
         out[b, :, HORIZONTAL] = torch.from_numpy(blended).to(out)
     out[:, keys] = targets.to(out)
     return out

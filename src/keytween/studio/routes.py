@@ -65,6 +65,11 @@ def _check_steps(limits: StudioLimits, steps: int, samples: int = 1) -> None:
         raise InputError(f"samples must be at most {limits.max_samples}, got {samples}")
 
 
+def _sampling(request: GenerateRequest | EditRequest) -> SamplingConfig:
+    """The sampling settings a generate or edit request asks for."""
+    return SamplingConfig(steps=request.steps, guidance_scale=request.guidance_scale, refinement=request.refinement)
+
+
 motion_routes = APIRouter()
 
 
@@ -123,8 +128,7 @@ def generate(studio: StudioDep, request: GenerateRequest) -> JobOut:
     keyframes.check_length(length)
     text = request.text
 
-    sampling = SamplingConfig(steps=request.steps, guidance_scale=request.guidance_scale,
-                              refinement=request.refinement)  # fmt: skip
+    sampling = _sampling(request)
 
     def work(report: Callable[[float], None]) -> str:
         result = model.generate(text, keyframes if len(keyframes) else None, length=length,
@@ -150,8 +154,7 @@ def edit(studio: StudioDep, request: EditRequest) -> JobOut:
     text = request.text if request.text is not None else (source.text or "")
     model = studio.generator()
 
-    sampling = SamplingConfig(steps=request.steps, guidance_scale=request.guidance_scale,
-                              refinement=request.refinement)  # fmt: skip
+    sampling = _sampling(request)
 
     def work(report: Callable[[float], None]) -> str:
         result = model.edit(source, keyframes if len(keyframes) else None, text=text, locked=locked,

@@ -17,6 +17,8 @@ from keytween.skeleton import JOINT_NAMES
 from keytween.studio.store import LibraryClip
 from keytween.units import BVH_PRESETS
 
+# The library's sampling defaults, which requests that leave a setting out get.
+DEFAULTS = SamplingConfig()
 MAX_SAMPLES = 8
 MAX_STEPS = 200
 MAX_TEXT = 1000
@@ -75,9 +77,9 @@ class GenerateRequest(BaseModel):
     length: Length | None = Field(None, description="frames; default: the keyframe file's length")
     samples: WholeNumber = Field(1, ge=1, le=MAX_SAMPLES)
     seed: WholeNumber = Field(0, ge=0, le=2**31 - 1)
-    steps: WholeNumber = Field(SamplingConfig().steps, ge=1, le=MAX_STEPS, description="DDIM steps")
-    guidance_scale: StrictFloat = Field(SamplingConfig().guidance(), ge=0, le=20)
-    refinement: Refinement = SamplingConfig().refinement.name
+    steps: WholeNumber = Field(DEFAULTS.steps, ge=1, le=MAX_STEPS, description="DDIM steps")
+    guidance_scale: StrictFloat = Field(DEFAULTS.guidance(), ge=0, le=20)
+    refinement: Refinement = DEFAULTS.refinement.name
     keyframes: KeyframeFileIn | None = None
 
 
@@ -91,10 +93,10 @@ class EditRequest(BaseModel):
     locked: list[tuple[WholeNumber, WholeNumber]] = Field(default_factory=list, max_length=MAX_FRAMES,
                                                       description="frame ranges [start, end) kept exactly")  # fmt: skip
     text: str | None = Field(None, max_length=MAX_TEXT)
-    steps: WholeNumber = Field(SamplingConfig().steps, ge=1, le=MAX_STEPS, description="inversion and sampling steps")
+    steps: WholeNumber = Field(DEFAULTS.steps, ge=1, le=MAX_STEPS, description="inversion and sampling steps")
     fixed_point_iters: WholeNumber = Field(3, ge=1, le=MAX_FIXED_POINT_ITERS)
-    guidance_scale: StrictFloat = Field(SamplingConfig().guidance(editing=True), ge=0, le=20)
-    refinement: Refinement = SamplingConfig().refinement.name
+    guidance_scale: StrictFloat = Field(DEFAULTS.guidance(editing=True), ge=0, le=20)
+    refinement: Refinement = DEFAULTS.refinement.name
 
 
 class KeyframesChecked(BaseModel):
