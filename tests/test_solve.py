@@ -93,6 +93,60 @@ def test_a_keyframe_out_of_reach_is_reported_and_the_others_stay_exact():
     del targets
 
 
+def test_reach_pose_meets_reachable_joint_subsets_from_far_starts():
+    """A pose whose pinned joints some pose of the skeleton meets is met exactly, whatever the start:
+    600 targets (poses of rigid clips moved by up to 2 m) with random joint subsets (any joints, the
+    pelvis with end effectors, the torso and legs, limbs), from poses turned at random by up to 3 rad a
+    joint. With a whole-body turn and the inverse kinematics of the pinned joints as the only restarts
+    (session 9), 2 of these 600 stayed off."""
+    import roma
+
+    from keytween.skeleton import inverse_kinematics
+    from keytween.solve.reach import reach_pose
+
+    rng = np.random.default_rng(7)
+    skeleton = Skeleton.default()
+    offsets = skeleton.tensor()
+    clips = [torch.from_numpy(rigid_clip(skeleton, frames=30, seed=s, swing=2.0)) for s in range(4)]
+    groups = (list(range(NUM_JOINTS)), [15, 20, 21, 10, 11], [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 15],
+              [15, 20, 21, 10, 11, 18, 19, 7, 8])  # fmt: skip
+    count = 600
+    targets, pinned, starts, roots = [], torch.zeros(count, NUM_JOINTS, dtype=torch.float64), [], []
+    for i in range(count):
+        clip = clips[rng.integers(len(clips))]
+        frame, other = rng.integers(len(clip), size=2)
+        group = groups[i % len(groups)]
+        chosen = rng.choice(group, size=rng.integers(1, len(group) + 1), replace=False)
+        pinned[i, chosen] = 1.0
+        if i % len(groups) == 1:
+            pinned[i, 0] = 1.0
+        targets.append(clip[frame] + torch.from_numpy(rng.uniform(-2, 2, 3) * [1, 0.1, 1]))
+        rotations, root = inverse_kinematics(clip[other][None], offsets)
+        noise = roma.rotvec_to_rotmat(torch.from_numpy(rng.normal(0, rng.uniform(0.3, 3.0), (NUM_JOINTS, 3))))
+        starts.append(rotations[0] @ noise)
+        roots.append(root[0])
+    targets = torch.stack(targets)
+    rotations, root = reach_pose(torch.stack(starts), torch.stack(roots), offsets, targets, pinned)
+    distance = (forward_kinematics(rotations, root, offsets) - targets).norm(dim=-1) * pinned
+    assert distance.max() < 1e-4, f"{int((distance.amax(-1) > 1e-4).sum())} of {count} poses miss"
+
+
+def test_reach_pose_leaves_a_near_solution_with_the_pelvis_the_wrong_way_round():
+    """The pose CI found (session 10): pelvis, spine, both knees and the left foot pinned after a full-pose
+    key; the first solve stops 4 mm off with the pelvis turned 132 degrees from the answer (the legs
+    crossed under it). Turning the pelvis alone, its children kept, leaves that basin."""
+    from pathlib import Path
+
+    from keytween.solve.reach import reach_pose
+
+    case = np.load(Path(__file__).parent / "data" / "reach-stuck-pose.npz")
+    rotations, root, offsets, targets = (torch.from_numpy(case[k])[None] for k in ("rotations", "root", "offsets", "targets"))
+    pinned = torch.from_numpy(case["pinned"])[None].to(torch.float64)
+    met_rotations, met_root = reach_pose(rotations, root, offsets[0], targets, pinned)
+    distance = (forward_kinematics(met_rotations, met_root, offsets[0]) - targets).norm(dim=-1) * pinned
+    assert distance.max() < 1e-4
+
+
 def test_bones_stay_rigid_and_feet_planted_on_a_gliding_motion():
     skeleton = Skeleton.default()
     clean = rigid_clip(skeleton, frames=60, speed=0.0, swing=0.3)

@@ -3,6 +3,7 @@ spread of each keyframe's displacement over the frames around it."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import roma
@@ -106,27 +107,25 @@ def reach_pose(
         reached_rotations[unfaced], reached_root[unfaced] = run(reached_rotations[unfaced], reached_root[unfaced],
                                                                 unfaced, hard[unfaced], iterations)  # fmt: skip
         distance = misses(reached_rotations, reached_root, everyone)
-    # A pose that still misses may sit in a local minimum: start it again from the inverse kinematics of
-    # its joints with the pinned ones moved onto their targets, and keep whichever start meets more.
-    stuck = torch.nonzero(((distance > TOLERANCE) & (hard > 0)).any(-1)).flatten()
-    if len(stuck):
-        moved = torch.where(hard[stuck, :-1, None] > 0, targets[stuck],
-                            forward_kinematics(reached_rotations[stuck], reached_root[stuck], offsets))  # fmt: skip
-        start_rotations, start_root = inverse_kinematics(moved, offsets)
-        best = (distance[stuck] * hard[stuck]).sum(-1)
-        for turn in RESTART_TURNS:
-            # The same start with the whole body turned about the pelvis: pins that leave the pelvis one
-            # degree of freedom can hold a near-solution on the wrong side of it.
-            turned = start_rotations.clone()
-            turned[:, 0] = roma.rotvec_to_rotmat(torch.tensor(turn, dtype=torch.float64)) @ turned[:, 0]
-            again_rotations, again_root = run(turned, start_root, stuck, hard[stuck], iterations)
-            score = (misses(again_rotations, again_root, stuck) * hard[stuck]).sum(-1)
-            better = score < best
-            reached_rotations[stuck[better]] = again_rotations[better]
-            reached_root[stuck[better]] = again_root[better]
-            best = torch.minimum(best, score)
-            if bool((best < TOLERANCE).all()):
-                break
+    # A pose that still misses may sit in a local minimum: start it again from elsewhere (the whole body
+    # moved, then the pelvis turned alone) and keep whichever start meets more. All starts of all stuck
+    # poses run as one batch: the solve is cheap per pose and dear per call.
+    for restarts in (_whole_body_restarts, _pelvis_restarts):
+        stuck = torch.nonzero(((distance > TOLERANCE) & (hard > 0)).any(-1)).flatten()
+        if not len(stuck):
+            break
+        starts = restarts(reached_rotations[stuck], reached_root[stuck], offsets, targets[stuck], hard[stuck, :-1])
+        chosen = stuck.repeat(len(starts))
+        again_rotations, again_root = run(torch.cat([r for r, _ in starts]), torch.cat([t for _, t in starts]),
+                                          chosen, hard[chosen], iterations)  # fmt: skip
+        score = (misses(again_rotations, again_root, chosen) * hard[chosen]).sum(-1).reshape(len(starts), len(stuck))
+        score = torch.cat([(distance[stuck] * hard[stuck]).sum(-1)[None], score])
+        choice = score.argmin(0)  # 0: the pose as it was
+        better = torch.nonzero(choice > 0).flatten()
+        pick = (choice[better] - 1) * len(stuck) + better
+        reached_rotations[stuck[better]] = again_rotations[pick]
+        reached_root[stuck[better]] = again_root[pick]
+        distance = misses(reached_rotations, reached_root, everyone)
     met_rotations, met_root, weight = reached_rotations, reached_root, hard
     for _ in range(MAX_DROPPED):
         distance = misses(met_rotations, met_root, everyone)
@@ -218,6 +217,66 @@ RESTART_TURNS: tuple[tuple[float, float, float], ...] = (
     (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, -1.0, 0.0), (1.0, 0.0, 0.0), (-1.0, 0.0, 0.0), (0.0, 0.0, 1.0),
     (0.0, 0.0, -1.0), (0.0, 3.1, 0.0),
 )  # fmt: skip
+def _whole_body_restarts(rotations, root, offsets, targets, pinned) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    """Starting poses (rotations (m, 22, 3, 3), roots (m, 3)) for poses that missed their pinned targets
+    (m, 22, 3) (pinned (m, 22) > 0), the whole body moved: the inverse kinematics of their joints with the
+    pinned ones moved onto their targets, turned about the pelvis by each of RESTART_TURNS (pins that
+    leave the pelvis one degree of freedom can hold a near-solution on the wrong side of it); then the
+    pose that missed and the rest pose, each moved as one rigid body onto the pinned targets (Kabsch:
+    roma.rigid_points_registration; with fewer than three pinned joints, moved only)."""
+    joints = forward_kinematics(rotations, root, offsets)
+    start_rotations, start_root = inverse_kinematics(torch.where(pinned[..., None] > 0, targets, joints), offsets)
+    starts = []
+    for turn in RESTART_TURNS:
+        turned = start_rotations.clone()
+        turned[:, 0] = roma.rotvec_to_rotmat(torch.tensor(turn, dtype=torch.float64)) @ turned[:, 0]
+        starts.append((turned, start_root))
+    rest = torch.eye(3, dtype=torch.float64).expand_as(rotations)
+    enough = ((pinned > 0).sum(-1) >= 3)[:, None]
+    for pose, pelvis in ((rotations, root), (rest, torch.zeros_like(root))):
+        joints = forward_kinematics(pose, pelvis, offsets)
+        turn, shift = roma.rigid_points_registration(joints, targets, weights=pinned + 1e-9)
+        mean_shift = ((targets - joints) * pinned[..., None]).sum(-2) / pinned.sum(-1).clamp(min=1)[:, None]
+        turn = torch.where(enough[..., None], turn, torch.eye(3, dtype=torch.float64))
+        aligned = pose.clone()
+        aligned[:, 0] = turn @ pose[:, 0]
+        starts.append((aligned, torch.where(enough, (turn @ pelvis[..., None])[..., 0] + shift, pelvis + mean_shift)))
+    return starts
+
+
+def _pelvis_restarts(rotations, root, offsets, targets, pinned) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    """Starting poses for poses that missed (as _whole_body_restarts): the pelvis turned alone by each of
+    the cube's turns (_CUBE_TURNS), its children keeping their world rotations, so the legs and spine keep
+    their directions while the hips and the spine's base move round. A near-solution with the pelvis the
+    wrong way round (the legs crossed under it, each knee reached by the other hip) leaves its basin only so."""
+    del offsets, targets, pinned  # the same signature as _whole_body_restarts
+    starts = []
+    for turn in _CUBE_TURNS:
+        turned = rotations.clone()
+        turned[:, 0] = turn @ rotations[:, 0]
+        undo = rotations[:, 0].transpose(-1, -2) @ turn.T @ rotations[:, 0]
+        for child in CHILDREN[0]:
+            turned[:, child] = undo @ rotations[:, child]
+        starts.append((turned, root))
+    return starts
+
+
+def _cube_turns() -> list[torch.Tensor]:
+    """The 23 turns (3, 3) other than the identity that map a cube onto itself: spread over all rotations,
+    no two closer than 90 degrees."""
+    turns = []
+    for order in itertools.permutations(range(3)):
+        for signs in itertools.product((1.0, -1.0), repeat=3):
+            turn = torch.zeros(3, 3, dtype=torch.float64)
+            turn[range(3), order] = torch.tensor(signs, dtype=torch.float64)
+            if torch.linalg.det(turn) > 0 and not torch.equal(turn, torch.eye(3, dtype=torch.float64)):
+                turns.append(turn)
+    return turns
+
+
+_CUBE_TURNS = _cube_turns()
+
+
 # How many unreachable entries of one pose reach_pose leaves out, one at a time, to meet the others.
 MAX_DROPPED = 4
 
