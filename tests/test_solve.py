@@ -140,10 +140,11 @@ def test_reach_pose_leaves_a_near_solution_with_the_pelvis_the_wrong_way_round()
     from keytween.solve.reach import reach_pose
 
     case = np.load(Path(__file__).parent / "data" / "reach-stuck-pose.npz")
-    rotations, root, offsets, targets = (torch.from_numpy(case[k])[None] for k in ("rotations", "root", "offsets", "targets"))
+    rotations, root, targets = (torch.from_numpy(case[k])[None] for k in ("rotations", "root", "targets"))
+    offsets = torch.from_numpy(case["offsets"])
     pinned = torch.from_numpy(case["pinned"])[None].to(torch.float64)
-    met_rotations, met_root = reach_pose(rotations, root, offsets[0], targets, pinned)
-    distance = (forward_kinematics(met_rotations, met_root, offsets[0]) - targets).norm(dim=-1) * pinned
+    met_rotations, met_root = reach_pose(rotations, root, offsets, targets, pinned)
+    distance = (forward_kinematics(met_rotations, met_root, offsets) - targets).norm(dim=-1) * pinned
     assert distance.max() < 1e-4
 
 
