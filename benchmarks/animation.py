@@ -66,9 +66,17 @@ def real_cases(path: str, preset: str | None, fps: float, max_frames: int) -> li
     stem = Path(path).stem
     text = "a person " + stem.split("_")[1].replace("-", " ") if stem.count("_") >= 2 else "a person moves"
     pelvis_wrists = [JOINT_INDEX[name] for name in ("pelvis", "left_wrist", "right_wrist")]
-    single = Keyframes(np.array([0, length // 2, length - 1]), joints[[0, length // 2, length - 1]],
-                       np.array([[j == 0 for j in range(22)], [j == JOINT_INDEX["right_wrist"] for j in range(22)],
-                                 [j == 0 for j in range(22)]]))  # fmt: skip
+    single = Keyframes(
+        np.array([0, length // 2, length - 1]),
+        joints[[0, length // 2, length - 1]],
+        np.array(
+            [
+                [j == 0 for j in range(22)],
+                [j == JOINT_INDEX["right_wrist"] for j in range(22)],
+                [j == 0 for j in range(22)],
+            ]
+        ),
+    )
     return [
         (f"{stem}/full", text, Keyframes.from_joints(joints, every), length),
         (f"{stem}/partial", text, Keyframes.from_joints(joints, every, pelvis_wrists), length),
@@ -82,8 +90,12 @@ def blender_heads(files: list[Path], work: Path) -> list[np.ndarray] | None:
         return None
     script = Path(__file__).parent.parent / "tools" / "blender_bvh.py"
     out = work / "blender.json"
-    subprocess.run(["blender", "-b", "--factory-startup", "--python", str(script), "--", str(out), *map(str, files)],
-                   check=True, capture_output=True, timeout=600)  # fmt: skip
+    subprocess.run(
+        ["blender", "-b", "--factory-startup", "--python", str(script), "--", str(out), *map(str, files)],
+        check=True,
+        capture_output=True,
+        timeout=600,
+    )
     heads = []
     for entry in json.loads(out.read_text()):
         array = np.array(entry["heads"])
@@ -101,15 +113,23 @@ def timing(generator: MotionGenerator, repeats: int) -> dict:
     text, keyframes = example_workload(196)
     raw = generator.generate(text, keyframes, length=196, seed=0, skeleton_solve=None).motions[0]
     contacts = None
-    solve_time = time_runs(lambda: solve(raw.joints, generator.fps, choose_skeleton(keyframes), keyframes,
-                                         contacts, SolveConfig.for_generation()), repeats)  # fmt: skip
+    solve_time = time_runs(
+        lambda: solve(
+            raw.joints, generator.fps, choose_skeleton(keyframes), keyframes, contacts, SolveConfig.for_generation()
+        ),
+        repeats,
+    )
     default = time_runs(lambda: generator.generate(text, keyframes, length=196, seed=0), repeats)
     fast = SamplingConfig.preset("fast")
     fast_time = time_runs(lambda: generator.generate(text, keyframes, length=196, seed=0, sampling=fast), repeats)
     raw_time = time_runs(lambda: generator.generate(text, keyframes, length=196, seed=0, skeleton_solve=None), repeats)
-    return {"solve_s": solve_time.to_dict(), "generate_default_s": default.to_dict(),
-            "generate_fast_s": fast_time.to_dict(), "generate_raw_s": raw_time.to_dict(),
-            "targets": {"solve_s": 0.3, "generate_default_s": 1.2, "generate_fast_s": 0.5}}  # fmt: skip
+    return {
+        "solve_s": solve_time.to_dict(),
+        "generate_default_s": default.to_dict(),
+        "generate_fast_s": fast_time.to_dict(),
+        "generate_raw_s": raw_time.to_dict(),
+        "targets": {"solve_s": 0.3, "generate_default_s": 1.2, "generate_fast_s": 0.5},
+    }
 
 
 def main() -> None:
@@ -120,8 +140,11 @@ def main() -> None:
     parser.add_argument("--samples", type=int, default=3)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=5, help="timed runs per timing (median)")
-    parser.add_argument("--timing-only", action="store_true",
-                        help="only the timings (on a quiet machine), merged into --out if it exists")  # fmt: skip
+    parser.add_argument(
+        "--timing-only",
+        action="store_true",
+        help="only the timings (on a quiet machine), merged into --out if it exists",
+    )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     generator = MotionGenerator()
@@ -151,10 +174,15 @@ def main() -> None:
             folder = work / f"case{index}"
             report = write_results(folder, motions, keyframes, {}, video=None, misses=result.info.misses)
             for sample, motion in zip(report["samples"], motions, strict=True):
-                row = {"case": name, "sample": sample["sample"], "frames": length,
-                       "generation_s": round(seconds / args.samples, 3), "warnings": sample["warnings"],
-                       **animation_report(motion.joints, motion.fps),
-                       "keyframe_error_npz_m": float(max_keyframe_error(motion.joints, keyframes))}  # fmt: skip
+                row = {
+                    "case": name,
+                    "sample": sample["sample"],
+                    "frames": length,
+                    "generation_s": round(seconds / args.samples, 3),
+                    "warnings": sample["warnings"],
+                    **animation_report(motion.joints, motion.fps),
+                    "keyframe_error_npz_m": float(max_keyframe_error(motion.joints, keyframes)),
+                }
                 rows.append(row)
                 written.append((row, folder / f"sample_{sample['sample']}.bvh", motion))
         heads = blender_heads([path for _, path, _ in written], work)
@@ -168,10 +196,19 @@ def main() -> None:
         if not values:
             continue
         passed = sum(check(v, target) for v in values)
-        summary[key] = {"median": statistics.median(values), "max": max(values), "target": f"{target[0]} {target[1]}",
-                        "samples_meeting": f"{passed}/{len(values)}"}  # fmt: skip
-    result = {"blender": shutil.which("blender") is not None, "samples": rows, "summary": summary,
-              "timing": timing(generator, args.repeats), "threads": args.threads}  # fmt: skip
+        summary[key] = {
+            "median": statistics.median(values),
+            "max": max(values),
+            "target": f"{target[0]} {target[1]}",
+            "samples_meeting": f"{passed}/{len(values)}",
+        }
+    result = {
+        "blender": shutil.which("blender") is not None,
+        "samples": rows,
+        "summary": summary,
+        "timing": timing(generator, args.repeats),
+        "threads": args.threads,
+    }
     Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
     print(f"{'measure':36s} {'median':>10s} {'max':>10s}  target      meeting")
     for key, entry in summary.items():

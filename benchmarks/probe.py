@@ -43,8 +43,9 @@ def main() -> None:
         if args.what == "sampling":
             from keytween.sampling import SamplingConfig
 
-            generator.generate(text, keyframes, length=args.frames, num_samples=args.batch,
-                               sampling=SamplingConfig(steps=args.steps))
+            generator.generate(
+                text, keyframes, length=args.frames, num_samples=args.batch, sampling=SamplingConfig(steps=args.steps)
+            )
     else:
         with tempfile.TemporaryDirectory() as folder:
             os.environ["KEYTWEEN_CACHE"] = folder

@@ -49,8 +49,10 @@ def main() -> None:
         placed = canonicalize(motion.joints, floor=True, fps=motion.fps)
         text = args.text or motion.text or "a person walks"
         items.append(MotionItem(Path(file).stem, joints_to_features(placed, "absolute"), (Caption(text),), fps, "test"))
-        print(f"{file}: {motion.num_frames} frames at {fps:g} fps" + (f" (from {native:g})" if native else ""),
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"{file}: {motion.num_frames} frames at {fps:g} fps" + (f" (from {native:g})" if native else ""),
+            file=sys.stderr,
+        )
     results = evaluate_real(items, generators, RealConfig(samples=len(items), steps=args.steps, min_seconds=2.0))
     titles = {role: f"keytween ({generator.loaded.path.name})" for role, generator in generators.items()}
     print(markdown(results, titles))

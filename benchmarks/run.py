@@ -359,8 +359,9 @@ def quality(generator: MotionGenerator, s: dict, evaluator_path: str | None) -> 
         for i, (item, real) in enumerate(zip(clips, reals, strict=True)):
             keyframes = keyframes_from_selection(real, sample_inbetween(len(real), np.random.default_rng(i), k=5))
             sampling = SamplingConfig(guidance_scale=GUIDANCE, **options)
-            motion = generator.generate(item.captions[0].text, keyframes, length=len(real), seed=i,
-                                        sampling=sampling).motions[0]  # fmt: skip
+            motion = generator.generate(
+                item.captions[0].text, keyframes, length=len(real), seed=i, sampling=sampling
+            ).motions[0]
             motions.append(motion.joints)
             errors.append(max_keyframe_error(motion.joints, keyframes))
         row = {

@@ -33,10 +33,17 @@ PROMPT = "a person walks forward and waves with the right hand"
 
 def task(frames: int) -> dict:
     """The issue's task, shortened, as a keyframe file: a root target at both ends, the right hand up midway."""
-    return {"format": "keytween-keyframes/1", "units": "m", "length": frames, "text": PROMPT,
-            "keyframes": [{"frame": 0, "joints": {"pelvis": [0.0, 0.93, 0.0]}, "facing_deg": 0},
-                          {"frame": frames // 2, "joints": {"right_wrist": [-0.3, 1.7, 1.0]}},
-                          {"frame": frames - 1, "joints": {"pelvis": [0.0, 0.93, 2.0]}}]}  # fmt: skip
+    return {
+        "format": "keytween-keyframes/1",
+        "units": "m",
+        "length": frames,
+        "text": PROMPT,
+        "keyframes": [
+            {"frame": 0, "joints": {"pelvis": [0.0, 0.93, 0.0]}, "facing_deg": 0},
+            {"frame": frames // 2, "joints": {"right_wrist": [-0.3, 1.7, 1.0]}},
+            {"frame": frames - 1, "joints": {"pelvis": [0.0, 0.93, 2.0]}},
+        ],
+    }
 
 
 def serve(model: str | None, results: Path) -> tuple[str, object]:
@@ -131,11 +138,14 @@ def drag_once(page, seconds: float) -> dict:
         .filter((e) => e.name.endsWith('/api/pose/reach')).map((e) => ({ trip: e.responseEnd - e.startTime,
             server: (e.serverTiming.find((s) => s.name === 'reach') || {}).duration, bytes: e.encodedBodySize }))""")
     page.keyboard.press("Control+z")
-    return {"pointer_moves_per_s": round(moves / seconds, 1), "updates": reach["updates"],
-            "updates_per_s": round(reach["updates"] / reach["seconds"], 1),
-            "round_trip_ms": median([t["trip"] for t in timings]),
-            "server_ms": median([t["server"] for t in timings if t["server"] is not None]),
-            "response_bytes": median([t["bytes"] for t in timings])}  # fmt: skip
+    return {
+        "pointer_moves_per_s": round(moves / seconds, 1),
+        "updates": reach["updates"],
+        "updates_per_s": round(reach["updates"] / reach["seconds"], 1),
+        "round_trip_ms": median([t["trip"] for t in timings]),
+        "server_ms": median([t["server"] for t in timings if t["server"] is not None]),
+        "response_bytes": median([t["bytes"] for t in timings]),
+    }
 
 
 def main() -> None:
@@ -169,12 +179,17 @@ def main() -> None:
             browser.close()
         server.should_exit = True
     figures = {
-        "frames": args.frames, "samples": 1, "steps": 50, "cpus": os.cpu_count(), "load_average": os.getloadavg(),
-        "runs": runs, "drags": drags,
+        "frames": args.frames,
+        "samples": 1,
+        "steps": 50,
+        "cpus": os.cpu_count(),
+        "load_average": os.getloadavg(),
+        "runs": runs,
+        "drags": drags,
         "click_to_playback_median_s": statistics.median(r["click_to_playback_s"] for r in runs),
         "generation_median_s": statistics.median(r["generation_s"] for r in runs),
         "drag_updates_per_s_median": statistics.median(d["updates_per_s"] for d in drags),
-    }  # fmt: skip
+    }
     text = json.dumps(figures, indent=2)
     print(text)
     if args.out:

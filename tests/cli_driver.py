@@ -71,7 +71,15 @@ def run_batch(cases: list[dict], cwd: Path, timeout: float = 180.0) -> list[dict
     (working folder cwd, address space limited to MEMORY_LIMIT); each result adds code, stderr, seconds."""
     cases = [{"env": {}, "seconds": CASE_SECONDS} | case for case in cases]
     environment = {**os.environ, "PYTHONPATH": str(SOURCE), "OMP_NUM_THREADS": "1", "KEYTWEEN_THREADS": "1"}
-    answer = subprocess.run([sys.executable, "-c", DRIVER], input=json.dumps(cases), capture_output=True, text=True,
-                            timeout=timeout, env=environment, cwd=cwd, preexec_fn=_limit_memory)  # fmt: skip
+    answer = subprocess.run(
+        [sys.executable, "-c", DRIVER],
+        input=json.dumps(cases),
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=environment,
+        cwd=cwd,
+        preexec_fn=_limit_memory,
+    )
     assert answer.returncode == 0, answer.stderr[-3000:]
     return json.loads(answer.stdout)

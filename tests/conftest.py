@@ -30,8 +30,14 @@ def walking_clip(
     heading = turn * t / t[-1]
     phase = 2 * torch.pi * 1.8 * t
     axis_x = torch.tensor([1.0, 0.0, 0.0], dtype=torch.float64)
-    for joint, amplitude, offset in ((1, 0.5, 0.0), (2, 0.5, torch.pi), (4, 0.4, 0.5), (5, 0.4, torch.pi + 0.5),
-                                     (16, 0.3, torch.pi), (17, 0.3, 0.0)):  # fmt: skip
+    for joint, amplitude, offset in (
+        (1, 0.5, 0.0),
+        (2, 0.5, torch.pi),
+        (4, 0.4, 0.5),
+        (5, 0.4, torch.pi + 0.5),
+        (16, 0.3, torch.pi),
+        (17, 0.3, 0.0),
+    ):
         local[:, joint] = roma.rotvec_to_rotmat((amplitude * torch.sin(phase + offset))[:, None] * axis_x)
     local[:, 18] = roma.rotvec_to_rotmat(torch.tensor([0.0, 0.0, -1.3], dtype=torch.float64)).expand(frames, 3, 3)
     local[:, 19] = roma.rotvec_to_rotmat(torch.tensor([0.0, 0.0, 1.3], dtype=torch.float64)).expand(frames, 3, 3)
@@ -62,9 +68,17 @@ def tiny_model(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("tiny_model")
     os.environ.setdefault("KEYTWEEN_CACHE", str(root / "cache"))
     clips = [canonicalize(walking_clip(frames=60, seed=i, turn=i * 0.5 - 1)) for i in range(4)]
-    items = [MotionItem(f"c{i}", joints_to_features(c, "absolute"), (Caption("a person walks"),), 20.0)
-             for i, c in enumerate(clips)]  # fmt: skip
+    items = [
+        MotionItem(f"c{i}", joints_to_features(c, "absolute"), (Caption("a person walks"),), 20.0)
+        for i, c in enumerate(clips)
+    ]
     config = TrainConfig(steps=3, batch_size=2, checkpoint_every=3, val_every=3, val_batches=1, warmup_steps=1)
-    Trainer(root / "run", config, ModelConfig.of_size("tiny"), items={"train": items, "val": items},
-            tensorboard=False, progress=False).run()  # fmt: skip
+    Trainer(
+        root / "run",
+        config,
+        ModelConfig.of_size("tiny"),
+        items={"train": items, "val": items},
+        tensorboard=False,
+        progress=False,
+    ).run()
     return root / "run"

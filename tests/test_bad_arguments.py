@@ -59,13 +59,16 @@ def bad_int(low: int, high: int | None = None) -> st.SearchStrategy[str]:
     return outside.map(str) | fractions | NOT_A_NUMBER.filter(lambda t: _whole(t) is None) | NOT_FINITE
 
 
-def bad_float(low: float | None, high: float | None = None, low_open: bool = False,
-              infinity: bool = False) -> st.SearchStrategy[str]:  # fmt: skip
+def bad_float(
+    low: float | None, high: float | None = None, low_open: bool = False, infinity: bool = False
+) -> st.SearchStrategy[str]:
     """Text a float option in [low, high] ((low, high] when low_open) refuses; infinity: +inf is good."""
-    below = [] if low is None else [st.floats(max_value=low, exclude_max=not low_open, allow_nan=False,
-                                              allow_infinity=False)]  # fmt: skip
-    above = [] if high is None else [st.floats(min_value=high, exclude_min=True, allow_nan=False,
-                                               allow_infinity=False)]  # fmt: skip
+    below = (
+        []
+        if low is None
+        else [st.floats(max_value=low, exclude_max=not low_open, allow_nan=False, allow_infinity=False)]
+    )
+    above = [] if high is None else [st.floats(min_value=high, exclude_min=True, allow_nan=False, allow_infinity=False)]
     numbers = [strategy.filter(math.isfinite).map(repr) for strategy in below + above]
     infinite = NOT_FINITE.filter(lambda t: not (infinity and float(t) == math.inf))
     return st.one_of(*numbers, NOT_A_NUMBER.filter(lambda t: _real(t) is None), infinite)
@@ -78,18 +81,67 @@ def bad_choice(choices: tuple[str, ...]) -> st.SearchStrategy[str]:
 
 
 # Devices: none of them is this machine's (cuda:99 would need 100 GPUs).
-BAD_DEVICE = st.sampled_from(["tpu", "gpu", "cuda:99", "cuda:-1", "mps:3", "cpu:x", "CPU", "", "meta", "xla", "\n",
-                              "cuda:0:0", "cpu,cuda", "vulkan", "cuda:99999999999999999999"])  # fmt: skip
+BAD_DEVICE = st.sampled_from(
+    [
+        "tpu",
+        "gpu",
+        "cuda:99",
+        "cuda:-1",
+        "mps:3",
+        "cpu:x",
+        "CPU",
+        "",
+        "meta",
+        "xla",
+        "\n",
+        "cuda:0:0",
+        "cpu,cuda",
+        "vulkan",
+        "cuda:99999999999999999999",
+    ]
+)
 # Output folders: unwritable, under a file, a file, a non-empty folder that is no run, the empty name.
 BAD_OUT_FOLDER = st.sampled_from(["/proc/keytween/out", "afile/out", "afile", "afolder", "", "/"])
 BAD_OUT_FILE = st.sampled_from(["/proc/keytween/o{}", "afile/o{}", "afolder", "good{}", "", "o.txt", "o", "/"])
-BAD_IN_FILE = st.sampled_from(["missing.npz", "missing.bvh", "afolder", "afile", "", "bad.npz", "bad.bvh", "/dev/null",
-                               "/dev/zero", "/proc/self/mem", "keys.json", "good.mp4"])  # fmt: skip
+BAD_IN_FILE = st.sampled_from(
+    [
+        "missing.npz",
+        "missing.bvh",
+        "afolder",
+        "afile",
+        "",
+        "bad.npz",
+        "bad.bvh",
+        "/dev/null",
+        "/dev/zero",
+        "/proc/self/mem",
+        "keys.json",
+        "good.mp4",
+    ]
+)
 BAD_KEYFRAMES = st.sampled_from(["missing.json", "afolder", "afile", "", "bad.json", "/dev/zero", "good.npz"])
-BAD_LOCK = st.sampled_from(["10:5", "5:5", "a:b", "5", "-1:3", "0:100000000", "1:2:3", "", ":", "0:41", "3:",
-                            ":3", "1.5:3", f"0:{2**70}", "nan:3"])  # fmt: skip
-BAD_SIZE = st.sampled_from(["0x0", "axb", "100000x100000", "-640x480", "641x480", "640", "1e9x1", "x", "96x94",
-                            "640x480x2", "", f"{2**70}x2"])  # fmt: skip
+BAD_LOCK = st.sampled_from(
+    [
+        "10:5",
+        "5:5",
+        "a:b",
+        "5",
+        "-1:3",
+        "0:100000000",
+        "1:2:3",
+        "",
+        ":",
+        "0:41",
+        "3:",
+        ":3",
+        "1.5:3",
+        f"0:{2**70}",
+        "nan:3",
+    ]
+)
+BAD_SIZE = st.sampled_from(
+    ["0x0", "axb", "100000x100000", "-640x480", "641x480", "640", "1e9x1", "x", "96x94", "640x480x2", "", f"{2**70}x2"]
+)
 BAD_PATH_ARGUMENT = st.sampled_from(["missing", "afile", "/proc/keytween", ""])
 
 

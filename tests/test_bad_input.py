@@ -46,10 +46,12 @@ FILES: dict[str, bytes | None] = {
     "joints_text.npz": _npz(joints=np.full((40, 22, 3), "a"), fps=np.array(20.0)),
     "complex.npz": _npz(joints=JOINTS * (1 + 1j), fps=np.array(20.0)),
     "fps_1e12.npz": _npz(joints=JOINTS, fps=np.array(1e12)),
-    "huge_shape.npz": _edit_member(_npz(joints=JOINTS, fps=np.array(20.0)), "joints.npy", b"(40, 22, 3)",
-                                   b"(10000000000, 22, 3)"),  # fmt: skip
-    "garbled_header.npz": _edit_member(_npz(joints=JOINTS, fps=np.array(20.0)), "joints.npy", b"(40, 22, 3)",
-                                       b"(40, 22, 3\xd6"),  # numpy's header parser raised tokenize.TokenError
+    "huge_shape.npz": _edit_member(
+        _npz(joints=JOINTS, fps=np.array(20.0)), "joints.npy", b"(40, 22, 3)", b"(10000000000, 22, 3)"
+    ),
+    "garbled_header.npz": _edit_member(
+        _npz(joints=JOINTS, fps=np.array(20.0)), "joints.npy", b"(40, 22, 3)", b"(40, 22, 3\xd6"
+    ),  # numpy's header parser raised tokenize.TokenError
     "corrupt_deflate.npz": _corrupt_deflate(),
     "frame_1e30.json": json.dumps({"keyframes": [{"frame": 10**30, "joints": {"pelvis": [0, 1, 0]}}]}).encode(),
     "nested.json": b"[" * 100_000,
@@ -142,8 +144,11 @@ def test_bad_input_is_one_line_and_exit_2_before_any_work(files, capsys, monkeyp
 def test_a_bvh_with_too_many_values_is_refused_before_they_are_parsed():
     from keytween.bvh import parse_bvh
 
-    children = "".join(f"JOINT j{i}\n{{\nOFFSET 0 1 0\nCHANNELS 6 Xposition Yposition Zposition Zrotation "
-                       f"Xrotation Yrotation\nEnd Site\n{{\nOFFSET 0 1 0\n}}\n}}\n" for i in range(400))
+    children = "".join(
+        f"JOINT j{i}\n{{\nOFFSET 0 1 0\nCHANNELS 6 Xposition Yposition Zposition Zrotation "
+        f"Xrotation Yrotation\nEnd Site\n{{\nOFFSET 0 1 0\n}}\n}}\n"
+        for i in range(400)
+    )
     text = f"HIERARCHY\nROOT r\n{{\nOFFSET 0 0 0\n{children}}}\nMOTION\nFrames: 5000\nFrame Time: 0.05\n"
     with pytest.raises(InputError, match="2400 channels; the limit is 10,000,000 values"):
         parse_bvh(text, "wide.bvh")
@@ -211,8 +216,19 @@ def malformed_npz(draw) -> bytes:
         frames = draw(st.integers(41, 10**12))
         return _edit_member(good, "joints.npy", b"(40, 22, 3)", f"({frames}, 22, 3)".encode())
     if way == "fps":
-        fps = draw(st.sampled_from([np.array("20"), np.array([20.0, 1.0]), np.array(np.nan), np.array(-1.0),
-                                    np.array(1e12), np.array(20 + 1j), np.zeros((0,))]))  # fmt: skip
+        fps = draw(
+            st.sampled_from(
+                [
+                    np.array("20"),
+                    np.array([20.0, 1.0]),
+                    np.array(np.nan),
+                    np.array(-1.0),
+                    np.array(1e12),
+                    np.array(20 + 1j),
+                    np.zeros((0,)),
+                ]
+            )
+        )
         return _npz(joints=JOINTS, fps=fps)
     shape = draw(st.sampled_from([(40, 21, 3), (40, 22), (0, 22, 3), (22, 3), (40, 22, 3, 1)]))
     dtype = draw(st.sampled_from(["f4", "U1", "c16", "f8"]))
@@ -272,8 +288,11 @@ def malformed_keyframes(draw) -> bytes:
 
 
 @settings(max_examples=3, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck))
-@given(npz=st.lists(malformed_npz(), min_size=6, max_size=6), bvh=st.lists(malformed_bvh(), min_size=6, max_size=6),
-       keyframes=st.lists(malformed_keyframes(), min_size=6, max_size=6))  # fmt: skip
+@given(
+    npz=st.lists(malformed_npz(), min_size=6, max_size=6),
+    bvh=st.lists(malformed_bvh(), min_size=6, max_size=6),
+    keyframes=st.lists(malformed_keyframes(), min_size=6, max_size=6),
+)
 def test_fuzzed_files_exit_2_with_one_line_under_a_memory_limit(tmp_path_factory, npz, bvh, keyframes):
     folder = tmp_path_factory.mktemp("fuzz")
     runs = []

@@ -97,10 +97,17 @@ def depth_first(skeleton: Skeleton, joint: int) -> list[int]:
 
 
 def write_bvh(
-    skeleton: Skeleton, rotations: np.ndarray, root: np.ndarray, frame_time: float, orders: str | list[str] = "ZXY",
-    six_channels: bool = False, newline: str = "\n", indent: str = "\t", brace_on_name_line: bool = False,
+    skeleton: Skeleton,
+    rotations: np.ndarray,
+    root: np.ndarray,
+    frame_time: float,
+    orders: str | list[str] = "ZXY",
+    six_channels: bool = False,
+    newline: str = "\n",
+    indent: str = "\t",
+    brace_on_name_line: bool = False,
     sep: str = " ",
-) -> str:  # fmt: skip
+) -> str:
     """BVH text; rotations (frames, joints, 3, 3) local, root (frames, 3) in file units."""
     count = len(skeleton.names)
     orders = [orders] * count if isinstance(orders, str) else orders
@@ -132,8 +139,14 @@ def write_bvh(
             write(child, depth + 1)
         if j in skeleton.end_sites:
             site = number(*skeleton.end_sites[j])
-            lines.extend([f"{pad}{indent}End Site", f"{pad}{indent}{{", f"{pad}{indent}{indent}OFFSET{sep}{site}",
-                          f"{pad}{indent}}}"])  # fmt: skip
+            lines.extend(
+                [
+                    f"{pad}{indent}End Site",
+                    f"{pad}{indent}{{",
+                    f"{pad}{indent}{indent}OFFSET{sep}{site}",
+                    f"{pad}{indent}}}",
+                ]
+            )
         lines.append(pad + "}")
 
     for j in range(count):
@@ -181,37 +194,68 @@ def bone_along_x_frames(skeleton: Skeleton) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------ synthetic real-name skeletons
-MIXAMO_SPEC = with_right_side([
-    ("Hips", None, (0.0, 1.0, 0.0)), ("Spine", "Hips", (0.0, 0.10, 0.01)), ("Spine1", "Spine", (0.0, 0.12, 0.0)),
-    ("Spine2", "Spine1", (0.0, 0.13, 0.0)), ("Neck", "Spine2", (0.0, 0.15, 0.01)), ("Head", "Neck", (0.0, 0.10, 0.02)),
-    ("HeadTop_End", "Head", (0.0, 0.18, 0.0)), ("LeftShoulder", "Spine2", (0.06, 0.10, 0.0)),
-    ("LeftArm", "LeftShoulder", (0.12, 0.0, 0.0)), ("LeftForeArm", "LeftArm", (0.27, 0.0, 0.0)),
-    ("LeftHand", "LeftForeArm", (0.25, 0.0, 0.0)), ("LeftHandIndex1", "LeftHand", (0.09, 0.0, 0.02)),
-    ("LeftUpLeg", "Hips", (0.09, -0.07, 0.0)), ("LeftLeg", "LeftUpLeg", (0.0, -0.42, 0.0)),
-    ("LeftFoot", "LeftLeg", (0.0, -0.41, -0.01)), ("LeftToeBase", "LeftFoot", (0.0, -0.06, 0.13)),
-    ("LeftToe_End", "LeftToeBase", (0.0, 0.0, 0.06)),
-])  # fmt: skip
-LAFAN1_SPEC = with_right_side([
-    ("Hips", None, (0.0, 0.95, 0.0)), ("LeftUpLeg", "Hips", (0.10, -0.05, 0.0)),
-    ("LeftLeg", "LeftUpLeg", (0.0, -0.43, 0.0)), ("LeftFoot", "LeftLeg", (0.0, -0.42, 0.0)),
-    ("LeftToe", "LeftFoot", (0.0, -0.05, 0.16)), ("Spine", "Hips", (0.0, 0.07, -0.01)),
-    ("Spine1", "Spine", (0.0, 0.126, 0.0)), ("Spine2", "Spine1", (0.0, 0.123, 0.0)),
-    ("Neck", "Spine2", (0.0, 0.26, 0.0)),
-    ("Head", "Neck", (0.0, 0.118, 0.01)), ("LeftShoulder", "Spine2", (0.06, 0.20, -0.015)),
-    ("LeftArm", "LeftShoulder", (0.113, 0.0, 0.0)), ("LeftForeArm", "LeftArm", (0.33, 0.0, 0.0)),
-    ("LeftHand", "LeftForeArm", (0.25, 0.0, 0.0)),
-])  # fmt: skip
-CMU_SPEC = with_right_side([
-    ("Hips", None, (0.0, 0.0, 0.0)), ("LHipJoint", "Hips", (0.0, 0.0, 0.0)),
-    ("LeftUpLeg", "LHipJoint", (0.08, -0.09, 0.03)), ("LeftLeg", "LeftUpLeg", (0.02, -0.40, 0.0)),
-    ("LeftFoot", "LeftLeg", (0.02, -0.40, 0.0)), ("LeftToeBase", "LeftFoot", (0.0, -0.03, 0.13)),
-    ("LowerBack", "Hips", (0.0, 0.0, 0.0)), ("Spine", "LowerBack", (0.0, 0.115, -0.01)),
-    ("Spine1", "Spine", (0.0, 0.115, 0.0)), ("Neck", "Spine1", (0.0, 0.0, 0.0)), ("Neck1", "Neck", (0.0, 0.10, 0.01)),
-    ("Head", "Neck1", (0.0, 0.10, -0.01)), ("LeftShoulder", "Spine1", (0.0, 0.0, 0.0)),
-    ("LeftArm", "LeftShoulder", (0.19, 0.07, -0.02)), ("LeftForeArm", "LeftArm", (0.28, 0.0, 0.0)),
-    ("LeftHand", "LeftForeArm", (0.20, 0.0, 0.0)), ("LeftFingerBase", "LeftHand", (0.0, 0.0, 0.0)),
-    ("LeftHandIndex1", "LeftFingerBase", (0.04, 0.0, 0.0)), ("LThumb", "LeftHand", (0.02, 0.0, 0.02)),
-])  # fmt: skip
+MIXAMO_SPEC = with_right_side(
+    [
+        ("Hips", None, (0.0, 1.0, 0.0)),
+        ("Spine", "Hips", (0.0, 0.10, 0.01)),
+        ("Spine1", "Spine", (0.0, 0.12, 0.0)),
+        ("Spine2", "Spine1", (0.0, 0.13, 0.0)),
+        ("Neck", "Spine2", (0.0, 0.15, 0.01)),
+        ("Head", "Neck", (0.0, 0.10, 0.02)),
+        ("HeadTop_End", "Head", (0.0, 0.18, 0.0)),
+        ("LeftShoulder", "Spine2", (0.06, 0.10, 0.0)),
+        ("LeftArm", "LeftShoulder", (0.12, 0.0, 0.0)),
+        ("LeftForeArm", "LeftArm", (0.27, 0.0, 0.0)),
+        ("LeftHand", "LeftForeArm", (0.25, 0.0, 0.0)),
+        ("LeftHandIndex1", "LeftHand", (0.09, 0.0, 0.02)),
+        ("LeftUpLeg", "Hips", (0.09, -0.07, 0.0)),
+        ("LeftLeg", "LeftUpLeg", (0.0, -0.42, 0.0)),
+        ("LeftFoot", "LeftLeg", (0.0, -0.41, -0.01)),
+        ("LeftToeBase", "LeftFoot", (0.0, -0.06, 0.13)),
+        ("LeftToe_End", "LeftToeBase", (0.0, 0.0, 0.06)),
+    ]
+)
+LAFAN1_SPEC = with_right_side(
+    [
+        ("Hips", None, (0.0, 0.95, 0.0)),
+        ("LeftUpLeg", "Hips", (0.10, -0.05, 0.0)),
+        ("LeftLeg", "LeftUpLeg", (0.0, -0.43, 0.0)),
+        ("LeftFoot", "LeftLeg", (0.0, -0.42, 0.0)),
+        ("LeftToe", "LeftFoot", (0.0, -0.05, 0.16)),
+        ("Spine", "Hips", (0.0, 0.07, -0.01)),
+        ("Spine1", "Spine", (0.0, 0.126, 0.0)),
+        ("Spine2", "Spine1", (0.0, 0.123, 0.0)),
+        ("Neck", "Spine2", (0.0, 0.26, 0.0)),
+        ("Head", "Neck", (0.0, 0.118, 0.01)),
+        ("LeftShoulder", "Spine2", (0.06, 0.20, -0.015)),
+        ("LeftArm", "LeftShoulder", (0.113, 0.0, 0.0)),
+        ("LeftForeArm", "LeftArm", (0.33, 0.0, 0.0)),
+        ("LeftHand", "LeftForeArm", (0.25, 0.0, 0.0)),
+    ]
+)
+CMU_SPEC = with_right_side(
+    [
+        ("Hips", None, (0.0, 0.0, 0.0)),
+        ("LHipJoint", "Hips", (0.0, 0.0, 0.0)),
+        ("LeftUpLeg", "LHipJoint", (0.08, -0.09, 0.03)),
+        ("LeftLeg", "LeftUpLeg", (0.02, -0.40, 0.0)),
+        ("LeftFoot", "LeftLeg", (0.02, -0.40, 0.0)),
+        ("LeftToeBase", "LeftFoot", (0.0, -0.03, 0.13)),
+        ("LowerBack", "Hips", (0.0, 0.0, 0.0)),
+        ("Spine", "LowerBack", (0.0, 0.115, -0.01)),
+        ("Spine1", "Spine", (0.0, 0.115, 0.0)),
+        ("Neck", "Spine1", (0.0, 0.0, 0.0)),
+        ("Neck1", "Neck", (0.0, 0.10, 0.01)),
+        ("Head", "Neck1", (0.0, 0.10, -0.01)),
+        ("LeftShoulder", "Spine1", (0.0, 0.0, 0.0)),
+        ("LeftArm", "LeftShoulder", (0.19, 0.07, -0.02)),
+        ("LeftForeArm", "LeftArm", (0.28, 0.0, 0.0)),
+        ("LeftHand", "LeftForeArm", (0.20, 0.0, 0.0)),
+        ("LeftFingerBase", "LeftHand", (0.0, 0.0, 0.0)),
+        ("LeftHandIndex1", "LeftFingerBase", (0.04, 0.0, 0.0)),
+        ("LThumb", "LeftHand", (0.02, 0.0, 0.02)),
+    ]
+)
 
 
 @dataclass
@@ -261,9 +305,11 @@ def walk_motion() -> Motion:
 def test_channel_order_is_applied_as_listed() -> None:
     """Zrotation 90 then Xrotation 90 (R = Rz @ Rx) takes offset (0, 0, 1) to (1, 0, 0); the reverse order
     would give (0, -1, 0). Position channels replace the root's OFFSET; Yrotation 90 turns +X to -Z."""
-    text = ("HIERARCHY\nROOT a\n{\n OFFSET 5 5 5\n CHANNELS 4 Xposition Yposition Zposition Yrotation\n"
-            " JOINT b\n {\n  OFFSET 1 0 0\n  CHANNELS 2 Zrotation Xrotation\n  End Site\n  {\n   OFFSET 0 0 1\n  }\n"
-            " }\n}\nMOTION\nFrames: 2\nFrame Time: 0.5\n1 2 3 0 0 0\n1 2 3 90 90 90\n")  # fmt: skip
+    text = (
+        "HIERARCHY\nROOT a\n{\n OFFSET 5 5 5\n CHANNELS 4 Xposition Yposition Zposition Yrotation\n"
+        " JOINT b\n {\n  OFFSET 1 0 0\n  CHANNELS 2 Zrotation Xrotation\n  End Site\n  {\n   OFFSET 0 0 1\n  }\n"
+        " }\n}\nMOTION\nFrames: 2\nFrame Time: 0.5\n1 2 3 0 0 0\n1 2 3 90 90 90\n"
+    )
     bvh = parse_bvh(text)
     positions = bvh_world_positions(bvh).numpy()
     assert bvh.names == ("a", "b", "b/End Site") and bvh.fps == 2.0
@@ -315,9 +361,11 @@ def test_rest_frames_along_bones_give_the_same_positions() -> None:
 
 
 def test_lower_case_keywords_blank_lines_and_names_with_spaces() -> None:
-    text = ("hierarchy\n\nroot My Hips\n{\n\toffset 0 0 0\n\tchannels 3 xposition yposition zposition\n"
-            "\tend site\n\t{\n\t\toffset 0 1 0\n\t}\n}\n\nmotion\nframes: 1\nframe time: 0.0083333\n"
-            "\n1 2 3\n\n")  # fmt: skip
+    text = (
+        "hierarchy\n\nroot My Hips\n{\n\toffset 0 0 0\n\tchannels 3 xposition yposition zposition\n"
+        "\tend site\n\t{\n\t\toffset 0 1 0\n\t}\n}\n\nmotion\nframes: 1\nframe time: 0.0083333\n"
+        "\n1 2 3\n\n"
+    )
     bvh = parse_bvh(text)
     assert bvh.names == ("My Hips", "My Hips/End Site") and bvh.fps == 120.0
     np.testing.assert_allclose(bvh_world_positions(bvh)[0].numpy(), [[1, 2, 3], [1, 3, 3]])
@@ -452,8 +500,11 @@ def test_missing_joints_are_listed(tmp_path: Path) -> None:
     write_preset_file(case, path, frames=3, drop=("LeftToeBase", "LeftToe_End", "HeadTop_End"))
     text = path.read_text().replace("mixamorig:Neck", "mixamorig:Neck_Upper")
     path.write_text(text)
-    with pytest.raises(InputError, match=rf"{re.escape(str(path))}: the mixamo preset needs BVH joints that the "
-                       r"file lacks: LeftToeBase, Neck; the file's joints are: mixamorig:Hips"):  # fmt: skip
+    with pytest.raises(
+        InputError,
+        match=rf"{re.escape(str(path))}: the mixamo preset needs BVH joints that the "
+        r"file lacks: LeftToeBase, Neck; the file's joints are: mixamorig:Hips",
+    ):
         load_bvh(path, preset="mixamo")
     with pytest.raises(InputError, match="match no preset"):
         load_bvh(path)
@@ -488,8 +539,9 @@ def test_z_up_files(tmp_path: Path) -> None:
     turned[:, 0] = to_z_up @ rotations[:, 0]
     (tmp_path / "y.bvh").write_text(write_bvh(skeleton, rotations, root * 100, 1 / 30, "ZYX"))
     (tmp_path / "z.bvh").write_text(write_bvh(skeleton, turned, root @ to_z_up.T * 100, 1 / 30, "ZYX"))
-    np.testing.assert_allclose(load_bvh(tmp_path / "z.bvh", up="z").joints, load_bvh(tmp_path / "y.bvh").joints,
-                               atol=1e-5)  # fmt: skip
+    np.testing.assert_allclose(
+        load_bvh(tmp_path / "z.bvh", up="z").joints, load_bvh(tmp_path / "y.bvh").joints, atol=1e-5
+    )
 
 
 def test_retarget_keeps_our_own_skeleton(walk: np.ndarray) -> None:

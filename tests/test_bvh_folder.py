@@ -50,11 +50,15 @@ def write_folder(tmp_path: Path) -> Path:
 
 def test_bvh_folder_with_json_captions(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     folder = write_folder(tmp_path)
-    (folder / "captions.json").write_text(json.dumps({
-        "walk.bvh": ["a person walks", {"text": "a person walks forward", "start": 0.25, "end": 1.0}],
-        "run.bvh": {"captions": ["someone runs"], "split": "test"},
-        "sub/jump.bvh": "a person jumps",
-    }))  # fmt: skip
+    (folder / "captions.json").write_text(
+        json.dumps(
+            {
+                "walk.bvh": ["a person walks", {"text": "a person walks forward", "start": 0.25, "end": 1.0}],
+                "run.bvh": {"captions": ["someone runs"], "split": "test"},
+                "sub/jump.bvh": "a person jumps",
+            }
+        )
+    )
     items = load_bvh_folder(folder)
     assert [item.name for item in items] == ["walk", "run", "sub/jump"]
     assert "extra.bvh" in caplog.text
@@ -71,8 +75,12 @@ def test_bvh_folder_with_json_captions(tmp_path: Path, caplog: pytest.LogCapture
 
 def test_bvh_folder_with_csv_captions(tmp_path: Path) -> None:
     folder = write_folder(tmp_path)
-    rows = ["file,caption,start,end,split", "walk.bvh,a person walks,,,val", 'walk.bvh,"walks, then stops",0.5,1.25,',
-            "run.bvh,someone runs,0,0,"]  # fmt: skip
+    rows = [
+        "file,caption,start,end,split",
+        "walk.bvh,a person walks,,,val",
+        'walk.bvh,"walks, then stops",0.5,1.25,',
+        "run.bvh,someone runs,0,0,",
+    ]
     (folder / "captions.csv").write_text("\n".join(rows) + "\n")
     items = load_bvh_folder(folder, captions="captions.csv")
     assert [item.name for item in items] == ["walk", "run"]
@@ -198,12 +206,15 @@ def write_bandai_like(root: Path) -> Path:
     (root / "cfg" / "content_label.txt").write_text("\n".join(f"dataset-2_{c}" for c in CONTENTS) + "\n")
     (root / "cfg" / "style_label.txt").write_text("\n".join(f"dataset-2_{s}" for s in STYLES) + "\n")
     contents, styles = list(CONTENTS), list(STYLES)
-    for name, content, style in (("dataset-2_walk_elderly_001", "walk", "elderly"),
-                                 ("dataset-2_run_youthful_002", "run", "youthful"),
-                                 ("dataset-2_wave-left-hand_normal_003", "wave-left-hand", "normal")):  # fmt: skip
+    for name, content, style in (
+        ("dataset-2_walk_elderly_001", "walk", "elderly"),
+        ("dataset-2_run_youthful_002", "run", "youthful"),
+        ("dataset-2_wave-left-hand_normal_003", "wave-left-hand", "normal"),
+    ):
         save_bvh(Motion(walking_clip(frames=30, fps=30.0), 30.0), data / f"{name}.bvh")
-        (data / f"{name}.json").write_text(json.dumps({"content": contents.index(content),
-                                                      "style": styles.index(style)}))  # fmt: skip
+        (data / f"{name}.json").write_text(
+            json.dumps({"content": contents.index(content), "style": styles.index(style)})
+        )
     return data
 
 
@@ -251,9 +262,14 @@ def test_parse_source_reads_weights_and_keeps_at_signs_in_paths() -> None:
     source = parse_source("bvh:/data/mocap@2.5")
     assert (source.kind, source.path, source.weight) == ("bvh", "/data/mocap", 2.5)
     assert parse_source("bvh:/home/me@work/mocap").path == "/home/me@work/mocap"
-    for bad, message in (("builtin@0", "positive"), ("builtin@-1", "positive"), ("builtin@nan", "positive"),
-                         ("bvh", "unknown data source"), ("lafan:/x", "unknown data source"),
-                         ("builtin:/x", "unknown data source")):  # fmt: skip
+    for bad, message in (
+        ("builtin@0", "positive"),
+        ("builtin@-1", "positive"),
+        ("builtin@nan", "positive"),
+        ("bvh", "unknown data source"),
+        ("lafan:/x", "unknown data source"),
+        ("builtin:/x", "unknown data source"),
+    ):
         with pytest.raises(InputError, match=message):
             parse_source(bad)
 
@@ -282,8 +298,10 @@ def test_weighted_batches_draw_each_source_as_often_as_its_weight() -> None:
     items = rare + common
     probabilities = np.array([0.2 / 30] * 30 + [0.8 / 3] * 3)
     normalizer = Normalizer(np.zeros(FEATURE_DIM, np.float32), np.ones(FEATURE_DIM, np.float32))
-    table = {text: TextEmbedding(torch.zeros(1, 2, 8), torch.ones(1, 2, dtype=torch.bool), torch.zeros(1, 8))
-             for text in ("rare", "common")}  # fmt: skip
+    table = {
+        text: TextEmbedding(torch.zeros(1, 2, 8), torch.ones(1, 2, dtype=torch.bool), torch.zeros(1, 8))
+        for text in ("rare", "common")
+    }
     batcher = TrainingBatcher(items, normalizer, table, 40, 4, probabilities=probabilities)
     drawn = [caption for step in range(40) for caption in batcher.batch(16, 0, step).captions]
     assert abs(drawn.count("common") / len(drawn) - 0.8) < 0.05

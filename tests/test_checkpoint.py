@@ -103,8 +103,22 @@ def test_a_retired_setting_in_the_current_format_is_an_unknown_setting(old):
 def test_the_cli_says_it_in_one_line_with_exit_2(old, tmp_path, capsys):
     _as_format_1(old, model={"input_skip": True})
     out = tmp_path / "out"
-    code = main(["generate", "--model", str(old), "--text", "a person walks", "--length", "20", "--out", str(out),
-                 "--video", "none", "--quiet"])  # fmt: skip
+    code = main(
+        [
+            "generate",
+            "--model",
+            str(old),
+            "--text",
+            "a person walks",
+            "--length",
+            "20",
+            "--out",
+            str(out),
+            "--video",
+            "none",
+            "--quiet",
+        ]
+    )
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1 and "Traceback" not in err
     assert "format 1" in err and "input_skip=True" in err

@@ -37,11 +37,7 @@ def test_convert_between_features_joints_and_npz(tmp_path, walk):
 
 @pytest.mark.parametrize(
     "content,message",
-    [
-        (np.zeros((10, 21, 3)), "expected features"),
-        (np.full((10, 263), np.nan), "NaN"),
-        (np.zeros((1, 22, 3)), None),
-    ],
+    [(np.zeros((10, 21, 3)), "expected features"), (np.full((10, 263), np.nan), "NaN"), (np.zeros((1, 22, 3)), None)],
 )
 def test_convert_bad_input_is_one_line_and_exit_2(tmp_path, capsys, content, message):
     np.save(tmp_path / "bad.npy", content)

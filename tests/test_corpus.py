@@ -316,8 +316,25 @@ def test_cli_build_info_and_export(monkeypatch, tmp_path, capsys):
     # Without a cache the same clips are generated on their own.
     cached = [i for i in load_builtin(num_clips=100) if i.split == "test"][:2]
     monkeypatch.setenv("KEYTWEEN_CACHE", str(tmp_path / "empty"))
-    assert main(["corpus", "export", "--clips", "100", "--seed", "0", "--split", "test", "--out",
-                 str(tmp_path / "fresh"), "--count", "2"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "corpus",
+                "export",
+                "--clips",
+                "100",
+                "--seed",
+                "0",
+                "--split",
+                "test",
+                "--out",
+                str(tmp_path / "fresh"),
+                "--count",
+                "2",
+            ]
+        )
+        == 0
+    )
     assert not cache_path(100, 0).exists()
     for item in cached:
         fresh = Motion.load(tmp_path / "fresh" / f"{item.name}.npz")

@@ -23,10 +23,14 @@ def test_every_cited_document_exists_and_nothing_cites_a_missing_one():
 
 
 def test_every_cited_section_is_a_heading_of_its_document():
-    citations = [(source, name, section) for source in SOURCES
-                 for name, section in re.findall(r'docs/([\w-]+\.md), "([^"]+)"', source.read_text())]  # fmt: skip
+    citations = [
+        (source, name, section)
+        for source in SOURCES
+        for name, section in re.findall(r'docs/([\w-]+\.md), "([^"]+)"', source.read_text())
+    ]
     assert len(citations) >= 5
     for source, name, section in citations:
         headings = _headings(ROOT / "docs" / name)
         assert any(heading.startswith(section) for heading in headings), (
-            f'{source.relative_to(ROOT)} cites docs/{name}, "{section}", which has no such section')
+            f'{source.relative_to(ROOT)} cites docs/{name}, "{section}", which has no such section'
+        )

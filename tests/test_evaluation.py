@@ -24,8 +24,10 @@ EXACT = {method.key for method in METHODS if method.exact}
 
 def _test_items():
     clips = [canonicalize(walking_clip(frames=49, seed=100 + i, turn=(i % 5) * 0.6 - 1.2)) for i in range(8)]
-    return [MotionItem(f"t{i}", joints_to_features(clip, "absolute"), (Caption(CAPTIONS[i % 4]),), 20.0, split="test")
-            for i, clip in enumerate(clips)]  # fmt: skip
+    return [
+        MotionItem(f"t{i}", joints_to_features(clip, "absolute"), (Caption(CAPTIONS[i % 4]),), 20.0, split="test")
+        for i, clip in enumerate(clips)
+    ]
 
 
 @pytest.fixture(scope="module")
@@ -49,8 +51,17 @@ def tiny_evaluator(tmp_path_factory, tiny_model, test_items):
     """An evaluator trained for two steps: the checks here do not need a good one."""
     from keytween.evaluator import EvaluatorConfig, train_evaluator
 
-    config = EvaluatorConfig(width=16, latent_dim=16, heads=2, ff_dim=32, motion_layers=1, text_layers=1, steps=2,
-                             batch_size=4, warmup_steps=0)  # fmt: skip
+    config = EvaluatorConfig(
+        width=16,
+        latent_dim=16,
+        heads=2,
+        ff_dim=32,
+        motion_layers=1,
+        text_layers=1,
+        steps=2,
+        batch_size=4,
+        warmup_steps=0,
+    )
     out = tmp_path_factory.mktemp("evaluator") / "evaluator"
     train_evaluator({"train": test_items}, out, config, progress=False)
     return out
@@ -124,8 +135,11 @@ def test_protocol_keyframes(test_items):
 def test_exact_rows_meet_keyframes_and_real_is_the_reference(results):
     for table in results.tables:
         labels = [row.method.key for row in table.rows]
-        expected = [m.key for m in METHODS] if not table.setting.is_edit else \
-            ["real", "imputation", "gradient", "locg_glog", "full_uniform", "full_raw", "full"]  # fmt: skip
+        expected = (
+            [m.key for m in METHODS]
+            if not table.setting.is_edit
+            else ["real", "imputation", "gradient", "locg_glog", "full_uniform", "full_raw", "full"]
+        )
         assert labels == expected
         for row in table.rows:
             # A pose edit moves an end effector 15-30 cm with the pelvis kept: on the source's rigid skeleton
@@ -169,16 +183,16 @@ def test_rows_without_their_model_are_left_out_and_runs_repeat(test_items, gener
         run_evaluation(EvalConfig(protocols=("edit",), samples=4, methods=("linear",)), test_items, {}, evaluator)
 
 
-def test_worker_processes_give_the_same_tables(results, test_items, generator, evaluator, tiny_model,
-                                                tiny_evaluator):  # fmt: skip
+def test_worker_processes_give_the_same_tables(results, test_items, generator, evaluator, tiny_model, tiny_evaluator):
     import functools
 
     config = results.config
     load = functools.partial(_load_in_worker, tiny_model, tiny_evaluator)
     calls = []
     generators = {"main": generator, "locg": generator, "glog": generator}
-    parallel = run_evaluation(config, test_items, generators, evaluator,
-                              lambda done, total: calls.append((done, total)), workers=2, load=load)  # fmt: skip
+    parallel = run_evaluation(
+        config, test_items, generators, evaluator, lambda done, total: calls.append((done, total)), workers=2, load=load
+    )
     total = config.repeats * config.samples * sum(len(table.rows) for table in results.tables)
     assert calls[0] == (0, total) and calls[-1] == (total, total)  # the total at once, then one call per unit
     assert len(calls) == 1 + config.repeats * len(results.tables) and calls == sorted(calls)
@@ -225,8 +239,24 @@ def cli_data(monkeypatch, test_items):
 
 def _eval(out, tiny_model, tiny_evaluator, *extra):
     # One process: cli_data's stand-in for the test split lives in this process only.
-    return main(["eval", "--samples", "4", "--steps", "2", "--model", str(tiny_model), "--evaluator",
-                 str(tiny_evaluator), "--workers", "1", "--out", str(out), *extra])  # fmt: skip
+    return main(
+        [
+            "eval",
+            "--samples",
+            "4",
+            "--steps",
+            "2",
+            "--model",
+            str(tiny_model),
+            "--evaluator",
+            str(tiny_evaluator),
+            "--workers",
+            "1",
+            "--out",
+            str(out),
+            *extra,
+        ]
+    )
 
 
 def _csv(path):
@@ -236,12 +266,25 @@ def _csv(path):
 
 def test_cli_writes_tables_csv_config_and_plots(tmp_path, tiny_model, tiny_evaluator, cli_data, capsys):
     out = tmp_path / "out"
-    code = _eval(out, tiny_model, tiny_evaluator, "--protocol", "sparsity", "--repeats", "1", "--methods",
-                 "real,linear,imputation,full")  # fmt: skip
+    code = _eval(
+        out,
+        tiny_model,
+        tiny_evaluator,
+        "--protocol",
+        "sparsity",
+        "--repeats",
+        "1",
+        "--methods",
+        "real,linear,imputation,full",
+    )
     assert code == 0, capsys.readouterr().err
     rows = _csv(out / "results.csv")
-    assert [(r["setting"], r["method"]) for r in rows[:4]] == [("K=0", "real"), ("K=0", "linear"),
-                                                               ("K=0", "imputation"), ("K=0", "full")]  # fmt: skip
+    assert [(r["setting"], r["method"]) for r in rows[:4]] == [
+        ("K=0", "real"),
+        ("K=0", "linear"),
+        ("K=0", "imputation"),
+        ("K=0", "full"),
+    ]
     assert len(rows) == 16 and {r["protocol"] for r in rows} == {"sparsity"}
     for row in rows:
         assert float(row["keyframe_error_cm"]) < 1e-2 and row["keyframe_error_cm_ci95"] == "n/a"
@@ -254,12 +297,22 @@ def test_cli_writes_tables_csv_config_and_plots(tmp_path, tiny_model, tiny_evalu
     assert config["command"].startswith("keytween eval --protocol sparsity --samples 4 --repeats 1 --steps 2")
     assert config["wall_seconds"] > 0 and len(config["clips_per_repeat"][0]) == 4
     plots = {p.name for p in (out / "plots").iterdir()}
-    assert {"bars_sparsity_K0.png", "bars_sparsity_K20.png", "sparsity.png", "refinement.png",
-            "foot_contact.png"} <= plots  # fmt: skip
+    assert {
+        "bars_sparsity_K0.png",
+        "bars_sparsity_K20.png",
+        "sparsity.png",
+        "refinement.png",
+        "foot_contact.png",
+    } <= plots
     for name in plots:
         assert (out / "plots" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert set(config["files"]) == {"results.md", "results.csv", "results.json", "config.json",
-                                    *(f"plots/{name}" for name in plots)}  # fmt: skip
+    assert set(config["files"]) == {
+        "results.md",
+        "results.csv",
+        "results.json",
+        "config.json",
+        *(f"plots/{name}" for name in plots),
+    }
     results = json.loads((out / "results.json").read_text())
     sanity = results["evaluator_sanity"]  # the real clips against own and shuffled captions, every run
     assert sanity["clips"] == 8 and len(sanity["own_captions"]) == len(sanity["shuffled_captions"]) == 3
@@ -284,14 +337,17 @@ def test_cli_writes_tables_csv_config_and_plots(tmp_path, tiny_model, tiny_evalu
     assert (tmp_path / "again" / "results.csv").read_bytes() == (out / "results.csv").read_bytes()
 
 
-@pytest.mark.parametrize("extra, message", [
-    (("--protocol", "bogus"), "unknown protocol 'bogus'"),
-    (("--samples", "40"), "multiple of 32"),
-    (("--samples", "1"), "--samples must be"),
-    (("--methods", "full,nope"), "unknown method 'nope'"),
-    (("--workers", "0"), "--workers must be at least 1"),
-    (("--workers", "many"), "--workers must be a whole number or auto"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (("--protocol", "bogus"), "unknown protocol 'bogus'"),
+        (("--samples", "40"), "multiple of 32"),
+        (("--samples", "1"), "--samples must be"),
+        (("--methods", "full,nope"), "unknown method 'nope'"),
+        (("--workers", "0"), "--workers must be at least 1"),
+        (("--workers", "many"), "--workers must be a whole number or auto"),
+    ],
+)
 def test_cli_bad_input_is_one_line_and_exit_2(tmp_path, capsys, extra, message):
     code = main(["eval", "--out", str(tmp_path / "out"), "--samples", "4", *extra])
     err = capsys.readouterr().err
@@ -302,8 +358,19 @@ def test_cli_bad_input_is_one_line_and_exit_2(tmp_path, capsys, extra, message):
 def test_cli_refuses_an_ablation_row_model_that_is_not_the_ablation(tmp_path, tiny_model, capsys):
     # The tiny model has both guidance pathways, so it is neither LocG nor GloG.
     for flag, needed in (("--locg-model", "--no-global-guidance"), ("--glog-model", "--no-local-guidance")):
-        code = main(["eval", "--out", str(tmp_path / "out"), "--samples", "4", "--model", str(tiny_model),
-                     flag, str(tiny_model)])  # fmt: skip
+        code = main(
+            [
+                "eval",
+                "--out",
+                str(tmp_path / "out"),
+                "--samples",
+                "4",
+                "--model",
+                str(tiny_model),
+                flag,
+                str(tiny_model),
+            ]
+        )
         err = capsys.readouterr().err
         assert code == 2 and needed in err and str(tiny_model) in err and err.count("\n") == 1
         assert not (tmp_path / "out").exists()
@@ -340,8 +407,16 @@ def test_a_worker_that_dies_is_a_clear_error(test_items, generator, evaluator):
 def test_field_variants_floor_and_multimodality_columns(test_items, generator, evaluator):
     import math
 
-    config = EvalConfig(protocols=("inbetween", "sparsity"), samples=4, repeats=1, steps=2, mm_texts=1,
-                        mm_samples=11, sparsity_levels=(0,), methods=("real", "linear", "full"))  # fmt: skip
+    config = EvalConfig(
+        protocols=("inbetween", "sparsity"),
+        samples=4,
+        repeats=1,
+        steps=2,
+        mm_texts=1,
+        mm_samples=11,
+        sparsity_levels=(0,),
+        methods=("real", "linear", "full"),
+    )
     done = []
     results = run_evaluation(config, test_items, {"main": generator}, evaluator, lambda d, t: done.append((d, t)))
     inbetween, sparsity = results.tables
@@ -393,8 +468,9 @@ def test_update_document_replaces_only_its_section(tmp_path):
 
     run = tmp_path / "assets" / "eval"
     run.mkdir(parents=True)
-    (run / "results.md").write_text("# keytween evaluation\n\n## In-betweening\n\n![bars](plots/bars.png)\n"
-                                    "[web](https://example.org)\n")  # fmt: skip
+    (run / "results.md").write_text(
+        "# keytween evaluation\n\n## In-betweening\n\n![bars](plots/bars.png)\n[web](https://example.org)\n"
+    )
     page = tmp_path / "docs" / "results.md"
     page.parent.mkdir()
     page.write_text(f"# Results\n\nprose before\n\n{DOC_BEGIN}\nold tables\n{DOC_END}\n\nprose after\n")
@@ -418,8 +494,10 @@ def test_cli_sizes_quick_all_and_doc(tmp_path, tiny_model, tiny_evaluator, cli_d
     from keytween.evaluation import runner
 
     # The command writes the field's sizes down too (so that --help does not import the evaluation).
-    assert (eval_command.FIELD_MM_TEXTS, eval_command.FIELD_MM_SAMPLES) == (runner.FIELD_MM_TEXTS,
-                                                                          runner.FIELD_MM_SAMPLES)  # fmt: skip
+    assert (eval_command.FIELD_MM_TEXTS, eval_command.FIELD_MM_SAMPLES) == (
+        runner.FIELD_MM_TEXTS,
+        runner.FIELD_MM_SAMPLES,
+    )
 
     field = argparse.Namespace(samples=None, quick=False, mm_texts=None)
     resolve_sizes(field)
@@ -441,9 +519,36 @@ def test_cli_sizes_quick_all_and_doc(tmp_path, tiny_model, tiny_evaluator, cli_d
     from keytween.evaluation.report import DOC_BEGIN, DOC_END
 
     page.write_text(f"intro\n{DOC_BEGIN}\n{DOC_END}\n")
-    code = main(["eval", "--samples", "all", "--repeats", "1", "--steps", "2", "--protocol", "partial", "--methods",
-                 "real,full", "--mm-texts", "1", "--mm-samples", "11", "--model", str(tiny_model), "--evaluator",
-                 str(tiny_evaluator), "--workers", "1", "--quiet", "--out", str(out), "--doc", str(page)])  # fmt: skip
+    code = main(
+        [
+            "eval",
+            "--samples",
+            "all",
+            "--repeats",
+            "1",
+            "--steps",
+            "2",
+            "--protocol",
+            "partial",
+            "--methods",
+            "real,full",
+            "--mm-texts",
+            "1",
+            "--mm-samples",
+            "11",
+            "--model",
+            str(tiny_model),
+            "--evaluator",
+            str(tiny_evaluator),
+            "--workers",
+            "1",
+            "--quiet",
+            "--out",
+            str(out),
+            "--doc",
+            str(page),
+        ]
+    )
     assert code == 0, capsys.readouterr().err
     config = json.loads((out / "config.json").read_text())
     assert config["config"]["samples"] == 8 and config["config"]["whole_split"]  # every eligible test clip

@@ -32,8 +32,18 @@ from keytween.evaluator import (
 from keytween.metrics import fid, mm_dist, r_precision
 from keytween.resample import resample_joints
 
-TINY = dict(width=64, latent_dim=64, motion_layers=1, text_layers=1, heads=2, ff_dim=128, batch_size=32,
-            learning_rate=2e-3, warmup_steps=10, dropout=0.0)  # fmt: skip
+TINY = dict(
+    width=64,
+    latent_dim=64,
+    motion_layers=1,
+    text_layers=1,
+    heads=2,
+    ff_dim=128,
+    batch_size=32,
+    learning_rate=2e-3,
+    warmup_steps=10,
+    dropout=0.0,
+)
 
 
 @pytest.fixture(scope="module")

@@ -10,14 +10,7 @@ import threading
 import pytest
 
 from keytween.errors import CheckpointError, InputError
-from keytween.files import (
-    atomic_write,
-    atomic_write_text,
-    read_record,
-    temp_files,
-    temp_path,
-    temp_writer_pid,
-)
+from keytween.files import atomic_write, atomic_write_text, read_record, temp_files, temp_path, temp_writer_pid
 from keytween.outputs import check_folder
 
 
@@ -31,8 +24,10 @@ def test_concurrent_writers_of_one_file_never_share_a_temp_name(tmp_path):
         start.wait()  # every writer holds its temp file at once before any renames
         temp.write_text(text)
 
-    threads = [threading.Thread(target=atomic_write, args=(target, lambda t, i=i: write(t, f"writer {i}" * 1000)))
-               for i in range(8)]  # fmt: skip
+    threads = [
+        threading.Thread(target=atomic_write, args=(target, lambda t, i=i: write(t, f"writer {i}" * 1000)))
+        for i in range(8)
+    ]
     for thread in threads:
         thread.start()
     for thread in threads:

@@ -51,8 +51,12 @@ def test_the_readme_python_example_runs_as_written(tmp_path, monkeypatch):
     stated = keytween.load_keyframes("my_keyframes.json")
     assert len(result.motions) == 3 and result.info.sampling.steps == 10
     for motion in result.motions:  # the shipped model meets the example's keyframes exactly
-        assert np.abs(motion.joints[stated.keyframes.frames] - stated.keyframes.positions)[
-            stated.keyframes.joint_mask].max() < 1e-4  # fmt: skip
+        assert (
+            np.abs(motion.joints[stated.keyframes.frames] - stated.keyframes.positions)[
+                stated.keyframes.joint_mask
+            ].max()
+            < 1e-4
+        )
     assert keytween.Motion.load("walk.npz").num_frames == stated.length
     assert keytween.load_motion("walk.bvh").num_frames == stated.length
     assert np.abs(edited.joints[:40] - walk.joints[:40]).max() < 1e-4  # the locked frames

@@ -25,8 +25,25 @@ def keyframe_file(tmp_path):
 
 def test_generate_writes_npz_bvh_video_and_report(tmp_path, tiny_model, keyframe_file, capsys):
     out = tmp_path / "out"
-    code = main(["generate", "--keyframes", str(keyframe_file), "--model", str(tiny_model), "--samples", "2",
-                 "--steps", "4", "--out", str(out), "--video", "gif", "--quiet", "--plot-refinement"])  # fmt: skip
+    code = main(
+        [
+            "generate",
+            "--keyframes",
+            str(keyframe_file),
+            "--model",
+            str(tiny_model),
+            "--samples",
+            "2",
+            "--steps",
+            "4",
+            "--out",
+            str(out),
+            "--video",
+            "gif",
+            "--quiet",
+            "--plot-refinement",
+        ]
+    )
     assert code == 0, capsys.readouterr().err
     names = {p.name for p in out.iterdir()}
     assert {"sample_0.npz", "sample_0.bvh", "sample_0.gif", "sample_1.npz", "report.json", "keyframes.json"} <= names
@@ -44,32 +61,116 @@ def test_generate_writes_npz_bvh_video_and_report(tmp_path, tiny_model, keyframe
     deviation = np.linalg.norm(rigid - motion.joints, axis=-1).max()
     assert abs(report["samples"][0]["bvh_max_deviation_cm"] - 100 * deviation) < 1e-3
     exact = tmp_path / "exact"
-    assert main(["generate", "--keyframes", str(keyframe_file), "--model", str(tiny_model), "--steps", "4",
-                 "--out", str(exact), "--video", "none", "--bvh-joint-positions", "--quiet"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "generate",
+                "--keyframes",
+                str(keyframe_file),
+                "--model",
+                str(tiny_model),
+                "--steps",
+                "4",
+                "--out",
+                str(exact),
+                "--video",
+                "none",
+                "--bvh-joint-positions",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     exact_report = json.loads((exact / "report.json").read_text())["samples"][0]
     assert exact_report["bvh_max_deviation_cm"] < 1e-3 and exact_report["bvh_keyframe_error_max_cm"] < 1e-3
     # An existing folder is kept unless --force.
-    again = main(["generate", "--keyframes", str(keyframe_file), "--model", str(tiny_model), "--out", str(out),
-                  "--steps", "2", "--video", "none", "--quiet"])  # fmt: skip
+    again = main(
+        [
+            "generate",
+            "--keyframes",
+            str(keyframe_file),
+            "--model",
+            str(tiny_model),
+            "--out",
+            str(out),
+            "--steps",
+            "2",
+            "--video",
+            "none",
+            "--quiet",
+        ]
+    )
     assert again == 2 and "--force" in capsys.readouterr().err
     assert (out / "sample_1.npz").exists()
     # --force replaces an earlier output, never a folder holding anything else (a user's notes, a subfolder).
     (out / "notes.txt").write_text("mine")
-    forced = main(["generate", "--keyframes", str(keyframe_file), "--model", str(tiny_model), "--out", str(out),
-                   "--steps", "2", "--video", "none", "--quiet", "--force"])  # fmt: skip
+    forced = main(
+        [
+            "generate",
+            "--keyframes",
+            str(keyframe_file),
+            "--model",
+            str(tiny_model),
+            "--out",
+            str(out),
+            "--steps",
+            "2",
+            "--video",
+            "none",
+            "--quiet",
+            "--force",
+        ]
+    )
     assert forced == 2 and "notes.txt" in capsys.readouterr().err
     assert (out / "notes.txt").read_text() == "mine" and (out / "sample_1.npz").exists()
     (out / "notes.txt").unlink()
-    assert main(["generate", "--keyframes", str(keyframe_file), "--model", str(tiny_model), "--out", str(out),
-                 "--steps", "2", "--video", "none", "--quiet", "--force", "--samples", "1"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "generate",
+                "--keyframes",
+                str(keyframe_file),
+                "--model",
+                str(tiny_model),
+                "--out",
+                str(out),
+                "--steps",
+                "2",
+                "--video",
+                "none",
+                "--quiet",
+                "--force",
+                "--samples",
+                "1",
+            ]
+        )
+        == 0
+    )
     assert not (out / "sample_1.npz").exists() and (out / "sample_0.npz").exists()  # replaced, not merged
 
 
 def test_the_fast_preset(tmp_path, tiny_model, keyframe_file, capsys):
     out = tmp_path / "fast"
-    code = main(["--threads", "1", "generate", "--keyframes", str(keyframe_file), "--model", str(tiny_model),
-                 "--preset", "fast", "--precision", "bfloat16", "--out", str(out), "--video", "none",
-                 "--quiet"])  # fmt: skip
+    code = main(
+        [
+            "--threads",
+            "1",
+            "generate",
+            "--keyframes",
+            str(keyframe_file),
+            "--model",
+            str(tiny_model),
+            "--preset",
+            "fast",
+            "--precision",
+            "bfloat16",
+            "--out",
+            str(out),
+            "--video",
+            "none",
+            "--quiet",
+        ]
+    )
     assert code == 0, capsys.readouterr().err
     report = json.loads((out / "report.json").read_text())
     assert report["preset"] == "fast" and report["steps"] == 10 and report["timestep_spacing"] == "trailing"
@@ -81,15 +182,50 @@ def test_keyframes_from_a_motion_and_editing(tmp_path, tiny_model, walk, capsys)
     source = Motion(walk[:40], 20.0, "a person walks")
     source.save(tmp_path / "walk.npz")
     out = tmp_path / "from"
-    code = main(["generate", "--text", "walk", "--keyframes-from", str(tmp_path / "walk.npz"), "--frames", "0,20,39",
-                 "--joints", "pelvis,left_wrist", "--model", str(tiny_model), "--steps", "3", "--out", str(out),
-                 "--video", "none", "--quiet"])  # fmt: skip
+    code = main(
+        [
+            "generate",
+            "--text",
+            "walk",
+            "--keyframes-from",
+            str(tmp_path / "walk.npz"),
+            "--frames",
+            "0,20,39",
+            "--joints",
+            "pelvis,left_wrist",
+            "--model",
+            str(tiny_model),
+            "--steps",
+            "3",
+            "--out",
+            str(out),
+            "--video",
+            "none",
+            "--quiet",
+        ]
+    )
     assert code == 0, capsys.readouterr().err
     generated = Motion.load(out / "sample_0.npz")
     assert np.abs(generated.joints[[0, 20, 39]][:, [0, 20]] - walk[[0, 20, 39]][:, [0, 20]]).max() < 1e-4
     edited = tmp_path / "edited"
-    code = main(["edit", "--motion", str(tmp_path / "walk.npz"), "--lock", "0:10", "--model", str(tiny_model),
-                 "--steps", "3", "--out", str(edited), "--video", "none", "--quiet"])  # fmt: skip
+    code = main(
+        [
+            "edit",
+            "--motion",
+            str(tmp_path / "walk.npz"),
+            "--lock",
+            "0:10",
+            "--model",
+            str(tiny_model),
+            "--steps",
+            "3",
+            "--out",
+            str(edited),
+            "--video",
+            "none",
+            "--quiet",
+        ]
+    )
     assert code == 0, capsys.readouterr().err
     result = Motion.load(edited / "sample_0.npz")
     assert np.abs(result.joints[:10] - walk[:10]).max() < 1e-4
@@ -104,9 +240,28 @@ def test_a_30_fps_source_is_resampled_by_time_and_said_so(tmp_path, tiny_model, 
     walk30 = walking_clip(frames=91, fps=30.0)  # 3 s
     save_bvh(Motion(walk30, 30.0), tmp_path / "walk30.bvh")
     out = tmp_path / "from30"
-    code = main(["generate", "--text", "walk", "--keyframes-from", str(tmp_path / "walk30.bvh"), "--frames", "0,30,60",
-                 "--bvh-preset", "keytween", "--model", str(tiny_model), "--steps", "3", "--out", str(out),
-                 "--video", "none", "--quiet"])  # fmt: skip
+    code = main(
+        [
+            "generate",
+            "--text",
+            "walk",
+            "--keyframes-from",
+            str(tmp_path / "walk30.bvh"),
+            "--frames",
+            "0,30,60",
+            "--bvh-preset",
+            "keytween",
+            "--model",
+            str(tiny_model),
+            "--steps",
+            "3",
+            "--out",
+            str(out),
+            "--video",
+            "none",
+            "--quiet",
+        ]
+    )
     err = capsys.readouterr().err
     assert code == 0, err
     assert "is 30 fps; resampled by time to the model's 20 fps (61 frames" in err
@@ -115,8 +270,24 @@ def test_a_30_fps_source_is_resampled_by_time_and_said_so(tmp_path, tiny_model, 
     # Frame 30 at 20 fps is 1.5 s: the source's frame 45 at 30 fps.
     assert np.abs(generated.joints[30] - walk30[45]).max() < 1e-3
     Motion(walk30, 30.0).save(tmp_path / "walk30.npz")
-    code = main(["edit", "--motion", str(tmp_path / "walk30.npz"), "--lock", "0:10", "--model", str(tiny_model),
-                 "--steps", "2", "--out", str(tmp_path / "edit30"), "--video", "none", "--quiet"])  # fmt: skip
+    code = main(
+        [
+            "edit",
+            "--motion",
+            str(tmp_path / "walk30.npz"),
+            "--lock",
+            "0:10",
+            "--model",
+            str(tiny_model),
+            "--steps",
+            "2",
+            "--out",
+            str(tmp_path / "edit30"),
+            "--video",
+            "none",
+            "--quiet",
+        ]
+    )
     assert code == 0 and "resampled by time" in capsys.readouterr().err
     assert Motion.load(tmp_path / "edit30" / "sample_0.npz").num_frames == 61
 
@@ -144,12 +315,40 @@ def test_bad_generate_requests(tmp_path, tiny_model, capsys, arguments, message,
 def test_bad_models_and_edits(tmp_path, tiny_model, capsys, walk):
     (tmp_path / "broken").mkdir()
     (tmp_path / "broken" / "config.json").write_text("{}")
-    assert main(["generate", "--text", "w", "--length", "20", "--model", str(tmp_path / "broken"),
-                 "--out", str(tmp_path / "o")]) == 2  # fmt: skip
+    assert (
+        main(
+            [
+                "generate",
+                "--text",
+                "w",
+                "--length",
+                "20",
+                "--model",
+                str(tmp_path / "broken"),
+                "--out",
+                str(tmp_path / "o"),
+            ]
+        )
+        == 2
+    )
     assert "config.json" in capsys.readouterr().err
     Motion(walk, 20.0).save(tmp_path / "m.npz")
-    assert main(["edit", "--motion", str(tmp_path / "m.npz"), "--lock", "0-4", "--model", str(tiny_model),
-                 "--out", str(tmp_path / "e")]) == 2  # fmt: skip
+    assert (
+        main(
+            [
+                "edit",
+                "--motion",
+                str(tmp_path / "m.npz"),
+                "--lock",
+                "0-4",
+                "--model",
+                str(tiny_model),
+                "--out",
+                str(tmp_path / "e"),
+            ]
+        )
+        == 2
+    )
     assert "START:END" in capsys.readouterr().err
     # A motion at another frame rate is resampled by time (test_a_30_fps_source_is_resampled_by_time_and_said_so).
 
@@ -163,8 +362,25 @@ def test_demo_runs_the_example(tmp_path, tiny_model, capsys):
 
 def test_generated_files_are_skeletal_and_exact_in_the_bvh(tmp_path, tiny_model, keyframe_file, capsys):
     out = tmp_path / "out"
-    assert main(["generate", "--keyframes", str(keyframe_file), "--model", str(tiny_model), "--steps", "4",
-                 "--out", str(out), "--video", "none", "--quiet"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "generate",
+                "--keyframes",
+                str(keyframe_file),
+                "--model",
+                str(tiny_model),
+                "--steps",
+                "4",
+                "--out",
+                str(out),
+                "--video",
+                "none",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     line = capsys.readouterr().out
     assert "in the BVH" in line and "bones +-0.00 cm" in line
     sample = json.loads((out / "report.json").read_text())["samples"][0]
@@ -181,13 +397,34 @@ def test_generated_files_are_skeletal_and_exact_in_the_bvh(tmp_path, tiny_model,
 
 def test_an_unreachable_keyframe_is_a_warning_with_exit_0(tmp_path, tiny_model, capsys):
     far = {"frame": 20, "joints": {"pelvis": [0, 0.93, 0], "right_wrist": [-2.5, 1.2, 0]}}
-    stated = {"fps": 20, "length": 30, "text": "a person reaches out",
-              "keyframes": [{"frame": 0, "joints": {"pelvis": [0, 0.93, 0]}}, far]}  # fmt: skip
+    stated = {
+        "fps": 20,
+        "length": 30,
+        "text": "a person reaches out",
+        "keyframes": [{"frame": 0, "joints": {"pelvis": [0, 0.93, 0]}}, far],
+    }
     path = tmp_path / "far.json"
     path.write_text(json.dumps(stated))
     out = tmp_path / "out"
-    assert main(["generate", "--keyframes", str(path), "--model", str(tiny_model), "--steps", "4", "--out", str(out),
-                 "--video", "none", "--quiet"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "generate",
+                "--keyframes",
+                str(path),
+                "--model",
+                str(tiny_model),
+                "--steps",
+                "4",
+                "--out",
+                str(out),
+                "--video",
+                "none",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     err = capsys.readouterr().err
     assert "warning: sample 0: keyframe at frame 20: right_wrist cannot be reached" in err
     sample = json.loads((out / "report.json").read_text())["samples"][0]
@@ -198,8 +435,26 @@ def test_an_unreachable_keyframe_is_a_warning_with_exit_0(tmp_path, tiny_model, 
 
 def test_raw_output_is_the_network_joints(tmp_path, tiny_model, keyframe_file, capsys):
     out = tmp_path / "out"
-    assert main(["generate", "--keyframes", str(keyframe_file), "--model", str(tiny_model), "--steps", "4",
-                 "--out", str(out), "--video", "none", "--quiet", "--raw"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "generate",
+                "--keyframes",
+                str(keyframe_file),
+                "--model",
+                str(tiny_model),
+                "--steps",
+                "4",
+                "--out",
+                str(out),
+                "--video",
+                "none",
+                "--quiet",
+                "--raw",
+            ]
+        )
+        == 0
+    )
     report = json.loads((out / "report.json").read_text())
     assert report["skeleton_solve"] is None and not report["samples"][0]["skeletal"]
     assert not Motion.load(out / "sample_0.npz").is_skeletal

@@ -38,8 +38,10 @@ TEXTS = {
 @lru_cache(maxsize=1)
 def source_clips() -> dict[str, np.ndarray]:
     """Canonicalised joints of the source clips, as HumanML3D's new_joints holds them."""
-    return {name: canonicalize(walking_clip(frames, seed=i), floor=True)
-            for i, (name, frames) in enumerate(CLIP_FRAMES.items())}  # fmt: skip
+    return {
+        name: canonicalize(walking_clip(frames, seed=i), floor=True)
+        for i, (name, frames) in enumerate(CLIP_FRAMES.items())
+    }
 
 
 def write_folder(root: Path) -> Path:
@@ -87,8 +89,9 @@ def test_loading_gives_whole_clips_and_caption_crops(folder):
     assert whole.captions[0].tokens == "a/DET person/NOUN walk/VERB forward/ADV"
     assert whole.num_frames == 119 and whole.fps == 20.0 and whole.split == "train"
     assert items["A_000001"].num_frames == 60 and items["A_000002"].num_frames == 50
-    assert items["A_000001"].captions == (Caption("a person walks and turns.", 0.0, 0.0,
-                                                  "a/DET person/NOUN walk/VERB and/CCONJ turn/VERB"),)  # fmt: skip
+    assert items["A_000001"].captions == (
+        Caption("a person walks and turns.", 0.0, 0.0, "a/DET person/NOUN walk/VERB and/CCONJ turn/VERB"),
+    )
     assert items["000005"].num_frames == 196
     assert load_humanml3d(folder, "test") == []
 
@@ -223,11 +226,21 @@ def test_import_joints_round_trips_through_load_humanml3d(tmp_path, capsys):
     out = tmp_path / "imported"
     assert main(["import-joints", str(source), str(out)]) == 0
     assert "8 clips" in capsys.readouterr().out
-    assert sorted(p.name for p in out.iterdir()) == ["Mean.npy", "Std.npy", "new_joint_vecs", "new_joints", "test.txt",
-                                                     "texts", "train.txt", "val.txt"]  # fmt: skip
+    assert sorted(p.name for p in out.iterdir()) == [
+        "Mean.npy",
+        "Std.npy",
+        "new_joint_vecs",
+        "new_joints",
+        "test.txt",
+        "texts",
+        "train.txt",
+        "val.txt",
+    ]
     lines = (out / "texts" / "clip_03.txt").read_text().splitlines()
-    assert lines == ["A person walks, number clip_03!#a/OTHER person/OTHER walks/OTHER number/OTHER clip/OTHER "
-                     "03/OTHER#0.0#0.0", "then stops.#then/OTHER stops/OTHER#0.0#0.0"]  # fmt: skip
+    assert lines == [
+        "A person walks, number clip_03!#a/OTHER person/OTHER walks/OTHER number/OTHER clip/OTHER 03/OTHER#0.0#0.0",
+        "then stops.#then/OTHER stops/OTHER#0.0#0.0",
+    ]
     split_names = {s: (out / f"{s}.txt").read_text().split() for s in ("train", "val", "test")}
     assert sorted(sum(split_names.values(), [])) == sorted(clips)
     assert all(split_of(name) == s for s, names in split_names.items() for name in names)
@@ -335,8 +348,10 @@ def test_splits_are_deterministic_and_about_80_10_10():
 
 
 def test_simple_tokens_are_lowercase_words_tagged_other():
-    assert simple_tokens("A person walks, then Turns left!") == "a/OTHER person/OTHER walks/OTHER then/OTHER " \
-                                                               "turns/OTHER left/OTHER"  # fmt: skip
+    assert (
+        simple_tokens("A person walks, then Turns left!") == "a/OTHER person/OTHER walks/OTHER then/OTHER "
+        "turns/OTHER left/OTHER"
+    )
 
 
 def test_lenient_loading_skips_a_clip_whose_every_caption_line_is_bad(folder):

@@ -40,9 +40,16 @@ def test_example_file_shipped_with_the_package_is_valid():
 
 
 def test_a_full_file_is_read_in_world_space(tmp_path):
-    data = {"fps": 30, "length": 90, "units": "cm", "text": "hello",
-            "keyframes": [{"frame": 60, "joints": {"pelvis": [0, 93, 100]}, "facing_deg": 90},
-                          {"frame": 0, "joints": {"left_wrist": [0, 0, 0]}}]}  # fmt: skip
+    data = {
+        "fps": 30,
+        "length": 90,
+        "units": "cm",
+        "text": "hello",
+        "keyframes": [
+            {"frame": 60, "joints": {"pelvis": [0, 93, 100]}, "facing_deg": 90},
+            {"frame": 0, "joints": {"left_wrist": [0, 0, 0]}},
+        ],
+    }
     stated = load_keyframes(write(tmp_path, data))
     k = stated.keyframes
     assert list(k.frames) == [0, 60] and stated.length == 90 and stated.fps == 30
@@ -54,8 +61,13 @@ def test_a_full_file_is_read_in_world_space(tmp_path):
 
 
 def test_agreeing_duplicates_merge_and_disagreeing_ones_are_refused(tmp_path):
-    same = {"keyframes": [{"frame": 3, "joints": {"pelvis": [0, 1, 0]}}, {"frame": 3, "joints": {"head": [0, 2, 0]}},
-                          {"frame": 3, "joints": {"pelvis": [0, 1, 0]}}]}  # fmt: skip
+    same = {
+        "keyframes": [
+            {"frame": 3, "joints": {"pelvis": [0, 1, 0]}},
+            {"frame": 3, "joints": {"head": [0, 2, 0]}},
+            {"frame": 3, "joints": {"pelvis": [0, 1, 0]}},
+        ]
+    }
     assert parse_keyframes(same).keyframes.num_constraints == 2
     clash = {
         "keyframes": [{"frame": 3, "joints": {"pelvis": [0, 1, 0]}}, {"frame": 3, "joints": {"pelvis": [0, 2, 0]}}]
@@ -97,10 +109,15 @@ def test_bone_length_warning_names_the_bones(caplog, walk):
 
 
 keyframe_sets = st.lists(
-    st.tuples(st.integers(0, 299), st.lists(st.integers(0, NUM_JOINTS - 1), min_size=1, max_size=5, unique=True),
-              st.one_of(st.none(), st.floats(-360, 360))),  # fmt: skip
-    min_size=0, max_size=10, unique_by=lambda entry: entry[0],
-)  # fmt: skip
+    st.tuples(
+        st.integers(0, 299),
+        st.lists(st.integers(0, NUM_JOINTS - 1), min_size=1, max_size=5, unique=True),
+        st.one_of(st.none(), st.floats(-360, 360)),
+    ),
+    min_size=0,
+    max_size=10,
+    unique_by=lambda entry: entry[0],
+)
 
 
 @settings(max_examples=60, deadline=None)

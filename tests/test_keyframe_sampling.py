@@ -186,8 +186,9 @@ def test_constraints_and_world_keyframes_agree_at_every_pinned_joint(length, see
     decoded_from_noise = features_to_joints(mask * constraints + (1 - mask) * noise, "absolute")
     anchored = selection.facing_mask[rows] & selection.joint_mask[rows, PELVIS]
     rows, pinned = rows[anchored], pinned[anchored]
-    np.testing.assert_allclose(decoded_from_noise[keyframes.frames[rows], pinned], keyframes.positions[rows, pinned],
-                               atol=1e-4)  # fmt: skip
+    np.testing.assert_allclose(
+        decoded_from_noise[keyframes.frames[rows], pinned], keyframes.positions[rows, pinned], atol=1e-4
+    )
 
 
 def test_keyframes_facing_is_the_body_heading_and_selection_round_trips(walk):

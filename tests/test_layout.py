@@ -78,8 +78,9 @@ def test_no_module_imports_from_a_later_layer():
         for line, target in imports_of(path, module, known):
             assert target in layers, f"{module} (line {line}) imports {target}, which docs/design.md does not list"
             if layers[target] > layers[module]:
-                upward.append(f"{module} (layer {layers[module]}, line {line}) imports {target} "
-                              f"(layer {layers[target]})")
+                upward.append(
+                    f"{module} (layer {layers[module]}, line {line}) imports {target} (layer {layers[target]})"
+                )
     assert not upward, "upward imports:\n" + "\n".join(upward)
 
 
@@ -87,8 +88,46 @@ def test_the_import_check_sees_upward_imports(tmp_path):
     # The check itself: a lazy import inside a function, a `from package import submodule` and a relative
     # import are all found and resolved.
     source = tmp_path / "probe.py"
-    source.write_text("def f():\n    from keytween.studio import app\n\nfrom .cli import main\n"
-                      "import keytween.data.corpus\n")
+    source.write_text(
+        "def f():\n    from keytween.studio import app\n\nfrom .cli import main\nimport keytween.data.corpus\n"
+    )
     known = {"keytween.studio", "keytween.studio.app", "keytween.cli", "keytween.data.corpus"}
     found = imports_of(source, "keytween.probe", known)
     assert sorted(found) == [(2, "keytween.studio.app"), (4, "keytween.cli"), (5, "keytween.data.corpus")]
+
+
+# The size rule of docs/design.md ("Layout"): modules and functions past these lengths say why at their top.
+MODULE_LINES = 520
+FUNCTION_LINES = 80
+ROOT = Path(__file__).parents[1]
+SOURCES = ("src", "tests", "benchmarks", "tools")
+
+
+def test_no_module_or_function_is_over_long_without_a_reason():
+    """A module over MODULE_LINES lines or a function over FUNCTION_LINES (as ruff formats them) starts with
+    a comment "One piece: ..." (a function: its first lines) or "Long: ..." (a module) that says why."""
+    long = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        text = path.read_text()
+        lines = text.splitlines()
+        if len(lines) > MODULE_LINES and "# Long: " not in "\n".join(lines[:30]):
+            long.append(f"{path.relative_to(PACKAGE)}: {len(lines)} lines")
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                length = node.end_lineno - node.lineno + 1
+                top = "\n".join(lines[node.lineno - 1 : node.body[0].end_lineno + 3])
+                if length > FUNCTION_LINES and "# One piece: " not in top:
+                    long.append(f"{path.relative_to(PACKAGE)}:{node.lineno} {node.name}: {length} lines")
+    assert not long, "over long without a reason:\n" + "\n".join(long)
+
+
+def test_the_tree_is_formatted_and_linted():
+    """`make lint` holds: ruff's checks and its formatter (pyproject.toml) leave every source file as it is."""
+    import subprocess
+    import sys
+
+    for command in (["check", "--quiet"], ["format", "--check", "--quiet"]):
+        done = subprocess.run(
+            [sys.executable, "-m", "ruff", *command, *SOURCES], cwd=ROOT, capture_output=True, text=True
+        )
+        assert done.returncode == 0, f"ruff {' '.join(command)}:\n{done.stdout}{done.stderr}"

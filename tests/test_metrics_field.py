@@ -129,8 +129,10 @@ def test_gmd_skating_reads_speeds_at_20_fps_whatever_the_clip_rate():
 
 
 def test_gmd_skating_of_fk_walks_agrees_with_the_reference_on_a_padded_batch():
-    clips = [fk_clip(length, seed=seed, step=step) for length, seed, step in ((196, 0, 1.2), (70, 1, 2.0),
-                                                                             (121, 2, 0.8), (40, 3, 3.0))]  # fmt: skip
+    clips = [
+        fk_clip(length, seed=seed, step=step)
+        for length, seed, step in ((196, 0, 1.2), (70, 1, 2.0), (121, 2, 0.8), (40, 3, 3.0))
+    ]
     ours = skating_ratio_gmd(clips)
     assert ours == pytest.approx(reference_gmd_skating(pad_batch(clips)), abs=1e-12)
     assert ours.max() > 0  # the walks do skate somewhere, so the check is not of zeros
@@ -233,8 +235,11 @@ def test_both_partial_control_errors_agree_with_their_sources(seed):
         frame_lists.append(list(frames))
     # CondMDI: a batch padded to its longest clip (the padding lies outside every keyframe).
     longest = max(len(t) for t in truths)
-    pad = lambda clips: np.stack([np.concatenate([c, np.zeros((longest - len(c), NUM_JOINTS, 3))])  # noqa: E731
-                                  for c in clips]).transpose(0, 2, 3, 1)  # fmt: skip
+
+    def pad(clips):
+        padded = [np.concatenate([c, np.zeros((longest - len(c), NUM_JOINTS, 3))]) for c in clips]
+        return np.stack(padded).transpose(0, 2, 3, 1)
+
     ours = float(np.mean(keyframe_error_all_joints(generated, truths, keys)))
     assert ours == pytest.approx(reference_condmdi_keyframe_error(pad(generated), pad(truths), frame_lists), rel=1e-12)
     # OmniControl: a dense hint of the targets, zero off the mask.

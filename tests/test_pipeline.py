@@ -50,9 +50,7 @@ subsets = st.one_of(
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(
-    data=st.data(),
-    seed=st.integers(0, 2**31 - 1),
-    mode=st.sampled_from(["velocity-ratio", "uniform", "imputation"]),
+    data=st.data(), seed=st.integers(0, 2**31 - 1), mode=st.sampled_from(["velocity-ratio", "uniform", "imputation"])
 )
 def test_keyframes_are_met_exactly(generator, source, data, seed, mode):
     kind = data.draw(st.sampled_from(["random", "ends", "adjacent", "single"]))
@@ -69,10 +67,20 @@ def test_keyframes_are_met_exactly(generator, source, data, seed, mode):
     facing = [data.draw(st.one_of(st.none(), st.floats(-720, 720))) for _ in frames]
     # Move the targets off the source so the model cannot meet them by luck.
     offset = np.array(data.draw(st.tuples(*[st.floats(-3, 3)] * 3)))
-    keyframes = world_keyframes(np.array(frames), joints, source + offset * np.array([1, 0.1, 1]),
-                                [None if f is None else np.radians(f) for f in facing])  # fmt: skip
-    motions = generator.generate("a person walks", keyframes, length=LENGTH, num_samples=2, seed=seed,
-                                 sampling=SamplingConfig(steps=4, refinement=mode)).motions  # fmt: skip
+    keyframes = world_keyframes(
+        np.array(frames),
+        joints,
+        source + offset * np.array([1, 0.1, 1]),
+        [None if f is None else np.radians(f) for f in facing],
+    )
+    motions = generator.generate(
+        "a person walks",
+        keyframes,
+        length=LENGTH,
+        num_samples=2,
+        seed=seed,
+        sampling=SamplingConfig(steps=4, refinement=mode),
+    ).motions
     for motion in motions:
         assert motion.joints.shape == (LENGTH, NUM_JOINTS, 3)
         assert max_keyframe_error(motion.joints, keyframes) < 1e-4
@@ -81,29 +89,44 @@ def test_keyframes_are_met_exactly(generator, source, data, seed, mode):
 def test_the_fast_preset_meets_keyframes_exactly(generator, source):
     assert PRESETS["fast"].steps <= 10
     rows = [list(range(NUM_JOINTS)), [0, 20, 21], [0], [15, 10]]  # full pose, root + hands, root, head + foot
-    keyframes = Keyframes(np.array([0, 15, 30, 47]), source[[0, 15, 30, 47]] + np.array([0.4, 0.0, -0.3]),
-                          np.array([[j in row for j in range(NUM_JOINTS)] for row in rows]),
-                          np.array([0.0, 0.0, 2.0, 0.0]), np.array([False, False, True, False]))  # fmt: skip
+    keyframes = Keyframes(
+        np.array([0, 15, 30, 47]),
+        source[[0, 15, 30, 47]] + np.array([0.4, 0.0, -0.3]),
+        np.array([[j in row for j in range(NUM_JOINTS)] for row in rows]),
+        np.array([0.0, 0.0, 2.0, 0.0]),
+        np.array([False, False, True, False]),
+    )
     for mode in ("velocity-ratio", "imputation"):
-        result = generator.generate("a person walks", keyframes, length=LENGTH, num_samples=2, seed=3,
-                                    sampling=SamplingConfig.preset("fast", refinement=mode))  # fmt: skip
+        result = generator.generate(
+            "a person walks",
+            keyframes,
+            length=LENGTH,
+            num_samples=2,
+            seed=3,
+            sampling=SamplingConfig.preset("fast", refinement=mode),
+        )
         assert all(max_keyframe_error(m.joints, keyframes) < 1e-4 for m in result.motions)
-        assert result.info.sampling == SamplingConfig(steps=10, guidance_scale=2.5, refinement=mode,
-                                                      timestep_spacing="trailing")  # fmt: skip
+        assert result.info.sampling == SamplingConfig(
+            steps=10, guidance_scale=2.5, refinement=mode, timestep_spacing="trailing"
+        )
 
 
 def test_guidance_scale_one_needs_only_the_conditional_branch(generator):
-    one = generator.generate("a person walks", length=LENGTH, seed=2,
-                             sampling=SamplingConfig(steps=3, guidance_scale=1.0)).motion  # fmt: skip
-    near = generator.generate("a person walks", length=LENGTH, seed=2,
-                              sampling=SamplingConfig(steps=3, guidance_scale=1.0 + 1e-9)).motion  # fmt: skip
+    one = generator.generate(
+        "a person walks", length=LENGTH, seed=2, sampling=SamplingConfig(steps=3, guidance_scale=1.0)
+    ).motion
+    near = generator.generate(
+        "a person walks", length=LENGTH, seed=2, sampling=SamplingConfig(steps=3, guidance_scale=1.0 + 1e-9)
+    ).motion
     assert np.abs(one.joints - near.joints).max() < 1e-4
 
 
 def test_no_keyframes_and_determinism(generator):
     three = SamplingConfig(steps=3)
-    a, b, c = (generator.generate("a person walks", length=LENGTH, num_samples=2, seed=seed, sampling=three).motions
-               for seed in (5, 5, 6))  # fmt: skip
+    a, b, c = (
+        generator.generate("a person walks", length=LENGTH, num_samples=2, seed=seed, sampling=three).motions
+        for seed in (5, 5, 6)
+    )
     assert np.array_equal(a[0].joints, b[0].joints) and not np.array_equal(a[0].joints, c[0].joints)
     assert not np.array_equal(a[0].joints, a[1].joints)
     assert all(m.fps == 20.0 and m.text == "a person walks" for m in a)
@@ -112,8 +135,9 @@ def test_no_keyframes_and_determinism(generator):
 def test_soft_modes_do_not_promise_exactness_but_run(generator, source):
     keyframes = Keyframes.from_joints(source, [0, 20, 47], [0, 20])
     for mode in ("none", "gradient"):
-        motion = generator.generate("walk", keyframes, length=LENGTH, seed=1,
-                                    sampling=SamplingConfig(steps=3, refinement=mode)).motion  # fmt: skip
+        motion = generator.generate(
+            "walk", keyframes, length=LENGTH, seed=1, sampling=SamplingConfig(steps=3, refinement=mode)
+        ).motion
         assert np.isfinite(motion.joints).all() and keyframe_error(motion.joints, keyframes) >= 0
 
 
@@ -123,8 +147,9 @@ def test_trajectory_only_modes_meet_the_root_but_do_not_impute_poses(generator, 
     keyframes = Keyframes.from_joints(source, [0, 20, 47], [0, 20, 21])  # root + hand
     for mode in ("trajectory-uniform", "trajectory-velocity-ratio"):
         sampling = SamplingConfig(steps=3, refinement=mode)
-        motion = generator.generate("walk", keyframes, length=LENGTH, seed=1, sampling=sampling,
-                                    skeleton_solve=None).motion  # fmt: skip
+        motion = generator.generate(
+            "walk", keyframes, length=LENGTH, seed=1, sampling=sampling, skeleton_solve=None
+        ).motion
         assert kre(motion.joints, keyframes) < 1e-4  # the root path is refined onto every root keyframe
         assert keyframe_error(motion.joints, keyframes) > 1e-3  # the untrained model's hands are not imputed
 
@@ -137,8 +162,11 @@ def test_velocity_ratio_leaves_still_frames_still():
     features[0, :, 3] = 0.9
     target = np.zeros((1, NUM_JOINTS, 3))
     target[0, 0] = [0.5, 0.9, 2.5]
-    keyframes = Keyframes(np.array([0, 29]), np.concatenate([np.zeros((1, NUM_JOINTS, 3)) + [0, 0.9, 0], target]),
-                          np.array([[True] + [False] * 21] * 2))  # fmt: skip
+    keyframes = Keyframes(
+        np.array([0, 29]),
+        np.concatenate([np.zeros((1, NUM_JOINTS, 3)) + [0, 0.9, 0], target]),
+        np.array([[True] + [False] * 21] * 2),
+    )
     constraints = Constraints(keyframes, frames, Placement())
     import torch
 
@@ -245,14 +273,19 @@ def test_a_moved_keyframe_is_met_and_the_frames_around_it_follow(generator, sour
     keys = moved_wrist(source)
     moves = {}
     for falloff in (0.5, 0.0):
-        edited = generator.edit(motion, keys, sampling=SamplingConfig(steps=6, falloff=falloff),
-                                fixed_point_iters=2).motion  # fmt: skip
+        edited = generator.edit(
+            motion, keys, sampling=SamplingConfig(steps=6, falloff=falloff), fixed_point_iters=2
+        ).motion
         assert max_keyframe_error(edited.joints, keys) < 1e-4
         moves[falloff] = np.linalg.norm(edited.joints[:, 21] - source[:, 21], axis=-1)
     assert moves[0.5][[23, 25]].mean() > moves[0.0][[23, 25]].mean()
     # Modes that do not impute are left without it: with "none" the falloff changes nothing.
-    plain = [generator.edit(motion, keys, sampling=SamplingConfig(steps=6, falloff=f, refinement="none"),
-                            fixed_point_iters=2).motion for f in (0.5, 0.0)]  # fmt: skip
+    plain = [
+        generator.edit(
+            motion, keys, sampling=SamplingConfig(steps=6, falloff=f, refinement="none"), fixed_point_iters=2
+        ).motion
+        for f in (0.5, 0.0)
+    ]
     assert np.array_equal(plain[0].joints, plain[1].joints)
 
 

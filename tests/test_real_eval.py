@@ -54,8 +54,9 @@ def _items(count: int) -> list[MotionItem]:
     items = []
     for i in range(count):
         joints = canonicalize(walking_clip(frames=70, seed=i, turn=0.5 * i), fps=20.0)
-        items.append(MotionItem(f"walk{i}", joints_to_features(joints, "absolute"), (Caption("a person walks"),),
-                                20.0, "test"))  # fmt: skip
+        items.append(
+            MotionItem(f"walk{i}", joints_to_features(joints, "absolute"), (Caption("a person walks"),), 20.0, "test")
+        )
     return items
 
 
@@ -83,8 +84,22 @@ def test_cli_real_protocol_reads_a_bvh_folder(tmp_path: Path, tiny_model: Path, 
         captions[f"walk{i}.bvh"] = {"captions": ["a person walks"], "split": "test"}
     (folder / "captions.json").write_text(json.dumps(captions))
     out = tmp_path / "real"
-    argv = ["eval", "--protocol", "real", "--data", f"bvh:{folder}", "--model", str(tiny_model), "--samples", "2",
-            "--steps", "2", "--out", str(out), "--quiet"]  # fmt: skip
+    argv = [
+        "eval",
+        "--protocol",
+        "real",
+        "--data",
+        f"bvh:{folder}",
+        "--model",
+        str(tiny_model),
+        "--samples",
+        "2",
+        "--steps",
+        "2",
+        "--out",
+        str(out),
+        "--quiet",
+    ]
     assert cli.main(argv) == 0
     text = (out / "results.md").read_text()
     assert "Linear interpolation" in text and "Full keys" in text and "Partial keys" in text

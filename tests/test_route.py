@@ -38,8 +38,7 @@ def _distance_to_polyline(points: np.ndarray, line: np.ndarray) -> np.ndarray:
     """Distance of each point (n, 2) to the polyline through `line` (m, 2)."""
     start, end = line[:-1], line[1:]
     along = end - start
-    t = np.clip(np.einsum("nmk,mk->nm", points[:, None] - start, along) / np.maximum((along**2).sum(-1), 1e-300),
-                0, 1)  # fmt: skip
+    t = np.clip(np.einsum("nmk,mk->nm", points[:, None] - start, along) / np.maximum((along**2).sum(-1), 1e-300), 0, 1)
     nearest = start + t[..., None] * along
     return np.linalg.norm(points[:, None] - nearest, axis=-1).min(axis=1)
 
@@ -101,23 +100,28 @@ def test_generation_settings_steady_the_root_between_close_keys_and_stay_exact()
     from keytween.skeleton import forward_kinematics
 
     rotations = torch.eye(3, dtype=torch.float64).expand(frames, NUM_JOINTS, 3, 3).clone()
-    lift = -float(forward_kinematics(rotations[:1], torch.zeros(1, 3, dtype=torch.float64),
-                                     skeleton.tensor())[0, :, 1].min())  # fmt: skip
+    lift = -float(
+        forward_kinematics(rotations[:1], torch.zeros(1, 3, dtype=torch.float64), skeleton.tensor())[0, :, 1].min()
+    )
     walk = np.stack([np.zeros(frames), np.full(frames, lift), 1.0 * time], -1)
     lurch = walk.copy()
     local = time % 2.0  # in each 2 s gap: still for 1 s, then 2 m/s
     lurch[:, 2] = 2.0 * (time // 2.0) + 2.0 * np.clip(local - 1.0, 0.0, None)
     joints = forward_kinematics(rotations, torch.from_numpy(lurch), skeleton.tensor()).numpy()
     keys = [0, 40, 80]
-    keyframes = Keyframes(np.array(keys), forward_kinematics(rotations, torch.from_numpy(walk),
-                                                             skeleton.tensor()).numpy()[keys],
-                          np.ones((3, NUM_JOINTS), bool))  # fmt: skip
+    keyframes = Keyframes(
+        np.array(keys),
+        forward_kinematics(rotations, torch.from_numpy(walk), skeleton.tensor()).numpy()[keys],
+        np.ones((3, NUM_JOINTS), bool),
+    )
     plain = solve(joints, FPS, skeleton, keyframes, config=SolveConfig(contacts=False))
     routed = solve(joints, FPS, skeleton, keyframes, config=SolveConfig.for_generation(contacts=False))
     for result in (plain, routed):
         assert result.misses == [[]]
-    peak = {name: np.linalg.norm(np.diff(r.root, axis=0), axis=-1).max() * FPS
-            for name, r in (("plain", plain), ("routed", routed))}  # fmt: skip
+    peak = {
+        name: np.linalg.norm(np.diff(r.root, axis=0), axis=-1).max() * FPS
+        for name, r in (("plain", plain), ("routed", routed))
+    }
     assert peak["routed"] < 1.1  # the steady walk's 1 m/s, where the lurch peaks at 2
     assert peak["plain"] > 1.5
     assert np.abs(routed.root[:, 2] - walk[:, 2]).max() < 0.02

@@ -25,13 +25,17 @@ def test_the_names_say_what_runs():
     assert RefinementMode.parse("gradient") == RefinementMode(gradient=True)
     assert RefinementMode.parse("none") == RefinementMode()
     assert {name for name in REFINEMENT_MODES if RefinementMode.parse(name).exact} == {
-        "imputation", "uniform", "velocity-ratio"}  # fmt: skip
+        "imputation",
+        "uniform",
+        "velocity-ratio",
+    }
 
 
 def test_every_allowed_combination_has_a_name_and_the_others_are_refused():
     named = 0
-    for trajectory, imputation, gradient in itertools.product((None, *TRAJECTORY_WEIGHTINGS), (False, True),
-                                                              (False, True)):  # fmt: skip
+    for trajectory, imputation, gradient in itertools.product(
+        (None, *TRAJECTORY_WEIGHTINGS), (False, True), (False, True)
+    ):
         if gradient and (imputation or trajectory is not None):
             with pytest.raises(InputError, match="gradient guidance runs alone"):
                 RefinementMode(trajectory, imputation, gradient)
@@ -53,8 +57,14 @@ def test_sampling_config_defaults_are_the_shared_ones():
     assert config.guidance() == GENERATE_GUIDANCE and config.guidance(editing=True) == EDIT_GUIDANCE
     assert SamplingConfig(guidance_scale=3).guidance(editing=True) == 3.0
     assert SamplingConfig(refinement="uniform") == SamplingConfig(refinement=RefinementMode("uniform", True))
-    assert config.to_dict() == {"steps": DEFAULT_STEPS, "guidance_scale": None, "refinement": "velocity-ratio",
-                                "refine_fraction": 0.2, "timestep_spacing": "leading", "falloff": 0.5}  # fmt: skip
+    assert config.to_dict() == {
+        "steps": DEFAULT_STEPS,
+        "guidance_scale": None,
+        "refinement": "velocity-ratio",
+        "refine_fraction": 0.2,
+        "timestep_spacing": "leading",
+        "falloff": 0.5,
+    }
     assert SamplingConfig.preset("fast") == PRESETS["fast"] and PRESETS["fast"].timestep_spacing == "trailing"
     assert SamplingConfig.preset("fast", steps=4).steps == 4
     assert [SamplingConfig(steps=s, refine_fraction=0.2).refine_steps() for s in (1, 5, 6, 50)] == [1, 1, 2, 10]
@@ -63,14 +73,22 @@ def test_sampling_config_defaults_are_the_shared_ones():
 @pytest.mark.parametrize(
     "changes,words",
     [
-        ({"steps": 0}, "steps"), ({"steps": 2.5}, "steps"), ({"steps": True}, "steps"),
-        ({"guidance_scale": -1.0}, "guidance"), ({"guidance_scale": float("nan")}, "guidance"),
-        ({"guidance_scale": "2"}, "guidance"), ({"refinement": "magic"}, "unknown refinement"),
-        ({"refine_fraction": 1.5}, "refine fraction"), ({"timestep_spacing": "linspace"}, "spacing"),
-        ({"falloff": -0.1}, "falloff"), ({"falloff": float("inf")}, "falloff"), ({"falloff": "0.5"}, "falloff"),
-        ({"refine_fraction": None}, "refine fraction"), ({"guidance_scale": False}, "guidance"),
+        ({"steps": 0}, "steps"),
+        ({"steps": 2.5}, "steps"),
+        ({"steps": True}, "steps"),
+        ({"guidance_scale": -1.0}, "guidance"),
+        ({"guidance_scale": float("nan")}, "guidance"),
+        ({"guidance_scale": "2"}, "guidance"),
+        ({"refinement": "magic"}, "unknown refinement"),
+        ({"refine_fraction": 1.5}, "refine fraction"),
+        ({"timestep_spacing": "linspace"}, "spacing"),
+        ({"falloff": -0.1}, "falloff"),
+        ({"falloff": float("inf")}, "falloff"),
+        ({"falloff": "0.5"}, "falloff"),
+        ({"refine_fraction": None}, "refine fraction"),
+        ({"guidance_scale": False}, "guidance"),
     ],
-)  # fmt: skip
+)
 def test_bad_settings_are_input_errors_naming_the_setting(changes, words):
     with pytest.raises(InputError, match=words):
         SamplingConfig(**changes)

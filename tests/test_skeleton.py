@@ -95,9 +95,11 @@ def test_bad_shapes_raise_input_errors():
 def test_a_skeleton_measured_from_poses_in_the_wrong_units_is_refused_by_name():
     from keytween.skeleton import Skeleton
 
-    centimetres = forward_kinematics(torch.eye(3, dtype=torch.float64).expand(22, 3, 3),
-                                     torch.tensor([0.0, 95.0, 0.0], dtype=torch.float64),
-                                     Skeleton.default().tensor() * 100).numpy()  # fmt: skip
+    centimetres = forward_kinematics(
+        torch.eye(3, dtype=torch.float64).expand(22, 3, 3),
+        torch.tensor([0.0, 95.0, 0.0], dtype=torch.float64),
+        Skeleton.default().tensor() * 100,
+    ).numpy()
     with pytest.raises(InputError, match="pelvis -> left_hip .* are the positions in metres"):
         Skeleton.from_joints(centimetres)
     huge = np.zeros((22, 3))

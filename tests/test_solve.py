@@ -108,8 +108,12 @@ def test_reach_pose_meets_reachable_joint_subsets_from_far_starts():
     skeleton = Skeleton.default()
     offsets = skeleton.tensor()
     clips = [torch.from_numpy(rigid_clip(skeleton, frames=30, seed=s, swing=2.0)) for s in range(4)]
-    groups = (list(range(NUM_JOINTS)), [15, 20, 21, 10, 11], [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 15],
-              [15, 20, 21, 10, 11, 18, 19, 7, 8])  # fmt: skip
+    groups = (
+        list(range(NUM_JOINTS)),
+        [15, 20, 21, 10, 11],
+        [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 15],
+        [15, 20, 21, 10, 11, 18, 19, 7, 8],
+    )
     count = 600
     targets, pinned, starts, roots = [], torch.zeros(count, NUM_JOINTS, dtype=torch.float64), [], []
     for i in range(count):

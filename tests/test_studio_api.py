@@ -39,9 +39,14 @@ def client(generator, tmp_path_factory):
 
 
 def keyframe_file(**overrides) -> dict:
-    data = {"fps": 20, "length": LENGTH, "keyframes": [
-        {"frame": 0, "joints": {"pelvis": [0.0, 0.93, 0.0]}},
-        {"frame": LENGTH - 1, "joints": {"pelvis": [0.4, 0.9, 1.2], "left_wrist": [0.6, 1.0, 1.3]}}]}  # fmt: skip
+    data = {
+        "fps": 20,
+        "length": LENGTH,
+        "keyframes": [
+            {"frame": 0, "joints": {"pelvis": [0.0, 0.93, 0.0]}},
+            {"frame": LENGTH - 1, "joints": {"pelvis": [0.4, 0.9, 1.2], "left_wrist": [0.6, 1.0, 1.3]}},
+        ],
+    }
     return data | overrides
 
 
@@ -112,9 +117,16 @@ def test_info_library_and_openapi(client, generator):
     clip = client.get("/api/library/c1").json()
     np.testing.assert_allclose(decode(clip["joints"]), walking_clip(frames=60, seed=1), atol=1e-6)
     spec = client.get("/openapi.json").json()
-    assert {"/api/generate", "/api/edit", "/api/jobs/{job_id}", "/api/results/{result_id}",
-            "/api/results/{result_id}/files/{name}", "/api/library", "/api/library/{clip_id}",
-            "/api/upload"} <= set(spec["paths"])  # fmt: skip
+    assert {
+        "/api/generate",
+        "/api/edit",
+        "/api/jobs/{job_id}",
+        "/api/results/{result_id}",
+        "/api/results/{result_id}/files/{name}",
+        "/api/library",
+        "/api/library/{clip_id}",
+        "/api/upload",
+    } <= set(spec["paths"])
     schemas = set(spec["components"]["schemas"])
     assert {"GenerateRequest", "EditRequest", "JobOut", "ResultOut", "KeyframeFileIn"} <= schemas
     assert client.get("/").status_code == 200 and "keytween studio" in client.get("/").text
@@ -124,9 +136,12 @@ def test_info_library_and_openapi(client, generator):
 def slow_library() -> list[LibraryClip]:
     """The corpus as a fresh machine builds it: it takes a while (here a second, there minutes)."""
     time.sleep(1.0)
-    return [LibraryClip(f"c{i}", caption, walking_clip(frames=60, seed=i), 20.0, "corpus", actions)
-            for i, (caption, actions) in enumerate([("a person walks, then waves", ("walk", "wave")),
-                                                    ("someone jumps", ("jump",))])]  # fmt: skip
+    return [
+        LibraryClip(f"c{i}", caption, walking_clip(frames=60, seed=i), 20.0, "corpus", actions)
+        for i, (caption, actions) in enumerate(
+            [("a person walks, then waves", ("walk", "wave")), ("someone jumps", ("jump",))]
+        )
+    ]
 
 
 def failing_library() -> list[LibraryClip]:
@@ -206,22 +221,30 @@ def test_upload_resamples_other_frame_rates_and_takes_bvh_options(client, tmp_pa
         data={"bvh_preset": "keytween", "bvh_mapping": json.dumps(mapping)},
     )
     assert answer.status_code == 201, answer.text
-    for data, status, words in (({"bvh_preset": "nope"}, 422, "bvh_preset: Input should be 'cmu'"),
-                                ({"bvh_mapping": "{"}, 400, "not valid JSON"),
-                                ({"bvh_mapping": "[1]"}, 400, "JSON object"),
-                                ({"bvh_scale": "furlong"}, 400, "furlong")):  # fmt: skip
+    for data, status, words in (
+        ({"bvh_preset": "nope"}, 422, "bvh_preset: Input should be 'cmu'"),
+        ({"bvh_mapping": "{"}, 400, "not valid JSON"),
+        ({"bvh_mapping": "[1]"}, 400, "JSON object"),
+        ({"bvh_scale": "furlong"}, 400, "furlong"),
+    ):
         bad = client.post("/api/upload", files={"file": ("w.bvh", text)}, data=data)
         assert bad.status_code == status and words in bad.json()["detail"], bad.text
-    npz = client.post("/api/upload", files={"file": ("walk30.npz", (tmp_path / "walk30.npz").read_bytes())},
-                      data={"bvh_preset": "cmu"})  # fmt: skip
+    npz = client.post(
+        "/api/upload",
+        files={"file": ("walk30.npz", (tmp_path / "walk30.npz").read_bytes())},
+        data={"bvh_preset": "cmu"},
+    )
     assert npz.status_code == 400 and "only applies to .bvh" in npz.json()["detail"]
 
 
 @pytest.mark.parametrize(
     ("body", "status", "words"),
     [
-        ({"keyframes": keyframe_file(keyframes=[{"frame": 3, "joints": {"pelvsi": [0, 1, 0]}}])}, 422,
-         ["pelvsi", "pelvis"]),
+        (
+            {"keyframes": keyframe_file(keyframes=[{"frame": 3, "joints": {"pelvsi": [0, 1, 0]}}])},
+            422,
+            ["pelvsi", "pelvis"],
+        ),
         ({"length": 100000}, 422, ["length", "less than 100000"]),
         ({"length": 5000}, 400, ["5000", "maximum"]),
         ({"seed": True}, 422, ["seed", "whole number"]),
@@ -229,12 +252,15 @@ def test_upload_resamples_other_frame_rates_and_takes_bvh_options(client, tmp_pa
         ({"step": 3}, 422, ["step", "Extra inputs are not permitted"]),
         ({"samples": 9}, 422, ["samples"]),
         ({"steps": 201}, 422, ["steps"]),
-        ({"keyframes": keyframe_file(length=None, keyframes=[{"frame": 45, "joints": {"pelvis": [0, 1, 0]}}])}, 400,
-         ["45", "outside"]),
+        (
+            {"keyframes": keyframe_file(length=None, keyframes=[{"frame": 45, "joints": {"pelvis": [0, 1, 0]}}])},
+            400,
+            ["45", "outside"],
+        ),
         ({"keyframes": keyframe_file(keyframes=[{"frame": 3, "joints": {"pelvis": [0, 1]}}])}, 422, ["pelvis"]),
         ({"refinement": "magic"}, 422, ["refinement"]),
     ],
-)  # fmt: skip
+)
 def test_bad_generate_requests(client, body, status, words):
     answer = client.post("/api/generate", json={"text": "a person walks", "length": LENGTH, "steps": 3} | body)
     assert answer.status_code == status, answer.text
@@ -257,9 +283,16 @@ def test_bad_json_nan_and_oversized_bodies(client):
 
 @pytest.mark.parametrize(
     "path",
-    ["/api/results/0123456789abcdef0123456789abcdef", "/api/results/nothex", "/api/jobs/nope", "/api/library/c999",
-     "/api/library/..%2F..%2Fetc%2Fpasswd", "/api/results/..%2F..%2Fetc", "/api/library/u" + "0" * 32],
-)  # fmt: skip
+    [
+        "/api/results/0123456789abcdef0123456789abcdef",
+        "/api/results/nothex",
+        "/api/jobs/nope",
+        "/api/library/c999",
+        "/api/library/..%2F..%2Fetc%2Fpasswd",
+        "/api/results/..%2F..%2Fetc",
+        "/api/library/u" + "0" * 32,
+    ],
+)
 def test_unknown_ids_are_404(client, path):
     answer = client.get(path)
     assert answer.status_code == 404 and answer.json()["detail"]
@@ -267,9 +300,19 @@ def test_unknown_ids_are_404(client, path):
 
 @pytest.mark.parametrize(
     "name",
-    ["../result.json", "..%2Fresult.json", "%2Fetc%2Fpasswd", "..%2F..%2F..%2Fetc%2Fpasswd", "result.json",
-     "sample_7.npz", "sample_0.exe", "%2e%2e", "%2e%2e%2f%2e%2e%2fresult.json", "sample_0.npz%00.bvh"],
-)  # fmt: skip
+    [
+        "../result.json",
+        "..%2Fresult.json",
+        "%2Fetc%2Fpasswd",
+        "..%2F..%2F..%2Fetc%2Fpasswd",
+        "result.json",
+        "sample_7.npz",
+        "sample_0.exe",
+        "%2e%2e",
+        "%2e%2e%2f%2e%2e%2fresult.json",
+        "sample_0.npz%00.bvh",
+    ],
+)
 def test_file_names_outside_the_allow_list(client, result_id, name):
     answer = client.get(f"/api/results/{result_id}/files/{name}")
     assert answer.status_code in (400, 404), (name, answer.status_code)
@@ -321,8 +364,14 @@ def test_full_queue_is_429(generator, tmp_path):
 def test_edit_keeps_the_locked_range(client, result_id):
     source = decode(client.get(f"/api/results/{result_id}").json()["samples"][1]["joints"])
     moved = keyframe_file(keyframes=[{"frame": 35, "joints": {"pelvis": [1.0, 0.9, 1.0]}}])
-    body = {"result_id": result_id, "sample": 1, "keyframes": moved, "locked": [[0, 20]], "steps": 3,
-            "fixed_point_iters": 1}  # fmt: skip
+    body = {
+        "result_id": result_id,
+        "sample": 1,
+        "keyframes": moved,
+        "locked": [[0, 20]],
+        "steps": 3,
+        "fixed_point_iters": 1,
+    }
     answer = client.post("/api/edit", json=body)
     assert answer.status_code == 202, answer.text
     job = wait(client, answer.json()["id"])
@@ -337,9 +386,13 @@ def test_edit_keeps_the_locked_range(client, result_id):
 
 @pytest.mark.parametrize(
     ("change", "status", "word"),
-    [({"locked": [[0, 50]]}, 400, "locked range"), ({"sample": 5}, 404, "sample 5"),
-     ({"result_id": "f" * 32}, 404, "no result"), ({"locked": [[30, 38]]}, 400, "both locked")],
-)  # fmt: skip
+    [
+        ({"locked": [[0, 50]]}, 400, "locked range"),
+        ({"sample": 5}, 404, "sample 5"),
+        ({"result_id": "f" * 32}, 404, "no result"),
+        ({"locked": [[30, 38]]}, 400, "both locked"),
+    ],
+)
 def test_bad_edit_requests(client, result_id, change, status, word):
     moved = keyframe_file(keyframes=[{"frame": 35, "joints": {"pelvis": [1.0, 0.9, 1.0]}}])
     answer = client.post("/api/edit", json={"result_id": result_id, "keyframes": moved, "steps": 3} | change)
@@ -350,9 +403,18 @@ def test_bad_edit_requests(client, result_id, change, status, word):
 EVIL = "http://evil.example"
 
 
-@pytest.mark.parametrize(("host", "status"), [("attacker.example", 400), ("127.0.0.1.evil.example:8000", 400),
-                                              ("localhost:8000", 200), ("[::1]:8000", 200), ("127.0.0.1", 200),
-                                              ("LOCALHOST", 200), ("", 400)])  # fmt: skip
+@pytest.mark.parametrize(
+    ("host", "status"),
+    [
+        ("attacker.example", 400),
+        ("127.0.0.1.evil.example:8000", 400),
+        ("localhost:8000", 200),
+        ("[::1]:8000", 200),
+        ("127.0.0.1", 200),
+        ("LOCALHOST", 200),
+        ("", 400),
+    ],
+)
 def test_hosts_outside_the_allow_list_are_refused(client, host, status):
     answer = client.get("/api/library", headers={"host": host})
     assert answer.status_code == status, answer.text
@@ -368,10 +430,17 @@ def test_allow_host_adds_names(generator, tmp_path):
         assert client.get("/api/library", headers={"host": "other.lan"}).status_code == 400
 
 
-@pytest.mark.parametrize("headers", [{"origin": EVIL}, {"origin": "null"}, {"sec-fetch-site": "cross-site"},
-                                     {"sec-fetch-site": "same-site", "origin": "http://127.0.0.1:9999"},
-                                     {"origin": BASE_URL, "sec-fetch-site": "cross-site"},
-                                     {"origin": "http://127.0.0.1:9999"}])  # fmt: skip
+@pytest.mark.parametrize(
+    "headers",
+    [
+        {"origin": EVIL},
+        {"origin": "null"},
+        {"sec-fetch-site": "cross-site"},
+        {"sec-fetch-site": "same-site", "origin": "http://127.0.0.1:9999"},
+        {"origin": BASE_URL, "sec-fetch-site": "cross-site"},
+        {"origin": "http://127.0.0.1:9999"},
+    ],
+)
 def test_state_changes_from_other_sites_are_403(client, result_id, headers, tmp_path):
     Motion(walking_clip(frames=30), 20.0).save(tmp_path / "w.npz")
     upload = client.post("/api/upload", files={"file": ("w.npz", (tmp_path / "w.npz").read_bytes())}, headers=headers)
@@ -382,16 +451,26 @@ def test_state_changes_from_other_sites_are_403(client, result_id, headers, tmp_
     assert client.get(f"/api/results/{result_id}", headers=headers).status_code == 200  # reading is allowed
 
 
-@pytest.mark.parametrize("headers", [{}, {"origin": BASE_URL, "sec-fetch-site": "same-origin"},
-                                     {"sec-fetch-site": "none"}])  # fmt: skip
+@pytest.mark.parametrize(
+    "headers", [{}, {"origin": BASE_URL, "sec-fetch-site": "same-origin"}, {"sec-fetch-site": "none"}]
+)
 def test_same_origin_and_non_browser_state_changes_pass(client, headers, tmp_path):
     Motion(walking_clip(frames=30), 20.0).save(tmp_path / "w.npz")
     answer = client.post("/api/upload", files={"file": ("w.npz", (tmp_path / "w.npz").read_bytes())}, headers=headers)
     assert answer.status_code == 201, answer.text
 
 
-@pytest.mark.parametrize("name", ["report.json%0a", "keyframes.json%0a", "sample_0.bvh%0a", "sample_0.mp4%0a",
-                                  "sample_0.npz%0A", "sample_0.bvh%0d%0a"])  # fmt: skip
+@pytest.mark.parametrize(
+    "name",
+    [
+        "report.json%0a",
+        "keyframes.json%0a",
+        "sample_0.bvh%0a",
+        "sample_0.mp4%0a",
+        "sample_0.npz%0A",
+        "sample_0.bvh%0d%0a",
+    ],
+)
 def test_file_names_with_a_trailing_newline_are_404_and_write_nothing(client, generator, tmp_path, name):
     app = create_app(lambda: generator, tmp_path, library=small_library)
     result_id = app.state.store.save("generate", [Motion(walking_clip(frames=20), 20.0)], Keyframes.empty(), "", {})
@@ -399,7 +478,11 @@ def test_file_names_with_a_trailing_newline_are_404_and_write_nothing(client, ge
         answer = fresh.get(f"/api/results/{result_id}/files/{name}")
     assert answer.status_code == 404 and str(tmp_path) not in answer.text
     assert sorted(p.name for p in (tmp_path / result_id).iterdir()) == [
-        "keyframes.json", "report.json", "result.json", "sample_0.npz"]  # fmt: skip
+        "keyframes.json",
+        "report.json",
+        "result.json",
+        "sample_0.npz",
+    ]
 
 
 def test_symlinks_in_the_results_folder_are_not_followed(generator, tmp_path):
@@ -414,8 +497,12 @@ def test_symlinks_in_the_results_folder_are_not_followed(generator, tmp_path):
     linked = "f" * 32
     (store.root / linked).symlink_to(store.root / result_id)
     with TestClient(app, base_url=BASE_URL) as client:
-        for path in (f"{result_id}/files/sample_0.bvh", f"{result_id}/files/report.json",
-                     f"{linked}/files/sample_0.npz", linked):  # fmt: skip
+        for path in (
+            f"{result_id}/files/sample_0.bvh",
+            f"{result_id}/files/report.json",
+            f"{linked}/files/sample_0.npz",
+            linked,
+        ):
             answer = client.get(f"/api/results/{path}")
             assert answer.status_code == 404 and "not for the web" not in answer.text, path
 
@@ -516,11 +603,14 @@ def test_error_responses_are_declared_and_bodies_match_them(client):
             declared = set(operation["responses"])
             assert {"400", "403", "404", "413", "422", "429"} <= declared, path
     error_schema = spec["components"]["schemas"]["ErrorOut"]
-    answers = [client.post("/api/generate", json={"samples": "x"}), client.get("/api/jobs/nope"),
-               client.get("/api/library", headers={"host": "evil.example"}),
-               client.post("/api/generate", json={}, headers={"origin": EVIL}),
-               client.post("/api/generate", content=b"[" * 100_000, headers={"content-type": "application/json"})]
-    for answer in answers:  # fmt: skip
+    answers = [
+        client.post("/api/generate", json={"samples": "x"}),
+        client.get("/api/jobs/nope"),
+        client.get("/api/library", headers={"host": "evil.example"}),
+        client.post("/api/generate", json={}, headers={"origin": EVIL}),
+        client.post("/api/generate", content=b"[" * 100_000, headers={"content-type": "application/json"}),
+    ]
+    for answer in answers:
         assert 400 <= answer.status_code < 500
         jsonschema.validate(answer.json(), error_schema)
 
@@ -548,8 +638,11 @@ def test_old_results_and_uploads_are_deleted_and_the_quota_is_kept(generator, tm
     motion = Motion(walking_clip(frames=20), 20.0)
     old, middle, new = (store.save("generate", [motion], Keyframes.empty(), "", {}) for _ in range(3))
     upload = app.state.library.add("w.npz", _npz_bytes(joints=GOOD_JOINTS, fps=np.array(20.0)), 20.0)
-    for age, paths in ((40, [tmp_path / old]), (3, [tmp_path / middle]),
-                       (40, list((tmp_path / "uploads").glob(f"{upload.id}.*")))):  # fmt: skip
+    for age, paths in (
+        (40, [tmp_path / old]),
+        (3, [tmp_path / middle]),
+        (40, list((tmp_path / "uploads").glob(f"{upload.id}.*"))),
+    ):
         for path in paths:
             os.utime(path, (time.time() - age * 86400, time.time() - age * 86400))
     size = sum(p.stat().st_size for p in (tmp_path / new).iterdir())
@@ -569,8 +662,21 @@ def test_serve_passes_hosts_quota_and_age_to_the_app(monkeypatch, tmp_path):
     monkeypatch.setattr(uvicorn, "run", lambda app, **options: served.update(app=app, **options))
     from studio_server import free_port
 
-    argv = ["serve", "--results", str(tmp_path), "--host", "0.0.0.0", "--port", str(free_port()), "--allow-host",
-            "studio.lan", "--quota-mb", "1", "--keep-days", "2"]  # fmt: skip
+    argv = [
+        "serve",
+        "--results",
+        str(tmp_path),
+        "--host",
+        "0.0.0.0",
+        "--port",
+        str(free_port()),
+        "--allow-host",
+        "studio.lan",
+        "--quota-mb",
+        "1",
+        "--keep-days",
+        "2",
+    ]
     assert main(argv) == 0
     with TestClient(served["app"], base_url="http://studio.lan") as client:
         assert client.get("/api/jobs/" + "0" * 32).status_code == 404  # answered: the host is allowed
@@ -579,21 +685,33 @@ def test_serve_passes_hosts_quota_and_age_to_the_app(monkeypatch, tmp_path):
 
 
 def test_keyframe_files_are_checked_as_generate_reads_them(client):
-    data = {"format": "keytween-keyframes/1", "units": "cm", "length": LENGTH, "text": "a wave", "keyframes": [
-        {"frame": 5, "joints": {"pelvis": [0, 93, 0]}}, {"frame": 5, "facing_deg": 90},
-        {"frame": 20, "joints": {"right_wrist": [30, 150, 10]}}]}  # fmt: skip
+    data = {
+        "format": "keytween-keyframes/1",
+        "units": "cm",
+        "length": LENGTH,
+        "text": "a wave",
+        "keyframes": [
+            {"frame": 5, "joints": {"pelvis": [0, 93, 0]}},
+            {"frame": 5, "facing_deg": 90},
+            {"frame": 20, "joints": {"right_wrist": [30, 150, 10]}},
+        ],
+    }
     answer = client.post("/api/keyframes/check", json=data)
     assert answer.status_code == 200, answer.text
     checked = answer.json()
     assert checked["keyframes"]["length"] == LENGTH and checked["keyframes"]["text"] == "a wave"
     assert checked["keyframes"]["keyframes"] == [
         {"frame": 5, "joints": {"pelvis": [0.0, 0.93, 0.0]}, "facing_deg": 90.0},
-        {"frame": 20, "joints": {"right_wrist": [0.3, 1.5, 0.1]}}]  # fmt: skip
+        {"frame": 20, "joints": {"right_wrist": [0.3, 1.5, 0.1]}},
+    ]
     assert checked["warnings"] == []
-    for bad, words in (({"keyframes": [{"frame": 50, "joints": {"pelvis": [0, 1, 0]}}], "length": 40}, "[50]"),
-                       ({"keyframes": [{"frame": 1, "joints": {"left_hand": [0, 1, 0]}}]}, "left_hand"),
-                       ({"keyframes": [{"frame": 1, "joints": {"pelvis": [0, 1]}}]}, "keyframes[0]"),
-                       ([1, 2], "JSON object"), ({"length": 10**6, "keyframes": []}, "limit")):  # fmt: skip
+    for bad, words in (
+        ({"keyframes": [{"frame": 50, "joints": {"pelvis": [0, 1, 0]}}], "length": 40}, "[50]"),
+        ({"keyframes": [{"frame": 1, "joints": {"left_hand": [0, 1, 0]}}]}, "left_hand"),
+        ({"keyframes": [{"frame": 1, "joints": {"pelvis": [0, 1]}}]}, "keyframes[0]"),
+        ([1, 2], "JSON object"),
+        ({"length": 10**6, "keyframes": []}, "limit"),
+    ):
         answer = client.post("/api/keyframes/check", json=bad)
         assert answer.status_code == 400 and words in answer.json()["detail"], answer.text
     other_site = client.post("/api/keyframes/check", json=data, headers={"origin": EVIL})
@@ -630,8 +748,12 @@ def test_pose_reach_moves_a_hand_and_keeps_the_bones(client):
     pose = walking_clip(frames=20)[10].astype(float)
     wrist, foot = JOINT_NAMES.index("right_wrist"), JOINT_NAMES.index("left_foot")
     target = (pose[wrist] + [0.1, 0.25, 0.1]).tolist()
-    body = {"joints": pose.tolist(), "hard": {"right_wrist": target, "left_foot": pose[foot].tolist()},
-            "soft": {"right_elbow": pose[JOINT_NAMES.index("right_elbow")].tolist()}, "facing_deg": None}  # fmt: skip
+    body = {
+        "joints": pose.tolist(),
+        "hard": {"right_wrist": target, "left_foot": pose[foot].tolist()},
+        "soft": {"right_elbow": pose[JOINT_NAMES.index("right_elbow")].tolist()},
+        "facing_deg": None,
+    }
     answer = client.post("/api/pose/reach", json=body)
     assert answer.status_code == 200, answer.text
     reached = np.array(answer.json()["joints"])
@@ -640,12 +762,16 @@ def test_pose_reach_moves_a_hand_and_keeps_the_bones(client):
     bones = lambda joints: np.linalg.norm(joints[1:] - joints[list(PARENTS[1:])], axis=-1)  # noqa: E731
     np.testing.assert_allclose(bones(reached), bones(pose), atol=1e-4)
     assert answer.json()["missed"] == []
-    far = client.post("/api/pose/reach", json=body | {"hard": {"right_wrist": [5.0, 1.0, 0.0],
-                                                               "pelvis": pose[0].tolist()}})  # fmt: skip
+    far = client.post(
+        "/api/pose/reach", json=body | {"hard": {"right_wrist": [5.0, 1.0, 0.0], "pelvis": pose[0].tolist()}}
+    )
     assert far.status_code == 200 and far.json()["missed"] == ["right_wrist"]
-    for bad, words in (({"hard": {"right_hand": target}}, "right_hand"), ({"joints": pose[:5].tolist()}, "joints"),
-                       ({"joints": [[0, 1]] * 22}, "at least 3 items after validation, not 2; and 17 more"),
-                       ({"hard": {"pelvis": [0, 1]}}, "pelvis")):  # fmt: skip
+    for bad, words in (
+        ({"hard": {"right_hand": target}}, "right_hand"),
+        ({"joints": pose[:5].tolist()}, "joints"),
+        ({"joints": [[0, 1]] * 22}, "at least 3 items after validation, not 2; and 17 more"),
+        ({"hard": {"pelvis": [0, 1]}}, "pelvis"),
+    ):
         answer = client.post("/api/pose/reach", json=body | bad)
         assert answer.status_code in (400, 422) and words in answer.json()["detail"], answer.text
 
@@ -662,8 +788,9 @@ def test_pose_reach_previews_follow_a_drag_and_the_release_is_exact(client):
     misses = []
     for step in range(1, 16):
         target = (pose[wrist] + [0.0, 0.02 * step, 0.01 * step]).tolist()
-        answer = client.post("/api/pose/reach", json={"joints": pose.tolist(), "hard": {"left_wrist": target, **held},
-                                                       "preview": True})  # fmt: skip
+        answer = client.post(
+            "/api/pose/reach", json={"joints": pose.tolist(), "hard": {"left_wrist": target, **held}, "preview": True}
+        )
         assert answer.status_code == 200 and "reach;dur=" in answer.headers["server-timing"], answer.text
         misses.append(np.linalg.norm(np.array(answer.json()["joints"])[wrist] - target))
     assert max(misses) < 0.01 and misses[-1] < 0.005, misses

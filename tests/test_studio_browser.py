@@ -54,6 +54,7 @@ def server(tiny_model, tmp_path_factory, corpus_built):
         LibraryClip("c0", "a person walks in a curve", walking_clip(frames=60, seed=0), 20.0, actions=("walk", "turn")),
         LibraryClip("c1", "a person walks straight", walking_clip(frames=60, seed=1, turn=0), 20.0, actions=("walk",)),
     ]
+
     def build_corpus() -> list[LibraryClip]:  # as slow as the test wants: minutes on a fresh machine
         corpus_built.wait(60)
         return library
@@ -140,9 +141,19 @@ def test_animator_task_by_mouse_and_keyboard(page, server, tmp_path, corpus_buil
     page.fill("#steps", "3")
     # 1. Load a keyframe file (centimetres, a facing key): the length and the keys come from it.
     path = tmp_path / "keys.json"
-    path.write_text(json.dumps({"format": "keytween-keyframes/1", "units": "cm", "length": 40, "keyframes": [
-        {"frame": 0, "joints": {"pelvis": [0, 93, 0]}}, {"frame": 30, "joints": {"pelvis": [40, 92, 120]},
-                                                         "facing_deg": 90}]}))  # fmt: skip
+    path.write_text(
+        json.dumps(
+            {
+                "format": "keytween-keyframes/1",
+                "units": "cm",
+                "length": 40,
+                "keyframes": [
+                    {"frame": 0, "joints": {"pelvis": [0, 93, 0]}},
+                    {"frame": 30, "joints": {"pelvis": [40, 92, 120]}, "facing_deg": 90},
+                ],
+            }
+        )
+    )
     page.set_input_files("#load-keyframes", str(path))
     page.wait_for_function("studio.state.doc.keyframes.length === 2")
     assert page.input_value("#length") == "40" and page.locator(".kf-marker").count() == 2
@@ -411,9 +422,11 @@ def test_drag_root_and_edit(page, server, corpus_built):
     page.select_option("#compare-sample", "1")
     page.wait_for_function("studio.state.compare.sample === 1")
     second = page.evaluate("Array.from(studio.main.overlay.data.slice(0, 66))")
-    assert second == page.evaluate(f"fetch('/api/results/{first_take}').then((r) => r.json()).then((r) => "
-                                   "Array.from(new Float32Array(Uint8Array.from(atob(r.samples[1].joints.data), "
-                                   "(c) => c.charCodeAt(0)).buffer).slice(0, 66)))")  # fmt: skip
+    assert second == page.evaluate(
+        f"fetch('/api/results/{first_take}').then((r) => r.json()).then((r) => "
+        "Array.from(new Float32Array(Uint8Array.from(atob(r.samples[1].joints.data), "
+        "(c) => c.charCodeAt(0)).buffer).slice(0, 66)))"
+    )
     assert "take 1 (sample 1)" in page.text_content("#compare-label")
     page.reload()
     page.wait_for_function("document.querySelectorAll('#take-list button').length === 2")

@@ -102,8 +102,20 @@ def test_a_render_whose_worker_dies_is_503_and_the_next_one_renders(tmp_path):
 def studio_process(model, results, port: int, queue: int):
     """`keytween serve` in a child process until the block ends (then killed, as a crash would)."""
     environment = {**os.environ, "PYTHONPATH": str(SOURCE), "OMP_NUM_THREADS": "1", "KEYTWEEN_THREADS": "1"}
-    command = [sys.executable, "-m", "keytween", "serve", "--model", str(model), "--results", str(results),
-               "--port", str(port), "--queue", str(queue)]  # fmt: skip
+    command = [
+        sys.executable,
+        "-m",
+        "keytween",
+        "serve",
+        "--model",
+        str(model),
+        "--results",
+        str(results),
+        "--port",
+        str(port),
+        "--queue",
+        str(queue),
+    ]
     process = subprocess.Popen(command, env=environment, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     url = f"http://127.0.0.1:{port}"
     try:
@@ -125,9 +137,12 @@ def test_twenty_concurrent_jobs_survive_a_crash_and_restart(tiny_model, tmp_path
     body = {"text": "a person walks", "length": 40, "steps": 2, "samples": 1}
     with studio_process(tiny_model, tmp_path, free_port(), queue=20) as url:
         answers: list[tuple[int, bytes]] = []
-        threads = [threading.Thread(target=lambda seed=seed: answers.append(fetch(f"{url}/api/generate",
-                                                                                   body | {"seed": seed})))
-                   for seed in range(20)]  # fmt: skip
+        threads = [
+            threading.Thread(
+                target=lambda seed=seed: answers.append(fetch(f"{url}/api/generate", body | {"seed": seed}))
+            )
+            for seed in range(20)
+        ]
         for thread in threads:
             thread.start()
         for thread in threads:

@@ -43,10 +43,32 @@ def test_schemathesis_finds_no_server_error_and_no_schema_violation(tiny_model, 
     result_id = app.state.store.save("generate", [motion], Keyframes.empty(), "a person walks", {})
     (tmp_path / "schemathesis.toml").write_text(CONFIG.format(result_id=result_id))
     with serving(app) as url:
-        answer = subprocess.run([sys.executable, "-c", RUN, "--config-file", str(tmp_path / "schemathesis.toml"),
-                                 "--no-color", "run", f"{url}/openapi.json", "--checks", "all", "--max-examples", "50",
-                                 "--seed", "1", "--workers", "1", "--report-dir", str(tmp_path / "report")],
-                                capture_output=True, text=True, timeout=240, cwd=tmp_path)  # fmt: skip
+        answer = subprocess.run(
+            [
+                sys.executable,
+                "-c",
+                RUN,
+                "--config-file",
+                str(tmp_path / "schemathesis.toml"),
+                "--no-color",
+                "run",
+                f"{url}/openapi.json",
+                "--checks",
+                "all",
+                "--max-examples",
+                "50",
+                "--seed",
+                "1",
+                "--workers",
+                "1",
+                "--report-dir",
+                str(tmp_path / "report"),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=240,
+            cwd=tmp_path,
+        )
     summary = answer.stdout[-6000:]
     assert answer.returncode == 0, summary
     assert " passed" in summary and "failure" not in summary.split("SUMMARY")[-1], summary

@@ -31,8 +31,10 @@ def clips(count=8, frames=60):
 
 
 def items(count=8):
-    return [MotionItem(f"clip{i}", joints_to_features(j, "absolute"), (Caption(CAPTIONS[i % 3]),), 20.0)
-            for i, j in enumerate(clips(count))]  # fmt: skip
+    return [
+        MotionItem(f"clip{i}", joints_to_features(j, "absolute"), (Caption(CAPTIONS[i % 3]),), 20.0)
+        for i, j in enumerate(clips(count))
+    ]
 
 
 @pytest.fixture(autouse=True)
@@ -41,20 +43,34 @@ def private_cache(tmp_path, monkeypatch):
 
 
 def small_config(**changes):
-    values = dict(steps=8, batch_size=4, checkpoint_every=4, val_every=4, val_batches=1, warmup_steps=2,
-                  learning_rate=1e-3)  # fmt: skip
+    values = dict(
+        steps=8, batch_size=4, checkpoint_every=4, val_every=4, val_batches=1, warmup_steps=2, learning_rate=1e-3
+    )
     return TrainConfig(**{**values, **changes})
 
 
 def trainer(run_dir, config=None, resume=False, data=None):
     data = data or {"train": items(), "val": items(2)}
-    return Trainer(run_dir, config or small_config(), ModelConfig.of_size("tiny"), resume=resume,
-                   items=data, tensorboard=False, progress=False)  # fmt: skip
+    return Trainer(
+        run_dir,
+        config or small_config(),
+        ModelConfig.of_size("tiny"),
+        resume=resume,
+        items=data,
+        tensorboard=False,
+        progress=False,
+    )
 
 
 def test_model_overfits_one_batch(tmp_path):
-    run = Trainer(tmp_path / "run", small_config(), ModelConfig.of_size("small"),
-                  items={"train": items(), "val": items(2)}, tensorboard=False, progress=False)  # fmt: skip
+    run = Trainer(
+        tmp_path / "run",
+        small_config(),
+        ModelConfig.of_size("small"),
+        items={"train": items(), "val": items(2)},
+        tensorboard=False,
+        progress=False,
+    )
     batch = run.batcher.batch(2, seed=0, step=0)
     optimizer = torch.optim.Adam(run.model.parameters(), lr=2e-3)
     losses = []
@@ -152,9 +168,28 @@ def dataset_folder(tmp_path: Path) -> Path:
 
 
 def train_command(data: Path, out: Path, steps: int, *extra: str) -> list[str]:
-    return [sys.executable, "-m", "keytween", "train", "--data", f"humanml3d:{data}", "--out", str(out),
-            "--size", "tiny", "--steps", str(steps), "--batch-size", "2", "--checkpoint-every", "3",
-            "--val-every", "100", "--no-tensorboard", *extra]  # fmt: skip
+    return [
+        sys.executable,
+        "-m",
+        "keytween",
+        "train",
+        "--data",
+        f"humanml3d:{data}",
+        "--out",
+        str(out),
+        "--size",
+        "tiny",
+        "--steps",
+        str(steps),
+        "--batch-size",
+        "2",
+        "--checkpoint-every",
+        "3",
+        "--val-every",
+        "100",
+        "--no-tensorboard",
+        *extra,
+    ]
 
 
 def losses_of(run: Path) -> list[float]:
@@ -209,9 +244,23 @@ def test_ddp_two_cpu_processes_end_with_identical_weights(tmp_path):
     with socket.socket() as probe:  # a free port: a fixed one may be held by another run on the machine
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]
-    command = [str(torchrun), "--nnodes", "1", "--nproc_per_node", "2", "--rdzv-backend", "c10d",
-               "--rdzv-endpoint", f"127.0.0.1:{port}", "--rdzv-id", "keytween-test", "-m", "keytween", "train",
-               *train_command(data, tmp_path / "ddp", 4)[4:]]  # fmt: skip
+    command = [
+        str(torchrun),
+        "--nnodes",
+        "1",
+        "--nproc_per_node",
+        "2",
+        "--rdzv-backend",
+        "c10d",
+        "--rdzv-endpoint",
+        f"127.0.0.1:{port}",
+        "--rdzv-id",
+        "keytween-test",
+        "-m",
+        "keytween",
+        "train",
+        *train_command(data, tmp_path / "ddp", 4)[4:],
+    ]
     result = subprocess.run(command, env=env, capture_output=True, text=True, timeout=600)
     # Each rank's own lines first (torchrun's summary at the end only names the failing rank).
     ranks = "\n".join(line for line in result.stderr.splitlines() if line.startswith("[rank"))
@@ -264,11 +313,26 @@ def test_fine_tuning_starts_from_the_model_and_keeps_its_normalizer(tmp_path):
     base = trainer(tmp_path / "base", small_config(steps=4, checkpoint_every=4))
     base.run()
     exported = resolve(tmp_path / "base")
-    other = {"train": [MotionItem(f"walk{i}", joints_to_features(j + np.array([0.0, 0.1, 0.0]), "absolute"),
-                                  (Caption("a person walks"),), 20.0) for i, j in enumerate(clips(4))],
-             "val": items(2)}  # fmt: skip
-    tuned = Trainer(tmp_path / "tuned", small_config(init_from=str(exported)), ModelConfig.of_size("small"),
-                    items=other, tensorboard=False, progress=False)  # fmt: skip
+    other = {
+        "train": [
+            MotionItem(
+                f"walk{i}",
+                joints_to_features(j + np.array([0.0, 0.1, 0.0]), "absolute"),
+                (Caption("a person walks"),),
+                20.0,
+            )
+            for i, j in enumerate(clips(4))
+        ],
+        "val": items(2),
+    }
+    tuned = Trainer(
+        tmp_path / "tuned",
+        small_config(init_from=str(exported)),
+        ModelConfig.of_size("small"),
+        items=other,
+        tensorboard=False,
+        progress=False,
+    )
     loaded = load_model(exported)
     assert tuned.model_config == loaded.model_config  # the model's settings, not the ones passed
     np.testing.assert_array_equal(tuned.normalizer.mean, loaded.normalizer.mean)
@@ -287,13 +351,38 @@ def test_train_prints_clips_hours_and_captions_per_split_and_source(tmp_path, ca
     for i in range(10):
         save_bvh(Motion(walking_clip(frames=40, seed=i), 20.0), folder / f"w{i}.bvh")
     (folder / "captions.json").write_text(json.dumps({f"w{i}.bvh": ["a person walks"] for i in range(10)}))
-    argv = ["train", "--data", f"bvh:{folder}@2", "--out", str(tmp_path / "run"), "--steps", "1", "--size", "tiny",
-            "--batch-size", "2", "--no-tensorboard"]  # fmt: skip
+    argv = [
+        "train",
+        "--data",
+        f"bvh:{folder}@2",
+        "--out",
+        str(tmp_path / "run"),
+        "--steps",
+        "1",
+        "--size",
+        "tiny",
+        "--batch-size",
+        "2",
+        "--no-tensorboard",
+    ]
     assert main(argv) == 0
     out = capsys.readouterr().out
     assert f"train: bvh:{folder}: " in out and "clips" in out and "captions" in out
     saved = json.loads((tmp_path / "run" / "run_config.json").read_text())["train"]
     assert saved["data"] == [f"bvh:{folder}@2"]
-    resume = ["train", "--data", f"bvh:{folder}@2", "--out", str(tmp_path / "run"), "--steps", "2", "--size", "tiny",
-              "--batch-size", "2", "--no-tensorboard", "--resume"]  # fmt: skip
+    resume = [
+        "train",
+        "--data",
+        f"bvh:{folder}@2",
+        "--out",
+        str(tmp_path / "run"),
+        "--steps",
+        "2",
+        "--size",
+        "tiny",
+        "--batch-size",
+        "2",
+        "--no-tensorboard",
+        "--resume",
+    ]
     assert main(resume) == 0

@@ -34,8 +34,9 @@ def main() -> None:
         return [item for item in items if len(item.actions) == 1]
 
     train = single(load_builtin("train"))
-    classifier = NearestCentroid().fit([clip_statistics(i.features, i.fps) for i in train],
-                                       [i.actions[0].label for i in train])  # fmt: skip
+    classifier = NearestCentroid().fit(
+        [clip_statistics(i.features, i.fps) for i in train], [i.actions[0].label for i in train]
+    )
     rng = np.random.default_rng(args.seed)
     test = single(load_builtin("test"))
     chosen = []
@@ -59,8 +60,12 @@ def main() -> None:
     def classify(texts):
         predicted = []
         for start in range(0, len(texts), 20):
-            motions = generator.generate(texts[start : start + 20], length=args.length, seed=args.seed + start,
-                                         sampling=SamplingConfig(steps=args.steps)).motions  # fmt: skip
+            motions = generator.generate(
+                texts[start : start + 20],
+                length=args.length,
+                seed=args.seed + start,
+                sampling=SamplingConfig(steps=args.steps),
+            ).motions
             features = [joints_to_features(m.joints, "absolute") for m in motions]
             predicted += classifier.predict([clip_statistics(f, m.fps) for f, m in zip(features, motions, strict=True)])
         return np.array(predicted)

@@ -42,8 +42,10 @@ TIME_LIMIT_S = 300  # per case; a case that runs longer is reported as such
 def zip_bomb(motion: Motion) -> bytes:
     """A valid keytween .npz plus a member of 1 GiB of zeros, deflated to about 1 MB."""
     out = io.BytesIO()
-    with zipfile.ZipFile(io.BytesIO(_npz(joints=motion.joints, fps=np.array(motion.fps)))) as source, \
-            zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as target:  # fmt: skip
+    with (
+        zipfile.ZipFile(io.BytesIO(_npz(joints=motion.joints, fps=np.array(motion.fps)))) as source,
+        zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as target,
+    ):
         for name in source.namelist():
             target.writestr(name, source.read(name))
         header = b"\x93NUMPY\x01\x00v\x00" + b"{'descr': '|u1', 'fortran_order': False, 'shape': (1073741824,), }"
@@ -70,8 +72,14 @@ def make_files(folder: Path) -> Motion:
         for _ in range(100):
             handle.write(block)
     (folder / "bomb.npz").write_bytes(zip_bomb(good))
-    (folder / "huge_shape.npz").write_bytes(_edit_member(_npz(joints=good.joints, fps=np.array(20.0)), "joints.npy",
-                                                         f"({len(joints)}, 22, 3)".encode(), b"(10000000000, 22, 3)"))
+    (folder / "huge_shape.npz").write_bytes(
+        _edit_member(
+            _npz(joints=good.joints, fps=np.array(20.0)),
+            "joints.npy",
+            f"({len(joints)}, 22, 3)".encode(),
+            b"(10000000000, 22, 3)",
+        )
+    )
     (folder / "fps_text.npz").write_bytes(_npz(joints=good.joints, fps=np.array("20")))
     (folder / "fps_array.npz").write_bytes(_npz(joints=good.joints, fps=np.array([20.0, 30.0])))
     (folder / "joints_text.npz").write_bytes(_npz(joints=np.full(good.joints.shape, "a"), fps=np.array(20.0)))
@@ -81,8 +89,12 @@ def make_files(folder: Path) -> Motion:
     (folder / "frame_1e30.json").write_text(json.dumps(far_key))
     (folder / "nested.json").write_text("[" * 100_000)
     body = "".join(f"JOINT j{i}\n{{\nOFFSET 0 1 0\nCHANNELS 3 Zrotation Xrotation Yrotation\n" for i in range(5000))
-    (folder / "deep.bvh").write_text("HIERARCHY\nROOT r\n{\nOFFSET 0 0 0\nCHANNELS 3 Xposition Yposition Zposition\n"
-                                     + body + "}\n" * 5001 + "MOTION\nFrames: 1\nFrame Time: 0.05\n0 0 0\n")
+    (folder / "deep.bvh").write_text(
+        "HIERARCHY\nROOT r\n{\nOFFSET 0 0 0\nCHANNELS 3 Xposition Yposition Zposition\n"
+        + body
+        + "}\n" * 5001
+        + "MOTION\nFrames: 1\nFrame Time: 0.05\n0 0 0\n"
+    )
     (folder / "afile").write_text("a file, not a folder")
     (folder / "notarun").mkdir()
     (folder / "notarun" / "run_config.json").write_text("{}")
@@ -145,8 +157,9 @@ def run_case(folder: Path, command: str, env: dict[str, str]) -> tuple[int | str
         environment.pop("KEYTWEEN_THREADS")
     start = time.monotonic()
     try:
-        answer = subprocess.run(["bash", "-c", line], cwd=folder, env=environment, capture_output=True, text=True,
-                                timeout=TIME_LIMIT_S)  # fmt: skip
+        answer = subprocess.run(
+            ["bash", "-c", line], cwd=folder, env=environment, capture_output=True, text=True, timeout=TIME_LIMIT_S
+        )
         code: int | str = answer.returncode
         stderr = answer.stderr
     except subprocess.TimeoutExpired:
@@ -184,10 +197,17 @@ def _memory_kb(pid: int) -> dict[str, int]:
 
 def _upload(url: str, name: str, content: bytes) -> tuple[int, str]:
     boundary = "keytween-boundary"
-    body = (f"--{boundary}\r\nContent-Disposition: form-data; name=\"file\"; filename=\"{name}\"\r\n"
-            "Content-Type: application/octet-stream\r\n\r\n").encode() + content + f"\r\n--{boundary}--\r\n".encode()
-    request = urllib.request.Request(f"{url}/api/upload", data=body,
-                                     headers={"content-type": f"multipart/form-data; boundary={boundary}"})
+    body = (
+        (
+            f'--{boundary}\r\nContent-Disposition: form-data; name="file"; filename="{name}"\r\n'
+            "Content-Type: application/octet-stream\r\n\r\n"
+        ).encode()
+        + content
+        + f"\r\n--{boundary}--\r\n".encode()
+    )
+    request = urllib.request.Request(
+        f"{url}/api/upload", data=body, headers={"content-type": f"multipart/form-data; boundary={boundary}"}
+    )
     try:
         with urllib.request.urlopen(request, timeout=300) as answer:
             return answer.status, answer.read().decode()[:200]
@@ -199,9 +219,12 @@ def studio_bomb(folder: Path) -> list[str]:
     """The studio's memory before and after the zip-bomb upload (after a good upload has loaded the model)."""
     port = _free_port()
     environment = {**os.environ, "OMP_NUM_THREADS": "1", "KEYTWEEN_THREADS": "1"}
-    server = subprocess.Popen([sys.executable, "-m", "keytween", "serve", "--port", str(port), "--results",
-                               str(folder / "studio")], env=environment, stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL)  # fmt: skip
+    server = subprocess.Popen(
+        [sys.executable, "-m", "keytween", "serve", "--port", str(port), "--results", str(folder / "studio")],
+        env=environment,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     url = f"http://127.0.0.1:{port}"
     try:
         for _ in range(300):
@@ -222,11 +245,13 @@ def studio_bomb(folder: Path) -> list[str]:
         server.kill()
         server.wait(10)
     growth_mb = (after["VmHWM"] - warm["VmHWM"]) / 1024
-    return [f"- good upload first (loads the model): HTTP {good_status}; server RSS {warm['VmRSS'] / 1024:.0f} MB, "
-            f"peak {warm['VmHWM'] / 1024:.0f} MB",
-            f"- zip-bomb upload ({len(bomb) / 1e6:.2f} MB, a 1 GiB member): HTTP {status} in {seconds:.2f} s: {detail}",
-            f"- server RSS after {after['VmRSS'] / 1024:.0f} MB, peak {after['VmHWM'] / 1024:.0f} MB: the peak grew "
-            f"{growth_mb:.1f} MB"]  # fmt: skip
+    return [
+        f"- good upload first (loads the model): HTTP {good_status}; server RSS {warm['VmRSS'] / 1024:.0f} MB, "
+        f"peak {warm['VmHWM'] / 1024:.0f} MB",
+        f"- zip-bomb upload ({len(bomb) / 1e6:.2f} MB, a 1 GiB member): HTTP {status} in {seconds:.2f} s: {detail}",
+        f"- server RSS after {after['VmRSS'] / 1024:.0f} MB, peak {after['VmHWM'] / 1024:.0f} MB: the peak grew "
+        f"{growth_mb:.1f} MB",
+    ]
 
 
 def main() -> int:
@@ -237,16 +262,17 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as scratch:
         folder = Path(scratch)
         make_files(folder)
-        print(f"Under `ulimit -v {ULIMIT_KB}`, each command a fresh `python -m keytween` (its start, about 3 s "
-              "here, included).\n")
+        print(
+            f"Under `ulimit -v {ULIMIT_KB}`, each command a fresh `python -m keytween` (its start, about 3 s "
+            "here, included).\n"
+        )
         print("| issue #16 case (as reported) | command line | exit | seconds | wrote | stderr (last line) |")
         print("|---|---|---|---|---|---|")
         for what, command, env in CASES:
             code, seconds, last, wrote = run_case(folder, command, env)
             shown = "".join(f"{key}={value} " for key, value in env.items()) + f"keytween {command}"
             last = last.replace("|", "\\|")[:150]
-            print(f"| {what} | `{shown}` | {code} | {seconds:.1f} | {'yes' if wrote else 'no'} | {last} |",
-                  flush=True)  # fmt: skip
+            print(f"| {what} | `{shown}` | {code} | {seconds:.1f} | {'yes' if wrote else 'no'} | {last} |", flush=True)
         if not args.skip_studio:
             print("\nThe studio (`keytween serve`, the shipped model, no memory limit):\n")
             for line in studio_bomb(folder):

@@ -48,8 +48,14 @@ def main() -> None:
     axes.plot(steps, losses, color="#c8d3e0", linewidth=0.6, label="training loss (per step)")
     axes.plot(steps[window - 1 :], smooth, color="#1f4e79", linewidth=1.5, label=f"training loss ({window}-step mean)")
     if val:
-        axes.plot([r["step"] for r in val], [r["val_loss"] for r in val], "o-", color="#d1495b", markersize=3,
-                  label="validation loss (EMA weights)")  # fmt: skip
+        axes.plot(
+            [r["step"] for r in val],
+            [r["val_loss"] for r in val],
+            "o-",
+            color="#d1495b",
+            markersize=3,
+            label="validation loss (EMA weights)",
+        )
     axes.set_yscale("log")
     axes.set_xlabel("optimizer step")
     axes.set_ylabel("training loss (TrainConfig: weighted x0 MSE + velocity term)")

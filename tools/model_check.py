@@ -48,14 +48,21 @@ def denoising(generator, clips: int, seed: int) -> None:
             clean = torch.from_numpy(generator.normalizer.normalize(item.features[:FRAMES]))[None].float()
             text = generator.text.encode([item.captions[0].text])
             zeros = torch.zeros_like(clean)
-            conditions = Conditions(zeros, zeros, text.tokens, text.token_mask, torch.ones(1, FRAMES, dtype=torch.bool),
-                                    torch.tensor([False]))  # fmt: skip
+            conditions = Conditions(
+                zeros,
+                zeros,
+                text.tokens,
+                text.token_mask,
+                torch.ones(1, FRAMES, dtype=torch.bool),
+                torch.tensor([False]),
+            )
             alpha = generator.schedule.alphas_cumprod[t]
             noisy = alpha.sqrt() * clean + (1 - alpha).sqrt() * torch.randn_like(clean)
             timesteps = torch.tensor([t])
             with torch.inference_mode():
-                estimate = generator.schedule.predict_clean(generator.model(noisy, timesteps, conditions), noisy,
-                                                            timesteps)  # fmt: skip
+                estimate = generator.schedule.predict_clean(
+                    generator.model(noisy, timesteps, conditions), noisy, timesteps
+                )
             error = (estimate - clean)[0]
             errors.append((error**2).mean(0).numpy())
             world = generator.normalizer.denormalize(estimate)[0].numpy()[:, 1:3] - item.features[:FRAMES, 1:3]

@@ -34,16 +34,19 @@ def main() -> None:
     motions = []
     for start in range(0, len(texts), 16):
         sampling = SamplingConfig(guidance_scale=args.guidance)
-        motions += generator.generate(texts[start : start + 16], length=args.length, seed=start,
-                                      sampling=sampling).motions  # fmt: skip
+        motions += generator.generate(
+            texts[start : start + 16], length=args.length, seed=start, sampling=sampling
+        ).motions
     motion_embeddings = evaluator.encode_motions([m.joints for m in motions], generator.fps)
     text_embeddings = evaluator.encode_texts(texts)
     shuffled = text_embeddings[np.random.default_rng(0).permutation(len(texts))]
     own, other = r_precision(text_embeddings, motion_embeddings), r_precision(shuffled, motion_embeddings)
     guidance = "default" if args.guidance is None else args.guidance
-    print(f"{args.model}: R-precision top-1/2/3 own captions {'/'.join(f'{v:.3f}' for v in own)}, "
-          f"shuffled {'/'.join(f'{v:.3f}' for v in other)} ({len(texts)} clips, {args.length} frames, "
-          f"guidance {guidance})")  # fmt: skip
+    print(
+        f"{args.model}: R-precision top-1/2/3 own captions {'/'.join(f'{v:.3f}' for v in own)}, "
+        f"shuffled {'/'.join(f'{v:.3f}' for v in other)} ({len(texts)} clips, {args.length} frames, "
+        f"guidance {guidance})"
+    )
 
 
 if __name__ == "__main__":

@@ -206,9 +206,11 @@ def _upgrade_format_1(config: dict, file: Path) -> dict:
         values = dict(config[section])
         stated = f"{key}={values[key]!r}" if key in values else f"{key}={absent!r} (by leaving it out)"
         if values.pop(key, absent) != kept:
-            raise CheckpointError(f"{file}: a checkpoint of format 1 with the retired {section} setting {stated}, "
-                                  f"which keytween no longer has ({why}; docs/model-card.md); load it with the "
-                                  "keytween that made it")  # fmt: skip
+            raise CheckpointError(
+                f"{file}: a checkpoint of format 1 with the retired {section} setting {stated}, "
+                f"which keytween no longer has ({why}; docs/model-card.md); load it with the "
+                "keytween that made it"
+            )
         config[section] = values
     if isinstance(config.get("train"), dict):
         config["train"] = {**FORMAT_1_TRAIN_DEFAULTS, **config["train"]}
@@ -255,8 +257,16 @@ def load_model(path: str | Path, device: str | torch.device = "cpu") -> LoadedMo
     except InputError as error:
         raise CheckpointError(f"{folder / WEIGHTS_FILE}: {error}") from None
     model = model_from_weights(model_config, weights, folder / WEIGHTS_FILE).to(device).eval()
-    return LoadedModel(model, normalizer, model_config, diffusion_config, str(config["text_encoder"]),
-                       float(config["fps"]), int(config["step"]), folder)  # fmt: skip
+    return LoadedModel(
+        model,
+        normalizer,
+        model_config,
+        diffusion_config,
+        str(config["text_encoder"]),
+        float(config["fps"]),
+        int(config["step"]),
+        folder,
+    )
 
 
 def export_model(source: str | Path, target: str | Path, force: bool = False) -> Path:

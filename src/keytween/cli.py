@@ -55,8 +55,9 @@ def choose_threads(requested: int | None = None) -> int | None:
             raise InputError(f"the number of threads must be at least 1, got {requested}")
         if requested > 4 * cores:
             # OpenMP cannot start tens of thousands of threads (it segfaults); more than a few per core only waits.
-            logging.getLogger(__name__).warning("%d threads asked for on %d cores; using %d", requested, cores,
-                                                4 * cores)  # fmt: skip
+            logging.getLogger(__name__).warning(
+                "%d threads asked for on %d cores; using %d", requested, cores, 4 * cores
+            )
             return 4 * cores
         return requested
     if os.environ.get("OMP_NUM_THREADS"):

@@ -57,11 +57,32 @@ FACING_SMOOTHING_SIGMA = 20.0
 # HumanML3D's rest bone directions (paramUtil's t2m_raw_offsets): the 6D rotation channels are the
 # swing of each bone from this direction, relative to the previous bone of its kinematic chain.
 RAW_BONE_DIRECTIONS = np.array(
-    [[0, 0, 0], [1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, -1, 0], [0, 1, 0], [0, -1, 0],
-     [0, -1, 0], [0, 1, 0], [0, 0, 1], [0, 0, 1], [0, 1, 0], [1, 0, 0], [-1, 0, 0], [0, 0, 1],
-     [0, -1, 0], [0, -1, 0], [0, -1, 0], [0, -1, 0], [0, -1, 0], [0, -1, 0]],
+    [
+        [0, 0, 0],
+        [1, 0, 0],
+        [-1, 0, 0],
+        [0, 1, 0],
+        [0, -1, 0],
+        [0, -1, 0],
+        [0, 1, 0],
+        [0, -1, 0],
+        [0, -1, 0],
+        [0, 1, 0],
+        [0, 0, 1],
+        [0, 0, 1],
+        [0, 1, 0],
+        [1, 0, 0],
+        [-1, 0, 0],
+        [0, 0, 1],
+        [0, -1, 0],
+        [0, -1, 0],
+        [0, -1, 0],
+        [0, -1, 0],
+        [0, -1, 0],
+        [0, -1, 0],
+    ],
     dtype=np.float64,
-)  # fmt: skip
+)
 
 ArrayT = TypeVar("ArrayT", np.ndarray, torch.Tensor)
 
@@ -251,9 +272,7 @@ def canonicalize(joints: np.ndarray, floor: bool = True, fps: float | None = Non
 
 
 def joints_to_features(
-    joints: np.ndarray | torch.Tensor,
-    layout: Layout = "humanml3d",
-    feet_threshold: float = FOOT_CONTACT_THRESHOLD,
+    joints: np.ndarray | torch.Tensor, layout: Layout = "humanml3d", feet_threshold: float = FOOT_CONTACT_THRESHOLD
 ) -> np.ndarray:
     """Features (frames-1, 263), float32, of a clip of world joints (frames, 22, 3).
 
@@ -415,8 +434,9 @@ class Normalizer:
         self.mean = np.asarray(self.mean, dtype=np.float32).reshape(-1)
         self.std = np.asarray(self.std, dtype=np.float32).reshape(-1)
         if self.mean.shape != (FEATURE_DIM,) or self.std.shape != (FEATURE_DIM,):
-            raise InputError(f"normalizer mean and std must have {FEATURE_DIM} entries, "
-                             f"got {self.mean.shape} and {self.std.shape}")  # fmt: skip
+            raise InputError(
+                f"normalizer mean and std must have {FEATURE_DIM} entries, got {self.mean.shape} and {self.std.shape}"
+            )
         if not (np.isfinite(self.mean).all() and np.isfinite(self.std).all()) or (self.std <= 0).any():
             raise InputError("normalizer std must be finite and positive, and mean finite")
 
@@ -455,8 +475,10 @@ class Normalizer:
 
     def _like(self, features: np.ndarray | torch.Tensor):
         if isinstance(features, torch.Tensor):
-            return (torch.as_tensor(self.mean, dtype=features.dtype, device=features.device),
-                    torch.as_tensor(self.std, dtype=features.dtype, device=features.device))  # fmt: skip
+            return (
+                torch.as_tensor(self.mean, dtype=features.dtype, device=features.device),
+                torch.as_tensor(self.std, dtype=features.dtype, device=features.device),
+            )
         return self.mean, self.std
 
     def state_dict(self) -> dict[str, torch.Tensor]:

@@ -103,8 +103,9 @@ def read_npz(path: str | Path, names: Iterable[str], max_bytes: int = MAX_NPZ_BY
                 if dtype.hasobject:
                     raise InputError(f"{path}: array '{name}' holds Python objects, which are never loaded")
                 if math.prod(shape) * dtype.itemsize > member.file_size:
-                    raise InputError(f"{path}: array '{name}' claims shape {shape}, more than its "
-                                     f"{member.file_size:,} bytes hold")  # fmt: skip
+                    raise InputError(
+                        f"{path}: array '{name}' claims shape {shape}, more than its {member.file_size:,} bytes hold"
+                    )
                 with archive.open(member) as handle:
                     arrays[name] = np.lib.format.read_array(handle, allow_pickle=False)
     except InputError:

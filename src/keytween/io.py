@@ -74,8 +74,10 @@ def load_motion(
             return Motion(array.reshape(-1, NUM_JOINTS, 3), rate)
     except InputError as error:
         raise InputError(f"{path}: {error}") from None
-    raise InputError(f"{path}: expected features (frames, {FEATURE_DIM}) or joints (frames, {NUM_JOINTS}, 3), "
-                     f"got an array of shape {array.shape}")  # fmt: skip
+    raise InputError(
+        f"{path}: expected features (frames, {FEATURE_DIM}) or joints (frames, {NUM_JOINTS}, 3), "
+        f"got an array of shape {array.shape}"
+    )
 
 
 def load_motion_at(

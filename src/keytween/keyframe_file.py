@@ -89,16 +89,19 @@ def parse_keyframes(data: object, source: str = "<keyframes>") -> KeyframeFile:
             if not np.isfinite(position).all():
                 raise InputError(f"{source}: keyframes[{i}] (frame {frame}): {name} is NaN or infinite")
             if name in slot["joints"] and not np.allclose(slot["joints"][name], position, atol=1e-9):
-                raise InputError(f"{source}: two keyframes at frame {frame} disagree about {name}: "
-                                 f"{slot['joints'][name].tolist()} and {position.tolist()}")  # fmt: skip
+                raise InputError(
+                    f"{source}: two keyframes at frame {frame} disagree about {name}: "
+                    f"{slot['joints'][name].tolist()} and {position.tolist()}"
+                )
             slot["joints"][name] = position
         if "facing_deg" in entry:
             facing = float(entry["facing_deg"])
             if not math.isfinite(facing):
                 raise InputError(f"{source}: keyframes[{i}] (frame {frame}): facing_deg is NaN or infinite")
             if slot["facing"] is not None and not math.isclose(slot["facing"], facing, abs_tol=1e-9):
-                raise InputError(f"{source}: two keyframes at frame {frame} disagree about facing_deg: "
-                                 f"{slot['facing']} and {facing}")  # fmt: skip
+                raise InputError(
+                    f"{source}: two keyframes at frame {frame} disagree about facing_deg: {slot['facing']} and {facing}"
+                )
             slot["facing"] = facing
     frames = sorted(merged)
     positions = np.zeros((len(frames), NUM_JOINTS, 3))
@@ -129,14 +132,17 @@ def load_keyframes(path: str | Path) -> KeyframeFile:
     return parse_keyframes(read_json(path), str(path))
 
 
-def keyframes_to_json(keyframes: Keyframes, length: int | None = None, fps: float | None = None,
-                      text: str | None = None) -> dict:  # fmt: skip
+def keyframes_to_json(
+    keyframes: Keyframes, length: int | None = None, fps: float | None = None, text: str | None = None
+) -> dict:
     """The JSON object of a keyframe file (metres)."""
     entries = []
     for row, frame in enumerate(keyframes.frames):
         entry: dict = {"frame": int(frame)}
-        joints = {JOINT_NAMES[j]: [round(float(v), 6) for v in keyframes.positions[row, j]]
-                  for j in np.flatnonzero(keyframes.joint_mask[row])}  # fmt: skip
+        joints = {
+            JOINT_NAMES[j]: [round(float(v), 6) for v in keyframes.positions[row, j]]
+            for j in np.flatnonzero(keyframes.joint_mask[row])
+        }
         if joints:
             entry["joints"] = joints
         if keyframes.facing_mask[row]:
@@ -153,16 +159,18 @@ def keyframes_to_json(keyframes: Keyframes, length: int | None = None, fps: floa
     return data
 
 
-def save_keyframes(path: str | Path, keyframes: Keyframes, length: int | None = None, fps: float | None = None,
-                   text: str | None = None) -> Path:  # fmt: skip
+def save_keyframes(
+    path: str | Path, keyframes: Keyframes, length: int | None = None, fps: float | None = None, text: str | None = None
+) -> Path:
     """Write a keyframe file."""
     path = Path(path)
     path.write_text(json.dumps(keyframes_to_json(keyframes, length, fps, text), indent=2) + "\n")
     return path
 
 
-def keyframes_from_motion(motion: Motion, frames: list[int], joints: list[str] | None = None,
-                          with_facing: bool = False) -> Keyframes:  # fmt: skip
+def keyframes_from_motion(
+    motion: Motion, frames: list[int], joints: list[str] | None = None, with_facing: bool = False
+) -> Keyframes:
     """Keyframes taken from frames of an existing motion (all joints, or the named ones)."""
     ids = None if joints is None else [joint_index(name) for name in joints]
     return Keyframes.from_joints(motion.joints, frames, ids, with_facing=with_facing)
@@ -175,14 +183,16 @@ def parse_frame_list(text: str) -> list[int]:
         try:
             span = range(*[int(v) for v in part.split(":")]) if ":" in part else range(int(part), int(part) + 1)
         except (ValueError, TypeError):
-            raise InputError(f"bad frame list '{text[:100]}': '{part[:40]}' is not a frame number or "
-                             "start:stop[:step]") from None  # fmt: skip
+            raise InputError(
+                f"bad frame list '{text[:100]}': '{part[:40]}' is not a frame number or start:stop[:step]"
+            ) from None
         # Counted before the list is made ('0:10**9' would fill memory); len() cannot count beyond 2**63.
         if (span.stop - span.start) // span.step > MAX_FRAMES - len(frames):
             raise InputError(f"bad frame list '{text[:100]}': more than {MAX_FRAMES:,} frames")
         if span and not (0 <= span[0] < MAX_FRAMES and 0 <= span[-1] < MAX_FRAMES):
-            raise InputError(f"bad frame list '{text[:100]}': frames are counted from 0 and below the limit of "
-                             f"{MAX_FRAMES:,}")  # fmt: skip
+            raise InputError(
+                f"bad frame list '{text[:100]}': frames are counted from 0 and below the limit of {MAX_FRAMES:,}"
+            )
         frames.extend(span)
     if not frames:
         raise InputError(f"bad frame list '{text[:100]}': no frames")
@@ -198,9 +208,14 @@ def warn_bone_lengths(keyframes: Keyframes, source: str) -> list[str]:
         lengths = np.linalg.norm(pose[1:] - pose[[PARENTS[j] for j in range(1, NUM_JOINTS)]], axis=-1)
         bad = np.flatnonzero(np.abs(lengths - reference[1:]) > BONE_WARNING_METRES) + 1
         for j in bad:
-            problems.append(f"frame {int(keyframes.frames[row])}: {JOINT_NAMES[PARENTS[j]]}-{JOINT_NAMES[j]} is "
-                            f"{lengths[j - 1]:.3f} m, the skeleton's {reference[j]:.3f} m")  # fmt: skip
+            problems.append(
+                f"frame {int(keyframes.frames[row])}: {JOINT_NAMES[PARENTS[j]]}-{JOINT_NAMES[j]} is "
+                f"{lengths[j - 1]:.3f} m, the skeleton's {reference[j]:.3f} m"
+            )
     if problems:
-        logger.warning("%s: a full-pose keyframe's bones differ from the skeleton's (still met exactly): %s",
-                       source, "; ".join(problems[:6]) + (" ..." if len(problems) > 6 else ""))  # fmt: skip
+        logger.warning(
+            "%s: a full-pose keyframe's bones differ from the skeleton's (still met exactly): %s",
+            source,
+            "; ".join(problems[:6]) + (" ..." if len(problems) > 6 else ""),
+        )
     return problems

@@ -77,8 +77,9 @@ class KeyframeSelection:
             joint_mask = np.asarray(self.joint_mask, dtype=bool).reshape(count, NUM_JOINTS)
             facing_mask = np.asarray(self.facing_mask, dtype=bool).reshape(count)
         except ValueError:
-            raise InputError(f"a selection of {count} frames needs a ({count}, {NUM_JOINTS}) joint mask and a "
-                             f"({count},) facing mask") from None  # fmt: skip
+            raise InputError(
+                f"a selection of {count} frames needs a ({count}, {NUM_JOINTS}) joint mask and a ({count},) facing mask"
+            ) from None
         if (frames < 0).any():
             raise InputError(f"keyframe frame {int(frames.min())} is negative")
         if len(np.unique(frames)) != count:
@@ -246,8 +247,10 @@ def batch_feature_constraints(
     check_features(features)
     features = np.asarray(features, dtype=np.float32)
     if features.ndim != 3 or len(features) != len(selections):
-        raise InputError(f"need features (batch, frames, {FEATURE_DIM}) and one selection per clip, got "
-                         f"{features.shape} and {len(selections)} selections")  # fmt: skip
+        raise InputError(
+            f"need features (batch, frames, {FEATURE_DIM}) and one selection per clip, got "
+            f"{features.shape} and {len(selections)} selections"
+        )
     mask = np.stack([constraint_mask(features.shape[1], s) for s in selections])
     return mask * features, mask
 

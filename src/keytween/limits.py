@@ -41,8 +41,9 @@ def check_int(value: object, what: str, low: int | None = None, high: int | None
     return number
 
 
-def check_float(value: object, what: str, low: float | None = None, high: float | None = None,
-                low_open: bool = False) -> float:  # fmt: skip
+def check_float(
+    value: object, what: str, low: float | None = None, high: float | None = None, low_open: bool = False
+) -> float:
     """value as a finite float in [low, high] ((low, high] when low_open), else an InputError."""
     if not isinstance(value, numbers.Real) or isinstance(value, bool) or not math.isfinite(float(value)):
         raise InputError(f"{what} must be a finite number, got {value!r}")
@@ -93,6 +94,7 @@ def check_device(device: str, what: str = "--device") -> str:
 def check_image_size(width: int, height: int, what: str = "--size") -> tuple[int, int]:
     """A frame size in pixels, refused above MAX_IMAGE_PIXELS."""
     if width * height > MAX_IMAGE_PIXELS:
-        raise InputError(f"{what} {width}x{height} is {width * height:,} pixels a frame; the limit is "
-                         f"{MAX_IMAGE_PIXELS:,} (8K)")  # fmt: skip
+        raise InputError(
+            f"{what} {width}x{height} is {width * height:,} pixels a frame; the limit is {MAX_IMAGE_PIXELS:,} (8K)"
+        )
     return width, height

@@ -73,8 +73,9 @@ def _to_numpy(value: Any, name: str) -> np.ndarray:
 
 def _check_clip(clip: np.ndarray, min_frames: int, name: str, purpose: str) -> None:
     if clip.ndim != 3 or clip.shape[1:] != (NUM_JOINTS, 3):
-        raise InputError(f"{name} must have shape (frames, {NUM_JOINTS}, 3) or (batch, frames, {NUM_JOINTS}, 3), "
-                         f"got {clip.shape}")  # fmt: skip
+        raise InputError(
+            f"{name} must have shape (frames, {NUM_JOINTS}, 3) or (batch, frames, {NUM_JOINTS}, 3), got {clip.shape}"
+        )
     if clip.shape[0] < min_frames:
         raise InputError(f"{name} has {clip.shape[0]} frame(s); {purpose} needs at least {min_frames}")
     if not np.isfinite(clip).all():
@@ -417,8 +418,9 @@ def _paired(text_embeddings: Any, motion_embeddings: Any) -> tuple[np.ndarray, n
     texts = _embeddings(text_embeddings, 2, "(pairs, dims)", "text_embeddings")
     motions = _embeddings(motion_embeddings, 2, "(pairs, dims)", "motion_embeddings")
     if texts.shape != motions.shape:
-        raise InputError(f"text_embeddings {texts.shape} and motion_embeddings {motions.shape} must pair row by row "
-                         "(the same shape)")  # fmt: skip
+        raise InputError(
+            f"text_embeddings {texts.shape} and motion_embeddings {motions.shape} must pair row by row (the same shape)"
+        )
     return texts, motions
 
 
@@ -551,11 +553,15 @@ def floor_penetration(joints: Any, floor: float = 0.0) -> float | np.ndarray:
 
 def animation_report(joints: np.ndarray, fps: float) -> dict[str, float]:
     """The animation measures of one clip (frames, 22, 3) in report units (cm, m/s, m/s^2, m/s^3, cm/s)."""
-    report = {"bone_length_deviation_cm": 100 * float(bone_length_deviation(joints)),
-              "floor_penetration_cm": 100 * float(floor_penetration(joints))}  # fmt: skip
+    report = {
+        "bone_length_deviation_cm": 100 * float(bone_length_deviation(joints)),
+        "floor_penetration_cm": 100 * float(floor_penetration(joints)),
+    }
     if len(joints) >= 2:
-        report |= {"peak_joint_speed_m_per_s": float(peak_joint_speed(joints, fps)),
-                   "foot_glide_cm_per_s": 100 * float(foot_glide(joints, fps))}  # fmt: skip
+        report |= {
+            "peak_joint_speed_m_per_s": float(peak_joint_speed(joints, fps)),
+            "foot_glide_cm_per_s": 100 * float(foot_glide(joints, fps)),
+        }
     if len(joints) >= 3:
         report["peak_joint_acceleration_m_per_s2"] = float(peak_joint_acceleration(joints, fps))
     if len(joints) >= 4:

@@ -39,6 +39,7 @@ class ModelConfig:
     local_guidance: bool = True
     global_guidance: bool = True
     attention_levels: tuple[int, ...] = field(default=(1, 2))  # levels with cross-attention
+
     def __post_init__(self) -> None:
         if any(level >= len(self.channel_mults) for level in self.attention_levels):
             raise InputError(f"attention levels {self.attention_levels} exceed the {len(self.channel_mults)} levels")

@@ -85,9 +85,12 @@ class Keyframes:
 
     @classmethod
     def from_joints(
-        cls, joints: np.ndarray, frames: list[int] | np.ndarray, joint_ids: list[int] | None = None,
+        cls,
+        joints: np.ndarray,
+        frames: list[int] | np.ndarray,
+        joint_ids: list[int] | None = None,
         with_facing: bool = False,
-    ) -> Keyframes:  # fmt: skip
+    ) -> Keyframes:
         """Keyframes that pin the given joints (all by default) at the given frames of a clip (T, 22, 3)."""
         check_joints(joints)
         frames = np.asarray(frames, dtype=np.int64).reshape(-1)
@@ -101,8 +104,13 @@ class Keyframes:
             from keytween.features import facing_headings
 
             facing = facing_headings(np.asarray(joints, np.float64), smooth=False)[frames]
-        return cls(frames, np.asarray(joints, np.float64)[frames], mask, facing,
-                   None if facing is None else np.ones(len(frames), bool))  # fmt: skip
+        return cls(
+            frames,
+            np.asarray(joints, np.float64)[frames],
+            mask,
+            facing,
+            None if facing is None else np.ones(len(frames), bool),
+        )
 
     def __len__(self) -> int:
         return len(self.frames)
@@ -170,8 +178,9 @@ class Motion:
         if self.rotations is not None:
             rotations = np.asarray(self.rotations, dtype=np.float64)
             if rotations.shape != (self.num_frames, NUM_JOINTS, 3, 3) or not np.isfinite(rotations).all():
-                raise InputError(f"rotations must be a finite ({self.num_frames}, 22, 3, 3) array, "
-                                 f"got shape {rotations.shape}")  # fmt: skip
+                raise InputError(
+                    f"rotations must be a finite ({self.num_frames}, 22, 3, 3) array, got shape {rotations.shape}"
+                )
             self.rotations = rotations
         if self.contacts is not None:
             contacts = np.asarray(self.contacts)
@@ -181,9 +190,15 @@ class Motion:
 
     @classmethod
     def from_pose(
-        cls, rotations: np.ndarray, root: np.ndarray, skeleton: Skeleton, fps: float, text: str | None = None,
-        keyframes: Keyframes | None = None, contacts: np.ndarray | None = None,
-    ) -> Motion:  # fmt: skip
+        cls,
+        rotations: np.ndarray,
+        root: np.ndarray,
+        skeleton: Skeleton,
+        fps: float,
+        text: str | None = None,
+        keyframes: Keyframes | None = None,
+        contacts: np.ndarray | None = None,
+    ) -> Motion:
         """A skeletal motion from local rotations (frames, 22, 3, 3) and root positions (frames, 3) on a skeleton
         (and, optionally, its foot contacts (frames, 4))."""
         import torch
@@ -191,8 +206,9 @@ class Motion:
         from keytween.skeleton import forward_kinematics
 
         rotations = np.asarray(rotations, dtype=np.float64)
-        joints = forward_kinematics(torch.from_numpy(rotations), torch.as_tensor(np.asarray(root), dtype=torch.float64),
-                                    skeleton.tensor()).numpy()  # fmt: skip
+        joints = forward_kinematics(
+            torch.from_numpy(rotations), torch.as_tensor(np.asarray(root), dtype=torch.float64), skeleton.tensor()
+        ).numpy()
         return cls(joints, fps, text, keyframes, skeleton, rotations, contacts)
 
     @property
@@ -211,8 +227,9 @@ class Motion:
 
         skeleton = Skeleton.from_joints(self.joints)
         rotations, root = inverse_kinematics(torch.as_tensor(self.joints, dtype=torch.float64), skeleton.tensor())
-        return Motion.from_pose(rotations.numpy(), root.numpy(), skeleton, self.fps, self.text, self.keyframes,
-                                self.contacts)  # fmt: skip
+        return Motion.from_pose(
+            rotations.numpy(), root.numpy(), skeleton, self.fps, self.text, self.keyframes, self.contacts
+        )
 
     @property
     def num_frames(self) -> int:
@@ -247,16 +264,23 @@ class Motion:
         if self.text is not None:
             arrays["text"] = np.array(self.text)
         if self.is_skeletal:
-            arrays |= {"local_rotations": self.rotations.astype(np.float32),
-                       "root_positions": self.joints[:, 0].astype(np.float32),
-                       "offsets": self.skeleton.offsets.astype(np.float32)}  # fmt: skip
+            arrays |= {
+                "local_rotations": self.rotations.astype(np.float32),
+                "root_positions": self.joints[:, 0].astype(np.float32),
+                "offsets": self.skeleton.offsets.astype(np.float32),
+            }
         if self.contacts is not None:
             arrays["foot_contacts"] = self.contacts
         if self.keyframes is not None:
             k = self.keyframes
-            arrays |= {"keyframe_frames": k.frames, "keyframe_positions": k.positions.astype(np.float32),
-                       "keyframe_mask": k.joint_mask, "keyframe_facing": k.facing.astype(np.float32),
-                       "keyframe_facing_mask": k.facing_mask}  # fmt: skip
+            arrays |= {
+                "keyframe_frames": k.frames,
+                "keyframe_positions": k.positions.astype(np.float32),
+                "keyframe_mask": k.joint_mask,
+                "keyframe_facing": k.facing.astype(np.float32),
+                "keyframe_facing_mask": k.facing_mask,
+            }
+
         def write(temp: Path) -> None:
             with open(temp, "wb") as handle:
                 np.savez_compressed(handle, **arrays)
@@ -282,8 +306,13 @@ class Motion:
         keyframes = None
         if "keyframe_frames" in arrays:
             try:
-                keyframes = Keyframes(arrays["keyframe_frames"], arrays["keyframe_positions"], arrays["keyframe_mask"],
-                                      arrays.get("keyframe_facing"), arrays.get("keyframe_facing_mask"))  # fmt: skip
+                keyframes = Keyframes(
+                    arrays["keyframe_frames"],
+                    arrays["keyframe_positions"],
+                    arrays["keyframe_mask"],
+                    arrays.get("keyframe_facing"),
+                    arrays.get("keyframe_facing_mask"),
+                )
             except (KeyError, ValueError) as error:
                 raise InputError(f"{path}: bad keyframe arrays ({error})") from None
         text = str(arrays["text"]) if "text" in arrays else None
@@ -293,8 +322,15 @@ class Motion:
             if "local_rotations" in arrays:
                 if "offsets" not in arrays or "root_positions" not in arrays:
                     raise InputError("local_rotations need 'offsets' and 'root_positions' beside them")
-                posed = cls.from_pose(arrays["local_rotations"], arrays["root_positions"], Skeleton(arrays["offsets"]),
-                                      motion.fps, text, keyframes, contacts)  # fmt: skip
+                posed = cls.from_pose(
+                    arrays["local_rotations"],
+                    arrays["root_positions"],
+                    Skeleton(arrays["offsets"]),
+                    motion.fps,
+                    text,
+                    keyframes,
+                    contacts,
+                )
                 gap = float(np.abs(posed.joints - motion.joints).max())
                 if gap > POSE_TOLERANCE:
                     raise InputError(f"its joints lie up to {100 * gap:.2f} cm from the pose its rotations give")

@@ -75,12 +75,16 @@ def check_folder(folder: str | Path, force: bool, ours: re.Pattern[str] | None =
             raise InputError(f"{folder}: already exists and is not empty (use --force to {action})")
         if ours is None:
             return folder
-        foreign = sorted(entry.name for entry in folder.iterdir()
-                         if entry.is_symlink() or not entry.is_file()
-                         or not ours.fullmatch(entry.name))  # fmt: skip
+        foreign = sorted(
+            entry.name
+            for entry in folder.iterdir()
+            if entry.is_symlink() or not entry.is_file() or not ours.fullmatch(entry.name)
+        )
         if foreign:
-            raise InputError(f"{folder}: holds {foreign[0]!r}, which keytween did not write there; --force replaces "
-                             "only an earlier output folder (give an empty or new --out)")  # fmt: skip
+            raise InputError(
+                f"{folder}: holds {foreign[0]!r}, which keytween did not write there; --force replaces "
+                "only an earlier output folder (give an empty or new --out)"
+            )
     return folder
 
 
@@ -172,8 +176,9 @@ def write_results(
             files.append(stem.with_suffix(f".{video}").name)
         missed = misses[index] if misses else []
         warnings = [miss.describe() for miss in missed]
-        samples.append({"sample": index, "files": files, **motion_report(motion, keyframes), **bvh,
-                        "warnings": warnings})  # fmt: skip
+        samples.append(
+            {"sample": index, "files": files, **motion_report(motion, keyframes), **bvh, "warnings": warnings}
+        )
     if keyframes is not None and len(keyframes):
         save_keyframes(folder / "keyframes.json", keyframes, motions[0].num_frames, motions[0].fps, motions[0].text)
     report = {**extra, "samples": samples}

@@ -26,13 +26,7 @@ from keytween.errors import InputError
 from keytween.features import CONTACT, FEATURE_DIM, features_to_joints, joints_to_features
 from keytween.model import ConditionEncoding, Conditions
 from keytween.motion import Keyframes, Motion
-from keytween.refinement import (
-    Constraints,
-    Placement,
-    gradient_guidance,
-    refine_trajectory,
-    spread_corrections,
-)
+from keytween.refinement import Constraints, Placement, gradient_guidance, refine_trajectory, spread_corrections
 from keytween.sampling import RefinementMode, SamplingConfig
 from keytween.skeleton import Skeleton
 from keytween.solve import KeyframeMiss, SolveConfig, choose_skeleton, solve
@@ -314,14 +308,23 @@ class MotionGenerator:
         joints = features_to_joints(features.double(), "absolute").cpu().numpy()
         joints = placement.to_world(joints)
         kept = keyframes if len(keyframes) else None
-        motions, solve_seconds, misses = self._finish(joints, features, texts, kept, sampling.refinement, skeleton,
-                                                      skeleton_solve)  # fmt: skip
+        motions, solve_seconds, misses = self._finish(
+            joints, features, texts, kept, sampling.refinement, skeleton, skeleton_solve
+        )
         trajectory = None
         if refined is not None:
             before, after, weights = (value[:, :length].double().cpu().numpy() for value in refined)
             trajectory = TrajectoryRefinement(placement.to_world(before), placement.to_world(after), weights)
-        info = GenerationInfo(time.perf_counter() - started, sampling, int(seed), placement, trajectory,
-                              skeleton_solve, solve_seconds, misses)  # fmt: skip
+        info = GenerationInfo(
+            time.perf_counter() - started,
+            sampling,
+            int(seed),
+            placement,
+            trajectory,
+            skeleton_solve,
+            solve_seconds,
+            misses,
+        )
         return GenerationResult(tuple(motions), info)
 
     def _finish(
@@ -345,8 +348,12 @@ class MotionGenerator:
         skeleton = choose_skeleton(solved_keys, skeleton() if callable(skeleton) else skeleton)
         contacts = features[..., CONTACT].double().cpu().numpy()
         result = solve(joints, self.fps, skeleton, solved_keys, contacts, config)
-        motions = [Motion.from_pose(result.rotations[i], result.root[i], skeleton, self.fps, texts[i], keyframes,
-                                    result.contacts[i]) for i in range(len(texts))]  # fmt: skip
+        motions = [
+            Motion.from_pose(
+                result.rotations[i], result.root[i], skeleton, self.fps, texts[i], keyframes, result.contacts[i]
+            )
+            for i in range(len(texts))
+        ]
         return motions, time.perf_counter() - started, tuple(tuple(missed) for missed in result.misses)
 
     # ------------------------------------------------------------------------------------ editing
@@ -409,11 +416,26 @@ class MotionGenerator:
         padded[:, :length] = self.normalizer.normalize(source)
         padded[:, length:] = padded[:, length - 1 : length]
         latent, corrections = self.invert(
-            padded, [prompt], source_constraints, length, sampling.steps, fixed_point_iters, sampling.guidance(),
-            correction, sampling.timestep_spacing,
-        )  # fmt: skip
-        features, _ = self._sample([prompt], constraints, length, latent, sampling, self.normalizer.denormalize(padded),
-                                   progress, corrections=corrections)  # fmt: skip
+            padded,
+            [prompt],
+            source_constraints,
+            length,
+            sampling.steps,
+            fixed_point_iters,
+            sampling.guidance(),
+            correction,
+            sampling.timestep_spacing,
+        )
+        features, _ = self._sample(
+            [prompt],
+            constraints,
+            length,
+            latent,
+            sampling,
+            self.normalizer.denormalize(padded),
+            progress,
+            corrections=corrections,
+        )
         features = features[:, :length]
         joints = placement.to_world(features_to_joints(features.double(), "absolute").cpu().numpy())
         kept = keyframes if len(keyframes) else None
@@ -422,8 +444,9 @@ class MotionGenerator:
             joints, features, [prompt], kept, sampling.refinement, source_skeleton, skeleton_solve
         )
         edited.text = prompt or None
-        info = GenerationInfo(time.perf_counter() - started, sampling, 0, placement, None, skeleton_solve,
-                              solve_seconds, misses)  # fmt: skip
+        info = GenerationInfo(
+            time.perf_counter() - started, sampling, 0, placement, None, skeleton_solve, solve_seconds, misses
+        )
         return GenerationResult((edited,), info)
 
     def _source_features(self, motion: Motion, placement: Placement) -> torch.Tensor:

@@ -204,8 +204,9 @@ def spread_corrections(estimate: torch.Tensor, constraints: Constraints, radius:
     return (estimate.double() + spread).to(estimate.dtype)
 
 
-def refine_trajectory(features: torch.Tensor, constraints: Constraints, mode: str = "velocity-ratio",
-                      eps: float = 1e-6) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
+def refine_trajectory(
+    features: torch.Tensor, constraints: Constraints, mode: str = "velocity-ratio", eps: float = 1e-6
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Root path corrected to pass through every root keyframe; returns (features, weights (batch, frames, 3)).
     The path of the features' root channels is corrected by correct_path."""
     keys = constraints.root_frames
@@ -214,14 +215,17 @@ def refine_trajectory(features: torch.Tensor, constraints: Constraints, mode: st
     root = torch.stack([features[..., 1], features[..., ROOT_Y], features[..., 2]], dim=-1).double()
     out, weights = correct_path(root, keys, constraints.positions[keys, 0], mode, eps)
     refined = features.clone()
-    refined[..., 1], refined[..., ROOT_Y], refined[..., 2] = (out[..., 0].to(features.dtype),
-                                                               out[..., 1].to(features.dtype),
-                                                               out[..., 2].to(features.dtype))  # fmt: skip
+    refined[..., 1], refined[..., ROOT_Y], refined[..., 2] = (
+        out[..., 0].to(features.dtype),
+        out[..., 1].to(features.dtype),
+        out[..., 2].to(features.dtype),
+    )
     return refined, weights
 
 
-def correct_path(path: torch.Tensor, keys: list[int], target: torch.Tensor, mode: str = "velocity-ratio",
-                 eps: float = 1e-6) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
+def correct_path(
+    path: torch.Tensor, keys: list[int], target: torch.Tensor, mode: str = "velocity-ratio", eps: float = 1e-6
+) -> tuple[torch.Tensor, torch.Tensor]:
     """A path (batch, frames, 3) moved to pass through target (keys, 3) at the frames `keys` (sorted);
     returns (path, weights (batch, frames, 3)).
 
@@ -260,8 +264,9 @@ def correct_path(path: torch.Tensor, keys: list[int], target: torch.Tensor, mode
     return out, weights
 
 
-def gradient_guidance(features: torch.Tensor, constraints: Constraints, iterations: int = 10,
-                      step_size: float = 0.01) -> torch.Tensor:  # fmt: skip
+def gradient_guidance(
+    features: torch.Tensor, constraints: Constraints, iterations: int = 10, step_size: float = 0.01
+) -> torch.Tensor:
     """OmniControl-style soft guidance: gradient descent on root velocities, yaw steps and ric entries
     against the squared world error of the pinned joints (the root path is a cumulative sum, so a
     single frame's error spreads uniformly over all earlier velocities)."""

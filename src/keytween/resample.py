@@ -49,8 +49,10 @@ def resample_positions(
     if count is None:
         count = int(math.floor((frames - 1) / step + 1e-9)) + 1
     if count > MAX_FRAMES:
-        raise InputError(f"resampling {frames} frames from {source_fps:g} to {target_fps:g} fps makes {count} frames; "
-                         f"the limit is {MAX_FRAMES:,}")  # fmt: skip
+        raise InputError(
+            f"resampling {frames} frames from {source_fps:g} to {target_fps:g} fps makes {count} frames; "
+            f"the limit is {MAX_FRAMES:,}"
+        )
     # Multiplying whole frame numbers by the step keeps integer ratios (120 -> 20) on exact source frames.
     positions = np.arange(count) * step
     lower = np.minimum(np.floor(positions + 1e-9).astype(np.int64), frames - 1)

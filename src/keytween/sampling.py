@@ -35,8 +35,9 @@ class RefinementMode:
 
     def __post_init__(self) -> None:
         if self.trajectory is not None and self.trajectory not in TRAJECTORY_WEIGHTINGS:
-            raise InputError(f"unknown trajectory weighting '{self.trajectory}'; use "
-                             f"{', '.join(TRAJECTORY_WEIGHTINGS)}")  # fmt: skip
+            raise InputError(
+                f"unknown trajectory weighting '{self.trajectory}'; use {', '.join(TRAJECTORY_WEIGHTINGS)}"
+            )
         if self.gradient and (self.imputation or self.trajectory is not None):
             raise InputError("gradient guidance runs alone, without imputation or trajectory refinement")
 

@@ -146,8 +146,11 @@ def rotation_between(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     cross = torch.linalg.cross(u, v, dim=-1)
     dot = (u * v).sum(-1, keepdim=True)
     # Antiparallel: turn half a circle about any axis perpendicular to u.
-    helper = torch.where(u[..., :1].abs() < 0.9, torch.tensor([1.0, 0.0, 0.0], dtype=u.dtype, device=u.device),
-                         torch.tensor([0.0, 1.0, 0.0], dtype=u.dtype, device=u.device))  # fmt: skip
+    helper = torch.where(
+        u[..., :1].abs() < 0.9,
+        torch.tensor([1.0, 0.0, 0.0], dtype=u.dtype, device=u.device),
+        torch.tensor([0.0, 1.0, 0.0], dtype=u.dtype, device=u.device),
+    )
     perpendicular = torch.linalg.cross(u, helper, dim=-1)
     perpendicular = perpendicular / perpendicular.norm(dim=-1, keepdim=True)
     antiparallel = (1.0 + dot) < 1e-9
@@ -239,9 +242,11 @@ class Skeleton:
             with np.errstate(over="ignore"):
                 length = np.median(np.linalg.norm(array[:, child] - array[:, PARENTS[child]], axis=-1))
             if not length <= MAX_BONE_LENGTH:  # also inf: coordinates so large their difference overflows
-                raise InputError(f"the poses give the bone {JOINT_NAMES[PARENTS[child]]} -> {JOINT_NAMES[child]} a "
-                                 f"length of {length:.3g} m (at most {MAX_BONE_LENGTH:g}); are the positions in "
-                                 "metres?")  # fmt: skip
+                raise InputError(
+                    f"the poses give the bone {JOINT_NAMES[PARENTS[child]]} -> {JOINT_NAMES[child]} a "
+                    f"length of {length:.3g} m (at most {MAX_BONE_LENGTH:g}); are the positions in "
+                    "metres?"
+                )
             offsets[child] = default[child] / np.linalg.norm(default[child]) * length
         for joint in BRANCHING_JOINTS:
             children = list(CHILDREN[joint])

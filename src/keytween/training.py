@@ -154,8 +154,9 @@ def learning_rate(config: TrainConfig, step: int) -> float:
     return config.learning_rate * (config.min_lr_ratio + (1 - config.min_lr_ratio) * cosine)
 
 
-def text_table(items: list[MotionItem], encoder_name: str, cache_file: Path | None,
-               progress: bool = False) -> dict[str, TextEmbedding]:  # fmt: skip
+def text_table(
+    items: list[MotionItem], encoder_name: str, cache_file: Path | None, progress: bool = False
+) -> dict[str, TextEmbedding]:
     """Embeddings of every caption of the items, encoded once (and cached on disk)."""
     captions = sorted({caption.text for item in items for caption in item.captions})
     cache = CachedTextEncoder(load_text_encoder(encoder_name), cache_file)
@@ -223,8 +224,10 @@ class Trainer:
             self.model_config = model_config
             self.schedule = NoiseSchedule(diffusion)
             if start.text_encoder != config.text_encoder or start.fps != config.fps:
-                raise InputError(f"{config.init_from}: its text encoder ({start.text_encoder}) and frame rate "
-                                 f"({start.fps:g} fps) must be the run's ({config.text_encoder}, {config.fps:g} fps)")
+                raise InputError(
+                    f"{config.init_from}: its text encoder ({start.text_encoder}) and frame rate "
+                    f"({start.fps:g} fps) must be the run's ({config.text_encoder}, {config.fps:g} fps)"
+                )
         probabilities: dict[str, np.ndarray | None] = {"train": None, "val": None}
         self.data_summary: dict[str, dict[str, dict]] = {}
         if items is None:
@@ -243,8 +246,7 @@ class Trainer:
         self.model = MotionUNet(model_config).to(self.device)
         if start is not None:
             self.model.load_state_dict(start.model.state_dict())
-        self.ema = torch.optim.swa_utils.AveragedModel(
-            self.model, multi_avg_fn=_ema_update(config))
+        self.ema = torch.optim.swa_utils.AveragedModel(self.model, multi_avg_fn=_ema_update(config))
         self.optimizer = torch.optim.AdamW(
             self.model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay
         )
@@ -268,8 +270,10 @@ class Trainer:
         if checkpoint is not None and not resume:
             raise InputError(f"{self.run_dir}: holds a run already; use --resume to continue it or another --out")
         if checkpoint is None and not force and self.run_dir.is_dir() and any(self.run_dir.iterdir()):
-            raise InputError(f"{self.run_dir}: is not empty and holds no training run; choose another --out "
-                             "(or --force to train into it, replacing run_config.json and metrics.jsonl)")  # fmt: skip
+            raise InputError(
+                f"{self.run_dir}: is not empty and holds no training run; choose another --out "
+                "(or --force to train into it, replacing run_config.json and metrics.jsonl)"
+            )
         return checkpoint
 
     def _batchers(
@@ -281,16 +285,20 @@ class Trainer:
         cache_file = text_cache_file(config.text_encoder)
         table = text_table(items["train"] + items.get("val", []), config.text_encoder, cache_file, self.progress)
         if self.model_config.text_dim != next(iter(table.values())).tokens.shape[-1]:
-            raise InputError(f"text encoder '{config.text_encoder}' gives {next(iter(table.values())).tokens.shape[-1]}"
-                             f"-dim tokens; the model expects {self.model_config.text_dim}")  # fmt: skip
+            raise InputError(
+                f"text encoder '{config.text_encoder}' gives {next(iter(table.values())).tokens.shape[-1]}"
+                f"-dim tokens; the model expects {self.model_config.text_dim}"
+            )
         multiple = self.model_config.length_multiple
-        batcher = TrainingBatcher(items["train"], self.normalizer, table, config.max_frames, multiple,
-                                  probabilities=probabilities["train"])  # fmt: skip
+        batcher = TrainingBatcher(
+            items["train"], self.normalizer, table, config.max_frames, multiple, probabilities=probabilities["train"]
+        )
         val_items, val_probabilities = items.get("val"), probabilities.get("val")
         if not val_items:
             val_items, val_probabilities = items["train"], probabilities["train"]
-        val_batcher = TrainingBatcher(val_items, self.normalizer, table, config.max_frames, multiple,
-                                      probabilities=val_probabilities)  # fmt: skip
+        val_batcher = TrainingBatcher(
+            val_items, self.normalizer, table, config.max_frames, multiple, probabilities=val_probabilities
+        )
         return batcher, val_batcher
 
     @staticmethod
@@ -300,8 +308,9 @@ class Trainer:
 
         items, probabilities, table = {}, {}, {}
         for split in ("train", "val"):
-            items[split], probabilities[split], by_source = load_sources(config.data, split, config.bvh_options(),
-                                                                         progress)  # fmt: skip
+            items[split], probabilities[split], by_source = load_sources(
+                config.data, split, config.bvh_options(), progress
+            )
             table[split] = {name: summary(part) for name, part in by_source.items()}
         return items, probabilities, table
 
@@ -346,8 +355,9 @@ class Trainer:
     # ------------------------------------------------------------------------------------ steps
     def conditions(self, batch: Batch, drop_text: torch.Tensor) -> Conditions:
         """Model conditions for a batch (already on the device)."""
-        return Conditions(batch.keyframes, batch.keyframe_mask, batch.text.tokens, batch.text.token_mask,
-                          batch.frame_mask, drop_text)  # fmt: skip
+        return Conditions(
+            batch.keyframes, batch.keyframe_mask, batch.text.tokens, batch.text.token_mask, batch.frame_mask, drop_text
+        )
 
     def loss(self, model: nn.Module, batch: Batch, step: int, purpose: str) -> torch.Tensor:
         """Masked x0 reconstruction loss of one batch, its randomness fixed by (seed, step, rank)."""
@@ -392,8 +402,16 @@ class Trainer:
         tensors |= {f"model.{k}": v.detach().cpu().contiguous() for k, v in self.model.state_dict().items()}
         tensors |= {f"ema.{k}": v.detach().cpu().contiguous() for k, v in self.ema.state_dict().items()}
         ema_weights = self.ema.module.state_dict()
-        return save_checkpoint(self.run_dir, self.step, self._config_record(), ema_weights, self.normalizer,
-                               tensors, structure, self.config.keep_checkpoints)  # fmt: skip
+        return save_checkpoint(
+            self.run_dir,
+            self.step,
+            self._config_record(),
+            ema_weights,
+            self.normalizer,
+            tensors,
+            structure,
+            self.config.keep_checkpoints,
+        )
 
     def _log(self, record: dict) -> None:
         if not self.distributed.main:
@@ -454,8 +472,15 @@ class Trainer:
                 bar.update(1)
                 if self.step % self.config.log_every == 0 or self.step == self.config.steps:
                     bar.set_postfix(loss=f"{losses[-1]:.4f}")
-                self._log({"step": self.step - 1, "loss": losses[-1], "lr": lr, "grad_norm": grad_norm,
-                           "seconds": time.monotonic() - started})  # fmt: skip
+                self._log(
+                    {
+                        "step": self.step - 1,
+                        "loss": losses[-1],
+                        "lr": lr,
+                        "grad_norm": grad_norm,
+                        "seconds": time.monotonic() - started,
+                    }
+                )
                 out_of_time = time_limit is not None and time.monotonic() - started > time_limit
                 if self.step % self.config.val_every == 0 or self.step == self.config.steps:
                     val_loss = self.validate()

@@ -13,11 +13,7 @@ import torch
 from keytween.errors import InputError
 from keytween.files import atomic_write_text
 from keytween.motion import Motion
-from keytween.skeleton import (
-    CHILDREN,
-    JOINT_NAMES,
-    PARENTS,
-)
+from keytween.skeleton import CHILDREN, JOINT_NAMES, PARENTS
 
 Units = Literal["m", "cm"]
 UNIT_METRES: dict[str, float] = {"m": 1.0, "cm": 0.01}
@@ -54,10 +50,17 @@ def format_bvh(motion: Motion, units: Units = "m", joint_positions: bool = False
         world = [rotations[:, 0]]
         for j in range(1, len(JOINT_NAMES)):
             world.append(world[PARENTS[j]] @ rotations[:, j])
-        local_positions = torch.stack(
-            [torch.zeros_like(root)]
-            + [(world[PARENTS[j]].transpose(-1, -2) @ (joints[:, j] - joints[:, PARENTS[j]])[..., None])[..., 0]
-               for j in range(1, len(JOINT_NAMES))], dim=1).numpy() * per_metre  # fmt: skip
+        local_positions = (
+            torch.stack(
+                [torch.zeros_like(root)]
+                + [
+                    (world[PARENTS[j]].transpose(-1, -2) @ (joints[:, j] - joints[:, PARENTS[j]])[..., None])[..., 0]
+                    for j in range(1, len(JOINT_NAMES))
+                ],
+                dim=1,
+            ).numpy()
+            * per_metre
+        )
     # Channels "Zrotation Yrotation Xrotation" mean R = Rz @ Ry @ Rx: roma's intrinsic "ZYX".
     euler = roma.rotmat_to_euler("ZYX", rotations, degrees=True).numpy()
     # Whole turns are free: unwrapping keeps each curve continuous for tools that interpolate them.
@@ -79,8 +82,14 @@ def format_bvh(motion: Motion, units: Units = "m", joint_positions: bool = False
             write(child, depth + 1)
         if not CHILDREN[joint]:
             site = np.array(_END_SITES[joint]) * per_metre
-            lines.extend([f"{pad}\tEnd Site", f"{pad}\t{{",
-                          f"{pad}\t\tOFFSET {site[0]:.6f} {site[1]:.6f} {site[2]:.6f}", f"{pad}\t}}"])  # fmt: skip
+            lines.extend(
+                [
+                    f"{pad}\tEnd Site",
+                    f"{pad}\t{{",
+                    f"{pad}\t\tOFFSET {site[0]:.6f} {site[1]:.6f} {site[2]:.6f}",
+                    f"{pad}\t}}",
+                ]
+            )
         lines.append(f"{pad}}}")
 
     write(0, 0)

@@ -15,8 +15,9 @@ import torch
 from keytween.errors import InputError
 from keytween.limits import MAX_BVH_BYTES, MAX_BVH_DEPTH, MAX_BVH_JOINTS, MAX_BVH_VALUES, MAX_FRAMES
 
-_CHANNELS = {name.lower(): name for name in
-             ("Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation", "Zrotation")}  # fmt: skip
+_CHANNELS = {
+    name.lower(): name for name in ("Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation", "Zrotation")
+}
 _TOKEN = re.compile(r"[{}]|[^\s{}]+")
 _FRAMES = re.compile(r"^\s*frames\s*:\s*(\S+)\s*$", re.IGNORECASE)
 _FRAME_TIME = re.compile(r"^\s*frame\s+time\s*:\s*(\S+)\s*$", re.IGNORECASE)
@@ -159,8 +160,11 @@ def _parse_hierarchy(tokens: _Tokens) -> tuple[list[BvhJoint], int]:
                 for _ in range(int(count)):
                     channel, channel_line = tokens.take(f"a channel name of joint '{name}'")
                     if channel.lower() not in _CHANNELS:
-                        raise tokens.error(channel_line, f"unknown channel '{channel}' in joint '{name}'; "
-                                           f"expected one of {', '.join(_CHANNELS.values())}")  # fmt: skip
+                        raise tokens.error(
+                            channel_line,
+                            f"unknown channel '{channel}' in joint '{name}'; "
+                            f"expected one of {', '.join(_CHANNELS.values())}",
+                        )
                     names.append(_CHANNELS[channel.lower()])
                 if len(set(names)) != len(names):
                     raise tokens.error(line, f"joint '{name}' lists a channel twice: {' '.join(names)}")
@@ -183,8 +187,11 @@ def _parse_hierarchy(tokens: _Tokens) -> tuple[list[BvhJoint], int]:
             elif word in ("offset", "channels"):
                 raise tokens.error(line, f"joint '{name}' has a second {token}")
             elif word in ("motion", "root"):
-                raise tokens.error(line, f"found {token} while joint '{name}' (opened at line {keyword_line}) is "
-                                   "still open: a '}' is missing")  # fmt: skip
+                raise tokens.error(
+                    line,
+                    f"found {token} while joint '{name}' (opened at line {keyword_line}) is "
+                    "still open: a '}' is missing",
+                )
             else:
                 raise tokens.error(line, f"unknown keyword '{token}' in joint '{name}'")
         if offset is None:
@@ -227,8 +234,10 @@ def _parse_motion(lines: list[str], motion_line: int, channels: int, source: str
     if frames > MAX_FRAMES:
         raise InputError(f"{source}: line {frames_line}: {frames:,} frames; the limit is {MAX_FRAMES:,}")
     if frames * channels > MAX_BVH_VALUES:
-        raise InputError(f"{source}: line {frames_line}: {frames:,} frames of {channels} channels; the limit is "
-                         f"{MAX_BVH_VALUES:,} values")  # fmt: skip
+        raise InputError(
+            f"{source}: line {frames_line}: {frames:,} frames of {channels} channels; the limit is "
+            f"{MAX_BVH_VALUES:,} values"
+        )
     try:
         frame_time = float(time_text)
     except ValueError:
@@ -242,12 +251,14 @@ def _parse_motion(lines: list[str], motion_line: int, channels: int, source: str
             raise InputError(f"{source}: line {number}: more frame lines than the {frames} that 'Frames:' states")
         count = len(line.split())
         if count != channels:
-            raise InputError(f"{source}: line {number}: frame {index + 1} has {count} values; "
-                             f"the hierarchy has {channels} channels")  # fmt: skip
+            raise InputError(
+                f"{source}: line {number}: frame {index + 1} has {count} values; the hierarchy has {channels} channels"
+            )
     if len(data) < frames:
         last = data[-1][0] if data else time_line
-        raise InputError(f"{source}: line {last + 1}: the motion data ends after {len(data)} of {frames} frames "
-                         "(truncated file?)")  # fmt: skip
+        raise InputError(
+            f"{source}: line {last + 1}: the motion data ends after {len(data)} of {frames} frames (truncated file?)"
+        )
     try:
         values = np.array(" ".join(line for _, line in data).split(), dtype=np.float64).reshape(frames, channels)
     except ValueError:

@@ -12,10 +12,7 @@ from pathlib import Path
 from keytween.bvh.parse import Bvh
 from keytween.errors import InputError
 from keytween.files import read_json
-from keytween.skeleton import (
-    JOINT_INDEX,
-    JOINT_NAMES,
-)
+from keytween.skeleton import JOINT_INDEX, JOINT_NAMES
 
 logger = logging.getLogger(__name__)
 
@@ -98,8 +95,9 @@ def _check_mapping(data: object, source: str) -> dict[str, tuple[str, ...]]:
         if ours not in JOINT_INDEX:
             close = difflib.get_close_matches(str(ours), JOINT_NAMES, n=1)
             hint = f" (did you mean '{close[0]}'?)" if close else ""
-            raise InputError(f"{source}: entry '{ours}': not one of our joint names{hint}; "
-                             f"known joints: {', '.join(JOINT_NAMES)}")  # fmt: skip
+            raise InputError(
+                f"{source}: entry '{ours}': not one of our joint names{hint}; known joints: {', '.join(JOINT_NAMES)}"
+            )
         names = [theirs] if isinstance(theirs, str) else theirs
         if not isinstance(names, list) or not names or not all(isinstance(n, str) and n for n in names):
             raise InputError(f"{source}: entry '{ours}': expected a BVH joint name or a list of names")
@@ -164,18 +162,23 @@ def choose_mapping(
     elif not overrides:
         detected = detect_preset(bvh)
         if detected is None:
-            raise InputError(f"{bvh.source}: the joint names match no preset ({', '.join(PRESET_NAMES)}); "
-                             f"pass a preset or a JSON mapping; the file's joints are: {_joint_list(bvh)}")  # fmt: skip
+            raise InputError(
+                f"{bvh.source}: the joint names match no preset ({', '.join(PRESET_NAMES)}); "
+                f"pass a preset or a JSON mapping; the file's joints are: {_joint_list(bvh)}"
+            )
         logger.info("%s: joint names match the %s preset", bvh.source, detected)
         chosen = PRESETS[detected]
     joints = (dict(chosen.joints) if chosen else {}) | overrides
     unmapped = [name for name in JOINT_NAMES if name not in joints]
     if unmapped:
-        raise InputError(f"{mapping_label}: our joints {', '.join(unmapped)} have no BVH joint; "
-                         "a mapping must name all 22")  # fmt: skip
+        raise InputError(
+            f"{mapping_label}: our joints {', '.join(unmapped)} have no BVH joint; a mapping must name all 22"
+        )
     label = " with ".join(part for part in (f"{chosen.name} preset" if chosen else "", mapping_label) if part)
     groups, missing = _resolve(bvh, joints)
     if missing:
-        raise InputError(f"{bvh.source}: the {label} needs BVH joints that the file lacks: {', '.join(missing)}; "
-                         f"the file's joints are: {_joint_list(bvh)}")  # fmt: skip
+        raise InputError(
+            f"{bvh.source}: the {label} needs BVH joints that the file lacks: {', '.join(missing)}; "
+            f"the file's joints are: {_joint_list(bvh)}"
+        )
     return label, groups, chosen.unit if chosen else None

@@ -19,14 +19,7 @@ from keytween.bvh.presets import choose_mapping
 from keytween.errors import InputError
 from keytween.motion import Motion
 from keytween.resample import resample_joints, resample_motion
-from keytween.skeleton import (
-    NUM_JOINTS,
-    PARENTS,
-    Skeleton,
-    bone_lengths,
-    forward_kinematics,
-    inverse_kinematics,
-)
+from keytween.skeleton import NUM_JOINTS, PARENTS, Skeleton, bone_lengths, forward_kinematics, inverse_kinematics
 
 logger = logging.getLogger(__name__)
 
@@ -116,7 +109,6 @@ class BvhOptions:
         elif mapping is not None:
             mapping = {key: list(value) if not isinstance(value, str) else value for key, value in mapping.items()}
         return {"preset": self.preset, "mapping": mapping, "scale": self.scale, "up": self.up}
-
 
     def kwargs(self) -> dict:
         """These options as load_bvh's keyword arguments."""

@@ -13,14 +13,27 @@ def add_bvh_arguments(parser: argparse.ArgumentParser, short_names: bool = False
     group = parser.add_argument_group("BVH input", "how a .bvh file's joints map onto keytween's 22")
     preset = ["--bvh-preset"] + (["--preset"] if short_names else [])
     mapping = ["--bvh-mapping"] + (["--mapping"] if short_names else [])
-    group.add_argument(*preset, dest="bvh_preset", choices=BVH_PRESETS,
-                       help="joint names of the .bvh input (default: detected from the names)")  # fmt: skip
-    group.add_argument(*mapping, dest="bvh_mapping", metavar="MAP.json",
-                       help='JSON mapping of our joints to the file\'s, e.g. {"pelvis": "Hips", "spine2": '
-                       '["Spine", "Chest"], ...}; overrides the preset\'s entries')  # fmt: skip
-    group.add_argument("--bvh-scale", dest="bvh_scale", metavar="UNIT", type=_scale_text,
-                       help=f"length unit of the .bvh input: {', '.join(UNITS)}, or metres per file unit "
-                       "(default: the preset's, else guessed from the leg length)")  # fmt: skip
+    group.add_argument(
+        *preset,
+        dest="bvh_preset",
+        choices=BVH_PRESETS,
+        help="joint names of the .bvh input (default: detected from the names)",
+    )
+    group.add_argument(
+        *mapping,
+        dest="bvh_mapping",
+        metavar="MAP.json",
+        help='JSON mapping of our joints to the file\'s, e.g. {"pelvis": "Hips", "spine2": '
+        '["Spine", "Chest"], ...}; overrides the preset\'s entries',
+    )
+    group.add_argument(
+        "--bvh-scale",
+        dest="bvh_scale",
+        metavar="UNIT",
+        type=_scale_text,
+        help=f"length unit of the .bvh input: {', '.join(UNITS)}, or metres per file unit "
+        "(default: the preset's, else guessed from the leg length)",
+    )
 
 
 def _scale_text(units: str) -> str:

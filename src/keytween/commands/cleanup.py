@@ -11,22 +11,37 @@ from keytween.commands.bvh_args import add_bvh_arguments, bvh_kwargs
 def register(commands: argparse._SubParsersAction) -> None:
     """Add the cleanup subcommand."""
     parser = commands.add_parser(
-        "cleanup", help="clean up a motion: rigid skeleton, planted feet, smoothed, exact to given keyframes",
+        "cleanup",
+        help="clean up a motion: rigid skeleton, planted feet, smoothed, exact to given keyframes",
         description="Run keytween's skeleton solve on a motion (.npz, .bvh, joint or feature .npy) and write it as "
         ".npz or .bvh: one skeleton whose bones keep their lengths, feet held while in contact and never below "
         "the floor, jitter smoothed (by how noisy the motion is), and every keyframe of --keyframes met exactly "
         "where the skeleton can reach it.",
-    )  # fmt: skip
+    )
     parser.add_argument("input", help="the motion to clean (.npz, .bvh, .npy)")
     parser.add_argument("output", help="where to write it (.npz or .bvh)")
     parser.add_argument("--keyframes", metavar="K.json", help="keyframes to meet exactly (world space)")
-    parser.add_argument("--skeleton", metavar="FILE", help="pose this character (a .bvh or .npz of it); default: "
-                        "the motion's own skeleton, or its median bone lengths")  # fmt: skip
-    parser.add_argument("--smoothing", type=float, default=0.0, help="Whittaker smoothing weight on third differences "
-                        "(default 0: none; generate uses 16 on the network's output)")  # fmt: skip
-    parser.add_argument("--max-jerk", type=float, default=3000.0, metavar="M_PER_S3",
-                        help="smooth away only third differences beyond this (per coordinate; default 3000, "
-                        "about the most real capture shows at 20 fps), leaving plausible motion as it is")  # fmt: skip
+    parser.add_argument(
+        "--skeleton",
+        metavar="FILE",
+        help="pose this character (a .bvh or .npz of it); default: "
+        "the motion's own skeleton, or its median bone lengths",
+    )
+    parser.add_argument(
+        "--smoothing",
+        type=float,
+        default=0.0,
+        help="Whittaker smoothing weight on third differences "
+        "(default 0: none; generate uses 16 on the network's output)",
+    )
+    parser.add_argument(
+        "--max-jerk",
+        type=float,
+        default=3000.0,
+        metavar="M_PER_S3",
+        help="smooth away only third differences beyond this (per coordinate; default 3000, "
+        "about the most real capture shows at 20 fps), leaving plausible motion as it is",
+    )
     parser.add_argument("--no-contacts", action="store_true", help="do not plant the feet")
     parser.add_argument("--floor", type=float, default=0.0, help="height of the floor in metres (default 0)")
     parser.add_argument("--units", choices=("m", "cm"), default="m", help="length unit of a .bvh output")
@@ -64,14 +79,17 @@ def run(args: argparse.Namespace) -> int:
     skeleton = load_skeleton(args.skeleton) if args.skeleton else motion.skeletal().skeleton
     # A motion that says where its feet are planted (keytween's NPZ) keeps those contacts.
     result = solve(motion.joints, motion.fps, skeleton, keyframes, None, config, motion.contacts)
-    cleaned = Motion.from_pose(result.rotations, result.root, skeleton, motion.fps, motion.text,
-                               keyframes or motion.keyframes, result.contacts)  # fmt: skip
+    cleaned = Motion.from_pose(
+        result.rotations, result.root, skeleton, motion.fps, motion.text, keyframes or motion.keyframes, result.contacts
+    )
     save_motion(cleaned, target, units=args.units)
     for miss in result.misses[0]:
         print(f"warning: {miss.describe()}", file=sys.stderr)
     met = ""
     if keyframes is not None:
         met = f", keyframe error max {100 * float(max_keyframe_error(cleaned.joints, keyframes)):.4f} cm"
-    print(f"wrote {target} ({cleaned.num_frames} frames at {cleaned.fps:g} fps, {result.contacts.mean():.0%} of "
-          f"foot frames planted{met})")  # fmt: skip
+    print(
+        f"wrote {target} ({cleaned.num_frames} frames at {cleaned.fps:g} fps, {result.contacts.mean():.0%} of "
+        f"foot frames planted{met})"
+    )
     return 0

@@ -14,27 +14,51 @@ SUFFIXES = (".npz", ".bvh", ".npy")
 def register(commands: argparse._SubParsersAction) -> None:
     """Add the convert subcommand."""
     parser = commands.add_parser(
-        "convert", help="convert a motion between .npz, .bvh, HumanML3D feature .npy and joint .npy",
+        "convert",
+        help="convert a motion between .npz, .bvh, HumanML3D feature .npy and joint .npy",
         description="Convert by file type: keytween .npz, HumanML3D features (T, 263) .npy, joints (T, 22, 3) .npy, "
         "BVH. A .bvh input is retargeted onto keytween's 22-joint skeleton; a .bvh output is that skeleton "
         "(SMPL joint names, T-pose rest, Y up, facing +Z) in the units --units gives. A folder input converts "
         "every motion file under it into the output folder (same relative paths, suffix --format).",
-    )  # fmt: skip
+    )
     parser.add_argument("input", help="source file, or a folder of them")
     parser.add_argument("output", help="target file (a folder when the input is one)")
-    parser.add_argument("--format", choices=("npz", "bvh", "npy"), default="npz",
-                        help="with a folder input: the type of the files written (default npz)")  # fmt: skip
+    parser.add_argument(
+        "--format",
+        choices=("npz", "bvh", "npy"),
+        default="npz",
+        help="with a folder input: the type of the files written (default npz)",
+    )
     parser.add_argument("--workers", type=int, help="with a folder input: processes (default: the cores, at most 8)")
-    parser.add_argument("--layout", choices=("humanml3d", "absolute"), default="humanml3d",
-                        help="feature layout of .npy feature files (default: humanml3d)")  # fmt: skip
-    parser.add_argument("--to", choices=("features", "joints"), help="what a .npy output holds "
-                        "(default: the other kind for .npy to .npy, joints otherwise)")  # fmt: skip
-    parser.add_argument("--fps", type=float, help="frame rate of .npy inputs (default 20, as HumanML3D); "
-                        "for .bvh inputs, the rate to resample to (default: the file's)")  # fmt: skip
-    parser.add_argument("--units", choices=("m", "cm"), help="length unit of a .bvh output: metres (default) "
-                        "or centimetres; BVH files cannot state it, so tell the importing tool")  # fmt: skip
-    parser.add_argument("--floor", action="store_true", help="put the floor on y=0: the height the planted feet "
-                        "stand at (their median), as training data is calibrated")  # fmt: skip
+    parser.add_argument(
+        "--layout",
+        choices=("humanml3d", "absolute"),
+        default="humanml3d",
+        help="feature layout of .npy feature files (default: humanml3d)",
+    )
+    parser.add_argument(
+        "--to",
+        choices=("features", "joints"),
+        help="what a .npy output holds (default: the other kind for .npy to .npy, joints otherwise)",
+    )
+    parser.add_argument(
+        "--fps",
+        type=float,
+        help="frame rate of .npy inputs (default 20, as HumanML3D); "
+        "for .bvh inputs, the rate to resample to (default: the file's)",
+    )
+    parser.add_argument(
+        "--units",
+        choices=("m", "cm"),
+        help="length unit of a .bvh output: metres (default) "
+        "or centimetres; BVH files cannot state it, so tell the importing tool",
+    )
+    parser.add_argument(
+        "--floor",
+        action="store_true",
+        help="put the floor on y=0: the height the planted feet "
+        "stand at (their median), as training data is calibrated",
+    )
     parser.add_argument("--force", action="store_true", help="overwrite an existing output file")
     add_bvh_arguments(parser, short_names=True)
     parser.set_defaults(handler=run)
@@ -94,8 +118,9 @@ def convert_folder(source: Path, target: Path, args: argparse.Namespace) -> int:
     if not args.force:
         existing = [str(out) for _, out in pairs if out.exists()]
         if existing:
-            raise InputError(f"{existing[0]}: already exists (use --force to overwrite; {len(existing)} "
-                             "files would be)")
+            raise InputError(
+                f"{existing[0]}: already exists (use --force to overwrite; {len(existing)} files would be)"
+            )
     workers = max(1, min(args.workers or default_workers(), len(pairs)))
     chunks = [pairs[i::workers] for i in range(workers)]
     results = list(parallel_map(_convert_many, [(chunk, args) for chunk in chunks], workers))

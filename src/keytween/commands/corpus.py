@@ -15,10 +15,11 @@ def register(commands: argparse._SubParsersAction) -> None:
     from keytween.data.corpus import DEFAULT_CLIPS
 
     parser = commands.add_parser(
-        "corpus", help="build, inspect or export the built-in procedural text-motion corpus",
+        "corpus",
+        help="build, inspect or export the built-in procedural text-motion corpus",
         description="The built-in corpus: procedurally generated clips with captions, cached under the user's cache "
-                    "folder ($KEYTWEEN_CACHE, else $XDG_CACHE_HOME/keytween or ~/.cache/keytween).",
-    )  # fmt: skip
+        "folder ($KEYTWEEN_CACHE, else $XDG_CACHE_HOME/keytween or ~/.cache/keytween).",
+    )
     actions = parser.add_subparsers(dest="corpus_command", metavar="ACTION", required=True)
 
     def common(sub: argparse.ArgumentParser) -> None:
@@ -43,14 +44,19 @@ def register(commands: argparse._SubParsersAction) -> None:
     export.set_defaults(handler=run_export)
 
     captions = actions.add_parser(
-        "captions", help="write the captions sidecar of a labelled BVH dataset (e.g. Bandai-Namco)",
+        "captions",
+        help="write the captions sidecar of a labelled BVH dataset (e.g. Bandai-Namco)",
         description="Write captions.json for a dataset whose clips carry labels instead of text: several "
         "phrasings per clip from its labels, for `keytween train --data bvh:FOLDER` (docs/data.md).",
-    )  # fmt: skip
+    )
     captions.add_argument("folder", help="the dataset's folder of .bvh files")
-    captions.add_argument("--labels", choices=("bandai",), default="bandai",
-                          help="how clips are labelled: bandai = Bandai-Namco Research Motion datasets (content and "
-                          "style, from each clip's JSON and cfg/, else its file name)")  # fmt: skip
+    captions.add_argument(
+        "--labels",
+        choices=("bandai",),
+        default="bandai",
+        help="how clips are labelled: bandai = Bandai-Namco Research Motion datasets (content and "
+        "style, from each clip's JSON and cfg/, else its file name)",
+    )
     captions.add_argument("--per-clip", type=int, default=4, help="sentences per clip (default 4)")
     captions.add_argument("--out", help="sidecar to write (default FOLDER/captions.json)")
     captions.add_argument("--force", action="store_true", help="overwrite an existing sidecar")
@@ -62,8 +68,10 @@ def _report(items: list, path: Path, meta: dict | None, seconds: float | None, v
 
     summary = corpus_summary(items)
     low, high = summary["seconds"]
-    print(f"{verb} {summary['clips']} clips ({summary['hours']:.2f} h, {low:.1f}-{high:.1f} s each, "
-          f"{summary['captions']} captions)")  # fmt: skip
+    print(
+        f"{verb} {summary['clips']} clips ({summary['hours']:.2f} h, {low:.1f}-{high:.1f} s each, "
+        f"{summary['captions']} captions)"
+    )
     if seconds is not None:
         print(f"time: {seconds:.1f} s")
     if meta is not None and "build_seconds" in meta:
@@ -95,8 +103,9 @@ def run_build(args: argparse.Namespace) -> int:
     started = time.perf_counter()
     reused = None if args.force else load_cached(args.clips, args.seed)
     if reused is not None:
-        _report(reused[0], cache_path(args.clips, args.seed), reused[1], time.perf_counter() - started,
-                "already cached:")  # fmt: skip
+        _report(
+            reused[0], cache_path(args.clips, args.seed), reused[1], time.perf_counter() - started, "already cached:"
+        )
         return 0
     items = load_builtin(num_clips=args.clips, seed=args.seed, rebuild=True, workers=args.workers, progress=True)
     _report(items, cache_path(args.clips, args.seed), None, time.perf_counter() - started, "built")
@@ -108,8 +117,10 @@ def _cached(args: argparse.Namespace) -> tuple[list, dict]:
 
     cached = load_cached(args.clips, args.seed)
     if cached is None:
-        raise InputError(f"no cached corpus at {cache_path(args.clips, args.seed)}; run "
-                         f"'keytween corpus build --clips {args.clips} --seed {args.seed}' first")  # fmt: skip
+        raise InputError(
+            f"no cached corpus at {cache_path(args.clips, args.seed)}; run "
+            f"'keytween corpus build --clips {args.clips} --seed {args.seed}' first"
+        )
     return cached
 
 

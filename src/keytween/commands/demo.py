@@ -20,8 +20,11 @@ def register(commands: argparse._SubParsersAction) -> None:
         description="Run keytween generate on the example keyframe file shipped with "
         "keytween, with the shipped model, and write NPZ, BVH, MP4 and report.json.",
     )
-    parser.add_argument("--out", default="out/demo",
-                        help="output folder (default out/demo; an earlier output is replaced, another folder refused)")
+    parser.add_argument(
+        "--out",
+        default="out/demo",
+        help="output folder (default out/demo; an earlier output is replaced, another folder refused)",
+    )
     parser.add_argument("--samples", type=int, default=3, help="how many motions (default 3)")
     parser.add_argument("--model", help="model folder (default: the shipped model)")
     parser.set_defaults(handler=run)

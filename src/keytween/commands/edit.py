@@ -21,23 +21,32 @@ from keytween.sampling import SamplingConfig
 def register(commands: argparse._SubParsersAction) -> None:
     """Add the edit subcommand."""
     parser = commands.add_parser(
-        "edit", help="edit a motion: new keyframes, locked ranges (training-free, by DDIM inversion)",
+        "edit",
+        help="edit a motion: new keyframes, locked ranges (training-free, by DDIM inversion)",
         description="Invert the motion to noise with the model, then sample it back under the new keyframes; "
         "locked ranges become dense keyframes and stay exactly as they were.",
-    )  # fmt: skip
+    )
     parser.add_argument("--motion", required=True, help="the motion to edit (.npz, .bvh or .npy)")
     parser.add_argument("--keyframes", metavar="K.json", help="new keyframes (world space)")
-    parser.add_argument("--lock", action="append", default=[], metavar="A:B",
-                        help="keep frames [A, B) exactly (repeatable)")  # fmt: skip
+    parser.add_argument(
+        "--lock", action="append", default=[], metavar="A:B", help="keep frames [A, B) exactly (repeatable)"
+    )
     parser.add_argument("--text", help="prompt (default: the motion's own text)")
     parser.add_argument("--steps", type=int, help=f"inversion and sampling steps (default {SamplingConfig().steps})")
     parser.add_argument("--fixed-point-iters", type=int, default=3, help="fixed-point iterations per step")
-    parser.add_argument("--falloff", type=float, metavar="SECONDS",
-                        help="how far around each new keyframe the motion bends towards it (default "
-                        f"{SamplingConfig().falloff:g} s; 0: only the keyframe's frame)")  # fmt: skip
-    parser.add_argument("--no-correction", action="store_true",
-                        help="plain DDIM inversion: no per-step correction, so the model's reconstruction error "
-                        "shows (with the correction an edit without new keyframes gives the source back)")  # fmt: skip
+    parser.add_argument(
+        "--falloff",
+        type=float,
+        metavar="SECONDS",
+        help="how far around each new keyframe the motion bends towards it (default "
+        f"{SamplingConfig().falloff:g} s; 0: only the keyframe's frame)",
+    )
+    parser.add_argument(
+        "--no-correction",
+        action="store_true",
+        help="plain DDIM inversion: no per-step correction, so the model's reconstruction error "
+        "shows (with the correction an edit without new keyframes gives the source back)",
+    )
     add_sampling_arguments(parser)
     add_bvh_arguments(parser)
     parser.set_defaults(handler=run)
@@ -54,8 +63,9 @@ def parse_lock(text: str) -> tuple[int, int]:
     if start < 0:
         raise InputError(f"bad --lock '{text}': frame {start} is negative")
     if end <= start:
-        raise InputError(f"bad --lock '{text}': the range [{start}, {end}) is empty or reversed; END must be "
-                         "greater than START")  # fmt: skip
+        raise InputError(
+            f"bad --lock '{text}': the range [{start}, {end}) is empty or reversed; END must be greater than START"
+        )
     return start, end
 
 
@@ -80,26 +90,52 @@ def run(args: argparse.Namespace) -> int:
     generator = load_generator(args)
     update, bar = progress_bar(args.quiet, "editing")
     try:
-        result = generator.edit(motion, keyframes, text=args.text, locked=locked, sampling=sampling,
-                                fixed_point_iters=args.fixed_point_iters, progress=update,
-                                correction=not args.no_correction, skeleton=skeleton,
-                                skeleton_solve=solve_config)  # fmt: skip
+        result = generator.edit(
+            motion,
+            keyframes,
+            text=args.text,
+            locked=locked,
+            sampling=sampling,
+            fixed_point_iters=args.fixed_point_iters,
+            progress=update,
+            correction=not args.no_correction,
+            skeleton=skeleton,
+            skeleton_solve=solve_config,
+        )
     finally:
         if bar is not None:
             bar.close()
     edited, info = result.motion, result.info
     source = Keyframes.from_joints(motion.joints, list(range(motion.num_frames)))
-    extra = {"command": "edit", "source": str(args.motion), "locked": locked, "steps": info.sampling.steps,
-             "fixed_point_iters": args.fixed_point_iters, "guidance_scale": info.sampling.guidance_scale,
-             "refinement": info.sampling.refinement.name, "correction": not args.no_correction,
-             "falloff_s": info.sampling.falloff, "model": str(generator.loaded.path),
-             "seconds_taken": round(info.seconds, 3),
-             "mean_joint_change_from_source_cm": 100 * float(keyframe_error(edited.joints, source)),
-             **solve_report(info, edited.skeleton)}  # fmt: skip
-    report = write_results(folder, [edited], edited.keyframes, extra, None if args.video == "none" else args.video,
-                           args.bvh_units, args.bvh_joint_positions, info.misses)  # fmt: skip
+    extra = {
+        "command": "edit",
+        "source": str(args.motion),
+        "locked": locked,
+        "steps": info.sampling.steps,
+        "fixed_point_iters": args.fixed_point_iters,
+        "guidance_scale": info.sampling.guidance_scale,
+        "refinement": info.sampling.refinement.name,
+        "correction": not args.no_correction,
+        "falloff_s": info.sampling.falloff,
+        "model": str(generator.loaded.path),
+        "seconds_taken": round(info.seconds, 3),
+        "mean_joint_change_from_source_cm": 100 * float(keyframe_error(edited.joints, source)),
+        **solve_report(info, edited.skeleton),
+    }
+    report = write_results(
+        folder,
+        [edited],
+        edited.keyframes,
+        extra,
+        None if args.video == "none" else args.video,
+        args.bvh_units,
+        args.bvh_joint_positions,
+        info.misses,
+    )
     print(sample_line(report["samples"][0]))
     print_warnings(report)
-    print(f"wrote {folder}: mean joint change from the source {extra['mean_joint_change_from_source_cm']:.2f} cm "
-          f"({info.seconds:.2f} s)")  # fmt: skip
+    print(
+        f"wrote {folder}: mean joint change from the source {extra['mean_joint_change_from_source_cm']:.2f} cm "
+        f"({info.seconds:.2f} s)"
+    )
     return 0

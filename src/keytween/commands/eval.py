@@ -27,22 +27,42 @@ def register(commands: argparse._SubParsersAction) -> None:
         "config.json and plots/.",
     )
     parser.add_argument(
-        "--protocol", default="all", help="inbetween, partial, sparsity, edit, a comma-separated list, or all "
-        "(default); or real: keys every 2 s from real captures (--data bvh:PATH), scored against the capture"
+        "--protocol",
+        default="all",
+        help="inbetween, partial, sparsity, edit, a comma-separated list, or all "
+        "(default); or real: keys every 2 s from real captures (--data bvh:PATH), scored against the capture",
     )
-    parser.add_argument("--samples", help="test clips per repeat: all (the whole test split, the field's protocol; "
-                        "the default), a multiple of 32, or fewer than 32 (--quick: 32)")  # fmt: skip
+    parser.add_argument(
+        "--samples",
+        help="test clips per repeat: all (the whole test split, the field's protocol; "
+        "the default), a multiple of 32, or fewer than 32 (--quick: 32)",
+    )
     parser.add_argument("--repeats", type=int, default=3, help="repeats, each with new clips and keyframes (default 3)")
-    parser.add_argument("--mm-texts", type=int, help="captions per repeat that get --mm-samples motions more per "
-                        f"row, for MModality (default {FIELD_MM_TEXTS}, the field's; --quick: {QUICK['mm_texts']}; "
-                        "0: not measured)")  # fmt: skip
-    parser.add_argument("--mm-samples", type=int, default=FIELD_MM_SAMPLES,
-                        help=f"motions per caption for MModality (default {FIELD_MM_SAMPLES}: the field's)")
-    parser.add_argument("--quick", action="store_true", help=f"the budget run: {QUICK['samples']} clips per repeat "
-                        f"and {QUICK['mm_texts']} MModality captions unless given (every column kept; the FID floor "
-                        "column states what that size costs); about 1.5 h on 2 cores (docs/results.md)")  # fmt: skip
-    parser.add_argument("--doc", help="a Markdown page whose section between the 'keytween eval: begin' and "
-                        "'end' comments is replaced by this run's results.md (e.g. docs/results.md)")  # fmt: skip
+    parser.add_argument(
+        "--mm-texts",
+        type=int,
+        help="captions per repeat that get --mm-samples motions more per "
+        f"row, for MModality (default {FIELD_MM_TEXTS}, the field's; --quick: {QUICK['mm_texts']}; "
+        "0: not measured)",
+    )
+    parser.add_argument(
+        "--mm-samples",
+        type=int,
+        default=FIELD_MM_SAMPLES,
+        help=f"motions per caption for MModality (default {FIELD_MM_SAMPLES}: the field's)",
+    )
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help=f"the budget run: {QUICK['samples']} clips per repeat "
+        f"and {QUICK['mm_texts']} MModality captions unless given (every column kept; the FID floor "
+        "column states what that size costs); about 1.5 h on 2 cores (docs/results.md)",
+    )
+    parser.add_argument(
+        "--doc",
+        help="a Markdown page whose section between the 'keytween eval: begin' and "
+        "'end' comments is replaced by this run's results.md (e.g. docs/results.md)",
+    )
     parser.add_argument("--out", required=True, help="output folder (refused if it is not empty, unless --force)")
     parser.add_argument(
         "--force", action="store_true", help="write into a non-empty folder (replaces an earlier run's files only)"
@@ -51,8 +71,9 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--locg-model", help="a model trained with --no-global-guidance, for the LocG row")
     parser.add_argument("--glog-model", help="a model trained with --no-local-guidance, for the GloG row")
     parser.add_argument("--evaluator", help="evaluator folder, or a shipped one: default (= procedural), mix")
-    parser.add_argument("--methods", default="all", help=f"rows to run, comma-separated: {', '.join(METHOD_KEYS)} "
-                        "(default all)")  # fmt: skip
+    parser.add_argument(
+        "--methods", default="all", help=f"rows to run, comma-separated: {', '.join(METHOD_KEYS)} (default all)"
+    )
     parser.add_argument("--steps", type=int, default=DEFAULT_STEPS, help=f"DDIM steps (default {DEFAULT_STEPS})")
     parser.add_argument("--data", default="builtin", help="data source whose test split is used (default builtin)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the clips, keyframes and generation (default 0)")
@@ -64,8 +85,10 @@ def register(commands: argparse._SubParsersAction) -> None:
         "them; the tables are the same whatever the number (default auto: on a CPU one per thread keytween would "
         "use, as far as memory allows at 2.5 GiB each; on a GPU 1)",
     )
-    parser.add_argument("--baseline-model", help="with --protocol real: a second model scored beside --model "
-                        "(e.g. the procedural-only one)")  # fmt: skip
+    parser.add_argument(
+        "--baseline-model",
+        help="with --protocol real: a second model scored beside --model (e.g. the procedural-only one)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     add_bvh_arguments(parser)
     parser.set_defaults(handler=run)
@@ -167,9 +190,26 @@ def command_line(args: argparse.Namespace) -> str:
     import shlex
 
     parts = ["keytween", "eval"]
-    for option in ("protocol", "samples", "repeats", "steps", "seed", "methods", "mm_texts", "mm_samples", "data",
-                   "model", "locg_model", "glog_model", "baseline_model", "evaluator", "device", "workers",
-                   "out", "doc"):  # fmt: skip
+    for option in (
+        "protocol",
+        "samples",
+        "repeats",
+        "steps",
+        "seed",
+        "methods",
+        "mm_texts",
+        "mm_samples",
+        "data",
+        "model",
+        "locg_model",
+        "glog_model",
+        "baseline_model",
+        "evaluator",
+        "device",
+        "workers",
+        "out",
+        "doc",
+    ):
         value = getattr(args, option, None)
         if option.startswith("mm_") and args.protocol == "real":
             continue  # the real-data protocol has no multimodality
@@ -277,8 +317,14 @@ def run(args: argparse.Namespace) -> int:
     workers = choose_workers(args.workers, args.device)
     resolve_sizes(args)
     whole_split = args.samples == "all"
-    sizes = {"protocols": parse_protocols(args.protocol), "repeats": args.repeats, "seed": args.seed,
-             "steps": args.steps, "methods": parse_methods(args.methods), "mm_samples": args.mm_samples}  # fmt: skip
+    sizes = {
+        "protocols": parse_protocols(args.protocol),
+        "repeats": args.repeats,
+        "seed": args.seed,
+        "steps": args.steps,
+        "methods": parse_methods(args.methods),
+        "mm_samples": args.mm_samples,
+    }
     # The sizes are checked before anything loads ('all' stands for as many clips as the captions need).
     mm_texts = lambda samples: args.mm_texts if args.mm_texts_chosen else min(args.mm_texts, samples)  # noqa: E731
     checked = max(R_PRECISION_BATCH, args.mm_texts) if whole_split else int(args.samples)
@@ -291,8 +337,10 @@ def run(args: argparse.Namespace) -> int:
     items, generators, evaluator = load()
     samples = len(eligible_clips(items)) if whole_split else int(args.samples)
     if samples < R_PRECISION_TOP_K + 1:
-        raise InputError(f"--samples all: the test split has {samples} clips of 40+ frames; the evaluation needs at "
-                         f"least {R_PRECISION_TOP_K + 1}")  # fmt: skip
+        raise InputError(
+            f"--samples all: the test split has {samples} clips of 40+ frames; the evaluation needs at "
+            f"least {R_PRECISION_TOP_K + 1}"
+        )
     config = EvalConfig(samples=samples, whole_split=whole_split, mm_texts=mm_texts(samples), **sizes)
     models = {role: str(generator.loaded.path) for role, generator in generators.items()}
     progress, bar = progress_bar(args.quiet, "eval")

@@ -12,8 +12,11 @@ def add_sampling_arguments(parser: argparse.ArgumentParser) -> None:
     """Options shared by generate and edit."""
     from keytween.pipeline import PRECISIONS
 
-    parser.add_argument("--model", help="model folder or training run, or a shipped model: default, procedural "
-                        "(the one trained on the procedural corpus alone; docs/model-card.md)")
+    parser.add_argument(
+        "--model",
+        help="model folder or training run, or a shipped model: default, procedural "
+        "(the one trained on the procedural corpus alone; docs/model-card.md)",
+    )
     parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default cpu)")
     parser.add_argument(
         "--precision",
@@ -23,8 +26,12 @@ def add_sampling_arguments(parser: argparse.ArgumentParser) -> None:
         "moves joints by a few cm (keyframes are still met exactly); default float32",
     )
     default = SamplingConfig()
-    parser.add_argument("--guidance-scale", type=float, help="classifier-free guidance weight (default "
-                        f"{default.guidance():g} to generate, {default.guidance(editing=True):g} to edit)")
+    parser.add_argument(
+        "--guidance-scale",
+        type=float,
+        help="classifier-free guidance weight (default "
+        f"{default.guidance():g} to generate, {default.guidance(editing=True):g} to edit)",
+    )
     parser.add_argument(
         "--refinement",
         choices=REFINEMENT_MODES,
@@ -34,8 +41,9 @@ def add_sampling_arguments(parser: argparse.ArgumentParser) -> None:
         "trajectory refinement alone; gradient: OmniControl-style soft guidance; none: the model alone)",
     )
     parser.add_argument("--out", required=True, help="output folder (refused if it exists and is not empty)")
-    parser.add_argument("--force", action="store_true",
-                        help="replace an earlier output folder (one holding only what keytween writes)")
+    parser.add_argument(
+        "--force", action="store_true", help="replace an earlier output folder (one holding only what keytween writes)"
+    )
     parser.add_argument("--video", choices=("mp4", "gif", "none"), default="mp4", help="preview format (default mp4)")
     parser.add_argument("--bvh-units", choices=("m", "cm"), default="m", help="length unit of the BVH files")
     parser.add_argument(
@@ -82,10 +90,15 @@ def solve_report(info, skeleton) -> dict:
 def sampling_config(args: argparse.Namespace) -> SamplingConfig:
     """The SamplingConfig the shared options ask for: --preset's (generate), with --steps, --guidance-scale,
     --refinement and --falloff (edit) where given."""
-    changes = {"steps": args.steps, "guidance_scale": args.guidance_scale, "refinement": args.refinement,
-               "falloff": getattr(args, "falloff", None)}  # fmt: skip
-    return SamplingConfig.preset(getattr(args, "preset", "default"),
-                                 **{key: value for key, value in changes.items() if value is not None})  # fmt: skip
+    changes = {
+        "steps": args.steps,
+        "guidance_scale": args.guidance_scale,
+        "refinement": args.refinement,
+        "falloff": getattr(args, "falloff", None),
+    }
+    return SamplingConfig.preset(
+        getattr(args, "preset", "default"), **{key: value for key, value in changes.items() if value is not None}
+    )
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -111,8 +124,11 @@ def register(commands: argparse._SubParsersAction) -> None:
         help=f"sampling settings: default ({PRESETS['default'].steps} DDIM steps) or fast ({PRESETS['fast'].steps} "
         "steps from pure noise, trailing spacing; keyframes still met exactly)",
     )
-    parser.add_argument("--steps", type=int, help="DDIM steps (default: the preset's, "
-                        f"{PRESETS['default'].steps} or {PRESETS['fast'].steps})")
+    parser.add_argument(
+        "--steps",
+        type=int,
+        help=f"DDIM steps (default: the preset's, {PRESETS['default'].steps} or {PRESETS['fast'].steps})",
+    )
     parser.add_argument(
         "--plot-refinement",
         action="store_true",
@@ -144,8 +160,11 @@ def load_source_motion(path: str, args: argparse.Namespace, frames_note: str):
     fps = model_fps(args)
     motion, native = load_motion_at(path, fps, **bvh_kwargs(args))
     if native is not None:
-        print(f"note: {path} is {native:g} fps; resampled by time to the model's {fps:g} fps "
-              f"({motion.num_frames} frames; {frames_note} at {fps:g} fps)", file=sys.stderr)  # fmt: skip
+        print(
+            f"note: {path} is {native:g} fps; resampled by time to the model's {fps:g} fps "
+            f"({motion.num_frames} frames; {frames_note} at {fps:g} fps)",
+            file=sys.stderr,
+        )
     return motion
 
 
@@ -245,9 +264,17 @@ def run(args: argparse.Namespace) -> int:
     generator = load_generator(args)
     update, bar = progress_bar(args.quiet, "denoising")
     try:
-        result = generator.generate(text, keyframes, length=length, num_samples=args.samples, seed=args.seed,
-                                    sampling=sampling, progress=update, skeleton=skeleton,
-                                    skeleton_solve=solve_config)  # fmt: skip
+        result = generator.generate(
+            text,
+            keyframes,
+            length=length,
+            num_samples=args.samples,
+            seed=args.seed,
+            sampling=sampling,
+            progress=update,
+            skeleton=skeleton,
+            skeleton_solve=solve_config,
+        )
     finally:
         if bar is not None:
             bar.close()

@@ -8,18 +8,28 @@ import argparse
 def register(commands: argparse._SubParsersAction) -> None:
     """Add the import-joints subcommand."""
     parser = commands.add_parser(
-        "import-joints", help="make a HumanML3D-format folder from (frames, 22, 3) joint .npy files and captions",
+        "import-joints",
+        help="make a HumanML3D-format folder from (frames, 22, 3) joint .npy files and captions",
         description="Canonicalise and encode IN_DIR/NAME.npy joint arrays (frames, 22, 3), with captions from "
         "IN_DIR/texts/NAME.txt or a JSON file, into OUT_DIR as a HumanML3D folder (new_joints/, new_joint_vecs/, "
         "texts/, train/val/test.txt by an 80/10/10 name hash, Mean.npy/Std.npy of the train split). Caption tokens "
         "are lowercase words tagged OTHER (no part-of-speech tagger).",
-    )  # fmt: skip
+    )
     parser.add_argument("input", metavar="IN_DIR", help="folder of NAME.npy joint arrays (frames, 22, 3), metres, Y up")
     parser.add_argument("output", metavar="OUT_DIR", help="HumanML3D folder to create")
-    parser.add_argument("--fps", type=float, default=20.0, help="frame rate of the joint arrays (default 20, as "
-                        "HumanML3D); kept as it is, so load the folder with the same fps")  # fmt: skip
-    parser.add_argument("--captions", metavar="FILE.json", help="JSON object mapping clip names to a caption or a "
-                        "list of captions (default: IN_DIR/texts/NAME.txt, one caption a line)")  # fmt: skip
+    parser.add_argument(
+        "--fps",
+        type=float,
+        default=20.0,
+        help="frame rate of the joint arrays (default 20, as "
+        "HumanML3D); kept as it is, so load the folder with the same fps",
+    )
+    parser.add_argument(
+        "--captions",
+        metavar="FILE.json",
+        help="JSON object mapping clip names to a caption or a "
+        "list of captions (default: IN_DIR/texts/NAME.txt, one caption a line)",
+    )
     parser.add_argument("--force", action="store_true", help="replace an existing OUT_DIR")
     parser.set_defaults(handler=run)
 

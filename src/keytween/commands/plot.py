@@ -10,15 +10,19 @@ from keytween.errors import InputError
 
 def register(commands: argparse._SubParsersAction) -> None:
     """Add the plot subcommand and its figures."""
-    parser = commands.add_parser("plot", help="draw a figure (.png) about motions: refinement",
-                                 description="Draw a figure about motions as a .png.")  # fmt: skip
+    parser = commands.add_parser(
+        "plot",
+        help="draw a figure (.png) about motions: refinement",
+        description="Draw a figure about motions as a .png.",
+    )
     figures = parser.add_subparsers(dest="figure", metavar="FIGURE", required=True)
     refinement = figures.add_parser(
-        "refinement", help="the root path before and after trajectory refinement, and the per-frame correction",
+        "refinement",
+        help="the root path before and after trajectory refinement, and the per-frame correction",
         description="Left: the root path on the ground seen from above, before and after refinement, with the "
         "keyframes (those stored in the --after file, else in --before) marked. Right: the per-frame correction, "
         "after - before, per dimension.",
-    )  # fmt: skip
+    )
     refinement.add_argument("--before", required=True, metavar="MOTION", help="the motion before refinement")
     refinement.add_argument("--after", required=True, metavar="MOTION", help="the motion after refinement")
     refinement.add_argument("--out", required=True, metavar="FIG.png", help="output .png file")
@@ -37,8 +41,10 @@ def run_refinement(args: argparse.Namespace) -> int:
         raise InputError(f"{target}: already exists (use --force to overwrite)")
     before, after = load_inputs([args.before, args.after], args.input_fps)
     if before.num_frames != after.num_frames or before.fps != after.fps:
-        raise InputError(f"--before has {before.num_frames} frames at {before.fps:g} fps and --after "
-                         f"{after.num_frames} at {after.fps:g} fps; they must match")  # fmt: skip
+        raise InputError(
+            f"--before has {before.num_frames} frames at {before.fps:g} fps and --after "
+            f"{after.num_frames} at {after.fps:g} fps; they must match"
+        )
     keyframes = after.keyframes if after.keyframes is not None else before.keyframes
     frames = keyframes.frames if keyframes is not None else []
     plot_refinement(before.joints[:, 0], after.joints[:, 0], None, frames, target, fps=after.fps)

@@ -34,15 +34,25 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("motions", nargs="+", metavar="MOTION", help="a keytween .npz, a .bvh or a .npy motion")
     parser.add_argument("--out", required=True, metavar="VIDEO", help="output file: .mp4 (H.264) or .gif")
     parser.add_argument(
-        "--fps", type=float, help="frame rate of the video (default: the motion's); at another rate the "
+        "--fps",
+        type=float,
+        help="frame rate of the video (default: the motion's); at another rate the "
         "motion is resampled so that it still plays at its real speed",
-    )  # fmt: skip
+    )
     parser.add_argument("--input-fps", type=float, help="frame rate of .npy inputs, which do not state it (default 20)")
-    parser.add_argument("--size", default=None, help="frame size WIDTHxHEIGHT in pixels, even for .mp4 "
-                        "(default 640x480, or 400 pixels wide per motion)")  # fmt: skip
+    parser.add_argument(
+        "--size",
+        default=None,
+        help="frame size WIDTHxHEIGHT in pixels, even for .mp4 (default 640x480, or 400 pixels wide per motion)",
+    )
     parser.add_argument("--title", help="heading text (default: the motions' caption)")
-    parser.add_argument("--camera", choices=CAMERA_MODES, default="auto", help="'fixed' frames the whole motion, "
-                        "'follow' tracks the root; 'auto' (default): fixed unless the figure gets small")  # fmt: skip
+    parser.add_argument(
+        "--camera",
+        choices=CAMERA_MODES,
+        default="auto",
+        help="'fixed' frames the whole motion, "
+        "'follow' tracks the root; 'auto' (default): fixed unless the figure gets small",
+    )
     parser.add_argument("--no-keyframes", action="store_true", help="leave out keyframe ghosts and highlights")
     parser.add_argument("--no-trajectory", action="store_true", help="leave out the root path on the ground")
     parser.add_argument("--force", action="store_true", help="overwrite an existing output file")
@@ -78,8 +88,16 @@ def run(args: argparse.Namespace) -> int:
 
         check_fps(args.fps, "--fps")
     motions = load_inputs(args.motions, args.input_fps)
-    render_motion(motions, target, fps=args.fps, size=size, title=args.title, show_trajectory=not args.no_trajectory,
-                  show_keyframes=not args.no_keyframes, camera=args.camera)  # fmt: skip
+    render_motion(
+        motions,
+        target,
+        fps=args.fps,
+        size=size,
+        title=args.title,
+        show_trajectory=not args.no_trajectory,
+        show_keyframes=not args.no_keyframes,
+        camera=args.camera,
+    )
     fps = motions[0].fps if args.fps is None else args.fps
     frames = max(video_frame_count(m.num_frames, m.fps, fps) for m in motions)
     print(f"wrote {target} ({frames} frames at {fps:g} fps, {frames / fps:.2f} s, {len(motions)} motion(s))")

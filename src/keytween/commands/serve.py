@@ -8,27 +8,48 @@ import argparse
 def register(commands: argparse._SubParsersAction) -> None:
     """Add the serve subcommand."""
     parser = commands.add_parser(
-        "serve", help="keytween studio: a local web page to generate, view and edit motions",
+        "serve",
+        help="keytween studio: a local web page to generate, view and edit motions",
         description="Serve keytween studio on http://HOST:PORT/: a prompt, keyframes posed joint by joint (IK), "
         "taken from library motions or loaded from JSON, a dope sheet with undo, generation with progress, a 3D "
         "viewer, editing and downloads. The HTTP API is documented at /docs (offline), its spec at /openapi.json.",
-    )  # fmt: skip
+    )
     parser.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine)")
     parser.add_argument("--port", type=int, default=8000, help="port (default 8000)")
-    parser.add_argument("--model", help="model folder, checkpoint or run folder, or a shipped model: default, "
-                        "procedural (default: default)")
+    parser.add_argument(
+        "--model",
+        help="model folder, checkpoint or run folder, or a shipped model: default, procedural (default: default)",
+    )
     parser.add_argument("--device", default="cpu", help="torch device (default cpu)")
-    parser.add_argument("--results", default="studio-results", metavar="DIR",
-                        help="folder for results and uploads (default ./studio-results)")  # fmt: skip
+    parser.add_argument(
+        "--results",
+        default="studio-results",
+        metavar="DIR",
+        help="folder for results and uploads (default ./studio-results)",
+    )
     parser.add_argument("--queue", type=int, default=8, help="most jobs that may wait (default 8)")
-    parser.add_argument("--allow-host", action="append", default=[], metavar="NAME",
-                        help="a host name the studio also answers to (repeatable), e.g. this machine's name when "
-                        "--host 0.0.0.0; requests naming any other Host are refused (DNS rebinding)")  # fmt: skip
-    parser.add_argument("--quota-mb", type=float, default=2048, metavar="MB",
-                        help="most disk the results and uploads may use; the oldest are deleted above it "
-                        "(default 2048)")  # fmt: skip
-    parser.add_argument("--keep-days", type=float, default=30, metavar="DAYS",
-                        help="results and uploads older than this are deleted; 0 keeps them (default 30)")
+    parser.add_argument(
+        "--allow-host",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="a host name the studio also answers to (repeatable), e.g. this machine's name when "
+        "--host 0.0.0.0; requests naming any other Host are refused (DNS rebinding)",
+    )
+    parser.add_argument(
+        "--quota-mb",
+        type=float,
+        default=2048,
+        metavar="MB",
+        help="most disk the results and uploads may use; the oldest are deleted above it (default 2048)",
+    )
+    parser.add_argument(
+        "--keep-days",
+        type=float,
+        default=30,
+        metavar="DAYS",
+        help="results and uploads older than this are deleted; 0 keeps them (default 30)",
+    )
     parser.set_defaults(handler=run)
 
 
@@ -69,11 +90,13 @@ def run(args: argparse.Namespace) -> int:
     check_address(args.host, args.port)
     limits = StudioLimits(max_queue=args.queue, max_disk_bytes=int(quota * 1024 * 1024), max_age_days=keep_days)
     try:
-        app = create_app(lambda: load_generator(args), args.results, limits, host=args.host,
-                         allow_hosts=tuple(args.allow_host))  # fmt: skip
+        app = create_app(
+            lambda: load_generator(args), args.results, limits, host=args.host, allow_hosts=tuple(args.allow_host)
+        )
     except OSError as error:
         raise InputError(f"--results {args.results}: {error.strerror}") from None
-    print(f"keytween studio on http://{args.host}:{args.port}/ (results in {args.results}); Ctrl-C stops it",
-          flush=True)  # fmt: skip
+    print(
+        f"keytween studio on http://{args.host}:{args.port}/ (results in {args.results}); Ctrl-C stops it", flush=True
+    )
     uvicorn.run(app, host=args.host, port=args.port, log_level="warning")
     return 0

@@ -16,14 +16,19 @@ def register(commands: argparse._SubParsersAction) -> None:
     from keytween.model import MODEL_SIZES
 
     parser = commands.add_parser(
-        "train", help="train a model (resumable; DDP under torchrun)",
+        "train",
+        help="train a model (resumable; DDP under torchrun)",
         description="Train keytween's denoiser. Checkpoints go to RUN_DIR as they are written; --resume continues "
         "exactly where the last checkpoint left off. Under `torchrun --nproc_per_node N -m keytween train ...` "
         "each process trains on its own batches with DDP (gloo on CPU, NCCL on GPU).",
-    )  # fmt: skip
-    parser.add_argument("--data", action="append", metavar="SOURCE",
-                        help=f"data source: {SOURCE_HELP} (default builtin); repeat it to mix sources, each drawn "
-                        "with probability weight / sum of weights (default weight 1)")  # fmt: skip
+    )
+    parser.add_argument(
+        "--data",
+        action="append",
+        metavar="SOURCE",
+        help=f"data source: {SOURCE_HELP} (default builtin); repeat it to mix sources, each drawn "
+        "with probability weight / sum of weights (default weight 1)",
+    )
     parser.add_argument("--out", required=True, metavar="RUN_DIR", help="run folder (checkpoints, logs, TensorBoard)")
     parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default cpu)")
     parser.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR from its last checkpoint")
@@ -31,8 +36,12 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--batch-size", type=int, help="clips per step and process (default 32)")
     parser.add_argument("--lr", type=float, help="peak learning rate (default 4e-4)")
     parser.add_argument("--seed", type=int, help="seed of every random choice (default 0)")
-    parser.add_argument("--size", choices=tuple(MODEL_SIZES), default="default",
-                        help="model size, keytween.model.MODEL_SIZES (default: default)")  # fmt: skip
+    parser.add_argument(
+        "--size",
+        choices=tuple(MODEL_SIZES),
+        default="default",
+        help="model size, keytween.model.MODEL_SIZES (default: default)",
+    )
     parser.add_argument("--no-local-guidance", action="store_true", help="ablation: no frame-wise keyframe input")
     parser.add_argument("--no-global-guidance", action="store_true", help="ablation: no keyframe Transformer token")
     parser.add_argument("--checkpoint-every", type=int, help="steps between checkpoints (default 250)")
@@ -40,11 +49,19 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--time-limit", type=float, metavar="MINUTES", help="stop (with a checkpoint) after this long")
     parser.add_argument("--velocity-weight", type=float, help="weight of the velocity loss term (default 1.0)")
     parser.add_argument("--keep-checkpoints", type=int, help="checkpoints kept in RUN_DIR (default 2)")
-    parser.add_argument("--ema-decay", type=float, help="decay of the exported EMA weights (default 0.999; it warms "
-                        "up as min(decay, (1 + n) / (10 + n)) after n steps)")  # fmt: skip
+    parser.add_argument(
+        "--ema-decay",
+        type=float,
+        help="decay of the exported EMA weights (default 0.999; it warms "
+        "up as min(decay, (1 + n) / (10 + n)) after n steps)",
+    )
     parser.add_argument("--warmup-steps", type=int, help="learning-rate warm-up steps (default 200)")
-    parser.add_argument("--init-from", metavar="MODEL", help="fine-tune: start from this model's weights, "
-                        "normalizer, settings (model folder, checkpoint or run; 'shipped': keytween's)")  # fmt: skip
+    parser.add_argument(
+        "--init-from",
+        metavar="MODEL",
+        help="fine-tune: start from this model's weights, "
+        "normalizer, settings (model folder, checkpoint or run; 'shipped': keytween's)",
+    )
     parser.add_argument("--no-tensorboard", action="store_true", help="do not write TensorBoard scalars")
     parser.add_argument("--force", action="store_true", help="train into a non-empty RUN_DIR that holds no run")
     add_bvh_arguments(parser)
@@ -59,6 +76,7 @@ def _check_resume_settings(run_dir: Path, overrides: dict, model_config) -> None
     if checkpoint is None:
         raise InputError(f"{run_dir}: nothing to resume (no checkpoint yet)")
     saved = read_config(checkpoint)
+
     def same(key: str, value: object) -> bool:
         stored = saved["train"].get(key)
         if key == "data":
@@ -66,15 +84,18 @@ def _check_resume_settings(run_dir: Path, overrides: dict, model_config) -> None
             return stored == list(value)
         return stored == value
 
-    differing = [f"--{key.replace('_', '-')}" for key, value in overrides.items()
-                 if key != "steps" and not same(key, value)]  # fmt: skip
+    differing = [
+        f"--{key.replace('_', '-')}" for key, value in overrides.items() if key != "steps" and not same(key, value)
+    ]
     from keytween.model import ModelConfig
 
     if not saved["train"].get("init_from") and ModelConfig.from_dict(saved["model"]) != model_config:
         differing.append("the model size or ablation switches")
     if differing:
-        raise InputError(f"--resume continues the run with its saved settings; {', '.join(differing)} differ from them "
-                         "(only --steps may change)")  # fmt: skip
+        raise InputError(
+            f"--resume continues the run with its saved settings; {', '.join(differing)} differ from them "
+            "(only --steps may change)"
+        )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -87,14 +108,27 @@ def run(args: argparse.Namespace) -> int:
         from keytween.pipeline import default_model_path
 
         init_from = str(default_model_path())
-    overrides = {key: value for key, value in {
-        "data": None if args.data is None else tuple(args.data), "steps": args.steps,
-        "ema_decay": args.ema_decay, "warmup_steps": args.warmup_steps, "init_from": init_from,
-        "bvh_preset": args.bvh_preset, "bvh_mapping": args.bvh_mapping, "bvh_scale": scale_of(args.bvh_scale),
-        "batch_size": args.batch_size, "learning_rate": args.lr,
-        "seed": args.seed, "checkpoint_every": args.checkpoint_every, "val_every": args.val_every,
-        "velocity_weight": args.velocity_weight, "keep_checkpoints": args.keep_checkpoints,
-    }.items() if value is not None}  # fmt: skip
+    overrides = {
+        key: value
+        for key, value in {
+            "data": None if args.data is None else tuple(args.data),
+            "steps": args.steps,
+            "ema_decay": args.ema_decay,
+            "warmup_steps": args.warmup_steps,
+            "init_from": init_from,
+            "bvh_preset": args.bvh_preset,
+            "bvh_mapping": args.bvh_mapping,
+            "bvh_scale": scale_of(args.bvh_scale),
+            "batch_size": args.batch_size,
+            "learning_rate": args.lr,
+            "seed": args.seed,
+            "checkpoint_every": args.checkpoint_every,
+            "val_every": args.val_every,
+            "velocity_weight": args.velocity_weight,
+            "keep_checkpoints": args.keep_checkpoints,
+        }.items()
+        if value is not None
+    }
     from keytween.limits import MAX_BATCH_SIZE, MAX_SEED, check_device, check_float, check_int
     from keytween.outputs import check_writable_folder
 
@@ -126,21 +160,34 @@ def run(args: argparse.Namespace) -> int:
         for spec in args.data:
             parse_source(spec)  # a bad source is refused before any data is read
     config = TrainConfig(**overrides)
-    model_config = ModelConfig.of_size(args.size, local_guidance=not args.no_local_guidance,
-                                       global_guidance=not args.no_global_guidance)  # fmt: skip
+    model_config = ModelConfig.of_size(
+        args.size, local_guidance=not args.no_local_guidance, global_guidance=not args.no_global_guidance
+    )
     if args.resume:
         _check_resume_settings(Path(args.out), overrides, model_config)
-    trainer = Trainer(args.out, config, model_config, device=args.device, resume=args.resume,
-                      tensorboard=not args.no_tensorboard, force=args.force)  # fmt: skip
+    trainer = Trainer(
+        args.out,
+        config,
+        model_config,
+        device=args.device,
+        resume=args.resume,
+        tensorboard=not args.no_tensorboard,
+        force=args.force,
+    )
     if trainer.distributed.main:
         for split, sources in trainer.data_summary.items():
             for name, figures in sources.items():
-                print(f"{split}: {name}: {figures['clips']} clips, {figures['hours']:.2f} h, "
-                      f"{figures['captions']} captions", flush=True)  # fmt: skip
+                print(
+                    f"{split}: {name}: {figures['clips']} clips, {figures['hours']:.2f} h, "
+                    f"{figures['captions']} captions",
+                    flush=True,
+                )
     result = trainer.run(time_limit=None if args.time_limit is None else args.time_limit * 60)
     if trainer.distributed.main:
         last = f"{result.losses[-1]:.4f}" if result.losses else "n/a"
         val = "n/a" if result.val_loss is None else f"{result.val_loss:.4f}"
-        print(f"trained steps {result.start_step}..{result.end_step} in {result.seconds:.0f} s "
-              f"(last loss {last}, validation loss {val}); checkpoints in {result.run_dir}")  # fmt: skip
+        print(
+            f"trained steps {result.start_step}..{result.end_step} in {result.seconds:.0f} s "
+            f"(last loss {last}, validation loss {val}); checkpoints in {result.run_dir}"
+        )
     return 0

@@ -12,14 +12,19 @@ def register(commands: argparse._SubParsersAction) -> None:
     from keytween.data.sources import SOURCE_HELP
 
     parser = commands.add_parser(
-        "train-evaluator", help="train the learned evaluator (FID, R-precision, SS Similarity)",
+        "train-evaluator",
+        help="train the learned evaluator (FID, R-precision, SS Similarity)",
         description="Train TMR-style text and motion encoders on a data source's train split, validating on its "
         "val split each epoch (metrics.jsonl), and save them in OUT (config.json, evaluator.safetensors, "
         "normalizer.safetensors). Ends with R-precision on the test split against own and shuffled captions.",
-    )  # fmt: skip
-    parser.add_argument("--data", action="append", metavar="SOURCE",
-                        help=f"data source: {SOURCE_HELP} (default builtin); repeat it to train on several "
-                        "(every clip of each, whatever its weight)")  # fmt: skip
+    )
+    parser.add_argument(
+        "--data",
+        action="append",
+        metavar="SOURCE",
+        help=f"data source: {SOURCE_HELP} (default builtin); repeat it to train on several "
+        "(every clip of each, whatever its weight)",
+    )
     parser.add_argument("--out", required=True, metavar="DIR", help="evaluator folder to write")
     parser.add_argument("--steps", type=int, help="optimizer steps (default 800: about 9 min on one free CPU core)")
     parser.add_argument("--batch-size", type=int, help="clip-caption pairs per step (default 64)")
@@ -53,12 +58,15 @@ def run(args: argparse.Namespace) -> int:
             parse_source(spec)  # a bad source is refused before any data is read
     overrides = {"steps": args.steps, "batch_size": args.batch_size, "seed": args.seed}
     specs = args.data or ["builtin"]
-    config = EvaluatorConfig(data=" + ".join(specs),
-                             **{key: value for key, value in overrides.items() if value is not None})  # fmt: skip
+    config = EvaluatorConfig(
+        data=" + ".join(specs), **{key: value for key, value in overrides.items() if value is not None}
+    )
     items = {split: load_sources(specs, split)[0] for split in ("train", "val")}
     result = train_evaluator(items, out, config, device=args.device)
-    print(f"trained the evaluator for {config.steps} steps in {result.seconds:.0f} s "
-          f"(last loss {result.losses[-1]:.3f}); saved in {out}")  # fmt: skip
+    print(
+        f"trained the evaluator for {config.steps} steps in {result.seconds:.0f} s "
+        f"(last loss {result.losses[-1]:.3f}); saved in {out}"
+    )
     test = load_sources(specs, "test")[0] or items["val"]
     check = retrieval_check(result.evaluator, test, rng=config.seed)
     split = "test" if test is not items["val"] else "val"

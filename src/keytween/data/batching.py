@@ -33,8 +33,14 @@ class Batch:
 
     def to(self, device: torch.device | str) -> Batch:
         """The same batch on another device."""
-        return Batch(self.motion.to(device), self.keyframes.to(device), self.keyframe_mask.to(device),
-                     self.frame_mask.to(device), self.captions, self.text.to(device))  # fmt: skip
+        return Batch(
+            self.motion.to(device),
+            self.keyframes.to(device),
+            self.keyframe_mask.to(device),
+            self.frame_mask.to(device),
+            self.captions,
+            self.text.to(device),
+        )
 
 
 def step_rng(seed: int, step: int, rank: int, purpose: str) -> np.random.Generator:
@@ -116,5 +122,11 @@ class TrainingBatcher:
             mask[i, :n] = m
             frame_mask[i, :n] = True
         text = TextEmbedding.stack([self.text_table[c] for c in captions])
-        return Batch(torch.from_numpy(motion), torch.from_numpy(keyframes), torch.from_numpy(mask),
-                     torch.from_numpy(frame_mask), captions, text)  # fmt: skip
+        return Batch(
+            torch.from_numpy(motion),
+            torch.from_numpy(keyframes),
+            torch.from_numpy(mask),
+            torch.from_numpy(frame_mask),
+            captions,
+            text,
+        )

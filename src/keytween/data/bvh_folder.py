@@ -118,8 +118,10 @@ def _read_csv_sidecar(path: Path) -> dict[str, _SidecarEntry]:
             raise InputError(f"{path}: the file is empty; expected a header file,caption,start,end")
         columns = [name.strip().lower() for name in header]
         if "file" not in columns or "caption" not in columns:
-            raise InputError(f"{path}: line 1: the header needs the columns file and caption (and optionally "
-                             f"start, end, split), found {','.join(header)}")  # fmt: skip
+            raise InputError(
+                f"{path}: line 1: the header needs the columns file and caption (and optionally "
+                f"start, end, split), found {','.join(header)}"
+            )
         grouped: dict[str, tuple[list[Caption], list[str], list[str | None], str]] = {}
         for row in reader:
             where = f"{path}: line {reader.line_num}"
@@ -164,8 +166,9 @@ def _encode_file(path: Path, options: BvhOptions, fps: float | None) -> tuple[np
     from keytween.bvh import load_bvh
     from keytween.features import canonicalize, joints_to_features
 
-    motion = load_bvh(path, preset=options.preset, mapping=options.mapping, scale=options.scale, fps=fps,
-                      up=options.up, retarget=True)  # fmt: skip
+    motion = load_bvh(
+        path, preset=options.preset, mapping=options.mapping, scale=options.scale, fps=fps, up=options.up, retarget=True
+    )
     if motion.num_frames < 2:
         raise InputError(f"{path}: a training clip needs at least 2 frames, it has {motion.num_frames}")
     placed = canonicalize(motion.joints, floor=True, fps=motion.fps)
@@ -181,8 +184,14 @@ def _cache_key(folder: Path, files: dict[str, Path], sidecar: Path, options: Bvh
     for name, path in files.items():
         stat = path.stat()
         stats.append([name, stat.st_size, stat.st_mtime_ns])
-    record = {"version": CACHE_VERSION, "folder": str(folder.resolve()), "files": stats, "fps": fps,
-              "sidecar": hashlib.sha256(sidecar.read_bytes()).hexdigest(), "options": options.identity()}  # fmt: skip
+    record = {
+        "version": CACHE_VERSION,
+        "folder": str(folder.resolve()),
+        "files": stats,
+        "fps": fps,
+        "sidecar": hashlib.sha256(sidecar.read_bytes()).hexdigest(),
+        "options": options.identity(),
+    }
     return hashlib.sha256(json.dumps(record, sort_keys=True).encode("utf-8")).hexdigest()[:24]
 
 
@@ -193,8 +202,9 @@ def cache_file(key: str) -> Path:
     return cache_dir() / f"bvh-folder-v{CACHE_VERSION}-{key}.npz"
 
 
-def _parse(files: list[tuple[str, Path]], options: BvhOptions, fps: float | None, workers: int,
-           progress: bool) -> list[tuple[np.ndarray, float, float]]:  # fmt: skip
+def _parse(
+    files: list[tuple[str, Path]], options: BvhOptions, fps: float | None, workers: int, progress: bool
+) -> list[tuple[np.ndarray, float, float]]:
     """Every file encoded, in order, by `workers` processes."""
     bar = None
     if progress:
@@ -241,8 +251,11 @@ def load_bvh_folder(
         raise InputError(f"{folder}: not a folder")
     sidecar = Path(captions) if Path(captions).is_absolute() else folder / captions
     entries = _read_sidecar(sidecar)
-    files = {path.relative_to(folder).as_posix(): path for path in sorted(folder.rglob("*"))
-             if path.suffix.lower() == ".bvh" and path.is_file()}  # fmt: skip
+    files = {
+        path.relative_to(folder).as_posix(): path
+        for path in sorted(folder.rglob("*"))
+        if path.suffix.lower() == ".bvh" and path.is_file()
+    }
     if not files:
         raise InputError(f"{folder}: no .bvh files found")
     for file, entry in entries.items():
@@ -252,8 +265,12 @@ def load_bvh_folder(
             raise InputError(f"{entry.origin}: no BVH file '{file}' in {folder}{hint}")
     uncaptioned = [file for file in files if file not in entries]
     if uncaptioned:
-        logger.warning("%s: %d BVH file(s) have no captions and are skipped: %s", sidecar, len(uncaptioned),
-                       ", ".join(uncaptioned[:5]) + (" ..." if len(uncaptioned) > 5 else ""))  # fmt: skip
+        logger.warning(
+            "%s: %d BVH file(s) have no captions and are skipped: %s",
+            sidecar,
+            len(uncaptioned),
+            ", ".join(uncaptioned[:5]) + (" ..." if len(uncaptioned) > 5 else ""),
+        )
     captioned = {file: files[file] for file in entries}
     path = cache_file(_cache_key(folder, captioned, sidecar, options, fps)) if cache else None
     if path is not None and path.is_file():
@@ -272,12 +289,15 @@ def load_bvh_folder(
         for caption, where in zip(entry.captions, entry.where, strict=True):
             # Half a frame of slack: spans are often rounded up to the clip's end.
             if caption.start >= duration or caption.end > duration + 0.5 / rate:
-                raise InputError(f"{where}: the span {caption.start:g}..{caption.end:g} s lies outside the clip "
-                                 f"'{file}', which lasts {duration:.3f} s")  # fmt: skip
+                raise InputError(
+                    f"{where}: the span {caption.start:g}..{caption.end:g} s lies outside the clip "
+                    f"'{file}', which lasts {duration:.3f} s"
+                )
         name = file[: -len(".bvh")]
         items.append(MotionItem(name, features, entry.captions, rate, entry.split or default_split(name)))
-    logger.info("%s: read %d BVH files in %.1f s with %d worker(s)", folder, len(items),
-                time.perf_counter() - started, workers)  # fmt: skip
+    logger.info(
+        "%s: read %d BVH files in %.1f s with %d worker(s)", folder, len(items), time.perf_counter() - started, workers
+    )
     if path is not None:
         if len({item.fps for item in items}) == 1:
             save_corpus(items, path, seed=0, extra={"source": str(folder.resolve())})

@@ -76,8 +76,17 @@ def _turn_detail(rng: np.random.Generator, degrees: float) -> list[Clause]:
     if abs(degrees) < 20:
         return []
     side = _side_of_turn(degrees)
-    return [_pick(rng, [("", f"while turning to the {side}"), ("", f"curving to the {side}"),
-                        ("", f"in an arc to the {side}"), ("veer", f"to the {side}")])]  # fmt: skip
+    return [
+        _pick(
+            rng,
+            [
+                ("", f"while turning to the {side}"),
+                ("", f"curving to the {side}"),
+                ("", f"in an arc to the {side}"),
+                ("veer", f"to the {side}"),
+            ],
+        )
+    ]
 
 
 def _join(head: Clause, extra: list[Clause]) -> Phrase:
@@ -95,10 +104,17 @@ def _join(head: Clause, extra: list[Clause]) -> Phrase:
 
 def _walk(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     pace, steps = p["pace"], p["steps"]
-    adverb = {"slow": ["slowly", "at a slow pace", "leisurely"], "fast": ["quickly", "briskly", "at a fast pace"],
-              "normal": ["", "at a normal pace", "at a steady pace"]}[pace]  # fmt: skip
-    heads = [("walk", "forward"), ("walk", ""), ("walk", "ahead"), ("take", "a few steps forward" if steps < 6 else
-             "several steps forward")]  # fmt: skip
+    adverb = {
+        "slow": ["slowly", "at a slow pace", "leisurely"],
+        "fast": ["quickly", "briskly", "at a fast pace"],
+        "normal": ["", "at a normal pace", "at a steady pace"],
+    }[pace]
+    heads = [
+        ("walk", "forward"),
+        ("walk", ""),
+        ("walk", "ahead"),
+        ("take", "a few steps forward" if steps < 6 else "several steps forward"),
+    ]
     if pace == "slow":
         heads.append(("stroll", "forward"))
     if not detail:
@@ -136,16 +152,32 @@ def _side_step(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     side = p["side"]
     if not detail:
         return [_pick(rng, [("step", "sideways"), ("shuffle", "sideways"), ("move", "to the side")])]
-    return [_pick(rng, [("step", f"sideways to the {side}"), ("shuffle", f"to the {side} side"),
-                        ("take", f"{number_word(p['steps'])} side steps to the {side}"),
-                        ("move", f"sideways to the {side}")])]  # fmt: skip
+    return [
+        _pick(
+            rng,
+            [
+                ("step", f"sideways to the {side}"),
+                ("shuffle", f"to the {side} side"),
+                ("take", f"{number_word(p['steps'])} side steps to the {side}"),
+                ("move", f"sideways to the {side}"),
+            ],
+        )
+    ]
 
 
 def _turn(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     side, angle = p["side"], p["angle"]
     if not detail:
-        return [_pick(rng, [("turn", side), ("turn", f"to the {side}"), ("turn", "around") if angle > 150 else
-                            ("turn", f"to its {side}")])]  # fmt: skip
+        return [
+            _pick(
+                rng,
+                [
+                    ("turn", side),
+                    ("turn", f"to the {side}"),
+                    ("turn", "around") if angle > 150 else ("turn", f"to its {side}"),
+                ],
+            )
+        ]
     nearest = min((45, 90, 135, 180), key=lambda a: abs(a - angle))
     options = [
         ("turn", f"{nearest} degrees to the {side}"),
@@ -169,8 +201,16 @@ def _jump_forward(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
         return [
             _pick(rng, [("jump", "forward with both feet"), ("do", "a long jump forward"), ("leap", "forward once")])
         ]
-    return [_pick(rng, [("jump", f"forward {_times(count)}"), ("do", f"{number_word(count)} jumps forward"),
-                        ("leap", f"forward {_times(count)} in a row")])]  # fmt: skip
+    return [
+        _pick(
+            rng,
+            [
+                ("jump", f"forward {_times(count)}"),
+                ("do", f"{number_word(count)} jumps forward"),
+                ("leap", f"forward {_times(count)} in a row"),
+            ],
+        )
+    ]
 
 
 def _jump_in_place(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
@@ -179,8 +219,16 @@ def _jump_in_place(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
         return [_pick(rng, [("jump", "in place"), ("jump", "up and down"), ("jump", "on the spot")])]
     if count == 1:
         return [_pick(rng, [("jump", "straight up"), ("do", "a vertical jump"), ("jump", "once in place")])]
-    return [_pick(rng, [("jump", f"in place {_times(count)}"), ("jump", f"up and down {_times(count)}"),
-                        ("do", f"{number_word(count)} jumps on the spot")])]  # fmt: skip
+    return [
+        _pick(
+            rng,
+            [
+                ("jump", f"in place {_times(count)}"),
+                ("jump", f"up and down {_times(count)}"),
+                ("do", f"{number_word(count)} jumps on the spot"),
+            ],
+        )
+    ]
 
 
 def _hop(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
@@ -188,9 +236,17 @@ def _hop(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     where = "forward" if p["moving"] else "in place"
     if not detail:
         return [_pick(rng, [("hop", "on one leg"), ("hop", "on one foot"), ("hop", where)])]
-    return [_pick(rng, [("hop", f"on the {leg} leg"), ("hop", f"{where} on the {leg} foot"),
-                        ("hop", f"{_times(count)} on the {leg} leg"),
-                        ("balance", f"on the {leg} leg and hops {where}")])]  # fmt: skip
+    return [
+        _pick(
+            rng,
+            [
+                ("hop", f"on the {leg} leg"),
+                ("hop", f"{where} on the {leg} foot"),
+                ("hop", f"{_times(count)} on the {leg} leg"),
+                ("balance", f"on the {leg} leg and hops {where}"),
+            ],
+        )
+    ]
 
 
 def _squat(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
@@ -200,28 +256,47 @@ def _squat(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     if count > 1:
         head = _pick(rng, [("do", f"{number_word(count)} squats"), ("squat", f"{_times(count)}")])
     else:
-        head = _pick(rng, [("squat", "down and stands up"), ("do", f"a {depth} squat"), ("squat", "down low")
-                           if depth == "deep" else ("squat", "down a little")])  # fmt: skip
+        head = _pick(
+            rng,
+            [
+                ("squat", "down and stands up"),
+                ("do", f"a {depth} squat"),
+                ("squat", "down low") if depth == "deep" else ("squat", "down a little"),
+            ],
+        )
     arms = [("", "with the arms held forward")] if p["arms"] == "forward" and rng.random() < 0.5 else []
     return _join(head, arms)
 
 
 def _sit(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     if not detail:
-        return _pick(rng, [[("sit", "down"), ("stand", "back up")], [("sit", "down"), ("get", "up")],
-                           [("sit", "down briefly")]])  # fmt: skip
-    return _pick(rng, [[("sit", "down on a chair"), ("stand", "up again")], [("take", "a seat"), ("rise", "again")],
-                       [("sit", "down for a moment"), ("get", "back up")],
-                       [("lower", "onto a seat"), ("stand", "back up")]])  # fmt: skip
+        return _pick(
+            rng, [[("sit", "down"), ("stand", "back up")], [("sit", "down"), ("get", "up")], [("sit", "down briefly")]]
+        )
+    return _pick(
+        rng,
+        [
+            [("sit", "down on a chair"), ("stand", "up again")],
+            [("take", "a seat"), ("rise", "again")],
+            [("sit", "down for a moment"), ("get", "back up")],
+            [("lower", "onto a seat"), ("stand", "back up")],
+        ],
+    )
 
 
 def _kneel(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     knee = p["knee"]
     if not detail:
         return _pick(rng, [[("kneel", "down")], [("kneel", "on one knee")], [("go", "down on one knee")]])
-    return _pick(rng, [[("kneel", f"on the {knee} knee")], [("kneel", "down"), ("get", "back up")],
-                       [("drop", f"to the {knee} knee"), ("stand", "up again")],
-                       [("step", "back and kneels on one knee")]])  # fmt: skip
+    return _pick(
+        rng,
+        [
+            [("kneel", f"on the {knee} knee")],
+            [("kneel", "down"), ("get", "back up")],
+            [("drop", f"to the {knee} knee"), ("stand", "up again")],
+            [("step", "back and kneels on one knee")],
+        ],
+    )
 
 
 def _wave(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
@@ -230,8 +305,17 @@ def _wave(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     if not detail:
         return [_pick(rng, [("wave", ""), ("wave", "hello"), ("wave", f"with {hands}")])]
     where = "above the head" if height == "high" else "at shoulder height"
-    return [_pick(rng, [("wave", f"with {hands} {where}"), ("raise", f"{hands} and waves"),
-                        ("wave", f"{hands} {_times(p['count'])}"), ("wave", f"hello with {hands}")])]  # fmt: skip
+    return [
+        _pick(
+            rng,
+            [
+                ("wave", f"with {hands} {where}"),
+                ("raise", f"{hands} and waves"),
+                ("wave", f"{hands} {_times(p['count'])}"),
+                ("wave", f"hello with {hands}"),
+            ],
+        )
+    ]
 
 
 def _raise_arms(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
@@ -239,9 +323,11 @@ def _raise_arms(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     what = "both arms" if arms == "both" else f"the {arms} arm"
     if not detail:
         return [_pick(rng, [("raise", what), ("lift", what), ("raise", "an arm" if arms != "both" else "the arms")])]
-    where = {"up": ["above the head", "straight up", "overhead"],
-             "forward": ["forward", "in front", "to shoulder height"],
-             "sideways": ["out to the side", "sideways", "to the side"]}[direction]  # fmt: skip
+    where = {
+        "up": ["above the head", "straight up", "overhead"],
+        "forward": ["forward", "in front", "to shoulder height"],
+        "sideways": ["out to the side", "sideways", "to the side"],
+    }[direction]
     head = _pick(rng, [("raise", f"{what} {_pick(rng, where)}"), ("lift", f"{what} {_pick(rng, where)}")])
     return _join(head, [("lower", "it again" if arms != "both" else "them again")] if rng.random() < 0.4 else [])
 
@@ -251,35 +337,69 @@ def _punch(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     if not detail:
         return [_pick(rng, [("punch", ""), ("throw", "a punch" if count == 1 else "punches"), ("punch", "forward")])]
     if hand == "alternating":
-        return [_pick(rng, [("punch", "with both fists in turn"), ("throw", f"{number_word(count)} punches"),
-                            ("box", f"with {number_word(count)} alternating punches")])]  # fmt: skip
-    return [_pick(rng, [("punch", f"forward with the {hand} fist"), ("jab", f"with the {hand} hand {_times(count)}"),
-                        ("throw", f"{'a' if count == 1 else number_word(count)} {hand} punch"
-                                  f"{'' if count == 1 else 'es'}")])]  # fmt: skip
+        return [
+            _pick(
+                rng,
+                [
+                    ("punch", "with both fists in turn"),
+                    ("throw", f"{number_word(count)} punches"),
+                    ("box", f"with {number_word(count)} alternating punches"),
+                ],
+            )
+        ]
+    return [
+        _pick(
+            rng,
+            [
+                ("punch", f"forward with the {hand} fist"),
+                ("jab", f"with the {hand} hand {_times(count)}"),
+                ("throw", f"{'a' if count == 1 else number_word(count)} {hand} punch{'' if count == 1 else 'es'}"),
+            ],
+        )
+    ]
 
 
 def _kick(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     leg, count, height = p["leg"], p["count"], p["height"]
     if not detail:
         return [_pick(rng, [("kick", ""), ("kick", "forward"), ("do", "a kick")])]
-    return [_pick(rng, [("kick", f"with the {leg} leg"), ("kick", f"{height} with the {leg} foot"),
-                        ("do", f"a front kick with the {leg} leg"), ("kick", f"forward {_times(count)}")])]  # fmt: skip
+    return [
+        _pick(
+            rng,
+            [
+                ("kick", f"with the {leg} leg"),
+                ("kick", f"{height} with the {leg} foot"),
+                ("do", f"a front kick with the {leg} leg"),
+                ("kick", f"forward {_times(count)}"),
+            ],
+        )
+    ]
 
 
 def _bow(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     if not detail:
         return [_pick(rng, [("bow", ""), ("take", "a bow"), ("bow", "forward")])]
-    return [_pick(rng, [("bow", "deeply") if p["depth"] == "deep" else ("bow", "slightly"),
-                        ("bow", "politely"), ("take", f"a {p['depth']} bow")])]  # fmt: skip
+    return [
+        _pick(
+            rng,
+            [
+                ("bow", "deeply") if p["depth"] == "deep" else ("bow", "slightly"),
+                ("bow", "politely"),
+                ("take", f"a {p['depth']} bow"),
+            ],
+        )
+    ]
 
 
 def _stretch(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     kind = p["kind"]
     if not detail:
         return [_pick(rng, [("stretch", ""), ("stretch", "the arms"), ("do", "a stretch")])]
-    options = {"overhead": [("stretch", "both arms above the head"), ("reach", "up and stretches")],
-               "sides": [("stretch", "to both sides"), ("stretch", "with the arms up, leaning side to side")],
-               "wide": [("stretch", "the arms out wide"), ("stretch", "with the arms spread")]}  # fmt: skip
+    options = {
+        "overhead": [("stretch", "both arms above the head"), ("reach", "up and stretches")],
+        "sides": [("stretch", "to both sides"), ("stretch", "with the arms up, leaning side to side")],
+        "wide": [("stretch", "the arms out wide"), ("stretch", "with the arms spread")],
+    }
     return [_pick(rng, options[kind])]
 
 
@@ -287,17 +407,36 @@ def _pick_up(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     hands = {"both": "with both hands", "left": "with the left hand", "right": "with the right hand"}[p["hand"]]
     if not detail:
         return [_pick(rng, [("pick", "something up"), ("pick", "up an object"), ("grab", "something from the floor")])]
-    return [_pick(rng, [("pick", f"something up from the floor {hands}"), ("bend", "down and picks something up"),
-                        ("reach", "down and grabs an object off the ground"),
-                        ("pick", f"up an item from the ground {hands}"),
-                        ("crouch" if p["crouch"] else "bend", f"down to pick something up {hands}")])]  # fmt: skip
+    return [
+        _pick(
+            rng,
+            [
+                ("pick", f"something up from the floor {hands}"),
+                ("bend", "down and picks something up"),
+                ("reach", "down and grabs an object off the ground"),
+                ("pick", f"up an item from the ground {hands}"),
+                ("crouch" if p["crouch"] else "bend", f"down to pick something up {hands}"),
+            ],
+        )
+    ]
 
 
 def _idle(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     kind = p["kind"]
     if not detail or kind == "still":
-        return [_pick(rng, [("stand", "still"), ("stand", "in place"), ("wait", ""), ("remain", "standing"),
-                            ("stay", "still for a moment"), ("pause", "")])]  # fmt: skip
+        return [
+            _pick(
+                rng,
+                [
+                    ("stand", "still"),
+                    ("stand", "in place"),
+                    ("wait", ""),
+                    ("remain", "standing"),
+                    ("stay", "still for a moment"),
+                    ("pause", ""),
+                ],
+            )
+        ]
     if kind == "look":
         return [_pick(rng, [("look", "around"), ("stand", "and looks around"), ("look", "left and right")])]
     return [_pick(rng, [("shift", "weight from foot to foot"), ("stand", "shifting weight from side to side")])]
@@ -325,19 +464,25 @@ def _sentence(rng: np.random.Generator, phrases: list[Phrase]) -> str:
     present = [_render(p, 0) for p in phrases]
     gerund = [_render(p, 1) for p in phrases]
     if len(phrases) == 1:
-        templates = [f"{subject} {present[0]}", f"{subject} {present[0]}", f"{subject} is {gerund[0]}",
-                     f"{gerund[0]}"]  # fmt: skip
+        templates = [f"{subject} {present[0]}", f"{subject} {present[0]}", f"{subject} is {gerund[0]}", f"{gerund[0]}"]
     elif len(phrases) == 2:
-        templates = [f"{subject} {present[0]}, then {present[1]}", f"{subject} {present[0]} and then {present[1]}",
-                     f"{subject} {present[0]} before {gerund[1]}", f"{subject} first {present[0]}, then {present[1]}",
-                     f"after {gerund[0]}, {subject} {present[1]}", f"{subject} {present[0]}. after that {pronoun} "
-                     f"{present[1]}", f"{subject} {present[0]}, followed by {gerund[1]}"]  # fmt: skip
+        templates = [
+            f"{subject} {present[0]}, then {present[1]}",
+            f"{subject} {present[0]} and then {present[1]}",
+            f"{subject} {present[0]} before {gerund[1]}",
+            f"{subject} first {present[0]}, then {present[1]}",
+            f"after {gerund[0]}, {subject} {present[1]}",
+            f"{subject} {present[0]}. after that {pronoun} {present[1]}",
+            f"{subject} {present[0]}, followed by {gerund[1]}",
+        ]
     else:
-        templates = [f"{subject} {present[0]}, {present[1]}, and then {present[2]}",
-                     f"{subject} {present[0]}, then {present[1]}, then {present[2]}",
-                     f"{subject} first {present[0]}, next {present[1]}, and finally {present[2]}",
-                     f"after {gerund[0]}, {subject} {present[1]} and then {present[2]}",
-                     f"{subject} {present[0]} and {present[1]} before {gerund[2]}"]  # fmt: skip
+        templates = [
+            f"{subject} {present[0]}, {present[1]}, and then {present[2]}",
+            f"{subject} {present[0]}, then {present[1]}, then {present[2]}",
+            f"{subject} first {present[0]}, next {present[1]}, and finally {present[2]}",
+            f"after {gerund[0]}, {subject} {present[1]} and then {present[2]}",
+            f"{subject} {present[0]} and {present[1]} before {gerund[2]}",
+        ]
     text = " ".join(_pick(rng, templates).split())
     if rng.random() < 0.5:
         text = text[0].upper() + text[1:] + "."

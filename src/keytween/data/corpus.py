@@ -165,8 +165,9 @@ def default_workers() -> int:
     return max(1, min(os.cpu_count() or 1, 8))
 
 
-def build_corpus(num_clips: int = DEFAULT_CLIPS, seed: int = 0, workers: int | None = None,
-                 progress: bool = False) -> list[MotionItem]:  # fmt: skip
+def build_corpus(
+    num_clips: int = DEFAULT_CLIPS, seed: int = 0, workers: int | None = None, progress: bool = False
+) -> list[MotionItem]:
     """Generate the corpus: num_clips MotionItems (absolute-layout features at 20 fps, captions, action
     spans, split). The result depends only on (num_clips, seed), not on the number of workers."""
     if num_clips < 1:
@@ -235,11 +236,23 @@ def save_corpus(items: Sequence[MotionItem], path: str | Path, seed: int, extra:
     offsets = np.zeros(len(items) + 1, dtype=np.int64)
     offsets[1:] = np.cumsum([item.num_frames for item in items])
     # A caption is its text, or [text, start, end] when it spans part of the clip.
-    clips = [{"name": item.name,
-              "captions": [c.text if c.whole_clip else [c.text, c.start, c.end] for c in item.captions],
-              "actions": [[a.label, a.start, a.end] for a in item.actions]} for item in items]  # fmt: skip
-    meta = {"version": CORPUS_VERSION, "seed": seed, "num_clips": len(items), "fps": float(items[0].fps),
-            "families": list(ACTION_FAMILIES), "clips": clips, **(extra or {})}  # fmt: skip
+    clips = [
+        {
+            "name": item.name,
+            "captions": [c.text if c.whole_clip else [c.text, c.start, c.end] for c in item.captions],
+            "actions": [[a.label, a.start, a.end] for a in item.actions],
+        }
+        for item in items
+    ]
+    meta = {
+        "version": CORPUS_VERSION,
+        "seed": seed,
+        "num_clips": len(items),
+        "fps": float(items[0].fps),
+        "families": list(ACTION_FAMILIES),
+        "clips": clips,
+        **(extra or {}),
+    }
     if any(item.fps != items[0].fps for item in items):
         raise InputError("a corpus file holds clips of one frame rate")
     arrays = {
@@ -248,6 +261,7 @@ def save_corpus(items: Sequence[MotionItem], path: str | Path, seed: int, extra:
         "split": np.array([SPLITS.index(item.split) for item in items], dtype=np.uint8),
         "meta": np.frombuffer(json.dumps(meta).encode("utf-8"), dtype=np.uint8),
     }
+
     def write(temp: Path) -> None:
         with open(temp, "wb") as handle:
             np.savez(handle, **arrays)
@@ -309,11 +323,16 @@ def read_corpus(path: str | Path) -> tuple[list[MotionItem], dict]:
     fps = float(meta["fps"])
     items = []
     for k, clip in enumerate(clips):
-        items.append(MotionItem(
-            clip["name"], features[offsets[k] : offsets[k + 1]],
-            tuple(_caption(entry) for entry in clip["captions"]), fps,
-            SPLITS[int(split[k])], tuple(ActionSpan(label, int(s), int(e)) for label, s, e in clip["actions"]),
-        ))  # fmt: skip
+        items.append(
+            MotionItem(
+                clip["name"],
+                features[offsets[k] : offsets[k + 1]],
+                tuple(_caption(entry) for entry in clip["captions"]),
+                fps,
+                SPLITS[int(split[k])],
+                tuple(ActionSpan(label, int(s), int(e)) for label, s, e in clip["actions"]),
+            )
+        )
     return items, meta
 
 
@@ -341,8 +360,14 @@ def load_cached(num_clips: int = DEFAULT_CLIPS, seed: int = 0) -> tuple[list[Mot
     return items, meta
 
 
-def load_builtin(split: str | None = None, num_clips: int = DEFAULT_CLIPS, seed: int = 0, rebuild: bool = False,
-                 workers: int | None = None, progress: bool = False) -> list[MotionItem]:  # fmt: skip
+def load_builtin(
+    split: str | None = None,
+    num_clips: int = DEFAULT_CLIPS,
+    seed: int = 0,
+    rebuild: bool = False,
+    workers: int | None = None,
+    progress: bool = False,
+) -> list[MotionItem]:
     """The built-in corpus (or one split of it), from the cache, building and caching it first if needed."""
     if split is not None and split not in SPLITS:
         raise InputError(f"unknown split '{split}'; choose one of {', '.join(SPLITS)}")
@@ -372,11 +397,14 @@ def corpus_summary(items: Sequence[MotionItem]) -> dict:
     families = Counter(span.label for item in items for span in item.actions)
     frames = [item.num_frames for item in items]
     return {
-        "clips": len(items), "frames": int(sum(frames)), "hours": sum(frames) / FPS / 3600.0,
-        "splits": {s: splits.get(s, 0) for s in SPLITS}, "families": {f: families.get(f, 0) for f in ACTION_FAMILIES},
+        "clips": len(items),
+        "frames": int(sum(frames)),
+        "hours": sum(frames) / FPS / 3600.0,
+        "splits": {s: splits.get(s, 0) for s in SPLITS},
+        "families": {f: families.get(f, 0) for f in ACTION_FAMILIES},
         "seconds": (min(frames) / FPS, max(frames) / FPS) if frames else (0.0, 0.0),
         "captions": sum(len(item.captions) for item in items),
-    }  # fmt: skip
+    }
 
 
 def clip_statistics(features: np.ndarray, fps: float) -> np.ndarray:
@@ -385,9 +413,23 @@ def clip_statistics(features: np.ndarray, fps: float) -> np.ndarray:
     f = np.asarray(features, dtype=np.float64)
     speed = np.linalg.norm(np.diff(f[:, 1:3], axis=0), axis=-1) * fps
     ric = f[:, RIC]
-    return np.concatenate([[f[:, ROOT_Y].mean(), f[:, ROOT_Y].std(), f[:, ROOT_Y].min(), speed.mean(), speed.std(),
-                            abs(f[-1, 0] - f[0, 0])], ric.mean(0), ric.std(0), ric.min(0), ric.max(0),
-                           np.abs(f[:, VEL]).mean(0)])  # fmt: skip
+    return np.concatenate(
+        [
+            [
+                f[:, ROOT_Y].mean(),
+                f[:, ROOT_Y].std(),
+                f[:, ROOT_Y].min(),
+                speed.mean(),
+                speed.std(),
+                abs(f[-1, 0] - f[0, 0]),
+            ],
+            ric.mean(0),
+            ric.std(0),
+            ric.min(0),
+            ric.max(0),
+            np.abs(f[:, VEL]).mean(0),
+        ]
+    )
 
 
 class NearestCentroid:

@@ -68,8 +68,9 @@ def parse_caption_line(path: Path, number: int, line: str) -> Caption:
     """One ``caption#tokens#start#end`` line of a HumanML3D text file; errors name file and line."""
     fields = line.strip().split("#")
     if len(fields) != 4:
-        raise InputError(f"{path}:{number}: expected 4 '#'-separated fields (caption#tokens#start#end), "
-                         f"found {len(fields)}")  # fmt: skip
+        raise InputError(
+            f"{path}:{number}: expected 4 '#'-separated fields (caption#tokens#start#end), found {len(fields)}"
+        )
     text, tokens, start, end = (field.strip() for field in fields)
     if not text:
         raise InputError(f"{path}:{number}: the caption is empty")
@@ -117,8 +118,10 @@ def read_caption_file(path: Path, strict: bool = True) -> list[CaptionLine]:
 def read_split_file(path: Path, strict: bool = True) -> list[tuple[int, str]]:
     """Clip names listed in a split file, with their 1-based line numbers (blank lines ignored)."""
     if not path.is_file():
-        raise InputError(f"{path}: split file not found (a HumanML3D folder lists its clips in "
-                         f"{', '.join(s + '.txt' for s in SPLITS)})")  # fmt: skip
+        raise InputError(
+            f"{path}: split file not found (a HumanML3D folder lists its clips in "
+            f"{', '.join(s + '.txt' for s in SPLITS)})"
+        )
     seen: dict[str, int] = {}
     entries = []
     for number, line in enumerate(read_text(path).splitlines(), start=1):
@@ -148,8 +151,10 @@ def crop_rows(caption: Caption, rows: int, fps: float) -> tuple[int, int] | None
     # rows feature rows come from rows + 1 joint frames: the clip lasts (rows + 1) / fps seconds.
     duration = (rows + 1) / fps
     if start >= rows or caption.end * fps > rows + 1 + 1e-6:
-        raise InputError(f"the time span {caption.start:g}..{caption.end:g} s lies outside the clip "
-                         f"({rows + 1} frames, {duration:.2f} s at {fps:g} fps)")  # fmt: skip
+        raise InputError(
+            f"the time span {caption.start:g}..{caption.end:g} s lies outside the clip "
+            f"({rows + 1} frames, {duration:.2f} s at {fps:g} fps)"
+        )
     return start, min(end, rows)
 
 
@@ -246,8 +251,9 @@ def load_humanml3d(
     return items
 
 
-def _item(name: str, relative: np.ndarray, captions: tuple[Caption, ...], fps: float, split: str,
-          max_frames: int | None) -> MotionItem:  # fmt: skip
+def _item(
+    name: str, relative: np.ndarray, captions: tuple[Caption, ...], fps: float, split: str, max_frames: int | None
+) -> MotionItem:
     if max_frames is not None:
         relative = relative[:max_frames]
     # float64 keeps the cumulative root path as exact as the stored velocities allow.
@@ -402,12 +408,15 @@ def _gather_captions(in_dir: Path, names: list[str], captions_file: Path | None)
         captions = _captions_from_json(captions_file)
         missing = [n for n in names if n not in captions]
         if missing:
-            raise InputError(f"{captions_file}: no captions for {', '.join(repr(n) for n in missing[:5])}"
-                             f"{' and more' if len(missing) > 5 else ''}")  # fmt: skip
+            raise InputError(
+                f"{captions_file}: no captions for {', '.join(repr(n) for n in missing[:5])}"
+                f"{' and more' if len(missing) > 5 else ''}"
+            )
         extra = sorted(set(captions) - set(names))
         if extra:
-            raise InputError(f"{captions_file}: captions for {', '.join(repr(n) for n in extra[:5])} "
-                             f"have no joint file in {in_dir}")  # fmt: skip
+            raise InputError(
+                f"{captions_file}: captions for {', '.join(repr(n) for n in extra[:5])} have no joint file in {in_dir}"
+            )
         return captions
     text_dir = in_dir / TEXT_DIR
     if not text_dir.is_dir():
@@ -415,8 +424,9 @@ def _gather_captions(in_dir: Path, names: list[str], captions_file: Path | None)
     return {name: _captions_from_text(text_dir / f"{name}.txt") for name in names}
 
 
-def _write_folder(staging: Path, joint_files: list[Path], names: list[str], captions: dict[str, list[Caption]],
-                  fps: float) -> dict[str, list[str]]:  # fmt: skip
+def _write_folder(
+    staging: Path, joint_files: list[Path], names: list[str], captions: dict[str, list[Caption]], fps: float
+) -> dict[str, list[str]]:
     for sub in (FEATURE_DIR, JOINT_DIR, TEXT_DIR):
         (staging / sub).mkdir()
     # HumanML3D's contact threshold is on the squared step per frame at 20 fps; keep the speed it means.

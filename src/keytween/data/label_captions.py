@@ -81,8 +81,11 @@ def _label_file(folder: Path, name: str) -> list[str] | None:
     for root in (folder, folder.parent):
         path = root / "cfg" / name
         if path.is_file():
-            return [line.strip().removeprefix("dataset-2_").removeprefix("dataset-1_")
-                    for line in path.read_text(encoding="utf-8").splitlines() if line.strip()]  # fmt: skip
+            return [
+                line.strip().removeprefix("dataset-2_").removeprefix("dataset-1_")
+                for line in path.read_text(encoding="utf-8").splitlines()
+                if line.strip()
+            ]
     return None
 
 

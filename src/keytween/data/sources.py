@@ -59,8 +59,10 @@ def _sidecar(folder: Path) -> Path:
     for name in SIDECARS:
         if (folder / name).is_file():
             return folder / name
-    raise InputError(f"{folder}: no captions sidecar ({' or '.join(SIDECARS)}); write one, e.g. with "
-                     "`keytween corpus captions` for a labelled dataset (docs/data.md)")  # fmt: skip
+    raise InputError(
+        f"{folder}: no captions sidecar ({' or '.join(SIDECARS)}); write one, e.g. with "
+        "`keytween corpus captions` for a labelled dataset (docs/data.md)"
+    )
 
 
 def load_source(spec: str | Source, split: str, bvh: object | None = None, progress: bool = False) -> list[MotionItem]:
@@ -102,8 +104,11 @@ def load_sources(
         return items, None, by_source
     filled = [source for source in sources if by_source[source.name]]
     total = sum(source.weight for source in filled)
-    probabilities = np.concatenate([np.full(len(by_source[s.name]), s.weight / total / len(by_source[s.name]))
-                                    for s in filled]) if filled else np.zeros(0)  # fmt: skip
+    probabilities = (
+        np.concatenate([np.full(len(by_source[s.name]), s.weight / total / len(by_source[s.name])) for s in filled])
+        if filled
+        else np.zeros(0)
+    )
     return items, probabilities, by_source
 
 

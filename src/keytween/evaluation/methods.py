@@ -93,8 +93,10 @@ def parse_methods(text: str | None) -> tuple[str, ...]:
 # ---------------------------------------------------------------------------------- linear baseline
 def _rest_offsets() -> np.ndarray:
     """Rest-pose joints relative to the pelvis (22, 3), facing +Z."""
-    rest = forward_kinematics(torch.eye(3, dtype=torch.float64).expand(NUM_JOINTS, 3, 3),
-                              torch.tensor([0.0, standing_height(), 0.0], dtype=torch.float64))  # fmt: skip
+    rest = forward_kinematics(
+        torch.eye(3, dtype=torch.float64).expand(NUM_JOINTS, 3, 3),
+        torch.tensor([0.0, standing_height(), 0.0], dtype=torch.float64),
+    )
     return (rest - rest[0]).numpy()
 
 
@@ -149,8 +151,12 @@ def linear_interpolation(keyframes: Keyframes, length: int) -> np.ndarray:
         if rows.any():
             frames = keyframes.frames[rows]
             at_keys = rest[frames]  # the rest offsets at the keyframes' headings
-            estimates = np.stack([(keyframes.positions[r][pinned[r]] - at_keys[i][pinned[r]]).mean(axis=0)
-                                  for i, r in enumerate(np.flatnonzero(rows))])  # fmt: skip
+            estimates = np.stack(
+                [
+                    (keyframes.positions[r][pinned[r]] - at_keys[i][pinned[r]]).mean(axis=0)
+                    for i, r in enumerate(np.flatnonzero(rows))
+                ]
+            )
             root = _interpolate(frames, estimates, length)
         else:
             root = np.tile([0.0, standing_height(), 0.0], (length, 1))

@@ -72,8 +72,17 @@ def plot_sparsity(tables: list[TableResult], path: Path) -> Path:
         for axis, key in zip(axes, metrics, strict=True):
             summaries = [table.rows[index].summary(key) for table in tables]
             errors = [0.0 if s.ci95 is None else s.ci95 for s in summaries]
-            axis.errorbar(levels, [s.mean for s in summaries], yerr=errors, marker="o", ms=3, capsize=2,
-                          color=colour, lw=2.0 if row.method.key == "full" else 1.0, label=row.label)  # fmt: skip
+            axis.errorbar(
+                levels,
+                [s.mean for s in summaries],
+                yerr=errors,
+                marker="o",
+                ms=3,
+                capsize=2,
+                color=colour,
+                lw=2.0 if row.method.key == "full" else 1.0,
+                label=row.label,
+            )
     for axis, key in zip(axes, metrics, strict=True):
         metric = METRIC_BY_KEY[key]
         axis.set_title(f"{metric.label} {metric.arrow}", fontsize=10)
@@ -136,11 +145,20 @@ def write_plots(results: EvalResults, folder: Path) -> tuple[list[Path], list[st
         return written, notes
     if examples.trajectory is not None:
         before, after, weights = examples.trajectory
-        label = next(row.label for table in results.tables for row in table.rows
-                     if row.method.key == examples.trajectory_method)  # fmt: skip
-        written.append(plot_refinement(before, after, weights, examples.root_keyframes, folder / "refinement.png",
-                                       fps=examples.fps, title=f"{label}: last trajectory refinement, clip "
-                                       f"{examples.clip_name} ({examples.setting.title})"))  # fmt: skip
+        label = next(
+            row.label for table in results.tables for row in table.rows if row.method.key == examples.trajectory_method
+        )
+        written.append(
+            plot_refinement(
+                before,
+                after,
+                weights,
+                examples.root_keyframes,
+                folder / "refinement.png",
+                fps=examples.fps,
+                title=f"{label}: last trajectory refinement, clip {examples.clip_name} ({examples.setting.title})",
+            )
+        )
     else:
         notes.append("no trajectory-refinement figure: no row with trajectory refinement ran")
     wanted = {"imputation": "Imputation only", "full": "Full"}

@@ -25,13 +25,7 @@ import numpy as np
 from keytween.data import MotionItem
 from keytween.errors import InputError
 from keytween.features import features_to_joints
-from keytween.keyframes import (
-    END_EFFECTORS,
-    PELVIS,
-    keyframes_from_selection,
-    sample_inbetween,
-    sample_partial,
-)
+from keytween.keyframes import END_EFFECTORS, PELVIS, keyframes_from_selection, sample_inbetween, sample_partial
 from keytween.motion import Keyframes
 from keytween.skeleton import JOINT_INDEX, NUM_JOINTS
 
@@ -122,8 +116,10 @@ def parse_protocols(text: str) -> tuple[str, ...]:
         return PROTOCOLS
     unknown = [name for name in names if name not in PROTOCOLS]
     if unknown or not names:
-        raise InputError(f"unknown protocol '{','.join(unknown) or text}'; choose all or one or more of "
-                         f"{', '.join(PROTOCOLS)} (comma-separated)")  # fmt: skip
+        raise InputError(
+            f"unknown protocol '{','.join(unknown) or text}'; choose all or one or more of "
+            f"{', '.join(PROTOCOLS)} (comma-separated)"
+        )
     return tuple(name for name in PROTOCOLS if name in names)
 
 
@@ -166,8 +162,9 @@ def draw_clips(
     """`count` distinct clips of `clips` (eligible_clips(items), same order), each with a random caption of
     its item, and a generation seed for each."""
     if count > len(clips):
-        raise InputError(f"--samples {count} needs {count} test clips of at least {MIN_FRAMES} frames; "
-                         f"the data has {len(clips)}")  # fmt: skip
+        raise InputError(
+            f"--samples {count} needs {count} test clips of at least {MIN_FRAMES} frames; the data has {len(clips)}"
+        )
     by_name = {item.name: item for item in items}
     chosen = rng.choice(len(clips), size=count, replace=False)
     drawn = []
@@ -186,8 +183,11 @@ def repeat_generator(seed: int, repeat: int) -> np.random.Generator:
 
 def setting_generator(seed: int, repeat: int, setting: Setting) -> np.random.Generator:
     """The generator that draws a setting's keyframes in one repeat."""
-    code = [PROTOCOLS.index(setting.protocol), -1 if setting.level is None else setting.level,
-            -1 if setting.kind is None else EDIT_KINDS.index(setting.kind)]  # fmt: skip
+    code = [
+        PROTOCOLS.index(setting.protocol),
+        -1 if setting.level is None else setting.level,
+        -1 if setting.kind is None else EDIT_KINDS.index(setting.kind),
+    ]
     return np.random.default_rng([seed, repeat, *(c + 1 for c in code)])
 
 

@@ -128,8 +128,9 @@ def real_clips(items: list[MotionItem], config: RealConfig) -> list[tuple[Motion
         raise InputError(f"no test clip lasts {config.min_seconds:g} s or more")
     rng = np.random.default_rng(config.seed)
     chosen = rng.permutation(len(eligible))[: config.samples]
-    return [(eligible[i], features_to_joints(eligible[i].features, "absolute")[: config.max_frames])
-            for i in sorted(chosen)]  # fmt: skip
+    return [
+        (eligible[i], features_to_joints(eligible[i].features, "absolute")[: config.max_frames]) for i in sorted(chosen)
+    ]
 
 
 def _summary(values: list[float]) -> dict[str, float]:
@@ -167,8 +168,9 @@ def evaluate_real(
             for row, generator in generators.items():
                 started = time.perf_counter()
                 sampling = SamplingConfig(steps=config.steps, guidance_scale=config.guidance_scale)
-                motion = generator.generate(text, keyframes, len(real), seed=config.seed * 100_003 + number,
-                                            sampling=sampling).motions[0]  # fmt: skip
+                motion = generator.generate(
+                    text, keyframes, len(real), seed=config.seed * 100_003 + number, sampling=sampling
+                ).motions[0]
                 seconds[row] += time.perf_counter() - started
                 motions[row] = motion.joints
             for row, joints in motions.items():
@@ -177,11 +179,19 @@ def evaluate_real(
             done += 1
             if progress is not None:
                 progress(done, total)
-    tables = {setting: {row: {key: _summary(values) for key, values in measures.items()}
-                        for row, measures in by_row.items()} for setting, by_row in per_clip.items()}  # fmt: skip
-    return {"config": asdict(config), "clips": names, "fps": fps, "key_interval_frames": interval,
-            "tables": tables, "per_clip": per_clip,
-            "seconds_per_motion": {row: seconds[row] / (len(clips) * len(SETTINGS)) for row in generators}}  # fmt: skip
+    tables = {
+        setting: {row: {key: _summary(values) for key, values in measures.items()} for row, measures in by_row.items()}
+        for setting, by_row in per_clip.items()
+    }
+    return {
+        "config": asdict(config),
+        "clips": names,
+        "fps": fps,
+        "key_interval_frames": interval,
+        "tables": tables,
+        "per_clip": per_clip,
+        "seconds_per_motion": {row: seconds[row] / (len(clips) * len(SETTINGS)) for row in generators},
+    }
 
 
 def _cell(summary: dict[str, float]) -> str:
@@ -193,16 +203,23 @@ def _cell(summary: dict[str, float]) -> str:
 def markdown(results: dict, row_titles: dict[str, str] | None = None) -> str:
     """The results as markdown tables, one per setting."""
     titles = {"real": "Real clip", "linear": "Linear interpolation", **(row_titles or {})}
-    lines = [f"Real-data protocol: {len(results['clips'])} clips, keys every {results['key_interval_frames']} "
-             f"frames ({results['config']['key_interval_s']:g} s) and on the last frame, at "
-             f"{results['fps']:g} fps; mean ± 95% interval over clips.", ""]  # fmt: skip
+    lines = [
+        f"Real-data protocol: {len(results['clips'])} clips, keys every {results['key_interval_frames']} "
+        f"frames ({results['config']['key_interval_s']:g} s) and on the last frame, at "
+        f"{results['fps']:g} fps; mean ± 95% interval over clips.",
+        "",
+    ]
     for setting, table in results["tables"].items():
         what = "every joint" if setting == "full" else ", ".join(PARTIAL_JOINTS)
-        keys = [k for k in MEASURES if k not in (("pinned_gap_error_cm", "other_gap_error_cm") if setting == "full"
-                                                 else ())]  # fmt: skip
-        lines += [f"### {setting.capitalize()} keys ({what})", "",
-                  "| Method | " + " | ".join(LABELS[k] for k in keys) + " |",
-                  "|---|" + "---|" * len(keys)]  # fmt: skip
+        keys = [
+            k for k in MEASURES if k not in (("pinned_gap_error_cm", "other_gap_error_cm") if setting == "full" else ())
+        ]
+        lines += [
+            f"### {setting.capitalize()} keys ({what})",
+            "",
+            "| Method | " + " | ".join(LABELS[k] for k in keys) + " |",
+            "|---|" + "---|" * len(keys),
+        ]
         for row, measures in table.items():
             cells = []
             for key in keys:

@@ -139,9 +139,14 @@ def _csv_rows(results: EvalResults) -> list[dict]:
     rows = []
     for table in results.tables:
         for row in table.rows:
-            record = {"protocol": table.setting.protocol, "setting": table.setting.name,
-                      "method": row.method.key, "label": row.label, "samples": results.config.samples,
-                      "repeats": results.config.repeats}  # fmt: skip
+            record = {
+                "protocol": table.setting.protocol,
+                "setting": table.setting.name,
+                "method": row.method.key,
+                "label": row.label,
+                "samples": results.config.samples,
+                "repeats": results.config.repeats,
+            }
             for metric in METRICS:
                 summary = row.summary(metric.key) if metric.key in table.metrics else None
                 if summary is not None and not math.isnan(summary.mean):
@@ -166,20 +171,43 @@ def _json(results: EvalResults) -> dict:
             values = {}
             for key in table.metrics:
                 summary = row.summary(key)
-                values[key] = {"mean": _finite(summary.mean), "ci95": _finite(summary.ci95),
-                               "per_repeat": [_finite(value) for value in summary.values]}  # fmt: skip
-            rows.append({"method": row.method.key, "label": row.label, "model": row.method.model,
-                         "refinement": row.method.refinement, "paper_row": row.method.paper_row,
-                         "values": values})  # fmt: skip
-        tables.append({"protocol": table.setting.protocol, "setting": table.setting.name,
-                       "title": table.setting.title, "metrics": list(table.metrics), "rows": rows})  # fmt: skip
-    record = {"tables": tables, "notes": results.notes,
-              "paper_comparison": {metric.key: metric.paper for metric in METRICS}}  # fmt: skip
+                values[key] = {
+                    "mean": _finite(summary.mean),
+                    "ci95": _finite(summary.ci95),
+                    "per_repeat": [_finite(value) for value in summary.values],
+                }
+            rows.append(
+                {
+                    "method": row.method.key,
+                    "label": row.label,
+                    "model": row.method.model,
+                    "refinement": row.method.refinement,
+                    "paper_row": row.method.paper_row,
+                    "values": values,
+                }
+            )
+        tables.append(
+            {
+                "protocol": table.setting.protocol,
+                "setting": table.setting.name,
+                "title": table.setting.title,
+                "metrics": list(table.metrics),
+                "rows": rows,
+            }
+        )
+    record = {
+        "tables": tables,
+        "notes": results.notes,
+        "paper_comparison": {metric.key: metric.paper for metric in METRICS},
+    }
     if results.retrieval is not None:
         check = results.retrieval
-        record["evaluator_sanity"] = {"clips": check.clips, "own_captions": check.own.tolist(),
-                                      "shuffled_captions": check.shuffled.tolist(),
-                                      "chance": check.chance.tolist()}  # fmt: skip
+        record["evaluator_sanity"] = {
+            "clips": check.clips,
+            "own_captions": check.own.tolist(),
+            "shuffled_captions": check.shuffled.tolist(),
+            "chance": check.chance.tolist(),
+        }
     return record
 
 
@@ -204,8 +232,13 @@ def write_report(results: EvalResults, folder: str | Path, run: dict) -> list[Pa
         writer.writerows(rows)
     (folder / "results.json").write_text(json.dumps(_json(results), indent=2) + "\n")
     files = [folder / name for name in RESULT_FILES] + plots
-    seconds = {f"{table.setting.protocol}{'/' + table.setting.name if table.setting.name else ''}/{row.method.key}":
-               round(row.seconds, 2) for table in results.tables for row in table.rows}  # fmt: skip
+    seconds = {
+        f"{table.setting.protocol}{'/' + table.setting.name if table.setting.name else ''}/{row.method.key}": round(
+            row.seconds, 2
+        )
+        for table in results.tables
+        for row in table.rows
+    }
     record = {
         "written_by": WRITER,
         **run,

@@ -103,8 +103,10 @@ class EvalConfig:
             raise InputError(f"--samples must be a whole number >= {MIN_SAMPLES}, got {self.samples}")
         if self.samples > R_PRECISION_BATCH and self.samples % R_PRECISION_BATCH and not self.whole_split:
             batch = R_PRECISION_BATCH
-            raise InputError(f"--samples {self.samples}: R-precision uses batches of {batch}, so give a multiple "
-                             f"of {batch} (or fewer than {batch}: one batch)")  # fmt: skip
+            raise InputError(
+                f"--samples {self.samples}: R-precision uses batches of {batch}, so give a multiple "
+                f"of {batch} (or fewer than {batch}: one batch)"
+            )
         if not whole(self.repeats) or self.repeats < 1:
             raise InputError(f"--repeats must be a whole number >= 1, got {self.repeats}")
         if not whole(self.steps) or self.steps < 1:
@@ -114,11 +116,14 @@ class EvalConfig:
         if any(not whole(k) or k < 0 for k in self.sparsity_levels) or not self.sparsity_levels:
             raise InputError(f"sparsity levels must be whole numbers >= 0, got {self.sparsity_levels}")
         if not whole(self.mm_texts) or not 0 <= self.mm_texts <= self.samples:
-            raise InputError(f"--mm-texts must be a whole number from 0 to --samples ({self.samples}), "
-                             f"got {self.mm_texts}")  # fmt: skip
+            raise InputError(
+                f"--mm-texts must be a whole number from 0 to --samples ({self.samples}), got {self.mm_texts}"
+            )
         if not whole(self.mm_samples) or self.mm_samples < MIN_MULTIMODALITY_SAMPLES:
-            raise InputError(f"--mm-samples must be a whole number >= {MIN_MULTIMODALITY_SAMPLES} (multimodality "
-                             f"draws 10 pairs among them), got {self.mm_samples}")  # fmt: skip
+            raise InputError(
+                f"--mm-samples must be a whole number >= {MIN_MULTIMODALITY_SAMPLES} (multimodality "
+                f"draws 10 pairs among them), got {self.mm_samples}"
+            )
         if not self.methods:
             raise InputError("give at least one method row")
         for key in self.methods:
@@ -242,8 +247,14 @@ class _UnitResult:
 class _Work:
     """What every unit needs, loaded once per process: the clips, the models, the evaluator, the plans."""
 
-    def __init__(self, config: EvalConfig, items: list[MotionItem], generators: dict, evaluator,
-                 real_embeddings: np.ndarray | None = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        config: EvalConfig,
+        items: list[MotionItem],
+        generators: dict,
+        evaluator,
+        real_embeddings: np.ndarray | None = None,
+    ) -> None:
         self.config, self.items, self.generators, self.evaluator = config, items, generators, evaluator
         self.clips = eligible_clips(items, config.max_frames)
         self.fps = self.clips[0].fps if self.clips else 20.0
@@ -278,8 +289,10 @@ class _Work:
         drawn, seeds, reference = self.reference(unit.repeat)
         setting, rows = self.plans[unit.plan]
         keyframe_rng = setting_generator(config.seed, unit.repeat, setting)
-        tasks = [Task(clip, draw_keyframes(setting, clip.joints, keyframe_rng), seed)
-                 for clip, seed in zip(drawn, seeds, strict=True)]  # fmt: skip
+        tasks = [
+            Task(clip, draw_keyframes(setting, clip.joints, keyframe_rng), seed)
+            for clip, seed in zip(drawn, seeds, strict=True)
+        ]
         cache = EmbeddingCache(self.evaluator)
         examples = Examples(setting=setting, fps=self.fps) if unit.example else None
         values, seconds = [], []
@@ -300,8 +313,9 @@ class _Work:
             values.append(row_values)
         return _UnitResult(unit, values, seconds, examples)
 
-    def _multimodality(self, row: Method, tasks: list[Task], reference: Reference,
-                       tick: Callable[..., None] | None) -> float:  # fmt: skip
+    def _multimodality(
+        self, row: Method, tasks: list[Task], reference: Reference, tick: Callable[..., None] | None
+    ) -> float:
         """The row's multimodality over the first mm_texts tasks (NaN for the Real row: one motion a caption)."""
         if row.key == "real":
             return math.nan
@@ -340,22 +354,35 @@ def run_evaluation(
         raise InputError("the test split has no clip long enough to evaluate")
     for role, generator in generators.items():
         if abs(generator.fps - work.fps) > 1e-6:
-            raise InputError(f"the {role} model works at {generator.fps:g} fps and the test data is at "
-                             f"{work.fps:g} fps")  # fmt: skip
+            raise InputError(
+                f"the {role} model works at {generator.fps:g} fps and the test data is at {work.fps:g} fps"
+            )
         if generator.max_frames < config.max_frames:
-            raise InputError(f"the {role} model makes at most {generator.max_frames} frames; evaluate with "
-                             f"max_frames <= {generator.max_frames}")  # fmt: skip
+            raise InputError(
+                f"the {role} model makes at most {generator.max_frames} frames; evaluate with "
+                f"max_frames <= {generator.max_frames}"
+            )
     if not work.plans:
         raise InputError("no method row can run: give the models the selected rows need")
     notes = work.notes + _method_notes(config, len(work.clips))
-    tables = [TableResult(setting, metrics_for(setting, config),
-                          [RowResult(row, SOURCE_LABEL if setting.is_edit and row.key == "real" else row.label)
-                           for row in rows]) for setting, rows in work.plans]  # fmt: skip
+    tables = [
+        TableResult(
+            setting,
+            metrics_for(setting, config),
+            [RowResult(row, SOURCE_LABEL if setting.is_edit and row.key == "real" else row.label) for row in rows],
+        )
+        for setting, rows in work.plans
+    ]
     example_plan = next((i for i, (setting, _) in enumerate(work.plans) if not setting.is_edit), None)
-    units = [_Unit(repeat, plan, repeat == 0 and plan == example_plan)
-             for repeat in range(config.repeats) for plan in range(len(work.plans))]  # fmt: skip
-    counts = {plan: config.samples * len(rows) + _multimodal_motions(config, setting, rows)
-              for plan, (setting, rows) in enumerate(work.plans)}  # fmt: skip
+    units = [
+        _Unit(repeat, plan, repeat == 0 and plan == example_plan)
+        for repeat in range(config.repeats)
+        for plan in range(len(work.plans))
+    ]
+    counts = {
+        plan: config.samples * len(rows) + _multimodal_motions(config, setting, rows)
+        for plan, (setting, rows) in enumerate(work.plans)
+    }
     total, done = sum(counts[unit.plan] for unit in units), 0
 
     def tick(count: int = 1) -> None:
@@ -382,8 +409,9 @@ def run_evaluation(
     used = [[clip.name for clip in work.draw(repeat)[0]] for repeat in range(config.repeats)]
     eligible = {clip.name for clip in work.clips}
     retrieval = retrieval_check(evaluator, [item for item in items if item.name in eligible], rng=config.seed)
-    return EvalResults(config, tables, notes, used, len(work.clips), examples, time.perf_counter() - started,
-                       workers, retrieval)  # fmt: skip
+    return EvalResults(
+        config, tables, notes, used, len(work.clips), examples, time.perf_counter() - started, workers, retrieval
+    )
 
 
 # ------------------------------------------------------------------------------------ worker processes
@@ -404,8 +432,9 @@ def _run_unit(unit: _Unit) -> _UnitResult:
     return _worker.run(unit)
 
 
-def _run_in_processes(units: list[_Unit], counts: dict[int, int], work: _Work, workers: int, load: Callable,
-                      tick: Callable[[int], None]) -> list[_UnitResult]:  # fmt: skip
+def _run_in_processes(
+    units: list[_Unit], counts: dict[int, int], work: _Work, workers: int, load: Callable, tick: Callable[[int], None]
+) -> list[_UnitResult]:
     """Run the units in `workers` spawned processes, the costliest first (edits cost about five
     generations), splitting this process's torch threads between them."""
     import multiprocessing
@@ -429,8 +458,9 @@ def _run_in_processes(units: list[_Unit], counts: dict[int, int], work: _Work, w
                 tick(counts[pending.pop(future).plan])
         return finished
     except BrokenProcessPool as error:
-        raise InputError(f"an eval worker process died ({error}); it may have run out of memory: rerun with fewer "
-                         "--workers") from error  # fmt: skip
+        raise InputError(
+            f"an eval worker process died ({error}); it may have run out of memory: rerun with fewer --workers"
+        ) from error
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
 
@@ -443,28 +473,38 @@ def _multimodal_motions(config: EvalConfig, setting: Setting, rows: list[Method]
 
 
 def _method_notes(config: EvalConfig, reference_clips: int) -> list[str]:
-    notes = [f"FID is measured against all {reference_clips} eligible test clips (the same reference for every "
-             f"row). The FID floor column is the FID of the repeat's own {config.samples} real clips against that "
-             "reference: what the sample size alone scores; read each FID against it"]  # fmt: skip
+    notes = [
+        f"FID is measured against all {reference_clips} eligible test clips (the same reference for every "
+        f"row). The FID floor column is the FID of the repeat's own {config.samples} real clips against that "
+        "reference: what the sample size alone scores; read each FID against it"
+    ]
     if config.samples % R_PRECISION_BATCH and config.samples > R_PRECISION_BATCH:
         used = config.samples // R_PRECISION_BATCH * R_PRECISION_BATCH
-        notes.append(f"R-precision over {used // R_PRECISION_BATCH} batches of {R_PRECISION_BATCH} ({used} of the "
-                     f"{config.samples} clips; as T2M's loader, the last incomplete batch is left out)")  # fmt: skip
+        notes.append(
+            f"R-precision over {used // R_PRECISION_BATCH} batches of {R_PRECISION_BATCH} ({used} of the "
+            f"{config.samples} clips; as T2M's loader, the last incomplete batch is left out)"
+        )
     if config.mm_texts:
         captions = f"{config.mm_texts} caption{'s' if config.mm_texts > 1 else ''}"
         tables = " and ".join(PROTOCOL_TITLES[protocol] for protocol in MULTIMODALITY_PROTOCOLS)
-        notes.append(f"MModality: {captions} per repeat, {config.mm_samples} motions each, 10 random pairs per "
-                     f"caption (MDM; the field uses {FIELD_MM_TEXTS} captions of {FIELD_MM_SAMPLES}), in the "
-                     f"{tables} tables; — for Real, which has one motion per caption")  # fmt: skip
+        notes.append(
+            f"MModality: {captions} per repeat, {config.mm_samples} motions each, 10 random pairs per "
+            f"caption (MDM; the field uses {FIELD_MM_TEXTS} captions of {FIELD_MM_SAMPLES}), in the "
+            f"{tables} tables; — for Real, which has one motion per caption"
+        )
     else:
         notes.append("MModality not measured (--mm-texts 0)")
     batch = r_precision_batch(config.samples)
     if batch < R_PRECISION_BATCH:
-        notes.append(f"R-precision in one batch of {batch} samples (fewer than {R_PRECISION_BATCH}), so chance is "
-                     f"k/{batch}, not k/{R_PRECISION_BATCH}: not comparable with tables in batches of 32")  # fmt: skip
+        notes.append(
+            f"R-precision in one batch of {batch} samples (fewer than {R_PRECISION_BATCH}), so chance is "
+            f"k/{batch}, not k/{R_PRECISION_BATCH}: not comparable with tables in batches of 32"
+        )
     if diversity_pairs(config.samples) is None:
-        notes.append(f"Diversity averages every pair of the {config.samples} samples (fewer than 300 for the field's "
-                     "300 random pairs)")  # fmt: skip
+        notes.append(
+            f"Diversity averages every pair of the {config.samples} samples (fewer than 300 for the field's "
+            "300 random pairs)"
+        )
     if config.repeats == 1:
         notes.append("one repeat: no confidence interval (n/a)")
     return notes
@@ -472,8 +512,12 @@ def _method_notes(config: EvalConfig, reference_clips: int) -> list[str]:
 
 def _sampling(row: Method, config: EvalConfig, guidance_scale: float) -> SamplingConfig:
     """How a row's model samples: the run's steps and refine fraction, the row's refinement mode."""
-    return SamplingConfig(steps=config.steps, guidance_scale=guidance_scale, refinement=row.refinement,
-                          refine_fraction=config.refine_fraction)  # fmt: skip
+    return SamplingConfig(
+        steps=config.steps,
+        guidance_scale=guidance_scale,
+        refinement=row.refinement,
+        refine_fraction=config.refine_fraction,
+    )
 
 
 def _make_many(row: Method, task: Task, generators: dict, config: EvalConfig) -> list[np.ndarray]:
@@ -483,15 +527,21 @@ def _make_many(row: Method, task: Task, generators: dict, config: EvalConfig) ->
     if row.key == "linear":
         return [linear_interpolation(task.keyframes, clip.num_frames)] * config.mm_samples
     solve = SolveConfig.for_generation() if row.solve else None
-    result = generators[row.model].generate(clip.text, task.keyframes, length=clip.num_frames,
-                                            num_samples=config.mm_samples, seed=task.seed,
-                                            sampling=_sampling(row, config, config.guidance_scale),
-                                            skeleton_solve=solve)  # fmt: skip
+    result = generators[row.model].generate(
+        clip.text,
+        task.keyframes,
+        length=clip.num_frames,
+        num_samples=config.mm_samples,
+        seed=task.seed,
+        sampling=_sampling(row, config, config.guidance_scale),
+        skeleton_solve=solve,
+    )
     return [motion.joints.astype(np.float64) for motion in result.motions]
 
 
-def _make(row: Method, task: Task, setting: Setting, generators: dict, config: EvalConfig
-          ) -> tuple[np.ndarray, GenerationInfo | None]:  # fmt: skip
+def _make(
+    row: Method, task: Task, setting: Setting, generators: dict, config: EvalConfig
+) -> tuple[np.ndarray, GenerationInfo | None]:
     """The motion (frames, 22, 3) that a row makes for a task, and how the model made it (None: no model)."""
     clip = task.clip
     if row.key == "real":
@@ -503,11 +553,23 @@ def _make(row: Method, task: Task, setting: Setting, generators: dict, config: E
     solve = (SolveConfig() if setting.is_edit else SolveConfig.for_generation()) if row.solve else None
     sampling = _sampling(row, config, config.edit_guidance_scale if setting.is_edit else config.guidance_scale)
     if setting.is_edit:
-        result = generator.edit(Motion(clip.joints, clip.fps, clip.text), task.keyframes, sampling=sampling,
-                                fixed_point_iters=config.fixed_point_iters, skeleton_solve=solve)  # fmt: skip
+        result = generator.edit(
+            Motion(clip.joints, clip.fps, clip.text),
+            task.keyframes,
+            sampling=sampling,
+            fixed_point_iters=config.fixed_point_iters,
+            skeleton_solve=solve,
+        )
     else:
-        result = generator.generate(clip.text, task.keyframes, length=clip.num_frames, num_samples=1, seed=task.seed,
-                                    sampling=sampling, skeleton_solve=solve)  # fmt: skip
+        result = generator.generate(
+            clip.text,
+            task.keyframes,
+            length=clip.num_frames,
+            num_samples=1,
+            seed=task.seed,
+            sampling=sampling,
+            skeleton_solve=solve,
+        )
     return result.motion.joints.astype(np.float64), result.info
 
 
@@ -515,8 +577,7 @@ def _make(row: Method, task: Task, setting: Setting, generators: dict, config: E
 TRAJECTORY_ROWS: tuple[str, ...] = ("full", "trar", "full_uniform", "trar_uniform")
 
 
-def _keep_example(examples: Examples, row: Method, task: Task, joints: np.ndarray, info: GenerationInfo | None
-                  ) -> None:  # fmt: skip
+def _keep_example(examples: Examples, row: Method, task: Task, joints: np.ndarray, info: GenerationInfo | None) -> None:
     clip: Clip = task.clip
     examples.clip_name = clip.name
     examples.keyframe_frames = task.keyframes.frames

@@ -205,10 +205,14 @@ def score(
     truths = [task.clip.joints for task in tasks]
     all_joints = keyframe_error_all_joints(motions, truths, keyframes)
     values["keyframe_error_all_joints_cm"] = 100 * float(np.mean(all_joints))
-    values["ss_similarity"] = ss_similarity(evaluator, motions, truths, [task.keyframes.frames for task in tasks],
-                                            fps)  # fmt: skip
-    top = r_precision(reference.text_embeddings, embeddings, batch_size=r_precision_batch(len(motions)),
-                      top_k=3, rng=reference.rng_seed)  # fmt: skip
+    values["ss_similarity"] = ss_similarity(evaluator, motions, truths, [task.keyframes.frames for task in tasks], fps)
+    top = r_precision(
+        reference.text_embeddings,
+        embeddings,
+        batch_size=r_precision_batch(len(motions)),
+        top_k=3,
+        rng=reference.rng_seed,
+    )
     values |= {f"r_precision_top{k + 1}": float(top[k]) for k in range(3)}
     values["mm_dist"] = mm_dist(reference.text_embeddings, embeddings)
     values["diversity"] = diversity(embeddings, pairs=diversity_pairs(len(motions)), rng=reference.rng_seed)

@@ -55,19 +55,8 @@ from keytween.evaluator.config import (
 from keytween.evaluator.encoders import CaptionEncoder, MotionEncoder
 from keytween.evaluator.inputs import item_rows, joints_rows
 from keytween.evaluator.model import Evaluator
-from keytween.evaluator.similarity import (
-    RetrievalCheck,
-    first_captions,
-    retrieval_check,
-    segment_bounds,
-    ss_similarity,
-)
-from keytween.evaluator.training import (
-    EvaluatorTrainResult,
-    contrastive_loss,
-    false_negatives,
-    train_evaluator,
-)
+from keytween.evaluator.similarity import RetrievalCheck, first_captions, retrieval_check, segment_bounds, ss_similarity
+from keytween.evaluator.training import EvaluatorTrainResult, contrastive_loss, false_negatives, train_evaluator
 
 __all__ = [
     "CONFIG_FILE",

@@ -60,17 +60,33 @@ class EvaluatorConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("text_dim", "width", "latent_dim", "motion_layers", "text_layers", "heads", "ff_dim", "steps",
-                     "batch_size", "max_rows"):  # fmt: skip
+        for name in (
+            "text_dim",
+            "width",
+            "latent_dim",
+            "motion_layers",
+            "text_layers",
+            "heads",
+            "ff_dim",
+            "steps",
+            "batch_size",
+            "max_rows",
+        ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise InputError(f"evaluator setting {name} must be a positive whole number, got {value!r}")
         if self.width % self.heads:
             raise InputError(f"evaluator width {self.width} must be a multiple of heads {self.heads}")
-        for name, low, high in (("fps", 0.0, math.inf), ("temperature", 0.0, math.inf), ("learning_rate", 0.0, 1.0),
-                                ("dropout", -1e-12, 1.0), ("similarity_threshold", -1.0, 1.0 + 1e-12),
-                                ("crop_probability", -1e-12, 1.0 + 1e-12), ("weight_decay", -1e-12, math.inf),
-                                ("grad_clip", 0.0, math.inf)):  # fmt: skip
+        for name, low, high in (
+            ("fps", 0.0, math.inf),
+            ("temperature", 0.0, math.inf),
+            ("learning_rate", 0.0, 1.0),
+            ("dropout", -1e-12, 1.0),
+            ("similarity_threshold", -1.0, 1.0 + 1e-12),
+            ("crop_probability", -1e-12, 1.0 + 1e-12),
+            ("weight_decay", -1e-12, math.inf),
+            ("grad_clip", 0.0, math.inf),
+        ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float) or not low < value < high:
                 raise InputError(f"evaluator setting {name} is out of range: {value!r}")
@@ -92,7 +108,6 @@ class EvaluatorConfig:
         return cls(**values)
 
 
-
 # The evaluators shipped inside the package, by name (a folder of that name in the working directory wins):
 # "default" and "procedural" are the one trained on the built-in corpus alone (every table of
 # docs/results.md was measured with it); "mix" is trained on the corpus and the Bandai-Namco captures
@@ -108,4 +123,3 @@ def default_evaluator_path(name: str = "default") -> Path:
     if name not in SHIPPED_EVALUATORS:
         raise InputError(f"unknown shipped evaluator '{name}'; choose one of {', '.join(SHIPPED_EVALUATORS)}")
     return Path(str(resources.files("keytween").joinpath(SHIPPED_EVALUATORS[name])))
-

@@ -28,8 +28,9 @@ class ClsTransformer(nn.Module):
     def __init__(self, width: int, layers: int, heads: int, ff_dim: int, dropout: float):
         super().__init__()
         self.cls = nn.Parameter(torch.randn(width) * 0.02)
-        layer = nn.TransformerEncoderLayer(width, heads, ff_dim, dropout, activation="gelu", batch_first=True,
-                                           norm_first=True)  # fmt: skip
+        layer = nn.TransformerEncoderLayer(
+            width, heads, ff_dim, dropout, activation="gelu", batch_first=True, norm_first=True
+        )
         self.encoder = nn.TransformerEncoder(layer, layers, enable_nested_tensor=False)
         self.norm = nn.LayerNorm(width)
 
@@ -48,8 +49,9 @@ class MotionEncoder(nn.Module):
         super().__init__()
         width = config.width
         self.project = nn.Linear(INPUT_CHANNELS, width)
-        self.downsample = nn.ModuleList(nn.Conv1d(width, width, 3, stride=2, padding=1)
-                                        for _ in range(DOWNSAMPLE_STAGES))  # fmt: skip
+        self.downsample = nn.ModuleList(
+            nn.Conv1d(width, width, 3, stride=2, padding=1) for _ in range(DOWNSAMPLE_STAGES)
+        )
         self.body = ClsTransformer(width, config.motion_layers, config.heads, config.ff_dim, config.dropout)
         self.out = nn.Linear(width, config.latent_dim)
 
@@ -74,4 +76,3 @@ class CaptionEncoder(nn.Module):
 
     def forward(self, tokens: torch.Tensor, token_mask: torch.Tensor) -> torch.Tensor:
         return F.normalize(self.out(self.body(self.project(tokens), token_mask)), dim=-1)
-

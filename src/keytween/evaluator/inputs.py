@@ -37,9 +37,11 @@ def joints_rows(joints: np.ndarray, fps: float, evaluator_fps: float, name: str 
     if fps != evaluator_fps:
         positions = resample_joints(positions, fps, evaluator_fps)
     if len(positions) < MIN_MOTION_FRAMES:
-        raise InputError(f"{name} is too short to embed: {len(joints)} frame(s) at {fps:g} fps are "
-                         f"{len(positions)} at the evaluator's {evaluator_fps:g} fps; it needs at least "
-                         f"{MIN_MOTION_FRAMES} ({MIN_MOTION_FRAMES / evaluator_fps:g} s)")  # fmt: skip
+        raise InputError(
+            f"{name} is too short to embed: {len(joints)} frame(s) at {fps:g} fps are "
+            f"{len(positions)} at the evaluator's {evaluator_fps:g} fps; it needs at least "
+            f"{MIN_MOTION_FRAMES} ({MIN_MOTION_FRAMES / evaluator_fps:g} s)"
+        )
     return joints_to_features(canonicalize(positions, floor=False), "humanml3d")
 
 
@@ -71,4 +73,3 @@ def pad_rows(rows: Sequence[np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:
         padded[i, : len(r)] = r
         mask[i, : len(r)] = True
     return torch.from_numpy(padded), torch.from_numpy(mask)
-

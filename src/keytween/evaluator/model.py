@@ -39,6 +39,7 @@ def sha256(path: Path) -> str:
             digest.update(block)
     return digest.hexdigest()
 
+
 # ------------------------------------------------------------------------------------------ evaluator
 class Evaluator:
     """Trained motion and caption encoders into one latent space, their normalizer and settings."""
@@ -111,8 +112,10 @@ class Evaluator:
             raise InputError(f"{file}: lacks the checksums of the evaluator files")
         for name in (WEIGHTS_FILE, NORMALIZER_FILE):
             if (folder / name).is_file() and sha256(folder / name) != checksums.get(name):
-                raise InputError(f"{folder / name}: does not match {CONFIG_FILE} (the checksum differs: a changed "
-                                 "file, or one from another evaluator)")  # fmt: skip
+                raise InputError(
+                    f"{folder / name}: does not match {CONFIG_FILE} (the checksum differs: a changed "
+                    "file, or one from another evaluator)"
+                )
         try:
             normalizer = Normalizer.from_state_dict(read_tensors(folder / NORMALIZER_FILE))
         except InputError as error:
@@ -165,8 +168,10 @@ class Evaluator:
         for i, clip in enumerate(features):
             check_features(clip, f"features[{i}]")
             if len(clip) < MIN_MOTION_FRAMES - 1:
-                raise InputError(f"features[{i}] is too short to embed: {len(clip)} row(s); it needs at least "
-                                 f"{MIN_MOTION_FRAMES - 1}")  # fmt: skip
+                raise InputError(
+                    f"features[{i}] is too short to embed: {len(clip)} row(s); it needs at least "
+                    f"{MIN_MOTION_FRAMES - 1}"
+                )
             rows.append(np.asarray(convert_layout(np.asarray(clip, np.float32), layout, "humanml3d")))
         return self.embed_rows(rows)
 
@@ -191,7 +196,8 @@ class Evaluator:
 
             self._text = CachedTextEncoder(load_text_encoder(self.config.text_encoder, self.device))
             if self._text.dim != self.config.text_dim:
-                raise InputError(f"text encoder '{self.config.text_encoder}' gives {self._text.dim}-dim tokens; this "
-                                 f"evaluator was trained on {self.config.text_dim}")  # fmt: skip
+                raise InputError(
+                    f"text encoder '{self.config.text_encoder}' gives {self._text.dim}-dim tokens; this "
+                    f"evaluator was trained on {self.config.text_dim}"
+                )
         return self.embed_text(self._text.encode([str(t) for t in texts]))
-

@@ -59,8 +59,10 @@ def ss_similarity(
     """
     fps = check_fps(fps)
     if not (len(generated) == len(real) == len(keyframe_frames)) or not len(generated):
-        raise InputError(f"give one real clip and one list of keyframe frames per generated clip, got "
-                         f"{len(generated)}, {len(real)} and {len(keyframe_frames)}")  # fmt: skip
+        raise InputError(
+            f"give one real clip and one list of keyframe frames per generated clip, got "
+            f"{len(generated)}, {len(real)} and {len(keyframe_frames)}"
+        )
     generated_segments, real_segments = [], []
     for i, (ours, theirs, keys) in enumerate(zip(generated, real, keyframe_frames, strict=True)):
         ours, theirs = np.asarray(ours), np.asarray(theirs)
@@ -81,7 +83,6 @@ def first_captions(items: Sequence[MotionItem]) -> list[str]:
     return [item.captions[0].text for item in items]
 
 
-
 @dataclass(frozen=True)
 class RetrievalCheck:
     """R-precision top-1..3 of clips against their own captions, shuffled captions, and chance."""
@@ -97,9 +98,11 @@ class RetrievalCheck:
 
         figures = lambda values: " / ".join(f"{value:.3f}" for value in values)  # noqa: E731
         batch = min(R_PRECISION_BATCH, self.clips)
-        return (f"R-precision top-1/2/3 of {self.clips} {split} clips (batches of {batch}): own captions "
-                f"{figures(self.own)}, shuffled captions {figures(self.shuffled)}, "
-                f"chance {figures(self.chance)}")  # fmt: skip
+        return (
+            f"R-precision top-1/2/3 of {self.clips} {split} clips (batches of {batch}): own captions "
+            f"{figures(self.own)}, shuffled captions {figures(self.shuffled)}, "
+            f"chance {figures(self.chance)}"
+        )
 
 
 def retrieval_check(evaluator: Evaluator, items: Sequence[MotionItem], rng: int = 0) -> RetrievalCheck:
@@ -115,5 +118,6 @@ def retrieval_check(evaluator: Evaluator, items: Sequence[MotionItem], rng: int 
     batch = min(R_PRECISION_BATCH, len(items))
     shuffled = texts[np.random.default_rng(rng).permutation(len(texts))]
     chance = np.arange(1, R_PRECISION_TOP_K + 1) / batch
-    return RetrievalCheck(len(items), r_precision(texts, motions, batch, rng=rng),
-                          r_precision(shuffled, motions, batch, rng=rng), chance)  # fmt: skip
+    return RetrievalCheck(
+        len(items), r_precision(texts, motions, batch, rng=rng), r_precision(shuffled, motions, batch, rng=rng), chance
+    )

@@ -223,8 +223,12 @@ def train_evaluator(
             bar.update(1)
             bar.set_postfix(loss=f"{losses[-1]:.3f}")
             if (step + 1) % steps_per_epoch == 0 or step + 1 == config.steps:
-                record = {"epoch": epoch, "step": step, "loss": float(np.mean(losses[-(position + 1) :])),
-                          "seconds": round(time.monotonic() - started, 2)}  # fmt: skip
+                record = {
+                    "epoch": epoch,
+                    "step": step,
+                    "loss": float(np.mean(losses[-(position + 1) :])),
+                    "seconds": round(time.monotonic() - started, 2),
+                }
                 if val:
                     _set_mode(evaluator, False)
                     scores = _validate(evaluator, val, table)

@@ -132,4 +132,3 @@ def place_cameras(
     if fixed_distance <= 1.5 * follow_distance:
         return fixed_distance, False
     return distance(True), True
-

@@ -70,10 +70,14 @@ class KeyframeMiss:
     def describe(self) -> str:
         """One line for the CLI and reports."""
         if self.joint == FACING:
-            return (f"keyframe at frame {self.frame}: the facing cannot be met with this skeleton and the "
-                    f"keyframe's joints; missed by {math.degrees(self.distance):.1f} degrees")  # fmt: skip
-        return (f"keyframe at frame {self.frame}: {self.joint} cannot be reached with this skeleton "
-                f"(and the other keyframes); missed by {100 * self.distance:.1f} cm")  # fmt: skip
+            return (
+                f"keyframe at frame {self.frame}: the facing cannot be met with this skeleton and the "
+                f"keyframe's joints; missed by {math.degrees(self.distance):.1f} degrees"
+            )
+        return (
+            f"keyframe at frame {self.frame}: {self.joint} cannot be reached with this skeleton "
+            f"(and the other keyframes); missed by {100 * self.distance:.1f} cm"
+        )
 
 
 @dataclass
@@ -134,8 +138,9 @@ def solve(
         root = smooth_through(root, root_keys, targets[root_keys, 0], config.smoothing)
     rotations, root = reach_keyframes(rotations, root, offsets, targets, pinned, fps, config, facing, facing_keyed)
     # The legs are solved in any case: with contacts off they only keep the feet above the floor.
-    rotations, root, contacts = plant_feet(rotations, root, offsets, targets, pinned, contact_probabilities, contacts,
-                                       fps, config)  # fmt: skip
+    rotations, root, contacts = plant_feet(
+        rotations, root, offsets, targets, pinned, contact_probabilities, contacts, fps, config
+    )
     final = forward_kinematics(rotations, root, offsets)
     misses = [_misses(final[b], targets, pinned, facing, facing_keyed) for b in range(batch)]
     result = SolveResult(rotations.numpy(), root.numpy(), final.numpy(), contacts.numpy(), misses)
@@ -159,16 +164,21 @@ def _per_sample(array, batch: int, frames: int, dtype) -> np.ndarray | None:
 def _dense_targets(keyframes: Keyframes, frames: int) -> tuple[torch.Tensor, ...]:
     """Targets (frames, 22, 3), the pinned mask (frames, 22), facing headings (frames,) and their mask."""
     positions, mask, facing, facing_mask = keyframes.dense(frames)
-    return (torch.as_tensor(positions, dtype=torch.float64), torch.as_tensor(mask),
-            torch.as_tensor(facing, dtype=torch.float64), torch.as_tensor(facing_mask))  # fmt: skip
+    return (
+        torch.as_tensor(positions, dtype=torch.float64),
+        torch.as_tensor(mask),
+        torch.as_tensor(facing, dtype=torch.float64),
+        torch.as_tensor(facing_mask),
+    )
 
 
 # A facing keyframe counts as met within this angle (radians; 0.006 degrees).
 FACING_TOLERANCE = 1e-4
 
 
-def _misses(joints: torch.Tensor, targets: torch.Tensor, pinned: torch.Tensor, facing: torch.Tensor,
-            facing_keyed: torch.Tensor) -> list[KeyframeMiss]:  # fmt: skip
+def _misses(
+    joints: torch.Tensor, targets: torch.Tensor, pinned: torch.Tensor, facing: torch.Tensor, facing_keyed: torch.Tensor
+) -> list[KeyframeMiss]:
     distance = (joints - targets).norm(dim=-1)
     bad = pinned & (distance > 1e-4)
     misses = [KeyframeMiss(int(f), JOINT_NAMES[int(j)], float(distance[f, j])) for f, j in torch.nonzero(bad).tolist()]

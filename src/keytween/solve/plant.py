@@ -115,9 +115,15 @@ def _beyond(offset: np.ndarray, slack: float) -> np.ndarray:
 
 
 def _plant_targets(
-    feet: np.ndarray, contacts: np.ndarray, free: np.ndarray, blend: int, floor: float, keys: np.ndarray,
-    keyed: np.ndarray, step: float,
-) -> np.ndarray:  # fmt: skip
+    feet: np.ndarray,
+    contacts: np.ndarray,
+    free: np.ndarray,
+    blend: int,
+    floor: float,
+    keys: np.ndarray,
+    keyed: np.ndarray,
+    step: float,
+) -> np.ndarray:
     """Targets (frames, 3) of one foot joint with its own path feet (frames, 3): held at one place per
     contact (the median over the contact, not below the floor); before and after a contact the
     correction it needed at its first and last frame fades out with a smoothstep over `blend` frames, so a
@@ -265,8 +271,16 @@ def plant_feet(rotations, root, offsets, targets, pinned, probabilities, given, 
         root[b, :, 1] -= torch.from_numpy(drop)
         for side, (free, ankle_target, toe_target) in enumerate(goals):
             ankle, toe = LEGS[side][2:]
-            rotations[b] = _leg_ik(rotations[b], root[b], offsets, LEGS[side], torch.from_numpy(ankle_target),
-                                   torch.from_numpy(toe_target), torch.from_numpy(free), config.floor)  # fmt: skip
+            rotations[b] = _leg_ik(
+                rotations[b],
+                root[b],
+                offsets,
+                LEGS[side],
+                torch.from_numpy(ankle_target),
+                torch.from_numpy(toe_target),
+                torch.from_numpy(free),
+                config.floor,
+            )
             # A contact counts only where the leg could hold the foot there (the result's own contacts).
             posed = forward_kinematics(rotations[b], root[b], offsets).numpy()
             for k, (joint, goal) in enumerate(((ankle, ankle_target), (toe, toe_target))):
@@ -284,8 +298,9 @@ MAX_DROP = 0.15
 DROP_RAMP = 0.5
 
 
-def _pelvis_drop(joints: np.ndarray, ankle_targets: list[np.ndarray], lengths: np.ndarray, keyed: np.ndarray,
-                 fps: float) -> np.ndarray:  # fmt: skip
+def _pelvis_drop(
+    joints: np.ndarray, ankle_targets: list[np.ndarray], lengths: np.ndarray, keyed: np.ndarray, fps: float
+) -> np.ndarray:
     """How far (frames,) to lower the pelvis of a clip (frames, 22, 3) so that each leg reaches its ankle
     target: the largest need of the two legs, spread over the frames around (a moving maximum, then
     Whittaker smoothing), at most MAX_DROP; 0 at keyframe frames (keyed (frames,)), which stay exact, and
@@ -360,8 +375,15 @@ def _leg_ik(rotations, root, offsets, leg, ankle_target, toe_target, free, floor
     local = {joint: rotations[:, joint] for joint in (hip, knee, ankle)}
     world, position = _leg_chain(parent_world, hip_position, local, offsets, leg)
     lengths = offsets.norm(dim=-1)
-    at_hip, at_knee = _two_bone(position[hip], position[knee], position[ankle], ankle_target,
-                                float(lengths[knee]), float(lengths[ankle]), world[hip][..., 0])  # fmt: skip
+    at_hip, at_knee = _two_bone(
+        position[hip],
+        position[knee],
+        position[ankle],
+        ankle_target,
+        float(lengths[knee]),
+        float(lengths[ankle]),
+        world[hip][..., 0],
+    )
     local[hip] = parent_world.transpose(-1, -2) @ at_hip @ world[hip]
     local[knee] = world[hip].transpose(-1, -2) @ at_knee @ world[hip] @ local[knee]
     # The foot: turned at the ankle so the toe points at its target.

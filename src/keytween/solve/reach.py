@@ -52,8 +52,9 @@ _MOVERS = [j for j in range(NUM_JOINTS) if CHILDREN[j]]
 def _skew(v: torch.Tensor) -> torch.Tensor:
     x, y, z = v[..., 0], v[..., 1], v[..., 2]
     zero = torch.zeros_like(x)
-    return torch.stack([torch.stack([zero, -z, y], -1), torch.stack([z, zero, -x], -1),
-                        torch.stack([-y, x, zero], -1)], -2)  # fmt: skip
+    return torch.stack(
+        [torch.stack([zero, -z, y], -1), torch.stack([z, zero, -x], -1), torch.stack([-y, x, zero], -1)], -2
+    )
 
 
 def reach_pose(
@@ -88,8 +89,9 @@ def reach_pose(
 
     def misses(rot, rt, chosen):
         joints = forward_kinematics(rot, rt, offsets)
-        return torch.cat([(targets[chosen] - joints).norm(dim=-1),
-                          _facing_residual(joints, facing[chosen]).abs()[:, None]], dim=1)  # fmt: skip
+        return torch.cat(
+            [(targets[chosen] - joints).norm(dim=-1), _facing_residual(joints, facing[chosen]).abs()[:, None]], dim=1
+        )
 
     everyone = torch.arange(n)
     hard = (importance >= 1).to(torch.float64)
@@ -104,8 +106,9 @@ def reach_pose(
     if len(unfaced):
         hard = hard.clone()
         hard[unfaced, -1] = 0.0
-        reached_rotations[unfaced], reached_root[unfaced] = run(reached_rotations[unfaced], reached_root[unfaced],
-                                                                unfaced, hard[unfaced], iterations)  # fmt: skip
+        reached_rotations[unfaced], reached_root[unfaced] = run(
+            reached_rotations[unfaced], reached_root[unfaced], unfaced, hard[unfaced], iterations
+        )
         distance = misses(reached_rotations, reached_root, everyone)
     # A pose that still misses may sit in a local minimum: start it again from elsewhere (the whole body
     # moved, then the pelvis turned alone) and keep whichever start meets more. All starts of all stuck
@@ -116,8 +119,9 @@ def reach_pose(
             break
         starts = restarts(reached_rotations[stuck], reached_root[stuck], offsets, targets[stuck], hard[stuck, :-1])
         chosen = stuck.repeat(len(starts))
-        again_rotations, again_root = run(torch.cat([r for r, _ in starts]), torch.cat([t for _, t in starts]),
-                                          chosen, hard[chosen], iterations)  # fmt: skip
+        again_rotations, again_root = run(
+            torch.cat([r for r, _ in starts]), torch.cat([t for _, t in starts]), chosen, hard[chosen], iterations
+        )
         score = (misses(again_rotations, again_root, chosen) * hard[chosen]).sum(-1).reshape(len(starts), len(stuck))
         score = torch.cat([(distance[stuck] * hard[stuck]).sum(-1)[None], score])
         choice = score.argmin(0)  # 0: the pose as it was
@@ -169,8 +173,16 @@ def _gauss_newton(rotations, root, offsets, targets, weight, iterations: int, fa
     all_rows = torch.cat([weight.repeat_interleave(3, dim=1), facing_weight[:, None]], dim=1)  # (n, 67)
 
     def residuals(joints, chosen):
-        return torch.cat([(targets[chosen] - joints).reshape(len(joints), -1),
-                          -_facing_residual(joints, facing[chosen])[:, None]], dim=1) * all_rows[chosen]  # fmt: skip
+        return (
+            torch.cat(
+                [
+                    (targets[chosen] - joints).reshape(len(joints), -1),
+                    -_facing_residual(joints, facing[chosen])[:, None],
+                ],
+                dim=1,
+            )
+            * all_rows[chosen]
+        )
 
     damping = torch.full((n,), 1e-3, dtype=torch.float64)
     rotations, root = rotations.clone(), root.clone()
@@ -217,6 +229,8 @@ RESTART_TURNS: tuple[tuple[float, float, float], ...] = (
     (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, -1.0, 0.0), (1.0, 0.0, 0.0), (-1.0, 0.0, 0.0), (0.0, 0.0, 1.0),
     (0.0, 0.0, -1.0), (0.0, 3.1, 0.0),
 )  # fmt: skip
+
+
 def _whole_body_restarts(rotations, root, offsets, targets, pinned) -> list[tuple[torch.Tensor, torch.Tensor]]:
     """Starting poses (rotations (m, 22, 3, 3), roots (m, 3)) for poses that missed their pinned targets
     (m, 22, 3) (pinned (m, 22) > 0), the whole body moved: the inverse kinematics of their joints with the
@@ -343,13 +357,18 @@ def _lead_root(root: torch.Tensor, keyed: list[int], key_root: torch.Tensor) -> 
     # The correction is slow by nature (metres over seconds); where the motion stands still the rule
     # spreads it uniformly, which starts and stops in one frame: smoothed, through the keys.
     correction = led - root
-    smooth = torch.stack([smooth_through(correction[b : b + 1], keyed, correction[b, keyed], LEAD_SMOOTHING)[0]
-                          for b in range(root.shape[0])])  # fmt: skip
+    smooth = torch.stack(
+        [
+            smooth_through(correction[b : b + 1], keyed, correction[b, keyed], LEAD_SMOOTHING)[0]
+            for b in range(root.shape[0])
+        ]
+    )
     return root + smooth
 
 
-def reach_keyframes(rotations, root, offsets, targets, pinned, fps: float, config: SolveConfig, facing=None,
-                    facing_keyed=None):  # fmt: skip
+def reach_keyframes(
+    rotations, root, offsets, targets, pinned, fps: float, config: SolveConfig, facing=None, facing_keyed=None
+):
     """The motion bent towards its keyframes over the frames around them: each keyed frame is posed alone
     by reach_pose (its joints met to float precision; as near as the skeleton gets where a target is out of
     reach); the root path is corrected to arrive horizontally where those poses stand (_lead_root), and
@@ -374,10 +393,15 @@ def reach_keyframes(rotations, root, offsets, targets, pinned, fps: float, confi
     keyed = torch.nonzero(pinned.any(-1) | facing_keyed).flatten()
     k = len(keyed)
     key_rot, key_root = reach_pose(
-        rotations[:, keyed].reshape(batch * k, NUM_JOINTS, 3, 3), root[:, keyed].reshape(batch * k, 3), offsets,
-        targets[keyed].repeat(batch, 1, 1), pinned[keyed].repeat(batch, 1).to(torch.float64), config.reach_iterations,
-        forward[keyed].repeat(batch, 1), facing_keyed[keyed].repeat(batch).to(torch.float64),
-    )  # fmt: skip
+        rotations[:, keyed].reshape(batch * k, NUM_JOINTS, 3, 3),
+        root[:, keyed].reshape(batch * k, 3),
+        offsets,
+        targets[keyed].repeat(batch, 1, 1),
+        pinned[keyed].repeat(batch, 1).to(torch.float64),
+        config.reach_iterations,
+        forward[keyed].repeat(batch, 1),
+        facing_keyed[keyed].repeat(batch).to(torch.float64),
+    )
     key_rot, key_root = key_rot.reshape(batch, k, NUM_JOINTS, 3, 3), key_root.reshape(batch, k, 3)
     root = _lead_root(root, keyed.tolist(), key_root)
     # The whole pose follows: each keyed frame's change of every joint's rotation and of the root (from

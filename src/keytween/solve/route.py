@@ -68,8 +68,9 @@ def route_weights(keys: list[int], frames: int, fps: float, route_gap: float) ->
     return keep
 
 
-def follow_route(path: torch.Tensor, keys: list[int], targets: torch.Tensor, fps: float,
-                 route_gap: float) -> torch.Tensor:  # fmt: skip
+def follow_route(
+    path: torch.Tensor, keys: list[int], targets: torch.Tensor, fps: float, route_gap: float
+) -> torch.Tensor:
     """Root paths (batch, frames, 3) that meet targets (keys, 3) at the sorted frames `keys`, moved
     horizontally onto a C2 cubic spline through the targets wherever route_weights() keeps none of their
     own (the path itself, paced by pace_path, elsewhere; blended in between). The spline's slope at

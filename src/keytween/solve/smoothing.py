@@ -45,8 +45,9 @@ def whittaker(values: np.ndarray, weights: np.ndarray, smoothing: float) -> np.n
     return result
 
 
-def limit_jerk(values: np.ndarray, weights: np.ndarray, max_third: float, stiffness: float = 100.0,
-               iterations: int = 50) -> np.ndarray:  # fmt: skip
+def limit_jerk(
+    values: np.ndarray, weights: np.ndarray, max_third: float, stiffness: float = 100.0, iterations: int = 50
+) -> np.ndarray:
     """values (frames, channels) changed as little as possible (weighted by weights in [0, 1]) so that no
     third difference exceeds max_third in magnitude (a soft bound of the given stiffness): argmin_x
     sum w (x - y)^2 + stiffness * sum max(0, |D3 x| - max_third)^2 per channel, by alternating between

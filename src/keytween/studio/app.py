@@ -74,11 +74,21 @@ def create_app(
 
     # FastAPIOffline: FastAPI with /docs' Swagger UI served from the package, not from a CDN. No /redoc: the
     # bundled ReDoc still fetches its logo from a CDN.
-    app = FastAPIOffline(title="keytween studio", version="1", description="Text- and keyframe-guided motion "
-                         "generation.", lifespan=lifespan, responses=ERROR_RESPONSES, redoc_url=None)  # fmt: skip
+    app = FastAPIOffline(
+        title="keytween studio",
+        version="1",
+        description="Text- and keyframe-guided motion generation.",
+        lifespan=lifespan,
+        responses=ERROR_RESPONSES,
+        redoc_url=None,
+    )
     app.state.studio = studio
-    app.state.jobs, app.state.store, app.state.library, app.state.limits = (studio.jobs, studio.store, studio.library,
-                                                                           limits)  # fmt: skip
+    app.state.jobs, app.state.store, app.state.library, app.state.limits = (
+        studio.jobs,
+        studio.store,
+        studio.library,
+        limits,
+    )
     app.add_middleware(BodyLimit, limit=limits.max_body_bytes)
     app.add_middleware(RequestGuard, hosts=allowed_hosts(host, allow_hosts))  # added last: runs first
 

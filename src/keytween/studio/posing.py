@@ -42,8 +42,13 @@ class Reached:
     missed: list[str]
 
 
-def reach(pose: np.ndarray | list, hard: dict[str, list[float]], soft: dict[str, list[float]] | None = None,
-          facing_deg: float | None = None, preview: bool = False) -> Reached:  # fmt: skip
+def reach(
+    pose: np.ndarray | list,
+    hard: dict[str, list[float]],
+    soft: dict[str, list[float]] | None = None,
+    facing_deg: float | None = None,
+    preview: bool = False,
+) -> Reached:
     """pose (22, 3) moved as little as the solve can so that the `hard` joints (name → [x, y, z], metres)
     meet their targets, the `soft` ones stay near theirs and the body faces facing_deg (0: +Z, 90: +X).
     preview: a quick pose near that one, from the last pose reached from this pose (see the module)."""
@@ -79,12 +84,23 @@ def reach(pose: np.ndarray | list, hard: dict[str, list[float]], soft: dict[str,
     offsets, rotations, root = _rig(start)
     if preview:
         rotations, root = _last_reached.get(start, (rotations, root))
-    rotations, root = reach_pose(rotations, root, offsets, targets, importance,
-                                 PREVIEW_ITERATIONS if preview else ITERATIONS, facing, facing_importance)  # fmt: skip
+    rotations, root = reach_pose(
+        rotations,
+        root,
+        offsets,
+        targets,
+        importance,
+        PREVIEW_ITERATIONS if preview else ITERATIONS,
+        facing,
+        facing_importance,
+    )
     _last_reached.put(start, (rotations, root))
     joints = forward_kinematics(rotations, root, offsets)[0].numpy()
-    missed = [name for name, value in hard.items()
-              if np.linalg.norm(joints[joint_index(name)] - np.asarray(value)) > REACH_TOLERANCE]  # fmt: skip
+    missed = [
+        name
+        for name, value in hard.items()
+        if np.linalg.norm(joints[joint_index(name)] - np.asarray(value)) > REACH_TOLERANCE
+    ]
     return Reached(joints, missed)
 
 

@@ -77,11 +77,19 @@ motion_routes = APIRouter()
 def info(studio: StudioDep) -> InfoOut:
     """The model's frame rate and maximum length, the skeleton, the limits."""
     model = studio.generator()
-    return InfoOut(fps=model.fps, joint_names=list(JOINT_NAMES), parents=list(PARENTS),
-                   refinements=list(REFINEMENT_MODES),
-                   limits=LimitsOut(max_frames=model.max_frames, max_samples=studio.limits.max_samples,
-                                    max_steps=studio.limits.max_steps, max_body_bytes=studio.limits.max_body_bytes,
-                                    max_queue=studio.limits.max_queue))  # fmt: skip
+    return InfoOut(
+        fps=model.fps,
+        joint_names=list(JOINT_NAMES),
+        parents=list(PARENTS),
+        refinements=list(REFINEMENT_MODES),
+        limits=LimitsOut(
+            max_frames=model.max_frames,
+            max_samples=studio.limits.max_samples,
+            max_steps=studio.limits.max_steps,
+            max_body_bytes=studio.limits.max_body_bytes,
+            max_queue=studio.limits.max_queue,
+        ),
+    )
 
 
 @motion_routes.post("/api/keyframes/check", response_model=KeyframesChecked, openapi_extra=KEYFRAME_FILE_BODY)
@@ -92,10 +100,14 @@ def check_keyframes(
     """Read a keyframe file the way generate and edit will (nothing is stored)."""
     parsed = parse_keyframes(data, "the keyframe file")
     if parsed.length is not None and parsed.length > studio.generator().max_frames:
-        raise InputError(f"the keyframe file's length of {parsed.length} frames exceeds this model's maximum "
-                         f"of {studio.generator().max_frames}")  # fmt: skip
-    return KeyframesChecked(keyframes=keyframes_to_json(parsed.keyframes, parsed.length, parsed.fps, parsed.text),
-                            warnings=warn_bone_lengths(parsed.keyframes, "the keyframe file"))  # fmt: skip
+        raise InputError(
+            f"the keyframe file's length of {parsed.length} frames exceeds this model's maximum "
+            f"of {studio.generator().max_frames}"
+        )
+    return KeyframesChecked(
+        keyframes=keyframes_to_json(parsed.keyframes, parsed.length, parsed.fps, parsed.text),
+        warnings=warn_bone_lengths(parsed.keyframes, "the keyframe file"),
+    )
 
 
 @motion_routes.post("/api/pose/reach", response_model=ReachOut)
@@ -105,8 +117,9 @@ def pose_reach(studio: StudioDep, request: ReachRequest) -> JSONResponse:
     reached = reach(request.joints, request.hard, request.soft, request.facing_deg, request.preview)
     took = f"reach;dur={(time.perf_counter() - started) * 1000:.1f}"
     # Answered as it is (ReachOut's shape), not validated again: a drag asks for dozens a second.
-    return JSONResponse({"joints": np.round(reached.joints, 6).tolist(), "missed": reached.missed},
-                        headers={"Server-Timing": took})  # fmt: skip
+    return JSONResponse(
+        {"joints": np.round(reached.joints, 6).tolist(), "missed": reached.missed}, headers={"Server-Timing": took}
+    )
 
 
 job_routes = APIRouter()
@@ -131,11 +144,22 @@ def generate(studio: StudioDep, request: GenerateRequest) -> JobOut:
     sampling = _sampling(request)
 
     def work(report: Callable[[float], None]) -> str:
-        result = model.generate(text, keyframes if len(keyframes) else None, length=length,
-                                num_samples=request.samples, seed=request.seed, sampling=sampling,
-                                progress=lambda done, total: report(done / total))  # fmt: skip
-        extra = {"seed": request.seed, "steps": request.steps, "guidance_scale": request.guidance_scale,
-                 "refinement": request.refinement, "seconds_taken": round(result.info.seconds, 3)}  # fmt: skip
+        result = model.generate(
+            text,
+            keyframes if len(keyframes) else None,
+            length=length,
+            num_samples=request.samples,
+            seed=request.seed,
+            sampling=sampling,
+            progress=lambda done, total: report(done / total),
+        )
+        extra = {
+            "seed": request.seed,
+            "steps": request.steps,
+            "guidance_scale": request.guidance_scale,
+            "refinement": request.refinement,
+            "seconds_taken": round(result.info.seconds, 3),
+        }
         return studio.store.save("generate", list(result.motions), keyframes, text, extra, result.info.misses)
 
     return studio.submit("generate", work)
@@ -157,12 +181,22 @@ def edit(studio: StudioDep, request: EditRequest) -> JobOut:
     sampling = _sampling(request)
 
     def work(report: Callable[[float], None]) -> str:
-        result = model.edit(source, keyframes if len(keyframes) else None, text=text, locked=locked,
-                            sampling=sampling, fixed_point_iters=request.fixed_point_iters,
-                            progress=lambda done, total: report(done / total))  # fmt: skip
-        extra = {"parent": {"result_id": request.result_id, "sample": request.sample}, "locked": locked,
-                 "steps": request.steps, "refinement": request.refinement,
-                 "seconds_taken": round(result.info.seconds, 3)}  # fmt: skip
+        result = model.edit(
+            source,
+            keyframes if len(keyframes) else None,
+            text=text,
+            locked=locked,
+            sampling=sampling,
+            fixed_point_iters=request.fixed_point_iters,
+            progress=lambda done, total: report(done / total),
+        )
+        extra = {
+            "parent": {"result_id": request.result_id, "sample": request.sample},
+            "locked": locked,
+            "steps": request.steps,
+            "refinement": request.refinement,
+            "seconds_taken": round(result.info.seconds, 3),
+        }
         return studio.store.save("edit", [result.motion], keyframes, text, extra, result.info.misses)
 
     return studio.submit("edit", work)
@@ -191,16 +225,32 @@ def result(studio: StudioDep, result_id: str) -> ResultOut:
         motion = studio.store.sample(result_id, index)
         kept = None if motion.keyframes is None else keyframes_to_json(motion.keyframes, motion.num_frames)
         contacts = None if motion.contacts is None else encode_array(motion.contacts)
-        samples.append(SampleOut(index=index, frames=motion.num_frames, fps=motion.fps,
-                                 joints=encode_array(motion.joints), contacts=contacts, keyframes=kept,
-                                 report=meta["reports"][index],
-                                 files=[f"sample_{index}.{kind}" for kind in ("npz", "bvh", "mp4")]))  # fmt: skip
+        samples.append(
+            SampleOut(
+                index=index,
+                frames=motion.num_frames,
+                fps=motion.fps,
+                joints=encode_array(motion.joints),
+                contacts=contacts,
+                keyframes=kept,
+                report=meta["reports"][index],
+                files=[f"sample_{index}.{kind}" for kind in ("npz", "bvh", "mp4")],
+            )
+        )
     try:
-        return ResultOut(id=result_id, kind=meta["kind"], text=meta["text"], length=meta["length"],
-                         fps=meta["fps"], keyframes=json.loads((folder / "keyframes.json").read_text()),
-                         locked=[tuple(r) for r in meta.get("locked", [])], parent=meta.get("parent"),
-                         settings={key: meta[key] for key in RESULT_SETTINGS if key in meta},
-                         samples=samples, files=studio.store.file_names(meta["samples"]))  # fmt: skip
+        return ResultOut(
+            id=result_id,
+            kind=meta["kind"],
+            text=meta["text"],
+            length=meta["length"],
+            fps=meta["fps"],
+            keyframes=json.loads((folder / "keyframes.json").read_text()),
+            locked=[tuple(r) for r in meta.get("locked", [])],
+            parent=meta.get("parent"),
+            settings={key: meta[key] for key in RESULT_SETTINGS if key in meta},
+            samples=samples,
+            files=studio.store.file_names(meta["samples"]),
+        )
     except (OSError, ValueError, KeyError, TypeError):  # pydantic's ValidationError is a ValueError
         raise HTTPException(404, f"result '{result_id}' is damaged and cannot be read") from None
 
@@ -232,9 +282,13 @@ def library_list(studio: StudioDep, wait: float = Query(0.0, ge=0.0, le=MAX_JOB_
     or after that many seconds."""
     corpus = studio.library.wait(wait) if wait else studio.library.corpus_state()
     entries = [entry_of(clip) for clip in studio.library.entries()]
-    return LibraryOut(corpus=corpus.state, corpus_seconds=round(corpus.seconds, 1), corpus_error=corpus.error,
-                      actions=sorted({action for entry in entries for action in entry.actions}),
-                      clips=entries)  # fmt: skip
+    return LibraryOut(
+        corpus=corpus.state,
+        corpus_seconds=round(corpus.seconds, 1),
+        corpus_error=corpus.error,
+        actions=sorted({action for entry in entries for action in entry.actions}),
+        clips=entries,
+    )
 
 
 @library_routes.get("/api/library/{clip_id}", response_model=LibraryClipOut)

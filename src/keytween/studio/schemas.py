@@ -90,8 +90,9 @@ class EditRequest(BaseModel):
     result_id: str
     sample: WholeNumber = Field(0, ge=0, lt=MAX_SAMPLES)
     keyframes: KeyframeFileIn | None = None
-    locked: list[tuple[WholeNumber, WholeNumber]] = Field(default_factory=list, max_length=MAX_FRAMES,
-                                                      description="frame ranges [start, end) kept exactly")  # fmt: skip
+    locked: list[tuple[WholeNumber, WholeNumber]] = Field(
+        default_factory=list, max_length=MAX_FRAMES, description="frame ranges [start, end) kept exactly"
+    )
     text: str | None = Field(None, max_length=MAX_TEXT)
     steps: WholeNumber = Field(DEFAULTS.steps, ge=1, le=MAX_STEPS, description="inversion and sampling steps")
     fixed_point_iters: WholeNumber = Field(3, ge=1, le=MAX_FIXED_POINT_ITERS)
@@ -114,9 +115,12 @@ class ReachRequest(BaseModel):
     hard: dict[JointName, Vec3] = Field(description="joint name → [x, y, z] met exactly where the body reaches")
     soft: dict[JointName, Vec3] = Field(default_factory=dict, description="joint name → [x, y, z] kept near")
     facing_deg: StrictFloat | None = Field(None, description="heading in degrees to face: 0 faces +Z, 90 faces +X")
-    preview: StrictBool = Field(False, description="while dragging: a quick pose near the answer (every target "
-                                "soft, one step from the last pose reached from these joints); ask without it on "
-                                "release")  # fmt: skip
+    preview: StrictBool = Field(
+        False,
+        description="while dragging: a quick pose near the answer (every target "
+        "soft, one step from the last pose reached from these joints); ask without it on "
+        "release",
+    )
 
 
 class ReachOut(BaseModel):
@@ -142,13 +146,17 @@ def _keyframe_file_schema() -> dict[str, Any]:
 KEYFRAME_FILE_BODY = _keyframe_file_schema()
 ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
     status: {"model": ErrorOut, "description": description}
-    for status, description in ((400, "Bad input, or a Host header not on the allow-list"),
-                                (403, "A state change from another site"), (404, "No such id or file"),
-                                (409, "A built-in corpus clip asked for while the corpus is being built"),
-                                (413, "The request body is too large"), (422, "The request does not validate"),
-                                (429, "The job queue or the video renders are full"),
-                                (503, "A video's render stopped before it finished"))
-}  # fmt: skip
+    for status, description in (
+        (400, "Bad input, or a Host header not on the allow-list"),
+        (403, "A state change from another site"),
+        (404, "No such id or file"),
+        (409, "A built-in corpus clip asked for while the corpus is being built"),
+        (413, "The request body is too large"),
+        (422, "The request does not validate"),
+        (429, "The job queue or the video renders are full"),
+        (503, "A video's render stopped before it finished"),
+    )
+}
 
 
 class JobOut(BaseModel):
@@ -200,8 +208,10 @@ class ResultOut(BaseModel):
     keyframes: dict[str, Any] = Field(description="the keyframes asked for, as a keyframe file")
     locked: list[tuple[int, int]] = Field(default_factory=list)
     parent: dict[str, Any] | None = Field(None, description="for an edit: the result id and sample edited")
-    settings: dict[str, Any] = Field(default_factory=dict, description="what made it: seed, steps, guidance_scale, "
-                                     "refinement, seconds_taken, created (Unix time)")  # fmt: skip
+    settings: dict[str, Any] = Field(
+        default_factory=dict,
+        description="what made it: seed, steps, guidance_scale, refinement, seconds_taken, created (Unix time)",
+    )
     samples: list[SampleOut]
     files: list[str]
 
@@ -257,8 +267,14 @@ class InfoOut(BaseModel):
 
 def entry_of(clip: LibraryClip) -> LibraryEntry:
     """A library clip's entry, without its joints."""
-    return LibraryEntry(id=clip.id, caption=clip.caption, frames=len(clip.joints), fps=clip.fps, source=clip.source,
-                        actions=list(clip.actions))  # fmt: skip
+    return LibraryEntry(
+        id=clip.id,
+        caption=clip.caption,
+        frames=len(clip.joints),
+        fps=clip.fps,
+        source=clip.source,
+        actions=list(clip.actions),
+    )
 
 
 def encode_array(array: np.ndarray) -> EncodedArray:

@@ -71,8 +71,14 @@ class Studio:
     def job_out(self, job: Job) -> JobOut:
         """A job as the API shows it (no server paths in its error)."""
         error = None if job.error is None else without_paths(job.error, self.store.root)
-        return JobOut(id=job.id, kind=job.kind, state=job.state, progress=round(job.progress, 4), error=error,
-                      result_id=job.result_id)  # fmt: skip
+        return JobOut(
+            id=job.id,
+            kind=job.kind,
+            state=job.state,
+            progress=round(job.progress, 4),
+            error=error,
+            result_id=job.result_id,
+        )
 
     def submit(self, kind: str, work: Callable[[Callable[[float], None]], str]) -> JobOut:
         """Queue a job (429 when the queue is full)."""

@@ -52,10 +52,17 @@ def corpus_library(split: str = "test", num_clips: int | None = None) -> list[Li
     from keytween.data.corpus import DEFAULT_CLIPS, item_joints, load_builtin
 
     items = load_builtin(split, num_clips=num_clips or DEFAULT_CLIPS, workers=1)
-    return [LibraryClip(f"c{int(item.name.rsplit('-', 1)[-1])}", item.captions[0].text if item.captions else item.name,
-                        item_joints(item), float(item.fps), "corpus", tuple(span.label for span in item.actions))
-            for item in items]  # fmt: skip
-
+    return [
+        LibraryClip(
+            f"c{int(item.name.rsplit('-', 1)[-1])}",
+            item.captions[0].text if item.captions else item.name,
+            item_joints(item),
+            float(item.fps),
+            "corpus",
+            tuple(span.label for span in item.actions),
+        )
+        for item in items
+    ]
 
 
 class ResultStore:
@@ -77,8 +84,11 @@ class ResultStore:
         """result.json of a result; 404 when it cannot be read."""
         try:
             meta = json.loads((self.folder(result_id) / "result.json").read_text())
-            if not (isinstance(meta["samples"], int) and isinstance(meta["reports"], list)
-                    and len(meta["reports"]) == meta["samples"]):  # fmt: skip
+            if not (
+                isinstance(meta["samples"], int)
+                and isinstance(meta["reports"], list)
+                and len(meta["reports"]) == meta["samples"]
+            ):
                 raise ValueError("samples and reports disagree")
             return meta
         except (OSError, ValueError, KeyError, TypeError):
@@ -101,8 +111,15 @@ class ResultStore:
         except InputError:
             raise HTTPException(404, f"result '{result_id}' is damaged: sample {index} cannot be read") from None
 
-    def save(self, kind: str, motions: list[Motion], keyframes: Keyframes, text: str, extra: dict,
-             misses: list[list] | None = None) -> str:  # fmt: skip
+    def save(
+        self,
+        kind: str,
+        motions: list[Motion],
+        keyframes: Keyframes,
+        text: str,
+        extra: dict,
+        misses: list[list] | None = None,
+    ) -> str:
         """Write a new result and return its id (result.json last, so a half-written result is never seen).
         Each sample's report has the keyframe error of its BVH as the download will hold it, and warnings
         for the keyframes its skeleton cannot meet (misses: the solve's, per sample)."""
@@ -115,16 +132,31 @@ class ResultStore:
         for index, motion in enumerate(motions):
             motion.save(folder / f"sample_{index}.npz")
             missed = misses[index] if misses else []
-            reports.append({**motion_report(motion, motion.keyframes), **bvh_report(motion, motion.keyframes),
-                            "warnings": [miss.describe() for miss in missed],
-                            "misses": [{"frame": miss.frame, "joint": miss.joint, "distance": miss.distance}
-                                       for miss in missed]})  # fmt: skip
+            reports.append(
+                {
+                    **motion_report(motion, motion.keyframes),
+                    **bvh_report(motion, motion.keyframes),
+                    "warnings": [miss.describe() for miss in missed],
+                    "misses": [
+                        {"frame": miss.frame, "joint": miss.joint, "distance": miss.distance} for miss in missed
+                    ],
+                }
+            )
         length, fps = motions[0].num_frames, motions[0].fps
         keyframe_json = keyframes_to_json(keyframes, length, fps, text)
         (folder / "keyframes.json").write_text(json.dumps(keyframe_json, indent=2) + "\n")
         (folder / "report.json").write_text(json.dumps({"samples": reports, **extra}, indent=2) + "\n")
-        meta = {"id": result_id, "kind": kind, "text": text, "length": length, "fps": fps, "samples": len(motions),
-                "reports": reports, "created": time.time(), **extra}  # fmt: skip
+        meta = {
+            "id": result_id,
+            "kind": kind,
+            "text": text,
+            "length": length,
+            "fps": fps,
+            "samples": len(motions),
+            "reports": reports,
+            "created": time.time(),
+            **extra,
+        }
         atomic_write_text(folder / "result.json", json.dumps(meta, indent=2) + "\n")
         return result_id
 
@@ -223,8 +255,9 @@ class Library:
     """Corpus clips (built in a background thread from the first request on) and uploads (kept in the
     results folder's uploads/). Uploads are listed and read while the corpus is still being built."""
 
-    def __init__(self, source: Callable[[], list[LibraryClip]], uploads: Path,
-                 max_upload_bytes: int = MAX_UPLOAD_BYTES) -> None:  # fmt: skip
+    def __init__(
+        self, source: Callable[[], list[LibraryClip]], uploads: Path, max_upload_bytes: int = MAX_UPLOAD_BYTES
+    ) -> None:
         self._source = source
         self._clips: dict[str, LibraryClip] = {}
         self._lock = threading.Lock()
@@ -263,8 +296,9 @@ class Library:
         with self._lock:
             self._clips, self._error, self._finished = clips, error, time.monotonic()
         if error is None:
-            logger.info("studio: the library's corpus is ready: %d clips in %.1f s", len(clips),
-                        self._finished - self._started)  # fmt: skip
+            logger.info(
+                "studio: the library's corpus is ready: %d clips in %.1f s", len(clips), self._finished - self._started
+            )
 
     def entries(self) -> list[LibraryClip]:
         """Every clip: the corpus' (none while it is built), then uploads (oldest first); an upload that
@@ -288,8 +322,11 @@ class Library:
         if clip_id.startswith("c"):
             corpus = self.corpus_state()
             if corpus.state == "building":
-                raise HTTPException(409, f"the built-in corpus is still being built ({corpus.seconds:.0f} s so far); "
-                                    "/api/library says when it is ready")  # fmt: skip
+                raise HTTPException(
+                    409,
+                    f"the built-in corpus is still being built ({corpus.seconds:.0f} s so far); "
+                    "/api/library says when it is ready",
+                )
             with self._lock:
                 clip = self._clips.get(clip_id)
             if clip is None:

@@ -19,29 +19,12 @@ from keytween.data.procedural.body import (
     SPINE,
     WRISTS,
 )
-from keytween.data.procedural.lowering import (
-    envelope,
-)
-from keytween.data.procedural.pieces import (
-    fit_seconds,
-)
-from keytween.data.procedural.rig import (
-    track_frame,
-    track_joints,
-)
-from keytween.data.procedural.rotations import (
-    forward,
-    leftward,
-)
-from keytween.data.procedural.timing import (
-    ease,
-    spline,
-)
-from keytween.data.procedural.tracks import (
-    ActionContext,
-    Segment,
-    Track,
-)
+from keytween.data.procedural.lowering import envelope
+from keytween.data.procedural.pieces import fit_seconds
+from keytween.data.procedural.rig import track_frame, track_joints
+from keytween.data.procedural.rotations import forward, leftward
+from keytween.data.procedural.timing import ease, spline
+from keytween.data.procedural.tracks import ActionContext, Segment, Track
 
 
 # ------------------------------------------------------------------------------------- gestures
@@ -51,8 +34,10 @@ def _gesture(
     """A standing track with a 0..1 level that rises, holds and comes back; and frame times."""
     t0 = EDGE_SECONDS
     track, t = ctx.hold(t0 + raise_time + hold + lower_time + EDGE_SECONDS)
-    level = envelope(t, [(t0, 0.0), (t0 + raise_time, 1.0), (t0 + raise_time + hold, 1.0),
-                          (t0 + raise_time + hold + lower_time, 0.0)])  # fmt: skip
+    level = envelope(
+        t,
+        [(t0, 0.0), (t0 + raise_time, 1.0), (t0 + raise_time + hold, 1.0), (t0 + raise_time + hold + lower_time, 0.0)],
+    )
     return track, t, level
 
 
@@ -123,8 +108,9 @@ def punch(ctx: ActionContext) -> Segment:
     for k in range(count):
         side = k % 2 if hand == "alternating" else SIDE_NAMES.index(hand)
         t0 = start + k * period
-        strike = spline(t, np.array([t0, t0 + 0.35 * period, t0 + 0.5 * period, t0 + period]),
-                        np.array([0.0, 1.0, 1.0, 0.0]))  # fmt: skip
+        strike = spline(
+            t, np.array([t0, t0 + 0.35 * period, t0 + 0.5 * period, t0 + period]), np.array([0.0, 1.0, 1.0, 0.0])
+        )
         track.body[:, SHOULDERS[side], 0] += strike * 1.0
         track.body[:, SHOULDERS[side], 2] -= strike * 0.15
         track.body[:, ELBOWS[side], 1] -= strike * 1.85
@@ -177,8 +163,9 @@ def bow(ctx: ActionContext) -> Segment:
     rng, style = ctx.rng, ctx.style
     depth = str(rng.choice(["slight", "deep"]))
     angle = rng.uniform(0.35, 0.55) if depth == "slight" else rng.uniform(0.8, 1.1)
-    track, t, level = _gesture(ctx, rng.uniform(0.7, 1.0) / style.tempo, rng.uniform(0.3, 1.2),
-                               rng.uniform(0.7, 1.0) / style.tempo)  # fmt: skip
+    track, t, level = _gesture(
+        ctx, rng.uniform(0.7, 1.0) / style.tempo, rng.uniform(0.3, 1.2), rng.uniform(0.7, 1.0) / style.tempo
+    )
     bend = angle * level
     track.pelvis[:, 0] += 0.55 * bend
     track.body[:, list(SPINE), 0] += (0.15 * bend)[:, None]
@@ -208,8 +195,11 @@ def stretch(ctx: ActionContext) -> Segment:
     else:
         first = rng.choice([-1.0, 1.0])
         t_mid = EDGE_SECONDS + 0.8
-        lean = spline(t, np.array([t_mid, t_mid + hold / 4, t_mid + hold / 2, t_mid + 3 * hold / 4, t_mid + hold]),
-                      np.array([0.0, 1.0, 0.0, -1.0, 0.0]))  # fmt: skip
+        lean = spline(
+            t,
+            np.array([t_mid, t_mid + hold / 4, t_mid + hold / 2, t_mid + 3 * hold / 4, t_mid + hold]),
+            np.array([0.0, 1.0, 0.0, -1.0, 0.0]),
+        )
         track.body[:, list(SPINE), 2] += (first * 0.15 * lean)[:, None]
     return Segment("stretch", track, {"kind": kind})
 
@@ -263,8 +253,11 @@ def idle(ctx: ActionContext) -> Segment:
     track.body[:, list(SHOULDERS), 2] += 0.015 * breathing[:, None]
     inside = ease(t, 0.3, 0.9) * (1 - ease(t, seconds - 0.9, seconds - 0.3))
     if kind == "look":
-        look = spline(t, np.array([0.3, 0.4 * seconds, 0.6 * seconds, seconds - 0.3]),
-                      np.array([0.0, 1.0, -1.0, 0.0]) * rng.choice([-1.0, 1.0]))  # fmt: skip
+        look = spline(
+            t,
+            np.array([0.3, 0.4 * seconds, 0.6 * seconds, seconds - 0.3]),
+            np.array([0.0, 1.0, -1.0, 0.0]) * rng.choice([-1.0, 1.0]),
+        )
         track.body[:, HEAD, 1] += 0.6 * look
         track.body[:, NECK, 1] += 0.3 * look
     elif kind == "shift":

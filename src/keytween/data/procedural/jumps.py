@@ -19,22 +19,9 @@ from keytween.data.procedural.body import (
     SPINE,
     TOE_AHEAD,
 )
-from keytween.data.procedural.rotations import (
-    forward,
-    in_world,
-    leftward,
-)
-from keytween.data.procedural.timing import (
-    ease,
-    smoothstep,
-    snap,
-    spline,
-)
-from keytween.data.procedural.tracks import (
-    ActionContext,
-    Segment,
-    Track,
-)
+from keytween.data.procedural.rotations import forward, in_world, leftward
+from keytween.data.procedural.timing import ease, smoothstep, snap, spline
+from keytween.data.procedural.tracks import ActionContext, Segment, Track
 
 
 # ------------------------------------------------------------------------------------- jumps
@@ -104,8 +91,9 @@ def _jumps(
             toe[:, [0, 2]] += shift[:, None] * forward(h)
             toe[:, 1] = root_y - (y0 + rise) + 0.08 * np.sin(math.pi * np.clip(tau, 0, 1))
             track.toe[during, foot] = toe[during]
-            track.foot_pitch[:, foot] += 0.7 * (ease(t, take_off - push, take_off) * (tau <= 0)
-                                                + (1 - smoothstep(tau / 0.8)) * during)  # fmt: skip
+            track.foot_pitch[:, foot] += 0.7 * (
+                ease(t, take_off - push, take_off) * (tau <= 0) + (1 - smoothstep(tau / 0.8)) * during
+            )
         stand[list(feet), 0] += distance * forward(h)[0]
         stand[list(feet), 2] += distance * forward(h)[1]
         for foot in feet:
@@ -134,8 +122,14 @@ def jump_forward(ctx: ActionContext) -> Segment:
     rng = ctx.rng
     count = int(rng.choice([1, 1, 2, 3]))
     distance = rng.uniform(0.5, 1.2)
-    track, _, _ = _jumps(ctx, (LEFT, RIGHT), count=count, distance=distance, height=rng.uniform(0.12, 0.22),
-                         crouch=rng.uniform(0.14, 0.22))  # fmt: skip
+    track, _, _ = _jumps(
+        ctx,
+        (LEFT, RIGHT),
+        count=count,
+        distance=distance,
+        height=rng.uniform(0.12, 0.22),
+        crouch=rng.uniform(0.14, 0.22),
+    )
     return Segment("jump_forward", track, {"count": count, "distance": round(distance * count, 1)})
 
 
@@ -143,8 +137,9 @@ def jump_in_place(ctx: ActionContext) -> Segment:
     """Jump straight up with both feet, one to four times."""
     rng = ctx.rng
     count = int(rng.integers(1, 5))
-    track, _, _ = _jumps(ctx, (LEFT, RIGHT), count=count, distance=0.0, height=rng.uniform(0.12, 0.3),
-                         crouch=rng.uniform(0.12, 0.2))  # fmt: skip
+    track, _, _ = _jumps(
+        ctx, (LEFT, RIGHT), count=count, distance=0.0, height=rng.uniform(0.12, 0.3), crouch=rng.uniform(0.12, 0.2)
+    )
     return Segment("jump_in_place", track, {"count": count})
 
 
@@ -155,8 +150,17 @@ def hop(ctx: ActionContext) -> Segment:
     free = 1 - leg
     count = int(rng.integers(2, 6))
     distance = 0.0 if rng.random() < 0.5 else rng.uniform(0.15, 0.3)
-    track, t, flights = _jumps(ctx, (leg,), count=count, distance=distance, height=rng.uniform(0.07, 0.12),
-                               crouch=rng.uniform(0.06, 0.1), lead_in=0.5, lead_out=0.5, arm_swing=0.3)  # fmt: skip
+    track, t, flights = _jumps(
+        ctx,
+        (leg,),
+        count=count,
+        distance=distance,
+        height=rng.uniform(0.07, 0.12),
+        crouch=rng.uniform(0.06, 0.1),
+        lead_in=0.5,
+        lead_out=0.5,
+        arm_swing=0.3,
+    )
     h = ctx.stance.heading
     # Balance over the standing foot, and lift the other foot up behind from the first hop to the last.
     lift_start, lift_end = EDGE_SECONDS + 0.05, flights[-1][1] + 0.35

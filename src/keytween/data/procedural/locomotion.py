@@ -9,33 +9,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from keytween.data.procedural.body import (
-    EDGE_SECONDS,
-    ELBOWS,
-    SHOULDERS,
-    SIDE,
-    SIDE_NAMES,
-    SPINE,
-    TOE_AHEAD,
-)
-from keytween.data.procedural.pieces import (
-    arm_swing,
-    root_from_feet,
-    root_over_stance,
-    swing_foot,
-)
-from keytween.data.procedural.rotations import (
-    forward,
-    in_world,
-)
-from keytween.data.procedural.timing import (
-    ease,
-)
-from keytween.data.procedural.tracks import (
-    ActionContext,
-    Segment,
-    Track,
-)
+from keytween.data.procedural.body import EDGE_SECONDS, ELBOWS, SHOULDERS, SIDE, SIDE_NAMES, SPINE, TOE_AHEAD
+from keytween.data.procedural.pieces import arm_swing, root_from_feet, root_over_stance, swing_foot
+from keytween.data.procedural.rotations import forward, in_world
+from keytween.data.procedural.timing import ease
+from keytween.data.procedural.tracks import ActionContext, Segment, Track
 
 
 @dataclass(frozen=True)
@@ -83,8 +61,9 @@ def _length_factors(steps: int, gait: _Gait, pattern: str) -> np.ndarray:
     return factors
 
 
-def _step_plan(ctx: ActionContext, *, travel: float, turn: float, step_length: float, factors: np.ndarray,
-               pattern: str, lead: int) -> list[tuple[int, np.ndarray, float]]:  # fmt: skip
+def _step_plan(
+    ctx: ActionContext, *, travel: float, turn: float, step_length: float, factors: np.ndarray, pattern: str, lead: int
+) -> list[tuple[int, np.ndarray, float]]:
     """(foot, toe target, yaw target) of each step along a path that leaves the start heading at angle
     `travel` and bends by `turn` overall; the body's heading turns by `turn` too."""
     style, start = ctx.style, ctx.stance
@@ -113,9 +92,18 @@ def _step_plan(ctx: ActionContext, *, travel: float, turn: float, step_length: f
     return plan
 
 
-def locomotion_track(ctx: ActionContext, kind: str, *, speed: float, travel: float = 0.0, turn: float = 0.0,
-                steps: int, pattern: str = "alternate", lead: int | None = None,
-                step_length: float | None = None) -> Track:  # fmt: skip
+def locomotion_track(
+    ctx: ActionContext,
+    kind: str,
+    *,
+    speed: float,
+    travel: float = 0.0,
+    turn: float = 0.0,
+    steps: int,
+    pattern: str = "alternate",
+    lead: int | None = None,
+    step_length: float | None = None,
+) -> Track:
     """Steps along a straight or curving path (or in place, for turns), the pelvis following the feet."""
     rng, style = ctx.rng, ctx.style
     gait = _gait(kind, speed, style.tempo)
@@ -199,8 +187,9 @@ def run(ctx: ActionContext) -> Segment:
     """Run forward, straight or curving."""
     speed = ctx.rng.uniform(2.8, 3.8)
     track, steps, turn = _forward(ctx, "run", speed, (8, 16), (0.25, 20.0, 60.0))
-    return Segment("run", track, {"steps": steps, "turn": round(math.degrees(turn)),
-                                  "pace": "fast" if speed > 3.4 else "normal"})  # fmt: skip
+    return Segment(
+        "run", track, {"steps": steps, "turn": round(math.degrees(turn)), "pace": "fast" if speed > 3.4 else "normal"}
+    )
 
 
 def walk_backward(ctx: ActionContext) -> Segment:
@@ -222,8 +211,16 @@ def side_step(ctx: ActionContext) -> Segment:
     period = _gait("side", 1.0, ctx.style.tempo).step_time
     pairs = max(2, min(pairs, int((ctx.max_seconds - 2 * EDGE_SECONDS - 1.0) / (2 * period))))
     width = rng.uniform(0.22, 0.42)
-    track = locomotion_track(ctx, "side", speed=1.0, travel=SIDE[side] * math.pi / 2, steps=2 * pairs,
-                             pattern="together", lead=side, step_length=width)  # fmt: skip
+    track = locomotion_track(
+        ctx,
+        "side",
+        speed=1.0,
+        travel=SIDE[side] * math.pi / 2,
+        steps=2 * pairs,
+        pattern="together",
+        lead=side,
+        step_length=width,
+    )
     track.body[:, list(SHOULDERS), 2] += 0.08 * ctx.style.energy
     return Segment("side_step", track, {"side": SIDE_NAMES[side], "steps": pairs})
 
@@ -234,6 +231,14 @@ def turn(ctx: ActionContext) -> Segment:
     side = int(rng.integers(2))
     angle = float(rng.choice([45.0, 90.0, 90.0, 135.0, 180.0])) + rng.uniform(-8.0, 8.0)
     pairs = int(math.ceil(angle / 70.0))
-    track = locomotion_track(ctx, "turn", speed=1.0, turn=SIDE[side] * math.radians(angle), steps=2 * pairs,
-                        pattern="together", lead=side, step_length=0.0)  # fmt: skip
+    track = locomotion_track(
+        ctx,
+        "turn",
+        speed=1.0,
+        turn=SIDE[side] * math.radians(angle),
+        steps=2 * pairs,
+        pattern="together",
+        lead=side,
+        step_length=0.0,
+    )
     return Segment("turn", track, {"side": SIDE_NAMES[side], "angle": round(angle)})

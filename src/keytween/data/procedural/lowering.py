@@ -18,25 +18,10 @@ from keytween.data.procedural.body import (
     THIGH,
     TOE_OFFSET,
 )
-from keytween.data.procedural.pieces import (
-    fit_seconds,
-    swing_foot,
-)
-from keytween.data.procedural.rotations import (
-    forward,
-    in_world,
-    rot_x,
-)
-from keytween.data.procedural.timing import (
-    ease,
-    smoothstep,
-    spline,
-)
-from keytween.data.procedural.tracks import (
-    ActionContext,
-    Segment,
-    Track,
-)
+from keytween.data.procedural.pieces import fit_seconds, swing_foot
+from keytween.data.procedural.rotations import forward, in_world, rot_x
+from keytween.data.procedural.timing import ease, smoothstep, spline
+from keytween.data.procedural.tracks import ActionContext, Segment, Track
 from keytween.features import yaw_matrices
 
 
@@ -148,8 +133,9 @@ def kneel(ctx: ActionContext) -> Segment:
     swing_foot(back_track, t, knee, t4, step, start_toe, start_yaw, 0.1, 0.0)
     returning = t >= t4
     track.toe[returning, knee] = back_track.toe[returning, knee]
-    track.foot_pitch[returning, knee] = np.maximum(back_track.foot_pitch[returning, knee],
-                                                   0.2 * (1 - ease(t[returning], t4, t4 + 0.5 * step)))  # fmt: skip
+    track.foot_pitch[returning, knee] = np.maximum(
+        back_track.foot_pitch[returning, knee], 0.2 * (1 - ease(t[returning], t4, t4 + 0.5 * step))
+    )
     track.pelvis[:, 0] += 0.1 * level
     # The kneeling leg bends straight ahead (not over its turned-out foot), so the knee meets the floor.
     track.knee_out[:, knee] += level * (-style.splay - style.knee_out)

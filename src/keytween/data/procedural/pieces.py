@@ -8,36 +8,25 @@ import math
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from keytween.data.procedural.body import (
-    ELBOWS,
-    FPS,
-    LEFT,
-    RIGHT,
-    SHOULDERS,
-    SIDE,
-    SPINE,
-    TOE_AHEAD,
-)
-from keytween.data.procedural.rotations import (
-    forward,
-    in_world,
-)
-from keytween.data.procedural.timing import (
-    ease,
-    smoothstep,
-    spline,
-)
-from keytween.data.procedural.tracks import (
-    ActionContext,
-    Stance,
-    Style,
-    Track,
-)
+from keytween.data.procedural.body import ELBOWS, FPS, LEFT, RIGHT, SHOULDERS, SIDE, SPINE, TOE_AHEAD
+from keytween.data.procedural.rotations import forward, in_world
+from keytween.data.procedural.timing import ease, smoothstep, spline
+from keytween.data.procedural.tracks import ActionContext, Stance, Style, Track
 
 
 # ------------------------------------------------------------------------------------- shared pieces
-def swing_foot(track: Track, t: np.ndarray, foot: int, lift_at: float, duration: float, toe: np.ndarray,
-                yaw: float, lift: float, push_pitch: float, peak: float = 0.5) -> None:  # fmt: skip
+def swing_foot(
+    track: Track,
+    t: np.ndarray,
+    foot: int,
+    lift_at: float,
+    duration: float,
+    toe: np.ndarray,
+    yaw: float,
+    lift: float,
+    push_pitch: float,
+    peak: float = 0.5,
+) -> None:
     """Move a foot to a new toe position and yaw: heel raise before lift-off, then a swing that rises
     before it travels and travels before it lands (so a toe near the ground never moves fast). The toe
     is highest at fraction `peak` of the swing (early for running: the heel kicks up behind)."""
@@ -74,8 +63,14 @@ def root_from_feet(track: Track, style: Style, sigma_seconds: float, fps: float 
     track.heading = gaussian_filter1d(heading, sigma, mode="nearest")
 
 
-def root_over_stance(track: Track, ctx: ActionContext, plan: list[tuple[int, np.ndarray, float]],
-                      lifts: np.ndarray, lands: np.ndarray, over: float) -> None:  # fmt: skip
+def root_over_stance(
+    track: Track,
+    ctx: ActionContext,
+    plan: list[tuple[int, np.ndarray, float]],
+    lifts: np.ndarray,
+    lands: np.ndarray,
+    over: float,
+) -> None:
     """Pelvis ground path and heading of an alternating gait: over each stance foot at fraction `over`
     of its stance (an inverted pendulum), still before the first lift-off and after the last landing."""
     style, fps = ctx.style, ctx.fps

@@ -27,13 +27,8 @@ from keytween.data.procedural.body import (
     TOE_OFFSET,
     UPPER_BODY,
 )
-from keytween.data.procedural.rotations import (
-    euler_xyz,
-    rot_x,
-)
-from keytween.data.procedural.tracks import (
-    Track,
-)
+from keytween.data.procedural.rotations import euler_xyz, rot_x
+from keytween.data.procedural.tracks import Track
 from keytween.features import yaw_matrices
 from keytween.skeleton import forward_kinematics
 
@@ -77,8 +72,10 @@ def _two_bone(hip: np.ndarray, ankle: np.ndarray, pole: np.ndarray) -> tuple[np.
     # The knee is a hinge about the thigh frame's x axis: turn the rest shin onto the wanted one.
     shin_rest = OFFSETS[7] / SHIN
     shin_local = (np.swapaxes(thigh_rot, -1, -2) @ ((ankle - knee) / SHIN)[..., None])[..., 0]
-    angle = np.arctan2(shin_rest[1] * shin_local[..., 2] - shin_rest[2] * shin_local[..., 1],
-                       shin_rest[1] * shin_local[..., 1] + shin_rest[2] * shin_local[..., 2])  # fmt: skip
+    angle = np.arctan2(
+        shin_rest[1] * shin_local[..., 2] - shin_rest[2] * shin_local[..., 1],
+        shin_rest[1] * shin_local[..., 1] + shin_rest[2] * shin_local[..., 2],
+    )
     return thigh_rot, thigh_rot @ rot_x(angle)
 
 

@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from keytween.data.procedural.body import (
-    FPS,
-)
+from keytween.data.procedural.body import FPS
 
 
 # ------------------------------------------------------------------------------------- timing curves
@@ -45,8 +43,12 @@ def spline(t: np.ndarray, keys: np.ndarray, values: np.ndarray, slopes: np.ndarr
     width = widths[index].reshape(shape)
     u = np.clip((t - keys[index]) / widths[index], 0.0, 1.0).reshape(shape)
     u2, u3 = u * u, u * u * u
-    return ((2 * u3 - 3 * u2 + 1) * values[index] + (u3 - 2 * u2 + u) * width * tangents[index]
-            + (-2 * u3 + 3 * u2) * values[index + 1] + (u3 - u2) * width * tangents[index + 1])  # fmt: skip
+    return (
+        (2 * u3 - 3 * u2 + 1) * values[index]
+        + (u3 - 2 * u2 + u) * width * tangents[index]
+        + (-2 * u3 + 3 * u2) * values[index + 1]
+        + (u3 - u2) * width * tangents[index + 1]
+    )
 
 
 def snap(seconds: float, fps: float = FPS) -> float:

@@ -8,22 +8,9 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-from keytween.data.procedural.body import (
-    ELBOWS,
-    FPS,
-    NECK,
-    SHOULDERS,
-    SIDE,
-    SPINE,
-    TOE_AHEAD,
-)
-from keytween.data.procedural.rotations import (
-    forward,
-    in_world,
-)
-from keytween.data.procedural.timing import (
-    smoothstep,
-)
+from keytween.data.procedural.body import ELBOWS, FPS, NECK, SHOULDERS, SIDE, SPINE, TOE_AHEAD
+from keytween.data.procedural.rotations import forward, in_world
+from keytween.data.procedural.timing import smoothstep
 
 
 # ------------------------------------------------------------------------------------- records
@@ -48,9 +35,15 @@ def sample_style(rng: np.random.Generator) -> Style:
     base[list(ELBOWS), 1] = rng.uniform(0.12, 0.4, 2)
     base[list(SPINE), 0] = rng.uniform(-0.02, 0.04, 3)
     base[NECK, 0] = rng.uniform(-0.05, 0.08)
-    return Style(height=0.92 - rng.uniform(0.012, 0.03), width=rng.uniform(0.085, 0.13), splay=rng.uniform(0.03, 0.2),
-                 tempo=rng.uniform(0.9, 1.1), energy=rng.uniform(0.85, 1.15), knee_out=rng.uniform(0.0, 0.1),
-                 base=base)  # fmt: skip
+    return Style(
+        height=0.92 - rng.uniform(0.012, 0.03),
+        width=rng.uniform(0.085, 0.13),
+        splay=rng.uniform(0.03, 0.2),
+        tempo=rng.uniform(0.9, 1.1),
+        energy=rng.uniform(0.85, 1.15),
+        knee_out=rng.uniform(0.0, 0.1),
+        base=base,
+    )
 
 
 @dataclass(frozen=True)
@@ -107,11 +100,17 @@ class Track:
     def hold(cls, stance: Stance, style: Style, frames: int) -> Track:
         """Standing still on a stance in the style's neutral pose."""
         center = stance.center()
-        return cls(root_xz=np.tile(center, (frames, 1)), root_y=np.full(frames, style.height),
-                   heading=np.full(frames, stance.heading), pelvis=np.zeros((frames, 3)),
-                   toe=np.tile(stance.toe, (frames, 1, 1)), foot_yaw=np.tile(stance.yaw, (frames, 1)),
-                   foot_pitch=np.zeros((frames, 2)), knee_out=np.full((frames, 2), style.knee_out),
-                   body=np.tile(style.base, (frames, 1, 1)))  # fmt: skip
+        return cls(
+            root_xz=np.tile(center, (frames, 1)),
+            root_y=np.full(frames, style.height),
+            heading=np.full(frames, stance.heading),
+            pelvis=np.zeros((frames, 3)),
+            toe=np.tile(stance.toe, (frames, 1, 1)),
+            foot_yaw=np.tile(stance.yaw, (frames, 1)),
+            foot_pitch=np.zeros((frames, 2)),
+            knee_out=np.full((frames, 2), style.knee_out),
+            body=np.tile(style.base, (frames, 1, 1)),
+        )
 
     def end_stance(self) -> Stance:
         """The stance of the last frame."""
@@ -121,8 +120,13 @@ class Track:
 
     def extended(self, frames: int) -> Track:
         """This track with its last frame held for `frames` more frames."""
-        return replace(self, **{f.name: np.concatenate([getattr(self, f.name), np.repeat(getattr(self, f.name)[-1:],
-                                frames, 0)]) for f in fields(self)})  # fmt: skip
+        return replace(
+            self,
+            **{
+                f.name: np.concatenate([getattr(self, f.name), np.repeat(getattr(self, f.name)[-1:], frames, 0)])
+                for f in fields(self)
+            },
+        )
 
 
 def crossfade(tracks: list[Track], overlaps: list[int]) -> tuple[Track, list[int]]:
