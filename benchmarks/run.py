@@ -329,7 +329,7 @@ def load_evaluator(path: str | None):
     """(evaluator, fid) when keytween has a learned motion evaluator that loads, else (None, why not)."""
     try:
         from keytween.evaluator import Evaluator
-        from keytween.metrics import fid
+        from keytween.metrics_embedding import fid
 
         return Evaluator.load(path), fid
     except Exception as error:  # noqa: BLE001 - any failure only drops the FID column, with the reason printed

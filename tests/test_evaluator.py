@@ -29,7 +29,7 @@ from keytween.evaluator import (
     ss_similarity,
     train_evaluator,
 )
-from keytween.metrics import fid, mm_dist, r_precision
+from keytween.metrics_embedding import fid, mm_dist, r_precision
 from keytween.resample import resample_joints
 
 TINY = dict(

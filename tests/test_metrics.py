@@ -11,7 +11,6 @@ from hypothesis.extra import numpy as hnp
 
 from keytween.errors import InputError
 from keytween.metrics import (
-    diversity,
     foot_contact_trace,
     jitter,
     keyframe_distances,
@@ -19,10 +18,10 @@ from keytween.metrics import (
     kpe,
     kre,
     max_keyframe_error,
-    multimodality,
     skating_ratio,
     window_frames,
 )
+from keytween.metrics_embedding import diversity, multimodality
 from keytween.motion import Keyframes
 from keytween.skeleton import NUM_JOINTS, TOE_JOINTS
 

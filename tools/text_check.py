@@ -25,7 +25,7 @@ def main() -> None:
 
     from keytween.data.corpus import load_builtin
     from keytween.evaluator import Evaluator
-    from keytween.metrics import r_precision
+    from keytween.metrics_embedding import r_precision
     from keytween.pipeline import MotionGenerator
     from keytween.sampling import SamplingConfig
 

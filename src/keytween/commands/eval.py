@@ -310,7 +310,7 @@ def run(args: argparse.Namespace) -> int:
     from keytween.evaluation.runner import EvalConfig, run_evaluation
     from keytween.evaluator import default_evaluator_path
     from keytween.limits import check_device
-    from keytween.metrics import R_PRECISION_BATCH, R_PRECISION_TOP_K
+    from keytween.metrics_embedding import R_PRECISION_BATCH, R_PRECISION_TOP_K
 
     started = time.perf_counter()
     check_device(args.device)

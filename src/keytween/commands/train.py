@@ -108,57 +108,8 @@ def run(args: argparse.Namespace) -> int:
         from keytween.pipeline import default_model_path
 
         init_from = str(default_model_path())
-    overrides = {
-        key: value
-        for key, value in {
-            "data": None if args.data is None else tuple(args.data),
-            "steps": args.steps,
-            "ema_decay": args.ema_decay,
-            "warmup_steps": args.warmup_steps,
-            "init_from": init_from,
-            "bvh_preset": args.bvh_preset,
-            "bvh_mapping": args.bvh_mapping,
-            "bvh_scale": scale_of(args.bvh_scale),
-            "batch_size": args.batch_size,
-            "learning_rate": args.lr,
-            "seed": args.seed,
-            "checkpoint_every": args.checkpoint_every,
-            "val_every": args.val_every,
-            "velocity_weight": args.velocity_weight,
-            "keep_checkpoints": args.keep_checkpoints,
-        }.items()
-        if value is not None
-    }
-    from keytween.limits import MAX_BATCH_SIZE, MAX_SEED, check_device, check_float, check_int
-    from keytween.outputs import check_writable_folder
-
-    check_writable_folder(args.out, "--out")
-    check_device(args.device)
-    for key in ("steps", "batch_size", "checkpoint_every", "val_every", "keep_checkpoints"):
-        if key in overrides:
-            check_int(overrides[key], f"--{key.replace('_', '-')}", 1, MAX_BATCH_SIZE if key == "batch_size" else None)
-    if "seed" in overrides:
-        check_int(overrides["seed"], "--seed", 0, MAX_SEED)
-    if args.time_limit is not None:
-        check_float(args.time_limit, "--time-limit", 0, None, low_open=True)
-    import math
-
-    for key, option in (("learning_rate", "--lr"), ("velocity_weight", "--velocity-weight")):
-        if key in overrides and not (math.isfinite(overrides[key]) and overrides[key] >= 0):
-            raise InputError(f"{option} must be a finite number of at least 0, got {overrides[key]}")
-    if overrides.get("learning_rate") == 0:
-        raise InputError("--lr must be above 0")
-    if "warmup_steps" in overrides and overrides["warmup_steps"] < 0:
-        raise InputError("--warmup-steps must be at least 0")
-    if "ema_decay" in overrides and not 0.0 <= overrides["ema_decay"] < 1.0:
-        raise InputError(f"--ema-decay must be in [0, 1), got {overrides['ema_decay']}")
-    if init_from is not None and (args.size != "default" or args.no_local_guidance or args.no_global_guidance):
-        raise InputError("--init-from takes the model's settings from MODEL; drop --size and the ablation switches")
-    if args.data:
-        from keytween.data.sources import parse_source
-
-        for spec in args.data:
-            parse_source(spec)  # a bad source is refused before any data is read
+    overrides = _overrides(args, init_from)
+    _check_arguments(args, overrides, init_from)
     config = TrainConfig(**overrides)
     model_config = ModelConfig.of_size(
         args.size, local_guidance=not args.no_local_guidance, global_guidance=not args.no_global_guidance
@@ -191,3 +142,59 @@ def run(args: argparse.Namespace) -> int:
             f"(last loss {last}, validation loss {val}); checkpoints in {result.run_dir}"
         )
     return 0
+
+
+def _overrides(args: argparse.Namespace, init_from: str | None) -> dict:
+    """The TrainConfig fields the command line sets (the others keep TrainConfig's defaults)."""
+    given = {
+        "data": None if args.data is None else tuple(args.data),
+        "steps": args.steps,
+        "ema_decay": args.ema_decay,
+        "warmup_steps": args.warmup_steps,
+        "init_from": init_from,
+        "bvh_preset": args.bvh_preset,
+        "bvh_mapping": args.bvh_mapping,
+        "bvh_scale": scale_of(args.bvh_scale),
+        "batch_size": args.batch_size,
+        "learning_rate": args.lr,
+        "seed": args.seed,
+        "checkpoint_every": args.checkpoint_every,
+        "val_every": args.val_every,
+        "velocity_weight": args.velocity_weight,
+        "keep_checkpoints": args.keep_checkpoints,
+    }
+    return {key: value for key, value in given.items() if value is not None}
+
+
+def _check_arguments(args: argparse.Namespace, overrides: dict, init_from: str | None) -> None:
+    """Refuse bad settings (InputError, one line) before any data is read or any file written."""
+    import math
+
+    from keytween.limits import MAX_BATCH_SIZE, MAX_SEED, check_device, check_float, check_int
+    from keytween.outputs import check_writable_folder
+
+    check_writable_folder(args.out, "--out")
+    check_device(args.device)
+    for key in ("steps", "batch_size", "checkpoint_every", "val_every", "keep_checkpoints"):
+        if key in overrides:
+            check_int(overrides[key], f"--{key.replace('_', '-')}", 1, MAX_BATCH_SIZE if key == "batch_size" else None)
+    if "seed" in overrides:
+        check_int(overrides["seed"], "--seed", 0, MAX_SEED)
+    if args.time_limit is not None:
+        check_float(args.time_limit, "--time-limit", 0, None, low_open=True)
+    for key, option in (("learning_rate", "--lr"), ("velocity_weight", "--velocity-weight")):
+        if key in overrides and not (math.isfinite(overrides[key]) and overrides[key] >= 0):
+            raise InputError(f"{option} must be a finite number of at least 0, got {overrides[key]}")
+    if overrides.get("learning_rate") == 0:
+        raise InputError("--lr must be above 0")
+    if "warmup_steps" in overrides and overrides["warmup_steps"] < 0:
+        raise InputError("--warmup-steps must be at least 0")
+    if "ema_decay" in overrides and not 0.0 <= overrides["ema_decay"] < 1.0:
+        raise InputError(f"--ema-decay must be in [0, 1), got {overrides['ema_decay']}")
+    if init_from is not None and (args.size != "default" or args.no_local_guidance or args.no_global_guidance):
+        raise InputError("--init-from takes the model's settings from MODEL; drop --size and the ablation switches")
+    if args.data:
+        from keytween.data.sources import parse_source
+
+        for spec in args.data:
+            parse_source(spec)  # a bad source is refused before any data is read

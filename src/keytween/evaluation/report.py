@@ -18,7 +18,7 @@ from keytween.errors import InputError
 from keytween.evaluation.protocols import PROTOCOL_DESCRIPTIONS, PROTOCOL_TITLES
 from keytween.evaluation.runner import EvalResults, TableResult
 from keytween.evaluation.scoring import METRIC_BY_KEY, METRICS, Summary, r_precision_batch
-from keytween.metrics import R_PRECISION_BATCH
+from keytween.metrics_embedding import R_PRECISION_BATCH
 from keytween.outputs import check_folder
 
 logger = logging.getLogger(__name__)

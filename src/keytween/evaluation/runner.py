@@ -14,14 +14,8 @@ import numpy as np
 from keytween.data import MotionItem
 from keytween.defaults import DEFAULT_STEPS, EDIT_GUIDANCE, GENERATE_GUIDANCE
 from keytween.errors import InputError
-from keytween.evaluation.methods import (
-    EDIT_METHOD_KEYS,
-    METHOD_KEYS,
-    SOURCE_LABEL,
-    Method,
-    linear_interpolation,
-    method,
-)
+from keytween.evaluation.making import Examples, keep_example, make, make_many
+from keytween.evaluation.methods import EDIT_METHOD_KEYS, METHOD_KEYS, SOURCE_LABEL, Method, method
 from keytween.evaluation.protocols import (
     MAX_FRAMES,
     PROTOCOL_TITLES,
@@ -51,13 +45,10 @@ from keytween.evaluation.scoring import (
     summarize,
 )
 from keytween.evaluator import RetrievalCheck, retrieval_check
-from keytween.metrics import R_PRECISION_BATCH, R_PRECISION_TOP_K
-from keytween.motion import Motion
-from keytween.sampling import SamplingConfig
-from keytween.solve import SolveConfig
+from keytween.metrics_embedding import R_PRECISION_BATCH, R_PRECISION_TOP_K
 
 if TYPE_CHECKING:
-    from keytween.pipeline import GenerationInfo
+    pass
 
 logger = logging.getLogger(__name__)
 Progress = Callable[[int, int], None]
@@ -151,20 +142,6 @@ class TableResult:
     setting: Setting
     metrics: tuple[str, ...]
     rows: list[RowResult]
-
-
-@dataclass
-class Examples:
-    """Material for the figures, from the first sample of the first repeat of the first generation setting."""
-
-    setting: Setting | None = None
-    clip_name: str = ""
-    fps: float = 20.0
-    joints: dict[str, np.ndarray] = field(default_factory=dict)  # method key -> (frames, 22, 3)
-    keyframe_frames: np.ndarray | None = None
-    trajectory_method: str | None = None
-    trajectory: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # before, after, weights (frames, 3)
-    root_keyframes: np.ndarray | None = None
 
 
 @dataclass
@@ -300,10 +277,10 @@ class _Work:
             started = time.perf_counter()
             motions = []
             for index, task in enumerate(tasks):
-                joints, info = _make(row, task, setting, self.generators, config)
+                joints, info = make(row, task, setting, self.generators, config)
                 motions.append(joints)
                 if examples is not None and index == 0:
-                    _keep_example(examples, row, task, joints, info)
+                    keep_example(examples, row, task, joints, info)
                 if tick is not None:
                     tick()
             row_values = score(cache, motions, tasks, reference, setting.is_edit)
@@ -322,7 +299,7 @@ class _Work:
         config, groups = self.config, []
         for task in tasks[: config.mm_texts]:
             seed = int(np.random.SeedSequence([task.seed, 1]).generate_state(1)[0] % (2**31 - 1))
-            groups.append(_make_many(row, Task(task.clip, task.keyframes, seed), self.generators, config))
+            groups.append(make_many(row, Task(task.clip, task.keyframes, seed), self.generators, config))
             if tick is not None:
                 tick(config.mm_samples)
         return multimodality_of(self.evaluator, groups, self.fps, reference)
@@ -350,20 +327,7 @@ def run_evaluation(
     if workers > 1 and load is None:
         raise ValueError("workers > 1 needs `load`, which each worker process calls for its models and data")
     work = _Work(config, items, generators, evaluator)
-    if not work.clips:
-        raise InputError("the test split has no clip long enough to evaluate")
-    for role, generator in generators.items():
-        if abs(generator.fps - work.fps) > 1e-6:
-            raise InputError(
-                f"the {role} model works at {generator.fps:g} fps and the test data is at {work.fps:g} fps"
-            )
-        if generator.max_frames < config.max_frames:
-            raise InputError(
-                f"the {role} model makes at most {generator.max_frames} frames; evaluate with "
-                f"max_frames <= {generator.max_frames}"
-            )
-    if not work.plans:
-        raise InputError("no method row can run: give the models the selected rows need")
+    _check_work(work, generators, config)
     notes = work.notes + _method_notes(config, len(work.clips))
     tables = [
         TableResult(
@@ -412,6 +376,25 @@ def run_evaluation(
     return EvalResults(
         config, tables, notes, used, len(work.clips), examples, time.perf_counter() - started, workers, retrieval
     )
+
+
+def _check_work(work: _Work, generators: dict, config: EvalConfig) -> None:
+    """Refuse a run that cannot be made: no clip long enough, a model at another frame rate or too short
+    for the clips, no row whose models are given."""
+    if not work.clips:
+        raise InputError("the test split has no clip long enough to evaluate")
+    for role, generator in generators.items():
+        if abs(generator.fps - work.fps) > 1e-6:
+            raise InputError(
+                f"the {role} model works at {generator.fps:g} fps and the test data is at {work.fps:g} fps"
+            )
+        if generator.max_frames < config.max_frames:
+            raise InputError(
+                f"the {role} model makes at most {generator.max_frames} frames; evaluate with "
+                f"max_frames <= {generator.max_frames}"
+            )
+    if not work.plans:
+        raise InputError("no method row can run: give the models the selected rows need")
 
 
 # ------------------------------------------------------------------------------------ worker processes
@@ -508,88 +491,3 @@ def _method_notes(config: EvalConfig, reference_clips: int) -> list[str]:
     if config.repeats == 1:
         notes.append("one repeat: no confidence interval (n/a)")
     return notes
-
-
-def _sampling(row: Method, config: EvalConfig, guidance_scale: float) -> SamplingConfig:
-    """How a row's model samples: the run's steps and refine fraction, the row's refinement mode."""
-    return SamplingConfig(
-        steps=config.steps,
-        guidance_scale=guidance_scale,
-        refinement=row.refinement,
-        refine_fraction=config.refine_fraction,
-    )
-
-
-def _make_many(row: Method, task: Task, generators: dict, config: EvalConfig) -> list[np.ndarray]:
-    """mm_samples generated motions (frames, 22, 3) of a row for one task's caption and keyframes, in one
-    batch from the task's seed (the linear baseline's are all the same motion)."""
-    clip = task.clip
-    if row.key == "linear":
-        return [linear_interpolation(task.keyframes, clip.num_frames)] * config.mm_samples
-    solve = SolveConfig.for_generation() if row.solve else None
-    result = generators[row.model].generate(
-        clip.text,
-        task.keyframes,
-        length=clip.num_frames,
-        num_samples=config.mm_samples,
-        seed=task.seed,
-        sampling=_sampling(row, config, config.guidance_scale),
-        skeleton_solve=solve,
-    )
-    return [motion.joints.astype(np.float64) for motion in result.motions]
-
-
-def _make(
-    row: Method, task: Task, setting: Setting, generators: dict, config: EvalConfig
-) -> tuple[np.ndarray, GenerationInfo | None]:
-    """The motion (frames, 22, 3) that a row makes for a task, and how the model made it (None: no model)."""
-    clip = task.clip
-    if row.key == "real":
-        return clip.joints, None
-    if row.key == "linear":
-        return linear_interpolation(task.keyframes, clip.num_frames), None
-    generator = generators[row.model]
-    # The skeleton solve (generation's settings, or an edit's), or the network's joints.
-    solve = (SolveConfig() if setting.is_edit else SolveConfig.for_generation()) if row.solve else None
-    sampling = _sampling(row, config, config.edit_guidance_scale if setting.is_edit else config.guidance_scale)
-    if setting.is_edit:
-        result = generator.edit(
-            Motion(clip.joints, clip.fps, clip.text),
-            task.keyframes,
-            sampling=sampling,
-            fixed_point_iters=config.fixed_point_iters,
-            skeleton_solve=solve,
-        )
-    else:
-        result = generator.generate(
-            clip.text,
-            task.keyframes,
-            length=clip.num_frames,
-            num_samples=1,
-            seed=task.seed,
-            sampling=sampling,
-            skeleton_solve=solve,
-        )
-    return result.motion.joints.astype(np.float64), result.info
-
-
-# Rows whose last trajectory refinement the figure shows, best first.
-TRAJECTORY_ROWS: tuple[str, ...] = ("full", "trar", "full_uniform", "trar_uniform")
-
-
-def _keep_example(examples: Examples, row: Method, task: Task, joints: np.ndarray, info: GenerationInfo | None) -> None:
-    clip: Clip = task.clip
-    examples.clip_name = clip.name
-    examples.keyframe_frames = task.keyframes.frames
-    examples.joints[row.key] = joints
-    if row.key not in TRAJECTORY_ROWS or row.model is None:
-        return
-    rank = TRAJECTORY_ROWS.index(row.key)
-    if examples.trajectory_method is not None and TRAJECTORY_ROWS.index(examples.trajectory_method) <= rank:
-        return
-    if info is None or info.trajectory is None:
-        return
-    examples.trajectory_method = row.key
-    examples.trajectory = (info.trajectory.before[0], info.trajectory.after[0], info.trajectory.weights[0])
-    keyframes = task.keyframes
-    examples.root_keyframes = keyframes.frames[keyframes.joint_mask[:, 0]]

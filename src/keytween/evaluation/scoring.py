@@ -27,22 +27,24 @@ import numpy as np
 
 from keytween.evaluation.protocols import Task
 from keytween.metrics import (
-    DIVERSITY_PAIRS,
-    MULTIMODALITY_PAIRS,
-    R_PRECISION_BATCH,
     bone_length_deviation,
-    diversity,
-    fid,
     foot_glide,
     jitter,
     keyframe_error,
     kpe,
     kre,
+    peak_joint_speed,
+    skating_ratio,
+)
+from keytween.metrics_embedding import (
+    DIVERSITY_PAIRS,
+    MULTIMODALITY_PAIRS,
+    R_PRECISION_BATCH,
+    diversity,
+    fid,
     mm_dist,
     multimodality,
-    peak_joint_speed,
     r_precision,
-    skating_ratio,
 )
 from keytween.metrics_field import (
     GMD_PADDED_FRAMES,

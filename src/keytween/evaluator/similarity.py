@@ -94,7 +94,7 @@ class RetrievalCheck:
 
     def describe(self, split: str = "test") -> str:
         """The figures in one sentence, for a command's output."""
-        from keytween.metrics import R_PRECISION_BATCH
+        from keytween.metrics_embedding import R_PRECISION_BATCH
 
         figures = lambda values: " / ".join(f"{value:.3f}" for value in values)  # noqa: E731
         batch = min(R_PRECISION_BATCH, self.clips)
@@ -108,7 +108,7 @@ class RetrievalCheck:
 def retrieval_check(evaluator: Evaluator, items: Sequence[MotionItem], rng: int = 0) -> RetrievalCheck:
     """How well an evaluator matches clips (at its fps) with their first captions, in batches of 32 (fewer
     when there are fewer clips); shuffled captions should sit at chance."""
-    from keytween.metrics import R_PRECISION_BATCH, R_PRECISION_TOP_K, r_precision
+    from keytween.metrics_embedding import R_PRECISION_BATCH, R_PRECISION_TOP_K, r_precision
 
     items = [item for item in items if item.num_frames >= MIN_MOTION_FRAMES - 1]
     if len(items) < R_PRECISION_TOP_K:

@@ -117,7 +117,7 @@ class EvaluatorTrainResult:
 
 
 def _validate(evaluator: Evaluator, clips: list[_Clip], table: dict[str, TextEmbedding]) -> np.ndarray:
-    from keytween.metrics import r_precision
+    from keytween.metrics_embedding import r_precision
 
     motions = evaluator.embed_normalized([c.rows for c in clips])
     texts = evaluator.embed_text(TextEmbedding.stack([table[c.captions[0][0]] for c in clips]))

@@ -10,7 +10,6 @@ equal the keyframes at every constrained (frame, joint).
 from __future__ import annotations
 
 import logging
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -23,18 +22,33 @@ from keytween.checkpoint import LoadedModel, load_model
 from keytween.data.batching import pad_length
 from keytween.diffusion import NoiseSchedule
 from keytween.errors import InputError
-from keytween.features import CONTACT, FEATURE_DIM, features_to_joints, joints_to_features
+from keytween.features import CONTACT, FEATURE_DIM, features_to_joints
 from keytween.model import ConditionEncoding, Conditions
 from keytween.motion import Keyframes, Motion
+from keytween.pipeline.editing import EditingMixin, merge_keyframes, source_values
+from keytween.pipeline.results import GenerationInfo, GenerationResult, Progress, TrajectoryRefinement
 from keytween.refinement import Constraints, Placement, gradient_guidance, refine_trajectory, spread_corrections
 from keytween.sampling import RefinementMode, SamplingConfig
 from keytween.skeleton import Skeleton
 from keytween.solve import KeyframeMiss, SolveConfig, choose_skeleton, solve
 from keytween.text import CachedTextEncoder, load_text_encoder
 
+__all__ = [
+    "MAX_SAMPLES",
+    "PRECISIONS",
+    "GenerationInfo",
+    "GenerationResult",
+    "Generator",
+    "MotionGenerator",
+    "Progress",
+    "TrajectoryRefinement",
+    "default_model_path",
+    "merge_keyframes",
+    "source_values",
+]
+
 logger = logging.getLogger(__name__)
 MAX_SAMPLES = 64
-Progress = Callable[[int, int], None]
 PRECISIONS: tuple[str, ...] = ("float32", "bfloat16")  # of the network's arithmetic (MotionGenerator's precision)
 
 
@@ -43,51 +57,6 @@ def default_model_path() -> Path:
     from keytween.checkpoint import shipped_model_path
 
     return shipped_model_path("default")
-
-
-@dataclass(frozen=True)
-class TrajectoryRefinement:
-    """The last trajectory refinement of a run, in world metres: the root path (samples, frames, 3) before
-    and after it, and the per-frame weights (samples, frames, 3) it spread the end-point errors with."""
-
-    before: np.ndarray
-    after: np.ndarray
-    weights: np.ndarray
-
-
-@dataclass(frozen=True)
-class GenerationInfo:
-    """How a batch of motions was made (for reports). sampling: the settings used, its guidance_scale the
-    one applied; solve None: the raw network output; misses, per sample: keyframe joints not met."""
-
-    seconds: float
-    sampling: SamplingConfig
-    seed: int
-    placement: Placement
-    trajectory: TrajectoryRefinement | None = None  # None: no trajectory refinement ran
-    solve: SolveConfig | None = None
-    solve_seconds: float = 0.0
-    misses: tuple[tuple[KeyframeMiss, ...], ...] = ()
-
-    @property
-    def refine_steps(self) -> int:
-        """How many of the last steps refined the trajectory."""
-        return self.sampling.refine_steps()
-
-
-@dataclass(frozen=True)
-class GenerationResult:
-    """What generate() and edit() return: the motions (one per sample; an edit's one) and how they were made."""
-
-    motions: tuple[Motion, ...]
-    info: GenerationInfo
-
-    @property
-    def motion(self) -> Motion:
-        """The only motion (an edit's, or a one-sample generation's)."""
-        if len(self.motions) != 1:
-            raise ValueError(f"this result holds {len(self.motions)} motions; take one of .motions")
-        return self.motions[0]
 
 
 @dataclass
@@ -102,7 +71,7 @@ class _RunConditions:
     encoding: ConditionEncoding | None = None
 
 
-class MotionGenerator:
+class MotionGenerator(EditingMixin):
     """Generates and edits motions with a trained keytween model (named so as not to be confused with
     torch.Generator, which it uses for its noise).
 
@@ -355,207 +324,6 @@ class MotionGenerator:
             for i in range(len(texts))
         ]
         return motions, time.perf_counter() - started, tuple(tuple(missed) for missed in result.misses)
-
-    # ------------------------------------------------------------------------------------ editing
-    def edit(
-        self,
-        motion: Motion,
-        keyframes: Keyframes | None = None,
-        text: str | None = None,
-        locked: list[tuple[int, int]] | None = None,
-        sampling: SamplingConfig | None = None,
-        fixed_point_iters: int = 3,
-        progress: Progress | None = None,
-        correction: bool = True,
-        skeleton: Skeleton | None = None,
-        skeleton_solve: SolveConfig | None = SolveConfig(),
-    ) -> GenerationResult:
-        """The motion changed to meet new keyframes (and keep locked frame ranges exactly), keeping its
-        character: DDIM-invert it to noise with fixed-point iterations, then sample from that noise. The
-        result holds the one edited motion (.motion) and how it was made. sampling (default SamplingConfig()):
-        its steps are the inversion's and the sampling's; guidance_scale None is EDIT_GUIDANCE.
-
-        correction: add to each sampling step the residual by which the plain DDIM step from the inverted
-        latent misses the next inverted latent (invert(..., corrections=True)). Without new keyframes the
-        sampling then retraces the inversion and gives the source back to float rounding, whatever the
-        model; with them, the motion departs from the source by what the model does differently under the
-        new keyframes. False: plain DDIM inversion, whose reproduction error is the model's (report.json
-        of `keytween edit` and docs/model-card.md give it).
-
-        sampling.falloff (seconds): each new keyframe's change is spread to the frames within this time of it
-        with a raised-cosine falloff (never past another keyframe or a locked frame), so that the motion bends
-        towards a moved pose instead of jumping to it for one frame. 0: only the keyframes' own frames.
-        Applies with the refinement modes that impute (the default "velocity-ratio", "uniform",
-        "imputation"), as part of pose refinement.
-
-        The edited motion is a skeletal animation on `skeleton` (default: the source's own, or measured from
-        its joints), made by the skeleton solve; locked ranges are keyframes of the solve like any other,
-        so they stay exactly as they were. skeleton_solve=None returns the decoded joints."""
-        sampling = SamplingConfig() if sampling is None else sampling
-        sampling = replace(sampling, guidance_scale=sampling.guidance(editing=True))
-        length = motion.num_frames
-        self._check_request(length, 1, sampling.steps)
-        if abs(motion.fps - self.fps) > 1e-6:
-            raise InputError(f"the motion is at {motion.fps:g} fps and the model at {self.fps:g}; resample it first")
-        prompt = text if text is not None else (motion.text or "")
-        if keyframes is not None:
-            keyframes.check_length(length)
-        # Inversion is conditioned on the source's own values at the new keyframes' entries, sampling on
-        # the new ones: with corrections, the edit is the model's response to that change.
-        source_keys = merge_keyframes(
-            motion, None if keyframes is None else source_values(motion, keyframes), locked or []
-        )
-        keyframes = merge_keyframes(motion, keyframes, locked or [])
-        started = time.perf_counter()
-        placement = Placement.for_keyframes(Keyframes.from_joints(motion.joints, [0], with_facing=True))
-        constraints = Constraints(keyframes, length, placement, self.device)
-        source_constraints = Constraints(source_keys, length, placement, self.device)
-        source = self._source_features(motion, placement)
-        frames = pad_length(length, self.loaded.model_config.length_multiple)
-        padded = torch.zeros(1, frames, FEATURE_DIM, dtype=torch.float32, device=self.device)
-        padded[:, :length] = self.normalizer.normalize(source)
-        padded[:, length:] = padded[:, length - 1 : length]
-        latent, corrections = self.invert(
-            padded,
-            [prompt],
-            source_constraints,
-            length,
-            sampling.steps,
-            fixed_point_iters,
-            sampling.guidance(),
-            correction,
-            sampling.timestep_spacing,
-        )
-        features, _ = self._sample(
-            [prompt],
-            constraints,
-            length,
-            latent,
-            sampling,
-            self.normalizer.denormalize(padded),
-            progress,
-            corrections=corrections,
-        )
-        features = features[:, :length]
-        joints = placement.to_world(features_to_joints(features.double(), "absolute").cpu().numpy())
-        kept = keyframes if len(keyframes) else None
-        source_skeleton = skeleton or (lambda: motion.skeletal().skeleton)  # measured only when solving
-        (edited,), solve_seconds, misses = self._finish(
-            joints, features, [prompt], kept, sampling.refinement, source_skeleton, skeleton_solve
-        )
-        edited.text = prompt or None
-        info = GenerationInfo(
-            time.perf_counter() - started, sampling, 0, placement, None, skeleton_solve, solve_seconds, misses
-        )
-        return GenerationResult((edited,), info)
-
-    def _source_features(self, motion: Motion, placement: Placement) -> torch.Tensor:
-        """Absolute features (1, T, 263) of a motion in the model's frame; T frames give T rows (the last
-        frame is extended by one step, since features of T frames have T-1 rows)."""
-        joints = placement.to_canonical(motion.joints.astype(np.float64))
-        extended = np.concatenate([joints, 2 * joints[-1:] - joints[-2:-1]], axis=0)
-        return torch.from_numpy(joints_to_features(extended, "absolute"))[None].to(self.device)
-
-    @torch.inference_mode()
-    def invert(
-        self,
-        clean: torch.Tensor,
-        texts: list[str],
-        constraints: Constraints,
-        length: int,
-        steps: int,
-        fixed_point_iters: int,
-        guidance_scale: float,
-        corrections: bool = False,
-        timestep_spacing: str = "leading",
-    ) -> tuple[torch.Tensor, list[torch.Tensor] | None]:
-        """DDIM inversion of normalized clean motion (batch, frames, 263) to the start of a `steps` sampling
-        run, and the corrections (None unless asked for). Each step solves
-        x_next = sqrt(a_next/a_cur) x_cur + c·ε(x_next) by fixed-point iteration, with ε read from the
-        x0-predicting model at the point being solved for.
-
-        corrections=True: the second value lists, in sampling order, what to add to the network's x̂0 (normalized) at
-        each sampling step so that the plain DDIM step (no keyframes imputed, no refinement) from one
-        inverted latent lands on the next: the step's miss divided by the step's coefficient of x̂0. Added
-        to x̂0 rather than to the step's result, it passes through refinement and imputation, which then
-        see the source's path and correct only what the new keyframes change. Costs one more network
-        call per step."""
-        scheduler = self.schedule.sampler(steps, timestep_spacing)
-        timesteps = list(reversed(scheduler.timesteps.tolist()))  # ascending noise
-        alphas = self.schedule.alphas_cumprod.to(self.device).double()
-        x = clean.double()
-        estimate = self.normalizer.denormalize(clean)
-        current_alpha = torch.tensor(1.0, dtype=torch.float64, device=self.device)
-        run = self._conditions(texts, constraints, x.shape[1], length)
-        residuals = []
-        for t in timesteps:
-            next_alpha = alphas[t]
-            ratio = (next_alpha / current_alpha).sqrt()
-            coefficient = (1 - next_alpha).sqrt() - (next_alpha * (1 - current_alpha) / current_alpha).sqrt()
-            guess = ratio * x
-            for _ in range(max(1, fixed_point_iters)):
-                encoding = self._encode(run, estimate)
-                predicted = self._predict(guess.float(), torch.tensor(t), encoding, guidance_scale).double()
-                epsilon = (guess - next_alpha.sqrt() * predicted) / (1 - next_alpha).sqrt()
-                guess = ratio * x + coefficient * epsilon
-            if corrections:
-                # The sampling step from this latent, computed as _sample computes it.
-                latent = guess.float()
-                predicted = self.normalizer.denormalize(
-                    self._predict(latent, t, self._encode(run, estimate), guidance_scale)
-                )
-                step = scheduler.step(self.normalizer.normalize(predicted), t, latent).prev_sample
-                residuals.append((x.float() - step) / _x0_coefficient(scheduler, t))
-                estimate = predicted
-            x, current_alpha = guess, next_alpha
-        return x.float(), (residuals[::-1] if corrections else None)
-
-
-def _x0_coefficient(scheduler, t: int) -> float:
-    """The factor of x̂0 in a deterministic DDIM step from t (diffusers' DDIMScheduler.step, eta = 0):
-    x_prev = sqrt(a_prev) x̂0 + sqrt(1 - a_prev) (x_t - sqrt(a_t) x̂0) / sqrt(1 - a_t)."""
-    previous = t - scheduler.config.num_train_timesteps // scheduler.num_inference_steps
-    alpha = float(scheduler.alphas_cumprod[t])
-    alpha_prev = float(scheduler.alphas_cumprod[previous]) if previous >= 0 else float(scheduler.final_alpha_cumprod)
-    return math.sqrt(alpha_prev) - math.sqrt(1 - alpha_prev) * math.sqrt(alpha / (1 - alpha))
-
-
-def source_values(motion: Motion, keyframes: Keyframes) -> Keyframes:
-    """The keyframes' entries (frames, pinned joints, stated facings) with the motion's own values."""
-    own = Keyframes.from_joints(motion.joints, keyframes.frames, with_facing=True)
-    return Keyframes(keyframes.frames, own.positions, keyframes.joint_mask, own.facing, keyframes.facing_mask)
-
-
-def merge_keyframes(motion: Motion, keyframes: Keyframes | None, locked: list[tuple[int, int]]) -> Keyframes:
-    """New keyframes plus every frame of the locked ranges [a, b) pinned (full body) to the source."""
-    length = motion.num_frames
-    frames: dict[int, tuple[np.ndarray, np.ndarray, float, bool]] = {}
-    for start, end in locked:
-        if not (0 <= start < end <= length):
-            raise InputError(f"locked range {start}:{end} is outside the motion's {length} frames")
-        for frame in range(start, end):
-            frames[frame] = (motion.joints[frame].astype(np.float64), np.ones(22, bool), 0.0, False)
-    if keyframes is not None:
-        keyframes.check_length(length)
-        for row, frame in enumerate(keyframes.frames):
-            if int(frame) in frames:
-                raise InputError(f"frame {int(frame)} is both locked and given a new keyframe; unlock it or drop one")
-            frames[int(frame)] = (
-                keyframes.positions[row],
-                keyframes.joint_mask[row],
-                float(keyframes.facing[row]),
-                bool(keyframes.facing_mask[row]),
-            )
-    if not frames:
-        return Keyframes.empty()
-    order = sorted(frames)
-    return Keyframes(
-        np.array(order),
-        np.stack([frames[f][0] for f in order]),
-        np.stack([frames[f][1] for f in order]),
-        np.array([frames[f][2] for f in order]),
-        np.array([frames[f][3] for f in order]),
-    )
 
 
 # The name this class had until issue #18, kept because scripts written from the README import it.
