@@ -132,6 +132,57 @@ def timing(generator: MotionGenerator, repeats: int) -> dict:
     }
 
 
+def run_cases(generator: MotionGenerator, cases: list[tuple], samples: int) -> list[dict]:
+    """One row per sample of every case (name, text, keyframes, length): generated at default settings,
+    written as keytween writes it, measured, and its BVH imported by Blender (where installed)."""
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp)
+        written: list[tuple[dict, Path, Motion]] = []
+        for index, (name, text, keyframes, length) in enumerate(cases):
+            started = time.perf_counter()
+            result = generator.generate(text, keyframes, length=length, num_samples=samples, seed=0)
+            motions = list(result.motions)
+            seconds = time.perf_counter() - started
+            folder = work / f"case{index}"
+            report = write_results(folder, motions, keyframes, {}, video=None, misses=result.info.misses)
+            for sample, motion in zip(report["samples"], motions, strict=True):
+                row = {
+                    "case": name,
+                    "sample": sample["sample"],
+                    "frames": length,
+                    "generation_s": round(seconds / samples, 3),
+                    "warnings": sample["warnings"],
+                    **animation_report(motion.joints, motion.fps),
+                    "keyframe_error_npz_m": float(max_keyframe_error(motion.joints, keyframes)),
+                }
+                rows.append(row)
+                written.append((row, folder / f"sample_{sample['sample']}.bvh", motion))
+        heads = blender_heads([path for _, path, _ in written], work)
+        for i, (row, _, motion) in enumerate(written):
+            if heads is not None:
+                row["bvh_vs_npz_mm"] = 1000 * float(np.linalg.norm(heads[i] - motion.joints, axis=-1).max())
+                row["keyframe_error_bvh_mm"] = 1000 * float(max_keyframe_error(heads[i], motion.keyframes))
+    return rows
+
+
+def summarize(rows: list[dict]) -> dict:
+    """Per measure of TARGETS: median, max, the target and how many samples meet it."""
+    summary = {}
+    for key, target in TARGETS.items():
+        values = [row[key] for row in rows if key in row]
+        if not values:
+            continue
+        passed = sum(check(v, target) for v in values)
+        summary[key] = {
+            "median": statistics.median(values),
+            "max": max(values),
+            "target": f"{target[0]} {target[1]}",
+            "samples_meeting": f"{passed}/{len(values)}",
+        }
+    return summary
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", required=True, help="JSON file to write")
@@ -162,46 +213,8 @@ def main() -> None:
         cases.append((name, stated.text, stated.keyframes, stated.length))
     for path in args.real:
         cases += real_cases(path, args.preset, generator.fps, generator.max_frames)
-    rows = []
-    with tempfile.TemporaryDirectory() as tmp:
-        work = Path(tmp)
-        written: list[tuple[dict, Path, Motion]] = []
-        for index, (name, text, keyframes, length) in enumerate(cases):
-            started = time.perf_counter()
-            result = generator.generate(text, keyframes, length=length, num_samples=args.samples, seed=0)
-            motions = list(result.motions)
-            seconds = time.perf_counter() - started
-            folder = work / f"case{index}"
-            report = write_results(folder, motions, keyframes, {}, video=None, misses=result.info.misses)
-            for sample, motion in zip(report["samples"], motions, strict=True):
-                row = {
-                    "case": name,
-                    "sample": sample["sample"],
-                    "frames": length,
-                    "generation_s": round(seconds / args.samples, 3),
-                    "warnings": sample["warnings"],
-                    **animation_report(motion.joints, motion.fps),
-                    "keyframe_error_npz_m": float(max_keyframe_error(motion.joints, keyframes)),
-                }
-                rows.append(row)
-                written.append((row, folder / f"sample_{sample['sample']}.bvh", motion))
-        heads = blender_heads([path for _, path, _ in written], work)
-        for i, (row, _, motion) in enumerate(written):
-            if heads is not None:
-                row["bvh_vs_npz_mm"] = 1000 * float(np.linalg.norm(heads[i] - motion.joints, axis=-1).max())
-                row["keyframe_error_bvh_mm"] = 1000 * float(max_keyframe_error(heads[i], motion.keyframes))
-    summary = {}
-    for key, target in TARGETS.items():
-        values = [row[key] for row in rows if key in row]
-        if not values:
-            continue
-        passed = sum(check(v, target) for v in values)
-        summary[key] = {
-            "median": statistics.median(values),
-            "max": max(values),
-            "target": f"{target[0]} {target[1]}",
-            "samples_meeting": f"{passed}/{len(values)}",
-        }
+    rows = run_cases(generator, cases, args.samples)
+    summary = summarize(rows)
     result = {
         "blender": shutil.which("blender") is not None,
         "samples": rows,

@@ -16,6 +16,25 @@ KEYFRAMES = {
 }  # fmt: skip
 
 
+def generate_quietly(model, out, *words, steps: int = 4) -> int:
+    """`keytween generate --model MODEL --out OUT --steps STEPS --video none --quiet WORDS...`'s exit code."""
+    return main(
+        [
+            "generate",
+            "--model",
+            str(model),
+            "--out",
+            str(out),
+            "--steps",
+            str(steps),
+            "--video",
+            "none",
+            "--quiet",
+            *map(str, words),
+        ]
+    )
+
+
 @pytest.fixture
 def keyframe_file(tmp_path):
     path = tmp_path / "k.json"
@@ -61,91 +80,20 @@ def test_generate_writes_npz_bvh_video_and_report(tmp_path, tiny_model, keyframe
     deviation = np.linalg.norm(rigid - motion.joints, axis=-1).max()
     assert abs(report["samples"][0]["bvh_max_deviation_cm"] - 100 * deviation) < 1e-3
     exact = tmp_path / "exact"
-    assert (
-        main(
-            [
-                "generate",
-                "--keyframes",
-                str(keyframe_file),
-                "--model",
-                str(tiny_model),
-                "--steps",
-                "4",
-                "--out",
-                str(exact),
-                "--video",
-                "none",
-                "--bvh-joint-positions",
-                "--quiet",
-            ]
-        )
-        == 0
-    )
+    assert generate_quietly(tiny_model, exact, "--keyframes", keyframe_file, "--bvh-joint-positions") == 0
     exact_report = json.loads((exact / "report.json").read_text())["samples"][0]
     assert exact_report["bvh_max_deviation_cm"] < 1e-3 and exact_report["bvh_keyframe_error_max_cm"] < 1e-3
     # An existing folder is kept unless --force.
-    again = main(
-        [
-            "generate",
-            "--keyframes",
-            str(keyframe_file),
-            "--model",
-            str(tiny_model),
-            "--out",
-            str(out),
-            "--steps",
-            "2",
-            "--video",
-            "none",
-            "--quiet",
-        ]
-    )
+    again = generate_quietly(tiny_model, out, "--keyframes", keyframe_file, steps=2)
     assert again == 2 and "--force" in capsys.readouterr().err
     assert (out / "sample_1.npz").exists()
     # --force replaces an earlier output, never a folder holding anything else (a user's notes, a subfolder).
     (out / "notes.txt").write_text("mine")
-    forced = main(
-        [
-            "generate",
-            "--keyframes",
-            str(keyframe_file),
-            "--model",
-            str(tiny_model),
-            "--out",
-            str(out),
-            "--steps",
-            "2",
-            "--video",
-            "none",
-            "--quiet",
-            "--force",
-        ]
-    )
+    forced = generate_quietly(tiny_model, out, "--keyframes", keyframe_file, "--force", steps=2)
     assert forced == 2 and "notes.txt" in capsys.readouterr().err
     assert (out / "notes.txt").read_text() == "mine" and (out / "sample_1.npz").exists()
     (out / "notes.txt").unlink()
-    assert (
-        main(
-            [
-                "generate",
-                "--keyframes",
-                str(keyframe_file),
-                "--model",
-                str(tiny_model),
-                "--out",
-                str(out),
-                "--steps",
-                "2",
-                "--video",
-                "none",
-                "--quiet",
-                "--force",
-                "--samples",
-                "1",
-            ]
-        )
-        == 0
-    )
+    assert generate_quietly(tiny_model, out, "--keyframes", keyframe_file, "--force", "--samples", "1", steps=2) == 0
     assert not (out / "sample_1.npz").exists() and (out / "sample_0.npz").exists()  # replaced, not merged
 
 
@@ -182,27 +130,18 @@ def test_keyframes_from_a_motion_and_editing(tmp_path, tiny_model, walk, capsys)
     source = Motion(walk[:40], 20.0, "a person walks")
     source.save(tmp_path / "walk.npz")
     out = tmp_path / "from"
-    code = main(
-        [
-            "generate",
-            "--text",
-            "walk",
-            "--keyframes-from",
-            str(tmp_path / "walk.npz"),
-            "--frames",
-            "0,20,39",
-            "--joints",
-            "pelvis,left_wrist",
-            "--model",
-            str(tiny_model),
-            "--steps",
-            "3",
-            "--out",
-            str(out),
-            "--video",
-            "none",
-            "--quiet",
-        ]
+    code = generate_quietly(
+        tiny_model,
+        out,
+        "--text",
+        "walk",
+        "--keyframes-from",
+        tmp_path / "walk.npz",
+        "--frames",
+        "0,20,39",
+        "--joints",
+        "pelvis,left_wrist",
+        steps=3,
     )
     assert code == 0, capsys.readouterr().err
     generated = Motion.load(out / "sample_0.npz")
@@ -240,27 +179,18 @@ def test_a_30_fps_source_is_resampled_by_time_and_said_so(tmp_path, tiny_model, 
     walk30 = walking_clip(frames=91, fps=30.0)  # 3 s
     save_bvh(Motion(walk30, 30.0), tmp_path / "walk30.bvh")
     out = tmp_path / "from30"
-    code = main(
-        [
-            "generate",
-            "--text",
-            "walk",
-            "--keyframes-from",
-            str(tmp_path / "walk30.bvh"),
-            "--frames",
-            "0,30,60",
-            "--bvh-preset",
-            "keytween",
-            "--model",
-            str(tiny_model),
-            "--steps",
-            "3",
-            "--out",
-            str(out),
-            "--video",
-            "none",
-            "--quiet",
-        ]
+    code = generate_quietly(
+        tiny_model,
+        out,
+        "--text",
+        "walk",
+        "--keyframes-from",
+        tmp_path / "walk30.bvh",
+        "--frames",
+        "0,30,60",
+        "--bvh-preset",
+        "keytween",
+        steps=3,
     )
     err = capsys.readouterr().err
     assert code == 0, err
@@ -362,25 +292,7 @@ def test_demo_runs_the_example(tmp_path, tiny_model, capsys):
 
 def test_generated_files_are_skeletal_and_exact_in_the_bvh(tmp_path, tiny_model, keyframe_file, capsys):
     out = tmp_path / "out"
-    assert (
-        main(
-            [
-                "generate",
-                "--keyframes",
-                str(keyframe_file),
-                "--model",
-                str(tiny_model),
-                "--steps",
-                "4",
-                "--out",
-                str(out),
-                "--video",
-                "none",
-                "--quiet",
-            ]
-        )
-        == 0
-    )
+    assert generate_quietly(tiny_model, out, "--keyframes", keyframe_file) == 0
     line = capsys.readouterr().out
     assert "in the BVH" in line and "bones +-0.00 cm" in line
     sample = json.loads((out / "report.json").read_text())["samples"][0]
@@ -406,25 +318,7 @@ def test_an_unreachable_keyframe_is_a_warning_with_exit_0(tmp_path, tiny_model, 
     path = tmp_path / "far.json"
     path.write_text(json.dumps(stated))
     out = tmp_path / "out"
-    assert (
-        main(
-            [
-                "generate",
-                "--keyframes",
-                str(path),
-                "--model",
-                str(tiny_model),
-                "--steps",
-                "4",
-                "--out",
-                str(out),
-                "--video",
-                "none",
-                "--quiet",
-            ]
-        )
-        == 0
-    )
+    assert generate_quietly(tiny_model, out, "--keyframes", path) == 0
     err = capsys.readouterr().err
     assert "warning: sample 0: keyframe at frame 20: right_wrist cannot be reached" in err
     sample = json.loads((out / "report.json").read_text())["samples"][0]
@@ -435,26 +329,7 @@ def test_an_unreachable_keyframe_is_a_warning_with_exit_0(tmp_path, tiny_model, 
 
 def test_raw_output_is_the_network_joints(tmp_path, tiny_model, keyframe_file, capsys):
     out = tmp_path / "out"
-    assert (
-        main(
-            [
-                "generate",
-                "--keyframes",
-                str(keyframe_file),
-                "--model",
-                str(tiny_model),
-                "--steps",
-                "4",
-                "--out",
-                str(out),
-                "--video",
-                "none",
-                "--quiet",
-                "--raw",
-            ]
-        )
-        == 0
-    )
+    assert generate_quietly(tiny_model, out, "--keyframes", keyframe_file, "--raw") == 0
     report = json.loads((out / "report.json").read_text())
     assert report["skeleton_solve"] is None and not report["samples"][0]["skeletal"]
     assert not Motion.load(out / "sample_0.npz").is_skeletal

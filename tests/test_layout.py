@@ -104,20 +104,22 @@ SOURCES = ("src", "tests", "benchmarks", "tools")
 
 
 def test_no_module_or_function_is_over_long_without_a_reason():
-    """A module over MODULE_LINES lines or a function over FUNCTION_LINES (as ruff formats them) starts with
-    a comment "One piece: ..." (a function: its first lines) or "Long: ..." (a module) that says why."""
+    """A module of the package, benchmarks/ or tools/ over MODULE_LINES lines, or a function there over
+    FUNCTION_LINES (as ruff formats them), says why at its top: "# Long: ..." in a module's first lines,
+    "# One piece: ..." after a function's docstring. Tests are exempt: one file per module tested."""
     long = []
-    for path in sorted(PACKAGE.rglob("*.py")):
+    paths = [*PACKAGE.rglob("*.py"), *(ROOT / "benchmarks").glob("*.py"), *(ROOT / "tools").glob("*.py")]
+    for path in sorted(paths):
         text = path.read_text()
         lines = text.splitlines()
         if len(lines) > MODULE_LINES and "# Long: " not in "\n".join(lines[:30]):
-            long.append(f"{path.relative_to(PACKAGE)}: {len(lines)} lines")
+            long.append(f"{path.relative_to(ROOT)}: {len(lines)} lines")
         for node in ast.walk(ast.parse(text)):
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
                 length = node.end_lineno - node.lineno + 1
                 top = "\n".join(lines[node.lineno - 1 : node.body[0].end_lineno + 3])
                 if length > FUNCTION_LINES and "# One piece: " not in top:
-                    long.append(f"{path.relative_to(PACKAGE)}:{node.lineno} {node.name}: {length} lines")
+                    long.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.name}: {length} lines")
     assert not long, "over long without a reason:\n" + "\n".join(long)
 
 

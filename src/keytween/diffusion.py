@@ -7,33 +7,25 @@ refinement and imputation happen between the network call and the scheduler step
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
+from typing import ClassVar
 
 import torch
 
+from keytween.config import JsonConfig
 from keytween.errors import InputError
 from keytween.sampling import TIMESTEP_SPACINGS
 
 
 @dataclass(frozen=True)
-class DiffusionConfig:
+class DiffusionConfig(JsonConfig):
     """What defines the forward process; saved beside every checkpoint."""
+
+    KIND: ClassVar[str] = "diffusion"
 
     num_train_timesteps: int = 1000
     beta_schedule: str = "squaredcos_cap_v2"
     prediction_type: str = "sample"  # what the scheduler is handed: always x0, the network's output
-
-    def to_dict(self) -> dict:
-        """Plain dict for JSON."""
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, values: dict) -> DiffusionConfig:
-        """Inverse of to_dict(); unknown keys are an error."""
-        unknown = set(values) - set(cls.__dataclass_fields__)
-        if unknown:
-            raise InputError(f"unknown diffusion settings {sorted(unknown)}")
-        return cls(**values)
 
 
 class NoiseSchedule:

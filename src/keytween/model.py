@@ -11,19 +11,23 @@ embedding enters every residual block. Switches turn either pathway off for the 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
+from typing import ClassVar
 
 import torch
 from torch import nn
 from torch.nn import functional as F
 
+from keytween.config import JsonConfig
 from keytween.errors import InputError
 from keytween.features import FEATURE_DIM
 
 
 @dataclass(frozen=True)
-class ModelConfig:
+class ModelConfig(JsonConfig):
     """Architecture of the denoiser; saved beside every checkpoint."""
+
+    KIND: ClassVar[str] = "model"
 
     feature_dim: int = FEATURE_DIM
     channels: int = 96  # U-Net width at full resolution
@@ -58,18 +62,6 @@ class ModelConfig:
     def length_multiple(self) -> int:
         """Sequence lengths must be multiples of this (the U-Net halves time between levels)."""
         return 2 ** (len(self.channel_mults) - 1)
-
-    def to_dict(self) -> dict:
-        """Plain dict for JSON."""
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, values: dict) -> ModelConfig:
-        """Inverse of to_dict(); unknown keys are an error (a checkpoint from other code)."""
-        unknown = set(values) - set(cls.__dataclass_fields__)
-        if unknown:
-            raise InputError(f"unknown model settings {sorted(unknown)}")
-        return cls(**values)
 
 
 # Named model sizes (keytween train --size): the settings that differ from ModelConfig's defaults. "tiny" is

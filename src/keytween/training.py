@@ -13,8 +13,9 @@ import logging
 import math
 import signal
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import torch
@@ -31,6 +32,7 @@ from keytween.checkpoint import (
     save_checkpoint,
     unflatten_optimizer,
 )
+from keytween.config import JsonConfig
 from keytween.data import MotionItem
 from keytween.data.batching import Batch, TrainingBatcher, step_rng
 from keytween.diffusion import DiffusionConfig, NoiseSchedule
@@ -46,8 +48,10 @@ RUN_CONFIG_FILE = "run_config.json"
 
 
 @dataclass(frozen=True)
-class TrainConfig:
+class TrainConfig(JsonConfig):
     """Training settings; saved beside every checkpoint."""
+
+    KIND: ClassVar[str] = "training"
 
     # Data sources ('builtin', 'humanml3d:PATH', 'bvh:PATH', each optionally '@WEIGHT'; data.sources).
     data: tuple[str, ...] = ("builtin",)
@@ -91,21 +95,12 @@ class TrainConfig:
     root_weight: float = 10.0
     auxiliary_weight: float = 0.5
 
-    def to_dict(self) -> dict:
-        """Plain dict for JSON."""
-        return asdict(self)
-
     @classmethod
-    def from_dict(cls, values: dict) -> TrainConfig:
-        """Inverse of to_dict()."""
-        known = {f.name for f in fields(cls)}
-        unknown = set(values) - known
-        if unknown:
-            raise InputError(f"unknown training settings {sorted(unknown)}")
-        values = dict(values)
+    def _values(cls, values: dict) -> dict:
+        """JSON's list (or one string) of data sources as the tuple TrainConfig holds."""
         if isinstance(values.get("data"), str | list):
             values["data"] = (values["data"],) if isinstance(values["data"], str) else tuple(values["data"])
-        return cls(**values)
+        return values
 
     def bvh_options(self):
         """The BvhOptions of this run's BVH folders."""

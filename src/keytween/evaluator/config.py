@@ -4,9 +4,11 @@ files, the input constants every part of it shares, and where the shipped evalua
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
+from keytween.config import JsonConfig
 from keytween.errors import InputError
 from keytween.features import CONTACT, RIC, ROOT_XZ, ROOT_Y, ROOT_YAW, ROT, VEL
 
@@ -29,8 +31,10 @@ FEATURE_GROUPS = (slice(ROOT_YAW, ROOT_YAW + 1), ROOT_XZ, slice(ROOT_Y, ROOT_Y +
 
 
 @dataclass(frozen=True)
-class EvaluatorConfig:
+class EvaluatorConfig(JsonConfig):
     """Architecture and training settings of an evaluator; saved as config.json beside its weights."""
+
+    KIND: ClassVar[str] = "evaluator"
 
     data: str = "builtin"
     fps: float = 20.0
@@ -92,20 +96,6 @@ class EvaluatorConfig:
                 raise InputError(f"evaluator setting {name} is out of range: {value!r}")
         if self.warmup_steps < 0 or isinstance(self.seed, bool) or not isinstance(self.seed, int):
             raise InputError("evaluator settings warmup_steps and seed must be whole numbers (warmup_steps >= 0)")
-
-    def to_dict(self) -> dict:
-        """Plain dict for JSON."""
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, values: dict) -> EvaluatorConfig:
-        """Inverse of to_dict()."""
-        if not isinstance(values, dict):
-            raise InputError(f"evaluator settings must be a JSON object, got {type(values).__name__}")
-        unknown = set(values) - {f.name for f in fields(cls)}
-        if unknown:
-            raise InputError(f"unknown evaluator settings {sorted(unknown)}")
-        return cls(**values)
 
 
 # The evaluators shipped inside the package, by name (a folder of that name in the working directory wins):
