@@ -1,8 +1,8 @@
 """Text adherence without keyframes: the learned evaluator's R-precision of generated motions.
 
-python tools/text_check.py MODEL [--clips 64] [--length 120] [--guidance 2.5]
+python tools/text_check.py MODEL [--clips 64] [--length 120] [--guidance 2.5] [--steps 50]
 
-Generates one motion per built-in test clip for its first caption (no keyframes, 50 steps), embeds
+Generates one motion per built-in test clip for its first caption (no keyframes, 50 steps unless --steps), embeds
 motions and captions with the shipped evaluator and prints R-precision top-1/2/3 in batches of 32,
 for the own captions and for the captions shuffled among the clips.
 """
@@ -10,6 +10,7 @@ for the own captions and for the captions shuffled among the clips.
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 
 import numpy as np
 
@@ -20,6 +21,7 @@ def main() -> None:
     parser.add_argument("--clips", type=int, default=64, help="test clips, a multiple of 32 (default 64)")
     parser.add_argument("--length", type=int, default=120, help="frames per motion (default 120)")
     parser.add_argument("--guidance", type=float, help="classifier-free guidance scale (default: generate's)")
+    parser.add_argument("--steps", type=int, help="DDIM steps (default: generate's)")
     parser.add_argument("--evaluator", help="evaluator folder or shipped name: default, procedural (default: default)")
     args = parser.parse_args()
 
@@ -34,6 +36,8 @@ def main() -> None:
     motions = []
     for start in range(0, len(texts), 16):
         sampling = SamplingConfig(guidance_scale=args.guidance)
+        if args.steps is not None:
+            sampling = replace(sampling, steps=args.steps)
         motions += generator.generate(
             texts[start : start + 16], length=args.length, seed=start, sampling=sampling
         ).motions
@@ -45,7 +49,7 @@ def main() -> None:
     print(
         f"{args.model}: R-precision top-1/2/3 own captions {'/'.join(f'{v:.3f}' for v in own)}, "
         f"shuffled {'/'.join(f'{v:.3f}' for v in other)} ({len(texts)} clips, {args.length} frames, "
-        f"guidance {guidance})"
+        f"guidance {guidance}, {sampling.steps} steps)"
     )
 
 
