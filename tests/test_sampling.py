@@ -4,7 +4,7 @@ import itertools
 
 import pytest
 
-from keytween.defaults import DEFAULT_STEPS, EDIT_GUIDANCE, GENERATE_GUIDANCE
+from keytween.defaults import DEFAULT_SPACING, DEFAULT_STEPS, EDIT_GUIDANCE, GENERATE_GUIDANCE
 from keytween.errors import InputError
 from keytween.sampling import PRESETS, REFINEMENT_MODES, TRAJECTORY_WEIGHTINGS, RefinementMode, SamplingConfig
 
@@ -53,7 +53,8 @@ def test_every_allowed_combination_has_a_name_and_the_others_are_refused():
 
 def test_sampling_config_defaults_are_the_shared_ones():
     config = SamplingConfig()
-    assert config.steps == DEFAULT_STEPS and config.refinement.name == "velocity-ratio"
+    assert config.steps == DEFAULT_STEPS == 25 and DEFAULT_SPACING == "trailing"
+    assert config.refinement.name == "velocity-ratio"
     assert config.guidance() == GENERATE_GUIDANCE and config.guidance(editing=True) == EDIT_GUIDANCE
     assert SamplingConfig(guidance_scale=3).guidance(editing=True) == 3.0
     assert SamplingConfig(refinement="uniform") == SamplingConfig(refinement=RefinementMode("uniform", True))
@@ -62,7 +63,7 @@ def test_sampling_config_defaults_are_the_shared_ones():
         "guidance_scale": None,
         "refinement": "velocity-ratio",
         "refine_fraction": 0.2,
-        "timestep_spacing": "leading",
+        "timestep_spacing": DEFAULT_SPACING,
         "falloff": 0.5,
     }
     assert SamplingConfig.preset("fast") == PRESETS["fast"] and PRESETS["fast"].timestep_spacing == "trailing"

@@ -22,6 +22,7 @@ def main() -> None:
     parser.add_argument("--length", type=int, default=120, help="frames per motion (default 120)")
     parser.add_argument("--guidance", type=float, help="classifier-free guidance scale (default: generate's)")
     parser.add_argument("--steps", type=int, help="DDIM steps (default: generate's)")
+    parser.add_argument("--spacing", choices=("leading", "trailing"), help="timestep spacing (default: generate's)")
     parser.add_argument("--evaluator", help="evaluator folder or shipped name: default, procedural (default: default)")
     args = parser.parse_args()
 
@@ -38,6 +39,8 @@ def main() -> None:
         sampling = SamplingConfig(guidance_scale=args.guidance)
         if args.steps is not None:
             sampling = replace(sampling, steps=args.steps)
+        if args.spacing is not None:
+            sampling = replace(sampling, timestep_spacing=args.spacing)
         motions += generator.generate(
             texts[start : start + 16], length=args.length, seed=start, sampling=sampling
         ).motions
@@ -49,7 +52,7 @@ def main() -> None:
     print(
         f"{args.model}: R-precision top-1/2/3 own captions {'/'.join(f'{v:.3f}' for v in own)}, "
         f"shuffled {'/'.join(f'{v:.3f}' for v in other)} ({len(texts)} clips, {args.length} frames, "
-        f"guidance {guidance}, {sampling.steps} steps)"
+        f"guidance {guidance}, {sampling.steps} steps, {sampling.timestep_spacing})"
     )
 
 

@@ -13,6 +13,7 @@ from typing import ClassVar
 import torch
 
 from keytween.config import JsonConfig
+from keytween.defaults import DEFAULT_SPACING
 from keytween.errors import InputError
 from keytween.sampling import TIMESTEP_SPACINGS
 
@@ -62,7 +63,7 @@ class NoiseSchedule:
         """Uniform training timesteps in [0, T)."""
         return torch.randint(0, self.num_train_timesteps, (batch,), generator=generator).to(device)
 
-    def sampler(self, steps: int, spacing: str = "leading"):
+    def sampler(self, steps: int, spacing: str = DEFAULT_SPACING):
         """A DDIM scheduler set to `steps` sampling steps (1..T), spaced as TIMESTEP_SPACINGS says."""
         from diffusers import DDIMScheduler
 

@@ -9,7 +9,7 @@ import math
 import numbers
 from dataclasses import asdict, dataclass, replace
 
-from keytween.defaults import DEFAULT_STEPS, EDIT_GUIDANCE, GENERATE_GUIDANCE
+from keytween.defaults import DEFAULT_SPACING, DEFAULT_STEPS, EDIT_GUIDANCE, GENERATE_GUIDANCE
 from keytween.errors import InputError
 
 # The weightings trajectory refinement spreads a root keyframe's end-point error with: by each frame's root
@@ -98,7 +98,7 @@ class SamplingConfig:
     guidance_scale: float | None = None
     refinement: RefinementMode = RefinementMode.parse("velocity-ratio")
     refine_fraction: float = 0.2
-    timestep_spacing: str = "leading"
+    timestep_spacing: str = DEFAULT_SPACING
     falloff: float = 0.5
 
     def __post_init__(self) -> None:
@@ -149,7 +149,4 @@ def _finite(value: object) -> bool:
 # spacing): measured on built-in test clips, its motions lie 26 cm (mean joint distance) from the 100-step
 # result from the same noise, against 40 cm for 10 leading-spaced steps and 24 cm for 20
 # (docs/performance.md). Keyframes are met exactly at any step count.
-PRESETS: dict[str, SamplingConfig] = {
-    "default": SamplingConfig(),
-    "fast": SamplingConfig(steps=10, timestep_spacing="trailing"),
-}
+PRESETS: dict[str, SamplingConfig] = {"default": SamplingConfig(), "fast": SamplingConfig(steps=10)}

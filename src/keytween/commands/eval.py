@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 
 from keytween.commands.bvh_args import add_bvh_arguments, bvh_kwargs
-from keytween.defaults import DEFAULT_STEPS
+from keytween.defaults import DEFAULT_SPACING, DEFAULT_STEPS
+from keytween.sampling import TIMESTEP_SPACINGS
 
 # The field's multimodality sizes (keytween.evaluation.runner: FIELD_MM_TEXTS, FIELD_MM_SAMPLES), written
 # here too so that `keytween --help` does not import the evaluation.
@@ -75,6 +76,12 @@ def register(commands: argparse._SubParsersAction) -> None:
         "--methods", default="all", help=f"rows to run, comma-separated: {', '.join(METHOD_KEYS)} (default all)"
     )
     parser.add_argument("--steps", type=int, default=DEFAULT_STEPS, help=f"DDIM steps (default {DEFAULT_STEPS})")
+    parser.add_argument(
+        "--timestep-spacing",
+        default=DEFAULT_SPACING,
+        choices=TIMESTEP_SPACINGS,
+        help=f"where the steps lie (default {DEFAULT_SPACING}; leading: the default until session 10)",
+    )
     parser.add_argument("--data", default="builtin", help="data source whose test split is used (default builtin)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the clips, keyframes and generation (default 0)")
     parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default cpu)")
@@ -195,6 +202,7 @@ def command_line(args: argparse.Namespace) -> str:
         "samples",
         "repeats",
         "steps",
+        "timestep_spacing",
         "seed",
         "methods",
         "mm_texts",
@@ -249,7 +257,12 @@ def run_real(args: argparse.Namespace) -> int:
     if parse_source(args.data).kind == "builtin":
         raise InputError("--protocol real scores against real captures: give --data bvh:PATH (or humanml3d:PATH)")
     args.samples = args.samples or "32"
-    config = RealConfig(samples=_whole_number(args.samples, "--samples"), seed=args.seed, steps=args.steps)
+    config = RealConfig(
+        samples=_whole_number(args.samples, "--samples"),
+        seed=args.seed,
+        steps=args.steps,
+        timestep_spacing=args.timestep_spacing,
+    )
     folder = check_output_folder(args.out, args.force)
     options = BvhOptions(**{key: value for key, value in bvh_kwargs(args).items()})
     items = load_source(args.data, "test", options)
@@ -322,6 +335,7 @@ def run(args: argparse.Namespace) -> int:
         "repeats": args.repeats,
         "seed": args.seed,
         "steps": args.steps,
+        "timestep_spacing": args.timestep_spacing,
         "methods": parse_methods(args.methods),
         "mm_samples": args.mm_samples,
     }

@@ -38,6 +38,7 @@ def row_sampling(row: Method, config: EvalConfig, guidance_scale: float) -> Samp
     """How a row's model samples: the run's steps and refine fraction, the row's refinement mode."""
     return SamplingConfig(
         steps=config.steps,
+        timestep_spacing=config.timestep_spacing,
         guidance_scale=guidance_scale,
         refinement=row.refinement,
         refine_fraction=config.refine_fraction,

@@ -33,14 +33,14 @@ from pathlib import Path
 import numpy as np
 
 from keytween.data import MotionItem
-from keytween.defaults import DEFAULT_STEPS, GENERATE_GUIDANCE
+from keytween.defaults import DEFAULT_SPACING, DEFAULT_STEPS, GENERATE_GUIDANCE
 from keytween.errors import InputError
 from keytween.evaluation.methods import linear_interpolation
 from keytween.evaluation.scoring import summarize
 from keytween.features import features_to_joints
 from keytween.metrics import foot_glide, jitter, max_keyframe_error
 from keytween.motion import Keyframes
-from keytween.sampling import SamplingConfig
+from keytween.sampling import TIMESTEP_SPACINGS, SamplingConfig
 from keytween.skeleton import JOINT_INDEX, NUM_JOINTS
 
 SETTINGS: tuple[str, ...] = ("full", "partial")
@@ -63,6 +63,7 @@ class RealConfig:
     samples: int = 64
     seed: int = 0
     steps: int = DEFAULT_STEPS
+    timestep_spacing: str = DEFAULT_SPACING
     guidance_scale: float = GENERATE_GUIDANCE
     key_interval_s: float = 2.0
     min_seconds: float = 3.0
@@ -73,6 +74,10 @@ class RealConfig:
             raise InputError(f"--samples must be at least 1, got {self.samples}")
         if self.steps < 1:
             raise InputError(f"--steps must be at least 1, got {self.steps}")
+        if self.timestep_spacing not in TIMESTEP_SPACINGS:
+            raise InputError(
+                f"--timestep-spacing must be one of {', '.join(TIMESTEP_SPACINGS)}, got {self.timestep_spacing!r}"
+            )
 
 
 def key_frames(length: int, interval: int) -> np.ndarray:
@@ -167,7 +172,9 @@ def evaluate_real(
             motions = {"real": real, "linear": linear_interpolation(keyframes, len(real))}
             for row, generator in generators.items():
                 started = time.perf_counter()
-                sampling = SamplingConfig(steps=config.steps, guidance_scale=config.guidance_scale)
+                sampling = SamplingConfig(
+                    steps=config.steps, guidance_scale=config.guidance_scale, timestep_spacing=config.timestep_spacing
+                )
                 motion = generator.generate(
                     text, keyframes, len(real), seed=config.seed * 100_003 + number, sampling=sampling
                 ).motions[0]

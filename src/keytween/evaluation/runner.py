@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from keytween.data import MotionItem
-from keytween.defaults import DEFAULT_STEPS, EDIT_GUIDANCE, GENERATE_GUIDANCE
+from keytween.defaults import DEFAULT_SPACING, DEFAULT_STEPS, EDIT_GUIDANCE, GENERATE_GUIDANCE
 from keytween.errors import InputError
 from keytween.evaluation.making import Examples, keep_example, make, make_many
 from keytween.evaluation.methods import EDIT_METHOD_KEYS, METHOD_KEYS, SOURCE_LABEL, Method, method
@@ -46,6 +46,7 @@ from keytween.evaluation.scoring import (
 )
 from keytween.evaluator import RetrievalCheck, retrieval_check
 from keytween.metrics_embedding import R_PRECISION_BATCH, R_PRECISION_TOP_K
+from keytween.sampling import TIMESTEP_SPACINGS
 
 if TYPE_CHECKING:
     pass
@@ -75,6 +76,7 @@ class EvalConfig:
     repeats: int = 3
     seed: int = 0
     steps: int = DEFAULT_STEPS
+    timestep_spacing: str = DEFAULT_SPACING
     guidance_scale: float = GENERATE_GUIDANCE
     edit_guidance_scale: float = EDIT_GUIDANCE
     refine_fraction: float = 0.2
@@ -102,6 +104,10 @@ class EvalConfig:
             raise InputError(f"--repeats must be a whole number >= 1, got {self.repeats}")
         if not whole(self.steps) or self.steps < 1:
             raise InputError(f"--steps must be a whole number >= 1, got {self.steps}")
+        if self.timestep_spacing not in TIMESTEP_SPACINGS:
+            raise InputError(
+                f"--timestep-spacing must be one of {', '.join(TIMESTEP_SPACINGS)}, got {self.timestep_spacing!r}"
+            )
         if not whole(self.max_frames) or self.max_frames < 40:
             raise InputError(f"max_frames must be a whole number >= 40, got {self.max_frames}")
         if any(not whole(k) or k < 0 for k in self.sparsity_levels) or not self.sparsity_levels:

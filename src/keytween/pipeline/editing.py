@@ -28,6 +28,7 @@ import numpy as np
 import torch
 
 from keytween.data.batching import pad_length
+from keytween.defaults import DEFAULT_SPACING
 from keytween.errors import InputError
 from keytween.features import FEATURE_DIM, features_to_joints, joints_to_features
 from keytween.motion import Keyframes, Motion
@@ -146,7 +147,7 @@ class EditingMixin:
         fixed_point_iters: int,
         guidance_scale: float,
         corrections: bool = False,
-        timestep_spacing: str = "leading",
+        timestep_spacing: str = DEFAULT_SPACING,
     ) -> tuple[torch.Tensor, list[torch.Tensor] | None]:
         """DDIM inversion of normalized clean motion (batch, frames, 263) to the start of a `steps` sampling
         run, and the corrections (None unless asked for). Each step solves
