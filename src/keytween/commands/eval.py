@@ -68,10 +68,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--force", action="store_true", help="write into a non-empty folder (replaces an earlier run's files only)"
     )
-    parser.add_argument("--model", help="the main model: a folder, or a shipped model (default, procedural)")
-    parser.add_argument("--locg-model", help="a model trained with --no-global-guidance, for the LocG row")
-    parser.add_argument("--glog-model", help="a model trained with --no-local-guidance, for the GloG row")
-    parser.add_argument("--evaluator", help="evaluator folder, or a shipped one: default (= procedural), mix")
+    _add_model_arguments(parser)
     parser.add_argument(
         "--methods", default="all", help=f"rows to run, comma-separated: {', '.join(METHOD_KEYS)} (default all)"
     )
@@ -99,6 +96,14 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     add_bvh_arguments(parser)
     parser.set_defaults(handler=run)
+
+
+def _add_model_arguments(parser: argparse.ArgumentParser) -> None:
+    """The models and the evaluator a run uses."""
+    parser.add_argument("--model", help="the main model: a folder, or a shipped model (default, procedural)")
+    parser.add_argument("--locg-model", help="a model trained with --no-global-guidance, for the LocG row")
+    parser.add_argument("--glog-model", help="a model trained with --no-local-guidance, for the GloG row")
+    parser.add_argument("--evaluator", help="evaluator folder, or a shipped one: default (= procedural), mix")
 
 
 def _model_paths(args: argparse.Namespace, methods: tuple[str, ...]) -> dict[str, str | None]:
