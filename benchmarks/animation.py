@@ -123,11 +123,17 @@ def timing(generator: MotionGenerator, repeats: int) -> dict:
     fast = SamplingConfig.preset("fast")
     fast_time = time_runs(lambda: generator.generate(text, keyframes, length=196, seed=0, sampling=fast), repeats)
     raw_time = time_runs(lambda: generator.generate(text, keyframes, length=196, seed=0, skeleton_solve=None), repeats)
+    # The default until session 10 (50 leading steps), timed in the same run for the ratio.
+    previous = SamplingConfig(steps=50, timestep_spacing="leading")
+    previous_time = time_runs(
+        lambda: generator.generate(text, keyframes, length=196, seed=0, sampling=previous), repeats
+    )
     return {
         "solve_s": solve_time.to_dict(),
         "generate_default_s": default.to_dict(),
         "generate_fast_s": fast_time.to_dict(),
         "generate_raw_s": raw_time.to_dict(),
+        "generate_50_leading_s": previous_time.to_dict(),
         "targets": {"solve_s": 0.3, "generate_default_s": 1.2, "generate_fast_s": 0.5},
     }
 
@@ -204,7 +210,7 @@ def main() -> None:
         result = json.loads(out.read_text()) if out.exists() else {}
         result |= {"timing": timing(generator, args.repeats), "timing_threads": args.threads}
         out.write_text(json.dumps(result, indent=2) + "\n")
-        for key in ("solve_s", "generate_default_s", "generate_fast_s", "generate_raw_s"):
+        for key in ("solve_s", "generate_default_s", "generate_fast_s", "generate_raw_s", "generate_50_leading_s"):
             print(f"{key:36s} {result['timing'][key]['median_s']:10.3f} s (median of {args.repeats})")
         return
     cases = []
@@ -228,7 +234,7 @@ def main() -> None:
         print(
             f"{key:36s} {entry['median']:10.4g} {entry['max']:10.4g}  {entry['target']:10s}  {entry['samples_meeting']}"
         )
-    for key in ("solve_s", "generate_default_s", "generate_fast_s", "generate_raw_s"):
+    for key in ("solve_s", "generate_default_s", "generate_fast_s", "generate_raw_s", "generate_50_leading_s"):
         print(f"{key:36s} {result['timing'][key]['median_s']:10.3f} s (median of {args.repeats})")
     for row in rows:
         for warning in row["warnings"]:

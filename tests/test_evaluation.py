@@ -2,6 +2,7 @@
 
 import csv
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -212,6 +213,38 @@ def test_worker_processes_give_the_same_tables(results, test_items, generator, e
     assert parallel.examples.joints.keys() == results.examples.joints.keys()
     with pytest.raises(InputError, match="--workers"):
         run_evaluation(config, test_items, {"main": generator}, evaluator, workers=0)
+
+
+def test_a_run_stopped_part_way_resumes_from_its_kept_units(
+    tmp_path, results, test_items, generator, evaluator, monkeypatch
+):
+    """Units are kept as they end; a run of the same settings reads them instead of making them again and
+    gives the same tables; units of other settings are made anew."""
+    import keytween.evaluation.runner as runner
+
+    config = results.config
+    generators = {"main": generator, "locg": generator, "glog": generator}
+    units = tmp_path / "units"
+    first = run_evaluation(config, test_items, generators, evaluator, units_folder=units)
+    kept = sorted(path.name for path in units.iterdir())
+    assert len([name for name in kept if name.endswith(".json")]) == config.repeats * len(first.tables)
+    assert any(name.endswith(".npz") for name in kept)  # the figures' examples of the first unit
+    (units / "r1-p1.json").unlink()  # as if the run had stopped before its last unit
+    made = []
+    original = runner.make
+    monkeypatch.setattr(runner, "make", lambda row, task, *rest: made.append(row.key) or original(row, task, *rest))
+    again = run_evaluation(config, test_items, generators, evaluator, units_folder=units)
+    assert made and len(made) == config.samples * len(first.tables[1].rows)  # only the missing unit is made
+    for ours, theirs in zip(again.tables, first.tables, strict=True):
+        for row, reference in zip(ours.rows, theirs.rows, strict=True):
+            for key, values in row.values.items():
+                np.testing.assert_allclose(values, reference.values[key], rtol=1e-6, atol=1e-9, err_msg=key)
+    assert again.examples.clip_name == first.examples.clip_name
+    assert again.examples.joints.keys() == first.examples.joints.keys()
+    made.clear()
+    other = replace(config, seed=config.seed + 1)
+    run_evaluation(other, test_items, generators, evaluator, units_folder=units)
+    assert len(made) == config.repeats * config.samples * sum(len(t.rows) for t in first.tables)  # none reused
 
 
 def test_config_and_protocol_validation():

@@ -68,6 +68,12 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--force", action="store_true", help="write into a non-empty folder (replaces an earlier run's files only)"
     )
+    parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue a run stopped part-way in --out: the units (one setting in one repeat) it finished, "
+        "kept in OUT/units, are read instead of made again (those of other settings or models are made anew)",
+    )
     _add_model_arguments(parser)
     parser.add_argument(
         "--methods", default="all", help=f"rows to run, comma-separated: {', '.join(METHOD_KEYS)} (default all)"
@@ -348,7 +354,11 @@ def run(args: argparse.Namespace) -> int:
     mm_texts = lambda samples: args.mm_texts if args.mm_texts_chosen else min(args.mm_texts, samples)  # noqa: E731
     checked = max(R_PRECISION_BATCH, args.mm_texts) if whole_split else int(args.samples)
     EvalConfig(samples=checked, whole_split=whole_split, mm_texts=mm_texts(checked), **sizes)
-    folder = check_output_folder(args.out, args.force)
+    folder = check_output_folder(args.out, args.force or args.resume)
+    if not args.resume and (folder / "units").is_dir():
+        import shutil
+
+        shutil.rmtree(folder / "units")  # an earlier run's units: --force replaces them
     if args.doc:
         _check_document(args.doc)
     paths = _model_paths(args, sizes["methods"])
@@ -365,7 +375,9 @@ def run(args: argparse.Namespace) -> int:
     progress, bar = progress_bar(args.quiet, "eval")
 
     try:
-        results = run_evaluation(config, items, generators, evaluator, progress, workers=workers, load=load)
+        results = run_evaluation(
+            config, items, generators, evaluator, progress, workers=workers, load=load, units_folder=folder / "units"
+        )
     finally:
         if bar is not None:
             bar.close()

@@ -7,6 +7,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -31,6 +32,7 @@ from keytween.evaluation.protocols import (
     setting_generator,
     settings_for,
 )
+from keytween.evaluation.resume import fingerprint, load_unit, save_unit
 from keytween.evaluation.scoring import (
     EDIT_METRICS,
     GENERATION_METRICS,
@@ -319,6 +321,7 @@ def run_evaluation(
     progress: Progress | None = None,
     workers: int = 1,
     load: Callable[[], tuple[list[MotionItem], dict, object]] | None = None,
+    units_folder: Path | None = None,
 ) -> EvalResults:
     """Run config's protocols on test items with generators ({'main'|'locg'|'glog': MotionGenerator}) and score
     each row with the evaluator; rows whose model is missing are left out with a note.
@@ -326,7 +329,8 @@ def run_evaluation(
     With workers > 1 the units (one setting in one repeat) run in that many processes, each of which
     calls `load` (picklable, no arguments) once for its own (items, generators, evaluator). Every unit
     draws its clips, keyframes and seeds from (seed, repeat, setting), so the tables are the same as
-    from one process."""
+    from one process. units_folder: each finished unit is kept there, and a unit kept there by a run of
+    the same settings, models and evaluator is read instead of made (evaluation.resume)."""
     started = time.perf_counter()
     if not isinstance(workers, int) or workers < 1:
         raise InputError(f"--workers must be a whole number >= 1, got {workers}")
@@ -362,12 +366,7 @@ def run_evaluation(
             progress(done, total)
 
     tick(0)  # the total, before the first unit ends
-    workers = min(workers, len(units))  # more processes than units would only load the models
-    if workers == 1:
-        finished = [work.run(unit, tick) for unit in units]
-    else:
-        work.fid_reference()  # embedded here once instead of in every worker
-        finished = _run_in_processes(units, counts, work, workers, load, tick)
+    finished = _run_units(work, units, counts, workers, load, tick, units_folder)
     examples = Examples(fps=work.fps)
     for result in sorted(finished, key=lambda result: (result.unit.repeat, result.unit.plan)):
         for row, values, seconds in zip(tables[result.unit.plan].rows, result.values, result.seconds, strict=True):
@@ -382,6 +381,47 @@ def run_evaluation(
     return EvalResults(
         config, tables, notes, used, len(work.clips), examples, time.perf_counter() - started, workers, retrieval
     )
+
+
+def _run_units(
+    work: _Work, units: list[_Unit], counts: dict[int, int], workers: int, load, tick, units_folder: Path | None
+) -> list[_UnitResult]:
+    """Every unit's result: read from units_folder where a matching one is kept there, else made (in
+    `workers` processes) and kept there as it ends."""
+    digests = {plan: _fingerprint(work, plan) for plan in range(len(work.plans))}
+    finished, pending = [], []
+    for unit in units:
+        kept = None if units_folder is None else load_unit(units_folder, unit.repeat, unit.plan, digests[unit.plan])
+        if kept is None:
+            pending.append(unit)
+        else:
+            finished.append(_UnitResult(unit, *kept))
+            tick(counts[unit.plan])
+
+    def keep(result: _UnitResult) -> None:
+        if units_folder is not None:
+            unit = result.unit
+            save_unit(
+                units_folder, unit.repeat, unit.plan, digests[unit.plan], result.values, result.seconds, result.examples
+            )
+
+    workers = min(workers, len(pending))  # more processes than units would only load the models
+    if workers == 1:
+        for unit in pending:
+            finished.append(work.run(unit, tick))
+            keep(finished[-1])
+    elif pending:
+        work.fid_reference()  # embedded here once instead of in every worker
+        finished += _run_in_processes(pending, counts, work, workers, load, tick, keep)
+    return finished
+
+
+def _fingerprint(work: _Work, plan: int) -> str:
+    """What a unit of this plan depends on (evaluation.resume.fingerprint)."""
+    setting, rows = work.plans[plan]
+    models = {role: str(getattr(getattr(g, "loaded", None), "path", g)) for role, g in work.generators.items()}
+    evaluator = str(getattr(work.evaluator, "path", type(work.evaluator).__name__))
+    return fingerprint(asdict(work.config), setting, [row.key for row in rows], models, evaluator)
 
 
 def _check_work(work: _Work, generators: dict, config: EvalConfig) -> None:
@@ -422,7 +462,13 @@ def _run_unit(unit: _Unit) -> _UnitResult:
 
 
 def _run_in_processes(
-    units: list[_Unit], counts: dict[int, int], work: _Work, workers: int, load: Callable, tick: Callable[[int], None]
+    units: list[_Unit],
+    counts: dict[int, int],
+    work: _Work,
+    workers: int,
+    load: Callable,
+    tick: Callable[[int], None],
+    keep: Callable[[_UnitResult], None],
 ) -> list[_UnitResult]:
     """Run the units in `workers` spawned processes, the costliest first (edits cost about five
     generations), splitting this process's torch threads between them."""
@@ -444,6 +490,7 @@ def _run_in_processes(
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for future in done:
                 finished.append(future.result())  # a worker's error is raised here, as it was raised there
+                keep(finished[-1])
                 tick(counts[pending.pop(future).plan])
         return finished
     except BrokenProcessPool as error:
