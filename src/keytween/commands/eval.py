@@ -33,32 +33,7 @@ def register(commands: argparse._SubParsersAction) -> None:
         help="inbetween, partial, sparsity, edit, a comma-separated list, or all "
         "(default); or real: keys every 2 s from real captures (--data bvh:PATH), scored against the capture",
     )
-    parser.add_argument(
-        "--samples",
-        help="test clips per repeat: all (the whole test split, the field's protocol; "
-        "the default), a multiple of 32, or fewer than 32 (--quick: 32)",
-    )
-    parser.add_argument("--repeats", type=int, default=3, help="repeats, each with new clips and keyframes (default 3)")
-    parser.add_argument(
-        "--mm-texts",
-        type=int,
-        help="captions per repeat that get --mm-samples motions more per "
-        f"row, for MModality (default {FIELD_MM_TEXTS}, the field's; --quick: {QUICK['mm_texts']}; "
-        "0: not measured)",
-    )
-    parser.add_argument(
-        "--mm-samples",
-        type=int,
-        default=FIELD_MM_SAMPLES,
-        help=f"motions per caption for MModality (default {FIELD_MM_SAMPLES}: the field's)",
-    )
-    parser.add_argument(
-        "--quick",
-        action="store_true",
-        help=f"the budget run: {QUICK['samples']} clips per repeat "
-        f"and {QUICK['mm_texts']} MModality captions unless given (every column kept; the FID floor "
-        "column states what that size costs); about 1.5 h on 2 cores (docs/results.md)",
-    )
+    _add_size_arguments(parser)
     parser.add_argument(
         "--doc",
         help="a Markdown page whose section between the 'keytween eval: begin' and "
@@ -102,6 +77,36 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     add_bvh_arguments(parser)
     parser.set_defaults(handler=run)
+
+
+def _add_size_arguments(parser: argparse.ArgumentParser) -> None:
+    """How much the run measures: clips, repeats, multimodality, the budget run."""
+    parser.add_argument(
+        "--samples",
+        help="test clips per repeat: all (the whole test split, the field's protocol; "
+        "the default), a multiple of 32, or fewer than 32 (--quick: 32)",
+    )
+    parser.add_argument("--repeats", type=int, default=3, help="repeats, each with new clips and keyframes (default 3)")
+    parser.add_argument(
+        "--mm-texts",
+        type=int,
+        help="captions per repeat that get --mm-samples motions more per "
+        f"row, for MModality (default {FIELD_MM_TEXTS}, the field's; --quick: {QUICK['mm_texts']}; "
+        "0: not measured)",
+    )
+    parser.add_argument(
+        "--mm-samples",
+        type=int,
+        default=FIELD_MM_SAMPLES,
+        help=f"motions per caption for MModality (default {FIELD_MM_SAMPLES}: the field's)",
+    )
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help=f"the budget run: {QUICK['samples']} clips per repeat "
+        f"and {QUICK['mm_texts']} MModality captions unless given (every column kept; the FID floor "
+        "column states what that size costs); more than 2 h on 2 cores (docs/results.md): --resume continues it",
+    )
 
 
 def _add_model_arguments(parser: argparse.ArgumentParser) -> None:
@@ -330,7 +335,7 @@ def run(args: argparse.Namespace) -> int:
     from keytween.errors import InputError
     from keytween.evaluation.methods import parse_methods
     from keytween.evaluation.protocols import eligible_clips, parse_protocols
-    from keytween.evaluation.report import check_output_folder, update_document, write_report
+    from keytween.evaluation.report import update_document, write_report
     from keytween.evaluation.runner import EvalConfig, run_evaluation
     from keytween.evaluator import default_evaluator_path
     from keytween.limits import check_device
@@ -354,11 +359,7 @@ def run(args: argparse.Namespace) -> int:
     mm_texts = lambda samples: args.mm_texts if args.mm_texts_chosen else min(args.mm_texts, samples)  # noqa: E731
     checked = max(R_PRECISION_BATCH, args.mm_texts) if whole_split else int(args.samples)
     EvalConfig(samples=checked, whole_split=whole_split, mm_texts=mm_texts(checked), **sizes)
-    folder = check_output_folder(args.out, args.force or args.resume)
-    if not args.resume and (folder / "units").is_dir():
-        import shutil
-
-        shutil.rmtree(folder / "units")  # an earlier run's units: --force replaces them
+    folder = _output_folder(args)
     if args.doc:
         _check_document(args.doc)
     paths = _model_paths(args, sizes["methods"])
@@ -395,11 +396,28 @@ def run(args: argparse.Namespace) -> int:
     files = write_report(results, folder, run_info)
     if args.doc:
         print(f"updated the evaluation section of {update_document(args.doc, folder / 'results.md')}")
+    _print_summary(results)
+    print(f"wrote {len(files)} files to {folder} in {run_info['total_seconds']:.1f} s")
+    return 0
+
+
+def _output_folder(args: argparse.Namespace):
+    """--out, checked (--resume: a non-empty folder is taken; without it an earlier run's units go)."""
+    import shutil
+
+    from keytween.evaluation.report import check_output_folder
+
+    folder = check_output_folder(args.out, args.force or args.resume)
+    if not args.resume and (folder / "units").is_dir():
+        shutil.rmtree(folder / "units")  # an earlier run's units: --force replaces them
+    return folder
+
+
+def _print_summary(results) -> None:
+    """The tables' sizes, the run's notes and the evaluator's sanity check, one line each."""
     for table in results.tables:
         print(f"{table.setting.title}: {len(table.rows)} rows")
     for note in results.notes:
         print(f"note: {note}")
     if results.retrieval is not None:
         print(f"evaluator sanity: {results.retrieval.describe('real test')}")
-    print(f"wrote {len(files)} files to {folder} in {run_info['total_seconds']:.1f} s")
-    return 0

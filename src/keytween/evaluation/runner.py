@@ -35,14 +35,14 @@ from keytween.evaluation.protocols import (
 from keytween.evaluation.resume import fingerprint, load_unit, save_unit
 from keytween.evaluation.scoring import (
     EDIT_METRICS,
+    FIELD_MM_SAMPLES,
     GENERATION_METRICS,
     MIN_MULTIMODALITY_SAMPLES,
     EmbeddingCache,
     Reference,
     Summary,
-    diversity_pairs,
+    method_notes,
     multimodality_of,
-    r_precision_batch,
     score,
     summarize,
 )
@@ -60,9 +60,6 @@ MIN_SAMPLES = R_PRECISION_TOP_K + 1
 # Multimodality is measured where the paper reports its text metrics (its main table and partial control):
 # every caption costs mm_samples more motions per row.
 MULTIMODALITY_PROTOCOLS: tuple[str, ...] = ("inbetween", "partial")
-# The field's multimodality (MDM on HumanML3D): 100 captions, 30 motions each.
-FIELD_MM_TEXTS = 100
-FIELD_MM_SAMPLES = 30
 
 
 @dataclass(frozen=True)
@@ -338,7 +335,8 @@ def run_evaluation(
         raise ValueError("workers > 1 needs `load`, which each worker process calls for its models and data")
     work = _Work(config, items, generators, evaluator)
     _check_work(work, generators, config)
-    notes = work.notes + _method_notes(config, len(work.clips))
+    mm_tables = " and ".join(PROTOCOL_TITLES[protocol] for protocol in MULTIMODALITY_PROTOCOLS)
+    notes = work.notes + method_notes(config, len(work.clips), mm_tables)
     tables = [
         TableResult(
             setting,
@@ -506,41 +504,3 @@ def _multimodal_motions(config: EvalConfig, setting: Setting, rows: list[Method]
     if not has_multimodality(setting, config):
         return 0
     return config.mm_texts * config.mm_samples * sum(row.key != "real" for row in rows)
-
-
-def _method_notes(config: EvalConfig, reference_clips: int) -> list[str]:
-    notes = [
-        f"FID is measured against all {reference_clips} eligible test clips (the same reference for every "
-        f"row). The FID floor column is the FID of the repeat's own {config.samples} real clips against that "
-        "reference: what the sample size alone scores; read each FID against it"
-    ]
-    if config.samples % R_PRECISION_BATCH and config.samples > R_PRECISION_BATCH:
-        used = config.samples // R_PRECISION_BATCH * R_PRECISION_BATCH
-        notes.append(
-            f"R-precision over {used // R_PRECISION_BATCH} batches of {R_PRECISION_BATCH} ({used} of the "
-            f"{config.samples} clips; as T2M's loader, the last incomplete batch is left out)"
-        )
-    if config.mm_texts:
-        captions = f"{config.mm_texts} caption{'s' if config.mm_texts > 1 else ''}"
-        tables = " and ".join(PROTOCOL_TITLES[protocol] for protocol in MULTIMODALITY_PROTOCOLS)
-        notes.append(
-            f"MModality: {captions} per repeat, {config.mm_samples} motions each, 10 random pairs per "
-            f"caption (MDM; the field uses {FIELD_MM_TEXTS} captions of {FIELD_MM_SAMPLES}), in the "
-            f"{tables} tables; — for Real, which has one motion per caption"
-        )
-    else:
-        notes.append("MModality not measured (--mm-texts 0)")
-    batch = r_precision_batch(config.samples)
-    if batch < R_PRECISION_BATCH:
-        notes.append(
-            f"R-precision in one batch of {batch} samples (fewer than {R_PRECISION_BATCH}), so chance is "
-            f"k/{batch}, not k/{R_PRECISION_BATCH}: not comparable with tables in batches of 32"
-        )
-    if diversity_pairs(config.samples) is None:
-        notes.append(
-            f"Diversity averages every pair of the {config.samples} samples (fewer than 300 for the field's "
-            "300 random pairs)"
-        )
-    if config.repeats == 1:
-        notes.append("one repeat: no confidence interval (n/a)")
-    return notes

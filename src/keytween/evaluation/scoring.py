@@ -22,6 +22,7 @@ import hashlib
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -55,6 +56,14 @@ from keytween.metrics_field import (
     kre_xz,
     skating_ratio_gmd,
 )
+
+if TYPE_CHECKING:
+    from keytween.evaluation.runner import EvalConfig
+
+
+# The field's multimodality (MDM on HumanML3D): 100 captions, 30 motions each.
+FIELD_MM_TEXTS = 100
+FIELD_MM_SAMPLES = 30
 
 
 @dataclass(frozen=True)
@@ -255,3 +264,42 @@ def summarize(values: list[float] | tuple[float, ...]) -> Summary:
         return Summary(float(array.mean()), None, tuple(float(v) for v in array))
     half = float(t.ppf(0.975, len(array) - 1) * array.std(ddof=1) / math.sqrt(len(array)))
     return Summary(float(array.mean()), half, tuple(float(v) for v in array))
+
+
+def method_notes(config: EvalConfig, reference_clips: int, mm_tables: str) -> list[str]:
+    """The notes under a run's tables that its sizes call for: the FID reference and floor, R-precision's
+    batches, multimodality's captions (in the tables named mm_tables), diversity's pairs, one repeat."""
+    notes = [
+        f"FID is measured against all {reference_clips} eligible test clips (the same reference for every "
+        f"row). The FID floor column is the FID of the repeat's own {config.samples} real clips against that "
+        "reference: what the sample size alone scores; read each FID against it"
+    ]
+    if config.samples % R_PRECISION_BATCH and config.samples > R_PRECISION_BATCH:
+        used = config.samples // R_PRECISION_BATCH * R_PRECISION_BATCH
+        notes.append(
+            f"R-precision over {used // R_PRECISION_BATCH} batches of {R_PRECISION_BATCH} ({used} of the "
+            f"{config.samples} clips; as T2M's loader, the last incomplete batch is left out)"
+        )
+    if config.mm_texts:
+        captions = f"{config.mm_texts} caption{'s' if config.mm_texts > 1 else ''}"
+        notes.append(
+            f"MModality: {captions} per repeat, {config.mm_samples} motions each, 10 random pairs per "
+            f"caption (MDM; the field uses {FIELD_MM_TEXTS} captions of {FIELD_MM_SAMPLES}), in the "
+            f"{mm_tables} tables; — for Real, which has one motion per caption"
+        )
+    else:
+        notes.append("MModality not measured (--mm-texts 0)")
+    batch = r_precision_batch(config.samples)
+    if batch < R_PRECISION_BATCH:
+        notes.append(
+            f"R-precision in one batch of {batch} samples (fewer than {R_PRECISION_BATCH}), so chance is "
+            f"k/{batch}, not k/{R_PRECISION_BATCH}: not comparable with tables in batches of 32"
+        )
+    if diversity_pairs(config.samples) is None:
+        notes.append(
+            f"Diversity averages every pair of the {config.samples} samples (fewer than 300 for the field's "
+            "300 random pairs)"
+        )
+    if config.repeats == 1:
+        notes.append("one repeat: no confidence interval (n/a)")
+    return notes
