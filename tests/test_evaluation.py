@@ -524,12 +524,12 @@ def test_cli_sizes_quick_all_and_doc(tmp_path, tiny_model, tiny_evaluator, cli_d
 
     from keytween.commands import eval as eval_command
     from keytween.commands.eval import FIELD_MM_TEXTS, QUICK, resolve_sizes
-    from keytween.evaluation import runner
+    from keytween.evaluation import scoring
 
     # The command writes the field's sizes down too (so that --help does not import the evaluation).
     assert (eval_command.FIELD_MM_TEXTS, eval_command.FIELD_MM_SAMPLES) == (
-        runner.FIELD_MM_TEXTS,
-        runner.FIELD_MM_SAMPLES,
+        scoring.FIELD_MM_TEXTS,
+        scoring.FIELD_MM_SAMPLES,
     )
 
     field = argparse.Namespace(samples=None, quick=False, mm_texts=None)

@@ -8,7 +8,7 @@ from keytween.commands.bvh_args import add_bvh_arguments, bvh_kwargs
 from keytween.defaults import DEFAULT_SPACING, DEFAULT_STEPS
 from keytween.sampling import TIMESTEP_SPACINGS
 
-# The field's multimodality sizes (keytween.evaluation.runner: FIELD_MM_TEXTS, FIELD_MM_SAMPLES), written
+# The field's multimodality sizes (keytween.evaluation.scoring: FIELD_MM_TEXTS, FIELD_MM_SAMPLES), written
 # here too so that `keytween --help` does not import the evaluation.
 FIELD_MM_TEXTS = 100
 FIELD_MM_SAMPLES = 30
