@@ -3,8 +3,9 @@ killed process) continues where it stopped: `keytween eval --resume` makes only 
 
 A unit (one setting in one repeat) is stored when it ends as `units/r<repeat>-p<plan>.json` in the
 output folder: its scores and seconds per row, and the fingerprint of what made them (the run's
-settings, the setting, its rows, the models and the evaluator); the figures' examples, where the unit
-has them, beside it as a `.npz`. A file whose fingerprint differs from the run's is made again."""
+settings, the setting, its rows, the weights of the models and of the evaluator); the figures'
+examples, where the unit has them, beside it as a `.npz`. A file whose fingerprint differs from the
+run's is made again."""
 
 from __future__ import annotations
 
@@ -24,6 +25,17 @@ def fingerprint(config: dict, setting: Setting, rows: list[str], models: dict[st
     """A digest of everything a unit's scores depend on."""
     stated = {"config": config, "setting": asdict(setting), "rows": rows, "models": models, "evaluator": evaluator}
     return hashlib.sha256(json.dumps(stated, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def weights_digest(*holders) -> str:
+    """A digest of the tensors in the state dicts of holders (networks, normalizers): what a model or an
+    evaluator is, whatever folder it was read from (a retrained model at the same path differs)."""
+    digest = hashlib.sha256()
+    for holder in holders:
+        for name, tensor in sorted(holder.state_dict().items()):
+            digest.update(name.encode())
+            digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return digest.hexdigest()
 
 
 def _name(repeat: int, plan: int) -> str:

@@ -32,7 +32,7 @@ from keytween.evaluation.protocols import (
     setting_generator,
     settings_for,
 )
-from keytween.evaluation.resume import fingerprint, load_unit, save_unit
+from keytween.evaluation.resume import fingerprint, load_unit, save_unit, weights_digest
 from keytween.evaluation.scoring import (
     EDIT_METRICS,
     FIELD_MM_SAMPLES,
@@ -386,7 +386,7 @@ def _run_units(
 ) -> list[_UnitResult]:
     """Every unit's result: read from units_folder where a matching one is kept there, else made (in
     `workers` processes) and kept there as it ends."""
-    digests = {plan: _fingerprint(work, plan) for plan in range(len(work.plans))}
+    digests = {} if units_folder is None else _fingerprints(work)
     finished, pending = [], []
     for unit in units:
         kept = None if units_folder is None else load_unit(units_folder, unit.repeat, unit.plan, digests[unit.plan])
@@ -414,12 +414,16 @@ def _run_units(
     return finished
 
 
-def _fingerprint(work: _Work, plan: int) -> str:
-    """What a unit of this plan depends on (evaluation.resume.fingerprint)."""
-    setting, rows = work.plans[plan]
-    models = {role: str(getattr(getattr(g, "loaded", None), "path", g)) for role, g in work.generators.items()}
-    evaluator = str(getattr(work.evaluator, "path", type(work.evaluator).__name__))
-    return fingerprint(asdict(work.config), setting, [row.key for row in rows], models, evaluator)
+def _fingerprints(work: _Work) -> dict[int, str]:
+    """What the units of each plan depend on (evaluation.resume.fingerprint): the run's settings, the
+    plan's setting and rows, and the weights of the models and of the evaluator, each digested once."""
+    models = {role: weights_digest(g.loaded.model, g.normalizer) for role, g in work.generators.items()}
+    evaluator = weights_digest(work.evaluator, work.evaluator.normalizer)
+    config = asdict(work.config)
+    return {
+        plan: fingerprint(config, setting, [row.key for row in rows], models, evaluator)
+        for plan, (setting, rows) in enumerate(work.plans)
+    }
 
 
 def _check_work(work: _Work, generators: dict, config: EvalConfig) -> None:
