@@ -238,8 +238,8 @@ def _whole_body_restarts(rotations, root, offsets, targets, pinned) -> list[tupl
     leave the pelvis one degree of freedom can hold a near-solution on the wrong side of it); then the
     pose that missed and the rest pose, each moved as one rigid body onto the pinned targets (Kabsch:
     roma.rigid_points_registration; with fewer than three pinned joints, moved only)."""
-    joints = forward_kinematics(rotations, root, offsets)
-    start_rotations, start_root = inverse_kinematics(torch.where(pinned[..., None] > 0, targets, joints), offsets)
+    missed = forward_kinematics(rotations, root, offsets)
+    start_rotations, start_root = inverse_kinematics(torch.where(pinned[..., None] > 0, targets, missed), offsets)
     starts = []
     for turn in RESTART_TURNS:
         turned = start_rotations.clone()
@@ -247,8 +247,11 @@ def _whole_body_restarts(rotations, root, offsets, targets, pinned) -> list[tupl
         starts.append((turned, start_root))
     rest = torch.eye(3, dtype=torch.float64).expand_as(rotations)
     enough = ((pinned > 0).sum(-1) >= 3)[:, None]
-    for pose, pelvis in ((rotations, root), (rest, torch.zeros_like(root))):
-        joints = forward_kinematics(pose, pelvis, offsets)
+    rest_root = torch.zeros_like(root)
+    for pose, pelvis, joints in (
+        (rotations, root, missed),
+        (rest, rest_root, forward_kinematics(rest, rest_root, offsets)),
+    ):
         turn, shift = roma.rigid_points_registration(joints, targets, weights=pinned + 1e-9)
         mean_shift = ((targets - joints) * pinned[..., None]).sum(-2) / pinned.sum(-1).clamp(min=1)[:, None]
         turn = torch.where(enough[..., None], turn, torch.eye(3, dtype=torch.float64))
