@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -164,3 +165,89 @@ def test_swings_are_re_timed_in_generation_only():
     # the way the body goes is the same (its height may differ: the pelvis drops to reach a plant) ...
     assert np.abs(own.joints[:, 0, [0, 2]] - generated.joints[:, 0, [0, 2]]).max() < 1e-9
     assert np.abs(own.joints[:, [7, 8, 10, 11]] - generated.joints[:, [7, 8, 10, 11]]).max() > 0.01  # ... the feet not
+
+
+def _shuffling_run(frames: int = 30, body_speed: float = 3.0, foot_speed: float = 3.0):
+    """Joints (frames, 22, 3) of a network's shuffling run: the pelvis moves at body_speed (m/s), the left
+    toe lies on the floor for frames 10-19 moving at foot_speed, and is 20 cm up elsewhere; the right foot
+    is in the air."""
+    t = np.arange(frames) / FPS
+    joints = np.zeros((frames, NUM_JOINTS, 3))
+    joints[:, :, 1] = 0.9
+    joints[:, :, 0] = body_speed * t[:, None]
+    low = (np.arange(frames) >= 10) & (np.arange(frames) < 20)
+    x = body_speed * t[10] + foot_speed * (t - t[10])
+    joints[:, 10, 0] = np.where(low, x, joints[:, 10, 0])
+    joints[:, 10, 1] = np.where(low, 0.005, 0.2)
+    joints[:, 7, 0], joints[:, 7, 1] = joints[:, 10, 0] - 0.15, joints[:, 10, 1] + 0.08
+    joints[:, [8, 11], 1] = 0.5
+    return joints
+
+
+def test_a_foot_skating_along_the_floor_with_the_body_is_planted_while_the_body_passes_over_it():
+    from keytween.solve.plant import SLIDE_REACH
+
+    joints = _shuffling_run()
+    channels = np.zeros((len(joints), 4))  # the model's contact channels say: no contact
+    generated = detect_contacts(joints, FPS, Skeleton.default(), channels, SolveConfig.for_generation())
+    held = np.flatnonzero(generated[:, 1])
+    assert len(held) >= 3 and held.min() >= 10 and held.max() < 20  # a stance inside the stretch ...
+    pelvis = joints[held, 0, 0]
+    assert np.ptp(pelvis) <= 2 * SLIDE_REACH + 1e-9  # ... as long as the body passes over the foot
+    assert np.array_equal(generated[:, 0], generated[:, 1])  # the ankle is low too: the whole foot
+    # Edits and cleanup keep the motion's own contacts: the skating foot is too fast for them.
+    assert not detect_contacts(joints, FPS, Skeleton.default(), channels, SolveConfig())[:, :2].any()
+
+
+@pytest.mark.parametrize(
+    ("body_speed", "foot_speed", "why"),
+    [(1.4, 4.0, "a swinging toe that dips through the floor overtakes the body"), (3.0, 1.0, "slow: not skating")],
+)
+def test_a_low_toe_that_is_not_skating_with_the_body_is_left_to_the_other_rules(body_speed, foot_speed, why):
+    joints = _shuffling_run(body_speed=body_speed, foot_speed=foot_speed)
+    channels = np.zeros((len(joints), 4))
+    with_slides = detect_contacts(joints, FPS, Skeleton.default(), channels, SolveConfig.for_generation())
+    without = detect_contacts(joints, FPS, Skeleton.default(), channels, SolveConfig.for_generation(slides=False))
+    assert np.array_equal(with_slides, without), why
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    seed=st.integers(0, 2**16),
+    height=st.floats(-0.02, 0.05),
+    speed=st.floats(1.6, 6.0),
+    key=st.integers(12, 18) | st.none(),
+)
+def test_a_toe_skimming_the_floor_is_lifted_clear_except_at_plants_and_keys(seed, height, speed, key):
+    from keytween.solve.swing import CLEARANCE, clear_floor
+
+    rng = np.random.default_rng(seed)
+    frames = 30
+    planted = np.zeros(frames, bool)
+    planted[:6] = planted[24:] = True
+    free = np.ones(frames, bool)
+    if key is not None:
+        free[key] = False
+    x = np.concatenate([np.zeros(6), np.cumsum(np.full(18, speed / FPS)), np.full(6, 18 * speed / FPS)])
+    toe = np.stack([x + 0.15, np.where(planted, 0.0, height + rng.uniform(0, 0.005, frames)), np.zeros(frames)], 1)
+    ankle = toe + [-0.15, 0.08, 0.0]
+    new_ankle, new_toe = clear_floor(ankle, toe, planted, free, FPS, 0.0)
+    fixed = planted | ~free
+    assert np.array_equal(new_toe[fixed], toe[fixed]) and np.array_equal(new_ankle[fixed], ankle[fixed])
+    assert np.array_equal(new_toe[:, [0, 2]], toe[:, [0, 2]])  # only raised
+    lift = new_toe[:, 1] - toe[:, 1]
+    assert np.allclose(new_ankle[:, 1] - ankle[:, 1], lift) and lift.min() >= 0  # the foot keeps its shape
+    # Away from the plants and the key, the toe is clear of the floor ...
+    away = np.ones(frames, bool)
+    for t in np.flatnonzero(fixed):
+        away[max(0, t - 3) : t + 4] = False
+    assert np.all(new_toe[away, 1] >= 0.8 * CLEARANCE)
+    # ... and it gets there smoothly (m/s^2; a one-frame lift of 6 cm: 24).
+    assert np.abs(np.diff(lift, 2)).max() * FPS**2 < 12.0
+    # A foot already clear, or slower than a skimming foot, is left as it is.
+    high = toe.copy()
+    high[~planted, 1] = CLEARANCE + 0.001
+    assert np.array_equal(clear_floor(high + [-0.15, 0.08, 0.0], high, planted, free, FPS, 0.0)[1], high)
+    slow = toe.copy()
+    slow[:, 0] = 0.15 + np.cumsum(np.where(planted, 0.0, 1.0 / FPS))  # 1 m/s
+    assert np.array_equal(clear_floor(slow + [-0.15, 0.08, 0.0], slow, planted, free, FPS, 0.0)[1], slow)

@@ -31,11 +31,15 @@ class SolveConfig:
     # Re-time each foot's swing between plants (solve.swing). Generation only: a network's feet land late
     # and drag; a motion being edited or cleaned keeps its own steps.
     swing: bool = False
+    # Plant a toe that stays on the floor however fast it moves (plant._slides). Generation only: a
+    # network's running foot skates along the floor; a motion being edited or cleaned keeps its timing.
+    slides: bool = False
 
     @classmethod
     def for_generation(cls, **changes) -> SolveConfig:
-        """The settings generation solves with: these defaults, the route and the re-timed swings on."""
-        return cls(**{"route_gap": GENERATION_ROUTE_GAP, "swing": True, **changes})
+        """The settings generation solves with: these defaults, the route, the re-timed swings and the
+        skating toes planted."""
+        return cls(**{"route_gap": GENERATION_ROUTE_GAP, "swing": True, "slides": True, **changes})
 
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():

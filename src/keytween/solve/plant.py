@@ -11,8 +11,8 @@ import torch
 from keytween.skeleton import PARENTS, Skeleton, forward_kinematics, rotation_between, world_rotations
 from keytween.solve.config import SolveConfig
 from keytween.solve.smoothing import whittaker
+from keytween.solve.swing import clear_floor, swing_targets
 from keytween.solve.swing import runs as _segments
-from keytween.solve.swing import swing_targets
 
 # Foot joints in the order of the contact channels: left ankle, left toe, right ankle, right toe.
 FOOT_JOINTS = (7, 10, 8, 11)
@@ -48,7 +48,9 @@ def detect_contacts(
 ) -> np.ndarray:
     """Foot contacts (frames, 4) of one clip (frames, 22, 3): low (within contact_height of the floor,
     ankles measured over their rest height above the toes), no faster than contact_speed (horizontally),
-    and, where the model's contact channels are given (probabilities (frames, 4)), above 0.5 there."""
+    and, where the model's contact channels are given (probabilities (frames, 4)), above 0.5 there; and
+    in any case a foot that slows to a stop near the floor (a step) and, with config.slides, a toe that
+    stays on the floor (a foot skating along it)."""
     feet = joints[:, list(FOOT_JOINTS)]  # (frames, 4, 3)
     height = feet[..., 1] - config.floor
     limit = _contact_heights(skeleton, config)
@@ -58,7 +60,66 @@ def detect_contacts(
     if probabilities is not None:
         contacts &= np.asarray(probabilities, np.float64)[: len(joints)] > 0.5
     contacts |= _steps(feet, height, speed, limit + STEP_MARGIN, config.contact_speed)
+    if config.slides:
+        contacts |= _slides(height, speed, joints[:, 0], limit, fps, contacts, config.contact_speed)
     return np.stack([_clean_contacts(contacts[:, k]) for k in range(4)], axis=1)
+
+
+# A toe that stays within this height (m) of the floor ...
+SLIDE_HEIGHT = 0.02
+# ... for at least this long (s) stands on it, however fast it moves: real toes that low for that long
+# are in stance (Bandai-Namco walks and runs: median 0.03 m/s, 90 % under 0.15 m/s), while a network's
+# running foot often skates along the floor at the body's speed (3 m/s) and never slows to a step.
+SLIDE_DURATION = 0.15
+# Such a foot is held while the pelvis stays within this distance (m, horizontally) of where it was at
+# the foot's slowest frame on the floor: a stance of real capture lasts while the pelvis travels 0.6-0.9
+# m (0.6 s of a walk at 1.4 m/s, 0.2 s of a run at 3.3 m/s); a foot held longer could not be reached.
+SLIDE_REACH = 0.35
+# A skating foot moves with the body, no faster than this times the pelvis's speed; a swinging foot
+# overtakes it (on average at twice its speed), and one that dips through the floor mid-swing is no stance.
+SKATE_RATIO = 1.3
+
+
+def _slides(
+    height: np.ndarray,
+    speed: np.ndarray,
+    pelvis: np.ndarray,
+    limit: np.ndarray,
+    fps: float,
+    found: np.ndarray,
+    skate_speed: float,
+) -> np.ndarray:
+    """Contacts (frames, 4) where a toe (heights and horizontal speeds (frames, 4), FOOT_JOINTS order)
+    stays within SLIDE_HEIGHT of the floor for SLIDE_DURATION or longer, skating (its median speed there
+    above skate_speed, and no more than SKATE_RATIO times the pelvis's), with no contact of its foot
+    found there by the other rules (found (frames, 4)): around the slowest frame of each such stretch,
+    the frames of it while the pelvis (frames, 3) stays within SLIDE_REACH of where it was then; the toe
+    on those frames, and its ankle where that is low too (below its contact height `limit`). A stretch
+    with a contact already is a step the other rules placed (a network's walking foot often touches down
+    twice in one stance: a second plant there would make it hop)."""
+    slides = np.zeros(height.shape, dtype=bool)
+    step = np.linalg.norm(np.diff(pelvis[:, [0, 2]], axis=0), axis=-1) * fps
+    pelvis_speed = np.concatenate([step, step[-1:]]) if len(step) else np.zeros(len(pelvis))
+    shortest = max(2, round(SLIDE_DURATION * fps))
+    for ankle, toe in ((0, 1), (2, 3)):
+        for start, end in _segments(height[:, toe] < SLIDE_HEIGHT):
+            own = np.median(speed[start:end, toe])
+            body = np.median(pelvis_speed[start:end])
+            skating = own > skate_speed and own <= SKATE_RATIO * body
+            if end - start < shortest or not skating or found[start:end, [ankle, toe]].any():
+                continue
+            centre = start + int(np.argmin(speed[start:end, toe]))
+            away = np.linalg.norm((pelvis[start:end] - pelvis[centre])[:, [0, 2]], axis=-1)
+            held = np.zeros(end - start, dtype=bool)
+            first = last = centre - start
+            while first > 0 and away[first - 1] <= SLIDE_REACH:
+                first -= 1
+            while last + 1 < end - start and away[last + 1] <= SLIDE_REACH:
+                last += 1
+            held[first : last + 1] = True
+            slides[start:end, toe] = held
+            slides[start:end, ankle] = held & (height[start:end, ankle] < limit[ankle])
+    return slides
 
 
 # A foot that slows to a stop near the floor is a step, whatever the contact channels say: within this
@@ -260,6 +321,7 @@ def plant_feet(rotations, root, offsets, targets, pinned, probabilities, given, 
             if config.swing:
                 planted = contacts[b, :, 2 * side] | contacts[b, :, 2 * side + 1]
                 ankle_target, toe_target = swing_targets(ankle_target, toe_target, planted, free, fps, config.floor)
+                ankle_target, toe_target = clear_floor(ankle_target, toe_target, planted, free, fps, config.floor)
             # A planted toe with a lifting heel: the ankle turns about the toe, keeping the foot's length.
             around_toe = toe_target + lengths[toe] * _normalise(ankle_target - toe_target)
             toe_held = _plant_weight(contacts[b, :, 2 * side + 1], blend) * (

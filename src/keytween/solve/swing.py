@@ -8,11 +8,18 @@ least the line between its heights at the two plants plus a lift that rises and 
 phase (a sine, higher for longer steps, as real steps: 6-11 cm at the toes of a real walk). Only steps
 are changed: a swing that lifts the foot high (a kick, a foot raised), lasts long (standing on one leg)
 or includes a frame the foot may not be moved at (a keyframe of that leg) keeps its own motion.
+
+clear_floor() then lifts what is left skimming the floor: a foot that is not planted and moves faster
+than a stance foot does, with its toe lower than CLEARANCE, is raised to that height (smoothly, never at
+a plant or a keyframe); a network's running foot that drags along the floor across a keyframe, which
+swing_targets() leaves as it is, steps over it instead.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from keytween.solve.smoothing import whittaker
 
 # A swing is a step when its toe stays below this height above the floor (m) ...
 STEP_HEIGHT = 0.5
@@ -70,4 +77,38 @@ def swing_targets(
             base = own[0, 1] + (own[-1, 1] - own[0, 1]) * phase
             warped[:, 1] = np.maximum(warped[:, 1], base + lift)
             joint[frames[1:-1]] = warped[1:-1]  # the plants' own frames exactly as they were
+    return ankle, toe
+
+
+# A moving foot that is not planted keeps its toe at least this high (m) above the floor ...
+CLEARANCE = 0.06
+# ... when it moves faster than this (m/s, horizontally; a stance foot of real capture: < 0.15).
+SKIM_SPEED = 1.5
+
+
+def clear_floor(
+    ankle: np.ndarray, toe: np.ndarray, planted: np.ndarray, free: np.ndarray, fps: float, floor: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Ankle and toe targets (frames, 3) of one leg raised where the foot skims the floor: on frames that
+    are free, not planted and where the toe moves faster than SKIM_SPEED, the toe is lifted to CLEARANCE
+    above the floor; the lift (the same at the ankle, so the foot keeps its shape) is widened by a frame
+    either side and smoothed (Whittaker), and is 0 at plants and at frames that are not free."""
+    frames = len(toe)
+    if frames < 4:
+        return ankle, toe
+    step = np.linalg.norm(np.diff(toe[:, [0, 2]], axis=0), axis=-1) * fps
+    speed = np.concatenate([step[:1], np.maximum(step[1:], step[:-1]), step[-1:]])
+    moving = free & ~planted & (speed > SKIM_SPEED)
+    need = np.where(moving, np.clip(floor + CLEARANCE - toe[:, 1], 0.0, None), 0.0)
+    if not need.any():
+        return ankle, toe
+    padded = np.pad(need, 1, mode="edge")
+    widened = np.maximum(np.maximum(padded[:-2], padded[1:-1]), padded[2:])
+    fixed = planted | ~free
+    weights = np.where(fixed, 1e9, 1.0)[:, None]
+    lift = np.clip(whittaker(np.where(fixed, 0.0, widened)[:, None], weights, 4.0)[:, 0], 0.0, None)
+    lift[fixed] = 0.0
+    ankle, toe = ankle.copy(), toe.copy()
+    ankle[:, 1] += lift
+    toe[:, 1] += lift
     return ankle, toe
