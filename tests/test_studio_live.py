@@ -45,7 +45,11 @@ def test_a_bvh_download_does_not_wait_behind_video_renders(tmp_path):
         threads = [threading.Thread(target=download, args=(f"sample_{i}.mp4", str(i))) for i in range(3)]
         for thread in threads:
             thread.start()
-        time.sleep(0.5)
+        # All three admitted (two drawn, one waiting), however slowly a loaded machine serves them.
+        deadline = time.monotonic() + 30
+        while app.state.studio.renders.pending < 3:
+            assert time.monotonic() < deadline, f"{app.state.studio.renders.pending} of 3 renders admitted"
+            time.sleep(0.02)
         # A fourth video would wait beyond the limit: refused at once, with the published error body.
         status, content = fetch(f"{files}/sample_3.mp4")
         assert status == 429 and "being rendered" in json.loads(content)["detail"]

@@ -62,6 +62,12 @@ class RenderPool:
         self._lock = threading.Lock()  # guards _rendering
         self._pool_lock = threading.Lock()  # guards _pool
 
+    @property
+    def pending(self) -> int:
+        """How many videos are being drawn or wait for a worker."""
+        with self._lock:
+            return len(self._rendering)
+
     async def render(self, motion: Motion, path: Path) -> None:
         """Draw motion to path in a worker and wait for it (for the render already under way, if any);
         raise RendersBusy when too many wait, RenderFailed when the worker died, and the render's errors."""
