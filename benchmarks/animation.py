@@ -8,7 +8,10 @@ on the floor, cropped to the model's longest motion) three keyframe files made f
 every 2 s, the pelvis and wrists every 2 s, and the pelvis at both ends with the right wrist at the
 middle frame. Every sample is generated with the default settings, written with keytween's own writer
 (NPZ + BVH) and, when `blender` is on PATH, imported with Blender's BVH importer (tools/blender_bvh.py):
-the figures "in the BVH" are Blender's bone heads. Timing: the solve alone and the whole generation of
+the figures "in the BVH" are Blender's bone heads. Each real clip's own measures are kept too
+("real_clips"), and the summary counts, beside the samples that meet a target, those that meet it or
+do no worse than the real clip their keys come from (a real run is outside the jerk and glide targets).
+Timing: the solve alone and the whole generation of
 one 196-frame motion with keyframes (the example stretched), default and fast presets, medians.
 """
 
@@ -56,11 +59,17 @@ TARGETS = {
 }
 
 
-def real_cases(path: str, preset: str | None, fps: float, max_frames: int) -> list[tuple[str, str, Keyframes, int]]:
-    """(name, text, keyframes, length) for the three keyframe files made from one real clip."""
+def real_clip(path: str, preset: str | None, fps: float, max_frames: int) -> np.ndarray:
+    """A real clip's joints as the benchmark uses them: at fps, cropped to max_frames, its lowest toe on the floor."""
     motion = load_motion(path, fps=fps, preset=preset)
     joints = motion.joints[:max_frames].astype(np.float64)
-    joints[..., 1] -= joints[:, [10, 11], 1].min()  # the lowest toe on the floor
+    joints[..., 1] -= joints[:, [10, 11], 1].min()
+    return joints
+
+
+def real_cases(path: str, preset: str | None, fps: float, max_frames: int) -> list[tuple[str, str, Keyframes, int]]:
+    """(name, text, keyframes, length) for the three keyframe files made from one real clip."""
+    joints = real_clip(path, preset, fps, max_frames)
     length = len(joints)
     every = list(range(0, length, int(2 * fps))) + ([length - 1] if (length - 1) % int(2 * fps) else [])
     stem = Path(path).stem
@@ -172,13 +181,18 @@ def run_cases(generator: MotionGenerator, cases: list[tuple], samples: int) -> l
     return rows
 
 
-def summarize(rows: list[dict]) -> dict:
-    """Per measure of TARGETS: median, max, the target and how many samples meet it."""
+def summarize(rows: list[dict], real: dict[str, dict] | None = None) -> dict:
+    """Per measure of TARGETS: median, max, the target and how many samples meet it; with the real
+    clips' own measures (real: {clip stem: animation_report}), also how many meet it or do no worse
+    than the real clip their keyframes come from (real capture itself lies outside some targets: a
+    run's jerk and glide)."""
+    real = real or {}
     summary = {}
     for key, target in TARGETS.items():
-        values = [row[key] for row in rows if key in row]
-        if not values:
+        measured = [row for row in rows if key in row]
+        if not measured:
             continue
+        values = [row[key] for row in measured]
         passed = sum(check(v, target) for v in values)
         summary[key] = {
             "median": statistics.median(values),
@@ -186,6 +200,10 @@ def summarize(rows: list[dict]) -> dict:
             "target": f"{target[0]} {target[1]}",
             "samples_meeting": f"{passed}/{len(values)}",
         }
+        if real:
+            own = [real.get(row["case"].split("/")[0], {}).get(key) for row in measured]
+            within = sum(check(v, target) or (o is not None and v <= o) for v, o in zip(values, own, strict=True))
+            summary[key]["samples_meeting_or_within_real_clip"] = f"{within}/{len(values)}"
     return summary
 
 
@@ -217,22 +235,28 @@ def main() -> None:
     for name in EXAMPLES:
         stated = load_keyframes(str(resources.files("keytween").joinpath(f"examples/{name}")))
         cases.append((name, stated.text, stated.keyframes, stated.length))
+    real = {}
     for path in args.real:
         cases += real_cases(path, args.preset, generator.fps, generator.max_frames)
+        clip = real_clip(path, args.preset, generator.fps, generator.max_frames)
+        real[Path(path).stem] = animation_report(clip, generator.fps)
     rows = run_cases(generator, cases, args.samples)
-    summary = summarize(rows)
+    summary = summarize(rows, real)
     result = {
         "blender": shutil.which("blender") is not None,
         "samples": rows,
+        "real_clips": real,
         "summary": summary,
         "timing": timing(generator, args.repeats),
         "threads": args.threads,
     }
     Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
-    print(f"{'measure':36s} {'median':>10s} {'max':>10s}  target      meeting")
+    print(f"{'measure':36s} {'median':>10s} {'max':>10s}  target      meeting  (or within the real clip)")
     for key, entry in summary.items():
+        within = entry.get("samples_meeting_or_within_real_clip", "")
         print(
-            f"{key:36s} {entry['median']:10.4g} {entry['max']:10.4g}  {entry['target']:10s}  {entry['samples_meeting']}"
+            f"{key:36s} {entry['median']:10.4g} {entry['max']:10.4g}  {entry['target']:10s}  "
+            f"{entry['samples_meeting']:7s}  {within}"
         )
     for key in ("solve_s", "generate_default_s", "generate_fast_s", "generate_raw_s", "generate_50_leading_s"):
         print(f"{key:36s} {result['timing'][key]['median_s']:10.3f} s (median of {args.repeats})")

@@ -281,3 +281,31 @@ def test_a_facing_that_contradicts_its_full_pose_is_reported_and_the_pose_is_kep
     assert [(m.frame, m.joint) for m in misses] == [(12, "facing")]
     assert "57.3 degrees" in misses[0].describe()
     assert np.linalg.norm(result.joints[12] - clean[12], axis=-1).max() < 1e-4  # every joint met
+
+
+def test_a_bone_the_network_collapses_for_a_few_frames_does_not_pop_the_hand():
+    # A smooth clip whose right forearm shrinks to a tenth of its length for a few frames while its
+    # direction swings round and back (as the network's forearm does: 0.45 -> 0.07 -> 0.35 m in four
+    # frames): the fixed-length forearm must not follow that swing.
+    from keytween.solve.smoothing import steady_directions
+
+    skeleton = Skeleton.default()
+    clip = rigid_clip(skeleton, frames=40, seed=4)
+    elbow, wrist = 19, 21
+    broken = clip.copy()
+    squeeze = [0.6, 0.35, 0.2, 0.12, 0.1, 0.12, 0.2, 0.35, 0.6]
+    for k, t in enumerate(range(16, 25)):
+        turn = np.pi * 0.9 * np.sin(np.pi * k / 8)
+        c, s = np.cos(turn), np.sin(turn)
+        swung = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ (clip[t, wrist] - clip[t, elbow])
+        broken[t, wrist] = clip[t, elbow] + squeeze[k] * swung
+    ours = solve(broken, FPS, skeleton, None, None, SolveConfig()).joints
+
+    def peak_acceleration(joints):
+        return np.linalg.norm(np.diff(joints[:, wrist], 2, axis=0), axis=-1).max() * FPS**2
+
+    # m/s^2: the clip itself 13; following the collapsed bone's direction 78.
+    assert peak_acceleration(ours) < 2 * peak_acceleration(clip), peak_acceleration(ours)
+    # A clip whose bones are all near their length keeps its directions exactly.
+    data = torch.from_numpy(clip[None])
+    assert torch.equal(steady_directions(data, skeleton.tensor(), 16.0), data)

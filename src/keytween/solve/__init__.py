@@ -9,7 +9,9 @@ rotations plus a root path on a fixed Skeleton, in five steps:
    which leaves plausible motion exactly as it is) act on it and on the joints relative to it; the
    pinned entries of isolated keyframes get no weight, so the one-frame jump imputation leaves is not
    followed.
-2. Fit: the smoothed joints' bone directions on the skeleton (skeleton.inverse_kinematics); root
+2. Fit: the smoothed joints' bone directions on the skeleton (skeleton.inverse_kinematics), where a
+   bone the network collapsed to a fraction of its length takes its direction from the frames around
+   (smoothing.steady_directions: a fixed-length forearm would swing with it in one frame); root
    keyframes are met by correcting the root path between them in proportion to its speed (the
    paper's velocity-ratio rule, refinement.correct_path); in generated motions (config.route_gap), the
    pelvis then follows a smooth curve through root keyframes that are close together (solve.route).
@@ -51,7 +53,7 @@ from keytween.solve.config import SolveConfig
 from keytween.solve.plant import FOOT_JOINTS, detect_contacts, plant_feet
 from keytween.solve.reach import body_headings, heading_change, reach_keyframes, reach_pose
 from keytween.solve.route import follow_route
-from keytween.solve.smoothing import smooth_joints, smooth_through
+from keytween.solve.smoothing import smooth_joints, smooth_through, steady_directions
 
 __all__ = ["FACING", "FOOT_JOINTS", "KeyframeMiss", "SolveConfig", "SolveResult", "choose_skeleton",
            "detect_contacts", "facing_error", "reach_pose", "solve"]  # fmt: skip
@@ -131,7 +133,7 @@ def solve(
     targets, pinned, facing, facing_keyed = _dense_targets(keyframes, frames)
     offsets = skeleton.tensor()
 
-    smoothed = smooth_joints(data, pinned, fps, config)
+    smoothed = steady_directions(smooth_joints(data, pinned, fps, config), offsets, config.smoothing)
     rotations, root = inverse_kinematics(smoothed, offsets)
     root_keys = torch.nonzero(pinned[:, 0]).flatten().tolist()
     if root_keys:

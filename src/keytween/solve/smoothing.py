@@ -1,4 +1,5 @@
-"""Smoothing for the skeleton solve: Whittaker smoothing, a bound on third differences, root de-spiking."""
+"""Smoothing for the skeleton solve: Whittaker smoothing, a bound on third differences, root de-spiking,
+and steady bone directions where a network's bone collapses."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import numpy as np
 import torch
 from scipy.linalg import solveh_banded
 
-from keytween.skeleton import NUM_JOINTS
+from keytween.skeleton import NUM_JOINTS, PARENTS
 from keytween.solve.config import SolveConfig
 
 
@@ -142,3 +143,46 @@ def despike_path(path: np.ndarray, fps: float, window: int = 3) -> np.ndarray:
         return path.copy()
     velocity = np.where(jumps[:, None], median, velocity)
     return np.concatenate([path[:1], path[:1] + np.cumsum(velocity, axis=0)])
+
+
+# A bone of the network's joints shorter than this fraction of the skeleton's bone gives a direction
+# only partly to be trusted (fully below a tenth of it): the network shrinks a forearm from 0.45 m to
+# 0.07 m and back within four frames, and the direction of so short a bone swings a fixed-length
+# forearm through a one-frame pop of the hand.
+SHORT_BONE = 0.5
+TRUSTLESS_BONE = 0.1
+
+
+def steady_directions(joints: torch.Tensor, offsets: torch.Tensor, smoothing: float) -> torch.Tensor:
+    """Joints (batch, frames, 22, 3) whose bone directions, where a bone is short (below SHORT_BONE of
+    its length in offsets (22, 3); not trusted at all below TRUSTLESS_BONE), lean towards the
+    Whittaker-smoothed directions of that bone on the frames around, in which the short frames weigh
+    little; elsewhere the directions are kept exactly.
+    Each joint is rebuilt from its parent with the bone's own length, so only the directions
+    inverse_kinematics reads change, and a clip with no short bone comes back unchanged."""
+    batch, frames = joints.shape[:2]
+    if frames < 4 or smoothing == 0:
+        return joints
+    lengths = offsets.norm(dim=-1).numpy()[1:]  # (21,)
+    parents = list(PARENTS[1:])
+    out = joints.clone()
+    for b in range(batch):
+        clip = joints[b].numpy()
+        bones = clip[:, 1:] - clip[:, parents]  # (frames, 21, 3)
+        size = np.linalg.norm(bones, axis=-1)
+        ratio = size / lengths
+        if ratio.min() >= SHORT_BONE:
+            continue
+        trust = np.clip((ratio - TRUSTLESS_BONE) / (SHORT_BONE - TRUSTLESS_BONE), 0.0, 1.0) ** 2  # (frames, 21)
+        direction = bones / np.maximum(size, 1e-9)[..., None]
+        smooth = whittaker(
+            direction.reshape(frames, -1), np.repeat(np.maximum(trust, 1e-3), 3, axis=1), smoothing
+        ).reshape(frames, -1, 3)
+        mixed = trust[..., None] * direction + (1 - trust[..., None]) * smooth
+        mixed /= np.maximum(np.linalg.norm(mixed, axis=-1, keepdims=True), 1e-9)
+        steady = np.where((ratio >= SHORT_BONE)[..., None], direction, mixed)
+        rebuilt = clip.copy()
+        for j in range(1, NUM_JOINTS):
+            rebuilt[:, j] = rebuilt[:, PARENTS[j]] + size[:, j - 1, None] * steady[:, j - 1]
+        out[b] = torch.from_numpy(rebuilt)
+    return out
