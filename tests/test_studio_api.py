@@ -129,6 +129,10 @@ def test_info_library_and_openapi(client, generator):
     } <= set(spec["paths"])
     schemas = set(spec["components"]["schemas"])
     assert {"GenerateRequest", "EditRequest", "JobOut", "ResultOut", "KeyframeFileIn"} <= schemas
+    # The refinements /api/info offers are the ones a request may name.
+    for request in ("GenerateRequest", "EditRequest"):
+        field = spec["components"]["schemas"][request]["properties"]["refinement"]
+        assert field["enum"] == info["refinements"], (request, field)
     assert client.get("/").status_code == 200 and "keytween studio" in client.get("/").text
     assert client.get("/static/app.js").status_code == 200
 

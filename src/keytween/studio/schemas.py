@@ -12,7 +12,7 @@ import numpy as np
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictBool, StrictFloat
 
 from keytween.limits import MAX_FIXED_POINT_ITERS, MAX_FRAMES
-from keytween.sampling import SamplingConfig
+from keytween.sampling import REFINEMENT_MODES, SamplingConfig
 from keytween.skeleton import JOINT_NAMES
 from keytween.studio.store import LibraryClip
 from keytween.units import BVH_PRESETS
@@ -22,7 +22,8 @@ DEFAULTS = SamplingConfig()
 MAX_SAMPLES = 8
 MAX_STEPS = 200
 MAX_TEXT = 1000
-Refinement = Literal["none", "imputation", "uniform", "velocity-ratio", "gradient"]
+# Every mode the library has (the studio listed seven in /api/info and accepted five).
+Refinement = Literal[REFINEMENT_MODES]  # type: ignore[valid-type]
 
 
 def _whole_number(value: object) -> object:
