@@ -587,3 +587,23 @@ def test_cli_sizes_quick_all_and_doc(tmp_path, tiny_model, tiny_evaluator, cli_d
     assert config["config"]["samples"] == 8 and config["config"]["whole_split"]  # every eligible test clip
     assert "--samples all" in config["command"] and "MModality" in page.read_text()
     assert "| *vs the paper* |" in page.read_text()
+
+
+def test_a_diverged_sample_is_counted_not_a_crash():
+    # A raw row's motion whose bones are metres long (a sample the network lost) has no BVH: its row's
+    # BVH keyframe error is over the other motions, the count is kept, and a note names the row.
+    from types import SimpleNamespace
+
+    from keytween.evaluation.scoring import _bvh_keyframe_error, unwritable_notes
+
+    good = walking_clip(frames=40, seed=1)
+    diverged = good * 40.0  # every bone 40 times its length: well over the 5 m a bone may have
+    keys = Keyframes.from_joints(good, [0, 39])
+    values = _bvh_keyframe_error([good, diverged], [keys, keys], 20.0)
+    alone = _bvh_keyframe_error([good], [keys], 20.0)
+    assert values == {"bvh_keyframe_error_cm": alone["bvh_keyframe_error_cm"], "unwritable": 1.0}
+    assert np.isnan(_bvh_keyframe_error([diverged], [keys], 20.0)["bvh_keyframe_error_cm"])
+    row = SimpleNamespace(label="Gradient", values={"unwritable": [1.0, 0.0]})
+    table = SimpleNamespace(setting=SimpleNamespace(title="Sparsity K=5"), rows=[row])
+    (note,) = unwritable_notes([table], 64)
+    assert note.startswith("Sparsity K=5, Gradient: 1 of 64 motions give a bone over 5 m")

@@ -45,6 +45,7 @@ from keytween.evaluation.scoring import (
     multimodality_of,
     score,
     summarize,
+    unwritable_notes,
 )
 from keytween.evaluator import RetrievalCheck, retrieval_check
 from keytween.metrics_embedding import R_PRECISION_BATCH, R_PRECISION_TOP_K
@@ -373,6 +374,7 @@ def run_evaluation(
             row.seconds += seconds
         if result.examples is not None:
             examples = result.examples
+    notes += unwritable_notes(tables, config.samples * config.repeats)
     used = [[clip.name for clip in work.draw(repeat)[0]] for repeat in range(config.repeats)]
     eligible = {clip.name for clip in work.clips}
     retrieval = retrieval_check(evaluator, [item for item in items if item.name in eligible], rng=config.seed)

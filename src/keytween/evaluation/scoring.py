@@ -26,7 +26,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from keytween.errors import InputError
 from keytween.evaluation.protocols import Task
+from keytween.limits import MAX_BONE_LENGTH
 from keytween.metrics import (
     bone_length_deviation,
     foot_glide,
@@ -202,7 +204,7 @@ def score(
         "skating_gmd": float(np.mean(skating_ratio_gmd(motions, max(GMD_PADDED_FRAMES, *map(len, motions))))),
         "jitter": float(np.mean(jitter(motions, fps))),
         "jitter_root_fixed": float(np.mean(jitter_root_fixed(motions, fps))) / TRANSPOSE_JITTER_UNIT,
-        "bvh_keyframe_error_cm": 100 * float(np.mean(keyframe_error(_as_written(motions, fps), keyframes))),
+        **_bvh_keyframe_error(motions, keyframes, fps),
         "bone_deviation_cm": 100 * float(np.mean(bone_length_deviation(motions))),
         "foot_glide": 100 * float(np.mean(foot_glide(motions, fps))),
         "peak_speed": float(np.mean(peak_joint_speed(motions, fps))),
@@ -237,12 +239,28 @@ def multimodality_of(evaluator, motions: list[list[np.ndarray]], fps: float, ref
     return multimodality(embedded, rng=reference.rng_seed)
 
 
-def _as_written(motions: list[np.ndarray], fps: float) -> list[np.ndarray]:
+def _as_written(motions: list[np.ndarray], fps: float) -> list[np.ndarray | None]:
     """The joints each motion's BVH file holds as keytween writes it: the motion on a rigid skeleton of
-    its own median bone lengths (Motion.skeletal; a skeletal motion is that already)."""
+    its own median bone lengths (Motion.skeletal; a skeletal motion is that already); None for a motion
+    no skeleton fits (a bone over MAX_BONE_LENGTH: a diverged raw sample), which has no BVH."""
     from keytween.motion import Motion
 
-    return [Motion(joints, fps).skeletal().joints.astype(np.float64) for joints in motions]
+    written = []
+    for joints in motions:
+        try:
+            written.append(Motion(joints, fps).skeletal().joints.astype(np.float64))
+        except InputError:
+            written.append(None)
+    return written
+
+
+def _bvh_keyframe_error(motions: list[np.ndarray], keyframes: list, fps: float) -> dict[str, float]:
+    """The mean keyframe error (cm) of the motions' BVH files, over the motions that can be written
+    (NaN if none can), and how many cannot ("unwritable"): a run does not stop at one diverged sample."""
+    written = _as_written(motions, fps)
+    kept = [(joints, keys) for joints, keys in zip(written, keyframes, strict=True) if joints is not None]
+    error = 100 * float(np.mean(keyframe_error([j for j, _ in kept], [k for _, k in kept]))) if kept else math.nan
+    return {"bvh_keyframe_error_cm": error, "unwritable": float(len(motions) - len(kept))}
 
 
 # ------------------------------------------------------------------------------------------ summary
@@ -264,6 +282,22 @@ def summarize(values: list[float] | tuple[float, ...]) -> Summary:
         return Summary(float(array.mean()), None, tuple(float(v) for v in array))
     half = float(t.ppf(0.975, len(array) - 1) * array.std(ddof=1) / math.sqrt(len(array)))
     return Summary(float(array.mean()), half, tuple(float(v) for v in array))
+
+
+def unwritable_notes(tables, motions: int) -> list[str]:
+    """A note for each table row (tables: runner.TableResult) some of whose `motions` (over all repeats)
+    no rigid skeleton fits: their count is the row's "unwritable" value (_bvh_keyframe_error)."""
+    notes = []
+    for table in tables:
+        for row in table.rows:
+            count = int(sum(row.values.get("unwritable", [])))
+            if count:
+                notes.append(
+                    f"{table.setting.title}, {row.label}: {count} of {motions} motions give a bone over "
+                    f"{MAX_BONE_LENGTH:g} m (diverged samples), so they have no BVH; its Keyframe Err in BVH "
+                    "is over the others"
+                )
+    return notes
 
 
 def method_notes(config: EvalConfig, reference_clips: int, mm_tables: str) -> list[str]:
