@@ -590,7 +590,7 @@ def test_cli_sizes_quick_all_and_doc(tmp_path, tiny_model, tiny_evaluator, cli_d
 
 
 def test_a_diverged_sample_is_counted_not_a_crash():
-    # A raw row's motion whose bones are metres long (a sample the network lost) has no BVH: its row's
+    # A row's motion whose bones are metres long (linear interpolation of partial keys can give one) has no BVH: its row's
     # BVH keyframe error is over the other motions, the count is kept, and a note names the row.
     from types import SimpleNamespace
 
@@ -606,4 +606,4 @@ def test_a_diverged_sample_is_counted_not_a_crash():
     row = SimpleNamespace(label="Gradient", values={"unwritable": [1.0, 0.0]})
     table = SimpleNamespace(setting=SimpleNamespace(title="Sparsity K=5"), rows=[row])
     (note,) = unwritable_notes([table], 64)
-    assert note.startswith("Sparsity K=5, Gradient: 1 of 64 motions give a bone over 5 m")
+    assert note.startswith("Sparsity K=5, Gradient: 1 of 64 motions give a bone over 5 m, which no rigid skeleton")

@@ -242,7 +242,8 @@ def multimodality_of(evaluator, motions: list[list[np.ndarray]], fps: float, ref
 def _as_written(motions: list[np.ndarray], fps: float) -> list[np.ndarray | None]:
     """The joints each motion's BVH file holds as keytween writes it: the motion on a rigid skeleton of
     its own median bone lengths (Motion.skeletal; a skeletal motion is that already); None for a motion
-    no skeleton fits (a bone over MAX_BONE_LENGTH: a diverged raw sample), which has no BVH."""
+    no skeleton fits (a bone over MAX_BONE_LENGTH: linear interpolation of a wrist keyed far from its
+    unkeyed elbow, a raw sample gone wrong), which has no BVH."""
     from keytween.motion import Motion
 
     written = []
@@ -256,7 +257,7 @@ def _as_written(motions: list[np.ndarray], fps: float) -> list[np.ndarray | None
 
 def _bvh_keyframe_error(motions: list[np.ndarray], keyframes: list, fps: float) -> dict[str, float]:
     """The mean keyframe error (cm) of the motions' BVH files, over the motions that can be written
-    (NaN if none can), and how many cannot ("unwritable"): a run does not stop at one diverged sample."""
+    (NaN if none can), and how many cannot ("unwritable"): a run does not stop at one such motion."""
     written = _as_written(motions, fps)
     kept = [(joints, keys) for joints, keys in zip(written, keyframes, strict=True) if joints is not None]
     error = 100 * float(np.mean(keyframe_error([j for j, _ in kept], [k for _, k in kept]))) if kept else math.nan
@@ -294,8 +295,8 @@ def unwritable_notes(tables, motions: int) -> list[str]:
             if count:
                 notes.append(
                     f"{table.setting.title}, {row.label}: {count} of {motions} motions give a bone over "
-                    f"{MAX_BONE_LENGTH:g} m (diverged samples), so they have no BVH; its Keyframe Err in BVH "
-                    "is over the others"
+                    f"{MAX_BONE_LENGTH:g} m, which no rigid skeleton fits, so they have no BVH; its Keyframe "
+                    "Err in BVH is over the others"
                 )
     return notes
 
