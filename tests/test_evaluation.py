@@ -589,9 +589,9 @@ def test_cli_sizes_quick_all_and_doc(tmp_path, tiny_model, tiny_evaluator, cli_d
     assert "| *vs the paper* |" in page.read_text()
 
 
-def test_a_diverged_sample_is_counted_not_a_crash():
-    # A row's motion whose bones are metres long (linear interpolation of partial keys can give one) has no BVH: its row's
-    # BVH keyframe error is over the other motions, the count is kept, and a note names the row.
+def test_a_motion_no_rigid_skeleton_fits_is_counted_not_a_crash():
+    # A row's motion whose bones are metres long (linear interpolation of partial keys can give one) has
+    # no BVH: its row's BVH keyframe error is over the other motions, the count is kept, a note names it.
     from types import SimpleNamespace
 
     from keytween.evaluation.scoring import _bvh_keyframe_error, unwritable_notes
