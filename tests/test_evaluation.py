@@ -603,7 +603,7 @@ def test_a_motion_no_rigid_skeleton_fits_is_counted_not_a_crash():
     alone = _bvh_keyframe_error([good], [keys], 20.0)
     assert values == {"bvh_keyframe_error_cm": alone["bvh_keyframe_error_cm"], "unwritable": 1.0}
     assert np.isnan(_bvh_keyframe_error([diverged], [keys], 20.0)["bvh_keyframe_error_cm"])
-    row = SimpleNamespace(label="Gradient", values={"unwritable": [1.0, 0.0]})
+    row = SimpleNamespace(label="Gradient", unwritable=1)
     table = SimpleNamespace(setting=SimpleNamespace(title="Sparsity K=5"), rows=[row])
     (note,) = unwritable_notes([table], 64)
     assert note.startswith("Sparsity K=5, Gradient: 1 of 64 motions give a bone over 5 m, which no rigid skeleton")

@@ -135,6 +135,7 @@ class RowResult:
     label: str
     values: dict[str, list[float]] = field(default_factory=dict)
     seconds: float = 0.0  # time spent making its motions, over all repeats
+    unwritable: int = 0  # its motions no rigid skeleton fits (no BVH), over all repeats
 
     def summary(self, key: str) -> Summary:
         """The metric's mean ± 95% interval over repeats."""
@@ -370,6 +371,9 @@ def run_evaluation(
     for result in sorted(finished, key=lambda result: (result.unit.repeat, result.unit.plan)):
         for row, values, seconds in zip(tables[result.unit.plan].rows, result.values, result.seconds, strict=True):
             for key, value in values.items():
+                if key == "unwritable":  # a count (scoring._bvh_keyframe_error), not a column
+                    row.unwritable += int(value)
+                    continue
                 row.values.setdefault(key, []).append(value)
             row.seconds += seconds
         if result.examples is not None:

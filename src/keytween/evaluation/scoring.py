@@ -287,11 +287,11 @@ def summarize(values: list[float] | tuple[float, ...]) -> Summary:
 
 def unwritable_notes(tables, motions: int) -> list[str]:
     """A note for each table row (tables: runner.TableResult) some of whose `motions` (over all repeats)
-    no rigid skeleton fits: their count is the row's "unwritable" value (_bvh_keyframe_error)."""
+    no rigid skeleton fits: their count is the row's `unwritable` (from _bvh_keyframe_error)."""
     notes = []
     for table in tables:
         for row in table.rows:
-            count = int(sum(row.values.get("unwritable", [])))
+            count = row.unwritable
             if count:
                 notes.append(
                     f"{table.setting.title}, {row.label}: {count} of {motions} motions give a bone over "
