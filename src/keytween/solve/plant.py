@@ -10,7 +10,7 @@ import torch
 
 from keytween.skeleton import PARENTS, Skeleton, forward_kinematics, rotation_between, world_rotations
 from keytween.solve.config import SolveConfig
-from keytween.solve.smoothing import whittaker
+from keytween.solve.smoothing import smooth_envelope, whittaker
 from keytween.solve.swing import clear_floor, swing_targets
 from keytween.solve.swing import runs as _segments
 
@@ -378,11 +378,8 @@ def _pelvis_drop(
         need = np.maximum(need, np.where(fits, np.clip(-offset[:, 1] - height, 0, None), 0.0))
     if not need.any():
         return need
-    window = 2
-    padded = np.pad(need, window, mode="edge")
-    widened = np.max(np.stack([padded[i : i + len(need)] for i in range(2 * window + 1)]), axis=0)
+    smooth = np.minimum(smooth_envelope(need, keyed, 2, 16.0), MAX_DROP)
     weights = np.where(keyed, 1e9, 1.0)[:, None]
-    smooth = np.clip(whittaker(np.where(keyed, 0.0, widened)[:, None], weights, 16.0)[:, 0], 0.0, MAX_DROP)
     if keyed.any():
         frames = np.arange(len(need))
         distance = np.abs(frames[:, None] - np.flatnonzero(keyed)[None, :]).min(axis=1)

@@ -46,6 +46,16 @@ def whittaker(values: np.ndarray, weights: np.ndarray, smoothing: float) -> np.n
     return result
 
 
+def smooth_envelope(need: np.ndarray, fixed: np.ndarray, window: int, smoothing: float) -> np.ndarray:
+    """A correction need (frames,) >= 0 spread over the frames around: widened by a moving maximum over
+    `window` frames either side, then Whittaker-smoothed with the `fixed` frames (frames,) held at 0
+    (weight 1e9), and never below 0 (the pelvis drop of a plant, a foot's lift off the floor)."""
+    padded = np.pad(need, window, mode="edge")
+    widened = np.max(np.stack([padded[i : i + len(need)] for i in range(2 * window + 1)]), axis=0)
+    weights = np.where(fixed, 1e9, 1.0)[:, None]
+    return np.clip(whittaker(np.where(fixed, 0.0, widened)[:, None], weights, smoothing)[:, 0], 0.0, None)
+
+
 def limit_jerk(
     values: np.ndarray, weights: np.ndarray, max_third: float, stiffness: float = 100.0, iterations: int = 50
 ) -> np.ndarray:

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from keytween.solve.smoothing import whittaker
+from keytween.solve.smoothing import smooth_envelope
 
 # A swing is a step when its toe stays below this height above the floor (m) ...
 STEP_HEIGHT = 0.5
@@ -102,11 +102,8 @@ def clear_floor(
     need = np.where(moving, np.clip(floor + CLEARANCE - toe[:, 1], 0.0, None), 0.0)
     if not need.any():
         return ankle, toe
-    padded = np.pad(need, 1, mode="edge")
-    widened = np.maximum(np.maximum(padded[:-2], padded[1:-1]), padded[2:])
     fixed = planted | ~free
-    weights = np.where(fixed, 1e9, 1.0)[:, None]
-    lift = np.clip(whittaker(np.where(fixed, 0.0, widened)[:, None], weights, 4.0)[:, 0], 0.0, None)
+    lift = smooth_envelope(need, fixed, 1, 4.0)
     lift[fixed] = 0.0
     ankle, toe = ankle.copy(), toe.copy()
     ankle[:, 1] += lift
