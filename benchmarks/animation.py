@@ -67,9 +67,9 @@ def real_clip(path: str, preset: str | None, fps: float, max_frames: int) -> np.
     return joints
 
 
-def real_cases(path: str, preset: str | None, fps: float, max_frames: int) -> list[tuple[str, str, Keyframes, int]]:
-    """(name, text, keyframes, length) for the three keyframe files made from one real clip."""
-    joints = real_clip(path, preset, fps, max_frames)
+def real_cases(path: str, joints: np.ndarray, fps: float) -> list[tuple[str, str, Keyframes, int]]:
+    """(name, text, keyframes, length) for the three keyframe files made from one real clip (the file at
+    path, read by real_clip as joints)."""
     length = len(joints)
     every = list(range(0, length, int(2 * fps))) + ([length - 1] if (length - 1) % int(2 * fps) else [])
     stem = Path(path).stem
@@ -237,8 +237,8 @@ def main() -> None:
         cases.append((name, stated.text, stated.keyframes, stated.length))
     real = {}
     for path in args.real:
-        cases += real_cases(path, args.preset, generator.fps, generator.max_frames)
         clip = real_clip(path, args.preset, generator.fps, generator.max_frames)
+        cases += real_cases(path, clip, generator.fps)
         real[Path(path).stem] = animation_report(clip, generator.fps)
     rows = run_cases(generator, cases, args.samples)
     summary = summarize(rows, real)

@@ -38,6 +38,7 @@ from keytween.evaluation.scoring import (
     FIELD_MM_SAMPLES,
     GENERATION_METRICS,
     MIN_MULTIMODALITY_SAMPLES,
+    UNWRITABLE,
     EmbeddingCache,
     Reference,
     Summary,
@@ -371,7 +372,7 @@ def run_evaluation(
     for result in sorted(finished, key=lambda result: (result.unit.repeat, result.unit.plan)):
         for row, values, seconds in zip(tables[result.unit.plan].rows, result.values, result.seconds, strict=True):
             for key, value in values.items():
-                if key == "unwritable":  # a count (scoring._bvh_keyframe_error), not a column
+                if key == UNWRITABLE:  # a count (scoring._bvh_keyframe_error), not a column
                     row.unwritable += int(value)
                     continue
                 row.values.setdefault(key, []).append(value)

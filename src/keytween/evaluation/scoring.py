@@ -255,13 +255,17 @@ def _as_written(motions: list[np.ndarray], fps: float) -> list[np.ndarray | None
     return written
 
 
+# The key of score()'s count of motions with no BVH: a count the runner keeps per row, not a column.
+UNWRITABLE = "unwritable"
+
+
 def _bvh_keyframe_error(motions: list[np.ndarray], keyframes: list, fps: float) -> dict[str, float]:
     """The mean keyframe error (cm) of the motions' BVH files, over the motions that can be written
-    (NaN if none can), and how many cannot ("unwritable"): a run does not stop at one such motion."""
+    (NaN if none can), and how many cannot (UNWRITABLE): a run does not stop at one such motion."""
     written = _as_written(motions, fps)
     kept = [(joints, keys) for joints, keys in zip(written, keyframes, strict=True) if joints is not None]
     error = 100 * float(np.mean(keyframe_error([j for j, _ in kept], [k for _, k in kept]))) if kept else math.nan
-    return {"bvh_keyframe_error_cm": error, "unwritable": float(len(motions) - len(kept))}
+    return {"bvh_keyframe_error_cm": error, UNWRITABLE: float(len(motions) - len(kept))}
 
 
 # ------------------------------------------------------------------------------------------ summary
