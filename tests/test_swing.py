@@ -12,7 +12,15 @@ from keytween.refinement import falloff_weights
 from keytween.skeleton import NUM_JOINTS, Skeleton, forward_kinematics
 from keytween.solve import SolveConfig, solve
 from keytween.solve.plant import detect_contacts
-from keytween.solve.swing import MAX_LIFT, STEP_HEIGHT, minimum_jerk, swing_targets
+from keytween.solve.swing import (
+    MAX_LIFT,
+    STEP_HEIGHT,
+    edge_progress,
+    fold_ceiling,
+    minimum_jerk,
+    step_lift,
+    swing_targets,
+)
 
 FPS = 20.0
 
@@ -57,10 +65,85 @@ def test_a_step_keeps_its_plants_and_its_path_and_moves_smoothly_clear_of_the_fl
     assert _polyline_distance(new_toe * [1, 0, 1], toe * [1, 0, 1]).max() < 1e-9
     # ... and goes forward only (progress along the path never decreases).
     assert np.all(np.diff(new_toe[:, 0]) >= -1e-12)
-    # Mid-swing the toe is lifted by a share of the step, capped.
+    # Mid-swing the toe is lifted as a real step as long as its path lifts it, never more.
+    path = np.linalg.norm(np.diff(0.5 * (ankle + toe)[:, [0, 2]], axis=0), axis=-1).sum()
     middle = plant + 5
-    assert new_toe[middle, 1] >= min(MAX_LIFT, 0.08 * length) * np.sin(np.pi * 6 / 13) - 1e-9
-    assert new_toe[:, 1].max() <= MAX_LIFT + 1e-9
+    assert new_toe[middle, 1] >= step_lift(path) * np.sin(np.pi * 6 / 13) - 1e-9
+    assert new_toe[:, 1].max() <= step_lift(path) + 1e-9
+
+
+def test_step_lift_follows_real_steps_from_a_walk_to_a_run():
+    # Medians of real Bandai-Namco steps (docs/assets/swing-heights.json): walks lift the toe 6-9 cm,
+    # running strides 2-3 m long 28-46 cm.
+    lengths = np.linspace(0.0, 6.0, 121)
+    lifts = np.array([step_lift(length) for length in lengths])
+    assert np.all(np.diff(lifts) >= 0) and lifts.max() == MAX_LIFT and lifts[0] == 0.0
+    assert 0.04 <= step_lift(0.6) <= 0.07 and 0.07 <= step_lift(1.0) <= 0.11
+    assert 0.18 <= step_lift(2.25) <= 0.30 and 0.30 <= step_lift(2.75) <= 0.50
+
+
+@settings(max_examples=60, deadline=None)
+@given(speed=st.floats(-1.0, 6.0), into_plant=st.booleans())
+def test_edge_progress_comes_to_rest_at_its_plant_and_keeps_its_speed_at_the_other_end(speed, into_plant):
+    phase = np.linspace(0.0, 1.0, 2001)
+    progress = edge_progress(phase, speed, into_plant)
+    assert progress[0] == pytest.approx(0.0, abs=1e-12) and progress[-1] == pytest.approx(1.0, abs=1e-12)
+    assert np.all(np.diff(progress) >= -1e-12)  # never goes back
+    slope = np.gradient(progress, phase)
+    plant, loose = (-1, 0) if into_plant else (0, -1)
+    assert slope[plant] == pytest.approx(0.0, abs=1e-5)
+    assert slope[loose] == pytest.approx(np.clip(speed, 0.0, 2.5), abs=5e-3)
+    curvature = np.gradient(slope, phase)
+    assert abs(curvature[plant]) < 0.05 and abs(curvature[loose]) < 0.05  # no acceleration at either end
+    if speed <= 0:
+        assert np.allclose(progress, minimum_jerk(phase), atol=1e-12)
+
+
+def _edge_swing(frames: int = 14, length: float = 0.9, speed_at_start: float = 3.0):
+    """A foot moving from frame 0 along the floor into its first plant at frame `frames - 4`, as a network
+    moves it: fast at the start, still fast (it stops in one frame) when it lands."""
+    plant = frames - 4
+    t = np.linspace(0.0, 1.0, plant + 1)
+    x = np.concatenate([length * (0.6 * t + 0.4 * t**2), np.full(3, length)])
+    toe = np.stack([x + 0.15, np.full(frames, 0.01), np.zeros(frames)], axis=1)
+    ankle = toe + [-0.15, 0.08, 0.0]
+    planted = np.zeros(frames, bool)
+    planted[plant:] = True
+    return ankle, toe, planted, plant
+
+
+@pytest.mark.parametrize("keyed_start", [False, True])
+def test_a_foot_before_its_first_plant_comes_to_rest_there_keeping_its_speed_at_the_clip_start(keyed_start):
+    ankle, toe, planted, plant = _edge_swing()
+    free = np.ones(len(toe), bool)
+    free[0] = not keyed_start  # a full-body keyframe at frame 0 holds that frame, not the swing
+    new_ankle, new_toe = swing_targets(ankle, toe, planted, free, FPS, 0.0)
+    assert np.array_equal(new_toe[0], toe[0]) and np.array_equal(new_toe[planted], toe[planted])
+    assert _polyline_distance(new_toe * [1, 0, 1], toe * [1, 0, 1]).max() < 1e-9  # its own path
+    own = np.diff(toe[:, 0]) * FPS
+    new = np.diff(new_toe[:, 0]) * FPS
+    assert own[plant - 1] > 2.0 and new[plant - 1] < 0.2 * new.max()  # it lands at rest, not at 2+ m/s
+    assert new[0] == pytest.approx(own[0], rel=0.1)  # and leaves frame 0 about as it did
+    assert np.all(new >= -1e-12)
+    # The same swing reversed: leaving the clip's last plant.
+    back_ankle, back_toe = swing_targets(ankle[::-1], toe[::-1], planted[::-1], free[::-1], FPS, 0.0)
+    assert np.allclose(back_toe[::-1], new_toe) and np.allclose(back_ankle[::-1], new_ankle)
+
+
+def test_a_long_step_never_lifts_the_ankle_into_the_hip():
+    # A 2.8 m running stride under a hip only 0.7 m up: the lift a real stride of that length has (about
+    # 0.35 m) would take the ankle within 0.3 m of the hip; the ceiling keeps the knee's fold a runner's.
+    ankle, toe, planted = dragging_foot(frames=24, plant=6, length=2.8, seed=1)
+    hip = np.full(len(toe), 0.7)
+    ceiling = fold_ceiling(hip, 0.8)
+    free = np.ones(len(toe), bool)
+    new_ankle, new_toe = swing_targets(ankle, toe, planted, free, FPS, 0.0, ceiling)
+    assert (
+        new_ankle[:, 1].max()
+        <= ceiling.max() + 1e-9
+        < swing_targets(ankle, toe, planted, free, FPS, 0.0)[0][:, 1].max()
+    )
+    assert new_toe[:, 1].max() > 0.2  # still a running stride's lift
 
 
 def test_swings_that_are_not_steps_keep_their_own_motion():

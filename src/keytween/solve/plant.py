@@ -11,7 +11,7 @@ import torch
 from keytween.skeleton import PARENTS, Skeleton, forward_kinematics, rotation_between, world_rotations
 from keytween.solve.config import SolveConfig
 from keytween.solve.smoothing import smooth_envelope, whittaker
-from keytween.solve.swing import clear_floor, swing_targets
+from keytween.solve.swing import clear_floor, fold_ceiling, swing_targets
 from keytween.solve.swing import runs as _segments
 
 # Foot joints in the order of the contact channels: left ankle, left toe, right ankle, right toe.
@@ -320,7 +320,10 @@ def plant_feet(rotations, root, offsets, targets, pinned, probabilities, given, 
             # Between two plants the foot steps: smooth timing along its own path, clear of the floor.
             if config.swing:
                 planted = contacts[b, :, 2 * side] | contacts[b, :, 2 * side + 1]
-                ankle_target, toe_target = swing_targets(ankle_target, toe_target, planted, free, fps, config.floor)
+                ceiling = fold_ceiling(joints[b, :, LEGS[side][0], 1], float(lengths[knee] + lengths[ankle]))
+                ankle_target, toe_target = swing_targets(
+                    ankle_target, toe_target, planted, free, fps, config.floor, ceiling
+                )
                 ankle_target, toe_target = clear_floor(ankle_target, toe_target, planted, free, fps, config.floor)
             # A planted toe with a lifting heel: the ankle turns about the toe, keeping the foot's length.
             around_toe = toe_target + lengths[toe] * _normalise(ankle_target - toe_target)

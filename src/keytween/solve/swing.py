@@ -5,9 +5,14 @@ toe along the floor through the swing. swing_targets() keeps the path the foot t
 it leaves one plant and the frame it reaches the next, and re-times it: the foot moves along that path
 with a minimum-jerk profile of progress (still at both plants, fastest mid-swing), and its height is at
 least the line between its heights at the two plants plus a lift that rises and falls with the swing's
-phase (a sine, higher for longer steps, as real steps: 6-11 cm at the toes of a real walk). Only steps
-are changed: a swing that lifts the foot high (a kick, a foot raised), lasts long (standing on one leg)
-or includes a frame the foot may not be moved at (a keyframe of that leg) keeps its own motion.
+phase (a sine) about as high as real steps of that length lift the toe (step_lift: 5-11 cm in a walk,
+15-48 cm in a run's longer strides, fitted to Bandai-Namco capture), never so high that the knee folds
+further than a real runner's (fold_ceiling). A swing with a plant at one end only (the
+swing before a foot's first plant or after its last, at an end of the clip; or one that leaves or
+reaches a plant at a keyframe of the leg) comes to rest at its plant and keeps its own speed at the
+other end (edge_progress), without the lift. Only steps are changed: a swing that lifts the foot high
+(a kick, a foot raised), lasts long (standing on one leg) or has a keyframe of that leg inside it keeps
+its own motion; the frames at a swing's ends are never moved.
 
 clear_floor() then lifts what is left skimming the floor: a foot that is not planted and moves faster
 than a stance foot does, with its toe lower than CLEARANCE, is raised to that height (smoothly, never at
@@ -27,9 +32,13 @@ STEP_HEIGHT = 0.5
 STEP_DURATION = 1.2
 # ... and the foot moves at least this far along its path (m).
 STEP_LENGTH = 0.05
-# The lift at mid-swing is this fraction of the step's length, at most MAX_LIFT (m).
+# The toe's lift at mid-swing (step_lift): this fraction of the step's length, ...
 LIFT_PER_LENGTH = 0.08
-MAX_LIFT = 0.08
+# ... plus RUN_LIFT times the square of the length beyond RUN_LENGTH (m; a running stride kicks the foot
+# up), at most MAX_LIFT (m).
+RUN_LENGTH = 1.5
+RUN_LIFT = 0.1
+MAX_LIFT = 0.6
 
 
 def runs(flags: np.ndarray) -> list[tuple[int, int]]:
@@ -44,39 +53,99 @@ def minimum_jerk(phase: np.ndarray) -> np.ndarray:
     return phase**3 * (10 - 15 * phase + 6 * phase**2)
 
 
+def step_lift(length: float) -> float:
+    """How high (m) above the line between its plants a step of this length (m, the foot's horizontal
+    path) lifts the toe at mid-swing. Fitted to real steps (benchmarks/swing_heights.py on 160 Bandai-Namco
+    walks and runs, docs/assets/swing-heights.json): median toe peaks 0.06 m for steps under 0.8 m,
+    0.09 at 0.8-1.6, 0.17 at 1.6-2.0, 0.28 at 2.0-2.5, 0.46-0.57 at 2.5-4; this gives 0.05, 0.09-0.11,
+    0.15, 0.23 and 0.35-0.48 (a little under the longest running strides, whose peak comes behind the
+    body where the sine's does not)."""
+    return min(MAX_LIFT, LIFT_PER_LENGTH * length + RUN_LIFT * max(0.0, length - RUN_LENGTH) ** 2)
+
+
+# A lifted ankle stays at least this share of the leg's length (thigh + shank) below the hip: a real
+# runner's heel kick brings it to 0.34-0.39 of the leg from the hip at the nearest (swing_heights.py),
+# never under it; the ceiling is vertical, so it holds wherever the foot is.
+MIN_FOLD = 0.45
+
+
+def fold_ceiling(hip_height: np.ndarray, leg_length: float) -> np.ndarray:
+    """The highest (m, per frame) a swing's lift may take the ankle under a hip at hip_height (frames,)."""
+    return hip_height - MIN_FOLD * leg_length
+
+
+def edge_progress(phase: np.ndarray, speed: float, into_plant: bool) -> np.ndarray:
+    """Progress 0 -> 1 at phase (0 -> 1) of a swing at rest at one end only: zero speed and acceleration at
+    the plant; at the other end (the clip's first or last frame, or a keyframe) `speed` (in lengths per
+    unit of phase, clamped to [0, 2.5], within which the progress never goes back) and no acceleration,
+    so the foot leaves that frame as it came to it. speed 0 is minimum_jerk. into_plant: the plant is at
+    phase 1 (the swing leads into it); else at phase 0 (the swing leaves it)."""
+    speed = float(np.clip(speed, 0.0, 2.5))
+    rest = 1.0 - phase if into_plant else phase  # 0 at the plant
+    # rest**3 * (a + b rest + c rest**2): 1 at the far end, with slope `speed` and no curvature there.
+    away = rest**3 * ((10.0 - 4.0 * speed) + (7.0 * speed - 15.0) * rest + (6.0 - 3.0 * speed) * rest**2)
+    return 1.0 - away if into_plant else away
+
+
 def swing_targets(
-    ankle: np.ndarray, toe: np.ndarray, planted: np.ndarray, free: np.ndarray, fps: float, floor: float
+    ankle: np.ndarray,
+    toe: np.ndarray,
+    planted: np.ndarray,
+    free: np.ndarray,
+    fps: float,
+    floor: float,
+    ceiling: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Ankle and toe targets (frames, 3) of one leg with every step between two plants re-timed and
     lifted. ankle, toe: the targets the plants gave (held places during plants); planted (frames,): the
     leg holds its foot (at the ankle or the toe); free (frames,): frames where the leg may be moved;
-    floor: the floor's height (m)."""
+    floor: the floor's height (m); ceiling (frames,): the highest the lift may take the ankle (m; see
+    fold_ceiling), None: no limit."""
     ankle, toe = ankle.copy(), toe.copy()
-    gaps = [(start - 1, end) for start, end in runs(~planted) if start > 0 and end < len(planted)]
-    for before, after in gaps:  # the last frame of one plant, the first of the next
+    if planted.all() or not planted.any():
+        return ankle, toe
+    last = len(planted) - 1
+    for start, end in runs(~planted):
+        # The swing's frames: from the last frame of one plant (or the clip's first) to the first of the
+        # next (or the clip's last).
+        before, after = max(start - 1, 0), min(end, last)
         frames = np.arange(before, after + 1)
         span = after - before
         path = 0.5 * (ankle[frames] + toe[frames])
         progress = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path[:, [0, 2]], axis=0), axis=-1))])
         length = progress[-1]
+        # Each end is a plant the foot is still at, or a frame it moves at (the clip's end; a plant at a
+        # keyframe of the leg, which keeps the key's own speed); a swing that moves at both keeps its own.
+        loose_start, loose_end = start == 0 or not free[before], end > last or not free[after]
         if (
-            not free[frames].all()
+            (loose_start and loose_end)
+            or span < 2
+            or not free[frames[1:-1]].all()
             or span / fps > STEP_DURATION
             or length < STEP_LENGTH
             or toe[frames, 1].max() > floor + STEP_HEIGHT
         ):
             continue
         phase = np.linspace(0.0, 1.0, span + 1)
+        if not (loose_start or loose_end):
+            share = minimum_jerk(phase)
+            lift = step_lift(length) * np.sin(np.pi * phase)
+            if ceiling is not None:
+                room = ceiling[frames] - (ankle[before, 1] + (ankle[after, 1] - ankle[before, 1]) * phase)
+                lift = np.minimum(lift, np.clip(room, 0.0, None))
+        else:  # at rest at one end only; its own speed at the other, no lift (both ends stay as they are)
+            edge_step = progress[1] if loose_start else progress[-1] - progress[-2]
+            share = edge_progress(phase, edge_step * span / length, loose_start)
+            lift = np.zeros_like(phase)
         # Where along its own path the foot is at each frame: the own time at which it had covered that
         # much of the path (progress is non-decreasing; flat stretches resolve to their first frame).
-        own_time = np.interp(minimum_jerk(phase) * length, progress, np.arange(span + 1.0))
-        lift = min(MAX_LIFT, LIFT_PER_LENGTH * length) * np.sin(np.pi * phase)
+        own_time = np.interp(share * length, progress, np.arange(span + 1.0))
         for joint in (ankle, toe):
             own = joint[frames].copy()
             warped = np.stack([np.interp(own_time, np.arange(span + 1.0), own[:, axis]) for axis in range(3)], axis=1)
             base = own[0, 1] + (own[-1, 1] - own[0, 1]) * phase
             warped[:, 1] = np.maximum(warped[:, 1], base + lift)
-            joint[frames[1:-1]] = warped[1:-1]  # the plants' own frames exactly as they were
+            joint[frames[1:-1]] = warped[1:-1]  # the swing's end frames exactly as they were
     return ankle, toe
 
 
