@@ -459,7 +459,10 @@ _worker: _Work | None = None
 def _start_worker(load: Callable, config: EvalConfig, real_embeddings: np.ndarray, threads: int) -> None:
     import torch
 
+    from keytween.parallel import exit_with_parent
+
     global _worker
+    exit_with_parent()  # a killed `keytween eval` leaves no workers behind
     torch.set_num_threads(threads)
     items, generators, evaluator = load()
     _worker = _Work(config, items, generators, evaluator, real_embeddings)

@@ -24,6 +24,7 @@ from pathlib import Path
 from starlette.concurrency import run_in_threadpool
 
 from keytween.motion import Motion
+from keytween.parallel import exit_with_parent
 
 RENDER_WORKERS = 2
 MAX_WAITING_RENDERS = 16
@@ -99,7 +100,7 @@ class RenderPool:
     def _pool_submit(self, motion: Motion, path: Path, retry: bool = True) -> Future:
         with self._pool_lock:
             if self._pool is None:
-                self._pool = ProcessPoolExecutor(self.workers, mp_context=_start_method())
+                self._pool = ProcessPoolExecutor(self.workers, mp_context=_start_method(), initializer=exit_with_parent)
             pool = self._pool
         try:
             return pool.submit(render_video, motion, path)
