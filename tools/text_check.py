@@ -1,8 +1,8 @@
 """Text adherence without keyframes: the learned evaluator's R-precision of generated motions.
 
-python tools/text_check.py MODEL [--clips 64] [--length 120] [--guidance 2.5] [--steps 50]
+python tools/text_check.py MODEL [--clips 64] [--length 120] [--guidance 2.5] [--steps 25] [--spacing trailing]
 
-Generates one motion per built-in test clip for its first caption (no keyframes, 50 steps unless --steps), embeds
+Generates one motion per built-in test clip for its first caption (no keyframes, generate's sampling), embeds
 motions and captions with the shipped evaluator and prints R-precision top-1/2/3 in batches of 32,
 for the own captions and for the captions shuffled among the clips.
 """
@@ -49,10 +49,12 @@ def main() -> None:
     shuffled = text_embeddings[np.random.default_rng(0).permutation(len(texts))]
     own, other = r_precision(text_embeddings, motion_embeddings), r_precision(shuffled, motion_embeddings)
     guidance = "default" if args.guidance is None else args.guidance
+    # Each clip's top-3 hit is a coin flip of probability R@3: its 95 % interval over this many clips.
+    spread = 1.96 * np.sqrt(own[2] * (1 - own[2]) / len(texts))
     print(
-        f"{args.model}: R-precision top-1/2/3 own captions {'/'.join(f'{v:.3f}' for v in own)}, "
-        f"shuffled {'/'.join(f'{v:.3f}' for v in other)} ({len(texts)} clips, {args.length} frames, "
-        f"guidance {guidance}, {sampling.steps} steps, {sampling.timestep_spacing})"
+        f"{args.model}: R-precision top-1/2/3 own captions {'/'.join(f'{v:.3f}' for v in own)} "
+        f"(top-3 +-{spread:.3f}), shuffled {'/'.join(f'{v:.3f}' for v in other)} ({len(texts)} clips, "
+        f"{args.length} frames, guidance {guidance}, {sampling.steps} steps, {sampling.timestep_spacing})"
     )
 
 
