@@ -136,6 +136,25 @@ def test_checkpoints_and_exported_models_are_readable_by_others(tmp_path):
             assert file.stat().st_mode & 0o777 == 0o644, file
 
 
+def test_exporting_over_a_model_folder_keeps_its_other_files(tmp_path):
+    from keytween.checkpoint import export_model
+
+    trainer(tmp_path / "run", small_config(steps=2)).run()
+    model = tmp_path / "model"
+    export_model(tmp_path / "run", model)
+    (model / "LICENSE.md").write_text("CC BY-NC 4.0\n")
+    (model / "notes").mkdir()
+    (model / "notes" / "card.md").write_text("mine\n")
+    weights = (model / "model.safetensors").read_bytes()
+    with pytest.raises(InputError, match="use --force"):
+        export_model(tmp_path / "run", model)
+    export_model(tmp_path / "run", model, force=True)
+    assert (model / "LICENSE.md").read_text() == "CC BY-NC 4.0\n"
+    assert (model / "notes" / "card.md").read_text() == "mine\n"
+    assert (model / "model.safetensors").read_bytes() == weights and (model / "config.json").exists()
+    assert not model.with_name("model.tmp").exists()
+
+
 def test_checkpoint_errors_name_the_file(tmp_path):
     trainer(tmp_path / "run", small_config(steps=2)).run()
     folder = resolve(tmp_path / "run")

@@ -271,7 +271,8 @@ def load_model(path: str | Path, device: str | torch.device = "cpu") -> LoadedMo
 
 def export_model(source: str | Path, target: str | Path, force: bool = False) -> Path:
     """Copy what inference needs (config.json, model.safetensors) of a run's latest checkpoint into a
-    model folder; the folder is written beside the target and renamed into place."""
+    model folder; the folder is written beside the target and renamed into place. Replacing a model
+    folder (force) keeps the files in it that are not the model's own (a LICENSE.md, a README)."""
     folder = resolve(source)
     read_config(folder)
     read_tensors(folder / WEIGHTS_FILE)
@@ -283,6 +284,14 @@ def export_model(source: str | Path, target: str | Path, force: bool = False) ->
     staging.mkdir(parents=True)
     shutil.copy2(folder / CONFIG_FILE, staging / CONFIG_FILE)
     shutil.copy2(folder / WEIGHTS_FILE, staging / WEIGHTS_FILE)
+    if target.is_dir():
+        for kept in target.iterdir():
+            if kept.name in (CONFIG_FILE, WEIGHTS_FILE):
+                continue
+            if kept.is_dir():
+                shutil.copytree(kept, staging / kept.name, symlinks=True)
+            else:
+                shutil.copy2(kept, staging / kept.name, follow_symlinks=False)
     shutil.rmtree(target, ignore_errors=True)
     staging.rename(target)
     return target
