@@ -38,16 +38,26 @@ def content(path: Path) -> str:
     return parts[1] if len(parts) >= 3 else "clip"
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def folder_arguments(description: str) -> argparse.ArgumentParser:
+    """The options of a benchmark over a folder of real clips (this one's and swing_heights.py's)."""
+    parser = argparse.ArgumentParser(description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("folder", help="a folder of clips (.bvh, .npz, .npy)")
     parser.add_argument("--preset", help="BVH preset (e.g. bandai)")
     parser.add_argument("--per-content", type=int, default=12, help="clips per content (0: all)")
     parser.add_argument("--fps", type=float, default=20.0)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", help="JSON file to write")
-    args = parser.parse_args()
-    files = sorted(p for p in Path(args.folder).iterdir() if p.suffix in {".bvh", ".npz", ".npy"})
+    return parser
+
+
+def clip_files(folder: str) -> list[Path]:
+    """The clips of a folder, sorted."""
+    return sorted(p for p in Path(folder).iterdir() if p.suffix in {".bvh", ".npz", ".npy"})
+
+
+def main() -> None:
+    args = folder_arguments(__doc__).parse_args()
+    files = clip_files(args.folder)
     groups: dict[str, list[Path]] = defaultdict(list)
     for path in files:
         groups[content(path)].append(path)

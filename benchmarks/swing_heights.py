@@ -14,7 +14,6 @@ medians (and quartiles) per length bin beside step_lift of the bin's median leng
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -26,7 +25,7 @@ from keytween.solve.swing import MIN_FOLD, STEP_DURATION, STEP_LENGTH, runs, ste
 
 sys.path.insert(0, str(Path(__file__).parent))
 from animation import real_clip  # noqa: E402
-from capture_range import content  # noqa: E402
+from capture_range import clip_files, content, folder_arguments  # noqa: E402
 
 PLANT_HEIGHT = 0.03  # m
 PLANT_SPEED = 0.5  # m/s
@@ -57,17 +56,10 @@ def steps(joints: np.ndarray, fps: float) -> list[tuple[float, float, float]]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("folder", help="a folder of clips (.bvh, .npz, .npy)")
-    parser.add_argument("--preset", help="BVH preset (e.g. bandai)")
+    parser = folder_arguments(__doc__)
     parser.add_argument("--contents", nargs="*", default=["walk", "walk-turn-left", "walk-turn-right", "run"])
-    parser.add_argument("--per-content", type=int, default=12, help="clips per content and style (0: all)")
-    parser.add_argument("--fps", type=float, default=20.0)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", help="JSON file to write")
     args = parser.parse_args()
-    files = sorted(p for p in Path(args.folder).iterdir() if p.suffix in {".bvh", ".npz", ".npy"})
-    files = [p for p in files if content(p) in args.contents]
+    files = [p for p in clip_files(args.folder) if content(p) in args.contents]
     rng = np.random.default_rng(args.seed)
     if args.per_content:
         chosen = []
