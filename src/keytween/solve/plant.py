@@ -382,8 +382,8 @@ def _pelvis_drop(
     if not need.any():
         return need
     smooth = np.minimum(smooth_envelope(need, keyed, 2, 16.0), MAX_DROP)
-    weights = np.where(keyed, 1e9, 1.0)[:, None]
     if keyed.any():
+        weights = np.where(keyed, 1e9, 1.0)[:, None]
         frames = np.arange(len(need))
         distance = np.abs(frames[:, None] - np.flatnonzero(keyed)[None, :]).min(axis=1)
         x = np.clip(distance / max(1.0, DROP_RAMP * fps), 0.0, 1.0)

@@ -127,12 +127,13 @@ def swing_targets(
         ):
             continue
         phase = np.linspace(0.0, 1.0, span + 1)
+        # Each joint's height along the straight line between the swing's end frames.
+        bases = [joint[before, 1] + (joint[after, 1] - joint[before, 1]) * phase for joint in (ankle, toe)]
         if not (loose_start or loose_end):
             share = minimum_jerk(phase)
             lift = step_lift(length) * np.sin(np.pi * phase)
             if ceiling is not None:
-                room = ceiling[frames] - (ankle[before, 1] + (ankle[after, 1] - ankle[before, 1]) * phase)
-                lift = np.minimum(lift, np.clip(room, 0.0, None))
+                lift = np.minimum(lift, np.clip(ceiling[frames] - bases[0], 0.0, None))
         else:  # at rest at one end only; its own speed at the other, no lift (both ends stay as they are)
             edge_step = progress[1] if loose_start else progress[-1] - progress[-2]
             share = edge_progress(phase, edge_step * span / length, loose_start)
@@ -140,10 +141,9 @@ def swing_targets(
         # Where along its own path the foot is at each frame: the own time at which it had covered that
         # much of the path (progress is non-decreasing; flat stretches resolve to their first frame).
         own_time = np.interp(share * length, progress, np.arange(span + 1.0))
-        for joint in (ankle, toe):
+        for joint, base in zip((ankle, toe), bases, strict=True):
             own = joint[frames].copy()
             warped = np.stack([np.interp(own_time, np.arange(span + 1.0), own[:, axis]) for axis in range(3)], axis=1)
-            base = own[0, 1] + (own[-1, 1] - own[0, 1]) * phase
             warped[:, 1] = np.maximum(warped[:, 1], base + lift)
             joint[frames[1:-1]] = warped[1:-1]  # the swing's end frames exactly as they were
     return ankle, toe
