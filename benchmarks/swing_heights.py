@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from keytween.solve.plant import LEGS
+from keytween.solve.contacts import LEGS
 from keytween.solve.swing import MIN_FOLD, STEP_DURATION, STEP_LENGTH, runs, step_lift
 
 sys.path.insert(0, str(Path(__file__).parent))

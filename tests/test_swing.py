@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from keytween.refinement import falloff_weights
 from keytween.skeleton import NUM_JOINTS, Skeleton, forward_kinematics
 from keytween.solve import SolveConfig, solve
-from keytween.solve.plant import detect_contacts
+from keytween.solve.contacts import detect_contacts
 from keytween.solve.swing import (
     MAX_LIFT,
     STEP_HEIGHT,
@@ -268,7 +268,7 @@ def _shuffling_run(frames: int = 30, body_speed: float = 3.0, foot_speed: float 
 
 
 def test_a_foot_skating_along_the_floor_with_the_body_is_planted_while_the_body_passes_over_it():
-    from keytween.solve.plant import SLIDE_REACH
+    from keytween.solve.contacts import SLIDE_REACH
 
     joints = _shuffling_run()
     channels = np.zeros((len(joints), 4))  # the model's contact channels say: no contact

@@ -50,7 +50,8 @@ from keytween.motion import Keyframes
 from keytween.refinement import correct_path
 from keytween.skeleton import JOINT_NAMES, NUM_JOINTS, Skeleton, forward_kinematics, inverse_kinematics
 from keytween.solve.config import SolveConfig
-from keytween.solve.plant import FOOT_JOINTS, detect_contacts, plant_feet
+from keytween.solve.contacts import FOOT_JOINTS, detect_contacts
+from keytween.solve.plant import plant_feet
 from keytween.solve.reach import body_headings, heading_change, reach_keyframes, reach_pose
 from keytween.solve.route import follow_route
 from keytween.solve.smoothing import smooth_joints, smooth_through, steady_directions

@@ -31,7 +31,7 @@ class SolveConfig:
     # Re-time each foot's swing between plants (solve.swing). Generation only: a network's feet land late
     # and drag; a motion being edited or cleaned keeps its own steps.
     swing: bool = False
-    # Plant a toe that stays on the floor however fast it moves (plant._slides). Generation only: a
+    # Plant a toe that stays on the floor however fast it moves (contacts._slides). Generation only: a
     # network's running foot skates along the floor; a motion being edited or cleaned keeps its timing.
     slides: bool = False
 

@@ -10,153 +10,10 @@ import torch
 
 from keytween.skeleton import PARENTS, Skeleton, forward_kinematics, rotation_between, world_rotations
 from keytween.solve.config import SolveConfig
+from keytween.solve.contacts import FOOT_JOINTS, LEGS, ankle_over_toe, contact_heights, detect_contacts, toe_pivots
 from keytween.solve.smoothing import smooth_envelope, whittaker
-from keytween.solve.swing import clear_floor, fold_ceiling, swing_targets
+from keytween.solve.swing import clear_floor, fold_ceiling, swing_targets, widen_swings
 from keytween.solve.swing import runs as _segments
-
-# Foot joints in the order of the contact channels: left ankle, left toe, right ankle, right toe.
-FOOT_JOINTS = (7, 10, 8, 11)
-# Each leg: hip, knee, ankle, toe joints.
-LEGS = ((1, 4, 7, 10), (2, 5, 8, 11))
-
-
-def _clean_contacts(flags: np.ndarray) -> np.ndarray:
-    """Contacts with one-frame gaps filled and one-frame contacts dropped."""
-    flags = flags.copy()
-    for start, end in _segments(~flags):
-        if end - start == 1 and start > 0 and end < len(flags):
-            flags[start:end] = True
-    for start, end in _segments(flags):
-        if end - start == 1:
-            flags[start:end] = False
-    return flags
-
-
-def _ankle_over_toe(skeleton: Skeleton) -> float:
-    """The rest height (m) of the ankle over the toes: how high an ankle stands when its foot is flat."""
-    return max(0.0, -float(skeleton.offsets[10, 1]))
-
-
-def _contact_heights(skeleton: Skeleton, config: SolveConfig) -> np.ndarray:
-    """How high (m, above the floor) each foot joint (FOOT_JOINTS order) may be to touch it: contact_height,
-    the ankles over their rest height above the toes."""
-    return np.array([config.contact_height + _ankle_over_toe(skeleton), config.contact_height] * 2)
-
-
-def detect_contacts(
-    joints: np.ndarray, fps: float, skeleton: Skeleton, probabilities: np.ndarray | None, config: SolveConfig
-) -> np.ndarray:
-    """Foot contacts (frames, 4) of one clip (frames, 22, 3): low (within contact_height of the floor,
-    ankles measured over their rest height above the toes), no faster than contact_speed (horizontally),
-    and, where the model's contact channels are given (probabilities (frames, 4)), above 0.5 there; and
-    in any case a foot that slows to a stop near the floor (a step) and, with config.slides, a toe that
-    stays on the floor (a foot skating along it)."""
-    feet = joints[:, list(FOOT_JOINTS)]  # (frames, 4, 3)
-    height = feet[..., 1] - config.floor
-    limit = _contact_heights(skeleton, config)
-    step = np.linalg.norm(np.diff(feet[..., [0, 2]], axis=0), axis=-1) * fps
-    speed = np.concatenate([step[:1], (step[1:] + step[:-1]) / 2, step[-1:]]) if len(step) else np.zeros_like(height)
-    contacts = (height < limit) & (speed <= config.contact_speed)
-    if probabilities is not None:
-        contacts &= np.asarray(probabilities, np.float64)[: len(joints)] > 0.5
-    contacts |= _steps(feet, height, speed, limit + STEP_MARGIN, config.contact_speed)
-    if config.slides:
-        contacts |= _slides(height, speed, joints[:, 0], limit, fps, contacts, config.contact_speed)
-    return np.stack([_clean_contacts(contacts[:, k]) for k in range(4)], axis=1)
-
-
-# A toe that stays within this height (m) of the floor ...
-SLIDE_HEIGHT = 0.02
-# ... for at least this long (s) stands on it, however fast it moves: real toes that low for that long
-# are in stance (Bandai-Namco walks and runs: median 0.03 m/s, 90 % under 0.15 m/s), while a network's
-# running foot often skates along the floor at the body's speed (3 m/s) and never slows to a step.
-SLIDE_DURATION = 0.15
-# Such a foot is held while the pelvis stays within this distance (m, horizontally) of where it was at
-# the foot's slowest frame on the floor: a stance of real capture lasts while the pelvis travels 0.6-0.9
-# m (0.6 s of a walk at 1.4 m/s, 0.2 s of a run at 3.3 m/s); a foot held longer could not be reached.
-SLIDE_REACH = 0.35
-# A skating foot moves with the body, no faster than this times the pelvis's speed; a swinging foot
-# overtakes it (on average at twice its speed), and one that dips through the floor mid-swing is no stance.
-SKATE_RATIO = 1.3
-
-
-def _slides(
-    height: np.ndarray,
-    speed: np.ndarray,
-    pelvis: np.ndarray,
-    limit: np.ndarray,
-    fps: float,
-    found: np.ndarray,
-    skate_speed: float,
-) -> np.ndarray:
-    """Contacts (frames, 4) where a toe (heights and horizontal speeds (frames, 4), FOOT_JOINTS order)
-    stays within SLIDE_HEIGHT of the floor for SLIDE_DURATION or longer, skating (its median speed there
-    above skate_speed, and no more than SKATE_RATIO times the pelvis's), with no contact of its foot
-    found there by the other rules (found (frames, 4)): around the slowest frame of each such stretch,
-    the frames of it while the pelvis (frames, 3) stays within SLIDE_REACH of where it was then; the toe
-    on those frames, and its ankle where that is low too (below its contact height `limit`). A stretch
-    with a contact already is a step the other rules placed (a network's walking foot often touches down
-    twice in one stance: a second plant there would make it hop)."""
-    slides = np.zeros(height.shape, dtype=bool)
-    step = np.linalg.norm(np.diff(pelvis[:, [0, 2]], axis=0), axis=-1) * fps
-    pelvis_speed = np.concatenate([step, step[-1:]]) if len(step) else np.zeros(len(pelvis))
-    shortest = max(2, round(SLIDE_DURATION * fps))
-    for ankle, toe in ((0, 1), (2, 3)):
-        for start, end in _segments(height[:, toe] < SLIDE_HEIGHT):
-            own = np.median(speed[start:end, toe])
-            body = np.median(pelvis_speed[start:end])
-            skating = own > skate_speed and own <= SKATE_RATIO * body
-            if end - start < shortest or not skating or found[start:end, [ankle, toe]].any():
-                continue
-            centre = start + int(np.argmin(speed[start:end, toe]))
-            away = np.linalg.norm((pelvis[start:end] - pelvis[centre])[:, [0, 2]], axis=-1)
-            held = np.zeros(end - start, dtype=bool)
-            first = last = centre - start
-            while first > 0 and away[first - 1] <= SLIDE_REACH:
-                first -= 1
-            while last + 1 < end - start and away[last + 1] <= SLIDE_REACH:
-                last += 1
-            held[first : last + 1] = True
-            slides[start:end, toe] = held
-            slides[start:end, ankle] = held & (height[start:end, ankle] < limit[ankle])
-    return slides
-
-
-# A foot that slows to a stop near the floor is a step, whatever the contact channels say: within this
-# much (m) above the contact height ...
-STEP_MARGIN = 0.05
-# ... the frames around its slowest one, while it stays within this distance (m) of where it was then.
-STEP_RADIUS = 0.05
-
-
-def _steps(feet: np.ndarray, height: np.ndarray, speed: np.ndarray, limit: np.ndarray, slowest: float) -> np.ndarray:
-    """Contacts (frames, 4) at the steps of feet (frames, 4, 3) with heights and horizontal speeds
-    (frames, 4): at each local minimum of speed no faster than `slowest` and below `limit` (4,), the run
-    of frames around it that stays below the limit and within STEP_RADIUS of the foot's place there, and
-    the frames either side of it in any case (a foot sliding through its step is held for three frames).
-    A running foot, which the network lands at 0.2-1.5 m/s for two or three frames, is planted there."""
-    frames = len(feet)
-    steps = np.zeros((frames, 4), dtype=bool)
-    for k in range(4):
-        low = height[:, k] < limit[k]
-        for t in range(frames):
-            before = speed[t - 1, k] if t > 0 else np.inf
-            after = speed[t + 1, k] if t + 1 < frames else np.inf
-            if not (low[t] and speed[t, k] <= slowest and speed[t, k] <= before and speed[t, k] < after):
-                continue
-            near = low & (np.linalg.norm((feet[:, k] - feet[t, k])[:, [0, 2]], axis=-1) < STEP_RADIUS)
-            near[max(0, t - 1) : t + 2] = low[max(0, t - 1) : t + 2]  # a step lasts three frames at least
-            start, end = t, t + 1
-            while start > 0 and near[start - 1]:
-                start -= 1
-            while end < frames and near[end]:
-                end += 1
-            steps[start:end, k] = True
-    # A landing foot stops as a whole: a step of its ankle or its toe holds both.
-    for ankle, toe in ((0, 1), (2, 3)):
-        steps[:, ankle] = steps[:, toe] = steps[:, ankle] | steps[:, toe]
-    return steps
-
 
 # The fastest (m/s) a foot moves in the last frames before it lands: a plant next to a keyed frame of the
 # foot lies no farther from the key than this allows.
@@ -285,9 +142,7 @@ def plant_feet(rotations, root, offsets, targets, pinned, probabilities, given, 
     joints = forward_kinematics(rotations, root, offsets).numpy()
     skeleton = Skeleton(offsets.numpy())
     lengths = skeleton.bone_lengths()
-    ankle_over_toe = _ankle_over_toe(skeleton)
     contacts = np.zeros((batch, frames, 4), dtype=bool)
-    blend = max(1, round(config.blend * fps))
     rotations, root = rotations.clone(), root.clone()
     for b in range(batch):
         if config.contacts and given is not None:
@@ -297,41 +152,16 @@ def plant_feet(rotations, root, offsets, targets, pinned, probabilities, given, 
             contacts[b] = detect_contacts(joints[b], fps, skeleton, probability, config)
             # A foot keyed on the floor stands there at its keyframe, however the network moved it around.
             feet = list(FOOT_JOINTS)
-            low = targets[:, feet, 1].numpy() - config.floor < _contact_heights(skeleton, config)
+            low = targets[:, feet, 1].numpy() - config.floor < contact_heights(skeleton, config)
             contacts[b] |= pinned[:, feet].numpy() & low
-        goals = []
-        for side, (_, knee, ankle, toe) in enumerate(LEGS):
-            free = ~pinned[:, [knee, ankle, toe]].any(-1).numpy()
-            # The ankle joint stays half its rest height (over the toes) above the floor, the toes on it.
-            floors = {ankle: config.floor + 0.5 * ankle_over_toe, toe: config.floor}
-            ankle_target, toe_target = [
-                _plant_targets(
-                    joints[b, :, joint],
-                    contacts[b, :, 2 * side + k],
-                    free,
-                    blend,
-                    floors[joint],
-                    targets[:, joint].numpy(),
-                    pinned[:, joint].numpy(),
-                    LANDING_SPEED / fps,
-                )
-                for k, joint in enumerate((ankle, toe))
-            ]
-            # Between two plants the foot steps: smooth timing along its own path, clear of the floor.
-            if config.swing:
-                planted = contacts[b, :, 2 * side] | contacts[b, :, 2 * side + 1]
-                ceiling = fold_ceiling(joints[b, :, LEGS[side][0], 1], float(lengths[knee] + lengths[ankle]))
-                ankle_target, toe_target = swing_targets(
-                    ankle_target, toe_target, planted, free, fps, config.floor, ceiling
-                )
-                ankle_target, toe_target = clear_floor(ankle_target, toe_target, planted, free, fps, config.floor)
-            # A planted toe with a lifting heel: the ankle turns about the toe, keeping the foot's length.
-            around_toe = toe_target + lengths[toe] * _normalise(ankle_target - toe_target)
-            toe_held = _plant_weight(contacts[b, :, 2 * side + 1], blend) * (
-                1 - _plant_weight(contacts[b, :, 2 * side], blend)
-            )
-            ankle_target = ankle_target + (toe_held * free)[:, None] * (around_toe - ankle_target)
-            goals.append((free, ankle_target, toe_target))
+            for side, (_, _, ankle, toe) in enumerate(LEGS):
+                foot = contacts[b, :, 2 * side : 2 * side + 2]
+                keyed = pinned[:, [ankle, toe]].any(-1).numpy()
+                foot[:] = toe_pivots(foot, joints[b, :, ankle], joints[b, :, toe], float(lengths[toe]), keyed)
+        goals = [
+            _foot_goals(joints[b], contacts[b, :, 2 * side : 2 * side + 2], targets, pinned, leg, skeleton, fps, config)
+            for side, leg in enumerate(LEGS)
+        ]
         drop = _pelvis_drop(joints[b], [goal[1] for goal in goals], lengths, pinned.any(-1).numpy(), fps)
         root[b, :, 1] -= torch.from_numpy(drop)
         for side, (free, ankle_target, toe_target) in enumerate(goals):
@@ -352,6 +182,53 @@ def plant_feet(rotations, root, offsets, targets, pinned, probabilities, given, 
                 held = np.linalg.norm(posed[:, joint] - goal, axis=-1) < HELD
                 contacts[b, :, 2 * side + k] &= held
     return rotations, root, torch.from_numpy(contacts)
+
+
+def _foot_goals(joints, foot, targets, pinned, leg, skeleton: Skeleton, fps: float, config: SolveConfig):
+    """Where one leg's ankle and toe go on each frame (frames, 3 each) of a clip (joints (frames, 22, 3)),
+    with the frames its leg may move (free (frames,)): held at its plants (foot (frames, 2), its ankle's
+    and toe's contacts; a view, so plants a swing takes frames from are cleared in the caller's array),
+    stepping between them, and pivoting on a held toe. Returns (free, ankle target, toe target)."""
+    _, knee, ankle, toe = leg
+    lengths = skeleton.bone_lengths()
+    blend = max(1, round(config.blend * fps))
+    free = ~pinned[:, [knee, ankle, toe]].any(-1).numpy()
+    # The ankle joint stays half its rest height (over the toes) above the floor, the toes on it.
+    floors = {ankle: config.floor + 0.5 * ankle_over_toe(skeleton), toe: config.floor}
+
+    def held():
+        return [
+            _plant_targets(
+                joints[:, joint],
+                foot[:, k],
+                free,
+                blend,
+                floors[joint],
+                targets[:, joint].numpy(),
+                pinned[:, joint].numpy(),
+                LANDING_SPEED / fps,
+            )
+            for k, joint in enumerate((ankle, toe))
+        ]
+
+    ankle_target, toe_target = held()
+    # Between two plants the foot steps: smooth timing along its own path, clear of the floor; a step too
+    # long for the frames between its plants takes some of theirs.
+    if config.swing:
+        fixed = ~free | pinned[:, ankle].numpy() | pinned[:, toe].numpy()
+        release = widen_swings(foot.any(-1), ankle_target, toe_target, fixed, fps)
+        if release.any():
+            foot[release] = False
+            ankle_target, toe_target = held()
+        planted = foot.any(-1)
+        ceiling = fold_ceiling(joints[:, leg[0], 1], float(lengths[knee] + lengths[ankle]))
+        ankle_target, toe_target = swing_targets(ankle_target, toe_target, planted, free, fps, config.floor, ceiling)
+        ankle_target, toe_target = clear_floor(ankle_target, toe_target, planted, free, fps, config.floor)
+    # A planted toe with a lifting heel: the foot pivots on the toe, turned as the network turned it.
+    around_toe = _pivot(toe_target, joints[:, ankle] - joints[:, toe], lengths[toe], floors[ankle])
+    toe_held = _plant_weight(foot[:, 1], blend) * (1 - _plant_weight(foot[:, 0], blend))
+    ankle_target = ankle_target + (toe_held * free)[:, None] * (around_toe - ankle_target)
+    return free, ankle_target, toe_target
 
 
 # How much of the leg's full length (thigh + shin) a plant may use: a knee is never quite straight, and
@@ -406,6 +283,20 @@ def _plant_weight(contacts: np.ndarray, blend: int) -> np.ndarray:
             gap = start - t if t < start else max(0, t - end + 1)
             weight[t] = max(weight[t], _fade(gap, blend))
     return weight
+
+
+def _pivot(toe: np.ndarray, foot: np.ndarray, length: float, lowest: float) -> np.ndarray:
+    """Ankle positions (frames, 3) of a foot standing on its toe at `toe` (frames, 3), pointing along the
+    network's own foot `foot` (frames, 3; toe to ankle) and `length` long, its ankle raised to `lowest`
+    where it would be lower (the same heading, a steeper foot). The direction comes from the network's
+    rigid foot rather than from the ankle's target: a foot that slides on past its held toe would swing
+    that direction over the toe in a frame."""
+    ankle = toe + length * _normalise(foot)
+    rise = np.clip(lowest - toe[:, 1], -length, length)
+    low = ankle[:, 1] < lowest
+    heading = _normalise(foot * np.array([1.0, 0.0, 1.0])) * np.sqrt(length**2 - rise**2)[:, None]
+    raised = toe + heading + rise[:, None] * np.array([0.0, 1.0, 0.0])
+    return np.where(low[:, None], raised, ankle)
 
 
 def _normalise(v: np.ndarray) -> np.ndarray:

@@ -87,6 +87,54 @@ def edge_progress(phase: np.ndarray, speed: float, into_plant: bool) -> np.ndarr
     return 1.0 - away if into_plant else away
 
 
+# A step's foot accelerates no harder than this (m/s^2) at its peak. A minimum-jerk movement over a length
+# L in T seconds peaks at MINIMUM_JERK_ACCELERATION * L / T^2, so a step of L takes at least
+# sqrt(MINIMUM_JERK_ACCELERATION * L / SWING_ACCELERATION) s: 0.27 s for 1 m, 0.42 s for a 2.5 m running
+# stride (real swings: 0.35-0.5 s). A network that glides its stance foot on and then lands it far ahead
+# leaves a gap of 3-4 frames for a 1 m step (11 m/s, 150 m/s^2).
+SWING_ACCELERATION = 80.0
+MINIMUM_JERK_ACCELERATION = 10.0 / np.sqrt(3.0)
+# A plant gives a swing frames no shorter than this (frames): it still holds the foot for a moment.
+SHORTEST_PLANT = 2
+
+
+def _can_give(planted: np.ndarray, fixed: np.ndarray, frame: int, side: int) -> bool:
+    """Whether the plant whose frame next to a swing is `frame` may give it to the swing: the frame is not
+    fixed and SHORTEST_PLANT planted frames are left beyond it (on `side`: -1 before the swing, 1 after)."""
+    kept = [frame + side * k for k in range(1, SHORTEST_PLANT + 1)]
+    return not fixed[frame] and all(0 <= t < len(planted) and planted[t] for t in kept)
+
+
+def widen_swings(planted: np.ndarray, ankle: np.ndarray, toe: np.ndarray, fixed: np.ndarray, fps: float) -> np.ndarray:
+    """Frames (frames,) to take from a leg's plants (planted (frames,)) so that each step between two
+    plants has the time its length needs (SWING_ACCELERATION): the longer of the ankle's and the toe's
+    paths (frames, 3; the targets the plants gave) is measured horizontally over the swing, and the frames are
+    taken from the end of the plant before it and the start of the plant after it, in turn, while each
+    keeps SHORTEST_PLANT frames and none of them is fixed (a keyframe of the leg)."""
+    planted = planted.copy()
+    release = np.zeros(len(planted), dtype=bool)
+    last = len(planted) - 1
+    for start, end in runs(~planted):
+        if start == 0 or end > last:
+            continue  # a swing at an end of the clip is at rest at one end only: no step to time
+        step = max(
+            np.linalg.norm(np.diff(joint[start - 1 : end + 1, [0, 2]], axis=0), axis=-1).sum() for joint in (ankle, toe)
+        )
+        need = int(np.ceil(np.sqrt(MINIMUM_JERK_ACCELERATION * step / SWING_ACCELERATION) * fps))
+        edges = {-1: start - 1, 1: end}  # each side's plant frame next to the swing
+        side = -1
+        while edges[1] - edges[-1] < need:
+            if not _can_give(planted, fixed, edges[side], side):
+                side = -side
+                if not _can_give(planted, fixed, edges[side], side):
+                    break
+            planted[edges[side]] = False
+            release[edges[side]] = True
+            edges[side] += side
+            side = -side
+    return release
+
+
 def swing_targets(
     ankle: np.ndarray,
     toe: np.ndarray,

@@ -1,0 +1,185 @@
+"""Foot contacts: when each foot joint touches the floor, from the model's contact channels, foot height and
+speed (detect_contacts), and a held toe's contact ended where the foot has glided on past it (toe_pivots).
+Where a contact holds the foot and how the leg holds it is keytween.solve.plant."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from keytween.skeleton import Skeleton
+from keytween.solve.config import SolveConfig
+from keytween.solve.swing import runs as _segments
+
+# Foot joints in the order of the contact channels: left ankle, left toe, right ankle, right toe.
+FOOT_JOINTS = (7, 10, 8, 11)
+# Each leg: hip, knee, ankle, toe joints.
+LEGS = ((1, 4, 7, 10), (2, 5, 8, 11))
+
+
+def _clean_contacts(flags: np.ndarray) -> np.ndarray:
+    """Contacts with one-frame gaps filled and one-frame contacts dropped."""
+    flags = flags.copy()
+    for start, end in _segments(~flags):
+        if end - start == 1 and start > 0 and end < len(flags):
+            flags[start:end] = True
+    for start, end in _segments(flags):
+        if end - start == 1:
+            flags[start:end] = False
+    return flags
+
+
+def ankle_over_toe(skeleton: Skeleton) -> float:
+    """The rest height (m) of the ankle over the toes: how high an ankle stands when its foot is flat."""
+    return max(0.0, -float(skeleton.offsets[10, 1]))
+
+
+def contact_heights(skeleton: Skeleton, config: SolveConfig) -> np.ndarray:
+    """How high (m, above the floor) each foot joint (FOOT_JOINTS order) may be to touch it: contact_height,
+    the ankles over their rest height above the toes."""
+    return np.array([config.contact_height + ankle_over_toe(skeleton), config.contact_height] * 2)
+
+
+def detect_contacts(
+    joints: np.ndarray, fps: float, skeleton: Skeleton, probabilities: np.ndarray | None, config: SolveConfig
+) -> np.ndarray:
+    """Foot contacts (frames, 4) of one clip (frames, 22, 3): low (within contact_height of the floor,
+    ankles measured over their rest height above the toes), no faster than contact_speed (horizontally),
+    and, where the model's contact channels are given (probabilities (frames, 4)), above 0.5 there; and
+    in any case a foot that slows to a stop near the floor (a step) and, with config.slides, a toe that
+    stays on the floor (a foot skating along it)."""
+    feet = joints[:, list(FOOT_JOINTS)]  # (frames, 4, 3)
+    height = feet[..., 1] - config.floor
+    limit = contact_heights(skeleton, config)
+    step = np.linalg.norm(np.diff(feet[..., [0, 2]], axis=0), axis=-1) * fps
+    speed = np.concatenate([step[:1], (step[1:] + step[:-1]) / 2, step[-1:]]) if len(step) else np.zeros_like(height)
+    contacts = (height < limit) & (speed <= config.contact_speed)
+    if probabilities is not None:
+        contacts &= np.asarray(probabilities, np.float64)[: len(joints)] > 0.5
+    contacts |= _steps(feet, height, speed, limit + STEP_MARGIN, config.contact_speed)
+    if config.slides:
+        contacts |= _slides(height, speed, joints[:, 0], limit, fps, contacts, config.contact_speed)
+    return np.stack([_clean_contacts(contacts[:, k]) for k in range(4)], axis=1)
+
+
+# A toe that stays within this height (m) of the floor ...
+SLIDE_HEIGHT = 0.02
+# ... for at least this long (s) stands on it, however fast it moves: real toes that low for that long
+# are in stance (Bandai-Namco walks and runs: median 0.03 m/s, 90 % under 0.15 m/s), while a network's
+# running foot often skates along the floor at the body's speed (3 m/s) and never slows to a step.
+SLIDE_DURATION = 0.15
+# Such a foot is held while the pelvis stays within this distance (m, horizontally) of where it was at
+# the foot's slowest frame on the floor: a stance of real capture lasts while the pelvis travels 0.6-0.9
+# m (0.6 s of a walk at 1.4 m/s, 0.2 s of a run at 3.3 m/s); a foot held longer could not be reached.
+SLIDE_REACH = 0.35
+# A skating foot moves with the body, no faster than this times the pelvis's speed; a swinging foot
+# overtakes it (on average at twice its speed), and one that dips through the floor mid-swing is no stance.
+SKATE_RATIO = 1.3
+
+
+def _slides(
+    height: np.ndarray,
+    speed: np.ndarray,
+    pelvis: np.ndarray,
+    limit: np.ndarray,
+    fps: float,
+    found: np.ndarray,
+    skate_speed: float,
+) -> np.ndarray:
+    """Contacts (frames, 4) where a toe (heights and horizontal speeds (frames, 4), FOOT_JOINTS order)
+    stays within SLIDE_HEIGHT of the floor for SLIDE_DURATION or longer, skating (its median speed there
+    above skate_speed, and no more than SKATE_RATIO times the pelvis's), with no contact of its foot
+    found there by the other rules (found (frames, 4)): around the slowest frame of each such stretch,
+    the frames of it while the pelvis (frames, 3) stays within SLIDE_REACH of where it was then; the toe
+    on those frames, and its ankle where that is low too (below its contact height `limit`). A stretch
+    with a contact already is a step the other rules placed (a network's walking foot often touches down
+    twice in one stance: a second plant there would make it hop)."""
+    slides = np.zeros(height.shape, dtype=bool)
+    step = np.linalg.norm(np.diff(pelvis[:, [0, 2]], axis=0), axis=-1) * fps
+    pelvis_speed = np.concatenate([step, step[-1:]]) if len(step) else np.zeros(len(pelvis))
+    shortest = max(2, round(SLIDE_DURATION * fps))
+    for ankle, toe in ((0, 1), (2, 3)):
+        for start, end in _segments(height[:, toe] < SLIDE_HEIGHT):
+            own = np.median(speed[start:end, toe])
+            body = np.median(pelvis_speed[start:end])
+            skating = own > skate_speed and own <= SKATE_RATIO * body
+            if end - start < shortest or not skating or found[start:end, [ankle, toe]].any():
+                continue
+            centre = start + int(np.argmin(speed[start:end, toe]))
+            away = np.linalg.norm((pelvis[start:end] - pelvis[centre])[:, [0, 2]], axis=-1)
+            held = np.zeros(end - start, dtype=bool)
+            first = last = centre - start
+            while first > 0 and away[first - 1] <= SLIDE_REACH:
+                first -= 1
+            while last + 1 < end - start and away[last + 1] <= SLIDE_REACH:
+                last += 1
+            held[first : last + 1] = True
+            slides[start:end, toe] = held
+            slides[start:end, ankle] = held & (height[start:end, ankle] < limit[ankle])
+    return slides
+
+
+# A foot that slows to a stop near the floor is a step, whatever the contact channels say: within this
+# much (m) above the contact height ...
+STEP_MARGIN = 0.05
+# ... the frames around its slowest one, while it stays within this distance (m) of where it was then.
+STEP_RADIUS = 0.05
+
+
+def _steps(feet: np.ndarray, height: np.ndarray, speed: np.ndarray, limit: np.ndarray, slowest: float) -> np.ndarray:
+    """Contacts (frames, 4) at the steps of feet (frames, 4, 3) with heights and horizontal speeds
+    (frames, 4): at each local minimum of speed no faster than `slowest` and below `limit` (4,), the run
+    of frames around it that stays below the limit and within STEP_RADIUS of the foot's place there, and
+    the frames either side of it in any case (a foot sliding through its step is held for three frames).
+    A running foot, which the network lands at 0.2-1.5 m/s for two or three frames, is planted there."""
+    frames = len(feet)
+    steps = np.zeros((frames, 4), dtype=bool)
+    for k in range(4):
+        low = height[:, k] < limit[k]
+        for t in range(frames):
+            before = speed[t - 1, k] if t > 0 else np.inf
+            after = speed[t + 1, k] if t + 1 < frames else np.inf
+            if not (low[t] and speed[t, k] <= slowest and speed[t, k] <= before and speed[t, k] < after):
+                continue
+            near = low & (np.linalg.norm((feet[:, k] - feet[t, k])[:, [0, 2]], axis=-1) < STEP_RADIUS)
+            near[max(0, t - 1) : t + 2] = low[max(0, t - 1) : t + 2]  # a step lasts three frames at least
+            start, end = t, t + 1
+            while start > 0 and near[start - 1]:
+                start -= 1
+            while end < frames and near[end]:
+                end += 1
+            steps[start:end, k] = True
+    # A landing foot stops as a whole: a step of its ankle or its toe holds both.
+    for ankle, toe in ((0, 1), (2, 3)):
+        steps[:, ankle] = steps[:, toe] = steps[:, ankle] | steps[:, toe]
+    return steps
+
+
+# A toe held with its heel up lets the ankle turn about it, so the foot's own ankle stays within the
+# foot's length of the held toe, plus this slack (m; the toe's own glide).
+TOE_SLACK = 0.05
+
+
+def toe_pivots(foot: np.ndarray, ankle: np.ndarray, toe: np.ndarray, length: float, keyed: np.ndarray) -> np.ndarray:
+    """A foot's contacts (frames, 2: ankle, toe) with each toe contact shortened at its ends while, on its
+    first or last frame, the ankle is not in contact and the foot's own ankle (frames, 3) is farther
+    (horizontally) from the place the toe is held (the median of the toe's own path (frames, 3) over the
+    contact) than the foot's length plus TOE_SLACK: the network's foot has glided on past its toe, and
+    holding the toe back would leave the step after it a few frames to catch up in. A contact that holds a
+    keyframe of the foot (keyed (frames,)) is kept."""
+    foot = foot.copy()
+    for start, end in _segments(foot[:, 1]):
+        if keyed[start:end].any():
+            continue
+        first, last = start, end
+        while first < last:
+            place = np.median(toe[first:last], axis=0)
+            away = np.linalg.norm((ankle[first:last] - place)[:, [0, 2]], axis=-1)
+            far = (away > length + TOE_SLACK) & ~foot[first:last, 0]
+            if far[0]:
+                first += 1
+            elif far[-1]:
+                last -= 1
+            else:
+                break
+        foot[start:first, 1] = foot[last:end, 1] = False
+    return foot
