@@ -1,7 +1,7 @@
 """Animation-grade output (issue #14): every sample, in the files users import, against real capture's range.
 
     .venv/bin/python benchmarks/animation.py --out docs/assets/benchmark-animation.json \
-        [--real FILE.bvh ...] [--preset bandai] [--samples 3] [--threads 2] [--timing-only]
+        [--real FILE.bvh ...] [--preset bandai] [--samples 3] [--threads 2] [--model DIR] [--timing-only]
 
 Cases: the shipped example keyframe files, and for each --real clip (resampled to the model's rate, put
 on the floor, cropped to the model's longest motion) three keyframe files made from it: the full body
@@ -214,6 +214,7 @@ def main() -> None:
     parser.add_argument("--preset", help="BVH preset of the real clips (e.g. bandai)")
     parser.add_argument("--samples", type=int, default=3)
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--model", help="model folder or checkpoint to measure (default: the shipped model)")
     parser.add_argument("--repeats", type=int, default=5, help="timed runs per timing (median)")
     parser.add_argument(
         "--timing-only",
@@ -222,7 +223,7 @@ def main() -> None:
     )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    generator = MotionGenerator()
+    generator = MotionGenerator(args.model) if args.model else MotionGenerator()
     if args.timing_only:
         out = Path(args.out)
         result = json.loads(out.read_text()) if out.exists() else {}
@@ -249,6 +250,7 @@ def main() -> None:
         "summary": summary,
         "timing": timing(generator, args.repeats),
         "threads": args.threads,
+        "model": args.model or "shipped",
     }
     Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
     print(f"{'measure':36s} {'median':>10s} {'max':>10s}  target      meeting  (or within the real clip)")
