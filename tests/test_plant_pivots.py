@@ -134,3 +134,52 @@ def test_a_foot_gliding_past_its_held_toe_does_not_flip_over_it():
     assert speed.max() < 1e-9  # the foot keeps its heading and pitch: the ankle stays put about the toe
     old = held + FOOT * (ankle - held) / np.linalg.norm(ankle - held, axis=-1, keepdims=True)
     assert (np.linalg.norm(np.diff(old, axis=0), axis=-1) * FPS).max() > 1.0  # the flip the old rule made
+
+
+def test_a_long_shuffle_is_split_into_stances_in_turn_and_short_stances_are_kept():
+    from keytween.solve.contacts import MAX_STANCE_TRAVEL, split_glides
+
+    frames = 60
+    joints = np.zeros((frames, 22, 3))
+    joints[:, 0, 2] = np.linspace(0.0, 3.0, frames)  # the pelvis travels 3 m ...
+    contacts = np.ones((frames, 4), bool)  # ... with both feet "in contact" all along
+    split = split_glides(contacts, joints, np.zeros((frames, 4), bool))
+    assert not (split & ~contacts).any()
+    travel = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(joints[:, 0, 2])))])
+    starts = {}
+    for side in range(2):
+        stances = runs(split[:, 2 * side : 2 * side + 2].any(-1))
+        assert len(stances) >= int(np.ceil(3.0 / MAX_STANCE_TRAVEL))
+        assert all(travel[end - 1] - travel[start] <= MAX_STANCE_TRAVEL + 0.06 for start, end in stances)
+        assert np.array_equal(split[:, 2 * side], split[:, 2 * side + 1])  # ankle and toe together
+        starts[side] = {start for start, _ in stances[1:]}
+    assert not starts[0] & starts[1]  # the feet step in turn, not together
+    keyed = np.zeros((frames, 4), bool)
+    keyed[:, :2] = True  # the left foot keyed all along: never split
+    assert split_glides(contacts, joints, keyed)[:, :2].all()
+    joints[:, 0, 2] = np.linspace(0.0, 0.5, frames)  # a stance while the pelvis moves 0.5 m: kept whole
+    assert np.array_equal(split_glides(contacts, joints, np.zeros((frames, 4), bool)), contacts)
+
+
+def test_a_body_gliding_on_planted_feet_steps_without_pops():
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from test_solve import rigid_clip
+
+    from keytween.metrics import animation_report
+    from keytween.skeleton import Skeleton
+    from keytween.solve import FOOT_JOINTS, SolveConfig, solve
+
+    skeleton = Skeleton.default()
+    # The network's shuffle: the whole body and both feet glide forward at 1 m/s for 4 s, feet on the floor.
+    clip = rigid_clip(skeleton, frames=80, speed=1.0, swing=0.1)
+    clip[..., 1] -= clip[:, list(FOOT_JOINTS), 1].min()
+    result = solve(clip, FPS, skeleton, None, None, SolveConfig.for_generation())
+    report = animation_report(result.joints, FPS)
+    assert report["peak_joint_acceleration_m_per_s2"] <= 150 and report["peak_joint_speed_m_per_s"] <= 12
+    assert report["foot_glide_cm_per_s"] <= 6
+    for side in range(2):
+        stances = runs(result.contacts[:, 2 * side : 2 * side + 2].any(-1))
+        assert len(stances) >= 3  # it steps: the 4 m are not one stance per foot

@@ -183,3 +183,36 @@ def toe_pivots(foot: np.ndarray, ankle: np.ndarray, toe: np.ndarray, length: flo
                 break
         foot[start:first, 1] = foot[last:end, 1] = False
     return foot
+
+
+# A foot's contact lasts while the body travels no farther than this (m, the pelvis's horizontal path): a
+# real stance lasts while the pelvis travels 0.6-0.9 m (0.6 s of a walk at 1.4 m/s), and a network whose
+# feet glide along with the body for 2 m "in contact" had each foot held at one place for all of it.
+MAX_STANCE_TRAVEL = 0.9
+
+
+def split_glides(contacts: np.ndarray, joints: np.ndarray, keyed: np.ndarray) -> np.ndarray:
+    """Contacts (frames, 4) of one clip (joints (frames, 22, 3)) with each foot's contact (its ankle's or
+    its toe's) over which the pelvis travels farther than MAX_STANCE_TRAVEL split into as many stances of
+    equal travel as that needs, by a frame without contact between them, which the swings widen into
+    steps; the right foot's splits fall half a stance after the left's, so feet that shuffle together step
+    in turn. No split falls on a keyed frame of the foot (keyed (frames, 4))."""
+    contacts = contacts.copy()
+    step = np.linalg.norm(np.diff(joints[:, 0, [0, 2]], axis=0), axis=-1)
+    travel = np.concatenate([[0.0], np.cumsum(step)])
+    for side in range(2):
+        foot = contacts[:, 2 * side : 2 * side + 2]
+        fixed = keyed[:, 2 * side : 2 * side + 2].any(-1)
+        for start, end in _segments(foot.any(-1)):
+            covered = travel[end - 1] - travel[start]
+            pieces = int(np.ceil(covered / MAX_STANCE_TRAVEL))
+            if pieces < 2:
+                continue
+            # The right foot's stances are shifted by half a stance: one more, half as long at each end.
+            marks = travel[start] + (np.arange(1, pieces + side) - 0.5 * side) * covered / pieces
+            for mark in marks:
+                t = int(np.searchsorted(travel, mark))
+                free = [u for u in (t, t + 1, t - 1) if start < u < end - 1 and not fixed[u]]
+                if free:
+                    foot[free[0]] = False
+    return contacts

@@ -10,7 +10,15 @@ import torch
 
 from keytween.skeleton import PARENTS, Skeleton, forward_kinematics, rotation_between, world_rotations
 from keytween.solve.config import SolveConfig
-from keytween.solve.contacts import FOOT_JOINTS, LEGS, ankle_over_toe, contact_heights, detect_contacts, toe_pivots
+from keytween.solve.contacts import (
+    FOOT_JOINTS,
+    LEGS,
+    ankle_over_toe,
+    contact_heights,
+    detect_contacts,
+    split_glides,
+    toe_pivots,
+)
 from keytween.solve.smoothing import smooth_envelope, whittaker
 from keytween.solve.swing import clear_floor, fold_ceiling, swing_targets, widen_swings
 from keytween.solve.swing import runs as _segments
@@ -154,6 +162,8 @@ def plant_feet(rotations, root, offsets, targets, pinned, probabilities, given, 
             feet = list(FOOT_JOINTS)
             low = targets[:, feet, 1].numpy() - config.floor < contact_heights(skeleton, config)
             contacts[b] |= pinned[:, feet].numpy() & low
+            if config.swing:  # the swings make steps of the gaps; without them a gap would be a jump
+                contacts[b] = split_glides(contacts[b], joints[b], pinned[:, feet].numpy())
             for side, (_, _, ankle, toe) in enumerate(LEGS):
                 foot = contacts[b, :, 2 * side : 2 * side + 2]
                 keyed = pinned[:, [ankle, toe]].any(-1).numpy()
