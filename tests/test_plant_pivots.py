@@ -166,11 +166,10 @@ def test_a_body_gliding_on_planted_feet_steps_without_pops():
     from pathlib import Path
 
     sys.path.insert(0, str(Path(__file__).parent))
-    from test_solve import rigid_clip
-
     from keytween.metrics import animation_report
     from keytween.skeleton import Skeleton
     from keytween.solve import FOOT_JOINTS, SolveConfig, solve
+    from test_solve import rigid_clip
 
     skeleton = Skeleton.default()
     # The network's shuffle: the whole body and both feet glide forward at 1 m/s for 4 s, feet on the floor.
