@@ -1,4 +1,5 @@
-"""Planted feet: foot contacts, where each foot is held, and the legs posed to hold it (two-bone IK)."""
+"""Planted feet: where each foot is held while in contact (keytween.solve.contacts finds the contacts), how it
+steps between plants, and the legs posed to hold it (two-bone IK)."""
 
 from __future__ import annotations
 
