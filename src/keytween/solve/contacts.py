@@ -1,5 +1,6 @@
 """Foot contacts: when each foot joint touches the floor, from the model's contact channels, foot height and
-speed (detect_contacts), and a held toe's contact ended where the foot has glided on past it (toe_pivots).
+speed (detect_contacts); a held toe's contact ended where the foot has glided on past it (toe_pivots); a
+contact that lasts while the body travels farther than a stance does split into steps (split_glides).
 Where a contact holds the foot and how the leg holds it is keytween.solve.plant."""
 
 from __future__ import annotations

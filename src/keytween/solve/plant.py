@@ -161,14 +161,15 @@ def plant_feet(rotations, root, offsets, targets, pinned, probabilities, given, 
             contacts[b] = detect_contacts(joints[b], fps, skeleton, probability, config)
             # A foot keyed on the floor stands there at its keyframe, however the network moved it around.
             feet = list(FOOT_JOINTS)
+            keyed = pinned[:, feet].numpy()
             low = targets[:, feet, 1].numpy() - config.floor < contact_heights(skeleton, config)
-            contacts[b] |= pinned[:, feet].numpy() & low
+            contacts[b] |= keyed & low
             if config.swing:  # the swings make steps of the gaps; without them a gap would be a jump
-                contacts[b] = split_glides(contacts[b], joints[b], pinned[:, feet].numpy())
+                contacts[b] = split_glides(contacts[b], joints[b], keyed)
             for side, (_, _, ankle, toe) in enumerate(LEGS):
                 foot = contacts[b, :, 2 * side : 2 * side + 2]
-                keyed = pinned[:, [ankle, toe]].any(-1).numpy()
-                foot[:] = toe_pivots(foot, joints[b, :, ankle], joints[b, :, toe], float(lengths[toe]), keyed)
+                foot_keyed = keyed[:, 2 * side : 2 * side + 2].any(-1)
+                foot[:] = toe_pivots(foot, joints[b, :, ankle], joints[b, :, toe], float(lengths[toe]), foot_keyed)
         goals = [
             _foot_goals(joints[b], contacts[b, :, 2 * side : 2 * side + 2], targets, pinned, leg, skeleton, fps, config)
             for side, leg in enumerate(LEGS)
@@ -226,8 +227,7 @@ def _foot_goals(joints, foot, targets, pinned, leg, skeleton: Skeleton, fps: flo
     # Between two plants the foot steps: smooth timing along its own path, clear of the floor; a step too
     # long for the frames between its plants takes some of theirs.
     if config.swing:
-        fixed = ~free | pinned[:, ankle].numpy() | pinned[:, toe].numpy()
-        release = widen_swings(foot.any(-1), ankle_target, toe_target, fixed, fps)
+        release = widen_swings(foot.any(-1), ankle_target, toe_target, ~free, fps)
         if release.any():
             foot[release] = False
             ankle_target, toe_target = held()

@@ -111,8 +111,7 @@ def widen_swings(planted: np.ndarray, ankle: np.ndarray, toe: np.ndarray, fixed:
     paths (frames, 3; the targets the plants gave) is measured horizontally over the swing, and the frames are
     taken from the end of the plant before it and the start of the plant after it, in turn, while each
     keeps SHORTEST_PLANT frames and none of them is fixed (a keyframe of the leg)."""
-    planted = planted.copy()
-    release = np.zeros(len(planted), dtype=bool)
+    given, planted = planted, planted.copy()
     last = len(planted) - 1
     for start, end in runs(~planted):
         if start == 0 or end > last:
@@ -129,10 +128,9 @@ def widen_swings(planted: np.ndarray, ankle: np.ndarray, toe: np.ndarray, fixed:
                 if not _can_give(planted, fixed, edges[side], side):
                     break
             planted[edges[side]] = False
-            release[edges[side]] = True
             edges[side] += side
             side = -side
-    return release
+    return given & ~planted
 
 
 def swing_targets(
