@@ -1,6 +1,7 @@
 """Held toes and short swings (session 13): a toe contact ends where the network's foot has glided on past
 it (contacts.toe_pivots), a step gets the frames its length needs (swing.widen_swings), and a foot
-pivoting on its held toe keeps the network's heading (plant._pivot) instead of flipping over the toe."""
+pivoting on its held toe keeps the network's heading (plant._pivot) instead of flipping over the toe; a
+shuffle "in contact" is split into steps (contacts.split_glides)."""
 
 from __future__ import annotations
 
@@ -9,9 +10,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from keytween.solve.contacts import TOE_SLACK, toe_pivots
+from keytween.metrics import animation_report
+from keytween.skeleton import Skeleton
+from keytween.solve import FOOT_JOINTS, SolveConfig, solve
+from keytween.solve.contacts import MAX_STANCE_TRAVEL, TOE_SLACK, split_glides, toe_pivots
 from keytween.solve.plant import _pivot
 from keytween.solve.swing import MINIMUM_JERK_ACCELERATION, SHORTEST_PLANT, SWING_ACCELERATION, runs, widen_swings
+from test_solve import rigid_clip
 
 FPS = 20.0
 FOOT = 0.14  # toe bone length (m)
@@ -137,8 +142,6 @@ def test_a_foot_gliding_past_its_held_toe_does_not_flip_over_it():
 
 
 def test_a_long_shuffle_is_split_into_stances_in_turn_and_short_stances_are_kept():
-    from keytween.solve.contacts import MAX_STANCE_TRAVEL, split_glides
-
     frames = 60
     joints = np.zeros((frames, 22, 3))
     joints[:, 0, 2] = np.linspace(0.0, 3.0, frames)  # the pelvis travels 3 m ...
@@ -162,15 +165,6 @@ def test_a_long_shuffle_is_split_into_stances_in_turn_and_short_stances_are_kept
 
 
 def test_a_body_gliding_on_planted_feet_steps_without_pops():
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).parent))
-    from keytween.metrics import animation_report
-    from keytween.skeleton import Skeleton
-    from keytween.solve import FOOT_JOINTS, SolveConfig, solve
-    from test_solve import rigid_clip
-
     skeleton = Skeleton.default()
     # The network's shuffle: the whole body and both feet glide forward at 1 m/s for 4 s, feet on the floor.
     clip = rigid_clip(skeleton, frames=80, speed=1.0, swing=0.1)
