@@ -183,6 +183,26 @@ def test_a_foot_that_stops_near_the_floor_is_planted_whatever_the_contact_channe
     assert not contacts[:11, :2].any() and not contacts[16:, :2].any() and not contacts[:, 2:].any()
 
 
+@pytest.mark.parametrize(("body_speed", "planted"), [(4.0, True), (1.4, False)])
+def test_a_foot_landing_under_a_fast_body_is_planted_at_its_slowest_even_above_contact_speed(body_speed, planted):
+    # A network's running foot lands 2 cm above the floor slowing to 1.8 m/s (above contact_speed, 1.5
+    # m/s) and speeds up again; the channels say no contact. Under a pelvis at 4 m/s that is a landing;
+    # under a walking pelvis (1.4 m/s) a foot that fast is swinging through.
+    frames = 30
+    step_speed = np.concatenate([np.full(11, 6.0), [3.0, 1.8, 1.8, 3.0], np.full(14, 6.0)])  # frame t -> t+1
+    x = np.concatenate([[0.0], np.cumsum(step_speed / FPS)])
+    joints = np.zeros((frames, NUM_JOINTS, 3))
+    joints[:, 0, 0], joints[:, 0, 1] = body_speed * np.arange(frames) / FPS, 0.9
+    joints[:, 10, 0] = x  # left toe
+    joints[:, 10, 1] = np.where(np.abs(np.arange(frames) - 13) <= 1, 0.02, 0.2)
+    joints[:, 7, 0], joints[:, 7, 1] = x - 0.15, joints[:, 10, 1] + 0.08  # left ankle
+    joints[:, [8, 11], 1] = 0.5  # the right foot in the air
+    config = SolveConfig(contact_speed=1.5)
+    contacts = detect_contacts(joints, FPS, Skeleton.default(), np.zeros((frames, 4)), config)
+    assert contacts[12:15, :2].all() == planted and contacts[12:15, :2].any() == planted
+    assert not contacts[:11, :2].any() and not contacts[16:, :2].any()
+
+
 def test_close_keys_fade_out_over_the_radius_on_their_far_sides():
     keyed = torch.zeros(40, dtype=torch.bool)
     keyed[[20, 22]] = True

@@ -56,7 +56,10 @@ def detect_contacts(
     contacts = (height < limit) & (speed <= config.contact_speed)
     if probabilities is not None:
         contacts &= np.asarray(probabilities, np.float64)[: len(joints)] > 0.5
-    contacts |= _steps(feet, height, speed, limit + STEP_MARGIN, config.contact_speed)
+    pelvis_step = np.linalg.norm(np.diff(joints[:, 0, [0, 2]], axis=0), axis=-1) * fps
+    pelvis_speed = np.concatenate([pelvis_step, pelvis_step[-1:]]) if len(pelvis_step) else np.zeros(len(joints))
+    slowest = np.maximum(config.contact_speed, LANDING_RATIO * pelvis_speed)
+    contacts |= _steps(feet, height, speed, limit + STEP_MARGIN, slowest)
     if config.slides:
         contacts |= _slides(height, speed, joints[:, 0], limit, fps, contacts, config.contact_speed)
     return np.stack([_clean_contacts(contacts[:, k]) for k in range(4)], axis=1)
@@ -124,14 +127,18 @@ def _slides(
 STEP_MARGIN = 0.05
 # ... the frames around its slowest one, while it stays within this distance (m) of where it was then.
 STEP_RADIUS = 0.05
+# A foot lands where it slows to contact_speed, or, under a fast body, to this fraction of the pelvis's
+# speed: a network's running foot (pelvis at 3-5 m/s) often lands at 1.5-2.5 m/s and glides on; a walk's
+# pelvis (under 2 m/s) leaves the limit at contact_speed.
+LANDING_RATIO = 0.5
 
 
-def _steps(feet: np.ndarray, height: np.ndarray, speed: np.ndarray, limit: np.ndarray, slowest: float) -> np.ndarray:
+def _steps(feet: np.ndarray, height: np.ndarray, speed: np.ndarray, limit: np.ndarray, slowest: np.ndarray) -> np.ndarray:
     """Contacts (frames, 4) at the steps of feet (frames, 4, 3) with heights and horizontal speeds
-    (frames, 4): at each local minimum of speed no faster than `slowest` and below `limit` (4,), the run
+    (frames, 4): at each local minimum of speed no faster than `slowest` (frames,) and below `limit` (4,), the run
     of frames around it that stays below the limit and within STEP_RADIUS of the foot's place there, and
     the frames either side of it in any case (a foot sliding through its step is held for three frames).
-    A running foot, which the network lands at 0.2-1.5 m/s for two or three frames, is planted there."""
+    A running foot, which the network lands at 0.2-2.5 m/s for two or three frames, is planted there."""
     frames = len(feet)
     steps = np.zeros((frames, 4), dtype=bool)
     for k in range(4):
@@ -139,7 +146,7 @@ def _steps(feet: np.ndarray, height: np.ndarray, speed: np.ndarray, limit: np.nd
         for t in range(frames):
             before = speed[t - 1, k] if t > 0 else np.inf
             after = speed[t + 1, k] if t + 1 < frames else np.inf
-            if not (low[t] and speed[t, k] <= slowest and speed[t, k] <= before and speed[t, k] < after):
+            if not (low[t] and speed[t, k] <= slowest[t] and speed[t, k] <= before and speed[t, k] < after):
                 continue
             near = low & (np.linalg.norm((feet[:, k] - feet[t, k])[:, [0, 2]], axis=-1) < STEP_RADIUS)
             near[max(0, t - 1) : t + 2] = low[max(0, t - 1) : t + 2]  # a step lasts three frames at least
