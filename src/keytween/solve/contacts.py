@@ -133,7 +133,9 @@ STEP_RADIUS = 0.05
 LANDING_RATIO = 0.5
 
 
-def _steps(feet: np.ndarray, height: np.ndarray, speed: np.ndarray, limit: np.ndarray, slowest: np.ndarray) -> np.ndarray:
+def _steps(
+    feet: np.ndarray, height: np.ndarray, speed: np.ndarray, limit: np.ndarray, slowest: np.ndarray
+) -> np.ndarray:
     """Contacts (frames, 4) at the steps of feet (frames, 4, 3) with heights and horizontal speeds
     (frames, 4): at each local minimum of speed no faster than `slowest` (frames,) and below `limit` (4,), the run
     of frames around it that stays below the limit and within STEP_RADIUS of the foot's place there, and
