@@ -309,3 +309,18 @@ def test_a_bone_the_network_collapses_for_a_few_frames_does_not_pop_the_hand():
     # A clip whose bones are all near their length keeps its directions exactly.
     data = torch.from_numpy(clip[None])
     assert torch.equal(steady_directions(data, skeleton.tensor(), 16.0), data)
+
+
+@settings(max_examples=60, deadline=None)
+@given(frames=st.integers(1, 300), smoothing=st.floats(0.01, 1e6))
+def test_the_smoothing_band_is_the_third_difference_gram_matrix(frames, smoothing):
+    # Whittaker smoothing solves (W + smoothing D3^T D3) x = W y with the band summed row by row; it must
+    # be the dense D3^T D3's band, entry for entry.
+    from keytween.solve.smoothing import _third_difference_band
+
+    d3 = np.diff(np.eye(frames), n=3, axis=0)
+    gram = smoothing * d3.T @ d3
+    band = _third_difference_band(frames, smoothing)
+    for k in range(4):
+        assert np.allclose(band[3 - k, k:], np.diagonal(gram, offset=k), rtol=1e-12, atol=0)
+        assert not band[3 - k, :k].any()  # the unused corner of upper band storage

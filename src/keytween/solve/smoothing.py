@@ -12,16 +12,22 @@ from scipy.linalg import solveh_banded
 from keytween.skeleton import NUM_JOINTS, PARENTS
 from keytween.solve.config import SolveConfig
 
+# The third difference's coefficients: (D3 x)[r] = -x[r] + 3 x[r+1] - 3 x[r+2] + x[r+3].
+THIRD_DIFFERENCE = np.array([-1.0, 3.0, -3.0, 1.0])
+
 
 def _third_difference_band(frames: int, smoothing: float) -> np.ndarray:
     """Upper band storage (for solveh_banded / cholesky_banded) of smoothing * D3^T D3, D3 the
-    (frames-3, frames) third difference."""
-    d = np.diff(np.eye(frames), n=3, axis=0)
-    gram = smoothing * d.T @ d
+    (frames-3, frames) third difference: each row r of D3 adds c c^T (c = THIRD_DIFFERENCE) to the block
+    of frames r..r+3, so the band is summed row by row in O(frames), never as a dense matrix."""
     band = np.zeros((4, frames))
-    for k in range(4):
-        band[3 - k, k:] = np.diagonal(gram, offset=k)
-    return band
+    rows = frames - 3
+    if rows > 0:
+        c = THIRD_DIFFERENCE
+        for a in range(4):
+            for b in range(a, 4):
+                band[3 - (b - a), b : b + rows] += c[a] * c[b]
+    return smoothing * band
 
 
 def _by_weight_pattern(weights: np.ndarray):
@@ -147,7 +153,7 @@ def despike_path(path: np.ndarray, fps: float, window: int = 3) -> np.ndarray:
     # A full window everywhere, shifted inwards at the ends, so that a jump in the last frames is outvoted.
     size = min(count, 2 * window + 1)
     starts = np.clip(np.arange(count) - window, 0, count - size)
-    median = np.stack([np.median(velocity[start : start + size], axis=0) for start in starts])
+    median = np.median(velocity[starts[:, None] + np.arange(size)], axis=1)  # (count, 3)
     jumps = np.linalg.norm(velocity - median, axis=-1) * fps > ROOT_JUMP
     if not jumps.any():
         return path.copy()
