@@ -1,7 +1,8 @@
 """Held toes and short swings (session 13): a toe contact ends where the network's foot has glided on past
 it (contacts.toe_pivots), a step gets the frames its length needs (swing.widen_swings), and a foot
 pivoting on its held toe keeps the network's heading (plant._pivot) instead of flipping over the toe; a
-shuffle "in contact" is split into steps (contacts.split_glides)."""
+shuffle "in contact" is split into steps (contacts.split_glides). Session 14: a foot that lands just before
+a keyframe on the floor lands at the key (contacts.keyed_landings)."""
 
 from __future__ import annotations
 
@@ -13,7 +14,15 @@ from hypothesis import strategies as st
 from keytween.metrics import animation_report
 from keytween.skeleton import Skeleton
 from keytween.solve import FOOT_JOINTS, SolveConfig, solve
-from keytween.solve.contacts import MAX_STANCE_TRAVEL, TOE_SLACK, split_glides, toe_pivots
+from keytween.solve.contacts import (
+    KEYED_LANDING_GAP,
+    KEYED_LANDING_RADIUS,
+    MAX_STANCE_TRAVEL,
+    TOE_SLACK,
+    keyed_landings,
+    split_glides,
+    toe_pivots,
+)
 from keytween.solve.plant import _pivot
 from keytween.solve.swing import MINIMUM_JERK_ACCELERATION, SHORTEST_PLANT, SWING_ACCELERATION, runs, widen_swings
 from test_solve import rigid_clip
@@ -176,3 +185,30 @@ def test_a_body_gliding_on_planted_feet_steps_without_pops():
     for side in range(2):
         stances = runs(result.contacts[:, 2 * side : 2 * side + 2].any(-1))
         assert len(stances) >= 3  # it steps: the 4 m are not one stance per foot
+
+
+@settings(max_examples=80, deadline=None)
+@given(gap=st.integers(1, 6), offset=st.floats(0.0, 0.6), after=st.booleans())
+def test_a_foot_landing_just_before_a_keyed_floor_contact_lands_at_the_key(gap, offset, after):
+    # The left foot lands (ankle and toe in contact) on frames 10-13, `offset` m behind the place where a
+    # keyframe at frame 14 + gap puts its toe on the floor (gap frames without contact between); with
+    # `after`, the keyed contact comes first instead (frames 10-13 keyed, the landing gap frames later).
+    frames = 40
+    contacts = np.zeros((frames, 4), bool)
+    feet = np.zeros((frames, 4, 3))
+    keys = np.zeros((frames, 4, 3))
+    keyed_low = np.zeros((frames, 4), bool)
+    landing, key = (slice(10, 14), 14 + gap) if not after else (slice(14 + gap, 18 + gap), 13)
+    contacts[landing, :2] = True
+    feet[landing, :2, 2] = -offset
+    contacts[key, 1] = keyed_low[key, 1] = True
+    if after:
+        contacts[10:14, 1] = keyed_low[10:14, 1] = True
+    merged = keyed_landings(contacts, feet, keys, keyed_low, FPS)
+    joins = not after and gap <= round(KEYED_LANDING_GAP * FPS) and offset <= KEYED_LANDING_RADIUS
+    if joins:
+        assert merged[10 : key + 1, 1].all()  # one stance of the toe, from the landing to the key
+        assert not merged[10:key, 0].any()  # the heel is not held behind it
+    else:
+        assert np.array_equal(merged, contacts)  # a step of its own, or a foot stepping off after the key
+    assert np.array_equal(merged[:, 2:], contacts[:, 2:])  # the other foot is left alone

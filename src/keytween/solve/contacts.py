@@ -1,7 +1,8 @@
 """Foot contacts: when each foot joint touches the floor, from the model's contact channels, foot height and
 speed (detect_contacts); a held toe's contact ended where the foot has glided on past it (toe_pivots); a
-contact that lasts while the body travels farther than a stance does split into steps (split_glides).
-Where a contact holds the foot and how the leg holds it is keytween.solve.plant."""
+contact that lasts while the body travels farther than a stance does split into steps (split_glides);
+a foot that lands just before a keyframe on the floor lands at the key (keyed_landings). Where a
+contact holds the foot and how the leg holds it is keytween.solve.plant."""
 
 from __future__ import annotations
 
@@ -225,4 +226,42 @@ def split_glides(contacts: np.ndarray, joints: np.ndarray, keyed: np.ndarray) ->
                 free = [u for u in (t, t + 1, t - 1) if start < u < end - 1 and not fixed[u]]
                 if free:
                     foot[free[0]] = False
+    return contacts
+
+
+# A foot that lands this shortly (s) before a keyframe that puts it on the floor lands at the key: no
+# real step takes so little time, and a network that lands its foot a few frames before the key, 20-30
+# cm off it, would otherwise glide it there along the floor (a run sample: 38 cm/s) ...
+KEYED_LANDING_GAP = 0.15
+# ... where it lands this close (m, horizontally) to the key; farther off, the landing is a step of its own.
+KEYED_LANDING_RADIUS = 0.35
+
+
+def keyed_landings(
+    contacts: np.ndarray, feet: np.ndarray, keys: np.ndarray, keyed_low: np.ndarray, fps: float
+) -> np.ndarray:
+    """Contacts (frames, 4) where each contact of a foot (its ankle's or its toe's) that ends less than
+    KEYED_LANDING_GAP before a contact holding a keyframe of that foot on the floor (keyed_low (frames,
+    4); keys (frames, 4, 3) the keyed places), with its place (the median of feet (frames, 4, 3),
+    FOOT_JOINTS order) within KEYED_LANDING_RADIUS of the key, is one stance with it: the keyed joints in
+    contact from the landing to the keyed contact's end (held at the key), the foot's other joint not in
+    contact before the keyed contact. A contact after a keyed one keeps its place: the foot may step off."""
+    contacts = contacts.copy()
+    gap = max(1, round(KEYED_LANDING_GAP * fps))
+    for side in range(2):
+        joints = slice(2 * side, 2 * side + 2)
+        pieces = _segments(contacts[:, joints].any(-1))
+        for (start, end), (after, last) in zip(pieces[:-1], pieces[1:], strict=True):
+            keyed = np.argwhere(keyed_low[after:last, joints])
+            if after - end > gap or not len(keyed):
+                continue
+            t, k = keyed[0]
+            place = np.median(feet[start:end, 2 * side + k], axis=0)
+            if np.linalg.norm((place - keys[after + t, 2 * side + k])[[0, 2]]) > KEYED_LANDING_RADIUS:
+                continue
+            for joint in range(2 * side, 2 * side + 2):
+                if keyed_low[after:last, joint].any():
+                    contacts[start:last, joint] = True
+                else:
+                    contacts[start:after, joint] = False
     return contacts

@@ -17,6 +17,7 @@ from keytween.solve.contacts import (
     ankle_over_toe,
     contact_heights,
     detect_contacts,
+    keyed_landings,
     split_glides,
     toe_pivots,
 )
@@ -164,6 +165,8 @@ def plant_feet(rotations, root, offsets, targets, pinned, probabilities, given, 
             keyed = pinned[:, feet].numpy()
             low = targets[:, feet, 1].numpy() - config.floor < contact_heights(skeleton, config)
             contacts[b] |= keyed & low
+            keys = targets[:, feet].numpy()
+            contacts[b] = keyed_landings(contacts[b], joints[b][:, feet], keys, keyed & low, fps)
             if config.swing:  # the swings make steps of the gaps; without them a gap would be a jump
                 contacts[b] = split_glides(contacts[b], joints[b], keyed)
             for side, (_, _, ankle, toe) in enumerate(LEGS):
