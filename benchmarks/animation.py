@@ -1,7 +1,7 @@
 """Animation-grade output (issue #14): every sample, in the files users import, against real capture's range.
 
     .venv/bin/python benchmarks/animation.py --out docs/assets/benchmark-animation.json \
-        [--real FILE.bvh ...] [--preset bandai] [--samples 3] [--threads 2] [--model DIR] [--timing-only]
+        [--real FILE.bvh ...] [--preset bandai] [--samples 3] [--seed 0] [--threads 2] [--model DIR] [--timing-only]
 
 Cases: the shipped example keyframe files, and for each --real clip (resampled to the model's rate, put
 on the floor, cropped to the model's longest motion) three keyframe files made from it: the full body
@@ -147,7 +147,7 @@ def timing(generator: MotionGenerator, repeats: int) -> dict:
     }
 
 
-def run_cases(generator: MotionGenerator, cases: list[tuple], samples: int) -> list[dict]:
+def run_cases(generator: MotionGenerator, cases: list[tuple], samples: int, seed: int = 0) -> list[dict]:
     """One row per sample of every case (name, text, keyframes, length): generated at default settings,
     written as keytween writes it, measured, and its BVH imported by Blender (where installed)."""
     rows = []
@@ -156,7 +156,7 @@ def run_cases(generator: MotionGenerator, cases: list[tuple], samples: int) -> l
         written: list[tuple[dict, Path, Motion]] = []
         for index, (name, text, keyframes, length) in enumerate(cases):
             started = time.perf_counter()
-            result = generator.generate(text, keyframes, length=length, num_samples=samples, seed=0)
+            result = generator.generate(text, keyframes, length=length, num_samples=samples, seed=seed)
             motions = list(result.motions)
             seconds = time.perf_counter() - started
             folder = work / f"case{index}"
@@ -213,6 +213,7 @@ def main() -> None:
     parser.add_argument("--real", nargs="*", default=[], help="real clips (.bvh/.npz/.npy) to make keyframe files from")
     parser.add_argument("--preset", help="BVH preset of the real clips (e.g. bandai)")
     parser.add_argument("--samples", type=int, default=3)
+    parser.add_argument("--seed", type=int, default=0, help="seed of every case's samples (the timings always use 0)")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--model", help="model folder or checkpoint to measure (default: the shipped model)")
     parser.add_argument("--repeats", type=int, default=5, help="timed runs per timing (median)")
@@ -241,7 +242,7 @@ def main() -> None:
         clip = real_clip(path, args.preset, generator.fps, generator.max_frames)
         cases += real_cases(path, clip, generator.fps)
         real[Path(path).stem] = animation_report(clip, generator.fps)
-    rows = run_cases(generator, cases, args.samples)
+    rows = run_cases(generator, cases, args.samples, args.seed)
     summary = summarize(rows, real)
     result = {
         "blender": shutil.which("blender") is not None,
@@ -251,6 +252,7 @@ def main() -> None:
         "timing": timing(generator, args.repeats),
         "threads": args.threads,
         "model": args.model or "shipped",
+        "seed": args.seed,
     }
     Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
     print(f"{'measure':36s} {'median':>10s} {'max':>10s}  target      meeting  (or within the real clip)")
