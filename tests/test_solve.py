@@ -324,3 +324,28 @@ def test_the_smoothing_band_is_the_third_difference_gram_matrix(frames, smoothin
     for k in range(4):
         assert np.allclose(band[3 - k, k:], np.diagonal(gram, offset=k), rtol=1e-12, atol=0)
         assert not band[3 - k, :k].any()  # the unused corner of upper band storage
+
+
+def test_cleanup_keeps_the_pelvis_height_where_a_plant_is_out_of_reach(tmp_path):
+    # A body standing on straight legs rises 4 cm onto its toes and back (the legs' pose fixed, so the
+    # feet rise too, slowly, staying "in contact"): holding a foot at its median place puts it beyond the
+    # straight leg's reach. Generation lowers the pelvis to reach it; cleanup keeps the captured body's
+    # height and lets the plant go.
+    from keytween.cli import main
+
+    skeleton = Skeleton.default()
+    frames = 60
+    rotations = torch.eye(3, dtype=torch.float64).expand(frames, NUM_JOINTS, 3, 3).clone()
+    root = torch.zeros(frames, 3, dtype=torch.float64)
+    root[:, 1] = 0.04 * torch.sin(torch.linspace(0, torch.pi, frames)) ** 2
+    joints = forward_kinematics(rotations, root, skeleton.tensor()).numpy()
+    joints[..., 1] -= joints[:, list(FOOT_JOINTS), 1].min()
+    lowered = solve(joints, FPS, skeleton, None, None, SolveConfig(smoothing=0))
+    kept = solve(joints, FPS, skeleton, None, None, SolveConfig(smoothing=0, pelvis_drop=False))
+    assert (joints[:, 0, 1] - lowered.joints[:, 0, 1]).max() > 0.005  # the drop this test is about
+    assert np.abs(kept.joints[:, 0] - joints[:, 0]).max() < 1e-6
+    Motion(joints, FPS, "rises onto the toes").save(tmp_path / "in.npz")
+    assert main(["cleanup", str(tmp_path / "in.npz"), str(tmp_path / "out.npz")]) == 0
+    cleaned = Motion.load(tmp_path / "out.npz")
+    assert np.abs(cleaned.joints[:, 0] - joints[:, 0]).max() < 1e-3
+    assert cleaned.joints[:, list(FOOT_JOINTS), 1].min() > -1e-6  # no foot below the floor

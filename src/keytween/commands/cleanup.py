@@ -69,8 +69,14 @@ def run(args: argparse.Namespace) -> int:
     if target.exists() and not args.force:
         raise InputError(f"{target}: already exists (use --force to overwrite)")
     check_writable_file(target)
+    # A captured body keeps its own pelvis height: a plant its leg cannot hold is let go, not reached by
+    # lowering the body (SolveConfig.pelvis_drop).
     config = SolveConfig(
-        smoothing=args.smoothing, max_jerk=args.max_jerk, contacts=not args.no_contacts, floor=args.floor
+        smoothing=args.smoothing,
+        max_jerk=args.max_jerk,
+        contacts=not args.no_contacts,
+        floor=args.floor,
+        pelvis_drop=False,
     )
     motion = load_motion(source, **bvh_kwargs(args))
     keyframes = load_keyframes(args.keyframes).keyframes if args.keyframes else None

@@ -34,6 +34,10 @@ class SolveConfig:
     # Plant a toe that stays on the floor however fast it moves (contacts._slides). Generation only: a
     # network's running foot skates along the floor; a motion being edited or cleaned keeps its timing.
     slides: bool = False
+    # Lower the pelvis where a planted foot lies beyond its leg's reach (solve.plant). Off in cleanup: a
+    # captured body's legs are its own, and holding a real stance foot's heel down through its roll
+    # lowered a real walk by 5 cm on average (its peak acceleration 45 -> 118 m/s^2).
+    pelvis_drop: bool = True
 
     @classmethod
     def for_generation(cls, **changes) -> SolveConfig:

@@ -177,7 +177,11 @@ def plant_feet(rotations, root, offsets, targets, pinned, probabilities, given, 
             _foot_goals(joints[b], contacts[b, :, 2 * side : 2 * side + 2], targets, pinned, leg, skeleton, fps, config)
             for side, leg in enumerate(LEGS)
         ]
-        drop = _pelvis_drop(joints[b], [goal[1] for goal in goals], lengths, pinned.any(-1).numpy(), fps)
+        drop = (
+            _pelvis_drop(joints[b], [goal[1] for goal in goals], lengths, pinned.any(-1).numpy(), fps)
+            if config.pelvis_drop
+            else np.zeros(frames)
+        )
         root[b, :, 1] -= torch.from_numpy(drop)
         for side, (free, ankle_target, toe_target) in enumerate(goals):
             ankle, toe = LEGS[side][2:]
