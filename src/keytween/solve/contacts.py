@@ -62,7 +62,7 @@ def detect_contacts(
     slowest = np.maximum(config.contact_speed, LANDING_RATIO * pelvis_speed)
     contacts |= _steps(feet, height, speed, limit + STEP_MARGIN, slowest)
     if config.slides:
-        contacts |= _slides(height, speed, joints[:, 0], limit, fps, contacts, config.contact_speed)
+        contacts |= _slides(height, speed, joints[:, 0], pelvis_speed, limit, fps, contacts, config.contact_speed)
     return np.stack([_clean_contacts(contacts[:, k]) for k in range(4)], axis=1)
 
 
@@ -85,6 +85,7 @@ def _slides(
     height: np.ndarray,
     speed: np.ndarray,
     pelvis: np.ndarray,
+    pelvis_speed: np.ndarray,
     limit: np.ndarray,
     fps: float,
     found: np.ndarray,
@@ -94,13 +95,12 @@ def _slides(
     stays within SLIDE_HEIGHT of the floor for SLIDE_DURATION or longer, skating (its median speed there
     above skate_speed, and no more than SKATE_RATIO times the pelvis's), with no contact of its foot
     found there by the other rules (found (frames, 4)): around the slowest frame of each such stretch,
-    the frames of it while the pelvis (frames, 3) stays within SLIDE_REACH of where it was then; the toe
-    on those frames, and its ankle where that is low too (below its contact height `limit`). A stretch
+    the frames of it while the pelvis (frames, 3; its horizontal speed pelvis_speed (frames,)) stays
+    within SLIDE_REACH of where it was then; the toe on those frames, and its ankle where that is low too
+    (below its contact height `limit`). A stretch
     with a contact already is a step the other rules placed (a network's walking foot often touches down
     twice in one stance: a second plant there would make it hop)."""
     slides = np.zeros(height.shape, dtype=bool)
-    step = np.linalg.norm(np.diff(pelvis[:, [0, 2]], axis=0), axis=-1) * fps
-    pelvis_speed = np.concatenate([step, step[-1:]]) if len(step) else np.zeros(len(pelvis))
     shortest = max(2, round(SLIDE_DURATION * fps))
     for ankle, toe in ((0, 1), (2, 3)):
         for start, end in _segments(height[:, toe] < SLIDE_HEIGHT):

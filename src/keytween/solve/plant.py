@@ -163,9 +163,9 @@ def plant_feet(rotations, root, offsets, targets, pinned, probabilities, given, 
             # A foot keyed on the floor stands there at its keyframe, however the network moved it around.
             feet = list(FOOT_JOINTS)
             keyed = pinned[:, feet].numpy()
-            low = targets[:, feet, 1].numpy() - config.floor < contact_heights(skeleton, config)
-            contacts[b] |= keyed & low
             keys = targets[:, feet].numpy()
+            low = keys[..., 1] - config.floor < contact_heights(skeleton, config)
+            contacts[b] |= keyed & low
             contacts[b] = keyed_landings(contacts[b], joints[b][:, feet], keys, keyed & low, fps)
             if config.swing:  # the swings make steps of the gaps; without them a gap would be a jump
                 contacts[b] = split_glides(contacts[b], joints[b], keyed)
