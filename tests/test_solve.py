@@ -349,3 +349,34 @@ def test_cleanup_keeps_the_pelvis_height_where_a_plant_is_out_of_reach(tmp_path)
     cleaned = Motion.load(tmp_path / "out.npz")
     assert np.abs(cleaned.joints[:, 0] - joints[:, 0]).max() < 1e-3
     assert cleaned.joints[:, list(FOOT_JOINTS), 1].min() > -1e-6  # no foot below the floor
+
+
+@pytest.mark.parametrize(
+    ("speed", "behind", "lowered"),
+    [(1.3, 0.40, False), (1.3, 0.10, True), (3.0, 0.40, True), (0.0, 0.10, True)],
+)
+def test_a_walking_body_is_not_lowered_for_a_heel_far_behind_it(speed, behind, lowered):
+    # Two hips 0.85 m up move forward at `speed`; each leg's ankle is held `behind` metres behind its hip,
+    # on the floor, out of the straight leg's reach. At a walk a planted ankle that far behind the hip is a
+    # heel that should rise, so the body keeps its height; a foot under the body, or a running body, is
+    # reached by lowering the pelvis.
+    from keytween.solve.plant import _pelvis_drop
+
+    skeleton = Skeleton.default()
+    lengths = skeleton.bone_lengths()
+    frames = 40
+    joints = np.zeros((frames, NUM_JOINTS, 3))
+    joints[:, :, 2] = speed * np.arange(frames)[:, None] / FPS
+    joints[:, [0, 1, 2], 1] = 0.85
+    targets = []
+    for hip in (1, 2):
+        target = joints[:, hip].copy()
+        target[:, 1] = 0.03
+        target[:, 2] -= behind
+        targets.append(target)
+    drop = _pelvis_drop(joints, targets, lengths, np.zeros(frames, dtype=bool), FPS)
+    middle = drop[10:30]
+    if lowered:
+        assert middle.min() > 0.01
+    else:
+        assert not drop.any()

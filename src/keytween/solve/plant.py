@@ -256,6 +256,28 @@ REACH = 1 - SOFT_REACH
 MAX_DROP = 0.15
 # ... and over how long (s) that limit rises from 0 at a keyframe (whose pose the drop would move).
 DROP_RAMP = 0.5
+# At up to this pelvis speed (m/s, averaged over a second: a walk) a planted ankle out of its leg's reach
+# far from under the body is a heel that should rise (a stride's end, or its start), not a reason to
+# lower the body: the leg reaches as far as it can and the heel lifts towards the hip. Lowering the
+# pelvis for those ankles lowered generated walks by 2.6 cm on average, and without it they are nearer
+# real capture (Bandai-Namco protocol, full keys: 7.57 -> 6.93 cm). A running body's feet land far
+# from its hips at speed; there the drop stays (without it a run sample's feet skated at 20 cm/s) ...
+DROP_PACE = 2.0
+# ... as it does, at any pace, for a foot within this distance (m, horizontally) of its hip: a standing
+# or crouching body whose planted feet are out of reach is lowered onto them rather than left floating.
+UNDER_BODY = 0.25
+
+
+def _pace(pelvis: np.ndarray, fps: float) -> np.ndarray:
+    """The pelvis's horizontal speed (frames,) of a path (frames, 3), averaged over a second around each
+    frame."""
+    step = np.linalg.norm(np.diff(pelvis[:, [0, 2]], axis=0), axis=-1) * fps
+    if not len(step):
+        return np.zeros(len(pelvis))
+    speed = np.concatenate([step, step[-1:]])
+    half = max(1, round(0.5 * fps))
+    padded = np.pad(speed, half, mode="edge")
+    return np.convolve(padded, np.ones(2 * half + 1) / (2 * half + 1), mode="valid")
 
 
 def _pelvis_drop(
@@ -265,15 +287,18 @@ def _pelvis_drop(
     target: the largest need of the two legs, spread over the frames around (a moving maximum, then
     Whittaker smoothing), at most MAX_DROP; 0 at keyframe frames (keyed (frames,)), which stay exact, and
     rising from there with a smoothstep over DROP_RAMP seconds, so the pelvis never drops in one frame
-    next to a key (where a plant cannot be held in full, the foot gives a little)."""
+    next to a key (where a plant cannot be held in full, the foot gives a little). A walking body is
+    lowered only for a foot under it (within UNDER_BODY of the hip, horizontally): see DROP_PACE."""
     need = np.zeros(len(joints))
+    running = _pace(joints[:, 0], fps) > DROP_PACE
     for (hip, knee, ankle, _), target in zip(LEGS, ankle_targets, strict=True):
         reach = REACH * (lengths[knee] + lengths[ankle])
         offset = target - joints[:, hip]
         across = np.linalg.norm(offset[:, [0, 2]], axis=-1)
         fits = across < reach
         height = np.sqrt(np.clip(reach**2 - across**2, 0, None))
-        need = np.maximum(need, np.where(fits, np.clip(-offset[:, 1] - height, 0, None), 0.0))
+        counts = running | (across < UNDER_BODY)
+        need = np.maximum(need, np.where(fits & counts, np.clip(-offset[:, 1] - height, 0, None), 0.0))
     if not need.any():
         return need
     smooth = np.minimum(smooth_envelope(need, keyed, 2, 16.0), MAX_DROP)
