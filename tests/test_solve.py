@@ -380,3 +380,29 @@ def test_a_walking_body_is_not_lowered_for_a_heel_far_behind_it(speed, behind, l
         assert middle.min() > 0.01
     else:
         assert not drop.any()
+
+
+@pytest.mark.parametrize(("hover", "ground", "on_floor"), [(0.03, True, True), (0.005, True, False), (0.03, False, False)])
+def test_a_standing_body_whose_planted_feet_hover_is_stood_on_the_floor(hover, ground, on_floor):
+    # A body standing still on bent knees (feet level) with both feet `hover` metres above the floor: in
+    # generation (ground) planted feet stand on the floor, so a foot 3 cm up is lowered onto it (the legs
+    # bend a little more); one a few millimetres up, as captured feet often are, is left where it is, as
+    # is any in edits and cleanup (a capture's floor may lie off y = 0).
+    import roma
+
+    skeleton = Skeleton.default()
+    frames = 40
+    rotations = torch.eye(3, dtype=torch.float64).expand(frames, NUM_JOINTS, 3, 3).clone()
+    for joint, angle in ((1, -0.35), (2, -0.35), (4, 0.7), (5, 0.7), (7, -0.35), (8, -0.35)):
+        rotations[:, joint] = roma.rotvec_to_rotmat(torch.tensor([angle, 0.0, 0.0], dtype=torch.float64))
+    root = torch.zeros(frames, 3, dtype=torch.float64)
+    joints = forward_kinematics(rotations, root, skeleton.tensor()).numpy()
+    joints[..., 1] += hover - joints[:, list(FOOT_JOINTS), 1].min()
+    result = solve(joints, FPS, skeleton, None, None, SolveConfig(smoothing=0, ground=ground))
+    lowest = result.joints[:, list(FOOT_JOINTS), 1].min(axis=1)
+    assert result.contacts.all(axis=1)[5:-5].all()  # both feet held throughout
+    if on_floor:
+        assert np.abs(lowest).max() < 1e-3
+        assert np.abs(result.joints[:, 0] - joints[:, 0]).max() < 1e-6  # the legs bend; the body stays
+    else:
+        assert np.abs(result.joints - joints).max() < 1e-3

@@ -38,12 +38,17 @@ class SolveConfig:
     # captured body's legs are its own, and holding a real stance foot's heel down through its roll
     # lowered a real walk by 5 cm on average (its peak acceleration 45 -> 118 m/s^2).
     pelvis_drop: bool = True
+    # Lower a planted foot that hovers over the floor through a whole contact onto it (solve.plant).
+    # Generation only: a network's body fitted to other bones, or led up to a keyed pelvis, stands its
+    # feet in the air; a motion being edited or cleaned keeps its feet's heights (a capture's floor may
+    # lie a little off y = 0).
+    ground: bool = False
 
     @classmethod
     def for_generation(cls, **changes) -> SolveConfig:
-        """The settings generation solves with: these defaults, the route, the re-timed swings and the
-        skating toes planted."""
-        return cls(**{"route_gap": GENERATION_ROUTE_GAP, "swing": True, "slides": True, **changes})
+        """The settings generation solves with: these defaults, the route, the re-timed swings, the
+        skating toes planted and hovering feet grounded."""
+        return cls(**{"route_gap": GENERATION_ROUTE_GAP, "swing": True, "slides": True, "ground": True, **changes})
 
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():

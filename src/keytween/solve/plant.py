@@ -51,6 +51,7 @@ def _plant_targets(
     keys: np.ndarray,
     keyed: np.ndarray,
     step: float,
+    lift: np.ndarray,
 ) -> np.ndarray:
     """Targets (frames, 3) of one foot joint with its own path feet (frames, 3): held at one place per
     contact (the median over the contact, not below the floor); before and after a contact the
@@ -58,8 +59,9 @@ def _plant_targets(
     foot that is already still is left as it is and the targets never jump. A contact that holds a
     keyframe of this joint (keyed (frames,), keys (frames, 3)) is held at that keyframe; one within
     `blend` frames of such a keyframe is held no farther from it (horizontally) than `step` metres a
-    frame between them, so the keyed foot is not followed by a leap to a plant elsewhere. Frames where
-    `free` is False keep their own position."""
+    frame between them, so the keyed foot is not followed by a leap to a plant elsewhere. A contact's
+    place is lowered by `lift` (frames,; at the contact's first frame), how far its foot hovers over the
+    floor throughout it. Frames where `free` is False keep their own position."""
     frames = len(feet)
     correction = np.zeros((frames, 3))
     for start, end in _segments(contacts):
@@ -70,7 +72,7 @@ def _plant_targets(
             (t, end - 1) for t in range(end, min(frames, end + blend))
         ]
         if not len(held):
-            place[1] = max(place[1], floor)
+            place[1] = max(place[1] - lift[start], floor)
             near = [(abs(t - edge), t) for t, edge in around if keyed[t]]
             if near:
                 gap, key = min(near)
@@ -89,6 +91,27 @@ def _plant_targets(
     target = feet + correction
     target[:, 1] = np.maximum(target[:, 1], floor)
     return np.where(free[:, None], target, feet)
+
+
+# A contact whose foot never comes this close (m) to the floor hovers: its place is lowered onto the
+# floor. A closer one (a captured foot a few millimetres up) keeps its place.
+HOVER = 0.01
+
+
+def _hover(ankle: np.ndarray, toe: np.ndarray, planted: np.ndarray, floor: float, rest: float) -> np.ndarray:
+    """How far (frames,) each contact of a foot (planted (frames,): its ankle's or its toe's) hovers over the
+    floor: the least, over the contact's frames, of the toe's height (toe (frames,)) and the ankle's
+    height (ankle (frames,)) less its rest height over the toes (`rest`), above `floor`, where that is
+    more than HOVER; 0 elsewhere. A generated body fitted to bones other than the network's, or led up to
+    a keyed pelvis, would otherwise stand its planted feet a few centimetres in the air (a Bandai-Namco
+    walk with pelvis and wrist keys: no toe within 2 cm of the floor on 58 % of its frames; the capture: 0 %)."""
+    lift = np.zeros(len(planted))
+    above = np.minimum(toe - floor, ankle - floor - rest)
+    for start, end in _segments(planted):
+        lowest = float(above[start:end].min())
+        if lowest > HOVER:
+            lift[start:end] = lowest
+    return lift
 
 
 # Soft IK: a leg asked to reach within this fraction of its full length of being straight reaches a
@@ -216,6 +239,11 @@ def _foot_goals(joints, foot, targets, pinned, leg, skeleton: Skeleton, fps: flo
     floors = {ankle: config.floor + 0.5 * ankle_over_toe(skeleton), toe: config.floor}
 
     def held():
+        lift = (
+            _hover(joints[:, ankle, 1], joints[:, toe, 1], foot.any(-1), config.floor, ankle_over_toe(skeleton))
+            if config.ground
+            else np.zeros(len(joints))
+        )
         return [
             _plant_targets(
                 joints[:, joint],
@@ -226,6 +254,7 @@ def _foot_goals(joints, foot, targets, pinned, leg, skeleton: Skeleton, fps: flo
                 targets[:, joint].numpy(),
                 pinned[:, joint].numpy(),
                 LANDING_SPEED / fps,
+                lift,
             )
             for k, joint in enumerate((ankle, toe))
         ]
