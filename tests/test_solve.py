@@ -382,7 +382,9 @@ def test_a_walking_body_is_not_lowered_for_a_heel_far_behind_it(speed, behind, l
         assert not drop.any()
 
 
-@pytest.mark.parametrize(("hover", "ground", "on_floor"), [(0.03, True, True), (0.005, True, False), (0.03, False, False)])
+@pytest.mark.parametrize(
+    ("hover", "ground", "on_floor"), [(0.03, True, True), (0.005, True, False), (0.03, False, False)]
+)
 def test_a_standing_body_whose_planted_feet_hover_is_stood_on_the_floor(hover, ground, on_floor):
     # A body standing still on bent knees (feet level) with both feet `hover` metres above the floor: in
     # generation (ground) planted feet stand on the floor, so a foot 3 cm up is lowered onto it (the legs
