@@ -352,8 +352,7 @@ def test_cleanup_keeps_the_pelvis_height_where_a_plant_is_out_of_reach(tmp_path)
 
 
 @pytest.mark.parametrize(
-    ("speed", "behind", "lowered"),
-    [(1.3, 0.40, False), (1.3, 0.10, True), (3.0, 0.40, True), (0.0, 0.10, True)],
+    ("speed", "behind", "lowered"), [(1.3, 0.40, False), (1.3, 0.10, True), (3.0, 0.40, True), (0.0, 0.10, True)]
 )
 def test_a_walking_body_is_not_lowered_for_a_heel_far_behind_it(speed, behind, lowered):
     # Two hips 0.85 m up move forward at `speed`; each leg's ankle is held `behind` metres behind its hip,
