@@ -308,3 +308,21 @@ def test_multimodality_is_the_spread_within_each_text():
 def test_bad_input_names_the_problem(call, message):
     with pytest.raises(InputError, match=message):
         call()
+
+
+@given(
+    heights=st.lists(st.floats(-0.05, 0.2, allow_nan=False), min_size=1, max_size=40),
+    other=st.floats(0.0, 0.3, allow_nan=False),
+)
+def test_feet_off_floor_counts_the_frames_with_neither_toe_near_the_floor(heights, other):
+    # The left toe at `heights`, the right toe `other` higher: a frame is off the floor when the lower of
+    # the two is more than 2 cm above it.
+    from keytween.metrics import feet_off_floor
+
+    joints = np.zeros((len(heights), 22, 3))
+    joints[:, 10, 1] = heights
+    joints[:, 11, 1] = np.asarray(heights) + other
+    expected = np.mean(np.asarray(heights) > 0.02)
+    assert feet_off_floor(joints) == pytest.approx(expected)
+    assert feet_off_floor(joints, floor=1.0) == 0.0
+    assert feet_off_floor(np.stack([joints, joints])).tolist() == pytest.approx([expected, expected])

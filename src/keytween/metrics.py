@@ -404,6 +404,19 @@ def floor_penetration(joints: Any, floor: float = 0.0) -> float | np.ndarray:
     return _per_clip([max(0.0, floor - float(clip[:, list(GLIDE_JOINTS), 1].min())) for clip in clips], single)
 
 
+# A foot stands on the floor when its toe joint is within this height (m) of it.
+ON_FLOOR_HEIGHT = 0.02
+
+
+def feet_off_floor(joints: Any, floor: float = 0.0, height: float = ON_FLOOR_HEIGHT) -> float | np.ndarray:
+    """The share (0-1) of a clip's frames on which neither toe joint is within `height` of the floor: a
+    body standing, or walking, in the air (a run's flight counts too, as it does in real capture)."""
+    floor = _check_number(floor, "floor", -math.inf)
+    height = _check_number(height, "height")
+    clips, single = _clips(joints, 1, "feet_off_floor")
+    return _per_clip([float((clip[:, [10, 11], 1].min(axis=1) > floor + height).mean()) for clip in clips], single)
+
+
 def animation_report(joints: np.ndarray, fps: float) -> dict[str, float]:
     """The animation measures of one clip (frames, 22, 3) in report units (cm, m/s, m/s^2, m/s^3, cm/s)."""
     report = {

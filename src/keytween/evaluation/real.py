@@ -15,7 +15,8 @@ and the skeleton solve on) is scored by:
   root-aligned: the same with both bodies' pelvis moved to the origin on every frame (the pose alone);
   pinned / other: the gap error of the keyed joints / of the others (partial setting);
 - jitter (m/s^3, keytween.metrics.jitter), root peak speed (m/s), path length ratio (the pelvis's
-  horizontal path over the capture's), foot glide (cm/s, keytween.metrics.foot_glide), largest
+  horizontal path over the capture's), foot glide (cm/s, keytween.metrics.foot_glide), feet off the
+  floor (% of frames with neither toe within 2 cm of it, keytween.metrics.feet_off_floor), largest
   keyframe error (cm): each beside the capture's own value, which the Real row shows.
 
 Every method sees the same clips, keys, captions and seeds.
@@ -38,7 +39,7 @@ from keytween.errors import InputError
 from keytween.evaluation.methods import linear_interpolation
 from keytween.evaluation.scoring import summarize
 from keytween.features import features_to_joints
-from keytween.metrics import foot_glide, jitter, max_keyframe_error
+from keytween.metrics import feet_off_floor, foot_glide, jitter, max_keyframe_error
 from keytween.motion import Keyframes
 from keytween.sampling import TIMESTEP_SPACINGS, SamplingConfig
 from keytween.skeleton import JOINT_INDEX, NUM_JOINTS
@@ -47,12 +48,13 @@ SETTINGS: tuple[str, ...] = ("full", "partial")
 PARTIAL_JOINTS: tuple[str, ...] = ("pelvis", "left_wrist", "right_wrist")
 MEASURES: tuple[str, ...] = ("gap_error_cm", "gap_error_aligned_cm", "pinned_gap_error_cm", "other_gap_error_cm",
                              "jitter", "root_peak_speed", "path_length_ratio", "foot_glide_cm_s",
-                             "max_key_error_cm")  # fmt: skip
+                             "feet_off_floor_pct", "max_key_error_cm")  # fmt: skip
 LABELS: dict[str, str] = {
     "gap_error_cm": "Gap error (cm)", "gap_error_aligned_cm": "Root-aligned (cm)",
     "pinned_gap_error_cm": "Pinned joints (cm)", "other_gap_error_cm": "Other joints (cm)",
     "jitter": "Jitter (m/s³)", "root_peak_speed": "Root peak (m/s)", "path_length_ratio": "Path ratio",
-    "foot_glide_cm_s": "Foot glide (cm/s)", "max_key_error_cm": "Key error max (cm)",
+    "foot_glide_cm_s": "Foot glide (cm/s)", "feet_off_floor_pct": "Feet off floor (%)",
+    "max_key_error_cm": "Key error max (cm)",
 }  # fmt: skip
 
 
@@ -122,6 +124,7 @@ def measure(joints: np.ndarray, real: np.ndarray, keyframes: Keyframes, fps: flo
         "root_peak_speed": float(np.linalg.norm(np.diff(joints[:, 0], axis=0), axis=-1).max() * fps),
         "path_length_ratio": float(horizontal / real_path) if real_path > 0.05 else math.nan,
         "foot_glide_cm_s": 100 * float(foot_glide(joints, fps)),
+        "feet_off_floor_pct": 100 * float(feet_off_floor(joints)),
         "max_key_error_cm": 100 * float(max_keyframe_error(joints, keyframes)),
     }
 
