@@ -24,14 +24,17 @@ rotations plus a root path on a fixed Skeleton, in five steps:
 4. Plant: foot contacts (the model's contact channels where given, else foot speed; and foot height;
    a foot that slows to a stop near the floor, and a foot keyed on the floor, in any case; in generated
    motions, config.slides, a toe skating along the floor with the body while the body passes over it;
-   solve.contacts) hold each ankle and toe at one place per contact, the correction fading out before
-   and after; a toe contact ends where the foot has glided on past it, and in generated motions a
+   solve.contacts) hold each ankle and toe at one place per contact (in generated motions, config.ground,
+   on the floor where the foot hovers over it throughout), the correction fading out before and after;
+   a toe contact ends where the foot has glided on past it, and in generated motions a
    contact that lasts while the body travels more than a stance does is split into steps; between two
    plants the foot steps (solve.swing, in generated motions: config.swing; its own path re-timed with a
    minimum-jerk progress over at least the time its length needs, lifted clear of the floor; a moving
-   foot still skimming the floor is raised clear of it); analytic two-bone IK of each leg (soft near
-   full extension, so a knee never locks in one frame) meets those targets and keeps the feet above
-   the floor. A leg with a keyframed knee, ankle or toe is left as it is at that frame.
+   foot still skimming the floor is raised clear of it); where a plant under the body (or any, under a
+   running body) is beyond its leg's reach the pelvis is lowered, smoothly (config.pelvis_drop);
+   analytic two-bone IK of each leg (soft near full extension, so a knee never locks in one frame)
+   meets those targets and keeps the feet above the floor. A leg with a keyframed knee, ankle or toe is
+   left as it is at that frame.
 5. Check: a keyframe joint no body with these bones can meet (with the other keyframes) is met as
    closely as it allows, the others exactly, and reported (KeyframeMiss). Facing keyframes (a heading by
    the hips-and-shoulders rule) are met the same way, in step 3: the body turns towards them over the
