@@ -414,7 +414,8 @@ def feet_off_floor(joints: Any, floor: float = 0.0, height: float = ON_FLOOR_HEI
     floor = _check_number(floor, "floor", -math.inf)
     height = _check_number(height, "height")
     clips, single = _clips(joints, 1, "feet_off_floor")
-    return _per_clip([float((clip[:, [10, 11], 1].min(axis=1) > floor + height).mean()) for clip in clips], single)
+    lowest = [clip[:, list(TOE_JOINTS), 1].min(axis=1) for clip in clips]
+    return _per_clip([float((toe > floor + height).mean()) for toe in lowest], single)
 
 
 def animation_report(joints: np.ndarray, fps: float) -> dict[str, float]:

@@ -103,8 +103,7 @@ def _hover(ankle: np.ndarray, toe: np.ndarray, planted: np.ndarray, floor: float
     floor: the least, over the contact's frames, of the toe's height (toe (frames,)) and the ankle's
     height (ankle (frames,)) less its rest height over the toes (`rest`), above `floor`, where that is
     more than HOVER; 0 elsewhere. A generated body fitted to bones other than the network's, or led up to
-    a keyed pelvis, would otherwise stand its planted feet a few centimetres in the air (a Bandai-Namco
-    walk with pelvis and wrist keys: no toe within 2 cm of the floor on 58 % of its frames; the capture: 0 %)."""
+    a keyed pelvis, would otherwise stand its planted feet a few centimetres in the air."""
     lift = np.zeros(len(planted))
     above = np.minimum(toe - floor, ankle - floor - rest)
     for start, end in _segments(planted):
