@@ -286,10 +286,10 @@ MAX_DROP = 0.15
 DROP_RAMP = 0.5
 # At up to this pelvis speed (m/s, averaged over a second: a walk) a planted ankle out of its leg's reach
 # far from under the body is a heel that should rise (a stride's end, or its start), not a reason to
-# lower the body: the leg reaches as far as it can and the heel lifts towards the hip. Lowering the
-# pelvis for those ankles lowered generated walks by 2.6 cm on average, and without it they are nearer
-# real capture (Bandai-Namco protocol, full keys: 7.57 -> 6.93 cm). A running body's feet land far
-# from its hips at speed; there the drop stays (without it a run sample's feet skated at 20 cm/s) ...
+# lower the body: the leg reaches as far as it can and the heel lifts towards the hip. Without the drop
+# there generated walks are nearer real capture (Bandai-Namco protocol, full keys: 7.57 -> 6.94 cm). A
+# running body's feet land far from its hips at speed; there the drop stays (without it a run sample's
+# feet skated at 20 cm/s) ...
 DROP_PACE = 2.0
 # ... as it does, at any pace, for a foot within this distance (m, horizontally) of its hip: a standing
 # or crouching body whose planted feet are out of reach is lowered onto them rather than left floating.
