@@ -57,8 +57,7 @@ def detect_contacts(
     contacts = (height < limit) & (speed <= config.contact_speed)
     if probabilities is not None:
         contacts &= np.asarray(probabilities, np.float64)[: len(joints)] > 0.5
-    pelvis_step = np.linalg.norm(np.diff(joints[:, 0, [0, 2]], axis=0), axis=-1) * fps
-    pelvis_speed = np.concatenate([pelvis_step, pelvis_step[-1:]]) if len(pelvis_step) else np.zeros(len(joints))
+    pelvis_speed = horizontal_speed(joints[:, 0], fps)
     slowest = np.maximum(config.contact_speed, LANDING_RATIO * pelvis_speed)
     contacts |= _steps(feet, height, speed, limit + STEP_MARGIN, slowest)
     if config.slides:
@@ -79,6 +78,13 @@ SLIDE_REACH = 0.35
 # A skating foot moves with the body, no faster than this times the pelvis's speed; a swinging foot
 # overtakes it (on average at twice its speed), and one that dips through the floor mid-swing is no stance.
 SKATE_RATIO = 1.3
+
+
+def horizontal_speed(path: np.ndarray, fps: float) -> np.ndarray:
+    """The horizontal speed (m/s, (frames,)) of a path (frames, 3) from each frame to the next, the last
+    frame's repeating the one before it; 0 for a single frame."""
+    step = np.linalg.norm(np.diff(path[:, [0, 2]], axis=0), axis=-1) * fps
+    return np.concatenate([step, step[-1:]]) if len(step) else np.zeros(len(path))
 
 
 def _slides(

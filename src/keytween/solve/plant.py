@@ -17,6 +17,7 @@ from keytween.solve.contacts import (
     ankle_over_toe,
     contact_heights,
     detect_contacts,
+    horizontal_speed,
     keyed_landings,
     split_glides,
     toe_pivots,
@@ -235,11 +236,12 @@ def _foot_goals(joints, foot, targets, pinned, leg, skeleton: Skeleton, fps: flo
     blend = max(1, round(config.blend * fps))
     free = ~pinned[:, [knee, ankle, toe]].any(-1).numpy()
     # The ankle joint stays half its rest height (over the toes) above the floor, the toes on it.
-    floors = {ankle: config.floor + 0.5 * ankle_over_toe(skeleton), toe: config.floor}
+    rest = ankle_over_toe(skeleton)
+    floors = {ankle: config.floor + 0.5 * rest, toe: config.floor}
 
     def held():
         lift = (
-            _hover(joints[:, ankle, 1], joints[:, toe, 1], foot.any(-1), config.floor, ankle_over_toe(skeleton))
+            _hover(joints[:, ankle, 1], joints[:, toe, 1], foot.any(-1), config.floor, rest)
             if config.ground
             else np.zeros(len(joints))
         )
@@ -299,10 +301,7 @@ UNDER_BODY = 0.25
 def _pace(pelvis: np.ndarray, fps: float) -> np.ndarray:
     """The pelvis's horizontal speed (frames,) of a path (frames, 3), averaged over a second around each
     frame."""
-    step = np.linalg.norm(np.diff(pelvis[:, [0, 2]], axis=0), axis=-1) * fps
-    if not len(step):
-        return np.zeros(len(pelvis))
-    speed = np.concatenate([step, step[-1:]])
+    speed = horizontal_speed(pelvis, fps)
     half = max(1, round(0.5 * fps))
     padded = np.pad(speed, half, mode="edge")
     return np.convolve(padded, np.ones(2 * half + 1) / (2 * half + 1), mode="valid")
