@@ -1,5 +1,6 @@
 """Training: overfitting, exact resume (also after SIGKILL), DDP on 2 CPU processes, checkpoint errors."""
 
+import contextlib
 import json
 import os
 import signal
@@ -256,6 +257,21 @@ def test_sigkill_then_resume_loses_nothing(tmp_path):
     assert losses_of(killed)[:target] == losses_of(unbroken)[:target]
 
 
+def _descendants(pid: int) -> list[int]:
+    """The processes (Linux's /proc) descended from pid."""
+    parents = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        with contextlib.suppress(OSError):
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            parents[int(stat.parent.name)] = int(fields[1])
+    found, frontier = [], [pid]
+    while frontier:
+        children = [child for child, parent in parents.items() if parent in frontier]
+        found += children
+        frontier = children
+    return found
+
+
 def test_ddp_two_cpu_processes_end_with_identical_weights(tmp_path):
     data = dataset_folder(tmp_path)
     env = {**os.environ, "KEYTWEEN_CACHE": str(tmp_path / "cache"), "OMP_NUM_THREADS": "1"}
@@ -280,10 +296,29 @@ def test_ddp_two_cpu_processes_end_with_identical_weights(tmp_path):
         "train",
         *train_command(data, tmp_path / "ddp", 4)[4:],
     ]
-    result = subprocess.run(command, env=env, capture_output=True, text=True, timeout=600)
+    # Four training steps take ~10 s (~35 s on busy cores). A run that has not ended after 240 s is hung:
+    # its ranks (each in a session of its own) are sent SIGABRT, on which Python's faulthandler prints
+    # each thread's stack, so the failure says where they hung (once seen in CI after the ranks had
+    # written their last checkpoint); then torchrun and its ranks are killed.
+    env["PYTHONFAULTHANDLER"] = "1"
+    hung_after = 240
+    process = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        _, stderr = process.communicate(timeout=hung_after)
+    except subprocess.TimeoutExpired:
+        ranks = _descendants(process.pid)
+        for pid in ranks:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGABRT)
+        time.sleep(5)
+        for pid in [process.pid, *ranks]:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+        _, stderr = process.communicate()
+        pytest.fail(f"torchrun did not end within {hung_after} s; its ranks' stacks at SIGABRT:\n{stderr[-12000:]}")
     # Each rank's own lines first (torchrun's summary at the end only names the failing rank).
-    ranks = "\n".join(line for line in result.stderr.splitlines() if line.startswith("[rank"))
-    assert result.returncode == 0, (ranks[-6000:], result.stderr[-2000:])
+    ranks = "\n".join(line for line in stderr.splitlines() if line.startswith("[rank"))
+    assert process.returncode == 0, (ranks[-6000:], stderr[-2000:])
     record = json.loads((tmp_path / "ddp" / "ddp_check.json").read_text())
     assert record["world_size"] == 2 and record["step"] == 4
     first, second = record["weight_checksums"]
