@@ -212,3 +212,27 @@ def test_a_foot_landing_just_before_a_keyed_floor_contact_lands_at_the_key(gap, 
     else:
         assert np.array_equal(merged, contacts)  # a step of its own, or a foot stepping off after the key
     assert np.array_equal(merged[:, 2:], contacts[:, 2:])  # the other foot is left alone
+
+
+@pytest.mark.parametrize(("after", "held"), [(0.9, True), (1.9, False)])
+def test_a_toe_skating_on_with_the_body_after_a_step_stays_in_contact(after, held):
+    # A toe on the floor throughout: still at a step for 10 frames, then moving at `after` m/s under a body
+    # at 0.9 m/s. Skating with the body, the whole stretch is one stance (split_glides makes steps of it if
+    # the body travels too far); a foot that overtakes the body is swinging, and gets no contact.
+    from keytween.solve.contacts import _slides
+
+    frames = 30
+    height = np.full((frames, 4), 0.005)
+    height[:, [0, 2]] = 0.05 + 0.005
+    speed = np.zeros((frames, 4))
+    speed[10:, 1] = after
+    pelvis_speed = np.full(frames, 0.9)
+    pelvis = np.zeros((frames, 3))
+    pelvis[:, 2] = np.cumsum(pelvis_speed) / 20
+    found = np.zeros((frames, 4), dtype=bool)
+    found[:10, :2] = True
+    limit = np.array([0.1, 0.05, 0.1, 0.05])
+    slides = _slides(height, speed, pelvis, pelvis_speed, limit, 20.0, found, 0.15)
+    assert slides[10:, 1].all() == held
+    assert slides[10:, 0].all() == held  # the ankle, low too, with it
+    assert not slides[:10, :2].any()  # the step's frames are the other rules'

@@ -407,3 +407,77 @@ def test_a_standing_body_whose_planted_feet_hover_is_stood_on_the_floor(hover, g
         assert np.abs(result.joints[:, 0] - joints[:, 0]).max() < 1e-6  # the legs bend; the body stays
     else:
         assert np.abs(result.joints - joints).max() < 1e-3
+
+
+def test_feet_on_the_floor_stay_there_when_the_input_legs_are_longer_than_the_skeletons():
+    # A network's bones stretch: here a body stands on bent knees with both feet flat on the floor, its
+    # thighs and shins 4 cm longer each than the skeleton's. Fitted to the skeleton at the same pelvis, its
+    # feet would hang 6-8 cm in the air; the contacts are found from the input's own foot heights, so in
+    # generation the legs straighten and the feet stand on the floor.
+    import roma
+
+    skeleton = Skeleton.default()
+    long_legs = np.array(skeleton.offsets)
+    for joint in (4, 5, 7, 8):
+        long_legs[joint] *= 1 + 0.04 / np.linalg.norm(long_legs[joint])
+    frames = 40
+    rotations = torch.eye(3, dtype=torch.float64).expand(frames, NUM_JOINTS, 3, 3).clone()
+    for joint, angle in ((1, -0.35), (2, -0.35), (4, 0.7), (5, 0.7), (7, -0.35), (8, -0.35)):
+        rotations[:, joint] = roma.rotvec_to_rotmat(torch.tensor([angle, 0.0, 0.0], dtype=torch.float64))
+    joints = forward_kinematics(rotations, torch.zeros(frames, 3, dtype=torch.float64), torch.from_numpy(long_legs))
+    joints = joints.numpy()
+    joints[..., 1] -= joints[:, list(FOOT_JOINTS), 1].min()
+    fitted = solve(joints, FPS, skeleton, None, None, SolveConfig(smoothing=0, contacts=False)).joints
+    assert fitted[:, list(FOOT_JOINTS), 1].min() > 0.05  # the skeleton's shorter legs alone leave the feet up
+    result = solve(joints, FPS, skeleton, None, None, SolveConfig.for_generation(smoothing=0))
+    assert result.contacts.all(axis=1)[5:-5].all()
+    assert np.abs(result.joints[:, list(FOOT_JOINTS), 1].min(axis=1)).max() < 1e-3
+    assert bone_length_deviation(result.joints) < 1e-6
+
+
+def test_a_wrist_keyed_overhead_is_reached_with_the_arm_not_by_lifting_the_body():
+    from keytween.solve import reach_pose
+
+    skeleton = Skeleton.default()
+    offsets = skeleton.tensor()
+    rotations = torch.eye(3, dtype=torch.float64).expand(1, NUM_JOINTS, 3, 3).clone()
+    root = torch.tensor([[0.0, 0.9, 0.0]], dtype=torch.float64)
+    rest = forward_kinematics(rotations, root, offsets)
+    targets = rest.clone()
+    targets[0, 21] = rest[0, 17] + torch.tensor([-0.15, 0.45, 0.1], dtype=torch.float64)  # above the shoulder
+    importance = torch.zeros(1, NUM_JOINTS, dtype=torch.float64)
+    importance[0, 21] = 1.0
+    met_rotations, met_root = reach_pose(rotations, root, offsets, targets, importance)
+    reached = forward_kinematics(met_rotations, met_root, offsets)
+    assert (reached[0, 21] - targets[0, 21]).norm() < 1e-4
+    # The arm and the back rise, the body barely: 1.7 cm here (9 cm when rising cost what moving across does).
+    assert abs(float(met_root[0, 1] - root[0, 1])) < 0.03
+
+
+def test_a_pelvis_keyed_above_straight_legs_is_warned_about_and_stands_the_feet_off_the_floor():
+    # keytween's skeleton stands on straight legs, feet flat, with its pelvis 0.92 m up; a pelvis keyed
+    # higher (and no leg joint keyed with it) is warned about, and in the solved motion both heels are off
+    # the floor there: the warning says what the file will do. A key at a standing height, or one that
+    # keys a foot too, is not warned about.
+    from keytween.solve import high_pelvis_keys
+    from keytween.solve.contacts import ankle_over_toe
+
+    skeleton = Skeleton.default()
+    standing = skeleton.pelvis_height()
+    assert abs(standing - 0.92) < 0.01
+    positions = np.zeros((3, NUM_JOINTS, 3))
+    positions[:, 0, 1] = [standing - 0.03, standing + 0.03, 1.0]
+    positions[2, 10] = [0.1, 0.0, 0.1]
+    mask = np.zeros((3, NUM_JOINTS), bool)
+    mask[:, 0] = True
+    mask[2, 10] = True
+    keyframes = Keyframes([0, 20, 30], positions, mask)
+    lines = high_pelvis_keys(keyframes, skeleton)
+    assert len(lines) == 1 and lines[0].startswith("keyframe at frame 20:") and "tiptoe or in the air" in lines[0]
+    clip = np.repeat(skeleton.rest_pose()[None], 40, axis=0)
+    clip[..., 1] += standing - 0.03
+    two = Keyframes([0, 20], positions[:2], mask[:2])
+    result = solve(clip, FPS, skeleton, two, None, SolveConfig.for_generation())
+    assert (result.joints[20, [7, 8], 1] > ankle_over_toe(skeleton) + 0.005).all()  # both heels up
+    assert abs(result.joints[20, 0, 1] - (standing + 0.03)) < 1e-4
+    assert high_pelvis_keys(None, skeleton) == [] and high_pelvis_keys(two, Skeleton.from_joints(clip * 1.1)) == []

@@ -708,7 +708,8 @@ def test_keyframe_files_are_checked_as_generate_reads_them(client):
         {"frame": 5, "joints": {"pelvis": [0.0, 0.93, 0.0]}, "facing_deg": 90.0},
         {"frame": 20, "joints": {"right_wrist": [0.3, 1.5, 0.1]}},
     ]
-    assert checked["warnings"] == []
+    # 0.93 m is above the 0.92 m the default skeleton stands on straight legs: said, as generate says it.
+    assert len(checked["warnings"]) == 1 and checked["warnings"][0].startswith("keyframe at frame 5: the pelvis")
     for bad, words in (
         ({"keyframes": [{"frame": 50, "joints": {"pelvis": [0, 1, 0]}}], "length": 40}, "[50]"),
         ({"keyframes": [{"frame": 1, "joints": {"left_hand": [0, 1, 0]}}]}, "left_hand"),

@@ -148,8 +148,8 @@ def test_animator_task_by_mouse_and_keyboard(page, server, tmp_path, corpus_buil
                 "units": "cm",
                 "length": 40,
                 "keyframes": [
-                    {"frame": 0, "joints": {"pelvis": [0, 93, 0]}},
-                    {"frame": 30, "joints": {"pelvis": [40, 92, 120]}, "facing_deg": 90},
+                    {"frame": 0, "joints": {"pelvis": [0, 89, 0]}},
+                    {"frame": 30, "joints": {"pelvis": [40, 88, 120]}, "facing_deg": 90},
                 ],
             }
         )
@@ -157,7 +157,7 @@ def test_animator_task_by_mouse_and_keyboard(page, server, tmp_path, corpus_buil
     page.set_input_files("#load-keyframes", str(path))
     page.wait_for_function("studio.state.doc.keyframes.length === 2")
     assert page.input_value("#length") == "40" and page.locator(".kf-marker").count() == 2
-    assert keys(page)[1] == {"frame": 30, "joints": {"pelvis": [0.4, 0.92, 1.2]}, "facing_deg": 90}
+    assert keys(page)[1] == {"frame": 30, "joints": {"pelvis": [0.4, 0.88, 1.2]}, "facing_deg": 90}
     # 2. A library pose (clip frame 20) keyed at timeline frame 15 with the keyboard.
     page.fill("#library-filter", "CURVE walks")
     assert page.locator("#library option").count() == 2 and "1 of 2 clips" in page.text_content("#library-count")

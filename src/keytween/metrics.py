@@ -419,7 +419,8 @@ def feet_off_floor(joints: Any, floor: float = 0.0, height: float = ON_FLOOR_HEI
 
 
 def animation_report(joints: np.ndarray, fps: float) -> dict[str, float]:
-    """The animation measures of one clip (frames, 22, 3) in report units (cm, m/s, m/s^2, m/s^3, cm/s)."""
+    """The animation measures of one clip (frames, 22, 3) in report units (cm, m/s, m/s^2, m/s^3, cm/s, and
+    % of frames for feet_off_floor)."""
     report = {
         "bone_length_deviation_cm": 100 * float(bone_length_deviation(joints)),
         "floor_penetration_cm": 100 * float(floor_penetration(joints)),
@@ -429,6 +430,7 @@ def animation_report(joints: np.ndarray, fps: float) -> dict[str, float]:
             "peak_joint_speed_m_per_s": float(peak_joint_speed(joints, fps)),
             "foot_glide_cm_per_s": 100 * float(foot_glide(joints, fps)),
         }
+    report["feet_off_floor_pct"] = 100 * float(feet_off_floor(joints))
     if len(joints) >= 3:
         report["peak_joint_acceleration_m_per_s2"] = float(peak_joint_acceleration(joints, fps))
     if len(joints) >= 4:

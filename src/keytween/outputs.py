@@ -99,7 +99,7 @@ def prepare_folder(folder: Path) -> Path:
 def motion_report(motion: Motion, keyframes: Keyframes | None) -> dict:
     """Keyframe error, KPE, KRE (cm, mean and max), skating ratio and the animation measures of one motion
     (metrics.animation_report: bone-length deviation, peak joint speed and acceleration, mean jerk as
-    jitter, foot glide, floor penetration)."""
+    jitter, foot glide, floor penetration, frames with both feet off the floor)."""
     from keytween.metrics import (
         animation_report,
         keyframe_error,
@@ -200,6 +200,8 @@ def sample_line(sample: dict) -> str:
         parts.append(f"bones +-{sample['bone_length_deviation_cm']:.2f} cm")
     if "foot_glide_cm_per_s" in sample:
         parts.append(f"foot glide {sample['foot_glide_cm_per_s']:.1f} cm/s")
+    if "feet_off_floor_pct" in sample:
+        parts.append(f"feet off the floor {sample['feet_off_floor_pct']:.1f} % of frames")
     if "jitter_m_per_s3" in sample:
         parts.append(f"jerk {sample['jitter_m_per_s3']:.0f} m/s^3")
     if "peak_joint_speed_m_per_s" in sample:

@@ -276,6 +276,12 @@ class Skeleton:
         lengths = self.bone_lengths()
         return float((lengths[4] + lengths[7] + lengths[5] + lengths[8]) / 2)
 
+    def pelvis_height(self) -> float:
+        """Height of the pelvis over the lowest joint (the toes) in the rest pose (m): standing on straight
+        legs with the feet flat on the floor, the highest it stands without rising on its toes."""
+        rest = self.rest_pose()
+        return float(rest[0, 1] - rest[:, 1].min())
+
     def height(self) -> float:
         """Height of the rest pose from its lowest to its highest joint (m)."""
         rest = self.rest_pose()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 from keytween.commands.bvh_args import add_bvh_arguments, bvh_kwargs
 from keytween.sampling import PRESETS, REFINEMENT_MODES, SamplingConfig
@@ -233,18 +234,12 @@ def plot_refinements(folder, info, keyframes, fps: float) -> None:
         )
 
 
-def run(args: argparse.Namespace) -> int:
-    """Generate as asked and write the results."""
+def _stated_keyframes(args: argparse.Namespace):
+    """(keyframes or None, length, text) from --keyframes (a keyframe file) or --keyframes-from, and
+    --length and --text, which win over the file's."""
     from keytween.errors import InputError
     from keytween.keyframe_file import keyframes_from_motion, load_keyframes, parse_frame_list
-    from keytween.limits import MAX_FRAMES, check_int
-    from keytween.outputs import check_folder, print_warnings, sample_line, write_results
 
-    folder = check_folder(args.out, args.force)
-    check_sampling_arguments(args)
-    sampling = sampling_config(args)
-    if args.length is not None:
-        check_int(args.length, "--length", 2, MAX_FRAMES)
     keyframes, length, text = None, args.length, args.text
     if args.keyframes:
         stated = load_keyframes(args.keyframes)
@@ -258,9 +253,30 @@ def run(args: argparse.Namespace) -> int:
         length = length or source.num_frames
     elif args.frames or args.joints:
         raise InputError("--frames and --joints go with --keyframes-from")
+    return keyframes, length, text
+
+
+def run(args: argparse.Namespace) -> int:
+    """Generate as asked and write the results."""
+    from keytween.errors import InputError
+    from keytween.limits import MAX_FRAMES, check_int
+    from keytween.outputs import check_folder, print_warnings, sample_line, write_results
+    from keytween.solve import choose_skeleton, high_pelvis_keys
+
+    folder = check_folder(args.out, args.force)
+    check_sampling_arguments(args)
+    sampling = sampling_config(args)
+    if args.length is not None:
+        check_int(args.length, "--length", 2, MAX_FRAMES)
+    keyframes, length, text = _stated_keyframes(args)
     if not text:
         raise InputError("give --text (or a keyframe file with a 'text')")
     skeleton, solve_config = solve_options(args)
+    high = [] if solve_config is None else high_pelvis_keys(keyframes, choose_skeleton(keyframes, skeleton))
+    for line in high[:5]:
+        print(f"warning: {line}", file=sys.stderr)
+    if len(high) > 5:
+        print(f"warning: {len(high) - 5} more keyframes like these (report.json lists them all)", file=sys.stderr)
     generator = load_generator(args)
     update, bar = progress_bar(args.quiet, "denoising")
     try:
@@ -292,6 +308,7 @@ def run(args: argparse.Namespace) -> int:
         "refinement": info.sampling.refinement.name,
         "seconds_taken": round(info.seconds, 3),
         **solve_report(info, motions[0].skeleton),
+        "keyframe_warnings": high,
     }
     report = write_results(
         folder,

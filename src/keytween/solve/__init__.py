@@ -16,12 +16,15 @@ rotations plus a root path on a fixed Skeleton, in five steps:
    paper's velocity-ratio rule, refinement.correct_path); in generated motions (config.route_gap), the
    pelvis then follows a smooth curve through root keyframes that are close together (solve.route).
 3. Reach: each keyed frame is posed alone by damped Gauss-Newton over the root translation and every
-   joint's rotation (reach_pose; its keyframe joints met to float precision); the root path is led to
+   joint's rotation (reach_pose; its keyframe joints met to float precision; raising the root costs
+   more than moving it across, so a high hand key is met with the arm and the back); the root path is led to
    where those poses stand (velocity-ratio rule, smoothed), so a far hand key is reached by going there;
    each pose's change of every rotation and of the root is spread over `falloff` seconds around its
    key with a raised cosine (refinement.falloff_weights: 1 at the key, 0 at the others), so the whole
    body bends towards a key over the frames around it, never one joint at one frame.
-4. Plant: foot contacts (the model's contact channels where given, else foot speed; and foot height;
+4. Plant: foot contacts (the model's contact channels where given, else foot speed; and foot height, the
+   input's own, so feet the network stood on the floor count as on it where the skeleton's shorter legs
+   leave them a few centimetres up;
    a foot that slows to a stop near the floor, and a foot keyed on the floor, in any case; in generated
    motions, config.slides, a toe skating along the floor with the body while the body passes over it;
    solve.contacts) hold each ankle and toe at one place per contact (in generated motions, config.ground,
@@ -62,7 +65,7 @@ from keytween.solve.route import follow_route
 from keytween.solve.smoothing import smooth_joints, smooth_through, steady_directions
 
 __all__ = ["FACING", "FOOT_JOINTS", "KeyframeMiss", "SolveConfig", "SolveResult", "choose_skeleton",
-           "detect_contacts", "facing_error", "reach_pose", "solve"]  # fmt: skip
+           "detect_contacts", "facing_error", "high_pelvis_keys", "reach_pose", "solve"]  # fmt: skip
 
 
 # The joint name of a missed facing keyframe (its distance is an angle).
@@ -149,7 +152,16 @@ def solve(
     rotations, root = reach_keyframes(rotations, root, offsets, targets, pinned, fps, config, facing, facing_keyed)
     # The legs are solved in any case: with contacts off they only keep the feet above the floor.
     rotations, root, contacts = plant_feet(
-        rotations, root, offsets, targets, pinned, contact_probabilities, contacts, fps, config
+        rotations,
+        root,
+        offsets,
+        targets,
+        pinned,
+        contact_probabilities,
+        contacts,
+        fps,
+        config,
+        heights=smoothed[:, :, list(FOOT_JOINTS), 1].numpy(),
     )
     final = forward_kinematics(rotations, root, offsets)
     misses = [_misses(final[b], targets, pinned, facing, facing_keyed) for b in range(batch)]
@@ -201,6 +213,31 @@ def _misses(
 def facing_error(joints: torch.Tensor, facing: torch.Tensor) -> torch.Tensor:
     """The angle (radians, (frames,)) between the heading of poses (frames, 22, 3) and headings (frames,)."""
     return heading_change(facing, body_headings(joints)).abs()
+
+
+# A pelvis keyed more than this (m) above the skeleton's straight-legged standing height is warned about;
+# within it the body stands on straight legs (the soft knee of the plant's IK leaves the toes under 1 cm up).
+HIGH_PELVIS_SLACK = 0.005
+# The joints of the legs: a keyframe that pins one says where the feet are.
+_LEG_JOINTS = (4, 5, 7, 8, 10, 11)
+
+
+def high_pelvis_keys(keyframes: Keyframes | None, skeleton: Skeleton) -> list[str]:
+    """One line for each keyframe that pins the pelvis, and no joint of the legs, more than HIGH_PELVIS_SLACK
+    above the height `skeleton` stands on straight legs (Skeleton.pelvis_height): no pose of it stands there
+    with a foot flat on the floor, so the solve meets the key on tiptoe or in the air. A pelvis copied from
+    a taller character, or from a capture whose feet stand lower, does that."""
+    if keyframes is None or not len(keyframes):
+        return []
+    standing = skeleton.pelvis_height()
+    rows = keyframes.joint_mask[:, 0] & ~keyframes.joint_mask[:, list(_LEG_JOINTS)].any(axis=1)
+    return [
+        f"keyframe at frame {int(frame)}: the pelvis is keyed {height:.3f} m up, above the {standing:.3f} m at "
+        "which this skeleton stands on straight legs: the feet are on tiptoe or in the air there (the key is "
+        "met exactly; lower it for a stand or a walk)"
+        for frame, height in zip(keyframes.frames[rows], keyframes.positions[rows, 0, 1], strict=True)
+        if height > standing + HIGH_PELVIS_SLACK
+    ]
 
 
 def choose_skeleton(keyframes: Keyframes | None, given: Skeleton | None = None) -> Skeleton:

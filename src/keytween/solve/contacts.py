@@ -104,16 +104,26 @@ def _slides(
     the frames of it while the pelvis (frames, 3; its horizontal speed pelvis_speed (frames,)) stays
     within SLIDE_REACH of where it was then; the toe on those frames, and its ankle where that is low too
     (below its contact height `limit`). A stretch
-    with a contact already is a step the other rules placed (a network's walking foot often touches down
-    twice in one stance: a second plant there would make it hop)."""
+    with a contact already holds a step the other rules placed (a network's walking foot often touches down
+    twice in one stance: a second plant there would make it hop); where the toe skates on along the floor
+    with the body before or after that step, for SLIDE_DURATION or longer, the whole stretch is one
+    contact, which split_glides cuts into steps if the body travels too far over it (a network's feet
+    that shuffle together after a step were otherwise both left to swing, the body in the air)."""
     slides = np.zeros(height.shape, dtype=bool)
     shortest = max(2, round(SLIDE_DURATION * fps))
     for ankle, toe in ((0, 1), (2, 3)):
         for start, end in _segments(height[:, toe] < SLIDE_HEIGHT):
-            own = np.median(speed[start:end, toe])
-            body = np.median(pelvis_speed[start:end])
-            skating = own > skate_speed and own <= SKATE_RATIO * body
-            if end - start < shortest or not skating or found[start:end, [ankle, toe]].any():
+            placed = found[start:end, [ankle, toe]].any(-1)
+            rest = ~placed if placed.any() else np.ones(end - start, dtype=bool)
+            if rest.sum() < shortest:
+                continue
+            own = np.median(speed[start:end, toe][rest])
+            body = np.median(pelvis_speed[start:end][rest])
+            if not (own > skate_speed and own <= SKATE_RATIO * body):
+                continue
+            if placed.any():
+                slides[start:end, toe] = rest
+                slides[start:end, ankle] = rest & (height[start:end, ankle] < limit[ankle])
                 continue
             centre = start + int(np.argmin(speed[start:end, toe]))
             away = np.linalg.norm((pelvis[start:end] - pelvis[centre])[:, [0, 2]], axis=-1)

@@ -167,12 +167,25 @@ def _two_bone(hip, knee, ankle, target, upper: float, lower: float, side_axis):
 MAX_FOOT_TURN = math.radians(45.0)
 
 
-def plant_feet(rotations, root, offsets, targets, pinned, probabilities, given, fps: float, config: SolveConfig):
+def plant_feet(
+    rotations, root, offsets, targets, pinned, probabilities, given, fps: float, config: SolveConfig, heights=None
+):
     """Legs moved by two-bone IK so that planted feet stay where they are and no foot goes below the floor;
     where a planted foot lies beyond its leg's reach the pelvis is lowered (smoothly) until it does not.
+    heights (batch, frames, 4; FOOT_JOINTS order): the input motion's own foot heights, before its fit to
+    the skeleton's bones and the keyframe steps; contacts are found by the lower of those and the posed
+    feet's (a network's legs a few centimetres longer than the skeleton's, or a body led up to a keyed
+    pelvis, would otherwise carry feet that stood on the floor up into the air, both at once), except
+    near a keyframe of the foot, where the key says how high it is (the posed height at the key, blending
+    to the lower one over the falloff).
     Returns rotations, root and the contacts the legs held."""
     batch, frames = rotations.shape[:2]
     joints = forward_kinematics(rotations, root, offsets).numpy()
+    found = joints.copy()
+    if heights is not None:
+        feet = list(FOOT_JOINTS)
+        carried = np.clip(found[:, :, feet, 1] - np.asarray(heights, np.float64), 0, None)
+        found[:, :, feet, 1] -= carried * (1 - _near_keys(pinned[:, feet].numpy(), config.falloff * fps))
     skeleton = Skeleton(offsets.numpy())
     lengths = skeleton.bone_lengths()
     contacts = np.zeros((batch, frames, 4), dtype=bool)
@@ -182,7 +195,7 @@ def plant_feet(rotations, root, offsets, targets, pinned, probabilities, given, 
             contacts[b] = given[b]
         elif config.contacts:
             probability = None if probabilities is None else probabilities[b]
-            contacts[b] = detect_contacts(joints[b], fps, skeleton, probability, config)
+            contacts[b] = detect_contacts(found[b], fps, skeleton, probability, config)
             # A foot keyed on the floor stands there at its keyframe, however the network moved it around.
             feet = list(FOOT_JOINTS)
             keyed = pinned[:, feet].numpy()
@@ -196,10 +209,14 @@ def plant_feet(rotations, root, offsets, targets, pinned, probabilities, given, 
                 foot = contacts[b, :, 2 * side : 2 * side + 2]
                 foot_keyed = keyed[:, 2 * side : 2 * side + 2].any(-1)
                 foot[:] = toe_pivots(foot, joints[b, :, ankle], joints[b, :, toe], float(lengths[toe]), foot_keyed)
-        goals = [
-            _foot_goals(joints[b], contacts[b, :, 2 * side : 2 * side + 2], targets, pinned, leg, skeleton, fps, config)
-            for side, leg in enumerate(LEGS)
-        ]
+        walking = _pace(joints[b, :, 0], fps) < DROP_PACE
+        goals = []
+        for side, leg in enumerate(LEGS):
+            # At a walk a step takes no frame from its plants while the other foot is off the floor: that
+            # would leave the body in the air (running has flights of its own).
+            alone = walking & ~contacts[b, :, 2 * (1 - side) : 2 * (1 - side) + 2].any(-1)
+            foot = contacts[b, :, 2 * side : 2 * side + 2]
+            goals.append(_foot_goals(joints[b], foot, targets, pinned, leg, skeleton, fps, config, alone))
         drop = (
             _pelvis_drop(joints[b], [goal[1] for goal in goals], lengths, pinned.any(-1).numpy(), fps)
             if config.pelvis_drop
@@ -226,10 +243,11 @@ def plant_feet(rotations, root, offsets, targets, pinned, probabilities, given, 
     return rotations, root, torch.from_numpy(contacts)
 
 
-def _foot_goals(joints, foot, targets, pinned, leg, skeleton: Skeleton, fps: float, config: SolveConfig):
+def _foot_goals(joints, foot, targets, pinned, leg, skeleton: Skeleton, fps: float, config: SolveConfig, keep=None):
     """Where one leg's ankle and toe go on each frame (frames, 3 each) of a clip (joints (frames, 22, 3)),
     with the frames its leg may move (free (frames,)): held at its plants (foot (frames, 2), its ankle's
-    and toe's contacts; a view, so plants a swing takes frames from are cleared in the caller's array),
+    and toe's contacts; a view, so plants a swing takes frames from are cleared in the caller's array;
+    never those of keep (frames,), if given),
     stepping between them, and pivoting on a held toe. Returns (free, ankle target, toe target)."""
     _, knee, ankle, toe = leg
     lengths = skeleton.bone_lengths()
@@ -264,7 +282,8 @@ def _foot_goals(joints, foot, targets, pinned, leg, skeleton: Skeleton, fps: flo
     # Between two plants the foot steps: smooth timing along its own path, clear of the floor; a step too
     # long for the frames between its plants takes some of theirs.
     if config.swing:
-        release = widen_swings(foot.any(-1), ankle_target, toe_target, ~free, fps)
+        fixed = ~free if keep is None else ~free | keep
+        release = widen_swings(foot.any(-1), ankle_target, toe_target, fixed, fps)
         if release.any():
             foot[release] = False
             ankle_target, toe_target = held()
@@ -282,6 +301,8 @@ def _foot_goals(joints, foot, targets, pinned, leg, skeleton: Skeleton, fps: flo
 # How much of the leg's full length (thigh + shin) a plant may use: a knee is never quite straight, and
 # nearer straight than this the soft IK (SOFT_REACH) would fall short of the plant.
 REACH = 1 - SOFT_REACH
+
+
 # How far (m) the pelvis may be lowered to reach a planted foot ...
 MAX_DROP = 0.15
 # ... and over how long (s) that limit rises from 0 at a keyframe (whose pose the drop would move).
@@ -305,6 +326,20 @@ def _pace(pelvis: np.ndarray, fps: float) -> np.ndarray:
     half = max(1, round(0.5 * fps))
     padded = np.pad(speed, half, mode="edge")
     return np.convolve(padded, np.ones(2 * half + 1) / (2 * half + 1), mode="valid")
+
+
+def _near_keys(keyed: np.ndarray, window: float) -> np.ndarray:
+    """(frames, 4): 1 on a keyed frame of each foot's joints (keyed (frames, 4), FOOT_JOINTS order; both
+    joints of a foot count for both), falling linearly to 0 `window` frames from the nearest one."""
+    frames = len(keyed)
+    near = np.zeros(keyed.shape)
+    for side in range(2):
+        keys = np.flatnonzero(keyed[:, 2 * side : 2 * side + 2].any(-1))
+        if not len(keys):
+            continue
+        distance = np.abs(np.arange(frames)[:, None] - keys[None]).min(axis=1)
+        near[:, 2 * side : 2 * side + 2] = np.clip(1 - distance / max(window, 1.0), 0, 1)[:, None]
+    return near
 
 
 def _pelvis_drop(

@@ -25,6 +25,11 @@ from keytween.solve.smoothing import smooth_through
 # How much a joint's rotation (or the root's translation, per metre) costs in the reach step: the limbs
 # bend first, the spine and the whole body less, so a hand target is reached with the arm and a bend.
 ROOT_TRANSLATION_COST = 8.0
+# Raising (or lowering) the root costs this many times more than moving it across: a person reaches up
+# with the arm and the back before they rise on their toes. At 1x the shipped wave example (a wrist keyed
+# at 1.75 m) lifted the whole body, both feet 2-9 cm off the floor on 5-10 % of its frames; at 10x on
+# 0-1 % (the keys met exactly either way: they are hard).
+ROOT_RISE_FACTOR = 10.0
 JOINT_COST = {0: 6.0, 3: 3.0, 6: 3.0, 9: 3.0, 12: 3.0, 15: 3.0, 13: 2.0, 14: 2.0}
 # A keyframe is met when its joints are within this distance of their targets (metres).
 TOLERANCE = 1e-5
@@ -167,6 +172,7 @@ def _gauss_newton(rotations, root, offsets, targets, weight, iterations: int, fa
         facing_weight = torch.zeros(n, dtype=torch.float64)
     cost = torch.ones(3 + 3 * len(_MOVERS), dtype=torch.float64)
     cost[:3] = ROOT_TRANSLATION_COST
+    cost[1] = ROOT_TRANSLATION_COST * ROOT_RISE_FACTOR
     for i, j in enumerate(_MOVERS):
         cost[3 + 3 * i : 6 + 3 * i] = JOINT_COST.get(j, 1.0)
     scale = cost.rsqrt()

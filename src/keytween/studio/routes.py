@@ -19,6 +19,7 @@ from keytween.keyframe_file import keyframes_to_json, parse_keyframes, warn_bone
 from keytween.motion import Keyframes
 from keytween.sampling import REFINEMENT_MODES, SamplingConfig
 from keytween.skeleton import JOINT_NAMES, PARENTS
+from keytween.solve import choose_skeleton, high_pelvis_keys
 from keytween.studio.posing import reach
 from keytween.studio.renders import RenderFailed, RendersBusy
 from keytween.studio.schemas import (
@@ -106,7 +107,8 @@ def check_keyframes(
         )
     return KeyframesChecked(
         keyframes=keyframes_to_json(parsed.keyframes, parsed.length, parsed.fps, parsed.text),
-        warnings=warn_bone_lengths(parsed.keyframes, "the keyframe file"),
+        warnings=warn_bone_lengths(parsed.keyframes, "the keyframe file")
+        + high_pelvis_keys(parsed.keyframes, choose_skeleton(parsed.keyframes)),
     )
 
 

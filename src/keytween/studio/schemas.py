@@ -105,7 +105,10 @@ class KeyframesChecked(BaseModel):
     """A keyframe file as the studio reads it: in metres, entries for one frame merged, with warnings."""
 
     keyframes: dict[str, Any] = Field(description="the file as a keyframe file in metres")
-    warnings: list[str] = Field(description="full-pose keys whose bones differ from the skeleton's (met anyway)")
+    warnings: list[str] = Field(
+        description="full-pose keys whose bones differ from the skeleton's, and pelvis keys too high for the "
+        "feet to stand flat on the floor (both met anyway)"
+    )
 
 
 class ReachRequest(BaseModel):
