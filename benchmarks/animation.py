@@ -1,7 +1,8 @@
 """Animation-grade output (issue #14): every sample, in the files users import, against real capture's range.
 
     .venv/bin/python benchmarks/animation.py --out docs/assets/benchmark-animation.json \
-        [--real FILE.bvh ...] [--preset bandai] [--samples 3] [--seed 0] [--threads 2] [--model DIR] [--timing-only]
+        [--real FILE.bvh ...] [--preset bandai] [--samples 3] [--seed 0] [--threads 2] [--model DIR] \
+        [--examples DIR] [--timing-only]
 
 Cases: the shipped example keyframe files, and for each --real clip (resampled to the model's rate, put
 on the floor, cropped to the model's longest motion) three keyframe files made from it: the full body
@@ -216,6 +217,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of every case's samples (the timings always use 0)")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--model", help="model folder or checkpoint to measure (default: the shipped model)")
+    parser.add_argument("--examples", help="a folder of keyframe files to use instead of the shipped examples")
     parser.add_argument("--repeats", type=int, default=5, help="timed runs per timing (median)")
     parser.add_argument(
         "--timing-only",
@@ -234,8 +236,12 @@ def main() -> None:
             print(f"{key:36s} {result['timing'][key]['median_s']:10.3f} s (median of {args.repeats})")
         return
     cases = []
-    for name in EXAMPLES:
-        stated = load_keyframes(str(resources.files("keytween").joinpath(f"examples/{name}")))
+    if args.examples:
+        examples = [(path.name, str(path)) for path in sorted(Path(args.examples).glob("*.json"))]
+    else:
+        examples = [(name, str(resources.files("keytween").joinpath(f"examples/{name}"))) for name in EXAMPLES]
+    for name, path in examples:
+        stated = load_keyframes(path)
         cases.append((name, stated.text, stated.keyframes, stated.length))
     real = {}
     for path in args.real:

@@ -29,7 +29,7 @@ from keytween.evaluator import (
     ss_similarity,
     train_evaluator,
 )
-from keytween.metrics_embedding import fid, mm_dist, r_precision
+from keytween.metrics_embedding import fid, mm_dist, r_precision, retrieval_ranks
 from keytween.resample import resample_joints
 
 TINY = dict(
@@ -282,6 +282,22 @@ def test_r_precision_is_one_for_identical_pairs_and_chance_for_random_ones():
         r_precision(texts, motions)
     with pytest.raises(InputError, match="pair row by row"):
         r_precision(texts, motions[:2], batch_size=2)
+
+
+def test_retrieval_ranks_are_r_precisions_clip_by_clip_in_the_same_batches_for_any_motions():
+    texts, motions = np.eye(3), np.eye(3)
+    motions[0] = [0.0, 1.0, 0.1]  # text 0 is nearer motions 1 and 2 than its own
+    assert retrieval_ranks(texts, motions, batch_size=3).tolist() == [2, 0, 0]
+    ranks = retrieval_ranks(texts, motions, batch_size=2)
+    assert sorted(ranks.tolist()).count(-1) == 1  # the dropped third pair
+    rng = np.random.default_rng(2)
+    texts = rng.normal(size=(100, 8))
+    first, second = rng.normal(size=(100, 8)), rng.normal(size=(100, 8))
+    for motions in (first, second):
+        rank = retrieval_ranks(texts, motions, rng=5)
+        assert np.allclose(r_precision(texts, motions, rng=5), [(rank[rank >= 0] < k).mean() for k in (1, 2, 3)])
+    # The dropped pairs (and so the batches) do not depend on the motions: two models pair up clip by clip.
+    assert np.array_equal(retrieval_ranks(texts, first, rng=5) < 0, retrieval_ranks(texts, second, rng=5) < 0)
 
 
 def test_mm_dist_is_the_mean_distance_of_paired_rows():

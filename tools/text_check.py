@@ -1,10 +1,14 @@
 """Text adherence without keyframes: the learned evaluator's R-precision of generated motions.
 
-python tools/text_check.py MODEL [--clips 64] [--length 120] [--guidance 2.5] [--steps 25] [--spacing trailing]
+python tools/text_check.py MODEL [--clips 64] [--length 120] [--guidance 2.5] [--steps 25] [--spacing trailing] \
+    [--ranks OUT.npy] [--paired-with OTHER.npy ...]
 
 Generates one motion per built-in test clip for its first caption (no keyframes, generate's sampling), embeds
 motions and captions with the shipped evaluator and prints R-precision top-1/2/3 in batches of 32,
-for the own captions and for the captions shuffled among the clips.
+for the own captions and for the captions shuffled among the clips. --ranks saves each clip's rank
+(metrics_embedding.retrieval_ranks); --paired-with compares them with another model's saved ranks on the
+same clips, clip by clip: the difference of top-1/2/3 hit rates (this model's minus the other's) with
+its 95 % interval, far narrower than either model's own (the clips' difficulty cancels).
 """
 
 from __future__ import annotations
@@ -24,11 +28,13 @@ def main() -> None:
     parser.add_argument("--steps", type=int, help="DDIM steps (default: generate's)")
     parser.add_argument("--spacing", choices=("leading", "trailing"), help="timestep spacing (default: generate's)")
     parser.add_argument("--evaluator", help="evaluator folder or shipped name: default, procedural (default: default)")
+    parser.add_argument("--ranks", help="save each clip's rank among its batch (.npy)")
+    parser.add_argument("--paired-with", nargs="*", default=[], help="other models' saved ranks to compare with")
     args = parser.parse_args()
 
     from keytween.data.corpus import load_builtin
     from keytween.evaluator import Evaluator
-    from keytween.metrics_embedding import r_precision
+    from keytween.metrics_embedding import r_precision, retrieval_ranks
     from keytween.pipeline import MotionGenerator
     from keytween.sampling import SamplingConfig
 
@@ -56,6 +62,25 @@ def main() -> None:
         f"(top-3 +-{spread:.3f}), shuffled {'/'.join(f'{v:.3f}' for v in other)} ({len(texts)} clips, "
         f"{args.length} frames, guidance {guidance}, {sampling.steps} steps, {sampling.timestep_spacing})"
     )
+    ranks = retrieval_ranks(text_embeddings, motion_embeddings)
+    if args.ranks:
+        np.save(args.ranks, ranks)
+    for path in args.paired_with:
+        print(f"  paired with {path}: {paired_difference(ranks, np.load(path))}")
+
+
+def paired_difference(ranks: np.ndarray, other: np.ndarray) -> str:
+    """Top-1/2/3 hit rates of ranks minus other's (two models' retrieval_ranks on the same clips), each with
+    the 95 % interval of a mean over clips of per-clip differences (normal approximation)."""
+    if ranks.shape != other.shape:
+        raise SystemExit(f"the ranks cover {len(ranks)} and {len(other)} clips: run both on the same --clips")
+    kept = (ranks >= 0) & (other >= 0)
+    parts = []
+    for k in (1, 2, 3):
+        difference = (ranks[kept] < k).astype(float) - (other[kept] < k)
+        spread = 1.96 * difference.std(ddof=1) / np.sqrt(len(difference))
+        parts.append(f"R@{k} {difference.mean():+.3f} +-{spread:.3f}")
+    return ", ".join(parts) + f" ({int(kept.sum())} clips)"
 
 
 if __name__ == "__main__":

@@ -142,19 +142,35 @@ def r_precision(
     batch is dropped, so N >= batch_size); in each batch every text ranks the batch's motions by
     Euclidean distance. Chance level is k / batch_size.
     """
+    pairs = len(_paired(text_embeddings, motion_embeddings)[0])
+    top_k = _check_count(
+        top_k, "top_k", _check_count(batch_size, "batch_size", pairs, "the number of pairs"), "batch_size"
+    )
+    rank = retrieval_ranks(text_embeddings, motion_embeddings, batch_size, rng)
+    kept = rank[rank >= 0]
+    return (kept[:, None] < np.arange(1, top_k + 1)).mean(axis=0)
+
+
+def retrieval_ranks(
+    text_embeddings: Any,
+    motion_embeddings: Any,
+    batch_size: int = R_PRECISION_BATCH,
+    rng: np.random.Generator | int | None = 0,
+) -> np.ndarray:
+    """Each pair's rank (N,) in r_precision's batches: how many of its batch's motions lie strictly nearer
+    its text than its own motion (0 = the nearest); -1 for the pairs of the dropped last batch. The same
+    pairs, seed and batch size give the same batches for any motions, so two models' ranks over one set of
+    captions pair up clip by clip."""
     texts, motions = _paired(text_embeddings, motion_embeddings)
     batch_size = _check_count(batch_size, "batch_size", len(texts), "the number of pairs")
-    top_k = _check_count(top_k, "top_k", batch_size, "batch_size")
     order = np.random.default_rng(rng).permutation(len(texts))
-    batches = len(texts) // batch_size
-    hits = np.zeros(top_k)
-    for start in range(0, batches * batch_size, batch_size):
+    rank = np.full(len(texts), -1)
+    for start in range(0, len(texts) // batch_size * batch_size, batch_size):
         index = order[start : start + batch_size]
         distances = np.linalg.norm(texts[index, None, :] - motions[None, index, :], axis=-1)
         # The own motion's rank (0 = nearest): the motions strictly nearer than it.
-        rank = (distances < np.diag(distances)[:, None]).sum(axis=1)
-        hits += (rank[:, None] < np.arange(1, top_k + 1)).sum(axis=0)
-    return hits / (batches * batch_size)
+        rank[index] = (distances < np.diag(distances)[:, None]).sum(axis=1)
+    return rank
 
 
 def mm_dist(text_embeddings: Any, motion_embeddings: Any) -> float:
