@@ -75,6 +75,8 @@ SLIDE_DURATION = 0.15
 # the foot's slowest frame on the floor: a stance of real capture lasts while the pelvis travels 0.6-0.9
 # m (0.6 s of a walk at 1.4 m/s, 0.2 s of a run at 3.3 m/s); a foot held longer could not be reached.
 SLIDE_REACH = 0.35
+# A toe that skates on after a step is held through it only under a walking body (m/s, the pelvis).
+WALKING_PACE = 2.0
 # A skating foot moves with the body, no faster than this times the pelvis's speed; a swinging foot
 # overtakes it (on average at twice its speed), and one that dips through the floor mid-swing is no stance.
 SKATE_RATIO = 1.3
@@ -106,9 +108,10 @@ def _slides(
     (below its contact height `limit`). A stretch
     with a contact already holds a step the other rules placed (a network's walking foot often touches down
     twice in one stance: a second plant there would make it hop); where the toe skates on along the floor
-    with the body before or after that step, for SLIDE_DURATION or longer, the whole stretch is one
-    contact, which split_glides cuts into steps if the body travels too far over it (a network's feet
-    that shuffle together after a step were otherwise both left to swing, the body in the air)."""
+    with the body before or after that step, for SLIDE_DURATION or longer, at a walk (WALKING_PACE), the
+    whole stretch is one contact, which split_glides cuts into steps if the body travels too far over it
+    (a network's feet that shuffle together after a step were otherwise both left to swing, the body in
+    the air)."""
     slides = np.zeros(height.shape, dtype=bool)
     shortest = max(2, round(SLIDE_DURATION * fps))
     for ankle, toe in ((0, 1), (2, 3)):
@@ -122,6 +125,8 @@ def _slides(
             if not (own > skate_speed and own <= SKATE_RATIO * body):
                 continue
             if placed.any():
+                if body >= WALKING_PACE:  # a run's toe skims the floor into its next stride
+                    continue
                 slides[start:end, toe] = rest
                 slides[start:end, ankle] = rest & (height[start:end, ankle] < limit[ankle])
                 continue

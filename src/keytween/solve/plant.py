@@ -175,9 +175,9 @@ def plant_feet(
     heights (batch, frames, 4; FOOT_JOINTS order): the input motion's own foot heights, before its fit to
     the skeleton's bones and the keyframe steps; contacts are found by the lower of those and the posed
     feet's (a network's legs a few centimetres longer than the skeleton's, or a body led up to a keyed
-    pelvis, would otherwise carry feet that stood on the floor up into the air, both at once), except
-    near a keyframe of the foot, where the key says how high it is (the posed height at the key, blending
-    to the lower one over the falloff).
+    pelvis, would otherwise carry feet that stood on the floor up into the air, both at once), at a walk
+    (DROP_PACE) and away from keyframes of the foot, where the key says how high it is (the posed height
+    at the key, blending to the lower one over the falloff).
     Returns rotations, root and the contacts the legs held."""
     batch, frames = rotations.shape[:2]
     joints = forward_kinematics(rotations, root, offsets).numpy()
@@ -185,7 +185,10 @@ def plant_feet(
     if heights is not None:
         feet = list(FOOT_JOINTS)
         carried = np.clip(found[:, :, feet, 1] - np.asarray(heights, np.float64), 0, None)
-        found[:, :, feet, 1] -= carried * (1 - _near_keys(pinned[:, feet].numpy(), config.falloff * fps))
+        carried *= (1 - _near_keys(pinned[:, feet].numpy(), config.falloff * fps))[None]
+        # Only at a walk: a running network's feet skim the floor between its strides (contacts._slides).
+        carried *= np.stack([_pace(joints[b, :, 0], fps) < DROP_PACE for b in range(batch)])[..., None]
+        found[:, :, feet, 1] -= carried
     skeleton = Skeleton(offsets.numpy())
     lengths = skeleton.bone_lengths()
     contacts = np.zeros((batch, frames, 4), dtype=bool)
