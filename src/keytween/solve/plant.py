@@ -212,14 +212,10 @@ def plant_feet(
                 foot = contacts[b, :, 2 * side : 2 * side + 2]
                 foot_keyed = keyed[:, 2 * side : 2 * side + 2].any(-1)
                 foot[:] = toe_pivots(foot, joints[b, :, ankle], joints[b, :, toe], float(lengths[toe]), foot_keyed)
-        walking = _pace(joints[b, :, 0], fps) < DROP_PACE
-        goals = []
-        for side, leg in enumerate(LEGS):
-            # At a walk a step takes no frame from its plants while the other foot is off the floor: that
-            # would leave the body in the air (running has flights of its own).
-            alone = walking & ~contacts[b, :, 2 * (1 - side) : 2 * (1 - side) + 2].any(-1)
-            foot = contacts[b, :, 2 * side : 2 * side + 2]
-            goals.append(_foot_goals(joints[b], foot, targets, pinned, leg, skeleton, fps, config, alone))
+        goals = [
+            _foot_goals(joints[b], contacts[b, :, 2 * side : 2 * side + 2], targets, pinned, leg, skeleton, fps, config)
+            for side, leg in enumerate(LEGS)
+        ]
         drop = (
             _pelvis_drop(joints[b], [goal[1] for goal in goals], lengths, pinned.any(-1).numpy(), fps)
             if config.pelvis_drop
@@ -246,11 +242,10 @@ def plant_feet(
     return rotations, root, torch.from_numpy(contacts)
 
 
-def _foot_goals(joints, foot, targets, pinned, leg, skeleton: Skeleton, fps: float, config: SolveConfig, keep=None):
+def _foot_goals(joints, foot, targets, pinned, leg, skeleton: Skeleton, fps: float, config: SolveConfig):
     """Where one leg's ankle and toe go on each frame (frames, 3 each) of a clip (joints (frames, 22, 3)),
     with the frames its leg may move (free (frames,)): held at its plants (foot (frames, 2), its ankle's
-    and toe's contacts; a view, so plants a swing takes frames from are cleared in the caller's array;
-    never those of keep (frames,), if given),
+    and toe's contacts; a view, so plants a swing takes frames from are cleared in the caller's array),
     stepping between them, and pivoting on a held toe. Returns (free, ankle target, toe target)."""
     _, knee, ankle, toe = leg
     lengths = skeleton.bone_lengths()
@@ -285,8 +280,7 @@ def _foot_goals(joints, foot, targets, pinned, leg, skeleton: Skeleton, fps: flo
     # Between two plants the foot steps: smooth timing along its own path, clear of the floor; a step too
     # long for the frames between its plants takes some of theirs.
     if config.swing:
-        fixed = ~free if keep is None else ~free | keep
-        release = widen_swings(foot.any(-1), ankle_target, toe_target, fixed, fps)
+        release = widen_swings(foot.any(-1), ankle_target, toe_target, ~free, fps)
         if release.any():
             foot[release] = False
             ankle_target, toe_target = held()
