@@ -8,7 +8,8 @@ motions and captions with the shipped evaluator and prints R-precision top-1/2/3
 for the own captions and for the captions shuffled among the clips. --ranks saves each clip's rank
 (metrics_embedding.retrieval_ranks); --paired-with compares them with another model's saved ranks on the
 same clips, clip by clip: the difference of top-1/2/3 hit rates (this model's minus the other's) with
-its 95 % interval, far narrower than either model's own (the clips' difficulty cancels).
+its 95 % interval, narrower than the two models' own intervals combined as far as the clips' difficulty
+is shared (800 captions, `mix4` against the procedural model: +-0.028 against +-0.033).
 """
 
 from __future__ import annotations
