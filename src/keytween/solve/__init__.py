@@ -22,9 +22,9 @@ rotations plus a root path on a fixed Skeleton, in five steps:
    each pose's change of every rotation and of the root is spread over `falloff` seconds around its
    key with a raised cosine (refinement.falloff_weights: 1 at the key, 0 at the others), so the whole
    body bends towards a key over the frames around it, never one joint at one frame.
-4. Plant: foot contacts (the model's contact channels where given, else foot speed; and foot height, the
-   input's own, so feet the network stood on the floor count as on it where the skeleton's shorter legs
-   leave them a few centimetres up;
+4. Plant: foot contacts (the model's contact channels where given, else foot speed; and foot height, at
+   a walk and away from foot keys the lower of the posed and the input's own, so feet the network stood
+   on the floor count as on it where the skeleton's shorter legs leave them a few centimetres up;
    a foot that slows to a stop near the floor, and a foot keyed on the floor, in any case; in generated
    motions, config.slides, a toe skating along the floor with the body while the body passes over it;
    solve.contacts) hold each ankle and toe at one place per contact (in generated motions, config.ground,
