@@ -271,8 +271,7 @@ def main() -> None:
     for key in ("solve_s", "generate_default_s", "generate_fast_s", "generate_raw_s", "generate_50_leading_s"):
         print(f"{key:36s} {result['timing'][key]['median_s']:10.3f} s (median of {args.repeats})")
     # No target: real capture has both feet off the floor on 1 % of its frames (a run's flight, a tiptoe).
-    cases = dict.fromkeys(row["case"] for row in rows)
-    for case in cases:
+    for case in dict.fromkeys(row["case"] for row in rows):
         shares = [f"{row['feet_off_floor_pct']:.1f}" for row in rows if row["case"] == case]
         print(f"feet off the floor (% of frames) {case}: {' / '.join(shares)}")
     for row in rows:

@@ -35,7 +35,7 @@ def main() -> None:
 
     from keytween.data.corpus import load_builtin
     from keytween.evaluator import Evaluator
-    from keytween.metrics_embedding import r_precision, retrieval_ranks
+    from keytween.metrics_embedding import hit_rates, r_precision, retrieval_ranks
     from keytween.pipeline import MotionGenerator
     from keytween.sampling import SamplingConfig
 
@@ -54,7 +54,8 @@ def main() -> None:
     motion_embeddings = evaluator.encode_motions([m.joints for m in motions], generator.fps)
     text_embeddings = evaluator.encode_texts(texts)
     shuffled = text_embeddings[np.random.default_rng(0).permutation(len(texts))]
-    own, other = r_precision(text_embeddings, motion_embeddings), r_precision(shuffled, motion_embeddings)
+    ranks = retrieval_ranks(text_embeddings, motion_embeddings)
+    own, other = hit_rates(ranks), r_precision(shuffled, motion_embeddings)
     guidance = "default" if args.guidance is None else args.guidance
     # Each clip's top-3 hit is a coin flip of probability R@3: its 95 % interval over this many clips.
     spread = 1.96 * np.sqrt(own[2] * (1 - own[2]) / len(texts))
@@ -63,7 +64,6 @@ def main() -> None:
         f"(top-3 +-{spread:.3f}), shuffled {'/'.join(f'{v:.3f}' for v in other)} ({len(texts)} clips, "
         f"{args.length} frames, guidance {guidance}, {sampling.steps} steps, {sampling.timestep_spacing})"
     )
-    ranks = retrieval_ranks(text_embeddings, motion_embeddings)
     if args.ranks:
         np.save(args.ranks, ranks)
     for path in args.paired_with:

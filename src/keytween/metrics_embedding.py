@@ -142,12 +142,13 @@ def r_precision(
     batch is dropped, so N >= batch_size); in each batch every text ranks the batch's motions by
     Euclidean distance. Chance level is k / batch_size.
     """
-    pairs = len(_paired(text_embeddings, motion_embeddings)[0])
-    top_k = _check_count(
-        top_k, "top_k", _check_count(batch_size, "batch_size", pairs, "the number of pairs"), "batch_size"
-    )
     rank = retrieval_ranks(text_embeddings, motion_embeddings, batch_size, rng)
-    kept = rank[rank >= 0]
+    return hit_rates(rank, _check_count(top_k, "top_k", batch_size, "batch_size"))
+
+
+def hit_rates(ranks: np.ndarray, top_k: int = R_PRECISION_TOP_K) -> np.ndarray:
+    """Top-1..top_k hit rates, shape (top_k,), of retrieval_ranks (the dropped pairs, rank -1, left out)."""
+    kept = np.asarray(ranks)[np.asarray(ranks) >= 0]
     return (kept[:, None] < np.arange(1, top_k + 1)).mean(axis=0)
 
 

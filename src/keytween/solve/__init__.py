@@ -58,7 +58,7 @@ from keytween.motion import Keyframes
 from keytween.refinement import correct_path
 from keytween.skeleton import JOINT_NAMES, NUM_JOINTS, Skeleton, forward_kinematics, inverse_kinematics
 from keytween.solve.config import SolveConfig
-from keytween.solve.contacts import FOOT_JOINTS, detect_contacts
+from keytween.solve.contacts import FOOT_JOINTS, LEGS, detect_contacts
 from keytween.solve.plant import plant_feet
 from keytween.solve.reach import body_headings, heading_change, reach_keyframes, reach_pose
 from keytween.solve.route import follow_route
@@ -218,8 +218,8 @@ def facing_error(joints: torch.Tensor, facing: torch.Tensor) -> torch.Tensor:
 # A pelvis keyed more than this (m) above the skeleton's straight-legged standing height is warned about;
 # within it the body stands on straight legs (the soft knee of the plant's IK leaves the toes under 1 cm up).
 HIGH_PELVIS_SLACK = 0.005
-# The joints of the legs: a keyframe that pins one says where the feet are.
-_LEG_JOINTS = (4, 5, 7, 8, 10, 11)
+# The joints of the legs below the hips: a keyframe that pins one says where the feet are.
+_LEG_JOINTS = [joint for leg in LEGS for joint in leg[1:]]
 
 
 def high_pelvis_keys(keyframes: Keyframes | None, skeleton: Skeleton) -> list[str]:
@@ -230,7 +230,7 @@ def high_pelvis_keys(keyframes: Keyframes | None, skeleton: Skeleton) -> list[st
     if keyframes is None or not len(keyframes):
         return []
     standing = skeleton.pelvis_height()
-    rows = keyframes.joint_mask[:, 0] & ~keyframes.joint_mask[:, list(_LEG_JOINTS)].any(axis=1)
+    rows = keyframes.joint_mask[:, 0] & ~keyframes.joint_mask[:, _LEG_JOINTS].any(axis=1)
     return [
         f"keyframe at frame {int(frame)}: the pelvis is keyed {height:.3f} m up, above the {standing:.3f} m at "
         "which this skeleton stands on straight legs: the feet are on tiptoe or in the air there (the key is "

@@ -75,7 +75,8 @@ SLIDE_DURATION = 0.15
 # the foot's slowest frame on the floor: a stance of real capture lasts while the pelvis travels 0.6-0.9
 # m (0.6 s of a walk at 1.4 m/s, 0.2 s of a run at 3.3 m/s); a foot held longer could not be reached.
 SLIDE_REACH = 0.35
-# A toe that skates on after a step is held through it only under a walking body (m/s, the pelvis).
+# A walking body's pelvis moves slower than this (m/s); a running one faster. A toe that skates on after
+# a step is held through it only under a walking body (solve.plant's rules for walks use it too).
 WALKING_PACE = 2.0
 # A skating foot moves with the body, no faster than this times the pelvis's speed; a swinging foot
 # overtakes it (on average at twice its speed), and one that dips through the floor mid-swing is no stance.
@@ -117,7 +118,7 @@ def _slides(
     for ankle, toe in ((0, 1), (2, 3)):
         for start, end in _segments(height[:, toe] < SLIDE_HEIGHT):
             placed = found[start:end, [ankle, toe]].any(-1)
-            rest = ~placed if placed.any() else np.ones(end - start, dtype=bool)
+            rest = ~placed
             if rest.sum() < shortest:
                 continue
             own = np.median(speed[start:end, toe][rest])

@@ -14,6 +14,7 @@ from keytween.solve.config import SolveConfig
 from keytween.solve.contacts import (
     FOOT_JOINTS,
     LEGS,
+    WALKING_PACE,
     ankle_over_toe,
     contact_heights,
     detect_contacts,
@@ -176,7 +177,7 @@ def plant_feet(
     the skeleton's bones and the keyframe steps; contacts are found by the lower of those and the posed
     feet's (a network's legs a few centimetres longer than the skeleton's, or a body led up to a keyed
     pelvis, would otherwise carry feet that stood on the floor up into the air, both at once), at a walk
-    (DROP_PACE) and away from keyframes of the foot, where the key says how high it is (the posed height
+    (WALKING_PACE) and away from keyframes of the foot, where the key says how high it is (the posed height
     at the key, blending to the lower one over the falloff).
     Returns rotations, root and the contacts the legs held."""
     batch, frames = rotations.shape[:2]
@@ -187,7 +188,7 @@ def plant_feet(
         carried = np.clip(found[:, :, feet, 1] - np.asarray(heights, np.float64), 0, None)
         carried *= (1 - _near_keys(pinned[:, feet].numpy(), config.falloff * fps))[None]
         # Only at a walk: a running network's feet skim the floor between its strides (contacts._slides).
-        carried *= np.stack([_pace(joints[b, :, 0], fps) < DROP_PACE for b in range(batch)])[..., None]
+        carried *= np.stack([_pace(joints[b, :, 0], fps) < WALKING_PACE for b in range(batch)])[..., None]
         found[:, :, feet, 1] -= carried
     skeleton = Skeleton(offsets.numpy())
     lengths = skeleton.bone_lengths()
@@ -298,19 +299,16 @@ def _foot_goals(joints, foot, targets, pinned, leg, skeleton: Skeleton, fps: flo
 # How much of the leg's full length (thigh + shin) a plant may use: a knee is never quite straight, and
 # nearer straight than this the soft IK (SOFT_REACH) would fall short of the plant.
 REACH = 1 - SOFT_REACH
-
-
 # How far (m) the pelvis may be lowered to reach a planted foot ...
 MAX_DROP = 0.15
 # ... and over how long (s) that limit rises from 0 at a keyframe (whose pose the drop would move).
 DROP_RAMP = 0.5
-# At up to this pelvis speed (m/s, averaged over a second: a walk) a planted ankle out of its leg's reach
+# At up to a walking pace (contacts.WALKING_PACE, averaged over a second) a planted ankle out of its leg's reach
 # far from under the body is a heel that should rise (a stride's end, or its start), not a reason to
 # lower the body: the leg reaches as far as it can and the heel lifts towards the hip. Without the drop
 # there generated walks are nearer real capture (Bandai-Namco protocol, full keys: 7.57 -> 6.94 cm). A
 # running body's feet land far from its hips at speed; there the drop stays (without it a run sample's
 # feet skated at 20 cm/s) ...
-DROP_PACE = 2.0
 # ... as it does, at any pace, for a foot within this distance (m, horizontally) of its hip: a standing
 # or crouching body whose planted feet are out of reach is lowered onto them rather than left floating.
 UNDER_BODY = 0.25
@@ -347,9 +345,9 @@ def _pelvis_drop(
     Whittaker smoothing), at most MAX_DROP; 0 at keyframe frames (keyed (frames,)), which stay exact, and
     rising from there with a smoothstep over DROP_RAMP seconds, so the pelvis never drops in one frame
     next to a key (where a plant cannot be held in full, the foot gives a little). A walking body is
-    lowered only for a foot under it (within UNDER_BODY of the hip, horizontally): see DROP_PACE."""
+    lowered only for a foot under it (within UNDER_BODY of the hip, horizontally): see WALKING_PACE."""
     need = np.zeros(len(joints))
-    running = _pace(joints[:, 0], fps) > DROP_PACE
+    running = _pace(joints[:, 0], fps) > WALKING_PACE
     for (hip, knee, ankle, _), target in zip(LEGS, ankle_targets, strict=True):
         reach = REACH * (lengths[knee] + lengths[ankle])
         offset = target - joints[:, hip]
