@@ -550,6 +550,33 @@ def test_retarget_keeps_our_own_skeleton(walk: np.ndarray) -> None:
         retarget_joints(np.zeros((2, NUM_JOINTS, 3)))
 
 
+@pytest.mark.parametrize("degrees", [12.0, 17.0, -8.0])
+def test_retarget_stands_a_pitched_capture_foot_flat(degrees: float) -> None:
+    """A capture whose foot joint points further down than keytween's (Bandai-Namco's by 17 degrees) is
+    retargeted with the feet turned back at the ankle: its planted feet get keytween's rest pitch, and the
+    planted toes stay on the floor, so the body stands as low as on our own skeleton."""
+    from keytween.bvh.retarget import _foot_pitch, _planted_frames, _turn_feet, foot_pitch_correction
+    from keytween.data.corpus import generate_clip
+
+    walk = generate_clip(np.random.default_rng(3), ["walk"]).joints  # planted feet, keytween's skeleton
+    ours = torch.as_tensor(walk, dtype=torch.float64)
+    # The capture: the same body with its foot joints turned down at the ankle, standing on them (raised so
+    # its planted toes are on the floor again), as a capture whose foot marker sits lower stands.
+    pitched = _turn_feet(ours, -np.radians(degrees))
+    planted = _planted_frames(ours, 20.0)
+    pitched[..., 1] += (ours[:, [10, 11], 1] - pitched[:, [10, 11], 1])[planted].median()
+    pitched = pitched.numpy()
+    assert foot_pitch_correction(pitched, 20.0) == pytest.approx(np.radians(degrees), abs=np.radians(0.5))
+    assert foot_pitch_correction(walk, 20.0) == pytest.approx(0.0, abs=np.radians(0.5))
+    plain = retarget_joints(pitched)  # without a frame rate: the old behaviour, feet as the capture has them
+    aligned = retarget_joints(pitched, 20.0)
+    np.testing.assert_allclose(aligned, walk, atol=2e-3)
+    rest_pitch = _foot_pitch(torch.as_tensor(walk), 7, 10)
+    assert not np.allclose(_foot_pitch(torch.as_tensor(plain), 7, 10), rest_pitch, atol=np.radians(5))
+    # One stated turn for a whole folder gives the same as the clip's own measure.
+    np.testing.assert_allclose(retarget_joints(pitched, 20.0, np.radians(degrees)), aligned, atol=2e-3)
+
+
 # ----------------------------------------------------------------------------------------- export
 @pytest.mark.parametrize("units", ["m", "cm"])
 def test_export_import_round_trip(tmp_path: Path, walk_motion: Motion, units: str) -> None:

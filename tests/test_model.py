@@ -1,8 +1,10 @@
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from keytween.errors import InputError
-from keytween.model import Conditions, ModelConfig, MotionUNet
+from keytween.model import Conditions, ModelConfig, MotionUNet, interpolate_keys
 
 SMALL = dict(
     channels=32,
@@ -143,3 +145,52 @@ def test_reused_text_encoding_gives_the_same_encoding():
     assert torch.equal(fresh.tokens, reused.tokens) and torch.equal(fresh.padding, reused.padding)
     assert torch.equal(fresh.keyframe_embedding, reused.keyframe_embedding)
     assert not torch.equal(fresh.tokens, first.tokens)  # the keyframe token moved with the targets
+
+
+# ----------------------------------------------------------------------------------- interpolation
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(2, 24))
+def test_interpolate_keys_is_the_straight_line_between_each_channels_keys(seed: int, frames: int) -> None:
+    """Per channel: the keys themselves at keyed frames, the straight line between neighbouring keys, and
+    nothing (0, not covered) before a channel's first key or after its last."""
+    generator = torch.Generator().manual_seed(seed)
+    mask = (torch.rand(2, frames, 5, generator=generator) < 0.3).float()
+    values = torch.randn(2, frames, 5, generator=generator) * mask
+    interpolated, covered = interpolate_keys(values, mask)
+    for b in range(2):
+        for c in range(5):
+            keyed = mask[b, :, c].nonzero().flatten().tolist()
+            for n in range(frames):
+                before = [k for k in keyed if k <= n]
+                after = [k for k in keyed if k >= n]
+                if not before or not after:
+                    assert covered[b, n, c] == 0 and interpolated[b, n, c] == 0
+                    continue
+                low, high = before[-1], after[0]
+                share = 0.0 if high == low else (n - low) / (high - low)
+                expected = values[b, low, c] + share * (values[b, high, c] - values[b, low, c])
+                assert covered[b, n, c] == 1
+                assert interpolated[b, n, c] == pytest.approx(float(expected), abs=1e-5)
+
+
+def test_an_interpolation_pathway_added_to_a_model_starts_as_that_model() -> None:
+    """Fine-tuning with interpolation begins from the initial model's outputs exactly (the pathway's last
+    layer and its output share start at zero), and once trained the keys' interpolation reaches the output."""
+    torch.manual_seed(0)
+    plain = MotionUNet(ModelConfig(**SMALL)).eval()
+    upgraded = MotionUNet(ModelConfig(**SMALL, interpolation=True)).eval()
+    missing, unexpected = upgraded.load_state_dict(plain.state_dict(), strict=False)
+    assert unexpected == [] and missing and all(key.startswith("interpolation_") for key in missing)
+    x, t = torch.randn(2, 16, 263), torch.tensor([5, 500])
+    keyed = conditions()
+    keyed.keyframe_mask[:, 15, :67] = 1
+    keyed.keyframes = torch.randn(2, 16, 263) * keyed.keyframe_mask
+    assert torch.equal(plain(x, t, keyed), upgraded(x, t, keyed))
+    with torch.no_grad():
+        upgraded.interpolation_gate.fill_(1.0)
+    changed = upgraded(x, t, keyed) - plain(x, t, keyed)
+    baseline, covered = interpolate_keys(keyed.keyframes, keyed.keyframe_mask)
+    torch.testing.assert_close(changed, baseline, atol=1e-5, rtol=0)
+    assert covered[:, :, :67].all() and not covered[:, :, 67:].any()
+    with pytest.raises(InputError, match="local guidance"):
+        ModelConfig(**SMALL, interpolation=True, local_guidance=False)

@@ -396,6 +396,37 @@ def test_fine_tuning_starts_from_the_model_and_keeps_its_normalizer(tmp_path):
     assert json.loads((tmp_path / "tuned" / "run_config.json").read_text())["train"]["init_from"] == str(exported)
 
 
+def test_fine_tuning_can_add_the_interpolation_pathway_and_resume(tmp_path):
+    """--init-from with --interpolation: the initial model's weights and outputs, the new pathway at zero,
+    trained from there; the run resumes with the pathway (its saved settings)."""
+    base = trainer(tmp_path / "base", small_config(steps=4, checkpoint_every=4))
+    base.run()
+    exported = resolve(tmp_path / "base")
+    loaded = load_model(exported)
+    config = small_config(init_from=str(exported), steps=4, checkpoint_every=2)
+    tuned = Trainer(
+        tmp_path / "tuned",
+        config,
+        ModelConfig.of_size("tiny", interpolation=True),
+        items={"train": items(), "val": items(2)},
+        tensorboard=False,
+        progress=False,
+    )
+    assert tuned.model_config.interpolation and tuned.model_config.channels == loaded.model_config.channels
+    for key, value in loaded.model.state_dict().items():
+        assert torch.equal(tuned.model.state_dict()[key], value)
+    assert not tuned.model.interpolation_gate.any()
+    result = tuned.run(time_limit=None)
+    gate = tuned.model.interpolation_gate.detach().clone()
+    assert gate.abs().sum() > 0  # the pathway learns
+    resumed = Trainer(
+        tmp_path / "tuned", config, ModelConfig.of_size("tiny"), resume=True, items={"train": items(), "val": items(2)},
+        tensorboard=False, progress=False,
+    )  # fmt: skip
+    assert resumed.model_config.interpolation and resumed.step == result.end_step
+    assert torch.equal(resumed.model.interpolation_gate, gate)
+
+
 def test_train_prints_clips_hours_and_captions_per_split_and_source(tmp_path, capsys):
     from keytween.bvh import save_bvh
     from keytween.motion import Motion

@@ -6,6 +6,12 @@ constrained frames' e_k plus one learnable token (positional encoding of the fra
 mask hiding frames without constraints); the token's output joins the text token features as the
 keys/values of cross-attention in the U-Net blocks (motion features as queries). The timestep
 embedding enters every residual block. Switches turn either pathway off for the ablation.
+
+Interpolation (ModelConfig.interpolation): each keyed feature channel is also interpolated linearly
+between its keyed frames (interpolate_keys); the local guidance sees that baseline on every frame it
+covers, and the output adds a learned per-channel share of it, so with dense keys the network refines
+the keys' interpolation instead of replacing it. Both start at zero, so a model fine-tuned with them
+starts as the model it came from.
 """
 
 from __future__ import annotations
@@ -43,8 +49,12 @@ class ModelConfig(JsonConfig):
     local_guidance: bool = True
     global_guidance: bool = True
     attention_levels: tuple[int, ...] = field(default=(1, 2))  # levels with cross-attention
+    # Condition on (and add a learned share of) the keys' per-channel linear interpolation: see the module.
+    interpolation: bool = False
 
     def __post_init__(self) -> None:
+        if self.interpolation and not self.local_guidance:
+            raise InputError("interpolation needs local guidance (it enters the frame-wise keyframe input)")
         if any(level >= len(self.channel_mults) for level in self.attention_levels):
             raise InputError(f"attention levels {self.attention_levels} exceed the {len(self.channel_mults)} levels")
         object.__setattr__(self, "channel_mults", tuple(self.channel_mults))
@@ -163,6 +173,26 @@ class KeyframeEncoder(nn.Module):
         return self.encoder(tokens, src_key_padding_mask=hidden)[:, 0]
 
 
+def interpolate_keys(keyframes: torch.Tensor, keyframe_mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each channel's keyed values linearly interpolated between its keyed frames.
+
+    keyframes, keyframe_mask (batch, frames, features) → (values, covered), both (batch, frames, features):
+    covered is 1 from a channel's first keyed frame to its last (values are the keys there, the straight
+    line between them elsewhere) and 0 before the first and after the last, where values are 0.
+    """
+    frames = keyframes.shape[1]
+    index = torch.arange(frames, device=keyframes.device).view(1, frames, 1).expand_as(keyframes)
+    keyed = keyframe_mask > 0
+    before = torch.where(keyed, index, -1).cummax(dim=1).values
+    after = torch.where(keyed, index, frames).flip(1).cummin(dim=1).values.flip(1)
+    covered = (before >= 0) & (after < frames)
+    start, end = before.clamp(0, frames - 1), after.clamp(0, frames - 1)
+    low, high = keyframes.gather(1, start), keyframes.gather(1, end)
+    weight = (index - start) / (end - start).clamp_min(1)
+    values = torch.where(covered, low + (high - low) * weight.to(keyframes.dtype), 0.0)
+    return values, covered.to(keyframes.dtype)
+
+
 @dataclass
 class Conditions:
     """What the denoiser is told, already on the model's device.
@@ -194,19 +224,24 @@ class ConditionEncoding:
     local guidance; tokens (batch, tokens, cond_dim), the cross-attention keys/values; padding (batch,
     tokens) True = hidden; frame_mask (batch, frames) True for real frames; text: the text part of tokens
     and padding (null token and caption tokens), which encode() may reuse while only keyframe targets
-    change."""
+    change; baseline (batch, frames, features), with ModelConfig.interpolation: the keys' interpolation
+    (0 where it does not reach), a share of which the output adds."""
 
     keyframe_embedding: torch.Tensor | None
     tokens: torch.Tensor
     padding: torch.Tensor
     frame_mask: torch.Tensor
     text: tuple[torch.Tensor, torch.Tensor] | None = None
+    baseline: torch.Tensor | None = None
 
     def rows(self, rows: slice) -> ConditionEncoding:
         """The encoding of some batch rows."""
         embedding = None if self.keyframe_embedding is None else self.keyframe_embedding[rows]
         text = None if self.text is None else (self.text[0][rows], self.text[1][rows])
-        return ConditionEncoding(embedding, self.tokens[rows], self.padding[rows], self.frame_mask[rows], text)
+        baseline = None if self.baseline is None else self.baseline[rows]
+        return ConditionEncoding(
+            embedding, self.tokens[rows], self.padding[rows], self.frame_mask[rows], text, baseline
+        )
 
 
 class MotionUNet(nn.Module):
@@ -222,6 +257,12 @@ class MotionUNet(nn.Module):
         uses_keyframes = config.local_guidance or config.global_guidance
         self.keyframe_mlp = _mlp(2 * config.feature_dim, config.keyframe_dim) if uses_keyframes else None
         self.keyframe_encoder = KeyframeEncoder(config) if config.global_guidance else None
+        self.interpolation_mlp = None
+        if config.interpolation:
+            self.interpolation_mlp = _mlp(2 * config.feature_dim, config.keyframe_dim)
+            self.interpolation_gate = nn.Parameter(torch.zeros(config.feature_dim))
+            nn.init.zeros_(self.interpolation_mlp[-1].weight)
+            nn.init.zeros_(self.interpolation_mlp[-1].bias)
         self.text_projection = nn.Linear(config.text_dim, config.cond_dim)
         self.null_text = nn.Parameter(torch.randn(1, 1, config.cond_dim) * 0.02)
         in_channels = c + (config.keyframe_dim if config.local_guidance else 0)
@@ -295,7 +336,7 @@ class MotionUNet(nn.Module):
         reuse it at every step where the conditions are unchanged. `text`: an earlier encoding's .text for
         the same captions and drop flags, reused (a sampler re-encodes only when keyframe targets change)."""
         text = self.encode_text(conditions) if text is None else text
-        keyframe_embedding = None
+        keyframe_embedding = baseline = None
         tokens, padding = [text[0]], [text[1]]
         if self.keyframe_mlp is not None:
             keyed = conditions.keyed_frames()
@@ -304,12 +345,17 @@ class MotionUNet(nn.Module):
                 constrained = keyed & conditions.frame_mask
                 tokens.append(self.keyframe_encoder(keyframe_embedding, constrained)[:, None])
                 padding.append(torch.zeros_like(text[1][:, :1]))
+        if self.interpolation_mlp is not None:
+            mask = conditions.keyframe_mask * conditions.frame_mask[..., None]
+            baseline, covered = interpolate_keys(conditions.keyframes * mask, mask)
+            keyframe_embedding = keyframe_embedding + self.interpolation_mlp(torch.cat([baseline, covered], -1))
         return ConditionEncoding(
             keyframe_embedding if self.config.local_guidance else None,
             torch.cat(tokens, dim=1),
             torch.cat(padding, dim=1),
             conditions.frame_mask,
             text,
+            baseline,
         )
 
     def forward(self, noisy: torch.Tensor, timesteps: torch.Tensor, conditions: Conditions) -> torch.Tensor:
@@ -343,6 +389,8 @@ class MotionUNet(nn.Module):
             if not isinstance(up, nn.Identity):
                 h = up(F.interpolate(h, scale_factor=2.0, mode="nearest"))
         out = self.out(F.silu(h)).transpose(1, 2)
+        if encoding.baseline is not None:
+            out = out + self.interpolation_gate * encoding.baseline
         return out
 
     def num_parameters(self) -> int:

@@ -13,7 +13,7 @@ import logging
 import math
 import signal
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import ClassVar
 
@@ -215,7 +215,11 @@ class Trainer:
         start = None
         if saved is None and config.init_from is not None:
             start = self._initial_model(config.init_from)
-            model_config, diffusion = start.model_config, start.diffusion_config
+            # The initial model's architecture, with the interpolation pathway added when the run asks for it
+            # (it starts at zero: the fine-tune begins as the initial model).
+            interpolation = model_config.interpolation or start.model_config.interpolation
+            model_config = replace(start.model_config, interpolation=interpolation)
+            diffusion = start.diffusion_config
             self.model_config = model_config
             self.schedule = NoiseSchedule(diffusion)
             if start.text_encoder != config.text_encoder or start.fps != config.fps:
@@ -240,7 +244,10 @@ class Trainer:
         torch.manual_seed(config.seed)
         self.model = MotionUNet(model_config).to(self.device)
         if start is not None:
-            self.model.load_state_dict(start.model.state_dict())
+            missing, unexpected = self.model.load_state_dict(start.model.state_dict(), strict=False)
+            added = [key for key in missing if not key.startswith("interpolation_")]
+            if added or unexpected:
+                raise CheckpointError(f"{config.init_from}: weights do not fit the model ({added + unexpected})")
         self.ema = torch.optim.swa_utils.AveragedModel(self.model, multi_avg_fn=_ema_update(config))
         self.optimizer = torch.optim.AdamW(
             self.model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay

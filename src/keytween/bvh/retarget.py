@@ -19,7 +19,17 @@ from keytween.bvh.presets import choose_mapping
 from keytween.errors import InputError
 from keytween.motion import Motion
 from keytween.resample import resample_joints, resample_motion
-from keytween.skeleton import NUM_JOINTS, PARENTS, Skeleton, bone_lengths, forward_kinematics, inverse_kinematics
+from keytween.skeleton import (
+    LEFT_FOOT_JOINTS,
+    NUM_JOINTS,
+    PARENTS,
+    RIGHT_FOOT_JOINTS,
+    TOE_JOINTS,
+    Skeleton,
+    bone_lengths,
+    forward_kinematics,
+    inverse_kinematics,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -62,12 +72,82 @@ def _skeleton_leg_length() -> float:
     return float((lengths[4] + lengths[7] + lengths[5] + lengths[8]) / 2)
 
 
-def retarget_joints(joints: np.ndarray | torch.Tensor) -> np.ndarray:
+# A foot is planted flat where its ankle and toe both move slower than this (m/s) near the clip's floor.
+_PLANTED_SPEED = 0.2
+_PLANTED_HEIGHT = 0.03  # metres over the clip's lowest toe
+_MIN_PLANTED_FRAMES = 5
+# The largest correction of a capture's foot pitch (radians): beyond it the estimate is not a flat foot.
+_MAX_FOOT_CORRECTION = math.radians(35.0)
+
+
+def _foot_pitch(joints: torch.Tensor, ankle: int, toe: int) -> torch.Tensor:
+    """How far (radians) the foot (ankle to toe) of joints (..., 22, 3) points down from the horizontal."""
+    foot = joints[..., toe, :] - joints[..., ankle, :]
+    return torch.atan2(-foot[..., 1], foot[..., [0, 2]].norm(dim=-1))
+
+
+def _planted_frames(joints: torch.Tensor, fps: float) -> torch.Tensor:
+    """(frames, 2) bool: where each foot (left, right) stands flat and still on the clip's floor."""
+    floor = joints[:, list(TOE_JOINTS), 1].min()
+    planted = []
+    for ankle, toe in (LEFT_FOOT_JOINTS[0], TOE_JOINTS[0]), (RIGHT_FOOT_JOINTS[0], TOE_JOINTS[1]):
+        # Each frame's speed: the faster of the ankle and toe, over the steps into and out of the frame.
+        step = (joints[1:, [ankle, toe]] - joints[:-1, [ankle, toe]]).norm(dim=-1).amax(-1) * fps
+        padded = torch.cat([step[:1], step, step[-1:]]) if len(step) else torch.zeros(2, dtype=joints.dtype)
+        speed = torch.maximum(padded[1:], padded[:-1])
+        planted.append((speed < _PLANTED_SPEED) & (joints[:, toe, 1] < floor + _PLANTED_HEIGHT))
+    return torch.stack(planted, dim=1)
+
+
+def foot_pitch_correction(joints: np.ndarray | torch.Tensor, fps: float) -> float | None:
+    """How much (radians) a capture's foot points further down than keytween's rest foot where it stands flat
+    and still on the floor (the median over both feet of those frames); None when the clip has too few such
+    frames to tell."""
+    source = torch.as_tensor(np.asarray(joints), dtype=torch.float64)
+    planted = _planted_frames(source, fps)
+    angles = [
+        _foot_pitch(source[planted[:, side]], ankle, toe)
+        for side, (ankle, toe) in enumerate(
+            ((LEFT_FOOT_JOINTS[0], TOE_JOINTS[0]), (RIGHT_FOOT_JOINTS[0], TOE_JOINTS[1]))
+        )
+    ]
+    angles = torch.cat(angles)
+    if len(angles) < _MIN_PLANTED_FRAMES:
+        return None
+    rest = torch.as_tensor(Skeleton.default().rest_pose(), dtype=torch.float64)
+    correction = float(angles.median() - _foot_pitch(rest, LEFT_FOOT_JOINTS[0], TOE_JOINTS[0]))
+    return correction if abs(correction) <= _MAX_FOOT_CORRECTION else None
+
+
+def _turn_feet(joints: torch.Tensor, angle: float) -> torch.Tensor:
+    """joints (frames, 22, 3) with each toe turned about its ankle by `angle` (radians) towards its shin, in
+    the plane of shin and foot (the ankle's hinge), keeping the foot's length."""
+    turned = joints.clone()
+    for ankle, toe in (LEFT_FOOT_JOINTS[0], TOE_JOINTS[0]), (RIGHT_FOOT_JOINTS[0], TOE_JOINTS[1]):
+        foot = joints[:, toe] - joints[:, ankle]
+        length = foot.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+        along = foot / length
+        shin = joints[:, PARENTS[ankle]] - joints[:, ankle]
+        across = shin - (shin * along).sum(-1, keepdim=True) * along
+        across = across / across.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+        turned[:, toe] = joints[:, ankle] + length * (math.cos(angle) * along + math.sin(angle) * across)
+    return turned
+
+
+def retarget_joints(
+    joints: np.ndarray | torch.Tensor, fps: float | None = None, foot_correction: float | None = None
+) -> np.ndarray:
     """Re-pose keytween's skeleton to follow another body's joints (frames, 22, 3), in metres.
 
     Bone directions come from keytween's IK and bone lengths from its rest offsets; the root path is
     scaled by the ratio of leg lengths (thigh + shin), as HumanML3D's uniform_skeleton does, so a tall
-    actor's strides shrink to our body's.
+    actor's strides shrink to our body's. With `fps`, the feet are aligned too: a capture's foot joint
+    rarely sits where keytween's toe does (Bandai-Namco's flat foot is pitched 17 degrees further down
+    than keytween's rest foot, which put every retargeted stance on its toes), so each foot is turned at
+    the ankle, towards the shin, by how much further down the capture's flat feet point
+    (foot_pitch_correction), and the body lowered so those planted toes stay at the height they had.
+    foot_correction (radians) states that turn instead of measuring it on this clip (a folder of one
+    capture uses one value: a run has no flat foot to measure).
     """
     source = torch.as_tensor(np.asarray(joints), dtype=torch.float64)
     if source.ndim != 3 or source.shape[1:] != (NUM_JOINTS, 3) or len(source) < 1:
@@ -75,8 +155,23 @@ def retarget_joints(joints: np.ndarray | torch.Tensor) -> np.ndarray:
     source_leg = float(_leg_length(source))
     if not source_leg > 1e-6:
         raise InputError("the source legs have zero length; check which BVH joints the hips, knees and ankles map to")
+    ratio = _skeleton_leg_length() / source_leg
     rotations, root = inverse_kinematics(source)
-    return forward_kinematics(rotations, root * (_skeleton_leg_length() / source_leg)).numpy()
+    posed = forward_kinematics(rotations, root * ratio)
+    correction = foot_correction
+    if correction is None and fps is not None:
+        correction = foot_pitch_correction(source, fps)
+    if not correction:
+        return posed.numpy()
+    rotations, _ = inverse_kinematics(_turn_feet(source, correction))
+    aligned = forward_kinematics(rotations, root * ratio)
+    # The toes are lower where the foot turned up at the ankle: lower the body by as much, measured where
+    # the feet are planted (or on every frame of a clip without a planted foot).
+    toes = list(TOE_JOINTS)
+    lowered = aligned[:, toes, 1] - posed[:, toes, 1]
+    planted = _planted_frames(source, fps) if fps is not None else torch.zeros_like(lowered, dtype=torch.bool)
+    aligned[..., 1] -= (lowered[planted] if planted.any() else lowered.flatten()).median()
+    return aligned.numpy()
 
 
 def _guess_unit(leg_length: float) -> float:
@@ -123,6 +218,7 @@ def load_bvh(
     fps: float | None = None,
     up: Literal["y", "z"] = "y",
     retarget: bool = False,
+    foot_correction: float | None = None,
 ) -> Motion:
     """A Motion of our 22 joints from a BVH file.
 
@@ -133,9 +229,11 @@ def load_bvh(
     A file on keytween's own hierarchy (as save_bvh writes) gives a skeletal Motion: its rotations and
     offsets exactly. Other files give the world joints the mapping names, with the actor's own bone
     lengths; retarget=True re-poses keytween's default skeleton instead (bone directions from IK, the
-    root path scaled by the ratio of leg lengths, as HumanML3D's uniform_skeleton), and the unit cancels out.
+    root path scaled by the ratio of leg lengths, as HumanML3D's uniform_skeleton, and the feet turned at the
+    ankle so the capture's flat foot stands flat: retarget_joints, which takes foot_correction), and the unit
+    cancels out.
     """
-    return bvh_to_motion(read_bvh(path), preset, mapping, scale, fps, up, retarget)
+    return bvh_to_motion(read_bvh(path), preset, mapping, scale, fps, up, retarget, foot_correction)
 
 
 def bvh_to_motion(
@@ -146,6 +244,7 @@ def bvh_to_motion(
     fps: float | None = None,
     up: Literal["y", "z"] = "y",
     retarget: bool = False,
+    foot_correction: float | None = None,
 ) -> Motion:
     """A Motion from a parsed BVH file; see load_bvh."""
     if bvh.num_frames == 0:
@@ -183,7 +282,7 @@ def bvh_to_motion(
     if fps is not None and fps != rate:
         joints, rate = resample_joints(joints, rate, fps), fps
     if retarget:
-        joints = retarget_joints(joints)
+        joints = retarget_joints(joints, rate, foot_correction)
     logger.info("%s: %d frames at %g fps via the %s", bvh.source, len(joints), rate, label)
     try:
         return Motion(joints, rate)

@@ -44,6 +44,12 @@ def register(commands: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--no-local-guidance", action="store_true", help="ablation: no frame-wise keyframe input")
     parser.add_argument("--no-global-guidance", action="store_true", help="ablation: no keyframe Transformer token")
+    parser.add_argument(
+        "--interpolation",
+        action="store_true",
+        help="condition on the keys' interpolation and add a learned share of it to the output (with --init-from: "
+        "added to the initial model, starting at zero)",
+    )
     parser.add_argument("--checkpoint-every", type=int, help="steps between checkpoints (default 250)")
     parser.add_argument("--val-every", type=int, help="steps between validation losses (default 250)")
     parser.add_argument("--time-limit", type=float, metavar="MINUTES", help="stop (with a checkpoint) after this long")
@@ -112,7 +118,10 @@ def run(args: argparse.Namespace) -> int:
     _check_arguments(args, overrides, init_from)
     config = TrainConfig(**overrides)
     model_config = ModelConfig.of_size(
-        args.size, local_guidance=not args.no_local_guidance, global_guidance=not args.no_global_guidance
+        args.size,
+        local_guidance=not args.no_local_guidance,
+        global_guidance=not args.no_global_guidance,
+        interpolation=args.interpolation,
     )
     if args.resume:
         _check_resume_settings(Path(args.out), overrides, model_config)

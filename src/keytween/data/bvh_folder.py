@@ -1,7 +1,8 @@
 """Training clips from a folder of BVH files and a captions sidecar (JSON or CSV).
 
 A folder of real captures becomes MotionItems: every file is read onto keytween's skeleton
-(keytween.bvh.load_bvh with retarget=True), resampled to the model's frame rate, calibrated (the
+(keytween.bvh.load_bvh with retarget=True; the feet turned at the ankle by one angle for the whole folder,
+so the capture's flat foot stands flat on keytween's), resampled to the model's frame rate, calibrated (the
 floor from the planted feet, keytween.features.stance_floor; frame 0 at the origin facing +Z) and
 encoded as absolute-layout features. Parsing thousands of files takes minutes, so the result is
 cached in keytween's cache folder as one plain .npz (keytween.data.corpus.save_corpus), keyed by
@@ -31,7 +32,10 @@ from keytween.parallel import parallel_map
 
 logger = logging.getLogger(__name__)
 # Bump when the way files become features changes: caches of other versions are rebuilt.
-CACHE_VERSION = 1
+CACHE_VERSION = 2
+# The feet of a folder's clips are aligned by one turn (keytween.bvh.retarget_joints), measured on this many
+# of its files spread over the folder: one capture's foot joint sits the same way in every clip.
+FOOT_SAMPLE_FILES = 32
 
 
 def default_split(name: str) -> str:
@@ -161,22 +165,47 @@ def _read_sidecar(path: Path) -> dict[str, _SidecarEntry]:
     raise InputError(f"{path}: captions must be a .json or .csv file")
 
 
-def _encode_file(path: Path, options: BvhOptions, fps: float | None) -> tuple[np.ndarray, float, float]:
+def _foot_corrections(paths: list[Path], options: BvhOptions, fps: float | None) -> list[float | None]:
+    """Each file's foot_pitch_correction (radians; None where it cannot be measured)."""
+    from keytween.bvh import load_bvh
+    from keytween.bvh.retarget import foot_pitch_correction
+
+    corrections = []
+    for path in paths:
+        motion = load_bvh(path, fps=fps, **options.kwargs())
+        corrections.append(foot_pitch_correction(motion.joints, motion.fps))
+    return corrections
+
+
+def folder_foot_correction(paths: list[Path], options: BvhOptions, fps: float | None, workers: int = 1) -> float | None:
+    """The turn (radians) that aligns the feet of a folder's clips: the median of the clips' own measures
+    over FOOT_SAMPLE_FILES of them spread evenly through the list; None when none can be measured."""
+    step = max(1, len(paths) // FOOT_SAMPLE_FILES)
+    sample = paths[::step][:FOOT_SAMPLE_FILES]
+    chunks = [sample[i :: max(1, workers)] for i in range(max(1, workers))]
+    tasks = [(chunk, options, fps) for chunk in chunks if chunk]
+    found = [c for result in parallel_map(_foot_corrections, tasks, workers) for c in result if c is not None]
+    return float(np.median(found)) if found else None
+
+
+def _encode_file(
+    path: Path, options: BvhOptions, fps: float | None, foot_correction: float | None
+) -> tuple[np.ndarray, float, float]:
     """One file as training features: (features, fps, duration in seconds)."""
     from keytween.bvh import load_bvh
     from keytween.features import canonicalize, joints_to_features
 
-    motion = load_bvh(
-        path, preset=options.preset, mapping=options.mapping, scale=options.scale, fps=fps, up=options.up, retarget=True
-    )
+    motion = load_bvh(path, fps=fps, retarget=True, foot_correction=foot_correction, **options.kwargs())
     if motion.num_frames < 2:
         raise InputError(f"{path}: a training clip needs at least 2 frames, it has {motion.num_frames}")
     placed = canonicalize(motion.joints, floor=True, fps=motion.fps)
     return joints_to_features(placed, layout="absolute"), motion.fps, motion.duration
 
 
-def _encode_files(paths: list[Path], options: BvhOptions, fps: float | None) -> list[tuple[np.ndarray, float, float]]:
-    return [_encode_file(path, options, fps) for path in paths]
+def _encode_files(
+    paths: list[Path], options: BvhOptions, fps: float | None, foot_correction: float | None
+) -> list[tuple[np.ndarray, float, float]]:
+    return [_encode_file(path, options, fps, foot_correction) for path in paths]
 
 
 def _cache_key(folder: Path, files: dict[str, Path], sidecar: Path, options: BvhOptions, fps: float | None) -> str:
@@ -212,9 +241,11 @@ def _parse(
 
         bar = tqdm(total=len(files), unit="file", desc="reading BVH files")
     results: list[tuple[np.ndarray, float, float]] = []
+    foot = folder_foot_correction([path for _, path in files], options, fps, workers)
+    logger.info("feet aligned by %s", "nothing" if foot is None else f"{math.degrees(foot):.1f} degrees")
     chunk = max(1, min(64, math.ceil(len(files) / (workers * 8))))
     chunks = [[path for _, path in files[start : start + chunk]] for start in range(0, len(files), chunk)]
-    tasks = [(paths, options, fps) for paths in chunks]
+    tasks = [(paths, options, fps, foot) for paths in chunks]
     for paths, encoded in zip(chunks, parallel_map(_encode_files, tasks, workers), strict=True):
         results += encoded
         if bar is not None:
