@@ -307,3 +307,28 @@ def test_falloff_weights_keep_each_keyframe_its_own_correction():
     assert weights[9, 10] == pytest.approx(0.5 * (1 + math.cos(math.pi / 6)))
     assert weights[12, 11] == pytest.approx(0.5 * (1 + math.cos(math.pi / 6))) and weights[17, 11] == 0
     assert weights[19, 25] == 0 and weights[20, 25] > 0  # frame 25: half width 6
+
+
+def test_the_network_samples_masked_frames_after_the_motion(generator):
+    """Every motion ends before masked padding, as clips end in training batches (a motion ending at the
+    tensor's edge turned its last frames by up to 45 degrees), within the model's maximum."""
+    multiple = generator.loaded.model_config.length_multiple
+    for length in (2, 59, 60, 120, 196, generator.max_frames - 3, generator.max_frames):
+        frames = generator.network_frames(length)
+        assert frames % multiple == 0 and length <= frames <= generator.max_frames
+        if length + 8 <= generator.max_frames:
+            assert frames >= length + 8
+
+
+def test_a_turning_motion_does_not_snap_its_heading_at_the_end():
+    """The shipped model turning left, 120 frames (a multiple of the U-Net's length step): the body's
+    heading changes by less than 20 degrees over the last five frames of every sample (45 before the
+    masked tail), in the raw network output too."""
+    shipped = MotionGenerator()
+    for solve in (None, "default"):
+        kwargs = {"skeleton_solve": None} if solve is None else {}
+        result = shipped.generate("a person turns left", None, length=120, num_samples=3, seed=0, **kwargs)
+        for motion in result.motions:
+            hips = np.asarray(motion.joints)[:, 2] - np.asarray(motion.joints)[:, 1]
+            heading = np.degrees(np.unwrap(np.arctan2(hips[:, 0], hips[:, 2])))
+            assert abs(heading[-1] - heading[-6]) < 20

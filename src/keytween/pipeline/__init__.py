@@ -49,6 +49,8 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 MAX_SAMPLES = 64
+# Masked frames the network samples after a motion (MotionGenerator.network_frames).
+TAIL_FRAMES = 8
 PRECISIONS: tuple[str, ...] = ("float32", "bfloat16")  # of the network's arithmetic (MotionGenerator's precision)
 
 
@@ -103,6 +105,14 @@ class MotionGenerator(EditingMixin):
         """The longest motion this model makes."""
         config = self.loaded.model_config
         return config.max_frames - config.max_frames % config.length_multiple
+
+    def network_frames(self, length: int) -> int:
+        """How many frames the network samples for a motion of `length`: a multiple of the U-Net's, with at
+        least TAIL_FRAMES masked frames after the motion where the model's maximum allows. Training batches
+        end most clips before masked padding; a motion that ends at the tensor's edge turned its last three
+        frames by up to 45 degrees."""
+        multiple = self.loaded.model_config.length_multiple
+        return max(pad_length(length, multiple), min(pad_length(length + TAIL_FRAMES, multiple), self.max_frames))
 
     # ------------------------------------------------------------------------------------ inputs
     def _check_request(self, length: int, num_samples: int, steps: int) -> None:
@@ -269,7 +279,7 @@ class MotionGenerator(EditingMixin):
         started = time.perf_counter()
         placement = Placement.for_keyframes(keyframes)
         constraints = Constraints(keyframes, length, placement, self.device)
-        frames = pad_length(length, self.loaded.model_config.length_multiple)
+        frames = self.network_frames(length)
         noise = torch.Generator().manual_seed(int(seed))
         start = torch.randn(len(texts), frames, FEATURE_DIM, generator=noise).to(self.device)
         features, refined = self._sample(texts, constraints, length, start, sampling, progress=progress)
