@@ -650,6 +650,20 @@ def test_cli_convert_bvh_to_npz_and_back(tmp_path: Path, walk_motion: Motion, ca
     assert Motion.load(tmp_path / "d.npz").num_frames == 40
 
 
+def test_cli_convert_retargets_a_capture_unless_told_to_keep_its_skeleton(tmp_path: Path) -> None:
+    """As its help says: a capture's bones become keytween's (thigh, shin and every other bone), and
+    --keep-skeleton keeps the actor's."""
+    source = tmp_path / "m.bvh"
+    write_preset_file(PRESET_CASES[2], source, frames=4)
+    assert cli.main(["convert", str(source), str(tmp_path / "ours.npz")]) == 0
+    assert cli.main(["convert", str(source), str(tmp_path / "theirs.npz"), "--keep-skeleton"]) == 0
+    ours, theirs = Motion.load(tmp_path / "ours.npz").joints, Motion.load(tmp_path / "theirs.npz").joints
+    lengths = np.linalg.norm(ours[:, 1:] - ours[:, list(PARENTS[1:])], axis=-1)
+    np.testing.assert_allclose(lengths, np.broadcast_to(bone_lengths().numpy()[1:], lengths.shape), atol=1e-5)
+    actor = np.linalg.norm(theirs[:, 1:] - theirs[:, list(PARENTS[1:])], axis=-1)
+    assert np.abs(actor - bone_lengths().numpy()[1:]).max() > 0.01
+
+
 def test_cli_convert_with_a_mapping(tmp_path: Path) -> None:
     case = PRESET_CASES[2]
     source = tmp_path / "m.bvh"

@@ -76,8 +76,10 @@ def _skeleton_leg_length() -> float:
 _PLANTED_SPEED = 0.2
 _PLANTED_HEIGHT = 0.03  # metres over the clip's lowest toe
 _MIN_PLANTED_FRAMES = 5
-# The largest correction of a capture's foot pitch (radians): beyond it the estimate is not a flat foot.
+# The largest correction of a capture's foot pitch (radians): beyond it the estimate is not a flat foot;
+# below the smallest, the capture's foot is keytween's (its own files, measured to within a degree).
 _MAX_FOOT_CORRECTION = math.radians(35.0)
+_MIN_FOOT_CORRECTION = math.radians(1.0)
 
 
 def _foot_pitch(joints: torch.Tensor, ankle: int, toe: int) -> torch.Tensor:
@@ -116,6 +118,8 @@ def foot_pitch_correction(joints: np.ndarray | torch.Tensor, fps: float) -> floa
         return None
     rest = torch.as_tensor(Skeleton.default().rest_pose(), dtype=torch.float64)
     correction = float(angles.median() - _foot_pitch(rest, LEFT_FOOT_JOINTS[0], TOE_JOINTS[0]))
+    if abs(correction) < _MIN_FOOT_CORRECTION:
+        return 0.0
     return correction if abs(correction) <= _MAX_FOOT_CORRECTION else None
 
 

@@ -17,7 +17,9 @@ def register(commands: argparse._SubParsersAction) -> None:
         "convert",
         help="convert a motion between .npz, .bvh, HumanML3D feature .npy and joint .npy",
         description="Convert by file type: keytween .npz, HumanML3D features (T, 263) .npy, joints (T, 22, 3) .npy, "
-        "BVH. A .bvh input is retargeted onto keytween's 22-joint skeleton; a .bvh output is that skeleton "
+        "BVH. A .bvh input is retargeted onto keytween's 22-joint skeleton (bone directions and a root path scaled "
+        "to its legs, the feet turned so a flat foot stands flat; --keep-skeleton keeps the actor's bones); a .bvh "
+        "output is that skeleton "
         "(SMPL joint names, T-pose rest, Y up, facing +Z) in the units --units gives. A folder input converts "
         "every motion file under it into the output folder (same relative paths, suffix --format).",
     )
@@ -59,6 +61,11 @@ def register(commands: argparse._SubParsersAction) -> None:
         help="put the floor on y=0: the height the planted feet "
         "stand at (their median), as training data is calibrated",
     )
+    parser.add_argument(
+        "--keep-skeleton",
+        action="store_true",
+        help="a .bvh input keeps the actor's own bone lengths and feet (default: retargeted onto keytween's skeleton)",
+    )
     parser.add_argument("--force", action="store_true", help="overwrite an existing output file")
     add_bvh_arguments(parser, short_names=True)
     parser.set_defaults(handler=run)
@@ -76,7 +83,12 @@ def convert_file(source: Path, target: Path, args: argparse.Namespace) -> str:
     check_writable_file(target)
     if args.units is not None and target.suffix.lower() != ".bvh":
         raise InputError(f"{target}: --units only applies to .bvh outputs")
-    motion = load_motion(source, layout=args.layout, fps=args.fps, **bvh_kwargs(args))
+    if source.suffix.lower() == ".bvh" and not args.keep_skeleton:
+        from keytween.bvh import load_bvh
+
+        motion = load_bvh(source, fps=args.fps, retarget=True, **bvh_kwargs(args))
+    else:
+        motion = load_motion(source, layout=args.layout, fps=args.fps, **bvh_kwargs(args))
     if args.floor:
         motion = Motion(canonicalize(motion.joints, floor=True, fps=motion.fps), motion.fps, motion.text, None)
     kind = args.to
