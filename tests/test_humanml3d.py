@@ -9,12 +9,14 @@ from conftest import walking_clip
 from keytween.cli import main
 from keytween.data import Caption
 from keytween.data.humanml3d import (
+    available_splits,
     import_joints_folder,
     load_humanml3d,
     load_humanml3d_normalizer,
     simple_tokens,
     split_of,
 )
+from keytween.data.sources import load_source
 from keytween.errors import InputError
 from keytween.features import Normalizer, canonicalize, features_to_joints, joints_to_features
 
@@ -194,6 +196,32 @@ def test_a_missing_split_file_is_named(folder):
         load_humanml3d(folder, "val")
     with pytest.raises(InputError, match="unknown split"):
         load_humanml3d(folder, "everything")
+
+
+def test_a_folder_without_split_files_is_all_test_clips(folder):
+    listed = {item.name for item in load_humanml3d(folder, "train")}
+    for split in ("train", "test"):
+        (folder / f"{split}.txt").unlink()
+    assert available_splits(folder) == ("test",)
+    assert {item.name for item in load_humanml3d(folder, "test")} == listed  # every clip of new_joint_vecs/
+    with pytest.raises(InputError, match="train.txt: split file not found"):
+        load_humanml3d(folder, "train")
+    (folder / "texts" / "000002.txt").unlink()
+    with pytest.raises(InputError, match="000002.txt: file not found.*no split files"):
+        load_humanml3d(folder, "test")
+
+
+def test_every_split_of_a_source_and_whole_clips(folder):
+    (folder / "train.txt").write_text("000001\n000004\n")
+    (folder / "test.txt").write_text("000005\n000003\n")
+    assert available_splits(folder) == ("train", "test")
+    items = load_source(f"humanml3d:{folder}", "all")
+    assert [(item.name, item.split) for item in items] == [("000001", "train"), ("A_000001", "train"),
+                                                           ("000005", "test")]  # fmt: skip
+    # Whole clips: none cut at 196 rows or left out for its length (000003: 29 rows, 000004: 249).
+    whole = {item.name: item.num_frames for item in load_source(f"humanml3d:{folder}", "all", whole_clips=True)}
+    assert whole == {"000001": 119, "A_000001": 60, "B_000001": 30, "000004": 249, "A_000004": 80, "000005": 198,
+                     "000003": 29}  # fmt: skip
 
 
 # ------------------------------------------------------------------------------------------ import-joints

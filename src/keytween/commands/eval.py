@@ -31,7 +31,8 @@ def register(commands: argparse._SubParsersAction) -> None:
         "--protocol",
         default="all",
         help="inbetween, partial, sparsity, edit, a comma-separated list, or all "
-        "(default); or real: keys every 2 s from real captures (--data bvh:PATH), scored against the capture",
+        "(default); or real: keys every 2 s from real captures (--data bvh:PATH), scored against the capture "
+        "(--samples: windows of clips, N or all, default 32, drawn evenly across content groups)",
     )
     _add_size_arguments(parser)
     parser.add_argument(
@@ -73,6 +74,19 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--baseline-model",
         help="with --protocol real: a second model scored beside --model (e.g. the procedural-only one)",
+    )
+    parser.add_argument(
+        "--split",
+        choices=("test", "all"),
+        help="with --protocol real: the clips scored, the source's test split (default) or all its clips "
+        "(a capture never trained on); a HumanML3D folder without split files is all test",
+    )
+    parser.add_argument(
+        "--window-stride",
+        type=float,
+        metavar="SECONDS",
+        help="with --protocol real: a clip longer than a window (9.8 s) is scored as windows starting this many "
+        "seconds apart (default: the window's length, no overlap)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     add_bvh_arguments(parser)
@@ -228,6 +242,8 @@ def command_line(args: argparse.Namespace) -> str:
         "locg_model",
         "glog_model",
         "baseline_model",
+        "split",
+        "window_stride",
         "evaluator",
         "device",
         "workers",
@@ -273,15 +289,17 @@ def run_real(args: argparse.Namespace) -> int:
     if parse_source(args.data).kind == "builtin":
         raise InputError("--protocol real scores against real captures: give --data bvh:PATH (or humanml3d:PATH)")
     args.samples = args.samples or "32"
+    args.split = args.split or "test"
     config = RealConfig(
-        samples=_whole_number(args.samples, "--samples"),
+        samples=None if args.samples == "all" else _whole_number(args.samples, "--samples"),
         seed=args.seed,
         steps=args.steps,
         timestep_spacing=args.timestep_spacing,
+        window_stride_s=args.window_stride,
     )
     folder = check_output_folder(args.out, args.force)
     options = BvhOptions(**{key: value for key, value in bvh_kwargs(args).items()})
-    items = load_source(args.data, "test", options)
+    items = load_source(args.data, args.split, options, whole_clips=True)
     generators = {"main": MotionGenerator(args.model, device=args.device)}
     if args.baseline_model:
         generators["baseline"] = MotionGenerator(args.baseline_model, device=args.device)
@@ -295,6 +313,7 @@ def run_real(args: argparse.Namespace) -> int:
             bar.close()
     results["command"] = command_line(args)
     results["data"] = args.data
+    results["split"] = args.split
     results["models"] = {role: str(generator.loaded.path) for role, generator in generators.items()}
     results["total_seconds"] = round(time.perf_counter() - started, 2)
     files = write_real_report(results, folder, titles)
@@ -333,6 +352,10 @@ def run(args: argparse.Namespace) -> int:
     from keytween import __version__
     from keytween.commands.generate import progress_bar
     from keytween.errors import InputError
+
+    for option, value in (("--split", args.split), ("--window-stride", args.window_stride)):
+        if value is not None:
+            raise InputError(f"{option} applies to --protocol real only (the other protocols use the test split)")
     from keytween.evaluation.methods import parse_methods
     from keytween.evaluation.protocols import eligible_clips, parse_protocols
     from keytween.evaluation.report import update_document, write_report

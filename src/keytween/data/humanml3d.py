@@ -5,7 +5,8 @@ A HumanML3D folder holds
     new_joints/NAME.npy             canonicalised joints (rows + 1, 22, 3) (optional; not read here)
     texts/NAME.txt                  one caption a line, ``caption#tokens#start#end`` (seconds);
                                     a span of 0#0 (or NaN) means the whole clip
-    train.txt, val.txt, test.txt    clip names, one a line
+    train.txt, val.txt, test.txt    clip names, one a line (a folder with none of them: every clip
+                                    of new_joint_vecs/ is a test clip, e.g. a capture to evaluate on)
     Mean.npy, Std.npy               per-channel statistics of the relative-layout features
 
 Reading follows HumanML3D's reference loader (Text2MotionDatasetV2): a caption with a time span
@@ -139,6 +140,27 @@ def read_split_file(path: Path, strict: bool = True) -> list[tuple[int, str]]:
     return entries
 
 
+def available_splits(root: str | Path) -> tuple[str, ...]:
+    """The splits a HumanML3D folder lists clips in: those with a split file, or ("test",) when it has
+    none (then every clip of new_joint_vecs/ is a test clip)."""
+    root = Path(root)
+    listed = tuple(split for split in SPLITS if (root / f"{split}.txt").is_file())
+    return listed or ("test",)
+
+
+def _entries(root: Path, split: str, strict: bool) -> tuple[list[tuple[int, str]], str]:
+    """The clip names of one split with their line numbers, and where they are listed (for errors)."""
+    if split == "test" and not any((root / f"{s}.txt").is_file() for s in SPLITS):
+        if not (root / FEATURE_DIR).is_dir():
+            listed = ", ".join(s + ".txt" for s in SPLITS)
+            raise InputError(f"{root}: no split files ({listed}) and no {FEATURE_DIR}/ folder: not a HumanML3D folder")
+        names = sorted(path.stem for path in (root / FEATURE_DIR).glob("*.npy"))
+        logger.info("%s: no split files; its %d clips are all test clips", root, len(names))
+        return [(0, name) for name in names], f"{root / FEATURE_DIR} (no split files: every clip is a test clip)"
+    split_file = root / f"{split}.txt"
+    return read_split_file(split_file, strict), str(split_file)
+
+
 def crop_rows(caption: Caption, rows: int, fps: float) -> tuple[int, int] | None:
     """Rows [start, end) of a spanned caption in a clip of `rows` feature rows; None for the whole clip.
 
@@ -183,6 +205,8 @@ def load_humanml3d(
 ) -> list[MotionItem]:
     """The clips of one split of a HumanML3D folder, with absolute-layout features (frames, 263).
 
+    A folder without split files has only a test split: every clip of new_joint_vecs/ (available_splits).
+
     Clips and caption crops shorter than min_frames rows, or of drop_from rows or more, are left out
     (as the reference loader does; a source clip left out takes its crops with it); an item longer
     than max_frames keeps its first max_frames rows (None keeps all). Every crop starts at x = z = 0
@@ -202,18 +226,18 @@ def load_humanml3d(
     def in_range(rows: int) -> bool:
         return rows >= min_frames and (drop_from is None or rows < drop_from)
 
-    split_file = root / f"{split}.txt"
-    entries = read_split_file(split_file, strict)
+    entries, listed = _entries(root, split, strict)
     used_names = {name for _, name in entries}
     items: list[MotionItem] = []
     left_out = 0
     for number, name in entries:
+        where = f"{listed}:{number}" if number else listed
         feature_file = root / FEATURE_DIR / f"{name}.npy"
         if not feature_file.is_file():
-            raise InputError(f"{feature_file}: file not found ('{name}' is listed in {split_file}:{number})")
+            raise InputError(f"{feature_file}: file not found ('{name}' is listed in {where})")
         text_file = root / TEXT_DIR / f"{name}.txt"
         if not text_file.is_file():
-            raise InputError(f"{text_file}: file not found ('{name}' is listed in {split_file}:{number})")
+            raise InputError(f"{text_file}: file not found ('{name}' is listed in {where})")
         features = load_feature_file(feature_file)
         captions = read_caption_file(text_file, strict)
         rows = len(features)

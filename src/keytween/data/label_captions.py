@@ -101,6 +101,12 @@ STYLES: dict[str, dict[str, tuple[str, ...]]] = {
 _BANDAI_NAME = re.compile(r"^dataset-\d+_(?P<content>[a-z-]+?)_(?P<style>[a-z]+)_\d+$")
 
 
+def name_labels(stem: str) -> tuple[str, str] | None:
+    """Content and style of a clip named dataset-N_CONTENT_STYLE_ID (None for any other name)."""
+    match = _BANDAI_NAME.match(stem)
+    return None if match is None else (match["content"], match["style"])
+
+
 def phrasings(content: str, style: str) -> list[str]:
     """Every sentence keytween writes for a clip of this content and style."""
     if content not in CONTENTS:
@@ -145,10 +151,10 @@ def _bandai_labels(path: Path, contents: list[str] | None, styles: list[str] | N
             return contents[int(data["content"])], styles[int(data["style"])]
         except (ValueError, KeyError, IndexError, TypeError) as error:
             raise InputError(f"{annotation}: not a Bandai-Namco annotation ({error})") from None
-    match = _BANDAI_NAME.match(path.stem)
-    if match is None:
+    labels = name_labels(path.stem)
+    if labels is None:
         raise InputError(f"{path}: no annotation JSON and the name is not dataset-N_CONTENT_STYLE_ID")
-    return match["content"], match["style"]
+    return labels
 
 
 def bandai_captions(folder: str | Path, per_clip: int = 4) -> dict[str, list[str]]:

@@ -19,6 +19,7 @@ from keytween.errors import InputError
 SOURCE_HELP = "builtin | humanml3d:PATH | bvh:PATH, optionally followed by @WEIGHT"
 KINDS = ("builtin", "humanml3d", "bvh")
 SIDECARS = ("captions.json", "captions.csv")
+ALL_SPLITS = "all"  # load_source's name for every split of a source together
 
 
 @dataclass(frozen=True)
@@ -65,26 +66,36 @@ def _sidecar(folder: Path) -> Path:
     )
 
 
-def load_source(spec: str | Source, split: str, bvh: object | None = None, progress: bool = False) -> list[MotionItem]:
-    """The items of one split of a data source. bvh: keytween.bvh.BvhOptions for BVH folders."""
-    if split not in SPLITS:
-        raise InputError(f"unknown split '{split}'; choose one of {', '.join(SPLITS)}")
+def load_source(
+    spec: str | Source, split: str, bvh: object | None = None, progress: bool = False, whole_clips: bool = False
+) -> list[MotionItem]:
+    """The items of one split of a data source, or of every split (split "all", in the source's order).
+
+    bvh: keytween.bvh.BvhOptions for BVH folders. whole_clips: HumanML3D clips as long as they are (no crop
+    at 196 rows, none left out for its length; BVH clips are always whole), for an evaluation that cuts
+    its own windows."""
+    if split not in (*SPLITS, ALL_SPLITS):
+        raise InputError(f"unknown split '{split}'; choose one of {', '.join((*SPLITS, ALL_SPLITS))}")
     source = parse_source(spec) if isinstance(spec, str) else spec
     if source.kind == "builtin":
         from keytween.data.corpus import load_builtin
 
+        if split == ALL_SPLITS:
+            return [item for part in SPLITS for item in load_builtin(split=part)]
         return load_builtin(split=split)
     folder = Path(source.path).expanduser()
     if not folder.is_dir():
         raise InputError(f"{folder}: no such folder (data source '{source.name}')")
     if source.kind == "humanml3d":
-        from keytween.data.humanml3d import load_humanml3d
+        from keytween.data.humanml3d import available_splits, load_humanml3d
 
-        return load_humanml3d(folder, split=split)
+        lengths = {"min_frames": 2, "max_frames": None, "drop_from": None} if whole_clips else {}
+        parts = available_splits(folder) if split == ALL_SPLITS else (split,)
+        return [item for part in parts for item in load_humanml3d(folder, split=part, **lengths)]
     from keytween.data.bvh_folder import load_bvh_folder
 
     items = load_bvh_folder(folder, _sidecar(folder), options=bvh, progress=progress)  # type: ignore[arg-type]
-    return [item for item in items if item.split == split]
+    return [item for item in items if split in (ALL_SPLITS, item.split)]
 
 
 def load_sources(
