@@ -6,8 +6,9 @@
 The same protocol as `keytween eval --protocol real` (keytween.evaluation.real) on clips that are not
 in a dataset folder: a HumanML3D joints .npy, a LaFAN1 or Bandai-Namco BVH, a keytween NPZ. Each file is
 read at the model's frame rate (resampled by time), its floor set where its planted feet stand
-(keytween.features.stance_floor), frame 0 at the origin facing +Z, cropped to 196 frames. The caption
-is --text (one for all files) or the file's own text, else "a person walks".
+(keytween.features.stance_floor), frame 0 at the origin facing +Z, and scored in the protocol's windows
+(196 frames, one after another; every window of every file). The caption is --text (one for all files) or
+the file's own text, else "a person walks".
 """
 
 from __future__ import annotations
@@ -53,7 +54,7 @@ def main() -> None:
             f"{file}: {motion.num_frames} frames at {fps:g} fps" + (f" (from {native:g})" if native else ""),
             file=sys.stderr,
         )
-    results = evaluate_real(items, generators, RealConfig(samples=len(items), steps=args.steps, min_seconds=2.0))
+    results = evaluate_real(items, generators, RealConfig(samples=None, steps=args.steps, min_seconds=2.0))
     titles = {role: f"keytween ({generator.loaded.path.name})" for role, generator in generators.items()}
     print(markdown(results, titles))
     if args.out:

@@ -207,6 +207,7 @@ def test_clips_from_one_second_are_scored() -> None:
 
 def test_clips_group_by_content_or_folder() -> None:
     assert clip_group("dataset-1_walk-back_normal_003") == "walk-back"
+    assert clip_group("dataset-1_walk_not-confident_002") == "walk"
     assert clip_group("bandai/dataset-2_raise-up-both-hands_active_001") == "raise-up-both-hands"
     assert clip_group("lafan/aiming1_subject1") == "lafan"
     assert clip_group("000123") == "all"

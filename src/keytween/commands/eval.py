@@ -222,6 +222,10 @@ def _available_memory() -> int | None:
     return None
 
 
+# The options of the other protocols, which the real-data protocol does not read.
+NOT_REAL = ("repeats", "methods", "mm_texts", "mm_samples", "locg_model", "glog_model", "evaluator", "workers", "doc")
+
+
 def command_line(args: argparse.Namespace) -> str:
     """The keytween eval command that reruns this evaluation, every option spelled out."""
     import shlex
@@ -251,8 +255,8 @@ def command_line(args: argparse.Namespace) -> str:
         "doc",
     ):
         value = getattr(args, option, None)
-        if option.startswith("mm_") and args.protocol == "real":
-            continue  # the real-data protocol has no multimodality
+        if args.protocol == "real" and option in NOT_REAL:
+            continue  # options the real-data protocol does not use
         if value is not None:
             parts += [f"--{option.replace('_', '-')}", str(value)]
     return " ".join(shlex.quote(part) for part in parts)
@@ -303,7 +307,8 @@ def run_real(args: argparse.Namespace) -> int:
     generators = {"main": MotionGenerator(args.model, device=args.device)}
     if args.baseline_model:
         generators["baseline"] = MotionGenerator(args.baseline_model, device=args.device)
-    titles = {role: f"keytween ({generator.loaded.path.name})" for role, generator in generators.items()}
+    given = {"main": args.model or "default", "baseline": args.baseline_model}
+    titles = {role: f"keytween ({_model_title(given[role])})" for role in generators}
     progress, bar = progress_bar(args.quiet, "eval real")
 
     try:
@@ -320,6 +325,16 @@ def run_real(args: argparse.Namespace) -> int:
     print(markdown(results, titles))
     print(f"wrote {len(files)} files to {folder} in {results['total_seconds']:.1f} s")
     return 0
+
+
+def _model_title(model: str) -> str:
+    """A model's name in the tables: a shipped model's name or the folder's (a checkpoint's with its run's)."""
+    from pathlib import Path
+
+    path = Path(model)
+    if path.name.startswith("ckpt-") and path.parent.name:
+        return f"{path.parent.name}/{path.name}"
+    return path.name
 
 
 def _whole_number(text: str, option: str) -> int:

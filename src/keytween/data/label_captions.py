@@ -98,7 +98,7 @@ STYLES: dict[str, dict[str, tuple[str, ...]]] = {
                  "like": ("like a delinquent",)},
 }  # fmt: skip
 
-_BANDAI_NAME = re.compile(r"^dataset-\d+_(?P<content>[a-z-]+?)_(?P<style>[a-z]+)_\d+$")
+_BANDAI_NAME = re.compile(r"^dataset-\d+_(?P<content>[a-z-]+?)_(?P<style>[a-z-]+)_\d+$")
 
 
 def name_labels(stem: str) -> tuple[str, str] | None:
