@@ -196,6 +196,15 @@ def test_a_long_clip_is_scored_as_windows_with_the_stated_stride() -> None:
     assert "all 6 windows; windows of at most 196 frames (9.8 s), one every 196 frames (9.8 s)" in text
 
 
+def test_a_window_takes_the_caption_of_its_time() -> None:
+    item = _item("take", 500)
+    item.captions = (Caption("a person walks", 0.0, 8.0), Caption("a person runs", 8.0, 25.0))
+    texts = [clip.text for clip in all_windows([item], RealConfig())]  # windows 0-9.8, 9.8-19.6, 19.6-24.95 s
+    assert texts == ["a person walks", "a person runs", "a person runs"]
+    item.captions = (Caption("a person runs", 8.0, 25.0), Caption("a person moves"))
+    assert {clip.text for clip in all_windows([item], RealConfig())} == {"a person moves"}
+
+
 def test_clips_from_one_second_are_scored() -> None:
     items = [_item(f"c{frames}", frames, seed=frames) for frames in (19, 20, 30, 59)]
     results = evaluate_real(items, {}, RealConfig(samples=None))
@@ -315,6 +324,11 @@ def test_cli_scores_every_clip_of_a_bvh_folder_in_windows(tmp_path: Path, tiny_m
     assert saved["clips"] == ["lafan/aiming1_subject1@0", "lafan/aiming1_subject1@100", "dataset-1_bow_angry_001"]
     assert saved["config"]["window_stride_s"] == 5.0 and saved["stride_frames"] == 100
     capsys.readouterr()
+    for name in captions:
+        captions[name]["split"] = "train"
+    (folder / "captions.json").write_text(json.dumps(captions))
+    assert cli.main(_real_argv(f"bvh:{folder}", tiny_model, tmp_path / "none", "--samples", "all")) == 2
+    assert "no test clips (--split all scores every clip)" in capsys.readouterr().err
     for bad in (["--window-stride", "0"], ["--window-stride", "nan"]):
         assert cli.main(_real_argv(f"bvh:{folder}", tiny_model, tmp_path / "bad", *bad)) == 2
         assert "--window-stride must be a positive number" in capsys.readouterr().err

@@ -304,6 +304,10 @@ def run_real(args: argparse.Namespace) -> int:
     folder = check_output_folder(args.out, args.force)
     options = BvhOptions(**{key: value for key, value in bvh_kwargs(args).items()})
     items = load_source(args.data, args.split, options, whole_clips=True)
+    if not items:
+        raise InputError(
+            f"{args.data}: no {args.split} clips" + (" (--split all scores every clip)" if args.split == "test" else "")
+        )
     generators = {"main": MotionGenerator(args.model, device=args.device)}
     if args.baseline_model:
         generators["baseline"] = MotionGenerator(args.baseline_model, device=args.device)

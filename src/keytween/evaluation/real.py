@@ -224,6 +224,16 @@ class RealClip:
                 "group": self.group}  # fmt: skip
 
 
+def window_caption(item: MotionItem, start: float, end: float) -> str:
+    """The caption of a clip's window [start, end) (seconds): its first whole-clip caption, else the one
+    whose time span overlaps the window most."""
+    for caption in item.captions:
+        if caption.whole_clip:
+            return caption.text
+    overlap = [min(end, caption.end) - max(start, caption.start) for caption in item.captions]
+    return item.captions[int(np.argmax(overlap))].text
+
+
 def all_windows(items: list[MotionItem], config: RealConfig) -> list[RealClip]:
     """Every window of every clip lasting config.min_seconds or more, in the items' order."""
     if not items:
@@ -250,7 +260,7 @@ def all_windows(items: list[MotionItem], config: RealConfig) -> list[RealClip]:
                     start,
                     np.asarray(placed[: end - start], np.float64),
                     clip_group(item.name),
-                    item.captions[0].text,
+                    window_caption(item, start / fps, end / fps),
                 )
             )
     if not clips:
@@ -338,7 +348,8 @@ def evaluate_real(
     progress: Callable[[int, int], None] | None = None,
 ) -> dict:
     """Score the baselines and each generator (by row name) on the real clips' windows; see the module."""
-    clips = real_clips(items, config)
+    available = all_windows(items, config)
+    clips = draw(available, config.samples, config.seed)
     fps = float(items[0].fps)
     interval = int(round(config.key_interval_s * fps))
     rows = {setting: ["real", *(b for b in BASELINES if setting in BASELINE_SETTINGS[b]), *generators]
@@ -380,7 +391,7 @@ def evaluate_real(
         "config": asdict(config),
         "clips": [clip.name for clip in clips],
         "windows": [clip.describe() for clip in clips],
-        "available_windows": len(all_windows(items, config)),
+        "available_windows": len(available),
         "groups": groups,
         "fps": fps,
         "key_interval_frames": interval,
