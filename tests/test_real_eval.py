@@ -274,9 +274,10 @@ def test_interp_turns_each_joint_at_a_constant_rate_between_keys() -> None:
     local[:, 18] = roma.rotvec_to_rotmat(t[:, None] * torch.tensor([0.0, 0.0, 1.2], dtype=torch.float64))
     root = torch.tensor([0.0, standing_height(), 0.0], dtype=torch.float64) + t[:, None] * torch.tensor([1.0, 0, 0.5])
     truth = forward_kinematics(local, root).numpy()
-    keys = Keyframes.from_joints(truth, [0, frames - 1])
-    assert np.abs(slerp_interpolation(keys, frames) - truth).max() < 1e-9
-    assert np.abs(linear_interpolation(keys, frames) - truth).max() > 0.05
+    for frames_keyed in ([0, frames - 1], [0, 3, 11, 12, frames - 1]):
+        keys = Keyframes.from_joints(truth, frames_keyed)
+        assert np.abs(slerp_interpolation(keys, frames) - truth).max() < 1e-9
+    assert np.abs(linear_interpolation(Keyframes.from_joints(truth, [0, frames - 1]), frames) - truth).max() > 0.05
     # Beyond the first and the last key the nearest key pose is held.
     held = slerp_interpolation(Keyframes.from_joints(truth, [5, 15]), frames)
     assert np.abs(held[:5] - truth[5]).max() < 1e-9 and np.abs(held[15:] - truth[15]).max() < 1e-9

@@ -198,7 +198,8 @@ def slerp_interpolation(keyframes: Keyframes, length: int) -> np.ndarray:
     rotations = torch.empty(length, NUM_JOINTS, 4, dtype=torch.float64)
     for key in np.unique(before):
         rows = torch.as_tensor(np.flatnonzero(before == key))
-        rotations[rows] = roma.unitquat_slerp(quaternions[key], quaternions[after[key]], fraction[rows])
+        following = min(key + 1, len(frames) - 1)
+        rotations[rows] = roma.unitquat_slerp(quaternions[key], quaternions[following], fraction[rows])
     weight = fraction[:, None]
     roots = root[before] * (1 - weight) + root[after] * weight
     return forward_kinematics(roma.unitquat_to_rotmat(rotations), roots, offsets).numpy()
