@@ -101,7 +101,13 @@ def test_every_row_sees_the_same_clips_and_keys_and_models_meet_them(tiny_model:
         assert paired["mean"] == pytest.approx((model - other).mean())
         assert paired["ci95"] == pytest.approx(stats.t.ppf(0.975, 1) * (model - other).std(ddof=1) / np.sqrt(2))
         assert paired["wins"] == int((model < other).sum()) and paired["n"] == 2
+        assert paired["relative_pct"] == pytest.approx(100 * (model - other).mean() / other.mean())
     assert "interp" not in results["paired"]["partial"]["main"]
+    # The first model row is also compared with the others: the same model and seeds differ by nothing.
+    twice = evaluate_real(_items(2), {"main": MotionGenerator(tiny_model), "again": MotionGenerator(tiny_model)},
+                          RealConfig(samples=1, steps=2))  # fmt: skip
+    same = twice["paired"]["full"]["main"]["again"]["gap_error_cm"]
+    assert (same["mean"], same["wins"], same["n"]) == (0.0, 0, 1) and "main" not in twice["paired"]["full"]["again"]
     text = markdown(results)
     assert "Interp (slerp of local rotations, linear root)" in text and "### Paired differences per clip" in text
     assert "| full | Gap error (cm) | main | Interp" in text and "with pelvis and wrist keys it has no values" in text

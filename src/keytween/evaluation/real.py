@@ -39,7 +39,8 @@ skeleton solve on. Every row sees the same windows, keys, captions and seeds. Me
 Tables give the mean ± the 95 % t-interval over windows; a table by content group gives the full-key
 gap error of each row; paired differences give, for each model row, the mean over windows of the
 model's error less a baseline's on the same window (gap error against linear and Interp with full
-keys; gap and pinned-joints error against linear with partial keys) ± its 95 % t-interval, and on how
+keys; gap and pinned-joints error against linear with partial keys; the first model row also against
+each other model row) ± its 95 % t-interval, that mean as a share of the baseline's mean, and on how
 many windows the model's error is the lower.
 """
 
@@ -300,22 +301,26 @@ def _summary(values: list[float]) -> dict[str, float]:
 
 
 def paired_difference(values: list[float], baseline: list[float]) -> dict[str, float]:
-    """The mean per-clip difference values - baseline ± its 95 % t-interval, and on how many clips
-    (of n, those where both are finite) values is the lower."""
+    """The mean per-clip difference values - baseline ± its 95 % t-interval, on how many clips (of n,
+    those where both are finite) values is the lower, and the mean difference as a share of the
+    baseline's mean over those clips (relative_pct: -15 is 15 % below the baseline)."""
     pairs = [(a, b) for a, b in zip(values, baseline, strict=True) if math.isfinite(a) and math.isfinite(b)]
     summary = _summary([a - b for a, b in pairs])
-    return {**summary, "wins": sum(a < b for a, b in pairs)}
+    reference = float(np.mean([b for _, b in pairs])) if pairs else math.nan
+    relative = 100 * summary["mean"] / reference if pairs and reference > 0 else math.nan
+    return {**summary, "wins": sum(a < b for a, b in pairs), "relative_pct": relative}
 
 
 def _paired(per_clip: dict, models: list[str]) -> dict:
-    """For each setting and model row, paired_difference against each baseline on each measure (PAIRED)."""
+    """For each setting and model row, paired_difference against each baseline on each measure (PAIRED);
+    the first model row also against each other model row."""
     paired: dict = {}
     for setting, (baselines, measures) in PAIRED.items():
         rows = per_clip[setting]
         paired[setting] = {
             row: {
-                baseline: {key: paired_difference(rows[row][key], rows[baseline][key]) for key in measures}
-                for baseline in baselines
+                other: {key: paired_difference(rows[row][key], rows[other][key]) for key in measures}
+                for other in (*baselines, *(models[1:] if row == models[0] else ()))
             }
             for row in models
         }
@@ -490,18 +495,21 @@ def _paired_lines(results: dict, titles: dict[str, str], models: list[str]) -> l
         "### Paired differences per clip",
         "",
         "A model's error less the baseline's on the same clip (cm; negative: the model is closer to the "
-        "capture), mean ± 95% interval over clips, and the clips where the model's error is the lower.",
+        "capture), mean ± 95% interval over clips; relative: that mean as a share of the baseline's mean; "
+        "and the clips where the model's error is the lower.",
         "",
-        "| Keys | Measure | Model | Against | Difference (cm) | Model closer |",
-        "|---|---|---|---|---|---|",
+        "| Keys | Measure | Model | Against | Difference (cm) | Relative | Model closer |",
+        "|---|---|---|---|---|---|---|",
     ]
     for setting, by_model in results["paired"].items():
         for row in models:
             for baseline, by_measure in by_model[row].items():
                 for key, difference in by_measure.items():
+                    relative = difference["relative_pct"]
                     lines.append(
                         f"| {setting} | {LABELS[key]} | {titles.get(row, row)} | {titles.get(baseline, baseline)} | "
-                        f"{_signed(difference)} | {difference['wins']} of {difference['n']} |"
+                        f"{_signed(difference)} | {'–' if math.isnan(relative) else f'{relative:+.1f} %'} | "
+                        f"{difference['wins']} of {difference['n']} |"
                     )
     return [*lines, ""]
 
