@@ -336,9 +336,11 @@ def test_cli_scores_every_clip_of_a_bvh_folder_in_windows(tmp_path: Path, tiny_m
     (folder / "captions.json").write_text(json.dumps(captions))
     assert cli.main(_real_argv(f"bvh:{folder}", tiny_model, tmp_path / "none", "--samples", "all")) == 2
     assert "no test clips (--split all scores every clip)" in capsys.readouterr().err
-    for bad in (["--window-stride", "0"], ["--window-stride", "nan"]):
+    for bad, message in ((["--window-stride", "0"], "--window-stride must be a positive number"),
+                         (["--window-stride", "nan"], "--window-stride must be a positive number"),
+                         (["--samples", "lots"], "--samples must be a whole number or all, got 'lots'")):  # fmt: skip
         assert cli.main(_real_argv(f"bvh:{folder}", tiny_model, tmp_path / "bad", *bad)) == 2
-        assert "--window-stride must be a positive number" in capsys.readouterr().err
+        assert message in capsys.readouterr().err
     assert cli.main(["eval", "--protocol", "inbetween", "--split", "all", "--out", str(tmp_path / "other")]) == 2
     assert "--split applies to --protocol real only" in capsys.readouterr().err
 

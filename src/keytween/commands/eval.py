@@ -295,7 +295,7 @@ def run_real(args: argparse.Namespace) -> int:
     args.samples = args.samples or "32"
     args.split = args.split or "test"
     config = RealConfig(
-        samples=None if args.samples == "all" else _whole_number(args.samples, "--samples"),
+        samples=None if args.samples == "all" else _whole_number(args.samples, "--samples", "or all"),
         seed=args.seed,
         steps=args.steps,
         timestep_spacing=args.timestep_spacing,
@@ -341,13 +341,15 @@ def _model_title(model: str) -> str:
     return path.name
 
 
-def _whole_number(text: str, option: str) -> int:
+def _whole_number(text: str, option: str, alternative: str = "") -> int:
     try:
         return int(text)
     except ValueError:
         from keytween.errors import InputError
 
-        raise InputError(f"{option} must be a whole number, got '{text}'") from None
+        raise InputError(
+            f"{option} must be a whole number{' ' + alternative if alternative else ''}, got '{text}'"
+        ) from None
 
 
 def resolve_sizes(args: argparse.Namespace) -> None:
@@ -371,10 +373,6 @@ def run(args: argparse.Namespace) -> int:
     from keytween import __version__
     from keytween.commands.generate import progress_bar
     from keytween.errors import InputError
-
-    for option, value in (("--split", args.split), ("--window-stride", args.window_stride)):
-        if value is not None:
-            raise InputError(f"{option} applies to --protocol real only (the other protocols use the test split)")
     from keytween.evaluation.methods import parse_methods
     from keytween.evaluation.protocols import eligible_clips, parse_protocols
     from keytween.evaluation.report import update_document, write_report
@@ -384,6 +382,9 @@ def run(args: argparse.Namespace) -> int:
     from keytween.metrics_embedding import R_PRECISION_BATCH, R_PRECISION_TOP_K
 
     started = time.perf_counter()
+    for option, value in (("--split", args.split), ("--window-stride", args.window_stride)):
+        if value is not None:
+            raise InputError(f"{option} applies to --protocol real only (the other protocols use the test split)")
     check_device(args.device)
     workers = choose_workers(args.workers, args.device)
     resolve_sizes(args)
