@@ -25,8 +25,8 @@ Rows: the real window; linear interpolation of the same keys (keytween.evaluatio
 Interp, the field's interpolation baseline (LaFAN1's: spherical interpolation of the local joint
 rotations between full-pose keys, linear root, posed by forward kinematics;
 keytween.evaluation.methods.slerp_interpolation), which needs full poses and so has no values ("–")
-with partial keys; and each model given, with the clip's first caption, one seed per window and the
-skeleton solve on. Every row sees the same windows, keys, captions and seeds. Measures:
+with partial keys; and each model given, with the window's caption (window_caption), one seed per
+window and the skeleton solve on. Every row sees the same windows, keys, captions and seeds. Measures:
 
 - gap error: mean distance (cm) of every joint to the capture over the frames between the keys;
   root-aligned: the same with both bodies' pelvis moved to the origin on every frame (the pose alone);
@@ -37,11 +37,12 @@ skeleton solve on. Every row sees the same windows, keys, captions and seeds. Me
   keyframe error (cm): each beside the capture's own value, which the Real row shows.
 
 Tables give the mean ± the 95 % t-interval over windows; a table by content group gives the full-key
-gap error of each row; paired differences give, for each model row, the mean over windows of the
-model's error less a baseline's on the same window (gap error against linear and Interp with full
-keys; gap and pinned-joints error against linear with partial keys; the first model row also against
-each other model row) ± its 95 % t-interval, that mean as a share of the baseline's mean, and on how
-many windows the model's error is the lower.
+gap error of each row (results.json also the partial keys' pinned-joints error by group); paired
+differences give, for each model row, the mean over windows of the model's error less a baseline's on
+the same window (gap error against linear and Interp with full keys; gap and pinned-joints error
+against linear with partial keys; the first model row also against each other model row) ± its 95 %
+t-interval, that mean as a share of the baseline's mean, and on how many windows the model's error is
+the lower.
 """
 
 from __future__ import annotations
