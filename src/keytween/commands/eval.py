@@ -31,7 +31,8 @@ def register(commands: argparse._SubParsersAction) -> None:
         "--protocol",
         default="all",
         help="inbetween, partial, sparsity, edit, a comma-separated list, or all "
-        "(default); or real: keys every 2 s from real captures (--data bvh:PATH), scored against the capture",
+        "(default); or real: keys every 2 s from real captures (--data bvh:PATH), scored against the capture "
+        "(--samples: windows of clips, N or all, default 32, drawn evenly across content groups)",
     )
     _add_size_arguments(parser)
     parser.add_argument(
@@ -73,6 +74,19 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--baseline-model",
         help="with --protocol real: a second model scored beside --model (e.g. the procedural-only one)",
+    )
+    parser.add_argument(
+        "--split",
+        choices=("test", "all"),
+        help="with --protocol real: the clips scored, the source's test split (default) or all its clips "
+        "(a capture never trained on); a HumanML3D folder without split files is all test",
+    )
+    parser.add_argument(
+        "--window-stride",
+        type=float,
+        metavar="SECONDS",
+        help="with --protocol real: a clip longer than a window (9.8 s) is scored as windows starting this many "
+        "seconds apart (default: the window's length, no overlap)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     add_bvh_arguments(parser)
@@ -208,6 +222,10 @@ def _available_memory() -> int | None:
     return None
 
 
+# The options of the other protocols, which the real-data protocol does not read.
+NOT_REAL = ("repeats", "methods", "mm_texts", "mm_samples", "locg_model", "glog_model", "evaluator", "workers", "doc")
+
+
 def command_line(args: argparse.Namespace) -> str:
     """The keytween eval command that reruns this evaluation, every option spelled out."""
     import shlex
@@ -228,6 +246,8 @@ def command_line(args: argparse.Namespace) -> str:
         "locg_model",
         "glog_model",
         "baseline_model",
+        "split",
+        "window_stride",
         "evaluator",
         "device",
         "workers",
@@ -235,8 +255,8 @@ def command_line(args: argparse.Namespace) -> str:
         "doc",
     ):
         value = getattr(args, option, None)
-        if option.startswith("mm_") and args.protocol == "real":
-            continue  # the real-data protocol has no multimodality
+        if args.protocol == "real" and option in NOT_REAL:
+            continue  # options the real-data protocol does not use
         if value is not None:
             parts += [f"--{option.replace('_', '-')}", str(value)]
     return " ".join(shlex.quote(part) for part in parts)
@@ -273,19 +293,26 @@ def run_real(args: argparse.Namespace) -> int:
     if parse_source(args.data).kind == "builtin":
         raise InputError("--protocol real scores against real captures: give --data bvh:PATH (or humanml3d:PATH)")
     args.samples = args.samples or "32"
+    args.split = args.split or "test"
     config = RealConfig(
-        samples=_whole_number(args.samples, "--samples"),
+        samples=None if args.samples == "all" else _whole_number(args.samples, "--samples", "or all"),
         seed=args.seed,
         steps=args.steps,
         timestep_spacing=args.timestep_spacing,
+        window_stride_s=args.window_stride,
     )
     folder = check_output_folder(args.out, args.force)
     options = BvhOptions(**{key: value for key, value in bvh_kwargs(args).items()})
-    items = load_source(args.data, "test", options)
+    items = load_source(args.data, args.split, options, whole_clips=True)
+    if not items:
+        raise InputError(
+            f"{args.data}: no {args.split} clips" + (" (--split all scores every clip)" if args.split == "test" else "")
+        )
     generators = {"main": MotionGenerator(args.model, device=args.device)}
     if args.baseline_model:
         generators["baseline"] = MotionGenerator(args.baseline_model, device=args.device)
-    titles = {role: f"keytween ({generator.loaded.path.name})" for role, generator in generators.items()}
+    given = {"main": args.model or "default", "baseline": args.baseline_model}
+    titles = {role: f"keytween ({_model_title(given[role])})" for role in generators}
     progress, bar = progress_bar(args.quiet, "eval real")
 
     try:
@@ -295,6 +322,7 @@ def run_real(args: argparse.Namespace) -> int:
             bar.close()
     results["command"] = command_line(args)
     results["data"] = args.data
+    results["split"] = args.split
     results["models"] = {role: str(generator.loaded.path) for role, generator in generators.items()}
     results["total_seconds"] = round(time.perf_counter() - started, 2)
     files = write_real_report(results, folder, titles)
@@ -303,13 +331,25 @@ def run_real(args: argparse.Namespace) -> int:
     return 0
 
 
-def _whole_number(text: str, option: str) -> int:
+def _model_title(model: str) -> str:
+    """A model's name in the tables: a shipped model's name or the folder's (a checkpoint's with its run's)."""
+    from pathlib import Path
+
+    path = Path(model)
+    if path.name.startswith("ckpt-") and path.parent.name:
+        return f"{path.parent.name}/{path.name}"
+    return path.name
+
+
+def _whole_number(text: str, option: str, alternative: str = "") -> int:
     try:
         return int(text)
     except ValueError:
         from keytween.errors import InputError
 
-        raise InputError(f"{option} must be a whole number, got '{text}'") from None
+        raise InputError(
+            f"{option} must be a whole number{' ' + alternative if alternative else ''}, got '{text}'"
+        ) from None
 
 
 def resolve_sizes(args: argparse.Namespace) -> None:
@@ -342,6 +382,9 @@ def run(args: argparse.Namespace) -> int:
     from keytween.metrics_embedding import R_PRECISION_BATCH, R_PRECISION_TOP_K
 
     started = time.perf_counter()
+    for option, value in (("--split", args.split), ("--window-stride", args.window_stride)):
+        if value is not None:
+            raise InputError(f"{option} applies to --protocol real only (the other protocols use the test split)")
     check_device(args.device)
     workers = choose_workers(args.workers, args.device)
     resolve_sizes(args)
