@@ -512,3 +512,8 @@ def mentions_in_order(caption: str, families: Sequence[str]) -> bool:
             return False
         position = min(found) + 1
     return True
+
+
+from keytween.data.captions_arms import register as _register_arms  # noqa: E402
+
+_register_arms(VERBS, FAMILY_KEYWORDS, PHRASES)

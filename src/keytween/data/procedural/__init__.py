@@ -12,15 +12,18 @@ so consecutive actions can be cross-faded there without moving a planted foot.
 
 The package: `body` (the skeleton's joint groups and shared constants), `rotations`, `timing`, `tracks`
 (the channels and records), `rig`, `pieces` (what families share), and one module per family of
-actions: `locomotion`, `jumps`, `lowering`, `gestures`.
+actions: `locomotion`, `jumps`, `lowering`, `gestures`, `arms` (hands placed by `armik`'s inverse kinematics),
+`idles`, `dance`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 
+from keytween.data.procedural import arms, dance, idles
+from keytween.data.procedural.arms import kick, punch
 from keytween.data.procedural.body import FPS
-from keytween.data.procedural.gestures import bow, idle, kick, pick_up, punch, raise_arms, stretch, wave
+from keytween.data.procedural.gestures import bow, idle, pick_up, raise_arms, stretch, wave
 from keytween.data.procedural.jumps import hop, jump_forward, jump_in_place
 from keytween.data.procedural.locomotion import jog, run, side_step, turn, walk, walk_backward
 from keytween.data.procedural.lowering import kneel, sit, squat
@@ -34,6 +37,25 @@ ACTION_GENERATORS: dict[str, Generator] = {
     "jump_forward": jump_forward, "jump_in_place": jump_in_place, "hop": hop, "squat": squat, "sit": sit,
     "kneel": kneel, "wave": wave, "raise_arms": raise_arms, "punch": punch, "kick": kick, "bow": bow,
     "stretch": stretch, "pick_up": pick_up, "idle": idle,
+    # Arms, idles and dance (modules arms, idles, dance; punch and kick above are arms' too).
+    "clap": arms.clap,
+    "point": arms.point,
+    "throw": arms.throw,
+    "catch": arms.catch,
+    "reach": arms.reach,
+    "push": arms.push,
+    "pull": arms.pull,
+    "carry": arms.carry,
+    "arm_circles": arms.arm_circles,
+    "walk_while": arms.walk_while,
+    "shrug": idles.shrug,
+    "scratch_head": idles.scratch_head,
+    "hands_on_hips": idles.hands_on_hips,
+    "cross_arms": idles.cross_arms,
+    "check_watch": idles.check_watch,
+    "salute": idles.salute,
+    "head_gesture": idles.head_gesture,
+    "dance": dance.dance,
 }  # fmt: skip
 ACTION_FAMILIES: tuple[str, ...] = tuple(ACTION_GENERATORS)
 

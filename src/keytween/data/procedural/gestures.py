@@ -1,4 +1,4 @@
-"""Gestures and the rest: wave, raise arms, punch, kick, bow, stretch, pick up, idle."""
+"""Gestures and the rest: wave, raise arms, bow, stretch, pick up, idle (punch and kick are in arms)."""
 
 from __future__ import annotations
 
@@ -92,77 +92,11 @@ def raise_arms(ctx: ActionContext) -> Segment:
     return Segment("raise_arms", track, {"arms": arms, "direction": direction, "hold": round(hold, 1)})
 
 
-def punch(ctx: ActionContext) -> Segment:
-    """Raise the fists to a guard and punch forward with one hand, the other, or both in turn."""
-    rng, style = ctx.rng, ctx.style
-    hand = str(rng.choice(["left", "right", "alternating"]))
-    count = int(rng.integers(1, 6)) if hand == "alternating" else int(rng.integers(1, 4))
-    count = max(count, 2) if hand == "alternating" else count
-    period = rng.uniform(0.35, 0.5) / style.tempo
-    track, t, guard = _gesture(ctx, 0.45, count * period + 0.1, 0.5)
-    for side in (LEFT, RIGHT):
-        track.body[:, SHOULDERS[side], 0] += guard * (0.55 - style.base[SHOULDERS[side], 0])
-        track.body[:, SHOULDERS[side], 2] += guard * (0.3 - style.base[SHOULDERS[side], 2])
-        track.body[:, ELBOWS[side], 1] += guard * (2.0 - style.base[ELBOWS[side], 1])
-    start = EDGE_SECONDS + 0.5
-    for k in range(count):
-        side = k % 2 if hand == "alternating" else SIDE_NAMES.index(hand)
-        t0 = start + k * period
-        strike = spline(
-            t, np.array([t0, t0 + 0.35 * period, t0 + 0.5 * period, t0 + period]), np.array([0.0, 1.0, 1.0, 0.0])
-        )
-        track.body[:, SHOULDERS[side], 0] += strike * 1.0
-        track.body[:, SHOULDERS[side], 2] -= strike * 0.15
-        track.body[:, ELBOWS[side], 1] -= strike * 1.85
-        track.body[:, SPINE[2], 1] -= SIDE[side] * 0.25 * strike
-        track.pelvis[:, 1] -= SIDE[side] * 0.1 * strike
-    track.body[:, list(SPINE), 0] += 0.04 * guard[:, None]
-    return Segment("punch", track, {"hand": hand, "count": count})
-
-
-def kick(ctx: ActionContext) -> Segment:
-    """Shift onto one foot and kick forward with the other leg, once or twice, low or high."""
-    rng, style = ctx.rng, ctx.style
-    leg = int(rng.integers(2))
-    count = int(rng.choice([1, 1, 2]))
-    height = str(rng.choice(["low", "high"]))
-    reach_y = rng.uniform(0.35, 0.5) if height == "low" else rng.uniform(0.65, 0.8)
-    h = ctx.stance.heading
-    t0 = EDGE_SECONDS + 0.3
-    keys, offsets, pitches = [0.0, t0, t0 + 0.12], [(0.0, 0.0), (0.0, 0.0), (0.09, -0.01)], [0.0, 0.2, 0.4]
-    time = t0 + 0.12 + 0.25 / style.tempo
-    keys.append(time)
-    offsets.append((0.35, 0.2))
-    pitches.append(0.3)
-    for _ in range(count):
-        keys += [time + 0.18, time + 0.36]
-        offsets += [(reach_y, rng.uniform(0.5, 0.65)), (0.35, 0.2)]
-        pitches += [-0.4, 0.3]
-        time += 0.36
-    keys += [time + 0.3, time + 0.42]
-    offsets += [(0.09, 0.0), (0.0, 0.0)]
-    pitches += [0.2, 0.0]
-    track, t = ctx.hold(keys[-1] + EDGE_SECONDS + 0.2)
-    keys_a = np.asarray(keys)
-    path = spline(t, keys_a, np.asarray(offsets))
-    track.toe[:, leg, 1] = path[:, 0]
-    track.toe[:, leg, [0, 2]] = ctx.stance.toe[leg, [0, 2]] + path[:, 1:2] * forward(h)
-    track.foot_pitch[:, leg] = spline(t, keys_a, np.asarray(pitches))
-    shift = envelope(t, [(EDGE_SECONDS, 0.0), (t0, 1.0), (keys[-2], 1.0), (keys[-1] + 0.2, 0.0)])
-    track.root_xz -= (0.075 * SIDE[leg] * shift)[:, None] * leftward(h)
-    extension = np.clip(path[:, 1] / 0.6, 0.0, 1.0)
-    track.pelvis[:, 0] -= 0.2 * extension
-    track.body[:, list(SHOULDERS), 2] += 0.35 * shift[:, None] * style.energy
-    track.body[:, list(ELBOWS), 1] += 0.6 * shift[:, None]
-    track.body[:, SHOULDERS[1 - leg], 0] += 0.4 * extension
-    return Segment("kick", track, {"leg": SIDE_NAMES[leg], "count": count, "height": height})
-
-
 def bow(ctx: ActionContext) -> Segment:
     """Bow forward from the hips, slightly or deeply, and straighten up."""
     rng, style = ctx.rng, ctx.style
     depth = str(rng.choice(["slight", "deep"]))
-    angle = rng.uniform(0.35, 0.55) if depth == "slight" else rng.uniform(0.8, 1.1)
+    angle = rng.uniform(0.35, 0.55) if depth == "slight" else rng.uniform(1.15, 1.5)
     track, t, level = _gesture(
         ctx, rng.uniform(0.7, 1.0) / style.tempo, rng.uniform(0.3, 1.2), rng.uniform(0.7, 1.0) / style.tempo
     )
