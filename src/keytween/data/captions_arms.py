@@ -55,7 +55,7 @@ def _clap(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
                 ("clap", f"the hands {_times(count)}"),
                 ("clap", f"{_times(count)} {where}"),
                 ("clap", f"{number_word(count)} times"),
-                ("bring", f"the hands together {_times(count)}"),
+                ("bring", f"the hands together, clapping {_times(count)}"),
                 ("give", f"a round of applause, clapping {_times(count)}"),
             ],
         )

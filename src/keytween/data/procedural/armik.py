@@ -10,6 +10,8 @@ stay continuous; the angles stay within a human range of motion.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from keytween.data.procedural.body import COLLARS, ELBOWS, OFFSETS, SHOULDERS, WRISTS
@@ -24,7 +26,8 @@ _HIGH = np.array([3.1, 1.2, 3.1, 2.6])
 _PULL = 2e-4
 # The elbow goal's weight against the wrist's (a factor on its distances).
 _ELBOW_WEIGHT = 0.4
-_ITERATIONS = 20
+_ITERATIONS = 24
+_FINAL = 6
 
 
 def chest_frames(track: Track) -> tuple[np.ndarray, np.ndarray]:
@@ -106,38 +109,38 @@ def reach_to(
     goal = (inverse @ (target[active] - position[active])[..., None])[..., 0]
     if elbow is not None:
         elbow_goal = (inverse @ (np.broadcast_to(elbow, target.shape)[active] - position[active])[..., None])[..., 0]
-        goal = np.concatenate([goal, _ELBOW_WEIGHT * elbow_goal], -1)
     own = np.concatenate([track.body[:, SHOULDERS[side], :], track.body[:, ELBOWS[side], 1:2]], -1)
     prefer = own if prefer is None else np.broadcast_to(np.asarray(prefer, dtype=np.float64), (frames, 4))
     prefer = prefer[active]
     arm = _Arm(track.body[active], side)
 
-    def reached(q: np.ndarray) -> np.ndarray:
+    def residual(q: np.ndarray, soft: float) -> np.ndarray:
+        """What is left to reach: the wrist's miss, then (scaled by `soft`) the elbow's."""
         at, wrist = arm.joints(q)
-        return wrist if elbow is None else np.concatenate([wrist, _ELBOW_WEIGHT * at], -1)
-
-    def cost(points: np.ndarray, q: np.ndarray) -> np.ndarray:
-        return ((goal - points) ** 2).sum(-1) + _PULL * ((q - prefer) ** 2).sum(-1)
+        if elbow is None:
+            return goal - wrist
+        return np.concatenate([goal - wrist, math.sqrt(soft) * _ELBOW_WEIGHT * (elbow_goal - at)], -1)
 
     q = np.clip(prefer.copy(), _LOW, _HIGH)
     damping = np.full((len(active), 1, 1), 1e-3)
     step = 1e-5
-    points = reached(q)
-    current = cost(points, q)
-    for _ in range(_ITERATIONS):
-        jacobian = np.moveaxis((reached(q + step * np.eye(4)[:, None]) - points) / step, 0, -1)
+    for iteration in range(_ITERATIONS):
+        # The preferred pose and the elbow's goal choose the solution; the last iterations then meet the
+        # wrist's target exactly wherever it can be reached.
+        soft = 1.0 if iteration < _ITERATIONS - _FINAL else 1e-4
+        pull = _PULL * soft
+        miss = residual(q, soft)
+        current = (miss**2).sum(-1) + pull * ((q - prefer) ** 2).sum(-1)
+        jacobian = np.moveaxis((miss - residual(q + step * np.eye(4)[:, None], soft)) / step, 0, -1)
         jt = np.swapaxes(jacobian, -1, -2)
-        normal = jt @ jacobian + (_PULL + damping) * np.eye(4)
-        rhs = (jt @ (goal - points)[..., None])[..., 0] - _PULL * (q - prefer)
+        normal = jt @ jacobian + (pull + damping) * np.eye(4)
+        rhs = (jt @ miss[..., None])[..., 0] - pull * (q - prefer)
         delta = np.linalg.solve(normal, rhs[..., None])[..., 0]
         delta *= np.minimum(1.0, 0.4 / np.maximum(np.abs(delta).max(-1, keepdims=True), 1e-12))
         trial = np.clip(q + delta, _LOW, _HIGH)
-        trial_points = reached(trial)
-        trial_cost = cost(trial_points, trial)
+        trial_cost = (residual(trial, soft) ** 2).sum(-1) + pull * ((trial - prefer) ** 2).sum(-1)
         better = trial_cost < current
         q = np.where(better[:, None], trial, q)
-        points = np.where(better[:, None], trial_points, points)
-        current = np.where(better, trial_cost, current)
         damping = np.where(better[:, None, None], damping * 0.3, damping * 10.0).clip(1e-7, 1e3)
     w = weight[active, None]
     track.body[active, SHOULDERS[side], :] = (1 - w) * own[active, :3] + w * q[:, :3]

@@ -149,9 +149,12 @@ def _arm_circles(j, p, fps):
     for side in (0, 1):
         rel = b[:, WRISTS[side], 1:] - b[:, SHOULDERS[side], 1:]  # (up, ahead)
         out = np.abs(b[:, WRISTS[side], 0]) > 0.45
+        if out.sum() < 2:
+            turns.append(0.0)
+            continue
         centre = rel[out].mean(0)
         angle = np.unwrap(np.arctan2(rel[out, 0] - centre[0], rel[out, 1] - centre[1]))
-        turns.append((angle[-1] - angle[0]) / (2 * math.pi) if len(angle) else 0.0)
+        turns.append((angle[-1] - angle[0]) / (2 * math.pi))
     # Forward circles: over the top the hand moves forward, the angle (from ahead towards up) falls.
     sign = -1.0 if p["direction"] == "forward" else 1.0
     ok = all(sign * t > p["count"] - 0.6 for t in turns)
