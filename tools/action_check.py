@@ -5,6 +5,13 @@ split. Motions are then generated (no keyframes) for the captions of single-acti
 with their own captions and once with the captions shuffled among them, and classified:
 
     python tools/action_check.py --model src/keytween/assets/model --per-family 4
+
+With --physical, each family that has a physical check (keytween.data.procedural.checks_arms: a punch
+reaches out fast with the named hand, a kick lifts that ankle...) is checked instead: fresh single-action
+clips are generated, and the check is run on each clip itself (the calibration: it should pass) and on
+a motion generated for one of its captions (its length, no keyframes):
+
+    python tools/action_check.py --physical --per-family 3 [--families punch,kick,clap]
 """
 
 from __future__ import annotations
@@ -23,7 +30,12 @@ def main() -> None:
     parser.add_argument("--length", type=int, default=120, help="frames per generated motion")
     parser.add_argument("--steps", type=int, default=50)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--physical", action="store_true", help="physical checks of generated motions instead")
+    parser.add_argument("--families", default=None, help="with --physical: comma-separated families (default all)")
     args = parser.parse_args()
+    if args.physical:
+        physical(args)
+        return
 
     from keytween.data.corpus import NearestCentroid, clip_statistics, load_builtin
     from keytween.features import joints_to_features
@@ -87,6 +99,35 @@ def main() -> None:
         "length": args.length,
     }
     print(json.dumps(result, indent=2))
+
+
+def physical(args: argparse.Namespace) -> None:
+    """Pass rates of the physical checks by family: on fresh procedural clips and on generated motions."""
+    from keytween.data.corpus import generate_clip
+    from keytween.data.procedural.checks_arms import CHECKS, check
+    from keytween.pipeline import MotionGenerator
+    from keytween.sampling import SamplingConfig
+
+    families = args.families.split(",") if args.families else list(CHECKS)
+    unknown = sorted(set(families) - set(CHECKS))
+    if unknown:
+        raise SystemExit(f"no physical check for {', '.join(unknown)}; known: {', '.join(CHECKS)}")
+    generator = MotionGenerator(args.model)
+    started = time.perf_counter()
+    rows = {}
+    for index, family in enumerate(families):
+        clip_passes, generated_passes = 0, 0
+        for k in range(args.per_family):
+            clip = generate_clip(np.random.default_rng([args.seed, index, k]), [family])
+            clip_passes += check(family, clip.joints, clip.params[0], clip.fps)[0]
+            sampling = SamplingConfig(steps=args.steps)
+            texts, frames = [clip.captions[0]], len(clip.joints)
+            motion = generator.generate(texts, length=frames, seed=args.seed + k, sampling=sampling).motions[0]
+            generated_passes += check(family, motion.joints, clip.params[0], motion.fps)[0]
+        rows[family] = {"clips": clip_passes / args.per_family, "generated": generated_passes / args.per_family}
+    total = np.mean([row["generated"] for row in rows.values()])
+    print(json.dumps({"per_family": args.per_family, "families": rows, "generated_mean": float(total),
+                      "seconds": round(time.perf_counter() - started, 1), "steps": args.steps}, indent=2))  # fmt: skip
 
 
 if __name__ == "__main__":

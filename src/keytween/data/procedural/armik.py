@@ -155,6 +155,14 @@ def body_points(track: Track, lateral: np.ndarray, height: np.ndarray, ahead: np
     return np.stack([xz[:, 0], height, xz[:, 1]], -1)
 
 
+def shoulder_positions(track: Track, side: int) -> np.ndarray:
+    """World shoulder positions (T, 3) of a track as the rig poses it."""
+    rotation, position = chest_frames(track)
+    collar = _joint_rotation(track.body, COLLARS[side])
+    at = OFFSETS[COLLARS[side]] + collar @ OFFSETS[SHOULDERS[side]]
+    return position + (rotation @ at[..., None])[..., 0]
+
+
 def wrist_positions(track: Track, side: int) -> np.ndarray:
     """World wrist positions (T, 3) of a track, from the numpy arm chain (what FK gives)."""
     rotation, position = chest_frames(track)

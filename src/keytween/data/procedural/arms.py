@@ -12,7 +12,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from keytween.data.procedural.armik import body_points, reach_to, wrist_positions
+from keytween.data.procedural.armik import body_points, reach_to, shoulder_positions, wrist_positions
 from keytween.data.procedural.body import (
     COLLARS,
     EDGE_SECONDS,
@@ -55,13 +55,14 @@ def _bob(track: Track, ctx: ActionContext) -> np.ndarray:
     return track.root_y - ctx.style.height
 
 
-def aim(track: Track, side: int, level: np.ndarray, direction: np.ndarray, ctx: ActionContext) -> None:
+def aim(track: Track, side: int, level: np.ndarray, direction: np.ndarray) -> None:
     """Straighten arm `side` along a direction (T, 3) given as (left, up, ahead) in the pelvis's frame."""
     direction = np.broadcast_to(direction, (track.frames, 3))
     direction = direction / np.linalg.norm(direction, axis=-1, keepdims=True)
-    shoulder = body_points(track, SIDE[side] * 0.17, shoulder_height(ctx) + _bob(track, ctx), -0.02)
-    reach = in_world(track.heading, direction[:, 0], direction[:, 2]) * 0.6
-    target = shoulder + np.stack([reach[:, 0], 0.6 * direction[:, 1], reach[:, 1]], -1)
+    # Aimed beyond the arm's reach from where the shoulder is (the trunk may lean): the arm straightens.
+    shoulder = shoulder_positions(track, side)
+    reach = in_world(track.heading, direction[:, 0], direction[:, 2]) * 0.65
+    target = shoulder + np.stack([reach[:, 0], 0.65 * direction[:, 1], reach[:, 1]], -1)
     reach_to(track, side, target, level)
 
 
@@ -111,7 +112,7 @@ def point(ctx: ActionContext) -> Segment:
         "side": np.array([SIDE[side], 0.05, 0.2]),
         "up": np.array([0.25 * SIDE[side], 1.0, 0.3]),
     }[direction]
-    aim(track, side, level, vector, ctx)
+    aim(track, side, level, vector)
     if direction == "side":
         track.body[:, HEAD, 1] += 0.55 * SIDE[side] * level
         track.body[:, NECK, 1] += 0.25 * SIDE[side] * level
@@ -232,7 +233,7 @@ def reach(ctx: ActionContext) -> Segment:
     for side in sides:
         vector = {"forward": [0.15 * SIDE[side], 0.0, 1.0], "up": [0.12 * SIDE[side], 1.0, 0.1],
                   "side": [SIDE[side], 0.2, 0.1]}[direction]  # fmt: skip
-        aim(track, side, level, np.asarray(vector), ctx)
+        aim(track, side, level, np.asarray(vector))
         if direction != "side":
             track.body[:, COLLARS[side], 1] -= 0.2 * level  # the shoulder blade slides forward: a longer reach
     params = {"hand": hand, "direction": SIDE_NAMES[sides[0]] if direction == "side" else direction}
@@ -381,7 +382,7 @@ def arm_circles(ctx: ActionContext) -> Segment:
     up = radius * (np.cos(phase) - 1.0) * ramp + 0.05
     ahead = turn * radius * np.sin(phase) * ramp
     for side in (LEFT, RIGHT):
-        aim(track, side, level, np.stack([np.full(track.frames, SIDE[side]), up, ahead], -1), ctx)
+        aim(track, side, level, np.stack([np.full(track.frames, SIDE[side]), up, ahead], -1))
     return Segment("arm_circles", track, {"direction": direction, "size": size, "count": count})
 
 
