@@ -11,6 +11,7 @@ stay continuous; the angles stay within a human range of motion.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -26,7 +27,7 @@ _HIGH = np.array([3.1, 1.2, 3.1, 2.6])
 _PULL = 2e-4
 # The elbow goal's weight against the wrist's (a factor on its distances).
 _ELBOW_WEIGHT = 0.4
-_ITERATIONS = 24
+_ITERATIONS = 20
 _FINAL = 6
 
 
@@ -57,25 +58,65 @@ def _chain(body: np.ndarray, side: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 class _Arm:
-    """The wrist of one arm in the chest's frame as a function of q (shoulder angles, elbow bend), the
-    collar and the elbow's other angles held as they are."""
+    """The wrists of arms in the chest's frame as a function of q (shoulder angles, elbow bend), one row
+    per (frame, arm), the collars and the elbows' other angles held as they are."""
 
-    def __init__(self, body: np.ndarray, side: int) -> None:
-        self.mirror = 1.0 if side == 0 else -1.0
-        self.collar = _joint_rotation(body, COLLARS[side])
-        self.shoulder_at = OFFSETS[COLLARS[side]] + self.collar @ OFFSETS[SHOULDERS[side]]
-        self.elbow_xz = body[:, ELBOWS[side], [0, 2]]
-        self.upper_bone, self.fore_bone = OFFSETS[ELBOWS[side]], OFFSETS[WRISTS[side]]
+    def __init__(self, body: np.ndarray, sides: np.ndarray) -> None:
+        self.mirror = np.where(sides == 0, 1.0, -1.0)
+        rows = np.arange(len(sides))
+        collar_angles = np.stack([body[:, COLLARS[0]], body[:, COLLARS[1]]], 1)[rows, sides]
+        both = np.zeros((len(sides), 22, 3))
+        both[:, COLLARS[0]] = collar_angles  # the rig's conventions, mirrored where the side is right
+        both[:, COLLARS[1]] = collar_angles
+        collar = np.stack([_joint_rotation(both, COLLARS[0]), _joint_rotation(both, COLLARS[1])], 1)
+        self.collar = collar[rows, sides]
+        offsets = np.asarray(OFFSETS)
+        self.shoulder_at = (
+            offsets[np.array(COLLARS)[sides]] + (self.collar @ offsets[np.array(SHOULDERS)[sides]][..., None])[..., 0]
+        )
+        elbows = np.stack([body[:, ELBOWS[0]], body[:, ELBOWS[1]]], 1)[rows, sides]
+        self.elbow_xz = elbows[:, [0, 2]]
+        self.upper_bone = offsets[np.array(ELBOWS)[sides]]
+        self.fore_bone = offsets[np.array(WRISTS)[sides]]
 
     def joints(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Elbow and wrist (..., N, 3) in the chest's frame for q (..., N, 4)."""
+        """Elbow and wrist (N, 3) in the chest's frame for q (N, 4)."""
+        return self.solve_terms(q, False)[:2]
+
+    def solve_terms(self, q: np.ndarray, derivatives: bool = True) -> tuple[np.ndarray, ...]:
+        """Elbow and wrist (N, 3) for q (N, 4) and, with derivatives, their Jacobians (N, 3, 4) in q.
+
+        Each angle turns what lies beyond its joint about that joint's axis at the time it is applied
+        (Euler x, y, z in turn), so a column is axis x (point - pivot) times the sign q maps it with."""
         m = self.mirror
-        shoulder = _euler(-q[..., 0], m * q[..., 1], m * (q[..., 2] - np.pi / 2))
-        elbow = _euler(np.broadcast_to(self.elbow_xz[:, 0], q.shape[:-1]), -m * q[..., 3],
-                       np.broadcast_to(m * self.elbow_xz[:, 1], q.shape[:-1]))  # fmt: skip
+        a, b, c = -q[:, 0], m * q[:, 1], m * (q[:, 2] - np.pi / 2)
+        shoulder = _euler(a, b, c)
+        elbow_x = self.elbow_xz[:, 0]
+        elbow = _euler(elbow_x, -m * q[:, 3], m * self.elbow_xz[:, 1])
         upper = self.collar @ shoulder
-        at = self.shoulder_at + upper @ self.upper_bone
-        return at, at + (upper @ elbow) @ self.fore_bone
+        at = self.shoulder_at + (upper @ self.upper_bone[..., None])[..., 0]
+        wrist = at + ((upper @ elbow) @ self.fore_bone[..., None])[..., 0]
+        if not derivatives:
+            return at, wrist
+        ca, sa, cb, sb = np.cos(a), np.sin(a), np.cos(b), np.sin(b)
+        zeros = np.zeros_like(a)
+        axes = np.stack(
+            [
+                np.broadcast_to(np.array([1.0, 0.0, 0.0]), (len(a), 3)),
+                np.stack([zeros, ca, sa], -1),
+                np.stack([sb, -sa * cb, ca * cb], -1),
+            ],
+            1,
+        )  # (N, 3 angles, 3) in the collar's frame
+        axes = (self.collar[:, None] @ axes[..., None])[..., 0]
+        signs = np.stack([-np.ones_like(m), m, m], -1)
+        arm_from = np.stack([at - self.shoulder_at, wrist - self.shoulder_at], 1)  # (N, 2, 3)
+        turned = signs[:, None, :, None] * np.cross(axes[:, None], arm_from[:, :, None])  # (N, 2, 3, 3)
+        bend_axis = upper @ np.stack([zeros, np.cos(elbow_x), np.sin(elbow_x)], -1)[..., None]
+        bend = -m[:, None] * np.cross(bend_axis[..., 0], wrist - at)
+        jacobian_at = np.concatenate([np.swapaxes(turned[:, 0], -1, -2), np.zeros((len(a), 3, 1))], -1)
+        jacobian_wrist = np.concatenate([np.swapaxes(turned[:, 1], -1, -2), bend[..., None]], -1)
+        return at, wrist, jacobian_at, jacobian_wrist
 
 
 def _euler(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
@@ -88,6 +129,20 @@ def _euler(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
     return out
 
 
+@dataclass
+class Reach:
+    """One arm's goal: its wrist on world targets (T, 3) where weight (T,) is 1, the solved angles blended
+    with the track's own by weight in between. `prefer` (T, 4) or (4,): the preferred shoulder forward
+    raise, twist, side raise and elbow bend (default: the track's own); `elbow` (T, 3): world points the
+    elbow leans towards (a softer goal than the wrist's, which decides where the elbow points)."""
+
+    side: int
+    target: np.ndarray
+    weight: np.ndarray
+    prefer: np.ndarray | None = None
+    elbow: np.ndarray | None = None
+
+
 def reach_to(
     track: Track,
     side: int,
@@ -96,55 +151,70 @@ def reach_to(
     prefer: np.ndarray | None = None,
     elbow: np.ndarray | None = None,
 ) -> None:
-    """Put the wrist of arm `side` on world targets (T, 3) where weight (T,) is 1, blending the solved
-    angles with the track's own by weight in between. `prefer` (T, 4) or (4,): the preferred shoulder
-    forward raise, twist, side raise and elbow bend (default: the track's own); `elbow` (T, 3): world
-    points the elbow leans towards (a softer goal than the wrist's, which decides where the elbow points)."""
-    frames = track.frames
-    active = np.flatnonzero(weight > 1e-6)
-    if not len(active):
-        return
-    rotation, position = chest_frames(track)
-    inverse = np.swapaxes(rotation, -1, -2)[active]
-    goal = (inverse @ (target[active] - position[active])[..., None])[..., 0]
-    if elbow is not None:
-        elbow_goal = (inverse @ (np.broadcast_to(elbow, target.shape)[active] - position[active])[..., None])[..., 0]
-    own = np.concatenate([track.body[:, SHOULDERS[side], :], track.body[:, ELBOWS[side], 1:2]], -1)
-    prefer = own if prefer is None else np.broadcast_to(np.asarray(prefer, dtype=np.float64), (frames, 4))
-    prefer = prefer[active]
-    arm = _Arm(track.body[active], side)
+    """Put the wrist of arm `side` on world targets: see Reach."""
+    reach_all(track, [Reach(side, target, weight, prefer, elbow)])
 
-    def residual(q: np.ndarray, soft: float) -> np.ndarray:
-        """What is left to reach: the wrist's miss, then (scaled by `soft`) the elbow's."""
-        at, wrist = arm.joints(q)
-        if elbow is None:
-            return goal - wrist
-        return np.concatenate([goal - wrist, math.sqrt(soft) * _ELBOW_WEIGHT * (elbow_goal - at)], -1)
+
+def reach_all(track: Track, reaches: list[Reach]) -> None:
+    """Solve several arms' goals (see Reach) together, each arm's angles written into the track."""
+    rotation, position = chest_frames(track)
+    inverse = np.swapaxes(rotation, -1, -2)
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("frame", "side", "goal", "elbow", "scale", "prefer")}
+    for reach in reaches:
+        side = reach.side
+        active = np.flatnonzero(reach.weight > 1e-6)
+        own = np.concatenate([track.body[:, SHOULDERS[side], :], track.body[:, ELBOWS[side], 1:2]], -1)
+        prefer = own if reach.prefer is None else np.broadcast_to(np.asarray(reach.prefer, float), own.shape)
+        local = (inverse @ (reach.target - position)[..., None])[..., 0]
+        elbow = local if reach.elbow is None else (inverse @ (np.broadcast_to(reach.elbow, reach.target.shape)
+                                                             - position)[..., None])[..., 0]  # fmt: skip
+        parts["frame"].append(active)
+        parts["side"].append(np.full(len(active), side))
+        parts["goal"].append(local[active])
+        parts["elbow"].append(elbow[active])
+        parts["scale"].append(np.full(len(active), 0.0 if reach.elbow is None else _ELBOW_WEIGHT))
+        parts["prefer"].append(prefer[active])
+    frame, sides, goal, elbow_goal, scale, prefer = (np.concatenate(parts[k]) for k in parts)
+    if not len(frame):
+        return
+    arm = _Arm(track.body[frame], sides.astype(int))
+
+    def terms(q: np.ndarray, soft: float, derivatives: bool) -> tuple[np.ndarray, np.ndarray | None]:
+        """What is left to reach (the wrist's miss, then the elbow's scaled by `soft`) and its Jacobian."""
+        values = arm.solve_terms(q, derivatives)
+        at, wrist = values[:2]
+        weight = (math.sqrt(soft) * scale)[:, None]
+        miss = np.concatenate([goal - wrist, weight * (elbow_goal - at)], -1)
+        if not derivatives:
+            return miss, None
+        return miss, np.concatenate([values[3], weight[..., None] * values[2]], 1)
 
     q = np.clip(prefer.copy(), _LOW, _HIGH)
-    damping = np.full((len(active), 1, 1), 1e-3)
-    step = 1e-5
+    damping = np.full((len(frame), 1, 1), 1e-3)
     for iteration in range(_ITERATIONS):
         # The preferred pose and the elbow's goal choose the solution; the last iterations then meet the
         # wrist's target exactly wherever it can be reached.
         soft = 1.0 if iteration < _ITERATIONS - _FINAL else 1e-4
         pull = _PULL * soft
-        miss = residual(q, soft)
+        miss, jacobian = terms(q, soft, True)
         current = (miss**2).sum(-1) + pull * ((q - prefer) ** 2).sum(-1)
-        jacobian = np.moveaxis((miss - residual(q + step * np.eye(4)[:, None], soft)) / step, 0, -1)
         jt = np.swapaxes(jacobian, -1, -2)
         normal = jt @ jacobian + (pull + damping) * np.eye(4)
         rhs = (jt @ miss[..., None])[..., 0] - pull * (q - prefer)
         delta = np.linalg.solve(normal, rhs[..., None])[..., 0]
         delta *= np.minimum(1.0, 0.4 / np.maximum(np.abs(delta).max(-1, keepdims=True), 1e-12))
         trial = np.clip(q + delta, _LOW, _HIGH)
-        trial_cost = (residual(trial, soft) ** 2).sum(-1) + pull * ((trial - prefer) ** 2).sum(-1)
+        trial_cost = (terms(trial, soft, False)[0] ** 2).sum(-1) + pull * ((trial - prefer) ** 2).sum(-1)
         better = trial_cost < current
         q = np.where(better[:, None], trial, q)
         damping = np.where(better[:, None, None], damping * 0.3, damping * 10.0).clip(1e-7, 1e3)
-    w = weight[active, None]
-    track.body[active, SHOULDERS[side], :] = (1 - w) * own[active, :3] + w * q[:, :3]
-    track.body[active, ELBOWS[side], 1] = (1 - w[:, 0]) * own[active, 3] + w[:, 0] * q[:, 3]
+    start = 0
+    for reach, active in zip(reaches, parts["frame"], strict=True):
+        solved, start = q[start : start + len(active)], start + len(active)
+        w = reach.weight[active, None]
+        shoulder, elbow_joint = SHOULDERS[reach.side], ELBOWS[reach.side]
+        track.body[active, shoulder, :] = (1 - w) * track.body[active, shoulder, :] + w * solved[:, :3]
+        track.body[active, elbow_joint, 1] = (1 - w[:, 0]) * track.body[active, elbow_joint, 1] + w[:, 0] * solved[:, 3]
 
 
 def body_points(track: Track, lateral: np.ndarray, height: np.ndarray, ahead: np.ndarray) -> np.ndarray:

@@ -12,7 +12,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from keytween.data.procedural.armik import body_points, reach_to, shoulder_positions, wrist_positions
+from keytween.data.procedural.armik import Reach, body_points, reach_all, reach_to, shoulder_positions, wrist_positions
 from keytween.data.procedural.body import (
     COLLARS,
     EDGE_SECONDS,
@@ -55,15 +55,16 @@ def _bob(track: Track, ctx: ActionContext) -> np.ndarray:
     return track.root_y - ctx.style.height
 
 
-def aim(track: Track, side: int, level: np.ndarray, direction: np.ndarray) -> None:
-    """Straighten arm `side` along a direction (T, 3) given as (left, up, ahead) in the pelvis's frame."""
+def aim(track: Track, side: int, level: np.ndarray, direction: np.ndarray) -> Reach:
+    """The goal (for reach_all) that straightens arm `side` along a direction (T, 3) given as (left, up,
+    ahead) in the pelvis's frame."""
     direction = np.broadcast_to(direction, (track.frames, 3))
     direction = direction / np.linalg.norm(direction, axis=-1, keepdims=True)
     # Aimed beyond the arm's reach from where the shoulder is (the trunk may lean): the arm straightens.
     shoulder = shoulder_positions(track, side)
     reach = in_world(track.heading, direction[:, 0], direction[:, 2]) * 0.65
     target = shoulder + np.stack([reach[:, 0], 0.65 * direction[:, 1], reach[:, 1]], -1)
-    reach_to(track, side, target, level)
+    return Reach(side, target, level)
 
 
 # ------------------------------------------------------------------------------------- clap
@@ -88,8 +89,7 @@ def clap(ctx: ActionContext) -> Segment:
     gap = spline(t, np.array(keys), np.array(gaps))
     y = (shoulder_height(ctx) - 0.22 if height == "chest" else shoulder_height(ctx) + 0.3) + _bob(track, ctx)
     ahead = 0.3 if height == "chest" else 0.22
-    for side in (LEFT, RIGHT):
-        reach_to(track, side, body_points(track, SIDE[side] * gap, y, ahead), level)
+    reach_all(track, [Reach(side, body_points(track, SIDE[side] * gap, y, ahead), level) for side in (LEFT, RIGHT)])
     track.body[:, NECK, 0] += 0.08 * level
     return Segment("clap", track, {"count": count, "height": height})
 
@@ -112,7 +112,7 @@ def point(ctx: ActionContext) -> Segment:
         "side": np.array([SIDE[side], 0.05, 0.2]),
         "up": np.array([0.25 * SIDE[side], 1.0, 0.3]),
     }[direction]
-    aim(track, side, level, vector)
+    reach_all(track, [aim(track, side, level, vector)])
     if direction == "side":
         track.body[:, HEAD, 1] += 0.55 * SIDE[side] * level
         track.body[:, NECK, 1] += 0.25 * SIDE[side] * level
@@ -189,8 +189,7 @@ def catch(ctx: ActionContext) -> Segment:
     up = spline(t, keys, np.array([y0, y0, y0, shoulder_height(ctx) - 0.25, shoulder_height(ctx) - 0.3]))
     gap = spline(t, keys, np.array([0.2, 0.14, 0.08, 0.09, 0.1]))
     level = envelope(t, [(t0, 0.0), (ready, 1.0), (hold, 1.0), (lower, 0.0)])
-    for side in (LEFT, RIGHT):
-        reach_to(track, side, body_points(track, SIDE[side] * gap, up, ahead), level)
+    reach_all(track, [Reach(side, body_points(track, SIDE[side] * gap, up, ahead), level) for side in (LEFT, RIGHT)])
     # The catch's impact: the body gives a little as the hands draw in.
     give = envelope(t, [(caught, 0.0), (drawn, 1.0), (lower, 0.0)])
     track.pelvis[:, 0] += 0.08 * level - 0.06 * give
@@ -230,12 +229,14 @@ def reach(ctx: ActionContext) -> Segment:
         track.body[:, list(SPINE), 2] -= (SIDE[side] * 0.1 * level)[:, None]
         track.root_xz += (SIDE[side] * 0.04 * level)[:, None] * leftward(h)
         track.body[:, COLLARS[side], 2] += 0.15 * level
+    goals = []
     for side in sides:
-        vector = {"forward": [0.15 * SIDE[side], 0.0, 1.0], "up": [0.12 * SIDE[side], 1.0, 0.1],
-                  "side": [SIDE[side], 0.2, 0.1]}[direction]  # fmt: skip
-        aim(track, side, level, np.asarray(vector))
         if direction != "side":
             track.body[:, COLLARS[side], 1] -= 0.2 * level  # the shoulder blade slides forward: a longer reach
+        vector = {"forward": [0.15 * SIDE[side], 0.0, 1.0], "up": [0.12 * SIDE[side], 1.0, 0.1],
+                  "side": [SIDE[side], 0.2, 0.1]}[direction]  # fmt: skip
+        goals.append(aim(track, side, level, np.asarray(vector)))
+    reach_all(track, goals)
     params = {"hand": hand, "direction": SIDE_NAMES[sides[0]] if direction == "side" else direction}
     return Segment("reach", track, params)
 
@@ -272,8 +273,7 @@ def _push_or_pull(ctx: ActionContext, family: str) -> Segment:
     track.pelvis[:, 0] += sign * 0.12 * effort
     track.root_y -= 0.03 * effort
     y = shoulder_height(ctx) - 0.12 - 0.03 * effort
-    for side in (LEFT, RIGHT):
-        reach_to(track, side, body_points(track, SIDE[side] * 0.2, y, path), level)
+    reach_all(track, [Reach(side, body_points(track, SIDE[side] * 0.2, y, path), level) for side in (LEFT, RIGHT)])
     return Segment(family, track, {"count": count})
 
 
@@ -291,9 +291,9 @@ def pull(ctx: ActionContext) -> Segment:
 def carry_pose(track: Track, ctx: ActionContext, level: np.ndarray, width: float, height: str) -> None:
     """Both hands on the sides of a box held in front (at the waist or the chest), riding with the body."""
     y = ctx.style.height + (0.12 if height == "waist" else 0.3) + _bob(track, ctx)
-    for side in (LEFT, RIGHT):
-        reach_to(track, side, body_points(track, SIDE[side] * width / 2, y, 0.3), level,
-                 prefer=np.array([0.6, -0.2, 0.2, 1.3]))  # fmt: skip
+    prefer = np.array([0.6, -0.2, 0.2, 1.3])
+    reach_all(track, [Reach(side, body_points(track, SIDE[side] * width / 2, y, 0.3), level, prefer)
+                      for side in (LEFT, RIGHT)])  # fmt: skip
 
 
 def carry(ctx: ActionContext) -> Segment:
@@ -330,9 +330,9 @@ def carry(ctx: ActionContext) -> Segment:
         bottom = int(np.argmax(bend))
         for _ in range(2):  # come down as far as it takes for the hands to reach the box
             posed = replace(track, body=track.body.copy())
-            for side in (LEFT, RIGHT):
-                reach_to(posed, side, body_points(posed, SIDE[side] * width / 2, y, ahead), level,
-                         prefer=np.array([0.8, -0.2, 0.2, 0.8]))  # fmt: skip
+            prefer = np.array([0.8, -0.2, 0.2, 0.8])
+            reach_all(posed, [Reach(side, body_points(posed, SIDE[side] * width / 2, y, ahead), level, prefer)
+                              for side in (LEFT, RIGHT)])  # fmt: skip
             low = min(wrist_positions(posed, side)[bottom, 1] for side in (LEFT, RIGHT))
             if low < 0.2:
                 break
@@ -381,8 +381,8 @@ def arm_circles(ctx: ActionContext) -> Segment:
     ramp = ease(t, first - 0.2, first + 0.3) * (1 - ease(t, first + count * period - 0.3, first + count * period))
     up = radius * (np.cos(phase) - 1.0) * ramp + 0.05
     ahead = turn * radius * np.sin(phase) * ramp
-    for side in (LEFT, RIGHT):
-        aim(track, side, level, np.stack([np.full(track.frames, SIDE[side]), up, ahead], -1))
+    reach_all(track, [aim(track, side, level, np.stack([np.full(track.frames, SIDE[side]), up, ahead], -1))
+                      for side in (LEFT, RIGHT)])  # fmt: skip
     return Segment("arm_circles", track, {"direction": direction, "size": size, "count": count})
 
 
@@ -432,10 +432,12 @@ def punch(ctx: ActionContext) -> Segment:
     track.pelvis[:, 1] += 0.12 * twist
     track.body[:, list(SPINE), 0] += 0.05 * guard[:, None]
     track.body[:, NECK, 0] += 0.1 * guard
+    goals = []
     for side in (LEFT, RIGHT):
         target = body_points(track, lateral[:, side], height[:, side] + _bob(track, ctx), ahead[:, side])
-        reach_to(track, side, target, guard, prefer=np.array([0.5, 0.3, 0.35, 2.0]))
+        goals.append(Reach(side, target, guard, np.array([0.5, 0.3, 0.35, 2.0])))
         track.body[:, WRISTS[side], 0] += 0.2 * guard
+    reach_all(track, goals)
     params = {"hand": hand, "count": count, "kind": kind, "first": SIDE_NAMES[first], "sides": sides}
     return Segment("punch", track, params)
 
@@ -524,8 +526,7 @@ def walk_while(ctx: ActionContext) -> Segment:
             gaps += [0.035, 0.2]
         gap = spline(t, np.array(keys), np.array(gaps))
         y = shoulder_height(ctx) - 0.22 + _bob(track, ctx)
-        for side in (LEFT, RIGHT):
-            reach_to(track, side, body_points(track, SIDE[side] * gap, y, 0.3), level)
+        reach_all(track, [Reach(side, body_points(track, SIDE[side] * gap, y, 0.3), level) for side in (LEFT, RIGHT)])
         params["count"] = count
     return Segment("walk_while", track, params)
 

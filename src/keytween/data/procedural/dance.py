@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from keytween.data.procedural.armik import body_points, reach_to
+from keytween.data.procedural.armik import Reach, body_points, reach_all
 from keytween.data.procedural.arms import _bob, shoulder_height
 from keytween.data.procedural.body import EDGE_SECONDS, ELBOWS, HEAD, LEFT, RIGHT, SHOULDERS, SIDE, SPINE
 from keytween.data.procedural.pieces import root_from_feet, swing_foot
@@ -44,16 +44,18 @@ def dance(ctx: ActionContext) -> Segment:
         track.body[:, SPINE[1], 2] += 0.1 * amplitude * side
         track.body[:, HEAD, 2] -= 0.08 * side
         y = shoulder_height(ctx) - 0.05 + 0.1 * np.abs(side) + _bob(track, ctx)
-        for arm in (LEFT, RIGHT):
-            reach_to(track, arm, body_points(track, SIDE[arm] * 0.28 + 0.3 * amplitude * side, y, 0.25), level)
+        reach_all(track, [Reach(arm, body_points(track, SIDE[arm] * 0.28 + 0.3 * amplitude * side, y, 0.25), level)
+                          for arm in (LEFT, RIGHT)])  # fmt: skip
     elif kind == "pump":
         both = bool(rng.random() < 0.5)
+        goals = []
         for arm in (LEFT, RIGHT):
             lag = 0.0 if both or arm == LEFT else math.pi
             up = (1 - np.cos(phase + lag)) / 2 * inside
             y = shoulder_height(ctx) + 0.05 + 0.4 * amplitude * up + _bob(track, ctx)
-            reach_to(track, arm, body_points(track, SIDE[arm] * 0.22, y, 0.18 - 0.05 * up), level,
-                     prefer=np.array([0.5, 0.0, 1.0, 1.8]))  # fmt: skip
+            fist = body_points(track, SIDE[arm] * 0.22, y, 0.18 - 0.05 * up)
+            goals.append(Reach(arm, fist, level, np.array([0.5, 0.0, 1.0, 1.8])))
+        reach_all(track, goals)
         track.body[:, HEAD, 0] += 0.08 * (1 - np.cos(phase)) / 2 * inside
     elif kind == "twist":
         swivel = np.sin(phase / 2) * inside

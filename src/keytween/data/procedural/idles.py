@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from keytween.data.procedural.armik import body_points, reach_to
+from keytween.data.procedural.armik import Reach, body_points, reach_all, reach_to
 from keytween.data.procedural.arms import _bob, shoulder_height
 from keytween.data.procedural.body import (
     COLLARS,
@@ -95,11 +95,13 @@ def hands_on_hips(ctx: ActionContext) -> Segment:
     hold = fit_seconds(rng.uniform(1.0, 3.0), 0.8, ctx.max_seconds - 2.5)
     track, t, level = _held(ctx, rng.uniform(0.5, 0.7) / style.tempo, hold, rng.uniform(0.5, 0.7))
     y = ctx.style.height + 0.06
+    goals = []
     for side in (LEFT, RIGHT):
         elbow = body_points(track, SIDE[side] * 0.42, y + 0.22 + _bob(track, ctx), -0.08)
-        reach_to(track, side, body_points(track, SIDE[side] * 0.21, y + _bob(track, ctx), 0.0), level,
-                 prefer=np.array([-0.2, 0.6, 0.75, 1.7]), elbow=elbow)  # fmt: skip
+        hip = body_points(track, SIDE[side] * 0.21, y + _bob(track, ctx), 0.0)
+        goals.append(Reach(side, hip, level, np.array([-0.2, 0.6, 0.75, 1.7]), elbow))
         track.body[:, WRISTS[side], 2] -= 0.3 * level
+    reach_all(track, goals)
     track.body[:, SPINE[2], 0] -= 0.04 * level
     _breathe(track, t, rng)
     return Segment("hands_on_hips", track, {"hold": round(hold, 1)})
@@ -112,13 +114,15 @@ def cross_arms(ctx: ActionContext) -> Segment:
     on_top = int(rng.integers(2))
     track, t, level = _held(ctx, rng.uniform(0.6, 0.8) / style.tempo, hold, rng.uniform(0.6, 0.8))
     y = shoulder_height(ctx) - 0.3
+    goals = []
     for side in (LEFT, RIGHT):
         # Each hand tucks by the other arm's elbow; the forearm on top lies a little higher and further out.
         over = side == on_top
         target = body_points(track, -SIDE[side] * 0.14, y + (0.035 if over else 0.0) + _bob(track, ctx),
                              0.2 if over else 0.16)  # fmt: skip
         elbow = body_points(track, SIDE[side] * 0.22, y - 0.06 + _bob(track, ctx), 0.14)
-        reach_to(track, side, target, level, prefer=np.array([0.5, -0.6, 0.3, 2.2]), elbow=elbow)
+        goals.append(Reach(side, target, level, np.array([0.5, -0.6, 0.3, 2.2]), elbow))
+    reach_all(track, goals)
     track.body[:, NECK, 0] -= 0.03 * level
     _breathe(track, t, rng)
     return Segment("cross_arms", track, {"on_top": SIDE_NAMES[on_top], "hold": round(hold, 1)})
