@@ -26,18 +26,20 @@ FAMILIES = (
 # Families whose feet leave the floor (one at a time): steps, kicks, a step-touch.
 STEPPING = {"throw", "carry", "walk_while", "kick", "dance"}
 SEEDS = range(3)
+# Checked too: the bow (gestures), whose deep bow bends the trunk 65-85 degrees.
+CHECKED = FAMILIES + ("bow",)
 
 
 @pytest.fixture(scope="module")
 def clips():
     return {
-        (family, seed): generate_clip(np.random.default_rng(seed), [family]) for family in FAMILIES for seed in SEEDS
+        (family, seed): generate_clip(np.random.default_rng(seed), [family]) for family in CHECKED for seed in SEEDS
     }
 
 
 def test_families_are_registered_with_checks():
     assert set(FAMILIES) <= set(ACTION_GENERATORS)
-    assert set(FAMILIES) <= set(CHECKS)
+    assert set(CHECKED) <= set(CHECKS)
 
 
 @pytest.mark.parametrize("family", FAMILIES)
@@ -72,7 +74,7 @@ def test_toes_are_still_at_both_edges(family):
         assert np.abs(toe[:edge] - toe[0]).max() < 1e-9 and np.abs(toe[-edge:] - toe[-1]).max() < 1e-9
 
 
-@pytest.mark.parametrize("family", FAMILIES)
+@pytest.mark.parametrize("family", CHECKED)
 def test_each_family_passes_its_own_check(clips, family):
     for seed in SEEDS:
         clip = clips[family, seed]
@@ -80,10 +82,11 @@ def test_each_family_passes_its_own_check(clips, family):
         assert passed, (seed, clip.params[0], measured)
 
 
-def _mirrored(params: dict) -> dict | None:
-    swap = {"left": "right", "right": "left"}
+def _contrary(params: dict) -> dict | None:
+    """The parameters with their sides (or a bow's depth) swapped, if they have any."""
+    swap = {"left": "right", "right": "left", "slight": "deep", "deep": "slight"}
     out, changed = dict(params), False
-    for key in ("hand", "leg", "direction"):
+    for key in ("hand", "leg", "direction", "depth"):
         if params.get(key) in swap:
             out[key], changed = swap[params[key]], True
     if "sides" in params and params.get("hand") in swap:
@@ -91,13 +94,13 @@ def _mirrored(params: dict) -> dict | None:
     return out if changed else None
 
 
-@pytest.mark.parametrize("family", FAMILIES)
+@pytest.mark.parametrize("family", CHECKED)
 def test_checks_reject_the_other_side_and_standing_still(clips, family):
     still = generate_clip(np.random.default_rng(0), ["idle"]).joints
     for seed in SEEDS:
         clip = clips[family, seed]
         assert not check(family, still, clip.params[0])[0]
-        mirrored = _mirrored(clip.params[0])
+        mirrored = _contrary(clip.params[0])
         if mirrored is not None and family not in {"scratch_head", "check_watch"}:
             assert not check(family, clip.joints, mirrored)[0], (seed, clip.params[0])
 

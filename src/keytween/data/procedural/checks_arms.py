@@ -294,7 +294,8 @@ def _walk_while(j, p, fps):
 
 def _bow(j, p, fps):
     drop = float(j[0, HEAD, 1] - j[:, HEAD, 1].min())
-    return (drop > 0.35) if p["depth"] == "deep" else (0.05 < drop < 0.35), {"head_drop": drop}
+    # Corpus bows drop the head 5-9 cm (slight) and 37-52 cm (deep: the trunk bends 65-85 degrees).
+    return (drop > 0.3) if p["depth"] == "deep" else (0.03 < drop < 0.25), {"head_drop": drop}
 
 
 CHECKS: dict[str, Check] = {
