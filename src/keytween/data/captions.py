@@ -332,50 +332,6 @@ def _raise_arms(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     return _join(head, [("lower", "it again" if arms != "both" else "them again")] if rng.random() < 0.4 else [])
 
 
-def _punch(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
-    hand, count = p["hand"], p["count"]
-    if not detail:
-        return [_pick(rng, [("punch", ""), ("throw", "a punch" if count == 1 else "punches"), ("punch", "forward")])]
-    if hand == "alternating":
-        return [
-            _pick(
-                rng,
-                [
-                    ("punch", "with both fists in turn"),
-                    ("throw", f"{number_word(count)} punches"),
-                    ("box", f"with {number_word(count)} alternating punches"),
-                ],
-            )
-        ]
-    return [
-        _pick(
-            rng,
-            [
-                ("punch", f"forward with the {hand} fist"),
-                ("jab", f"with the {hand} hand {_times(count)}"),
-                ("throw", f"{'a' if count == 1 else number_word(count)} {hand} punch{'' if count == 1 else 'es'}"),
-            ],
-        )
-    ]
-
-
-def _kick(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
-    leg, count, height = p["leg"], p["count"], p["height"]
-    if not detail:
-        return [_pick(rng, [("kick", ""), ("kick", "forward"), ("do", "a kick")])]
-    return [
-        _pick(
-            rng,
-            [
-                ("kick", f"with the {leg} leg"),
-                ("kick", f"{height} with the {leg} foot"),
-                ("do", f"a front kick with the {leg} leg"),
-                ("kick", f"forward {_times(count)}"),
-            ],
-        )
-    ]
-
-
 def _bow(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     if not detail:
         return [_pick(rng, [("bow", ""), ("take", "a bow"), ("bow", "forward")])]
@@ -445,7 +401,7 @@ def _idle(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
 PHRASES: dict[str, Callable[[dict, np.random.Generator, bool], Phrase]] = {
     "walk": _walk, "jog": _jog, "run": _run, "walk_backward": _walk_backward, "side_step": _side_step,
     "turn": _turn, "jump_forward": _jump_forward, "jump_in_place": _jump_in_place, "hop": _hop, "squat": _squat,
-    "sit": _sit, "kneel": _kneel, "wave": _wave, "raise_arms": _raise_arms, "punch": _punch, "kick": _kick,
+    "sit": _sit, "kneel": _kneel, "wave": _wave, "raise_arms": _raise_arms,
     "bow": _bow, "stretch": _stretch, "pick_up": _pick_up, "idle": _idle,
 }  # fmt: skip
 
@@ -514,6 +470,7 @@ def mentions_in_order(caption: str, families: Sequence[str]) -> bool:
     return True
 
 
+# The arm, idle and dance families (punch and kick among them) have their phrases in captions_arms.
 from keytween.data.captions_arms import register as _register_arms  # noqa: E402
 
 _register_arms(VERBS, FAMILY_KEYWORDS, PHRASES)
