@@ -190,3 +190,12 @@ def test_actions_compose_into_sequences_with_while_and_counts(clips):
         params = {"count": count, "height": "chest"}
         texts = [t for k in range(20) for t in describe(np.random.default_rng(k), [("clap", params)])]
         assert any(word in t for t in texts)
+
+
+def test_standing_idles_pass_their_check_and_walking_fails_it():
+    for seed in range(6):
+        clip = generate_clip(np.random.default_rng(seed), ["idle"])
+        passed, measured = check("idle", clip.joints, clip.params[0])
+        assert passed and measured["drift"] < 0.1, (clip.params[0], measured)
+    walking = generate_clip(np.random.default_rng(0), ["walk"]).joints
+    assert not any(check("idle", walking, {"kind": kind})[0] for kind in ("still", "look", "shift"))

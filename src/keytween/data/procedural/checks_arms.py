@@ -34,6 +34,15 @@ def body_frame(joints: np.ndarray, per_frame: bool = False) -> np.ndarray:
     return np.stack([(offset * left[:, None]).sum(-1), joints[..., 1], (offset * ahead[:, None]).sum(-1)], -1)
 
 
+def _pelvis_travel(joints: np.ndarray) -> np.ndarray:
+    """The pelvis's ground displacement (T, 2) from the first frame: (to the left, ahead) as it faced then."""
+    across = joints[0, 1, [0, 2]] - joints[0, 2, [0, 2]]
+    left = across / np.linalg.norm(across)
+    ahead = np.array([-left[1], left[0]])
+    offset = joints[:, 0, [0, 2]] - joints[0, 0, [0, 2]]
+    return np.stack([offset @ left, offset @ ahead], -1)
+
+
 def _speed(points: np.ndarray, fps: float) -> np.ndarray:
     return np.linalg.norm(np.diff(points, axis=0), axis=-1) * fps
 
@@ -269,7 +278,7 @@ def _head_gesture(j, p, fps):
 
 def _dance(j, p, fps):
     b = body_frame(j)
-    drift = float(np.linalg.norm(b[:, PELVIS, [0, 2]] - b[0, PELVIS, [0, 2]], axis=-1).max())
+    drift = float(np.linalg.norm(_pelvis_travel(j), axis=-1).max())
     bounce = _strokes(-np.diff(b[:, PELVIS, 1]) * fps, 0.02, 0.06)  # the knees give on every beat
     hands = float(sum(np.linalg.norm(np.diff(j[:, w], axis=0), axis=-1).sum() for w in WRISTS))
     ok = drift < 0.5 and bounce >= p["beats"] - 2 and hands > 1.0
@@ -298,13 +307,33 @@ def _bow(j, p, fps):
     return (drop > 0.3) if p["depth"] == "deep" else (0.03 < drop < 0.25), {"head_drop": drop}
 
 
+def _idle(j, p, fps):
+    """Standing: still (the pelvis within 10 cm, the hands at rest), looking around (the head turns both
+    ways) or shifting the weight (the pelvis sways sideways both ways), the feet never leaving the floor."""
+    b = body_frame(j)
+    travel = _pelvis_travel(j)
+    drift = float(np.linalg.norm(travel, axis=-1).max())
+    hands = float(np.linalg.norm(j[:, WRISTS] - j[:1, WRISTS], axis=-1).max())
+    grounded = bool(j[:, TOES, 1].max() < 0.05)
+    look = b[:, HEAD, 0] - b[:, NECK, 0] - (b[0, HEAD, 0] - b[0, NECK, 0])
+    sway = travel[:, 0]
+    measured = {"drift": drift, "hands": hands, "look": float(np.abs(look).max()), "sway": float(np.abs(sway).max())}
+    if p["kind"] == "still":
+        ok = drift < 0.1 and hands < 0.1 and measured["look"] < 0.01
+    elif p["kind"] == "look":
+        ok = drift < 0.1 and look.max() > 0.01 and look.min() < -0.01
+    else:
+        ok = drift < 0.15 and sway.max() > 0.02 and sway.min() < -0.02
+    return bool(ok and grounded), measured
+
+
 CHECKS: dict[str, Check] = {
     "clap": _clap, "point": _point, "throw": _throw, "catch": _catch, "reach": _reach,
     "push": lambda j, p, fps: _push_pull(j, p, fps, "push"), "pull": lambda j, p, fps: _push_pull(j, p, fps, "pull"),
     "carry": _carry, "arm_circles": _arm_circles, "punch": _punch, "kick": _kick, "shrug": _shrug,
     "scratch_head": _scratch_head, "hands_on_hips": _hands_on_hips, "cross_arms": _cross_arms,
     "check_watch": _check_watch, "salute": _salute, "head_gesture": _head_gesture, "dance": _dance,
-    "walk_while": _walk_while, "bow": _bow,
+    "walk_while": _walk_while, "bow": _bow, "idle": _idle,
 }  # fmt: skip
 
 
