@@ -199,3 +199,13 @@ def test_standing_idles_pass_their_check_and_walking_fails_it():
         assert passed and measured["drift"] < 0.1, (clip.params[0], measured)
     walking = generate_clip(np.random.default_rng(0), ["walk"]).joints
     assert not any(check("idle", walking, {"kind": kind})[0] for kind in ("still", "look", "shift"))
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_actions_fit_the_time_they_may_take(family):
+    """With the whole clip's 10 s to fill, no action takes more (the corpus's clips are 2-10 s)."""
+    for seed in range(12):
+        rng = np.random.default_rng(200 + seed)
+        style = sample_style(rng)
+        context = ActionContext(rng, style, neutral_stance(np.zeros(2), 0.0, style), max_seconds=10.0)
+        assert ACTION_GENERATORS[family](context).track.frames <= 201

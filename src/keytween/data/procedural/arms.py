@@ -338,9 +338,11 @@ def carry(ctx: ActionContext) -> Segment:
                 break
             track.root_y -= float(np.clip(low - 0.17, 0.0, 0.15)) * bend
         track = posed
+        if kind == "lift_walk" and ctx.max_seconds - t[-1] < 4.5:
+            kind = params["kind"] = "lift"  # no time left to walk with it
         if kind == "lift":
             return Segment("carry", track, params)
-        ctx = ActionContext(rng, style, track.end_stance(), max(ctx.max_seconds - t[-1], 2.0), ctx.fps)
+        ctx = ActionContext(rng, style, track.end_stance(), ctx.max_seconds - t[-1], ctx.fps)
         lifted = track
     pace = str(rng.choice(["slow", "normal"]))
     speed = rng.uniform(0.6, 0.85) if pace == "slow" else rng.uniform(0.9, 1.2)
@@ -370,6 +372,7 @@ def arm_circles(ctx: ActionContext) -> Segment:
     size = str(rng.choice(["small", "large"]))
     count = int(rng.integers(3, 9))
     period = (rng.uniform(0.5, 0.75) if size == "small" else rng.uniform(0.9, 1.3)) / style.tempo
+    count = max(2, min(count, int((ctx.max_seconds - 2.4) / period)))  # within the time it may take
     t0 = EDGE_SECONDS
     first = t0 + rng.uniform(0.5, 0.7)
     track, t = ctx.hold(first + count * period + rng.uniform(0.5, 0.7) + EDGE_SECONDS)
