@@ -218,8 +218,10 @@ def test_segments_lie_between_adjacent_keyframes_and_short_ones_are_widened_to_a
 def test_ss_similarity_of_a_motion_with_itself_is_one(evaluator, clips):
     keys = [np.array([0, 2, 40, len(c) - 1]) for c in clips]
     assert ss_similarity(evaluator, clips, clips, keys, 20.0) == pytest.approx(1.0, abs=1e-9)
-    starts = [clip[:60] for clip in clips]
-    other = ss_similarity(evaluator, starts, starts[1:] + starts[:1], [np.array([0, 30, 59])] * 4, 20.0)
+    frames = min(60, *(len(clip) for clip in clips))  # corpus clips last 2 s (41 frames) or more
+    starts = [clip[:frames] for clip in clips]
+    keys = [np.array([0, frames // 2, frames - 1])] * 4
+    other = ss_similarity(evaluator, starts, starts[1:] + starts[:1], keys, 20.0)
     assert other < 0.99
 
 
