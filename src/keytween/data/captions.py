@@ -12,6 +12,8 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from keytween.data import captions_body
+
 # base form -> (third person singular, gerund)
 VERBS: dict[str, tuple[str, str]] = {
     "walk": ("walks", "walking"), "stroll": ("strolls", "strolling"), "take": ("takes", "taking"),
@@ -448,6 +450,7 @@ PHRASES: dict[str, Callable[[dict, np.random.Generator, bool], Phrase]] = {
     "sit": _sit, "kneel": _kneel, "wave": _wave, "raise_arms": _raise_arms, "punch": _punch, "kick": _kick,
     "bow": _bow, "stretch": _stretch, "pick_up": _pick_up, "idle": _idle,
 }  # fmt: skip
+captions_body.register(VERBS, FAMILY_KEYWORDS, PHRASES)
 
 
 def _render(phrase: Phrase, form: int) -> str:

@@ -24,6 +24,18 @@ from keytween.data.procedural.gestures import bow, idle, kick, pick_up, punch, r
 from keytween.data.procedural.jumps import hop, jump_forward, jump_in_place
 from keytween.data.procedural.locomotion import jog, run, side_step, turn, walk, walk_backward
 from keytween.data.procedural.lowering import kneel, sit, squat
+from keytween.data.procedural.paths import (
+    spin,
+    start_walking,
+    stop_and_go,
+    walk_backward_curve,
+    walk_circle,
+    walk_curve,
+    walk_diagonal,
+    walk_sideways,
+    walk_stop,
+    zigzag,
+)
 from keytween.data.procedural.rig import track_joints
 from keytween.data.procedural.tracks import ActionContext, Segment, crossfade, neutral_stance, sample_style
 
@@ -34,6 +46,10 @@ ACTION_GENERATORS: dict[str, Generator] = {
     "jump_forward": jump_forward, "jump_in_place": jump_in_place, "hop": hop, "squat": squat, "sit": sit,
     "kneel": kneel, "wave": wave, "raise_arms": raise_arms, "punch": punch, "kick": kick, "bow": bow,
     "stretch": stretch, "pick_up": pick_up, "idle": idle,
+    # Whole body, legs and locomotion (paths, legwork, floorwork; captions in captions_body).
+    "walk_circle": walk_circle, "walk_curve": walk_curve, "zigzag": zigzag, "walk_diagonal": walk_diagonal,
+    "stop_and_go": stop_and_go, "walk_stop": walk_stop, "start_walking": start_walking,
+    "walk_sideways": walk_sideways, "walk_backward_curve": walk_backward_curve, "spin": spin,
 }  # fmt: skip
 ACTION_FAMILIES: tuple[str, ...] = tuple(ACTION_GENERATORS)
 

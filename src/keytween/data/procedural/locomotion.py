@@ -17,7 +17,7 @@ from keytween.data.procedural.tracks import ActionContext, Segment, Track
 
 
 @dataclass(frozen=True)
-class _Gait:
+class Gait:
     step_time: float  # seconds between lift-offs of successive steps
     swing: float  # swing duration as a fraction of step_time (> 1 gives flight phases)
     lift: float  # toe clearance (m)
@@ -32,24 +32,24 @@ class _Gait:
     stop: tuple[float, ...] = (0.0,)  # ... of the last steps, the last first (0: the closing step)
 
 
-def _gait(kind: str, speed: float, tempo: float) -> _Gait:
+def gait_for(kind: str, speed: float, tempo: float) -> Gait:
     if kind == "walk":
         # Cadence rises with speed; steps longer than about 0.7 m would outreach this body's legs.
         step = min(float(np.clip(0.6 - 0.15 * (speed - 1.0), 0.48, 0.7)), 0.7 / speed) / tempo
         push = 0.35 + 0.4 * max(speed - 1.1, 0.0)  # a longer stride rolls further onto the toes
-        return _Gait(step, 0.85, 0.1, push, 0.0, 0.02, 0.55, 0.1, 0.0, peak=0.4, stop=(0.0, 0.6))
+        return Gait(step, 0.85, 0.1, push, 0.0, 0.02, 0.55, 0.1, 0.0, peak=0.4, stop=(0.0, 0.6))
     if kind == "jog":
-        return _Gait(0.36 / tempo, 1.3, 0.24, 0.5, 0.04, 0.12, 0.8, 1.2, 0.025, 0.4, (0.45, 0.8), (0.0, 0.5, 0.8))
+        return Gait(0.36 / tempo, 1.3, 0.24, 0.5, 0.04, 0.12, 0.8, 1.2, 0.025, 0.4, (0.45, 0.8), (0.0, 0.5, 0.8))
     if kind == "run":
-        return _Gait(
+        return Gait(
             0.32 / tempo, 1.4, 0.34, 0.6, 0.06, 0.2, 0.9, 1.4, 0.035, 0.35, (0.4, 0.7, 0.9), (0.0, 0.45, 0.7, 0.9)
         )
     if kind == "backward":
-        return _Gait(0.62 / tempo, 0.8, 0.1, 0.15, 0.01, -0.04, 0.4, 0.1, 0.0, stop=(0.0, 0.6))
-    return _Gait(0.48 / tempo, 0.8, 0.09, 0.1, 0.01, 0.0, 0.0, 0.0, 0.0)  # side steps and turns
+        return Gait(0.62 / tempo, 0.8, 0.1, 0.15, 0.01, -0.04, 0.4, 0.1, 0.0, stop=(0.0, 0.6))
+    return Gait(0.48 / tempo, 0.8, 0.09, 0.1, 0.01, 0.0, 0.0, 0.0, 0.0)  # side steps and turns
 
 
-def _length_factors(steps: int, gait: _Gait, pattern: str) -> np.ndarray:
+def length_factors(steps: int, gait: Gait, pattern: str) -> np.ndarray:
     """Per step, how far (in step lengths) the stepping foot lands beyond the previous footfall."""
     if pattern == "together":  # the lead foot steps out, the other one closes beside it
         return np.tile([1.0, 0.0], steps // 2)
@@ -106,12 +106,21 @@ def locomotion_track(
 ) -> Track:
     """Steps along a straight or curving path (or in place, for turns), the pelvis following the feet."""
     rng, style = ctx.rng, ctx.style
-    gait = _gait(kind, speed, style.tempo)
-    period = gait.step_time
-    length = speed * period if step_length is None else step_length
+    gait = gait_for(kind, speed, style.tempo)
+    length = speed * gait.step_time if step_length is None else step_length
     lead = int(rng.integers(2)) if lead is None else lead
-    factors = _length_factors(steps, gait, pattern)
+    factors = length_factors(steps, gait, pattern)
     plan = _step_plan(ctx, travel=travel, turn=turn, step_length=length, factors=factors, pattern=pattern, lead=lead)
+    return stepping_track(ctx, gait, plan, factors, pattern)
+
+
+def stepping_track(
+    ctx: ActionContext, gait: Gait, plan: list[tuple[int, np.ndarray, float]], factors: np.ndarray, pattern: str
+) -> Track:
+    """The track of a step plan ((foot, toe target, yaw target) per step) walked with a gait; factors are
+    the steps' length factors (below 1 while speeding up or slowing down), pattern "alternate" or "together"."""
+    rng, style = ctx.rng, ctx.style
+    period = gait.step_time
     # Steps that speed up or slow down take longer and never fly; so does the closing step.
     ramp = factors if pattern == "alternate" else np.ones(len(factors))
     durations = period * (1.0 + 0.5 * (1.0 - ramp))
@@ -162,7 +171,7 @@ def _forward(
 ) -> tuple[Track, int, float]:
     """Steps forward at a speed: a step count within `steps` that fits the clip, a path turn drawn with
     turn_sample(chance, low, high); returns the track, the step count and the turn."""
-    count = steps_within(ctx, _gait(kind, speed, ctx.style.tempo).step_time, *steps)
+    count = steps_within(ctx, gait_for(kind, speed, ctx.style.tempo).step_time, *steps)
     angle = turn_sample(ctx.rng, *turn)
     return locomotion_track(ctx, kind, speed=speed, turn=angle, steps=count), count, angle
 
@@ -197,7 +206,7 @@ def walk_backward(ctx: ActionContext) -> Segment:
     rng = ctx.rng
     pace = str(rng.choice(["slow", "normal"], p=[0.5, 0.5]))
     speed = rng.uniform(0.4, 0.6) if pace == "slow" else rng.uniform(0.65, 0.9)
-    steps = steps_within(ctx, _gait("backward", speed, ctx.style.tempo).step_time, 3, 8)
+    steps = steps_within(ctx, gait_for("backward", speed, ctx.style.tempo).step_time, 3, 8)
     turn = turn_sample(rng, 0.0, 0.0, 0.0)
     track = locomotion_track(ctx, "backward", speed=speed, travel=math.pi, turn=turn, steps=steps)
     return Segment("walk_backward", track, {"pace": pace, "steps": steps})
@@ -208,7 +217,7 @@ def side_step(ctx: ActionContext) -> Segment:
     rng = ctx.rng
     side = int(rng.integers(2))
     pairs = int(rng.integers(2, 6))
-    period = _gait("side", 1.0, ctx.style.tempo).step_time
+    period = gait_for("side", 1.0, ctx.style.tempo).step_time
     pairs = max(2, min(pairs, int((ctx.max_seconds - 2 * EDGE_SECONDS - 1.0) / (2 * period))))
     width = rng.uniform(0.22, 0.42)
     track = locomotion_track(

@@ -1,0 +1,288 @@
+"""Captions of the whole-body, leg and locomotion families (procedural.paths, legwork and floorwork).
+
+Each family turns its parameters into a verb phrase: a list of (verb, rest) clauses that captions.py
+renders in the third person or as a gerund (so `rest` never holds a finite verb of its own). Sides and
+directions come from the parameters, which the generators measured or chose; `register` adds the verbs,
+keywords and phrase functions to captions.py's tables.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+Clause = tuple[str, str]
+Phrase = list[Clause]
+
+# base form -> (third person singular, gerund)
+VERBS: dict[str, tuple[str, str]] = {
+    "circle": ("circles", "circling"), "curve": ("curves", "curving"), "zigzag": ("zigzags", "zigzagging"),
+    "head": ("heads", "heading"), "stop": ("stops", "stopping"), "halt": ("halts", "halting"),
+    "start": ("starts", "starting"), "begin": ("begins", "beginning"), "set": ("sets", "setting"),
+    "sidestep": ("sidesteps", "sidestepping"), "continue": ("continues", "continuing"),
+    "make": ("makes", "making"), "march": ("marches", "marching"), "skip": ("skips", "skipping"),
+    "lie": ("lies", "lying"), "crawl": ("crawls", "crawling"), "lunge": ("lunges", "lunging"),
+    "stumble": ("stumbles", "stumbling"), "trip": ("trips", "tripping"), "climb": ("climbs", "climbing"),
+    "catch": ("catches", "catching"), "recover": ("recovers", "recovering"), "creep": ("creeps", "creeping"),
+    "mount": ("mounts", "mounting"), "rotate": ("rotates", "rotating"), "travel": ("travels", "traveling"),
+    "jump": ("jumps", "jumping"), "walk": ("walks", "walking"), "step": ("steps", "stepping"),
+    "turn": ("turns", "turning"), "spin": ("spins", "spinning"), "move": ("moves", "moving"),
+    "go": ("goes", "going"), "come": ("comes", "coming"), "stand": ("stands", "standing"),
+    "wait": ("waits", "waiting"), "pause": ("pauses", "pausing"), "back": ("backs", "backing"),
+    "jog": ("jogs", "jogging"), "run": ("runs", "running"), "do": ("does", "doing"), "hop": ("hops", "hopping"),
+    "leap": ("leaps", "leaping"), "sit": ("sits", "sitting"), "get": ("gets", "getting"),
+    "rise": ("rises", "rising"), "kneel": ("kneels", "kneeling"), "balance": ("balances", "balancing"),
+    "lift": ("lifts", "lifting"), "raise": ("raises", "raising"), "hold": ("holds", "holding"),
+    "crouch": ("crouches", "crouching"), "lower": ("lowers", "lowering"), "lean": ("leans", "leaning"),
+    "take": ("takes", "taking"), "stay": ("stays", "staying"), "keep": ("keeps", "keeping"),
+    "pretend": ("pretends", "pretending"), "perform": ("performs", "performing"),
+}  # fmt: skip
+
+# Lower-case substrings of a caption that show the family is mentioned (captions.mentions_in_order).
+KEYWORDS: dict[str, tuple[str, ...]] = {
+    "walk_circle": ("circle", "circular"), "walk_curve": ("curv", "in an arc", "along an arc"),
+    "zigzag": ("zig",), "walk_diagonal": ("diagonal", "at an angle"), "stop_and_go": ("stop", "paus", "halt"),
+    "walk_stop": ("stop", "halt"), "start_walking": ("start", "begin", "set off", "sets off", "setting off"),
+    "walk_sideways": ("sideways", "sidestep", "side"), "walk_backward_curve": ("backward", "backs up", "backing up"),
+    "spin": ("spin", "turn", "circle", "rotat"),
+}  # fmt: skip
+
+_NUMBERS = ("zero", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine", "ten", "eleven", "twelve")
+_PACE = {
+    "slow": ("slowly", "at a slow pace", "leisurely", "unhurriedly"),
+    "normal": ("", "", "at a normal pace", "at a steady pace"),
+    "fast": ("quickly", "briskly", "at a fast pace", "hurriedly"),
+}
+
+
+def _pick(rng: np.random.Generator, options: Sequence):
+    return options[int(rng.integers(len(options)))]
+
+
+def _number(n: int) -> str:
+    return _NUMBERS[n] if 0 <= n < len(_NUMBERS) else str(n)
+
+
+def _times(n: int) -> str:
+    return {1: "once", 2: "twice"}.get(n, f"{_number(n)} times")
+
+
+def _clock(side: str) -> str:
+    """Seen from above, turning left is counter-clockwise."""
+    return "counterclockwise" if side == "left" else "clockwise"
+
+
+def _with(clause: Clause, extra: str) -> Clause:
+    """A clause with a trailing adverb or detail (none if empty)."""
+    return (clause[0], " ".join(w for w in (clause[1], extra) if w))
+
+
+# ------------------------------------------------------------------------------------- paths
+def _walk_circle(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
+    side, portion = p["side"], p["portion"]
+    if not detail:
+        return [
+            _pick(
+                rng,
+                [("walk", "in a circle"), ("walk", "around in a circle"), ("walk", "in a circular path"),
+                 ("circle", "around"), ("go", "round in a circle"), ("walk", "in a big circle")],
+            )
+        ]  # fmt: skip
+    if portion == "full":
+        options = [
+            ("walk", f"in a circle to the {side}"), ("walk", f"in a {_clock(side)} circle"),
+            ("walk", f"a full circle, turning {side}"), ("circle", f"around to the {side}"),
+            ("walk", f"around in a circle {_clock(side)}"), ("make", f"a full circle walking to the {side}"),
+        ]  # fmt: skip
+    elif portion == "half":
+        options = [
+            ("walk", f"in a half circle to the {side}"), ("walk", f"a semicircle, turning {side}"),
+            ("walk", f"half a circle {_clock(side)}"),
+        ]  # fmt: skip
+    else:
+        options = [
+            ("walk", f"three quarters of a circle to the {side}"),
+            ("walk", f"most of a circle, turning {_clock(side)}"),
+        ]
+    return [_with(_pick(rng, options), _pick(rng, _PACE[p["pace"]]))]
+
+
+def _walk_curve(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
+    side = p["side"]
+    if not detail:
+        return [
+            _pick(
+                rng,
+                [("walk", "in a curve"), ("walk", "along a curved path"), ("walk", "in an arc"),
+                 ("walk", "forward on a curving path"), ("curve", "around while walking")],
+            )
+        ]  # fmt: skip
+    bend = "gently" if p["angle"] < 80 else "sharply" if p["angle"] > 120 else ""
+    options = [
+        ("walk", f"in a curve to the {side}"), ("walk", f"forward, curving {bend} to the {side}"),
+        ("walk", f"along an arc that bends to the {side}"), ("curve", f"{bend} to the {side} while walking"),
+        ("walk", f"in a wide arc to the {side}"), ("walk", f"on a path curving {side}"),
+    ]  # fmt: skip
+    return [_with(_pick(rng, options), _pick(rng, _PACE[p["pace"]]))]
+
+
+def _zigzag(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
+    if not detail:
+        return [
+            _pick(
+                rng,
+                [("walk", "in a zigzag"), ("zigzag", "forward"), ("walk", "in a zig-zag pattern"),
+                 ("walk", "forward, zigzagging"), ("move", "forward in a zigzag line")],
+            )
+        ]  # fmt: skip
+    first = p["first"]
+    options = [
+        ("walk", f"in a zigzag, first to the {first}"), ("zigzag", f"forward, starting to the {first}"),
+        ("walk", f"in a zig-zag line, heading {first} first"),
+        ("walk", f"zigzagging forward and changing direction {_times(p['legs'] - 1)}"),
+        ("zigzag", f"{_pick(rng, _PACE[p['pace']])} across the floor"),
+    ]  # fmt: skip
+    return [_pick(rng, options)]
+
+
+def _walk_diagonal(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
+    if not detail:
+        return [_pick(rng, [("walk", "diagonally"), ("walk", "at an angle"), ("walk", "diagonally forward")])]
+    side = p["side"]
+    options = [
+        ("walk", f"diagonally forward to the {side}"), ("walk", f"forward and to the {side} at an angle"),
+        ("head", f"diagonally to the {side}"), ("walk", f"diagonally {side}"),
+        ("walk", f"diagonally toward the front {side}"), ("move", f"diagonally forward and {side}"),
+    ]  # fmt: skip
+    return [_with(_pick(rng, options), _pick(rng, _PACE[p["pace"]]))]
+
+
+def _walk_backward_curve(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
+    if not detail:
+        return [
+            _pick(
+                rng,
+                [("walk", "backward in a curve"), ("walk", "backwards along a curved path"), ("back", "up in an arc"),
+                 ("walk", "backward while turning")],
+            )
+        ]  # fmt: skip
+    side, drift = p["side"], p["drift"]
+    options = [
+        ("walk", f"backward while turning to the {side}"), ("walk", f"backwards, drifting to the {drift}"),
+        ("back", f"up in a curve toward the {drift}"), ("walk", f"backward in an arc, turning {side}"),
+        ("walk", f"backwards, curving toward the {drift}"),
+    ]  # fmt: skip
+    slow = ("slowly", "carefully") if p["pace"] == "slow" else ("", "steadily")
+    return [_with(_pick(rng, options), _pick(rng, slow))]
+
+
+def _stop_and_go(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
+    pace = _pick(rng, _PACE[p["pace"]]) if detail else ""
+    options = [
+        [("walk", f"forward {pace}".strip()), ("stop", "before walking on")],
+        [("walk", "a few steps"), ("pause", "for a moment before walking on")],
+        [("walk", "forward"), ("stop", "briefly before continuing forward")],
+        [("walk", "forward"), ("come", "to a brief stop before setting off again")],
+        [("walk", f"{pace}, stopping once and starting again".strip())],
+        [("walk", "ahead"), ("stop", ""), ("continue", "walking")],
+    ]
+    if detail:
+        seconds = "a second" if p["pause"] < 1.3 else "a couple of seconds"
+        options.append([("walk", "forward"), ("stop", f"for {seconds} before walking again")])
+    return _pick(rng, options)
+
+
+def _walk_stop(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
+    pace = _pick(rng, _PACE[p["pace"]]) if detail else ""
+    options = [
+        [("walk", f"forward {pace}".strip()), ("stop", "")],
+        [("walk", f"a few steps {pace}".strip()), ("come", "to a stop")],
+        [("walk", f"ahead {pace}".strip()), ("halt", "")],
+        [("walk", "forward"), ("stop", "walking")],
+        [("walk", "forward"), ("stop", ""), ("stand", "still")],
+        [("walk", f"{pace}".strip()), ("come", "to a halt")],
+    ]
+    if detail:
+        options.append([("walk", "forward"), ("stop", ""), ("stay", "still for a moment")])
+    return _pick(rng, options)
+
+
+def _start_walking(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
+    pace = _pick(rng, _PACE[p["pace"]]) if detail else ""
+    options = [
+        [("stand", "still"), ("start", f"to walk forward {pace}".strip())],
+        [("wait", "a moment"), ("begin", f"to walk {pace}".strip())],
+        [("stand", "in place"), ("set", f"off walking {pace}".strip())],
+        [("stand", "for a while"), ("start", "walking")],
+        [("start", f"to walk forward {pace} after standing still".strip())],
+    ]
+    if detail:
+        options.append([("stand", "still for a few seconds"), ("start", "to walk ahead")])
+    return _pick(rng, options)
+
+
+def _walk_sideways(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
+    if not detail:
+        return [_pick(rng, [("walk", "sideways"), ("move", "sideways"), ("sidestep", ""), ("step", "to the side")])]
+    side = p["side"]
+    adverb = {
+        "slow": ("slowly", "at a slow pace", "carefully"),
+        "normal": ("", "steadily", "at a normal pace"),
+        "fast": ("quickly", "fast", "briskly", "rapidly"),
+    }[p["pace"]]
+    adv = _pick(rng, adverb)
+    options = [
+        ("walk", f"sideways to the {side} {adv}"), ("step", f"sideways to the {side} {adv}"),
+        ("sidestep", f"{adv} to the {side}"), ("move", f"{adv} to the {side}, stepping sideways"),
+        ("walk", f"{adv} to the {side} side, still facing forward"),
+        ("step", f"to the {side} side {adv}, bringing the feet together after each step"),
+    ]  # fmt: skip
+    clause = _pick(rng, options)
+    return [(clause[0], " ".join(clause[1].split()))]
+
+
+def _spin(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
+    side, angle = p["side"], p["angle"]
+    if not detail:
+        if angle == 270:
+            return [_pick(rng, [("turn", "most of the way around"), ("turn", "three quarters around")])]
+        if angle == 720:
+            return [_pick(rng, [("spin", "around twice"), ("turn", "around two times")])]
+        return [
+            _pick(
+                rng,
+                [("spin", "around"), ("turn", "in a full circle"), ("spin", "in place"),
+                 ("turn", "all the way around"), ("do", "a full turn")],
+            )
+        ]  # fmt: skip
+    if angle == 270:
+        options = [("turn", f"three quarters of the way around to the {side}"), ("turn", f"270 degrees to the {side}")]
+    elif angle == 720:
+        options = [
+            ("spin", f"around twice to the {side}"), ("turn", f"two full circles to the {side}"),
+            ("turn", f"720 degrees {_clock(side)}"),
+        ]  # fmt: skip
+    else:
+        options = [
+            ("spin", f"around to the {side}"), ("turn", f"a full circle to the {side}"),
+            ("turn", f"360 degrees to the {side}"), ("spin", f"{_clock(side)} in place"),
+            ("spin", f"in a full circle, turning {side}"), ("rotate", f"all the way around to the {side}"),
+        ]  # fmt: skip
+    adverb = ("quickly", "fast", "rapidly") if p["pace"] == "quick" else ("slowly", "carefully")
+    return [_with(_pick(rng, options), _pick(rng, adverb))]
+
+
+PHRASES: dict[str, Callable[[dict, np.random.Generator, bool], Phrase]] = {
+    "walk_circle": _walk_circle, "walk_curve": _walk_curve, "zigzag": _zigzag, "walk_diagonal": _walk_diagonal,
+    "stop_and_go": _stop_and_go, "walk_stop": _walk_stop, "start_walking": _start_walking,
+    "walk_sideways": _walk_sideways, "walk_backward_curve": _walk_backward_curve, "spin": _spin,
+}  # fmt: skip
+
+
+def register(verbs: dict, keywords: dict, phrases: dict) -> None:
+    """Add this module's verbs, family keywords and phrase functions to captions.py's tables."""
+    for verb, forms in VERBS.items():
+        verbs.setdefault(verb, forms)
+    keywords.update(KEYWORDS)
+    phrases.update(PHRASES)
