@@ -36,7 +36,8 @@ VERBS: dict[str, tuple[str, str]] = {
     "lift": ("lifts", "lifting"), "raise": ("raises", "raising"), "hold": ("holds", "holding"),
     "crouch": ("crouches", "crouching"), "lower": ("lowers", "lowering"), "lean": ("leans", "leaning"),
     "take": ("takes", "taking"), "stay": ("stays", "staying"), "keep": ("keeps", "keeping"),
-    "pretend": ("pretends", "pretending"), "perform": ("performs", "performing"),
+    "pretend": ("pretends", "pretending"), "perform": ("performs", "performing"), "lose": ("loses", "losing"),
+    "regain": ("regains", "regaining"), "sneak": ("sneaks", "sneaking"), "shuffle": ("shuffles", "shuffling"),
 }  # fmt: skip
 
 # Lower-case substrings of a caption that show the family is mentioned (captions.mentions_in_order).
@@ -46,6 +47,11 @@ KEYWORDS: dict[str, tuple[str, ...]] = {
     "walk_stop": ("stop", "halt"), "start_walking": ("start", "begin", "set off", "sets off", "setting off"),
     "walk_sideways": ("sideways", "sidestep", "side"), "walk_backward_curve": ("backward", "backs up", "backing up"),
     "spin": ("spin", "turn", "circle", "rotat"),
+    "jog_in_place": ("jog",), "march_in_place": ("march", "high knees", "knees high"),
+    "skip": ("skip",), "jumping_jacks": ("jumping jack", "star jump"), "jump_side": ("jump", "leap", "hop"),
+    "jump_turn": ("jump", "leap"), "lunge": ("lunge",), "balance": ("balanc", "one leg", "one foot"),
+    "stumble": ("stumbl", "trip", "lose", "loses", "losing"), "stairs_in_place": ("stair", "steps up"),
+    "crouch_walk": ("crouch", "squat", "low"),
 }  # fmt: skip
 
 _NUMBERS = ("zero", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine", "ten", "eleven", "twelve")
@@ -273,10 +279,153 @@ def _spin(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     return [_with(_pick(rng, options), _pick(rng, adverb))]
 
 
+# ------------------------------------------------------------------------------------- legwork
+def _jog_in_place(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
+    options = [("jog", "in place"), ("jog", "on the spot"), ("jog", "in place without moving forward"),
+               ("run", "in place, jogging lightly"), ("jog", "on the spot with the arms bent")]  # fmt: skip
+    if detail:
+        options += [("jog", f"in place for {_number(p['steps'])} steps"), ("do", "some light jogging on the spot")]
+    return [_pick(rng, options)]
+
+
+def _march_in_place(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
+    high = p["knees"] == "high"
+    options = [("march", "in place"), ("march", "on the spot"), ("march", "in place, swinging the arms")]
+    if detail and high:
+        options += [("march", "in place with high knees"), ("march", "on the spot, lifting the knees high"),
+                    ("do", "high knees in place"), ("lift", "the knees high, marching in place")]  # fmt: skip
+    elif detail:
+        options += [("march", f"in place for {_number(p['steps'])} steps"), ("march", "in place at an easy pace")]
+    return [_pick(rng, options)]
+
+
+def _stairs_in_place(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
+    options = [
+        ("climb", "imaginary stairs"), ("step", "up and down in place as if climbing stairs"),
+        ("pretend", "to climb stairs"), ("walk", "in place as if going up stairs"),
+        ("climb", "invisible stairs on the spot"), ("move", "as if climbing a staircase, staying in place"),
+    ]  # fmt: skip
+    if detail:
+        options.append(("climb", f"{_number(p['steps'])} imaginary stairs"))
+    return [_pick(rng, options)]
+
+
+def _skip(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
+    options = [("skip", "forward"), ("skip", ""), ("skip", "ahead"), ("skip", "along happily")]
+    if detail:
+        options += [("skip", f"forward {_number(p['count'])} times"), ("skip", "forward, swinging the arms"),
+                    ("skip", "ahead with a hop on each step")]  # fmt: skip
+    return [_pick(rng, options)]
+
+
+def _jumping_jacks(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
+    count = p["count"]
+    if not detail:
+        return [_pick(rng, [("do", "jumping jacks"), ("do", "some jumping jacks"), ("perform", "jumping jacks"),
+                            ("do", "star jumps")])]  # fmt: skip
+    one = "jumping jack" if count == 1 else "jumping jacks"
+    return [
+        _pick(
+            rng,
+            [("do", f"{_number(count)} {one}"), ("perform", f"{_number(count)} {one}"),
+             ("do", f"jumping jacks, {_number(count)} in a row"),
+             ("do", f"{_number(count)} {one}, arms going up over the head")],
+        )
+    ]  # fmt: skip
+
+
+def _jump_side(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
+    if not detail:
+        return [_pick(rng, [("jump", "to the side"), ("jump", "sideways"), ("leap", "sideways")])]
+    side, count = p["side"], p["count"]
+    options = [("jump", f"to the {side}"), ("jump", f"sideways to the {side}"), ("leap", f"to the {side} side"),
+               ("jump", f"to the {side} with both feet")]  # fmt: skip
+    if count > 1:
+        options += [
+            ("jump", f"sideways to the {side} {_times(count)}"),
+            ("do", f"{_number(count)} jumps to the {side}"),
+        ]
+    return [_pick(rng, options)]
+
+
+def _jump_turn(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
+    side, angle, count = p["side"], p["angle"], p["count"]
+    if not detail:
+        if angle == 180:
+            return [_pick(rng, [("jump", "and turns around"), ("jump", "around"), ("do", "a jump turn")])]
+        return [_pick(rng, [("jump", "and turns"), ("do", "a jumping quarter turn"), ("jump", "and turns in the air")])]
+    what = "half turn" if angle == 180 else "quarter turn"
+    options = [
+        ("jump", f"and turns {angle} degrees to the {side}"), ("do", f"a jumping {what} to the {side}"),
+        ("jump", f"into a {what} to the {side}"), ("jump", f"and spins {_clock(side)} in the air"),
+    ]  # fmt: skip
+    if angle == 180:
+        options.append(("jump", f"and turns around to the {side}, landing facing back"))
+    if count > 1:
+        options.append(("jump", f"and turns to the {side} {_times(count)}"))
+    return [_pick(rng, options)]
+
+
+def _lunge(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
+    leg, count = p["leg"], p["count"]
+    if not detail:
+        return [_pick(rng, [("lunge", "forward"), ("do", "a lunge"), ("step", "forward into a lunge")])]
+    options = [("lunge", f"forward with the {leg} leg"), ("step", f"forward into a lunge on the {leg} leg"),
+               ("do", f"a forward lunge with the {leg} leg"), ("lunge", f"forward on the {leg} foot")]  # fmt: skip
+    if count > 1:
+        options += [
+            ("do", f"{_number(count)} lunges with the {leg} leg"),
+            ("lunge", f"{_times(count)} with the {leg} leg"),
+        ]
+    return [_pick(rng, options)]
+
+
+def _balance(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
+    leg = p["leg"]
+    free = "right" if leg == "left" else "left"
+    if not detail:
+        return [_pick(rng, [("balance", "on one leg"), ("stand", "on one leg"), ("balance", "on one foot")])]
+    arms = ", arms out to the sides" if p["arms"] == "out" else ""
+    lifted = f"the {free} knee" if p["pose"] == "knee" else f"the {free} foot behind"
+    options = [
+        ("balance", f"on the {leg} leg{arms}"), ("stand", f"on the {leg} leg{arms}"),
+        ("lift", f"{lifted} and balances on the {leg} leg"),
+        ("balance", f"on the {leg} foot for a few seconds"), ("stand", f"on one leg, the {leg} one{arms}"),
+    ]  # fmt: skip
+    return [_pick(rng, options)]
+
+
+def _stumble(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
+    direction = p["direction"]
+    options = [[("stumble", direction)], [("stumble", ""), ("recover", "")], [("trip", ""), ("catch", "their balance")],
+               [("stumble", f"{direction} and catches their balance")],
+               [("lose", "balance for a moment"), ("recover", "")]]  # fmt: skip
+    if detail:
+        options += [
+            [("stumble", f"{direction} a few steps"), ("regain", "balance")],
+            [("trip", f"and staggers {direction}"), ("recover", "")],
+        ]
+    return _pick(rng, options)
+
+
+def _crouch_walk(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
+    options = [("walk", "forward crouched low"), ("crouch", "and walks forward"), ("walk", "in a crouch"),
+               ("sneak", "forward in a low crouch"), ("move", "forward while crouching"),
+               ("walk", "hunched over with bent knees")]  # fmt: skip
+    if detail and p["pace"] == "slow":
+        options += [("crouch", "low and creeps slowly forward"), ("walk", "slowly, crouched down low")]
+    elif detail:
+        options += [("walk", "forward in a crouched position"), ("crouch", "down and walks a few steps")]
+    return [_pick(rng, options)]
+
+
 PHRASES: dict[str, Callable[[dict, np.random.Generator, bool], Phrase]] = {
     "walk_circle": _walk_circle, "walk_curve": _walk_curve, "zigzag": _zigzag, "walk_diagonal": _walk_diagonal,
     "stop_and_go": _stop_and_go, "walk_stop": _walk_stop, "start_walking": _start_walking,
     "walk_sideways": _walk_sideways, "walk_backward_curve": _walk_backward_curve, "spin": _spin,
+    "jog_in_place": _jog_in_place, "march_in_place": _march_in_place, "stairs_in_place": _stairs_in_place,
+    "skip": _skip, "jumping_jacks": _jumping_jacks, "jump_side": _jump_side, "jump_turn": _jump_turn,
+    "lunge": _lunge, "balance": _balance, "stumble": _stumble, "crouch_walk": _crouch_walk,
 }  # fmt: skip
 
 

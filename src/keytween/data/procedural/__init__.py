@@ -22,6 +22,19 @@ from collections.abc import Callable
 from keytween.data.procedural.body import FPS
 from keytween.data.procedural.gestures import bow, idle, kick, pick_up, punch, raise_arms, stretch, wave
 from keytween.data.procedural.jumps import hop, jump_forward, jump_in_place
+from keytween.data.procedural.legwork import (
+    balance,
+    crouch_walk,
+    jog_in_place,
+    jump_side,
+    jump_turn,
+    jumping_jacks,
+    lunge,
+    march_in_place,
+    skip,
+    stairs_in_place,
+    stumble,
+)
 from keytween.data.procedural.locomotion import jog, run, side_step, turn, walk, walk_backward
 from keytween.data.procedural.lowering import kneel, sit, squat
 from keytween.data.procedural.paths import (
@@ -50,6 +63,9 @@ ACTION_GENERATORS: dict[str, Generator] = {
     "walk_circle": walk_circle, "walk_curve": walk_curve, "zigzag": zigzag, "walk_diagonal": walk_diagonal,
     "stop_and_go": stop_and_go, "walk_stop": walk_stop, "start_walking": start_walking,
     "walk_sideways": walk_sideways, "walk_backward_curve": walk_backward_curve, "spin": spin,
+    "jog_in_place": jog_in_place, "march_in_place": march_in_place, "skip": skip, "jumping_jacks": jumping_jacks,
+    "jump_side": jump_side, "jump_turn": jump_turn, "lunge": lunge, "balance": balance, "stumble": stumble,
+    "stairs_in_place": stairs_in_place, "crouch_walk": crouch_walk,
 }  # fmt: skip
 ACTION_FAMILIES: tuple[str, ...] = tuple(ACTION_GENERATORS)
 
