@@ -37,7 +37,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "crouch": ("crouches", "crouching"), "lower": ("lowers", "lowering"), "lean": ("leans", "leaning"),
     "take": ("takes", "taking"), "stay": ("stays", "staying"), "keep": ("keeps", "keeping"),
     "pretend": ("pretends", "pretending"), "perform": ("performs", "performing"), "lose": ("loses", "losing"),
-    "regain": ("regains", "regaining"), "sneak": ("sneaks", "sneaking"), "shuffle": ("shuffles", "shuffling"),
+    "regain": ("regains", "regaining"), "drop": ("drops", "dropping"), "sneak": ("sneaks", "sneaking"), "shuffle": ("shuffles", "shuffling"),
 }  # fmt: skip
 
 # Lower-case substrings of a caption that show the family is mentioned (captions.mentions_in_order).
@@ -51,7 +51,8 @@ KEYWORDS: dict[str, tuple[str, ...]] = {
     "skip": ("skip",), "jumping_jacks": ("jumping jack", "star jump"), "jump_side": ("jump", "leap", "hop"),
     "jump_turn": ("jump", "leap"), "lunge": ("lunge",), "balance": ("balanc", "one leg", "one foot"),
     "stumble": ("stumbl", "trip", "lose", "loses", "losing"), "stairs_in_place": ("stair", "steps up"),
-    "crouch_walk": ("crouch", "squat", "low"),
+    "crouch_walk": ("crouch", "squat", "low"), "sit_floor": ("sit", "seat"), "lie_down": ("lie", "lying", "lays"),
+    "crawl": ("crawl", "all fours", "hands and knees", "creep"),
 }  # fmt: skip
 
 _NUMBERS = ("zero", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine", "ten", "eleven", "twelve")
@@ -419,6 +420,46 @@ def _crouch_walk(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     return [_pick(rng, options)]
 
 
+# ------------------------------------------------------------------------------------- floor work
+def _sit_floor(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
+    if not detail:
+        return _pick(rng, [[("sit", "down on the floor"), ("get", "back up")], [("sit", "on the ground"), ("stand", "up")],
+                           [("sit", "down on the floor")]])  # fmt: skip
+    how = "cross-legged" if p["legs"] == "crossed" else "with the legs stretched out"
+    return _pick(
+        rng,
+        [[("sit", f"down on the floor {how}"), ("stand", "up again")], [("sit", f"{how} on the ground"), ("get", "up")],
+         [("lower", f"to the floor and sits {how}"), ("stand", "back up")],
+         [("sit", f"on the floor {how} for a while"), ("rise", "to the feet")]],
+    )  # fmt: skip
+
+
+def _lie_down(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
+    if not detail:
+        return _pick(rng, [[("lie", "down"), ("get", "back up")], [("lie", "down on the floor")],
+                           [("lie", "on the back"), ("stand", "up")]])  # fmt: skip
+    return _pick(
+        rng,
+        [[("sit", "down and lies on the back"), ("get", "up again")],
+         [("lie", "down flat on the back"), ("sit", "up and stands")],
+         [("get", "down on the floor, lying on the back"), ("stand", "back up")],
+         [("lie", "down on the ground for a moment"), ("get", "back to the feet")]],
+    )  # fmt: skip
+
+
+def _crawl(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
+    if not detail:
+        return _pick(rng, [[("crawl", "forward")], [("crawl", "on hands and knees")], [("get", "down and crawls")],
+                           [("crawl", "on all fours")]])  # fmt: skip
+    return _pick(
+        rng,
+        [[("get", "down on all fours"), ("crawl", "forward")], [("crawl", "forward on hands and knees"), ("stand", "up")],
+         [("drop", "to the hands and knees"), ("crawl", "a short way forward")],
+         [("kneel", "down"), ("crawl", "forward on all fours before standing up")],
+         [("crawl", f"about {p['distance']:.1f} meters on hands and knees")]],
+    )  # fmt: skip
+
+
 PHRASES: dict[str, Callable[[dict, np.random.Generator, bool], Phrase]] = {
     "walk_circle": _walk_circle, "walk_curve": _walk_curve, "zigzag": _zigzag, "walk_diagonal": _walk_diagonal,
     "stop_and_go": _stop_and_go, "walk_stop": _walk_stop, "start_walking": _start_walking,
@@ -426,6 +467,7 @@ PHRASES: dict[str, Callable[[dict, np.random.Generator, bool], Phrase]] = {
     "jog_in_place": _jog_in_place, "march_in_place": _march_in_place, "stairs_in_place": _stairs_in_place,
     "skip": _skip, "jumping_jacks": _jumping_jacks, "jump_side": _jump_side, "jump_turn": _jump_turn,
     "lunge": _lunge, "balance": _balance, "stumble": _stumble, "crouch_walk": _crouch_walk,
+    "sit_floor": _sit_floor, "lie_down": _lie_down, "crawl": _crawl,
 }  # fmt: skip
 
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from keytween.data.procedural.body import FPS
+from keytween.data.procedural.floorwork import crawl, lie_down, sit_floor
 from keytween.data.procedural.gestures import bow, idle, kick, pick_up, punch, raise_arms, stretch, wave
 from keytween.data.procedural.jumps import hop, jump_forward, jump_in_place
 from keytween.data.procedural.legwork import (
@@ -65,7 +66,8 @@ ACTION_GENERATORS: dict[str, Generator] = {
     "walk_sideways": walk_sideways, "walk_backward_curve": walk_backward_curve, "spin": spin,
     "jog_in_place": jog_in_place, "march_in_place": march_in_place, "skip": skip, "jumping_jacks": jumping_jacks,
     "jump_side": jump_side, "jump_turn": jump_turn, "lunge": lunge, "balance": balance, "stumble": stumble,
-    "stairs_in_place": stairs_in_place, "crouch_walk": crouch_walk,
+    "stairs_in_place": stairs_in_place, "crouch_walk": crouch_walk, "sit_floor": sit_floor, "lie_down": lie_down,
+    "crawl": crawl,
 }  # fmt: skip
 ACTION_FAMILIES: tuple[str, ...] = tuple(ACTION_GENERATORS)
 
