@@ -37,21 +37,22 @@ VERBS: dict[str, tuple[str, str]] = {
     "crouch": ("crouches", "crouching"), "lower": ("lowers", "lowering"), "lean": ("leans", "leaning"),
     "take": ("takes", "taking"), "stay": ("stays", "staying"), "keep": ("keeps", "keeping"),
     "pretend": ("pretends", "pretending"), "perform": ("performs", "performing"), "lose": ("loses", "losing"),
-    "regain": ("regains", "regaining"), "drop": ("drops", "dropping"), "sneak": ("sneaks", "sneaking"), "shuffle": ("shuffles", "shuffling"),
+    "regain": ("regains", "regaining"), "drop": ("drops", "dropping"),
+    "sneak": ("sneaks", "sneaking"), "shuffle": ("shuffles", "shuffling"),
 }  # fmt: skip
 
 # Lower-case substrings of a caption that show the family is mentioned (captions.mentions_in_order).
 KEYWORDS: dict[str, tuple[str, ...]] = {
-    "walk_circle": ("circle", "circular"), "walk_curve": ("curv", "in an arc", "along an arc"),
+    "walk_circle": ("circle", "circular"), "walk_curve": ("curv", " arc"),
     "zigzag": ("zig",), "walk_diagonal": ("diagonal", "at an angle"), "stop_and_go": ("stop", "paus", "halt"),
     "walk_stop": ("stop", "halt"), "start_walking": ("start", "begin", "set off", "sets off", "setting off"),
     "walk_sideways": ("sideways", "sidestep", "side"), "walk_backward_curve": ("backward", "backs up", "backing up"),
     "spin": ("spin", "turn", "circle", "rotat"),
     "jog_in_place": ("jog",), "march_in_place": ("march", "high knees", "knees high"),
     "skip": ("skip",), "jumping_jacks": ("jumping jack", "star jump"), "jump_side": ("jump", "leap", "hop"),
-    "jump_turn": ("jump", "leap"), "lunge": ("lunge",), "balance": ("balanc", "one leg", "one foot"),
+    "jump_turn": ("jump", "leap"), "lunge": ("lunge",), "balance": ("balanc", "one leg", "one foot", "on the left", "on the right"),
     "stumble": ("stumbl", "trip", "lose", "loses", "losing"), "stairs_in_place": ("stair", "steps up"),
-    "crouch_walk": ("crouch", "squat", "low"), "sit_floor": ("sit", "seat"), "lie_down": ("lie", "lying", "lays"),
+    "crouch_walk": ("crouch", "squat", "low", "hunch", "bent knees"), "sit_floor": ("sit", "seat"), "lie_down": ("lie", "lying", "lays"),
     "crawl": ("crawl", "all fours", "hands and knees", "creep"),
 }  # fmt: skip
 
@@ -423,7 +424,8 @@ def _crouch_walk(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
 # ------------------------------------------------------------------------------------- floor work
 def _sit_floor(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     if not detail:
-        return _pick(rng, [[("sit", "down on the floor"), ("get", "back up")], [("sit", "on the ground"), ("stand", "up")],
+        return _pick(rng, [[("sit", "down on the floor"), ("get", "back up")],
+                           [("sit", "on the ground"), ("stand", "up")],
                            [("sit", "down on the floor")]])  # fmt: skip
     how = "cross-legged" if p["legs"] == "crossed" else "with the legs stretched out"
     return _pick(
@@ -453,7 +455,8 @@ def _crawl(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
                            [("crawl", "on all fours")]])  # fmt: skip
     return _pick(
         rng,
-        [[("get", "down on all fours"), ("crawl", "forward")], [("crawl", "forward on hands and knees"), ("stand", "up")],
+        [[("get", "down on all fours"), ("crawl", "forward")],
+         [("crawl", "forward on hands and knees"), ("stand", "up")],
          [("drop", "to the hands and knees"), ("crawl", "a short way forward")],
          [("kneel", "down"), ("crawl", "forward on all fours before standing up")],
          [("crawl", f"about {p['distance']:.1f} meters on hands and knees")]],
@@ -471,9 +474,18 @@ PHRASES: dict[str, Callable[[dict, np.random.Generator, bool], Phrase]] = {
 }  # fmt: skip
 
 
+def _tidy(phrase: Callable[[dict, np.random.Generator, bool], Phrase]) -> Callable:
+    """A phrase function whose clauses carry no doubled or trailing spaces (left by empty adverbs)."""
+
+    def tidied(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
+        return [(verb, " ".join(rest.split())) for verb, rest in phrase(p, rng, detail)]
+
+    return tidied
+
+
 def register(verbs: dict, keywords: dict, phrases: dict) -> None:
     """Add this module's verbs, family keywords and phrase functions to captions.py's tables."""
     for verb, forms in VERBS.items():
         verbs.setdefault(verb, forms)
     keywords.update(KEYWORDS)
-    phrases.update(PHRASES)
+    phrases.update({family: _tidy(phrase) for family, phrase in PHRASES.items()})

@@ -43,7 +43,7 @@ from keytween.parallel import parallel_map
 logger = logging.getLogger(__name__)
 
 # Bump whenever generated clips change: caches of other versions are then rebuilt.
-CORPUS_VERSION = "1"
+CORPUS_VERSION = "2"
 DEFAULT_CLIPS = 8000
 MIN_SECONDS, MAX_SECONDS = 2.0, 10.0
 # Cross-fades stay within the actions' still-footed edges (actions.EDGE_SECONDS).

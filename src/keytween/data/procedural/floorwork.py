@@ -118,16 +118,16 @@ def _sitting(ctx: ActionContext, legs: str, lie: bool) -> tuple[Track, dict]:
     fold = 0.7 / style.tempo
     back = rng.uniform(0.42, 0.5)
     recline = rng.uniform(0.9, 1.2) / style.tempo if lie else 0.0
-    fixed = EDGE_SECONDS * 2 + down + up + 2 * fold + 2 * recline - 0.6
+    fixed = EDGE_SECONDS * 2 + down + up + 2 * fold + 2 * recline + 0.3
     hold = fit_seconds(rng.uniform(1.0, 3.0), 0.8, ctx.max_seconds - fixed)
     t0 = EDGE_SECONDS
     t_seat = t0 + down  # seated with the knees up
-    t_fold = t_seat + fold - 0.3  # legs arranged
+    t_fold = t_seat + fold + 0.15  # legs arranged (each foot moves once the body sits on the floor)
     t_lie = t_fold + recline
     t_hold = t_lie + hold
     t_sit = t_hold + recline
-    t_unfold = t_sit + fold
-    t_end = t_unfold + up - 0.3
+    t_unfold = t_sit + fold + 0.15
+    t_end = t_unfold + up
     track, t = ctx.hold(t_end + EDGE_SECONDS)
 
     seat_y = HIP_SEATED - HIP_OFFSETS[0, 1]
@@ -172,16 +172,17 @@ def _sitting(ctx: ActionContext, legs: str, lie: bool) -> tuple[Track, dict]:
     if legs == "out" or lie:
         toes, pitch = _legs_out(ctx, seat_root3, sit_tilt)
         for foot in (LEFT, RIGHT):
-            move_foot(track, t, foot, t_seat - 0.3, t_fold, toes[foot], h + 0.5 * SIDE[foot] * style.splay, pitch)
+            start = t_seat + 0.15 * (foot == RIGHT)
+            move_foot(track, t, foot, start, start + fold, toes[foot], h + 0.5 * SIDE[foot] * style.splay, pitch)
     else:
         # Cross-legged: each foot under the other knee, turned in, the knees falling outward.
         for foot in (LEFT, RIGHT):
             toe = _ground(seat_root, h, -SIDE[foot] * 0.1, 0.26 + 0.05 * (foot == LEFT), 0.035)
-            start = t_seat - 0.3 + 0.15 * (foot == RIGHT)
+            start = t_seat + 0.15 * (foot == RIGHT)
             move_foot(track, t, foot, start, start + fold, toe, h - SIDE[foot] * 1.4, 0.0, knee_out=2.2)
     for foot in (LEFT, RIGHT):
-        start = t_sit + 0.1 * (foot == RIGHT)
-        move_foot(track, t, foot, start, start + fold - 0.1, home[foot], yaws[foot], 0.0, knee_out=style.knee_out)
+        start = t_sit + 0.15 * (foot == RIGHT)
+        move_foot(track, t, foot, start, start + fold, home[foot], yaws[foot], 0.0, knee_out=style.knee_out)
     params = {"hold": round(hold, 1)}
     return track, params
 
