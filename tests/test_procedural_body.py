@@ -145,13 +145,13 @@ def test_backward_curve_walks_backwards_and_reports_its_drift(clips):
 
 def _phrases(family: str, params: dict, count: int = 60) -> list[str]:
     rng = np.random.default_rng(7)
-    return [_render(PHRASES[family](params, rng, bool(k % 3)), 0) for k in range(count)]
+    return [_render(PHRASES[family](params, rng, bool(k % 3)), k % 2) for k in range(count)]
 
 
 @pytest.mark.parametrize("family", BODY_FAMILIES)
 def test_captions_name_the_family_and_only_its_sides(clips, family):
-    """Every wording carries a keyword of its family and names no side the motion does not have;
-    several wordings per family; the gerund form renders too (every verb is known)."""
+    """Every wording, in the third person and as a gerund, carries a keyword of its family and names no side
+    the motion does not have; several wordings per family; every verb is known."""
     for clip in clips[family]:
         params = clip.params[0]
         sides = {params[k] for k in SIDE_KEYS if k in params}

@@ -43,14 +43,14 @@ VERBS: dict[str, tuple[str, str]] = {
 
 # Lower-case substrings of a caption that show the family is mentioned (captions.mentions_in_order).
 KEYWORDS: dict[str, tuple[str, ...]] = {
-    "walk_circle": ("circle", "circular"), "walk_curve": ("curv", " arc"),
+    "walk_circle": ("circl", "circular"), "walk_curve": ("curv", " arc"),
     "zigzag": ("zig",), "walk_diagonal": ("diagonal", "at an angle"), "stop_and_go": ("stop", "paus", "halt"),
     "walk_stop": ("stop", "halt"), "start_walking": ("start", "begin", "set off", "sets off", "setting off"),
     "walk_sideways": ("sideways", "sidestep", "side"), "walk_backward_curve": ("backward", "backs up", "backing up"),
-    "spin": ("spin", "turn", "circle", "rotat"),
+    "spin": ("spin", "turn", "circl", "rotat"),
     "jog_in_place": ("jog",), "march_in_place": ("march", "high knees", "knees high"),
     "skip": ("skip",), "jumping_jacks": ("jumping jack", "star jump"), "jump_side": ("jump", "leap", "hop"),
-    "jump_turn": ("jump", "leap"), "lunge": ("lunge",), "balance": ("balanc", "one leg", "one foot", "on the left", "on the right"),
+    "jump_turn": ("jump", "leap"), "lunge": ("lung",), "balance": ("balanc", "one leg", "one foot", "on the left", "on the right"),
     "stumble": ("stumbl", "trip", "lose", "loses", "losing"), "stairs_in_place": ("stair", "steps up"),
     "crouch_walk": ("crouch", "squat", "low", "hunch", "bent knees"), "sit_floor": ("sit", "seat"), "lie_down": ("lie", "lying", "lays"),
     "crawl": ("crawl", "all fours", "hands and knees", "creep"),
