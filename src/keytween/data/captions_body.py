@@ -50,9 +50,11 @@ KEYWORDS: dict[str, tuple[str, ...]] = {
     "spin": ("spin", "turn", "circl", "rotat"),
     "jog_in_place": ("jog",), "march_in_place": ("march", "high knees", "knees high"),
     "skip": ("skip",), "jumping_jacks": ("jumping jack", "star jump"), "jump_side": ("jump", "leap", "hop"),
-    "jump_turn": ("jump", "leap"), "lunge": ("lung",), "balance": ("balanc", "one leg", "one foot", "on the left", "on the right"),
-    "stumble": ("stumbl", "trip", "lose", "loses", "losing"), "stairs_in_place": ("stair", "steps up"),
-    "crouch_walk": ("crouch", "squat", "low", "hunch", "bent knees"), "sit_floor": ("sit", "seat"), "lie_down": ("lie", "lying", "lays"),
+    "jump_turn": ("jump", "leap"), "lunge": ("lung",),
+    "balance": ("balanc", "one leg", "one foot", "on the left", "on the right"),
+    "stumble": ("stumbl", "trip", "lose", "losing"), "stairs_in_place": ("stair", "steps up"),
+    "crouch_walk": ("crouch", "squat", "low", "hunch", "bent knees"),
+    "sit_floor": ("sit", "seat"), "lie_down": ("lie", "lying", "lays"),
     "crawl": ("crawl", "all fours", "hands and knees", "creep"),
 }  # fmt: skip
 

@@ -93,7 +93,7 @@ def _circle(j, p, fps):
 
 
 def _curve(j, p, fps):
-    turn, (ahead, _) = turned(j), displacement(j)
+    turn = turned(j)
     if not _sign_ok(turn, p["side"]) or not 0.6 * p["angle"] <= abs(turn) <= 1.4 * p["angle"] + 10:
         return f"turned {turn:.0f} degrees for a {p['angle']} degree curve to the {p['side']}"
     return None if np.hypot(*displacement(j)) > 1.0 else "did not walk"
