@@ -194,7 +194,7 @@ def _stop_and_go(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
         [("walk", "a few steps"), ("pause", "for a moment before walking on")],
         [("walk", "forward"), ("stop", "briefly before continuing forward")],
         [("walk", "forward"), ("come", "to a brief stop before setting off again")],
-        [("walk", f"{pace}, stopping once and starting again".strip())],
+        [("walk", pace), ("stop", "once before starting again")],
         [("walk", "ahead"), ("stop", ""), ("continue", "walking")],
     ]
     if detail:

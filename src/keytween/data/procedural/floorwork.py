@@ -217,12 +217,15 @@ def reach_wrists(track: Track, targets: np.ndarray, weight: np.ndarray, iteratio
     own = track_joints(part)[:, list(WRISTS)]
     goal = own + (targets[index] - own) * weight[index, None, None]
     channels = [(shoulder, 0), (shoulder, 2), (elbow, 1)]
-    step = 1e-4
+    step, previous = 1e-4, np.full(len(index), np.inf)
     for _ in range(iterations):
         wrists = track_joints(part)[:, list(WRISTS)]
         error = goal - wrists  # (frames, 2, 3)
-        if np.abs(error).max() < 2e-3:
+        # Done when every frame is on target or no longer gets closer (a hand still on its way down).
+        miss = np.abs(error).max((1, 2))
+        if ((miss < 1e-3) | (previous - miss < 2e-4)).all():
             break
+        previous = miss
         jacobian = np.zeros((len(index), 2, 3, 3))
         for column, (rows, axis) in enumerate(channels):
             part.body[:, rows, axis] += step
