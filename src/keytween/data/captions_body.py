@@ -15,30 +15,19 @@ import numpy as np
 Clause = tuple[str, str]
 Phrase = list[Clause]
 
-# base form -> (third person singular, gerund)
+# base form -> (third person singular, gerund); captions.VERBS has the common ones (walk, turn, jump...)
 VERBS: dict[str, tuple[str, str]] = {
     "circle": ("circles", "circling"), "curve": ("curves", "curving"), "zigzag": ("zigzags", "zigzagging"),
     "head": ("heads", "heading"), "stop": ("stops", "stopping"), "halt": ("halts", "halting"),
     "start": ("starts", "starting"), "begin": ("begins", "beginning"), "set": ("sets", "setting"),
-    "sidestep": ("sidesteps", "sidestepping"), "continue": ("continues", "continuing"),
-    "make": ("makes", "making"), "march": ("marches", "marching"), "skip": ("skips", "skipping"),
-    "lie": ("lies", "lying"), "crawl": ("crawls", "crawling"), "lunge": ("lunges", "lunging"),
-    "stumble": ("stumbles", "stumbling"), "trip": ("trips", "tripping"), "climb": ("climbs", "climbing"),
-    "catch": ("catches", "catching"), "recover": ("recovers", "recovering"), "creep": ("creeps", "creeping"),
-    "mount": ("mounts", "mounting"), "rotate": ("rotates", "rotating"), "travel": ("travels", "traveling"),
-    "jump": ("jumps", "jumping"), "walk": ("walks", "walking"), "step": ("steps", "stepping"),
-    "turn": ("turns", "turning"), "spin": ("spins", "spinning"), "move": ("moves", "moving"),
-    "go": ("goes", "going"), "come": ("comes", "coming"), "stand": ("stands", "standing"),
-    "wait": ("waits", "waiting"), "pause": ("pauses", "pausing"), "back": ("backs", "backing"),
-    "jog": ("jogs", "jogging"), "run": ("runs", "running"), "do": ("does", "doing"), "hop": ("hops", "hopping"),
-    "leap": ("leaps", "leaping"), "sit": ("sits", "sitting"), "get": ("gets", "getting"),
-    "rise": ("rises", "rising"), "kneel": ("kneels", "kneeling"), "balance": ("balances", "balancing"),
-    "lift": ("lifts", "lifting"), "raise": ("raises", "raising"), "hold": ("holds", "holding"),
-    "crouch": ("crouches", "crouching"), "lower": ("lowers", "lowering"), "lean": ("leans", "leaning"),
-    "take": ("takes", "taking"), "stay": ("stays", "staying"), "keep": ("keeps", "keeping"),
+    "sidestep": ("sidesteps", "sidestepping"), "continue": ("continues", "continuing"), "make": ("makes", "making"),
+    "march": ("marches", "marching"), "skip": ("skips", "skipping"), "lie": ("lies", "lying"),
+    "crawl": ("crawls", "crawling"), "lunge": ("lunges", "lunging"), "stumble": ("stumbles", "stumbling"),
+    "trip": ("trips", "tripping"), "climb": ("climbs", "climbing"), "catch": ("catches", "catching"),
+    "recover": ("recovers", "recovering"),
+    "rotate": ("rotates", "rotating"),
     "pretend": ("pretends", "pretending"), "perform": ("performs", "performing"), "lose": ("loses", "losing"),
-    "regain": ("regains", "regaining"), "drop": ("drops", "dropping"),
-    "sneak": ("sneaks", "sneaking"), "shuffle": ("shuffles", "shuffling"),
+    "regain": ("regains", "regaining"), "sneak": ("sneaks", "sneaking"),
 }  # fmt: skip
 
 # Lower-case substrings of a caption that show the family is mentioned (captions.mentions_in_order).

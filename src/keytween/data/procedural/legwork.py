@@ -115,7 +115,7 @@ def march_in_place(ctx: ActionContext) -> Segment:
 
 def stairs_in_place(ctx: ActionContext) -> Segment:
     """Step up and down on the spot as if climbing stairs (the floor stays flat): each foot rises as onto
-    a step and comes back down, the body leaning into the climb and rising on each step."""
+    a step and comes back down, the body leaning into the climb, the knees giving a little on each step."""
     rng, style = ctx.rng, ctx.style
     period = rng.uniform(0.6, 0.8) / style.tempo
     steps = int(rng.integers(4, 11))
@@ -250,7 +250,7 @@ def jumping_jacks(ctx: ActionContext) -> Segment:
     the arms come down; two to eight times."""
     rng, style = ctx.rng, ctx.style
     count = int(rng.integers(2, 9))
-    cycle = 2 * (0.1 + 0.25 + 0.15 + 0.06)
+    cycle = 2 * (0.1 + 0.25 + 0.15 + 0.06)  # two jumps (push, flight, absorb, rebound) per jack
     count = max(2, min(count, int((ctx.max_seconds - 2 * EDGE_SECONDS - 1.2) / cycle)))
     start = _place(ctx)
     apart = rng.uniform(0.2, 0.3)

@@ -114,12 +114,8 @@ def locomotion_track(
     return stepping_track(ctx, gait, plan, factors, pattern)
 
 
-def stepping_track(
-    ctx: ActionContext, gait: Gait, plan: list[tuple[int, np.ndarray, float]], factors: np.ndarray, pattern: str
-) -> Track:
-    """The track of a step plan ((foot, toe target, yaw target) per step) walked with a gait; factors are
-    the steps' length factors (below 1 while speeding up or slowing down), pattern "alternate" or "together"."""
-    rng, style = ctx.rng, ctx.style
+def step_times(gait: Gait, factors: np.ndarray, pattern: str) -> tuple[np.ndarray, np.ndarray, float]:
+    """When each step lifts off (s), how long it swings (s), and when the stepping track ends."""
     period = gait.step_time
     # Steps that speed up or slow down take longer and never fly; so does the closing step.
     ramp = factors if pattern == "alternate" else np.ones(len(factors))
@@ -127,7 +123,18 @@ def stepping_track(
     durations[-1] = 1.35 * period if pattern == "alternate" else durations[-1]
     swings = durations * np.minimum(gait.swing, 0.85 + (gait.swing - 0.85) * ramp)
     lifts = np.cumsum(np.concatenate([[EDGE_SECONDS + 0.05], durations[:-1]]))
-    end = float((lifts + swings).max()) + EDGE_SECONDS + 0.05
+    return lifts, swings, float((lifts + swings).max()) + EDGE_SECONDS + 0.05
+
+
+def stepping_track(
+    ctx: ActionContext, gait: Gait, plan: list[tuple[int, np.ndarray, float]], factors: np.ndarray, pattern: str
+) -> Track:
+    """The track of a step plan ((foot, toe target, yaw target) per step) walked with a gait; factors are
+    the steps' length factors (below 1 while speeding up or slowing down), pattern "alternate" or "together"."""
+    rng, style = ctx.rng, ctx.style
+    period = gait.step_time
+    ramp = factors if pattern == "alternate" else np.ones(len(factors))
+    lifts, swings, end = step_times(gait, factors, pattern)
     track, t = ctx.hold(end)
     for k, ((foot, toe, yaw), lift_at, swing) in enumerate(zip(plan, lifts, swings, strict=True)):
         moved = np.linalg.norm(toe[[0, 2]] - track.toe[-1, foot, [0, 2]])

@@ -15,7 +15,7 @@ from collections.abc import Callable
 import numpy as np
 
 from keytween.data.procedural.body import EDGE_SECONDS, SHOULDERS, SIDE, SIDE_NAMES, SPINE, TOE_AHEAD
-from keytween.data.procedural.locomotion import Gait, gait_for, length_factors, stepping_track
+from keytween.data.procedural.locomotion import Gait, gait_for, length_factors, step_times, stepping_track
 from keytween.data.procedural.rotations import forward, in_world
 from keytween.data.procedural.timing import smoothstep
 from keytween.data.procedural.tracks import ActionContext, Segment, Stance, Track, crossfade
@@ -33,11 +33,7 @@ def _pace(rng: np.random.Generator, paces: tuple[str, ...] = ("slow", "normal", 
 
 def gait_seconds(gait: Gait, factors: np.ndarray) -> float:
     """How long stepping_track takes for these step factors (an alternating gait)."""
-    durations = gait.step_time * (1.0 + 0.5 * (1.0 - factors))
-    durations[-1] = 1.35 * gait.step_time
-    swings = durations * np.minimum(gait.swing, 0.85 + (gait.swing - 0.85) * factors)
-    lifts = np.cumsum(np.concatenate([[EDGE_SECONDS + 0.05], durations[:-1]]))
-    return float((lifts + swings).max()) + EDGE_SECONDS + 0.05
+    return step_times(gait, factors, "alternate")[2]
 
 
 def steps_for(gait: Gait, distance: float, length: float, seconds: float, shortest: float) -> tuple[int, float]:
