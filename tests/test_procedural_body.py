@@ -80,6 +80,10 @@ def test_edges_keep_the_toes_still(family):
         # The track starts standing on the stance it was given.
         assert np.allclose(segment.track.root_xz[0], stance.center(), atol=1e-3)
         assert abs(segment.track.heading[0] - stance.heading) < 1e-3
+        # ... and ends standing on its last stance, so the next action starts where this one stops.
+        end = segment.track.end_stance()
+        assert np.allclose(segment.track.root_xz[-1], end.center(), atol=1e-3)
+        assert abs(segment.track.heading[-1] - end.heading) < 1e-3
 
 
 @pytest.mark.parametrize("family", sorted(CHECKS))

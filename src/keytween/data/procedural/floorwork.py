@@ -119,7 +119,7 @@ def _sitting(ctx: ActionContext, legs: str, lie: bool) -> tuple[Track, dict]:
     back = rng.uniform(0.42, 0.5)
     recline = rng.uniform(0.9, 1.2) / style.tempo if lie else 0.0
     fixed = EDGE_SECONDS * 2 + down + up + 2 * fold + 2 * recline + 0.3
-    hold = fit_seconds(rng.uniform(1.0, 3.0), 0.8, ctx.max_seconds - fixed)
+    hold = fit_seconds(rng.uniform(1.0, 3.0), 0.6, ctx.max_seconds - fixed - 0.1)
     t0 = EDGE_SECONDS
     t_seat = t0 + down  # seated with the knees up
     t_fold = t_seat + fold + 0.15  # legs arranged (each foot moves once the body sits on the floor)

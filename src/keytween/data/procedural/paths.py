@@ -124,9 +124,15 @@ def walk_circle(ctx: ActionContext) -> Segment:
     angle = {"full": 2 * math.pi, "half": math.pi, "three quarters": 1.5 * math.pi}[portion]
     pace, speed = _pace(rng, ("slow", "normal", "normal"))
     radius = rng.uniform(0.9, 1.7)
-    track, _, covered = path_track(
-        ctx, "walk", speed, radius * angle, lambda u: _sign(side) * angle * u, shortest=0.8 * angle
-    )
+    for _ in range(3):
+        # A circle (down to 0.6 m across) that fits the time left; if none does at this pace, a faster pace.
+        track, _, covered = path_track(
+            ctx, "walk", speed, radius * angle, lambda u: _sign(side) * angle * u, shortest=0.6 * angle
+        )
+        if track.frames <= ctx.frames(ctx.max_seconds) or pace == "fast":
+            break
+        pace = "normal" if pace == "slow" else "fast"
+        speed = float(rng.uniform(*PACES[pace]))
     return Segment(
         "walk_circle",
         track,
@@ -141,7 +147,8 @@ def walk_curve(ctx: ActionContext) -> Segment:
     degrees = float(rng.uniform(45.0, 150.0))
     pace, speed = _pace(rng)
     bend = _sign(side) * math.radians(degrees)
-    track, steps, _ = path_track(ctx, "walk", speed, rng.uniform(2.5, 5.5), lambda u: bend * u)
+    distance = rng.uniform(2.5, 5.5)
+    track, steps, _ = path_track(ctx, "walk", speed, distance, lambda u: bend * u, shortest=min(distance, 2.0))
     return Segment("walk_curve", track, {"side": SIDE_NAMES[side], "angle": round(degrees), "pace": pace})
 
 
@@ -234,7 +241,7 @@ def stop_and_go(ctx: ActionContext) -> Segment:
     rng = ctx.rng
     pace, speed = _pace(rng, ("slow", "normal", "normal", "fast"))
     pause = float(rng.uniform(0.8, 2.0))
-    room = max(ctx.max_seconds - pause, 5.0) / 2
+    room = max(ctx.max_seconds - pause - 0.3, 5.0) / 2
     first = _walk_piece(ctx, ctx.stance, speed, 3, 6, room)
     stand = _stand(ctx, first.end_stance(), pause + 2 * _JOIN_FRAMES / ctx.fps)
     second = _walk_piece(ctx, first.end_stance(), speed, 3, 6, room)
