@@ -307,7 +307,8 @@ def _lie_down(j, p, fps):
 
 
 def _crawl(j, p, fps):
-    fours = (j[:, list(WRISTS), 1] < 0.1).all(-1) & (j[:, list(KNEES), 1] < 0.12).all(-1)
+    # Hands and knees near the floor (one of each lifts as it steps).
+    fours = (j[:, list(WRISTS), 1] < 0.16).all(-1) & (j[:, list(KNEES), 1] < 0.16).all(-1)
     if fours.sum() < 1.0 * fps:
         return "not on hands and knees"
     ahead, _ = displacement(j)

@@ -295,13 +295,17 @@ def crawl(ctx: ActionContext) -> Segment:
         target[[0, 2]] += stride * fwd
         move_foot(track, t, foot, start, start + 0.9 * period, target, ctx.stance.yaw[foot], tuck)
     track.foot_pitch[:] = keyed(t, keys, [0.0, 0.0, 0.7, tuck, tuck, 0.7, 0.0, 0.0])[:, None]
-    # The knees rest on the floor (the IK's knee need not be where the key pose put it): move the pelvis.
+    # The knees rest on the floor (the IK's knee need not be where the key pose put it): move the pelvis,
+    # by a few centimetres at most (a pelvis much lower folds the knees up instead of down).
     weight = keyed(t, keys, [0.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0])
+    moved = 0.0
     for _ in range(3):
         low = float(track_joints(track)[weight > 0.99][:, list(KNEES), 1].min())
-        if abs(low - KNEE_ON_FLOOR) < 0.005:
+        shift = float(np.clip(KNEE_ON_FLOOR - low, -0.04 - moved, 0.06 - moved))
+        if abs(shift) < 0.005:
             break
-        track.root_y += (KNEE_ON_FLOOR - low) * weight
+        track.root_y += shift * weight
+        moved += shift
     # Hands: on the floor under the shoulders from all fours on, each stepping with the opposite knee.
     shoulders = track_joints(track)[:, list(SHOULDERS)]
     at_fours = int(np.searchsorted(t, t_fours))

@@ -470,8 +470,8 @@ def crouch_walk(ctx: ActionContext) -> Segment:
     length = rng.uniform(0.3, 0.42)
     low = rng.uniform(0.25, 0.33)
     gait = Gait(period, 0.8, 0.09, 0.3, low, rng.uniform(0.45, 0.6), 0.3, 0.5, 0.0, start=(0.5,), stop=(0.0, 0.6))
-    steps = int(rng.integers(4, 11))
-    while steps > 4 and (steps + 2) * period * 1.2 + 2 * EDGE_SECONDS > ctx.max_seconds:
+    steps = int(rng.integers(6, 12))
+    while steps > 6 and (steps + 2) * period * 1.2 + 2 * EDGE_SECONDS > ctx.max_seconds:
         steps -= 1
     factors = length_factors(steps, gait, "alternate")
     plan = path_plan(ctx.stance, style.width + 0.03, style.splay, np.zeros_like, np.cumsum(factors) * length,

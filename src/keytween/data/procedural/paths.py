@@ -209,11 +209,11 @@ def walk_backward_curve(ctx: ActionContext) -> Segment:
 
 
 def _walk_piece(ctx: ActionContext, stance: Stance, speed: float, low: int, high: int, seconds: float) -> Track:
-    """A straight walk of low..high steps from a stance (fewer if the time is short)."""
+    """A straight walk of low..high steps from a stance (down to low if the time is short)."""
     sub = ActionContext(ctx.rng, ctx.style, stance, max_seconds=seconds, fps=ctx.fps)
     gait = gait_for("walk", speed, ctx.style.tempo)
     count = int(ctx.rng.integers(low, high + 1))
-    while count > 3 and gait_seconds(gait, length_factors(count, gait, "alternate")) > seconds:
+    while count > low and gait_seconds(gait, length_factors(count, gait, "alternate")) > seconds:
         count -= 1
     length = speed * gait.step_time
     factors = length_factors(count, gait, "alternate")
@@ -242,9 +242,9 @@ def stop_and_go(ctx: ActionContext) -> Segment:
     pace, speed = _pace(rng, ("slow", "normal", "normal", "fast"))
     pause = float(rng.uniform(0.8, 2.0))
     room = max(ctx.max_seconds - pause - 0.3, 5.0) / 2
-    first = _walk_piece(ctx, ctx.stance, speed, 3, 6, room)
+    first = _walk_piece(ctx, ctx.stance, speed, 4, 6, room)
     stand = _stand(ctx, first.end_stance(), pause + 2 * _JOIN_FRAMES / ctx.fps)
-    second = _walk_piece(ctx, first.end_stance(), speed, 3, 6, room)
+    second = _walk_piece(ctx, first.end_stance(), speed, 4, 6, room)
     return Segment("stop_and_go", _sequence([first, stand, second]), {"pace": pace, "pause": round(pause, 1)})
 
 
@@ -253,7 +253,7 @@ def walk_stop(ctx: ActionContext) -> Segment:
     rng = ctx.rng
     pace, speed = _pace(rng)
     hold = float(rng.uniform(1.0, 2.5))
-    walk = _walk_piece(ctx, ctx.stance, speed, 3, 8, max(ctx.max_seconds - hold, 3.0))
+    walk = _walk_piece(ctx, ctx.stance, speed, 5, 9, max(ctx.max_seconds - hold, 3.0))
     track = _sequence([walk, _stand(ctx, walk.end_stance(), hold + _JOIN_FRAMES / ctx.fps)])
     return Segment("walk_stop", track, {"pace": pace, "hold": round(hold, 1)})
 
@@ -264,7 +264,7 @@ def start_walking(ctx: ActionContext) -> Segment:
     pace, speed = _pace(rng)
     hold = float(rng.uniform(1.0, 2.5))
     stand = _stand(ctx, ctx.stance, hold + _JOIN_FRAMES / ctx.fps)
-    walk = _walk_piece(ctx, ctx.stance, speed, 3, 8, max(ctx.max_seconds - hold, 3.0))
+    walk = _walk_piece(ctx, ctx.stance, speed, 5, 9, max(ctx.max_seconds - hold, 3.0))
     return Segment("start_walking", _sequence([stand, walk]), {"pace": pace, "hold": round(hold, 1)})
 
 
