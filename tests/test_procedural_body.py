@@ -183,3 +183,13 @@ def test_sequences_name_the_actions_in_order():
     text = describe(np.random.default_rng(0), [("walk_circle", {"side": "left", "portion": "full", "pace": "slow",
                                                                 "radius": 1.2})], 3)  # fmt: skip
     assert len(text) == 3 and all(re.search(r"circ", t.lower()) and "right" not in t for t in text)
+
+
+@pytest.mark.parametrize("family", sorted(CHECKS))
+def test_checks_pass_across_many_parameter_draws(family):
+    """More seeds than the fixture, for parameter combinations a few clips would miss (short walks, slow
+    paces, many crawl cycles): every clip does what its parameters say and fits a 10 s clip."""
+    for seed in range(10, 14 if family == "crawl" else 22):
+        clip = generate_clip(np.random.default_rng(seed), [family])
+        assert len(clip.joints) <= 10 * FPS + 1
+        assert CHECKS[family](clip.joints, clip.params[0], FPS) is None, clip.params
