@@ -125,7 +125,7 @@ def walk_circle(ctx: ActionContext) -> Segment:
     pace, speed = _pace(rng, ("slow", "normal", "normal"))
     radius = rng.uniform(0.9, 1.7)
     for _ in range(3):
-        # A circle (down to 0.6 m across) that fits the time left; if none does at this pace, a faster pace.
+        # A circle (of radius down to 0.6 m) that fits the time left; if none does at this pace, a faster pace.
         track, _, covered = path_track(
             ctx, "walk", speed, radius * angle, lambda u: _sign(side) * angle * u, shortest=0.6 * angle
         )
