@@ -346,9 +346,9 @@ def carry(ctx: ActionContext) -> Segment:
         lifted = track
     pace = str(rng.choice(["slow", "normal"]))
     speed = rng.uniform(0.6, 0.85) if pace == "slow" else rng.uniform(0.9, 1.2)
-    from keytween.data.procedural.locomotion import _gait
+    from keytween.data.procedural.locomotion import gait_for
 
-    steps = steps_within(ctx, _gait("walk", speed, style.tempo).step_time, 5, 9)
+    steps = steps_within(ctx, gait_for("walk", speed, style.tempo).step_time, 5, 9)
     walking = locomotion_track(ctx, "walk", speed=speed, steps=steps)
     whole = np.ones(walking.frames)
     if kind == "walk":
@@ -501,12 +501,12 @@ def kick(ctx: ActionContext) -> Segment:
 # ------------------------------------------------------------------------------------- walking while ...
 def walk_while(ctx: ActionContext) -> Segment:
     """Walk forward while doing something with the arms: waving one hand above the head, or clapping."""
-    from keytween.data.procedural.locomotion import _gait, locomotion_track, steps_within
+    from keytween.data.procedural.locomotion import gait_for, locomotion_track, steps_within
 
     rng, style = ctx.rng, ctx.style
     activity = str(rng.choice(["wave", "clap"]))
     speed = rng.uniform(0.8, 1.25)
-    steps = steps_within(ctx, _gait("walk", speed, style.tempo).step_time, 4, 10)
+    steps = steps_within(ctx, gait_for("walk", speed, style.tempo).step_time, 4, 10)
     track = locomotion_track(ctx, "walk", speed=speed, steps=steps)
     t = ctx.times(track.frames)
     start, stop = EDGE_SECONDS + 0.2, t[-1] - EDGE_SECONDS - 0.3
