@@ -32,6 +32,7 @@ from keytween.defaults import DEFAULT_SPACING
 from keytween.errors import InputError
 from keytween.features import FEATURE_DIM, features_to_joints, joints_to_features
 from keytween.motion import Keyframes, Motion
+from keytween.pipeline.edit_plan import DEFAULT_EDIT_MODE, DEFAULT_WINDOW, EDIT_MODES, EditPlan, plan_edit
 from keytween.pipeline.results import GenerationInfo, GenerationResult, Progress
 from keytween.refinement import Constraints, Placement
 from keytween.sampling import SamplingConfig
@@ -54,15 +55,29 @@ class EditingMixin:
         correction: bool = True,
         skeleton: Skeleton | None = None,
         skeleton_solve: SolveConfig | None = SolveConfig(),
+        mode: str = DEFAULT_EDIT_MODE,
+        window: float = DEFAULT_WINDOW,
+        text_range: tuple[int, int] | None = None,
+        drop_keys: list[int] | str | None = None,
     ) -> GenerationResult:
-        """The motion changed to meet new keyframes (and keep locked frame ranges exactly), keeping its
-        character: DDIM-invert it to noise with fixed-point iterations, then sample from that noise (the
-        module's docstring: correction, sampling.falloff). The result holds the one edited motion (.motion)
-        and how it was made. sampling (default SamplingConfig()): its steps are the inversion's and the
-        sampling's; guidance_scale None is EDIT_GUIDANCE. The edited motion is a skeletal animation on
-        `skeleton` (default: the source's own, or measured from its joints), made by the skeleton solve;
-        locked ranges are keyframes of the solve like any other, so they stay exactly as they were.
-        skeleton_solve=None returns the decoded joints."""
+        """The motion changed to meet new keyframes or a new text, keeping what they do not touch: the
+        source's own keyframes (motion.keyframes) unless dropped (drop_keys: frames, or "all"), its locked
+        ranges [a, b) exactly, and (modes "local" and "pose") every frame farther than `window` seconds
+        from a changed key and outside text_range (the whole clip by default; used only when the text
+        changes) as it was. pipeline.edit_plan says what changes; the result's info.edit holds that plan.
+
+        mode "local" (default): the skeleton solve bends the source to the changed keys over their windows,
+        on the source's skeleton and with its foot contacts; where a new text applies, the network first
+        re-samples the frames from the source's DDIM inversion (pipeline.local_edit); "resample": the
+        network re-samples every window, key changes too (its redraw reaches farther); "inversion": the
+        paper's editing, the whole clip inverted and re-sampled, then solved on `skeleton` (default: the
+        source's own) — every frame may change (the module's docstring: correction, sampling.falloff).
+        sampling (default SamplingConfig()): its steps are the inversion's and the sampling's;
+        guidance_scale None is EDIT_GUIDANCE. skeleton_solve=None returns the decoded joints."""
+        from keytween.pipeline.local_edit import check_local_skeleton, edit_locally
+
+        if mode not in EDIT_MODES:
+            raise InputError(f"unknown edit mode '{mode}'; use {', '.join(EDIT_MODES)}")
         sampling = SamplingConfig() if sampling is None else sampling
         sampling = replace(sampling, guidance_scale=sampling.guidance(editing=True))
         length = motion.num_frames
@@ -70,14 +85,45 @@ class EditingMixin:
         if abs(motion.fps - self.fps) > 1e-6:
             raise InputError(f"the motion is at {motion.fps:g} fps and the model at {self.fps:g}; resample it first")
         prompt = text if text is not None else (motion.text or "")
-        if keyframes is not None:
-            keyframes.check_length(length)
+        plan = plan_edit(motion, keyframes, locked or [], prompt != (motion.text or ""), text_range, window, drop_keys)
+        if mode != "inversion":
+            check_local_skeleton(motion, skeleton)
+            resample = mode == "resample" or plan.text_range is not None
+            return edit_locally(
+                self, motion, plan, prompt, sampling, fixed_point_iters, progress, correction, resample, skeleton_solve
+            )
+        return self._edit_by_inversion(
+            motion, plan, prompt, sampling, fixed_point_iters, progress, correction, skeleton, skeleton_solve
+        )
+
+    def _edit_by_inversion(
+        self,
+        motion: Motion,
+        plan: EditPlan,
+        prompt: str,
+        sampling: SamplingConfig,
+        fixed_point_iters: int,
+        progress: Progress | None,
+        correction: bool,
+        skeleton: Skeleton | None,
+        skeleton_solve: SolveConfig | None,
+    ) -> GenerationResult:
+        """The paper's editing: DDIM-invert the whole motion to noise with fixed-point iterations, then
+        sample from that noise under the plan's keys and locked ranges (dense keyframes), and solve."""
+        length = motion.num_frames
+        locked = list(plan.locked)
+        in_lock = np.zeros(len(plan.keyframes), bool)
+        for start, end in locked:
+            in_lock |= (plan.keyframes.frames >= start) & (plan.keyframes.frames < end)
+        keys = plan.keyframes
+        keyframes = Keyframes(
+            keys.frames[~in_lock], keys.positions[~in_lock], keys.joint_mask[~in_lock], keys.facing[~in_lock],
+            keys.facing_mask[~in_lock],
+        )  # fmt: skip
         # Inversion is conditioned on the source's own values at the new keyframes' entries, sampling on
         # the new ones: with corrections, the edit is the model's response to that change.
-        source_keys = merge_keyframes(
-            motion, None if keyframes is None else source_values(motion, keyframes), locked or []
-        )
-        keyframes = merge_keyframes(motion, keyframes, locked or [])
+        source_keys = merge_keyframes(motion, source_values(motion, keyframes), locked)
+        keyframes = merge_keyframes(motion, keyframes, locked)
         started = time.perf_counter()
         placement = Placement.for_keyframes(Keyframes.from_joints(motion.joints, [0], with_facing=True))
         constraints = Constraints(keyframes, length, placement, self.device)
@@ -113,7 +159,7 @@ class EditingMixin:
         )
         edited.text = prompt or None
         info = GenerationInfo(
-            time.perf_counter() - started, sampling, 0, placement, None, skeleton_solve, solve_seconds, misses
+            time.perf_counter() - started, sampling, 0, placement, None, skeleton_solve, solve_seconds, misses, plan
         )
         return GenerationResult((edited,), info)
 

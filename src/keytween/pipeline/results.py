@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from keytween.motion import Motion
+from keytween.pipeline.edit_plan import EditPlan
 from keytween.refinement import Placement
 from keytween.sampling import SamplingConfig
 from keytween.solve import KeyframeMiss, SolveConfig
@@ -29,7 +30,8 @@ class TrajectoryRefinement:
 @dataclass(frozen=True)
 class GenerationInfo:
     """How a batch of motions was made (for reports). sampling: the settings used, its guidance_scale the
-    one applied; solve None: the raw network output; misses, per sample: keyframe joints not met."""
+    one applied; solve None: the raw network output; misses, per sample: keyframe joints not met; edit: an
+    edit's plan (pipeline.edit_plan)."""
 
     seconds: float
     sampling: SamplingConfig
@@ -39,6 +41,7 @@ class GenerationInfo:
     solve: SolveConfig | None = None
     solve_seconds: float = 0.0
     misses: tuple[tuple[KeyframeMiss, ...], ...] = ()
+    edit: EditPlan | None = None  # an edit's keys and windows
 
     @property
     def refine_steps(self) -> int:

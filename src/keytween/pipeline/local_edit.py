@@ -1,0 +1,249 @@
+"""Local edits: change what the plan says may change (pipeline.edit_plan), keep every other frame as it was.
+
+edit_locally() makes the edited motion in five steps:
+
+1. Nothing changes (no changed key, no new text): the source itself, with the plan's keys.
+2. Re-sample (where a new text applies, and in mode "resample" for key changes too): the source is
+   DDIM-inverted with per-step corrections (EditingMixin.invert) and sampled again under the same
+   conditions except the changes: every frame of weight 0 is a dense full-body keyframe at the source's
+   pose (imputed at every step, in inversion and sampling alike), the plan's keys are met, inversion
+   hears the source's text and values, sampling the new ones. Where nothing changed, sampling retraces the inversion; inside the windows the network redraws
+   the motion towards the change. Otherwise the source's own joints go on: on the shipped model, the
+   network's redraw of a window around one moved key reaches farther than the solve's (docs/design.md).
+3. Solve each window alone (keytween.solve), from a few frames before it to a few after, on the
+   source's skeleton: its keys, the source's full poses at the frames of weight 0 around it (anchors),
+   and the source's foot contacts held as they are.
+4. Blend: each frame's local rotations and root move from the source's towards the solved ones by the
+   plan's weight (rotation vectors of the change scaled, so 0 is the source's own rotation and 1 the
+   solve's); frames of weight 0 are not touched.
+5. Meet the keys again: every key frame inside a window is posed by reach_pose, and the change spread
+   over the frames around it with a raised cosine that is 0 at the window's edge and at the other keys
+   (refinement.falloff_weights), so keys where the blend was partial are met exactly too.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+
+import numpy as np
+import roma
+import torch
+
+from keytween.errors import InputError
+from keytween.features import CONTACT, features_to_joints
+from keytween.motion import Keyframes, Motion
+from keytween.pipeline.edit_plan import EditPlan
+from keytween.pipeline.results import GenerationInfo, GenerationResult, Progress
+from keytween.refinement import Constraints, Placement, falloff_weights
+from keytween.sampling import SamplingConfig
+from keytween.skeleton import JOINT_NAMES, Skeleton
+from keytween.solve import FACING, KeyframeMiss, SolveConfig, facing_error, solve
+from keytween.solve.reach import facing_directions, reach_pose
+
+# Frames of the source solved with each window on either side of it, as full-pose anchors.
+ANCHOR_FRAMES = 3
+# A key counts as met within this distance (m), as the skeleton solve counts it.
+MET_TOLERANCE = 1e-4
+FACING_TOLERANCE = 1e-4
+
+
+def edit_locally(
+    generator,
+    motion: Motion,
+    plan: EditPlan,
+    text: str,
+    sampling: SamplingConfig,
+    fixed_point_iters: int,
+    progress: Progress | None,
+    correction: bool,
+    resample: bool,
+    skeleton_solve: SolveConfig | None,
+) -> GenerationResult:
+    """The source changed where `plan` allows and kept elsewhere (the module's docstring); resample False:
+    no network (the skeleton solve alone). generator: the MotionGenerator whose network, inversion and sampling loop
+    run; skeleton_solve None blends the network's decoded joints into the source's instead of solving."""
+    started = time.perf_counter()
+    source = motion.skeletal()
+    keys = plan.keyframes
+    info = GenerationInfo(0.0, sampling, 0, Placement(), None, skeleton_solve, 0.0, (), plan)
+    if plan.unchanged:
+        unchanged = Motion(
+            source.joints, source.fps, text or None, keys if len(keys) else None, source.skeleton,
+            source.rotations, source.contacts,
+        )  # fmt: skip
+        return GenerationResult((unchanged,), replace(info, seconds=time.perf_counter() - started))
+    weight = plan.weight
+    joints = np.asarray(source.joints, np.float64)
+    probabilities = None
+    if resample:
+        joints, probabilities = _resample(
+            generator, source, plan, text, sampling, fixed_point_iters, progress, correction
+        )
+    if skeleton_solve is None:
+        blended = joints * weight[:, None, None] + np.asarray(source.joints, np.float64) * (1 - weight[:, None, None])
+        blended[weight == 0] = source.joints[weight == 0]
+        edited = Motion(blended, source.fps, text or None, keys if len(keys) else None)
+        return GenerationResult((edited,), replace(info, seconds=time.perf_counter() - started))
+    solve_started = time.perf_counter()
+    rotations = torch.as_tensor(source.rotations, dtype=torch.float64).clone()
+    root = torch.as_tensor(source.joints[:, 0], dtype=torch.float64).clone()
+    offsets = source.skeleton.tensor()
+    contacts = None if source.contacts is None else source.contacts.copy()
+    for start, end in _segments(plan):
+        solved = _solve_segment(source, joints, probabilities, keys, weight, start, end, skeleton_solve)
+        part = torch.as_tensor(weight[start:end], dtype=torch.float64)
+        changing = torch.nonzero(part > 0).flatten() + start
+        share = torch.as_tensor(weight[changing.numpy()], dtype=torch.float64)
+        local = changing - start
+        turn = roma.rotmat_to_rotvec(rotations[changing].transpose(-1, -2) @ torch.as_tensor(solved.rotations)[local])
+        rotations[changing] = rotations[changing] @ roma.rotvec_to_rotmat(share[:, None, None] * turn)
+        root[changing] += share[:, None] * (torch.as_tensor(solved.root)[local] - root[changing])
+        if contacts is not None:
+            contacts[changing.numpy()] = solved.contacts[local.numpy()]
+    rotations, root = _meet_keys(rotations, root, offsets, keys, weight, skeleton_solve, source.fps)
+    kept = keys if len(keys) else None
+    rotations, root = rotations.numpy(), root.numpy()
+    edited = Motion.from_pose(rotations, root, source.skeleton, source.fps, text or None, kept, contacts)
+    misses = _misses(edited.joints, keys)
+    solve_seconds = time.perf_counter() - solve_started
+    info = replace(info, seconds=time.perf_counter() - started, solve_seconds=solve_seconds, misses=(misses,))
+    return GenerationResult((edited,), info)
+
+
+def _resample(generator, source: Motion, plan: EditPlan, text: str, sampling, fixed_point_iters, progress, correction):
+    """World joints (frames, 22, 3) and contact channels (frames, 4) of the network's re-sampling: the frames
+    of weight 0 pinned to the source, the plan's keys met; inverted under the source's values and text."""
+    length = source.num_frames
+    still = np.flatnonzero(plan.weight == 0)
+    anchors = Keyframes.from_joints(source.joints, still) if len(still) else Keyframes.empty()
+    network_keys = _merge(plan.keyframes, anchors)
+    inverted_keys = _source_values(source, network_keys)
+    placement = Placement.for_keyframes(Keyframes.from_joints(source.joints, [0], with_facing=True))
+    constraints = Constraints(network_keys, length, placement, generator.device)
+    inverted = Constraints(inverted_keys, length, placement, generator.device)
+    padded = generator._source_features(source, placement)
+    source_text = source.text or ""
+    latent, corrections = generator.invert(
+        padded, [source_text], inverted, length, sampling.steps, fixed_point_iters, sampling.guidance(),
+        correction, sampling.timestep_spacing,
+    )  # fmt: skip
+    features, _ = generator._sample(
+        [text], constraints, length, latent, sampling, generator.normalizer.denormalize(padded), progress,
+        corrections=corrections,
+    )  # fmt: skip
+    features = features[0, :length]
+    joints = placement.to_world(features_to_joints(features.double(), "absolute").cpu().numpy())
+    return joints, features[:, CONTACT].double().cpu().numpy()
+
+
+def _merge(keys: Keyframes, anchors: Keyframes) -> Keyframes:
+    """keys with the full-pose anchors added (an anchor replaces a key at its frame: both are the source's)."""
+    if not len(anchors):
+        return keys
+    taken = np.isin(keys.frames, anchors.frames)
+    frames = np.concatenate([keys.frames[~taken], anchors.frames])
+    return Keyframes(
+        frames,
+        np.concatenate([keys.positions[~taken], anchors.positions]),
+        np.concatenate([keys.joint_mask[~taken], anchors.joint_mask]),
+        np.concatenate([keys.facing[~taken], anchors.facing]),
+        np.concatenate([keys.facing_mask[~taken], anchors.facing_mask]),
+    )
+
+
+def _source_values(source: Motion, keys: Keyframes) -> Keyframes:
+    """keys' entries with the source's own values (facings: its headings)."""
+    from keytween.features import facing_headings
+
+    headings = facing_headings(np.asarray(source.joints, np.float64))[keys.frames]
+    positions = np.asarray(source.joints, np.float64)[keys.frames]
+    return Keyframes(keys.frames, positions, keys.joint_mask, headings, keys.facing_mask)
+
+
+def _segments(plan: EditPlan) -> list[tuple[int, int]]:
+    """The [start, end) ranges solved: each window with ANCHOR_FRAMES of the source either side, joined
+    where they overlap."""
+    length = plan.weight.shape[0]
+    segments: list[list[int]] = []
+    for start, end in plan.windows:
+        start, end = max(0, start - ANCHOR_FRAMES), min(length, end + ANCHOR_FRAMES)
+        if segments and start <= segments[-1][1]:
+            segments[-1][1] = end
+        else:
+            segments.append([start, end])
+    return [(a, b) for a, b in segments]
+
+
+def _solve_segment(source: Motion, joints, probabilities, keys: Keyframes, weight, start: int, end: int, config):
+    """The skeleton solve of frames [start, end) of `joints` on the source's skeleton: the keys inside, the
+    source's full poses at the frames of weight 0, the source's contacts held as they are."""
+    frames = np.arange(start, end)
+    inside = (keys.frames >= start) & (keys.frames < end)
+    local_keys = Keyframes(
+        keys.frames[inside] - start, keys.positions[inside], keys.joint_mask[inside], keys.facing[inside],
+        keys.facing_mask[inside],
+    )  # fmt: skip
+    still = frames[weight[start:end] == 0]
+    anchors = Keyframes.from_joints(np.asarray(source.joints, np.float64)[start:end], still - start)
+    segment_keys = _merge(local_keys, anchors)
+    contacts = None if source.contacts is None else source.contacts[start:end]
+    chances = None if probabilities is None or contacts is not None else probabilities[start:end]
+    return solve(joints[start:end], source.fps, source.skeleton, segment_keys, chances, config, contacts=contacts)
+
+
+def _meet_keys(rotations, root, offsets, keys: Keyframes, weight, config: SolveConfig, fps: float):
+    """rotations (frames, 22, 3, 3) and root (frames, 3) with every key inside a window met (reach_pose) and
+    each key's change spread with falloff_weights, 0 at the frames of weight 0 and at the other keys."""
+    if not len(keys):
+        return rotations, root
+    positions, mask, facing, facing_mask = keys.dense(len(weight))
+    inside = torch.as_tensor((mask.any(-1) | facing_mask) & (weight > 0))
+    keyed = torch.nonzero(inside).flatten()
+    if not len(keyed):
+        return rotations, root
+    index = keyed.numpy()
+    key_rot, key_root = reach_pose(
+        rotations[keyed], root[keyed], offsets, torch.as_tensor(positions[index]),
+        torch.as_tensor(mask[index], dtype=torch.float64), config.reach_iterations,
+        facing_directions(torch.as_tensor(facing[index])), torch.as_tensor(facing_mask[index], dtype=torch.float64),
+    )  # fmt: skip
+    fixed = inside | torch.as_tensor(weight == 0)
+    radius = max(1.0, config.falloff * fps)
+    spread = falloff_weights(fixed, radius)[:, keyed]  # (frames, k)
+    spread[torch.as_tensor(weight == 0)] = 0.0
+    change = roma.rotmat_to_rotvec(rotations[keyed].transpose(-1, -2) @ key_rot)  # (k, 22, 3)
+    moving = torch.nonzero(spread.sum(-1) > 0).flatten()
+    rotations, root = rotations.clone(), root.clone()
+    rotations[moving] = rotations[moving] @ roma.rotvec_to_rotmat(torch.einsum("tk,kjc->tjc", spread[moving], change))
+    root[moving] = root[moving] + spread[moving] @ (key_root - root[keyed])
+    rotations[keyed], root[keyed] = key_rot, key_root
+    return rotations, root
+
+
+def _misses(joints: np.ndarray, keys: Keyframes) -> tuple[KeyframeMiss, ...]:
+    """The key joints (and facings) the edited joints (frames, 22, 3) miss."""
+    misses = []
+    for row, frame in enumerate(int(f) for f in keys.frames):
+        for joint in np.flatnonzero(keys.joint_mask[row]):
+            distance = float(np.linalg.norm(joints[frame, joint] - keys.positions[row, joint]))
+            if distance > MET_TOLERANCE:
+                misses.append(KeyframeMiss(frame, JOINT_NAMES[joint], distance))
+        if keys.facing_mask[row]:
+            turn = float(facing_error(torch.as_tensor(joints[frame : frame + 1], dtype=torch.float64),
+                                      torch.tensor([keys.facing[row]], dtype=torch.float64))[0])  # fmt: skip
+            if turn > FACING_TOLERANCE:
+                misses.append(KeyframeMiss(frame, FACING, turn))
+    return tuple(misses)
+
+
+def check_local_skeleton(source: Motion, skeleton: Skeleton | None) -> None:
+    """A local edit keeps the source's bones: refuse another skeleton."""
+    if skeleton is None:
+        return
+    own = source.skeletal().skeleton
+    if own.offsets.shape != skeleton.offsets.shape or not np.allclose(own.offsets, skeleton.offsets, atol=1e-6):
+        raise InputError(
+            "a local edit keeps the source's skeleton (its untouched frames stay as they were); "
+            "use --mode inversion to pose the edit on another skeleton"
+        )
