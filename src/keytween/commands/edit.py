@@ -15,6 +15,7 @@ from keytween.commands.generate import (
     solve_options,
     solve_report,
 )
+from keytween.defaults import DEFAULT_EDIT_MODE, DEFAULT_WINDOW, EDIT_MODES
 from keytween.sampling import SamplingConfig
 
 
@@ -22,9 +23,12 @@ def register(commands: argparse._SubParsersAction) -> None:
     """Add the edit subcommand."""
     parser = commands.add_parser(
         "edit",
-        help="edit a motion: new keyframes, locked ranges (training-free, by DDIM inversion)",
-        description="Invert the motion to noise with the model, then sample it back under the new keyframes; "
-        "locked ranges become dense keyframes and stay exactly as they were.",
+        help="edit a motion: move keys, lock ranges, change the text; what you do not touch stays as it was",
+        description="Change a motion where you ask and keep the rest: the source's own keyframes are kept "
+        "(unless dropped), each changed key reaches over --window seconds either side, a new --text applies "
+        "over --text-range, locked ranges and every other frame stay exactly as they were. --mode inversion "
+        "is the paper's editing instead: the whole clip inverted to noise and sampled back (every frame may "
+        "change).",
     )
     parser.add_argument("--motion", required=True, help="the motion to edit (.npz, .bvh or .npy)")
     parser.add_argument("--keyframes", metavar="K.json", help="new keyframes (world space)")
@@ -32,6 +36,34 @@ def register(commands: argparse._SubParsersAction) -> None:
         "--lock", action="append", default=[], metavar="A:B", help="keep frames [A, B) exactly (repeatable)"
     )
     parser.add_argument("--text", help="prompt (default: the motion's own text)")
+    parser.add_argument(
+        "--text-range",
+        metavar="A:B",
+        help="frames [A, B) where a new --text applies (default: the whole clip; the others stay as they were)",
+    )
+    parser.add_argument(
+        "--mode",
+        choices=EDIT_MODES,
+        default=DEFAULT_EDIT_MODE,
+        help="local (default): the skeleton solve bends the source to changed keys, the network re-samples "
+        "only where a new text applies; resample: the network re-samples around changed keys too; "
+        "inversion: the paper's whole-clip DDIM inversion (every frame may change)",
+    )
+    parser.add_argument(
+        "--window",
+        type=float,
+        default=DEFAULT_WINDOW,
+        metavar="SECONDS",
+        help=f"how far either side of a changed key the motion may change (default {DEFAULT_WINDOW:g} s; local "
+        "and resample modes)",
+    )
+    parser.add_argument(
+        "--drop-key",
+        action="append",
+        default=[],
+        metavar="FRAME",
+        help="remove the source's keyframe at FRAME (repeatable; 'all': every one); the others are kept",
+    )
     parser.add_argument("--steps", type=int, help=f"inversion and sampling steps (default {SamplingConfig().steps})")
     parser.add_argument("--fixed-point-iters", type=int, default=3, help="fixed-point iterations per step")
     parser.add_argument(
@@ -52,25 +84,42 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=run)
 
 
-def parse_lock(text: str) -> tuple[int, int]:
+def parse_lock(text: str, option: str = "--lock") -> tuple[int, int]:
     """'0:40' → (0, 40)."""
     from keytween.errors import InputError
 
     try:
         start, end = (int(part) for part in text.split(":"))
     except ValueError:
-        raise InputError(f"bad --lock '{text}': use START:END frame numbers, e.g. 0:40") from None
+        raise InputError(f"bad {option} '{text}': use START:END frame numbers, e.g. 0:40") from None
     if start < 0:
-        raise InputError(f"bad --lock '{text}': frame {start} is negative")
+        raise InputError(f"bad {option} '{text}': frame {start} is negative")
     if end <= start:
         raise InputError(
-            f"bad --lock '{text}': the range [{start}, {end}) is empty or reversed; END must be greater than START"
+            f"bad {option} '{text}': the range [{start}, {end}) is empty or reversed; END must be greater than START"
         )
     return start, end
 
 
+def parse_drop(values: list[str]) -> list[int] | str:
+    """--drop-key values → frames, or "all"."""
+    from keytween.errors import InputError
+
+    if "all" in values:
+        return "all"
+    frames = []
+    for value in values:
+        try:
+            frames.append(int(value))
+        except ValueError:
+            raise InputError(f"bad --drop-key '{value}': give a frame number or 'all'") from None
+    return frames
+
+
 def run(args: argparse.Namespace) -> int:
     """Edit as asked and write the results."""
+    import numpy as np
+
     from keytween.keyframe_file import load_keyframes
     from keytween.limits import MAX_FIXED_POINT_ITERS, check_float, check_int
     from keytween.metrics import keyframe_error
@@ -82,8 +131,11 @@ def run(args: argparse.Namespace) -> int:
     check_int(args.fixed_point_iters, "--fixed-point-iters", 1, MAX_FIXED_POINT_ITERS)
     if args.falloff is not None:
         check_float(args.falloff, "--falloff", 0, 60)
+    check_float(args.window, "--window", 0, 60)
     sampling = sampling_config(args)
     locked = [parse_lock(text) for text in args.lock]
+    text_range = parse_lock(args.text_range, "--text-range") if args.text_range else None
+    drop_keys = parse_drop(args.drop_key)
     motion = load_source_motion(args.motion, args, "--lock and keyframe frames count")
     skeleton, solve_config = solve_options(args, editing=True)
     keyframes = load_keyframes(args.keyframes).keyframes if args.keyframes else None
@@ -101,16 +153,24 @@ def run(args: argparse.Namespace) -> int:
             correction=not args.no_correction,
             skeleton=skeleton,
             skeleton_solve=solve_config,
+            mode=args.mode,
+            window=args.window,
+            text_range=text_range,
+            drop_keys=drop_keys,
         )
     finally:
         if bar is not None:
             bar.close()
     edited, info = result.motion, result.info
     source = Keyframes.from_joints(motion.joints, list(range(motion.num_frames)))
+    change = np.linalg.norm(np.asarray(edited.joints, np.float64) - motion.joints, axis=-1).max(axis=-1)
+    still = info.edit.weight == 0
     extra = {
         "command": "edit",
         "source": str(args.motion),
-        "locked": locked,
+        "mode": args.mode,
+        "window_s": args.window,
+        **info.edit.summary(),
         "steps": info.sampling.steps,
         "fixed_point_iters": args.fixed_point_iters,
         "guidance_scale": info.sampling.guidance_scale,
@@ -120,6 +180,7 @@ def run(args: argparse.Namespace) -> int:
         "model": str(generator.loaded.path),
         "seconds_taken": round(info.seconds, 3),
         "mean_joint_change_from_source_cm": 100 * float(keyframe_error(edited.joints, source)),
+        "max_joint_change_outside_windows_cm": 100 * float(change[still].max()) if still.any() else None,
         **solve_report(info, edited.skeleton),
     }
     report = write_results(
@@ -132,6 +193,7 @@ def run(args: argparse.Namespace) -> int:
         args.bvh_joint_positions,
         info.misses,
     )
+    print(f"the edit {info.edit.describe()}")
     print(sample_line(report["samples"][0]))
     print_warnings(report)
     print(

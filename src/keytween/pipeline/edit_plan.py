@@ -18,16 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from keytween.defaults import DEFAULT_WINDOW
 from keytween.errors import InputError
 from keytween.motion import Keyframes, Motion
 
-# Modes of `keytween edit`: local (the skeleton solve bends the source to changed keys; the network
-# re-samples only where a new text applies), resample (the network re-samples every window), inversion
-# (the paper's: the whole clip inverted and re-sampled).
-EDIT_MODES = ("local", "resample", "inversion")
-DEFAULT_EDIT_MODE = "local"
-# Seconds either side of a changed key over which the change reaches.
-DEFAULT_WINDOW = 0.75
 # A new key within this distance (m) of the source's own joint changes nothing; a facing within this
 # angle (radians) of the source's heading neither.
 CHANGE_TOLERANCE = 1e-6

@@ -28,11 +28,11 @@ import numpy as np
 import torch
 
 from keytween.data.batching import pad_length
-from keytween.defaults import DEFAULT_SPACING
+from keytween.defaults import DEFAULT_EDIT_MODE, DEFAULT_SPACING, DEFAULT_WINDOW, EDIT_MODES
 from keytween.errors import InputError
 from keytween.features import FEATURE_DIM, features_to_joints, joints_to_features
 from keytween.motion import Keyframes, Motion
-from keytween.pipeline.edit_plan import DEFAULT_EDIT_MODE, DEFAULT_WINDOW, EDIT_MODES, EditPlan, plan_edit
+from keytween.pipeline.edit_plan import EditPlan, plan_edit
 from keytween.pipeline.results import GenerationInfo, GenerationResult, Progress
 from keytween.refinement import Constraints, Placement
 from keytween.sampling import SamplingConfig

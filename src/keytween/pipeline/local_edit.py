@@ -7,9 +7,10 @@ edit_locally() makes the edited motion in five steps:
    DDIM-inverted with per-step corrections (EditingMixin.invert) and sampled again under the same
    conditions except the changes: every frame of weight 0 is a dense full-body keyframe at the source's
    pose (imputed at every step, in inversion and sampling alike), the plan's keys are met, inversion
-   hears the source's text and values, sampling the new ones. Where nothing changed, sampling retraces the inversion; inside the windows the network redraws
-   the motion towards the change. Otherwise the source's own joints go on: on the shipped model, the
-   network's redraw of a window around one moved key reaches farther than the solve's (docs/design.md).
+   hears the source's text and values, sampling the new ones. Where nothing changed, sampling retraces
+   the inversion; inside the windows the network redraws the motion towards the change. Otherwise the
+   source's own joints go on: on the shipped model, the network's redraw of a window around one moved
+   key reaches farther than the solve's (docs/design.md).
 3. Solve each window alone (keytween.solve), from a few frames before it to a few after, on the
    source's skeleton: its keys, the source's full poses at the frames of weight 0 around it (anchors),
    and the source's foot contacts held as they are.
