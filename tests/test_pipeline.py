@@ -213,13 +213,16 @@ def test_editing_keeps_locked_ranges_and_meets_new_keyframes(generator, source):
 
 
 def test_editing_without_new_keyframes_gives_the_source_back(generator, source):
-    # The corrections make sampling retrace the inversion, whatever the model (this one is barely trained);
-    # plain DDIM inversion (correction=False) gives the model's own reconstruction instead.
+    # The paper's whole-clip editing (mode inversion): the corrections make sampling retrace the inversion,
+    # whatever the model (this one is barely trained); plain DDIM inversion (correction=False) gives the
+    # model's own reconstruction instead. (The default local edit gives the source itself back.)
     motion = Motion(source, 20.0, "a person walks")
     six = SamplingConfig(steps=6)
-    edited = generator.edit(motion, sampling=six, fixed_point_iters=2, skeleton_solve=None).motion
+    edited = generator.edit(motion, sampling=six, fixed_point_iters=2, skeleton_solve=None, mode="inversion").motion
     assert np.linalg.norm(edited.joints - source, axis=-1).max() < 1e-3
-    plain = generator.edit(motion, sampling=six, fixed_point_iters=2, correction=False, skeleton_solve=None).motion
+    plain = generator.edit(
+        motion, sampling=six, fixed_point_iters=2, correction=False, skeleton_solve=None, mode="inversion"
+    ).motion
     assert (
         np.linalg.norm(plain.joints - source, axis=-1).mean()
         > 10 * np.linalg.norm(edited.joints - source, axis=-1).mean()

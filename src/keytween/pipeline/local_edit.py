@@ -2,7 +2,9 @@
 
 edit_locally() makes the edited motion in five steps:
 
-1. Nothing changes (no changed key, no new text): the source itself, with the plan's keys.
+1. Nothing changes (no changed key, no new text): the source itself, with the plan's keys. Otherwise
+   the edit is posed on the source's skeleton (Motion.skeletal: a source whose bones change length,
+   such as one resampled in time, is met where its bones keep their lengths).
 2. Re-sample (where a new text applies, and in mode "resample" for key changes too): the source is
    DDIM-inverted with per-step corrections (EditingMixin.invert) and sampled again under the same
    conditions except the changes: every frame of weight 0 is a dense full-body keyframe at the source's
@@ -67,11 +69,11 @@ def edit_locally(
     started = time.perf_counter()
     source = motion.skeletal()
     keys = plan.keyframes
-    info = GenerationInfo(0.0, sampling, 0, Placement(), None, skeleton_solve, 0.0, (), plan)
-    if plan.unchanged:
+    info = GenerationInfo(0.0, sampling, 0, Placement(), None, skeleton_solve, 0.0, ((),), plan)
+    if plan.unchanged:  # the motion as it came, joints and all (a non-skeletal one too)
         unchanged = Motion(
-            source.joints, source.fps, text or None, keys if len(keys) else None, source.skeleton,
-            source.rotations, source.contacts,
+            motion.joints, motion.fps, text or None, keys if len(keys) else None, motion.skeleton,
+            motion.rotations, motion.contacts,
         )  # fmt: skip
         return GenerationResult((unchanged,), replace(info, seconds=time.perf_counter() - started))
     weight = plan.weight

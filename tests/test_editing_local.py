@@ -1,0 +1,232 @@
+"""Edits keep what they do not touch: frames outside every window and lock stay as they were, keys stay exact."""
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from conftest import walking_clip
+from keytween.errors import InputError
+from keytween.metrics import max_keyframe_error
+from keytween.motion import Keyframes, Motion
+from keytween.pipeline import MotionGenerator
+from keytween.pipeline.edit_plan import plan_edit
+from keytween.sampling import SamplingConfig
+from keytween.skeleton import NUM_JOINTS, Skeleton
+
+LENGTH = 60
+FPS = 20.0
+FAST = SamplingConfig(steps=3)
+
+
+@pytest.fixture(scope="module")
+def generator(tiny_model):
+    return MotionGenerator(tiny_model)
+
+
+@pytest.fixture(scope="module")
+def source():
+    """A skeletal motion with its own keys (pelvis at 0, 30, 59; a wrist at 20), as generate leaves one."""
+    joints = walking_clip(frames=LENGTH, seed=5, turn=1.0)
+    motion = Motion(joints, FPS, "a person walks").skeletal()
+    keys = Keyframes.from_joints(motion.joints, [0, 30, 59], [0])
+    wrist = Keyframes.from_joints(motion.joints, [20], [21])
+    merged = Keyframes(
+        np.concatenate([keys.frames, wrist.frames]),
+        np.concatenate([keys.positions, wrist.positions]),
+        np.concatenate([keys.joint_mask, wrist.joint_mask]),
+    )
+    return Motion(motion.joints, FPS, motion.text, merged, motion.skeleton, motion.rotations)
+
+
+def moved(motion, frame, joint, offset):
+    positions = np.zeros((1, NUM_JOINTS, 3))
+    positions[0, joint] = motion.joints[frame, joint] + np.asarray(offset)
+    mask = np.zeros((1, NUM_JOINTS), bool)
+    mask[0, joint] = True
+    return Keyframes(np.array([frame]), positions, mask)
+
+
+def test_an_edit_that_changes_nothing_gives_the_source_back(generator, source):
+    for mode in ("local", "resample"):
+        result = generator.edit(source, mode=mode, sampling=FAST)
+        assert np.array_equal(result.motion.joints, source.joints)
+        assert np.array_equal(result.motion.keyframes.frames, source.keyframes.frames)
+    # Restating the source's own keys, or its text, changes nothing either.
+    restated = Keyframes.from_joints(source.joints, [10, 40], [0, 15])
+    result = generator.edit(source, restated, text="a person walks", sampling=FAST)
+    assert result.info.edit.unchanged and np.array_equal(result.motion.joints, source.joints)
+    assert list(result.motion.keyframes.frames) == [0, 10, 20, 30, 40, 59]
+
+
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    frame=st.integers(2, LENGTH - 3),
+    joint=st.sampled_from([0, 10, 15, 20, 21]),
+    offset=st.tuples(st.floats(-0.25, 0.25), st.floats(-0.1, 0.1), st.floats(-0.25, 0.25)),
+    lock=st.one_of(st.none(), st.tuples(st.integers(0, LENGTH - 2), st.integers(1, 15))),
+    window=st.sampled_from([0.3, 0.75]),
+    mode=st.sampled_from(["local", "resample"]),
+)
+def test_frames_outside_windows_and_locks_stay_and_keys_are_exact(
+    generator, source, frame, joint, offset, lock, window, mode
+):
+    locked = [] if lock is None else [(lock[0], min(LENGTH, lock[0] + lock[1]))]
+    if any(a <= frame < b for a, b in locked) or frame in source.keyframes.frames:
+        locked = []
+    keys = moved(source, frame, joint, offset)
+    result = generator.edit(source, keys, locked=locked, window=window, mode=mode, sampling=FAST, fixed_point_iters=1)
+    edited, plan = result.motion, result.info.edit
+    change = np.linalg.norm(edited.joints.astype(np.float64) - source.joints, axis=-1).max(-1)
+    assert change[plan.weight == 0].max(initial=0.0) < 1e-6
+    for start, end in locked:
+        assert change[start:end].max() < 1e-6
+    radius = window * FPS
+    far = np.abs(np.arange(LENGTH) - frame) > radius
+    assert (plan.weight[far] == 0).all()
+    # Every key (the source's kept ones and the new one) is met; none is dropped.
+    assert set(source.keyframes.frames) <= set(edited.keyframes.frames)
+    assert max_keyframe_error(edited.joints, plan.keyframes) < 1e-4
+    assert max_keyframe_error(edited.joints, keys) < 1e-4
+    assert not result.info.misses[0]
+
+
+def test_a_new_text_changes_its_range_alone(generator, source):
+    result = generator.edit(source, text="a person jumps", text_range=(30, 60), sampling=FAST, fixed_point_iters=1)
+    change = np.linalg.norm(result.motion.joints.astype(np.float64) - source.joints, axis=-1).max(-1)
+    assert change[:30].max() < 1e-6
+    assert result.info.edit.windows == [(30, 60)]
+    assert max_keyframe_error(result.motion.joints, result.info.edit.keyframes) < 1e-4
+    assert result.motion.text == "a person jumps"
+
+
+def test_the_plan(source):
+    keys = moved(source, 40, 21, (0.2, 0.0, 0.0))
+    plan = plan_edit(source, keys, locked=[(0, 10)], window=0.5)
+    assert plan.changed == (40,) and plan.windows == [(30, 51)]
+    assert plan.weight[40] == 1.0 and plan.weight[29] == 0 and plan.weight[51] == 0
+    assert np.all(np.diff(plan.weight[30:41]) > 0) and np.all(np.diff(plan.weight[40:51]) < 0)
+    # A lock cuts the window short: the change fades to 0 at it.
+    near = plan_edit(source, keys, locked=[(44, 50)], window=0.5)
+    assert near.weight[44:50].max() == 0 and near.windows == [(30, 44)]
+    # A new key at a frame the source keys merges joint by joint: the source's pelvis stays keyed.
+    at_key = plan_edit(source, moved(source, 30, 21, (0.1, 0, 0)))
+    row = list(at_key.keyframes.frames).index(30)
+    assert at_key.keyframes.joint_mask[row, [0, 21]].all()
+    # Dropped keys are gone from the plan and from nothing else.
+    dropped = plan_edit(source, drop_keys=[20])
+    assert dropped.dropped == (20,) and 20 not in dropped.keyframes.frames and dropped.unchanged
+    assert plan_edit(source, drop_keys="all").kept == ()
+    with pytest.raises(InputError, match="no source keyframe at frame"):
+        plan_edit(source, drop_keys=[21])
+    with pytest.raises(InputError, match="both locked"):
+        plan_edit(source, keys, locked=[(35, 45)])
+    with pytest.raises(InputError, match="window"):
+        plan_edit(source, keys, window=-1.0)
+    with pytest.raises(InputError, match="text range"):
+        plan_edit(source, text_changed=True, text_range=(50, 70))
+
+
+def test_a_local_edit_keeps_the_source_skeleton(generator, source):
+    other = Skeleton(source.skeleton.offsets * 1.1)
+    with pytest.raises(InputError, match="keeps the source's skeleton"):
+        generator.edit(source, moved(source, 40, 21, (0.1, 0, 0)), skeleton=other, sampling=FAST)
+    with pytest.raises(InputError, match="unknown edit mode"):
+        generator.edit(source, mode="magic")
+
+
+@pytest.fixture(scope="module")
+def generated(tiny_model, tmp_path_factory):
+    """A motion `keytween generate` wrote (skeletal, with its keys and contacts), and its folder."""
+    import json
+
+    from keytween.cli import main
+
+    folder = tmp_path_factory.mktemp("generated")
+    clip = walking_clip(frames=LENGTH, seed=3)
+    keys = {"format": "keytween-keyframes/1", "length": LENGTH, "keyframes": []}
+    for frame in (0, 25, 59):
+        keys["keyframes"].append({"frame": frame, "joints": {"pelvis": clip[frame, 0].tolist()}})
+    keys["keyframes"].append({"frame": 40, "joints": {"right_wrist": clip[40, 21].tolist()}})
+    (folder / "keys.json").write_text(json.dumps(keys))
+    out = folder / "out"
+    arguments = ["generate", "--text", "a person walks", "--keyframes", str(folder / "keys.json")]
+    code = main(
+        [*arguments, "--model", str(tiny_model), "--steps", "3", "--out", str(out), "--video", "none", "--quiet"]
+    )
+    assert code == 0
+    return out / "sample_0.npz"
+
+
+def edit_command(tiny_model, source, out, *words):
+    from keytween.cli import main
+
+    arguments = ["edit", "--motion", str(source), "--model", str(tiny_model), "--steps", "3", "--out", str(out)]
+    return main([*arguments, "--video", "none", "--quiet", "--fixed-point-iters", "1", *map(str, words)])
+
+
+def test_the_cli_gives_the_source_back_in_the_npz_and_the_bvh(tiny_model, generated, tmp_path, capsys):
+    import json
+
+    from keytween.io import load_motion
+
+    source = Motion.load(generated)
+    assert edit_command(tiny_model, generated, tmp_path / "same") == 0
+    line = capsys.readouterr().out
+    assert "keeps the source's keys at frames 0, 25, 40, 59; changes nothing" in line
+    edited = Motion.load(tmp_path / "same" / "sample_0.npz")
+    assert np.abs(edited.joints - source.joints).max() == 0.0
+    bvh = load_motion(tmp_path / "same" / "sample_0.bvh")
+    assert np.linalg.norm(bvh.joints - source.joints, axis=-1).max() < 1e-6  # 1e-4 cm
+    report = json.loads((tmp_path / "same" / "report.json").read_text())
+    assert report["kept_keys"] == [0, 25, 40, 59] and report["windows"] == []
+    assert report["max_joint_change_outside_windows_cm"] == 0.0
+
+
+def test_the_cli_moves_one_key_and_keeps_the_rest(tiny_model, generated, tmp_path, capsys):
+    import json
+
+    source = Motion.load(generated)
+    wrist = (source.joints[30, 20] + [0.0, 0.1, 0.2]).tolist()
+    keys = {"format": "keytween-keyframes/1", "keyframes": [{"frame": 30, "joints": {"left_wrist": wrist}}]}
+    (tmp_path / "move.json").write_text(json.dumps(keys))
+    out = tmp_path / "moved"
+    assert edit_command(tiny_model, generated, out, "--keyframes", tmp_path / "move.json", "--window", "0.5") == 0
+    assert "may change frames 20-40, the others stay as they were" in capsys.readouterr().out
+    edited = Motion.load(out / "sample_0.npz")
+    change = np.linalg.norm(edited.joints - source.joints, axis=-1).max(-1)
+    assert change[:20].max() < 1e-6 and change[41:].max() < 1e-6
+    assert np.linalg.norm(edited.joints[30, 20] - wrist) < 1e-4
+    assert max_keyframe_error(edited.joints, source.keyframes) < 1e-4
+    report = json.loads((out / "report.json").read_text())
+    assert report["changed_keys"] == [30] and report["windows"] == [[20, 41]] and report["mode"] == "local"
+    assert report["max_joint_change_outside_windows_cm"] < 1e-4
+    # The source's key at frame 40 dropped: it is no longer in the output's keys.
+    assert edit_command(tiny_model, generated, tmp_path / "dropped", "--drop-key", "40") == 0
+    assert list(Motion.load(tmp_path / "dropped" / "sample_0.npz").keyframes.frames) == [0, 25, 59]
+
+
+@pytest.mark.parametrize(
+    "words,message",
+    [
+        (["--window", "-1"], "--window"),
+        (["--text-range", "5"], "--text-range"),
+        (["--text", "a person jumps", "--text-range", "50:90"], "text range 50:90 is outside"),
+        (["--drop-key", "7"], "no source keyframe at frame(s) 7"),
+        (["--drop-key", "x"], "--drop-key"),
+        (["--skeleton", "BIG"], "keeps the source's skeleton"),
+    ],
+)
+def test_bad_edits_are_one_line(tiny_model, generated, tmp_path, capsys, words, message):
+    big = tmp_path / "big.npz"
+    Motion(walking_clip(frames=10) * 1.2, FPS).save(big)
+    words = [str(big) if word == "BIG" else word for word in words]
+    if "--skeleton" in words:
+        words += ["--keyframes", str(tmp_path / "move.json")]
+        moved_wrist = (Motion.load(generated).joints[30, 20] + 0.1).tolist()
+        keys = {"format": "keytween-keyframes/1", "keyframes": [{"frame": 30, "joints": {"left_wrist": moved_wrist}}]}
+        (tmp_path / "move.json").write_text(__import__("json").dumps(keys))
+    code = edit_command(tiny_model, generated, tmp_path / "bad", *words)
+    err = capsys.readouterr().err
+    assert code == 2 and "Traceback" not in err and err.count("\n") == 1
+    assert message in err
