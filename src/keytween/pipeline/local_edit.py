@@ -75,7 +75,7 @@ def edit_locally(
             motion.joints, motion.fps, text or None, keys if len(keys) else None, motion.skeleton,
             motion.rotations, motion.contacts,
         )  # fmt: skip
-        return GenerationResult((unchanged,), replace(info, seconds=time.perf_counter() - started))
+        return GenerationResult((unchanged,), replace(info, seconds=time.perf_counter() - started, solve=None))
     weight = plan.weight
     joints = np.asarray(source.joints, np.float64)
     probabilities = None
