@@ -1,0 +1,205 @@
+"""Edits that keep what they do not touch, measured: on motions the model generates from six keys (and on
+real clips given by folder), an edit that changes nothing and edits that move one key, in each mode.
+
+    .venv/bin/python benchmarks/editing.py --motions 4 [--real FOLDER --real-clips 4] [--out edits.json]
+
+For each source: the no-op edit's largest joint deviation from the source; then each move (the right
+wrist 30 cm across at frame 80 with frames 0-60 locked, as an animator fixing a reach; the pelvis 20 cm
+sideways at frame 50; the left foot 15 cm forward at frame 30), in each mode: the largest deviation
+outside the windows and locks (cm), the largest error at the source's other keys (cm), the peak joint
+acceleration (m/s^2) and mean jerk (m/s^3) inside the window, against the source's over the same frames,
+the share of frames with both feet off the floor (keytween.metrics.feet_off_floor, %) against the
+source's, and the seconds the edit took. Real clips (a folder of BVH files, --preset, default bandai)
+are read at the model's frame rate, cut to --frames, and given pelvis keys of their own at four frames.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from keytween.io import load_motion_at
+from keytween.metrics import feet_off_floor, max_keyframe_error
+from keytween.motion import Keyframes, Motion
+from keytween.pipeline import MotionGenerator
+from keytween.skeleton import NUM_JOINTS
+
+TEXTS = ("a person walks forward", "a person walks in a circle", "a person jogs forward", "a person walks and waves")
+# (name, frame, joint, offset in m, locked ranges)
+MOVES = (
+    ("right wrist 30 cm at 80, lock 0-60", 80, 21, (0.3, 0.0, 0.0), [(0, 60)]),
+    ("pelvis 20 cm sideways at 50", 50, 0, (0.2, 0.0, 0.0), []),
+    ("left foot 15 cm forward at 30", 30, 10, (0.0, 0.0, 0.15), []),
+)
+
+
+def six_keys(seed: int, frames: int) -> Keyframes:
+    """Six keys as an animator sets them: the pelvis along a walk at four frames, a left-foot and a
+    right-wrist key between them."""
+    rng = np.random.default_rng(seed)
+    heading = rng.uniform(-np.pi, np.pi)
+    direction = np.array([np.sin(heading), 0.0, np.cos(heading)])
+    side = np.array([direction[2], 0.0, -direction[0]])
+    pace = rng.uniform(0.9, 1.3) / 20.0  # m per frame
+    key_frames = [0, frames // 3, 2 * frames // 3, frames - 1]
+    positions = np.zeros((6, NUM_JOINTS, 3))
+    mask = np.zeros((6, NUM_JOINTS), bool)
+    for row, frame in enumerate(key_frames):
+        positions[row, 0] = pace * frame * direction + [0.0, 0.93, 0.0]
+        mask[row, 0] = True
+    foot_frame, wrist_frame = frames // 6, frames // 2
+    positions[4, 10] = pace * foot_frame * direction + 0.1 * side + [0.0, 0.05, 0.0]
+    positions[5, 21] = pace * wrist_frame * direction - 0.25 * side + [0.0, 1.1, 0.0] + 0.3 * direction
+    mask[4, 10] = mask[5, 21] = True
+    return Keyframes(np.array(key_frames + [foot_frame, wrist_frame]), positions, mask)
+
+
+def moved_key(source: Motion, frame: int, joint: int, offset) -> Keyframes:
+    positions = np.zeros((1, NUM_JOINTS, 3))
+    positions[0, joint] = source.joints[frame, joint] + np.asarray(offset)
+    mask = np.zeros((1, NUM_JOINTS), bool)
+    mask[0, joint] = True
+    return Keyframes(np.array([frame]), positions, mask)
+
+
+def window_measures(joints: np.ndarray, fps: float, frames: np.ndarray) -> tuple[float, float]:
+    """Peak joint acceleration (m/s^2) and mean jerk (m/s^3) of joints (T, 22, 3) at the given frames."""
+    acceleration = np.linalg.norm(joints[2:] - 2 * joints[1:-1] + joints[:-2], axis=-1).max(-1) * fps**2
+    jerk = np.linalg.norm(joints[3:] - 3 * joints[2:-1] + 3 * joints[1:-2] - joints[:-3], axis=-1).mean(-1) * fps**3
+    inside_a = frames[(frames >= 1) & (frames < len(joints) - 1)] - 1
+    inside_j = frames[(frames >= 1) & (frames < len(joints) - 2)] - 1
+    return float(acceleration[inside_a].max()), float(jerk[inside_j].mean())
+
+
+def measure(generator: MotionGenerator, source: Motion, modes: list[str], steps: int) -> dict:
+    """The figures of one source."""
+    from keytween.sampling import SamplingConfig
+
+    sampling = SamplingConfig(steps=steps)
+    noop = generator.edit(source, sampling=sampling).motion
+    row = {
+        "noop_max_deviation_cm": 100 * float(np.linalg.norm(noop.joints - source.joints, axis=-1).max()),
+        "source_feet_off_floor_pct": 100 * float(feet_off_floor(source.joints)),
+        "moves": [],
+    }
+    for name, frame, joint, offset, locked in MOVES:
+        key = moved_key(source, frame, joint, offset)
+        for mode in modes:
+            started = time.perf_counter()
+            result = generator.edit(source, key, locked=locked, mode=mode, sampling=sampling)
+            seconds = time.perf_counter() - started
+            edited, plan = result.motion, result.info.edit
+            joints = np.asarray(edited.joints, np.float64)
+            change = np.linalg.norm(joints - source.joints, axis=-1).max(-1)
+            window = np.flatnonzero(plan.weight > 0)
+            others = source.keyframes
+            acceleration, jerk = window_measures(joints, source.fps, window)
+            source_acceleration, source_jerk = window_measures(
+                np.asarray(source.joints, np.float64), source.fps, window
+            )
+            row["moves"].append(
+                {
+                    "move": name,
+                    "mode": mode,
+                    "outside_max_deviation_cm": 100 * float(change[plan.weight == 0].max()),
+                    "other_keys_error_cm": 100 * float(max_keyframe_error(joints, others)) if len(others) else None,
+                    "source_keys_error_cm": 100 * float(max_keyframe_error(source.joints, others))
+                    if len(others)
+                    else None,
+                    "moved_key_error_cm": 100 * float(max_keyframe_error(joints, key)),
+                    "window_peak_acceleration_m_per_s2": acceleration,
+                    "source_window_peak_acceleration_m_per_s2": source_acceleration,
+                    "window_mean_jerk_m_per_s3": jerk,
+                    "source_window_mean_jerk_m_per_s3": source_jerk,
+                    "feet_off_floor_pct": 100 * float(feet_off_floor(joints)),
+                    "seconds": seconds,
+                }
+            )
+    return row
+
+
+def real_sources(folder: Path, count: int, frames: int, fps: float, preset: str) -> list[Motion]:
+    """The first `count` clips of a folder (sorted by name, every len/count-th) at fps, cut to `frames`,
+    with pelvis keys of their own at four frames."""
+    paths = sorted(folder.glob("*.bvh"))
+    chosen = paths[:: max(1, len(paths) // count)][:count]
+    sources = []
+    for path in chosen:
+        motion, _ = load_motion_at(path, fps, preset=preset)
+        motion = motion.skeletal()
+        if motion.num_frames < frames:
+            continue
+        cut = slice(0, frames)
+        keys = Keyframes.from_joints(motion.joints[cut], [0, frames // 3, 2 * frames // 3, frames - 1], [0])
+        sources.append(Motion(motion.joints[cut], fps, path.stem, keys, motion.skeleton, motion.rotations[cut]))
+    return sources
+
+
+def summary(rows: list[dict]) -> list[str]:
+    """Lines of the table: per move and mode, the worst over the sources."""
+    lines = [f"no-op edit: max deviation {max(r['noop_max_deviation_cm'] for r in rows):.2e} cm (worst source)"]
+    header = (
+        f"{'move':36s} {'mode':9s} {'out cm':>8s} {'keys cm':>8s} {'acc':>6s} {'src acc':>7s} "
+        f"{'jerk':>6s} {'src jerk':>8s} {'off %':>6s} {'src off':>7s} {'s':>6s}"
+    )
+    lines.append(header)
+    moves = rows[0]["moves"]
+    for index, first in enumerate(moves):
+        cases = [r["moves"][index] for r in rows]
+
+        def worst(key: str, cases: list[dict] = cases) -> float:
+            return max(c[key] for c in cases if c[key] is not None)
+
+        def mean(key: str, cases: list[dict] = cases) -> float:
+            return float(np.mean([c[key] for c in cases]))
+
+        off = max(c["feet_off_floor_pct"] - r["source_feet_off_floor_pct"] for c, r in zip(cases, rows, strict=True))
+        lines.append(
+            f"{first['move']:36s} {first['mode']:9s} {worst('outside_max_deviation_cm'):8.1e} "
+            f"{worst('other_keys_error_cm'):8.1e} {worst('window_peak_acceleration_m_per_s2'):6.1f} "
+            f"{worst('source_window_peak_acceleration_m_per_s2'):7.1f} {mean('window_mean_jerk_m_per_s3'):6.1f} "
+            f"{mean('source_window_mean_jerk_m_per_s3'):8.1f} {off:+6.1f} "
+            f"{np.mean([r['source_feet_off_floor_pct'] for r in rows]):7.1f} {mean('seconds'):6.2f}"
+        )
+    return lines
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--model", help="model folder (default: the shipped one)")
+    parser.add_argument("--motions", type=int, default=4, help="generated sources (default 4)")
+    parser.add_argument("--frames", type=int, default=120, help="frames of each source (default 120)")
+    parser.add_argument("--steps", type=int, default=25, help="DDIM steps of generation and of edits (default 25)")
+    parser.add_argument("--modes", default="local,resample,inversion", help="edit modes to measure")
+    parser.add_argument("--real", type=Path, help="a folder of real BVH clips (e.g. Bandai-Namco's data/)")
+    parser.add_argument("--real-clips", type=int, default=4, help="real clips to take from the folder")
+    parser.add_argument("--preset", default="bandai", help="BVH preset of the real clips (default bandai)")
+    parser.add_argument("--out", type=Path, help="JSON file to write the figures to")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    generator = MotionGenerator(args.model)
+    modes = args.modes.split(",")
+    sets: dict[str, list[Motion]] = {"generated": []}
+    for seed in range(args.motions):
+        text = TEXTS[seed % len(TEXTS)]
+        motion = generator.generate(text, six_keys(seed, args.frames), length=args.frames, seed=seed).motion
+        sets["generated"].append(motion)
+    if args.real is not None:
+        sets["real"] = real_sources(args.real, args.real_clips, args.frames, generator.fps, args.preset)
+    figures = {}
+    for name, sources in sets.items():
+        rows = [measure(generator, source, modes, args.steps) for source in sources]
+        figures[name] = rows
+        print(f"== {name} ({len(rows)} sources, {args.frames} frames, {args.steps} steps)")
+        print("\n".join(summary(rows)))
+    if args.out is not None:
+        args.out.write_text(json.dumps(figures, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
