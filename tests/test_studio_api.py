@@ -386,6 +386,14 @@ def test_edit_keeps_the_locked_range(client, result_id):
     joints = decode(edited["samples"][0]["joints"])
     assert np.abs(joints[:20] - source[:20]).max() < 1e-4
     np.testing.assert_allclose(joints[35, 0], [1.0, 0.9, 1.0], atol=1e-4)
+    # Only the key's window (0.75 s either side at 20 fps) changes; the result says what the edit kept.
+    assert edited["edit"]["mode"] == "local" and edited["edit"]["windows"] == [[20, min(51, len(source))]]
+    assert edited["edit"]["changed_keys"] == [35] and edited["edit"]["locked"] == [[0, 20]]
+    # An edit that changes nothing gives the sample back.
+    same = wait(client, client.post("/api/edit", json={"result_id": result_id, "sample": 1, "steps": 3}).json()["id"])
+    unchanged = client.get(f"/api/results/{same['result_id']}").json()
+    assert np.array_equal(decode(unchanged["samples"][0]["joints"]), source)
+    assert unchanged["edit"]["windows"] == [] and unchanged["edit"]["changed_keys"] == []
 
 
 @pytest.mark.parametrize(
@@ -395,6 +403,10 @@ def test_edit_keeps_the_locked_range(client, result_id):
         ({"sample": 5}, 404, "sample 5"),
         ({"result_id": "f" * 32}, 404, "no result"),
         ({"locked": [[30, 38]]}, 400, "both locked"),
+        ({"drop_keys": [7]}, 400, "no source keyframe at frame"),
+        ({"window": -1.0}, 422, "window"),
+        ({"mode": "magic"}, 422, "mode"),
+        ({"text": "a person jumps", "text_range": [30, 500]}, 400, "text range"),
     ],
 )
 def test_bad_edit_requests(client, result_id, change, status, word):

@@ -170,14 +170,16 @@ def generate(studio: StudioDep, request: GenerateRequest) -> JobOut:
 @job_routes.post("/api/edit", response_model=JobOut, status_code=202)
 def edit(studio: StudioDep, request: EditRequest) -> JobOut:
     """Queue an edit of one sample of a result; poll /api/jobs/{id}."""
-    from keytween.pipeline import merge_keyframes
+    from keytween.pipeline.edit_plan import plan_edit
 
     _check_steps(studio.limits, request.steps)
     source = studio.store.motion(request.result_id, request.sample)
     keyframes, _ = _keyframes(request.keyframes)
     locked = [(int(a), int(b)) for a, b in request.locked]
-    merge_keyframes(source, keyframes, locked)  # refuses bad ranges and overlaps now, not in the worker
     text = request.text if request.text is not None else (source.text or "")
+    # Refuses bad ranges, overlaps and unknown keys to drop now, not in the worker.
+    plan_edit(source, keyframes, locked, text != (source.text or ""), request.text_range, request.window,
+              request.drop_keys)  # fmt: skip
     model = studio.generator()
 
     sampling = _sampling(request)
@@ -191,10 +193,15 @@ def edit(studio: StudioDep, request: EditRequest) -> JobOut:
             sampling=sampling,
             fixed_point_iters=request.fixed_point_iters,
             progress=lambda done, total: report(done / total),
+            mode=request.mode,
+            window=request.window,
+            text_range=request.text_range,
+            drop_keys=request.drop_keys,
         )
         extra = {
             "parent": {"result_id": request.result_id, "sample": request.sample},
             "locked": locked,
+            "edit": {"mode": request.mode, "window_s": request.window, **result.info.edit.summary()},
             "steps": request.steps,
             "refinement": request.refinement,
             "seconds_taken": round(result.info.seconds, 3),
@@ -249,6 +256,7 @@ def result(studio: StudioDep, result_id: str) -> ResultOut:
             keyframes=json.loads((folder / "keyframes.json").read_text()),
             locked=[tuple(r) for r in meta.get("locked", [])],
             parent=meta.get("parent"),
+            edit=meta.get("edit"),
             settings={key: meta[key] for key in RESULT_SETTINGS if key in meta},
             samples=samples,
             files=studio.store.file_names(meta["samples"]),

@@ -11,6 +11,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictBool, StrictFloat
 
+from keytween.defaults import DEFAULT_EDIT_MODE, DEFAULT_WINDOW, EDIT_MODES
 from keytween.limits import MAX_FIXED_POINT_ITERS, MAX_FRAMES
 from keytween.sampling import REFINEMENT_MODES, SamplingConfig
 from keytween.skeleton import JOINT_NAMES
@@ -24,6 +25,7 @@ MAX_STEPS = 200
 MAX_TEXT = 1000
 # Every mode the library has (the studio listed seven in /api/info and accepted five).
 Refinement = Literal[REFINEMENT_MODES]  # type: ignore[valid-type]
+EditMode = Literal[EDIT_MODES]  # type: ignore[valid-type]
 
 
 def _whole_number(value: object) -> object:
@@ -99,6 +101,21 @@ class EditRequest(BaseModel):
     fixed_point_iters: WholeNumber = Field(3, ge=1, le=MAX_FIXED_POINT_ITERS)
     guidance_scale: StrictFloat = Field(DEFAULTS.guidance(editing=True), ge=0, le=20)
     refinement: Refinement = DEFAULTS.refinement.name
+    mode: EditMode = Field(
+        DEFAULT_EDIT_MODE,
+        description="local: changed keys bend the source over their windows, the network re-samples only where "
+        "a new text applies; resample: the network re-samples around changed keys too; inversion: the whole "
+        "clip inverted and re-sampled (every frame may change)",
+    )
+    window: StrictFloat = Field(
+        DEFAULT_WINDOW, ge=0, le=60, description="seconds either side of a changed key over which the motion may change"
+    )
+    text_range: tuple[WholeNumber, WholeNumber] | None = Field(
+        None, description="frames [start, end) where a new text applies (default: the whole clip)"
+    )
+    drop_keys: list[WholeNumber] = Field(
+        default_factory=list, max_length=MAX_FRAMES, description="frames of the source's keys to remove (others kept)"
+    )
 
 
 class KeyframesChecked(BaseModel):
@@ -212,6 +229,11 @@ class ResultOut(BaseModel):
     keyframes: dict[str, Any] = Field(description="the keyframes asked for, as a keyframe file")
     locked: list[tuple[int, int]] = Field(default_factory=list)
     parent: dict[str, Any] | None = Field(None, description="for an edit: the result id and sample edited")
+    edit: dict[str, Any] | None = Field(
+        None,
+        description="for an edit: its mode, window_s, the source's keys kept, dropped and changed (frames), the "
+        "windows [start, end) it may change, the locked ranges and the text's range",
+    )
     settings: dict[str, Any] = Field(
         default_factory=dict,
         description="what made it: seed, steps, guidance_scale, refinement, seconds_taken, created (Unix time)",
