@@ -374,7 +374,13 @@ def test_drag_root_and_edit(page, server, corpus_built):
     assert page.locator("#status.error").count() == 0, page.text_content("#status")
     screenshot(page, "edit")
     assert [k["frame"] for k in keys(page)] == [5, 30]  # nothing vanished
-    assert page.evaluate("studio.state.doc.lock") is None and not page.is_visible("#lock-band")
+    # The edit's lock stays (the fields too), the frames it changed are banded on the timeline, and the
+    # status says which of the take's keys it kept.
+    assert page.evaluate("studio.state.doc.lock") == [0, 10] and page.is_visible("#lock-band")
+    assert page.input_value("#lock-from") == "0" and page.input_value("#lock-to") == "10"
+    windows = page.evaluate("studio.state.result.edit.windows")
+    assert page.locator("#edit-bands .edit-band").count() == len(windows)
+    assert "kept" in page.text_content("#status")
     # The edit is a second take; the first is still there, can be shown, overlaid, and survives a reload.
     assert page.locator("#take-list button").count() == 2
     assert "edit of take 1 (sample 0), lock 0–9" in page.text_content("#take-title")

@@ -481,6 +481,22 @@ function missedJoints() {
   return (report && report.misses) || [];
 }
 
+// The frames the shown edit changed, as bands on the timeline (the others are the source's, as they were).
+function drawEditWindows(frames) {
+  const plan = state.result && state.result.length === frames ? state.result.edit : null;
+  const windows = plan ? plan.windows : [];
+  const holder = $("edit-bands"), span = Math.max(1, frames - 1);
+  const stamp = JSON.stringify([windows, frames]);
+  if (holder.dataset.stamp === stamp) return;
+  holder.dataset.stamp = stamp;
+  holder.replaceChildren(...windows.map(([a, b]) => {
+    const band = Object.assign(document.createElement("div"), { className: "edit-band", title: `the edit changed frames ${a}–${b - 1}` });
+    band.style.left = `calc(8px + (100% - 16px) * ${a / span})`;
+    band.style.width = `calc((100% - 16px) * ${(Math.min(b, frames) - 1 - a) / span} + 4px)`;
+    return band;
+  }));
+}
+
 function refresh() {
   const frames = state.doc.length;
   state.frame = Math.max(0, Math.min(state.frame, frames - 1));
@@ -506,6 +522,7 @@ function refresh() {
     band.style.left = `calc(8px + (100% - 16px) * ${lock[0] / span})`;
     band.style.width = `calc((100% - 16px) * ${(Math.min(lock[1], frames) - 1 - lock[0]) / span} + 4px)`;
   }
+  drawEditWindows(frames);
   main.motion = displayed();
   main.ghosts = compareView.ghosts = state.doc.keyframes;
   main.frame = state.frame;
@@ -707,7 +724,7 @@ async function runJob(path, body, what) {
     await showResult(job.result_id);
     const seconds = (performance.now() - started) / 1000;
     document.body.dataset.lastJobSeconds = seconds.toFixed(3);
-    setStatus(`${what}: done in ${seconds.toFixed(1)} s`);
+    setStatus(`${what}: done in ${seconds.toFixed(1)} s${state.result.edit ? ` — ${describeEdit(state.result.edit)}` : ""}`);
     await askAboutMisses();
   } catch (error) {
     setStatus(error.message, true);
@@ -726,7 +743,18 @@ async function generate() {
   }, "generating");
 }
 
+// What an edit kept and changed, in words (the status line and the take's title).
+function describeEdit(plan) {
+  const frames = (list) => list.join(", ");
+  const kept = plan.kept_keys.length ? `kept the take's keys at ${frames(plan.kept_keys)}` : "kept no keys of the take";
+  const dropped = plan.dropped_keys.length ? `, dropped those at ${frames(plan.dropped_keys)}` : "";
+  const changed = plan.windows.length
+    ? `changed frames ${plan.windows.map(([a, b]) => `${a}–${b - 1}`).join(", ")} only` : "changed nothing";
+  return `${kept}${dropped}; ${changed}`;
+}
+
 // An edit keeps the take's frames in the lock, so keys there cannot apply: they are shown and asked about.
+// The take's own keys are kept unless removed from the timeline (those are dropped).
 async function edit() {
   if (!state.result) return;
   const length = state.result.length, lock = state.doc.lock;
@@ -740,9 +768,13 @@ async function edit() {
     if (choice !== "without") { setStatus("edit cancelled"); return; }
   }
   const used = state.doc.keyframes.filter((key) => !past.includes(key) && !locked.includes(key));
+  const own = state.result.samples[state.selected].keyframes;
+  const onTimeline = new Set(state.doc.keyframes.map((key) => key.frame));
+  const dropKeys = ((own && own.keyframes) || []).map((key) => key.frame).filter((frame) => !onTimeline.has(frame));
   runJob("/api/edit", {
     result_id: state.result.id, sample: state.selected, text: $("prompt").value, steps: Number($("steps").value),
-    keyframes: keyframeFile(used, length), locked: lock ? [lock] : [],
+    keyframes: keyframeFile(used, length), locked: lock ? [lock] : [], window: Number($("edit-window").value),
+    drop_keys: dropKeys,
   }, "editing");
 }
 
@@ -769,6 +801,7 @@ function takeLabel(result) {
   const what = result.kind === "edit"
     ? `edit of ${parent ? `take ${parent.number}` : "a take"} (sample ${result.parent ? result.parent.sample : 0})`
       + (result.locked.length ? `, lock ${result.locked.map(([a, b]) => `${a}–${b - 1}`).join(", ")}` : "")
+      + (result.edit ? `, ${describeEdit(result.edit)}` : "")
     : `${result.samples.length} sample(s), seed ${settings.seed}`;
   const keys = (result.keyframes.keyframes || []).length;
   return { number, title: `take ${number}: ${what} · ${settings.steps} steps · ${keys} key(s) · “${result.text || "no prompt"}”` };
@@ -851,11 +884,14 @@ async function showTake(id) {
   state.posed = null;
   $("edit-section").classList.remove("disabled");
   $("lock-to").max = $("lock-from").max = String(result.length);
-  // The take's length becomes the motion being made; a lock drawn on another take does not carry over.
-  if (result.length !== state.doc.length || state.doc.lock) {
-    change(`showing a ${result.length}-frame take` + (state.doc.lock ? "; the lock cleared" : ""), (doc) => {
+  // The take's length becomes the motion being made; an edit's take brings back the lock it was made with
+  // (the animator edits on from there), a lock drawn on another take does not carry over.
+  const keptLock = result.kind === "edit" && result.locked.length ? result.locked[0] : null;
+  if (result.length !== state.doc.length || JSON.stringify(state.doc.lock) !== JSON.stringify(keptLock)) {
+    const note = keptLock ? `; the lock ${keptLock[0]}–${keptLock[1] - 1} kept` : state.doc.lock ? "; the lock cleared" : "";
+    change(`showing a ${result.length}-frame take${note}`, (doc) => {
       doc.length = result.length;
-      doc.lock = null;
+      doc.lock = keptLock;
     });
   }
   const list = $("sample-list");
