@@ -9,8 +9,9 @@ sideways at frame 50; the left foot 15 cm forward at frame 30), in each mode: th
 outside the windows and locks (cm), the largest error at the source's other keys (cm), the peak joint
 acceleration (m/s^2) and mean jerk (m/s^3) inside the window, against the source's over the same frames,
 the share of frames with both feet off the floor (keytween.metrics.feet_off_floor, %) against the
-source's, and the seconds the edit took. Real clips (a folder of BVH files, --preset, default bandai)
-are read at the model's frame rate, cut to --frames, and given pelvis keys of their own at four frames.
+source's (real clips: over their lowest toe height, as their toe joints stand above y = 0), and the
+seconds the edit took. Real clips (a folder of BVH files, --preset, default bandai) are read at the
+model's frame rate, cut to --frames, and given pelvis keys of their own at four frames.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from keytween.io import load_motion_at
 from keytween.metrics import feet_off_floor, max_keyframe_error
 from keytween.motion import Keyframes, Motion
 from keytween.pipeline import MotionGenerator
-from keytween.skeleton import NUM_JOINTS
+from keytween.skeleton import NUM_JOINTS, TOE_JOINTS
 
 TEXTS = ("a person walks forward", "a person walks in a circle", "a person jogs forward", "a person walks and waves")
 # (name, frame, joint, offset in m, locked ranges)
@@ -76,15 +77,16 @@ def window_measures(joints: np.ndarray, fps: float, frames: np.ndarray) -> tuple
     return float(acceleration[inside_a].max()), float(jerk[inside_j].mean())
 
 
-def measure(generator: MotionGenerator, source: Motion, modes: list[str], steps: int) -> dict:
-    """The figures of one source."""
+def measure(generator: MotionGenerator, source: Motion, modes: list[str], steps: int, floor: float = 0.0) -> dict:
+    """The figures of one source; floor: the height feet stand on."""
     from keytween.sampling import SamplingConfig
 
     sampling = SamplingConfig(steps=steps)
     noop = generator.edit(source, sampling=sampling).motion
     row = {
         "noop_max_deviation_cm": 100 * float(np.linalg.norm(noop.joints - source.joints, axis=-1).max()),
-        "source_feet_off_floor_pct": 100 * float(feet_off_floor(source.joints)),
+        "floor_m": floor,
+        "source_feet_off_floor_pct": 100 * float(feet_off_floor(source.joints, floor)),
         "moves": [],
     }
     for name, frame, joint, offset, locked in MOVES:
@@ -116,20 +118,22 @@ def measure(generator: MotionGenerator, source: Motion, modes: list[str], steps:
                     "source_window_peak_acceleration_m_per_s2": source_acceleration,
                     "window_mean_jerk_m_per_s3": jerk,
                     "source_window_mean_jerk_m_per_s3": source_jerk,
-                    "feet_off_floor_pct": 100 * float(feet_off_floor(joints)),
+                    "feet_off_floor_pct": 100 * float(feet_off_floor(joints, floor)),
                     "seconds": seconds,
                 }
             )
     return row
 
 
-def real_sources(folder: Path, count: int, frames: int, fps: float, preset: str) -> list[Motion]:
-    """The first `count` clips of a folder (sorted by name, every len/count-th) at fps, cut to `frames`,
-    with pelvis keys of their own at four frames."""
-    paths = sorted(folder.glob("*.bvh"))
-    chosen = paths[:: max(1, len(paths) // count)][:count]
-    sources = []
-    for path in chosen:
+def real_sources(folder: Path, count: int, frames: int, fps: float, preset: str, pattern: str) -> list[Motion]:
+    """`count` clips of a folder matching `pattern` (sorted by name, every len/count-th, skipping clips
+    shorter than `frames`) at fps, cut to `frames`, with pelvis keys of their own at four frames."""
+    paths = sorted(folder.glob(pattern))
+    sources: list[Motion] = []
+    stride = max(1, len(paths) // count)
+    for path in paths[::stride] + [p for i, p in enumerate(paths) if i % stride]:
+        if len(sources) == count:
+            break
         motion, _ = load_motion_at(path, fps, preset=preset)
         motion = motion.skeletal()
         if motion.num_frames < frames:
@@ -142,10 +146,16 @@ def real_sources(folder: Path, count: int, frames: int, fps: float, preset: str)
 
 def summary(rows: list[dict]) -> list[str]:
     """Lines of the table: per move and mode, the worst over the sources."""
-    lines = [f"no-op edit: max deviation {max(r['noop_max_deviation_cm'] for r in rows):.2e} cm (worst source)"]
+    lines = [
+        f"no-op edit: max deviation {max(r['noop_max_deviation_cm'] for r in rows):.2e} cm (worst source)",
+        "out: max deviation outside windows and locks; keys: the source's keys' max error (the source's own: "
+        f"{max(r['moves'][0]['source_keys_error_cm'] or 0 for r in rows):.1e} cm); acc: peak acceleration in the "
+        "window (worst source), jerk: mean jerk there (mean of sources), off: change of the share of frames with "
+        "both feet off the floor, in points (worst / mean), s: seconds per edit",
+    ]
     header = (
         f"{'move':36s} {'mode':9s} {'out cm':>8s} {'keys cm':>8s} {'acc':>6s} {'src acc':>7s} "
-        f"{'jerk':>6s} {'src jerk':>8s} {'off %':>6s} {'src off':>7s} {'s':>6s}"
+        f"{'jerk':>6s} {'src jerk':>8s} {'off max':>7s} {'mean':>5s} {'src off':>7s} {'s':>6s}"
     )
     lines.append(header)
     moves = rows[0]["moves"]
@@ -158,12 +168,12 @@ def summary(rows: list[dict]) -> list[str]:
         def mean(key: str, cases: list[dict] = cases) -> float:
             return float(np.mean([c[key] for c in cases]))
 
-        off = max(c["feet_off_floor_pct"] - r["source_feet_off_floor_pct"] for c, r in zip(cases, rows, strict=True))
+        offs = [c["feet_off_floor_pct"] - r["source_feet_off_floor_pct"] for c, r in zip(cases, rows, strict=True)]
         lines.append(
             f"{first['move']:36s} {first['mode']:9s} {worst('outside_max_deviation_cm'):8.1e} "
             f"{worst('other_keys_error_cm'):8.1e} {worst('window_peak_acceleration_m_per_s2'):6.1f} "
             f"{worst('source_window_peak_acceleration_m_per_s2'):7.1f} {mean('window_mean_jerk_m_per_s3'):6.1f} "
-            f"{mean('source_window_mean_jerk_m_per_s3'):8.1f} {off:+6.1f} "
+            f"{mean('source_window_mean_jerk_m_per_s3'):8.1f} {max(offs):+7.1f} {np.mean(offs):+5.1f} "
             f"{np.mean([r['source_feet_off_floor_pct'] for r in rows]):7.1f} {mean('seconds'):6.2f}"
         )
     return lines
@@ -178,6 +188,8 @@ def main() -> None:
     parser.add_argument("--modes", default="local,resample,inversion", help="edit modes to measure")
     parser.add_argument("--real", type=Path, help="a folder of real BVH clips (e.g. Bandai-Namco's data/)")
     parser.add_argument("--real-clips", type=int, default=4, help="real clips to take from the folder")
+    parser.add_argument("--real-pattern", default="*.bvh", help="which files of the folder (default *.bvh)")
+    parser.add_argument("--real-frames", type=int, default=100, help="frames of each real clip (default 100)")
     parser.add_argument("--preset", default="bandai", help="BVH preset of the real clips (default bandai)")
     parser.add_argument("--out", type=Path, help="JSON file to write the figures to")
     args = parser.parse_args()
@@ -190,12 +202,17 @@ def main() -> None:
         motion = generator.generate(text, six_keys(seed, args.frames), length=args.frames, seed=seed).motion
         sets["generated"].append(motion)
     if args.real is not None:
-        sets["real"] = real_sources(args.real, args.real_clips, args.frames, generator.fps, args.preset)
+        sets["real"] = real_sources(
+            args.real, args.real_clips, args.frames, generator.fps, args.preset, args.real_pattern
+        )
     figures = {}
     for name, sources in sets.items():
-        rows = [measure(generator, source, modes, args.steps) for source in sources]
+        # A capture's toe joint stands above y = 0 (Bandai-Namco's ~4 cm): its floor is its lowest toe.
+        floors = [0.0 if name == "generated" else float(s.joints[:, list(TOE_JOINTS), 1].min()) for s in sources]
+        rows = [measure(generator, s, modes, args.steps, floor) for s, floor in zip(sources, floors, strict=True)]
         figures[name] = rows
-        print(f"== {name} ({len(rows)} sources, {args.frames} frames, {args.steps} steps)")
+        frames = args.frames if name == "generated" else args.real_frames
+        print(f"== {name} ({len(rows)} sources, {frames} frames, {args.steps} steps)")
         print("\n".join(summary(rows)))
     if args.out is not None:
         args.out.write_text(json.dumps(figures, indent=2) + "\n")
