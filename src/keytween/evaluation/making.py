@@ -84,6 +84,7 @@ def make(
             sampling=sampling,
             fixed_point_iters=config.fixed_point_iters,
             skeleton_solve=solve,
+            mode="inversion",  # the paper's protocol: its rows compare keyframe enforcement under inversion
         )
     else:
         result = generator.generate(
