@@ -3,7 +3,8 @@ real clips given by folder), an edit that changes nothing and edits that move on
 
     .venv/bin/python benchmarks/editing.py --motions 4 [--real FOLDER --real-clips 4] [--out edits.json]
 
-For each source: the no-op edit's largest joint deviation from the source; then each move (the right
+For each source: the no-op edit's largest joint deviation from the source (and, for comparison, the
+source's solved again as a whole, as edits did before they kept frames); then each move (the right
 wrist 30 cm across at frame 80 with frames 0-60 locked, as an animator fixing a reach; the pelvis 20 cm
 sideways at frame 50; the left foot 15 cm forward at frame 30), in each mode: the largest deviation
 outside the windows and locks (cm), the largest error at the source's other keys (cm), the peak joint
@@ -29,6 +30,7 @@ from keytween.metrics import feet_off_floor, max_keyframe_error
 from keytween.motion import Keyframes, Motion
 from keytween.pipeline import MotionGenerator
 from keytween.skeleton import NUM_JOINTS, TOE_JOINTS
+from keytween.solve import SolveConfig, solve
 
 TEXTS = ("a person walks forward", "a person walks in a circle", "a person jogs forward", "a person walks and waves")
 # (name, frame, joint, offset in m, locked ranges)
@@ -83,8 +85,11 @@ def measure(generator: MotionGenerator, source: Motion, modes: list[str], steps:
 
     sampling = SamplingConfig(steps=steps)
     noop = generator.edit(source, sampling=sampling).motion
+    # What edits did before they kept frames: the whole source solved again (with its keys).
+    again = solve(source.joints, source.fps, source.skeleton, source.keyframes, None, SolveConfig()).joints
     row = {
         "noop_max_deviation_cm": 100 * float(np.linalg.norm(noop.joints - source.joints, axis=-1).max()),
+        "resolve_max_deviation_cm": 100 * float(np.linalg.norm(again - source.joints, axis=-1).max()),
         "floor_m": floor,
         "source_feet_off_floor_pct": 100 * float(feet_off_floor(source.joints, floor)),
         "moves": [],
@@ -109,6 +114,7 @@ def measure(generator: MotionGenerator, source: Motion, modes: list[str], steps:
                     "move": name,
                     "mode": mode,
                     "outside_max_deviation_cm": 100 * float(change[plan.weight == 0].max()),
+                    "inside_max_deviation_cm": 100 * float(change.max()),
                     "other_keys_error_cm": 100 * float(max_keyframe_error(joints, others)) if len(others) else None,
                     "source_keys_error_cm": 100 * float(max_keyframe_error(source.joints, others))
                     if len(others)
@@ -147,14 +153,16 @@ def real_sources(folder: Path, count: int, frames: int, fps: float, preset: str,
 def summary(rows: list[dict]) -> list[str]:
     """Lines of the table: per move and mode, the worst over the sources."""
     lines = [
-        f"no-op edit: max deviation {max(r['noop_max_deviation_cm'] for r in rows):.2e} cm (worst source)",
-        "out: max deviation outside windows and locks; keys: the source's keys' max error (the source's own: "
+        f"no-op edit: max deviation {max(r['noop_max_deviation_cm'] for r in rows):.2e} cm (worst source); the "
+        f"whole source solved again: {max(r['resolve_max_deviation_cm'] for r in rows):.1f} cm",
+        "out: max deviation outside windows and locks; in: anywhere (both worst source); keys: the source's "
+        "keys' max error (the source's own: "
         f"{max(r['moves'][0]['source_keys_error_cm'] or 0 for r in rows):.1e} cm); acc: peak acceleration in the "
         "window (worst source), jerk: mean jerk there (mean of sources), off: change of the share of frames with "
         "both feet off the floor, in points (worst / mean), s: seconds per edit",
     ]
     header = (
-        f"{'move':36s} {'mode':9s} {'out cm':>8s} {'keys cm':>8s} {'acc':>6s} {'src acc':>7s} "
+        f"{'move':36s} {'mode':9s} {'out cm':>8s} {'in cm':>6s} {'keys cm':>8s} {'acc':>6s} {'src acc':>7s} "
         f"{'jerk':>6s} {'src jerk':>8s} {'off max':>7s} {'mean':>5s} {'src off':>7s} {'s':>6s}"
     )
     lines.append(header)
@@ -171,6 +179,7 @@ def summary(rows: list[dict]) -> list[str]:
         offs = [c["feet_off_floor_pct"] - r["source_feet_off_floor_pct"] for c, r in zip(cases, rows, strict=True)]
         lines.append(
             f"{first['move']:36s} {first['mode']:9s} {worst('outside_max_deviation_cm'):8.1e} "
+            f"{worst('inside_max_deviation_cm'):6.1f} "
             f"{worst('other_keys_error_cm'):8.1e} {worst('window_peak_acceleration_m_per_s2'):6.1f} "
             f"{worst('source_window_peak_acceleration_m_per_s2'):7.1f} {mean('window_mean_jerk_m_per_s3'):6.1f} "
             f"{mean('source_window_mean_jerk_m_per_s3'):8.1f} {max(offs):+7.1f} {np.mean(offs):+5.1f} "
