@@ -210,7 +210,8 @@ def test_the_cli_moves_one_key_and_keeps_the_rest(tiny_model, generated, tmp_pat
     "words,message",
     [
         (["--window", "-1"], "--window"),
-        (["--text-range", "5"], "--text-range"),
+        (["--text", "a person jumps", "--text-range", "5"], "--text-range"),
+        (["--text-range", "5:9"], "give --text too"),
         (["--text", "a person jumps", "--text-range", "50:90"], "text range 50:90 is outside"),
         (["--drop-key", "7"], "no source keyframe at frame(s) 7"),
         (["--drop-key", "x"], "--drop-key"),

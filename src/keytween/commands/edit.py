@@ -120,6 +120,7 @@ def run(args: argparse.Namespace) -> int:
     """Edit as asked and write the results."""
     import numpy as np
 
+    from keytween.errors import InputError
     from keytween.keyframe_file import load_keyframes
     from keytween.limits import MAX_FIXED_POINT_ITERS, check_float, check_int
     from keytween.metrics import keyframe_error
@@ -135,6 +136,8 @@ def run(args: argparse.Namespace) -> int:
     sampling = sampling_config(args)
     locked = [parse_lock(text) for text in args.lock]
     text_range = parse_lock(args.text_range, "--text-range") if args.text_range else None
+    if text_range is not None and args.text is None:
+        raise InputError("--text-range says where a new --text applies; give --text too")
     drop_keys = parse_drop(args.drop_key)
     motion = load_source_motion(args.motion, args, "--lock and keyframe frames count")
     skeleton, solve_config = solve_options(args, editing=True)
