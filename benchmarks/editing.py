@@ -6,13 +6,14 @@ real clips given by folder), an edit that changes nothing and edits that move on
 For each source: the no-op edit's largest joint deviation from the source (and, for comparison, the
 source's solved again as a whole, as edits did before they kept frames); then each move (the right
 wrist 30 cm across at frame 80 with frames 0-60 locked, as an animator fixing a reach; the pelvis 20 cm
-sideways at frame 50; the left foot 15 cm forward at frame 30), in each mode: the largest deviation
-outside the windows and locks (cm), the largest error at the source's other keys (cm), the peak joint
-acceleration (m/s^2) and mean jerk (m/s^3) inside the window, against the source's over the same frames,
-the share of frames with both feet off the floor (keytween.metrics.feet_off_floor, %) against the
-source's (real clips: over their lowest toe height, as their toe joints stand above y = 0), and the
-seconds the edit took. Real clips (a folder of BVH files, --preset, default bandai) are read at the
-model's frame rate, cut to --frames, and given pelvis keys of their own at four frames.
+sideways at frame 50; the left foot 15 cm forward at frame 30; a new text from frame 60 on), in each
+mode: the largest deviation outside the windows and locks (cm), the largest error at the source's
+other keys (cm), the peak joint acceleration (m/s^2) and mean jerk (m/s^3) inside the window, against
+the source's over the same frames, the share of frames with both feet off the floor
+(keytween.metrics.feet_off_floor, %) against the source's (real clips: over their lowest toe height,
+as their toe joints stand above y = 0), and the seconds the edit took. Real clips (a folder of BVH
+files, --preset, default bandai) are read at the model's frame rate, cut to --real-frames, and given
+pelvis keys of their own at four frames.
 """
 
 from __future__ import annotations
@@ -38,6 +39,8 @@ MOVES = (
     ("right wrist 30 cm at 80, lock 0-60", 80, 21, (0.3, 0.0, 0.0), [(0, 60)]),
     ("pelvis 20 cm sideways at 50", 50, 0, (0.2, 0.0, 0.0), []),
     ("left foot 15 cm forward at 30", 30, 10, (0.0, 0.0, 0.15), []),
+    # A new text over the second half (joint None: the frame is where its range starts).
+    ("text 'a person jumps' from frame 60", 60, None, "a person jumps", []),
 )
 
 
@@ -95,10 +98,12 @@ def measure(generator: MotionGenerator, source: Motion, modes: list[str], steps:
         "moves": [],
     }
     for name, frame, joint, offset, locked in MOVES:
-        key = moved_key(source, frame, joint, offset)
-        for mode in modes:
+        key = moved_key(source, frame, joint, offset) if joint is not None else Keyframes.empty()
+        text = {} if joint is not None else {"text": offset, "text_range": (frame, source.num_frames)}
+        # A text edit re-samples its range in local and resample modes alike: measured once.
+        for mode in [m for m in modes if joint is not None or m != "resample"]:
             started = time.perf_counter()
-            result = generator.edit(source, key, locked=locked, mode=mode, sampling=sampling)
+            result = generator.edit(source, key, locked=locked, mode=mode, sampling=sampling, **text)
             seconds = time.perf_counter() - started
             edited, plan = result.motion, result.info.edit
             joints = np.asarray(edited.joints, np.float64)
@@ -119,7 +124,7 @@ def measure(generator: MotionGenerator, source: Motion, modes: list[str], steps:
                     "source_keys_error_cm": 100 * float(max_keyframe_error(source.joints, others))
                     if len(others)
                     else None,
-                    "moved_key_error_cm": 100 * float(max_keyframe_error(joints, key)),
+                    "moved_key_error_cm": 100 * float(max_keyframe_error(joints, key)) if len(key) else None,
                     "window_peak_acceleration_m_per_s2": acceleration,
                     "source_window_peak_acceleration_m_per_s2": source_acceleration,
                     "window_mean_jerk_m_per_s3": jerk,
