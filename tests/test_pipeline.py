@@ -270,14 +270,15 @@ def test_spread_corrections_bend_the_frames_around_a_moved_keyframe(source):
 
 
 def test_a_moved_keyframe_is_met_and_the_frames_around_it_follow(generator, source):
-    # Through MotionGenerator.edit (a barely trained model, so only what the falloff guarantees is checked):
-    # the keyframe is met exactly either way, and with a falloff the frames next to it move further.
+    # Through MotionGenerator.edit's inversion (a barely trained model, so only what the sampling falloff
+    # guarantees is checked): the keyframe is met exactly either way, and with a falloff the frames next
+    # to it move further.
     motion = Motion(source, 20.0, "a person walks")
     keys = moved_wrist(source)
     moves = {}
     for falloff in (0.5, 0.0):
         edited = generator.edit(
-            motion, keys, sampling=SamplingConfig(steps=6, falloff=falloff), fixed_point_iters=2
+            motion, keys, sampling=SamplingConfig(steps=6, falloff=falloff), fixed_point_iters=2, mode="inversion"
         ).motion
         assert max_keyframe_error(edited.joints, keys) < 1e-4
         moves[falloff] = np.linalg.norm(edited.joints[:, 21] - source[:, 21], axis=-1)
@@ -285,7 +286,11 @@ def test_a_moved_keyframe_is_met_and_the_frames_around_it_follow(generator, sour
     # Modes that do not impute are left without it: with "none" the falloff changes nothing.
     plain = [
         generator.edit(
-            motion, keys, sampling=SamplingConfig(steps=6, falloff=f, refinement="none"), fixed_point_iters=2
+            motion,
+            keys,
+            sampling=SamplingConfig(steps=6, falloff=f, refinement="none"),
+            fixed_point_iters=2,
+            mode="inversion",
         ).motion
         for f in (0.5, 0.0)
     ]
