@@ -1,6 +1,6 @@
 """Local edits: change what the plan says may change (pipeline.edit_plan), keep every other frame as it was.
 
-edit_locally() makes the edited motion in five steps:
+edit_locally() makes the edited motion in six steps:
 
 1. Nothing changes (no changed key, no new text): the source itself, with the plan's keys. Otherwise
    the edit is posed on the source's skeleton (Motion.skeletal: a source whose bones change length,
@@ -15,17 +15,19 @@ edit_locally() makes the edited motion in five steps:
    key reaches farther than the solve's (docs/design.md).
 3. Solve each window alone (keytween.solve), from a few frames before it to a few after, on the
    source's skeleton: its keys, the source's full poses at the frames of weight 0 around it (anchors),
-   and the source's foot contacts held as they are.
+   and the source's foot contacts held as they are (where a new text applies: the re-sampled motion's
+   own, from the network's contact channels).
 4. Blend: each frame's local rotations and root move from the source's towards the solved ones by the
    plan's weight (rotation vectors of the change scaled, so 0 is the source's own rotation and 1 the
    solve's); frames of weight 0 are not touched.
 5. Meet the keys again: every key frame inside a window is posed by reach_pose, and the change spread
    over the frames around it with a raised cosine that is 0 at the window's edge and at the other keys
    (refinement.falloff_weights), so keys where the blend was partial are met exactly too.
-6. Keep standing feet down: inside the windows, where the source's toe was on the floor, each foot is
-   brought back by its leg's IK to no higher than the source's (faded out around keys of that leg), so
-   reaching for a key does not lift a standing foot (on the benchmark this took the worst change of the
-   share of frames with both feet off the floor from +3.3 to +0.8 points).
+6. Keep standing feet down: inside key windows (not where a new text applies: it redraws the steps),
+   where the source's toe was on the floor, each foot is brought back by its leg's IK to no higher
+   than the source's (faded out around keys of that leg), so reaching for a key does not lift a
+   standing foot (on the benchmark this took the worst change of the share of frames with both feet
+   off the floor from +3.3 to +0.8 points).
 """
 
 from __future__ import annotations
@@ -101,8 +103,11 @@ def edit_locally(
     root = torch.as_tensor(source.joints[:, 0], dtype=torch.float64).clone()
     offsets = source.skeleton.tensor()
     contacts = None if source.contacts is None else source.contacts.copy()
+    texted = np.zeros(len(weight), bool)  # where a new text applies: the source's contacts and feet need not hold
+    if plan.text_range is not None:
+        texted[plan.text_range[0] : plan.text_range[1]] = True
     for start, end in _segments(plan):
-        solved = _solve_segment(source, joints, probabilities, keys, weight, start, end, skeleton_solve)
+        solved = _solve_segment(source, joints, probabilities, keys, weight, start, end, skeleton_solve, texted)
         part = torch.as_tensor(weight[start:end], dtype=torch.float64)
         changing = torch.nonzero(part > 0).flatten() + start
         share = torch.as_tensor(weight[changing.numpy()], dtype=torch.float64)
@@ -113,7 +118,8 @@ def edit_locally(
         if contacts is not None:
             contacts[changing.numpy()] = solved.contacts[local.numpy()]
     rotations, root = _meet_keys(rotations, root, offsets, keys, weight, skeleton_solve, source.fps)
-    rotations = _keep_feet_down(rotations, root, offsets, source, keys, weight, skeleton_solve, source.fps)
+    kept_feet = np.where(texted, 0.0, weight)
+    rotations = _keep_feet_down(rotations, root, offsets, source, keys, kept_feet, skeleton_solve, source.fps)
     kept = keys if len(keys) else None
     rotations, root = rotations.numpy(), root.numpy()
     edited = Motion.from_pose(rotations, root, source.skeleton, source.fps, text or None, kept, contacts)
@@ -187,9 +193,12 @@ def _segments(plan: EditPlan) -> list[tuple[int, int]]:
     return [(a, b) for a, b in segments]
 
 
-def _solve_segment(source: Motion, joints, probabilities, keys: Keyframes, weight, start: int, end: int, config):
+def _solve_segment(
+    source: Motion, joints, probabilities, keys: Keyframes, weight, start: int, end: int, config, texted
+):
     """The skeleton solve of frames [start, end) of `joints` on the source's skeleton: the keys inside, the
-    source's full poses at the frames of weight 0, the source's contacts held as they are."""
+    source's full poses at the frames of weight 0, the source's contacts held as they are (where a new
+    text applies in the segment, `texted`: the contacts of the re-sampled motion instead)."""
     frames = np.arange(start, end)
     inside = (keys.frames >= start) & (keys.frames < end)
     local_keys = Keyframes(
@@ -199,7 +208,7 @@ def _solve_segment(source: Motion, joints, probabilities, keys: Keyframes, weigh
     still = frames[weight[start:end] == 0]
     anchors = Keyframes.from_joints(np.asarray(source.joints, np.float64)[start:end], still - start)
     segment_keys = _merge(local_keys, anchors)
-    contacts = None if source.contacts is None else source.contacts[start:end]
+    contacts = None if source.contacts is None or texted[start:end].any() else source.contacts[start:end]
     chances = None if probabilities is None or contacts is not None else probabilities[start:end]
     return solve(joints[start:end], source.fps, source.skeleton, segment_keys, chances, config, contacts=contacts)
 
