@@ -179,6 +179,8 @@ COMMANDS = {
               "--fixed-point-iters": bad_int(1, 10), "--falloff": bad_float(0, 60),
               "--guidance-scale": bad_float(0, 100), "--device": BAD_DEVICE, "--keyframes": BAD_KEYFRAMES,
               "--refinement": bad_choice(("none", "imputation", "uniform", "velocity-ratio", "gradient")),
+              "--mode": bad_choice(("local", "resample", "inversion")), "--window": bad_float(0, 60),
+              "--text-range": BAD_LOCK, "--drop-key": st.sampled_from(["x", "-1", "7", "", "1e3", "all,3"]),
               "--out": BAD_OUT_FOLDER}),
     "convert": (["convert", "good.npz", "OUT.bvh"],
                 {"input": BAD_IN_FILE, "output": BAD_OUT_FILE, "--fps": bad_float(0, 1000, low_open=True),
