@@ -540,17 +540,15 @@ def pick_up(body: Body, low: float = 0.4) -> Verdict:
 
 @check("arm_circles")
 def arm_circles(body: Body, count: int = 2) -> Verdict:
-    """A wrist goes over the head and back below the shoulder at least `count` times."""
-    best = 0
-    for s in SIDES:
-        up, circles = False, 0
-        for over, under in zip(_raised(body, s), body.height(WRIST[s]) < body.height(SHOULDER[s]) - 0.2, strict=True):
-            if over:
-                up = True
-            elif under and up:
-                circles, up = circles + 1, False
-        best = max(best, circles)
-    return _verdict(best >= count, f"{best} circles")
+    """A wrist winds round its shoulder at least `count` times in the body's forward-up plane (arm circles
+    forward or backward; a punch or a clap goes there and back and winds none)."""
+    forward, _ = body.axes
+    best = 0.0
+    for side in SIDES:
+        arm = body.joints[:, WRIST[side]] - body.joints[:, SHOULDER[side]]
+        winding = np.unwrap(np.arctan2(arm[:, 1], arm @ forward))
+        best = max(best, float(abs(winding[-1] - winding[0]) / (2 * math.pi)))
+    return _verdict(best >= count - 0.5, f"{best:.1f} circles")
 
 
 @check("shrug")
@@ -564,13 +562,16 @@ def shrug(body: Body, rise: float = 0.03) -> Verdict:
 
 
 @check("dance")
-def dance(body: Body, limb_speed: float = 0.6, max_away: float = 2.5) -> Verdict:
-    """Lively in place: wrists and ankles average at least limb_speed m/s while the pelvis never gets
-    farther than max_away m from its start (a dance, not a run)."""
-    limbs = [WRIST["left"], WRIST["right"], ANKLE["left"], ANKLE["right"]]
-    mean = float(np.mean([body.joint_speed(j).mean() for j in limbs]))
-    away = body.wander(PELVIS)
-    return _verdict(mean >= limb_speed and away <= max_away, f"limbs {mean:.2f} m/s, up to {away:.1f} m away")
+def dance(body: Body, pelvis_speed: float = 0.08, limb_speed: float = 0.3, max_away: float = 2.5) -> Verdict:
+    """Lively with the whole body, in place: the pelvis moving at least pelvis_speed m/s on average (a sway,
+    a bounce, a step), the wrists and ankles at least limb_speed m/s, the pelvis never farther than
+    max_away m from its start (a dance, not a run). It tells lively from still, not a dance from a throw
+    or jogging on the spot, which pass it too."""
+    limbs = float(np.mean([body.joint_speed(j).mean() for j in (WRIST["left"], WRIST["right"], ANKLE["left"],
+                                                               ANKLE["right"])]))  # fmt: skip
+    pelvis, away = float(body.joint_speed(PELVIS).mean()), body.wander(PELVIS)
+    passed = pelvis >= pelvis_speed and limbs >= limb_speed and away <= max_away
+    return _verdict(passed, f"pelvis {pelvis:.2f} m/s, limbs {limbs:.2f} m/s, up to {away:.1f} m away")
 
 
 @check("kick")
@@ -781,7 +782,9 @@ CORPUS_CHECKS: dict[str, Callable[[dict, float], tuple[str, dict] | None]] = {
     "kneel": lambda p, s: ("kneel", {"side": p["knee"]}),
     "wave": lambda p, s: ("wave", {"side": p["hand"]}),
     "raise_arms": lambda p, s: ("raise_hand", {"side": p["arms"]}) if p["direction"] == "up" else None,
-    "punch": lambda p, s: ("punch", {"side": {"alternating": "both"}.get(p["hand"], p["hand"])}),
+    "punch": lambda p, s: (
+        None if p.get("kind") == "uppercut" else ("punch", {"side": {"alternating": "both"}.get(p["hand"], p["hand"])})
+    ),
     "kick": lambda p, s: ("kick", {"side": p["leg"]}),
     "bow": lambda p, s: ("bow", {"drop": 0.25} if p["depth"] == "deep" else {}),
     "pick_up": lambda p, s: ("pick_up", {}),

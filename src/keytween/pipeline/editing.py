@@ -27,7 +27,6 @@ from dataclasses import replace
 import numpy as np
 import torch
 
-from keytween.data.batching import pad_length
 from keytween.defaults import DEFAULT_EDIT_MODE, DEFAULT_SPACING, DEFAULT_WINDOW, EDIT_MODES
 from keytween.errors import InputError
 from keytween.features import FEATURE_DIM, features_to_joints, joints_to_features
@@ -165,19 +164,13 @@ class EditingMixin:
 
     def _source_features(self, motion: Motion, placement: Placement) -> torch.Tensor:
         """Normalized absolute features (1, frames, 263) of a motion of T frames in the model's frame, padded
-        to the model's length multiple with its last row: T frames give T rows (the last frame is extended
-        by one step, since features of T frames have T-1 rows)."""
+        to network_frames(T) with its last row: T frames give T rows (the last frame is extended by one step,
+        since features of T frames have T-1 rows)."""
         joints = placement.to_canonical(motion.joints.astype(np.float64))
         extended = np.concatenate([joints, 2 * joints[-1:] - joints[-2:-1]], axis=0)
         source = torch.from_numpy(joints_to_features(extended, "absolute"))[None].to(self.device)
         length = motion.num_frames
-        padded = torch.zeros(
-            1,
-            pad_length(length, self.loaded.model_config.length_multiple),
-            FEATURE_DIM,
-            dtype=torch.float32,
-            device=self.device,
-        )
+        padded = torch.zeros(1, self.network_frames(length), FEATURE_DIM, dtype=torch.float32, device=self.device)
         padded[:, :length] = self.normalizer.normalize(source)
         padded[:, length:] = padded[:, length - 1 : length]
         return padded
