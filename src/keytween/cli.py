@@ -10,7 +10,7 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import NoReturn
 
-from keytween import __version__
+import keytween
 from keytween.errors import InputError
 
 # Subcommand modules under keytween.commands, in the order `keytween --help` lists them.
@@ -33,6 +33,8 @@ COMMAND_MODULES: tuple[str, ...] = (
 
 Handler = Callable[[argparse.Namespace], int]
 THREADS_VARIABLE = "KEYTWEEN_THREADS"
+# Global options that take a value: the word after them is not the subcommand (command_named).
+VALUED_OPTIONS = frozenset({"--threads"})
 
 
 def choose_threads(requested: int | None = None) -> int | None:
@@ -89,18 +91,49 @@ class Parser(argparse.ArgumentParser):
         return super()._get_value(action, arg_string)
 
 
+class VersionAction(argparse.Action):
+    """--version: print keytween's version (read from the package metadata only when asked) and exit."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str = argparse.SUPPRESS, **kwargs) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, help="show the version and exit")
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace, values, option_string=None) -> NoReturn:
+        print(f"keytween {keytween.__version__}")
+        parser.exit(0)
+
+
 def one_line(message: str) -> str:
     """message with line breaks shown as \\n: an error is one line, whatever a value it quotes holds."""
     return message.replace("\r", "\\r").replace("\n", "\\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser with every subcommand."""
+def command_named(argv: Sequence[str]) -> str | None:
+    """The subcommand a command line names (its first word that is not a global option), or None."""
+    words = iter(argv)
+    for word in words:
+        if word in VALUED_OPTIONS:
+            next(words, None)
+        elif not word.startswith("-"):
+            return word
+    return None
+
+
+def set_openmp_waiting() -> None:
+    """Let OpenMP threads sleep while they wait ($OMP_WAIT_POLICY=PASSIVE unless set), before torch loads:
+    libgomp reads it once, when torch is imported. Spinning threads (its default) make a second thread
+    slower than one whenever another process keeps a core busy."""
+    if "torch" not in sys.modules:
+        os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The argument parser with every subcommand; with `command` (a subcommand's name) only that one's
+    module is imported, the others are listed by name, so a run imports no other command's dependencies."""
     parser = Parser(
         prog="keytween",
         description="Text- and keyframe-guided human motion generation that meets every keyframe exactly.",
     )
-    parser.add_argument("--version", action="version", version=f"keytween {__version__}")
+    parser.add_argument("--version", action=VersionAction)
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
     parser.add_argument(
         "--threads",
@@ -108,14 +141,21 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"CPU threads for torch (default ${THREADS_VARIABLE}, else the cores not busy with other processes)",
     )
     commands = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMAND_MODULES:
-        importlib.import_module(f"keytween.commands.{name}").register(commands)
+    names = [name.replace("_", "-") for name in COMMAND_MODULES]
+    known = command in names
+    for module, name in zip(COMMAND_MODULES, names, strict=True):
+        if not known or name == command:
+            importlib.import_module(f"keytween.commands.{module}").register(commands)
+        else:
+            commands.add_parser(name)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point: run a subcommand; bad input gives one line on stderr and exit code 2."""
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    set_openmp_waiting()
+    parser = build_parser(command_named(argv))
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(message)s")
     handler: Handler | None = getattr(args, "handler", None)

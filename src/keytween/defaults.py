@@ -8,3 +8,4 @@ DEFAULT_STEPS = 25
 DEFAULT_SPACING = "trailing"
 GENERATE_GUIDANCE = 2.5  # classifier-free guidance weight of generation (as MDM's)
 EDIT_GUIDANCE = 1.0  # of editing: 1.0 is the conditional model alone, so inversion and sampling agree
+PRECISIONS: tuple[str, ...] = ("float32", "bfloat16")  # of the network's arithmetic (MotionGenerator's precision)

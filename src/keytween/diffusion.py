@@ -1,15 +1,22 @@
-"""The noise schedule and DDIM step, apart from any network (diffusers' schedulers do the maths).
+"""The noise schedule and DDIM step, apart from any network.
 
 The model predicts the clean motion x0 (prediction_type "sample"); the schedule is cosine
 (squaredcos_cap_v2) over T = 1000 training steps. Sampling loops live with the pipeline, where
 refinement and imputation happen between the network call and the scheduler step.
+
+The arithmetic is diffusers' DDIMScheduler's (betas_for_alpha_bar, set_timesteps, step with eta = 0),
+operation for operation, so results are bit-identical to it (tests/test_diffusion.py compares the two);
+it is written out here because building that scheduler object, with diffusers' import, costs more
+than half a second of a command's start, for a few dozen numbers.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import ClassVar, NamedTuple
 
+import numpy as np
 import torch
 
 from keytween.config import JsonConfig
@@ -29,21 +36,92 @@ class DiffusionConfig(JsonConfig):
     prediction_type: str = "sample"  # what the scheduler is handed: always x0, the network's output
 
 
+BETA_SCHEDULES: tuple[str, ...] = ("squaredcos_cap_v2", "linear", "scaled_linear")
+# diffusers' defaults for the linear schedules and for the cosine schedule's largest beta.
+LINEAR_BETAS = (0.0001, 0.02)
+MAX_COSINE_BETA = 0.999
+
+
+def betas(schedule: str, num_train_timesteps: int) -> torch.Tensor:
+    """The (T,) float32 betas of a beta schedule (BETA_SCHEDULES), as diffusers computes them."""
+    if schedule == "squaredcos_cap_v2":  # GLIDE's cosine schedule, in float64 then rounded once
+
+        def alpha_bar(t: float) -> float:
+            return math.cos((t + 0.008) / 1.008 * math.pi / 2) ** 2
+
+        values = [
+            min(1 - alpha_bar((i + 1) / num_train_timesteps) / alpha_bar(i / num_train_timesteps), MAX_COSINE_BETA)
+            for i in range(num_train_timesteps)
+        ]
+        return torch.tensor(values, dtype=torch.float32)
+    start, end = LINEAR_BETAS
+    if schedule == "linear":
+        return torch.linspace(start, end, num_train_timesteps, dtype=torch.float32)
+    if schedule == "scaled_linear":
+        return torch.linspace(start**0.5, end**0.5, num_train_timesteps, dtype=torch.float32) ** 2
+    raise InputError(f"unknown beta schedule '{schedule}'; use {', '.join(BETA_SCHEDULES)}")
+
+
+def timestep_run(steps: int, num_train_timesteps: int, spacing: str) -> torch.Tensor:
+    """The (steps,) int64 timesteps of a sampling run, from the noisiest down, spaced as TIMESTEP_SPACINGS says."""
+    if spacing == "leading":
+        ratio = num_train_timesteps // steps
+        timesteps = (np.arange(0, steps) * ratio).round()[::-1].copy().astype(np.int64)
+    else:
+        timesteps = np.round(np.arange(num_train_timesteps, 0, -num_train_timesteps / steps)).astype(np.int64) - 1
+    return torch.from_numpy(timesteps)
+
+
+class DDIMStep(NamedTuple):
+    """One DDIM step's result: x_{t-1} (prev_sample) and the x0 it moved towards."""
+
+    prev_sample: torch.Tensor
+    pred_original_sample: torch.Tensor
+
+
+@dataclass(frozen=True)
+class SamplerSettings:
+    """What a DDIMSampler was made with (read as `sampler.config`, the name diffusers' schedulers use)."""
+
+    num_train_timesteps: int
+    timestep_spacing: str
+
+
+class DDIMSampler:
+    """Deterministic DDIM (eta = 0) over one run of sampling steps, for a model that predicts x0.
+
+    `timesteps` (steps,) from the noisiest down; step() takes x̂0 and x_t and returns x_{t-1}:
+    x_{t-1} = sqrt(a_prev) x̂0 + sqrt(1 - a_prev) (x_t - sqrt(a_t) x̂0) / sqrt(1 - a_t), with a = alpha_bar and
+    a_prev = 1 past the last step (set_alpha_to_one)."""
+
+    def __init__(self, alphas_cumprod: torch.Tensor, steps: int, spacing: str):
+        num_train_timesteps = len(alphas_cumprod)
+        self.config = SamplerSettings(num_train_timesteps, spacing)
+        self.alphas_cumprod = alphas_cumprod
+        self.final_alpha_cumprod = torch.tensor(1.0)
+        self.num_inference_steps = steps
+        self.timesteps = timestep_run(steps, num_train_timesteps, spacing)
+
+    def step(self, model_output: torch.Tensor, timestep: int | torch.Tensor, sample: torch.Tensor) -> DDIMStep:
+        """x_{t-1} from the model's x̂0 (model_output) and x_t (sample), both (batch, ...)."""
+        previous = timestep - self.config.num_train_timesteps // self.num_inference_steps
+        alpha = self.alphas_cumprod[timestep]
+        alpha_prev = self.alphas_cumprod[previous] if previous >= 0 else self.final_alpha_cumprod
+        epsilon = (sample - alpha ** (0.5) * model_output) / (1 - alpha) ** (0.5)
+        direction = (1 - alpha_prev) ** (0.5) * epsilon
+        return DDIMStep(alpha_prev ** (0.5) * model_output + direction, model_output)
+
+
 class NoiseSchedule:
-    """Forward noising for training and DDIM schedulers for sampling."""
+    """Forward noising for training and DDIM samplers for sampling."""
 
     def __init__(self, config: DiffusionConfig = DiffusionConfig()):
-        from diffusers import DDIMScheduler
-
+        if config.prediction_type != "sample":
+            raise InputError(
+                f"prediction type '{config.prediction_type}' is not supported; keytween's models predict x0"
+            )
         self.config = config
-        self._train = DDIMScheduler(
-            num_train_timesteps=config.num_train_timesteps,
-            beta_schedule=config.beta_schedule,
-            prediction_type=config.prediction_type,
-            clip_sample=False,
-            set_alpha_to_one=True,
-        )
-        self.alphas_cumprod = self._train.alphas_cumprod.to(torch.float32)
+        self.alphas_cumprod = torch.cumprod(1.0 - betas(config.beta_schedule, config.num_train_timesteps), dim=0)
 
     @property
     def num_train_timesteps(self) -> int:
@@ -63,14 +141,10 @@ class NoiseSchedule:
         """Uniform training timesteps in [0, T)."""
         return torch.randint(0, self.num_train_timesteps, (batch,), generator=generator).to(device)
 
-    def sampler(self, steps: int, spacing: str = DEFAULT_SPACING):
-        """A DDIM scheduler set to `steps` sampling steps (1..T), spaced as TIMESTEP_SPACINGS says."""
-        from diffusers import DDIMScheduler
-
+    def sampler(self, steps: int, spacing: str = DEFAULT_SPACING) -> DDIMSampler:
+        """A DDIM sampler set to `steps` sampling steps (1..T), spaced as TIMESTEP_SPACINGS says."""
         if not 1 <= steps <= self.num_train_timesteps:
             raise InputError(f"the number of sampling steps must be in 1..{self.num_train_timesteps}, got {steps}")
         if spacing not in TIMESTEP_SPACINGS:
             raise InputError(f"unknown timestep spacing '{spacing}'; use {', '.join(TIMESTEP_SPACINGS)}")
-        scheduler = DDIMScheduler.from_config(self._train.config, timestep_spacing=spacing)
-        scheduler.set_timesteps(steps)
-        return scheduler
+        return DDIMSampler(self.alphas_cumprod, steps, spacing)

@@ -11,7 +11,7 @@ from keytween.sampling import PRESETS, REFINEMENT_MODES, SamplingConfig
 
 def add_sampling_arguments(parser: argparse.ArgumentParser) -> None:
     """Options shared by generate and edit."""
-    from keytween.pipeline import PRECISIONS
+    from keytween.defaults import PRECISIONS
 
     parser.add_argument(
         "--model",

@@ -20,6 +20,7 @@ import torch
 
 from keytween.checkpoint import LoadedModel, load_model
 from keytween.data.batching import pad_length
+from keytween.defaults import PRECISIONS
 from keytween.diffusion import NoiseSchedule
 from keytween.errors import InputError
 from keytween.features import CONTACT, FEATURE_DIM, features_to_joints
@@ -49,7 +50,6 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 MAX_SAMPLES = 64
-PRECISIONS: tuple[str, ...] = ("float32", "bfloat16")  # of the network's arithmetic (MotionGenerator's precision)
 
 
 def default_model_path() -> Path:
