@@ -24,6 +24,31 @@ def test_minilm_puts_paraphrases_closer_than_other_actions(minilm):
     assert pooled[0] @ pooled[1] > pooled[0] @ pooled[2] + 0.1
 
 
+PROMPTS = [
+    "a person walks forward",
+    "a man waves his right hand slowly, then sits down on a chair and stays there",
+    "x",
+    "",
+    "A PERSON RUNS!!! 123 émigré naïve 日本",
+    "  spaced   out\tand\nbroken  ",
+    "word " * 40,  # longer than the encoder's 32 tokens: truncated
+]
+
+
+@pytest.mark.parametrize("batch", [[text] for text in PROMPTS] + [PROMPTS, PROMPTS[1:4]])
+def test_minilm_is_bit_identical_to_transformers_bert(minilm, batch):
+    from transformers import AutoModel, AutoTokenizer
+
+    tokenizer = AutoTokenizer.from_pretrained(minilm.folder, local_files_only=True)
+    model = AutoModel.from_pretrained(minilm.folder, local_files_only=True).eval()
+    expected = tokenizer(batch, padding=True, truncation=True, max_length=minilm.max_tokens, return_tensors="pt")
+    with torch.inference_mode():
+        hidden = model(**expected).last_hidden_state
+    embedding = minilm.encode(batch)
+    assert torch.equal(embedding.token_mask, expected["attention_mask"].bool())
+    assert torch.equal(embedding.tokens, hidden)
+
+
 class CountingEncoder(MiniLMEncoder):
     def __init__(self):
         super().__init__()
