@@ -9,12 +9,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import roma
 import torch
 
 from keytween.errors import InputError
 from keytween.limits import MAX_FPS, MAX_FRAMES
 from keytween.motion import Motion
+from keytween.rotations import rotmat_to_rotvec, rotvec_to_rotmat
 
 
 def resample_joints(joints: np.ndarray, source_fps: float, target_fps: float) -> np.ndarray:
@@ -68,8 +68,8 @@ def resample_pose(motion: Motion, fps: float) -> Motion:
     lower, upper, weight = resample_positions(skeletal.num_frames, skeletal.fps, fps)
     rotations = torch.as_tensor(skeletal.rotations)
     start = rotations[lower]
-    turn = roma.rotmat_to_rotvec(start.transpose(-1, -2) @ rotations[upper])  # the shortest arc
-    between = start @ roma.rotvec_to_rotmat(turn * torch.as_tensor(weight)[:, None, None])
+    turn = rotmat_to_rotvec(start.transpose(-1, -2) @ rotations[upper])  # the shortest arc
+    between = start @ rotvec_to_rotmat(turn * torch.as_tensor(weight)[:, None, None])
     root = skeletal.joints[:, 0].astype(np.float64)
     path = (1 - weight[:, None]) * root[lower] + weight[:, None] * root[upper]
     return Motion.from_pose(between.numpy(), path, skeletal.skeleton, fps, motion.text)

@@ -11,11 +11,11 @@ from __future__ import annotations
 import difflib
 
 import numpy as np
-import roma
 import torch
 
 from keytween.errors import InputError
 from keytween.limits import MAX_BONE_LENGTH
+from keytween.rotations import special_procrustes, unitquat_to_rotmat
 
 JOINT_NAMES: tuple[str, ...] = (
     "pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2",
@@ -157,7 +157,7 @@ def rotation_between(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     xyz = torch.where(antiparallel, perpendicular, cross)
     w = torch.where(antiparallel, torch.zeros_like(dot), 1.0 + dot)
     quat_xyzw = torch.cat([xyz, w], dim=-1)
-    return roma.unitquat_to_rotmat(quat_xyzw / quat_xyzw.norm(dim=-1, keepdim=True))
+    return unitquat_to_rotmat(quat_xyzw / quat_xyzw.norm(dim=-1, keepdim=True))
 
 
 def inverse_kinematics(joints: torch.Tensor, offsets: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
@@ -185,7 +185,7 @@ def inverse_kinematics(joints: torch.Tensor, offsets: torch.Tensor | None = None
         else:
             targets = torch.stack([joints[..., c, :] - joints[..., j, :] for c in children], dim=-2)
             sources = offsets[..., list(children), :].expand_as(targets)
-            world_rot[j] = roma.special_procrustes(targets.transpose(-1, -2) @ sources)
+            world_rot[j] = special_procrustes(targets.transpose(-1, -2) @ sources)
     local = [world_rot[0]]
     for j in range(1, NUM_JOINTS):
         local.append(world_rot[PARENTS[j]].transpose(-1, -2) @ world_rot[j])
@@ -252,7 +252,7 @@ class Skeleton:
             children = list(CHILDREN[joint])
             measured = torch.as_tensor(array[:, children] - array[:, joint : joint + 1])  # (frames, k, 3)
             reference = torch.as_tensor(default[children]).expand_as(measured)
-            rotation = roma.special_procrustes(measured.transpose(-1, -2) @ reference)  # reference -> measured
+            rotation = special_procrustes(measured.transpose(-1, -2) @ reference)  # reference -> measured
             aligned = (rotation.transpose(-1, -2) @ measured.transpose(-1, -2)).transpose(-1, -2)
             offsets[children] = np.median(aligned.numpy(), axis=0)
         return cls(offsets)

@@ -7,12 +7,12 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-import roma
 import torch
 
 from keytween.errors import InputError
 from keytween.files import atomic_write_text
 from keytween.motion import Motion
+from keytween.rotations import rotmat_to_euler
 from keytween.skeleton import CHILDREN, JOINT_NAMES, PARENTS
 
 Units = Literal["m", "cm"]
@@ -61,8 +61,8 @@ def format_bvh(motion: Motion, units: Units = "m", joint_positions: bool = False
             ).numpy()
             * per_metre
         )
-    # Channels "Zrotation Yrotation Xrotation" mean R = Rz @ Ry @ Rx: roma's intrinsic "ZYX".
-    euler = roma.rotmat_to_euler("ZYX", rotations, degrees=True).numpy()
+    # Channels "Zrotation Yrotation Xrotation" mean R = Rz @ Ry @ Rx: intrinsic "ZYX" (keytween.rotations).
+    euler = rotmat_to_euler("ZYX", rotations, degrees=True).numpy()
     # Whole turns are free: unwrapping keeps each curve continuous for tools that interpolate them.
     euler = np.unwrap(euler, period=360.0, axis=0)
     offsets = skeletal.skeleton.offsets * per_metre

@@ -9,11 +9,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import roma
 import torch
 
 from keytween.errors import InputError
 from keytween.limits import MAX_BVH_BYTES, MAX_BVH_DEPTH, MAX_BVH_JOINTS, MAX_BVH_VALUES, MAX_FRAMES
+from keytween.rotations import euler_to_rotmat
 
 _CHANNELS = {
     name.lower(): name for name in ("Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation", "Zrotation")
@@ -327,9 +327,9 @@ def bvh_local_transforms(bvh: Bvh, dtype: torch.dtype = torch.float64) -> tuple[
             by_order.setdefault(axes, ([], []))[0].append(index)
             by_order[axes][1].append(torch.stack(angles, -1))
     # One conversion per axis order (most files have one), not one per joint: this runs for every result.
-    # Upper-case axes are intrinsic rotations in roma: "ZXY" gives Rz @ Rx @ Ry, the BVH reading.
+    # Upper-case axes are intrinsic rotations: "ZXY" gives Rz @ Rx @ Ry, the BVH reading.
     for axes, (joints, angles) in by_order.items():
-        rotations[:, joints] = roma.euler_to_rotmat(axes, torch.stack(angles, 1), degrees=True)
+        rotations[:, joints] = euler_to_rotmat(axes, torch.stack(angles, 1), degrees=True)
     return torch.stack(translations, dim=1), rotations
 
 

@@ -6,9 +6,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import roma
 import torch
 
+from keytween.rotations import rotmat_to_rotvec, rotvec_to_rotmat
 from keytween.skeleton import PARENTS, Skeleton, forward_kinematics, rotation_between, world_rotations
 from keytween.solve.config import SolveConfig
 from keytween.solve.contacts import (
@@ -156,10 +156,8 @@ def _two_bone(hip, knee, ankle, target, upper: float, lower: float, side_axis):
     swing_ok = swing_axis.norm(dim=-1, keepdim=True) > 1e-9
     swing_axis = torch.where(swing_ok, unit(swing_axis), axis)
     swing = torch.where(swing_ok[..., 0], angle(ankle - hip, target - hip), torch.zeros_like(reach))
-    at_hip = roma.rotvec_to_rotmat(swing_axis * swing[..., None]) @ roma.rotvec_to_rotmat(
-        axis * (bend_new - bend_now)[..., None]
-    )
-    at_knee = roma.rotvec_to_rotmat(axis * (knee_new - knee_now)[..., None])
+    at_hip = rotvec_to_rotmat(swing_axis * swing[..., None]) @ rotvec_to_rotmat(axis * (bend_new - bend_now)[..., None])
+    at_knee = rotvec_to_rotmat(axis * (knee_new - knee_now)[..., None])
     return at_hip, at_knee
 
 
@@ -441,9 +439,9 @@ def _leg_ik(rotations, root, offsets, leg, ankle_target, toe_target, free, floor
     local[knee] = world[hip].transpose(-1, -2) @ at_knee @ world[hip] @ local[knee]
     # The foot: turned at the ankle so the toe points at its target.
     world, position = _leg_chain(parent_world, hip_position, local, offsets, leg)
-    turn = roma.rotmat_to_rotvec(rotation_between(position[toe] - position[ankle], toe_target - position[ankle]))
+    turn = rotmat_to_rotvec(rotation_between(position[toe] - position[ankle], toe_target - position[ankle]))
     size = turn.norm(dim=-1, keepdim=True)
-    turn = roma.rotvec_to_rotmat(turn * (MAX_FOOT_TURN / size.clamp_min(MAX_FOOT_TURN)))
+    turn = rotvec_to_rotmat(turn * (MAX_FOOT_TURN / size.clamp_min(MAX_FOOT_TURN)))
     local[ankle] = world[knee].transpose(-1, -2) @ turn @ world[ankle]
     world, position = _leg_chain(parent_world, hip_position, local, offsets, leg)
     below = (position[toe][:, 1] < floor) & (position[ankle][:, 1] >= floor)

@@ -6,10 +6,10 @@ from __future__ import annotations
 import itertools
 import math
 
-import roma
 import torch
 
 from keytween.refinement import correct_path, falloff_weights
+from keytween.rotations import rigid_points_registration, rotmat_to_rotvec, rotvec_to_rotmat
 from keytween.skeleton import (
     CHILDREN,
     FACE_JOINTS,
@@ -219,7 +219,7 @@ def _gauss_newton(rotations, root, offsets, targets, weight, iterations: int, fa
         step = step.clamp(-0.5, 0.5)
         trial_root = rt + step[:, :3]
         trial = rot.clone()
-        trial[:, _MOVERS] = rot[:, _MOVERS] @ roma.rotvec_to_rotmat(step[:, 3:].reshape(m, len(_MOVERS), 3))
+        trial[:, _MOVERS] = rot[:, _MOVERS] @ rotvec_to_rotmat(step[:, 3:].reshape(m, len(_MOVERS), 3))
         trial_joints = forward_kinematics(trial, trial_root, offsets)
         trial_error = residuals(trial_joints, active).square().sum(-1)
         better = trial_error < error[active]
@@ -243,13 +243,13 @@ def _whole_body_restarts(rotations, root, offsets, targets, pinned) -> list[tupl
     pinned ones moved onto their targets, turned about the pelvis by each of RESTART_TURNS (pins that
     leave the pelvis one degree of freedom can hold a near-solution on the wrong side of it); then the
     pose that missed and the rest pose, each moved as one rigid body onto the pinned targets (Kabsch:
-    roma.rigid_points_registration; with fewer than three pinned joints, moved only)."""
+    rigid_points_registration; with fewer than three pinned joints, moved only)."""
     missed = forward_kinematics(rotations, root, offsets)
     start_rotations, start_root = inverse_kinematics(torch.where(pinned[..., None] > 0, targets, missed), offsets)
     starts = []
     for turn in RESTART_TURNS:
         turned = start_rotations.clone()
-        turned[:, 0] = roma.rotvec_to_rotmat(torch.tensor(turn, dtype=torch.float64)) @ turned[:, 0]
+        turned[:, 0] = rotvec_to_rotmat(torch.tensor(turn, dtype=torch.float64)) @ turned[:, 0]
         starts.append((turned, start_root))
     rest = torch.eye(3, dtype=torch.float64).expand_as(rotations)
     enough = ((pinned > 0).sum(-1) >= 3)[:, None]
@@ -258,7 +258,7 @@ def _whole_body_restarts(rotations, root, offsets, targets, pinned) -> list[tupl
         (rotations, root, missed),
         (rest, rest_root, forward_kinematics(rest, rest_root, offsets)),
     ):
-        turn, shift = roma.rigid_points_registration(joints, targets, weights=pinned + 1e-9)
+        turn, shift = rigid_points_registration(joints, targets, weights=pinned + 1e-9)
         mean_shift = ((targets - joints) * pinned[..., None]).sum(-2) / pinned.sum(-1).clamp(min=1)[:, None]
         turn = torch.where(enough[..., None], turn, torch.eye(3, dtype=torch.float64))
         aligned = pose.clone()
@@ -329,7 +329,7 @@ def _turn_towards_facing(rotations, root, offsets, facing, facing_keyed, radius:
     turn = torch.einsum("tf,bf->bt", falloff_weights(facing_keyed, radius), change)  # (batch, frames)
     axis = torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64)
     rotations = rotations.clone()
-    rotations[:, :, 0] = roma.rotvec_to_rotmat(turn[..., None] * axis) @ rotations[:, :, 0]
+    rotations[:, :, 0] = rotvec_to_rotmat(turn[..., None] * axis) @ rotations[:, :, 0]
     return rotations
 
 
@@ -342,8 +342,8 @@ def _spread_pose_change(rotations, root, keyed: torch.Tensor, key_rot, key_root,
     mask = torch.zeros(frames, dtype=torch.bool)
     mask[keyed] = True
     weights = falloff_weights(mask, radius)[:, keyed]  # (frames, k)
-    change = roma.rotmat_to_rotvec(rotations[:, keyed].transpose(-1, -2) @ key_rot)  # (batch, k, 22, 3)
-    turned = rotations @ roma.rotvec_to_rotmat(torch.einsum("tk,bkjc->btjc", weights, change))
+    change = rotmat_to_rotvec(rotations[:, keyed].transpose(-1, -2) @ key_rot)  # (batch, k, 22, 3)
+    turned = rotations @ rotvec_to_rotmat(torch.einsum("tk,bkjc->btjc", weights, change))
     moved = root + torch.einsum("tk,bkc->btc", weights, key_root - root[:, keyed])
     turned[:, keyed], moved[:, keyed] = key_rot, key_root
     return turned, moved
