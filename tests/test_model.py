@@ -143,3 +143,31 @@ def test_reused_text_encoding_gives_the_same_encoding():
     assert torch.equal(fresh.tokens, reused.tokens) and torch.equal(fresh.padding, reused.padding)
     assert torch.equal(fresh.keyframe_embedding, reused.keyframe_embedding)
     assert not torch.equal(fresh.tokens, first.tokens)  # the keyframe token moved with the targets
+
+
+@pytest.mark.parametrize("cond_dim", [384, 64])  # 64: key and value sizes equal the query's (one packed weight)
+@pytest.mark.parametrize("batch,tokens", [(1, 1), (2, 7), (5, 33)])
+def test_cross_attention_matches_torch_multihead_attention(batch, tokens, cond_dim):
+    from torch import nn
+
+    from keytween.model import attend
+
+    torch.manual_seed(batch * tokens)
+    attention = nn.MultiheadAttention(64, 4, kdim=cond_dim, vdim=cond_dim, batch_first=True)
+    query = torch.randn(batch, 48, 64, requires_grad=True)
+    cond = torch.randn(batch, tokens, cond_dim)
+    padding = torch.rand(batch, tokens) < 0.4
+    padding[:, 0] = False  # every row sees at least one token
+    for precision in (torch.float32, torch.bfloat16):
+        with torch.autocast("cpu", dtype=precision, enabled=precision == torch.bfloat16):
+            expected = attention(query, cond, cond, key_padding_mask=padding, need_weights=False)[0]
+            ours = attend(attention, query, cond, padding)
+        assert torch.equal(ours, expected)
+    expected = attention(query, cond, cond, key_padding_mask=padding, need_weights=False)[0]
+    (expected_grad,) = torch.autograd.grad(expected.square().sum(), query)
+    (our_grad,) = torch.autograd.grad(attend(attention, query, cond, padding).square().sum(), query)
+    attention.eval()
+    assert torch.equal(our_grad, expected_grad)
+    with torch.inference_mode():
+        expected = attention(query, cond, cond, key_padding_mask=padding, need_weights=False)[0]
+        assert torch.equal(attend(attention, query, cond, padding), expected)

@@ -131,8 +131,49 @@ class CrossAttention1d(nn.Module):
     def forward(self, x: torch.Tensor, cond: torch.Tensor, cond_padding: torch.Tensor) -> torch.Tensor:
         """x (batch, channels, frames); cond (batch, tokens, cond_dim); cond_padding (batch, tokens) True = hidden."""
         query = self.norm(x).transpose(1, 2)
-        out, _ = self.attention(query, cond, cond, key_padding_mask=cond_padding, need_weights=False)
-        return x + out.transpose(1, 2)
+        return x + attend(self.attention, query, cond, cond_padding).transpose(1, 2)
+
+
+def attend(attention: nn.MultiheadAttention, query: torch.Tensor, cond: torch.Tensor, padding: torch.Tensor):
+    """attention(query, cond, cond, key_padding_mask=padding, need_weights=False)[0] for a batch-first module
+    with its own key/value sizes: the operations of torch's forward for it, one by one (the same numbers),
+    less its check of the mask's shape, whose first call imports sympy through torch.fx (half a second of
+    every command's start). query (batch, frames, channels), cond (batch, tokens, cond_dim), padding
+    (batch, tokens) True where hidden; returns (batch, frames, channels)."""
+    query, key = query.transpose(1, 0), cond.transpose(1, 0)
+    frames, batch, channels = query.shape
+    tokens = key.shape[0]
+    heads = attention.num_heads
+    head_dim = channels // heads
+    mask = torch.zeros_like(padding, dtype=query.dtype).masked_fill_(padding, float("-inf"))
+    if attention._qkv_same_embed_dim:  # one packed weight: the query's rows, then key's and value's in one product
+        weight_q, weight_kv = attention.in_proj_weight.split([channels, 2 * channels])
+        bias_q, bias_kv = attention.in_proj_bias.split([channels, 2 * channels])
+        q = F.linear(query, weight_q, bias_q)
+        kv = F.linear(key, weight_kv, bias_kv).unflatten(-1, (2, channels)).unsqueeze(0).transpose(0, -2)
+        kv = kv.squeeze(-2).contiguous()
+        k, v = kv[0], kv[1]
+    else:
+        bias_q, bias_k, bias_v = attention.in_proj_bias.chunk(3)
+        q = F.linear(query, attention.q_proj_weight, bias_q)
+        k = F.linear(key, attention.k_proj_weight, bias_k)
+        v = F.linear(key, attention.v_proj_weight, bias_v)
+    q = q.view(frames, batch * heads, head_dim).transpose(0, 1)
+    k = k.view(tokens, batch * heads, head_dim).transpose(0, 1)
+    v = v.view(tokens, batch * heads, head_dim).transpose(0, 1)
+    mask = mask.view(batch, 1, 1, tokens).expand(-1, heads, -1, -1).reshape(batch * heads, 1, tokens)
+    mask = mask.unsqueeze(0) if mask.size(0) == 1 else mask.view(batch, heads, -1, tokens)
+    out = F.scaled_dot_product_attention(
+        q.view(batch, heads, frames, head_dim),
+        k.view(batch, heads, tokens, head_dim),
+        v.view(batch, heads, tokens, head_dim),
+        mask,
+        attention.dropout if attention.training else 0.0,
+        False,
+    )
+    out = out.permute(2, 0, 1, 3).reshape(batch * frames, channels)
+    out = F.linear(out, attention.out_proj.weight, attention.out_proj.bias)
+    return out.view(frames, batch, out.size(1)).transpose(1, 0)
 
 
 class KeyframeEncoder(nn.Module):
