@@ -200,3 +200,26 @@ def test_cli_plot_refinement(tmp_path, capsys):
         main(["plot", "refinement", "--before", str(short), "--after", str(after), "--out", str(out), "--force"]) == 2
     )
     assert "must match" in capsys.readouterr().err
+
+
+def test_text_is_shown_as_typed_never_parsed_as_maths():
+    # "$\foo$" is not valid mathtext: parsed, it made matplotlib raise while drawing.
+    motion = clip(text=r"a person walks $\foo$ and costs $5")
+    with_dollars = render_frame(motion, 0, size=SIZE)
+    plain_text = render_frame(clip(text="a person walks and turns"), 0, size=SIZE)
+    assert with_dollars.shape == (SIZE[1], SIZE[0], 3)
+    heading = slice(0, 30)
+    assert (with_dollars[heading] < 128).sum() > (plain_text[heading] < 128).sum()  # the longer heading shows
+
+
+def test_counter_changes_every_frame_and_frames_match_what_the_writer_sends():
+    from keytween.render.video import _build_renderer
+
+    renderer = _build_renderer([clip(frames=12)], 20.0, SIZE, ".mp4", None, "auto", True, True)
+    sent = [image.copy() for image in renderer.canvas_frames()]
+    frames = list(renderer.frames_iter())
+    assert all(np.array_equal(a[..., :3], b) for a, b in zip(sent, frames, strict=True))
+    counter = (slice(SIZE[1] - 20, SIZE[1] - 10), slice(0, SIZE[0] // 2))  # above the timeline's bar
+    dark = [(frame[counter] < 160).any(-1) for frame in frames]
+    assert all(mask.sum() > 20 for mask in dark)  # the counter's text is drawn
+    assert all(not np.array_equal(a, b) for a, b in zip(dark[:-1], dark[1:], strict=True))  # and moves on

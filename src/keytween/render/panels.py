@@ -99,6 +99,7 @@ class Panel:
             fontweight="bold",
             zorder=8,
             animated=True,
+            parse_math=False,
         )
         self.dynamic.append(self.label)
         self._prepare_keyframes()
@@ -238,6 +239,65 @@ def wrap_text(text: str, width_px: float, font: FontProperties, renderer: Render
     return "\n".join(lines)
 
 
+# What the frame counter may show (GlyphLine): digits, the decimal point, and the words of counter_text.
+COUNTER_CHARACTERS = " 0123456789.-/abcdefghijklmnopqrstuvwxyz"
+
+
+class GlyphLine:
+    """A line of monospace text stamped into frames from glyphs rendered once: each character's coverage
+    (antialiased, as matplotlib draws it) is cut from one rendering of the whole character set, and a line
+    is those cells side by side, one cell width apart, blended in its colour. A text that changes every
+    frame (the counter) costs a few array copies instead of matplotlib's layout and rasterization."""
+
+    def __init__(
+        self, renderer: RendererBase, font: FontProperties, colour: str, top_left: tuple[int, int], characters: str
+    ) -> None:
+        from matplotlib.colors import to_rgb
+        from matplotlib.transforms import IdentityTransform
+
+        self.top_left, self.characters = top_left, characters
+        self.colour = np.array(to_rgb(colour), dtype=np.float32) * 255
+        advance = renderer.get_text_width_height_descent("0" * 10, font, ismath=False)[0] / 10
+        _, line_height, descent = renderer.get_text_width_height_descent("lp", font, ismath=False)
+        self.cell = max(1, math.ceil(advance))
+        pad = self.cell  # room for glyphs that reach a little outside their cell
+        rows = math.ceil(line_height) + 2
+        width = pad * 2 + self.cell * len(characters)
+        sheet = Figure(figsize=(width / DPI, rows / DPI), dpi=DPI, facecolor="white")
+        canvas = FigureCanvasAgg(sheet)
+        baseline = math.ceil(descent) + 1  # pixels above the sheet's bottom
+        for i, character in enumerate(characters):
+            sheet.text(
+                pad + i * self.cell,
+                baseline,
+                character,
+                transform=IdentityTransform(),
+                fontproperties=font,
+                color="black",
+                va="baseline",
+                ha="left",
+                parse_math=False,
+            )
+        canvas.draw()
+        coverage = 1.0 - np.asarray(canvas.buffer_rgba())[..., 0].astype(np.float32) / 255.0
+        self.rows = rows
+        self.glyphs = {
+            character: coverage[:, pad + i * self.cell : pad + (i + 1) * self.cell]
+            for i, character in enumerate(characters)
+        }
+
+    def stamp(self, image: np.ndarray, text: str) -> None:
+        """Blend text into image (H, W, 3 or 4) uint8 at the line's place (characters it lacks are left blank)."""
+        blank = np.zeros((self.rows, self.cell), dtype=np.float32)
+        coverage = np.concatenate([self.glyphs.get(character, blank) for character in text], axis=1)
+        left, top = self.top_left
+        height, width = image.shape[:2]
+        coverage = coverage[: max(0, height - top), : max(0, width - left)]
+        region = image[top : top + coverage.shape[0], left : left + coverage.shape[1], :3]
+        alpha = coverage[..., None]
+        region[...] = (region * (1.0 - alpha) + self.colour * alpha + 0.5).astype(np.uint8)
+
+
 class FrameRenderer:
     """The whole video frame: heading, panels side by side, and the shared timeline with the frame counter."""
 
@@ -266,7 +326,14 @@ class FrameRenderer:
             font = FontProperties(size=12 * scale, weight="bold")
             wrapped = wrap_text(heading, width - 20 * scale, font, self.renderer, max_lines=2)
             text = self.figure.text(
-                0.5, 1 - top / height, wrapped, ha="center", va="top", fontproperties=font, color="#1a202c"
+                0.5,
+                1 - top / height,
+                wrapped,
+                ha="center",
+                va="top",
+                fontproperties=font,
+                color="#1a202c",
+                parse_math=False,  # a prompt is plain text: "$x$" shows as typed (mathtext would fail on "$\\foo$")
             )
             top += text.get_window_extent(self.renderer).height + 4 * scale
         strip = 40 * scale
@@ -287,6 +354,7 @@ class FrameRenderer:
                     va="top",
                     fontproperties=caption_font,
                     color="#2d3748",
+                    parse_math=False,
                 )
                 panel_top = max(panel_top, top + text.get_window_extent(self.renderer).height + 2 * scale)
         axes_height = height - panel_top - strip
@@ -332,20 +400,26 @@ class FrameRenderer:
             bar.plot(ticks, [0.5] * len(ticks), ls="none", marker="|", ms=11 * scale, mew=1.8 * scale, color=GHOST)
         (self.progress,) = bar.plot([], [], color="#4a5568", lw=3 * scale, solid_capstyle="round", animated=True)
         (self.cursor,) = bar.plot([], [], ls="none", marker="o", ms=6 * scale, color="#2d3748", zorder=5, animated=True)
-        self.counter = self.figure.text(
-            margin,
-            (strip - 4 * scale) / height,
-            "",
-            ha="left",
-            va="top",
-            fontsize=9 * scale,
-            color="#2d3748",
-            family="monospace",
-            animated=True,
+        self.counter = GlyphLine(
+            self.renderer,
+            FontProperties(size=9 * scale, family="monospace"),
+            "#2d3748",
+            (round(margin * width), round(height - strip + 4 * scale)),
+            COUNTER_CHARACTERS,
         )
+
+    def counter_text(self, k: int) -> str:
+        """The counter line of video frame k: the motion's frame shown, the time, the length and the rate."""
+        source = self.longest.source_frames[min(k, len(self.longest.source_frames) - 1)]
+        shown = f"{int(source)}" if source == int(source) else f"{source:.1f}"
+        return f"frame {shown}   {k / self.fps:5.2f} / {self.frames / self.fps:.2f} s   {self.fps:g} fps"
 
     def frame(self, k: int) -> np.ndarray:
         """The RGB image (H, W, 3) of video frame k."""
+        return self.draw(k)[..., :3].copy()
+
+    def draw(self, k: int) -> np.ndarray:
+        """Video frame k drawn on the canvas: its RGBA pixels (H, W, 4), a view valid until the next draw."""
         if self.background is None:
             self.canvas.draw()  # the static parts, once: headings, captions, the timeline's track
             self.background = self.canvas.copy_from_bbox(self.figure.bbox)
@@ -353,21 +427,24 @@ class FrameRenderer:
         for panel in self.panels:
             panel.update(k)
             panel.draw(self.renderer)
-        source = self.longest.source_frames[min(k, len(self.longest.source_frames) - 1)]
-        shown = f"{int(source)}" if source == int(source) else f"{source:.1f}"
-        self.counter.set_text(
-            f"frame {shown}   {k / self.fps:5.2f} / {self.frames / self.fps:.2f} s   {self.fps:g} fps"
-        )
         self.progress.set_data([0, k], [0.5, 0.5])
         self.cursor.set_data([k], [0.5])
-        for artist in (self.progress, self.cursor, self.counter):
+        for artist in (self.progress, self.cursor):
             artist.draw(self.renderer)
         for panel, border in zip(self.panels, self.borders, strict=True):
             if panel.at_keyframe(k):
                 border.draw(self.renderer)
-        return np.asarray(self.renderer.buffer_rgba())[..., :3].copy()
+        image = np.asarray(self.renderer.buffer_rgba())
+        self.counter.stamp(image, self.counter_text(k))
+        return image
 
     def frames_iter(self) -> Iterator[np.ndarray]:
-        """Every video frame in order."""
+        """Every video frame in order, RGB (H, W, 3)."""
         for k in range(self.frames):
             yield self.frame(k)
+
+    def canvas_frames(self) -> Iterator[np.ndarray]:
+        """Every video frame in order as the canvas's RGBA pixels (H, W, 4), each valid until the next is drawn:
+        for a writer that consumes a frame before asking for the next, without copying it."""
+        for k in range(self.frames):
+            yield self.draw(k)

@@ -75,19 +75,23 @@ def _write_mp4(renderer: FrameRenderer, path: Path) -> None:
         renderer.size,
         fps=renderer.fps,
         codec="libx264",
-        pix_fmt_in="rgb24",
+        pix_fmt_in="rgba",  # the canvas's own pixels, sent as they are drawn (no copy per frame)
         pix_fmt_out="yuv420p",
         quality=6,
         macro_block_size=2,
         ffmpeg_log_level="error",
         # The rate as an exact fraction (the last -r wins), whatever decimals this imageio-ffmpeg formats.
         input_params=["-r", str(Fraction(renderer.fps).limit_denominator(1_000_000))],
-        output_params=["-f", "mp4", "-preset", "veryfast", "-tune", "animation", "-movflags", "+faststart"],
-    )
+        # One encoder thread: the frames are drawn meanwhile in this process, and x264's threads cost more CPU
+        # (a fifth, measured) for a clip this small.
+        output_params=[
+            "-f", "mp4", "-preset", "veryfast", "-tune", "animation", "-threads", "1", "-movflags", "+faststart",
+        ],
+    )  # fmt: skip
     writer.send(None)
     try:
-        for image in renderer.frames_iter():
-            writer.send(np.ascontiguousarray(image))
+        for image in renderer.canvas_frames():  # each written to the encoder's pipe before the next is drawn
+            writer.send(image)
     finally:
         writer.close()
 
