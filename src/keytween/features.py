@@ -24,10 +24,10 @@ from typing import Literal, TypeVar
 
 import numpy as np
 import torch
-from scipy.ndimage import gaussian_filter1d
 
 from keytween.errors import InputError
 from keytween.files import save_tensors
+from keytween.filters import gaussian_filter1d
 from keytween.skeleton import (
     FACE_JOINTS,
     KINEMATIC_CHAINS,
@@ -156,7 +156,7 @@ def facing_headings(joints: np.ndarray, smooth: bool = False) -> np.ndarray:
     smoothed over time as HumanML3D smooths it (Gaussian, sigma 20 frames)."""
     forward = facing_directions(joints)
     if smooth and len(forward) > 1:
-        forward = gaussian_filter1d(forward, FACING_SMOOTHING_SIGMA, axis=0, mode="nearest")
+        forward = gaussian_filter1d(forward, FACING_SMOOTHING_SIGMA, axis=0)
         forward = forward / np.linalg.norm(forward, axis=-1, keepdims=True)
     return heading_angles(forward)
 
@@ -177,7 +177,7 @@ def root_headings(joints: np.ndarray) -> np.ndarray:
         raise InputError("the facing direction is undefined: hips and shoulders coincide")
     forward = np.cross(np.array([0.0, 1.0, 0.0]), across / norm)
     if len(forward) > 1:
-        forward = gaussian_filter1d(forward, FACING_SMOOTHING_SIGMA, axis=0, mode="nearest")
+        forward = gaussian_filter1d(forward, FACING_SMOOTHING_SIGMA, axis=0)
     norm = np.linalg.norm(forward, axis=-1, keepdims=True)
     if np.any(norm < 1e-8):
         raise InputError("the facing direction is undefined: hips and shoulders are aligned with the up axis")

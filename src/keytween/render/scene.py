@@ -8,8 +8,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d
 
+from keytween.filters import gaussian_filter1d
 from keytween.motion import Keyframes, Motion
 from keytween.render.camera import Projector
 from keytween.resample import resample_positions
@@ -101,7 +101,7 @@ class Scene:
         if follow:
             root = self.joints[:, 0, [0, 2]]
             if len(root) > 1:
-                root = gaussian_filter1d(root, sigma, axis=0, mode="nearest")
+                root = gaussian_filter1d(root, sigma, axis=0)
             self.targets = np.stack([root[:, 0], np.full(len(root), centre_y), root[:, 1]], axis=1)
         else:
             points = self.fit_points(with_keyframes).reshape(-1, 3)

@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from scipy.interpolate import CubicSpline
-from scipy.ndimage import gaussian_filter1d
+
+from keytween.filters import gaussian_filter1d
 
 # The horizontal axes of the root path (x, z); y is the pelvis height.
 HORIZONTAL = [0, 2]
@@ -45,7 +45,7 @@ def pace_path(path: np.ndarray, keys: list[int], fps: float, sigma: float = PACE
         total = steps.sum()
         if total <= 1e-9:
             continue
-        paced = gaussian_filter1d(steps, sigma * fps, mode="nearest")
+        paced = gaussian_filter1d(steps, sigma * fps)
         paced *= total / paced.sum()
         along = np.concatenate([[0.0], np.cumsum(steps)])
         wanted = np.concatenate([[0.0], np.cumsum(paced)])
@@ -91,6 +91,8 @@ def follow_route(
             # Slopes (per frame) of the path itself at the first and last key, where it goes on past them.
             first = (1, own[keys[0]] - own[keys[0] - 1]) if keys[0] > 0 else (2, np.zeros(2))
             last = (1, own[keys[-1] + 1] - own[keys[-1]]) if keys[-1] + 1 < frames else (2, np.zeros(2))
+            from scipy.interpolate import CubicSpline  # here: its import costs most of a second, needed with keys
+
             spline = CubicSpline(times, points, bc_type=(first, last))(everywhere)
             blended = keep[:, None] * blended + (1 - keep[:, None]) * spline
         out[b, :, HORIZONTAL] = torch.from_numpy(blended).to(out)
