@@ -1,7 +1,8 @@
 """What a user waits for around a generation: a cold `keytween generate`, a warm library call, the MP4 preview,
 threads beside a busy process, and the studio's start.
 
-    .venv/bin/python benchmarks/startup.py [--runs 5] [--src SRC] [--skip busy studio] [--out startup.json]
+    .venv/bin/python benchmarks/startup.py [--runs 5] [--src SRC] [--baseline OLD_SRC] [--skip busy studio]
+        [--out startup.json]
 
 Every figure is the median of --runs runs, in one run of this script, so that the ratios compare like with
 like. Sections:
@@ -17,8 +18,9 @@ like. Sections:
 - studio: seconds from starting `python -m keytween serve` to its port accepting connections.
 
 --src runs another source tree's keytween (its src folder) in the subprocesses and in this process, e.g. a
-checkout of an older commit, for before/after figures from the same machine and load. The 1-minute load
-average is printed at the start and end: figures taken beside other work are only comparable within a run.
+checkout of an older commit; --baseline times another tree's cold CLI in turn with this one's (before and
+after under the same load). The 1-minute load average is printed at the start and end: figures taken
+beside other work are only comparable within a run.
 """
 
 from __future__ import annotations
@@ -54,13 +56,29 @@ def cold_cli(runs: int, threads: int, src: Path | None, folder: Path) -> dict:
     """Median wall time of a fresh `keytween generate` process, and of its generation (report.json)."""
     walls, generations = [], []
     for _ in range(runs):
-        command = [sys.executable, "-m", "keytween", "--threads", str(threads), "generate", "--text", PROMPT]
-        command += ["--length", str(LENGTH), "--video", "none", "--out", str(folder), "--force", "--quiet"]
-        started = time.perf_counter()
-        subprocess.run(command, check=True, env=child_env(src), stdout=subprocess.DEVNULL)
-        walls.append(time.perf_counter() - started)
-        generations.append(json.loads((folder / "report.json").read_text())["seconds_taken"])
+        wall, generation = cold_run(threads, src, folder)
+        walls.append(wall)
+        generations.append(generation)
     return {"threads": threads, "wall_s": median(walls), "generation_s": median(generations), "runs": walls}
+
+
+def cold_run(threads: int, src: Path | None, folder: Path) -> tuple[float, float]:
+    """(wall seconds, generation seconds) of one fresh `keytween generate` process."""
+    command = [sys.executable, "-m", "keytween", "--threads", str(threads), "generate", "--text", PROMPT]
+    command += ["--length", str(LENGTH), "--video", "none", "--out", str(folder), "--force", "--quiet"]
+    started = time.perf_counter()
+    subprocess.run(command, check=True, env=child_env(src), stdout=subprocess.DEVNULL)
+    wall = time.perf_counter() - started
+    return wall, json.loads((folder / "report.json").read_text())["seconds_taken"]
+
+
+def compare_cold(runs: int, src: Path | None, baseline: Path, folder: Path) -> dict:
+    """The cold CLI (1 thread) of src and of another tree, runs taken in turn so that both see the same load."""
+    ours, theirs = [], []
+    for _ in range(runs):
+        ours.append(cold_run(1, src, folder)[0])
+        theirs.append(cold_run(1, baseline, folder)[0])
+    return {"wall_s": median(ours), "baseline_wall_s": median(theirs), "runs": ours, "baseline_runs": theirs}
 
 
 def spinner() -> subprocess.Popen:
@@ -138,6 +156,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--runs", type=int, default=5, help="runs per figure (default 5); the median is shown")
     parser.add_argument("--src", type=Path, help="the src folder of the keytween to time (default: the importable one)")
+    parser.add_argument(
+        "--baseline",
+        type=Path,
+        help="another src folder (e.g. an older checkout's): its cold CLI timed in turn with ours",
+    )
     parser.add_argument("--skip", nargs="*", default=[], choices=("cold", "busy", "warm", "studio"))
     parser.add_argument("--out", type=Path, help="also write the figures here as JSON")
     args = parser.parse_args()
@@ -155,6 +178,12 @@ def main() -> None:
                     f"cold CLI, {row['threads']} thread(s): {row['wall_s']:.2f} s wall "
                     f"({row['generation_s']:.2f} s of it generating)"
                 )
+        if args.baseline is not None:
+            results["compare"] = row = compare_cold(args.runs, args.src, args.baseline.resolve(), folder / "out")
+            print(
+                f"cold CLI, 1 thread, runs in turn: {row['wall_s']:.2f} s here, {row['baseline_wall_s']:.2f} s "
+                f"for {args.baseline} ({row['baseline_wall_s'] / row['wall_s']:.2f}x)"
+            )
         if "busy" not in args.skip:
             busy = spinner()
             try:

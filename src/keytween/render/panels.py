@@ -36,6 +36,8 @@ CHAIN_COLOURS = tuple(
     LEFT if JOINT_NAMES[c[-1]].startswith("left") else RIGHT if JOINT_NAMES[c[-1]].startswith("right") else CENTRE
     for c in KINEMATIC_CHAINS
 )
+# Text is drawn as typed: a prompt's "$x$" is not mathtext (which fails on "$\\foo$", a crash in the middle of a job).
+AS_TYPED = {"parse_math": False}
 HEAD = JOINT_NAMES.index("head")
 SPINE_CHAIN = next(i for i, chain in enumerate(KINEMATIC_CHAINS) if HEAD in chain)
 
@@ -99,7 +101,7 @@ class Panel:
             fontweight="bold",
             zorder=8,
             animated=True,
-            parse_math=False,
+            **AS_TYPED,
         )
         self.dynamic.append(self.label)
         self._prepare_keyframes()
@@ -276,7 +278,7 @@ class GlyphLine:
                 color="black",
                 va="baseline",
                 ha="left",
-                parse_math=False,
+                **AS_TYPED,
             )
         canvas.draw()
         coverage = 1.0 - np.asarray(canvas.buffer_rgba())[..., 0].astype(np.float32) / 255.0
@@ -326,14 +328,7 @@ class FrameRenderer:
             font = FontProperties(size=12 * scale, weight="bold")
             wrapped = wrap_text(heading, width - 20 * scale, font, self.renderer, max_lines=2)
             text = self.figure.text(
-                0.5,
-                1 - top / height,
-                wrapped,
-                ha="center",
-                va="top",
-                fontproperties=font,
-                color="#1a202c",
-                parse_math=False,  # a prompt is plain text: "$x$" shows as typed (mathtext would fail on "$\\foo$")
+                0.5, 1 - top / height, wrapped, ha="center", va="top", fontproperties=font, color="#1a202c", **AS_TYPED
             )
             top += text.get_window_extent(self.renderer).height + 4 * scale
         strip = 40 * scale
@@ -354,7 +349,7 @@ class FrameRenderer:
                     va="top",
                     fontproperties=caption_font,
                     color="#2d3748",
-                    parse_math=False,
+                    **AS_TYPED,
                 )
                 panel_top = max(panel_top, top + text.get_window_extent(self.renderer).height + 2 * scale)
         axes_height = height - panel_top - strip
