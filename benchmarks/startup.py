@@ -12,6 +12,8 @@ like. Sections:
   and 2, beside the generation's own time (report.json's seconds_taken).
 - busy: the same with one more process spinning on a core (a pure-Python loop) beside it: two threads
   should never be slower than one.
+- policies: a warm generation at 1 and 2 threads beside the busy process, with libgomp's default
+  waiting and with OMP_WAIT_POLICY=PASSIVE (what the `keytween` command sets).
 - warm API: MotionGenerator.generate() of the same request in this process, after a first call.
 - MP4: render_motion() of that motion (196 frames), wall time and CPU time (this process's drawing plus
   the encoder's), against the warm generation's wall and CPU time.
@@ -84,6 +86,44 @@ def compare_cold(runs: int, src: Path | None, baseline: Path, folder: Path) -> d
 def spinner() -> subprocess.Popen:
     """A process that keeps one core busy until killed."""
     return subprocess.Popen([sys.executable, "-c", "while True: pass"])
+
+
+WARM_TIMING = """
+import statistics, sys, time
+import torch
+torch.set_num_threads(int(sys.argv[1]))
+from keytween import MotionGenerator
+generator = MotionGenerator()
+generator.generate({prompt!r}, length={length})
+times = []
+for _ in range(int(sys.argv[2])):
+    started = time.perf_counter()
+    generator.generate({prompt!r}, length={length})
+    times.append(time.perf_counter() - started)
+print(statistics.median(times))
+"""
+
+
+def wait_policies(runs: int, src: Path | None) -> list[dict]:
+    """Median warm generation at 1 and 2 threads beside a busy process, with libgomp's default waiting
+    (spinning a while) and with OMP_WAIT_POLICY=PASSIVE, each in a fresh process (libgomp reads it once)."""
+    rows = []
+    busy = spinner()
+    try:
+        for policy in ("default", "PASSIVE"):
+            env = child_env(src)
+            env.pop("OMP_WAIT_POLICY", None)
+            if policy != "default":
+                env["OMP_WAIT_POLICY"] = policy
+            for threads in (1, 2):
+                code = WARM_TIMING.format(prompt=PROMPT, length=LENGTH)
+                command = [sys.executable, "-c", code, str(threads), str(runs)]
+                seconds = float(subprocess.run(command, check=True, env=env, capture_output=True, text=True).stdout)
+                rows.append({"policy": policy, "threads": threads, "generation_s": seconds})
+    finally:
+        busy.kill()
+        busy.wait()
+    return rows
 
 
 def cpu_seconds() -> tuple[float, float]:
@@ -161,9 +201,10 @@ def main() -> None:
         type=Path,
         help="another src folder (e.g. an older checkout's): its cold CLI timed in turn with ours",
     )
-    parser.add_argument("--skip", nargs="*", default=[], choices=("cold", "busy", "warm", "studio"))
+    parser.add_argument("--skip", nargs="*", default=[], choices=("cold", "busy", "policies", "warm", "studio"))
     parser.add_argument("--out", type=Path, help="also write the figures here as JSON")
     args = parser.parse_args()
+    sys.stdout.reconfigure(line_buffering=True)  # each figure shows as soon as it is measured
     if args.src is not None:
         sys.path.insert(0, str(args.src.resolve()))
         args.src = args.src.resolve()
@@ -201,6 +242,13 @@ def main() -> None:
                 f"  2 threads / 1 thread beside a busy process: {two['wall_s'] / one['wall_s']:.2f}x wall, "
                 f"{two['generation_s'] / one['generation_s']:.2f}x generating"
             )
+        if "policies" not in args.skip:
+            results["policies"] = rows = wait_policies(args.runs, args.src)
+            for row in rows:
+                print(
+                    f"warm generation beside a busy process, OpenMP waiting {row['policy']}, {row['threads']} "
+                    f"thread(s): {row['generation_s']:.2f} s"
+                )
         if "warm" not in args.skip:
             results["warm"] = warm = warm_and_mp4(args.runs, 1, folder)
             mp4_cpu = warm["mp4_drawing_cpu_s"] + warm["mp4_encoder_cpu_s"]
