@@ -120,6 +120,10 @@ def wait_policies(runs: int, src: Path | None) -> list[dict]:
                 command = [sys.executable, "-c", code, str(threads), str(runs)]
                 seconds = float(subprocess.run(command, check=True, env=env, capture_output=True, text=True).stdout)
                 rows.append({"policy": policy, "threads": threads, "generation_s": seconds})
+                print(
+                    f"warm generation beside a busy process, OpenMP waiting {policy}, {threads} thread(s): "
+                    f"{seconds:.2f} s"
+                )
     finally:
         busy.kill()
         busy.wait()
@@ -243,12 +247,7 @@ def main() -> None:
                 f"{two['generation_s'] / one['generation_s']:.2f}x generating"
             )
         if "policies" not in args.skip:
-            results["policies"] = rows = wait_policies(args.runs, args.src)
-            for row in rows:
-                print(
-                    f"warm generation beside a busy process, OpenMP waiting {row['policy']}, {row['threads']} "
-                    f"thread(s): {row['generation_s']:.2f} s"
-                )
+            results["policies"] = wait_policies(args.runs, args.src)
         if "warm" not in args.skip:
             results["warm"] = warm = warm_and_mp4(args.runs, 1, folder)
             mp4_cpu = warm["mp4_drawing_cpu_s"] + warm["mp4_encoder_cpu_s"]
