@@ -15,3 +15,4 @@ EDIT_GUIDANCE = 1.0  # of editing: 1.0 is the conditional model alone, so invers
 EDIT_MODES = ("local", "resample", "inversion")
 DEFAULT_EDIT_MODE = "local"
 DEFAULT_WINDOW = 0.75
+PRECISIONS: tuple[str, ...] = ("float32", "bfloat16")  # of the network's arithmetic (MotionGenerator's precision)

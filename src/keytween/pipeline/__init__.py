@@ -20,6 +20,7 @@ import torch
 
 from keytween.checkpoint import LoadedModel, load_model
 from keytween.data.batching import pad_length
+from keytween.defaults import PRECISIONS
 from keytween.diffusion import NoiseSchedule
 from keytween.errors import InputError
 from keytween.features import CONTACT, FEATURE_DIM, features_to_joints
@@ -51,7 +52,6 @@ logger = logging.getLogger(__name__)
 MAX_SAMPLES = 64
 # Masked frames the network samples after a motion (MotionGenerator.network_frames).
 TAIL_FRAMES = 8
-PRECISIONS: tuple[str, ...] = ("float32", "bfloat16")  # of the network's arithmetic (MotionGenerator's precision)
 
 
 def default_model_path() -> Path:
