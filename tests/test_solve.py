@@ -459,8 +459,12 @@ def test_a_pelvis_keyed_above_straight_legs_is_warned_about_and_stands_the_feet_
     # higher (and no leg joint keyed with it) is warned about, and in the solved motion both heels are off
     # the floor there: the warning says what the file will do. A key at a standing height, or one that
     # keys a foot too, is not warned about.
-    from keytween.solve import high_pelvis_keys
+    from keytween.plausibility import check_keyframes
     from keytween.solve.contacts import ankle_over_toe
+
+    def high_pelvis_keys(keys, skeleton):
+        warnings = check_keyframes(keys, skeleton, FPS)
+        return [w.describe() for w in warnings if w.kind == "height" and w.joint == "pelvis"]
 
     skeleton = Skeleton.default()
     standing = skeleton.pelvis_height()

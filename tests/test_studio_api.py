@@ -712,7 +712,7 @@ def test_keyframe_files_are_checked_as_generate_reads_them(client):
     assert len(checked["warnings"]) == 1 and checked["warnings"][0].startswith("keyframe at frame 5: the pelvis")
     for bad, words in (
         ({"keyframes": [{"frame": 50, "joints": {"pelvis": [0, 1, 0]}}], "length": 40}, "[50]"),
-        ({"keyframes": [{"frame": 1, "joints": {"left_hand": [0, 1, 0]}}]}, "left_hand"),
+        ({"keyframes": [{"frame": 1, "joints": {"left_hnd": [0, 1, 0]}}]}, "left_hnd"),
         ({"keyframes": [{"frame": 1, "joints": {"pelvis": [0, 1]}}]}, "keyframes[0]"),
         ([1, 2], "JSON object"),
         ({"length": 10**6, "keyframes": []}, "limit"),

@@ -4,13 +4,13 @@ into keytween.motion.Keyframes (the other keyframe modules: see keytween.keyfram
     {"format": "keytween-keyframes/1", "fps": 20, "length": 120, "text": "...", "units": "m",
      "keyframes": [{"frame": 0, "joints": {"pelvis": [x, y, z], "left_wrist": [x, y, z]}, "facing_deg": 90}]}
 
-A joint that is left out is free. Two entries for one frame are merged when they agree and refused
+A joint that is left out is free; a joint may be named by an alias (left_hand, LeftToeBase, hips:
+keytween.skeleton.canonical_joint_name). Two entries for one frame are merged when they agree and refused
 when they pin the same joint (or facing) to different values.
 """
 
 from __future__ import annotations
 
-import difflib
 import json
 import logging
 import math
@@ -24,7 +24,15 @@ from keytween.errors import InputError
 from keytween.files import read_json
 from keytween.limits import MAX_FPS, MAX_FRAMES
 from keytween.motion import Keyframes, Motion
-from keytween.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, bone_lengths, joint_index
+from keytween.skeleton import (
+    JOINT_NAMES,
+    NUM_JOINTS,
+    PARENTS,
+    bone_lengths,
+    canonical_joint_name,
+    joint_index,
+    unknown_joint_message,
+)
 
 logger = logging.getLogger(__name__)
 FORMAT = "keytween-keyframes/1"
@@ -52,14 +60,30 @@ def _where(path: list) -> str:
     return "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in path).lstrip(".") or "the top level"
 
 
-def _check_joint_names(data: dict, source: str) -> None:
-    for i, entry in enumerate(data.get("keyframes", []) if isinstance(data.get("keyframes"), list) else []):
+def _canonical_joint_names(data: dict, source: str) -> dict:
+    """The file with each entry's joint names made SMPL names (aliases such as left_hand accepted:
+    skeleton.canonical_joint_name); an unknown name, or two names for one joint, is refused."""
+    entries = data.get("keyframes")
+    if not isinstance(entries, list):
+        return data
+    renamed = []
+    for i, entry in enumerate(entries):
         joints = entry.get("joints") if isinstance(entry, dict) else None
-        for name in joints if isinstance(joints, dict) else []:
-            if isinstance(name, str) and name not in JOINT_NAMES:
-                close = difflib.get_close_matches(name, JOINT_NAMES, n=1)
-                hint = f" (did you mean '{close[0]}'?)" if close else ""
-                raise InputError(f"{source}: keyframes[{i}]: unknown joint name '{name}'{hint}")
+        if not isinstance(joints, dict):
+            renamed.append(entry)
+            continue
+        canonical: dict = {}
+        for name, value in joints.items():
+            smpl = canonical_joint_name(name)
+            if smpl is None:
+                raise InputError(f"{source}: keyframes[{i}]: {unknown_joint_message(name)}")
+            if smpl in canonical:
+                raise InputError(
+                    f"{source}: keyframes[{i}]: two names for {smpl} ('{canonical[smpl][0]}' and '{name}')"
+                )
+            canonical[smpl] = (name, value)
+        renamed.append({**entry, "joints": {smpl: value for smpl, (_, value) in canonical.items()}})
+    return {**data, "keyframes": renamed}
 
 
 def parse_keyframes(data: object, source: str = "<keyframes>") -> KeyframeFile:
@@ -68,7 +92,7 @@ def parse_keyframes(data: object, source: str = "<keyframes>") -> KeyframeFile:
 
     if not isinstance(data, dict):
         raise InputError(f"{source}: a keyframe file is a JSON object with a 'keyframes' list")
-    _check_joint_names(data, source)
+    data = _canonical_joint_names(data, source)
     for i, entry in enumerate(data.get("keyframes", []) if isinstance(data.get("keyframes"), list) else []):
         if isinstance(entry, dict) and "joints" not in entry and "facing_deg" not in entry:
             raise InputError(f"{source}: keyframes[{i}] pins nothing: give 'joints', 'facing_deg' or both")

@@ -389,12 +389,50 @@ def foot_glide(joints: Any, fps: float, height: float = GLIDE_HEIGHT) -> float |
     clips, single = _clips(joints, 2, "foot_glide")
     values = []
     for clip in clips:
-        feet = clip[:, list(GLIDE_JOINTS)]
-        low = feet[..., 1] < feet[..., 1].min(axis=0, keepdims=True) + height
-        steps = low[1:] & low[:-1]
-        speeds = np.linalg.norm(np.diff(feet[..., [0, 2]], axis=0), axis=-1) * fps
+        steps, speeds = _floor_steps(clip, fps, height)
         values.append(float(np.median(speeds[steps])) if steps.any() else 0.0)
     return _per_clip(values, single)
+
+
+def _floor_steps(clip: np.ndarray, fps: float, height: float) -> tuple[np.ndarray, np.ndarray]:
+    """(steps, 4) bool: the steps t -> t+1 where an ankle or toe is, at both frames, within `height` of the
+    lowest it gets in the clip; (steps, 4) their horizontal speeds (m/s)."""
+    feet = clip[:, list(GLIDE_JOINTS)]
+    low = feet[..., 1] < feet[..., 1].min(axis=0, keepdims=True) + height
+    speeds = np.linalg.norm(np.diff(feet[..., [0, 2]], axis=0), axis=-1) * fps
+    return low[1:] & low[:-1], speeds
+
+
+@dataclass(frozen=True)
+class FootSlides:
+    """How the feet move while on the floor (foot_glide's steps): the median and the 90th percentile of
+    their horizontal speed (m/s), and the longest slide (m): the most horizontal way an ankle or toe
+    covers in one unbroken stretch on the floor."""
+
+    median: float
+    p90: float
+    longest: float
+
+
+def foot_slides(joints: np.ndarray, fps: float, height: float = GLIDE_HEIGHT) -> FootSlides:
+    """The FootSlides of one clip (frames, 22, 3); zeros when no foot joint is ever that low."""
+    fps = _check_fps(fps)
+    height = _check_number(height, "height")
+    clips, single = _clips(joints, 2, "foot_slides")
+    if not single:
+        raise InputError("foot_slides takes one clip (frames, 22, 3); call it per clip")
+    steps, speeds = _floor_steps(clips[0], fps, height)
+    if not steps.any():
+        return FootSlides(0.0, 0.0, 0.0)
+    longest = 0.0
+    for joint in range(steps.shape[1]):
+        # Cumulative way along the floor, restarted wherever the joint leaves it.
+        way = np.where(steps[:, joint], speeds[:, joint] / fps, 0.0)
+        breaks = np.flatnonzero(~steps[:, joint])
+        for stretch in np.split(way, breaks):
+            longest = max(longest, float(stretch.sum()))
+    moving = speeds[steps]
+    return FootSlides(float(np.median(moving)), float(np.percentile(moving, 90)), longest)
 
 
 def floor_penetration(joints: Any, floor: float = 0.0) -> float | np.ndarray:
@@ -420,15 +458,19 @@ def feet_off_floor(joints: Any, floor: float = 0.0, height: float = ON_FLOOR_HEI
 
 def animation_report(joints: np.ndarray, fps: float) -> dict[str, float]:
     """The animation measures of one clip (frames, 22, 3) in report units (cm, m/s, m/s^2, m/s^3, cm/s, and
-    % of frames for feet_off_floor)."""
+    % of frames for feet_off_floor); the feet on the floor by foot_slides: the median glide (foot_glide),
+    its 90th percentile and the longest slide."""
     report = {
         "bone_length_deviation_cm": 100 * float(bone_length_deviation(joints)),
         "floor_penetration_cm": 100 * float(floor_penetration(joints)),
     }
     if len(joints) >= 2:
+        report |= {"peak_joint_speed_m_per_s": float(peak_joint_speed(joints, fps))}
+        slides = foot_slides(joints, fps)
         report |= {
-            "peak_joint_speed_m_per_s": float(peak_joint_speed(joints, fps)),
-            "foot_glide_cm_per_s": 100 * float(foot_glide(joints, fps)),
+            "foot_glide_cm_per_s": 100 * slides.median,
+            "foot_glide_p90_cm_per_s": 100 * slides.p90,
+            "longest_foot_slide_cm": 100 * slides.longest,
         }
     report["feet_off_floor_pct"] = 100 * float(feet_off_floor(joints))
     if len(joints) >= 3:

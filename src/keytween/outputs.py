@@ -99,7 +99,8 @@ def prepare_folder(folder: Path) -> Path:
 def motion_report(motion: Motion, keyframes: Keyframes | None) -> dict:
     """Keyframe error, KPE, KRE (cm, mean and max), skating ratio and the animation measures of one motion
     (metrics.animation_report: bone-length deviation, peak joint speed and acceleration, mean jerk as
-    jitter, foot glide, floor penetration, frames with both feet off the floor)."""
+    jitter, foot glide (median, 90th percentile, longest slide), floor penetration, frames with both feet off
+    the floor)."""
     from keytween.metrics import (
         animation_report,
         keyframe_error,
@@ -199,7 +200,11 @@ def sample_line(sample: dict) -> str:
     if "bone_length_deviation_cm" in sample:
         parts.append(f"bones +-{sample['bone_length_deviation_cm']:.2f} cm")
     if "foot_glide_cm_per_s" in sample:
-        parts.append(f"foot glide {sample['foot_glide_cm_per_s']:.1f} cm/s")
+        parts.append(
+            f"foot glide {sample['foot_glide_cm_per_s']:.1f} cm/s median, "
+            f"{sample['foot_glide_p90_cm_per_s']:.1f} cm/s 90th percentile, "
+            f"longest slide {sample['longest_foot_slide_cm']:.1f} cm"
+        )
     if "feet_off_floor_pct" in sample:
         parts.append(f"feet off the floor {sample['feet_off_floor_pct']:.1f} % of frames")
     if "jitter_m_per_s3" in sample:

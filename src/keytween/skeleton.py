@@ -9,6 +9,7 @@ relative to its parent in the parent's frame (a T-pose).
 from __future__ import annotations
 
 import difflib
+import re
 
 import numpy as np
 import roma
@@ -102,14 +103,65 @@ def standing_height() -> float:
     return float(-rest[:, 1].min())
 
 
-def joint_index(name: str) -> int:
-    """Index of a joint given its SMPL name; the error suggests the closest name."""
-    key = name.strip().lower()
+# Other names for joints, after a side (left_, right_) where the joint has one: what animators and other
+# skeletons (Mixamo, Blender, BVH) call them. HumanML3D's "foot" joint is the toe.
+SIDED_ALIASES: dict[str, str] = {
+    "hand": "wrist", "wrist": "wrist", "palm": "wrist", "toe": "foot", "toes": "foot", "toe_base": "foot",
+    "ball": "foot", "foot": "foot", "heel": "ankle", "ankle": "ankle", "knee": "knee", "shin": "knee",
+    "leg": "knee", "lower_leg": "knee", "hip": "hip", "thigh": "hip", "up_leg": "hip", "upper_leg": "hip",
+    "shoulder": "shoulder", "arm": "shoulder", "upper_arm": "shoulder", "elbow": "elbow", "forearm": "elbow",
+    "fore_arm": "elbow", "lower_arm": "elbow", "collar": "collar", "clavicle": "collar",
+}  # fmt: skip
+ALIASES: dict[str, str] = {
+    "hips": "pelvis", "hip": "pelvis", "root": "pelvis", "waist": "pelvis", "spine": "spine1",
+    "spine0": "spine1", "belly": "spine2", "chest": "spine3", "upper_chest": "spine3", "neck": "neck",
+    "head": "head", "skull": "head",
+}  # fmt: skip
+_SIDES = {"l": "left", "left": "left", "r": "right", "right": "right"}
+
+
+def canonical_joint_name(name: str) -> str | None:
+    """The SMPL name of a joint given its own name or an alias (left_hand, LeftHand, hand_l, l_toe, hips,
+    chest, ...; see ALIASES and SIDED_ALIASES), or None for no joint."""
+    if not isinstance(name, str):
+        return None
+    text = re.sub(r"(?<=[a-z0-9])(?=[A-Z])", "_", name.strip().split(":")[-1])  # mixamorig:LeftHand -> Left_Hand
+    key = re.sub(r"[\s.\-]+", "_", text.lower()).strip("_")
+    key = re.sub(r"_(?=\d$)", "", key)  # spine_1 -> spine1
     if key in JOINT_INDEX:
-        return JOINT_INDEX[key]
-    close = difflib.get_close_matches(key, JOINT_NAMES, n=1)
-    hint = f" (did you mean '{close[0]}'?)" if close else ""
-    raise InputError(f"unknown joint name '{name}'{hint}; known joints: {', '.join(JOINT_NAMES)}")
+        return key
+    if key in ALIASES:
+        return ALIASES[key]
+    match = re.fullmatch(r"(left|right|l|r)_?(.+)", key) or None
+    side, part = (match.group(1), match.group(2)) if match else (None, key)
+    if side is None or part not in SIDED_ALIASES:
+        tail = re.fullmatch(r"(.+?)_(left|right|l|r)", key)
+        if tail is None:
+            return None
+        part, side = tail.group(1), tail.group(2)
+    part = SIDED_ALIASES.get(part.strip("_"))
+    name = f"{_SIDES[side]}_{part}" if part else None
+    return name if name in JOINT_INDEX else None
+
+
+def joint_index(name: str) -> int:
+    """Index of a joint given its SMPL name or an alias (canonical_joint_name); the error suggests the closest."""
+    canonical = canonical_joint_name(name)
+    if canonical is not None:
+        return JOINT_INDEX[canonical]
+    raise InputError(unknown_joint_message(name) + f"; known joints: {', '.join(JOINT_NAMES)}")
+
+
+def unknown_joint_message(name: str) -> str:
+    """'unknown joint name ... (did you mean ...?)' for a name no joint has."""
+    key = str(name).strip().lower()
+    names = {**{n: n for n in JOINT_NAMES}, **ALIASES}
+    names |= {
+        f"{side}_{alias}": f"{side}_{part}" for side in ("left", "right") for alias, part in SIDED_ALIASES.items()
+    }
+    close = difflib.get_close_matches(key, list(names), n=1)
+    hint = f" (did you mean '{names[close[0]]}'?)" if close else ""
+    return f"unknown joint name '{name}'{hint}"
 
 
 def forward_kinematics(

@@ -7,6 +7,7 @@ import argparse
 from keytween.commands.bvh_args import add_bvh_arguments
 from keytween.commands.generate import (
     add_sampling_arguments,
+    check_keys,
     check_sampling_arguments,
     load_generator,
     load_source_motion,
@@ -76,6 +77,7 @@ def run(args: argparse.Namespace) -> int:
     from keytween.metrics import keyframe_error
     from keytween.motion import Keyframes
     from keytween.outputs import check_folder, print_warnings, sample_line, write_results
+    from keytween.skeleton import Skeleton
 
     folder = check_folder(args.out, args.force)
     check_sampling_arguments(args)
@@ -87,6 +89,8 @@ def run(args: argparse.Namespace) -> int:
     motion = load_source_motion(args.motion, args, "--lock and keyframe frames count")
     skeleton, solve_config = solve_options(args, editing=True)
     keyframes = load_keyframes(args.keyframes).keyframes if args.keyframes else None
+    character = skeleton or motion.skeleton or Skeleton.from_joints(motion.joints)
+    key_warnings = check_keys(args, keyframes, character, motion.fps, motion.num_frames)
     generator = load_generator(args)
     update, bar = progress_bar(args.quiet, "editing")
     try:
@@ -121,6 +125,7 @@ def run(args: argparse.Namespace) -> int:
         "seconds_taken": round(info.seconds, 3),
         "mean_joint_change_from_source_cm": 100 * float(keyframe_error(edited.joints, source)),
         **solve_report(info, edited.skeleton),
+        "keyframe_warnings": [warning.to_dict() for warning in key_warnings],
     }
     report = write_results(
         folder,

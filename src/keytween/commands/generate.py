@@ -66,6 +66,29 @@ def add_sampling_arguments(parser: argparse.ArgumentParser) -> None:
         "keyframes are still met as joint points in the NPZ, not in the BVH)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--strict",
+        action="store_true",
+        help="refuse implausible keys (out of reach, above a standing body's reach, under the floor, faster "
+        "than a human moves; keytween.plausibility) instead of warning about them",
+    )
+
+
+def check_keys(args: argparse.Namespace, keyframes, skeleton, fps: float, length: int | None) -> list:
+    """The plausibility check of the keys (keytween.plausibility.check_keyframes), before any sampling:
+    each warning on stderr (the first five), or with --strict the first as an error."""
+    from keytween.errors import InputError
+    from keytween.plausibility import check_keyframes
+
+    warnings = check_keyframes(keyframes, skeleton, fps, length)
+    if warnings and args.strict:
+        more = f" (and {len(warnings) - 1} more)" if len(warnings) > 1 else ""
+        raise InputError(f"implausible keys (--strict): {warnings[0].describe()}{more}")
+    for warning in warnings[:5]:
+        print(f"warning: {warning.describe()}", file=sys.stderr)
+    if len(warnings) > 5:
+        print(f"warning: {len(warnings) - 5} more keys like these (report.json lists them all)", file=sys.stderr)
+    return warnings
 
 
 def solve_options(args: argparse.Namespace, editing: bool = False):
@@ -261,7 +284,7 @@ def run(args: argparse.Namespace) -> int:
     from keytween.errors import InputError
     from keytween.limits import MAX_FRAMES, check_int
     from keytween.outputs import check_folder, print_warnings, sample_line, write_results
-    from keytween.solve import choose_skeleton, high_pelvis_keys
+    from keytween.solve import choose_skeleton
 
     folder = check_folder(args.out, args.force)
     check_sampling_arguments(args)
@@ -272,11 +295,7 @@ def run(args: argparse.Namespace) -> int:
     if not text:
         raise InputError("give --text (or a keyframe file with a 'text')")
     skeleton, solve_config = solve_options(args)
-    high = [] if solve_config is None else high_pelvis_keys(keyframes, choose_skeleton(keyframes, skeleton))
-    for line in high[:5]:
-        print(f"warning: {line}", file=sys.stderr)
-    if len(high) > 5:
-        print(f"warning: {len(high) - 5} more keyframes like these (report.json lists them all)", file=sys.stderr)
+    key_warnings = check_keys(args, keyframes, choose_skeleton(keyframes, skeleton), model_fps(args), length)
     generator = load_generator(args)
     update, bar = progress_bar(args.quiet, "denoising")
     try:
@@ -308,7 +327,7 @@ def run(args: argparse.Namespace) -> int:
         "refinement": info.sampling.refinement.name,
         "seconds_taken": round(info.seconds, 3),
         **solve_report(info, motions[0].skeleton),
-        "keyframe_warnings": high,
+        "keyframe_warnings": [warning.to_dict() for warning in key_warnings],
     }
     report = write_results(
         folder,

@@ -58,14 +58,14 @@ from keytween.motion import Keyframes
 from keytween.refinement import correct_path
 from keytween.skeleton import JOINT_NAMES, NUM_JOINTS, Skeleton, forward_kinematics, inverse_kinematics
 from keytween.solve.config import SolveConfig
-from keytween.solve.contacts import FOOT_JOINTS, LEGS, detect_contacts
+from keytween.solve.contacts import FOOT_JOINTS, detect_contacts
 from keytween.solve.plant import plant_feet
 from keytween.solve.reach import body_headings, heading_change, reach_keyframes, reach_pose
 from keytween.solve.route import follow_route
 from keytween.solve.smoothing import smooth_joints, smooth_through, steady_directions
 
 __all__ = ["FACING", "FOOT_JOINTS", "KeyframeMiss", "SolveConfig", "SolveResult", "choose_skeleton",
-           "detect_contacts", "facing_error", "high_pelvis_keys", "reach_pose", "solve"]  # fmt: skip
+           "detect_contacts", "facing_error", "reach_pose", "solve"]  # fmt: skip
 
 
 # The joint name of a missed facing keyframe (its distance is an angle).
@@ -213,31 +213,6 @@ def _misses(
 def facing_error(joints: torch.Tensor, facing: torch.Tensor) -> torch.Tensor:
     """The angle (radians, (frames,)) between the heading of poses (frames, 22, 3) and headings (frames,)."""
     return heading_change(facing, body_headings(joints)).abs()
-
-
-# A pelvis keyed more than this (m) above the skeleton's straight-legged standing height is warned about;
-# within it the body stands on straight legs (the soft knee of the plant's IK leaves the toes under 1 cm up).
-HIGH_PELVIS_SLACK = 0.005
-# The joints of the legs below the hips: a keyframe that pins one says where the feet are.
-_LEG_JOINTS = [joint for leg in LEGS for joint in leg[1:]]
-
-
-def high_pelvis_keys(keyframes: Keyframes | None, skeleton: Skeleton) -> list[str]:
-    """One line for each keyframe that pins the pelvis, and no joint of the legs, more than HIGH_PELVIS_SLACK
-    above the height `skeleton` stands on straight legs (Skeleton.pelvis_height): no pose of it stands there
-    with a foot flat on the floor, so the solve meets the key on tiptoe or in the air. A pelvis copied from
-    a taller character, or from a capture whose feet stand lower, does that."""
-    if keyframes is None or not len(keyframes):
-        return []
-    standing = skeleton.pelvis_height()
-    rows = keyframes.joint_mask[:, 0] & ~keyframes.joint_mask[:, _LEG_JOINTS].any(axis=1)
-    return [
-        f"keyframe at frame {int(frame)}: the pelvis is keyed {height:.3f} m up, above the {standing:.3f} m at "
-        "which this skeleton stands on straight legs: the feet are on tiptoe or in the air there (the key is "
-        "met exactly; lower it for a stand or a walk)"
-        for frame, height in zip(keyframes.frames[rows], keyframes.positions[rows, 0, 1], strict=True)
-        if height > standing + HIGH_PELVIS_SLACK
-    ]
 
 
 def choose_skeleton(keyframes: Keyframes | None, given: Skeleton | None = None) -> Skeleton:

@@ -17,9 +17,10 @@ from starlette.concurrency import run_in_threadpool
 from keytween.errors import InputError
 from keytween.keyframe_file import keyframes_to_json, parse_keyframes, warn_bone_lengths
 from keytween.motion import Keyframes
+from keytween.plausibility import check_keyframes as plausibility_check
 from keytween.sampling import REFINEMENT_MODES, SamplingConfig
 from keytween.skeleton import JOINT_NAMES, PARENTS
-from keytween.solve import choose_skeleton, high_pelvis_keys
+from keytween.solve import choose_skeleton
 from keytween.studio.posing import reach
 from keytween.studio.renders import RenderFailed, RendersBusy
 from keytween.studio.schemas import (
@@ -105,10 +106,12 @@ def check_keyframes(
             f"the keyframe file's length of {parsed.length} frames exceeds this model's maximum "
             f"of {studio.generator().max_frames}"
         )
+    fps = parsed.fps or studio.generator().fps
+    implausible = plausibility_check(parsed.keyframes, choose_skeleton(parsed.keyframes), fps, parsed.length)
     return KeyframesChecked(
         keyframes=keyframes_to_json(parsed.keyframes, parsed.length, parsed.fps, parsed.text),
-        warnings=warn_bone_lengths(parsed.keyframes, "the keyframe file")
-        + high_pelvis_keys(parsed.keyframes, choose_skeleton(parsed.keyframes)),
+        warnings=warn_bone_lengths(parsed.keyframes, "the keyframe file") + [w.describe() for w in implausible],
+        implausible=[w.to_dict() for w in implausible],
     )
 
 
@@ -142,6 +145,7 @@ def generate(studio: StudioDep, request: GenerateRequest) -> JobOut:
         raise InputError(f"a length of {length} frames exceeds this model's maximum of {model.max_frames}")
     keyframes.check_length(length)
     text = request.text
+    key_warnings = [w.to_dict() for w in plausibility_check(keyframes, choose_skeleton(keyframes), model.fps, length)]
 
     sampling = _sampling(request)
 
@@ -161,6 +165,7 @@ def generate(studio: StudioDep, request: GenerateRequest) -> JobOut:
             "guidance_scale": request.guidance_scale,
             "refinement": request.refinement,
             "seconds_taken": round(result.info.seconds, 3),
+            "keyframe_warnings": key_warnings,
         }
         return studio.store.save("generate", list(result.motions), keyframes, text, extra, result.info.misses)
 
@@ -179,6 +184,8 @@ def edit(studio: StudioDep, request: EditRequest) -> JobOut:
     merge_keyframes(source, keyframes, locked)  # refuses bad ranges and overlaps now, not in the worker
     text = request.text if request.text is not None else (source.text or "")
     model = studio.generator()
+    character = source.skeleton or choose_skeleton(keyframes)
+    key_warnings = [w.to_dict() for w in plausibility_check(keyframes, character, source.fps, source.num_frames)]
 
     sampling = _sampling(request)
 
@@ -198,6 +205,7 @@ def edit(studio: StudioDep, request: EditRequest) -> JobOut:
             "steps": request.steps,
             "refinement": request.refinement,
             "seconds_taken": round(result.info.seconds, 3),
+            "keyframe_warnings": key_warnings,
         }
         return studio.store.save("edit", [result.motion], keyframes, text, extra, result.info.misses)
 

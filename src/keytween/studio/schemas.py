@@ -13,7 +13,7 @@ from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictBool, 
 
 from keytween.limits import MAX_FIXED_POINT_ITERS, MAX_FRAMES
 from keytween.sampling import REFINEMENT_MODES, SamplingConfig
-from keytween.skeleton import JOINT_NAMES
+from keytween.skeleton import JOINT_NAMES, canonical_joint_name, unknown_joint_message
 from keytween.studio.store import LibraryClip
 from keytween.units import BVH_PRESETS
 
@@ -40,7 +40,21 @@ def _whole_number(value: object) -> object:
 WholeNumber = Annotated[int, BeforeValidator(_whole_number)]
 # Constraints before the validator: on an optional field they would be published as non-JSON-Schema keys (ge, lt).
 Length = Annotated[int, Field(ge=2, lt=MAX_FRAMES), BeforeValidator(_whole_number)]
-JointName = Literal[JOINT_NAMES]  # type: ignore[valid-type]
+
+
+def _joint_name(value: object) -> str:
+    """An SMPL joint name, given it or an alias (left_hand: skeleton.canonical_joint_name)."""
+    name = canonical_joint_name(value) if isinstance(value, str) else None
+    if name is None:
+        raise ValueError(unknown_joint_message(value))
+    return name
+
+
+JointName = Annotated[
+    str,
+    BeforeValidator(_joint_name),
+    Field(description=f"an SMPL joint name ({', '.join(JOINT_NAMES)}) or an alias: left_hand, hips, LeftToeBase, ..."),
+]
 Vec3 = Annotated[list[StrictFloat], Field(min_length=3, max_length=3, description="[x, y, z] metres")]
 BvhPreset = Literal[BVH_PRESETS]  # type: ignore[valid-type]
 # Requests are read strictly: a number is a JSON number (not true or "5"), an unknown field is refused (422), as
@@ -101,13 +115,31 @@ class EditRequest(BaseModel):
     refinement: Refinement = DEFAULTS.refinement.name
 
 
+class KeyWarningOut(BaseModel):
+    """An implausible key (keytween.plausibility.KeyWarning)."""
+
+    kind: Literal["reach", "height", "floor", "speed", "acceleration"]
+    joint: str
+    frame: int
+    value: float = Field(description="what the keys ask for, in `unit`")
+    limit: float = Field(description="what a human body with this skeleton does at most (or, for a rigid pair, at)")
+    unit: str
+    excess: float = Field(description="by how much the keys pass the limit, in `unit`")
+    message: str
+    other_joint: str | None = Field(None, description="the key it conflicts with: joint")
+    other_frame: int | None = Field(None, description="the key it conflicts with: frame")
+
+
 class KeyframesChecked(BaseModel):
     """A keyframe file as the studio reads it: in metres, entries for one frame merged, with warnings."""
 
     keyframes: dict[str, Any] = Field(description="the file as a keyframe file in metres")
     warnings: list[str] = Field(
-        description="full-pose keys whose bones differ from the skeleton's, and pelvis keys too high for the "
-        "feet to stand flat on the floor (both met anyway)"
+        description="full-pose keys whose bones differ from the skeleton's, and every implausible key's message "
+        "(all met anyway, or missed as closely as the body allows)"
+    )
+    implausible: list[KeyWarningOut] = Field(
+        default_factory=list, description="the plausibility check of the keys (the one generate runs)"
     )
 
 
