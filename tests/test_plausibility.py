@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from conftest import random_rotations, walking_clip
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from conftest import random_rotations, walking_clip
 from keytween.errors import InputError
 from keytween.motion import Keyframes
 from keytween.plausibility import HUMAN_LIMITS, LEG_JOINTS, chain_lengths, check_keyframes, height_bounds, rigid_pairs

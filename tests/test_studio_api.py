@@ -772,7 +772,7 @@ def test_pose_reach_moves_a_hand_and_keeps_the_bones(client):
     )
     assert far.status_code == 200 and far.json()["missed"] == ["right_wrist"]
     for bad, words in (
-        ({"hard": {"right_hand": target}}, "right_hand"),
+        ({"hard": {"right_hnd": target}}, "right_hnd"),
         ({"joints": pose[:5].tolist()}, "joints"),
         ({"joints": [[0, 1]] * 22}, "at least 3 items after validation, not 2; and 17 more"),
         ({"hard": {"pelvis": [0, 1]}}, "pelvis"),
