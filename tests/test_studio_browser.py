@@ -451,3 +451,47 @@ def test_api_docs_render_offline(page, server):
     page.click(".opblock-summary-path[data-path='/api/keyframes/check']")
     page.wait_for_selector("text=Read a keyframe file the way generate and edit will")
     assert outside == []
+
+
+def test_keys_survive_a_reload_with_aliases_defaults_and_warnings(page, server, corpus_built):
+    """A keyframe file naming joints by aliases loads; its implausible key is listed under the keys; a
+    press on the empty view says what a drag needs; the steps are the CLI's; a reload finds the keys,
+    the length and the prompt as they were."""
+    from keytween.defaults import DEFAULT_STEPS
+
+    corpus_built.set()
+    page.goto(server + "/")
+    page.wait_for_function("document.querySelector('#status').textContent.startsWith('ready')")
+    assert page.input_value("#steps") == str(DEFAULT_STEPS)
+    box = page.locator("#viewport").bounding_box()
+    page.mouse.click(box["x"] + box["width"] * 0.5, box["y"] + box["height"] * 0.5)
+    assert "nothing to drag yet" in page.text_content("#status")
+    data = {"format": "keytween-keyframes/1", "fps": 20, "length": 50, "units": "m", "keyframes": [
+        {"frame": 10, "joints": {"hips": [0.0, 0.9, 0.0]}},
+        {"frame": 11, "joints": {"Hips": [0.0, 0.9, 5.0]}},
+        {"frame": 30, "joints": {"right_hand": [0.3, 1.2, 0.1], "pelvis": [0.0, 0.9, 0.2]}},
+    ]}  # fmt: skip
+    page.set_input_files(
+        "#load-keyframes",
+        files=[{"name": "k.json", "mimeType": "application/json", "buffer": json.dumps(data).encode()}],
+    )
+    page.wait_for_selector("#dialog:not(.hidden)")
+    assert "frames 10 and 11" in page.text_content("#dialog-items")
+    page.click("#dialog button[data-choice=load]")
+    page.wait_for_function("studio.state.doc.keyframes.length === 3")
+    loaded = keys(page)
+    assert [sorted(k["joints"]) for k in loaded] == [["pelvis"], ["pelvis"], ["pelvis", "right_wrist"]]
+    # The pelvis 5 m away one frame later: too fast, and (with the key after) too sudden a turn.
+    page.wait_for_function("document.querySelectorAll('#key-warnings li').length === 2")
+    assert [w["kind"] for w in page.evaluate("studio.state.keyWarnings")] == ["speed", "acceleration"]
+    assert "frames 10 and 11: pelvis" in page.text_content("#key-warnings")
+    page.fill("#prompt", "a person runs and waves")
+    page.reload()
+    page.wait_for_function("document.querySelector('#status').textContent.includes('3 key(s) of the last session')")
+    assert keys(page) == loaded and page.evaluate("studio.state.doc.length") == 50
+    assert page.input_value("#prompt") == "a person runs and waves" and page.input_value("#length") == "50"
+    assert len(page.locator(".kf-marker").all()) == 3
+    page.wait_for_function("document.querySelectorAll('#key-warnings li').length === 2")
+    # A click on the warning goes to its frame.
+    page.click("#key-warnings li >> nth=0")
+    assert timeline(page) == 11

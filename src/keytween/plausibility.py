@@ -324,8 +324,8 @@ def _motion(keyframes: Keyframes, skeleton: Skeleton, fps: float) -> list[KeyWar
                     limit.speed,
                     "m/s",
                     f"keyframes at frames {a} and {b}: {_name(joint)} is keyed {np.linalg.norm(steps[i]):.2f} m apart "
-                    f"in {(b - a) / fps:.2f} s: {speed[i]:.1f} m/s, {speed[i] - limit.speed:.1f} m/s over the "
-                    f"{limit.speed:g} m/s human {GROUP_OF[joint]} move at most",
+                    f"in {(b - a) / fps:.2f} s: {speed[i]:.1f} m/s, {speed[i] - limit.speed:.1f} m/s over the human "
+                    f"limit for the {GROUP_OF[joint]} ({limit.speed:g} m/s)",
                     _name(joint),
                     a,
                 )
@@ -345,8 +345,8 @@ def _motion(keyframes: Keyframes, skeleton: Skeleton, fps: float) -> list[KeyWar
                         "m/s^2",
                         f"keyframes at frames {first}, {middle} and {last}: {_name(joint)} changes velocity by "
                         f"{np.linalg.norm(velocity[i + 1] - velocity[i]):.1f} m/s, which needs at least {needed:.0f} "
-                        f"m/s^2, {needed - limit.acceleration:.0f} m/s^2 over the {limit.acceleration:g} m/s^2 human "
-                        f"{GROUP_OF[joint]} reach at most",
+                        f"m/s^2, {needed - limit.acceleration:.0f} m/s^2 over the human limit for the "
+                        f"{GROUP_OF[joint]} ({limit.acceleration:g} m/s^2)",
                         _name(joint),
                         first,
                     )

@@ -42,6 +42,7 @@ from keytween.studio.schemas import (
     SampleOut,
     encode_array,
     entry_of,
+    sampling_defaults,
 )
 from keytween.studio.state import StudioDep, StudioLimits
 from keytween.units import BVH_PRESETS, scale_of
@@ -91,6 +92,7 @@ def info(studio: StudioDep) -> InfoOut:
             max_body_bytes=studio.limits.max_body_bytes,
             max_queue=studio.limits.max_queue,
         ),
+        defaults=sampling_defaults(),
     )
 
 

@@ -291,6 +291,28 @@ class LimitsOut(BaseModel):
     max_queue: int
 
 
+class DefaultsOut(BaseModel):
+    """The sampling settings a request that leaves them out gets: the library's and the CLI's
+    (keytween.defaults, through SamplingConfig)."""
+
+    steps: int
+    guidance_scale: float
+    edit_guidance_scale: float
+    refinement: str
+    timestep_spacing: str
+
+
+def sampling_defaults() -> DefaultsOut:
+    """DEFAULTS as the page shows them."""
+    return DefaultsOut(
+        steps=DEFAULTS.steps,
+        guidance_scale=DEFAULTS.guidance(),
+        edit_guidance_scale=DEFAULTS.guidance(editing=True),
+        refinement=DEFAULTS.refinement.name,
+        timestep_spacing=DEFAULTS.timestep_spacing,
+    )
+
+
 class InfoOut(BaseModel):
     """What the page needs to know about the model and the skeleton."""
 
@@ -299,6 +321,7 @@ class InfoOut(BaseModel):
     parents: list[int]
     refinements: list[str]
     limits: LimitsOut
+    defaults: DefaultsOut
 
 
 def entry_of(clip: LibraryClip) -> LibraryEntry:

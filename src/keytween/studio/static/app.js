@@ -32,6 +32,7 @@ const state = {
   clipboard: null,
   posed: null,         // {frame, joints}: the body the last joint drag posed, shown at its frame until keys change
   compare: null,       // {id, side}: the take compared with the one shown, overlaid or side by side
+  keyWarnings: [],     // /api/keyframes/check's implausible keys for the keys as they are
   playing: false, playStart: 0, playFrom: 0,
 };
 const history = new History();
@@ -429,6 +430,8 @@ async function pumpReach() {
     const key = withKey(state.doc, drag.frame);
     for (const joint of new Set([...drag.pinned, drag.name])) key.joints[joint] = reached.joints[state.skeleton.names.indexOf(joint)].map(round5);
     state.doc.keyframes.sort((a, b) => a.frame - b.frame);
+    if (reached.missed.length && !drag.final) setStatus(`out of reach: ${reached.missed.join(", ")} stops as near as the body gets (release to keep it there)`, true);
+    else if (drag.missed.length && !reached.missed.length) setStatus(`placing ${drag.name} at frame ${drag.frame}`);
     drag.missed = reached.missed;
     drag.updates += 1;
     state.posed = { frame: drag.frame, joints: reached.joints };
@@ -481,7 +484,60 @@ function missedJoints() {
   return (report && report.misses) || [];
 }
 
+// The keys, the length, the lock and the prompt are kept in the browser's local storage, so a reload
+// (or a crash) finds them as they were; undo history is not kept.
+const DOC_KEY = "keytween-studio-doc";
+let savedDoc = null;
+function saveDoc() {
+  const text = JSON.stringify({ doc: state.doc, prompt: $("prompt").value });
+  if (text === savedDoc) return;
+  try { localStorage.setItem(DOC_KEY, text); savedDoc = text; } catch { /* storage full or off: keys live in the page */ }
+}
+
+// The saved keys, checked as the page would have made them; anything else is dropped, with a note.
+function restoreDoc() {
+  let saved = null;
+  try { saved = JSON.parse(localStorage.getItem(DOC_KEY) || "null"); } catch { saved = null; }
+  const doc = saved && saved.doc, max = state.info.limits.max_frames, names = new Set(state.skeleton.names);
+  if (!doc || !Array.isArray(doc.keyframes) || !Number.isInteger(doc.length) || doc.length < 2 || doc.length > max) return 0;
+  const point = (p) => Array.isArray(p) && p.length === 3 && p.every(Number.isFinite);
+  const keys = doc.keyframes.filter((key) => key && Number.isInteger(key.frame) && key.frame >= 0 && key.frame < doc.length
+    && key.joints && typeof key.joints === "object" && Object.entries(key.joints).every(([name, p]) => names.has(name) && point(p))
+    && (key.facing_deg === undefined || Number.isFinite(key.facing_deg)));
+  const lock = Array.isArray(doc.lock) && doc.lock.length === 2 && doc.lock.every(Number.isInteger)
+    && doc.lock[0] >= 0 && doc.lock[0] < doc.lock[1] && doc.lock[1] <= doc.length ? doc.lock : null;
+  state.doc = { keyframes: keys.sort((a, b) => a.frame - b.frame), lock, length: doc.length };
+  if (typeof saved.prompt === "string" && !$("prompt").value) $("prompt").value = saved.prompt;
+  return keys.length;
+}
+
+// The plausibility check of the keys (the one generate runs: keytween.plausibility), asked for a moment
+// after the keys change; each warning is listed under the keys, a click goes to its frame.
+let checkedStamp = null, checkTimer = null;
+function checkKeysSoon() {
+  const stamp = JSON.stringify([state.doc.keyframes, state.doc.length]);
+  if (stamp === checkedStamp) return;
+  checkedStamp = stamp;
+  clearTimeout(checkTimer);
+  checkTimer = setTimeout(async () => {
+    let warnings = [];
+    if (state.doc.keyframes.length) {
+      try { warnings = (await postJson("/api/keyframes/check", keyframeFile(state.doc.keyframes, state.doc.length))).implausible; }
+      catch (error) { warnings = [{ message: error.message, frame: null }]; }
+    }
+    if (stamp !== checkedStamp) return;  // the keys changed meanwhile: that check is on its way
+    state.keyWarnings = warnings;
+    $("key-warnings").replaceChildren(...warnings.map((warning) => {
+      const item = Object.assign(document.createElement("li"), { textContent: `⚠ ${warning.message}` });
+      if (warning.frame !== null) item.onclick = () => { setPlaying(false); setFrame(warning.frame); };
+      return item;
+    }));
+  }, 300);
+}
+
 function refresh() {
+  saveDoc();
+  checkKeysSoon();
   const frames = state.doc.length;
   state.frame = Math.max(0, Math.min(state.frame, frames - 1));
   if (document.activeElement !== $("length")) $("length").value = String(frames);
@@ -993,6 +1049,13 @@ async function start() {
   main.onPick = selectJoint;
   main.onJointDrag = onJointDrag;
   main.onFacingDrag = onFacingDrag;
+  $("viewport").addEventListener("pointerdown", () => {
+    if (!displayed() && !$("drag-root").checked && main.pose().some((p) => !p)) {
+      setStatus(state.doc.keyframes.length
+        ? "dragging a joint needs a take: Generate one (or key the full body from a library clip), then drag its joints"
+        : "nothing to drag yet: Generate a take (or key poses from a library clip), then drag its joints");
+    }
+  });
   preview = new Viewer($("library-canvas"), state.skeleton, { sides: true });
   compareView = new Viewer($("viewport-b"), state.skeleton, { sides: true });
   keysTrack = new KeysTrack($("keys-track"), { onGo: (frame) => { setPlaying(false); setFrame(frame); }, onRetime: retime });
@@ -1001,12 +1064,15 @@ async function start() {
   state.doc.length = Math.min(120, limits.max_frames);
   $("samples").max = String(limits.max_samples);
   $("steps").max = String(limits.max_steps);
+  $("steps").value = String(state.info.defaults.steps);  // the CLI's, from the server (keytween.defaults)
   for (const name of names) {
     const label = document.createElement("label");
     label.innerHTML = `<input type="checkbox" value="${name}"> ${name}`;
     $("joints").appendChild(label);
   }
   tickJoints(["pelvis"]);
+  const restored = restoreDoc();
+  $("prompt").addEventListener("input", saveDoc);
   $("help-table").replaceChildren(...SHORTCUTS.map(([keys, what]) => {
     const row = document.createElement("tr");
     row.innerHTML = `<td><kbd></kbd></td><td></td>`;
@@ -1069,7 +1135,7 @@ async function start() {
   refresh();
   requestAnimationFrame(tick);
   await restoreTakes();
-  setStatus("ready");
+  setStatus(restored ? `ready: ${restored} key(s) of the last session restored (undo history starts here)` : "ready");
   await loadLibrary();
 }
 
