@@ -29,6 +29,9 @@ MEASURES = (
     "peak_joint_acceleration_m_per_s2",
     "jitter_m_per_s3",
     "foot_glide_cm_per_s",
+    "floor_glide_median_cm_per_s",
+    "floor_glide_p90_cm_per_s",
+    "longest_foot_slide_cm",
     "floor_penetration_cm",
 )
 

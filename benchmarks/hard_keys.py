@@ -102,6 +102,7 @@ def pelvis(x: float, z: float, y: float = PELVIS_Y) -> dict[str, list[float]]:
 
 def kinds(length: int) -> list[Kind]:
     """The key sets (all at `length` frames)."""
+    # One piece: the benchmark's table of key sets, one entry each.
     last = length - 1
     mid = length // 2
     circle = {f: pelvis(2.0 * math.sin(f / last * math.pi), 2.0 - 2.0 * math.cos(f / last * math.pi))

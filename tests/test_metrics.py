@@ -326,3 +326,26 @@ def test_feet_off_floor_counts_the_frames_with_neither_toe_near_the_floor(height
     assert feet_off_floor(joints) == pytest.approx(expected)
     assert feet_off_floor(joints, floor=1.0) == 0.0
     assert feet_off_floor(np.stack([joints, joints])).tolist() == pytest.approx([expected, expected])
+
+
+def test_foot_slides_count_the_way_a_toe_slides_on_the_floor_not_a_swing_above_it():
+    from keytween.metrics import foot_slides
+    from keytween.skeleton import Skeleton
+
+    # The left toe slides 20 cm in 10 frames on the floor, lifts 3 cm (a swing just above the floor) and
+    # moves 50 cm, then stands; the right toe stands still on the floor throughout.
+    rest = Skeleton.default().rest_pose()
+    clip = np.repeat((rest - [0.0, rest[:, 1].min(), 0.0])[None], 40, axis=0)
+    left = clip[:, 10].copy()
+    left[:11, 2] += np.linspace(0.0, 0.2, 11)
+    left[11:21, 1] += 0.03
+    left[11:21, 2] += 0.2 + np.linspace(0.05, 0.5, 10)
+    left[21:, 2] += 0.7
+    clip[:, 10] = left
+    slides = foot_slides(clip, 20.0)
+    assert slides.longest == pytest.approx(0.2)
+    on_floor_speeds = np.r_[np.full(10, 0.02 * 20.0), np.zeros(19 + 39)]
+    assert slides.median == pytest.approx(np.median(on_floor_speeds))
+    assert slides.p90 == pytest.approx(np.percentile(on_floor_speeds, 90))
+    still = np.repeat(clip[:1], 10, axis=0)
+    assert foot_slides(still, 20.0) == type(slides)(0.0, 0.0, 0.0)

@@ -389,50 +389,51 @@ def foot_glide(joints: Any, fps: float, height: float = GLIDE_HEIGHT) -> float |
     clips, single = _clips(joints, 2, "foot_glide")
     values = []
     for clip in clips:
-        steps, speeds = _floor_steps(clip, fps, height)
+        feet = clip[:, list(GLIDE_JOINTS)]
+        low = feet[..., 1] < feet[..., 1].min(axis=0, keepdims=True) + height
+        steps = low[1:] & low[:-1]
+        speeds = np.linalg.norm(np.diff(feet[..., [0, 2]], axis=0), axis=-1) * fps
         values.append(float(np.median(speeds[steps])) if steps.any() else 0.0)
     return _per_clip(values, single)
 
 
-def _floor_steps(clip: np.ndarray, fps: float, height: float) -> tuple[np.ndarray, np.ndarray]:
-    """(steps, 4) bool: the steps t -> t+1 where an ankle or toe is, at both frames, within `height` of the
-    lowest it gets in the clip; (steps, 4) their horizontal speeds (m/s)."""
-    feet = clip[:, list(GLIDE_JOINTS)]
-    low = feet[..., 1] < feet[..., 1].min(axis=0, keepdims=True) + height
-    speeds = np.linalg.norm(np.diff(feet[..., [0, 2]], axis=0), axis=-1) * fps
-    return low[1:] & low[:-1], speeds
+# A foot stands on the floor when its toe joint is within this height (m) of it.
+ON_FLOOR_HEIGHT = 0.02
 
 
 @dataclass(frozen=True)
 class FootSlides:
-    """How the feet move while on the floor (foot_glide's steps): the median and the 90th percentile of
-    their horizontal speed (m/s), and the longest slide (m): the most horizontal way an ankle or toe
-    covers in one unbroken stretch on the floor."""
+    """How the toes move while on the floor (within `height` of the clip's lowest toe at both ends of a
+    step t -> t+1): the median and the 90th percentile of their horizontal speed (m/s), and the longest
+    slide (m): the most horizontal way a toe covers in one unbroken stretch on the floor."""
 
     median: float
     p90: float
     longest: float
 
 
-def foot_slides(joints: np.ndarray, fps: float, height: float = GLIDE_HEIGHT) -> FootSlides:
-    """The FootSlides of one clip (frames, 22, 3); zeros when no foot joint is ever that low."""
+def foot_slides(joints: np.ndarray, fps: float, height: float = ON_FLOOR_HEIGHT) -> FootSlides:
+    """The FootSlides of one clip (frames, 22, 3); zeros when no toe is ever on the floor. The band is
+    ON_FLOOR_HEIGHT, not foot_glide's 5 cm: a walk's swinging toe passes within 5 cm of the floor, and
+    would count as a slide of a whole stride."""
     fps = _check_fps(fps)
     height = _check_number(height, "height")
     clips, single = _clips(joints, 2, "foot_slides")
     if not single:
         raise InputError("foot_slides takes one clip (frames, 22, 3); call it per clip")
-    steps, speeds = _floor_steps(clips[0], fps, height)
+    toes = clips[0][:, list(TOE_JOINTS)]
+    low = toes[..., 1] < toes[..., 1].min() + height
+    steps = low[1:] & low[:-1]
+    way = np.linalg.norm(np.diff(toes[..., [0, 2]], axis=0), axis=-1)
     if not steps.any():
         return FootSlides(0.0, 0.0, 0.0)
     longest = 0.0
-    for joint in range(steps.shape[1]):
-        # Cumulative way along the floor, restarted wherever the joint leaves it.
-        way = np.where(steps[:, joint], speeds[:, joint] / fps, 0.0)
-        breaks = np.flatnonzero(~steps[:, joint])
-        for stretch in np.split(way, breaks):
-            longest = max(longest, float(stretch.sum()))
-    moving = speeds[steps]
-    return FootSlides(float(np.median(moving)), float(np.percentile(moving, 90)), longest)
+    for toe in range(steps.shape[1]):
+        # The way along the floor of each unbroken stretch, restarted wherever the toe leaves it.
+        stretches = np.split(np.where(steps[:, toe], way[:, toe], 0.0), np.flatnonzero(~steps[:, toe]))
+        longest = max(longest, max(float(stretch.sum()) for stretch in stretches))
+    speeds = way[steps] * fps
+    return FootSlides(float(np.median(speeds)), float(np.percentile(speeds, 90)), longest)
 
 
 def floor_penetration(joints: Any, floor: float = 0.0) -> float | np.ndarray:
@@ -440,10 +441,6 @@ def floor_penetration(joints: Any, floor: float = 0.0) -> float | np.ndarray:
     floor = _check_number(floor, "floor", -math.inf)
     clips, single = _clips(joints, 1, "floor_penetration")
     return _per_clip([max(0.0, floor - float(clip[:, list(GLIDE_JOINTS), 1].min())) for clip in clips], single)
-
-
-# A foot stands on the floor when its toe joint is within this height (m) of it.
-ON_FLOOR_HEIGHT = 0.02
 
 
 def feet_off_floor(joints: Any, floor: float = 0.0, height: float = ON_FLOOR_HEIGHT) -> float | np.ndarray:
@@ -458,8 +455,8 @@ def feet_off_floor(joints: Any, floor: float = 0.0, height: float = ON_FLOOR_HEI
 
 def animation_report(joints: np.ndarray, fps: float) -> dict[str, float]:
     """The animation measures of one clip (frames, 22, 3) in report units (cm, m/s, m/s^2, m/s^3, cm/s, and
-    % of frames for feet_off_floor); the feet on the floor by foot_slides: the median glide (foot_glide),
-    its 90th percentile and the longest slide."""
+    % of frames for feet_off_floor); the toes on the floor by foot_slides: the median and the 90th
+    percentile of their speed and the longest slide."""
     report = {
         "bone_length_deviation_cm": 100 * float(bone_length_deviation(joints)),
         "floor_penetration_cm": 100 * float(floor_penetration(joints)),
@@ -468,8 +465,9 @@ def animation_report(joints: np.ndarray, fps: float) -> dict[str, float]:
         report |= {"peak_joint_speed_m_per_s": float(peak_joint_speed(joints, fps))}
         slides = foot_slides(joints, fps)
         report |= {
-            "foot_glide_cm_per_s": 100 * slides.median,
-            "foot_glide_p90_cm_per_s": 100 * slides.p90,
+            "foot_glide_cm_per_s": 100 * float(foot_glide(joints, fps)),
+            "floor_glide_median_cm_per_s": 100 * slides.median,
+            "floor_glide_p90_cm_per_s": 100 * slides.p90,
             "longest_foot_slide_cm": 100 * slides.longest,
         }
     report["feet_off_floor_pct"] = 100 * float(feet_off_floor(joints))

@@ -201,8 +201,8 @@ def sample_line(sample: dict) -> str:
         parts.append(f"bones +-{sample['bone_length_deviation_cm']:.2f} cm")
     if "foot_glide_cm_per_s" in sample:
         parts.append(
-            f"foot glide {sample['foot_glide_cm_per_s']:.1f} cm/s median, "
-            f"{sample['foot_glide_p90_cm_per_s']:.1f} cm/s 90th percentile, "
+            f"toes on the floor glide {sample['floor_glide_median_cm_per_s']:.1f} cm/s median, "
+            f"{sample['floor_glide_p90_cm_per_s']:.1f} cm/s 90th percentile, "
             f"longest slide {sample['longest_foot_slide_cm']:.1f} cm"
         )
     if "feet_off_floor_pct" in sample:

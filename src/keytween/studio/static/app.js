@@ -968,7 +968,7 @@ function selectSample(index) {
   else if (r.facing_error_max_deg !== undefined) parts.push(`facing error max ${figure(r.facing_error_max_deg, 1, "°")}`);
   if (r.bone_length_deviation_cm !== undefined) parts.push(`bones ±${figure(r.bone_length_deviation_cm, 2, "cm")}`);
   if (r.foot_glide_cm_per_s !== undefined) {
-    parts.push(`foot glide ${figure(r.foot_glide_cm_per_s, 1, "cm/s")} median, ${figure(r.foot_glide_p90_cm_per_s, 1, "cm/s")} 90th percentile,`
+    parts.push(`toes on the floor glide ${figure(r.floor_glide_median_cm_per_s, 1, "cm/s")} median, ${figure(r.floor_glide_p90_cm_per_s, 1, "cm/s")} 90th percentile,`
       + ` longest slide ${figure(r.longest_foot_slide_cm, 1, "cm")}`);
   }
   if (r.feet_off_floor_pct !== undefined) parts.push(`feet off the floor ${figure(r.feet_off_floor_pct, 1, "%")}`);
