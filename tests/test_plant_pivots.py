@@ -192,7 +192,9 @@ def test_a_body_gliding_on_planted_feet_steps_without_pops():
 def test_a_foot_landing_just_before_a_keyed_floor_contact_lands_at_the_key(gap, offset, after):
     # The left foot lands (ankle and toe in contact) on frames 10-13, `offset` m behind the place where a
     # keyframe at frame 14 + gap puts its toe on the floor (gap frames without contact between); with
-    # `after`, the keyed contact comes first instead (frames 10-13 keyed, the landing gap frames later).
+    # `after`, the keyed contact comes first instead (frames 10-13 keyed, the landing gap frames later):
+    # that near and that soon, the foot stays on its key through the later contact instead of leaping
+    # to a place of its own.
     frames = 40
     contacts = np.zeros((frames, 4), bool)
     feet = np.zeros((frames, 4, 3))
@@ -205,12 +207,15 @@ def test_a_foot_landing_just_before_a_keyed_floor_contact_lands_at_the_key(gap, 
     if after:
         contacts[10:14, 1] = keyed_low[10:14, 1] = True
     merged = keyed_landings(contacts, feet, keys, keyed_low, FPS)
-    joins = not after and gap <= round(KEYED_LANDING_GAP * FPS) and offset <= KEYED_LANDING_RADIUS
-    if joins:
+    joins = gap <= round(KEYED_LANDING_GAP * FPS) and offset <= KEYED_LANDING_RADIUS
+    if joins and not after:
         assert merged[10 : key + 1, 1].all()  # one stance of the toe, from the landing to the key
         assert not merged[10:key, 0].any()  # the heel is not held behind it
+    elif joins:
+        assert merged[10 : 18 + gap, 1].all()  # one stance of the toe, from the key to the later contact's end
+        assert not merged[14 + gap : 18 + gap, 0].any()  # the heel is not held apart from it
     else:
-        assert np.array_equal(merged, contacts)  # a step of its own, or a foot stepping off after the key
+        assert np.array_equal(merged, contacts)  # a step of its own, or a foot stepping off later
     assert np.array_equal(merged[:, 2:], contacts[:, 2:])  # the other foot is left alone
 
 

@@ -485,3 +485,26 @@ def test_a_pelvis_keyed_above_straight_legs_is_warned_about_and_stands_the_feet_
     assert (result.joints[20, [7, 8], 1] > ankle_over_toe(skeleton) + 0.005).all()  # both heels up
     assert abs(result.joints[20, 0, 1] - (standing + 0.03)) < 1e-4
     assert high_pelvis_keys(None, skeleton) == [] and high_pelvis_keys(two, Skeleton.from_joints(clip * 1.1)) == []
+
+
+@pytest.mark.parametrize("frame", [0, 40])
+def test_a_foot_keyed_on_the_floor_is_reached_without_a_pop(walk, frame):
+    # The left toe keyed 10 cm ahead of where the walk puts it, on the floor, at the first and a middle
+    # frame: the key is met exactly and the heel stands with it, so at its key the toe lies within 5 cm
+    # of the mid-point of its neighbours (at the first frame, of the line through the next two), where a
+    # toe held at the key with its heel planted apart from it jumped.
+    clip = walk.copy()
+    clip[..., 1] -= clip[:, [10, 11], 1].min()
+    skeleton = Skeleton.from_joints(clip)
+    toe = clip[frame, 10] + [0.0, 0.0, 0.10]
+    toe[1] = 0.0
+    positions = np.zeros((1, NUM_JOINTS, 3))
+    positions[0, 10] = toe
+    mask = np.zeros((1, NUM_JOINTS), bool)
+    mask[0, 10] = True
+    result = solve(clip, FPS, skeleton, Keyframes([frame], positions, mask), None, SolveConfig.for_generation())
+    path = result.joints[:, 10]
+    assert np.linalg.norm(path[frame] - toe) < 1e-4
+    near = {0: (0, 1, 2), len(path) - 1: (-1, -2, -3)}.get(frame, (frame - 1, frame, frame + 1))
+    second = path[near[0]] - 2 * path[near[1]] + path[near[2]]
+    assert np.linalg.norm(second) / 2 <= 0.05

@@ -267,23 +267,39 @@ def keyed_landings(
     4); keys (frames, 4, 3) the keyed places), with its place (the median of feet (frames, 4, 3),
     FOOT_JOINTS order) within KEYED_LANDING_RADIUS of the key, is one stance with it: the keyed joints in
     contact from the landing to the keyed contact's end (held at the key), the foot's other joint not in
-    contact before the keyed contact. A contact after a keyed one keeps its place: the foot may step off."""
+    contact before the keyed contact. So is a contact that starts as shortly after a keyed one, that near
+    the key: the foot stays on its key through it (held there) instead of leaping to a place of its own
+    in a frame; a contact farther off, or later, keeps its place: the foot steps off."""
     contacts = contacts.copy()
     gap = max(1, round(KEYED_LANDING_GAP * fps))
     for side in range(2):
         joints = slice(2 * side, 2 * side + 2)
         pieces = _segments(contacts[:, joints].any(-1))
         for (start, end), (after, last) in zip(pieces[:-1], pieces[1:], strict=True):
-            keyed = np.argwhere(keyed_low[after:last, joints])
-            if after - end > gap or not len(keyed):
+            if after - end > gap:
                 continue
-            t, k = keyed[0]
-            place = np.median(feet[start:end, 2 * side + k], axis=0)
-            if np.linalg.norm((place - keys[after + t, 2 * side + k])[[0, 2]]) > KEYED_LANDING_RADIUS:
+            keyed = np.argwhere(keyed_low[after:last, joints])
+            if len(keyed):
+                t, k = keyed[0]
+                place = np.median(feet[start:end, 2 * side + k], axis=0)
+                if np.linalg.norm((place - keys[after + t, 2 * side + k])[[0, 2]]) > KEYED_LANDING_RADIUS:
+                    continue
+                for joint in range(2 * side, 2 * side + 2):
+                    if keyed_low[after:last, joint].any():
+                        contacts[start:last, joint] = True
+                    else:
+                        contacts[start:after, joint] = False
+                continue
+            keyed = np.argwhere(keyed_low[start:end, joints])
+            if not len(keyed):
+                continue
+            t, k = keyed[-1]
+            place = np.median(feet[after:last, 2 * side + k], axis=0)
+            if np.linalg.norm((place - keys[start + t, 2 * side + k])[[0, 2]]) > KEYED_LANDING_RADIUS:
                 continue
             for joint in range(2 * side, 2 * side + 2):
-                if keyed_low[after:last, joint].any():
+                if keyed_low[start:end, joint].any():
                     contacts[start:last, joint] = True
                 else:
-                    contacts[start:after, joint] = False
+                    contacts[after:last, joint] = False
     return contacts

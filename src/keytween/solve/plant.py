@@ -204,8 +204,15 @@ def plant_feet(
             feet = list(FOOT_JOINTS)
             keyed = pinned[:, feet].numpy()
             keys = targets[:, feet].numpy()
-            low = keys[..., 1] - config.floor < contact_heights(skeleton, config)
+            heights = contact_heights(skeleton, config)
+            low = keys[..., 1] - config.floor < heights
             contacts[b] |= keyed & low
+            # The foot's other joint stands with it where the keyed pose puts it on the floor too (a toe
+            # keyed alone: its heel down), so both are held at the keyed pose, not the heel elsewhere.
+            posed_low = joints[b][:, feet, 1] - config.floor < heights
+            for side in range(2):
+                pair = slice(2 * side, 2 * side + 2)
+                contacts[b, :, pair] |= (keyed & low)[:, pair].any(-1, keepdims=True) & posed_low[:, pair]
             contacts[b] = keyed_landings(contacts[b], joints[b][:, feet], keys, keyed & low, fps)
             if config.swing:  # the swings make steps of the gaps; without them a gap would be a jump
                 contacts[b] = split_glides(contacts[b], joints[b], keyed)
@@ -256,6 +263,11 @@ def _foot_goals(joints, foot, targets, pinned, leg, skeleton: Skeleton, fps: flo
     rest = ankle_over_toe(skeleton)
     floors = {ankle: config.floor + 0.5 * rest, toe: config.floor}
 
+    # A contact holding a keyframe of either joint of the foot holds both at the keyed frame's pose.
+    foot_keyed = pinned[:, [ankle, toe]].any(-1).numpy()
+    keyed_pose = {joint: np.where(pinned[:, joint].numpy()[:, None], targets[:, joint].numpy(), joints[:, joint])
+                  for joint in (ankle, toe)}  # fmt: skip
+
     def held():
         lift = (
             _hover(joints[:, ankle, 1], joints[:, toe, 1], foot.any(-1), config.floor, rest)
@@ -269,8 +281,8 @@ def _foot_goals(joints, foot, targets, pinned, leg, skeleton: Skeleton, fps: flo
                 free,
                 blend,
                 floors[joint],
-                targets[:, joint].numpy(),
-                pinned[:, joint].numpy(),
+                keyed_pose[joint],
+                foot_keyed,
                 LANDING_SPEED / fps,
                 lift,
             )
@@ -293,7 +305,45 @@ def _foot_goals(joints, foot, targets, pinned, leg, skeleton: Skeleton, fps: flo
     around_toe = _pivot(toe_target, joints[:, ankle] - joints[:, toe], lengths[toe], floors[ankle])
     toe_held = _plant_weight(foot[:, 1], blend) * (1 - _plant_weight(foot[:, 0], blend))
     ankle_target = ankle_target + (toe_held * free)[:, None] * (around_toe - ankle_target)
+    ankle_target, toe_target = _ease_to_keys(ankle_target, toe_target, targets, pinned, leg, free, config.falloff * fps)
     return free, ankle_target, toe_target
+
+
+def _ease_to_keys(ankle_target, toe_target, targets, pinned, leg, free, window: float):
+    """The foot's targets (frames, 3 each) moved towards each key of its ankle or toe over `window` frames
+    around it (a raised cosine, 1 at the key): by what separates the key from where the plants and steps
+    would have put the joint at its frame (the mean of the targets of its nearest free frames), so the
+    keyed foot is reached over the frames around its key, not in one frame. A foot keyed at its toe alone
+    moves its ankle with it, and the other way round."""
+    _, _, ankle, toe = leg
+    frames = len(free)
+    keyed = {joint: pinned[:, joint].numpy() for joint in (ankle, toe)}
+    free_frames = np.flatnonzero(free)
+    if not free_frames.size or not (keyed[ankle].any() or keyed[toe].any()):
+        return ankle_target, toe_target
+    span = max(window, 1.0)
+    # Keys near each other share the frames between: their shifts are averaged where their weights add
+    # up to more than 1.
+    shifted = {ankle: np.zeros((frames, 3)), toe: np.zeros((frames, 3))}
+    total = np.zeros(frames)
+    for frame in np.flatnonzero(keyed[ankle] | keyed[toe]):
+        before, after = free_frames[free_frames < frame], free_frames[free_frames > frame]
+        nearest = [part for part in (before[-1:], after[:1]) if part.size and abs(int(part[0]) - frame) <= span]
+        if not nearest:
+            continue
+        near = np.concatenate(nearest)
+        distance = np.abs(np.arange(frames) - frame)
+        weight = np.where(distance < span, 0.5 * (1 + np.cos(np.pi * distance / span)), 0.0) * free
+        shifts = {
+            joint: targets[frame, joint].numpy() - own[near].mean(axis=0)
+            for joint, own in ((ankle, ankle_target), (toe, toe_target))
+            if keyed[joint][frame]
+        }
+        for joint in (ankle, toe):
+            shifted[joint] += weight[:, None] * shifts.get(joint, next(iter(shifts.values())))
+        total += weight
+    scale = 1 / np.maximum(total, 1.0)[:, None]
+    return ankle_target + shifted[ankle] * scale, toe_target + shifted[toe] * scale
 
 
 # How much of the leg's full length (thigh + shin) a plant may use: a knee is never quite straight, and
