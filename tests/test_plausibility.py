@@ -253,3 +253,12 @@ def test_generate_warns_then_strict_refuses_in_one_line(tmp_path, tiny_model, ca
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "implausible keys (--strict)" in err[0] and "pelvis" in err[0]
     assert not (tmp_path / "strict").exists()
+
+
+def test_a_key_kilometres_away_is_refused_in_one_line():
+    from keytween.keyframe_file import parse_keyframes
+
+    with pytest.raises(InputError, match="beyond the limit"):
+        parse_keyframes({"keyframes": [{"frame": 0, "joints": {"pelvis": [0, 1e300, 0]}}]})
+    with pytest.raises(InputError, match="beyond"):
+        check_keyframes(keys((0, {"pelvis": [0, 0.9, 0]}), (1, {"pelvis": [1e200, 0.9, 0]})), SKELETON, FPS)

@@ -22,7 +22,7 @@ import numpy as np
 
 from keytween.errors import InputError
 from keytween.files import read_json
-from keytween.limits import MAX_FPS, MAX_FRAMES
+from keytween.limits import MAX_COORDINATE, MAX_FPS, MAX_FRAMES
 from keytween.motion import Keyframes, Motion
 from keytween.skeleton import (
     JOINT_NAMES,
@@ -112,6 +112,11 @@ def parse_keyframes(data: object, source: str = "<keyframes>") -> KeyframeFile:
             position = np.asarray(value, dtype=np.float64) * scale
             if not np.isfinite(position).all():
                 raise InputError(f"{source}: keyframes[{i}] (frame {frame}): {name} is NaN or infinite")
+            if np.abs(position).max() > MAX_COORDINATE:
+                raise InputError(
+                    f"{source}: keyframes[{i}] (frame {frame}): {name} lies {np.abs(position).max():.3g} m from the "
+                    f"origin, beyond the limit of {MAX_COORDINATE:,.0f} m"
+                )
             if name in slot["joints"] and not np.allclose(slot["joints"][name], position, atol=1e-9):
                 raise InputError(
                     f"{source}: two keyframes at frame {frame} disagree about {name}: "

@@ -33,6 +33,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from keytween.errors import InputError
+from keytween.limits import MAX_COORDINATE
 from keytween.motion import Keyframes
 from keytween.skeleton import BRANCHING_JOINTS, CHILDREN, JOINT_NAMES, NUM_JOINTS, PARENTS, Skeleton
 
@@ -171,6 +172,9 @@ def check_keyframes(
         raise InputError(f"fps must be a positive number, got {fps!r}")
     if length is not None:
         keyframes.check_length(length)
+    keyed = keyframes.positions[keyframes.joint_mask]
+    if keyed.size and np.abs(keyed).max() > MAX_COORDINATE:
+        raise InputError(f"a keyframe position lies beyond {MAX_COORDINATE:,.0f} m from the origin (keytween.limits)")
     warnings = (
         _reach_at_frames(keyframes, skeleton)
         + _height(keyframes, skeleton)

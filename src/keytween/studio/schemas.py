@@ -9,11 +9,11 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictBool, StrictFloat
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictBool, StrictFloat, WithJsonSchema
 
 from keytween.limits import MAX_FIXED_POINT_ITERS, MAX_FRAMES
 from keytween.sampling import REFINEMENT_MODES, SamplingConfig
-from keytween.skeleton import JOINT_NAMES, canonical_joint_name, unknown_joint_message
+from keytween.skeleton import ALIASES, JOINT_NAMES, SIDED_ALIASES, canonical_joint_name, unknown_joint_message
 from keytween.studio.store import LibraryClip
 from keytween.units import BVH_PRESETS
 
@@ -50,11 +50,17 @@ def _joint_name(value: object) -> str:
     return name
 
 
+# Published as the SMPL names and the aliases in snake case (skeleton.ALIASES, SIDED_ALIASES); other
+# spellings of an alias (LeftHand, hand_l) are accepted too.
+JOINT_SPELLINGS = sorted(
+    {*JOINT_NAMES, *ALIASES} | {f"{side}_{alias}" for side in ("left", "right") for alias in SIDED_ALIASES}
+)
 JointName = Annotated[
     str,
     BeforeValidator(_joint_name),
-    Field(description=f"an SMPL joint name ({', '.join(JOINT_NAMES)}) or an alias: left_hand, hips, LeftToeBase, ..."),
-]
+    WithJsonSchema({"type": "string", "enum": JOINT_SPELLINGS,
+                    "description": "an SMPL joint name or an alias (left_hand: the wrist, hips: the pelvis, ...)"}),
+]  # fmt: skip
 Vec3 = Annotated[list[StrictFloat], Field(min_length=3, max_length=3, description="[x, y, z] metres")]
 BvhPreset = Literal[BVH_PRESETS]  # type: ignore[valid-type]
 # Requests are read strictly: a number is a JSON number (not true or "5"), an unknown field is refused (422), as
