@@ -397,15 +397,50 @@ def foot_glide(joints: Any, fps: float, height: float = GLIDE_HEIGHT) -> float |
     return _per_clip(values, single)
 
 
+# A foot stands on the floor when its toe joint is within this height (m) of it.
+ON_FLOOR_HEIGHT = 0.02
+
+
+@dataclass(frozen=True)
+class FootSlides:
+    """How the toes move while on the floor (within `height` of the clip's lowest toe at both ends of a
+    step t -> t+1): the median and the 90th percentile of their horizontal speed (m/s), and the longest
+    slide (m): the most horizontal way a toe covers in one unbroken stretch on the floor."""
+
+    median: float
+    p90: float
+    longest: float
+
+
+def foot_slides(joints: np.ndarray, fps: float, height: float = ON_FLOOR_HEIGHT) -> FootSlides:
+    """The FootSlides of one clip (frames, 22, 3); zeros when no toe is ever on the floor. The band is
+    ON_FLOOR_HEIGHT, not foot_glide's 5 cm: a walk's swinging toe passes within 5 cm of the floor, and
+    would count as a slide of a whole stride."""
+    fps = _check_fps(fps)
+    height = _check_number(height, "height")
+    clips, single = _clips(joints, 2, "foot_slides")
+    if not single:
+        raise InputError("foot_slides takes one clip (frames, 22, 3); call it per clip")
+    toes = clips[0][:, list(TOE_JOINTS)]
+    low = toes[..., 1] < toes[..., 1].min() + height
+    steps = low[1:] & low[:-1]
+    way = np.linalg.norm(np.diff(toes[..., [0, 2]], axis=0), axis=-1)
+    if not steps.any():
+        return FootSlides(0.0, 0.0, 0.0)
+    longest = 0.0
+    for toe in range(steps.shape[1]):
+        # The way along the floor of each unbroken stretch, restarted wherever the toe leaves it.
+        stretches = np.split(np.where(steps[:, toe], way[:, toe], 0.0), np.flatnonzero(~steps[:, toe]))
+        longest = max(longest, max(float(stretch.sum()) for stretch in stretches))
+    speeds = way[steps] * fps
+    return FootSlides(float(np.median(speeds)), float(np.percentile(speeds, 90)), longest)
+
+
 def floor_penetration(joints: Any, floor: float = 0.0) -> float | np.ndarray:
     """How far (m) the lowest foot joint (ankles, toes) of the clip goes below the floor (0.0 when none does)."""
     floor = _check_number(floor, "floor", -math.inf)
     clips, single = _clips(joints, 1, "floor_penetration")
     return _per_clip([max(0.0, floor - float(clip[:, list(GLIDE_JOINTS), 1].min())) for clip in clips], single)
-
-
-# A foot stands on the floor when its toe joint is within this height (m) of it.
-ON_FLOOR_HEIGHT = 0.02
 
 
 def feet_off_floor(joints: Any, floor: float = 0.0, height: float = ON_FLOOR_HEIGHT) -> float | np.ndarray:
@@ -420,15 +455,20 @@ def feet_off_floor(joints: Any, floor: float = 0.0, height: float = ON_FLOOR_HEI
 
 def animation_report(joints: np.ndarray, fps: float) -> dict[str, float]:
     """The animation measures of one clip (frames, 22, 3) in report units (cm, m/s, m/s^2, m/s^3, cm/s, and
-    % of frames for feet_off_floor)."""
+    % of frames for feet_off_floor); the toes on the floor by foot_slides: the median and the 90th
+    percentile of their speed and the longest slide."""
     report = {
         "bone_length_deviation_cm": 100 * float(bone_length_deviation(joints)),
         "floor_penetration_cm": 100 * float(floor_penetration(joints)),
     }
     if len(joints) >= 2:
+        report |= {"peak_joint_speed_m_per_s": float(peak_joint_speed(joints, fps))}
+        slides = foot_slides(joints, fps)
         report |= {
-            "peak_joint_speed_m_per_s": float(peak_joint_speed(joints, fps)),
             "foot_glide_cm_per_s": 100 * float(foot_glide(joints, fps)),
+            "floor_glide_median_cm_per_s": 100 * slides.median,
+            "floor_glide_p90_cm_per_s": 100 * slides.p90,
+            "longest_foot_slide_cm": 100 * slides.longest,
         }
     report["feet_off_floor_pct"] = 100 * float(feet_off_floor(joints))
     if len(joints) >= 3:

@@ -9,12 +9,12 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictBool, StrictFloat
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictBool, StrictFloat, WithJsonSchema
 
 from keytween.defaults import DEFAULT_EDIT_MODE, DEFAULT_WINDOW, EDIT_MODES
 from keytween.limits import MAX_FIXED_POINT_ITERS, MAX_FRAMES
 from keytween.sampling import REFINEMENT_MODES, SamplingConfig
-from keytween.skeleton import JOINT_NAMES
+from keytween.skeleton import ALIASES, JOINT_NAMES, SIDED_ALIASES, canonical_joint_name, unknown_joint_message
 from keytween.studio.store import LibraryClip
 from keytween.units import BVH_PRESETS
 
@@ -42,7 +42,27 @@ def _whole_number(value: object) -> object:
 WholeNumber = Annotated[int, BeforeValidator(_whole_number)]
 # Constraints before the validator: on an optional field they would be published as non-JSON-Schema keys (ge, lt).
 Length = Annotated[int, Field(ge=2, lt=MAX_FRAMES), BeforeValidator(_whole_number)]
-JointName = Literal[JOINT_NAMES]  # type: ignore[valid-type]
+
+
+def _joint_name(value: object) -> str:
+    """An SMPL joint name, given it or an alias (left_hand: skeleton.canonical_joint_name)."""
+    name = canonical_joint_name(value) if isinstance(value, str) else None
+    if name is None:
+        raise ValueError(unknown_joint_message(value))
+    return name
+
+
+# Published as the SMPL names and the aliases in snake case (skeleton.ALIASES, SIDED_ALIASES); other
+# spellings of an alias (LeftHand, hand_l) are accepted too.
+JOINT_SPELLINGS = sorted(
+    {*JOINT_NAMES, *ALIASES} | {f"{side}_{alias}" for side in ("left", "right") for alias in SIDED_ALIASES}
+)
+JointName = Annotated[
+    str,
+    BeforeValidator(_joint_name),
+    WithJsonSchema({"type": "string", "enum": JOINT_SPELLINGS,
+                    "description": "an SMPL joint name or an alias (left_hand: the wrist, hips: the pelvis, ...)"}),
+]  # fmt: skip
 Vec3 = Annotated[list[StrictFloat], Field(min_length=3, max_length=3, description="[x, y, z] metres")]
 BvhPreset = Literal[BVH_PRESETS]  # type: ignore[valid-type]
 # Requests are read strictly: a number is a JSON number (not true or "5"), an unknown field is refused (422), as
@@ -118,13 +138,31 @@ class EditRequest(BaseModel):
     )
 
 
+class KeyWarningOut(BaseModel):
+    """An implausible key (keytween.plausibility.KeyWarning)."""
+
+    kind: Literal["reach", "height", "floor", "speed", "acceleration"]
+    joint: str
+    frame: int
+    value: float = Field(description="what the keys ask for, in `unit`")
+    limit: float = Field(description="what a human body with this skeleton does at most (or, for a rigid pair, at)")
+    unit: str
+    excess: float = Field(description="by how much the keys pass the limit, in `unit`")
+    message: str
+    other_joint: str | None = Field(None, description="the key it conflicts with: joint")
+    other_frame: int | None = Field(None, description="the key it conflicts with: frame")
+
+
 class KeyframesChecked(BaseModel):
     """A keyframe file as the studio reads it: in metres, entries for one frame merged, with warnings."""
 
     keyframes: dict[str, Any] = Field(description="the file as a keyframe file in metres")
     warnings: list[str] = Field(
-        description="full-pose keys whose bones differ from the skeleton's, and pelvis keys too high for the "
-        "feet to stand flat on the floor (both met anyway)"
+        description="full-pose keys whose bones differ from the skeleton's, and every implausible key's message "
+        "(all met anyway, or missed as closely as the body allows)"
+    )
+    implausible: list[KeyWarningOut] = Field(
+        default_factory=list, description="the plausibility check of the keys (the one generate runs)"
     )
 
 
@@ -281,6 +319,28 @@ class LimitsOut(BaseModel):
     max_queue: int
 
 
+class DefaultsOut(BaseModel):
+    """The sampling settings a request that leaves them out gets: the library's and the CLI's
+    (keytween.defaults, through SamplingConfig)."""
+
+    steps: int
+    guidance_scale: float
+    edit_guidance_scale: float
+    refinement: str
+    timestep_spacing: str
+
+
+def sampling_defaults() -> DefaultsOut:
+    """DEFAULTS as the page shows them."""
+    return DefaultsOut(
+        steps=DEFAULTS.steps,
+        guidance_scale=DEFAULTS.guidance(),
+        edit_guidance_scale=DEFAULTS.guidance(editing=True),
+        refinement=DEFAULTS.refinement.name,
+        timestep_spacing=DEFAULTS.timestep_spacing,
+    )
+
+
 class InfoOut(BaseModel):
     """What the page needs to know about the model and the skeleton."""
 
@@ -289,6 +349,7 @@ class InfoOut(BaseModel):
     parents: list[int]
     refinements: list[str]
     limits: LimitsOut
+    defaults: DefaultsOut
 
 
 def entry_of(clip: LibraryClip) -> LibraryEntry:
