@@ -29,6 +29,7 @@ def _rate(flags: list[bool]) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    # One piece: the run over the battery and its summary share the records.
     parser.add_argument("--model", default=None, help="model folder (default: the shipped model)")
     parser.add_argument("--samples", type=int, default=3, help="samples per prompt (default 3)")
     parser.add_argument("--seed", type=int, default=0)

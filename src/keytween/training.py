@@ -192,6 +192,7 @@ class Trainer:
         force: bool = False,
     ):
         self.run_dir = Path(run_dir)
+        # One piece: resume, fine-tune start and fresh start each decide the config, schedule and weights in turn.
         if self.run_dir.exists() and not self.run_dir.is_dir():
             raise InputError(f"{self.run_dir}: exists and is not a folder; choose another --out")
         self.distributed = Distributed(device)

@@ -119,6 +119,7 @@ def parse_drop(values: list[str]) -> list[int] | str:
 
 def run(args: argparse.Namespace) -> int:
     """Edit as asked and write the results."""
+    # One piece: the edit's plan, its report and its outputs are one sequence of checks and writes.
     import numpy as np
 
     from keytween.errors import InputError

@@ -1,3 +1,4 @@
+# Long: the real-data protocol's clips and windows, measures, paired differences and report, one data flow.
 """The real-data protocol: keys taken from real captures every 2 s, the motion scored against the capture.
 
 The learned evaluator knows only its own training data; against a real clip the question is simpler

@@ -1,3 +1,4 @@
+# Long: one short check per thing a prompt can ask, all reading one Body, and the battery that uses them.
 """Does the body do what the text says? Physical checks of generated motions, and a battery of prompts.
 
 A learned evaluator knows only the captions it was trained on; a physical check asks the body itself:

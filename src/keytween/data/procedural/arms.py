@@ -1,3 +1,4 @@
+# Long: each arm family is a short generator over the same hand-target helpers; split, they would import each other.
 """Arm actions, the hands placed by inverse kinematics (armik): clap, point, throw, catch, reach, push, pull,
 carry, arm circles, and punches and kicks at real speeds and reaches.
 

@@ -242,6 +242,7 @@ def reach_wrists(track: Track, targets: np.ndarray, weight: np.ndarray, iteratio
 
 def crawl(ctx: ActionContext) -> Segment:
     """Get down on hands and knees, crawl forward (a hand and the opposite knee together), and stand up."""
+    # One piece: getting down, the crawl cycle and getting up share one clock and the arm IK's targets.
     rng, style = ctx.rng, ctx.style
     h, center, y0 = ctx.stance.heading, ctx.stance.center(), style.height
     fwd = forward(h)

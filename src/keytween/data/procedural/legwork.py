@@ -1,3 +1,4 @@
+# Long: ten leg families over one set of stepping and leaping helpers; apart they would import each other.
 """Legwork: stepping in place (jog, march with high knees, climbing imaginary stairs), jumps that move the
 feet (jumping jacks, jump to the side, jump and turn), skipping, lunges, balancing on one leg, crouch-walking
 and stumbling.
@@ -170,6 +171,7 @@ def _leaps(
     """Two-footed jumps from ctx's stance to places[0], then to places[1]...: crouch, push off, fly, land,
     absorb. Returns the track, frame times, flight spans, and the progress (T,) from one place to the next
     (k + fraction during the k-th jump)."""
+    # One piece: every leap's crouch, push, flight and landing append to the same keys and clock.
     rng, style = ctx.rng, ctx.style
     y0 = style.height
     starts = [_place(ctx)] + places
