@@ -427,6 +427,30 @@ def test_fine_tuning_can_add_the_interpolation_pathway_and_resume(tmp_path):
     assert torch.equal(resumed.model.interpolation_gate, gate)
 
 
+def test_the_interpolation_pathway_can_learn_faster_than_the_network(tmp_path):
+    """interpolation_lr_scale puts the pathway's parameters in a group of their own at a scaled learning
+    rate: the same fine-tune moves its output share further, and the other weights the same way."""
+    base = trainer(tmp_path / "base", small_config(steps=4, checkpoint_every=4))
+    base.run()
+    exported = str(resolve(tmp_path / "base"))
+    gates = {}
+    for scale in (1.0, 100.0):
+        tuned = Trainer(
+            tmp_path / f"tuned{scale:g}",
+            small_config(init_from=exported, steps=4, checkpoint_every=4, interpolation_lr_scale=scale),
+            ModelConfig.of_size("tiny", interpolation=True),
+            items={"train": items(), "val": items(2)},
+            tensorboard=False,
+            progress=False,
+        )
+        tuned.run()
+        groups = tuned.optimizer.param_groups
+        assert [g["scale"] for g in groups] == ([1.0] if scale == 1.0 else [1.0, scale])
+        assert groups[-1]["lr"] == pytest.approx(groups[0]["lr"] * scale)
+        gates[scale] = float(tuned.model.interpolation_gate.abs().mean())
+    assert gates[100.0] > 5 * gates[1.0] > 0
+
+
 def test_train_prints_clips_hours_and_captions_per_split_and_source(tmp_path, capsys):
     from keytween.bvh import save_bvh
     from keytween.motion import Motion

@@ -94,6 +94,10 @@ class TrainConfig(JsonConfig):
     # channels (192 of 263) are never read when decoding joints, so they count less.
     root_weight: float = 10.0
     auxiliary_weight: float = 0.5
+    # The interpolation pathway's learning rate (ModelConfig.interpolation: its MLP and output share) as a
+    # multiple of the others'. Added to a trained model it starts at zero, and at the network's rate its
+    # output share reached 0.005 on average in 2,000 steps (docs/model-card.md).
+    interpolation_lr_scale: float = 1.0
 
     @classmethod
     def _values(cls, values: dict) -> dict:
@@ -251,7 +255,7 @@ class Trainer:
                 raise CheckpointError(f"{config.init_from}: weights do not fit the model ({added + unexpected})")
         self.ema = torch.optim.swa_utils.AveragedModel(self.model, multi_avg_fn=_ema_update(config))
         self.optimizer = torch.optim.AdamW(
-            self.model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay
+            self._parameter_groups(), lr=config.learning_rate, weight_decay=config.weight_decay
         )
         self.step = 0
         if checkpoint is not None:
@@ -316,6 +320,17 @@ class Trainer:
             )
             table[split] = {name: summary(part) for name, part in by_source.items()}
         return items, probabilities, table
+
+    def _parameter_groups(self) -> list[dict]:
+        """The optimizer's parameter groups: one, or with interpolation_lr_scale the interpolation pathway's
+        parameters in a group of their own whose learning rate is scaled (each group's "scale")."""
+        named = list(self.model.named_parameters())
+        scale = self.config.interpolation_lr_scale
+        pathway = [p for name, p in named if name.startswith("interpolation_")]
+        if scale == 1.0 or not pathway:
+            return [{"params": [p for _, p in named], "scale": 1.0}]
+        rest = [p for name, p in named if not name.startswith("interpolation_")]
+        return [{"params": rest, "scale": 1.0}, {"params": pathway, "scale": scale}]
 
     @staticmethod
     def _initial_model(path: str):
@@ -462,7 +477,7 @@ class Trainer:
             while self.step < last and not self._stop:
                 lr = learning_rate(self.config, self.step)
                 for group in self.optimizer.param_groups:
-                    group["lr"] = lr
+                    group["lr"] = lr * group.get("scale", 1.0)
                 batch = self.batcher.batch(self.config.batch_size, self.config.seed, self.step, self.distributed.rank)
                 loss = self.loss(self.train_model, batch.to(self.device), self.step, "train")
                 self.optimizer.zero_grad(set_to_none=True)

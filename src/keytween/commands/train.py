@@ -50,6 +50,11 @@ def register(commands: argparse._SubParsersAction) -> None:
         help="condition on the keys' interpolation and add a learned share of it to the output (with --init-from: "
         "added to the initial model, starting at zero)",
     )
+    parser.add_argument(
+        "--interpolation-lr-scale",
+        type=float,
+        help="the interpolation pathway's learning rate as a multiple of --lr (default 1)",
+    )
     parser.add_argument("--checkpoint-every", type=int, help="steps between checkpoints (default 250)")
     parser.add_argument("--val-every", type=int, help="steps between validation losses (default 250)")
     parser.add_argument("--time-limit", type=float, metavar="MINUTES", help="stop (with a checkpoint) after this long")
@@ -171,6 +176,7 @@ def _overrides(args: argparse.Namespace, init_from: str | None) -> dict:
         "val_every": args.val_every,
         "velocity_weight": args.velocity_weight,
         "keep_checkpoints": args.keep_checkpoints,
+        "interpolation_lr_scale": args.interpolation_lr_scale,
     }
     return {key: value for key, value in given.items() if value is not None}
 
@@ -191,9 +197,15 @@ def _check_arguments(args: argparse.Namespace, overrides: dict, init_from: str |
         check_int(overrides["seed"], "--seed", 0, MAX_SEED)
     if args.time_limit is not None:
         check_float(args.time_limit, "--time-limit", 0, None, low_open=True)
-    for key, option in (("learning_rate", "--lr"), ("velocity_weight", "--velocity-weight")):
+    for key, option in (
+        ("learning_rate", "--lr"),
+        ("velocity_weight", "--velocity-weight"),
+        ("interpolation_lr_scale", "--interpolation-lr-scale"),
+    ):
         if key in overrides and not (math.isfinite(overrides[key]) and overrides[key] >= 0):
             raise InputError(f"{option} must be a finite number of at least 0, got {overrides[key]}")
+    if overrides.get("interpolation_lr_scale", 1.0) > 1e4:
+        raise InputError(f"--interpolation-lr-scale must be at most 10000, got {overrides['interpolation_lr_scale']}")
     if overrides.get("learning_rate") == 0:
         raise InputError("--lr must be above 0")
     if "warmup_steps" in overrides and overrides["warmup_steps"] < 0:
