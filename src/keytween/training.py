@@ -1,3 +1,4 @@
+# Long: one run's whole life (start, fine-tune, resume, steps, validation, checkpoints, DDP) in one Trainer.
 """Training the denoiser: AdamW, EMA weights, gradient clipping, validation, exact resume, DDP.
 
 Every random choice of a step (batch, crops, keyframes, caption dropout, noise, timesteps) is a
@@ -94,9 +95,7 @@ class TrainConfig(JsonConfig):
     # channels (192 of 263) are never read when decoding joints, so they count less.
     root_weight: float = 10.0
     auxiliary_weight: float = 0.5
-    # The interpolation pathway's learning rate (ModelConfig.interpolation: its MLP and output share) as a
-    # multiple of the others'. Added to a trained model it starts at zero, and at the network's rate its
-    # output share reached 0.005 on average in 2,000 steps (docs/model-card.md).
+    # The interpolation pathway's learning rate as a multiple of the others' (it starts at zero: model card).
     interpolation_lr_scale: float = 1.0
 
     @classmethod
@@ -220,8 +219,7 @@ class Trainer:
         start = None
         if saved is None and config.init_from is not None:
             start = self._initial_model(config.init_from)
-            # The initial model's architecture, with the interpolation pathway added when the run asks for it
-            # (it starts at zero: the fine-tune begins as the initial model).
+            # The initial model's architecture, with the interpolation pathway (starting at zero) if asked for.
             interpolation = model_config.interpolation or start.model_config.interpolation
             model_config = replace(start.model_config, interpolation=interpolation)
             diffusion = start.diffusion_config
@@ -322,15 +320,13 @@ class Trainer:
         return items, probabilities, table
 
     def _parameter_groups(self) -> list[dict]:
-        """The optimizer's parameter groups: one, or with interpolation_lr_scale the interpolation pathway's
-        parameters in a group of their own whose learning rate is scaled (each group's "scale")."""
-        named = list(self.model.named_parameters())
-        scale = self.config.interpolation_lr_scale
+        """The optimizer's groups (each with the "scale" of its learning rate): the interpolation pathway's
+        own with interpolation_lr_scale, the rest."""
+        named, scale = list(self.model.named_parameters()), self.config.interpolation_lr_scale
         pathway = [p for name, p in named if name.startswith("interpolation_")]
-        if scale == 1.0 or not pathway:
-            return [{"params": [p for _, p in named], "scale": 1.0}]
         rest = [p for name, p in named if not name.startswith("interpolation_")]
-        return [{"params": rest, "scale": 1.0}, {"params": pathway, "scale": scale}]
+        return [{"params": [p for _, p in named], "scale": 1.0}] if scale == 1.0 or not pathway else [
+            {"params": rest, "scale": 1.0}, {"params": pathway, "scale": scale}]  # fmt: skip
 
     @staticmethod
     def _initial_model(path: str):
