@@ -151,6 +151,11 @@ class Body:
         """(frames,) True where both toes are off the floor."""
         return self.off_floor("left") & self.off_floor("right")
 
+    @property
+    def flight(self) -> int:
+        """The longest time both feet are off the floor, in frames."""
+        return max((end - start for start, end in _runs(self.airborne)), default=0)
+
     def frames_of(self, seconds: float) -> int:
         return max(1, int(round(seconds * self.fps)))
 
@@ -226,7 +231,7 @@ def travel(
         passed = passed and abs(body.turn) <= max_turn
         figure += f", turned {body.turn:+.0f} deg"
     if grounded:
-        flight = max((end - start for start, end in _runs(body.airborne)), default=0)
+        flight = body.flight
         passed = passed and flight < 3
         figure += f", {flight} frames in the air"
     return _verdict(passed, figure)
@@ -372,7 +377,7 @@ def squat(body: Body, drop: float = 0.15, max_feet: float = 0.15) -> Verdict:
     floor (a jump's crouch is no squat)."""
     lowest = body.standing_pelvis - float(body.height(PELVIS).min())
     feet = max(body.wander(TOE[side]) for side in SIDES)
-    flight = max((end - start for start, end in _runs(body.airborne)), default=0)
+    flight = body.flight
     passed = lowest >= drop and feet <= max_feet and flight < 3
     return _verdict(passed, f"pelvis down {lowest:.2f} m, feet move {feet:.2f} m")
 
@@ -484,7 +489,7 @@ def punch(body: Body, side: str = "right", reach: float = 0.45, speed: float = 2
         fastest = float(body.joint_speed(WRIST[s]).max())
         passed = passed and farthest >= reach and fastest >= speed
         figures.append(f"{s} {100 * farthest:.0f} cm at {fastest:.1f} m/s")
-    flight = max((end - start for start, end in _runs(body.airborne)), default=0)
+    flight = body.flight
     return _verdict(passed and flight < 3, "; ".join(figures))
 
 
