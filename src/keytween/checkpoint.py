@@ -180,7 +180,7 @@ def read_config(folder: Path) -> dict:
     return config
 
 
-# Experiments tried and retired (docs/model-card.md, "How we got here"), as format 1 configs stated them:
+# Experiments tried and retired (CHANGELOG.md), as format 1 configs stated them:
 # section, setting, the value every kept model has, what a format 1 config lacking it meant, and why it went.
 RETIRED_SETTINGS: tuple[tuple[str, str, object, object, str], ...] = (
     ("model", "norm", "layer", "group", "GroupNorm over channels and time takes each group's mean over time away, "

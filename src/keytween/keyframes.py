@@ -4,7 +4,7 @@ training and the benchmark, and their feature-space K and m.
 A KeyframeSelection says, for some frames, which of the 22 joints are pinned and whether the facing
 is. From a ground-truth clip it gives the conditioning pair of docs/design.md, "Keyframes": a matrix K
 and an explicit mask m, both (frames, 263) in the absolute layout, with K = m * features. The samplers
-draw selections for training and for the benchmark protocols (docs/results.md, "Protocols (tables)"); each
+draw selections for training and for the benchmark protocols (docs/evaluation.md, "Protocols (tables)"); each
 takes a NumPy Generator, so a seed fixes its result.
 
 Where the other keyframe code lives: keytween.motion.Keyframes is what a user states (world space, any

@@ -1,4 +1,4 @@
-"""The benchmark's metrics of motions (docs/results.md, "Metrics (columns)"): keyframe errors, foot skating,
+"""The benchmark's metrics of motions (docs/evaluation.md, "Metrics (columns)"): keyframe errors, foot skating,
 jitter, bone lengths and foot glide (those of evaluator embeddings: keytween.metrics_embedding).
 
 Conventions: world joints in metres, Y up, the ground at y = 0. The library returns SI units (metres,

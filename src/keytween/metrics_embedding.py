@@ -1,4 +1,4 @@
-"""The benchmark's metrics of evaluator embeddings (docs/results.md, "Metrics (columns)"): diversity,
+"""The benchmark's metrics of evaluator embeddings (docs/evaluation.md, "Metrics (columns)"): diversity,
 multimodality, FID, R-precision and MM-Dist.
 
 What the field does, and where we differ:

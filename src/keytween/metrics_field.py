@@ -2,7 +2,7 @@
 
 keytween.metrics holds our own definitions; these are the ones published tables were computed with,
 so a number can stand next to a paper's in kind (the data and the learned evaluator still differ).
-Each function is defined from the source's formula (docs/results.md, "Field variants"):
+Each function is defined from the source's formula (docs/evaluation.md, "Field variants"):
 
 - skating_ratio_gmd: GMD's calculate_skating_ratio (data_loaders/humanml/utils/metrics.py, copied
   into OmniControl and CondMDI): fps fixed at 20, a window of 5 steps padded with zero speed, and the

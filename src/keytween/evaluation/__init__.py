@@ -1,4 +1,4 @@
-"""The benchmark (`keytween eval`, docs/results.md): protocols, method rows, metrics over repeats, reports.
+"""The benchmark (`keytween eval`, docs/evaluation.md): protocols, method rows, metrics over repeats, reports.
 
 Three names, three jobs: keytween.evaluation (this package) runs the benchmark; keytween.metrics holds
 the metric functions it and the reports call (keyframe errors, skating, FID, ...); keytween.evaluator

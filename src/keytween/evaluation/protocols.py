@@ -1,4 +1,4 @@
-"""The benchmark protocols (docs/results.md, "Protocols (tables)"): which test clips, which keyframes, which seeds.
+"""The benchmark protocols (docs/evaluation.md, "Protocols (tables)"): which test clips, which keyframes, which seeds.
 
 For each repeat a run draws `samples` clips of the test split (without replacement), one caption and
 one generation seed per clip. Every protocol setting and every method row of that repeat uses these

@@ -106,7 +106,7 @@ def _markdown(results: EvalResults, run: dict, plots: list[Path], plot_notes: li
         "→ closer to the Real row; — not measured for that row. Every row of a table saw the same clips, "
         "captions, keyframes and seeds.",
         f"- {PAPER_ROW} (each table's first row): how the column's definition stands to the paper's table. "
-        "`= SOURCE`: that source's code, the field's variant (docs/results.md, Field variants); `ours: …`: "
+        "`= SOURCE`: that source's code, the field's variant (docs/evaluation.md, Field variants); `ours: …`: "
         "keytween's own variant, beside the field's; `evaluator differs`: a learned metric on keytween's "
         "evaluator, not comparable in value; `not in the paper`: keytween's own measure. Every column is "
         f"measured on {run.get('data', '?')} data, not the paper's HumanML3D at 30 fps, so even an `=` column "

@@ -1,4 +1,4 @@
-"""The learned evaluator of the benchmark (docs/results.md, "Metrics (columns)"): TMR-style contrastive text and
+"""The learned evaluator of the benchmark (docs/evaluation.md, "Metrics (columns)"): TMR-style contrastive text and
 motion encoders. (The benchmark itself is keytween.evaluation; the metric functions keytween.metrics.)
 
 Both encoders map into one L2-normalised latent space, trained with TMR's symmetric InfoNCE. FID,

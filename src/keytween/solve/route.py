@@ -4,7 +4,7 @@ A generated root path that meets its keyframes only because the velocity-ratio c
 there wanders between them: it stalls, then sprints to catch up (root peaks of 2.5 m/s on real walks
 whose own peak is 0.85), and it leaves the line the keys lie on. On Bandai-Namco's held-out clips with
 keys every 2 s, following a smooth curve through the root keys took the mean joint error between the
-keys from 22.6 to 7.7 cm (docs/results.md, "Real motion capture"). So between two root keyframes
+keys from 22.6 to 7.7 cm (with the model and solve of then; CHANGELOG.md, 2026-12-16). So between two root keyframes
 closer together than `route_gap` seconds the pelvis follows a C2 cubic spline through the keys,
 horizontally (its height and the body's pose stay the network's); over longer gaps, where the text
 has room to choose the way (a circle, a detour), the network's own path is kept, fully from twice
