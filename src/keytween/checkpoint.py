@@ -208,7 +208,7 @@ def _upgrade_format_1(config: dict, file: Path) -> dict:
         if values.pop(key, absent) != kept:
             raise CheckpointError(
                 f"{file}: a checkpoint of format 1 with the retired {section} setting {stated}, "
-                f"which keytween no longer has ({why}; docs/model-card.md); load it with the "
+                f"which keytween no longer has ({why}; CHANGELOG.md); load it with the "
                 "keytween that made it"
             )
         config[section] = values

@@ -91,7 +91,7 @@ class TrainConfig(JsonConfig):
     # Per-channel loss weights (normalized to mean 1 over the 263 channels). The root's world channels
     # (yaw, x, z, height) are 4 of 263, so unweighted they are ~1 % of the loss, yet they decide the
     # world path and foot sliding (the first model's root x, z were 127 cm off at t = 0 as at t = 400;
-    # the weight alone did not make a network read them, docs/model-card.md). The rotation and velocity
+    # the weight alone did not make a network read them, CHANGELOG.md). The rotation and velocity
     # channels (192 of 263) are never read when decoding joints, so they count less.
     root_weight: float = 10.0
     auxiliary_weight: float = 0.5
