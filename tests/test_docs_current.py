@@ -47,3 +47,21 @@ def test_the_results_page_is_the_generated_section_under_a_fixed_heading():
     assert not tail.strip(), "docs/results.md has hand-written text after the generated section"
     assert "keytween eval" in head and "--doc docs/results.md" in head  # it names the command that writes it
     assert "|" not in head and len(head.splitlines()) <= 12, "docs/results.md has hand-written tables or prose"
+
+
+def test_the_sections_the_docs_cite_are_headings_of_their_pages():
+    def headings(name: str) -> list[str]:
+        page = ROOT / "docs" / name
+        assert page.is_file(), f"docs/{name} is cited but does not exist"
+        return [line.lstrip("#").strip() for line in page.read_text().splitlines() if line.startswith("#")]
+
+    citations = [
+        (page, name, section)
+        for page in PAGES
+        for name, section in re.findall(r'(?:docs/)?([\w-]+\.md)\)?, "([^"]+)"', page.read_text().replace("\n", " "))
+    ]
+    assert len(citations) >= 10
+    for page, name, section in citations:
+        assert any(heading.startswith(section) for heading in headings(name)), (
+            f'{page.relative_to(ROOT)} cites {name}, "{section}", which has no such section'
+        )
