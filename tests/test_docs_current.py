@@ -58,7 +58,7 @@ def test_the_sections_the_docs_cite_are_headings_of_their_pages():
     citations = [
         (page, name, section)
         for page in PAGES
-        for name, section in re.findall(r'(?:docs/)?([\w-]+\.md)\)?, "([^"]+)"', page.read_text().replace("\n", " "))
+        for name, section in re.findall(r'(?:docs/)?([\w-]+\.md)\)?, "([^"]+)"', re.sub(r"\s+", " ", page.read_text()))
     ]
     assert len(citations) >= 10
     for page, name, section in citations:
