@@ -495,3 +495,40 @@ def test_train_prints_clips_hours_and_captions_per_split_and_source(tmp_path, ca
         "--resume",
     ]
     assert main(resume) == 0
+
+
+def test_the_position_term_measures_world_joints_in_metres(tmp_path):
+    """position_error is the mean squared joint distance in metres of what two feature batches decode to:
+    a root moved 0.3 m sideways moves every joint 0.3 m (0.09 m²); a clip against itself scores 0."""
+    from keytween.features import ROOT_XZ
+
+    run = trainer(tmp_path / "run", small_config(position_weight=1.0))
+    batch = run.batcher.batch(3, seed=0, step=0)
+    moved = run.normalizer.denormalize(batch.motion.clone())
+    moved[..., ROOT_XZ.start] += 0.3
+    moved = run.normalizer.normalize(moved)
+    assert float(run.position_error(batch.motion, batch.motion, batch.frame_mask)) == 0.0
+    assert float(run.position_error(moved, batch.motion, batch.frame_mask)) == pytest.approx(0.09, rel=1e-4)
+
+
+def test_the_position_term_trains_the_root_onto_its_path(tmp_path):
+    """With the position term the same overfit run ends with the decoded root closer to the real one."""
+    errors = {}
+    for weight in (0.0, 10.0):
+        run = trainer(tmp_path / f"w{weight:g}", small_config(position_weight=weight))
+        batch = run.batcher.batch(2, seed=0, step=0)
+        torch.manual_seed(0)
+        optimizer = torch.optim.Adam(run.model.parameters(), lr=2e-3)
+        for _ in range(60):
+            loss = run.loss(run.model, batch.to("cpu"), step=0, purpose="overfit")
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+        with torch.no_grad():
+            predicted = run.model(
+                run.schedule.add_noise(batch.motion, torch.zeros_like(batch.motion), torch.zeros(2, dtype=torch.long)),
+                torch.zeros(2, dtype=torch.long),
+                run.conditions(batch, torch.zeros(2, dtype=torch.bool)),
+            )
+            errors[weight] = float(run.position_error(predicted, batch.motion, batch.frame_mask))
+    assert errors[10.0] < errors[0.0]

@@ -39,7 +39,7 @@ from keytween.data.batching import Batch, TrainingBatcher, step_rng
 from keytween.diffusion import DiffusionConfig, NoiseSchedule
 from keytween.distributed import Distributed
 from keytween.errors import CheckpointError, InputError
-from keytween.features import FEATURE_DIM, Normalizer
+from keytween.features import FEATURE_DIM, Normalizer, features_to_joints
 from keytween.model import Conditions, ModelConfig, MotionUNet
 from keytween.text import CachedTextEncoder, TextEmbedding, load_text_encoder, text_cache_file
 
@@ -88,6 +88,11 @@ class TrainConfig(JsonConfig):
     # frame-to-frame differences of x̂0 against those of x0. It penalizes the per-frame errors that
     # show as jitter and foot sliding more than the slow ones.
     velocity_weight: float = 1.0
+    # Weight of the joint-position term (MDM's geometric loss, in metres): the masked mean squared distance
+    # between the world joints x̂0 and x0 decode to. Normalized features weigh a root 30 cm off the keys'
+    # path like a joint 1 cm off its place (the root's absolute x, z spread over metres); this term weighs
+    # every joint by its distance. 0: off.
+    position_weight: float = 0.0
     # Per-channel loss weights (normalized to mean 1 over the 263 channels). The root's world channels
     # (yaw, x, z, height) are 4 of 263, so unweighted they are ~1 % of the loss, yet they decide the
     # world path and foot sliding (the first model's root x, z were 127 cm off at t = 0 as at t = 400;
@@ -396,7 +401,20 @@ class Trainer:
             velocity_error = (predicted.diff(dim=1) - batch.motion.diff(dim=1)) ** 2 * weights
             velocity = (velocity_error * pair_mask).sum() / (pair_mask.sum().clamp(min=1) * FEATURE_DIM)
             loss = loss + self.config.velocity_weight * velocity
+        if self.config.position_weight:
+            loss = loss + self.config.position_weight * self.position_error(predicted, batch.motion, batch.frame_mask)
         return loss
+
+    def position_error(self, predicted: torch.Tensor, target: torch.Tensor, frame_mask: torch.Tensor) -> torch.Tensor:
+        """Mean squared distance (m²) between the world joints of normalized features x̂0 and x0 (batch,
+        frames, 263), over the frames of frame_mask (batch, frames)."""
+        mean = torch.as_tensor(self.normalizer.mean, device=predicted.device)
+        std = torch.as_tensor(self.normalizer.std, device=predicted.device)
+        joints = features_to_joints(predicted * std + mean, "absolute")
+        real = features_to_joints(target * std + mean, "absolute")
+        squared = ((joints - real) ** 2).sum(-1).mean(-1)  # (batch, frames)
+        weights = frame_mask.float()
+        return (squared * weights).sum() / weights.sum().clamp(min=1)
 
     @torch.no_grad()
     def validate(self) -> float:

@@ -59,6 +59,11 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--val-every", type=int, help="steps between validation losses (default 250)")
     parser.add_argument("--time-limit", type=float, metavar="MINUTES", help="stop (with a checkpoint) after this long")
     parser.add_argument("--velocity-weight", type=float, help="weight of the velocity loss term (default 1.0)")
+    parser.add_argument(
+        "--position-weight",
+        type=float,
+        help="weight of the joint-position loss term, squared metres of the decoded world joints (default 0: off)",
+    )
     parser.add_argument("--keep-checkpoints", type=int, help="checkpoints kept in RUN_DIR (default 2)")
     parser.add_argument(
         "--ema-decay",
@@ -175,6 +180,7 @@ def _overrides(args: argparse.Namespace, init_from: str | None) -> dict:
         "checkpoint_every": args.checkpoint_every,
         "val_every": args.val_every,
         "velocity_weight": args.velocity_weight,
+        "position_weight": args.position_weight,
         "keep_checkpoints": args.keep_checkpoints,
         "interpolation_lr_scale": args.interpolation_lr_scale,
     }
@@ -200,10 +206,13 @@ def _check_arguments(args: argparse.Namespace, overrides: dict, init_from: str |
     for key, option in (
         ("learning_rate", "--lr"),
         ("velocity_weight", "--velocity-weight"),
+        ("position_weight", "--position-weight"),
         ("interpolation_lr_scale", "--interpolation-lr-scale"),
     ):
         if key in overrides and not (math.isfinite(overrides[key]) and overrides[key] >= 0):
             raise InputError(f"{option} must be a finite number of at least 0, got {overrides[key]}")
+    if overrides.get("position_weight", 0.0) > 1e4:
+        raise InputError(f"--position-weight must be at most 10000, got {overrides['position_weight']}")
     if overrides.get("interpolation_lr_scale", 1.0) > 1e4:
         raise InputError(f"--interpolation-lr-scale must be at most 10000, got {overrides['interpolation_lr_scale']}")
     if overrides.get("learning_rate") == 0:
