@@ -223,3 +223,22 @@ def test_counter_changes_every_frame_and_frames_match_what_the_writer_sends():
     dark = [(frame[counter] < 160).any(-1) for frame in frames]
     assert all(mask.sum() > 20 for mask in dark)  # the counter's text is drawn
     assert all(not np.array_equal(a, b) for a, b in zip(dark[:-1], dark[1:], strict=True))  # and moves on
+
+
+@pytest.mark.parametrize("camera", ["fixed", "follow"])
+def test_a_still_grid_and_path_in_the_background_leave_every_frame_as_drawn_in_full(monkeypatch, camera):
+    from keytween.render.panels import Panel
+    from keytween.render.video import _build_renderer
+
+    motion = clip(frames=16, keyframe_frames=(4, 12))
+
+    def frames() -> list[np.ndarray]:
+        return list(_build_renderer([motion], 20.0, SIZE, ".mp4", None, camera, True, True).frames_iter())
+
+    fast = frames()
+    renderer = _build_renderer([motion], 20.0, SIZE, ".mp4", None, camera, True, True)
+    renderer.frame(0)
+    assert renderer.panels[0].frozen == (camera == "fixed")  # a following camera's grid moves: drawn each frame
+    monkeypatch.setattr(Panel, "freeze_static", lambda self: None)  # everything drawn at every frame
+    full = frames()
+    assert all(np.array_equal(a, b) for a, b in zip(fast, full, strict=True))

@@ -354,7 +354,8 @@ def test_a_poll_that_waits_is_answered_when_the_job_finishes(client):
 
 
 def test_full_queue_is_429(generator, tmp_path):
-    app = create_app(lambda: generator, tmp_path, StudioLimits(max_queue=1), small_library)
+    # batch_rows 2: the second generation cannot share the first one's network calls, so it waits in the queue.
+    app = create_app(lambda: generator, tmp_path, StudioLimits(max_queue=1, batch_rows=2), small_library)
     with TestClient(app, base_url=BASE_URL) as client:
         body = {"text": "a", "length": LENGTH, "steps": 200}
         running = client.post("/api/generate", json=body).json()["id"]
@@ -697,7 +698,8 @@ def test_serve_passes_hosts_quota_and_age_to_the_app(monkeypatch, tmp_path):
     with TestClient(served["app"], base_url="http://studio.lan") as client:
         assert client.get("/api/jobs/" + "0" * 32).status_code == 404  # answered: the host is allowed
         assert client.get("/api/jobs/x", headers={"host": "evil.example"}).status_code == 400
-    assert served["app"].state.limits.max_disk_bytes == 1024 * 1024 and served["app"].state.limits.max_age_days == 2
+    limits = served["app"].app.state.limits  # the studio's app, built behind the one that listened at once
+    assert limits.max_disk_bytes == 1024 * 1024 and limits.max_age_days == 2
 
 
 def test_keyframe_files_are_checked_as_generate_reads_them(client):

@@ -7,9 +7,12 @@ import math
 import re
 import shutil
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from keytween.errors import InputError
-from keytween.motion import Keyframes, Motion
+
+if TYPE_CHECKING:  # annotations only: checking an output folder needs no torch (the studio checks it before listening)
+    from keytween.motion import Keyframes, Motion
 
 
 def _probe(path: Path, what: str, start: Path | None = None) -> None:

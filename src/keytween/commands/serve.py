@@ -72,31 +72,39 @@ def check_address(host: str, port: int) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Load nothing yet, serve the app until interrupted (the model loads on first use)."""
+    """Check the options, listen at once, and build the app and load the model in the background
+    (studio.lazy): the port opens before torch is imported; requests made meanwhile wait for it."""
     import uvicorn
 
-    from keytween.commands.generate import load_generator
     from keytween.errors import InputError
     from keytween.limits import check_device, check_float, check_int
     from keytween.outputs import check_writable_folder
-    from keytween.studio.app import StudioLimits, create_app
+    from keytween.studio.lazy import LazyApp
 
     check_int(args.port, "--port", 1, 65535)
     check_int(args.queue, "--queue", 1, 1000)
     quota = check_float(args.quota_mb, "--quota-mb", 0, None, low_open=True)
     keep_days = check_float(args.keep_days, "--keep-days", 0)
-    check_device(args.device)
+    if args.device != "cpu":  # the CPU is always there; asking torch would import it before listening
+        check_device(args.device)
     check_writable_folder(args.results, "--results")
     check_address(args.host, args.port)
-    limits = StudioLimits(max_queue=args.queue, max_disk_bytes=int(quota * 1024 * 1024), max_age_days=keep_days)
-    try:
-        app = create_app(
-            lambda: load_generator(args), args.results, limits, host=args.host, allow_hosts=tuple(args.allow_host)
-        )
-    except OSError as error:
-        raise InputError(f"--results {args.results}: {error.strerror}") from None
+
+    def build():
+        from keytween.commands.generate import load_generator
+        from keytween.studio.app import StudioLimits, create_app
+
+        limits = StudioLimits(max_queue=args.queue, max_disk_bytes=int(quota * 1024 * 1024), max_age_days=keep_days)
+        try:
+            return create_app(
+                lambda: load_generator(args), args.results, limits, host=args.host, allow_hosts=tuple(args.allow_host)
+            )
+        except OSError as error:
+            raise InputError(f"--results {args.results}: {error.strerror}") from None
+
     print(
         f"keytween studio on http://{args.host}:{args.port}/ (results in {args.results}); Ctrl-C stops it", flush=True
     )
-    uvicorn.run(app, host=args.host, port=args.port, log_level="warning")
+    uvicorn.run(LazyApp(build, warm=lambda app: app.state.studio.warm()), host=args.host, port=args.port,
+                log_level="warning")  # fmt: skip
     return 0

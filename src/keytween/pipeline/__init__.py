@@ -26,6 +26,7 @@ from keytween.errors import InputError
 from keytween.features import CONTACT, FEATURE_DIM, features_to_joints
 from keytween.model import ConditionEncoding, Conditions
 from keytween.motion import Keyframes, Motion
+from keytween.pipeline.batch import leave_network, shared_call
 from keytween.pipeline.editing import EditingMixin, merge_keyframes, source_values
 from keytween.pipeline.results import GenerationInfo, GenerationResult, Progress, TrajectoryRefinement
 from keytween.refinement import Constraints, Placement, gradient_guidance, refine_trajectory, spread_corrections
@@ -174,9 +175,13 @@ class MotionGenerator(EditingMixin):
     def _clean(self, sample: torch.Tensor, t: torch.Tensor, encoding: ConditionEncoding) -> torch.Tensor:
         """The network's x̂0 for x_t (batch, frames, 263) at step t."""
         timesteps = torch.full((sample.shape[0],), int(t), device=self.device, dtype=torch.long)
-        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.precision == "bfloat16"):
-            output = self.model.denoise(sample, timesteps, encoding)
+        output = shared_call(self._network, sample, timesteps, encoding)  # with other requests' (pipeline.batch)
         return self.schedule.predict_clean(output.float(), sample, timesteps)
+
+    def _network(self, sample: torch.Tensor, timesteps: torch.Tensor, encoding: ConditionEncoding) -> torch.Tensor:
+        """The network's output for a batch of rows, at this generator's precision."""
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.precision == "bfloat16"):
+            return self.model.denoise(sample, timesteps, encoding)
 
     # ------------------------------------------------------------------------------------ sampling
     @torch.inference_mode()
@@ -283,6 +288,7 @@ class MotionGenerator(EditingMixin):
         noise = torch.Generator().manual_seed(int(seed))
         start = torch.randn(len(texts), frames, FEATURE_DIM, generator=noise).to(self.device)
         features, refined = self._sample(texts, constraints, length, start, sampling, progress=progress)
+        leave_network()  # the solve needs no network: other requests sharing its calls stop waiting for this one
         features = features[:, :length]
         joints = features_to_joints(features.double(), "absolute").cpu().numpy()
         joints = placement.to_world(joints)

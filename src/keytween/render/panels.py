@@ -58,6 +58,7 @@ class Panel:
         self.scene, self.projector = scene, projector
         self.show_trajectory, self.show_keyframes = show_trajectory, show_keyframes
         self.distance, self.grid_radius = 1.0, 0.0
+        self.frozen = False  # the grid and the whole path are in the background (freeze_static)
         self.grid_lines: tuple[np.ndarray, np.ndarray] = (np.zeros((0, 3)), np.zeros((0, 3)))
         self.axes = figure.add_axes(rect)
         self.axes.set_axis_off()
@@ -149,6 +150,19 @@ class Panel:
                 (points[:, 2].min() - margin, points[:, 2].max() + margin),
             )
 
+    def freeze_static(self) -> None:
+        """Take the artists that never change over the video and lie under every one that does out of the
+        per-frame drawing, so that the background (drawn once) holds them: with a fixed camera, the ground
+        grid and the whole root path. The picture is the same; each frame draws less."""
+        if self.grid_radius > 0:  # a following camera: the grid and the path move every frame
+            return
+        self.update(0)
+        still = [self.grid] + ([self.path_all] if self.show_trajectory else [])
+        for artist in still:
+            artist.set_animated(False)
+            self.dynamic.remove(artist)
+        self.frozen = True
+
     def at_keyframe(self, frame: int) -> bool:
         """Whether the video frame shows one of this motion's keyframes (never past the motion's end)."""
         return self.show_keyframes and frame < len(self.scene.joints) and frame in self.scene.keyframe_at
@@ -162,14 +176,16 @@ class Panel:
         def project(points: np.ndarray) -> np.ndarray:
             return self.projector.project(points, target, distance)[0]
 
-        lines = self.grid_lines
-        if self.grid_radius > 0:
-            r = self.grid_radius
-            lines = grid_segments((target[0] - r, target[0] + r), (target[2] - r, target[2] + r))
-        self.grid.set_data(*self.projector.project_segments(*lines, target, distance).T)
+        if not self.frozen:
+            lines = self.grid_lines
+            if self.grid_radius > 0:
+                r = self.grid_radius
+                lines = grid_segments((target[0] - r, target[0] + r), (target[2] - r, target[2] + r))
+            self.grid.set_data(*self.projector.project_segments(*lines, target, distance).T)
         if self.show_trajectory:
-            path = project(on_ground(scene.joints[:, 0]))
-            self.path_all.set_data(*path.T)
+            path = project(on_ground(scene.joints[: k + 1 if self.frozen else None, 0]))
+            if not self.frozen:
+                self.path_all.set_data(*path.T)
             self.path_past.set_data(*path[: k + 1].T)
         pose = scene.joints[k]
         shadow = with_nan_row(project(on_ground(pose)))[BONE_INDEX].T
@@ -416,7 +432,9 @@ class FrameRenderer:
     def draw(self, k: int) -> np.ndarray:
         """Video frame k drawn on the canvas: its RGBA pixels (H, W, 4), a view valid until the next draw."""
         if self.background is None:
-            self.canvas.draw()  # the static parts, once: headings, captions, the timeline's track
+            for panel in self.panels:
+                panel.freeze_static()
+            self.canvas.draw()  # the static parts, once: headings, captions, the timeline's track, fixed grids
             self.background = self.canvas.copy_from_bbox(self.figure.bbox)
         self.canvas.restore_region(self.background)
         for panel in self.panels:

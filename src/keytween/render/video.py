@@ -83,10 +83,10 @@ def _write_mp4(renderer: FrameRenderer, path: Path) -> None:
         # The rate as an exact fraction (the last -r wins), whatever decimals this imageio-ffmpeg formats.
         input_params=["-r", str(Fraction(renderer.fps).limit_denominator(1_000_000))],
         # One encoder thread: the frames are drawn meanwhile in this process, and x264's threads cost more CPU
-        # (a fifth, measured) for a clip this small.
-        output_params=[
-            "-f", "mp4", "-preset", "veryfast", "-tune", "animation", "-threads", "1", "-movflags", "+faststart",
-        ],
+        # (a fifth, measured) for a clip this small. "ultrafast" at the same quality (CRF): half the encoder's
+        # CPU of "veryfast" with "-tune animation", for files about 3.6x larger (2.3 MB for 196 frames at
+        # 640x480; benchmarks/instant.py).
+        output_params=["-f", "mp4", "-preset", "ultrafast", "-threads", "1", "-movflags", "+faststart"],
     )  # fmt: skip
     writer.send(None)
     try:

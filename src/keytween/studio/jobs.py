@@ -1,17 +1,20 @@
 """The studio's job queue: a bounded queue of model work run by one worker thread, with progress.
 
 Model work never runs on the web server's event loop: requests only enqueue a job and read its state,
-so pages stay responsive while the worker generates. One worker keeps the model single-threaded (the
-MotionGenerator is not meant to be shared between threads) and lets jobs from several users queue up fairly.
+so pages stay responsive while the worker generates. The worker starts jobs in the order they came
+(first in, first out). Generations (jobs submitted with `rows`) run together: each in a thread of its
+own, their network calls shared, one call per step for all of them (keytween.pipeline.batch), while the
+rows they put in a call stay within `batch_rows`; a job that would exceed it waits for room, and so do
+the jobs behind it. Other work (edits) runs alone, once the generations before it have finished.
 Each finished job is also written to a journal folder (`<id>.json`), so a client still finds its
 result by the job id after the server restarts.
 """
 
 from __future__ import annotations
 
+import collections
 import json
 import logging
-import queue
 import re
 import threading
 import time
@@ -23,6 +26,7 @@ from typing import Literal
 
 from keytween.errors import InputError
 from keytween.files import atomic_write_text
+from keytween.pipeline.batch import NetworkBatcher
 
 logger = logging.getLogger(__name__)
 JobState = Literal["queued", "running", "done", "failed"]
@@ -52,32 +56,42 @@ class Job:
     result_id: str | None = None
     created: float = field(default_factory=time.time)
     work: Work | None = field(default=None, repr=False)
+    rows: int | None = None  # network rows a step of it takes, when it may share network calls (a generation)
 
 
 class JobQueue:
-    """Jobs run one at a time, in order, by a single worker thread; at most `max_waiting` wait.
-    Finished jobs are recorded in `journal` (a folder) when one is given."""
+    """Jobs start in order; generations run together, sharing network calls of at most `batch_rows` rows,
+    other jobs alone; at most `max_waiting` wait. Finished jobs are recorded in `journal` (a folder) when
+    one is given."""
 
-    def __init__(self, max_waiting: int = 8, journal: Path | None = None) -> None:
+    def __init__(self, max_waiting: int = 8, journal: Path | None = None, batch_rows: int = 16) -> None:
         self.max_waiting = max_waiting
         self.journal = journal
+        self.batch_rows = batch_rows
+        self.batcher = NetworkBatcher(batch_rows)
+        self._room = threading.Condition()  # guards the two counts below, notified when a generation ends
+        self._running = 0  # generations running
+        self._running_rows = 0
         if journal is not None:
             journal.mkdir(parents=True, exist_ok=True)
-        self._waiting: queue.Queue[Job | None] = queue.Queue(maxsize=max_waiting)
+        self._waiting: collections.deque[Job | None] = collections.deque()  # None: stop
+        self._held = 0  # 1 while the worker holds the next job, waiting for room to start it (counts as waiting)
         self._jobs: dict[str, Job] = {}
         self._lock = threading.Lock()
+        self._arrived = threading.Condition(self._lock)  # notified when a job is queued
         self._finished = threading.Condition()  # notified each time a job finishes
         self._worker = threading.Thread(target=self._run, name="keytween-studio-worker", daemon=True)
         self._worker.start()
 
-    def submit(self, kind: str, work: Work) -> Job:
-        """Queue work; raise QueueFull when the queue is full."""
-        job = Job(uuid.uuid4().hex, kind, work=work)
+    def submit(self, kind: str, work: Work, rows: int | None = None) -> Job:
+        """Queue work; raise QueueFull when the queue is full. `rows`: the network rows a step of the work
+        takes, when its network calls may be shared with other jobs' (see the module)."""
+        job = Job(uuid.uuid4().hex, kind, work=work, rows=rows)
         with self._lock:
-            try:
-                self._waiting.put_nowait(job)
-            except queue.Full:
-                raise QueueFull(f"the job queue is full ({self.max_waiting} jobs waiting); try again later") from None
+            if self.waiting() >= self.max_waiting:
+                raise QueueFull(f"the job queue is full ({self.max_waiting} jobs waiting); try again later")
+            self._waiting.append(job)
+            self._arrived.notify()
             self._jobs[job.id] = job
             self._forget_old()
         return job
@@ -121,17 +135,19 @@ class JobQueue:
 
     def waiting(self) -> int:
         """How many jobs wait to start."""
-        return self._waiting.qsize()
+        return len(self._waiting) + self._held
 
     def close(self, timeout: float = 5.0) -> None:
-        """Stop the worker after the job it is running (jobs still waiting are dropped)."""
-        while True:
-            try:
-                self._waiting.get_nowait()
-            except queue.Empty:
-                break
-        self._waiting.put(None)
+        """Stop the worker after the jobs it is running (jobs still waiting are dropped)."""
+        with self._lock:
+            self._waiting.clear()
+            self._waiting.append(None)
+            self._arrived.notify()
+        deadline = time.monotonic() + timeout
         self._worker.join(timeout)
+        with self._room:
+            while self._running and deadline > time.monotonic():
+                self._room.wait(deadline - time.monotonic())
 
     def _forget_old(self) -> None:
         finished = [job for job in self._jobs.values() if job.state in ("done", "failed")]
@@ -140,26 +156,58 @@ class JobQueue:
 
     def _run(self) -> None:
         while True:
-            job = self._waiting.get()
-            if job is None:
-                return
+            with self._lock:
+                while not self._waiting:
+                    self._arrived.wait()
+                job = self._waiting.popleft()
+                if job is None:
+                    return
+                self._held = 1
+            with self._room:
+                if job.rows is None:  # alone: once the generations before it are over
+                    while self._running:
+                        self._room.wait()
+                else:  # with the running generations, if their rows leave room
+                    while self._running and self._running_rows + job.rows > self.batch_rows:
+                        self._room.wait()
+                    self._running += 1
+                    self._running_rows += job.rows
+                self._held = 0
             job.state = "running"
+            if job.rows is None:
+                self._execute(job)
+            else:
+                threading.Thread(
+                    target=self._execute_shared, args=(job,), name=f"keytween-job-{job.id[:8]}", daemon=True
+                ).start()
 
-            def report(fraction: float, job: Job = job) -> None:
-                job.progress = min(1.0, max(job.progress, float(fraction)))
+    def _execute_shared(self, job: Job) -> None:
+        """A generation in its own thread, its network calls shared with the other running generations'."""
+        try:
+            with self.batcher.member():
+                self._execute(job)
+        finally:
+            with self._room:
+                self._running -= 1
+                self._running_rows -= job.rows or 0
+                self._room.notify_all()
 
-            try:
-                assert job.work is not None
-                job.result_id = job.work(report)
-                job.progress = 1.0
-                job.state = "done"
-            except InputError as error:
-                job.error, job.state = str(error), "failed"
-            except Exception as error:  # a job's failure must never stop the worker
-                logger.exception("studio job %s failed", job.id)
-                job.error, job.state = f"internal error: {type(error).__name__}: {error}", "failed"
-            finally:
-                job.work = None
-                self._record(job)
-                with self._finished:
-                    self._finished.notify_all()
+    def _execute(self, job: Job) -> None:
+        def report(fraction: float, job: Job = job) -> None:
+            job.progress = min(1.0, max(job.progress, float(fraction)))
+
+        try:
+            assert job.work is not None
+            job.result_id = job.work(report)
+            job.progress = 1.0
+            job.state = "done"
+        except InputError as error:
+            job.error, job.state = str(error), "failed"
+        except Exception as error:  # a job's failure must never stop the worker
+            logger.exception("studio job %s failed", job.id)
+            job.error, job.state = f"internal error: {type(error).__name__}: {error}", "failed"
+        finally:
+            job.work = None
+            self._record(job)
+            with self._finished:
+                self._finished.notify_all()

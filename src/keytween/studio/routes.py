@@ -171,7 +171,8 @@ def generate(studio: StudioDep, request: GenerateRequest) -> JobOut:
         }
         return studio.store.save("generate", list(result.motions), keyframes, text, extra, result.info.misses)
 
-    return studio.submit("generate", work)
+    # Its network calls are shared with the other generations running (both guidance branches: 2 rows a sample).
+    return studio.submit("generate", work, rows=2 * request.samples)
 
 
 @job_routes.post("/api/edit", response_model=JobOut, status_code=202)

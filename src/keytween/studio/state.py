@@ -17,6 +17,8 @@ from keytween.studio.renders import MAX_WAITING_RENDERS, RENDER_WORKERS, RenderP
 from keytween.studio.schemas import MAX_SAMPLES, MAX_STEPS, JobOut
 from keytween.studio.store import MAX_UPLOAD_BYTES, Library, LibraryClip, ResultStore
 
+WARM_UP_FRAMES = 32  # the length of the motion Studio.warm generates
+
 
 @dataclass(frozen=True)
 class StudioLimits:
@@ -27,6 +29,7 @@ class StudioLimits:
     max_body_bytes: int = 4 * 1024 * 1024
     max_upload_bytes: int = MAX_UPLOAD_BYTES  # an upload's size after decompression (a .npz's arrays)
     max_queue: int = 8
+    batch_rows: int = 16  # network rows that concurrent generations may share in one call (studio.jobs)
     render_workers: int = RENDER_WORKERS  # processes drawing preview videos
     max_waiting_renders: int = MAX_WAITING_RENDERS  # videos that may wait for a worker; more get 429
     max_disk_bytes: int = 2 * 1024**3  # results and uploads together; the oldest are deleted above it
@@ -51,7 +54,7 @@ class Studio:
         self.limits = limits
         self.store = ResultStore(Path(results_dir))
         self.library = Library(library, self.store.root / "uploads", limits.max_upload_bytes)
-        self.jobs = JobQueue(limits.max_queue, self.store.root / "jobs")
+        self.jobs = JobQueue(limits.max_queue, self.store.root / "jobs", limits.batch_rows)
         self.renders = RenderPool(limits.render_workers, limits.max_waiting_renders)
         self._generator_factory = generator_factory
         self._model_lock = threading.Lock()
@@ -63,6 +66,18 @@ class Studio:
             if not self._loaded:
                 self._loaded.append(self._generator_factory())
             return self._loaded[0]
+
+    def warm(self) -> None:
+        """Make the Generator and run it once on a short motion (text encoder, network and solve loaded, their
+        first-call costs paid), so that the first job takes as long as the next; `keytween serve` calls this
+        in the background once it listens. Requests that need the model meanwhile wait for it."""
+        with self._model_lock:
+            if not self._loaded:
+                self._loaded.append(self._generator_factory())
+            model = self._loaded[0]
+            from keytween.sampling import SamplingConfig
+
+            model.generate("a person walks", length=WARM_UP_FRAMES, sampling=SamplingConfig(steps=1))
 
     def prune(self) -> None:
         """Delete results and uploads past their age or the disk quota."""
@@ -80,11 +95,11 @@ class Studio:
             result_id=job.result_id,
         )
 
-    def submit(self, kind: str, work: Callable[[Callable[[float], None]], str]) -> JobOut:
-        """Queue a job (429 when the queue is full)."""
+    def submit(self, kind: str, work: Callable[[Callable[[float], None]], str], rows: int | None = None) -> JobOut:
+        """Queue a job (429 when the queue is full); `rows`: see JobQueue.submit."""
         self.prune()
         try:
-            return self.job_out(self.jobs.submit(kind, work))
+            return self.job_out(self.jobs.submit(kind, work, rows))
         except QueueFull as error:
             raise HTTPException(429, str(error)) from None
 
