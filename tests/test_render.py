@@ -242,3 +242,18 @@ def test_a_still_grid_and_path_in_the_background_leave_every_frame_as_drawn_in_f
     monkeypatch.setattr(Panel, "freeze_static", lambda self: None)  # everything drawn at every frame
     full = frames()
     assert all(np.array_equal(a, b) for a, b in zip(fast, full, strict=True))
+
+
+def test_artists_with_nothing_to_show_are_skipped_without_changing_a_pixel(monkeypatch):
+    from matplotlib.lines import Line2D
+
+    from keytween.render.video import _build_renderer
+
+    motion = clip(frames=12, keyframe_frames=(6,))
+
+    def frames() -> list[np.ndarray]:
+        return list(_build_renderer([motion], 20.0, SIZE, ".mp4", None, "fixed", True, True).frames_iter())
+
+    fast = frames()
+    monkeypatch.setattr(Line2D, "get_xdata", lambda self, orig=True: [0.0])  # every line counts as drawn
+    assert all(np.array_equal(a, b) for a, b in zip(fast, frames(), strict=True))

@@ -232,8 +232,11 @@ class Panel:
         self.label.set_text(f"keyframe {int(keyframes.frames[hit])}")
 
     def draw(self, renderer: RendererBase) -> None:
-        """Draw the changing artists over the restored background, far to near."""
+        """Draw the changing artists over the restored background, far to near (those with nothing to show
+        this frame, e.g. the keyframe highlights between keyframes, skipped: they would draw no pixel)."""
         for artist in sorted(self.dynamic, key=lambda a: a.get_zorder()):
+            if isinstance(artist, Line2D) and not len(artist.get_xdata(orig=True)):
+                continue
             artist.draw(renderer)
 
 
