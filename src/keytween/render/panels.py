@@ -10,6 +10,7 @@ import numpy as np
 from matplotlib.artist import Artist
 from matplotlib.backend_bases import RendererBase
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.font_manager import FontProperties
 from matplotlib.lines import Line2D
@@ -74,7 +75,13 @@ class Panel:
             self.dynamic.append(artist)
             return artist
 
-        self.grid = line(color="#d4d4d4", lw=0.8 * scale, zorder=1)
+        # The ground grid as separate segments: rasterized one by one they cost half of one long path of
+        # crossing lines (the same look; crossings differ by a few levels in a few pixels).
+        self.grid = LineCollection(
+            [], colors="#d4d4d4", linewidths=0.8 * scale, capstyle="round", joinstyle="round", zorder=1, animated=True
+        )
+        self.axes.add_collection(self.grid, autolim=False)
+        self.dynamic.append(self.grid)
         self.path_all = line(color="#9aa5b1", lw=1.2 * scale, alpha=0.7, ls=(0, (2, 2)), zorder=2)
         self.path_past = line(color="#52606d", lw=1.6 * scale, alpha=0.8, zorder=2.1)
         self.shadow_wide = line(color="black", lw=3.0 * lw, alpha=0.06, zorder=3)
@@ -181,7 +188,8 @@ class Panel:
             if self.grid_radius > 0:
                 r = self.grid_radius
                 lines = grid_segments((target[0] - r, target[0] + r), (target[2] - r, target[2] + r))
-            self.grid.set_data(*self.projector.project_segments(*lines, target, distance).T)
+            ends = self.projector.project_segments(*lines, target, distance).reshape(-1, 3, 2)[:, :2]
+            self.grid.set_segments(ends[~np.isnan(ends).any(axis=(1, 2))])
         if self.show_trajectory:
             path = project(on_ground(scene.joints[: k + 1 if self.frozen else None, 0]))
             if not self.frozen:
@@ -236,6 +244,8 @@ class Panel:
         this frame, e.g. the keyframe highlights between keyframes, skipped: they would draw no pixel)."""
         for artist in sorted(self.dynamic, key=lambda a: a.get_zorder()):
             if isinstance(artist, Line2D) and not len(artist.get_xdata(orig=True)):
+                continue
+            if isinstance(artist, LineCollection) and not len(artist.get_segments()):
                 continue
             artist.draw(renderer)
 
