@@ -10,6 +10,7 @@ import numpy as np
 from matplotlib.artist import Artist
 from matplotlib.backend_bases import RendererBase
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.font_manager import FontProperties
 from matplotlib.lines import Line2D
@@ -58,6 +59,7 @@ class Panel:
         self.scene, self.projector = scene, projector
         self.show_trajectory, self.show_keyframes = show_trajectory, show_keyframes
         self.distance, self.grid_radius = 1.0, 0.0
+        self.frozen = False  # the grid and the whole path are in the background (freeze_static)
         self.grid_lines: tuple[np.ndarray, np.ndarray] = (np.zeros((0, 3)), np.zeros((0, 3)))
         self.axes = figure.add_axes(rect)
         self.axes.set_axis_off()
@@ -73,7 +75,13 @@ class Panel:
             self.dynamic.append(artist)
             return artist
 
-        self.grid = line(color="#d4d4d4", lw=0.8 * scale, zorder=1)
+        # The ground grid as separate segments: rasterized one by one they cost half of one long path of
+        # crossing lines (the same look; crossings differ by a few levels in a few pixels).
+        self.grid = LineCollection(
+            [], colors="#d4d4d4", linewidths=0.8 * scale, capstyle="round", joinstyle="round", zorder=1, animated=True
+        )
+        self.axes.add_collection(self.grid, autolim=False)
+        self.dynamic.append(self.grid)
         self.path_all = line(color="#9aa5b1", lw=1.2 * scale, alpha=0.7, ls=(0, (2, 2)), zorder=2)
         self.path_past = line(color="#52606d", lw=1.6 * scale, alpha=0.8, zorder=2.1)
         self.shadow_wide = line(color="black", lw=3.0 * lw, alpha=0.06, zorder=3)
@@ -149,6 +157,19 @@ class Panel:
                 (points[:, 2].min() - margin, points[:, 2].max() + margin),
             )
 
+    def freeze_static(self) -> None:
+        """Take the artists that never change over the video and lie under every one that does out of the
+        per-frame drawing, so that the background (drawn once) holds them: with a fixed camera, the ground
+        grid and the whole root path. The picture is the same; each frame draws less."""
+        if self.grid_radius > 0:  # a following camera: the grid and the path move every frame
+            return
+        self.update(0)
+        still = [self.grid] + ([self.path_all] if self.show_trajectory else [])
+        for artist in still:
+            artist.set_animated(False)
+            self.dynamic.remove(artist)
+        self.frozen = True
+
     def at_keyframe(self, frame: int) -> bool:
         """Whether the video frame shows one of this motion's keyframes (never past the motion's end)."""
         return self.show_keyframes and frame < len(self.scene.joints) and frame in self.scene.keyframe_at
@@ -162,14 +183,17 @@ class Panel:
         def project(points: np.ndarray) -> np.ndarray:
             return self.projector.project(points, target, distance)[0]
 
-        lines = self.grid_lines
-        if self.grid_radius > 0:
-            r = self.grid_radius
-            lines = grid_segments((target[0] - r, target[0] + r), (target[2] - r, target[2] + r))
-        self.grid.set_data(*self.projector.project_segments(*lines, target, distance).T)
+        if not self.frozen:
+            lines = self.grid_lines
+            if self.grid_radius > 0:
+                r = self.grid_radius
+                lines = grid_segments((target[0] - r, target[0] + r), (target[2] - r, target[2] + r))
+            ends = self.projector.project_segments(*lines, target, distance).reshape(-1, 3, 2)[:, :2]
+            self.grid.set_segments(ends[~np.isnan(ends).any(axis=(1, 2))])
         if self.show_trajectory:
-            path = project(on_ground(scene.joints[:, 0]))
-            self.path_all.set_data(*path.T)
+            path = project(on_ground(scene.joints[: k + 1 if self.frozen else None, 0]))
+            if not self.frozen:
+                self.path_all.set_data(*path.T)
             self.path_past.set_data(*path[: k + 1].T)
         pose = scene.joints[k]
         shadow = with_nan_row(project(on_ground(pose)))[BONE_INDEX].T
@@ -216,8 +240,13 @@ class Panel:
         self.label.set_text(f"keyframe {int(keyframes.frames[hit])}")
 
     def draw(self, renderer: RendererBase) -> None:
-        """Draw the changing artists over the restored background, far to near."""
+        """Draw the changing artists over the restored background, far to near (those with nothing to show
+        this frame, e.g. the keyframe highlights between keyframes, skipped: they would draw no pixel)."""
         for artist in sorted(self.dynamic, key=lambda a: a.get_zorder()):
+            if isinstance(artist, Line2D) and not len(artist.get_xdata(orig=True)):
+                continue
+            if isinstance(artist, LineCollection) and not len(artist.get_segments()):
+                continue
             artist.draw(renderer)
 
 
@@ -416,7 +445,9 @@ class FrameRenderer:
     def draw(self, k: int) -> np.ndarray:
         """Video frame k drawn on the canvas: its RGBA pixels (H, W, 4), a view valid until the next draw."""
         if self.background is None:
-            self.canvas.draw()  # the static parts, once: headings, captions, the timeline's track
+            for panel in self.panels:
+                panel.freeze_static()
+            self.canvas.draw()  # the static parts, once: headings, captions, the timeline's track, fixed grids
             self.background = self.canvas.copy_from_bbox(self.figure.bbox)
         self.canvas.restore_region(self.background)
         for panel in self.panels:
