@@ -24,6 +24,7 @@ from keytween.errors import CheckpointError, InputError
 from keytween.features import Normalizer
 from keytween.files import atomic_write_text, read_record, save_tensors
 from keytween.model import ModelConfig, MotionUNet
+from keytween.settings import FPS, check_fields, setting
 
 # Format 2 (issue #18) dropped the settings of failed experiments from config.json; format 1 configs are
 # read once they are shown not to use any of them (_upgrade_format_1).
@@ -168,8 +169,21 @@ def resolve(path: str | Path) -> Path:
     return found
 
 
+@dataclass(frozen=True)
+class SavedSettings:
+    """The settings of a checkpoint's config.json beside its model, diffusion and training configs."""
+
+    text_encoder: str = setting("minilm", "the text encoder the model reads captions with", max_length=1000)
+    fps: float = setting(20.0, FPS, help="frame rate of the model's motions")
+    step: int = setting(0, "optimizer steps the weights have had", low=0, high=10**12)
+
+    def __post_init__(self) -> None:
+        check_fields(self, "checkpoint")
+
+
 def read_config(folder: Path) -> dict:
-    """The checkpoint's config.json in the current format, checked for format and required keys."""
+    """The checkpoint's config.json in the current format, checked for format, required keys and the values
+    of the settings beside the configs (SavedSettings; the configs are checked as they are read)."""
     file = folder / CONFIG_FILE
     config = read_record(file, (1, FORMAT_VERSION), "checkpoint", CheckpointError)
     if config["format"] == 1:
@@ -177,7 +191,24 @@ def read_config(folder: Path) -> dict:
     for key in ("model", "diffusion", "text_encoder", "fps", "step"):
         if key not in config:
             raise CheckpointError(f"{file}: checkpoint config lacks '{key}'")
+    try:
+        SavedSettings(config["text_encoder"], config["fps"], config["step"])
+    except InputError as error:
+        raise CheckpointError(f"{file}: {error}") from None
     return config
+
+
+def check_model(path: str | Path) -> Path:
+    """The checkpoint folder of a model (resolve), its config.json read and every setting in it checked, without
+    reading the weights: a model named to a command is refused in one line before any work."""
+    folder = resolve(path)
+    config = read_config(folder)
+    for key, kind in (("model", ModelConfig), ("diffusion", DiffusionConfig)):
+        try:
+            kind.from_dict(config[key])
+        except (InputError, TypeError) as error:
+            raise CheckpointError(f"{folder / CONFIG_FILE}: bad {key} settings ({error})") from None
+    return folder
 
 
 # Experiments tried and retired (docs/model-card.md, "How we got here"), as format 1 configs stated them:

@@ -7,16 +7,22 @@ from dataclasses import asdict, fields
 from typing import Any, ClassVar, TypeVar
 
 from keytween.errors import InputError
+from keytween.settings import check_fields
 
 Config = TypeVar("Config", bound="JsonConfig")
 
 
 class JsonConfig:
     """A dataclass whose settings round-trip through a plain dict: to_dict() for JSON, from_dict() back,
-    refusing what is not an object and keys the class does not have (settings written by other code).
+    refusing what is not an object, keys the class does not have (settings written by other code) and values
+    of the wrong type or out of their bound (the fields' Settings, checked by __post_init__).
     KIND names the settings in those errors ("model", "training")."""
 
     KIND: ClassVar[str] = "config"
+
+    def __post_init__(self) -> None:
+        """Every field checked against its Setting (keytween.settings): type and bound, one line naming it."""
+        check_fields(self, self.KIND)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dict for JSON."""

@@ -22,7 +22,11 @@ import torch
 from keytween.config import JsonConfig
 from keytween.defaults import DEFAULT_SPACING
 from keytween.errors import InputError
+from keytween.limits import MAX_STEPS
 from keytween.sampling import TIMESTEP_SPACINGS
+from keytween.settings import setting
+
+BETA_SCHEDULES: tuple[str, ...] = ("squaredcos_cap_v2", "linear", "scaled_linear")
 
 
 @dataclass(frozen=True)
@@ -31,12 +35,11 @@ class DiffusionConfig(JsonConfig):
 
     KIND: ClassVar[str] = "diffusion"
 
-    num_train_timesteps: int = 1000
-    beta_schedule: str = "squaredcos_cap_v2"
-    prediction_type: str = "sample"  # what the scheduler is handed: always x0, the network's output
+    num_train_timesteps: int = setting(1000, "T, the training timesteps of the noise schedule", low=1, high=MAX_STEPS)
+    beta_schedule: str = setting("squaredcos_cap_v2", f"the noise schedule's betas: {', '.join(BETA_SCHEDULES)}")
+    prediction_type: str = setting("sample", "what the network predicts: sample (x0, the clean motion) is the one kind")
 
 
-BETA_SCHEDULES: tuple[str, ...] = ("squaredcos_cap_v2", "linear", "scaled_linear")
 # diffusers' defaults for the linear schedules and for the cosine schedule's largest beta.
 LINEAR_BETAS = (0.0001, 0.02)
 MAX_COSINE_BETA = 0.999

@@ -1,5 +1,6 @@
-"""Keyframe files: JSON in world space, validated against the JSON Schema shipped in the package; read
-into keytween.motion.Keyframes (the other keyframe modules: see keytween.keyframes' docstring).
+"""Keyframe files: JSON in world space, validated against the JSON Schema shipped in the package (made from
+the file's one definition, keytween.settings.keyframes); read into keytween.motion.Keyframes (the other keyframe
+modules: see keytween.keyframes' docstring).
 
     {"format": "keytween-keyframes/1", "fps": 20, "length": 120, "text": "...", "units": "m",
      "keyframes": [{"frame": 0, "joints": {"pelvis": [x, y, z], "left_wrist": [x, y, z]}, "facing_deg": 90}]}
@@ -22,7 +23,7 @@ import numpy as np
 
 from keytween.errors import InputError
 from keytween.files import read_json
-from keytween.limits import MAX_COORDINATE, MAX_FPS, MAX_FRAMES
+from keytween.limits import MAX_COORDINATE, MAX_FRAMES
 from keytween.motion import Keyframes, Motion
 from keytween.skeleton import (
     JOINT_NAMES,
@@ -99,14 +100,10 @@ def parse_keyframes(data: object, source: str = "<keyframes>") -> KeyframeFile:
     error = jsonschema.exceptions.best_match(jsonschema.Draft202012Validator(schema()).iter_errors(data))
     if error is not None:
         raise InputError(f"{source}: {_where(list(error.absolute_path))}: {error.message}")
-    if data.get("fps") is not None and data["fps"] > MAX_FPS:
-        raise InputError(f"{source}: fps {data['fps']:g} is over the limit of {MAX_FPS:g}")
     scale = UNITS[data.get("units", "m")]
     merged: dict[int, dict] = {}
     for i, entry in enumerate(data["keyframes"]):
         frame = int(entry["frame"])
-        if frame >= MAX_FRAMES:
-            raise InputError(f"{source}: keyframes[{i}]: frame {frame} is beyond the limit of {MAX_FRAMES:,} frames")
         slot = merged.setdefault(frame, {"joints": {}, "facing": None})
         for name, value in entry.get("joints", {}).items():
             position = np.asarray(value, dtype=np.float64) * scale
@@ -146,8 +143,6 @@ def parse_keyframes(data: object, source: str = "<keyframes>") -> KeyframeFile:
     keyframes = Keyframes(np.array(frames, np.int64), positions, mask, facing, facing_mask)
     length = data.get("length")
     if length is not None:
-        if length > MAX_FRAMES:
-            raise InputError(f"{source}: a length of {length} frames is over the limit of {MAX_FRAMES:,}")
         try:
             keyframes.check_length(int(length))
         except InputError as problem:

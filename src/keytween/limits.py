@@ -24,8 +24,8 @@ MAX_SEED = 2**63 - 1  # torch seeds are 64-bit
 MAX_IMAGE_PIXELS = 7680 * 4320  # a video frame: 8K
 MAX_FIXED_POINT_ITERS = 10  # an edit's fixed-point iterations per inversion step (the studio's limit too)
 MAX_BATCH_SIZE = 65_536  # training batch size
-MAX_SAMPLES = 1000  # samples of one generate command
-MAX_STEPS = 10_000  # DDIM steps
+MAX_SAMPLES = 64  # samples of one sampling run (one batch: 64 x 2 guidance branches of the network)
+MAX_STEPS = 1000  # DDIM steps of one run: at most one per training timestep of the noise schedule (T = 1000)
 MAX_COORDINATE = 10_000.0  # metres: a keyframe position's distance from the origin along any axis (10 km)
 MAX_BONE_LENGTH = 5.0  # metres: a skeleton measured from poses (a human's longest bone is under 0.6 m)
 MAX_CORPUS_CLIPS = 1_000_000  # clips of the built-in corpus (8,000 by default; its split table is made whole)

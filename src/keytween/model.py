@@ -17,7 +17,7 @@ starts as the model it came from.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import ClassVar
 
 import torch
@@ -27,6 +27,8 @@ from torch.nn import functional as F
 from keytween.config import JsonConfig
 from keytween.errors import InputError
 from keytween.features import FEATURE_DIM
+from keytween.limits import MAX_FRAMES
+from keytween.settings import setting
 
 
 @dataclass(frozen=True)
@@ -35,24 +37,36 @@ class ModelConfig(JsonConfig):
 
     KIND: ClassVar[str] = "model"
 
-    feature_dim: int = FEATURE_DIM
-    channels: int = 96  # U-Net width at full resolution
-    channel_mults: tuple[int, ...] = (1, 2, 2)  # one level per entry; time is halved between levels
-    blocks_per_level: int = 1
-    kernel_size: int = 5
-    keyframe_dim: int = 64  # D_k, the per-frame keyframe embedding
-    text_dim: int = 384  # width of the text encoder's token features
-    cond_dim: int = 128  # width of the global condition tokens (text tokens and keyframe token)
-    heads: int = 4
-    keyframe_layers: int = 2
-    max_frames: int = 320
-    local_guidance: bool = True
-    global_guidance: bool = True
-    attention_levels: tuple[int, ...] = field(default=(1, 2))  # levels with cross-attention
+    feature_dim: int = setting(FEATURE_DIM, "motion features per frame (HumanML3D's)", low=1, high=4096)
+    channels: int = setting(96, "U-Net width at full resolution", low=1, high=4096)
+    channel_mults: tuple[int, ...] = setting(
+        (1, 2, 2), "width of each level over channels; time is halved between levels", low=1, high=64, max_length=8
+    )
+    blocks_per_level: int = setting(1, "residual blocks per level", low=1, high=64)
+    kernel_size: int = setting(5, "frames each convolution sees (odd)", low=1, high=63)
+    keyframe_dim: int = setting(64, "D_k, the per-frame keyframe embedding", low=1, high=4096)
+    text_dim: int = setting(384, "width of the text encoder's token features", low=1, high=4096)
+    cond_dim: int = setting(128, "width of the global condition tokens (text tokens and keyframe token)", low=1,
+                            high=4096)  # fmt: skip
+    heads: int = setting(4, "attention heads (they divide cond_dim and each attending level's width)", low=1, high=64)
+    keyframe_layers: int = setting(2, "Transformer layers over the keyframes", low=1, high=64)
+    max_frames: int = setting(320, "longest motion the model makes", low=2, high=MAX_FRAMES, unit="frames")
+    local_guidance: bool = setting(True, "frame-wise keyframe input (off: the ablation)")
+    global_guidance: bool = setting(True, "keyframe Transformer token (off: the ablation)")
+    attention_levels: tuple[int, ...] = setting((1, 2), "levels with cross-attention", low=0, high=63, max_length=64)
     # Condition on (and add a learned share of) the keys' per-channel linear interpolation: see the module.
-    interpolation: bool = False
+    interpolation: bool = setting(False, "condition on the keys' interpolation and add a learned share of it")
 
     def __post_init__(self) -> None:
+        super().__post_init__()
+        if not self.channel_mults:
+            raise InputError("the model needs at least one level (channel_mults)")
+        if self.kernel_size % 2 == 0:
+            raise InputError(f"the kernel size must be odd (it keeps the frames), got {self.kernel_size}")
+        widths = [self.cond_dim] + [self.channels * self.channel_mults[level] for level in self.attention_levels
+                                    if level < len(self.channel_mults)]  # fmt: skip
+        if any(width % self.heads for width in widths):
+            raise InputError(f"{self.heads} heads do not divide the attention widths {widths}")
         if self.interpolation and not self.local_guidance:
             raise InputError("interpolation needs local guidance (it enters the frame-wise keyframe input)")
         if any(level >= len(self.channel_mults) for level in self.attention_levels):

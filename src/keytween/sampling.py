@@ -6,11 +6,12 @@ Importing this needs no torch (the CLI builds its options from it before anythin
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import asdict, dataclass, replace
 
 from keytween.defaults import DEFAULT_SPACING, DEFAULT_STEPS, EDIT_GUIDANCE, GENERATE_GUIDANCE
 from keytween.errors import InputError
+from keytween.limits import MAX_STEPS
+from keytween.settings import check_fields, setting
 
 # The weightings trajectory refinement spreads a root keyframe's end-point error with: by each frame's root
 # speed (the paper's velocity ratio: still frames stay still) or evenly (the ablation).
@@ -84,39 +85,49 @@ TIMESTEP_SPACINGS: tuple[str, ...] = ("leading", "trailing")
 
 @dataclass(frozen=True)
 class SamplingConfig:
-    """The settings of one sampling run (generation, or an edit's inversion and sampling).
+    """The settings of one sampling run (generation, or an edit's inversion and sampling); each field's help
+    and bound is its Setting (keytween.settings), which the CLI's options and the studio's requests read.
 
-    steps: DDIM steps (an edit inverts and samples with as many). guidance_scale: classifier-free guidance
-    weight; None takes the job's default (GENERATE_GUIDANCE to generate, EDIT_GUIDANCE to edit: 1.0 is the
-    conditional model alone, so inversion and sampling agree). refinement: how keyframes are enforced (a
-    RefinementMode, or its name: REFINEMENT_MODES). refine_fraction: trajectory refinement runs in this last
-    part of the steps (at least one). timestep_spacing: TIMESTEP_SPACINGS. falloff (seconds): each
-    keyframe's correction is spread to the frames within this time of it, in the modes that impute; 0:
-    imputation alone."""
+    guidance_scale None takes the job's default (GENERATE_GUIDANCE to generate, EDIT_GUIDANCE to edit: 1.0 is
+    the conditional model alone, so inversion and sampling agree). refinement is a RefinementMode, or its name."""
 
-    steps: int = DEFAULT_STEPS
-    guidance_scale: float | None = None
-    refinement: RefinementMode = RefinementMode.parse("velocity-ratio")
-    refine_fraction: float = 0.2
-    timestep_spacing: str = DEFAULT_SPACING
-    falloff: float = 0.5
+    steps: int = setting(
+        DEFAULT_STEPS, "DDIM steps (an edit inverts and samples with as many)", low=1, high=MAX_STEPS, unit="steps"
+    )
+    guidance_scale: float | None = setting(
+        None,
+        "classifier-free guidance weight",
+        low=0,
+        high=100,
+        absent=f"{GENERATE_GUIDANCE:g} to generate, {EDIT_GUIDANCE:g} to edit (the conditional model alone)",
+    )
+    refinement: RefinementMode = setting(
+        RefinementMode.parse("velocity-ratio"),
+        "keyframe enforcement: velocity-ratio trajectory refinement + imputation; uniform: the same with uniform "
+        "weights; imputation: imputation alone; trajectory-*: the trajectory refinement alone; gradient: "
+        "OmniControl-style soft guidance; none: the model alone",
+        choices=REFINEMENT_MODES,
+    )
+    refine_fraction: float = setting(
+        0.2, "the last part of the steps in which trajectory refinement runs (at least one step)", low=0, high=1
+    )
+    timestep_spacing: str = setting(
+        DEFAULT_SPACING,
+        "where the steps lie: trailing starts from pure noise; leading at T - T/steps",
+        choices=TIMESTEP_SPACINGS,
+    )
+    falloff: float = setting(
+        0.5,
+        "seconds around each keyframe over which its correction is spread, in the modes that impute (0: the "
+        "keyframe's frame alone)",
+        low=0,
+        high=60,
+        unit="s",
+    )
 
     def __post_init__(self) -> None:
-        if isinstance(self.steps, bool) or not isinstance(self.steps, numbers.Integral) or self.steps < 1:
-            raise InputError(f"the number of steps must be a whole number >= 1, got {self.steps!r}")
-        object.__setattr__(self, "steps", int(self.steps))
-        if self.guidance_scale is not None and not (_finite(self.guidance_scale) and self.guidance_scale >= 0):
-            raise InputError(f"the guidance scale must be a finite number >= 0, got {self.guidance_scale!r}")
         object.__setattr__(self, "refinement", RefinementMode.parse(self.refinement))
-        if not (_finite(self.refine_fraction) and 0 <= self.refine_fraction <= 1):
-            raise InputError(f"the refine fraction must be in [0, 1], got {self.refine_fraction!r}")
-        if self.timestep_spacing not in TIMESTEP_SPACINGS:
-            raise InputError(f"unknown timestep spacing '{self.timestep_spacing}'; use {', '.join(TIMESTEP_SPACINGS)}")
-        if not (_finite(self.falloff) and self.falloff >= 0):
-            raise InputError(f"the falloff must be a finite number of seconds >= 0, got {self.falloff!r}")
-        for name in ("guidance_scale", "refine_fraction", "falloff"):
-            if getattr(self, name) is not None:
-                object.__setattr__(self, name, float(getattr(self, name)))
+        check_fields(self)
 
     @classmethod
     def preset(cls, name: str, **changes) -> SamplingConfig:
@@ -138,11 +149,6 @@ class SamplingConfig:
     def to_dict(self) -> dict:
         """Plain dict for JSON (report.json, the studio's results): the refinement by its name."""
         return {**asdict(self), "refinement": self.refinement.name}
-
-
-def _finite(value: object) -> bool:
-    """A real number (not a bool) that is finite."""
-    return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
 
 
 # Named sampling settings (keytween generate --preset). "fast" takes 10 DDIM steps from t = 999 (trailing

@@ -40,8 +40,11 @@ from keytween.diffusion import DiffusionConfig, NoiseSchedule
 from keytween.distributed import Distributed
 from keytween.errors import CheckpointError, InputError
 from keytween.features import FEATURE_DIM, Normalizer
+from keytween.limits import MAX_BATCH_SIZE, MAX_FRAMES
 from keytween.model import Conditions, ModelConfig, MotionUNet
+from keytween.settings import FPS, SEED, setting
 from keytween.text import CachedTextEncoder, TextEmbedding, load_text_encoder, text_cache_file
+from keytween.units import BVH_PRESETS
 
 logger = logging.getLogger(__name__)
 METRICS_FILE = "metrics.jsonl"
@@ -54,49 +57,58 @@ class TrainConfig(JsonConfig):
 
     KIND: ClassVar[str] = "training"
 
-    # Data sources ('builtin', 'humanml3d:PATH', 'bvh:PATH', each optionally '@WEIGHT'; data.sources).
-    data: tuple[str, ...] = ("builtin",)
+    data: tuple[str, ...] = setting(
+        ("builtin",),
+        "data sources: 'builtin', 'humanml3d:PATH', 'bvh:PATH', each optionally '@WEIGHT' (keytween.data.sources); "
+        "mixed, each drawn with probability weight / sum of weights",
+        max_length=100,
+    )
     # How BVH folders' joints map onto keytween's (keytween.bvh.BvhOptions): None detects a preset.
-    bvh_preset: str | None = None
-    bvh_mapping: str | None = None
-    bvh_scale: float | None = None
-    # A model (folder or checkpoint) whose weights, normalizer and settings the run starts from.
-    init_from: str | None = None
-    steps: int = 6000
-    batch_size: int = 32
-    learning_rate: float = 4e-4
-    warmup_steps: int = 200
-    min_lr_ratio: float = 0.1
-    weight_decay: float = 0.01
-    ema_decay: float = 0.999
+    bvh_preset: str | None = setting(None, "joint-name preset of BVH folders", choices=BVH_PRESETS,
+                                      absent="detected from the names")  # fmt: skip
+    bvh_mapping: str | None = setting(None, "a JSON file mapping keytween's joints to the BVH folders' names")
+    bvh_scale: float | None = setting(None, "metres per BVH unit", absent="the preset's", low=0, low_open=True,
+                                      high=1000)  # fmt: skip
+    init_from: str | None = setting(None, "a model whose weights, normalizer and settings the run starts from")
+    steps: int = setting(6000, "total optimizer steps", low=1, high=100_000_000, unit="steps")
+    batch_size: int = setting(32, "clips per step and process", low=1, high=MAX_BATCH_SIZE)
+    learning_rate: float = setting(4e-4, "peak learning rate", low=0, low_open=True, high=1, option="--lr")
+    warmup_steps: int = setting(200, "learning-rate warm-up steps", low=0, high=100_000_000, unit="steps")
+    min_lr_ratio: float = setting(0.1, "the learning rate's floor at the end of the cosine, over the peak", low=0,
+                                  high=1)  # fmt: skip
+    weight_decay: float = setting(0.01, "AdamW's weight decay", low=0, high=1)
     # The EMA's decay after n updates is min(ema_decay, (1 + n) / (10 + n)) (diffusers' EMAModel warm-up),
     # so a short run exports trained weights instead of mostly its initial ones.
-    ema_warmup: bool = True
-    grad_clip: float = 1.0
-    max_frames: int = 196
-    text_drop: float = 0.1
-    keyframe_drop: float = 0.1
-    seed: int = 0
-    checkpoint_every: int = 250
-    val_every: int = 250
-    val_batches: int = 4
-    log_every: int = 10
-    keep_checkpoints: int = 2
-    text_encoder: str = "minilm"
-    fps: float = 20.0
-    # Weight of the velocity term (MDM's L_vel, in normalized feature space): the masked MSE of the
-    # frame-to-frame differences of x̂0 against those of x0. It penalizes the per-frame errors that
-    # show as jitter and foot sliding more than the slow ones.
-    velocity_weight: float = 1.0
+    ema_decay: float = setting(0.999, "decay of the exported EMA weights", low=0, high=1, high_open=True)
+    ema_warmup: bool = setting(True, "warm the EMA up as min(decay, (1 + n) / (10 + n)) after n steps")
+    grad_clip: float = setting(1.0, "largest gradient norm", low=0, low_open=True, high=1e6)
+    max_frames: int = setting(196, "longest training clip", low=2, high=MAX_FRAMES, unit="frames")
+    text_drop: float = setting(0.1, "share of clips trained without their text (classifier-free guidance)", low=0,
+                               high=1)  # fmt: skip
+    keyframe_drop: float = setting(0.1, "share of clips trained without keyframes", low=0, high=1)
+    seed: int = setting(0, SEED)
+    checkpoint_every: int = setting(250, "steps between checkpoints", low=1, high=100_000_000, unit="steps")
+    val_every: int = setting(250, "steps between validation losses", low=1, high=100_000_000, unit="steps")
+    val_batches: int = setting(4, "batches of each validation loss", low=0, high=100_000)
+    log_every: int = setting(10, "steps between logged losses", low=1, high=100_000_000, unit="steps")
+    keep_checkpoints: int = setting(2, "checkpoints kept in the run folder", low=1, high=100_000)
+    text_encoder: str = setting("minilm", "text encoder: minilm (shipped) or clip (from disk)", max_length=1000)
+    fps: float = setting(20.0, FPS, help="frame rate the model is trained at")
+    # The velocity term is MDM's L_vel, in normalized feature space: the masked MSE of the frame-to-frame
+    # differences of x̂0 against those of x0. It penalizes the per-frame errors that show as jitter and foot
+    # sliding more than the slow ones.
+    velocity_weight: float = setting(1.0, "weight of the velocity loss term", low=0, high=1e6)
     # Per-channel loss weights (normalized to mean 1 over the 263 channels). The root's world channels
     # (yaw, x, z, height) are 4 of 263, so unweighted they are ~1 % of the loss, yet they decide the
     # world path and foot sliding (the first model's root x, z were 127 cm off at t = 0 as at t = 400;
     # the weight alone did not make a network read them, docs/model-card.md). The rotation and velocity
     # channels (192 of 263) are never read when decoding joints, so they count less.
-    root_weight: float = 10.0
-    auxiliary_weight: float = 0.5
-    # The interpolation pathway's learning rate as a multiple of the others' (it starts at zero: model card).
-    interpolation_lr_scale: float = 1.0
+    root_weight: float = setting(10.0, "loss weight of the root's world channels", low=0, high=1e6)
+    auxiliary_weight: float = setting(0.5, "loss weight of the rotation and velocity channels", low=0, high=1e6)
+    # The interpolation pathway starts at zero (model card).
+    interpolation_lr_scale: float = setting(
+        1.0, "the interpolation pathway's learning rate as a multiple of the others'", low=0, high=1e4
+    )
 
     @classmethod
     def _values(cls, values: dict) -> dict:

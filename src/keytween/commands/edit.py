@@ -16,8 +16,9 @@ from keytween.commands.generate import (
     solve_options,
     solve_report,
 )
-from keytween.defaults import DEFAULT_EDIT_MODE, DEFAULT_WINDOW, EDIT_MODES
 from keytween.sampling import SamplingConfig
+from keytween.settings.options import add_option, check_options
+from keytween.settings.run import EditSettings, GenerateSettings
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -36,28 +37,14 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--lock", action="append", default=[], metavar="A:B", help="keep frames [A, B) exactly (repeatable)"
     )
-    parser.add_argument("--text", help="prompt (default: the motion's own text)")
+    add_option(parser, GenerateSettings, "text", note="default: the motion's own text")
     parser.add_argument(
         "--text-range",
         metavar="A:B",
         help="frames [A, B) where a new --text applies (default: the whole clip; the others stay as they were)",
     )
-    parser.add_argument(
-        "--mode",
-        choices=EDIT_MODES,
-        default=DEFAULT_EDIT_MODE,
-        help="local (default): the skeleton solve bends the source to changed keys, the network re-samples "
-        "only where a new text applies; resample: the network re-samples around changed keys too; "
-        "inversion: the paper's whole-clip DDIM inversion (every frame may change)",
-    )
-    parser.add_argument(
-        "--window",
-        type=float,
-        default=DEFAULT_WINDOW,
-        metavar="SECONDS",
-        help=f"how far either side of a changed key the motion may change (default {DEFAULT_WINDOW:g} s; local "
-        "and resample modes)",
-    )
+    add_option(parser, EditSettings, "mode")
+    add_option(parser, EditSettings, "window")
     parser.add_argument(
         "--drop-key",
         action="append",
@@ -65,15 +52,9 @@ def register(commands: argparse._SubParsersAction) -> None:
         metavar="FRAME",
         help="remove the source's keyframe at FRAME (repeatable; 'all': every one); the others are kept",
     )
-    parser.add_argument("--steps", type=int, help=f"inversion and sampling steps (default {SamplingConfig().steps})")
-    parser.add_argument("--fixed-point-iters", type=int, default=3, help="fixed-point iterations per step")
-    parser.add_argument(
-        "--falloff",
-        type=float,
-        metavar="SECONDS",
-        help="how far around each new keyframe the motion bends towards it (default "
-        f"{SamplingConfig().falloff:g} s; 0: only the keyframe's frame)",
-    )
+    add_option(parser, SamplingConfig, "steps", default=None)
+    add_option(parser, EditSettings, "fixed_point_iters")
+    add_option(parser, SamplingConfig, "falloff", default=None)
     parser.add_argument(
         "--no-correction",
         action="store_true",
@@ -124,7 +105,6 @@ def run(args: argparse.Namespace) -> int:
 
     from keytween.errors import InputError
     from keytween.keyframe_file import load_keyframes
-    from keytween.limits import MAX_FIXED_POINT_ITERS, check_float, check_int
     from keytween.metrics import keyframe_error
     from keytween.motion import Keyframes
     from keytween.outputs import check_folder, print_warnings, sample_line, write_results
@@ -132,10 +112,8 @@ def run(args: argparse.Namespace) -> int:
 
     folder = check_folder(args.out, args.force)
     check_sampling_arguments(args)
-    check_int(args.fixed_point_iters, "--fixed-point-iters", 1, MAX_FIXED_POINT_ITERS)
-    if args.falloff is not None:
-        check_float(args.falloff, "--falloff", 0, 60)
-    check_float(args.window, "--window", 0, 60)
+    check_options(args, EditSettings, ("fixed_point_iters", "window"))
+    check_options(args, SamplingConfig, ("falloff",))
     sampling = sampling_config(args)
     locked = [parse_lock(text) for text in args.lock]
     text_range = parse_lock(args.text_range, "--text-range") if args.text_range else None

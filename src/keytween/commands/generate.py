@@ -6,7 +6,9 @@ import argparse
 import sys
 
 from keytween.commands.bvh_args import add_bvh_arguments, bvh_kwargs
-from keytween.sampling import PRESETS, REFINEMENT_MODES, SamplingConfig
+from keytween.sampling import PRESETS, SamplingConfig
+from keytween.settings.options import add_option, check_options
+from keytween.settings.run import GenerateSettings
 
 
 def add_sampling_arguments(parser: argparse.ArgumentParser) -> None:
@@ -26,21 +28,8 @@ def add_sampling_arguments(parser: argparse.ArgumentParser) -> None:
         help="the network's arithmetic: bfloat16 autocast is faster for many samples on CPUs with AMX and "
         "moves joints by a few cm (keyframes are still met exactly); default float32",
     )
-    default = SamplingConfig()
-    parser.add_argument(
-        "--guidance-scale",
-        type=float,
-        help="classifier-free guidance weight (default "
-        f"{default.guidance():g} to generate, {default.guidance(editing=True):g} to edit)",
-    )
-    parser.add_argument(
-        "--refinement",
-        choices=REFINEMENT_MODES,
-        default=default.refinement.name,
-        help=f"keyframe enforcement (default {default.refinement.name}: velocity-ratio trajectory refinement + "
-        "imputation; uniform: the same with uniform weights; imputation: imputation alone; trajectory-*: the "
-        "trajectory refinement alone; gradient: OmniControl-style soft guidance; none: the model alone)",
-    )
+    add_option(parser, SamplingConfig, "guidance_scale", default=None)
+    add_option(parser, SamplingConfig, "refinement")
     parser.add_argument("--out", required=True, help="output folder (refused if it exists and is not empty)")
     parser.add_argument(
         "--force", action="store_true", help="replace an earlier output folder (one holding only what keytween writes)"
@@ -132,15 +121,15 @@ def register(commands: argparse._SubParsersAction) -> None:
         help="generate motions from text and keyframes (NPZ, BVH, MP4, report.json)",
         description="Generate motions that follow the text and pass exactly through every keyframe.",
     )
-    parser.add_argument("--text", help="what the character does (default: the keyframe file's text)")
+    add_option(parser, GenerateSettings, "text")
     source = parser.add_mutually_exclusive_group()
     source.add_argument("--keyframes", metavar="K.json", help="keyframe file (world space, see the JSON schema)")
     source.add_argument("--keyframes-from", metavar="MOTION", help="take keyframes from a .npz/.bvh/.npy motion")
     parser.add_argument("--frames", help="with --keyframes-from: frames to take, e.g. 0,30,60,119 or 0:120:30")
     parser.add_argument("--joints", help="with --keyframes-from: joints to pin, e.g. pelvis,left_wrist (default all)")
-    parser.add_argument("--length", type=int, help="frames to generate (default: the keyframe file's length)")
-    parser.add_argument("--samples", type=int, default=1, help="how many motions (default 1)")
-    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    add_option(parser, GenerateSettings, "length")
+    add_option(parser, GenerateSettings, "samples")
+    add_option(parser, GenerateSettings, "seed")
     parser.add_argument(
         "--preset",
         choices=tuple(PRESETS),
@@ -148,10 +137,12 @@ def register(commands: argparse._SubParsersAction) -> None:
         help=f"sampling settings: default ({PRESETS['default'].steps} DDIM steps) or fast ({PRESETS['fast'].steps} "
         "steps from pure noise, trailing spacing; keyframes still met exactly)",
     )
-    parser.add_argument(
-        "--steps",
-        type=int,
-        help=f"DDIM steps (default: the preset's, {PRESETS['default'].steps} or {PRESETS['fast'].steps})",
+    add_option(
+        parser,
+        SamplingConfig,
+        "steps",
+        default=None,
+        note=f"default: the preset's, {PRESETS['default'].steps} or {PRESETS['fast'].steps}",
     )
     parser.add_argument(
         "--plot-refinement",
@@ -193,18 +184,12 @@ def load_source_motion(path: str, args: argparse.Namespace, frames_note: str):
 
 
 def check_sampling_arguments(args: argparse.Namespace) -> None:
-    """The options generate and edit share, checked against keytween.limits before anything loads."""
-    from keytween.limits import MAX_SAMPLES, MAX_SEED, MAX_STEPS, check_device, check_float, check_int
+    """The options generate and edit share, checked against their settings' bounds before anything loads."""
+    from keytween.limits import check_device
 
     check_device(args.device)
-    if getattr(args, "samples", None) is not None:
-        check_int(args.samples, "--samples", 1, MAX_SAMPLES)
-    if getattr(args, "seed", None) is not None:
-        check_int(args.seed, "--seed", 0, MAX_SEED)
-    if args.steps is not None:
-        check_int(args.steps, "--steps", 1, MAX_STEPS)
-    if args.guidance_scale is not None:
-        check_float(args.guidance_scale, "--guidance-scale", 0, 100)
+    check_options(args, GenerateSettings, ("text", "length", "samples", "seed"))
+    check_options(args, SamplingConfig, ("steps", "guidance_scale"))
 
 
 def load_generator(args: argparse.Namespace):
@@ -282,15 +267,12 @@ def _stated_keyframes(args: argparse.Namespace):
 def run(args: argparse.Namespace) -> int:
     """Generate as asked and write the results."""
     from keytween.errors import InputError
-    from keytween.limits import MAX_FRAMES, check_int
     from keytween.outputs import check_folder, print_warnings, sample_line, write_results
     from keytween.solve import choose_skeleton
 
     folder = check_folder(args.out, args.force)
     check_sampling_arguments(args)
     sampling = sampling_config(args)
-    if args.length is not None:
-        check_int(args.length, "--length", 2, MAX_FRAMES)
     keyframes, length, text = _stated_keyframes(args)
     if not text:
         raise InputError("give --text (or a keyframe file with a 'text')")

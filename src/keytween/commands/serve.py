@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import argparse
 
+from keytween.settings.options import add_option, check_options
+from keytween.settings.run import ServeSettings
+
 
 def register(commands: argparse._SubParsersAction) -> None:
     """Add the serve subcommand."""
@@ -14,20 +17,15 @@ def register(commands: argparse._SubParsersAction) -> None:
         "taken from library motions or loaded from JSON, a dope sheet with undo, generation with progress, a 3D "
         "viewer, editing and downloads. The HTTP API is documented at /docs (offline), its spec at /openapi.json.",
     )
-    parser.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine)")
-    parser.add_argument("--port", type=int, default=8000, help="port (default 8000)")
+    add_option(parser, ServeSettings, "host")
+    add_option(parser, ServeSettings, "port")
     parser.add_argument(
         "--model",
         help="model folder, checkpoint or run folder, or a shipped model: default, procedural (default: default)",
     )
     parser.add_argument("--device", default="cpu", help="torch device (default cpu)")
-    parser.add_argument(
-        "--results",
-        default="studio-results",
-        metavar="DIR",
-        help="folder for results and uploads (default ./studio-results)",
-    )
-    parser.add_argument("--queue", type=int, default=8, help="most jobs that may wait (default 8)")
+    add_option(parser, ServeSettings, "results", metavar="DIR")
+    add_option(parser, ServeSettings, "queue")
     parser.add_argument(
         "--allow-host",
         action="append",
@@ -36,20 +34,8 @@ def register(commands: argparse._SubParsersAction) -> None:
         help="a host name the studio also answers to (repeatable), e.g. this machine's name when "
         "--host 0.0.0.0; requests naming any other Host are refused (DNS rebinding)",
     )
-    parser.add_argument(
-        "--quota-mb",
-        type=float,
-        default=2048,
-        metavar="MB",
-        help="most disk the results and uploads may use; the oldest are deleted above it (default 2048)",
-    )
-    parser.add_argument(
-        "--keep-days",
-        type=float,
-        default=30,
-        metavar="DAYS",
-        help="results and uploads older than this are deleted; 0 keeps them (default 30)",
-    )
+    add_option(parser, ServeSettings, "quota_mb")
+    add_option(parser, ServeSettings, "keep_days")
     parser.set_defaults(handler=run)
 
 
@@ -77,18 +63,17 @@ def run(args: argparse.Namespace) -> int:
 
     from keytween.commands.generate import load_generator
     from keytween.errors import InputError
-    from keytween.limits import check_device, check_float, check_int
+    from keytween.limits import check_device
     from keytween.outputs import check_writable_folder
     from keytween.studio.app import StudioLimits, create_app
 
-    check_int(args.port, "--port", 1, 65535)
-    check_int(args.queue, "--queue", 1, 1000)
-    quota = check_float(args.quota_mb, "--quota-mb", 0, None, low_open=True)
-    keep_days = check_float(args.keep_days, "--keep-days", 0)
+    check_options(args, ServeSettings, ("port", "queue", "quota_mb", "keep_days"))
     check_device(args.device)
     check_writable_folder(args.results, "--results")
     check_address(args.host, args.port)
-    limits = StudioLimits(max_queue=args.queue, max_disk_bytes=int(quota * 1024 * 1024), max_age_days=keep_days)
+    limits = StudioLimits(
+        max_queue=args.queue, max_disk_bytes=int(args.quota_mb * 1024 * 1024), max_age_days=args.keep_days
+    )
     try:
         app = create_app(
             lambda: load_generator(args), args.results, limits, host=args.host, allow_hosts=tuple(args.allow_host)

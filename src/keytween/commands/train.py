@@ -7,6 +7,7 @@ from pathlib import Path
 
 from keytween.commands.bvh_args import add_bvh_arguments
 from keytween.errors import InputError
+from keytween.settings.options import add_option, check_options
 from keytween.units import scale_of
 
 
@@ -14,6 +15,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     """Add the train subcommand."""
     from keytween.data.sources import SOURCE_HELP
     from keytween.model import MODEL_SIZES
+    from keytween.training import TrainConfig
 
     parser = commands.add_parser(
         "train",
@@ -32,10 +34,8 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--out", required=True, metavar="RUN_DIR", help="run folder (checkpoints, logs, TensorBoard)")
     parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default cpu)")
     parser.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR from its last checkpoint")
-    parser.add_argument("--steps", type=int, help="total optimizer steps (default 6000)")
-    parser.add_argument("--batch-size", type=int, help="clips per step and process (default 32)")
-    parser.add_argument("--lr", type=float, help="peak learning rate (default 4e-4)")
-    parser.add_argument("--seed", type=int, help="seed of every random choice (default 0)")
+    for name in ("steps", "batch_size", "learning_rate", "seed"):
+        add_option(parser, TrainConfig, name, default=None)
     parser.add_argument(
         "--size",
         choices=tuple(MODEL_SIZES),
@@ -50,23 +50,10 @@ def register(commands: argparse._SubParsersAction) -> None:
         help="condition on the keys' interpolation and add a learned share of it to the output (with --init-from: "
         "added to the initial model, starting at zero)",
     )
-    parser.add_argument(
-        "--interpolation-lr-scale",
-        type=float,
-        help="the interpolation pathway's learning rate as a multiple of --lr (default 1)",
-    )
-    parser.add_argument("--checkpoint-every", type=int, help="steps between checkpoints (default 250)")
-    parser.add_argument("--val-every", type=int, help="steps between validation losses (default 250)")
+    add_option(parser, TrainConfig, "interpolation_lr_scale", default=None)
     parser.add_argument("--time-limit", type=float, metavar="MINUTES", help="stop (with a checkpoint) after this long")
-    parser.add_argument("--velocity-weight", type=float, help="weight of the velocity loss term (default 1.0)")
-    parser.add_argument("--keep-checkpoints", type=int, help="checkpoints kept in RUN_DIR (default 2)")
-    parser.add_argument(
-        "--ema-decay",
-        type=float,
-        help="decay of the exported EMA weights (default 0.999; it warms "
-        "up as min(decay, (1 + n) / (10 + n)) after n steps)",
-    )
-    parser.add_argument("--warmup-steps", type=int, help="learning-rate warm-up steps (default 200)")
+    for name in ("checkpoint_every", "val_every", "velocity_weight", "keep_checkpoints", "ema_decay", "warmup_steps"):
+        add_option(parser, TrainConfig, name, default=None)
     parser.add_argument(
         "--init-from",
         metavar="MODEL",
@@ -95,9 +82,7 @@ def _check_resume_settings(run_dir: Path, overrides: dict, model_config) -> None
             return stored == list(value)
         return stored == value
 
-    differing = [
-        f"--{key.replace('_', '-')}" for key, value in overrides.items() if key != "steps" and not same(key, value)
-    ]
+    differing = [_option(key) for key, value in overrides.items() if key != "steps" and not same(key, value)]
     from keytween.model import ModelConfig
 
     if not saved["train"].get("init_from") and ModelConfig.from_dict(saved["model"]) != model_config:
@@ -119,8 +104,8 @@ def run(args: argparse.Namespace) -> int:
         from keytween.pipeline import default_model_path
 
         init_from = str(default_model_path())
+    _check_arguments(args, init_from)
     overrides = _overrides(args, init_from)
-    _check_arguments(args, overrides, init_from)
     config = TrainConfig(**overrides)
     model_config = ModelConfig.of_size(
         args.size,
@@ -158,60 +143,45 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+# The TrainConfig fields that have an option of their own (add_option: the field's name is the option's dest).
+TRAIN_OPTIONS = ("steps", "batch_size", "learning_rate", "seed", "interpolation_lr_scale", "checkpoint_every",
+                 "val_every", "velocity_weight", "keep_checkpoints", "ema_decay", "warmup_steps")  # fmt: skip
+
+
+def _option(key: str) -> str:
+    """The option of a TrainConfig field (--lr for learning_rate)."""
+    from keytween.settings import specs
+    from keytween.training import TrainConfig
+
+    found = specs(TrainConfig).get(key)
+    return found.option if found is not None else f"--{key.replace('_', '-')}"
+
+
 def _overrides(args: argparse.Namespace, init_from: str | None) -> dict:
     """The TrainConfig fields the command line sets (the others keep TrainConfig's defaults)."""
     given = {
         "data": None if args.data is None else tuple(args.data),
-        "steps": args.steps,
-        "ema_decay": args.ema_decay,
-        "warmup_steps": args.warmup_steps,
         "init_from": init_from,
         "bvh_preset": args.bvh_preset,
         "bvh_mapping": args.bvh_mapping,
         "bvh_scale": scale_of(args.bvh_scale),
-        "batch_size": args.batch_size,
-        "learning_rate": args.lr,
-        "seed": args.seed,
-        "checkpoint_every": args.checkpoint_every,
-        "val_every": args.val_every,
-        "velocity_weight": args.velocity_weight,
-        "keep_checkpoints": args.keep_checkpoints,
-        "interpolation_lr_scale": args.interpolation_lr_scale,
+        **{name: getattr(args, name) for name in TRAIN_OPTIONS},
     }
     return {key: value for key, value in given.items() if value is not None}
 
 
-def _check_arguments(args: argparse.Namespace, overrides: dict, init_from: str | None) -> None:
-    """Refuse bad settings (InputError, one line) before any data is read or any file written."""
-    import math
-
-    from keytween.limits import MAX_BATCH_SIZE, MAX_SEED, check_device, check_float, check_int
+def _check_arguments(args: argparse.Namespace, init_from: str | None) -> None:
+    """Refuse bad settings (InputError, one line) before any data is read or any file written: each option
+    against its TrainConfig field's bound (keytween.settings)."""
+    from keytween.limits import check_device, check_float
     from keytween.outputs import check_writable_folder
+    from keytween.training import TrainConfig
 
     check_writable_folder(args.out, "--out")
     check_device(args.device)
-    for key in ("steps", "batch_size", "checkpoint_every", "val_every", "keep_checkpoints"):
-        if key in overrides:
-            check_int(overrides[key], f"--{key.replace('_', '-')}", 1, MAX_BATCH_SIZE if key == "batch_size" else None)
-    if "seed" in overrides:
-        check_int(overrides["seed"], "--seed", 0, MAX_SEED)
+    check_options(args, TrainConfig, TRAIN_OPTIONS)
     if args.time_limit is not None:
         check_float(args.time_limit, "--time-limit", 0, None, low_open=True)
-    for key, option in (
-        ("learning_rate", "--lr"),
-        ("velocity_weight", "--velocity-weight"),
-        ("interpolation_lr_scale", "--interpolation-lr-scale"),
-    ):
-        if key in overrides and not (math.isfinite(overrides[key]) and overrides[key] >= 0):
-            raise InputError(f"{option} must be a finite number of at least 0, got {overrides[key]}")
-    if overrides.get("interpolation_lr_scale", 1.0) > 1e4:
-        raise InputError(f"--interpolation-lr-scale must be at most 10000, got {overrides['interpolation_lr_scale']}")
-    if overrides.get("learning_rate") == 0:
-        raise InputError("--lr must be above 0")
-    if "warmup_steps" in overrides and overrides["warmup_steps"] < 0:
-        raise InputError("--warmup-steps must be at least 0")
-    if "ema_decay" in overrides and not 0.0 <= overrides["ema_decay"] < 1.0:
-        raise InputError(f"--ema-decay must be in [0, 1), got {overrides['ema_decay']}")
     if init_from is not None and (args.size != "default" or args.no_local_guidance or args.no_global_guidance):
         raise InputError("--init-from takes the model's settings from MODEL; drop --size and the ablation switches")
     if args.data:

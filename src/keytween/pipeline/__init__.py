@@ -24,6 +24,7 @@ from keytween.defaults import PRECISIONS
 from keytween.diffusion import NoiseSchedule
 from keytween.errors import InputError
 from keytween.features import CONTACT, FEATURE_DIM, features_to_joints
+from keytween.limits import MAX_SAMPLES
 from keytween.model import ConditionEncoding, Conditions
 from keytween.motion import Keyframes, Motion
 from keytween.pipeline.editing import EditingMixin, merge_keyframes, source_values
@@ -49,7 +50,6 @@ __all__ = [
 ]
 
 logger = logging.getLogger(__name__)
-MAX_SAMPLES = 64
 # Masked frames the network samples after a motion (MotionGenerator.network_frames).
 TAIL_FRAMES = 8
 

@@ -4,105 +4,52 @@ schema, and the helpers that fill them."""
 from __future__ import annotations
 
 import base64
-import json
-from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictBool, StrictFloat, WithJsonSchema
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictBool, StrictFloat
 
-from keytween.defaults import DEFAULT_EDIT_MODE, DEFAULT_WINDOW, EDIT_MODES
-from keytween.limits import MAX_FIXED_POINT_ITERS, MAX_FRAMES
+from keytween.defaults import EDIT_MODES
+from keytween.limits import MAX_FRAMES
 from keytween.sampling import REFINEMENT_MODES, SamplingConfig
-from keytween.skeleton import ALIASES, JOINT_NAMES, SIDED_ALIASES, canonical_joint_name, unknown_joint_message
+from keytween.settings import spec
+from keytween.settings.keyframes import JointName, KeyframeFileIn, WholeNumber, file_schema, whole_number
+from keytween.settings.run import STUDIO, EditSettings, GenerateSettings
 from keytween.studio.store import LibraryClip
 from keytween.units import BVH_PRESETS
 
 # The library's sampling defaults, which requests that leave a setting out get.
 DEFAULTS = SamplingConfig()
-MAX_SAMPLES = 8
-MAX_STEPS = 200
-MAX_TEXT = 1000
+# The studio's caps: the STUDIO profile of the same settings the command line reads (keytween.settings.run).
+STEPS = STUDIO.spec(SamplingConfig, "steps")
+SAMPLES = STUDIO.spec(GenerateSettings, "samples")
+MAX_SAMPLES = int(SAMPLES.setting.high)
+MAX_STEPS = int(STEPS.setting.high)
+MAX_TEXT = int(spec(GenerateSettings, "text").setting.max_length)
 # Every mode the library has (the studio listed seven in /api/info and accepted five).
 Refinement = Literal[REFINEMENT_MODES]  # type: ignore[valid-type]
 EditMode = Literal[EDIT_MODES]  # type: ignore[valid-type]
-
-
-def _whole_number(value: object) -> object:
-    """A JSON number without a fraction (JSON Schema's integer: 3 or 3.0), not true or "3"."""
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ValueError("must be a whole number")
-    if isinstance(value, float):
-        if not value.is_integer():
-            raise ValueError("must be a whole number")
-        return int(value)
-    return value
-
-
-WholeNumber = Annotated[int, BeforeValidator(_whole_number)]
-# Constraints before the validator: on an optional field they would be published as non-JSON-Schema keys (ge, lt).
-Length = Annotated[int, Field(ge=2, lt=MAX_FRAMES), BeforeValidator(_whole_number)]
-
-
-def _joint_name(value: object) -> str:
-    """An SMPL joint name, given it or an alias (left_hand: skeleton.canonical_joint_name)."""
-    name = canonical_joint_name(value) if isinstance(value, str) else None
-    if name is None:
-        raise ValueError(unknown_joint_message(value))
-    return name
-
-
-# Published as the SMPL names and the aliases in snake case (skeleton.ALIASES, SIDED_ALIASES); other
-# spellings of an alias (LeftHand, hand_l) are accepted too.
-JOINT_SPELLINGS = sorted(
-    {*JOINT_NAMES, *ALIASES} | {f"{side}_{alias}" for side in ("left", "right") for alias in SIDED_ALIASES}
-)
-JointName = Annotated[
-    str,
-    BeforeValidator(_joint_name),
-    WithJsonSchema({"type": "string", "enum": JOINT_SPELLINGS,
-                    "description": "an SMPL joint name or an alias (left_hand: the wrist, hips: the pelvis, ...)"}),
-]  # fmt: skip
 Vec3 = Annotated[list[StrictFloat], Field(min_length=3, max_length=3, description="[x, y, z] metres")]
 BvhPreset = Literal[BVH_PRESETS]  # type: ignore[valid-type]
 # Requests are read strictly: a number is a JSON number (not true or "5"), an unknown field is refused (422), as
 # the published schema says; a typo'd field would otherwise be ignored without a word.
 REQUEST = ConfigDict(extra="forbid")
+# The settings of a request: the same fields (default, bound, help) as the command line's options.
+Length = Annotated[int, Field(**spec(GenerateSettings, "length").pydantic_bounds()), BeforeValidator(whole_number)]
 
 
 # ----------------------------------------------------------------------------------- API models
-class KeyframeEntryIn(BaseModel):
-    """One keyframe: a frame and any subset of joints (world metres), optionally a facing."""
-
-    model_config = REQUEST
-    frame: WholeNumber = Field(ge=0, lt=MAX_FRAMES, description="0-based frame, below the motion's length")
-    joints: dict[JointName, Vec3] | None = Field(None, description="SMPL joint name → [x, y, z]")
-    facing_deg: StrictFloat | None = Field(None, description="heading in degrees: 0 faces +Z, 90 faces +X")
-
-
-class KeyframeFileIn(BaseModel):
-    """A keyframe file (see docs/formats.md): world space, Y up, joints left out are free."""
-
-    model_config = REQUEST
-    format: Literal["keytween-keyframes/1"] | None = None
-    fps: Annotated[StrictFloat, Field(gt=0)] | None = None
-    length: Length | None = None
-    units: Literal["m", "cm"] | None = None
-    text: str | None = None
-    keyframes: list[KeyframeEntryIn] = Field(default_factory=list)
-
-
 class GenerateRequest(BaseModel):
     """Generate motions from a prompt and keyframes."""
 
     model_config = REQUEST
-    text: str = Field("", max_length=MAX_TEXT)
+    text: str = spec(GenerateSettings, "text").pydantic_field("")
     length: Length | None = Field(None, description="frames; default: the keyframe file's length")
-    samples: WholeNumber = Field(1, ge=1, le=MAX_SAMPLES)
-    seed: WholeNumber = Field(0, ge=0, le=2**31 - 1)
-    steps: WholeNumber = Field(DEFAULTS.steps, ge=1, le=MAX_STEPS, description="DDIM steps")
-    guidance_scale: StrictFloat = Field(DEFAULTS.guidance(), ge=0, le=20)
-    refinement: Refinement = DEFAULTS.refinement.name
+    samples: WholeNumber = SAMPLES.pydantic_field()
+    seed: WholeNumber = spec(GenerateSettings, "seed").pydantic_field()
+    steps: WholeNumber = STEPS.pydantic_field()
+    guidance_scale: StrictFloat = STUDIO.spec(SamplingConfig, "guidance_scale").pydantic_field(DEFAULTS.guidance())
+    refinement: Refinement = spec(SamplingConfig, "refinement").pydantic_field(DEFAULTS.refinement.name)
     keyframes: KeyframeFileIn | None = None
 
 
@@ -111,25 +58,20 @@ class EditRequest(BaseModel):
 
     model_config = REQUEST
     result_id: str
-    sample: WholeNumber = Field(0, ge=0, lt=MAX_SAMPLES)
+    sample: WholeNumber = Field(0, ge=0, lt=MAX_SAMPLES, description="which sample of the result")
     keyframes: KeyframeFileIn | None = None
     locked: list[tuple[WholeNumber, WholeNumber]] = Field(
         default_factory=list, max_length=MAX_FRAMES, description="frame ranges [start, end) kept exactly"
     )
-    text: str | None = Field(None, max_length=MAX_TEXT)
-    steps: WholeNumber = Field(DEFAULTS.steps, ge=1, le=MAX_STEPS, description="inversion and sampling steps")
-    fixed_point_iters: WholeNumber = Field(3, ge=1, le=MAX_FIXED_POINT_ITERS)
-    guidance_scale: StrictFloat = Field(DEFAULTS.guidance(editing=True), ge=0, le=20)
-    refinement: Refinement = DEFAULTS.refinement.name
-    mode: EditMode = Field(
-        DEFAULT_EDIT_MODE,
-        description="local: changed keys bend the source over their windows, the network re-samples only where "
-        "a new text applies; resample: the network re-samples around changed keys too; inversion: the whole "
-        "clip inverted and re-sampled (every frame may change)",
+    text: str | None = spec(GenerateSettings, "text").pydantic_field()
+    steps: WholeNumber = STEPS.pydantic_field()
+    fixed_point_iters: WholeNumber = spec(EditSettings, "fixed_point_iters").pydantic_field()
+    guidance_scale: StrictFloat = STUDIO.spec(SamplingConfig, "guidance_scale").pydantic_field(
+        DEFAULTS.guidance(editing=True)
     )
-    window: StrictFloat = Field(
-        DEFAULT_WINDOW, ge=0, le=60, description="seconds either side of a changed key over which the motion may change"
-    )
+    refinement: Refinement = spec(SamplingConfig, "refinement").pydantic_field(DEFAULTS.refinement.name)
+    mode: EditMode = spec(EditSettings, "mode").pydantic_field()
+    window: StrictFloat = spec(EditSettings, "window").pydantic_field()
     text_range: tuple[WholeNumber, WholeNumber] | None = Field(
         None, description="frames [start, end) where a new text applies (default: the whole clip)"
     )
@@ -196,9 +138,8 @@ class ErrorOut(BaseModel):
 
 
 def _keyframe_file_schema() -> dict[str, Any]:
-    """keytween's keyframe file JSON schema (schemas/keyframes.schema.json), as an OpenAPI request body."""
-    schema = json.loads((Path(__file__).parents[1] / "schemas" / "keyframes.schema.json").read_text())
-    schema = {key: value for key, value in schema.items() if key not in ("$schema", "$id")}
+    """keytween's keyframe file JSON schema (keytween.settings.keyframes), as an OpenAPI request body."""
+    schema = {key: value for key, value in file_schema().items() if key not in ("$schema", "$id")}
     return {"requestBody": {"required": True, "content": {"application/json": {"schema": schema}}}}
 
 

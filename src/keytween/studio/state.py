@@ -12,6 +12,7 @@ from typing import Annotated, Any
 
 from fastapi import Depends, HTTPException, Request
 
+from keytween.settings.run import ServeSettings
 from keytween.studio.jobs import Job, JobQueue, QueueFull
 from keytween.studio.renders import MAX_WAITING_RENDERS, RENDER_WORKERS, RenderPool
 from keytween.studio.schemas import MAX_SAMPLES, MAX_STEPS, JobOut
@@ -26,11 +27,11 @@ class StudioLimits:
     max_steps: int = MAX_STEPS
     max_body_bytes: int = 4 * 1024 * 1024
     max_upload_bytes: int = MAX_UPLOAD_BYTES  # an upload's size after decompression (a .npz's arrays)
-    max_queue: int = 8
+    max_queue: int = ServeSettings().queue
     render_workers: int = RENDER_WORKERS  # processes drawing preview videos
     max_waiting_renders: int = MAX_WAITING_RENDERS  # videos that may wait for a worker; more get 429
-    max_disk_bytes: int = 2 * 1024**3  # results and uploads together; the oldest are deleted above it
-    max_age_days: float = 30.0  # results and uploads older than this are deleted (0: kept)
+    max_disk_bytes: int = int(ServeSettings().quota_mb * 1024**2)  # results and uploads; the oldest go above it
+    max_age_days: float = ServeSettings().keep_days  # results and uploads older than this are deleted (0: kept)
 
 
 def without_paths(message: str, root: Path) -> str:
