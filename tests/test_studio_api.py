@@ -249,7 +249,7 @@ def test_upload_resamples_other_frame_rates_and_takes_bvh_options(client, tmp_pa
             422,
             ["pelvsi", "pelvis"],
         ),
-        ({"length": 100000}, 422, ["length", "less than 100000"]),
+        ({"length": 100_001}, 422, ["length", "less than or equal to 100000"]),
         ({"length": 5000}, 400, ["5000", "maximum"]),
         ({"seed": True}, 422, ["seed", "whole number"]),
         ({"guidance_scale": "2"}, 422, ["guidance_scale"]),
@@ -727,7 +727,7 @@ def test_keyframe_files_are_checked_as_generate_reads_them(client):
         ({"keyframes": [{"frame": 1, "joints": {"left_hnd": [0, 1, 0]}}]}, "left_hnd"),
         ({"keyframes": [{"frame": 1, "joints": {"pelvis": [0, 1]}}]}, "keyframes[0]"),
         ([1, 2], "JSON object"),
-        ({"length": 10**6, "keyframes": []}, "limit"),
+        ({"length": 10**6, "keyframes": []}, "maximum of 100000"),
     ):
         answer = client.post("/api/keyframes/check", json=bad)
         assert answer.status_code == 400 and words in answer.json()["detail"], answer.text

@@ -41,6 +41,17 @@ class Setting:
     unit: str = ""
     absent: str = ""  # what a default of None means ("the keyframe file's length")
 
+    def pydantic_bounds(self) -> dict[str, Any]:
+        """The bound as pydantic's Field arguments (ge, gt, le, lt, max_length)."""
+        bounds: dict[str, Any] = {}
+        if self.low is not None:
+            bounds["gt" if self.low_open else "ge"] = self.low
+        if self.high is not None:
+            bounds["lt" if self.high_open else "le"] = self.high
+        if self.max_length is not None:
+            bounds["max_length"] = self.max_length
+        return bounds
+
     def capped(self, high: float) -> Setting:
         """The same setting with a tighter upper bound (a profile's)."""
         if self.high is not None and high > self.high:
@@ -151,15 +162,7 @@ class Spec:
 
     def pydantic_bounds(self) -> dict[str, Any]:
         """The bound as pydantic's Field arguments (ge, gt, le, lt, max_length)."""
-        s = self.setting
-        bounds: dict[str, Any] = {}
-        if s.low is not None:
-            bounds["gt" if s.low_open else "ge"] = s.low
-        if s.high is not None:
-            bounds["lt" if s.high_open else "le"] = s.high
-        if s.max_length is not None:
-            bounds["max_length"] = s.max_length
-        return bounds
+        return self.setting.pydantic_bounds()
 
     def pydantic_field(self, default: Any = dataclasses.MISSING, **extra: Any) -> Any:
         """A pydantic Field of this setting for a request model: its default (or `default`), bound and help."""

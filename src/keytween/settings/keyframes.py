@@ -13,8 +13,8 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictFloat, WithJsonSchema, model_validator
 
 from keytween.keyframe_file import FORMAT, UNITS
-from keytween.limits import MAX_FPS, MAX_FRAMES
-from keytween.settings import MAX_TEXT
+from keytween.limits import MAX_FRAMES
+from keytween.settings import FPS, FRAMES, TEXT
 from keytween.skeleton import ALIASES, JOINT_NAMES, SIDED_ALIASES, canonical_joint_name, unknown_joint_message
 
 SCHEMA_ID = "https://keytween.dev/schemas/keyframes.schema.json"
@@ -54,6 +54,8 @@ JointName = Annotated[
                     "description": "an SMPL joint name or an alias (left_hand: the wrist, hips: the pelvis, ...)"}),
 ]  # fmt: skip
 Vec3 = Annotated[list[StrictFloat], Field(min_length=3, max_length=3, description="[x, y, z] in the file's units")]
+# Constraints before the validator: on an optional field they would be published as non-JSON-Schema keys (ge, lt).
+FileLength = Annotated[int, Field(**FRAMES.pydantic_bounds()), BeforeValidator(whole_number)]
 # Read strictly: a number is a JSON number (not true or "5"), an unknown field is refused, as the schema says.
 STRICT = ConfigDict(extra="forbid")
 
@@ -76,13 +78,16 @@ class KeyframeEntryIn(BaseModel):
 
 
 class KeyframeFileIn(BaseModel):
-    """A keyframe file (docs/formats.md): world space, Y up, ground at y = 0; a joint that is not listed is free."""
+    """A keyframe file (docs/formats.md): world space, Y up, ground at y = 0; a joint that is not listed is free.
+    Its settings may be null, which is their absence; an entry's joints and facing may not."""
 
     model_config = STRICT
-    format: Literal[FORMAT] = Field(None, description="file format and version")  # type: ignore[assignment]
-    fps: StrictFloat = Field(None, gt=0, le=MAX_FPS, description="frame rate the frame numbers refer to")  # type: ignore[assignment]
-    length: WholeNumber = Field(None, ge=2, le=MAX_FRAMES, description="frames of the motion to generate")  # type: ignore[assignment]
-    text: str = Field(None, max_length=MAX_TEXT, description="default prompt, used when none is given otherwise")  # type: ignore[assignment]
+    format: Literal[FORMAT] | None = Field(None, description="file format and version")
+    fps: StrictFloat | None = Field(None, **FPS.pydantic_bounds(), description="frame rate the frame numbers refer to")
+    length: FileLength | None = Field(None, description="frames of the motion to generate")
+    text: str | None = Field(
+        None, **TEXT.pydantic_bounds(), description="default prompt, used when none is given otherwise"
+    )
     units: Literal[tuple(UNITS)] = Field("m", description="unit of every position")
     keyframes: list[KeyframeEntryIn] = Field(description="the keyframes, in any order")
 

@@ -133,6 +133,8 @@ def _keyframe_file_lines() -> list[str]:
     ]
     for prefix, definition in (("", schema), ("keyframes[].", entry)):
         for name, value in definition["properties"].items():
+            branches = [branch for branch in value.get("anyOf", ()) if branch.get("type") != "null"]
+            value = {**value, **branches[0]} if len(branches) == 1 else value
             kind = value.get("type", "object")
             kind = {"integer": "int", "number": "float", "string": "text", "array": "list"}.get(kind, kind)
             required = name in definition.get("required", ())
