@@ -97,12 +97,13 @@ class Spec:
         """The help text."""
         return self.setting.help
 
-    def bounds(self) -> str:
-        """The bound in words ("1 to 1000", "above 0", "at most 1000 characters"), or ""."""
+    def bounds(self, compact: bool = False) -> str:
+        """The bound in words ("at least 1 and at most 1000", compact: "1 to 1,000"; "above 0", "at most 1000
+        characters"), or ""."""
         s = self.setting
         if s.choices:
             return "one of " + ", ".join(s.choices)
-        bound = _range(s.low, s.high, s.low_open, s.high_open)
+        bound = _range(s.low, s.high, s.low_open, s.high_open, compact)
         if s.max_length is not None:
             most = f"at most {s.max_length:,} {'characters' if self.kind is str else 'items'}"
             return f"{most}, each {bound}" if bound else most
@@ -178,12 +179,20 @@ def _shown(value: Any) -> str:
     return text if len(text) <= 60 else text[:57] + "..."
 
 
-def _range(low: float | None, high: float | None, low_open: bool = False, high_open: bool = False) -> str:
-    def show(bound: float) -> str:
-        return f"{bound:,}" if isinstance(bound, int) else f"{bound:g}"
+def _range(
+    low: float | None, high: float | None, low_open: bool = False, high_open: bool = False, compact: bool = False
+) -> str:
+    """A bound in the words keytween.limits' checks use ("at least 1 and at most 1000", "above 0"), or compact for
+    help and docs ("1 to 1,000")."""
 
-    if low is not None and high is not None and not low_open and not high_open:
+    def show(bound: float) -> str:
+        if isinstance(bound, int):
+            return f"{bound:,}" if compact else str(bound)
+        return f"{bound:g}"
+
+    if compact and low is not None and high is not None and not (low_open or high_open):
         return f"{show(low)} to {show(high)}"
+
     parts = [] if low is None else [f"{'above' if low_open else 'at least'} {show(low)}"]
     return " and ".join(parts + ([] if high is None else [f"{'below' if high_open else 'at most'} {show(high)}"]))
 

@@ -33,7 +33,7 @@ def help_text(found: Spec, note: str | None = None) -> str:
         parts.append(f"default {shown(found.default)}")
     elif found.setting.absent:
         parts.append(f"default: {found.setting.absent}")
-    bound = "" if found.setting.choices else found.bounds()
+    bound = "" if found.setting.choices else found.bounds(compact=True)
     if bound:
         parts.append(bound + (unit if bound[-1].isdigit() else ""))
     text = f"{found.help} ({'; '.join(parts)})" if parts else found.help

@@ -62,7 +62,7 @@ class ServeSettings:
         "most disk the results and uploads may use; the oldest are deleted above it",
         low=0,
         low_open=True,
-        high=1e9,
+        high=1_000_000_000,
         unit="MB",
     )
     keep_days: float = setting(

@@ -94,7 +94,8 @@ def settings_markdown() -> str:
             "|---|---|---|---|---|---|---|",
         ]
         for found in specs(config).values():
-            bound = found.bounds() + (f" {found.setting.unit}" if found.setting.unit and found.bounds() else "")
+            bound = found.bounds(compact=True)
+            bound += f" {found.setting.unit}" if found.setting.unit and bound[-1:].isdigit() else ""
             option = options.get((config.__name__, found.name), "")
             row = [f"`{found.name}`", option, _kind(found), _default(found), bound, _studio(found, STUDIO), found.help]
             lines.append("| " + " | ".join(_cell(cell) for cell in row) + " |")
