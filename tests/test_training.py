@@ -336,7 +336,7 @@ def test_train_command_bad_input(tmp_path, capsys):
     assert main(["train", "--out", str(tmp_path / "r"), "--lr", "nan"]) == 2
     assert "--lr must be a finite number" in capsys.readouterr().err
     assert main(["train", "--out", str(tmp_path / "r"), "--ema-decay", "1.5"]) == 2
-    assert "--ema-decay must be in [0, 1)" in capsys.readouterr().err
+    assert "--ema-decay must be at least 0 and below 1" in capsys.readouterr().err
     assert main(["train", "--out", str(tmp_path / "r"), "--data", "builtin@0"]) == 2
     assert "weight must be a positive number" in capsys.readouterr().err
     assert main(["train", "--out", str(tmp_path / "r"), "--init-from", "shipped", "--size", "tiny"]) == 2
