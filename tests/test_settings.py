@@ -34,6 +34,7 @@ COMMANDS = {
     "edit": ["edit", "--motion", "missing.npz", "--out", "{out}"],
     "train": ["train", "--out", "{out}"],
     "serve": ["serve", "--results", "{out}"],
+    "demo": ["demo", "--out", "{out}"],  # runs generate, which checks
 }
 
 

@@ -198,19 +198,6 @@ def read_config(folder: Path) -> dict:
     return config
 
 
-def check_model(path: str | Path) -> Path:
-    """The checkpoint folder of a model (resolve), its config.json read and every setting in it checked, without
-    reading the weights: a model named to a command is refused in one line before any work."""
-    folder = resolve(path)
-    config = read_config(folder)
-    for key, kind in (("model", ModelConfig), ("diffusion", DiffusionConfig)):
-        try:
-            kind.from_dict(config[key])
-        except (InputError, TypeError) as error:
-            raise CheckpointError(f"{folder / CONFIG_FILE}: bad {key} settings ({error})") from None
-    return folder
-
-
 # Experiments tried and retired (docs/model-card.md, "How we got here"), as format 1 configs stated them:
 # section, setting, the value every kept model has, what a format 1 config lacking it meant, and why it went.
 RETIRED_SETTINGS: tuple[tuple[str, str, object, object, str], ...] = (

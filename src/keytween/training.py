@@ -97,14 +97,14 @@ class TrainConfig(JsonConfig):
     # The velocity term is MDM's L_vel, in normalized feature space: the masked MSE of the frame-to-frame
     # differences of x̂0 against those of x0. It penalizes the per-frame errors that show as jitter and foot
     # sliding more than the slow ones.
-    velocity_weight: float = setting(1.0, "weight of the velocity loss term", low=0, high=1e6)
+    velocity_weight: float = setting(1.0, "weight of the velocity loss term", low=0, high=1e4)
     # Per-channel loss weights (normalized to mean 1 over the 263 channels). The root's world channels
     # (yaw, x, z, height) are 4 of 263, so unweighted they are ~1 % of the loss, yet they decide the
     # world path and foot sliding (the first model's root x, z were 127 cm off at t = 0 as at t = 400;
     # the weight alone did not make a network read them, docs/model-card.md). The rotation and velocity
     # channels (192 of 263) are never read when decoding joints, so they count less.
-    root_weight: float = setting(10.0, "loss weight of the root's world channels", low=0, high=1e6)
-    auxiliary_weight: float = setting(0.5, "loss weight of the rotation and velocity channels", low=0, high=1e6)
+    root_weight: float = setting(10.0, "loss weight of the root's world channels", low=0, high=1e4)
+    auxiliary_weight: float = setting(0.5, "loss weight of the rotation and velocity channels", low=0, high=1e4)
     # The interpolation pathway starts at zero (model card).
     interpolation_lr_scale: float = setting(
         1.0, "the interpolation pathway's learning rate as a multiple of the others'", low=0, high=1e4

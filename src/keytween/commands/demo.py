@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import argparse
 
+from keytween.settings.options import add_option
+from keytween.settings.run import GenerateSettings
+
 
 def example_path():
     """The example keyframe file inside the package."""
@@ -25,7 +28,7 @@ def register(commands: argparse._SubParsersAction) -> None:
         default="out/demo",
         help="output folder (default out/demo; an earlier output is replaced, another folder refused)",
     )
-    parser.add_argument("--samples", type=int, default=3, help="how many motions (default 3)")
+    add_option(parser, GenerateSettings, "samples", default=3)
     parser.add_argument("--model", help="model folder (default: the shipped model)")
     parser.set_defaults(handler=run)
 

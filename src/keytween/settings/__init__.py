@@ -60,7 +60,8 @@ class Setting:
 
 
 # Quantities that several configs share, defined once.
-FPS = Setting("frames per second", low=0, low_open=True, high=MAX_FPS, unit="fps")
+# Frame rates from 0.5 (a frame every 2 s) to MAX_FPS: a BVH Frame Time of 1e-320 s would be 10^320 fps.
+FPS = Setting("frames per second", low=0.5, high=MAX_FPS, unit="fps")
 FRAMES = Setting("frames of a motion", low=2, high=MAX_FRAMES, unit="frames")
 SEED = Setting("seed of every random choice", low=0, high=MAX_SEED)
 MAX_TEXT = 1000  # characters of a prompt (captions are a sentence or two; the text encoders read 77 tokens at most)

@@ -51,9 +51,12 @@ def add_option(
     **extra: Any,
 ) -> argparse.Action:
     """Add the option of config's field `name`: default FROM_SCHEMA takes the field's, None leaves the field's
-    to the code that reads it (the help still says it, or says `note`); `extra` goes to add_argument."""
+    to the code that reads it (the help still says it, or says `note`), another value is the command's own;
+    `extra` goes to add_argument."""
     found = spec(config, name, profile)
     value = found.default if default is FROM_SCHEMA else default
+    if note is None and default is not FROM_SCHEMA and default is not None:
+        note = f"default {shown(default)}"  # a command's own default for the field (demo's 3 samples)
     arguments: dict[str, Any] = {"default": value, "help": help_text(found, note)}
     if found.kind is bool:
         arguments["action"] = "store_true"
