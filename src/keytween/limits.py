@@ -20,7 +20,9 @@ MAX_BVH_VALUES = 10_000_000  # frames x channels of a BVH's motion (parsing hold
 MAX_BVH_JOINTS = 1000  # joints and end sites of a BVH hierarchy
 MAX_BVH_DEPTH = 100  # nesting of BVH joints (real skeletons are under 20 deep)
 MAX_NPZ_BYTES = 1024 * 1024 * 1024  # uncompressed size of all the members of a .npz, read from its zip directory
-MAX_SEED = 2**63 - 1  # torch seeds are 64-bit
+# Seeds: every whole number a JSON number holds exactly (2^53 - 1, JavaScript's largest safe integer), so the studio's
+# page, its published schema and the command line take the same seeds; torch takes any up to 2^64 - 1.
+MAX_SEED = 2**53 - 1
 MAX_IMAGE_PIXELS = 7680 * 4320  # a video frame: 8K
 MAX_FIXED_POINT_ITERS = 10  # an edit's fixed-point iterations per inversion step (the studio's limit too)
 MAX_BATCH_SIZE = 65_536  # training batch size

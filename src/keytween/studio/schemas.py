@@ -137,9 +137,23 @@ class ErrorOut(BaseModel):
     detail: str
 
 
+def _inlined(schema: Any, definitions: dict[str, Any]) -> Any:
+    """schema with each "$ref" to one of its own definitions replaced by that definition (an OpenAPI body
+    cannot refer to the JSON Schema's $defs)."""
+    if isinstance(schema, dict):
+        reference = schema.get("$ref", "")
+        if reference.startswith("#/$defs/"):
+            return _inlined(definitions[reference.removeprefix("#/$defs/")], definitions)
+        return {key: _inlined(value, definitions) for key, value in schema.items()}
+    if isinstance(schema, list):
+        return [_inlined(value, definitions) for value in schema]
+    return schema
+
+
 def _keyframe_file_schema() -> dict[str, Any]:
     """keytween's keyframe file JSON schema (keytween.settings.keyframes), as an OpenAPI request body."""
     schema = {key: value for key, value in file_schema().items() if key not in ("$schema", "$id")}
+    schema = _inlined(schema, schema.pop("$defs", {}))
     return {"requestBody": {"required": True, "content": {"application/json": {"schema": schema}}}}
 
 
