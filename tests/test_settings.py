@@ -21,13 +21,13 @@ from keytween.sampling import SamplingConfig
 from keytween.settings import Spec, spec, specs
 from keytween.settings.keyframes import file_schema_text
 from keytween.settings.options import check_options
-from keytween.settings.run import STUDIO, EditSettings, GenerateSettings, ServeSettings
+from keytween.settings.run import STUDIO, CleanupSettings, EditSettings, GenerateSettings, ServeSettings
 from keytween.settings.table import options_of_settings, settings_markdown
 from keytween.training import TrainConfig
 
 ROOT = Path(__file__).parents[1]
 CONFIGS = {config.__name__: config for config in (SamplingConfig, GenerateSettings, EditSettings, ServeSettings,
-                                                  TrainConfig)}  # fmt: skip
+                                                  TrainConfig, CleanupSettings)}  # fmt: skip
 # Each command's words before the option under test: everything else it needs, good; checks run before any work.
 COMMANDS = {
     "generate": ["generate", "--text", "a person walks", "--out", "{out}"],
@@ -35,6 +35,7 @@ COMMANDS = {
     "train": ["train", "--out", "{out}"],
     "serve": ["serve", "--results", "{out}"],
     "demo": ["demo", "--out", "{out}"],  # runs generate, which checks
+    "cleanup": ["cleanup", "missing.npz", "{out}.npz"],
 }
 
 
@@ -83,6 +84,7 @@ def test_every_command_line_bound_is_an_option_of_the_schema():
         ("generate", "guidance_scale"), ("edit", "steps"), ("edit", "window"), ("edit", "falloff"),
         ("edit", "fixed_point_iters"), ("train", "learning_rate"), ("train", "batch_size"), ("train", "ema_decay"),
         ("train", "velocity_weight"), ("serve", "port"), ("serve", "quota_mb"), ("serve", "keep_days"),
+        ("cleanup", "smoothing"), ("cleanup", "max_jerk"), ("cleanup", "floor"),
     }  # fmt: skip
 
 

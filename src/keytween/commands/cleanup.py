@@ -6,6 +6,8 @@ from __future__ import annotations
 import argparse
 
 from keytween.commands.bvh_args import add_bvh_arguments, bvh_kwargs
+from keytween.settings.options import add_option, check_options
+from keytween.settings.run import CleanupSettings
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -27,23 +29,10 @@ def register(commands: argparse._SubParsersAction) -> None:
         help="pose this character (a .bvh or .npz of it); default: "
         "the motion's own skeleton, or its median bone lengths",
     )
-    parser.add_argument(
-        "--smoothing",
-        type=float,
-        default=0.0,
-        help="Whittaker smoothing weight on third differences "
-        "(default 0: none; generate uses 16 on the network's output)",
-    )
-    parser.add_argument(
-        "--max-jerk",
-        type=float,
-        default=3000.0,
-        metavar="M_PER_S3",
-        help="smooth away only third differences beyond this (per coordinate; default 3000, "
-        "about the most real capture shows at 20 fps), leaving plausible motion as it is",
-    )
+    add_option(parser, CleanupSettings, "smoothing")
+    add_option(parser, CleanupSettings, "max_jerk", metavar="M_PER_S3")
     parser.add_argument("--no-contacts", action="store_true", help="do not plant the feet")
-    parser.add_argument("--floor", type=float, default=0.0, help="height of the floor in metres (default 0)")
+    add_option(parser, CleanupSettings, "floor", metavar="METRES")
     parser.add_argument("--units", choices=("m", "cm"), default="m", help="length unit of a .bvh output")
     parser.add_argument("--force", action="store_true", help="overwrite an existing output file")
     add_bvh_arguments(parser, short_names=True)
@@ -63,6 +52,7 @@ def run(args: argparse.Namespace) -> int:
     from keytween.outputs import check_writable_file
     from keytween.solve import SolveConfig, solve
 
+    check_options(args, CleanupSettings, ("smoothing", "max_jerk", "floor"))
     source, target = Path(args.input), Path(args.output)
     if target.suffix.lower() not in (".npz", ".bvh"):
         raise InputError(f"{target}: write the cleaned motion as .npz or .bvh")

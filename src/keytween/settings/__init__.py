@@ -28,7 +28,8 @@ SETTING = "keytween.setting"  # the key of a field's Setting in its dataclass me
 class Setting:
     """What a field means and may hold: help text, one bound ([low, high]; low_open: (low, high]; high_open:
     [low, high)), the names it may take (choices), the most characters or items (max_length), the command-line
-    option when it is not --the-field-name (option), a unit, and what a default of None means (absent)."""
+    option when it is not --the-field-name (option), a unit, what a default of None means (absent), and what
+    +inf means where a float field takes it (unbounded)."""
 
     help: str
     low: float | None = None
@@ -40,6 +41,7 @@ class Setting:
     option: str | None = None
     unit: str = ""
     absent: str = ""  # what a default of None means ("the keyframe file's length")
+    unbounded: str = ""  # what +inf means where it is accepted ("none": no limit), beside the bound
 
     def pydantic_bounds(self) -> dict[str, Any]:
         """The bound as pydantic's Field arguments (ge, gt, le, lt, max_length)."""
@@ -99,12 +101,16 @@ class Spec:
         return self.setting.help
 
     def bounds(self, compact: bool = False) -> str:
-        """The bound in words ("at least 1 and at most 1000", compact: "1 to 1,000"; "above 0", "at most 1000
-        characters"), or ""."""
+        """The bound in words ("at least 1 and at most 1000", compact: "1 to 1,000 steps", with the unit; "above
+        0", "at most 1000 characters"), or ""."""
         s = self.setting
         if s.choices:
             return "one of " + ", ".join(s.choices)
         bound = _range(s.low, s.high, s.low_open, s.high_open, compact)
+        if compact and bound and s.unit:
+            bound += f" {s.unit}"
+        if s.unbounded:
+            bound += f", or inf ({s.unbounded})"
         if s.max_length is not None:
             most = f"at most {s.max_length:,} {'characters' if self.kind is str else 'items'}"
             return f"{most}, each {bound}" if bound else most
@@ -136,6 +142,8 @@ class Spec:
             except TypeError:
                 raise InputError(f"{what} must be a whole number, got {_shown(value)}") from None
         elif kind is float:
+            if s.unbounded and isinstance(value, numbers.Real) and not isinstance(value, bool) and value == math.inf:
+                return math.inf
             if not isinstance(value, numbers.Real) or isinstance(value, bool) or not math.isfinite(float(value)):
                 raise InputError(f"{what} must be a finite number, got {_shown(value)}")
             number = float(value)

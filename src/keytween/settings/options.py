@@ -25,7 +25,6 @@ def shown(value: Any) -> str:
 
 def help_text(found: Spec, note: str | None = None) -> str:
     """The field's help, then its default (or `note` about it) and its bound, as one option's help."""
-    unit = f" {found.setting.unit}" if found.setting.unit else ""
     parts = []
     if note is not None:
         parts.append(note)
@@ -35,7 +34,7 @@ def help_text(found: Spec, note: str | None = None) -> str:
         parts.append(f"default: {found.setting.absent}")
     bound = "" if found.setting.choices else found.bounds(compact=True)
     if bound:
-        parts.append(bound + (unit if bound[-1].isdigit() else ""))
+        parts.append(bound)
     text = f"{found.help} ({'; '.join(parts)})" if parts else found.help
     return text.replace("%", "%%")  # argparse formats help with %
 

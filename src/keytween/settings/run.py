@@ -73,6 +73,29 @@ class ServeSettings:
         check_fields(self)
 
 
+@dataclass(frozen=True)
+class CleanupSettings:
+    """The skeleton solve's switches that `keytween cleanup` exposes (keytween.solve.SolveConfig holds the rest)."""
+
+    smoothing: float = setting(
+        0.0, "Whittaker smoothing weight on third differences (0: none; generate uses 16 on the network's output)",
+        low=0, high=1e6,
+    )  # fmt: skip
+    max_jerk: float = setting(
+        3000.0,
+        "smooth away only third differences beyond this, per coordinate, leaving plausible motion as it is (the "
+        "default is about the most real capture shows at 20 fps)",
+        low=0,
+        high=1e9,
+        unit="m/s^3",
+        unbounded="none",
+    )
+    floor: float = setting(0.0, "height of the floor", low=-1e4, high=1e4, unit="m")
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+
+
 # The studio serves the same fields with tighter caps: its page runs generations on the machine it is served
 # from, for anyone who can reach it, so a request may ask for less than one command line.
 STUDIO = Profile(

@@ -15,7 +15,7 @@ from keytween.sampling import SamplingConfig
 from keytween.settings import Profile, Spec, specs
 from keytween.settings.keyframes import file_schema
 from keytween.settings.options import shown
-from keytween.settings.run import STUDIO, EditSettings, GenerateSettings, ServeSettings
+from keytween.settings.run import STUDIO, CleanupSettings, EditSettings, GenerateSettings, ServeSettings
 from keytween.training import TrainConfig
 
 # (title, config, where it is read besides the options the table names)
@@ -23,6 +23,7 @@ GROUPS: tuple[tuple[str, type, str], ...] = (
     ("Sampling", SamplingConfig, "every sampling run: the library, the command line, the studio's requests"),
     ("Generation", GenerateSettings, "a generation: the command line, the studio's requests"),
     ("Editing", EditSettings, "an edit: the command line, the studio's edit requests"),
+    ("Cleanup", CleanupSettings, "`keytween cleanup`: the skeleton solve of a motion from elsewhere"),
     ("Serving", ServeSettings, "`keytween serve`"),
     ("Training", TrainConfig, "a training run, saved as a checkpoint's `train` settings"),
     ("Model", ModelConfig, "a checkpoint's `model` settings (`train --size` names a set of them)"),
@@ -95,7 +96,6 @@ def settings_markdown() -> str:
         ]
         for found in specs(config).values():
             bound = found.bounds(compact=True)
-            bound += f" {found.setting.unit}" if found.setting.unit and bound[-1:].isdigit() else ""
             option = options.get((config.__name__, found.name), "")
             row = [f"`{found.name}`", option, _kind(found), _default(found), bound, _studio(found, STUDIO), found.help]
             lines.append("| " + " | ".join(_cell(cell) for cell in row) + " |")
