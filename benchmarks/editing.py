@@ -14,6 +14,14 @@ the source's over the same frames, the share of frames with both feet off the fl
 as their toe joints stand above y = 0), and the seconds the edit took. Real clips (a folder of BVH
 files, --preset, default bandai) are read at the model's frame rate, cut to --real-frames, and given
 pelvis keys of their own at four frames.
+
+With a folder, real capture's own range of jerk is measured too: the mean jerk over every run of
+frames as long as an edit window (2 x window x fps + 1) in --capture-clips clips of the folder, whole.
+Then, for each set, the targets of a key move in each mode are checked and printed one per line:
+frames outside the windows and locks within 1 cm of the source, the source's other keys met (as
+closely as in the source, or within 1e-4 m), peak acceleration in the window at most 150 m/s^2, mean
+jerk in the window within the capture's range (at most its largest), feet off the floor at most the
+source's + 2 points; and the no-op edit within 1e-4 cm.
 """
 
 from __future__ import annotations
@@ -26,6 +34,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from keytween.defaults import DEFAULT_WINDOW
 from keytween.io import load_motion_at
 from keytween.metrics import feet_off_floor, max_keyframe_error
 from keytween.motion import Keyframes, Motion
@@ -155,6 +164,79 @@ def real_sources(folder: Path, count: int, frames: int, fps: float, preset: str,
     return sources
 
 
+def capture_jerk(folder: Path, count: int, fps: float, preset: str, pattern: str, window: int) -> dict:
+    """Real capture's range of mean jerk (m/s^3) over runs of `window` frames: every run of `count` clips of
+    the folder (every len/count-th by name), whole, at fps."""
+    paths = sorted(folder.glob(pattern))
+    values: list[np.ndarray] = []
+    names = []
+    for path in paths[:: max(1, len(paths) // count)][:count]:
+        motion, _ = load_motion_at(path, fps, preset=preset)
+        joints = np.asarray(motion.joints, np.float64)
+        if len(joints) < window + 3:
+            continue
+        jerk = np.linalg.norm(np.diff(joints, n=3, axis=0), axis=-1).mean(-1) * fps**3  # per frame
+        runs = np.convolve(jerk, np.ones(window - 3) / (window - 3), mode="valid")  # a window's jerk frames
+        values.append(runs)
+        names.append(path.name)
+    every = np.concatenate(values)
+    return {
+        "clips": names,
+        "window_frames": window,
+        "min": float(every.min()),
+        "median": float(np.median(every)),
+        "p99": float(np.percentile(every, 99)),
+        "max": float(every.max()),
+    }
+
+
+ACCELERATION_TARGET = 150.0  # m/s^2
+OUTSIDE_TARGET_CM = 1.0
+NOOP_TARGET_CM = 1e-4
+KEY_TOLERANCE_CM = 1e-2  # 1e-4 m, the solve's own bound for a met key
+FEET_TARGET_POINTS = 2.0
+
+
+def targets(rows: list[dict], capture: dict | None, mode: str = "local") -> list[str]:
+    """One line per target of issue's key moves in `mode` (worst source), with its figure and verdict."""
+
+    def verdict(ok: bool) -> str:
+        return "meets" if ok else "MISSES"
+
+    noop = max(r["noop_max_deviation_cm"] for r in rows)
+    lines = [f"target no-op edit <= {NOOP_TARGET_CM:g} cm: {noop:.2e} cm, {verdict(noop <= NOOP_TARGET_CM)}"]
+    for index, first in enumerate(rows[0]["moves"]):
+        if first["mode"] != mode or first["moved_key_error_cm"] is None:
+            continue
+        cases = [r["moves"][index] for r in rows]
+        outside = max(c["outside_max_deviation_cm"] for c in cases)
+        keys = max(
+            (c["other_keys_error_cm"] or 0.0) - max(c["source_keys_error_cm"] or 0.0, KEY_TOLERANCE_CM) for c in cases
+        )
+        key_worst = max(c["other_keys_error_cm"] or 0.0 for c in cases)
+        moved = max(c["moved_key_error_cm"] for c in cases)
+        acceleration = max(c["window_peak_acceleration_m_per_s2"] for c in cases)
+        jerk = max(c["window_mean_jerk_m_per_s3"] for c in cases)
+        feet = max(c["feet_off_floor_pct"] - r["source_feet_off_floor_pct"] for c, r in zip(cases, rows, strict=True))
+        if capture is None:
+            jerk_line = f"jerk {jerk:.1f} m/s^3 (no capture range: give --real)"
+        else:
+            ok = jerk <= capture["max"]
+            jerk_line = (
+                f"jerk {jerk:.1f} m/s^3 in capture's {capture['min']:.1f}-{capture['max']:.1f} "
+                f"(p99 {capture['p99']:.1f}) {verdict(ok)}"
+            )
+        lines.append(
+            f"target {first['move']} ({mode}): outside {outside:.1e} cm <= {OUTSIDE_TARGET_CM:g} "
+            f"{verdict(outside <= OUTSIDE_TARGET_CM)}; other keys {key_worst:.1e} cm "
+            f"{verdict(keys <= 0)}; moved key {moved:.1e} cm {verdict(moved <= KEY_TOLERANCE_CM)}; "
+            f"acc {acceleration:.1f} <= {ACCELERATION_TARGET:g} {verdict(acceleration <= ACCELERATION_TARGET)}; "
+            f"{jerk_line}; feet off {feet:+.1f} points <= +{FEET_TARGET_POINTS:g} "
+            f"{verdict(feet <= FEET_TARGET_POINTS)}"
+        )
+    return lines
+
+
 def summary(rows: list[dict]) -> list[str]:
     """Lines of the table: per move and mode, the worst over the sources."""
     lines = [
@@ -205,6 +287,9 @@ def main() -> None:
     parser.add_argument("--real-pattern", default="*.bvh", help="which files of the folder (default *.bvh)")
     parser.add_argument("--real-frames", type=int, default=100, help="frames of each real clip (default 100)")
     parser.add_argument("--preset", default="bandai", help="BVH preset of the real clips (default bandai)")
+    parser.add_argument(
+        "--capture-clips", type=int, default=30, help="clips of the folder whose jerk gives capture's range (30)"
+    )
     parser.add_argument("--out", type=Path, help="JSON file to write the figures to")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -217,9 +302,17 @@ def main() -> None:
         sets["generated"].append(motion)
     if args.real is not None:
         sets["real"] = real_sources(
-            args.real, args.real_clips, args.frames, generator.fps, args.preset, args.real_pattern
+            args.real, args.real_clips, args.real_frames, generator.fps, args.preset, args.real_pattern
         )
-    figures = {}
+    capture = None
+    if args.real is not None:
+        window = 2 * round(DEFAULT_WINDOW * generator.fps) + 1
+        capture = capture_jerk(args.real, args.capture_clips, generator.fps, args.preset, args.real_pattern, window)
+        print(
+            f"real capture's mean jerk over {window}-frame runs ({len(capture['clips'])} clips): "
+            f"{capture['min']:.1f}-{capture['max']:.1f} m/s^3, median {capture['median']:.1f}, p99 {capture['p99']:.1f}"
+        )
+    figures: dict = {"capture_jerk": capture}
     for name, sources in sets.items():
         # A capture's toe joint stands above y = 0 (Bandai-Namco's ~4 cm): its floor is its lowest toe.
         floors = [0.0 if name == "generated" else float(s.joints[:, list(TOE_JOINTS), 1].min()) for s in sources]
@@ -228,6 +321,8 @@ def main() -> None:
         frames = args.frames if name == "generated" else args.real_frames
         print(f"== {name} ({len(rows)} sources, {frames} frames, {args.steps} steps)")
         print("\n".join(summary(rows)))
+        for mode in modes:
+            print("\n".join(targets(rows, capture, mode)))
     if args.out is not None:
         args.out.write_text(json.dumps(figures, indent=2) + "\n")
 

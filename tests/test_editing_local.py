@@ -91,6 +91,73 @@ def test_frames_outside_windows_and_locks_stay_and_keys_are_exact(
     assert not result.info.misses[0]
 
 
+move = st.tuples(
+    st.integers(1, LENGTH - 2),
+    st.sampled_from([0, 7, 10, 15, 16, 20, 21]),
+    st.tuples(st.floats(-0.3, 0.3), st.floats(-0.15, 0.15), st.floats(-0.3, 0.3)),
+)
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    moves=st.lists(move, min_size=1, max_size=3, unique_by=lambda m: m[0]),
+    locks=st.lists(st.tuples(st.integers(0, LENGTH - 2), st.integers(1, 12)), max_size=2),
+    drop=st.sets(st.sampled_from([0, 20, 30, 59]), max_size=2),
+    window=st.floats(0.1, 1.2),
+)
+def test_several_moves_locks_and_dropped_keys(generator, source, moves, locks, drop, window):
+    """Random key moves (one to three, any joint, up to 30 cm) with random locks and some of the source's
+    keys dropped: frames outside every window and every lock stay within 1e-4 cm of the source, every
+    kept key of the source and every new key is met to 1e-4 m, and a dropped key is no key of the edit."""
+    locked = [(a, min(LENGTH, a + n)) for a, n in locks]
+    moves = [m for m in moves if not any(a <= m[0] < b for a, b in locked)]
+    if not moves:
+        return
+    rows = [moved(source, frame, joint, offset) for frame, joint, offset in moves]
+    keys = Keyframes(
+        np.concatenate([k.frames for k in rows]),
+        np.concatenate([k.positions for k in rows]),
+        np.concatenate([k.joint_mask for k in rows]),
+    )
+    drop = sorted(drop - {m[0] for m in moves})
+    result = generator.edit(source, keys, locked=locked, window=window, drop_keys=drop, sampling=FAST)
+    edited, plan = result.motion, result.info.edit
+    change = np.linalg.norm(edited.joints.astype(np.float64) - source.joints, axis=-1).max(-1)
+    assert change[plan.weight == 0].max(initial=0.0) < 1e-6  # 1e-4 cm
+    for start, end in locked:
+        assert change[start:end].max() < 1e-6
+    # A frame farther than the window from every moved key does not change.
+    reach = np.min([np.abs(np.arange(LENGTH) - m[0]) for m in moves], axis=0)
+    assert change[reach > window * FPS + 1].max(initial=0.0) < 1e-6
+    kept = [f for f in source.keyframes.frames if f not in drop]
+    assert set(kept) <= set(edited.keyframes.frames) and not set(drop) & set(plan.kept)
+    rows = np.isin(source.keyframes.frames, kept)
+    source_kept = Keyframes(source.keyframes.frames[rows], source.keyframes.positions[rows],
+                            source.keyframes.joint_mask[rows])  # fmt: skip
+    # A new key at a source key's frame replaces the joints it names there; the source's others stay.
+    moved_at = {(m[0], m[1]) for m in moves}
+    for row, frame in enumerate(source_kept.frames):
+        for joint in np.flatnonzero(source_kept.joint_mask[row]):
+            if (frame, joint) not in moved_at:
+                assert np.linalg.norm(edited.joints[frame, joint] - source_kept.positions[row, joint]) < 1e-4
+    assert max_keyframe_error(edited.joints, keys) < 1e-4
+    assert not result.info.misses[0]
+
+
+def test_without_the_solve_the_network_redraws_the_windows_alone(generator, source):
+    """skeleton_solve=None: the network re-samples the windows (its keyframe imputation meets the key) and
+    its joints are blended into the source's own there; a motion without a skeleton keeps its joints."""
+    plain = Motion(source.joints + 0.001 * np.sin(np.arange(LENGTH))[:, None, None], FPS, source.text)
+    keys = moved(plain, 40, 21, (0.2, 0.0, 0.1))
+    result = generator.edit(plain, keys, locked=[(0, 10)], skeleton_solve=None, sampling=FAST, fixed_point_iters=1)
+    plan = result.info.edit
+    assert plan.windows == [(25, 56)]
+    still = plan.weight == 0
+    assert np.array_equal(result.motion.joints[still], plain.joints[still])
+    assert max_keyframe_error(result.motion.joints, keys) < 1e-4
+    assert np.abs(result.motion.joints[~still] - plain.joints[~still]).max() > 1e-3
+
+
 def test_a_new_text_changes_its_range_alone(generator, source):
     result = generator.edit(source, text="a person jumps", text_range=(30, 60), sampling=FAST, fixed_point_iters=1)
     change = np.linalg.norm(result.motion.joints.astype(np.float64) - source.joints, axis=-1).max(-1)

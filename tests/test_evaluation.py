@@ -137,9 +137,9 @@ def test_exact_rows_meet_keyframes_and_real_is_the_reference(results):
     for table in results.tables:
         labels = [row.method.key for row in table.rows]
         expected = (
-            [m.key for m in METHODS]
+            [m.key for m in METHODS if m.key != "full_inversion"]
             if not table.setting.is_edit
-            else ["real", "imputation", "gradient", "locg_glog", "full_uniform", "full_raw", "full"]
+            else ["real", "imputation", "gradient", "locg_glog", "full_uniform", "full_raw", "full", "full_inversion"]
         )
         assert labels == expected
         for row in table.rows:
@@ -158,6 +158,36 @@ def test_exact_rows_meet_keyframes_and_real_is_the_reference(results):
             assert real.summary("ss_similarity").mean == pytest.approx(1.0, abs=1e-9)
     trar = next(row for row in results.tables[0].rows if row.method.key == "trar")
     assert max(trar.values["kre_cm"]) < 1e-2  # trajectory refinement alone pins the root
+
+
+@pytest.mark.parametrize("kind", ["pose", "trajectory"])
+def test_edit_rows_change_the_window_alone_and_inversion_is_a_row_of_its_own(generator, kind):
+    """The edit tables' model rows edit locally: outside the moved key's window the motion is the source
+    (the solved row on the source's fitted skeleton, the network rows the clip itself); the paper's
+    inversion editing (its own row) may change every frame. Every row meets the moved key."""
+    from keytween.evaluation.making import make
+    from keytween.evaluation.methods import method
+    from keytween.evaluation.protocols import Clip, Task
+    from keytween.motion import Motion
+    from keytween.pipeline.edit_plan import plan_edit
+
+    joints = canonicalize(walking_clip(frames=49, seed=7, turn=0.6)).astype(np.float64)
+    setting = Setting("edit", kind=kind)
+    keys = draw_keyframes(setting, joints, np.random.default_rng(3))
+    task = Task(Clip("c", joints, "a person walks", 20.0), keys, 0)
+    config = EvalConfig(protocols=("edit",), samples=4, repeats=1, steps=2, fixed_point_iters=1)
+    plan = plan_edit(Motion(joints, 20.0, "a person walks"), keys)
+    still = plan.weight == 0
+    assert still.any() and not still.all()
+    fitted = Motion(joints, 20.0).skeletal().joints
+    for key, base in (("full", fitted), ("full_raw", joints), ("imputation", joints)):
+        edited, info = make(method(key), task, setting, {"main": generator}, config)
+        assert info.edit.windows == plan.windows
+        assert np.abs(edited[still] - base[still]).max() < 1e-5, key
+        if not method(key).solve:  # the solved row may miss a pose edit out of the bones' reach
+            assert max_keyframe_error(edited, keys) < 1e-4, key
+    edited, info = make(method("full_inversion"), task, setting, {"main": generator}, config)
+    assert np.abs(edited[still] - joints[still]).max() > 1e-3  # the whole clip redrawn
 
 
 def test_summaries_over_repeats(results):

@@ -84,7 +84,7 @@ def make(
             sampling=sampling,
             fixed_point_iters=config.fixed_point_iters,
             skeleton_solve=solve,
-            mode="inversion",  # the paper's protocol: its rows compare keyframe enforcement under inversion
+            mode=row.edit_mode,
         )
     else:
         result = generator.generate(

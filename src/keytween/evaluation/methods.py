@@ -34,6 +34,10 @@ class Method:
     refinement: str | None
     paper_row: str
     solve: bool = False  # the skeleton solve after sampling (keytween's output); False: the network's joints
+    # How the row edits (MotionGenerator.edit's mode): "local" changes only the windows around the moved
+    # key; "inversion", the paper's editing, inverts and re-samples the whole clip. Only edit tables run
+    # rows whose key is in EDIT_ONLY_KEYS.
+    edit_mode: str = "local"
 
     @property
     def exact(self) -> bool:
@@ -62,12 +66,27 @@ METHODS: tuple[Method, ...] = (
     Method(
         "full", "Full (ours, skeleton solve)", "main", "velocity-ratio", "(keytween's output: rigid skeleton)", True
     ),
+    Method(
+        "full_inversion",
+        "Full, inversion editing (skeleton solve)",
+        "main",
+        "velocity-ratio",
+        "Full (+ Pose Refinement) / Ours: the paper's editing",
+        True,
+        "inversion",
+    ),
 )
 METHOD_KEYS: tuple[str, ...] = tuple(method.key for method in METHODS)
-# The rows of the editing tables: each edit is a DDIM inversion plus a sampling run (about four times a
-# generation), so editing compares the full method with the keyframe-enforcement baselines and with
-# no refinement; the guidance and trajectory ablations are the generation tables' business.
-EDIT_METHOD_KEYS: tuple[str, ...] = ("real", "imputation", "gradient", "locg_glog", "full_uniform", "full_raw", "full")
+# The rows of the editing tables. Edits are local (MotionGenerator.edit's default): the solved row runs
+# no network for a moved key; the network rows re-sample the frames around it (a DDIM inversion plus a
+# sampling run, about four times a generation) with their own keyframe enforcement and blend them in;
+# the paper's whole-clip inversion editing is a row of its own. The guidance and trajectory ablations
+# are the generation tables' business.
+EDIT_METHOD_KEYS: tuple[str, ...] = (
+    "real", "imputation", "gradient", "locg_glog", "full_uniform", "full_raw", "full", "full_inversion",
+)  # fmt: skip
+# Rows that only edit (the generation tables leave them out).
+EDIT_ONLY_KEYS: tuple[str, ...] = ("full_inversion",)
 SOURCE_LABEL = "Source (unedited)"
 
 

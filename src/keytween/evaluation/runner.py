@@ -16,7 +16,7 @@ from keytween.data import MotionItem
 from keytween.defaults import DEFAULT_SPACING, DEFAULT_STEPS, EDIT_GUIDANCE, GENERATE_GUIDANCE
 from keytween.errors import InputError
 from keytween.evaluation.making import Examples, keep_example, make, make_many
-from keytween.evaluation.methods import EDIT_METHOD_KEYS, METHOD_KEYS, SOURCE_LABEL, Method, method
+from keytween.evaluation.methods import EDIT_METHOD_KEYS, EDIT_ONLY_KEYS, METHOD_KEYS, SOURCE_LABEL, Method, method
 from keytween.evaluation.protocols import (
     MAX_FRAMES,
     PROTOCOL_TITLES,
@@ -175,7 +175,8 @@ class EvalResults:
 
 def _rows(config: EvalConfig, setting: Setting, generators: dict) -> tuple[list[Method], list[str]]:
     """The rows this setting runs, and a note for each selected row left out."""
-    keys = [key for key in config.methods if not setting.is_edit or key in EDIT_METHOD_KEYS]
+    allowed = EDIT_METHOD_KEYS if setting.is_edit else [key for key in config.methods if key not in EDIT_ONLY_KEYS]
+    keys = [key for key in config.methods if key in allowed]
     rows, notes = [], []
     for key in keys:
         row = method(key)

@@ -72,7 +72,8 @@ class EditingMixin:
         paper's editing, the whole clip inverted and re-sampled, then solved on `skeleton` (default: the
         source's own) — every frame may change (the module's docstring: correction, sampling.falloff).
         sampling (default SamplingConfig()): its steps are the inversion's and the sampling's;
-        guidance_scale None is EDIT_GUIDANCE. skeleton_solve=None returns the decoded joints."""
+        guidance_scale None is EDIT_GUIDANCE. skeleton_solve=None returns the decoded joints (a local edit
+        then re-samples its windows with the network and blends its joints into the source's there)."""
         from keytween.pipeline.local_edit import check_local_skeleton, edit_locally
 
         if mode not in EDIT_MODES:
@@ -87,7 +88,8 @@ class EditingMixin:
         plan = plan_edit(motion, keyframes, locked or [], prompt != (motion.text or ""), text_range, window, drop_keys)
         if mode != "inversion":
             check_local_skeleton(motion, skeleton)
-            resample = mode == "resample" or plan.text_range is not None
+            # Without the skeleton solve only the network can make the change: it re-samples the windows.
+            resample = mode == "resample" or plan.text_range is not None or skeleton_solve is None
             return edit_locally(
                 self, motion, plan, prompt, sampling, fixed_point_iters, progress, correction, resample, skeleton_solve
             )

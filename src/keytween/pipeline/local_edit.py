@@ -75,9 +75,11 @@ def edit_locally(
 ) -> GenerationResult:
     """The source changed where `plan` allows and kept elsewhere (the module's docstring); resample False:
     no network (the skeleton solve alone). generator: the MotionGenerator whose network, inversion and sampling loop
-    run; skeleton_solve None blends the network's decoded joints into the source's instead of solving."""
+    run; skeleton_solve None blends the network's decoded joints into the source's own joints (resample must
+    then be True: nothing else makes the change) instead of solving."""
     started = time.perf_counter()
-    source = motion.skeletal()
+    # The network's joints alone (no solve) need no skeleton: the source's own joints are blended with them.
+    source = motion.skeletal() if skeleton_solve is not None else motion
     keys = plan.keyframes
     info = GenerationInfo(0.0, sampling, 0, Placement(), None, skeleton_solve, 0.0, ((),), plan)
     if plan.unchanged:  # the motion as it came, joints and all (a non-skeletal one too)
@@ -94,6 +96,8 @@ def edit_locally(
             generator, source, plan, text, sampling, fixed_point_iters, progress, correction
         )
     if skeleton_solve is None:
+        if not resample:
+            raise ValueError("a local edit without the skeleton solve re-samples its windows (resample=True)")
         blended = joints * weight[:, None, None] + np.asarray(source.joints, np.float64) * (1 - weight[:, None, None])
         blended[weight == 0] = source.joints[weight == 0]
         edited = Motion(blended, source.fps, text or None, keys if len(keys) else None)

@@ -1,6 +1,6 @@
 // keytween studio: the page. Keys authored with undo, a dope sheet, jobs, results and edits.
 import { KeysTrack } from "./dopesheet.js";
-import { MEASURES, drawCurve, perFrame } from "./graph.js";
+import { MEASURES, difference, drawCurve, perFrame } from "./graph.js";
 import { History } from "./history.js";
 import { Viewer, jointAt } from "./viewer.js";
 
@@ -595,6 +595,7 @@ function refresh() {
   for (const thumb of thumbnails) { thumb.frame = state.frame; thumb.ghosts = state.doc.keyframes; thumb.draw(); }
   if (state.clip) { preview.frame = state.sourceFrame; preview.draw(); }
   renderGraph();
+  compareReadout();
   $("add-keyframe").textContent = `Put the clip's pose at frame ${state.frame}`;
   $("undo").disabled = !history.past.length;
   $("redo").disabled = !history.future.length;
@@ -610,15 +611,21 @@ function renderGraph() {
   $("graph-row").classList.toggle("hidden", !motion);
   if (!motion) return;
   const kind = $("measure").value, measure = MEASURES[kind];
-  // Measured again only when the take, the measure or (for the distance) the keys change, not per frame.
+  // Measured again only when the take, the measure or (for the distances) the keys or the take compared
+  // change, not per frame.
+  const other = state.compare ? state.compare.motion : null;
   const stamp = kind === "error" ? JSON.stringify(state.doc.keyframes) : "";
-  if (!graphCache || graphCache.motion !== motion || graphCache.kind !== kind || graphCache.stamp !== stamp) {
-    graphCache = { motion, kind, stamp, values: perFrame(kind, motion, state.info.fps, state.doc.keyframes, state.skeleton.names) };
+  if (!graphCache || graphCache.motion !== motion || graphCache.kind !== kind || graphCache.stamp !== stamp
+      || graphCache.other !== other) {
+    graphCache = { motion, kind, stamp, other,
+      values: perFrame(kind, motion, state.info.fps, state.doc.keyframes, state.skeleton.names, other) };
   }
   const values = graphCache.values;
-  const top = drawCurve($("graph"), values, state.frame, kind === "error" ? "#ffb347" : "#4fb3ff", measure.floor);
+  const color = kind === "error" ? "#ffb347" : kind === "difference" ? "#c9a8ff" : "#4fb3ff";
+  const top = drawCurve($("graph"), values, state.frame, color, measure.floor);
   const now = values[Math.min(state.frame, values.length - 1)];
-  $("graph-label").textContent = top === null ? `${measure.label}: none in this take`
+  $("graph-label").textContent = kind === "difference" && !other ? `${measure.label}: choose a take to compare`
+    : top === null ? `${measure.label}: none in this take`
     : `${measure.label}: max ${top.toFixed(kind === "speed" ? 2 : 1)} ${measure.unit}` + (Number.isNaN(now) ? "" : ` · here ${now.toFixed(kind === "speed" ? 2 : 1)}`);
 }
 
@@ -903,7 +910,11 @@ async function applyCompare() {
   }
   pick.classList.toggle("hidden", count < 2);
   const index = other ? Number(pick.value) : 0, motion = other ? other.samples[index].motion : null;
-  state.compare = other ? { id, side, sample: index } : null;
+  // The take shown against the one compared, frame by frame (largest joint distance, cm): an edit against
+  // the take it started from reads 0 wherever the edit kept the frame.
+  const shown = displayed();
+  const apart = other && shown ? difference(shown, motion, state.skeleton.names) : null;
+  state.compare = other ? { id, side, sample: index, motion, shown, apart } : null;
   main.overlay = other && !side ? motion : null;
   compareView.motion = motion;
   main.linked = other && side ? compareView : null;
@@ -912,8 +923,27 @@ async function applyCompare() {
   const label = $("compare-label");
   label.classList.toggle("hidden", !other);
   label.classList.toggle("side", Boolean(main.linked));
-  label.textContent = take ? `${side ? "" : "violet: "}take ${take.number} (sample ${index}), same frame` : "";
+  label.dataset.base = take ? `${side ? "" : "violet: "}take ${take.number} (sample ${index}), same frame` : "";
   refresh();
+}
+
+// The compare label: the take compared and, at the frame shown, how far apart the two are (the largest
+// joint distance), with the frames where they are the same and the largest distance over the take.
+function compareReadout() {
+  const label = $("compare-label"), compared = state.compare;
+  if (!compared) { label.textContent = ""; return; }
+  if (compared.shown !== displayed()) {  // another sample or take shown since: measured again
+    compared.shown = displayed();
+    compared.apart = compared.shown ? difference(compared.shown, compared.motion, state.skeleton.names) : null;
+  }
+  const apart = compared.apart;
+  if (!apart) { label.textContent = label.dataset.base; return; }
+  const measured = [...apart].filter((v) => !Number.isNaN(v));
+  const same = measured.filter((v) => v < 0.01).length, worst = Math.max(0, ...measured);
+  const worstFrame = [...apart].indexOf(worst), here = apart[Math.min(state.frame, apart.length - 1)];
+  label.textContent = `${label.dataset.base} · ${Number.isNaN(here) ? "no frame here" : `${here.toFixed(1)} cm apart here`}`
+    + ` · the same (< 0.01 cm) in ${same} of ${measured.length} frames, at most ${worst.toFixed(1)} cm (frame ${worstFrame})`;
+  label.dataset.here = Number.isNaN(here) ? "" : here.toFixed(4);
 }
 
 function useTakeKeys() {

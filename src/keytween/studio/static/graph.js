@@ -1,5 +1,5 @@
-// keytween studio: a per-frame curve under the timeline (joint speed, foot glide, keyframe error) of the
-// take shown, so a spike or a sliding foot can be found by frame. The report holds the same measures over
+// keytween studio: a per-frame curve under the timeline (joint speed, foot glide, keyframe error, the
+// distance from the take compared) of the take shown, so a spike or a sliding foot can be found by frame. The report holds the same measures over
 // the whole take, computed by the server (keytween.outputs); these are per frame and for the eye only.
 "use strict";
 
@@ -14,10 +14,27 @@ export const MEASURES = {
   speed: { label: "peak joint speed", unit: "m/s", floor: 1 },
   glide: { label: "planted-foot glide", unit: "cm/s", floor: 5 },
   error: { label: "distance from your keys", unit: "cm", floor: 1 },
+  difference: { label: "distance from the take compared", unit: "cm", floor: 1 },
 };
 
-// One value a frame: (motion, fps, keys, names) → Float64Array(frames), NaN where there is none.
-export function perFrame(kind, motion, fps, keys, names) {
+// Per frame, the largest distance (cm) of a joint of `motion` from the same joint of `other` at the same
+// frame (an edit against the take it started from: 0 wherever the edit kept the frame); NaN past either's end.
+export function difference(motion, other, names) {
+  const values = new Float64Array(motion.frames).fill(NaN);
+  for (let f = 0; f < Math.min(motion.frames, other.frames); f++) {
+    let worst = 0;
+    for (let j = 0; j < names.length; j++) {
+      const a = jointAt(motion, f, j), b = jointAt(other, f, j);
+      worst = Math.max(worst, 100 * Math.hypot(a[0] - b[0], a[1] - b[1], a[2] - b[2]));
+    }
+    values[f] = worst;
+  }
+  return values;
+}
+
+// One value a frame: (motion, fps, keys, names, the take compared or null) → Float64Array(frames), NaN
+// where there is none.
+export function perFrame(kind, motion, fps, keys, names, other = null) {
   const frames = motion.frames, values = new Float64Array(frames).fill(NaN);
   const distance = (a, b) => Math.hypot(a[0] - b[0], a[1] - b[1], a[2] - b[2]);
   if (kind === "speed") {
@@ -36,6 +53,8 @@ export function perFrame(kind, motion, fps, keys, names) {
         values[f] = Number.isNaN(values[f]) ? glide : Math.max(values[f], glide);
       }
     });
+  } else if (kind === "difference") {
+    return other ? difference(motion, other, names) : values;
   } else if (kind === "error") {
     for (const key of keys) {
       if (key.frame >= frames) continue;
