@@ -399,6 +399,21 @@ def test_drag_root_and_edit(page, server, corpus_built):
     page.wait_for_function("studio.main.overlay !== null")
     assert page.evaluate("Array.from(studio.main.overlay.data.slice(0, 66))") == edited_start
     assert "take 2" in page.text_content("#compare-label") and not page.is_visible("#viewport-b")
+    # The two read frame by frame: the same wherever the edit kept the frame (the lock 0-9, frames
+    # before the window), apart inside the window, as the graph's "vs take compared" shows.
+    shown = np.array(first_motion).reshape(40, 22, 3)
+    other = np.array(page.evaluate("Array.from(studio.main.overlay.data)")).reshape(40, 22, 3)
+    apart = 100 * np.linalg.norm(shown - other, axis=-1).max(-1)
+    page.evaluate("document.activeElement.blur()")  # the arrows go to the timeline, not the select
+    go_to(page, 3)
+    assert page.evaluate("studio.main.frame") == 3
+    label = page.text_content("#compare-label")
+    assert f"{apart[3]:.1f} cm apart here" in label and apart[:10].max() < 0.01
+    assert f"the same (< 0.01 cm) in {int((apart < 0.01).sum())} of 40 frames" in label, label
+    assert f"at most {apart.max():.1f} cm (frame {int(apart.argmax())})" in label, label
+    page.select_option("#measure", "difference")
+    assert f"distance from the take compared: max {apart.max():.1f} cm" in page.text_content("#graph-label")
+    page.select_option("#measure", "speed")
     # ... or side by side: a second view of the edit that follows the first's frame and camera.
     page.check("#side-by-side")
     page.wait_for_function("studio.main.linked !== null")
