@@ -198,13 +198,12 @@ FEET_TARGET_POINTS = 2.0
 
 
 def targets(rows: list[dict], capture: dict | None, mode: str = "local") -> list[str]:
-    """One line per target of issue's key moves in `mode` (worst source), with its figure and verdict."""
+    """One line per key move in `mode`: each target's figure (worst source) and whether it meets it."""
 
     def verdict(ok: bool) -> str:
         return "meets" if ok else "MISSES"
 
-    noop = max(r["noop_max_deviation_cm"] for r in rows)
-    lines = [f"target no-op edit <= {NOOP_TARGET_CM:g} cm: {noop:.2e} cm, {verdict(noop <= NOOP_TARGET_CM)}"]
+    lines = []
     for index, first in enumerate(rows[0]["moves"]):
         if first["mode"] != mode or first["moved_key_error_cm"] is None:
             continue
@@ -292,6 +291,9 @@ def main() -> None:
     )
     parser.add_argument("--out", type=Path, help="JSON file to write the figures to")
     args = parser.parse_args()
+    shortest = max(frame for _, frame, _, _, _ in MOVES) + 10
+    if min(args.frames, args.real_frames) < shortest:
+        parser.error(f"--frames and --real-frames must be at least {shortest} (the moves key frames up to 80)")
     torch.set_num_threads(1)
     generator = MotionGenerator(args.model)
     modes = args.modes.split(",")
@@ -321,6 +323,9 @@ def main() -> None:
         frames = args.frames if name == "generated" else args.real_frames
         print(f"== {name} ({len(rows)} sources, {frames} frames, {args.steps} steps)")
         print("\n".join(summary(rows)))
+        noop = max(r["noop_max_deviation_cm"] for r in rows)
+        verdict = "meets" if noop <= NOOP_TARGET_CM else "MISSES"
+        print(f"target no-op edit <= {NOOP_TARGET_CM:g} cm: {noop:.2e} cm, {verdict}")
         for mode in modes:
             print("\n".join(targets(rows, capture, mode)))
     if args.out is not None:
