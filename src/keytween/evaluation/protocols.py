@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from keytween.data import MotionItem
+from keytween.defaults import DEFAULT_WINDOW
 from keytween.errors import InputError
 from keytween.features import features_to_joints
 from keytween.keyframes import END_EFFECTORS, PELVIS, keyframes_from_selection, sample_inbetween, sample_partial
@@ -54,7 +55,10 @@ PROTOCOL_DESCRIPTIONS: dict[str, str] = {
     "and feet horizontally, wrists in any direction) moved 15-30 cm, the pelvis kept where the source has it. "
     "Trajectory edit: at one frame in the middle half, the pelvis moved 30-60 cm sideways. The Source row is the "
     "unedited clip: its Keyframe Error is the size of the edit. Source Sim is the evaluator cosine between the "
-    "edited motion and the source.",
+    "edited motion and the source. The model rows edit locally (only the frames within "
+    f"{DEFAULT_WINDOW:g} s of the moved key change: the solved row bends the source with the skeleton solve, "
+    "the others re-sample those frames with the network); the inversion row is the paper's editing, the whole "
+    "clip inverted and sampled again.",
 }
 
 
