@@ -175,8 +175,7 @@ class EvalResults:
 
 def _rows(config: EvalConfig, setting: Setting, generators: dict) -> tuple[list[Method], list[str]]:
     """The rows this setting runs, and a note for each selected row left out."""
-    allowed = EDIT_METHOD_KEYS if setting.is_edit else [key for key in config.methods if key not in EDIT_ONLY_KEYS]
-    keys = [key for key in config.methods if key in allowed]
+    keys = [k for k in config.methods if (k in EDIT_METHOD_KEYS if setting.is_edit else k not in EDIT_ONLY_KEYS)]
     rows, notes = [], []
     for key in keys:
         row = method(key)
