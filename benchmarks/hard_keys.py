@@ -15,7 +15,8 @@ sample, beside the kind:
 - slide (cm): the longest slide of a foot on the floor (keytween.metrics.foot_slides); target <= 10;
 - air: frames with both toes more than 5 cm above the floor (target 0 unless the keys or text ask for
   a jump);
-- miss (cm): the largest distance of a keyed joint from its key (the solve's misses);
+- miss (cm): the largest distance of a keyed joint from its key (the solve's misses; the implausible kinds'
+  keys the policy of keytween.solve.plausible misses: the same in every sample);
 - warned: the kinds keytween.plausibility.check_keyframes warns about (the same check generate runs);
   `expect` in the table says which kinds are meant to be implausible.
 
@@ -45,6 +46,7 @@ from keytween.pipeline import MotionGenerator
 from keytween.plausibility import check_keyframes
 from keytween.skeleton import JOINT_INDEX, NUM_JOINTS, Skeleton, forward_kinematics
 from keytween.solve import SolveConfig, choose_skeleton, solve
+from keytween.solve.plausible import asks_for_jump
 
 TARGETS = {"pop_cm": 5.0, "speed": 12.0, "acceleration": 150.0, "slide_cm": 10.0, "air_frames": 0}
 AIR_HEIGHT = 0.05
@@ -263,24 +265,26 @@ def run(args: argparse.Namespace, log: Callable[[str], None] = print) -> dict:
             continue
         skeleton = Skeleton.default()
         keyframes = keyframes_of(kind, skeleton)
-        warnings = check_keyframes(keyframes, choose_skeleton(keyframes), fps, args.length)
+        warnings = check_keyframes(keyframes, choose_skeleton(keyframes), fps, args.length, kind.text)
         warned = sorted({w.kind for w in warnings})
         for seed in range(args.seeds):
             key = f"{kind.name}/{seed}"
             if args.solve_only:
                 raw, contacts = cache[f"{key}/joints"], cache[f"{key}/contacts"]
                 solved = solve(raw.astype(np.float64), fps, choose_skeleton(keyframes), keyframes, contacts,
-                               SolveConfig.for_generation())  # fmt: skip
-                joints = solved.joints[0]
+                               SolveConfig.for_generation(), jump=asks_for_jump(kind.text))  # fmt: skip
+                joints, misses = solved.joints[0], solved.misses[0]
             else:
                 result = generator.generate(
                     kind.text, keyframes, length=args.length, num_samples=1, seed=seed,
                     skeleton_solve=SolveConfig.for_generation(),
                 )  # fmt: skip
-                joints = result.motions[0].joints
+                joints, misses = result.motions[0].joints, result.info.misses[0]
                 cache[f"{key}/joints"], cache[f"{key}/contacts"] = generator.raw
             figures = measure(joints, keyframes, fps)
-            entry = {"kind": kind.name, "seed": seed, "expect": list(kind.expect), "warned": warned, **figures}
+            missed = sorted(f"{miss.joint}@{miss.frame}" for miss in misses)
+            entry = {"kind": kind.name, "seed": seed, "expect": list(kind.expect), "warned": warned, "missed": missed,
+                     **figures}  # fmt: skip
             results.append(entry)
             meant = f" (meant: {','.join(kind.expect)})" if kind.expect else ""
             log(
@@ -311,11 +315,18 @@ def summarise(results: list[dict]) -> dict:
         lines.append(f"valid kinds, {measure_name} <= {limit}: {met} of {len(valid)} samples (worst {worst:.1f})")
     implausible = {r["kind"]: r for r in results if r["expect"]}
     caught = [k for k, r in implausible.items() if set(r["expect"]) <= set(r["warned"])]
+    missed: dict[str, set] = {}
+    for r in results:
+        if r["expect"]:
+            missed.setdefault(r["kind"], set()).add(tuple(r.get("missed", ())))
+    consistent = [kind for kind, sets in missed.items() if len(sets) == 1]
     false = sorted({r["kind"] for r in valid if r["warned"]})
     counts["implausible_warned"] = {"caught": len(caught), "of": len(implausible)}
+    counts["implausible_same_miss"] = {"kinds": len(consistent), "of": len(missed)}
     counts["valid_warned"] = false
     lines.append(f"implausible kinds warned about as meant: {len(caught)} of {len(implausible)}")
     lines.append(f"valid kinds warned about: {', '.join(false) or 'none'}")
+    lines.append(f"implausible kinds missing the same keys in every sample: {len(consistent)} of {len(missed)}")
     return {"counts": counts, "lines": lines}
 
 

@@ -20,7 +20,8 @@ FPS = 20.0
 def rigid_clip(
     skeleton: Skeleton, frames: int = 40, seed: int = 0, speed: float = 1.2, swing: float = 1.0
 ) -> np.ndarray:
-    """A smooth FK-built clip (frames, 22, 3) on a skeleton: joints swing slowly, the root moves forward."""
+    """A smooth FK-built clip (frames, 22, 3) on a skeleton: joints swing slowly, the root moves forward at the
+    height of a standing pelvis."""
     rng = np.random.default_rng(seed)
     time = np.arange(frames)[:, None, None] / FPS
     amplitude = swing * rng.uniform(0.05, 0.4, (1, NUM_JOINTS, 3))
@@ -29,7 +30,9 @@ def rigid_clip(
     import roma
 
     rotations = roma.rotvec_to_rotmat(torch.from_numpy(rotvec))
-    root = torch.from_numpy(np.stack([0.1 * np.sin(time[:, 0, 0]), np.full(frames, 0.95), speed * time[:, 0, 0]], -1))
+    # The pelvis up to 3 cm over straight legs (0.95 m on keytween's body): a body keyed at its poses stands.
+    height = skeleton.pelvis_height() + 0.03
+    root = torch.from_numpy(np.stack([0.1 * np.sin(time[:, 0, 0]), np.full(frames, height), speed * time[:, 0, 0]], -1))
     return forward_kinematics(rotations, root, skeleton.tensor()).numpy()
 
 

@@ -146,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
     skeleton, solve_config = solve_options(args, editing=True)
     keyframes = load_keyframes(args.keyframes).keyframes if args.keyframes else None
     character = skeleton or motion.skeleton or Skeleton.from_joints(motion.joints)
-    key_warnings = check_keys(args, keyframes, character, motion.fps, motion.num_frames)
+    key_warnings = check_keys(args, keyframes, character, motion.fps, motion.num_frames, policy=False)
     generator = load_generator(args)
     update, bar = progress_bar(args.quiet, "editing")
     try:

@@ -74,13 +74,17 @@ def add_sampling_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def check_keys(args: argparse.Namespace, keyframes, skeleton, fps: float, length: int | None) -> list:
+def check_keys(
+    args: argparse.Namespace, keyframes, skeleton, fps: float, length: int | None, text=None, policy=True
+) -> list:
     """The plausibility check of the keys (keytween.plausibility.check_keyframes), before any sampling:
-    each warning on stderr (the first five), or with --strict the first as an error."""
+    each warning on stderr (the first five), or with --strict the first as an error. text: generation's
+    prompt (a jump keeps keys above a standing body's reach); policy: the solve misses implausible keys
+    (generation), each warning says which."""
     from keytween.errors import InputError
     from keytween.plausibility import check_keyframes
 
-    warnings = check_keyframes(keyframes, skeleton, fps, length)
+    warnings = check_keyframes(keyframes, skeleton, fps, length, text, policy)
     if warnings and args.strict:
         more = f" (and {len(warnings) - 1} more)" if len(warnings) > 1 else ""
         raise InputError(f"implausible keys (--strict): {warnings[0].describe()}{more}")
@@ -295,7 +299,7 @@ def run(args: argparse.Namespace) -> int:
     if not text:
         raise InputError("give --text (or a keyframe file with a 'text')")
     skeleton, solve_config = solve_options(args)
-    key_warnings = check_keys(args, keyframes, choose_skeleton(keyframes, skeleton), model_fps(args), length)
+    key_warnings = check_keys(args, keyframes, choose_skeleton(keyframes, skeleton), model_fps(args), length, text)
     generator = load_generator(args)
     update, bar = progress_bar(args.quiet, "denoising")
     try:

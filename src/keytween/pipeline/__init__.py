@@ -32,6 +32,7 @@ from keytween.refinement import Constraints, Placement, gradient_guidance, refin
 from keytween.sampling import RefinementMode, SamplingConfig
 from keytween.skeleton import Skeleton
 from keytween.solve import KeyframeMiss, SolveConfig, choose_skeleton, solve
+from keytween.solve.plausible import asks_for_jump
 from keytween.text import CachedTextEncoder, load_text_encoder
 
 __all__ = [
@@ -326,7 +327,9 @@ class MotionGenerator(EditingMixin):
         solved_keys = keyframes if refinement.imputation else None
         skeleton = choose_skeleton(solved_keys, skeleton() if callable(skeleton) else skeleton)
         contacts = features[..., CONTACT].double().cpu().numpy()
-        result = solve(joints, self.fps, skeleton, solved_keys, contacts, config)
+        # One key set for the batch: keys above a standing body's reach are kept when every prompt asks for a jump.
+        jump = all(asks_for_jump(text) for text in texts)
+        result = solve(joints, self.fps, skeleton, solved_keys, contacts, config, jump=jump)
         motions = [
             Motion.from_pose(
                 result.rotations[i], result.root[i], skeleton, self.fps, texts[i], keyframes, result.contacts[i]

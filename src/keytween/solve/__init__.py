@@ -60,6 +60,7 @@ from keytween.skeleton import JOINT_NAMES, NUM_JOINTS, Skeleton, forward_kinemat
 from keytween.solve.config import SolveConfig
 from keytween.solve.contacts import FOOT_JOINTS, detect_contacts
 from keytween.solve.plant import plant_feet
+from keytween.solve.plausible import KeyPlan, plausible_keys
 from keytween.solve.reach import body_headings, heading_change, reach_keyframes, reach_pose
 from keytween.solve.route import follow_route
 from keytween.solve.smoothing import smooth_joints, smooth_through, steady_directions
@@ -79,6 +80,7 @@ class KeyframeMiss:
     frame: int
     joint: str
     distance: float
+    reason: str = ""  # why the solve moved this key (keytween.solve.plausible); "": the bones cannot meet it
 
     def describe(self) -> str:
         """One line for the CLI and reports."""
@@ -87,6 +89,9 @@ class KeyframeMiss:
                 f"keyframe at frame {self.frame}: the facing cannot be met with this skeleton and the "
                 f"keyframe's joints; missed by {math.degrees(self.distance):.1f} degrees"
             )
+        if self.reason:
+            missed = f"missed by {100 * self.distance:.1f} cm because {self.reason}"
+            return f"keyframe at frame {self.frame}: {self.joint} {missed}"
         return (
             f"keyframe at frame {self.frame}: {self.joint} cannot be reached with this skeleton "
             f"(and the other keyframes); missed by {100 * self.distance:.1f} cm"
@@ -114,6 +119,7 @@ def solve(
     contact_probabilities: np.ndarray | torch.Tensor | None = None,
     config: SolveConfig | None = None,
     contacts: np.ndarray | None = None,
+    jump: bool = False,
 ) -> SolveResult:
     """The skeletal animation on `skeleton` (default: keytween's) closest to joints (frames, 22, 3) or
     (batch, frames, 22, 3) in world space, meeting every keyframe joint exactly where the skeleton can.
@@ -121,7 +127,10 @@ def solve(
     contact_probabilities (batch, frames, 4) or (frames, 4): the model's foot-contact channels (left ankle,
     left toe, right ankle, right toe), refined by foot height and speed; None: contacts from foot height
     and speed alone. contacts (same shapes, bool): the contacts to hold, as they are (a motion's own,
-    as keytween's NPZ stores them), instead of detecting any."""
+    as keytween's NPZ stores them), instead of detecting any. Implausible keys (keytween.plausibility)
+    are met where a grounded body at human speed meets them (config.plausible_keys,
+    keytween.solve.plausible; jump: the prompt asks for one, keys above a standing body's reach are kept)
+    and reported as missed, with the reason."""
     config = config or SolveConfig()
     skeleton = skeleton or Skeleton.default()
     data = torch.as_tensor(np.asarray(joints), dtype=torch.float64)
@@ -139,7 +148,8 @@ def solve(
     keyframes.check_length(frames)
     contact_probabilities = _per_sample(contact_probabilities, batch, frames, np.float64)
     contacts = _per_sample(contacts, batch, frames, bool)
-    targets, pinned, facing, facing_keyed = _dense_targets(keyframes, frames)
+    plan = plausible_keys(keyframes, skeleton, fps, jump) if config.plausible_keys else KeyPlan(keyframes)
+    targets, pinned, facing, facing_keyed = _dense_targets(plan.keyframes, frames)
     offsets = skeleton.tensor()
 
     smoothed = steady_directions(smooth_joints(data, pinned, fps, config), offsets, config.smoothing)
@@ -164,7 +174,8 @@ def solve(
         heights=smoothed[:, :, list(FOOT_JOINTS), 1].numpy(),
     )
     final = forward_kinematics(rotations, root, offsets)
-    misses = [_misses(final[b], targets, pinned, facing, facing_keyed) for b in range(batch)]
+    keyed = targets if not plan.moves else _dense_targets(keyframes, frames)[0]
+    misses = [_misses(final[b], keyed, pinned, facing, facing_keyed, plan) for b in range(batch)]
     result = SolveResult(rotations.numpy(), root.numpy(), final.numpy(), contacts.numpy(), misses)
     if single:
         result = SolveResult(result.rotations[0], result.root[0], result.joints[0], result.contacts[0], misses)
@@ -199,11 +210,19 @@ FACING_TOLERANCE = 1e-4
 
 
 def _misses(
-    joints: torch.Tensor, targets: torch.Tensor, pinned: torch.Tensor, facing: torch.Tensor, facing_keyed: torch.Tensor
+    joints: torch.Tensor,
+    targets: torch.Tensor,
+    pinned: torch.Tensor,
+    facing: torch.Tensor,
+    facing_keyed: torch.Tensor,
+    plan: KeyPlan,
 ) -> list[KeyframeMiss]:
     distance = (joints - targets).norm(dim=-1)
     bad = pinned & (distance > 1e-4)
-    misses = [KeyframeMiss(int(f), JOINT_NAMES[int(j)], float(distance[f, j])) for f, j in torch.nonzero(bad).tolist()]
+    misses = []
+    for f, j in torch.nonzero(bad).tolist():
+        move = plan.move_at(int(j), int(f))
+        misses.append(KeyframeMiss(int(f), JOINT_NAMES[int(j)], float(distance[f, j]), move.reason() if move else ""))
     turn = facing_error(joints, facing)
     for f in torch.nonzero(facing_keyed & (turn > FACING_TOLERANCE)).flatten().tolist():
         misses.append(KeyframeMiss(int(f), FACING, float(turn[f])))

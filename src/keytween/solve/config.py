@@ -43,12 +43,17 @@ class SolveConfig:
     # feet in the air; a motion being edited or cleaned keeps its feet's heights (a capture's floor may
     # lie a little off y = 0).
     ground: bool = False
+    # Meet implausible keys (keytween.plausibility) where a grounded body at human speed meets them, the
+    # lower-ranked of two conflicting keys missed (keytween.solve.plausible). Generation only: an edit or
+    # a cleanup keeps its source's keys; off, every key is met as closely as the bones allow.
+    plausible_keys: bool = False
 
     @classmethod
     def for_generation(cls, **changes) -> SolveConfig:
         """The settings generation solves with: these defaults, the route, the re-timed swings, the
-        skating toes planted and hovering feet grounded."""
-        return cls(**{"route_gap": GENERATION_ROUTE_GAP, "swing": True, "slides": True, "ground": True, **changes})
+        skating toes planted, hovering feet grounded and implausible keys met by a grounded body."""
+        settings = {"route_gap": GENERATION_ROUTE_GAP, "swing": True, "slides": True, "ground": True}
+        return cls(**{**settings, "plausible_keys": True, **changes})
 
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():

@@ -465,6 +465,26 @@ def _leg_chain(parent_world, hip_position, local, offsets, leg):
     return world, position
 
 
+# A toe target this high over the floor (m) is met at its height by the foot's pitch (_toe_aim).
+AIM_HEIGHT = 0.005
+
+
+def _toe_aim(position, ankle: int, toe: int, toe_target, floor: float):
+    """(frames, 3) where the foot points: at the toe's target; where that would put a toe whose target is
+    off the floor lower than its target (the target nearer the ankle than the foot is long, below it),
+    towards it horizontally and up so that the toe is at its target's height."""
+    length = (position[toe] - position[ankle]).norm(dim=-1)
+    toward = toe_target - position[ankle]
+    rise = torch.minimum(torch.maximum(toward[:, 1], -length), length)
+    across = toward * torch.tensor([1.0, 0.0, 1.0], dtype=toward.dtype)
+    span = across.norm(dim=-1, keepdim=True)
+    aim = across / span.clamp_min(1e-9) * (length**2 - rise**2).clamp_min(0).sqrt()[:, None]
+    aim[:, 1] = rise
+    pointed = toward[:, 1] * length / toward.norm(dim=-1).clamp_min(1e-9)  # the toe's rise aimed at the target
+    lifted = (span[:, 0] > 1e-6) & (toe_target[:, 1] > floor + AIM_HEIGHT) & (pointed < rise)
+    return torch.where(lifted[:, None], aim, toward)
+
+
 def _leg_ik(rotations, root, offsets, leg, ankle_target, toe_target, free, floor: float):
     """One clip's local rotations (frames, 22, 3, 3) with one leg posed to reach the ankle and toe targets,
     at the frames where `free` (frames,) is True; a toe still below the floor is then lifted onto it by
@@ -487,9 +507,13 @@ def _leg_ik(rotations, root, offsets, leg, ankle_target, toe_target, free, floor
     )
     local[hip] = parent_world.transpose(-1, -2) @ at_hip @ world[hip]
     local[knee] = world[hip].transpose(-1, -2) @ at_knee @ world[hip] @ local[knee]
-    # The foot: turned at the ankle so the toe points at its target.
+    # The foot: turned at the ankle so the toe points at its target, at its target's height (the ankle's and
+    # the toe's targets lie nearer or farther than the foot's length where their plants and swings differ:
+    # aimed at the target itself, a lifted toe pointed down into the floor, a swing skimming it).
     world, position = _leg_chain(parent_world, hip_position, local, offsets, leg)
-    turn = rotmat_to_rotvec(rotation_between(position[toe] - position[ankle], toe_target - position[ankle]))
+    turn = rotmat_to_rotvec(
+        rotation_between(position[toe] - position[ankle], _toe_aim(position, ankle, toe, toe_target, floor))
+    )
     size = turn.norm(dim=-1, keepdim=True)
     turn = rotvec_to_rotmat(turn * (MAX_FOOT_TURN / size.clamp_min(MAX_FOOT_TURN)))
     local[ankle] = world[knee].transpose(-1, -2) @ turn @ world[ankle]

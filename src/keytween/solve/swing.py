@@ -37,6 +37,9 @@ LIFT_PER_LENGTH = 0.08
 # ... plus RUN_LIFT times the square of the length beyond RUN_LENGTH (m; a running stride kicks the foot
 # up), at most MAX_LIFT (m).
 RUN_LENGTH = 1.5
+# Any step lifts the toe at least this high (m): a short step of a stance split into steps (a network's
+# gliding stance foot) lifted 8 % of its 20 cm stayed within 2 cm of the floor, a slide of the whole stance.
+MIN_LIFT = 0.04
 RUN_LIFT = 0.1
 MAX_LIFT = 0.6
 
@@ -60,7 +63,7 @@ def step_lift(length: float) -> float:
     0.09 at 0.8-1.6, 0.17 at 1.6-2.0, 0.28 at 2.0-2.5, 0.46-0.57 at 2.5-4; this gives 0.05, 0.09-0.11,
     0.15, 0.23 and 0.35-0.48 (a little under the longest running strides, whose peak comes behind the
     body where the sine's does not)."""
-    return min(MAX_LIFT, LIFT_PER_LENGTH * length + RUN_LIFT * max(0.0, length - RUN_LENGTH) ** 2)
+    return min(MAX_LIFT, max(MIN_LIFT, LIFT_PER_LENGTH * length + RUN_LIFT * max(0.0, length - RUN_LENGTH) ** 2))
 
 
 # A lifted ankle stays at least this share of the leg's length (thigh + shank) below the hip: a real

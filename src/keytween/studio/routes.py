@@ -109,7 +109,9 @@ def check_keyframes(
             f"of {studio.generator().max_frames}"
         )
     fps = parsed.fps or studio.generator().fps
-    implausible = plausibility_check(parsed.keyframes, choose_skeleton(parsed.keyframes), fps, parsed.length)
+    implausible = plausibility_check(
+        parsed.keyframes, choose_skeleton(parsed.keyframes), fps, parsed.length, parsed.text
+    )
     return KeyframesChecked(
         keyframes=keyframes_to_json(parsed.keyframes, parsed.length, parsed.fps, parsed.text),
         warnings=warn_bone_lengths(parsed.keyframes, "the keyframe file") + [w.describe() for w in implausible],
@@ -147,7 +149,9 @@ def generate(studio: StudioDep, request: GenerateRequest) -> JobOut:
         raise InputError(f"a length of {length} frames exceeds this model's maximum of {model.max_frames}")
     keyframes.check_length(length)
     text = request.text
-    key_warnings = [w.to_dict() for w in plausibility_check(keyframes, choose_skeleton(keyframes), model.fps, length)]
+    key_warnings = [
+        w.to_dict() for w in plausibility_check(keyframes, choose_skeleton(keyframes), model.fps, length, text)
+    ]
 
     sampling = _sampling(request)
 
@@ -189,7 +193,9 @@ def edit(studio: StudioDep, request: EditRequest) -> JobOut:
               request.drop_keys)  # fmt: skip
     model = studio.generator()
     character = source.skeleton or choose_skeleton(keyframes)
-    key_warnings = [w.to_dict() for w in plausibility_check(keyframes, character, source.fps, source.num_frames)]
+    key_warnings = [
+        w.to_dict() for w in plausibility_check(keyframes, character, source.fps, source.num_frames, policy=False)
+    ]
 
     sampling = _sampling(request)
 

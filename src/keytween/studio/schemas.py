@@ -151,6 +151,9 @@ class KeyWarningOut(BaseModel):
     message: str
     other_joint: str | None = Field(None, description="the key it conflicts with: joint")
     other_frame: int | None = Field(None, description="the key it conflicts with: frame")
+    missed_joint: str | None = Field(None, description="the key the solve misses (the policy for implausible keys)")
+    missed_frame: int | None = Field(None, description="the frame of the key the solve misses")
+    missed_by: float | None = Field(None, description="by how much the solve misses it (m)")
 
 
 class KeyframesChecked(BaseModel):
