@@ -222,8 +222,11 @@ def key_sets(draw):
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(key_sets())
 def test_the_check_warns_exactly_about_the_keys_moved_out_of_reach(case):
+    from keytween.plausibility import raw_warnings
+
     keyframes, moved = case
-    warnings = check_keyframes(keyframes, SKELETON, FPS, int(keyframes.frames.max()) + 1)
+    # The check's own warnings (check_keyframes adds one for each key the policy moves besides).
+    warnings = raw_warnings(keyframes, SKELETON, FPS, int(keyframes.frames.max()) + 1)
     joint_index = JOINT_INDEX
     for warning in warnings:
         assert warning.kind == "reach", warning.message
@@ -262,3 +265,92 @@ def test_a_key_kilometres_away_is_refused_in_one_line():
         parse_keyframes({"keyframes": [{"frame": 0, "joints": {"pelvis": [0, 1e300, 0]}}]})
     with pytest.raises(InputError, match="beyond"):
         check_keyframes(keys((0, {"pelvis": [0, 0.9, 0]}), (1, {"pelvis": [1e200, 0.9, 0]})), SKELETON, FPS)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(key_sets())
+def test_the_policy_misses_the_lower_ranked_key_of_each_conflict_and_keeps_the_rest(case):
+    """keytween.solve.plausible over random key sets with keys moved out of reach: the keys of no conflict
+    are kept exactly; of each conflict the key in conflict with the most others, else the lower-ranked one
+    (pelvis > feet > hands > others; of one rank the later joint), is moved, into reach; every warning
+    says which key is missed and by how much; the plan is a function of the keys alone."""
+    from keytween.plausibility import raw_warnings
+    from keytween.solve.plausible import PRIORITY, plausible_keys
+
+    keyframes, _ = case
+    plan = plausible_keys(keyframes, SKELETON, FPS)
+    again = plausible_keys(keyframes, SKELETON, FPS)
+    assert np.array_equal(plan.keyframes.positions, again.keyframes.positions) and plan.moves == again.moves
+    moved = {(m.frame, m.joint) for m in plan.moves}
+    warnings = check_keyframes(keyframes, SKELETON, FPS, int(keyframes.frames.max()) + 1)
+    named = set()
+    for warning in warnings:
+        pair = {(warning.frame, JOINT_INDEX[warning.joint]), (warning.other_frame, JOINT_INDEX[warning.other_joint])}
+        named |= pair
+        missed = (warning.missed_frame, JOINT_INDEX[warning.missed_joint])
+        assert missed in moved and missed in pair, warning.message
+        (kept,) = pair - {missed}
+        move = plan.move_at(missed[1], missed[0])
+        if (move.other_frame, move.other_joint) == kept:  # moved for this conflict (not another of its joint's)
+            ranked = (PRIORITY[missed[1]], missed[1]) > (PRIORITY[kept[1]], kept[1])
+            assert ranked or "in conflict with the most keys" in warning.message, warning.message
+        assert warning.missed_by == pytest.approx(move.distance) and f"missed by {100 * move.distance:.1f} cm" in (
+            warning.message
+        )
+    assert moved <= named
+    for row, frame in enumerate(keyframes.frames):
+        for joint in np.flatnonzero(keyframes.joint_mask[row]):
+            if (int(frame), int(joint)) not in moved:
+                assert np.array_equal(plan.keyframes.positions[row, joint], keyframes.positions[row, joint])
+    assert [w for w in raw_warnings(plan.keyframes, SKELETON, FPS) if w.kind == "reach"] == []
+
+
+def test_each_kind_of_implausible_key_is_moved_to_where_a_grounded_body_meets_it():
+    from keytween.plausibility import raw_warnings
+    from keytween.solve.plausible import REACH_SHARE, TIPTOE, plausible_keys
+
+    flat, _ = height_bounds(SKELETON)
+    pelvis = [0.0, 0.9, 0.0]
+    reach = chain_lengths(SKELETON)[0, JOINT_INDEX["right_wrist"]]
+    cases = {
+        # A wrist at 3 m: lowered onto what a body on the balls of its feet reaches; kept for a jump.
+        "height": (keys((10, {"right_wrist": [0.0, 3.0, 0.0]})), ("right_wrist", 10), [0.0, flat[21] + TIPTOE, 0.0]),
+        "floor": (keys((10, {"left_foot": [0.1, -0.15, 0.5]})), ("left_foot", 10), [0.1, 0.0, 0.5]),
+        # The pelvis 5 m in a frame: the later key, to what 6 m/s covers in 0.05 s (a margin under it).
+        "speed": (keys((10, {"pelvis": pelvis}), (11, {"pelvis": [0.0, 0.9, 5.0]})), ("pelvis", 11),
+                  [0.0, 0.9, 6.0 * 0.05 * 0.98]),
+        # A wrist beyond the arm from the pelvis at its frame: the wrist, onto the arm's reach.
+        "reach": (keys((10, {"pelvis": pelvis, "right_wrist": [-1.5, 0.9, 0.0]})), ("right_wrist", 10),
+                  [-reach * (1 - REACH_SHARE), 0.9, 0.0]),
+    }  # fmt: skip
+    for kind, (keyframes, (joint, frame), where) in cases.items():
+        plan = plausible_keys(keyframes, SKELETON, FPS)
+        (move,) = plan.moves
+        assert (move.joint, move.frame, move.kind) == (JOINT_INDEX[joint], frame, kind)
+        assert np.allclose(move.met, where, atol=1e-9), (kind, move.met)
+        # Left: at most a key on the balls of the feet (the check says tiptoe from its flat-footed reach).
+        left = raw_warnings(plan.keyframes, SKELETON, FPS)
+        assert all(w.kind == "height" and w.value <= w.limit + TIPTOE + 1e-9 for w in left), kind
+        (warning,) = [w for w in check_keyframes(keyframes, SKELETON, FPS) if w.kind == kind]
+        assert (warning.missed_joint, warning.missed_frame) == (joint, frame)
+        assert f"{joint} at frame {frame} is missed by {100 * move.distance:.1f} cm" in warning.message
+    jumping = cases["height"][0]
+    assert plausible_keys(jumping, SKELETON, FPS, jump=True).moves == ()
+    (warning,) = check_keyframes(jumping, SKELETON, FPS, text="a person jumps up")
+    assert warning.missed_joint is None and "kept: the prompt asks for a jump" in warning.message
+    (warning,) = check_keyframes(jumping, SKELETON, FPS, text="a person jumps up", policy=False)
+    assert warning.missed_joint is None and "missed" not in warning.message
+
+
+def test_a_pelvis_and_a_wrist_out_of_each_others_reach_miss_the_wrist_whatever_the_order():
+    """The issue's conflict: an unreachable wrist and pelvis; the pelvis is kept, keyed first or second."""
+    from keytween.solve.plausible import plausible_keys
+
+    wrist_first = keys((10, {"right_wrist": [0.0, 1.0, 3.0]}), (11, {"pelvis": [0.0, 0.9, 0.0]}))
+    pelvis_first = keys((10, {"pelvis": [0.0, 0.9, 0.0]}), (11, {"right_wrist": [0.0, 1.0, 3.0]}))
+    for keyframes, frame in ((wrist_first, 10), (pelvis_first, 11)):
+        (move,) = plausible_keys(keyframes, SKELETON, FPS).moves
+        assert (move.joint, move.frame) == (JOINT_INDEX["right_wrist"], frame)
+        (warning,) = check_keyframes(keyframes, SKELETON, FPS)
+        assert {warning.joint, warning.other_joint} == {"pelvis", "right_wrist"}
+        assert warning.missed_joint == "right_wrist" and "the key kept: pelvis" in warning.message

@@ -14,6 +14,7 @@ from keytween.solve import SolveConfig, solve
 from keytween.solve.contacts import detect_contacts
 from keytween.solve.swing import (
     MAX_LIFT,
+    MIN_LIFT,
     STEP_HEIGHT,
     edge_progress,
     fold_ceiling,
@@ -77,7 +78,8 @@ def test_step_lift_follows_real_steps_from_a_walk_to_a_run():
     # running strides 2-3 m long 28-46 cm.
     lengths = np.linspace(0.0, 6.0, 121)
     lifts = np.array([step_lift(length) for length in lengths])
-    assert np.all(np.diff(lifts) >= 0) and lifts.max() == MAX_LIFT and lifts[0] == 0.0
+    # Any step lifts the toe MIN_LIFT at least (a stance split into short steps would slide along the floor).
+    assert np.all(np.diff(lifts) >= 0) and lifts.max() == MAX_LIFT and lifts[0] == MIN_LIFT
     assert 0.04 <= step_lift(0.6) <= 0.07 and 0.07 <= step_lift(1.0) <= 0.11
     assert 0.18 <= step_lift(2.25) <= 0.30 and 0.30 <= step_lift(2.75) <= 0.50
 

@@ -11,16 +11,18 @@ key as missed, by how much and because of which key (KeyframeMiss.reason).
 
 Which of two conflicting keys is missed (the same in every sample, a function of the keys alone):
 
-1. the key of the lower-ranked joint: the pelvis first, then the feet (ankles and toes), then the
-   hands (wrists), then every other joint (the order in PRIORITY); between joints of one rank, the
-   one later in keytween's joint order;
+1. at one frame, the key in conflict with the most other keys there (a wrist keyed metres from the
+   rest of a keyed body, not the body); of keys in as many conflicts, the key of the lower-ranked
+   joint: the pelvis first, then the feet (ankles and toes), then the hands (wrists), then every other
+   joint (the order in PRIORITY); between joints of one rank, the one later in keytween's joint order;
+   across two frames, the lower-ranked key;
 2. between two keys of one joint (too fast from one to the next) or of one rank at two frames, the
    later key: the body meets the keys in time order and misses the one it cannot get to in time.
 
 What each kind of key is moved to:
 
-- reach (two keys at one frame farther apart than the bones between them): onto the sphere of the
-  bones' reach, REACH_MARGIN inside it, around the key kept; a rigid pair (a bone's two ends, the
+- reach (two keys at one frame farther apart than the bones between them): into the ball of the
+  bones' reach (REACH_SHARE inside it) around the key kept; a rigid pair (a bone's two ends, the
   hips) onto its exact distance; across two frames, within the bones' reach plus the way human speed
   covers in the time between;
 - height (a joint more than TIPTOE above a standing body's reach with its feet flat, at a frame that
@@ -36,6 +38,7 @@ the motion is faster-changing than capture.
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass, field
 
@@ -50,6 +53,7 @@ from keytween.plausibility import (
     GROUP_OF,
     HEIGHT_SLACK,
     HUMAN_LIMITS,
+    KINDS,
     LEG_JOINTS,
     REACH_SLACK,
     KeyWarning,
@@ -65,7 +69,10 @@ PRIORITY: tuple[int, ...] = tuple(
     0 if j == 0 else 1 if j in (7, 8, 10, 11) else 2 if j in (20, 21) else 3 for j in range(NUM_JOINTS)
 )
 RANK_NAMES = ("the pelvis", "a foot", "a hand", "another joint")
-REACH_MARGIN = 0.01  # m inside the bones' reach a moved key is put (the solve meets it exactly there)
+REACH_MARGIN = 0.01  # m inside the bones' and human speed's reach a key moved across frames is put
+# Share of the bones' reach (stretched in line) inside which a key moved at its frame is put: the solve meets
+# it exactly there, and keys of a chain moved in turn (a collar, then its shoulder) keep room between them.
+REACH_SHARE = 0.02
 # m over a standing body's reach with its feet flat a key may lie (on the balls of the feet): the solve meets
 # a pelvis keyed this far over straight legs with the toes 1-3 cm up, a wrist this far over an arm straight
 # up on a straight body with one toe under 5 cm (8 cm over straight legs floats both feet 4-6 cm up; the
@@ -90,6 +97,8 @@ class KeyMove:
     kind: str
     other_joint: int | None = None
     other_frame: int | None = None
+    asked: float = math.nan  # what the keys asked for: the distance (m) of two keys, a height (m), a speed (m/s)
+    limit: float = math.nan  # what a grounded body at human speed does at most (same unit)
 
     @property
     def distance(self) -> float:
@@ -115,6 +124,8 @@ class KeyMove:
 
 def rule(missed: int, kept: int | None) -> str:
     """The priority rule that chose `missed` over `kept`, in words."""
+    if kept is not None and (PRIORITY[missed], missed) < (PRIORITY[kept], kept):
+        return "the key in conflict with the most keys at its frame is missed"
     if kept is None or PRIORITY[missed] == PRIORITY[kept]:
         return "of two keys of one rank, the later joint or the later frame is missed"
     return f"{RANK_NAMES[PRIORITY[kept]]}'s key is kept over {RANK_NAMES[PRIORITY[missed]]}'s"
@@ -165,7 +176,7 @@ def plausible_keys(keyframes: Keyframes | None, skeleton: Skeleton, fps: float, 
         if np.linalg.norm(positions[row, joint] - keyframes.positions[row, joint]) <= MOVED:
             continue
         frame = int(keyframes.frames[row])
-        kind, other, other_frame = why[(frame, int(joint))]
+        kind, other, other_frame, asked, limit = why[(frame, int(joint))]
         moves.append(
             KeyMove(
                 int(joint),
@@ -175,49 +186,73 @@ def plausible_keys(keyframes: Keyframes | None, skeleton: Skeleton, fps: float, 
                 kind,
                 other,
                 other_frame,
+                asked,
+                limit,
             )
         )
     return KeyPlan(_with_positions(keyframes, positions), tuple(sorted(moves, key=lambda m: (m.frame, m.joint))))
 
 
 def annotate(warnings: list[KeyWarning], plan: KeyPlan, jump: bool) -> list[KeyWarning]:
-    """The warnings, each saying which of its keys the policy misses and by how much (or that the key is
-    met as keyed)."""
+    """The warnings, each saying which of its keys the policy misses and by how much (or that the keys are
+    met as keyed), and one more for each moved key no warning names (a second conflict of a joint the
+    check names once), sorted by frame."""
     index = {name: j for j, name in enumerate(JOINT_NAMES)}
     out = []
+    told = set()
     for warning in warnings:
-        candidates = [(warning.joint, warning.frame), (warning.other_joint, warning.other_frame)]
-        move = next(
-            (
-                plan.move_at(index[name], frame)
-                for name, frame in candidates
-                if name is not None and frame is not None and plan.move_at(index[name], frame) is not None
-            ),
-            None,
-        )
+        keys = [(index[name], frame) for name, frame in ((warning.joint, warning.frame),
+                (warning.other_joint, warning.other_frame)) if name is not None and frame is not None]  # fmt: skip
+        moved = [plan.move_at(joint, frame) for joint, frame in keys if plan.move_at(joint, frame) is not None]
+        # The key moved because of this very conflict first; else one moved for another reason.
+        move = next((m for m in moved if (m.other_joint, m.other_frame) in keys), moved[0] if moved else None)
         if move is not None:
-            note = (
-                f"; {JOINT_NAMES[move.joint]} at frame {move.frame} is missed by {100 * move.distance:.1f} cm "
-                f"({'the key kept: ' + _kept(warning, move) + '; ' if _kept(warning, move) else ''}"
-                f"{'the later key is missed' if move.kind == 'speed' else _rule_of(warning, move)})"
-            )
-            out.append(
-                KeyWarning(
-                    **{**_fields(warning), "message": warning.message + note},
-                    missed_joint=JOINT_NAMES[move.joint],
-                    missed_frame=move.frame,
-                    missed_by=move.distance,
-                )
-            )
+            told.add((move.joint, move.frame))
+            out.append(_missed(warning, move, _kept(warning, move)))
         elif warning.kind == "height" and jump:
-            out.append(
-                KeyWarning(**{**_fields(warning), "message": warning.message + "; kept: the prompt asks for a jump"})
-            )
+            kept = warning.message + "; kept: the prompt asks for a jump"
+            out.append(KeyWarning(**{**_fields(warning), "message": kept}))
         elif warning.kind == "acceleration":
             out.append(KeyWarning(**{**_fields(warning), "message": warning.message + "; the keys are met as keyed"}))
         else:
             out.append(warning)
-    return out
+    for move in plan.moves:
+        if (move.joint, move.frame) not in told:
+            out.append(_missed(_warning_of(move), move, _kept_of(move)))
+    return sorted(out, key=lambda w: (w.frame, KINDS.index(w.kind), w.joint))
+
+
+def _missed(warning: KeyWarning, move: KeyMove, kept: str) -> KeyWarning:
+    """The warning with the policy's note: which key is missed, by how much, and by which rule."""
+    rule_text = "the later key is missed" if move.kind == "speed" else _rule_of(warning, move)
+    note = (
+        f"; {JOINT_NAMES[move.joint]} at frame {move.frame} is missed by {100 * move.distance:.1f} cm "
+        f"({'the key kept: ' + kept + '; ' if kept else ''}{rule_text})"
+    )
+    return KeyWarning(
+        **{**_fields(warning), "message": warning.message + note},
+        missed_joint=JOINT_NAMES[move.joint],
+        missed_frame=move.frame,
+        missed_by=move.distance,
+    )
+
+
+def _warning_of(move: KeyMove) -> KeyWarning:
+    """A warning for a key the policy moved that the check named no warning for."""
+    name, other = JOINT_NAMES[move.joint], JOINT_NAMES[move.other_joint if move.other_joint is not None else move.joint]
+    unit = "m/s" if move.kind == "speed" else "m"
+    message = (
+        f"keyframe at frame {move.frame}: {name} is keyed {move.asked:.2f} m from {other}'s key at frame "
+        f"{move.other_frame} where its bones (and human speed between the frames) allow {move.limit:.2f} m, once "
+        "the other implausible keys are moved: the keys conflict"
+    )
+    return KeyWarning(move.kind, name, move.frame, move.asked, move.limit, unit, message, other, move.other_frame)
+
+
+def _kept_of(move: KeyMove) -> str:
+    if move.other_joint is None:
+        return ""
+    return f"{JOINT_NAMES[move.other_joint]} at frame {move.other_frame}"
 
 
 def _fields(warning: KeyWarning) -> dict:
@@ -271,8 +306,12 @@ class _Geometry:
         self.speeds = np.array([HUMAN_LIMITS[GROUP_OF[j]].speed for j in range(NUM_JOINTS)])
 
 
-def _note(why: dict, frame: int, joint: int, kind: str, other: int | None = None, other_frame: int | None = None):
-    why.setdefault((int(frame), int(joint)), (kind, other, other_frame))
+def _note(why: dict, frame, joint, kind: str, figures: tuple[float, float], other=None, other_frame=None) -> None:
+    """Record why a key moved (the first rule that moved it): its kind, what the keys asked for and the
+    limit (m, or m/s for speed), and the key it conflicts with."""
+    other = None if other is None else int(other)
+    other_frame = None if other_frame is None else int(other_frame)
+    why.setdefault((int(frame), int(joint)), (kind, other, other_frame, float(figures[0]), float(figures[1])))
 
 
 def _bounds(positions, mask, row, geometry: _Geometry, jump: bool, why: dict, frames) -> None:
@@ -284,49 +323,128 @@ def _bounds(positions, mask, row, geometry: _Geometry, jump: bool, why: dict, fr
         y = positions[row, joint, 1]
         if not jump and not legs_keyed and y - geometry.ceiling[joint] > HEIGHT_SLACK:
             positions[row, joint, 1] = geometry.ceiling[joint]
-            _note(why, frame, joint, "height")
+            _note(why, frame, joint, "height", (y, geometry.ceiling[joint]))
         if y < FLOOR - FLOOR_SLACK:
             positions[row, joint, 1] = geometry.lowest[joint]
-            _note(why, frame, joint, "floor")
+            _note(why, frame, joint, "floor", (y, FLOOR))
 
 
 def _order(joints) -> list[int]:
     return sorted((int(j) for j in joints), key=lambda j: (PRIORITY[j], j))
 
 
-def _reach_at_frame(positions, mask, row, geometry: _Geometry, why: dict, frames) -> None:
-    """Keys at one frame out of each other's reach: each key, in priority order, moved into the reach of
-    every key ranked before it that it conflicts with."""
-    frame = int(frames[row])
-    order = _order(np.flatnonzero(mask[row]))
-    for i, joint in enumerate(order):
-        kept = order[:i]
-        conflicts = []
-        for other in kept:
-            distance = np.linalg.norm(positions[row, joint] - positions[row, other])
-            width = geometry.rigid.get((joint, other))
-            if distance - geometry.chains[joint, other] > REACH_SLACK or (
-                width is not None and width - distance > BONE_SLACK
-            ):
-                conflicts.append(other)
-        if not conflicts:
-            continue
-        point = positions[row, joint].copy()
-        for _ in range(200):  # cyclic projection onto the balls (and rigid spheres) of the kept keys
-            before = point.copy()
-            for other in kept:
-                centre = positions[row, other]
-                width = geometry.rigid.get((joint, other))
-                radius = width if width is not None else max(geometry.chains[joint, other] - REACH_MARGIN, 0.0)
-                offset = point - centre
+def _conflicts(positions, row: int, a: int, b: int, geometry: _Geometry) -> bool:
+    """Whether two keys at one frame are out of each other's reach (as check_keyframes finds them)."""
+    distance = np.linalg.norm(positions[row, a] - positions[row, b])
+    width = geometry.rigid.get((a, b))
+    return distance - geometry.chains[a, b] > REACH_SLACK or (width is not None and width - distance > BONE_SLACK)
+
+
+# 26 directions: the cube's faces, edges and corners.
+_DIRECTIONS = [
+    np.array(d) / np.linalg.norm(d)
+    for d in ((x, y, z) for x in (-1, 0, 1) for y in (-1, 0, 1) for z in (-1, 0, 1))
+    if any(d)
+]
+
+
+def _violation(point: np.ndarray, centres: np.ndarray, radii: np.ndarray, exact: np.ndarray) -> np.ndarray:
+    """How far (m) a point lies outside each ball (or, where exact, off each sphere) around the centres."""
+    distance = np.linalg.norm(point - centres, axis=-1)
+    return np.where(exact, distance - radii, np.maximum(distance - radii, 0.0))
+
+
+def _into_reach(point: np.ndarray, centres: np.ndarray, radii: np.ndarray, exact: np.ndarray) -> np.ndarray:
+    """A point in every ball (radii around centres; on the sphere where exact: a rigid pair) near `point`:
+    cyclic projection from it, then Gauss-Newton on the violations from there and from the nearest point of
+    each sphere, the feasible result nearest the given point (else the least violating one)."""
+    if not len(centres):
+        return point
+
+    def project(start: np.ndarray) -> np.ndarray:
+        current = start.copy()
+        for _ in range(200):
+            before = current.copy()
+            for centre, radius, rigid in zip(centres, radii, exact, strict=True):
+                offset = current - centre
                 distance = np.linalg.norm(offset)
-                if width is not None or distance > radius:
-                    direction = offset / distance if distance > 1e-12 else np.array([0.0, 0.0, 1.0])
-                    point = centre + direction * radius
-            if np.linalg.norm(point - before) < 1e-10:
+                if rigid or distance > radius:
+                    current = centre + (offset / distance if distance > 1e-12 else np.array([0.0, 0.0, 1.0])) * radius
+            if np.linalg.norm(current - before) < 1e-12:
+                break
+        return current
+
+    def worst(candidate: np.ndarray) -> float:
+        return float(np.abs(_violation(candidate, centres, radii, exact)).max())
+
+    def refine(start: np.ndarray) -> np.ndarray:
+        current = start.copy()
+        for _ in range(200):
+            residual = _violation(current, centres, radii, exact)
+            active = exact | (residual > 0)
+            if not active.any() or np.abs(residual).max() < 1e-12:
+                break
+            offset = current - centres[active]
+            jacobian = offset / np.maximum(np.linalg.norm(offset, axis=-1, keepdims=True), 1e-12)
+            normal = jacobian.T @ jacobian + 1e-6 * np.eye(3)  # damped: a rank-deficient set stays put
+            step = np.linalg.solve(normal, -jacobian.T @ residual[active])
+            size = np.linalg.norm(step)
+            current = current + step * min(1.0, 0.05 / max(size, 1e-12))  # at most 5 cm a step
+        return current if worst(current) <= worst(start) else start
+
+    # From the point itself, then from the nearest point of each rigid sphere, then from points all round
+    # them (three rigid pairs leave one or two points: a far key may lead the iterations to the other).
+    rigid = [(c, r) for c, r, on in zip(centres, radii, exact, strict=True) if on]
+    starts = [point] + [c + (point - c) / max(np.linalg.norm(point - c), 1e-12) * r for c, r in rigid]
+    starts += [c + d * r for c, r in rigid for d in _DIRECTIONS]
+    found = []
+    for start in starts:
+        candidate = refine(project(start))
+        found.append((np.abs(_violation(candidate, centres, radii, exact)).max() > 1e-7,
+                      np.linalg.norm(candidate - point), candidate))  # fmt: skip
+        if not found[-1][0] and (start is point or len(found) > len(rigid)):
+            break  # the nearest start that works; beyond the nearest points, the first that does
+    bad, _, best = min(found, key=lambda f: (f[0], f[1] if not f[0] else np.inf))
+    if bad:  # none feasible: the least violating
+        best = min(found, key=lambda f: np.abs(_violation(f[2], centres, radii, exact)).max())[2]
+    return best
+
+
+def _reach_at_frame(positions, mask, row, geometry: _Geometry, why: dict, frames) -> None:
+    """Keys at one frame out of each other's reach: the key in conflict with the most others is missed (of
+    as many, the lower-ranked, then the later joint), until no conflict is left; each missed key is moved
+    into the reach of every key kept (and of those moved before it)."""
+    frame = int(frames[row])
+    keyed = _order(np.flatnonzero(mask[row]))
+    live = {a: {b for b in keyed if b != a and _conflicts(positions, row, a, b, geometry)} for a in keyed}
+    clashes = {a: set(others) for a, others in live.items()}
+    missed = []
+    while any(live.values()):
+        worst = max(keyed, key=lambda j: (len(live[j]), PRIORITY[j], j))
+        missed.append((worst, _order(live[worst])))
+        for other in live[worst]:
+            live[other].discard(worst)
+        live[worst] = set()
+    kept = [j for j in keyed if j not in {m for m, _ in missed}]
+    for joint, conflicts in missed:
+        keyed_at = positions[row, joint].copy()
+        centres = positions[row, kept]
+        widths = [geometry.rigid.get((joint, other)) for other in kept]
+        exact = np.array([w is not None for w in widths])
+        # Inside the reach of the keys it conflicts with by REACH_SHARE (so the solve meets it exactly), of the
+        # others within it; where the rigid pairs leave no room for that, within the reach of all.
+        point = None
+        for share in (REACH_SHARE, 0.0):
+            radii = np.array([w if w is not None else geometry.chains[joint, o] * (1 - share * (o in clashes[joint]))
+                              for w, o in zip(widths, kept, strict=True)])  # fmt: skip
+            point = _into_reach(keyed_at, centres, radii, exact)
+            if np.abs(_violation(point, centres, radii, exact)).max() <= 1e-7:
                 break
         positions[row, joint] = point
-        _note(why, frame, joint, "reach", conflicts[0], frame)
+        kept.append(joint)
+        first = conflicts[0]
+        apart = np.linalg.norm(positions[row, first] - keyed_at)
+        _note(why, frame, joint, "reach", (apart, geometry.chains[joint, first]), first, frame)
 
 
 def _speed(positions, mask, frames, geometry: _Geometry, why: dict) -> None:
@@ -342,7 +460,8 @@ def _speed(positions, mask, frames, geometry: _Geometry, why: dict) -> None:
                 positions[row, joint] = positions[previous, joint] + step / distance * (
                     geometry.speeds[joint] * seconds * (1 - SPEED_MARGIN)
                 )
-                _note(why, frames[row], joint, "speed", joint, int(frames[previous]))
+                _note(why, frames[row], joint, "speed", (distance / seconds, geometry.speeds[joint]), joint,
+                      frames[previous])  # fmt: skip
 
 
 def _reach_across(positions, mask, frames, geometry: _Geometry, why: dict) -> None:
@@ -366,4 +485,4 @@ def _reach_across(positions, mask, frames, geometry: _Geometry, why: dict) -> No
                     moved, kept, moved_row, kept_row = a, b, row - 1, row
                 direction = (positions[moved_row, moved] - positions[kept_row, kept]) / distance
                 positions[moved_row, moved] = positions[kept_row, kept] + direction * (limit - REACH_MARGIN)
-                _note(why, frames[moved_row], moved, "reach", kept, int(frames[kept_row]))
+                _note(why, frames[moved_row], moved, "reach", (distance, limit), kept, frames[kept_row])
