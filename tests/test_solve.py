@@ -511,3 +511,74 @@ def test_a_foot_keyed_on_the_floor_is_reached_without_a_pop(walk, frame):
     near = {0: (0, 1, 2), len(path) - 1: (-1, -2, -3)}.get(frame, (frame - 1, frame, frame + 1))
     second = path[near[0]] - 2 * path[near[1]] + path[near[2]]
     assert np.linalg.norm(second) / 2 <= 0.05
+
+
+# One implausible key added to reachable ones: (kind, joint, the frame before it also keyed for speed).
+IMPLAUSIBLE = {
+    "reach": "right_wrist",  # keyed 40 cm beyond the arm's reach from the pelvis keyed at its frame
+    "speed": "pelvis",  # keyed 3 m from its key of the frame before
+    "height": "left_wrist",  # keyed 2.6 m up, no leg keyed there
+    "floor": "right_foot",  # keyed 10 cm under the floor
+}
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data(), seed=st.integers(0, 2**16), kind=st.sampled_from(sorted(IMPLAUSIBLE)), frame=st.integers(18, 22))
+def test_an_implausible_key_is_missed_the_same_way_in_every_sample_and_the_rest_are_exact(
+    tmp_path, data, seed, kind, frame
+):
+    """Reachable keys (a standing body's own poses, away from the implausible one) are met exactly in the
+    NPZ and the BVH; the implausible key is missed in every sample of a batch (three network outputs) by
+    the same distance, the one the warning names, with its reason."""
+    from keytween.plausibility import check_keyframes
+    from keytween.skeleton import JOINT_INDEX, JOINT_NAMES
+    from keytween.solve.plausible import plausible_keys
+
+    skeleton = Skeleton.default()
+    clean = rigid_clip(skeleton, seed=seed)
+    frames = sorted(data.draw(st.sets(st.sampled_from([*range(0, 8), *range(32, 40)]), min_size=1, max_size=4)))
+    rows = {f: data.draw(subsets) for f in frames}
+    joint = JOINT_INDEX[IMPLAUSIBLE[kind]]
+    bad = clean[frame].copy()
+    rows[frame] = [joint]
+    if kind == "reach":
+        rows[frame] = [0, joint]
+        reach = np.linalg.norm(skeleton.rest_pose()[joint] - skeleton.rest_pose()[0])  # arms out: in line
+        away = np.array([-1.0, 0.0, 0.0])
+        bad[joint] = bad[0] + away * (reach + 0.4)
+    elif kind == "speed":
+        rows[frame - 1] = [0]
+        bad[0] = clean[frame - 1, 0] + [0.0, 0.0, 3.0]
+    elif kind == "height":
+        bad[joint] = [bad[joint, 0], 2.6, bad[joint, 2]]
+    else:
+        bad[joint, 1] = -0.1
+    order = sorted(rows)
+    positions = np.stack([bad if f == frame else clean[f] for f in order])
+    mask = np.zeros((len(order), NUM_JOINTS), bool)
+    for row, f in enumerate(order):
+        mask[row, rows[f]] = True
+    keyframes = Keyframes(np.array(order), positions, mask)
+    (move,) = plausible_keys(keyframes, skeleton, FPS).moves
+    assert (move.joint, move.frame, move.kind) == (joint, frame, kind)
+    # Every warning about it (a teleport is too fast and out of reach of the other keys) names that key.
+    warned = [w for w in check_keyframes(keyframes, skeleton, FPS, len(clean)) if w.missed_joint is not None]
+    assert warned and {(w.missed_joint, w.missed_frame) for w in warned} == {(JOINT_NAMES[joint], frame)}
+    warning = warned[0]
+
+    noisy = np.stack([clean + np.random.default_rng(seed + k).normal(0, 0.03, clean.shape) for k in range(3)])
+    result = solve(noisy, FPS, skeleton, keyframes, config=SolveConfig.for_generation())
+    reachable = mask.copy()
+    reachable[order.index(frame), joint] = False
+    met = Keyframes(np.array(order), positions, reachable)
+    for sample in range(3):
+        (miss,) = result.misses[sample]
+        assert (miss.joint, miss.frame) == (JOINT_NAMES[joint], frame) and miss.reason
+        assert miss.distance == pytest.approx(warning.missed_by, abs=1e-4)
+        motion = Motion.from_pose(result.rotations[sample], result.root[sample], skeleton, FPS, keyframes=keyframes)
+        assert max_keyframe_error(motion.joints, met) < 1e-4
+        path = save_bvh(motion, tmp_path / f"s{sample}.bvh")
+        bvh = read_bvh(path)
+        written = bvh_world_positions(bvh).numpy()
+        names = [j.name for j in bvh.joints]
+        assert max_keyframe_error(written[:, [names.index(name) for name in JOINT_NAMES]], met) < 1e-4
