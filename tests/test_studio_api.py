@@ -191,6 +191,47 @@ def test_the_library_answers_at_once_while_the_corpus_is_built(generator, tmp_pa
         assert client.get("/api/library/c0").status_code == 404
 
 
+def test_the_library_lists_each_corpus_clip_as_soon_as_it_is_built(generator, tmp_path):
+    import threading
+
+    release = threading.Event()
+
+    def clip_by_clip():
+        yield LibraryClip("c0", "a person walks", walking_clip(frames=40), 20.0, "corpus", ("walk",))
+        release.wait(10)
+        yield LibraryClip("c1", "someone jumps", walking_clip(frames=40, seed=1), 20.0, "corpus", ("jump",))
+
+    app = create_app(lambda: generator, tmp_path, library=clip_by_clip)
+    with TestClient(app, base_url=BASE_URL) as client:
+        client.get("/api/library")
+        listed = client.get("/api/library?wait=0.3").json()
+        for _ in range(50):  # the build thread's first clip
+            if listed["clips"]:
+                break
+            listed = client.get("/api/library?wait=0.1").json()
+        assert listed["corpus"] == "building" and [e["id"] for e in listed["clips"]] == ["c0"]
+        assert client.get("/api/library/c0").json()["caption"] == "a person walks"
+        assert client.get("/api/library/c1").status_code == 409
+        release.set()
+        ready = client.get("/api/library?wait=10").json()
+        assert ready["corpus"] == "ready" and [e["id"] for e in ready["clips"]] == ["c0", "c1"]
+
+
+def test_the_built_in_library_generated_clip_by_clip_is_the_cached_corpus_test_split(tmp_path, monkeypatch):
+    from keytween.data.corpus import load_builtin
+    from keytween.studio.store import corpus_library
+
+    monkeypatch.setenv("KEYTWEEN_CACHE", str(tmp_path / "fresh"))
+    lazy = list(corpus_library(num_clips=30))  # no cache: each clip generated on its own
+    monkeypatch.setenv("KEYTWEEN_CACHE", str(tmp_path / "built"))
+    load_builtin(num_clips=30, workers=1)
+    cached = list(corpus_library(num_clips=30))  # from the corpus' cache
+    assert len(lazy) == 3 and [c.id for c in lazy] == [c.id for c in cached]
+    assert [c.caption for c in lazy] == [c.caption for c in cached]
+    assert [c.actions for c in lazy] == [c.actions for c in cached]
+    assert all(np.allclose(a.joints, b.joints, atol=1e-5) for a, b in zip(lazy, cached, strict=True))
+
+
 def test_upload_npz_and_bvh(client, tmp_path, result_id):
     motion = Motion(walking_clip(frames=30), 20.0, "an uploaded walk")
     motion.save(tmp_path / "walk.npz")

@@ -16,7 +16,7 @@ and `posing` (the work behind the routes).
 from __future__ import annotations
 
 import contextlib
-from collections.abc import AsyncIterator, Callable
+from collections.abc import AsyncIterator, Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -57,7 +57,7 @@ def create_app(
     generator_factory: Callable[[], Any],
     results_dir: str | Path,
     limits: StudioLimits | None = None,
-    library: Callable[[], list[LibraryClip]] | None = None,
+    library: Callable[[], Iterable[LibraryClip]] | None = None,
     host: str | None = None,
     allow_hosts: tuple[str, ...] = (),
 ) -> FastAPI:

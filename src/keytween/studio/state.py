@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import re
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any
@@ -46,7 +46,7 @@ class Studio:
         generator_factory: Callable[[], Any],
         results_dir: str | Path,
         limits: StudioLimits,
-        library: Callable[[], list[LibraryClip]],
+        library: Callable[[], Iterable[LibraryClip]],
     ) -> None:
         self.limits = limits
         self.store = ResultStore(Path(results_dir))

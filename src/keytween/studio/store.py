@@ -14,7 +14,7 @@ import tempfile
 import threading
 import time
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -47,22 +47,45 @@ class LibraryClip:
     actions: tuple[str, ...] = ()  # the actions it shows, in order (a corpus clip's action spans)
 
 
-def corpus_library(split: str = "test", num_clips: int | None = None) -> list[LibraryClip]:
-    """The built-in corpus' clips of one split as library entries (built and cached on first use)."""
-    from keytween.data.corpus import DEFAULT_CLIPS, item_joints, load_builtin
+def corpus_library(split: str = "test", num_clips: int | None = None) -> Iterator[LibraryClip]:
+    """The built-in corpus' clips of one split as library entries, one at a time: from the corpus' cache
+    where it is built, else each clip generated on its own (the same clip as the corpus holds: a clip
+    depends only on its seed and index), so the library lists its first clips at once."""
+    from keytween.data.corpus import (
+        DEFAULT_CLIPS,
+        clip_item,
+        clip_name,
+        clip_rng,
+        generate_clip,
+        load_cached,
+        split_names,
+    )
 
-    items = load_builtin(split, num_clips=num_clips or DEFAULT_CLIPS, workers=1)
-    return [
-        LibraryClip(
-            f"c{int(item.name.rsplit('-', 1)[-1])}",
-            item.captions[0].text if item.captions else item.name,
-            item_joints(item),
-            float(item.fps),
-            "corpus",
-            tuple(span.label for span in item.actions),
+    count = num_clips or DEFAULT_CLIPS
+    cached = load_cached(count, 0)
+    if cached is not None:
+        items = (item for item in cached[0] if item.split == split)
+    else:
+        items = (
+            clip_item(generate_clip(clip_rng(0, index)), clip_name(0, index), name)
+            for index, name in enumerate(split_names(count, 0))
+            if name == split
         )
-        for item in items
-    ]
+    for item in items:
+        yield _library_clip(item)
+
+
+def _library_clip(item) -> LibraryClip:
+    from keytween.data.corpus import item_joints
+
+    return LibraryClip(
+        f"c{int(item.name.rsplit('-', 1)[-1])}",
+        item.captions[0].text if item.captions else item.name,
+        item_joints(item),
+        float(item.fps),
+        "corpus",
+        tuple(span.label for span in item.actions),
+    )
 
 
 class ResultStore:
@@ -252,11 +275,12 @@ class CorpusState:
 
 
 class Library:
-    """Corpus clips (built in a background thread from the first request on) and uploads (kept in the
-    results folder's uploads/). Uploads are listed and read while the corpus is still being built."""
+    """Corpus clips (built in a background thread from the first request on, each listed as it is built)
+    and uploads (kept in the results folder's uploads/). Uploads and the clips built so far are listed
+    and read while the corpus is still being built."""
 
     def __init__(
-        self, source: Callable[[], list[LibraryClip]], uploads: Path, max_upload_bytes: int = MAX_UPLOAD_BYTES
+        self, source: Callable[[], Iterable[LibraryClip]], uploads: Path, max_upload_bytes: int = MAX_UPLOAD_BYTES
     ) -> None:
         self._source = source
         self._clips: dict[str, LibraryClip] = {}
@@ -289,20 +313,23 @@ class Library:
     def _build_corpus(self) -> None:
         error = None
         try:
-            clips = {clip.id: clip for clip in self._source()}
+            for clip in self._source():  # listed as each is built
+                with self._lock:
+                    self._clips[clip.id] = clip
         except Exception:  # whatever the build raises, the library keeps answering with the uploads
             logger.exception("studio: the built-in corpus could not be built")
-            clips, error = {}, "the built-in corpus could not be built (the server's log says why)"
+            error = "the built-in corpus could not be built (the server's log says why)"
         with self._lock:
-            self._clips, self._error, self._finished = clips, error, time.monotonic()
+            self._error, self._finished = error, time.monotonic()
+            clips = self._clips
         if error is None:
             logger.info(
                 "studio: the library's corpus is ready: %d clips in %.1f s", len(clips), self._finished - self._started
             )
 
     def entries(self) -> list[LibraryClip]:
-        """Every clip: the corpus' (none while it is built), then uploads (oldest first); an upload that
-        cannot be read is left out."""
+        """Every clip: the corpus' (those built so far while it is built), then uploads (oldest first); an
+        upload that cannot be read is left out."""
         self.corpus_state()
         uploads = []
         for path in self.uploads.glob("u*.json"):
@@ -315,12 +342,16 @@ class Library:
         return corpus + [clip for _, clip in sorted(uploads, key=lambda entry: entry[0])]
 
     def get(self, clip_id: str) -> LibraryClip:
-        """One clip; 404 when there is none or it cannot be read, 409 for a corpus clip while it is built."""
+        """One clip; 404 when there is none or it cannot be read, 409 for a corpus clip not built yet."""
         missing = HTTPException(404, f"no library motion '{clip_id[:100]}'")
         if not LIBRARY_ID.fullmatch(clip_id):
             raise missing
         if clip_id.startswith("c"):
             corpus = self.corpus_state()
+            with self._lock:
+                built = self._clips.get(clip_id)
+            if built is not None:
+                return built
             if corpus.state == "building":
                 raise HTTPException(
                     409,

@@ -726,7 +726,7 @@ function filterLibrary() {
     libraryStamp = stamp;
   } else select.options[0].textContent = empty;
   const count = words.length || action ? `${shown.length} of ${entries.length} clips` : `${entries.length} clips`;
-  const corpus = building ? `building the built-in corpus… ${Math.round(library.corpus_seconds)} s (minutes the first time; uploads work meanwhile)`
+  const corpus = building ? `building the built-in corpus… ${Math.round(library.corpus_seconds)} s (each clip listed as it is built; uploads work meanwhile)`
     : library.corpus === "failed" ? library.corpus_error : "";
   $("library-count").textContent = [count, corpus].filter(Boolean).join(" · ");
   $("library-count").classList.toggle("error", library.corpus === "failed");
