@@ -335,6 +335,20 @@ def test_drag_root_and_edit(page, server, corpus_built):
     screenshot(page, "axis-drag")
     page.keyboard.press("Control+z")
     assert [k["frame"] for k in keys(page)] == [30]
+    # With Ctrl the same drag moves the wrist a tenth of the pointer's way; the status says the scale.
+    page.mouse.move(box["x"] + arrow["x"] - run[0] * 0.3, box["y"] + arrow["y"] - run[1] * 0.3)
+    page.keyboard.down("Control")
+    page.mouse.down()
+    page.mouse.move(box["x"] + arrow["x"] + run[0], box["y"] + arrow["y"] + run[1], steps=5)
+    assert "cm a pixel here (Ctrl: a tenth" in page.text_content("#status")
+    page.mouse.up()
+    page.keyboard.up("Control")
+    page.wait_for_function("document.querySelector('#status').textContent.startsWith('placed right_wrist')")
+    fine = next(k for k in keys(page) if k["frame"] == 20)["joints"]["right_wrist"]
+    assert 0.0 < fine[0] - before[0] < 0.25 * (slid[0] - before[0]), (before, fine, slid)
+    assert fine[1:] == pytest.approx(before[1:], abs=2e-3), (before, fine)
+    page.keyboard.press("Control+z")
+    assert [k["frame"] for k in keys(page)] == [30]
     # The root's facing knob: dragged round on the ground, the key at frame 20 faces where it points.
     root = page.evaluate("studio.main.screenPosition('pelvis')")
     page.mouse.click(box["x"] + root["x"], box["y"] + root["y"])

@@ -406,6 +406,9 @@ function onJointDrag(name, phase, point) {
       updates: 0, started: performance.now(), missed: [] };
     state.joint = name;
     setPlaying(false);
+    const scale = main.metresPerPixel(point);
+    ik.note = scale ? ` · ${(100 * scale).toFixed(1)} cm a pixel here (Ctrl: a tenth; zoom in for finer)` : "";
+    setStatus(`placing ${name} at frame ${state.frame}${ik.note}`);
     return true;
   }
   if (!ik) return;
@@ -431,7 +434,7 @@ async function pumpReach() {
     for (const joint of new Set([...drag.pinned, drag.name])) key.joints[joint] = reached.joints[state.skeleton.names.indexOf(joint)].map(round5);
     state.doc.keyframes.sort((a, b) => a.frame - b.frame);
     if (reached.missed.length && !drag.final) setStatus(`out of reach: ${reached.missed.join(", ")} stops as near as the body gets (release to keep it there)`, true);
-    else if (drag.missed.length && !reached.missed.length) setStatus(`placing ${drag.name} at frame ${drag.frame}`);
+    else if (drag.missed.length && !reached.missed.length) setStatus(`placing ${drag.name} at frame ${drag.frame}${drag.note}`);
     drag.missed = reached.missed;
     drag.updates += 1;
     state.posed = { frame: drag.frame, joints: reached.joints };

@@ -17,6 +17,8 @@ const PICK_PIXELS = 14;
 const AXES = { x: [1, 0, 0], y: [0, 1, 0], z: [0, 0, 1] };
 const AXIS_COLORS = { x: "#ff6161", y: "#7be07b", z: "#6a9bff" };
 const HANDLE_PIXELS = 55, HANDLE_PICK_PIXELS = 8;
+// A drag with Ctrl held moves the joint this share of the pointer's way (fine placement).
+const FINE_DRAG = 0.1;
 // The root's facing handle: a knob on the ground this far (metres) in front of the selected root.
 const FACING_METRES = 0.6, FACING_COLOR = "#ffd36b";
 // Radii (metres) of the capsules of the volume view, by the joint a bone ends at (its side left out).
@@ -79,6 +81,7 @@ export class Viewer {
       } else {
         joint = picked === null ? null : { name: this.skeleton.names[picked.joint], origin: this.pose()[picked.joint], axis: null, started: false };
       }
+      if (joint) joint.pressed = [x, y];
     });
     this.canvas.addEventListener("pointermove", (event) => {
       if (last === null) return;
@@ -86,7 +89,7 @@ export class Viewer {
       if (facing) { this.facingEvent(event, "move"); return; }
       if (joint) {
         if (!joint.started && Math.hypot(event.clientX - start[0], event.clientY - start[1]) < 4) return;
-        const point = this.dragPoint(...local(event), joint.origin, event, joint.axis);
+        const point = this.fineDragPoint(joint, local(event), event);
         if (!joint.started) {
           joint.started = true;
           if (!this.onJointDrag || this.onJointDrag(joint.name, "start", point) === false) { joint = null; return; }
@@ -103,7 +106,7 @@ export class Viewer {
       if (last === null) return;
       if (groundDrag) this.groundEvent(event, "end");
       else if (facing) this.facingEvent(event, "end");
-      else if (joint && joint.started) this.onJointDrag(joint.name, "end", this.dragPoint(...local(event), joint.origin, event, joint.axis));
+      else if (joint && joint.started) this.onJointDrag(joint.name, "end", this.fineDragPoint(joint, local(event), event));
       else if (joint && this.onPick) this.onPick(joint.name);
       last = null; groundDrag = false; joint = null; facing = false;
     };
@@ -137,6 +140,22 @@ export class Viewer {
     }
     if (event.altKey) return Math.abs(ray[1]) < 1e-6 ? null : at((origin[1] - eye[1]) / ray[1]);
     return at(dot(sub(origin, eye), forward) / dot(ray, forward));
+  }
+
+  // Where a dragged joint goes: dragPoint's; with Ctrl (fine), its origin moved a tenth of the way the
+  // pointer's own point has moved since the press, so a far view still places a joint to the millimetre.
+  fineDragPoint(joint, [x, y], event) {
+    const point = this.dragPoint(x, y, joint.origin, event, joint.axis);
+    if (!event.ctrlKey || !point) return point;
+    const pressed = this.dragPoint(...joint.pressed, joint.origin, event, joint.axis);
+    return pressed ? joint.origin.map((value, i) => value + FINE_DRAG * (point[i] - pressed[i])) : point;
+  }
+
+  // How far (metres) a joint at `point` moves for a pixel of the pointer on the plane facing the camera.
+  metresPerPixel(point) {
+    const { project, focal } = this.projector(this.canvas.clientWidth, this.canvas.clientHeight);
+    const q = point && project(point);
+    return q ? q[2] / focal : null;
   }
 
   // The selected joint's axis handles: for each axis, the canvas points (CSS pixels) of the joint and of
