@@ -161,7 +161,8 @@ class ResultStore:
                     **bvh_report(motion, motion.keyframes),
                     "warnings": [miss.describe() for miss in missed],
                     "misses": [
-                        {"frame": miss.frame, "joint": miss.joint, "distance": miss.distance} for miss in missed
+                        {"frame": miss.frame, "joint": miss.joint, "distance": miss.distance, "reason": miss.reason}
+                        for miss in missed
                     ],
                 }
             )

@@ -1026,7 +1026,7 @@ async function askAboutMisses() {
   const misses = missedJoints();
   if (!misses.length) return;
   const describe = (m) => m.joint === "facing" ? `frame ${m.frame}: the facing, missed by ${(m.distance * 180 / Math.PI).toFixed(1)}°`
-    : `frame ${m.frame}: ${m.joint}, missed by ${(100 * m.distance).toFixed(1)} cm`;
+    : `frame ${m.frame}: ${m.joint}, missed by ${(100 * m.distance).toFixed(1)} cm${m.reason ? ` because ${m.reason}` : ""}`;
   const choice = await ask(`The skeleton cannot meet ${misses.length} keyed joint(s) of sample ${state.selected} (marked red):`,
     misses.map(describe), [["go", `Go to frame ${misses[0].frame}`], ["keep", "Keep the keys as they are"]]);
   if (choice === "go") { setPlaying(false); state.joint = misses[0].joint === "facing" ? "pelvis" : misses[0].joint; setFrame(misses[0].frame); }
