@@ -293,7 +293,7 @@ def test_the_policy_misses_the_lower_ranked_key_of_each_conflict_and_keeps_the_r
         move = plan.move_at(missed[1], missed[0])
         if (move.other_frame, move.other_joint) == kept:  # moved for this conflict (not another of its joint's)
             ranked = (PRIORITY[missed[1]], missed[1]) > (PRIORITY[kept[1]], kept[1])
-            assert ranked or "in conflict with the most keys" in warning.message, warning.message
+            assert ranked or "in conflict with" in warning.message, warning.message
         assert warning.missed_by == pytest.approx(move.distance) and f"missed by {100 * move.distance:.1f} cm" in (
             warning.message
         )

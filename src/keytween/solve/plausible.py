@@ -82,7 +82,7 @@ SPEED_MARGIN = 0.02  # fraction under the way human speed covers
 MOVED = 1e-9  # m: a key moved by less is unchanged
 PASSES = 4  # rounds of the rules (a key moved for one rule may break another's)
 # Words of a prompt that ask for the body in the air.
-JUMP_WORDS = re.compile(r"\b(jump\w*|hop\w*|leap\w*|bound\w*|vault\w*|flip\w*|somersault\w*|skip\w*)\b", re.I)
+JUMP_WORDS = re.compile(r"\b(jump\w*|hop\w*|leap\w*|vault\w*|flip\w*|somersault\w*|skip\w*)\b", re.I)
 
 
 @dataclass(frozen=True)
@@ -124,10 +124,10 @@ class KeyMove:
 
 def rule(missed: int, kept: int | None) -> str:
     """The priority rule that chose `missed` over `kept`, in words."""
-    if kept is not None and (PRIORITY[missed], missed) < (PRIORITY[kept], kept):
+    if kept is not None and PRIORITY[missed] < PRIORITY[kept]:
         return "the key in conflict with the most keys at its frame is missed"
     if kept is None or PRIORITY[missed] == PRIORITY[kept]:
-        return "of two keys of one rank, the later joint or the later frame is missed"
+        return "of two keys of one rank, the one in conflict with more keys, else the later joint or frame, is missed"
     return f"{RANK_NAMES[PRIORITY[kept]]}'s key is kept over {RANK_NAMES[PRIORITY[missed]]}'s"
 
 
