@@ -46,7 +46,7 @@ from keytween.pipeline import MotionGenerator
 from keytween.plausibility import check_keyframes
 from keytween.skeleton import JOINT_INDEX, NUM_JOINTS, Skeleton, forward_kinematics
 from keytween.solve import SolveConfig, choose_skeleton, solve
-from keytween.solve.plausible import asks_for_jump
+from keytween.solve.plausible import asks_for_jump, check_keys
 
 TARGETS = {"pop_cm": 5.0, "speed": 12.0, "acceleration": 150.0, "slide_cm": 10.0, "air_frames": 0}
 AIR_HEIGHT = 0.05
@@ -265,7 +265,7 @@ def run(args: argparse.Namespace, log: Callable[[str], None] = print) -> dict:
             continue
         skeleton = Skeleton.default()
         keyframes = keyframes_of(kind, skeleton)
-        warnings = check_keyframes(keyframes, choose_skeleton(keyframes), fps, args.length, kind.text)
+        warnings = check_keys(keyframes, choose_skeleton(keyframes), fps, args.length, kind.text)
         warned = sorted({w.kind for w in warnings})
         for seed in range(args.seeds):
             key = f"{kind.name}/{seed}"

@@ -222,11 +222,8 @@ def key_sets(draw):
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(key_sets())
 def test_the_check_warns_exactly_about_the_keys_moved_out_of_reach(case):
-    from keytween.plausibility import raw_warnings
-
     keyframes, moved = case
-    # The check's own warnings (check_keyframes adds one for each key the policy moves besides).
-    warnings = raw_warnings(keyframes, SKELETON, FPS, int(keyframes.frames.max()) + 1)
+    warnings = check_keyframes(keyframes, SKELETON, FPS, int(keyframes.frames.max()) + 1)
     joint_index = JOINT_INDEX
     for warning in warnings:
         assert warning.kind == "reach", warning.message
@@ -274,15 +271,14 @@ def test_the_policy_misses_the_lower_ranked_key_of_each_conflict_and_keeps_the_r
     are kept exactly; of each conflict the key in conflict with the most others, else the lower-ranked one
     (pelvis > feet > hands > others; of one rank the later joint), is moved, into reach; every warning
     says which key is missed and by how much; the plan is a function of the keys alone."""
-    from keytween.plausibility import raw_warnings
-    from keytween.solve.plausible import PRIORITY, plausible_keys
+    from keytween.solve.plausible import PRIORITY, check_keys, plausible_keys
 
     keyframes, _ = case
     plan = plausible_keys(keyframes, SKELETON, FPS)
     again = plausible_keys(keyframes, SKELETON, FPS)
     assert np.array_equal(plan.keyframes.positions, again.keyframes.positions) and plan.moves == again.moves
     moved = {(m.frame, m.joint) for m in plan.moves}
-    warnings = check_keyframes(keyframes, SKELETON, FPS, int(keyframes.frames.max()) + 1)
+    warnings = check_keys(keyframes, SKELETON, FPS, int(keyframes.frames.max()) + 1)
     named = set()
     for warning in warnings:
         pair = {(warning.frame, JOINT_INDEX[warning.joint]), (warning.other_frame, JOINT_INDEX[warning.other_joint])}
@@ -302,12 +298,11 @@ def test_the_policy_misses_the_lower_ranked_key_of_each_conflict_and_keeps_the_r
         for joint in np.flatnonzero(keyframes.joint_mask[row]):
             if (int(frame), int(joint)) not in moved:
                 assert np.array_equal(plan.keyframes.positions[row, joint], keyframes.positions[row, joint])
-    assert [w for w in raw_warnings(plan.keyframes, SKELETON, FPS) if w.kind == "reach"] == []
+    assert [w for w in check_keyframes(plan.keyframes, SKELETON, FPS) if w.kind == "reach"] == []
 
 
 def test_each_kind_of_implausible_key_is_moved_to_where_a_grounded_body_meets_it():
-    from keytween.plausibility import raw_warnings
-    from keytween.solve.plausible import REACH_SHARE, TIPTOE, plausible_keys
+    from keytween.solve.plausible import REACH_SHARE, TIPTOE, check_keys, plausible_keys
 
     flat, _ = height_bounds(SKELETON)
     pelvis = [0.0, 0.9, 0.0]
@@ -329,28 +324,28 @@ def test_each_kind_of_implausible_key_is_moved_to_where_a_grounded_body_meets_it
         assert (move.joint, move.frame, move.kind) == (JOINT_INDEX[joint], frame, kind)
         assert np.allclose(move.met, where, atol=1e-9), (kind, move.met)
         # Left: at most a key on the balls of the feet (the check says tiptoe from its flat-footed reach).
-        left = raw_warnings(plan.keyframes, SKELETON, FPS)
+        left = check_keyframes(plan.keyframes, SKELETON, FPS)
         assert all(w.kind == "height" and w.value <= w.limit + TIPTOE + 1e-9 for w in left), kind
-        (warning,) = [w for w in check_keyframes(keyframes, SKELETON, FPS) if w.kind == kind]
+        (warning,) = [w for w in check_keys(keyframes, SKELETON, FPS) if w.kind == kind]
         assert (warning.missed_joint, warning.missed_frame) == (joint, frame)
         assert f"{joint} at frame {frame} is missed by {100 * move.distance:.1f} cm" in warning.message
     jumping = cases["height"][0]
     assert plausible_keys(jumping, SKELETON, FPS, jump=True).moves == ()
-    (warning,) = check_keyframes(jumping, SKELETON, FPS, text="a person jumps up")
+    (warning,) = check_keys(jumping, SKELETON, FPS, text="a person jumps up")
     assert warning.missed_joint is None and "kept: the prompt asks for a jump" in warning.message
-    (warning,) = check_keyframes(jumping, SKELETON, FPS, text="a person jumps up", policy=False)
+    (warning,) = check_keys(jumping, SKELETON, FPS, text="a person jumps up", policy=False)
     assert warning.missed_joint is None and "missed" not in warning.message
 
 
 def test_a_pelvis_and_a_wrist_out_of_each_others_reach_miss_the_wrist_whatever_the_order():
     """The issue's conflict: an unreachable wrist and pelvis; the pelvis is kept, keyed first or second."""
-    from keytween.solve.plausible import plausible_keys
+    from keytween.solve.plausible import check_keys, plausible_keys
 
     wrist_first = keys((10, {"right_wrist": [0.0, 1.0, 3.0]}), (11, {"pelvis": [0.0, 0.9, 0.0]}))
     pelvis_first = keys((10, {"pelvis": [0.0, 0.9, 0.0]}), (11, {"right_wrist": [0.0, 1.0, 3.0]}))
     for keyframes, frame in ((wrist_first, 10), (pelvis_first, 11)):
         (move,) = plausible_keys(keyframes, SKELETON, FPS).moves
         assert (move.joint, move.frame) == (JOINT_INDEX["right_wrist"], frame)
-        (warning,) = check_keyframes(keyframes, SKELETON, FPS)
+        (warning,) = check_keys(keyframes, SKELETON, FPS)
         assert {warning.joint, warning.other_joint} == {"pelvis", "right_wrist"}
         assert warning.missed_joint == "right_wrist" and "the key kept: pelvis" in warning.message

@@ -530,9 +530,8 @@ def test_an_implausible_key_is_missed_the_same_way_in_every_sample_and_the_rest_
     """Reachable keys (a standing body's own poses, away from the implausible one) are met exactly in the
     NPZ and the BVH; the implausible key is missed in every sample of a batch (three network outputs) by
     the same distance, the one the warning names, with its reason."""
-    from keytween.plausibility import check_keyframes
     from keytween.skeleton import JOINT_INDEX, JOINT_NAMES
-    from keytween.solve.plausible import plausible_keys
+    from keytween.solve.plausible import check_keys, plausible_keys
 
     skeleton = Skeleton.default()
     clean = rigid_clip(skeleton, seed=seed)
@@ -562,7 +561,7 @@ def test_an_implausible_key_is_missed_the_same_way_in_every_sample_and_the_rest_
     (move,) = plausible_keys(keyframes, skeleton, FPS).moves
     assert (move.joint, move.frame, move.kind) == (joint, frame, kind)
     # Every warning about it (a teleport is too fast and out of reach of the other keys) names that key.
-    warned = [w for w in check_keyframes(keyframes, skeleton, FPS, len(clean)) if w.missed_joint is not None]
+    warned = [w for w in check_keys(keyframes, skeleton, FPS, len(clean)) if w.missed_joint is not None]
     assert warned and {(w.missed_joint, w.missed_frame) for w in warned} == {(JOINT_NAMES[joint], frame)}
     warning = warned[0]
 

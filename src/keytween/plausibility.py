@@ -166,37 +166,11 @@ def _name(joint: int) -> str:
 
 
 def check_keyframes(
-    keyframes: Keyframes | None,
-    skeleton: Skeleton,
-    fps: float,
-    length: int | None = None,
-    text: str | list[str] | None = None,
-    policy: bool = True,
-) -> list[KeyWarning]:
-    """The implausible keys of a key set for `skeleton` at `fps`: reach, height, floor, speed and
-    acceleration (see the module's docstring), sorted by frame; each saying which key the solve misses
-    and by how much (keytween.solve.plausible: the body stays on the floor, within human speed). text:
-    the prompt(s); keys above a standing body's reach are kept when every prompt asks for a jump. policy
-    False: the warnings alone (an edit's solve meets the keys as closely as the bones allow)."""
-    warnings = raw_warnings(keyframes, skeleton, fps, length)
-    if not warnings or not policy:
-        return warnings
-    from keytween.solve.plausible import annotate, asks_for_jump, plausible_keys
-
-    jump = asks_for_jump_all(text, asks_for_jump)
-    return annotate(warnings, plausible_keys(keyframes, skeleton, fps, jump), jump)
-
-
-def asks_for_jump_all(text: str | list[str] | None, asks) -> bool:
-    """Whether every prompt asks for a jump (one solve meets one key set for all its samples)."""
-    texts = [text] if isinstance(text, str) or text is None else list(text)
-    return bool(texts) and all(asks(t) for t in texts)
-
-
-def raw_warnings(
     keyframes: Keyframes | None, skeleton: Skeleton, fps: float, length: int | None = None
 ) -> list[KeyWarning]:
-    """check_keyframes' warnings without the policy's notes."""
+    """The implausible keys of a key set for `skeleton` at `fps`: reach, height, floor, speed and
+    acceleration (see the module's docstring), sorted by frame. keytween.solve.plausible.check_keys adds
+    which key the solve misses to each."""
     if keyframes is None or not len(keyframes):
         return []
     if not (isinstance(fps, int | float) and math.isfinite(fps) and fps > 0):

@@ -77,12 +77,13 @@ def add_sampling_arguments(parser: argparse.ArgumentParser) -> None:
 def check_keys(
     args: argparse.Namespace, keyframes, skeleton, fps: float, length: int | None, text=None, policy=True
 ) -> list:
-    """The plausibility check of the keys (keytween.plausibility.check_keyframes), before any sampling:
+    """The plausibility check of the keys (keytween.plausibility.check_keyframes, with the key the solve
+    misses: keytween.solve.plausible.check_keys), before any sampling:
     each warning on stderr (the first five), or with --strict the first as an error. text: generation's
     prompt (a jump keeps keys above a standing body's reach); policy: the solve misses implausible keys
     (generation), each warning says which."""
     from keytween.errors import InputError
-    from keytween.plausibility import check_keyframes
+    from keytween.solve.plausible import check_keys as check_keyframes
 
     warnings = check_keyframes(keyframes, skeleton, fps, length, text, policy)
     if warnings and args.strict:

@@ -1,6 +1,8 @@
 """Planted feet: where each foot is held while in contact (keytween.solve.contacts finds the contacts), how it
 steps between plants, and the legs posed to hold it (two-bone IK)."""
 
+# Long: the plants, the steps between them and the leg IK share each leg's targets frame by frame.
+
 from __future__ import annotations
 
 import math

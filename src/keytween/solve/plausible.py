@@ -58,8 +58,8 @@ from keytween.plausibility import (
     REACH_SLACK,
     KeyWarning,
     chain_lengths,
+    check_keyframes,
     height_bounds,
-    raw_warnings,
     rigid_pairs,
 )
 from keytween.skeleton import JOINT_NAMES, NUM_JOINTS, Skeleton
@@ -143,6 +143,27 @@ class KeyPlan:
         return next((m for m in self.moves if m.joint == joint and m.frame == frame), None)
 
 
+def check_keys(
+    keyframes: Keyframes | None,
+    skeleton: Skeleton,
+    fps: float,
+    length: int | None = None,
+    text: str | list[str] | None = None,
+    policy: bool = True,
+) -> list[KeyWarning]:
+    """keytween.plausibility.check_keyframes' warnings (the same in the CLI, report.json, the studio's API
+    and its page), each saying which key generation's solve misses and by how much, one more for each key
+    it moves that no warning names. text: the prompt(s); keys above a standing body's reach are kept when
+    every prompt asks for a jump. policy False: the warnings alone (an edit's solve meets the keys as
+    closely as the bones allow)."""
+    warnings = check_keyframes(keyframes, skeleton, fps, length)
+    if not warnings or not policy:
+        return warnings
+    texts = [text] if isinstance(text, str) or text is None else list(text)
+    jump = bool(texts) and all(asks_for_jump(t) for t in texts)
+    return annotate(warnings, plausible_keys(keyframes, skeleton, fps, jump), jump)
+
+
 def asks_for_jump(text: str | None) -> bool:
     """Whether a prompt asks for the body in the air (jump, hop, leap, ...): then keys above a standing
     body's reach are kept."""
@@ -155,7 +176,7 @@ def plausible_keys(keyframes: Keyframes | None, skeleton: Skeleton, fps: float, 
     given. jump: the prompt asks for a jump (keys above a standing body's reach are kept)."""
     if keyframes is None or not len(keyframes):
         return KeyPlan(keyframes if keyframes is not None else Keyframes.empty())
-    movable = _movable(raw_warnings(keyframes, skeleton, fps), jump)
+    movable = _movable(check_keyframes(keyframes, skeleton, fps), jump)
     if not movable:
         return KeyPlan(keyframes)
     positions = keyframes.positions.copy()
@@ -169,7 +190,7 @@ def plausible_keys(keyframes: Keyframes | None, skeleton: Skeleton, fps: float, 
         _speed(positions, mask, keyframes.frames, geometry, why)
         _reach_across(positions, mask, keyframes.frames, geometry, why)
         adjusted = _with_positions(keyframes, positions)
-        if not _movable(raw_warnings(adjusted, skeleton, fps), jump):
+        if not _movable(check_keyframes(adjusted, skeleton, fps), jump):
             break
     moves = []
     for row, joint in zip(*np.nonzero(mask), strict=True):

@@ -17,10 +17,10 @@ from starlette.concurrency import run_in_threadpool
 from keytween.errors import InputError
 from keytween.keyframe_file import keyframes_to_json, parse_keyframes, warn_bone_lengths
 from keytween.motion import Keyframes
-from keytween.plausibility import check_keyframes as plausibility_check
 from keytween.sampling import REFINEMENT_MODES, SamplingConfig
 from keytween.skeleton import JOINT_NAMES, PARENTS
 from keytween.solve import choose_skeleton
+from keytween.solve.plausible import check_keys as plausibility_check
 from keytween.studio.posing import reach
 from keytween.studio.renders import RenderFailed, RendersBusy
 from keytween.studio.schemas import (
