@@ -14,7 +14,7 @@ from keytween.motion import Keyframes, Motion
 from keytween.pipeline import MotionGenerator, merge_keyframes
 from keytween.refinement import Constraints, Placement, refine_trajectory
 from keytween.sampling import PRESETS, SamplingConfig
-from keytween.skeleton import NUM_JOINTS
+from keytween.skeleton import JOINT_NAMES, NUM_JOINTS
 
 LENGTH = 48
 
@@ -73,25 +73,39 @@ def test_keyframes_are_met_exactly(generator, source, data, seed, mode):
         source + offset * np.array([1, 0.1, 1]),
         [None if f is None else np.radians(f) for f in facing],
     )
-    motions = generator.generate(
+    result = generator.generate(
         "a person walks",
         keyframes,
         length=LENGTH,
         num_samples=2,
         seed=seed,
         sampling=SamplingConfig(steps=4, refinement=mode),
-    ).motions
-    for motion in motions:
+    )
+    # Keys no grounded body meets (the offset lifts the body into the air or sinks a toe under the floor)
+    # are missed by the policy for implausible keys, the same in both samples; every other key is exact.
+    from keytween.solve import choose_skeleton
+    from keytween.solve.plausible import plausible_keys
+
+    moves = plausible_keys(keyframes, choose_skeleton(keyframes), generator.fps).moves
+    met = keyframes.joint_mask.copy()
+    for move in moves:
+        met[list(keyframes.frames).index(move.frame), move.joint] = False
+    exact = Keyframes(keyframes.frames, keyframes.positions, met, keyframes.facing, keyframes.facing_mask)
+    for motion, misses in zip(result.motions, result.info.misses, strict=True):
         assert motion.joints.shape == (LENGTH, NUM_JOINTS, 3)
-        assert max_keyframe_error(motion.joints, keyframes) < 1e-4
+        assert max_keyframe_error(motion.joints, exact) < 1e-4
+        missed = {(miss.frame, miss.joint) for miss in misses if miss.reason}
+        assert missed == {(move.frame, JOINT_NAMES[move.joint]) for move in moves if move.distance > 1e-4}
 
 
 def test_the_fast_preset_meets_keyframes_exactly(generator, source):
     assert PRESETS["fast"].steps <= 10
     rows = [list(range(NUM_JOINTS)), [0, 20, 21], [0], [15, 10]]  # full pose, root + hands, root, head + foot
+    # The FK walk's toes dip 1.3 cm under the floor at frame 0: lifted onto it, every key is plausible.
+    lift = -min(0.0, float(source[[0, 15, 30, 47]][:, [10, 11], 1].min()))
     keyframes = Keyframes(
         np.array([0, 15, 30, 47]),
-        source[[0, 15, 30, 47]] + np.array([0.4, 0.0, -0.3]),
+        source[[0, 15, 30, 47]] + np.array([0.4, lift, -0.3]),
         np.array([[j in row for j in range(NUM_JOINTS)] for row in rows]),
         np.array([0.0, 0.0, 2.0, 0.0]),
         np.array([False, False, True, False]),
