@@ -91,6 +91,10 @@ class KeyWarning:
     message: str
     other_joint: str | None = None
     other_frame: int | None = None
+    # The key the policy for implausible keys misses (keytween.solve.plausible), and by how much (m).
+    missed_joint: str | None = None
+    missed_frame: int | None = None
+    missed_by: float | None = None
 
     @property
     def excess(self) -> float:
@@ -165,7 +169,8 @@ def check_keyframes(
     keyframes: Keyframes | None, skeleton: Skeleton, fps: float, length: int | None = None
 ) -> list[KeyWarning]:
     """The implausible keys of a key set for `skeleton` at `fps`: reach, height, floor, speed and
-    acceleration (see the module's docstring), sorted by frame."""
+    acceleration (see the module's docstring), sorted by frame. keytween.solve.plausible.check_keys adds
+    which key the solve misses to each."""
     if keyframes is None or not len(keyframes):
         return []
     if not (isinstance(fps, int | float) and math.isfinite(fps) and fps > 0):

@@ -17,10 +17,10 @@ from starlette.concurrency import run_in_threadpool
 from keytween.errors import InputError
 from keytween.keyframe_file import keyframes_to_json, parse_keyframes, warn_bone_lengths
 from keytween.motion import Keyframes
-from keytween.plausibility import check_keyframes as plausibility_check
 from keytween.sampling import REFINEMENT_MODES, SamplingConfig
 from keytween.skeleton import JOINT_NAMES, PARENTS
 from keytween.solve import choose_skeleton
+from keytween.solve.plausible import check_keys as plausibility_check
 from keytween.studio.posing import reach
 from keytween.studio.renders import RenderFailed, RendersBusy
 from keytween.studio.schemas import (
@@ -109,7 +109,9 @@ def check_keyframes(
             f"of {studio.generator().max_frames}"
         )
     fps = parsed.fps or studio.generator().fps
-    implausible = plausibility_check(parsed.keyframes, choose_skeleton(parsed.keyframes), fps, parsed.length)
+    implausible = plausibility_check(
+        parsed.keyframes, choose_skeleton(parsed.keyframes), fps, parsed.length, parsed.text
+    )
     return KeyframesChecked(
         keyframes=keyframes_to_json(parsed.keyframes, parsed.length, parsed.fps, parsed.text),
         warnings=warn_bone_lengths(parsed.keyframes, "the keyframe file") + [w.describe() for w in implausible],
@@ -147,7 +149,9 @@ def generate(studio: StudioDep, request: GenerateRequest) -> JobOut:
         raise InputError(f"a length of {length} frames exceeds this model's maximum of {model.max_frames}")
     keyframes.check_length(length)
     text = request.text
-    key_warnings = [w.to_dict() for w in plausibility_check(keyframes, choose_skeleton(keyframes), model.fps, length)]
+    key_warnings = [
+        w.to_dict() for w in plausibility_check(keyframes, choose_skeleton(keyframes), model.fps, length, text)
+    ]
 
     sampling = _sampling(request)
 
@@ -190,7 +194,9 @@ def edit(studio: StudioDep, request: EditRequest) -> JobOut:
               request.drop_keys)  # fmt: skip
     model = studio.generator()
     character = source.skeleton or choose_skeleton(keyframes)
-    key_warnings = [w.to_dict() for w in plausibility_check(keyframes, character, source.fps, source.num_frames)]
+    key_warnings = [
+        w.to_dict() for w in plausibility_check(keyframes, character, source.fps, source.num_frames, policy=False)
+    ]
 
     sampling = _sampling(request)
 

@@ -406,6 +406,9 @@ function onJointDrag(name, phase, point) {
       updates: 0, started: performance.now(), missed: [] };
     state.joint = name;
     setPlaying(false);
+    const scale = main.metresPerPixel(point);
+    ik.note = scale ? ` · ${(100 * scale).toFixed(1)} cm a pixel here (Ctrl: a tenth; zoom in for finer)` : "";
+    setStatus(`placing ${name} at frame ${state.frame}${ik.note}`);
     return true;
   }
   if (!ik) return;
@@ -431,7 +434,7 @@ async function pumpReach() {
     for (const joint of new Set([...drag.pinned, drag.name])) key.joints[joint] = reached.joints[state.skeleton.names.indexOf(joint)].map(round5);
     state.doc.keyframes.sort((a, b) => a.frame - b.frame);
     if (reached.missed.length && !drag.final) setStatus(`out of reach: ${reached.missed.join(", ")} stops as near as the body gets (release to keep it there)`, true);
-    else if (drag.missed.length && !reached.missed.length) setStatus(`placing ${drag.name} at frame ${drag.frame}`);
+    else if (drag.missed.length && !reached.missed.length) setStatus(`placing ${drag.name} at frame ${drag.frame}${drag.note}`);
     drag.missed = reached.missed;
     drag.updates += 1;
     state.posed = { frame: drag.frame, joints: reached.joints };
@@ -733,7 +736,7 @@ function filterLibrary() {
     libraryStamp = stamp;
   } else select.options[0].textContent = empty;
   const count = words.length || action ? `${shown.length} of ${entries.length} clips` : `${entries.length} clips`;
-  const corpus = building ? `building the built-in corpus… ${Math.round(library.corpus_seconds)} s (minutes the first time; uploads work meanwhile)`
+  const corpus = building ? `building the built-in corpus… ${Math.round(library.corpus_seconds)} s (each clip listed as it is built; uploads work meanwhile)`
     : library.corpus === "failed" ? library.corpus_error : "";
   $("library-count").textContent = [count, corpus].filter(Boolean).join(" · ");
   $("library-count").classList.toggle("error", library.corpus === "failed");
@@ -1053,7 +1056,7 @@ async function askAboutMisses() {
   const misses = missedJoints();
   if (!misses.length) return;
   const describe = (m) => m.joint === "facing" ? `frame ${m.frame}: the facing, missed by ${(m.distance * 180 / Math.PI).toFixed(1)}°`
-    : `frame ${m.frame}: ${m.joint}, missed by ${(100 * m.distance).toFixed(1)} cm`;
+    : `frame ${m.frame}: ${m.joint}, missed by ${(100 * m.distance).toFixed(1)} cm${m.reason ? ` because ${m.reason}` : ""}`;
   const choice = await ask(`The skeleton cannot meet ${misses.length} keyed joint(s) of sample ${state.selected} (marked red):`,
     misses.map(describe), [["go", `Go to frame ${misses[0].frame}`], ["keep", "Keep the keys as they are"]]);
   if (choice === "go") { setPlaying(false); state.joint = misses[0].joint === "facing" ? "pelvis" : misses[0].joint; setFrame(misses[0].frame); }
