@@ -339,6 +339,15 @@ def _bounds(positions, mask, row, geometry: _Geometry, jump: bool, why: dict, fr
     """Height and floor: one key at a time."""
     frame = int(frames[row])
     keyed = np.flatnonzero(mask[row])
+    if mask[row].all() and (positions[row, :, 1] < FLOOR - FLOOR_SLACK).any():
+        # A full pose under the floor is lifted whole (moving its low joints alone would tear it apart:
+        # no skeleton meets the rest of it then), until every joint stands at its lowest height or above.
+        lift = float(np.max(geometry.lowest - positions[row, :, 1]))
+        heights = positions[row, :, 1].copy()
+        positions[row, :, 1] += lift
+        for joint in keyed:
+            _note(why, frame, joint, "floor", (heights[joint], heights[joint] + lift))
+        return
     legs_keyed = mask[row, list(LEG_JOINTS)].any()
     for joint in keyed:
         y = positions[row, joint, 1]
