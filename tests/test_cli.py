@@ -45,7 +45,7 @@ def test_convert_bad_input_is_one_line_and_exit_2(tmp_path, capsys, content, mes
     code = main(["convert", str(tmp_path / "bad.npy"), str(target), "--to", "features"])
     err = capsys.readouterr().err
     assert code == 2 and "Traceback" not in err
-    assert err.count("\n") == 1 and "bad.npy" in err or "frame" in err
+    assert err.count("\n") == 1 and ("bad.npy" in err or "frame" in err), err
     if message:
         assert message in err
     assert not target.exists()

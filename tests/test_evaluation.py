@@ -165,8 +165,9 @@ def test_summaries_over_repeats(results):
     assert set(row.values) == set(results.tables[0].metrics)
     for key in results.tables[0].metrics:
         summary = row.summary(key)
-        assert len(summary.values) == 2 and summary.ci95 is not None and summary.ci95 >= 0
-        assert summary.mean == pytest.approx(np.mean(summary.values))
+        assert len(summary.values) == 2 and summary.mean == pytest.approx(np.mean(summary.values))
+        # Two repeats: t(0.975, 1) = 12.706 times s / sqrt(2), where s / sqrt(2) = |a - b| / 2.
+        assert summary.ci95 == pytest.approx(12.7062 * abs(summary.values[0] - summary.values[1]) / 2, rel=1e-4)
     # t(0.975, 2) * s / sqrt(3) for 1, 2, 3: 4.303 * 1 / 1.732.
     assert summarize([1.0, 2.0, 3.0]).ci95 == pytest.approx(2.4841, abs=1e-3)
     assert summarize([0.5]).ci95 is None
@@ -465,7 +466,17 @@ def test_field_variants_floor_and_multimodality_columns(test_items, generator, e
             assert row.values["fid_floor"] == pytest.approx(table.rows[0].values["fid"])
             assert row.values["kre_xz_cm"][0] <= row.values["kre_cm"][0] + 1e-9
             assert 0 <= row.values["skating_gmd"][0] <= 1
-            assert row.values["jitter_root_fixed"][0] >= 0
+    # The Real row's field measures are those of the drawn test clips themselves.
+    from keytween.evaluation.protocols import eligible_clips
+    from keytween.metrics_field import GMD_PADDED_FRAMES, TRANSPOSE_JITTER_UNIT, jitter_root_fixed, skating_ratio_gmd
+
+    clips = {clip.name: clip.joints for clip in eligible_clips(test_items)}
+    drawn = [clips[name] for name in results.clips[0]]
+    assert len(drawn) == 4
+    gmd = np.mean(skating_ratio_gmd(drawn, max(GMD_PADDED_FRAMES, *map(len, drawn))))
+    assert real.values["skating_gmd"][0] == pytest.approx(gmd, abs=1e-9)
+    root_fixed = np.mean(jitter_root_fixed(drawn, 20.0)) / TRANSPOSE_JITTER_UNIT
+    assert real.values["jitter_root_fixed"][0] == pytest.approx(root_fixed, rel=1e-9) and root_fixed > 0
     assert real.values["keyframe_error_all_joints_cm"] == [0.0]
     # Linear interpolation meets full-body keys exactly, so CondMDI's all-joint error is 0 too.
     assert linear.values["keyframe_error_all_joints_cm"][0] < 1e-9

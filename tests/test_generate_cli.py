@@ -7,6 +7,7 @@ import pytest
 
 from keytween.bvh import load_bvh
 from keytween.cli import main
+from keytween.metrics import jitter, skating_ratio
 from keytween.motion import Motion
 
 KEYFRAMES = {
@@ -69,9 +70,13 @@ def test_generate_writes_npz_bvh_video_and_report(tmp_path, tiny_model, keyframe
     assert {"sample_0_refinement.png", "sample_1_refinement.png"} <= names
     report = json.loads((out / "report.json").read_text())
     assert report["text"] == "a person walks forward" and len(report["samples"]) == 2
-    for sample in report["samples"]:
+    for index, sample in enumerate(report["samples"]):
         assert sample["keyframe_error_max_cm"] < 1e-2 and sample["constrained_entries"] == 3
-        assert 0 <= sample["skating_ratio"] <= 1 and sample["jitter_m_per_s3"] >= 0
+        # The report's measures are those of the motion written next to it.
+        written = Motion.load(out / f"sample_{index}.npz")
+        assert sample["skating_ratio"] == pytest.approx(skating_ratio(written.joints, written.fps), abs=1e-6)
+        assert sample["jitter_m_per_s3"] == pytest.approx(jitter(written.joints, written.fps), rel=1e-5)
+        assert sample["jitter_m_per_s3"] > 0  # a 2 m walk in 2 s moves
     motion = Motion.load(out / "sample_0.npz")
     assert motion.num_frames == 40 and motion.keyframes is not None
     assert np.abs(motion.joints[39, 0] - [2.0, 0.93, 3.0]).max() < 1e-4
@@ -147,11 +152,15 @@ def test_keyframes_from_a_motion_and_editing(tmp_path, tiny_model, walk, capsys)
     generated = Motion.load(out / "sample_0.npz")
     assert np.abs(generated.joints[[0, 20, 39]][:, [0, 20]] - walk[[0, 20, 39]][:, [0, 20]]).max() < 1e-4
     edited = tmp_path / "edited"
+    moved = (walk[30, 0] + [0.0, 0.0, 0.3]).tolist()  # the pelvis 30 cm further at frame 30
+    (tmp_path / "moved.json").write_text(json.dumps({"keyframes": [{"frame": 30, "joints": {"pelvis": moved}}]}))
     code = main(
         [
             "edit",
             "--motion",
             str(tmp_path / "walk.npz"),
+            "--keyframes",
+            str(tmp_path / "moved.json"),
             "--lock",
             "0:10",
             "--model",
@@ -169,7 +178,12 @@ def test_keyframes_from_a_motion_and_editing(tmp_path, tiny_model, walk, capsys)
     result = Motion.load(edited / "sample_0.npz")
     assert np.abs(result.joints[:10] - walk[:10]).max() < 1e-4
     report = json.loads((edited / "report.json").read_text())
-    assert report["locked"] == [[0, 10]] and report["mean_joint_change_from_source_cm"] >= 0
+    assert np.abs(result.joints[30, 0] - moved).max() < 1e-4
+    change = 100 * np.linalg.norm(result.joints - walk[:40], axis=-1).mean()
+    assert report["locked"] == [[0, 10]] and report["mean_joint_change_from_source_cm"] == pytest.approx(
+        change, rel=1e-4
+    )
+    assert 0.5 < change < 30  # the body moves towards the key over the frames around it, not the whole clip
 
 
 def test_a_30_fps_source_is_resampled_by_time_and_said_so(tmp_path, tiny_model, capsys):

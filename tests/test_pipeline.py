@@ -132,13 +132,42 @@ def test_no_keyframes_and_determinism(generator):
     assert all(m.fps == 20.0 and m.text == "a person walks" for m in a)
 
 
-def test_soft_modes_do_not_promise_exactness_but_run(generator, source):
+def test_gradient_guidance_pulls_towards_the_keyframes_without_meeting_them(generator, source):
+    # The soft modes promise no exactness: with the same seed, "none" leaves the untrained model's error
+    # (about 0.9 m) and gradient guidance takes a third of it off (to about 0.6 m), solved or not.
     keyframes = Keyframes.from_joints(source, [0, 20, 47], [0, 20])
-    for mode in ("none", "gradient"):
-        motion = generator.generate(
-            "walk", keyframes, length=LENGTH, seed=1, sampling=SamplingConfig(steps=3, refinement=mode)
-        ).motion
-        assert np.isfinite(motion.joints).all() and keyframe_error(motion.joints, keyframes) >= 0
+    for solve in ({"skeleton_solve": None}, {}):
+        errors = {}
+        for mode in ("none", "gradient"):
+            motion = generator.generate(
+                "walk", keyframes, length=LENGTH, seed=1, sampling=SamplingConfig(steps=3, refinement=mode), **solve
+            ).motion
+            assert np.isfinite(motion.joints).all()
+            errors[mode] = keyframe_error(motion.joints, keyframes)
+        assert errors["gradient"] < 0.8 * errors["none"], (solve, errors)
+        assert errors["gradient"] > 1e-2, (solve, errors)  # soft: not met
+
+
+def test_gradient_guidance_lowers_the_world_error_step_by_step(source):
+    import torch
+
+    from keytween.features import features_to_joints, joints_to_features
+    from keytween.refinement import gradient_guidance
+
+    keyframes = Keyframes.from_joints(source + np.array([0.2, 0.0, -0.15]), [0, 20, 47], [0, 20])
+    constraints = Constraints(keyframes, LENGTH, Placement())
+    extended = np.concatenate([source, 2 * source[-1:] - source[-2:-1]]).astype(np.float64)
+    features = torch.from_numpy(joints_to_features(extended, "absolute"))[None]
+    errors = []
+    for iterations in (0, 3, 10):
+        with torch.enable_grad():
+            guided = gradient_guidance(features.clone(), constraints, iterations=iterations)
+        errors.append(keyframe_error(features_to_joints(guided[:, :LENGTH], "absolute")[0].numpy(), keyframes))
+    assert errors[0] == pytest.approx(0.25, abs=1e-6)  # the 25 cm offset, untouched with no iterations
+    assert errors[0] > errors[1] > errors[2] and errors[2] < 0.7 * errors[0], errors
+    # Nothing pinned: the features come back as they are.
+    unpinned = Constraints(Keyframes.empty(), LENGTH, Placement())
+    assert torch.equal(gradient_guidance(features, unpinned), features)
 
 
 def test_trajectory_only_modes_meet_the_root_but_do_not_impute_poses(generator, source):
