@@ -2,7 +2,8 @@
 
 A child process per command line would spend most of its time starting (importing keytween takes
 seconds), so one child runs a batch of them in-process through keytween.cli.main, each with its own
-environment variables and time limit, and answers each one's exit code, stderr and seconds as JSON.
+environment variables and time limit, and answers each one's exit code, stderr, seconds and the work
+it did (network evaluations, training runs) as JSON.
 """
 
 from __future__ import annotations
@@ -32,12 +33,28 @@ def alarm(signum, frame):
 
 
 signal.signal(signal.SIGALRM, alarm)
+# The work each case did, counted (a refusal must do none): network evaluations and training runs.
+work = {"denoise": 0, "train": 0}
+
+
+def counted(name, function):
+    def wrapper(*args, **kwargs):
+        work[name] += 1
+        return function(*args, **kwargs)
+
+    return wrapper
+
+
+import keytween.model, keytween.training  # noqa: E401,E402
+keytween.model.MotionUNet.denoise = counted("denoise", keytween.model.MotionUNet.denoise)
+keytween.training.Trainer.run = counted("train", keytween.training.Trainer.run)
 results = []
 for case in json.load(sys.stdin):
     saved = {key: os.environ.get(key) for key in case["env"]}
     os.environ.update(case["env"])
     logging.getLogger().handlers.clear()  # main's logging.basicConfig then writes to this case's stderr
     err = io.StringIO()
+    work.update(denoise=0, train=0)
     start = time.monotonic()
     signal.alarm(case["seconds"])
     with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
@@ -57,7 +74,7 @@ for case in json.load(sys.stdin):
         else:
             os.environ[key] = value
     results.append({"argv": case["argv"], "env": case["env"], "code": code, "stderr": err.getvalue(),
-                    "seconds": round(time.monotonic() - start, 3)})
+                    "seconds": round(time.monotonic() - start, 3), "work": dict(work)})
 print(json.dumps(results))
 """
 
@@ -68,7 +85,7 @@ def _limit_memory() -> None:
 
 def run_batch(cases: list[dict], cwd: Path, timeout: float = 180.0) -> list[dict]:
     """Run each case ({"argv": [...], "env": {...}}) through keytween.cli.main in one child process
-    (working folder cwd, address space limited to MEMORY_LIMIT); each result adds code, stderr, seconds."""
+    (working folder cwd, address space limited to MEMORY_LIMIT); each result adds code, stderr, seconds, work."""
     cases = [{"env": {}, "seconds": CASE_SECONDS} | case for case in cases]
     environment = {**os.environ, "PYTHONPATH": str(SOURCE), "OMP_NUM_THREADS": "1", "KEYTWEEN_THREADS": "1"}
     answer = subprocess.run(

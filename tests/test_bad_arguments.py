@@ -4,8 +4,8 @@ Hypothesis draws command lines of every command with one or two arguments made b
 range or not numbers at all, non-finite floats, devices torch has not, unwritable or clashing outputs,
 missing or wrong inputs, bad ranges, sizes and choices, bad environment variables), the others good.
 Each batch runs in one child process under a 3 GB address-space limit and a per-command time limit
-(tests/cli_driver.py). Each must exit 2 with one line on stderr, no traceback, in seconds, and write
-nothing.
+(tests/cli_driver.py). Each must exit 2 with one line on stderr, no traceback, before any network
+evaluation or training step, and write nothing.
 """
 
 from __future__ import annotations
@@ -25,7 +25,6 @@ from studio_server import free_port
 
 GOOD_MOTION = Motion(walking_clip(frames=40), 20.0, "a person walks")
 KEYFRAMES = {"length": 40, "text": "walk", "keyframes": [{"frame": 0, "joints": {"pelvis": [0, 0.9, 0]}}]}
-SECONDS = 15.0  # the most a refusal may take (the slowest import of a first command included)
 
 
 # --------------------------------------------------------------------------------------- bad values
@@ -295,5 +294,6 @@ def test_fuzzed_arguments_exit_2_with_one_line_under_a_memory_limit(tmp_path_fac
         assert result["code"] == 2 and "Traceback" not in stderr, where
         lines = stderr.split("\n")
         assert len(lines) == 2 and lines[1] == "" and "error:" in lines[0], where
-        assert result["seconds"] < SECONDS, (where, result["seconds"])
+        # Refused before any work: no network evaluation, no training (a hang is the driver's time limit).
+        assert result["work"] == {"denoise": 0, "train": 0}, (where, result["work"])
     assert _folder_contents(folder) == before

@@ -4,7 +4,6 @@ caching, and whether its actions can be told apart."""
 from __future__ import annotations
 
 import os
-import time
 from collections import Counter
 
 import numpy as np
@@ -54,13 +53,17 @@ def joints(corpus):
     return [item_joints(item) for item in corpus]
 
 
-def test_cache_is_keyed_by_version_seed_and_size_and_reloads_fast(cache, corpus):
+def test_cache_is_keyed_by_version_seed_and_size_and_reloads_without_building(cache, corpus, monkeypatch):
     path = cache_path(SMALL, 0)
     assert path.parent == cache and path.is_file()
     assert corpus_module.CORPUS_VERSION in path.name and "seed0" in path.name and f"n{SMALL}" in path.name
-    started = time.perf_counter()
+
+    def no_build(*args, **kwargs):
+        raise AssertionError("the corpus was built again instead of read from its cache")
+
+    monkeypatch.setattr(corpus_module, "build_corpus", no_build)
+    monkeypatch.setattr(corpus_module, "generate_clip", no_build)
     again = load_builtin(num_clips=SMALL, seed=0)
-    assert time.perf_counter() - started < 2.0
     assert [i.name for i in again] == [i.name for i in corpus]
     for a, b in zip(again, corpus, strict=True):
         assert np.array_equal(a.features, b.features) and a.captions == b.captions and a.actions == b.actions

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import base64
 import json
+import threading
 import time
 
 import numpy as np
@@ -137,9 +138,21 @@ def test_info_library_and_openapi(client, generator):
     assert client.get("/static/app.js").status_code == 200
 
 
-def slow_library() -> list[LibraryClip]:
-    """The corpus as a fresh machine builds it: it takes a while (here a second, there minutes)."""
-    time.sleep(1.0)
+class GatedLibrary:
+    """The corpus as a fresh machine builds it: it takes a while (there minutes; here until the test
+    opens the gate, with a generous limit so that a studio that waits for it fails instead of hanging)."""
+
+    def __init__(self) -> None:
+        self.gate = threading.Event()
+        self.started = threading.Event()
+
+    def __call__(self) -> list[LibraryClip]:
+        self.started.set()
+        assert self.gate.wait(60.0), "the test never opened the gate"
+        return slow_clips()
+
+
+def slow_clips() -> list[LibraryClip]:
     return [
         LibraryClip(f"c{i}", caption, walking_clip(frames=60, seed=i), 20.0, "corpus", actions)
         for i, (caption, actions) in enumerate(
@@ -153,13 +166,13 @@ def failing_library() -> list[LibraryClip]:
 
 
 def test_the_library_answers_at_once_while_the_corpus_is_built(generator, tmp_path):
-    app = create_app(lambda: generator, tmp_path, library=slow_library)
+    library = GatedLibrary()
+    app = create_app(lambda: generator, tmp_path, library=library)
     upload = Motion(walking_clip(frames=30), 20.0, "an uploaded walk")
     upload.save(tmp_path / "walk.npz")
     with TestClient(app, base_url=BASE_URL) as client:
-        started = time.monotonic()
-        building = client.get("/api/library")
-        assert building.status_code == 200 and time.monotonic() - started < 0.5
+        building = client.get("/api/library")  # answered while the build is held at the gate
+        assert building.status_code == 200
         empty = {"corpus": "building", "corpus_seconds": 0, "corpus_error": None, "actions": [], "clips": []}
         assert building.json() | {"corpus_seconds": 0} == empty
         refused = client.get("/api/library/c0")  # a corpus clip before the list has it
@@ -169,10 +182,11 @@ def test_the_library_answers_at_once_while_the_corpus_is_built(generator, tmp_pa
         meanwhile = client.get("/api/library").json()
         assert meanwhile["corpus"] == "building" and [e["id"] for e in meanwhile["clips"]] == [added["id"]]
         assert client.get(f"/api/library/{added['id']}").status_code == 200
-        early = client.get("/api/library?wait=0.05").json()
-        assert early["corpus"] == "building" and 0 < early["corpus_seconds"] < 1.0
+        early = client.get("/api/library?wait=0.05").json()  # the wait ends before the build does
+        assert library.started.is_set() and early["corpus"] == "building" and early["corpus_seconds"] > 0
+        library.gate.set()
         ready = client.get("/api/library?wait=10").json()
-        assert ready["corpus"] == "ready" and 1.0 <= ready["corpus_seconds"] < 5.0
+        assert ready["corpus"] == "ready" and ready["corpus_seconds"] >= early["corpus_seconds"]
         assert [e["id"] for e in ready["clips"]] == ["c0", "c1", added["id"]]
         assert ready["actions"] == ["jump", "walk", "wave"]
         assert ready["clips"][0]["actions"] == ["walk", "wave"] and ready["clips"][2]["actions"] == []
@@ -327,12 +341,12 @@ def test_file_names_outside_the_allow_list(client, result_id, name):
 def test_two_jobs_run_while_the_api_answers(client):
     body = {"text": "a person walks", "samples": 1, "steps": 12, "keyframes": keyframe_file()}
     first, second = (client.post("/api/generate", json=body | {"seed": s}).json()["id"] for s in (3, 4))
-    answered = 0
+    answered = 0  # library answers that came back while the second job was still running
+    deadline = time.monotonic() + 300  # a failure guard only: the job ends long before
     while client.get(f"/api/jobs/{second}").json()["state"] not in ("done", "failed"):
-        started = time.monotonic()
         assert client.get("/api/library").status_code == 200
-        assert time.monotonic() - started < 2.0
-        answered += 1
+        answered += client.get(f"/api/jobs/{second}").json()["state"] in ("queued", "running")
+        assert time.monotonic() < deadline, "the job did not finish"
     assert answered > 0
     for job_id in (first, second):
         job = wait(client, job_id)
@@ -342,13 +356,16 @@ def test_two_jobs_run_while_the_api_answers(client):
 def test_a_poll_that_waits_is_answered_when_the_job_finishes(client):
     body = {"text": "a person walks", "samples": 1, "steps": 100, "keyframes": keyframe_file()}
     job_id = client.post("/api/generate", json=body).json()["id"]
-    started = time.monotonic()
     early = client.get(f"/api/jobs/{job_id}?wait=0.05").json()  # not finished yet: answered as it stands
-    assert early["state"] in ("queued", "running") and time.monotonic() - started < 2.0
-    job = client.get(f"/api/jobs/{job_id}?wait=10").json()
-    assert job["state"] == "done" and time.monotonic() - started < 10.0
-    again = time.monotonic()
-    assert client.get(f"/api/jobs/{job_id}?wait=10").json()["state"] == "done" and time.monotonic() - again < 1.0
+    assert early["state"] in ("queued", "running")
+    # Work, not time: a poll that waits is answered when the job ends, so a few polls see it done (a
+    # poll answered at once would take hundreds); more than one only where the machine is slow.
+    polls = 0
+    while (job := client.get(f"/api/jobs/{job_id}?wait=10").json())["state"] in ("queued", "running"):
+        polls += 1
+        assert polls < 30, "the job did not finish in 30 polls of 10 s"
+    assert job["state"] == "done" and polls <= 5, polls
+    assert client.get(f"/api/jobs/{job_id}?wait=10").json()["state"] == "done"
     assert client.get(f"/api/jobs/{job_id}?wait=11").status_code == 422
     assert client.get(f"/api/jobs/{'0' * 32}?wait=1").status_code == 404
 
@@ -358,7 +375,9 @@ def test_full_queue_is_429(generator, tmp_path):
     with TestClient(app, base_url=BASE_URL) as client:
         body = {"text": "a", "length": LENGTH, "steps": 200}
         running = client.post("/api/generate", json=body).json()["id"]
+        deadline = time.monotonic() + 120  # a failure guard only
         while client.get(f"/api/jobs/{running}").json()["state"] == "queued":
+            assert time.monotonic() < deadline, "the job never started"
             time.sleep(0.01)
         assert client.post("/api/generate", json=body).status_code == 202  # waits
         refused = client.post("/api/generate", json=body)
