@@ -447,7 +447,7 @@ def test_the_interpolation_pathway_can_learn_faster_than_the_network(tmp_path):
         groups = tuned.optimizer.param_groups
         assert [g["scale"] for g in groups] == ([1.0] if scale == 1.0 else [1.0, scale])
         assert groups[-1]["lr"] == pytest.approx(groups[0]["lr"] * scale)
-        gates[scale] = float(tuned.model.interpolation_gate.abs().mean())
+        gates[scale] = float(tuned.model.interpolation_gate.detach().abs().mean())
     assert gates[100.0] > 5 * gates[1.0] > 0
 
 

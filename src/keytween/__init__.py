@@ -63,6 +63,10 @@ def __getattr__(name: str):
         except PackageNotFoundError:  # running from a source tree that is not installed
             value = "0.0.0+unknown"
     elif name in _EXPORTS:
+        if name == "render_motion":
+            from keytween.extras import require
+
+            require("video", "keytween.render_motion")
         value = getattr(importlib.import_module(_EXPORTS[name]), name)
     else:
         raise AttributeError(f"module 'keytween' has no attribute '{name}'")

@@ -163,6 +163,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 0
     try:
+        from keytween.extras import check_command
+
+        check_command(args)  # a missing pip extra (studio, video, plots, training) is one line, before any work
         threads = choose_threads(args.threads)
         if threads is not None:
             import torch

@@ -261,6 +261,9 @@ class Trainer:
         self.train_model = self.distributed.wrap(self.model)
         self.writer = None
         if tensorboard and self.distributed.main:
+            from keytween.extras import require
+
+            require("training", "TensorBoard scalars (tensorboard=False writes none)")
             from torch.utils.tensorboard import SummaryWriter
 
             self.writer = SummaryWriter(str(self.run_dir / "tensorboard"), purge_step=self.step)

@@ -217,6 +217,9 @@ def write_report(results: EvalResults, folder: str | Path, run: dict) -> list[Pa
     run: what the library cannot know, for config.json and the header: the command line, the data
     source, model and evaluator paths, the device.
     """
+    from keytween.extras import require
+
+    require("plots", "the evaluation report's plots")
     from keytween.evaluation.plots import write_plots
 
     folder = Path(folder)
