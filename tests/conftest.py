@@ -11,6 +11,22 @@ import torch
 
 from keytween.skeleton import NUM_JOINTS, forward_kinematics, standing_height
 
+# Markers by test file (pyproject.toml registers them): `-m studio`, `-m "not browser"`... `slow` is set on
+# each slow test where it is defined (`make test-fast` runs -m "not slow").
+FILE_MARKERS = {
+    "test_studio_api.py": ("studio",),
+    "test_studio_live.py": ("studio",),
+    "test_studio_schemathesis.py": ("studio",),
+    "test_studio_browser.py": ("studio", "browser"),
+    "test_training.py": ("training",),
+}
+
+
+def pytest_collection_modifyitems(items) -> None:
+    for item in items:
+        for name in FILE_MARKERS.get(item.path.name, ()):
+            item.add_marker(name)
+
 
 def random_rotations(
     generator: torch.Generator, shape: tuple[int, ...], scale: float, dtype=torch.float64

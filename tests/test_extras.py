@@ -118,7 +118,10 @@ def test_the_extras_list_their_packages_and_no_source_imports_an_unlisted_one():
     assert "diffusers" in " ".join(extras["dev"])  # only the tests use it
     # No module of the package imports diffusers or sentence-transformers; transformers only in text.py.
     for path in SOURCE.rglob("*.py"):
-        for node in ast.walk(ast.parse(path.read_text())):
+        text = path.read_text()
+        if "diffusers" not in text and "transformers" not in text:
+            continue
+        for node in ast.walk(ast.parse(text)):
             names = [a.name for a in node.names] if isinstance(node, ast.Import) else []
             names += [node.module] if isinstance(node, ast.ImportFrom) and node.module and not node.level else []
             for name in names:

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from conftest import walking_clip
 from keytween.errors import InputError
-from keytween.metrics import keyframe_error, max_keyframe_error
+from keytween.metrics import keyframe_error, max_facing_error, max_keyframe_error
 from keytween.motion import Keyframes, Motion
 from keytween.pipeline import MotionGenerator, merge_keyframes
 from keytween.refinement import Constraints, Placement, refine_trajectory
@@ -109,6 +109,54 @@ def test_the_fast_preset_meets_keyframes_exactly(generator, source):
         assert result.info.sampling == SamplingConfig(
             steps=10, guidance_scale=2.5, refinement=mode, timestep_spacing="trailing"
         )
+
+
+def test_imputation_meets_the_keyframes_in_the_networks_own_joints(generator, source):
+    # Without the skeleton solve (skeleton_solve=None: the decoded features as they are), the modes that
+    # impute meet every pinned joint to float precision and each facing to the body's own heading rule
+    # within a degree; the model alone ("none") misses them by metres and degrees.
+    rows = [list(range(NUM_JOINTS)), [0, 20, 21], [0], [15, 10]]
+    keyframes = Keyframes(
+        np.array([0, 15, 30, 47]),
+        source[[0, 15, 30, 47]] + np.array([0.4, 0.0, -0.3]),
+        np.array([[j in row for j in range(NUM_JOINTS)] for row in rows]),
+        np.array([0.0, 0.0, 2.0, 0.0]),
+        np.array([False, False, True, False]),
+    )
+    for mode in ("imputation", "velocity-ratio", "uniform", "none"):
+        sampling = SamplingConfig(steps=4, refinement=mode)
+        motions = generator.generate(
+            "a person walks", keyframes, length=LENGTH, num_samples=2, seed=3, sampling=sampling, skeleton_solve=None
+        ).motions
+        for motion in motions:
+            error, facing = max_keyframe_error(motion.joints, keyframes), max_facing_error(motion.joints, keyframes)
+            if mode == "none":
+                assert error > 0.1 and math.degrees(facing) > 10, (error, facing)
+            else:
+                assert error < 1e-6 and math.degrees(facing) < 1.0, (mode, error, math.degrees(facing))
+
+
+def test_imputation_runs_at_every_step_and_once_more_at_the_end(generator, source, monkeypatch):
+    # x̄0 = m ⊙ K + (1 − m) ⊙ x̃0 at each of the steps (the network sees its estimate meet the keys), then
+    # once on the final sample (float rounding of the normalization); every time the pinned entries are
+    # their targets.
+    import torch
+
+    calls = []
+    impute = Constraints.impute
+
+    def recorded(self, estimate):
+        imputed = impute(self, estimate)
+        mask = self.mask(estimate.shape[0], estimate.shape[1], estimate.dtype) > 0
+        calls.append(torch.equal(imputed[mask], self.targets(estimate)[mask]))
+        return imputed
+
+    monkeypatch.setattr(Constraints, "impute", recorded)
+    keyframes = Keyframes.from_joints(source, [0, 20, 47], [0, 20])
+    generator.generate(
+        "walk", keyframes, length=LENGTH, seed=1, sampling=SamplingConfig(steps=5, refinement="imputation")
+    )
+    assert calls == [True] * 6
 
 
 def test_guidance_scale_one_needs_only_the_conditional_branch(generator):

@@ -508,3 +508,21 @@ def test_a_foot_keyed_on_the_floor_is_reached_without_a_pop(walk, frame):
     near = {0: (0, 1, 2), len(path) - 1: (-1, -2, -3)}.get(frame, (frame - 1, frame, frame + 1))
     second = path[near[0]] - 2 * path[near[1]] + path[near[2]]
     assert np.linalg.norm(second) / 2 <= 0.05
+
+
+def test_a_root_key_off_the_path_is_reached_over_the_segment_by_the_velocity_ratio_rule():
+    # The pelvis keyed 40 cm further and 10 cm higher at the last frame than the walk puts it: the root path
+    # between the keys is corrected in proportion to its speed (refinement.correct_path), so the walk
+    # gets there steadily (about half way at the middle, no jump before the key), not at its frame only.
+    from conftest import walking_clip
+
+    walk = walking_clip(frames=60, seed=2)
+    target = walk[[0, 59]].copy()
+    target[1, 0] += [0.0, 0.1, 0.4]
+    mask = np.zeros((2, NUM_JOINTS), bool)
+    mask[:, 0] = True
+    keys = Keyframes(np.array([0, 59]), target, mask)
+    moved = solve(walk, FPS, keyframes=keys).root - solve(walk, FPS).root
+    assert np.abs(moved[59] - [0.0, 0.1, 0.4]).max() < 0.01
+    assert 0.1 < moved[30, 2] < 0.3 and 0.01 < moved[30, 1] < 0.08
+    assert np.abs(np.diff(moved[:, 2])).max() < 0.02  # at most 2 cm a frame of the 40: no jump to the key
