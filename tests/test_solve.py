@@ -526,3 +526,25 @@ def test_a_root_key_off_the_path_is_reached_over_the_segment_by_the_velocity_rat
     assert np.abs(moved[59] - [0.0, 0.1, 0.4]).max() < 0.01
     assert 0.1 < moved[30, 2] < 0.3 and 0.01 < moved[30, 1] < 0.08
     assert np.abs(np.diff(moved[:, 2])).max() < 0.02  # at most 2 cm a frame of the 40: no jump to the key
+
+
+def test_the_root_path_bends_through_a_moved_middle_key_without_a_kink():
+    # The pelvis keyed 30 cm aside at the middle frame of a walk: the velocity-ratio correction meets it
+    # with a kink there (its velocity turns in one frame, 10.6 m/s^2 once smoothed no more); the root path is
+    # then smoothed through its keys (smoothing.smooth_through), which spreads the turn: the peak
+    # acceleration stays under twice the walk's own (2.2 m/s^2 -> 4.1) and the key is met.
+    from conftest import walking_clip
+
+    walk = walking_clip(frames=60, seed=2)
+    target = walk[[0, 30, 59]].copy()
+    target[1, 0] += [0.3, 0.0, 0.0]
+    mask = np.zeros((3, NUM_JOINTS), bool)
+    mask[:, 0] = True
+    keys = Keyframes(np.array([0, 30, 59]), target, mask)
+
+    def peak_acceleration(root: np.ndarray) -> float:
+        return float(np.linalg.norm(np.diff(root, 2, axis=0), axis=-1).max() * FPS**2)
+
+    keyed = solve(walk, FPS, keyframes=keys)
+    assert max_keyframe_error(keyed.joints, keys) < 1e-4
+    assert peak_acceleration(keyed.root) < 2.5 * peak_acceleration(solve(walk, FPS).root)
