@@ -8,7 +8,7 @@ unchanged, the keyframe imputation or the final exact-keys step is skipped, a st
 out. One at a time, it is applied as a text edit to a copy of src/ and tests/ in a temporary folder (the
 edit's text must occur exactly once, so a mutation that no longer matches the code stops the check
 instead of passing silently), the mutated file is compiled, and the tests that cover it run there with
-`pytest -x -m "not slow"` (OMP_NUM_THREADS=1). A mutation is caught when a test fails (pytest's exit
+`pytest -x` (OMP_NUM_THREADS=1; slow tests included). A mutation is caught when a test fails (pytest's exit
 code 1); an import or collection error counts as not caught. The unmutated tree runs first and must pass.
 Prints one line per mutation and, at the end, how many were caught and the seconds taken; exit code 1
 when any was missed.
@@ -142,7 +142,7 @@ def _copy_tree(target: Path) -> None:
 def _pytest(tree: Path, tests: tuple[str, ...] | list[str]) -> tuple[int, str, float]:
     """pytest's exit code, its last lines and the seconds it took, run in `tree` on its own sources."""
     environment = {"PYTHONPATH": str(tree / "src"), "OMP_NUM_THREADS": "1", "KEYTWEEN_THREADS": "1"}
-    command = [sys.executable, "-m", "pytest", "-x", "-q", "-m", "not slow", "-p", "no:cacheprovider", *tests]
+    command = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests]
     started = time.perf_counter()
     import os
 

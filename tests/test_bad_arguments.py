@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import math
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -280,6 +281,7 @@ def _inputs(folder) -> None:
     (folder / "afolder" / "notes.txt").write_text("a folder that is no run and no output")
 
 
+@pytest.mark.slow
 @settings(max_examples=4, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck))
 @given(st.lists(bad_command_line(), min_size=50, max_size=50))
 def test_fuzzed_arguments_exit_2_with_one_line_under_a_memory_limit(tmp_path_factory, cases):

@@ -127,6 +127,7 @@ CASES = [
 ]  # fmt: skip
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("argv", "words"), CASES, ids=[" ".join(argv)[:60] for argv, _ in CASES])
 def test_bad_input_is_one_line_and_exit_2_before_any_work(files, capsys, monkeypatch, argv, words):
     monkeypatch.chdir(files)
@@ -172,6 +173,7 @@ def test_generate_refuses_a_bad_length_before_loading_the_model(files, monkeypat
     assert main([*GENERATE, "--length", "-1", "--out", str(files / "OUT")]) == 2
 
 
+@pytest.mark.slow
 @given(st.integers(), st.integers(min_value=-5, max_value=5), st.integers(min_value=-5, max_value=5))
 def test_check_int_accepts_exactly_its_range(value, low, span):
     high = low + span
@@ -287,6 +289,7 @@ def malformed_keyframes(draw) -> bytes:
     return json.dumps(data).encode()
 
 
+@pytest.mark.slow
 @settings(max_examples=3, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck))
 @given(
     npz=st.lists(malformed_npz(), min_size=6, max_size=6),

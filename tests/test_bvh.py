@@ -639,6 +639,7 @@ def test_resample_interpolates_positions_for_30_to_20_fps() -> None:
 
 
 # ---------------------------------------------------------------------------------------------- CLI
+@pytest.mark.slow
 def test_cli_convert_bvh_to_npz_and_back(tmp_path: Path, walk_motion: Motion, capsys: pytest.CaptureFixture) -> None:
     source = save_bvh(walk_motion, tmp_path / "a.bvh")
     assert cli.main(["convert", str(source), str(tmp_path / "b.npz")]) == 0
@@ -693,6 +694,7 @@ def test_cli_bad_input_exits_2_with_one_line(tmp_path: Path, problem: str, capsy
         assert "in.bvh: line" in err
 
 
+@pytest.mark.slow
 def test_cli_convert_a_folder(tmp_path: Path, walk_motion: Motion, capsys: pytest.CaptureFixture) -> None:
     source = tmp_path / "in"
     (source / "sub").mkdir(parents=True)

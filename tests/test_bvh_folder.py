@@ -48,6 +48,7 @@ def write_folder(tmp_path: Path) -> Path:
     return folder
 
 
+@pytest.mark.slow
 def test_bvh_folder_with_json_captions(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     folder = write_folder(tmp_path)
     (folder / "captions.json").write_text(
@@ -73,6 +74,7 @@ def test_bvh_folder_with_json_captions(tmp_path: Path, caplog: pytest.LogCapture
     assert np.abs(decoded - expected).max() < 1e-3
 
 
+@pytest.mark.slow
 def test_bvh_folder_with_csv_captions(tmp_path: Path) -> None:
     folder = write_folder(tmp_path)
     rows = [
@@ -110,6 +112,7 @@ SIDECAR_ERRORS = [
 ]  # fmt: skip
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("sidecar", "content", "message"), SIDECAR_ERRORS)
 def test_bad_sidecars_name_the_file_and_entry(tmp_path: Path, sidecar: str, content: str, message: str) -> None:
     folder = write_folder(tmp_path)
@@ -130,6 +133,7 @@ def _no_parsing(*args, **kwargs):
     raise AssertionError("parsed a file that the cache holds")
 
 
+@pytest.mark.slow
 def test_a_second_load_reads_the_cache_and_a_changed_file_is_parsed_again(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -156,6 +160,7 @@ def test_a_second_load_reads_the_cache_and_a_changed_file_is_parsed_again(
             load_bvh_folder(folder, options=BvhOptions(preset="keytween"), workers=1)  # another mapping
 
 
+@pytest.mark.slow
 def test_worker_processes_give_the_same_items(tmp_path: Path) -> None:
     folder = write_folder(tmp_path)
     names = ("walk.bvh", "run.bvh", "sub/jump.bvh", "extra.bvh")
@@ -190,6 +195,7 @@ def test_a_clip_that_never_plants_a_foot_gets_its_lowest_foot() -> None:
     assert stance_floor(clip, 20.0) == pytest.approx(clip[:, [7, 8, 10, 11], 1].min())
 
 
+@pytest.mark.slow
 @settings(max_examples=25, deadline=None)
 @given(st.floats(-1.0, 1.0), st.integers(0, 5))
 def test_the_stance_floor_moves_with_the_clip(height: float, seed: int) -> None:
@@ -243,6 +249,7 @@ def test_every_content_and_style_has_phrasings() -> None:
         phrasings("walk", "sleepy")
 
 
+@pytest.mark.slow
 def test_cli_corpus_captions_then_train_reads_the_folder(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     data = write_bandai_like(tmp_path)
     assert cli.main(["corpus", "captions", str(data)]) == 0
@@ -274,6 +281,7 @@ def test_parse_source_reads_weights_and_keeps_at_signs_in_paths() -> None:
             parse_source(bad)
 
 
+@pytest.mark.slow
 def test_mixed_sources_share_batches_by_weight(tmp_path: Path) -> None:
     data = write_bandai_like(tmp_path / "a")
     (data / "captions.json").write_text(json.dumps(bandai_captions(data)))
@@ -293,6 +301,7 @@ def _items(count: int, prefix: str) -> list[MotionItem]:
     return [MotionItem(f"{prefix}{i}", features, (Caption(prefix),), 20.0) for i in range(count)]
 
 
+@pytest.mark.slow
 def test_weighted_batches_draw_each_source_as_often_as_its_weight() -> None:
     rare, common = _items(30, "rare"), _items(3, "common")
     items = rare + common

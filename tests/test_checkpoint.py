@@ -52,6 +52,7 @@ def test_the_shipped_models_and_evaluators_use_no_retired_setting():
         assert not retired & set(json.loads((folder / "config.json").read_text()))
 
 
+@pytest.mark.slow
 def test_a_format_1_checkpoint_with_the_kept_values_loads_as_it_did(tiny_model, old):
     _as_format_1(old, train={"ema_warmup": None, "velocity_weight": None})
     current, upgraded = load_model(tiny_model), load_model(old)

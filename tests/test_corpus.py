@@ -31,6 +31,9 @@ from keytween.metrics import skating_ratio
 from keytween.motion import Motion
 from keytween.skeleton import PARENTS, TOE_JOINTS, bone_lengths
 
+# Slow as a whole: its fixtures train, build a corpus or start a server (make test-fast leaves it out).
+pytestmark = pytest.mark.slow
+
 SMALL = 240
 
 

@@ -38,6 +38,7 @@ def test_bad_step_counts():
         schedule.sampler(1001)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("spacing", ["leading", "trailing"])
 @pytest.mark.parametrize("steps", [1, 3, 7, 25, 50, 333, 1000])
 def test_ddim_is_bit_identical_to_diffusers(steps, spacing):

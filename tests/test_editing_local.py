@@ -59,6 +59,7 @@ def test_an_edit_that_changes_nothing_gives_the_source_back(generator, source):
     assert list(result.motion.keyframes.frames) == [0, 10, 20, 30, 40, 59]
 
 
+@pytest.mark.slow
 @settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(
     frame=st.integers(2, LENGTH - 3),
@@ -91,6 +92,7 @@ def test_frames_outside_windows_and_locks_stay_and_keys_are_exact(
     assert not result.info.misses[0]
 
 
+@pytest.mark.slow
 def test_a_new_text_changes_its_range_alone(generator, source):
     result = generator.edit(source, text="a person jumps", text_range=(30, 60), sampling=FAST, fixed_point_iters=1)
     change = np.linalg.norm(result.motion.joints.astype(np.float64) - source.joints, axis=-1).max(-1)
@@ -165,6 +167,7 @@ def edit_command(tiny_model, source, out, *words):
     return main([*arguments, "--video", "none", "--quiet", "--fixed-point-iters", "1", *map(str, words)])
 
 
+@pytest.mark.slow
 def test_the_cli_gives_the_source_back_in_the_npz_and_the_bvh(tiny_model, generated, tmp_path, capsys):
     import json
 
@@ -183,6 +186,7 @@ def test_the_cli_gives_the_source_back_in_the_npz_and_the_bvh(tiny_model, genera
     assert report["max_joint_change_outside_windows_cm"] == 0.0
 
 
+@pytest.mark.slow
 def test_the_cli_moves_one_key_and_keeps_the_rest(tiny_model, generated, tmp_path, capsys):
     import json
 

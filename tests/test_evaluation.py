@@ -18,6 +18,9 @@ from keytween.metrics import max_keyframe_error
 from keytween.motion import Keyframes
 from keytween.skeleton import NUM_JOINTS
 
+# Slow as a whole: its fixtures train, build a corpus or start a server (make test-fast leaves it out).
+pytestmark = pytest.mark.slow
+
 CAPTIONS = ("a person walks forward", "someone walks along a curve", "a man turns left while walking",
             "a person strolls slowly")  # fmt: skip
 EXACT = {method.key for method in METHODS if method.exact}

@@ -32,6 +32,9 @@ from keytween.evaluator import (
 from keytween.metrics_embedding import fid, mm_dist, r_precision, retrieval_ranks
 from keytween.resample import resample_joints
 
+# Slow as a whole: its fixtures train, build a corpus or start a server (make test-fast leaves it out).
+pytestmark = pytest.mark.slow
+
 TINY = dict(
     width=64,
     latent_dim=64,

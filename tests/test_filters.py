@@ -9,6 +9,7 @@ from scipy.ndimage import gaussian_filter1d as scipy_gaussian_filter1d
 from keytween.filters import gaussian_filter1d
 
 
+@pytest.mark.slow
 @settings(max_examples=80, deadline=None)
 @given(
     st.integers(0, 2**32 - 1),

@@ -8,6 +8,7 @@ from importlib import resources
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 import keytween
 
@@ -39,6 +40,7 @@ def test_every_exported_name_is_the_library_s_own():
         raise AssertionError("an unknown name must be an AttributeError")
 
 
+@pytest.mark.slow
 def test_the_readme_python_example_runs_as_written(tmp_path, monkeypatch):
     blocks = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)
     assert len(blocks) == 1 and blocks[0].startswith("import keytween\n")

@@ -43,6 +43,7 @@ def keyframe_file(tmp_path):
     return path
 
 
+@pytest.mark.slow
 def test_generate_writes_npz_bvh_video_and_report(tmp_path, tiny_model, keyframe_file, capsys):
     out = tmp_path / "out"
     code = main(
@@ -102,6 +103,7 @@ def test_generate_writes_npz_bvh_video_and_report(tmp_path, tiny_model, keyframe
     assert not (out / "sample_1.npz").exists() and (out / "sample_0.npz").exists()  # replaced, not merged
 
 
+@pytest.mark.slow
 def test_the_fast_preset(tmp_path, tiny_model, keyframe_file, capsys):
     out = tmp_path / "fast"
     code = main(
@@ -131,6 +133,7 @@ def test_the_fast_preset(tmp_path, tiny_model, keyframe_file, capsys):
     assert report["samples"][0]["keyframe_error_max_cm"] < 1e-2
 
 
+@pytest.mark.slow
 def test_keyframes_from_a_motion_and_editing(tmp_path, tiny_model, walk, capsys):
     source = Motion(walk[:40], 20.0, "a person walks")
     source.save(tmp_path / "walk.npz")
@@ -186,6 +189,7 @@ def test_keyframes_from_a_motion_and_editing(tmp_path, tiny_model, walk, capsys)
     assert 0.5 < change < 30  # the body moves towards the key over the frames around it, not the whole clip
 
 
+@pytest.mark.slow
 def test_a_30_fps_source_is_resampled_by_time_and_said_so(tmp_path, tiny_model, capsys):
     from conftest import walking_clip
     from keytween.bvh import save_bvh
@@ -297,6 +301,7 @@ def test_bad_models_and_edits(tmp_path, tiny_model, capsys, walk):
     # A motion at another frame rate is resampled by time (test_a_30_fps_source_is_resampled_by_time_and_said_so).
 
 
+@pytest.mark.slow
 def test_demo_runs_the_example(tmp_path, tiny_model, capsys):
     assert main(["demo", "--model", str(tiny_model), "--samples", "1", "--out", str(tmp_path / "demo")]) == 0
     assert (tmp_path / "demo" / "sample_0.mp4").is_file() and (tmp_path / "demo" / "sample_0.bvh").is_file()
@@ -304,6 +309,7 @@ def test_demo_runs_the_example(tmp_path, tiny_model, capsys):
     assert report["samples"][0]["keyframe_error_max_cm"] < 1e-2
 
 
+@pytest.mark.slow
 def test_generated_files_are_skeletal_and_exact_in_the_bvh(tmp_path, tiny_model, keyframe_file, capsys):
     out = tmp_path / "out"
     assert generate_quietly(tiny_model, out, "--keyframes", keyframe_file) == 0
@@ -321,6 +327,7 @@ def test_generated_files_are_skeletal_and_exact_in_the_bvh(tmp_path, tiny_model,
     assert bvh.is_skeletal and np.abs(bvh.joints - motion.joints).max() < 1e-5
 
 
+@pytest.mark.slow
 def test_an_unreachable_keyframe_is_a_warning_with_exit_0(tmp_path, tiny_model, capsys):
     far = {"frame": 20, "joints": {"pelvis": [0, 0.93, 0], "right_wrist": [-2.5, 1.2, 0]}}
     stated = {
@@ -341,6 +348,7 @@ def test_an_unreachable_keyframe_is_a_warning_with_exit_0(tmp_path, tiny_model, 
     assert np.abs(motion.joints[[0, 20], 0] - [0, 0.93, 0]).max() < 1e-4  # the reachable keys are met
 
 
+@pytest.mark.slow
 def test_raw_output_is_the_network_joints(tmp_path, tiny_model, keyframe_file, capsys):
     out = tmp_path / "out"
     assert generate_quietly(tiny_model, out, "--keyframes", keyframe_file, "--raw") == 0

@@ -156,6 +156,7 @@ BAD_TEXT_LINES = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("line,problem", BAD_TEXT_LINES)
 def test_bad_caption_lines_name_the_file_and_line(folder, line, problem):
     replace_line(folder, "000001", 2, line)
@@ -170,6 +171,7 @@ def test_lenient_loading_skips_bad_caption_lines(folder):
     assert names == {"000001", "000005", "A_000002"}  # the bad line was the crop of 000001
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "damage,file,problem",
     [
@@ -248,6 +250,7 @@ def write_joint_folder(root: Path, clips: dict[str, np.ndarray], texts: bool = T
     return root
 
 
+@pytest.mark.slow
 def test_import_joints_round_trips_through_load_humanml3d(tmp_path, capsys):
     clips = world_clips()
     source = write_joint_folder(tmp_path / "joints", clips)

@@ -120,6 +120,7 @@ keyframe_sets = st.lists(
 )
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None)
 @given(entries=keyframe_sets, seed=st.integers(0, 1000))
 def test_files_round_trip(entries, seed, tmp_path_factory):

@@ -60,12 +60,14 @@ def assert_well_formed(selection: KeyframeSelection, length: int) -> None:
     assert selection.facing_mask[full].all(), "full-body keyframes pin the facing"
 
 
+@pytest.mark.slow
 @fast
 @given(length=lengths, seed=seeds, name=samplers)
 def test_samplers_give_sorted_unique_frames_inside_the_clip(length, seed, name):
     assert_well_formed(draw(name, length, seed), length)
 
 
+@pytest.mark.slow
 @fast
 @given(length=lengths, seed=seeds, name=samplers)
 def test_samplers_are_deterministic_per_seed(length, seed, name):
@@ -75,6 +77,7 @@ def test_samplers_are_deterministic_per_seed(length, seed, name):
     np.testing.assert_array_equal(first.facing_mask, second.facing_mask)
 
 
+@pytest.mark.slow
 @fast
 @given(length=lengths, seed=seeds, k=st.integers(0, 400))
 def test_inbetween_holds_both_ends_and_k_middle_frames_full_body(length, seed, k):
@@ -85,6 +88,7 @@ def test_inbetween_holds_both_ends_and_k_middle_frames_full_body(length, seed, k
     assert selection.joint_mask.all() and selection.facing_mask.all()
 
 
+@pytest.mark.slow
 @fast
 @given(length=lengths, seed=seeds, k=st.integers(0, 400))
 def test_partial_always_pins_the_pelvis_and_some_end_effectors(length, seed, k):
@@ -116,6 +120,7 @@ def test_sparse_covers_zero_to_twenty_keyframes_and_every_kind_of_subset():
     assert NUM_JOINTS in sizes and 1 in sizes and len(sizes) > 15
 
 
+@pytest.mark.slow
 @fast
 @given(length=lengths, seed=seeds, name=st.sampled_from(["partial", "sparse"]))
 def test_k_zero_gives_empty_masks(length, seed, name):
@@ -137,6 +142,7 @@ def test_dense_range_pins_every_frame_of_the_range(length, data):
     assert selection.joint_mask.all() and selection.facing_mask.all()
 
 
+@pytest.mark.slow
 @fast
 @given(length=lengths, seed=seeds, name=samplers)
 def test_masks_pin_exactly_the_channels_of_the_selection(length, seed, name):
@@ -161,6 +167,7 @@ def test_masks_pin_exactly_the_channels_of_the_selection(length, seed, name):
     np.testing.assert_array_equal(constraints[mask == 1], features[mask == 1])
 
 
+@pytest.mark.slow
 @fast
 @given(length=lengths, seed=seeds, name=samplers)
 def test_constraints_and_world_keyframes_agree_at_every_pinned_joint(length, seed, name):

@@ -7,6 +7,8 @@ import ast
 import re
 from pathlib import Path
 
+import pytest
+
 import keytween
 
 PACKAGE = Path(keytween.__file__).parent
@@ -68,6 +70,7 @@ def test_the_module_map_lists_every_module_of_the_tree():
     assert not listed - present, f"docs/design.md lists modules the tree does not have: {sorted(listed - present)}"
 
 
+@pytest.mark.slow
 def test_no_module_imports_from_a_later_layer():
     layers = module_map()
     known = set(layers)
@@ -103,6 +106,7 @@ ROOT = Path(__file__).parents[1]
 SOURCES = ("src", "tests", "benchmarks", "tools")
 
 
+@pytest.mark.slow
 def test_no_module_or_function_is_over_long_without_a_reason():
     """A module of the package, benchmarks/ or tools/ over MODULE_LINES lines, or a function there over
     FUNCTION_LINES (as ruff formats them), says why at its top: "# Long: ..." in a module's first lines,

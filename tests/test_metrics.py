@@ -310,6 +310,7 @@ def test_bad_input_names_the_problem(call, message):
         call()
 
 
+@pytest.mark.slow
 @given(
     heights=st.lists(st.floats(-0.05, 0.2, allow_nan=False), min_size=1, max_size=40),
     other=st.floats(0.0, 0.3, allow_nan=False),

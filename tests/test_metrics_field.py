@@ -138,6 +138,7 @@ def test_gmd_skating_of_fk_walks_agrees_with_the_reference_on_a_padded_batch():
     assert ours.max() > 0  # the walks do skate somewhere, so the check is not of zeros
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None)
 @given(frames=st.integers(2, GMD_PADDED_FRAMES), seed=st.integers(0, 2**32 - 1))
 def test_gmd_skating_agrees_with_the_reference_on_random_toe_paths(frames, seed):
@@ -193,6 +194,7 @@ def test_kre_xz_leaves_the_height_out_and_agrees_with_gmd():
     assert kre_xz(generated, keys) == pytest.approx(reference)
 
 
+@pytest.mark.slow
 @settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), count=st.integers(1, 6))
 def test_kre_xz_agrees_with_gmd_on_random_root_errors(seed, count):
@@ -220,6 +222,7 @@ def test_partial_control_error_by_mask_is_zero_where_condmdi_counts_the_free_joi
     assert keyframe_error_all_joints(generated, truth, keys) == pytest.approx(0.1 * len(free) / NUM_JOINTS)
 
 
+@pytest.mark.slow
 @settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1))
 def test_both_partial_control_errors_agree_with_their_sources(seed):

@@ -148,6 +148,7 @@ def test_reused_text_encoding_gives_the_same_encoding():
 
 
 # ----------------------------------------------------------------------------------- interpolation
+@pytest.mark.slow
 @settings(max_examples=40, deadline=None)
 @given(st.integers(0, 2**31 - 1), st.integers(2, 24))
 def test_interpolate_keys_is_the_straight_line_between_each_channels_keys(seed: int, frames: int) -> None:

@@ -48,6 +48,7 @@ subsets = st.one_of(
 )
 
 
+@pytest.mark.slow
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(
     data=st.data(), seed=st.integers(0, 2**31 - 1), mode=st.sampled_from(["velocity-ratio", "uniform", "imputation"])
@@ -86,6 +87,7 @@ def test_keyframes_are_met_exactly(generator, source, data, seed, mode):
         assert max_keyframe_error(motion.joints, keyframes) < 1e-4
 
 
+@pytest.mark.slow
 def test_the_fast_preset_meets_keyframes_exactly(generator, source):
     assert PRESETS["fast"].steps <= 10
     rows = [list(range(NUM_JOINTS)), [0, 20, 21], [0], [15, 10]]  # full pose, root + hands, root, head + foot
@@ -180,6 +182,7 @@ def test_no_keyframes_and_determinism(generator):
     assert all(m.fps == 20.0 and m.text == "a person walks" for m in a)
 
 
+@pytest.mark.slow
 def test_gradient_guidance_pulls_towards_the_keyframes_without_meeting_them(generator, source):
     # The soft modes promise no exactness: with the same seed, "none" leaves the untrained model's error
     # (about 0.9 m) and gradient guidance takes a third of it off (to about 0.6 m), solved or not.
@@ -346,6 +349,7 @@ def test_spread_corrections_bend_the_frames_around_a_moved_keyframe(source):
     assert torch.equal(spread_corrections(features, constraints, radius=0.0), features)
 
 
+@pytest.mark.slow
 def test_a_moved_keyframe_is_met_and_the_frames_around_it_follow(generator, source):
     # Through MotionGenerator.edit's inversion (a barely trained model, so only what the sampling falloff
     # guarantees is checked): the keyframe is met exactly either way, and with a falloff the frames next
@@ -405,6 +409,7 @@ def test_the_network_samples_masked_frames_after_the_motion(generator):
             assert frames >= length + 8
 
 
+@pytest.mark.slow
 def test_a_turning_motion_does_not_snap_its_heading_at_the_end():
     """The shipped model turning left, 120 frames (a multiple of the U-Net's length step): the body's
     heading changes by less than 20 degrees over the last five frames of every sample (45 before the

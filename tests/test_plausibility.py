@@ -219,6 +219,7 @@ def key_sets(draw):
     return Keyframes(frames, poses, mask), moved
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(key_sets())
 def test_the_check_warns_exactly_about_the_keys_moved_out_of_reach(case):
@@ -232,6 +233,7 @@ def test_the_check_warns_exactly_about_the_keys_moved_out_of_reach(case):
     assert {frame for frame, _ in moved} == {warning.frame for warning in warnings}
 
 
+@pytest.mark.slow
 def test_generate_warns_then_strict_refuses_in_one_line(tmp_path, tiny_model, capsys):
     import json
 

@@ -19,6 +19,9 @@ from keytween.data.procedural.tracks import Track
 from keytween.metrics import skating_ratio
 from keytween.skeleton import PARENTS, TOE_JOINTS, bone_lengths
 
+# Slow as a whole: its fixtures train, build a corpus or start a server (make test-fast leaves it out).
+pytestmark = pytest.mark.slow
+
 FAMILIES = (
     "clap", "point", "throw", "catch", "reach", "push", "pull", "carry", "arm_circles", "walk_while", "punch",
     "kick", "shrug", "scratch_head", "hands_on_hips", "cross_arms", "check_watch", "salute", "head_gesture", "dance",

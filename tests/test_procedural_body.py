@@ -20,6 +20,9 @@ from keytween.data.procedural.tracks import ActionContext, Track, neutral_stance
 from keytween.metrics import skating_ratio
 from keytween.skeleton import PARENTS, TOE_JOINTS, bone_lengths
 
+# Slow as a whole: its fixtures train, build a corpus or start a server (make test-fast leaves it out).
+pytestmark = pytest.mark.slow
+
 BODY_FAMILIES = (
     "walk_circle", "walk_curve", "zigzag", "walk_diagonal", "stop_and_go", "walk_stop", "start_walking",
     "walk_sideways", "walk_backward_curve", "spin", "jog_in_place", "march_in_place", "skip", "jumping_jacks",

@@ -78,6 +78,7 @@ def _items(count: int) -> list[MotionItem]:
     return items
 
 
+@pytest.mark.slow
 def test_every_row_sees_the_same_clips_and_keys_and_models_meet_them(tiny_model: Path) -> None:
     from keytween.pipeline import MotionGenerator
 
@@ -113,6 +114,7 @@ def test_every_row_sees_the_same_clips_and_keys_and_models_meet_them(tiny_model:
     assert "| full | Gap error (cm) | main | Interp" in text and "with pelvis and wrist keys it has no values" in text
 
 
+@pytest.mark.slow
 def test_cli_real_protocol_reads_a_bvh_folder(tmp_path: Path, tiny_model: Path, capsys, monkeypatch) -> None:
     monkeypatch.setenv("KEYTWEEN_CACHE", str(tmp_path / "cache"))
     folder = tmp_path / "mocap"
@@ -149,6 +151,7 @@ def test_cli_real_protocol_reads_a_bvh_folder(tmp_path: Path, tiny_model: Path, 
 
 
 # ------------------------------------------------------------------------------------- windows and clips
+@pytest.mark.slow
 @settings(max_examples=120, deadline=None)
 @given(st.integers(1, 900), st.integers(2, 200), st.integers(1, 300), st.integers(1, 60))
 def test_windows_start_every_stride_and_the_last_ends_the_clip(length, window, stride, min_frames) -> None:
@@ -183,6 +186,7 @@ def _same_motion_placed_elsewhere(window: np.ndarray, original: np.ndarray) -> b
     return same_shape and same_path and np.allclose(window[..., 1], original[..., 1], atol=1e-5)
 
 
+@pytest.mark.slow
 def test_a_long_clip_is_scored_as_windows_with_the_stated_stride() -> None:
     items = [_item("take", 500), _item("short", 120, seed=1), _item("tail", 400, seed=2)]
     results = evaluate_real(items, {}, RealConfig(samples=None))  # default stride: the window, no overlap
@@ -296,6 +300,7 @@ def _real_argv(data: str, model: Path, out: Path, *extra: str) -> list[str]:
             "--quiet", *extra]  # fmt: skip
 
 
+@pytest.mark.slow
 def test_cli_scores_every_clip_of_a_bvh_folder_in_windows(tmp_path: Path, tiny_model: Path, capsys, monkeypatch):
     monkeypatch.setenv("KEYTWEEN_CACHE", str(tmp_path / "cache"))
     folder = tmp_path / "mocap"
@@ -345,6 +350,7 @@ def test_cli_scores_every_clip_of_a_bvh_folder_in_windows(tmp_path: Path, tiny_m
     assert "--split applies to --protocol real only" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_cli_reads_a_humanml3d_folder_without_split_files(tmp_path: Path, tiny_model: Path) -> None:
     folder = tmp_path / "HumanML3D"
     for sub in (FEATURE_DIR, TEXT_DIR):

@@ -47,6 +47,7 @@ def plain(frame, columns=slice(None)):
     return (255 - frame[1:4, columns].astype(int)).max() < 40
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fps", [20.0, 30.0, 12.5])
 def test_mp4_states_the_motions_frame_rate_and_every_frame(tmp_path, fps):
     motion = clip(fps=fps)
@@ -63,6 +64,7 @@ def test_mp4_states_the_motions_frame_rate_and_every_frame(tmp_path, fps):
     assert not list(tmp_path.glob(".*partial*"))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fps,delays", [(20.0, {50}), (30.0, {30, 40}), (12.5, {80})])
 def test_gif_delays_keep_the_motions_speed(tmp_path, fps, delays):
     motion = clip(fps=fps)
@@ -80,6 +82,7 @@ def test_gif_delays_cs_sum_to_the_duration():
     assert gif_delays_cs(4, 40.0) == [3, 2, 3, 2]
 
 
+@pytest.mark.slow
 def test_another_video_rate_resamples_at_the_same_speed(tmp_path):
     motion = clip(fps=20.0)
     meta, frames = read_mp4(render_motion(motion, tmp_path / "walk.mp4", fps=30, size=SIZE))
@@ -87,6 +90,7 @@ def test_another_video_rate_resamples_at_the_same_speed(tmp_path):
     assert highlighted(frames[15]) and plain(frames[14]) and plain(frames[16])
 
 
+@pytest.mark.slow
 def test_partial_keyframes_and_the_flags(tmp_path):
     joints = walking_clip(40)
     keyframes = Keyframes.from_joints(joints, [5, 20], joint_ids=[0, 20], with_facing=True)
@@ -98,6 +102,7 @@ def test_partial_keyframes_and_the_flags(tmp_path):
     assert plain(bare_frames[20]) and np.abs(bare_frames[20].astype(int) - frames[20]).max() > 100
 
 
+@pytest.mark.slow
 def test_samples_side_by_side_share_one_timeline(tmp_path):
     first = clip(40, keyframe_frames=(10,))
     second = clip(30, keyframe_frames=(25,), seed=1, turn=-1.0, text="a person walks and turns right")
@@ -153,6 +158,7 @@ def test_an_empty_motion_is_refused(tmp_path):
         render_motion(motion, tmp_path / "walk.gif")
 
 
+@pytest.mark.slow
 def test_cli_render_and_its_errors(tmp_path, capsys):
     source = clip().save(tmp_path / "walk.npz")
     out = tmp_path / "walk.gif"
@@ -170,6 +176,7 @@ def test_cli_render_and_its_errors(tmp_path, capsys):
         assert err.startswith("keytween render: error:") and err.count("\n") == 1 and message in err
 
 
+@pytest.mark.slow
 def test_plot_refinement_writes_a_png(tmp_path):
     before = walking_clip(40)[:, 0]
     after = before + np.linspace(0.0, 0.3, 40)[:, None] * [1.0, 0.0, 0.5]
@@ -186,6 +193,7 @@ def test_plot_refinement_writes_a_png(tmp_path):
         plot_refinement(before, after, None, [10], tmp_path / "x.jpg")
 
 
+@pytest.mark.slow
 def test_cli_plot_refinement(tmp_path, capsys):
     motion = clip(keyframe_frames=(0, 39))
     before = Motion(motion.joints + np.float32(0.1), motion.fps, motion.text).save(tmp_path / "before.npz")

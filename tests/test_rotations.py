@@ -27,6 +27,7 @@ def _same(ours: torch.Tensor, theirs: torch.Tensor) -> None:
     assert torch.equal(ours, theirs) or torch.equal(torch.nan_to_num(ours), torch.nan_to_num(theirs))
 
 
+@pytest.mark.slow
 @settings(max_examples=40, deadline=None)
 @given(SEEDS, st.sampled_from([(), (5,), (4, 7)]), st.sampled_from([torch.float32, torch.float64]))
 def test_conversions_match_roma(seed, shape, dtype):
@@ -53,6 +54,7 @@ def test_conversions_match_roma(seed, shape, dtype):
         )
 
 
+@pytest.mark.slow
 @settings(max_examples=40, deadline=None)
 @given(SEEDS, st.sampled_from([(), (6,), (3, 5)]), st.sampled_from([torch.float32, torch.float64]))
 def test_procrustes_and_registration_match_roma(seed, shape, dtype):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -15,6 +16,7 @@ from keytween.solve.route import follow_route, pace_path, route_weights
 FPS = 20.0
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None)
 @given(frames=st.integers(3, 200), data=st.data(), gap=st.floats(0.1, 5.0), seed=st.integers(0, 2**16))
 def test_keys_stay_exact_and_long_gaps_keep_their_own_path(frames, data, gap, seed):
@@ -43,6 +45,7 @@ def _distance_to_polyline(points: np.ndarray, line: np.ndarray) -> np.ndarray:
     return np.linalg.norm(points[:, None] - nearest, axis=-1).min(axis=1)
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None)
 @given(frames=st.integers(3, 200), data=st.data(), seed=st.integers(0, 2**16))
 def test_a_paced_path_keeps_its_shape_its_keys_and_its_ends(frames, data, seed):

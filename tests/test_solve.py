@@ -46,6 +46,7 @@ subsets = st.one_of(
 )
 
 
+@pytest.mark.slow
 @settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=st.data(), seed=st.integers(0, 2**16), scale=st.floats(0.8, 1.2), route=st.booleans())
 def test_reachable_keyframes_are_exact_in_the_written_bvh_on_rigid_bones(tmp_path, data, seed, scale, route):
@@ -75,6 +76,7 @@ def test_reachable_keyframes_are_exact_in_the_written_bvh_on_rigid_bones(tmp_pat
     assert max_keyframe_error(motion.joints, keyframes) < 1e-4
 
 
+@pytest.mark.slow
 def test_a_keyframe_out_of_reach_is_reported_and_the_others_stay_exact():
     skeleton = Skeleton.default()
     clean = rigid_clip(skeleton)
@@ -93,6 +95,7 @@ def test_a_keyframe_out_of_reach_is_reported_and_the_others_stay_exact():
     del targets
 
 
+@pytest.mark.slow
 def test_reach_pose_meets_reachable_joint_subsets_from_far_starts():
     """A pose whose pinned joints some pose of the skeleton meets is met exactly, whatever the start:
     600 targets (poses of rigid clips moved by up to 2 m) with random joint subsets (any joints, the
@@ -237,6 +240,7 @@ def _turn_error(joints: np.ndarray, headings: np.ndarray) -> np.ndarray:
     return np.abs((facing_headings(joints) - headings + np.pi) % (2 * np.pi) - np.pi)
 
 
+@pytest.mark.slow
 @settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=st.data(), seed=st.integers(0, 2**16))
 def test_facing_keyframes_are_met_in_the_written_bvh(tmp_path, data, seed):

@@ -80,6 +80,7 @@ def result_id(client) -> str:
     return generate(client)
 
 
+@pytest.mark.slow
 def test_generate_result_and_downloads(client, result_id, tmp_path):
     result = client.get(f"/api/results/{result_id}").json()
     assert result["length"] == LENGTH and len(result["samples"]) == 2
@@ -165,6 +166,7 @@ def failing_library() -> list[LibraryClip]:
     raise OSError("no space left on device")
 
 
+@pytest.mark.slow
 def test_the_library_answers_at_once_while_the_corpus_is_built(generator, tmp_path):
     library = GatedLibrary()
     app = create_app(lambda: generator, tmp_path, library=library)
@@ -338,6 +340,7 @@ def test_file_names_outside_the_allow_list(client, result_id, name):
     assert answer.status_code in (400, 404)
 
 
+@pytest.mark.slow
 def test_two_jobs_run_while_the_api_answers(client):
     body = {"text": "a person walks", "samples": 1, "steps": 12, "keyframes": keyframe_file()}
     first, second = (client.post("/api/generate", json=body | {"seed": s}).json()["id"] for s in (3, 4))
@@ -353,6 +356,7 @@ def test_two_jobs_run_while_the_api_answers(client):
         assert job["state"] == "done" and job["progress"] == 1.0
 
 
+@pytest.mark.slow
 def test_a_poll_that_waits_is_answered_when_the_job_finishes(client):
     body = {"text": "a person walks", "samples": 1, "steps": 100, "keyframes": keyframe_file()}
     job_id = client.post("/api/generate", json=body).json()["id"]
@@ -370,6 +374,7 @@ def test_a_poll_that_waits_is_answered_when_the_job_finishes(client):
     assert client.get(f"/api/jobs/{'0' * 32}?wait=1").status_code == 404
 
 
+@pytest.mark.slow
 def test_full_queue_is_429(generator, tmp_path):
     app = create_app(lambda: generator, tmp_path, StudioLimits(max_queue=1), small_library)
     with TestClient(app, base_url=BASE_URL) as client:
@@ -384,6 +389,7 @@ def test_full_queue_is_429(generator, tmp_path):
         assert refused.status_code == 429 and "full" in refused.json()["detail"]
 
 
+@pytest.mark.slow
 def test_edit_keeps_the_locked_range(client, result_id):
     source = decode(client.get(f"/api/results/{result_id}").json()["samples"][1]["joints"])
     moved = keyframe_file(keyframes=[{"frame": 35, "joints": {"pelvis": [1.0, 0.9, 1.0]}}])
@@ -542,6 +548,7 @@ def test_symlinks_in_the_results_folder_are_not_followed(generator, tmp_path):
             assert answer.status_code == 404 and "not for the web" not in answer.text, path
 
 
+@pytest.mark.slow
 def test_damaged_results_and_uploads_are_404_and_the_library_still_answers(generator, tmp_path):
     app = create_app(lambda: generator, tmp_path, library=small_library)
     store = app.state.store
@@ -754,6 +761,7 @@ def test_keyframe_files_are_checked_as_generate_reads_them(client):
     assert other_site.status_code == 403
 
 
+@pytest.mark.slow
 def test_results_carry_contacts_and_structured_misses(client, result_id):
     sample = client.get(f"/api/results/{result_id}").json()["samples"][0]
     contacts = decode(sample["contacts"])
@@ -778,6 +786,7 @@ def test_api_docs_load_nothing_from_other_sites(client):
         assert client.get(url).status_code == 200, url
 
 
+@pytest.mark.slow
 def test_pose_reach_moves_a_hand_and_keeps_the_bones(client):
     from keytween.skeleton import JOINT_NAMES, PARENTS
 

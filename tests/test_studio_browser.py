@@ -26,6 +26,9 @@ from keytween.pipeline import MotionGenerator, default_model_path  # noqa: E402
 from keytween.studio.app import LibraryClip, create_app  # noqa: E402
 from studio_server import serving  # noqa: E402
 
+# Slow as a whole: its fixtures train, build a corpus or start a server (make test-fast leaves it out).
+pytestmark = pytest.mark.slow
+
 SCREENSHOTS = "KEYTWEEN_STUDIO_SCREENSHOTS"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
                  "--disable-component-update", "--no-first-run", "--disable-sync"]  # fmt: skip

@@ -21,6 +21,9 @@ from keytween.motion import Keyframes, Motion  # noqa: E402
 from keytween.studio.app import StudioLimits, create_app  # noqa: E402
 from studio_server import fetch, free_port, serving  # noqa: E402
 
+# Slow as a whole: its fixtures train, build a corpus or start a server (make test-fast leaves it out).
+pytestmark = pytest.mark.slow
+
 SOURCE = Path(__file__).resolve().parents[1] / "src"
 
 

@@ -23,6 +23,9 @@ from keytween.pipeline import MotionGenerator  # noqa: E402
 from keytween.studio.app import LibraryClip, StudioLimits, create_app  # noqa: E402
 from studio_server import serving  # noqa: E402
 
+# Slow as a whole: its fixtures train, build a corpus or start a server (make test-fast leaves it out).
+pytestmark = pytest.mark.slow
+
 CONFIG = """
 [checks.positive_data_acceptance]
 expected-statuses = ["2xx", "400", "404", "409", "429"]

@@ -35,6 +35,7 @@ PROMPTS = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("batch", [[text] for text in PROMPTS] + [PROMPTS, PROMPTS[1:4]])
 def test_minilm_is_bit_identical_to_transformers_bert(minilm, batch):
     from transformers import AutoModel, AutoTokenizer
@@ -78,6 +79,7 @@ def test_cache_encodes_each_caption_once_and_persists(tmp_path):
     assert len(CachedTextEncoder(encoder, tmp_path / "text.safetensors")) == 0
 
 
+@pytest.mark.slow
 def test_concurrent_saves_of_one_cache_do_not_collide(tmp_path):
     # DDP ranks save the same caption cache at the same moment; each must land whole, none may fail.
     from concurrent.futures import ThreadPoolExecutor
@@ -107,6 +109,7 @@ def test_bad_encoder_specs(tmp_path):
         CLIPEncoder(tmp_path)
 
 
+@pytest.mark.slow
 def test_the_encoders_weights_are_checked_against_their_recorded_sha256(tmp_path, monkeypatch, minilm):
     import shutil
 

@@ -111,6 +111,7 @@ def test_a_hand_made_deep_bow_passes_the_deep_bow_and_a_slighter_one_only_the_bo
     assert not judge(bowed(30), FPS, "bow", drop=0.25).passed
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("family", sorted(set(CORPUS_CHECKS) - {"bow"}))
 def test_each_check_passes_its_corpus_family_and_fails_it_mirrored(clips, family):
     """Two of three clips of a family pass its check (its distances scaled to the clip's length); a sided

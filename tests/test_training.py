@@ -63,6 +63,7 @@ def trainer(run_dir, config=None, resume=False, data=None):
     )
 
 
+@pytest.mark.slow
 def test_model_overfits_one_batch(tmp_path):
     run = Trainer(
         tmp_path / "run",
@@ -85,6 +86,7 @@ def test_model_overfits_one_batch(tmp_path):
     assert losses[-1] < losses[0] / 150 and losses[-1] < 0.015, (losses[0], losses[-1])
 
 
+@pytest.mark.slow
 def test_resume_gives_exactly_the_losses_of_an_unbroken_run(tmp_path):
     straight = trainer(tmp_path / "a").run()
     first = trainer(tmp_path / "b").run(until=4)
@@ -100,6 +102,7 @@ def test_resume_gives_exactly_the_losses_of_an_unbroken_run(tmp_path):
     )
 
 
+@pytest.mark.slow
 def test_run_folder_rules(tmp_path):
     with pytest.raises(InputError, match="nothing to resume"):
         trainer(tmp_path / "fresh", resume=True)
@@ -120,6 +123,7 @@ def test_run_folder_rules(tmp_path):
         trainer(tmp_path / "afile")
 
 
+@pytest.mark.slow
 def test_checkpoints_and_exported_models_are_readable_by_others(tmp_path):
     # safetensors writes 0600 files by itself; a model folder shared or packaged must load for anyone.
     import os
@@ -137,6 +141,7 @@ def test_checkpoints_and_exported_models_are_readable_by_others(tmp_path):
             assert file.stat().st_mode & 0o777 == 0o644, file
 
 
+@pytest.mark.slow
 def test_exporting_over_a_model_folder_keeps_its_other_files(tmp_path):
     from keytween.checkpoint import export_model
 
@@ -156,6 +161,7 @@ def test_exporting_over_a_model_folder_keeps_its_other_files(tmp_path):
     assert not model.with_name("model.tmp").exists()
 
 
+@pytest.mark.slow
 def test_checkpoint_errors_name_the_file(tmp_path):
     trainer(tmp_path / "run", small_config(steps=2)).run()
     folder = resolve(tmp_path / "run")
@@ -241,6 +247,7 @@ def checkpoint_step(run: Path) -> int:
     return int(latest.read_text().strip().split("-")[1]) if latest.is_file() else -1
 
 
+@pytest.mark.slow
 def test_sigkill_then_resume_loses_nothing(tmp_path):
     data = dataset_folder(tmp_path)
     env = {**os.environ, "KEYTWEEN_CACHE": str(tmp_path / "cache")}
@@ -272,6 +279,7 @@ def _descendants(pid: int) -> list[int]:
     return found
 
 
+@pytest.mark.slow
 def test_ddp_two_cpu_processes_end_with_identical_weights(tmp_path):
     data = dataset_folder(tmp_path)
     env = {**os.environ, "KEYTWEEN_CACHE": str(tmp_path / "cache"), "OMP_NUM_THREADS": "1"}
@@ -347,6 +355,7 @@ def _distance(a: dict, b: dict) -> float:
     return float(sum((a[k].float() - b[k].float()).pow(2).sum() for k in a) ** 0.5)
 
 
+@pytest.mark.slow
 def test_the_ema_warms_up_so_a_short_run_exports_trained_weights(tmp_path):
     from keytween.training import ema_decay
 
@@ -363,6 +372,7 @@ def test_the_ema_warms_up_so_a_short_run_exports_trained_weights(tmp_path):
     assert _distance(ema, raw) < 0.35 * _distance(start, raw)
 
 
+@pytest.mark.slow
 def test_fine_tuning_starts_from_the_model_and_keeps_its_normalizer(tmp_path):
     base = trainer(tmp_path / "base", small_config(steps=4, checkpoint_every=4))
     base.run()
@@ -396,6 +406,7 @@ def test_fine_tuning_starts_from_the_model_and_keeps_its_normalizer(tmp_path):
     assert json.loads((tmp_path / "tuned" / "run_config.json").read_text())["train"]["init_from"] == str(exported)
 
 
+@pytest.mark.slow
 def test_fine_tuning_can_add_the_interpolation_pathway_and_resume(tmp_path):
     """--init-from with --interpolation: the initial model's weights and outputs, the new pathway at zero,
     trained from there; the run resumes with the pathway (its saved settings)."""
@@ -427,6 +438,7 @@ def test_fine_tuning_can_add_the_interpolation_pathway_and_resume(tmp_path):
     assert torch.equal(resumed.model.interpolation_gate, gate)
 
 
+@pytest.mark.slow
 def test_the_interpolation_pathway_can_learn_faster_than_the_network(tmp_path):
     """interpolation_lr_scale puts the pathway's parameters in a group of their own at a scaled learning
     rate: the same fine-tune moves its output share further, and the other weights the same way."""
@@ -451,6 +463,7 @@ def test_the_interpolation_pathway_can_learn_faster_than_the_network(tmp_path):
     assert gates[100.0] > 5 * gates[1.0] > 0
 
 
+@pytest.mark.slow
 def test_train_prints_clips_hours_and_captions_per_split_and_source(tmp_path, capsys):
     from keytween.bvh import save_bvh
     from keytween.motion import Motion
