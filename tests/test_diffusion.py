@@ -1,4 +1,5 @@
 import pytest
+import pytest
 import torch
 
 from keytween.diffusion import DiffusionConfig, NoiseSchedule
@@ -69,6 +70,7 @@ def test_ddim_is_bit_identical_to_diffusers(steps, spacing):
         assert torch.equal(sample, expected)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("schedule_name", ["linear", "scaled_linear"])
 def test_linear_schedules_match_diffusers(schedule_name):
     from diffusers import DDIMScheduler

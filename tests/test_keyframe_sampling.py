@@ -103,6 +103,7 @@ def test_partial_always_pins_the_pelvis_and_some_end_effectors(length, seed, k):
     assert not selection.facing_mask.any()
 
 
+@pytest.mark.slow
 @fast
 @given(length=lengths, seed=seeds, max_k=st.integers(0, 40))
 def test_sparse_draws_at_most_max_k_frames(length, seed, max_k):
@@ -132,6 +133,7 @@ def test_k_zero_gives_empty_masks(length, seed, name):
     assert not mask.any() and not constraints.any()
 
 
+@pytest.mark.slow
 @fast
 @given(length=lengths, data=st.data())
 def test_dense_range_pins_every_frame_of_the_range(length, data):
