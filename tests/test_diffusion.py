@@ -1,5 +1,4 @@
 import pytest
-import pytest
 import torch
 
 from keytween.diffusion import DiffusionConfig, NoiseSchedule
