@@ -11,7 +11,6 @@ import sys
 from pathlib import Path
 
 import pytest
-import tomllib
 
 from keytween.extras import EXTRAS, command_needs
 
@@ -107,6 +106,7 @@ def test_each_command_names_the_extras_it_needs():
 
 
 def test_the_extras_list_their_packages_and_no_source_imports_an_unlisted_one():
+    tomllib = pytest.importorskip("tomllib")  # Python 3.11
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
     extras = project["optional-dependencies"]
     assert {"studio", "video", "plots", "training", "clip", "all", "dev"} <= set(extras)

@@ -23,7 +23,7 @@ from keytween.errors import InputError
 
 # The modules each extra installs (import names), as pyproject.toml's optional-dependencies list them.
 EXTRAS: dict[str, tuple[str, ...]] = {
-    "studio": ("fastapi", "fastapi_offline", "uvicorn", "python_multipart"),
+    "studio": ("fastapi", "fastapi_offline", "uvicorn", "python_multipart"),  # python-multipart >= 0.0.13
     "video": ("matplotlib", "PIL", "imageio_ffmpeg"),
     "plots": ("matplotlib",),
     "training": ("tensorboard",),
