@@ -126,8 +126,8 @@ MUTATIONS: list[Mutation] = [
     _m("solve: feet not eased to their keys", "solve/plant.py",
        "    ankle_target, toe_target = _ease_to_keys(ankle_target, toe_target, targets, pinned, leg, free, "
        "config.falloff * fps)\n", "", SOLVE),
-    _m("solve: keyed feet not held at their keys", "solve/plant.py",
-       "            contacts[b] |= keyed & low\n", "", SOLVE),
+    _m("solve: feet keyed on the floor not planted", "solve/plant.py",
+       "            low = keys[..., 1] - config.floor < heights\n", "            low = np.zeros_like(keyed)\n", SOLVE),
     _m("solve: missed keyframes not reported", "solve/__init__.py",
        "    bad = pinned & (distance > 1e-4)", "    bad = pinned & (distance > 1e9)", SOLVE),
 ]  # fmt: skip

@@ -354,3 +354,37 @@ def test_a_toe_skimming_the_floor_is_lifted_clear_except_at_plants_and_keys(seed
     slow = toe.copy()
     slow[:, 0] = 0.15 + np.cumsum(np.where(planted, 0.0, 1.0 / FPS))  # 1 m/s
     assert np.array_equal(clear_floor(slow + [-0.15, 0.08, 0.0], slow, planted, free, FPS, 0.0)[1], slow)
+
+
+@pytest.mark.parametrize("stage", ["swing_targets", "clear_floor"])
+def test_the_generation_solve_poses_the_legs_to_the_swing_stages_targets(monkeypatch, stage):
+    # The plumbing of each swing stage (its own rules are tested above): in the generation settings, the
+    # stage's targets for the swinging frames are the ones the legs are posed to. A stand-in stage that
+    # raises them by 5 cm raises the solved toes by 3 to 10 cm somewhere and lowers none by over 3 cm.
+    import keytween.solve.plant as plant
+    from conftest import walking_clip
+
+    clip = walking_clip(frames=60, seed=3)
+    swinging = {}
+
+    def raised_by(lift: float):
+        def stage_stand_in(ankle, toe, planted, free, *args):
+            moving = free & ~planted
+            swinging[lift] = moving
+            ankle, toe = ankle.copy(), toe.copy()
+            ankle[moving, 1] += lift
+            toe[moving, 1] += lift
+            return ankle, toe
+
+        return stage_stand_in
+
+    toes = {}
+    for lift in (0.0, 0.05):
+        monkeypatch.setattr(plant, stage, raised_by(lift))
+        toes[lift] = solve(clip, FPS, None, None, None, SolveConfig.for_generation(route_gap=0.0)).joints[
+            :, [10, 11], 1
+        ]
+    rise = toes[0.05] - toes[0.0]
+    assert 0.03 < rise.max() < 0.1, rise.max()  # the legs reach up to the raised targets (IK, soft near full reach)
+    assert rise.min() > -0.03, rise.min()
+    assert swinging[0.0].any() and np.array_equal(swinging[0.0], swinging[0.05])
