@@ -552,3 +552,24 @@ def test_the_root_path_bends_through_a_moved_middle_key_without_a_kink():
     keyed = solve(walk, FPS, keyframes=keys)
     assert max_keyframe_error(keyed.joints, keys) < 1e-4
     assert peak_acceleration(keyed.root) < 2.5 * peak_acceleration(solve(walk, FPS).root)
+
+
+def test_a_toe_keyed_on_the_floor_mid_swing_is_planted_there(walk):
+    # The left toe keyed on the floor at the frame where the walk has it highest in its swing (moving,
+    # off the floor: no contact would be detected there): the key says the foot stands, so the solve
+    # holds it as a contact at its key (result.contacts, FOOT_JOINTS order: left ankle, left toe, ...).
+    clip = walk.copy()
+    clip[..., 1] -= clip[:, [10, 11], 1].min()
+    frame = int(np.argmax(clip[5:-5, 10, 1])) + 5
+    assert clip[frame, 10, 1] > 0.05
+    toe = clip[frame, 10].copy()
+    toe[1] = 0.0
+    positions = np.zeros((1, NUM_JOINTS, 3))
+    positions[0, 10] = toe
+    mask = np.zeros((1, NUM_JOINTS), bool)
+    mask[0, 10] = True
+    keys = Keyframes([frame], positions, mask)
+    free = solve(clip, FPS, None, None, None, SolveConfig.for_generation())
+    keyed = solve(clip, FPS, None, keys, None, SolveConfig.for_generation())
+    assert not free.contacts[frame, 1]  # the swinging toe is no contact of its own
+    assert keyed.contacts[frame, 1] and np.linalg.norm(keyed.joints[frame, 10] - toe) < 1e-4
