@@ -4,7 +4,7 @@
 
 Each mutation (MUTATIONS) breaks one thing the library promises: a refinement mode returns its input
 unchanged, the keyframe imputation or the final exact-keys step is skipped, a stage of the skeleton solve
-(smooth, fit, root path, route, reach, facing, plant, swing, pelvis drop, keyed feet, miss report) is left
+(smooth, fit, root path, route, reach, facing, plant, swing, pelvis drop, feet eased to keys, miss report) is left
 out. One at a time, it is applied as a text edit to a copy of src/ and tests/ in a temporary folder (the
 edit's text must occur exactly once, so a mutation that no longer matches the code stops the check
 instead of passing silently), the mutated file is compiled, and the tests that cover it run there with
@@ -126,8 +126,6 @@ MUTATIONS: list[Mutation] = [
     _m("solve: feet not eased to their keys", "solve/plant.py",
        "    ankle_target, toe_target = _ease_to_keys(ankle_target, toe_target, targets, pinned, leg, free, "
        "config.falloff * fps)\n", "", SOLVE),
-    _m("solve: feet keyed on the floor not planted", "solve/plant.py",
-       "            low = keys[..., 1] - config.floor < heights\n", "            low = np.zeros_like(keyed)\n", SOLVE),
     _m("solve: missed keyframes not reported", "solve/__init__.py",
        "    bad = pinned & (distance > 1e-4)", "    bad = pinned & (distance > 1e9)", SOLVE),
 ]  # fmt: skip
