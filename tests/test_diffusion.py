@@ -38,6 +38,7 @@ def test_bad_step_counts():
         schedule.sampler(1001)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("spacing", ["leading", "trailing"])
 @pytest.mark.parametrize("steps", [1, 3, 7, 25, 50, 333, 1000])
 def test_ddim_is_bit_identical_to_diffusers(steps, spacing):
@@ -68,6 +69,7 @@ def test_ddim_is_bit_identical_to_diffusers(steps, spacing):
         assert torch.equal(sample, expected)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("schedule_name", ["linear", "scaled_linear"])
 def test_linear_schedules_match_diffusers(schedule_name):
     from diffusers import DDIMScheduler

@@ -7,6 +7,7 @@ import pytest
 
 from keytween.bvh import load_bvh
 from keytween.cli import main
+from keytween.metrics import jitter, skating_ratio
 from keytween.motion import Motion
 
 KEYFRAMES = {
@@ -42,6 +43,7 @@ def keyframe_file(tmp_path):
     return path
 
 
+@pytest.mark.slow
 def test_generate_writes_npz_bvh_video_and_report(tmp_path, tiny_model, keyframe_file, capsys):
     out = tmp_path / "out"
     code = main(
@@ -69,9 +71,13 @@ def test_generate_writes_npz_bvh_video_and_report(tmp_path, tiny_model, keyframe
     assert {"sample_0_refinement.png", "sample_1_refinement.png"} <= names
     report = json.loads((out / "report.json").read_text())
     assert report["text"] == "a person walks forward" and len(report["samples"]) == 2
-    for sample in report["samples"]:
+    for index, sample in enumerate(report["samples"]):
         assert sample["keyframe_error_max_cm"] < 1e-2 and sample["constrained_entries"] == 3
-        assert 0 <= sample["skating_ratio"] <= 1 and sample["jitter_m_per_s3"] >= 0
+        # The report's measures are those of the motion written next to it.
+        written = Motion.load(out / f"sample_{index}.npz")
+        assert sample["skating_ratio"] == pytest.approx(skating_ratio(written.joints, written.fps), abs=1e-6)
+        assert sample["jitter_m_per_s3"] == pytest.approx(jitter(written.joints, written.fps), rel=1e-5)
+        assert sample["jitter_m_per_s3"] > 0  # a 2 m walk in 2 s moves
     motion = Motion.load(out / "sample_0.npz")
     assert motion.num_frames == 40 and motion.keyframes is not None
     assert np.abs(motion.joints[39, 0] - [2.0, 0.93, 3.0]).max() < 1e-4
@@ -97,6 +103,7 @@ def test_generate_writes_npz_bvh_video_and_report(tmp_path, tiny_model, keyframe
     assert not (out / "sample_1.npz").exists() and (out / "sample_0.npz").exists()  # replaced, not merged
 
 
+@pytest.mark.slow
 def test_the_fast_preset(tmp_path, tiny_model, keyframe_file, capsys):
     out = tmp_path / "fast"
     code = main(
@@ -126,6 +133,7 @@ def test_the_fast_preset(tmp_path, tiny_model, keyframe_file, capsys):
     assert report["samples"][0]["keyframe_error_max_cm"] < 1e-2
 
 
+@pytest.mark.slow
 def test_keyframes_from_a_motion_and_editing(tmp_path, tiny_model, walk, capsys):
     source = Motion(walk[:40], 20.0, "a person walks")
     source.save(tmp_path / "walk.npz")
@@ -147,11 +155,15 @@ def test_keyframes_from_a_motion_and_editing(tmp_path, tiny_model, walk, capsys)
     generated = Motion.load(out / "sample_0.npz")
     assert np.abs(generated.joints[[0, 20, 39]][:, [0, 20]] - walk[[0, 20, 39]][:, [0, 20]]).max() < 1e-4
     edited = tmp_path / "edited"
+    moved = (walk[30, 0] + [0.0, 0.0, 0.3]).tolist()  # the pelvis 30 cm further at frame 30
+    (tmp_path / "moved.json").write_text(json.dumps({"keyframes": [{"frame": 30, "joints": {"pelvis": moved}}]}))
     code = main(
         [
             "edit",
             "--motion",
             str(tmp_path / "walk.npz"),
+            "--keyframes",
+            str(tmp_path / "moved.json"),
             "--lock",
             "0:10",
             "--model",
@@ -169,9 +181,15 @@ def test_keyframes_from_a_motion_and_editing(tmp_path, tiny_model, walk, capsys)
     result = Motion.load(edited / "sample_0.npz")
     assert np.abs(result.joints[:10] - walk[:10]).max() < 1e-4
     report = json.loads((edited / "report.json").read_text())
-    assert report["locked"] == [[0, 10]] and report["mean_joint_change_from_source_cm"] >= 0
+    assert np.abs(result.joints[30, 0] - moved).max() < 1e-4
+    change = 100 * np.linalg.norm(result.joints - walk[:40], axis=-1).mean()
+    assert report["locked"] == [[0, 10]] and report["mean_joint_change_from_source_cm"] == pytest.approx(
+        change, rel=1e-4
+    )
+    assert 0.5 < change < 30  # the body moves towards the key over the frames around it, not the whole clip
 
 
+@pytest.mark.slow
 def test_a_30_fps_source_is_resampled_by_time_and_said_so(tmp_path, tiny_model, capsys):
     from conftest import walking_clip
     from keytween.bvh import save_bvh
@@ -283,6 +301,7 @@ def test_bad_models_and_edits(tmp_path, tiny_model, capsys, walk):
     # A motion at another frame rate is resampled by time (test_a_30_fps_source_is_resampled_by_time_and_said_so).
 
 
+@pytest.mark.slow
 def test_demo_runs_the_example(tmp_path, tiny_model, capsys):
     assert main(["demo", "--model", str(tiny_model), "--samples", "1", "--out", str(tmp_path / "demo")]) == 0
     assert (tmp_path / "demo" / "sample_0.mp4").is_file() and (tmp_path / "demo" / "sample_0.bvh").is_file()
@@ -290,6 +309,7 @@ def test_demo_runs_the_example(tmp_path, tiny_model, capsys):
     assert report["samples"][0]["keyframe_error_max_cm"] < 1e-2
 
 
+@pytest.mark.slow
 def test_generated_files_are_skeletal_and_exact_in_the_bvh(tmp_path, tiny_model, keyframe_file, capsys):
     out = tmp_path / "out"
     assert generate_quietly(tiny_model, out, "--keyframes", keyframe_file) == 0
@@ -307,6 +327,7 @@ def test_generated_files_are_skeletal_and_exact_in_the_bvh(tmp_path, tiny_model,
     assert bvh.is_skeletal and np.abs(bvh.joints - motion.joints).max() < 1e-5
 
 
+@pytest.mark.slow
 def test_an_unreachable_keyframe_is_a_warning_with_exit_0(tmp_path, tiny_model, capsys):
     far = {"frame": 20, "joints": {"pelvis": [0, 0.93, 0], "right_wrist": [-2.5, 1.2, 0]}}
     stated = {
@@ -329,6 +350,7 @@ def test_an_unreachable_keyframe_is_a_warning_with_exit_0(tmp_path, tiny_model, 
     assert np.abs(motion.joints[[0, 20], 0] - [0, 0.93, 0]).max() < 1e-4  # the reachable keys are met
 
 
+@pytest.mark.slow
 def test_raw_output_is_the_network_joints(tmp_path, tiny_model, keyframe_file, capsys):
     out = tmp_path / "out"
     assert generate_quietly(tiny_model, out, "--keyframes", keyframe_file, "--raw") == 0

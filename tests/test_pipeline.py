@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from conftest import walking_clip
 from keytween.errors import InputError
-from keytween.metrics import keyframe_error, max_keyframe_error
+from keytween.metrics import keyframe_error, max_facing_error, max_keyframe_error
 from keytween.motion import Keyframes, Motion
 from keytween.pipeline import MotionGenerator, merge_keyframes
 from keytween.refinement import Constraints, Placement, refine_trajectory
@@ -48,6 +48,7 @@ subsets = st.one_of(
 )
 
 
+@pytest.mark.slow
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(
     data=st.data(), seed=st.integers(0, 2**31 - 1), mode=st.sampled_from(["velocity-ratio", "uniform", "imputation"])
@@ -98,6 +99,7 @@ def test_keyframes_are_met_exactly(generator, source, data, seed, mode):
         assert missed == {(move.frame, JOINT_NAMES[move.joint]) for move in moves if move.distance > 1e-4}
 
 
+@pytest.mark.slow
 def test_the_fast_preset_meets_keyframes_exactly(generator, source):
     assert PRESETS["fast"].steps <= 10
     rows = [list(range(NUM_JOINTS)), [0, 20, 21], [0], [15, 10]]  # full pose, root + hands, root, head + foot
@@ -125,6 +127,54 @@ def test_the_fast_preset_meets_keyframes_exactly(generator, source):
         )
 
 
+def test_imputation_meets_the_keyframes_in_the_networks_own_joints(generator, source):
+    # Without the skeleton solve (skeleton_solve=None: the decoded features as they are), the modes that
+    # impute meet every pinned joint to float precision and each facing to the body's own heading rule
+    # within a degree; the model alone ("none") misses them by metres and degrees.
+    rows = [list(range(NUM_JOINTS)), [0, 20, 21], [0], [15, 10]]
+    keyframes = Keyframes(
+        np.array([0, 15, 30, 47]),
+        source[[0, 15, 30, 47]] + np.array([0.4, 0.0, -0.3]),
+        np.array([[j in row for j in range(NUM_JOINTS)] for row in rows]),
+        np.array([0.0, 0.0, 2.0, 0.0]),
+        np.array([False, False, True, False]),
+    )
+    for mode in ("imputation", "velocity-ratio", "uniform", "none"):
+        sampling = SamplingConfig(steps=4, refinement=mode)
+        motions = generator.generate(
+            "a person walks", keyframes, length=LENGTH, num_samples=2, seed=3, sampling=sampling, skeleton_solve=None
+        ).motions
+        for motion in motions:
+            error, facing = max_keyframe_error(motion.joints, keyframes), max_facing_error(motion.joints, keyframes)
+            if mode == "none":
+                assert error > 0.1 and math.degrees(facing) > 10, (error, facing)
+            else:
+                assert error < 1e-6 and math.degrees(facing) < 1.0, (mode, error, math.degrees(facing))
+
+
+def test_imputation_runs_at_every_step_and_once_more_at_the_end(generator, source, monkeypatch):
+    # x̄0 = m ⊙ K + (1 − m) ⊙ x̃0 at each of the steps (the network sees its estimate meet the keys), then
+    # once on the final sample (float rounding of the normalization); every time the pinned entries are
+    # their targets.
+    import torch
+
+    calls = []
+    impute = Constraints.impute
+
+    def recorded(self, estimate):
+        imputed = impute(self, estimate)
+        mask = self.mask(estimate.shape[0], estimate.shape[1], estimate.dtype) > 0
+        calls.append(torch.equal(imputed[mask], self.targets(estimate)[mask]))
+        return imputed
+
+    monkeypatch.setattr(Constraints, "impute", recorded)
+    keyframes = Keyframes.from_joints(source, [0, 20, 47], [0, 20])
+    generator.generate(
+        "walk", keyframes, length=LENGTH, seed=1, sampling=SamplingConfig(steps=5, refinement="imputation")
+    )
+    assert calls == [True] * 6
+
+
 def test_guidance_scale_one_needs_only_the_conditional_branch(generator):
     one = generator.generate(
         "a person walks", length=LENGTH, seed=2, sampling=SamplingConfig(steps=3, guidance_scale=1.0)
@@ -146,13 +196,43 @@ def test_no_keyframes_and_determinism(generator):
     assert all(m.fps == 20.0 and m.text == "a person walks" for m in a)
 
 
-def test_soft_modes_do_not_promise_exactness_but_run(generator, source):
+@pytest.mark.slow
+def test_gradient_guidance_pulls_towards_the_keyframes_without_meeting_them(generator, source):
+    # The soft modes promise no exactness: with the same seed, "none" leaves the untrained model's error
+    # (about 0.9 m) and gradient guidance takes a third of it off (to about 0.6 m), solved or not.
     keyframes = Keyframes.from_joints(source, [0, 20, 47], [0, 20])
-    for mode in ("none", "gradient"):
-        motion = generator.generate(
-            "walk", keyframes, length=LENGTH, seed=1, sampling=SamplingConfig(steps=3, refinement=mode)
-        ).motion
-        assert np.isfinite(motion.joints).all() and keyframe_error(motion.joints, keyframes) >= 0
+    for solve in ({"skeleton_solve": None}, {}):
+        errors = {}
+        for mode in ("none", "gradient"):
+            motion = generator.generate(
+                "walk", keyframes, length=LENGTH, seed=1, sampling=SamplingConfig(steps=3, refinement=mode), **solve
+            ).motion
+            assert np.isfinite(motion.joints).all()
+            errors[mode] = keyframe_error(motion.joints, keyframes)
+        assert errors["gradient"] < 0.8 * errors["none"], (solve, errors)
+        assert errors["gradient"] > 1e-2, (solve, errors)  # soft: not met
+
+
+def test_gradient_guidance_lowers_the_world_error_step_by_step(source):
+    import torch
+
+    from keytween.features import features_to_joints, joints_to_features
+    from keytween.refinement import gradient_guidance
+
+    keyframes = Keyframes.from_joints(source + np.array([0.2, 0.0, -0.15]), [0, 20, 47], [0, 20])
+    constraints = Constraints(keyframes, LENGTH, Placement())
+    extended = np.concatenate([source, 2 * source[-1:] - source[-2:-1]]).astype(np.float64)
+    features = torch.from_numpy(joints_to_features(extended, "absolute"))[None]
+    errors = []
+    for iterations in (0, 3, 10):
+        with torch.enable_grad():
+            guided = gradient_guidance(features.clone(), constraints, iterations=iterations)
+        errors.append(keyframe_error(features_to_joints(guided[:, :LENGTH], "absolute")[0].numpy(), keyframes))
+    assert errors[0] == pytest.approx(0.25, abs=1e-6)  # the 25 cm offset, untouched with no iterations
+    assert errors[0] > errors[1] > errors[2] and errors[2] < 0.7 * errors[0], errors
+    # Nothing pinned: the features come back as they are.
+    unpinned = Constraints(Keyframes.empty(), LENGTH, Placement())
+    assert torch.equal(gradient_guidance(features, unpinned), features)
 
 
 def test_trajectory_only_modes_meet_the_root_but_do_not_impute_poses(generator, source):
@@ -283,6 +363,7 @@ def test_spread_corrections_bend_the_frames_around_a_moved_keyframe(source):
     assert torch.equal(spread_corrections(features, constraints, radius=0.0), features)
 
 
+@pytest.mark.slow
 def test_a_moved_keyframe_is_met_and_the_frames_around_it_follow(generator, source):
     # Through MotionGenerator.edit's inversion (a barely trained model, so only what the sampling falloff
     # guarantees is checked): the keyframe is met exactly either way, and with a falloff the frames next
@@ -342,6 +423,7 @@ def test_the_network_samples_masked_frames_after_the_motion(generator):
             assert frames >= length + 8
 
 
+@pytest.mark.slow
 def test_a_turning_motion_does_not_snap_its_heading_at_the_end():
     """The shipped model turning left, 120 frames (a multiple of the U-Net's length step): the body's
     heading changes by less than 20 degrees over the last five frames of every sample (45 before the

@@ -49,6 +49,7 @@ subsets = st.one_of(
 )
 
 
+@pytest.mark.slow
 @settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=st.data(), seed=st.integers(0, 2**16), scale=st.floats(0.8, 1.2), route=st.booleans())
 def test_reachable_keyframes_are_exact_in_the_written_bvh_on_rigid_bones(tmp_path, data, seed, scale, route):
@@ -78,6 +79,7 @@ def test_reachable_keyframes_are_exact_in_the_written_bvh_on_rigid_bones(tmp_pat
     assert max_keyframe_error(motion.joints, keyframes) < 1e-4
 
 
+@pytest.mark.slow
 def test_a_keyframe_out_of_reach_is_reported_and_the_others_stay_exact():
     skeleton = Skeleton.default()
     clean = rigid_clip(skeleton)
@@ -96,6 +98,7 @@ def test_a_keyframe_out_of_reach_is_reported_and_the_others_stay_exact():
     del targets
 
 
+@pytest.mark.slow
 def test_reach_pose_meets_reachable_joint_subsets_from_far_starts():
     """A pose whose pinned joints some pose of the skeleton meets is met exactly, whatever the start:
     600 targets (poses of rigid clips moved by up to 2 m) with random joint subsets (any joints, the
@@ -240,6 +243,7 @@ def _turn_error(joints: np.ndarray, headings: np.ndarray) -> np.ndarray:
     return np.abs((facing_headings(joints) - headings + np.pi) % (2 * np.pi) - np.pi)
 
 
+@pytest.mark.slow
 @settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=st.data(), seed=st.integers(0, 2**16))
 def test_facing_keyframes_are_met_in_the_written_bvh(tmp_path, data, seed):
@@ -581,3 +585,64 @@ def test_an_implausible_key_is_missed_the_same_way_in_every_sample_and_the_rest_
         written = bvh_world_positions(bvh).numpy()
         names = [j.name for j in bvh.joints]
         assert max_keyframe_error(written[:, [names.index(name) for name in JOINT_NAMES]], met) < 1e-4
+
+
+def test_a_root_key_off_the_path_is_reached_over_the_segment_by_the_velocity_ratio_rule():
+    # The pelvis keyed 40 cm further and 10 cm higher at the last frame than the walk puts it: the root path
+    # between the keys is corrected in proportion to its speed (refinement.correct_path), so the walk
+    # gets there steadily (about half way at the middle, no jump before the key), not at its frame only.
+    from conftest import walking_clip
+
+    walk = walking_clip(frames=60, seed=2)
+    target = walk[[0, 59]].copy()
+    target[1, 0] += [0.0, 0.1, 0.4]
+    mask = np.zeros((2, NUM_JOINTS), bool)
+    mask[:, 0] = True
+    keys = Keyframes(np.array([0, 59]), target, mask)
+    moved = solve(walk, FPS, keyframes=keys).root - solve(walk, FPS).root
+    assert np.abs(moved[59] - [0.0, 0.1, 0.4]).max() < 0.01
+    assert 0.1 < moved[30, 2] < 0.3 and 0.01 < moved[30, 1] < 0.08
+    assert np.abs(np.diff(moved[:, 2])).max() < 0.02  # at most 2 cm a frame of the 40: no jump to the key
+
+
+def test_the_root_path_bends_through_a_moved_middle_key_without_a_kink():
+    # The pelvis keyed 30 cm aside at the middle frame of a walk: the velocity-ratio correction meets it
+    # with a kink there (its velocity turns in one frame, 10.6 m/s^2 once smoothed no more); the root path is
+    # then smoothed through its keys (smoothing.smooth_through), which spreads the turn: the peak
+    # acceleration stays under twice the walk's own (2.2 m/s^2 -> 4.1) and the key is met.
+    from conftest import walking_clip
+
+    walk = walking_clip(frames=60, seed=2)
+    target = walk[[0, 30, 59]].copy()
+    target[1, 0] += [0.3, 0.0, 0.0]
+    mask = np.zeros((3, NUM_JOINTS), bool)
+    mask[:, 0] = True
+    keys = Keyframes(np.array([0, 30, 59]), target, mask)
+
+    def peak_acceleration(root: np.ndarray) -> float:
+        return float(np.linalg.norm(np.diff(root, 2, axis=0), axis=-1).max() * FPS**2)
+
+    keyed = solve(walk, FPS, keyframes=keys)
+    assert max_keyframe_error(keyed.joints, keys) < 1e-4
+    assert peak_acceleration(keyed.root) < 2.5 * peak_acceleration(solve(walk, FPS).root)
+
+
+def test_a_toe_keyed_on_the_floor_mid_swing_is_planted_there(walk):
+    # The left toe keyed on the floor at the frame where the walk has it highest in its swing (moving,
+    # off the floor: no contact would be detected there): the key says the foot stands, so the solve
+    # holds it as a contact at its key (result.contacts, FOOT_JOINTS order: left ankle, left toe, ...).
+    clip = walk.copy()
+    clip[..., 1] -= clip[:, [10, 11], 1].min()
+    frame = int(np.argmax(clip[5:-5, 10, 1])) + 5
+    assert clip[frame, 10, 1] > 0.05
+    toe = clip[frame, 10].copy()
+    toe[1] = 0.0
+    positions = np.zeros((1, NUM_JOINTS, 3))
+    positions[0, 10] = toe
+    mask = np.zeros((1, NUM_JOINTS), bool)
+    mask[0, 10] = True
+    keys = Keyframes([frame], positions, mask)
+    free = solve(clip, FPS, None, None, None, SolveConfig.for_generation())
+    keyed = solve(clip, FPS, None, keys, None, SolveConfig.for_generation())
+    assert not free.contacts[frame, 1]  # the swinging toe is no contact of its own
+    assert keyed.contacts[frame, 1] and np.linalg.norm(keyed.joints[frame, 10] - toe) < 1e-4
