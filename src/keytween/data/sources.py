@@ -94,7 +94,7 @@ def load_source(
         return [item for part in parts for item in load_humanml3d(folder, split=part, **lengths)]
     from keytween.data.bvh_folder import load_bvh_folder
 
-    items = load_bvh_folder(folder, _sidecar(folder), options=bvh, progress=progress)  # type: ignore[arg-type]
+    items = load_bvh_folder(folder, _sidecar(folder).resolve(), options=bvh, progress=progress)  # type: ignore[arg-type]
     return [item for item in items if split in (ALL_SPLITS, item.split)]
 
 
