@@ -223,10 +223,7 @@ def make_files(folder: Path) -> None:
     }
     for name, text in mappings.items():
         (jsons / f"{name}.json").write_text(text)
-    captions = {
-        "cap_digits": '{"clip0": ' + "9" * 5000 + "}",
-        "cap_long": json.dumps({"clip0": "walk " * 2_000_000}),
-    }
+    captions = {"cap_digits": '{"clip0": ' + "9" * 5000 + "}", "cap_long": json.dumps({"clip0": "walk " * 2_000_000})}
     for name, text in captions.items():
         (jsons / f"{name}.json").write_text(text)
 
@@ -367,8 +364,24 @@ def file_cases() -> list[Case]:
     for name in jsons + ["cap_digits", "cap_long"]:
         cases.append(Case("json:import-joints --captions", BASES["import-joints"] + ["--captions", f"in/json/{name}.json"],
                           True))  # fmt: skip
-    npzs = ["huge_shape", "text_20M", "text_dollar", "text_bytes", "fps_1e-300", "fps_nan", "fps_0", "joints_1e39",
-            "joints_inf", "joints_nan", "joints_1e30", "frames_1M", "frames_1", "joints_0", "joints_wrong", "not_zip"]
+    npzs = [
+        "huge_shape",
+        "text_20M",
+        "text_dollar",
+        "text_bytes",
+        "fps_1e-300",
+        "fps_nan",
+        "fps_0",
+        "joints_1e39",
+        "joints_inf",
+        "joints_nan",
+        "joints_1e30",
+        "frames_1M",
+        "frames_1",
+        "joints_0",
+        "joints_wrong",
+        "not_zip",
+    ]
     accepted_npz = {"text_dollar", "frames_1"}
     motion_users = {
         "edit": lambda path: _swap(EDIT, "in/good.npz", path),
@@ -477,8 +490,11 @@ def output_cases() -> list[Case]:
 def _failing(command: str, base: list[str]) -> list[str]:
     """base made to fail part-way (after its outputs were checked): an input that is refused only when read."""
     if command in ("generate", "demo"):
-        return _with(_with(GEN, "--text", "a person walks $\\foo$"), "--video", "mp4") if command == "generate" else (
-            base + ["--model", "in/models/cfg_heads_0"])
+        return (
+            _with(_with(GEN, "--text", "a person walks $\\foo$"), "--video", "mp4")
+            if command == "generate"
+            else (base + ["--model", "in/models/cfg_heads_0"])
+        )
     if command == "edit":
         return _swap(base, "in/good.npz", "in/npz/huge_shape.npz")
     if command in ("cleanup", "convert"):
@@ -765,8 +781,12 @@ def report(results: list[Result]) -> str:
     """Counts by class and the table of every case that is not ok (or over 1 GB), as Markdown."""
     counts = Counter(result.kind for result in results)
     heavy = [result for result in results if result.peak_mb * 1024 > PEAK_LIMIT_KB]
-    lines = [f"{len(results)} cases: " + ", ".join(f"{counts.get(kind, 0)} {kind}" for kind in CLASSES)
-             + f"; {len(heavy)} over 1 GB peak (largest {max((r.peak_mb for r in results), default=0):.0f} MB)", ""]
+    lines = [
+        f"{len(results)} cases: "
+        + ", ".join(f"{counts.get(kind, 0)} {kind}" for kind in CLASSES)
+        + f"; {len(heavy)} over 1 GB peak (largest {max((r.peak_mb for r in results), default=0):.0f} MB)",
+        "",
+    ]
     groups = Counter(result.case.group.split(":")[0] for result in results)
     lines.append("| group | cases | not ok |")
     lines.append("|---|---|---|")

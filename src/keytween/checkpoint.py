@@ -23,6 +23,7 @@ from keytween.diffusion import DiffusionConfig
 from keytween.errors import CheckpointError, InputError
 from keytween.features import Normalizer
 from keytween.files import atomic_write_text, read_record, save_tensors
+from keytween.limits import MAX_FPS
 from keytween.model import ModelConfig, MotionUNet
 
 # Format 2 (issue #18) dropped the settings of failed experiments from config.json; format 1 configs are
@@ -131,7 +132,15 @@ def latest_checkpoint(run_dir: Path) -> Path | None:
     pointer = run_dir / LATEST_FILE
     if not pointer.is_file():
         return None
-    folder = run_dir / pointer.read_text().strip()
+    try:
+        if pointer.stat().st_size > 4096:
+            raise CheckpointError(f"{pointer}: {pointer.stat().st_size:,} bytes; a checkpoint pointer is one name")
+        name = pointer.read_text(encoding="utf-8").strip()
+    except (OSError, UnicodeDecodeError):
+        raise CheckpointError(f"{pointer}: unreadable (not one checkpoint's name in UTF-8 text)") from None
+    if not name or "/" in name or "\\" in name or name in (".", "..") or not name.isprintable():
+        raise CheckpointError(f"{pointer}: does not name a checkpoint folder of this run ({name[:40]!r})")
+    folder = run_dir / name
     if not (folder / CONFIG_FILE).is_file():
         raise CheckpointError(f"{pointer}: names {folder.name}, which is missing or incomplete")
     return folder
@@ -231,9 +240,22 @@ def read_tensors(file: Path) -> dict[str, torch.Tensor]:
 
 
 def model_from_weights(config: ModelConfig, weights: dict[str, torch.Tensor], source: Path) -> MotionUNet:
-    """A MotionUNet with the given `model.*` weights; shape or name mismatches name the file."""
-    model = MotionUNet(config)
+    """A MotionUNet with the given `model.*` weights; shape or name mismatches name the file. The settings
+    are tried on torch's meta device first (no memory), so settings that build no network, or one whose
+    shapes are not the weights' (channels: 200000), are refused before anything is allocated."""
     state = {k.removeprefix("model."): v.float() for k, v in weights.items() if k.startswith("model.")}
+    try:
+        with torch.device("meta"):
+            shapes = {name: tuple(value.shape) for name, value in MotionUNet(config).state_dict().items()}
+    except (TypeError, ValueError, ZeroDivisionError, RuntimeError, OverflowError, AssertionError) as error:
+        raise CheckpointError(f"{source}: the model settings build no network ({str(error)[:150]})") from None
+    for name, value in state.items():
+        if name in shapes and shapes[name] != tuple(value.shape):
+            raise CheckpointError(
+                f"{source}: weights do not match the model settings ({name}: {tuple(value.shape)} in the file, "
+                f"{shapes[name]} by the settings)"
+            )
+    model = MotionUNet(config)
     try:
         model.load_state_dict(state, strict=True)
     except RuntimeError as error:
@@ -249,23 +271,25 @@ def load_model(path: str | Path, device: str | torch.device = "cpu") -> LoadedMo
     try:
         model_config = ModelConfig.from_dict(config["model"])
         diffusion_config = DiffusionConfig.from_dict(config["diffusion"])
-    except (InputError, TypeError) as error:
+    except (InputError, TypeError, ValueError, OverflowError) as error:
         raise CheckpointError(f"{folder / CONFIG_FILE}: bad model settings ({error})") from None
     weights = read_tensors(folder / WEIGHTS_FILE)
     try:
         normalizer = Normalizer.from_state_dict(weights)
     except InputError as error:
         raise CheckpointError(f"{folder / WEIGHTS_FILE}: {error}") from None
+    fps, step = config["fps"], config["step"]
+    if isinstance(fps, bool) or not isinstance(fps, int | float) or not 0 < fps <= MAX_FPS:
+        raise CheckpointError(f"{folder / CONFIG_FILE}: fps must be a number in (0, {MAX_FPS:g}], got {fps!r:.40}")
+    if isinstance(step, bool) or not isinstance(step, int) or step < 0:
+        raise CheckpointError(f"{folder / CONFIG_FILE}: step must be a whole number >= 0, got {step!r:.40}")
+    if not isinstance(config["text_encoder"], str):
+        raise CheckpointError(
+            f"{folder / CONFIG_FILE}: text_encoder must be a name, got {config['text_encoder']!r:.40}"
+        )
     model = model_from_weights(model_config, weights, folder / WEIGHTS_FILE).to(device).eval()
     return LoadedModel(
-        model,
-        normalizer,
-        model_config,
-        diffusion_config,
-        str(config["text_encoder"]),
-        float(config["fps"]),
-        int(config["step"]),
-        folder,
+        model, normalizer, model_config, diffusion_config, config["text_encoder"], float(fps), step, folder
     )
 
 

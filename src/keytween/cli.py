@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import logging
 import os
@@ -175,6 +176,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"keytween {args.command}: interrupted", file=sys.stderr)
         return 130
+    except OSError as error:  # the machine's, not the input's: a full disk, a folder gone, a device error
+        where = f"{error.filename}: " if error.filename else ""
+        reason = error.strerror or str(error)
+        if error.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
+            reason = f"{reason} (the disk is full or a file size limit is reached)"
+        print(f"keytween {args.command}: error: {where}{one_line(reason)}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ import glob
 import json
 import math
 import os
+import re
 import secrets
 import tokenize
 import zipfile
@@ -17,15 +18,18 @@ from pathlib import Path
 import numpy as np
 
 from keytween.errors import InputError
-from keytween.limits import MAX_NPZ_BYTES
+from keytween.limits import MAX_JSON_BYTES, MAX_JSON_DEPTH, MAX_JSON_DIGITS, MAX_NPZ_BYTES
 
 
-def read_text(path: str | Path) -> str:
-    """A UTF-8 text file's contents (a byte-order mark is accepted)."""
+def read_text(path: str | Path, max_bytes: int | None = None) -> str:
+    """A UTF-8 text file's contents (a byte-order mark is accepted), refused above max_bytes before it is read."""
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: file not found")
     try:
+        size = path.stat().st_size
+        if max_bytes is not None and size > max_bytes:
+            raise InputError(f"{path}: {size:,} bytes; the limit is {max_bytes:,}")
         return path.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError as error:
         raise InputError(f"{path}: not UTF-8 text ({error.reason} at byte {error.start})") from None
@@ -33,14 +37,49 @@ def read_text(path: str | Path) -> str:
         raise InputError(f"{path}: cannot be read ({error.strerror})") from None
 
 
-def read_json(path: str | Path) -> object:
-    """A JSON file's parsed contents."""
+_JSON_STRING = re.compile(r'"[^"\\]*(?:\\.[^"\\]*)*"')
+_LONG_NUMBER = re.compile(rf"[0-9]{{{MAX_JSON_DIGITS + 1},}}")
+
+
+def parse_json(text: str, where: str, max_depth: int = MAX_JSON_DEPTH) -> object:
+    """JSON text parsed after its nesting and the length of its numbers are checked (before the parser could
+    recurse or convert a 5,000-digit integer); NaN, Infinity and numbers that overflow to them are refused.
+    where: the file or field named in messages."""
+    bare = _JSON_STRING.sub('""', text)  # brackets and digits inside strings are text, not structure
+    if len(bare) > 0:
+        codes = np.frombuffer(bare.encode("utf-8", "surrogatepass"), dtype=np.uint8)
+        steps = (codes == ord("[")).astype(np.int32) + (codes == ord("{")) - (codes == ord("]")) - (codes == ord("}"))
+        depth = int(np.cumsum(steps).max(initial=0))
+        if depth > max_depth:
+            raise InputError(f"{where}: the JSON is nested {depth:,} deep; the limit is {max_depth}")
+    long_number = _LONG_NUMBER.search(bare)
+    if long_number:
+        raise InputError(
+            f"{where}: a JSON number has {len(long_number.group()):,} digits; the limit is {MAX_JSON_DIGITS}"
+        )
+
+    def refuse_constant(name: str) -> None:
+        raise InputError(f"{where}: {name} is not a JSON number (give a finite number)")
+
+    def finite_float(literal: str) -> float:
+        value = float(literal)
+        if not math.isfinite(value):
+            raise InputError(f"{where}: the number {literal[:40]} is too large for a 64-bit float")
+        return value
+
     try:
-        return json.loads(read_text(path))
+        return json.loads(text, parse_constant=refuse_constant, parse_float=finite_float)
+    except InputError:
+        raise
     except json.JSONDecodeError as error:
-        raise InputError(f"{path}: line {error.lineno}: not valid JSON ({error.msg}, column {error.colno})") from None
-    except RecursionError:
-        raise InputError(f"{path}: the JSON is nested more deeply than Python's parser allows") from None
+        raise InputError(f"{where}: line {error.lineno}: not valid JSON ({error.msg}, column {error.colno})") from None
+    except (RecursionError, ValueError) as error:  # a nesting or an integer the checks above let through
+        raise InputError(f"{where}: unreadable JSON ({str(error)[:100]})") from None
+
+
+def read_json(path: str | Path, max_bytes: int = MAX_JSON_BYTES) -> object:
+    """A JSON file's parsed contents (parse_json's checks; refused above max_bytes before it is read)."""
+    return parse_json(read_text(path, max_bytes), str(path))
 
 
 def read_record(file: Path, version: int | tuple[int, ...], what: str, error: type[InputError] = InputError) -> dict:
@@ -48,9 +87,9 @@ def read_record(file: Path, version: int | tuple[int, ...], what: str, error: ty
     in messages, e.g. "checkpoint config"); anything else raises `error` naming the file and the format found."""
     versions = (version,) if isinstance(version, int) else tuple(version)
     try:
-        record = json.loads(file.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as problem:
-        raise error(f"{file}: unreadable {what} ({problem})") from None
+        record = read_json(file)
+    except InputError as problem:
+        raise error(f"unreadable {what}: {problem}") from None
     found = record.get("format") if isinstance(record, dict) else None
     if isinstance(found, bool) or found not in versions:
         stated = "?" if found is None else repr(found)

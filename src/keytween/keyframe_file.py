@@ -22,7 +22,7 @@ import numpy as np
 
 from keytween.errors import InputError
 from keytween.files import read_json
-from keytween.limits import MAX_COORDINATE, MAX_FPS, MAX_FRAMES
+from keytween.limits import MAX_COORDINATE, MAX_FPS, MAX_FRAMES, MIN_FPS, check_float, check_text
 from keytween.motion import Keyframes, Motion
 from keytween.skeleton import (
     JOINT_NAMES,
@@ -99,8 +99,10 @@ def parse_keyframes(data: object, source: str = "<keyframes>") -> KeyframeFile:
     error = jsonschema.exceptions.best_match(jsonschema.Draft202012Validator(schema()).iter_errors(data))
     if error is not None:
         raise InputError(f"{source}: {_where(list(error.absolute_path))}: {error.message}")
-    if data.get("fps") is not None and data["fps"] > MAX_FPS:
-        raise InputError(f"{source}: fps {data['fps']:g} is over the limit of {MAX_FPS:g}")
+    if data.get("fps") is not None:
+        check_float(data["fps"], f"{source}: fps", MIN_FPS, MAX_FPS)
+    if data.get("text") is not None:
+        check_text(data["text"], f"{source}: its text")
     scale = UNITS[data.get("units", "m")]
     merged: dict[int, dict] = {}
     for i, entry in enumerate(data["keyframes"]):

@@ -93,9 +93,36 @@ def check_device(device: str, what: str = "--device") -> str:
 
 
 def check_image_size(width: int, height: int, what: str = "--size") -> tuple[int, int]:
-    """A frame size in pixels, refused above MAX_IMAGE_PIXELS."""
+    """A frame size in pixels, refused above MAX_IMAGE_PIXELS or with a side outside MIN_IMAGE_SIDE to
+    MAX_IMAGE_SIDE (H.264 encoders refuse a frame 80,000 pixels high)."""
+    for side, name in ((width, "width"), (height, "height")):
+        if not MIN_IMAGE_SIDE <= side <= MAX_IMAGE_SIDE:
+            raise InputError(f"{what} {width}x{height}: the {name} must be {MIN_IMAGE_SIDE} to {MAX_IMAGE_SIDE} pixels")
     if width * height > MAX_IMAGE_PIXELS:
         raise InputError(
             f"{what} {width}x{height} is {width * height:,} pixels a frame; the limit is {MAX_IMAGE_PIXELS:,} (8K)"
         )
     return width, height
+
+
+# Bounds on what enters through files and text (JSON, captions, prompts), checked before parsing or use.
+MAX_JSON_BYTES = 64 * 1024 * 1024  # a JSON file read (keyframes, mappings, captions, configs, records)
+MAX_JSON_DEPTH = 64  # nesting of JSON arrays and objects (keytween's own files are under 6 deep)
+MAX_JSON_DIGITS = 100  # digits in one JSON number (a 64-bit integer has 20; Python refuses 4,300 with a traceback)
+MAX_TEXT_CHARS = 1000  # a prompt, a keyframe file's or a motion's text (captions are under 300 characters)
+MAX_TITLE_CHARS = 300  # a video's title
+MIN_FPS = 0.5  # frame rates of motions read (a BVH Frame Time of 2 s; 1e-320 s is 10^320 fps)
+MIN_IMAGE_SIDE, MAX_IMAGE_SIDE = 16, 8192  # a video frame's width and height in pixels
+MAX_CAPTION_CHARS = 10_000  # one caption of a dataset's sidecar (longer ones are cut to MAX_TEXT_CHARS for use)
+
+
+def check_text(text: str, what: str, limit: int = MAX_TEXT_CHARS) -> str:
+    """A text refused when it is longer than `limit` characters or is not valid Unicode (a surrogate from
+    undecodable bytes in a command line)."""
+    if len(text) > limit:
+        raise InputError(f"{what} has {len(text):,} characters; the limit is {limit:,}")
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError as error:
+        raise InputError(f"{what} is not valid UTF-8 text (undecodable byte at character {error.start})") from None
+    return text

@@ -16,7 +16,7 @@ import numpy as np
 from keytween.errors import InputError
 from keytween.features import Layout, check_joints, features_to_joints, joints_to_features
 from keytween.files import atomic_write
-from keytween.limits import MAX_FPS, check_frames
+from keytween.limits import MAX_COORDINATE, MAX_FPS, MIN_FPS, check_frames, check_text
 from keytween.skeleton import JOINT_NAMES, NUM_JOINTS, Skeleton
 
 # 2: skeletal motions also store local_rotations, root_positions and offsets.
@@ -167,9 +167,14 @@ class Motion:
 
     def __post_init__(self) -> None:
         check_joints(self.joints, min_frames=1)
+        extent = float(np.abs(self.joints).max(initial=0.0))
+        if extent > MAX_COORDINATE:  # checked before float32, where 1e39 would become inf
+            raise InputError(f"joints lie up to {extent:.3g} m from the origin; the limit is {MAX_COORDINATE:,.0f} m")
         self.joints = np.asarray(self.joints, dtype=np.float32)
-        if not (isinstance(self.fps, int | float | np.number) and math.isfinite(self.fps) and 0 < self.fps <= MAX_FPS):
-            raise InputError(f"fps must be a positive number up to {MAX_FPS:g}, got {self.fps!r}")
+        if not (
+            isinstance(self.fps, int | float | np.number) and math.isfinite(self.fps) and MIN_FPS <= self.fps <= MAX_FPS
+        ):
+            raise InputError(f"fps must be a number from {MIN_FPS:g} to {MAX_FPS:g}, got {self.fps!r}")
         self.fps = float(self.fps)
         if self.keyframes is not None:
             self.keyframes.check_length(self.num_frames)
@@ -315,7 +320,15 @@ class Motion:
                 )
             except (KeyError, ValueError) as error:
                 raise InputError(f"{path}: bad keyframe arrays ({error})") from None
-        text = str(arrays["text"]) if "text" in arrays else None
+        text = None
+        if "text" in arrays:
+            stated = arrays["text"]
+            if stated.dtype.kind != "U" or stated.size != 1:
+                raise InputError(
+                    f"{path}: 'text' must be one string, got {stated.dtype} values of shape {stated.shape}"
+                )
+            # A text of 20 M characters would reach the tokenizer (and every library listing): refused here.
+            text = check_text(str(stated.reshape(())), f"{path}: its text")
         try:
             contacts = arrays.get("foot_contacts")
             motion = cls(arrays["joints"], float(arrays["fps"].reshape(())), text, keyframes, contacts=contacts)

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
 import shutil
 from pathlib import Path
 
 from keytween.errors import InputError
+from keytween.files import atomic_write_text
 from keytween.motion import Keyframes, Motion
 
 
@@ -29,9 +31,14 @@ def _probe(path: Path, what: str, start: Path | None = None) -> None:
 
 
 def _refuse_empty(path: str | Path, what: str) -> None:
-    """An empty name would be the current folder (Path("") is "."): refused, as no one means that."""
+    """An empty name would be the current folder (Path("") is "."): refused, as no one means that. So is a
+    name longer than file systems take (255 bytes a name; the temporary name beside it needs 30 more)."""
     if isinstance(path, str) and not path.strip():
         raise InputError(f"{what}: the path is empty")
+    for part in Path(path).parts:
+        size = len(os.fsencode(part))
+        if size > 255 - 30:
+            raise InputError(f"{what}: the name {part[:40]!r}... is {size} bytes; the limit is {255 - 30}")
 
 
 def check_writable_file(path: str | Path, what: str = "output") -> Path:
@@ -93,6 +100,61 @@ def prepare_folder(folder: Path) -> Path:
     if folder.is_dir():
         shutil.rmtree(folder)
     folder.mkdir(parents=True)
+    return folder
+
+
+def staging_folder(folder: Path) -> Path:
+    """A new empty folder beside `folder` to write its contents into (files.temp_path's name: the writer's pid,
+    so stale ones of killed writers are found and removed by remove_stale_staging)."""
+    from keytween.files import temp_path
+
+    folder.absolute().parent.mkdir(parents=True, exist_ok=True)
+    remove_stale_staging(folder)
+    staging = temp_path(folder.absolute())
+    staging.mkdir()
+    return staging
+
+
+def remove_stale_staging(folder: Path) -> None:
+    """Remove the staging folders of `folder` whose writer is no longer running (killed part-way)."""
+    from keytween.files import temp_files, temp_writer_pid
+
+    for staged in temp_files(folder.absolute()):
+        pid = temp_writer_pid(staged)
+        if pid == os.getpid() or (pid > 0 and _running(pid)):
+            continue
+        if staged.is_dir() and not staged.is_symlink():
+            shutil.rmtree(staged, ignore_errors=True)
+        else:
+            staged.unlink(missing_ok=True)
+
+
+def _running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def publish_folder(staging: Path, folder: Path) -> Path:
+    """Put a completely written staging folder in the place of `folder` (an earlier output there is moved
+    aside first and removed only once the new one is in place, so a failure leaves one or the other)."""
+    folder = folder.absolute()
+    aside = None
+    if folder.exists():
+        aside = staging.with_name(staging.name.removesuffix(".tmp") + "old.tmp")  # still temp_path's pattern
+        os.replace(folder, aside)
+    try:
+        os.replace(staging, folder)
+    except OSError:
+        if aside is not None:
+            os.replace(aside, folder)
+        raise
+    if aside is not None:
+        shutil.rmtree(aside, ignore_errors=True)
     return folder
 
 
@@ -158,11 +220,46 @@ def write_results(
     misses: list[list] | None = None,
 ) -> dict:
     """Write sample_<i>.npz / .bvh / .<video> and report.json into a fresh folder; return the report.
-    misses: per sample, the solve's KeyframeMiss list (keyframe joints the skeleton cannot meet)."""
+    misses: per sample, the solve's KeyframeMiss list (keyframe joints the skeleton cannot meet).
+    Everything is written into a staging folder beside `folder`, report.json last, and renamed into place:
+    a failure part-way (a full disk) leaves an earlier output as it was and nothing partial."""
+    target, folder = folder, staging_folder(folder)
+    try:
+        report = _write_samples(folder, motions, keyframes, extra, video, bvh_units, bvh_joint_positions, misses)
+        # report.json last: its presence marks a finished output.
+        atomic_write_text(folder / "report.json", json.dumps(finite_json(report), indent=2) + "\n")
+        publish_folder(folder, target)
+    finally:
+        if folder.exists():
+            shutil.rmtree(folder, ignore_errors=True)
+    return report
+
+
+def finite_json(value: object) -> object:
+    """value with every non-finite float as None (JSON has no inf or NaN; `max_jerk: inf` means no limit)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {key: finite_json(item) for key, item in value.items()}
+    if isinstance(value, list | tuple):
+        return [finite_json(item) for item in value]
+    return value
+
+
+def _write_samples(
+    folder: Path,
+    motions: list[Motion],
+    keyframes: Keyframes | None,
+    extra: dict,
+    video: str | None,
+    bvh_units: str,
+    bvh_joint_positions: bool,
+    misses: list[list] | None,
+) -> dict:
+    """write_results' files but report.json, into folder; returns the report."""
     from keytween.bvh import save_bvh
     from keytween.keyframe_file import save_keyframes
 
-    prepare_folder(folder)
     samples = []
     for index, motion in enumerate(motions):
         stem = folder / f"sample_{index}"
@@ -182,9 +279,7 @@ def write_results(
         )
     if keyframes is not None and len(keyframes):
         save_keyframes(folder / "keyframes.json", keyframes, motions[0].num_frames, motions[0].fps, motions[0].text)
-    report = {**extra, "samples": samples}
-    (folder / "report.json").write_text(json.dumps(report, indent=2) + "\n")
-    return report
+    return {**extra, "samples": samples}
 
 
 def sample_line(sample: dict) -> str:

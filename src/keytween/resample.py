@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from keytween.errors import InputError
-from keytween.limits import MAX_FPS, MAX_FRAMES
+from keytween.limits import MAX_FPS, MAX_FRAMES, MIN_FPS
 from keytween.motion import Motion
 from keytween.rotations import rotmat_to_rotvec, rotvec_to_rotmat
 
@@ -32,9 +32,9 @@ def resample_joints(joints: np.ndarray, source_fps: float, target_fps: float) ->
 
 
 def check_fps(fps: float, what: str = "the target frame rate") -> float:
-    """fps as a float, refused unless 0 < fps <= MAX_FPS."""
-    if not (isinstance(fps, int | float) and math.isfinite(fps) and 0 < fps <= MAX_FPS):
-        raise InputError(f"{what} must be a positive number up to {MAX_FPS:g} fps, got {fps!r}")
+    """fps as a float, refused unless MIN_FPS <= fps <= MAX_FPS."""
+    if not (isinstance(fps, int | float) and math.isfinite(fps) and MIN_FPS <= fps <= MAX_FPS):
+        raise InputError(f"{what} must be a number from {MIN_FPS:g} to {MAX_FPS:g} fps, got {fps!r}")
     return float(fps)
 
 

@@ -107,7 +107,9 @@ class _HuggingFaceEncoder(TextEncoder):
         """Encode a batch of captions (each truncated to max_tokens tokens)."""
         if self._model is None:
             self._load()
-        batch = self._tokenize([str(text) for text in texts])
+        # Bounded before the tokenizer (a 20 M-character text made it abort): no token is shorter than a character
+        # and only max_tokens are kept, so a text is cut far past what its kept tokens can reach.
+        batch = self._tokenize([str(text)[: 100 * self.max_tokens] for text in texts])
         hidden = self._hidden(batch).float()
         mask = batch["attention_mask"].bool()
         return TextEmbedding(hidden.cpu(), mask.cpu(), self._pool(hidden, mask, batch).cpu())

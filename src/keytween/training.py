@@ -40,6 +40,7 @@ from keytween.diffusion import DiffusionConfig, NoiseSchedule
 from keytween.distributed import Distributed
 from keytween.errors import CheckpointError, InputError
 from keytween.features import FEATURE_DIM, Normalizer
+from keytween.files import parse_json, read_json
 from keytween.model import Conditions, ModelConfig, MotionUNet
 from keytween.text import CachedTextEncoder, TextEmbedding, load_text_encoder, text_cache_file
 
@@ -343,14 +344,14 @@ class Trainer:
     def _restore(self, checkpoint: Path) -> None:
         state = read_tensors(checkpoint / STATE_FILE)
         try:
-            structure = json.loads((checkpoint / STATE_JSON).read_text())
+            structure = read_json(checkpoint / STATE_JSON)
             self.model.load_state_dict(
                 model_from_weights(self.model_config, state, checkpoint / STATE_FILE).state_dict()
             )
             ema_state = {k.removeprefix("ema."): v for k, v in state.items() if k.startswith("ema.")}
             self.ema.load_state_dict(ema_state)
             self.optimizer.load_state_dict(unflatten_optimizer(state, structure))
-        except (OSError, json.JSONDecodeError, KeyError, RuntimeError, ValueError) as error:
+        except (OSError, KeyError, RuntimeError, ValueError) as error:  # InputError of read_json among them
             raise CheckpointError(f"{checkpoint}: cannot resume from this checkpoint ({error})") from None
         self.step = int(read_config(checkpoint)["step"])
         logger.info("resumed %s at step %d", checkpoint, self.step)
@@ -443,9 +444,9 @@ class Trainer:
         if not self.distributed.main or not file.is_file():
             return
         kept = []
-        for line in file.read_text().splitlines():
+        for line in file.read_text(encoding="utf-8", errors="replace").splitlines():
             try:
-                if json.loads(line)["step"] < self.step:
+                if parse_json(line, str(file))["step"] < self.step:  # type: ignore[index]
                     kept.append(line)
             except (ValueError, KeyError, TypeError):
                 continue  # a line cut short when the process was killed

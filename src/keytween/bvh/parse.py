@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from keytween.errors import InputError
-from keytween.limits import MAX_BVH_BYTES, MAX_BVH_DEPTH, MAX_BVH_JOINTS, MAX_BVH_VALUES, MAX_FRAMES
+from keytween.limits import MAX_BVH_BYTES, MAX_BVH_DEPTH, MAX_BVH_JOINTS, MAX_BVH_VALUES, MAX_FPS, MAX_FRAMES, MIN_FPS
 from keytween.rotations import euler_to_rotmat
 
 _CHANNELS = {
@@ -244,6 +244,11 @@ def _parse_motion(lines: list[str], motion_line: int, channels: int, source: str
         frame_time = math.nan
     if not (math.isfinite(frame_time) and frame_time > 0):
         raise InputError(f"{source}: line {time_line}: Frame Time '{time_text}' is not a positive number of seconds")
+    if not 1 / MAX_FPS <= frame_time <= 1 / MIN_FPS:
+        raise InputError(
+            f"{source}: line {time_line}: Frame Time {frame_time:g} s is outside {1 / MAX_FPS:g} to {1 / MIN_FPS:g} s "
+            f"({MIN_FPS:g} to {MAX_FPS:g} fps)"
+        )
 
     data = body[2:]
     for index, (number, line) in enumerate(data):

@@ -124,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
 
     from keytween.errors import InputError
     from keytween.keyframe_file import load_keyframes
-    from keytween.limits import MAX_FIXED_POINT_ITERS, check_float, check_int
+    from keytween.limits import MAX_FIXED_POINT_ITERS, check_float, check_int, check_text
     from keytween.metrics import keyframe_error
     from keytween.motion import Keyframes
     from keytween.outputs import check_folder, print_warnings, sample_line, write_results
@@ -141,6 +141,8 @@ def run(args: argparse.Namespace) -> int:
     text_range = parse_lock(args.text_range, "--text-range") if args.text_range else None
     if text_range is not None and args.text is None:
         raise InputError("--text-range says where a new --text applies; give --text too")
+    if args.text is not None:
+        check_text(args.text, "--text")
     drop_keys = parse_drop(args.drop_key)
     motion = load_source_motion(args.motion, args, "--lock and keyframe frames count")
     skeleton, solve_config = solve_options(args, editing=True)

@@ -266,6 +266,12 @@ def _stated_keyframes(args: argparse.Namespace):
     keyframes, length, text = None, args.length, args.text
     if args.keyframes:
         stated = load_keyframes(args.keyframes)
+        rate = model_fps(args)
+        if stated.fps is not None and abs(stated.fps - rate) > 1e-6:
+            raise InputError(
+                f"{args.keyframes}: its frames count at {stated.fps:g} fps, and this model makes {rate:g} fps "
+                f"motion; give the keyframes at {rate:g} fps (frame numbers times {rate / stated.fps:g})"
+            )
         keyframes, length, text = stated.keyframes, length or stated.length, text or stated.text
     elif args.keyframes_from:
         if not args.frames:
@@ -282,7 +288,7 @@ def _stated_keyframes(args: argparse.Namespace):
 def run(args: argparse.Namespace) -> int:
     """Generate as asked and write the results."""
     from keytween.errors import InputError
-    from keytween.limits import MAX_FRAMES, check_int
+    from keytween.limits import MAX_FRAMES, check_int, check_text
     from keytween.outputs import check_folder, print_warnings, sample_line, write_results
     from keytween.solve import choose_skeleton
 
@@ -291,6 +297,8 @@ def run(args: argparse.Namespace) -> int:
     sampling = sampling_config(args)
     if args.length is not None:
         check_int(args.length, "--length", 2, MAX_FRAMES)
+    if args.text is not None:
+        check_text(args.text, "--text")
     keyframes, length, text = _stated_keyframes(args)
     if not text:
         raise InputError("give --text (or a keyframe file with a 'text')")

@@ -83,6 +83,10 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"{target}: already exists (use --force to overwrite)")
     check_writable_file(target, "--out")
     size = parse_size(args.size) if args.size is not None else None
+    if args.title is not None:
+        from keytween.limits import MAX_TITLE_CHARS, check_text
+
+        check_text(args.title, "--title", MAX_TITLE_CHARS)
     if args.fps is not None:
         from keytween.resample import check_fps
 

@@ -18,6 +18,7 @@ from keytween.errors import InputError
 from keytween.evaluation.protocols import PROTOCOL_DESCRIPTIONS, PROTOCOL_TITLES
 from keytween.evaluation.runner import EvalResults, TableResult
 from keytween.evaluation.scoring import METRIC_BY_KEY, METRICS, Summary, r_precision_batch
+from keytween.files import read_json
 from keytween.metrics_embedding import R_PRECISION_BATCH
 from keytween.outputs import check_folder
 
@@ -36,8 +37,8 @@ def check_output_folder(folder: str | Path, force: bool) -> Path:
 def _previous_outputs(folder: Path) -> list[Path]:
     """The files an earlier run wrote into folder (from its config.json), to replace."""
     try:
-        record = json.loads((folder / "config.json").read_text())
-    except (OSError, ValueError):
+        record = read_json(folder / "config.json")
+    except InputError:
         return []
     if not isinstance(record, dict) or record.get("written_by") != WRITER:
         return []

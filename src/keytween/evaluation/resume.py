@@ -16,9 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
+from keytween.errors import InputError
 from keytween.evaluation.making import Examples
 from keytween.evaluation.protocols import Setting
-from keytween.files import atomic_write, atomic_write_text
+from keytween.files import atomic_write, atomic_write_text, read_json
 
 
 def fingerprint(config: dict, setting: Setting, rows: list[str], models: dict[str, str], evaluator: str) -> str:
@@ -90,8 +91,8 @@ def load_unit(
     (or it is unreadable, or it was made by other settings)."""
     path = folder / f"{_name(repeat, plan)}.json"
     try:
-        record = json.loads(path.read_text())
-    except (OSError, ValueError):
+        record = read_json(path)
+    except InputError:
         return None
     if not isinstance(record, dict) or record.get("fingerprint") != digest:
         return None

@@ -222,22 +222,32 @@ class Panel:
 
 
 def wrap_text(text: str, width_px: float, font: FontProperties, renderer: RendererBase, max_lines: int) -> str:
-    """Text wrapped at word breaks to a width in pixels as the renderer measures it, cut with an ellipsis."""
+    """Text wrapped at word breaks to a width in pixels as the renderer measures it, cut with an ellipsis.
+    Linear in the text's length: wrapping stops at the last line, which is cut by bisection on its length
+    (a character at a time made a 4,000-character title take minutes)."""
 
     def width(line: str) -> float:
         return renderer.get_text_width_height_descent(line, font, ismath=False)[0]
 
+    def cut(line: str) -> str:
+        """The longest start of line that fits with an ellipsis after it."""
+        line = line[: int(width_px) + 1]  # no character is narrower than a pixel
+        fits, over = 1, len(line) + 1
+        while over - fits > 1:
+            middle = (fits + over) // 2
+            fits, over = (middle, over) if width(line[:middle] + "…") <= width_px else (fits, middle)
+        return line[:fits].rstrip() + "…"
+
     lines: list[str] = []
-    for word in text.split():
-        if lines and width(f"{lines[-1]} {word}") <= width_px:
+    words = text[: (max_lines + 1) * (int(width_px) + 1)].split()  # what max_lines lines could show, and more
+    for index, word in enumerate(words):
+        if lines and len(lines[-1]) + len(word) < width_px and width(f"{lines[-1]} {word}") <= width_px:
             lines[-1] = f"{lines[-1]} {word}"
+        elif len(lines) == max_lines:  # more than max_lines: the rest is cut into the last line
+            rest = " ".join(words[index : index + int(width_px) + 1])
+            return "\n".join([*lines[:-1], cut(f"{lines[-1]} {rest}")])
         else:
-            lines.append(word)
-    if len(lines) > max_lines:
-        last = " ".join(lines[max_lines - 1 :])
-        while len(last) > 1 and width(last + "…") > width_px:
-            last = last[:-1]
-        lines = [*lines[: max_lines - 1], last.rstrip() + "…"]
+            lines.append(word if len(word) <= width_px and width(word) <= width_px else cut(word))
     return "\n".join(lines)
 
 
