@@ -326,6 +326,77 @@ def test_the_smoothing_band_is_the_third_difference_gram_matrix(frames, smoothin
         assert not band[3 - k, :k].any()  # the unused corner of upper band storage
 
 
+@settings(max_examples=40, deadline=None)
+@given(frames=st.integers(4, 200), channels=st.integers(1, 4), seed=st.integers(0, 2**31))
+def test_the_third_difference_without_a_matrix_is_the_dense_operator(frames, channels, seed):
+    # limit_jerk applies D3 and D3^T as differences (a dense D3 is frames x frames: 80 GB at 100,000 frames);
+    # they must be the dense operator's products.
+    from keytween.solve.smoothing import third_difference, third_difference_transposed
+
+    rng = np.random.default_rng(seed)
+    d3 = np.diff(np.eye(frames), n=3, axis=0)
+    values, rows = rng.normal(size=(frames, channels)), rng.normal(size=(frames - 3, channels))
+    assert np.allclose(third_difference(values), d3 @ values, rtol=1e-12, atol=1e-12)
+    assert np.allclose(third_difference_transposed(rows, frames), d3.T @ rows, rtol=1e-12, atol=1e-12)
+
+
+def _limit_jerk_dense(values, weights, max_third, stiffness=100.0, iterations=50):
+    """limit_jerk as it was written with the dense D3, the reference for the matrix-free one."""
+    from scipy.linalg import cho_solve_banded, cholesky_banded
+
+    from keytween.solve.smoothing import _by_weight_pattern, _third_difference_band
+
+    frames = len(values)
+    d3 = np.diff(np.eye(frames), n=3, axis=0)
+    band = _third_difference_band(frames, stiffness)
+    result = values.copy()
+    for pattern, columns in _by_weight_pattern(weights):
+        x = values[:, columns]
+        if np.abs(d3 @ x).max() <= max_third:
+            continue
+        system = band.copy()
+        system[-1] += pattern + 1e-12
+        factor = cholesky_banded(system, check_finite=False)
+        data = pattern[:, None] * x
+        for _ in range(iterations):
+            third = d3 @ x
+            if np.abs(third).max() <= max_third * 1.01:
+                break
+            x = cho_solve_banded((factor, False), data + stiffness * (d3.T @ np.clip(third, -max_third, max_third)))
+        result[:, columns] = x
+    return result
+
+
+@settings(max_examples=25, deadline=None)
+@given(frames=st.integers(4, 150), seed=st.integers(0, 2**31), bound=st.floats(1e-4, 1e-1))
+def test_limit_jerk_gives_the_dense_solves_result(frames, seed, bound):
+    from keytween.solve.smoothing import limit_jerk
+
+    rng = np.random.default_rng(seed)
+    values = np.cumsum(rng.normal(scale=0.05, size=(frames, 6)), axis=0)
+    weights = np.where(rng.random((frames, 6)) < 0.2, 0.0, 1.0)
+    weights[:, :3] = 1.0
+    expected = _limit_jerk_dense(values, weights, bound)
+    assert np.allclose(limit_jerk(values, weights, bound), expected, rtol=1e-9, atol=1e-9)
+
+
+def test_limit_jerk_of_100k_frames_asks_for_memory_linear_in_frames():
+    # The documented 100,000-frame limit: the dense D3 alone would be 80 GB; the matrix-free solve's peak
+    # (tracemalloc counts what numpy allocates) must be a small multiple of the input's size.
+    import tracemalloc
+
+    from keytween.solve.smoothing import limit_jerk
+
+    frames = 100_000
+    rng = np.random.default_rng(0)
+    values = np.cumsum(rng.normal(scale=0.01, size=(frames, 3)), axis=0)
+    tracemalloc.start()
+    limit_jerk(values, np.ones_like(values), 1e-4, iterations=3)
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    assert peak < 200 * frames * values.shape[1] * 8  # a few hundred copies of the input at most, not frames^2
+
+
 def test_cleanup_keeps_the_pelvis_height_where_a_plant_is_out_of_reach(tmp_path):
     # A body standing on straight legs rises 4 cm onto its toes and back (the legs' pose fixed, so the
     # feet rise too, slowly, staying "in contact"): holding a foot at its median place puts it beyond the

@@ -30,6 +30,20 @@ def _third_difference_band(frames: int, smoothing: float) -> np.ndarray:
     return smoothing * band
 
 
+def third_difference(values: np.ndarray) -> np.ndarray:
+    """D3 @ values for values (frames, channels): (frames - 3, channels), without forming D3."""
+    return np.diff(values, n=3, axis=0)
+
+
+def third_difference_transposed(rows: np.ndarray, frames: int) -> np.ndarray:
+    """D3^T @ rows for rows (frames - 3, channels): (frames, channels), without forming D3 (which is
+    frames x frames: 80 GB at the 100,000-frame limit)."""
+    out = np.zeros((frames, *rows.shape[1:]), dtype=np.result_type(rows, np.float64))
+    for offset, coefficient in enumerate(THIRD_DIFFERENCE):
+        out[offset : offset + len(rows)] += coefficient * rows
+    return out
+
+
 def _by_weight_pattern(weights: np.ndarray):
     """(pattern (frames,), its columns) for each distinct column of weights (frames, channels)."""
     patterns, inverse = np.unique(weights.T, axis=0, return_inverse=True)
@@ -69,28 +83,29 @@ def limit_jerk(
     third difference exceeds max_third in magnitude (a soft bound of the given stiffness): argmin_x
     sum w (x - y)^2 + stiffness * sum max(0, |D3 x| - max_third)^2 per channel, by alternating between
     z = clip(D3 x) and the banded solve (W + s D3'D3) x = W y + s D3' z. A signal whose third differences
-    are all within the bound comes back exactly as it was."""
+    are all within the bound comes back exactly as it was. Memory and time are linear in frames (D3 is
+    applied as differences, the system is banded)."""
     frames = len(values)
     if frames < 4 or not math.isfinite(max_third):
         return values.copy()
     from scipy.linalg import cho_solve_banded, cholesky_banded
 
-    d3 = np.diff(np.eye(frames), n=3, axis=0)
     band = _third_difference_band(frames, stiffness)
     result = values.copy()
     for pattern, columns in _by_weight_pattern(weights):
         x = values[:, columns]
-        if np.abs(d3 @ x).max() <= max_third:
+        if np.abs(third_difference(x)).max() <= max_third:
             continue
         system = band.copy()
         system[-1] += pattern + 1e-12
         factor = cholesky_banded(system, check_finite=False)
         data = pattern[:, None] * x
         for _ in range(iterations):
-            third = d3 @ x
+            third = third_difference(x)
             if np.abs(third).max() <= max_third * 1.01:
                 break
-            x = cho_solve_banded((factor, False), data + stiffness * (d3.T @ np.clip(third, -max_third, max_third)))
+            kept = third_difference_transposed(np.clip(third, -max_third, max_third), frames)
+            x = cho_solve_banded((factor, False), data + stiffness * kept)
         result[:, columns] = x
     return result
 
