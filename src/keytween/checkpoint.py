@@ -239,22 +239,31 @@ def read_tensors(file: Path) -> dict[str, torch.Tensor]:
         raise CheckpointError(f"{file}: corrupt or truncated weights ({error})") from None
 
 
-def model_from_weights(config: ModelConfig, weights: dict[str, torch.Tensor], source: Path) -> MotionUNet:
-    """A MotionUNet with the given `model.*` weights; shape or name mismatches name the file. The settings
-    are tried on torch's meta device first (no memory), so settings that build no network, or one whose
-    shapes are not the weights' (channels: 200000), are refused before anything is allocated."""
-    state = {k.removeprefix("model."): v.float() for k, v in weights.items() if k.startswith("model.")}
+def _network_shapes(config: ModelConfig, source: Path) -> dict[str, tuple[int, ...]]:
+    """The parameter shapes the settings make, from a network built on torch's meta device (no memory), so
+    settings that build no network, or an enormous one (channels: 200000), are refused before anything is
+    allocated."""
     try:
         with torch.device("meta"):
-            shapes = {name: tuple(value.shape) for name, value in MotionUNet(config).state_dict().items()}
+            return {name: tuple(value.shape) for name, value in MotionUNet(config).state_dict().items()}
     except (TypeError, ValueError, ZeroDivisionError, RuntimeError, OverflowError, AssertionError) as error:
         raise CheckpointError(f"{source}: the model settings build no network ({str(error)[:150]})") from None
-    for name, value in state.items():
-        if name in shapes and shapes[name] != tuple(value.shape):
+
+
+def _check_shapes(expected: dict[str, tuple[int, ...]], found: dict[str, tuple[int, ...]], source: Path) -> None:
+    for name, shape in found.items():
+        if name in expected and expected[name] != shape:
             raise CheckpointError(
-                f"{source}: weights do not match the model settings ({name}: {tuple(value.shape)} in the file, "
-                f"{shapes[name]} by the settings)"
+                f"{source}: weights do not match the model settings ({name}: {shape} in the file, "
+                f"{expected[name]} by the settings)"
             )
+
+
+def model_from_weights(config: ModelConfig, weights: dict[str, torch.Tensor], source: Path) -> MotionUNet:
+    """A MotionUNet with the given `model.*` weights; shape or name mismatches name the file (checked on the
+    meta device first, _network_shapes)."""
+    state = {k.removeprefix("model."): v.float() for k, v in weights.items() if k.startswith("model.")}
+    _check_shapes(_network_shapes(config, source), {name: tuple(v.shape) for name, v in state.items()}, source)
     model = MotionUNet(config)
     try:
         model.load_state_dict(state, strict=True)
@@ -264,20 +273,13 @@ def model_from_weights(config: ModelConfig, weights: dict[str, torch.Tensor], so
     return model
 
 
-def load_model(path: str | Path, device: str | torch.device = "cpu") -> LoadedModel:
-    """Load a model for inference from a model folder, checkpoint folder or run folder."""
-    folder = resolve(path)
-    config = read_config(folder)
+def _settings(folder: Path, config: dict) -> tuple[ModelConfig, DiffusionConfig, float, int]:
+    """The model and diffusion settings, fps and step of a checkpoint's config, each checked."""
     try:
         model_config = ModelConfig.from_dict(config["model"])
         diffusion_config = DiffusionConfig.from_dict(config["diffusion"])
     except (InputError, TypeError, ValueError, OverflowError) as error:
         raise CheckpointError(f"{folder / CONFIG_FILE}: bad model settings ({error})") from None
-    weights = read_tensors(folder / WEIGHTS_FILE)
-    try:
-        normalizer = Normalizer.from_state_dict(weights)
-    except InputError as error:
-        raise CheckpointError(f"{folder / WEIGHTS_FILE}: {error}") from None
     fps, step = config["fps"], config["step"]
     if isinstance(fps, bool) or not isinstance(fps, int | float) or not 0 < fps <= MAX_FPS:
         raise CheckpointError(f"{folder / CONFIG_FILE}: fps must be a number in (0, {MAX_FPS:g}], got {fps!r:.40}")
@@ -287,10 +289,48 @@ def load_model(path: str | Path, device: str | torch.device = "cpu") -> LoadedMo
         raise CheckpointError(
             f"{folder / CONFIG_FILE}: text_encoder must be a name, got {config['text_encoder']!r:.40}"
         )
+    return model_config, diffusion_config, float(fps), step
+
+
+def check_model(path: str | Path) -> Path:
+    """The checkpoint folder of a model, its config and its weights' shapes checked as load_model would,
+    without reading the weights (their file's header only): for a server to refuse a broken model at start."""
+    from safetensors import SafetensorError, safe_open
+
+    folder = resolve(path)
+    model_config, *_ = _settings(folder, read_config(folder))
+    file = folder / WEIGHTS_FILE
+    if not file.is_file():
+        raise CheckpointError(f"{file}: missing")
+    try:
+        with safe_open(str(file), "pt") as weights:
+            found = {
+                key.removeprefix("model."): tuple(weights.get_slice(key).get_shape())
+                for key in weights.keys()  # noqa: SIM118  (safe_open is no mapping)
+                if key.startswith("model.")
+            }
+    except (SafetensorError, OSError, ValueError, RuntimeError) as error:
+        raise CheckpointError(f"{file}: corrupt or truncated weights ({str(error)[:150]})") from None
+    expected = _network_shapes(model_config, file)
+    _check_shapes(expected, found, file)
+    if set(expected) != set(found):
+        missing = sorted(set(expected) ^ set(found))[0]
+        raise CheckpointError(f"{file}: weights do not match the model settings ({missing} is in only one of them)")
+    return folder
+
+
+def load_model(path: str | Path, device: str | torch.device = "cpu") -> LoadedModel:
+    """Load a model for inference from a model folder, checkpoint folder or run folder."""
+    folder = resolve(path)
+    config = read_config(folder)
+    model_config, diffusion_config, fps, step = _settings(folder, config)
+    weights = read_tensors(folder / WEIGHTS_FILE)
+    try:
+        normalizer = Normalizer.from_state_dict(weights)
+    except InputError as error:
+        raise CheckpointError(f"{folder / WEIGHTS_FILE}: {error}") from None
     model = model_from_weights(model_config, weights, folder / WEIGHTS_FILE).to(device).eval()
-    return LoadedModel(
-        model, normalizer, model_config, diffusion_config, config["text_encoder"], float(fps), step, folder
-    )
+    return LoadedModel(model, normalizer, model_config, diffusion_config, config["text_encoder"], fps, step, folder)
 
 
 def export_model(source: str | Path, target: str | Path, force: bool = False) -> Path:

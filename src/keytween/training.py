@@ -480,6 +480,11 @@ class Trainer:
                 self.optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 grad_norm = float(nn.utils.clip_grad_norm_(self.model.parameters(), self.config.grad_clip))
+                if not (math.isfinite(loss.item()) and math.isfinite(grad_norm)):  # before NaN reaches the weights
+                    raise InputError(
+                        f"training diverged at step {self.step}: loss {loss.item():g}, gradient norm {grad_norm:g} "
+                        "(lower --lr or the loss weights); the checkpoints written so far are kept"
+                    )
                 self.optimizer.step()
                 self.ema.update_parameters(self.model)
                 losses.append(loss.item())

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import itertools
 
 from keytween.commands.bvh_args import add_bvh_arguments
 from keytween.commands.generate import (
@@ -92,7 +93,11 @@ def parse_lock(text: str, option: str = "--lock") -> tuple[int, int]:
     try:
         start, end = (int(part) for part in text.split(":"))
     except ValueError:
-        raise InputError(f"bad {option} '{text}': use START:END frame numbers, e.g. 0:40") from None
+        raise InputError(f"bad {option} '{text[:40]}': use START:END frame numbers, e.g. 0:40") from None
+    from keytween.limits import MAX_FRAMES
+
+    if end > MAX_FRAMES:
+        raise InputError(f"bad {option} '{text[:40]}': frame {end} is past the limit of {MAX_FRAMES:,} frames")
     if start < 0:
         raise InputError(f"bad {option} '{text}': frame {start} is negative")
     if end <= start:
@@ -138,6 +143,12 @@ def run(args: argparse.Namespace) -> int:
     check_float(args.window, "--window", 0, 60)
     sampling = sampling_config(args)
     locked = [parse_lock(text) for text in args.lock]
+    for (start, end), (later_start, later_end) in itertools.pairwise(sorted(locked)):
+        if later_start < end:
+            raise InputError(
+                f"--lock {start}:{end} and --lock {later_start}:{later_end} overlap; give their union as one "
+                f"range ({start}:{max(end, later_end)})"
+            )
     text_range = parse_lock(args.text_range, "--text-range") if args.text_range else None
     if text_range is not None and args.text is None:
         raise InputError("--text-range says where a new --text applies; give --text too")

@@ -290,6 +290,7 @@ def run_real(args: argparse.Namespace) -> int:
 
     started = time.perf_counter()
     check_device(args.device)
+    check_counts(args)
     if parse_source(args.data).kind == "builtin":
         raise InputError("--protocol real scores against real captures: give --data bvh:PATH (or humanml3d:PATH)")
     args.samples = args.samples or "32"
@@ -352,6 +353,19 @@ def _whole_number(text: str, option: str, alternative: str = "") -> int:
         ) from None
 
 
+def check_counts(args: argparse.Namespace) -> None:
+    """Refuse repeats, steps, seeds and MModality sizes outside what a run can do (a billion repeats
+    would run for ever)."""
+    from keytween.limits import MAX_SEED, MAX_STEPS, check_int
+
+    check_int(args.repeats, "--repeats", 1, 1000)
+    check_int(args.steps, "--steps", 1, MAX_STEPS)
+    check_int(args.seed, "--seed", 0, MAX_SEED)
+    if args.mm_texts is not None:
+        check_int(args.mm_texts, "--mm-texts", 0, 100_000)
+    check_int(args.mm_samples, "--mm-samples", 1, 1000)
+
+
 def resolve_sizes(args: argparse.Namespace) -> None:
     """--samples, --mm-texts as the run uses them: given, or --quick's, or the field's (samples 'all')."""
     if args.samples is None:
@@ -386,6 +400,7 @@ def run(args: argparse.Namespace) -> int:
         if value is not None:
             raise InputError(f"{option} applies to --protocol real only (the other protocols use the test split)")
     check_device(args.device)
+    check_counts(args)
     workers = choose_workers(args.workers, args.device)
     resolve_sizes(args)
     whole_split = args.samples == "all"

@@ -278,6 +278,8 @@ def _stated_keyframes(args: argparse.Namespace):
             raise InputError("--keyframes-from needs --frames (e.g. --frames 0,30,60)")
         source = load_source_motion(args.keyframes_from, args, "--frames count")
         joints = None if not args.joints else [name.strip() for name in args.joints.split(",") if name.strip()]
+        if joints == []:
+            raise InputError(f"--joints {args.joints[:40]!r} names no joint; give names such as pelvis,left_wrist")
         keyframes = keyframes_from_motion(source, parse_frame_list(args.frames), joints)
         length = length or source.num_frames
     elif args.frames or args.joints:

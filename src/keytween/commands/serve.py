@@ -83,11 +83,16 @@ def run(args: argparse.Namespace) -> int:
 
     check_int(args.port, "--port", 1, 65535)
     check_int(args.queue, "--queue", 1, 1000)
-    quota = check_float(args.quota_mb, "--quota-mb", 0, None, low_open=True)
+    quota = check_float(args.quota_mb, "--quota-mb", 0, 1e9, low_open=True)  # 1 PB; 1e308 MB is no int64
     keep_days = check_float(args.keep_days, "--keep-days", 0)
     check_device(args.device)
     check_writable_folder(args.results, "--results")
     check_address(args.host, args.port)
+    from keytween.checkpoint import check_model
+    from keytween.pipeline import default_model_path
+
+    if args.model is not None or (default_model_path() / "config.json").is_file():
+        check_model(default_model_path() if args.model is None else args.model)  # a broken model refused now
     limits = StudioLimits(max_queue=args.queue, max_disk_bytes=int(quota * 1024 * 1024), max_age_days=keep_days)
     try:
         app = create_app(

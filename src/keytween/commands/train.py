@@ -204,6 +204,9 @@ def _check_arguments(args: argparse.Namespace, overrides: dict, init_from: str |
     ):
         if key in overrides and not (math.isfinite(overrides[key]) and overrides[key] >= 0):
             raise InputError(f"{option} must be a finite number of at least 0, got {overrides[key]}")
+    for key, option, bound in (("learning_rate", "--lr", 1.0), ("velocity_weight", "--velocity-weight", 1e4)):
+        if overrides.get(key, 0.0) > bound:  # AdamW overflows float32 at --lr 1e308; such weights make NaN
+            raise InputError(f"{option} must be at most {bound:g}, got {overrides[key]:g}")
     if overrides.get("interpolation_lr_scale", 1.0) > 1e4:
         raise InputError(f"--interpolation-lr-scale must be at most 10000, got {overrides['interpolation_lr_scale']}")
     if overrides.get("learning_rate") == 0:

@@ -58,3 +58,7 @@ class SolveConfig:
                 raise InputError(f"solve setting {name} must be a finite number, got {value!r}")
             if name != "floor" and value < 0:
                 raise InputError(f"solve setting {name} must be >= 0, got {value!r}")
+            # Far past any use (Whittaker weights of 1e308 overflow the banded solve to inf and NaN).
+            bound = {"smoothing": 1e6, "floor": 1e4}.get(name, 1e9)
+            if abs(value) > bound:
+                raise InputError(f"solve setting {name} must be at most {bound:g} in size, got {value!r}")

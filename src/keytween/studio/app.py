@@ -32,7 +32,7 @@ from keytween.studio.guard import RequestGuard, allowed_hosts
 from keytween.studio.routes import ROUTERS
 from keytween.studio.schemas import ERROR_RESPONSES
 from keytween.studio.state import Studio, StudioLimits, without_paths
-from keytween.studio.store import LibraryClip, corpus_library
+from keytween.studio.store import DiskFull, LibraryClip, corpus_library
 
 STATIC_DIR = Path(__file__).parent / "static"
 MAX_PROBLEMS_SHOWN = 5  # of a request that does not validate (22 short joints are one mistake, not 22)
@@ -95,6 +95,10 @@ def create_app(
     @app.exception_handler(InputError)
     async def input_error(request: Request, error: InputError) -> JSONResponse:
         return JSONResponse({"detail": without_paths(str(error), studio.store.root)}, status_code=400)
+
+    @app.exception_handler(DiskFull)
+    async def disk_full(request: Request, error: DiskFull) -> JSONResponse:
+        return JSONResponse({"detail": without_paths(str(error), studio.store.root)}, status_code=507)
 
     @app.exception_handler(RequestValidationError)
     async def validation_error(request: Request, error: RequestValidationError) -> JSONResponse:

@@ -29,26 +29,30 @@ class BodyLimit:
             await self._refuse(send)
             return
         received = 0
-        started = False
+        started = too_large = False
 
         async def counted_receive() -> dict:
-            nonlocal received
+            nonlocal received, too_large
             message = await receive()
             received += len(message.get("body", b""))
             if received > self.limit:
+                too_large = True
                 raise _BodyTooLarge
             return message
 
         async def tracked_send(message: dict) -> None:
             nonlocal started
+            if too_large:  # the app's answer to a body it could not finish reading (a form parser's 400) is dropped
+                return
             started = started or message["type"] == "http.response.start"
             await send(message)
 
         try:
             await self.app(scope, counted_receive, tracked_send)
         except _BodyTooLarge:
-            if not started:
-                await self._refuse(send)
+            pass
+        if too_large and not started:
+            await self._refuse(send)
 
     async def _refuse(self, send: Callable) -> None:
         await refuse(send, 413, f"the request body is larger than {self.limit} bytes")

@@ -28,7 +28,12 @@ def host_name(host: str) -> str:
     """The host of a Host header or an allow-list entry, lower case, without its port; IPv6 in brackets."""
     host = host.strip().lower()
     if host.startswith("["):
-        return host[: host.find("]") + 1] if "]" in host else host
+        if "]" not in host:
+            return host
+        end = host.find("]") + 1
+        after = host[end:]
+        # Only ":port" may follow the brackets: "[::1]evil.com" names no local host.
+        return host[:end] if not after or (after.startswith(":") and after[1:].isdigit()) else host
     if host.count(":") > 1:  # a bare IPv6 address
         return f"[{host}]"
     return host.split(":", 1)[0]
@@ -60,9 +65,14 @@ class RequestGuard:
         host = headers.get("host", "")
         if host_name(host) not in self.hosts:
             return 400, f"the Host header '{host[:100]}' is not one this server answers to (see --allow-host)"
-        if scope.get("method", "GET") in SAFE_METHODS:
-            return None
         fetch_site = headers.get("sec-fetch-site")
+        if scope.get("method", "GET") in SAFE_METHODS:
+            # A page elsewhere cannot read the answer, but its request would start the work behind it (the
+            # library's corpus build): the API answers its own page only. Pages (/) open from any link.
+            cross = fetch_site is not None and fetch_site.lower() not in SAME_ORIGIN_FETCHES
+            if cross and str(scope.get("path", "")).startswith("/api/"):
+                return 403, f"a {fetch_site[:40]} request may not use the studio's API; use the studio's own page"
+            return None
         if fetch_site is not None and fetch_site.lower() not in SAME_ORIGIN_FETCHES:
             return 403, f"a {fetch_site[:40]} request may not change anything here; use the studio's own page"
         origin = headers.get("origin")

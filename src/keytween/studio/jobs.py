@@ -3,8 +3,9 @@
 Model work never runs on the web server's event loop: requests only enqueue a job and read its state,
 so pages stay responsive while the worker generates. One worker keeps the model single-threaded (the
 MotionGenerator is not meant to be shared between threads) and lets jobs from several users queue up fairly.
-Each finished job is also written to a journal folder (`<id>.json`), so a client still finds its
-result by the job id after the server restarts.
+Each job is written to a journal folder (`<id>.json`) when it is submitted and again when it finishes, so
+after the server restarts a client still finds a finished job's result by its id, and a job that was
+queued or running then answers that it was lost in the restart (not "no such job").
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from pathlib import Path
 from typing import Literal
 
 from keytween.errors import InputError
-from keytween.files import atomic_write_text
+from keytween.files import atomic_write_text, read_json
 
 logger = logging.getLogger(__name__)
 JobState = Literal["queued", "running", "done", "failed"]
@@ -34,6 +35,7 @@ JOB_ID = re.compile(r"[0-9a-f]{32}")
 
 
 _RECORDED = ("id", "kind", "state", "progress", "error", "result_id", "created")
+LOST_IN_RESTART = "lost in a restart: the server stopped before this job finished; submit it again"
 
 
 class QueueFull(Exception):
@@ -73,14 +75,23 @@ class JobQueue:
     def submit(self, kind: str, work: Work) -> Job:
         """Queue work; raise QueueFull when the queue is full."""
         job = Job(uuid.uuid4().hex, kind, work=work)
+        full = QueueFull(f"the job queue is full ({self.max_waiting} jobs waiting); try again later")
         with self._lock:
+            if self._waiting.full():
+                raise full
+            self._record(job)  # before the worker can see it, so "queued" never overwrites "done"
             try:
                 self._waiting.put_nowait(job)
             except queue.Full:
-                raise QueueFull(f"the job queue is full ({self.max_waiting} jobs waiting); try again later") from None
+                self._forget_record(job.id)
+                raise full from None
             self._jobs[job.id] = job
             self._forget_old()
         return job
+
+    def _forget_record(self, job_id: str) -> None:
+        if self.journal is not None:
+            (self.journal / f"{job_id}.json").unlink(missing_ok=True)
 
     def get(self, job_id: str) -> Job | None:
         """The job with this id (running, or finished now or before a restart), or None."""
@@ -104,11 +115,16 @@ class JobQueue:
             return None
         path = self.journal / f"{job_id}.json"
         try:
-            record = json.loads(path.read_text()) if path.is_file() and not path.is_symlink() else None
-            return None if record is None else Job(**{key: record[key] for key in _RECORDED})
+            record = read_json(path, 64 * 1024) if path.is_file() and not path.is_symlink() else None
+            if record is None:
+                return None
+            job = Job(**{key: record[key] for key in _RECORDED})  # type: ignore[index]
         except (OSError, ValueError, KeyError, TypeError):
             logger.warning("studio: job record %s cannot be read", path.name)
             return None
+        if job.state in ("queued", "running"):  # not in this process: the server stopped before it finished
+            job.state, job.error = "failed", LOST_IN_RESTART
+        return job
 
     def _record(self, job: Job) -> None:
         if self.journal is None:

@@ -15,6 +15,7 @@ from fastapi.responses import FileResponse, JSONResponse
 from starlette.concurrency import run_in_threadpool
 
 from keytween.errors import InputError
+from keytween.files import parse_json
 from keytween.keyframe_file import keyframes_to_json, parse_keyframes, warn_bone_lengths
 from keytween.motion import Keyframes
 from keytween.plausibility import check_keyframes as plausibility_check
@@ -332,10 +333,7 @@ def upload(
         raise InputError(f"unknown bvh_preset '{bvh_preset}'; choose one of {', '.join(BVH_PRESETS)}")
     mapping = None
     if bvh_mapping:
-        try:
-            mapping = json.loads(bvh_mapping)
-        except ValueError:
-            raise InputError("bvh_mapping is not valid JSON") from None
+        mapping = parse_json(bvh_mapping, "bvh_mapping")
         if not isinstance(mapping, dict):
             raise InputError("bvh_mapping must be a JSON object from our joint names to BVH joint names")
     bvh = {"preset": bvh_preset, "mapping": mapping, "scale": scale_of(bvh_scale, "bvh_scale")}

@@ -207,13 +207,14 @@ ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
     status: {"model": ErrorOut, "description": description}
     for status, description in (
         (400, "Bad input, or a Host header not on the allow-list"),
-        (403, "A state change from another site"),
+        (403, "A state change, or an API request, from another site"),
         (404, "No such id or file"),
         (409, "A built-in corpus clip asked for while the corpus is being built"),
         (413, "The request body is too large"),
         (422, "The request does not validate"),
         (429, "The job queue or the video renders are full"),
         (503, "A video's render stopped before it finished"),
+        (507, "No room for it: the studio's disk quota, or the disk itself"),
     )
 }
 

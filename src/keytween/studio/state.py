@@ -4,6 +4,7 @@ video renders and the model (made once, on first need), as one object on `app.st
 from __future__ import annotations
 
 import re
+import shutil
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -15,7 +16,7 @@ from fastapi import Depends, HTTPException, Request
 from keytween.studio.jobs import Job, JobQueue, QueueFull
 from keytween.studio.renders import MAX_WAITING_RENDERS, RENDER_WORKERS, RenderPool
 from keytween.studio.schemas import MAX_SAMPLES, MAX_STEPS, JobOut
-from keytween.studio.store import MAX_UPLOAD_BYTES, Library, LibraryClip, ResultStore
+from keytween.studio.store import MAX_UPLOAD_BYTES, MIN_FREE_BYTES, DiskFull, Library, LibraryClip, ResultStore
 
 
 @dataclass(frozen=True)
@@ -53,8 +54,10 @@ class Studio:
         self.library = Library(library, self.store.root / "uploads", limits.max_upload_bytes)
         self.jobs = JobQueue(limits.max_queue, self.store.root / "jobs")
         self.renders = RenderPool(limits.render_workers, limits.max_waiting_renders)
+        self.store.room = self.library.room = self.make_room
         self._generator_factory = generator_factory
         self._model_lock = threading.Lock()
+        self._room_lock = threading.Lock()
         self._loaded: list[Any] = []
 
     def generator(self) -> Any:
@@ -67,6 +70,22 @@ class Studio:
     def prune(self) -> None:
         """Delete results and uploads past their age or the disk quota."""
         self.store.prune(self.limits.max_disk_bytes, self.limits.max_age_days)
+
+    def make_room(self, needed: int) -> None:
+        """Room for `needed` more bytes: the oldest results and uploads deleted until they fit in the quota
+        with them; DiskFull (507) when they could not, or when the disk has not that much free (and
+        MIN_FREE_BYTES more)."""
+        quota = self.limits.max_disk_bytes
+        if needed > quota:
+            raise DiskFull(f"this needs {needed:,} bytes, more than the studio's quota of {quota:,} (--quota-mb)")
+        with self._room_lock:
+            self.store.prune(quota - needed, self.limits.max_age_days)
+            free = shutil.disk_usage(self.store.root).free
+        if free < needed + MIN_FREE_BYTES:
+            raise DiskFull(
+                f"the disk holding the studio's results has {free / 1e6:.0f} MB free; this needs "
+                f"{needed / 1e6:.1f} MB and {MIN_FREE_BYTES / 1e6:.0f} MB are kept free"
+            )
 
     def job_out(self, job: Job) -> JobOut:
         """A job as the API shows it (no server paths in its error)."""

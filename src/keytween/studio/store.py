@@ -4,6 +4,7 @@ the background, and uploads)."""
 
 from __future__ import annotations
 
+import errno
 import json
 import logging
 import math
@@ -23,12 +24,33 @@ import numpy as np
 from fastapi import HTTPException
 
 from keytween.errors import InputError
-from keytween.files import atomic_write_text, npz_directory
+from keytween.files import atomic_write_text, npz_directory, read_json
 from keytween.keyframe_file import keyframes_to_json
+from keytween.limits import MAX_TEXT_CHARS
 from keytween.motion import Keyframes, Motion
 
 logger = logging.getLogger(__name__)
 MAX_UPLOAD_BYTES = 64 * 1024 * 1024  # an upload's size after decompression (a .npz's arrays)
+MAX_UPLOAD_FRAMES = 20 * 60 * 15  # an upload's frames at the model's rate (15 minutes at 20 fps; 3.2 MB stored)
+MIN_FREE_BYTES = 64 * 1024 * 1024  # left free on the results' disk after any write
+DISK_FULL_ERRORS = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
+
+
+class DiskFull(InputError):
+    """No room for a write: the studio's quota, or the disk (HTTP 507)."""
+
+
+def stored(write: Callable[[], object], cleanup: Callable[[], object]) -> None:
+    """write(), with cleanup() after a failure; a full disk is a DiskFull."""
+    try:
+        write()
+    except BaseException as error:
+        cleanup()
+        if isinstance(error, OSError) and error.errno in DISK_FULL_ERRORS:
+            raise DiskFull("the disk holding the studio's results is full; nothing was kept") from None
+        raise
+
+
 # Matched with fullmatch: `$` would also match before a trailing newline.
 RESULT_ID = re.compile(r"[0-9a-f]{32}")
 LIBRARY_ID = re.compile(r"c[0-9]{1,6}|u[0-9a-f]{32}")
@@ -72,6 +94,7 @@ class ResultStore:
         self.root = Path(root).resolve()
         self.root.mkdir(parents=True, exist_ok=True)
         self._make_lock = threading.Lock()
+        self.room: Callable[[int], None] = lambda needed: None  # raises DiskFull when `needed` bytes do not fit
 
     def folder(self, result_id: str) -> Path:
         """The folder of an existing result; 404 for anything else."""
@@ -122,12 +145,32 @@ class ResultStore:
     ) -> str:
         """Write a new result and return its id (result.json last, so a half-written result is never seen).
         Each sample's report has the keyframe error of its BVH as the download will hold it, and warnings
-        for the keyframes its skeleton cannot meet (misses: the solve's, per sample)."""
-        from keytween.outputs import bvh_report, motion_report
-
+        for the keyframes its skeleton cannot meet (misses: the solve's, per sample). Room is made first
+        (self.room: the quota, the disk); a write that fails part-way leaves nothing."""
         result_id = uuid.uuid4().hex
         folder = self.root / result_id
+        self.room(sum(3 * motion.joints.nbytes for motion in motions) + 256 * 1024)  # npz, report, BVH later
         folder.mkdir()
+        written: dict = {}
+        stored(
+            lambda: written.update(id=self._write(folder, result_id, kind, motions, keyframes, text, extra, misses)),
+            lambda: shutil.rmtree(folder, ignore_errors=True),
+        )
+        return written["id"]
+
+    def _write(
+        self,
+        folder: Path,
+        result_id: str,
+        kind: str,
+        motions: list[Motion],
+        keyframes: Keyframes,
+        text: str,
+        extra: dict,
+        misses: list[list] | None,
+    ) -> str:
+        from keytween.outputs import bvh_report, motion_report
+
         reports = []
         for index, motion in enumerate(motions):
             motion.save(folder / f"sample_{index}.npz")
@@ -267,6 +310,7 @@ class Library:
         self.uploads = uploads
         self.uploads.mkdir(parents=True, exist_ok=True)
         self.max_upload_bytes = max_upload_bytes
+        self.room: Callable[[int], None] = lambda needed: None  # raises DiskFull when `needed` bytes do not fit
 
     def corpus_state(self) -> CorpusState:
         """The corpus' build, started now if it has not been (it takes minutes on a fresh machine)."""
@@ -336,7 +380,7 @@ class Library:
         if not (_plain_file(meta_path) and _plain_file(motion_path)):
             raise missing
         try:
-            caption = str(json.loads(meta_path.read_text())["caption"])
+            caption = str(read_json(meta_path, 64 * 1024)["caption"])[:MAX_TEXT_CHARS]  # type: ignore[index]
             motion = Motion.load(motion_path)
         except (OSError, ValueError, KeyError, TypeError):  # InputError is a ValueError
             raise HTTPException(404, f"library motion '{clip_id}' is damaged and cannot be read") from None
@@ -355,16 +399,28 @@ class Library:
         if bvh and suffix != ".bvh":
             raise InputError(f"{Path(filename).name}: a joint preset, mapping or scale only applies to .bvh files")
         clip_id = "u" + uuid.uuid4().hex
+        self.room(len(content))
         with tempfile.TemporaryDirectory(dir=self.uploads) as scratch:
             path = Path(scratch) / f"upload{suffix}"
-            path.write_bytes(content)
+            stored(lambda: path.write_bytes(content), lambda: path.unlink(missing_ok=True))
             try:
                 if suffix == ".npz":
                     npz_directory(path, self.max_upload_bytes)
                 motion, _ = load_motion_at(path, fps, **bvh)
             except InputError as error:
                 raise InputError(str(error).replace(str(path), Path(filename).name[:100])) from None
-        Motion(motion.joints, motion.fps, motion.text).save(self.uploads / f"{clip_id}.npz")
+        if motion.num_frames > MAX_UPLOAD_FRAMES:
+            raise InputError(
+                f"{Path(filename).name[:100]}: {motion.num_frames:,} frames at {motion.fps:g} fps; the library keeps "
+                f"at most {MAX_UPLOAD_FRAMES:,} ({MAX_UPLOAD_FRAMES / motion.fps / 60:g} minutes)"
+            )
         caption = motion.text or Path(filename).name[:200]
-        (self.uploads / f"{clip_id}.json").write_text(json.dumps({"caption": caption, "filename": filename[:200]}))
+        self.room(motion.joints.nbytes + 64 * 1024)
+        files = [self.uploads / f"{clip_id}.npz", self.uploads / f"{clip_id}.json"]
+
+        def write() -> None:
+            Motion(motion.joints, motion.fps, motion.text).save(files[0])
+            atomic_write_text(files[1], json.dumps({"caption": caption, "filename": filename[:200]}))
+
+        stored(write, lambda: [path.unlink(missing_ok=True) for path in files])
         return LibraryClip(clip_id, caption, motion.joints, motion.fps, "upload")
