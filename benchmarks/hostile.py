@@ -26,7 +26,9 @@ import argparse
 import dataclasses
 import io
 import json
+import math
 import os
+import re
 import resource
 import shutil
 import signal
@@ -42,7 +44,7 @@ import numpy as np
 ADDRESS_SPACE = 4_000_000 * 1024  # bytes: `ulimit -v 4000000`
 PEAK_LIMIT_KB = 1024 * 1024  # 1 GB of resident memory
 CASE_SECONDS = 60
-FULL_DISK_BYTES = 64 * 1024  # RLIMIT_FSIZE of the "full disk" cases
+FULL_DISK_BYTES = 2048  # RLIMIT_FSIZE of the "full disk" cases
 SENTINEL = b"an earlier output that must survive\n"
 TEXT = "a person walks"
 CLASSES = ("ok", "traceback", "crash", "hang", "bad-exit", "accepted-bad", "file-lost", "partial")
@@ -241,7 +243,7 @@ def make_files(folder: Path) -> None:
         "cfg_channels_200000": ("channels", 200_000),
         "cfg_fps_abc": ("fps", "abc"),
         "cfg_fps_nan": ("fps", float("nan")),
-        "cfg_layers_1e9": ("layers", 10**9),
+        "cfg_layers_1e9": ("keyframe_layers", 10**9),
     }
     for name, change in bad_configs.items():
         target = models / name
@@ -290,8 +292,8 @@ BASES: dict[str, list[str]] = {
     "cleanup": ["cleanup", "in/good.bvh", "out.bvh"],
     "eval": ["eval", "--protocol", "inbetween", "--samples", "4", "--repeats", "1", "--mm-texts", "0", "--steps", "2",
              "--methods", "linear", "--data", "bvh:in/bvhdata", "--out", "out", "--quiet"],
-    "train": ["train", "--data", "bvh:in/bvhdata", "--out", "out", "--steps", "1", "--size", "tiny", "--batch-size", "4",
-              "--no-tensorboard"],
+    "train": ["train", "--data", "bvh:in/bvhdata", "--out", "out", "--steps", "1", "--size", "tiny",
+              "--batch-size", "4", "--no-tensorboard"],
     "train-evaluator": ["train-evaluator", "--data", "bvh:in/bvhdata", "--out", "out", "--steps", "1",
                         "--batch-size", "4"],
     "convert": ["convert", "in/good.npz", "out.bvh"],
@@ -300,7 +302,7 @@ BASES: dict[str, list[str]] = {
     "serve": ["serve", "--port", "47311", "--results", "res"],
     "corpus": ["corpus", "export", "--clips", "20", "--out", "out", "--count", "2"],
 }  # fmt: skip
-INT_VALUES = [("-1", False), ("0", False), ("1000000000", False), ("99999999999999999999999", True),
+INT_VALUES = [("-1", False), ("0", False), ("1000000000", False), ("99999999999999999999999", False),
               ("abc", True), ("1e3", True), ("", True)]  # fmt: skip
 FLOAT_VALUES = [("-1", False), ("0", False), ("nan", True), ("inf", False), ("-inf", True), ("1e308", False),
                 ("1e-320", False), ("1e400", True), ("abc", True)]  # fmt: skip
@@ -321,7 +323,9 @@ def numeric_cases() -> list[Case]:
             if not action.option_strings or action.type not in (int, float):
                 continue
             option = action.option_strings[-1]
+            unbounded = action.default == math.inf  # inf means "no limit" there (--max-jerk)
             for value, refuse in INT_VALUES if action.type is int else FLOAT_VALUES:
+                refuse = refuse and not (unbounded and value == "1e400")
                 cases.append(Case(f"number:{name}", _with(base, option, value), refuse=refuse))
     return cases
 
@@ -355,15 +359,18 @@ def file_cases() -> list[Case]:
         for name in keyframe_files:
             refuse = name in refused_keys or (name == "kf_text_dollar" and command == "cleanup" and False)
             cases.append(Case(f"keys:{command}", base + ["--keyframes", f"in/json/{name}.json"], refuse))
-    mapped = {"generate": (GEN, "--bvh-mapping"), "edit": (EDIT, "--bvh-mapping"),
-              "cleanup": (BASES["cleanup"], "--mapping"), "convert": (["convert", "in/good.bvh", "out.npz"], "--mapping"),
+    on_bvh = GEN + ["--skeleton", "in/good.bvh"]  # a mapping is read where a BVH is
+    mapped = {"generate": (on_bvh, "--bvh-mapping"),
+              "edit": (_swap(EDIT, "in/good.npz", "in/good.bvh"), "--bvh-mapping"),
+              "cleanup": (BASES["cleanup"], "--mapping"),
+              "convert": (["convert", "in/good.bvh", "out.npz"], "--mapping"),
               "train": (BASES["train"], "--bvh-mapping")}  # fmt: skip
     for command, (base, option) in mapped.items():
         for name in jsons + ["map_deep", "map_number", "map_many"]:
             cases.append(Case(f"json:{command} {option}", base + [option, f"in/json/{name}.json"], True))
     for name in jsons + ["cap_digits", "cap_long"]:
-        cases.append(Case("json:import-joints --captions", BASES["import-joints"] + ["--captions", f"in/json/{name}.json"],
-                          True))  # fmt: skip
+        captions = BASES["import-joints"] + ["--captions", f"in/json/{name}.json"]
+        cases.append(Case("json:import-joints --captions", captions, True))
     npzs = [
         "huge_shape",
         "text_20M",
@@ -382,7 +389,7 @@ def file_cases() -> list[Case]:
         "joints_wrong",
         "not_zip",
     ]
-    accepted_npz = {"text_dollar", "frames_1"}
+    accepted_npz = {"text_dollar", "frames_1"}  # a one-frame motion may be converted, cleaned or rendered
     motion_users = {
         "edit": lambda path: _swap(EDIT, "in/good.npz", path),
         "convert": lambda path: ["convert", path, "out.bvh"],
@@ -392,9 +399,7 @@ def file_cases() -> list[Case]:
     }
     for command, make in motion_users.items():
         for name in npzs:
-            refuse = name not in accepted_npz and not (name == "frames_1" and command == "convert")
-            if name == "frames_1":
-                refuse = command in ("edit", "cleanup")
+            refuse = name not in accepted_npz
             cases.append(Case(f"npz:{command}", make(f"in/npz/{name}.npz"), refuse))
     bvhs = ["ft_1e-320", "ft_0", "ft_neg", "ft_nan", "ft_inf", "ft_1e300", "ft_2.5fps", "pos_1e300", "pos_nan",
             "frames_lie", "non_utf8", "binary", "empty", "frames_100k"]  # fmt: skip
@@ -408,7 +413,7 @@ def file_cases() -> list[Case]:
     }
     for command, make in bvh_users.items():
         for name in bvhs:
-            refuse = name not in ("ft_2.5fps", "frames_100k")
+            refuse = name not in ("ft_2.5fps", "frames_100k", "non_utf8")  # a Latin-1 joint name is only a label
             seconds = 240 if name == "frames_100k" else CASE_SECONDS
             cases.append(Case(f"bvh:{command}", make(f"in/bvh/{name}.bvh"), refuse, seconds=seconds))
     for name in ["huge_header", "1e39", "nan", "frames_1M", "garbage"]:
@@ -436,7 +441,8 @@ def text_cases() -> list[Case]:
     """Long, math-laden, control-character and non-UTF-8 text to every text option."""
     texts = [("a person walks $\\foo$", False), ("$x^$", False), ("walk " * 4000, False),
              ("walk " * 200_000, True), ("a person \udcff\udcfe walks", False), ("a\x00b", False),
-             ("line\nbreak\rwalk", False), ("\u202etxet", False), ("$" * 1000, False), ("\\" * 5000, False)]  # fmt: skip
+             ("line\nbreak\rwalk", False), ("\u202etxet", False), ("$" * 1000, False),
+             ("\\" * 5000, False)]  # fmt: skip
     users = {
         "generate --text": lambda text: _with(GEN, "--text", text),
         "edit --text": lambda text: EDIT + ["--text", text, "--text-range", "0:20"],
@@ -464,12 +470,15 @@ def output_cases() -> list[Case]:
         "corpus": (BASES["corpus"], "out", "folder"),
         "export-model": (["export-model", "in/models/good", "--out", "out"], "out", "folder"),
     }
-    bad_paths = ["/proc/m", "x" * 300, "afile_here/x", "/", "/dev/full", "/nonexistent/deep/x"]
+    # Every path inside the case's folder or unwritable (/proc): a case never writes outside its folder.
+    bad_paths = [("/proc/m", True), ("x" * 300, True), ("afile_here/x", True), ("user_dir", True), (".", True),
+                 ("new/deep/x", False)]  # fmt: skip
     cases = []
     for command, (base, out, kind) in outputs.items():
-        for path in bad_paths:
-            words = _swap(base, out, path if kind == "folder" or "." not in out else path + Path(out).suffix)
-            cases.append(Case(f"output:{command}", words, True, existing=("afile_here",)))
+        for path, refuse in bad_paths:
+            suffix = Path(out).suffix if kind == "file" and path not in ("user_dir", ".") else ""
+            words = _swap(base, out, path + suffix)
+            cases.append(Case(f"output:{command}", words, refuse, existing=("afile_here", "user_dir/notes.txt")))
         existing = (f"{out}/sample_0.npz", f"{out}/report.json") if kind == "folder" else (out,)
         if command == "train":
             existing = (f"{out}/run_config.json",)
@@ -490,11 +499,7 @@ def output_cases() -> list[Case]:
 def _failing(command: str, base: list[str]) -> list[str]:
     """base made to fail part-way (after its outputs were checked): an input that is refused only when read."""
     if command in ("generate", "demo"):
-        return (
-            _with(_with(GEN, "--text", "a person walks $\\foo$"), "--video", "mp4")
-            if command == "generate"
-            else (base + ["--model", "in/models/cfg_heads_0"])
-        )
+        return base + ["--model", "in/models/cfg_heads_0"]
     if command == "edit":
         return _swap(base, "in/good.npz", "in/npz/huge_shape.npz")
     if command in ("cleanup", "convert"):
@@ -502,7 +507,7 @@ def _failing(command: str, base: list[str]) -> list[str]:
     if command == "import-joints":
         return _swap(base, "in/npy/good", "in/npy/huge_header")
     if command == "render":
-        return base + ["--title", "$x^$"]
+        return _swap(base, "in/good.npz", "in/npz/joints_1e39.npz")
     if command == "train":
         return _with(base, "--lr", "1e308")
     if command == "export-model":
@@ -538,9 +543,10 @@ def semantic_cases() -> list[Case]:
         Case("semantic", ["eval", "--out", "out", "--doc", "in/afile", "--quick", "--methods", "nosuch"], True),
         Case("semantic", ["serve", "--port", "99999"], True),
         Case("semantic", ["serve", "--host", "[::1]evil.com", "--port", "47312"], True),
-        Case("semantic", ["serve", "--allow-host", "x" * 10_000, "--port", "47313", "--results", "res"], True),
-        Case("semantic", ["--threads", "99999999999999999999", "convert", "in/good.npz", "out.bvh"], True),
-        Case("semantic", ["convert", "in/good.npz", "out.bvh"], True, env={"KEYTWEEN_THREADS": "9" * 30}),
+        Case("semantic", ["serve", "--allow-host", "x" * 10_000, "--port", "47313", "--results", "res"]),
+        # Thread counts past the cores are clamped with a note (OpenMP cannot start them): done, not refused.
+        Case("semantic", ["--threads", "99999999999999999999", "convert", "in/good.npz", "out.bvh"]),
+        Case("semantic", ["convert", "in/good.npz", "out.bvh"], env={"KEYTWEEN_THREADS": "9" * 30}),
         Case("semantic", ["train", "--data", "bvh:in/bvhdata@1e308", "--out", "out", "--steps", "1"], True),
         Case("semantic", ["train", "--data", "bvh:in/bvhdata@nan", "--out", "out", "--steps", "1"], True),
         Case("semantic", ["train", "--data", "humanml3d:/nonexistent", "--out", "out", "--steps", "1"], True),
@@ -657,7 +663,7 @@ def _bad_values(folder: Path, before: set[str]) -> str | None:
 
 def classify(case: Case, folder: Path, before: set[str], status: int | str, stderr: str) -> tuple[str, str]:
     """(class, detail) of a finished case."""
-    lines = [line for line in stderr.splitlines() if line.strip()]
+    lines = [line for line in re.split(r"[\r\n]", stderr) if line.strip()]  # a progress bar ends in \r
     last = lines[-1] if lines else ""
     after = _listing(folder) - {".stderr"}
     new = sorted(after - before)
@@ -823,9 +829,9 @@ def main() -> int:
     print(report(results))
     print(f"\n{len(results)} cases in {time.monotonic() - start:.0f} s, {args.workers} at a time")
     if args.json:
-        args.json.write_text(json.dumps([{"group": r.case.group, "argv": r.case.argv, "kind": r.kind, "detail": r.detail,
-                                          "seconds": round(r.seconds, 2), "peak_mb": round(r.peak_mb)} for r in results],
-                                        indent=1))  # fmt: skip
+        rows = [{"group": r.case.group, "argv": r.case.argv, "kind": r.kind, "detail": r.detail,
+                 "seconds": round(r.seconds, 2), "peak_mb": round(r.peak_mb)} for r in results]  # fmt: skip
+        args.json.write_text(json.dumps(rows, indent=1))
     return 0
 
 

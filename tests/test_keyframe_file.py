@@ -85,7 +85,7 @@ def test_agreeing_duplicates_merge_and_disagreeing_ones_are_refused(tmp_path):
         ({"length": 50, "keyframes": [{"frame": 50, "joints": {"pelvis": [0, 0, 0]}}]}, "outside the motion's 50"),
         ({"keyframes": [{"frame": 0, "joints": {"pelvis": [0, 0]}}]}, "too short"),
         ('{"keyframes": [{"frame": 0, "joints": {"pelvis": [0, NaN, 0]}}]}', "NaN"),
-        ('{"keyframes": [{"frame": 0, "facing_deg": Infinity}]}', "NaN or infinite"),
+        ('{"keyframes": [{"frame": 0, "facing_deg": Infinity}]}', "Infinity is not a JSON number"),
         ({"keyframes": [{"frame": 0}]}, "pins nothing"),
         ({"frames": []}, "keyframes"),
         ([1, 2], "JSON object"),

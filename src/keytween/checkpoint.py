@@ -337,8 +337,7 @@ def export_model(source: str | Path, target: str | Path, force: bool = False) ->
     """Copy what inference needs (config.json, model.safetensors) of a run's latest checkpoint into a
     model folder; the folder is written beside the target and renamed into place. Replacing a model
     folder (force) keeps the files in it that are not the model's own (a LICENSE.md, a README)."""
-    folder = resolve(source)
-    read_config(folder)
+    folder = check_model(source)
     read_tensors(folder / WEIGHTS_FILE)
     target = Path(target)
     if target.exists() and any(target.iterdir()) and not force:

@@ -89,7 +89,7 @@ def read_record(file: Path, version: int | tuple[int, ...], what: str, error: ty
     try:
         record = read_json(file)
     except InputError as problem:
-        raise error(f"unreadable {what}: {problem}") from None
+        raise error(f"{file}: unreadable {what} ({str(problem).removeprefix(f'{file}: ')})") from None
     found = record.get("format") if isinstance(record, dict) else None
     if isinstance(found, bool) or found not in versions:
         stated = "?" if found is None else repr(found)

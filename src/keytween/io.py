@@ -27,13 +27,34 @@ def _suffix(path: Path) -> str:
 
 
 def load_npy(path: Path) -> np.ndarray:
-    """A plain (never pickled) array from an .npy file; errors name the file."""
+    """A plain (never pickled) array from an .npy file; errors name the file. Its header is checked against
+    the file's size before anything is allocated (a header may claim (10^10, 22, 3): 2.4 TiB)."""
+    import math
+    import tokenize
+
     if not path.is_file():
         raise InputError(f"{path}: file not found")
     try:
+        with open(path, "rb") as handle:
+            version = np.lib.format.read_magic(handle)
+            if version not in ((1, 0), (2, 0)):
+                raise InputError(f"{path}: .npy version {version}; 1.0 or 2.0 is read")
+            read_header = (
+                np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+            )
+            shape, _, dtype = read_header(handle)
+            data_bytes = path.stat().st_size - handle.tell()
+        if dtype.hasobject:
+            raise InputError(f"{path}: holds Python objects, which are never loaded")
+        if math.prod(shape) * dtype.itemsize > data_bytes:
+            raise InputError(
+                f"{path}: its header claims shape {shape}, more than its {data_bytes:,} bytes of data hold"
+            )
         return np.load(path, allow_pickle=False)
-    except (ValueError, OSError, EOFError) as error:
-        raise InputError(f"{path}: not a readable .npy array ({error})") from None
+    except InputError:
+        raise
+    except (ValueError, OSError, EOFError, SyntaxError, tokenize.TokenError) as error:
+        raise InputError(f"{path}: not a readable .npy array ({str(error)[:200]})") from None
 
 
 def load_motion(

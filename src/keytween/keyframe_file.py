@@ -22,7 +22,16 @@ import numpy as np
 
 from keytween.errors import InputError
 from keytween.files import read_json
-from keytween.limits import MAX_COORDINATE, MAX_FPS, MAX_FRAMES, MIN_FPS, check_float, check_text
+from keytween.limits import (
+    MAX_COORDINATE,
+    MAX_FACING_DEG,
+    MAX_FPS,
+    MAX_FRAMES,
+    MAX_KEYFRAME_ENTRIES,
+    MIN_FPS,
+    check_float,
+    check_text,
+)
 from keytween.motion import Keyframes, Motion
 from keytween.skeleton import (
     JOINT_NAMES,
@@ -92,6 +101,9 @@ def parse_keyframes(data: object, source: str = "<keyframes>") -> KeyframeFile:
 
     if not isinstance(data, dict):
         raise InputError(f"{source}: a keyframe file is a JSON object with a 'keyframes' list")
+    entries = data.get("keyframes")
+    if isinstance(entries, list) and len(entries) > MAX_KEYFRAME_ENTRIES:
+        raise InputError(f"{source}: {len(entries):,} keyframes; the limit is {MAX_KEYFRAME_ENTRIES:,}")
     data = _canonical_joint_names(data, source)
     for i, entry in enumerate(data.get("keyframes", []) if isinstance(data.get("keyframes"), list) else []):
         if isinstance(entry, dict) and "joints" not in entry and "facing_deg" not in entry:
@@ -129,6 +141,10 @@ def parse_keyframes(data: object, source: str = "<keyframes>") -> KeyframeFile:
             facing = float(entry["facing_deg"])
             if not math.isfinite(facing):
                 raise InputError(f"{source}: keyframes[{i}] (frame {frame}): facing_deg is NaN or infinite")
+            if abs(facing) > MAX_FACING_DEG:
+                raise InputError(
+                    f"{source}: keyframes[{i}] (frame {frame}): facing_deg {facing:g} is beyond +-{MAX_FACING_DEG:g}"
+                )
             if slot["facing"] is not None and not math.isclose(slot["facing"], facing, abs_tol=1e-9):
                 raise InputError(
                     f"{source}: two keyframes at frame {frame} disagree about facing_deg: {slot['facing']} and {facing}"

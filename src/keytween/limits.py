@@ -113,6 +113,8 @@ MAX_TEXT_CHARS = 1000  # a prompt, a keyframe file's or a motion's text (caption
 MAX_TITLE_CHARS = 300  # a video's title
 MIN_FPS = 0.5  # frame rates of motions read (a BVH Frame Time of 2 s; 1e-320 s is 10^320 fps)
 MIN_IMAGE_SIDE, MAX_IMAGE_SIDE = 16, 8192  # a video frame's width and height in pixels
+MAX_KEYFRAME_ENTRIES = 20_000  # entries of a keyframe file (each may pin every joint; checked before the schema)
+MAX_FACING_DEG = 3600.0  # a keyframe's facing, in degrees either way (ten turns)
 MAX_CAPTION_CHARS = 10_000  # one caption of a dataset's sidecar (longer ones are cut to MAX_TEXT_CHARS for use)
 
 
