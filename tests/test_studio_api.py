@@ -464,7 +464,12 @@ def test_state_changes_from_other_sites_are_403(client, result_id, headers, tmp_
     edit = client.post("/api/edit", json={"result_id": result_id, "steps": 3}, headers=headers)
     for answer in (upload, generate, edit):
         assert answer.status_code == 403 and isinstance(answer.json()["detail"], str), answer.text
-    assert client.get(f"/api/results/{result_id}", headers=headers).status_code == 200  # reading is allowed
+    # Reading: another site's page may not use the API even to read (its request would start work: the
+    # library's corpus build, a video's render); a link followed to it (a navigation) may.
+    cross = headers.get("sec-fetch-site", "same-origin") not in ("same-origin", "none")
+    assert client.get(f"/api/results/{result_id}", headers=headers).status_code == (403 if cross else 200)
+    followed = client.get(f"/api/results/{result_id}", headers={**headers, "sec-fetch-mode": "navigate"})
+    assert followed.status_code == 200
 
 
 @pytest.mark.parametrize(

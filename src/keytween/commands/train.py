@@ -192,7 +192,8 @@ def _check_arguments(args: argparse.Namespace, overrides: dict, init_from: str |
     check_device(args.device)
     for key in ("steps", "batch_size", "checkpoint_every", "val_every", "keep_checkpoints"):
         if key in overrides:
-            check_int(overrides[key], f"--{key.replace('_', '-')}", 1, MAX_BATCH_SIZE if key == "batch_size" else None)
+            high = {"batch_size": MAX_BATCH_SIZE, "steps": 100_000_000}.get(key)  # 10^8 steps: a year at 3 steps/s
+            check_int(overrides[key], f"--{key.replace('_', '-')}", 1, high)
     if "seed" in overrides:
         check_int(overrides["seed"], "--seed", 0, MAX_SEED)
     if args.time_limit is not None:

@@ -68,7 +68,11 @@ def run(args: argparse.Namespace) -> int:
         f"(last loss {result.losses[-1]:.3f}); saved in {out}"
     )
     test = load_sources(specs, "test")[0] or items["val"]
-    check = retrieval_check(result.evaluator, test, rng=config.seed)
     split = "test" if test is not items["val"] else "val"
+    try:
+        check = retrieval_check(result.evaluator, test, rng=config.seed)
+    except InputError as error:  # the evaluator is saved; a split too small to rank in is no failure of it
+        print(f"no retrieval check on the {split} split: {error}")
+        return 0
     print(check.describe(split))
     return 0

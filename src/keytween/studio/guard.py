@@ -6,7 +6,9 @@ multipart upload, which browsers send without asking the server first (no CORS p
 request must name an allowed host, and every request that changes state (POST, PUT, PATCH, DELETE)
 must come from the studio's own page: browsers say where a request comes from in Origin and
 Sec-Fetch-Site, which a page cannot forge. A request that states neither is not from a browser page
-(curl, scripts) and is let through.
+(curl, scripts) and is let through. Reads of the API from another site are refused too, unless they are a
+navigation (a link followed): their answer is unreadable there, but they would start work (the library's
+corpus build, a video's render).
 
 Starlette's TrustedHostMiddleware is not used: it answers in plain text, not the JSON error body the
 API publishes, and reads "[::1]:8000" as host "[".
@@ -68,9 +70,11 @@ class RequestGuard:
         fetch_site = headers.get("sec-fetch-site")
         if scope.get("method", "GET") in SAFE_METHODS:
             # A page elsewhere cannot read the answer, but its request would start the work behind it (the
-            # library's corpus build): the API answers its own page only. Pages (/) open from any link.
+            # library's corpus build, a video's render): the API answers its own page, and links followed to
+            # it (a navigation: the user's click); pages (/) open from anywhere.
             cross = fetch_site is not None and fetch_site.lower() not in SAME_ORIGIN_FETCHES
-            if cross and str(scope.get("path", "")).startswith("/api/"):
+            navigation = headers.get("sec-fetch-mode", "").lower() == "navigate"
+            if cross and not navigation and str(scope.get("path", "")).startswith("/api/"):
                 return 403, f"a {fetch_site[:40]} request may not use the studio's API; use the studio's own page"
             return None
         if fetch_site is not None and fetch_site.lower() not in SAME_ORIGIN_FETCHES:
