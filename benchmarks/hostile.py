@@ -26,7 +26,6 @@ import argparse
 import dataclasses
 import io
 import json
-import math
 import os
 import re
 import resource
@@ -323,7 +322,7 @@ def numeric_cases() -> list[Case]:
             if not action.option_strings or action.type not in (int, float):
                 continue
             option = action.option_strings[-1]
-            unbounded = action.default == math.inf  # inf means "no limit" there (--max-jerk)
+            unbounded = option == "--max-jerk"  # inf means "no limit" there
             for value, refuse in INT_VALUES if action.type is int else FLOAT_VALUES:
                 refuse = refuse and not (unbounded and value == "1e400")
                 cases.append(Case(f"number:{name}", _with(base, option, value), refuse=refuse))

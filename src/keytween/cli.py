@@ -152,6 +152,15 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+def close_progress_bars() -> None:
+    """Close the progress bars an error left open, so that its message starts a line of its own."""
+    if "tqdm" in sys.modules:
+        from tqdm import tqdm
+
+        for bar in list(getattr(tqdm, "_instances", ())):
+            bar.close()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point: run a subcommand; bad input gives one line on stderr and exit code 2."""
     argv = sys.argv[1:] if argv is None else list(argv)
@@ -171,12 +180,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             torch.set_num_threads(threads)
         return handler(args)
     except InputError as error:
+        close_progress_bars()
         print(f"keytween {args.command}: error: {one_line(str(error))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"keytween {args.command}: interrupted", file=sys.stderr)
         return 130
     except OSError as error:  # the machine's, not the input's: a full disk, a folder gone, a device error
+        close_progress_bars()
         where = f"{error.filename}: " if error.filename else ""
         reason = error.strerror or str(error)
         if error.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):

@@ -124,9 +124,10 @@ def load_motion_at(
         raise InputError(f"{path}: {error}") from None
 
 
-def load_skeleton(path: str | Path) -> Skeleton:
-    """The skeleton of a character from a file of it (.npz, .bvh, .npy): its own, or its median bone lengths."""
-    return load_motion(path).skeletal().skeleton
+def load_skeleton(path: str | Path, **bvh) -> Skeleton:
+    """The skeleton of a character from a file of it (.npz, .bvh, .npy): its own, or its median bone lengths.
+    bvh: load_motion's preset, mapping and scale for a .bvh."""
+    return load_motion(path, **bvh).skeletal().skeleton
 
 
 def save_motion(

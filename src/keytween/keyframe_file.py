@@ -179,6 +179,18 @@ def load_keyframes(path: str | Path) -> KeyframeFile:
     return parse_keyframes(read_json(path), str(path))
 
 
+def load_keyframes_at(path: str | Path, fps: float) -> KeyframeFile:
+    """load_keyframes of a file for a motion at `fps`: a file whose frames count at another rate (its "fps")
+    is refused, not read as if at this one (30 fps keys on a 20 fps motion would land 1.5 times too late)."""
+    stated = load_keyframes(path)
+    if stated.fps is not None and abs(stated.fps - fps) > 1e-6:
+        raise InputError(
+            f"{path}: its frames count at {stated.fps:g} fps, and the motion is at {fps:g} fps; give the keyframes "
+            f"at {fps:g} fps (frame numbers times {fps / stated.fps:g})"
+        )
+    return stated
+
+
 def keyframes_to_json(
     keyframes: Keyframes, length: int | None = None, fps: float | None = None, text: str | None = None
 ) -> dict:

@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
 
     from keytween.errors import InputError
     from keytween.io import load_motion, load_skeleton, save_motion
-    from keytween.keyframe_file import load_keyframes
+    from keytween.keyframe_file import load_keyframes_at
     from keytween.metrics import max_keyframe_error
     from keytween.motion import Motion
     from keytween.outputs import check_writable_file
@@ -79,10 +79,10 @@ def run(args: argparse.Namespace) -> int:
         pelvis_drop=False,
     )
     motion = load_motion(source, **bvh_kwargs(args))
-    keyframes = load_keyframes(args.keyframes).keyframes if args.keyframes else None
+    keyframes = load_keyframes_at(args.keyframes, motion.fps).keyframes if args.keyframes else None
     if keyframes is not None:
         keyframes.check_length(motion.num_frames)
-    skeleton = load_skeleton(args.skeleton) if args.skeleton else motion.skeletal().skeleton
+    skeleton = load_skeleton(args.skeleton, **bvh_kwargs(args)) if args.skeleton else motion.skeletal().skeleton
     # A motion that says where its feet are planted (keytween's NPZ) keeps those contacts.
     result = solve(motion.joints, motion.fps, skeleton, keyframes, None, config, motion.contacts)
     cleaned = Motion.from_pose(

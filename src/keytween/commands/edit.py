@@ -128,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from keytween.errors import InputError
-    from keytween.keyframe_file import load_keyframes
+    from keytween.keyframe_file import load_keyframes_at
     from keytween.limits import MAX_FIXED_POINT_ITERS, check_float, check_int, check_text
     from keytween.metrics import keyframe_error
     from keytween.motion import Keyframes
@@ -157,7 +157,7 @@ def run(args: argparse.Namespace) -> int:
     drop_keys = parse_drop(args.drop_key)
     motion = load_source_motion(args.motion, args, "--lock and keyframe frames count")
     skeleton, solve_config = solve_options(args, editing=True)
-    keyframes = load_keyframes(args.keyframes).keyframes if args.keyframes else None
+    keyframes = load_keyframes_at(args.keyframes, motion.fps).keyframes if args.keyframes else None
     character = skeleton or motion.skeleton or Skeleton.from_joints(motion.joints)
     key_warnings = check_keys(args, keyframes, character, motion.fps, motion.num_frames)
     generator = load_generator(args)

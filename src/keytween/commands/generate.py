@@ -97,7 +97,7 @@ def solve_options(args: argparse.Namespace, editing: bool = False):
     from keytween.io import load_skeleton
     from keytween.solve import SolveConfig
 
-    skeleton = load_skeleton(args.skeleton) if args.skeleton else None
+    skeleton = load_skeleton(args.skeleton, **bvh_kwargs(args)) if args.skeleton else None
     return skeleton, None if args.raw else SolveConfig() if editing else SolveConfig.for_generation()
 
 
@@ -261,17 +261,11 @@ def _stated_keyframes(args: argparse.Namespace):
     """(keyframes or None, length, text) from --keyframes (a keyframe file) or --keyframes-from, and
     --length and --text, which win over the file's."""
     from keytween.errors import InputError
-    from keytween.keyframe_file import keyframes_from_motion, load_keyframes, parse_frame_list
+    from keytween.keyframe_file import keyframes_from_motion, load_keyframes_at, parse_frame_list
 
     keyframes, length, text = None, args.length, args.text
     if args.keyframes:
-        stated = load_keyframes(args.keyframes)
-        rate = model_fps(args)
-        if stated.fps is not None and abs(stated.fps - rate) > 1e-6:
-            raise InputError(
-                f"{args.keyframes}: its frames count at {stated.fps:g} fps, and this model makes {rate:g} fps "
-                f"motion; give the keyframes at {rate:g} fps (frame numbers times {rate / stated.fps:g})"
-            )
+        stated = load_keyframes_at(args.keyframes, model_fps(args))
         keyframes, length, text = stated.keyframes, length or stated.length, text or stated.text
     elif args.keyframes_from:
         if not args.frames:
