@@ -223,3 +223,46 @@ def test_counter_changes_every_frame_and_frames_match_what_the_writer_sends():
     dark = [(frame[counter] < 160).any(-1) for frame in frames]
     assert all(mask.sum() > 20 for mask in dark)  # the counter's text is drawn
     assert all(not np.array_equal(a, b) for a, b in zip(dark[:-1], dark[1:], strict=True))  # and moves on
+
+
+def _measuring_renderer():
+    """An Agg renderer whose text measurements are counted."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    renderer = FigureCanvasAgg(Figure()).get_renderer()
+    measure = renderer.get_text_width_height_descent
+    calls = []
+
+    def counted(text, font, ismath):
+        calls.append(len(text))
+        return measure(text, font, ismath)
+
+    renderer.get_text_width_height_descent = counted
+    return renderer, calls
+
+
+@pytest.mark.parametrize("text", ["walk " * 4000, "x" * 20_000, "a person walks $\\foo$ and $x^$ " * 300, "short"])
+def test_caption_wrapping_fits_and_measures_a_bounded_amount_of_text(text):
+    # A 4,000-character title took minutes when its last line was cut a character at a time: the text
+    # measured must not grow with the caption's length, and every line must fit.
+    from matplotlib.font_manager import FontProperties
+
+    from keytween.render.panels import wrap_text
+
+    renderer, calls = _measuring_renderer()
+    font = FontProperties(size=10)
+    wrapped = wrap_text(text, 300.0, font, renderer, max_lines=2)
+    lines = wrapped.split("\n")
+    assert 1 <= len(lines) <= 2
+    for line in lines:
+        assert renderer.get_text_width_height_descent(line, font, False)[0] <= 300.0
+    if len(text) > 100:
+        assert wrapped.endswith("…")
+        assert wrapped.replace("\n", " ").rstrip("…").split()[:-1] == text.split()[: len(wrapped.split()) - 1]
+    else:
+        assert wrapped == text
+    assert sum(calls) < 60_000  # characters measured: bounded by the lines' width, not the text's length
