@@ -634,7 +634,7 @@ def test_resample_interpolates_positions_for_30_to_20_fps() -> None:
     low = resample_joints(track, 30.0, 20.0)
     assert low.shape == (21, 2, 3)
     np.testing.assert_allclose(low[:, 0, 0], np.arange(21) * 1.5)
-    with pytest.raises(InputError, match="positive"):
+    with pytest.raises(InputError, match="from 0.5 to 1000 fps"):
         resample_joints(track, 30.0, 0.0)
 
 
