@@ -19,6 +19,8 @@ spends seconds starting), with `ulimit -v` as RLIMIT_AS, and is classified:
 - partial: a failing case left new files, or a succeeding one left temporary files;
 - memory: a peak resident size over 1 GB (counted apart: a case can be ok and over it).
 """
+# Long: the hostile files, the case makers of every kind and the forking runner belong together (one
+# command regenerates the whole table; the suite's tests/test_hostile_round2.py imports its parts).
 
 from __future__ import annotations
 
@@ -93,6 +95,7 @@ def _nested(depth: int) -> str:
 
 def make_files(folder: Path) -> None:
     """Every input the cases read, in folder."""
+    # One piece: a flat list of files, each made in a line or two; split up it would only be harder to scan.
     from keytween.bvh import format_bvh
     from keytween.data.corpus import clip_item, clip_rng, generate_clip, item_joints
     from keytween.motion import Motion
@@ -344,6 +347,7 @@ def _swap(base: list[str], old: str, new: str) -> list[str]:
 
 def file_cases() -> list[Case]:
     """Hostile files to every option that reads one."""
+    # One piece: one block per kind of file, each the same loop over its readers.
     jsons = ["digits_5000", "nested_100k", "nested_5000", "binary", "empty", "list", "nan_literal", "huge_string",
              "float_1e400", "non_utf8"]  # fmt: skip
     keyframe_files = ["kf_frame_1e30", "kf_pelvis_1e30", "kf_pelvis_nan", "kf_fps_nan", "kf_fps_30", "kf_fps_1e-300",
