@@ -818,10 +818,15 @@ def main() -> int:
     parser.add_argument("--workers", type=int, default=2, help="cases run at a time (default 2)")
     parser.add_argument("--json", type=Path, help="also write every result to this JSON file")
     parser.add_argument("--list", action="store_true", help="print the cases' count by group and exit")
+    parser.add_argument("--not-ok-in", type=Path, help="run only the cases that were not ok in this --json output")
     args = parser.parse_args()
     cases = all_cases()
     if args.only:
         cases = [case for case in cases if case.group.startswith(args.only)]
+    if args.not_ok_in:
+        earlier = json.loads(args.not_ok_in.read_text())
+        failed = {(row["group"], tuple(row["argv"])) for row in earlier if row["kind"] != "ok"}
+        cases = [case for case in cases if (case.group, tuple(case.argv)) in failed]
     if args.list:
         for group, total in sorted(Counter(case.group for case in cases).items()):
             print(f"{total:4d} {group}")

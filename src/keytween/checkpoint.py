@@ -23,7 +23,7 @@ from keytween.diffusion import DiffusionConfig
 from keytween.errors import CheckpointError, InputError
 from keytween.features import Normalizer
 from keytween.files import atomic_write_text, read_record, save_tensors
-from keytween.limits import MAX_FPS
+from keytween.limits import MAX_FPS, MAX_FRAMES
 from keytween.model import ModelConfig, MotionUNet
 
 # Format 2 (issue #18) dropped the settings of failed experiments from config.json; format 1 configs are
@@ -273,8 +273,28 @@ def model_from_weights(config: ModelConfig, weights: dict[str, torch.Tensor], so
     return model
 
 
-def _settings(folder: Path, config: dict) -> tuple[ModelConfig, DiffusionConfig, float, int]:
-    """The model and diffusion settings, fps and step of a checkpoint's config, each checked."""
+def _network_size_problem(values: dict) -> str | None:
+    """Why a model's settings ask for a network no checkpoint has (a billion layers would take hours to
+    build even on the meta device), or None: counts of layers, blocks and heads at most 64, widths at
+    most 16,384, at most 8 levels."""
+    for name, value in values.items():
+        numbers = value if isinstance(value, list | tuple) else [value]
+        if name == "channel_mults" and len(numbers) > 8:
+            return f"{name} has {len(numbers)} levels; the limit is 8"
+        bound = 64 if name.endswith(("layers", "heads", "blocks_per_level", "mults")) else 16_384
+        if name == "max_frames":
+            bound = MAX_FRAMES
+        for number in numbers:
+            if isinstance(number, int) and not isinstance(number, bool) and abs(number) > bound:
+                return f"{name} {number} is beyond {bound:,}"
+    return None
+
+
+def checked_settings(folder: Path, config: dict) -> tuple[ModelConfig, DiffusionConfig, float, int]:
+    """The model and diffusion settings, fps and step of a checkpoint's config (read_config's), each checked."""
+    problem = _network_size_problem(config["model"]) if isinstance(config["model"], dict) else None
+    if problem:
+        raise CheckpointError(f"{folder / CONFIG_FILE}: bad model settings ({problem})")
     try:
         model_config = ModelConfig.from_dict(config["model"])
         diffusion_config = DiffusionConfig.from_dict(config["diffusion"])
@@ -298,7 +318,7 @@ def check_model(path: str | Path) -> Path:
     from safetensors import SafetensorError, safe_open
 
     folder = resolve(path)
-    model_config, *_ = _settings(folder, read_config(folder))
+    model_config, *_ = checked_settings(folder, read_config(folder))
     file = folder / WEIGHTS_FILE
     if not file.is_file():
         raise CheckpointError(f"{file}: missing")
@@ -323,7 +343,7 @@ def load_model(path: str | Path, device: str | torch.device = "cpu") -> LoadedMo
     """Load a model for inference from a model folder, checkpoint folder or run folder."""
     folder = resolve(path)
     config = read_config(folder)
-    model_config, diffusion_config, fps, step = _settings(folder, config)
+    model_config, diffusion_config, fps, step = checked_settings(folder, config)
     weights = read_tensors(folder / WEIGHTS_FILE)
     try:
         normalizer = Normalizer.from_state_dict(weights)
@@ -345,16 +365,20 @@ def export_model(source: str | Path, target: str | Path, force: bool = False) ->
     staging = target.with_name(target.name + ".tmp")
     shutil.rmtree(staging, ignore_errors=True)
     staging.mkdir(parents=True)
-    shutil.copy2(folder / CONFIG_FILE, staging / CONFIG_FILE)
-    shutil.copy2(folder / WEIGHTS_FILE, staging / WEIGHTS_FILE)
-    if target.is_dir():
-        for kept in target.iterdir():
-            if kept.name in (CONFIG_FILE, WEIGHTS_FILE):
-                continue
-            if kept.is_dir():
-                shutil.copytree(kept, staging / kept.name, symlinks=True)
-            else:
-                shutil.copy2(kept, staging / kept.name, follow_symlinks=False)
-    shutil.rmtree(target, ignore_errors=True)
-    staging.rename(target)
+    try:
+        shutil.copy2(folder / CONFIG_FILE, staging / CONFIG_FILE)
+        shutil.copy2(folder / WEIGHTS_FILE, staging / WEIGHTS_FILE)
+        if target.is_dir():
+            for kept in target.iterdir():
+                if kept.name in (CONFIG_FILE, WEIGHTS_FILE):
+                    continue
+                if kept.is_dir():
+                    shutil.copytree(kept, staging / kept.name, symlinks=True)
+                else:
+                    shutil.copy2(kept, staging / kept.name, follow_symlinks=False)
+        from keytween.outputs import publish_folder
+
+        publish_folder(staging, target)  # the earlier folder is removed only once the new one is in place
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)  # what a failure (a full disk) left
     return target

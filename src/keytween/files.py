@@ -158,11 +158,19 @@ def save_tensors(tensors: dict, path: str | Path, metadata: dict[str, str] | Non
     """safetensors' save_file, with the file mode a plain open() gives (0666 less the umask): save_file
     alone makes files only their owner can read (0600), so a model folder shared with others or copied
     into a package would not load for anyone else."""
+    import errno
     import os
 
+    from safetensors import SafetensorError
     from safetensors.torch import save_file
 
-    save_file(tensors, str(path), metadata=metadata)
+    try:
+        save_file(tensors, str(path), metadata=metadata)
+    except SafetensorError as error:  # its I/O errors (a full disk) are no OSError: made one, for the CLI's line
+        full = "No space" in str(error) or "too large" in str(error)
+        raise OSError(
+            errno.ENOSPC if full else errno.EIO, f"cannot write {Path(path).name} ({error})", str(path)
+        ) from None
     umask = os.umask(0)
     os.umask(umask)
     os.chmod(path, 0o666 & ~umask)

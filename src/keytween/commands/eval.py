@@ -198,8 +198,8 @@ def choose_workers(value: str, device: str) -> int:
             workers = int(value)
         except ValueError:
             raise InputError(f"--workers must be a whole number or auto, got '{value}'") from None
-        if workers < 1:
-            raise InputError(f"--workers must be at least 1, got {workers}")
+        if not 1 <= workers <= 1024:
+            raise InputError(f"--workers must be at least 1 and at most 1024, got {workers}")
         return workers
     if device != "cpu":
         return 1

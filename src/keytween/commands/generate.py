@@ -166,12 +166,13 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 def model_fps(args: argparse.Namespace) -> float:
     """The frame rate of --model (or the shipped model), read from its config without loading it."""
-    from keytween.checkpoint import read_config, resolve
+    from keytween.checkpoint import checked_settings, read_config, resolve
     from keytween.pipeline import default_model_path
 
     if args.model is None and not (default_model_path() / "config.json").is_file():
         return 20.0  # load_generator says there is no model
-    return float(read_config(resolve(default_model_path() if args.model is None else args.model))["fps"])
+    folder = resolve(default_model_path() if args.model is None else args.model)
+    return checked_settings(folder, read_config(folder))[2]
 
 
 def load_source_motion(path: str, args: argparse.Namespace, frames_note: str):
