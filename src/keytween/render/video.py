@@ -94,6 +94,27 @@ def _write_mp4(renderer: FrameRenderer, path: Path) -> None:
             writer.send(image)
     finally:
         writer.close()
+    _check_mp4(path)
+
+
+def _check_mp4(path: Path) -> None:
+    """Refuse an MP4 without its index (moov box): ffmpeg can exit 0 when the disk fills before it writes one,
+    leaving a file no player opens. With +faststart the index is at the start; it is looked for in the boxes."""
+    import errno
+
+    with open(path, "rb") as handle:
+        while header := handle.read(8):
+            if len(header) < 8:
+                break
+            size, kind = int.from_bytes(header[:4], "big"), header[4:]
+            if kind == b"moov":
+                return
+            if size == 1:
+                size = int.from_bytes(handle.read(8), "big") - 8
+            if size < 8:
+                break
+            handle.seek(size - 8, 1)
+    raise OSError(errno.ENOSPC, "the video was cut short before its index was written (a full disk?)", str(path))
 
 
 def _write_gif(renderer: FrameRenderer, path: Path) -> None:
