@@ -45,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
     if ((out / CONFIG_FILE).exists() or (out / METRICS_FILE).exists()) and not args.force:
         raise InputError(f"{out}: holds an evaluator already (use --force to replace it)")
     if args.steps is not None:
-        check_int(args.steps, "--steps", 1)
+        check_int(args.steps, "--steps", 1, 100_000_000)  # 10^8 steps: a year at 3 steps/s
     if args.batch_size is not None:
         check_int(args.batch_size, "--batch-size", 1, MAX_BATCH_SIZE)
     if args.seed is not None:

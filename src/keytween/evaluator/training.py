@@ -229,7 +229,9 @@ def train_evaluator(
                     "loss": float(np.mean(losses[-(position + 1) :])),
                     "seconds": round(time.monotonic() - started, 2),
                 }
-                if val:
+                from keytween.metrics_embedding import R_PRECISION_TOP_K
+
+                if len(val) >= R_PRECISION_TOP_K:  # fewer validation clips cannot be ranked top-3
                     _set_mode(evaluator, False)
                     scores = _validate(evaluator, val, table)
                     record["val_r_precision"] = [round(float(s), 4) for s in scores]
