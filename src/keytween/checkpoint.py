@@ -22,7 +22,7 @@ import torch
 from keytween.diffusion import DiffusionConfig
 from keytween.errors import CheckpointError, InputError
 from keytween.features import Normalizer
-from keytween.files import atomic_write_text, read_record, save_tensors
+from keytween.files import atomic_write_text, publish_folder, read_record, save_tensors
 from keytween.limits import MAX_FPS, MAX_FRAMES
 from keytween.model import ModelConfig, MotionUNet
 
@@ -376,8 +376,6 @@ def export_model(source: str | Path, target: str | Path, force: bool = False) ->
                     shutil.copytree(kept, staging / kept.name, symlinks=True)
                 else:
                     shutil.copy2(kept, staging / kept.name, follow_symlinks=False)
-        from keytween.outputs import publish_folder
-
         publish_folder(staging, target)  # the earlier folder is removed only once the new one is in place
     finally:
         shutil.rmtree(staging, ignore_errors=True)  # what a failure (a full disk) left

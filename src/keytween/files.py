@@ -9,6 +9,7 @@ import math
 import os
 import re
 import secrets
+import shutil
 import tokenize
 import zipfile
 import zlib
@@ -224,3 +225,22 @@ def atomic_write(path: str | Path, write: Callable[[Path], object], fsync: bool 
 def atomic_write_text(path: str | Path, text: str, encoding: str = "utf-8", fsync: bool = False) -> Path:
     """atomic_write of a text."""
     return atomic_write(path, lambda temp: temp.write_text(text, encoding=encoding), fsync)
+
+
+def publish_folder(staging: Path, folder: Path) -> Path:
+    """Put a completely written staging folder in the place of `folder` (an earlier output there is moved
+    aside first and removed only once the new one is in place, so a failure leaves one or the other)."""
+    folder = folder.absolute()
+    aside = None
+    if folder.exists():
+        aside = staging.with_name(staging.name.removesuffix(".tmp") + "old.tmp")  # still temp_path's pattern
+        os.replace(folder, aside)
+    try:
+        os.replace(staging, folder)
+    except OSError:
+        if aside is not None:
+            os.replace(aside, folder)
+        raise
+    if aside is not None:
+        shutil.rmtree(aside, ignore_errors=True)
+    return folder

@@ -10,7 +10,7 @@ import shutil
 from pathlib import Path
 
 from keytween.errors import InputError
-from keytween.files import atomic_write_text
+from keytween.files import atomic_write_text, publish_folder
 from keytween.motion import Keyframes, Motion
 
 
@@ -137,25 +137,6 @@ def _running(pid: int) -> bool:
     except PermissionError:
         return True
     return True
-
-
-def publish_folder(staging: Path, folder: Path) -> Path:
-    """Put a completely written staging folder in the place of `folder` (an earlier output there is moved
-    aside first and removed only once the new one is in place, so a failure leaves one or the other)."""
-    folder = folder.absolute()
-    aside = None
-    if folder.exists():
-        aside = staging.with_name(staging.name.removesuffix(".tmp") + "old.tmp")  # still temp_path's pattern
-        os.replace(folder, aside)
-    try:
-        os.replace(staging, folder)
-    except OSError:
-        if aside is not None:
-            os.replace(aside, folder)
-        raise
-    if aside is not None:
-        shutil.rmtree(aside, ignore_errors=True)
-    return folder
 
 
 def motion_report(motion: Motion, keyframes: Keyframes | None) -> dict:
