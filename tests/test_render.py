@@ -265,3 +265,46 @@ def test_artists_with_nothing_to_show_are_skipped_without_changing_a_pixel(monke
     fast = frames()
     monkeypatch.setattr(Line2D, "get_xdata", lambda self, orig=True: [0.0])  # every line counts as drawn
     assert all(np.array_equal(a, b) for a, b in zip(fast, frames(), strict=True))
+
+
+def _measuring_renderer():
+    """An Agg renderer whose text measurements are counted."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    renderer = FigureCanvasAgg(Figure()).get_renderer()
+    measure = renderer.get_text_width_height_descent
+    calls = []
+
+    def counted(text, font, ismath):
+        calls.append(len(text))
+        return measure(text, font, ismath)
+
+    renderer.get_text_width_height_descent = counted
+    return renderer, calls
+
+
+@pytest.mark.parametrize("text", ["walk " * 4000, "x" * 20_000, "a person walks $\\foo$ and $x^$ " * 300, "short"])
+def test_caption_wrapping_fits_and_measures_a_bounded_amount_of_text(text):
+    # A 4,000-character title took minutes when its last line was cut a character at a time: the text
+    # measured must not grow with the caption's length, and every line must fit.
+    from matplotlib.font_manager import FontProperties
+
+    from keytween.render.panels import wrap_text
+
+    renderer, calls = _measuring_renderer()
+    font = FontProperties(size=10)
+    wrapped = wrap_text(text, 300.0, font, renderer, max_lines=2)
+    lines = wrapped.split("\n")
+    assert 1 <= len(lines) <= 2
+    for line in lines:
+        assert renderer.get_text_width_height_descent(line, font, False)[0] <= 300.0
+    if len(text) > 100:
+        assert wrapped.endswith("…")
+        assert wrapped.replace("\n", " ").rstrip("…").split()[:-1] == text.split()[: len(wrapped.split()) - 1]
+    else:
+        assert wrapped == text
+    assert sum(calls) < 60_000  # characters measured: bounded by the lines' width, not the text's length

@@ -22,7 +22,8 @@ import torch
 from keytween.diffusion import DiffusionConfig
 from keytween.errors import CheckpointError, InputError
 from keytween.features import Normalizer
-from keytween.files import atomic_write_text, read_record, save_tensors
+from keytween.files import atomic_write_text, publish_folder, read_record, save_tensors
+from keytween.limits import MAX_FPS, MAX_FRAMES
 from keytween.model import ModelConfig, MotionUNet
 from keytween.settings import FPS, check_fields, setting
 
@@ -132,7 +133,15 @@ def latest_checkpoint(run_dir: Path) -> Path | None:
     pointer = run_dir / LATEST_FILE
     if not pointer.is_file():
         return None
-    folder = run_dir / pointer.read_text().strip()
+    try:
+        if pointer.stat().st_size > 4096:
+            raise CheckpointError(f"{pointer}: {pointer.stat().st_size:,} bytes; a checkpoint pointer is one name")
+        name = pointer.read_text(encoding="utf-8").strip()
+    except (OSError, UnicodeDecodeError):
+        raise CheckpointError(f"{pointer}: unreadable (not one checkpoint's name in UTF-8 text)") from None
+    if not name or "/" in name or "\\" in name or name in (".", "..") or not name.isprintable():
+        raise CheckpointError(f"{pointer}: does not name a checkpoint folder of this run ({name[:40]!r})")
+    folder = run_dir / name
     if not (folder / CONFIG_FILE).is_file():
         raise CheckpointError(f"{pointer}: names {folder.name}, which is missing or incomplete")
     return folder
@@ -248,10 +257,32 @@ def read_tensors(file: Path) -> dict[str, torch.Tensor]:
         raise CheckpointError(f"{file}: corrupt or truncated weights ({error})") from None
 
 
+def _network_shapes(config: ModelConfig, source: Path) -> dict[str, tuple[int, ...]]:
+    """The parameter shapes the settings make, from a network built on torch's meta device (no memory), so
+    settings that build no network, or an enormous one (channels: 200000), are refused before anything is
+    allocated."""
+    try:
+        with torch.device("meta"):
+            return {name: tuple(value.shape) for name, value in MotionUNet(config).state_dict().items()}
+    except (TypeError, ValueError, ZeroDivisionError, RuntimeError, OverflowError, AssertionError) as error:
+        raise CheckpointError(f"{source}: the model settings build no network ({str(error)[:150]})") from None
+
+
+def _check_shapes(expected: dict[str, tuple[int, ...]], found: dict[str, tuple[int, ...]], source: Path) -> None:
+    for name, shape in found.items():
+        if name in expected and expected[name] != shape:
+            raise CheckpointError(
+                f"{source}: weights do not match the model settings ({name}: {shape} in the file, "
+                f"{expected[name]} by the settings)"
+            )
+
+
 def model_from_weights(config: ModelConfig, weights: dict[str, torch.Tensor], source: Path) -> MotionUNet:
-    """A MotionUNet with the given `model.*` weights; shape or name mismatches name the file."""
-    model = MotionUNet(config)
+    """A MotionUNet with the given `model.*` weights; shape or name mismatches name the file (checked on the
+    meta device first, _network_shapes)."""
     state = {k.removeprefix("model."): v.float() for k, v in weights.items() if k.startswith("model.")}
+    _check_shapes(_network_shapes(config, source), {name: tuple(v.shape) for name, v in state.items()}, source)
+    model = MotionUNet(config)
     try:
         model.load_state_dict(state, strict=True)
     except RuntimeError as error:
@@ -260,39 +291,91 @@ def model_from_weights(config: ModelConfig, weights: dict[str, torch.Tensor], so
     return model
 
 
+def _network_size_problem(values: dict) -> str | None:
+    """Why a model's settings ask for a network no checkpoint has (a billion layers would take hours to
+    build even on the meta device), or None: counts of layers, blocks and heads at most 64, widths at
+    most 16,384, at most 8 levels."""
+    for name, value in values.items():
+        numbers = value if isinstance(value, list | tuple) else [value]
+        if name == "channel_mults" and len(numbers) > 8:
+            return f"{name} has {len(numbers)} levels; the limit is 8"
+        bound = 64 if name.endswith(("layers", "heads", "blocks_per_level", "mults")) else 16_384
+        if name == "max_frames":
+            bound = MAX_FRAMES
+        for number in numbers:
+            if isinstance(number, int) and not isinstance(number, bool) and abs(number) > bound:
+                return f"{name} {number} is beyond {bound:,}"
+    return None
+
+
+def checked_settings(folder: Path, config: dict) -> tuple[ModelConfig, DiffusionConfig, float, int]:
+    """The model and diffusion settings, fps and step of a checkpoint's config (read_config's), each checked."""
+    problem = _network_size_problem(config["model"]) if isinstance(config["model"], dict) else None
+    if problem:
+        raise CheckpointError(f"{folder / CONFIG_FILE}: bad model settings ({problem})")
+    try:
+        model_config = ModelConfig.from_dict(config["model"])
+        diffusion_config = DiffusionConfig.from_dict(config["diffusion"])
+    except (InputError, TypeError, ValueError, OverflowError) as error:
+        raise CheckpointError(f"{folder / CONFIG_FILE}: bad model settings ({error})") from None
+    fps, step = config["fps"], config["step"]
+    if isinstance(fps, bool) or not isinstance(fps, int | float) or not 0 < fps <= MAX_FPS:
+        raise CheckpointError(f"{folder / CONFIG_FILE}: fps must be a number in (0, {MAX_FPS:g}], got {fps!r:.40}")
+    if isinstance(step, bool) or not isinstance(step, int) or step < 0:
+        raise CheckpointError(f"{folder / CONFIG_FILE}: step must be a whole number >= 0, got {step!r:.40}")
+    if not isinstance(config["text_encoder"], str):
+        raise CheckpointError(
+            f"{folder / CONFIG_FILE}: text_encoder must be a name, got {config['text_encoder']!r:.40}"
+        )
+    return model_config, diffusion_config, float(fps), step
+
+
+def check_model(path: str | Path) -> Path:
+    """The checkpoint folder of a model, its config and its weights' shapes checked as load_model would,
+    without reading the weights (their file's header only): for a server to refuse a broken model at start."""
+    from safetensors import SafetensorError, safe_open
+
+    folder = resolve(path)
+    model_config, *_ = checked_settings(folder, read_config(folder))
+    file = folder / WEIGHTS_FILE
+    if not file.is_file():
+        raise CheckpointError(f"{file}: missing")
+    try:
+        with safe_open(str(file), "pt") as weights:
+            found = {
+                key.removeprefix("model."): tuple(weights.get_slice(key).get_shape())
+                for key in weights.keys()  # noqa: SIM118  (safe_open is no mapping)
+                if key.startswith("model.")
+            }
+    except (SafetensorError, OSError, ValueError, RuntimeError) as error:
+        raise CheckpointError(f"{file}: corrupt or truncated weights ({str(error)[:150]})") from None
+    expected = _network_shapes(model_config, file)
+    _check_shapes(expected, found, file)
+    if set(expected) != set(found):
+        missing = sorted(set(expected) ^ set(found))[0]
+        raise CheckpointError(f"{file}: weights do not match the model settings ({missing} is in only one of them)")
+    return folder
+
+
 def load_model(path: str | Path, device: str | torch.device = "cpu") -> LoadedModel:
     """Load a model for inference from a model folder, checkpoint folder or run folder."""
     folder = resolve(path)
     config = read_config(folder)
-    try:
-        model_config = ModelConfig.from_dict(config["model"])
-        diffusion_config = DiffusionConfig.from_dict(config["diffusion"])
-    except (InputError, TypeError) as error:
-        raise CheckpointError(f"{folder / CONFIG_FILE}: bad model settings ({error})") from None
+    model_config, diffusion_config, fps, step = checked_settings(folder, config)
     weights = read_tensors(folder / WEIGHTS_FILE)
     try:
         normalizer = Normalizer.from_state_dict(weights)
     except InputError as error:
         raise CheckpointError(f"{folder / WEIGHTS_FILE}: {error}") from None
     model = model_from_weights(model_config, weights, folder / WEIGHTS_FILE).to(device).eval()
-    return LoadedModel(
-        model,
-        normalizer,
-        model_config,
-        diffusion_config,
-        str(config["text_encoder"]),
-        float(config["fps"]),
-        int(config["step"]),
-        folder,
-    )
+    return LoadedModel(model, normalizer, model_config, diffusion_config, config["text_encoder"], fps, step, folder)
 
 
 def export_model(source: str | Path, target: str | Path, force: bool = False) -> Path:
     """Copy what inference needs (config.json, model.safetensors) of a run's latest checkpoint into a
     model folder; the folder is written beside the target and renamed into place. Replacing a model
     folder (force) keeps the files in it that are not the model's own (a LICENSE.md, a README)."""
-    folder = resolve(source)
-    read_config(folder)
+    folder = check_model(source)
     read_tensors(folder / WEIGHTS_FILE)
     target = Path(target)
     if target.exists() and any(target.iterdir()) and not force:
@@ -300,16 +383,18 @@ def export_model(source: str | Path, target: str | Path, force: bool = False) ->
     staging = target.with_name(target.name + ".tmp")
     shutil.rmtree(staging, ignore_errors=True)
     staging.mkdir(parents=True)
-    shutil.copy2(folder / CONFIG_FILE, staging / CONFIG_FILE)
-    shutil.copy2(folder / WEIGHTS_FILE, staging / WEIGHTS_FILE)
-    if target.is_dir():
-        for kept in target.iterdir():
-            if kept.name in (CONFIG_FILE, WEIGHTS_FILE):
-                continue
-            if kept.is_dir():
-                shutil.copytree(kept, staging / kept.name, symlinks=True)
-            else:
-                shutil.copy2(kept, staging / kept.name, follow_symlinks=False)
-    shutil.rmtree(target, ignore_errors=True)
-    staging.rename(target)
+    try:
+        shutil.copy2(folder / CONFIG_FILE, staging / CONFIG_FILE)
+        shutil.copy2(folder / WEIGHTS_FILE, staging / WEIGHTS_FILE)
+        if target.is_dir():
+            for kept in target.iterdir():
+                if kept.name in (CONFIG_FILE, WEIGHTS_FILE):
+                    continue
+                if kept.is_dir():
+                    shutil.copytree(kept, staging / kept.name, symlinks=True)
+                else:
+                    shutil.copy2(kept, staging / kept.name, follow_symlinks=False)
+        publish_folder(staging, target)  # the earlier folder is removed only once the new one is in place
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)  # what a failure (a full disk) left
     return target

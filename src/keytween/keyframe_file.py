@@ -23,7 +23,16 @@ import numpy as np
 
 from keytween.errors import InputError
 from keytween.files import read_json
-from keytween.limits import MAX_COORDINATE, MAX_FRAMES
+from keytween.limits import (
+    MAX_COORDINATE,
+    MAX_FACING_DEG,
+    MAX_FPS,
+    MAX_FRAMES,
+    MAX_KEYFRAME_ENTRIES,
+    MIN_FPS,
+    check_float,
+    check_text,
+)
 from keytween.motion import Keyframes, Motion
 from keytween.skeleton import (
     JOINT_NAMES,
@@ -93,6 +102,9 @@ def parse_keyframes(data: object, source: str = "<keyframes>") -> KeyframeFile:
 
     if not isinstance(data, dict):
         raise InputError(f"{source}: a keyframe file is a JSON object with a 'keyframes' list")
+    entries = data.get("keyframes")
+    if isinstance(entries, list) and len(entries) > MAX_KEYFRAME_ENTRIES:
+        raise InputError(f"{source}: {len(entries):,} keyframes; the limit is {MAX_KEYFRAME_ENTRIES:,}")
     data = _canonical_joint_names(data, source)
     for i, entry in enumerate(data.get("keyframes", []) if isinstance(data.get("keyframes"), list) else []):
         if isinstance(entry, dict) and "joints" not in entry and "facing_deg" not in entry:
@@ -100,6 +112,10 @@ def parse_keyframes(data: object, source: str = "<keyframes>") -> KeyframeFile:
     error = jsonschema.exceptions.best_match(jsonschema.Draft202012Validator(schema()).iter_errors(data))
     if error is not None:
         raise InputError(f"{source}: {_where(list(error.absolute_path))}: {error.message}")
+    if data.get("fps") is not None:
+        check_float(data["fps"], f"{source}: fps", MIN_FPS, MAX_FPS)
+    if data.get("text") is not None:
+        check_text(data["text"], f"{source}: its text")
     scale = UNITS[data.get("units", "m")]
     merged: dict[int, dict] = {}
     for i, entry in enumerate(data["keyframes"]):
@@ -124,6 +140,10 @@ def parse_keyframes(data: object, source: str = "<keyframes>") -> KeyframeFile:
             facing = float(entry["facing_deg"])
             if not math.isfinite(facing):
                 raise InputError(f"{source}: keyframes[{i}] (frame {frame}): facing_deg is NaN or infinite")
+            if abs(facing) > MAX_FACING_DEG:
+                raise InputError(
+                    f"{source}: keyframes[{i}] (frame {frame}): facing_deg {facing:g} is beyond +-{MAX_FACING_DEG:g}"
+                )
             if slot["facing"] is not None and not math.isclose(slot["facing"], facing, abs_tol=1e-9):
                 raise InputError(
                     f"{source}: two keyframes at frame {frame} disagree about facing_deg: {slot['facing']} and {facing}"
@@ -154,6 +174,18 @@ def parse_keyframes(data: object, source: str = "<keyframes>") -> KeyframeFile:
 def load_keyframes(path: str | Path) -> KeyframeFile:
     """Read and check a keyframe file."""
     return parse_keyframes(read_json(path), str(path))
+
+
+def load_keyframes_at(path: str | Path, fps: float) -> KeyframeFile:
+    """load_keyframes of a file for a motion at `fps`: a file whose frames count at another rate (its "fps")
+    is refused, not read as if at this one (30 fps keys on a 20 fps motion would land 1.5 times too late)."""
+    stated = load_keyframes(path)
+    if stated.fps is not None and abs(stated.fps - fps) > 1e-6:
+        raise InputError(
+            f"{path}: its frames count at {stated.fps:g} fps, and the motion is at {fps:g} fps; give the keyframes "
+            f"at {fps:g} fps (frame numbers times {fps / stated.fps:g})"
+        )
+    return stated
 
 
 def keyframes_to_json(

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
 import shutil
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from keytween.errors import InputError
+from keytween.files import atomic_write_text, publish_folder
 
 if TYPE_CHECKING:  # annotations only: checking an output folder needs no torch (the studio checks it before listening)
     from keytween.motion import Keyframes, Motion
@@ -32,9 +34,14 @@ def _probe(path: Path, what: str, start: Path | None = None) -> None:
 
 
 def _refuse_empty(path: str | Path, what: str) -> None:
-    """An empty name would be the current folder (Path("") is "."): refused, as no one means that."""
+    """An empty name would be the current folder (Path("") is "."): refused, as no one means that. So is a
+    name longer than file systems take (255 bytes a name; the temporary name beside it needs 30 more)."""
     if isinstance(path, str) and not path.strip():
         raise InputError(f"{what}: the path is empty")
+    for part in Path(path).parts:
+        size = len(os.fsencode(part))
+        if size > 255 - 30:
+            raise InputError(f"{what}: the name {part[:40]!r}... is {size} bytes; the limit is {255 - 30}")
 
 
 def check_writable_file(path: str | Path, what: str = "output") -> Path:
@@ -99,6 +106,42 @@ def prepare_folder(folder: Path) -> Path:
     return folder
 
 
+def staging_folder(folder: Path) -> Path:
+    """A new empty folder beside `folder` to write its contents into (files.temp_path's name: the writer's pid,
+    so stale ones of killed writers are found and removed by remove_stale_staging)."""
+    from keytween.files import temp_path
+
+    folder.absolute().parent.mkdir(parents=True, exist_ok=True)
+    remove_stale_staging(folder)
+    staging = temp_path(folder.absolute())
+    staging.mkdir()
+    return staging
+
+
+def remove_stale_staging(folder: Path) -> None:
+    """Remove the staging folders of `folder` whose writer is no longer running (killed part-way)."""
+    from keytween.files import temp_files, temp_writer_pid
+
+    for staged in temp_files(folder.absolute()):
+        pid = temp_writer_pid(staged)
+        if pid == os.getpid() or (pid > 0 and _running(pid)):
+            continue
+        if staged.is_dir() and not staged.is_symlink():
+            shutil.rmtree(staged, ignore_errors=True)
+        else:
+            staged.unlink(missing_ok=True)
+
+
+def _running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
 def motion_report(motion: Motion, keyframes: Keyframes | None) -> dict:
     """Keyframe error, KPE, KRE (cm, mean and max), skating ratio and the animation measures of one motion
     (metrics.animation_report: bone-length deviation, peak joint speed and acceleration, mean jerk as
@@ -161,11 +204,46 @@ def write_results(
     misses: list[list] | None = None,
 ) -> dict:
     """Write sample_<i>.npz / .bvh / .<video> and report.json into a fresh folder; return the report.
-    misses: per sample, the solve's KeyframeMiss list (keyframe joints the skeleton cannot meet)."""
+    misses: per sample, the solve's KeyframeMiss list (keyframe joints the skeleton cannot meet).
+    Everything is written into a staging folder beside `folder`, report.json last, and renamed into place:
+    a failure part-way (a full disk) leaves an earlier output as it was and nothing partial."""
+    target, folder = folder, staging_folder(folder)
+    try:
+        report = _write_samples(folder, motions, keyframes, extra, video, bvh_units, bvh_joint_positions, misses)
+        # report.json last: its presence marks a finished output.
+        atomic_write_text(folder / "report.json", json.dumps(finite_json(report), indent=2) + "\n")
+        publish_folder(folder, target)
+    finally:
+        if folder.exists():
+            shutil.rmtree(folder, ignore_errors=True)
+    return report
+
+
+def finite_json(value: object) -> object:
+    """value with every non-finite float as None (JSON has no inf or NaN; `max_jerk: inf` means no limit)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {key: finite_json(item) for key, item in value.items()}
+    if isinstance(value, list | tuple):
+        return [finite_json(item) for item in value]
+    return value
+
+
+def _write_samples(
+    folder: Path,
+    motions: list[Motion],
+    keyframes: Keyframes | None,
+    extra: dict,
+    video: str | None,
+    bvh_units: str,
+    bvh_joint_positions: bool,
+    misses: list[list] | None,
+) -> dict:
+    """write_results' files but report.json, into folder; returns the report."""
     from keytween.bvh import save_bvh
     from keytween.keyframe_file import save_keyframes
 
-    prepare_folder(folder)
     samples = []
     for index, motion in enumerate(motions):
         stem = folder / f"sample_{index}"
@@ -185,9 +263,7 @@ def write_results(
         )
     if keyframes is not None and len(keyframes):
         save_keyframes(folder / "keyframes.json", keyframes, motions[0].num_frames, motions[0].fps, motions[0].text)
-    report = {**extra, "samples": samples}
-    (folder / "report.json").write_text(json.dumps(report, indent=2) + "\n")
-    return report
+    return {**extra, "samples": samples}
 
 
 def sample_line(sample: dict) -> str:

@@ -40,6 +40,7 @@ from keytween.diffusion import DiffusionConfig, NoiseSchedule
 from keytween.distributed import Distributed
 from keytween.errors import CheckpointError, InputError
 from keytween.features import FEATURE_DIM, Normalizer, features_to_joints
+from keytween.files import parse_json, read_json
 from keytween.limits import MAX_BATCH_SIZE, MAX_FRAMES
 from keytween.model import Conditions, ModelConfig, MotionUNet
 from keytween.settings import FPS, SEED, setting
@@ -364,14 +365,14 @@ class Trainer:
     def _restore(self, checkpoint: Path) -> None:
         state = read_tensors(checkpoint / STATE_FILE)
         try:
-            structure = json.loads((checkpoint / STATE_JSON).read_text())
+            structure = read_json(checkpoint / STATE_JSON)
             self.model.load_state_dict(
                 model_from_weights(self.model_config, state, checkpoint / STATE_FILE).state_dict()
             )
             ema_state = {k.removeprefix("ema."): v for k, v in state.items() if k.startswith("ema.")}
             self.ema.load_state_dict(ema_state)
             self.optimizer.load_state_dict(unflatten_optimizer(state, structure))
-        except (OSError, json.JSONDecodeError, KeyError, RuntimeError, ValueError) as error:
+        except (OSError, KeyError, RuntimeError, ValueError) as error:  # InputError of read_json among them
             raise CheckpointError(f"{checkpoint}: cannot resume from this checkpoint ({error})") from None
         self.step = int(read_config(checkpoint)["step"])
         logger.info("resumed %s at step %d", checkpoint, self.step)
@@ -477,9 +478,9 @@ class Trainer:
         if not self.distributed.main or not file.is_file():
             return
         kept = []
-        for line in file.read_text().splitlines():
+        for line in file.read_text(encoding="utf-8", errors="replace").splitlines():
             try:
-                if json.loads(line)["step"] < self.step:
+                if parse_json(line, str(file))["step"] < self.step:  # type: ignore[index]
                     kept.append(line)
             except (ValueError, KeyError, TypeError):
                 continue  # a line cut short when the process was killed
@@ -513,6 +514,11 @@ class Trainer:
                 self.optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 grad_norm = float(nn.utils.clip_grad_norm_(self.model.parameters(), self.config.grad_clip))
+                if not (math.isfinite(loss.item()) and math.isfinite(grad_norm)):  # before NaN reaches the weights
+                    raise InputError(
+                        f"training diverged at step {self.step}: loss {loss.item():g}, gradient norm {grad_norm:g} "
+                        "(lower --lr or the loss weights); the checkpoints written so far are kept"
+                    )
                 self.optimizer.step()
                 self.ema.update_parameters(self.model)
                 losses.append(loss.item())

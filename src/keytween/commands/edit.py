@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import itertools
 
 from keytween.commands.bvh_args import add_bvh_arguments
 from keytween.commands.generate import (
@@ -73,7 +74,11 @@ def parse_lock(text: str, option: str = "--lock") -> tuple[int, int]:
     try:
         start, end = (int(part) for part in text.split(":"))
     except ValueError:
-        raise InputError(f"bad {option} '{text}': use START:END frame numbers, e.g. 0:40") from None
+        raise InputError(f"bad {option} '{text[:40]}': use START:END frame numbers, e.g. 0:40") from None
+    from keytween.limits import MAX_FRAMES
+
+    if end > MAX_FRAMES:
+        raise InputError(f"bad {option} '{text[:40]}': frame {end} is past the limit of {MAX_FRAMES:,} frames")
     if start < 0:
         raise InputError(f"bad {option} '{text}': frame {start} is negative")
     if end <= start:
@@ -104,7 +109,8 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from keytween.errors import InputError
-    from keytween.keyframe_file import load_keyframes
+    from keytween.keyframe_file import load_keyframes_at
+    from keytween.limits import check_text
     from keytween.metrics import keyframe_error
     from keytween.motion import Keyframes
     from keytween.outputs import check_folder, print_warnings, sample_line, write_results
@@ -116,13 +122,21 @@ def run(args: argparse.Namespace) -> int:
     check_options(args, SamplingConfig, ("falloff",))
     sampling = sampling_config(args)
     locked = [parse_lock(text) for text in args.lock]
+    for (start, end), (later_start, later_end) in itertools.pairwise(sorted(locked)):
+        if later_start < end:
+            raise InputError(
+                f"--lock {start}:{end} and --lock {later_start}:{later_end} overlap; give their union as one "
+                f"range ({start}:{max(end, later_end)})"
+            )
     text_range = parse_lock(args.text_range, "--text-range") if args.text_range else None
     if text_range is not None and args.text is None:
         raise InputError("--text-range says where a new --text applies; give --text too")
+    if args.text is not None:
+        check_text(args.text, "--text")
     drop_keys = parse_drop(args.drop_key)
     motion = load_source_motion(args.motion, args, "--lock and keyframe frames count")
     skeleton, solve_config = solve_options(args, editing=True)
-    keyframes = load_keyframes(args.keyframes).keyframes if args.keyframes else None
+    keyframes = load_keyframes_at(args.keyframes, motion.fps).keyframes if args.keyframes else None
     character = skeleton or motion.skeleton or Skeleton.from_joints(motion.joints)
     key_warnings = check_keys(args, keyframes, character, motion.fps, motion.num_frames, policy=False)
     generator = load_generator(args)

@@ -91,7 +91,7 @@ def solve_options(args: argparse.Namespace, editing: bool = False):
     from keytween.io import load_skeleton
     from keytween.solve import SolveConfig
 
-    skeleton = load_skeleton(args.skeleton) if args.skeleton else None
+    skeleton = load_skeleton(args.skeleton, **bvh_kwargs(args)) if args.skeleton else None
     return skeleton, None if args.raw else SolveConfig() if editing else SolveConfig.for_generation()
 
 
@@ -162,12 +162,13 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 def model_fps(args: argparse.Namespace) -> float:
     """The frame rate of --model (or the shipped model), read from its config without loading it."""
-    from keytween.checkpoint import read_config, resolve
+    from keytween.checkpoint import checked_settings, read_config, resolve
     from keytween.pipeline import default_model_path
 
     if args.model is None and not (default_model_path() / "config.json").is_file():
         return 20.0  # load_generator says there is no model
-    return float(read_config(resolve(default_model_path() if args.model is None else args.model))["fps"])
+    folder = resolve(default_model_path() if args.model is None else args.model)
+    return checked_settings(folder, read_config(folder))[2]
 
 
 def load_source_motion(path: str, args: argparse.Namespace, frames_note: str):
@@ -251,17 +252,19 @@ def _stated_keyframes(args: argparse.Namespace):
     """(keyframes or None, length, text) from --keyframes (a keyframe file) or --keyframes-from, and
     --length and --text, which win over the file's."""
     from keytween.errors import InputError
-    from keytween.keyframe_file import keyframes_from_motion, load_keyframes, parse_frame_list
+    from keytween.keyframe_file import keyframes_from_motion, load_keyframes_at, parse_frame_list
 
     keyframes, length, text = None, args.length, args.text
     if args.keyframes:
-        stated = load_keyframes(args.keyframes)
+        stated = load_keyframes_at(args.keyframes, model_fps(args))
         keyframes, length, text = stated.keyframes, length or stated.length, text or stated.text
     elif args.keyframes_from:
         if not args.frames:
             raise InputError("--keyframes-from needs --frames (e.g. --frames 0,30,60)")
         source = load_source_motion(args.keyframes_from, args, "--frames count")
         joints = None if not args.joints else [name.strip() for name in args.joints.split(",") if name.strip()]
+        if joints == []:
+            raise InputError(f"--joints {args.joints[:40]!r} names no joint; give names such as pelvis,left_wrist")
         keyframes = keyframes_from_motion(source, parse_frame_list(args.frames), joints)
         length = length or source.num_frames
     elif args.frames or args.joints:
@@ -272,12 +275,17 @@ def _stated_keyframes(args: argparse.Namespace):
 def run(args: argparse.Namespace) -> int:
     """Generate as asked and write the results."""
     from keytween.errors import InputError
+    from keytween.limits import MAX_FRAMES, check_int, check_text
     from keytween.outputs import check_folder, print_warnings, sample_line, write_results
     from keytween.solve import choose_skeleton
 
     folder = check_folder(args.out, args.force)
     check_sampling_arguments(args)
     sampling = sampling_config(args)
+    if args.length is not None:
+        check_int(args.length, "--length", 2, MAX_FRAMES)
+    if args.text is not None:
+        check_text(args.text, "--text")
     keyframes, length, text = _stated_keyframes(args)
     if not text:
         raise InputError("give --text (or a keyframe file with a 'text')")

@@ -72,6 +72,10 @@ def run(args: argparse.Namespace) -> int:
         check_device(args.device)
     check_writable_folder(args.results, "--results")
     check_address(args.host, args.port)
+    if args.model is not None:  # a model of the user's own: a broken one is refused now (this imports torch)
+        from keytween.checkpoint import check_model
+
+        check_model(args.model)
 
     def build():
         from keytween.commands.generate import load_generator

@@ -45,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
     if ((out / CONFIG_FILE).exists() or (out / METRICS_FILE).exists()) and not args.force:
         raise InputError(f"{out}: holds an evaluator already (use --force to replace it)")
     if args.steps is not None:
-        check_int(args.steps, "--steps", 1)
+        check_int(args.steps, "--steps", 1, 100_000_000)  # 10^8 steps: a year at 3 steps/s
     if args.batch_size is not None:
         check_int(args.batch_size, "--batch-size", 1, MAX_BATCH_SIZE)
     if args.seed is not None:
@@ -68,7 +68,11 @@ def run(args: argparse.Namespace) -> int:
         f"(last loss {result.losses[-1]:.3f}); saved in {out}"
     )
     test = load_sources(specs, "test")[0] or items["val"]
-    check = retrieval_check(result.evaluator, test, rng=config.seed)
     split = "test" if test is not items["val"] else "val"
+    try:
+        check = retrieval_check(result.evaluator, test, rng=config.seed)
+    except InputError as error:  # the evaluator is saved; a split too small to rank in is no failure of it
+        print(f"no retrieval check on the {split} split: {error}")
+        return 0
     print(check.describe(split))
     return 0

@@ -6,8 +6,9 @@ so pages stay responsive while the worker generates. The worker starts jobs in t
 own, their network calls shared, one call per step for all of them (keytween.pipeline.batch), while the
 rows they put in a call stay within `batch_rows`; a job that would exceed it waits for room, and so do
 the jobs behind it. Other work (edits) runs alone, once the generations before it have finished.
-Each finished job is also written to a journal folder (`<id>.json`), so a client still finds its
-result by the job id after the server restarts.
+Each job is written to a journal folder (`<id>.json`) when it is submitted and again when it finishes, so
+after the server restarts a client still finds a finished job's result by its id, and a job that was
+queued or running then answers that it was lost in the restart (not "no such job").
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from pathlib import Path
 from typing import Literal
 
 from keytween.errors import InputError
-from keytween.files import atomic_write_text
+from keytween.files import atomic_write_text, read_json
 from keytween.pipeline.batch import NetworkBatcher
 
 logger = logging.getLogger(__name__)
@@ -38,6 +39,7 @@ JOB_ID = re.compile(r"[0-9a-f]{32}")
 
 
 _RECORDED = ("id", "kind", "state", "progress", "error", "result_id", "created")
+LOST_IN_RESTART = "lost in a restart: the server stopped before this job finished; submit it again"
 
 
 class QueueFull(Exception):
@@ -90,11 +92,16 @@ class JobQueue:
         with self._lock:
             if self.waiting() >= self.max_waiting:
                 raise QueueFull(f"the job queue is full ({self.max_waiting} jobs waiting); try again later")
+            self._record(job)  # before the worker can see it, so "queued" never overwrites "done"
             self._waiting.append(job)
             self._arrived.notify()
             self._jobs[job.id] = job
             self._forget_old()
         return job
+
+    def _forget_record(self, job_id: str) -> None:
+        if self.journal is not None:
+            (self.journal / f"{job_id}.json").unlink(missing_ok=True)
 
     def get(self, job_id: str) -> Job | None:
         """The job with this id (running, or finished now or before a restart), or None."""
@@ -118,11 +125,16 @@ class JobQueue:
             return None
         path = self.journal / f"{job_id}.json"
         try:
-            record = json.loads(path.read_text()) if path.is_file() and not path.is_symlink() else None
-            return None if record is None else Job(**{key: record[key] for key in _RECORDED})
+            record = read_json(path, 64 * 1024) if path.is_file() and not path.is_symlink() else None
+            if record is None:
+                return None
+            job = Job(**{key: record[key] for key in _RECORDED})  # type: ignore[index]
         except (OSError, ValueError, KeyError, TypeError):
             logger.warning("studio: job record %s cannot be read", path.name)
             return None
+        if job.state in ("queued", "running"):  # not in this process: the server stopped before it finished
+            job.state, job.error = "failed", LOST_IN_RESTART
+        return job
 
     def _record(self, job: Job) -> None:
         if self.journal is None:
