@@ -11,7 +11,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from keytween.errors import InputError
-from keytween.files import atomic_write_text, publish_folder
 
 if TYPE_CHECKING:  # annotations only: checking an output folder needs no torch (the studio checks it before listening)
     from keytween.motion import Keyframes, Motion
@@ -207,6 +206,8 @@ def write_results(
     misses: per sample, the solve's KeyframeMiss list (keyframe joints the skeleton cannot meet).
     Everything is written into a staging folder beside `folder`, report.json last, and renamed into place:
     a failure part-way (a full disk) leaves an earlier output as it was and nothing partial."""
+    from keytween.files import atomic_write_text, publish_folder
+
     target, folder = folder, staging_folder(folder)
     try:
         report = _write_samples(folder, motions, keyframes, extra, video, bvh_units, bvh_joint_positions, misses)
