@@ -265,19 +265,20 @@ def run(args: argparse.Namespace, log: Callable[[str], None] = print) -> dict:
             continue
         skeleton = Skeleton.default()
         keyframes = keyframes_of(kind, skeleton)
-        warnings = check_keys(keyframes, choose_skeleton(keyframes), fps, args.length, kind.text)
+        warnings = check_keys(keyframes, choose_skeleton(keyframes), fps, args.length, kind.text, args.policy)
         warned = sorted({w.kind for w in warnings})
         for seed in range(args.seeds):
             key = f"{kind.name}/{seed}"
             if args.solve_only:
                 raw, contacts = cache[f"{key}/joints"], cache[f"{key}/contacts"]
                 solved = solve(raw.astype(np.float64), fps, choose_skeleton(keyframes), keyframes, contacts,
-                               SolveConfig.for_generation(), jump=asks_for_jump(kind.text))  # fmt: skip
+                               SolveConfig.for_generation(plausible_keys=args.policy),
+                               jump=asks_for_jump(kind.text))  # fmt: skip
                 joints, misses = solved.joints[0], solved.misses[0]
             else:
                 result = generator.generate(
                     kind.text, keyframes, length=args.length, num_samples=1, seed=seed,
-                    skeleton_solve=SolveConfig.for_generation(),
+                    skeleton_solve=SolveConfig.for_generation(plausible_keys=args.policy),
                 )  # fmt: skip
                 joints, misses = result.motions[0].joints, result.info.misses[0]
                 cache[f"{key}/joints"], cache[f"{key}/contacts"] = generator.raw
@@ -333,6 +334,8 @@ def summarise(results: list[dict]) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--no-policy", dest="policy", action="store_false",
+                        help="solve without the policy for implausible keys (SolveConfig.plausible_keys)")  # fmt: skip
     parser.add_argument("--length", type=int, default=120)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--model", help="model folder (default: the shipped model)")

@@ -14,7 +14,7 @@ from keytween.motion import Keyframes, Motion
 from keytween.pipeline import MotionGenerator, merge_keyframes
 from keytween.refinement import Constraints, Placement, refine_trajectory
 from keytween.sampling import PRESETS, SamplingConfig
-from keytween.skeleton import JOINT_NAMES, NUM_JOINTS
+from keytween.skeleton import NUM_JOINTS
 
 LENGTH = 48
 
@@ -82,21 +82,10 @@ def test_keyframes_are_met_exactly(generator, source, data, seed, mode):
         seed=seed,
         sampling=SamplingConfig(steps=4, refinement=mode),
     )
-    # Keys no grounded body meets (the offset lifts the body into the air or sinks a toe under the floor)
-    # are missed by the policy for implausible keys, the same in both samples; every other key is exact.
-    from keytween.solve import choose_skeleton
-    from keytween.solve.plausible import plausible_keys
-
-    moves = plausible_keys(keyframes, choose_skeleton(keyframes), generator.fps).moves
-    met = keyframes.joint_mask.copy()
-    for move in moves:
-        met[list(keyframes.frames).index(move.frame), move.joint] = False
-    exact = Keyframes(keyframes.frames, keyframes.positions, met, keyframes.facing, keyframes.facing_mask)
-    for motion, misses in zip(result.motions, result.info.misses, strict=True):
+    # Every key is met exactly: generation's solve moves no key (SolveConfig.plausible_keys is off).
+    for motion in result.motions:
         assert motion.joints.shape == (LENGTH, NUM_JOINTS, 3)
-        assert max_keyframe_error(motion.joints, exact) < 1e-4
-        missed = {(miss.frame, miss.joint) for miss in misses if miss.reason}
-        assert missed == {(move.frame, JOINT_NAMES[move.joint]) for move in moves if move.distance > 1e-4}
+        assert max_keyframe_error(motion.joints, keyframes) < 1e-4
 
 
 @pytest.mark.slow

@@ -280,7 +280,7 @@ def test_the_policy_misses_the_lower_ranked_key_of_each_conflict_and_keeps_the_r
     again = plausible_keys(keyframes, SKELETON, FPS)
     assert np.array_equal(plan.keyframes.positions, again.keyframes.positions) and plan.moves == again.moves
     moved = {(m.frame, m.joint) for m in plan.moves}
-    warnings = check_keys(keyframes, SKELETON, FPS, int(keyframes.frames.max()) + 1)
+    warnings = check_keys(keyframes, SKELETON, FPS, int(keyframes.frames.max()) + 1, policy=True)
     named = set()
     for warning in warnings:
         pair = {(warning.frame, JOINT_INDEX[warning.joint]), (warning.other_frame, JOINT_INDEX[warning.other_joint])}
@@ -328,12 +328,12 @@ def test_each_kind_of_implausible_key_is_moved_to_where_a_grounded_body_meets_it
         # Left: at most a key on the balls of the feet (the check says tiptoe from its flat-footed reach).
         left = check_keyframes(plan.keyframes, SKELETON, FPS)
         assert all(w.kind == "height" and w.value <= w.limit + TIPTOE + 1e-9 for w in left), kind
-        (warning,) = [w for w in check_keys(keyframes, SKELETON, FPS) if w.kind == kind]
+        (warning,) = [w for w in check_keys(keyframes, SKELETON, FPS, policy=True) if w.kind == kind]
         assert (warning.missed_joint, warning.missed_frame) == (joint, frame)
         assert f"{joint} at frame {frame} is missed by {100 * move.distance:.1f} cm" in warning.message
     jumping = cases["height"][0]
     assert plausible_keys(jumping, SKELETON, FPS, jump=True).moves == ()
-    (warning,) = check_keys(jumping, SKELETON, FPS, text="a person jumps up")
+    (warning,) = check_keys(jumping, SKELETON, FPS, text="a person jumps up", policy=True)
     assert warning.missed_joint is None and "kept: the prompt asks for a jump" in warning.message
     (warning,) = check_keys(jumping, SKELETON, FPS, text="a person jumps up", policy=False)
     assert warning.missed_joint is None and "missed" not in warning.message
@@ -348,6 +348,6 @@ def test_a_pelvis_and_a_wrist_out_of_each_others_reach_miss_the_wrist_whatever_t
     for keyframes, frame in ((wrist_first, 10), (pelvis_first, 11)):
         (move,) = plausible_keys(keyframes, SKELETON, FPS).moves
         assert (move.joint, move.frame) == (JOINT_INDEX["right_wrist"], frame)
-        (warning,) = check_keys(keyframes, SKELETON, FPS)
+        (warning,) = check_keys(keyframes, SKELETON, FPS, policy=True)
         assert {warning.joint, warning.other_joint} == {"pelvis", "right_wrist"}
         assert warning.missed_joint == "right_wrist" and "the key kept: pelvis" in warning.message

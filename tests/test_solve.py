@@ -559,7 +559,7 @@ def test_a_pelvis_keyed_above_straight_legs_is_warned_about_and_stands_the_feet_
     clip = np.repeat(skeleton.rest_pose()[None], 40, axis=0)
     clip[..., 1] += standing - 0.03
     two = Keyframes([0, 20], positions[:2], mask[:2])
-    result = solve(clip, FPS, skeleton, two, None, SolveConfig.for_generation())
+    result = solve(clip, FPS, skeleton, two, None, SolveConfig.for_generation(plausible_keys=True))
     assert (result.joints[20, [7, 8], 1] > ankle_over_toe(skeleton) + 0.005).all()  # both heels up
     assert abs(result.joints[20, 0, 1] - (standing + 0.03)) < 1e-4
     assert high_pelvis_keys(None, skeleton) == [] and high_pelvis_keys(two, Skeleton.from_joints(clip * 1.1)) == []
@@ -580,7 +580,9 @@ def test_a_foot_keyed_on_the_floor_is_reached_without_a_pop(walk, frame):
     positions[0, 10] = toe
     mask = np.zeros((1, NUM_JOINTS), bool)
     mask[0, 10] = True
-    result = solve(clip, FPS, skeleton, Keyframes([frame], positions, mask), None, SolveConfig.for_generation())
+    result = solve(
+        clip, FPS, skeleton, Keyframes([frame], positions, mask), None, SolveConfig.for_generation(plausible_keys=True)
+    )
     path = result.joints[:, 10]
     assert np.linalg.norm(path[frame] - toe) < 1e-4
     near = {0: (0, 1, 2), len(path) - 1: (-1, -2, -3)}.get(frame, (frame - 1, frame, frame + 1))
@@ -636,12 +638,12 @@ def test_an_implausible_key_is_missed_the_same_way_in_every_sample_and_the_rest_
     (move,) = plausible_keys(keyframes, skeleton, FPS).moves
     assert (move.joint, move.frame, move.kind) == (joint, frame, kind)
     # Every warning about it (a teleport is too fast and out of reach of the other keys) names that key.
-    warned = [w for w in check_keys(keyframes, skeleton, FPS, len(clean)) if w.missed_joint is not None]
+    warned = [w for w in check_keys(keyframes, skeleton, FPS, len(clean), policy=True) if w.missed_joint is not None]
     assert warned and {(w.missed_joint, w.missed_frame) for w in warned} == {(JOINT_NAMES[joint], frame)}
     warning = warned[0]
 
     noisy = np.stack([clean + np.random.default_rng(seed + k).normal(0, 0.03, clean.shape) for k in range(3)])
-    result = solve(noisy, FPS, skeleton, keyframes, config=SolveConfig.for_generation())
+    result = solve(noisy, FPS, skeleton, keyframes, config=SolveConfig.for_generation(plausible_keys=True))
     reachable = mask.copy()
     reachable[order.index(frame), joint] = False
     met = Keyframes(np.array(order), positions, reachable)

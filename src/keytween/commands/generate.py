@@ -64,7 +64,7 @@ def add_sampling_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def check_keys(
-    args: argparse.Namespace, keyframes, skeleton, fps: float, length: int | None, text=None, policy=True
+    args: argparse.Namespace, keyframes, skeleton, fps: float, length: int | None, text=None, policy=None
 ) -> list:
     """The plausibility check of the keys (keytween.plausibility.check_keyframes, with the key the solve
     misses: keytween.solve.plausible.check_keys), before any sampling:

@@ -44,16 +44,18 @@ class SolveConfig:
     # lie a little off y = 0).
     ground: bool = False
     # Meet implausible keys (keytween.plausibility) where a grounded body at human speed meets them, the
-    # lower-ranked of two conflicting keys missed (keytween.solve.plausible). Generation only: an edit or
-    # a cleanup keeps its source's keys; off, every key is met as closely as the bones allow.
+    # lower-ranked of two conflicting keys missed (keytween.solve.plausible). Off by default, in generation
+    # too: moving some keys of a partial key set can leave the others a set no skeleton meets, so a
+    # plausible key is then missed (tests/test_pipeline.py's exactness property finds such sets); off, every
+    # key is met as closely as the bones allow and each implausible one is warned about.
     plausible_keys: bool = False
 
     @classmethod
     def for_generation(cls, **changes) -> SolveConfig:
         """The settings generation solves with: these defaults, the route, the re-timed swings, the
-        skating toes planted, hovering feet grounded and implausible keys met by a grounded body."""
+        skating toes planted and hovering feet grounded."""
         settings = {"route_gap": GENERATION_ROUTE_GAP, "swing": True, "slides": True, "ground": True}
-        return cls(**{**settings, "plausible_keys": True, **changes})
+        return cls(**{**settings, **changes})
 
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():

@@ -62,7 +62,7 @@ from keytween.plausibility import (
     height_bounds,
     rigid_pairs,
 )
-from keytween.skeleton import JOINT_NAMES, NUM_JOINTS, Skeleton
+from keytween.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, Skeleton
 
 # Rank of each joint's keys (lower: kept): pelvis, feet, hands, the rest.
 PRIORITY: tuple[int, ...] = tuple(
@@ -149,13 +149,17 @@ def check_keys(
     fps: float,
     length: int | None = None,
     text: str | list[str] | None = None,
-    policy: bool = True,
+    policy: bool | None = None,
 ) -> list[KeyWarning]:
     """keytween.plausibility.check_keyframes' warnings (the same in the CLI, report.json, the studio's API
     and its page), each saying which key generation's solve misses and by how much, one more for each key
     it moves that no warning names. text: the prompt(s); keys above a standing body's reach are kept when
     every prompt asks for a jump. policy False: the warnings alone (an edit's solve meets the keys as
-    closely as the bones allow)."""
+    closely as the bones allow); None: as generation's solve does (SolveConfig.for_generation)."""
+    if policy is None:
+        from keytween.solve.config import SolveConfig
+
+        policy = SolveConfig.for_generation().plausible_keys
     warnings = check_keyframes(keyframes, skeleton, fps, length)
     if not warnings or not policy:
         return warnings
@@ -325,6 +329,32 @@ class _Geometry:
         for ankle in ANKLES:
             self.lowest[ankle] = FLOOR + float(rest[ankle, 1] - rest[:, 1].min())
         self.speeds = np.array([HUMAN_LIMITS[GROUP_OF[j]].speed for j in range(NUM_JOINTS)])
+        self.bones = np.linalg.norm(np.asarray(skeleton.offsets, np.float64), axis=-1)  # joint to its parent
+
+
+def _keep_bone(positions, mask, row, joint: int, geometry: _Geometry) -> None:
+    """A key moved to a new height whose bone neighbour (its parent, else a child) is keyed too: put it back
+    at its bone's length from that neighbour, at the new height where the bone reaches it (its direction
+    across kept), else as near to it as the bone allows. Moving it alone would leave a bone no skeleton
+    has, and the solve would miss the neighbour instead."""
+    children = [c for c in range(NUM_JOINTS) if PARENTS[c] == joint and mask[row, c]]
+    parent = PARENTS[joint]
+    if parent >= 0 and mask[row, parent]:
+        anchor, length = positions[row, parent], geometry.bones[joint]
+    elif children:
+        anchor, length = positions[row, children[0]], geometry.bones[children[0]]
+    else:
+        return
+    point = positions[row, joint]
+    rise = point[1] - anchor[1]
+    across = np.array([point[0] - anchor[0], 0.0, point[2] - anchor[2]])
+    if abs(rise) <= length:
+        norm = np.linalg.norm(across)
+        direction = across / norm if norm > 1e-9 else np.array([0.0, 0.0, 1.0])
+        positions[row, joint] = anchor + direction * math.sqrt(length**2 - rise**2) + np.array([0.0, rise, 0.0])
+    else:
+        offset = point - anchor
+        positions[row, joint] = anchor + offset / max(np.linalg.norm(offset), 1e-9) * length
 
 
 def _note(why: dict, frame, joint, kind: str, figures: tuple[float, float], other=None, other_frame=None) -> None:
@@ -356,6 +386,7 @@ def _bounds(positions, mask, row, geometry: _Geometry, jump: bool, why: dict, fr
             _note(why, frame, joint, "height", (y, geometry.ceiling[joint]))
         if y < FLOOR - FLOOR_SLACK:
             positions[row, joint, 1] = geometry.lowest[joint]
+            _keep_bone(positions, mask, row, joint, geometry)
             _note(why, frame, joint, "floor", (y, FLOOR))
 
 
