@@ -85,7 +85,7 @@ CASES = [
     (["convert", "good.npz", "/proc/keytween/OUT.bvh"], "cannot be written"),
     (["convert", "million_frames.bvh", "OUT.npz"], "the limit is 100,000"),
     (["convert", "good.npz", "afile/OUT.bvh"], "is a file, not a folder"),
-    ([*GENERATE, "--keyframes", "frame_1e30.json", "--out", "OUT"], "limit of 100,000 frames"),
+    ([*GENERATE, "--keyframes", "frame_1e30.json", "--out", "OUT"], "maximum of 100000"),
     ([*GENERATE, "--keyframes", "nested.json", "--out", "OUT"], "nested 100,000 deep; the limit is 64"),
     ([*GENERATE, "--length", "40", "--seed", str(2**70), "--out", "OUT"], "--seed must be"),
     ([*GENERATE, "--length", "-1", "--out", "OUT"], "--length must be at least 2"),
