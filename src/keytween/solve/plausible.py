@@ -1,3 +1,4 @@
+# Long: one entry (plausible_keys) and its small rules (height, floor, reach, speed) that share the keys they move.
 """The policy for implausible keys: which key is missed, where it is moved, and why (one entry point,
 plausible_keys).
 
