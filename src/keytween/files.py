@@ -205,6 +205,17 @@ def temp_writer_pid(temp: Path) -> int:
     return int(parts[-3]) if len(parts) >= 3 and parts[-3].isdigit() else -1
 
 
+def writer_running(pid: int) -> bool:
+    """Whether the process of a temp_path's writer still runs (one of another user's counts as running)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
 def atomic_write(path: str | Path, write: Callable[[Path], object], fsync: bool = False) -> Path:
     """Write a file by `write(temporary path)`, then rename it into place, so a reader sees the old file or
     the whole new one, never a part. fsync: flush it to the disk before the rename. The temporary file is

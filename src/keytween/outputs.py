@@ -119,26 +119,16 @@ def staging_folder(folder: Path) -> Path:
 
 def remove_stale_staging(folder: Path) -> None:
     """Remove the staging folders of `folder` whose writer is no longer running (killed part-way)."""
-    from keytween.files import temp_files, temp_writer_pid
+    from keytween.files import temp_files, temp_writer_pid, writer_running
 
     for staged in temp_files(folder.absolute()):
         pid = temp_writer_pid(staged)
-        if pid == os.getpid() or (pid > 0 and _running(pid)):
+        if pid == os.getpid() or (pid > 0 and writer_running(pid)):
             continue
         if staged.is_dir() and not staged.is_symlink():
             shutil.rmtree(staged, ignore_errors=True)
         else:
             staged.unlink(missing_ok=True)
-
-
-def _running(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 def motion_report(motion: Motion, keyframes: Keyframes | None) -> dict:

@@ -37,7 +37,7 @@ from keytween.data.procedural import (
 )
 from keytween.errors import InputError
 from keytween.features import RIC, ROOT_Y, VEL, canonicalize, features_to_joints, joints_to_features
-from keytween.files import atomic_write, cache_dir, temp_files, temp_writer_pid
+from keytween.files import atomic_write, cache_dir, temp_files, temp_writer_pid, writer_running
 from keytween.parallel import parallel_map
 
 logger = logging.getLogger(__name__)
@@ -203,23 +203,13 @@ def cache_path(num_clips: int = DEFAULT_CLIPS, seed: int = 0) -> Path:
     return cache_dir() / f"corpus-v{CORPUS_VERSION}-seed{seed}-n{num_clips}.npz"
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 def clean_stale_temps(path: Path) -> list[Path]:
     """Remove temp files left next to a cache file by interrupted builds; returns the removed paths."""
     removed = []
     for temp in temp_files(path):
         pid = temp_writer_pid(temp)
         try:
-            stale = pid <= 0 or not _alive(pid) or time.time() - temp.stat().st_mtime > STALE_TEMP_SECONDS
+            stale = pid <= 0 or not writer_running(pid) or time.time() - temp.stat().st_mtime > STALE_TEMP_SECONDS
             if stale:
                 temp.unlink()
                 removed.append(temp)
