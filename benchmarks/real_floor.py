@@ -34,15 +34,9 @@ def split_error(joints: np.ndarray, real: np.ndarray, frames: np.ndarray) -> tup
 
 def solved(joints: np.ndarray, keyframes, fps: float, config) -> np.ndarray:
     """The world joints of the skeleton solve of `joints` (frames, 22, 3) on the keys' skeleton."""
-    import torch
-
-    from keytween.skeleton import forward_kinematics
     from keytween.solve import choose_skeleton, solve
 
-    skeleton = choose_skeleton(keyframes)
-    result = solve(joints[None], fps, skeleton, keyframes, None, config)
-    offsets = torch.as_tensor(np.array(skeleton.offsets))
-    return forward_kinematics(torch.as_tensor(result.rotations[0]), torch.as_tensor(result.root[0]), offsets).numpy()
+    return solve(joints[None], fps, choose_skeleton(keyframes), keyframes, None, config).joints[0]
 
 
 def mean_of_samples(generator, text: str, keyframes, length: int, seed: int, count: int) -> np.ndarray:

@@ -425,10 +425,8 @@ class Trainer:
     def position_error(self, predicted: torch.Tensor, target: torch.Tensor, frame_mask: torch.Tensor) -> torch.Tensor:
         """Mean squared distance (m²) between the world joints of normalized features x̂0 and x0 (batch,
         frames, 263), over the frames of frame_mask (batch, frames)."""
-        mean = torch.as_tensor(self.normalizer.mean, device=predicted.device)
-        std = torch.as_tensor(self.normalizer.std, device=predicted.device)
-        joints = features_to_joints(predicted * std + mean, "absolute")
-        real = features_to_joints(target * std + mean, "absolute")
+        joints = features_to_joints(self.normalizer.denormalize(predicted), "absolute")
+        real = features_to_joints(self.normalizer.denormalize(target), "absolute")
         squared = ((joints - real) ** 2).sum(-1).mean(-1)  # (batch, frames)
         weights = frame_mask.float()
         return (squared * weights).sum() / weights.sum().clamp(min=1)
