@@ -163,3 +163,33 @@ def test_the_queue_starts_jobs_in_order_bounds_the_shared_rows_and_runs_other_wo
     assert dict((s[0], s[2]) for s in started)["d"] == 1  # the edit ran alone
     assert dict((s[0], s[2]) for s in started)["e"] == 1
     queue.close()
+
+
+def test_a_job_seen_finished_is_already_in_the_journal(tmp_path):
+    """A client that has seen a job finish must find it so after a crash the moment after: the journal is
+    written before the job's state changes, for results and for failures."""
+    import json
+    import time
+
+    from keytween.errors import InputError
+
+    queue = JobQueue(max_waiting=64, journal=tmp_path)
+
+    def refused(report):
+        raise InputError("no such clip")
+
+    try:
+        for index in range(40):
+            job = queue.submit("generate", (lambda report, i=index: f"r{i}") if index % 2 else refused, rows=1)
+            deadline = time.monotonic() + 10
+            while job.state not in ("done", "failed"):  # the poller's view, without wait()
+                assert time.monotonic() < deadline
+            recorded = json.loads((tmp_path / f"{job.id}.json").read_text())
+            assert (recorded["state"], recorded["result_id"], recorded["error"]) == (
+                job.state,
+                job.result_id,
+                job.error,
+            )
+            assert recorded["state"] == ("done" if index % 2 else "failed")
+    finally:
+        queue.close()

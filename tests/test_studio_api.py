@@ -893,3 +893,34 @@ def test_pose_reach_previews_follow_a_drag_and_the_release_is_exact(client):
     np.testing.assert_allclose(reached[foot], pose[foot], atol=1e-4)
     # The release does not depend on the previews: the same as a full solve asked for at once.
     np.testing.assert_allclose(reached, reach(pose, {"left_wrist": target, **held}).joints, atol=1e-5)
+
+
+def test_pruning_while_other_jobs_write_their_results_never_fails(tmp_path):
+    """Jobs finishing together each prune (to make room) while the others write: files appear and vanish
+    under the walk. Every prune must count what is there and not fail on what has just gone."""
+    from keytween.studio.store import ResultStore
+
+    store = ResultStore(tmp_path)
+    motion = Motion(walking_clip(frames=20), 20.0)
+    stop = threading.Event()
+    errors: list[BaseException] = []
+
+    def write_results() -> None:
+        try:
+            while not stop.is_set():
+                store.save("generate", [motion], Keyframes.empty(), "", {})
+        except BaseException as error:  # noqa: BLE001 - reported below
+            errors.append(error)
+
+    writers = [threading.Thread(target=write_results) for _ in range(2)]
+    for writer in writers:
+        writer.start()
+    try:
+        deadline = time.monotonic() + 3
+        while time.monotonic() < deadline:
+            store.prune(max_bytes=0, max_age_days=0)  # deletes every finished result: the most churn
+    finally:
+        stop.set()
+        for writer in writers:
+            writer.join(10)
+    assert not errors, errors

@@ -123,7 +123,10 @@ def studio_process(model, results, port: int, queue: int):
         "--queue",
         str(queue),
     ]
-    process = subprocess.Popen(command, env=environment, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    # Its output goes to a file (a pipe no one reads would fill and stall the server): read it on failure.
+    log = Path(results) / f"studio-{port}.log"
+    with log.open("w") as output:
+        process = subprocess.Popen(command, env=environment, stdout=output, stderr=subprocess.STDOUT, text=True)
     url = f"http://127.0.0.1:{port}"
     try:
         deadline = time.monotonic() + 60
@@ -131,7 +134,7 @@ def studio_process(model, results, port: int, queue: int):
             with contextlib.suppress(OSError):  # refused until it listens
                 if fetch(f"{url}/api/jobs/{'0' * 32}", timeout=2)[0] == 404:
                     break
-            assert process.poll() is None, process.stdout.read()
+            assert process.poll() is None, log.read_text()[-4000:]
             assert time.monotonic() < deadline, "the studio did not start"
             time.sleep(0.2)
         yield url
@@ -165,7 +168,8 @@ def test_twenty_concurrent_jobs_survive_a_crash_and_restart(tiny_model, tmp_path
                 if job["state"] in ("done", "failed"):
                     finished[job_id] = job
             time.sleep(0.1)
-        assert all(job["state"] == "done" for job in finished.values()), finished
+        failed = [job["error"] for job in finished.values() if job["state"] != "done"]
+        assert not failed, failed
     # The server was killed (SIGKILL: nothing flushed on the way out); a new one serves the same folder.
     with studio_process(tiny_model, tmp_path, free_port(), queue=20) as url:
         for job_id, job in finished.items():

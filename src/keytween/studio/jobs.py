@@ -208,18 +208,23 @@ class JobQueue:
         def report(fraction: float, job: Job = job) -> None:
             job.progress = min(1.0, max(job.progress, float(fraction)))
 
+        result_id, state, error = None, "failed", "internal error: the job was interrupted"
         try:
             assert job.work is not None
-            job.result_id = job.work(report)
-            job.progress = 1.0
-            job.state = "done"
-        except InputError as error:
-            job.error, job.state = str(error), "failed"
-        except Exception as error:  # a job's failure must never stop the worker
+            result_id = job.work(report)
+            state, error = "done", None
+        except InputError as failure:
+            state, error = "failed", str(failure)
+        except Exception as failure:  # a job's failure must never stop the worker
             logger.exception("studio job %s failed", job.id)
-            job.error, job.state = f"internal error: {type(error).__name__}: {error}", "failed"
+            state, error = "failed", f"internal error: {type(failure).__name__}: {failure}"
         finally:
             job.work = None
-            self._record(job)
+            # The journal first, then the job clients poll: a client that has seen "done" finds it recorded,
+            # even when the server is killed the moment after.
+            progress = 1.0 if state == "done" else job.progress
+            finished = Job(job.id, job.kind, state, progress, error, result_id, job.created)
+            self._record(finished)
+            job.result_id, job.error, job.progress, job.state = result_id, error, finished.progress, state
             with self._finished:
                 self._finished.notify_all()

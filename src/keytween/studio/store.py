@@ -117,6 +117,8 @@ class ResultStore:
         self.root = Path(root).resolve()
         self.root.mkdir(parents=True, exist_ok=True)
         self._make_lock = threading.Lock()
+        self._prune_lock = threading.Lock()
+        self._writing: set[str] = set()  # results being written now: pruning leaves them alone
         self.room: Callable[[int], None] = lambda needed: None  # raises DiskFull when `needed` bytes do not fit
 
     def folder(self, result_id: str) -> Path:
@@ -173,12 +175,20 @@ class ResultStore:
         result_id = uuid.uuid4().hex
         folder = self.root / result_id
         self.room(sum(3 * motion.joints.nbytes for motion in motions) + 256 * 1024)  # npz, report, BVH later
-        folder.mkdir()
+        with self._prune_lock:
+            self._writing.add(result_id)
+            folder.mkdir()
         written: dict = {}
-        stored(
-            lambda: written.update(id=self._write(folder, result_id, kind, motions, keyframes, text, extra, misses)),
-            lambda: shutil.rmtree(folder, ignore_errors=True),
-        )
+        try:
+            stored(
+                lambda: written.update(
+                    id=self._write(folder, result_id, kind, motions, keyframes, text, extra, misses)
+                ),
+                lambda: shutil.rmtree(folder, ignore_errors=True),
+            )
+        finally:
+            with self._prune_lock:
+                self._writing.discard(result_id)
         return written["id"]
 
     def _write(
@@ -267,20 +277,28 @@ class ResultStore:
     def prune(self, max_bytes: int, max_age_days: float) -> int:
         """Delete results, uploads and job records older than max_age_days (0: none), then the oldest results
         and uploads while they hold more than max_bytes together; return how many were deleted."""
+        with self._prune_lock:  # jobs finishing together each make room: one at a time
+            return self._prune(max_bytes, max_age_days)
+
+    def _prune(self, max_bytes: int, max_age_days: float) -> int:
+        # Other threads write results meanwhile: a file or folder may vanish between listing and reading it.
         entries = []  # (modified, bytes, paths) of each result folder, upload and job record
+        writing = 0  # bytes of the results being written: counted against the quota, never deleted
         for path in self.root.iterdir():
-            if RESULT_ID.fullmatch(path.name) and path.is_dir() and not path.is_symlink():
-                entries.append((path.stat().st_mtime, _size(path), [path]))
+            if path.name in self._writing:
+                writing += _size(path)
+            elif RESULT_ID.fullmatch(path.name) and path.is_dir() and not path.is_symlink():
+                entries.append((_modified(path), _size(path), [path]))
         uploads = self.root / "uploads"
         for meta in uploads.glob("u*.json") if uploads.is_dir() else []:
             pair = [meta, meta.with_suffix(".npz")]
-            entries.append((meta.stat().st_mtime, sum(_size(p) for p in pair), pair))
+            entries.append((_modified(meta), sum(_size(p) for p in pair), pair))
         jobs = self.root / "jobs"
-        records = [(p.stat().st_mtime, 0, [p]) for p in jobs.glob("*.json")] if jobs.is_dir() else []
+        records = [(_modified(p), 0, [p]) for p in jobs.glob("*.json")] if jobs.is_dir() else []
         cutoff = time.time() - max_age_days * 86400 if max_age_days > 0 else -math.inf
         doomed = [entry for entry in entries + records if entry[0] < cutoff]
         kept = sorted((entry for entry in entries if entry[0] >= cutoff), key=lambda entry: entry[0])
-        total = sum(entry[1] for entry in kept)
+        total = writing + sum(entry[1] for entry in kept)
         while kept and total > max_bytes:
             total -= kept[0][1]
             doomed.append(kept.pop(0))
@@ -300,13 +318,28 @@ def _plain_file(path: Path) -> bool:
     return path.is_file() and not path.is_symlink()
 
 
+def _modified(path: Path) -> float:
+    """When a file or folder was last modified; now, when it has just been removed (nothing to delete)."""
+    try:
+        return path.lstat().st_mtime
+    except FileNotFoundError:
+        return time.time()
+
+
 def _size(path: Path) -> int:
-    """Bytes of a file, or of the files in a folder (links not followed)."""
+    """Bytes of a file, or of the files in a folder (links not followed; a file removed meanwhile counts 0)."""
     if path.is_symlink() or not path.exists():
         return 0
-    if path.is_file():
-        return path.stat().st_size
-    return sum(os.lstat(os.path.join(folder, name)).st_size for folder, _, names in os.walk(path) for name in names)
+    if not path.is_dir():
+        return _bytes(str(path))
+    return sum(_bytes(os.path.join(folder, name)) for folder, _, names in os.walk(path) for name in names)
+
+
+def _bytes(path: str) -> int:
+    try:
+        return os.lstat(path).st_size
+    except FileNotFoundError:
+        return 0
 
 
 @dataclass(frozen=True)
