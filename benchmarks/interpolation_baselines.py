@@ -14,8 +14,9 @@ from __future__ import annotations
 import argparse
 
 from keytween.data.sources import load_source
-from keytween.evaluation.methods import linear_interpolation, slerp_interpolation
+from keytween.evaluation.methods import linear_interpolation
 from keytween.evaluation.real import RealConfig, all_windows, measure, paired_difference, real_keyframes
+from keytween.interpolation import slerp_interpolation
 
 
 def main() -> None:

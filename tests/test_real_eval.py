@@ -19,7 +19,7 @@ from keytween.bvh import save_bvh
 from keytween.data import Caption, MotionItem
 from keytween.data.humanml3d import FEATURE_DIR, TEXT_DIR
 from keytween.errors import InputError
-from keytween.evaluation.methods import linear_interpolation, slerp_interpolation
+from keytween.evaluation.methods import linear_interpolation
 from keytween.evaluation.real import (
     RealClip,
     RealConfig,
@@ -34,6 +34,7 @@ from keytween.evaluation.real import (
     windows,
 )
 from keytween.features import canonicalize, features_to_joints, joints_to_features
+from keytween.interpolation import slerp_interpolation
 from keytween.motion import Keyframes, Motion
 from keytween.skeleton import REST_OFFSETS_LIST, forward_kinematics, inverse_kinematics, standing_height
 

@@ -102,7 +102,13 @@ def solve_report(info, skeleton) -> dict:
     if info.solve is None:
         return {"skeleton_solve": None}
     shape = {"leg_length_m": round(skeleton.leg_length(), 4), "height_m": round(skeleton.height(), 4)}
-    return {"skeleton_solve": asdict(info.solve), "solve_seconds": round(info.solve_seconds, 3), "skeleton": shape}
+    return {
+        "skeleton_solve": asdict(info.solve),
+        "solve_seconds": round(info.solve_seconds, 3),
+        "skeleton": shape,
+        # Per sample, the interpolation floor's check (keytween.pipeline.floor); empty where it did not run.
+        "interpolation_floor": [check.to_dict() for check in info.floor],
+    }
 
 
 def sampling_config(args: argparse.Namespace) -> SamplingConfig:
@@ -135,6 +141,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     add_option(parser, GenerateSettings, "length")
     add_option(parser, GenerateSettings, "samples")
     add_option(parser, GenerateSettings, "seed")
+    add_option(parser, GenerateSettings, "interpolation_floor")
     parser.add_argument(
         "--preset",
         choices=tuple(PRESETS),
@@ -304,6 +311,7 @@ def run(args: argparse.Namespace) -> int:
             progress=update,
             skeleton=skeleton,
             skeleton_solve=solve_config,
+            interpolation_floor=args.interpolation_floor,
         )
     finally:
         if bar is not None:
@@ -338,6 +346,9 @@ def run(args: argparse.Namespace) -> int:
         plot_refinements(folder, info, keyframes, generator.fps)
     for sample in report["samples"]:
         print(sample_line(sample))
+    for number, check in enumerate(info.floor):
+        if check.chosen == "interpolation":
+            print(f"interpolation floor: {check.describe(number)}")
     print_warnings(report)
     print(f"wrote {folder} in {info.seconds:.2f} s of generation")
     return 0

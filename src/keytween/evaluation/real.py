@@ -25,7 +25,7 @@ Keys: frames 0, 40, 80, ... and the last of each window (20 fps), in two setting
 Rows: the real window; linear interpolation of the same keys (keytween.evaluation.methods.linear_interpolation);
 Interp, the field's interpolation baseline (LaFAN1's: spherical interpolation of the local joint
 rotations between full-pose keys, linear root, posed by forward kinematics;
-keytween.evaluation.methods.slerp_interpolation), which needs full poses and so has no values ("–")
+keytween.interpolation.slerp_interpolation), which needs full poses and so has no values ("–")
 with partial keys; and each model given, with the window's caption (window_caption), one seed per
 window and the skeleton solve on. Every row sees the same windows, keys, captions and seeds. Measures:
 
@@ -61,9 +61,10 @@ from keytween.data import MotionItem
 from keytween.data.label_captions import name_labels
 from keytween.defaults import DEFAULT_SPACING, DEFAULT_STEPS, GENERATE_GUIDANCE
 from keytween.errors import InputError
-from keytween.evaluation.methods import linear_interpolation, slerp_interpolation
+from keytween.evaluation.methods import linear_interpolation
 from keytween.evaluation.scoring import summarize
 from keytween.features import canonicalize, features_to_joints
+from keytween.interpolation import slerp_interpolation
 from keytween.metrics import feet_off_floor, foot_glide, jitter, max_keyframe_error
 from keytween.motion import Keyframes
 from keytween.sampling import TIMESTEP_SPACINGS, SamplingConfig

@@ -24,11 +24,13 @@ from keytween.defaults import PRECISIONS
 from keytween.diffusion import NoiseSchedule
 from keytween.errors import InputError
 from keytween.features import CONTACT, FEATURE_DIM, features_to_joints
+from keytween.interpolation import slerp_interpolation
 from keytween.limits import MAX_SAMPLES
 from keytween.model import ConditionEncoding, Conditions
 from keytween.motion import Keyframes, Motion
 from keytween.pipeline.batch import leave_network, shared_call
 from keytween.pipeline.editing import EditingMixin, merge_keyframes, source_values
+from keytween.pipeline.floor import FLOOR_SOLVE, FloorCheck, held_out, pose_error_cm
 from keytween.pipeline.results import GenerationInfo, GenerationResult, Progress, TrajectoryRefinement
 from keytween.refinement import Constraints, Placement, gradient_guidance, refine_trajectory, spread_corrections
 from keytween.sampling import RefinementMode, SamplingConfig
@@ -253,6 +255,7 @@ class MotionGenerator(EditingMixin):
         progress: Progress | None = None,
         skeleton: Skeleton | None = None,
         skeleton_solve: SolveConfig | None = SolveConfig.for_generation(),
+        interpolation_floor: bool = True,
     ) -> GenerationResult:
         """Motions following the text and meeting every keyframe, one per sample (or per text given), and
         how they were made. sampling: steps, guidance, refinement mode, falloff... (default SamplingConfig();
@@ -268,7 +271,10 @@ class MotionGenerator(EditingMixin):
 
         sampling.falloff (seconds, as in edit()): at every step each keyframe's correction is spread to the
         frames within this time of it, so the network sees the motion bend towards its keyframes instead
-        of jumping to them for a frame (halves the peak joint speed of the examples); 0: imputation alone."""
+        of jumping to them for a frame (halves the peak joint speed of the examples); 0: imputation alone.
+
+        interpolation_floor: a sample whose take misses full-pose keys held out of a second pass by more
+        than their interpolation gets that interpolation (keytween.pipeline.floor; info.floor)."""
         sampling = SamplingConfig() if sampling is None else sampling
         sampling = replace(sampling, guidance_scale=sampling.guidance(editing=False))
         if isinstance(text, str) and not 1 <= num_samples <= MAX_SAMPLES:
@@ -289,14 +295,19 @@ class MotionGenerator(EditingMixin):
         noise = torch.Generator().manual_seed(int(seed))
         start = torch.randn(len(texts), frames, FEATURE_DIM, generator=noise).to(self.device)
         features, refined = self._sample(texts, constraints, length, start, sampling, progress=progress)
+        solving = skeleton_solve is not None and sampling.refinement.imputation
+        plan = held_out(keyframes) if interpolation_floor and solving else None
+        check = None if plan is None else self._check_pass(texts, plan[0], length, start, sampling)
         leave_network()  # the solve needs no network: other requests sharing its calls stop waiting for this one
         features = features[:, :length]
-        joints = features_to_joints(features.double(), "absolute").cpu().numpy()
-        joints = placement.to_world(joints)
+        joints = placement.to_world(features_to_joints(features.double(), "absolute").cpu().numpy())
         kept = keyframes if len(keyframes) else None
         motions, solve_seconds, misses = self._finish(
             joints, features, texts, kept, sampling.refinement, skeleton, skeleton_solve
         )
+        motions, misses, floor, seconds = self._floor(motions, misses, check, texts, keyframes, plan, sampling,
+                                                      skeleton_solve)  # fmt: skip
+        solve_seconds += seconds
         trajectory = None
         if refined is not None:
             before, after, weights = (value[:, :length].double().cpu().numpy() for value in refined)
@@ -310,6 +321,7 @@ class MotionGenerator(EditingMixin):
             skeleton_solve,
             solve_seconds,
             misses,
+            floor=floor,
         )
         return GenerationResult(tuple(motions), info)
 
@@ -343,6 +355,66 @@ class MotionGenerator(EditingMixin):
             for i in range(len(texts))
         ]
         return motions, time.perf_counter() - started, tuple(tuple(missed) for missed in result.misses)
+
+    def _check_pass(
+        self, texts: list[str], kept: Keyframes, length: int, start: torch.Tensor, sampling: SamplingConfig
+    ) -> tuple[np.ndarray, torch.Tensor]:
+        """The interpolation floor's second pass (keytween.pipeline.floor): the same texts and noise with the
+        kept keys only; its world joints and features."""
+        placement = Placement.for_keyframes(kept)
+        features, _ = self._sample(texts, Constraints(kept, length, placement, self.device), length, start, sampling)
+        features = features[:, :length]
+        return placement.to_world(features_to_joints(features.double(), "absolute").cpu().numpy()), features
+
+    def _floor(
+        self,
+        motions: list[Motion],
+        misses: tuple[tuple[KeyframeMiss, ...], ...],
+        check: tuple[np.ndarray, torch.Tensor] | None,
+        texts: list[str],
+        keyframes: Keyframes,
+        plan: tuple[Keyframes, np.ndarray] | None,
+        sampling: SamplingConfig,
+        config: SolveConfig | None,
+    ) -> tuple[list[Motion], tuple[tuple[KeyframeMiss, ...], ...], tuple[FloorCheck, ...], float]:
+        """The motions with each sample whose check pass (`check`: its world joints and features) missed the
+        held-out keys by more than interpolation replaced by the interpolation of all the keys, made skeletal
+        (FLOOR_SOLVE); their misses; each sample's check; the seconds it took. No check: as they are."""
+        if check is None or plan is None:
+            return motions, misses, (), 0.0
+        started = time.perf_counter()
+        skeleton = motions[0].skeleton
+        checked, _, _ = self._finish(*check, texts, plan[0], sampling.refinement, skeleton, config)
+        motions, misses, checks = self._interpolation_floor(motions, misses, checked, keyframes, plan)
+        return motions, misses, checks, time.perf_counter() - started
+
+    def _interpolation_floor(
+        self,
+        motions: list[Motion],
+        misses: tuple[tuple[KeyframeMiss, ...], ...],
+        checked: list[Motion],
+        keyframes: Keyframes,
+        plan: tuple[Keyframes, np.ndarray],
+    ) -> tuple[list[Motion], tuple[tuple[KeyframeMiss, ...], ...], tuple[FloorCheck, ...]]:
+        """The choice of _floor, given each sample's solved check pass."""
+        kept, held = plan
+        model_cm = pose_error_cm(np.stack([motion.joints for motion in checked]), keyframes, held)
+        length = motions[0].num_frames
+        interpolation_cm = float(pose_error_cm(slerp_interpolation(kept, length)[None], keyframes, held)[0])
+        checks = tuple(FloorCheck(tuple(int(f) for f in held), float(cm), interpolation_cm) for cm in model_cm)
+        if all(check.chosen == "model" for check in checks):
+            return motions, misses, checks
+        skeleton = motions[0].skeleton
+        result = solve(slerp_interpolation(keyframes, length)[None], self.fps, skeleton, keyframes, None, FLOOR_SOLVE)
+        motions, missed = list(motions), list(misses) if misses else [()] * len(motions)
+        for i, check in enumerate(checks):
+            if check.chosen == "interpolation":
+                motions[i] = Motion.from_pose(
+                    result.rotations[0], result.root[0], skeleton, self.fps, motions[i].text, keyframes,
+                    result.contacts[0],
+                )  # fmt: skip
+                missed[i] = tuple(result.misses[0])
+        return motions, tuple(missed), checks
 
 
 # The name this class had until issue #18, kept because scripts written from the README import it.

@@ -57,8 +57,8 @@ def add_option(
     if note is None and default is not FROM_SCHEMA and default is not None:
         note = f"default {shown(default)}"  # a command's own default for the field (demo's 3 samples)
     arguments: dict[str, Any] = {"default": value, "help": help_text(found, note)}
-    if found.kind is bool:
-        arguments["action"] = "store_true"
+    if found.kind is bool:  # --name, and --no-name where the default is on
+        arguments["action"] = argparse.BooleanOptionalAction if value is True else "store_true"
     elif found.setting.choices:
         arguments["choices"] = found.setting.choices
         arguments["default"] = None if value is None else str(value)

@@ -18,6 +18,11 @@ class GenerateSettings:
     length: int | None = setting(None, FRAMES, help="frames to generate", absent="the keyframe file's length")
     samples: int = setting(1, "how many motions", low=1, high=MAX_SAMPLES)
     seed: int = setting(0, SEED, help="random seed (sample i of a run is the i-th motion of its noise)")
+    interpolation_floor: bool = setting(
+        True,
+        "with full-pose keys, check the model on keys held out of a second pass and give a sample the "
+        "interpolation of its keys where that meets them more closely (keytween.pipeline.floor)",
+    )
 
     def __post_init__(self) -> None:
         check_fields(self)

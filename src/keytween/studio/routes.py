@@ -165,6 +165,7 @@ def generate(studio: StudioDep, request: GenerateRequest) -> JobOut:
             seed=request.seed,
             sampling=sampling,
             progress=lambda done, total: report(done / total),
+            interpolation_floor=request.interpolation_floor,
         )
         extra = {
             "seed": request.seed,
@@ -173,6 +174,7 @@ def generate(studio: StudioDep, request: GenerateRequest) -> JobOut:
             "refinement": request.refinement,
             "seconds_taken": round(result.info.seconds, 3),
             "keyframe_warnings": key_warnings,
+            "interpolation_floor": [check.to_dict() for check in result.info.floor],
         }
         return studio.store.save("generate", list(result.motions), keyframes, text, extra, result.info.misses)
 

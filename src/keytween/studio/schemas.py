@@ -50,6 +50,7 @@ class GenerateRequest(BaseModel):
     steps: WholeNumber = STEPS.pydantic_field()
     guidance_scale: StrictFloat = STUDIO.spec(SamplingConfig, "guidance_scale").pydantic_field(DEFAULTS.guidance())
     refinement: Refinement = spec(SamplingConfig, "refinement").pydantic_field(DEFAULTS.refinement.name)
+    interpolation_floor: StrictBool = spec(GenerateSettings, "interpolation_floor").pydantic_field()
     keyframes: KeyframeFileIn | None = None
 
 

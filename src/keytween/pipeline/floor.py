@@ -1,0 +1,91 @@
+"""The interpolation floor: with dense full-pose keys, a take is never further from the user's own keys than
+their interpolation.
+
+A learned in-betweener helps on motion like what it trained on and can hurt elsewhere: on Bandai-Namco's
+dataset 1 (never trained on; gestures held in place, bows, kicks) the model's take between full-pose keys
+2 s apart is further from the capture than interpolating the keys is, on dataset 2's test split it is
+closer (docs/model-card.md). Which of the two holds for a user's keys is not known in advance, but the
+keys themselves can tell: generate() holds out every other interior key (`held_out`), samples from the
+rest with the same text and seeds, and measures both the model's take and the Interp baseline
+(keytween.interpolation) against the held-out poses, about the pelvis (once every key is back, both roots
+are joined through the root keys much alike, so the pose is what tells them apart). A sample whose take
+missed the held-out poses by more than interpolation did is replaced by the interpolation of all its keys,
+made skeletal, its feet planted, by the skeleton solve (`FLOOR_SOLVE`). Every decision is reported
+(GenerationInfo.floor; report.json's "interpolation_floor").
+
+It applies where interpolation is defined and the check has a key to hold out: every keyed frame a full
+pose, at least one key between the first and the last. It costs a second sampling pass.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from keytween.motion import Keyframes
+from keytween.solve import SolveConfig
+
+# How the interpolation of the keys is made skeletal: planted feet, keys met, nothing smoothed away (it is
+# smooth already) and no pelvis lowered (its legs are the keys' own).
+FLOOR_SOLVE = SolveConfig(smoothing=0.0, pelvis_drop=False)
+
+
+@dataclass(frozen=True)
+class FloorCheck:
+    """One sample's check: the held-out key frames and the mean distance (cm, pose about the pelvis, over
+    their joints) of the model's take and of interpolation from the other keys."""
+
+    held_frames: tuple[int, ...]
+    model_cm: float
+    interpolation_cm: float
+
+    @property
+    def chosen(self) -> str:
+        """ "interpolation" when it met the held-out keys more closely than the model, else "model"."""
+        return "interpolation" if self.interpolation_cm < self.model_cm else "model"
+
+    def to_dict(self) -> dict:
+        return {**asdict(self), "held_frames": list(self.held_frames), "chosen": self.chosen}
+
+    def describe(self, sample: int) -> str:
+        held = ", ".join(str(frame) for frame in self.held_frames)
+        if self.chosen == "model":
+            return (
+                f"sample {sample}: the model's take (held-out keys at frame(s) {held} met to {self.model_cm:.1f} cm "
+                f"about the pelvis; interpolation {self.interpolation_cm:.1f} cm)"
+            )
+        return (
+            f"sample {sample}: interpolation of the keys, feet planted (it met the held-out keys at frame(s) {held} "
+            f"to {self.interpolation_cm:.1f} cm about the pelvis, the model to {self.model_cm:.1f} cm); "
+            "--no-interpolation-floor keeps the model's take"
+        )
+
+
+def held_out(keyframes: Keyframes | None) -> tuple[Keyframes, np.ndarray] | None:
+    """The keys the check samples from and the frames it holds out (every other key between the first and
+    the last, starting with the second), or None where the check does not apply: a keyed frame that is not
+    a full pose, or no key between the first and the last."""
+    if keyframes is None or len(keyframes) < 3 or not keyframes.joint_mask.all():
+        return None
+    order = np.argsort(keyframes.frames, kind="stable")
+    held = order[1:-1][0::2]
+    kept = np.setdiff1d(np.arange(len(keyframes)), held)
+    subset = Keyframes(
+        keyframes.frames[kept],
+        keyframes.positions[kept],
+        keyframes.joint_mask[kept],
+        keyframes.facing[kept],
+        keyframes.facing_mask[kept],
+    )
+    return subset, np.sort(keyframes.frames[held])
+
+
+def pose_error_cm(joints: np.ndarray, keyframes: Keyframes, frames: np.ndarray) -> np.ndarray:
+    """Per motion of joints (batch, frames, 22, 3), the mean distance (cm) of its pose about the pelvis
+    from the keys' at `frames` (keyed frames of full poses)."""
+    rows = np.array([int(np.flatnonzero(keyframes.frames == frame)[0]) for frame in frames])
+    keys = keyframes.positions[rows]
+    about = joints[:, frames] - joints[:, frames, :1]
+    wanted = keys - keys[:, :1]
+    return 100 * np.linalg.norm(about - wanted[None], axis=-1).mean(axis=(1, 2))

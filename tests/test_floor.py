@@ -1,0 +1,117 @@
+"""The interpolation floor (keytween.pipeline.floor): with full-pose keys, each sample is the model's take
+or, where that met the keys held out of a second pass less closely, the interpolation of the keys, made
+skeletal; keys exact either way."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from conftest import walking_clip
+from keytween.interpolation import slerp_interpolation
+from keytween.metrics import bone_length_deviation, max_keyframe_error
+from keytween.motion import Keyframes
+from keytween.pipeline import MotionGenerator
+from keytween.pipeline.floor import FLOOR_SOLVE, FloorCheck, held_out, pose_error_cm
+from keytween.sampling import SamplingConfig
+from keytween.solve import solve
+
+LENGTH = 60
+CLIP = walking_clip(frames=LENGTH, seed=3, turn=1.0)
+
+
+@pytest.fixture(scope="module")
+def generator(tiny_model):
+    return MotionGenerator(tiny_model)
+
+
+@settings(max_examples=60, deadline=None)
+@given(frames=st.sets(st.integers(0, LENGTH - 1), min_size=1, max_size=10), partial=st.booleans())
+def test_the_check_holds_out_every_other_key_between_the_first_and_the_last(frames, partial):
+    keys = Keyframes.from_joints(CLIP, sorted(frames))
+    if partial:
+        keys.joint_mask[len(keys) // 2, 5] = False
+    plan = held_out(keys)
+    if partial or len(frames) < 3:
+        assert plan is None
+        return
+    kept, held = plan
+    ordered = sorted(frames)
+    assert list(held) == ordered[1:-1][0::2]
+    assert sorted(kept.frames.tolist() + held.tolist()) == ordered
+    assert kept.frames.min() == ordered[0] and kept.frames.max() == ordered[-1]  # the ends stay keyed
+    assert np.array_equal(kept.positions, CLIP[kept.frames])
+
+
+def test_the_pose_error_is_zero_on_the_keys_wherever_the_body_stands():
+    keys = Keyframes.from_joints(CLIP, [0, 20, 40, 59])
+    frames = np.array([20, 40])
+    moved = CLIP + np.array([1.5, 0.2, -3.0])
+    assert pose_error_cm(np.stack([CLIP, moved]), keys, frames) == pytest.approx([0.0, 0.0], abs=1e-9)
+    bent = CLIP.copy()
+    bent[20, 20] += [0.0, 0.22, 0.0]  # one wrist 22 cm up at one held frame: 1 cm over 22 joints and 2 frames
+    assert pose_error_cm(bent[None], keys, frames)[0] == pytest.approx(22.0 / 44, rel=1e-6)
+
+
+def test_each_sample_is_the_models_take_or_the_interpolation_of_its_keys(generator):
+    keys = Keyframes.from_joints(CLIP, [0, 20, 40, 59])
+    sampling = SamplingConfig(steps=4)
+    result = generator.generate("a person walks", keys, LENGTH, num_samples=3, seed=5, sampling=sampling)
+    alone = generator.generate(
+        "a person walks", keys, LENGTH, num_samples=3, seed=5, sampling=sampling, interpolation_floor=False
+    )
+    assert alone.info.floor == ()
+    assert [check.held_frames for check in result.info.floor] == [(20,)] * 3
+    skeleton = alone.motions[0].skeleton
+    interpolated = solve(slerp_interpolation(keys, LENGTH)[None], 20.0, skeleton, keys, None, FLOOR_SOLVE).joints[0]
+    assert {check.chosen for check in result.info.floor} >= {"interpolation"}  # a tiny model loses to it
+    for motion, own, check in zip(result.motions, alone.motions, result.info.floor, strict=True):
+        expected = own.joints if check.chosen == "model" else interpolated
+        np.testing.assert_allclose(motion.joints, expected, atol=1e-9)
+        assert max_keyframe_error(motion.joints, keys) < 1e-4
+        assert bone_length_deviation(motion.joints) < 1e-6
+        assert motion.skeleton is not None and motion.text == "a person walks"
+
+
+def test_a_model_that_meets_the_held_out_keys_keeps_its_take(generator):
+    """The floor keeps every sample whose check pass met the held-out keys more closely than interpolation."""
+    keys = Keyframes.from_joints(CLIP, [0, 20, 40, 59])
+    plan = held_out(keys)
+    result = generator.generate("a person walks", keys, LENGTH, num_samples=2, seed=1, interpolation_floor=False)
+    perfect = [type(m)(CLIP, m.fps, m.text, keys) for m in result.motions]  # met the held-out key exactly
+    before = list(result.motions)
+    motions, misses, checks = generator._interpolation_floor(before, result.info.misses, perfect, keys, plan)
+    assert [check.chosen for check in checks] == ["model", "model"]
+    assert all(check.model_cm < 1e-3 < check.interpolation_cm for check in checks)
+    assert motions == list(result.motions) and misses == result.info.misses
+
+
+def test_partial_keys_and_the_raw_output_skip_the_check(generator):
+    partial = Keyframes.from_joints(CLIP, [0, 20, 40, 59], joint_ids=[0, 20, 21])
+    assert generator.generate("a person walks", partial, LENGTH, sampling=SamplingConfig(steps=2)).info.floor == ()
+    full = Keyframes.from_joints(CLIP, [0, 20, 40, 59])
+    raw = generator.generate("a person walks", full, LENGTH, sampling=SamplingConfig(steps=2), skeleton_solve=None)
+    assert raw.info.floor == ()
+
+
+def test_the_report_and_the_command_line_say_what_each_sample_got(tiny_model, tmp_path, capsys):
+    from keytween.cli import main
+    from keytween.keyframe_file import save_keyframes
+
+    keys = Keyframes.from_joints(CLIP, [0, 20, 40, 59])
+    path = save_keyframes(tmp_path / "keys.json", keys, LENGTH, 20.0, "a person walks")
+    common = ["generate", "--keyframes", str(path), "--model", str(tiny_model), "--steps", "2", "--video", "none"]
+    assert main([*common, "--samples", "2", "--out", str(tmp_path / "on")]) == 0
+    said = capsys.readouterr().out
+    report = json.loads((tmp_path / "on" / "report.json").read_text())
+    checks = report["interpolation_floor"]
+    assert [check["held_frames"] for check in checks] == [[20], [20]]
+    for number, check in enumerate(checks):
+        assert check["chosen"] == FloorCheck((20,), check["model_cm"], check["interpolation_cm"]).chosen
+        assert (f"interpolation floor: sample {number}:" in said) == (check["chosen"] == "interpolation")
+    assert main([*common, "--no-interpolation-floor", "--out", str(tmp_path / "off")]) == 0
+    assert json.loads((tmp_path / "off" / "report.json").read_text())["interpolation_floor"] == []
