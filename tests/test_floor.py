@@ -8,6 +8,8 @@ import json
 
 import numpy as np
 import pytest
+import roma
+import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -18,10 +20,24 @@ from keytween.motion import Keyframes
 from keytween.pipeline import MotionGenerator
 from keytween.pipeline.floor import FLOOR_SOLVE, FloorCheck, held_out, pose_error_cm
 from keytween.sampling import SamplingConfig
+from keytween.skeleton import JOINT_INDEX, NUM_JOINTS, forward_kinematics, standing_height
 from keytween.solve import solve
 
 LENGTH = 60
 CLIP = walking_clip(frames=LENGTH, seed=3, turn=1.0)
+
+
+def gesture() -> np.ndarray:
+    """Both arms raised sideways over the clip while the body stands: the interpolation of its end poses, so
+    interpolation meets any of its poses (a model only roughly)."""
+    local = torch.eye(3, dtype=torch.float64).repeat(2, NUM_JOINTS, 1, 1)
+    raised = roma.rotvec_to_rotmat(torch.tensor([[0.0, 0.0, -1.2], [0.0, 0.0, 1.2]], dtype=torch.float64))
+    local[1, JOINT_INDEX["left_shoulder"]], local[1, JOINT_INDEX["right_shoulder"]] = raised[0], raised[1]
+    root = torch.tensor([[0.0, standing_height(), 0.0]] * 2, dtype=torch.float64)
+    poses = forward_kinematics(local, root).numpy()
+    ends = np.repeat(poses[:1], LENGTH, axis=0)
+    ends[-1] = poses[1]
+    return slerp_interpolation(Keyframes.from_joints(ends, [0, LENGTH - 1]), LENGTH)
 
 
 @pytest.fixture(scope="module")
@@ -57,8 +73,8 @@ def test_the_pose_error_is_zero_on_the_keys_wherever_the_body_stands():
     assert pose_error_cm(bent[None], keys, frames)[0] == pytest.approx(22.0 / 44, rel=1e-6)
 
 
-def test_each_sample_is_the_models_take_or_the_interpolation_of_its_keys(generator):
-    keys = Keyframes.from_joints(CLIP, [0, 20, 40, 59])
+def test_a_gesture_the_model_misses_is_given_the_interpolation_of_its_keys(generator):
+    keys = Keyframes.from_joints(gesture(), [0, 20, 40, 59])
     sampling = SamplingConfig(steps=4)
     result = generator.generate("a person walks", keys, LENGTH, num_samples=3, seed=5, sampling=sampling)
     alone = generator.generate(
@@ -68,7 +84,7 @@ def test_each_sample_is_the_models_take_or_the_interpolation_of_its_keys(generat
     assert [check.held_frames for check in result.info.floor] == [(20,)] * 3
     skeleton = alone.motions[0].skeleton
     interpolated = solve(slerp_interpolation(keys, LENGTH)[None], 20.0, skeleton, keys, None, FLOOR_SOLVE).joints[0]
-    assert {check.chosen for check in result.info.floor} >= {"interpolation"}  # a tiny model loses to it
+    assert all(check.interpolation_cm < 1.0 < check.model_cm for check in result.info.floor)
     for motion, own, check in zip(result.motions, alone.motions, result.info.floor, strict=True):
         expected = own.joints if check.chosen == "model" else interpolated
         np.testing.assert_allclose(motion.joints, expected, atol=1e-9)

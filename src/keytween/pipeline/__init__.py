@@ -399,12 +399,13 @@ class MotionGenerator(EditingMixin):
         """The choice of _floor, given each sample's solved check pass."""
         kept, held = plan
         model_cm = pose_error_cm(np.stack([motion.joints for motion in checked]), keyframes, held)
-        length = motions[0].num_frames
-        interpolation_cm = float(pose_error_cm(slerp_interpolation(kept, length)[None], keyframes, held)[0])
+        length, skeleton = motions[0].num_frames, motions[0].skeleton
+        # Interpolation from the kept keys as the fallback would make it (feet planted): its own cost counts.
+        fallback = solve(slerp_interpolation(kept, length)[None], self.fps, skeleton, kept, None, FLOOR_SOLVE)
+        interpolation_cm = float(pose_error_cm(fallback.joints, keyframes, held)[0])
         checks = tuple(FloorCheck(tuple(int(f) for f in held), float(cm), interpolation_cm) for cm in model_cm)
         if all(check.chosen == "model" for check in checks):
             return motions, misses, checks
-        skeleton = motions[0].skeleton
         result = solve(slerp_interpolation(keyframes, length)[None], self.fps, skeleton, keyframes, None, FLOOR_SOLVE)
         motions, missed = list(motions), list(misses) if misses else [()] * len(motions)
         for i, check in enumerate(checks):

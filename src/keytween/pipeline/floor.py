@@ -7,8 +7,9 @@ dataset 1 (never trained on; gestures held in place, bows, kicks) the model's ta
 closer (docs/model-card.md). Which of the two holds for a user's keys is not known in advance, but the
 keys themselves can tell: generate() holds out every other interior key (`held_out`), samples from the
 rest with the same text and seeds, and measures both the model's take and the Interp baseline
-(keytween.interpolation) against the held-out poses, about the pelvis (once every key is back, both roots
-are joined through the root keys much alike, so the pose is what tells them apart). A sample whose take
+(keytween.interpolation), made skeletal as the fallback would be, against the held-out poses, about the
+pelvis (once every key is back, both roots are joined through the root keys much alike, so the pose is
+what tells them apart). A sample whose take
 missed the held-out poses by more than interpolation did is replaced by the interpolation of all its keys,
 made skeletal, its feet planted, by the skeleton solve (`FLOOR_SOLVE`). Every decision is reported
 (GenerationInfo.floor; report.json's "interpolation_floor").
