@@ -57,10 +57,10 @@ MUTATIONS: list[Mutation] = [
     _m("trajectory refinement returns its input", "refinement.py",
        "    keys = constraints.root_frames\n    if not keys:", "    keys = constraints.root_frames\n    if True:",
        PIPELINE),
-    _m("velocity-ratio weighting is uniform", "refinement.py",
+    _m("velocity-ratio weighting is uniform", "corrections.py",
        '        if mode == "velocity-ratio":\n            magnitude', "        if False:\n            magnitude",
        PIPELINE),
-    _m("correct_path returns the path unchanged", "refinement.py",
+    _m("correct_path returns the path unchanged", "corrections.py",
        "    weights = torch.zeros(batch, frames, 3, dtype=torch.float64, device=path.device)\n",
        "    weights = torch.zeros(batch, frames, 3, dtype=torch.float64, device=path.device)\n"
        "    return path.double().clone(), weights\n", PIPELINE + SOLVE),
@@ -72,7 +72,7 @@ MUTATIONS: list[Mutation] = [
     _m("spread_corrections returns the estimate", "refinement.py",
        "    if radius <= 0 or constraints.empty:\n        return estimate",
        "    if True:\n        return estimate", PIPELINE),
-    _m("falloff weights ignore the neighbouring keys", "refinement.py",
+    _m("falloff weights ignore the neighbouring keys", "corrections.py",
        "    others = keyed[:, None] & keyed[None, :] & (distance > 0)",
        "    others = keyed[:, None] & keyed[None, :] & (distance < 0)", PIPELINE),
     # ---- the sampling loop (keytween.pipeline)

@@ -13,8 +13,6 @@ from keytween.features import (
     absolute_to_relative,
     canonicalize,
     convert_layout,
-    facing_directions,
-    facing_headings,
     features_to_joints,
     foot_contacts,
     joints_to_features,
@@ -22,9 +20,8 @@ from keytween.features import (
     relative_to_absolute,
     ric_slice,
     root_headings,
-    rotate_y,
-    yaw_matrices,
 )
+from keytween.geometry import facing_headings
 from keytween.skeleton import NUM_JOINTS
 
 
@@ -97,20 +94,6 @@ def test_ric_and_velocity_entries_are_where_the_layout_says(walk):
         ric_slice(0)
 
 
-def test_facing_rule_on_hand_made_poses():
-    pose = np.zeros((1, NUM_JOINTS, 3))
-    # Hips and shoulders across X with the left side at +X: the body faces +Z.
-    pose[0, 1], pose[0, 2], pose[0, 16], pose[0, 17] = [0.1, 0, 0], [-0.1, 0, 0], [0.2, 0.5, 0], [-0.2, 0.5, 0]
-    assert np.allclose(facing_directions(pose)[0], [0, 0, 1])
-    assert abs(facing_headings(pose)[0]) < 1e-12
-    # Turn the body 90 degrees to its left (about +Y): it faces +X, heading +pi/2.
-    turned = pose[..., [2, 1, 0]] * np.array([1, 1, -1])
-    assert np.allclose(facing_directions(turned)[0], [1, 0, 0])
-    assert np.isclose(facing_headings(turned)[0], np.pi / 2)
-    with pytest.raises(InputError, match="facing"):
-        facing_directions(np.zeros((1, NUM_JOINTS, 3)))
-
-
 def test_foot_contact_rule_on_hand_made_motion():
     frames = np.zeros((4, NUM_JOINTS, 3))
     # Left ankle still; left toe moves 5 cm a frame (0.0025 m^2 > 0.002); right foot moves 4 cm (0.0016).
@@ -132,16 +115,6 @@ def test_normalizer_fitted_over_many_clips_is_the_fit_of_them_all(walk):
     for group in (RIC, VEL):  # a group shares the mean of its channels' stds; the other channels keep theirs
         assert np.allclose(grouped.std[group], max(stds[group].mean(), 1e-3), atol=1e-6)
     assert np.allclose(grouped.std[CONTACT], streamed.std[CONTACT])
-
-
-def test_rotation_about_y_for_arrays_and_tensors():
-    rng = np.random.default_rng(0)
-    vectors, angles = rng.normal(size=(5, 7, 3)), rng.uniform(-7, 7, size=(5, 7))
-    turned = rotate_y(vectors, angles)
-    assert np.allclose(rotate_y(turned, -angles), vectors, atol=1e-12)
-    assert np.allclose(turned, (yaw_matrices(angles) @ vectors[..., None])[..., 0], atol=1e-12)
-    assert np.allclose(rotate_y(torch.as_tensor(vectors), torch.as_tensor(angles)).numpy(), turned, atol=1e-12)
-    assert np.allclose(rotate_y(np.array([0.0, 1.0, 1.0]), np.pi / 2), [1.0, 1.0, 0.0])  # +Z turns to +X
 
 
 def test_normalizer_round_trip_and_files(tmp_path, walk):

@@ -2,19 +2,19 @@ from functools import lru_cache
 
 import numpy as np
 import pytest
+import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from conftest import walking_clip
+from keytween.conditioning import batch_feature_constraints, feature_constraints
 from keytween.errors import InputError
 from keytween.features import FEATURE_DIM, features_to_joints, joints_to_features, ric_slice
 from keytween.keyframes import (
     END_EFFECTORS,
     PELVIS,
     KeyframeSelection,
-    batch_feature_constraints,
     dense_range,
-    feature_constraints,
     keyframes_from_selection,
     sample_inbetween,
     sample_partial,
@@ -253,3 +253,20 @@ def test_bad_requests_raise_input_errors():
         KeyframeSelection(np.array([1, 1]), np.ones((2, NUM_JOINTS), bool), np.ones(2, bool))
     with pytest.raises(InputError, match="outside"):
         keyframes_from_selection(walking_clip(20), KeyframeSelection.full_body([25]))
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_the_sampler_and_training_build_one_mask(seed):
+    # refinement.Constraints (world keyframes, sampling) and conditioning.constraint_mask (selections,
+    # training) build m with the one feature_mask: the same keys give the same m, tensors or arrays.
+    from keytween.conditioning import constraint_mask, feature_mask
+    from keytween.refinement import Constraints, Placement
+
+    joints = walking_clip()
+    selection = sample_sparse(len(joints), np.random.default_rng(seed), k=8)
+    constraints = Constraints(keyframes_from_selection(joints, selection), len(joints), Placement())
+    training = constraint_mask(len(joints), selection)
+    assert training.sum() > 0
+    assert np.array_equal(constraints.mask(1, len(joints))[0].numpy(), training)
+    rows = feature_mask(torch.as_tensor(selection.joint_mask), torch.as_tensor(selection.facing_mask))
+    assert np.array_equal(rows.numpy(), feature_mask(selection.joint_mask, selection.facing_mask))

@@ -384,7 +384,7 @@ def test_a_moved_keyframe_is_met_and_the_frames_around_it_follow(generator, sour
 def test_falloff_weights_keep_each_keyframe_its_own_correction():
     import torch
 
-    from keytween.refinement import falloff_weights
+    from keytween.corrections import falloff_weights
 
     keyed = torch.zeros(30, dtype=torch.bool)
     keyed[[3, 10, 11, 25]] = True

@@ -238,7 +238,7 @@ def _written_joints(motion: Motion, path) -> np.ndarray:
 
 
 def _turn_error(joints: np.ndarray, headings: np.ndarray) -> np.ndarray:
-    from keytween.features import facing_headings
+    from keytween.geometry import facing_headings
 
     return np.abs((facing_headings(joints) - headings + np.pi) % (2 * np.pi) - np.pi)
 
@@ -253,7 +253,7 @@ def test_facing_keyframes_are_met_in_the_written_bvh(tmp_path, data, seed):
     # Any heading with the pelvis (or nothing) pinned; with the pelvis and wrists, within 20 degrees of
     # the pose's own, which its arms can follow.
     pins = data.draw(st.sampled_from([[], [0], [0, 20, 21]]))
-    from keytween.features import facing_headings
+    from keytween.geometry import facing_headings
 
     if pins == [0, 20, 21]:
         turn = np.radians(data.draw(st.lists(st.floats(-20, 20), min_size=len(frames), max_size=len(frames))))
@@ -279,7 +279,7 @@ def test_facing_keyframes_are_met_in_the_written_bvh(tmp_path, data, seed):
 def test_a_facing_that_contradicts_its_full_pose_is_reported_and_the_pose_is_kept():
     skeleton = Skeleton.default()
     clean = rigid_clip(skeleton)
-    from keytween.features import facing_headings
+    from keytween.geometry import facing_headings
 
     own = facing_headings(clean[[12]])
     keyframes = Keyframes(np.array([12]), clean[[12]], np.ones((1, NUM_JOINTS), bool), own + 1.0, np.ones(1, bool))

@@ -8,7 +8,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from keytween.refinement import falloff_weights
+from keytween.corrections import falloff_weights
 from keytween.skeleton import NUM_JOINTS, Skeleton, forward_kinematics
 from keytween.solve import SolveConfig, solve
 from keytween.solve.contacts import detect_contacts

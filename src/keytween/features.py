@@ -28,14 +28,16 @@ import torch
 from keytween.errors import InputError
 from keytween.files import save_tensors
 from keytween.filters import gaussian_filter1d
-from keytween.skeleton import (
-    FACE_JOINTS,
-    KINEMATIC_CHAINS,
-    LEFT_FOOT_JOINTS,
-    NUM_JOINTS,
-    RIGHT_FOOT_JOINTS,
-    rotation_between,
+from keytween.geometry import (
+    FACING_SMOOTHING_SIGMA,
+    across_vectors,
+    check_joints,
+    facing_headings,
+    heading_angles,
+    rotate_y,
+    yaw_matrices,
 )
+from keytween.skeleton import KINEMATIC_CHAINS, LEFT_FOOT_JOINTS, NUM_JOINTS, RIGHT_FOOT_JOINTS, rotation_between
 
 FEATURE_DIM = 263
 ROOT_YAW = 0
@@ -51,8 +53,6 @@ LAYOUTS: tuple[str, ...] = ("humanml3d", "absolute")
 
 # HumanML3D's foot-contact threshold on the squared per-frame displacement (m^2), at 20 fps.
 FOOT_CONTACT_THRESHOLD = 0.002
-# HumanML3D smooths the facing direction with a Gaussian of this sigma (frames) for the root rotation.
-FACING_SMOOTHING_SIGMA = 20.0
 
 # HumanML3D's rest bone directions (paramUtil's t2m_raw_offsets): the 6D rotation channels are the
 # swing of each bone from this direction, relative to the previous bone of its kinematic chain.
@@ -85,6 +85,8 @@ RAW_BONE_DIRECTIONS = np.array(
 )
 
 ArrayT = TypeVar("ArrayT", np.ndarray, torch.Tensor)
+# World-joint geometry (the joints check, the heading rule, rotation about Y) is keytween.geometry's; the
+# feature code reads it from there.
 
 
 def ric_slice(joint: int) -> slice:
@@ -96,21 +98,6 @@ def ric_slice(joint: int) -> slice:
 
 
 # --------------------------------------------------------------------------------------- validation
-def check_joints(joints: np.ndarray | torch.Tensor, min_frames: int = 1, name: str = "joints") -> None:
-    """Raise InputError unless joints is a finite (frames, 22, 3) array with enough frames."""
-    shape = tuple(joints.shape)
-    if len(shape) != 3 or shape[1:] != (NUM_JOINTS, 3):
-        raise InputError(f"{name} must have shape (frames, 22, 3), got {shape}")
-    if shape[0] < min_frames:
-        raise InputError(f"{name} has {shape[0]} frame(s); at least {min_frames} are needed")
-    real = not joints.is_complex() if isinstance(joints, torch.Tensor) else np.asarray(joints).dtype.kind in "biuf"
-    if not real:
-        raise InputError(f"{name} must hold real numbers, not {joints.dtype} values")
-    finite = torch.isfinite(joints).all() if isinstance(joints, torch.Tensor) else np.isfinite(joints).all()
-    if not bool(finite):
-        raise InputError(f"{name} contains NaN or infinite values")
-
-
 def check_features(features: np.ndarray | torch.Tensor, name: str = "features") -> None:
     """Raise InputError unless features is a finite (..., frames, 263) array with at least one frame."""
     shape = tuple(features.shape)
@@ -130,37 +117,6 @@ def check_layout(layout: str) -> None:
 
 
 # --------------------------------------------------------------------------------- facing, contacts
-def facing_directions(joints: np.ndarray) -> np.ndarray:
-    """Unit forward directions (..., 3) in the ground plane from hips and shoulders (..., 22, 3).
-
-    HumanML3D's rule: across = (r_hip - l_hip) + (r_shoulder - l_shoulder), forward = up x across.
-    """
-    joints = np.asarray(joints, dtype=np.float64)
-    r_hip, l_hip, r_sh, l_sh = FACE_JOINTS
-    across = joints[..., r_hip, :] - joints[..., l_hip, :] + joints[..., r_sh, :] - joints[..., l_sh, :]
-    forward = np.cross(np.array([0.0, 1.0, 0.0]), across)
-    forward[..., 1] = 0.0
-    norm = np.linalg.norm(forward, axis=-1, keepdims=True)
-    if np.any(norm < 1e-8):
-        raise InputError("the facing direction is undefined: hips and shoulders are aligned with the up axis")
-    return forward / norm
-
-
-def heading_angles(forward: np.ndarray) -> np.ndarray:
-    """Heading (radians) of ground-plane directions: 0 faces +Z, +pi/2 faces +X."""
-    return np.arctan2(forward[..., 0], forward[..., 2])
-
-
-def facing_headings(joints: np.ndarray, smooth: bool = False) -> np.ndarray:
-    """Per-frame body heading of a clip (frames, 22, 3) by the hips-and-shoulders rule, optionally
-    smoothed over time as HumanML3D smooths it (Gaussian, sigma 20 frames)."""
-    forward = facing_directions(joints)
-    if smooth and len(forward) > 1:
-        forward = gaussian_filter1d(forward, FACING_SMOOTHING_SIGMA, axis=0)
-        forward = forward / np.linalg.norm(forward, axis=-1, keepdims=True)
-    return heading_angles(forward)
-
-
 def root_headings(joints: np.ndarray) -> np.ndarray:
     """Per-frame heading (unwrapped, radians) of the root frame that HumanML3D's features use.
 
@@ -169,9 +125,7 @@ def root_headings(joints: np.ndarray) -> np.ndarray:
     opposite sign, across = (l_hip - r_hip) + (r_shoulder - l_shoulder); the forward direction is
     smoothed (Gaussian, sigma 20, 'nearest'); and frame 0's root rotation is the identity (heading 0).
     """
-    joints = np.asarray(joints, dtype=np.float64)
-    r_hip, l_hip, r_sh, l_sh = FACE_JOINTS
-    across = joints[:, l_hip] - joints[:, r_hip] + joints[:, r_sh] - joints[:, l_sh]
+    across = across_vectors(np.asarray(joints, dtype=np.float64), "humanml3d-root")
     norm = np.linalg.norm(across, axis=-1, keepdims=True)
     if np.any(norm < 1e-8):
         raise InputError("the facing direction is undefined: hips and shoulders coincide")
@@ -196,25 +150,6 @@ def foot_contacts(joints: np.ndarray, threshold: float = FOOT_CONTACT_THRESHOLD)
 
 
 # --------------------------------------------------------------------------------------- rotations
-def rotate_y(vectors: ArrayT, angle: ArrayT | float) -> ArrayT:
-    """Rotate vectors (..., 3) about +Y by angle (...) radians (0 leaves them, pi/2 turns +Z to +X): NumPy
-    arrays or tensors."""
-    if isinstance(vectors, torch.Tensor):
-        c, s = torch.cos(angle), torch.sin(angle)
-        x, y, z = vectors[..., 0], vectors[..., 1], vectors[..., 2]
-        return torch.stack([c * x + s * z, y, -s * x + c * z], dim=-1)
-    c, s = np.cos(angle), np.sin(angle)
-    x, y, z = vectors[..., 0], vectors[..., 1], vectors[..., 2]
-    return np.stack([c * x + s * z, y, -s * x + c * z], axis=-1)
-
-
-def yaw_matrices(angle: np.ndarray) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) about +Y."""
-    c, s = np.cos(angle), np.sin(angle)
-    zero, one = np.zeros_like(angle), np.ones_like(angle)
-    return np.stack([np.stack([c, zero, s], -1), np.stack([zero, one, zero], -1), np.stack([-s, zero, c], -1)], -2)
-
-
 def bone_rotations_6d(joints: np.ndarray, headings: np.ndarray) -> np.ndarray:
     """HumanML3D's rotation channels (frames, 21*6): per bone, the swing from its rest direction,
     relative to the previous bone's swing in its chain (the root's facing at each chain's start)."""

@@ -1,4 +1,7 @@
-"""Reading and writing motions by file type: HumanML3D feature .npy, joint .npy, keytween .npz, BVH."""
+"""Reading and writing motions by file type: HumanML3D feature .npy, joint .npy, keytween .npz, BVH.
+
+The one door to every motion file, so it sits above the feature format it decodes; the motion core's own
+formats are Motion.save / Motion.load (.npz) and keytween.bvh."""
 
 from __future__ import annotations
 
@@ -9,7 +12,7 @@ import numpy as np
 
 from keytween.bvh import Units, load_bvh, save_bvh
 from keytween.errors import InputError
-from keytween.features import FEATURE_DIM, Layout, check_layout
+from keytween.features import FEATURE_DIM, Layout, check_layout, features_to_joints, joints_to_features
 from keytween.motion import Motion
 from keytween.skeleton import NUM_JOINTS, Skeleton
 
@@ -88,7 +91,7 @@ def load_motion(
     rate = HUMANML3D_FPS if fps is None else fps
     try:
         if array.ndim == 2 and array.shape[1] == FEATURE_DIM:
-            return Motion.from_features(array, rate, layout)
+            return Motion(np.asarray(features_to_joints(array.astype(np.float32), layout)), rate)
         if array.ndim == 3 and array.shape[1:] == (NUM_JOINTS, 3):
             return Motion(array, rate)
         if array.ndim == 2 and array.shape[1] == NUM_JOINTS * 3:
@@ -144,7 +147,7 @@ def save_motion(
     if kind == "auto":
         raise InputError(f"{path}: say whether the .npy holds features or joints")
     if kind == "features":
-        array = motion.to_features(layout)
+        array = joints_to_features(motion.joints, layout)
     elif kind == "joints":
         array = motion.joints
     else:

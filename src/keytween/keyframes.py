@@ -1,15 +1,11 @@
-"""Keyframes drawn from clips: which frames and joints are keyed, the samplers that choose them for
-training and the benchmark, and their feature-space K and m.
+"""Keyframes drawn from clips: which frames and joints are keyed, and the samplers that choose them for
+training and the benchmark.
 
 A KeyframeSelection says, for some frames, which of the 22 joints are pinned and whether the facing
-is. From a ground-truth clip it gives the conditioning pair of docs/design.md, "Keyframes": a matrix K
-and an explicit mask m, both (frames, 263) in the absolute layout, with K = m * features. The samplers
-draw selections for training and for the benchmark protocols (docs/evaluation.md, "Protocols (tables)"); each
-takes a NumPy Generator, so a seed fixes its result.
-
-Where the other keyframe code lives: keytween.motion.Keyframes is what a user states (world space, any
-joints); keytween.keyframe_file reads and writes those as JSON; keytween.refinement.Constraints is the
-sampler's view of them, targets computed against the current estimate at every step.
+is: a pattern, without positions. keyframes_from_selection turns it into world-space Keyframes on a
+clip's joints; keytween.conditioning turns it into the feature-space pair K, m of ground-truth features
+(training). The samplers draw selections for training and for the benchmark protocols (docs/evaluation.md,
+"Protocols (tables)"); each takes a NumPy Generator, so a seed fixes its result.
 """
 
 from __future__ import annotations
@@ -20,16 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from keytween.errors import InputError
-from keytween.features import (
-    FEATURE_DIM,
-    ROOT_XZ,
-    ROOT_Y,
-    ROOT_YAW,
-    check_features,
-    check_joints,
-    facing_headings,
-    ric_slice,
-)
+from keytween.geometry import check_joints, facing_headings
 from keytween.motion import Keyframes
 from keytween.skeleton import NUM_JOINTS, joint_index
 
@@ -43,19 +30,6 @@ END_EFFECTORS: tuple[int, ...] = tuple(
 # (with a few extra keyframes) teach the locked segments that editing uses.
 TRAINING_MODES: tuple[tuple[str, float], ...] = (("inbetween", 0.25), ("partial", 0.25), ("sparse", 0.35),
                                                  ("dense", 0.15))  # fmt: skip
-
-
-def _joint_channels() -> np.ndarray:
-    """(22, 263) bool: the feature channels that pin each joint (pelvis: root x, z, y; others: ric)."""
-    channels = np.zeros((NUM_JOINTS, FEATURE_DIM), dtype=bool)
-    channels[PELVIS, ROOT_XZ] = True
-    channels[PELVIS, ROOT_Y] = True
-    for joint in range(1, NUM_JOINTS):
-        channels[joint, ric_slice(joint)] = True
-    return channels
-
-
-JOINT_CHANNELS = _joint_channels()
 
 
 @dataclass(frozen=True, eq=False)
@@ -122,7 +96,8 @@ class KeyframeSelection:
 
 
 # ------------------------------------------------------------------------------------------ samplers
-def _check_length(length: int) -> int:
+def check_motion_length(length: int) -> int:
+    """length, checked to be a positive whole number of frames."""
     if isinstance(length, bool) or not isinstance(length, int | np.integer) or length < 1:
         raise InputError(f"a motion length must be a positive whole number of frames, got {length!r}")
     return int(length)
@@ -152,7 +127,7 @@ def _random_end_effectors(count: int, rng: np.random.Generator) -> np.ndarray:
 
 def sample_inbetween(length: int, rng: np.random.Generator, k: int = 5) -> KeyframeSelection:
     """In-betweening: the first and last frames and k random distinct middle frames, full body."""
-    length, k = _check_length(length), _check_count(k)
+    length, k = check_motion_length(length), _check_count(k)
     ends = np.array([0, length - 1]) if length > 1 else np.array([0])
     middle = _choose_frames(np.arange(1, length - 1), k, rng)
     return KeyframeSelection.full_body(np.concatenate([ends, middle]))
@@ -161,7 +136,7 @@ def sample_inbetween(length: int, rng: np.random.Generator, k: int = 5) -> Keyfr
 def sample_partial(length: int, rng: np.random.Generator, k: int = 5) -> KeyframeSelection:
     """Partial control: on k random frames the pelvis and a random non-empty subset (per frame) of
     head, wrists and feet; the facing is left free."""
-    length, k = _check_length(length), _check_count(k)
+    length, k = check_motion_length(length), _check_count(k)
     frames = _choose_frames(np.arange(length), k, rng)
     return KeyframeSelection(frames, _random_end_effectors(len(frames), rng), np.zeros(len(frames), bool))
 
@@ -170,7 +145,7 @@ def sample_sparse(length: int, rng: np.random.Generator, max_k: int = 20, k: int
     """Sparse keyframes: k frames (uniform in [0, max_k] unless k is given), each with a random kind of
     joint subset: full body, pelvis + end effectors, or any non-empty subset (each a third of the time).
     Frames that do not pin the full body pin the facing half of the time."""
-    length, max_k = _check_length(length), _check_count(max_k, "max_k")
+    length, max_k = check_motion_length(length), _check_count(max_k, "max_k")
     count = int(rng.integers(0, max_k + 1)) if k is None else _check_count(k)
     frames = _choose_frames(np.arange(length), count, rng)
     count = len(frames)
@@ -188,7 +163,7 @@ def sample_sparse(length: int, rng: np.random.Generator, max_k: int = 20, k: int
 
 def dense_range(length: int, start: int, end: int) -> KeyframeSelection:
     """Every frame of [start, end), full body: a segment locked while editing."""
-    length = _check_length(length)
+    length = check_motion_length(length)
     if not 0 <= start <= end <= length:
         raise InputError(f"the frame range [{start}, {end}) does not lie within the motion's {length} frames")
     return KeyframeSelection.full_body(np.arange(start, end))
@@ -200,7 +175,7 @@ def sample_training(length: int, rng: np.random.Generator) -> KeyframeSelection:
     inbetween: k uniform in [0, 10]; partial: k uniform in [1, 10]; sparse: k uniform in [0, 20];
     dense: a range of 1 to max(1, length // 2) frames at a random place, plus sparse keyframes (k <= 5).
     """
-    length = _check_length(length)
+    length = check_motion_length(length)
     modes = [mode for mode, _ in TRAINING_MODES]
     mode = modes[int(rng.choice(len(modes), p=[p for _, p in TRAINING_MODES]))]
     if mode == "inbetween":
@@ -212,47 +187,6 @@ def sample_training(length: int, rng: np.random.Generator) -> KeyframeSelection:
     size = int(rng.integers(1, max(1, length // 2) + 1))
     start = int(rng.integers(0, length - size + 1))
     return dense_range(length, start, start + size).union(sample_sparse(length, rng, max_k=5))
-
-
-# --------------------------------------------------------------------------------------- constraints
-def constraint_mask(length: int, selection: KeyframeSelection) -> np.ndarray:
-    """The mask m (length, 263), float32 0/1: the feature entries that the selection pins."""
-    length = _check_length(length)
-    selection.check_length(length)
-    mask = np.zeros((length, FEATURE_DIM), dtype=np.float32)
-    rows = selection.joint_mask.astype(np.int64) @ JOINT_CHANNELS.astype(np.int64) > 0
-    rows[:, ROOT_YAW] |= selection.facing_mask
-    mask[selection.frames] = rows
-    return mask
-
-
-def feature_constraints(features: np.ndarray, selection: KeyframeSelection) -> tuple[np.ndarray, np.ndarray]:
-    """K and m (frames, 263), float32, of absolute-layout ground-truth features (frames, 263).
-
-    m is 1 at the pinned entries (pelvis: channels 1, 2, 3; facing: channel 0; joint j >= 1: its ric
-    channels) and 0 elsewhere; K = m * features, so K is 0 wherever m is.
-    """
-    check_features(features)
-    features = np.asarray(features, dtype=np.float32)
-    if features.ndim != 2:
-        raise InputError(f"features must have shape (frames, {FEATURE_DIM}), got {features.shape}")
-    mask = constraint_mask(len(features), selection)
-    return mask * features, mask
-
-
-def batch_feature_constraints(
-    features: np.ndarray, selections: Sequence[KeyframeSelection]
-) -> tuple[np.ndarray, np.ndarray]:
-    """K and m (batch, frames, 263) for a batch of features (batch, frames, 263), one selection each."""
-    check_features(features)
-    features = np.asarray(features, dtype=np.float32)
-    if features.ndim != 3 or len(features) != len(selections):
-        raise InputError(
-            f"need features (batch, frames, {FEATURE_DIM}) and one selection per clip, got "
-            f"{features.shape} and {len(selections)} selections"
-        )
-    mask = np.stack([constraint_mask(features.shape[1], s) for s in selections])
-    return mask * features, mask
 
 
 # ------------------------------------------------------------------------------ world-space keyframes

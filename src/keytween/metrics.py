@@ -191,13 +191,13 @@ def max_keyframe_error(joints: Any, keyframes: Keyframes | Sequence[Keyframes]) 
 
 
 def max_facing_error(joints: Any, keyframes: Keyframes | Sequence[Keyframes]) -> float | np.ndarray:
-    """Largest angle (radians) between the body's heading (hips-and-shoulders rule, features.facing_headings)
+    """Largest angle (radians) between the body's heading (hips-and-shoulders rule, geometry.facing_headings)
     and a facing keyframe's; 0.0 when no keyframe states a facing."""
     return _keyframe_metric(joints, keyframes, _max_facing_error)
 
 
 def _max_facing_error(clip: np.ndarray, keyframes: Keyframes) -> float:
-    from keytween.features import facing_headings
+    from keytween.geometry import facing_headings
 
     frames = keyframes.frames[keyframes.facing_mask]
     if not len(frames):

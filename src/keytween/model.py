@@ -88,6 +88,12 @@ class ModelConfig(JsonConfig):
         return 2 ** (len(self.channel_mults) - 1)
 
 
+def pad_length(frames: int, multiple: int) -> int:
+    """frames rounded up to a multiple (the network's ModelConfig.length_multiple: sampling and training
+    pad every sequence to one)."""
+    return -(-frames // multiple) * multiple
+
+
 # Named model sizes (keytween train --size): the settings that differ from ModelConfig's defaults. "tiny" is
 # for tests (a few thousand parameters), "default" is what the shipped models have.
 MODEL_SIZES: dict[str, dict] = {

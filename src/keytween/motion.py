@@ -1,8 +1,10 @@
 """The Motion type (world joints + fps + text + keyframes) and world-space Keyframes, saved as .npz.
 
-Keyframes is what a user states; keytween.keyframe_file reads it from JSON, keytween.keyframes draws
-keyframe selections from clips (training, the benchmark), keytween.refinement.Constraints is how the
-sampler meets it.
+Keyframes is what a user states, and the one keyframe type that crosses the layers: the keyframe file
+reads into it (keytween.keyframe_file), the pipeline takes it, the skeleton solve meets it, an .npz
+stores it. keytween.keyframes draws keyframe patterns from clips (training, the benchmark);
+keytween.refinement.Constraints is the sampler's view of it. A Motion holds world joints only: its
+HumanML3D features are keytween.features' (joints_to_features, features_to_joints).
 """
 
 from __future__ import annotations
@@ -14,8 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from keytween.errors import InputError
-from keytween.features import Layout, check_joints, features_to_joints, joints_to_features
 from keytween.files import atomic_write
+from keytween.geometry import check_joints, facing_headings
 from keytween.limits import MAX_COORDINATE, MAX_FPS, MIN_FPS, check_frames, check_text
 from keytween.skeleton import JOINT_NAMES, NUM_JOINTS, Skeleton
 
@@ -101,8 +103,6 @@ class Keyframes:
         mask[:, list(range(NUM_JOINTS)) if joint_ids is None else list(joint_ids)] = True
         facing = None
         if with_facing:
-            from keytween.features import facing_headings
-
             facing = facing_headings(np.asarray(joints, np.float64), smooth=False)[frames]
         return cls(
             frames,
@@ -245,17 +245,6 @@ class Motion:
     def duration(self) -> float:
         """Length in seconds."""
         return self.num_frames / self.fps
-
-    @classmethod
-    def from_features(
-        cls, features: np.ndarray, fps: float, layout: Layout = "humanml3d", text: str | None = None
-    ) -> Motion:
-        """Decode a feature array (frames, 263)."""
-        return cls(np.asarray(features_to_joints(np.asarray(features, np.float32), layout)), fps, text)
-
-    def to_features(self, layout: Layout = "humanml3d") -> np.ndarray:
-        """Encode as features (frames-1, 263); see features.joints_to_features."""
-        return joints_to_features(self.joints, layout)
 
     def save(self, path: str | Path) -> Path:
         """Write an .npz file (plain arrays, no pickle) and return its path."""

@@ -12,8 +12,8 @@
 
 Which of them a sampling run uses is its keytween.sampling.RefinementMode; the loop that calls them is
 MotionGenerator._sample (keytween.pipeline). Constraints is the sampler's view of the user's world-space
-keyframes (keytween.motion.Keyframes); keytween.keyframes draws keyframe selections from clips for
-training and the benchmark; keytween.keyframe_file reads and writes them as JSON.
+keyframes (keytween.motion.Keyframes), its mask m built by keytween.conditioning.feature_mask as training's is;
+the path correction and the falloff are keytween.corrections', which the skeleton solve uses too.
 """
 
 from __future__ import annotations
@@ -24,8 +24,10 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from keytween.errors import InputError
-from keytween.features import FEATURE_DIM, RIC, ROOT_Y, ROOT_YAW, features_to_joints, ric_slice, rotate_y
+from keytween.conditioning import feature_mask
+from keytween.corrections import correct_path, falloff_weights
+from keytween.features import FEATURE_DIM, RIC, ROOT_Y, ROOT_YAW, features_to_joints
+from keytween.geometry import body_headings, facing_headings, rotate_y
 from keytween.motion import Keyframes
 from keytween.skeleton import FACE_JOINTS, NUM_JOINTS
 
@@ -63,8 +65,6 @@ class Placement:
         if keyframes.facing_mask[row]:
             theta = float(keyframes.facing[row])
         elif mask[list(FACE_JOINTS)].all():
-            from keytween.features import facing_headings
-
             theta = float(facing_headings(keyframes.positions[row][None])[0])
         else:
             roots = [r for r in range(len(keyframes)) if keyframes.joint_mask[r, 0]]
@@ -90,10 +90,7 @@ class Constraints:
         full = mask.all(axis=1) & ~facing_mask
         facing = facing - placement.theta
         if full.any():
-            r_hip, l_hip, r_sh, l_sh = FACE_JOINTS
-            pose = self.positions.cpu().numpy()
-            across = pose[:, l_hip] - pose[:, r_hip] + pose[:, r_sh] - pose[:, l_sh]
-            derived = np.arctan2(across[:, 2], -across[:, 0])  # heading of up x across
+            derived = body_headings(self.positions.cpu().numpy(), rule="humanml3d-root")
             facing = np.where(full, derived, facing)
             facing_mask = facing_mask | full
         self.facing = torch.as_tensor(facing, dtype=torch.float64, device=device)
@@ -131,10 +128,7 @@ class Constraints:
 
     def _build_mask(self, frames: int, dtype) -> torch.Tensor:
         m = torch.zeros(frames, FEATURE_DIM, dtype=dtype, device=self.positions.device)
-        m[: self.length, ROOT_YAW] = self.facing_mask.to(dtype)
-        m[: self.length, 1] = m[: self.length, 2] = m[: self.length, ROOT_Y] = self.joint_mask[:, 0].to(dtype)
-        for j in range(1, NUM_JOINTS):
-            m[: self.length, ric_slice(j)] = self.joint_mask[:, j, None].to(dtype)
+        m[: self.length] = feature_mask(self.joint_mask, self.facing_mask).to(dtype)
         return m
 
     def targets(self, estimate: torch.Tensor) -> torch.Tensor:
@@ -166,25 +160,6 @@ class Constraints:
     def world_targets(self) -> tuple[torch.Tensor, torch.Tensor]:
         """Pinned world positions in the model's frame (length, 22, 3) and the mask (length, 22)."""
         return self.positions, self.joint_mask
-
-
-def falloff_weights(keyed: torch.Tensor, radius: float) -> torch.Tensor:
-    """(frames, frames) weights W[n, f] of keyframe f at frame n for one pattern of keyed frames
-    (frames,) bool: a raised cosine 0.5 (1 + cos(pi |n - f| / h)) inside |n - f| < h, 0 outside, where
-    on each side of f, h = min(radius, distance from f to the nearest other keyed frame on that side).
-    So W[f, f] = 1 and every keyframe's weight is 0 at the other keyframes: a keyed frame keeps exactly
-    its own correction; a key close to another on one side still fades out over `radius` on its other side."""
-    frames = keyed.shape[0]
-    index = torch.arange(frames, dtype=torch.float64, device=keyed.device)
-    offset = index[:, None] - index[None, :]  # [n, f]: n - f
-    distance = offset.abs()
-    others = keyed[:, None] & keyed[None, :] & (distance > 0)
-    after = torch.where(others & (offset > 0), distance, torch.inf).min(dim=0).values  # next key after f
-    before = torch.where(others & (offset < 0), distance, torch.inf).min(dim=0).values  # previous key before f
-    half_width = torch.where(offset > 0, after.clamp(max=radius)[None, :], before.clamp(max=radius)[None, :])
-    ratio = distance / half_width.clamp(min=1e-9)
-    weights = torch.where(ratio < 1, 0.5 * (1 + torch.cos(math.pi * ratio.clamp(max=1))), torch.zeros_like(ratio))
-    return weights * keyed[None, :].to(weights.dtype)
 
 
 def spread_corrections(estimate: torch.Tensor, constraints: Constraints, radius: float) -> torch.Tensor:
@@ -221,47 +196,6 @@ def refine_trajectory(
         out[..., 2].to(features.dtype),
     )
     return refined, weights
-
-
-def correct_path(
-    path: torch.Tensor, keys: list[int], target: torch.Tensor, mode: str = "velocity-ratio", eps: float = 1e-6
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """A path (batch, frames, 3) moved to pass through target (keys, 3) at the frames `keys` (sorted);
-    returns (path, weights (batch, frames, 3)).
-
-    Segment i between keyframes n_{i-1} < n_i: the end-point error Δr = target_i − r_{n_i} is spread
-    over the segment's velocities, w_{n,d} = |v_{n,d}| / Σ|v_{m,d}| (velocity-ratio; uniform when the sum
-    is ~0 or mode='uniform'). Frames before the first keyframe move with it; frames after the last one
-    keep their velocities.
-    """
-    if mode not in ("uniform", "velocity-ratio"):
-        raise InputError(f"trajectory refinement mode must be uniform or velocity-ratio, got '{mode}'")
-    batch, frames = path.shape[:2]
-    weights = torch.zeros(batch, frames, 3, dtype=torch.float64, device=path.device)
-    root = path.double()
-    target = target.to(root)
-    velocity = root[:, 1:] - root[:, :-1]
-    out = root.clone()
-    first = keys[0]
-    out[:, : first + 1] = root[:, : first + 1] + (target[0] - root[:, first])[:, None]
-    for i in range(1, len(keys)):
-        start, end = keys[i - 1], keys[i]
-        segment = velocity[:, start:end]  # velocities into frames start+1 .. end
-        error = target[i] - (target[i - 1] + segment.sum(1))
-        if mode == "velocity-ratio":
-            magnitude = segment.abs()
-            total = magnitude.sum(1, keepdim=True)
-            uniform = torch.full_like(magnitude, 1.0 / (end - start))
-            w = torch.where(total > eps * (end - start), magnitude / total.clamp_min(1e-30), uniform)
-        else:
-            w = torch.full_like(segment, 1.0 / (end - start))
-        weights[:, start + 1 : end + 1] = w
-        out[:, start + 1 : end + 1] = target[i - 1] + torch.cumsum(segment + w * error[:, None], dim=1)
-        out[:, end] = target[i]  # exact, whatever the rounding of the cumulative sum
-    last = keys[-1]
-    if last + 1 < frames:
-        out[:, last + 1 :] = target[-1] + torch.cumsum(velocity[:, last:], dim=1)
-    return out, weights
 
 
 def gradient_guidance(

@@ -12,10 +12,12 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from keytween.conditioning import feature_constraints
 from keytween.data import Caption, MotionItem
 from keytween.errors import InputError
 from keytween.features import Normalizer, recenter_absolute
-from keytween.keyframes import feature_constraints, sample_training
+from keytween.keyframes import sample_training
+from keytween.model import pad_length
 from keytween.text import TextEmbedding
 
 
@@ -47,11 +49,6 @@ def step_rng(seed: int, step: int, rank: int, purpose: str) -> np.random.Generat
     """A generator that depends only on (seed, step, rank, purpose)."""
     digest = hashlib.sha256(f"{seed}:{step}:{rank}:{purpose}".encode()).digest()
     return np.random.default_rng(int.from_bytes(digest[:8], "little"))
-
-
-def pad_length(frames: int, multiple: int) -> int:
-    """frames rounded up to a multiple."""
-    return -(-frames // multiple) * multiple
 
 
 class TrainingBatcher:

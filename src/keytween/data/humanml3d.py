@@ -39,11 +39,11 @@ from keytween.features import (
     FOOT_CONTACT_THRESHOLD,
     Normalizer,
     canonicalize,
-    check_joints,
     joints_to_features,
     relative_to_absolute,
 )
 from keytween.files import read_json, read_text
+from keytween.geometry import check_joints
 from keytween.io import HUMANML3D_FPS, load_npy
 
 logger = logging.getLogger(__name__)

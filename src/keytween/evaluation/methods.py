@@ -16,7 +16,7 @@ import roma
 import torch
 
 from keytween.errors import InputError
-from keytween.features import facing_headings, rotate_y
+from keytween.geometry import facing_headings, rotate_y
 from keytween.motion import Keyframes
 from keytween.sampling import RefinementMode
 from keytween.skeleton import NUM_JOINTS, Skeleton, forward_kinematics, inverse_kinematics, standing_height

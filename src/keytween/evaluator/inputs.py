@@ -12,14 +12,8 @@ import torch
 from keytween.data import MotionItem
 from keytween.errors import InputError
 from keytween.evaluator.config import FEATURE_GROUPS, MIN_MOTION_FRAMES
-from keytween.features import (
-    Normalizer,
-    canonicalize,
-    check_joints,
-    convert_layout,
-    features_to_joints,
-    joints_to_features,
-)
+from keytween.features import Normalizer, canonicalize, convert_layout, features_to_joints, joints_to_features
+from keytween.geometry import check_joints
 
 
 def check_fps(fps: float) -> float:

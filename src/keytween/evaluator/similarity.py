@@ -14,7 +14,7 @@ from keytween.errors import InputError
 from keytween.evaluator.config import MIN_MOTION_FRAMES, MIN_SEGMENT_SECONDS
 from keytween.evaluator.inputs import check_fps, item_rows
 from keytween.evaluator.model import Evaluator
-from keytween.features import check_joints
+from keytween.geometry import check_joints
 
 
 def segment_bounds(keyframe_frames: np.ndarray, frames: int, fps: float) -> list[tuple[int, int]]:

@@ -19,13 +19,12 @@ import numpy as np
 import torch
 
 from keytween.checkpoint import LoadedModel, load_model
-from keytween.data.batching import pad_length
 from keytween.defaults import PRECISIONS
 from keytween.diffusion import NoiseSchedule
 from keytween.errors import InputError
 from keytween.features import CONTACT, FEATURE_DIM, features_to_joints
 from keytween.limits import MAX_SAMPLES
-from keytween.model import ConditionEncoding, Conditions
+from keytween.model import ConditionEncoding, Conditions, pad_length
 from keytween.motion import Keyframes, Motion
 from keytween.pipeline.batch import leave_network, shared_call
 from keytween.pipeline.editing import EditingMixin, merge_keyframes, source_values

@@ -138,7 +138,7 @@ def plan_edit(
             turned = False
             if keyframes.facing_mask[row]:
                 if headings is None:
-                    from keytween.features import facing_headings
+                    from keytween.geometry import facing_headings
 
                     headings = facing_headings(np.asarray(motion.joints, np.float64))
                 gap = (keyframes.facing[row] - headings[frame] + math.pi) % (2 * math.pi) - math.pi

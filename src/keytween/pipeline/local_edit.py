@@ -40,19 +40,21 @@ import numpy as np
 import roma
 import torch
 
+from keytween.corrections import falloff_weights
 from keytween.errors import InputError
 from keytween.features import CONTACT, features_to_joints
+from keytween.geometry import facing_headings, heading_vectors
 from keytween.metrics import ON_FLOOR_HEIGHT
 from keytween.motion import Keyframes, Motion
 from keytween.pipeline.edit_plan import EditPlan
 from keytween.pipeline.results import GenerationInfo, GenerationResult, Progress
-from keytween.refinement import Constraints, Placement, falloff_weights
+from keytween.refinement import Constraints, Placement
 from keytween.sampling import SamplingConfig
 from keytween.skeleton import JOINT_NAMES, Skeleton, forward_kinematics
 from keytween.solve import FACING, KeyframeMiss, SolveConfig, facing_error, solve
 from keytween.solve.contacts import LEGS
 from keytween.solve.plant import _leg_ik
-from keytween.solve.reach import facing_directions, reach_pose
+from keytween.solve.reach import reach_pose
 
 # Frames of the source solved with each window on either side of it, as full-pose anchors.
 ANCHOR_FRAMES = 3
@@ -176,8 +178,6 @@ def _merge(keys: Keyframes, anchors: Keyframes) -> Keyframes:
 
 def _source_values(source: Motion, keys: Keyframes) -> Keyframes:
     """keys' entries with the source's own values (facings: its headings)."""
-    from keytween.features import facing_headings
-
     headings = facing_headings(np.asarray(source.joints, np.float64))[keys.frames]
     positions = np.asarray(source.joints, np.float64)[keys.frames]
     return Keyframes(keys.frames, positions, keys.joint_mask, headings, keys.facing_mask)
@@ -231,7 +231,7 @@ def _meet_keys(rotations, root, offsets, keys: Keyframes, weight, config: SolveC
     key_rot, key_root = reach_pose(
         rotations[keyed], root[keyed], offsets, torch.as_tensor(positions[index]),
         torch.as_tensor(mask[index], dtype=torch.float64), config.reach_iterations,
-        facing_directions(torch.as_tensor(facing[index])), torch.as_tensor(facing_mask[index], dtype=torch.float64),
+        heading_vectors(torch.as_tensor(facing[index])), torch.as_tensor(facing_mask[index], dtype=torch.float64),
     )  # fmt: skip
     fixed = inside | torch.as_tensor(weight == 0)
     radius = max(1.0, config.falloff * fps)

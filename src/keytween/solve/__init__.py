@@ -13,7 +13,7 @@ rotations plus a root path on a fixed Skeleton, in five steps:
    bone the network collapsed to a fraction of its length takes its direction from the frames around
    (smoothing.steady_directions: a fixed-length forearm would swing with it in one frame); root
    keyframes are met by correcting the root path between them in proportion to its speed (the
-   paper's velocity-ratio rule, refinement.correct_path); in generated motions (config.route_gap), the
+   paper's velocity-ratio rule, corrections.correct_path); in generated motions (config.route_gap), the
    pelvis then follows a smooth curve through root keyframes that are close together (solve.route).
 3. Reach: each keyed frame is posed alone by damped Gauss-Newton over the root translation and every
    joint's rotation (reach_pose; its keyframe joints met to float precision; raising the root costs
@@ -53,15 +53,16 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from keytween.corrections import correct_path
 from keytween.errors import InputError
+from keytween.geometry import body_headings, heading_change
 from keytween.motion import Keyframes
-from keytween.refinement import correct_path
 from keytween.skeleton import JOINT_NAMES, NUM_JOINTS, Skeleton, forward_kinematics, inverse_kinematics
 from keytween.solve.config import SolveConfig
 from keytween.solve.contacts import FOOT_JOINTS, detect_contacts
 from keytween.solve.plant import plant_feet
 from keytween.solve.plausible import KeyPlan, plausible_keys
-from keytween.solve.reach import body_headings, heading_change, reach_keyframes, reach_pose
+from keytween.solve.reach import reach_keyframes, reach_pose
 from keytween.solve.route import follow_route
 from keytween.solve.smoothing import smooth_joints, smooth_through, steady_directions
 

@@ -4,21 +4,13 @@ spread of each keyframe's displacement over the frames around it."""
 from __future__ import annotations
 
 import itertools
-import math
 
 import torch
 
-from keytween.refinement import correct_path, falloff_weights
+from keytween.corrections import correct_path, falloff_weights
+from keytween.geometry import across_vectors, across_weights, body_headings, heading_change, heading_vectors
 from keytween.rotations import rigid_points_registration, rotmat_to_rotvec, rotvec_to_rotmat
-from keytween.skeleton import (
-    CHILDREN,
-    FACE_JOINTS,
-    NUM_JOINTS,
-    PARENTS,
-    forward_kinematics,
-    inverse_kinematics,
-    world_rotations,
-)
+from keytween.skeleton import CHILDREN, NUM_JOINTS, PARENTS, forward_kinematics, inverse_kinematics, world_rotations
 from keytween.solve.config import SolveConfig
 from keytween.solve.smoothing import smooth_through
 
@@ -47,9 +39,8 @@ def _descendants() -> torch.Tensor:
 
 
 _BELOW = _descendants()
-# The hips-and-shoulders across vector as a sum over joints: (r_hip - l_hip) + (r_shoulder - l_shoulder).
-_ACROSS = torch.zeros(NUM_JOINTS, dtype=torch.float64)
-_ACROSS[list(FACE_JOINTS)] = torch.tensor([1.0, -1.0, 1.0, -1.0], dtype=torch.float64)
+# The hips-and-shoulders across vector as a sum over joints (keytween.geometry's heading rule).
+_ACROSS = torch.as_tensor(across_weights())
 # Joints whose rotation moves some other joint (leaves move nothing).
 _MOVERS = [j for j in range(NUM_JOINTS) if CHILDREN[j]]
 
@@ -150,15 +141,10 @@ def reach_pose(
     return met_rotations, met_root
 
 
-def _across(joints: torch.Tensor) -> torch.Tensor:
-    """The hips-and-shoulders across vectors (..., 3) of poses (..., 22, 3)."""
-    return (_ACROSS.to(joints)[:, None] * joints).sum(-2)
-
-
 def _facing_residual(joints: torch.Tensor, facing: torch.Tensor) -> torch.Tensor:
     """(n,) how far (metres) the hips-and-shoulders across vector of poses (n, 22, 3) leans towards the
     target forward directions facing (n, 3): 0 when the body faces that way (or exactly away from it)."""
-    return (_across(joints) * facing).sum(-1)
+    return (across_vectors(joints) * facing).sum(-1)
 
 
 def _gauss_newton(rotations, root, offsets, targets, weight, iterations: int, facing=None, facing_weight=None):
@@ -304,22 +290,6 @@ _CUBE_TURNS = _cube_turns()
 MAX_DROPPED = 4
 
 
-def facing_directions(headings: torch.Tensor) -> torch.Tensor:
-    """Unit forward directions (..., 3) of headings (...,) in radians (0 faces +Z, pi/2 faces +X)."""
-    return torch.stack([torch.sin(headings), torch.zeros_like(headings), torch.cos(headings)], dim=-1)
-
-
-def body_headings(joints: torch.Tensor) -> torch.Tensor:
-    """Headings (...,) of poses (..., 22, 3) by the hips-and-shoulders rule (features.facing_directions)."""
-    across = _across(joints)
-    return torch.atan2(across[..., 2], -across[..., 0])  # forward = up x across = (across_z, 0, -across_x)
-
-
-def heading_change(target: torch.Tensor, current: torch.Tensor) -> torch.Tensor:
-    """The turn (radians, in [-pi, pi)) from headings current to headings target."""
-    return torch.remainder(target - current + math.pi, 2 * math.pi) - math.pi
-
-
 def _turn_towards_facing(rotations, root, offsets, facing, facing_keyed, radius: float):
     """Each facing keyframe's heading change spread over the frames around it (falloff_weights) as a turn
     of the whole body about the vertical through the pelvis, so the reach step starts facing the right way."""
@@ -396,7 +366,7 @@ def reach_keyframes(
     radius = config.falloff * fps
     if facing_keyed.any():
         rotations = _turn_towards_facing(rotations, root, offsets, facing, facing_keyed, radius)
-    forward = facing_directions(facing)  # (frames, 3)
+    forward = heading_vectors(facing)  # (frames, 3)
     # Where the keyframes can be met: their frames posed alone first. A key out of reach then spreads
     # the change the body can make towards it, not the one it cannot.
     keyed = torch.nonzero(pinned.any(-1) | facing_keyed).flatten()

@@ -54,8 +54,8 @@ def reach(
     preview: a quick pose near that one, from the last pose reached from this pose (see the module)."""
     import torch
 
+    from keytween.geometry import heading_vectors
     from keytween.solve import reach_pose
-    from keytween.solve.reach import facing_directions
 
     try:
         pose = np.asarray(pose, np.float64)
@@ -78,7 +78,7 @@ def reach(
     if facing_deg is not None:
         if not math.isfinite(facing_deg):
             raise InputError("facing_deg is NaN or infinite")
-        facing = facing_directions(torch.tensor([math.radians(facing_deg)], dtype=torch.float64))
+        facing = heading_vectors(torch.tensor([math.radians(facing_deg)], dtype=torch.float64))
         facing_importance = torch.full((1,), hard_importance, dtype=torch.float64)
     start = pose.tobytes()
     offsets, rotations, root = _rig(start)

@@ -36,7 +36,7 @@ from keytween.data.procedural.rig import track_joints
 from keytween.data.procedural.rotations import euler_xyz, forward, in_world, rot_x
 from keytween.data.procedural.timing import smoothstep, spline
 from keytween.data.procedural.tracks import ActionContext, Segment, Track
-from keytween.features import yaw_matrices
+from keytween.geometry import yaw_matrices
 
 # Heights (m) of joint centres above the floor for a body resting on it.
 HIP_SEATED = 0.1  # hip joints of a body sitting on the floor

@@ -22,7 +22,7 @@ from keytween.data.procedural.pieces import fit_seconds, swing_foot
 from keytween.data.procedural.rotations import forward, in_world, rot_x
 from keytween.data.procedural.timing import ease, smoothstep, spline
 from keytween.data.procedural.tracks import ActionContext, Segment, Track
-from keytween.features import yaw_matrices
+from keytween.geometry import yaw_matrices
 
 
 # ------------------------------------------------------------------------------------- lowering the body

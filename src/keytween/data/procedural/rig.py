@@ -29,7 +29,7 @@ from keytween.data.procedural.body import (
 )
 from keytween.data.procedural.rotations import euler_xyz, rot_x
 from keytween.data.procedural.tracks import Track
-from keytween.features import yaw_matrices
+from keytween.geometry import yaw_matrices
 from keytween.skeleton import forward_kinematics
 
 

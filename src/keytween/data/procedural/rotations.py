@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from keytween.features import yaw_matrices
+from keytween.geometry import yaw_matrices
 
 
 # ------------------------------------------------------------------------------------- rotations
