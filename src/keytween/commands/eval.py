@@ -387,10 +387,11 @@ def run(args: argparse.Namespace) -> int:
     from keytween import __version__
     from keytween.commands.generate import progress_bar
     from keytween.errors import InputError
+    from keytween.evaluation.config import EvalConfig
     from keytween.evaluation.methods import parse_methods
     from keytween.evaluation.protocols import eligible_clips, parse_protocols
     from keytween.evaluation.report import update_document, write_report
-    from keytween.evaluation.runner import EvalConfig, run_evaluation
+    from keytween.evaluation.runner import run_evaluation
     from keytween.evaluator import default_evaluator_path
     from keytween.limits import check_device
     from keytween.metrics_embedding import R_PRECISION_BATCH, R_PRECISION_TOP_K

@@ -12,7 +12,8 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from keytween.data import captions_body
+from keytween.data import captions_arms, captions_body
+from keytween.data.phrases import Clause, Phrase, count_times, join, number_word, pick
 
 # base form -> (third person singular, gerund)
 VERBS: dict[str, tuple[str, str]] = {
@@ -47,27 +48,10 @@ FAMILY_KEYWORDS: dict[str, tuple[str, ...]] = {
     "idle": ("stand", "still", "wait", "idle", "paus", "look", "shift"),
 }  # fmt: skip
 
-Clause = tuple[str, str]
-Phrase = list[Clause]
-_NUMBERS = ("zero", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine", "ten", "eleven",
-            "twelve", "thirteen", "fourteen", "fifteen", "sixteen")  # fmt: skip
 _SUBJECTS: tuple[tuple[str, str], ...] = (
     ("a person", "the person"), ("someone", "the person"), ("a man", "he"), ("a woman", "she"),
     ("the person", "the person"), ("somebody", "the person"), ("a figure", "the figure"), ("a human", "the person"),
 )  # fmt: skip
-
-
-def _pick(rng: np.random.Generator, options: Sequence):
-    return options[int(rng.integers(len(options)))]
-
-
-def number_word(n: int) -> str:
-    """English word for a small count."""
-    return _NUMBERS[n] if 0 <= n < len(_NUMBERS) else str(n)
-
-
-def _times(n: int) -> str:
-    return {1: "once", 2: "twice"}.get(n, f"{number_word(n)} times")
 
 
 def _side_of_turn(degrees: float) -> str:
@@ -79,7 +63,7 @@ def _turn_detail(rng: np.random.Generator, degrees: float) -> list[Clause]:
         return []
     side = _side_of_turn(degrees)
     return [
-        _pick(
+        pick(
             rng,
             [
                 ("", f"while turning to the {side}"),
@@ -89,19 +73,6 @@ def _turn_detail(rng: np.random.Generator, degrees: float) -> list[Clause]:
             ],
         )
     ]
-
-
-def _join(head: Clause, extra: list[Clause]) -> Phrase:
-    """A head clause with optional trailing detail: verb-less details attach to it, others follow."""
-    verb, rest = head
-    phrase: Phrase = [(verb, rest)]
-    for extra_verb, extra_rest in extra:
-        if extra_verb:
-            phrase.append((extra_verb, extra_rest))
-        else:
-            verb, rest = phrase[-1]
-            phrase[-1] = (verb, f"{rest} {extra_rest}".strip())
-    return phrase
 
 
 def _walk(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
@@ -120,42 +91,42 @@ def _walk(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     if pace == "slow":
         heads.append(("stroll", "forward"))
     if not detail:
-        return [_pick(rng, heads)]
-    head = _pick(rng, heads + [("take", f"{number_word(steps)} steps forward")])
-    extra = [("", _pick(rng, adverb))] if rng.random() < 0.8 else []
-    return _join(head, extra + _turn_detail(rng, p["turn"]))
+        return [pick(rng, heads)]
+    head = pick(rng, heads + [("take", f"{number_word(steps)} steps forward")])
+    extra = [("", pick(rng, adverb))] if rng.random() < 0.8 else []
+    return join(head, extra + _turn_detail(rng, p["turn"]))
 
 
 def _jog(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     heads = [("jog", "forward"), ("jog", ""), ("jog", "ahead"), ("jog", "at an easy pace")]
     if not detail:
-        return [_pick(rng, heads[:3])]
-    return _join(_pick(rng, heads), _turn_detail(rng, p["turn"]))
+        return [pick(rng, heads[:3])]
+    return join(pick(rng, heads), _turn_detail(rng, p["turn"]))
 
 
 def _run(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     heads = [("run", "forward"), ("run", ""), ("run", "ahead")]
     if not detail:
-        return [_pick(rng, heads)]
+        return [pick(rng, heads)]
     fast = [("sprint", "forward"), ("run", "fast"), ("dash", "forward")] if p["pace"] == "fast" else []
-    return _join(_pick(rng, heads + fast + [("run", "quickly")]), _turn_detail(rng, p["turn"]))
+    return join(pick(rng, heads + fast + [("run", "quickly")]), _turn_detail(rng, p["turn"]))
 
 
 def _walk_backward(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     heads = [("walk", "backward"), ("walk", "backwards"), ("step", "backward"), ("move", "backwards")]
     if not detail:
-        return [_pick(rng, heads + [("back", "up")])]
-    head = _pick(rng, heads + [("take", f"{number_word(p['steps'])} steps backward"), ("back", "up a few steps")])
+        return [pick(rng, heads + [("back", "up")])]
+    head = pick(rng, heads + [("take", f"{number_word(p['steps'])} steps backward"), ("back", "up a few steps")])
     slow = ["slowly", "carefully"] if p["pace"] == "slow" else ["", "steadily"]
-    return _join(head, [("", _pick(rng, slow))])
+    return join(head, [("", pick(rng, slow))])
 
 
 def _side_step(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     side = p["side"]
     if not detail:
-        return [_pick(rng, [("step", "sideways"), ("shuffle", "sideways"), ("move", "to the side")])]
+        return [pick(rng, [("step", "sideways"), ("shuffle", "sideways"), ("move", "to the side")])]
     return [
-        _pick(
+        pick(
             rng,
             [
                 ("step", f"sideways to the {side}"),
@@ -171,7 +142,7 @@ def _turn(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     side, angle = p["side"], p["angle"]
     if not detail:
         return [
-            _pick(
+            pick(
                 rng,
                 [
                     ("turn", side),
@@ -192,24 +163,24 @@ def _turn(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
         options += [("turn", f"a quarter turn to the {side}"), ("turn", f"ninety degrees to the {side}")]
     elif nearest == 45:
         options += [("turn", f"slightly to the {side}")]
-    return [_pick(rng, options)]
+    return [pick(rng, options)]
 
 
 def _jump_forward(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     count = p["count"]
     if not detail:
-        return [_pick(rng, [("jump", "forward"), ("leap", "forward"), ("jump", "ahead")])]
+        return [pick(rng, [("jump", "forward"), ("leap", "forward"), ("jump", "ahead")])]
     if count == 1:
         return [
-            _pick(rng, [("jump", "forward with both feet"), ("do", "a long jump forward"), ("leap", "forward once")])
+            pick(rng, [("jump", "forward with both feet"), ("do", "a long jump forward"), ("leap", "forward once")])
         ]
     return [
-        _pick(
+        pick(
             rng,
             [
-                ("jump", f"forward {_times(count)}"),
+                ("jump", f"forward {count_times(count)}"),
                 ("do", f"{number_word(count)} jumps forward"),
-                ("leap", f"forward {_times(count)} in a row"),
+                ("leap", f"forward {count_times(count)} in a row"),
             ],
         )
     ]
@@ -218,15 +189,15 @@ def _jump_forward(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
 def _jump_in_place(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     count = p["count"]
     if not detail:
-        return [_pick(rng, [("jump", "in place"), ("jump", "up and down"), ("jump", "on the spot")])]
+        return [pick(rng, [("jump", "in place"), ("jump", "up and down"), ("jump", "on the spot")])]
     if count == 1:
-        return [_pick(rng, [("jump", "straight up"), ("do", "a vertical jump"), ("jump", "once in place")])]
+        return [pick(rng, [("jump", "straight up"), ("do", "a vertical jump"), ("jump", "once in place")])]
     return [
-        _pick(
+        pick(
             rng,
             [
-                ("jump", f"in place {_times(count)}"),
-                ("jump", f"up and down {_times(count)}"),
+                ("jump", f"in place {count_times(count)}"),
+                ("jump", f"up and down {count_times(count)}"),
                 ("do", f"{number_word(count)} jumps on the spot"),
             ],
         )
@@ -237,14 +208,14 @@ def _hop(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     leg, count = p["leg"], p["count"]
     where = "forward" if p["moving"] else "in place"
     if not detail:
-        return [_pick(rng, [("hop", "on one leg"), ("hop", "on one foot"), ("hop", where)])]
+        return [pick(rng, [("hop", "on one leg"), ("hop", "on one foot"), ("hop", where)])]
     return [
-        _pick(
+        pick(
             rng,
             [
                 ("hop", f"on the {leg} leg"),
                 ("hop", f"{where} on the {leg} foot"),
-                ("hop", f"{_times(count)} on the {leg} leg"),
+                ("hop", f"{count_times(count)} on the {leg} leg"),
                 ("balance", f"on the {leg} leg and hops {where}"),
             ],
         )
@@ -254,11 +225,11 @@ def _hop(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
 def _squat(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     count, depth = p["count"], p["depth"]
     if not detail:
-        return [_pick(rng, [("squat", ""), ("squat", "down"), ("do", "a squat"), ("crouch", "down")])]
+        return [pick(rng, [("squat", ""), ("squat", "down"), ("do", "a squat"), ("crouch", "down")])]
     if count > 1:
-        head = _pick(rng, [("do", f"{number_word(count)} squats"), ("squat", f"{_times(count)}")])
+        head = pick(rng, [("do", f"{number_word(count)} squats"), ("squat", f"{count_times(count)}")])
     else:
-        head = _pick(
+        head = pick(
             rng,
             [
                 ("squat", "down and stands up"),
@@ -267,15 +238,15 @@ def _squat(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
             ],
         )
     arms = [("", "with the arms held forward")] if p["arms"] == "forward" and rng.random() < 0.5 else []
-    return _join(head, arms)
+    return join(head, arms)
 
 
 def _sit(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     if not detail:
-        return _pick(
+        return pick(
             rng, [[("sit", "down"), ("stand", "back up")], [("sit", "down"), ("get", "up")], [("sit", "down briefly")]]
         )
-    return _pick(
+    return pick(
         rng,
         [
             [("sit", "down on a chair"), ("stand", "up again")],
@@ -289,8 +260,8 @@ def _sit(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
 def _kneel(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     knee = p["knee"]
     if not detail:
-        return _pick(rng, [[("kneel", "down")], [("kneel", "on one knee")], [("go", "down on one knee")]])
-    return _pick(
+        return pick(rng, [[("kneel", "down")], [("kneel", "on one knee")], [("go", "down on one knee")]])
+    return pick(
         rng,
         [
             [("kneel", f"on the {knee} knee")],
@@ -305,15 +276,15 @@ def _wave(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     hand, height = p["hand"], p["height"]
     hands = "both hands" if hand == "both" else f"the {hand} hand"
     if not detail:
-        return [_pick(rng, [("wave", ""), ("wave", "hello"), ("wave", f"with {hands}")])]
+        return [pick(rng, [("wave", ""), ("wave", "hello"), ("wave", f"with {hands}")])]
     where = "above the head" if height == "high" else "at shoulder height"
     return [
-        _pick(
+        pick(
             rng,
             [
                 ("wave", f"with {hands} {where}"),
                 ("raise", f"{hands} and waves"),
-                ("wave", f"{hands} {_times(p['count'])}"),
+                ("wave", f"{hands} {count_times(p['count'])}"),
                 ("wave", f"hello with {hands}"),
             ],
         )
@@ -324,21 +295,21 @@ def _raise_arms(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     arms, direction = p["arms"], p["direction"]
     what = "both arms" if arms == "both" else f"the {arms} arm"
     if not detail:
-        return [_pick(rng, [("raise", what), ("lift", what), ("raise", "an arm" if arms != "both" else "the arms")])]
+        return [pick(rng, [("raise", what), ("lift", what), ("raise", "an arm" if arms != "both" else "the arms")])]
     where = {
         "up": ["above the head", "straight up", "overhead"],
         "forward": ["forward", "in front", "to shoulder height"],
         "sideways": ["out to the side", "sideways", "to the side"],
     }[direction]
-    head = _pick(rng, [("raise", f"{what} {_pick(rng, where)}"), ("lift", f"{what} {_pick(rng, where)}")])
-    return _join(head, [("lower", "it again" if arms != "both" else "them again")] if rng.random() < 0.4 else [])
+    head = pick(rng, [("raise", f"{what} {pick(rng, where)}"), ("lift", f"{what} {pick(rng, where)}")])
+    return join(head, [("lower", "it again" if arms != "both" else "them again")] if rng.random() < 0.4 else [])
 
 
 def _bow(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     if not detail:
-        return [_pick(rng, [("bow", ""), ("take", "a bow"), ("bow", "forward")])]
+        return [pick(rng, [("bow", ""), ("take", "a bow"), ("bow", "forward")])]
     return [
-        _pick(
+        pick(
             rng,
             [
                 ("bow", "deeply") if p["depth"] == "deep" else ("bow", "slightly"),
@@ -352,21 +323,21 @@ def _bow(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
 def _stretch(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     kind = p["kind"]
     if not detail:
-        return [_pick(rng, [("stretch", ""), ("stretch", "the arms"), ("do", "a stretch")])]
+        return [pick(rng, [("stretch", ""), ("stretch", "the arms"), ("do", "a stretch")])]
     options = {
         "overhead": [("stretch", "both arms above the head"), ("reach", "up and stretches")],
         "sides": [("stretch", "to both sides"), ("stretch", "with the arms up, leaning side to side")],
         "wide": [("stretch", "the arms out wide"), ("stretch", "with the arms spread")],
     }
-    return [_pick(rng, options[kind])]
+    return [pick(rng, options[kind])]
 
 
 def _pick_up(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     hands = {"both": "with both hands", "left": "with the left hand", "right": "with the right hand"}[p["hand"]]
     if not detail:
-        return [_pick(rng, [("pick", "something up"), ("pick", "up an object"), ("grab", "something from the floor")])]
+        return [pick(rng, [("pick", "something up"), ("pick", "up an object"), ("grab", "something from the floor")])]
     return [
-        _pick(
+        pick(
             rng,
             [
                 ("pick", f"something up from the floor {hands}"),
@@ -383,7 +354,7 @@ def _idle(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     kind = p["kind"]
     if not detail or kind == "still":
         return [
-            _pick(
+            pick(
                 rng,
                 [
                     ("stand", "still"),
@@ -396,8 +367,8 @@ def _idle(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
             )
         ]
     if kind == "look":
-        return [_pick(rng, [("look", "around"), ("stand", "and looks around"), ("look", "left and right")])]
-    return [_pick(rng, [("shift", "weight from foot to foot"), ("stand", "shifting weight from side to side")])]
+        return [pick(rng, [("look", "around"), ("stand", "and looks around"), ("look", "left and right")])]
+    return [pick(rng, [("shift", "weight from foot to foot"), ("stand", "shifting weight from side to side")])]
 
 
 PHRASES: dict[str, Callable[[dict, np.random.Generator, bool], Phrase]] = {
@@ -419,7 +390,7 @@ def _render(phrase: Phrase, form: int) -> str:
 
 
 def _sentence(rng: np.random.Generator, phrases: list[Phrase]) -> str:
-    subject, pronoun = _pick(rng, _SUBJECTS)
+    subject, pronoun = pick(rng, _SUBJECTS)
     present = [_render(p, 0) for p in phrases]
     gerund = [_render(p, 1) for p in phrases]
     if len(phrases) == 1:
@@ -442,7 +413,7 @@ def _sentence(rng: np.random.Generator, phrases: list[Phrase]) -> str:
             f"after {gerund[0]}, {subject} {present[1]} and then {present[2]}",
             f"{subject} {present[0]} and {present[1]} before {gerund[2]}",
         ]
-    text = " ".join(_pick(rng, templates).split())
+    text = " ".join(pick(rng, templates).split())
     if rng.random() < 0.5:
         text = text[0].upper() + text[1:] + "."
     return text
@@ -474,6 +445,4 @@ def mentions_in_order(caption: str, families: Sequence[str]) -> bool:
 
 
 # The arm, idle and dance families (punch and kick among them) have their phrases in captions_arms.
-from keytween.data.captions_arms import register as _register_arms  # noqa: E402
-
-_register_arms(VERBS, FAMILY_KEYWORDS, PHRASES)
+captions_arms.register(VERBS, FAMILY_KEYWORDS, PHRASES)

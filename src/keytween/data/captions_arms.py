@@ -9,7 +9,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from keytween.data.captions import Phrase, _join, _pick, _times, number_word
+from keytween.data.phrases import Phrase, count_times, join, number_word, pick
 
 VERBS: dict[str, tuple[str, str]] = {
     "clap": ("claps", "clapping"), "applaud": ("applauds", "applauding"), "point": ("points", "pointing"),
@@ -45,18 +45,18 @@ def _hand(side: str) -> str:
 def _clap(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     count = p["count"]
     if not detail:
-        return [_pick(rng, [("clap", ""), ("clap", "the hands"), ("clap", "a few times"), ("applaud", "")])]
+        return [pick(rng, [("clap", ""), ("clap", "the hands"), ("clap", "a few times"), ("applaud", "")])]
     where = "above the head" if p["height"] == "high" else "in front of the chest"
     return [
-        _pick(
+        pick(
             rng,
             [
-                ("clap", _times(count)),
-                ("clap", f"the hands {_times(count)}"),
-                ("clap", f"{_times(count)} {where}"),
+                ("clap", count_times(count)),
+                ("clap", f"the hands {count_times(count)}"),
+                ("clap", f"{count_times(count)} {where}"),
                 ("clap", f"{number_word(count)} times"),
-                ("bring", f"the hands together, clapping {_times(count)}"),
-                ("give", f"a round of applause, clapping {_times(count)}"),
+                ("bring", f"the hands together, clapping {count_times(count)}"),
+                ("give", f"a round of applause, clapping {count_times(count)}"),
             ],
         )
     ]
@@ -68,15 +68,15 @@ def _point(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
              "up": ["up", "upward", "up at the sky", "at the ceiling"]}.get(
         direction, [f"to the {direction}", f"to the {direction} side", f"off to the {direction}"])  # fmt: skip
     if not detail:
-        return [_pick(rng, [("point", _pick(rng, where)), ("point", ""), ("point", "at something")])]
+        return [pick(rng, [("point", pick(rng, where)), ("point", ""), ("point", "at something")])]
     return [
-        _pick(
+        pick(
             rng,
             [
-                ("point", f"{_pick(rng, where)} with the {hand} hand"),
-                ("point", f"with the {hand} hand {_pick(rng, where)}"),
-                ("use", f"the {hand} hand to point {_pick(rng, where)}"),
-                [("raise", f"the {hand} arm"), ("point", _pick(rng, where))],
+                ("point", f"{pick(rng, where)} with the {hand} hand"),
+                ("point", f"with the {hand} hand {pick(rng, where)}"),
+                ("use", f"the {hand} hand to point {pick(rng, where)}"),
+                [("raise", f"the {hand} arm"), ("point", pick(rng, where))],
             ],
         )
     ]
@@ -85,10 +85,10 @@ def _point(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
 def _throw(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     hand = p["hand"]
     if not detail:
-        return [_pick(rng, [("throw", "a ball"), ("throw", "something"), ("toss", "a ball forward"),
+        return [pick(rng, [("throw", "a ball"), ("throw", "something"), ("toss", "a ball forward"),
                             ("throw", "a ball overhand")])]  # fmt: skip
     return [
-        _pick(
+        pick(
             rng,
             [
                 ("throw", f"a ball overhand with the {hand} hand"),
@@ -103,10 +103,10 @@ def _throw(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
 
 def _catch(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     if not detail:
-        return [_pick(rng, [("catch", "a ball"), ("catch", "something"), ("catch", "a ball with both hands")])]
+        return [pick(rng, [("catch", "a ball"), ("catch", "something"), ("catch", "a ball with both hands")])]
     where = "above the head" if p["height"] == "high" else "in front of the chest"
     return [
-        _pick(
+        pick(
             rng,
             [
                 ("catch", f"a ball with both hands {where}"),
@@ -124,15 +124,15 @@ def _reach(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
         direction, [f"out to the {direction}", f"to the {direction}", f"sideways to the {direction}"]
     )
     if not detail:
-        return [_pick(rng, [("reach", _pick(rng, where)), ("reach", "out"), ("reach", "for something")])]
+        return [pick(rng, [("reach", pick(rng, where)), ("reach", "out"), ("reach", "for something")])]
     return [
-        _pick(
+        pick(
             rng,
             [
-                ("reach", f"{_pick(rng, where)} with {_hand(hand)}"),
-                ("reach", f"{_pick(rng, where)} as far as possible with {_hand(hand)}"),
-                ("extend", f"{'both arms' if hand == 'both' else f'the {hand} arm'} {_pick(rng, where)}"),
-                ("reach", f"{_pick(rng, where)} {'on tiptoe ' if direction == 'up' else ''}with {_hand(hand)}"),
+                ("reach", f"{pick(rng, where)} with {_hand(hand)}"),
+                ("reach", f"{pick(rng, where)} as far as possible with {_hand(hand)}"),
+                ("extend", f"{'both arms' if hand == 'both' else f'the {hand} arm'} {pick(rng, where)}"),
+                ("reach", f"{pick(rng, where)} {'on tiptoe ' if direction == 'up' else ''}with {_hand(hand)}"),
             ],
         )
     ]
@@ -141,10 +141,10 @@ def _reach(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
 def _push(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     count = p["count"]
     if not detail:
-        return [_pick(rng, [("push", "something"), ("push", "forward"), ("push", "something away")])]
-    times = "" if count == 1 else f" {_times(count)}"
+        return [pick(rng, [("push", "something"), ("push", "forward"), ("push", "something away")])]
+    times = "" if count == 1 else f" {count_times(count)}"
     return [
-        _pick(
+        pick(
             rng,
             [
                 ("push", f"something away with both hands{times}"),
@@ -159,10 +159,10 @@ def _push(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
 def _pull(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     count = p["count"]
     if not detail:
-        return [_pick(rng, [("pull", "something"), ("pull", "something towards them"), ("pull", "a rope")])]
-    times = "" if count == 1 else f" {_times(count)}"
+        return [pick(rng, [("pull", "something"), ("pull", "something towards them"), ("pull", "a rope")])]
+    times = "" if count == 1 else f" {count_times(count)}"
     return [
-        _pick(
+        pick(
             rng,
             [
                 ("pull", f"something towards the body with both hands{times}"),
@@ -180,8 +180,8 @@ def _carry(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     lifting = [("pick", "up a box"), ("lift", "a box from the floor"), ("pick", "a box up off the ground")]
     if kind == "lift":
         if not detail:
-            return [_pick(rng, lifting)]
-        return _join(_pick(rng, lifting), [("", "with both hands")]) + [("hold", f"it in front {where}")]
+            return [pick(rng, lifting)]
+        return join(pick(rng, lifting), [("", "with both hands")]) + [("hold", f"it in front {where}")]
     pace = {"slow": "slowly ", "normal": ""}[p["pace"]]
     walking = [
         ("carry", f"a box while walking {pace}forward".strip()),
@@ -190,16 +190,16 @@ def _carry(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
         ("walk", f"{pace}while holding a box in both hands".strip()),
     ]
     if kind == "walk":
-        return [_pick(rng, walking if detail else walking[:2])]
-    return [_pick(rng, lifting), ("carry", _pick(rng, [f"it {pace}forward", "it while walking", "it away"]))]
+        return [pick(rng, walking if detail else walking[:2])]
+    return [pick(rng, lifting), ("carry", pick(rng, [f"it {pace}forward", "it while walking", "it away"]))]
 
 
 def _arm_circles(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     direction, size, count = p["direction"], p["size"], p["count"]
     if not detail:
-        return [_pick(rng, [("do", "arm circles"), ("circle", "the arms"), ("make", "circles with the arms")])]
+        return [pick(rng, [("do", "arm circles"), ("circle", "the arms"), ("make", "circles with the arms")])]
     return [
-        _pick(
+        pick(
             rng,
             [
                 ("do", f"{size} {direction} arm circles"),
@@ -215,7 +215,7 @@ def _arm_circles(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
 def _punch(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     hand, count, kind = p["hand"], p["count"], p["kind"]
     if not detail:
-        return [_pick(rng, [("punch", ""), ("throw", "a punch" if count == 1 else "punches"), ("punch", "forward"),
+        return [pick(rng, [("punch", ""), ("throw", "a punch" if count == 1 else "punches"), ("punch", "forward"),
                             ("box", "")])]  # fmt: skip
     blow = {"straight": "punch", "uppercut": "uppercut"}[kind]
     blows = f"{blow}es" if blow == "punch" else f"{blow}s"
@@ -223,7 +223,7 @@ def _punch(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
         first = p["first"]
         other = "right" if first == "left" else "left"
         return [
-            _pick(
+            pick(
                 rng,
                 [
                     ("throw", f"{number_word(count)} alternating {blows}, {first} first"),
@@ -235,45 +235,48 @@ def _punch(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
         ]
     options = [
         ("throw", f"{'a' if count == 1 else number_word(count)} {hand} {blow if count == 1 else blows}"),
-        ("punch", f"with the {hand} fist {_times(count)}"),
+        ("punch", f"with the {hand} fist {count_times(count)}"),
     ]
     if kind == "straight":
-        options += [("jab", f"with the {hand} hand {_times(count)}"), ("punch", f"straight ahead with the {hand} hand")]
+        options += [
+            ("jab", f"with the {hand} hand {count_times(count)}"),
+            ("punch", f"straight ahead with the {hand} hand"),
+        ]
     else:
         options += [("throw", f"an uppercut with the {hand} hand"), ("punch", f"upward with the {hand} fist")]
-    return [_pick(rng, options)]
+    return [pick(rng, options)]
 
 
 def _kick(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     leg, count, height, kind = p["leg"], p["count"], p["height"], p.get("kind", "front")
     if not detail:
-        return [_pick(rng, [("kick", ""), ("kick", "forward" if kind == "front" else "to the side"), ("do", "a kick")])]
+        return [pick(rng, [("kick", ""), ("kick", "forward" if kind == "front" else "to the side"), ("do", "a kick")])]
     level = "high" if height == "high" else "low"
     if kind == "side":
         options = [
             ("do", f"a side kick with the {leg} leg"),
             ("kick", f"out to the {leg} side with the {leg} leg"),
-            ("kick", f"{level} to the {leg} {_times(count)}"),
+            ("kick", f"{level} to the {leg} {count_times(count)}"),
         ]
     else:
         options = [
             ("do", f"a front kick with the {leg} leg"),
-            ("kick", f"forward with the {leg} foot {_times(count)}"),
+            ("kick", f"forward with the {leg} foot {count_times(count)}"),
             ("kick", f"{level} with the {leg} leg"),
             ("kick", f"the {leg} leg up {'high ' if height == 'high' else ''}in front"),
         ]
     options.append(("kick", f"with the {leg} leg"))
-    return [_pick(rng, options)]
+    return [pick(rng, options)]
 
 
 def _shrug(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     if not detail:
-        return [_pick(rng, [("shrug", ""), ("shrug", "the shoulders")])]
+        return [pick(rng, [("shrug", ""), ("shrug", "the shoulders")])]
     return [
-        _pick(
+        pick(
             rng,
             [
-                ("shrug", _times(p["count"])),
+                ("shrug", count_times(p["count"])),
                 ("shrug", "the shoulders with palms up"),
                 ("shrug", "as if unsure"),
                 ("raise", "the shoulders in a shrug"),
@@ -284,10 +287,10 @@ def _shrug(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
 
 def _scratch_head(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     if not detail:
-        return [_pick(rng, [("scratch", "the head"), ("scratch", "the head in confusion")])]
+        return [pick(rng, [("scratch", "the head"), ("scratch", "the head in confusion")])]
     hand = p["hand"]
     return [
-        _pick(
+        pick(
             rng,
             [
                 ("scratch", f"the head with the {hand} hand"),
@@ -305,21 +308,21 @@ def _hands_on_hips(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
         ("stand", "with hands on hips"),
         ("rest", "the hands on the hips"),
     ]
-    return [_pick(rng, options if detail else options[:2])]
+    return [pick(rng, options if detail else options[:2])]
 
 
 def _cross_arms(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     options = [("cross", "the arms"), ("fold", "the arms"), ("cross", "the arms over the chest"),
                ("stand", "with the arms crossed"), [("fold", "both arms across the chest"), ("wait", "")]]  # fmt: skip
-    return [_pick(rng, options if detail else options[:2])]
+    return [pick(rng, options if detail else options[:2])]
 
 
 def _check_watch(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     if not detail:
-        return [_pick(rng, [("check", "the watch"), ("look", "at the watch"), ("glance", "at a wristwatch")])]
+        return [pick(rng, [("check", "the watch"), ("look", "at the watch"), ("glance", "at a wristwatch")])]
     hand = p["hand"]
     return [
-        _pick(
+        pick(
             rng,
             [
                 [("raise", f"the {hand} wrist"), ("check", "the watch")],
@@ -333,10 +336,10 @@ def _check_watch(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
 
 def _salute(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     if not detail:
-        return [_pick(rng, [("salute", ""), ("give", "a salute")])]
+        return [pick(rng, [("salute", ""), ("give", "a salute")])]
     hand = p["hand"]
     return [
-        _pick(
+        pick(
             rng,
             [
                 ("salute", f"with the {hand} hand"),
@@ -351,20 +354,22 @@ def _head_gesture(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     kind, count = p["kind"], p["count"]
     if kind == "nod":
         if not detail:
-            return [_pick(rng, [("nod", ""), ("nod", "the head"), ("nod", "yes")])]
-        return [_pick(rng, [("nod", _times(count)), ("nod", f"the head {_times(count)}"), ("nod", "in agreement")])]
+            return [pick(rng, [("nod", ""), ("nod", "the head"), ("nod", "yes")])]
+        return [
+            pick(rng, [("nod", count_times(count)), ("nod", f"the head {count_times(count)}"), ("nod", "in agreement")])
+        ]
     if not detail:
-        return [_pick(rng, [("shake", "the head"), ("shake", "the head no")])]
-    return [_pick(rng, [("shake", f"the head {_times(count)}"), ("shake", "the head from side to side"),
+        return [pick(rng, [("shake", "the head"), ("shake", "the head no")])]
+    return [pick(rng, [("shake", f"the head {count_times(count)}"), ("shake", "the head from side to side"),
                         ("shake", "the head to say no")])]  # fmt: skip
 
 
 def _dance(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
     kind, manner = p["style"], p["manner"]
-    adverb = _pick(rng, ["energetically", "with energy", "excitedly"] if manner == "energetic" else
+    adverb = pick(rng, ["energetically", "with energy", "excitedly"] if manner == "energetic" else
                    ["slowly", "in a relaxed way", "gently"])  # fmt: skip
     if not detail:
-        return [_pick(rng, [("dance", ""), ("dance", adverb), ("dance", "to music"), ("groove", "to the music")])]
+        return [pick(rng, [("dance", ""), ("dance", adverb), ("dance", "to music"), ("groove", "to the music")])]
     options = {
         "sway": [("sway", f"side to side, dancing {adverb}"), ("dance", f"{adverb}, swaying from side to side"),
                  ("dance", "while swinging the arms from side to side")],
@@ -374,7 +379,7 @@ def _dance(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
         "step_touch": [("do", f"a step-touch dance {adverb}"), ("dance", "stepping from side to side"),
                        ("dance", f"{adverb}, stepping side to side")],
     }[kind]  # fmt: skip
-    return [_pick(rng, options)]
+    return [pick(rng, options)]
 
 
 def _walk_while(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
@@ -387,11 +392,11 @@ def _walk_while(p: dict, rng: np.random.Generator, detail: bool) -> Phrase:
                 ("wave", f"the {hand} hand while walking forward"),
                 ("walk", f"ahead, waving with the {hand} hand"),
             ]
-        return [_pick(rng, options)]
+        return [pick(rng, options)]
     options = [("walk", "forward while clapping"), ("clap", "while walking"), [("walk", ""), ("clap", "the hands")]]
     if detail:
         options += [("clap", "the hands while walking forward"), ("walk", "ahead clapping along")]
-    return [_pick(rng, options)]
+    return [pick(rng, options)]
 
 
 PHRASES: dict[str, Callable[[dict, np.random.Generator, bool], Phrase]] = {

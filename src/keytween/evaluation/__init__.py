@@ -9,13 +9,15 @@ is the learned text/motion network whose embeddings FID, R-precision and SS Simi
     write_report(results, "eval-out", {"data": "builtin"})
 
 Submodules: protocols (clips, keyframes, seeds), methods (rows, the linear baseline), scoring (the
-metrics of a row, mean ± 95% interval), runner (EvalConfig, run_evaluation), report and plots.
+metrics of a row, mean ± 95% interval), config (EvalConfig: what a run runs), runner (run_evaluation),
+report and plots.
 """
 
+from keytween.evaluation.config import EvalConfig
 from keytween.evaluation.methods import METHOD_KEYS, METHODS, Method, linear_interpolation
 from keytween.evaluation.protocols import PROTOCOLS, SPARSITY_LEVELS, parse_protocols
 from keytween.evaluation.report import check_output_folder, write_report
-from keytween.evaluation.runner import EvalConfig, EvalResults, run_evaluation
+from keytween.evaluation.runner import EvalResults, run_evaluation
 from keytween.evaluation.scoring import METRICS, Summary, summarize
 
 __all__ = [

@@ -16,7 +16,7 @@ from keytween.sampling import SamplingConfig
 from keytween.solve import SolveConfig
 
 if TYPE_CHECKING:
-    from keytween.evaluation.runner import EvalConfig
+    from keytween.evaluation.config import EvalConfig
     from keytween.pipeline import GenerationInfo
 
 

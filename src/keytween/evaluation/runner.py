@@ -13,15 +13,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from keytween.data import MotionItem
-from keytween.defaults import DEFAULT_SPACING, DEFAULT_STEPS, EDIT_GUIDANCE, GENERATE_GUIDANCE
 from keytween.errors import InputError
+from keytween.evaluation.config import EvalConfig
 from keytween.evaluation.making import Examples, keep_example, make, make_many
-from keytween.evaluation.methods import EDIT_METHOD_KEYS, EDIT_ONLY_KEYS, METHOD_KEYS, SOURCE_LABEL, Method, method
+from keytween.evaluation.methods import EDIT_METHOD_KEYS, EDIT_ONLY_KEYS, SOURCE_LABEL, Method, method
 from keytween.evaluation.protocols import (
-    MAX_FRAMES,
     PROTOCOL_TITLES,
-    PROTOCOLS,
-    SPARSITY_LEVELS,
     Clip,
     Setting,
     Task,
@@ -35,9 +32,7 @@ from keytween.evaluation.protocols import (
 from keytween.evaluation.resume import fingerprint, load_unit, save_unit, weights_digest
 from keytween.evaluation.scoring import (
     EDIT_METRICS,
-    FIELD_MM_SAMPLES,
     GENERATION_METRICS,
-    MIN_MULTIMODALITY_SAMPLES,
     UNWRITABLE,
     EmbeddingCache,
     Reference,
@@ -49,83 +44,15 @@ from keytween.evaluation.scoring import (
     unwritable_notes,
 )
 from keytween.evaluator import RetrievalCheck, retrieval_check
-from keytween.metrics_embedding import R_PRECISION_BATCH, R_PRECISION_TOP_K
-from keytween.sampling import TIMESTEP_SPACINGS
 
 if TYPE_CHECKING:
     pass
 
 logger = logging.getLogger(__name__)
 Progress = Callable[[int, int], None]
-# Fewer samples make top-3 R-precision meaningless (a batch of 3 always ranks its own motion in the top 3).
-MIN_SAMPLES = R_PRECISION_TOP_K + 1
 # Multimodality is measured where the paper reports its text metrics (its main table and partial control):
 # every caption costs mm_samples more motions per row.
 MULTIMODALITY_PROTOCOLS: tuple[str, ...] = ("inbetween", "partial")
-
-
-@dataclass(frozen=True)
-class EvalConfig:
-    """What to run. Samples are test clips per repeat (R-precision batches of 32 need fewer than 32 or a
-    multiple of 32, unless whole_split says they are the whole test split: then, as T2M's loader, the last
-    incomplete batch is dropped); every repeat draws new clips, keyframes and seeds from (seed, repeat).
-    mm_texts captions of each repeat (its first clips) get mm_samples motions more per row, for
-    multimodality in MULTIMODALITY_PROTOCOLS (0: not measured)."""
-
-    protocols: tuple[str, ...] = PROTOCOLS
-    samples: int = 32
-    repeats: int = 3
-    seed: int = 0
-    steps: int = DEFAULT_STEPS
-    timestep_spacing: str = DEFAULT_SPACING
-    guidance_scale: float = GENERATE_GUIDANCE
-    edit_guidance_scale: float = EDIT_GUIDANCE
-    refine_fraction: float = 0.2
-    fixed_point_iters: int = 3
-    max_frames: int = MAX_FRAMES
-    sparsity_levels: tuple[int, ...] = SPARSITY_LEVELS
-    methods: tuple[str, ...] = METHOD_KEYS
-    mm_texts: int = 0
-    mm_samples: int = FIELD_MM_SAMPLES
-    whole_split: bool = False
-
-    def __post_init__(self) -> None:
-        whole = lambda value: isinstance(value, int | np.integer) and not isinstance(value, bool)  # noqa: E731
-        if not self.protocols or any(p not in PROTOCOLS for p in self.protocols):
-            raise InputError(f"protocols must be some of {', '.join(PROTOCOLS)}, got {self.protocols}")
-        if not whole(self.samples) or self.samples < MIN_SAMPLES:
-            raise InputError(f"--samples must be a whole number >= {MIN_SAMPLES}, got {self.samples}")
-        if self.samples > R_PRECISION_BATCH and self.samples % R_PRECISION_BATCH and not self.whole_split:
-            batch = R_PRECISION_BATCH
-            raise InputError(
-                f"--samples {self.samples}: R-precision uses batches of {batch}, so give a multiple "
-                f"of {batch} (or fewer than {batch}: one batch)"
-            )
-        if not whole(self.repeats) or self.repeats < 1:
-            raise InputError(f"--repeats must be a whole number >= 1, got {self.repeats}")
-        if not whole(self.steps) or self.steps < 1:
-            raise InputError(f"--steps must be a whole number >= 1, got {self.steps}")
-        if self.timestep_spacing not in TIMESTEP_SPACINGS:
-            raise InputError(
-                f"--timestep-spacing must be one of {', '.join(TIMESTEP_SPACINGS)}, got {self.timestep_spacing!r}"
-            )
-        if not whole(self.max_frames) or self.max_frames < 40:
-            raise InputError(f"max_frames must be a whole number >= 40, got {self.max_frames}")
-        if any(not whole(k) or k < 0 for k in self.sparsity_levels) or not self.sparsity_levels:
-            raise InputError(f"sparsity levels must be whole numbers >= 0, got {self.sparsity_levels}")
-        if not whole(self.mm_texts) or not 0 <= self.mm_texts <= self.samples:
-            raise InputError(
-                f"--mm-texts must be a whole number from 0 to --samples ({self.samples}), got {self.mm_texts}"
-            )
-        if not whole(self.mm_samples) or self.mm_samples < MIN_MULTIMODALITY_SAMPLES:
-            raise InputError(
-                f"--mm-samples must be a whole number >= {MIN_MULTIMODALITY_SAMPLES} (multimodality "
-                f"draws 10 pairs among them), got {self.mm_samples}"
-            )
-        if not self.methods:
-            raise InputError("give at least one method row")
-        for key in self.methods:
-            method(key)
 
 
 @dataclass

@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from keytween.errors import InputError
+from keytween.evaluation.config import FIELD_MM_SAMPLES, FIELD_MM_TEXTS
 from keytween.evaluation.protocols import Task
 from keytween.limits import MAX_BONE_LENGTH
 from keytween.metrics import (
@@ -41,7 +42,6 @@ from keytween.metrics import (
 )
 from keytween.metrics_embedding import (
     DIVERSITY_PAIRS,
-    MULTIMODALITY_PAIRS,
     R_PRECISION_BATCH,
     diversity,
     fid,
@@ -60,12 +60,7 @@ from keytween.metrics_field import (
 )
 
 if TYPE_CHECKING:
-    from keytween.evaluation.runner import EvalConfig
-
-
-# The field's multimodality (MDM on HumanML3D): 100 captions, 30 motions each.
-FIELD_MM_TEXTS = 100
-FIELD_MM_SAMPLES = 30
+    from keytween.evaluation.config import EvalConfig
 
 
 @dataclass(frozen=True)
@@ -120,9 +115,6 @@ EDIT_METRICS: tuple[str, ...] = ("keyframe_error_cm", "bvh_keyframe_error_cm", "
                                  "kre_cm", "kre_xz_cm", "source_similarity", "fid", "fid_floor", "skating_ratio",
                                  "skating_gmd", "jitter", "jitter_root_fixed", "bone_deviation_cm", "foot_glide",
                                  "peak_speed")  # fmt: skip
-# Multimodality's field definition (MDM, T2M): 10 random pairs among the motions made for each caption,
-# which must be more than 10 (T2M asserts it).
-MIN_MULTIMODALITY_SAMPLES = MULTIMODALITY_PAIRS + 1
 
 
 def r_precision_batch(samples: int) -> int:
