@@ -43,7 +43,7 @@ from startup import LENGTH, PROMPT, cold_cli, cpu_seconds, median  # noqa: E402
 
 SERVER = """
 import sys, uvicorn
-from keytween.commands.generate import load_generator
+from keytween.commands.sampling_options import load_generator
 from keytween.studio.app import StudioLimits, create_app
 from keytween.studio.lazy import LazyApp
 import argparse, torch

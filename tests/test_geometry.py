@@ -89,6 +89,7 @@ def test_the_across_vector_and_heading_change():
     pose[1], pose[2], pose[16], pose[17] = [0.1, 0, 0], [-0.1, 0, 0], [0.2, 0.5, 0], [-0.2, 0.5, 0]
     assert np.allclose(across_vectors(pose), [-0.6, 0, 0])  # (r_hip - l_hip) + (r_shoulder - l_shoulder)
     assert np.allclose(across_vectors(pose, "humanml3d-root"), [-0.2, 0, 0])  # the hip term's sign flipped
+    assert np.allclose(across_vectors(pose, "hips"), [-0.2, 0, 0])  # r_hip - l_hip alone
     with pytest.raises(InputError, match="heading rule"):
         across_vectors(pose, "sideways")
     assert np.isclose(heading_change(np.array(-3.0), np.array(3.0)), 2 * math.pi - 6.0)

@@ -1,5 +1,6 @@
 """The package's layout against docs/design.md: the module map lists every module of the tree (and
-nothing else), and no module imports from a later layer than its own (no upward imports)."""
+nothing else), no module imports from a later layer than its own (no upward imports, so none against the
+three parts: the motion core, the diffusion layer, the application), and the import graph has no cycle."""
 
 from __future__ import annotations
 
@@ -24,6 +25,20 @@ def tree_modules() -> set[str]:
     return names
 
 
+PARTS = ("core", "diffusion", "application")
+
+
+def layer_parts() -> dict[int, str]:
+    """Layer number -> its part (core, diffusion, application) from the layer table of docs/design.md."""
+    section = DESIGN.read_text().split("## Modules", 1)[1].split("\n## ", 1)[0]
+    parts: dict[int, str] = {}
+    for line in section.splitlines():
+        cells = [cell.strip() for cell in line.strip().strip("|").split("|")]
+        if len(cells) == 3 and re.match(r"\d+ ", cells[0]):
+            parts[int(cells[0].split()[0])] = cells[1]
+    return parts
+
+
 def module_map() -> dict[str, int]:
     """Module -> layer number from the module table of docs/design.md's "Modules" section."""
     section = DESIGN.read_text().split("## Modules", 1)[1].split("\n## ", 1)[0]
@@ -41,14 +56,24 @@ def module_map() -> dict[str, int]:
     return layers
 
 
-def imports_of(path: Path, module: str, known: set[str]) -> list[tuple[int, str]]:
-    """(line, module) of every keytween module that `module`'s file imports, at any depth of the file
-    (lazy imports inside functions count: they are dependencies all the same)."""
+def import_edges(path: Path, module: str, known: set[str]) -> list[tuple[int, str, bool]]:
+    """(line, module, lazy) of every keytween module that `module`'s file imports, at any depth of the file;
+    lazy: the import is inside a function (it runs when the function does). Imports under
+    `if TYPE_CHECKING:` are module-level: the module's types depend on the target all the same."""
     package = module if path.name == "__init__.py" else module.rsplit(".", 1)[0]
     found = []
-    for node in ast.walk(ast.parse(path.read_text())):
+    tree = ast.parse(path.read_text())
+    lazy_lines = {
+        inner.lineno
+        for node in ast.walk(tree)
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda))
+        for inner in ast.walk(node)
+        if isinstance(inner, (ast.Import, ast.ImportFrom))
+    }
+    for node in ast.walk(tree):
+        lazy = getattr(node, "lineno", None) in lazy_lines
         if isinstance(node, ast.Import):
-            found += [(node.lineno, alias.name) for alias in node.names if alias.name.split(".")[0] == "keytween"]
+            found += [(node.lineno, alias.name, lazy) for alias in node.names if alias.name.split(".")[0] == "keytween"]
         elif isinstance(node, ast.ImportFrom):
             if node.level:
                 base = package.split(".")
@@ -60,8 +85,66 @@ def imports_of(path: Path, module: str, known: set[str]) -> list[tuple[int, str]
                 continue
             for alias in node.names:  # `from keytween.data import corpus` imports the module keytween.data.corpus
                 submodule = f"{source}.{alias.name}"
-                found.append((node.lineno, submodule if submodule in known else source))
+                found.append((node.lineno, submodule if submodule in known else source, lazy))
     return found
+
+
+def imports_of(path: Path, module: str, known: set[str]) -> list[tuple[int, str]]:
+    """(line, module) of every keytween module that `module`'s file imports, at any depth of the file
+    (lazy imports inside functions count: they are dependencies all the same)."""
+    return [(line, target) for line, target, _ in import_edges(path, module, known)]
+
+
+def package_files() -> dict[str, Path]:
+    """Every module of the package by its dotted name -> its file."""
+    files = {}
+    for path in sorted(PACKAGE.rglob("*.py")):
+        parts = ("keytween", *path.relative_to(PACKAGE).with_suffix("").parts)
+        files[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    return files
+
+
+def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One cycle of a directed graph (its nodes in order, the first repeated at the end), or None."""
+    state: dict[str, int] = {}  # 1: on the current path, 2: done
+    path: list[str] = []
+
+    def visit(node: str) -> list[str] | None:
+        state[node] = 1
+        path.append(node)
+        for target in sorted(graph.get(node, ())):
+            if state.get(target) == 1:
+                return path[path.index(target) :] + [target]
+            if target not in state and (cycle := visit(target)):
+                return cycle
+        path.pop()
+        state[node] = 2
+        return None
+
+    for node in sorted(graph):
+        if node not in state and (cycle := visit(node)):
+            return cycle
+    return None
+
+
+# A lazy import (inside a function) may close an import cycle only where its line says why: "# lazy: ...".
+LAZY_REASON = "# lazy: "
+
+
+def import_graph(include_lazy: bool) -> dict[str, set[str]]:
+    """Module -> the keytween modules it imports (module-level ones; with include_lazy, also the lazy ones
+    whose line gives no LAZY_REASON)."""
+    files = package_files()
+    known = set(files)
+    graph: dict[str, set[str]] = {}
+    for module, path in files.items():
+        lines = path.read_text().splitlines()
+        graph[module] = {
+            target
+            for line, target, lazy in import_edges(path, module, known)
+            if target != module and (not lazy or (include_lazy and LAZY_REASON not in lines[line - 1]))
+        }
+    return graph
 
 
 def test_the_module_map_lists_every_module_of_the_tree():
@@ -70,21 +153,64 @@ def test_the_module_map_lists_every_module_of_the_tree():
     assert not listed - present, f"docs/design.md lists modules the tree does not have: {sorted(listed - present)}"
 
 
+def test_the_layers_make_three_parts_in_order_with_the_modules_the_design_puts_there():
+    parts, layers = layer_parts(), module_map()
+    assert set(parts.values()) == set(PARTS), f"docs/design.md's layer table names the parts {set(parts.values())}"
+    in_order = [PARTS.index(parts[number]) for number in sorted(parts)]
+    assert in_order == sorted(in_order), "the parts' layers must run core, then diffusion, then application"
+    assert set(layers.values()) <= set(parts), "a module sits in a layer the layer table does not have"
+    # Where the design puts them: the motion core knows no feature code, the diffusion layer no application.
+    expected = {
+        "core": ("keytween.skeleton", "keytween.geometry", "keytween.motion", "keytween.keyframes", "keytween.bvh",
+                 "keytween.bvh.parse", "keytween.keyframe_file", "keytween.rotations", "keytween.corrections"),
+        "diffusion": ("keytween.features", "keytween.conditioning", "keytween.model", "keytween.diffusion",
+                      "keytween.refinement", "keytween.pipeline", "keytween.training", "keytween.checkpoint"),
+        "application": ("keytween.outputs", "keytween.evaluation", "keytween.evaluation.runner", "keytween.cli",
+                        "keytween.studio", "keytween.commands.generate", "keytween.render"),
+    }  # fmt: skip
+    for part, modules in expected.items():
+        misplaced = [module for module in modules if parts[layers[module]] != part]
+        assert not misplaced, f"docs/design.md puts {misplaced} outside the {part}"
+
+
 @pytest.mark.slow
 def test_no_module_imports_from_a_later_layer():
-    layers = module_map()
+    layers, parts = module_map(), layer_parts()
     known = set(layers)
     upward = []
-    for path in sorted(PACKAGE.rglob("*.py")):
-        parts = ("keytween", *path.relative_to(PACKAGE).with_suffix("").parts)
-        module = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+    for module, path in package_files().items():
         for line, target in imports_of(path, module, known):
             assert target in layers, f"{module} (line {line}) imports {target}, which docs/design.md does not list"
             if layers[target] > layers[module]:
+                across = parts[layers[module]] != parts[layers[target]]
+                against = f", the {parts[layers[module]]} importing the {parts[layers[target]]}" if across else ""
                 upward.append(
-                    f"{module} (layer {layers[module]}, line {line}) imports {target} (layer {layers[target]})"
+                    f"{module} (layer {layers[module]}, line {line}) imports {target} (layer {layers[target]}{against})"
                 )
     assert not upward, "upward imports:\n" + "\n".join(upward)
+
+
+@pytest.mark.slow
+def test_no_import_cycle():
+    """No module imports itself back through others: at module level (TYPE_CHECKING imports included), nor
+    through lazy imports inside functions unless the lazy line says why ("# lazy: ...")."""
+    cycle = find_cycle(import_graph(include_lazy=False))
+    assert cycle is None, "an import cycle at module level: " + " -> ".join(cycle)
+    cycle = find_cycle(import_graph(include_lazy=True))
+    assert cycle is None, f"an import cycle through a lazy import without '{LAZY_REASON}why': " + " -> ".join(cycle)
+
+
+def test_the_cycle_check_sees_cycles_and_lazy_imports(tmp_path):
+    assert find_cycle({"a": {"b"}, "b": {"c"}, "c": set()}) is None
+    assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == ["a", "b", "c", "a"]
+    assert find_cycle({"a": {"a"}}) == ["a", "a"]
+    source = tmp_path / "probe.py"
+    source.write_text(
+        "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from keytween.cli import main\n\n"
+        "def f():\n    import keytween.studio\n"
+    )
+    found = import_edges(source, "keytween.probe", {"keytween.cli", "keytween.studio"})
+    assert sorted(found) == [(3, "keytween.cli", False), (6, "keytween.studio", True)]
 
 
 def test_the_import_check_sees_upward_imports(tmp_path):

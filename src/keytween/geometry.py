@@ -5,7 +5,8 @@ The heading rule: across = (r_hip - l_hip) + (r_shoulder - l_shoulder), forward 
 = atan2(forward_x, forward_z) (0 faces +Z, pi/2 faces +X). HumanML3D's features build their root frame
 on the same rule with the hip term's sign flipped (its IK unpacks the hips swapped); that variant is the
 rule "humanml3d-root" here, so the feature code and the sampler's keyframe targets use it by name
-rather than by a copy of the arithmetic.
+rather than by a copy of the arithmetic. The rule "hips" leaves the shoulders out: the physical checks
+of actions (a turn of the pelvis, not of the chest) read it.
 """
 
 from __future__ import annotations
@@ -21,13 +22,14 @@ from keytween.filters import gaussian_filter1d
 from keytween.skeleton import FACE_JOINTS, NUM_JOINTS
 
 ArrayT = TypeVar("ArrayT", np.ndarray, torch.Tensor)
-HeadingRule = Literal["body", "humanml3d-root"]
+HeadingRule = Literal["body", "humanml3d-root", "hips"]
 # The facing of a clip smoothed over time, as HumanML3D smooths it: a Gaussian of this sigma (frames).
 FACING_SMOOTHING_SIGMA = 20.0
 # Per joint of FACE_JOINTS (r_hip, l_hip, r_shoulder, l_shoulder), its sign in the across vector.
 _ACROSS_SIGNS: dict[str, tuple[float, float, float, float]] = {
     "body": (1.0, -1.0, 1.0, -1.0),
     "humanml3d-root": (-1.0, 1.0, 1.0, -1.0),
+    "hips": (1.0, -1.0, 0.0, 0.0),
 }
 
 

@@ -6,7 +6,7 @@ import argparse
 import itertools
 
 from keytween.commands.bvh_args import add_bvh_arguments
-from keytween.commands.generate import (
+from keytween.commands.sampling_options import (
     add_sampling_arguments,
     check_keys,
     check_sampling_arguments,

@@ -280,7 +280,7 @@ def run_real(args: argparse.Namespace) -> int:
     import time
 
     from keytween.bvh import BvhOptions
-    from keytween.commands.generate import progress_bar
+    from keytween.commands.sampling_options import progress_bar
     from keytween.data.sources import load_source, parse_source
     from keytween.errors import InputError
     from keytween.evaluation.real import RealConfig, evaluate_real, markdown, write_real_report
@@ -385,13 +385,12 @@ def run(args: argparse.Namespace) -> int:
     import time
 
     from keytween import __version__
-    from keytween.commands.generate import progress_bar
+    from keytween.commands.sampling_options import progress_bar
     from keytween.errors import InputError
-    from keytween.evaluation.config import EvalConfig
+    from keytween.evaluation import EvalConfig, run_evaluation
     from keytween.evaluation.methods import parse_methods
     from keytween.evaluation.protocols import eligible_clips, parse_protocols
     from keytween.evaluation.report import update_document, write_report
-    from keytween.evaluation.runner import run_evaluation
     from keytween.evaluator import default_evaluator_path
     from keytween.limits import check_device
     from keytween.metrics_embedding import R_PRECISION_BATCH, R_PRECISION_TOP_K

@@ -78,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
         check_model(args.model)
 
     def build():
-        from keytween.commands.generate import load_generator
+        from keytween.commands.sampling_options import load_generator
         from keytween.studio.app import StudioLimits, create_app
 
         limits = StudioLimits(

@@ -25,6 +25,7 @@ from functools import cached_property
 import numpy as np
 
 from keytween.errors import InputError
+from keytween.geometry import body_headings
 from keytween.skeleton import JOINT_INDEX
 
 PELVIS, HEAD, NECK = JOINT_INDEX["pelvis"], JOINT_INDEX["head"], JOINT_INDEX["neck"]
@@ -98,9 +99,7 @@ class Body:
     @cached_property
     def heading(self) -> np.ndarray:
         """(frames,) the hips' heading in degrees, unwrapped; a left turn raises it."""
-        hips = self.joints[:, HIP["left"]] - self.joints[:, HIP["right"]]
-        # The forward direction is hips x up = (-hz, 0, hx); its heading is atan2(x, z).
-        return np.degrees(np.unwrap(np.arctan2(-hips[:, 2], hips[:, 0])))
+        return np.degrees(np.unwrap(body_headings(self.joints, "hips")))
 
     @property
     def turn(self) -> float:

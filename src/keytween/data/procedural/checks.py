@@ -16,6 +16,8 @@ from collections.abc import Callable
 import numpy as np
 from scipy.ndimage import uniform_filter1d
 
+from keytween.geometry import body_headings
+
 LEFT_HIP, RIGHT_HIP, LEFT_KNEE, RIGHT_KNEE, HEAD = 1, 2, 4, 5, 15
 TOES, WRISTS, KNEES = (10, 11), (20, 21), (4, 5)
 # Joint index pairs swapped by a left-right mirror.
@@ -38,8 +40,7 @@ def mirrored(joints: np.ndarray) -> np.ndarray:
 
 def headings(joints: np.ndarray) -> np.ndarray:
     """Unwrapped body heading (T,) from the hips: 0 faces +Z, +pi/2 faces +X (a left turn is positive)."""
-    across = joints[:, LEFT_HIP] - joints[:, RIGHT_HIP]  # points to the body's left: (cos h, ., -sin h)
-    return np.unwrap(np.arctan2(-across[:, 2], across[:, 0]))
+    return np.unwrap(body_headings(np.asarray(joints), "hips"))
 
 
 def turned(joints: np.ndarray) -> float:
