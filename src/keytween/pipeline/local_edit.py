@@ -22,7 +22,7 @@ edit_locally() makes the edited motion in six steps:
    solve's); frames of weight 0 are not touched.
 5. Meet the keys again: every key frame inside a window is posed by reach_pose, and the change spread
    over the frames around it with a raised cosine that is 0 at the window's edge and at the other keys
-   (refinement.falloff_weights), so keys where the blend was partial are met exactly too.
+   (corrections.falloff_weights), so keys where the blend was partial are met exactly too.
 6. Keep standing feet down: inside key windows (not where a new text applies: it redraws the steps),
    where the source's toe was on the floor, each foot is brought back by its leg's IK to no higher
    than the source's (faded out around keys of that leg), so reaching for a key does not lift a
