@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from keytween.errors import InputError
-from keytween.features import facing_headings, rotate_y
+from keytween.geometry import facing_headings, rotate_y
 from keytween.motion import Keyframes
 from keytween.sampling import RefinementMode
 from keytween.skeleton import NUM_JOINTS, forward_kinematics, standing_height
