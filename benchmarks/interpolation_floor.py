@@ -1,0 +1,98 @@
+"""The interpolation floor on real capture: each window generated with the floor (the default) and without
+(`interpolation_floor=False`), beside linear interpolation and the Interp baseline of the same keys.
+
+The real protocol's windows and keys (full poses every 2 s and on the last frame, keytween.evaluation.real),
+one seed per window as `keytween eval --protocol real` draws them; per window the full-key gap error (cm)
+of each row, what the floor chose and the two errors it chose by (the held-out keys, pose about the
+pelvis); then the means, the paired difference floor - off and floor - linear (± 95 % t-interval), the
+largest key error and generation seconds with and without the floor.
+
+    .venv/bin/python benchmarks/interpolation_floor.py bvh:DATASET1/data --split all --samples 16 [--model M]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("data", help="a data source, e.g. bvh:FOLDER")
+    parser.add_argument("--split", default="test", help="test or all (default test)")
+    parser.add_argument("--samples", type=int, default=16, help="windows scored (default 16)")
+    parser.add_argument("--model", default=None, help="model folder (default: the shipped one)")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--out", help="write every figure to this JSON file")
+    args = parser.parse_args()
+
+    import torch
+
+    torch.set_num_threads(args.threads)
+    from keytween.bvh import BvhOptions
+    from keytween.data.sources import load_source
+    from keytween.evaluation.methods import linear_interpolation
+    from keytween.evaluation.real import RealConfig, all_windows, draw, measure, paired_difference, real_keyframes
+    from keytween.interpolation import slerp_interpolation
+    from keytween.metrics import max_keyframe_error
+    from keytween.pipeline import MotionGenerator
+
+    items = load_source(args.data, args.split, BvhOptions(), whole_clips=True)
+    config = RealConfig(samples=args.samples)
+    clips = draw(all_windows(items, config), args.samples, config.seed)
+    fps = float(items[0].fps)
+    interval = int(round(config.key_interval_s * fps))
+    generator = MotionGenerator(args.model)
+    rows: dict[str, list[float]] = {"linear": [], "interp": [], "floor": [], "off": []}
+    seconds: dict[str, list[float]] = {"floor": [], "off": []}
+    windows, worst_key = [], 0.0
+    for number, clip in enumerate(clips):
+        real, length = clip.joints, len(clip.joints)
+        keys = real_keyframes(real, "full", interval)
+        seed = config.seed * 100_003 + number
+        made = {}
+        for row, floor in (("floor", True), ("off", False)):
+            started = time.perf_counter()
+            result = generator.generate(clip.text, keys, length, seed=seed, interpolation_floor=floor)
+            seconds[row].append(time.perf_counter() - started)
+            made[row] = result
+        joints = {
+            "linear": linear_interpolation(keys, length),
+            "interp": slerp_interpolation(keys, length),
+            "floor": made["floor"].motions[0].joints,
+            "off": made["off"].motions[0].joints,
+        }
+        errors = {row: measure(np.asarray(j, np.float64), real, keys, fps)["gap_error_cm"] for row, j in joints.items()}
+        for row, error in errors.items():
+            rows[row].append(error)
+        worst_key = max(worst_key, 100 * max_keyframe_error(joints["floor"], keys))
+        checks = [check.to_dict() for check in made["floor"].info.floor]
+        windows.append({"window": clip.name, **{f"{row}_cm": e for row, e in errors.items()}, "checks": checks})
+        chosen = checks[0]["chosen"] if checks else "(no check)"
+        print(
+            f"  {number + 1}/{len(clips)} {clip.name[:38]:38s} linear {errors['linear']:6.2f} interp "
+            f"{errors['interp']:6.2f} off {errors['off']:6.2f} floor {errors['floor']:6.2f}  {chosen}",
+            flush=True,
+        )
+    print(f"\n{len(clips)} windows of {args.data} ({args.split}), full-pose keys every {interval} frames")
+    for row, values in rows.items():
+        print(f"{row:8s} gap error {np.mean(values):6.2f} cm")
+    versus_off = paired_difference(rows["floor"], rows["off"])
+    versus_linear = paired_difference(rows["floor"], rows["linear"])
+    for name, paired in (("off", versus_off), ("linear", versus_linear)):
+        print(f"floor - {name}: {paired['mean']:+.2f} ± {paired['ci95']:.2f} cm, lower on {paired['wins']} windows")
+    picked = sum(1 for w in windows if w["checks"] and w["checks"][0]["chosen"] == "interpolation")
+    print(f"interpolation chosen in {picked} of {len(windows)} windows; largest key error {worst_key:.4f} cm")
+    floor_s, off_s = np.median(seconds["floor"]), np.median(seconds["off"])
+    print(f"seconds a generation (median): floor {floor_s:.2f}, off {off_s:.2f}")
+    if args.out:
+        summary = {row: float(np.mean(values)) for row, values in rows.items()}
+        with open(args.out, "w") as file:
+            json.dump({"data": args.data, "split": args.split, "means_cm": summary, "windows": windows}, file, indent=1)
+
+
+if __name__ == "__main__":
+    main()
