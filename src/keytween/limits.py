@@ -16,7 +16,7 @@ from keytween.errors import InputError
 MAX_FPS = 1000.0  # frame rates of motions, videos and resampling
 MAX_FRAMES = 100_000  # frames of any motion read, made or resampled (83 minutes at 20 fps)
 MAX_BVH_BYTES = 256 * 1024 * 1024  # a BVH file's size (100,000 frames of 70 channels is about 70 MB)
-MAX_BVH_VALUES = 10_000_000  # frames x channels of a BVH's motion (parsing holds each as a string first)
+MAX_BVH_VALUES = 10_000_000  # frames x channels of a BVH's motion (80 MB as float64)
 MAX_BVH_JOINTS = 1000  # joints and end sites of a BVH hierarchy
 MAX_BVH_DEPTH = 100  # nesting of BVH joints (real skeletons are under 20 deep)
 MAX_NPZ_BYTES = 1024 * 1024 * 1024  # uncompressed size of all the members of a .npz, read from its zip directory
@@ -105,6 +105,29 @@ def check_image_size(width: int, height: int, what: str = "--size") -> tuple[int
             f"{what} {width}x{height} is {width * height:,} pixels a frame; the limit is {MAX_IMAGE_PIXELS:,} (8K)"
         )
     return width, height
+
+
+# A preview video is drawn frame by frame (about 200 frames a second on one core at 640x480): 18,000 frames
+# (15 minutes at 20 fps, the studio's longest upload) take minutes; 100,000 would take most of an hour.
+MAX_VIDEO_FRAMES = 18_000
+# A .gif holds every frame (a byte a pixel, twice while it is written) until the file is complete.
+MAX_GIF_PIXELS = 512 * 1024 * 1024
+
+
+def check_video(frames: int, fps: float, width: int, height: int, gif: bool) -> None:
+    """Refuse a preview video longer than MAX_VIDEO_FRAMES, or a .gif of more than MAX_GIF_PIXELS in all."""
+    if frames > MAX_VIDEO_FRAMES:
+        raise InputError(
+            f"the video would have {frames:,} frames ({frames / fps / 60:.1f} minutes at {fps:g} fps); the limit "
+            f"is {MAX_VIDEO_FRAMES:,} frames: render a shorter part of the motion, or at a lower frame rate"
+        )
+    if gif and frames * width * height > MAX_GIF_PIXELS:
+        most = MAX_GIF_PIXELS // (width * height)
+        raise InputError(
+            f"a .gif of {frames:,} frames of {width}x{height} holds {frames * width * height:,} pixels until it is "
+            f"written; the limit is {MAX_GIF_PIXELS:,} (at most {most:,} frames at this size): write .mp4, "
+            "or a smaller size"
+        )
 
 
 # Bounds on what enters through files and text (JSON, captions, prompts), checked before parsing or use.

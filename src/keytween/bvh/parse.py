@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass
+import warnings
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -210,21 +211,50 @@ def _parse_hierarchy(tokens: _Tokens) -> tuple[list[BvhJoint], int]:
             raise tokens.error(line, f"unknown keyword '{token}' (expected ROOT or MOTION)")
 
 
+def _frame_values(line: str) -> np.ndarray | None:
+    """The numbers of one frame line, parsed in C (no Python object a value); None when a token is no number."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DeprecationWarning)  # numpy < 2.3 warns where newer ones raise
+        try:
+            return np.fromstring(line, dtype=np.float64, sep=" ")
+        except (ValueError, DeprecationWarning):
+            return None
+
+
+def _frame_line_error(source: str, number: int, index: int, line: str, channels: int) -> InputError:
+    """What is wrong with a frame line whose values did not parse as `channels` numbers."""
+    tokens = line.split()
+    if len(tokens) != channels:
+        return InputError(
+            f"{source}: line {number}: frame {index + 1} has {len(tokens)} values; "
+            f"the hierarchy has {channels} channels"
+        )
+    for token in tokens:
+        try:
+            float(token)
+        except ValueError:
+            return InputError(f"{source}: line {number}: '{token}' is not a number")
+    return InputError(f"{source}: line {number}: frame {index + 1} does not parse as {channels} numbers")
+
+
 def _parse_motion(lines: list[str], motion_line: int, channels: int, source: str) -> tuple[np.ndarray, float]:
-    """Channel values (frames, channels) and the frame time from the lines after MOTION."""
-    body = [(number, line) for number, line in enumerate(lines[motion_line:], start=motion_line + 1) if line.strip()]
+    """Channel values (frames, channels) and the frame time from the lines after MOTION.
 
-    def header(index: int, pattern: re.Pattern[str], what: str) -> tuple[str, int]:
-        if index >= len(body):
+    The values are parsed a line at a time into one preallocated array: memory is the array's, not a Python
+    float and string per value (a 100,000-frame file took 1.7 GB that way)."""
+    body = (number for number in range(motion_line, len(lines)) if lines[number] and not lines[number].isspace())
+
+    def header(pattern: re.Pattern[str], what: str) -> tuple[str, int]:
+        index = next(body, None)
+        if index is None:
             raise InputError(f"{source}: line {len(lines)}: the file ends before '{what}' (truncated?)")
-        number, line = body[index]
-        match = pattern.match(line)
+        match = pattern.match(lines[index])
         if not match:
-            raise InputError(f"{source}: line {number}: expected '{what}', found '{line.strip()[:40]}'")
-        return match.group(1), number
+            raise InputError(f"{source}: line {index + 1}: expected '{what}', found '{lines[index].strip()[:40]}'")
+        return match.group(1), index + 1
 
-    frames_text, frames_line = header(0, _FRAMES, "Frames: <count>")
-    time_text, time_line = header(1, _FRAME_TIME, "Frame Time: <seconds>")
+    frames_text, frames_line = header(_FRAMES, "Frames: <count>")
+    time_text, time_line = header(_FRAME_TIME, "Frame Time: <seconds>")
     try:
         frames = int(frames_text)
     except ValueError:
@@ -250,34 +280,22 @@ def _parse_motion(lines: list[str], motion_line: int, channels: int, source: str
             f"({MIN_FPS:g} to {MAX_FPS:g} fps)"
         )
 
-    data = body[2:]
-    for index, (number, line) in enumerate(data):
-        if index == frames:
-            raise InputError(f"{source}: line {number}: more frame lines than the {frames} that 'Frames:' states")
-        count = len(line.split())
-        if count != channels:
-            raise InputError(
-                f"{source}: line {number}: frame {index + 1} has {count} values; the hierarchy has {channels} channels"
-            )
-    if len(data) < frames:
-        last = data[-1][0] if data else time_line
+    values = np.empty((frames, channels), dtype=np.float64)
+    count, last = 0, time_line
+    for index in body:
+        if count == frames:
+            raise InputError(f"{source}: line {index + 1}: more frame lines than the {frames} that 'Frames:' states")
+        row = _frame_values(lines[index])
+        if row is None or row.size != channels:
+            raise _frame_line_error(source, index + 1, count, lines[index], channels)
+        if not np.isfinite(row).all():
+            raise InputError(f"{source}: line {index + 1}: frame {count + 1} contains NaN or infinite values")
+        values[count] = row
+        count, last = count + 1, index + 1
+    if count < frames:
         raise InputError(
-            f"{source}: line {last + 1}: the motion data ends after {len(data)} of {frames} frames (truncated file?)"
+            f"{source}: line {last + 1}: the motion data ends after {count} of {frames} frames (truncated file?)"
         )
-    try:
-        values = np.array(" ".join(line for _, line in data).split(), dtype=np.float64).reshape(frames, channels)
-    except ValueError:
-        for number, line in data:
-            for token in line.split():
-                try:
-                    float(token)
-                except ValueError:
-                    raise InputError(f"{source}: line {number}: '{token}' is not a number") from None
-        raise
-    bad = np.flatnonzero(~np.isfinite(values).all(axis=1)) if values.size else []
-    if len(bad):
-        number, line = data[int(bad[0])]
-        raise InputError(f"{source}: line {number}: frame {int(bad[0]) + 1} contains NaN or infinite values")
     return values, frame_time
 
 
@@ -338,8 +356,21 @@ def bvh_local_transforms(bvh: Bvh, dtype: torch.dtype = torch.float64) -> tuple[
     return torch.stack(translations, dim=1), rotations
 
 
+# Frames posed at a time: every joint's rotation matrices at once, and their products down the tree, are
+# hundreds of bytes a joint a frame (1.7 GB for a 100,000-frame file in one piece).
+FK_CHUNK_FRAMES = 4096
+
+
+def bvh_frames(bvh: Bvh, start: int, stop: int) -> Bvh:
+    """The same file with only frames [start, stop) (a view of its values, no copy)."""
+    return replace(bvh, motion=bvh.motion[start:stop])
+
+
 def bvh_world_positions(bvh: Bvh, dtype: torch.dtype = torch.float64) -> torch.Tensor:
     """World positions (frames, joints, 3) of every BVH joint, End Sites included, in the file's unit."""
+    if bvh.num_frames > FK_CHUNK_FRAMES:
+        chunks = range(0, bvh.num_frames, FK_CHUNK_FRAMES)
+        return torch.cat([bvh_world_positions(bvh_frames(bvh, s, s + FK_CHUNK_FRAMES), dtype) for s in chunks])
     translations, local = bvh_local_transforms(bvh, dtype)
     positions: list[torch.Tensor] = []
     rotations: list[torch.Tensor] = []

@@ -14,7 +14,7 @@ from typing import Literal
 import numpy as np
 import torch
 
-from keytween.bvh.parse import Bvh, bvh_local_transforms, bvh_world_positions, read_bvh
+from keytween.bvh.parse import FK_CHUNK_FRAMES, Bvh, bvh_frames, bvh_local_transforms, bvh_world_positions, read_bvh
 from keytween.bvh.presets import choose_mapping
 from keytween.errors import InputError
 from keytween.motion import Motion
@@ -49,13 +49,20 @@ def _keytween_pose(bvh: Bvh, groups: list[list[int]], scale: float) -> tuple[np.
             return None
     if any(joint.channels for i, joint in enumerate(bvh.joints) if i not in ours):
         return None
-    translations, local = bvh_local_transforms(bvh)
+    # In chunks of frames, into arrays of our joints only: the local transforms of every joint, End Sites
+    # included, at once are several times what is kept.
+    local = torch.empty((bvh.num_frames, len(index), 3, 3), dtype=torch.float64)
+    root = torch.empty((bvh.num_frames, 3), dtype=torch.float64)
+    for start in range(0, bvh.num_frames, FK_CHUNK_FRAMES):
+        translations, rotations = bvh_local_transforms(bvh_frames(bvh, start, start + FK_CHUNK_FRAMES))
+        local[start : start + FK_CHUNK_FRAMES] = rotations[:, index]
+        root[start : start + FK_CHUNK_FRAMES] = translations[:, index[0]]
     offsets = torch.tensor([bvh.joints[i].offset for i in index], dtype=torch.float64) * scale
     try:
         skeleton = Skeleton(offsets)
     except InputError:
         return None
-    return local[:, index].numpy(), (translations[:, index[0]] * scale).numpy(), skeleton
+    return local.numpy(), (root * scale).numpy(), skeleton
 
 
 # ------------------------------------------------------------------------------------ retargeting
@@ -260,6 +267,7 @@ def bvh_to_motion(
     label, groups, unit = choose_mapping(bvh, preset, mapping)
     world = bvh_world_positions(bvh)
     mapped = torch.stack([world[:, group].mean(dim=1) for group in groups], dim=1)
+    del world  # every joint's path, End Sites included: not needed past here
     if scale is None:
         scale = unit if unit is not None else _guess_unit(float(_leg_length(mapped)))
     if not retarget and up == "y" and (fps is None or fps == bvh.fps):

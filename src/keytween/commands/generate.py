@@ -275,7 +275,7 @@ def _stated_keyframes(args: argparse.Namespace):
 def run(args: argparse.Namespace) -> int:
     """Generate as asked and write the results."""
     from keytween.errors import InputError
-    from keytween.limits import MAX_FRAMES, check_int, check_text
+    from keytween.limits import MAX_FRAMES, MAX_VIDEO_FRAMES, check_int, check_text
     from keytween.outputs import check_folder, print_warnings, sample_line, write_results
     from keytween.solve import choose_skeleton
 
@@ -287,6 +287,11 @@ def run(args: argparse.Namespace) -> int:
     if args.text is not None:
         check_text(args.text, "--text")
     keyframes, length, text = _stated_keyframes(args)
+    if length is not None and args.video != "none" and length > MAX_VIDEO_FRAMES:
+        raise InputError(
+            f"--length {length:,} is longer than a preview video may be ({MAX_VIDEO_FRAMES:,} frames); "
+            "pass --video none"
+        )
     if not text:
         raise InputError("give --text (or a keyframe file with a 'text')")
     skeleton, solve_config = solve_options(args)

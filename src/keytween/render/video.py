@@ -15,10 +15,11 @@ import numpy as np
 
 from keytween.errors import InputError
 from keytween.files import atomic_write
+from keytween.limits import check_video
 from keytween.motion import Motion
 from keytween.render.camera import Camera, CameraMode
 from keytween.render.panels import MIN_PANEL_SIZE, FrameRenderer
-from keytween.render.scene import Scene
+from keytween.render.scene import Scene, video_frame_count
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
 DEFAULT_SIZE = (640, 480)
@@ -188,6 +189,8 @@ def render_motion(
     rate = float(rate)
     if suffix == ".gif" and rate > GIF_MAX_FPS:
         raise InputError(f"a .gif cannot play {rate:g} fps (at most {GIF_MAX_FPS:g}); pass a lower fps or write .mp4")
+    frames = max(video_frame_count(motion.num_frames, motion.fps, rate) for motion in items)
+    check_video(frames, rate, *_check_size(size, len(items), suffix), gif=suffix == ".gif")
     renderer = _build_renderer(items, rate, size, suffix, title, camera, show_trajectory, show_keyframes)
     return atomic_write(path, lambda temp: (_write_mp4 if suffix == ".mp4" else _write_gif)(renderer, temp))
 

@@ -156,6 +156,25 @@ STEP_RADIUS = 0.05
 LANDING_RATIO = 0.5
 
 
+def _step_run(foot: np.ndarray, low: np.ndarray, t: int) -> tuple[int, int]:
+    """The frames [start, end) around a step's slowest frame t of a foot's path (frames, 3) that stay below the
+    limit (low (frames,)) and within STEP_RADIUS (horizontally) of its place at t, and t's neighbours in any
+    case. Measured in a window around t that grows until the run ends inside it: a step's cost is its own
+    length, not the clip's (every step measured against every frame was quadratic: minutes at 100,000)."""
+    frames, width = len(foot), 64
+    while True:
+        lo, hi = max(0, t - width), min(frames, t + width + 1)
+        near = low[lo:hi] & (np.linalg.norm((foot[lo:hi] - foot[t])[:, [0, 2]], axis=-1) < STEP_RADIUS)
+        first, last = max(lo, t - 1), min(hi, t + 2)
+        near[first - lo : last - lo] = low[first:last]  # a step lasts three frames at least
+        before, after = near[: t - lo][::-1], near[t - lo + 1 :]
+        left = int(np.argmin(before)) if not before.all() else len(before)
+        right = int(np.argmin(after)) if not after.all() else len(after)
+        if (left < len(before) or lo == 0) and (right < len(after) or hi == frames):
+            return t - left, t + 1 + right
+        width *= 4
+
+
 def _steps(
     feet: np.ndarray, height: np.ndarray, speed: np.ndarray, limit: np.ndarray, slowest: np.ndarray
 ) -> np.ndarray:
@@ -166,20 +185,12 @@ def _steps(
     A running foot, which the network lands at 0.2-2.5 m/s for two or three frames, is planted there."""
     frames = len(feet)
     steps = np.zeros((frames, 4), dtype=bool)
+    padded = np.concatenate([np.full((1, 4), np.inf), speed, np.full((1, 4), np.inf)])
+    low = height < limit
+    minima = low & (speed <= slowest[:, None]) & (speed <= padded[:-2]) & (speed < padded[2:])
     for k in range(4):
-        low = height[:, k] < limit[k]
-        for t in range(frames):
-            before = speed[t - 1, k] if t > 0 else np.inf
-            after = speed[t + 1, k] if t + 1 < frames else np.inf
-            if not (low[t] and speed[t, k] <= slowest[t] and speed[t, k] <= before and speed[t, k] < after):
-                continue
-            near = low & (np.linalg.norm((feet[:, k] - feet[t, k])[:, [0, 2]], axis=-1) < STEP_RADIUS)
-            near[max(0, t - 1) : t + 2] = low[max(0, t - 1) : t + 2]  # a step lasts three frames at least
-            start, end = t, t + 1
-            while start > 0 and near[start - 1]:
-                start -= 1
-            while end < frames and near[end]:
-                end += 1
+        for t in np.flatnonzero(minima[:, k]):
+            start, end = _step_run(feet[:, k], low[:, k], int(t))
             steps[start:end, k] = True
     # A landing foot stops as a whole: a step of its ankle or its toe holds both.
     for ankle, toe in ((0, 1), (2, 3)):
