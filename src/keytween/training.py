@@ -40,7 +40,7 @@ from keytween.diffusion import DiffusionConfig, NoiseSchedule
 from keytween.distributed import Distributed
 from keytween.errors import CheckpointError, InputError
 from keytween.features import FEATURE_DIM, Normalizer, features_to_joints
-from keytween.files import parse_json, read_json
+from keytween.files import atomic_write_text, parse_json, read_json
 from keytween.limits import MAX_BATCH_SIZE, MAX_FRAMES
 from keytween.model import Conditions, ModelConfig, MotionUNet
 from keytween.settings import FPS, SEED, setting
@@ -287,6 +287,7 @@ class Trainer:
 
             self.writer = SummaryWriter(str(self.run_dir / "tensorboard"), purge_step=self.step)
         self._stop = False
+        self._pending_config: str | None = None
 
     # ------------------------------------------------------------------------------------ setup
     def _checkpoint_to_resume(self, resume: bool, force: bool) -> Path | None:
@@ -441,10 +442,20 @@ class Trainer:
             losses.append(float(self.loss(model, batch, -(i + 1), "val")))
         return float(np.mean(losses))
 
+    def _write_run_config(self) -> None:
+        if self._pending_config is not None:
+            atomic_write_text(self.run_dir / RUN_CONFIG_FILE, self._pending_config)
+            self._pending_config = None
+
     def save(self) -> Path | None:
-        """Write a checkpoint (rank 0 only)."""
+        """Write a checkpoint (rank 0 only), and the run's config if it waited for one."""
         if not self.distributed.main:
             return None
+        saved = self._save_checkpoint()
+        self._write_run_config()
+        return saved
+
+    def _save_checkpoint(self) -> Path:
         tensors, structure = flatten_optimizer(self.optimizer.state_dict())
         tensors |= {f"model.{k}": v.detach().cpu().contiguous() for k, v in self.model.state_dict().items()}
         tensors |= {f"ema.{k}": v.detach().cpu().contiguous() for k, v in self.ema.state_dict().items()}
@@ -482,7 +493,7 @@ class Trainer:
                     kept.append(line)
             except (ValueError, KeyError, TypeError):
                 continue  # a line cut short when the process was killed
-        file.write_text("".join(line + "\n" for line in kept))
+        atomic_write_text(file, "".join(line + "\n" for line in kept))
 
     def run(self, time_limit: float | None = None, until: int | None = None) -> TrainResult:
         """Train to config.steps, or stop early (with a checkpoint) after `time_limit` seconds or at step `until`."""
@@ -490,10 +501,12 @@ class Trainer:
 
         self.run_dir.mkdir(parents=True, exist_ok=True)
         if self.distributed.main:
-            # The run's settings, for people; each checkpoint holds its own config.json.
-            (self.run_dir / RUN_CONFIG_FILE).write_text(
-                json.dumps(self._config_record(), indent=2, sort_keys=True) + "\n"
-            )
+            # The run's settings, for people; each checkpoint holds its own config.json. Written whole or not
+            # at all, and an earlier one (--force into a folder that is no run) stays until this run's first
+            # checkpoint is in place: a run that fails before it (a full disk) leaves the folder as it was.
+            self._pending_config = json.dumps(self._config_record(), indent=2, sort_keys=True) + "\n"
+            if self.step > 0 or not (self.run_dir / RUN_CONFIG_FILE).exists():
+                self._write_run_config()
         self._trim_metrics()
         previous = signal.signal(signal.SIGTERM, self._on_sigterm) if self.distributed.main else None
         start_step, started = self.step, time.monotonic()
