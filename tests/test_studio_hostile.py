@@ -126,7 +126,7 @@ def test_an_upload_that_would_be_stored_many_times_larger_is_refused(generator, 
     slow = Motion(walking_clip(frames=2400, fps=2.5), 2.5, "a slow walk")
     with studio(generator, tmp_path) as client:
         answer = client.post("/api/upload", files={"file": ("slow.bvh", format_bvh(slow).encode())})
-        assert answer.status_code == 400 and "19,193 frames" in answer.json()["detail"], answer.text
+        assert answer.status_code == 400 and "2,400 frames at 2.5 fps (16.0 minutes)" in answer.json()["detail"]
         assert leftovers(tmp_path) == [] and not list((tmp_path / "uploads").glob("u*"))
 
 

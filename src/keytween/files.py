@@ -123,6 +123,24 @@ def npz_directory(path: str | Path, max_bytes: int = MAX_NPZ_BYTES) -> dict[str,
     return {member.filename.removesuffix(".npy"): member for member in members}
 
 
+def npz_shapes(path: str | Path, max_bytes: int = MAX_NPZ_BYTES) -> dict[str, tuple[int, ...]]:
+    """The shape of every array of a .npz, from the arrays' headers alone (no values decompressed past them)."""
+    path = Path(path)
+    shapes: dict[str, tuple[int, ...]] = {}
+    try:
+        with zipfile.ZipFile(path) as archive:
+            for name, member in npz_directory(path, max_bytes).items():
+                with archive.open(member) as handle:
+                    version = np.lib.format.read_magic(handle)
+                    if version in _NPY_HEADERS:
+                        shapes[name] = tuple(_NPY_HEADERS[version](handle)[0])
+    except InputError:
+        raise
+    except _DAMAGED_NPZ as error:
+        raise InputError(f"{path}: not a readable .npz file ({str(error)[:200]})") from None
+    return shapes
+
+
 def read_npz(path: str | Path, names: Iterable[str], max_bytes: int = MAX_NPZ_BYTES) -> dict[str, np.ndarray]:
     """The arrays of a .npz that are among `names` (others are never read), plain numbers or text only
     (never pickled objects): each array's header is checked against its member's size before it is read."""

@@ -101,6 +101,32 @@ def load_motion(
     )
 
 
+def stated_length(path: str | Path) -> tuple[int, float] | None:
+    """The frames and frame rate a .npz or .bvh states, read from its headers only (the arrays' headers, the
+    BVH's lines up to 'Frame Time'), so a long motion can be refused before it is decoded; None where the
+    file states no rate or its headers do not say (loading it then says why)."""
+    import math
+
+    from keytween.bvh.parse import bvh_stated_length
+    from keytween.files import npz_shapes, read_npz
+
+    path = Path(path)
+    suffix = _suffix(path)
+    if suffix == ".bvh":
+        stated = bvh_stated_length(path)
+        if stated is None or not (math.isfinite(stated[1]) and stated[1] > 0):
+            return None
+        return stated[0], 1.0 / stated[1]
+    if suffix == ".npz":
+        shape = npz_shapes(path).get("joints")
+        fps = read_npz(path, ["fps"]).get("fps")
+        if not shape or fps is None or fps.size != 1 or fps.dtype.kind not in "biuf":
+            return None
+        rate = float(fps.reshape(()))
+        return (shape[0], rate) if math.isfinite(rate) and rate > 0 else None
+    return None
+
+
 def load_motion_at(
     path: str | Path,
     fps: float,

@@ -326,6 +326,24 @@ def read_bvh(path: str | Path) -> Bvh:
     return parse_bvh(text, str(path))
 
 
+def bvh_stated_length(path: str | Path) -> tuple[int, float] | None:
+    """The frame count and frame time a BVH file states after MOTION, read line by line up to them (none of
+    its values); None when they are not there as numbers (read_bvh then says what is wrong)."""
+    try:
+        with open(path, encoding="utf-8-sig", errors="replace") as handle:
+            lines = (line for line in handle if line.strip())
+            for line in lines:
+                if line.strip().lower() == "motion":
+                    frames = _FRAMES.match(next(lines, ""))
+                    frame_time = _FRAME_TIME.match(next(lines, ""))
+                    if frames and frame_time:
+                        return int(frames.group(1)), float(frame_time.group(1))
+                    return None
+    except (OSError, ValueError):
+        return None
+    return None
+
+
 # ------------------------------------------------------------------------------------------------ FK
 def bvh_local_transforms(bvh: Bvh, dtype: torch.dtype = torch.float64) -> tuple[torch.Tensor, torch.Tensor]:
     """Each BVH joint's local translation (frames, joints, 3), in the file's unit, and local rotation

@@ -351,6 +351,16 @@ class CorpusState:
     error: str | None = None
 
 
+def _check_upload_length(filename: str, frames: int, rate: float, fps: float) -> None:
+    """Refuse an upload of `frames` at `rate` that is longer than MAX_UPLOAD_FRAMES at the model's `fps`."""
+    if round(frames / rate * fps) > MAX_UPLOAD_FRAMES:
+        raise InputError(
+            f"{Path(filename).name[:100]}: {frames:,} frames at {rate:g} fps ({frames / rate / 60:.1f} minutes); "
+            f"the library keeps at most {MAX_UPLOAD_FRAMES:,} frames at {fps:g} fps "
+            f"({MAX_UPLOAD_FRAMES / fps / 60:g} minutes)"
+        )
+
+
 class Library:
     """Corpus clips (built in a background thread from the first request on, each listed as it is built)
     and uploads (kept in the results folder's uploads/). Uploads and the clips built so far are listed
@@ -455,7 +465,7 @@ class Library:
         """A new upload from an .npz or .bvh file's bytes, resampled by time to `fps` if it states another
         rate; bvh: load_bvh's preset, mapping and scale for a .bvh. A .npz whose arrays hold more than
         max_upload_bytes uncompressed is refused before any is read."""
-        from keytween.io import load_motion_at
+        from keytween.io import load_motion_at, stated_length
 
         suffix = Path(filename).suffix.lower()
         if suffix not in (".npz", ".bvh"):
@@ -471,14 +481,15 @@ class Library:
             try:
                 if suffix == ".npz":
                     npz_directory(path, self.max_upload_bytes)
+                # The length the file states, from its headers, before anything is decoded: a long motion is
+                # refused without the memory its values, posed and resampled, would take first.
+                stated = stated_length(path)
+                if stated is not None:
+                    _check_upload_length(filename, *stated, fps)
                 motion, _ = load_motion_at(path, fps, **bvh)
             except InputError as error:
                 raise InputError(str(error).replace(str(path), Path(filename).name[:100])) from None
-        if motion.num_frames > MAX_UPLOAD_FRAMES:
-            raise InputError(
-                f"{Path(filename).name[:100]}: {motion.num_frames:,} frames at {motion.fps:g} fps; the library keeps "
-                f"at most {MAX_UPLOAD_FRAMES:,} ({MAX_UPLOAD_FRAMES / motion.fps / 60:g} minutes)"
-            )
+        _check_upload_length(filename, motion.num_frames, motion.fps, fps)
         caption = motion.text or Path(filename).name[:200]
         self.room(motion.joints.nbytes + 64 * 1024)
         files = [self.uploads / f"{clip_id}.npz", self.uploads / f"{clip_id}.json"]
