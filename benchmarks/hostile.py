@@ -533,7 +533,8 @@ def semantic_cases() -> list[Case]:
         Case("semantic", BASES["render"][:-2] + ["--size", "400x80000"], True),
         Case("semantic", BASES["render"][:-2] + ["--size", "0x0"], True),
         Case("semantic", BASES["render"][:-2] + ["--size", "99999999999999999999x2"], True),
-        Case("semantic", BASES["render"][:-2] + ["--size", "7680x4320"], False),  # 8K: the limit, rendered
+        # 8K, the limit, is rendered: 60 frames of 27 times the default's pixels take 35 s alone here.
+        Case("semantic", BASES["render"][:-2] + ["--size", "7680x4320"], False, seconds=240),
         Case("semantic", BASES["render"][:-2] + ["--size", "97x33"], False),
         Case("semantic", ["convert", "in/good.npz", "out.bvh", "--fps", "1e-300"], True),
         Case("semantic", ["convert", "in/good.bvh", "out.npz", "--bvh-scale", "1e308"], True),

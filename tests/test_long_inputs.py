@@ -2,7 +2,7 @@
 memory of the array and not of a Python object a value), forward kinematics in chunks of frames (identical),
 contact steps measured in a window (identical to measuring every frame), preview videos and .gifs bounded
 before any drawing, a studio upload's length checked from its headers before it is decoded, and a run's
-earlier run_config.json kept when a new run fails before its first checkpoint."""
+earlier run_config.json and metrics.jsonl kept when a new run fails before its first checkpoint."""
 
 from __future__ import annotations
 
@@ -177,7 +177,7 @@ def test_a_video_past_the_frame_limit_is_refused_before_any_drawing(tmp_path, ca
     motion.save(tmp_path / "long.npz")
     assert main(["render", str(tmp_path / "long.npz"), "--out", str(tmp_path / "long.mp4")]) == 2
     error = capsys.readouterr().err.strip().splitlines()
-    assert len(error) == 1 and "render a shorter part" in error[0]
+    assert len(error) == 1 and "render it at 19.9 fps or less" in error[0], error
     # At a tenth of the rate the same motion is a video of 1,800 frames: not refused by the limit.
     check_video(MAX_VIDEO_FRAMES // 10, 2.0, 640, 480, gif=False)
     assert sorted(path.name for path in tmp_path.iterdir()) == ["long.npz"]
@@ -240,11 +240,11 @@ def test_a_long_upload_is_refused_from_its_headers_before_it_is_decoded(tmp_path
 
 # ---------------------------------------------------------------------------------------------- training
 def test_an_earlier_run_config_survives_a_forced_run_that_fails_before_its_first_checkpoint(tmp_path, monkeypatch):
-    import keytween.training
+    import keytween.checkpoint
     from keytween.data import Caption, MotionItem
     from keytween.features import canonicalize, joints_to_features
     from keytween.model import ModelConfig
-    from keytween.training import RUN_CONFIG_FILE, TrainConfig, Trainer
+    from keytween.training import METRICS_FILE, RUN_CONFIG_FILE, TrainConfig, Trainer
 
     monkeypatch.setenv("KEYTWEEN_CACHE", str(tmp_path / "cache"))
     clips = [canonicalize(walking_clip(frames=40, seed=seed)) for seed in range(4)]
@@ -256,6 +256,7 @@ def test_an_earlier_run_config_survives_a_forced_run_that_fails_before_its_first
     run.mkdir()
     earlier = '{"a user\'s": "earlier run config"}\n'
     (run / RUN_CONFIG_FILE).write_text(earlier)
+    (run / METRICS_FILE).write_text('{"step": 0, "loss": 1.0}\n')
     config = TrainConfig(steps=2, batch_size=2, checkpoint_every=2, val_every=2, val_batches=1, warmup_steps=1)
 
     def trainer() -> Trainer:
@@ -268,10 +269,13 @@ def test_an_earlier_run_config_survives_a_forced_run_that_fails_before_its_first
         raise OSError(errno.ENOSPC, "No space left on device")
 
     with monkeypatch.context() as patch:
-        patch.setattr(keytween.training, "save_checkpoint", full_disk)
+        patch.setattr(keytween.checkpoint, "save_tensors", full_disk)  # the first checkpoint's weights
         with pytest.raises(OSError, match="No space"):
             trainer().run()
+    assert sorted(path.name for path in run.iterdir()) == [METRICS_FILE, RUN_CONFIG_FILE]
     assert (run / RUN_CONFIG_FILE).read_text() == earlier
-    assert not [path.name for path in run.iterdir() if path.name.endswith(".tmp")]
+    assert (run / METRICS_FILE).read_text() == '{"step": 0, "loss": 1.0}\n'
     trainer().run()
     assert json.loads((run / RUN_CONFIG_FILE).read_text())["train"]["steps"] == 2
+    logged = [json.loads(line) for line in (run / METRICS_FILE).read_text().splitlines()]
+    assert [record["step"] for record in logged if "loss" in record] == [0, 1] and "grad_norm" in logged[0]

@@ -110,13 +110,17 @@ def save_checkpoint(
     staging = run_dir / f".ckpt-{step:07d}.tmp"
     shutil.rmtree(staging, ignore_errors=True)
     staging.mkdir()
-    weights = {f"model.{k}": v.detach().cpu().contiguous() for k, v in ema_state.items()}
-    weights |= normalizer.state_dict()
-    save_tensors(weights, staging / WEIGHTS_FILE, {"format": str(FORMAT_VERSION)})
-    save_tensors(train_state, staging / STATE_FILE)
-    _write_json(staging / STATE_JSON, optimizer_structure)
-    _write_json(staging / CONFIG_FILE, {**config, "format": FORMAT_VERSION, "step": step})
-    _fsync_folder(staging)
+    try:
+        weights = {f"model.{k}": v.detach().cpu().contiguous() for k, v in ema_state.items()}
+        weights |= normalizer.state_dict()
+        save_tensors(weights, staging / WEIGHTS_FILE, {"format": str(FORMAT_VERSION)})
+        save_tensors(train_state, staging / STATE_FILE)
+        _write_json(staging / STATE_JSON, optimizer_structure)
+        _write_json(staging / CONFIG_FILE, {**config, "format": FORMAT_VERSION, "step": step})
+        _fsync_folder(staging)
+    except BaseException:  # a full disk part-way: no half-written checkpoint left beside the run's
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
     shutil.rmtree(final, ignore_errors=True)
     staging.rename(final)
     _replace_file(run_dir / LATEST_FILE, final.name + "\n")

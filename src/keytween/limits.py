@@ -107,8 +107,8 @@ def check_image_size(width: int, height: int, what: str = "--size") -> tuple[int
     return width, height
 
 
-# A preview video is drawn frame by frame (about 200 frames a second on one core at 640x480): 18,000 frames
-# (15 minutes at 20 fps, the studio's longest upload) take minutes; 100,000 would take most of an hour.
+# A preview video is drawn frame by frame (2,000 frames at 640x480 took 10 s on one core here): 18,000 frames
+# (15 minutes at 20 fps, the studio's longest upload) take a minute or two; 100,000 would take many minutes.
 MAX_VIDEO_FRAMES = 18_000
 # A .gif holds every frame (a byte a pixel, twice while it is written) until the file is complete.
 MAX_GIF_PIXELS = 512 * 1024 * 1024
@@ -117,9 +117,11 @@ MAX_GIF_PIXELS = 512 * 1024 * 1024
 def check_video(frames: int, fps: float, width: int, height: int, gif: bool) -> None:
     """Refuse a preview video longer than MAX_VIDEO_FRAMES, or a .gif of more than MAX_GIF_PIXELS in all."""
     if frames > MAX_VIDEO_FRAMES:
+        slowest = math.floor(MAX_VIDEO_FRAMES / (frames / fps) * 10) / 10
+        advice = f"render it at {slowest:g} fps or less, or a shorter part of it" if slowest >= 0.1 else "cut it"
         raise InputError(
             f"the video would have {frames:,} frames ({frames / fps / 60:.1f} minutes at {fps:g} fps); the limit "
-            f"is {MAX_VIDEO_FRAMES:,} frames: render a shorter part of the motion, or at a lower frame rate"
+            f"is {MAX_VIDEO_FRAMES:,} frames: {advice}"
         )
     if gif and frames * width * height > MAX_GIF_PIXELS:
         most = MAX_GIF_PIXELS // (width * height)

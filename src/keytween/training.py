@@ -288,6 +288,7 @@ class Trainer:
             self.writer = SummaryWriter(str(self.run_dir / "tensorboard"), purge_step=self.step)
         self._stop = False
         self._pending_config: str | None = None
+        self._pending_log: list[str] | None = None
 
     # ------------------------------------------------------------------------------------ setup
     def _checkpoint_to_resume(self, resume: bool, force: bool) -> Path | None:
@@ -442,17 +443,21 @@ class Trainer:
             losses.append(float(self.loss(model, batch, -(i + 1), "val")))
         return float(np.mean(losses))
 
-    def _write_run_config(self) -> None:
+    def _write_pending(self) -> None:
+        """The run config and log lines that waited for the run's first checkpoint, each written whole."""
         if self._pending_config is not None:
             atomic_write_text(self.run_dir / RUN_CONFIG_FILE, self._pending_config)
             self._pending_config = None
+        if self._pending_log is not None:
+            atomic_write_text(self.run_dir / METRICS_FILE, "".join(self._pending_log))
+            self._pending_log = None
 
     def save(self) -> Path | None:
-        """Write a checkpoint (rank 0 only), and the run's config if it waited for one."""
+        """Write a checkpoint (rank 0 only), and what waited for the run's first one."""
         if not self.distributed.main:
             return None
         saved = self._save_checkpoint()
-        self._write_run_config()
+        self._write_pending()
         return saved
 
     def _save_checkpoint(self) -> Path:
@@ -474,8 +479,11 @@ class Trainer:
     def _log(self, record: dict) -> None:
         if not self.distributed.main:
             return
-        with open(self.run_dir / METRICS_FILE, "a") as handle:
-            handle.write(json.dumps(record) + "\n")
+        if self._pending_log is not None:
+            self._pending_log.append(json.dumps(record) + "\n")
+        else:
+            with open(self.run_dir / METRICS_FILE, "a") as handle:
+                handle.write(json.dumps(record) + "\n")
         if self.writer is not None:
             for key, value in record.items():
                 if key != "step" and isinstance(value, float):
@@ -501,13 +509,16 @@ class Trainer:
 
         self.run_dir.mkdir(parents=True, exist_ok=True)
         if self.distributed.main:
-            # The run's settings, for people; each checkpoint holds its own config.json. Written whole or not
-            # at all, and an earlier one (--force into a folder that is no run) stays until this run's first
-            # checkpoint is in place: a run that fails before it (a full disk) leaves the folder as it was.
+            # The run's settings, for people; each checkpoint holds its own config.json. A new run writes it
+            # and its log lines so far with its first checkpoint, each whole: until then a folder it was
+            # --forced into keeps its earlier run_config.json and metrics.jsonl, and a run that fails before
+            # it (a full disk) leaves the folder as it was. A resumed run writes it at once.
             self._pending_config = json.dumps(self._config_record(), indent=2, sort_keys=True) + "\n"
-            if self.step > 0 or not (self.run_dir / RUN_CONFIG_FILE).exists():
-                self._write_run_config()
-        self._trim_metrics()
+            if self.step > 0:
+                self._write_pending()
+                self._trim_metrics()
+            else:
+                self._pending_log = []
         previous = signal.signal(signal.SIGTERM, self._on_sigterm) if self.distributed.main else None
         start_step, started = self.step, time.monotonic()
         losses: list[float] = []
