@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import math
 import re
-import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -211,14 +210,16 @@ def _parse_hierarchy(tokens: _Tokens) -> tuple[list[BvhJoint], int]:
             raise tokens.error(line, f"unknown keyword '{token}' (expected ROOT or MOTION)")
 
 
-def _frame_values(line: str) -> np.ndarray | None:
-    """The numbers of one frame line, parsed in C (no Python object a value); None when a token is no number."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("error", DeprecationWarning)  # numpy < 2.3 warns where newer ones raise
-        try:
-            return np.fromstring(line, dtype=np.float64, sep=" ")
-        except (ValueError, DeprecationWarning):
-            return None
+def _frame_values(line: str, channels: int) -> np.ndarray | None:
+    """The numbers of one frame line, or None when it does not hold `channels` numbers. Its tokens live only
+    while the line is read: the whole file's as Python strings at once took 1.7 GB for 100,000 frames."""
+    tokens = line.split()
+    if len(tokens) != channels:
+        return None
+    try:
+        return np.array(tokens, dtype=np.float64)
+    except ValueError:
+        return None
 
 
 def _frame_line_error(source: str, number: int, index: int, line: str, channels: int) -> InputError:
@@ -229,19 +230,19 @@ def _frame_line_error(source: str, number: int, index: int, line: str, channels:
             f"{source}: line {number}: frame {index + 1} has {len(tokens)} values; "
             f"the hierarchy has {channels} channels"
         )
-    for token in tokens:
+    for token in tokens:  # one of them is no number: the line's count was right
         try:
             float(token)
         except ValueError:
-            return InputError(f"{source}: line {number}: '{token}' is not a number")
-    return InputError(f"{source}: line {number}: frame {index + 1} does not parse as {channels} numbers")
+            break
+    return InputError(f"{source}: line {number}: '{token}' is not a number")
 
 
 def _parse_motion(lines: list[str], motion_line: int, channels: int, source: str) -> tuple[np.ndarray, float]:
     """Channel values (frames, channels) and the frame time from the lines after MOTION.
 
     The values are parsed a line at a time into one preallocated array: memory is the array's, not a Python
-    float and string per value (a 100,000-frame file took 1.7 GB that way)."""
+    string per value (a 100,000-frame file took 1.7 GB that way)."""
     body = (number for number in range(motion_line, len(lines)) if lines[number] and not lines[number].isspace())
 
     def header(pattern: re.Pattern[str], what: str) -> tuple[str, int]:
@@ -285,8 +286,8 @@ def _parse_motion(lines: list[str], motion_line: int, channels: int, source: str
     for index in body:
         if count == frames:
             raise InputError(f"{source}: line {index + 1}: more frame lines than the {frames} that 'Frames:' states")
-        row = _frame_values(lines[index])
-        if row is None or row.size != channels:
+        row = _frame_values(lines[index], channels)
+        if row is None:
             raise _frame_line_error(source, index + 1, count, lines[index], channels)
         if not np.isfinite(row).all():
             raise InputError(f"{source}: line {index + 1}: frame {count + 1} contains NaN or infinite values")
