@@ -191,11 +191,23 @@ def test_a_gif_is_bounded_by_the_pixels_it_holds_until_written():
     check_video(most + 1, 20.0, 640, 480, gif=False)
 
 
-def test_generate_refuses_a_length_no_preview_video_may_have_before_loading_a_model(tmp_path, capsys):
-    argv = ["generate", "--text", "a person walks", "--length", str(MAX_VIDEO_FRAMES + 1), "--out", str(tmp_path / "o")]
-    assert main(argv + ["--model", str(tmp_path / "no-such-model")]) == 2
+def test_generate_refuses_a_length_no_preview_video_may_have_before_sampling(tiny_model, tmp_path, capsys):
+    import shutil
+
+    from keytween.checkpoint import resolve
+
+    # A model that may make 20,000 frames (its length limit is a setting, not a shape of its weights).
+    model = shutil.copytree(resolve(tiny_model), tmp_path / "long-model")
+    config = json.loads((model / "config.json").read_text())
+    config["model"]["max_frames"] = 20_000
+    (model / "config.json").write_text(json.dumps(config))
+    argv = ["generate", "--text", "a person walks", "--length", str(MAX_VIDEO_FRAMES + 1), "--steps", "2"]
+    assert main(argv + ["--model", str(model), "--quiet", "--out", str(tmp_path / "o")]) == 2
     assert "pass --video none" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+    # Past the model's own maximum, that is what is said.
+    assert main(argv[:4] + ["20001", "--model", str(model), "--quiet", "--out", str(tmp_path / "o")]) == 2
+    assert "exceeds this model's maximum" in capsys.readouterr().err
 
 
 # ---------------------------------------------------------------------------------------------- uploads

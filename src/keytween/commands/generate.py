@@ -287,16 +287,18 @@ def run(args: argparse.Namespace) -> int:
     if args.text is not None:
         check_text(args.text, "--text")
     keyframes, length, text = _stated_keyframes(args)
-    if length is not None and args.video != "none" and length > MAX_VIDEO_FRAMES:
-        raise InputError(
-            f"--length {length:,} is longer than a preview video may be ({MAX_VIDEO_FRAMES:,} frames); "
-            "pass --video none"
-        )
     if not text:
         raise InputError("give --text (or a keyframe file with a 'text')")
     skeleton, solve_config = solve_options(args)
     key_warnings = check_keys(args, keyframes, choose_skeleton(keyframes, skeleton), model_fps(args), length, text)
     generator = load_generator(args)
+    # Past the model's own maximum the generator says so; within it, a length no preview may show is refused
+    # before the sampling, not after it.
+    if length is not None and args.video != "none" and MAX_VIDEO_FRAMES < length <= generator.max_frames:
+        raise InputError(
+            f"--length {length:,} is longer than a preview video may be ({MAX_VIDEO_FRAMES:,} frames); "
+            "pass --video none"
+        )
     update, bar = progress_bar(args.quiet, "denoising")
     try:
         result = generator.generate(
