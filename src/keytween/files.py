@@ -123,54 +123,53 @@ def npz_directory(path: str | Path, max_bytes: int = MAX_NPZ_BYTES) -> dict[str,
     return {member.filename.removesuffix(".npy"): member for member in members}
 
 
-def npz_shapes(path: str | Path, max_bytes: int = MAX_NPZ_BYTES) -> dict[str, tuple[int, ...]]:
-    """The shape of every array of a .npz, from the arrays' headers alone (no values decompressed past them)."""
-    path = Path(path)
-    shapes: dict[str, tuple[int, ...]] = {}
-    try:
-        with zipfile.ZipFile(path) as archive:
-            for name, member in npz_directory(path, max_bytes).items():
-                with archive.open(member) as handle:
-                    version = np.lib.format.read_magic(handle)
-                    if version in _NPY_HEADERS:
-                        shapes[name] = tuple(_NPY_HEADERS[version](handle)[0])
-    except InputError:
-        raise
-    except _DAMAGED_NPZ as error:
-        raise InputError(f"{path}: not a readable .npz file ({str(error)[:200]})") from None
-    return shapes
+def _checked_header(archive: zipfile.ZipFile, member: zipfile.ZipInfo, path: Path, name: str):
+    """(shape, dtype) of a .npz member from its .npy header, refused when the member is pickled objects or
+    too small for the shape it claims."""
+    with archive.open(member) as handle:
+        version = np.lib.format.read_magic(handle)
+        if version not in _NPY_HEADERS:
+            raise InputError(f"{path}: array '{name}' has .npy version {version}; 1.0 or 2.0 is read")
+        shape, _, dtype = _NPY_HEADERS[version](handle)
+    if dtype.hasobject:
+        raise InputError(f"{path}: array '{name}' holds Python objects, which are never loaded")
+    if math.prod(shape) * dtype.itemsize > member.file_size:
+        raise InputError(f"{path}: array '{name}' claims shape {shape}, more than its {member.file_size:,} bytes hold")
+    return shape, dtype
 
 
-def read_npz(path: str | Path, names: Iterable[str], max_bytes: int = MAX_NPZ_BYTES) -> dict[str, np.ndarray]:
-    """The arrays of a .npz that are among `names` (others are never read), plain numbers or text only
-    (never pickled objects): each array's header is checked against its member's size before it is read."""
+def _npz_members(path: str | Path, names: Iterable[str], max_bytes: int, read: bool) -> dict:
+    """Each named member's (shape, dtype) from its checked header, or (read) its array."""
     path = Path(path)
     wanted = set(names)
     directory = npz_directory(path, max_bytes)
-    arrays: dict[str, np.ndarray] = {}
+    found: dict = {}
     try:
         with zipfile.ZipFile(path) as archive:
             for name, member in directory.items():
                 if name not in wanted:
                     continue
-                with archive.open(member) as handle:
-                    version = np.lib.format.read_magic(handle)
-                    if version not in _NPY_HEADERS:
-                        raise InputError(f"{path}: array '{name}' has .npy version {version}; 1.0 or 2.0 is read")
-                    shape, _, dtype = _NPY_HEADERS[version](handle)
-                if dtype.hasobject:
-                    raise InputError(f"{path}: array '{name}' holds Python objects, which are never loaded")
-                if math.prod(shape) * dtype.itemsize > member.file_size:
-                    raise InputError(
-                        f"{path}: array '{name}' claims shape {shape}, more than its {member.file_size:,} bytes hold"
-                    )
-                with archive.open(member) as handle:
-                    arrays[name] = np.lib.format.read_array(handle, allow_pickle=False)
+                found[name] = _checked_header(archive, member, path, name)
+                if read:
+                    with archive.open(member) as handle:
+                        found[name] = np.lib.format.read_array(handle, allow_pickle=False)
     except InputError:
         raise
     except _DAMAGED_NPZ as error:
         raise InputError(f"{path}: not a readable .npz file ({str(error)[:200]})") from None
-    return arrays
+    return found
+
+
+def npz_shapes(path: str | Path, names: Iterable[str], max_bytes: int = MAX_NPZ_BYTES) -> dict[str, tuple[int, ...]]:
+    """The shapes of the arrays of a .npz that are among `names`, from their headers alone (checked as
+    read_npz checks them; no values decompressed)."""
+    return {name: tuple(shape) for name, (shape, _) in _npz_members(path, names, max_bytes, False).items()}
+
+
+def read_npz(path: str | Path, names: Iterable[str], max_bytes: int = MAX_NPZ_BYTES) -> dict[str, np.ndarray]:
+    """The arrays of a .npz that are among `names` (others are never read), plain numbers or text only
+    (never pickled objects): each array's header is checked against its member's size before it is read."""
+    return _npz_members(path, names, max_bytes, True)
 
 
 def save_tensors(tensors: dict, path: str | Path, metadata: dict[str, str] | None = None) -> None:

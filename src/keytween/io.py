@@ -118,7 +118,7 @@ def stated_length(path: str | Path) -> tuple[int, float] | None:
             return None
         return stated[0], 1.0 / stated[1]
     if suffix == ".npz":
-        shape = npz_shapes(path).get("joints")
+        shape = npz_shapes(path, ["joints"]).get("joints")
         fps = read_npz(path, ["fps"]).get("fps")
         if not shape or fps is None or fps.size != 1 or fps.dtype.kind not in "biuf":
             return None
