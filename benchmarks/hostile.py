@@ -1,6 +1,7 @@
 """Hostile command lines for every `keytween` subcommand, each run under a memory and a time limit and classified.
 
     PYTHONPATH=src python benchmarks/hostile.py [--only GROUP] [--workers 2] [--json results.json]
+    PYTHONPATH=src python benchmarks/hostile.py --make-files DIR   # only the input files (e.g. a 100k-frame BVH)
 
 The cases are made, not listed: every numeric option of every subcommand gets out-of-range, non-finite,
 overflowing and malformed values; every file-taking option gets hostile files (JSON with 5000-digit
@@ -820,7 +821,12 @@ def main() -> int:
     parser.add_argument("--json", type=Path, help="also write every result to this JSON file")
     parser.add_argument("--list", action="store_true", help="print the cases' count by group and exit")
     parser.add_argument("--not-ok-in", type=Path, help="run only the cases that were not ok in this --json output")
+    parser.add_argument("--make-files", type=Path, metavar="DIR", help="only write the hostile input files to DIR")
     args = parser.parse_args()
+    if args.make_files:
+        make_files(args.make_files)
+        print(f"wrote the inputs to {args.make_files}")
+        return 0
     cases = all_cases()
     if args.only:
         cases = [case for case in cases if case.group.startswith(args.only)]

@@ -180,7 +180,13 @@ def test_a_video_past_the_frame_limit_is_refused_before_any_drawing(tmp_path, ca
     assert len(error) == 1 and "render it at 19.9 fps or less" in error[0], error
     # At a tenth of the rate the same motion is a video of 1,800 frames: not refused by the limit.
     check_video(MAX_VIDEO_FRAMES // 10, 2.0, 640, 480, gif=False)
-    assert sorted(path.name for path in tmp_path.iterdir()) == ["long.npz"]
+    # The CLI reads the length a file states before loading it: a BVH that says it has 18,001 frames but
+    # holds 60 is refused for its length, not found truncated.
+    text = bvh_text()
+    (tmp_path / "claims.bvh").write_text(with_frames(text, frame_lines(text), stated=MAX_VIDEO_FRAMES + 1))
+    assert main(["render", str(tmp_path / "claims.bvh"), "--out", str(tmp_path / "long.mp4")]) == 2
+    assert "the video would have 18,001 frames" in capsys.readouterr().err
+    assert sorted(path.name for path in tmp_path.iterdir()) == ["claims.bvh", "long.npz"]
 
 
 def test_a_gif_is_bounded_by_the_pixels_it_holds_until_written():

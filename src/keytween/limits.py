@@ -116,19 +116,24 @@ MAX_GIF_PIXELS = 512 * 1024 * 1024
 
 def check_video(frames: int, fps: float, width: int, height: int, gif: bool) -> None:
     """Refuse a preview video longer than MAX_VIDEO_FRAMES, or a .gif of more than MAX_GIF_PIXELS in all."""
-    if frames > MAX_VIDEO_FRAMES:
-        slowest = math.floor(MAX_VIDEO_FRAMES / (frames / fps) * 10) / 10
-        advice = f"render it at {slowest:g} fps or less, or a shorter part of it" if slowest >= 0.1 else "cut it"
-        raise InputError(
-            f"the video would have {frames:,} frames ({frames / fps / 60:.1f} minutes at {fps:g} fps); the limit "
-            f"is {MAX_VIDEO_FRAMES:,} frames: {advice}"
-        )
+    check_video_frames(frames, fps)
     if gif and frames * width * height > MAX_GIF_PIXELS:
         most = MAX_GIF_PIXELS // (width * height)
         raise InputError(
             f"a .gif of {frames:,} frames of {width}x{height} holds {frames * width * height:,} pixels until it is "
             f"written; the limit is {MAX_GIF_PIXELS:,} (at most {most:,} frames at this size): write .mp4, "
             "or a smaller size"
+        )
+
+
+def check_video_frames(frames: int, fps: float) -> None:
+    """Refuse a preview video of more than MAX_VIDEO_FRAMES frames at fps."""
+    if frames > MAX_VIDEO_FRAMES:
+        slowest = math.floor(MAX_VIDEO_FRAMES / (frames / fps) * 10) / 10
+        advice = f"render it at {slowest:g} fps or less, or a shorter part of it" if slowest >= 0.1 else "cut it"
+        raise InputError(
+            f"the video would have {frames:,} frames ({frames / fps / 60:.1f} minutes at {fps:g} fps); the limit "
+            f"is {MAX_VIDEO_FRAMES:,} frames: {advice}"
         )
 
 

@@ -73,6 +73,20 @@ def load_inputs(names: list[str], input_fps: float | None) -> list:
     return motions
 
 
+def _check_stated_lengths(names: list[str], fps: float | None) -> None:
+    """Refuse a video longer than the limit from the lengths the files state, before any is loaded (a
+    100,000-frame BVH takes seconds and hundreds of MB to load)."""
+    from keytween.io import stated_length
+    from keytween.limits import check_video_frames
+    from keytween.render import video_frame_count
+
+    for name in names:
+        stated = stated_length(name) if Path(name).is_file() else None
+        if stated is not None and stated[0] > 0:
+            rate = stated[1] if fps is None else fps
+            check_video_frames(video_frame_count(stated[0], stated[1], rate), rate)
+
+
 def run(args: argparse.Namespace) -> int:
     """Render args.motions to args.out."""
     from keytween.outputs import check_writable_file
@@ -91,6 +105,7 @@ def run(args: argparse.Namespace) -> int:
         from keytween.resample import check_fps
 
         check_fps(args.fps, "--fps")
+    _check_stated_lengths(args.motions, args.fps)
     motions = load_inputs(args.motions, args.input_fps)
     render_motion(
         motions,
