@@ -112,7 +112,7 @@ def _stated_keyframes(args: argparse.Namespace):
 def run(args: argparse.Namespace) -> int:
     """Generate as asked and write the results."""
     from keytween.errors import InputError
-    from keytween.limits import MAX_FRAMES, check_int, check_text
+    from keytween.limits import MAX_FRAMES, MAX_VIDEO_FRAMES, check_int, check_text
     from keytween.outputs import check_folder, print_warnings, sample_line, write_results
     from keytween.solve import choose_skeleton
 
@@ -129,6 +129,13 @@ def run(args: argparse.Namespace) -> int:
     skeleton, solve_config = solve_options(args)
     key_warnings = check_keys(args, keyframes, choose_skeleton(keyframes, skeleton), model_fps(args), length, text)
     generator = load_generator(args)
+    # Past the model's own maximum the generator says so; within it, a length no preview may show is refused
+    # before the sampling, not after it.
+    if length is not None and args.video != "none" and MAX_VIDEO_FRAMES < length <= generator.max_frames:
+        raise InputError(
+            f"--length {length:,} is longer than a preview video may be ({MAX_VIDEO_FRAMES:,} frames); "
+            "pass --video none"
+        )
     update, bar = progress_bar(args.quiet, "denoising")
     try:
         result = generator.generate(
