@@ -1,3 +1,5 @@
+import subprocess
+
 import imageio_ffmpeg
 import numpy as np
 import pytest
@@ -223,7 +225,7 @@ def test_text_is_shown_as_typed_never_parsed_as_maths():
 def test_counter_changes_every_frame_and_frames_match_what_the_writer_sends():
     from keytween.render.video import _build_renderer
 
-    renderer = _build_renderer([clip(frames=12)], 20.0, SIZE, ".mp4", None, "auto", True, True)
+    renderer = _build_renderer([clip(frames=12)], 20.0, SIZE, ".gif", None, "auto", True, True)
     sent = [image.copy() for image in renderer.canvas_frames()]
     frames = list(renderer.frames_iter())
     assert all(np.array_equal(a[..., :3], b) for a, b in zip(sent, frames, strict=True))
@@ -231,6 +233,89 @@ def test_counter_changes_every_frame_and_frames_match_what_the_writer_sends():
     dark = [(frame[counter] < 160).any(-1) for frame in frames]
     assert all(mask.sum() > 20 for mask in dark)  # the counter's text is drawn
     assert all(not np.array_equal(a, b) for a, b in zip(dark[:-1], dark[1:], strict=True))  # and moves on
+
+
+@pytest.mark.parametrize("camera", ["fixed", "follow"])
+def test_frames_drawn_in_the_videos_colours_are_the_rgb_frames_converted(camera):
+    # The MP4's frames are drawn with every colour already in Y'CbCr: the same picture as drawn in RGB and
+    # converted, up to rounding at antialiased edges.
+    from keytween.render.colours import vuya_to_rgb
+    from keytween.render.video import _build_renderer
+
+    joints = walking_clip(24)
+    motion = Motion(joints, 20.0, "a person walks", Keyframes.from_joints(joints, [5, 15], joint_ids=[0, 20]))
+    video = _build_renderer([motion, clip(24)], 20.0, (480, 240), ".mp4", None, camera, True, True)
+    rgb = _build_renderer([motion, clip(24)], 20.0, (480, 240), ".gif", None, camera, True, True)
+    for k, (drawn, wanted) in enumerate(zip(video.canvas_frames(), rgb.frames_iter(), strict=True)):
+        error = np.abs(vuya_to_rgb(drawn).astype(int) - wanted)
+        assert error.mean() < 0.3 and np.percentile(error, 99.9) <= 3 and error.max() <= 16, k
+
+
+def test_a_stroke_draws_the_pixels_of_the_line2d_it_stands_for():
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from keytween.render.strokes import Stroke
+
+    points = np.array([[0.1, 0.2], [0.5, 0.9], [np.nan, np.nan], [0.6, 0.1], [0.95, 0.4], [0.3, 0.35]])
+    styles = [
+        {"lw": 3.0},
+        {"lw": 1.5, "alpha": 0.4, "dashes": (2, 2)},
+        {"ms": 7.0, "alpha": 0.5},
+        {"lw": 2.0, "ms": 5.0},
+        {"ms": 9.0, "mfc": None, "mew": 1.6},
+    ]
+    for style in styles:
+        canvases = []
+        for use_stroke in (False, True):
+            figure = Figure(figsize=(2.4, 1.8), dpi=100, facecolor="white")
+            canvas = FigureCanvasAgg(figure)
+            axes = figure.add_axes((0.05, 0.05, 0.9, 0.9))
+            axes.set_axis_off()
+            axes.set_xlim(0, 1)
+            axes.set_ylim(0, 1)
+            canvas.draw()
+            if use_stroke:
+                Stroke(axes, canvas.get_renderer(), "#c53030", 5, **style).draw(canvas.get_renderer(), points)
+            else:
+                line = {"lw": style.get("lw", 0.0), "alpha": style.get("alpha", 1.0)}
+                if "dashes" in style:
+                    line["ls"] = (0, style["dashes"])
+                elif not style.get("lw"):
+                    line["ls"] = "none"
+                if style.get("ms"):
+                    line.update(marker="o", ms=style["ms"], mew=style.get("mew", 0.0))
+                    line["mfc"] = "none" if style.get("mfc", "auto") is None else "auto"
+                (artist,) = axes.plot(*points.T, color="#c53030", solid_capstyle="round", solid_joinstyle="round",
+                                      animated=True, **line)  # fmt: skip
+                axes.draw_artist(artist)
+            canvases.append(np.asarray(canvas.buffer_rgba()).copy())
+        assert (canvases[0] != 255).any() and np.array_equal(canvases[0], canvases[1]), style
+
+
+@pytest.mark.slow
+def test_the_mp4_decodes_to_the_frames_drawn_and_says_its_colours(tmp_path):
+    motion = clip(frames=30)
+    path = render_motion(motion, tmp_path / "walk.mp4", size=SIZE)
+    meta, frames = read_mp4(path)
+    assert len(frames) == 30 and meta["size"] == SIZE
+    for k in (0, 15, 29):  # (the keyframe's thin orange frame at the picture's edge loses chroma in any 4:2:0 file)
+        error = np.abs(frames[k].astype(int) - render_frame(motion, k, size=SIZE))
+        assert error.mean() < 1.5, k  # x264's losses, at its quality setting, and nothing more
+    info = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-i", str(path)], capture_output=True,
+                          text=True).stderr  # fmt: skip
+    assert "yuv420p(tv, bt709" in info  # players decode it with the matrix it was drawn in
+    with open(path, "rb") as handle:  # +faststart: the index comes before the frames
+        head = handle.read(64 * 1024)
+    assert 0 <= head.find(b"moov") < head.find(b"mdat")
+
+
+def test_an_encoder_that_fails_is_an_os_error_naming_it(tmp_path):
+    from keytween.render.encode import write_mp4
+
+    frame = np.full((SIZE[1], SIZE[0], 4), 128, np.uint8)
+    with pytest.raises(OSError, match="video encoder failed"):
+        write_mp4(iter([frame] * 3), SIZE, 20.0, tmp_path / "no such folder" / "walk.mp4")
 
 
 @pytest.mark.parametrize("camera", ["fixed", "follow"])
@@ -250,21 +335,6 @@ def test_a_still_grid_and_path_in_the_background_leave_every_frame_as_drawn_in_f
     monkeypatch.setattr(Panel, "freeze_static", lambda self: None)  # everything drawn at every frame
     full = frames()
     assert all(np.array_equal(a, b) for a, b in zip(fast, full, strict=True))
-
-
-def test_artists_with_nothing_to_show_are_skipped_without_changing_a_pixel(monkeypatch):
-    from matplotlib.lines import Line2D
-
-    from keytween.render.video import _build_renderer
-
-    motion = clip(frames=12, keyframe_frames=(6,))
-
-    def frames() -> list[np.ndarray]:
-        return list(_build_renderer([motion], 20.0, SIZE, ".mp4", None, "fixed", True, True).frames_iter())
-
-    fast = frames()
-    monkeypatch.setattr(Line2D, "get_xdata", lambda self, orig=True: [0.0])  # every line counts as drawn
-    assert all(np.array_equal(a, b) for a, b in zip(fast, frames(), strict=True))
 
 
 def _measuring_renderer():
@@ -293,7 +363,7 @@ def test_caption_wrapping_fits_and_measures_a_bounded_amount_of_text(text):
     # measured must not grow with the caption's length, and every line must fit.
     from matplotlib.font_manager import FontProperties
 
-    from keytween.render.panels import wrap_text
+    from keytween.render.text import wrap_text
 
     renderer, calls = _measuring_renderer()
     font = FontProperties(size=10)

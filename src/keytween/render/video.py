@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +16,7 @@ from keytween.errors import InputError
 from keytween.files import atomic_write
 from keytween.motion import Motion
 from keytween.render.camera import Camera, CameraMode
+from keytween.render.encode import write_mp4
 from keytween.render.panels import MIN_PANEL_SIZE, FrameRenderer
 from keytween.render.scene import Scene
 
@@ -68,53 +68,7 @@ def gif_delays_cs(frames: int, fps: float) -> list[int]:
 
 
 def _write_mp4(renderer: FrameRenderer, path: Path) -> None:
-    import imageio_ffmpeg
-
-    writer = imageio_ffmpeg.write_frames(
-        str(path),
-        renderer.size,
-        fps=renderer.fps,
-        codec="libx264",
-        pix_fmt_in="rgba",  # the canvas's own pixels, sent as they are drawn (no copy per frame)
-        pix_fmt_out="yuv420p",
-        quality=6,
-        macro_block_size=2,
-        ffmpeg_log_level="error",
-        # The rate as an exact fraction (the last -r wins), whatever decimals this imageio-ffmpeg formats.
-        input_params=["-r", str(Fraction(renderer.fps).limit_denominator(1_000_000))],
-        # One encoder thread: the frames are drawn meanwhile in this process, and x264's threads cost more CPU
-        # (a fifth, measured) for a clip this small. "ultrafast" at the same quality (CRF): half the encoder's
-        # CPU of "veryfast" with "-tune animation", for files about 3.6x larger (2.3 MB for 196 frames at
-        # 640x480; benchmarks/instant.py).
-        output_params=["-f", "mp4", "-preset", "ultrafast", "-threads", "1", "-movflags", "+faststart"],
-    )  # fmt: skip
-    writer.send(None)
-    try:
-        for image in renderer.canvas_frames():  # each written to the encoder's pipe before the next is drawn
-            writer.send(image)
-    finally:
-        writer.close()
-    _check_mp4(path)
-
-
-def _check_mp4(path: Path) -> None:
-    """Refuse an MP4 without its index (moov box): ffmpeg can exit 0 when the disk fills before it writes one,
-    leaving a file no player opens. With +faststart the index is at the start; it is looked for in the boxes."""
-    import errno
-
-    with open(path, "rb") as handle:
-        while header := handle.read(8):
-            if len(header) < 8:
-                break
-            size, kind = int.from_bytes(header[:4], "big"), header[4:]
-            if kind == b"moov":
-                return
-            if size == 1:
-                size = int.from_bytes(handle.read(8), "big") - 8
-            if size < 8:
-                break
-            handle.seek(size - 8, 1)
-    raise OSError(errno.ENOSPC, "the video was cut short before its index was written (a full disk?)", str(path))
+    write_mp4(renderer.canvas_frames(), renderer.size, renderer.fps, path)
 
 
 def _write_gif(renderer: FrameRenderer, path: Path) -> None:
@@ -153,7 +107,9 @@ def _build_renderer(
         if caption is None and len(items) > 1:
             caption = f"sample {i + 1}"
         scenes.append(Scene.of(motion, fps, caption))
-    return FrameRenderer(scenes, fps, (width, height), heading, view, show_trajectory, show_keyframes)
+    return FrameRenderer(
+        scenes, fps, (width, height), heading, view, show_trajectory, show_keyframes, video_colours=suffix == ".mp4"
+    )
 
 
 def render_motion(
@@ -189,7 +145,9 @@ def render_motion(
     if suffix == ".gif" and rate > GIF_MAX_FPS:
         raise InputError(f"a .gif cannot play {rate:g} fps (at most {GIF_MAX_FPS:g}); pass a lower fps or write .mp4")
     renderer = _build_renderer(items, rate, size, suffix, title, camera, show_trajectory, show_keyframes)
-    return atomic_write(path, lambda temp: (_write_mp4 if suffix == ".mp4" else _write_gif)(renderer, temp))
+    return atomic_write(
+        path, lambda temp: _write_mp4(renderer, temp) if suffix == ".mp4" else _write_gif(renderer, temp)
+    )
 
 
 def render_frame(

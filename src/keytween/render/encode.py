@@ -1,0 +1,92 @@
+"""The H.264 .mp4 encoder: frames drawn in the video's own colours, split into planes and piped to ffmpeg's x264
+as they are drawn, so that drawing and encoding run at once in two processes.
+
+What each choice saves (benchmarks/instant.py): frames drawn in Y'CbCr (keytween.render.colours) leave
+ffmpeg no colour conversion, which cost its process more than x264's encoding; the planes are cut with
+Pillow (a channel split and a 2x2 box reduction of the chroma, in C) and sent as yuv420p, 0.46 MB a frame
+instead of 1.2; the pipe holds a whole frame, so the drawing rarely waits for the encoder to read.
+x264 runs its `ultrafast` preset on one thread beside the drawing (its threads cost a fifth more CPU on
+a clip this small), and `+faststart` puts the index first, so that a browser plays the file as it loads.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import subprocess
+from collections.abc import Iterable
+from fractions import Fraction
+from pathlib import Path
+
+import numpy as np
+
+from keytween.render.colours import FFMPEG_COLOUR_TAGS
+
+F_SETPIPE_SZ = 1031  # Linux's fcntl to resize a pipe
+CRF = 20  # x264's constant quality (lower is better; 23 is its default)
+
+
+def write_mp4(frames: Iterable[np.ndarray], size: tuple[int, int], fps: float, path: Path) -> None:
+    """Encode frames (H, W, 4) holding (Cr, Cb, Y', A) bytes (keytween.render.colours) as an H.264 .mp4 at fps.
+
+    Each frame is consumed before the next is asked for (the renderer may reuse its buffer). Raises OSError
+    when ffmpeg fails or leaves a file without its index."""
+    import imageio_ffmpeg
+    from PIL import Image
+
+    width, height = size
+    rate = str(Fraction(fps).limit_denominator(1_000_000))  # exact: 29.97 is 30000/1001
+    command = [
+        imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-loglevel", "error", "-nostdin",
+        "-f", "rawvideo", "-pix_fmt", "yuv420p", "-s", f"{width}x{height}", "-r", rate, *FFMPEG_COLOUR_TAGS, "-i", "-",
+        "-an", "-c:v", "libx264", "-preset", "ultrafast", "-crf", str(CRF), "-pix_fmt", "yuv420p", "-threads", "1",
+        *FFMPEG_COLOUR_TAGS, "-movflags", "+faststart", "-f", "mp4", str(path),
+    ]  # fmt: skip
+    encoder = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    assert encoder.stdin is not None and encoder.stderr is not None
+    with contextlib.suppress(OSError, ImportError):  # a smaller pipe (or none to resize) only costs waiting
+        import fcntl
+
+        fcntl.fcntl(encoder.stdin.fileno(), F_SETPIPE_SZ, width * height * 3 // 2)
+    broken = False
+    try:
+        for image in frames:
+            picture = Image.frombuffer("RGBA", (width, height), image, "raw", "RGBA", 0, 1)
+            cr, cb, luma, _ = picture.split()
+            try:
+                for plane in (luma, cb.reduce(2), cr.reduce(2)):
+                    encoder.stdin.write(plane.tobytes())
+            except BrokenPipeError:  # ffmpeg stopped: its message says why
+                broken = True
+                break
+        with contextlib.suppress(BrokenPipeError):
+            encoder.stdin.close()
+        message = encoder.stderr.read().decode(errors="replace").strip()
+        code = encoder.wait()
+    finally:
+        if encoder.poll() is None:  # the drawing failed: stop the encoder with it
+            encoder.kill()
+            encoder.wait()
+        encoder.stderr.close()
+    if code or broken:
+        last = message.splitlines()[-1] if message else f"exit code {code}"
+        raise OSError(errno.EIO, f"the video encoder failed: {last}", str(path))
+    check_mp4(path)
+
+
+def check_mp4(path: Path) -> None:
+    """Refuse an MP4 without its index (moov box): ffmpeg can exit 0 when the disk fills before it writes one,
+    leaving a file no player opens. With +faststart the index is at the start; it is looked for in the boxes."""
+    with open(path, "rb") as handle:
+        while header := handle.read(8):
+            if len(header) < 8:
+                break
+            size, kind = int.from_bytes(header[:4], "big"), header[4:]
+            if kind == b"moov":
+                return
+            if size == 1:
+                size = int.from_bytes(handle.read(8), "big") - 8
+            if size < 8:
+                break
+            handle.seek(size - 8, 1)
+    raise OSError(errno.ENOSPC, "the video was cut short before its index was written (a full disk?)", str(path))
