@@ -1,16 +1,17 @@
 """Everything a user waits for, in one run: a cold `keytween generate`, a warm library call, the MP4 preview
 against the generation, the studio's start, the studio answering 1, 4 and 8 clients at once (network
-calls shared and not), and the network at batch 1 and 32 against this CPU's measured convolution peak.
+calls shared and not), and the network at batch 1, 4 and 32 against this CPU's measured convolution peak.
 
-    .venv/bin/python benchmarks/instant.py [--runs 5] [--threads 1] [--skip cold mp4 studio clients network]
-        [--out instant.json]
+    .venv/bin/python benchmarks/instant.py [--runs 5] [--threads 1] [--clients 1 4 8] [--batch-rows 16 2]
+        [--skip cold mp4 studio clients network] [--out instant.json]
 
 Every figure is a median of --runs runs taken in this one run, so ratios compare like with like on a
 machine that other work shares (the 1-minute load average is printed at the start and the end).
 
 - cold CLI: wall time of a fresh `python -m keytween --threads T generate --text ... --length 196 --video
   none` and the generation's own seconds (report.json).
-- warm API / MP4: MotionGenerator.generate() of that request in this process after a first call, and
+- warm API / MP4: MotionGenerator.generate() of that request in this process after a first call (and the
+  seconds of it spent in network calls and in the skeleton solve), and
   render_motion() of its motion (196 frames) with the default camera and with a fixed one: wall time,
   and CPU time (this process's drawing + the encoder's), each over the generation's.
 - studio listens: seconds from starting `python -m keytween serve` to its port accepting a connection,
@@ -18,7 +19,7 @@ machine that other work shares (the 1-minute load average is printed at the star
 - clients: a studio (its own process) with the model loaded; N clients post a generation each at once
   (196 frames, default steps, different seeds) and wait for it; the slowest client's seconds over one
   client's, with the network calls shared (the studio's default) and not shared (batch rows 2).
-- network: one network call (both guidance branches: 2 rows a motion) at batch 1 and 32, float32 and
+- network: one network call (both guidance branches: 2 rows a motion) at batch 1, 4 and 32, float32 and
   bfloat16 autocast, its FLOPs (torch's FlopCounterMode) and GFLOP/s against the convolution peak: the
   best of a few large Conv1d layers' GFLOP/s at this thread count.
 """
@@ -151,13 +152,28 @@ def warm_and_mp4(runs: int, folder: Path) -> dict:
 
     generator = MotionGenerator()
     generator.generate(PROMPT, length=LENGTH)
-    generations, generation_cpu = [], []
+    network_seconds = [0.0]
+    plain_network = generator._network
+
+    def timed_network(*args: object) -> object:
+        started = time.perf_counter()
+        output = plain_network(*args)
+        network_seconds[0] += time.perf_counter() - started
+        return output
+
+    generator._network = timed_network
+    generations, generation_cpu, networks, solves = [], [], [], []
     for _ in range(runs):
+        network_seconds[0] = 0.0
         before, started = cpu_seconds(), time.perf_counter()
-        motion = generator.generate(PROMPT, length=LENGTH).motions[0]
+        result = generator.generate(PROMPT, length=LENGTH)
         generations.append(time.perf_counter() - started)
         generation_cpu.append(cpu_seconds()[0] - before[0])
-    row = {"generation_s": median(generations), "generation_cpu_s": median(generation_cpu)}
+        networks.append(network_seconds[0])
+        solves.append(result.info.solve_seconds)
+    motion = result.motions[0]
+    row = {"generation_s": median(generations), "generation_cpu_s": median(generation_cpu),
+           "network_s": median(networks), "solve_s": median(solves)}  # fmt: skip
     for camera in ("auto", "fixed"):
         render_motion(motion, folder / "warm-up.mp4", camera=camera)
         walls, cpus = [], []
@@ -198,7 +214,7 @@ def conv_peak(threads: int) -> float:
 
 
 def network(threads: int, runs: int) -> list[dict]:
-    """One network call (2 rows a motion: both guidance branches) at batch 1 and 32, float32 and bfloat16."""
+    """One network call (2 rows a motion: both guidance branches) at batch 1, 4 and 32, float32 and bfloat16."""
     import torch
     from torch.utils.flop_counter import FlopCounterMode
 
@@ -211,7 +227,7 @@ def network(threads: int, runs: int) -> list[dict]:
     frames = generator.network_frames(LENGTH)
     constraints = Constraints(Keyframes.empty(), LENGTH, Placement(), "cpu")
     rows = []
-    for batch in (1, 32):
+    for batch in (1, 4, 32):
         run = generator._conditions([PROMPT] * batch, constraints, frames, LENGTH)
         estimate = generator.normalizer.denormalize(torch.zeros(batch, frames, 263))
         encoding = generator._encode(run, estimate)
@@ -243,6 +259,8 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=5, help="runs per figure (default 5); the median is shown")
     parser.add_argument("--threads", type=int, default=1, help="torch threads of every part (default 1)")
     parser.add_argument("--clients", type=int, nargs="+", default=[1, 4, 8], help="client counts (default 1 4 8)")
+    parser.add_argument("--batch-rows", type=int, nargs="+", default=[16, 2],
+                        help="the studio's rows a shared network call (default 16, and 2: not shared)")  # fmt: skip
     parser.add_argument("--skip", nargs="*", default=[], choices=("cold", "mp4", "studio", "clients", "network"))
     parser.add_argument("--out", type=Path, help="also write the figures here as JSON")
     args = parser.parse_args()
@@ -262,7 +280,10 @@ def main() -> None:
 
             torch.set_num_threads(args.threads)
             results["warm"] = warm = warm_and_mp4(args.runs, folder)
-            print(f"warm API generate: {warm['generation_s']:.3f} s ({warm['generation_cpu_s']:.3f} s CPU)")
+            print(
+                f"warm API generate: {warm['generation_s']:.3f} s ({warm['generation_cpu_s']:.3f} s CPU; network "
+                f"calls {warm['network_s']:.3f} s, skeleton solve {warm['solve_s']:.3f} s)"
+            )
             for camera in ("auto", "fixed"):
                 mp4 = warm[camera]
                 print(
@@ -279,11 +300,11 @@ def main() -> None:
             )
         if "clients" not in args.skip:
             results["clients"] = []
-            for batch_rows in (16, 2):
+            for batch_rows in args.batch_rows:
                 rows = clients(args.clients, max(1, args.runs // 2), batch_rows, args.threads, folder / "clients")
                 results["clients"] += rows
                 one = rows[0]["slowest_s"]
-                shared = "shared (16 rows a call)" if batch_rows == 16 else "not shared"
+                shared = f"shared ({batch_rows} rows a call)" if batch_rows > 2 else "not shared"
                 for row in rows:
                     print(
                         f"studio, {row['clients']} client(s) at once, network calls {shared}: slowest answered "
