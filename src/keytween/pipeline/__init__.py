@@ -30,6 +30,7 @@ from keytween.motion import Keyframes, Motion
 from keytween.pipeline.batch import leave_network, shared_call
 from keytween.pipeline.editing import EditingMixin, merge_keyframes, source_values
 from keytween.pipeline.results import GenerationInfo, GenerationResult, Progress, TrajectoryRefinement
+from keytween.prepack import prepack_convolutions
 from keytween.refinement import Constraints, Placement, gradient_guidance, refine_trajectory, spread_corrections
 from keytween.sampling import RefinementMode, SamplingConfig
 from keytween.skeleton import Skeleton
@@ -97,6 +98,8 @@ class MotionGenerator(EditingMixin):
             model = load_model(default_model_path() if model is None else model, self.device)
         self.loaded = model
         self.model = model.model.to(self.device).eval()
+        if self.device.type == "cpu":
+            prepack_convolutions(self.model)  # oneDNN's weights reordered once (keytween.prepack)
         self.normalizer = model.normalizer
         self.schedule = NoiseSchedule(model.diffusion_config)
         self.text = CachedTextEncoder(load_text_encoder(model.text_encoder))
