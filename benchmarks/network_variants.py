@@ -1,4 +1,5 @@
-"""Ways to run the network's CPU path that keytween measured and did not keep, against the plain module.
+"""Ways to run the network's CPU path, against the network as MotionGenerator runs it ("plain": its
+convolutions prepacked, keytween.prepack).
 
     .venv/bin/python benchmarks/network_variants.py [--runs 10] [--threads 1] [--rows 2 16]
 
@@ -9,7 +10,9 @@ difference from the plain module's output:
 - frozen: `torch.jit.trace` of the denoiser, `torch.jit.freeze` and `torch.jit.optimize_for_inference`
   (oneDNN's prepacked weights); its tracing seconds are printed: a traced module holds for one shape
   (rows, frames, caption tokens) only.
-- pointwise: the 1x1 skip convolutions (which run as `_slow_conv2d`) as one matrix product each.
+- conv1d: the module with torch's own conv1d (the weights reordered at every call, the 1x1 convolutions
+  through `_slow_conv2d`): what keytween.prepack saves.
+- pointwise: the 1x1 skip convolutions (which run as `_slow_conv2d` in conv1d) as one matrix product each.
 - rows: the plain module's ms per row, to see what sharing a call between requests can save.
 """
 
@@ -56,8 +59,17 @@ class Pointwise(nn.Module):
         return out.view(x.shape[0], x.shape[2], -1).transpose(1, 2)
 
 
-def pointwise_copy(model: nn.Module) -> nn.Module:
+def conv1d_copy(model: nn.Module) -> nn.Module:
+    """The model with torch's own Conv1d forward (prepack_convolutions undone on a copy)."""
     model = copy.deepcopy(model)
+    for module in model.modules():
+        if isinstance(module, nn.Conv1d):
+            module.__dict__.pop("forward", None)
+    return model
+
+
+def pointwise_copy(model: nn.Module) -> nn.Module:
+    model = conv1d_copy(model)
     for module in model.modules():
         for name, child in list(module.named_children()):
             if isinstance(child, nn.Conv1d) and child.kernel_size == (1,):
@@ -77,7 +89,7 @@ def main() -> None:
     model = generator.model
     frames = generator.network_frames(LENGTH)
     constraints = Constraints(Keyframes.empty(), LENGTH, Placement(), "cpu")
-    pointwise = pointwise_copy(model)
+    pointwise, conv1d = pointwise_copy(model), conv1d_copy(model)
     per_row: dict[int, float] = {}
     for rows in args.rows:
         run = generator._conditions(["a person walks forward"] * (rows // 2), constraints, frames, LENGTH)
@@ -94,11 +106,12 @@ def main() -> None:
         started = time.perf_counter()
         with torch.no_grad():
             frozen = torch.jit.optimize_for_inference(
-                torch.jit.freeze(torch.jit.trace(Traceable(model).eval(), inputs, check_trace=False))
+                torch.jit.freeze(torch.jit.trace(Traceable(conv1d).eval(), inputs, check_trace=False))
             )
         tracing = time.perf_counter() - started
         variants = {  # each called with this row count's inputs
             "plain": lambda a: model.denoise(a[0], a[1], ConditionEncoding(*a[2:])),
+            "conv1d": lambda a: conv1d.denoise(a[0], a[1], ConditionEncoding(*a[2:])),
             "frozen": lambda a, frozen=frozen: frozen(*a),
             "pointwise": lambda a: pointwise.denoise(a[0], a[1], ConditionEncoding(*a[2:])),
         }
