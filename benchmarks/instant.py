@@ -233,11 +233,13 @@ def network(threads: int, runs: int) -> list[dict]:
         encoding = generator._encode(run, estimate)
         sample = torch.randn(2 * batch, frames, 263)
         timesteps = torch.full((2 * batch,), 500)
+        # Counted through torch's own conv1d (the counter does not see keytween.prepack's oneDNN calls, which
+        # inference takes and a call with gradients enabled does not).
+        counter = FlopCounterMode(display=False)
+        with torch.enable_grad(), counter:
+            generator.model.denoise(sample, timesteps, encoding)
+        flops = counter.get_total_flops()
         with torch.inference_mode():
-            counter = FlopCounterMode(display=False)
-            with counter:
-                generator.model.denoise(sample, timesteps, encoding)
-            flops = counter.get_total_flops()
             for precision in ("float32", "bfloat16"):
                 generator.precision = precision
                 for _ in range(3):
