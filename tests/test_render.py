@@ -1,4 +1,6 @@
+import errno
 import subprocess
+from pathlib import Path
 
 import imageio_ffmpeg
 import numpy as np
@@ -314,8 +316,12 @@ def test_an_encoder_that_fails_is_an_os_error_naming_it(tmp_path):
     from keytween.render.encode import write_mp4
 
     frame = np.full((SIZE[1], SIZE[0], 4), 128, np.uint8)
-    with pytest.raises(OSError, match="video encoder failed"):
+    with pytest.raises(OSError, match="video encoder failed: Error opening output .*No such file or directory"):
         write_mp4(iter([frame] * 3), SIZE, 20.0, tmp_path / "no such folder" / "walk.mp4")
+    if Path("/dev/full").exists():  # a full disk: said as one, for the CLI's and the studio's messages
+        with pytest.raises(OSError, match="video encoder failed: .*No space left on device") as failure:
+            write_mp4(iter([frame] * 3), SIZE, 20.0, Path("/dev/full"))
+        assert failure.value.errno == errno.ENOSPC
 
 
 @pytest.mark.parametrize("camera", ["fixed", "follow"])

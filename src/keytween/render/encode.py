@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import re
 import subprocess
 from collections.abc import Iterable
 from fractions import Fraction
@@ -69,8 +70,10 @@ def write_mp4(frames: Iterable[np.ndarray], size: tuple[int, int], fps: float, p
             encoder.wait()
         encoder.stderr.close()
     if code or broken:
-        last = message.splitlines()[-1] if message else f"exit code {code}"
-        raise OSError(errno.EIO, f"the video encoder failed: {last}", str(path))
+        # Its first line names the cause (those after it, what stopped because of it), less its "[muxer @ 0x..]".
+        first = re.sub(r"^\[[^\]]*\]\s*", "", message.splitlines()[0]) if message else f"exit code {code}"
+        full = "No space left" in message or "File too large" in message  # for the CLI's and studio's disk notes
+        raise OSError(errno.ENOSPC if full else errno.EIO, f"the video encoder failed: {first}", str(path))
     check_mp4(path)
 
 
