@@ -384,3 +384,19 @@ def test_caption_wrapping_fits_and_measures_a_bounded_amount_of_text(text):
     else:
         assert wrapped == text
     assert sum(calls) < 60_000  # characters measured: bounded by the lines' width, not the text's length
+
+
+def test_a_drawing_that_fails_stops_the_encoder_and_leaves_no_file(tmp_path, monkeypatch):
+    from keytween.render.panels import FrameRenderer
+
+    drawn = FrameRenderer.canvas_frames
+
+    def failing(self):
+        frames = drawn(self)
+        yield next(frames)
+        raise MemoryError("drawing failed")
+
+    monkeypatch.setattr(FrameRenderer, "canvas_frames", failing)
+    with pytest.raises(MemoryError):
+        render_motion(clip(frames=12), tmp_path / "walk.mp4", size=SIZE)
+    assert not list(tmp_path.iterdir())  # the encoder stopped, its partial file removed

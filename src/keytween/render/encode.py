@@ -68,6 +68,8 @@ def write_mp4(frames: Iterable[np.ndarray], size: tuple[int, int], fps: float, p
         if encoder.poll() is None:  # the drawing failed: stop the encoder with it
             encoder.kill()
             encoder.wait()
+        with contextlib.suppress(OSError):
+            encoder.stdin.close()
         encoder.stderr.close()
     if code or broken:
         # Its first line names the cause (those after it, what stopped because of it), less its "[muxer @ 0x..]".
