@@ -31,6 +31,7 @@ from keytween.pipeline.batch import leave_network, shared_call
 from keytween.pipeline.editing import EditingMixin, merge_keyframes, source_values
 from keytween.pipeline.floor import FLOOR_SOLVE, FloorCheck, held_out, pose_error_cm
 from keytween.pipeline.results import GenerationInfo, GenerationResult, Progress, TrajectoryRefinement
+from keytween.prepack import prepack_convolutions
 from keytween.refinement import Constraints, Placement, gradient_guidance, refine_trajectory, spread_corrections
 from keytween.sampling import RefinementMode, SamplingConfig
 from keytween.skeleton import Skeleton
@@ -98,6 +99,8 @@ class MotionGenerator(EditingMixin):
             model = load_model(default_model_path() if model is None else model, self.device)
         self.loaded = model
         self.model = model.model.to(self.device).eval()
+        if self.device.type == "cpu":
+            prepack_convolutions(self.model)  # oneDNN's weights reordered once (keytween.prepack)
         self.normalizer = model.normalizer
         self.schedule = NoiseSchedule(model.diffusion_config)
         self.text = CachedTextEncoder(load_text_encoder(model.text_encoder))
