@@ -924,3 +924,19 @@ def test_pruning_while_other_jobs_write_their_results_never_fails(tmp_path):
         for writer in writers:
             writer.join(10)
     assert not errors, errors
+
+
+def test_a_result_says_which_samples_are_the_interpolation_of_full_pose_keys(client):
+    from conftest import walking_clip as clip_of
+    from keytween.keyframe_file import keyframes_to_json
+
+    joints = clip_of(frames=LENGTH, seed=2, turn=0.5)
+    full = keyframes_to_json(Keyframes.from_joints(joints, [0, LENGTH // 3, 2 * LENGTH // 3, LENGTH - 1]), LENGTH, 20)
+    result = client.get(f"/api/results/{generate(client, samples=2, keyframes=full)}").json()
+    checks = result["interpolation_floor"]
+    assert [check["held_frames"] for check in checks] == [[LENGTH // 3]] * 2
+    assert all(check["chosen"] in ("model", "interpolation") for check in checks)
+    off = client.get(f"/api/results/{generate(client, samples=1, keyframes=full, interpolation_floor=False)}").json()
+    assert off["interpolation_floor"] == []
+    partial = client.get(f"/api/results/{generate(client, samples=1)}").json()  # pelvis and wrist keys: no check
+    assert partial["interpolation_floor"] == []

@@ -278,6 +278,7 @@ def result(studio: StudioDep, result_id: str) -> ResultOut:
             parent=meta.get("parent"),
             edit=meta.get("edit"),
             settings={key: meta[key] for key in RESULT_SETTINGS if key in meta},
+            interpolation_floor=meta.get("interpolation_floor", []),
             samples=samples,
             files=studio.store.file_names(meta["samples"]),
         )

@@ -236,6 +236,11 @@ class ResultOut(BaseModel):
         default_factory=dict,
         description="what made it: seed, steps, guidance_scale, refinement, seconds_taken, created (Unix time)",
     )
+    interpolation_floor: list[dict[str, Any]] = Field(
+        default_factory=list,
+        description="per sample, the interpolation floor's check (held_frames, model_cm, interpolation_cm, chosen); "
+        "empty where it did not run",
+    )
     samples: list[SampleOut]
     files: list[str]
 

@@ -1045,8 +1045,13 @@ function selectSample(index) {
   if (r.peak_joint_speed_m_per_s !== undefined) parts.push(`peak speed ${figure(r.peak_joint_speed_m_per_s, 1, "m/s")}`);
   if (r.floor_penetration_cm !== undefined && r.floor_penetration_cm > 0.05) parts.push(`feet ${figure(r.floor_penetration_cm, 1, "cm")} below the floor`);
   const warnings = (r.warnings || []).map((w) => `<div class="warning">⚠ ${escapeHtml(w)}</div>`).join("");
+  // The interpolation floor (keytween.pipeline.floor): say when this sample is the interpolation of the keys.
+  const check = (result.interpolation_floor || [])[index];
+  const floor = check && check.chosen === "interpolation"
+    ? `<div class="notice">the interpolation of your keys, feet planted: it met keys held out of a second pass to ${figure(check.interpolation_cm, 1, "cm")}, the model to ${figure(check.model_cm, 1, "cm")}</div>`
+    : "";
   $("report").innerHTML = `${result.kind === "edit" ? "edit · " : ""}sample ${index} · ${sample.frames} frames @ ${sample.fps} fps<br>`
-    + parts.map((p) => `<span class="figure">${p}</span>`).join(" · ") + warnings;
+    + parts.map((p) => `<span class="figure">${p}</span>`).join(" · ") + floor + warnings;
   $("view-label").textContent = `${result.kind}: “${result.text || "(no prompt)"}” — sample ${index} · left blue, right red, planted feet on the ground`;
   refresh();
 }
