@@ -43,8 +43,11 @@ def old(tiny_model, tmp_path) -> Path:
 
 def test_the_shipped_models_and_evaluators_use_no_retired_setting():
     retired = {key for _, key, _, _, _ in RETIRED_SETTINGS}
-    for name in ("model", "model-procedural"):
+    from keytween.checkpoint import SHIPPED_MODELS
+
+    for name in (Path(folder).name for folder in SHIPPED_MODELS.values()):
         saved = json.loads((ASSETS / name / "config.json").read_text())
+        assert (ASSETS / name / "LICENSE.md").is_file()
         assert saved["format"] == FORMAT_VERSION
         assert not retired & (set(saved["model"]) | set(saved["diffusion"]))
         assert read_config(ASSETS / name) == saved

@@ -63,3 +63,26 @@ def test_the_readme_python_example_runs_as_written(tmp_path, monkeypatch):
     assert keytween.load_motion("walk.bvh").num_frames == stated.length
     assert np.abs(edited.joints[:40] - walk.joints[:40]).max() < 1e-4  # the locked frames
     assert np.abs(edited.joints[100, 0] - moved.positions[0, 0]).max() < 1e-4  # the moved pelvis
+
+
+def test_every_shipped_model_meets_an_examples_keys_exactly():
+    """Each model the package ships (SHIPPED_MODELS: default, procedural, vocabulary) loads by its name and
+    meets a keyed pelvis and wrist exactly, in every sample."""
+    from keytween.checkpoint import SHIPPED_MODELS
+    from keytween.metrics import max_keyframe_error
+    from keytween.motion import Keyframes
+    from keytween.pipeline import MotionGenerator
+    from keytween.sampling import SamplingConfig
+
+    positions = np.zeros((2, 22, 3))
+    positions[:, 0] = [[0.0, 0.9, 0.0], [0.3, 0.88, 1.2]]
+    positions[1, 21] = [0.1, 1.3, 1.5]
+    mask = np.zeros((2, 22), bool)
+    mask[:, 0] = True
+    mask[1, 21] = True
+    keys = Keyframes(np.array([0, 59]), positions, mask)
+    for name in SHIPPED_MODELS:
+        result = MotionGenerator(name).generate(
+            "a person walks forward and waves", keys, 60, num_samples=2, sampling=SamplingConfig(steps=5)
+        )
+        assert all(max_keyframe_error(m.joints, keys) < 1e-4 for m in result.motions), name

@@ -152,7 +152,11 @@ def latest_checkpoint(run_dir: Path) -> Path | None:
 
 
 # The models shipped inside the package, by name (a folder of that name in the working directory wins).
-SHIPPED_MODELS: dict[str, str] = {"default": "assets/model", "procedural": "assets/model-procedural"}
+SHIPPED_MODELS: dict[str, str] = {
+    "default": "assets/model",
+    "procedural": "assets/model-procedural",
+    "vocabulary": "assets/model-vocabulary",
+}
 
 
 def shipped_model_path(name: str = "default") -> Path:
@@ -166,7 +170,7 @@ def shipped_model_path(name: str = "default") -> Path:
 
 def resolve(path: str | Path) -> Path:
     """A checkpoint folder from a checkpoint folder, a run folder (its latest), a config.json path or the
-    name of a shipped model (SHIPPED_MODELS: 'default', 'procedural')."""
+    name of a shipped model (SHIPPED_MODELS: 'default', 'procedural', 'vocabulary')."""
     if isinstance(path, str) and path in SHIPPED_MODELS and not Path(path).exists():
         path = shipped_model_path(path)
     path = Path(path).expanduser()

@@ -125,7 +125,9 @@ def _add_size_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _add_model_arguments(parser: argparse.ArgumentParser) -> None:
     """The models and the evaluator a run uses."""
-    parser.add_argument("--model", help="the main model: a folder, or a shipped model (default, procedural)")
+    parser.add_argument(
+        "--model", help="the main model: a folder, or a shipped model (default, procedural, vocabulary)"
+    )
     parser.add_argument("--locg-model", help="a model trained with --no-global-guidance, for the LocG row")
     parser.add_argument("--glog-model", help="a model trained with --no-local-guidance, for the GloG row")
     parser.add_argument("--evaluator", help="evaluator folder, or a shipped one: default (= procedural), mix")

@@ -18,8 +18,9 @@ def add_sampling_arguments(parser: argparse.ArgumentParser) -> None:
 
     parser.add_argument(
         "--model",
-        help="model folder or training run, or a shipped model: default, procedural "
-        "(the one trained on the procedural corpus alone; docs/model-card.md)",
+        help="model folder or training run, or a shipped model: default, procedural (the one trained on the "
+        "procedural corpus alone), vocabulary (follows more everyday prompts, meets keys less closely between "
+        "them; docs/model-card.md)",
     )
     parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default cpu)")
     parser.add_argument(

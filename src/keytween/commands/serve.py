@@ -21,7 +21,8 @@ def register(commands: argparse._SubParsersAction) -> None:
     add_option(parser, ServeSettings, "port")
     parser.add_argument(
         "--model",
-        help="model folder, checkpoint or run folder, or a shipped model: default, procedural (default: default)",
+        help="model folder, checkpoint or run folder, or a shipped model: default, procedural, vocabulary "
+        "(default: default)",
     )
     parser.add_argument("--device", default="cpu", help="torch device (default cpu)")
     add_option(parser, ServeSettings, "results", metavar="DIR")
