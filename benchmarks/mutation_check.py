@@ -31,7 +31,13 @@ ROOT = Path(__file__).resolve().parents[1]
 
 # The tests each group of mutations runs, most likely to fail first (pytest -x stops at the first failure).
 PIPELINE = ["tests/test_pipeline.py"]
-SOLVE = ["tests/test_solve.py", "tests/test_route.py", "tests/test_swing.py", "tests/test_plant_pivots.py"]
+SOLVE = [
+    "tests/test_solve_stages.py",
+    "tests/test_solve.py",
+    "tests/test_route.py",
+    "tests/test_swing.py",
+    "tests/test_plant_pivots.py",
+]
 
 
 @dataclass(frozen=True)
@@ -85,33 +91,32 @@ MUTATIONS: list[Mutation] = [
        "    if keyframes is not None and len(keyframes):\n        full", "    if False:\n        full",
        SOLVE + PIPELINE),
     # ---- the skeleton solve's stages (keytween.solve), each left out
-    _m("solve: no smoothing", "solve/__init__.py",
-       "smoothed = steady_directions(smooth_joints(data, pinned, fps, config), offsets, config.smoothing)",
-       "smoothed = steady_directions(data, offsets, config.smoothing)", SOLVE),
-    _m("solve: no steady bone directions", "solve/__init__.py",
-       "smoothed = steady_directions(smooth_joints(data, pinned, fps, config), offsets, config.smoothing)",
-       "smoothed = smooth_joints(data, pinned, fps, config)", SOLVE),
-    _m("solve: root path not corrected to root keys", "solve/__init__.py",
-       "        root, _ = correct_path(root, root_keys, targets[root_keys, 0])\n", "", SOLVE),
-    _m("solve: no route between close root keys", "solve/__init__.py",
-       "        root = follow_route(root, root_keys, targets[root_keys, 0], fps, config.route_gap)\n", "", SOLVE),
-    _m("solve: root path not smoothed through its keys", "solve/__init__.py",
-       "        root = smooth_through(root, root_keys, targets[root_keys, 0], config.smoothing)\n", "", SOLVE),
-    _m("solve: keyframes not reached", "solve/__init__.py",
-       "    rotations, root = reach_keyframes(rotations, root, offsets, targets, pinned, fps, config, facing, "
-       "facing_keyed)\n", "", SOLVE),
+    _m("solve: no smoothing", "solve/smoothing.py",
+       "smoothed = steady_directions(smooth_joints(state.joints, state.pinned, state.fps, config), state.offsets, "
+       "config)", "smoothed = steady_directions(state.joints, state.offsets, config)", SOLVE),
+    _m("solve: no steady bone directions", "solve/smoothing.py",
+       "smoothed = steady_directions(smooth_joints(state.joints, state.pinned, state.fps, config), state.offsets, "
+       "config)", "smoothed = smooth_joints(state.joints, state.pinned, state.fps, config)", SOLVE),
+    _m("solve: root path not corrected to root keys", "solve/route.py",
+       "    root, _ = correct_path(state.root, keys, targets)\n", "    root = state.root\n", SOLVE),
+    _m("solve: no route between close root keys", "solve/route.py",
+       "    root = follow_route(root, keys, targets, state.fps, config.route_gap, config.pace_sigma)\n", "", SOLVE),
+    _m("solve: root path not smoothed through its keys", "solve/route.py",
+       "    return replace(state, root=smooth_through(root, keys, targets, config.smoothing))",
+       "    return replace(state, root=root)", SOLVE),
+    _m("solve: keyframes not reached", "solve/reach.py",
+       "    return replace(state, rotations=rotations, root=root)\n", "    return state\n", SOLVE),
     _m("solve: no turn towards facing keys", "solve/reach.py",
        "    if facing_keyed.any():\n        rotations = _turn_towards_facing",
        "    if False:\n        rotations = _turn_towards_facing", SOLVE),
     _m("solve: body not led to far keys", "solve/reach.py",
-       "    root = _lead_root(root, keyed.tolist(), key_root)\n", "", SOLVE),
+       "    root = _lead_root(root, keyed.tolist(), key_root, config.lead_smoothing)\n", "", SOLVE),
     _m("solve: key poses not spread around their keys", "solve/reach.py",
        "    rotations, root = _spread_pose_change(rotations, root, keyed, key_rot, key_root, radius)\n",
        "    rotations[:, keyed], root[:, keyed] = key_rot, key_root\n", SOLVE),
-    _m("solve: feet not planted (legs left alone)", "solve/__init__.py",
-       "    rotations, root, contacts = plant_feet(",
-       "    contacts = torch.zeros(batch, frames, 4, dtype=torch.bool)\n    _skipped = lambda: plant_feet(  # noqa",
-       SOLVE),
+    _m("solve: feet not planted (legs left alone)", "solve/plant.py",
+       "    return replace(state, rotations=rotations, root=root, contacts=contacts)\n",
+       "    return replace(state, contacts=torch.zeros_like(contacts))\n", SOLVE),
     _m("solve: no contacts detected", "solve/plant.py",
        "            contacts[b] = detect_contacts(found[b], fps, skeleton, probability, config)",
        "            contacts[b] = False", SOLVE),
@@ -126,8 +131,9 @@ MUTATIONS: list[Mutation] = [
     _m("solve: feet not eased to their keys", "solve/plant.py",
        "    ankle_target, toe_target = _ease_to_keys(ankle_target, toe_target, targets, pinned, leg, free, "
        "config.falloff * fps)\n", "", SOLVE),
-    _m("solve: missed keyframes not reported", "solve/__init__.py",
-       "    bad = pinned & (distance > 1e-4)", "    bad = pinned & (distance > 1e9)", SOLVE),
+    _m("solve: missed keyframes not reported", "solve/check.py",
+       "    bad = state.pinned & (distance > config.key_tolerance)", "    bad = state.pinned & (distance > 1e9)",
+       SOLVE),
 ]  # fmt: skip
 
 

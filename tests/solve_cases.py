@@ -66,7 +66,9 @@ def cases() -> dict[str, tuple[tuple, dict]]:
     }
     if TINY_RAW.is_file():
         raw = np.load(TINY_RAW)
-        tiny = Keyframes(raw["key_frames"], raw["key_positions"], raw["key_mask"], raw["key_facing"], raw["key_facing_mask"])
+        tiny = Keyframes(
+            raw["key_frames"], raw["key_positions"], raw["key_mask"], raw["key_facing"], raw["key_facing_mask"]
+        )
         out["tiny-generation"] = ((raw["joints"], 20.0, None, tiny, raw["contacts"], generation), {})
         out["tiny-cleanup"] = ((raw["joints"], 20.0, None, tiny, raw["contacts"], cleanup), {})
     return out

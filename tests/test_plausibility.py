@@ -304,7 +304,9 @@ def test_the_policy_misses_the_lower_ranked_key_of_each_conflict_and_keeps_the_r
 
 
 def test_each_kind_of_implausible_key_is_moved_to_where_a_grounded_body_meets_it():
-    from keytween.solve.plausible import REACH_SHARE, TIPTOE, check_keys, plausible_keys
+    from keytween.solve.plausible import KeysConfig, check_keys, plausible_keys
+
+    TIPTOE, REACH_SHARE = KeysConfig().tiptoe, KeysConfig().reach_share
 
     flat, _ = height_bounds(SKELETON)
     pelvis = [0.0, 0.9, 0.0]

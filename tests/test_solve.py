@@ -315,7 +315,7 @@ def test_a_bone_the_network_collapses_for_a_few_frames_does_not_pop_the_hand():
     assert peak_acceleration(ours) < 2 * peak_acceleration(clip), peak_acceleration(ours)
     # A clip whose bones are all near their length keeps its directions exactly.
     data = torch.from_numpy(clip[None])
-    assert torch.equal(steady_directions(data, skeleton.tensor(), 16.0), data)
+    assert torch.equal(steady_directions(data, skeleton.tensor(), SolveConfig().stage("smooth")), data)
 
 
 @settings(max_examples=60, deadline=None)

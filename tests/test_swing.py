@@ -180,7 +180,7 @@ def test_a_foot_that_stops_near_the_floor_is_planted_whatever_the_contact_channe
     joints[:, 10, 1] = np.where(np.abs(x) < 0.01, 0.04, 0.2)
     joints[:, 7, 0], joints[:, 7, 1] = x - 0.15, joints[:, 10, 1] + 0.08  # left ankle
     joints[:, [8, 11], 1] = 0.5  # the right foot in the air
-    contacts = detect_contacts(joints, FPS, Skeleton.default(), np.zeros((frames, 4)), SolveConfig())
+    contacts = detect_contacts(joints, FPS, Skeleton.default(), np.zeros((frames, 4)), SolveConfig().stage("plant"))
     assert contacts[12:15, 0].all() and contacts[12:15, 1].all()  # ankle and toe, as one foot
     assert not contacts[:11, :2].any() and not contacts[16:, :2].any() and not contacts[:, 2:].any()
 
@@ -200,7 +200,7 @@ def test_a_foot_landing_under_a_fast_body_is_planted_at_its_slowest_even_above_c
     joints[:, 7, 0], joints[:, 7, 1] = x - 0.15, joints[:, 10, 1] + 0.08  # left ankle
     joints[:, [8, 11], 1] = 0.5  # the right foot in the air
     config = SolveConfig(contact_speed=1.5)
-    contacts = detect_contacts(joints, FPS, Skeleton.default(), np.zeros((frames, 4)), config)
+    contacts = detect_contacts(joints, FPS, Skeleton.default(), np.zeros((frames, 4)), config.stage("plant"))
     assert contacts[12:15, :2].all() == planted and contacts[12:15, :2].any() == planted
     assert not contacts[:11, :2].any() and not contacts[16:, :2].any()
 
@@ -294,14 +294,14 @@ def test_a_foot_skating_along_the_floor_with_the_body_is_planted_while_the_body_
 
     joints = _shuffling_run()
     channels = np.zeros((len(joints), 4))  # the model's contact channels say: no contact
-    generated = detect_contacts(joints, FPS, Skeleton.default(), channels, SolveConfig.for_generation())
+    generated = detect_contacts(joints, FPS, Skeleton.default(), channels, SolveConfig.for_generation().stage("plant"))
     held = np.flatnonzero(generated[:, 1])
     assert len(held) >= 3 and held.min() >= 10 and held.max() < 20  # a stance inside the stretch ...
     pelvis = joints[held, 0, 0]
     assert np.ptp(pelvis) <= 2 * SLIDE_REACH + 1e-9  # ... as long as the body passes over the foot
     assert np.array_equal(generated[:, 0], generated[:, 1])  # the ankle is low too: the whole foot
     # Edits and cleanup keep the motion's own contacts: the skating foot is too fast for them.
-    assert not detect_contacts(joints, FPS, Skeleton.default(), channels, SolveConfig())[:, :2].any()
+    assert not detect_contacts(joints, FPS, Skeleton.default(), channels, SolveConfig().stage("plant"))[:, :2].any()
 
 
 @pytest.mark.parametrize(
@@ -311,8 +311,12 @@ def test_a_foot_skating_along_the_floor_with_the_body_is_planted_while_the_body_
 def test_a_low_toe_that_is_not_skating_with_the_body_is_left_to_the_other_rules(body_speed, foot_speed, why):
     joints = _shuffling_run(body_speed=body_speed, foot_speed=foot_speed)
     channels = np.zeros((len(joints), 4))
-    with_slides = detect_contacts(joints, FPS, Skeleton.default(), channels, SolveConfig.for_generation())
-    without = detect_contacts(joints, FPS, Skeleton.default(), channels, SolveConfig.for_generation(slides=False))
+    with_slides = detect_contacts(
+        joints, FPS, Skeleton.default(), channels, SolveConfig.for_generation().stage("plant")
+    )
+    without = detect_contacts(
+        joints, FPS, Skeleton.default(), channels, SolveConfig.for_generation(slides=False).stage("plant")
+    )
     assert np.array_equal(with_slides, without), why
 
 

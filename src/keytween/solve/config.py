@@ -1,4 +1,9 @@
-"""The settings of the skeleton solve (typed, saved in reports)."""
+"""The settings of the skeleton solve (typed, saved in reports), its presets and the stage list they make.
+
+SolveConfig is the flat form callers pass and reports save; SolveConfig.plan() turns it into the stage list
+(keytween.solve.stages: keys, smooth, route, reach, plant, check), each stage with its own typed config whose
+remaining fields (the stage's tuning constants) keep their defaults. Generation and cleanup are two presets
+(PRESETS) of that one list: the same stages, generation's settings for a network's output."""
 
 from __future__ import annotations
 
@@ -11,39 +16,36 @@ from keytween.errors import InputError
 # them; the network's own path counts more over longer gaps, fully from twice this (solve.route).
 GENERATION_ROUTE_GAP = 3.0
 
+# The presets by name: the SolveConfig fields each changes from the defaults. Cleanup (and edits) keep a
+# motion's own path, steps and foot heights; generation joins close root keys by a curve, re-times the
+# network's swings, plants its skating toes and grounds its hovering feet.
+PRESETS: dict[str, dict[str, object]] = {
+    "generation": {"route_gap": GENERATION_ROUTE_GAP, "swing": True, "slides": True, "ground": True},
+    "cleanup": {},
+}
+
 
 @dataclass(frozen=True)
 class SolveConfig:
-    """Settings of the skeleton solve (saved in reports)."""
+    """Settings of the skeleton solve (saved in reports); each field goes to the stage named after it."""
 
-    smoothing: float = 16.0  # Whittaker weight on third differences (the network's frame-to-frame noise); 0: none
-    max_jerk: float = math.inf  # m/s^3 per coordinate: third differences beyond it are smoothed away; inf: none
-    falloff: float = 0.5  # seconds around a keyframe over which the body reaches it
-    contacts: bool = True  # plant feet while in contact
-    contact_height: float = 0.05  # m above the floor (toes; ankles: plus their rest height over the toes)
-    contact_speed: float = 1.5  # m/s: faster feet are not planted (the network's stance feet glide at 0.4-1.5)
-    blend: float = 0.25  # seconds over which a plant blends in and out
-    floor: float = 0.0  # height of the floor (m)
-    reach_iterations: int = 30  # damped Gauss-Newton iterations per keyframe frame
-    # Seconds: root keyframes this close are joined by a smooth curve (solve.route); 0 keeps the motion's
-    # own path between them (cleanup, edits). Generation uses GENERATION_ROUTE_GAP.
+    smoothing: float = 16.0  # smooth, route: Whittaker weight on third differences (the network's noise); 0: none
+    max_jerk: float = math.inf  # smooth: m/s^3 per coordinate: third differences beyond it are smoothed away
+    falloff: float = 0.5  # reach, plant: seconds around a keyframe over which the body reaches it
+    contacts: bool = True  # plant: plant feet while in contact
+    contact_height: float = 0.05  # plant: m above the floor (toes; ankles: plus their rest height over the toes)
+    contact_speed: float = 1.5  # plant: m/s: faster feet are not planted (a network's stance feet glide at 0.4-1.5)
+    blend: float = 0.25  # plant: seconds over which a plant blends in and out
+    floor: float = 0.0  # plant: height of the floor (m)
+    reach_iterations: int = 30  # reach: damped Gauss-Newton iterations per keyframe frame
+    # route: seconds: root keyframes this close are joined by a smooth curve; 0 keeps the motion's own path
+    # between them (cleanup, edits). Generation uses GENERATION_ROUTE_GAP.
     route_gap: float = 0.0
-    # Re-time each foot's swing between plants (solve.swing). Generation only: a network's feet land late
-    # and drag; a motion being edited or cleaned keeps its own steps.
-    swing: bool = False
-    # Plant a toe that stays on the floor however fast it moves (contacts._slides). Generation only: a
-    # network's running foot skates along the floor; a motion being edited or cleaned keeps its timing.
-    slides: bool = False
-    # Lower the pelvis where a planted foot lies beyond its leg's reach (solve.plant). Off in cleanup: a
-    # captured body's legs are its own, and holding a real stance foot's heel down through its roll
-    # lowered a real walk by 5 cm on average (its peak acceleration 45 -> 118 m/s^2).
-    pelvis_drop: bool = True
-    # Lower a planted foot that hovers over the floor through a whole contact onto it (solve.plant).
-    # Generation only: a network's body fitted to other bones, or led up to a keyed pelvis, stands its
-    # feet in the air; a motion being edited or cleaned keeps its feet's heights (a capture's floor may
-    # lie a little off y = 0).
-    ground: bool = False
-    # Meet implausible keys (keytween.plausibility) where a grounded body at human speed meets them, the
+    swing: bool = False  # plant: re-time each foot's swing between plants (generation; PlantConfig.swing)
+    slides: bool = False  # plant: plant a toe skating along the floor (generation; PlantConfig.slides)
+    pelvis_drop: bool = True  # plant: lower the pelvis to a plant beyond a leg's reach (PlantConfig.pelvis_drop)
+    ground: bool = False  # plant: lower a foot hovering through a contact onto the floor (generation)
+    # keys: meet implausible keys (keytween.plausibility) where a grounded body at human speed meets them, the
     # lower-ranked of two conflicting keys missed (keytween.solve.plausible). Off by default, in generation
     # too: moving some keys of a partial key set can leave the others a set no skeleton meets, so a
     # plausible key is then missed (tests/test_pipeline.py's exactness property finds such sets); off, every
@@ -51,11 +53,56 @@ class SolveConfig:
     plausible_keys: bool = False
 
     @classmethod
+    def preset(cls, name: str, **changes) -> SolveConfig:
+        """The settings of the preset called name (PRESETS: generation, cleanup), with changes."""
+        if name not in PRESETS:
+            raise InputError(f"no solve preset {name!r}; the presets are {', '.join(PRESETS)}")
+        return cls(**{**PRESETS[name], **changes})
+
+    @classmethod
     def for_generation(cls, **changes) -> SolveConfig:
-        """The settings generation solves with: these defaults, the route, the re-timed swings, the
+        """The settings generation solves with (the generation preset): the route, the re-timed swings, the
         skating toes planted and hovering feet grounded."""
-        settings = {"route_gap": GENERATION_ROUTE_GAP, "swing": True, "slides": True, "ground": True}
-        return cls(**{**settings, **changes})
+        return cls.preset("generation", **changes)
+
+    def plan(self):
+        """The stage list (keytween.solve.stages.StagePlan) these settings run: keys (with plausible_keys),
+        smooth, route, reach, plant, check."""
+        from keytween.solve.check import CheckConfig
+        from keytween.solve.plant import PlantConfig
+        from keytween.solve.plausible import KeysConfig
+        from keytween.solve.reach import ReachConfig
+        from keytween.solve.route import RouteConfig
+        from keytween.solve.smoothing import SmoothConfig
+        from keytween.solve.stages import Stage
+
+        plant = PlantConfig(
+            contacts=self.contacts,
+            contact_height=self.contact_height,
+            contact_speed=self.contact_speed,
+            blend=self.blend,
+            floor=self.floor,
+            falloff=self.falloff,
+            swing=self.swing,
+            slides=self.slides,
+            pelvis_drop=self.pelvis_drop,
+            ground=self.ground,
+        )
+        return (
+            *((Stage("keys", KeysConfig()),) if self.plausible_keys else ()),
+            Stage("smooth", SmoothConfig(smoothing=self.smoothing, max_jerk=self.max_jerk)),
+            Stage("route", RouteConfig(route_gap=self.route_gap, smoothing=self.smoothing)),
+            Stage("reach", ReachConfig(falloff=self.falloff, iterations=self.reach_iterations)),
+            Stage("plant", plant),
+            Stage("check", CheckConfig()),
+        )
+
+    def stage(self, name: str):
+        """The config of the stage called name in plan()."""
+        for stage in self.plan():
+            if stage.name == name:
+                return stage.config
+        raise ValueError(f"these settings run no {name} stage")
 
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():

@@ -6,11 +6,15 @@ contact holds the foot and how the leg holds it is keytween.solve.plant."""
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from keytween.skeleton import Skeleton
-from keytween.solve.config import SolveConfig
 from keytween.solve.swing import runs as _segments
+
+if TYPE_CHECKING:
+    from keytween.solve.plant import PlantConfig
 
 # Foot joints in the order of the contact channels: left ankle, left toe, right ankle, right toe.
 FOOT_JOINTS = (7, 10, 8, 11)
@@ -35,14 +39,14 @@ def ankle_over_toe(skeleton: Skeleton) -> float:
     return max(0.0, -float(skeleton.offsets[10, 1]))
 
 
-def contact_heights(skeleton: Skeleton, config: SolveConfig) -> np.ndarray:
+def contact_heights(skeleton: Skeleton, config: PlantConfig) -> np.ndarray:
     """How high (m, above the floor) each foot joint (FOOT_JOINTS order) may be to touch it: contact_height,
     the ankles over their rest height above the toes."""
     return np.array([config.contact_height + ankle_over_toe(skeleton), config.contact_height] * 2)
 
 
 def detect_contacts(
-    joints: np.ndarray, fps: float, skeleton: Skeleton, probabilities: np.ndarray | None, config: SolveConfig
+    joints: np.ndarray, fps: float, skeleton: Skeleton, probabilities: np.ndarray | None, config: PlantConfig
 ) -> np.ndarray:
     """Foot contacts (frames, 4) of one clip (frames, 22, 3): low (within contact_height of the floor,
     ankles measured over their rest height above the toes), no faster than contact_speed (horizontally),

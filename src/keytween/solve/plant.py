@@ -1,18 +1,20 @@
-"""Planted feet: where each foot is held while in contact (keytween.solve.contacts finds the contacts), how it
-steps between plants, and the legs posed to hold it (two-bone IK)."""
+"""The plant stage (plant): where each foot is held while in contact (keytween.solve.contacts finds the
+contacts), how it steps between plants (keytween.solve.swing), and the legs posed to hold it (two-bone IK);
+no foot goes below the floor. Its guarantee: a foot joint the result counts as planted stays within 1 cm of
+where it stands over each contact, and no foot joint lies below the floor (tests/test_solve_stages.py)."""
 
 # Long: the plants, the steps between them and the leg IK share each leg's targets frame by frame.
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
 
 from keytween.rotations import rotmat_to_rotvec, rotvec_to_rotmat
 from keytween.skeleton import PARENTS, Skeleton, forward_kinematics, rotation_between, world_rotations
-from keytween.solve.config import SolveConfig
 from keytween.solve.contacts import (
     FOOT_JOINTS,
     LEGS,
@@ -26,18 +28,75 @@ from keytween.solve.contacts import (
     toe_pivots,
 )
 from keytween.solve.smoothing import smooth_envelope, whittaker
+from keytween.solve.stages import SolveState
 from keytween.solve.swing import clear_floor, fold_ceiling, swing_targets, widen_swings
 from keytween.solve.swing import runs as _segments
 
-# The fastest (m/s) a foot moves in the last frames before it lands: a plant next to a keyed frame of the
-# foot lies no farther from the key than this allows.
-LANDING_SPEED = 3.0
-# A foot counts as held at its plant when the leg put it this close (m) to its target.
-HELD = 1e-3
-# A planted foot that strays no farther than this (m) from its place over the whole contact is left as it
-# is, so a motion whose feet are already planted comes back unchanged; one that strays farther is held
-# at its place on every frame of the contact (within the slack it would still drift 8 mm a frame).
-PLANT_SLACK = 0.004
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """Settings of the plant stage (and of contacts.detect_contacts)."""
+
+    contacts: bool = True  # plant feet while in contact; off, the legs only keep the feet above the floor
+    contact_height: float = 0.05  # m above the floor (toes; ankles: plus their rest height over the toes)
+    contact_speed: float = 1.5  # m/s: faster feet are not planted (the network's stance feet glide at 0.4-1.5)
+    blend: float = 0.25  # seconds over which a plant blends in and out
+    floor: float = 0.0  # height of the floor (m)
+    falloff: float = 0.5  # seconds around a foot's keyframe over which the foot is eased to it
+    # Re-time each foot's swing between plants (keytween.solve.swing); a contact that lasts while the body
+    # travels more than a stance does is split into steps. Generation: a network's feet land late and drag;
+    # a motion being edited or cleaned keeps its own steps.
+    swing: bool = False
+    # Plant a toe that stays on the floor however fast it moves (contacts._slides). Generation: a network's
+    # running foot skates along the floor; a motion being edited or cleaned keeps its timing.
+    slides: bool = False
+    # Lower the pelvis where a planted foot lies beyond its leg's reach. Off in `keytween cleanup`: a
+    # captured body's legs are its own, and holding a real stance foot's heel down through its roll lowered a
+    # real walk by 5 cm on average (its peak acceleration 45 -> 118 m/s^2).
+    pelvis_drop: bool = True
+    # Lower a planted foot that hovers over the floor through a whole contact onto it. Generation: a
+    # network's body fitted to other bones, or led up to a keyed pelvis, stands its feet in the air; a
+    # motion being edited or cleaned keeps its feet's heights (a capture's floor may lie a little off y = 0).
+    ground: bool = False
+    # The fastest (m/s) a foot moves in the last frames before it lands: a plant next to a keyed frame of the
+    # foot lies no farther from the key than this allows.
+    landing_speed: float = 3.0
+    held: float = 1e-3  # m: a foot counts as held at its plant when the leg put it this close to its target
+    # A planted foot that strays no farther than this (m) from its place over the whole contact is left as it
+    # is, so a motion whose feet are already planted comes back unchanged; one that strays farther is held at
+    # its place on every frame of the contact (within the slack it would still drift 8 mm a frame).
+    plant_slack: float = 0.004
+    # A contact whose foot never comes this close (m) to the floor hovers: with ground, its place is lowered
+    # onto the floor. A closer one (a captured foot a few millimetres up) keeps its place.
+    hover: float = 0.01
+    # Soft IK: a leg asked to reach within this fraction of its full length of being straight reaches a
+    # little less, approaching straight smoothly (exponentially) instead of locking the knee in one frame;
+    # a plant may use the leg's length less this fraction before the pelvis is lowered.
+    soft_reach: float = 0.03
+    # The most (degrees) the foot turns at the ankle in one frame to point its toe at a plant: a toe target
+    # farther round than this is a plant the foot has already left.
+    max_foot_turn: float = 45.0
+    max_drop: float = 0.15  # m: the most the pelvis is lowered to reach a planted foot ...
+    drop_ramp: float = 0.5  # ... and over how long (s) that limit rises from 0 at a keyframe
+    # At up to a walking pace (contacts.WALKING_PACE, averaged over a second) a planted ankle out of its leg's
+    # reach far from under the body is a heel that should rise (a stride's end, or its start), not a reason to
+    # lower the body: the leg reaches as far as it can and the heel lifts towards the hip. Without the drop
+    # there generated walks are nearer real capture (Bandai-Namco protocol, full keys: 7.57 -> 6.94 cm). A
+    # running body's feet land far from its hips at speed; there the drop stays (without it a run sample's
+    # feet skated at 20 cm/s), as it does, at any pace, for a foot within this distance (m, horizontally) of
+    # its hip: a standing or crouching body whose planted feet are out of reach is lowered onto them.
+    under_body: float = 0.25
+    aim_height: float = 0.005  # m: a toe target this high over the floor is met at its height by the foot's pitch
+
+
+def plant(state: SolveState, config: PlantConfig) -> SolveState:
+    """The state with its legs posed to hold the planted feet (plant_feet) and the contacts they held. The
+    legs are solved in any case: with contacts off they only keep the feet above the floor."""
+    rotations, root, contacts = plant_feet(
+        state.rotations, state.root, state.offsets, state.targets, state.pinned, state.probabilities,
+        state.given_contacts, state.fps, config, heights=state.smoothed[:, :, list(FOOT_JOINTS), 1].numpy(),
+    )  # fmt: skip
+    return replace(state, rotations=rotations, root=root, contacts=contacts)
 
 
 def _beyond(offset: np.ndarray, slack: float) -> np.ndarray:
@@ -56,6 +115,7 @@ def _plant_targets(
     keyed: np.ndarray,
     step: float,
     lift: np.ndarray,
+    slack: float,
 ) -> np.ndarray:
     """Targets (frames, 3) of one foot joint with its own path feet (frames, 3): held at one place per
     contact (the median over the contact, not below the floor); before and after a contact the
@@ -86,8 +146,8 @@ def _plant_targets(
                     place -= away * (1 - step * gap / distance)
         # A foot already still within the slack keeps its own frames; one that drags farther is held.
         offset = place - feet[start:end]
-        still = np.linalg.norm(offset, axis=-1).max() <= PLANT_SLACK
-        correction[start:end] = _beyond(offset, PLANT_SLACK) if still else offset
+        still = np.linalg.norm(offset, axis=-1).max() <= slack
+        correction[start:end] = _beyond(offset, slack) if still else offset
         for t, edge in around:
             if contacts[t]:
                 continue
@@ -97,41 +157,33 @@ def _plant_targets(
     return np.where(free[:, None], target, feet)
 
 
-# A contact whose foot never comes this close (m) to the floor hovers: its place is lowered onto the
-# floor. A closer one (a captured foot a few millimetres up) keeps its place.
-HOVER = 0.01
-
-
-def _hover(ankle: np.ndarray, toe: np.ndarray, planted: np.ndarray, floor: float, rest: float) -> np.ndarray:
+def _hover(
+    ankle: np.ndarray, toe: np.ndarray, planted: np.ndarray, floor: float, rest: float, hover: float
+) -> np.ndarray:
     """How far (frames,) each contact of a foot (planted (frames,): its ankle's or its toe's) hovers over the
     floor: the least, over the contact's frames, of the toe's height (toe (frames,)) and the ankle's
     height (ankle (frames,)) less its rest height over the toes (`rest`), above `floor`, where that is
-    more than HOVER; 0 elsewhere. A generated body fitted to bones other than the network's, or led up to
+    more than `hover`; 0 elsewhere. A generated body fitted to bones other than the network's, or led up to
     a keyed pelvis, would otherwise stand its planted feet a few centimetres in the air."""
     lift = np.zeros(len(planted))
     above = np.minimum(toe - floor, ankle - floor - rest)
     for start, end in _segments(planted):
         lowest = float(above[start:end].min())
-        if lowest > HOVER:
+        if lowest > hover:
             lift[start:end] = lowest
     return lift
 
 
-# Soft IK: a leg asked to reach within this fraction of its full length of being straight reaches a
-# little less, approaching straight smoothly (exponentially) instead of locking the knee in one frame.
-SOFT_REACH = 0.03
-
-
-def _soft_reach(distance: torch.Tensor, length: float) -> torch.Tensor:
+def _soft_reach(distance: torch.Tensor, length: float, soft_reach: float) -> torch.Tensor:
     """How far a chain of full length `length` reaches towards targets `distance` away: the distance
-    itself up to length (1 - SOFT_REACH), then an exponential approach to the full length."""
-    soft = SOFT_REACH * length
+    itself up to length (1 - soft_reach), then an exponential approach to the full length."""
+    soft = soft_reach * length
     start = length - soft
     eased = length - soft * torch.exp(-(distance - start).clamp_min(0) / soft)
     return torch.where(distance > start, eased, distance)
 
 
-def _two_bone(hip, knee, ankle, target, upper: float, lower: float, side_axis):
+def _two_bone(hip, knee, ankle, target, upper: float, lower: float, side_axis, soft_reach: float):
     """World rotations (..., 3, 3) to apply at the hip and at the knee so that the ankle reaches the target
     (as near as the leg's length allows), bending in the leg's current plane; a straight leg bends about
     side_axis (..., 3), the thigh's own left-right axis."""
@@ -143,7 +195,7 @@ def _two_bone(hip, knee, ankle, target, upper: float, lower: float, side_axis):
     def angle(u, v):
         return torch.acos((unit(u) * unit(v)).sum(-1).clamp(-1.0, 1.0))
 
-    reach = _soft_reach((target - hip).norm(dim=-1), upper + lower)
+    reach = _soft_reach((target - hip).norm(dim=-1), upper + lower, soft_reach)
     reach = reach.clamp(abs(upper - lower) + 1e-6, upper + lower - 1e-6)
     bend_now = angle(ankle - hip, knee - hip)
     knee_now = angle(hip - knee, ankle - knee)
@@ -163,13 +215,8 @@ def _two_bone(hip, knee, ankle, target, upper: float, lower: float, side_axis):
     return at_hip, at_knee
 
 
-# The most (radians) the foot turns at the ankle in one frame to point its toe at a plant: a toe target
-# farther round than this is a plant the foot has already left.
-MAX_FOOT_TURN = math.radians(45.0)
-
-
 def plant_feet(
-    rotations, root, offsets, targets, pinned, probabilities, given, fps: float, config: SolveConfig, heights=None
+    rotations, root, offsets, targets, pinned, probabilities, given, fps: float, config: PlantConfig, heights=None
 ):
     """Legs moved by two-bone IK so that planted feet stay where they are and no foot goes below the floor;
     where a planted foot lies beyond its leg's reach the pelvis is lowered (smoothly) until it does not.
@@ -225,32 +272,24 @@ def plant_feet(
             for side, leg in enumerate(LEGS)
         ]
         drop = (
-            _pelvis_drop(joints[b], [goal[1] for goal in goals], lengths, pinned.any(-1).numpy(), fps)
+            _pelvis_drop(joints[b], [goal[1] for goal in goals], lengths, pinned.any(-1).numpy(), fps, config)
             if config.pelvis_drop
             else np.zeros(frames)
         )
         root[b, :, 1] -= torch.from_numpy(drop)
         for side, (free, ankle_target, toe_target) in enumerate(goals):
             ankle, toe = LEGS[side][2:]
-            rotations[b] = _leg_ik(
-                rotations[b],
-                root[b],
-                offsets,
-                LEGS[side],
-                torch.from_numpy(ankle_target),
-                torch.from_numpy(toe_target),
-                torch.from_numpy(free),
-                config.floor,
-            )
+            leg_goal = [torch.from_numpy(array) for array in (ankle_target, toe_target, free)]
+            rotations[b] = _leg_ik(rotations[b], root[b], offsets, LEGS[side], *leg_goal, config.floor, config)
             # A contact counts only where the leg could hold the foot there (the result's own contacts).
             posed = forward_kinematics(rotations[b], root[b], offsets).numpy()
             for k, (joint, goal) in enumerate(((ankle, ankle_target), (toe, toe_target))):
-                held = np.linalg.norm(posed[:, joint] - goal, axis=-1) < HELD
+                held = np.linalg.norm(posed[:, joint] - goal, axis=-1) < config.held
                 contacts[b, :, 2 * side + k] &= held
     return rotations, root, torch.from_numpy(contacts)
 
 
-def _foot_goals(joints, foot, targets, pinned, leg, skeleton: Skeleton, fps: float, config: SolveConfig):
+def _foot_goals(joints, foot, targets, pinned, leg, skeleton: Skeleton, fps: float, config: PlantConfig):
     """Where one leg's ankle and toe go on each frame (frames, 3 each) of a clip (joints (frames, 22, 3)),
     with the frames its leg may move (free (frames,)): held at its plants (foot (frames, 2), its ankle's
     and toe's contacts; a view, so plants a swing takes frames from are cleared in the caller's array),
@@ -270,7 +309,7 @@ def _foot_goals(joints, foot, targets, pinned, leg, skeleton: Skeleton, fps: flo
 
     def held():
         lift = (
-            _hover(joints[:, ankle, 1], joints[:, toe, 1], foot.any(-1), config.floor, rest)
+            _hover(joints[:, ankle, 1], joints[:, toe, 1], foot.any(-1), config.floor, rest, config.hover)
             if config.ground
             else np.zeros(len(joints))
         )
@@ -283,8 +322,9 @@ def _foot_goals(joints, foot, targets, pinned, leg, skeleton: Skeleton, fps: flo
                 floors[joint],
                 keyed_pose[joint],
                 foot_keyed,
-                LANDING_SPEED / fps,
+                config.landing_speed / fps,
                 lift,
+                config.plant_slack,
             )
             for k, joint in enumerate((ankle, toe))
         ]
@@ -346,24 +386,6 @@ def _ease_to_keys(ankle_target, toe_target, targets, pinned, leg, free, window: 
     return ankle_target + shifted[ankle] * scale, toe_target + shifted[toe] * scale
 
 
-# How much of the leg's full length (thigh + shin) a plant may use: a knee is never quite straight, and
-# nearer straight than this the soft IK (SOFT_REACH) would fall short of the plant.
-REACH = 1 - SOFT_REACH
-# How far (m) the pelvis may be lowered to reach a planted foot ...
-MAX_DROP = 0.15
-# ... and over how long (s) that limit rises from 0 at a keyframe (whose pose the drop would move).
-DROP_RAMP = 0.5
-# At up to a walking pace (contacts.WALKING_PACE, averaged over a second) a planted ankle out of its leg's reach
-# far from under the body is a heel that should rise (a stride's end, or its start), not a reason to
-# lower the body: the leg reaches as far as it can and the heel lifts towards the hip. Without the drop
-# there generated walks are nearer real capture (Bandai-Namco protocol, full keys: 7.57 -> 6.94 cm). A
-# running body's feet land far from its hips at speed; there the drop stays (without it a run sample's
-# feet skated at 20 cm/s) ...
-# ... as it does, at any pace, for a foot within this distance (m, horizontally) of its hip: a standing
-# or crouching body whose planted feet are out of reach is lowered onto them rather than left floating.
-UNDER_BODY = 0.25
-
-
 def _pace(pelvis: np.ndarray, fps: float) -> np.ndarray:
     """The pelvis's horizontal speed (frames,) of a path (frames, 3), averaged over a second around each
     frame."""
@@ -388,34 +410,40 @@ def _near_keys(keyed: np.ndarray, window: float) -> np.ndarray:
 
 
 def _pelvis_drop(
-    joints: np.ndarray, ankle_targets: list[np.ndarray], lengths: np.ndarray, keyed: np.ndarray, fps: float
+    joints: np.ndarray,
+    ankle_targets: list[np.ndarray],
+    lengths: np.ndarray,
+    keyed: np.ndarray,
+    fps: float,
+    config: PlantConfig = PlantConfig(),
 ) -> np.ndarray:
     """How far (frames,) to lower the pelvis of a clip (frames, 22, 3) so that each leg reaches its ankle
     target: the largest need of the two legs, spread over the frames around (a moving maximum, then
-    Whittaker smoothing), at most MAX_DROP; 0 at keyframe frames (keyed (frames,)), which stay exact, and
-    rising from there with a smoothstep over DROP_RAMP seconds, so the pelvis never drops in one frame
+    Whittaker smoothing), at most config.max_drop; 0 at keyframe frames (keyed (frames,)), which stay exact, and
+    rising from there with a smoothstep over config.drop_ramp seconds, so the pelvis never drops in one frame
     next to a key (where a plant cannot be held in full, the foot gives a little). A walking body is
-    lowered only for a foot under it (within UNDER_BODY of the hip, horizontally): see WALKING_PACE."""
+    lowered only for a foot under it (within config.under_body of the hip, horizontally): see PlantConfig.under_body."""
     need = np.zeros(len(joints))
+    max_drop = config.max_drop
     running = _pace(joints[:, 0], fps) > WALKING_PACE
     for (hip, knee, ankle, _), target in zip(LEGS, ankle_targets, strict=True):
-        reach = REACH * (lengths[knee] + lengths[ankle])
+        reach = (1 - config.soft_reach) * (lengths[knee] + lengths[ankle])
         offset = target - joints[:, hip]
         across = np.linalg.norm(offset[:, [0, 2]], axis=-1)
         fits = across < reach
         height = np.sqrt(np.clip(reach**2 - across**2, 0, None))
-        counts = running | (across < UNDER_BODY)
+        counts = running | (across < config.under_body)
         need = np.maximum(need, np.where(fits & counts, np.clip(-offset[:, 1] - height, 0, None), 0.0))
     if not need.any():
         return need
-    smooth = np.minimum(smooth_envelope(need, keyed, 2, 16.0), MAX_DROP)
+    smooth = np.minimum(smooth_envelope(need, keyed, 2, 16.0), max_drop)
     if keyed.any():
         weights = np.where(keyed, 1e9, 1.0)[:, None]
         frames = np.arange(len(need))
         distance = np.abs(frames[:, None] - np.flatnonzero(keyed)[None, :]).min(axis=1)
-        x = np.clip(distance / max(1.0, DROP_RAMP * fps), 0.0, 1.0)
-        capped = np.minimum(smooth, MAX_DROP * x * x * (3 - 2 * x))
-        smooth = np.clip(whittaker(capped[:, None], weights, 16.0)[:, 0], 0.0, MAX_DROP)
+        x = np.clip(distance / max(1.0, config.drop_ramp * fps), 0.0, 1.0)
+        capped = np.minimum(smooth, max_drop * x * x * (3 - 2 * x))
+        smooth = np.clip(whittaker(capped[:, None], weights, 16.0)[:, 0], 0.0, max_drop)
     return smooth * ~keyed
 
 
@@ -467,11 +495,7 @@ def _leg_chain(parent_world, hip_position, local, offsets, leg):
     return world, position
 
 
-# A toe target this high over the floor (m) is met at its height by the foot's pitch (_toe_aim).
-AIM_HEIGHT = 0.005
-
-
-def _toe_aim(position, ankle: int, toe: int, toe_target, floor: float):
+def _toe_aim(position, ankle: int, toe: int, toe_target, floor: float, aim_height: float):
     """(frames, 3) where the foot points: at the toe's target; where that would put a toe whose target is
     off the floor lower than its target (the target nearer the ankle than the foot is long, below it),
     towards it horizontally and up so that the toe is at its target's height."""
@@ -483,11 +507,11 @@ def _toe_aim(position, ankle: int, toe: int, toe_target, floor: float):
     aim = across / span.clamp_min(1e-9) * (length**2 - rise**2).clamp_min(0).sqrt()[:, None]
     aim[:, 1] = rise
     pointed = toward[:, 1] * length / toward.norm(dim=-1).clamp_min(1e-9)  # the toe's rise aimed at the target
-    lifted = (span[:, 0] > 1e-6) & (toe_target[:, 1] > floor + AIM_HEIGHT) & (pointed < rise)
+    lifted = (span[:, 0] > 1e-6) & (toe_target[:, 1] > floor + aim_height) & (pointed < rise)
     return torch.where(lifted[:, None], aim, toward)
 
 
-def _leg_ik(rotations, root, offsets, leg, ankle_target, toe_target, free, floor: float):
+def _leg_ik(rotations, root, offsets, leg, ankle_target, toe_target, free, floor: float, config=PlantConfig()):
     """One clip's local rotations (frames, 22, 3, 3) with one leg posed to reach the ankle and toe targets,
     at the frames where `free` (frames,) is True; a toe still below the floor is then lifted onto it by
     turning the foot about the ankle."""
@@ -506,6 +530,7 @@ def _leg_ik(rotations, root, offsets, leg, ankle_target, toe_target, free, floor
         float(lengths[knee]),
         float(lengths[ankle]),
         world[hip][..., 0],
+        config.soft_reach,
     )
     local[hip] = parent_world.transpose(-1, -2) @ at_hip @ world[hip]
     local[knee] = world[hip].transpose(-1, -2) @ at_knee @ world[hip] @ local[knee]
@@ -514,10 +539,13 @@ def _leg_ik(rotations, root, offsets, leg, ankle_target, toe_target, free, floor
     # aimed at the target itself, a lifted toe pointed down into the floor, a swing skimming it).
     world, position = _leg_chain(parent_world, hip_position, local, offsets, leg)
     turn = rotmat_to_rotvec(
-        rotation_between(position[toe] - position[ankle], _toe_aim(position, ankle, toe, toe_target, floor))
+        rotation_between(
+            position[toe] - position[ankle], _toe_aim(position, ankle, toe, toe_target, floor, config.aim_height)
+        )
     )
     size = turn.norm(dim=-1, keepdim=True)
-    turn = rotvec_to_rotmat(turn * (MAX_FOOT_TURN / size.clamp_min(MAX_FOOT_TURN)))
+    most = math.radians(config.max_foot_turn)
+    turn = rotvec_to_rotmat(turn * (most / size.clamp_min(most)))
     local[ankle] = world[knee].transpose(-1, -2) @ turn @ world[ankle]
     world, position = _leg_chain(parent_world, hip_position, local, offsets, leg)
     below = (position[toe][:, 1] < floor) & (position[ankle][:, 1] >= floor)

@@ -1,6 +1,8 @@
 # Long: one entry (plausible_keys) and its small rules (height, floor, reach, speed) that share the keys they move.
-"""The policy for implausible keys: which key is missed, where it is moved, and why (one entry point,
-plausible_keys).
+"""The keys stage (plan_keys), the policy for implausible keys: which key is missed, where it is moved, and
+why (one entry point, plausible_keys). Its guarantee: a key set with nothing implausible is left exactly as
+it is, and the same keys are moved for every sample (a function of the keys alone;
+tests/test_solve_stages.py).
 
 keytween.plausibility.check_keyframes finds the keys no human body performs: out of reach of another
 key at its frame or the frames around, above a standing body's reach, under the floor, faster than a
@@ -23,15 +25,15 @@ Which of two conflicting keys is missed (the same in every sample, a function of
 What each kind of key is moved to:
 
 - reach (two keys at one frame farther apart than the bones between them): into the ball of the
-  bones' reach (REACH_SHARE inside it) around the key kept; a rigid pair (a bone's two ends, the
+  bones' reach (KeysConfig.reach_share inside it) around the key kept; a rigid pair (a bone's two ends, the
   hips) onto its exact distance; across two frames, within the bones' reach plus the way human speed
   covers in the time between;
-- height (a joint more than TIPTOE above a standing body's reach with its feet flat, at a frame that
-  keys no leg joint): straight down to TIPTOE above that reach; kept where the prompt asks for a jump
+- height (a joint more than KeysConfig.tiptoe above a standing body's reach with its feet flat, at a frame that
+  keys no leg joint): straight down to tiptoe above that reach; kept where the prompt asks for a jump
   (asks_for_jump) or a leg joint is keyed at that frame (the keys say where the feet are);
 - floor (under the floor): straight up onto it (an ankle to its height over a flat foot);
 - speed (one joint's keys farther apart than human speed covers): the later key, towards the earlier
-  one, to SPEED_MARGIN under the distance human speed covers.
+  one, to KeysConfig.speed_margin under the distance human speed covers.
 
 Acceleration warnings move nothing: keys a human could reach in time are met, the warning says
 the motion is faster-changing than capture.
@@ -41,7 +43,7 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -70,20 +72,27 @@ PRIORITY: tuple[int, ...] = tuple(
     0 if j == 0 else 1 if j in (7, 8, 10, 11) else 2 if j in (20, 21) else 3 for j in range(NUM_JOINTS)
 )
 RANK_NAMES = ("the pelvis", "a foot", "a hand", "another joint")
-REACH_MARGIN = 0.01  # m inside the bones' and human speed's reach a key moved across frames is put
-# Share of the bones' reach (stretched in line) inside which a key moved at its frame is put: the solve meets
-# it exactly there, and keys of a chain moved in turn (a collar, then its shoulder) keep room between them.
-REACH_SHARE = 0.02
-# m over a standing body's reach with its feet flat a key may lie (on the balls of the feet): the solve meets
-# a pelvis keyed this far over straight legs with the toes 1-3 cm up, a wrist this far over an arm straight
-# up on a straight body with one toe under 5 cm (8 cm over straight legs floats both feet 4-6 cm up; the
-# wrist_3m samples of benchmarks/hard_keys.py's network output).
-TIPTOE = 0.03
-SPEED_MARGIN = 0.02  # fraction under the way human speed covers
-MOVED = 1e-9  # m: a key moved by less is unchanged
-PASSES = 4  # rounds of the rules (a key moved for one rule may break another's)
+MOVED = 1e-9  # m: a key moved by less is unchanged (float noise of the rules' arithmetic)
 # Words of a prompt that ask for the body in the air.
 JUMP_WORDS = re.compile(r"\b(jump\w*|hop\w*|leap\w*|vault\w*|flip\w*|somersault\w*|skip\w*)\b", re.I)
+
+
+@dataclass(frozen=True)
+class KeysConfig:
+    """Settings of the keys stage (the policy for implausible keys)."""
+
+    reach_margin: float = 0.01  # m inside the bones' and human speed's reach a key moved across frames is put
+    # Share of the bones' reach (stretched in line) inside which a key moved at its frame is put: the solve
+    # meets it exactly there, and keys of a chain moved in turn (a collar, then its shoulder) keep room
+    # between them.
+    reach_share: float = 0.02
+    # m over a standing body's reach with its feet flat a key may lie (on the balls of the feet): the solve
+    # meets a pelvis keyed this far over straight legs with the toes 1-3 cm up, a wrist this far over an arm
+    # straight up on a straight body with one toe under 5 cm (8 cm over straight legs floats both feet 4-6 cm
+    # up; the wrist_3m samples of benchmarks/hard_keys.py's network output).
+    tiptoe: float = 0.03
+    speed_margin: float = 0.02  # fraction under the way human speed covers
+    passes: int = 4  # rounds of the rules (a key moved for one rule may break another's)
 
 
 @dataclass(frozen=True)
@@ -175,7 +184,19 @@ def asks_for_jump(text: str | None) -> bool:
     return bool(text) and JUMP_WORDS.search(text) is not None
 
 
-def plausible_keys(keyframes: Keyframes | None, skeleton: Skeleton, fps: float, jump: bool = False) -> KeyPlan:
+def plan_keys(state, config: KeysConfig):
+    """The state (keytween.solve.stages.SolveState) with its key plan (plausible_keys) and that plan's dense
+    targets: the keys the later stages meet."""
+    from keytween.solve.stages import dense_targets
+
+    plan = plausible_keys(state.keyframes, state.skeleton, state.fps, state.jump, config)
+    targets, pinned, facing, facing_keyed = dense_targets(plan.keyframes, state.joints.shape[1])
+    return replace(state, plan=plan, targets=targets, pinned=pinned, facing=facing, facing_keyed=facing_keyed)
+
+
+def plausible_keys(
+    keyframes: Keyframes | None, skeleton: Skeleton, fps: float, jump: bool = False, config: KeysConfig = KeysConfig()
+) -> KeyPlan:
     """The key set a grounded body at human speed meets: each implausible key (check_keyframes) moved
     to the nearest place it can meet, by the rules of this module's docstring; the others exactly as
     given. jump: the prompt asks for a jump (keys above a standing body's reach are kept)."""
@@ -187,8 +208,8 @@ def plausible_keys(keyframes: Keyframes | None, skeleton: Skeleton, fps: float, 
     positions = keyframes.positions.copy()
     mask = keyframes.joint_mask
     why: dict[tuple[int, int], tuple[str, int | None, int | None]] = {}
-    geometry = _Geometry(skeleton, fps)
-    for _ in range(PASSES):
+    geometry = _Geometry(skeleton, fps, config)
+    for _ in range(config.passes):
         for row in range(len(keyframes)):
             _bounds(positions, mask, row, geometry, jump, why, keyframes.frames)
             _reach_at_frame(positions, mask, row, geometry, why, keyframes.frames)
@@ -318,13 +339,14 @@ def _with_positions(keyframes: Keyframes, positions: np.ndarray) -> Keyframes:
 class _Geometry:
     """The skeleton's figures the rules use."""
 
-    def __init__(self, skeleton: Skeleton, fps: float) -> None:
+    def __init__(self, skeleton: Skeleton, fps: float, config: KeysConfig) -> None:
         self.fps = float(fps)
+        self.config = config
         self.chains = chain_lengths(skeleton)
         self.rigid = {(a, b): width for a, b, width in rigid_pairs(skeleton)}
         self.rigid.update({(b, a): width for (a, b), width in list(self.rigid.items())})
         flat, _ = height_bounds(skeleton)
-        self.ceiling = flat + TIPTOE
+        self.ceiling = flat + config.tiptoe
         rest = skeleton.rest_pose()
         self.lowest = np.full(NUM_JOINTS, FLOOR)
         for ankle in ANKLES:
@@ -493,10 +515,10 @@ def _reach_at_frame(positions, mask, row, geometry: _Geometry, why: dict, frames
         centres = positions[row, kept]
         widths = [geometry.rigid.get((joint, other)) for other in kept]
         exact = np.array([w is not None for w in widths])
-        # Inside the reach of the keys it conflicts with by REACH_SHARE (so the solve meets it exactly), of the
+        # Inside the reach of the keys it conflicts with by reach_share (so the solve meets it exactly), of the
         # others within it; where the rigid pairs leave no room for that, within the reach of all.
         point = None
-        for share in (REACH_SHARE, 0.0):
+        for share in (geometry.config.reach_share, 0.0):
             radii = np.array([w if w is not None else geometry.chains[joint, o] * (1 - share * (o in clashes[joint]))
                               for w, o in zip(widths, kept, strict=True)])  # fmt: skip
             point = _into_reach(keyed_at, centres, radii, exact)
@@ -520,7 +542,7 @@ def _speed(positions, mask, frames, geometry: _Geometry, why: dict) -> None:
             distance = np.linalg.norm(step)
             if distance / seconds > geometry.speeds[joint]:
                 positions[row, joint] = positions[previous, joint] + step / distance * (
-                    geometry.speeds[joint] * seconds * (1 - SPEED_MARGIN)
+                    geometry.speeds[joint] * seconds * (1 - geometry.config.speed_margin)
                 )
                 _note(why, frames[row], joint, "speed", (distance / seconds, geometry.speeds[joint]), joint,
                       frames[previous])  # fmt: skip
@@ -546,5 +568,7 @@ def _reach_across(positions, mask, frames, geometry: _Geometry, why: dict) -> No
                 else:
                     moved, kept, moved_row, kept_row = a, b, row - 1, row
                 direction = (positions[moved_row, moved] - positions[kept_row, kept]) / distance
-                positions[moved_row, moved] = positions[kept_row, kept] + direction * (limit - REACH_MARGIN)
+                positions[moved_row, moved] = positions[kept_row, kept] + direction * (
+                    limit - geometry.config.reach_margin
+                )
                 _note(why, frames[moved_row], moved, "reach", (distance, limit), kept, frames[kept_row])

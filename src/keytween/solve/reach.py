@@ -1,10 +1,14 @@
-"""Reaching keyframes on a skeleton: damped Gauss-Newton over a pose's root and joint rotations, and the
-spread of each keyframe's displacement over the frames around it."""
+"""The reach stage (reach): every keyed frame posed alone by damped Gauss-Newton over its root and joint
+rotations (reach_pose), the body led to where those poses stand, and each pose's change spread over the
+frames around its key (refinement.falloff_weights). Its guarantee: every key the bones can meet is met at
+its frame to within ReachConfig.tolerance, and a motion that meets its keys already is left as it is
+(tests/test_solve_stages.py)."""
 
 from __future__ import annotations
 
 import itertools
 import math
+from dataclasses import dataclass, replace
 
 import torch
 
@@ -19,20 +23,39 @@ from keytween.skeleton import (
     inverse_kinematics,
     world_rotations,
 )
-from keytween.solve.config import SolveConfig
 from keytween.solve.smoothing import smooth_through
+from keytween.solve.stages import SolveState
 
-# How much a joint's rotation (or the root's translation, per metre) costs in the reach step: the limbs
-# bend first, the spine and the whole body less, so a hand target is reached with the arm and a bend.
-ROOT_TRANSLATION_COST = 8.0
-# Raising (or lowering) the root costs this many times more than moving it across: a person reaches up
-# with the arm and the back before they rise on their toes. At 1x the shipped wave example (a wrist keyed
-# at 1.75 m) lifted the whole body, both feet 2-9 cm off the floor on 5-10 % of its frames; at 10x on
-# 0-1 % (the keys met exactly either way: they are hard).
-ROOT_RISE_FACTOR = 10.0
-JOINT_COST = {0: 6.0, 3: 3.0, 6: 3.0, 9: 3.0, 12: 3.0, 15: 3.0, 13: 2.0, 14: 2.0}
-# A keyframe is met when its joints are within this distance of their targets (metres).
-TOLERANCE = 1e-5
+
+@dataclass(frozen=True)
+class ReachConfig:
+    """Settings of the reach stage (and of reach_pose)."""
+
+    falloff: float = 0.5  # seconds around a keyframe over which the body reaches it
+    iterations: int = 30  # damped Gauss-Newton iterations per keyframe frame
+    # How much a joint's rotation (or the root's translation, per metre) costs: the limbs bend first, the
+    # spine and the whole body less, so a hand target is reached with the arm and a bend.
+    root_translation_cost: float = 8.0
+    # Raising (or lowering) the root costs this many times more than moving it across: a person reaches up
+    # with the arm and the back before they rise on their toes. At 1x the shipped wave example (a wrist
+    # keyed at 1.75 m) lifted the whole body, both feet 2-9 cm off the floor on 5-10 % of its frames; at 10x
+    # on 0-1 % (the keys met exactly either way: they are hard).
+    root_rise_factor: float = 10.0
+    # (joint, cost) of the joints whose rotation costs other than 1: the pelvis, the spine, the neck, collars.
+    joint_cost: tuple[tuple[int, float], ...] = ((0, 6.0), (3, 3.0), (6, 3.0), (9, 3.0), (12, 3.0), (15, 3.0),
+                                                 (13, 2.0), (14, 2.0))  # fmt: skip
+    tolerance: float = 1e-5  # m: a keyframe is met when its joints are this close to their targets
+    max_dropped: int = 4  # how many unreachable entries of one pose reach_pose leaves out, one at a time
+    lead_smoothing: float = 400.0  # Whittaker weight of the root's lead towards keys of other joints
+
+
+def reach(state: SolveState, config: ReachConfig) -> SolveState:
+    """The state with its motion bent towards its keyframes (reach_keyframes)."""
+    rotations, root = reach_keyframes(
+        state.rotations, state.root, state.offsets, state.targets, state.pinned, state.fps, config,
+        state.facing, state.facing_keyed,
+    )  # fmt: skip
+    return replace(state, rotations=rotations, root=root)
 
 
 def _descendants() -> torch.Tensor:
@@ -71,14 +94,15 @@ def reach_pose(
     iterations: int = 30,
     facing: torch.Tensor | None = None,
     facing_importance: torch.Tensor | None = None,
+    config: ReachConfig = ReachConfig(),
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Poses (n, 22, 3, 3) local rotations and (n, 3) roots changed as little as possible (in the costs of
-    ROOT_TRANSLATION_COST / JOINT_COST) so that FK meets targets (n, 22, 3) wherever importance (n, 22) is
+    config.root_translation_cost / joint_cost) so that FK meets targets (n, 22, 3) wherever importance (n, 22) is
     above 0, and faces the forward directions facing (n, 3) (unit, in the ground plane) wherever
     facing_importance (n,) is. Entries of importance 1 are hard: after a first solve that trades every target
     off by its importance, a second one from there meets the hard ones alone, exactly. Where they still
     miss, the entry missed most is out of reach: it is left out and the others are met from the pose that
-    went as far as it could towards all of them (repeated for up to MAX_DROPPED entries)."""
+    went as far as it could towards all of them (repeated for up to config.max_dropped entries)."""
     # One piece: the soft solve, the hard solve and dropping the worst miss share the poses and masks they refine.
     n = rotations.shape[0]
     if facing is None or facing_importance is None:
@@ -90,7 +114,9 @@ def reach_pose(
         return rotations, root
 
     def run(rot, rt, chosen, weight, steps):
-        return _gauss_newton(rot, rt, offsets, targets[chosen], weight[:, :-1], steps, facing[chosen], weight[:, -1])
+        return _gauss_newton(
+            rot, rt, offsets, targets[chosen], weight[:, :-1], steps, facing[chosen], weight[:, -1], config
+        )
 
     def misses(rot, rt, chosen):
         joints = forward_kinematics(rot, rt, offsets)
@@ -107,7 +133,7 @@ def reach_pose(
     # A pose that misses with a facing to meet leaves the facing out first: the joints a keyframe pins say
     # more than the heading it asks for.
     distance = misses(reached_rotations, reached_root, everyone)
-    unfaced = torch.nonzero(((distance > TOLERANCE) & (hard > 0)).any(-1) & (hard[:, -1] > 0)).flatten()
+    unfaced = torch.nonzero(((distance > config.tolerance) & (hard > 0)).any(-1) & (hard[:, -1] > 0)).flatten()
     if len(unfaced):
         hard = hard.clone()
         hard[unfaced, -1] = 0.0
@@ -119,7 +145,7 @@ def reach_pose(
     # moved, then the pelvis turned alone) and keep whichever start meets more. All starts of all stuck
     # poses run as one batch: the solve is cheap per pose and dear per call.
     for restarts in (_whole_body_restarts, _pelvis_restarts):
-        stuck = torch.nonzero(((distance > TOLERANCE) & (hard > 0)).any(-1)).flatten()
+        stuck = torch.nonzero(((distance > config.tolerance) & (hard > 0)).any(-1)).flatten()
         if not len(stuck):
             break
         starts = restarts(reached_rotations[stuck], reached_root[stuck], offsets, targets[stuck], hard[stuck, :-1])
@@ -136,9 +162,9 @@ def reach_pose(
         reached_root[stuck[better]] = again_root[pick]
         distance = misses(reached_rotations, reached_root, everyone)
     met_rotations, met_root, weight = reached_rotations, reached_root, hard
-    for _ in range(MAX_DROPPED):
+    for _ in range(config.max_dropped):
         distance = misses(met_rotations, met_root, everyone)
-        missing = ((distance > TOLERANCE) & (weight > 0)).any(-1)
+        missing = ((distance > config.tolerance) & (weight > 0)).any(-1)
         if not missing.any():
             break
         # The entry missed the most in each pose that misses is the one out of reach: leave it out and
@@ -161,7 +187,9 @@ def _facing_residual(joints: torch.Tensor, facing: torch.Tensor) -> torch.Tensor
     return (_across(joints) * facing).sum(-1)
 
 
-def _gauss_newton(rotations, root, offsets, targets, weight, iterations: int, facing=None, facing_weight=None):
+def _gauss_newton(
+    rotations, root, offsets, targets, weight, iterations: int, facing=None, facing_weight=None, config=ReachConfig()
+):
     """Damped Gauss-Newton (Levenberg-Marquardt) on the root translation and a rotation vector per joint,
     minimising the weighted squared distances of FK's joints to targets plus the cost-weighted change;
     each pose stops once it has converged (the others go on). facing (n, 3) and facing_weight (n,): target
@@ -171,10 +199,11 @@ def _gauss_newton(rotations, root, offsets, targets, weight, iterations: int, fa
         facing = torch.zeros(n, 3, dtype=torch.float64)
         facing_weight = torch.zeros(n, dtype=torch.float64)
     cost = torch.ones(3 + 3 * len(_MOVERS), dtype=torch.float64)
-    cost[:3] = ROOT_TRANSLATION_COST
-    cost[1] = ROOT_TRANSLATION_COST * ROOT_RISE_FACTOR
+    cost[:3] = config.root_translation_cost
+    cost[1] = config.root_translation_cost * config.root_rise_factor
+    joint_cost = dict(config.joint_cost)
     for i, j in enumerate(_MOVERS):
-        cost[3 + 3 * i : 6 + 3 * i] = JOINT_COST.get(j, 1.0)
+        cost[3 + 3 * i : 6 + 3 * i] = joint_cost.get(j, 1.0)
     scale = cost.rsqrt()
     all_rows = torch.cat([weight.repeat_interleave(3, dim=1), facing_weight[:, None]], dim=1)  # (n, 67)
 
@@ -196,7 +225,7 @@ def _gauss_newton(rotations, root, offsets, targets, weight, iterations: int, fa
     everyone = torch.arange(n)
     error = residuals(joints, everyone).square().sum(-1)
     for _ in range(iterations):
-        active = torch.nonzero(error >= (1e-2 * TOLERANCE) ** 2).flatten()
+        active = torch.nonzero(error >= (1e-2 * config.tolerance) ** 2).flatten()
         if len(active) == 0:
             break
         m = len(active)
@@ -300,10 +329,6 @@ def _cube_turns() -> list[torch.Tensor]:
 _CUBE_TURNS = _cube_turns()
 
 
-# How many unreachable entries of one pose reach_pose leaves out, one at a time, to meet the others.
-MAX_DROPPED = 4
-
-
 def facing_directions(headings: torch.Tensor) -> torch.Tensor:
     """Unit forward directions (..., 3) of headings (...,) in radians (0 faces +Z, pi/2 faces +X)."""
     return torch.stack([torch.sin(headings), torch.zeros_like(headings), torch.cos(headings)], dim=-1)
@@ -349,11 +374,7 @@ def _spread_pose_change(rotations, root, keyed: torch.Tensor, key_rot, key_root,
     return turned, moved
 
 
-# Whittaker weight for the root correction towards keys of other joints (its third differences).
-LEAD_SMOOTHING = 400.0
-
-
-def _lead_root(root: torch.Tensor, keyed: list[int], key_root: torch.Tensor) -> torch.Tensor:
+def _lead_root(root: torch.Tensor, keyed: list[int], key_root: torch.Tensor, smoothing: float) -> torch.Tensor:
     """The root path (batch, frames, 3) corrected (velocity-ratio rule, refinement.correct_path) to pass
     horizontally through the roots key_root (batch, k, 3) of the poses that meet the keyframes at the
     frames `keyed`: the body arrives where a key of another joint (a hand, a foot) needs it along the
@@ -367,16 +388,13 @@ def _lead_root(root: torch.Tensor, keyed: list[int], key_root: torch.Tensor) -> 
     # spreads it uniformly, which starts and stops in one frame: smoothed, through the keys.
     correction = led - root
     smooth = torch.stack(
-        [
-            smooth_through(correction[b : b + 1], keyed, correction[b, keyed], LEAD_SMOOTHING)[0]
-            for b in range(root.shape[0])
-        ]
+        [smooth_through(correction[b : b + 1], keyed, correction[b, keyed], smoothing)[0] for b in range(root.shape[0])]
     )
     return root + smooth
 
 
 def reach_keyframes(
-    rotations, root, offsets, targets, pinned, fps: float, config: SolveConfig, facing=None, facing_keyed=None
+    rotations, root, offsets, targets, pinned, fps: float, config: ReachConfig, facing=None, facing_keyed=None
 ):
     """The motion bent towards its keyframes over the frames around them: each keyed frame is posed alone
     by reach_pose (its joints met to float precision; as near as the skeleton gets where a target is out of
@@ -407,12 +425,13 @@ def reach_keyframes(
         offsets,
         targets[keyed].repeat(batch, 1, 1),
         pinned[keyed].repeat(batch, 1).to(torch.float64),
-        config.reach_iterations,
+        config.iterations,
         forward[keyed].repeat(batch, 1),
         facing_keyed[keyed].repeat(batch).to(torch.float64),
+        config,
     )
     key_rot, key_root = key_rot.reshape(batch, k, NUM_JOINTS, 3, 3), key_root.reshape(batch, k, 3)
-    root = _lead_root(root, keyed.tolist(), key_root)
+    root = _lead_root(root, keyed.tolist(), key_root, config.lead_smoothing)
     # The whole pose follows: each keyed frame's change of every joint's rotation and of the root (from
     # the motion to the pose that meets the key) is spread over the frames around it, so the spine,
     # shoulder and root lean in with the limb instead of jumping at the key's one frame.

@@ -1,4 +1,10 @@
-"""The route: where the root goes between its keyframes.
+"""The route stage (route): where the root goes between its keyframes.
+
+The fitted root path is corrected to meet the root keys (the paper's velocity-ratio rule,
+refinement.correct_path), led along a curve through close keys (follow_route, below) and smoothed through
+them (smoothing.smooth_through). Its guarantee: the root keys are met exactly, and a root that already
+moves on its route (a straight line at a steady speed through its keys) is left as it is
+(tests/test_solve_stages.py).
 
 A generated root path that meets its keyframes only because the velocity-ratio correction pulled it
 there wanders between them: it stalls, then sprints to catch up (root peaks of 2.5 m/s on real walks
@@ -15,19 +21,46 @@ only 9 s apart stalled to 0.1 m/s and sprinted at 8 m/s into its end key).
 
 from __future__ import annotations
 
+from dataclasses import dataclass, replace
+
 import numpy as np
 import torch
 
 from keytween.filters import gaussian_filter1d
+from keytween.refinement import correct_path
+from keytween.solve.smoothing import smooth_through
+from keytween.solve.stages import SolveState
 
 # The horizontal axes of the root path (x, z); y is the pelvis height.
 HORIZONTAL = [0, 2]
-# Seconds: the standard deviation of the Gaussian that smooths a kept path's speed (pace_path). Real
-# walking changes speed by 10-20 % within a step and over seconds when it starts or stops.
-PACE_SIGMA = 0.5
 
 
-def pace_path(path: np.ndarray, keys: list[int], fps: float, sigma: float = PACE_SIGMA) -> np.ndarray:
+@dataclass(frozen=True)
+class RouteConfig:
+    """Settings of the route stage."""
+
+    # Seconds: root keyframes this close are joined by a smooth curve; 0 keeps the motion's own path between
+    # them (cleanup, edits; generation: keytween.solve.config.PRESETS).
+    route_gap: float = 0.0
+    # Seconds: the standard deviation of the Gaussian that smooths a kept path's speed (pace_path). Real
+    # walking changes speed by 10-20 % within a step and over seconds when it starts or stops.
+    pace_sigma: float = 0.5
+    smoothing: float = 16.0  # Whittaker weight with which the path is smoothed through its keys; 0: none
+
+
+def route(state: SolveState, config: RouteConfig) -> SolveState:
+    """The state with its root path through the root keys: corrected to them (correct_path), on a curve
+    through close ones (follow_route) and smoothed through them (smooth_through)."""
+    keys = state.root_keys
+    if not keys:
+        return state
+    targets = state.targets[keys, 0]
+    root, _ = correct_path(state.root, keys, targets)
+    root = follow_route(root, keys, targets, state.fps, config.route_gap, config.pace_sigma)
+    return replace(state, root=smooth_through(root, keys, targets, config.smoothing))
+
+
+def pace_path(path: np.ndarray, keys: list[int], fps: float, sigma: float = RouteConfig.pace_sigma) -> np.ndarray:
     """The horizontal path (frames, 2) re-timed along its own arc length: between consecutive keys (and
     from the first frame to the first key, from the last key to the end) the speed is smoothed by a
     Gaussian of `sigma` seconds and scaled to cover the same distance, so every point the path passes at a
@@ -69,7 +102,12 @@ def route_weights(keys: list[int], frames: int, fps: float, route_gap: float) ->
 
 
 def follow_route(
-    path: torch.Tensor, keys: list[int], targets: torch.Tensor, fps: float, route_gap: float
+    path: torch.Tensor,
+    keys: list[int],
+    targets: torch.Tensor,
+    fps: float,
+    route_gap: float,
+    pace_sigma: float = RouteConfig.pace_sigma,
 ) -> torch.Tensor:
     """Root paths (batch, frames, 3) that meet targets (keys, 3) at the sorted frames `keys`, moved
     horizontally onto a C2 cubic spline through the targets wherever route_weights() keeps none of their
@@ -86,7 +124,7 @@ def follow_route(
     out = path.clone()
     for b in range(path.shape[0]):
         own = path[b].double().cpu().numpy()[:, HORIZONTAL]
-        blended = pace_path(own, keys, fps)
+        blended = pace_path(own, keys, fps, pace_sigma)
         if keep.min() < 1.0:
             # Slopes (per frame) of the path itself at the first and last key, where it goes on past them.
             first = (1, own[keys[0]] - own[keys[0] - 1]) if keys[0] > 0 else (2, np.zeros(2))

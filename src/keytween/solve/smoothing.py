@@ -1,19 +1,49 @@
-"""Smoothing for the skeleton solve: Whittaker smoothing, a bound on third differences, root de-spiking,
-and steady bone directions where a network's bone collapses."""
+"""The smooth stage of the skeleton solve (smooth): the joints smoothed (the root path de-spiked, then
+Whittaker smoothing and an optional bound on third differences, the pinned entries of isolated keyframes
+weighing nothing), bone directions steadied where the network's bone collapses, and the result fitted to
+the skeleton's bones (skeleton.inverse_kinematics). Also the smoothers the other stages use.
+
+Its guarantee: a clip that FK made on the skeleton, with no jump of the root and no short bone, is fitted
+back exactly when smoothing is 0 (tests/test_solve_stages.py)."""
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
 from scipy.linalg import solveh_banded
 
-from keytween.skeleton import NUM_JOINTS, PARENTS
-from keytween.solve.config import SolveConfig
+from keytween.skeleton import NUM_JOINTS, PARENTS, inverse_kinematics
+from keytween.solve.stages import SolveState
 
 # The third difference's coefficients: (D3 x)[r] = -x[r] + 3 x[r+1] - 3 x[r+2] + x[r+3].
 THIRD_DIFFERENCE = np.array([-1.0, 3.0, -3.0, 1.0])
+
+
+@dataclass(frozen=True)
+class SmoothConfig:
+    """Settings of the smooth stage."""
+
+    smoothing: float = 16.0  # Whittaker weight on third differences (the network's frame-to-frame noise); 0: none
+    max_jerk: float = math.inf  # m/s^3 per coordinate: third differences beyond it are smoothed away; inf: none
+    # A root velocity this far (m/s) from the median of its neighbours is a jump no body makes (despike_path).
+    root_jump: float = 1.5
+    # A bone of the network's joints shorter than this fraction of the skeleton's bone gives a direction only
+    # partly to be trusted (fully below trustless_bone of it): the network shrinks a forearm from 0.45 m to
+    # 0.07 m and back within four frames, and the direction of so short a bone swings a fixed-length forearm
+    # through a one-frame pop of the hand (steady_directions).
+    short_bone: float = 0.5
+    trustless_bone: float = 0.1
+
+
+def smooth(state: SolveState, config: SmoothConfig) -> SolveState:
+    """The state with its joints smoothed (smooth_joints), short bones steadied (steady_directions) and
+    fitted to the skeleton: smoothed, rotations and root set."""
+    smoothed = steady_directions(smooth_joints(state.joints, state.pinned, state.fps, config), state.offsets, config)
+    rotations, root = inverse_kinematics(smoothed, state.offsets)
+    return replace(state, smoothed=smoothed, rotations=rotations, root=root)
 
 
 def _third_difference_band(frames: int, smoothing: float) -> np.ndarray:
@@ -110,7 +140,7 @@ def limit_jerk(
     return result
 
 
-def smooth_joints(joints: torch.Tensor, pinned: torch.Tensor, fps: float, config: SolveConfig) -> torch.Tensor:
+def smooth_joints(joints: torch.Tensor, pinned: torch.Tensor, fps: float, config: SmoothConfig) -> torch.Tensor:
     """Joints (batch, frames, 22, 3) smoothed: the root path, after its implausible jumps are taken out
     (despike_path), and the joints relative to it, by whittaker() with config.smoothing and then
     limit_jerk() with config.max_jerk. The pinned entries of a keyframe whose neighbouring frames do not
@@ -130,7 +160,9 @@ def smooth_joints(joints: torch.Tensor, pinned: torch.Tensor, fps: float, config
     out = joints.clone()
     for b in range(batch):
         clip = joints[b].numpy()
-        channels = np.concatenate([despike_path(clip[:, 0], fps), (clip[:, 1:] - clip[:, :1]).reshape(frames, -1)], 1)
+        channels = np.concatenate(
+            [despike_path(clip[:, 0], fps, config.root_jump), (clip[:, 1:] - clip[:, :1]).reshape(frames, -1)], 1
+        )
         channels = limit_jerk(whittaker(channels, weights, config.smoothing), weights, max_third)
         root = channels[:, :3]
         out[b, :, 0] = torch.from_numpy(root)
@@ -153,13 +185,11 @@ def smooth_through(path: torch.Tensor, keys: list[int], targets: torch.Tensor, s
     return out
 
 
-# A root velocity this far (m/s) from the median of its neighbours is a jump no body makes.
-ROOT_JUMP = 1.5
-
-
-def despike_path(path: np.ndarray, fps: float, window: int = 3) -> np.ndarray:
+def despike_path(
+    path: np.ndarray, fps: float, root_jump: float = SmoothConfig.root_jump, window: int = 3
+) -> np.ndarray:
     """A root path (frames, 3) whose frame-to-frame velocities that differ from the median of the
-    2 * window + 1 velocities around it by more than ROOT_JUMP m/s are replaced by that median (a Hampel
+    2 * window + 1 velocities around it by more than root_jump m/s are replaced by that median (a Hampel
     filter), integrated again from the first frame. A path with no such jump comes back unchanged."""
     if len(path) < 3:
         return path.copy()
@@ -169,29 +199,22 @@ def despike_path(path: np.ndarray, fps: float, window: int = 3) -> np.ndarray:
     size = min(count, 2 * window + 1)
     starts = np.clip(np.arange(count) - window, 0, count - size)
     median = np.median(velocity[starts[:, None] + np.arange(size)], axis=1)  # (count, 3)
-    jumps = np.linalg.norm(velocity - median, axis=-1) * fps > ROOT_JUMP
+    jumps = np.linalg.norm(velocity - median, axis=-1) * fps > root_jump
     if not jumps.any():
         return path.copy()
     velocity = np.where(jumps[:, None], median, velocity)
     return np.concatenate([path[:1], path[:1] + np.cumsum(velocity, axis=0)])
 
 
-# A bone of the network's joints shorter than this fraction of the skeleton's bone gives a direction
-# only partly to be trusted (fully below a tenth of it): the network shrinks a forearm from 0.45 m to
-# 0.07 m and back within four frames, and the direction of so short a bone swings a fixed-length
-# forearm through a one-frame pop of the hand.
-SHORT_BONE = 0.5
-TRUSTLESS_BONE = 0.1
-
-
-def steady_directions(joints: torch.Tensor, offsets: torch.Tensor, smoothing: float) -> torch.Tensor:
-    """Joints (batch, frames, 22, 3) whose bone directions, where a bone is short (below SHORT_BONE of
-    its length in offsets (22, 3); not trusted at all below TRUSTLESS_BONE), lean towards the
+def steady_directions(joints: torch.Tensor, offsets: torch.Tensor, config: SmoothConfig) -> torch.Tensor:
+    """Joints (batch, frames, 22, 3) whose bone directions, where a bone is short (below config.short_bone
+    of its length in offsets (22, 3); not trusted at all below config.trustless_bone), lean towards the
     Whittaker-smoothed directions of that bone on the frames around, in which the short frames weigh
     little; elsewhere the directions are kept exactly.
     Each joint is rebuilt from its parent with the bone's own length, so only the directions
     inverse_kinematics reads change, and a clip with no short bone comes back unchanged."""
     batch, frames = joints.shape[:2]
+    smoothing, short_bone, trustless_bone = config.smoothing, config.short_bone, config.trustless_bone
     if frames < 4 or smoothing == 0:
         return joints
     lengths = offsets.norm(dim=-1).numpy()[1:]  # (21,)
@@ -202,16 +225,16 @@ def steady_directions(joints: torch.Tensor, offsets: torch.Tensor, smoothing: fl
         bones = clip[:, 1:] - clip[:, parents]  # (frames, 21, 3)
         size = np.linalg.norm(bones, axis=-1)
         ratio = size / lengths
-        if ratio.min() >= SHORT_BONE:
+        if ratio.min() >= short_bone:
             continue
-        trust = np.clip((ratio - TRUSTLESS_BONE) / (SHORT_BONE - TRUSTLESS_BONE), 0.0, 1.0) ** 2  # (frames, 21)
+        trust = np.clip((ratio - trustless_bone) / (short_bone - trustless_bone), 0.0, 1.0) ** 2  # (frames, 21)
         direction = bones / np.maximum(size, 1e-9)[..., None]
         smooth = whittaker(
             direction.reshape(frames, -1), np.repeat(np.maximum(trust, 1e-3), 3, axis=1), smoothing
         ).reshape(frames, -1, 3)
         mixed = trust[..., None] * direction + (1 - trust[..., None]) * smooth
         mixed /= np.maximum(np.linalg.norm(mixed, axis=-1, keepdims=True), 1e-9)
-        steady = np.where((ratio >= SHORT_BONE)[..., None], direction, mixed)
+        steady = np.where((ratio >= short_bone)[..., None], direction, mixed)
         rebuilt = clip.copy()
         for j in range(1, NUM_JOINTS):
             rebuilt[:, j] = rebuilt[:, PARENTS[j]] + size[:, j - 1, None] * steady[:, j - 1]
