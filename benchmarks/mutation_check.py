@@ -118,13 +118,15 @@ MUTATIONS: list[Mutation] = [
        "    return replace(state, rotations=rotations, root=root, contacts=contacts)\n",
        "    return replace(state, contacts=torch.zeros_like(contacts))\n", SOLVE),
     _m("solve: no contacts detected", "solve/plant.py",
-       "            contacts[b] = detect_contacts(found[b], fps, skeleton, probability, config)",
-       "            contacts[b] = False", SOLVE),
+       "    contacts = detect_contacts(found, fps, skeleton, probability, config)",
+       "    contacts = np.zeros((len(found), 4), dtype=bool)", SOLVE),
     _m("solve: swings not re-timed", "solve/plant.py",
-       "        ankle_target, toe_target = swing_targets(ankle_target, toe_target, planted, free, fps, config.floor, "
-       "ceiling)\n", "", SOLVE),
+       "        ankle_target, toe_target = swing_targets(\n"
+       "            ankle_target, toe_target, planted, free, fps, config.floor, ceiling, steps\n        )\n",
+       "", SOLVE),
     _m("solve: swinging feet not cleared of the floor", "solve/plant.py",
-       "        ankle_target, toe_target = clear_floor(ankle_target, toe_target, planted, free, fps, config.floor)\n",
+       "        ankle_target, toe_target = clear_floor(ankle_target, toe_target, planted, free, fps, config.floor, "
+       "steps)\n",
        "", SOLVE),
     _m("solve: no pelvis drop", "solve/plant.py", "            if config.pelvis_drop\n",
        "            if False\n", SOLVE),

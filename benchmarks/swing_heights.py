@@ -5,10 +5,10 @@
 
 Each clip is read as benchmarks/animation.py reads a --real clip (20 fps, its lowest toe on the floor,
 here uncropped). A toe is planted while it is below PLANT_HEIGHT and slower than PLANT_SPEED; a swing
-is the frames between two plants, and counts as a step as solve.swing counts one (at most STEP_DURATION
-long, STEP_LENGTH or more along the path of the ankle-toe midpoint). Per step: its length, the toe's
+is the frames between two plants, and counts as a step as solve.swing counts one (at most SwingConfig.step_duration
+long, step_length or more along the path of the ankle-toe midpoint). Per step: its length, the toe's
 peak above the line between its heights at the two plants (what step_lift models), and the nearest the
-ankle comes to its hip as a share of thigh + shank (what MIN_FOLD bounds). Printed and written: the
+ankle comes to its hip as a share of thigh + shank (what SwingConfig.min_fold bounds). Printed and written: the
 medians (and quartiles) per length bin beside step_lift of the bin's median length.
 """
 
@@ -21,7 +21,9 @@ from pathlib import Path
 import numpy as np
 
 from keytween.solve.contacts import LEGS
-from keytween.solve.swing import MIN_FOLD, STEP_DURATION, STEP_LENGTH, runs, step_lift
+from keytween.solve.swing import SwingConfig, runs, step_lift
+
+MIN_FOLD, STEP_DURATION, STEP_LENGTH = SwingConfig.min_fold, SwingConfig.step_duration, SwingConfig.step_length
 
 sys.path.insert(0, str(Path(__file__).parent))
 from animation import real_clip  # noqa: E402

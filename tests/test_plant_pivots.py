@@ -14,18 +14,17 @@ from hypothesis import strategies as st
 from keytween.metrics import animation_report
 from keytween.skeleton import Skeleton
 from keytween.solve import FOOT_JOINTS, SolveConfig, solve
-from keytween.solve.contacts import (
-    KEYED_LANDING_GAP,
-    KEYED_LANDING_RADIUS,
-    MAX_STANCE_TRAVEL,
-    TOE_SLACK,
-    keyed_landings,
-    split_glides,
-    toe_pivots,
-)
+from keytween.solve.contacts import ContactConfig, keyed_landings, split_glides, toe_pivots
 from keytween.solve.plant import _pivot
-from keytween.solve.swing import MINIMUM_JERK_ACCELERATION, SHORTEST_PLANT, SWING_ACCELERATION, runs, widen_swings
+from keytween.solve.swing import MINIMUM_JERK_ACCELERATION, SwingConfig, runs, widen_swings
 from test_solve import rigid_clip
+
+KEYED_LANDING_GAP = ContactConfig.keyed_landing_gap
+KEYED_LANDING_RADIUS = ContactConfig.keyed_landing_radius
+MAX_STANCE_TRAVEL = ContactConfig.max_stance_travel
+TOE_SLACK = ContactConfig.toe_slack
+SHORTEST_PLANT = SwingConfig.shortest_plant
+SWING_ACCELERATION = SwingConfig.swing_acceleration
 
 FPS = 20.0
 FOOT = 0.14  # toe bone length (m)

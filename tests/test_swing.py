@@ -12,18 +12,10 @@ from keytween.refinement import falloff_weights
 from keytween.skeleton import NUM_JOINTS, Skeleton, forward_kinematics
 from keytween.solve import SolveConfig, solve
 from keytween.solve.contacts import detect_contacts
-from keytween.solve.swing import (
-    MAX_LIFT,
-    MIN_LIFT,
-    STEP_HEIGHT,
-    edge_progress,
-    fold_ceiling,
-    minimum_jerk,
-    step_lift,
-    swing_targets,
-)
+from keytween.solve.swing import SwingConfig, edge_progress, fold_ceiling, minimum_jerk, step_lift, swing_targets
 
 FPS = 20.0
+MAX_LIFT, MIN_LIFT, STEP_HEIGHT = SwingConfig.max_lift, SwingConfig.min_lift, SwingConfig.step_height
 
 
 def dragging_foot(frames: int = 30, plant: int = 8, length: float = 0.9, seed: int = 0):
@@ -290,7 +282,9 @@ def _shuffling_run(frames: int = 30, body_speed: float = 3.0, foot_speed: float 
 
 
 def test_a_foot_skating_along_the_floor_with_the_body_is_planted_while_the_body_passes_over_it():
-    from keytween.solve.contacts import SLIDE_REACH
+    from keytween.solve.contacts import ContactConfig
+
+    SLIDE_REACH = ContactConfig.slide_reach
 
     joints = _shuffling_run()
     channels = np.zeros((len(joints), 4))  # the model's contact channels say: no contact
@@ -328,7 +322,9 @@ def test_a_low_toe_that_is_not_skating_with_the_body_is_left_to_the_other_rules(
     key=st.integers(12, 18) | st.none(),
 )
 def test_a_toe_skimming_the_floor_is_lifted_clear_except_at_plants_and_keys(seed, height, speed, key):
-    from keytween.solve.swing import CLEARANCE, clear_floor
+    from keytween.solve.swing import SwingConfig, clear_floor
+
+    CLEARANCE = SwingConfig.clearance
 
     rng = np.random.default_rng(seed)
     frames = 30

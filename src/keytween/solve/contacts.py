@@ -6,6 +6,7 @@ contact holds the foot and how the leg holds it is keytween.solve.plant."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -20,6 +21,50 @@ if TYPE_CHECKING:
 FOOT_JOINTS = (7, 10, 8, 11)
 # Each leg: hip, knee, ankle, toe joints.
 LEGS = ((1, 4, 7, 10), (2, 5, 8, 11))
+
+
+@dataclass(frozen=True)
+class ContactConfig:
+    """Settings of contact detection (part of the plant stage: PlantConfig.detection)."""
+
+    # A toe that stays within this height (m) of the floor for at least slide_duration (s) stands on it,
+    # however fast it moves: real toes that low for that long are in stance (Bandai-Namco walks and runs:
+    # median 0.03 m/s, 90 % under 0.15 m/s), while a network's running foot often skates along the floor at
+    # the body's speed (3 m/s) and never slows to a step.
+    slide_height: float = 0.02
+    slide_duration: float = 0.15
+    # Such a foot is held while the pelvis stays within this distance (m, horizontally) of where it was at
+    # the foot's slowest frame on the floor: a stance of real capture lasts while the pelvis travels 0.6-0.9
+    # m (0.6 s of a walk at 1.4 m/s, 0.2 s of a run at 3.3 m/s); a foot held longer could not be reached.
+    slide_reach: float = 0.35
+    # A walking body's pelvis moves slower than this (m/s); a running one faster. A toe that skates on after
+    # a step is held through it only under a walking body (the plant stage's rules for walks use it too).
+    walking_pace: float = 2.0
+    # A skating foot moves with the body, no faster than this times the pelvis's speed; a swinging foot
+    # overtakes it (on average at twice its speed), and one that dips through the floor mid-swing is no stance.
+    skate_ratio: float = 1.3
+    # A foot that slows to a stop near the floor is a step, whatever the contact channels say: within
+    # step_margin (m) above the contact height, the frames around its slowest one, while it stays within
+    # step_radius (m) of where it was then.
+    step_margin: float = 0.05
+    step_radius: float = 0.05
+    # A foot lands where it slows to contact_speed, or, under a fast body, to this fraction of the pelvis's
+    # speed: a network's running foot (pelvis at 3-5 m/s) often lands at 1.5-2.5 m/s and glides on; a walk's
+    # pelvis (under 2 m/s) leaves the limit at contact_speed.
+    landing_ratio: float = 0.5
+    # A toe held with its heel up lets the ankle turn about it, so the foot's own ankle stays within the
+    # foot's length of the held toe, plus this slack (m; the toe's own glide).
+    toe_slack: float = 0.05
+    # A foot's contact lasts while the body travels no farther than this (m, the pelvis's horizontal path): a
+    # real stance lasts while the pelvis travels 0.6-0.9 m (0.6 s of a walk at 1.4 m/s), and a network whose
+    # feet glide along with the body for 2 m "in contact" had each foot held at one place for all of it.
+    max_stance_travel: float = 0.9
+    # A foot that lands this shortly (s) before a keyframe that puts it on the floor lands at the key: no
+    # real step takes so little time, and a network that lands its foot a few frames before the key, 20-30
+    # cm off it, would otherwise glide it there along the floor (a run sample: 38 cm/s) ...
+    keyed_landing_gap: float = 0.15
+    # ... where it lands this close (m, horizontally) to the key; farther off, the landing is a step of its own.
+    keyed_landing_radius: float = 0.35
 
 
 def _clean_contacts(flags: np.ndarray) -> np.ndarray:
@@ -62,29 +107,14 @@ def detect_contacts(
     if probabilities is not None:
         contacts &= np.asarray(probabilities, np.float64)[: len(joints)] > 0.5
     pelvis_speed = horizontal_speed(joints[:, 0], fps)
-    slowest = np.maximum(config.contact_speed, LANDING_RATIO * pelvis_speed)
-    contacts |= _steps(feet, height, speed, limit + STEP_MARGIN, slowest)
+    rules = config.detection
+    slowest = np.maximum(config.contact_speed, rules.landing_ratio * pelvis_speed)
+    contacts |= _steps(feet, height, speed, limit + rules.step_margin, slowest, rules.step_radius)
     if config.slides:
-        contacts |= _slides(height, speed, joints[:, 0], pelvis_speed, limit, fps, contacts, config.contact_speed)
+        contacts |= _slides(
+            height, speed, joints[:, 0], pelvis_speed, limit, fps, contacts, config.contact_speed, rules
+        )
     return np.stack([_clean_contacts(contacts[:, k]) for k in range(4)], axis=1)
-
-
-# A toe that stays within this height (m) of the floor ...
-SLIDE_HEIGHT = 0.02
-# ... for at least this long (s) stands on it, however fast it moves: real toes that low for that long
-# are in stance (Bandai-Namco walks and runs: median 0.03 m/s, 90 % under 0.15 m/s), while a network's
-# running foot often skates along the floor at the body's speed (3 m/s) and never slows to a step.
-SLIDE_DURATION = 0.15
-# Such a foot is held while the pelvis stays within this distance (m, horizontally) of where it was at
-# the foot's slowest frame on the floor: a stance of real capture lasts while the pelvis travels 0.6-0.9
-# m (0.6 s of a walk at 1.4 m/s, 0.2 s of a run at 3.3 m/s); a foot held longer could not be reached.
-SLIDE_REACH = 0.35
-# A walking body's pelvis moves slower than this (m/s); a running one faster. A toe that skates on after
-# a step is held through it only under a walking body (solve.plant's rules for walks use it too).
-WALKING_PACE = 2.0
-# A skating foot moves with the body, no faster than this times the pelvis's speed; a swinging foot
-# overtakes it (on average at twice its speed), and one that dips through the floor mid-swing is no stance.
-SKATE_RATIO = 1.3
 
 
 def horizontal_speed(path: np.ndarray, fps: float) -> np.ndarray:
@@ -103,34 +133,35 @@ def _slides(
     fps: float,
     found: np.ndarray,
     skate_speed: float,
+    config: ContactConfig = ContactConfig(),
 ) -> np.ndarray:
     """Contacts (frames, 4) where a toe (heights and horizontal speeds (frames, 4), FOOT_JOINTS order)
-    stays within SLIDE_HEIGHT of the floor for SLIDE_DURATION or longer, skating (its median speed there
-    above skate_speed, and no more than SKATE_RATIO times the pelvis's), with no contact of its foot
+    stays within config.slide_height of the floor for config.slide_duration or longer, skating (its median
+    speed there above skate_speed, and no more than config.skate_ratio times the pelvis's), with no contact of its foot
     found there by the other rules (found (frames, 4)): around the slowest frame of each such stretch,
     the frames of it while the pelvis (frames, 3; its horizontal speed pelvis_speed (frames,)) stays
-    within SLIDE_REACH of where it was then; the toe on those frames, and its ankle where that is low too
+    within config.slide_reach of where it was then; the toe on those frames, and its ankle where that is low too
     (below its contact height `limit`). A stretch
     with a contact already holds a step the other rules placed (a network's walking foot often touches down
     twice in one stance: a second plant there would make it hop); where the toe skates on along the floor
-    with the body before or after that step, for SLIDE_DURATION or longer, at a walk (WALKING_PACE), the
+    with the body before or after that step, for slide_duration or longer, at a walk (walking_pace), the
     whole stretch is one contact, which split_glides cuts into steps if the body travels too far over it
     (a network's feet that shuffle together after a step were otherwise both left to swing, the body in
     the air)."""
     slides = np.zeros(height.shape, dtype=bool)
-    shortest = max(2, round(SLIDE_DURATION * fps))
+    shortest = max(2, round(config.slide_duration * fps))
     for ankle, toe in ((0, 1), (2, 3)):
-        for start, end in _segments(height[:, toe] < SLIDE_HEIGHT):
+        for start, end in _segments(height[:, toe] < config.slide_height):
             placed = found[start:end, [ankle, toe]].any(-1)
             rest = ~placed
             if rest.sum() < shortest:
                 continue
             own = np.median(speed[start:end, toe][rest])
             body = np.median(pelvis_speed[start:end][rest])
-            if not (own > skate_speed and own <= SKATE_RATIO * body):
+            if not (own > skate_speed and own <= config.skate_ratio * body):
                 continue
             if placed.any():
-                if body >= WALKING_PACE:  # a run's toe skims the floor into its next stride
+                if body >= config.walking_pace:  # a run's toe skims the floor into its next stride
                     continue
                 slides[start:end, toe] = rest
                 slides[start:end, ankle] = rest & (height[start:end, ankle] < limit[ankle])
@@ -139,9 +170,9 @@ def _slides(
             away = np.linalg.norm((pelvis[start:end] - pelvis[centre])[:, [0, 2]], axis=-1)
             held = np.zeros(end - start, dtype=bool)
             first = last = centre - start
-            while first > 0 and away[first - 1] <= SLIDE_REACH:
+            while first > 0 and away[first - 1] <= config.slide_reach:
                 first -= 1
-            while last + 1 < end - start and away[last + 1] <= SLIDE_REACH:
+            while last + 1 < end - start and away[last + 1] <= config.slide_reach:
                 last += 1
             held[first : last + 1] = True
             slides[start:end, toe] = held
@@ -149,23 +180,12 @@ def _slides(
     return slides
 
 
-# A foot that slows to a stop near the floor is a step, whatever the contact channels say: within this
-# much (m) above the contact height ...
-STEP_MARGIN = 0.05
-# ... the frames around its slowest one, while it stays within this distance (m) of where it was then.
-STEP_RADIUS = 0.05
-# A foot lands where it slows to contact_speed, or, under a fast body, to this fraction of the pelvis's
-# speed: a network's running foot (pelvis at 3-5 m/s) often lands at 1.5-2.5 m/s and glides on; a walk's
-# pelvis (under 2 m/s) leaves the limit at contact_speed.
-LANDING_RATIO = 0.5
-
-
 def _steps(
-    feet: np.ndarray, height: np.ndarray, speed: np.ndarray, limit: np.ndarray, slowest: np.ndarray
+    feet: np.ndarray, height: np.ndarray, speed: np.ndarray, limit: np.ndarray, slowest: np.ndarray, radius: float
 ) -> np.ndarray:
     """Contacts (frames, 4) at the steps of feet (frames, 4, 3) with heights and horizontal speeds
     (frames, 4): at each local minimum of speed no faster than `slowest` (frames,) and below `limit` (4,), the run
-    of frames around it that stays below the limit and within STEP_RADIUS of the foot's place there, and
+    of frames around it that stays below the limit and within `radius` (m) of the foot's place there, and
     the frames either side of it in any case (a foot sliding through its step is held for three frames).
     A running foot, which the network lands at 0.2-2.5 m/s for two or three frames, is planted there."""
     frames = len(feet)
@@ -177,7 +197,7 @@ def _steps(
             after = speed[t + 1, k] if t + 1 < frames else np.inf
             if not (low[t] and speed[t, k] <= slowest[t] and speed[t, k] <= before and speed[t, k] < after):
                 continue
-            near = low & (np.linalg.norm((feet[:, k] - feet[t, k])[:, [0, 2]], axis=-1) < STEP_RADIUS)
+            near = low & (np.linalg.norm((feet[:, k] - feet[t, k])[:, [0, 2]], axis=-1) < radius)
             near[max(0, t - 1) : t + 2] = low[max(0, t - 1) : t + 2]  # a step lasts three frames at least
             start, end = t, t + 1
             while start > 0 and near[start - 1]:
@@ -191,16 +211,18 @@ def _steps(
     return steps
 
 
-# A toe held with its heel up lets the ankle turn about it, so the foot's own ankle stays within the
-# foot's length of the held toe, plus this slack (m; the toe's own glide).
-TOE_SLACK = 0.05
-
-
-def toe_pivots(foot: np.ndarray, ankle: np.ndarray, toe: np.ndarray, length: float, keyed: np.ndarray) -> np.ndarray:
+def toe_pivots(
+    foot: np.ndarray,
+    ankle: np.ndarray,
+    toe: np.ndarray,
+    length: float,
+    keyed: np.ndarray,
+    toe_slack: float = ContactConfig.toe_slack,
+) -> np.ndarray:
     """A foot's contacts (frames, 2: ankle, toe) with each toe contact shortened at its ends while, on its
     first or last frame, the ankle is not in contact and the foot's own ankle (frames, 3) is farther
     (horizontally) from the place the toe is held (the median of the toe's own path (frames, 3) over the
-    contact) than the foot's length plus TOE_SLACK: the network's foot has glided on past its toe, and
+    contact) than the foot's length plus toe_slack: the network's foot has glided on past its toe, and
     holding the toe back would leave the step after it a few frames to catch up in. A contact that holds a
     keyframe of the foot (keyed (frames,)) is kept."""
     foot = foot.copy()
@@ -211,7 +233,7 @@ def toe_pivots(foot: np.ndarray, ankle: np.ndarray, toe: np.ndarray, length: flo
         while first < last:
             place = np.median(toe[first:last], axis=0)
             away = np.linalg.norm((ankle[first:last] - place)[:, [0, 2]], axis=-1)
-            far = (away > length + TOE_SLACK) & ~foot[first:last, 0]
+            far = (away > length + toe_slack) & ~foot[first:last, 0]
             if far[0]:
                 first += 1
             elif far[-1]:
@@ -222,15 +244,11 @@ def toe_pivots(foot: np.ndarray, ankle: np.ndarray, toe: np.ndarray, length: flo
     return foot
 
 
-# A foot's contact lasts while the body travels no farther than this (m, the pelvis's horizontal path): a
-# real stance lasts while the pelvis travels 0.6-0.9 m (0.6 s of a walk at 1.4 m/s), and a network whose
-# feet glide along with the body for 2 m "in contact" had each foot held at one place for all of it.
-MAX_STANCE_TRAVEL = 0.9
-
-
-def split_glides(contacts: np.ndarray, joints: np.ndarray, keyed: np.ndarray) -> np.ndarray:
+def split_glides(
+    contacts: np.ndarray, joints: np.ndarray, keyed: np.ndarray, max_travel: float = ContactConfig.max_stance_travel
+) -> np.ndarray:
     """Contacts (frames, 4) of one clip (joints (frames, 22, 3)) with each foot's contact (its ankle's or
-    its toe's) over which the pelvis travels farther than MAX_STANCE_TRAVEL split into as many stances of
+    its toe's) over which the pelvis travels farther than max_travel (m) split into as many stances of
     equal travel as that needs, by a frame without contact between them, which the swings widen into
     steps; the right foot's splits fall half a stance after the left's, so feet that shuffle together step
     in turn. No split falls on a keyed frame of the foot (keyed (frames, 4))."""
@@ -242,7 +260,7 @@ def split_glides(contacts: np.ndarray, joints: np.ndarray, keyed: np.ndarray) ->
         fixed = keyed[:, 2 * side : 2 * side + 2].any(-1)
         for start, end in _segments(foot.any(-1)):
             covered = travel[end - 1] - travel[start]
-            pieces = int(np.ceil(covered / MAX_STANCE_TRAVEL))
+            pieces = int(np.ceil(covered / max_travel))
             if pieces < 2:
                 continue
             # The right foot's stances are shifted by half a stance: one more, half as long at each end.
@@ -255,27 +273,24 @@ def split_glides(contacts: np.ndarray, joints: np.ndarray, keyed: np.ndarray) ->
     return contacts
 
 
-# A foot that lands this shortly (s) before a keyframe that puts it on the floor lands at the key: no
-# real step takes so little time, and a network that lands its foot a few frames before the key, 20-30
-# cm off it, would otherwise glide it there along the floor (a run sample: 38 cm/s) ...
-KEYED_LANDING_GAP = 0.15
-# ... where it lands this close (m, horizontally) to the key; farther off, the landing is a step of its own.
-KEYED_LANDING_RADIUS = 0.35
-
-
 def keyed_landings(
-    contacts: np.ndarray, feet: np.ndarray, keys: np.ndarray, keyed_low: np.ndarray, fps: float
+    contacts: np.ndarray,
+    feet: np.ndarray,
+    keys: np.ndarray,
+    keyed_low: np.ndarray,
+    fps: float,
+    config: ContactConfig = ContactConfig(),
 ) -> np.ndarray:
     """Contacts (frames, 4) where each contact of a foot (its ankle's or its toe's) that ends less than
-    KEYED_LANDING_GAP before a contact holding a keyframe of that foot on the floor (keyed_low (frames,
+    config.keyed_landing_gap before a contact holding a keyframe of that foot on the floor (keyed_low (frames,
     4); keys (frames, 4, 3) the keyed places), with its place (the median of feet (frames, 4, 3),
-    FOOT_JOINTS order) within KEYED_LANDING_RADIUS of the key, is one stance with it: the keyed joints in
+    FOOT_JOINTS order) within config.keyed_landing_radius of the key, is one stance with it: the keyed joints in
     contact from the landing to the keyed contact's end (held at the key), the foot's other joint not in
     contact before the keyed contact. So is a contact that starts as shortly after a keyed one, that near
     the key: the foot stays on its key through it (held there) instead of leaping to a place of its own
     in a frame; a contact farther off, or later, keeps its place: the foot steps off."""
     contacts = contacts.copy()
-    gap = max(1, round(KEYED_LANDING_GAP * fps))
+    gap = max(1, round(config.keyed_landing_gap * fps))
     for side in range(2):
         joints = slice(2 * side, 2 * side + 2)
         pieces = _segments(contacts[:, joints].any(-1))
@@ -286,7 +301,7 @@ def keyed_landings(
             if len(keyed):
                 t, k = keyed[0]
                 place = np.median(feet[start:end, 2 * side + k], axis=0)
-                if np.linalg.norm((place - keys[after + t, 2 * side + k])[[0, 2]]) > KEYED_LANDING_RADIUS:
+                if np.linalg.norm((place - keys[after + t, 2 * side + k])[[0, 2]]) > config.keyed_landing_radius:
                     continue
                 for joint in range(2 * side, 2 * side + 2):
                     if keyed_low[after:last, joint].any():
@@ -299,7 +314,7 @@ def keyed_landings(
                 continue
             t, k = keyed[-1]
             place = np.median(feet[after:last, 2 * side + k], axis=0)
-            if np.linalg.norm((place - keys[start + t, 2 * side + k])[[0, 2]]) > KEYED_LANDING_RADIUS:
+            if np.linalg.norm((place - keys[start + t, 2 * side + k])[[0, 2]]) > config.keyed_landing_radius:
                 continue
             for joint in range(2 * side, 2 * side + 2):
                 if keyed_low[start:end, joint].any():

@@ -18,7 +18,7 @@ from keytween.skeleton import PARENTS, Skeleton, forward_kinematics, rotation_be
 from keytween.solve.contacts import (
     FOOT_JOINTS,
     LEGS,
-    WALKING_PACE,
+    ContactConfig,
     ankle_over_toe,
     contact_heights,
     detect_contacts,
@@ -29,7 +29,7 @@ from keytween.solve.contacts import (
 )
 from keytween.solve.smoothing import smooth_envelope, whittaker
 from keytween.solve.stages import SolveState
-from keytween.solve.swing import clear_floor, fold_ceiling, swing_targets, widen_swings
+from keytween.solve.swing import SwingConfig, clear_floor, fold_ceiling, swing_targets, widen_swings
 from keytween.solve.swing import runs as _segments
 
 
@@ -78,7 +78,8 @@ class PlantConfig:
     max_foot_turn: float = 45.0
     max_drop: float = 0.15  # m: the most the pelvis is lowered to reach a planted foot ...
     drop_ramp: float = 0.5  # ... and over how long (s) that limit rises from 0 at a keyframe
-    # At up to a walking pace (contacts.WALKING_PACE, averaged over a second) a planted ankle out of its leg's
+    drop_smoothing: float = 16.0  # Whittaker weight that spreads the drop over the frames around
+    # At up to a walking pace (ContactConfig.walking_pace, averaged over a second) a planted ankle out of its leg's
     # reach far from under the body is a heel that should rise (a stride's end, or its start), not a reason to
     # lower the body: the leg reaches as far as it can and the heel lifts towards the hip. Without the drop
     # there generated walks are nearer real capture (Bandai-Namco protocol, full keys: 7.57 -> 6.94 cm). A
@@ -87,6 +88,8 @@ class PlantConfig:
     # its hip: a standing or crouching body whose planted feet are out of reach is lowered onto them.
     under_body: float = 0.25
     aim_height: float = 0.005  # m: a toe target this high over the floor is met at its height by the foot's pitch
+    detection: ContactConfig = ContactConfig()  # when a foot is in contact (keytween.solve.contacts)
+    stepping: SwingConfig = SwingConfig()  # how a foot steps between plants (keytween.solve.swing)
 
 
 def plant(state: SolveState, config: PlantConfig) -> SolveState:
@@ -224,8 +227,8 @@ def plant_feet(
     the skeleton's bones and the keyframe steps; contacts are found by the lower of those and the posed
     feet's (a network's legs a few centimetres longer than the skeleton's, or a body led up to a keyed
     pelvis, would otherwise carry feet that stood on the floor up into the air, both at once), at a walk
-    (WALKING_PACE) and away from keyframes of the foot, where the key says how high it is (the posed height
-    at the key, blending to the lower one over the falloff).
+    (ContactConfig.walking_pace) and away from keyframes of the foot, where the key says how high it is
+    (the posed height at the key, blending to the lower one over the falloff).
     Returns rotations, root and the contacts the legs held."""
     batch, frames = rotations.shape[:2]
     joints = forward_kinematics(rotations, root, offsets).numpy()
@@ -235,7 +238,9 @@ def plant_feet(
         carried = np.clip(found[:, :, feet, 1] - np.asarray(heights, np.float64), 0, None)
         carried *= (1 - _near_keys(pinned[:, feet].numpy(), config.falloff * fps))[None]
         # Only at a walk: a running network's feet skim the floor between its strides (contacts._slides).
-        carried *= np.stack([_pace(joints[b, :, 0], fps) < WALKING_PACE for b in range(batch)])[..., None]
+        carried *= np.stack([_pace(joints[b, :, 0], fps) < config.detection.walking_pace for b in range(batch)])[
+            ..., None
+        ]
         found[:, :, feet, 1] -= carried
     skeleton = Skeleton(offsets.numpy())
     lengths = skeleton.bone_lengths()
@@ -246,27 +251,7 @@ def plant_feet(
             contacts[b] = given[b]
         elif config.contacts:
             probability = None if probabilities is None else probabilities[b]
-            contacts[b] = detect_contacts(found[b], fps, skeleton, probability, config)
-            # A foot keyed on the floor stands there at its keyframe, however the network moved it around.
-            feet = list(FOOT_JOINTS)
-            keyed = pinned[:, feet].numpy()
-            keys = targets[:, feet].numpy()
-            heights = contact_heights(skeleton, config)
-            low = keys[..., 1] - config.floor < heights
-            contacts[b] |= keyed & low
-            # The foot's other joint stands with it where the keyed pose puts it on the floor too (a toe
-            # keyed alone: its heel down), so both are held at the keyed pose, not the heel elsewhere.
-            posed_low = joints[b][:, feet, 1] - config.floor < heights
-            for side in range(2):
-                pair = slice(2 * side, 2 * side + 2)
-                contacts[b, :, pair] |= (keyed & low)[:, pair].any(-1, keepdims=True) & posed_low[:, pair]
-            contacts[b] = keyed_landings(contacts[b], joints[b][:, feet], keys, keyed & low, fps)
-            if config.swing:  # the swings make steps of the gaps; without them a gap would be a jump
-                contacts[b] = split_glides(contacts[b], joints[b], keyed)
-            for side, (_, _, ankle, toe) in enumerate(LEGS):
-                foot = contacts[b, :, 2 * side : 2 * side + 2]
-                foot_keyed = keyed[:, 2 * side : 2 * side + 2].any(-1)
-                foot[:] = toe_pivots(foot, joints[b, :, ankle], joints[b, :, toe], float(lengths[toe]), foot_keyed)
+            contacts[b] = _found_contacts(found[b], joints[b], targets, pinned, probability, fps, skeleton, config)
         goals = [
             _foot_goals(joints[b], contacts[b, :, 2 * side : 2 * side + 2], targets, pinned, leg, skeleton, fps, config)
             for side, leg in enumerate(LEGS)
@@ -287,6 +272,40 @@ def plant_feet(
                 held = np.linalg.norm(posed[:, joint] - goal, axis=-1) < config.held
                 contacts[b, :, 2 * side + k] &= held
     return rotations, root, torch.from_numpy(contacts)
+
+
+def _found_contacts(found, joints, targets, pinned, probability, fps: float, skeleton: Skeleton, config: PlantConfig):
+    """The contacts (frames, 4) of one clip: detect_contacts on its joints with the carried feet lowered
+    (found (frames, 22, 3)), a foot keyed on the floor in contact at its key (and its other joint, where the
+    keyed pose puts that on the floor too), landings just before or after such a key made one stance with
+    it, stances the body travels too far over split into steps (with config.swing), and toe contacts
+    shortened where the foot has glided on past its toe (contacts.toe_pivots). joints (frames, 22, 3): the
+    posed joints."""
+    lengths = skeleton.bone_lengths()
+    contacts = detect_contacts(found, fps, skeleton, probability, config)
+    # A foot keyed on the floor stands there at its keyframe, however the network moved it around.
+    feet = list(FOOT_JOINTS)
+    keyed = pinned[:, feet].numpy()
+    keys = targets[:, feet].numpy()
+    heights = contact_heights(skeleton, config)
+    low = keys[..., 1] - config.floor < heights
+    contacts |= keyed & low
+    # The foot's other joint stands with it where the keyed pose puts it on the floor too (a toe
+    # keyed alone: its heel down), so both are held at the keyed pose, not the heel elsewhere.
+    posed_low = joints[:, feet, 1] - config.floor < heights
+    for side in range(2):
+        pair = slice(2 * side, 2 * side + 2)
+        contacts[:, pair] |= (keyed & low)[:, pair].any(-1, keepdims=True) & posed_low[:, pair]
+    contacts = keyed_landings(contacts, joints[:, feet], keys, keyed & low, fps, config.detection)
+    if config.swing:  # the swings make steps of the gaps; without them a gap would be a jump
+        contacts = split_glides(contacts, joints, keyed, config.detection.max_stance_travel)
+    for side, (_, _, ankle, toe) in enumerate(LEGS):
+        foot = contacts[:, 2 * side : 2 * side + 2]
+        foot_keyed = keyed[:, 2 * side : 2 * side + 2].any(-1)
+        foot[:] = toe_pivots(
+            foot, joints[:, ankle], joints[:, toe], float(lengths[toe]), foot_keyed, config.detection.toe_slack
+        )
+    return contacts
 
 
 def _foot_goals(joints, foot, targets, pinned, leg, skeleton: Skeleton, fps: float, config: PlantConfig):
@@ -333,14 +352,17 @@ def _foot_goals(joints, foot, targets, pinned, leg, skeleton: Skeleton, fps: flo
     # Between two plants the foot steps: smooth timing along its own path, clear of the floor; a step too
     # long for the frames between its plants takes some of theirs.
     if config.swing:
-        release = widen_swings(foot.any(-1), ankle_target, toe_target, ~free, fps)
+        steps = config.stepping
+        release = widen_swings(foot.any(-1), ankle_target, toe_target, ~free, fps, steps)
         if release.any():
             foot[release] = False
             ankle_target, toe_target = held()
         planted = foot.any(-1)
-        ceiling = fold_ceiling(joints[:, leg[0], 1], float(lengths[knee] + lengths[ankle]))
-        ankle_target, toe_target = swing_targets(ankle_target, toe_target, planted, free, fps, config.floor, ceiling)
-        ankle_target, toe_target = clear_floor(ankle_target, toe_target, planted, free, fps, config.floor)
+        ceiling = fold_ceiling(joints[:, leg[0], 1], float(lengths[knee] + lengths[ankle]), steps)
+        ankle_target, toe_target = swing_targets(
+            ankle_target, toe_target, planted, free, fps, config.floor, ceiling, steps
+        )
+        ankle_target, toe_target = clear_floor(ankle_target, toe_target, planted, free, fps, config.floor, steps)
     # A planted toe with a lifting heel: the foot pivots on the toe, turned as the network turned it.
     around_toe = _pivot(toe_target, joints[:, ankle] - joints[:, toe], lengths[toe], floors[ankle])
     toe_held = _plant_weight(foot[:, 1], blend) * (1 - _plant_weight(foot[:, 0], blend))
@@ -425,7 +447,7 @@ def _pelvis_drop(
     lowered only for a foot under it (within config.under_body of the hip, horizontally): see PlantConfig.under_body."""
     need = np.zeros(len(joints))
     max_drop = config.max_drop
-    running = _pace(joints[:, 0], fps) > WALKING_PACE
+    running = _pace(joints[:, 0], fps) > config.detection.walking_pace
     for (hip, knee, ankle, _), target in zip(LEGS, ankle_targets, strict=True):
         reach = (1 - config.soft_reach) * (lengths[knee] + lengths[ankle])
         offset = target - joints[:, hip]
@@ -436,14 +458,14 @@ def _pelvis_drop(
         need = np.maximum(need, np.where(fits & counts, np.clip(-offset[:, 1] - height, 0, None), 0.0))
     if not need.any():
         return need
-    smooth = np.minimum(smooth_envelope(need, keyed, 2, 16.0), max_drop)
+    smooth = np.minimum(smooth_envelope(need, keyed, 2, config.drop_smoothing), max_drop)
     if keyed.any():
         weights = np.where(keyed, 1e9, 1.0)[:, None]
         frames = np.arange(len(need))
         distance = np.abs(frames[:, None] - np.flatnonzero(keyed)[None, :]).min(axis=1)
         x = np.clip(distance / max(1.0, config.drop_ramp * fps), 0.0, 1.0)
         capped = np.minimum(smooth, max_drop * x * x * (3 - 2 * x))
-        smooth = np.clip(whittaker(capped[:, None], weights, 16.0)[:, 0], 0.0, max_drop)
+        smooth = np.clip(whittaker(capped[:, None], weights, config.drop_smoothing)[:, 0], 0.0, max_drop)
     return smooth * ~keyed
 
 

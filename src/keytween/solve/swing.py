@@ -15,33 +15,54 @@ other end (edge_progress), without the lift. Only steps are changed: a swing tha
 its own motion; the frames at a swing's ends are never moved.
 
 clear_floor() then lifts what is left skimming the floor: a foot that is not planted and moves faster
-than a stance foot does, with its toe lower than CLEARANCE, is raised to that height (smoothly, never at
+than a stance foot does, with its toe lower than SwingConfig.clearance, is raised to that height (smoothly, never at
 a plant or a keyframe); a network's running foot that drags along the floor across a keyframe, which
 swing_targets() leaves as it is, steps over it instead.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from keytween.solve.smoothing import smooth_envelope
 
-# A swing is a step when its toe stays below this height above the floor (m) ...
-STEP_HEIGHT = 0.5
-# ... it lasts at most this long (s) ...
-STEP_DURATION = 1.2
-# ... and the foot moves at least this far along its path (m).
-STEP_LENGTH = 0.05
-# The toe's lift at mid-swing (step_lift): this fraction of the step's length, ...
-LIFT_PER_LENGTH = 0.08
-# ... plus RUN_LIFT times the square of the length beyond RUN_LENGTH (m; a running stride kicks the foot
-# up), at most MAX_LIFT (m).
-RUN_LENGTH = 1.5
-# Any step lifts the toe at least this high (m): a short step of a stance split into steps (a network's
-# gliding stance foot) lifted 8 % of its 20 cm stayed within 2 cm of the floor, a slide of the whole stance.
-MIN_LIFT = 0.04
-RUN_LIFT = 0.1
-MAX_LIFT = 0.6
+# A minimum-jerk movement over a length L in T seconds peaks at this many times L / T^2 in acceleration.
+MINIMUM_JERK_ACCELERATION = 10.0 / np.sqrt(3.0)
+
+
+@dataclass(frozen=True)
+class SwingConfig:
+    """Settings of the swings between plants (part of the plant stage: PlantConfig.stepping)."""
+
+    step_height: float = 0.5  # m: a swing is a step when its toe stays below this height above the floor ...
+    step_duration: float = 1.2  # ... it lasts at most this long (s) ...
+    step_length: float = 0.05  # ... and the foot moves at least this far along its path (m)
+    # The toe's lift at mid-swing (step_lift): this fraction of the step's length, plus run_lift times the
+    # square of the length beyond run_length (m; a running stride kicks the foot up), at most max_lift (m).
+    lift_per_length: float = 0.08
+    run_length: float = 1.5
+    run_lift: float = 0.1
+    max_lift: float = 0.6
+    # Any step lifts the toe at least this high (m): a short step of a stance split into steps (a network's
+    # gliding stance foot) lifted 8 % of its 20 cm stayed within 2 cm of the floor, a slide of the whole stance.
+    min_lift: float = 0.04
+    # A lifted ankle stays at least this share of the leg's length (thigh + shank) below the hip: a real
+    # runner's heel kick brings it to 0.34-0.39 of the leg from the hip at the nearest (swing_heights.py),
+    # never under it; the ceiling is vertical, so it holds wherever the foot is.
+    min_fold: float = 0.45
+    # A step's foot accelerates no harder than this (m/s^2) at its peak: a step of L takes at least
+    # sqrt(MINIMUM_JERK_ACCELERATION * L / swing_acceleration) s: 0.27 s for 1 m, 0.42 s for a 2.5 m running
+    # stride (real swings: 0.35-0.5 s). A network that glides its stance foot on and then lands it far ahead
+    # leaves a gap of 3-4 frames for a 1 m step (11 m/s, 150 m/s^2).
+    swing_acceleration: float = 80.0
+    shortest_plant: int = 2  # frames: a plant gives a swing frames no shorter than this (it still holds the foot)
+    # A moving foot that is not planted keeps its toe at least this high (m) above the floor ...
+    clearance: float = 0.06
+    # ... when it moves faster than this (m/s, horizontally; a stance foot of real capture: < 0.15).
+    skim_speed: float = 1.5
+    clearance_smoothing: float = 4.0  # Whittaker weight that spreads a skimming foot's lift over the frames around
 
 
 def runs(flags: np.ndarray) -> list[tuple[int, int]]:
@@ -56,25 +77,22 @@ def minimum_jerk(phase: np.ndarray) -> np.ndarray:
     return phase**3 * (10 - 15 * phase + 6 * phase**2)
 
 
-def step_lift(length: float) -> float:
+def step_lift(length: float, config: SwingConfig = SwingConfig()) -> float:
     """How high (m) above the line between its plants a step of this length (m, the foot's horizontal
     path) lifts the toe at mid-swing. Fitted to real steps (benchmarks/swing_heights.py on 160 Bandai-Namco
     walks and runs, docs/assets/swing-heights.json): median toe peaks 0.06 m for steps under 0.8 m,
     0.09 at 0.8-1.6, 0.17 at 1.6-2.0, 0.28 at 2.0-2.5, 0.46-0.57 at 2.5-4; this gives 0.05, 0.09-0.11,
     0.15, 0.23 and 0.35-0.48 (a little under the longest running strides, whose peak comes behind the
     body where the sine's does not)."""
-    return min(MAX_LIFT, max(MIN_LIFT, LIFT_PER_LENGTH * length + RUN_LIFT * max(0.0, length - RUN_LENGTH) ** 2))
+    c = config
+    return min(
+        c.max_lift, max(c.min_lift, c.lift_per_length * length + c.run_lift * max(0.0, length - c.run_length) ** 2)
+    )
 
 
-# A lifted ankle stays at least this share of the leg's length (thigh + shank) below the hip: a real
-# runner's heel kick brings it to 0.34-0.39 of the leg from the hip at the nearest (swing_heights.py),
-# never under it; the ceiling is vertical, so it holds wherever the foot is.
-MIN_FOLD = 0.45
-
-
-def fold_ceiling(hip_height: np.ndarray, leg_length: float) -> np.ndarray:
+def fold_ceiling(hip_height: np.ndarray, leg_length: float, config: SwingConfig = SwingConfig()) -> np.ndarray:
     """The highest (m, per frame) a swing's lift may take the ankle under a hip at hip_height (frames,)."""
-    return hip_height - MIN_FOLD * leg_length
+    return hip_height - config.min_fold * leg_length
 
 
 def edge_progress(phase: np.ndarray, speed: float, into_plant: bool) -> np.ndarray:
@@ -90,30 +108,26 @@ def edge_progress(phase: np.ndarray, speed: float, into_plant: bool) -> np.ndarr
     return 1.0 - away if into_plant else away
 
 
-# A step's foot accelerates no harder than this (m/s^2) at its peak. A minimum-jerk movement over a length
-# L in T seconds peaks at MINIMUM_JERK_ACCELERATION * L / T^2, so a step of L takes at least
-# sqrt(MINIMUM_JERK_ACCELERATION * L / SWING_ACCELERATION) s: 0.27 s for 1 m, 0.42 s for a 2.5 m running
-# stride (real swings: 0.35-0.5 s). A network that glides its stance foot on and then lands it far ahead
-# leaves a gap of 3-4 frames for a 1 m step (11 m/s, 150 m/s^2).
-SWING_ACCELERATION = 80.0
-MINIMUM_JERK_ACCELERATION = 10.0 / np.sqrt(3.0)
-# A plant gives a swing frames no shorter than this (frames): it still holds the foot for a moment.
-SHORTEST_PLANT = 2
-
-
-def _can_give(planted: np.ndarray, fixed: np.ndarray, frame: int, side: int) -> bool:
+def _can_give(planted: np.ndarray, fixed: np.ndarray, frame: int, side: int, shortest: int) -> bool:
     """Whether the plant whose frame next to a swing is `frame` may give it to the swing: the frame is not
-    fixed and SHORTEST_PLANT planted frames are left beyond it (on `side`: -1 before the swing, 1 after)."""
-    kept = [frame + side * k for k in range(1, SHORTEST_PLANT + 1)]
+    fixed and `shortest` planted frames are left beyond it (on `side`: -1 before the swing, 1 after)."""
+    kept = [frame + side * k for k in range(1, shortest + 1)]
     return not fixed[frame] and all(0 <= t < len(planted) and planted[t] for t in kept)
 
 
-def widen_swings(planted: np.ndarray, ankle: np.ndarray, toe: np.ndarray, fixed: np.ndarray, fps: float) -> np.ndarray:
+def widen_swings(
+    planted: np.ndarray,
+    ankle: np.ndarray,
+    toe: np.ndarray,
+    fixed: np.ndarray,
+    fps: float,
+    config: SwingConfig = SwingConfig(),
+) -> np.ndarray:
     """Frames (frames,) to take from a leg's plants (planted (frames,)) so that each step between two
-    plants has the time its length needs (SWING_ACCELERATION): the longer of the ankle's and the toe's
+    plants has the time its length needs (config.swing_acceleration): the longer of the ankle's and the toe's
     paths (frames, 3; the targets the plants gave) is measured horizontally over the swing, and the frames are
     taken from the end of the plant before it and the start of the plant after it, in turn, while each
-    keeps SHORTEST_PLANT frames and none of them is fixed (a keyframe of the leg)."""
+    keeps config.shortest_plant frames and none of them is fixed (a keyframe of the leg)."""
     given, planted = planted, planted.copy()
     last = len(planted) - 1
     for start, end in runs(~planted):
@@ -122,13 +136,13 @@ def widen_swings(planted: np.ndarray, ankle: np.ndarray, toe: np.ndarray, fixed:
         step = max(
             np.linalg.norm(np.diff(joint[start - 1 : end + 1, [0, 2]], axis=0), axis=-1).sum() for joint in (ankle, toe)
         )
-        need = int(np.ceil(np.sqrt(MINIMUM_JERK_ACCELERATION * step / SWING_ACCELERATION) * fps))
+        need = int(np.ceil(np.sqrt(MINIMUM_JERK_ACCELERATION * step / config.swing_acceleration) * fps))
         edges = {-1: start - 1, 1: end}  # each side's plant frame next to the swing
         side = -1
         while edges[1] - edges[-1] < need:
-            if not _can_give(planted, fixed, edges[side], side):
+            if not _can_give(planted, fixed, edges[side], side, config.shortest_plant):
                 side = -side
-                if not _can_give(planted, fixed, edges[side], side):
+                if not _can_give(planted, fixed, edges[side], side, config.shortest_plant):
                     break
             planted[edges[side]] = False
             edges[side] += side
@@ -144,6 +158,7 @@ def swing_targets(
     fps: float,
     floor: float,
     ceiling: np.ndarray | None = None,
+    config: SwingConfig = SwingConfig(),
 ) -> tuple[np.ndarray, np.ndarray]:
     """Ankle and toe targets (frames, 3) of one leg with every step between two plants re-timed and
     lifted. ankle, toe: the targets the plants gave (held places during plants); planted (frames,): the
@@ -170,9 +185,9 @@ def swing_targets(
             (loose_start and loose_end)
             or span < 2
             or not free[frames[1:-1]].all()
-            or span / fps > STEP_DURATION
-            or length < STEP_LENGTH
-            or toe[frames, 1].max() > floor + STEP_HEIGHT
+            or span / fps > config.step_duration
+            or length < config.step_length
+            or toe[frames, 1].max() > floor + config.step_height
         ):
             continue
         phase = np.linspace(0.0, 1.0, span + 1)
@@ -180,7 +195,7 @@ def swing_targets(
         bases = [joint[before, 1] + (joint[after, 1] - joint[before, 1]) * phase for joint in (ankle, toe)]
         if not (loose_start or loose_end):
             share = minimum_jerk(phase)
-            lift = step_lift(length) * np.sin(np.pi * phase)
+            lift = step_lift(length, config) * np.sin(np.pi * phase)
             if ceiling is not None:
                 lift = np.minimum(lift, np.clip(ceiling[frames] - bases[0], 0.0, None))
         else:  # at rest at one end only; its own speed at the other, no lift (both ends stay as they are)
@@ -198,17 +213,17 @@ def swing_targets(
     return ankle, toe
 
 
-# A moving foot that is not planted keeps its toe at least this high (m) above the floor ...
-CLEARANCE = 0.06
-# ... when it moves faster than this (m/s, horizontally; a stance foot of real capture: < 0.15).
-SKIM_SPEED = 1.5
-
-
 def clear_floor(
-    ankle: np.ndarray, toe: np.ndarray, planted: np.ndarray, free: np.ndarray, fps: float, floor: float
+    ankle: np.ndarray,
+    toe: np.ndarray,
+    planted: np.ndarray,
+    free: np.ndarray,
+    fps: float,
+    floor: float,
+    config: SwingConfig = SwingConfig(),
 ) -> tuple[np.ndarray, np.ndarray]:
     """Ankle and toe targets (frames, 3) of one leg raised where the foot skims the floor: on frames that
-    are free, not planted and where the toe moves faster than SKIM_SPEED, the toe is lifted to CLEARANCE
+    are free, not planted and where the toe moves faster than config.skim_speed, the toe is lifted to config.clearance
     above the floor; the lift (the same at the ankle, so the foot keeps its shape) is widened by a frame
     either side and smoothed (Whittaker), and is 0 at plants and at frames that are not free."""
     frames = len(toe)
@@ -216,12 +231,12 @@ def clear_floor(
         return ankle, toe
     step = np.linalg.norm(np.diff(toe[:, [0, 2]], axis=0), axis=-1) * fps
     speed = np.concatenate([step[:1], np.maximum(step[1:], step[:-1]), step[-1:]])
-    moving = free & ~planted & (speed > SKIM_SPEED)
-    need = np.where(moving, np.clip(floor + CLEARANCE - toe[:, 1], 0.0, None), 0.0)
+    moving = free & ~planted & (speed > config.skim_speed)
+    need = np.where(moving, np.clip(floor + config.clearance - toe[:, 1], 0.0, None), 0.0)
     if not need.any():
         return ankle, toe
     fixed = planted | ~free
-    lift = smooth_envelope(need, fixed, 1, 4.0)
+    lift = smooth_envelope(need, fixed, 1, config.clearance_smoothing)
     lift[fixed] = 0.0
     ankle, toe = ankle.copy(), toe.copy()
     ankle[:, 1] += lift
