@@ -61,7 +61,10 @@ def cases() -> dict[str, tuple[tuple, dict]]:
         "walk-cleanup-cli": ((clean, 20.0, None, keys, None, command_line), {}),
         "batch-generation-contacts": ((batch, 20.0, None, keys, np.stack([probabilities] * 2), generation), {}),
         "far-generation-policy": ((walk, 20.0, None, far, None, SolveConfig.for_generation(plausible_keys=True)), {}),
-        "far-generation": ((walk, 20.0, None, far, None, generation), {}),
+        "far-generation-no-policy": (
+            (walk, 20.0, None, far, None, SolveConfig.for_generation(plausible_keys=False)),
+            {},
+        ),
         "given-contacts-cleanup": ((walk, 20.0, None, None, None, cleanup), {"contacts": probabilities > 0.5}),
     }
     if TINY_RAW.is_file():

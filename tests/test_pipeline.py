@@ -14,7 +14,7 @@ from keytween.motion import Keyframes, Motion
 from keytween.pipeline import MotionGenerator, merge_keyframes
 from keytween.refinement import Constraints, Placement, refine_trajectory
 from keytween.sampling import PRESETS, SamplingConfig
-from keytween.skeleton import NUM_JOINTS
+from keytween.skeleton import JOINT_NAMES, NUM_JOINTS
 
 LENGTH = 48
 
@@ -82,10 +82,21 @@ def test_keyframes_are_met_exactly(generator, source, data, seed, mode):
         seed=seed,
         sampling=SamplingConfig(steps=4, refinement=mode),
     )
-    # Every key is met exactly: generation's solve moves no key (SolveConfig.plausible_keys is off).
+    # Every plausible key is met exactly; a key generation's policy for implausible keys moves (a foot under
+    # the floor, a pelvis above straight legs: keytween.solve.plausible) is missed, with its reason, and the
+    # same keys in every sample. Keys the policy leaves as they are are met exactly.
+    missed = [{(miss.frame, miss.joint) for miss in misses} for misses in result.info.misses]
+    assert all(miss.reason for misses in result.info.misses for miss in misses if miss.joint != "facing")
+    assert all(found == missed[0] for found in missed)
+    names = {name: j for j, name in enumerate(JOINT_NAMES)}
+    met = keyframes.joint_mask.copy()
+    for frame, joint in missed[0]:
+        if joint != "facing":
+            met[list(keyframes.frames).index(frame), names[joint]] = False
     for motion in result.motions:
         assert motion.joints.shape == (LENGTH, NUM_JOINTS, 3)
-        assert max_keyframe_error(motion.joints, keyframes) < 1e-4
+        error = np.linalg.norm(motion.joints[keyframes.frames] - keyframes.positions, axis=-1)
+        assert error[met].max(initial=0.0) < 1e-4
 
 
 @pytest.mark.slow

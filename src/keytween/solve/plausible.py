@@ -286,8 +286,15 @@ def _missed(warning: KeyWarning, move: KeyMove, kept: str) -> KeyWarning:
 
 def _warning_of(move: KeyMove) -> KeyWarning:
     """A warning for a key the policy moved that the check named no warning for."""
-    name, other = JOINT_NAMES[move.joint], JOINT_NAMES[move.other_joint if move.other_joint is not None else move.joint]
+    name = JOINT_NAMES[move.joint]
     unit = "m/s" if move.kind == "speed" else "m"
+    if move.other_joint is None:  # a key moved with a neighbour of its bone (floor, height)
+        message = (
+            f"keyframe at frame {move.frame}: {name} is keyed at y = {move.keyed[1]:.3f} m, which its bones do not "
+            "hold once the other implausible keys are moved"
+        )
+        return KeyWarning(move.kind, name, move.frame, move.asked, move.limit, unit, message)
+    other = JOINT_NAMES[move.other_joint]
     message = (
         f"keyframe at frame {move.frame}: {name} is keyed {move.asked:.2f} m from {other}'s key at frame "
         f"{move.other_frame} where its bones (and human speed between the frames) allow {move.limit:.2f} m, once "
@@ -353,22 +360,50 @@ class _Geometry:
             self.lowest[ankle] = FLOOR + float(rest[ankle, 1] - rest[:, 1].min())
         self.speeds = np.array([HUMAN_LIMITS[GROUP_OF[j]].speed for j in range(NUM_JOINTS)])
         self.bones = np.linalg.norm(np.asarray(skeleton.offsets, np.float64), axis=-1)  # joint to its parent
+        self.nearest = _nearest_reach(self.bones)
 
 
-def _keep_bone(positions, mask, row, joint: int, geometry: _Geometry) -> None:
-    """A key moved to a new height whose bone neighbour (its parent, else a child) is keyed too: put it back
-    at its bone's length from that neighbour, at the new height where the bone reaches it (its direction
-    across kept), else as near to it as the bone allows. Moving it alone would leave a bone no skeleton
-    has, and the solve would miss the neighbour instead."""
-    children = [c for c in range(NUM_JOINTS) if PARENTS[c] == joint and mask[row, c]]
+def _nearest_reach(bones: np.ndarray) -> np.ndarray:
+    """(22, 22) the nearest two joints of a skeleton with these bone lengths (joint to its parent) come: the
+    chain between them folded, its longest bone less the others (0 where they reach back past it)."""
+
+    def path(joint: int) -> list[int]:
+        out = [joint]
+        while PARENTS[out[-1]] >= 0:
+            out.append(PARENTS[out[-1]])
+        return out
+
+    nearest = np.zeros((NUM_JOINTS, NUM_JOINTS))
+    for a in range(NUM_JOINTS):
+        for b in range(NUM_JOINTS):
+            up_a, up_b = path(a), path(b)
+            common = next(j for j in up_a if j in up_b)
+            lengths = [bones[j] for j in up_a[: up_a.index(common)] + up_b[: up_b.index(common)]]
+            if lengths:
+                nearest[a, b] = max(0.0, 2 * max(lengths) - sum(lengths))
+    return nearest
+
+
+def _keep_bone(positions, mask, row, joint: int, geometry: _Geometry) -> bool:
+    """A key moved to a new height whose bone neighbours (its parent, its children) are keyed too: put it back
+    at its bones' lengths from them at the new height (a toe lifted onto the floor turns about its keyed
+    ankle, and the ankle stays where it is keyed), its direction across kept where one neighbour holds it,
+    else as near to them as the bones allow. Moving it alone would leave a bone no skeleton has, and the
+    solve would miss the neighbour instead. Returns whether a neighbour is keyed."""
     parent = PARENTS[joint]
-    if parent >= 0 and mask[row, parent]:
-        anchor, length = positions[row, parent], geometry.bones[joint]
-    elif children:
-        anchor, length = positions[row, children[0]], geometry.bones[children[0]]
-    else:
-        return
+    anchors = [(positions[row, parent], geometry.bones[joint])] if parent >= 0 and mask[row, parent] else []
+    anchors += [
+        (positions[row, c], geometry.bones[c]) for c in range(NUM_JOINTS) if PARENTS[c] == joint and mask[row, c]
+    ]
+    if not anchors:
+        return False
     point = positions[row, joint]
+    if len(anchors) > 1:
+        met = _on_both_bones(point, anchors[0], anchors[1])
+        if met is not None:
+            positions[row, joint] = met
+            return True
+    anchor, length = anchors[0]
     rise = point[1] - anchor[1]
     across = np.array([point[0] - anchor[0], 0.0, point[2] - anchor[2]])
     if abs(rise) <= length:
@@ -378,6 +413,64 @@ def _keep_bone(positions, mask, row, joint: int, geometry: _Geometry) -> None:
     else:
         offset = point - anchor
         positions[row, joint] = anchor + offset / max(np.linalg.norm(offset), 1e-9) * length
+    return True
+
+
+def _in_reach_at_height(positions, mask, row, joint: int, geometry: _Geometry) -> None:
+    """A key lifted to a new height with no keyed bone neighbour, moved across (its height kept) into the
+    reach of every other key at its frame, reach_share inside it, where it left it: a toe lifted onto the
+    floor straight up from under a keyed knee may end nearer it than shin and foot fold (or farther than they
+    reach), and the solve would miss the knee instead. Where no place at that height is in reach of them all,
+    it stays."""
+    others = [o for o in np.flatnonzero(mask[row]) if o != joint]
+    point = positions[row, joint]
+    height = point[1]
+    share = geometry.config.reach_share
+    rings = []  # (centre (2,), nearest, farthest): where the key may lie at this height around each other key
+    for other in others:
+        farthest = geometry.chains[joint, other] * (1 - share)
+        nearest = geometry.nearest[joint, other] + share * geometry.chains[joint, other]
+        rise = height - positions[row, other, 1]
+        if abs(rise) > farthest:
+            return
+        inner = math.sqrt(max(nearest**2 - rise**2, 0.0))
+        rings.append((positions[row, other, [0, 2]], inner, math.sqrt(farthest**2 - rise**2)))
+    current = point[[0, 2]].copy()
+    for _ in range(200):
+        before = current.copy()
+        for centre, inner, outer in rings:
+            offset = current - centre
+            distance = float(np.linalg.norm(offset))
+            direction = offset / distance if distance > 1e-12 else np.array([0.0, 1.0])
+            current = centre + direction * min(max(distance, inner), outer)
+        if np.linalg.norm(current - before) < 1e-12:
+            break
+    if all(inner - 1e-9 <= np.linalg.norm(current - centre) <= outer + 1e-9 for centre, inner, outer in rings):
+        positions[row, joint] = [current[0], height, current[1]]
+
+
+def _on_both_bones(point: np.ndarray, first: tuple, second: tuple) -> np.ndarray | None:
+    """The place at point's height (point (3,)) that lies a bone's length from both anchors ((position (3,),
+    length) each), nearest point horizontally; None where no place at that height does."""
+    height = point[1]
+    centres, radii = [], []
+    for anchor, length in (first, second):
+        rise = height - anchor[1]
+        if abs(rise) > length:
+            return None
+        centres.append(anchor[[0, 2]])
+        radii.append(math.sqrt(length**2 - rise**2))
+    between = centres[1] - centres[0]
+    apart = float(np.linalg.norm(between))
+    if apart < 1e-9 or apart > radii[0] + radii[1] or apart < abs(radii[0] - radii[1]):
+        return None
+    along = (radii[0] ** 2 - radii[1] ** 2 + apart**2) / (2 * apart)
+    side = math.sqrt(max(radii[0] ** 2 - along**2, 0.0))
+    base = centres[0] + along * between / apart
+    normal = np.array([-between[1], between[0]]) / apart
+    options = [base + side * normal, base - side * normal]
+    best = min(options, key=lambda option: float(np.linalg.norm(option - point[[0, 2]])))
+    return np.array([best[0], height, best[1]])
 
 
 def _note(why: dict, frame, joint, kind: str, figures: tuple[float, float], other=None, other_frame=None) -> None:
@@ -391,16 +484,7 @@ def _note(why: dict, frame, joint, kind: str, figures: tuple[float, float], othe
 def _bounds(positions, mask, row, geometry: _Geometry, jump: bool, why: dict, frames) -> None:
     """Height and floor: one key at a time."""
     frame = int(frames[row])
-    keyed = np.flatnonzero(mask[row])
-    if mask[row].all() and (positions[row, :, 1] < FLOOR - FLOOR_SLACK).any():
-        # A full pose under the floor is lifted whole (moving its low joints alone would tear it apart:
-        # no skeleton meets the rest of it then), until every joint stands at its lowest height or above.
-        lift = float(np.max(geometry.lowest - positions[row, :, 1]))
-        heights = positions[row, :, 1].copy()
-        positions[row, :, 1] += lift
-        for joint in keyed:
-            _note(why, frame, joint, "floor", (heights[joint], heights[joint] + lift))
-        return
+    keyed = np.flatnonzero(mask[row])  # in joint order: a parent before its children
     legs_keyed = mask[row, list(LEG_JOINTS)].any()
     for joint in keyed:
         y = positions[row, joint, 1]
@@ -408,8 +492,11 @@ def _bounds(positions, mask, row, geometry: _Geometry, jump: bool, why: dict, fr
             positions[row, joint, 1] = geometry.ceiling[joint]
             _note(why, frame, joint, "height", (y, geometry.ceiling[joint]))
         if y < FLOOR - FLOOR_SLACK:
+            # Lifted to the lowest it stands, turned about its keyed bone neighbours: a full pose whose toe is
+            # under the floor keeps every other key; one whose ankle is too bends at the knee.
             positions[row, joint, 1] = geometry.lowest[joint]
-            _keep_bone(positions, mask, row, joint, geometry)
+            if not _keep_bone(positions, mask, row, joint, geometry):
+                _in_reach_at_height(positions, mask, row, joint, geometry)
             _note(why, frame, joint, "floor", (y, FLOOR))
 
 
