@@ -4,8 +4,8 @@
 
 Each mutation (MUTATIONS) breaks one thing the library promises: a refinement mode returns its input
 unchanged, the keyframe imputation or the final exact-keys step is skipped, a stage of the skeleton solve
-(smooth, fit, root path, route, reach, facing, plant, swing, pelvis drop, feet eased to keys, miss report) is left
-out. One at a time, it is applied as a text edit to a copy of src/ and tests/ in a temporary folder (the
+(keys, smooth, fit, root path, route, reach, facing, plant, swing, pelvis drop, feet eased to keys, miss report) is
+left out. One at a time, it is applied as a text edit to a copy of src/ and tests/ in a temporary folder (the
 edit's text must occur exactly once, so a mutation that no longer matches the code stops the check
 instead of passing silently), the mutated file is compiled, and the tests that cover it run there with
 `pytest -x` (OMP_NUM_THREADS=1; slow tests included). A mutation is caught when a test fails (pytest's exit
@@ -133,6 +133,12 @@ MUTATIONS: list[Mutation] = [
     _m("solve: feet not eased to their keys", "solve/plant.py",
        "    ankle_target, toe_target = _ease_to_keys(ankle_target, toe_target, targets, pinned, leg, free, "
        "config.falloff * fps)\n", "", SOLVE),
+    _m("solve: keys stage moves no key", "solve/plausible.py",
+       "    plan = plausible_keys(state.keyframes, state.skeleton, state.fps, state.jump, config)\n",
+       "    plan = KeyPlan(state.keyframes)\n", SOLVE),
+    _m("solve: a key lifted onto the floor keeps no bone", "solve/plausible.py",
+       "            if not _keep_bone(positions, mask, row, joint, geometry):\n"
+       "                _in_reach_at_height(positions, mask, row, joint, geometry)\n", "", SOLVE),
     _m("solve: missed keyframes not reported", "solve/check.py",
        "    bad = state.pinned & (distance > config.key_tolerance)", "    bad = state.pinned & (distance > 1e9)",
        SOLVE),

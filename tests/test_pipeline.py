@@ -82,9 +82,8 @@ def test_keyframes_are_met_exactly(generator, source, data, seed, mode):
         seed=seed,
         sampling=SamplingConfig(steps=4, refinement=mode),
     )
-    # Every plausible key is met exactly; a key generation's policy for implausible keys moves (a foot under
-    # the floor, a pelvis above straight legs: keytween.solve.plausible) is missed, with its reason, and the
-    # same keys in every sample. Keys the policy leaves as they are are met exactly.
+    # Every key is met exactly, but for a key the policy for implausible keys moves where it is on
+    # (SolveConfig.plausible_keys, keytween.solve.plausible: missed with its reason, the same in every sample).
     missed = [{(miss.frame, miss.joint) for miss in misses} for misses in result.info.misses]
     assert all(miss.reason for misses in result.info.misses for miss in misses if miss.joint != "facing")
     assert all(found == missed[0] for found in missed)

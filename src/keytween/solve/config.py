@@ -20,13 +20,7 @@ GENERATION_ROUTE_GAP = 3.0
 # motion's own path, steps and foot heights; generation joins close root keys by a curve, re-times the
 # network's swings, plants its skating toes and grounds its hovering feet.
 PRESETS: dict[str, dict[str, object]] = {
-    "generation": {
-        "route_gap": GENERATION_ROUTE_GAP,
-        "swing": True,
-        "slides": True,
-        "ground": True,
-        "plausible_keys": True,
-    },
+    "generation": {"route_gap": GENERATION_ROUTE_GAP, "swing": True, "slides": True, "ground": True},
     "cleanup": {},
 }
 
@@ -52,9 +46,10 @@ class SolveConfig:
     pelvis_drop: bool = True  # plant: lower the pelvis to a plant beyond a leg's reach (PlantConfig.pelvis_drop)
     ground: bool = False  # plant: lower a foot hovering through a contact onto the floor (generation)
     # keys: meet implausible keys (keytween.plausibility) where a grounded body at human speed meets them, the
-    # lower-ranked of two conflicting keys missed, every other key exact (keytween.solve.plausible). On in
-    # generation; off in cleanup and edits, whose keys come from a motion: every key is met as closely as the
-    # bones allow and each implausible one is warned about.
+    # lower-ranked of two conflicting keys missed, every other key exact (keytween.solve.plausible). Off by
+    # default, in generation too: tests/test_solve_stages.py's policy property finds key sets (full poses
+    # keyed under the floor beside a pose sent 4 m in a frame) where a key is missed that the policy did not
+    # move; off, every key is met as closely as the bones allow and each implausible one is warned about.
     plausible_keys: bool = False
 
     @classmethod
@@ -66,8 +61,8 @@ class SolveConfig:
 
     @classmethod
     def for_generation(cls, **changes) -> SolveConfig:
-        """The settings generation solves with (the generation preset): the policy for implausible keys, the
-        route, the re-timed swings, the skating toes planted and hovering feet grounded."""
+        """The settings generation solves with (the generation preset): the route, the re-timed swings, the
+        skating toes planted and hovering feet grounded."""
         return cls.preset("generation", **changes)
 
     def plan(self):
