@@ -121,7 +121,7 @@ def test_forward_kinematics_in_chunks_is_the_same_as_in_one_piece(monkeypatch):
 
 
 # ---------------------------------------------------------------------------------------------- contact steps
-def steps_measured_against_every_frame(feet, height, speed, limit, slowest):
+def steps_measured_against_every_frame(feet, height, speed, limit, slowest, radius):
     """The contact steps as they were first written: each candidate's distance to every frame of the clip."""
     frames = len(feet)
     steps = np.zeros((frames, 4), dtype=bool)
@@ -132,7 +132,7 @@ def steps_measured_against_every_frame(feet, height, speed, limit, slowest):
             after = speed[t + 1, k] if t + 1 < frames else np.inf
             if not (low[t] and speed[t, k] <= slowest[t] and speed[t, k] <= before and speed[t, k] < after):
                 continue
-            near = low & (np.linalg.norm((feet[:, k] - feet[t, k])[:, [0, 2]], axis=-1) < contacts.STEP_RADIUS)
+            near = low & (np.linalg.norm((feet[:, k] - feet[t, k])[:, [0, 2]], axis=-1) < radius)
             near[max(0, t - 1) : t + 2] = low[max(0, t - 1) : t + 2]
             start, end = t, t + 1
             while start > 0 and near[start - 1]:
@@ -143,6 +143,9 @@ def steps_measured_against_every_frame(feet, height, speed, limit, slowest):
     for ankle, toe in ((0, 1), (2, 3)):
         steps[:, ankle] = steps[:, toe] = steps[:, ankle] | steps[:, toe]
     return steps
+
+
+RADIUS = contacts.ContactConfig().step_radius
 
 
 @pytest.mark.parametrize("seed", range(40))
@@ -157,8 +160,8 @@ def test_contact_steps_in_a_window_are_those_measured_against_every_frame(seed):
         speed = np.round(speed, 1)  # ties between neighbours
     limit, slowest = rng.uniform(0.05, 0.25, size=4), rng.uniform(0, 2, size=frames)
     np.testing.assert_array_equal(
-        contacts._steps(feet, height, speed, limit, slowest),
-        steps_measured_against_every_frame(feet, height, speed, limit, slowest),
+        contacts._steps(feet, height, speed, limit, slowest, RADIUS),
+        steps_measured_against_every_frame(feet, height, speed, limit, slowest, RADIUS),
     )
 
 

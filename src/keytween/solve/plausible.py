@@ -1,6 +1,8 @@
 # Long: one entry (plausible_keys) and its small rules (height, floor, reach, speed) that share the keys they move.
-"""The policy for implausible keys: which key is missed, where it is moved, and why (one entry point,
-plausible_keys).
+"""The keys stage (plan_keys), the policy for implausible keys: which key is missed, where it is moved, and
+why (one entry point, plausible_keys). Its guarantee: a key set with nothing implausible is left exactly as
+it is, and the same keys are moved for every sample (a function of the keys alone;
+tests/test_solve_stages.py).
 
 keytween.plausibility.check_keyframes finds the keys no human body performs: out of reach of another
 key at its frame or the frames around, above a standing body's reach, under the floor, faster than a
@@ -23,15 +25,15 @@ Which of two conflicting keys is missed (the same in every sample, a function of
 What each kind of key is moved to:
 
 - reach (two keys at one frame farther apart than the bones between them): into the ball of the
-  bones' reach (REACH_SHARE inside it) around the key kept; a rigid pair (a bone's two ends, the
+  bones' reach (KeysConfig.reach_share inside it) around the key kept; a rigid pair (a bone's two ends, the
   hips) onto its exact distance; across two frames, within the bones' reach plus the way human speed
   covers in the time between;
-- height (a joint more than TIPTOE above a standing body's reach with its feet flat, at a frame that
-  keys no leg joint): straight down to TIPTOE above that reach; kept where the prompt asks for a jump
+- height (a joint more than KeysConfig.tiptoe above a standing body's reach with its feet flat, at a frame that
+  keys no leg joint): straight down to tiptoe above that reach; kept where the prompt asks for a jump
   (asks_for_jump) or a leg joint is keyed at that frame (the keys say where the feet are);
 - floor (under the floor): straight up onto it (an ankle to its height over a flat foot);
 - speed (one joint's keys farther apart than human speed covers): the later key, towards the earlier
-  one, to SPEED_MARGIN under the distance human speed covers.
+  one, to KeysConfig.speed_margin under the distance human speed covers.
 
 Acceleration warnings move nothing: keys a human could reach in time are met, the warning says
 the motion is faster-changing than capture.
@@ -41,7 +43,7 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -70,20 +72,27 @@ PRIORITY: tuple[int, ...] = tuple(
     0 if j == 0 else 1 if j in (7, 8, 10, 11) else 2 if j in (20, 21) else 3 for j in range(NUM_JOINTS)
 )
 RANK_NAMES = ("the pelvis", "a foot", "a hand", "another joint")
-REACH_MARGIN = 0.01  # m inside the bones' and human speed's reach a key moved across frames is put
-# Share of the bones' reach (stretched in line) inside which a key moved at its frame is put: the solve meets
-# it exactly there, and keys of a chain moved in turn (a collar, then its shoulder) keep room between them.
-REACH_SHARE = 0.02
-# m over a standing body's reach with its feet flat a key may lie (on the balls of the feet): the solve meets
-# a pelvis keyed this far over straight legs with the toes 1-3 cm up, a wrist this far over an arm straight
-# up on a straight body with one toe under 5 cm (8 cm over straight legs floats both feet 4-6 cm up; the
-# wrist_3m samples of benchmarks/hard_keys.py's network output).
-TIPTOE = 0.03
-SPEED_MARGIN = 0.02  # fraction under the way human speed covers
-MOVED = 1e-9  # m: a key moved by less is unchanged
-PASSES = 4  # rounds of the rules (a key moved for one rule may break another's)
+MOVED = 1e-9  # m: a key moved by less is unchanged (float noise of the rules' arithmetic)
 # Words of a prompt that ask for the body in the air.
 JUMP_WORDS = re.compile(r"\b(jump\w*|hop\w*|leap\w*|vault\w*|flip\w*|somersault\w*|skip\w*)\b", re.I)
+
+
+@dataclass(frozen=True)
+class KeysConfig:
+    """Settings of the keys stage (the policy for implausible keys)."""
+
+    reach_margin: float = 0.01  # m inside the bones' and human speed's reach a key moved across frames is put
+    # Share of the bones' reach (stretched in line) inside which a key moved at its frame is put: the solve
+    # meets it exactly there, and keys of a chain moved in turn (a collar, then its shoulder) keep room
+    # between them.
+    reach_share: float = 0.02
+    # m over a standing body's reach with its feet flat a key may lie (on the balls of the feet): the solve
+    # meets a pelvis keyed this far over straight legs with the toes 1-3 cm up, a wrist this far over an arm
+    # straight up on a straight body with one toe under 5 cm (8 cm over straight legs floats both feet 4-6 cm
+    # up; the wrist_3m samples of benchmarks/hard_keys.py's network output).
+    tiptoe: float = 0.03
+    speed_margin: float = 0.02  # fraction under the way human speed covers
+    passes: int = 4  # rounds of the rules (a key moved for one rule may break another's)
 
 
 @dataclass(frozen=True)
@@ -175,7 +184,19 @@ def asks_for_jump(text: str | None) -> bool:
     return bool(text) and JUMP_WORDS.search(text) is not None
 
 
-def plausible_keys(keyframes: Keyframes | None, skeleton: Skeleton, fps: float, jump: bool = False) -> KeyPlan:
+def plan_keys(state, config: KeysConfig):
+    """The state (keytween.solve.stages.SolveState) with its key plan (plausible_keys) and that plan's dense
+    targets: the keys the later stages meet."""
+    from keytween.solve.stages import dense_targets
+
+    plan = plausible_keys(state.keyframes, state.skeleton, state.fps, state.jump, config)
+    targets, pinned, facing, facing_keyed = dense_targets(plan.keyframes, state.joints.shape[1])
+    return replace(state, plan=plan, targets=targets, pinned=pinned, facing=facing, facing_keyed=facing_keyed)
+
+
+def plausible_keys(
+    keyframes: Keyframes | None, skeleton: Skeleton, fps: float, jump: bool = False, config: KeysConfig = KeysConfig()
+) -> KeyPlan:
     """The key set a grounded body at human speed meets: each implausible key (check_keyframes) moved
     to the nearest place it can meet, by the rules of this module's docstring; the others exactly as
     given. jump: the prompt asks for a jump (keys above a standing body's reach are kept)."""
@@ -187,8 +208,8 @@ def plausible_keys(keyframes: Keyframes | None, skeleton: Skeleton, fps: float, 
     positions = keyframes.positions.copy()
     mask = keyframes.joint_mask
     why: dict[tuple[int, int], tuple[str, int | None, int | None]] = {}
-    geometry = _Geometry(skeleton, fps)
-    for _ in range(PASSES):
+    geometry = _Geometry(skeleton, fps, config)
+    for _ in range(config.passes):
         for row in range(len(keyframes)):
             _bounds(positions, mask, row, geometry, jump, why, keyframes.frames)
             _reach_at_frame(positions, mask, row, geometry, why, keyframes.frames)
@@ -265,8 +286,15 @@ def _missed(warning: KeyWarning, move: KeyMove, kept: str) -> KeyWarning:
 
 def _warning_of(move: KeyMove) -> KeyWarning:
     """A warning for a key the policy moved that the check named no warning for."""
-    name, other = JOINT_NAMES[move.joint], JOINT_NAMES[move.other_joint if move.other_joint is not None else move.joint]
+    name = JOINT_NAMES[move.joint]
     unit = "m/s" if move.kind == "speed" else "m"
+    if move.other_joint is None:  # a key moved with a neighbour of its bone (floor, height)
+        message = (
+            f"keyframe at frame {move.frame}: {name} is keyed at y = {move.keyed[1]:.3f} m, which its bones do not "
+            "hold once the other implausible keys are moved"
+        )
+        return KeyWarning(move.kind, name, move.frame, move.asked, move.limit, unit, message)
+    other = JOINT_NAMES[move.other_joint]
     message = (
         f"keyframe at frame {move.frame}: {name} is keyed {move.asked:.2f} m from {other}'s key at frame "
         f"{move.other_frame} where its bones (and human speed between the frames) allow {move.limit:.2f} m, once "
@@ -318,35 +346,64 @@ def _with_positions(keyframes: Keyframes, positions: np.ndarray) -> Keyframes:
 class _Geometry:
     """The skeleton's figures the rules use."""
 
-    def __init__(self, skeleton: Skeleton, fps: float) -> None:
+    def __init__(self, skeleton: Skeleton, fps: float, config: KeysConfig) -> None:
         self.fps = float(fps)
+        self.config = config
         self.chains = chain_lengths(skeleton)
         self.rigid = {(a, b): width for a, b, width in rigid_pairs(skeleton)}
         self.rigid.update({(b, a): width for (a, b), width in list(self.rigid.items())})
         flat, _ = height_bounds(skeleton)
-        self.ceiling = flat + TIPTOE
+        self.ceiling = flat + config.tiptoe
         rest = skeleton.rest_pose()
         self.lowest = np.full(NUM_JOINTS, FLOOR)
         for ankle in ANKLES:
             self.lowest[ankle] = FLOOR + float(rest[ankle, 1] - rest[:, 1].min())
         self.speeds = np.array([HUMAN_LIMITS[GROUP_OF[j]].speed for j in range(NUM_JOINTS)])
         self.bones = np.linalg.norm(np.asarray(skeleton.offsets, np.float64), axis=-1)  # joint to its parent
+        self.nearest = _nearest_reach(self.bones)
 
 
-def _keep_bone(positions, mask, row, joint: int, geometry: _Geometry) -> None:
-    """A key moved to a new height whose bone neighbour (its parent, else a child) is keyed too: put it back
-    at its bone's length from that neighbour, at the new height where the bone reaches it (its direction
-    across kept), else as near to it as the bone allows. Moving it alone would leave a bone no skeleton
-    has, and the solve would miss the neighbour instead."""
-    children = [c for c in range(NUM_JOINTS) if PARENTS[c] == joint and mask[row, c]]
+def _nearest_reach(bones: np.ndarray) -> np.ndarray:
+    """(22, 22) the nearest two joints of a skeleton with these bone lengths (joint to its parent) come: the
+    chain between them folded, its longest bone less the others (0 where they reach back past it)."""
+
+    def path(joint: int) -> list[int]:
+        out = [joint]
+        while PARENTS[out[-1]] >= 0:
+            out.append(PARENTS[out[-1]])
+        return out
+
+    nearest = np.zeros((NUM_JOINTS, NUM_JOINTS))
+    for a in range(NUM_JOINTS):
+        for b in range(NUM_JOINTS):
+            up_a, up_b = path(a), path(b)
+            common = next(j for j in up_a if j in up_b)
+            lengths = [bones[j] for j in up_a[: up_a.index(common)] + up_b[: up_b.index(common)]]
+            if lengths:
+                nearest[a, b] = max(0.0, 2 * max(lengths) - sum(lengths))
+    return nearest
+
+
+def _keep_bone(positions, mask, row, joint: int, geometry: _Geometry) -> bool:
+    """A key moved to a new height whose bone neighbours (its parent, its children) are keyed too: put it back
+    at its bones' lengths from them at the new height (a toe lifted onto the floor turns about its keyed
+    ankle, and the ankle stays where it is keyed), its direction across kept where one neighbour holds it,
+    else as near to them as the bones allow. Moving it alone would leave a bone no skeleton has, and the
+    solve would miss the neighbour instead. Returns whether a neighbour is keyed."""
     parent = PARENTS[joint]
-    if parent >= 0 and mask[row, parent]:
-        anchor, length = positions[row, parent], geometry.bones[joint]
-    elif children:
-        anchor, length = positions[row, children[0]], geometry.bones[children[0]]
-    else:
-        return
+    anchors = [(positions[row, parent], geometry.bones[joint])] if parent >= 0 and mask[row, parent] else []
+    anchors += [
+        (positions[row, c], geometry.bones[c]) for c in range(NUM_JOINTS) if PARENTS[c] == joint and mask[row, c]
+    ]
+    if not anchors:
+        return False
     point = positions[row, joint]
+    if len(anchors) > 1:
+        met = _on_both_bones(point, anchors[0], anchors[1])
+        if met is not None:
+            positions[row, joint] = met
+            return True
+    anchor, length = anchors[0]
     rise = point[1] - anchor[1]
     across = np.array([point[0] - anchor[0], 0.0, point[2] - anchor[2]])
     if abs(rise) <= length:
@@ -356,6 +413,64 @@ def _keep_bone(positions, mask, row, joint: int, geometry: _Geometry) -> None:
     else:
         offset = point - anchor
         positions[row, joint] = anchor + offset / max(np.linalg.norm(offset), 1e-9) * length
+    return True
+
+
+def _in_reach_at_height(positions, mask, row, joint: int, geometry: _Geometry) -> None:
+    """A key lifted to a new height with no keyed bone neighbour, moved across (its height kept) into the
+    reach of every other key at its frame, reach_share inside it, where it left it: a toe lifted onto the
+    floor straight up from under a keyed knee may end nearer it than shin and foot fold (or farther than they
+    reach), and the solve would miss the knee instead. Where no place at that height is in reach of them all,
+    it stays."""
+    others = [o for o in np.flatnonzero(mask[row]) if o != joint]
+    point = positions[row, joint]
+    height = point[1]
+    share = geometry.config.reach_share
+    rings = []  # (centre (2,), nearest, farthest): where the key may lie at this height around each other key
+    for other in others:
+        farthest = geometry.chains[joint, other] * (1 - share)
+        nearest = geometry.nearest[joint, other] + share * geometry.chains[joint, other]
+        rise = height - positions[row, other, 1]
+        if abs(rise) > farthest:
+            return
+        inner = math.sqrt(max(nearest**2 - rise**2, 0.0))
+        rings.append((positions[row, other, [0, 2]], inner, math.sqrt(farthest**2 - rise**2)))
+    current = point[[0, 2]].copy()
+    for _ in range(200):
+        before = current.copy()
+        for centre, inner, outer in rings:
+            offset = current - centre
+            distance = float(np.linalg.norm(offset))
+            direction = offset / distance if distance > 1e-12 else np.array([0.0, 1.0])
+            current = centre + direction * min(max(distance, inner), outer)
+        if np.linalg.norm(current - before) < 1e-12:
+            break
+    if all(inner - 1e-9 <= np.linalg.norm(current - centre) <= outer + 1e-9 for centre, inner, outer in rings):
+        positions[row, joint] = [current[0], height, current[1]]
+
+
+def _on_both_bones(point: np.ndarray, first: tuple, second: tuple) -> np.ndarray | None:
+    """The place at point's height (point (3,)) that lies a bone's length from both anchors ((position (3,),
+    length) each), nearest point horizontally; None where no place at that height does."""
+    height = point[1]
+    centres, radii = [], []
+    for anchor, length in (first, second):
+        rise = height - anchor[1]
+        if abs(rise) > length:
+            return None
+        centres.append(anchor[[0, 2]])
+        radii.append(math.sqrt(length**2 - rise**2))
+    between = centres[1] - centres[0]
+    apart = float(np.linalg.norm(between))
+    if apart < 1e-9 or apart > radii[0] + radii[1] or apart < abs(radii[0] - radii[1]):
+        return None
+    along = (radii[0] ** 2 - radii[1] ** 2 + apart**2) / (2 * apart)
+    side = math.sqrt(max(radii[0] ** 2 - along**2, 0.0))
+    base = centres[0] + along * between / apart
+    normal = np.array([-between[1], between[0]]) / apart
+    options = [base + side * normal, base - side * normal]
+    best = min(options, key=lambda option: float(np.linalg.norm(option - point[[0, 2]])))
+    return np.array([best[0], height, best[1]])
 
 
 def _note(why: dict, frame, joint, kind: str, figures: tuple[float, float], other=None, other_frame=None) -> None:
@@ -369,16 +484,7 @@ def _note(why: dict, frame, joint, kind: str, figures: tuple[float, float], othe
 def _bounds(positions, mask, row, geometry: _Geometry, jump: bool, why: dict, frames) -> None:
     """Height and floor: one key at a time."""
     frame = int(frames[row])
-    keyed = np.flatnonzero(mask[row])
-    if mask[row].all() and (positions[row, :, 1] < FLOOR - FLOOR_SLACK).any():
-        # A full pose under the floor is lifted whole (moving its low joints alone would tear it apart:
-        # no skeleton meets the rest of it then), until every joint stands at its lowest height or above.
-        lift = float(np.max(geometry.lowest - positions[row, :, 1]))
-        heights = positions[row, :, 1].copy()
-        positions[row, :, 1] += lift
-        for joint in keyed:
-            _note(why, frame, joint, "floor", (heights[joint], heights[joint] + lift))
-        return
+    keyed = np.flatnonzero(mask[row])  # in joint order: a parent before its children
     legs_keyed = mask[row, list(LEG_JOINTS)].any()
     for joint in keyed:
         y = positions[row, joint, 1]
@@ -386,8 +492,11 @@ def _bounds(positions, mask, row, geometry: _Geometry, jump: bool, why: dict, fr
             positions[row, joint, 1] = geometry.ceiling[joint]
             _note(why, frame, joint, "height", (y, geometry.ceiling[joint]))
         if y < FLOOR - FLOOR_SLACK:
+            # Lifted to the lowest it stands, turned about its keyed bone neighbours: a full pose whose toe is
+            # under the floor keeps every other key; one whose ankle is too bends at the knee.
             positions[row, joint, 1] = geometry.lowest[joint]
-            _keep_bone(positions, mask, row, joint, geometry)
+            if not _keep_bone(positions, mask, row, joint, geometry):
+                _in_reach_at_height(positions, mask, row, joint, geometry)
             _note(why, frame, joint, "floor", (y, FLOOR))
 
 
@@ -493,10 +602,10 @@ def _reach_at_frame(positions, mask, row, geometry: _Geometry, why: dict, frames
         centres = positions[row, kept]
         widths = [geometry.rigid.get((joint, other)) for other in kept]
         exact = np.array([w is not None for w in widths])
-        # Inside the reach of the keys it conflicts with by REACH_SHARE (so the solve meets it exactly), of the
+        # Inside the reach of the keys it conflicts with by reach_share (so the solve meets it exactly), of the
         # others within it; where the rigid pairs leave no room for that, within the reach of all.
         point = None
-        for share in (REACH_SHARE, 0.0):
+        for share in (geometry.config.reach_share, 0.0):
             radii = np.array([w if w is not None else geometry.chains[joint, o] * (1 - share * (o in clashes[joint]))
                               for w, o in zip(widths, kept, strict=True)])  # fmt: skip
             point = _into_reach(keyed_at, centres, radii, exact)
@@ -520,7 +629,7 @@ def _speed(positions, mask, frames, geometry: _Geometry, why: dict) -> None:
             distance = np.linalg.norm(step)
             if distance / seconds > geometry.speeds[joint]:
                 positions[row, joint] = positions[previous, joint] + step / distance * (
-                    geometry.speeds[joint] * seconds * (1 - SPEED_MARGIN)
+                    geometry.speeds[joint] * seconds * (1 - geometry.config.speed_margin)
                 )
                 _note(why, frames[row], joint, "speed", (distance / seconds, geometry.speeds[joint]), joint,
                       frames[previous])  # fmt: skip
@@ -546,5 +655,7 @@ def _reach_across(positions, mask, frames, geometry: _Geometry, why: dict) -> No
                 else:
                     moved, kept, moved_row, kept_row = a, b, row - 1, row
                 direction = (positions[moved_row, moved] - positions[kept_row, kept]) / distance
-                positions[moved_row, moved] = positions[kept_row, kept] + direction * (limit - REACH_MARGIN)
+                positions[moved_row, moved] = positions[kept_row, kept] + direction * (
+                    limit - geometry.config.reach_margin
+                )
                 _note(why, frames[moved_row], moved, "reach", (distance, limit), kept, frames[kept_row])
