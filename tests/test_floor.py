@@ -18,7 +18,7 @@ from keytween.interpolation import slerp_interpolation
 from keytween.metrics import bone_length_deviation, max_keyframe_error
 from keytween.motion import Keyframes
 from keytween.pipeline import MotionGenerator
-from keytween.pipeline.floor import FLOOR_SOLVE, FloorCheck, held_out, pose_error_cm
+from keytween.pipeline.floor import FLOOR_GLIDE_CM_S, FLOOR_SOLVE, FloorCheck, held_out, pose_error_cm
 from keytween.sampling import SamplingConfig
 from keytween.skeleton import JOINT_INDEX, NUM_JOINTS, forward_kinematics, standing_height
 from keytween.solve import solve
@@ -61,6 +61,13 @@ def test_the_check_holds_out_every_other_key_between_the_first_and_the_last(fram
     assert sorted(kept.frames.tolist() + held.tolist()) == ordered
     assert kept.frames.min() == ordered[0] and kept.frames.max() == ordered[-1]  # the ends stay keyed
     assert np.array_equal(kept.positions, CLIP[kept.frames])
+
+
+def test_a_fallback_whose_feet_glide_is_never_chosen():
+    closer = FloorCheck((20,), model_cm=9.0, interpolation_cm=2.0, interpolation_glide_cm_s=1.0)
+    gliding = FloorCheck((20,), model_cm=9.0, interpolation_cm=2.0, interpolation_glide_cm_s=FLOOR_GLIDE_CM_S + 0.1)
+    farther = FloorCheck((20,), model_cm=2.0, interpolation_cm=9.0, interpolation_glide_cm_s=0.0)
+    assert [c.chosen for c in (closer, gliding, farther)] == ["interpolation", "model", "model"]
 
 
 def test_the_pose_error_is_zero_on_the_keys_wherever_the_body_stands():
@@ -127,7 +134,8 @@ def test_the_report_and_the_command_line_say_what_each_sample_got(tiny_model, tm
     checks = report["interpolation_floor"]
     assert [check["held_frames"] for check in checks] == [[20], [20]]
     for number, check in enumerate(checks):
-        assert check["chosen"] == FloorCheck((20,), check["model_cm"], check["interpolation_cm"]).chosen
+        again = FloorCheck((20,), check["model_cm"], check["interpolation_cm"], check["interpolation_glide_cm_s"])
+        assert check["chosen"] == again.chosen
         assert (f"interpolation floor: sample {number}:" in said) == (check["chosen"] == "interpolation")
     assert main([*common, "--no-interpolation-floor", "--out", str(tmp_path / "off")]) == 0
     assert json.loads((tmp_path / "off" / "report.json").read_text())["interpolation_floor"] == []

@@ -25,6 +25,7 @@ from keytween.errors import InputError
 from keytween.features import CONTACT, FEATURE_DIM, features_to_joints
 from keytween.interpolation import slerp_interpolation
 from keytween.limits import MAX_SAMPLES
+from keytween.metrics import foot_glide
 from keytween.model import ConditionEncoding, Conditions, pad_length
 from keytween.motion import Keyframes, Motion
 from keytween.pipeline.batch import leave_network, shared_call
@@ -405,10 +406,11 @@ class MotionGenerator(EditingMixin):
         # Interpolation from the kept keys as the fallback would make it (feet planted): its own cost counts.
         fallback = solve(slerp_interpolation(kept, length)[None], self.fps, skeleton, kept, None, FLOOR_SOLVE)
         interpolation_cm = float(pose_error_cm(fallback.joints, keyframes, held)[0])
-        checks = tuple(FloorCheck(tuple(int(f) for f in held), float(cm), interpolation_cm) for cm in model_cm)
+        result = solve(slerp_interpolation(keyframes, length)[None], self.fps, skeleton, keyframes, None, FLOOR_SOLVE)
+        glide = 100 * float(foot_glide(result.joints[0], self.fps))
+        checks = tuple(FloorCheck(tuple(int(f) for f in held), float(cm), interpolation_cm, glide) for cm in model_cm)
         if all(check.chosen == "model" for check in checks):
             return motions, misses, checks
-        result = solve(slerp_interpolation(keyframes, length)[None], self.fps, skeleton, keyframes, None, FLOOR_SOLVE)
         motions, missed = list(motions), list(misses) if misses else [()] * len(motions)
         for i, check in enumerate(checks):
             if check.chosen == "interpolation":

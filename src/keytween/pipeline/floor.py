@@ -11,7 +11,8 @@ rest with the same text and seeds, and measures both the model's take and the In
 pelvis (once every key is back, both roots are joined through the root keys much alike, so the pose is
 what tells them apart). A sample whose take
 missed the held-out poses by more than interpolation did is replaced by the interpolation of all its keys,
-made skeletal, its feet planted, by the skeleton solve (`FLOOR_SOLVE`). Every decision is reported
+made skeletal, its feet planted, by the skeleton solve (`FLOOR_SOLVE`), unless that fallback's feet still
+glide along the floor (`FLOOR_GLIDE_CM_S`: an interpolated walk). Every decision is reported
 (GenerationInfo.floor; report.json's "interpolation_floor").
 
 It applies where interpolation is defined and the check has a key to hold out: every keyed frame a full
@@ -30,21 +31,28 @@ from keytween.solve import SolveConfig
 # How the interpolation of the keys is made skeletal: planted feet, keys met, nothing smoothed away (it is
 # smooth already) and no pelvis lowered (its legs are the keys' own).
 FLOOR_SOLVE = SolveConfig(smoothing=0.0, pelvis_drop=False)
+# cm/s: the most foot glide (keytween.metrics.foot_glide) the fallback may have. Interpolating a walk's keys
+# 2 s apart slides its feet along the floor, planting cannot make steps of it, and such a fallback is no
+# animation, however close its poses; real capture glides 0.4-7 cm/s (docs/model-card.md).
+FLOOR_GLIDE_CM_S = 5.0
 
 
 @dataclass(frozen=True)
 class FloorCheck:
-    """One sample's check: the held-out key frames and the mean distance (cm, pose about the pelvis, over
-    their joints) of the model's take and of interpolation from the other keys."""
+    """One sample's check: the held-out key frames, the mean distance (cm, pose about the pelvis, over their
+    joints) of the model's take and of interpolation from the other keys, and the fallback's foot glide."""
 
     held_frames: tuple[int, ...]
     model_cm: float
     interpolation_cm: float
+    interpolation_glide_cm_s: float = 0.0  # the foot glide of the fallback (all keys, feet planted)
 
     @property
     def chosen(self) -> str:
-        """ "interpolation" when it met the held-out keys more closely than the model, else "model"."""
-        return "interpolation" if self.interpolation_cm < self.model_cm else "model"
+        """ "interpolation" when it met the held-out keys more closely than the model and its feet glide no
+        more than real capture's (FLOOR_GLIDE_CM_S), else "model"."""
+        closer = self.interpolation_cm < self.model_cm
+        return "interpolation" if closer and self.interpolation_glide_cm_s <= FLOOR_GLIDE_CM_S else "model"
 
     def to_dict(self) -> dict:
         return {**asdict(self), "held_frames": list(self.held_frames), "chosen": self.chosen}
