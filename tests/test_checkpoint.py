@@ -127,3 +127,22 @@ def test_the_cli_says_it_in_one_line_with_exit_2(old, tmp_path, capsys):
     assert code == 2 and err.count("\n") == 1 and "Traceback" not in err
     assert "format 1" in err and "input_skip=True" in err
     assert not out.exists() or not any(out.iterdir())
+
+
+def test_save_pretrained_and_from_pretrained_round_trip(tiny_model, tmp_path):
+    """A generator saved with save_pretrained loads back with from_pretrained and samples the same motion."""
+    from keytween.errors import InputError
+    from keytween.pipeline import MotionGenerator
+    from keytween.sampling import SamplingConfig
+
+    first = MotionGenerator.from_pretrained(tiny_model)
+    saved = first.save_pretrained(tmp_path / "mine")
+    assert sorted(p.name for p in saved.iterdir()) == ["config.json", "model.safetensors"]
+    again = MotionGenerator.from_pretrained(saved)
+    sampling = SamplingConfig(steps=3)
+    one = first.generate("a person walks", None, 40, seed=4, sampling=sampling).motions[0].joints
+    other = again.generate("a person walks", None, 40, seed=4, sampling=sampling).motions[0].joints
+    assert (one == other).all()
+    with pytest.raises(InputError, match="already exists"):
+        first.save_pretrained(saved)
+    assert MotionGenerator.from_pretrained("procedural").loaded.path.name == "model-procedural"

@@ -107,6 +107,22 @@ class MotionGenerator(EditingMixin):
         self.text = CachedTextEncoder(load_text_encoder(model.text_encoder))
         self.fps = model.fps
 
+    @classmethod
+    def from_pretrained(
+        cls, name_or_path: str | Path = "default", device: str | torch.device = "cpu", precision: str = "float32"
+    ) -> MotionGenerator:
+        """As in diffusers: a generator of a shipped model by name ("default", "procedural", "vocabulary"),
+        or of a model folder, checkpoint or training run (its latest checkpoint)."""
+        return cls(name_or_path, device, precision)
+
+    def save_pretrained(self, folder: str | Path, force: bool = False) -> Path:
+        """Write this generator's model (config.json, model.safetensors: EMA weights and normalizer) into a
+        model folder that from_pretrained and `--model` read (keytween.checkpoint.export_model; force
+        replaces an earlier model there, keeping its other files)."""
+        from keytween.checkpoint import export_model
+
+        return export_model(self.loaded.path, folder, force)
+
     @property
     def max_frames(self) -> int:
         """The longest motion this model makes."""
