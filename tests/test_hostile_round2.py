@@ -71,6 +71,10 @@ def _chosen() -> list[hostile.Case]:
     return chosen
 
 
+# Slow as a whole: its cases run as command lines in child processes (make test-fast leaves them out).
+pytestmark = pytest.mark.slow
+
+
 @pytest.fixture(scope="module")
 def scratch(tmp_path_factory) -> Path:
     return tmp_path_factory.mktemp("hostile")

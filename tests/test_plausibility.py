@@ -266,6 +266,7 @@ def test_a_key_kilometres_away_is_refused_in_one_line():
         check_keyframes(keys((0, {"pelvis": [0, 0.9, 0]}), (1, {"pelvis": [1e200, 0.9, 0]})), SKELETON, FPS)
 
 
+@pytest.mark.slow  # 60 solves of drawn key sets: about 18 s
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(key_sets())
 def test_the_policy_misses_the_lower_ranked_key_of_each_conflict_and_keeps_the_rest(case):

@@ -387,6 +387,7 @@ def test_limit_jerk_gives_the_dense_solves_result(frames, seed, bound):
     assert np.allclose(limit_jerk(values, weights, bound), expected, rtol=1e-9, atol=1e-9)
 
 
+@pytest.mark.slow  # 100,000 frames: about 3 s
 def test_limit_jerk_of_100k_frames_asks_for_memory_linear_in_frames():
     # The documented 100,000-frame limit: the dense D3 alone would be 80 GB; the matrix-free solve's peak
     # (tracemalloc counts what numpy allocates) must be a small multiple of the input's size.

@@ -902,12 +902,11 @@ def test_pruning_while_other_jobs_write_their_results_never_fails(tmp_path):
 
     store = ResultStore(tmp_path)
     motion = Motion(walking_clip(frames=20), 20.0)
-    stop = threading.Event()
     errors: list[BaseException] = []
 
     def write_results() -> None:
         try:
-            while not stop.is_set():
+            for _ in range(25):
                 store.save("generate", [motion], Keyframes.empty(), "", {})
         except BaseException as error:  # noqa: BLE001 - reported below
             errors.append(error)
@@ -916,13 +915,11 @@ def test_pruning_while_other_jobs_write_their_results_never_fails(tmp_path):
     for writer in writers:
         writer.start()
     try:
-        deadline = time.monotonic() + 3
-        while time.monotonic() < deadline:
+        while any(writer.is_alive() for writer in writers):
             store.prune(max_bytes=0, max_age_days=0)  # deletes every finished result: the most churn
     finally:
-        stop.set()
         for writer in writers:
-            writer.join(10)
+            writer.join(60)
     assert not errors, errors
 
 
