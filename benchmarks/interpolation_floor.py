@@ -35,16 +35,16 @@ def main() -> None:
     from keytween.bvh import BvhOptions
     from keytween.data.sources import load_source
     from keytween.evaluation.methods import linear_interpolation
-    from keytween.evaluation.real import RealConfig, all_windows, draw, measure, paired_difference, real_keyframes
+    from keytween.evaluation.real import RealConfig, measure, paired_difference, real_clips, real_keyframes
     from keytween.interpolation import slerp_interpolation
     from keytween.metrics import max_keyframe_error
     from keytween.pipeline import MotionGenerator
 
     items = load_source(args.data, args.split, BvhOptions(), whole_clips=True)
     config = RealConfig(samples=args.samples)
-    clips = draw(all_windows(items, config), args.samples, config.seed)
+    clips = real_clips(items, config)
     fps = float(items[0].fps)
-    interval = int(round(config.key_interval_s * fps))
+    interval = config.key_interval(fps)
     generator = MotionGenerator(args.model)
     rows: dict[str, list[float]] = {"linear": [], "interp": [], "floor": [], "off": []}
     seconds: dict[str, list[float]] = {"floor": [], "off": []}

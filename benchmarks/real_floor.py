@@ -78,15 +78,15 @@ def main() -> None:
     from keytween.bvh import BvhOptions
     from keytween.data.sources import load_source
     from keytween.evaluation.methods import linear_interpolation
-    from keytween.evaluation.real import RealConfig, all_windows, draw, measure, real_keyframes
+    from keytween.evaluation.real import RealConfig, measure, real_clips, real_keyframes
     from keytween.pipeline import MotionGenerator
     from keytween.solve import SolveConfig
 
     items = load_source(args.data, args.split, BvhOptions(), whole_clips=True)
     config = RealConfig(samples=args.samples)
-    clips = draw(all_windows(items, config), args.samples, config.seed)
+    clips = real_clips(items, config)
     fps = float(items[0].fps)
-    interval = int(round(config.key_interval_s * fps))
+    interval = config.key_interval(fps)
     presets = {
         "generation": SolveConfig.for_generation(),
         "generation, no route": SolveConfig.for_generation(route_gap=0.0),

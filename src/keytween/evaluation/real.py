@@ -131,6 +131,10 @@ class RealConfig:
         if stride is not None and not (math.isfinite(stride) and stride > 0):
             raise InputError(f"--window-stride must be a positive number of seconds, got {stride}")
 
+    def key_interval(self, fps: float) -> int:
+        """Frames from one key to the next at `fps` (key_interval_s)."""
+        return int(round(self.key_interval_s * fps))
+
     def stride_frames(self, fps: float) -> int:
         """Frames from one window's start to the next (at least 1)."""
         if self.window_stride_s is None:
@@ -359,7 +363,7 @@ def evaluate_real(
     available = all_windows(items, config)
     clips = draw(available, config.samples, config.seed)
     fps = float(items[0].fps)
-    interval = int(round(config.key_interval_s * fps))
+    interval = config.key_interval(fps)
     rows = {setting: ["real", *(b for b in BASELINES if setting in BASELINE_SETTINGS[b]), *generators]
             for setting in SETTINGS}  # fmt: skip
     per_clip: dict[str, dict[str, dict[str, list[float]]]] = {
