@@ -82,7 +82,10 @@ def test_a_render_whose_worker_dies_is_503_and_the_next_one_renders(tmp_path):
     import signal
 
     app = create_app(no_model, tmp_path, StudioLimits(render_workers=1), library=list)
-    motions = [Motion(walking_clip(frames=100, seed=i), 20.0, "a person walks") for i in range(2)]
+    # Sample 0 long enough (2.5 min of video) that its render is still running when its worker is killed;
+    # a 100-frame video renders in well under the time the test waits before the kill.
+    clips = [walking_clip(frames=frames, seed=i) for i, frames in enumerate((3000, 100))]
+    motions = [Motion(clip, 20.0, "a person walks") for clip in clips]
     result_id = app.state.store.save("generate", motions, Keyframes.empty(), "a person walks", {})
     with serving(app) as url:
         files = f"{url}/api/results/{result_id}/files"
