@@ -3,7 +3,8 @@
     .venv/bin/python benchmarks/mutation_check.py [--only NAME ...] [--list] [--out mutations.json]
 
 Each mutation (MUTATIONS) breaks one thing the library promises: a refinement mode returns its input
-unchanged, the keyframe imputation or the final exact-keys step is skipped, a stage of the skeleton solve
+unchanged, a sampler step hook (keytween.step_hooks) does nothing or is left out, the keyframe imputation
+or the final exact-keys step is skipped, a stage of the skeleton solve
 (keys, smooth, fit, root path, route, reach, facing, plant, swing, pelvis drop, feet eased to keys, miss report) is
 left out. One at a time, it is applied as a text edit to a copy of src/ and tests/ in a temporary folder (the
 edit's text must occur exactly once, so a mutation that no longer matches the code stops the check
@@ -30,7 +31,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 # The tests each group of mutations runs, most likely to fail first (pytest -x stops at the first failure).
-PIPELINE = ["tests/test_pipeline.py"]
+PIPELINE = ["tests/test_pipeline.py", "tests/test_step_hooks.py"]
 SOLVE = [
     "tests/test_solve_stages.py",
     "tests/test_solve.py",
@@ -81,12 +82,26 @@ MUTATIONS: list[Mutation] = [
     _m("falloff weights ignore the neighbouring keys", "corrections.py",
        "    others = keyed[:, None] & keyed[None, :] & (distance > 0)",
        "    others = keyed[:, None] & keyed[None, :] & (distance < 0)", PIPELINE),
-    # ---- the sampling loop (keytween.pipeline)
-    _m("sampling skips the exact-keys final step", "pipeline/__init__.py",
-       "            result = constraints.impute(result)  # idempotent", "            pass  # idempotent", PIPELINE),
-    _m("sampling skips imputation at each step", "pipeline/__init__.py",
-       "        if exact:\n                predicted = constraints.impute(predicted)",
-       "        if False:\n                predicted = constraints.impute(predicted)", PIPELINE),
+    # ---- the sampling loop's step hooks (keytween.step_hooks): a hook that does nothing, or is left out
+    _m("sampling skips the exact-keys final step", "step_hooks.py",
+       "    def on_end(self, result: torch.Tensor) -> torch.Tensor:\n        return self.constraints.impute(result)",
+       "    def on_end(self, result: torch.Tensor) -> torch.Tensor:\n        return result", PIPELINE),
+    _m("sampling skips imputation at each step", "step_hooks.py",
+       "    def on_step(self, estimate: torch.Tensor, step: Step) -> torch.Tensor:\n"
+       "        return self.constraints.impute(estimate)",
+       "    def on_step(self, estimate: torch.Tensor, step: Step) -> torch.Tensor:\n        return estimate", PIPELINE),
+    _m("sampling leaves out trajectory refinement", "step_hooks.py",
+       "        hooks.append(TrajectoryHook(constraints, mode.trajectory))", "        pass", PIPELINE),
+    _m("trajectory refinement runs in no step", "step_hooks.py",
+       "        if not step.late:\n            return estimate", "        if True:\n            return estimate",
+       PIPELINE),
+    _m("sampling leaves out gradient guidance", "step_hooks.py",
+       "        hooks.append(GradientGuidanceHook(constraints))", "        pass", PIPELINE),
+    _m("sampling leaves out the falloff's spread", "step_hooks.py",
+       "            hooks.append(SpreadHook(constraints, falloff_frames))", "            pass", PIPELINE),
+    _m("the sampling loop skips its hooks", "pipeline/__init__.py",
+       "            for hook in hooks:\n                predicted = hook.on_step(predicted, step)",
+       "            for hook in ():\n                predicted = hook.on_step(predicted, step)", PIPELINE),
     _m("the skeleton ignores full-pose keyframes", "solve/__init__.py",
        "    if keyframes is not None and len(keyframes):\n        full", "    if False:\n        full",
        SOLVE + PIPELINE),

@@ -103,3 +103,30 @@ def test_an_edit_s_corrections_and_source_estimate_pass_through_the_hooks_as_def
     features, _ = generator._sample(["a person walks"], constraints, LENGTH, start, sampling, estimate,
                                     corrections=corrections)  # fmt: skip
     assert torch.equal(features, expected)
+
+
+@pytest.mark.parametrize(
+    ("mode", "falloff", "expected"),
+    [
+        ("none", 0.5, []),
+        ("imputation", 0.5, ["SpreadHook", "ImputationHook"]),
+        ("imputation", 0.0, ["ImputationHook"]),
+        ("velocity-ratio", 0.5, ["TrajectoryHook", "SpreadHook", "ImputationHook"]),
+        ("uniform", 0.0, ["TrajectoryHook", "ImputationHook"]),
+        ("trajectory-uniform", 0.5, ["TrajectoryHook"]),
+        ("gradient", 0.5, ["GradientGuidanceHook"]),
+    ],
+)
+def test_a_mode_composes_the_hooks_it_names_in_order(mode, falloff, expected):
+    from keytween.sampling import RefinementMode
+    from keytween.step_hooks import refinement_hooks
+
+    keyframes = keys()
+    constraints = Constraints(keyframes, LENGTH, Placement.for_keyframes(keyframes))
+    hooks = refinement_hooks(RefinementMode.parse(mode), constraints, falloff * 20)
+    assert [type(hook).__name__ for hook in hooks] == expected
+    assert refinement_hooks(RefinementMode.parse(mode), Constraints(Keyframes.empty(), LENGTH, Placement()), 10) == []
+    # A trajectory mode without root keys has nothing to refine: its hook is left out.
+    wrist = Keyframes(np.array([5]), keyframes.positions[[2]], np.eye(22, dtype=bool)[[20]])
+    without_root = refinement_hooks(RefinementMode.parse(mode), Constraints(wrist, LENGTH, Placement()), 0.0)
+    assert "TrajectoryHook" not in [type(hook).__name__ for hook in without_root]

@@ -10,9 +10,10 @@
 - Gradient guidance (OmniControl-style baseline): gradient steps on root velocities, yaw steps and
   ric entries against the world keyframe error; soft, with no imputation.
 
-Which of them a sampling run uses is its keytween.sampling.RefinementMode; the loop that calls them is
-MotionGenerator._sample (keytween.pipeline). Constraints is the sampler's view of the user's world-space
-keyframes (keytween.motion.Keyframes), its mask m built by keytween.conditioning.feature_mask as training's is;
+Which of them a sampling run uses is its keytween.sampling.RefinementMode; keytween.step_hooks wraps each
+as a step hook, which the sampling loop (MotionGenerator._sample, keytween.pipeline) calls at every step.
+Constraints is the sampler's view of the user's world-space keyframes (keytween.motion.Keyframes), its
+mask m built by keytween.conditioning.feature_mask as training's is;
 the path correction and the falloff are keytween.corrections', which the skeleton solve uses too.
 """
 

@@ -1,10 +1,11 @@
 """MotionGenerator: text + world keyframes → motions that meet every keyframe exactly; and editing.
 
-The denoising loop is written out here (as diffusers' pipelines do) because refinement lives in it:
-at each DDIM step the network predicts x̂0 (both classifier-free branches in one batch), trajectory
-refinement corrects the root path in the last steps, imputation pins every constrained entry, and the
-scheduler steps from the imputed x̄0. The last step returns x̄0 itself, so the decoded world joints
-equal the keyframes at every constrained (frame, joint).
+The denoising loop is written out here (as diffusers' pipelines do): at each DDIM step the network
+predicts x̂0 (both classifier-free branches in one batch), the refinement mode's step hooks
+(keytween.step_hooks) refine it (trajectory refinement of the root path in the last steps, imputation of
+every constrained entry...), and the scheduler steps from the result. Imputation's hook pins the
+constrained entries of the final x0 too, so the decoded world joints equal the keyframes at every
+constrained (frame, joint).
 """
 
 from __future__ import annotations
@@ -33,11 +34,12 @@ from keytween.pipeline.editing import EditingMixin, merge_keyframes, source_valu
 from keytween.pipeline.floor import FLOOR_SOLVE, FloorCheck, held_out, pose_error_cm
 from keytween.pipeline.results import GenerationInfo, GenerationResult, Progress, TrajectoryRefinement
 from keytween.prepack import prepack_convolutions
-from keytween.refinement import Constraints, Placement, gradient_guidance, refine_trajectory, spread_corrections
+from keytween.refinement import Constraints, Placement
 from keytween.sampling import RefinementMode, SamplingConfig
 from keytween.skeleton import Skeleton
 from keytween.solve import KeyframeMiss, SolveConfig, choose_skeleton, solve
 from keytween.solve.plausible import asks_for_jump
+from keytween.step_hooks import Step, refinement_hooks, trajectory_refined
 from keytween.text import CachedTextEncoder, load_text_encoder
 
 __all__ = [
@@ -220,18 +222,16 @@ class MotionGenerator(EditingMixin):
     ) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None]:
         """The denoising loop from `start` (normalized, (batch, frames, 263)); returns unnormalized x0 and the
         last trajectory refinement (root path before, after, weights; None when none ran). sampling's
-        guidance_scale is the one applied (resolved by the caller). `corrections` (one per step, normalized,
-        from invert()) are added to the network's x̂0 at each step, before refinement and imputation. A
-        falloff > 0 spreads each keyframe's correction to the frames around it (refinement.spread_corrections)
-        before imputation, in the modes that impute (RefinementMode.imputation): the others ("none",
-        "gradient", trajectory only) show what they do without it."""
-        mode, guidance_scale = sampling.refinement, sampling.guidance()
-        refine_steps, falloff_frames = sampling.refine_steps(), sampling.falloff * self.fps
+        guidance_scale is the one applied (resolved by the caller). At each step the network's x̂0 passes
+        through the refinement mode's step hooks (keytween.step_hooks: trajectory refinement in the last
+        steps, gradient guidance, the falloff's spread and imputation in the modes that impute) before the
+        scheduler steps from it. `corrections` (one per step, normalized, from invert()) are added to the
+        network's x̂0 at each step, before the hooks."""
+        guidance_scale, refine_steps = sampling.guidance(), sampling.refine_steps()
+        hooks = refinement_hooks(sampling.refinement, constraints, sampling.falloff * self.fps)
         scheduler = self.schedule.sampler(sampling.steps, sampling.timestep_spacing)
         timesteps = scheduler.timesteps
         sample = start
-        exact = mode.imputation and not constraints.empty
-        before = after = weights = None
         estimate = (
             self.normalizer.denormalize(torch.zeros_like(start)) if initial_estimate is None else initial_estimate
         )
@@ -242,26 +242,17 @@ class MotionGenerator(EditingMixin):
             if corrections is not None:
                 predicted = predicted + corrections[index]
             predicted = self.normalizer.denormalize(predicted)
-            late = index >= len(timesteps) - refine_steps
-            if mode.trajectory is not None and late and constraints.root_frames:
-                before = predicted[..., [1, 3, 2]].clone()
-                predicted, weights = refine_trajectory(predicted, constraints, mode.trajectory)
-                after = predicted[..., [1, 3, 2]].clone()
-            if mode.gradient and not constraints.empty:
-                with torch.inference_mode(False), torch.enable_grad():
-                    predicted = gradient_guidance(predicted.clone(), constraints, iterations=10 if late else 3)
-            if exact and falloff_frames > 0:  # part of pose refinement: only the modes that impute
-                predicted = spread_corrections(predicted, constraints, falloff_frames)
-            if exact:
-                predicted = constraints.impute(predicted)
+            step = Step(index, len(timesteps), int(t), index >= len(timesteps) - refine_steps)
+            for hook in hooks:
+                predicted = hook.on_step(predicted, step)
             estimate = predicted
             sample = scheduler.step(self.normalizer.normalize(predicted), t, sample).prev_sample
             if progress is not None:
                 progress(index + 1, len(timesteps))
         result = self.normalizer.denormalize(sample)
-        if exact:
-            result = constraints.impute(result)  # idempotent: undo float rounding of (de)normalization
-        return result, (None if before is None else (before, after, weights))
+        for hook in hooks:
+            result = hook.on_end(result)
+        return result, trajectory_refined(hooks)
 
     def generate(
         self,
