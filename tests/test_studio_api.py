@@ -15,6 +15,7 @@ from fastapi.testclient import TestClient  # noqa: E402
 
 from conftest import walking_clip  # noqa: E402
 from keytween.bvh import load_bvh  # noqa: E402
+from keytween.geometry import across_weights, body_headings  # noqa: E402
 from keytween.motion import Keyframes, Motion  # noqa: E402
 from keytween.pipeline import MotionGenerator  # noqa: E402
 from keytween.studio.app import LibraryClip, StudioLimits, create_app  # noqa: E402
@@ -90,6 +91,10 @@ def test_generate_result_and_downloads(client, result_id, tmp_path):
         np.testing.assert_allclose(joints[LENGTH - 1, 0], [0.4, 0.9, 1.2], atol=1e-4)  # keyframes met exactly
         assert sample["report"]["keyframe_error_max_cm"] < 0.01
         assert sample["keyframes"]["keyframes"][1]["frame"] == LENGTH - 1
+        # The body's heading per frame by the one heading rule, for the viewer's facing knob.
+        np.testing.assert_allclose(
+            decode(sample["headings_deg"]), np.degrees(body_headings(joints.astype(float))), atol=1e-4
+        )
     assert [k["frame"] for k in result["keyframes"]["keyframes"]] == [0, LENGTH - 1]
     assert result["settings"]["seed"] == 1 and result["settings"]["steps"] == 3 and result["settings"]["created"] > 0
 
@@ -114,6 +119,7 @@ def test_generate_result_and_downloads(client, result_id, tmp_path):
 def test_info_library_and_openapi(client, generator):
     info = client.get("/api/info").json()
     assert info["limits"]["max_frames"] == generator.max_frames and info["joint_names"][0] == "pelvis"
+    assert info["heading_weights"] == across_weights().tolist()
     entries = client.get("/api/library?wait=10").json()["clips"]
     assert [e["id"] for e in entries] == ["c0", "c1", "c2"] and entries[0]["frames"] == 60
     clip = client.get("/api/library/c1").json()

@@ -22,6 +22,7 @@ sync_api = pytest.importorskip("playwright.sync_api", reason="the playwright pac
 
 from conftest import walking_clip  # noqa: E402
 from keytween.bvh import load_bvh  # noqa: E402
+from keytween.geometry import body_headings  # noqa: E402
 from keytween.pipeline import MotionGenerator, default_model_path  # noqa: E402
 from keytween.studio.app import LibraryClip, create_app  # noqa: E402
 from studio_server import serving  # noqa: E402
@@ -292,6 +293,11 @@ def test_animator_task_by_mouse_and_keyboard(page, server, tmp_path, corpus_buil
     assert saved["keyframes"][2]["facing_deg"] == 90 and saved["keyframes"][1]["joints"]["right_wrist"][1] == 1.6
 
 
+def turn_degrees(a, b):
+    """The turn (degrees, 0..180) between headings a and b (degrees)."""
+    return np.abs((np.asarray(a) - np.asarray(b) + 180.0) % 360.0 - 180.0)
+
+
 def test_drag_root_and_edit(page, server, corpus_built):
     corpus_built.set()
     page.goto(server + "/")
@@ -357,6 +363,18 @@ def test_drag_root_and_edit(page, server, corpus_built):
     page.mouse.click(box["x"] + root["x"], box["y"] + root["y"])
     knob = page.evaluate("studio.main.facingHandlePosition()")
     assert page.evaluate("studio.state.joint") == "pelvis" and knob is not None
+    # Its heading is the take's own, computed by keytween.geometry's rule on the server and sent with the take;
+    # the viewer's rule for poses the browser holds (the weights /api/info sends) agrees on every frame.
+    served = np.array(page.evaluate("Array.from(studio.main.motion.headings)"))
+    joints = np.array(page.evaluate("Array.from(studio.main.motion.data)"), np.float64).reshape(-1, 22, 3)
+    assert len(served) == 40 and turn_degrees(knob["degrees"], served[20]) < 1e-4
+    assert turn_degrees(served, np.degrees(body_headings(joints))).max() < 1e-3
+    in_browser = page.evaluate(
+        "import('/static/viewer.js').then(({ headingOf, jointAt }) => { const m = studio.main.motion; "
+        "return Array.from({ length: m.frames }, (_, f) => headingOf(Array.from({ length: 22 }, (_, j) => "
+        "jointAt(m, f, j)), studio.state.skeleton.headingWeights)); })"
+    )
+    assert turn_degrees(np.array(in_browser), served).max() < 1e-3
     turned = (knob["fromX"] - (knob["y"] - knob["fromY"]), knob["fromY"] + (knob["x"] - knob["fromX"]))  # 90° on screen
     page.mouse.move(box["x"] + knob["x"], box["y"] + knob["y"])
     page.mouse.down()

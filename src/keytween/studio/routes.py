@@ -16,6 +16,7 @@ from starlette.concurrency import run_in_threadpool
 
 from keytween.errors import InputError
 from keytween.files import parse_json
+from keytween.geometry import across_weights, body_headings
 from keytween.keyframe_file import keyframes_to_json, parse_keyframes, warn_bone_lengths
 from keytween.motion import Keyframes
 from keytween.sampling import REFINEMENT_MODES, SamplingConfig
@@ -85,6 +86,7 @@ def info(studio: StudioDep) -> InfoOut:
         fps=model.fps,
         joint_names=list(JOINT_NAMES),
         parents=list(PARENTS),
+        heading_weights=across_weights().tolist(),
         refinements=list(REFINEMENT_MODES),
         limits=LimitsOut(
             max_frames=model.max_frames,
@@ -260,6 +262,7 @@ def result(studio: StudioDep, result_id: str) -> ResultOut:
                 frames=motion.num_frames,
                 fps=motion.fps,
                 joints=encode_array(motion.joints),
+                headings_deg=encode_array(np.degrees(body_headings(motion.joints.astype(np.float64)))),
                 contacts=contacts,
                 keyframes=kept,
                 report=meta["reports"][index],

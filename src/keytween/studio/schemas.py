@@ -207,6 +207,10 @@ class SampleOut(BaseModel):
     contacts: EncodedArray | None = Field(
         None, description="(frames, 4) 1 where planted: left ankle, left toe, right ankle, right toe"
     )
+    headings_deg: EncodedArray = Field(
+        description="(frames,) the body's heading per frame, degrees (0 faces +Z, 90 faces +X), by the one heading "
+        "rule (keytween.geometry.body_headings)"
+    )
     keyframes: dict[str, Any] | None = Field(None, description="the keyframes it meets, as a keyframe file")
     report: dict[str, Any] = Field(
         description="report.json's entry for the sample: keyframe errors (cm, in the "
@@ -312,6 +316,10 @@ class InfoOut(BaseModel):
     fps: float
     joint_names: list[str]
     parents: list[int]
+    heading_weights: list[float] = Field(
+        description="per joint, its weight in the across vector of the heading rule (keytween.geometry.across_weights):"
+        " a pose's heading is atan2(across_z, -across_x) of across = the weighted sum of its joints"
+    )
     refinements: list[str]
     limits: LimitsOut
     defaults: DefaultsOut

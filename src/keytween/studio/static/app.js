@@ -20,7 +20,7 @@ const round5 = (v) => Math.round(v * 1e5) / 1e5;
 
 const state = {
   info: null,          // /api/info
-  skeleton: null,      // {names, parents}
+  skeleton: null,      // {names, parents, headingWeights}
   doc: { keyframes: [], lock: null, length: 120 },  // what the animator authors; every change is undoable
   clip: null,          // the library motion picked: {id, caption, fps, frames, motion}
   sourceFrame: 0,      // the library clip's frame, scrubbed apart from the timeline
@@ -855,7 +855,7 @@ async function fetchTake(id) {
   const result = await api(`/api/results/${id}`);
   result.samples.forEach((sample, i) => {
     sample.motion = { data: decodeArray(sample.joints), frames: sample.frames, color: COLORS[i % COLORS.length],
-      contacts: sample.contacts ? decodeArray(sample.contacts) : null };
+      contacts: sample.contacts ? decodeArray(sample.contacts) : null, headings: decodeArray(sample.headings_deg) };
   });
   takeCache.set(id, result);
   return result;
@@ -1115,8 +1115,8 @@ function onKey(event) {
 // ------------------------------------------------------------------------------------- wiring
 async function start() {
   state.info = await api("/api/info");
-  const { limits, joint_names: names, parents } = state.info;
-  state.skeleton = { names, parents };
+  const { limits, joint_names: names, parents, heading_weights: headingWeights } = state.info;
+  state.skeleton = { names, parents, headingWeights };
   main = new Viewer($("viewport"), state.skeleton, { interactive: true, sides: true });
   main.onGround = onGround;
   main.groundDragWanted = () => $("drag-root").checked;

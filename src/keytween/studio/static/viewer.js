@@ -25,10 +25,24 @@ const FACING_METRES = 0.6, FACING_COLOR = "#ffd36b";
 const CAPSULE_RADII = { hip: 0.075, knee: 0.07, ankle: 0.05, foot: 0.04, spine1: 0.11, spine2: 0.11, spine3: 0.11,
   neck: 0.05, head: 0.05, collar: 0.055, shoulder: 0.05, elbow: 0.042, wrist: 0.034 };
 
-// A motion shown in a viewer: {data: Float32Array (frames*22*3), frames, color, contacts?: Float32Array (frames*4)}.
+// A motion shown in a viewer: {data: Float32Array (frames*22*3), frames, color, contacts?: Float32Array (frames*4),
+// headings?: Float32Array (frames) of degrees, the server's (SampleOut.headings_deg)}.
 export function jointAt(motion, frame, joint) {
   const i = (Math.max(0, Math.min(frame, motion.frames - 1)) * 22 + joint) * 3;
   return [motion.data[i], motion.data[i + 1], motion.data[i + 2]];
+}
+
+// The heading (degrees: 0 faces +Z, 90 faces +X) of a pose (22 points) by keytween.geometry's one rule, given
+// as its joint weights (/api/info's heading_weights): across = the weighted sum of the joints, forward = up x
+// across. Null where a weighted joint is missing.
+export function headingOf(pose, weights) {
+  const across = [0, 0, 0];
+  for (let j = 0; j < weights.length; j++) {
+    if (!weights[j]) continue;
+    if (!pose[j]) return null;
+    for (let d = 0; d < 3; d++) across[d] += weights[j] * pose[j][d];
+  }
+  return (Math.atan2(across[2], -across[0]) * 180) / Math.PI;
 }
 
 export function sideOf(name) {
@@ -193,22 +207,25 @@ export class Viewer {
     return handle ? { x: handle.to[0], y: handle.to[1], fromX: handle.from[0], fromY: handle.from[1] } : null;
   }
 
+  // The heading (degrees) of the pose shown: the take's own (the server's, by keytween.geometry's rule) where
+  // the key at this frame pins none of the joints the rule weighs; else the rule (skeleton.headingWeights)
+  // on the pose as the browser holds it, the key's joints over the take's. Null where the pose lacks them.
+  poseHeading() {
+    const names = this.skeleton.names, weights = this.skeleton.headingWeights;
+    const key = this.ghosts.find((g) => g.frame === this.frame);
+    const own = !key || weights.every((weight, j) => !weight || !key.joints[names[j]]);
+    if (own && this.motion && this.motion.headings) return this.motion.headings[Math.max(0, Math.min(this.frame, this.motion.frames - 1))];
+    return headingOf(this.pose(), weights);
+  }
+
   // The selected root's facing handle: {from, to} canvas points (CSS pixels) of the ground under the
   // root and of the knob FACING_METRES in front of it, and its heading (degrees: 0 faces +Z, 90 faces
-  // +X), the key's facing at this frame or else the pose's (hips and shoulders, as keytween.features).
-  // Null unless the root is selected.
+  // +X), the key's facing at this frame or else the pose's (poseHeading). Null unless the root is selected.
   facingHandle() {
     if (!this.interactive || this.selectedJoint !== "pelvis") return null;
-    const pose = this.pose(), names = this.skeleton.names, root = pose[0];
-    const key = this.ghosts.find((g) => g.frame === this.frame);
-    let degrees = key && key.facing_deg !== undefined ? key.facing_deg : null;
-    if (degrees === null) {
-      const [rh, lh, rs, ls] = ["right_hip", "left_hip", "right_shoulder", "left_shoulder"].map((n) => pose[names.indexOf(n)]);
-      if (!root || !rh || !lh || !rs || !ls) return null;
-      const across = [rh[0] - lh[0] + rs[0] - ls[0], 0, rh[2] - lh[2] + rs[2] - ls[2]];
-      degrees = (Math.atan2(across[2], -across[0]) * 180) / Math.PI;
-    }
-    if (!root) return null;
+    const root = this.pose()[0], key = this.ghosts.find((g) => g.frame === this.frame);
+    const degrees = key && key.facing_deg !== undefined ? key.facing_deg : this.poseHeading();
+    if (!root || degrees === null) return null;
     const a = (degrees * Math.PI) / 180;
     const { project } = this.projector(this.canvas.clientWidth, this.canvas.clientHeight);
     const from = project([root[0], 0.01, root[2]]);
