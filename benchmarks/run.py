@@ -340,7 +340,7 @@ def quality(generator: MotionGenerator, s: dict, evaluator_path: str | None) -> 
     """Keyframe error, foot skating and FID against steps on built-in test clips, in-betweening keyframes
     (first, last and 5 random frames, full body) taken from each clip, one motion per clip and setting."""
     from keytween.data.corpus import item_joints
-    from keytween.keyframes import keyframes_from_selection, sample_inbetween
+    from keytween.keyframes import inbetween_keyframes
 
     clips = corpus_clips("test", s["quality_clips"])
     reals = [item_joints(item) for item in clips]
@@ -357,7 +357,7 @@ def quality(generator: MotionGenerator, s: dict, evaluator_path: str | None) -> 
         started = time.perf_counter()
         motions, errors = [], []
         for i, (item, real) in enumerate(zip(clips, reals, strict=True)):
-            keyframes = keyframes_from_selection(real, sample_inbetween(len(real), np.random.default_rng(i), k=5))
+            keyframes = inbetween_keyframes(real, np.random.default_rng(i), k=5)
             sampling = SamplingConfig(guidance_scale=GUIDANCE, **options)
             motion = generator.generate(
                 item.captions[0].text, keyframes, length=len(real), seed=i, sampling=sampling

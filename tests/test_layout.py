@@ -5,6 +5,8 @@ three parts: the motion core, the diffusion layer, the application), and the imp
 from __future__ import annotations
 
 import ast
+import importlib
+import inspect
 import re
 from pathlib import Path
 
@@ -161,12 +163,14 @@ def test_the_layers_make_three_parts_in_order_with_the_modules_the_design_puts_t
     assert set(layers.values()) <= set(parts), "a module sits in a layer the layer table does not have"
     # Where the design puts them: the motion core knows no feature code, the diffusion layer no application.
     expected = {
-        "core": ("keytween.skeleton", "keytween.geometry", "keytween.motion", "keytween.keyframes", "keytween.bvh",
-                 "keytween.bvh.parse", "keytween.keyframe_file", "keytween.rotations", "keytween.corrections"),
-        "diffusion": ("keytween.features", "keytween.conditioning", "keytween.model", "keytween.diffusion",
-                      "keytween.refinement", "keytween.pipeline", "keytween.training", "keytween.checkpoint"),
-        "application": ("keytween.outputs", "keytween.evaluation", "keytween.evaluation.runner", "keytween.cli",
-                        "keytween.studio", "keytween.commands.generate", "keytween.render"),
+        "core": ("keytween.skeleton", "keytween.geometry", "keytween.motion", "keytween.bvh", "keytween.bvh.parse",
+                 "keytween.rotations", "keytween.corrections"),
+        "diffusion": ("keytween.features", "keytween.keyframes", "keytween.conditioning", "keytween.model",
+                      "keytween.diffusion", "keytween.refinement", "keytween.step_hooks", "keytween.pipeline",
+                      "keytween.training", "keytween.checkpoint"),
+        "application": ("keytween.keyframe_file", "keytween.settings.keyframes", "keytween.outputs",
+                        "keytween.evaluation", "keytween.evaluation.runner", "keytween.cli", "keytween.studio",
+                        "keytween.commands.generate", "keytween.render"),
     }  # fmt: skip
     for part, modules in expected.items():
         misplaced = [module for module in modules if parts[layers[module]] != part]
@@ -223,6 +227,56 @@ def test_the_import_check_sees_upward_imports(tmp_path):
     known = {"keytween.studio", "keytween.studio.app", "keytween.cli", "keytween.data.corpus"}
     found = imports_of(source, "keytween.probe", known)
     assert sorted(found) == [(2, "keytween.studio.app"), (4, "keytween.cli"), (5, "keytween.data.corpus")]
+
+
+# The keyframe types besides Keyframes: none of them, nor a function that takes or returns one, is imported
+# from one part into another (docs/design.md, "Modules": one keyframe type crosses each boundary).
+OTHER_KEYFRAME_TYPES = ("KeyframeSelection", "Constraints", "KeyframeFile", "KeyframeFileIn", "KeyframeEntryIn")
+
+
+def names_between_parts() -> list[tuple[str, int, str, str]]:
+    """(module, line, source, name) of every `from source import name` where source lies in another part."""
+    layers, parts = module_map(), layer_parts()
+    found = []
+    for module, path in package_files().items():
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not isinstance(node, ast.ImportFrom) or node.module not in layers:
+                continue
+            if parts[layers[node.module]] == parts[layers[module]]:
+                continue
+            found += [(module, node.lineno, node.module, alias.name) for alias in node.names
+                      if f"{node.module}.{alias.name}" not in layers]  # fmt: skip
+    return found
+
+
+def is_other_keyframe_type(value: object) -> bool:
+    """Whether value is one of OTHER_KEYFRAME_TYPES or a function whose annotations name one."""
+    if isinstance(value, type):
+        return value.__name__ in OTHER_KEYFRAME_TYPES
+    if not inspect.isfunction(value):
+        return False
+    annotations = " ".join(str(annotation) for annotation in inspect.get_annotations(value).values())
+    return any(re.search(rf"\b{name}\b", annotations) for name in OTHER_KEYFRAME_TYPES)
+
+
+def test_one_keyframe_type_crosses_each_boundary_between_the_parts():
+    crossing = [
+        f"{module} (line {line}) imports {name} from {source}"
+        for module, line, source, name in names_between_parts()
+        if is_other_keyframe_type(getattr(importlib.import_module(source), name))
+    ]
+    assert not crossing, "keyframe types other than Keyframes between the parts:\n" + "\n".join(crossing)
+
+
+def test_the_keyframe_type_check_sees_types_and_functions_that_take_or_return_them():
+    from keytween import keyframes, refinement
+
+    assert is_other_keyframe_type(keyframes.KeyframeSelection) and is_other_keyframe_type(refinement.Constraints)
+    assert is_other_keyframe_type(keyframes.sample_inbetween) and is_other_keyframe_type(
+        keyframes.keyframes_from_selection
+    )
+    assert not is_other_keyframe_type(keyframes.inbetween_keyframes) and not is_other_keyframe_type(keyframes.PELVIS)
+    assert not is_other_keyframe_type(refinement.Placement)
 
 
 # The size rule of docs/design.md ("Layout"): modules and functions past these lengths say why at their top.

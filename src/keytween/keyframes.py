@@ -2,10 +2,11 @@
 training and the benchmark.
 
 A KeyframeSelection says, for some frames, which of the 22 joints are pinned and whether the facing
-is: a pattern, without positions. keyframes_from_selection turns it into world-space Keyframes on a
-clip's joints; keytween.conditioning turns it into the feature-space pair K, m of ground-truth features
-(training). The samplers draw selections for training and for the benchmark protocols (docs/evaluation.md,
-"Protocols (tables)"); each takes a NumPy Generator, so a seed fixes its result.
+is: a pattern, without positions. It belongs to the diffusion layer: training draws it where it holds a
+crop's features and keytween.conditioning turns it into the feature-space pair K, m of ground-truth
+features. What leaves the layer are world-space Keyframes: keyframes_from_selection puts a selection on a
+clip's joints, and inbetween_keyframes and partial_keyframes draw the benchmark protocols' keys on a clip
+(docs/evaluation.md, "Protocols (tables)"). Each sampler takes a NumPy Generator, so a seed fixes its result.
 """
 
 from __future__ import annotations
@@ -208,3 +209,13 @@ def keyframes_from_selection(joints: np.ndarray, selection: KeyframeSelection) -
     if selection.facing_mask.any():
         facing[selection.facing_mask] = facing_headings(joints[selection.frames[selection.facing_mask]])
     return Keyframes(selection.frames, joints[selection.frames], selection.joint_mask, facing, selection.facing_mask)
+
+
+def inbetween_keyframes(joints: np.ndarray, rng: np.random.Generator, k: int = 5) -> Keyframes:
+    """The in-betweening protocol's keys on a clip (frames, 22, 3): sample_inbetween's frames, full body."""
+    return keyframes_from_selection(joints, sample_inbetween(len(joints), rng, k))
+
+
+def partial_keyframes(joints: np.ndarray, rng: np.random.Generator, k: int = 5) -> Keyframes:
+    """The partial-control protocol's keys on a clip (frames, 22, 3): sample_partial's frames and joints."""
+    return keyframes_from_selection(joints, sample_partial(len(joints), rng, k))

@@ -26,7 +26,7 @@ from keytween.data import MotionItem
 from keytween.defaults import DEFAULT_WINDOW
 from keytween.errors import InputError
 from keytween.features import features_to_joints
-from keytween.keyframes import END_EFFECTORS, PELVIS, keyframes_from_selection, sample_inbetween, sample_partial
+from keytween.keyframes import END_EFFECTORS, PELVIS, inbetween_keyframes, partial_keyframes
 from keytween.motion import Keyframes
 from keytween.skeleton import JOINT_INDEX, NUM_JOINTS
 
@@ -198,13 +198,12 @@ def setting_generator(seed: int, repeat: int, setting: Setting) -> np.random.Gen
 # ------------------------------------------------------------------------------------------ keyframes
 def draw_keyframes(setting: Setting, joints: np.ndarray, rng: np.random.Generator) -> Keyframes:
     """The keyframes of one sample of a setting, taken from (or, for edits, moved off) a clip (frames, 22, 3)."""
-    length = len(joints)
     if setting.protocol == "inbetween":
-        return keyframes_from_selection(joints, sample_inbetween(length, rng, k=MIDDLE_KEYFRAMES))
+        return inbetween_keyframes(joints, rng, k=MIDDLE_KEYFRAMES)
     if setting.protocol == "partial":
-        return keyframes_from_selection(joints, sample_partial(length, rng, k=MIDDLE_KEYFRAMES))
+        return partial_keyframes(joints, rng, k=MIDDLE_KEYFRAMES)
     if setting.protocol == "sparsity":
-        return keyframes_from_selection(joints, sample_inbetween(length, rng, k=int(setting.level)))
+        return inbetween_keyframes(joints, rng, k=int(setting.level))
     return _edit_keyframes(str(setting.kind), joints, rng)
 
 
