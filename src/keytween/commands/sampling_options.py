@@ -108,8 +108,7 @@ def solve_report(info, skeleton) -> dict:
         "skeleton_solve": asdict(info.solve),
         "solve_seconds": round(info.solve_seconds, 3),
         "skeleton": shape,
-        # Per sample, the interpolation floor's check (keytween.pipeline.floor); empty where it did not run.
-        "interpolation_floor": [check.to_dict() for check in info.floor],
+        "interpolation_floor": info.floor_report(),
     }
 
 

@@ -50,6 +50,11 @@ class GenerationInfo:
         """How many of the last steps refined the trajectory."""
         return self.sampling.refine_steps()
 
+    def floor_report(self) -> list[dict]:
+        """report.json's "interpolation_floor" (and the studio's): per sample, the floor's check as a dict;
+        empty where it did not run."""
+        return [check.to_dict() for check in self.floor]
+
 
 @dataclass(frozen=True)
 class GenerationResult:

@@ -176,7 +176,7 @@ def generate(studio: StudioDep, request: GenerateRequest) -> JobOut:
             "refinement": request.refinement,
             "seconds_taken": round(result.info.seconds, 3),
             "keyframe_warnings": key_warnings,
-            "interpolation_floor": [check.to_dict() for check in result.info.floor],
+            "interpolation_floor": result.info.floor_report(),
         }
         return studio.store.save("generate", list(result.motions), keyframes, text, extra, result.info.misses)
 
