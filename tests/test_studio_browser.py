@@ -22,8 +22,9 @@ sync_api = pytest.importorskip("playwright.sync_api", reason="the playwright pac
 
 from conftest import walking_clip  # noqa: E402
 from keytween.bvh import load_bvh  # noqa: E402
-from keytween.geometry import body_headings  # noqa: E402
+from keytween.geometry import body_headings, rotate_y  # noqa: E402
 from keytween.pipeline import MotionGenerator, default_model_path  # noqa: E402
+from keytween.skeleton import JOINT_NAMES  # noqa: E402
 from keytween.studio.app import LibraryClip, create_app  # noqa: E402
 from studio_server import serving  # noqa: E402
 
@@ -375,6 +376,18 @@ def test_drag_root_and_edit(page, server, corpus_built):
         "jointAt(m, f, j)), studio.state.skeleton.headingWeights)); })"
     )
     assert turn_degrees(np.array(in_browser), served).max() < 1e-3
+    # A key pinning the hips and shoulders (a pose the browser holds): the rule on that pose, here turned 90°.
+    face = [JOINT_NAMES.index(name) for name in ("right_hip", "left_hip", "right_shoulder", "left_shoulder")]
+    turned_pose = joints[20].copy()
+    turned_pose[face] = rotate_y(turned_pose[face] - turned_pose[0], np.pi / 2) + turned_pose[0]
+    key_heading = page.evaluate(
+        "(points) => { const v = studio.main, ghosts = v.ghosts, names = studio.state.skeleton.names; "
+        "v.ghosts = [{ frame: v.frame, joints: Object.fromEntries(points.map(([j, p]) => [names[j], p])) }]; "
+        "const heading = v.poseHeading(); v.ghosts = ghosts; return heading; }",
+        [[j, turned_pose[j].tolist()] for j in face],
+    )
+    assert turn_degrees(key_heading, np.degrees(body_headings(turned_pose))) < 1e-3
+    assert turn_degrees(key_heading, served[20] + 90) < 1e-3
     turned = (knob["fromX"] - (knob["y"] - knob["fromY"]), knob["fromY"] + (knob["x"] - knob["fromX"]))  # 90° on screen
     page.mouse.move(box["x"] + knob["x"], box["y"] + knob["y"])
     page.mouse.down()
