@@ -22,7 +22,9 @@ sync_api = pytest.importorskip("playwright.sync_api", reason="the playwright pac
 
 from conftest import walking_clip  # noqa: E402
 from keytween.bvh import load_bvh  # noqa: E402
+from keytween.geometry import body_headings, rotate_y  # noqa: E402
 from keytween.pipeline import MotionGenerator, default_model_path  # noqa: E402
+from keytween.skeleton import JOINT_NAMES  # noqa: E402
 from keytween.studio.app import LibraryClip, create_app  # noqa: E402
 from studio_server import serving  # noqa: E402
 
@@ -292,6 +294,11 @@ def test_animator_task_by_mouse_and_keyboard(page, server, tmp_path, corpus_buil
     assert saved["keyframes"][2]["facing_deg"] == 90 and saved["keyframes"][1]["joints"]["right_wrist"][1] == 1.6
 
 
+def turn_degrees(a, b):
+    """The turn (degrees, 0..180) between headings a and b (degrees)."""
+    return np.abs((np.asarray(a) - np.asarray(b) + 180.0) % 360.0 - 180.0)
+
+
 def test_drag_root_and_edit(page, server, corpus_built):
     corpus_built.set()
     page.goto(server + "/")
@@ -357,6 +364,30 @@ def test_drag_root_and_edit(page, server, corpus_built):
     page.mouse.click(box["x"] + root["x"], box["y"] + root["y"])
     knob = page.evaluate("studio.main.facingHandlePosition()")
     assert page.evaluate("studio.state.joint") == "pelvis" and knob is not None
+    # Its heading is the take's own, computed by keytween.geometry's rule on the server and sent with the take;
+    # the viewer's rule for poses the browser holds (the weights /api/info sends) agrees on every frame.
+    served = np.array(page.evaluate("Array.from(studio.main.motion.headings)"))
+    joints = np.array(page.evaluate("Array.from(studio.main.motion.data)"), np.float64).reshape(-1, 22, 3)
+    assert len(served) == 40 and turn_degrees(knob["degrees"], served[20]) < 1e-4
+    assert turn_degrees(served, np.degrees(body_headings(joints))).max() < 1e-3
+    in_browser = page.evaluate(
+        "import('/static/viewer.js').then(({ headingOf, jointAt }) => { const m = studio.main.motion; "
+        "return Array.from({ length: m.frames }, (_, f) => headingOf(Array.from({ length: 22 }, (_, j) => "
+        "jointAt(m, f, j)), studio.state.skeleton.headingWeights)); })"
+    )
+    assert turn_degrees(np.array(in_browser), served).max() < 1e-3
+    # A key pinning the hips and shoulders (a pose the browser holds): the rule on that pose, here turned 90°.
+    face = [JOINT_NAMES.index(name) for name in ("right_hip", "left_hip", "right_shoulder", "left_shoulder")]
+    turned_pose = joints[20].copy()
+    turned_pose[face] = rotate_y(turned_pose[face] - turned_pose[0], np.pi / 2) + turned_pose[0]
+    key_heading = page.evaluate(
+        "(points) => { const v = studio.main, ghosts = v.ghosts, names = studio.state.skeleton.names; "
+        "v.ghosts = [{ frame: v.frame, joints: Object.fromEntries(points.map(([j, p]) => [names[j], p])) }]; "
+        "const heading = v.poseHeading(); v.ghosts = ghosts; return heading; }",
+        [[j, turned_pose[j].tolist()] for j in face],
+    )
+    assert turn_degrees(key_heading, np.degrees(body_headings(turned_pose))) < 1e-3
+    assert turn_degrees(key_heading, served[20] + 90) < 1e-3
     turned = (knob["fromX"] - (knob["y"] - knob["fromY"]), knob["fromY"] + (knob["x"] - knob["fromX"]))  # 90° on screen
     page.mouse.move(box["x"] + knob["x"], box["y"] + knob["y"])
     page.mouse.down()
