@@ -533,3 +533,40 @@ def test_keys_survive_a_reload_with_aliases_defaults_and_warnings(page, server, 
     # A click on the warning goes to its frame.
     page.click("#key-warnings li >> nth=0")
     assert timeline(page) == 11
+
+
+def test_a_new_prompt_over_the_frames_given(page, server, corpus_built):
+    """An edit with a new prompt and the frames it applies over: frames before the range are the take's
+    exactly, the take's title says where the prompt applied; a range outside the take is refused in words."""
+    corpus_built.set()
+    page.goto(server + "/")
+    page.wait_for_function("document.querySelector('#status').textContent.startsWith('ready')")
+    page.fill("#prompt", "a person walks")
+    page.fill("#length", "40")
+    page.keyboard.press("Tab")
+    page.fill("#samples", "1")
+    page.fill("#steps", "3")
+    page.click("#generate")
+    page.wait_for_function("document.querySelector('#status').textContent.includes('done')")
+    keep_going_past_misses(page)
+    source = np.array(page.evaluate("Array.from(studio.state.result.samples[0].motion.data)")).reshape(40, 22, 3)
+    page.fill("#prompt", "a person jumps")
+    page.fill("#text-from", "30")
+    page.fill("#text-to", "10")
+    page.click("#edit")
+    assert "are not a range of the take's 40 frames" in page.text_content("#status.error")
+    assert page.locator("#take-list button").count() == 1  # nothing was sent
+    page.fill("#text-from", "20")
+    page.fill("#text-to", "")  # to the end
+    page.click("#edit")
+    page.wait_for_function("document.querySelector('#report').textContent.startsWith('edit')")
+    keep_going_past_misses(page)
+    assert page.locator("#status.error").count() == 0, page.text_content("#status")
+    plan = page.evaluate("studio.state.result.edit")
+    assert plan["text_range"] == [20, 40] and plan["windows"] == [[20, 40]]
+    assert "the new prompt over frames 20–39" in page.text_content("#status")
+    assert "the new prompt over frames 20–39" in page.text_content("#take-title")
+    edited = np.array(page.evaluate("Array.from(studio.state.result.samples[0].motion.data)")).reshape(40, 22, 3)
+    apart = np.linalg.norm(edited - source, axis=-1).max(-1)
+    assert apart[:20].max() == 0.0 and apart[20:].max() > 1e-3
+    assert page.locator("#edit-bands .edit-band").count() == 1

@@ -816,7 +816,8 @@ function describeEdit(plan) {
   const dropped = plan.dropped_keys.length ? `, dropped those at ${frames(plan.dropped_keys)}` : "";
   const changed = plan.windows.length
     ? `changed frames ${plan.windows.map(([a, b]) => `${a}–${b - 1}`).join(", ")} only` : "changed nothing";
-  return `${kept}${dropped}; ${changed}`;
+  const text = plan.text_range ? `, the new prompt over frames ${plan.text_range[0]}–${plan.text_range[1] - 1}` : "";
+  return `${kept}${dropped}${text}; ${changed}`;
 }
 
 // An edit keeps the take's frames in the lock, so keys there cannot apply: they are shown and asked about.
@@ -833,6 +834,8 @@ async function edit() {
       [["without", "Edit without them (they stay in your keys)"], ["cancel", "Cancel"]]);
     if (choice !== "without") { setStatus("edit cancelled"); return; }
   }
+  const textRange = promptRange(length);
+  if (textRange === undefined) return;
   const used = state.doc.keyframes.filter((key) => !past.includes(key) && !locked.includes(key));
   const own = state.result.samples[state.selected].keyframes;
   const onTimeline = new Set(state.doc.keyframes.map((key) => key.frame));
@@ -840,8 +843,21 @@ async function edit() {
   runJob("/api/edit", {
     result_id: state.result.id, sample: state.selected, text: $("prompt").value, steps: Number($("steps").value),
     keyframes: keyframeFile(used, length), locked: lock ? [lock] : [], window: Number($("edit-window").value),
-    drop_keys: dropKeys,
+    drop_keys: dropKeys, text_range: textRange,
   }, "editing");
+}
+
+// The frames [from, to) a changed prompt applies over: null (both fields empty) for the whole clip,
+// undefined (said on the status line) when they are not a range of the take's frames.
+function promptRange(length) {
+  const from = $("text-from").value.trim(), to = $("text-to").value.trim();
+  if (from === "" && to === "") return null;
+  const a = from === "" ? 0 : Number(from), b = to === "" ? length : Number(to);
+  if (!Number.isInteger(a) || !Number.isInteger(b) || a < 0 || b <= a || b > length) {
+    setStatus(`the new prompt's frames ${from || 0} to ${to || length} are not a range of the take's ${length} frames`, true);
+    return undefined;
+  }
+  return [a, b];
 }
 
 // ------------------------------------------------------------------------------------- takes
