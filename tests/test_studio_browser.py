@@ -382,6 +382,7 @@ def test_drag_root_and_edit(page, server, corpus_built):
     assert "covers the key(s) at 5" in page.text_content("#status")
     first_take = page.evaluate("studio.state.result.id")
     first_motion = page.evaluate("Array.from(studio.state.result.samples[0].motion.data)")
+    page.fill("#edit-window", "0.5")  # the changed key at 30 reaches 0.5 s (10 frames) either side
     page.click("#edit")
     page.wait_for_selector("#dialog:not(.hidden)")
     assert "frame 5 (inside the lock 0–9)" in page.text_content("#dialog-items")
@@ -396,6 +397,7 @@ def test_drag_root_and_edit(page, server, corpus_built):
     assert page.evaluate("studio.state.doc.lock") == [0, 10] and page.is_visible("#lock-band")
     assert page.input_value("#lock-from") == "0" and page.input_value("#lock-to") == "10"
     windows = page.evaluate("studio.state.result.edit.windows")
+    assert windows == [[20, 40]] and page.evaluate("studio.state.result.edit.window_s") == 0.5
     assert page.locator("#edit-bands .edit-band").count() == len(windows)
     assert "kept" in page.text_content("#status")
     # The edit is a second take; the first is still there, can be shown, overlaid, and survives a reload.
