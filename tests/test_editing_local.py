@@ -302,3 +302,26 @@ def test_bad_edits_are_one_line(tiny_model, generated, tmp_path, capsys, words, 
     err = capsys.readouterr().err
     assert code == 2 and "Traceback" not in err and err.count("\n") == 1
     assert message in err
+
+
+@pytest.mark.parametrize("seed", [0, 2, 4])
+def test_moving_the_pelvis_away_does_not_lift_a_standing_foot(generator, seed):
+    """The pelvis keyed 20-30 cm sideways in a walk: the feet it leaves on the floor stay there (the
+    pelvis is lowered a little where a leg could not reach down), so the share of frames with both feet
+    off the floor does not grow and no toe stands more than 5 mm above the source's lowest toe."""
+    from keytween.metrics import feet_off_floor
+    from keytween.skeleton import TOE_JOINTS
+
+    walk = Motion(walking_clip(frames=LENGTH, seed=seed, turn=1.0), FPS, "a person walks").skeletal()
+    keys = Keyframes.from_joints(walk.joints, [0, 30, 59], [0])
+    walk = Motion(walk.joints, FPS, walk.text, keys, walk.skeleton, walk.rotations)
+    toes = list(TOE_JOINTS)
+    for side in (0.2, -0.2, 0.3):
+        result = generator.edit(walk, moved(walk, 40, 0, (side, 0.0, 0.0)), sampling=FAST)
+        edited = np.asarray(result.motion.joints, np.float64)
+        assert feet_off_floor(edited) <= feet_off_floor(walk.joints)
+        rise = edited[:, toes, 1].min(-1) - walk.joints[:, toes, 1].min(-1)
+        assert rise.max() < 0.005, (side, int(rise.argmax()), rise.max())
+        assert max_keyframe_error(edited, result.info.edit.keyframes) < 1e-4 and not result.info.misses[0]
+        change = np.linalg.norm(edited - walk.joints, axis=-1).max(-1)
+        assert change[result.info.edit.weight == 0].max() < 1e-6

@@ -125,7 +125,7 @@ def edit_locally(
             contacts[changing.numpy()] = solved.contacts[local.numpy()]
     rotations, root = _meet_keys(rotations, root, offsets, keys, weight, skeleton_solve, source.fps)
     kept_feet = np.where(texted, 0.0, weight)
-    rotations = _keep_feet_down(rotations, root, offsets, source, keys, kept_feet, skeleton_solve, source.fps)
+    rotations, root = _keep_feet_down(rotations, root, offsets, source, keys, kept_feet, skeleton_solve, source.fps)
     kept = keys if len(keys) else None
     rotations, root = rotations.numpy(), root.numpy()
     edited = Motion.from_pose(rotations, root, source.skeleton, source.fps, text or None, kept, contacts)
@@ -247,14 +247,18 @@ def _meet_keys(rotations, root, offsets, keys: Keyframes, weight, config: SolveC
 
 
 def _keep_feet_down(rotations, root, offsets, source: Motion, keys: Keyframes, weight, config: SolveConfig, fps: float):
-    """rotations (frames, 22, 3, 3) with each foot inside a window lowered, by its leg's IK, to no higher than
-    the source's where the source's toe was on the floor (within ON_FLOOR_HEIGHT of its lowest), so a
-    change does not lift a standing foot off it; faded out around keys of that leg (they place it)."""
+    """rotations (frames, 22, 3, 3) and root (frames, 3) with each foot inside a window lowered, by its leg's
+    IK, to no higher than the source's where the source's toe was on the floor (within ON_FLOOR_HEIGHT of its
+    lowest), so a change does not lift a standing foot off it; faded out around keys of that leg (they place
+    it). Where a leg is too nearly straight to lower its foot so (the pelvis moved away from it), the pelvis
+    is lowered by what the foot still stands too high, smoothly, and not at all at key frames or outside the
+    windows; the feet kept down are then posed again where they were to be."""
     joints = forward_kinematics(rotations, root, offsets)
     own = torch.as_tensor(np.asarray(source.joints, np.float64))
     _, mask, _, _ = keys.dense(len(weight))
     radius = max(1.0, config.falloff * fps)
     index = np.arange(len(weight))
+    shares = []
     for leg in LEGS:
         _, knee, ankle, toe = leg
         keyed = np.flatnonzero(mask[:, [knee, ankle, toe]].any(-1))
@@ -264,6 +268,7 @@ def _keep_feet_down(rotations, root, offsets, source: Motion, keys: Keyframes, w
             near = np.maximum(near, np.where(distance < 1, 0.5 * (1 + np.cos(np.pi * np.minimum(distance, 1))), 0.0))
         on_floor = own[:, toe, 1] < own[:, toe, 1].min() + ON_FLOOR_HEIGHT
         share = torch.as_tensor((1 - near) * (weight > 0)) * on_floor
+        shares.append(share)
         rise = torch.stack([(joints[:, j, 1] - own[:, j, 1]).clamp_min(0) for j in (ankle, toe)], -1)  # (frames, 2)
         free = (share > 0) & (rise.max(-1).values > 0)
         if not free.any():
@@ -273,7 +278,59 @@ def _keep_feet_down(rotations, root, offsets, source: Motion, keys: Keyframes, w
         toe_target[:, 1] -= share * rise[:, 1]
         rotations = _leg_ik(rotations, root, offsets, leg, ankle_target, toe_target, free, -math.inf)
         joints = forward_kinematics(rotations, root, offsets)
-    return rotations
+    return _lower_pelvis_to_reach(rotations, root, offsets, own, joints, shares, keys, weight)
+
+
+# Frames over which the pelvis's drop for a foot out of reach fades in from a key frame or a window's edge,
+# and the half-width (frames) of the smoothing of the drop.
+DROP_RAMP_FRAMES = 5
+DROP_SMOOTHING_FRAMES = 2
+
+
+def _lower_pelvis_to_reach(rotations, root, offsets, own, joints, shares, keys: Keyframes, weight):
+    """_keep_feet_down's last step: where a foot to be kept down (shares: per leg, (frames,)) still stands
+    higher than the source's own, the root lowered by that much (dilated and smoothed over a few frames,
+    faded to 0 at key frames and at frames of weight 0), and the legs of the feet kept down (and of any the
+    drop would take under the floor) posed by IK to where their feet were to be before it."""
+    targets, remaining = [], torch.zeros(len(weight), dtype=torch.float64)
+    for (_, _, ankle, toe), share in zip(LEGS, shares, strict=True):
+        goal = {}
+        for joint in (ankle, toe):
+            rise = (joints[:, joint, 1] - own[:, joint, 1]).clamp_min(0) * share
+            goal[joint] = joints[:, joint].clone()
+            goal[joint][:, 1] -= rise
+            remaining = torch.maximum(remaining, torch.where(share > 0, rise, torch.zeros_like(rise)))
+        targets.append(goal)
+    if float(remaining.max()) < MET_TOLERANCE:
+        return rotations, root
+    width = DROP_SMOOTHING_FRAMES
+    padded = np.pad(remaining.numpy(), width)
+    dilated = np.max([padded[i : i + len(weight)] for i in range(2 * width + 1)], axis=0)
+    kernel = np.hanning(2 * width + 3)[1:-1]
+    smoothed = np.convolve(np.pad(dilated, width, mode="edge"), kernel / kernel.sum(), mode="valid")
+    fixed = weight == 0
+    fixed[keys.frames[(keys.frames >= 0) & (keys.frames < len(weight))]] = True
+    index = np.arange(len(weight))
+    if fixed.any():
+        distance = np.abs(index[:, None] - np.flatnonzero(fixed)[None, :]).min(-1).astype(np.float64)
+    else:
+        distance = np.full(len(weight), np.inf)
+    fade = 0.5 * (1 - np.cos(np.pi * np.minimum(distance / DROP_RAMP_FRAMES, 1.0)))
+    drop = torch.as_tensor(smoothed * fade)
+    moving = drop > 0
+    if not moving.any():
+        return rotations, root
+    root = root.clone()
+    root[:, 1] -= drop
+    for leg, goal, share in zip(LEGS, targets, shares, strict=True):
+        _, _, ankle, toe = leg
+        # A foot kept down goes back to its goal; another goes down with the pelvis unless that takes it
+        # under the floor (posing a leg again is not idempotent near straight: the IK's soft reach lifts it).
+        under = goal[toe][:, 1] - drop < own[:, toe, 1].min()
+        again = moving & ((share > 0) | under)
+        if again.any():
+            rotations = _leg_ik(rotations, root, offsets, leg, goal[ankle], goal[toe], again, -math.inf)
+    return rotations, root
 
 
 def _misses(joints: np.ndarray, keys: Keyframes) -> tuple[KeyframeMiss, ...]:
