@@ -27,7 +27,9 @@ edit_locally() makes the edited motion in six steps:
    where the source's toe was on the floor, each foot is brought back by its leg's IK to no higher
    than the source's (faded out around keys of that leg), so reaching for a key does not lift a
    standing foot (on the benchmark this took the worst change of the share of frames with both feet
-   off the floor from +3.3 to +0.8 points).
+   off the floor from +3.3 to +0.8 points). Where a leg is too nearly straight to bring its foot down
+   (the pelvis moved away from it), the pelvis is lowered by what the foot still stands too high,
+   smoothly and not at key frames (on the benchmark's pelvis move: from +2.5 points to +0.0).
 """
 
 from __future__ import annotations
