@@ -287,6 +287,8 @@ def _keep_feet_down(rotations, root, offsets, source: Motion, keys: Keyframes, w
 # and the half-width (frames) of the smoothing of the drop.
 DROP_RAMP_FRAMES = 5
 DROP_SMOOTHING_FRAMES = 2
+# The most (m) the pelvis is lowered so: a foot left farther than that by a larger move is left as it is.
+MAX_DROP = 0.02
 
 
 def _lower_pelvis_to_reach(rotations, root, offsets, own, joints, shares, keys: Keyframes, weight):
@@ -306,7 +308,7 @@ def _lower_pelvis_to_reach(rotations, root, offsets, own, joints, shares, keys: 
     if float(remaining.max()) < MET_TOLERANCE:
         return rotations, root
     width = DROP_SMOOTHING_FRAMES
-    padded = np.pad(remaining.numpy(), width)
+    padded = np.pad(remaining.clamp_max(MAX_DROP).numpy(), width)
     dilated = np.max([padded[i : i + len(weight)] for i in range(2 * width + 1)], axis=0)
     kernel = np.hanning(2 * width + 3)[1:-1]
     smoothed = np.convolve(np.pad(dilated, width, mode="edge"), kernel / kernel.sum(), mode="valid")
@@ -327,8 +329,9 @@ def _lower_pelvis_to_reach(rotations, root, offsets, own, joints, shares, keys: 
     for leg, goal, share in zip(LEGS, targets, shares, strict=True):
         _, _, ankle, toe = leg
         # A foot kept down goes back to its goal; another goes down with the pelvis unless that takes it
-        # under the floor (posing a leg again is not idempotent near straight: the IK's soft reach lifts it).
-        under = goal[toe][:, 1] - drop < own[:, toe, 1].min()
+        # near the floor (a swing skimming it, or under it); posing a leg again is not idempotent near
+        # straight (the IK's soft reach lifts the foot), so the others are left as they are.
+        under = goal[toe][:, 1] - drop < own[:, toe, 1].min() + ON_FLOOR_HEIGHT
         again = moving & ((share > 0) | under)
         if again.any():
             rotations = _leg_ik(rotations, root, offsets, leg, goal[ankle], goal[toe], again, -math.inf)
