@@ -164,18 +164,54 @@ def unknown_joint_message(name: str) -> str:
     return f"unknown joint name '{name}'{hint}"
 
 
+# Poses at a time in forward and inverse kinematics of a long motion: the world rotation of every joint at once
+# is 22 x 72 bytes a pose (the 100,000-frame limit: 158 MB, and several such temporaries). Each pose's result is
+# its own, so a motion in pieces gives the same numbers as in one piece.
+KINEMATICS_CHUNK = 4096
+
+
+def _in_chunks(compute, tensors: tuple[torch.Tensor, ...], dims: tuple[int, ...], offsets) -> tuple[torch.Tensor, ...]:
+    """compute(*pieces, offsets) over pieces of KINEMATICS_CHUNK poses of tensors, each with `dims` trailing
+    dimensions after the poses' (...) ones, into outputs preallocated at the whole length; in one call where
+    there are few poses, offsets vary per pose, or gradients are needed (autograd through the pieces)."""
+    lead = tensors[0].shape[: tensors[0].ndim - dims[0]]
+    count = lead.numel()
+    if (
+        count <= KINEMATICS_CHUNK
+        or (offsets is not None and offsets.ndim > 2)
+        or any(t.requires_grad for t in (*tensors, *(() if offsets is None else (offsets,))))
+        or any(t.shape[: t.ndim - d] != lead for t, d in zip(tensors, dims, strict=True))
+    ):
+        return compute(*tensors, offsets)
+    flat = [t.reshape(count, *t.shape[t.ndim - d :]) for t, d in zip(tensors, dims, strict=True)]
+    outputs = None
+    for start in range(0, count, KINEMATICS_CHUNK):
+        pieces = compute(*(t[start : start + KINEMATICS_CHUNK] for t in flat), offsets)
+        if outputs is None:
+            outputs = tuple(piece.new_empty((count, *piece.shape[1:])) for piece in pieces)
+        for output, piece in zip(outputs, pieces, strict=True):
+            output[start : start + KINEMATICS_CHUNK] = piece
+    return tuple(output.reshape(*lead, *output.shape[1:]) for output in outputs)
+
+
 def forward_kinematics(
     local_rotations: torch.Tensor, root_positions: torch.Tensor, offsets: torch.Tensor | None = None
 ) -> torch.Tensor:
-    """World joint positions from local rotations (..., 22, 3, 3) and root positions (..., 3)."""
+    """World joint positions from local rotations (..., 22, 3, 3) and root positions (..., 3) (a long motion
+    KINEMATICS_CHUNK poses at a time)."""
     if local_rotations.shape[-3:] != (NUM_JOINTS, 3, 3):
         raise InputError(f"local rotations must have shape (..., 22, 3, 3), got {tuple(local_rotations.shape)}")
     if root_positions.shape[-1] != 3:
         raise InputError(f"root positions must have shape (..., 3), got {tuple(root_positions.shape)}")
     dtype, device = local_rotations.dtype, local_rotations.device
     offsets = rest_offsets(dtype, device) if offsets is None else offsets.to(dtype=dtype, device=device)
+    return _in_chunks(lambda r, p, o: (_forward_kinematics(r, p, o),), (local_rotations, root_positions), (3, 1),
+                      offsets)[0]  # fmt: skip
+
+
+def _forward_kinematics(local_rotations: torch.Tensor, root_positions: torch.Tensor, offsets: torch.Tensor):
     world_rot: list[torch.Tensor] = [local_rotations[..., 0, :, :]]
-    positions: list[torch.Tensor] = [root_positions.to(dtype)]
+    positions: list[torch.Tensor] = [root_positions.to(local_rotations.dtype)]
     for j in range(1, NUM_JOINTS):
         p = PARENTS[j]
         positions.append(positions[p] + (world_rot[p] @ offsets[..., j, :, None])[..., 0])
@@ -223,6 +259,12 @@ def inverse_kinematics(joints: torch.Tensor, offsets: torch.Tensor | None = None
         raise InputError(f"joints must have shape (..., 22, 3), got {tuple(joints.shape)}")
     dtype, device = joints.dtype, joints.device
     offsets = rest_offsets(dtype, device) if offsets is None else offsets.to(dtype=dtype, device=device)
+    local = _in_chunks(lambda j, o: (_inverse_kinematics(j, o),), (joints,), (2,), offsets)[0]
+    return local, joints[..., 0, :]
+
+
+def _inverse_kinematics(joints: torch.Tensor, offsets: torch.Tensor) -> torch.Tensor:
+    dtype, device = joints.dtype, joints.device
     eye = torch.eye(3, dtype=dtype, device=device).expand(*joints.shape[:-2], 3, 3)
     world_rot: list[torch.Tensor | None] = [None] * NUM_JOINTS
     for j in range(NUM_JOINTS):
@@ -241,7 +283,7 @@ def inverse_kinematics(joints: torch.Tensor, offsets: torch.Tensor | None = None
     local = [world_rot[0]]
     for j in range(1, NUM_JOINTS):
         local.append(world_rot[PARENTS[j]].transpose(-1, -2) @ world_rot[j])
-    return torch.stack(local, dim=-3), joints[..., 0, :]
+    return torch.stack(local, dim=-3)
 
 
 # Parents with several children: their children's offsets form one rigid piece (the pelvis carries

@@ -3,6 +3,7 @@ centimetres, from the same numbers as the motion's NPZ."""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Literal
 
@@ -10,7 +11,7 @@ import numpy as np
 import torch
 
 from keytween.errors import InputError
-from keytween.files import atomic_write_text
+from keytween.files import atomic_write
 from keytween.motion import Motion
 from keytween.rotations import rotmat_to_euler
 from keytween.skeleton import CHILDREN, JOINT_NAMES, PARENTS
@@ -34,37 +35,35 @@ def _depth_first(joint: int = 0) -> list[int]:
     return order
 
 
+# Frames converted and formatted at a time: the whole motion's values as Python floats at once were 220 MB and
+# its text's rows as strings 65 MB more at the 100,000-frame limit.
+ROWS_AT_A_TIME = 4096
+
+
 def format_bvh(motion: Motion, units: Units = "m", joint_positions: bool = False) -> str:
     """The BVH text of a Motion; see save_bvh."""
+    return "".join(bvh_text_parts(motion, units, joint_positions))
+
+
+def bvh_text_parts(motion: Motion, units: Units = "m", joint_positions: bool = False) -> Iterator[str]:
+    """The BVH text of a Motion in pieces (the hierarchy, then ROWS_AT_A_TIME frame lines at a time), whose
+    concatenation is format_bvh's text: memory of a piece, not of the whole file."""
     if units not in UNIT_METRES:
         raise InputError(f"unknown BVH units '{units}'; choose m or cm")
     per_metre = 1.0 / UNIT_METRES[units]
     skeletal = motion.skeletal()
+    frames = motion.num_frames
     rotations = torch.as_tensor(skeletal.rotations, dtype=torch.float64)
-    root = torch.as_tensor(skeletal.joints[:, 0], dtype=torch.float64)
-    local_positions = None
-    if joint_positions:
-        # Each joint's position in its parent's frame, per frame: position channels replace the OFFSET,
-        # so the file reproduces the motion's joints exactly even where its bones change length.
-        joints = torch.as_tensor(motion.joints, dtype=torch.float64)
-        world = [rotations[:, 0]]
-        for j in range(1, len(JOINT_NAMES)):
-            world.append(world[PARENTS[j]] @ rotations[:, j])
-        local_positions = (
-            torch.stack(
-                [torch.zeros_like(root)]
-                + [
-                    (world[PARENTS[j]].transpose(-1, -2) @ (joints[:, j] - joints[:, PARENTS[j]])[..., None])[..., 0]
-                    for j in range(1, len(JOINT_NAMES))
-                ],
-                dim=1,
-            ).numpy()
-            * per_metre
-        )
+    root = skeletal.joints[:, 0].astype(np.float64)
     # Channels "Zrotation Yrotation Xrotation" mean R = Rz @ Ry @ Rx: intrinsic "ZYX" (keytween.rotations).
-    euler = rotmat_to_euler("ZYX", rotations, degrees=True).numpy()
-    # Whole turns are free: unwrapping keeps each curve continuous for tools that interpolate them.
-    euler = np.unwrap(euler, period=360.0, axis=0)
+    euler = np.empty((frames, len(JOINT_NAMES), 3))
+    for start in range(0, frames, ROWS_AT_A_TIME):
+        piece = rotations[start : start + ROWS_AT_A_TIME]
+        euler[start : start + ROWS_AT_A_TIME] = rotmat_to_euler("ZYX", piece, degrees=True).numpy()
+    # Whole turns are free: unwrapping keeps each curve continuous for tools that interpolate them (a joint at a
+    # time: each curve is unwrapped on its own).
+    for joint in range(len(JOINT_NAMES)):
+        euler[:, joint] = np.unwrap(euler[:, joint], period=360.0, axis=0)
     offsets = skeletal.skeleton.offsets * per_metre
     order = _depth_first()
     lines = ["HIERARCHY"]
@@ -93,17 +92,44 @@ def format_bvh(motion: Motion, units: Units = "m", joint_positions: bool = False
         lines.append(f"{pad}}}")
 
     write(0, 0)
-    lines += ["MOTION", f"Frames: {motion.num_frames}", f"Frame Time: {1.0 / motion.fps:.8f}"]
-    if local_positions is None:
-        values = np.concatenate([root.numpy() * per_metre, euler[:, order].reshape(motion.num_frames, -1)], axis=1)
-    else:
-        local_positions[:, 0] = root.numpy() * per_metre
-        values = np.concatenate([local_positions[:, order], euler[:, order]], axis=2).reshape(motion.num_frames, -1)
+    lines += ["MOTION", f"Frames: {frames}", f"Frame Time: {1.0 / motion.fps:.8f}"]
+    yield "\n".join(lines) + "\n"
     # Six decimals: 1e-6 degrees and 1e-6 file units, so the file's joints match the motion's to ~1e-6 m.
     # One %-format a row (the same text as f"{value:.6f}" a value, a third faster: 100,000 frames took 6 s).
-    row_format = " ".join(["%.6f"] * values.shape[1])
-    lines += [row_format % tuple(row) for row in values.tolist()]
-    return "\n".join(lines) + "\n"
+    row_format = None
+    for start in range(0, frames, ROWS_AT_A_TIME):
+        stop = min(frames, start + ROWS_AT_A_TIME)
+        if not joint_positions:
+            values = np.concatenate(
+                [root[start:stop] * per_metre, euler[start:stop, order].reshape(stop - start, -1)], 1
+            )
+        else:
+            # Each joint's position in its parent's frame, per frame: position channels replace the OFFSET,
+            # so the file reproduces the motion's joints exactly even where its bones change length.
+            local_positions = _local_positions(rotations[start:stop], motion.joints[start:stop]) * per_metre
+            local_positions[:, 0] = root[start:stop] * per_metre
+            values = np.concatenate([local_positions[:, order], euler[start:stop, order]], axis=2).reshape(
+                stop - start, -1
+            )
+        row_format = row_format or " ".join(["%.6f"] * values.shape[1])
+        yield "\n".join([row_format % tuple(row) for row in values.tolist()]) + "\n"
+
+
+def _local_positions(rotations: torch.Tensor, joints: np.ndarray) -> np.ndarray:
+    """Each joint's position (frames, 22, 3) in its parent's frame (the root's: 0) of local rotations
+    (frames, 22, 3, 3) and world joints (frames, 22, 3)."""
+    joints = torch.as_tensor(joints, dtype=torch.float64)
+    world = [rotations[:, 0]]
+    for j in range(1, len(JOINT_NAMES)):
+        world.append(world[PARENTS[j]] @ rotations[:, j])
+    return torch.stack(
+        [torch.zeros_like(joints[:, 0])]
+        + [
+            (world[PARENTS[j]].transpose(-1, -2) @ (joints[:, j] - joints[:, PARENTS[j]])[..., None])[..., 0]
+            for j in range(1, len(JOINT_NAMES))
+        ],
+        dim=1,
+    ).numpy()
 
 
 def save_bvh(motion: Motion, path: str | Path, units: Units = "m", joint_positions: bool = False) -> Path:
@@ -119,5 +145,13 @@ def save_bvh(motion: Motion, path: str | Path, units: Units = "m", joint_positio
     motion's joints exactly. Text and keyframes are not stored.
     """
     path = Path(path)
-    text = format_bvh(motion, units, joint_positions)
-    return atomic_write_text(path, text, encoding="ascii")
+    parts = bvh_text_parts(motion, units, joint_positions)
+    first = next(parts)  # a bad unit is refused before any file is made
+
+    def write(temp: Path) -> None:
+        with open(temp, "w", encoding="ascii") as handle:
+            handle.write(first)
+            for part in parts:
+                handle.write(part)
+
+    return atomic_write(path, write)

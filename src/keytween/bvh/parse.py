@@ -302,7 +302,11 @@ def _parse_motion(lines: list[str], motion_line: int, channels: int, source: str
 
 def parse_bvh(text: str, source: str = "<string>") -> Bvh:
     """Parse BVH text; errors are InputErrors naming `source`, the line and the problem."""
-    lines = text.splitlines()  # any of \n, \r\n, \r
+    return _parse_lines(text.splitlines(), source)  # any of \n, \r\n, \r
+
+
+def _parse_lines(lines: list[str], source: str) -> Bvh:
+    """parse_bvh of the text's lines (the text itself need not stay alive while its values are parsed)."""
     tokens = _Tokens(lines, source)
     joints, motion_line = _parse_hierarchy(tokens)
     extra = tokens.rest_of_line(motion_line)
@@ -321,10 +325,10 @@ def read_bvh(path: str | Path) -> Bvh:
     if path.stat().st_size > MAX_BVH_BYTES:
         raise InputError(f"{path}: {path.stat().st_size:,} bytes; the limit for a BVH file is {MAX_BVH_BYTES:,}")
     try:
-        text = path.read_text(encoding="utf-8-sig")
+        lines = path.read_text(encoding="utf-8-sig").splitlines()  # the text goes once it is split
     except UnicodeDecodeError as error:
         raise InputError(f"{path}: not a text BVH file ({error.reason} at byte {error.start})") from None
-    return parse_bvh(text, str(path))
+    return _parse_lines(lines, str(path))
 
 
 def bvh_stated_length(path: str | Path) -> tuple[int, float] | None:
@@ -387,9 +391,32 @@ def bvh_frames(bvh: Bvh, start: int, stop: int) -> Bvh:
 
 def bvh_world_positions(bvh: Bvh, dtype: torch.dtype = torch.float64) -> torch.Tensor:
     """World positions (frames, joints, 3) of every BVH joint, End Sites included, in the file's unit."""
-    if bvh.num_frames > FK_CHUNK_FRAMES:
-        chunks = range(0, bvh.num_frames, FK_CHUNK_FRAMES)
-        return torch.cat([bvh_world_positions(bvh_frames(bvh, s, s + FK_CHUNK_FRAMES), dtype) for s in chunks])
+    return _in_frame_chunks(bvh, len(bvh.joints), lambda piece: _world_positions(piece, dtype), dtype)
+
+
+def bvh_mapped_positions(bvh: Bvh, groups: list[list[int]], dtype: torch.dtype = torch.float64) -> torch.Tensor:
+    """World positions (frames, len(groups), 3), in the file's unit, of each group of BVH joints (End Sites
+    included) averaged, without every joint's path at once."""
+
+    def mapped(piece: Bvh) -> torch.Tensor:
+        world = _world_positions(piece, dtype)
+        return torch.stack([world[:, group].mean(dim=1) for group in groups], dim=1)
+
+    return _in_frame_chunks(bvh, len(groups), mapped, dtype)
+
+
+def _in_frame_chunks(bvh: Bvh, points: int, compute, dtype: torch.dtype) -> torch.Tensor:
+    """compute(file) (frames, points, 3) FK_CHUNK_FRAMES frames at a time, into one array of all frames."""
+    if bvh.num_frames <= FK_CHUNK_FRAMES:
+        return compute(bvh)
+    out = torch.empty((bvh.num_frames, points, 3), dtype=dtype)
+    for start in range(0, bvh.num_frames, FK_CHUNK_FRAMES):
+        out[start : start + FK_CHUNK_FRAMES] = compute(bvh_frames(bvh, start, start + FK_CHUNK_FRAMES))
+    return out
+
+
+def _world_positions(bvh: Bvh, dtype: torch.dtype) -> torch.Tensor:
+    """bvh_world_positions of a few frames, in one piece."""
     translations, local = bvh_local_transforms(bvh, dtype)
     positions: list[torch.Tensor] = []
     rotations: list[torch.Tensor] = []

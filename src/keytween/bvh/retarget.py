@@ -14,7 +14,7 @@ from typing import Literal
 import numpy as np
 import torch
 
-from keytween.bvh.parse import FK_CHUNK_FRAMES, Bvh, bvh_frames, bvh_local_transforms, bvh_world_positions, read_bvh
+from keytween.bvh.parse import FK_CHUNK_FRAMES, Bvh, bvh_frames, bvh_local_transforms, bvh_mapped_positions, read_bvh
 from keytween.bvh.presets import choose_mapping
 from keytween.errors import InputError
 from keytween.motion import Motion
@@ -265,9 +265,7 @@ def bvh_to_motion(
     if scale is not None and not (math.isfinite(scale) and scale > 0):
         raise InputError(f"scale must be a positive number of metres per file unit, got {scale!r}")
     label, groups, unit = choose_mapping(bvh, preset, mapping)
-    world = bvh_world_positions(bvh)
-    mapped = torch.stack([world[:, group].mean(dim=1) for group in groups], dim=1)
-    del world  # every joint's path, End Sites included: not needed past here
+    mapped = bvh_mapped_positions(bvh, groups)  # in pieces: every joint's path, End Sites included, is not kept
     if scale is None:
         scale = unit if unit is not None else _guess_unit(float(_leg_length(mapped)))
     if not retarget and up == "y" and (fps is None or fps == bvh.fps):

@@ -73,6 +73,8 @@ def run(args: argparse.Namespace) -> int:
     if keyframes is not None:
         keyframes.check_length(motion.num_frames)
     skeleton = load_skeleton(args.skeleton, **bvh_kwargs(args)) if args.skeleton else motion.skeletal().skeleton
+    # The solve reads the joints alone: the file's own rotations (158 MB at the 100,000-frame limit) go now.
+    motion = Motion(motion.joints, motion.fps, motion.text, motion.keyframes, contacts=motion.contacts)
     # A motion that says where its feet are planted (keytween's NPZ) keeps those contacts.
     result = solve(motion.joints, motion.fps, skeleton, keyframes, None, config, motion.contacts)
     cleaned = Motion.from_pose(

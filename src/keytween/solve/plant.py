@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from keytween.rotations import rotmat_to_rotvec, rotvec_to_rotmat
-from keytween.skeleton import PARENTS, Skeleton, forward_kinematics, rotation_between, world_rotations
+from keytween.skeleton import KINEMATICS_CHUNK, PARENTS, Skeleton, forward_kinematics, rotation_between
 from keytween.solve.contacts import (
     FOOT_JOINTS,
     LEGS,
@@ -232,26 +232,33 @@ def plant_feet(
     Returns rotations, root and the contacts the legs held."""
     batch, frames = rotations.shape[:2]
     joints = forward_kinematics(rotations, root, offsets).numpy()
-    found = joints.copy()
+    feet = list(FOOT_JOINTS)
+    carried = None
     if heights is not None:
-        feet = list(FOOT_JOINTS)
-        carried = np.clip(found[:, :, feet, 1] - np.asarray(heights, np.float64), 0, None)
+        carried = np.clip(joints[:, :, feet, 1] - np.asarray(heights, np.float64), 0, None)
         carried *= (1 - _near_keys(pinned[:, feet].numpy(), config.falloff * fps))[None]
         # Only at a walk: a running network's feet skim the floor between its strides (contacts._slides).
         carried *= np.stack([_pace(joints[b, :, 0], fps) < config.detection.walking_pace for b in range(batch)])[
             ..., None
         ]
-        found[:, :, feet, 1] -= carried
     skeleton = Skeleton(offsets.numpy())
     lengths = skeleton.bone_lengths()
     contacts = np.zeros((batch, frames, 4), dtype=bool)
-    rotations, root = rotations.clone(), root.clone()
+    # Copied once the contacts are found (a long clip's rotations and its joints with the feet lowered are not
+    # held at once).
+    copied = False
     for b in range(batch):
         if config.contacts and given is not None:
             contacts[b] = given[b]
         elif config.contacts:
             probability = None if probabilities is None else probabilities[b]
-            contacts[b] = _found_contacts(found[b], joints[b], targets, pinned, probability, fps, skeleton, config)
+            found = joints[b].copy()
+            if carried is not None:
+                found[:, feet, 1] -= carried[b]
+            contacts[b] = _found_contacts(found, joints[b], targets, pinned, probability, fps, skeleton, config)
+            del found
+        if not copied:
+            rotations, root, copied = rotations.clone(), root.clone(), True
         goals = [
             _foot_goals(joints[b], contacts[b, :, 2 * side : 2 * side + 2], targets, pinned, leg, skeleton, fps, config)
             for side, leg in enumerate(LEGS)
@@ -265,11 +272,16 @@ def plant_feet(
         for side, (free, ankle_target, toe_target) in enumerate(goals):
             ankle, toe = LEGS[side][2:]
             leg_goal = [torch.from_numpy(array) for array in (ankle_target, toe_target, free)]
-            rotations[b] = _leg_ik(rotations[b], root[b], offsets, LEGS[side], *leg_goal, config.floor, config)
+            # A pose's leg is its own: a long clip's legs are posed KINEMATICS_CHUNK frames at a time, in place.
+            for start in range(0, frames, KINEMATICS_CHUNK):
+                piece = slice(start, start + KINEMATICS_CHUNK)
+                part = [goal[piece] for goal in leg_goal]
+                _leg_ik(rotations[b, piece], root[b, piece], offsets, LEGS[side], *part, config.floor, config,
+                        out=rotations[b, piece])  # fmt: skip
             # A contact counts only where the leg could hold the foot there (the result's own contacts).
-            posed = forward_kinematics(rotations[b], root[b], offsets).numpy()
             for k, (joint, goal) in enumerate(((ankle, ankle_target), (toe, toe_target))):
-                held = np.linalg.norm(posed[:, joint] - goal, axis=-1) < config.held
+                posed = _chain(rotations[b], root[b], offsets, joint)[1].numpy()
+                held = np.linalg.norm(posed - goal, axis=-1) < config.held
                 contacts[b, :, 2 * side + k] &= held
     return rotations, root, torch.from_numpy(contacts)
 
@@ -533,14 +545,31 @@ def _toe_aim(position, ankle: int, toe: int, toe_target, floor: float, aim_heigh
     return torch.where(lifted[:, None], aim, toward)
 
 
-def _leg_ik(rotations, root, offsets, leg, ankle_target, toe_target, free, floor: float, config=PlantConfig()):
+def _chain(rotations, root, offsets, joint: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The world rotation (frames, 3, 3) and position (frames, 3) of one joint of a clip (local rotations
+    (frames, 22, 3, 3), root (frames, 3)): forward kinematics down its chain from the root alone, the same
+    products as forward_kinematics makes (not every joint's, 158 MB at the 100,000-frame limit)."""
+    path = [joint]
+    while PARENTS[path[-1]] >= 0:
+        path.append(PARENTS[path[-1]])
+    path.reverse()
+    world, position = rotations[:, 0], root
+    for child in path[1:]:
+        position = position + (world @ offsets[child, :, None])[..., 0]
+        world = world @ rotations[:, child]
+    return world, position
+
+
+def _leg_ik(
+    rotations, root, offsets, leg, ankle_target, toe_target, free, floor: float, config=PlantConfig(), out=None
+):
     """One clip's local rotations (frames, 22, 3, 3) with one leg posed to reach the ankle and toe targets,
     at the frames where `free` (frames,) is True; a toe still below the floor is then lifted onto it by
-    turning the foot about the ankle."""
+    turning the foot about the ankle. out: where to write them (rotations itself, changed in place); None: a
+    copy."""
     hip, knee, ankle, toe = leg
-    body = world_rotations(rotations)
-    parent_world = body[PARENTS[hip]]
-    hip_position = forward_kinematics(rotations, root, offsets)[:, hip]
+    parent_world = _chain(rotations, root, offsets, PARENTS[hip])[0]
+    hip_position = _chain(rotations, root, offsets, hip)[1]
     local = {joint: rotations[:, joint] for joint in (hip, knee, ankle)}
     world, position = _leg_chain(parent_world, hip_position, local, offsets, leg)
     lengths = offsets.norm(dim=-1)
@@ -582,7 +611,7 @@ def _leg_ik(rotations, root, offsets, leg, ankle_target, toe_target, free, floor
         lifted[:, 1] = drop
         lifted_rotation = world[knee].transpose(-1, -2) @ rotation_between(foot, lifted) @ world[ankle]
         local[ankle] = torch.where(below[:, None, None], lifted_rotation, local[ankle])
-    out = rotations.clone()
+    out = rotations.clone() if out is None else out
     for joint in (hip, knee, ankle):
         out[:, joint] = torch.where(free[:, None, None], local[joint], rotations[:, joint])
     return out

@@ -8,6 +8,7 @@ back exactly when smoothing is 0 (tests/test_solve_stages.py)."""
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass, replace
 
@@ -75,10 +76,32 @@ def third_difference_transposed(rows: np.ndarray, frames: int) -> np.ndarray:
 
 
 def _by_weight_pattern(weights: np.ndarray):
-    """(pattern (frames,), its columns) for each distinct column of weights (frames, channels)."""
-    patterns, inverse = np.unique(weights.T, axis=0, return_inverse=True)
-    inverse = inverse.reshape(-1)
-    return [(pattern, np.flatnonzero(inverse == p)) for p, pattern in enumerate(patterns)]
+    """(pattern (frames,), its columns) for each distinct column of weights (frames, channels), a column at a
+    time by a digest of its bytes (np.unique over the transposed columns made copies of them all: 195 MB at the
+    100,000-frame limit); each channel's solve is its own, so the order of the patterns changes nothing."""
+    groups: dict[bytes, list[list[int]]] = {}
+    for column in range(weights.shape[1]):
+        values = np.ascontiguousarray(weights[:, column])
+        same = groups.setdefault(hashlib.blake2b(values.tobytes(), digest_size=16).digest(), [])
+        for members in same:
+            if np.array_equal(weights[:, members[0]], values):
+                members.append(column)
+                break
+        else:
+            same.append([column])
+    return [(weights[:, members[0]].copy(), np.array(members)) for same in groups.values() for members in same]
+
+
+# Values (frames x channels) a banded solve works on at a time: a long motion's channels go a few at a time
+# (each channel's solve is its own, so the numbers are the same), the temporaries a few MB each, not the
+# 53 MB of all 66 channels at the 100,000-frame limit.
+SOLVE_VALUES = 1 << 20
+
+
+def _column_groups(columns: np.ndarray, frames: int) -> list[np.ndarray]:
+    """columns in groups of at most SOLVE_VALUES // frames (at least one)."""
+    size = max(1, SOLVE_VALUES // max(frames, 1))
+    return [columns[start : start + size] for start in range(0, len(columns), size)]
 
 
 def whittaker(values: np.ndarray, weights: np.ndarray, smoothing: float) -> np.ndarray:
@@ -92,7 +115,8 @@ def whittaker(values: np.ndarray, weights: np.ndarray, smoothing: float) -> np.n
     for pattern, columns in _by_weight_pattern(weights):
         system = band.copy()
         system[-1] += pattern + 1e-12
-        result[:, columns] = solveh_banded(system, pattern[:, None] * values[:, columns], check_finite=False)
+        for group in _column_groups(columns, len(values)):
+            result[:, group] = solveh_banded(system, pattern[:, None] * values[:, group], check_finite=False)
     return result
 
 
@@ -123,21 +147,28 @@ def limit_jerk(
     band = _third_difference_band(frames, stiffness)
     result = values.copy()
     for pattern, columns in _by_weight_pattern(weights):
-        x = values[:, columns]
-        if np.abs(third_difference(x)).max() <= max_third:
+        groups = _column_groups(columns, frames)  # solved a few at a time; the bound checked over all of them
+        if _largest_third(result, groups) <= max_third:
             continue
         system = band.copy()
         system[-1] += pattern + 1e-12
         factor = cholesky_banded(system, check_finite=False)
-        data = pattern[:, None] * x
         for _ in range(iterations):
-            third = third_difference(x)
-            if np.abs(third).max() <= max_third * 1.01:
+            if _largest_third(result, groups) <= max_third * 1.01:
                 break
-            kept = third_difference_transposed(np.clip(third, -max_third, max_third), frames)
-            x = cho_solve_banded((factor, False), data + stiffness * kept)
-        result[:, columns] = x
+            for group in groups:
+                kept = third_difference_transposed(
+                    np.clip(third_difference(result[:, group]), -max_third, max_third), frames
+                )
+                result[:, group] = cho_solve_banded(
+                    (factor, False), pattern[:, None] * values[:, group] + stiffness * kept
+                )
     return result
+
+
+def _largest_third(values: np.ndarray, groups: list[np.ndarray]) -> float:
+    """The largest third difference in size of values (frames, channels) over the columns of groups."""
+    return max(float(np.abs(third_difference(values[:, group])).max()) for group in groups)
 
 
 def smooth_joints(joints: torch.Tensor, pinned: torch.Tensor, fps: float, config: SmoothConfig) -> torch.Tensor:
