@@ -148,6 +148,16 @@ class Keyframes:
         return "\n".join(lines)
 
 
+def _extent(joints: np.ndarray) -> float:
+    """The largest size of a coordinate of joints: the larger of the largest and minus the smallest (no copy)."""
+    return float(max(np.max(joints, initial=0.0), -np.min(joints, initial=0.0)))
+
+
+def _check_extent(extent: float) -> None:
+    if extent > MAX_COORDINATE:
+        raise InputError(f"joints lie up to {extent:.3g} m from the origin; the limit is {MAX_COORDINATE:,.0f} m")
+
+
 @dataclass
 class Motion:
     """A motion: world joints (frames, 22, 3) in metres, Y up, at a stated frame rate.
@@ -167,9 +177,8 @@ class Motion:
 
     def __post_init__(self) -> None:
         check_joints(self.joints, min_frames=1)
-        extent = float(np.abs(self.joints).max(initial=0.0))
-        if extent > MAX_COORDINATE:  # checked before float32, where 1e39 would become inf
-            raise InputError(f"joints lie up to {extent:.3g} m from the origin; the limit is {MAX_COORDINATE:,.0f} m")
+        # The largest size as the larger of the largest and minus the smallest value (no copy of the joints).
+        _check_extent(_extent(self.joints))  # checked before float32, where 1e39 would become inf
         self.joints = np.asarray(self.joints, dtype=np.float32)
         if not (
             isinstance(self.fps, int | float | np.number) and math.isfinite(self.fps) and MIN_FPS <= self.fps <= MAX_FPS
@@ -208,12 +217,30 @@ class Motion:
         (and, optionally, its foot contacts (frames, 4))."""
         import torch
 
-        from keytween.skeleton import forward_kinematics
+        from keytween.skeleton import KINEMATICS_CHUNK, forward_kinematics
 
         rotations = np.asarray(rotations, dtype=np.float64)
-        joints = forward_kinematics(
-            torch.from_numpy(rotations), torch.as_tensor(np.asarray(root), dtype=torch.float64), skeleton.tensor()
-        ).numpy()
+        root = np.asarray(root)
+        if rotations.ndim != 4 or root.ndim != 2 or len(root) != len(rotations):
+            joints = forward_kinematics(
+                torch.from_numpy(rotations), torch.as_tensor(root, dtype=torch.float64), skeleton.tensor()
+            ).numpy()
+            return cls(joints, fps, text, keyframes, skeleton, rotations, contacts)
+        # A piece at a time into the float32 joints a Motion keeps (the same numbers as converting them at once).
+        # Checked as __post_init__ checks them (non-finite first, then their extent) before float32 loses them.
+        joints = np.empty((len(rotations), *rotations.shape[1:-2], 3), dtype=np.float32)
+        offsets, finite, extent = skeleton.tensor(), True, 0.0
+        for start in range(0, len(rotations), KINEMATICS_CHUNK):
+            piece = slice(start, start + KINEMATICS_CHUNK)
+            posed = forward_kinematics(
+                torch.from_numpy(rotations[piece]), torch.as_tensor(root[piece], dtype=torch.float64), offsets
+            ).numpy()
+            finite = finite and bool(np.isfinite(posed).all())
+            extent = max(extent, _extent(posed)) if finite else extent
+            with np.errstate(over="ignore"):
+                joints[piece] = posed
+        if finite:
+            _check_extent(extent)
         return cls(joints, fps, text, keyframes, skeleton, rotations, contacts)
 
     @property

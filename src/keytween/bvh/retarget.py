@@ -265,15 +265,18 @@ def bvh_to_motion(
     if scale is not None and not (math.isfinite(scale) and scale > 0):
         raise InputError(f"scale must be a positive number of metres per file unit, got {scale!r}")
     label, groups, unit = choose_mapping(bvh, preset, mapping)
-    mapped = bvh_mapped_positions(bvh, groups)  # in pieces: every joint's path, End Sites included, is not kept
+    mapped = None  # the mapped joints' paths, in pieces (every joint's path, End Sites included, is never kept)
     if scale is None:
-        scale = unit if unit is not None else _guess_unit(float(_leg_length(mapped)))
+        scale = unit
+        if scale is None:
+            mapped = bvh_mapped_positions(bvh, groups)
+            scale = _guess_unit(float(_leg_length(mapped)))
     if not retarget and up == "y" and (fps is None or fps == bvh.fps):
         pose = _keytween_pose(bvh, groups, scale)
         if pose is not None:
             logger.info("%s: %d frames at %g fps, keytween's hierarchy", bvh.source, bvh.num_frames, bvh.fps)
             return Motion.from_pose(*pose, fps=bvh.fps)
-    mapped = mapped * scale
+    mapped = (bvh_mapped_positions(bvh, groups) if mapped is None else mapped) * scale
     if up == "z":
         mapped = mapped @ _Z_UP_TO_Y_UP.T
     leg = float(_leg_length(mapped))
