@@ -37,11 +37,13 @@ import signal
 import sys
 import tempfile
 import time
-import zipfile
 from collections import Counter
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+from malformed import edit_member, npz  # noqa: E402  (the suite's makers of these files, as tools/hostile_cases.py uses)
 
 ADDRESS_SPACE = 4_000_000 * 1024  # bytes: `ulimit -v 4000000`
 PEAK_LIMIT_KB = 1024 * 1024  # 1 GB of resident memory
@@ -73,21 +75,6 @@ class Case:
 
 
 # ---------------------------------------------------------------------------------------------- the files
-
-
-def _npz_bytes(**arrays) -> bytes:
-    buffer = io.BytesIO()
-    np.savez(buffer, **arrays)
-    return buffer.getvalue()
-
-
-def _edit_member(content: bytes, member: str, old: bytes, new: bytes) -> bytes:
-    source, out = zipfile.ZipFile(io.BytesIO(content)), io.BytesIO()
-    with zipfile.ZipFile(out, "w") as target:
-        for name in source.namelist():
-            data = source.read(name)
-            target.writestr(name, data.replace(old, new) if name == member else data)
-    return out.getvalue()
 
 
 def _nested(depth: int) -> str:
@@ -139,9 +126,9 @@ def make_files(folder: Path) -> None:
 
     npzs = folder / "npz"
     npzs.mkdir()
-    base = _npz_bytes(joints=joints, fps=np.array(20.0), text=np.array(TEXT))
+    base = npz(joints=joints, fps=np.array(20.0), text=np.array(TEXT))
     (npzs / "huge_shape.npz").write_bytes(
-        _edit_member(base, "joints.npy", f"({len(joints)}, 22, 3)".encode(), b"(10000000000, 22, 3)")
+        edit_member(base, "joints.npy", f"({len(joints)}, 22, 3)".encode(), b"(10000000000, 22, 3)")
     )
     variants = {
         "text_20M": {"text": np.array("a person walks " * 1_400_000)},

@@ -1,5 +1,5 @@
-"""Makers of .npz files, good and malformed: shared by the suite's hostile-input tests and by
-tools/hostile_cases.py, which measures the same cases under `ulimit -v`."""
+"""Makers of .npz files, good and malformed: shared by the suite's hostile-input tests, by
+tools/hostile_cases.py, which measures the same cases under `ulimit -v`, and by benchmarks/hostile.py."""
 
 from __future__ import annotations
 

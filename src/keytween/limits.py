@@ -141,7 +141,7 @@ def check_video_frames(frames: int, fps: float) -> None:
 MAX_JSON_BYTES = 64 * 1024 * 1024  # a JSON file read (keyframes, mappings, captions, configs, records)
 MAX_JSON_DEPTH = 64  # nesting of JSON arrays and objects (keytween's own files are under 6 deep)
 MAX_JSON_DIGITS = 100  # digits in one JSON number (a 64-bit integer has 20; Python refuses 4,300 with a traceback)
-MAX_TEXT_CHARS = 1000  # a prompt, a keyframe file's or a motion's text (captions are under 300 characters)
+MAX_TEXT_CHARS = 1000  # a prompt (the settings' TEXT), a keyframe file's or a motion's text (captions: under 300)
 MAX_TITLE_CHARS = 300  # a video's title
 MIN_FPS = 0.5  # frame rates of motions read (a BVH Frame Time of 2 s; 1e-320 s is 10^320 fps)
 MIN_IMAGE_SIDE, MAX_IMAGE_SIDE = 16, 8192  # a video frame's width and height in pixels

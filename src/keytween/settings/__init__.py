@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from keytween.errors import InputError
-from keytween.limits import MAX_FPS, MAX_FRAMES, MAX_SEED
+from keytween.limits import MAX_FPS, MAX_FRAMES, MAX_SEED, MAX_TEXT_CHARS, MIN_FPS
 
 SETTING = "keytween.setting"  # the key of a field's Setting in its dataclass metadata
 
@@ -62,12 +62,12 @@ class Setting:
 
 
 # Quantities that several configs share, defined once.
-# Frame rates from 0.5 (a frame every 2 s) to MAX_FPS: a BVH Frame Time of 1e-320 s would be 10^320 fps.
-FPS = Setting("frames per second", low=0.5, high=MAX_FPS, unit="fps")
+# Frame rates from MIN_FPS to MAX_FPS (keytween.limits): a BVH Frame Time of 1e-320 s would be 10^320 fps.
+FPS = Setting("frames per second", low=MIN_FPS, high=MAX_FPS, unit="fps")
 FRAMES = Setting("frames of a motion", low=2, high=MAX_FRAMES, unit="frames")
 SEED = Setting("seed of every random choice", low=0, high=MAX_SEED)
-MAX_TEXT = 1000  # characters of a prompt (captions are a sentence or two; the text encoders read 77 tokens at most)
-TEXT = Setting("what the character does", max_length=MAX_TEXT)
+# A prompt's characters: keytween.limits.MAX_TEXT_CHARS, the cap every text that enters has.
+TEXT = Setting("what the character does", max_length=MAX_TEXT_CHARS)
 
 
 def setting(default: Any = dataclasses.MISSING, about: Setting | str = "", **bounds: Any) -> Any:
