@@ -35,12 +35,17 @@ def rgb_to_vuya(colour: Colour) -> Colour:
     return (float(converted[0]), float(converted[1]), float(converted[2]), float(colour[3]))
 
 
+# Rows of an image converted at a time: an 8K frame's pixels in float64 at once are 760 MB an array.
+_BAND_ROWS = 256
+
+
 def image_to_vuya(image: np.ndarray) -> np.ndarray:
-    """An RGBA image (H, W, 4) uint8 converted pixel by pixel (alpha kept)."""
-    rgb = image[..., :3].astype(np.float64) / 255.0
-    converted = 255.0 * (_OFFSET + _SCALE * (rgb @ _ROWS.T))
+    """An RGBA image (H, W, 4) uint8 converted pixel by pixel (alpha kept), _BAND_ROWS rows at a time."""
     out = image.copy()
-    out[..., :3] = np.clip(np.rint(converted), 0, 255).astype(np.uint8)
+    for start in range(0, len(image), _BAND_ROWS):
+        rgb = image[start : start + _BAND_ROWS, :, :3].astype(np.float64) / 255.0
+        converted = 255.0 * (_OFFSET + _SCALE * (rgb @ _ROWS.T))
+        out[start : start + _BAND_ROWS, :, :3] = np.clip(np.rint(converted), 0, 255).astype(np.uint8)
     return out
 
 
