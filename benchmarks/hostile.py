@@ -478,9 +478,9 @@ def output_cases() -> list[Case]:
         if command == "corpus":
             existing = (f"{out}/clip_0.npz",)
         failing = _failing(command, base)
-        cases.append(Case(f"lost:{command} --force", failing + (["--force"] if command != "corpus" else []), True,
+        cases.append(Case(f"lost:{command} --force", failing + ["--force"], True,
                           existing=existing))  # fmt: skip
-        cases.append(Case(f"disk:{command}", base + (["--force"] if command != "corpus" else []), True,
+        cases.append(Case(f"disk:{command}", base + ["--force"], True,
                           existing=existing, full_disk=True))  # fmt: skip
     cases.append(Case("disk:generate (mp4)", _with(GEN, "--video", "mp4"), True, full_disk=True))
     cases.append(Case("disk:render (gif)", _swap(BASES["render"], "out.mp4", "out.gif"), True, full_disk=True))

@@ -273,6 +273,7 @@ def test_parse_source_reads_weights_and_keeps_at_signs_in_paths() -> None:
         ("builtin@0", "positive"),
         ("builtin@-1", "positive"),
         ("builtin@nan", "positive"),
+        ("builtin@1e308", "up to 1e\\+06"),
         ("bvh", "unknown data source"),
         ("lafan:/x", "unknown data source"),
         ("builtin:/x", "unknown data source"),

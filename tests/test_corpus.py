@@ -345,3 +345,19 @@ def test_cli_build_info_and_export(monkeypatch, tmp_path, capsys):
     for item in cached:
         fresh = Motion.load(tmp_path / "fresh" / f"{item.name}.npz")
         assert np.allclose(fresh.joints, item_joints(item), atol=1e-6)
+
+
+def test_export_into_a_folder_that_is_not_empty_needs_force(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("KEYTWEEN_CACHE", str(tmp_path / "empty"))
+    out = tmp_path / "clips"
+    args = ["corpus", "export", "--clips", "100", "--out", str(out), "--count", "2"]
+    assert main(args) == 0
+    capsys.readouterr()
+    first = sorted(out.glob("*.npz"))[0]
+    first.write_bytes(b"the user's own file")
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "not empty" in err and "--force" in err and "Traceback" not in err
+    assert first.read_bytes() == b"the user's own file"
+    assert main([*args, "--force"]) == 0
+    assert Motion.load(first).joints.shape[1:] == (22, 3)

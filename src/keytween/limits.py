@@ -31,6 +31,7 @@ MAX_STEPS = 1000  # DDIM steps of one run: at most one per training timestep of 
 MAX_COORDINATE = 10_000.0  # metres: a keyframe position's distance from the origin along any axis (10 km)
 MAX_BONE_LENGTH = 5.0  # metres: a skeleton measured from poses (a human's longest bone is under 0.6 m)
 MAX_CORPUS_CLIPS = 1_000_000  # clips of the built-in corpus (8,000 by default; its split table is made whole)
+MAX_DATA_WEIGHT = 1e6  # a training data source's sampling weight, relative to the others' (sums of any stay finite)
 
 
 def check_int(value: object, what: str, low: int | None = None, high: int | None = None) -> int:

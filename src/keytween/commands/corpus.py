@@ -41,6 +41,9 @@ def register(commands: argparse._SubParsersAction) -> None:
     export.add_argument("--out", required=True, help="folder to write into (created if missing)")
     export.add_argument("--count", type=int, default=10, help="number of clips to write (default 10)")
     export.add_argument("--split", choices=("train", "val", "test"), help="take the clips from this split only")
+    export.add_argument(
+        "--force", action="store_true", help="write into a folder that is not empty (same-named clips are replaced)"
+    )
     export.set_defaults(handler=run_export)
 
     captions = actions.add_parser(
@@ -149,14 +152,13 @@ def run_export(args: argparse.Namespace) -> int:
         split_names,
     )
     from keytween.motion import Motion
-    from keytween.outputs import check_writable_folder
+    from keytween.outputs import check_folder
 
     _check_clips(args)
-    check_writable_folder(args.out, "--out")
     splits = split_names(args.clips, args.seed)
     indices = [i for i in range(args.clips) if args.split is None or splits[i] == args.split][: args.count]
     cached = load_cached(args.clips, args.seed)
-    out = Path(args.out)
+    out = check_folder(args.out, args.force, ours=None)
     out.mkdir(parents=True, exist_ok=True)
     for index in indices:
         if cached is not None:
@@ -164,7 +166,7 @@ def run_export(args: argparse.Namespace) -> int:
         else:
             item = clip_item(generate_clip(clip_rng(args.seed, index)), clip_name(args.seed, index), splits[index])
         path = Motion(item_joints(item), item.fps, item.captions[0].text).save(out / f"{item.name}.npz")
-        (out / f"{item.name}.txt").write_text("\n".join(c.text for c in item.captions) + "\n")
+        atomic_write_text(out / f"{item.name}.txt", "\n".join(c.text for c in item.captions) + "\n")
         actions = ", ".join(f"{a.label} {a.start}-{a.end}" for a in item.actions)
         print(f"wrote {path} ({item.split}, {item.num_frames} frames at {item.fps:g} fps; {actions})")
     print(f"exported {len(indices)} clips to {out}")

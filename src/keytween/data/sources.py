@@ -15,6 +15,7 @@ import numpy as np
 
 from keytween.data import SPLITS, MotionItem
 from keytween.errors import InputError
+from keytween.limits import MAX_DATA_WEIGHT
 
 SOURCE_HELP = "builtin | humanml3d:PATH | bvh:PATH, optionally followed by @WEIGHT"
 KINDS = ("builtin", "humanml3d", "bvh")
@@ -48,8 +49,10 @@ def parse_source(spec: str) -> Source:
             head = text  # an '@' that is part of a path
         else:
             text = head
-            if not (math.isfinite(weight) and weight > 0):
-                raise InputError(f"data source '{spec}': the weight must be a positive number, got {tail}")
+            if not (math.isfinite(weight) and 0 < weight <= MAX_DATA_WEIGHT):
+                raise InputError(
+                    f"data source '{spec}': the weight must be a positive number up to {MAX_DATA_WEIGHT:g}, got {tail}"
+                )
     kind, _, path = text.partition(":")
     if kind not in KINDS or (kind == "builtin") != (not path):
         raise InputError(f"unknown data source '{spec}'; use {SOURCE_HELP}")
