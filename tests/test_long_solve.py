@@ -122,12 +122,15 @@ def test_a_pose_in_pieces_is_the_motion_of_one_piece_and_checked_the_same(monkey
 
 
 # ------------------------------------------------------------------------------------- cleanup's peak
+# The child's own peak is its VmHWM: ru_maxrss would carry over the resident size of the process it was
+# forked from (Linux keeps it across exec), so under a pytest process of 1 GB every child would "peak" there.
 _CHILD = r"""
-import os, resource, sys
+import os, sys
 import keytween.cli, keytween.commands.cleanup, keytween.io, keytween.solve
 start = int(open("/proc/self/statm").read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
 code = keytween.cli.main(["cleanup", sys.argv[1], sys.argv[2]])
-print(code, start, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
+peak = next(int(line.split()[1]) for line in open("/proc/self/status") if line.startswith("VmHWM:"))
+print(code, start, peak * 1024)
 """
 
 
