@@ -17,34 +17,24 @@ import json
 import time
 
 import numpy as np
+from real_windows import add_window_arguments, load_windows
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("data", help="a data source, e.g. bvh:FOLDER")
-    parser.add_argument("--split", default="test", help="test or all (default test)")
-    parser.add_argument("--samples", type=int, default=16, help="windows scored (default 16)")
+    add_window_arguments(parser)
     parser.add_argument("--model", default=None, help="model folder (default: the shipped one)")
-    parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--out", help="write every figure to this JSON file")
     args = parser.parse_args()
 
-    import torch
-
-    torch.set_num_threads(args.threads)
-    from keytween.bvh import BvhOptions
-    from keytween.data.sources import load_source
+    drawn = load_windows(args)
     from keytween.evaluation.methods import linear_interpolation
-    from keytween.evaluation.real import RealConfig, measure, paired_difference, real_clips, real_keyframes
+    from keytween.evaluation.real import measure, paired_difference, real_keyframes
     from keytween.interpolation import slerp_interpolation
     from keytween.metrics import max_keyframe_error
     from keytween.pipeline import MotionGenerator
 
-    items = load_source(args.data, args.split, BvhOptions(), whole_clips=True)
-    config = RealConfig(samples=args.samples)
-    clips = real_clips(items, config)
-    fps = float(items[0].fps)
-    interval = config.key_interval(fps)
+    config, clips, fps, interval = drawn.config, drawn.clips, drawn.fps, drawn.interval
     generator = MotionGenerator(args.model)
     rows: dict[str, list[float]] = {"linear": [], "interp": [], "floor": [], "off": []}
     seconds: dict[str, list[float]] = {"floor": [], "off": []}

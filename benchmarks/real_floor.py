@@ -21,6 +21,7 @@ import argparse
 import json
 
 import numpy as np
+from real_windows import add_window_arguments, load_windows
 
 BLENDS = (0.25, 0.5, 0.75)
 
@@ -63,30 +64,19 @@ def mean_of_samples(generator, text: str, keyframes, length: int, seed: int, cou
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("data", help="a data source, e.g. bvh:FOLDER")
-    parser.add_argument("--split", default="test", help="test or all (default test)")
-    parser.add_argument("--samples", type=int, default=16, help="windows scored (default 16)")
+    add_window_arguments(parser)
     parser.add_argument("--model", action="append", help="a model (repeat it; default: the shipped one)")
     parser.add_argument("--mean-of", type=int, default=0, help="also score the mean of this many samples")
-    parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--out", help="write every figure to this JSON file")
     args = parser.parse_args()
 
-    import torch
-
-    torch.set_num_threads(args.threads)
-    from keytween.bvh import BvhOptions
-    from keytween.data.sources import load_source
+    drawn = load_windows(args)
     from keytween.evaluation.methods import linear_interpolation
-    from keytween.evaluation.real import RealConfig, measure, real_clips, real_keyframes
+    from keytween.evaluation.real import measure, real_keyframes
     from keytween.pipeline import MotionGenerator
     from keytween.solve import SolveConfig
 
-    items = load_source(args.data, args.split, BvhOptions(), whole_clips=True)
-    config = RealConfig(samples=args.samples)
-    clips = real_clips(items, config)
-    fps = float(items[0].fps)
-    interval = config.key_interval(fps)
+    config, clips, fps, interval = drawn.config, drawn.clips, drawn.fps, drawn.interval
     presets = {
         "generation": SolveConfig.for_generation(),
         "generation, no route": SolveConfig.for_generation(route_gap=0.0),

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import argparse
 
+from real_windows import add_window_arguments, load_windows
+
 
 class _Raw:
     """A generator whose motions are the network's decoded joints (no skeleton solve)."""
@@ -22,28 +24,20 @@ class _Raw:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("data", help="a data source, e.g. bvh:FOLDER")
-    parser.add_argument("--split", default="test", help="test or all (default test)")
-    parser.add_argument("--samples", type=int, default=16, help="windows scored (default 16)")
+    add_window_arguments(parser)
     parser.add_argument("--model", action="append", help="a model (repeat it; default: the shipped one)")
-    parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
 
-    import torch
-
-    torch.set_num_threads(args.threads)
-    from keytween.bvh import BvhOptions
-    from keytween.data.sources import load_source
-    from keytween.evaluation.real import RealConfig, evaluate_real
+    drawn = load_windows(args)
+    from keytween.evaluation.real import evaluate_real
     from keytween.pipeline import MotionGenerator
 
-    items = load_source(args.data, args.split, BvhOptions(), whole_clips=True)
     generators = {}
     for name in args.model or ["default"]:
         generator = MotionGenerator(None if name == "default" else name)
         generators[f"{name} solved"] = generator
         generators[f"{name} raw"] = _Raw(generator)
-    results = evaluate_real(items, generators, RealConfig(samples=args.samples))
+    results = evaluate_real(drawn.items, generators, drawn.config)
     print(f"{len(results['clips'])} windows; gap error (cm), mean over windows")
     for setting, table in results["tables"].items():
         for row, measures in table.items():
