@@ -341,7 +341,10 @@ def test_an_unreachable_keyframe_is_a_warning_with_exit_0(tmp_path, tiny_model, 
     out = tmp_path / "out"
     assert generate_quietly(tiny_model, out, "--keyframes", path) == 0
     err = capsys.readouterr().err
-    assert "warning: sample 0: keyframe at frame 20: right_wrist cannot be reached" in err
+    # Generation's policy for implausible keys misses the lower-ranked key of the conflict, in every sample,
+    # and says why.
+    assert "warning: sample 0: keyframe at frame 20: right_wrist missed by" in err
+    assert "because it conflicts with the key of pelvis (out of reach)" in err
     sample = json.loads((out / "report.json").read_text())["samples"][0]
     assert len(sample["warnings"]) == 1 and "right_wrist" in sample["warnings"][0]
     motion = Motion.load(out / "sample_0.npz")

@@ -82,7 +82,7 @@ def test_keyframes_are_met_exactly(generator, source, data, seed, mode):
         seed=seed,
         sampling=SamplingConfig(steps=4, refinement=mode),
     )
-    # Every key is met exactly, but for a key the policy for implausible keys moves where it is on
+    # Every key is met exactly, but for a key generation's policy for implausible keys moves
     # (SolveConfig.plausible_keys, keytween.solve.plausible: missed with its reason, the same in every sample).
     missed = [{(miss.frame, miss.joint) for miss in misses} for misses in result.info.misses]
     assert all(miss.reason for misses in result.info.misses for miss in misses if miss.joint != "facing")

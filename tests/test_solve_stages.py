@@ -60,9 +60,10 @@ def test_generation_and_cleanup_are_two_presets_of_one_stage_list():
     generation, cleanup = SolveConfig.preset("generation"), SolveConfig.preset("cleanup")
     assert generation == SolveConfig.for_generation() and cleanup == SolveConfig()
     names = [[stage.name for stage in config.plan()] for config in (generation, cleanup)]
-    assert names[0] == names[1] == ["smooth", "route", "reach", "plant", "check"]
+    # One list: generation runs the keys stage (the policy for implausible keys) before the same stages.
+    assert names[0] == ["keys", *names[1]] and names[1] == ["smooth", "route", "reach", "plant", "check"]
     assert [stage.name for stage in SolveConfig(plausible_keys=True).plan()][0] == "keys"
-    # What differs is settings: the route and the plant stage's switches for a network's output.
+    # What else differs is settings: the route and the plant stage's switches for a network's output.
     assert generation.stage("route").route_gap > 0 == cleanup.stage("route").route_gap
     assert generation.stage("plant").swing and not cleanup.stage("plant").swing
     for config in (generation, cleanup):
@@ -298,9 +299,7 @@ def test_a_full_pose_with_a_toe_under_the_floor_misses_the_toe_alone():
 TINY_RAW_JOINTS = np.load(RECORDED.parent / "solve_tiny_raw.npz")["joints"]  # (2, 48, 22, 3): a network's output
 
 
-# Derandomized: a random search still finds key sets where the two samples miss different keys (both miss a
-# spine key, one also an elbow), which is why the policy is off by default; these fixed examples hold.
-@settings(max_examples=12, deadline=None, derandomize=True)
+@settings(max_examples=12, deadline=None)
 @given(
     rows=st.dictionaries(
         st.integers(0, 47),
@@ -312,15 +311,17 @@ TINY_RAW_JOINTS = np.load(RECORDED.parent / "solve_tiny_raw.npz")["joints"]  # (
         max_size=6,
     ),
     offset=st.tuples(st.floats(-3, 3), st.floats(-0.4, 0.4), st.floats(-3, 3)),
+    far=st.booleans(),
 )
-def test_the_policy_misses_only_implausible_keys_and_the_same_in_every_sample(rows, offset):
-    """Key sets of a walk's poses moved off it (under the floor, above a standing reach): every key the
-    policy leaves as it is is met exactly, each key it misses says why, and both samples of a network's
-    output miss the same keys. (With a pose also sent 4 m in a frame this does not hold yet: a key the
-    policy did not move is then missed now and then, so SolveConfig.plausible_keys stays off by default.)"""
+def test_the_policy_misses_only_implausible_keys_and_the_same_in_every_sample(rows, offset, far):
+    """Key sets of a walk's poses moved off it (under the floor, above a standing reach) and, with far, the
+    last keyed pose sent 4 m in a frame: every key the policy leaves as it is is met exactly, each key it
+    misses says why, and both samples of a network's output miss the same keys."""
     source = walking_clip(frames=48, seed=11, turn=2.5)
     keys = keys_of(source + np.asarray(offset), rows)
-    result = solve(TINY_RAW_JOINTS, FPS, None, keys, None, SolveConfig.for_generation(plausible_keys=True))
+    if far:
+        keys.positions[-1, keys.joint_mask[-1]] += [4.0, 0.0, 0.0]
+    result = solve(TINY_RAW_JOINTS, FPS, None, keys, None, SolveConfig.for_generation())
     missed = [{(miss.frame, miss.joint) for miss in misses} for misses in result.misses]
     assert missed[0] == missed[1]
     assert all(miss.reason for misses in result.misses for miss in misses)

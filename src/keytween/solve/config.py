@@ -18,9 +18,16 @@ GENERATION_ROUTE_GAP = 3.0
 
 # The presets by name: the SolveConfig fields each changes from the defaults. Cleanup (and edits) keep a
 # motion's own path, steps and foot heights; generation joins close root keys by a curve, re-times the
-# network's swings, plants its skating toes and grounds its hovering feet.
+# network's swings, plants (or lifts) its skating toes, grounds its hovering feet and moves implausible keys
+# where a grounded body meets them.
 PRESETS: dict[str, dict[str, object]] = {
-    "generation": {"route_gap": GENERATION_ROUTE_GAP, "swing": True, "slides": True, "ground": True},
+    "generation": {
+        "route_gap": GENERATION_ROUTE_GAP,
+        "swing": True,
+        "slides": True,
+        "ground": True,
+        "plausible_keys": True,
+    },
     "cleanup": {},
 }
 
@@ -42,14 +49,14 @@ class SolveConfig:
     # between them (cleanup, edits). Generation uses GENERATION_ROUTE_GAP.
     route_gap: float = 0.0
     swing: bool = False  # plant: re-time each foot's swing between plants (generation; PlantConfig.swing)
-    slides: bool = False  # plant: plant a toe skating along the floor (generation; PlantConfig.slides)
+    slides: bool = False  # plant: plant (or, off its plants, lift) a toe skating along the floor (generation)
     pelvis_drop: bool = True  # plant: lower the pelvis to a plant beyond a leg's reach (PlantConfig.pelvis_drop)
     ground: bool = False  # plant: lower a foot hovering through a contact onto the floor (generation)
     # keys: meet implausible keys (keytween.plausibility) where a grounded body at human speed meets them, the
-    # lower-ranked of two conflicting keys missed, every other key exact (keytween.solve.plausible). Off by
-    # default, in generation too: tests/test_solve_stages.py's policy property finds key sets (full poses
-    # keyed under the floor beside a pose sent 4 m in a frame) where a key is missed that the policy did not
-    # move; off, every key is met as closely as the bones allow and each implausible one is warned about.
+    # lower-ranked of two conflicting keys missed, the same in every sample, every other key exact
+    # (keytween.solve.plausible). Generation: a network's motion is made to the keys. Off (edits, cleanup: a
+    # user's own motion), every key is met as closely as the bones allow and each implausible one is warned
+    # about.
     plausible_keys: bool = False
 
     @classmethod

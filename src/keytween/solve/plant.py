@@ -47,8 +47,9 @@ class PlantConfig:
     # travels more than a stance does is split into steps. Generation: a network's feet land late and drag;
     # a motion being edited or cleaned keeps its own steps.
     swing: bool = False
-    # Plant a toe that stays on the floor however fast it moves (contacts._slides). Generation: a network's
-    # running foot skates along the floor; a motion being edited or cleaned keeps its timing.
+    # Plant a toe that stays on the floor however fast it moves (contacts._slides), and lift a toe that skates
+    # along the floor off its plants (PlantConfig.skim_*). Generation: a network's running foot skates along
+    # the floor; a motion being edited or cleaned keeps its timing.
     slides: bool = False
     # Lower the pelvis where a planted foot lies beyond its leg's reach. Off in `keytween cleanup`: a
     # captured body's legs are its own, and holding a real stance foot's heel down through its roll lowered a
@@ -88,6 +89,18 @@ class PlantConfig:
     # its hip: a standing or crouching body whose planted feet are out of reach is lowered onto them.
     under_body: float = 0.25
     aim_height: float = 0.005  # m: a toe target this high over the floor is met at its height by the foot's pitch
+    # A toe on the floor (within skim_band of it: keytween.metrics.foot_slides' band) that travels more than
+    # skim_slide (m) along it in one stretch, off its plants, is a foot skating: a heel held while the network
+    # turned the foot about it, a step that leaves or lands along the floor. Its moving frames (more than
+    # skim_step m a frame) lift the toe skim_lift over the floor by the foot's pitch (a heel pivot, a toe
+    # clearing the floor), faded in and out over skim_fade frames; keyed frames stay as they are. With slides
+    # only (generation): benchmarks/hard_keys.py's longest slides were such toes (a heel held while the toe
+    # swept 15-23 cm a frame round it; a toe leaving or landing along the floor).
+    skim_band: float = 0.02
+    skim_slide: float = 0.06
+    skim_step: float = 0.004
+    skim_lift: float = 0.03
+    skim_fade: int = 2
     detection: ContactConfig = ContactConfig()  # when a foot is in contact (keytween.solve.contacts)
     stepping: SwingConfig = SwingConfig()  # how a foot steps between plants (keytween.solve.swing)
 
@@ -269,6 +282,7 @@ def plant_feet(
             else np.zeros(frames)
         )
         root[b, :, 1] -= torch.from_numpy(drop)
+        leg_goals = []
         for side, (free, ankle_target, toe_target) in enumerate(goals):
             ankle, toe = LEGS[side][2:]
             leg_goal = [torch.from_numpy(array) for array in (ankle_target, toe_target, free)]
@@ -283,7 +297,78 @@ def plant_feet(
                 posed = _chain(rotations[b], root[b], offsets, joint)[1].numpy()
                 held = np.linalg.norm(posed - goal, axis=-1) < config.held
                 contacts[b, :, 2 * side + k] &= held
+            leg_goals.append(leg_goal)
+        if config.slides:
+            rotations[b] = _lift_all_skims(rotations[b], root[b], offsets, leg_goals, contacts[b], config)
     return rotations, root, torch.from_numpy(contacts)
+
+
+def _lift_all_skims(rotations, root, offsets, leg_goals, contacts, config: PlantConfig):
+    """One clip's rotations (frames, 22, 3, 3) with each leg posed again where its toe skates (_lift_skims);
+    leg_goals: each leg's (ankle target, toe target, free) tensors; contacts (frames, 4) the held ones. The
+    floor's band is counted from the lowest toe of the clip (as keytween.metrics.foot_slides counts it)."""
+    posed = forward_kinematics(rotations, root, offsets).numpy()
+    base = max(config.floor, float(posed[:, [leg[3] for leg in LEGS], 1].min()))
+    for side, leg in enumerate(LEGS):
+        ankle, toe = leg[2:]
+        goal = list(leg_goals[side])
+        for _ in range(3):  # a lift splits a stretch; what is left of it may still skate
+            lifted = _lift_skims(
+                posed[:, ankle],
+                posed[:, toe],
+                goal[1].numpy(),
+                goal[2].numpy(),
+                contacts[:, 2 * side + 1],
+                base,
+                config,
+            )
+            if lifted is None:
+                break
+            # Posed again on the lifted frames alone: the foot's turn is limited a call, and the other frames
+            # would turn on towards their targets.
+            changed = torch.from_numpy((lifted != goal[1].numpy()).any(-1))
+            goal[1] = torch.from_numpy(lifted)
+            rotations = _leg_ik(
+                rotations, root, offsets, leg, goal[0], goal[1], goal[2] & changed, config.floor, config
+            )
+            posed = forward_kinematics(rotations, root, offsets).numpy()
+    return rotations
+
+
+def _lift_skims(ankle, toe, target, free, planted, base: float, config: PlantConfig):
+    """The toe's targets (frames, 3) with its skating frames lifted off the floor (PlantConfig.skim_*), or None
+    where it skates nowhere: ankle and toe (frames, 3) the posed foot, free (frames,) the frames its leg may
+    move, planted (frames,) where the toe is held at a plant, base (m) the height the band is counted from. A
+    lifted target lies where the posed foot points, pitched up about its ankle: the lift turns the foot up, not
+    round."""
+    frames = len(toe)
+    low = toe[:, 1] < base + config.skim_band
+    way = np.linalg.norm(np.diff(toe[:, [0, 2]], axis=0), axis=-1)
+    moving = np.zeros(frames, bool)
+    moving[1:] |= way > config.skim_step
+    moving[:-1] |= way > config.skim_step
+    chosen = np.zeros(frames, bool)
+    for start, end in _segments(low[1:] & low[:-1]):  # steps start..end-1: frames start..end
+        if way[start:end].sum() > config.skim_slide:
+            chosen[start : end + 1] |= moving[start : end + 1]
+    chosen &= free & ~planted
+    if not chosen.any():
+        return None
+    fade = config.skim_fade
+    lift = np.zeros(frames)
+    for t in np.flatnonzero(chosen):
+        for u in range(max(0, t - fade), min(frames, t + fade + 1)):
+            lift[u] = max(lift[u], config.skim_lift * _fade(abs(u - t), fade))
+    lift *= free & ~planted
+    foot = toe - ankle
+    length = np.linalg.norm(foot, axis=-1)
+    rise = np.clip(base + lift - ankle[:, 1], -length, length)
+    pitched = ankle + _normalise(foot * np.array([1.0, 0.0, 1.0])) * np.sqrt(length**2 - rise**2)[:, None]
+    pitched[:, 1] = ankle[:, 1] + rise
+    raise_ = (lift > 0) & (toe[:, 1] < base + lift - 1e-4)
+    if not raise_.any():
+        return None
+    return np.where(raise_[:, None], pitched, target)
 
 
 def _found_contacts(found, joints, targets, pinned, probability, fps: float, skeleton: Skeleton, config: PlantConfig):

@@ -46,6 +46,7 @@ import re
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+import torch
 
 from keytween.motion import Keyframes
 from keytween.plausibility import (
@@ -65,7 +66,7 @@ from keytween.plausibility import (
     height_bounds,
     rigid_pairs,
 )
-from keytween.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, Skeleton
+from keytween.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, Skeleton, forward_kinematics
 
 # Rank of each joint's keys (lower: kept): pelvis, feet, hands, the rest.
 PRIORITY: tuple[int, ...] = tuple(
@@ -123,6 +124,11 @@ class KeyMove:
         if self.kind == "floor":
             return "it lies under the floor"
         other = JOINT_NAMES[self.other_joint] if self.other_joint is not None else name
+        if self.kind == "speed" and self.other_joint not in (None, self.joint):
+            return (
+                f"it moves with the key of {other} at its frame, which lies farther from its key at frame "
+                f"{self.other_frame} than human speed covers; the frame's keys are moved together"
+            )
         if self.kind == "speed":
             return (
                 f"it lies farther from its key at frame {self.other_frame} than human speed covers; "
@@ -147,6 +153,10 @@ class KeyPlan:
 
     keyframes: Keyframes
     moves: tuple[KeyMove, ...] = field(default_factory=tuple)
+    # (frame, local rotations (22, 3, 3), root (3,)) of one pose per frame with a moved key that meets every key
+    # of the plan at that frame (_witnesses): the reach stage starts a sample's pose again from it where it
+    # misses, so every sample meets the plan's keys, whatever pose the network gave it.
+    poses: tuple[tuple[int, np.ndarray, np.ndarray], ...] = field(default_factory=tuple, compare=False)
 
     def move_at(self, joint: int, frame: int) -> KeyMove | None:
         """The move of the key of `joint` at `frame`, if it was moved."""
@@ -218,6 +228,7 @@ def plausible_keys(
         adjusted = _with_positions(keyframes, positions)
         if not _movable(check_keyframes(adjusted, skeleton, fps), jump):
             break
+    poses = _witnesses(positions, mask, keyframes, skeleton, geometry, why)
     moves = []
     for row, joint in zip(*np.nonzero(mask), strict=True):
         if np.linalg.norm(positions[row, joint] - keyframes.positions[row, joint]) <= MOVED:
@@ -237,7 +248,53 @@ def plausible_keys(
                 limit,
             )
         )
-    return KeyPlan(_with_positions(keyframes, positions), tuple(sorted(moves, key=lambda m: (m.frame, m.joint))))
+    return KeyPlan(_with_positions(keyframes, positions), tuple(sorted(moves, key=lambda m: (m.frame, m.joint))), poses)
+
+
+def _witnesses(positions, mask, keyframes: Keyframes, skeleton: Skeleton, geometry: _Geometry, why: dict) -> tuple:
+    """One pose per frame whose keys the rules moved that meets every key of that frame (positions, changed
+    in place), solved from the rest pose alone, so it is a function of the keys: the rules keep pairs of keys
+    within their bones' reach, and a chain of three or more keyed joints (or a pose torn apart by keys moved
+    one by one) may still be out of reach of any pose. Where no pose meets them all, the lowest-ranked key
+    the pose misses (PRIORITY; of one rank the later joint) is left out and the pose solved again, until it
+    meets the rest; each key left out is moved to where that pose puts it. Without this, each sample's solve
+    left out the key its own pose missed most: a different key in different samples."""
+    from keytween.solve.reach import ReachConfig, reach_pose  # lazy: reach imports the stages, as this does
+
+    rows = [row for row in range(len(keyframes)) if (positions[row] != keyframes.positions[row])[mask[row]].any()]
+    if not rows:
+        return ()
+    config = ReachConfig(max_dropped=0)
+    offsets = skeleton.tensor()
+    n = len(rows)
+    targets = torch.as_tensor(positions[rows], dtype=torch.float64)
+    weight = torch.as_tensor(mask[rows], dtype=torch.float64)
+    start = torch.eye(3, dtype=torch.float64).repeat(n, NUM_JOINTS, 1, 1)
+    root = torch.zeros(n, 3, dtype=torch.float64)
+    for i, row in enumerate(rows):  # the rest pose's pelvis at the pelvis key, else over the keys' middle
+        middle = positions[row][mask[row]].mean(0)
+        root[i] = torch.as_tensor(positions[row, 0] if mask[row, 0] else [middle[0], geometry.stand, middle[2]])
+    left_out = np.zeros((n, NUM_JOINTS), bool)
+    for _ in range(NUM_JOINTS):
+        rotations, pelvis = reach_pose(start, root, offsets, targets, weight, config.iterations, config=config)
+        joints = forward_kinematics(rotations, pelvis, offsets).numpy()
+        distance = np.linalg.norm(joints - positions[rows], axis=-1)
+        missing = (distance > config.tolerance) & (weight.numpy() > 0)
+        if not missing.any():
+            break
+        for i in np.flatnonzero(missing.any(-1)):
+            worst = max(np.flatnonzero(missing[i]), key=lambda j: (PRIORITY[j], j))
+            weight[i, worst] = 0.0
+            left_out[i, worst] = True
+    for i, row in enumerate(rows):
+        frame = int(keyframes.frames[row])
+        for joint in np.flatnonzero(left_out[i] | (distance[i] > config.tolerance) & mask[row]):
+            kept = [j for j in _order(np.flatnonzero(mask[row])) if j != joint and not left_out[i, j]]
+            other = kept[0] if kept else joint
+            apart = float(np.linalg.norm(positions[row, joint] - positions[row, other]))
+            _note(why, frame, joint, "reach", (apart, geometry.chains[joint, other]), other, frame)
+            positions[row, joint] = joints[i, joint]
+    return tuple((int(keyframes.frames[row]), rotations[i].numpy(), pelvis[i].numpy()) for i, row in enumerate(rows))
 
 
 def annotate(warnings: list[KeyWarning], plan: KeyPlan, jump: bool) -> list[KeyWarning]:
@@ -361,6 +418,7 @@ class _Geometry:
         self.speeds = np.array([HUMAN_LIMITS[GROUP_OF[j]].speed for j in range(NUM_JOINTS)])
         self.bones = np.linalg.norm(np.asarray(skeleton.offsets, np.float64), axis=-1)  # joint to its parent
         self.nearest = _nearest_reach(self.bones)
+        self.stand = float(rest[0, 1] - rest[:, 1].min())  # the rest pose's pelvis height over its lowest joint
 
 
 def _nearest_reach(bones: np.ndarray) -> np.ndarray:
@@ -619,20 +677,47 @@ def _reach_at_frame(positions, mask, row, geometry: _Geometry, why: dict, frames
 
 
 def _speed(positions, mask, frames, geometry: _Geometry, why: dict) -> None:
-    """One joint's consecutive keys farther apart than human speed covers: the later one moved towards the
-    earlier."""
-    for joint in range(NUM_JOINTS):
-        rows = np.flatnonzero(mask[:, joint])
-        for previous, row in zip(rows[:-1], rows[1:], strict=True):
-            seconds = (frames[row] - frames[previous]) / geometry.fps
+    """A joint's keys farther from its key before than human speed covers: the later one moved towards the
+    earlier. Where several keys of one frame are (a pose sent metres away in a frame), the frame's keys move
+    together, by the one shift nearest nothing that brings each within human speed of its key before (a pose
+    moved key by key, each by its own joint's speed, is torn apart and no body meets it); where no one shift
+    does, each key alone."""
+    margin = 1 - geometry.config.speed_margin
+    for row in range(1, len(frames)):
+        keyed = np.flatnonzero(mask[row])
+        before = {}
+        for joint in keyed:
+            earlier = np.flatnonzero(mask[:row, joint])
+            if len(earlier):
+                before[int(joint)] = int(earlier[-1])
+        seconds = {j: (frames[row] - frames[previous]) / geometry.fps for j, previous in before.items()}
+        speeds = {j: np.linalg.norm(positions[row, j] - positions[previous, j]) / seconds[j]
+                  for j, previous in before.items()}  # fmt: skip
+        fast = [j for j in before if speeds[j] > geometry.speeds[j]]
+        if not fast:
+            continue
+        if len(fast) > 1:
+            joints = list(before)
+            centres = np.array([positions[before[j], j] - positions[row, j] for j in joints])
+            radii = np.array([geometry.speeds[j] * seconds[j] * margin for j in joints])
+            exact = np.zeros(len(joints), bool)
+            shift = _into_reach(np.zeros(3), centres, radii, exact)
+            if np.abs(_violation(shift, centres, radii, exact)).max() <= 1e-9:
+                positions[row, keyed] += shift
+                for joint in keyed:
+                    j = int(joint)
+                    other = j if j in fast else fast[0]
+                    _note(why, frames[row], j, "speed", (speeds[other], geometry.speeds[other]), other,
+                          frames[before[other]])  # fmt: skip
+                continue
+        for joint in fast:
+            previous = before[joint]
             step = positions[row, joint] - positions[previous, joint]
             distance = np.linalg.norm(step)
-            if distance / seconds > geometry.speeds[joint]:
-                positions[row, joint] = positions[previous, joint] + step / distance * (
-                    geometry.speeds[joint] * seconds * (1 - geometry.config.speed_margin)
-                )
-                _note(why, frames[row], joint, "speed", (distance / seconds, geometry.speeds[joint]), joint,
-                      frames[previous])  # fmt: skip
+            positions[row, joint] = positions[previous, joint] + step / distance * (
+                geometry.speeds[joint] * seconds[joint] * margin
+            )
+            _note(why, frames[row], joint, "speed", (speeds[joint], geometry.speeds[joint]), joint, frames[previous])
 
 
 def _reach_across(positions, mask, frames, geometry: _Geometry, why: dict) -> None:

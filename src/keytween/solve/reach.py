@@ -45,7 +45,7 @@ def reach(state: SolveState, config: ReachConfig) -> SolveState:
     """The state with its motion bent towards its keyframes (reach_keyframes)."""
     rotations, root = reach_keyframes(
         state.rotations, state.root, state.offsets, state.targets, state.pinned, state.fps, config,
-        state.facing, state.facing_keyed,
+        state.facing, state.facing_keyed, getattr(state.plan, "poses", ()),
     )  # fmt: skip
     return replace(state, rotations=rotations, root=root)
 
@@ -86,6 +86,7 @@ def reach_pose(
     facing: torch.Tensor | None = None,
     facing_importance: torch.Tensor | None = None,
     config: ReachConfig = ReachConfig(),
+    witness: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Poses (n, 22, 3, 3) local rotations and (n, 3) roots changed as little as possible (in the costs of
     config.root_translation_cost / joint_cost) so that FK meets targets (n, 22, 3) wherever importance (n, 22) is
@@ -93,7 +94,9 @@ def reach_pose(
     facing_importance (n,) is. Entries of importance 1 are hard: after a first solve that trades every target
     off by its importance, a second one from there meets the hard ones alone, exactly. Where they still
     miss, the entry missed most is out of reach: it is left out and the others are met from the pose that
-    went as far as it could towards all of them (repeated for up to config.max_dropped entries)."""
+    went as far as it could towards all of them (repeated for up to config.max_dropped entries). witness
+    (rotations (n, 22, 3, 3), roots (n, 3), which (n,) bool): a pose known to meet the hard targets (the keys
+    stage's, KeyPlan.poses), the last start of a pose that still misses."""
     # One piece: the soft solve, the hard solve and dropping the worst miss share the poses and masks they refine.
     n = rotations.shape[0]
     if facing is None or facing_importance is None:
@@ -152,6 +155,15 @@ def reach_pose(
         reached_rotations[stuck[better]] = again_rotations[pick]
         reached_root[stuck[better]] = again_root[pick]
         distance = misses(reached_rotations, reached_root, everyone)
+    if witness is not None:
+        # A pose known to meet the keys: the start that does where this pose's own start leads elsewhere.
+        stuck = torch.nonzero(((distance > config.tolerance) & (hard > 0)).any(-1) & witness[2]).flatten()
+        if len(stuck):
+            again_rotations, again_root = run(witness[0][stuck], witness[1][stuck], stuck, hard[stuck], iterations)
+            score = (misses(again_rotations, again_root, stuck) * hard[stuck]).sum(-1)
+            better = score < (distance[stuck] * hard[stuck]).sum(-1)
+            reached_rotations[stuck[better]], reached_root[stuck[better]] = again_rotations[better], again_root[better]
+            distance = misses(reached_rotations, reached_root, everyone)
     met_rotations, met_root, weight = reached_rotations, reached_root, hard
     for _ in range(config.max_dropped):
         distance = misses(met_rotations, met_root, everyone)
@@ -364,8 +376,9 @@ def _lead_root(root: torch.Tensor, keyed: list[int], key_root: torch.Tensor, smo
 
 
 def reach_keyframes(
-    rotations, root, offsets, targets, pinned, fps: float, config: ReachConfig, facing=None, facing_keyed=None
-):
+    rotations, root, offsets, targets, pinned, fps: float, config: ReachConfig, facing=None, facing_keyed=None,
+    witnesses=(),
+):  # fmt: skip
     """The motion bent towards its keyframes over the frames around them: each keyed frame is posed alone
     by reach_pose (its joints met to float precision; as near as the skeleton gets where a target is out of
     reach); the root path is corrected to arrive horizontally where those poses stand (_lead_root), and
@@ -373,7 +386,9 @@ def reach_keyframes(
     around it with a raised cosine (refinement.falloff_weights: 1 at the key, 0 at the other keys), so
     the whole chain (spine, shoulder, elbow, root) reaches over the window instead of one joint at one
     frame. facing (frames,) headings (radians) where facing_keyed (frames,) is set: the body turns towards
-    them over the same window and meets them at their frames."""
+    them over the same window and meets them at their frames. witnesses: (frame, rotations (22, 3, 3), root
+    (3,)) poses that meet the keys of their frames (KeyPlan.poses), where a frame's pose starts again when it
+    misses from the motion's own."""
     frames = rotations.shape[1]
     if facing is None or facing_keyed is None:
         facing = torch.zeros(frames, dtype=torch.float64)
@@ -389,6 +404,23 @@ def reach_keyframes(
     # the change the body can make towards it, not the one it cannot.
     keyed = torch.nonzero(pinned.any(-1) | facing_keyed).flatten()
     k = len(keyed)
+    witness = None
+    if witnesses:
+        position = {frame: i for i, frame in enumerate(keyed.tolist())}
+        witness = (rotations[:, keyed].clone(), root[:, keyed].clone(), torch.zeros(batch, k, dtype=torch.bool))
+        for frame, pose, pelvis in witnesses:
+            if frame in position:
+                i = position[frame]
+                witness[0][:, i], witness[1][:, i], witness[2][:, i] = (
+                    torch.as_tensor(pose),
+                    torch.as_tensor(pelvis),
+                    True,
+                )
+        witness = (
+            witness[0].reshape(batch * k, NUM_JOINTS, 3, 3),
+            witness[1].reshape(batch * k, 3),
+            witness[2].reshape(-1),
+        )
     key_rot, key_root = reach_pose(
         rotations[:, keyed].reshape(batch * k, NUM_JOINTS, 3, 3),
         root[:, keyed].reshape(batch * k, 3),
@@ -399,6 +431,7 @@ def reach_keyframes(
         forward[keyed].repeat(batch, 1),
         facing_keyed[keyed].repeat(batch).to(torch.float64),
         config,
+        witness,
     )
     key_rot, key_root = key_rot.reshape(batch, k, NUM_JOINTS, 3, 3), key_root.reshape(batch, k, 3)
     root = _lead_root(root, keyed.tolist(), key_root, config.lead_smoothing)
