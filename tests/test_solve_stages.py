@@ -221,6 +221,21 @@ def test_plant_holds_planted_feet_within_a_centimetre_and_above_the_floor(config
         assert joints[:, [10, 11], 1].min() >= config.floor - 1e-6
 
 
+def test_generations_plant_lifts_a_toe_skating_along_the_floor_off_its_plants():
+    """The noisy walk's toe skates 16 cm along the floor between its plants unless the plant stage lifts it
+    (PlantConfig.skim_*): lifted, no toe slides 10 cm on the floor (keytween.metrics.foot_slides), and the
+    toes stay above it."""
+    from keytween.metrics import foot_slides
+
+    clip = noisy_walk()
+    plan = SolveConfig.for_generation().plan()
+    unlifted = tuple(replace(s, config=replace(s.config, skim_slide=np.inf)) if s.name == "plant" else s for s in plan)
+    lifted, skating = (solve(clip, FPS, config=stages).joints for stages in (plan, unlifted))
+    assert foot_slides(skating, FPS).longest > 0.12
+    assert foot_slides(lifted, FPS).longest < 0.10
+    assert lifted[:, [10, 11], 1].min() >= -1e-6
+
+
 def test_plant_with_contacts_off_holds_no_foot():
     config = SolveConfig(contacts=False)
     state = run(fitted(start_state(noisy_walk()[None]), config), Stage("plant", config.stage("plant")))

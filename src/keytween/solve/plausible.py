@@ -33,7 +33,14 @@ What each kind of key is moved to:
   (asks_for_jump) or a leg joint is keyed at that frame (the keys say where the feet are);
 - floor (under the floor): straight up onto it (an ankle to its height over a flat foot);
 - speed (one joint's keys farther apart than human speed covers): the later key, towards the earlier
-  one, to KeysConfig.speed_margin under the distance human speed covers.
+  one, to KeysConfig.speed_margin under the distance human speed covers; where several keys of one frame
+  are too fast (a pose sent metres away), all that frame's keys by one shift, so the pose stays whole.
+
+Pairs of keys within reach do not make a pose: for each frame whose keys it moved, the policy solves one
+pose from the rest pose (a function of the keys alone) that meets them all, moving to that pose any key
+it cannot meet (the lowest-ranked first), and hands the poses on (KeyPlan.poses): the reach stage starts a
+sample's pose again from it where the sample's own start misses. So every sample meets every key the
+policy leaves as it is, and misses the same moved keys by the same amount.
 
 Acceleration warnings move nothing: keys a human could reach in time are met, the warning says
 the motion is faster-changing than capture.
