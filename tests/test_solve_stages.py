@@ -327,13 +327,18 @@ TINY_RAW_JOINTS = np.load(RECORDED.parent / "solve_tiny_raw.npz")["joints"]  # (
     ),
     offset=st.tuples(st.floats(-3, 3), st.floats(-0.4, 0.4), st.floats(-3, 3)),
     far=st.booleans(),
+    facings=st.lists(st.one_of(st.none(), st.floats(-720, 720)), min_size=6, max_size=6),
 )
-def test_the_policy_misses_only_implausible_keys_and_the_same_in_every_sample(rows, offset, far):
-    """Key sets of a walk's poses moved off it (under the floor, above a standing reach) and, with far, the
-    last keyed pose sent 4 m in a frame: every key the policy leaves as it is is met exactly, each key it
-    misses says why, and both samples of a network's output miss the same keys."""
+def test_the_policy_misses_only_implausible_keys_and_the_same_in_every_sample(rows, offset, far, facings):
+    """Key sets of a walk's poses moved off it (under the floor, above a standing reach), with facings that
+    the keyed joints may contradict and, with far, the last keyed pose sent 4 m in a frame: every key the
+    policy leaves as it is is met exactly, each key it misses (a facing too) says why, and both samples of
+    a network's output miss the same keys."""
     source = walking_clip(frames=48, seed=11, turn=2.5)
     keys = keys_of(source + np.asarray(offset), rows)
+    facing = np.array([np.radians(f) if f is not None else 0.0 for f in facings[: len(keys)]])
+    faced = np.array([f is not None for f in facings[: len(keys)]])
+    keys = Keyframes(keys.frames, keys.positions, keys.joint_mask, facing, faced)
     if far:
         keys.positions[-1, keys.joint_mask[-1]] += [4.0, 0.0, 0.0]
     result = solve(TINY_RAW_JOINTS, FPS, None, keys, None, SolveConfig.for_generation())
@@ -347,3 +352,32 @@ def test_the_policy_misses_only_implausible_keys_and_the_same_in_every_sample(ro
         for row, joint in zip(*np.nonzero(keys.joint_mask), strict=True):
             if (int(keys.frames[row]), JOINT_NAMES[joint]) not in missed[0]:
                 assert error[row, joint] < 1e-4
+
+
+def test_a_facing_the_keyed_joints_contradict_is_missed_in_every_sample_and_warned_about():
+    """A full pose keyed with a facing half a turn from the way its hips and shoulders face: no pose meets
+    both, so the policy keeps the joints and leaves the facing out, the same in both samples, with its
+    reason in the misses and in check_keys' warnings; a facing the keyed joints leave free is met."""
+    from keytween.geometry import body_headings
+    from keytween.solve.plausible import check_keys
+
+    source = walking_clip(frames=48, seed=11, turn=2.5)
+    source = source - [0.0, min(0.0, float(source[:, :, 1].min())), 0.0]  # every toe on or over the floor
+    heading = float(body_headings(source[20]))
+    keys = Keyframes(
+        np.array([20, 40]),
+        source[[20, 40]],
+        np.array([[True] * NUM_JOINTS, [j == 21 for j in range(NUM_JOINTS)]]),
+        np.array([heading + np.pi, heading + np.pi / 2]),
+        np.array([True, True]),
+    )
+    result = solve(TINY_RAW_JOINTS, FPS, None, keys, None, SolveConfig.for_generation())
+    for misses in result.misses:
+        assert [(miss.frame, miss.joint) for miss in misses] == [(20, "facing")]
+        assert "kept over its facing" in misses[0].reason and abs(misses[0].distance - np.pi) < 1e-6
+    for joints in result.joints:
+        assert np.linalg.norm(joints[keys.frames] - keys.positions, axis=-1)[keys.joint_mask].max() < 1e-4
+        assert abs(np.angle(np.exp(1j * (body_headings(joints[40]) - keys.facing[1])))) < 1e-4
+    (warning,) = check_keys(keys, Skeleton.default(), FPS, 48)
+    assert (warning.kind, warning.frame, warning.missed_joint) == ("facing", 20, "facing")
+    assert "180.0 degrees" in warning.message and abs(warning.excess - 180.0) < 1e-3

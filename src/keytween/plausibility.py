@@ -37,7 +37,9 @@ from keytween.limits import MAX_COORDINATE
 from keytween.motion import Keyframes
 from keytween.skeleton import BRANCHING_JOINTS, CHILDREN, JOINT_NAMES, NUM_JOINTS, PARENTS, Skeleton
 
-KINDS = ("reach", "height", "floor", "speed", "acceleration")
+# "facing": a facing key no pose meets with the joint keys of its frame (found by generation's key policy,
+# keytween.solve.plausible, not by check_keyframes).
+KINDS = ("reach", "height", "floor", "speed", "acceleration", "facing")
 # The joints whose limits are measured (benchmarks/key_limits.py) and the joints each limit covers.
 LIMB_GROUPS: dict[str, tuple[int, ...]] = {
     "pelvis": (0,),

@@ -38,6 +38,11 @@ class KeyframeMiss:
 
     def describe(self) -> str:
         """One line for the CLI and reports."""
+        if self.joint == FACING and self.reason:
+            return (
+                f"keyframe at frame {self.frame}: the facing missed by {math.degrees(self.distance):.1f} degrees "
+                f"because {self.reason}"
+            )
         if self.joint == FACING:
             return (
                 f"keyframe at frame {self.frame}: the facing cannot be met with this skeleton and the "
@@ -57,20 +62,24 @@ def check(state: SolveState, config: CheckConfig) -> SolveState:
     (the keys as given: a key the policy moved is reported against where it was asked for)."""
     final = forward_kinematics(state.rotations, state.root, state.offsets)
     keyed = state.targets if not state.plan.moves else dense_targets(state.keyframes, final.shape[1])[0]
-    misses = [_misses(final[b], keyed, state, config) for b in range(final.shape[0])]
+    facing, facing_keyed = state.facing, state.facing_keyed
+    if state.plan.facings:  # the facings the policy left out, reported against the keys as given
+        facing, facing_keyed = dense_targets(state.keyframes, final.shape[1])[2:]
+    misses = [_misses(final[b], keyed, facing, facing_keyed, state, config) for b in range(final.shape[0])]
     return replace(state, final=final, misses=misses)
 
 
-def _misses(joints: torch.Tensor, targets: torch.Tensor, state: SolveState, config: CheckConfig) -> list[KeyframeMiss]:
+def _misses(joints, targets, facing, facing_keyed, state: SolveState, config: CheckConfig) -> list[KeyframeMiss]:
     distance = (joints - targets).norm(dim=-1)
     bad = state.pinned & (distance > config.key_tolerance)
     misses = []
     for f, j in torch.nonzero(bad).tolist():
         move = state.plan.move_at(int(j), int(f))
         misses.append(KeyframeMiss(int(f), JOINT_NAMES[int(j)], float(distance[f, j]), move.reason() if move else ""))
-    turn = facing_error(joints, state.facing)
-    for f in torch.nonzero(state.facing_keyed & (turn > config.facing_tolerance)).flatten().tolist():
-        misses.append(KeyframeMiss(int(f), FACING, float(turn[f])))
+    turn = facing_error(joints, facing)
+    for f in torch.nonzero(facing_keyed & (turn > config.facing_tolerance)).flatten().tolist():
+        left_out = state.plan.facing_at(int(f))
+        misses.append(KeyframeMiss(int(f), FACING, float(turn[f]), left_out.reason() if left_out else ""))
     return sorted(misses, key=lambda miss: miss.frame)
 
 

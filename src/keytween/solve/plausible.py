@@ -42,6 +42,11 @@ it cannot meet (the lowest-ranked first), and hands the poses on (KeyPlan.poses)
 sample's pose again from it where the sample's own start misses. So every sample meets every key the
 policy leaves as it is, and misses the same moved keys by the same amount.
 
+A facing keyed at a frame with joint keys is decided the same way (_facing_witnesses): one pose from the
+rest pose turned to that facing meets the frame's joint keys and the facing, and joins KeyPlan.poses; or
+no pose does (the keyed hips and shoulders face elsewhere), and the joint keys are kept and the facing
+left out (KeyPlan.facings), missed with its reason in every sample.
+
 Acceleration warnings move nothing: keys a human could reach in time are met, the warning says
 the motion is faster-changing than capture.
 """
@@ -145,6 +150,30 @@ class KeyMove:
         return f"it conflicts with the key of {other}{when} (out of reach); {rule(self.joint, self.other_joint)}"
 
 
+@dataclass(frozen=True)
+class FacingMove:
+    """A facing key no pose meets together with the joint keys of its frame: the heading asked for and
+    the one the frame's keyed joints give (radians), and those joints."""
+
+    frame: int
+    keyed: float
+    met: float
+    joints: tuple[int, ...]
+
+    @property
+    def distance(self) -> float:
+        """By how much the facing is missed (radians, at most pi)."""
+        return abs(math.remainder(self.met - self.keyed, math.tau))
+
+    def reason(self) -> str:
+        """Why the facing is missed, in words (KeyframeMiss.reason, report.json, the warnings)."""
+        names = ", ".join(JOINT_NAMES[j] for j in self.joints[:4]) + (", ..." if len(self.joints) > 4 else "")
+        return (
+            f"the joints keyed at its frame ({names}) turn the body to {math.degrees(self.met) % 360:.1f} degrees; "
+            "a frame's joint keys are kept over its facing"
+        )
+
+
 def rule(missed: int, kept: int | None) -> str:
     """The priority rule that chose `missed` over `kept`, in words."""
     if kept is not None and PRIORITY[missed] < PRIORITY[kept]:
@@ -164,10 +193,17 @@ class KeyPlan:
     # of the plan at that frame (_witnesses): the reach stage starts a sample's pose again from it where it
     # misses, so every sample meets the plan's keys, whatever pose the network gave it.
     poses: tuple[tuple[int, np.ndarray, np.ndarray], ...] = field(default_factory=tuple, compare=False)
+    # The facing keys no pose meets together with the joints keyed at their frames (_facing_witnesses): the
+    # solve leaves them out, the same in every sample.
+    facings: tuple[FacingMove, ...] = field(default_factory=tuple)
 
     def move_at(self, joint: int, frame: int) -> KeyMove | None:
         """The move of the key of `joint` at `frame`, if it was moved."""
         return next((m for m in self.moves if m.joint == joint and m.frame == frame), None)
+
+    def facing_at(self, frame: int) -> FacingMove | None:
+        """The facing key left out at `frame`, if it was."""
+        return next((m for m in self.facings if m.frame == frame), None)
 
 
 def check_keys(
@@ -188,7 +224,8 @@ def check_keys(
 
         policy = SolveConfig.for_generation().plausible_keys
     warnings = check_keyframes(keyframes, skeleton, fps, length)
-    if not warnings or not policy:
+    faced = keyframes is not None and bool((keyframes.facing_mask & keyframes.joint_mask.any(-1)).any())
+    if not policy or not (warnings or faced):
         return warnings
     texts = [text] if isinstance(text, str) or text is None else list(text)
     jump = bool(texts) and all(asks_for_jump(t) for t in texts)
@@ -220,13 +257,14 @@ def plausible_keys(
     if keyframes is None or not len(keyframes):
         return KeyPlan(keyframes if keyframes is not None else Keyframes.empty())
     movable = _movable(check_keyframes(keyframes, skeleton, fps), jump)
-    if not movable:
+    faced = keyframes.facing_mask & keyframes.joint_mask.any(-1)
+    if not movable and not faced.any():
         return KeyPlan(keyframes)
     positions = keyframes.positions.copy()
     mask = keyframes.joint_mask
     why: dict[tuple[int, int], tuple[str, int | None, int | None]] = {}
     geometry = _Geometry(skeleton, fps, config)
-    for _ in range(config.passes):
+    for _ in range(config.passes if movable else 0):
         for row in range(len(keyframes)):
             _bounds(positions, mask, row, geometry, jump, why, keyframes.frames)
             _reach_at_frame(positions, mask, row, geometry, why, keyframes.frames)
@@ -236,6 +274,7 @@ def plausible_keys(
         if not _movable(check_keyframes(adjusted, skeleton, fps), jump):
             break
     poses = _witnesses(positions, mask, keyframes, skeleton, geometry, why)
+    poses, facings = _facing_witnesses(positions, keyframes, skeleton, geometry, dict((p[0], p) for p in poses))
     moves = []
     for row, joint in zip(*np.nonzero(mask), strict=True):
         if np.linalg.norm(positions[row, joint] - keyframes.positions[row, joint]) <= MOVED:
@@ -255,7 +294,12 @@ def plausible_keys(
                 limit,
             )
         )
-    return KeyPlan(_with_positions(keyframes, positions), tuple(sorted(moves, key=lambda m: (m.frame, m.joint))), poses)
+    planned = _with_positions(keyframes, positions)
+    if facings:
+        left_out = np.isin(keyframes.frames, [m.frame for m in facings])
+        kept = planned.facing_mask & ~left_out
+        planned = Keyframes(planned.frames, planned.positions, planned.joint_mask, planned.facing, kept)
+    return KeyPlan(planned, tuple(sorted(moves, key=lambda m: (m.frame, m.joint))), poses, facings)
 
 
 def _witnesses(positions, mask, keyframes: Keyframes, skeleton: Skeleton, geometry: _Geometry, why: dict) -> tuple:
@@ -304,6 +348,68 @@ def _witnesses(positions, mask, keyframes: Keyframes, skeleton: Skeleton, geomet
     return tuple((int(keyframes.frames[row]), rotations[i].numpy(), pelvis[i].numpy()) for i, row in enumerate(rows))
 
 
+def _facing_witnesses(positions, keyframes: Keyframes, skeleton: Skeleton, geometry: _Geometry, poses: dict):
+    """For each frame keyed with a facing and joints: one pose, solved from the rest pose turned to that
+    facing (a function of the keys alone), that meets the frame's joint keys (positions, as the rules left
+    them) and its facing. Where one does, it joins the poses (KeyPlan.poses) in place of the frame's own, so
+    a sample whose start meets the facing from none restarts from it; where the frame's joint keys leave no
+    pose that faces the way asked, the facing is left out (FacingMove) and every sample misses it. A frame
+    whose joint keys this pose misses (and no witness of the rules meets) is left to each sample's solve.
+    Returns the poses (by frame order) and the facings left out."""
+    from keytween.geometry import body_headings, heading_change  # lazy: as _witnesses' import
+    from keytween.solve.reach import ReachConfig, reach_pose
+
+    rows = np.flatnonzero(keyframes.facing_mask & keyframes.joint_mask.any(-1))
+    if not len(rows):
+        return tuple(poses.values()), ()
+    config = ReachConfig(max_dropped=0)
+    offsets = skeleton.tensor()
+    mask = keyframes.joint_mask[rows]
+    targets = torch.as_tensor(positions[rows], dtype=torch.float64)
+    heading = torch.as_tensor(keyframes.facing[rows], dtype=torch.float64)
+    start = torch.eye(3, dtype=torch.float64).repeat(len(rows), NUM_JOINTS, 1, 1)
+    cos, sin = torch.cos(heading), torch.sin(heading)  # a turn about +y by the heading: +z to the facing
+    start[:, 0, 0, 0], start[:, 0, 0, 2], start[:, 0, 2, 0], start[:, 0, 2, 2] = cos, sin, -sin, cos
+    root = torch.zeros(len(rows), 3, dtype=torch.float64)
+    for i, row in enumerate(rows):  # placed as _witnesses places the rest pose
+        middle = positions[row][mask[i]].mean(0)
+        root[i] = torch.as_tensor(positions[row, 0] if mask[i, 0] else [middle[0], geometry.stand, middle[2]])
+    forward = torch.stack([sin, torch.zeros_like(sin), cos], dim=-1)
+    weight = torch.as_tensor(mask, dtype=torch.float64)
+    rotations, pelvis = reach_pose(
+        start,
+        root,
+        offsets,
+        targets,
+        weight,
+        config.iterations,
+        forward,
+        torch.ones(len(rows), dtype=torch.float64),
+        config=config,
+    )
+    joints = forward_kinematics(rotations, pelvis, offsets)
+    body = ((joints - targets).norm(dim=-1) <= config.tolerance) | ~torch.as_tensor(mask)
+    turned = body_headings(joints)
+    faces = heading_change(heading, turned).abs() <= 1e-4  # CheckConfig.facing_tolerance
+    facings = []
+    for i, row in enumerate(rows):
+        frame = int(keyframes.frames[row])
+        if bool(body[i].all()) and bool(faces[i]):
+            poses[frame] = (frame, rotations[i].numpy(), pelvis[i].numpy())
+            continue
+        if not bool(body[i].all()):
+            if frame not in poses:
+                continue  # no pose of the keys alone: each sample's solve decides, as without a policy
+            _, pose, at = poses[frame]
+            witness = forward_kinematics(torch.as_tensor(pose)[None], torch.as_tensor(at)[None], offsets)
+            met = float(body_headings(witness)[0])
+        else:
+            poses[frame] = (frame, rotations[i].numpy(), pelvis[i].numpy())
+            met = float(turned[i])
+        facings.append(FacingMove(frame, float(keyframes.facing[row]), met, tuple(np.flatnonzero(mask[i]).tolist())))
+    return tuple(poses[f] for f in sorted(poses)), tuple(facings)
+
+
 def annotate(warnings: list[KeyWarning], plan: KeyPlan, jump: bool) -> list[KeyWarning]:
     """The warnings, each saying which of its keys the policy misses and by how much (or that the keys are
     met as keyed), and one more for each moved key no warning names (a second conflict of a joint the
@@ -330,6 +436,16 @@ def annotate(warnings: list[KeyWarning], plan: KeyPlan, jump: bool) -> list[KeyW
     for move in plan.moves:
         if (move.joint, move.frame) not in told:
             out.append(_missed(_warning_of(move), move, _kept_of(move)))
+    for facing in plan.facings:
+        # The heading asked for in [0, 360) and the one the joints give within half a turn of it: excess is the miss.
+        keyed = math.degrees(facing.keyed) % 360
+        met = keyed + math.degrees(math.remainder(facing.met - facing.keyed, math.tau))
+        message = (
+            f"keyframe at frame {facing.frame}: the facing {keyed:.1f} degrees is missed by "
+            f"{math.degrees(facing.distance):.1f} degrees because {facing.reason()}"
+        )
+        out.append(KeyWarning("facing", "facing", facing.frame, keyed, met, "degrees", message, None, None,
+                              "facing", facing.frame, facing.distance))  # fmt: skip
     return sorted(out, key=lambda w: (w.frame, KINDS.index(w.kind), w.joint))
 
 

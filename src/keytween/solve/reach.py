@@ -102,7 +102,7 @@ def reach_pose(
     if facing is None or facing_importance is None:
         facing = torch.zeros(n, 3, dtype=torch.float64)
         facing_importance = torch.zeros(n, dtype=torch.float64)
-    # The facing is a 23rd entry of each pose's targets: its "distance" is _facing_residual's (metres).
+    # The facing is a 23rd entry of each pose's targets: its "distance" is _facing_miss's (metres).
     importance = torch.cat([importance.to(torch.float64), facing_importance.to(torch.float64)[:, None]], dim=1)
     if n == 0 or not bool((importance > 0).any()):
         return rotations, root
@@ -115,7 +115,7 @@ def reach_pose(
     def misses(rot, rt, chosen):
         joints = forward_kinematics(rot, rt, offsets)
         return torch.cat(
-            [(targets[chosen] - joints).norm(dim=-1), _facing_residual(joints, facing[chosen]).abs()[:, None]], dim=1
+            [(targets[chosen] - joints).norm(dim=-1), _facing_miss(joints, facing[chosen])[:, None]], dim=1
         )
 
     everyone = torch.arange(n)
@@ -124,9 +124,19 @@ def reach_pose(
         # A compromise never converges to zero: a few steps give the hard pass its starting pose.
         rotations, root = run(rotations, root, everyone, importance, max(1, iterations // 3))
     reached_rotations, reached_root = run(rotations, root, everyone, hard, iterations)
+    distance = misses(reached_rotations, reached_root, everyone)
+    if witness is not None:
+        # A pose known to meet the keys, facing included (KeyPlan.poses): the start that does where this
+        # pose's own start leads elsewhere, tried before the facing is given up.
+        stuck = torch.nonzero(((distance > config.tolerance) & (hard > 0)).any(-1) & witness[2]).flatten()
+        if len(stuck):
+            again_rotations, again_root = run(witness[0][stuck], witness[1][stuck], stuck, hard[stuck], iterations)
+            score = (misses(again_rotations, again_root, stuck) * hard[stuck]).sum(-1)
+            better = score < (distance[stuck] * hard[stuck]).sum(-1)
+            reached_rotations[stuck[better]], reached_root[stuck[better]] = again_rotations[better], again_root[better]
+            distance = misses(reached_rotations, reached_root, everyone)
     # A pose that misses with a facing to meet leaves the facing out first: the joints a keyframe pins say
     # more than the heading it asks for.
-    distance = misses(reached_rotations, reached_root, everyone)
     unfaced = torch.nonzero(((distance > config.tolerance) & (hard > 0)).any(-1) & (hard[:, -1] > 0)).flatten()
     if len(unfaced):
         hard = hard.clone()
@@ -155,15 +165,6 @@ def reach_pose(
         reached_rotations[stuck[better]] = again_rotations[pick]
         reached_root[stuck[better]] = again_root[pick]
         distance = misses(reached_rotations, reached_root, everyone)
-    if witness is not None:
-        # A pose known to meet the keys: the start that does where this pose's own start leads elsewhere.
-        stuck = torch.nonzero(((distance > config.tolerance) & (hard > 0)).any(-1) & witness[2]).flatten()
-        if len(stuck):
-            again_rotations, again_root = run(witness[0][stuck], witness[1][stuck], stuck, hard[stuck], iterations)
-            score = (misses(again_rotations, again_root, stuck) * hard[stuck]).sum(-1)
-            better = score < (distance[stuck] * hard[stuck]).sum(-1)
-            reached_rotations[stuck[better]], reached_root[stuck[better]] = again_rotations[better], again_root[better]
-            distance = misses(reached_rotations, reached_root, everyone)
     met_rotations, met_root, weight = reached_rotations, reached_root, hard
     for _ in range(config.max_dropped):
         distance = misses(met_rotations, met_root, everyone)
@@ -183,6 +184,15 @@ def _facing_residual(joints: torch.Tensor, facing: torch.Tensor) -> torch.Tensor
     """(n,) how far (metres) the hips-and-shoulders across vector of poses (n, 22, 3) leans towards the
     target forward directions facing (n, 3): 0 when the body faces that way (or exactly away from it)."""
     return (across_vectors(joints) * facing).sum(-1)
+
+
+def _facing_miss(joints: torch.Tensor, facing: torch.Tensor) -> torch.Tensor:
+    """(n,) how far (metres) poses (n, 22, 3) are from facing the forward directions facing (n, 3): the
+    residual the solve drives to 0 where the body faces that way, the across vector's length added where it
+    faces away (where that residual is 0 too), so a pose turned the wrong way round counts as a miss."""
+    across = across_vectors(joints)
+    away = (across[..., 2] * facing[..., 0] - across[..., 0] * facing[..., 2]) < 0  # forward = up x across
+    return (across * facing).sum(-1).abs() + torch.where(away, across.norm(dim=-1), torch.zeros_like(across[..., 0]))
 
 
 def _gauss_newton(

@@ -84,7 +84,7 @@ class EditRequest(BaseModel):
 class KeyWarningOut(BaseModel):
     """An implausible key (keytween.plausibility.KeyWarning)."""
 
-    kind: Literal["reach", "height", "floor", "speed", "acceleration"]
+    kind: Literal["reach", "height", "floor", "speed", "acceleration", "facing"]
     joint: str
     frame: int
     value: float = Field(description="what the keys ask for, in `unit`")
@@ -96,7 +96,7 @@ class KeyWarningOut(BaseModel):
     other_frame: int | None = Field(None, description="the key it conflicts with: frame")
     missed_joint: str | None = Field(None, description="the key the solve misses (the policy for implausible keys)")
     missed_frame: int | None = Field(None, description="the frame of the key the solve misses")
-    missed_by: float | None = Field(None, description="by how much the solve misses it (m)")
+    missed_by: float | None = Field(None, description="by how much the solve misses it (m; radians for a facing)")
 
 
 class KeyframesChecked(BaseModel):
