@@ -295,6 +295,36 @@ def test_a_stroke_draws_the_pixels_of_the_line2d_it_stands_for():
         assert (canvases[0] != 255).any() and np.array_equal(canvases[0], canvases[1]), style
 
 
+def test_segments_drawn_in_one_call_are_the_pixels_of_a_line2d_each():
+    # A following camera's grid: one path collection call, the pixels of one Line2D a segment.
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from keytween.render.strokes import Stroke
+
+    rng = np.random.default_rng(3)
+    starts, ends = rng.uniform(-0.3, 1.3, (25, 2)), rng.uniform(-0.3, 1.3, (25, 2))  # some leave the axes
+    ends[4] = np.nan  # left out
+    canvases = []
+    for use_stroke in (False, True):
+        figure = Figure(figsize=(2.4, 1.8), dpi=100, facecolor="white")
+        canvas = FigureCanvasAgg(figure)
+        axes = figure.add_axes((0.05, 0.05, 0.9, 0.9))
+        axes.set_axis_off()
+        axes.set_xlim(0, 1)
+        axes.set_ylim(0, 1)
+        canvas.draw()
+        if use_stroke:
+            Stroke(axes, canvas.get_renderer(), "#d4d4d4", 1, lw=0.8).draw_segments(canvas.get_renderer(), starts, ends)
+        else:
+            for start, end in zip(starts, ends, strict=True):
+                (artist,) = axes.plot([start[0], end[0]], [start[1], end[1]], color="#d4d4d4", lw=0.8,
+                                      solid_capstyle="round", solid_joinstyle="round", animated=True)  # fmt: skip
+                axes.draw_artist(artist)
+        canvases.append(np.asarray(canvas.buffer_rgba()).copy())
+    assert (canvases[0] != 255).any() and np.array_equal(canvases[0], canvases[1])
+
+
 @pytest.mark.slow
 def test_the_mp4_decodes_to_the_frames_drawn_and_says_its_colours(tmp_path):
     motion = clip(frames=30)
@@ -386,17 +416,69 @@ def test_caption_wrapping_fits_and_measures_a_bounded_amount_of_text(text):
     assert sum(calls) < 60_000  # characters measured: bounded by the lines' width, not the text's length
 
 
-def test_a_drawing_that_fails_stops_the_encoder_and_leaves_no_file(tmp_path, monkeypatch):
+def _no_child_left():
+    """Whether this process has no child process left to reap (the forked copy was waited for)."""
+    import os
+
+    try:
+        os.waitpid(-1, os.WNOHANG)
+    except ChildProcessError:
+        return True
+    return False
+
+
+@pytest.mark.parametrize("failing_frame", [3, 10])  # a frame of this process's first block, and of the copy's
+def test_a_drawing_that_fails_stops_the_encoder_and_leaves_no_file(tmp_path, monkeypatch, failing_frame):
     from keytween.render.panels import FrameRenderer
 
-    drawn = FrameRenderer.canvas_frames
+    drawn = FrameRenderer.draw
 
-    def failing(self):
-        frames = drawn(self)
-        yield next(frames)
-        raise MemoryError("drawing failed")
+    def failing(self, k):
+        if k == failing_frame:
+            raise MemoryError("drawing failed")
+        return drawn(self, k)
 
-    monkeypatch.setattr(FrameRenderer, "canvas_frames", failing)
+    monkeypatch.setattr(FrameRenderer, "draw", failing)
     with pytest.raises(MemoryError):
-        render_motion(clip(frames=12), tmp_path / "walk.mp4", size=SIZE)
+        render_motion(clip(frames=24), tmp_path / "walk.mp4", size=SIZE)
     assert not list(tmp_path.iterdir())  # the encoder stopped, its partial file removed
+    assert _no_child_left()
+
+
+@pytest.mark.parametrize("copy", ["draws", "fails", "none"])
+def test_frames_drawn_by_a_forked_copy_are_those_drawn_by_one_process(monkeypatch, copy):
+    from keytween.render import forked
+    from keytween.render.encode import yuv420p
+    from keytween.render.video import _build_renderer
+
+    motion = clip(frames=43, keyframe_frames=(4, 20, 35))  # 6 blocks, the last one short; keys in both processes'
+
+    def renderer():
+        return _build_renderer([motion], 20.0, SIZE, ".mp4", None, "follow", True, True)
+
+    alone = renderer()
+    wanted = [b"".join(yuv420p(alone.draw(k))) for k in range(alone.frames)]
+    if copy == "fails":  # the copy stops before drawing a block: this process draws them all
+        monkeypatch.setattr(forked.FramePlanes, "_draw_copy", lambda self, *args: 1 / 0)
+    with forked.FramePlanes(renderer(), helper=copy != "none") as planes:
+        assert bool(planes.pid) == (copy != "none")
+        got = [b"".join(bytes(plane) for plane in frame) for frame in planes.frames()]
+    assert got == wanted
+    assert _no_child_left()
+
+
+def test_forking_is_left_out_beside_other_threads():
+    import threading
+
+    from keytween.render.forked import can_fork
+
+    alone = can_fork()
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait)
+    other.start()
+    try:
+        assert not can_fork()
+    finally:
+        stop.set()
+        other.join()
+    assert can_fork() == alone

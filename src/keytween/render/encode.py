@@ -15,7 +15,7 @@ import contextlib
 import errno
 import re
 import subprocess
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from fractions import Fraction
 from pathlib import Path
 
@@ -27,13 +27,30 @@ F_SETPIPE_SZ = 1031  # Linux's fcntl to resize a pipe
 CRF = 20  # x264's constant quality (lower is better; 23 is its default)
 
 
+def yuv420p(image: np.ndarray) -> tuple[bytes, bytes, bytes]:
+    """The Y', Cb and Cr planes (the chroma halved each way, 2x2 means) of a frame (H, W, 4) of (Cr, Cb, Y', A)."""
+    from PIL import Image
+
+    height, width = image.shape[:2]
+    picture = Image.frombuffer("RGBA", (width, height), image, "raw", "RGBA", 0, 1)
+    cr, cb, luma, _ = picture.split()
+    return luma.tobytes(), cb.reduce(2).tobytes(), cr.reduce(2).tobytes()
+
+
 def write_mp4(frames: Iterable[np.ndarray], size: tuple[int, int], fps: float, path: Path) -> None:
     """Encode frames (H, W, 4) holding (Cr, Cb, Y', A) bytes (keytween.render.colours) as an H.264 .mp4 at fps.
 
     Each frame is consumed before the next is asked for (the renderer may reuse its buffer). Raises OSError
     when ffmpeg fails or leaves a file without its index."""
+    write_yuv420p((yuv420p(image) for image in frames), size, fps, path)
+
+
+def write_yuv420p(
+    frames: Iterable[Sequence[bytes | memoryview]], size: tuple[int, int], fps: float, path: Path
+) -> None:
+    """Encode frames given as their yuv420p planes (Y', Cb, Cr: any bytes-like objects, each written before the
+    next frame is asked for) as an H.264 .mp4 at fps; OSError as write_mp4."""
     import imageio_ffmpeg
-    from PIL import Image
 
     width, height = size
     rate = str(Fraction(fps).limit_denominator(1_000_000))  # exact: 29.97 is 30000/1001
@@ -51,12 +68,10 @@ def write_mp4(frames: Iterable[np.ndarray], size: tuple[int, int], fps: float, p
         fcntl.fcntl(encoder.stdin.fileno(), F_SETPIPE_SZ, width * height * 3 // 2)
     broken = False
     try:
-        for image in frames:
-            picture = Image.frombuffer("RGBA", (width, height), image, "raw", "RGBA", 0, 1)
-            cr, cb, luma, _ = picture.split()
+        for planes in frames:
             try:
-                for plane in (luma, cb.reduce(2), cr.reduce(2)):
-                    encoder.stdin.write(plane.tobytes())
+                for plane in planes:
+                    encoder.stdin.write(plane)
             except BrokenPipeError:  # ffmpeg stopped: its message says why
                 broken = True
                 break

@@ -16,10 +16,14 @@ from matplotlib.backend_bases import GraphicsContextBase, RendererBase
 from matplotlib.colors import to_rgba
 from matplotlib.markers import MarkerStyle
 from matplotlib.path import Path
+from matplotlib.transforms import IdentityTransform
 
 Colour = tuple[float, float, float, float]
 # How a stroke's colour becomes the one drawn (RGBA in 0..1): the identity, or a colour space of the writer's.
 Paint = Callable[[Colour], Colour]
+UNIT_SEGMENT = Path(np.array([[0.0, 0.0], [1.0, 0.0]]))
+IDENTITY = IdentityTransform()
+NO_COLOUR = np.zeros((0, 4))
 
 
 def same_colour(colour: Colour) -> Colour:
@@ -55,6 +59,8 @@ class Stroke:
             self.line = self._context(renderer, axes, rgba, lw, "butt" if dashes else capstyle, "round", None)
             if dashes is not None:
                 self.line.set_dashes(0, [d * lw for d in dashes])
+            self.edge = np.array([self.line.get_rgb()])
+            self.widths = np.array([self.line.get_linewidth()])
         self.marker: GraphicsContextBase | None = None
         self.face: Colour | None = None
         if ms > 0:
@@ -89,9 +95,23 @@ class Stroke:
             renderer.draw_markers(self.marker, self.marker_path, self.marker_transform, path, self.affine, self.face)
 
     def draw_segments(self, renderer: RendererBase, starts: np.ndarray, ends: np.ndarray) -> None:
-        """Draw separate segments starts[i]-ends[i] (L, 2), each on its own (segments with a NaN end left out):
-        rasterized one by one, long crossing lines cost half of one path of them all."""
+        """Draw separate segments starts[i]-ends[i] (L, 2), each on its own (segments with a NaN end left out).
+
+        All in one call: one unit segment placed by a transform per segment (Agg's path collection strokes
+        each as draw_path would, so the pixels are those of a draw_path per segment, without its
+        per-call conversions: half the time of a following camera's grid). Rasterized one by one, long
+        crossing lines cost half of one path of them all."""
         keep = ~(np.isnan(starts).any(axis=1) | np.isnan(ends).any(axis=1))
+        count = int(keep.sum())
+        if not count:
+            return
         assert self.line is not None
-        for start, end in zip(starts[keep], ends[keep], strict=True):
-            renderer.draw_path(self.line, Path(np.stack([start, end])), self.affine)
+        start, end = starts[keep], ends[keep]
+        place = np.zeros((count, 3, 3))
+        place[:, :2, 0] = end - start  # (1, 0) goes to the segment's end, (0, 0) to its start
+        place[:, :2, 2] = start
+        place[:, 2, 2] = 1.0
+        renderer.draw_path_collection(
+            self.line, self.affine, [UNIT_SEGMENT], place, np.zeros((count, 2)), IDENTITY, NO_COLOUR,
+            self.edge, self.widths, [self.line.get_dashes()], [True], None, None,
+        )  # fmt: skip
