@@ -12,8 +12,10 @@ machine that other work shares (the 1-minute load average is printed at the star
   none` and the generation's own seconds (report.json).
 - warm API / MP4: MotionGenerator.generate() of that request in this process after a first call (and the
   seconds of it spent in network calls and in the skeleton solve), and
-  render_motion() of its motion (196 frames) with the default camera and with a fixed one: wall time,
-  and CPU time (this process's drawing + the encoder's), each over the generation's.
+  render_motion() of its motion (196 frames) with the default camera and with a fixed one, drawn and
+  encoded in two halves at once and by one process (keytween.render.forked; alternated run by run, and
+  which of the two the default takes at this load): wall time, and CPU time (this process's drawing, its
+  forked copy's and the encoders'), each over the generation's.
 - studio listens: seconds from starting `python -m keytween serve` to its port accepting a connection,
   and to its model being ready (/api/info answered).
 - clients: a studio (its own process) with the model loaded; N clients post a generation each at once
@@ -146,6 +148,9 @@ def one_job(base: str, seed: int) -> float:
     return time.perf_counter() - started
 
 
+MP4_MODES = {"two halves": True, "one process": False}  # keytween.render.forked: two halves drawn at once, or not
+
+
 def warm_and_mp4(runs: int, folder: Path) -> dict:
     """Median warm generation and MP4 preview of it (default and fixed camera), wall and CPU seconds."""
     from keytween import MotionGenerator, render_motion
@@ -174,20 +179,24 @@ def warm_and_mp4(runs: int, folder: Path) -> dict:
     motion = result.motions[0]
     row = {"generation_s": median(generations), "generation_cpu_s": median(generation_cpu),
            "network_s": median(networks), "solve_s": median(solves)}  # fmt: skip
+    from keytween.render import forked
+
+    row["mp4_default"] = "two halves" if forked.use_halves(len(motion.joints)) else "one process"
     for camera in ("auto", "fixed"):
         render_motion(motion, folder / "warm-up.mp4", camera=camera)
-        walls, cpus = [], []
-        for _ in range(runs):
-            before, started = cpu_seconds(), time.perf_counter()
-            render_motion(motion, folder / "preview.mp4", camera=camera)
-            walls.append(time.perf_counter() - started)
-            after = cpu_seconds()
-            cpus.append(after[0] - before[0] + after[1] - before[1])
-        row[camera] = {
-            "mp4_s": median(walls),
-            "mp4_cpu_s": median(cpus),
-            "bytes": (folder / "preview.mp4").stat().st_size,
-        }
+        row[camera] = {mode: {"walls": [], "cpus": []} for mode in MP4_MODES}
+        for _ in range(runs):  # the modes alternated run by run: the same load for both
+            for mode, halves in MP4_MODES.items():
+                forked.HALVES = halves
+                before, started = cpu_seconds(), time.perf_counter()
+                render_motion(motion, folder / "preview.mp4", camera=camera)
+                row[camera][mode]["walls"].append(time.perf_counter() - started)
+                after = cpu_seconds()
+                row[camera][mode]["cpus"].append(after[0] - before[0] + after[1] - before[1])
+                row[camera][mode]["bytes"] = (folder / "preview.mp4").stat().st_size
+        forked.HALVES = None
+        for figures in row[camera].values():
+            figures["mp4_s"], figures["mp4_cpu_s"] = median(figures["walls"]), median(figures["cpus"])
     return row
 
 
@@ -286,13 +295,14 @@ def main() -> None:
                 f"warm API generate: {warm['generation_s']:.3f} s ({warm['generation_cpu_s']:.3f} s CPU; network "
                 f"calls {warm['network_s']:.3f} s, skeleton solve {warm['solve_s']:.3f} s)"
             )
+            print(f"MP4s are drawn in {warm['mp4_default']} at this load (keytween.render.forked.use_halves)")
             for camera in ("auto", "fixed"):
-                mp4 = warm[camera]
-                print(
-                    f"MP4 of {LENGTH} frames, {camera} camera: {mp4['mp4_s']:.2f} s wall "
-                    f"({mp4['mp4_s'] / warm['generation_s']:.2f}x the generation), {mp4['mp4_cpu_s']:.2f} s CPU "
-                    f"({mp4['mp4_cpu_s'] / warm['generation_cpu_s']:.2f}x), {mp4['bytes'] / 1e6:.2f} MB"
-                )
+                for mode, mp4 in warm[camera].items():
+                    print(
+                        f"MP4 of {LENGTH} frames, {camera} camera, {mode}: {mp4['mp4_s']:.2f} s wall "
+                        f"({mp4['mp4_s'] / warm['generation_s']:.2f}x the generation), {mp4['mp4_cpu_s']:.2f} s CPU "
+                        f"({mp4['mp4_cpu_s'] / warm['generation_cpu_s']:.2f}x), {mp4['bytes'] / 1e6:.2f} MB"
+                    )
             if "cold" in results:
                 print(f"  cold CLI / warm API: {results['cold']['wall_s'] / warm['generation_s']:.1f}x")
         if "studio" not in args.skip:

@@ -427,8 +427,9 @@ def _no_child_left():
     return False
 
 
-@pytest.mark.parametrize("failing_frame", [3, 10])  # a frame of this process's first block, and of the copy's
+@pytest.mark.parametrize("failing_frame", [3, 18])  # a frame of this process's half, and of the copy's
 def test_a_drawing_that_fails_stops_the_encoder_and_leaves_no_file(tmp_path, monkeypatch, failing_frame):
+    from keytween.render import forked
     from keytween.render.panels import FrameRenderer
 
     drawn = FrameRenderer.draw
@@ -439,32 +440,51 @@ def test_a_drawing_that_fails_stops_the_encoder_and_leaves_no_file(tmp_path, mon
         return drawn(self, k)
 
     monkeypatch.setattr(FrameRenderer, "draw", failing)
+    monkeypatch.setattr(forked, "HALVES", True)  # the copy fails too, and its half is left to this process
+    assert forked.can_fork()
     with pytest.raises(MemoryError):
         render_motion(clip(frames=24), tmp_path / "walk.mp4", size=SIZE)
-    assert not list(tmp_path.iterdir())  # the encoder stopped, its partial file removed
+    assert not list(tmp_path.iterdir())  # the encoders stopped, the partial file removed
     assert _no_child_left()
 
 
-@pytest.mark.parametrize("copy", ["draws", "fails", "none"])
-def test_frames_drawn_by_a_forked_copy_are_those_drawn_by_one_process(monkeypatch, copy):
+@pytest.mark.slow
+@pytest.mark.parametrize("copy", ["encodes", "fails"])
+def test_an_mp4_in_two_halves_is_every_frame_as_drawn(tmp_path, monkeypatch, copy):
     from keytween.render import forked
-    from keytween.render.encode import yuv420p
-    from keytween.render.video import _build_renderer
 
-    motion = clip(frames=43, keyframe_frames=(4, 20, 35))  # 6 blocks, the last one short; keys in both processes'
-
-    def renderer():
-        return _build_renderer([motion], 20.0, SIZE, ".mp4", None, "follow", True, True)
-
-    alone = renderer()
-    wanted = [b"".join(yuv420p(alone.draw(k))) for k in range(alone.frames)]
-    if copy == "fails":  # the copy stops before drawing a block: this process draws them all
-        monkeypatch.setattr(forked.FramePlanes, "_draw_copy", lambda self, *args: 1 / 0)
-    with forked.FramePlanes(renderer(), helper=copy != "none") as planes:
-        assert bool(planes.pid) == (copy != "none")
-        got = [b"".join(bytes(plane) for plane in frame) for frame in planes.frames()]
-    assert got == wanted
+    motion = clip(frames=43, keyframe_frames=(4, 30), fps=30000 / 1001)  # keys in both halves, an odd count
+    if copy == "fails":  # the copy stops before it encodes: this process draws and encodes every frame
+        monkeypatch.setattr(forked, "_encode_half", lambda *args: 1 / 0)
+    monkeypatch.setattr(forked, "HALVES", True)
+    assert forked.can_fork()
+    path = render_motion(motion, tmp_path / "walk.mp4", size=SIZE, camera="follow")
     assert _no_child_left()
+    meta, frames = read_mp4(path)
+    assert len(frames) == 43 and meta["size"] == SIZE and meta["fps"] == pytest.approx(29.97, abs=0.005)
+    for k in (0, 20, 21, 22, 42):  # the first half's last frame and the second's first (an H.264 key frame)
+        error = np.abs(frames[k].astype(int) - render_frame(motion, k, size=SIZE, camera="follow"))
+        assert error.mean() < 1.5, k
+    info = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-i", str(path)], capture_output=True,
+                          text=True).stderr  # fmt: skip
+    assert "yuv420p(tv, bt709" in info
+    with open(path, "rb") as handle:
+        head = handle.read(64 * 1024)
+    assert 0 <= head.find(b"moov") < head.find(b"mdat")
+
+
+def test_two_halves_only_beside_a_free_core(monkeypatch):
+    from keytween.render import forked
+
+    monkeypatch.setattr(forked, "can_fork", lambda: True)
+    monkeypatch.setattr(forked, "free_cores", lambda: 1.2)
+    assert forked.use_halves(196) and not forked.use_halves(forked.MIN_FRAMES - 1)
+    monkeypatch.setattr(forked, "free_cores", lambda: 0.2)  # other work keeps the cores busy
+    assert not forked.use_halves(196)
+    monkeypatch.setattr(forked, "HALVES", True)
+    assert forked.use_halves(10)
+    monkeypatch.setattr(forked, "can_fork", lambda: False)
+    assert not forked.use_halves(196)
 
 
 def test_forking_is_left_out_beside_other_threads():

@@ -3,8 +3,8 @@
 Drawing uses matplotlib's Agg canvas (no display needed) on plain 2D axes: the joints go through a
 small perspective camera of our own (`camera`), what each panel shows is prepared at the video rate
 (`scene`), what no frame changes is drawn once and the lines that do are drawn straight onto the renderer
-(`panels`, `strokes`, `text`), an MP4's frames in its own colours (`colours`), by this process and a
-forked copy in turn (`forked`), piped to x264 as they are drawn (`encode`), and `video` checks the
+(`panels`, `strokes`, `text`), an MP4's frames in its own colours (`colours`), in two halves at once by
+this process and a forked copy (`forked`), piped to x264 as they are drawn (`encode`); `video` checks the
 request and writes the file. The refinement figure (.png) is `keytween.evaluation.refinement_plot`.
 """
 

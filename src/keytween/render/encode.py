@@ -45,20 +45,29 @@ def write_mp4(frames: Iterable[np.ndarray], size: tuple[int, int], fps: float, p
     write_yuv420p((yuv420p(image) for image in frames), size, fps, path)
 
 
+def exact_rate(fps: float) -> str:
+    return str(Fraction(fps).limit_denominator(1_000_000))  # exact: 29.97 is 30000/1001
+
+
 def write_yuv420p(
-    frames: Iterable[Sequence[bytes | memoryview]], size: tuple[int, int], fps: float, path: Path
+    frames: Iterable[Sequence[bytes | memoryview]],
+    size: tuple[int, int],
+    fps: float,
+    path: Path,
+    container: str = "mp4",
 ) -> None:
     """Encode frames given as their yuv420p planes (Y', Cb, Cr: any bytes-like objects, each written before the
-    next frame is asked for) as an H.264 .mp4 at fps; OSError as write_mp4."""
+    next frame is asked for) as H.264 at fps, in an .mp4 (container "mp4") or as a raw stream ("h264", for
+    join_h264); OSError as write_mp4."""
     import imageio_ffmpeg
 
     width, height = size
-    rate = str(Fraction(fps).limit_denominator(1_000_000))  # exact: 29.97 is 30000/1001
+    output = ["-movflags", "+faststart", "-f", "mp4"] if container == "mp4" else ["-f", "h264"]
     command = [
         imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-loglevel", "error", "-nostdin",
-        "-f", "rawvideo", "-pix_fmt", "yuv420p", "-s", f"{width}x{height}", "-r", rate, *FFMPEG_COLOUR_TAGS, "-i", "-",
-        "-an", "-c:v", "libx264", "-preset", "ultrafast", "-crf", str(CRF), "-pix_fmt", "yuv420p", "-threads", "1",
-        *FFMPEG_COLOUR_TAGS, "-movflags", "+faststart", "-f", "mp4", str(path),
+        "-f", "rawvideo", "-pix_fmt", "yuv420p", "-s", f"{width}x{height}", "-r", exact_rate(fps), *FFMPEG_COLOUR_TAGS,
+        "-i", "-", "-an", "-c:v", "libx264", "-preset", "ultrafast", "-crf", str(CRF), "-pix_fmt", "yuv420p",
+        "-threads", "1", *FFMPEG_COLOUR_TAGS, *output, str(path),
     ]  # fmt: skip
     encoder = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     assert encoder.stdin is not None and encoder.stderr is not None
@@ -87,10 +96,30 @@ def write_yuv420p(
             encoder.stdin.close()
         encoder.stderr.close()
     if code or broken:
-        # Its first line names the cause (those after it, what stopped because of it), less its "[muxer @ 0x..]".
-        first = re.sub(r"^\[[^\]]*\]\s*", "", message.splitlines()[0]) if message else f"exit code {code}"
-        full = "No space left" in message or "File too large" in message  # for the CLI's and studio's disk notes
-        raise OSError(errno.ENOSPC if full else errno.EIO, f"the video encoder failed: {first}", str(path))
+        raise encoder_error(message, code, path)
+    if container == "mp4":
+        check_mp4(path)
+
+
+def encoder_error(message: str, code: int, path: Path) -> OSError:
+    """ffmpeg's failure as an OSError: its first line names the cause (those after it, what stopped because of
+    it), less its "[muxer @ 0x..]"; a full disk is ENOSPC, for the CLI's and the studio's disk notes."""
+    first = re.sub(r"^\[[^\]]*\]\s*", "", message.splitlines()[0]) if message else f"exit code {code}"
+    full = "No space left" in message or "File too large" in message
+    return OSError(errno.ENOSPC if full else errno.EIO, f"the video encoder failed: {first}", str(path))
+
+
+def join_h264(stream: Path, fps: float, path: Path) -> None:
+    """Put a raw H.264 stream (write_yuv420p's "h264", or several joined) into an .mp4 at fps, copying it."""
+    import imageio_ffmpeg
+
+    command = [
+        imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-loglevel", "error", "-nostdin", "-framerate", exact_rate(fps),
+        "-f", "h264", "-i", str(stream), "-c", "copy", "-movflags", "+faststart", "-f", "mp4", str(path),
+    ]  # fmt: skip
+    done = subprocess.run(command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    if done.returncode:
+        raise encoder_error(done.stderr.decode(errors="replace").strip(), done.returncode, path)
     check_mp4(path)
 
 

@@ -17,8 +17,7 @@ from keytween.files import atomic_write
 from keytween.limits import check_video
 from keytween.motion import Motion
 from keytween.render.camera import Camera, CameraMode
-from keytween.render.encode import write_yuv420p
-from keytween.render.forked import FramePlanes
+from keytween.render.forked import write_mp4
 from keytween.render.panels import MIN_PANEL_SIZE, FrameRenderer
 from keytween.render.scene import Scene, video_frame_count
 
@@ -70,8 +69,7 @@ def gif_delays_cs(frames: int, fps: float) -> list[int]:
 
 
 def _write_mp4(renderer: FrameRenderer, path: Path) -> None:
-    with FramePlanes(renderer) as planes:  # a forked copy draws half the frames (made before the encoder starts)
-        write_yuv420p(planes.frames(), renderer.size, renderer.fps, path)
+    write_mp4(renderer, path)  # in two halves at once where it can: keytween.render.forked
 
 
 def _write_gif(renderer: FrameRenderer, path: Path) -> None:
