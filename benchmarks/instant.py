@@ -15,7 +15,8 @@ machine that other work shares (the 1-minute load average is printed at the star
   render_motion() of its motion (196 frames) with the default camera and with a fixed one, drawn and
   encoded in two halves at once and by one process (keytween.render.forked; alternated run by run, and
   which of the two the default takes at this load): wall time, and CPU time (this process's drawing, its
-  forked copy's and the encoders'), each over the generation's.
+  forked copy's and the encoders'). Each run generates, then makes its MP4s, so that a run's figures share
+  the load; the wall ratio is the median of each run's MP4 over that run's generation.
 - studio listens: seconds from starting `python -m keytween serve` to its port accepting a connection,
   and to its model being ready (/api/info answered).
 - clients: a studio (its own process) with the model loaded; N clients post a generation each at once
@@ -167,8 +168,14 @@ def warm_and_mp4(runs: int, folder: Path) -> dict:
         return output
 
     generator._network = timed_network
+    from keytween.render import forked
+
+    motion = generator.generate(PROMPT, length=LENGTH).motions[0]
+    for camera in ("auto", "fixed"):
+        render_motion(motion, folder / "warm-up.mp4", camera=camera)
     generations, generation_cpu, networks, solves = [], [], [], []
-    for _ in range(runs):
+    videos: dict = {camera: {mode: {"walls": [], "cpus": []} for mode in MP4_MODES} for camera in ("auto", "fixed")}
+    for _ in range(runs):  # a generation, then its MP4 each way: every figure of a run under the same load
         network_seconds[0] = 0.0
         before, started = cpu_seconds(), time.perf_counter()
         result = generator.generate(PROMPT, length=LENGTH)
@@ -176,27 +183,27 @@ def warm_and_mp4(runs: int, folder: Path) -> dict:
         generation_cpu.append(cpu_seconds()[0] - before[0])
         networks.append(network_seconds[0])
         solves.append(result.info.solve_seconds)
-    motion = result.motions[0]
-    row = {"generation_s": median(generations), "generation_cpu_s": median(generation_cpu),
-           "network_s": median(networks), "solve_s": median(solves)}  # fmt: skip
-    from keytween.render import forked
-
-    row["mp4_default"] = "two halves" if forked.use_halves(len(motion.joints)) else "one process"
-    for camera in ("auto", "fixed"):
-        render_motion(motion, folder / "warm-up.mp4", camera=camera)
-        row[camera] = {mode: {"walls": [], "cpus": []} for mode in MP4_MODES}
-        for _ in range(runs):  # the modes alternated run by run: the same load for both
+        motion = result.motions[0]
+        for camera, modes in videos.items():
             for mode, halves in MP4_MODES.items():
                 forked.HALVES = halves
                 before, started = cpu_seconds(), time.perf_counter()
                 render_motion(motion, folder / "preview.mp4", camera=camera)
-                row[camera][mode]["walls"].append(time.perf_counter() - started)
+                modes[mode]["walls"].append(time.perf_counter() - started)
                 after = cpu_seconds()
-                row[camera][mode]["cpus"].append(after[0] - before[0] + after[1] - before[1])
-                row[camera][mode]["bytes"] = (folder / "preview.mp4").stat().st_size
+                modes[mode]["cpus"].append(after[0] - before[0] + after[1] - before[1])
+                modes[mode]["bytes"] = (folder / "preview.mp4").stat().st_size
         forked.HALVES = None
-        for figures in row[camera].values():
+    row = {"generation_s": median(generations), "generation_cpu_s": median(generation_cpu),
+           "network_s": median(networks), "solve_s": median(solves),
+           "mp4_default": "two halves" if forked.use_halves(len(motion.joints)) else "one process"}  # fmt: skip
+    for camera, modes in videos.items():
+        for figures in modes.values():
             figures["mp4_s"], figures["mp4_cpu_s"] = median(figures["walls"]), median(figures["cpus"])
+            # Each run's MP4 over that run's generation: the ratio under the load both saw.
+            figures["ratio_runs"] = [w / g for w, g in zip(figures["walls"], generations, strict=True)]
+            figures["ratio"] = median(figures["ratio_runs"])
+        row[camera] = modes
     return row
 
 
@@ -300,7 +307,7 @@ def main() -> None:
                 for mode, mp4 in warm[camera].items():
                     print(
                         f"MP4 of {LENGTH} frames, {camera} camera, {mode}: {mp4['mp4_s']:.2f} s wall "
-                        f"({mp4['mp4_s'] / warm['generation_s']:.2f}x the generation), {mp4['mp4_cpu_s']:.2f} s CPU "
+                        f"({mp4['ratio']:.2f}x the generation, median of each run's), {mp4['mp4_cpu_s']:.2f} s CPU "
                         f"({mp4['mp4_cpu_s'] / warm['generation_cpu_s']:.2f}x), {mp4['bytes'] / 1e6:.2f} MB"
                     )
             if "cold" in results:

@@ -441,7 +441,7 @@ def test_a_drawing_that_fails_stops_the_encoder_and_leaves_no_file(tmp_path, mon
 
     monkeypatch.setattr(FrameRenderer, "draw", failing)
     monkeypatch.setattr(forked, "HALVES", True)  # the copy fails too, and its half is left to this process
-    assert forked.can_fork()
+    monkeypatch.setattr(forked, "can_fork", lambda: True)  # whatever threads earlier tests left
     with pytest.raises(MemoryError):
         render_motion(clip(frames=24), tmp_path / "walk.mp4", size=SIZE)
     assert not list(tmp_path.iterdir())  # the encoders stopped, the partial file removed
@@ -457,7 +457,7 @@ def test_an_mp4_in_two_halves_is_every_frame_as_drawn(tmp_path, monkeypatch, cop
     if copy == "fails":  # the copy stops before it encodes: this process draws and encodes every frame
         monkeypatch.setattr(forked, "_encode_half", lambda *args: 1 / 0)
     monkeypatch.setattr(forked, "HALVES", True)
-    assert forked.can_fork()
+    monkeypatch.setattr(forked, "can_fork", lambda: True)  # whatever threads earlier tests left
     path = render_motion(motion, tmp_path / "walk.mp4", size=SIZE, camera="follow")
     assert _no_child_left()
     meta, frames = read_mp4(path)
@@ -490,15 +490,18 @@ def test_two_halves_only_beside_a_free_core(monkeypatch):
 def test_forking_is_left_out_beside_other_threads():
     import threading
 
-    from keytween.render.forked import can_fork
+    from keytween.render.forked import IDLE_THREADS, can_fork
+
+    def beside(name):
+        stop = threading.Event()
+        other = threading.Thread(target=stop.wait, name=name)
+        other.start()
+        try:
+            return can_fork()
+        finally:
+            stop.set()
+            other.join()
 
     alone = can_fork()
-    stop = threading.Event()
-    other = threading.Thread(target=stop.wait)
-    other.start()
-    try:
-        assert not can_fork()
-    finally:
-        stop.set()
-        other.join()
-    assert can_fork() == alone
+    assert not beside("a worker")
+    assert all(beside(name) == alone for name in IDLE_THREADS)  # threads that only sleep and look

@@ -9,10 +9,11 @@ joined and put into the .mp4 by a third ffmpeg that copies them, re-encoding not
 CPU). The frames are the same pictures; only x264's losses differ, the second half starting on a key frame.
 
 The copy is made before any encoder starts (it holds no pipe of this process's encoder) and only where
-a fork is safe: on Linux, with this process running one Python thread (the studio's render workers, the
-CLI, a script), for a video of at least `MIN_FRAMES` frames, and where a core is free beside this
-process (on cores that other work keeps busy it was slower). Elsewhere this process draws and encodes
-every frame, straight into the .mp4. A copy that fails leaves its half to this process.
+a fork is safe: on Linux, with no Python thread in this process but the caller's and idle watchers (the
+studio's render workers, the CLI, a script), for a video of at least `MIN_FRAMES` frames, and where a
+core is free beside this process (on cores that other work keeps busy it was slower). Elsewhere this
+process draws and encodes every frame, straight into the .mp4. A copy that fails leaves its half to
+this process.
 """
 
 from __future__ import annotations
@@ -38,10 +39,18 @@ MIN_FRAMES = 40  # shorter videos are drawn by one process: a fork and a join co
 HALVES: bool | None = None  # None: decided by use_halves; True or False to choose (benchmarks/instant.py)
 
 
+# Threads that only sleep and look at something (no lock the copy needs): keytween.parallel's watch of its
+# parent (the studio's render workers run one) and tqdm's monitor of its progress bars (the CLI's).
+IDLE_THREADS = frozenset({"keytween-parent-watch", "tqdm_monitor"})
+
+
 def can_fork() -> bool:
     """Whether a copy of this process may draw: Linux (macOS's system libraries do not survive a fork), and
-    one Python thread (another thread might hold a lock the copy would need)."""
-    return sys.platform.startswith("linux") and hasattr(os, "fork") and threading.active_count() == 1
+    no Python thread but this one and IDLE_THREADS (another might hold a lock the copy would need)."""
+    if not (sys.platform.startswith("linux") and hasattr(os, "fork")):
+        return False
+    me = threading.current_thread()
+    return all(thread is me or thread.name in IDLE_THREADS for thread in threading.enumerate())
 
 
 def free_cores() -> float:
