@@ -53,17 +53,31 @@ def can_fork() -> bool:
     return all(thread is me or thread.name in IDLE_THREADS for thread in threading.enumerate())
 
 
+def busy_elsewhere(loadavg: str | None = None) -> float:
+    """Cores that other processes keep busy: the fewer of the 1-minute load average and the processes running
+    at this moment besides this one (/proc/loadavg's 4th field counts this process). The average alone counts
+    this process's own recent videos as other work; the moment alone is noisy."""
+    if loadavg is None:
+        try:
+            with open("/proc/loadavg") as handle:
+                loadavg = handle.read()
+        except OSError:
+            return os.getloadavg()[0] if hasattr(os, "getloadavg") else 0.0
+    fields = loadavg.split()
+    return max(0.0, min(float(fields[0]), float(fields[3].split("/")[0]) - 1))
+
+
 def free_cores() -> float:
-    """The cores this process may run on less those that processes keep busy (the 1-minute load average,
-    this process's own work included)."""
+    """The cores this process may run on less this one and those that other processes keep busy."""
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-    return cores - (os.getloadavg()[0] if hasattr(os, "getloadavg") else 0.0)
+    return cores - 1 - busy_elsewhere()
 
 
 def use_halves(frames: int) -> bool:
     """Whether to draw and encode a video of that many frames in two halves at once: where a copy may be
-    forked, the video is long enough, and a core is free beside this process. On cores that other work keeps
-    busy, two more processes only add their own costs (measured slower there: benchmarks/instant.py)."""
+    forked, the video is long enough, and a core is free beside this process (half of one at least). On
+    cores that other work keeps busy, two more processes only add their own costs (measured slower there:
+    benchmarks/instant.py)."""
     if HALVES is not None:
         return HALVES and can_fork()
     return frames >= MIN_FRAMES and can_fork() and free_cores() >= 0.5
