@@ -100,7 +100,7 @@ def write_mp4(renderer: FrameRenderer, path: Path, halves: bool | None = None) -
         return
     renderer.draw(0)  # the renderer built and its background drawn once, for both processes
     half = count // 2
-    with tempfile.TemporaryDirectory(prefix="keytween-mp4-") as folder:
+    with tempfile.TemporaryDirectory(prefix="keytween-mp4-", ignore_cleanup_errors=True) as folder:
         first, second = Path(folder, "first.h264"), Path(folder, "second.h264")
         pid = _fork(renderer, range(half, count), second)
         whole = not pid  # this process encodes every frame (no copy, or a copy that failed)
