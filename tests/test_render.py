@@ -496,6 +496,19 @@ def test_two_halves_only_beside_a_free_core(monkeypatch):
     assert not forked.use_halves(196)
 
 
+def test_halves_without_a_temporary_folder_are_drawn_by_one_process(tmp_path, monkeypatch):
+    import tempfile
+
+    from keytween.render import forked
+
+    monkeypatch.setattr(forked, "HALVES", True)
+    monkeypatch.setattr(forked, "can_fork", lambda: True)
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "no such folder"))
+    meta, frames = read_mp4(render_motion(clip(frames=24), tmp_path / "walk.mp4", size=SIZE))
+    assert len(frames) == 24 and meta["size"] == SIZE
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["walk.mp4"] and _no_child_left()
+
+
 def test_forking_is_left_out_beside_other_threads():
     import threading
 

@@ -99,8 +99,20 @@ def write_mp4(renderer: FrameRenderer, path: Path, halves: bool | None = None) -
         write_yuv420p(planes(renderer, range(count)), renderer.size, renderer.fps, path)
         return
     renderer.draw(0)  # the renderer built and its background drawn once, for both processes
+    temporary = tempfile.gettempdir()
+    try:
+        _write_halves(renderer, path, temporary)
+    except OSError as failure:
+        if not str(failure.filename or "").startswith(os.path.join(temporary, "keytween-mp4-")):
+            raise
+        # The halves' temporary folder failed (a full or missing /tmp): one process writes into path instead.
+        write_yuv420p(planes(renderer, range(count)), renderer.size, renderer.fps, path)
+
+
+def _write_halves(renderer: FrameRenderer, path: Path, temporary: str) -> None:
+    count = renderer.frames
     half = count // 2
-    with tempfile.TemporaryDirectory(prefix="keytween-mp4-", ignore_cleanup_errors=True) as folder:
+    with tempfile.TemporaryDirectory(prefix="keytween-mp4-", dir=temporary, ignore_cleanup_errors=True) as folder:
         first, second = Path(folder, "first.h264"), Path(folder, "second.h264")
         pid = _fork(renderer, range(half, count), second)
         whole = not pid  # this process encodes every frame (no copy, or a copy that failed)
