@@ -295,6 +295,36 @@ def test_a_stroke_draws_the_pixels_of_the_line2d_it_stands_for():
         assert (canvases[0] != 255).any() and np.array_equal(canvases[0], canvases[1]), style
 
 
+def test_segments_drawn_in_one_call_are_the_pixels_of_a_line2d_each():
+    # A following camera's grid: one path collection call, the pixels of one Line2D a segment.
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from keytween.render.strokes import Stroke
+
+    rng = np.random.default_rng(3)
+    starts, ends = rng.uniform(-0.3, 1.3, (25, 2)), rng.uniform(-0.3, 1.3, (25, 2))  # some leave the axes
+    ends[4] = np.nan  # left out
+    canvases = []
+    for use_stroke in (False, True):
+        figure = Figure(figsize=(2.4, 1.8), dpi=100, facecolor="white")
+        canvas = FigureCanvasAgg(figure)
+        axes = figure.add_axes((0.05, 0.05, 0.9, 0.9))
+        axes.set_axis_off()
+        axes.set_xlim(0, 1)
+        axes.set_ylim(0, 1)
+        canvas.draw()
+        if use_stroke:
+            Stroke(axes, canvas.get_renderer(), "#d4d4d4", 1, lw=0.8).draw_segments(canvas.get_renderer(), starts, ends)
+        else:
+            for start, end in zip(starts, ends, strict=True):
+                (artist,) = axes.plot([start[0], end[0]], [start[1], end[1]], color="#d4d4d4", lw=0.8,
+                                      solid_capstyle="round", solid_joinstyle="round", animated=True)  # fmt: skip
+                axes.draw_artist(artist)
+        canvases.append(np.asarray(canvas.buffer_rgba()).copy())
+    assert (canvases[0] != 255).any() and np.array_equal(canvases[0], canvases[1])
+
+
 @pytest.mark.slow
 def test_the_mp4_decodes_to_the_frames_drawn_and_says_its_colours(tmp_path):
     motion = clip(frames=30)
@@ -386,17 +416,114 @@ def test_caption_wrapping_fits_and_measures_a_bounded_amount_of_text(text):
     assert sum(calls) < 60_000  # characters measured: bounded by the lines' width, not the text's length
 
 
-def test_a_drawing_that_fails_stops_the_encoder_and_leaves_no_file(tmp_path, monkeypatch):
+def _no_child_left():
+    """Whether this process has no child process left to reap (the forked copy was waited for)."""
+    import os
+
+    try:
+        os.waitpid(-1, os.WNOHANG)
+    except ChildProcessError:
+        return True
+    return False
+
+
+@pytest.mark.parametrize("failing_frame", [3, 18])  # a frame of this process's half, and of the copy's
+def test_a_drawing_that_fails_stops_the_encoder_and_leaves_no_file(tmp_path, monkeypatch, failing_frame):
+    from keytween.render import forked
     from keytween.render.panels import FrameRenderer
 
-    drawn = FrameRenderer.canvas_frames
+    drawn = FrameRenderer.draw
 
-    def failing(self):
-        frames = drawn(self)
-        yield next(frames)
-        raise MemoryError("drawing failed")
+    def failing(self, k):
+        if k == failing_frame:
+            raise MemoryError("drawing failed")
+        return drawn(self, k)
 
-    monkeypatch.setattr(FrameRenderer, "canvas_frames", failing)
+    monkeypatch.setattr(FrameRenderer, "draw", failing)
+    monkeypatch.setattr(forked, "HALVES", True)  # the copy fails too, and its half is left to this process
+    monkeypatch.setattr(forked, "can_fork", lambda: True)  # whatever threads earlier tests left
     with pytest.raises(MemoryError):
-        render_motion(clip(frames=12), tmp_path / "walk.mp4", size=SIZE)
-    assert not list(tmp_path.iterdir())  # the encoder stopped, its partial file removed
+        render_motion(clip(frames=24), tmp_path / "walk.mp4", size=SIZE)
+    assert not list(tmp_path.iterdir())  # the encoders stopped, the partial file removed
+    assert _no_child_left()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("copy", ["encodes", "fails"])
+def test_an_mp4_in_two_halves_is_every_frame_as_drawn(tmp_path, monkeypatch, copy):
+    from keytween.render import forked
+
+    motion = clip(frames=43, keyframe_frames=(4, 30), fps=30000 / 1001)  # keys in both halves, an odd count
+    if copy == "fails":  # the copy stops before it encodes: this process draws and encodes every frame
+        monkeypatch.setattr(forked, "_encode_half", lambda *args: 1 / 0)
+    monkeypatch.setattr(forked, "HALVES", True)
+    monkeypatch.setattr(forked, "can_fork", lambda: True)  # whatever threads earlier tests left
+    path = render_motion(motion, tmp_path / "walk.mp4", size=SIZE, camera="follow")
+    assert _no_child_left()
+    meta, frames = read_mp4(path)
+    assert len(frames) == 43 and meta["size"] == SIZE and meta["fps"] == pytest.approx(29.97, abs=0.005)
+    for k in (0, 20, 21, 22, 42):  # the first half's last frame and the second's first (an H.264 key frame)
+        error = np.abs(frames[k].astype(int) - render_frame(motion, k, size=SIZE, camera="follow"))
+        assert error.mean() < 1.5, k
+    info = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-i", str(path)], capture_output=True,
+                          text=True).stderr  # fmt: skip
+    assert "yuv420p(tv, bt709" in info
+    with open(path, "rb") as handle:
+        head = handle.read(64 * 1024)
+    assert 0 <= head.find(b"moov") < head.find(b"mdat")
+
+
+def test_the_cores_busy_elsewhere_leave_out_this_process_and_its_own_recent_work():
+    from keytween.render.forked import busy_elsewhere
+
+    assert busy_elsewhere("4.86 4.25 3.81 6/169 10831") == 4.86  # a training run and tests beside it
+    assert busy_elsewhere("2.10 1.40 0.90 1/169 10831") == 0.0  # only this process running: its own load
+    assert busy_elsewhere("0.30 0.20 0.10 3/169 10831") == 0.3  # a moment's burst of short processes
+    assert busy_elsewhere("0.00 0.00 0.00 0/169 10831") == 0.0
+
+
+def test_two_halves_only_beside_a_free_core(monkeypatch):
+    from keytween.render import forked
+
+    monkeypatch.setattr(forked, "can_fork", lambda: True)
+    monkeypatch.setattr(forked, "free_cores", lambda: 1.2)
+    assert forked.use_halves(196) and not forked.use_halves(forked.MIN_FRAMES - 1)
+    monkeypatch.setattr(forked, "free_cores", lambda: 0.2)  # other work keeps the cores busy
+    assert not forked.use_halves(196)
+    monkeypatch.setattr(forked, "HALVES", True)
+    assert forked.use_halves(10)
+    monkeypatch.setattr(forked, "can_fork", lambda: False)
+    assert not forked.use_halves(196)
+
+
+def test_halves_without_a_temporary_folder_are_drawn_by_one_process(tmp_path, monkeypatch):
+    import tempfile
+
+    from keytween.render import forked
+
+    monkeypatch.setattr(forked, "HALVES", True)
+    monkeypatch.setattr(forked, "can_fork", lambda: True)
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "no such folder"))
+    meta, frames = read_mp4(render_motion(clip(frames=24), tmp_path / "walk.mp4", size=SIZE))
+    assert len(frames) == 24 and meta["size"] == SIZE
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["walk.mp4"] and _no_child_left()
+
+
+def test_forking_is_left_out_beside_other_threads():
+    import threading
+
+    from keytween.render.forked import IDLE_THREADS, can_fork
+
+    def beside(name):
+        stop = threading.Event()
+        other = threading.Thread(target=stop.wait, name=name)
+        other.start()
+        try:
+            return can_fork()
+        finally:
+            stop.set()
+            other.join()
+
+    alone = can_fork()
+    assert not beside("a worker")
+    assert all(beside(name) == alone for name in IDLE_THREADS)  # threads that only sleep and look

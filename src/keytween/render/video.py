@@ -17,7 +17,7 @@ from keytween.files import atomic_write
 from keytween.limits import check_video
 from keytween.motion import Motion
 from keytween.render.camera import Camera, CameraMode
-from keytween.render.encode import write_mp4
+from keytween.render.forked import write_mp4
 from keytween.render.panels import MIN_PANEL_SIZE, FrameRenderer
 from keytween.render.scene import Scene, video_frame_count
 
@@ -69,7 +69,7 @@ def gif_delays_cs(frames: int, fps: float) -> list[int]:
 
 
 def _write_mp4(renderer: FrameRenderer, path: Path) -> None:
-    write_mp4(renderer.canvas_frames(), renderer.size, renderer.fps, path)
+    write_mp4(renderer, path)  # in two halves at once where it can: keytween.render.forked
 
 
 def _write_gif(renderer: FrameRenderer, path: Path) -> None:
