@@ -1,6 +1,7 @@
 """The interpolation floor (keytween.pipeline.floor): with full-pose keys, each sample is the model's take
 or, where that met the keys held out of a second pass less closely, the interpolation of the keys, made
-skeletal; keys exact either way."""
+skeletal and planted where the take stood its feet; keys exact either way, the choice the same for the
+same seed."""
 
 from __future__ import annotations
 
@@ -15,13 +16,13 @@ from hypothesis import strategies as st
 
 from conftest import walking_clip
 from keytween.interpolation import slerp_interpolation
-from keytween.metrics import bone_length_deviation, max_keyframe_error
+from keytween.metrics import bone_length_deviation, foot_glide, max_keyframe_error
 from keytween.motion import Keyframes
 from keytween.pipeline import MotionGenerator
-from keytween.pipeline.floor import FLOOR_GLIDE_CM_S, FLOOR_SOLVE, FloorCheck, held_out, pose_error_cm
+from keytween.pipeline.floor import FLOOR_GLIDE_CM_S, FloorCheck, held_out, interpolation_fallback, pose_error_cm
 from keytween.sampling import SamplingConfig
 from keytween.skeleton import JOINT_INDEX, NUM_JOINTS, forward_kinematics, standing_height
-from keytween.solve import solve
+from keytween.solve import SolveConfig, solve
 
 LENGTH = 60
 CLIP = walking_clip(frames=LENGTH, seed=3, turn=1.0)
@@ -90,9 +91,11 @@ def test_a_gesture_the_model_misses_is_given_the_interpolation_of_its_keys(gener
     assert alone.info.floor == ()
     assert [check.held_frames for check in result.info.floor] == [(20,)] * 3
     skeleton = alone.motions[0].skeleton
-    interpolated = solve(slerp_interpolation(keys, LENGTH)[None], 20.0, skeleton, keys, None, FLOOR_SOLVE).joints[0]
     assert all(check.interpolation_cm < 1.0 < check.model_cm for check in result.info.floor)
+    assert any(check.chosen == "interpolation" for check in result.info.floor)
     for motion, own, check in zip(result.motions, alone.motions, result.info.floor, strict=True):
+        # The fallback is planted where this sample's own take stood its feet.
+        interpolated = interpolation_fallback(keys, LENGTH, 20.0, skeleton, own.contacts[None]).joints[0]
         expected = own.joints if check.chosen == "model" else interpolated
         np.testing.assert_allclose(motion.joints, expected, atol=1e-9)
         assert max_keyframe_error(motion.joints, keys) < 1e-4
@@ -139,3 +142,43 @@ def test_the_report_and_the_command_line_say_what_each_sample_got(tiny_model, tm
         assert (f"interpolation floor: sample {number}:" in said) == (check["chosen"] == "interpolation")
     assert main([*common, "--no-interpolation-floor", "--out", str(tmp_path / "off")]) == 0
     assert json.loads((tmp_path / "off" / "report.json").read_text())["interpolation_floor"] == []
+
+
+def test_the_same_seed_makes_the_same_choice_and_the_same_motions(generator):
+    keys = Keyframes.from_joints(gesture(), [0, 20, 40, 59])
+    sampling = SamplingConfig(steps=3)
+    runs = [generator.generate("a person waves", keys, LENGTH, num_samples=2, seed=11, sampling=sampling) for _ in "ab"]
+    assert runs[0].info.floor == runs[1].info.floor
+    for first, second in zip(runs[0].motions, runs[1].motions, strict=True):
+        np.testing.assert_array_equal(first.joints, second.joints)
+        assert max_keyframe_error(first.joints, keys) < 1e-4
+
+
+def test_the_fallback_steps_where_the_take_stood_its_feet():
+    """Interpolating a walk's keys 2 s apart slides the feet along the floor; planted where a take (here the
+    clip's own solve) stood them, with the swings between re-timed, they slide far less, every key met."""
+    clip = walking_clip(frames=121, seed=2, turn=0.5)
+    keys = Keyframes.from_joints(clip, [0, 40, 80, 120])
+    take = solve(clip, 20.0, None, None, None, SolveConfig()).contacts
+    assert take.any(axis=0).all()
+    stepping = interpolation_fallback(keys, 121, 20.0, None, take[None])
+    alone = interpolation_fallback(keys, 121, 20.0, None, np.zeros((1, 121, 4), bool))
+    raw = foot_glide(slerp_interpolation(keys, 121), 20.0)
+    assert foot_glide(stepping.joints[0], 20.0) < 0.5 * min(raw, foot_glide(alone.joints[0], 20.0))
+    for result in (stepping, alone):
+        assert max_keyframe_error(result.joints[0], keys) < 1e-4
+        assert bone_length_deviation(result.joints[0]) < 1e-6
+
+
+@settings(max_examples=12, deadline=None)
+@given(
+    frames=st.sets(st.integers(0, LENGTH - 1), min_size=2, max_size=6),
+    contacts=st.lists(st.booleans(), min_size=4 * LENGTH, max_size=4 * LENGTH),
+)
+def test_the_fallback_meets_every_key_whatever_the_take_stood_on(frames, contacts):
+    keys = Keyframes.from_joints(CLIP, sorted(frames))
+    stood = np.asarray(contacts, bool).reshape(1, LENGTH, 4)
+    result = interpolation_fallback(keys, LENGTH, 20.0, None, np.concatenate([stood, ~stood]))
+    for joints in result.joints:
+        assert max_keyframe_error(joints, keys) < 1e-4
+        assert bone_length_deviation(joints) < 1e-6

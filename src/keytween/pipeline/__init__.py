@@ -24,14 +24,13 @@ from keytween.defaults import PRECISIONS
 from keytween.diffusion import NoiseSchedule
 from keytween.errors import InputError
 from keytween.features import CONTACT, FEATURE_DIM, features_to_joints
-from keytween.interpolation import slerp_interpolation
 from keytween.limits import MAX_SAMPLES
 from keytween.metrics import foot_glide
 from keytween.model import ConditionEncoding, Conditions, pad_length
 from keytween.motion import Keyframes, Motion
 from keytween.pipeline.batch import leave_network, shared_call
 from keytween.pipeline.editing import EditingMixin, merge_keyframes, source_values
-from keytween.pipeline.floor import FLOOR_SOLVE, FloorCheck, held_out, pose_error_cm
+from keytween.pipeline.floor import FloorCheck, held_out, interpolation_fallback, pose_error_cm
 from keytween.pipeline.results import GenerationInfo, GenerationResult, Progress, TrajectoryRefinement
 from keytween.prepack import prepack_convolutions
 from keytween.refinement import Constraints, Placement
@@ -389,7 +388,8 @@ class MotionGenerator(EditingMixin):
     ) -> tuple[list[Motion], tuple[tuple[KeyframeMiss, ...], ...], tuple[FloorCheck, ...], float]:
         """The motions with each sample whose check pass (`check`: its world joints and features) missed the
         held-out keys by more than interpolation replaced by the interpolation of all the keys, made skeletal
-        (FLOOR_SOLVE); their misses; each sample's check; the seconds it took. No check: as they are."""
+        (floor.interpolation_fallback); their misses; each sample's check; the seconds it took. No check: as
+        they are."""
         if check is None or plan is None:
             return motions, misses, (), 0.0
         started = time.perf_counter()
@@ -410,23 +410,33 @@ class MotionGenerator(EditingMixin):
         kept, held = plan
         model_cm = pose_error_cm(np.stack([motion.joints for motion in checked]), keyframes, held)
         length, skeleton = motions[0].num_frames, motions[0].skeleton
-        # Interpolation from the kept keys as the fallback would make it (feet planted): its own cost counts.
-        fallback = solve(slerp_interpolation(kept, length)[None], self.fps, skeleton, kept, None, FLOOR_SOLVE)
-        interpolation_cm = float(pose_error_cm(fallback.joints, keyframes, held)[0])
-        result = solve(slerp_interpolation(keyframes, length)[None], self.fps, skeleton, keyframes, None, FLOOR_SOLVE)
-        glide = 100 * float(foot_glide(result.joints[0], self.fps))
-        checks = tuple(FloorCheck(tuple(int(f) for f in held), float(cm), interpolation_cm, glide) for cm in model_cm)
+        # Interpolation from the kept keys as the fallback would make it (planted where the check pass stood
+        # its feet): its own cost counts.
+        fallback = interpolation_fallback(kept, length, self.fps, skeleton, _contacts(checked, length))
+        interpolation_cm = pose_error_cm(fallback.joints, keyframes, held)
+        result = interpolation_fallback(keyframes, length, self.fps, skeleton, _contacts(motions, length))
+        glides = [100 * float(foot_glide(joints, self.fps)) for joints in result.joints]
+        checks = tuple(
+            FloorCheck(tuple(int(f) for f in held), float(model), float(interpolated), glide)
+            for model, interpolated, glide in zip(model_cm, interpolation_cm, glides, strict=True)
+        )
         if all(check.chosen == "model" for check in checks):
             return motions, misses, checks
         motions, missed = list(motions), list(misses) if misses else [()] * len(motions)
         for i, check in enumerate(checks):
             if check.chosen == "interpolation":
                 motions[i] = Motion.from_pose(
-                    result.rotations[0], result.root[0], skeleton, self.fps, motions[i].text, keyframes,
-                    result.contacts[0],
+                    result.rotations[i], result.root[i], skeleton, self.fps, motions[i].text, keyframes,
+                    result.contacts[i],
                 )  # fmt: skip
-                missed[i] = tuple(result.misses[0])
+                missed[i] = tuple(result.misses[i])
         return motions, tuple(missed), checks
+
+
+def _contacts(motions: list[Motion], length: int) -> np.ndarray:
+    """The foot contacts (batch, frames, 4) the motions hold (none where a motion has none)."""
+    none = np.zeros((length, 4), bool)
+    return np.stack([none if motion.contacts is None else np.asarray(motion.contacts, bool) for motion in motions])
 
 
 # The name this class had until issue #18, kept because scripts written from the README import it.

@@ -9,11 +9,16 @@ keys themselves can tell: generate() holds out every other interior key (`held_o
 rest with the same text and seeds, and measures both the model's take and the Interp baseline
 (keytween.interpolation), made skeletal as the fallback would be, against the held-out poses, about the
 pelvis (once every key is back, both roots are joined through the root keys much alike, so the pose is
-what tells them apart). A sample whose take
-missed the held-out poses by more than interpolation did is replaced by the interpolation of all its keys,
-made skeletal, its feet planted, by the skeleton solve (`FLOOR_SOLVE`), unless that fallback's feet still
-glide along the floor (`FLOOR_GLIDE_CM_S`: an interpolated walk). Every decision is reported
+what tells them apart). A sample whose take missed the held-out poses by more than interpolation did is
+replaced by the interpolation of all its keys made skeletal (`interpolation_fallback`), unless that
+fallback's feet still glide along the floor (`FLOOR_GLIDE_CM_S`). Every decision is reported
 (GenerationInfo.floor; report.json's "interpolation_floor").
+
+The fallback steps: interpolating a walk's keys slides its feet along the floor, so the skeleton solve
+(`FLOOR_SOLVE`) plants each foot where the interpolation's own foot stands still and wherever the sample's
+own take (the model's) stood that foot on the floor, and re-times the foot's swing between plants, a
+contact held while the body travels on split into steps. The check's fallback from the kept keys takes
+the check pass's contacts, the final one the sample's own.
 
 It applies where interpolation is defined and the check has a key to hold out: every keyed frame a full
 pose, at least one key between the first and the last. It costs a second sampling pass.
@@ -25,15 +30,18 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from keytween.interpolation import slerp_interpolation
 from keytween.motion import Keyframes
-from keytween.solve import SolveConfig
+from keytween.skeleton import Skeleton
+from keytween.solve import SolveConfig, SolveResult, solve
 
 # How the interpolation of the keys is made skeletal: planted feet, keys met, nothing smoothed away (it is
-# smooth already) and no pelvis lowered (its legs are the keys' own).
-FLOOR_SOLVE = SolveConfig(smoothing=0.0, pelvis_drop=False)
-# cm/s: the most foot glide (keytween.metrics.foot_glide) the fallback may have. Interpolating a walk's keys
-# 2 s apart slides its feet along the floor, planting cannot make steps of it, and such a fallback is no
-# animation, however close its poses; real capture glides 0.4-7 cm/s (docs/model-card.md).
+# smooth already), no pelvis lowered (its legs are the keys' own), and, as in generation, each foot's swing
+# re-timed between plants with a toe skating on the floor planted too (an interpolated walk's feet slide).
+FLOOR_SOLVE = SolveConfig(smoothing=0.0, pelvis_drop=False, swing=True, slides=True)
+# cm/s: the most foot glide (keytween.metrics.foot_glide) the fallback may have. A fallback whose feet still
+# slide along the floor once planted (a run's keys 2 s apart: no plant holds a foot moving at running speed)
+# is no animation, however close its poses; real capture glides 0.4-7 cm/s (docs/model-card.md).
 FLOOR_GLIDE_CM_S = 5.0
 
 
@@ -69,6 +77,19 @@ class FloorCheck:
             f"to {self.interpolation_cm:.1f} cm about the pelvis, the model to {self.model_cm:.1f} cm); "
             "--no-interpolation-floor keeps the model's take"
         )
+
+
+def interpolation_fallback(
+    keyframes: Keyframes, length: int, fps: float, skeleton: Skeleton, contacts: np.ndarray
+) -> SolveResult:
+    """The Interp baseline of full-pose keys made skeletal (FLOOR_SOLVE), once per sample: each foot planted
+    where the interpolation's own foot stands still or where that sample's take stood it (contacts
+    (batch, frames, 4) bool: left ankle, left toe, right ankle, right toe), its swings re-timed between
+    plants. Every key is met as the skeleton solve meets keys."""
+    joints = slerp_interpolation(keyframes, length)[None]
+    own = solve(joints, fps, skeleton, keyframes, None, FLOOR_SOLVE).contacts  # (1, frames, 4)
+    batch = np.repeat(joints, len(contacts), axis=0)
+    return solve(batch, fps, skeleton, keyframes, None, FLOOR_SOLVE, contacts=own | np.asarray(contacts, bool))
 
 
 def held_out(keyframes: Keyframes | None) -> tuple[Keyframes, np.ndarray] | None:
