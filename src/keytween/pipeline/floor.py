@@ -73,7 +73,8 @@ class FloorCheck:
                 f"about the pelvis; interpolation {self.interpolation_cm:.1f} cm)"
             )
         return (
-            f"sample {sample}: interpolation of the keys, feet planted (it met the held-out keys at frame(s) {held} "
+            f"sample {sample}: interpolation of the keys, stepping where the take stood (it met the held-out keys at "
+            f"frame(s) {held} "
             f"to {self.interpolation_cm:.1f} cm about the pelvis, the model to {self.model_cm:.1f} cm); "
             "--no-interpolation-floor keeps the model's take"
         )
