@@ -5,9 +5,13 @@ The real protocol's windows and keys (full poses every 2 s and on the last frame
 one seed per window as `keytween eval --protocol real` draws them; per window the full-key gap error (cm)
 of each row, what the floor chose and the two errors it chose by (the held-out keys, pose about the
 pelvis); then the means, the paired difference floor - off and floor - linear (± 95 % t-interval), the
-largest key error and generation seconds with and without the floor.
+largest key error and generation seconds with and without the floor. With `--setting partial` (the pelvis
+and both wrists keyed) the floor leads each keyed wrist the check finds closer to the straight line between
+its keys along that line (keytween.pipeline.floor, "wrists"); the rows are then linear, floor and off, each
+with its pinned joints' gap error (the measure compared) and the other joints'.
 
     .venv/bin/python benchmarks/interpolation_floor.py bvh:DATASET1/data --split all --samples 16 [--model M]
+        [--setting partial]
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ def main() -> None:
     add_window_arguments(parser)
     parser.add_argument("--model", default=None, help="model folder (default: the shipped one)")
     parser.add_argument("--out", help="write every figure to this JSON file")
+    parser.add_argument("--setting", choices=("full", "partial"), default="full", help="the keys (default full)")
     args = parser.parse_args()
 
     drawn = load_windows(args)
@@ -36,12 +41,16 @@ def main() -> None:
 
     config, clips, fps, interval = drawn.config, drawn.clips, drawn.fps, drawn.interval
     generator = MotionGenerator(args.model)
-    rows: dict[str, list[float]] = {"linear": [], "interp": [], "floor": [], "off": []}
+    partial = args.setting == "partial"
+    measure_name = "pinned_gap_error_cm" if partial else "gap_error_cm"
+    rows: dict[str, list[float]] = {"linear": [], "floor": [], "off": []} if partial else {
+        "linear": [], "interp": [], "floor": [], "off": []}  # fmt: skip
+    others: dict[str, list[float]] = {row: [] for row in rows}
     seconds: dict[str, list[float]] = {"floor": [], "off": []}
     windows, worst_key = [], 0.0
     for number, clip in enumerate(clips):
         real, length = clip.joints, len(clip.joints)
-        keys = real_keyframes(real, "full", interval)
+        keys = real_keyframes(real, args.setting, interval)
         seed = config.seed * 100_003 + number
         made = {}
         for row, floor in (("floor", True), ("off", False)):
@@ -51,25 +60,26 @@ def main() -> None:
             made[row] = result
         joints = {
             "linear": linear_interpolation(keys, length),
-            "interp": slerp_interpolation(keys, length),
+            **({} if partial else {"interp": slerp_interpolation(keys, length)}),
             "floor": made["floor"].motions[0].joints,
             "off": made["off"].motions[0].joints,
         }
-        errors = {row: measure(np.asarray(j, np.float64), real, keys, fps)["gap_error_cm"] for row, j in joints.items()}
+        figures = {row: measure(np.asarray(j, np.float64), real, keys, fps) for row, j in joints.items()}
+        errors = {row: figure[measure_name] for row, figure in figures.items()}
         for row, error in errors.items():
             rows[row].append(error)
+            others[row].append(figures[row]["other_gap_error_cm"] if partial else figures[row]["gap_error_cm"])
         worst_key = max(worst_key, 100 * max_keyframe_error(joints["floor"], keys))
         checks = [check.to_dict() for check in made["floor"].info.floor]
         windows.append({"window": clip.name, **{f"{row}_cm": e for row, e in errors.items()}, "checks": checks})
-        chosen = checks[0]["chosen"] if checks else "(no check)"
-        print(
-            f"  {number + 1}/{len(clips)} {clip.name[:38]:38s} linear {errors['linear']:6.2f} interp "
-            f"{errors['interp']:6.2f} off {errors['off']:6.2f} floor {errors['floor']:6.2f}  {chosen}",
-            flush=True,
-        )
-    print(f"\n{len(clips)} windows of {args.data} ({args.split}), full-pose keys every {interval} frames")
+        chosen = "(no check)" if not checks else " and ".join(checks[0].get("led", [])) or checks[0]["chosen"]
+        shown = " ".join(f"{row} {error:6.2f}" for row, error in errors.items())
+        print(f"  {number + 1}/{len(clips)} {clip.name[:38]:38s} {shown}  {chosen}", flush=True)
+    kind = "pelvis and wrist" if partial else "full-pose"
+    print(f"\n{len(clips)} windows of {args.data} ({args.split}), {kind} keys every {interval} frames")
     for row, values in rows.items():
-        print(f"{row:8s} gap error {np.mean(values):6.2f} cm")
+        other = f", other joints {np.mean(others[row]):6.2f} cm" if partial else ""
+        print(f"{row:8s} {'pinned joints' if partial else 'gap error'} {np.mean(values):6.2f} cm{other}")
     versus_off = paired_difference(rows["floor"], rows["off"])
     versus_linear = paired_difference(rows["floor"], rows["linear"])
     for name, paired in (("off", versus_off), ("linear", versus_linear)):
@@ -81,7 +91,8 @@ def main() -> None:
     if args.out:
         summary = {row: float(np.mean(values)) for row, values in rows.items()}
         with open(args.out, "w") as file:
-            json.dump({"data": args.data, "split": args.split, "means_cm": summary, "windows": windows}, file, indent=1)
+            record = {"data": args.data, "split": args.split, "setting": args.setting, "measure": measure_name}
+            json.dump({**record, "means_cm": summary, "windows": windows}, file, indent=1)
 
 
 if __name__ == "__main__":

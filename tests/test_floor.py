@@ -19,9 +19,20 @@ from keytween.interpolation import slerp_interpolation
 from keytween.metrics import bone_length_deviation, foot_glide, max_keyframe_error
 from keytween.motion import Keyframes
 from keytween.pipeline import MotionGenerator
-from keytween.pipeline.floor import FLOOR_GLIDE_CM_S, FloorCheck, held_out, interpolation_fallback, pose_error_cm
+from keytween.pipeline.floor import (
+    FLOOR_GLIDE_CM_S,
+    WRISTS,
+    FloorCheck,
+    WristCheck,
+    held_out,
+    interpolation_fallback,
+    pose_error_cm,
+    reach_wrists,
+    wrist_paths,
+    wrist_plan,
+)
 from keytween.sampling import SamplingConfig
-from keytween.skeleton import JOINT_INDEX, NUM_JOINTS, forward_kinematics, standing_height
+from keytween.skeleton import JOINT_INDEX, NUM_JOINTS, Skeleton, forward_kinematics, inverse_kinematics, standing_height
 from keytween.solve import SolveConfig, solve
 
 LENGTH = 60
@@ -116,8 +127,8 @@ def test_a_model_that_meets_the_held_out_keys_keeps_its_take(generator):
     assert motions == list(result.motions) and misses == result.info.misses
 
 
-def test_partial_keys_and_the_raw_output_skip_the_check(generator):
-    partial = Keyframes.from_joints(CLIP, [0, 20, 40, 59], joint_ids=[0, 20, 21])
+def test_partial_keys_without_a_wrist_and_the_raw_output_skip_the_check(generator):
+    partial = Keyframes.from_joints(CLIP, [0, 20, 40, 59], joint_ids=[0, 7, 8])
     assert generator.generate("a person walks", partial, LENGTH, sampling=SamplingConfig(steps=2)).info.floor == ()
     full = Keyframes.from_joints(CLIP, [0, 20, 40, 59])
     raw = generator.generate("a person walks", full, LENGTH, sampling=SamplingConfig(steps=2), skeleton_solve=None)
@@ -182,3 +193,71 @@ def test_the_fallback_meets_every_key_whatever_the_take_stood_on(frames, contact
     for joints in result.joints:
         assert max_keyframe_error(joints, keys) < 1e-4
         assert bone_length_deviation(joints) < 1e-6
+
+
+def test_partial_keys_check_the_wrists_keyed_on_every_keyed_frame():
+    wrists = Keyframes.from_joints(CLIP, [0, 20, 40, 59], joint_ids=[0, 20, 21])
+    kept, held, named = wrist_plan(wrists)
+    assert list(held) == [20] and list(kept.frames) == [0, 40, 59] and named == WRISTS
+    assert np.array_equal(kept.joint_mask, wrists.joint_mask[[0, 2, 3]])
+    one = Keyframes.from_joints(CLIP, [0, 20, 40, 59], joint_ids=[0, 21])
+    assert wrist_plan(one)[2] == ("right_wrist",)
+    assert wrist_plan(Keyframes.from_joints(CLIP, [0, 20, 40, 59], joint_ids=[0, 10])) is None  # no wrist
+    assert wrist_plan(Keyframes.from_joints(CLIP, [0, 59], joint_ids=[0, 20, 21])) is None  # nothing to hold out
+    assert wrist_plan(Keyframes.from_joints(CLIP, [0, 20, 40, 59])) is None  # full poses: held_out's
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    direction=st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3).filter(lambda v: np.linalg.norm(v) > 0.1),
+    share=st.floats(0.05, 0.98),
+)
+def test_a_wrist_is_led_onto_any_point_its_arm_reaches_and_nothing_else_moves(direction, share):
+    skeleton = Skeleton.from_joints(CLIP)
+    offsets = torch.as_tensor(np.array(skeleton.offsets))
+    local, root = inverse_kinematics(torch.as_tensor(CLIP, dtype=torch.float64), offsets)
+    shoulder, elbow, wrist = (JOINT_INDEX[name] for name in ("left_shoulder", "left_elbow", "left_wrist"))
+    lengths = skeleton.bone_lengths()
+    arm = lengths[elbow] + lengths[wrist]
+    toward = np.asarray(direction) / np.linalg.norm(direction)
+    shortest = abs(lengths[elbow] - lengths[wrist])
+    path = CLIP[:, shoulder] + (shortest + share * (arm - shortest)) * toward
+    led = reach_wrists(local.numpy(), root.numpy(), skeleton, path[None], ("left_wrist",))
+    joints = forward_kinematics(torch.as_tensor(led), root, offsets).numpy()
+    np.testing.assert_allclose(joints[:, wrist], path, atol=1e-9)
+    still = [j for j in range(NUM_JOINTS) if j not in (elbow, wrist)]
+    np.testing.assert_allclose(joints[:, still], CLIP[:, still], atol=1e-9)
+    # Where the path passes through the wrist already, the arm stays as it was.
+    same = reach_wrists(local.numpy(), root.numpy(), skeleton, CLIP[None, :, wrist], ("left_wrist",))
+    np.testing.assert_allclose(forward_kinematics(torch.as_tensor(same), root, offsets).numpy(), CLIP, atol=1e-9)
+
+
+def test_wrists_the_line_meets_more_closely_are_led_along_it_and_every_key_is_met(generator):
+    keys = Keyframes.from_joints(gesture(), [0, 20, 40, 59], joint_ids=[0, 20, 21])
+    sampling = SamplingConfig(steps=4)
+    result = generator.generate("a person waves", keys, LENGTH, num_samples=3, seed=5, sampling=sampling)
+    alone = generator.generate(
+        "a person waves", keys, LENGTH, num_samples=3, seed=5, sampling=sampling, interpolation_floor=False
+    )
+    assert alone.info.floor == () and len(result.info.floor) == 3
+    paths = wrist_paths(keys, LENGTH, WRISTS)
+    arms = [JOINT_INDEX[name] for name in ("left_elbow", "right_elbow", "left_wrist", "right_wrist")]
+    body = [j for j in range(NUM_JOINTS) if j not in arms]
+    led_any = False
+    for motion, own, check in zip(result.motions, alone.motions, result.info.floor, strict=True):
+        assert isinstance(check, WristCheck) and check.held_frames == (20,) and check.wrists == WRISTS
+        assert max_keyframe_error(motion.joints, keys) < 1e-4
+        assert bone_length_deviation(motion.joints) < 1e-5
+        np.testing.assert_allclose(motion.joints[:, body], own.joints[:, body], atol=1e-5)
+        for row, name in enumerate(WRISTS):
+            wrist = JOINT_INDEX[name]
+            if name in check.led:
+                led_any = True
+                reach = np.linalg.norm(
+                    paths[row] - motion.joints[:, JOINT_INDEX[name.replace("wrist", "shoulder")]], axis=-1
+                )
+                within = reach < 0.95 * sum(motion.skeleton.bone_lengths()[[wrist, wrist - 2]])
+                np.testing.assert_allclose(motion.joints[within, wrist], paths[row][within], atol=1e-4)
+            else:
+                np.testing.assert_allclose(motion.joints[:, wrist], own.joints[:, wrist], atol=1e-5)
+    assert led_any  # the gesture's wrists: the tiny model misses them, the line between keys much less

@@ -168,9 +168,9 @@ def test_imputation_runs_at_every_step_and_once_more_at_the_end(generator, sourc
 
     monkeypatch.setattr(Constraints, "impute", recorded)
     keyframes = Keyframes.from_joints(source, [0, 20, 47], [0, 20])
-    generator.generate(
-        "walk", keyframes, length=LENGTH, seed=1, sampling=SamplingConfig(steps=5, refinement="imputation")
-    )
+    sampling = SamplingConfig(steps=5, refinement="imputation")
+    # The floor's second pass (a keyed wrist) would sample again: one sampling loop is counted here.
+    generator.generate("walk", keyframes, length=LENGTH, seed=1, sampling=sampling, interpolation_floor=False)
     assert calls == [True] * 6
 
 

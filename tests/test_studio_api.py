@@ -941,5 +941,5 @@ def test_a_result_says_which_samples_are_the_interpolation_of_full_pose_keys(cli
     assert all(check["chosen"] in ("model", "interpolation") for check in checks)
     off = client.get(f"/api/results/{generate(client, samples=1, keyframes=full, interpolation_floor=False)}").json()
     assert off["interpolation_floor"] == []
-    partial = client.get(f"/api/results/{generate(client, samples=1)}").json()  # pelvis and wrist keys: no check
+    partial = client.get(f"/api/results/{generate(client, samples=1)}").json()  # two keyed frames: no check
     assert partial["interpolation_floor"] == []

@@ -30,7 +30,17 @@ from keytween.model import ConditionEncoding, Conditions, pad_length
 from keytween.motion import Keyframes, Motion
 from keytween.pipeline.batch import leave_network, shared_call
 from keytween.pipeline.editing import EditingMixin, merge_keyframes, source_values
-from keytween.pipeline.floor import FloorCheck, held_out, interpolation_fallback, pose_error_cm
+from keytween.pipeline.floor import (
+    FloorCheck,
+    WristCheck,
+    floor_plan,
+    interpolation_fallback,
+    pose_error_cm,
+    reach_wrists,
+    wrist_error_cm,
+    wrist_paths,
+    wrists_of,
+)
 from keytween.pipeline.results import GenerationInfo, GenerationResult, Progress, TrajectoryRefinement
 from keytween.prepack import prepack_convolutions
 from keytween.refinement import Constraints, Placement
@@ -305,7 +315,7 @@ class MotionGenerator(EditingMixin):
         start = torch.randn(len(texts), frames, FEATURE_DIM, generator=noise).to(self.device)
         features, refined = self._sample(texts, constraints, length, start, sampling, progress=progress)
         solving = skeleton_solve is not None and sampling.refinement.imputation
-        plan = held_out(keyframes) if interpolation_floor and solving else None
+        plan = floor_plan(keyframes) if interpolation_floor and solving else None
         check = None if plan is None else self._check_pass(texts, plan[0], length, start, sampling)
         leave_network()  # the solve needs no network: other requests sharing its calls stop waiting for this one
         features = features[:, :length]
@@ -382,10 +392,10 @@ class MotionGenerator(EditingMixin):
         check: tuple[np.ndarray, torch.Tensor] | None,
         texts: list[str],
         keyframes: Keyframes,
-        plan: tuple[Keyframes, np.ndarray] | None,
+        plan: tuple[Keyframes, np.ndarray] | tuple[Keyframes, np.ndarray, tuple[str, ...]] | None,
         sampling: SamplingConfig,
         config: SolveConfig | None,
-    ) -> tuple[list[Motion], tuple[tuple[KeyframeMiss, ...], ...], tuple[FloorCheck, ...], float]:
+    ) -> tuple[list[Motion], tuple[tuple[KeyframeMiss, ...], ...], tuple[FloorCheck | WristCheck, ...], float]:
         """The motions with each sample whose check pass (`check`: its world joints and features) missed the
         held-out keys by more than interpolation replaced by the interpolation of all the keys, made skeletal
         (floor.interpolation_fallback); their misses; each sample's check; the seconds it took. No check: as
@@ -395,8 +405,44 @@ class MotionGenerator(EditingMixin):
         started = time.perf_counter()
         skeleton = motions[0].skeleton
         checked, _, _ = self._finish(*check, texts, plan[0], sampling.refinement, skeleton, config)
+        if len(plan) == 3:  # keys that are not full poses: the keyed wrists (floor.wrist_plan)
+            motions, checks = self._wrist_floor(motions, checked, keyframes, plan)
+            return motions, misses, checks, time.perf_counter() - started
         motions, misses, checks = self._interpolation_floor(motions, misses, checked, keyframes, plan)
         return motions, misses, checks, time.perf_counter() - started
+
+    def _wrist_floor(
+        self,
+        motions: list[Motion],
+        checked: list[Motion],
+        keyframes: Keyframes,
+        plan: tuple[Keyframes, np.ndarray, tuple[str, ...]],
+    ) -> tuple[list[Motion], tuple[WristCheck, ...]]:
+        """The motions with each wrist whose check pass missed its held-out keys by more than the straight
+        line between its kept keys led along the line between all its keys (floor.reach_wrists); each
+        sample's check."""
+        kept, held, wrists = plan
+        model_cm = wrist_error_cm(
+            wrists_of(np.stack([motion.joints for motion in checked]), wrists), keyframes, held, wrists
+        )
+        length = motions[0].num_frames
+        line_cm = wrist_error_cm(wrist_paths(kept, length, wrists)[None], keyframes, held, wrists)[0]
+        paths = wrist_paths(keyframes, length, wrists)
+        checks, led = [], list(motions)
+        for i, motion in enumerate(motions):
+            figures = tuple(float(c) for c in model_cm[i]), tuple(float(c) for c in line_cm)
+            check = WristCheck(tuple(int(f) for f in held), wrists, *figures)
+            checks.append(check)
+            if check.led:
+                chosen = [wrists.index(name) for name in check.led]
+                rotations = reach_wrists(
+                    motion.rotations, motion.joints[:, 0], motion.skeleton, paths[chosen], check.led
+                )
+                led[i] = Motion.from_pose(
+                    rotations, motion.joints[:, 0], motion.skeleton, self.fps, motion.text, motion.keyframes,
+                    motion.contacts,
+                )  # fmt: skip
+        return led, tuple(checks)
 
     def _interpolation_floor(
         self,

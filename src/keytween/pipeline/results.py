@@ -9,7 +9,7 @@ import numpy as np
 
 from keytween.motion import Motion
 from keytween.pipeline.edit_plan import EditPlan
-from keytween.pipeline.floor import FloorCheck
+from keytween.pipeline.floor import FloorCheck, WristCheck
 from keytween.refinement import Placement
 from keytween.sampling import SamplingConfig
 from keytween.solve import KeyframeMiss, SolveConfig
@@ -43,7 +43,7 @@ class GenerationInfo:
     solve_seconds: float = 0.0
     misses: tuple[tuple[KeyframeMiss, ...], ...] = ()
     edit: EditPlan | None = None  # an edit's keys and windows
-    floor: tuple[FloorCheck, ...] = ()  # per sample, the interpolation floor's check (pipeline.floor), if it ran
+    floor: tuple[FloorCheck | WristCheck, ...] = ()  # per sample, the interpolation floor's check (pipeline.floor)
 
     @property
     def refine_steps(self) -> int:

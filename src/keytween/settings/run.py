@@ -20,8 +20,9 @@ class GenerateSettings:
     seed: int = setting(0, SEED, help="random seed (sample i of a run is the i-th motion of its noise)")
     interpolation_floor: bool = setting(
         True,
-        "with full-pose keys, check the model on keys held out of a second pass and give a sample the "
-        "interpolation of its keys where that meets them more closely (keytween.pipeline.floor)",
+        "check the model on keys held out of a second pass: with full-pose keys give a sample the "
+        "interpolation of its keys, with keyed wrists lead a wrist along the line between its keys, where "
+        "that meets them more closely (keytween.pipeline.floor)",
     )
 
     def __post_init__(self) -> None:

@@ -1063,9 +1063,10 @@ function selectSample(index) {
   const warnings = (r.warnings || []).map((w) => `<div class="warning">⚠ ${escapeHtml(w)}</div>`).join("");
   // The interpolation floor (keytween.pipeline.floor): say when this sample is the interpolation of the keys.
   const check = (result.interpolation_floor || [])[index];
-  const floor = check && check.chosen === "interpolation"
-    ? `<div class="notice">the interpolation of your keys, feet planted: it met keys held out of a second pass to ${figure(check.interpolation_cm, 1, "cm")}, the model to ${figure(check.model_cm, 1, "cm")}</div>`
-    : "";
+  const floor = !check || check.chosen !== "interpolation" ? ""
+    : check.led  // keyed wrists led along the straight line between their keys
+      ? `<div class="notice">${check.led.map(escapeHtml).join(" and ")} along the straight line between its keys: it met keys held out of a second pass more closely than the model</div>`
+      : `<div class="notice">the interpolation of your keys, stepping where the model's take stood: it met keys held out of a second pass to ${figure(check.interpolation_cm, 1, "cm")}, the model to ${figure(check.model_cm, 1, "cm")}</div>`;
   $("report").innerHTML = `${result.kind === "edit" ? "edit · " : ""}sample ${index} · ${sample.frames} frames @ ${sample.fps} fps<br>`
     + parts.map((p) => `<span class="figure">${p}</span>`).join(" · ") + floor + warnings;
   $("view-label").textContent = `${result.kind}: “${result.text || "(no prompt)"}” — sample ${index} · left blue, right red, planted feet on the ground`;
