@@ -292,8 +292,8 @@ class MotionGenerator(EditingMixin):
         frames within this time of it, so the network sees the motion bend towards its keyframes instead
         of jumping to them for a frame (halves the peak joint speed of the examples); 0: imputation alone.
 
-        interpolation_floor: a sample whose take misses full-pose keys held out of a second pass by more
-        than their interpolation gets that interpolation (keytween.pipeline.floor; info.floor)."""
+        interpolation_floor: check the take on keys held out of a second pass, fall back to the keys'
+        interpolation (full poses) or a keyed wrist's line between keys (keytween.pipeline.floor; info.floor)."""
         sampling = SamplingConfig() if sampling is None else sampling
         sampling = replace(sampling, guidance_scale=sampling.guidance(editing=False))
         if isinstance(text, str) and not 1 <= num_samples <= MAX_SAMPLES:
@@ -398,8 +398,8 @@ class MotionGenerator(EditingMixin):
     ) -> tuple[list[Motion], tuple[tuple[KeyframeMiss, ...], ...], tuple[FloorCheck | WristCheck, ...], float]:
         """The motions with each sample whose check pass (`check`: its world joints and features) missed the
         held-out keys by more than interpolation replaced by the interpolation of all the keys, made skeletal
-        (floor.interpolation_fallback); their misses; each sample's check; the seconds it took. No check: as
-        they are."""
+        (floor.interpolation_fallback), or with keyed wrists (plan from floor.wrist_plan) each wrist led as
+        _wrist_floor says; their misses; each sample's check; the seconds it took. No check: as they are."""
         if check is None or plan is None:
             return motions, misses, (), 0.0
         started = time.perf_counter()
