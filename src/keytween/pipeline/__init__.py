@@ -24,14 +24,23 @@ from keytween.defaults import PRECISIONS
 from keytween.diffusion import NoiseSchedule
 from keytween.errors import InputError
 from keytween.features import CONTACT, FEATURE_DIM, features_to_joints
-from keytween.interpolation import slerp_interpolation
 from keytween.limits import MAX_SAMPLES
 from keytween.metrics import foot_glide
 from keytween.model import ConditionEncoding, Conditions, pad_length
 from keytween.motion import Keyframes, Motion
 from keytween.pipeline.batch import leave_network, shared_call
 from keytween.pipeline.editing import EditingMixin, merge_keyframes, source_values
-from keytween.pipeline.floor import FLOOR_SOLVE, FloorCheck, held_out, pose_error_cm
+from keytween.pipeline.floor import (
+    FloorCheck,
+    WristCheck,
+    floor_plan,
+    interpolation_fallback,
+    pose_error_cm,
+    reach_wrists,
+    wrist_error_cm,
+    wrist_paths,
+    wrists_of,
+)
 from keytween.pipeline.results import GenerationInfo, GenerationResult, Progress, TrajectoryRefinement
 from keytween.prepack import prepack_convolutions
 from keytween.refinement import Constraints, Placement
@@ -283,8 +292,8 @@ class MotionGenerator(EditingMixin):
         frames within this time of it, so the network sees the motion bend towards its keyframes instead
         of jumping to them for a frame (halves the peak joint speed of the examples); 0: imputation alone.
 
-        interpolation_floor: a sample whose take misses full-pose keys held out of a second pass by more
-        than their interpolation gets that interpolation (keytween.pipeline.floor; info.floor)."""
+        interpolation_floor: check the take on keys held out of a second pass, fall back to the keys'
+        interpolation (full poses) or a keyed wrist's line between keys (keytween.pipeline.floor; info.floor)."""
         sampling = SamplingConfig() if sampling is None else sampling
         sampling = replace(sampling, guidance_scale=sampling.guidance(editing=False))
         if isinstance(text, str) and not 1 <= num_samples <= MAX_SAMPLES:
@@ -306,7 +315,7 @@ class MotionGenerator(EditingMixin):
         start = torch.randn(len(texts), frames, FEATURE_DIM, generator=noise).to(self.device)
         features, refined = self._sample(texts, constraints, length, start, sampling, progress=progress)
         solving = skeleton_solve is not None and sampling.refinement.imputation
-        plan = held_out(keyframes) if interpolation_floor and solving else None
+        plan = floor_plan(keyframes) if interpolation_floor and solving else None
         check = None if plan is None else self._check_pass(texts, plan[0], length, start, sampling)
         leave_network()  # the solve needs no network: other requests sharing its calls stop waiting for this one
         features = features[:, :length]
@@ -383,20 +392,57 @@ class MotionGenerator(EditingMixin):
         check: tuple[np.ndarray, torch.Tensor] | None,
         texts: list[str],
         keyframes: Keyframes,
-        plan: tuple[Keyframes, np.ndarray] | None,
+        plan: tuple[Keyframes, np.ndarray] | tuple[Keyframes, np.ndarray, tuple[str, ...]] | None,
         sampling: SamplingConfig,
         config: SolveConfig | None,
-    ) -> tuple[list[Motion], tuple[tuple[KeyframeMiss, ...], ...], tuple[FloorCheck, ...], float]:
+    ) -> tuple[list[Motion], tuple[tuple[KeyframeMiss, ...], ...], tuple[FloorCheck | WristCheck, ...], float]:
         """The motions with each sample whose check pass (`check`: its world joints and features) missed the
         held-out keys by more than interpolation replaced by the interpolation of all the keys, made skeletal
-        (FLOOR_SOLVE); their misses; each sample's check; the seconds it took. No check: as they are."""
+        (floor.interpolation_fallback), or with keyed wrists (plan from floor.wrist_plan) each wrist led as
+        _wrist_floor says; their misses; each sample's check; the seconds it took. No check: as they are."""
         if check is None or plan is None:
             return motions, misses, (), 0.0
         started = time.perf_counter()
         skeleton = motions[0].skeleton
         checked, _, _ = self._finish(*check, texts, plan[0], sampling.refinement, skeleton, config)
+        if len(plan) == 3:  # keys that are not full poses: the keyed wrists (floor.wrist_plan)
+            motions, checks = self._wrist_floor(motions, checked, keyframes, plan)
+            return motions, misses, checks, time.perf_counter() - started
         motions, misses, checks = self._interpolation_floor(motions, misses, checked, keyframes, plan)
         return motions, misses, checks, time.perf_counter() - started
+
+    def _wrist_floor(
+        self,
+        motions: list[Motion],
+        checked: list[Motion],
+        keyframes: Keyframes,
+        plan: tuple[Keyframes, np.ndarray, tuple[str, ...]],
+    ) -> tuple[list[Motion], tuple[WristCheck, ...]]:
+        """The motions with each wrist whose check pass missed its held-out keys by more than the straight
+        line between its kept keys led along the line between all its keys (floor.reach_wrists); each
+        sample's check."""
+        kept, held, wrists = plan
+        model_cm = wrist_error_cm(
+            wrists_of(np.stack([motion.joints for motion in checked]), wrists), keyframes, held, wrists
+        )
+        length = motions[0].num_frames
+        line_cm = wrist_error_cm(wrist_paths(kept, length, wrists)[None], keyframes, held, wrists)[0]
+        paths = wrist_paths(keyframes, length, wrists)
+        checks, led = [], list(motions)
+        for i, motion in enumerate(motions):
+            figures = tuple(float(c) for c in model_cm[i]), tuple(float(c) for c in line_cm)
+            check = WristCheck(tuple(int(f) for f in held), wrists, *figures)
+            checks.append(check)
+            if check.led:
+                chosen = [wrists.index(name) for name in check.led]
+                rotations = reach_wrists(
+                    motion.rotations, motion.joints[:, 0], motion.skeleton, paths[chosen], check.led
+                )
+                led[i] = Motion.from_pose(
+                    rotations, motion.joints[:, 0], motion.skeleton, self.fps, motion.text, motion.keyframes,
+                    motion.contacts,
+                )  # fmt: skip
+        return led, tuple(checks)
 
     def _interpolation_floor(
         self,
@@ -410,23 +456,33 @@ class MotionGenerator(EditingMixin):
         kept, held = plan
         model_cm = pose_error_cm(np.stack([motion.joints for motion in checked]), keyframes, held)
         length, skeleton = motions[0].num_frames, motions[0].skeleton
-        # Interpolation from the kept keys as the fallback would make it (feet planted): its own cost counts.
-        fallback = solve(slerp_interpolation(kept, length)[None], self.fps, skeleton, kept, None, FLOOR_SOLVE)
-        interpolation_cm = float(pose_error_cm(fallback.joints, keyframes, held)[0])
-        result = solve(slerp_interpolation(keyframes, length)[None], self.fps, skeleton, keyframes, None, FLOOR_SOLVE)
-        glide = 100 * float(foot_glide(result.joints[0], self.fps))
-        checks = tuple(FloorCheck(tuple(int(f) for f in held), float(cm), interpolation_cm, glide) for cm in model_cm)
+        # Interpolation from the kept keys as the fallback would make it (planted where the check pass stood
+        # its feet): its own cost counts.
+        fallback = interpolation_fallback(kept, length, self.fps, skeleton, _contacts(checked, length))
+        interpolation_cm = pose_error_cm(fallback.joints, keyframes, held)
+        result = interpolation_fallback(keyframes, length, self.fps, skeleton, _contacts(motions, length))
+        glides = [100 * float(foot_glide(joints, self.fps)) for joints in result.joints]
+        checks = tuple(
+            FloorCheck(tuple(int(f) for f in held), float(model), float(interpolated), glide)
+            for model, interpolated, glide in zip(model_cm, interpolation_cm, glides, strict=True)
+        )
         if all(check.chosen == "model" for check in checks):
             return motions, misses, checks
         motions, missed = list(motions), list(misses) if misses else [()] * len(motions)
         for i, check in enumerate(checks):
             if check.chosen == "interpolation":
                 motions[i] = Motion.from_pose(
-                    result.rotations[0], result.root[0], skeleton, self.fps, motions[i].text, keyframes,
-                    result.contacts[0],
+                    result.rotations[i], result.root[i], skeleton, self.fps, motions[i].text, keyframes,
+                    result.contacts[i],
                 )  # fmt: skip
-                missed[i] = tuple(result.misses[0])
+                missed[i] = tuple(result.misses[i])
         return motions, tuple(missed), checks
+
+
+def _contacts(motions: list[Motion], length: int) -> np.ndarray:
+    """The foot contacts (batch, frames, 4) the motions hold (none where a motion has none)."""
+    none = np.zeros((length, 4), bool)
+    return np.stack([none if motion.contacts is None else np.asarray(motion.contacts, bool) for motion in motions])
 
 
 # The name this class had until issue #18, kept because scripts written from the README import it.
