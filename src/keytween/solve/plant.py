@@ -29,7 +29,7 @@ from keytween.solve.contacts import (
 )
 from keytween.solve.smoothing import smooth_envelope, whittaker
 from keytween.solve.stages import SolveState
-from keytween.solve.swing import SwingConfig, clear_floor, fold_ceiling, swing_targets, widen_swings
+from keytween.solve.swing import SwingConfig, clear_floor, fold_ceiling, support, swing_targets, widen_swings
 from keytween.solve.swing import runs as _segments
 
 
@@ -111,6 +111,7 @@ def plant(state: SolveState, config: PlantConfig) -> SolveState:
     rotations, root, contacts = plant_feet(
         state.rotations, state.root, state.offsets, state.targets, state.pinned, state.probabilities,
         state.given_contacts, state.fps, config, heights=state.smoothed[:, :, list(FOOT_JOINTS), 1].numpy(),
+        jump=state.jump,
     )  # fmt: skip
     return replace(state, rotations=rotations, root=root, contacts=contacts)
 
@@ -232,7 +233,17 @@ def _two_bone(hip, knee, ankle, target, upper: float, lower: float, side_axis, s
 
 
 def plant_feet(
-    rotations, root, offsets, targets, pinned, probabilities, given, fps: float, config: PlantConfig, heights=None
+    rotations,
+    root,
+    offsets,
+    targets,
+    pinned,
+    probabilities,
+    given,
+    fps: float,
+    config: PlantConfig,
+    heights=None,
+    jump: bool = False,
 ):
     """Legs moved by two-bone IK so that planted feet stay where they are and no foot goes below the floor;
     where a planted foot lies beyond its leg's reach the pelvis is lowered (smoothly) until it does not.
@@ -241,7 +252,9 @@ def plant_feet(
     feet's (a network's legs a few centimetres longer than the skeleton's, or a body led up to a keyed
     pelvis, would otherwise carry feet that stood on the floor up into the air, both at once), at a walk
     (ContactConfig.walking_pace) and away from keyframes of the foot, where the key says how high it is
-    (the posed height at the key, blending to the lower one over the falloff).
+    (the posed height at the key, blending to the lower one over the falloff). With swings and
+    SwingConfig.support, a body that walks (and jump False: the prompt asks for no jump) keeps a foot in
+    contact at every frame (swing.support), and no step takes frames from a plant while the other foot swings.
     Returns rotations, root and the contacts the legs held."""
     batch, frames = rotations.shape[:2]
     joints = forward_kinematics(rotations, root, offsets).numpy()
@@ -272,35 +285,141 @@ def plant_feet(
             del found
         if not copied:
             rotations, root, copied = rotations.clone(), root.clone(), True
-        goals = [
-            _foot_goals(joints[b], contacts[b, :, 2 * side : 2 * side + 2], targets, pinned, leg, skeleton, fps, config)
-            for side, leg in enumerate(LEGS)
-        ]
-        drop = (
-            _pelvis_drop(joints[b], [goal[1] for goal in goals], lengths, pinned.any(-1).numpy(), fps, config)
-            if config.pelvis_drop
-            else np.zeros(frames)
-        )
-        root[b, :, 1] -= torch.from_numpy(drop)
-        leg_goals = []
-        for side, (free, ankle_target, toe_target) in enumerate(goals):
-            ankle, toe = LEGS[side][2:]
-            leg_goal = [torch.from_numpy(array) for array in (ankle_target, toe_target, free)]
-            # A pose's leg is its own: a long clip's legs are posed KINEMATICS_CHUNK frames at a time, in place.
-            for start in range(0, frames, KINEMATICS_CHUNK):
-                piece = slice(start, start + KINEMATICS_CHUNK)
-                part = [goal[piece] for goal in leg_goal]
-                _leg_ik(rotations[b, piece], root[b, piece], offsets, LEGS[side], *part, config.floor, config,
-                        out=rotations[b, piece])  # fmt: skip
-            # A contact counts only where the leg could hold the foot there (the result's own contacts).
-            for k, (joint, goal) in enumerate(((ankle, ankle_target), (toe, toe_target))):
-                posed = _chain(rotations[b], root[b], offsets, joint)[1].numpy()
-                held = np.linalg.norm(posed - goal, axis=-1) < config.held
-                contacts[b, :, 2 * side + k] &= held
-            leg_goals.append(leg_goal)
-        if config.slides:
-            rotations[b] = _lift_all_skims(rotations[b], root[b], offsets, leg_goals, contacts[b], config)
+        supported = config.contacts and given is None and config.swing and config.stepping.support and not jump
+        walking = _pace(joints[b, :, 0], fps) <= config.detection.walking_pace if supported else np.zeros(frames, bool)
+        # With support, the legs are posed both ways, and the supported pose is kept where it leaves fewer frames
+        # with both feet up without a worse slide, pop at a key, speed or acceleration (_no_worse).
+        found, kept = contacts[b].copy(), None
+        start_pose = (rotations[b].clone(), root[b].clone())
+        for walk in (walking, None) if walking.any() else (None,):
+            if walk is not None:
+                leg_keyed = np.stack([pinned[:, list(leg[1:])].any(-1).numpy() for leg in LEGS], axis=1)
+                contacts[b] = support(
+                    found, walk, leg_keyed, joints[b][:, [leg[3] for leg in LEGS], 1], joints[b, :, 0],
+                    config.detection.max_stance_travel,
+                )  # fmt: skip
+            else:
+                contacts[b] = found
+                rotations[b], root[b] = start_pose[0].clone(), start_pose[1].clone()
+            _pose_legs(b, rotations, root, offsets, joints, contacts, targets, pinned, skeleton, lengths, fps, config,
+                       np.zeros(frames, bool) if walk is None else walk)  # fmt: skip
+            if walk is not None:
+                kept = (rotations[b].clone(), root[b].clone(), contacts[b].copy())
+            elif kept is not None:
+                if _no_worse(kept[:2], (rotations[b], root[b]), offsets, pinned, fps, config):
+                    rotations[b], root[b], contacts[b] = kept
     return rotations, root, torch.from_numpy(contacts)
+
+
+def _no_worse(supported, plain, offsets, pinned, fps: float, config: PlantConfig) -> bool:
+    """Whether a clip's supported pose (rotations, root) has fewer frames with both toes over 5 cm than its
+    plain pose, with its longest slide of a toe on the floor no more than 2 cm longer, its pop at a key
+    (half the second difference of a keyed joint) no more than 5 mm larger and its peak speed and acceleration
+    no higher (or within 12 m/s and 150 m/s^2)."""
+    from keytween.metrics import foot_slides, peak_joint_acceleration, peak_joint_speed
+
+    figures = []
+    keyed = pinned.numpy()
+    for rotations, root in (supported, plain):
+        joints = forward_kinematics(rotations, root, offsets).numpy()
+        toes = joints[:, [leg[3] for leg in LEGS], 1].min(axis=1) - config.floor
+        second = np.zeros(keyed.shape)
+        second[1:-1] = np.linalg.norm(joints[:-2] - 2 * joints[1:-1] + joints[2:], axis=-1) / 2
+        figures.append(
+            (
+                int((toes > 0.05).sum()),
+                foot_slides(joints, fps).longest,
+                float((second * keyed).max()),
+                float(peak_joint_speed(joints, fps)),
+                float(peak_joint_acceleration(joints, fps)),
+            )
+        )
+    (air, slide, pop, speed, acceleration), (air0, slide0, pop0, speed0, acceleration0) = figures
+    return (
+        air < air0
+        and slide <= slide0 + 0.02
+        and pop <= pop0 + 0.005
+        and speed <= max(speed0, 12.0)
+        and acceleration <= max(acceleration0, 150.0)
+    )
+
+
+def _pose_legs(b, rotations, root, offsets, joints, contacts, targets, pinned, skeleton, lengths, fps, config, walking):
+    """Clip b's legs posed (in place: rotations, root and its contacts, which keep those the legs held) to its
+    contacts' plants and steps, the pelvis lowered where a plant is out of reach (pelvis_drop), skating toes
+    lifted (slides), and, where `walking` (frames,) is True, both feet kept from hovering (_lower_hovering)."""
+    frames = joints.shape[1]
+    goals = []
+    for side, leg in enumerate(LEGS):
+        # A plant gives no frame to a swing while the other foot is off the floor (at a walk, with support).
+        other = contacts[b, :, 2 * (1 - side) : 2 * (1 - side) + 2].any(-1)
+        foot = contacts[b, :, 2 * side : 2 * side + 2]
+        goals.append(_foot_goals(joints[b], foot, targets, pinned, leg, skeleton, fps, config, walking & ~other))
+    drop = (
+        _pelvis_drop(joints[b], [goal[1] for goal in goals], lengths, pinned.any(-1).numpy(), fps, config)
+        if config.pelvis_drop
+        else np.zeros(frames)
+    )
+    root[b, :, 1] -= torch.from_numpy(drop)
+    leg_goals = []
+    for side, (free, ankle_target, toe_target) in enumerate(goals):
+        ankle, toe = LEGS[side][2:]
+        leg_goal = [torch.from_numpy(array) for array in (ankle_target, toe_target, free)]
+        # A pose's leg is its own: a long clip's legs are posed KINEMATICS_CHUNK frames at a time, in place.
+        for start in range(0, frames, KINEMATICS_CHUNK):
+            piece = slice(start, start + KINEMATICS_CHUNK)
+            part = [goal[piece] for goal in leg_goal]
+            _leg_ik(rotations[b, piece], root[b, piece], offsets, LEGS[side], *part, config.floor, config,
+                    out=rotations[b, piece])  # fmt: skip
+        # A contact counts only where the leg could hold the foot there (the result's own contacts).
+        for k, (joint, goal) in enumerate(((ankle, ankle_target), (toe, toe_target))):
+            posed = _chain(rotations[b], root[b], offsets, joint)[1].numpy()
+            held = np.linalg.norm(posed - goal, axis=-1) < config.held
+            contacts[b, :, 2 * side + k] &= held
+        leg_goals.append(leg_goal)
+    if config.slides:
+        rotations[b] = _lift_all_skims(rotations[b], root[b], offsets, leg_goals, contacts[b], config)
+    if walking.any():
+        _lower_hovering(rotations[b], root[b], offsets, leg_goals, contacts[b], walking, pinned, fps, config)
+
+    return rotations, root, torch.from_numpy(contacts)
+
+
+def _lower_hovering(rotations, root, offsets, leg_goals, contacts, walking, pinned, fps: float, config: PlantConfig):
+    """Where a walking body (walking (frames,)) still has both toes over SwingConfig.support_above, the pelvis
+    lowered (in place: root (frames, 3), and rotations (frames, 22, 3, 3), whose legs are posed again) until
+    the lower toe is at SwingConfig.support_height: smoothly (Whittaker), at most PlantConfig.max_drop, 0 at every keyed
+    frame and rising from there over PlantConfig.drop_ramp, so every key stays exact. A foot held at a plant
+    (contacts (frames, 4)) stays there; off its plants a foot comes down with the body."""
+    posed = forward_kinematics(rotations, root, offsets).numpy()
+    toes = posed[:, [leg[3] for leg in LEGS], 1].min(axis=1) - config.floor
+    aim = config.stepping.support_height
+    need = np.where(walking & (toes > config.stepping.support_above), toes - aim, 0.0)
+    if not need.any():
+        return
+    keyed = pinned.any(-1).numpy()
+    frames = np.arange(len(need))
+    smooth = np.minimum(smooth_envelope(need, keyed, 1, config.drop_smoothing), config.max_drop)
+    if keyed.any():
+        distance = np.abs(frames[:, None] - np.flatnonzero(keyed)[None, :]).min(axis=1)
+        x = np.clip(distance / max(1.0, config.drop_ramp * fps), 0.0, 1.0)
+        smooth = np.minimum(smooth, config.max_drop * x * x * (3 - 2 * x))
+    drop = np.clip(smooth, 0.0, config.max_drop) * ~keyed
+    if not drop.any():
+        return
+    root[:, 1] -= torch.from_numpy(drop)
+    fade = max(1, config.stepping.support_fade)
+    for side, leg in enumerate(LEGS):
+        ankle_target, toe_target, free = (goal.clone() for goal in leg_goals[side])
+        off_plant = torch.from_numpy(drop * (1 - _plant_weight(contacts[:, 2 * side : 2 * side + 2].any(-1), fade)))
+        # Off its plants a foot comes down with the body, but no lower than the height the drop aims at (or
+        # its own, where that is lower): it does not start to skim the floor.
+        toe_low = torch.minimum(toe_target[:, 1], torch.full_like(toe_target[:, 1], config.floor + aim))
+        lowered = torch.maximum(toe_target[:, 1] - off_plant, toe_low)
+        ankle_target[:, 1] -= toe_target[:, 1] - lowered
+        toe_target[:, 1] = lowered
+        moved = free & torch.from_numpy(drop > 0)
+        _leg_ik(rotations, root, offsets, leg, ankle_target, toe_target, moved, config.floor, config, out=rotations)
 
 
 def _lift_all_skims(rotations, root, offsets, leg_goals, contacts, config: PlantConfig):
@@ -405,11 +524,12 @@ def _found_contacts(found, joints, targets, pinned, probability, fps: float, ske
     return contacts
 
 
-def _foot_goals(joints, foot, targets, pinned, leg, skeleton: Skeleton, fps: float, config: PlantConfig):
+def _foot_goals(joints, foot, targets, pinned, leg, skeleton: Skeleton, fps: float, config: PlantConfig, keep=None):
     """Where one leg's ankle and toe go on each frame (frames, 3 each) of a clip (joints (frames, 22, 3)),
     with the frames its leg may move (free (frames,)): held at its plants (foot (frames, 2), its ankle's
     and toe's contacts; a view, so plants a swing takes frames from are cleared in the caller's array),
-    stepping between them, and pivoting on a held toe. Returns (free, ankle target, toe target)."""
+    stepping between them, and pivoting on a held toe; keep (frames,): frames whose plants may not be given to
+    a swing (None: any). Returns (free, ankle target, toe target)."""
     _, knee, ankle, toe = leg
     lengths = skeleton.bone_lengths()
     blend = max(1, round(config.blend * fps))
@@ -450,7 +570,8 @@ def _foot_goals(joints, foot, targets, pinned, leg, skeleton: Skeleton, fps: flo
     # long for the frames between its plants takes some of theirs.
     if config.swing:
         steps = config.stepping
-        release = widen_swings(foot.any(-1), ankle_target, toe_target, ~free, fps, steps)
+        fixed = ~free if keep is None else ~free | keep
+        release = widen_swings(foot.any(-1), ankle_target, toe_target, fixed, fps, steps)
         if release.any():
             foot[release] = False
             ankle_target, toe_target = held()

@@ -63,6 +63,19 @@ class SwingConfig:
     # ... when it moves faster than this (m/s, horizontally; a stance foot of real capture: < 0.15).
     skim_speed: float = 1.5
     clearance_smoothing: float = 4.0  # Whittaker weight that spreads a skimming foot's lift over the frames around
+    # A body that does not run or jump keeps a foot on the floor at every frame (support): where neither foot
+    # is in contact at a walk (ContactConfig.walking_pace) the foot that left the floor last or lands next
+    # stays on it, and a step never takes frames from a plant while the other foot swings. Real walks have no
+    # frame with both toes over 5 cm (Bandai-Namco dataset 2's walks); the network's gliding stance feet, split
+    # into steps, and feet it slides together left 1-17 such frames in walks of benchmarks/hard_keys.py.
+    support: bool = True
+    # Where both toes still hover over support_above (m) at a walk, the pelvis is lowered until the lower one
+    # is at support_height (plant._lower_hovering): above the 2 cm band in which keytween.metrics.foot_slides
+    # counts a moving toe as sliding. A foot at a plant stays there, its correction fading over support_fade
+    # frames off it.
+    support_above: float = 0.045
+    support_height: float = 0.04
+    support_fade: int = 2
 
 
 def runs(flags: np.ndarray) -> list[tuple[int, int]]:
@@ -106,6 +119,67 @@ def edge_progress(phase: np.ndarray, speed: float, into_plant: bool) -> np.ndarr
     # rest**3 * (a + b rest + c rest**2): 1 at the far end, with slope `speed` and no curvature there.
     away = rest**3 * ((10.0 - 4.0 * speed) + (7.0 * speed - 15.0) * rest + (6.0 - 3.0 * speed) * rest**2)
     return 1.0 - away if into_plant else away
+
+
+def support(
+    contacts: np.ndarray,
+    walking: np.ndarray,
+    keyed: np.ndarray,
+    heights: np.ndarray,
+    pelvis: np.ndarray,
+    max_travel: float,
+) -> np.ndarray:
+    """Contacts (frames, 4; FOOT_JOINTS order: left ankle, left toe, right ankle, right toe) with the frames
+    where `walking` (frames,) is True held by at least one foot: each frame of a gap with neither foot in
+    contact joins the contact of the foot nearest to it in time (the one that left the floor last or lands
+    next; the lower foot, heights (frames, 2), where both are as near), taking that contact's joints (its
+    ankle, toe or both) from the contact frame it extends. A foot keyed at a frame (keyed (frames, 2)) is not
+    given it (its leg is left as it is there); nor is a gap whose filling would join two contacts of a foot
+    into one over which the pelvis (frames, 3) travels more than max_travel (m, horizontally): that foot's
+    stance would be out of its leg's reach. A clip with no contact at all is left as it is."""
+    feet = contacts.reshape(len(contacts), 2, 2).copy()
+    down = feet.any(-1)
+    if not down.any():
+        return contacts.copy()
+    travel = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pelvis[:, [0, 2]], axis=0), axis=-1))])
+    for start, end in runs(walking & ~down.any(-1)):
+        near = {}
+        for side in range(2):
+            before = np.flatnonzero(down[:start, side])
+            after = np.flatnonzero(down[end:, side]) + end
+            # Both sides: the gap would join them into one stance, too long for the leg where the body
+            # travels farther than a stance does.
+            too_far = bool(before.size and after.size) and (
+                _joined_travel(down[:, side], int(before[-1]), int(after[0]), travel) > max_travel
+            )
+            near[side] = None if too_far else (before[-1:], after[:1])
+        for t in range(start, end):
+            choices = []
+            for side in range(2):
+                if near[side] is None or keyed[t, side]:
+                    continue
+                before, after = near[side]
+                options = [(t - int(f), int(f)) for f in before] + [(int(f) - t, int(f)) for f in after]
+                if options:
+                    gap, source = min(options)
+                    choices.append((gap, float(heights[t, side]), side, source))
+            if choices:
+                _, _, side, source = min(choices)
+                feet[t, side] = feet[source, side]
+    return feet.reshape(contacts.shape)
+
+
+def _joined_travel(down: np.ndarray, last: int, first: int, travel: np.ndarray) -> float:
+    """How far (m) the pelvis travels (travel (frames,): its cumulative horizontal path) over one contact made
+    of the contact of `down` (frames,) that ends at `last`, the one that starts at `first` and the frames
+    between."""
+    start = last
+    while start > 0 and down[start - 1]:
+        start -= 1
+    end = first
+    while end < len(down) - 1 and down[end + 1]:
+        end += 1
+    return float(travel[end] - travel[start])
 
 
 def _can_give(planted: np.ndarray, fixed: np.ndarray, frame: int, side: int, shortest: int) -> bool:
