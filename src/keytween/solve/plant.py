@@ -287,74 +287,86 @@ def plant_feet(
             rotations, root, copied = rotations.clone(), root.clone(), True
         supported = config.contacts and given is None and config.swing and config.stepping.support and not jump
         walking = _pace(joints[b, :, 0], fps) <= config.detection.walking_pace if supported else np.zeros(frames, bool)
-        # With support, the legs are posed both ways, and the supported pose is kept where it leaves fewer frames
-        # with both feet up without a worse slide, pop at a key, speed or acceleration (_no_worse).
-        found, kept = contacts[b].copy(), None
+        # The legs are posed as the contacts say; where that leaves a walking body with both feet up, they are
+        # posed again with support (swing.support's contacts, and no step taking frames from a plant while the
+        # other foot swings), with the hovering frames lowered (_lower_hovering), and with each alone; the
+        # pose with the fewest frames with both feet up is kept among those no worse than the first at its
+        # slides, pops at keys, speed and acceleration (_figures, _no_worse).
+        found = contacts[b].copy()
         start_pose = (rotations[b].clone(), root[b].clone())
-        for walk in (walking, None) if walking.any() else (None,):
-            if walk is not None:
-                leg_keyed = np.stack([pinned[:, list(leg[1:])].any(-1).numpy() for leg in LEGS], axis=1)
-                contacts[b] = support(
-                    found, walk, leg_keyed, joints[b][:, [leg[3] for leg in LEGS], 1], joints[b, :, 0],
-                    config.detection.max_stance_travel,
-                )  # fmt: skip
-            else:
-                contacts[b] = found
-                rotations[b], root[b] = start_pose[0].clone(), start_pose[1].clone()
+        nowhere = np.zeros(frames, bool)
+        _pose_legs(b, rotations, root, offsets, joints, contacts, targets, pinned, skeleton, lengths, fps, config,
+                   nowhere, nowhere)  # fmt: skip
+        plain = _figures(rotations[b], root[b], offsets, pinned, fps, config, walking)
+        if not plain[0]:
+            continue
+        best = (plain, rotations[b].clone(), root[b].clone(), contacts[b].copy())
+        leg_keyed = np.stack([pinned[:, list(leg[1:])].any(-1).numpy() for leg in LEGS], axis=1)
+        supported_contacts = support(
+            found, walking, leg_keyed, joints[b][:, [leg[3] for leg in LEGS], 1], joints[b, :, 0],
+            config.detection.max_stance_travel,
+        )  # fmt: skip
+        for steps, lower in ((True, True), (False, True), (True, False)):
+            contacts[b] = supported_contacts if steps else found
+            rotations[b], root[b] = start_pose[0].clone(), start_pose[1].clone()
             _pose_legs(b, rotations, root, offsets, joints, contacts, targets, pinned, skeleton, lengths, fps, config,
-                       np.zeros(frames, bool) if walk is None else walk)  # fmt: skip
-            if walk is not None:
-                kept = (rotations[b].clone(), root[b].clone(), contacts[b].copy())
-            elif kept is not None:
-                if _no_worse(kept[:2], (rotations[b], root[b]), offsets, pinned, fps, config):
-                    rotations[b], root[b], contacts[b] = kept
+                       walking if steps else nowhere, walking if lower else nowhere)  # fmt: skip
+            figures = _figures(rotations[b], root[b], offsets, pinned, fps, config, walking)
+            if figures[0] < best[0][0] and _no_worse(figures, plain):
+                best = (figures, rotations[b].clone(), root[b].clone(), contacts[b].copy())
+        rotations[b], root[b], contacts[b] = best[1], best[2], best[3]
     return rotations, root, torch.from_numpy(contacts)
 
 
-def _no_worse(supported, plain, offsets, pinned, fps: float, config: PlantConfig) -> bool:
-    """Whether a clip's supported pose (rotations, root) has fewer frames with both toes over 5 cm than its
-    plain pose, with its longest slide of a toe on the floor no more than 2 cm longer, its pop at a key
-    (half the second difference of a keyed joint) no more than 5 mm larger and its peak speed and acceleration
-    no higher (or within 12 m/s and 150 m/s^2)."""
+def _figures(rotations, root, offsets, pinned, fps: float, config: PlantConfig, walking) -> tuple:
+    """What _no_worse compares of a clip's pose (rotations (frames, 22, 3, 3), root (frames, 3)): the walking
+    frames (walking (frames,)) with both toes over 5 cm, the longest slide of a toe on the floor (m,
+    keytween.metrics.foot_slides), the largest pop at a key (half the second difference of a keyed joint, m),
+    and the peak joint speed (m/s) and acceleration (m/s^2)."""
     from keytween.metrics import foot_slides, peak_joint_acceleration, peak_joint_speed
 
-    figures = []
+    joints = forward_kinematics(rotations, root, offsets).numpy()
+    toes = joints[:, [leg[3] for leg in LEGS], 1].min(axis=1) - config.floor
     keyed = pinned.numpy()
-    for rotations, root in (supported, plain):
-        joints = forward_kinematics(rotations, root, offsets).numpy()
-        toes = joints[:, [leg[3] for leg in LEGS], 1].min(axis=1) - config.floor
-        second = np.zeros(keyed.shape)
-        second[1:-1] = np.linalg.norm(joints[:-2] - 2 * joints[1:-1] + joints[2:], axis=-1) / 2
-        figures.append(
-            (
-                int((toes > 0.05).sum()),
-                foot_slides(joints, fps).longest,
-                float((second * keyed).max()),
-                float(peak_joint_speed(joints, fps)),
-                float(peak_joint_acceleration(joints, fps)),
-            )
-        )
-    (air, slide, pop, speed, acceleration), (air0, slide0, pop0, speed0, acceleration0) = figures
+    second = np.zeros(keyed.shape)
+    second[1:-1] = np.linalg.norm(joints[:-2] - 2 * joints[1:-1] + joints[2:], axis=-1) / 2
     return (
-        air < air0
-        and slide <= slide0 + 0.02
-        and pop <= pop0 + 0.005
-        and speed <= max(speed0, 12.0)
-        and acceleration <= max(acceleration0, 150.0)
+        int((walking & (toes > 0.05)).sum()),
+        foot_slides(joints, fps).longest,
+        float((second * keyed).max()),
+        float(peak_joint_speed(joints, fps)),
+        float(peak_joint_acceleration(joints, fps)),
     )
 
 
-def _pose_legs(b, rotations, root, offsets, joints, contacts, targets, pinned, skeleton, lengths, fps, config, walking):
+def _no_worse(figures: tuple, plain: tuple) -> bool:
+    """Whether a pose's _figures are no worse than the plain pose's: its longest slide at most 2 cm longer (and
+    within 10 cm), its pop at a key at most 5 mm larger, its peak speed and acceleration at most 2 % higher or
+    within 12 m/s and 150 m/s^2."""
+    _, slide, pop, speed, acceleration = figures
+    _, slide0, pop0, speed0, acceleration0 = plain
+    return (
+        slide <= max(slide0, min(slide0 + 0.02, 0.10))
+        and pop <= pop0 + 0.005
+        and speed <= max(1.02 * speed0, 12.0)
+        and acceleration <= max(1.02 * acceleration0, 150.0)
+    )
+
+
+def _pose_legs(
+    b, rotations, root, offsets, joints, contacts, targets, pinned, skeleton, lengths, fps, config, steps, lower
+):
     """Clip b's legs posed (in place: rotations, root and its contacts, which keep those the legs held) to its
     contacts' plants and steps, the pelvis lowered where a plant is out of reach (pelvis_drop), skating toes
-    lifted (slides), and, where `walking` (frames,) is True, both feet kept from hovering (_lower_hovering)."""
+    lifted (slides); where `steps` (frames,) is True no plant gives a frame to a swing while the other foot
+    swings, and where `lower` (frames,) is True the pelvis is lowered where both toes hover (_lower_hovering)."""
     frames = joints.shape[1]
     goals = []
     for side, leg in enumerate(LEGS):
         # A plant gives no frame to a swing while the other foot is off the floor (at a walk, with support).
         other = contacts[b, :, 2 * (1 - side) : 2 * (1 - side) + 2].any(-1)
         foot = contacts[b, :, 2 * side : 2 * side + 2]
-        goals.append(_foot_goals(joints[b], foot, targets, pinned, leg, skeleton, fps, config, walking & ~other))
+        goals.append(_foot_goals(joints[b], foot, targets, pinned, leg, skeleton, fps, config, steps & ~other))
     drop = (
         _pelvis_drop(joints[b], [goal[1] for goal in goals], lengths, pinned.any(-1).numpy(), fps, config)
         if config.pelvis_drop
@@ -379,10 +391,8 @@ def _pose_legs(b, rotations, root, offsets, joints, contacts, targets, pinned, s
         leg_goals.append(leg_goal)
     if config.slides:
         rotations[b] = _lift_all_skims(rotations[b], root[b], offsets, leg_goals, contacts[b], config)
-    if walking.any():
-        _lower_hovering(rotations[b], root[b], offsets, leg_goals, contacts[b], walking, pinned, fps, config)
-
-    return rotations, root, torch.from_numpy(contacts)
+    if lower.any():
+        _lower_hovering(rotations[b], root[b], offsets, leg_goals, contacts[b], lower, pinned, fps, config)
 
 
 def _lower_hovering(rotations, root, offsets, leg_goals, contacts, walking, pinned, fps: float, config: PlantConfig):
@@ -424,7 +434,8 @@ def _lower_hovering(rotations, root, offsets, leg_goals, contacts, walking, pinn
 
 def _lift_all_skims(rotations, root, offsets, leg_goals, contacts, config: PlantConfig):
     """One clip's rotations (frames, 22, 3, 3) with each leg posed again where its toe skates (_lift_skims);
-    leg_goals: each leg's (ankle target, toe target, free) tensors; contacts (frames, 4) the held ones. The
+    leg_goals: each leg's [ankle target, toe target, free] tensors (its toe targets replaced by the lifted ones);
+    contacts (frames, 4) the held ones. The
     floor's band is counted from the lowest toe of the clip (as keytween.metrics.foot_slides counts it)."""
     posed = forward_kinematics(rotations, root, offsets).numpy()
     base = max(config.floor, float(posed[:, [leg[3] for leg in LEGS], 1].min()))
@@ -451,6 +462,7 @@ def _lift_all_skims(rotations, root, offsets, leg_goals, contacts, config: Plant
                 rotations, root, offsets, leg, goal[0], goal[1], goal[2] & changed, config.floor, config
             )
             posed = forward_kinematics(rotations, root, offsets).numpy()
+        leg_goals[side][1] = goal[1]  # the lifted toe targets are the leg's from now on (_lower_hovering)
     return rotations
 
 
