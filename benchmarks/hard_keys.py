@@ -1,7 +1,8 @@
 """Hard but valid key sets (and a few implausible ones): how the default generation meets them.
 
     .venv/bin/python benchmarks/hard_keys.py [--seeds 3] [--length 120] [--threads 2] [--model DIR] \
-        [--only KIND ...] [--check-only] [--out docs/assets/hard-keys.json] [--cache RAW.npz] [--solve-only]
+        [--only KIND ...] [--check-only] [--out docs/assets/hard-keys.json] [--cache RAW.npz] [--solve-only] \
+        [--real BVH ...] [--real-preset bandai]
 
 Each kind is a key set of 120 frames at the model's rate, generated with the CLI's defaults (25 DDIM
 steps, the skeleton solve for generation) once per seed (0, 1, 2: one sample each). Printed per
@@ -13,8 +14,12 @@ sample, beside the kind:
 - speed (m/s) and acceleration (m/s^2): the fastest joint of the motion and the largest second
   difference times fps^2; targets <= 12 and <= 150;
 - slide (cm): the longest slide of a foot on the floor (keytween.metrics.foot_slides); target <= 10;
-- air: frames with both toes more than 5 cm above the floor (target 0 unless the keys or text ask for
-  a jump);
+- air: frames with both toes more than 5 cm above the floor: target 0 for the kinds whose text asks for
+  no flight. A text that asks for a jump, hop or leap (keytween.solve.plausible.asks_for_jump) or for a run
+  or a jog (RUN_WORDS) asks for flight phases: a real run is in the air between its strides. Their share of
+  frames in the air is printed beside that of real clips (--real: each BVH file read as
+  benchmarks/animation.py's real_clip reads it, at the model's rate, counted the same way). A kick lifts
+  one foot: it asks for no flight;
 - miss (cm): the largest distance of a keyed joint from its key (the solve's misses; the implausible kinds'
   keys the policy of keytween.solve.plausible misses: the same in every sample);
 - warned: the kinds keytween.plausibility.check_keyframes warns about (the same check generate runs);
@@ -31,6 +36,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -48,6 +54,7 @@ from keytween.skeleton import JOINT_INDEX, NUM_JOINTS, Skeleton, forward_kinemat
 from keytween.solve import SolveConfig, choose_skeleton, solve
 from keytween.solve.plausible import asks_for_jump, check_keys
 
+RUN_WORDS = re.compile(r"\b(run|runs|running|jog\w*|sprint\w*)\b", re.I)
 TARGETS = {"pop_cm": 5.0, "speed": 12.0, "acceleration": 150.0, "slide_cm": 10.0, "air_frames": 0}
 AIR_HEIGHT = 0.05
 PELVIS_Y = 0.88  # a pelvis key a little under straight legs (0.92 m): standing, walking
@@ -201,6 +208,28 @@ def kinds(length: int) -> list[Kind]:
     ]
 
 
+def asks_for_flight(text: str) -> bool:
+    """Whether a kind's text asks for frames with both feet off the floor: a jump, hop or leap, a run or a jog."""
+    return asks_for_jump(text) or RUN_WORDS.search(text) is not None
+
+
+def air_frames(joints: np.ndarray) -> int:
+    """Frames of a motion (frames, 22, 3) with both toes more than AIR_HEIGHT above the floor (y = 0)."""
+    return int((joints[:, [10, 11], 1].min(axis=1) > AIR_HEIGHT).sum())
+
+
+def real_air(paths: list[str], preset: str | None, fps: float, max_frames: int) -> list[dict]:
+    """Each real clip's frames with both toes in the air (air_frames), read as benchmarks/animation.py's
+    real_clip reads it (at fps, at most max_frames, its lowest toe on the floor)."""
+    from animation import real_clip
+
+    clips = []
+    for path in paths:
+        joints = real_clip(path, preset, fps, max_frames)
+        clips.append({"clip": Path(path).stem, "frames": len(joints), "air_frames": air_frames(joints)})
+    return clips
+
+
 def pop(joints: np.ndarray, keyframes: Keyframes) -> float:
     """The largest distance (m) of a keyed joint from the mid-point of its neighbours at its key."""
     worst = 0.0
@@ -231,6 +260,7 @@ def measure(joints: np.ndarray, keyframes: Keyframes, fps: float) -> dict:
         "acceleration": float(peak_joint_acceleration(joints, fps)),
         "slide_cm": 100 * foot_slides(joints, fps).longest,
         "air_frames": int((toes > AIR_HEIGHT).sum()),
+        "air_share": float((toes > AIR_HEIGHT).mean()),
         "miss_cm": 100 * float(error.max()) if error.size else 0.0,
     }
 
@@ -284,8 +314,8 @@ def run(args: argparse.Namespace, log: Callable[[str], None] = print) -> dict:
                 cache[f"{key}/joints"], cache[f"{key}/contacts"] = generator.raw
             figures = measure(joints, keyframes, fps)
             missed = sorted(f"{miss.joint}@{miss.frame}" for miss in misses)
-            entry = {"kind": kind.name, "seed": seed, "expect": list(kind.expect), "warned": warned, "missed": missed,
-                     **figures}  # fmt: skip
+            entry = {"kind": kind.name, "seed": seed, "expect": list(kind.expect), "flight": asks_for_flight(kind.text),
+                     "warned": warned, "missed": missed, **figures}  # fmt: skip
             results.append(entry)
             meant = f" (meant: {','.join(kind.expect)})" if kind.expect else ""
             log(
@@ -295,25 +325,49 @@ def run(args: argparse.Namespace, log: Callable[[str], None] = print) -> dict:
             )
         if args.cache and not args.solve_only:
             np.savez_compressed(args.cache, **cache)
-    summary = summarise(results)
+    real = real_air(args.real, args.real_preset, fps, args.length) if args.real else []
+    summary = summarise(results, real)
     seconds = time.perf_counter() - started
     log(f"\n{len(results)} samples of {len({r['kind'] for r in results})} kinds in {seconds:.0f} s")
     for line in summary["lines"]:
         log(line)
     return {"length": args.length, "fps": fps, "seeds": args.seeds, "targets": TARGETS, "samples": results,
-            "summary": summary["counts"]}  # fmt: skip
+            "real": real, "summary": summary["counts"]}  # fmt: skip
 
 
-def summarise(results: list[dict]) -> dict:
-    """Per target, how many valid-kind samples meet it; and whether every implausible kind was warned about."""
+def summarise(results: list[dict], real: list[dict] = ()) -> dict:
+    """Per target, how many valid-kind samples meet it (the air target: those of kinds that ask for no flight);
+    the share of frames in the air of the kinds that ask for flight, beside that of the real clips; and
+    whether every implausible kind was warned about."""
     valid = [r for r in results if not r["expect"]]
     counts = {}
     lines = []
     for measure_name, limit in TARGETS.items():
-        met = sum(r[measure_name] <= limit for r in valid)
-        worst = max((r[measure_name] for r in valid), default=0.0)
-        counts[measure_name] = {"met": met, "of": len(valid), "worst": worst}
-        lines.append(f"valid kinds, {measure_name} <= {limit}: {met} of {len(valid)} samples (worst {worst:.1f})")
+        judged = [r for r in valid if not (measure_name == "air_frames" and r.get("flight"))]
+        met = sum(r[measure_name] <= limit for r in judged)
+        worst = max((r[measure_name] for r in judged), default=0.0)
+        counts[measure_name] = {"met": met, "of": len(judged), "worst": worst}
+        which = "valid kinds asking for no flight" if measure_name == "air_frames" else "valid kinds"
+        lines.append(f"{which}, {measure_name} <= {limit}: {met} of {len(judged)} samples (worst {worst:.1f})")
+    flight = [r for r in valid if r.get("flight")]
+    if flight:
+        shares = sorted(100 * r["air_share"] for r in flight)
+        names = ", ".join(sorted({r["kind"] for r in flight}))
+        counts["flight_air_percent"] = {"kinds": names, "min": shares[0], "median": float(np.median(shares)),
+                                        "max": shares[-1]}  # fmt: skip
+        lines.append(f"valid kinds asking for flight ({names}): frames in the air {shares[0]:.0f}-{shares[-1]:.0f} % "
+                     f"(median {np.median(shares):.0f} %)")  # fmt: skip
+    if real:
+        running = [RUN_WORDS.search(c["clip"].replace("_", " ").replace("-", " ")) is not None for c in real]
+        for group, wanted in (("runs", True), ("others", False)):
+            clips = [c for c, run in zip(real, running, strict=True) if run == wanted]
+            if not clips:
+                continue
+            shares = sorted(100 * c["air_frames"] / c["frames"] for c in clips)
+            counts[f"real_{group}_air_percent"] = {"clips": len(clips), "min": shares[0],
+                                                   "median": float(np.median(shares)), "max": shares[-1]}  # fmt: skip
+            lines.append(f"real clips, {group} ({len(clips)}): frames in the air {shares[0]:.0f}-{shares[-1]:.0f} % "
+                         f"(median {np.median(shares):.0f} %)")  # fmt: skip
     implausible = {r["kind"]: r for r in results if r["expect"]}
     caught = [k for k, r in implausible.items() if set(r["expect"]) <= set(r["warned"])]
     missed: dict[str, set] = {}
@@ -344,6 +398,8 @@ def main() -> None:
     parser.add_argument("--out", help="JSON file to write")
     parser.add_argument("--cache", help="a .npz to keep the network's output in (or, with --solve-only, read it from)")
     parser.add_argument("--solve-only", action="store_true", help="solve the --cache file's samples again")
+    parser.add_argument("--real", nargs="*", default=[], help="real BVH clips whose frames in the air to print beside")
+    parser.add_argument("--real-preset", default="bandai", help="the BVH preset of --real (keytween.io.load_motion)")
     args = parser.parse_args()
     if args.solve_only and not args.cache:
         parser.error("--solve-only needs --cache")

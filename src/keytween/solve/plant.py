@@ -400,7 +400,8 @@ def _lower_hovering(rotations, root, offsets, leg_goals, contacts, walking, pinn
     lowered (in place: root (frames, 3), and rotations (frames, 22, 3, 3), whose legs are posed again) until
     the lower toe is at SwingConfig.support_height: smoothly (Whittaker), at most PlantConfig.max_drop, 0 at every keyed
     frame and rising from there over PlantConfig.drop_ramp, so every key stays exact. A foot held at a plant
-    (contacts (frames, 4)) stays there; off its plants a foot comes down with the body."""
+    (contacts (frames, 4)) stays there; off its plants a foot comes down with the body. What the pelvis may not
+    be lowered (at and next to a key) the lower foot reaches down for, where its leg is free."""
     posed = forward_kinematics(rotations, root, offsets).numpy()
     toes = posed[:, [leg[3] for leg in LEGS], 1].min(axis=1) - config.floor
     aim = config.stepping.support_height
@@ -415,20 +416,38 @@ def _lower_hovering(rotations, root, offsets, leg_goals, contacts, walking, pinn
         x = np.clip(distance / max(1.0, config.drop_ramp * fps), 0.0, 1.0)
         smooth = np.minimum(smooth, config.max_drop * x * x * (3 - 2 * x))
     drop = np.clip(smooth, 0.0, config.max_drop) * ~keyed
-    if not drop.any():
+    # What the drop leaves (at a key, and in the ramps to it) the lower foot's leg reaches down for, where it is
+    # free: that foot's targets are lowered by it, spread over the frames around (0 at its plants).
+    residual = np.where(need > 0, np.clip(need - drop, 0.0, None), 0.0)
+    fade = max(1, config.stepping.support_fade)
+    planted = [contacts[:, 2 * side : 2 * side + 2].any(-1) for side in range(2)]
+    free = [leg_goals[side][2].numpy() for side in range(2)]
+    reach_down = [np.zeros(len(need)), np.zeros(len(need))]
+    feet = posed[:, [leg[3] for leg in LEGS], 1]
+    for start, end in _segments(residual > 1e-6):
+        sides = [side for side in range(2) if free[side][start:end].all()]
+        if not sides:
+            continue
+        side = min(sides, key=lambda k: float(feet[start:end, k].mean()))
+        part = np.zeros(len(need))
+        part[start:end] = residual[start:end]
+        fixed = planted[side] | ~free[side]
+        part = smooth_envelope(part, fixed, 1, config.drop_smoothing)
+        part[fixed] = 0.0
+        reach_down[side] = np.maximum(reach_down[side], part)
+    if not drop.any() and not any(extra.any() for extra in reach_down):
         return
     root[:, 1] -= torch.from_numpy(drop)
-    fade = max(1, config.stepping.support_fade)
     for side, leg in enumerate(LEGS):
-        ankle_target, toe_target, free = (goal.clone() for goal in leg_goals[side])
-        off_plant = torch.from_numpy(drop * (1 - _plant_weight(contacts[:, 2 * side : 2 * side + 2].any(-1), fade)))
+        ankle_target, toe_target, leg_free = (goal.clone() for goal in leg_goals[side])
+        off_plant = drop * (1 - _plant_weight(planted[side], fade)) + reach_down[side]
         # Off its plants a foot comes down with the body, but no lower than the height the drop aims at (or
         # its own, where that is lower): it does not start to skim the floor.
         toe_low = torch.minimum(toe_target[:, 1], torch.full_like(toe_target[:, 1], config.floor + aim))
-        lowered = torch.maximum(toe_target[:, 1] - off_plant, toe_low)
+        lowered = torch.maximum(toe_target[:, 1] - torch.from_numpy(off_plant), toe_low)
         ankle_target[:, 1] -= toe_target[:, 1] - lowered
         toe_target[:, 1] = lowered
-        moved = free & torch.from_numpy(drop > 0)
+        moved = leg_free & torch.from_numpy((drop > 0) | (reach_down[side] > 0))
         _leg_ik(rotations, root, offsets, leg, ankle_target, toe_target, moved, config.floor, config, out=rotations)
 
 
