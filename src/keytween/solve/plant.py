@@ -416,21 +416,23 @@ def _lower_hovering(rotations, root, offsets, leg_goals, contacts, walking, pinn
         x = np.clip(distance / max(1.0, config.drop_ramp * fps), 0.0, 1.0)
         smooth = np.minimum(smooth, config.max_drop * x * x * (3 - 2 * x))
     drop = np.clip(smooth, 0.0, config.max_drop) * ~keyed
-    # What the drop leaves (at a key, and in the ramps to it) the lower foot's leg reaches down for, where it is
-    # free: that foot's targets are lowered by it, spread over the frames around (0 at its plants).
-    residual = np.where(need > 0, np.clip(need - drop, 0.0, None), 0.0)
+    # What the drop leaves (at a key, in the ramps to it, and next to a plant, where a foot comes down with the
+    # body only in part) the lower foot's leg reaches down for, where it is free: that foot's targets are
+    # lowered by it, spread over the frames around (0 at its plants).
     fade = max(1, config.stepping.support_fade)
     planted = [contacts[:, 2 * side : 2 * side + 2].any(-1) for side in range(2)]
     free = [leg_goals[side][2].numpy() for side in range(2)]
+    follows = [drop * (1 - _plant_weight(planted[side], fade)) for side in range(2)]
+    left = posed[:, [leg[3] for leg in LEGS], 1] - config.floor - np.stack(follows, axis=1) - aim
+    left = np.where((need > 0)[:, None], np.clip(left, 0.0, None), 0.0)
     reach_down = [np.zeros(len(need)), np.zeros(len(need))]
-    feet = posed[:, [leg[3] for leg in LEGS], 1]
-    for start, end in _segments(residual > 1e-6):
-        sides = [side for side in range(2) if free[side][start:end].all()]
+    for start, end in _segments(left.min(axis=1) > 1e-6):
+        sides = [side for side in range(2) if free[side][start:end].all() and not planted[side][start:end].any()]
         if not sides:
             continue
-        side = min(sides, key=lambda k: float(feet[start:end, k].mean()))
+        side = min(sides, key=lambda k: float(left[start:end, k].mean()))
         part = np.zeros(len(need))
-        part[start:end] = residual[start:end]
+        part[start:end] = left[start:end, side]
         fixed = planted[side] | ~free[side]
         part = smooth_envelope(part, fixed, 1, config.drop_smoothing)
         part[fixed] = 0.0
@@ -440,7 +442,7 @@ def _lower_hovering(rotations, root, offsets, leg_goals, contacts, walking, pinn
     root[:, 1] -= torch.from_numpy(drop)
     for side, leg in enumerate(LEGS):
         ankle_target, toe_target, leg_free = (goal.clone() for goal in leg_goals[side])
-        off_plant = drop * (1 - _plant_weight(planted[side], fade)) + reach_down[side]
+        off_plant = follows[side] + reach_down[side]
         # Off its plants a foot comes down with the body, but no lower than the height the drop aims at (or
         # its own, where that is lower): it does not start to skim the floor.
         toe_low = torch.minimum(toe_target[:, 1], torch.full_like(toe_target[:, 1], config.floor + aim))
