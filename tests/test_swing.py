@@ -380,12 +380,20 @@ def test_the_generation_solve_poses_the_legs_to_the_swing_stages_targets(monkeyp
 
         return stage_stand_in
 
+    # Without support (tests/test_support.py), which would lower a body the raised targets leave with both
+    # feet up: this clip's limbs swing with both feet off the floor at most frames.
+    from dataclasses import replace
+
+    plan = tuple(
+        replace(step, config=replace(step.config, stepping=replace(step.config.stepping, support=False)))
+        if step.name == "plant"
+        else step
+        for step in SolveConfig.for_generation(route_gap=0.0).plan()
+    )
     toes = {}
     for lift in (0.0, 0.05):
         monkeypatch.setattr(plant, stage, raised_by(lift))
-        toes[lift] = solve(clip, FPS, None, None, None, SolveConfig.for_generation(route_gap=0.0)).joints[
-            :, [10, 11], 1
-        ]
+        toes[lift] = solve(clip, FPS, None, None, None, plan).joints[:, [10, 11], 1]
     rise = toes[0.05] - toes[0.0]
     assert 0.03 < rise.max() < 0.1, rise.max()  # the legs reach up to the raised targets (IK, soft near full reach)
     assert rise.min() > -0.03, rise.min()
