@@ -77,6 +77,9 @@ class PlantConfig:
     # The most (degrees) the foot turns at the ankle in one frame to point its toe at a plant: a toe target
     # farther round than this is a plant the foot has already left.
     max_foot_turn: float = 45.0
+    # With ground: a body under the floor is raised until its pelvis is this high (m) over it (a body sitting on
+    # the floor: 0.1-0.2) and no joint but a foot's is under it (_lift_out_of_floor).
+    pelvis_floor: float = 0.1
     max_drop: float = 0.15  # m: the most the pelvis is lowered to reach a planted foot ...
     drop_ramp: float = 0.5  # ... and over how long (s) that limit rises from 0 at a keyframe
     drop_smoothing: float = 16.0  # Whittaker weight that spreads the drop over the frames around
@@ -88,6 +91,10 @@ class PlantConfig:
     # feet skated at 20 cm/s), as it does, at any pace, for a foot within this distance (m, horizontally) of
     # its hip: a standing or crouching body whose planted feet are out of reach is lowered onto them.
     under_body: float = 0.25
+    # A knee the leg's IK would put lower than this (m) over the floor bends towards where it was instead
+    # (_pole_two_bone): a folded leg's plane turned over by a plant far from the network's foot (a body sitting
+    # on the floor) swung its knees through the floor at 10-14 m/s (benchmarks/hard_keys.py, sit_floor).
+    knee_clearance: float = 0.05
     aim_height: float = 0.005  # m: a toe target this high over the floor is met at its height by the foot's pitch
     # A toe on the floor (within skim_band of it: keytween.metrics.foot_slides' band) that travels more than
     # skim_slide (m) along it in one stretch, off its plants, is a foot skating: a heel held while the network
@@ -232,6 +239,70 @@ def _two_bone(hip, knee, ankle, target, upper: float, lower: float, side_axis, s
     return at_hip, at_knee
 
 
+def _lift_out_of_floor(rotations, root, offsets, keyed: np.ndarray, fps: float, config: PlantConfig):
+    """The root path (batch, frames, 3) raised where the body lies under the floor: by what puts its pelvis
+    PlantConfig.pelvis_floor over the floor and no joint but a foot's under it, spread over the frames around
+    (_ramped: 0 at keyed frames, keyed (frames,), rising from there over PlantConfig.drop_ramp). A network's
+    body sitting down on the floor went on through it (benchmarks/hard_keys.py, sit_floor: the pelvis at -0.2
+    m for 14 frames), and the legs holding its feet on the floor folded through it at 10-14 m/s."""
+    joints = forward_kinematics(rotations, root, offsets).numpy()
+    body = [joint for joint in range(joints.shape[2]) if joint not in FOOT_JOINTS]
+    lowest = joints[:, :, body, 1].min(axis=2) - config.floor
+    need = np.maximum(config.pelvis_floor - (joints[:, :, 0, 1] - config.floor), -lowest).clip(0.0, None)
+    if not need.any():
+        return root
+    root = root.clone()
+    for b in range(len(need)):
+        if need[b].any():
+            lift = _ramped(smooth_envelope(need[b], keyed, 2, config.drop_smoothing), keyed, fps, config)
+            root[b, :, 1] += torch.from_numpy(np.maximum(lift, need[b] * ~_near(keyed, config.drop_ramp * fps)))
+    return root
+
+
+def _near(keyed: np.ndarray, window: float) -> np.ndarray:
+    """(frames,) whether each frame lies within `window` frames of a keyed one (keyed (frames,))."""
+    if not keyed.any():
+        return np.zeros(len(keyed), bool)
+    distance = np.abs(np.arange(len(keyed))[:, None] - np.flatnonzero(keyed)[None, :]).min(axis=1)
+    return distance < window
+
+
+def _ramped(values: np.ndarray, keyed: np.ndarray, fps: float, config: PlantConfig) -> np.ndarray:
+    """A correction (frames,) held under a smoothstep that is 0 at each keyed frame (keyed (frames,)) and
+    rises to 1 over config.drop_ramp seconds from it: the keys stay exact and the correction never jumps next
+    to them."""
+    if not keyed.any():
+        return values
+    distance = np.abs(np.arange(len(values))[:, None] - np.flatnonzero(keyed)[None, :]).min(axis=1)
+    x = np.clip(distance / max(1.0, config.drop_ramp * fps), 0.0, 1.0)
+    return np.minimum(values, values.max() * x * x * (3 - 2 * x)) * ~keyed
+
+
+def _pole_two_bone(hip, knee, ankle, target, upper: float, lower: float, soft_reach: float):
+    """The rotations of _two_bone (world, at the hip and at the knee) for a knee placed in the plane through
+    the hip, the target and the knee's current position (a pole-vector solve): the knee stays on the side of
+    the hip-target line where it is, as near to where it was as the leg's lengths allow."""
+    eps = 1e-9
+
+    def unit(v):
+        return v / v.norm(dim=-1, keepdim=True).clamp_min(eps)
+
+    span = target - hip
+    reach = _soft_reach(span.norm(dim=-1), upper + lower, soft_reach)
+    reach = reach.clamp(abs(upper - lower) + 1e-6, upper + lower - 1e-6)
+    along = unit(span)
+    pole = knee - hip
+    across = unit(pole - (pole * along).sum(-1, keepdim=True) * along)
+    a = (upper**2 - lower**2 + reach**2) / (2 * reach)
+    h = (upper**2 - a**2).clamp_min(0).sqrt()
+    new_knee = hip + a[..., None] * along + h[..., None] * across
+    new_ankle = hip + reach[..., None] * along
+    at_hip = rotation_between(pole, new_knee - hip)
+    shank = at_hip.transpose(-1, -2) @ (new_ankle - new_knee)[..., None]
+    at_knee = rotation_between(ankle - knee, shank[..., 0])
+    return at_hip, at_knee
+
+
 def plant_feet(
     rotations,
     root,
@@ -257,6 +328,8 @@ def plant_feet(
     contact at every frame (swing.support), and no step takes frames from a plant while the other foot swings.
     Returns rotations, root and the contacts the legs held."""
     batch, frames = rotations.shape[:2]
+    if config.ground:
+        root = _lift_out_of_floor(rotations, root, offsets, pinned.any(-1).numpy(), fps, config)
     joints = forward_kinematics(rotations, root, offsets).numpy()
     feet = list(FOOT_JOINTS)
     carried = None
@@ -822,6 +895,17 @@ def _leg_ik(
         world[hip][..., 0],
         config.soft_reach,
     )
+    # A knee the bend in the leg's own plane would put under the floor (a folded leg whose plant lies far from
+    # the network's foot: a body sitting down) bends towards where the knee was instead.
+    thigh = position[knee] - position[hip]
+    low = (position[hip] + (at_hip @ thigh[..., None])[..., 0])[:, 1] < floor + config.knee_clearance
+    if low.any():
+        pole_hip, pole_knee = _pole_two_bone(
+            position[hip], position[knee], position[ankle], ankle_target, float(lengths[knee]),
+            float(lengths[ankle]), config.soft_reach,
+        )  # fmt: skip
+        at_hip = torch.where(low[:, None, None], pole_hip, at_hip)
+        at_knee = torch.where(low[:, None, None], pole_knee, at_knee)
     local[hip] = parent_world.transpose(-1, -2) @ at_hip @ world[hip]
     local[knee] = world[hip].transpose(-1, -2) @ at_knee @ world[hip] @ local[knee]
     # The foot: turned at the ankle so the toe points at its target, at its target's height (the ankle's and
