@@ -325,9 +325,9 @@ def run(args: argparse.Namespace, log: Callable[[str], None] = print) -> dict:
             )
         if args.cache and not args.solve_only:
             np.savez_compressed(args.cache, **cache)
+    seconds = time.perf_counter() - started
     real = real_air(args.real, args.real_preset, fps, args.length) if args.real else []
     summary = summarise(results, real)
-    seconds = time.perf_counter() - started
     log(f"\n{len(results)} samples of {len({r['kind'] for r in results})} kinds in {seconds:.0f} s")
     for line in summary["lines"]:
         log(line)

@@ -362,9 +362,9 @@ def plant_feet(
         walking = _pace(joints[b, :, 0], fps) <= config.detection.walking_pace if supported else np.zeros(frames, bool)
         # The legs are posed as the contacts say; where that leaves a walking body with both feet up, they are
         # posed again with support (swing.support's contacts, and no step taking frames from a plant while the
-        # other foot swings), with the hovering frames lowered (_lower_hovering), and with each alone; the
-        # pose with the fewest frames with both feet up is kept among those no worse than the first at its
-        # slides, pops at keys, speed and acceleration (_figures, _no_worse).
+        # other foot swings), with the hovering frames lowered (_lower_hovering), and with each alone, in that
+        # order until one leaves none; the pose with the fewest frames with both feet up is kept among those no
+        # worse than the first at its slides, pops at keys, speed and acceleration (_figures, _no_worse).
         found = contacts[b].copy()
         start_pose = (rotations[b].clone(), root[b].clone())
         nowhere = np.zeros(frames, bool)
@@ -387,6 +387,8 @@ def plant_feet(
             figures = _figures(rotations[b], root[b], offsets, pinned, fps, config, walking)
             if figures[0] < best[0][0] and _no_worse(figures, plain):
                 best = (figures, rotations[b].clone(), root[b].clone(), contacts[b].copy())
+                if not figures[0]:
+                    break  # a foot down at every walking frame: the others are not tried
         rotations[b], root[b], contacts[b] = best[1], best[2], best[3]
     return rotations, root, torch.from_numpy(contacts)
 
