@@ -243,8 +243,8 @@ def _lift_out_of_floor(rotations, root, offsets, keyed: np.ndarray, fps: float, 
     """The root path (batch, frames, 3) raised where the body lies under the floor: by what puts its pelvis
     PlantConfig.pelvis_floor over the floor and no joint but a foot's under it, spread over the frames around
     (_ramped: 0 at keyed frames, keyed (frames,), rising from there over PlantConfig.drop_ramp). A network's
-    body sitting down on the floor went on through it (benchmarks/hard_keys.py, sit_floor: the pelvis at -0.2
-    m for 14 frames), and the legs holding its feet on the floor folded through it at 10-14 m/s."""
+    body sitting down on the floor put its pelvis under it (benchmarks/hard_keys.py, sit_floor: down to -0.2 m,
+    73-76 of 120 frames), and the legs holding its feet on the floor folded through it at 10-14 m/s."""
     joints = forward_kinematics(rotations, root, offsets).numpy()
     body = [joint for joint in range(joints.shape[2]) if joint not in FOOT_JOINTS]
     lowest = joints[:, :, body, 1].min(axis=2) - config.floor
