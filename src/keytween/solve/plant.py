@@ -91,8 +91,8 @@ class PlantConfig:
     # feet skated at 20 cm/s), as it does, at any pace, for a foot within this distance (m, horizontally) of
     # its hip: a standing or crouching body whose planted feet are out of reach is lowered onto them.
     under_body: float = 0.25
-    # A knee the leg's IK would put lower than this (m) over the floor bends towards where it was instead
-    # (_pole_two_bone): a folded leg's plane turned over by a plant far from the network's foot (a body sitting
+    # With ground, a knee the leg's IK would put lower than this (m) over the floor bends towards where it was
+    # instead (_pole_two_bone): a folded leg's plane turned over by a plant far from the network's foot (a body sitting
     # on the floor) swung its knees through the floor at 10-14 m/s (benchmarks/hard_keys.py, sit_floor).
     knee_clearance: float = 0.05
     aim_height: float = 0.005  # m: a toe target this high over the floor is met at its height by the foot's pitch
@@ -897,11 +897,11 @@ def _leg_ik(
         world[hip][..., 0],
         config.soft_reach,
     )
-    # A knee the bend in the leg's own plane would put under the floor (a folded leg whose plant lies far from
-    # the network's foot: a body sitting down) bends towards where the knee was instead.
+    # With ground (generation), a knee the bend in the leg's own plane would put under the floor (a folded leg
+    # whose plant lies far from the network's foot: a body sitting down) bends towards where the knee was.
     thigh = position[knee] - position[hip]
     low = (position[hip] + (at_hip @ thigh[..., None])[..., 0])[:, 1] < floor + config.knee_clearance
-    if low.any():
+    if config.ground and low.any():
         pole_hip, pole_knee = _pole_two_bone(
             position[hip], position[knee], position[ankle], ankle_target, float(lengths[knee]),
             float(lengths[ankle]), config.soft_reach,
