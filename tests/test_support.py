@@ -1,4 +1,5 @@
-"""A walking body keeps a foot on the floor (solve.swing.support and the plant stage's lowering of hovering frames)."""
+"""A walking body keeps a foot on the floor (solve.swing.support and the plant stage's lowering of hovering frames),
+and a body under the floor is raised onto it (the plant stage's ground)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import pytest
 
 from keytween.data.procedural import ACTION_GENERATORS, ActionContext, neutral_stance, sample_style
 from keytween.data.procedural.rig import track_joints
+from keytween.data.procedural.tracks import Track
 from keytween.motion import Keyframes
 from keytween.skeleton import JOINT_INDEX, NUM_JOINTS
 from keytween.solve import SolveConfig, solve
@@ -103,3 +105,25 @@ def test_a_walk_whose_feet_both_hover_gets_a_foot_down_with_its_keys_exact():
     # out of its leg's reach, and the front one still landing).
     assert sum(left) <= 1, left
     assert sum(kept) >= 5, kept
+
+
+def test_a_body_sunk_under_the_floor_is_raised_onto_it_in_generation_only():
+    # A standing body sunk 1.1 m at its deepest (its pelvis 0.2 m under the floor: the network's sit on the
+    # floor), keyed standing at both ends.
+    style = sample_style(np.random.default_rng(0))
+    stand = track_joints(Track.hold(neutral_stance(np.zeros(2), 0.0, style), style, 80))
+    frames = len(stand)
+    sunk = stand.copy()
+    sunk[..., 1] -= 1.1 * np.sin(np.clip((np.arange(frames) - 20) / 40, 0, 1) * np.pi)[:, None] ** 2
+    mask = np.zeros((2, NUM_JOINTS), bool)
+    mask[:, JOINT_INDEX["pelvis"]] = True
+    keys = Keyframes(np.array([0, frames - 1]), stand[[0, frames - 1]], mask)
+    trunk = [joint for joint in range(NUM_JOINTS) if joint not in (4, 5, 7, 8, 10, 11)]  # all but knees and feet
+    assert sunk[:, 0, 1].min() < -0.2
+    generation = solve(sunk, FPS, keyframes=keys, config=SolveConfig.for_generation()).joints
+    cleanup = solve(sunk, FPS, keyframes=keys, config=SolveConfig()).joints
+    # The pelvis comes to 10 cm over the floor (the lift's smoothing leaves a little either way), the trunk,
+    # head and arms onto it; the keys stay exact. Cleanup keeps a capture's own heights.
+    assert generation[:, 0, 1].min() > 0.09 and generation[:, trunk, 1].min() > -0.005
+    assert np.abs(generation[keys.frames, 0] - keys.positions[:, 0]).max() < 1e-4
+    assert cleanup[:, 0, 1].min() < -0.2

@@ -78,7 +78,7 @@ class PlantConfig:
     # farther round than this is a plant the foot has already left.
     max_foot_turn: float = 45.0
     # With ground: a body under the floor is raised until its pelvis is this high (m) over it (a body sitting on
-    # the floor: 0.1-0.2) and no joint but a foot's is under it (_lift_out_of_floor).
+    # the floor: 0.1-0.2) and no joint of its trunk, head or arms is under it (_lift_out_of_floor).
     pelvis_floor: float = 0.1
     max_drop: float = 0.15  # m: the most the pelvis is lowered to reach a planted foot ...
     drop_ramp: float = 0.5  # ... and over how long (s) that limit rises from 0 at a keyframe
@@ -241,12 +241,14 @@ def _two_bone(hip, knee, ankle, target, upper: float, lower: float, side_axis, s
 
 def _lift_out_of_floor(rotations, root, offsets, keyed: np.ndarray, fps: float, config: PlantConfig):
     """The root path (batch, frames, 3) raised where the body lies under the floor: by what puts its pelvis
-    PlantConfig.pelvis_floor over the floor and no joint but a foot's under it, spread over the frames around
+    PlantConfig.pelvis_floor over the floor and no joint of its trunk, head or arms under it (the legs' IK then
+    folds the knees and feet onto it), spread over the frames around
     (_ramped: 0 at keyed frames, keyed (frames,), rising from there over PlantConfig.drop_ramp). A network's
     body sitting down on the floor put its pelvis under it (benchmarks/hard_keys.py, sit_floor: down to -0.2 m,
     73-76 of 120 frames), and the legs holding its feet on the floor folded through it at 10-14 m/s."""
     joints = forward_kinematics(rotations, root, offsets).numpy()
-    body = [joint for joint in range(joints.shape[2]) if joint not in FOOT_JOINTS]
+    legs = {joint for leg in LEGS for joint in leg[1:]}  # the knees and feet: the legs' IK folds them
+    body = [joint for joint in range(joints.shape[2]) if joint not in legs]
     lowest = joints[:, :, body, 1].min(axis=2) - config.floor
     need = np.maximum(config.pelvis_floor - (joints[:, :, 0, 1] - config.floor), -lowest).clip(0.0, None)
     if not need.any():
