@@ -343,7 +343,6 @@ def plant_feet(
             ..., None
         ]
     skeleton = Skeleton(offsets.numpy())
-    lengths = skeleton.bone_lengths()
     contacts = np.zeros((batch, frames, 4), dtype=bool)
     # Copied once the contacts are found (a long clip's rotations and its joints with the feet lowered are not
     # held at once).
@@ -362,37 +361,44 @@ def plant_feet(
             rotations, root, copied = rotations.clone(), root.clone(), True
         supported = config.contacts and given is None and config.swing and config.stepping.support and not jump
         walking = _pace(joints[b, :, 0], fps) <= config.detection.walking_pace if supported else np.zeros(frames, bool)
-        # The legs are posed as the contacts say; where that leaves a walking body with both feet up, they are
-        # posed again with support (swing.support's contacts, and no step taking frames from a plant while the
-        # other foot swings), with the hovering frames lowered (_lower_hovering), and with each alone, in that
-        # order until one leaves none; the pose with the fewest frames with both feet up is kept among those no
-        # worse than the first at its slides, pops at keys, speed and acceleration (_figures, _no_worse).
-        found = contacts[b].copy()
-        start_pose = (rotations[b].clone(), root[b].clone())
-        nowhere = np.zeros(frames, bool)
-        _pose_legs(b, rotations, root, offsets, joints, contacts, targets, pinned, skeleton, lengths, fps, config,
-                   nowhere, nowhere)  # fmt: skip
-        plain = _figures(rotations[b], root[b], offsets, pinned, fps, config, walking)
-        if not plain[0]:
-            continue
-        best = (plain, rotations[b].clone(), root[b].clone(), contacts[b].copy())
-        leg_keyed = np.stack([pinned[:, list(leg[1:])].any(-1).numpy() for leg in LEGS], axis=1)
-        supported_contacts = support(
-            found, walking, leg_keyed, joints[b][:, [leg[3] for leg in LEGS], 1], joints[b, :, 0],
-            config.detection.max_stance_travel,
-        )  # fmt: skip
-        for steps, lower in ((True, True), (False, True), (True, False)):
-            contacts[b] = supported_contacts if steps else found
-            rotations[b], root[b] = start_pose[0].clone(), start_pose[1].clone()
-            _pose_legs(b, rotations, root, offsets, joints, contacts, targets, pinned, skeleton, lengths, fps, config,
-                       walking if steps else nowhere, walking if lower else nowhere)  # fmt: skip
-            figures = _figures(rotations[b], root[b], offsets, pinned, fps, config, walking)
-            if figures[0] < best[0][0] and _no_worse(figures, plain):
-                best = (figures, rotations[b].clone(), root[b].clone(), contacts[b].copy())
-                if not figures[0]:
-                    break  # a foot down at every walking frame: the others are not tried
-        rotations[b], root[b], contacts[b] = best[1], best[2], best[3]
+        _pose_supported(b, rotations, root, offsets, joints, contacts, targets, pinned, skeleton, fps, config, walking)
     return rotations, root, torch.from_numpy(contacts)
+
+
+def _pose_supported(b, rotations, root, offsets, joints, contacts, targets, pinned, skeleton, fps, config, walking):
+    """Clip b's legs posed (in place: rotations, root, contacts) as its contacts say; where that leaves a
+    walking body (walking (frames,)) with both feet up, posed again with support (swing.support's contacts, and
+    no step taking frames from a plant while the other foot swings), with the hovering frames lowered
+    (_lower_hovering), and with each alone, in that order until one leaves none: the pose with the fewest
+    frames with both feet up is kept among those no worse than the first at its slides, pops at keys, speed
+    and acceleration (_figures, _no_worse)."""
+    frames = joints.shape[1]
+    lengths = skeleton.bone_lengths()
+    found = contacts[b].copy()
+    start_pose = (rotations[b].clone(), root[b].clone())
+    nowhere = np.zeros(frames, bool)
+    _pose_legs(b, rotations, root, offsets, joints, contacts, targets, pinned, skeleton, lengths, fps, config,
+               nowhere, nowhere)  # fmt: skip
+    plain = _figures(rotations[b], root[b], offsets, pinned, fps, config, walking)
+    if not plain[0]:
+        return
+    best = (plain, rotations[b].clone(), root[b].clone(), contacts[b].copy())
+    leg_keyed = np.stack([pinned[:, list(leg[1:])].any(-1).numpy() for leg in LEGS], axis=1)
+    supported = support(
+        found, walking, leg_keyed, joints[b][:, [leg[3] for leg in LEGS], 1], joints[b, :, 0],
+        config.detection.max_stance_travel,
+    )  # fmt: skip
+    for steps, lower in ((True, True), (False, True), (True, False)):
+        contacts[b] = supported if steps else found
+        rotations[b], root[b] = start_pose[0].clone(), start_pose[1].clone()
+        _pose_legs(b, rotations, root, offsets, joints, contacts, targets, pinned, skeleton, lengths, fps, config,
+                   walking if steps else nowhere, walking if lower else nowhere)  # fmt: skip
+        figures = _figures(rotations[b], root[b], offsets, pinned, fps, config, walking)
+        if figures[0] < best[0][0] and _no_worse(figures, plain):
+            best = (figures, rotations[b].clone(), root[b].clone(), contacts[b].copy())
+            if not figures[0]:
+                break  # a foot down at every walking frame: the others are not tried
+    rotations[b], root[b], contacts[b] = best[1], best[2], best[3]
 
 
 def _figures(rotations, root, offsets, pinned, fps: float, config: PlantConfig, walking) -> tuple:
