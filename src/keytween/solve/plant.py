@@ -374,9 +374,13 @@ def _pose_supported(b, rotations, root, offsets, joints, contacts, targets, pinn
     and acceleration (_figures, _no_worse)."""
     frames = joints.shape[1]
     lengths = skeleton.bone_lengths()
+    nowhere = np.zeros(frames, bool)
+    if not walking.any():  # no support asked for (edits, cleanup, a jump) or no walking: posed once, no copies
+        _pose_legs(b, rotations, root, offsets, joints, contacts, targets, pinned, skeleton, lengths, fps, config,
+                   nowhere, nowhere)  # fmt: skip
+        return
     found = contacts[b].copy()
     start_pose = (rotations[b].clone(), root[b].clone())
-    nowhere = np.zeros(frames, bool)
     _pose_legs(b, rotations, root, offsets, joints, contacts, targets, pinned, skeleton, lengths, fps, config,
                nowhere, nowhere)  # fmt: skip
     plain = _figures(rotations[b], root[b], offsets, pinned, fps, config, walking)
