@@ -29,7 +29,7 @@ from keytween.solve.contacts import (
 )
 from keytween.solve.smoothing import smooth_envelope, whittaker
 from keytween.solve.stages import SolveState
-from keytween.solve.swing import SwingConfig, clear_floor, fold_ceiling, swing_targets, widen_swings
+from keytween.solve.swing import SwingConfig, clear_floor, fold_ceiling, support, swing_targets, widen_swings
 from keytween.solve.swing import runs as _segments
 
 
@@ -77,6 +77,9 @@ class PlantConfig:
     # The most (degrees) the foot turns at the ankle in one frame to point its toe at a plant: a toe target
     # farther round than this is a plant the foot has already left.
     max_foot_turn: float = 45.0
+    # With ground: a body under the floor is raised until its pelvis is this high (m) over it (a body sitting on
+    # the floor: 0.1-0.2) and no joint of its trunk, head or arms is under it (_lift_out_of_floor).
+    pelvis_floor: float = 0.1
     max_drop: float = 0.15  # m: the most the pelvis is lowered to reach a planted foot ...
     drop_ramp: float = 0.5  # ... and over how long (s) that limit rises from 0 at a keyframe
     drop_smoothing: float = 16.0  # Whittaker weight that spreads the drop over the frames around
@@ -88,6 +91,10 @@ class PlantConfig:
     # feet skated at 20 cm/s), as it does, at any pace, for a foot within this distance (m, horizontally) of
     # its hip: a standing or crouching body whose planted feet are out of reach is lowered onto them.
     under_body: float = 0.25
+    # With ground, a knee the leg's IK would put lower than this (m) over the floor bends towards where it was
+    # instead (_pole_two_bone): a folded leg's plane turned over by a plant far from the network's foot (a body sitting
+    # on the floor) swung its knees through the floor at 10-14 m/s (benchmarks/hard_keys.py, sit_floor).
+    knee_clearance: float = 0.05
     aim_height: float = 0.005  # m: a toe target this high over the floor is met at its height by the foot's pitch
     # A toe on the floor (within skim_band of it: keytween.metrics.foot_slides' band) that travels more than
     # skim_slide (m) along it in one stretch, off its plants, is a foot skating: a heel held while the network
@@ -111,6 +118,7 @@ def plant(state: SolveState, config: PlantConfig) -> SolveState:
     rotations, root, contacts = plant_feet(
         state.rotations, state.root, state.offsets, state.targets, state.pinned, state.probabilities,
         state.given_contacts, state.fps, config, heights=state.smoothed[:, :, list(FOOT_JOINTS), 1].numpy(),
+        jump=state.jump,
     )  # fmt: skip
     return replace(state, rotations=rotations, root=root, contacts=contacts)
 
@@ -231,8 +239,84 @@ def _two_bone(hip, knee, ankle, target, upper: float, lower: float, side_axis, s
     return at_hip, at_knee
 
 
+def _lift_out_of_floor(rotations, root, offsets, keyed: np.ndarray, fps: float, config: PlantConfig):
+    """The root path (batch, frames, 3) raised where the body lies under the floor: by what puts its pelvis
+    PlantConfig.pelvis_floor over the floor and no joint of its trunk, head or arms under it (the legs' IK then
+    folds the knees and feet onto it), spread over the frames around
+    (_ramped: 0 at keyed frames, keyed (frames,), rising from there over PlantConfig.drop_ramp). A network's
+    body sitting down on the floor put its pelvis under it (benchmarks/hard_keys.py, sit_floor: down to -0.2 m,
+    73-76 of 120 frames), and the legs holding its feet on the floor folded through it at 10-14 m/s."""
+    joints = forward_kinematics(rotations, root, offsets).numpy()
+    legs = {joint for leg in LEGS for joint in leg[1:]}  # the knees and feet: the legs' IK folds them
+    body = [joint for joint in range(joints.shape[2]) if joint not in legs]
+    lowest = joints[:, :, body, 1].min(axis=2) - config.floor
+    need = np.maximum(config.pelvis_floor - (joints[:, :, 0, 1] - config.floor), -lowest).clip(0.0, None)
+    if not need.any():
+        return root
+    root = root.clone()
+    for b in range(len(need)):
+        if need[b].any():
+            lift = _ramped(smooth_envelope(need[b], keyed, 2, config.drop_smoothing), keyed, fps, config)
+            root[b, :, 1] += torch.from_numpy(np.maximum(lift, need[b] * ~_near(keyed, config.drop_ramp * fps)))
+    return root
+
+
+def _near(keyed: np.ndarray, window: float) -> np.ndarray:
+    """(frames,) whether each frame lies within `window` frames of a keyed one (keyed (frames,))."""
+    if not keyed.any():
+        return np.zeros(len(keyed), bool)
+    distance = np.abs(np.arange(len(keyed))[:, None] - np.flatnonzero(keyed)[None, :]).min(axis=1)
+    return distance < window
+
+
+def _ramped(values: np.ndarray, keyed: np.ndarray, fps: float, config: PlantConfig) -> np.ndarray:
+    """A correction (frames,) held under a smoothstep that is 0 at each keyed frame (keyed (frames,)) and
+    rises to 1 over config.drop_ramp seconds from it: the keys stay exact and the correction never jumps next
+    to them."""
+    if not keyed.any():
+        return values
+    distance = np.abs(np.arange(len(values))[:, None] - np.flatnonzero(keyed)[None, :]).min(axis=1)
+    x = np.clip(distance / max(1.0, config.drop_ramp * fps), 0.0, 1.0)
+    return np.minimum(values, values.max() * x * x * (3 - 2 * x)) * ~keyed
+
+
+def _pole_two_bone(hip, knee, ankle, target, upper: float, lower: float, soft_reach: float):
+    """The rotations of _two_bone (world, at the hip and at the knee) for a knee placed in the plane through
+    the hip, the target and the knee's current position (a pole-vector solve): the knee stays on the side of
+    the hip-target line where it is, as near to where it was as the leg's lengths allow."""
+    eps = 1e-9
+
+    def unit(v):
+        return v / v.norm(dim=-1, keepdim=True).clamp_min(eps)
+
+    span = target - hip
+    reach = _soft_reach(span.norm(dim=-1), upper + lower, soft_reach)
+    reach = reach.clamp(abs(upper - lower) + 1e-6, upper + lower - 1e-6)
+    along = unit(span)
+    pole = knee - hip
+    across = unit(pole - (pole * along).sum(-1, keepdim=True) * along)
+    a = (upper**2 - lower**2 + reach**2) / (2 * reach)
+    h = (upper**2 - a**2).clamp_min(0).sqrt()
+    new_knee = hip + a[..., None] * along + h[..., None] * across
+    new_ankle = hip + reach[..., None] * along
+    at_hip = rotation_between(pole, new_knee - hip)
+    shank = at_hip.transpose(-1, -2) @ (new_ankle - new_knee)[..., None]
+    at_knee = rotation_between(ankle - knee, shank[..., 0])
+    return at_hip, at_knee
+
+
 def plant_feet(
-    rotations, root, offsets, targets, pinned, probabilities, given, fps: float, config: PlantConfig, heights=None
+    rotations,
+    root,
+    offsets,
+    targets,
+    pinned,
+    probabilities,
+    given,
+    fps: float,
+    config: PlantConfig,
+    heights=None,
+    jump: bool = False,
 ):
     """Legs moved by two-bone IK so that planted feet stay where they are and no foot goes below the floor;
     where a planted foot lies beyond its leg's reach the pelvis is lowered (smoothly) until it does not.
@@ -241,9 +325,13 @@ def plant_feet(
     feet's (a network's legs a few centimetres longer than the skeleton's, or a body led up to a keyed
     pelvis, would otherwise carry feet that stood on the floor up into the air, both at once), at a walk
     (ContactConfig.walking_pace) and away from keyframes of the foot, where the key says how high it is
-    (the posed height at the key, blending to the lower one over the falloff).
+    (the posed height at the key, blending to the lower one over the falloff). With swings and
+    SwingConfig.support, a body that walks (and jump False: the prompt asks for no jump) keeps a foot in
+    contact at every frame (swing.support), and no step takes frames from a plant while the other foot swings.
     Returns rotations, root and the contacts the legs held."""
     batch, frames = rotations.shape[:2]
+    if config.ground:
+        root = _lift_out_of_floor(rotations, root, offsets, pinned.any(-1).numpy(), fps, config)
     joints = forward_kinematics(rotations, root, offsets).numpy()
     feet = list(FOOT_JOINTS)
     carried = None
@@ -255,7 +343,6 @@ def plant_feet(
             ..., None
         ]
     skeleton = Skeleton(offsets.numpy())
-    lengths = skeleton.bone_lengths()
     contacts = np.zeros((batch, frames, 4), dtype=bool)
     # Copied once the contacts are found (a long clip's rotations and its joints with the feet lowered are not
     # held at once).
@@ -272,40 +359,191 @@ def plant_feet(
             del found
         if not copied:
             rotations, root, copied = rotations.clone(), root.clone(), True
-        goals = [
-            _foot_goals(joints[b], contacts[b, :, 2 * side : 2 * side + 2], targets, pinned, leg, skeleton, fps, config)
-            for side, leg in enumerate(LEGS)
-        ]
-        drop = (
-            _pelvis_drop(joints[b], [goal[1] for goal in goals], lengths, pinned.any(-1).numpy(), fps, config)
-            if config.pelvis_drop
-            else np.zeros(frames)
-        )
-        root[b, :, 1] -= torch.from_numpy(drop)
-        leg_goals = []
-        for side, (free, ankle_target, toe_target) in enumerate(goals):
-            ankle, toe = LEGS[side][2:]
-            leg_goal = [torch.from_numpy(array) for array in (ankle_target, toe_target, free)]
-            # A pose's leg is its own: a long clip's legs are posed KINEMATICS_CHUNK frames at a time, in place.
-            for start in range(0, frames, KINEMATICS_CHUNK):
-                piece = slice(start, start + KINEMATICS_CHUNK)
-                part = [goal[piece] for goal in leg_goal]
-                _leg_ik(rotations[b, piece], root[b, piece], offsets, LEGS[side], *part, config.floor, config,
-                        out=rotations[b, piece])  # fmt: skip
-            # A contact counts only where the leg could hold the foot there (the result's own contacts).
-            for k, (joint, goal) in enumerate(((ankle, ankle_target), (toe, toe_target))):
-                posed = _chain(rotations[b], root[b], offsets, joint)[1].numpy()
-                held = np.linalg.norm(posed - goal, axis=-1) < config.held
-                contacts[b, :, 2 * side + k] &= held
-            leg_goals.append(leg_goal)
-        if config.slides:
-            rotations[b] = _lift_all_skims(rotations[b], root[b], offsets, leg_goals, contacts[b], config)
+        supported = config.contacts and given is None and config.swing and config.stepping.support and not jump
+        walking = _pace(joints[b, :, 0], fps) <= config.detection.walking_pace if supported else np.zeros(frames, bool)
+        _pose_supported(b, rotations, root, offsets, joints, contacts, targets, pinned, skeleton, fps, config, walking)
     return rotations, root, torch.from_numpy(contacts)
+
+
+def _pose_supported(b, rotations, root, offsets, joints, contacts, targets, pinned, skeleton, fps, config, walking):
+    """Clip b's legs posed (in place: rotations, root, contacts) as its contacts say; where that leaves a
+    walking body (walking (frames,)) with both feet up, posed again with support (swing.support's contacts, and
+    no step taking frames from a plant while the other foot swings), with the hovering frames lowered
+    (_lower_hovering), and with each alone, in that order until one leaves none: the pose with the fewest
+    frames with both feet up is kept among those no worse than the first at its slides, pops at keys, speed
+    and acceleration (_figures, _no_worse)."""
+    frames = joints.shape[1]
+    lengths = skeleton.bone_lengths()
+    nowhere = np.zeros(frames, bool)
+    if not walking.any():  # no support asked for (edits, cleanup, a jump) or no walking: posed once, no copies
+        _pose_legs(b, rotations, root, offsets, joints, contacts, targets, pinned, skeleton, lengths, fps, config,
+                   nowhere, nowhere)  # fmt: skip
+        return
+    found = contacts[b].copy()
+    start_pose = (rotations[b].clone(), root[b].clone())
+    _pose_legs(b, rotations, root, offsets, joints, contacts, targets, pinned, skeleton, lengths, fps, config,
+               nowhere, nowhere)  # fmt: skip
+    plain = _figures(rotations[b], root[b], offsets, pinned, fps, config, walking)
+    if not plain[0]:
+        return
+    best = (plain, rotations[b].clone(), root[b].clone(), contacts[b].copy())
+    leg_keyed = np.stack([pinned[:, list(leg[1:])].any(-1).numpy() for leg in LEGS], axis=1)
+    supported = support(
+        found, walking, leg_keyed, joints[b][:, [leg[3] for leg in LEGS], 1], joints[b, :, 0],
+        config.detection.max_stance_travel,
+    )  # fmt: skip
+    for steps, lower in ((True, True), (False, True), (True, False)):
+        contacts[b] = supported if steps else found
+        rotations[b], root[b] = start_pose[0].clone(), start_pose[1].clone()
+        _pose_legs(b, rotations, root, offsets, joints, contacts, targets, pinned, skeleton, lengths, fps, config,
+                   walking if steps else nowhere, walking if lower else nowhere)  # fmt: skip
+        figures = _figures(rotations[b], root[b], offsets, pinned, fps, config, walking)
+        if figures[0] < best[0][0] and _no_worse(figures, plain):
+            best = (figures, rotations[b].clone(), root[b].clone(), contacts[b].copy())
+            if not figures[0]:
+                break  # a foot down at every walking frame: the others are not tried
+    rotations[b], root[b], contacts[b] = best[1], best[2], best[3]
+
+
+def _figures(rotations, root, offsets, pinned, fps: float, config: PlantConfig, walking) -> tuple:
+    """What _no_worse compares of a clip's pose (rotations (frames, 22, 3, 3), root (frames, 3)): the walking
+    frames (walking (frames,)) with both toes over 5 cm, the longest slide of a toe on the floor (m,
+    keytween.metrics.foot_slides), the largest pop at a key (half the second difference of a keyed joint, m),
+    and the peak joint speed (m/s) and acceleration (m/s^2)."""
+    from keytween.metrics import foot_slides, peak_joint_acceleration, peak_joint_speed
+
+    joints = forward_kinematics(rotations, root, offsets).numpy()
+    toes = joints[:, [leg[3] for leg in LEGS], 1].min(axis=1) - config.floor
+    keyed = pinned.numpy()
+    second = np.zeros(keyed.shape)
+    second[1:-1] = np.linalg.norm(joints[:-2] - 2 * joints[1:-1] + joints[2:], axis=-1) / 2
+    return (
+        int((walking & (toes > 0.05)).sum()),
+        foot_slides(joints, fps).longest,
+        float((second * keyed).max()),
+        float(peak_joint_speed(joints, fps)),
+        float(peak_joint_acceleration(joints, fps)),
+    )
+
+
+def _no_worse(figures: tuple, plain: tuple) -> bool:
+    """Whether a pose's _figures are no worse than the plain pose's: its longest slide at most 2 cm longer (and
+    within 10 cm), its pop at a key at most 5 mm larger, its peak speed and acceleration at most 2 % higher or
+    within 12 m/s and 150 m/s^2."""
+    _, slide, pop, speed, acceleration = figures
+    _, slide0, pop0, speed0, acceleration0 = plain
+    return (
+        slide <= max(slide0, min(slide0 + 0.02, 0.10))
+        and pop <= pop0 + 0.005
+        and speed <= max(1.02 * speed0, 12.0)
+        and acceleration <= max(1.02 * acceleration0, 150.0)
+    )
+
+
+def _pose_legs(
+    b, rotations, root, offsets, joints, contacts, targets, pinned, skeleton, lengths, fps, config, steps, lower
+):
+    """Clip b's legs posed (in place: rotations, root and its contacts, which keep those the legs held) to its
+    contacts' plants and steps, the pelvis lowered where a plant is out of reach (pelvis_drop), skating toes
+    lifted (slides); where `steps` (frames,) is True no plant gives a frame to a swing while the other foot
+    swings, and where `lower` (frames,) is True the pelvis is lowered where both toes hover (_lower_hovering)."""
+    frames = joints.shape[1]
+    goals = []
+    for side, leg in enumerate(LEGS):
+        # A plant gives no frame to a swing while the other foot is off the floor (at a walk, with support).
+        other = contacts[b, :, 2 * (1 - side) : 2 * (1 - side) + 2].any(-1)
+        foot = contacts[b, :, 2 * side : 2 * side + 2]
+        goals.append(_foot_goals(joints[b], foot, targets, pinned, leg, skeleton, fps, config, steps & ~other))
+    drop = (
+        _pelvis_drop(joints[b], [goal[1] for goal in goals], lengths, pinned.any(-1).numpy(), fps, config)
+        if config.pelvis_drop
+        else np.zeros(frames)
+    )
+    root[b, :, 1] -= torch.from_numpy(drop)
+    leg_goals = []
+    for side, (free, ankle_target, toe_target) in enumerate(goals):
+        ankle, toe = LEGS[side][2:]
+        leg_goal = [torch.from_numpy(array) for array in (ankle_target, toe_target, free)]
+        # A pose's leg is its own: a long clip's legs are posed KINEMATICS_CHUNK frames at a time, in place.
+        for start in range(0, frames, KINEMATICS_CHUNK):
+            piece = slice(start, start + KINEMATICS_CHUNK)
+            part = [goal[piece] for goal in leg_goal]
+            _leg_ik(rotations[b, piece], root[b, piece], offsets, LEGS[side], *part, config.floor, config,
+                    out=rotations[b, piece])  # fmt: skip
+        # A contact counts only where the leg could hold the foot there (the result's own contacts).
+        for k, (joint, goal) in enumerate(((ankle, ankle_target), (toe, toe_target))):
+            posed = _chain(rotations[b], root[b], offsets, joint)[1].numpy()
+            held = np.linalg.norm(posed - goal, axis=-1) < config.held
+            contacts[b, :, 2 * side + k] &= held
+        leg_goals.append(leg_goal)
+    if config.slides:
+        rotations[b] = _lift_all_skims(rotations[b], root[b], offsets, leg_goals, contacts[b], config)
+    if lower.any():
+        _lower_hovering(rotations[b], root[b], offsets, leg_goals, contacts[b], lower, pinned, fps, config)
+
+
+def _lower_hovering(rotations, root, offsets, leg_goals, contacts, walking, pinned, fps: float, config: PlantConfig):
+    """Where a walking body (walking (frames,)) still has both toes over SwingConfig.support_above, the pelvis
+    lowered (in place: root (frames, 3), and rotations (frames, 22, 3, 3), whose legs are posed again) until
+    the lower toe is at SwingConfig.support_height: smoothly (Whittaker), at most PlantConfig.max_drop, 0 at every keyed
+    frame and rising from there over PlantConfig.drop_ramp, so every key stays exact. A foot held at a plant
+    (contacts (frames, 4)) stays there; off its plants a foot comes down with the body. What the pelvis may not
+    be lowered (at and next to a key) the lower foot reaches down for, where its leg is free."""
+    posed = forward_kinematics(rotations, root, offsets).numpy()
+    toes = posed[:, [leg[3] for leg in LEGS], 1].min(axis=1) - config.floor
+    aim = config.stepping.support_height
+    need = np.where(walking & (toes > config.stepping.support_above), toes - aim, 0.0)
+    if not need.any():
+        return
+    keyed = pinned.any(-1).numpy()
+    frames = np.arange(len(need))
+    smooth = np.minimum(smooth_envelope(need, keyed, 1, config.drop_smoothing), config.max_drop)
+    if keyed.any():
+        distance = np.abs(frames[:, None] - np.flatnonzero(keyed)[None, :]).min(axis=1)
+        x = np.clip(distance / max(1.0, config.drop_ramp * fps), 0.0, 1.0)
+        smooth = np.minimum(smooth, config.max_drop * x * x * (3 - 2 * x))
+    drop = np.clip(smooth, 0.0, config.max_drop) * ~keyed
+    # What the drop leaves (at a key, in the ramps to it, and next to a plant, where a foot comes down with the
+    # body only in part) the lower foot's leg reaches down for, where it is free: that foot's targets are
+    # lowered by it, spread over the frames around (0 at its plants).
+    fade = max(1, config.stepping.support_fade)
+    planted = [contacts[:, 2 * side : 2 * side + 2].any(-1) for side in range(2)]
+    free = [leg_goals[side][2].numpy() for side in range(2)]
+    follows = [drop * (1 - _plant_weight(planted[side], fade)) for side in range(2)]
+    left = posed[:, [leg[3] for leg in LEGS], 1] - config.floor - np.stack(follows, axis=1) - aim
+    left = np.where((need > 0)[:, None], np.clip(left, 0.0, None), 0.0)
+    reach_down = [np.zeros(len(need)), np.zeros(len(need))]
+    for start, end in _segments(left.min(axis=1) > 1e-6):
+        sides = [side for side in range(2) if free[side][start:end].all() and not planted[side][start:end].any()]
+        if not sides:
+            continue
+        side = min(sides, key=lambda k: float(left[start:end, k].mean()))
+        part = np.zeros(len(need))
+        part[start:end] = left[start:end, side]
+        fixed = planted[side] | ~free[side]
+        part = smooth_envelope(part, fixed, 1, config.drop_smoothing)
+        part[fixed] = 0.0
+        reach_down[side] = np.maximum(reach_down[side], part)
+    if not drop.any() and not any(extra.any() for extra in reach_down):
+        return
+    root[:, 1] -= torch.from_numpy(drop)
+    for side, leg in enumerate(LEGS):
+        ankle_target, toe_target, leg_free = (goal.clone() for goal in leg_goals[side])
+        off_plant = follows[side] + reach_down[side]
+        # Off its plants a foot comes down with the body, but no lower than the height the drop aims at (or
+        # its own, where that is lower): it does not start to skim the floor.
+        toe_low = torch.minimum(toe_target[:, 1], torch.full_like(toe_target[:, 1], config.floor + aim))
+        lowered = torch.maximum(toe_target[:, 1] - torch.from_numpy(off_plant), toe_low)
+        ankle_target[:, 1] -= toe_target[:, 1] - lowered
+        toe_target[:, 1] = lowered
+        moved = leg_free & torch.from_numpy((drop > 0) | (reach_down[side] > 0))
+        _leg_ik(rotations, root, offsets, leg, ankle_target, toe_target, moved, config.floor, config, out=rotations)
 
 
 def _lift_all_skims(rotations, root, offsets, leg_goals, contacts, config: PlantConfig):
     """One clip's rotations (frames, 22, 3, 3) with each leg posed again where its toe skates (_lift_skims);
-    leg_goals: each leg's (ankle target, toe target, free) tensors; contacts (frames, 4) the held ones. The
+    leg_goals: each leg's [ankle target, toe target, free] tensors (its toe targets replaced by the lifted ones);
+    contacts (frames, 4) the held ones. The
     floor's band is counted from the lowest toe of the clip (as keytween.metrics.foot_slides counts it)."""
     posed = forward_kinematics(rotations, root, offsets).numpy()
     base = max(config.floor, float(posed[:, [leg[3] for leg in LEGS], 1].min()))
@@ -332,6 +570,7 @@ def _lift_all_skims(rotations, root, offsets, leg_goals, contacts, config: Plant
                 rotations, root, offsets, leg, goal[0], goal[1], goal[2] & changed, config.floor, config
             )
             posed = forward_kinematics(rotations, root, offsets).numpy()
+        leg_goals[side][1] = goal[1]  # the lifted toe targets are the leg's from now on (_lower_hovering)
     return rotations
 
 
@@ -405,11 +644,12 @@ def _found_contacts(found, joints, targets, pinned, probability, fps: float, ske
     return contacts
 
 
-def _foot_goals(joints, foot, targets, pinned, leg, skeleton: Skeleton, fps: float, config: PlantConfig):
+def _foot_goals(joints, foot, targets, pinned, leg, skeleton: Skeleton, fps: float, config: PlantConfig, keep=None):
     """Where one leg's ankle and toe go on each frame (frames, 3 each) of a clip (joints (frames, 22, 3)),
     with the frames its leg may move (free (frames,)): held at its plants (foot (frames, 2), its ankle's
     and toe's contacts; a view, so plants a swing takes frames from are cleared in the caller's array),
-    stepping between them, and pivoting on a held toe. Returns (free, ankle target, toe target)."""
+    stepping between them, and pivoting on a held toe; keep (frames,): frames whose plants may not be given to
+    a swing (None: any). Returns (free, ankle target, toe target)."""
     _, knee, ankle, toe = leg
     lengths = skeleton.bone_lengths()
     blend = max(1, round(config.blend * fps))
@@ -450,7 +690,8 @@ def _foot_goals(joints, foot, targets, pinned, leg, skeleton: Skeleton, fps: flo
     # long for the frames between its plants takes some of theirs.
     if config.swing:
         steps = config.stepping
-        release = widen_swings(foot.any(-1), ankle_target, toe_target, ~free, fps, steps)
+        fixed = ~free if keep is None else ~free | keep
+        release = widen_swings(foot.any(-1), ankle_target, toe_target, fixed, fps, steps)
         if release.any():
             foot[release] = False
             ankle_target, toe_target = held()
@@ -668,6 +909,17 @@ def _leg_ik(
         world[hip][..., 0],
         config.soft_reach,
     )
+    # With ground (generation), a knee the bend in the leg's own plane would put under the floor (a folded leg
+    # whose plant lies far from the network's foot: a body sitting down) bends towards where the knee was.
+    thigh = position[knee] - position[hip]
+    low = (position[hip] + (at_hip @ thigh[..., None])[..., 0])[:, 1] < floor + config.knee_clearance
+    if config.ground and low.any():
+        pole_hip, pole_knee = _pole_two_bone(
+            position[hip], position[knee], position[ankle], ankle_target, float(lengths[knee]),
+            float(lengths[ankle]), config.soft_reach,
+        )  # fmt: skip
+        at_hip = torch.where(low[:, None, None], pole_hip, at_hip)
+        at_knee = torch.where(low[:, None, None], pole_knee, at_knee)
     local[hip] = parent_world.transpose(-1, -2) @ at_hip @ world[hip]
     local[knee] = world[hip].transpose(-1, -2) @ at_knee @ world[hip] @ local[knee]
     # The foot: turned at the ankle so the toe points at its target, at its target's height (the ankle's and
