@@ -5,6 +5,7 @@ few KB a frame, so that at the 100,000-frame limit it stays under 1 GB."""
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import tracemalloc
@@ -144,26 +145,31 @@ def _cleanup_peak(tmp_path, frames: int) -> int:
     source = tmp_path / f"walk_{frames}.bvh"
     head = lines[: motion_at + 1] + [f"Frames: {frames}", lines[motion_at + 2]]
     source.write_text("\n".join(head + rows) + "\n")
+    # One hash seed: with Python's random one, the order of some set or dict walked in the solve moves the
+    # peak by 10-25 MB from run to run (per frame 5.2-8.4 KB over three runs; 6.0-6.3 KB with one seed).
     answer = subprocess.run(
         [sys.executable, "-c", _CHILD, str(source), str(tmp_path / f"clean_{frames}.bvh")],
         capture_output=True,
         text=True,
         timeout=600,
+        env={**os.environ, "PYTHONHASHSEED": "0", "OMP_NUM_THREADS": "1"},
     )
     code, start, peak = (int(word) for word in answer.stdout.split()[-3:])
     assert code == 0, answer.stderr
     return peak - start
 
 
-@pytest.mark.slow  # two child processes: cleanup of 10,000 and 20,000 frames
+@pytest.mark.slow  # two child processes: cleanup of 10,000 and 30,000 frames
 @pytest.mark.skipif(sys.platform != "linux", reason="reads /proc/self/statm")
 def test_cleanup_memory_grows_by_a_few_kb_a_frame_and_stays_under_1_gb_at_the_frame_limit(tmp_path):
     frames = 10_000
-    once, twice = _cleanup_peak(tmp_path, frames), _cleanup_peak(tmp_path, 2 * frames)
-    per_frame = (twice - once) / frames
+    # 20,000 frames apart: the peaks of two runs of one size differ by up to ~20 MB (allocator and thread
+    # timing), 1 KB a frame over 10,000 frames, half that over 20,000.
+    once, thrice = _cleanup_peak(tmp_path, frames), _cleanup_peak(tmp_path, 3 * frames)
+    per_frame = (thrice - once) / (2 * frames)
     # Before the solve went in pieces, rotation matrices of every joint in float64 through every stage: about
     # 14 KB a frame (1.7 GB at 100,000 frames). Now about 6 KB, most of it the float64 rotations and joints
     # that the stages pass on.
     assert per_frame < 7.5 * 1024, per_frame
-    at_limit = twice + per_frame * (100_000 - 2 * frames)
+    at_limit = thrice + per_frame * (100_000 - 3 * frames)
     assert at_limit < 1024**3 - 300 * 1024**2, at_limit / 2**20  # plus ~250 MB of Python, torch and keytween

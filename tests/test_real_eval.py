@@ -30,13 +30,15 @@ from keytween.evaluation.real import (
     key_frames,
     markdown,
     measure,
+    real_clips,
     real_keyframes,
     windows,
 )
 from keytween.features import canonicalize, features_to_joints, joints_to_features
 from keytween.interpolation import slerp_interpolation
 from keytween.motion import Keyframes, Motion
-from keytween.skeleton import REST_OFFSETS_LIST, forward_kinematics, inverse_kinematics, standing_height
+from keytween.sampling import SamplingConfig
+from keytween.skeleton import JOINT_NAMES, REST_OFFSETS_LIST, forward_kinematics, inverse_kinematics, standing_height
 
 
 @settings(max_examples=60, deadline=None)
@@ -88,8 +90,22 @@ def test_every_row_sees_the_same_clips_and_keys_and_models_meet_them(tiny_model:
     for setting, rows in (("full", {"real", "linear", "interp", "main"}), ("partial", {"real", "linear", "main"})):
         table = results["tables"][setting]
         assert set(table) == rows
-        assert table["main"]["max_key_error_cm"]["mean"] < 0.01  # exact to 1e-4 m on its skeleton
         assert table["linear"]["gap_error_cm"]["n"] == 2
+    assert results["tables"]["full"]["main"]["max_key_error_cm"]["mean"] < 0.01  # exact to 1e-4 m on its skeleton
+    # The synthetic walk's pelvis rides 3.8-3.9 cm over the skeleton's straight legs, and pelvis keys with no leg
+    # key are 0.8-0.9 cm above what a body with its feet flat reaches on tiptoe: generation's key policy lowers
+    # them (missed, with the reason) and meets every other key exactly.
+    assert results["tables"]["partial"]["main"]["max_key_error_cm"]["mean"] < 1.0
+    clip = real_clips(_items(3), RealConfig(samples=2, steps=2))[0]
+    keys = real_keyframes(clip.joints, "partial", results["key_interval_frames"])
+    checked = MotionGenerator(tiny_model).generate(
+        clip.text, keys, len(clip.joints), seed=0, sampling=SamplingConfig(steps=2)
+    )
+    missed = {(miss.frame, miss.joint) for miss in checked.info.misses[0]}
+    assert all("above what the body reaches" in miss.reason for miss in checked.info.misses[0])
+    error = np.linalg.norm(checked.motions[0].joints[keys.frames] - keys.positions, axis=-1)
+    for row, joint in zip(*np.nonzero(keys.joint_mask), strict=True):
+        assert (int(keys.frames[row]), JOINT_NAMES[joint]) in missed or error[row, joint] < 1e-4
     assert results["tables"]["full"]["interp"]["max_key_error_cm"]["mean"] < 1e-4  # 1 µm: float32 features
     again = evaluate_real(_items(3), {"main": MotionGenerator(tiny_model)}, RealConfig(samples=2, steps=2))
     assert again["per_clip"] == results["per_clip"]  # seeded

@@ -416,19 +416,25 @@ def test_caption_wrapping_fits_and_measures_a_bounded_amount_of_text(text):
     assert sum(calls) < 60_000  # characters measured: bounded by the lines' width, not the text's length
 
 
-def _no_child_left():
-    """Whether this process has no child process left to reap (the forked copy was waited for)."""
+def _children() -> set[int]:
+    """The process ids of this process's children (every thread's)."""
     import os
+    from pathlib import Path
 
-    try:
-        os.waitpid(-1, os.WNOHANG)
-    except ChildProcessError:
-        return True
-    return False
+    return {int(pid) for task in Path(f"/proc/{os.getpid()}/task").iterdir()
+            for pid in (task / "children").read_text().split()}  # fmt: skip
+
+
+@pytest.fixture
+def no_child_left():
+    """A check that no child process started since the test began is left (the forked copy was waited for):
+    the children earlier tests left (servers, workers) are not this test's."""
+    before = _children()
+    return lambda: not (_children() - before)
 
 
 @pytest.mark.parametrize("failing_frame", [3, 18])  # a frame of this process's half, and of the copy's
-def test_a_drawing_that_fails_stops_the_encoder_and_leaves_no_file(tmp_path, monkeypatch, failing_frame):
+def test_a_drawing_that_fails_stops_the_encoder_and_leaves_no_file(tmp_path, monkeypatch, failing_frame, no_child_left):
     from keytween.render import forked
     from keytween.render.panels import FrameRenderer
 
@@ -445,12 +451,12 @@ def test_a_drawing_that_fails_stops_the_encoder_and_leaves_no_file(tmp_path, mon
     with pytest.raises(MemoryError):
         render_motion(clip(frames=24), tmp_path / "walk.mp4", size=SIZE)
     assert not list(tmp_path.iterdir())  # the encoders stopped, the partial file removed
-    assert _no_child_left()
+    assert no_child_left()
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("copy", ["encodes", "fails"])
-def test_an_mp4_in_two_halves_is_every_frame_as_drawn(tmp_path, monkeypatch, copy):
+def test_an_mp4_in_two_halves_is_every_frame_as_drawn(tmp_path, monkeypatch, copy, no_child_left):
     from keytween.render import forked
 
     motion = clip(frames=43, keyframe_frames=(4, 30), fps=30000 / 1001)  # keys in both halves, an odd count
@@ -459,7 +465,7 @@ def test_an_mp4_in_two_halves_is_every_frame_as_drawn(tmp_path, monkeypatch, cop
     monkeypatch.setattr(forked, "HALVES", True)
     monkeypatch.setattr(forked, "can_fork", lambda: True)  # whatever threads earlier tests left
     path = render_motion(motion, tmp_path / "walk.mp4", size=SIZE, camera="follow")
-    assert _no_child_left()
+    assert no_child_left()
     meta, frames = read_mp4(path)
     assert len(frames) == 43 and meta["size"] == SIZE and meta["fps"] == pytest.approx(29.97, abs=0.005)
     for k in (0, 20, 21, 22, 42):  # the first half's last frame and the second's first (an H.264 key frame)
@@ -496,7 +502,7 @@ def test_two_halves_only_beside_a_free_core(monkeypatch):
     assert not forked.use_halves(196)
 
 
-def test_halves_without_a_temporary_folder_are_drawn_by_one_process(tmp_path, monkeypatch):
+def test_halves_without_a_temporary_folder_are_drawn_by_one_process(tmp_path, monkeypatch, no_child_left):
     import tempfile
 
     from keytween.render import forked
@@ -506,7 +512,7 @@ def test_halves_without_a_temporary_folder_are_drawn_by_one_process(tmp_path, mo
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "no such folder"))
     meta, frames = read_mp4(render_motion(clip(frames=24), tmp_path / "walk.mp4", size=SIZE))
     assert len(frames) == 24 and meta["size"] == SIZE
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["walk.mp4"] and _no_child_left()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["walk.mp4"] and no_child_left()
 
 
 def test_forking_is_left_out_beside_other_threads():
