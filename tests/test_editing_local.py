@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from conftest import walking_clip
@@ -12,7 +12,7 @@ from keytween.motion import Keyframes, Motion
 from keytween.pipeline import MotionGenerator
 from keytween.pipeline.edit_plan import plan_edit
 from keytween.sampling import SamplingConfig
-from keytween.skeleton import NUM_JOINTS, Skeleton
+from keytween.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, Skeleton
 
 LENGTH = 60
 FPS = 20.0
@@ -45,6 +45,83 @@ def moved(motion, frame, joint, offset):
     mask = np.zeros((1, NUM_JOINTS), bool)
     mask[0, joint] = True
     return Keyframes(np.array([frame]), positions, mask)
+
+
+def reach_range(skeleton: Skeleton, a: int, b: int) -> tuple[float, float]:
+    """(nearest, farthest) joints a and b of `skeleton` can be from each other in any pose: the bones between
+    them are a free chain of links with ball joints (the two bones below their common ancestor are one rigid
+    link, both fixed in its frame), which reaches every distance from max(0, 2 longest - sum) to the sum."""
+    offsets = np.asarray(skeleton.offsets, np.float64)
+
+    def up(joint):
+        chain = [joint]
+        while PARENTS[chain[-1]] >= 0:
+            chain.append(PARENTS[chain[-1]])
+        return chain
+
+    from_a, from_b = up(a), up(b)
+    top = next(j for j in from_a if j in from_b)
+    below_a, below_b = from_a[: from_a.index(top)], from_b[: from_b.index(top)]
+    links = [float(np.linalg.norm(offsets[j])) for j in below_a[:-1] + below_b[:-1]]
+    if below_a and below_b:
+        links.append(float(np.linalg.norm(offsets[below_a[-1]] - offsets[below_b[-1]])))
+    else:
+        links.append(float(np.linalg.norm(offsets[(below_a or below_b)[-1]])))
+    return max(0.0, 2 * max(links) - sum(links)), sum(links)
+
+
+# A pair of key joints within this distance (m) of the bones' full stretch (or fold) counts as out of reach: a
+# key at the very edge of reach converges too slowly to be owed to 1e-4 m.
+REACH_MARGIN = 1e-3
+
+
+def out_of_reach(skeleton: Skeleton, targets: dict[int, np.ndarray]) -> bool:
+    """True when no pose of `skeleton` puts its joints at targets {joint: position} (one frame's keys): for
+    one or two joints (all these tests key at one frame) that is exact, by reach_range."""
+    assert len(targets) <= 2, "out_of_reach decides one or two joints only"
+    if len(targets) < 2:
+        return False  # the root is free: one joint reaches anywhere
+    (a, at), (b, bt) = targets.items()
+    nearest, farthest = reach_range(skeleton, a, b)
+    distance = float(np.linalg.norm(at - bt))
+    return distance < nearest + REACH_MARGIN or distance > farthest - REACH_MARGIN
+
+
+def key_targets(kept: Keyframes, new: Keyframes) -> dict[int, dict[int, np.ndarray]]:
+    """{frame: {joint: position}} of the source's kept keys with the new keys' joints put over them."""
+    targets: dict[int, dict[int, np.ndarray]] = {}
+    for keys in (kept, new):
+        for row, frame in enumerate(keys.frames):
+            for joint in np.flatnonzero(keys.joint_mask[row]):
+                targets.setdefault(int(frame), {})[int(joint)] = keys.positions[row, joint]
+    return targets
+
+
+def assert_keys_met_or_reported(edited: Motion, targets: dict[int, dict[int, np.ndarray]], misses) -> None:
+    """Every key joint in targets {frame: {joint: position}} is met to 1e-4 m, or its frame's keys are out of
+    the bones' reach and the edit reports the miss with its distance; no miss is reported that is not one."""
+    reported = {(m.frame, m.joint): m.distance for m in misses}
+    missed = {}
+    for frame, joints in targets.items():
+        for joint, position in joints.items():
+            distance = float(np.linalg.norm(edited.joints[frame, joint] - position))
+            if distance >= 1e-4:
+                missed[frame, JOINT_NAMES[joint]] = distance
+                assert out_of_reach(edited.skeleton, joints), (frame, JOINT_NAMES[joint], distance)
+    assert reported.keys() == missed.keys(), (reported, missed)
+    for entry, distance in missed.items():
+        assert abs(reported[entry] - distance) < 1e-6, (entry, reported[entry], distance)
+
+
+def test_the_reach_range_holds_every_pose(source):
+    """The test's own yardstick: every pair of joints in every frame of the source lies within reach_range,
+    and a pair joined by one bone is exactly that bone apart."""
+    for a, b in [(0, 15), (16, 21), (0, 7), (20, 21), (10, 11), (15, 20)]:
+        nearest, farthest = reach_range(source.skeleton, a, b)
+        distance = np.linalg.norm(source.joints[:, a] - source.joints[:, b], axis=-1)
+        assert nearest - 1e-9 <= distance.min() and distance.max() <= farthest + 1e-9
+    bone = float(np.linalg.norm(source.skeleton.offsets[10]))
+    assert np.allclose(reach_range(source.skeleton, 7, 10), (bone, bone))
 
 
 def test_an_edit_that_changes_nothing_gives_the_source_back(generator, source):
@@ -85,11 +162,10 @@ def test_frames_outside_windows_and_locks_stay_and_keys_are_exact(
     radius = window * FPS
     far = np.abs(np.arange(LENGTH) - frame) > radius
     assert (plan.weight[far] == 0).all()
-    # Every key (the source's kept ones and the new one) is met; none is dropped.
+    # Every key (the source's kept ones and the new one) is met, or out of the bones' reach and reported
+    # (the new one at a frame the source keys too); none is dropped.
     assert set(source.keyframes.frames) <= set(edited.keyframes.frames)
-    assert max_keyframe_error(edited.joints, plan.keyframes) < 1e-4
-    assert max_keyframe_error(edited.joints, keys) < 1e-4
-    assert not result.info.misses[0]
+    assert_keys_met_or_reported(edited, key_targets(source.keyframes, keys), result.info.misses[0])
 
 
 move = st.tuples(
@@ -100,6 +176,14 @@ move = st.tuples(
 
 
 @settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+# Keys the bones cannot meet together, found by the search: the left shoulder keyed 33 cm off at frame 20,
+# 3.1 cm farther from the kept right wrist key than the arms and collars reach (the shoulder is missed);
+# the head keyed 23 cm off at frame 30, where the kept pelvis key holds the spine's base (the pelvis is missed).
+@example(moves=[(20, 16, (0.24576117070221742, 0.07416701466281014, 0.1938613930373126))], locks=[(30, 4), (3, 2)],
+         drop={0, 59}, window=0.9543241588062504)  # fmt: skip
+@example(moves=[(30, 15, (0.22114990984019595, 0.07577045445381103, 0.0))], locks=[], drop=set(), window=0.1)
+# The same joints moved within reach: every key met.
+@example(moves=[(30, 15, (0.0, -0.1, 0.05)), (20, 16, (-0.05, 0.0, 0.05))], locks=[], drop=set(), window=0.5)
 @given(
     moves=st.lists(move, min_size=1, max_size=3, unique_by=lambda m: m[0]),
     locks=st.lists(st.tuples(st.integers(0, LENGTH - 2), st.integers(1, 12)), max_size=2),
@@ -109,7 +193,8 @@ move = st.tuples(
 def test_several_moves_locks_and_dropped_keys(generator, source, moves, locks, drop, window):
     """Random key moves (one to three, any joint, up to 30 cm) with random locks and some of the source's
     keys dropped: frames outside every window and every lock stay within 1e-4 cm of the source, every
-    kept key of the source and every new key is met to 1e-4 m, and a dropped key is no key of the edit."""
+    kept key of the source and every new key is met to 1e-4 m unless the bones cannot meet its frame's
+    keys together (then the edit reports that miss), and a dropped key is no key of the edit."""
     locked = [(a, min(LENGTH, a + n)) for a, n in locks]
     moves = [m for m in moves if not any(a <= m[0] < b for a, b in locked)]
     if not moves:
@@ -135,14 +220,10 @@ def test_several_moves_locks_and_dropped_keys(generator, source, moves, locks, d
     rows = np.isin(source.keyframes.frames, kept)
     source_kept = Keyframes(source.keyframes.frames[rows], source.keyframes.positions[rows],
                             source.keyframes.joint_mask[rows])  # fmt: skip
-    # A new key at a source key's frame replaces the joints it names there; the source's others stay.
-    moved_at = {(m[0], m[1]) for m in moves}
-    for row, frame in enumerate(source_kept.frames):
-        for joint in np.flatnonzero(source_kept.joint_mask[row]):
-            if (frame, joint) not in moved_at:
-                assert np.linalg.norm(edited.joints[frame, joint] - source_kept.positions[row, joint]) < 1e-4
-    assert max_keyframe_error(edited.joints, keys) < 1e-4
-    assert not result.info.misses[0]
+    # A new key at a source key's frame replaces the joints it names there; the source's others stay. A new
+    # key there may ask for a pose the bones cannot take (a shoulder 30 cm from where a kept wrist key
+    # holds the hand): only such keys are missed, and the edit reports each by how much.
+    assert_keys_met_or_reported(edited, key_targets(source_kept, keys), result.info.misses[0])
 
 
 def test_without_the_solve_the_network_redraws_the_windows_alone(generator, source):
