@@ -479,25 +479,13 @@ def test_an_mp4_in_two_halves_is_every_frame_as_drawn(tmp_path, monkeypatch, cop
     assert 0 <= head.find(b"moov") < head.find(b"mdat")
 
 
-def test_the_cores_busy_elsewhere_leave_out_this_process_and_its_own_recent_work():
-    from keytween.render.forked import busy_elsewhere
-
-    assert busy_elsewhere("4.86 4.25 3.81 6/169 10831") == 4.86  # a training run and tests beside it
-    assert busy_elsewhere("2.10 1.40 0.90 1/169 10831") == 0.0  # only this process running: its own load
-    assert busy_elsewhere("0.30 0.20 0.10 3/169 10831") == 0.3  # a moment's burst of short processes
-    assert busy_elsewhere("0.00 0.00 0.00 0/169 10831") == 0.0
-
-
-def test_two_halves_only_beside_a_free_core(monkeypatch):
+def test_two_halves_only_when_asked_and_a_copy_may_be_forked(monkeypatch):
     from keytween.render import forked
 
     monkeypatch.setattr(forked, "can_fork", lambda: True)
-    monkeypatch.setattr(forked, "free_cores", lambda: 1.2)
-    assert forked.use_halves(196) and not forked.use_halves(forked.MIN_FRAMES - 1)
-    monkeypatch.setattr(forked, "free_cores", lambda: 0.2)  # other work keeps the cores busy
-    assert not forked.use_halves(196)
+    assert not forked.use_halves(196)  # off by default: measured slower than one process
     monkeypatch.setattr(forked, "HALVES", True)
-    assert forked.use_halves(10)
+    assert forked.use_halves(196)
     monkeypatch.setattr(forked, "can_fork", lambda: False)
     assert not forked.use_halves(196)
 

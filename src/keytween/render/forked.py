@@ -8,11 +8,11 @@ encodes the first half. The two H.264 streams (the same settings, each starting 
 joined and put into the .mp4 by a third ffmpeg that copies them, re-encoding nothing (about 20 ms of
 CPU). The frames are the same pictures; only x264's losses differ, the second half starting on a key frame.
 
-The copy is made before any encoder starts (it holds no pipe of this process's encoder) and only where
-a fork is safe: on Linux, with no Python thread in this process but the caller's and idle watchers (the
-studio's render workers, the CLI, a script), for a video of at least `MIN_FRAMES` frames, and where a
-core is free beside this process (on cores that other work keeps busy it was slower). Elsewhere this
-process draws and encodes every frame, straight into the .mp4. A copy that fails leaves its half to
+Off by default (HALVES): on this project's 2-core machine it measured slower than one process both idle
+and beside other work (use_halves). Where asked, the copy is made before any encoder starts (it holds no
+pipe of this process's encoder) and only where a fork is safe: on Linux, with no Python thread in this
+process but the caller's and idle watchers (the studio's render workers, the CLI, a script). Elsewhere
+this process draws and encodes every frame, straight into the .mp4. A copy that fails leaves its half to
 this process.
 """
 
@@ -35,8 +35,7 @@ from keytween.render.encode import join_h264, write_yuv420p, yuv420p
 if TYPE_CHECKING:
     from keytween.render.panels import FrameRenderer
 
-MIN_FRAMES = 40  # shorter videos are drawn by one process: a fork and a join cost more than half of them
-HALVES: bool | None = None  # None: decided by use_halves; True or False to choose (benchmarks/instant.py)
+HALVES = False  # True: draw in two halves where a copy may be forked (benchmarks/instant.py measures both)
 
 
 # Threads that only sleep and look at something (no lock the copy needs): keytween.parallel's watch of its
@@ -53,34 +52,13 @@ def can_fork() -> bool:
     return all(thread is me or thread.name in IDLE_THREADS for thread in threading.enumerate())
 
 
-def busy_elsewhere(loadavg: str | None = None) -> float:
-    """Cores that other processes keep busy: the fewer of the 1-minute load average and the processes running
-    at this moment besides this one (/proc/loadavg's 4th field counts this process). The average alone counts
-    this process's own recent videos as other work; the moment alone is noisy."""
-    if loadavg is None:
-        try:
-            with open("/proc/loadavg") as handle:
-                loadavg = handle.read()
-        except OSError:
-            return os.getloadavg()[0] if hasattr(os, "getloadavg") else 0.0
-    fields = loadavg.split()
-    return max(0.0, min(float(fields[0]), float(fields[3].split("/")[0]) - 1))
-
-
-def free_cores() -> float:
-    """The cores this process may run on less this one and those that other processes keep busy."""
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-    return cores - 1 - busy_elsewhere()
-
-
 def use_halves(frames: int) -> bool:
-    """Whether to draw and encode a video of that many frames in two halves at once: where a copy may be
-    forked, the video is long enough, and a core is free beside this process (half of one at least). On
-    cores that other work keeps busy, two more processes only add their own costs (measured slower there:
-    benchmarks/instant.py)."""
-    if HALVES is not None:
-        return HALVES and can_fork()
-    return frames >= MIN_FRAMES and can_fork() and free_cores() >= 0.5
+    """Whether to draw and encode a video of that many frames in two halves at once: only where asked
+    (HALVES True: benchmarks/instant.py) and a copy may be forked. Off by default: measured slower than one
+    process both on an idle 2-core machine (196 frames, following camera: 0.81 s against 0.74 s wall) and
+    beside other work (2.51 s against 2.49 s), the fork, second encoder and join costing more than the
+    drawing they share (docs/performance.md)."""
+    return bool(HALVES) and can_fork()
 
 
 def planes(renderer: FrameRenderer, frames: range) -> Iterator[tuple[bytes, bytes, bytes]]:
