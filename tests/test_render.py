@@ -253,9 +253,22 @@ def test_frames_drawn_in_the_videos_colours_are_the_rgb_frames_converted(camera)
         assert error.mean() < 0.3 and np.percentile(error, 99.9) <= 3 and error.max() <= 16, k
 
 
-def test_a_stroke_draws_the_pixels_of_the_line2d_it_stands_for():
+def _blank_axes():
+    """A 240 x 180 Agg canvas with white, axis-less unit axes, drawn once (what a test's strokes go onto)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+
+    figure = Figure(figsize=(2.4, 1.8), dpi=100, facecolor="white")
+    canvas = FigureCanvasAgg(figure)
+    axes = figure.add_axes((0.05, 0.05, 0.9, 0.9))
+    axes.set_axis_off()
+    axes.set_xlim(0, 1)
+    axes.set_ylim(0, 1)
+    canvas.draw()
+    return canvas, axes
+
+
+def test_a_stroke_draws_the_pixels_of_the_line2d_it_stands_for():
 
     from keytween.render.strokes import Stroke
 
@@ -270,13 +283,7 @@ def test_a_stroke_draws_the_pixels_of_the_line2d_it_stands_for():
     for style in styles:
         canvases = []
         for use_stroke in (False, True):
-            figure = Figure(figsize=(2.4, 1.8), dpi=100, facecolor="white")
-            canvas = FigureCanvasAgg(figure)
-            axes = figure.add_axes((0.05, 0.05, 0.9, 0.9))
-            axes.set_axis_off()
-            axes.set_xlim(0, 1)
-            axes.set_ylim(0, 1)
-            canvas.draw()
+            canvas, axes = _blank_axes()
             if use_stroke:
                 Stroke(axes, canvas.get_renderer(), "#c53030", 5, **style).draw(canvas.get_renderer(), points)
             else:
@@ -297,8 +304,6 @@ def test_a_stroke_draws_the_pixels_of_the_line2d_it_stands_for():
 
 def test_segments_drawn_in_one_call_are_the_pixels_of_a_line2d_each():
     # A following camera's grid: one path collection call, the pixels of one Line2D a segment.
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
 
     from keytween.render.strokes import Stroke
 
@@ -307,13 +312,7 @@ def test_segments_drawn_in_one_call_are_the_pixels_of_a_line2d_each():
     ends[4] = np.nan  # left out
     canvases = []
     for use_stroke in (False, True):
-        figure = Figure(figsize=(2.4, 1.8), dpi=100, facecolor="white")
-        canvas = FigureCanvasAgg(figure)
-        axes = figure.add_axes((0.05, 0.05, 0.9, 0.9))
-        axes.set_axis_off()
-        axes.set_xlim(0, 1)
-        axes.set_ylim(0, 1)
-        canvas.draw()
+        canvas, axes = _blank_axes()
         if use_stroke:
             Stroke(axes, canvas.get_renderer(), "#d4d4d4", 1, lw=0.8).draw_segments(canvas.get_renderer(), starts, ends)
         else:
