@@ -118,6 +118,18 @@ def keep_going_past_misses(page) -> None:
         page.click("#dialog button[data-choice=keep]")
 
 
+def generate_take(page, length: int, samples: int, steps: int = 3) -> None:
+    """Generate a take from the form (its length, sample count and steps set first) and wait until it is
+    done, past the dialog of keys it cannot meet."""
+    page.fill("#length", str(length))
+    page.keyboard.press("Tab")
+    page.fill("#samples", str(samples))
+    page.fill("#steps", str(steps))
+    page.click("#generate")
+    page.wait_for_function("document.querySelector('#status').textContent.includes('done')")
+    keep_going_past_misses(page)
+
+
 def drag_key(page, frame: int, to: int, frames: int) -> None:
     """Drag the diamond of the key at `frame` on the dope sheet to frame `to` of a `frames`-frame timeline."""
     track = page.locator("#keys-track").bounding_box()
@@ -303,13 +315,7 @@ def test_drag_root_and_edit(page, server, corpus_built):
     corpus_built.set()
     page.goto(server + "/")
     page.wait_for_function("document.querySelectorAll('#library option').length === 3")
-    page.fill("#length", "40")
-    page.keyboard.press("Tab")
-    page.fill("#samples", "2")
-    page.fill("#steps", "3")
-    page.click("#generate")
-    page.wait_for_function("document.querySelector('#status').textContent.includes('done')")
-    keep_going_past_misses(page)
+    generate_take(page, 40, samples=2)
     page.click("#play")
     # Drag the root on the ground at frame 30: a root keyframe appears there; undo takes it away.
     go_to(page, 30)
@@ -575,13 +581,7 @@ def test_a_new_prompt_over_the_frames_given(page, server, corpus_built):
     page.goto(server + "/")
     page.wait_for_function("document.querySelector('#status').textContent.startsWith('ready')")
     page.fill("#prompt", "a person walks")
-    page.fill("#length", "40")
-    page.keyboard.press("Tab")
-    page.fill("#samples", "1")
-    page.fill("#steps", "3")
-    page.click("#generate")
-    page.wait_for_function("document.querySelector('#status').textContent.includes('done')")
-    keep_going_past_misses(page)
+    generate_take(page, 40, samples=1)
     source = np.array(page.evaluate("Array.from(studio.state.result.samples[0].motion.data)")).reshape(40, 22, 3)
     page.fill("#prompt", "a person jumps")
     page.fill("#text-from", "30")
