@@ -243,7 +243,7 @@ def _lift_out_of_floor(rotations, root, offsets, keyed: np.ndarray, fps: float, 
     """The root path (batch, frames, 3) raised where the body lies under the floor: by what puts its pelvis
     PlantConfig.pelvis_floor over the floor and no joint of its trunk, head or arms under it (the legs' IK then
     folds the knees and feet onto it), spread over the frames around
-    (_ramped: 0 at keyed frames, keyed (frames,), rising from there over PlantConfig.drop_ramp). A network's
+    (_key_ramp: 0 at keyed frames, keyed (frames,), rising from there over PlantConfig.drop_ramp). A network's
     body sitting down on the floor put its pelvis under it (benchmarks/hard_keys.py, sit_floor: down to -0.2 m,
     73-76 of 120 frames), and the legs holding its feet on the floor folded through it at 10-14 m/s."""
     joints = forward_kinematics(rotations, root, offsets).numpy()
@@ -254,30 +254,32 @@ def _lift_out_of_floor(rotations, root, offsets, keyed: np.ndarray, fps: float, 
     if not need.any():
         return root
     root = root.clone()
+    away = _key_distance(keyed) >= config.drop_ramp * fps  # beyond the ramps: the whole need
     for b in range(len(need)):
         if need[b].any():
-            lift = _ramped(smooth_envelope(need[b], keyed, 2, config.drop_smoothing), keyed, fps, config)
-            root[b, :, 1] += torch.from_numpy(np.maximum(lift, need[b] * ~_near(keyed, config.drop_ramp * fps)))
+            smooth = smooth_envelope(need[b], keyed, 2, config.drop_smoothing)
+            lift = np.minimum(smooth, _key_ramp(keyed, fps, config, smooth.max())) * ~keyed
+            root[b, :, 1] += torch.from_numpy(np.maximum(lift, need[b] * away))
     return root
 
 
-def _near(keyed: np.ndarray, window: float) -> np.ndarray:
-    """(frames,) whether each frame lies within `window` frames of a keyed one (keyed (frames,))."""
-    if not keyed.any():
-        return np.zeros(len(keyed), bool)
-    distance = np.abs(np.arange(len(keyed))[:, None] - np.flatnonzero(keyed)[None, :]).min(axis=1)
-    return distance < window
+def _key_distance(keyed: np.ndarray) -> np.ndarray:
+    """(frames,) how many frames each frame lies from the nearest keyed one (keyed (frames,)); inf without keys."""
+    keys = np.flatnonzero(keyed)
+    if not len(keys):
+        return np.full(len(keyed), np.inf)
+    frames = np.arange(len(keyed))
+    after = np.searchsorted(keys, frames).clip(max=len(keys) - 1)
+    before = (after - 1).clip(min=0)
+    return np.minimum(np.abs(keys[after] - frames), np.abs(frames - keys[before])).astype(np.float64)
 
 
-def _ramped(values: np.ndarray, keyed: np.ndarray, fps: float, config: PlantConfig) -> np.ndarray:
-    """A correction (frames,) held under a smoothstep that is 0 at each keyed frame (keyed (frames,)) and
-    rises to 1 over config.drop_ramp seconds from it: the keys stay exact and the correction never jumps next
-    to them."""
-    if not keyed.any():
-        return values
-    distance = np.abs(np.arange(len(values))[:, None] - np.flatnonzero(keyed)[None, :]).min(axis=1)
-    x = np.clip(distance / max(1.0, config.drop_ramp * fps), 0.0, 1.0)
-    return np.minimum(values, values.max() * x * x * (3 - 2 * x)) * ~keyed
+def _key_ramp(keyed: np.ndarray, fps: float, config: PlantConfig, height: float) -> np.ndarray:
+    """(frames,) a smoothstep that is 0 at each keyed frame (keyed (frames,)) and rises to `height` over
+    config.drop_ramp seconds from it (`height` everywhere without keys): a correction held under it keeps the
+    keys exact and never jumps next to them."""
+    x = np.clip(_key_distance(keyed) / max(1.0, config.drop_ramp * fps), 0.0, 1.0)
+    return height * x * x * (3 - 2 * x)
 
 
 def _pole_two_bone(hip, knee, ankle, target, upper: float, lower: float, soft_reach: float):
@@ -496,12 +498,8 @@ def _lower_hovering(rotations, root, offsets, leg_goals, contacts, walking, pinn
     if not need.any():
         return
     keyed = pinned.any(-1).numpy()
-    frames = np.arange(len(need))
     smooth = np.minimum(smooth_envelope(need, keyed, 1, config.drop_smoothing), config.max_drop)
-    if keyed.any():
-        distance = np.abs(frames[:, None] - np.flatnonzero(keyed)[None, :]).min(axis=1)
-        x = np.clip(distance / max(1.0, config.drop_ramp * fps), 0.0, 1.0)
-        smooth = np.minimum(smooth, config.max_drop * x * x * (3 - 2 * x))
+    smooth = np.minimum(smooth, _key_ramp(keyed, fps, config, config.max_drop))
     drop = np.clip(smooth, 0.0, config.max_drop) * ~keyed
     # What the drop leaves (at a key, in the ramps to it, and next to a plant, where a foot comes down with the
     # body only in part) the lower foot's leg reaches down for, where it is free: that foot's targets are
@@ -758,13 +756,9 @@ def _pace(pelvis: np.ndarray, fps: float) -> np.ndarray:
 def _near_keys(keyed: np.ndarray, window: float) -> np.ndarray:
     """(frames, 4): 1 on a keyed frame of each foot's joints (keyed (frames, 4), FOOT_JOINTS order; both
     joints of a foot count for both), falling linearly to 0 `window` frames from the nearest one."""
-    frames = len(keyed)
     near = np.zeros(keyed.shape)
     for side in range(2):
-        keys = np.flatnonzero(keyed[:, 2 * side : 2 * side + 2].any(-1))
-        if not len(keys):
-            continue
-        distance = np.abs(np.arange(frames)[:, None] - keys[None]).min(axis=1)
+        distance = _key_distance(keyed[:, 2 * side : 2 * side + 2].any(-1))
         near[:, 2 * side : 2 * side + 2] = np.clip(1 - distance / max(window, 1.0), 0, 1)[:, None]
     return near
 
@@ -799,10 +793,7 @@ def _pelvis_drop(
     smooth = np.minimum(smooth_envelope(need, keyed, 2, config.drop_smoothing), max_drop)
     if keyed.any():
         weights = np.where(keyed, 1e9, 1.0)[:, None]
-        frames = np.arange(len(need))
-        distance = np.abs(frames[:, None] - np.flatnonzero(keyed)[None, :]).min(axis=1)
-        x = np.clip(distance / max(1.0, config.drop_ramp * fps), 0.0, 1.0)
-        capped = np.minimum(smooth, max_drop * x * x * (3 - 2 * x))
+        capped = np.minimum(smooth, _key_ramp(keyed, fps, config, max_drop))
         smooth = np.clip(whittaker(capped[:, None], weights, config.drop_smoothing)[:, 0], 0.0, max_drop)
     return smooth * ~keyed
 
