@@ -321,10 +321,7 @@ def _witnesses(positions, mask, keyframes: Keyframes, skeleton: Skeleton, geomet
     targets = torch.as_tensor(positions[rows], dtype=torch.float64)
     weight = torch.as_tensor(mask[rows], dtype=torch.float64)
     start = torch.eye(3, dtype=torch.float64).repeat(n, NUM_JOINTS, 1, 1)
-    root = torch.zeros(n, 3, dtype=torch.float64)
-    for i, row in enumerate(rows):  # the rest pose's pelvis at the pelvis key, else over the keys' middle
-        middle = positions[row][mask[row]].mean(0)
-        root[i] = torch.as_tensor(positions[row, 0] if mask[row, 0] else [middle[0], geometry.stand, middle[2]])
+    root = _rest_roots(positions[rows], mask[rows], geometry)
     left_out = np.zeros((n, NUM_JOINTS), bool)
     for _ in range(NUM_JOINTS):
         rotations, pelvis = reach_pose(start, root, offsets, targets, weight, config.iterations, config=config)
@@ -346,6 +343,16 @@ def _witnesses(positions, mask, keyframes: Keyframes, skeleton: Skeleton, geomet
             _note(why, frame, joint, "reach", (apart, geometry.chains[joint, other]), other, frame)
             positions[row, joint] = joints[i, joint]
     return tuple((int(keyframes.frames[row]), rotations[i].numpy(), pelvis[i].numpy()) for i, row in enumerate(rows))
+
+
+def _rest_roots(positions: np.ndarray, mask: np.ndarray, geometry: _Geometry) -> torch.Tensor:
+    """Where a rest pose solved to meet each frame's keys (positions (n, 22, 3) where mask (n, 22)) starts:
+    its pelvis at the pelvis key, else standing over the middle of the keys (n, 3)."""
+    root = torch.zeros(len(positions), 3, dtype=torch.float64)
+    for i, (keyed, at) in enumerate(zip(mask, positions, strict=True)):
+        middle = at[keyed].mean(0)
+        root[i] = torch.as_tensor(at[0] if keyed[0] else [middle[0], geometry.stand, middle[2]])
+    return root
 
 
 def _facing_witnesses(positions, keyframes: Keyframes, skeleton: Skeleton, geometry: _Geometry, poses: dict):
@@ -370,10 +377,7 @@ def _facing_witnesses(positions, keyframes: Keyframes, skeleton: Skeleton, geome
     start = torch.eye(3, dtype=torch.float64).repeat(len(rows), NUM_JOINTS, 1, 1)
     cos, sin = torch.cos(heading), torch.sin(heading)  # a turn about +y by the heading: +z to the facing
     start[:, 0, 0, 0], start[:, 0, 0, 2], start[:, 0, 2, 0], start[:, 0, 2, 2] = cos, sin, -sin, cos
-    root = torch.zeros(len(rows), 3, dtype=torch.float64)
-    for i, row in enumerate(rows):  # placed as _witnesses places the rest pose
-        middle = positions[row][mask[i]].mean(0)
-        root[i] = torch.as_tensor(positions[row, 0] if mask[i, 0] else [middle[0], geometry.stand, middle[2]])
+    root = _rest_roots(positions[rows], mask, geometry)
     forward = torch.stack([sin, torch.zeros_like(sin), cos], dim=-1)
     weight = torch.as_tensor(mask, dtype=torch.float64)
     rotations, pelvis = reach_pose(
