@@ -61,10 +61,9 @@ def check(state: SolveState, config: CheckConfig) -> SolveState:
     """The state with its final joints (FK of its rotations and root) and, per sample, the keys they miss
     (the keys as given: a key the policy moved is reported against where it was asked for)."""
     final = forward_kinematics(state.rotations, state.root, state.offsets)
-    keyed = state.targets if not state.plan.moves else dense_targets(state.keyframes, final.shape[1])[0]
-    facing, facing_keyed = state.facing, state.facing_keyed
-    if state.plan.facings:  # the facings the policy left out, reported against the keys as given
-        facing, facing_keyed = dense_targets(state.keyframes, final.shape[1])[2:]
+    keyed, facing, facing_keyed = state.targets, state.facing, state.facing_keyed
+    if state.plan.moves or state.plan.facings:  # the keys as given, where the policy moved or left out some
+        keyed, _, facing, facing_keyed = dense_targets(state.keyframes, final.shape[1])
     misses = [_misses(final[b], keyed, facing, facing_keyed, state, config) for b in range(final.shape[0])]
     return replace(state, final=final, misses=misses)
 
